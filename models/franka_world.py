@@ -1,0 +1,773 @@
+"""The Panda's collision world on python-fcl: robot, scene obstacles, table, carried object.
+
+Geometry
+--------
+- Robot: the 10 collision STLs of ``example-robot-data`` as ``fcl.Convex`` (their convex
+  hulls: every STL vertex is a hull vertex and the hull volume is within 0.05 % of the
+  mesh's, i.e. the meshes are convex up to tessellation noise below 1 mm; the hull contains
+  the mesh, so it errs on the safe side, and it is what Drake uses for a mesh's point
+  contact too). Convex shapes give true signed distances (negative = penetration depth).
+  The 8 finger boxes as ``fcl.Box``.
+- Scene obstacles (:class:`negfb_control.scene.Obstacle`, axis-aligned ``box``,
+  ``sphere``, ``cylinder`` along z), the table among them (by name, ``"table"``).
+- An optional carried object, a box attached to the tool frame (:meth:`FrankaWorld.attach_box`).
+
+Pairs checked: every robot geometry and the object against every obstacle (except the
+base ``panda_link0`` against the table it stands on); self-collision for the 44 geometry
+pairs the SRDF does not disable; the object against the arm links (not the hand and
+fingers that hold it). The carried object may rest on the table: for that pair contact
+counts only beyond ``WorldConfig.resting_tolerance`` of penetration.
+
+Path check and its spacing (the guarantee)
+------------------------------------------
+A joint path is piecewise linear between samples. For a joint step ``dq`` no point of a
+body ``b`` moves more than ``D_b(dq) = sum_j R_bj |dq_j|``, where ``R_bj`` bounds the
+distance from joint ``j``'s origin to any point of ``b`` (triangle inequality along the
+chain; 1 for a prismatic joint). Each segment is split so that ``max_b D_b <=
+WorldConfig.max_displacement`` (default 1 cm) between consecutive checked configurations.
+Along a sub-segment of bound ``D`` the distance of a pair cannot drop below
+``max(c_0 - u D, c_1 - (1 - u) D)``, so the pair is certified free when ``c_0 + c_1 > D``
+(``> D_a + D_b`` for two moving bodies), with ``c`` a lower bound on its distance at the
+ends: first bounding spheres (closed form, vectorised over all configurations), then the
+exact FCL distance where the spheres do not suffice, then bisection with exact distances
+down to ``WorldConfig.resolution``. Hence nothing is skipped: a contact deeper than
+``resolution`` (default 0.1 mm) anywhere along the interpolated path is found. The
+configurations are posed by :class:`models.kinematics.JointChain`, Pinocchio's kinematics
+composed in numpy (tested equal to ``pinocchio.updateGeometryPlacements`` to 1e-12 m);
+single configurations (:meth:`FrankaWorld.check_configuration`) are posed by Pinocchio.
+
+Public API
+----------
+:class:`WorldConfig`, :class:`FrankaWorld` (``from_scene``, ``attach_box``, ``detach``,
+``check_configuration`` -> :class:`ConfigurationCheck`, ``check_path`` ->
+:class:`PathCheckResult` with ``first_contact`` (:class:`Contact`) and ``min_distance``,
+``displacement_bound``), :func:`obstacle_geometry`, :func:`load_convex_mesh`.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import fcl
+import numpy as np
+import pinocchio as pin
+import trimesh
+from numpy.typing import NDArray
+
+from models.franka import (
+    DEFAULT_FINGER_OPENING,
+    N_ARM,
+    load_panda,
+    validate_configuration,
+)
+from models.kinematics import JointChain
+from negfb_control.scene import Obstacle, Scene
+
+__all__ = [
+    "WorldConfig",
+    "Contact",
+    "ConfigurationCheck",
+    "PathCheckResult",
+    "FrankaWorld",
+    "obstacle_geometry",
+    "load_convex_mesh",
+    "NotConvexError",
+]
+
+HULL_VOLUME_TOLERANCE = 5e-4  # relative; the Panda meshes are within 3.4e-4
+
+
+class NotConvexError(ValueError):
+    """A collision mesh that is not convex (so ``fcl.Convex`` would misrepresent it)."""
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """Settings of the collision world.
+
+    Parameters
+    ----------
+    max_displacement
+        Largest motion (m) of any robot or object point between consecutive configurations
+        of the broad phase (the spacing of the path check).
+    resolution
+        Finest refinement (m): contacts shallower than this may be missed.
+    resting_tolerance
+        Penetration (m) allowed between the carried object and a support (the table).
+    finger_opening
+        Finger joint value (m) used for 7-DoF configurations.
+    supports
+        Names of obstacles the carried object may rest on.
+    allowed
+        (body, obstacle) name pairs never checked (the base stands on the table).
+    object_ignored_links
+        Links the carried object may touch (the hand and fingers holding it).
+    self_collision
+        Check the SRDF's remaining self-collision pairs.
+    """
+
+    max_displacement: float = 0.01
+    resolution: float = 1e-4
+    resting_tolerance: float = 2e-3
+    finger_opening: float = DEFAULT_FINGER_OPENING
+    supports: tuple[str, ...] = ("table",)
+    allowed: tuple[tuple[str, str], ...] = (("panda_link0", "table"),)
+    object_ignored_links: tuple[str, ...] = ("panda_hand", "panda_leftfinger", "panda_rightfinger")
+    self_collision: bool = True
+
+    def __post_init__(self) -> None:
+        if not self.max_displacement > 0:
+            raise ValueError(f"WorldConfig.max_displacement must be positive, got {self.max_displacement}")
+        if not 0 < self.resolution <= self.max_displacement:
+            raise ValueError("WorldConfig.resolution must be in (0, max_displacement]")
+        if self.resting_tolerance < 0:
+            raise ValueError("WorldConfig.resting_tolerance must be non-negative")
+
+
+@dataclass(frozen=True)
+class Contact:
+    """A contact (or the closest approach) between ``body`` (a link name or the object's
+    name) and ``other`` (an obstacle name, or a link for self-collision), at path sample
+    ``sample`` + ``fraction`` of the way to the next one, time ``t`` (the path's time
+    units). ``distance`` is signed (m, negative = penetration depth); ``point`` the tool
+    position ``p_WT`` (3,) at that instant; ``witness`` the nearest point on the body."""
+
+    body: str
+    other: str
+    kind: str  # "obstacle" | "self"
+    sample: int
+    fraction: float
+    t: float
+    distance: float
+    point: NDArray[np.float64]
+    witness: NDArray[np.float64]
+
+    def as_where(self) -> dict[str, Any]:
+        """The ``Outcome.where`` dictionary: obstacle, body, sample, t, point (+ extras)."""
+        return {
+            "obstacle": self.other, "body": self.body, "sample": self.sample, "t": self.t,
+            "point": self.point.tolist(), "kind": self.kind, "fraction": self.fraction,
+            "distance": self.distance, "witness": self.witness.tolist(),
+        }
+
+
+@dataclass
+class ConfigurationCheck:
+    """All pairs at one configuration: ``contacts`` (distance < 0, resting pairs beyond the
+    tolerance), ``min_distance`` to obstacles (m; resting pairs excluded) and its pair."""
+
+    in_collision: bool
+    contacts: list[tuple[str, str, float]]
+    min_distance: float
+    min_pair: tuple[str, str]
+    distances: dict[tuple[str, str], float]
+
+
+@dataclass
+class PathCheckResult:
+    """Verdict on a joint path.
+
+    ``status``: ``"collision_free"``, ``"collision"`` (an obstacle), ``"self_collision"``,
+    ``"joint_limit"`` (``message`` names the sample and joint; not checked further).
+    ``first_contact`` is the earliest contact along the path; ``min_distance`` (m) the
+    smallest obstacle distance over the checked configurations (resting pairs excluded),
+    at ``closest``. ``n_configurations`` counts the broad-phase configurations,
+    ``n_exact`` the exact FCL distance queries.
+    """
+
+    success: bool
+    status: str
+    first_contact: Contact | None
+    min_distance: float
+    closest: Contact | None
+    n_configurations: int = 0
+    n_exact: int = 0
+    time_s: float = 0.0
+    message: str = ""
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+def obstacle_geometry(obstacle: Obstacle) -> fcl.CollisionGeometry:
+    """The FCL shape of a scene obstacle (3-D only).
+
+    Raises
+    ------
+    ValueError
+        For an unknown shape, a 2-D obstacle or a missing size.
+    """
+    c = np.asarray(obstacle.center, dtype=float)
+    if c.shape != (3,):
+        raise ValueError(f"obstacle {obstacle.name!r}: the Franka world is 3-D, got center {c.tolist()}")
+    if obstacle.shape == "box":
+        if obstacle.size is None or np.shape(obstacle.size) != (3,):
+            raise ValueError(f"obstacle {obstacle.name!r}: a box needs size (3,)")
+        return fcl.Box(*map(float, obstacle.size))
+    if obstacle.shape == "sphere":
+        if obstacle.radius is None:
+            raise ValueError(f"obstacle {obstacle.name!r}: a sphere needs a radius")
+        return fcl.Sphere(float(obstacle.radius))
+    if obstacle.shape == "cylinder":
+        if obstacle.radius is None or obstacle.height is None:
+            raise ValueError(f"obstacle {obstacle.name!r}: a cylinder needs radius and height")
+        return fcl.Cylinder(float(obstacle.radius), float(obstacle.height))
+    raise ValueError(f"obstacle {obstacle.name!r}: unknown shape {obstacle.shape!r}; expected box, sphere or cylinder")
+
+
+@functools.lru_cache(maxsize=64)
+def _hull(path: str, scale: tuple[float, float, float]) -> tuple[NDArray, NDArray]:
+    mesh = trimesh.load(path, force="mesh")
+    mesh.apply_scale(np.asarray(scale))
+    hull = mesh.convex_hull
+    ratio = abs(mesh.volume) / hull.volume if hull.volume > 0 else 0.0
+    on_hull = len(np.unique(hull.vertices.round(9), axis=0)) >= len(np.unique(mesh.vertices.round(9), axis=0))
+    if not (on_hull and ratio >= 1.0 - HULL_VOLUME_TOLERANCE):
+        raise NotConvexError(
+            f"{path} is not convex (volume / hull volume = {ratio:.6f}, all vertices on hull: {on_hull})"
+        )
+    V = np.asarray(hull.vertices, dtype=float)
+    F = np.asarray(hull.faces, dtype=np.int64)
+    V.setflags(write=False)
+    F.setflags(write=False)
+    return V, F
+
+
+def load_convex_mesh(path: str | Path, scale: NDArray | None = None) -> tuple[NDArray, NDArray]:
+    """Vertices (n, 3) and triangles (m, 3) of a convex mesh's hull, checked convex.
+
+    Raises
+    ------
+    NotConvexError
+        If some vertex lies inside the hull or the volumes differ by more than 0.05 %.
+    """
+    s = (1.0, 1.0, 1.0) if scale is None else tuple(float(v) for v in scale)
+    return _hull(str(path), s)  # type: ignore[arg-type]
+
+
+def _convex(V: NDArray, F: NDArray) -> fcl.Convex:
+    faces = np.hstack([np.full((len(F), 1), 3), F]).ravel()
+    return fcl.Convex(np.ascontiguousarray(V), len(F), faces)
+
+
+def _box_vertices(size: NDArray) -> NDArray:
+    h = np.asarray(size, dtype=float) / 2
+    return np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * h
+
+
+def _covering_spheres(V: NDArray, F: NDArray | None, n_max: int = 4) -> tuple[NDArray, NDArray]:
+    """Spheres (centres (k, 3), radii (k,)) whose union contains the convex hull of ``V``:
+    the hull is cut into slabs along its longest extent and each slab (its vertices plus the
+    hull edges' crossings of the slab planes) is bounded by one sphere."""
+    lo, hi = V.min(axis=0), V.max(axis=0)
+    ext = hi - lo
+    order = np.argsort(ext)[::-1]
+    a = int(order[0])
+    k = 1 if F is None else int(min(n_max, max(1, math.ceil(ext[a] / max(ext[order[1]], 1e-9) - 0.25))))
+    cuts = np.linspace(lo[a], hi[a], k + 1)
+    if F is not None:
+        edges = np.unique(np.sort(np.vstack([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1), axis=0)
+        P0, P1 = V[edges[:, 0]], V[edges[:, 1]]
+    centres, radii = [], []
+    for i in range(k):
+        lo_c, hi_c = cuts[i], cuts[i + 1]
+        pts = [V[(V[:, a] >= lo_c - 1e-12) & (V[:, a] <= hi_c + 1e-12)]]
+        if F is not None:
+            for c in (lo_c, hi_c):
+                d0, d1 = P0[:, a] - c, P1[:, a] - c
+                cross = d0 * d1 < 0
+                u = d0[cross] / (d0[cross] - d1[cross])
+                pts.append(P0[cross] + u[:, None] * (P1[cross] - P0[cross]))
+        P = np.vstack(pts)
+        centre = (P.min(axis=0) + P.max(axis=0)) / 2
+        centres.append(centre)
+        radii.append(np.linalg.norm(P - centre, axis=1).max() * (1 + 1e-9) + 1e-9)
+    return np.array(centres), np.array(radii)
+
+
+@dataclass
+class _Body:
+    name: str  # link name, or the object's name
+    geom_name: str
+    obj: fcl.CollisionObject
+    joint: int  # parent joint index in the pin.Model
+    X_JB: NDArray  # (4, 4) pose of the geometry in its joint frame
+    vertices: NDArray  # (n, 3) in the geometry frame (for the displacement bound and tests)
+    sphere_centres: NDArray  # (k, 3) in the joint frame
+    sphere_radii: NDArray  # (k,)
+    is_object: bool = False
+
+
+_SIGNED = fcl.DistanceRequest(enable_nearest_points=True, enable_signed_distance=True)
+
+
+def _fcl_transform(X: NDArray) -> fcl.Transform:
+    return fcl.Transform(np.ascontiguousarray(X[:3, :3]), np.ascontiguousarray(X[:3, 3]))
+
+
+class FrankaWorld:
+    """The Panda, the scene's obstacles and an optional carried object, in python-fcl.
+
+    Parameters
+    ----------
+    obstacles
+        3-D scene obstacles (the table among them, by name).
+    config
+        :class:`WorldConfig`.
+    robot
+        ``(model, collision_model, visual_model)`` from :func:`models.franka.load_panda`
+        (loaded if omitted).
+    """
+
+    def __init__(
+        self,
+        obstacles: tuple[Obstacle, ...] | list[Obstacle],
+        config: WorldConfig | None = None,
+        robot: tuple[pin.Model, pin.GeometryModel, pin.GeometryModel] | None = None,
+    ) -> None:
+        self.config = config or WorldConfig()
+        self.model, self.collision_model, _ = robot or load_panda()
+        self.data = self.model.createData()
+        self.chain = JointChain(self.model)
+        self.tool_id = self.model.getFrameId("tool")
+        self.obstacles = tuple(obstacles)
+        names = [o.name for o in self.obstacles]
+        if len(set(names)) != len(names):
+            raise ValueError(f"obstacle names must be unique, got {names}")
+        self._obstacle_objs = []
+        for o in self.obstacles:
+            obj = fcl.CollisionObject(obstacle_geometry(o), fcl.Transform(np.asarray(o.center, dtype=float)))
+            self._obstacle_objs.append(obj)
+        self.robot_bodies: list[_Body] = []
+        for g in self.collision_model.geometryObjects:
+            link = self.model.frames[g.parentFrame].name
+            geo = g.geometry
+            if type(geo).__name__ == "Box":
+                size = 2 * np.asarray(geo.halfSide, dtype=float)
+                V, F = _box_vertices(size), None
+                shape: fcl.CollisionGeometry = fcl.Box(*size)
+            elif g.meshPath:
+                V, F = load_convex_mesh(g.meshPath, g.meshScale)
+                shape = _convex(V, F)
+            else:
+                raise ValueError(f"unsupported collision geometry {g.name} ({type(geo).__name__})")
+            X_JB = g.placement.homogeneous.copy()
+            self.robot_bodies.append(self._make_body(link, g.name, shape, int(g.parentJoint), X_JB, V, F))
+        self._self_pairs = []
+        if self.config.self_collision:
+            for p in self.collision_model.collisionPairs:
+                self._self_pairs.append((int(p.first), int(p.second)))
+        self.object: _Body | None = None
+        self._build_pairs()
+
+    @classmethod
+    def from_scene(cls, scene: Scene, config: WorldConfig | None = None,
+                   robot: tuple[pin.Model, pin.GeometryModel, pin.GeometryModel] | None = None) -> FrankaWorld:
+        """The world of a 3-D scene (all its obstacles, the table among them)."""
+        if scene.dim != 3:
+            raise ValueError(f"scene {scene.name!r} has dim = {scene.dim}; the Franka world needs dim = 3")
+        return cls(scene.obstacles, config, robot)
+
+    # ------------------------------------------------------------------ construction
+    def _make_body(self, name: str, geom_name: str, shape: fcl.CollisionGeometry, joint: int,
+                   X_JB: NDArray, V: NDArray, F: NDArray | None, is_object: bool = False) -> _Body:
+        c, r = _covering_spheres(V, F)
+        c_J = c @ X_JB[:3, :3].T + X_JB[:3, 3]
+        return _Body(name, geom_name, fcl.CollisionObject(shape, fcl.Transform()), joint, X_JB,
+                     np.asarray(V), c_J, r, is_object)
+
+    def attach_box(self, size: NDArray[np.float64], X_TO: NDArray[np.float64] | None = None,
+                   name: str = "cube") -> None:
+        """Attach a box of edge lengths ``size`` (3,), m, at pose ``X_TO`` (4, 4) in the tool
+        frame (default: centred on the tool point, axes aligned with the tool's)."""
+        size = np.asarray(size, dtype=float)
+        if size.shape != (3,) or np.any(size <= 0) or not np.all(np.isfinite(size)):
+            raise ValueError(f"a carried box has three positive edge lengths, got {size!r}")
+        X_TO = np.eye(4) if X_TO is None else np.asarray(X_TO, dtype=float)
+        if name in {o.name for o in self.obstacles} or name in {b.name for b in self.robot_bodies}:
+            raise ValueError(f"the carried object's name {name!r} is already used")
+        f = self.model.frames[self.tool_id]
+        X_JO = f.placement.homogeneous @ X_TO
+        self.object = self._make_body(name, name, fcl.Box(*size), int(f.parentJoint), X_JO,
+                                      _box_vertices(size), None, is_object=True)
+        self.object_size = size
+        self._build_pairs()
+
+    def detach(self) -> None:
+        """Remove the carried object."""
+        self.object = None
+        self._build_pairs()
+
+    @property
+    def bodies(self) -> list[_Body]:
+        return self.robot_bodies + ([self.object] if self.object is not None else [])
+
+    def _build_pairs(self) -> None:
+        cfg = self.config
+        bodies = self.bodies
+        allowed = {tuple(p) for p in cfg.allowed}
+        # obstacle pairs: (body index, obstacle index, shift)
+        obs_pairs = []
+        for bi, b in enumerate(bodies):
+            for oi, o in enumerate(self.obstacles):
+                if (b.name, o.name) in allowed:
+                    continue
+                shift = cfg.resting_tolerance if (b.is_object and o.name in cfg.supports) else 0.0
+                obs_pairs.append((bi, oi, shift))
+        self._obs_a = np.array([p[0] for p in obs_pairs], dtype=int)
+        self._obs_o = np.array([p[1] for p in obs_pairs], dtype=int)
+        self._obs_shift = np.array([p[2] for p in obs_pairs], dtype=float)
+        self._obs_resting = self._obs_shift > 0
+        pairs = list(self._self_pairs)
+        if self.object is not None:
+            oi = len(bodies) - 1
+            for bi, b in enumerate(self.robot_bodies):
+                if b.name not in cfg.object_ignored_links:
+                    pairs.append((bi, oi))
+        self._self_a = np.array([p[0] for p in pairs], dtype=int)
+        self._self_b = np.array([p[1] for p in pairs], dtype=int)
+        # spheres
+        self._sph_body = np.concatenate([np.full(len(b.sphere_radii), i) for i, b in enumerate(bodies)])
+        self._sph_joint = np.array([bodies[i].joint for i in self._sph_body])
+        self._sph_c = np.vstack([b.sphere_centres for b in bodies])
+        self._sph_r = np.concatenate([b.sphere_radii for b in bodies])
+        # sphere-pair index arrays for the self pairs
+        sa, sb, pid = [], [], []
+        for k, (a, b) in enumerate(zip(self._self_a, self._self_b, strict=True)):
+            ia, ib = np.flatnonzero(self._sph_body == a), np.flatnonzero(self._sph_body == b)
+            A, B = np.meshgrid(ia, ib, indexing="ij")
+            sa.append(A.ravel())
+            sb.append(B.ravel())
+            pid.append(np.full(A.size, k))
+        self._sp_a = np.concatenate(sa) if sa else np.zeros(0, int)
+        self._sp_b = np.concatenate(sb) if sb else np.zeros(0, int)
+        self._sp_id = np.concatenate(pid) if pid else np.zeros(0, int)
+        self._sph_r_pair = self._sph_r[self._sp_a] + self._sph_r[self._sp_b]
+        self._sp_starts = np.flatnonzero(np.r_[True, np.diff(self._sp_id) != 0]) if len(self._sp_id) else np.zeros(0, int)
+        self._R = self._reach_bounds()
+
+    def _reach_bounds(self) -> NDArray[np.float64]:
+        """``R[b, i]`` (n_bodies, nq): motion of any point of body b per unit of q_i."""
+        model = self.model
+        bodies = self.bodies
+        R = np.zeros((len(bodies), model.nq))
+        specs = self.chain.specs
+        for bi, b in enumerate(bodies):
+            V_J = b.vertices @ b.X_JB[:3, :3].T + b.X_JB[:3, 3]
+            r_local = float(np.linalg.norm(V_J, axis=1).max())
+            # walk from the body's joint to the root, accumulating the chain length
+            j = b.joint
+            length = r_local
+            while j > 0:
+                s = specs[j - 1]
+                if s.kind == "revolute":
+                    R[bi, s.idx_q] = length
+                else:
+                    R[bi, s.idx_q] = 1.0
+                    qmax = max(abs(model.lowerPositionLimit[s.idx_q]), abs(model.upperPositionLimit[s.idx_q]))
+                    length += qmax
+                length += float(np.linalg.norm(s.placement[:3, 3]))
+                j = s.parent
+        return R
+
+    # ------------------------------------------------------------------ queries
+    def displacement_bound(self, q_a: NDArray[np.float64], q_b: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Bound (m) on how far any point of each body moves along the straight joint-space
+        segment from ``q_a`` to ``q_b`` (full or arm configurations); shape (n_bodies,)."""
+        qa = validate_configuration(self.model, q_a, self.config.finger_opening, tolerance=np.inf)
+        qb = validate_configuration(self.model, q_b, self.config.finger_opening, tolerance=np.inf)
+        return self._R @ np.abs(qb - qa)
+
+    def body_names(self) -> list[str]:
+        return [b.name for b in self.bodies]
+
+    def _poses(self, X_J: NDArray, idx: list[int] | NDArray) -> NDArray:
+        return np.stack([X_J[self.bodies[i].joint] @ self.bodies[i].X_JB for i in idx])
+
+    def _exact(self, X_J: NDArray, pair: tuple[str, int, int]) -> tuple[float, NDArray]:
+        """Signed distance and witness point on the body, for an obstacle or self pair."""
+        kind, i, j = pair
+        bodies = self.bodies
+        a = bodies[i]
+        a.obj.setTransform(_fcl_transform(X_J[a.joint] @ a.X_JB))
+        if kind == "o":
+            other = self._obstacle_objs[j]
+        else:
+            b = bodies[j]
+            b.obj.setTransform(_fcl_transform(X_J[b.joint] @ b.X_JB))
+            other = b.obj
+        res = fcl.DistanceResult()
+        d = fcl.distance(a.obj, other, _SIGNED, res)
+        return float(d), np.asarray(res.nearest_points[0], dtype=float)
+
+    def check_configuration(self, q: NDArray[np.float64]) -> ConfigurationCheck:
+        """Every pair's exact signed distance at ``q`` (7,) or (9,), posed by Pinocchio.
+
+        Raises
+        ------
+        models.franka.ConfigurationError
+            For a configuration of the wrong length, not finite, or outside the limits.
+        """
+        qf = validate_configuration(self.model, q, self.config.finger_opening)
+        pin.forwardKinematics(self.model, self.data, qf)
+        X_J = np.stack([M.homogeneous for M in self.data.oMi])
+        distances: dict[tuple[str, str], float] = {}
+        contacts = []
+        best, best_pair = math.inf, ("", "")
+        bodies = self.bodies
+        for a, o, shift in zip(self._obs_a, self._obs_o, self._obs_shift, strict=True):
+            d, _ = self._exact(X_J, ("o", int(a), int(o)))
+            key = (bodies[a].name, self.obstacles[o].name)
+            distances[key] = min(d, distances.get(key, math.inf))
+            if d + shift < 0:
+                contacts.append((*key, d))
+            if shift == 0 and d < best:
+                best, best_pair = d, key
+        for a, b in zip(self._self_a, self._self_b, strict=True):
+            d, _ = self._exact(X_J, ("s", int(a), int(b)))
+            key = (bodies[a].name, bodies[b].name)
+            distances[key] = min(d, distances.get(key, math.inf))
+            if d < 0:
+                contacts.append((*key, d))
+        return ConfigurationCheck(bool(contacts), contacts, best, best_pair, distances)
+
+    # ------------------------------------------------------------------ path check
+    def _lower_bounds(self, X: NDArray) -> tuple[NDArray, NDArray]:
+        """Sphere lower bounds (n_cfg, n_obs_pairs) (shift added) and (n_cfg, n_self_pairs)."""
+        n = len(X)
+        Xs = X[:, self._sph_joint]  # (n, S, 4, 4)
+        C = (Xs[:, :, :3, :3] @ self._sph_c[:, :, None])[..., 0] + Xs[:, :, :3, 3]  # (n, S, 3)
+        lb_bo = np.empty((n, len(self.bodies), len(self.obstacles)))
+        starts = self._body_starts()
+        for oi, o in enumerate(self.obstacles):
+            d = _sdf(o, C) - self._sph_r
+            lb_bo[:, :, oi] = np.minimum.reduceat(d, starts, axis=1)
+        lb_obs = lb_bo[:, self._obs_a, self._obs_o] + self._obs_shift
+        if len(self._sp_id):
+            diff = C[:, self._sp_a] - C[:, self._sp_b]
+            dd = np.sqrt(np.einsum("nki,nki->nk", diff, diff)) - self._sph_r_pair
+            lb_self = np.minimum.reduceat(dd, self._sp_starts, axis=1)
+        else:
+            lb_self = np.zeros((n, 0))
+        return lb_obs, lb_self
+
+    def _body_starts(self) -> NDArray:
+        return np.flatnonzero(np.r_[True, np.diff(self._sph_body) != 0])
+
+    def check_path(
+        self,
+        q_path: NDArray[np.float64],
+        times: NDArray[np.float64] | None = None,
+    ) -> PathCheckResult:
+        """Check the joint path ``q_path`` (n, 7) or (n, 9), linearly interpolated.
+
+        Parameters
+        ----------
+        q_path
+            Joint positions (rad; fingers in m), one row a sample.
+        times
+            Sample times (n,), increasing (any unit; default the phase ``linspace(0, 1, n)``).
+
+        Returns
+        -------
+        PathCheckResult
+            The first contact along the path (obstacle or self), or none, and the minimum
+            obstacle distance. See the module docstring for the spacing guarantee.
+
+        Raises
+        ------
+        ValueError
+            For a malformed path (shape, NaN) or times; joint limits are a reported result.
+        """
+        t_start = time.perf_counter()
+        cfg = self.config
+        Q = np.asarray(q_path, dtype=float)
+        if Q.ndim != 2 or Q.shape[1] not in (N_ARM, self.model.nq) or len(Q) < 1:
+            raise ValueError(f"a joint path has shape (n, {N_ARM}) or (n, {self.model.nq}); got {Q.shape}")
+        if not np.all(np.isfinite(Q)):
+            raise ValueError("the joint path contains NaN or infinity")
+        n = len(Q)
+        if Q.shape[1] == N_ARM:
+            Q = np.hstack([Q, np.full((n, self.model.nq - N_ARM), cfg.finger_opening)])
+        T = np.linspace(0.0, 1.0, n) if times is None else np.asarray(times, dtype=float)
+        if T.shape != (n,) or not np.all(np.isfinite(T)) or (n > 1 and np.any(np.diff(T) <= 0)):
+            raise ValueError(f"times must be a strictly increasing finite array of shape ({n},)")
+        lo, hi = self.model.lowerPositionLimit, self.model.upperPositionLimit
+        bad = (Q < lo - 1e-9) | (Q > hi + 1e-9)
+        if bad.any():
+            k, j = map(int, np.argwhere(bad)[0])
+            msg = f"sample {k}: joint {self.model.names[j + 1]} = {Q[k, j]:.6g} outside [{lo[j]:.6g}, {hi[j]:.6g}]"
+            return PathCheckResult(False, "joint_limit", None, math.nan, None, message=msg,
+                                   time_s=time.perf_counter() - t_start)
+        # --- broad phase: sub-sample so that no point moves more than max_displacement
+        dQ = np.abs(np.diff(Q, axis=0))
+        D_seg = dQ @ self._R.T  # (n-1, n_bodies)
+        n_sub = np.maximum(1, np.ceil(D_seg.max(axis=1, initial=0.0) / cfg.max_displacement).astype(int))
+        seg = np.repeat(np.arange(n - 1), n_sub)
+        frac = np.concatenate([np.arange(m) / m for m in n_sub]) if n > 1 else np.zeros(0)
+        s_param = np.concatenate([seg + frac, [n - 1]])  # path parameter of each config
+        idx0 = np.minimum(np.floor(s_param).astype(int), n - 1)
+        u = s_param - idx0
+        idx1 = np.minimum(idx0 + 1, n - 1)
+        Qs = Q[idx0] + u[:, None] * (Q[idx1] - Q[idx0])
+        t_fk = time.perf_counter()
+        X = self.chain.joint_poses(Qs)
+        lb_obs, lb_self = self._lower_bounds(X)
+        t_lb = time.perf_counter()
+        # displacement bound of each sub-segment, per body
+        D_sub = (D_seg / n_sub[:, None])[seg] if n > 1 else np.zeros((0, len(self.bodies)))
+        D_obs = D_sub[:, self._obs_a]
+        D_self = D_sub[:, self._self_a] + D_sub[:, self._self_b]
+        state = _Exact(self, X)
+        contacts: list[tuple[float, str, int, int, float, NDArray]] = []
+        # a pair is certified on a sub-segment if c0 + c1 > D; evaluate exact distances where not
+        for kind, lb, D, A, B in (("o", lb_obs, D_obs, self._obs_a, self._obs_o),
+                                  ("s", lb_self, D_self, self._self_a, self._self_b)):
+            if lb.shape[1] == 0:
+                continue
+            shift = self._obs_shift if kind == "o" else np.zeros(lb.shape[1])
+            # contacts at checked configurations need exact distances where the bound is <= 0
+            cand_cfg = lb <= 0.0
+            if len(D):
+                bad_seg = lb[:-1] + lb[1:] <= D
+                cand_cfg[:-1] |= bad_seg
+                cand_cfg[1:] |= bad_seg
+            ci, pi = np.nonzero(cand_cfg)
+            exact = lb.copy()
+            for c, p in zip(ci, pi, strict=True):
+                d, w = state.get(c, (kind, int(A[p]), int(B[p])))
+                exact[c, p] = d + shift[p]
+                if exact[c, p] < 0:
+                    contacts.append((s_param[c], kind, int(p), int(c), d, w))
+            if not len(D):
+                continue
+            still = (exact[:-1] + exact[1:] <= D) & (exact[:-1] >= 0) & (exact[1:] >= 0)
+            for c, p in zip(*np.nonzero(still), strict=True):
+                hit = self._refine(Q, s_param[c], s_param[c + 1], exact[c, p], exact[c + 1, p],
+                                   float(D[c, p]), (kind, int(A[p]), int(B[p])), float(shift[p]), state)
+                if hit is not None:
+                    contacts.append((hit[0], kind, int(p), -1, hit[1], hit[2]))
+        t_narrow = time.perf_counter()
+        # --- minimum obstacle distance over the checked configurations (branch and bound)
+        closest = None
+        best = math.inf
+        nonrest = np.flatnonzero(~self._obs_resting)
+        if len(nonrest):
+            L = lb_obs[:, nonrest]
+            order = np.argsort(L, axis=None)
+            for flat_i in order:
+                c, pp = divmod(int(flat_i), L.shape[1])
+                if L[c, pp] >= best:
+                    break
+                p = int(nonrest[pp])
+                d, w = state.get(c, ("o", int(self._obs_a[p]), int(self._obs_o[p])))
+                if d < best:
+                    best, closest = d, (c, p, w)
+        t_min = time.perf_counter()
+        timings = {"broad_phase": t_lb - t_fk, "narrow_phase": t_narrow - t_lb, "min_distance": t_min - t_narrow}
+        closest_contact = None
+        if closest is not None:
+            c, p, w = closest
+            closest_contact = self._contact(Q, T, s_param[c], "o", int(self._obs_a[p]), int(self._obs_o[p]), best, w)
+        first = None
+        status = "collision_free"
+        if contacts:
+            s, kind, p, _, d, w = min(contacts, key=lambda x: (x[0], x[4]))
+            if kind == "o":
+                first = self._contact(Q, T, s, "o", int(self._obs_a[p]), int(self._obs_o[p]), d, w)
+                status = "collision"
+            else:
+                first = self._contact(Q, T, s, "s", int(self._self_a[p]), int(self._self_b[p]), d, w)
+                status = "self_collision"
+        return PathCheckResult(
+            success=first is None, status=status, first_contact=first, min_distance=best,
+            closest=closest_contact, n_configurations=len(Qs), n_exact=state.n_exact,
+            time_s=time.perf_counter() - t_start, timings=timings,
+            message="" if first is None else f"{first.body} touches {first.other} at sample {first.sample} (t = {first.t:.4g})",
+        )
+
+    def _refine(self, Q: NDArray, s0: float, s1: float, c0: float, c1: float, D: float,
+                pair: tuple[str, int, int], shift: float, state: _Exact) -> tuple[float, float, NDArray] | None:
+        """Bisect a sub-segment whose ends are free but not certified; the earliest contact
+        (s, distance, witness) or None."""
+        stack = [(s0, s1, c0, c1, D)]
+        found: tuple[float, float, NDArray] | None = None
+        while stack:
+            a, b, ca_, cb, Dab = stack.pop()
+            if ca_ + cb > Dab or Dab <= self.config.resolution:
+                continue
+            m = 0.5 * (a + b)
+            d, w = state.at_param(Q, m, pair)
+            cm = d + shift
+            if cm < 0:
+                if found is None or m < found[0]:
+                    found = (m, d, w)
+                continue
+            # later half first on the stack so that the earlier half is processed first
+            stack.append((m, b, cm, cb, Dab / 2))
+            stack.append((a, m, ca_, cm, Dab / 2))
+        return found
+
+    def _contact(self, Q: NDArray, T: NDArray, s: float, kind: str, i: int, j: int, d: float,
+                 w: NDArray) -> Contact:
+        n = len(Q)
+        k = min(int(math.floor(s)), n - 1)
+        u = s - k
+        k1 = min(k + 1, n - 1)
+        q = Q[k] + u * (Q[k1] - Q[k])
+        t = float(T[k] + u * (T[k1] - T[k]))
+        X = self.chain.frame_poses(q[None], ["tool"])[0, 0]
+        other = self.obstacles[j].name if kind == "o" else self.bodies[j].name
+        return Contact(self.bodies[i].name, other, "obstacle" if kind == "o" else "self", k, float(u), t,
+                       float(d), X[:3, 3].copy(), w)
+
+    def tool_positions(self, q_path: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Tool positions ``p_WT`` (n, 3) along a joint path (n, 7) or (n, 9)."""
+        Q = np.atleast_2d(np.asarray(q_path, dtype=float))
+        if Q.shape[1] == N_ARM:
+            Q = np.hstack([Q, np.full((len(Q), self.model.nq - N_ARM), self.config.finger_opening)])
+        return self.chain.frame_poses(Q, ["tool"])[:, 0, :3, 3]
+
+
+def _sdf(o: Obstacle, P: NDArray) -> NDArray:
+    """Signed distance from points ``P`` (..., 3) to an axis-aligned obstacle (closed form)."""
+    p = P - np.asarray(o.center, dtype=float)
+    if o.shape == "sphere":
+        return np.sqrt(np.einsum("...i,...i->...", p, p)) - float(o.radius)
+    if o.shape == "box":
+        q = np.abs(p) - np.asarray(o.size, dtype=float) / 2
+        qp = np.maximum(q, 0.0)
+        return np.sqrt(np.einsum("...i,...i->...", qp, qp)) + np.minimum(q.max(axis=-1), 0.0)
+    if o.shape == "cylinder":
+        radial = np.hypot(p[..., 0], p[..., 1]) - float(o.radius)
+        axial = np.abs(p[..., 2]) - float(o.height) / 2
+        return np.hypot(np.maximum(radial, 0.0), np.maximum(axial, 0.0)) + np.minimum(np.maximum(radial, axial), 0.0)
+    raise ValueError(f"obstacle {o.name!r}: unknown shape {o.shape!r}")
+
+
+class _Exact:
+    """Cache of exact distances at the broad-phase configurations."""
+
+    def __init__(self, world: FrankaWorld, X: NDArray) -> None:
+        self.world, self.X = world, X
+        self.cache: dict[tuple[int, tuple[str, int, int]], tuple[float, NDArray]] = {}
+        self.n_exact = 0
+
+    def get(self, c: int, pair: tuple[str, int, int]) -> tuple[float, NDArray]:
+        key = (c, pair)
+        if key not in self.cache:
+            self.cache[key] = self.world._exact(self.X[c], pair)
+            self.n_exact += 1
+        return self.cache[key]
+
+    def at_param(self, Q: NDArray, s: float, pair: tuple[str, int, int]) -> tuple[float, NDArray]:
+        n = len(Q)
+        k = min(int(math.floor(s)), n - 1)
+        u = s - k
+        q = Q[k] + u * (Q[min(k + 1, n - 1)] - Q[k])
+        X = self.world.chain.joint_poses(q[None])[0]
+        self.n_exact += 1
+        return self.world._exact(X, pair)
