@@ -1,0 +1,32 @@
+# Two promises on a fresh machine (Python 3.11 on PATH):
+#   make demo   -- create .venv, install everything, run the main job on built-in defaults
+#   make test   -- create .venv, install everything, run the test suite (fast and slow)
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: setup demo test test-fast bench lint
+
+$(STAMP): pyproject.toml
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+demo: $(STAMP)
+	MPLBACKEND=Agg $(BIN)/negfb demo --out runs/demo
+
+test: $(STAMP)
+	MPLBACKEND=Agg $(BIN)/python -m pytest -q
+
+test-fast: $(STAMP)
+	MPLBACKEND=Agg $(BIN)/python -m pytest -q -m 'not slow'
+
+bench: $(STAMP)
+	MPLBACKEND=Agg $(BIN)/python -m negfb_control.bench --out docs/bench-results.json
+
+lint: $(STAMP)
+	$(BIN)/ruff check .

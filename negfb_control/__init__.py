@@ -1,0 +1,1 @@
+"""negfb_control."""

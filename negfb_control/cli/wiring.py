@@ -1,0 +1,105 @@
+"""The composition root's wiring: task names to scenes and demonstration pools, and
+generator/executor names to the classes of ``planners`` and ``sims``.
+
+This is the one place in ``negfb_control`` that imports the other packages (DESIGN.md).
+Factories are module-level callables wrapped in ``functools.partial`` so that joblib can
+send them to worker processes.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from negfb_control.data import DemoSet, load_demos
+from negfb_control.errors import InputError
+from negfb_control.interfaces import Executor, Generator
+from negfb_control.scene import Scene, load_scene
+
+__all__ = ["TASKS", "GENERATORS", "EXECUTORS", "task_scene_path", "load_task", "make_generator", "make_executor"]
+
+TASKS = ("planar_simple", "planar_slalom", "franka_pick_place")
+GENERATORS = ("sample", "optimise")
+EXECUTORS = ("check", "drake")
+
+#: demonstrations per behaviour in the bundled pools (DESIGN.md "Tasks")
+POOL_PER_ROUTE = {"planar_simple": 10, "planar_slalom": 1, "franka_pick_place": 10}
+
+
+def task_scene_path(task: str) -> Path:
+    if task not in TASKS:
+        raise InputError("--task", None, f"unknown task {task!r}; expected one of {', '.join(TASKS)}")
+    return Path(str(resources.files("models") / "scenes" / f"{task}.toml"))
+
+
+def bundled_pool(scene: Scene, task: str | None, seed: int) -> DemoSet:
+    """The bundled generator's pool of demonstrations for a scene, seeded."""
+    rng = np.random.default_rng([seed, 7919])
+    if scene.dim == 3 and "franka" in scene.extra:
+        from models.franka_demos import generate_franka_demos
+
+        return generate_franka_demos(scene, POOL_PER_ROUTE["franka_pick_place"], rng)
+    from models.planar_demos import generate_planar_demos
+
+    per_route = POOL_PER_ROUTE.get(task or scene.name, 1)
+    return generate_planar_demos(scene, per_route, rng)
+
+
+def load_task(task: str | None, scene_file: str | None, demos_file: str | None, seed: int) -> tuple[Scene, DemoSet, str]:
+    """Resolve ``--task``/``--scene``/``--demos`` to a scene, a demonstration pool and a name."""
+    if (task is None) == (scene_file is None):
+        raise InputError("--task/--scene", None, "give exactly one of --task NAME or --scene FILE")
+    scene = load_scene(task_scene_path(task) if task else scene_file)
+    if demos_file is not None:
+        pool = load_demos(demos_file, n_dims=scene.dim)
+    else:
+        pool = bundled_pool(scene, task, seed)
+    return scene, pool, task or scene.name
+
+
+def _sample_generator(scene: Scene) -> Generator:
+    from negfb_control.sampling import SampleGenerator
+
+    return SampleGenerator(scene.start)
+
+
+def _optimise_generator(scene: Scene) -> Generator:
+    from planners.generator import make_optimise_generator
+
+    return make_optimise_generator(scene)
+
+
+def _check_executor(scene: Scene) -> Executor:
+    if "franka" in scene.extra:
+        from models.franka_executor import FrankaCheckExecutor
+
+        return FrankaCheckExecutor(scene)
+    from sims.planar import PointCheckExecutor
+
+    return PointCheckExecutor(scene)
+
+
+def _drake_executor(scene: Scene) -> Executor:
+    from sims.drake_executor import make_drake_executor
+
+    return make_drake_executor(scene)
+
+
+def make_generator(name: str, scene: Scene) -> Callable[[], Generator]:
+    table = {"sample": _sample_generator, "optimise": _optimise_generator}
+    if name not in table:
+        raise InputError("--generator", None, f"unknown generator {name!r}; expected one of {', '.join(table)}")
+    return functools.partial(table[name], scene)
+
+
+def make_executor(name: str, scene: Scene) -> Callable[[], Executor]:
+    table = {"check": _check_executor, "drake": _drake_executor}
+    if name not in table:
+        raise InputError("--executor", None, f"unknown executor {name!r}; expected one of {', '.join(table)}")
+    if name == "drake" and "franka" not in scene.extra:
+        raise InputError("--executor", None, "the drake executor runs the Franka task only; point robots use 'check'")
+    return functools.partial(table[name], scene)

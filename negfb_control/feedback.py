@@ -1,0 +1,92 @@
+"""The negative-feedback loop: the paper's Algorithm 1 over small Protocols.
+
+    generate a trajectory from the policy
+    while it is not successful:
+        select the failed region, learn an avoidance expert from that ONE trajectory,
+        multiply it in (PoE; or the baselines' update), generate again
+
+``run_cycle`` is one pass (generate, execute, feed back on failure) and returns the
+record the run log stores; ``learn_until_success`` is Algorithm 1 itself, stopping on the
+first success or after ``max_cycles`` feedback steps.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from negfb_control.interfaces import Executor, Generator, Outcome, Plan
+from negfb_control.policies import GridPolicy
+
+__all__ = ["CycleRecord", "run_cycle", "learn_until_success", "FeedbackResult"]
+
+
+@dataclass(frozen=True)
+class CycleRecord:
+    """One cycle: the outcome of the policy after ``cycle`` feedback steps, and what it cost."""
+
+    cycle: int
+    method: str
+    status: str
+    where: dict[str, Any]
+    min_clearance: float
+    timings: dict[str, float]
+    policy_bytes: int
+    policy_parts: dict[str, int]
+    generator: dict[str, Any] = field(default_factory=dict)
+    feedback: dict[str, Any] = field(default_factory=dict)
+    details: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def success(self) -> bool:
+        return self.status == "success"
+
+    def to_json(self) -> dict[str, Any]:
+        return {"cycle": self.cycle, "method": self.method, "outcome": self.status, "success": self.success,
+                "where": self.where, "min_clearance": self.min_clearance, "timings": self.timings,
+                "policy_bytes": self.policy_bytes, "policy_parts": self.policy_parts,
+                "generator": self.generator, "feedback": self.feedback, "details": self.details}
+
+
+def run_cycle(policy: GridPolicy, generator: Generator, executor: Executor, rng: np.random.Generator,
+              cycle: int, learn: bool = True) -> tuple[CycleRecord, Plan, Outcome]:
+    """Generate from ``policy``, execute, and on failure feed the trajectory back (if ``learn``)."""
+    t0 = time.perf_counter()
+    plan = generator.generate(policy, rng)
+    t1 = time.perf_counter()
+    outcome = executor.execute(plan)
+    t2 = time.perf_counter()
+    feedback: dict[str, Any] = {}
+    if learn and not outcome.success and plan.ok:
+        feedback = policy.add_failure(plan.trajectory)
+    t3 = time.perf_counter()
+    parts = policy.nbytes()
+    record = CycleRecord(cycle, policy.method, outcome.status, outcome.where, outcome.min_clearance,
+                         {"generate": t1 - t0, "execute": t2 - t1, "feedback": t3 - t2},
+                         int(sum(parts.values())), parts, dict(plan.stats, status=plan.status), feedback,
+                         outcome.details)
+    return record, plan, outcome
+
+
+@dataclass(frozen=True)
+class FeedbackResult:
+    """What ``learn_until_success`` did: its records, and the successful plan if any."""
+
+    success: bool
+    records: list[CycleRecord]
+    plan: Plan | None
+
+
+def learn_until_success(policy: GridPolicy, generator: Generator, executor: Executor,
+                        rng: np.random.Generator, max_cycles: int = 10) -> FeedbackResult:
+    """Algorithm 1: generate, and while unsuccessful feed back and generate again."""
+    records = []
+    for cycle in range(max_cycles + 1):
+        record, plan, outcome = run_cycle(policy, generator, executor, rng, cycle, learn=cycle < max_cycles)
+        records.append(record)
+        if outcome.success:
+            return FeedbackResult(True, records, plan)
+    return FeedbackResult(False, records, None)

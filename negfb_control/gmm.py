@@ -1,0 +1,236 @@
+"""Gaussian mixture models over joint (t, x) samples, fitted by EM.
+
+Notation: ``D`` = 1 + n_dims (phase first, then position); a GMM has ``K`` components with
+``weights`` (K,), ``means`` (K, D) and ``covariances`` (K, D, D).
+
+Two fitters:
+
+- ``fit_gmm`` wraps scikit-learn's ``GaussianMixture`` (full covariances, seeded, bounded
+  iterations, covariance regularisation). Data are standardised per dimension first, so
+  ``reg_covar`` is relative to the data's own spread and the fit does not depend on the
+  scene's units; the parameters are mapped back afterwards.
+- ``fit_weighted_gmm`` is our own EM with one real weight per sample, possibly negative,
+  which scikit-learn does not offer. It maximises the weighted log likelihood
+  ``L = sum_n w_n log p(z_n)``: the E-step is the usual responsibilities
+  ``r_nk = pi_k N(z_n | m_k, S_k) / p(z_n)``; the M-step uses the signed effective counts
+  ``N_k = sum_n w_n r_nk``, means ``m_k = sum_n w_n r_nk z_n / N_k`` and covariances
+  ``S_k = sum_n w_n r_nk (z_n - m_k)(z_n - m_k)^T / N_k``. With negative weights ``N_k``
+  can approach zero or turn negative and ``S_k`` can lose definiteness, so ``N_k`` is
+  floored at ``min_count_fraction`` of the positive mass, and ``S_k`` is projected onto
+  the symmetric matrices with eigenvalues at least ``reg_covar`` (in standardised units).
+  It stops after ``max_iter`` iterations or when ``L`` changes by less than ``tol`` per
+  unit weight. (Negative weights make EM non-monotone; the bounded iterations and the
+  floors keep it finite.)
+
+References: Calinon, Guenter, Billard (2007), "On learning, representing and generalizing
+a task in a humanoid robot", IEEE T-SMC B; Dempster, Laird, Rubin (1977).
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.special import logsumexp
+from sklearn.exceptions import ConvergenceWarning
+from sklearn.mixture import GaussianMixture
+
+__all__ = ["GMM", "fit_gmm", "fit_weighted_gmm", "gaussian_log_pdf"]
+
+_LOG_2PI = np.log(2.0 * np.pi)
+
+
+def gaussian_log_pdf(
+    z: NDArray[np.float64], mean: NDArray[np.float64], cov: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Log density of N(mean, cov) at points ``z``; batched over the leading axes of mean/cov.
+
+    ``z`` has shape (n, D), shared by every Gaussian; ``mean`` (..., D), ``cov`` (..., D, D);
+    returns (..., n). The Mahalanobis term is expanded as a quadratic form in the features
+    (z_i z_j, z_i, 1), so a whole batch is one matrix product (the grid evaluation of the
+    policy is its hot path); it is clipped at zero against rounding. Covariances that are
+    not numerically positive definite are repaired with a tiny jitter, so a finite input
+    never gives NaN.
+    """
+    z = np.atleast_2d(z)
+    D = mean.shape[-1]
+    chol = _safe_cholesky(cov)
+    chol_inv = np.linalg.inv(chol)
+    prec = np.swapaxes(chol_inv, -1, -2) @ chol_inv
+    log_det = 2.0 * np.sum(np.log(np.diagonal(chol, axis1=-2, axis2=-1)), axis=-1)
+    iu, ju = np.triu_indices(D)
+    quad = (prec * (2.0 - np.eye(D)))[..., iu, ju]  # off-diagonal terms appear twice
+    prec_mean = np.einsum("...ij,...j->...i", prec, mean)
+    coeffs = np.concatenate([quad, -2.0 * prec_mean, np.einsum("...i,...i->...", mean, prec_mean)[..., None]], axis=-1)
+    feats = np.concatenate([z[:, iu] * z[:, ju], z, np.ones((len(z), 1))], axis=1)  # (n, F)
+    maha = np.maximum(coeffs @ feats.T, 0.0)
+    return -0.5 * (D * _LOG_2PI + log_det[..., None] + maha)
+
+
+def _safe_cholesky(cov: NDArray[np.float64]) -> NDArray[np.float64]:
+    try:
+        return np.linalg.cholesky(cov)
+    except np.linalg.LinAlgError:
+        D = cov.shape[-1]
+        scale = np.maximum(np.trace(cov, axis1=-2, axis2=-1) / D, 1e-300)
+        jitter = 1e-9 * scale[..., None, None] * np.eye(D)
+        return np.linalg.cholesky(_project_psd(cov, 1e-12 * scale[..., None]) + jitter)
+
+
+def _project_psd(cov: NDArray[np.float64], floor: float | NDArray) -> NDArray[np.float64]:
+    sym = 0.5 * (cov + np.swapaxes(cov, -1, -2))
+    vals, vecs = np.linalg.eigh(sym)
+    vals = np.maximum(vals, floor)
+    return np.einsum("...ij,...j,...kj->...ik", vecs, vals, vecs)
+
+
+@dataclass(frozen=True)
+class GMM:
+    """A Gaussian mixture: ``weights`` (K,), ``means`` (K, D), ``covariances`` (K, D, D)."""
+
+    weights: NDArray[np.float64]
+    means: NDArray[np.float64]
+    covariances: NDArray[np.float64]
+
+    @property
+    def n_components(self) -> int:
+        return len(self.weights)
+
+    @property
+    def n_features(self) -> int:
+        return self.means.shape[1]
+
+    def component_log_pdf(self, z: NDArray[np.float64]) -> NDArray[np.float64]:
+        """log(pi_k N(z | m_k, S_k)) for every component: shape (K, n) for z (n, D)."""
+        z = np.atleast_2d(z)
+        return np.log(self.weights)[:, None] + gaussian_log_pdf(z, self.means, self.covariances)
+
+    def log_pdf(self, z: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Log density at ``z`` (n, D), shape (n,); finite wherever z is finite."""
+        return logsumexp(self.component_log_pdf(z), axis=0)
+
+    def pdf(self, z: NDArray[np.float64]) -> NDArray[np.float64]:
+        return np.exp(self.log_pdf(z))
+
+    def nbytes(self) -> int:
+        return int(self.weights.nbytes + self.means.nbytes + self.covariances.nbytes)
+
+    def to_arrays(self, prefix: str) -> dict[str, NDArray]:
+        return {f"{prefix}weights": self.weights, f"{prefix}means": self.means,
+                f"{prefix}covariances": self.covariances}
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, NDArray], prefix: str) -> GMM:
+        return cls(np.asarray(arrays[f"{prefix}weights"], float), np.asarray(arrays[f"{prefix}means"], float),
+                   np.asarray(arrays[f"{prefix}covariances"], float))
+
+
+def _standardise(z: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
+    centre = z.mean(axis=0)
+    scale = z.std(axis=0)
+    scale = np.where(scale > 1e-12, scale, 1.0)
+    return (z - centre) / scale, centre, scale
+
+
+def _unstandardise(gmm: GMM, centre: NDArray, scale: NDArray) -> GMM:
+    means = gmm.means * scale + centre
+    covs = gmm.covariances * np.outer(scale, scale)
+    return GMM(gmm.weights, means, covs)
+
+
+def fit_gmm(
+    z: NDArray[np.float64],
+    n_components: int,
+    random_state: int | np.random.Generator | None = 0,
+    max_iter: int = 200,
+    reg_covar: float = 1e-4,
+    n_init: int = 1,
+    init_params: str = "kmeans",
+) -> GMM:
+    """Fit a full-covariance GMM to samples ``z`` (n, D) by EM (scikit-learn), standardised.
+
+    ``n_components`` is reduced to the number of distinct samples if larger. Non-convergence
+    within ``max_iter`` is a ``ConvergenceWarning``, as in scikit-learn, not an error.
+    """
+    z = np.asarray(z, dtype=float)
+    if z.ndim != 2 or len(z) < 2:
+        raise ValueError(f"need at least two samples of shape (n, D), got {z.shape}")
+    if not np.all(np.isfinite(z)):
+        raise ValueError("samples contain NaN or infinity")
+    zs, centre, scale = _standardise(z)
+    k = int(min(n_components, len(np.unique(zs, axis=0))))
+    seed = _seed(random_state)
+    model = GaussianMixture(n_components=k, covariance_type="full", reg_covar=reg_covar,
+                            max_iter=max_iter, n_init=n_init, init_params=init_params,
+                            random_state=seed)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        model.fit(zs)
+    if not model.converged_:
+        warnings.warn(f"GMM EM did not converge in {max_iter} iterations", ConvergenceWarning, stacklevel=2)
+    gmm = GMM(model.weights_.copy(), model.means_.copy(), model.covariances_.copy())
+    return _unstandardise(gmm, centre, scale)
+
+
+def _seed(random_state: int | np.random.Generator | None) -> int | None:
+    if isinstance(random_state, np.random.Generator):
+        return int(random_state.integers(2**31 - 1))
+    return random_state
+
+
+def fit_weighted_gmm(
+    z: NDArray[np.float64],
+    sample_weight: NDArray[np.float64],
+    n_components: int,
+    random_state: int | np.random.Generator | None = 0,
+    max_iter: int = 100,
+    tol: float = 1e-4,
+    reg_covar: float = 1e-4,
+    min_count_fraction: float = 1e-3,
+    init: GMM | None = None,
+    scale: NDArray[np.float64] | None = None,
+) -> GMM:
+    """EM with signed per-sample weights (see the module docstring for the formulation).
+
+    ``z`` (n, D); ``sample_weight`` (n,), positive for demonstrations and negative for
+    failures. Initialised from ``init`` (in data units) or from a plain GMM fit to the
+    positive samples. ``scale`` (D,) fixes the standardisation (default: the spread of the
+    positive samples), so that ``reg_covar`` can be set relative to another data set.
+    """
+    z = np.asarray(z, dtype=float)
+    w = np.asarray(sample_weight, dtype=float)
+    if w.shape != (len(z),):
+        raise ValueError(f"sample_weight must have shape ({len(z)},), got {w.shape}")
+    positive = w > 0
+    if not np.any(positive):
+        raise ValueError("weighted EM needs at least one positive sample")
+    # Standardise on the positive samples: the model describes them.
+    _, centre, own_scale = _standardise(z[positive])
+    scale = own_scale if scale is None else np.asarray(scale, dtype=float)
+    zs = (z - centre) / scale
+    if init is None:
+        gmm = fit_gmm(zs[positive], n_components, random_state, reg_covar=reg_covar)
+    else:
+        gmm = GMM(init.weights, (init.means - centre) / scale, init.covariances / np.outer(scale, scale))
+    weights, means, covs = gmm.weights.copy(), gmm.means.copy(), gmm.covariances.copy()
+    positive_mass = float(w[positive].sum())
+    floor = min_count_fraction * positive_mass
+    previous = -np.inf
+    for _ in range(max_iter):
+        log_comp = np.log(weights)[:, None] + gaussian_log_pdf(zs, means, covs)  # (K, n)
+        log_p = logsumexp(log_comp, axis=0)
+        resp = np.exp(log_comp - log_p)  # (K, n)
+        objective = float(np.dot(w, log_p)) / positive_mass
+        wr = resp * w  # signed
+        counts = np.maximum(wr.sum(axis=1), floor)
+        means = (wr @ zs) / counts[:, None]
+        diff = zs[None, :, :] - means[:, None, :]
+        covs = np.einsum("kn,kni,knj->kij", wr, diff, diff) / counts[:, None, None]
+        covs = _project_psd(covs, reg_covar)
+        weights = counts / counts.sum()
+        if abs(objective - previous) < tol:
+            break
+        previous = objective
+    return _unstandardise(GMM(weights, means, covs), centre, scale)

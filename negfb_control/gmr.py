@@ -1,0 +1,83 @@
+"""Gaussian Mixture Regression: the positive expert p+(x | t) read out of a GMM over (t, x).
+
+For a GMM with components (pi_k, m_k, S_k) over z = (t, x), conditioning on the phase t
+(Calinon et al. 2007) gives, per component,
+
+    h_k(t)   = pi_k N(t | m_k^t, S_k^tt) / sum_j pi_j N(t | m_j^t, S_j^tt)
+    m_k(t)   = m_k^x + S_k^xt (S_k^tt)^-1 (t - m_k^t)
+    S_k^x|t  = S_k^xx - S_k^xt (S_k^tt)^-1 S_k^tx
+
+Two readouts (DESIGN.md):
+
+- ``mixture``: the whole conditional mixture sum_k h_k(t) N(x | m_k(t), S_k^x|t);
+- ``moment``: one Gaussian per t with the mixture's mean sum_k h_k m_k and covariance
+  sum_k h_k (S_k^x|t + m_k m_k^T) - mean mean^T. This is the paper's baseline output: on
+  an ambiguous task it averages the modes, and its mean runs through the obstacle.
+
+Everything is vectorised over the time steps: ``t`` (n_t,) gives arrays with n_t first.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.special import logsumexp
+
+from negfb_control.gmm import GMM, gaussian_log_pdf
+
+__all__ = ["ConditionalMixture", "condition_on_time", "READOUTS"]
+
+READOUTS = ("moment", "mixture")
+
+
+@dataclass(frozen=True)
+class ConditionalMixture:
+    """p(x | t) at ``n_t`` phases: ``weights`` (n_t, K), ``means`` (n_t, K, d),
+    ``covariances`` (n_t, K, d, d)."""
+
+    weights: NDArray[np.float64]
+    means: NDArray[np.float64]
+    covariances: NDArray[np.float64]
+
+    def moment(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Mean (n_t, d) and covariance (n_t, d, d) of the conditional mixture."""
+        h = self.weights
+        mean = np.einsum("tk,tkd->td", h, self.means)
+        second = np.einsum("tk,tkij->tij", h, self.covariances + np.einsum("tki,tkj->tkij", self.means, self.means))
+        cov = second - np.einsum("ti,tj->tij", mean, mean)
+        cov = 0.5 * (cov + np.swapaxes(cov, -1, -2))
+        return mean, cov
+
+    def as_moment(self) -> ConditionalMixture:
+        """The moment readout as a one-component conditional mixture."""
+        mean, cov = self.moment()
+        return ConditionalMixture(np.ones((len(mean), 1)), mean[:, None, :], cov[:, None, :, :])
+
+    def log_pdf(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """log p(x | t_i) for points ``x`` (n_pts, d) at every phase: shape (n_t, n_pts)."""
+        x = np.atleast_2d(x)
+        comp = gaussian_log_pdf(x, self.means, self.covariances)  # (n_t, K, n_pts)
+        with np.errstate(divide="ignore"):
+            log_w = np.log(self.weights)
+        return logsumexp(comp + log_w[:, :, None], axis=1)
+
+
+def condition_on_time(gmm: GMM, t: NDArray[np.float64]) -> ConditionalMixture:
+    """Condition a GMM over (t, x) on phases ``t`` (n_t,): the GMR of Calinon 2007."""
+    t = np.atleast_1d(np.asarray(t, dtype=float))
+    mt = gmm.means[:, 0]  # (K,)
+    mx = gmm.means[:, 1:]  # (K, d)
+    stt = gmm.covariances[:, 0, 0]  # (K,)
+    sxt = gmm.covariances[:, 1:, 0]  # (K, d)
+    sxx = gmm.covariances[:, 1:, 1:]  # (K, d, d)
+    # responsibilities of the components for each t
+    log_h = (np.log(gmm.weights)[None, :]
+             - 0.5 * (np.log(2.0 * np.pi * stt)[None, :] + (t[:, None] - mt[None, :]) ** 2 / stt[None, :]))
+    log_h -= logsumexp(log_h, axis=1, keepdims=True)
+    gain = sxt / stt[:, None]  # (K, d)
+    means = mx[None, :, :] + gain[None, :, :] * (t[:, None, None] - mt[None, :, None])
+    cond_cov = sxx - np.einsum("ki,kj->kij", sxt, sxt) / stt[:, None, None]
+    covs = np.broadcast_to(cond_cov, (len(t), *cond_cov.shape)).copy()
+    return ConditionalMixture(np.exp(log_h), means, covs)

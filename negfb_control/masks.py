@@ -1,0 +1,103 @@
+"""The mask mu and the selection of the failed region (DESIGN.md; the paper, Sec. III).
+
+The mask is the paper's "ant colony" consensus: the space is cut into cells (30 per axis
+by default); a cell through which more than ``threshold`` percent of the positive
+demonstrations pass is protected (mu = 0), every other cell has mu = 1. It is computed
+once from the demonstrations and stored as one bit per cell.
+
+A demonstration "passes through" every cell its polyline crosses: it is resampled so that
+consecutive points are at most a quarter of a cell apart on every axis, so no crossed cell
+is missed.
+
+Selections say which part of a failed trajectory the avoidance expert learns from:
+
+- ``mask``: the samples in unprotected cells (and mu multiplies the factor, so the
+  expert's tails never reach protected cells either);
+- ``central``: drop the first and last sixth of the trajectory (mu = 1 everywhere);
+- ``none``: the whole trajectory (mu = 1);
+- ``manual``: an index range ``[start, stop)`` (mu = 1), as chosen by a person.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from negfb_control.data import DemoSet, Trajectory
+from negfb_control.space import Grid
+
+__all__ = ["Mask", "consensus_mask", "select_region", "SELECTIONS"]
+
+SELECTIONS = ("mask", "central", "none", "manual")
+
+
+@dataclass(frozen=True)
+class Mask:
+    """``protected`` is a boolean array of the grid's shape; mu = 1 - protected."""
+
+    grid: Grid
+    protected: NDArray[np.bool_]
+    threshold: float
+
+    def mu(self, points: NDArray[np.float64]) -> NDArray[np.float64]:
+        """mu at ``points`` (n, n_dims): 0 in protected cells, 1 elsewhere (shape (n,))."""
+        flat = self.grid.flat_indices(points)
+        return 1.0 - self.protected.ravel()[flat].astype(float)
+
+    @property
+    def fraction_protected(self) -> float:
+        return float(self.protected.mean())
+
+    def nbytes(self) -> int:
+        """Stored size: one bit per cell, packed."""
+        return int(np.packbits(self.protected.ravel()).nbytes)
+
+
+def _visited_cells(x: NDArray[np.float64], grid: Grid) -> NDArray[np.int_]:
+    steps = np.abs(np.diff(x, axis=0)) / (0.25 * grid.cell_size)
+    n_sub = np.maximum(1, np.ceil(steps.max(axis=1)).astype(int))
+    pts = [x[:1]]
+    for k, m in enumerate(n_sub):
+        s = (np.arange(1, m + 1) / m)[:, None]
+        pts.append(x[k] + s * (x[k + 1] - x[k]))
+    return np.unique(grid.flat_indices(np.vstack(pts)))
+
+
+def consensus_mask(demos: DemoSet, grid: Grid, threshold: float) -> Mask:
+    """Protect the cells crossed by more than ``threshold`` percent of the demonstrations."""
+    if not 0.0 <= threshold <= 100.0:
+        raise ValueError(f"threshold is a percentage in [0, 100], got {threshold}")
+    counts = np.zeros(grid.n_cells, dtype=int)
+    for d in demos.demos:
+        counts[_visited_cells(d.x, grid)] += 1
+    protected = counts > (threshold / 100.0) * len(demos)
+    return Mask(grid, protected.reshape(grid.shape), float(threshold))
+
+
+def select_region(
+    failure: Trajectory,
+    selection: str,
+    mask: Mask | None = None,
+    manual_range: tuple[int, int] | None = None,
+) -> Trajectory:
+    """The part of ``failure`` to learn the avoidance expert from (may be empty)."""
+    n = failure.n_steps
+    if selection == "none":
+        return failure
+    if selection == "central":
+        return failure.segment(n // 6, n - n // 6)
+    if selection == "manual":
+        if manual_range is None:
+            raise ValueError("manual selection needs an index range")
+        start, stop = manual_range
+        if not 0 <= start < stop <= n:
+            raise ValueError(f"manual range [{start}, {stop}) is outside the trajectory's {n} samples")
+        return failure.segment(start, stop)
+    if selection == "mask":
+        if mask is None:
+            raise ValueError("mask selection needs a mask")
+        keep = mask.mu(failure.x) > 0
+        return Trajectory(failure.t[keep], failure.x[keep], failure.label)
+    raise ValueError(f"unknown selection {selection!r}; expected one of {', '.join(SELECTIONS)}")

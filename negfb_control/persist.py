@@ -1,0 +1,65 @@
+"""Policy state on disk: one NPZ of parameter arrays plus a JSON header, schema-versioned.
+
+Written atomically (temporary file, then rename), so a run killed at any moment leaves
+either the previous state or the new one, never a torn file. Read with
+``allow_pickle=False``: a state file is data, never code.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import zipfile
+from dataclasses import asdict, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from negfb_control.errors import InputError
+from negfb_control.io import atomic_write_bytes, to_jsonable
+from negfb_control.policies import GridPolicy, PolicyConfig, restore_policy
+
+__all__ = ["SCHEMA_VERSION", "save_policy", "load_policy"]
+
+SCHEMA_VERSION = 1
+
+
+def save_policy(policy: GridPolicy, path: str | Path, extra: dict[str, Any] | None = None) -> int:
+    """Write ``policy`` (and JSON-able ``extra`` metadata) to ``path``; returns bytes written."""
+    header = {"schema_version": SCHEMA_VERSION, "method": policy.method,
+              "config": asdict(policy.config), "extra": extra or {}}
+    arrays = policy.state()
+    arrays["header_json"] = np.frombuffer(json.dumps(to_jsonable(header)).encode(), dtype=np.uint8)
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    data = buf.getvalue()
+    atomic_write_bytes(path, data)
+    return len(data)
+
+
+def load_policy(path: str | Path) -> tuple[GridPolicy, dict[str, Any]]:
+    """Read a policy state; returns the policy and the ``extra`` metadata saved with it."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(path, None, "no such policy state file")
+    try:
+        with np.load(path, allow_pickle=False) as archive:
+            arrays = {k: archive[k] for k in archive.files}
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
+        raise InputError(path, None, f"not a readable policy state ({exc})") from None
+    if "header_json" not in arrays:
+        raise InputError(path, "header_json", "missing: not a negfb_control policy state")
+    try:
+        header = json.loads(arrays.pop("header_json").tobytes().decode())
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(path, "header_json", f"unreadable ({exc})") from None
+    if header.get("schema_version") != SCHEMA_VERSION:
+        raise InputError(path, "schema_version", f"is {header.get('schema_version')!r}, this version reads {SCHEMA_VERSION}")
+    known = {f.name for f in fields(PolicyConfig)}
+    try:
+        config = PolicyConfig(**{k: v for k, v in header["config"].items() if k in known})
+        policy = restore_policy(header["method"], config, arrays)
+    except (KeyError, ValueError, TypeError) as exc:
+        raise InputError(path, None, f"inconsistent policy state ({exc})") from None
+    return policy, header.get("extra", {})

@@ -1,0 +1,96 @@
+"""The ``sample`` generator: a temporally coherent draw from pi* on the grid (the paper's).
+
+The path is a draw from the hidden-Markov chain whose states are the grid cells, whose
+emission at phase t_k is the policy's density pi*(cell | t_k), and whose transition is a
+Gaussian random walk of ``step_sigma`` cells per axis between successive phases:
+
+    p(c_0..c_T) ~ delta(c_0 = start) prod_k pi*(c_k | t_k) prod_k N(c_k - c_{k-1}; 0, s^2 I)
+
+drawn exactly by forward filtering, backward sampling (FFBS; Frühwirth-Schnatter 1994,
+Carter & Kohn 1994). The forward pass blurs the filtered density with the separable
+kernel (``scipy.ndimage.gaussian_filter``), so one step costs O(n_cells); the backward
+pass draws one cell per phase. Each cell is turned into a point by uniform jitter within
+it, the point sequence is smoothed along time with a Gaussian of ``smooth_steps`` phases
+(so the path is differentiable at the cell scale), and the first sample is the start.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.ndimage import gaussian_filter, gaussian_filter1d
+
+from negfb_control.data import Trajectory
+from negfb_control.interfaces import Plan
+
+__all__ = ["SampleConfig", "SampleGenerator"]
+
+
+@dataclass(frozen=True)
+class SampleConfig:
+    """step_sigma: random-walk width in cells per phase step; smooth_steps: the time smoothing
+    (phases); pin_start: condition the first phase on the start cell."""
+
+    step_sigma: float = 1.0
+    smooth_steps: float = 1.5
+    pin_start: bool = True
+
+    def __post_init__(self) -> None:
+        if self.step_sigma <= 0:
+            raise ValueError("step_sigma must be positive")
+        if self.smooth_steps < 0:
+            raise ValueError("smooth_steps must be non-negative")
+
+
+class SampleGenerator:
+    """Draws a trajectory from a grid policy with FFBS; satisfies ``interfaces.Generator``."""
+
+    name = "sample"
+
+    def __init__(self, start: NDArray[np.float64] | None, config: SampleConfig | None = None) -> None:
+        self.start = None if start is None else np.asarray(start, dtype=float)
+        self.config = config or SampleConfig()
+
+    def generate(self, policy, rng: np.random.Generator) -> Plan:  # noqa: ANN001 (any GridPolicy)
+        grid = policy.grid
+        density = policy.density_grid()  # (T, n_cells)
+        n_steps = density.shape[0]
+        shape = grid.shape
+        s = self.config.step_sigma
+        filtered = np.empty_like(density)
+        alpha = density[0].copy()
+        if self.config.pin_start and self.start is not None:
+            alpha = np.zeros(grid.n_cells)
+            alpha[grid.flat_indices(self.start[None])[0]] = 1.0
+        filtered[0] = alpha / alpha.sum()
+        for k in range(1, n_steps):
+            predicted = gaussian_filter(filtered[k - 1].reshape(shape), s, mode="constant", truncate=3.0).ravel()
+            alpha = predicted * density[k]
+            total = alpha.sum()
+            if not total > 0:  # the policy and the walk do not meet: follow the policy alone
+                alpha, total = density[k].copy(), density[k].sum()
+            filtered[k] = alpha / total
+        cells = np.empty((n_steps, grid.n_dims), dtype=int)
+        flat = rng.choice(grid.n_cells, p=filtered[-1])
+        cells[-1] = np.unravel_index(flat, shape)
+        all_idx = np.indices(shape).reshape(grid.n_dims, -1).T  # (n_cells, d)
+        for k in range(n_steps - 2, -1, -1):
+            d2 = np.sum((all_idx - cells[k + 1]) ** 2, axis=1)
+            weights = filtered[k] * np.exp(-0.5 * d2 / s**2)
+            total = weights.sum()
+            p = weights / total if total > 0 else filtered[k]
+            cells[k] = np.unravel_index(rng.choice(grid.n_cells, p=p), shape)
+        points = grid.lower + (cells + rng.uniform(0.0, 1.0, size=cells.shape)) * grid.cell_size
+        if self.start is not None:
+            points[0] = self.start
+        if self.config.smooth_steps > 0:
+            head = points[0].copy()
+            points = gaussian_filter1d(points, self.config.smooth_steps, axis=0, mode="nearest")
+            if self.start is not None:
+                # keep the start exact: blend the smoothing's offset out over the first steps
+                offset = head - points[0]
+                decay = np.exp(-np.arange(n_steps) / max(self.config.smooth_steps, 1e-9))
+                points += decay[:, None] * offset
+        return Plan(Trajectory(policy.times.copy(), points), stats={"generator": self.name})

@@ -1,0 +1,1 @@
+"""Trajectory optimisation with CasADi: the ``optimise`` generator (DESIGN.md)."""

@@ -1,0 +1,2 @@
+"""Executors: the planar (point-robot) executor, the Drake Franka simulation with a
+Cartesian impedance controller, and meshcat replay."""

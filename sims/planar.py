@@ -1,0 +1,25 @@
+"""The planar (point-robot) executor: for a disk or sphere robot the swept collision check
+is the execution (DESIGN.md). Satisfies ``negfb_control.interfaces.Executor``."""
+
+from __future__ import annotations
+
+from models.point_world import PointWorld
+from negfb_control.interfaces import Outcome, Plan
+from negfb_control.scene import Scene
+
+__all__ = ["PointCheckExecutor"]
+
+
+class PointCheckExecutor:
+    """Judges a plan's Cartesian path with the FCL swept-disk check and the goal tolerance."""
+
+    name = "check"
+
+    def __init__(self, scene: Scene) -> None:
+        self.world = PointWorld(scene)
+
+    def execute(self, plan: Plan) -> Outcome:
+        if not plan.ok:
+            return Outcome("generator_failed", {"status": plan.status})
+        traj = plan.trajectory
+        return self.world.outcome(traj.t, traj.x)
