@@ -16,7 +16,10 @@ from pathlib import Path
 
 from negfb_control.errors import InputError
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "build_parser", "COMMAND_MODULES"]
+
+#: Modules under ``negfb_control.cli`` that each add one subcommand with ``register(sub)``.
+COMMAND_MODULES = ("replay_cmd",)
 
 
 def _add_task_options(p: argparse.ArgumentParser) -> None:
@@ -73,6 +76,16 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--resume", action="store_true", help="continue the run in --out from its last completed cycle")
     g.add_argument("--quiet", action="store_true", help="no progress bar")
     fb.set_defaults(func=_cmd_feedback)
+    import importlib
+
+    for name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(f"negfb_control.cli.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name != f"negfb_control.cli.{name}":
+                raise
+            continue
+        module.register(sub)
     return parser
 
 
