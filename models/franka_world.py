@@ -660,8 +660,8 @@ class FrankaWorld:
             order = np.argsort(L, axis=None)
             for flat_i in order:
                 c, pp = divmod(int(flat_i), L.shape[1])
-                if L[c, pp] >= best:
-                    break
+                if L[c, pp] >= best and L[c, pp] > 0:
+                    break  # a positive sphere bound is a lower bound: no closer pair remains
                 p = int(nonrest[pp])
                 d, w = state.get(c, ("o", int(self._obs_a[p]), int(self._obs_o[p])))
                 if d < best:

@@ -19,7 +19,7 @@ from negfb_control.errors import InputError
 __all__ = ["main", "build_parser", "COMMAND_MODULES"]
 
 #: Modules under ``negfb_control.cli`` that each add one subcommand with ``register(sub)``.
-COMMAND_MODULES = ("replay_cmd",)
+COMMAND_MODULES: tuple[str, ...] = ()
 
 
 def _add_task_options(p: argparse.ArgumentParser) -> None:
@@ -79,13 +79,7 @@ def build_parser() -> argparse.ArgumentParser:
     import importlib
 
     for name in COMMAND_MODULES:
-        try:
-            module = importlib.import_module(f"negfb_control.cli.{name}")
-        except ModuleNotFoundError as exc:
-            if exc.name != f"negfb_control.cli.{name}":
-                raise
-            continue
-        module.register(sub)
+        importlib.import_module(f"negfb_control.cli.{name}").register(sub)
     return parser
 
 
