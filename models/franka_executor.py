@@ -1,0 +1,83 @@
+"""An ``Executor`` for the Franka task that checks a plan instead of simulating it.
+
+:class:`FrankaCheckExecutor` satisfies :class:`negfb_control.interfaces.Executor` by shape:
+``execute(plan) -> Outcome``. It checks ``plan.joint_path`` ((n, 7) or (n, 9)) with the
+collision world of the scene, the cube attached to the tool, and then whether the cube's
+final position is within the scene's goal tolerance of the place pose:
+
+- ``"collision"``: ``where = {"obstacle", "body", "sample", "t", "point"}`` (``point`` the
+  tool/cube position p_WT when it happens, in m; self-collision names a link as obstacle;
+  extras: ``kind``, ``fraction``, ``distance``, ``witness``);
+- ``"missed_goal"``: ``where = {"distance"}`` (m, from the place pose);
+- ``"success"``;
+- ``"execution_failed"``: no joint path, a malformed one, or one outside the joint limits
+  (``where = {"reason", ...}``).
+
+``min_clearance`` is the smallest distance (m) to an obstacle over the checked
+configurations. The Drake simulation (``sims``) is the other executor of this task.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from models.franka_demos import make_franka_world
+from models.franka_task import franka_task
+from models.franka_world import FrankaWorld, WorldConfig
+from negfb_control.interfaces import Outcome, Plan
+from negfb_control.scene import Scene
+
+__all__ = ["FrankaCheckExecutor"]
+
+
+@dataclass
+class FrankaCheckExecutor:
+    """Check plans against ``scene`` (the ``franka_pick_place`` scene or one like it).
+
+    Parameters
+    ----------
+    scene
+        A 3-D scene with a ``[franka]`` table.
+    world
+        A prepared world (cube attached); built from the scene if omitted.
+    config
+        World settings when the world is built here.
+    """
+
+    scene: Scene
+    world: FrankaWorld | None = None
+    config: WorldConfig | None = None
+
+    def __post_init__(self) -> None:
+        self.task = franka_task(self.scene)
+        if self.world is None:
+            cfg = self.config or WorldConfig(finger_opening=self.task.finger_opening)
+            self.world = make_franka_world(self.scene, self.task, cfg)
+
+    def execute(self, plan: Plan) -> Outcome:
+        """Check ``plan.joint_path`` (and ``plan.times`` if given); see the module docstring."""
+        world = self.world
+        assert world is not None
+        q = plan.joint_path
+        if q is None:
+            return Outcome("execution_failed", {"reason": "the plan has no joint path"})
+        try:
+            result = world.check_path(np.asarray(q, dtype=float), plan.times)
+        except ValueError as exc:
+            return Outcome("execution_failed", {"reason": str(exc)})
+        details = {
+            "check_status": result.status, "n_configurations": result.n_configurations,
+            "n_exact": result.n_exact, "check_time_s": result.time_s,
+        }
+        if result.status == "joint_limit":
+            return Outcome("execution_failed", {"reason": result.message}, details=details)
+        if result.first_contact is not None:
+            return Outcome("collision", result.first_contact.as_where(), result.min_distance, details)
+        p_end = world.tool_positions(np.asarray(q, dtype=float)[-1:])[0]
+        miss = float(np.linalg.norm(p_end - self.task.place))
+        details["final_position"] = p_end.tolist()
+        if miss > self.task.goal_tolerance:
+            return Outcome("missed_goal", {"distance": miss}, result.min_distance, details)
+        return Outcome("success", {}, result.min_distance, details)
