@@ -48,7 +48,7 @@ from models.franka_world import load_convex_mesh
 __all__ = ["drake_ready_urdf", "default_cache_dir", "MODEL_NAME", "CONVERTER_VERSION"]
 
 MODEL_NAME = "panda"
-CONVERTER_VERSION = "2"
+CONVERTER_VERSION = "3"
 DRAKE_NS = "http://drake.mit.edu"
 PACKAGE_PREFIX = "package://"
 
@@ -79,7 +79,7 @@ def _cache_key(files: PandaFiles) -> str:
 
 def _write_obj(V: np.ndarray, F: np.ndarray, path: Path) -> None:
     mesh = trimesh.Trimesh(vertices=V, faces=F, process=False)
-    path.write_text(trimesh.exchange.obj.export_obj(mesh, include_normals=False, include_texture=False))
+    path.write_text(trimesh.exchange.obj.export_obj(mesh, include_normals=False, include_texture=False, digits=17))
 
 
 def _build(files: PandaFiles, out: Path) -> None:
