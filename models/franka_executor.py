@@ -14,7 +14,8 @@ final position is within the scene's goal tolerance of the place pose:
   (``where = {"reason", ...}``).
 
 ``min_clearance`` is the smallest distance (m) to an obstacle over the checked
-configurations. The Drake simulation (``sims``) is the other executor of this task.
+configurations (up to the first contact: the world it builds stops there,
+``WorldConfig.stop_at_first_contact``). The Drake simulation (``sims``) is the other executor of this task.
 """
 
 from __future__ import annotations
@@ -53,7 +54,7 @@ class FrankaCheckExecutor:
     def __post_init__(self) -> None:
         self.task = franka_task(self.scene)
         if self.world is None:
-            cfg = self.config or WorldConfig(finger_opening=self.task.finger_opening)
+            cfg = self.config or WorldConfig(finger_opening=self.task.finger_opening, stop_at_first_contact=True)
             self.world = make_franka_world(self.scene, self.task, cfg)
 
     def execute(self, plan: Plan) -> Outcome:

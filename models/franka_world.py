@@ -109,6 +109,10 @@ class WorldConfig:
         Links the carried object may touch (the hand and fingers holding it).
     self_collision
         Check the SRDF's remaining self-collision pairs.
+    stop_at_first_contact
+        Compute nothing beyond the first configuration found in contact: the first contact
+        is the same, ``min_distance`` then covers the path up to it (faster on colliding
+        paths; what an executor needs).
     """
 
     max_displacement: float = 0.01
@@ -119,6 +123,7 @@ class WorldConfig:
     allowed: tuple[tuple[str, str], ...] = (("panda_link0", "table"),)
     object_ignored_links: tuple[str, ...] = ("panda_hand", "panda_leftfinger", "panda_rightfinger")
     self_collision: bool = True
+    stop_at_first_contact: bool = False
 
     def __post_init__(self) -> None:
         if not self.max_displacement > 0:
@@ -174,9 +179,11 @@ class PathCheckResult:
 
     ``status``: ``"collision_free"``, ``"collision"`` (an obstacle), ``"self_collision"``,
     ``"joint_limit"`` (``message`` names the sample and joint; not checked further).
-    ``first_contact`` is the earliest contact along the path; ``min_distance`` (m) the
-    smallest obstacle distance over the checked configurations (resting pairs excluded),
-    at ``closest``. ``n_configurations`` counts the broad-phase configurations,
+    ``first_contact`` is the earliest contact along the path, reported at the first checked
+    configuration in contact (within ``max_displacement`` of motion of where it begins);
+    ``min_distance`` (m) the smallest obstacle distance over the checked configurations
+    (resting pairs excluded; up to the first contact with ``stop_at_first_contact``), at
+    ``closest``. ``n_configurations`` counts the broad-phase configurations,
     ``n_exact`` the exact FCL distance queries.
     """
 
@@ -623,28 +630,42 @@ class FrankaWorld:
         D_self = D_sub[:, self._self_a] + D_sub[:, self._self_b]
         state = _Exact(self, X)
         contacts: list[tuple[float, str, int, int, float, NDArray]] = []
-        # a pair is certified on a sub-segment if c0 + c1 > D; evaluate exact distances where not
+        stop = cfg.stop_at_first_contact
+        kinds = []
         for kind, lb, D, A, B in (("o", lb_obs, D_obs, self._obs_a, self._obs_o),
                                   ("s", lb_self, D_self, self._self_a, self._self_b)):
             if lb.shape[1] == 0:
                 continue
             shift = self._obs_shift if kind == "o" else np.zeros(lb.shape[1])
-            # contacts at checked configurations need exact distances where the bound is <= 0
-            cand_cfg = lb <= 0.0
+            # exact distances where the bound is <= 0 (a possible contact at a checked
+            # configuration) and at both ends of every sub-segment the bounds do not certify
+            cand = lb <= 0.0
             if len(D):
                 bad_seg = lb[:-1] + lb[1:] <= D
-                cand_cfg[:-1] |= bad_seg
-                cand_cfg[1:] |= bad_seg
-            ci, pi = np.nonzero(cand_cfg)
-            exact = lb.copy()
-            for c, p in zip(ci, pi, strict=True):
-                d, w = state.get(c, (kind, int(A[p]), int(B[p])))
-                exact[c, p] = d + shift[p]
-                if exact[c, p] < 0:
-                    contacts.append((s_param[c], kind, int(p), int(c), d, w))
+                cand[:-1] |= bad_seg
+                cand[1:] |= bad_seg
+            kinds.append((kind, lb.copy(), D, A, B, shift, cand))
+        # evaluate in path order, so that with stop_at_first_contact nothing after the first
+        # contact is computed
+        todo = [(c, k, p) for k, (_, _, _, _, _, _, cand) in enumerate(kinds) for c, p in zip(*np.nonzero(cand), strict=True)]
+        todo.sort()
+        c_stop = len(Qs)
+        for c, k, p in todo:
+            if c > c_stop:
+                break
+            kind, exact, _, A, B, shift, _ = kinds[k]
+            d, w = state.get(c, (kind, int(A[p]), int(B[p])))
+            exact[c, p] = d + shift[p]
+            if exact[c, p] < 0:
+                contacts.append((s_param[c], kind, int(p), int(c), d, w))
+                if stop:
+                    c_stop = min(c_stop, c)
+        # sub-segments free at both ends but not certified: bisect with exact distances
+        for kind, exact, D, A, B, shift, _ in kinds:
             if not len(D):
                 continue
             still = (exact[:-1] + exact[1:] <= D) & (exact[:-1] >= 0) & (exact[1:] >= 0)
+            still[c_stop:] = False
             for c, p in zip(*np.nonzero(still), strict=True):
                 hit = self._refine(Q, s_param[c], s_param[c + 1], exact[c, p], exact[c + 1, p],
                                    float(D[c, p]), (kind, int(A[p]), int(B[p])), float(shift[p]), state)
@@ -656,7 +677,7 @@ class FrankaWorld:
         best = math.inf
         nonrest = np.flatnonzero(~self._obs_resting)
         if len(nonrest):
-            L = lb_obs[:, nonrest]
+            L = lb_obs[: c_stop + 1, nonrest]
             order = np.argsort(L, axis=None)
             for flat_i in order:
                 c, pp = divmod(int(flat_i), L.shape[1])

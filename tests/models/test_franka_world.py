@@ -217,6 +217,23 @@ def test_path_check_agrees_with_dense_sampling(franka_world, scene_task, rng):
         assert res.min_distance <= dense_min + w.config.max_displacement
 
 
+def test_stopping_at_the_first_contact_finds_the_same_contact(franka_demos, franka_world, panda, scene_task):
+    scene, task = scene_task
+    mean = np.mean([d.resampled(80).x for d in franka_demos.demos.demos], axis=0)
+    start = solve_ik(panda[0], task.pick, task.R_WT, finger_opening=task.finger_opening).q
+    q = solve_ik_path(panda[0], mean, task.R_WT, q_start=start, finger_opening=task.finger_opening).q_path
+    full = franka_world.check_path(q)
+    fast_world = FrankaWorld.from_scene(scene, WorldConfig(finger_opening=task.finger_opening, stop_at_first_contact=True), panda)
+    fast_world.attach_box(task.cube_extent)
+    fast = fast_world.check_path(q)
+    assert full.status == fast.status == "collision"
+    assert (fast.first_contact.body, fast.first_contact.other, fast.first_contact.sample) == (
+        full.first_contact.body, full.first_contact.other, full.first_contact.sample)
+    assert fast.first_contact.t == pytest.approx(full.first_contact.t)
+    assert fast.n_exact < full.n_exact
+    assert fast.min_distance >= full.min_distance
+
+
 def test_joint_limits_and_malformed_paths(franka_world):
     w = franka_world
     q = np.tile(READY_Q, (5, 1))
