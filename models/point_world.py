@@ -6,7 +6,7 @@ becomes an ``fcl.Capsule`` and is tested against every obstacle, in order, so th
 contact found is the first along the path.
 
 2-D scenes are embedded in the plane z = 0: a disk obstacle (``sphere`` or ``cylinder``) is
-a vertical ``fcl.Cylinder`` and a box an ``fcl.Box``, both 1e3 scene-extents tall; by
+a vertical ``fcl.Cylinder`` and a box an ``fcl.Box``, both 4 scene-extents tall (much taller prisms make FCL's GJK inaccurate for cylinders); by
 symmetry about z = 0 the closest points of a planar capsule and such a prism lie in the
 plane, so 3-D distances are the planar ones. Distances are signed (negative when
 penetrating), as FCL's GJK/EPA gives for primitives.
@@ -25,7 +25,7 @@ from negfb_control.scene import Obstacle, Scene
 
 __all__ = ["PointWorld", "PathCheck"]
 
-_TALL = 1e3
+_TALL = 4.0  # prism height in scene extents: tall enough, yet GJK stays accurate (1e3 was not)
 
 
 def _rotation_z_to(direction: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -1,0 +1,29 @@
+"""Shared fixtures: one seeded generator per test, small inline ambiguous demonstrations."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from negfb_control.data import DemoSet, Trajectory
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(12345)
+
+
+def ambiguous_demos(rng: np.random.Generator, n_per_side: int = 2, n_steps: int = 60) -> DemoSet:
+    """Straight from (0, 0) to (10, 0), bulging over (+) or under (-) the origin's midpoint."""
+    demos = []
+    for side, label in ((1.0, "over"), (-1.0, "under")):
+        for _ in range(n_per_side):
+            t = np.linspace(0.0, 1.0, n_steps)
+            x = np.column_stack([10 * t, side * (2.0 + 0.1 * rng.normal()) * np.sin(np.pi * t)])
+            demos.append(Trajectory(t, x + rng.normal(0, 0.01, x.shape), label))
+    return DemoSet(tuple(demos))
+
+
+@pytest.fixture
+def demos(rng: np.random.Generator) -> DemoSet:
+    return ambiguous_demos(rng)

@@ -1,0 +1,45 @@
+"""The consensus mask and the selections."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from negfb_control.data import DemoSet, Trajectory
+from negfb_control.masks import consensus_mask, select_region
+from negfb_control.space import Grid
+
+
+def _line(y0: float, y1: float) -> Trajectory:
+    t = np.linspace(0, 1, 5)
+    return Trajectory(t, np.column_stack([10 * t, y0 + (y1 - y0) * t]))
+
+
+def test_cells_crossed_by_more_than_the_threshold_are_protected():
+    grid = Grid(np.array([0.0, -5.0]), np.array([10.0, 5.0]), 10)
+    demos = DemoSet((_line(0.5, 0.5), _line(0.5, 0.5), _line(-3.5, -3.5)))
+    mask = consensus_mask(demos, grid, 50.0)
+    row_shared, row_alone = 5, 1  # y in [0, 1) and y in [-4, -3)
+    assert mask.protected[:, row_shared].all()  # 2 of 3 > 50 %
+    assert not mask.protected[:, row_alone].any()  # 1 of 3 is not
+    assert mask.protected.sum() == 10
+    assert not consensus_mask(demos, grid, 70.0).protected.any()
+
+
+def test_no_crossed_cell_is_missed_between_distant_samples():
+    grid = Grid(np.array([0.0, 0.0]), np.array([10.0, 10.0]), 20)
+    t = np.array([0.0, 1.0])
+    demo = Trajectory(t, np.array([[0.1, 0.1], [9.9, 9.9]]))  # two samples, a long diagonal
+    mask = consensus_mask(DemoSet((demo,)), grid, 0.0)
+    assert all(mask.protected[i, i] for i in range(20))
+
+
+def test_selections():
+    failure = _line(0.0, 0.0).resampled(60)
+    assert select_region(failure, "none").n_steps == 60
+    assert select_region(failure, "central").n_steps == 40
+    manual = select_region(failure, "manual", manual_range=(10, 20))
+    assert manual.n_steps == 10 and manual.t[0] == failure.t[10]
+    grid = Grid(np.array([0.0, -5.0]), np.array([10.0, 5.0]), 10)
+    mask = consensus_mask(DemoSet((_line(0.5, 0.5).segment(0, 3),)), grid, 0.0)  # protects x < 5.5
+    kept = select_region(failure, "mask", mask)
+    assert np.all(kept.x[:, 0] >= 5.0)
