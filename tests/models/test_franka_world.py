@@ -279,3 +279,28 @@ def test_cylinder_and_sphere_obstacles(panda):
     check = w.check_configuration(READY_Q)
     assert ("panda_leftfinger", "post") in {(a, b) for a, b, _ in check.contacts}
     assert check.distances[("panda_hand", "ball")] > 0
+
+
+def test_half_millimetre_contacts_between_samples_are_found(panda):
+    """A sphere the fingers pass 0.5 mm from (free), or 0.5 mm into (contact), between two
+    samples 20 cm apart: the check tells the two apart (its resolution is 0.1 mm)."""
+    model = panda[0]
+    R = np.diag([1.0, -1.0, -1.0])
+    qa = solve_ik(model, np.array([0.45, -0.1, 0.3]), R).q
+    qb = solve_ik(model, np.array([0.45, 0.1, 0.3]), R, q_init=qa).q
+    chain = JointChain(model)
+    U = np.linspace(0, 1, 2001)
+    p_mid = chain.frame_poses(full_configuration(model, 0.5 * (qa + qb))[None], ["tool"])[0, 0, :3, 3]
+    centre = p_mid + [0.0, 0.0, -0.06]
+    probe = FrankaWorld([_sphere("ball", centre, 0.01)], WorldConfig(self_collision=False), panda)
+    dense = min(probe.check_configuration(qa + u * (qb - qa)).min_distance for u in U)
+    assert dense > 0.005
+    path = np.vstack([qa, qb])
+    for gap, expect in ((5e-4, True), (-5e-4, False)):
+        world = FrankaWorld([_sphere("ball", centre, 0.01 + dense - gap)], WorldConfig(self_collision=False), panda)
+        res = world.check_path(path)
+        assert res.success is expect, (gap, res)
+        if expect:
+            assert gap - 1e-6 <= res.min_distance <= gap + world.config.max_displacement
+        else:
+            assert res.first_contact.other == "ball" and res.first_contact.distance < 0
