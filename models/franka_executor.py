@@ -3,7 +3,11 @@
 :class:`FrankaCheckExecutor` satisfies :class:`negfb_control.interfaces.Executor` by shape:
 ``execute(plan) -> Outcome``. It checks ``plan.joint_path`` ((n, 7) or (n, 9)) with the
 collision world of the scene, the cube attached to the tool, and then whether the cube's
-final position is within the scene's goal tolerance of the place pose:
+final position is within the scene's goal tolerance of the place pose. A plan with only a
+Cartesian trajectory (as the ``sample`` generator gives: cube positions (n, 3), m) is first
+turned into a joint path by IK with the grasp orientation, from the pick posture
+(``ik_fallback``, on by default); points IK cannot reach make the outcome
+``"execution_failed"`` with ``where = {"reason", "sample", "point"}``.
 
 - ``"collision"``: ``where = {"obstacle", "body", "sample", "t", "point"}`` (``point`` the
   tool/cube position p_WT when it happens, in m; self-collision names a link as obstacle;
@@ -27,6 +31,7 @@ import numpy as np
 from models.franka_demos import make_franka_world
 from models.franka_task import franka_task
 from models.franka_world import FrankaWorld, WorldConfig
+from models.kinematics import solve_ik, solve_ik_path
 from negfb_control.interfaces import Outcome, Plan
 from negfb_control.scene import Scene
 
@@ -45,11 +50,14 @@ class FrankaCheckExecutor:
         A prepared world (cube attached); built from the scene if omitted.
     config
         World settings when the world is built here.
+    ik_fallback
+        Solve IK for plans that carry only a Cartesian trajectory.
     """
 
     scene: Scene
     world: FrankaWorld | None = None
     config: WorldConfig | None = None
+    ik_fallback: bool = True
 
     def __post_init__(self) -> None:
         self.task = franka_task(self.scene)
@@ -62,10 +70,23 @@ class FrankaCheckExecutor:
         world = self.world
         assert world is not None
         q = plan.joint_path
+        times = plan.times
+        if q is None and self.ik_fallback and plan.trajectory is not None:
+            x = plan.trajectory.x
+            if x.ndim != 2 or x.shape[1] != 3 or not np.all(np.isfinite(x)):
+                return Outcome("execution_failed", {"reason": f"the trajectory must be finite (n, 3) positions, got {x.shape}"})
+            ik = self._ik(x)
+            if not ik.success:
+                k = ik.failed_indices[0] if ik.failed_indices else (ik.discontinuities or [0])[0]
+                return Outcome("execution_failed", {"reason": f"IK: {ik.status} ({ik.message})", "sample": int(k),
+                                                    "point": x[k].tolist()}, details={"ik_status": ik.status})
+            q = ik.q_path
+            if times is None:
+                times = plan.trajectory.t * self.task.duration
         if q is None:
             return Outcome("execution_failed", {"reason": "the plan has no joint path"})
         try:
-            result = world.check_path(np.asarray(q, dtype=float), plan.times)
+            result = world.check_path(np.asarray(q, dtype=float), times)
         except ValueError as exc:
             return Outcome("execution_failed", {"reason": str(exc)})
         details = {
@@ -79,6 +100,17 @@ class FrankaCheckExecutor:
         p_end = world.tool_positions(np.asarray(q, dtype=float)[-1:])[0]
         miss = float(np.linalg.norm(p_end - self.task.place))
         details["final_position"] = p_end.tolist()
+        if plan.joint_path is None:
+            details["joint_path_from_ik"] = True
         if miss > self.task.goal_tolerance:
             return Outcome("missed_goal", {"distance": miss}, result.min_distance, details)
         return Outcome("success", {}, result.min_distance, details)
+
+    def _ik(self, x: np.ndarray):
+        world = self.world
+        assert world is not None
+        if not hasattr(self, "_q_pick"):
+            self._q_pick = solve_ik(world.model, self.task.pick, self.task.R_WT,
+                                    finger_opening=self.task.finger_opening).q
+        return solve_ik_path(world.model, x, self.task.R_WT, q_start=self._q_pick,
+                             finger_opening=self.task.finger_opening)

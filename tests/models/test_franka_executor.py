@@ -58,6 +58,19 @@ def test_missed_goal_from_ready(executor):
     assert out.status == "missed_goal" and out.where["distance"] > 0.1
 
 
+def test_cartesian_only_plans_are_solved_by_ik(executor, franka_demos):
+    demo = franka_demos.demos.demos[0]
+    out = executor.execute(Plan(demo))
+    assert out.status == "success" and out.details["joint_path_from_ik"]
+    mean = np.mean([d.resampled(60).x for d in franka_demos.demos.demos], axis=0)
+    out = executor.execute(Plan(Trajectory(np.linspace(0, 1, 60), mean)))
+    assert out.status == "collision" and out.where["obstacle"] == "box"
+    far = mean.copy()
+    far[30] = [2.0, 0.0, 0.3]
+    out = executor.execute(Plan(Trajectory(np.linspace(0, 1, 60), far)))
+    assert out.status == "execution_failed" and out.where["sample"] == 30
+
+
 def test_bad_plans_are_reported(executor):
     assert executor.execute(Plan(None)).status == "execution_failed"
     out = executor.execute(_plan(np.zeros((4, 5))))
