@@ -410,11 +410,13 @@ class FrankaWorld:
 
     @property
     def bodies(self) -> list[_Body]:
-        return self.robot_bodies + ([self.object] if self.object is not None else [])
+        """Robot geometries, then the carried object if any (index order of the pairs)."""
+        return self._bodies
 
     def _build_pairs(self) -> None:
         cfg = self.config
-        bodies = self.bodies
+        self._bodies = self.robot_bodies + ([self.object] if self.object is not None else [])
+        bodies = self._bodies
         allowed = {tuple(p) for p in cfg.allowed}
         # obstacle pairs: (body index, obstacle index, shift)
         obs_pairs = []
