@@ -160,7 +160,11 @@ def drake_ready_urdf(cache_dir: str | Path | None = None, force: bool = False,
             if not force and urdf.is_file():  # another process finished first
                 return urdf
             shutil.rmtree(final)
-        os.replace(tmp, final)
+        try:
+            os.replace(tmp, final)
+        except OSError:
+            if not urdf.is_file():  # not a concurrent builder's finished copy
+                raise
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
