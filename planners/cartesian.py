@@ -1,0 +1,224 @@
+"""The Cartesian trajectory optimiser (point robots, 2-D and 3-D).
+
+Decision variables: the positions x_1 .. x_{n-2} at the interior knots (phases
+t_k = k / (n - 1)); x_0 = start and x_{n-1} = goal are constants, so both are kept
+exactly. The cost is DESIGN.md's
+
+    J = sum_k -log(pi*(x_k | t_k) + eps) + lambda sum_k ||x_{k+1} - 2 x_k + x_{k-1}||^2
+
+written per knot and in the demonstrations' standardised units, so that one setting
+works whatever the scene's units and the number of knots:
+
+    J / n = (1/n) sum_k -log(pi*(x_k | t_k) / peak_k + eps)
+            + smoothness (1/n) sum_k || (n - 1)^2 (x_{k+1} - 2 x_k + x_{k-1}) / s ||^2
+
+with ``s`` (d,) the demonstrations' spread per axis and ``peak_k`` the peak of p+ at t_k
+(:mod:`planners.density`); DESIGN's lambda on axis j is ``smoothness (n-1)^4 / s_j^2``.
+The positions are bounded to the policy's grid box. IPOPT (exact Hessian, MUMPS) solves
+it from a seeded draw of the policy (``negfb_control.sampling.SampleGenerator``).
+
+A solve that does not converge or gives NaN is a result with ``success=False`` and the
+IPOPT status, never an exception.
+
+Reference: Wächter & Biegler (2006), "On the implementation of an interior-point filter
+line-search algorithm for large-scale nonlinear programming" (IPOPT).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+from numpy.typing import NDArray
+
+from planners.density import DENSITY_MODES, MASK_MODES, KnotDensity, build_knot_densities
+
+__all__ = ["OptimiseConfig", "OptimiseResult", "optimise_cartesian", "path_cost", "ipopt_options",
+           "SUCCESS_STATUSES", "knot_times"]
+
+SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
+@dataclass(frozen=True)
+class OptimiseConfig:
+    """Settings of the optimiser.
+
+    n_knots: knots of the path (``None``: the policy's phases). smoothness: the weight of
+    the second-difference term in standardised units (see the module docstring). eps: the
+    relative density floor in ``-log(pi* + eps)``. density: ``auto`` | ``analytic`` |
+    ``grid`` (:mod:`planners.density`); mask: ``smooth`` | ``initial``; mask_sigma: the
+    blur of the mask, in mask cells. max_iter, tol: IPOPT's. accept_acceptable: count
+    IPOPT's ``Solved_To_Acceptable_Level`` as converged. warm_start: start from the
+    previous solution when the policy has not changed since (otherwise a fresh draw).
+    """
+
+    n_knots: int | None = None
+    smoothness: float = 1e-3
+    eps: float = 1e-6
+    density: str = "auto"
+    mask: str = "smooth"
+    mask_sigma: float = 0.5
+    max_iter: int = 300
+    tol: float = 1e-6
+    accept_acceptable: bool = True
+    warm_start: bool = False
+
+    def __post_init__(self) -> None:
+        checks = [
+            (self.n_knots is None or self.n_knots >= 3, "n_knots must be at least 3"),
+            (self.smoothness >= 0, "smoothness must be non-negative"),
+            (self.eps > 0, "eps must be positive"),
+            (self.density in DENSITY_MODES, f"density must be one of {DENSITY_MODES}"),
+            (self.mask in MASK_MODES, f"mask must be one of {MASK_MODES}"),
+            (self.mask_sigma >= 0, "mask_sigma must be non-negative"),
+            (self.max_iter >= 1, "max_iter must be at least 1"),
+            (self.tol > 0, "tol must be positive"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise ValueError(message)
+
+
+@dataclass
+class OptimiseResult:
+    """One solve. ``x`` (n_knots, d) the path (the last iterate if not converged), ``t``
+    (n_knots,) its phases; ``status`` IPOPT's return status (or ``"nan"``, ``"error: ..."``);
+    ``cost`` J / n at ``x``; ``solve_s`` IPOPT's wall time, ``build_s`` building the NLP."""
+
+    success: bool
+    status: str
+    x: NDArray[np.float64]
+    t: NDArray[np.float64]
+    cost: float
+    iterations: int
+    solve_s: float
+    build_s: float
+    x_init: NDArray[np.float64]
+    stats: dict[str, Any] = field(default_factory=dict)
+
+    def summary(self) -> dict[str, Any]:
+        """The numbers a run record keeps (JSON-ready)."""
+        return {"success": self.success, "status": self.status, "iterations": self.iterations,
+                "solve_s": self.solve_s, "build_s": self.build_s, "cost": self.cost, **self.stats}
+
+
+def knot_times(n_knots: int) -> NDArray[np.float64]:
+    return np.linspace(0.0, 1.0, n_knots)
+
+
+def ipopt_options(config: OptimiseConfig) -> dict[str, Any]:
+    return {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+            "ipopt.max_iter": config.max_iter, "ipopt.tol": config.tol,
+            "ipopt.acceptable_tol": max(1e-4, 100 * config.tol), "ipopt.acceptable_iter": 10,
+            "ipopt.hessian_approximation": "exact", "ipopt.linear_solver": "mumps",
+            "ipopt.mu_strategy": "adaptive"}
+
+
+def path_cost(density: KnotDensity, points: list[Any], scale: NDArray[np.float64], smoothness: float,
+              eps: float) -> tuple[Any, Any, Any]:
+    """``(J / n, policy part, smoothness part)`` as CasADi expressions of the knot positions
+    ``points`` (n columns (d, 1))."""
+    n = len(points)
+    inv_s = ca.DM(1.0 / np.asarray(scale, float))
+    nll = 0
+    for k, x in enumerate(points):
+        nll = nll - ca.log(density.rel_density(k, x) + eps)
+    smooth = 0
+    c = float((n - 1) ** 2)
+    for k in range(1, n - 1):
+        a = c * (points[k + 1] - 2 * points[k] + points[k - 1]) * inv_s
+        smooth = smooth + ca.sumsqr(a)
+    return nll / n + smoothness * smooth / n, nll / n, smooth / n
+
+
+def _resample(x: NDArray[np.float64], t_from: NDArray[np.float64], t_to: NDArray[np.float64]) -> NDArray[np.float64]:
+    if len(t_from) == len(t_to) and np.allclose(t_from, t_to):
+        return x.copy()
+    return np.column_stack([np.interp(t_to, t_from, x[:, j]) for j in range(x.shape[1])])
+
+
+def pin_ends(x: NDArray[np.float64], t: NDArray[np.float64], start: NDArray[np.float64],
+             goal: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Move a path so that it starts at ``start`` and ends at ``goal`` (linear blend in phase)."""
+    x = np.array(x, float)
+    s = (t - t[0]) / (t[-1] - t[0])
+    x += (1 - s)[:, None] * (start - x[0]) + s[:, None] * (goal - x[-1])
+    return x
+
+
+def optimise_cartesian(policy: Any, start: NDArray[np.float64], goal: NDArray[np.float64],
+                       x_init: NDArray[np.float64], t_init: NDArray[np.float64] | None = None,
+                       config: OptimiseConfig | None = None) -> OptimiseResult:
+    """Minimise J over a Cartesian path from ``start`` to ``goal`` (both (d,)).
+
+    Parameters
+    ----------
+    policy
+        A ``negfb_control.policies`` policy.
+    x_init
+        The initial guess (m, d) at phases ``t_init`` (default ``linspace(0, 1, m)``); it is
+        resampled to the knots and its ends moved onto start and goal.
+
+    Returns
+    -------
+    OptimiseResult
+        Never raises for a failed solve; ``success`` and ``status`` say what happened.
+    """
+    cfg = config or OptimiseConfig()
+    t0 = time.perf_counter()
+    start, goal = np.asarray(start, float), np.asarray(goal, float)
+    x_init = np.asarray(x_init, float)
+    t_init = knot_times(len(x_init)) if t_init is None else np.asarray(t_init, float)
+    n = cfg.n_knots or len(policy.times)
+    t = knot_times(n)
+    d = len(start)
+    x0 = pin_ends(_resample(x_init, t_init, t), t, start, goal)
+    lo, hi = policy.grid.lower, policy.grid.upper
+    x0[1:-1] = np.clip(x0[1:-1], lo, hi)
+    try:
+        mu0 = policy.mu(x0) if cfg.mask == "initial" else None
+        density = build_knot_densities(policy, t, cfg.density, cfg.mask, cfg.mask_sigma, mu0)
+        z = ca.SX.sym("x", d, n - 2)
+        points = [ca.DM(start)] + [z[:, k] for k in range(n - 2)] + [ca.DM(goal)]
+        scale = policy.positive.scale[1:]
+        J, nll, smooth = path_cost(density, points, scale, cfg.smoothness, cfg.eps)
+        zv = ca.vec(z)
+        solver = ca.nlpsol("cartesian", "ipopt", {"x": zv, "f": J}, ipopt_options(cfg))
+        parts = ca.Function("parts", [zv], [J, nll, smooth])
+    except Exception as exc:  # noqa: BLE001 -- a failed build is a reported outcome
+        return OptimiseResult(False, f"error: {type(exc).__name__}: {exc}", x0, t, float("nan"), 0, 0.0,
+                              time.perf_counter() - t0, x0)
+    build_s = time.perf_counter() - t0
+    lbx = np.tile(lo, n - 2)
+    ubx = np.tile(hi, n - 2)
+    z0 = x0[1:-1].ravel()  # (n-2, d) row-major == the columns of z (d, n-2), stacked by ca.vec
+    accepted = SUCCESS_STATUSES if cfg.accept_acceptable else SUCCESS_STATUSES[:1]
+    return _solve(solver, parts, z0, lbx, ubx, start, goal, t, x0, build_s, density.info, accepted)
+
+
+def _solve(solver: ca.Function, parts: ca.Function, z0: NDArray, lbx: NDArray, ubx: NDArray,
+           start: NDArray, goal: NDArray, t: NDArray, x0: NDArray, build_s: float,
+           info: dict[str, Any], accepted: tuple[str, ...] = SUCCESS_STATUSES) -> OptimiseResult:
+    d = len(start)
+    try:
+        t0 = time.perf_counter()
+        sol = solver(x0=z0, lbx=lbx, ubx=ubx)
+        solve_s = time.perf_counter() - t0
+        st = solver.stats()
+        status = str(st.get("return_status", "unknown"))
+        z = np.asarray(sol["x"]).ravel()
+        iterations = int(st.get("iter_count", -1))
+    except Exception as exc:  # noqa: BLE001 -- IPOPT errors are reported outcomes
+        return OptimiseResult(False, f"error: {type(exc).__name__}: {exc}", x0, t, float("nan"), 0, 0.0, build_s, x0,
+                              dict(info))
+    x = np.vstack([start, z.reshape(-1, d), goal])
+    J, nll, smooth = (float(v) for v in parts(z))
+    finite = bool(np.all(np.isfinite(x)) and np.isfinite(J))
+    if not finite:
+        status = "nan"
+    success = finite and status in accepted
+    stats = dict(info, policy_cost=nll, smoothness_cost=smooth, initial_cost=float(parts(z0)[0]))
+    return OptimiseResult(success, status, x, t, J, iterations, solve_s, build_s, x0, stats)

@@ -1,0 +1,298 @@
+"""The joint-space optimiser for the Franka, and the timing of its path.
+
+Decision variables: the joint positions q_1 .. q_{n-1} (7 each) at the knots
+t_k = k / (n - 1); q_0 is the start configuration (IK of the pick pose with the grasp
+orientation, solved once to 1e-9 m), so the start is kept exactly. The end-effector
+(tool = cube centre) position p(q) and rotation R(q) are the symbolic forward kinematics
+of ``models.kinematics.tool_fk_function`` (Pinocchio's model composed in CasADi). Cost
+(per knot, as in :mod:`planners.cartesian`):
+
+    J / n = (1/n) sum_k -log(pi*(p(q_k) | t_k) / peak_k + eps)                  policy
+          + smoothness (1/n) sum_k ||(n-1)^2 (p_{k+1} - 2 p_k + p_{k-1}) / s||^2   DESIGN's smoothness
+          + orientation (1/n) sum_k ||R(q_k) - R_WT||_F^2                          keep the grasp
+          + posture (1/n) sum_k ||q_k - q_0||^2                                    posture regulariser
+          + joint_smoothness (1/n) sum_k ||(q_{k+1} - 2 q_k + q_{k-1}) (n-1)^2||^2 / (n-1)^4 ... (see code)
+
+subject to p(q_{n-1}) = goal (the place pose, exactly), the joint position limits (minus
+``limit_margin``), and the joint velocity limits at the nominal duration,
+|q_{k+1} - q_k| <= velocity_fraction * v_max * duration / (n - 1).
+
+IPOPT needs the exact Hessian here (DESIGN.md: L-BFGS did not converge on this problem).
+
+:func:`time_path` then picks the shortest uniform time scaling of the knot path whose
+finite-difference joint velocities and accelerations (from rest, to rest) are within
+``time_fraction`` of the Franka's limits (``models.franka.joint_limits``).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+from numpy.typing import NDArray
+
+from negfb_control.data import Trajectory
+from negfb_control.interfaces import Plan
+from negfb_control.sampling import SampleConfig, SampleGenerator
+from negfb_control.scene import Scene
+from planners.cartesian import (
+    SUCCESS_STATUSES,
+    OptimiseConfig,
+    _resample,
+    ipopt_options,
+    knot_times,
+    path_cost,
+    pin_ends,
+)
+from planners.density import build_knot_densities
+
+__all__ = ["JointConfig", "JointResult", "FrankaOptimiser", "FrankaOptimiseGenerator", "time_path"]
+
+
+@dataclass(frozen=True)
+class JointConfig:
+    """Settings of the joint-space optimiser (on top of the Cartesian ``OptimiseConfig``).
+
+    n_knots: knots of the joint path. orientation: weight of ||R - R_WT||_F^2. posture:
+    weight of ||q - q_0||^2 (rad^-2). joint_smoothness: weight of the joints' second
+    differences (per phase^2, like the Cartesian term but in rad). limit_margin (rad):
+    distance kept from the position limits. velocity_fraction: share of the velocity limit
+    allowed at the nominal duration. time_fraction: share of the velocity and acceleration
+    limits the timing uses. min_duration (s): the shortest path duration.
+    """
+
+    n_knots: int = 50
+    orientation: float = 1.0
+    posture: float = 1e-3
+    joint_smoothness: float = 1e-5
+    limit_margin: float = 0.02
+    velocity_fraction: float = 0.5
+    time_fraction: float = 0.8
+    min_duration: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.n_knots < 3:
+            raise ValueError("n_knots must be at least 3")
+        for name in ("orientation", "posture", "joint_smoothness", "limit_margin"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be non-negative")
+        for name in ("velocity_fraction", "time_fraction"):
+            if not 0 < getattr(self, name) <= 1:
+                raise ValueError(f"{name} must be in (0, 1]")
+        if self.min_duration <= 0:
+            raise ValueError("min_duration must be positive")
+
+
+@dataclass
+class JointResult:
+    """One joint-space solve: ``q`` (n_knots, 7) rad, ``p`` (n_knots, 3) m the tool path,
+    ``t`` (n_knots,) phases, ``times`` (n_knots,) s after :func:`time_path`; the rest as in
+    ``planners.cartesian.OptimiseResult``."""
+
+    success: bool
+    status: str
+    q: NDArray[np.float64]
+    p: NDArray[np.float64]
+    t: NDArray[np.float64]
+    times: NDArray[np.float64]
+    cost: float
+    iterations: int
+    solve_s: float
+    build_s: float
+    q_init: NDArray[np.float64]
+    stats: dict[str, Any] = field(default_factory=dict)
+
+    def summary(self) -> dict[str, Any]:
+        return {"success": self.success, "status": self.status, "iterations": self.iterations,
+                "solve_s": self.solve_s, "build_s": self.build_s, "cost": self.cost, **self.stats}
+
+
+def time_path(q: NDArray[np.float64], velocity: NDArray[np.float64], acceleration: NDArray[np.float64],
+              fraction: float = 0.8, min_duration: float = 1.0) -> tuple[NDArray[np.float64], float]:
+    """Sample times (n,) in s of the uniformly time-scaled joint path ``q`` (n, n_j).
+
+    With phase step h = 1 / (n - 1) and duration T, the finite-difference velocity is
+    dq / (h T) and the acceleration d2q / (h T)^2 (the path starts and ends at rest, so
+    the first and last steps count as accelerations from and to zero velocity). T is the
+    smallest duration (at least ``min_duration``) keeping both within ``fraction`` of the
+    limits (rad/s, rad/s^2). Returns ``(times, T)``.
+    """
+    n = len(q)
+    h = 1.0 / (n - 1)
+    dq = np.diff(q, axis=0)
+    v_pad = np.vstack([np.zeros((1, q.shape[1])), dq, np.zeros((1, q.shape[1]))])
+    d2q = np.diff(v_pad, axis=0)
+    t_v = np.max(np.abs(dq) / (fraction * velocity)) / h if len(dq) else 0.0
+    t_a = np.sqrt(np.max(np.abs(d2q) / (fraction * acceleration))) / h
+    T = float(max(min_duration, t_v, t_a))
+    return knot_times(n) * T, T
+
+
+class FrankaOptimiser:
+    """The joint-space optimiser for one Franka scene (the model and FK are built once)."""
+
+    def __init__(self, scene: Scene, config: OptimiseConfig | None = None,
+                 joint_config: JointConfig | None = None) -> None:
+        from models.franka import joint_limits, load_panda
+        from models.franka_task import franka_task
+        from models.kinematics import IKConfig, solve_ik, tool_fk_function
+
+        self.scene = scene
+        self.task = franka_task(scene)
+        self.config = config or OptimiseConfig()
+        self.joint_config = joint_config or JointConfig()
+        self.model, _, _ = load_panda()
+        self.limits = joint_limits(self.model)
+        self.fk = tool_fk_function(self.model)
+        self.ik_config = IKConfig(tol_position=1e-9, tol_rotation=1e-8, max_iters=500)
+        start = solve_ik(self.model, self.task.pick, self.task.R_WT, config=self.ik_config,
+                         finger_opening=self.task.finger_opening)
+        if not start.success:
+            raise RuntimeError(f"the pick pose {self.task.pick.tolist()} is not reachable ({start.status})")
+        self.q_start = start.q
+        q_sym = ca.SX.sym("q", 7)
+        self._fk_num = ca.Function("p", [q_sym], [self.fk(q_sym)[0]])
+
+    def tool_positions(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
+        """p_WT (n, 3) m of joint configurations (n, 7), from the same symbolic FK."""
+        q = np.atleast_2d(q)
+        return np.asarray(self._fk_num.map(len(q))(q.T)).T
+
+    def ik_guess(self, p: NDArray[np.float64]) -> tuple[NDArray[np.float64], dict[str, Any]]:
+        """A joint path (n, 7) following the Cartesian path ``p`` (n, 3) with the grasp
+        orientation (damped least squares from the start configuration); unreachable points
+        keep the best configuration found."""
+        from models.kinematics import IKConfig, solve_ik_path
+
+        res = solve_ik_path(self.model, p, self.task.R_WT, q_start=self.q_start,
+                            config=IKConfig(max_iters=50, n_restarts=0),
+                            finger_opening=self.task.finger_opening)
+        q = res.q_path.copy()
+        q[0] = self.q_start
+        return q, {"ik_status": res.status, "ik_failed_points": len(res.failed_indices), "ik_s": res.time_s}
+
+    def optimise(self, policy: Any, q_init: NDArray[np.float64]) -> JointResult:
+        """Minimise J over joint paths from ``q_init`` (n_knots, 7); see the module docstring."""
+        cfg, jc = self.config, self.joint_config
+        t_build = time.perf_counter()
+        n = jc.n_knots
+        t = knot_times(n)
+        q_init = np.asarray(q_init, float)
+        if len(q_init) != n:
+            q_init = _resample(q_init, knot_times(len(q_init)), t)
+        lo = self.limits.lower + jc.limit_margin
+        hi = self.limits.upper - jc.limit_margin
+        q0 = np.clip(q_init, lo, hi)
+        q0[0] = self.q_start
+        nan_p = np.full((n, 3), np.nan)
+        try:
+            mu0 = policy.mu(self.tool_positions(q0)) if cfg.mask == "initial" else None
+            density = build_knot_densities(policy, t, cfg.density, cfg.mask, cfg.mask_sigma, mu0)
+            Z = ca.SX.sym("q", 7, n - 1)
+            qs = [ca.DM(self.q_start)] + [Z[:, k] for k in range(n - 1)]
+            fk = [self.fk(q) for q in qs]
+            ps = [f[0] for f in fk]
+            J, nll, smooth = path_cost(density, ps, policy.positive.scale[1:], cfg.smoothness, cfg.eps)
+            R_ref = ca.DM(self.task.R_WT)
+            orient = sum(ca.sumsqr(f[1] - R_ref) for f in fk[1:]) / n
+            posture = sum(ca.sumsqr(q - ca.DM(self.q_start)) for q in qs[1:]) / n
+            c = float((n - 1) ** 2)
+            jsmooth = sum(ca.sumsqr(c * (qs[k + 1] - 2 * qs[k] + qs[k - 1])) for k in range(1, n - 1)) / n
+            total = J + jc.orientation * orient + jc.posture * posture + jc.joint_smoothness * jsmooth
+            steps = ca.vertcat(*[qs[k + 1] - qs[k] for k in range(n - 1)])
+            g = ca.vertcat(ps[-1] - ca.DM(self.task.place), steps)
+            zv = ca.vec(Z)
+            solver = ca.nlpsol("joint_space", "ipopt", {"x": zv, "f": total, "g": g}, ipopt_options(cfg))
+            parts = ca.Function("parts", [zv], [total, nll, smooth, orient, posture, ca.horzcat(*ps).T])
+        except Exception as exc:  # noqa: BLE001 -- a failed build is a reported outcome
+            return JointResult(False, f"error: {type(exc).__name__}: {exc}", q0, nan_p, t, t.copy(), float("nan"),
+                               0, 0.0, time.perf_counter() - t_build, q0)
+        build_s = time.perf_counter() - t_build
+        dq_max = jc.velocity_fraction * self.limits.velocity * self.task.duration / (n - 1)
+        lbg = np.concatenate([np.zeros(3), np.tile(-dq_max, n - 1)])
+        ubg = np.concatenate([np.zeros(3), np.tile(dq_max, n - 1)])
+        z0 = q0[1:].ravel()
+        accepted = SUCCESS_STATUSES if cfg.accept_acceptable else SUCCESS_STATUSES[:1]
+        try:
+            t_solve = time.perf_counter()
+            sol = solver(x0=z0, lbx=np.tile(lo, n - 1), ubx=np.tile(hi, n - 1), lbg=lbg, ubg=ubg)
+            solve_s = time.perf_counter() - t_solve
+            st = solver.stats()
+            status = str(st.get("return_status", "unknown"))
+            iterations = int(st.get("iter_count", -1))
+            z = np.asarray(sol["x"]).ravel()
+        except Exception as exc:  # noqa: BLE001 -- IPOPT errors are reported outcomes
+            return JointResult(False, f"error: {type(exc).__name__}: {exc}", q0, nan_p, t, t.copy(), float("nan"),
+                               0, 0.0, build_s, q0, dict(density.info))
+        q = np.vstack([self.q_start, z.reshape(n - 1, 7)])
+        total_v, nll_v, smooth_v, orient_v, post_v, p = parts(z)
+        p = np.asarray(p)
+        cost = float(total_v)
+        finite = bool(np.all(np.isfinite(q)) and np.isfinite(cost))
+        if not finite:
+            status = "nan"
+        times, duration = time_path(q, self.limits.velocity, self.limits.acceleration, jc.time_fraction,
+                                    jc.min_duration) if finite else (t.copy(), float("nan"))
+        goal_error = float(np.linalg.norm(p[-1] - self.task.place)) if finite else float("nan")
+        stats = dict(density.info, policy_cost=float(nll_v), smoothness_cost=float(smooth_v),
+                     orientation_cost=float(orient_v), posture_cost=float(post_v), duration_s=duration,
+                     goal_error_m=goal_error, initial_cost=float(parts(z0)[0]))
+        return JointResult(finite and status in accepted, status, q, p, t, times, cost, iterations, solve_s,
+                           build_s, q0, stats)
+
+
+class FrankaOptimiseGenerator:
+    """The ``optimise`` generator for the Franka: draw, IK, joint-space IPOPT, timing.
+
+    ``generate`` returns a ``Plan`` whose ``trajectory`` is the tool path at the policy's
+    phases, ``joint_path`` (n_steps, 7) rad the knot path linearly resampled there (the
+    same piecewise-linear joint path the checker interpolates), ``times`` (n_steps,) s.
+    """
+
+    name = "optimise"
+
+    def __init__(self, scene: Scene, config: OptimiseConfig | None = None, joint_config: JointConfig | None = None,
+                 sample_config: SampleConfig | None = None) -> None:
+        self.optimiser = FrankaOptimiser(scene, config, joint_config)
+        self.sampler = SampleGenerator(scene.start, sample_config)
+        self._last: tuple[tuple[int, int], JointResult] | None = None
+
+    @property
+    def config(self) -> OptimiseConfig:
+        return self.optimiser.config
+
+    def initial_guess(self, policy: Any, rng: np.random.Generator) -> tuple[NDArray[np.float64], dict[str, Any]]:
+        version = (id(policy), int(getattr(policy, "n_failures", 0)))
+        if self.config.warm_start and self._last is not None and self._last[0] == version:
+            return self._last[1].q, {"initial_guess": "previous"}
+        n = self.optimiser.joint_config.n_knots
+        t = knot_times(n)
+        draw = self.sampler.generate(policy, rng).trajectory
+        p = pin_ends(_resample(draw.x, draw.t, t), t, self.optimiser.task.pick, self.optimiser.task.place)
+        q, info = self.optimiser.ik_guess(p)
+        return q, dict(info, initial_guess="sample")
+
+    def optimise(self, policy: Any, rng: np.random.Generator) -> JointResult:
+        q0, info = self.initial_guess(policy, rng)
+        result = self.optimiser.optimise(policy, q0)
+        result.stats.update(info)
+        self._last = ((id(policy), int(getattr(policy, "n_failures", 0))), result)
+        return result
+
+    def generate(self, policy: Any, rng: np.random.Generator) -> Plan:
+        try:
+            result = self.optimise(policy, rng)
+        except Exception as exc:  # noqa: BLE001 -- honest failure: never raise out of the loop
+            return Plan(None, f"error: {type(exc).__name__}: {exc}", stats={"generator": "optimise"})
+        stats = dict(result.summary(), generator="optimise")
+        status = "ok" if result.success else result.status
+        if not np.all(np.isfinite(result.q)):
+            return Plan(None, status, stats=stats)
+        phases = np.asarray(policy.times, float)
+        q = _resample(result.q, result.t, phases)
+        p = self.optimiser.tool_positions(q)
+        duration = float(result.times[-1])
+        return Plan(Trajectory(phases.copy(), p), status, joint_path=q, times=phases * duration, stats=stats)
