@@ -26,7 +26,7 @@ test-fast: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m pytest -q -m 'not slow'
 
 bench: $(STAMP)
-	MPLBACKEND=Agg $(BIN)/python -m negfb_control.bench --out docs/bench-results.json
+	MPLBACKEND=Agg $(BIN)/python -m negfb_control.bench --out docs/bench-core.json
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
