@@ -1,0 +1,381 @@
+"""The Cartesian impedance controller of the Franka as a Drake system, its reference, and
+the finger controller.
+
+The law (Drake's spatial vectors, rows [angular; linear], world-aligned at the tool point):
+
+    e       = clip([log(R_WTd R_WT^T); p_WTd - p_WT], +-[rot_clip; trans_clip])   (6,)
+    F       = K e + D (V_d - V),       V = J q_dot  (V_d = 0 without velocity feed-forward)
+    tau     = J^T F + N (k_ns (q_ns - q) - d_ns q_dot) + C(q, q_dot) q_dot + g(q) + J_v^T m_load g_up
+    N       = I - J^T pinv(J^T)        (the null space of the task, as franka_ros)
+
+then the torque rate is limited to ``max_torque_rate`` (the Franka's 1000 N m/s, i.e. 1 N m
+per 1 kHz tick, as franka_ros' ``saturateTorqueRate``) and the torque to the joints'
+effort limits (87 / 12 N m). ``K``, ``D`` are diagonal. The real robot adds gravity
+itself; the simulation must, hence ``g(q)`` (and the held cube's weight, the Franka's
+"load" setting, while the cube is held).
+
+Defaults in the style of the human-friendly controllers of Franzese et al. (TU Delft,
+``franka_human_friendly_controllers``): 400 N/m translational and 30 N m/rad rotational
+stiffness, critical damping ``D = 2 sqrt(K)``, pose error clipped to 0.05 m and 0.15 rad
+per axis; nullspace stiffness 10 N m/rad (our choice) towards the planned joint posture.
+franka_ros' ``cartesian_impedance_example_controller`` uses the same structure with 200 N/m
+and 10 N m/rad.
+
+Public API: :class:`ImpedanceConfig`, :func:`impedance_torque` (the law, pure),
+:class:`CartesianImpedanceController`, :class:`FingerController`, :class:`PathReference`,
+:data:`REF_SIZE` and the slices of the reference vector.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import JacobianWrtVariable, ModelInstanceIndex
+from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
+
+__all__ = [
+    "ImpedanceConfig",
+    "impedance_torque",
+    "rotation_error",
+    "CartesianImpedanceController",
+    "FingerController",
+    "PathReference",
+    "REF_SIZE",
+    "REF_P",
+    "REF_R",
+    "REF_W",
+    "REF_V",
+    "REF_QNS",
+    "REF_FINGER",
+    "REF_HOLD",
+]
+
+# layout of the reference vector (one input port, to keep the per-tick Python cost low)
+REF_P = slice(0, 3)  # p_WTd (m)
+REF_R = slice(3, 12)  # R_WTd row-major
+REF_W = slice(12, 15)  # w_WTd (rad/s)
+REF_V = slice(15, 18)  # v_WTd (m/s)
+REF_QNS = slice(18, 25)  # nullspace posture (rad)
+REF_FINGER = 25  # finger target (m, each finger)
+REF_HOLD = 26  # 1 while the cube is held (load compensation), else 0
+REF_SIZE = 27
+GRAVITY = 9.81
+
+
+@dataclass(frozen=True)
+class ImpedanceConfig:
+    """Gains and limits of the Cartesian impedance controller.
+
+    Parameters
+    ----------
+    translational_stiffness, rotational_stiffness
+        Diagonal of K (N/m, N m/rad): Franzese's human-friendly defaults 400 and 30.
+    translational_damping, rotational_damping
+        Diagonal of D (N s/m, N m s/rad); ``None`` gives critical damping ``2 sqrt(K)``.
+    nullspace_stiffness
+        Joint stiffness towards the nullspace posture (N m/rad); damping ``2 sqrt(k_ns)``.
+    translational_clip, rotational_clip
+        Per-axis clipping of the pose error (m, rad): 0.05 and 0.15 as Franzese.
+    max_torque_rate
+        Largest torque change (N m/s): the Franka's 1000.
+    torque_limits
+        Joint effort limits (N m), shape (7,); ``None`` takes the plant's actuator limits.
+    velocity_feedforward
+        Damp the velocity error ``V_d - V`` instead of ``-V`` (tracks a moving reference
+        without the lag ``D v / K``).
+    load_mass
+        Mass (kg) compensated at the tool point while the cube is held (``None``: the
+        scene's cube mass, set by :func:`sims.drake_scene.build_diagram`).
+    """
+
+    translational_stiffness: float = 400.0
+    rotational_stiffness: float = 30.0
+    translational_damping: float | None = None
+    rotational_damping: float | None = None
+    nullspace_stiffness: float = 10.0
+    translational_clip: float = 0.05
+    rotational_clip: float = 0.15
+    max_torque_rate: float = 1000.0
+    torque_limits: tuple[float, ...] | None = None
+    velocity_feedforward: bool = True
+    load_mass: float | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("translational_stiffness", "rotational_stiffness", "translational_clip",
+                     "rotational_clip", "max_torque_rate"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"ImpedanceConfig.{name} must be positive")
+        if self.nullspace_stiffness < 0:
+            raise ValueError("ImpedanceConfig.nullspace_stiffness must be non-negative")
+        for name in ("translational_damping", "rotational_damping", "load_mass"):
+            v = getattr(self, name)
+            if v is not None and v < 0:
+                raise ValueError(f"ImpedanceConfig.{name} must be non-negative")
+        if self.torque_limits is not None and len(self.torque_limits) != 7:
+            raise ValueError("ImpedanceConfig.torque_limits needs 7 values")
+
+    @property
+    def stiffness(self) -> NDArray[np.float64]:
+        """Diagonal of K, (6,), [rotational; translational]."""
+        return np.r_[np.full(3, self.rotational_stiffness), np.full(3, self.translational_stiffness)]
+
+    @property
+    def damping(self) -> NDArray[np.float64]:
+        """Diagonal of D, (6,), [rotational; translational]."""
+        dr = self.rotational_damping if self.rotational_damping is not None else 2 * np.sqrt(self.rotational_stiffness)
+        dt = (self.translational_damping if self.translational_damping is not None
+              else 2 * np.sqrt(self.translational_stiffness))
+        return np.r_[np.full(3, dr), np.full(3, dt)]
+
+    @property
+    def clip(self) -> NDArray[np.float64]:
+        return np.r_[np.full(3, self.rotational_clip), np.full(3, self.translational_clip)]
+
+
+def rotation_error(R_desired: NDArray[np.float64], R: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Rotation vector (3,) of ``R_desired R^T`` (rad, world axes): the rotation that takes
+    ``R`` onto ``R_desired`` (the logarithm of SO(3), accurate near 0 and near pi)."""
+    E = R_desired @ R.T
+    c = min(1.0, max(-1.0, 0.5 * (E[0, 0] + E[1, 1] + E[2, 2] - 1.0)))
+    s = np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])  # 2 sin(a) axis
+    angle = float(np.arccos(c))
+    if angle < 1e-6:
+        return 0.5 * s
+    if angle < np.pi - 1e-4:
+        return (angle / (2.0 * np.sin(angle))) * s
+    # near pi: the axis from the symmetric part, its sign from the skew part
+    d = np.sqrt(np.maximum((np.diag(E) + 1.0) / 2.0, 0.0))
+    i = int(np.argmax(d))
+    axis = (E[:, i] + E[i, :]) / (4.0 * d[i])
+    axis[i] = d[i]
+    if float(axis @ s) < 0:
+        axis = -axis
+    return angle * axis / np.linalg.norm(axis)
+
+
+def impedance_torque(
+    J: NDArray[np.float64],
+    p: NDArray[np.float64],
+    R: NDArray[np.float64],
+    v: NDArray[np.float64],
+    q: NDArray[np.float64],
+    reference: NDArray[np.float64],
+    bias: NDArray[np.float64],
+    gravity: NDArray[np.float64],
+    config: ImpedanceConfig,
+    load_mass: float = 0.0,
+    gains: tuple[NDArray, NDArray, NDArray] | None = None,
+) -> NDArray[np.float64]:
+    """The unsaturated torque (7,) of the law in the module docstring.
+
+    Parameters
+    ----------
+    J
+        Spatial Jacobian of the tool, (6, 7), rows [angular; linear] (Drake's order).
+    p, R
+        Tool position (3,) and rotation (3, 3) in the world.
+    v, q
+        Arm joint velocities and positions (7,).
+    reference
+        The reference vector (:data:`REF_SIZE`,).
+    bias, gravity
+        ``C(q, v) v`` and ``g(q)`` (7,): the torques that compensate them are ``+bias``
+        and ``+gravity``.
+    gains
+        ``(K, D, clip)`` diagonals (6,) precomputed from ``config`` (speed only).
+    """
+    K, D, lim = gains if gains is not None else (config.stiffness, config.damping, config.clip)
+    e = np.empty(6)
+    e[:3] = rotation_error(reference[REF_R].reshape(3, 3), R)
+    e[3:] = reference[REF_P] - p
+    np.clip(e, -lim, lim, out=e)
+    V = J @ v
+    if config.velocity_feedforward:
+        F = K * e + D * (reference[12:18] - V)  # REF_W then REF_V: [w_d; v_d]
+    else:
+        F = K * e - D * V
+    tau = J.T @ F
+    k_ns = config.nullspace_stiffness
+    if k_ns > 0:
+        # N = I - J^T pinv(J^T), pinv(J^T) = (J J^T)^-1 J for a full-rank J (6, 7)
+        tau_0 = k_ns * (reference[REF_QNS] - q) - 2.0 * np.sqrt(k_ns) * v
+        tau += tau_0 - J.T @ np.linalg.solve(J @ J.T, J @ tau_0)
+    tau += bias + gravity
+    if load_mass > 0 and reference[REF_HOLD] > 0.5:
+        tau += J[5] * (load_mass * GRAVITY)  # J_v^T [0, 0, m g]
+    return tau
+
+
+class CartesianImpedanceController(LeafSystem):
+    """Drake system: ``robot_state`` (18: q then v of the 9 robot joints) and ``reference``
+    (:data:`REF_SIZE`) in, ``arm_torque`` (7) out, updated every ``period`` s.
+
+    The torque is a discrete state (one tick of delay, as on the real robot) so that its
+    rate can be limited; it is initialised at the first state to the unsaturated law.
+    """
+
+    def __init__(self, plant: MultibodyPlant, robot: ModelInstanceIndex, config: ImpedanceConfig | None = None,
+                 period: float = 1e-3, tool_frame: str = "panda_hand_tcp") -> None:
+        super().__init__()
+        self.config = config or ImpedanceConfig()
+        self.period = period
+        self._plant = plant
+        self._robot = robot
+        self._ctx = plant.CreateDefaultContext()
+        self._tool = plant.GetFrameByName(tool_frame, robot)
+        self._world = plant.world_frame()
+        joints = [plant.GetJointByName(f"panda_joint{i}", robot) for i in range(1, 8)]
+        self._iv = np.array([j.velocity_start() for j in joints])
+        if self.config.torque_limits is not None:
+            self.torque_limits = np.asarray(self.config.torque_limits, dtype=float)
+        else:
+            self.torque_limits = np.array([plant.get_joint_actuator(_actuator_of(plant, j)).effort_limit()
+                                           for j in joints])
+        self.load_mass = float(self.config.load_mass or 0.0)
+        self._gains = (self.config.stiffness, self.config.damping, self.config.clip)
+        self._nq = plant.num_positions(robot)
+        self.DeclareVectorInputPort("robot_state", 2 * self._nq)
+        self.DeclareVectorInputPort("reference", REF_SIZE)
+        self._state = self.DeclareDiscreteState(7)
+        self.DeclareStateOutputPort("arm_torque", self._state)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        self.DeclareInitializationDiscreteUpdateEvent(self._initialise)
+        self.n_updates = 0
+
+    # -- the law with this plant's kinematics and dynamics
+    def compute(self, x: NDArray[np.float64], reference: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Unsaturated torque (7,) at robot state ``x`` (18,) for ``reference``."""
+        plant, ctx = self._plant, self._ctx
+        nq = self._nq
+        plant.SetPositionsAndVelocities(ctx, self._robot, x)
+        X = self._tool.CalcPoseInWorld(ctx)
+        J = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, self._tool, np.zeros(3),
+                                              self._world, self._world)[:, self._iv]
+        bias = plant.CalcBiasTerm(ctx)[self._iv]
+        gravity = -plant.CalcGravityGeneralizedForces(ctx)[self._iv]
+        q, v = x[:7], x[nq:nq + 7]
+        return impedance_torque(J, X.translation(), X.rotation().matrix(), v, q, reference, bias, gravity,
+                                self.config, self.load_mass, self._gains)
+
+    def saturate(self, tau: NDArray[np.float64], tau_prev: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Torque-rate then torque limits."""
+        step = self.config.max_torque_rate * self.period
+        tau = tau_prev + np.clip(tau - tau_prev, -step, step)
+        return np.clip(tau, -self.torque_limits, self.torque_limits)
+
+    def _initialise(self, context: Context, discrete_state: DiscreteValues) -> None:
+        x = self.get_input_port(0).Eval(context)
+        ref = self.get_input_port(1).Eval(context)
+        tau = self.compute(x, ref)
+        discrete_state.set_value(np.clip(tau, -self.torque_limits, self.torque_limits))
+
+    def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
+        x = self.get_input_port(0).Eval(context)
+        ref = self.get_input_port(1).Eval(context)
+        tau_prev = context.get_discrete_state_vector().get_value()
+        discrete_state.set_value(self.saturate(self.compute(x, ref), tau_prev))
+        self.n_updates += 1
+
+
+def _actuator_of(plant: MultibodyPlant, joint) -> object:  # noqa: ANN001
+    from pydrake.multibody.tree import JointActuatorIndex
+
+    for i in range(plant.num_actuators()):
+        a = plant.get_joint_actuator(JointActuatorIndex(i))
+        if a.joint().index() == joint.index():
+            return a.index()
+    raise ValueError(f"joint {joint.name()} has no actuator")
+
+
+class FingerController(LeafSystem):
+    """PD on the two finger joints towards the reference's finger target, force-limited.
+
+    ``robot_state`` (18) and ``reference`` in, ``finger_force`` (2) out (N), direct
+    feedthrough (the plant is discrete, so it is evaluated once per plant step).
+    """
+
+    def __init__(self, max_force: float = 20.0, period: float = 1e-3, kp: float = 2000.0, kd: float = 40.0) -> None:
+        super().__init__()
+        self.max_force, self.kp, self.kd = max_force, kp, kd
+        self.DeclareVectorInputPort("robot_state", 18)
+        self.DeclareVectorInputPort("reference", REF_SIZE)
+        self.DeclareVectorOutputPort("finger_force", 2, self._calc)
+
+    def _calc(self, context: Context, output: BasicVector) -> None:
+        x = self.get_input_port(0).Eval(context)
+        target = self.get_input_port(1).Eval(context)[REF_FINGER]
+        f = self.kp * (target - x[7:9]) - self.kd * x[16:18]
+        output.SetFromVector(np.clip(f, -self.max_force, self.max_force))
+
+
+class PathReference(LeafSystem):
+    """The reference of the controllers from a planned, timed joint path.
+
+    :meth:`set_path` samples, at every control tick, a clamped cubic spline of the joint
+    path (zero velocity at both ends), and from it the tool pose (forward kinematics of
+    the same robot, :class:`models.kinematics.JointChain`) and velocity (finite
+    differences); after the last time the final sample is held. The finger target and the
+    "held" flag follow a schedule (:meth:`set_path` arguments). Output ``reference``
+    (:data:`REF_SIZE`) is a table look-up at the context's time.
+    """
+
+    def __init__(self, period: float = 1e-3) -> None:
+        super().__init__()
+        self.period = period
+        self._table = np.zeros((1, REF_SIZE))
+        self.DeclareVectorOutputPort("reference", REF_SIZE, self._calc)
+
+    def set_path(self, times: NDArray[np.float64], q_path: NDArray[np.float64], finger_hold: float,
+                 finger_open: float, release_time: float, end_time: float, chain=None) -> NDArray[np.float64]:  # noqa: ANN001
+        """Tabulate the reference from ``q_path`` (n, 7) at ``times`` (n,) s.
+
+        Until ``release_time`` the fingers aim at ``finger_hold`` and the cube counts as
+        held; after it they aim at ``finger_open``. The table runs to ``end_time``.
+        Returns the table (n_ticks, :data:`REF_SIZE`).
+        """
+        from scipy.interpolate import CubicSpline
+        from scipy.spatial.transform import Rotation
+
+        if chain is None:
+            from models.franka import load_panda
+            from models.kinematics import JointChain
+
+            chain = JointChain(load_panda()[0])
+        times = np.asarray(times, dtype=float) - float(times[0])
+        Q = np.asarray(q_path, dtype=float)[:, :7]
+        n_ticks = int(np.ceil(end_time / self.period)) + 2
+        t = np.arange(n_ticks) * self.period
+        if len(Q) > 1:
+            spline = CubicSpline(times, Q, axis=0, bc_type="clamped")
+            Qt = spline(np.minimum(t, times[-1]))
+        else:
+            Qt = np.repeat(Q, n_ticks, axis=0)
+        Qfull = np.hstack([Qt, np.full((n_ticks, chain.nq - 7), finger_hold)])
+        X = chain.frame_poses(Qfull, ["tool"])[:, 0]
+        table = np.zeros((n_ticks, REF_SIZE))
+        table[:, REF_P] = X[:, :3, 3]
+        table[:, REF_R] = X[:, :3, :3].reshape(n_ticks, 9)
+        v = np.zeros((n_ticks, 3))
+        w = np.zeros((n_ticks, 3))
+        v[:-1] = np.diff(X[:, :3, 3], axis=0) / self.period
+        r = Rotation.from_matrix(X[:, :3, :3])
+        w[:-1] = (r[1:] * r[:-1].inv()).as_rotvec() / self.period
+        table[:, REF_V] = v
+        table[:, REF_W] = w
+        table[:, REF_QNS] = Qt
+        held = t < release_time
+        table[:, REF_FINGER] = np.where(held, finger_hold, finger_open)
+        table[:, REF_HOLD] = held.astype(float)
+        self._table = table
+        return table
+
+    @property
+    def table(self) -> NDArray[np.float64]:
+        return self._table
+
+    def _calc(self, context: Context, output: BasicVector) -> None:
+        k = min(int(round(context.get_time() / self.period)), len(self._table) - 1)
+        output.SetFromVector(self._table[k])
