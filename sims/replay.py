@@ -1,0 +1,212 @@
+"""Recordings of simulated runs and their meshcat replay.
+
+A :class:`Recording` is what :class:`sims.drake_executor.DrakeExecutor` saves for every
+simulated plan (NPZ, no pickles): sample times (s), the robot's joint positions (9: arm then
+fingers), the cube's pose, the tool position and its reference, the planned path (joint
+and tool positions), the first failing contact point, and the outcome (JSON).
+
+:func:`replay` draws recordings on a Drake ``Meshcat`` bound to localhost (``MeshcatParams(
+host="localhost")``: Drake's default listens on every interface): the robot, the table, the
+box and the cube animated, the planned tool path (green), the executed one (blue), the
+planned paths of other failed runs (red, thin), the contact (a red ball), with a camera
+that frames the robot and the obstacle, and writes a standalone HTML replay
+(``Meshcat.StaticHtml``).
+
+Public API: :class:`Recording`, :func:`save_recording`, :func:`load_recording`,
+:func:`find_recordings` (of a run folder), :func:`replay` -> :class:`ReplayResult`,
+:func:`make_meshcat`.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["Recording", "save_recording", "load_recording", "find_recordings", "replay", "ReplayResult",
+           "make_meshcat", "CAMERA_POSITION", "CAMERA_TARGET", "RECORDING_VERSION"]
+
+RECORDING_VERSION = 1
+#: Camera (m, world frame): in front of the robot, to the pick side, looking at the box.
+CAMERA_POSITION = (1.55, -1.05, 0.85)
+CAMERA_TARGET = (0.40, 0.0, 0.15)
+_ARRAYS = ("t", "q", "cube_quat", "cube_p", "p_WT", "p_WT_ref", "plan_q", "plan_times", "plan_p", "contact_point")
+
+
+@dataclass
+class Recording:
+    """One simulated run; arrays are (n_samples, ...) with time first.
+
+    ``t`` (n,) s; ``q`` (n, 9) rad/m; ``cube_quat`` (n, 4) w, x, y, z; ``cube_p`` (n, 3) m;
+    ``p_WT`` (n, 3) the tool position, ``p_WT_ref`` (n, 3) its reference; ``plan_q`` (m, 7),
+    ``plan_times`` (m,), ``plan_p`` (m, 3) the planned path; ``contact_point`` (3,) (NaN if
+    none); ``scene`` the scene file; ``outcome`` the outcome as JSON-able dict.
+    """
+
+    t: NDArray[np.float64]
+    q: NDArray[np.float64]
+    cube_quat: NDArray[np.float64]
+    cube_p: NDArray[np.float64]
+    p_WT: NDArray[np.float64]
+    p_WT_ref: NDArray[np.float64]
+    plan_q: NDArray[np.float64]
+    plan_times: NDArray[np.float64]
+    plan_p: NDArray[np.float64]
+    contact_point: NDArray[np.float64]
+    scene: str = ""
+    outcome: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def status(self) -> str:
+        return str(self.outcome.get("status", "unknown"))
+
+
+def save_recording(rec: Recording, path: str | Path) -> Path:
+    """Write ``rec`` as NPZ atomically; returns the path."""
+    from negfb_control.io import atomic_write_bytes, to_jsonable
+
+    arrays = {k: np.asarray(getattr(rec, k), dtype=float) for k in _ARRAYS}
+    meta = {"version": RECORDING_VERSION, "scene": rec.scene, "outcome": to_jsonable(rec.outcome)}
+    arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    path = Path(path)
+    atomic_write_bytes(path, buf.getvalue())
+    return path
+
+
+def load_recording(path: str | Path) -> Recording:
+    """Read a recording written by :func:`save_recording` (never unpickles)."""
+    with np.load(Path(path), allow_pickle=False) as z:
+        meta = json.loads(bytes(z["meta"]).decode())
+        if meta.get("version") != RECORDING_VERSION:
+            raise ValueError(f"{path}: recording version {meta.get('version')}, expected {RECORDING_VERSION}")
+        return Recording(**{k: z[k] for k in _ARRAYS}, scene=meta["scene"], outcome=meta["outcome"])
+
+
+def find_recordings(run: str | Path, trial: int | None = None) -> list[tuple[dict[str, Any], Path]]:
+    """The records of a run folder (``cycles.jsonl``) that reference a recording, with its
+    path (absolute, or relative to the run folder), in file order; optionally one trial's."""
+    run = Path(run)
+    out = []
+    log = run / "cycles.jsonl"
+    if not log.is_file():
+        raise FileNotFoundError(f"{run}: no cycles.jsonl (not a run folder)")
+    for line in log.read_text().splitlines():
+        if not line.strip():
+            continue
+        rec = json.loads(line)
+        path = (rec.get("details") or {}).get("recording")
+        if not path or (trial is not None and rec.get("trial") != trial):
+            continue
+        p = Path(path)
+        for cand in (p, run / p, run / "recordings" / p.name):
+            if cand.is_file():
+                out.append((rec, cand))
+                break
+    return out
+
+
+def make_meshcat(port: int | None = 0) -> Any:
+    """A Drake ``Meshcat`` listening on localhost only (``port`` 0 or ``None``: a free one)."""
+    from pydrake.geometry import Meshcat, MeshcatParams
+
+    params = MeshcatParams()
+    params.host = "localhost"
+    if port:
+        params.port = int(port)
+    return Meshcat(params)
+
+
+@dataclass
+class ReplayResult:
+    """What :func:`replay` drew: the HTML file (if written), the meshcat URL, frame count."""
+
+    html: Path | None
+    url: str
+    n_frames: int
+    status: str
+    meshcat: Any = None
+
+
+def replay(recording: Recording, html: str | Path | None = None, failed: list[Recording] | tuple = (),
+           meshcat: Any = None, scene: Any = None, frame_period: float = 1 / 30) -> ReplayResult:
+    """Draw ``recording`` on meshcat and (if ``html``) write the standalone HTML replay.
+
+    Parameters
+    ----------
+    recording
+        The run to animate.
+    failed
+        Other (failed) runs whose planned tool paths are drawn in red.
+    meshcat
+        A ``Meshcat`` to draw on (default :func:`make_meshcat`).
+    scene
+        The :class:`negfb_control.scene.Scene` (default: read from ``recording.scene``).
+    frame_period
+        Seconds between animation frames.
+    """
+    from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Rgba, Role, Sphere
+    from pydrake.math import RigidTransform
+    from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
+    from pydrake.systems.framework import DiagramBuilder
+
+    from models.franka_task import franka_task
+    from negfb_control.scene import load_scene
+    from sims.drake_scene import add_panda, add_scene_bodies
+
+    if scene is None:
+        scene = load_scene(recording.scene)
+    task = franka_task(scene)
+    mc = meshcat if meshcat is not None else make_meshcat()
+    mc.Delete()
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlant(MultibodyPlantConfig(time_step=0.0), builder)
+    robot = add_panda(plant)
+    cube, _ = add_scene_bodies(plant, scene, task)
+    plant.Finalize()
+    vis = MeshcatVisualizer.AddToBuilder(builder, scene_graph, mc,
+                                         MeshcatVisualizerParams(role=Role.kIllustration, delete_on_initialization_event=False))
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    pc = plant.GetMyContextFromRoot(context)
+    mc.SetCameraPose(np.array(CAMERA_POSITION), np.array(CAMERA_TARGET))
+    # paths and contact
+    mc.SetLine("/paths/planned", np.asarray(recording.plan_p, dtype=float).T, 3.0, Rgba(0.1, 0.75, 0.2, 1.0))
+    mc.SetLine("/paths/executed", np.asarray(recording.p_WT, dtype=float).T, 2.0, Rgba(0.15, 0.35, 0.95, 1.0))
+    for i, f in enumerate(failed):
+        mc.SetLine(f"/paths/failed/{i}", np.asarray(f.plan_p, dtype=float).T, 1.5, Rgba(0.9, 0.15, 0.1, 0.8))
+        if np.all(np.isfinite(f.contact_point)):
+            mc.SetObject(f"/contacts/failed/{i}", Sphere(0.008), Rgba(0.9, 0.3, 0.1, 0.6))
+            mc.SetTransform(f"/contacts/failed/{i}", RigidTransform(np.asarray(f.contact_point, dtype=float)))
+    if np.all(np.isfinite(recording.contact_point)):
+        mc.SetObject("/contacts/this", Sphere(0.015), Rgba(1.0, 0.0, 0.0, 1.0))
+        mc.SetTransform("/contacts/this", RigidTransform(np.asarray(recording.contact_point, dtype=float)))
+    # animation
+    t = np.asarray(recording.t, dtype=float)
+    frames = np.arange(t[0], t[-1] + 1e-9, frame_period) if len(t) > 1 else t
+    idx = np.minimum(np.searchsorted(t, frames), len(t) - 1)
+    from pydrake.common.eigen_geometry import Quaternion
+
+    vis.StartRecording(False)
+    for k, i in enumerate(idx):
+        context.SetTime(float(frames[k]))
+        plant.SetPositions(pc, robot, recording.q[i])
+        quat = recording.cube_quat[i] / np.linalg.norm(recording.cube_quat[i])
+        plant.SetFreeBodyPose(pc, cube, RigidTransform(Quaternion(quat), recording.cube_p[i]))
+        diagram.ForcedPublish(context)
+    vis.StopRecording()
+    vis.PublishRecording()
+    out = None
+    if html is not None:
+        out = Path(html)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        from negfb_control.io import atomic_write_text
+
+        atomic_write_text(out, mc.StaticHtml())
+    return ReplayResult(out, mc.web_url(), len(idx), recording.status, mc)
