@@ -179,8 +179,8 @@ class PathCheckResult:
 
     ``status``: ``"collision_free"``, ``"collision"`` (an obstacle), ``"self_collision"``,
     ``"joint_limit"`` (``message`` names the sample and joint; not checked further).
-    ``first_contact`` is the earliest contact along the path, reported at the first checked
-    configuration in contact (within ``max_displacement`` of motion of where it begins);
+    ``first_contact`` is the earliest contact along the path, located by bisection to
+    1/4096 of a sub-segment (its ``distance`` is then about zero, just inside);
     ``min_distance`` (m) the smallest obstacle distance over the checked configurations
     (resting pairs excluded; up to the first contact with ``stop_at_first_contact``), at
     ``closest``. ``n_configurations`` counts the broad-phase configurations,
@@ -634,45 +634,75 @@ class FrankaWorld:
         contacts: list[tuple[float, str, int, int, float, NDArray]] = []
         stop = cfg.stop_at_first_contact
         kinds = []
+        items: list[tuple[int, int, int]] = []  # (sub-segment, kind index, pair), uncertified by spheres
         for kind, lb, D, A, B in (("o", lb_obs, D_obs, self._obs_a, self._obs_o),
                                   ("s", lb_self, D_self, self._self_a, self._self_b)):
             if lb.shape[1] == 0:
                 continue
             shift = self._obs_shift if kind == "o" else np.zeros(lb.shape[1])
-            # exact distances where the bound is <= 0 (a possible contact at a checked
-            # configuration) and at both ends of every sub-segment the bounds do not certify
-            cand = lb <= 0.0
+            cumD = np.vstack([np.zeros((1, lb.shape[1])), np.cumsum(D, axis=0)]) if len(D) else np.zeros((1, lb.shape[1]))
+            k = len(kinds)
+            kinds.append((kind, lb, D, cumD, A, B, shift))
             if len(D):
-                bad_seg = lb[:-1] + lb[1:] <= D
-                cand[:-1] |= bad_seg
-                cand[1:] |= bad_seg
-            kinds.append((kind, lb.copy(), D, A, B, shift, cand))
-        # evaluate in path order, so that with stop_at_first_contact nothing after the first
-        # contact is computed
-        todo = [(c, k, p) for k, (_, _, _, _, _, _, cand) in enumerate(kinds) for c, p in zip(*np.nonzero(cand), strict=True)]
-        todo.sort()
+                for c, p in zip(*np.nonzero(lb[:-1] + lb[1:] <= D), strict=True):
+                    items.append((int(c), k, int(p)))
+            else:  # a single configuration: only the bounds at it
+                for p in np.flatnonzero(lb[0] <= 0):
+                    items.append((0, k, int(p)))
+        items.sort()
+        # Sweep the uncertified sub-segments in path order. An exact distance d at
+        # configuration c bounds the distance further on: >= d - (cumD[c'] - cumD[c])
+        # (conservative advancement), which certifies most of the following sub-segments.
+        last: dict[tuple[int, int], tuple[int, float]] = {}
         c_stop = len(Qs)
-        for c, k, p in todo:
-            if c > c_stop:
-                break
-            kind, exact, _, A, B, shift, _ = kinds[k]
+
+        def exact(c: int, k: int, p: int) -> float:
+            kind, _, _, _, A, B, shift = kinds[k]
             d, w = state.get(c, (kind, int(A[p]), int(B[p])))
-            exact[c, p] = d + shift[p]
-            if exact[c, p] < 0:
-                contacts.append((s_param[c], kind, int(p), int(c), d, w))
-                if stop:
-                    c_stop = min(c_stop, c)
-        # sub-segments free at both ends but not certified: bisect with exact distances
-        for kind, exact, D, A, B, shift, _ in kinds:
+            if d + shift[p] < 0:
+                contacts.append((s_param[c], kind, p, c, d, w))
+            if last.get((k, p), (-1, 0.0))[0] < c:
+                last[(k, p)] = (c, d + shift[p])
+            return d + shift[p]
+
+        for c, k, p in items:
+            if c >= c_stop:
+                break
+            kind, lb, D, cumD, A, B, shift = kinds[k]
             if not len(D):
+                if exact(c, k, p) < 0 and stop:
+                    c_stop = c
                 continue
-            still = (exact[:-1] + exact[1:] <= D) & (exact[:-1] >= 0) & (exact[1:] >= 0)
-            still[c_stop:] = False
-            for c, p in zip(*np.nonzero(still), strict=True):
-                hit = self._refine(Q, s_param[c], s_param[c + 1], exact[c, p], exact[c + 1, p],
-                                   float(D[c, p]), (kind, int(A[p]), int(B[p])), float(shift[p]), state)
-                if hit is not None:
-                    contacts.append((hit[0], kind, int(p), -1, hit[1], hit[2]))
+
+            def bound(cc: int, k: int = k, p: int = p, lb: NDArray = lb, cumD: NDArray = cumD) -> float:
+                b = lb[cc, p]
+                if (k, p) in last:
+                    ce, de = last[(k, p)]
+                    if ce == cc:
+                        return de
+                    # the distance is 1-Lipschitz in the motion, forwards and backwards
+                    b = max(b, de - abs(cumD[cc, p] - cumD[ce, p]))
+                return b
+
+            b0, b1 = bound(c), bound(c + 1)
+            if b0 + b1 > D[c, p]:
+                continue
+            b1 = exact(c + 1, k, p)
+            if b1 < 0 and stop:
+                c_stop = min(c_stop, c + 1)
+            if b0 + b1 > D[c, p]:
+                continue
+            b0 = exact(c, k, p)
+            if b0 < 0 and stop:
+                c_stop = min(c_stop, c)
+            if b0 + b1 > D[c, p] or b0 < 0 or b1 < 0:
+                continue
+            hit = self._refine(Q, s_param[c], s_param[c + 1], b0, b1, float(D[c, p]),
+                               (kind, int(A[p]), int(B[p])), float(shift[p]), state)
+            if hit is not None:
+                contacts.append((hit[0], kind, p, -1, hit[1], hit[2]))
+                if stop:
+                    c_stop = min(c_stop, c + 1)
         t_narrow = time.perf_counter()
         # --- minimum obstacle distance over the checked configurations (branch and bound)
         closest = None
@@ -698,7 +728,18 @@ class FrankaWorld:
         first = None
         status = "collision_free"
         if contacts:
-            s, kind, p, _, d, w = min(contacts, key=lambda x: (x[0], x[4]))
+            s_first = min(x[0] for x in contacts)
+            # contacts first seen at a checked configuration began after the one before it
+            # (free, or it would have been seen): bisect to where each begins
+            refined = []
+            for s_c, kind, p, c, d, w in contacts:
+                if s_c == s_first and c > 0:
+                    pair = (kind, int((self._obs_a if kind == "o" else self._self_a)[p]),
+                            int((self._obs_o if kind == "o" else self._self_b)[p]))
+                    shift = float(self._obs_shift[p]) if kind == "o" else 0.0
+                    s_c, d, w = self._entry(Q, float(s_param[c - 1]), float(s_c), d, w, pair, shift, state)
+                refined.append((s_c, kind, p, c, d, w))
+            s, kind, p, _, d, w = min(refined, key=lambda x: (x[0], x[4]))
             if kind == "o":
                 first = self._contact(Q, T, s, "o", int(self._obs_a[p]), int(self._obs_o[p]), d, w)
                 status = "collision"
@@ -733,6 +774,21 @@ class FrankaWorld:
             stack.append((m, b, cm, cb, Dab / 2))
             stack.append((a, m, ca_, cm, Dab / 2))
         return found
+
+    def _entry(self, Q: NDArray, s_free: float, s_hit: float, d_hit: float, w_hit: NDArray,
+               pair: tuple[str, int, int], shift: float, state: _Exact,
+               n_iter: int = 12) -> tuple[float, float, NDArray]:
+        """Bisect between a free and a contact parameter to where the contact begins (to
+        1/4096 of a sub-segment)."""
+        lo, hi = s_free, s_hit
+        for _ in range(n_iter):
+            m = 0.5 * (lo + hi)
+            d, w = state.at_param(Q, m, pair)
+            if d + shift < 0:
+                hi, d_hit, w_hit = m, d, w
+            else:
+                lo = m
+        return hi, d_hit, w_hit
 
     def _contact(self, Q: NDArray, T: NDArray, s: float, kind: str, i: int, j: int, d: float,
                  w: NDArray) -> Contact:
