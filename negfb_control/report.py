@@ -43,3 +43,52 @@ def plot_success(rows: list[tuple[str, dict[str, Any]]], path: str | Path, title
     fig.savefig(buf, format="png")
     plt.close(fig)
     atomic_write_bytes(path, buf.getvalue())
+
+
+def plot_planar_trial(scene, demos, policy, paths, path: str | Path, title: str) -> None:  # noqa: ANN001
+    """One planar trial: mask cells, obstacles, demonstrations, each generated path by outcome.
+
+    ``paths`` is a list of (Trajectory, status) in cycle order.
+    """
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+    from matplotlib.patches import Circle, Rectangle
+
+    from negfb_control.io import atomic_write_bytes
+
+    fig, ax = plt.subplots(figsize=(7.0, 4.2), dpi=120)
+    if policy.mask is not None:
+        g = policy.mask.grid
+        free = ~policy.mask.protected
+        ax.imshow(free.T.astype(float), origin="lower", extent=(g.lower[0], g.upper[0], g.lower[1], g.upper[1]),
+                  cmap="Blues", alpha=0.25, vmin=0, vmax=1.6, aspect="auto")
+    for o in scene.obstacles:
+        if o.shape == "box":
+            ax.add_patch(Rectangle(o.center - o.size / 2, o.size[0], o.size[1], color="tab:red", alpha=0.6))
+        else:
+            ax.add_patch(Circle(o.center, o.radius, color="tab:red", alpha=0.6))
+    for i, d in enumerate(demos.demos):
+        ax.plot(d.x[:, 0], d.x[:, 1], color="tab:blue", lw=1.2, label="demonstration" if i == 0 else None)
+    colours = {"success": "tab:green", "collision": "tab:orange", "missed_goal": "tab:purple"}
+    for c, (traj, status) in enumerate(paths):
+        ax.plot(traj.x[:, 0], traj.x[:, 1], color=colours.get(status, "grey"), lw=1.0 if status != "success" else 2.0,
+                alpha=0.9, label=f"cycle {c}: {status}")
+    ax.plot(*scene.start, "ko", ms=4)
+    ax.plot(*scene.goal, "k*", ms=8)
+    ax.set_aspect("equal")
+    lo = np.minimum(policy.grid.lower, scene.start)
+    hi = np.maximum(policy.grid.upper, scene.goal)
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=6, loc="upper right")
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
