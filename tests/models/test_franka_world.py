@@ -193,15 +193,17 @@ def test_path_check_finds_a_thin_plate_between_two_samples(panda):
 
 
 def test_path_check_agrees_with_dense_sampling(franka_world, scene_task, rng):
-    """Random paths near the box: a brute-force check at 4 mm spacing of the tool never finds
-    a contact the path check misses, and the minimum distances agree."""
+    """Random paths near the box against a brute-force check at 40 configurations per
+    segment: the same verdict, the contact's entry between the same dense samples, and the
+    minimum distances agree."""
     scene, task = scene_task
     w = franka_world
     model = w.model
     start = solve_ik(model, task.pick, task.R_WT, finger_opening=task.finger_opening).q
-    for _trial in range(4):
-        via = np.array([0.5 + rng.uniform(-0.2, 0.2), -0.12, rng.uniform(0.1, 0.3)])
-        P = np.vstack([np.linspace(task.pick + [0, 0, 0.05], via, 8), np.linspace(via, task.place + [0, 0, 0.05], 8)[1:]])
+    verdicts = set()
+    vias = np.array([[0.30, -0.2, 0.09], [0.5, -0.12, 0.15], [0.5, -0.12, 0.36], [0.7, -0.2, 0.09]])
+    for via in vias + rng.normal(0, 0.005, vias.shape):
+        P = np.vstack([np.linspace(task.pick + [0, 0, 0.05], via, 6), np.linspace(via, task.place + [0, 0, 0.05], 6)[1:]])
         ik = solve_ik_path(model, P, task.R_WT, q_start=start, finger_opening=task.finger_opening)
         res = w.check_path(ik.q_path)
         dense = []
@@ -209,12 +211,16 @@ def test_path_check_agrees_with_dense_sampling(franka_world, scene_task, rng):
             for u in np.linspace(0, 1, 40, endpoint=False):
                 dense.append(w.check_configuration(ik.q_path[k] + u * (ik.q_path[k + 1] - ik.q_path[k])))
         dense_hit = next((i for i, c in enumerate(dense) if c.in_collision), None)
+        verdicts.add(dense_hit is None)
         if dense_hit is not None:
             assert not res.success
-            assert res.first_contact.sample <= dense_hit // 40
+            # the contact begins between the last free dense sample and the first hit
+            s_entry = res.first_contact.sample + res.first_contact.fraction
+            assert (dense_hit - 1) / 40 - 1e-9 <= s_entry <= dense_hit / 40 + 1e-9
         dense_min = min(c.min_distance for c in dense)
-        assert res.min_distance >= dense_min - 1e-9 or not res.success
-        assert res.min_distance <= dense_min + w.config.max_displacement
+        # both sample the same continuous distance, each within its spacing of the minimum
+        assert abs(res.min_distance - dense_min) <= w.config.max_displacement
+    assert verdicts == {True, False}  # the seeded paths include free and colliding ones
 
 
 def test_stopping_at_the_first_contact_finds_the_same_contact(franka_demos, franka_world, panda, scene_task):
