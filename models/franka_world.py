@@ -28,17 +28,20 @@ WorldConfig.max_displacement`` (default 1 cm) between consecutive checked config
 Along a sub-segment of bound ``D`` the distance of a pair cannot drop below
 ``max(c_0 - u D, c_1 - (1 - u) D)``, so the pair is certified free when ``c_0 + c_1 > D``
 (``> D_a + D_b`` for two moving bodies), with ``c`` a lower bound on its distance at the
-ends: first bounding spheres (closed form, vectorised over all configurations), then the
-exact FCL distance where the spheres do not suffice, then bisection with exact distances
-down to ``WorldConfig.resolution``. Hence nothing is skipped: a contact deeper than
-``resolution`` (default 0.1 mm) anywhere along the interpolated path is found. The
+ends: first bounding spheres (closed form, vectorised over all configurations); then, in
+path order, exact FCL distances where the spheres do not suffice, each of which also
+bounds the neighbouring configurations (``d - |cumulative D|``, conservative advancement);
+then bisection with exact distances down to ``WorldConfig.resolution``. Hence nothing is
+skipped: a contact deeper than ``resolution`` (default 0.1 mm) anywhere along the
+interpolated path is found. The first contact is bisected to where it begins. The
 configurations are posed by :class:`models.kinematics.JointChain`, Pinocchio's kinematics
 composed in numpy (tested equal to ``pinocchio.updateGeometryPlacements`` to 1e-12 m);
 single configurations (:meth:`FrankaWorld.check_configuration`) are posed by Pinocchio.
 
-Public API
-----------
+Public API (for ``planners`` and ``sims``)
+------------------------------------------
 :class:`WorldConfig`, :class:`FrankaWorld` (``from_scene``, ``attach_box``, ``detach``,
+``tool_positions``, ``body_names``,
 ``check_configuration`` -> :class:`ConfigurationCheck`, ``check_path`` ->
 :class:`PathCheckResult` with ``first_contact`` (:class:`Contact`) and ``min_distance``,
 ``displacement_bound``), :func:`obstacle_geometry`, :func:`load_convex_mesh`.
