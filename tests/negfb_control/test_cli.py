@@ -1,0 +1,57 @@
+"""The command line end to end on small runs: bundled demonstrations out and back in, and a
+3-D point-robot scene brought by the user."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from negfb_control.cli import main
+from negfb_control.data import DemoSet, Trajectory, load_demos, save_demos
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".npz"])
+def test_bundled_demos_round_trip_through_files(suffix, tmp_path, capsys):
+    path = tmp_path / f"demos{suffix}"
+    assert main(["demos", "--task", "planar_simple", "--out", str(path)]) == 0
+    demos = load_demos(path, n_dims=2)
+    assert len(demos) == 20 and sorted(set(demos.labels)) == ["over", "under"]
+    out = tmp_path / "run"
+    code = main(["feedback", "--task", "planar_simple", "--demos", str(path), "--trials", "2", "--cycles", "1",
+                 "--out", str(out), "--quiet"])
+    assert code == 0
+    results = json.loads((out / "results.json").read_text())
+    assert len(results["success_rate"]) == 2 and results["n_trials"] == 2
+    assert "success rate" in capsys.readouterr().out
+
+
+def test_save_and_load_keep_samples_and_labels(tmp_path, demos):
+    for name in ("d.csv", "d.npz"):
+        save_demos(demos, tmp_path / name)
+        back = load_demos(tmp_path / name)
+        assert back.labels == demos.labels
+        for a, b in zip(back.demos, demos.demos, strict=True):
+            np.testing.assert_array_equal(a.x, b.x)
+
+
+def test_three_d_point_robot_scene_from_user_files(tmp_path, rng):
+    scene = tmp_path / "scene.toml"
+    scene.write_text('name = "ball"\ndim = 3\nstart = [0.0, 0.0, 0.0]\ngoal = [1.0, 0.0, 0.0]\n'
+                     'goal_tolerance = 0.05\nrobot_radius = 0.02\n'
+                     '[[obstacles]]\nshape = "sphere"\ncenter = [0.5, 0.0, 0.0]\nradius = 0.1\n')
+    demos = []
+    for side in (1.0, -1.0):
+        t = np.linspace(0, 1, 50)
+        x = np.column_stack([t, side * 0.25 * np.sin(np.pi * t), 0.05 * np.sin(np.pi * t)])
+        demos.append(Trajectory(t, x + rng.normal(0, 1e-3, x.shape)))
+    save_demos(DemoSet(tuple(demos)), tmp_path / "demos.csv")
+    out = tmp_path / "run"
+    code = main(["feedback", "--scene", str(scene), "--demos", str(tmp_path / "demos.csv"), "--trials", "1",
+                 "--cycles", "1", "--cells", "12", "--out", str(out), "--quiet"])
+    assert code == 0
+    line = json.loads((out / "cycles.jsonl").read_text().splitlines()[0])
+    assert line["outcome"] in ("success", "collision", "missed_goal")
+    if line["outcome"] == "collision":
+        assert line["where"]["obstacle"] == "sphere0" and len(line["where"]["point"]) == 3
