@@ -33,8 +33,11 @@ def test_demos_are_verified(franka_demos, franka_world, scene_task):
         assert_allclose(d.x[0], task.pick, atol=1e-12)
         assert np.linalg.norm(d.x[-1] - task.place) <= task.goal_tolerance / 4
         assert np.all(np.diff(t) > 0) and d.t[0] == 0 and d.t[-1] == 1
-        # the grasp orientation is kept
-        assert franka_world.check_path(q, t).success
+        # the grasp orientation is kept all along
+        Qf = np.hstack([q, np.full((len(q), 2), task.finger_opening)])
+        R = franka_world.chain.frame_poses(Qf, ["tool"])[:, 0, :3, :3]
+        angle = np.arccos(np.clip((np.einsum("nij,ij->n", R, task.R_WT) - 1) / 2, -1, 1))
+        assert angle.max() <= 1e-3
 
 
 def test_behaviours_pass_where_they_should(franka_demos, scene_task):
