@@ -6,6 +6,9 @@ import numpy as np
 import pytest
 
 from negfb_control.data import DemoSet, Trajectory
+from negfb_control.threads import limit_blas_threads
+
+limit_blas_threads()  # as the command line does: small problems, no thread contention
 
 
 @pytest.fixture

@@ -131,6 +131,9 @@ def _cmd_feedback(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from negfb_control.threads import limit_blas_threads
+
+    limit_blas_threads()
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
