@@ -214,8 +214,11 @@ class DrakeExecutor:
             if fcl.status in ("execution_failed", "generator_failed"):
                 return Outcome(fcl.status, fcl.where, fcl.min_clearance, dict(fcl.details, drake="skipped"))
             if not fcl.success and cfg.precheck and not cfg.simulate_all:
-                return Outcome(fcl.status, fcl.where, fcl.min_clearance,
-                               dict(fcl.details, drake="skipped", fcl_status=fcl.status))
+                details = dict(fcl.details, drake="skipped", fcl_status=fcl.status)
+                outcome = Outcome(fcl.status, fcl.where, fcl.min_clearance, details)
+                if self.record_dir is not None:
+                    self._record_unsimulated(plan, outcome)
+                return outcome
         q, times, reason = self.joint_path(plan)
         if q is None:
             return Outcome("execution_failed", {"reason": reason}, details={"drake": "not run"})
@@ -248,6 +251,29 @@ class DrakeExecutor:
             save_recording(result.recording, path)
             details["recording"] = str(path)
         return outcome
+
+    def _record_unsimulated(self, plan: Plan, outcome: Outcome) -> None:
+        """Record a plan the pre-check rejected: the planned motion itself, the cube in the
+        hand, and the FCL contact (its witness point on the body)."""
+        q, times, _ = self.joint_path(plan)
+        if q is None:
+            return
+        n = len(q)
+        Q = np.hstack([q, np.full((n, 2), self.task.finger_opening)])
+        X = self.chain.frame_poses(Q, ["tool"])[:, 0]
+        from scipy.spatial.transform import Rotation
+
+        quat = Rotation.from_matrix(X[:, :3, :3]).as_quat()[:, [3, 0, 1, 2]]
+        witness = outcome.where.get("witness", outcome.where.get("point"))
+        rec = Recording(t=times, q=Q, cube_quat=quat, cube_p=X[:, :3, 3], p_WT=X[:, :3, 3], p_WT_ref=X[:, :3, 3],
+                        plan_q=q, plan_times=times, plan_p=X[:, :3, 3],
+                        contact_point=np.asarray(witness if witness is not None else [np.nan] * 3, dtype=float),
+                        scene=self.scene.source,
+                        outcome={"status": outcome.status, "where": outcome.where, "min_clearance": outcome.min_clearance,
+                                 "details": dict(outcome.details)})
+        path = self._record_path(q)
+        save_recording(rec, path)
+        outcome.details["recording"] = str(path)
 
     def _record_path(self, q: NDArray) -> Path:
         assert self.record_dir is not None

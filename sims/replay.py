@@ -32,9 +32,10 @@ __all__ = ["Recording", "save_recording", "load_recording", "find_recordings", "
            "make_meshcat", "CAMERA_POSITION", "CAMERA_TARGET", "RECORDING_VERSION"]
 
 RECORDING_VERSION = 1
+VISUALIZER_PREFIX = "/drake/visualizer"
 #: Camera (m, world frame): in front of the robot, to the pick side, looking at the box.
-CAMERA_POSITION = (1.55, -1.05, 0.85)
-CAMERA_TARGET = (0.40, 0.0, 0.15)
+CAMERA_POSITION = (1.25, -0.75, 0.65)
+CAMERA_TARGET = (0.35, 0.0, 0.2)
 _ARRAYS = ("t", "q", "cube_quat", "cube_p", "p_WT", "p_WT_ref", "plan_q", "plan_times", "plan_p", "contact_point")
 
 
@@ -118,7 +119,7 @@ def make_meshcat(port: int | None = 0) -> Any:
 
     params = MeshcatParams()
     params.host = "localhost"
-    if port:
+    if port is not None:
         params.port = int(port)
     return Meshcat(params)
 
@@ -135,7 +136,8 @@ class ReplayResult:
 
 
 def replay(recording: Recording, html: str | Path | None = None, failed: list[Recording] | tuple = (),
-           meshcat: Any = None, scene: Any = None, frame_period: float = 1 / 30) -> ReplayResult:
+           meshcat: Any = None, scene: Any = None, frame_period: float = 1 / 30,
+           hide: tuple[str, ...] = ()) -> ReplayResult:
     """Draw ``recording`` on meshcat and (if ``html``) write the standalone HTML replay.
 
     Parameters
@@ -150,6 +152,8 @@ def replay(recording: Recording, html: str | Path | None = None, failed: list[Re
         The :class:`negfb_control.scene.Scene` (default: read from ``recording.scene``).
     frame_period
         Seconds between animation frames.
+    hide
+        Model instances not to show (``"panda"``, ``"cube"``, ``"obstacle_box"``, ...).
     """
     from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Rgba, Role, Sphere
     from pydrake.math import RigidTransform
@@ -202,6 +206,8 @@ def replay(recording: Recording, html: str | Path | None = None, failed: list[Re
         diagram.ForcedPublish(context)
     vis.StopRecording()
     vis.PublishRecording()
+    for name in hide:
+        mc.SetProperty(f"{VISUALIZER_PREFIX}/{name}", "visible", False)
     out = None
     if html is not None:
         out = Path(html)

@@ -1,0 +1,112 @@
+"""Recordings and the meshcat replay: the round trip, the ``negfb replay`` command, and a
+headless Chromium screenshot of the standalone HTML that shows the robot was drawn."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from numpy.testing import assert_array_equal
+
+from negfb_control.interfaces import Plan
+
+pytestmark = pytest.mark.drake
+
+CHROMIUM = next((p for p in (shutil.which(n) for n in ("chromium", "chromium-browser", "google-chrome")) if p), None)
+
+
+@pytest.fixture(scope="module")
+def rejected_recording(scene, demo_paths, tmp_path_factory):
+    """A plan the FCL pre-check rejects (a demonstration pushed 5 cm into the box's side)
+    recorded without simulation: cheap, and it carries a contact point."""
+    from sims.drake_executor import DrakeExecutorConfig, make_drake_executor
+
+    out = tmp_path_factory.mktemp("recordings")
+    ex = make_drake_executor(scene, DrakeExecutorConfig(), record_dir=out)
+    from models.franka import load_panda
+    from models.kinematics import solve_ik_path
+
+    x = np.linspace(scene.start, scene.goal, 40)
+    x[:, 2] += 0.06 * np.sin(np.linspace(0, np.pi, 40))
+    model = load_panda()[0]
+    ik = solve_ik_path(model, x, ex.task.R_WT, q_start=demo_paths.joint_paths[0][0], finger_opening=ex.task.finger_opening)
+    assert ik.success
+    outcome = ex.execute(Plan(None, joint_path=ik.q_path, times=np.linspace(0, 4, 40)))
+    assert outcome.status == "collision" and outcome.details["drake"] == "skipped"
+    return Path(outcome.details["recording"]), outcome
+
+
+def test_recording_round_trip(rejected_recording, tmp_path):
+    from sims.replay import load_recording, save_recording
+
+    path, outcome = rejected_recording
+    rec = load_recording(path)
+    assert rec.status == "collision" and rec.outcome["where"]["obstacle"] == outcome.where["obstacle"]
+    assert rec.q.shape == (len(rec.t), 9) and np.all(np.isfinite(rec.contact_point))
+    again = load_recording(save_recording(rec, tmp_path / "again.npz"))
+    assert_array_equal(again.q, rec.q)
+    assert again.outcome == rec.outcome
+
+
+def test_replay_command_writes_html(rejected_recording, tmp_path, capsys):
+    from negfb_control.cli import main
+
+    path, _ = rejected_recording
+    html = tmp_path / "replay.html"
+    assert main(["replay", str(path), "--html", str(html)]) == 0
+    out = capsys.readouterr().out
+    assert "meshcat: http://localhost:" in out and "collision" in out
+    text = html.read_text()
+    assert "<html" in text.lower() and len(text) > 1_000_000  # the scene's meshes are inlined
+
+
+def test_replay_of_a_run_folder(rejected_recording, tmp_path, capsys):
+    import json
+
+    from negfb_control.cli import main
+
+    path, _ = rejected_recording
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "recordings").mkdir()
+    shutil.copy(path, run / "recordings" / "first.npz")
+    shutil.copy(path, run / "recordings" / "second.npz")
+    lines = [{"trial": 0, "cycle": c, "success": False, "outcome": "collision",
+              "details": {"recording": f"recordings/{name}.npz"}} for c, name in enumerate(("first", "second"))]
+    (run / "cycles.jsonl").write_text("".join(json.dumps(r) + "\n" for r in lines))
+    assert main(["replay", str(run), "--trial", "0", "--cycle", "1"]) == 0
+    assert (run / "replay_trial0_cycle1.html").is_file()
+    assert "1 failed path(s)" in capsys.readouterr().out
+    assert main(["replay", str(run), "--cycle", "7"]) == 2
+
+
+def _screenshot(html: Path, png: Path) -> np.ndarray:
+    import matplotlib.image
+
+    cmd = [CHROMIUM, "--headless=new", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",
+           "--enable-unsafe-swiftshader", "--window-size=800,600", "--virtual-time-budget=15000",
+           f"--screenshot={png}", html.resolve().as_uri()]
+    subprocess.run(cmd, check=True, capture_output=True, timeout=180)
+    return matplotlib.image.imread(png)[..., :3]
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(CHROMIUM is None, reason="needs Debian's chromium (installed by .ci/run)")
+def test_headless_chromium_draws_the_robot(rejected_recording, tmp_path):
+    """Render the replay with and without the robot: the robot's pixels must differ, and
+    they must be its light grey (the Panda's visual meshes are white)."""
+    from sims.replay import load_recording, replay
+
+    rec = load_recording(rejected_recording[0])
+    with_robot = replay(rec, tmp_path / "robot.html").html
+    without = replay(rec, tmp_path / "empty.html", hide=("panda",)).html
+    a = _screenshot(with_robot, tmp_path / "robot.png")
+    b = _screenshot(without, tmp_path / "empty.png")
+    assert a.shape == b.shape == (600, 800, 3)
+    changed = np.abs(a - b).max(axis=2) > 0.1
+    assert changed.mean() > 0.01, "the robot changed fewer than 1 % of the pixels"
+    grey = (a.min(axis=2) > 0.55) & (a.max(axis=2) - a.min(axis=2) < 0.08)
+    assert (changed & grey).sum() > 0.3 * changed.sum(), "the changed pixels are not the robot's light grey"
