@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import statistics
 import time
@@ -30,13 +31,19 @@ from models.franka_task import FRANKA_SCENE, load_franka_task
 from models.franka_world import WorldConfig
 from models.kinematics import solve_ik, solve_ik_path, tool_fk_function
 
+_CPU: list[float] = []
+
 
 def _median_ms(fn, repeats: int) -> tuple[float, list[float]]:
-    times = []
+    """Median wall time (ms); the median CPU time of the same runs goes to ``_CPU``, which is
+    what to compare when other processes share the machine."""
+    times, cpu = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
+        cpu.append((time.process_time() - c0) * 1e3)
         times.append((time.perf_counter() - t0) * 1e3)
+    _CPU.append(statistics.median(cpu))
     return statistics.median(times), times
 
 
@@ -58,6 +65,7 @@ def run(repeats: int = 30, seed: int = 0, scene_path: str | Path = FRANKA_SCENE)
     paths["average (collides)"] = solve_ik_path(model, mean, task.R_WT, q_start=start,
                                                 finger_opening=task.finger_opening).q_path
     out: dict = {
+        "load_average_1min": os.getloadavg()[0],
         "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine(),
                     "system": platform.platform()},
         "repeats": repeats,
@@ -68,7 +76,7 @@ def run(repeats: int = 30, seed: int = 0, scene_path: str | Path = FRANKA_SCENE)
         med, _ = _median_ms(lambda q=q: world.check_path(q), repeats)
         res = world.check_path(q)
         out["path_check"][name] = {
-            "n_samples": len(q), "median_ms": med, "status": res.status,
+            "n_samples": len(q), "median_ms": med, "median_cpu_ms": _CPU[-1], "status": res.status,
             "min_distance_m": res.min_distance, "n_configurations": res.n_configurations,
             "n_exact_queries": res.n_exact,
         }
@@ -79,7 +87,7 @@ def run(repeats: int = 30, seed: int = 0, scene_path: str | Path = FRANKA_SCENE)
     med, _ = _median_ms(lambda: fast.check_path(q), repeats)
     res = fast.check_path(q)
     out["path_check"]["average, stop at first contact"] = {
-        "n_samples": len(q), "median_ms": med, "status": res.status,
+        "n_samples": len(q), "median_ms": med, "median_cpu_ms": _CPU[-1], "status": res.status,
         "min_distance_m": res.min_distance, "n_configurations": res.n_configurations,
         "n_exact_queries": res.n_exact,
     }
@@ -88,16 +96,18 @@ def run(repeats: int = 30, seed: int = 0, scene_path: str | Path = FRANKA_SCENE)
     fk(q1)
     n_inner = 1000
     med, _ = _median_ms(lambda: [fk(q1) for _ in range(n_inner)], max(3, repeats // 5))
+    cpu1 = _CPU[-1]
     fk100 = fk.map(100)
     Q = paths["over"].T.copy()
     fk100(Q)
     med100, _ = _median_ms(lambda: fk100(Q), repeats)
-    out["symbolic_fk"] = {"single_eval_us": med / n_inner * 1e3, "map_100_ms": med100}
+    out["symbolic_fk"] = {"single_eval_us": med / n_inner * 1e3, "single_eval_cpu_us": cpu1 / n_inner * 1e3,
+                          "map_100_ms": med100, "map_100_cpu_ms": _CPU[-1]}
     x = cartesian["over"]
     med_ik, _ = _median_ms(lambda: solve_ik_path(model, x, task.R_WT, q_start=start,
                                                  finger_opening=task.finger_opening), repeats)
     ik = solve_ik_path(model, x, task.R_WT, q_start=start, finger_opening=task.finger_opening)
-    out["ik_path"] = {"n_points": len(x), "median_ms": med_ik, "status": ik.status,
+    out["ik_path"] = {"n_points": len(x), "median_ms": med_ik, "median_cpu_ms": _CPU[-1], "status": ik.status,
                       "max_position_error_m": float(ik.position_errors.max()), "iterations": ik.iterations}
     return out
 
@@ -113,12 +123,15 @@ def main(argv: list[str] | None = None) -> int:
     result = run(args.repeats, args.seed)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
+    print(f"load average (1 min) at start: {result['load_average_1min']:.2f}; medians, wall (CPU)")
     for name, r in result["path_check"].items():
-        print(f"path check {name:20s} {r['median_ms']:7.2f} ms  {r['status']}  "
+        print(f"path check {name:32s} {r['median_ms']:7.2f} ms ({r['median_cpu_ms']:.2f})  {r['status']}  "
               f"({r['n_configurations']} configurations, {r['n_exact_queries']} exact queries)")
-    print(f"symbolic FK: {result['symbolic_fk']['single_eval_us']:.1f} us / eval, "
-          f"{result['symbolic_fk']['map_100_ms']:.3f} ms for 100 (map)")
-    print(f"IK of a {result['ik_path']['n_points']}-point path: {result['ik_path']['median_ms']:.1f} ms")
+    fk = result["symbolic_fk"]
+    print(f"symbolic FK: {fk['single_eval_us']:.1f} us ({fk['single_eval_cpu_us']:.1f}) / eval, "
+          f"{fk['map_100_ms']:.3f} ms ({fk['map_100_cpu_ms']:.3f}) for 100 (map)")
+    ik = result["ik_path"]
+    print(f"IK of a {ik['n_points']}-point path: {ik['median_ms']:.1f} ms ({ik['median_cpu_ms']:.1f})")
     return 0
 
 
