@@ -1,0 +1,101 @@
+"""The Drake executor: contacts judged from Drake's contact results, the FCL pre-check,
+timing derived for untimed plans, and a demonstration carried to the place pose."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from negfb_control.interfaces import Plan
+
+pytestmark = pytest.mark.drake
+
+CONTACT_TOL = 5e-3  # m: Drake's contact point lies on (or within the penetration of) the box
+
+
+def _ids(sim, body_name):
+    plant = sim.plant
+    if body_name == "cube":
+        body = sim.cube
+    else:
+        body = plant.GetBodyByName(body_name)
+    return list(plant.GetCollisionGeometriesForBody(body))
+
+
+@pytest.fixture(scope="module")
+def straight_plan(scene, demo_paths):
+    """Pick to place along a low arc straight through the box: a collision."""
+    from models.franka import load_panda
+    from models.franka_task import franka_task
+    from models.kinematics import solve_ik_path
+
+    task = franka_task(scene)
+    x = np.linspace(scene.start, scene.goal, 40)
+    x[:, 2] += 0.06 * np.sin(np.linspace(0, np.pi, 40))
+    ik = solve_ik_path(load_panda()[0], x, task.R_WT, q_start=demo_paths.joint_paths[0][0],
+                       finger_opening=task.finger_opening)
+    assert ik.success
+    return Plan(None, joint_path=ik.q_path, times=np.linspace(0.0, 4.0, 40))
+
+
+def test_contact_classification(executor):
+    cls = executor._classify
+    sim = executor.sim
+    cube, box, table = _ids(sim, "cube")[0], _ids(sim, "box")[0], _ids(sim, "table")[0]
+    hand, link3, link5 = _ids(sim, "panda_hand")[0], _ids(sim, "panda_link3")[0], _ids(sim, "panda_link5")[0]
+    finger = _ids(sim, "panda_leftfinger")[0]
+    assert cls.failing(cube, table) is None  # the cube rests on the table
+    assert cls.failing(box, cube) == ("cube", "box")
+    assert cls.failing(finger, box) == ("panda_leftfinger", "box")
+    assert cls.failing(link5, table) == ("panda_link5", "table")
+    assert cls.failing(hand, cube) is None and cls.failing(finger, cube) is None  # holding it
+    assert cls.failing(link3, cube) == ("cube", "panda_link3")
+
+
+def test_collision_with_the_box_from_drake_contacts(executor, straight_plan, scene):
+    out = executor.execute(straight_plan)
+    assert out.status == "collision"
+    w = out.where
+    assert w["obstacle"] == "box" and w["kind"] == "drake_contact"
+    assert w["body"] in {"cube", "panda_hand", "panda_leftfinger", "panda_rightfinger"} or w["body"].startswith("panda_link")
+    assert 0 < w["t"] < 4.0 and 0 <= w["sample"] < 40
+    box = next(o for o in scene.obstacles if o.name == "box")
+    assert abs(box.distance(np.array([w["contact_point"]]))[0]) < CONTACT_TOL
+    assert out.details["fcl_status"] == "collision" and out.details["agree"]
+    assert out.details["sim_time_s"] < 4.0  # stopped at the first contact
+
+
+def test_precheck_failure_skips_the_simulation(scene, straight_plan):
+    from sims.drake_executor import make_drake_executor
+
+    ex = make_drake_executor(scene)
+    out = ex.execute(straight_plan)
+    assert out.status == "collision" and out.details["drake"] == "skipped"
+
+
+def test_untimed_plan_gets_the_task_duration(executor, demo_paths):
+    q = demo_paths.joint_paths[0]
+    q_out, times, reason = executor.joint_path(Plan(None, joint_path=q))
+    assert reason == "" and times[0] == 0.0 and times[-1] == pytest.approx(executor.task.duration)
+    assert np.all(np.diff(times) > 0)
+    _, _, reason = executor.joint_path(Plan(None))
+    assert reason
+
+
+@pytest.mark.slow
+def test_a_demonstration_is_carried_to_the_place_pose(executor, demo_paths, tmp_path):
+    """A verified demonstration: success in Drake as in FCL, the cube within tolerance."""
+    from dataclasses import replace
+
+    from sims.drake_executor import DrakeExecutor
+    from sims.replay import load_recording
+
+    ex = DrakeExecutor(executor.scene, replace(executor.config, record_dir=str(tmp_path)))
+    i = demo_paths.demos.labels.index("left")
+    out = ex.execute(Plan(demo_paths.demos.demos[i], joint_path=demo_paths.joint_paths[i], times=demo_paths.times[i]))
+    assert out.status == "success", out
+    assert out.details["goal_distance"] < ex.task.goal_tolerance
+    assert out.details["agree"]
+    assert out.details["max_tracking_error"] < 0.03  # 400 N/m tracks to about a centimetre
+    rec = load_recording(out.details["recording"])
+    assert rec.status == "success" and rec.t[-1] > demo_paths.times[i][-1] - demo_paths.times[i][0]
