@@ -551,7 +551,7 @@ class FrankaWorld:
         """Sphere lower bounds (n_cfg, n_obs_pairs) (shift added) and (n_cfg, n_self_pairs)."""
         n = len(X)
         Xs = X[:, self._sph_joint]  # (n, S, 4, 4)
-        C = (Xs[:, :, :3, :3] @ self._sph_c[:, :, None])[..., 0] + Xs[:, :, :3, 3]  # (n, S, 3)
+        C = np.einsum("nsij,sj->nsi", Xs[:, :, :3, :3], self._sph_c, optimize=False) + Xs[:, :, :3, 3]  # (n, S, 3)
         lb_bo = np.empty((n, len(self.bodies), len(self.obstacles)))
         starts = self._body_starts()
         for oi, o in enumerate(self.obstacles):
@@ -559,8 +559,9 @@ class FrankaWorld:
             lb_bo[:, :, oi] = np.minimum.reduceat(d, starts, axis=1)
         lb_obs = lb_bo[:, self._obs_a, self._obs_o] + self._obs_shift
         if len(self._sp_id):
-            diff = C[:, self._sp_a] - C[:, self._sp_b]
-            dd = np.sqrt(np.einsum("nki,nki->nk", diff, diff)) - self._sph_r_pair
+            Ct = np.ascontiguousarray(C.transpose(2, 0, 1))  # (3, n, S)
+            dx = Ct[:, :, self._sp_a] - Ct[:, :, self._sp_b]
+            dd = np.sqrt(dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2]) - self._sph_r_pair
             lb_self = np.minimum.reduceat(dd, self._sp_starts, axis=1)
         else:
             lb_self = np.zeros((n, 0))
@@ -815,17 +816,22 @@ class FrankaWorld:
 
 
 def _sdf(o: Obstacle, P: NDArray) -> NDArray:
-    """Signed distance from points ``P`` (..., 3) to an axis-aligned obstacle (closed form)."""
-    p = P - np.asarray(o.center, dtype=float)
+    """Signed distance from points ``P`` (..., 3) to an axis-aligned obstacle (closed form).
+
+    Written per coordinate: numpy reduces a short last axis slowly.
+    """
+    c = np.asarray(o.center, dtype=float)
+    x, y, z = P[..., 0] - c[0], P[..., 1] - c[1], P[..., 2] - c[2]
     if o.shape == "sphere":
-        return np.sqrt(np.einsum("...i,...i->...", p, p)) - float(o.radius)
+        return np.sqrt(x * x + y * y + z * z) - float(o.radius)
     if o.shape == "box":
-        q = np.abs(p) - np.asarray(o.size, dtype=float) / 2
-        qp = np.maximum(q, 0.0)
-        return np.sqrt(np.einsum("...i,...i->...", qp, qp)) + np.minimum(q.max(axis=-1), 0.0)
+        h = np.asarray(o.size, dtype=float) / 2
+        qx, qy, qz = np.abs(x) - h[0], np.abs(y) - h[1], np.abs(z) - h[2]
+        ox, oy, oz = np.maximum(qx, 0.0), np.maximum(qy, 0.0), np.maximum(qz, 0.0)
+        return np.sqrt(ox * ox + oy * oy + oz * oz) + np.minimum(np.maximum(np.maximum(qx, qy), qz), 0.0)
     if o.shape == "cylinder":
-        radial = np.hypot(p[..., 0], p[..., 1]) - float(o.radius)
-        axial = np.abs(p[..., 2]) - float(o.height) / 2
+        radial = np.sqrt(x * x + y * y) - float(o.radius)
+        axial = np.abs(z) - float(o.height) / 2
         return np.hypot(np.maximum(radial, 0.0), np.maximum(axial, 0.0)) + np.minimum(np.maximum(radial, axial), 0.0)
     raise ValueError(f"obstacle {o.name!r}: unknown shape {o.shape!r}")
 
