@@ -310,3 +310,12 @@ def test_half_millimetre_contacts_between_samples_are_found(panda):
             assert gap - 1e-6 <= res.min_distance <= gap + world.config.max_displacement
         else:
             assert res.first_contact.other == "ball" and res.first_contact.distance < 0
+
+
+def test_broad_phase_sdf_matches_the_scene_closed_forms(rng):
+    from models.franka_world import _sdf
+
+    P = rng.uniform(-0.5, 0.5, (500, 3))
+    for o in (_sphere("s", [0.1, 0, 0], 0.2), _box("b", [0, 0.1, 0], [0.2, 0.3, 0.1]),
+              Obstacle("cylinder", np.array([0.0, 0.0, 0.1]), radius=0.15, height=0.2, name="c")):
+        assert_allclose(_sdf(o, P), o.distance(P), atol=1e-12)
