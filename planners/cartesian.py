@@ -12,8 +12,10 @@ works whatever the scene's units and the number of knots:
     J / n = (1/n) sum_k -log(pi*(x_k | t_k) / peak_k + eps)
             + smoothness (1/n) sum_k || (n - 1)^2 (x_{k+1} - 2 x_k + x_{k-1}) / s ||^2
 
-with ``s`` (d,) the demonstrations' spread per axis and ``peak_k`` the peak of p+ at t_k
-(:mod:`planners.density`); DESIGN's lambda on axis j is ``smoothness (n-1)^4 / s_j^2``.
+with ``s`` the demonstrations' spread (the root mean square over the axes of their
+standard deviations: one number, so the smoothness stays isotropic as in DESIGN.md) and
+``peak_k`` the peak of p+ at t_k (:mod:`planners.density`); DESIGN's lambda is
+``smoothness (n-1)^4 / s^2``.
 The positions are bounded to the policy's grid box. IPOPT (exact Hessian, MUMPS) solves
 it from a seeded draw of the policy (``negfb_control.sampling.SampleGenerator``).
 
@@ -36,8 +38,8 @@ from numpy.typing import NDArray
 
 from planners.density import DENSITY_MODES, MASK_MODES, KnotDensity, build_knot_densities
 
-__all__ = ["OptimiseConfig", "OptimiseResult", "optimise_cartesian", "path_cost", "ipopt_options",
-           "SUCCESS_STATUSES", "knot_times"]
+__all__ = ["OptimiseConfig", "OptimiseResult", "optimise_cartesian", "path_cost", "knot_costs", "ipopt_options",
+           "SUCCESS_STATUSES", "knot_times", "SolverCache", "cost_function", "pin_ends"]
 
 SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
@@ -53,6 +55,9 @@ class OptimiseConfig:
     blur of the mask, in mask cells. max_iter, tol: IPOPT's. accept_acceptable: count
     IPOPT's ``Solved_To_Acceptable_Level`` as converged. warm_start: start from the
     previous solution when the policy has not changed since (otherwise a fresh draw).
+    expand: let CasADi expand the NLP to scalar expressions (``None``: only for the Franka,
+    where it builds in about 1 s and solves about 5x faster; for the point robot it builds
+    slower and solves no faster). Built solvers are cached by structure.
     """
 
     n_knots: int | None = None
@@ -65,6 +70,7 @@ class OptimiseConfig:
     tol: float = 1e-6
     accept_acceptable: bool = True
     warm_start: bool = False
+    expand: bool | None = None
 
     def __post_init__(self) -> None:
         checks = [
@@ -109,29 +115,77 @@ def knot_times(n_knots: int) -> NDArray[np.float64]:
     return np.linspace(0.0, 1.0, n_knots)
 
 
-def ipopt_options(config: OptimiseConfig) -> dict[str, Any]:
+def ipopt_options(config: OptimiseConfig, expand: bool = False) -> dict[str, Any]:
+    """IPOPT's options: exact Hessian, MUMPS, quiet; ``expand`` when ``config.expand`` is None."""
     return {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
             "ipopt.max_iter": config.max_iter, "ipopt.tol": config.tol,
             "ipopt.acceptable_tol": max(1e-4, 100 * config.tol), "ipopt.acceptable_iter": 10,
             "ipopt.hessian_approximation": "exact", "ipopt.linear_solver": "mumps",
-            "ipopt.mu_strategy": "adaptive"}
+            "ipopt.mu_strategy": "adaptive", "expand": expand if config.expand is None else config.expand}
 
 
-def path_cost(density: KnotDensity, points: list[Any], scale: NDArray[np.float64], smoothness: float,
+def knot_costs(density: KnotDensity, eps: float) -> ca.Function:
+    """``c(x (d, 1), theta) = -log(pi* / peak + eps)``, the policy term of one knot."""
+    x = density.sym.sym("x", density.function.size1_in(0))
+    th = density.sym.sym("theta", density.function.size1_in(1))
+    return ca.Function("knot_cost", [x, th], [-ca.log(density.function(x, th) + eps)])
+
+
+def path_cost(density: KnotDensity, X: Any, Theta: Any, inv_scale: Any, smoothness: float,
               eps: float) -> tuple[Any, Any, Any]:
-    """``(J / n, policy part, smoothness part)`` as CasADi expressions of the knot positions
-    ``points`` (n columns (d, 1))."""
-    n = len(points)
-    inv_s = ca.DM(1.0 / np.asarray(scale, float))
-    nll = 0
-    for k, x in enumerate(points):
-        nll = nll - ca.log(density.rel_density(k, x) + eps)
-    smooth = 0
-    c = float((n - 1) ** 2)
-    for k in range(1, n - 1):
-        a = c * (points[k + 1] - 2 * points[k] + points[k - 1]) * inv_s
-        smooth = smooth + ca.sumsqr(a)
-    return nll / n + smoothness * smooth / n, nll / n, smooth / n
+    """``(J / n, policy part, smoothness part)`` for the knot positions ``X`` (d, n) (MX),
+    the knots' density numbers ``Theta`` (n_theta, n) and ``inv_scale`` (d, 1) = 1 / s."""
+    n = X.shape[1]
+    nll = ca.sum2(knot_costs(density, eps).map(n)(X, Theta)) / n
+    D = float((n - 1) ** 2) * (X[:, 2:] - 2 * X[:, 1:-1] + X[:, :-2])
+    smooth = ca.sumsqr(D * ca.repmat(inv_scale, 1, n - 2)) / n
+    return nll + smoothness * smooth, nll, smooth
+
+
+class SolverCache:
+    """Built solvers by structure key (a small LRU): building the NLP and its exact
+    Hessian is the expensive part, and within a trial the structure changes only when a
+    failure adds a factor."""
+
+    def __init__(self, size: int = 8) -> None:
+        self.size = size
+        self._items: dict[Any, Any] = {}
+        self.hits = 0
+
+    def get(self, key: Any, build: Any) -> tuple[Any, bool]:
+        if key is not None and key in self._items:
+            self.hits += 1
+            value = self._items.pop(key)
+            self._items[key] = value
+            return value, True
+        value = build()
+        if key is not None:
+            self._items[key] = value
+            while len(self._items) > self.size:
+                self._items.pop(next(iter(self._items)))
+        return value, False
+
+
+_CACHE = SolverCache()
+
+
+def path_scale(policy: Any) -> float:
+    """The one length ``s`` of the smoothness term: RMS of the demonstrations' per-axis spread."""
+    return float(np.sqrt(np.mean(np.asarray(policy.positive.scale[1:], float) ** 2)))
+
+
+def cost_function(policy: Any, n_knots: int | None = None, config: OptimiseConfig | None = None,
+                  mu_initial: NDArray[np.float64] | None = None) -> ca.Function:
+    """The optimiser's cost as a CasADi function of a whole path: ``J(X (d, n)) -> J / n``
+    (the objective IPOPT sees, start and goal included as the path's first and last
+    columns). For tests and for researchers inspecting a path's cost."""
+    cfg = config or OptimiseConfig()
+    n = n_knots or cfg.n_knots or len(policy.times)
+    density = build_knot_densities(policy, knot_times(n), cfg.density, cfg.mask, cfg.mask_sigma, mu_initial)
+    X = density.sym.sym("X", policy.grid.n_dims, n)
+    inv_s = ca.DM(np.full(policy.grid.n_dims, 1.0 / path_scale(policy)))
+    J, _, _ = path_cost(density, X, ca.DM(density.theta), inv_s, cfg.smoothness, cfg.eps)
+    return ca.Function("J", [X], [J], ["X"], ["J"])
 
 
 def _resample(x: NDArray[np.float64], t_from: NDArray[np.float64], t_to: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -181,31 +235,41 @@ def optimise_cartesian(policy: Any, start: NDArray[np.float64], goal: NDArray[np
     try:
         mu0 = policy.mu(x0) if cfg.mask == "initial" else None
         density = build_knot_densities(policy, t, cfg.density, cfg.mask, cfg.mask_sigma, mu0)
-        z = ca.SX.sym("x", d, n - 2)
-        points = [ca.DM(start)] + [z[:, k] for k in range(n - 2)] + [ca.DM(goal)]
-        scale = policy.positive.scale[1:]
-        J, nll, smooth = path_cost(density, points, scale, cfg.smoothness, cfg.eps)
-        zv = ca.vec(z)
-        solver = ca.nlpsol("cartesian", "ipopt", {"x": zv, "f": J}, ipopt_options(cfg))
-        parts = ca.Function("parts", [zv], [J, nll, smooth])
+        n_theta = density.theta.shape[0]
+
+        def build() -> tuple[ca.Function, ca.Function]:
+            z = ca.MX.sym("x", d, n - 2)
+            par = ca.MX.sym("p", n_theta * n + 3 * d)
+            Theta = ca.reshape(par[:n_theta * n], n_theta, n)
+            s_, g_, inv_s = (par[n_theta * n + i * d:n_theta * n + (i + 1) * d] for i in range(3))
+            X = ca.horzcat(s_, z, g_)
+            J, nll, smooth = path_cost(density, X, Theta, inv_s, cfg.smoothness, cfg.eps)
+            zv = ca.vec(z)
+            solver = ca.nlpsol("cartesian", "ipopt", {"x": zv, "p": par, "f": J}, ipopt_options(cfg))
+            return solver, ca.Function("parts", [zv, par], [J, nll, smooth])
+
+        key = None if density.key is None else ("cartesian", n, d, density.key, cfg)
+        (solver, parts), cached = _CACHE.get(key, build)
     except Exception as exc:  # noqa: BLE001 -- a failed build is a reported outcome
         return OptimiseResult(False, f"error: {type(exc).__name__}: {exc}", x0, t, float("nan"), 0, 0.0,
                               time.perf_counter() - t0, x0)
     build_s = time.perf_counter() - t0
+    par = np.concatenate([density.theta.ravel(order="F"), start, goal, np.full(d, 1.0 / path_scale(policy))])
     lbx = np.tile(lo, n - 2)
     ubx = np.tile(hi, n - 2)
     z0 = x0[1:-1].ravel()  # (n-2, d) row-major == the columns of z (d, n-2), stacked by ca.vec
     accepted = SUCCESS_STATUSES if cfg.accept_acceptable else SUCCESS_STATUSES[:1]
-    return _solve(solver, parts, z0, lbx, ubx, start, goal, t, x0, build_s, density.info, accepted)
+    info = dict(density.info, solver_cached=cached)
+    return _solve(solver, parts, z0, par, lbx, ubx, start, goal, t, x0, build_s, info, accepted)
 
 
-def _solve(solver: ca.Function, parts: ca.Function, z0: NDArray, lbx: NDArray, ubx: NDArray,
+def _solve(solver: ca.Function, parts: ca.Function, z0: NDArray, par: NDArray, lbx: NDArray, ubx: NDArray,
            start: NDArray, goal: NDArray, t: NDArray, x0: NDArray, build_s: float,
            info: dict[str, Any], accepted: tuple[str, ...] = SUCCESS_STATUSES) -> OptimiseResult:
     d = len(start)
     try:
         t0 = time.perf_counter()
-        sol = solver(x0=z0, lbx=lbx, ubx=ubx)
+        sol = solver(x0=z0, p=par, lbx=lbx, ubx=ubx)
         solve_s = time.perf_counter() - t0
         st = solver.stats()
         status = str(st.get("return_status", "unknown"))
@@ -215,10 +279,10 @@ def _solve(solver: ca.Function, parts: ca.Function, z0: NDArray, lbx: NDArray, u
         return OptimiseResult(False, f"error: {type(exc).__name__}: {exc}", x0, t, float("nan"), 0, 0.0, build_s, x0,
                               dict(info))
     x = np.vstack([start, z.reshape(-1, d), goal])
-    J, nll, smooth = (float(v) for v in parts(z))
+    J, nll, smooth = (float(v) for v in parts(z, par))
     finite = bool(np.all(np.isfinite(x)) and np.isfinite(J))
     if not finite:
         status = "nan"
     success = finite and status in accepted
-    stats = dict(info, policy_cost=nll, smoothness_cost=smooth, initial_cost=float(parts(z0)[0]))
+    stats = dict(info, policy_cost=nll, smoothness_cost=smooth, initial_cost=float(parts(z0, par)[0]))
     return OptimiseResult(success, status, x, t, J, iterations, solve_s, build_s, x0, stats)

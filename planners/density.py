@@ -11,13 +11,13 @@ resulting Gaussians are turned into CasADi expressions):
   has pi_alpha_i(t_k, x) = p_i(t_k) p_i(x | t_k), again a Gaussian mixture in x
   (``negfb_control.experts.AvoidanceExpert``);
 - the mask mu(x) is piecewise constant (one bit per mask cell), so it has no useful
-  derivative. It enters either as a smooth interpolant (``mask="smooth"``: the protected
-  bits blurred by a Gaussian of ``mask_sigma`` cells and read through a cubic B-spline) or
-  as constants frozen at the initial guess (``mask="initial"``).
+  derivative. It enters either smoothed (``mask="smooth"``: the protected cells blurred
+  by a Gaussian of ``mask_sigma`` cells, in closed form, :func:`smooth_mask`) or as
+  constants frozen at the initial guess (``mask="initial"``).
 
-Grid policies without a closed form (MoE's accumulated grid) use ``mode="grid"``: a cubic
-B-spline interpolant over (t, x) of the log of the policy's grid density, floored at
-``grid_floor`` times each phase's maximum. NW refits a GMM, so it has the closed form of
+Grid policies without a closed form (MoE's accumulated grid) use ``mode="grid"``: an
+interpolating cubic B-spline over (t, x) of the log of the policy's grid density, floored
+at ``grid_floor`` times each phase's maximum (:func:`cubic_bspline`). NW refits a GMM, so it has the closed form of
 its current expert.
 
 Every knot's density is reported relative to a reference (the peak of p+ at that phase, or
@@ -35,10 +35,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
-from scipy.ndimage import gaussian_filter
 
-__all__ = ["KnotDensity", "build_knot_densities", "gaussian_mixture_terms", "smooth_mask", "grid_interpolant",
-           "DENSITY_MODES", "MASK_MODES"]
+__all__ = ["KnotDensity", "build_knot_densities", "smooth_mask", "grid_interpolant", "cubic_bspline", "DENSITY_MODES", "MASK_MODES"]
 
 DENSITY_MODES = ("auto", "analytic", "grid")
 MASK_MODES = ("smooth", "initial")
@@ -67,13 +65,32 @@ def _gaussians(log_w: NDArray[np.float64], means: NDArray[np.float64], covs: NDA
     return _Gaussians(log_c[keep], means[keep], np.linalg.inv(chol[keep]))
 
 
-def gaussian_mixture_terms(x: Any, g: _Gaussians) -> list[Any]:
-    """The CasADi terms log c_j - 0.5 |L_j^-1 (x - m_j)|^2, one per component."""
-    terms = []
-    for j in range(len(g.log_c)):
-        r = ca.mtimes(ca.DM(g.chol_inv[j]), x - ca.DM(g.means[j]))
-        terms.append(float(g.log_c[j]) - 0.5 * ca.sumsqr(r))
-    return terms
+_PAD_LOG = -700.0  # log c of a padding component: exp() is 1e-304, never NaN
+
+
+def _pack(g: _Gaussians, n_slots: int, d: int) -> NDArray[np.float64]:
+    """Gaussian terms as ``n_slots`` blocks (log c, mean (d), chol_inv (d*d) row-major), padded."""
+    block = np.zeros((n_slots, 1 + d + d * d))
+    block[:, 0] = _PAD_LOG
+    block[:, 1 + d:] = np.eye(d).ravel()
+    m = min(n_slots, len(g.log_c))
+    order = np.argsort(-g.log_c)[:m]
+    block[:m, 0] = g.log_c[order]
+    block[:m, 1:1 + d] = g.means[order]
+    block[:m, 1 + d:] = g.chol_inv[order].reshape(m, d * d)
+    return block.ravel()
+
+
+def _terms(x: Any, theta: Any, offset: int, n_slots: int, d: int) -> list[Any]:
+    """log c_j - 0.5 |L_j^-1 (x - m_j)|^2 for the packed blocks of ``theta`` from ``offset``."""
+    size = 1 + d + d * d
+    out = []
+    for j in range(n_slots):
+        b = offset + j * size
+        mean = theta[b + 1:b + 1 + d]
+        L = ca.reshape(theta[b + 1 + d:b + size], d, d).T  # row-major in theta
+        out.append(theta[b] - 0.5 * ca.sumsqr(ca.mtimes(L, x - mean)))
+    return out
 
 
 def _logsumexp(terms: list[Any]) -> Any:
@@ -84,22 +101,79 @@ def _logsumexp(terms: list[Any]) -> Any:
     return m + ca.log(ca.sum1(ca.exp(v - m)))
 
 
+def _runs(protected: NDArray[np.bool_]) -> list[tuple[tuple[int, ...], int, int]]:
+    """Maximal runs of protected cells along the last axis: (leading index, first, stop)."""
+    runs = []
+    flat = protected.reshape(-1, protected.shape[-1])
+    for row, line in enumerate(flat):
+        lead = np.unravel_index(row, protected.shape[:-1]) if protected.ndim > 1 else ()
+        padded = np.r_[False, line, False].astype(int)
+        edges = np.flatnonzero(np.diff(padded))
+        for a, b in zip(edges[::2], edges[1::2], strict=True):
+            runs.append((tuple(int(i) for i in lead), int(a), int(b)))
+    return runs
+
+
 def smooth_mask(mask: Any, sigma_cells: float) -> ca.Function:
-    """``protected(x)`` in [0, 1]: the mask's protected bits blurred by ``sigma_cells`` cells,
-    as a cubic B-spline over the cell centres (0 outside the mask's box, where mu = 1)."""
-    bits = mask.protected.astype(float)
-    if sigma_cells > 0:
-        bits = gaussian_filter(bits, sigma_cells, mode="nearest")
-    axes = [np.asarray(a, float) for a in mask.grid.axes]
-    return ca.interpolant("protected", "bspline", axes, bits.ravel(order="F"))
+    """``protected(x)`` in [0, 1]: the mask's protected cells blurred by a Gaussian of
+    ``sigma_cells`` cells, in closed form.
+
+    The blur of a box's indicator is separable, prod_j [Phi((x_j - lo_j) / s_j) -
+    Phi((x_j - hi_j) / s_j)]; the protected cells are merged into runs along the last axis
+    (boxes) and their blurs summed (they are disjoint, so the sum stays in [0, 1]). It is the
+    continuous counterpart of ``scipy.ndimage.gaussian_filter`` of the bits (zero outside),
+    smooth everywhere with exact derivatives; a cubic B-spline fit of the 30^3 bits instead
+    took 4 s per policy.
+    ``sigma_cells = 0`` is treated as 1e-3 cells (a nearly sharp mask).
+    """
+    grid = mask.grid
+    d = grid.n_dims
+    cs = grid.cell_size
+    s = np.maximum(sigma_cells, 1e-3) * cs * np.sqrt(2.0)
+    x = ca.SX.sym("x", d)
+    total = 0
+    for lead, a, b in _runs(np.asarray(mask.protected, bool)):
+        lo_idx = np.array([*lead, a], float)
+        hi_idx = np.array([*lead, b], float)
+        hi_idx[:-1] += 1
+        lo, hi = grid.lower + lo_idx * cs, grid.lower + hi_idx * cs
+        term = 1
+        for j in range(d):
+            term = term * 0.5 * (ca.erf((x[j] - lo[j]) / s[j]) - ca.erf((x[j] - hi[j]) / s[j]))
+        total = total + term
+    return ca.Function("protected", [x], [total])
+
+
+def cubic_bspline(axes: list[NDArray[np.float64]], values: NDArray[np.float64], pad: int = 3) -> ca.Function:
+    """An interpolating cubic B-spline over a regular grid, as a CasADi function of (D, 1).
+
+    ``axes`` are uniformly spaced coordinates, ``values`` of shape ``[len(a) for a in axes]``.
+    The coefficients come from ``scipy.ndimage.spline_filter`` (a recursive filter, linear
+    in the number of values) on the grid padded by ``pad`` edge values per side, and feed
+    ``casadi.bspline`` directly; CasADi's own ``interpolant("bspline")`` solves a sparse
+    system instead, which took 14 s for 100 x 24 x 24 values. Zero outside the padded grid.
+    """
+    from scipy.ndimage import spline_filter
+
+    padded = np.pad(np.asarray(values, float), pad, mode="edge")
+    coeffs = spline_filter(padded, order=3, mode="mirror")
+    knots = []
+    for a in axes:
+        a = np.asarray(a, float)
+        h = (a[-1] - a[0]) / (len(a) - 1)
+        # basis j is centred on padded sample j: knots from 2 steps before the first
+        knots.append((a[0] + h * np.arange(-pad - 2, len(a) + pad + 2)).tolist())
+    z = ca.MX.sym("z", len(axes))
+    v = ca.bspline(z, ca.DM(coeffs.ravel(order="F")), knots, [3] * len(axes), 1, {})
+    return ca.Function("cubic_bspline", [z], [v])
 
 
 def grid_interpolant(times: NDArray[np.float64], grid: Any, density: NDArray[np.float64],
                      floor: float) -> tuple[ca.Function, float]:
     """A cubic B-spline over (t, x) of ``log(density / row max)`` floored at ``log(floor)``.
 
-    Returns the interpolant of ``G = max(log rel, log floor) - log floor`` (>= 0, and 0 outside
-    the grid, which is therefore "at the floor") and ``log(floor)``, so that
+    Returns the spline of ``G = max(log rel, log floor) - log floor`` (>= 0, and 0 far
+    outside the grid, which is therefore "at the floor") and ``log(floor)``, so that
     ``log(pi / peak) = G + log(floor)``.
     """
     rel = density / np.maximum(density.max(axis=1, keepdims=True), 1e-300)
@@ -108,39 +182,50 @@ def grid_interpolant(times: NDArray[np.float64], grid: Any, density: NDArray[np.
         g = np.maximum(np.log(rel), log_floor) - log_floor
     values = g.reshape((len(times), *grid.shape))
     axes = [np.asarray(times, float)] + [np.asarray(a, float) for a in grid.axes]
-    return ca.interpolant("log_density", "bspline", axes, values.ravel(order="F")), log_floor
+    return cubic_bspline(axes, values), log_floor
 
 
 @dataclass
 class KnotDensity:
-    """The log density at the knots: ``log_rel(k, x)`` returns the CasADi expression of
-    ``log(pi*(x | t_k) / peak_k)`` (it may be -inf-free but very negative), and ``describe``
-    the choices made (for the run record)."""
+    """The relative density at the knots as one parametric CasADi function.
+
+    ``function(x (d, 1), theta (n_theta, 1)) -> pi*(x | t_k) / peak_k`` with the knot's
+    numbers in column k of ``theta`` (n_theta, n_knots); ``key`` identifies the function's
+    structure (equal keys: the same function, so solvers built on it can be reused with new
+    ``theta``; ``None``: not reusable). ``info`` records the choices made.
+    """
 
     times: NDArray[np.float64]
     mode: str
-    _builders: list[Any]
+    function: ca.Function
+    theta: NDArray[np.float64]
+    key: tuple | None
     info: dict[str, Any]
 
+    @property
+    def sym(self) -> Any:
+        """The CasADi symbol class its function accepts: ``SX`` (analytic) or ``MX`` (grid)."""
+        return ca.MX if self.mode == "grid" else ca.SX
+
     def rel_density(self, k: int, x: Any) -> Any:
-        """pi*(x | t_k) / peak_k as a CasADi expression of the (d, 1) column ``x``."""
-        return self._builders[k](x)
+        """pi*(x | t_k) / peak_k at knot ``k`` (CasADi or numeric ``x`` (d,))."""
+        return self.function(x, self.theta[:, k])
 
 
-def _positive_gaussians(expert: Any, t: NDArray[np.float64]) -> tuple[list[_Gaussians], NDArray[np.float64]]:
+def _positive_gaussians(expert: Any, t: NDArray[np.float64]) -> list[_Gaussians]:
+    """p+(x | t_k) / max_x p+ as Gaussian terms, per knot (the max taken over the component
+    means: exact for the one-Gaussian ``moment`` readout)."""
     cm = expert.conditional(t)
+    K, d = cm.means.shape[1], cm.means.shape[2]
+    lp = cm.log_pdf(cm.means.reshape(-1, d))  # (n_t, n_t*K)
+    ref = np.array([lp[k, k * K:(k + 1) * K].max() for k in range(len(t))])
     with np.errstate(divide="ignore"):
-        log_w = np.log(cm.weights)
-    gs = [_gaussians(log_w[k], cm.means[k], cm.covariances[k], keep_above=-np.inf) for k in range(len(t))]
-    # reference: the largest value of p+ over the component means (exact for one Gaussian)
-    lp = cm.log_pdf(cm.means.reshape(-1, cm.means.shape[-1]))  # (n_t, n_t*K)
-    per_knot = np.array([lp[k, k * cm.means.shape[1]:(k + 1) * cm.means.shape[1]].max() for k in range(len(t))])
-    return gs, per_knot
+        log_w = np.log(cm.weights) - ref[:, None]
+    return [_gaussians(log_w[k], cm.means[k], cm.covariances[k]) for k in range(len(t))]
 
 
-def _factor_gaussians(expert: Any, t: NDArray[np.float64], prune: float) -> list[_Gaussians]:
-    """pi_alpha(t_k, x) / peak as Gaussian terms in x per knot, with components of negligible
-    peak (below ``prune`` relative) dropped."""
+def _factor_gaussians(expert: Any, t: NDArray[np.float64]) -> list[_Gaussians]:
+    """beta pi_alpha(t_k, x) / peak as Gaussian terms in x, per knot."""
     from negfb_control.experts import time_marginal_log_pdf
     from negfb_control.gmr import condition_on_time
 
@@ -148,12 +233,31 @@ def _factor_gaussians(expert: Any, t: NDArray[np.float64], prune: float) -> list
     cm = condition_on_time(expert.gmm, t)
     with np.errstate(divide="ignore"):
         log_w = np.log(cm.weights) + lt[:, None] - np.log(expert.peak) + np.log(expert.beta)
-    return [_gaussians(log_w[k], cm.means[k], cm.covariances[k], keep_above=np.log(prune)) for k in range(len(t))]
+    return [_gaussians(log_w[k], cm.means[k], cm.covariances[k]) for k in range(len(t))]
+
+
+def _analytic_function(d: int, n_pos: int, n_factors: int, n_avoid: int, protected: ca.Function | None) -> ca.Function:
+    size = 1 + d + d * d
+    n_theta = (n_pos + n_factors * n_avoid) * size + 2
+    x = ca.SX.sym("x", d)
+    theta = ca.SX.sym("theta", n_theta)
+    pos = _terms(x, theta, 0, n_pos, d)
+    out = ca.exp(_logsumexp(pos))
+    if n_factors:
+        a, b = theta[n_theta - 2], theta[n_theta - 1]
+        mu = a
+        if protected is not None:
+            mu = a + b * ca.fmin(ca.fmax(1.0 - protected(x), 0.0), 1.0)
+        for i in range(n_factors):
+            terms = _terms(x, theta, (n_pos + i * n_avoid) * size, n_avoid, d)
+            ratio = ca.sum1(ca.exp(ca.vertcat(*terms)))
+            out = out * ca.fmax(1.0 - mu * ratio, 0.0)
+    return ca.Function("rel_density", [x, theta], [out], ["x", "theta"], ["rel"])
 
 
 def build_knot_densities(policy: Any, times: NDArray[np.float64], mode: str = "auto", mask: str = "smooth",
                          mask_sigma: float = 0.5, mu_initial: NDArray[np.float64] | None = None,
-                         factor_prune: float = 1e-6, grid_floor: float = 1e-9) -> KnotDensity:
+                         grid_floor: float = 1e-9, factor_slots: int = 1) -> KnotDensity:
     """The relative density ``pi*(x | t_k) / peak_k`` of ``policy`` at phases ``times`` (n_knots,).
 
     Parameters
@@ -166,8 +270,9 @@ def build_knot_densities(policy: Any, times: NDArray[np.float64], mode: str = "a
     mask
         PoE analytic only: ``smooth`` (blurred, interpolated mask) or ``initial`` (mu frozen
         at ``mu_initial`` (n_knots,), the mask at the initial guess).
-    factor_prune
-        Avoidance components whose relative peak at a knot is below this are dropped there.
+    factor_slots
+        The function has room for a multiple of this many factors (the unused ones are
+        padded with f = 1), so that solvers built on it serve several feedback cycles.
     """
     if mode not in DENSITY_MODES:
         raise ValueError(f"mode must be one of {DENSITY_MODES}, got {mode!r}")
@@ -179,45 +284,44 @@ def build_knot_densities(policy: Any, times: NDArray[np.float64], mode: str = "a
     if mode == "analytic" and method == "moe":
         raise ValueError("the MoE policy is an accumulated grid: it has no analytic form (use mode='grid')")
     times = np.asarray(times, float)
+    n = len(times)
+    d = policy.grid.n_dims
     info: dict[str, Any] = {"density": mode, "method": method}
     if mode == "grid":
         interp, log_floor = grid_interpolant(policy.times, policy.grid, policy.density_grid(), grid_floor)
-        builders = [(lambda x, tk=float(tk): ca.exp(interp(ca.vertcat(tk, x)) + log_floor)) for tk in times]
+        x = ca.MX.sym("x", d)  # MX: CasADi's B-spline node has no scalar (SX) form
+        th = ca.MX.sym("theta", 1)
+        f = ca.Function("rel_density", [x, th], [ca.exp(interp(ca.vertcat(th, x)) + log_floor)], ["x", "theta"], ["rel"])
         info["grid_floor"] = grid_floor
-        return KnotDensity(times, mode, builders, info)
+        return KnotDensity(times, mode, f, times[None, :].copy(), None, info)
     expert = policy.current if method == "nw" else policy.positive
-    pos, ref = _positive_gaussians(expert, times)
+    pos = _positive_gaussians(expert, times)
     factors = list(getattr(policy, "factors", [])) if method == "poe" else []
-    fac = [_factor_gaussians(f, times, factor_prune) for f in factors]
-    use_mask = method == "poe" and policy.mask is not None and policy.config.selection == "mask" and factors
+    fac = [_factor_gaussians(f, times) for f in factors]
+    n_pos = max(len(g.log_c) for g in pos)
+    n_avoid = max([len(g.log_c) for fk in fac for g in fk], default=1)
+    use_mask = bool(factors) and policy.mask is not None and policy.config.selection == "mask"
     protected = None
+    ab = np.tile([1.0, 0.0], (n, 1))  # mu = a + b (1 - protected(x))
+    key_mask: tuple = ("none",)
     if use_mask and mask == "smooth":
         protected = smooth_mask(policy.mask, mask_sigma)
-    if use_mask and mask == "initial" and mu_initial is None:
-        raise ValueError("mask='initial' needs mu_initial, the mask at the initial guess")
-    n_terms = [sum(len(f[k].log_c) for f in fac) for k in range(len(times))]
-    info.update(mask=mask if use_mask else "none", n_factors=len(factors),
-                factor_terms_per_knot=float(np.mean(n_terms)) if n_terms else 0.0)
-
-    def build(k: int) -> Any:
-        def rel(x: Any) -> Any:
-            lp = _logsumexp(gaussian_mixture_terms(x, pos[k])) - float(ref[k])
-            out = ca.exp(lp)
-            if not n_terms[k]:
-                return out
-            if protected is not None:
-                mu = ca.fmin(ca.fmax(1.0 - protected(x), 0.0), 1.0)
-            elif use_mask:
-                mu = float(mu_initial[k])
-            else:
-                mu = 1.0
-            for fk in fac:
-                terms = gaussian_mixture_terms(x, fk[k])
-                if not terms:
-                    continue
-                ratio = ca.sum1(ca.exp(ca.vertcat(*terms)))
-                out = out * ca.fmax(1.0 - mu * ratio, 0.0)
-            return out
-        return rel
-
-    return KnotDensity(times, mode, [build(k) for k in range(len(times))], info)
+        ab[:] = [0.0, 1.0]
+        key_mask = ("smooth", mask_sigma, hash(policy.mask.protected.tobytes()),
+                    tuple(policy.mask.grid.lower), tuple(policy.mask.grid.upper), policy.mask.grid.n_per_axis)
+    elif use_mask:
+        if mu_initial is None:
+            raise ValueError("mask='initial' needs mu_initial, the mask at the initial guess")
+        ab[:, 0] = np.asarray(mu_initial, float)
+        key_mask = ("initial",)
+    n_slots = -(-len(factors) // factor_slots) * factor_slots
+    empty = _Gaussians(np.zeros(0), np.zeros((0, d)), np.zeros((0, d, d)))
+    pad = [_pack(empty, n_avoid, d)] * (n_slots - len(factors))
+    theta = np.column_stack([
+        np.concatenate([_pack(pos[k], n_pos, d)] + [_pack(fk[k], n_avoid, d) for fk in fac] + pad + [ab[k]])
+        for k in range(n)
+    ])
+    key = ("analytic", d, n_pos, n_slots, n_avoid, key_mask)
+    f = _analytic_function(d, n_pos, n_slots, n_avoid, protected)
+    info.update(mask=key_mask[0], n_factors=len(factors), factor_slots=n_slots)
+    return KnotDensity(times, mode, f, theta, key, info)

@@ -8,7 +8,7 @@ of ``models.kinematics.tool_fk_function`` (Pinocchio's model composed in CasADi)
 (per knot, as in :mod:`planners.cartesian`):
 
     J / n = (1/n) sum_k -log(pi*(p(q_k) | t_k) / peak_k + eps)                  policy
-          + smoothness (1/n) sum_k ||(n-1)^2 (p_{k+1} - 2 p_k + p_{k-1}) / s||^2   DESIGN's smoothness
+          + smoothness (1/n) sum_k ||(n-1)^2 (p_{k+1} - 2 p_k + p_{k-1}) / s||^2  DESIGN's smoothness
           + orientation (1/n) sum_k ||R(q_k) - R_WT||_F^2                          keep the grasp
           + posture (1/n) sum_k ||q_k - q_0||^2                                    posture regulariser
           + joint_smoothness (1/n) sum_k ||(q_{k+1} - 2 q_k + q_{k-1}) (n-1)^2||^2 / (n-1)^4 ... (see code)
@@ -39,12 +39,14 @@ from negfb_control.interfaces import Plan
 from negfb_control.sampling import SampleConfig, SampleGenerator
 from negfb_control.scene import Scene
 from planners.cartesian import (
+    _CACHE,
     SUCCESS_STATUSES,
     OptimiseConfig,
     _resample,
     ipopt_options,
     knot_times,
     path_cost,
+    path_scale,
     pin_ends,
 )
 from planners.density import build_knot_densities
@@ -174,6 +176,30 @@ class FrankaOptimiser:
         q[0] = self.q_start
         return q, {"ik_status": res.status, "ik_failed_points": len(res.failed_indices), "ik_s": res.time_s}
 
+    def _build(self, density: Any, n: int, n_theta: int) -> tuple[ca.Function, ca.Function]:
+        """The NLP for ``n`` knots, with every number (density, start, goal, grasp) a parameter."""
+        cfg, jc = self.config, self.joint_config
+        Z = ca.MX.sym("q", 7, n - 1)
+        par = ca.MX.sym("p", n_theta * n + 7 + 3 + 3 + 9)
+        o = n_theta * n
+        Theta = ca.reshape(par[:o], n_theta, n)
+        q_s, goal, inv_s = par[o:o + 7], par[o + 7:o + 10], par[o + 10:o + 13]
+        R_ref = ca.reshape(par[o + 13:o + 22], 3, 3)
+        Q = ca.horzcat(q_s, Z)
+        P, R = self.fk.map(n)(Q)  # (3, n), (3, 3n)
+        J, nll, smooth = path_cost(density, P, Theta, inv_s, cfg.smoothness, cfg.eps)
+        orient = ca.sumsqr(R[:, 3:] - ca.repmat(R_ref, 1, n - 1)) / n
+        posture = ca.sumsqr(Z - ca.repmat(q_s, 1, n - 1)) / n
+        c = float((n - 1) ** 2)
+        jsmooth = ca.sumsqr(c * (Q[:, 2:] - 2 * Q[:, 1:-1] + Q[:, :-2])) / n
+        total = J + jc.orientation * orient + jc.posture * posture + jc.joint_smoothness * jsmooth
+        g = ca.vertcat(P[:, -1] - goal, ca.vec(Q[:, 1:] - Q[:, :-1]))
+        zv = ca.vec(Z)
+        solver = ca.nlpsol("joint_space", "ipopt", {"x": zv, "p": par, "f": total, "g": g},
+                            ipopt_options(cfg, expand=density.mode == "analytic"))
+        parts = ca.Function("parts", [zv, par], [total, nll, smooth, orient, posture, P.T])
+        return solver, parts
+
     def optimise(self, policy: Any, q_init: NDArray[np.float64]) -> JointResult:
         """Minimise J over joint paths from ``q_init`` (n_knots, 7); see the module docstring."""
         cfg, jc = self.config, self.joint_config
@@ -191,26 +217,15 @@ class FrankaOptimiser:
         try:
             mu0 = policy.mu(self.tool_positions(q0)) if cfg.mask == "initial" else None
             density = build_knot_densities(policy, t, cfg.density, cfg.mask, cfg.mask_sigma, mu0)
-            Z = ca.SX.sym("q", 7, n - 1)
-            qs = [ca.DM(self.q_start)] + [Z[:, k] for k in range(n - 1)]
-            fk = [self.fk(q) for q in qs]
-            ps = [f[0] for f in fk]
-            J, nll, smooth = path_cost(density, ps, policy.positive.scale[1:], cfg.smoothness, cfg.eps)
-            R_ref = ca.DM(self.task.R_WT)
-            orient = sum(ca.sumsqr(f[1] - R_ref) for f in fk[1:]) / n
-            posture = sum(ca.sumsqr(q - ca.DM(self.q_start)) for q in qs[1:]) / n
-            c = float((n - 1) ** 2)
-            jsmooth = sum(ca.sumsqr(c * (qs[k + 1] - 2 * qs[k] + qs[k - 1])) for k in range(1, n - 1)) / n
-            total = J + jc.orientation * orient + jc.posture * posture + jc.joint_smoothness * jsmooth
-            steps = ca.vertcat(*[qs[k + 1] - qs[k] for k in range(n - 1)])
-            g = ca.vertcat(ps[-1] - ca.DM(self.task.place), steps)
-            zv = ca.vec(Z)
-            solver = ca.nlpsol("joint_space", "ipopt", {"x": zv, "f": total, "g": g}, ipopt_options(cfg))
-            parts = ca.Function("parts", [zv], [total, nll, smooth, orient, posture, ca.horzcat(*ps).T])
+            n_theta = density.theta.shape[0]
+            key = None if density.key is None else ("joint", n, density.key, cfg, jc)
+            (solver, parts), cached = _CACHE.get(key, lambda: self._build(density, n, n_theta))
         except Exception as exc:  # noqa: BLE001 -- a failed build is a reported outcome
             return JointResult(False, f"error: {type(exc).__name__}: {exc}", q0, nan_p, t, t.copy(), float("nan"),
                                0, 0.0, time.perf_counter() - t_build, q0)
         build_s = time.perf_counter() - t_build
+        par = np.concatenate([density.theta.ravel(order="F"), self.q_start, self.task.place,
+                              np.full(3, 1.0 / path_scale(policy)), self.task.R_WT.ravel(order="F")])
         dq_max = jc.velocity_fraction * self.limits.velocity * self.task.duration / (n - 1)
         lbg = np.concatenate([np.zeros(3), np.tile(-dq_max, n - 1)])
         ubg = np.concatenate([np.zeros(3), np.tile(dq_max, n - 1)])
@@ -218,7 +233,7 @@ class FrankaOptimiser:
         accepted = SUCCESS_STATUSES if cfg.accept_acceptable else SUCCESS_STATUSES[:1]
         try:
             t_solve = time.perf_counter()
-            sol = solver(x0=z0, lbx=np.tile(lo, n - 1), ubx=np.tile(hi, n - 1), lbg=lbg, ubg=ubg)
+            sol = solver(x0=z0, p=par, lbx=np.tile(lo, n - 1), ubx=np.tile(hi, n - 1), lbg=lbg, ubg=ubg)
             solve_s = time.perf_counter() - t_solve
             st = solver.stats()
             status = str(st.get("return_status", "unknown"))
@@ -228,7 +243,7 @@ class FrankaOptimiser:
             return JointResult(False, f"error: {type(exc).__name__}: {exc}", q0, nan_p, t, t.copy(), float("nan"),
                                0, 0.0, build_s, q0, dict(density.info))
         q = np.vstack([self.q_start, z.reshape(n - 1, 7)])
-        total_v, nll_v, smooth_v, orient_v, post_v, p = parts(z)
+        total_v, nll_v, smooth_v, orient_v, post_v, p = parts(z, par)
         p = np.asarray(p)
         cost = float(total_v)
         finite = bool(np.all(np.isfinite(q)) and np.isfinite(cost))
@@ -239,7 +254,7 @@ class FrankaOptimiser:
         goal_error = float(np.linalg.norm(p[-1] - self.task.place)) if finite else float("nan")
         stats = dict(density.info, policy_cost=float(nll_v), smoothness_cost=float(smooth_v),
                      orientation_cost=float(orient_v), posture_cost=float(post_v), duration_s=duration,
-                     goal_error_m=goal_error, initial_cost=float(parts(z0)[0]))
+                     goal_error_m=goal_error, initial_cost=float(parts(z0, par)[0]), solver_cached=cached)
         return JointResult(finite and status in accepted, status, q, p, t, times, cost, iterations, solve_s,
                            build_s, q0, stats)
 
