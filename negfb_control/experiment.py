@@ -185,7 +185,10 @@ def run_experiment(config: ExperimentConfig, pool: DemoSet, make_generator: Call
 
 
 def _rebuild_log(out: Path, config: ExperimentConfig) -> None:
-    """Make cycles.jsonl exactly the records held by the trial states (nothing lost or doubled)."""
+    """Make cycles.jsonl exactly the records held by the trial states (nothing lost or doubled),
+    and remove temporary files that a kill left behind mid-write."""
+    for stale in list(out.glob(".*.tmp")) + list((out / "state").glob(".*.tmp")):
+        stale.unlink(missing_ok=True)
     lines = []
     for trial in range(config.trials):
         state = _state_path(out, trial)

@@ -1,0 +1,59 @@
+"""SIGKILL at random moments, then ``--resume``: nothing lost or duplicated, and the final
+results equal those of an uninterrupted run with the same seed (issue 7)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ARGS = ["feedback", "--task", "planar_simple", "--trials", "12", "--cycles", "4", "--cells", "32",
+        "--seed", "11", "--quiet"]
+N_KILLS = 10
+
+
+def _lines(path: Path) -> int:
+    return len(path.read_bytes().splitlines()) if path.exists() else 0
+
+
+def _start(out: Path, resume: bool) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "negfb_control", *ARGS, "--out", str(out)] + (["--resume"] if resume else [])
+    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+
+
+@pytest.mark.slow
+def test_random_kills_then_resume_lose_nothing(tmp_path):
+    reference = tmp_path / "reference"
+    proc = _start(reference, resume=False)
+    assert proc.wait(timeout=300) == 0, proc.stderr.read().decode()
+    run = tmp_path / "killed"
+    rng = np.random.default_rng(2026)
+    kills = 0
+    while kills < N_KILLS:
+        before = _lines(run / "cycles.jsonl")
+        proc = _start(run, resume=(run / "config.json").exists())
+        deadline = time.monotonic() + 120
+        while _lines(run / "cycles.jsonl") <= before and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.01)  # wait for progress, so that every kill lands mid-run
+        time.sleep(float(rng.uniform(0.0, 0.3)))  # then at a random moment: mid-cycle, mid-write
+        if proc.poll() is not None:  # it finished before the kill
+            break
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        kills += 1
+    if not (run / "results.json").exists():
+        proc = _start(run, resume=(run / "config.json").exists())
+        assert proc.wait(timeout=300) == 0, proc.stderr.read().decode()
+    assert kills == N_KILLS, f"the run finished after {kills} kills; lengthen ARGS"
+    assert json.loads((run / "results.json").read_text()) == json.loads((reference / "results.json").read_text())
+    lines = [json.loads(line) for line in (run / "cycles.jsonl").read_text().splitlines()]
+    keys = [(r["trial"], r["cycle"]) for r in lines]
+    assert len(keys) == len(set(keys)) == 12 * 5  # every cycle once: nothing lost, nothing doubled
+    assert not list(run.rglob(".*.tmp"))
