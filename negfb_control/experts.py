@@ -63,10 +63,15 @@ class PositiveExpert:
 def fit_positive_expert(demos: DemoSet, n_components: int, readout: str,
                         random_state: int | np.random.Generator | None,
                         max_iter: int = 200, reg_covar: float = 1e-4) -> PositiveExpert:
-    """EM (scikit-learn) on the stacked (t, x) samples of every demonstration."""
+    """EM (scikit-learn) on the stacked (t, x) samples of every demonstration.
+
+    The samples are sorted first, so the fit does not depend on the order in which the
+    demonstrations were given (k-means initialisation picks samples by index).
+    """
     if readout not in READOUTS:
         raise ValueError(f"unknown readout {readout!r}; expected one of {READOUTS}")
     z = demos.stacked()
+    z = z[np.lexsort(z.T[::-1])]
     gmm = fit_gmm(z, n_components, random_state, max_iter=max_iter, reg_covar=reg_covar)
     scale = z.std(axis=0)
     return PositiveExpert(gmm, readout, np.where(scale > 1e-12, scale, 1.0))
