@@ -1,1 +1,35 @@
-"""Trajectory optimisation with CasADi: the ``optimise`` generator (DESIGN.md)."""
+"""Trajectory optimisation with CasADi: the ``optimise`` generator (DESIGN.md).
+
+The optimiser minimises DESIGN.md's cost
+
+    J = sum_k -log(pi*(x_k | t_k) + eps) + lambda sum_k ||x_{k+1} - 2 x_k + x_{k-1}||^2
+
+over a path with its start and goal fixed, with IPOPT (exact Hessian, MUMPS), from a
+seeded draw of the policy. Notation: ``n`` knots at phases ``t_k = k / (n - 1)``, paths
+``x`` of shape (n, d) in the scene's units; for the Franka, joint paths ``q`` (n, 7) in
+rad, the tool (cube) position ``p_WT`` in m, times in s.
+
+Modules
+-------
+- :mod:`planners.density` -- the policy's density at fixed knot phases as CasADi
+  expressions: closed form for PoE (GMR Gaussians, avoidance factors, smoothed mask) and
+  NW, a cubic B-spline of the grid for MoE.
+- :mod:`planners.cartesian` -- point robots (2-D and 3-D): :func:`optimise_cartesian`.
+- :mod:`planners.joint_space` -- the Franka: joint positions as decision variables, the
+  tool position by the symbolic FK of ``models.kinematics``, joint limits, grasp
+  orientation and posture terms; :func:`time_path` times it within the limits.
+- :mod:`planners.generator` -- :class:`OptimiseGenerator`, ``FrankaOptimiseGenerator`` and
+  :func:`make_optimise_generator` (``negfb --generator optimise``).
+- :mod:`planners.api` -- :func:`optimise_path` and :func:`check_plan` for scripts.
+- :mod:`planners.bench_planners` -- the solve-time benchmark (``docs/benchmarks.md``).
+
+The optimiser never sees the obstacles: it knows only the policy, i.e. the demonstrations
+and the failures; the collision check of ``models`` classifies each path.
+"""
+
+from planners.api import check_plan, optimise_path
+from planners.cartesian import OptimiseConfig, OptimiseResult, cost_function, optimise_cartesian
+from planners.generator import OptimiseGenerator, make_optimise_generator
+
+__all__ = ["OptimiseConfig", "OptimiseResult", "optimise_cartesian", "cost_function", "OptimiseGenerator",
+           "make_optimise_generator", "optimise_path", "check_plan"]

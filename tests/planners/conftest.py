@@ -26,6 +26,11 @@ def scene_file(name: str) -> Path:
 
 
 @pytest.fixture(scope="session")
+def planar_scene_file() -> Path:
+    return scene_file("planar_simple")
+
+
+@pytest.fixture(scope="session")
 def planar_scene() -> Scene:
     return load_scene(scene_file("planar_simple"))
 

@@ -1,0 +1,80 @@
+"""The optimise generator behind the loop's Generator protocol, and on the command line."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+from numpy.testing import assert_allclose
+
+from negfb_control.data import Trajectory
+from negfb_control.interfaces import Generator
+from negfb_control.policies import PolicyConfig, build_policy
+from planners.cartesian import OptimiseConfig, OptimiseResult
+from planners.generator import OptimiseGenerator, make_optimise_generator, plan_from_result
+
+
+def test_the_generator_satisfies_the_protocol_and_records_solver_stats(planar_scene, planar_demos, rng):
+    gen = make_optimise_generator(planar_scene)
+    assert isinstance(gen, Generator) and isinstance(gen, OptimiseGenerator)
+    policy = build_policy("poe", planar_demos)
+    plan = gen.generate(policy, rng)
+    assert plan.ok and plan.status == "ok"
+    assert_allclose(plan.trajectory.x[0], planar_scene.start, atol=1e-6)
+    assert_allclose(plan.trajectory.t, policy.times)
+    for key in ("iterations", "solve_s", "cost", "success", "status"):
+        assert key in plan.stats
+    assert plan.stats["success"] is True
+
+
+def test_the_same_seed_gives_the_same_path(planar_scene, planar_demos):
+    policy = build_policy("poe", planar_demos)
+    gen = OptimiseGenerator(planar_scene.start, planar_scene.goal)
+    a = gen.generate(policy, np.random.default_rng(7)).trajectory.x
+    b = gen.generate(policy, np.random.default_rng(7)).trajectory.x
+    assert_allclose(a, b, atol=1e-9)
+
+
+def test_warm_start_reuses_the_solution_while_the_policy_is_unchanged(planar_scene, planar_demos, rng):
+    policy = build_policy("poe", planar_demos)
+    gen = OptimiseGenerator(planar_scene.start, planar_scene.goal, OptimiseConfig(warm_start=True))
+    first = gen.optimise(policy, rng)
+    again = gen.optimise(policy, rng)
+    assert first.stats["initial_guess"] == "sample" and again.stats["initial_guess"] == "previous"
+    assert_allclose(again.x, first.x, atol=1e-4)  # it starts at the optimum and stays there
+    policy.add_failure(Trajectory(first.t, first.x))  # the policy changes: draw afresh
+    assert gen.optimise(policy, rng).stats["initial_guess"] == "sample"
+
+
+def test_a_nan_solution_becomes_a_plan_without_trajectory():
+    t = np.linspace(0, 1, 5)
+    x = np.full((5, 2), np.nan)
+    result = OptimiseResult(False, "nan", x, t, float("nan"), 3, 0.01, 0.01, x)
+    plan = plan_from_result(result)
+    assert plan.trajectory is None and not plan.ok
+    assert plan.status == "nan" and plan.stats["iterations"] == 3
+
+
+def test_optimise_on_the_command_line_records_the_solver_statistics(tmp_path, capsys, planar_scene_file):
+    from negfb_control.cli import main
+
+    out = tmp_path / "run"
+    code = main(["feedback", "--scene", str(planar_scene_file), "--method", "poe",
+                 "--generator", "optimise", "--n-demos", "2", "--cycles", "1", "--trials", "2",
+                 "--quiet", "--out", str(out)])
+    assert code == 0
+    assert "success rate" in capsys.readouterr().out
+    records = [json.loads(line) for line in (out / "cycles.jsonl").read_text().splitlines()]
+    assert len(records) == 4
+    for r in records:
+        g = r["generator"]
+        assert g["generator"] == "optimise"
+        assert g["iterations"] >= 1 and g["solve_s"] > 0 and "cost" in g and isinstance(g["status"], str)
+
+
+def test_every_method_runs_through_the_generator(planar_scene, planar_demos, rng):
+    gen = make_optimise_generator(planar_scene)
+    for method in ("poe", "moe", "nw", "none"):
+        policy = build_policy(method, planar_demos, PolicyConfig(n_cells=32))
+        plan = gen.generate(policy, rng)
+        assert plan.ok, (method, plan.status)
