@@ -1,0 +1,103 @@
+"""``negfb inspect``: plot the demonstrations, the GMR mean with its spread and the mask, and
+flag where the mean runs between behaviours (a collision predictable before anything runs)."""
+
+from __future__ import annotations
+
+import argparse
+import io
+from pathlib import Path
+
+from negfb_control.errors import InputError
+
+__all__ = ["register"]
+
+
+def _plot(scene, demos, policy, profile, segments, path: Path) -> None:  # noqa: ANN001
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+    from matplotlib.patches import Circle, Rectangle
+
+    from negfb_control.io import atomic_write_bytes
+
+    pairs = [(0, 1)] if scene.dim == 2 else [(0, 1), (0, 2)]
+    fig, axes = plt.subplots(1, len(pairs), figsize=(6.5 * len(pairs), 4.2), dpi=120, squeeze=False)
+    for ax, (i, j) in zip(axes[0], pairs, strict=True):
+        if policy.mask is not None and scene.dim == 2:
+            g = policy.mask.grid
+            ax.imshow((~policy.mask.protected).T.astype(float), origin="lower", cmap="Blues", alpha=0.25,
+                      extent=(g.lower[0], g.upper[0], g.lower[1], g.upper[1]), vmin=0, vmax=1.6, aspect="auto")
+        for o in scene.obstacles:
+            if o.shape == "box":
+                lo = o.center[[i, j]] - o.size[[i, j]] / 2
+                ax.add_patch(Rectangle(lo, o.size[i], o.size[j], color="tab:red", alpha=0.4))
+            else:
+                ax.add_patch(Circle(o.center[[i, j]], o.radius, color="tab:red", alpha=0.4))
+        for k, d in enumerate(demos.demos):
+            ax.plot(d.x[:, i], d.x[:, j], color="tab:blue", lw=0.8, alpha=0.7, label="demonstrations" if k == 0 else None)
+        m, s = profile.mean, np.sqrt(profile.covariance[:, j, j])
+        ax.plot(m[:, i], m[:, j], color="black", lw=1.5, label="GMR mean")
+        ax.fill_between(m[:, i], m[:, j] - 2 * s, m[:, j] + 2 * s, color="grey", alpha=0.2, label="mean ± 2 sd")
+        for n, (a, b) in enumerate(segments):
+            ax.plot(m[a:b, i], m[a:b, j], color="tab:red", lw=3, label="mean between behaviours" if n == 0 else None)
+        ax.set_xlabel("xyz"[i])
+        ax.set_ylabel("xyz"[j])
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.legend(fontsize=7)
+    fig.suptitle(f"{scene.name}: {len(demos)} demonstrations; {len(segments)} ambiguous segment(s) flagged", fontsize=9)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def _cmd(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from negfb_control.ambiguity import ambiguity_profile, flag_segments
+    from negfb_control.cli.wiring import load_task
+    from negfb_control.policies import PolicyConfig, build_policy
+
+    out = Path(args.out)
+    if out.suffix.lower() != ".png":
+        raise InputError(out, None, "the plot must be a .png file")
+    scene, demos, task = load_task(args.task, args.scene, args.demos, args.seed)
+    policy = build_policy("none", demos, PolicyConfig(n_components=args.components, threshold=args.threshold), 0)
+    t = np.linspace(0, 1, 200)
+    profile = ambiguity_profile(policy.positive.gmm, t)
+    extent = np.ptp(np.vstack([d.x for d in demos.demos]), axis=0).max()
+    segments = flag_segments(profile, args.valley, args.separation * extent)
+    clearance = scene.clearance(profile.mean) - scene.robot_radius if scene.obstacles else None
+    print(f"{task}: {len(demos)} demonstrations, K = {args.components}")
+    if not segments:
+        print("no ambiguity flagged: the GMR mean stays in the demonstrations' density")
+    for a, b in segments:
+        lo, hi = profile.mean[a:b].min(axis=0), profile.mean[a:b].max(axis=0)
+        note = ""
+        if clearance is not None and clearance[a:b].min() < 0:
+            note = "  <- the mean collides here"
+        print(f"  phase {t[a]:.2f}-{t[b - 1]:.2f}: mean from {np.round(lo, 3).tolist()} to {np.round(hi, 3).tolist()}, "
+              f"valley ratio down to {profile.valley[a:b].min():.3f}{note}")
+    _plot(scene, demos, policy, profile, segments, out)
+    print(f"plot: {out}")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("inspect", help="plot demonstrations, GMR mean and mask; flag where the mean runs between behaviours",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--task", choices=("planar_simple", "planar_slalom", "franka_pick_place"), help="a bundled task")
+    p.add_argument("--scene", metavar="FILE", help="a scene TOML file instead of --task")
+    p.add_argument("--demos", metavar="FILE", help="demonstrations (CSV or NPZ); default: the bundled pool")
+    p.add_argument("--out", metavar="FILE", default="inspect.png", help="the plot (PNG)")
+    p.add_argument("--components", type=int, default=8, help="components of the positive GMM")
+    p.add_argument("--threshold", type=float, default=50.0, help="mask threshold in percent")
+    p.add_argument("--valley", type=float, default=0.25,
+                   help="flag phases where the density at the mean is below this fraction of that at the best mode")
+    p.add_argument("--separation", type=float, default=0.05,
+                   help="ignore modes closer than this fraction of the demonstrations' extent")
+    p.add_argument("--seed", type=int, default=0, help="seed of the bundled demonstration generator")
+    p.set_defaults(func=_cmd)
