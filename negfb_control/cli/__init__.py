@@ -19,7 +19,7 @@ from negfb_control.errors import InputError
 __all__ = ["main", "build_parser", "COMMAND_MODULES"]
 
 #: Modules under ``negfb_control.cli`` that each add one subcommand with ``register(sub)``.
-COMMAND_MODULES: tuple[str, ...] = ("experiment_cmd", "demo_cmd", "demos_cmd", "inspect_cmd")
+COMMAND_MODULES: tuple[str, ...] = ("experiment_cmd", "demo_cmd", "demos_cmd", "inspect_cmd", "replay_cmd")
 
 
 def _add_task_options(p: argparse.ArgumentParser) -> None:
