@@ -176,7 +176,7 @@ class FrankaOptimiser:
         q[0] = self.q_start
         return q, {"ik_status": res.status, "ik_failed_points": len(res.failed_indices), "ik_s": res.time_s}
 
-    def _build(self, density: Any, n: int, n_theta: int) -> tuple[ca.Function, ca.Function]:
+    def _build(self, density: Any, n: int, n_theta: int, with_solver: bool = True) -> tuple[Any, ca.Function]:
         """The NLP for ``n`` knots, with every number (density, start, goal, grasp) a parameter."""
         cfg, jc = self.config, self.joint_config
         Z = ca.MX.sym("q", 7, n - 1)
@@ -195,10 +195,29 @@ class FrankaOptimiser:
         total = J + jc.orientation * orient + jc.posture * posture + jc.joint_smoothness * jsmooth
         g = ca.vertcat(P[:, -1] - goal, ca.vec(Q[:, 1:] - Q[:, :-1]))
         zv = ca.vec(Z)
+        parts = ca.Function("parts", [zv, par], [total, nll, smooth, orient, posture, P.T])
+        if not with_solver:
+            return None, parts
         solver = ca.nlpsol("joint_space", "ipopt", {"x": zv, "p": par, "f": total, "g": g},
                             ipopt_options(cfg, expand=density.mode == "analytic"))
-        parts = ca.Function("parts", [zv, par], [total, nll, smooth, orient, posture, P.T])
         return solver, parts
+
+    def cost_function(self, policy: Any, q: NDArray[np.float64]) -> tuple[ca.Function, NDArray[np.float64]]:
+        """The objective IPOPT sees as ``J(z)`` with ``z`` the stacked q_1..q_{n-1}, and ``z``
+        of the joint path ``q`` (n_knots, 7) (for tests and inspection)."""
+        cfg = self.config
+        n = len(q)
+        t = knot_times(n)
+        mu0 = policy.mu(self.tool_positions(q)) if cfg.mask == "initial" else None
+        density = build_knot_densities(policy, t, cfg.density, cfg.mask, cfg.mask_sigma, mu0)
+        _, parts = self._build(density, n, density.theta.shape[0], with_solver=False)
+        par = self._parameters(policy, density)
+        z = ca.MX.sym("z", 7 * (n - 1))
+        return ca.Function("J", [z], [parts(z, par)[0]]), np.asarray(q[1:], float).ravel()
+
+    def _parameters(self, policy: Any, density: Any) -> NDArray[np.float64]:
+        return np.concatenate([density.theta.ravel(order="F"), self.q_start, self.task.place,
+                               np.full(3, 1.0 / path_scale(policy)), self.task.R_WT.ravel(order="F")])
 
     def optimise(self, policy: Any, q_init: NDArray[np.float64]) -> JointResult:
         """Minimise J over joint paths from ``q_init`` (n_knots, 7); see the module docstring."""
@@ -224,8 +243,7 @@ class FrankaOptimiser:
             return JointResult(False, f"error: {type(exc).__name__}: {exc}", q0, nan_p, t, t.copy(), float("nan"),
                                0, 0.0, time.perf_counter() - t_build, q0)
         build_s = time.perf_counter() - t_build
-        par = np.concatenate([density.theta.ravel(order="F"), self.q_start, self.task.place,
-                              np.full(3, 1.0 / path_scale(policy)), self.task.R_WT.ravel(order="F")])
+        par = self._parameters(policy, density)
         dq_max = jc.velocity_fraction * self.limits.velocity * self.task.duration / (n - 1)
         lbg = np.concatenate([np.zeros(3), np.tile(-dq_max, n - 1)])
         ubg = np.concatenate([np.zeros(3), np.tile(dq_max, n - 1)])

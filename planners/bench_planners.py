@@ -1,0 +1,170 @@
+"""Benchmark of the optimiser: solve time, IPOPT iterations, and the density's two forms.
+
+    .venv/bin/python -m planners.bench_planners --out docs/bench-planners.json [--repeats 20]
+
+Cases (each solved ``--repeats`` times from different seeded draws of the policy):
+
+- ``planar_2d_*``: planar_simple, 2 demonstrations (over, under), 100 knots; the PoE policy
+  before feedback and after two failures (analytic density, and the grid B-spline for
+  comparison), MoE after two failures (grid), NW after two failures (analytic);
+- ``franka_joint_*``: franka_pick_place, 3 demonstrations (left, right, over), 50 knots in
+  joint space (7 x 49 variables, exact Hessian), PoE before feedback and after two failures.
+
+The failures are the optimiser's own failed paths (as in the feedback loop). Times are
+wall-clock seconds of the IPOPT call (``solve``) and of building or fetching the NLP
+(``build``: the first build of a structure; later cycles reuse it). ``density_accuracy``
+compares the grid B-spline with the closed form on the PoE policy: the log density at the
+optimised paths' knots where the closed form is above 1e-3 of its peak, up to one constant
+per phase (the normalisations differ).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["main", "run_benchmark"]
+
+
+def _stats(values: list[float]) -> dict[str, float]:
+    v = np.asarray(values, float)
+    return {"median": float(np.median(v)), "p25": float(np.percentile(v, 25)), "p75": float(np.percentile(v, 75)),
+            "min": float(v.min()), "max": float(v.max()), "n": int(len(v))}
+
+
+def _summarise(results: list[Any]) -> dict[str, Any]:
+    return {"solve_s": _stats([r.solve_s for r in results]), "build_s": _stats([r.build_s for r in results]),
+            "iterations": _stats([r.iterations for r in results]),
+            "converged": float(np.mean([r.success for r in results])),
+            "statuses": sorted({r.status for r in results})}
+
+
+def _planar(repeats: int, seed: int) -> tuple[dict[str, Any], dict[str, Any]]:
+    from models.planar_demos import generate_planar_demos
+    from negfb_control.cli.wiring import task_scene_path
+    from negfb_control.policies import build_policy
+    from negfb_control.scene import load_scene
+    from planners.cartesian import OptimiseConfig
+    from planners.density import build_knot_densities
+    from planners.generator import OptimiseGenerator
+    from sims.planar import PointCheckExecutor
+
+    scene = load_scene(task_scene_path("planar_simple"))
+    demos = generate_planar_demos(scene, 1, np.random.default_rng(seed))
+    executor = PointCheckExecutor(scene)
+    out: dict[str, Any] = {}
+    gen = OptimiseGenerator(scene.start, scene.goal)
+
+    def with_failures(method: str, n_fail: int):
+        policy = build_policy(method, demos)
+        r = np.random.default_rng([seed, 99])
+        while policy.n_failures < n_fail:
+            plan = gen.generate(policy, r)
+            if not executor.execute(plan).success:
+                policy.add_failure(plan.trajectory)
+        return policy
+
+    cases = [("planar_2d_poe_0_failures", "poe", 0, "analytic"), ("planar_2d_poe_2_failures", "poe", 2, "analytic"),
+             ("planar_2d_poe_2_failures_grid", "poe", 2, "grid"), ("planar_2d_moe_2_failures", "moe", 2, "grid"),
+             ("planar_2d_nw_2_failures", "nw", 2, "analytic")]
+    accuracy: dict[str, Any] = {}
+    for name, method, n_fail, density in cases:
+        policy = with_failures(method, n_fail)
+        g = OptimiseGenerator(scene.start, scene.goal, OptimiseConfig(density=density))
+        results = [g.optimise(policy, np.random.default_rng([seed, i])) for i in range(repeats)]
+        out[name] = dict(_summarise(results), n_knots=len(policy.times), n_variables=2 * (len(policy.times) - 2),
+                         density=density, method=method, n_failures=n_fail)
+        if name == "planar_2d_poe_2_failures":
+            pts = np.vstack([r.x for r in results])
+            t = np.tile(results[0].t, len(results))
+            a = build_knot_densities(policy, results[0].t, "analytic")
+            gr = build_knot_densities(policy, results[0].t, "grid")
+            n = len(results[0].t)
+            la = np.array([float(a.rel_density(i % n, p)) for i, p in enumerate(pts)])
+            lg = np.array([float(gr.rel_density(i % n, p)) for i, p in enumerate(pts)])
+            keep = la > 1e-3
+            # both are relative to a per-phase peak (p+'s, or the grid's maximum of pi*): compare
+            # log densities up to one constant per phase, the median offset at that phase
+            knot = np.arange(len(pts)) % n
+            diff = np.log(np.maximum(lg, 1e-300)) - np.log(np.maximum(la, 1e-300))
+            offset = np.array([np.median(diff[(knot == k) & keep]) if np.any((knot == k) & keep) else 0.0
+                               for k in range(n)])
+            err = np.abs(diff - offset[knot])[keep]
+            accuracy = {"points": int(keep.sum()), "median_abs_log_error": float(np.median(err)),
+                        "p95_abs_log_error": float(np.percentile(err, 95)), "max_abs_log_error": float(err.max()),
+                        "grid_cells_per_axis": policy.grid.n_per_axis, "phases": int(len(np.unique(t)))}
+    return out, accuracy
+
+
+def _franka(repeats: int, seed: int) -> dict[str, Any]:
+    from models.franka_demos import generate_franka_demos
+    from models.franka_executor import FrankaCheckExecutor
+    from models.franka_task import load_franka_task
+    from negfb_control.policies import build_policy
+    from planners.joint_space import FrankaOptimiseGenerator
+
+    scene, _ = load_franka_task()
+    demos = generate_franka_demos(scene, 1, np.random.default_rng(seed))
+    gen = FrankaOptimiseGenerator(scene)
+    executor = FrankaCheckExecutor(scene)
+    out: dict[str, Any] = {}
+    for n_fail in (0, 2):
+        policy = build_policy("poe", demos)
+        r = np.random.default_rng([seed, 99])
+        while policy.n_failures < n_fail:
+            plan = gen.generate(policy, r)
+            if not executor.execute(plan).success:
+                policy.add_failure(plan.trajectory)
+        results = [gen.optimise(policy, np.random.default_rng([seed, i])) for i in range(repeats)]
+        n = gen.optimiser.joint_config.n_knots
+        out[f"franka_joint_poe_{n_fail}_failures"] = dict(
+            _summarise(results), n_knots=n, n_variables=7 * (n - 1), density="analytic", method="poe",
+            n_failures=n_fail, ik_guess_s=_stats([r.stats["ik_s"] for r in results]),
+            duration_s=_stats([r.stats["duration_s"] for r in results]))
+    return out
+
+
+def run_benchmark(repeats: int = 20, seed: int = 0, franka: bool = True) -> dict[str, Any]:
+    """Run every case; returns the JSON-ready results."""
+    t0 = time.perf_counter()
+    planar, accuracy = _planar(repeats, seed)
+    cases = dict(planar)
+    if franka:
+        cases.update(_franka(repeats, seed))
+    import casadi
+
+    return {"cases": cases, "density_accuracy": accuracy, "repeats": repeats, "seed": seed,
+            "machine": {"python": platform.python_version(), "casadi": casadi.__version__,
+                        "cpus": os.cpu_count(), "platform": platform.platform()},
+            "total_s": time.perf_counter() - t0}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="docs/bench-planners.json", help="where to write the JSON results")
+    parser.add_argument("--repeats", type=int, default=20, help="solves per case")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--no-franka", action="store_true", help="only the planar cases")
+    args = parser.parse_args(argv)
+    results = run_benchmark(args.repeats, args.seed, not args.no_franka)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(results, indent=2) + "\n")
+    for name, c in results["cases"].items():
+        print(f"{name:34s} solve median {1e3 * c['solve_s']['median']:7.1f} ms "
+              f"[{1e3 * c['solve_s']['p25']:.1f}, {1e3 * c['solve_s']['p75']:.1f}]  "
+              f"iterations median {c['iterations']['median']:.0f}  converged {100 * c['converged']:.0f} %")
+    print("density accuracy (grid vs closed form):", results["density_accuracy"])
+    print(f"results: {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,115 @@
+"""The Franka's joint-space optimiser: endpoints, limits, grasp, timing, and its gradient."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from negfb_control.data import Trajectory
+from negfb_control.policies import build_policy
+from planners.joint_space import FrankaOptimiseGenerator, time_path
+
+ENDPOINT_TOL = 1e-6  # m, the issue's requirement for start and goal
+
+
+@pytest.fixture(scope="module")
+def franka():
+    from models.franka_demos import generate_franka_demos
+    from models.franka_task import load_franka_task
+
+    scene, _ = load_franka_task()
+    demos = generate_franka_demos(scene, 1, np.random.default_rng(3))  # left, right, over
+    policy = build_policy("poe", demos)
+    mean, _ = policy.positive.conditional(policy.times).moment()
+    policy.add_failure(Trajectory(policy.times, mean))  # the mean runs into the box
+    return scene, policy, FrankaOptimiseGenerator(scene)
+
+
+@pytest.fixture(scope="module")
+def solved(franka):
+    scene, policy, gen = franka
+    result = gen.optimise(policy, np.random.default_rng(0))
+    plan = gen.generate(policy, np.random.default_rng(0))
+    return result, plan
+
+
+def test_time_path_keeps_velocity_and_acceleration_within_the_limits(rng):
+    q = np.cumsum(rng.normal(0, 0.05, (40, 7)), axis=0)
+    vmax, amax = np.full(7, 2.0), np.full(7, 10.0)
+    times, T = time_path(q, vmax, amax, fraction=0.8, min_duration=0.1)
+    h = times[1] - times[0]
+    v = np.vstack([np.zeros((1, 7)), np.diff(q, axis=0) / h, np.zeros((1, 7))])
+    a = np.diff(v, axis=0) / h
+    assert np.all(np.abs(v) <= 0.8 * vmax + 1e-9) and np.all(np.abs(a) <= 0.8 * amax + 1e-9)
+    # the scaling is the shortest: one of the two limits is reached
+    assert max(np.max(np.abs(v) / (0.8 * vmax)), np.max(np.abs(a) / (0.8 * amax))) == pytest.approx(1.0)
+    assert times[0] == 0 and times[-1] == pytest.approx(T)
+
+
+@pytest.mark.slow  # the Panda, three verified demonstrations and one solve: about 10 s
+def test_joint_path_keeps_start_goal_limits_and_the_grasp(franka, solved):
+    scene, _, gen = franka
+    result, _ = solved
+    opt = gen.optimiser
+    assert result.success, result.status
+    assert_allclose(result.q[0], opt.q_start, atol=0)
+    assert_allclose(opt.tool_positions(result.q[:1])[0], scene.start, atol=ENDPOINT_TOL)
+    assert_allclose(opt.tool_positions(result.q[-1:])[0], scene.goal, atol=ENDPOINT_TOL)
+    lim = opt.limits
+    assert np.all(result.q >= lim.lower) and np.all(result.q <= lim.upper)
+    h = result.times[1] - result.times[0]
+    v = np.diff(result.q, axis=0) / h
+    assert np.all(np.abs(v) <= lim.velocity + 1e-9)
+    a = np.diff(np.vstack([np.zeros((1, 7)), v, np.zeros((1, 7))]), axis=0) / h
+    assert np.all(np.abs(a) <= lim.acceleration + 1e-9)
+    # the grasp orientation is kept (a cost, not a constraint): within a few degrees
+    from models.kinematics import forward_kinematics
+
+    for q in result.q[::7]:
+        R = forward_kinematics(opt.model, q)[:3, :3]
+        angle = np.arccos(np.clip((np.trace(opt.task.R_WT.T @ R) - 1) / 2, -1, 1))
+        assert angle < np.radians(5.0)
+    assert result.iterations > 0
+
+
+@pytest.mark.slow  # the Panda, three verified demonstrations and one solve: about 10 s
+def test_plan_is_at_the_policys_phases_with_times_in_seconds(franka, solved):
+    _, policy, gen = franka
+    _, plan = solved
+    assert plan.status == "ok"
+    n = len(policy.times)
+    assert plan.trajectory.x.shape == (n, 3) and plan.joint_path.shape == (n, 7) and plan.times.shape == (n,)
+    assert_allclose(plan.trajectory.t, policy.times)
+    assert_allclose(plan.trajectory.x, gen.optimiser.tool_positions(plan.joint_path), atol=1e-12)
+    assert plan.times[-1] == pytest.approx(plan.stats["duration_s"])
+    for key in ("iterations", "solve_s", "cost", "success"):
+        assert key in plan.stats
+
+
+@pytest.mark.slow  # the Panda, three verified demonstrations and one solve: about 10 s
+def test_joint_cost_gradient_agrees_with_finite_differences(franka, solved, rng):
+    _, policy, gen = franka
+    result, _ = solved
+    J, z0 = gen.optimiser.cost_function(policy, result.q)
+    z = ca.MX.sym("z", z0.size)
+    grad = ca.Function("g", [z], [ca.gradient(J(z), z)])
+    g = np.asarray(grad(z0)).ravel()
+    h = 1e-6  # central differences along random directions
+    for _ in range(5):
+        u = rng.normal(size=z0.size)
+        u /= np.linalg.norm(u)
+        fd = (float(J(z0 + h * u)) - float(J(z0 - h * u))) / (2 * h)
+        assert fd == pytest.approx(float(g @ u), rel=1e-5, abs=1e-7)
+
+
+@pytest.mark.slow  # the Panda, three verified demonstrations and one solve: about 10 s
+def test_the_check_judges_the_plan(franka, solved):
+    from models.franka_executor import FrankaCheckExecutor
+
+    scene, _, _ = franka
+    _, plan = solved
+    outcome = FrankaCheckExecutor(scene).execute(plan)
+    assert outcome.status in ("success", "collision", "missed_goal")
+    assert outcome.status != "missed_goal"  # the goal is a constraint
