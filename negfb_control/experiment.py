@@ -149,8 +149,15 @@ def _timings(per_trial: list[list[dict[str, Any]]]) -> dict[str, Any]:
 
 def run_experiment(config: ExperimentConfig, pool: DemoSet, make_generator: Callable[[], Generator],
                    make_executor: Callable[[], Executor], out: Path | None = None, resume: bool = False,
-                   n_jobs: int = 1, progress: Callable[[int], None] | None = None) -> dict[str, Any]:
-    """Run every trial (in parallel with joblib when ``n_jobs`` != 1) and write the results."""
+                   n_jobs: int = 1, progress: Callable[[int], None] | None = None,
+                   scheduler: str | None = None) -> dict[str, Any]:
+    """Run every trial and write the results.
+
+    Trials run in this process (``n_jobs`` = 1), in joblib worker processes on this machine
+    (``n_jobs`` > 1 or -1), or on a Dask distributed cluster when ``scheduler`` is its
+    address (``tcp://host:8786``); the workers must see ``out`` (a shared file system).
+    Every trial is seeded by its index, so all three give the same results.
+    """
     if out is not None:
         out = Path(out)
         if resume:
@@ -165,23 +172,50 @@ def run_experiment(config: ExperimentConfig, pool: DemoSet, make_generator: Call
                 raise InputError(out, None, "already holds a run; use --resume to continue it or choose another --out")
             out.mkdir(parents=True, exist_ok=True)
             atomic_write_json(out / "config.json", config.to_json())
-    if n_jobs == 1:
+    if n_jobs == 1 and scheduler is None:
         per_trial = [run_trial(i, config, pool, make_generator, make_executor, out, progress)
                      for i in range(config.trials)]
     else:
-        from joblib import Parallel, delayed
-
-        jobs = (delayed(run_trial)(i, config, pool, make_generator, make_executor, out) for i in range(config.trials))
-        per_trial = []
-        for recs in Parallel(n_jobs=n_jobs, return_as="generator")(jobs):
-            per_trial.append(recs)
-            if progress is not None:
-                progress(len(recs))
+        per_trial = _run_parallel(config, pool, make_generator, make_executor, out, n_jobs, progress, scheduler)
     results = summarise(config, per_trial)
     if out is not None:
         atomic_write_json(out / "results.json", results)
         atomic_write_json(out / "timings.json", _timings(per_trial))
     return results
+
+
+def _run_parallel(config: ExperimentConfig, pool: DemoSet, make_generator: Callable[[], Generator],
+                  make_executor: Callable[[], Executor], out: Path | None, n_jobs: int,
+                  progress: Callable[[int], None] | None, scheduler: str | None) -> list[list[dict[str, Any]]]:
+    import contextlib
+
+    from joblib import Parallel, delayed, parallel_config
+
+    context: contextlib.AbstractContextManager = contextlib.nullcontext()
+    client = None
+    if scheduler is not None:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise InputError("--scheduler", None, "needs dask.distributed: pip install 'negfb-control[cluster]'") from None
+        try:
+            client = Client(scheduler, timeout=10)
+        except OSError as exc:
+            raise InputError("--scheduler", None, f"cannot reach the Dask scheduler at {scheduler} ({exc})") from None
+        context = parallel_config(backend="dask")
+        n_jobs = -1
+    jobs = (delayed(run_trial)(i, config, pool, make_generator, make_executor, out) for i in range(config.trials))
+    per_trial = []
+    try:
+        with context:
+            for recs in Parallel(n_jobs=n_jobs, return_as="generator")(jobs):
+                per_trial.append(recs)
+                if progress is not None:
+                    progress(len(recs))
+    finally:
+        if client is not None:
+            client.close()
+    return per_trial
 
 
 def _rebuild_log(out: Path, config: ExperimentConfig) -> None:

@@ -72,6 +72,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--executor", choices=("check", "drake"), default="check",
                    help="how a path is judged: the FCL check, or the Drake simulation (Franka)")
     g.add_argument("--jobs", type=int, default=1, metavar="J", help="trials run in parallel (joblib)")
+    g.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                   help="run the trials on this Dask distributed scheduler (tcp://host:port) instead")
     g.add_argument("--out", metavar="DIR", default=None, help="write results.json, cycles.jsonl and states here")
     g.add_argument("--resume", action="store_true", help="continue the run in --out from its last completed cycle")
     g.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -119,7 +121,7 @@ def _cmd_feedback(args: argparse.Namespace) -> int:
                disable=args.quiet, file=sys.stderr)
     try:
         results = run_experiment(config, pool, make_gen, make_exe, out, resume=args.resume, n_jobs=args.jobs,
-                                 progress=bar.update)
+                                 progress=bar.update, scheduler=args.scheduler)
     finally:
         bar.close()
     print(f"{task}: method {args.method}, selection {args.selection}, {args.n_demos} demos, "

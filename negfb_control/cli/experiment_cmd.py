@@ -45,11 +45,17 @@ GROUPS: dict[str, dict[str, Any]] = {
                                         for m in ("poe", "moe", "nw", "none")]},
     "slalom_selection": {"title": "Slalom: selection methods (PoE, 4 demonstrations)",
                          "runs": lambda: _selection("planar_slalom", 4)},
+    "simple_baselines": {"title": "Simple task: what people use today (no feedback), beside PoE",
+                         "runs": lambda: [(f"{label}, {n} demos", {"task": "planar_simple", "method": "none",
+                                                                     "n_demos": n, "baseline": b})
+                                          for n in (2, 4, 6, 8)
+                                          for label, b in (("gmr package (GMR mean)", "gmr_mean"),
+                                                           ("movement_primitives ProMP", "promp"))]},
 }
 
 
 def run_group(group: str, out: Path, trials: int, seed: int, cycles: int, jobs: int, resume: bool,
-              quiet: bool) -> list[tuple[str, dict[str, Any]]]:
+              quiet: bool, scheduler: str | None = None) -> list[tuple[str, dict[str, Any]]]:
     """Run every run of ``group`` into ``out/group`` and write its table and plot."""
     from tqdm import tqdm
 
@@ -71,6 +77,13 @@ def run_group(group: str, out: Path, trials: int, seed: int, cycles: int, jobs: 
             raise InputError(run_dir, None, "already holds a run; use --resume to continue or choose another --out")
         if (run_dir / "results.json").exists():
             results = json.loads((run_dir / "results.json").read_text())
+        elif "baseline" in spec:
+            from negfb_control.baselines import run_baseline
+            from negfb_control.io import atomic_write_json
+
+            scene, pool, _ = load_task(spec["task"], None, None, seed)
+            results = run_baseline(spec["baseline"], config, pool, make_executor("check", scene), scene.start)
+            atomic_write_json(run_dir / "results.json", results)
         else:
             scene, pool, _ = load_task(spec["task"], None, None, seed)
             bar = tqdm(total=trials * (cycles + 1), desc=f"{group}: {label}", unit="cycle", disable=quiet,
@@ -79,7 +92,7 @@ def run_group(group: str, out: Path, trials: int, seed: int, cycles: int, jobs: 
                 results = run_experiment(config, pool, make_generator("sample", scene),
                                          make_executor("check", scene), run_dir,
                                          resume=(run_dir / "config.json").exists(), n_jobs=jobs,
-                                         progress=bar.update)
+                                         progress=bar.update, scheduler=scheduler)
             finally:
                 bar.close()
         rows.append((label, results))
@@ -108,7 +121,8 @@ def _cmd(args: argparse.Namespace) -> int:
     if args.trials < 1 or args.cycles < 0 or args.jobs == 0:
         raise InputError("options", None, "--trials must be at least 1, --cycles non-negative, --jobs non-zero")
     for group in groups:
-        rows = run_group(group, out, args.trials, args.seed, args.cycles, args.jobs, args.resume, args.quiet)
+        rows = run_group(group, out, args.trials, args.seed, args.cycles, args.jobs, args.resume, args.quiet,
+                         args.scheduler)
         from negfb_control.report import comparison_table
 
         print(f"\n{GROUPS[group]['title']} ({args.trials} trials)\n{comparison_table(rows)}")
@@ -125,6 +139,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--cycles", type=int, default=5, help="feedback cycles per trial")
     p.add_argument("--seed", type=int, default=0, help="seed of every random draw")
     p.add_argument("--jobs", type=int, default=1, help="trials in parallel (joblib)")
+    p.add_argument("--scheduler", metavar="ADDRESS", default=None, help="run trials on this Dask scheduler")
     p.add_argument("--resume", action="store_true", help="reuse finished runs and continue unfinished ones")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=_cmd)
