@@ -14,7 +14,8 @@ pose. Human-like variation:
 Each path is turned into a joint path by IK (:func:`models.kinematics.solve_ik_path`) with
 the grasp orientation ``R_WT`` held, and verified with the collision checker
 (:class:`models.franka_world.FrankaWorld`, the cube attached); a draw that IK cannot follow
-within ``IKConfig.tol_position`` or that touches anything is rejected and redrawn. The learner
+within ``IKConfig.tol_position``, or that touches anything or comes closer than
+``DemoConfig.min_clearance`` (1 cm) to it, is rejected and redrawn. The learner
 sees only the end-effector (cube) positions, d = 3, as in the paper; the joint paths are kept.
 
 Public API: :class:`DemoConfig`, :class:`FrankaDemos`, :func:`generate_franka_demo_paths`,
@@ -61,7 +62,9 @@ class DemoConfig:
     ``warp`` the largest time-warp strength (< 1 keeps time monotone), ``time_jitter``
     the jitter of sample times as a fraction of the sampling interval, ``noise_sigma``
     the recorded-position noise, ``end_sigma`` the spread of the final position around the
-    place pose (kept below a quarter of the goal tolerance), ``max_attempts`` draws per
+    place pose (kept below a quarter of the goal tolerance), ``min_clearance`` the smallest
+    distance (m) to any obstacle a demonstration may come (a demonstrator keeps clear; the
+    cube resting on the table at pick and place does not count), ``max_attempts`` draws per
     demonstration before giving up.
     """
 
@@ -74,10 +77,12 @@ class DemoConfig:
     time_jitter: float = 0.2
     noise_sigma: float = 3e-4
     end_sigma: float = 0.002
+    min_clearance: float = 0.01
     max_attempts: int = 30
 
     def __post_init__(self) -> None:
-        for name in ("via_sigma", "lift_sigma", "deviation", "noise_sigma", "end_sigma", "time_jitter"):
+        for name in ("via_sigma", "lift_sigma", "deviation", "noise_sigma", "end_sigma", "time_jitter",
+                     "min_clearance"):
             if getattr(self, name) < 0:
                 raise ValueError(f"DemoConfig.{name} must be non-negative")
         if not 0 <= self.warp < 1:
@@ -220,7 +225,7 @@ def generate_franka_demo_paths(
                 if not ik.success:
                     continue
                 check = world.check_path(ik.q_path, t)
-                if not check.success:
+                if not check.success or check.min_distance < cfg.min_clearance:
                     continue
                 trajs.append(Trajectory((t - t[0]) / (t[-1] - t[0]), x, b))
                 qs.append(ik.q_path)

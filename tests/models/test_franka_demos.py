@@ -26,7 +26,7 @@ def test_demos_are_verified(franka_demos, franka_world, scene_task):
     _, task = scene_task
     for d, q, t, check in zip(franka_demos.demos.demos, franka_demos.joint_paths, franka_demos.times,
                               franka_demos.checks, strict=True):
-        assert check.success and check.min_distance > 0
+        assert check.success and check.min_distance >= DemoConfig().min_clearance
         assert q.shape == (d.n_steps, 7)
         # the joint path realises the demonstration: IK reached every point within 1e-4 m
         assert np.linalg.norm(franka_world.tool_positions(q) - d.x, axis=1).max() <= IK_TOL
