@@ -6,9 +6,10 @@ becomes an ``fcl.Capsule`` and is tested against every obstacle, in order, so th
 contact found is the first along the path.
 
 2-D scenes are embedded in the plane z = 0: a disk obstacle (``sphere`` or ``cylinder``) is
-a vertical ``fcl.Cylinder`` and a box an ``fcl.Box``, both 4 scene-extents tall (much taller prisms make FCL's GJK inaccurate for cylinders); by
-symmetry about z = 0 the closest points of a planar capsule and such a prism lie in the
-plane, so 3-D distances are the planar ones. Distances are signed (negative when
+an ``fcl.Sphere`` centred in the plane and a box an ``fcl.Box`` 4 scene-extents tall; by
+symmetry about z = 0 the closest points of a planar capsule and either shape lie in the
+plane, so 3-D distances are the planar ones. (Tall cylinders and very tall boxes go
+through FCL's GJK, which misreported distances by up to 0.02; the property tests found it.) Distances are signed (negative when
 penetrating), as FCL's GJK/EPA gives for primitives.
 """
 
@@ -46,10 +47,11 @@ def _obstacle_object(obstacle: Obstacle, dim: int, extent: float) -> fcl.Collisi
         size = np.full(3, _TALL * extent)
         size[:dim] = obstacle.size
         geom = fcl.Box(*size)
-    elif obstacle.shape == "sphere" and dim == 3:
+    elif obstacle.shape == "sphere" or dim == 2:
+        # a disk in 2-D is a sphere centred in the plane: its closest points to a planar
+        # capsule lie in the plane, and FCL's sphere-capsule distance is closed-form
+        # (a tall fcl.Cylinder went through GJK and was off by up to 0.02)
         geom = fcl.Sphere(obstacle.radius)
-    elif dim == 2:  # a disk: sphere or cylinder seen from above
-        geom = fcl.Cylinder(obstacle.radius, _TALL * extent)
     else:
         geom = fcl.Cylinder(obstacle.radius, obstacle.height)
     return fcl.CollisionObject(geom, fcl.Transform(np.eye(3), centre))

@@ -21,10 +21,9 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.special import logsumexp
 
 from negfb_control.data import DemoSet, Trajectory
-from negfb_control.gmm import GMM, fit_gmm, fit_weighted_gmm
+from negfb_control.gmm import GMM, fit_gmm, fit_weighted_gmm, logsumexp
 from negfb_control.gmr import READOUTS, ConditionalMixture, condition_on_time
 
 __all__ = ["PositiveExpert", "AvoidanceExpert", "fit_positive_expert", "fit_avoidance_expert",

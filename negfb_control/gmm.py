@@ -33,13 +33,25 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.special import logsumexp
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture
 
-__all__ = ["GMM", "fit_gmm", "fit_weighted_gmm", "gaussian_log_pdf"]
+__all__ = ["GMM", "fit_gmm", "fit_weighted_gmm", "gaussian_log_pdf", "logsumexp"]
 
 _LOG_2PI = np.log(2.0 * np.pi)
+
+
+def logsumexp(a: NDArray[np.float64], axis: int, keepdims: bool = False) -> NDArray[np.float64]:
+    """log(sum(exp(a))) along ``axis``, stable; -inf where every term is -inf.
+
+    Plain numpy: scipy's version (with its array-API dispatch) was most of the cost of
+    evaluating the policy on its grid.
+    """
+    peak = np.max(a, axis=axis, keepdims=True)
+    peak = np.where(np.isfinite(peak), peak, 0.0)
+    with np.errstate(divide="ignore"):
+        out = np.log(np.sum(np.exp(a - peak), axis=axis, keepdims=True)) + peak
+    return out if keepdims else np.squeeze(out, axis=axis)
 
 
 def gaussian_log_pdf(

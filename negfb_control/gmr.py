@@ -23,9 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.special import logsumexp
 
-from negfb_control.gmm import GMM, gaussian_log_pdf
+from negfb_control.gmm import GMM, gaussian_log_pdf, logsumexp
 
 __all__ = ["ConditionalMixture", "condition_on_time", "READOUTS"]
 

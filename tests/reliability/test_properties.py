@@ -71,7 +71,7 @@ def test_gmr_does_not_depend_on_the_order_of_demonstrations(seed):
     assert_allclose(a[1], b[1], rtol=1e-9, atol=1e-9)
 
 
-@PROPS
+@settings(max_examples=200, deadline=None)
 @given(seed=seeds, dim=st.sampled_from([2, 3]))
 def test_collision_check_agrees_with_analytic_distance(seed, dim):
     rng = np.random.default_rng(seed)
