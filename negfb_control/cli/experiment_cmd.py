@@ -103,6 +103,39 @@ def run_group(group: str, out: Path, trials: int, seed: int, cycles: int, jobs: 
     return rows
 
 
+def _cycle_lines(run_dir: Path) -> list[dict[str, Any]]:
+    path = run_dir / "cycles.jsonl"
+    return [json.loads(line) for line in path.read_text().splitlines()] if path.exists() else []
+
+
+def efficiency_section(out: Path) -> str:
+    """Feedback-step time per cycle and stored bytes, PoE against negative weighting, read
+    from the ``simple_methods`` runs' cycle records (the paper's efficiency figure)."""
+    import numpy as np
+
+    lines = []
+    for n in (2, 8):
+        poe = _cycle_lines(out / "simple_methods" / f"PoE_{n}_demos")
+        nw = _cycle_lines(out / "simple_methods" / f"neg_weighting_{n}_demos")
+        if not poe or not nw:
+            continue
+        lines.append(f"\n### Feedback-step time, {n} demonstrations (mean over the trials that failed at that cycle)\n")
+        lines.append("| cycle | PoE (ms) | negative weighting (ms) | ratio |\n|---|---:|---:|---:|")
+        for c in range(max(r["cycle"] for r in poe)):
+            a = [r["feedback"]["seconds"] for r in poe if r["cycle"] == c and r["feedback"].get("seconds")]
+            b = [r["feedback"]["seconds"] for r in nw if r["cycle"] == c and r["feedback"].get("seconds")]
+            if a and b:
+                lines.append(f"| {c} | {1e3 * np.mean(a):.2f} | {1e3 * np.mean(b):.1f} | {np.mean(b) / np.mean(a):.0f} x |")
+        last_poe = max(poe, key=lambda r: r["policy_bytes"])
+        last_nw = max(nw, key=lambda r: r["policy_bytes"])
+        lines.append(f"\nStored after the most feedback ({n} demonstrations): PoE {last_poe['policy_bytes']} bytes "
+                     f"({', '.join(f'{k} {v}' for k, v in sorted(last_poe['policy_parts'].items()))}); "
+                     f"negative weighting {last_nw['policy_bytes']} bytes, of which the kept data "
+                     f"{last_nw['policy_parts'].get('dataset', 0)} bytes. The paper: 8768 bytes of data against "
+                     f"512 bytes of PoE state.")
+    return ("## Efficiency: PoE against negative weighting\n" + "\n".join(lines) + "\n") if lines else ""
+
+
 def _write_report(out: Path) -> Path:
     from negfb_control.io import atomic_write_text
 
@@ -111,6 +144,7 @@ def _write_report(out: Path) -> Path:
         table = out / group / "table.md"
         if table.exists():
             parts.append(table.read_text() + f"\n![{group}]({group}/success.png)\n")
+    parts.append(efficiency_section(out))
     atomic_write_text(out / "report.md", "\n".join(parts))
     return out / "report.md"
 
