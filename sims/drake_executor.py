@@ -399,21 +399,26 @@ class _Monitor:
             pp = info.point_pair()
             hit = cls.failing(pp.id_A, pp.id_B)
             if hit is not None and self.contact is None:
-                self._record_contact(context, hit, info)
+                self._record_contact(context, hit, info.contact_point(), info.contact_force(), pp.depth)
+        for i in range(cr.num_hydroelastic_contacts()):  # only with grasp = "friction"
+            info = cr.hydroelastic_contact_info(i)
+            surface = info.contact_surface()
+            hit = cls.failing(surface.id_M(), surface.id_N())
+            if hit is not None and self.contact is None:
+                self._record_contact(context, hit, surface.centroid(), info.F_Ac_W().translational(), float("nan"))
         self.sample(context)
         if self.contact is not None and self.stop:
             return EventStatus.ReachedTermination(None, "contact")
         return EventStatus.Succeeded()
 
-    def _record_contact(self, context: Any, hit: tuple[str, str], info: Any) -> None:
+    def _record_contact(self, context: Any, hit: tuple[str, str], point: Any, force: Any, depth: float) -> None:
         t = float(context.get_time())
         p_WT = self.tool.CalcPoseInWorld(self.pc).translation()
         self.contact = {
             "obstacle": hit[1], "body": hit[0],
             "sample": int(np.argmin(np.abs(self.times - t))), "t": t,
-            "point": p_WT.tolist(), "contact_point": np.asarray(info.contact_point()).tolist(),
-            "force": float(np.linalg.norm(info.contact_force())),
-            "depth": float(info.point_pair().depth), "kind": "drake_contact",
+            "point": p_WT.tolist(), "contact_point": np.asarray(point).tolist(),
+            "force": float(np.linalg.norm(force)), "depth": float(depth), "kind": "drake_contact",
         }
         self.sample(context, force=True)
 

@@ -106,7 +106,11 @@ class DrakeSceneConfig:
     grasp
         ``"weld"``: the cube is attached to the hand by a weld constraint while it is held
         (its collision geometry stays live: its contacts with the box count); ``"friction"``:
-        only the fingers' squeeze holds it (see the README for why ``weld`` is the default).
+        only the fingers' squeeze holds it, with hydroelastic contact between the finger
+        pads (rigid) and the cube (compliant) -- ``contact_model`` is then
+        ``"hydroelastic_with_fallback"``, every other pair stays point contact. With point
+        contact alone the cube pivots about the single contact point of each pad and lands
+        tilted; hydroelastic patches hold it, at several times the cost (README).
     finger_force
         Largest force of each finger (N); the Franka Hand holds 70 N continuously.
     impedance
@@ -165,13 +169,21 @@ def add_panda(plant: MultibodyPlant) -> ModelInstanceIndex:
     return robot
 
 
-def _proximity(friction: float) -> ProximityProperties:
-    from pydrake.geometry import AddCompliantHydroelasticProperties, AddContactMaterial
+def _proximity(friction: float, hydroelastic: str | None = None) -> ProximityProperties:
+    """Friction, and optionally ``"compliant"`` or ``"rigid"`` hydroelastic properties
+    (used only by the hydroelastic contact models; point contact ignores them)."""
+    from pydrake.geometry import (
+        AddCompliantHydroelasticProperties,
+        AddContactMaterial,
+        AddRigidHydroelasticProperties,
+    )
 
     props = ProximityProperties()
     AddContactMaterial(friction=CoulombFriction(friction, friction), properties=props)
-    # compliant hydroelastic for the hydroelastic models; point contact ignores it
-    AddCompliantHydroelasticProperties(resolution_hint=0.01, hydroelastic_modulus=5e7, properties=props)
+    if hydroelastic == "compliant":
+        AddCompliantHydroelasticProperties(resolution_hint=0.01, hydroelastic_modulus=5e7, properties=props)
+    elif hydroelastic == "rigid":
+        AddRigidHydroelasticProperties(resolution_hint=0.01, properties=props)
     return props
 
 
@@ -189,7 +201,8 @@ def add_scene_bodies(plant: MultibodyPlant, scene: Scene, task: FrankaTask,
     instance = plant.AddModelInstance(CUBE_BODY)
     size = task.cube_extent
     cube = plant.AddRigidBody(CUBE_BODY, instance, _box_inertia(cube_mass, size))
-    plant.RegisterCollisionGeometry(cube, RigidTransform(), Box(*size), "cube_collision", _proximity(friction))
+    plant.RegisterCollisionGeometry(cube, RigidTransform(), Box(*size), "cube_collision",
+                                    _proximity(friction, "compliant"))
     plant.RegisterVisualGeometry(cube, RigidTransform(), Box(*size), "cube_visual", np.array(CUBE_COLOUR))
     return cube, obstacle_bodies
 
@@ -249,8 +262,9 @@ def build_diagram(scene: Scene, config: DrakeSceneConfig | None = None,
     cfg = config or DrakeSceneConfig()
     task = franka_task(scene)
     builder = DiagramBuilder()
+    contact_model = "hydroelastic_with_fallback" if cfg.grasp == "friction" else cfg.contact_model
     plant, scene_graph = AddMultibodyPlant(
-        MultibodyPlantConfig(time_step=cfg.time_step, contact_model=cfg.contact_model,
+        MultibodyPlantConfig(time_step=cfg.time_step, contact_model=contact_model,
                              discrete_contact_approximation=cfg.discrete_contact_approximation),
         builder)
     plant.set_name("plant")
@@ -266,6 +280,12 @@ def build_diagram(scene: Scene, config: DrakeSceneConfig | None = None,
     # friction of the robot's own geometry: the URDF gives none, Drake's default is 1
     plant.Finalize()
     _filter_base_on_table(plant, scene_graph, robot, obstacle_bodies)
+    if cfg.grasp == "friction":
+        from pydrake.geometry import RoleAssign
+
+        for name in ("panda_leftfinger", "panda_rightfinger"):
+            for g in plant.GetCollisionGeometriesForBody(plant.GetBodyByName(name, robot)):
+                scene_graph.AssignRole(plant.get_source_id(), g, _proximity(cfg.friction, "rigid"), RoleAssign.kReplace)
 
     reference = builder.AddSystem(PathReference(cfg.control_period))
     reference.set_name("reference")

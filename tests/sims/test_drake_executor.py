@@ -99,3 +99,25 @@ def test_a_demonstration_is_carried_to_the_place_pose(executor, demo_paths, tmp_
     assert out.details["max_tracking_error"] < 0.03  # 400 N/m tracks to about a centimetre
     rec = load_recording(out.details["recording"])
     assert rec.status == "success" and rec.t[-1] > demo_paths.times[i][-1] - demo_paths.times[i][0]
+
+
+@pytest.mark.slow
+def test_friction_grasp_carries_the_cube(scene, demo_paths):
+    """grasp = "friction": no weld, the finger pads (hydroelastic) hold the cube by friction."""
+    from scipy.spatial.transform import Rotation
+
+    from sims.drake_executor import DrakeExecutorConfig, make_drake_executor
+    from sims.drake_scene import DrakeSceneConfig
+
+    ex = make_drake_executor(scene, DrakeExecutorConfig(scene=DrakeSceneConfig(grasp="friction"), precheck=False))
+    assert ex.sim.weld_id is None
+    i = demo_paths.demos.labels.index("left")
+    q, t = demo_paths.joint_paths[i], demo_paths.times[i]
+    r = ex.simulate(q[:, :7], t - t[0])
+    assert r.status == "success" and r.goal_distance < ex.task.goal_tolerance
+    rec = r.recording
+    held = rec.t <= t[-1] - t[0]
+    slip = np.linalg.norm(rec.cube_p[held] - rec.p_WT[held], axis=1)
+    assert slip.max() < 5e-3  # m: the cube stays between the pads
+    tilt = np.degrees(np.arccos(np.abs(Rotation.from_quat(rec.cube_quat[-1, [1, 2, 3, 0]]).as_matrix()[2, 2])))
+    assert tilt < 5.0  # degrees: it lands flat
