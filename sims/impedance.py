@@ -6,6 +6,7 @@ The law (Drake's spatial vectors, rows [angular; linear], world-aligned at the t
     e       = clip([log(R_WTd R_WT^T); p_WTd - p_WT], +-[rot_clip; trans_clip])   (6,)
     F       = K e + D (V_d - V),       V = J q_dot  (V_d = 0 without velocity feed-forward)
     tau     = J^T F + N (k_ns (q_ns - q) - d_ns q_dot) + C(q, q_dot) q_dot + g(q) + J_v^T m_load g_up
+              + M(q) q_dd_plan                 (the planned path's inertial feed-forward, optional)
     N       = I - J^T pinv(J^T)        (the null space of the task, as franka_ros)
 
 then the torque rate is limited to ``max_torque_rate`` (the Franka's 1000 N m/s, i.e. 1 N m
@@ -51,6 +52,7 @@ __all__ = [
     "REF_QNS",
     "REF_FINGER",
     "REF_HOLD",
+    "REF_QDD",
 ]
 
 # layout of the reference vector (one input port, to keep the per-tick Python cost low)
@@ -61,7 +63,8 @@ REF_V = slice(15, 18)  # v_WTd (m/s)
 REF_QNS = slice(18, 25)  # nullspace posture (rad)
 REF_FINGER = 25  # finger target (m, each finger)
 REF_HOLD = 26  # 1 while the cube is held (load compensation), else 0
-REF_SIZE = 27
+REF_QDD = slice(27, 34)  # planned joint accelerations (rad/s^2), for the optional feed-forward
+REF_SIZE = 34
 GRAVITY = 9.81
 
 
@@ -88,7 +91,13 @@ class ImpedanceConfig:
         without the lag ``D v / K``).
     load_mass
         Mass (kg) compensated at the tool point while the cube is held (``None``: the
-        scene's cube mass, set by :func:`sims.drake_scene.build_diagram`).
+        scene's cube mass, set by :func:`sims.drake_executor.DrakeExecutor`).
+    acceleration_feedforward
+        Add ``M(q) q_dd_plan``, the planned path's inertial torque. Without it the
+        reflected inertia lags the reference by ``Lambda a / K``: up to 46 mm on a 5 s
+        demonstration at 400 N/m (0.7 mm with it), so the run would be a different path
+        from the one the FCL check verified. ``velocity_feedforward=False,
+        acceleration_feedforward=False`` is the plain law.
     """
 
     translational_stiffness: float = 400.0
@@ -102,6 +111,7 @@ class ImpedanceConfig:
     torque_limits: tuple[float, ...] | None = None
     velocity_feedforward: bool = True
     load_mass: float | None = None
+    acceleration_feedforward: bool = True
 
     def __post_init__(self) -> None:
         for name in ("translational_stiffness", "rotational_stiffness", "translational_clip",
@@ -168,6 +178,7 @@ def impedance_torque(
     config: ImpedanceConfig,
     load_mass: float = 0.0,
     gains: tuple[NDArray, NDArray, NDArray] | None = None,
+    mass_matrix: NDArray[np.float64] | None = None,
 ) -> NDArray[np.float64]:
     """The unsaturated torque (7,) of the law in the module docstring.
 
@@ -186,6 +197,8 @@ def impedance_torque(
         and ``+gravity``.
     gains
         ``(K, D, clip)`` diagonals (6,) precomputed from ``config`` (speed only).
+    mass_matrix
+        ``M(q)`` (7, 7), needed only with ``config.acceleration_feedforward``.
     """
     K, D, lim = gains if gains is not None else (config.stiffness, config.damping, config.clip)
     e = np.empty(6)
@@ -206,6 +219,8 @@ def impedance_torque(
     tau += bias + gravity
     if load_mass > 0 and reference[REF_HOLD] > 0.5:
         tau += J[5] * (load_mass * GRAVITY)  # J_v^T [0, 0, m g]
+    if config.acceleration_feedforward:
+        tau += mass_matrix @ reference[REF_QDD]
     return tau
 
 
@@ -257,8 +272,9 @@ class CartesianImpedanceController(LeafSystem):
         bias = plant.CalcBiasTerm(ctx)[self._iv]
         gravity = -plant.CalcGravityGeneralizedForces(ctx)[self._iv]
         q, v = x[:7], x[nq:nq + 7]
+        M = plant.CalcMassMatrix(ctx)[np.ix_(self._iv, self._iv)] if self.config.acceleration_feedforward else None
         return impedance_torque(J, X.translation(), X.rotation().matrix(), v, q, reference, bias, gravity,
-                                self.config, self.load_mass, self._gains)
+                                self.config, self.load_mass, self._gains, M)
 
     def saturate(self, tau: NDArray[np.float64], tau_prev: NDArray[np.float64]) -> NDArray[np.float64]:
         """Torque-rate then torque limits."""
@@ -351,8 +367,10 @@ class PathReference(LeafSystem):
         if len(Q) > 1:
             spline = CubicSpline(times, Q, axis=0, bc_type="clamped")
             Qt = spline(np.minimum(t, times[-1]))
+            Qdd = np.where((t <= times[-1])[:, None], spline(np.minimum(t, times[-1]), 2), 0.0)
         else:
             Qt = np.repeat(Q, n_ticks, axis=0)
+            Qdd = np.zeros_like(Qt)
         Qfull = np.hstack([Qt, np.full((n_ticks, chain.nq - 7), finger_hold)])
         X = chain.frame_poses(Qfull, ["tool"])[:, 0]
         table = np.zeros((n_ticks, REF_SIZE))
@@ -369,6 +387,7 @@ class PathReference(LeafSystem):
         held = t < release_time
         table[:, REF_FINGER] = np.where(held, finger_hold, finger_open)
         table[:, REF_HOLD] = held.astype(float)
+        table[:, REF_QDD] = Qdd
         self._table = table
         return table
 

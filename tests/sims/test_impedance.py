@@ -13,6 +13,7 @@ from sims.impedance import (
     REF_FINGER,
     REF_HOLD,
     REF_P,
+    REF_QDD,
     REF_QNS,
     REF_R,
     REF_SIZE,
@@ -52,6 +53,8 @@ def _pin_law(model, data, x, ref, cfg: ImpedanceConfig, load_mass: float):
     tau += N @ (k * (ref[REF_QNS] - x[:7]) - 2 * np.sqrt(k) * v)
     if ref[REF_HOLD] > 0.5:
         tau += J[3:].T @ np.array([0, 0, load_mass * 9.81])
+    if cfg.acceleration_feedforward:
+        tau += pin.crba(model, data, q9)[:7, :7] @ ref[REF_QDD]
     return tau + cv + g
 
 
@@ -73,6 +76,7 @@ def _random_case(model, rng, near: bool):
     ref[REF_QNS] = q_d[:7]
     ref[REF_FINGER] = 0.02
     ref[REF_HOLD] = float(rng.random() < 0.5)
+    ref[REF_QDD] = rng.normal(0, 1.0, 7)
     return np.r_[q9, v9], ref
 
 
@@ -85,6 +89,20 @@ def test_torque_matches_pinocchio_law(sim, rng, near):
     ctrl = sim.controller
     for _ in range(20):
         x, ref = _random_case(model, rng, near)
+        assert_allclose(ctrl.compute(x, ref), _pin_law(model, data, x, ref, ctrl.config, ctrl.load_mass),
+                        atol=TORQUE_TOL, rtol=0)
+
+
+def test_acceleration_feedforward_matches_pinocchio(scene, rng):
+    from models.franka import load_panda
+    from sims.drake_scene import DrakeSceneConfig, build_diagram
+
+    sim = build_diagram(scene, DrakeSceneConfig(impedance=ImpedanceConfig(acceleration_feedforward=True)))
+    model = load_panda()[0]
+    data = model.createData()
+    for _ in range(5):
+        x, ref = _random_case(model, rng, near=True)
+        ctrl = sim.controller
         assert_allclose(ctrl.compute(x, ref), _pin_law(model, data, x, ref, ctrl.config, ctrl.load_mass),
                         atol=TORQUE_TOL, rtol=0)
 
