@@ -117,6 +117,7 @@ def test_gravity_only_at_the_reference(sim, rng):
     x[9:] = 0.0
     pin.framesForwardKinematics(model, data, x[:9])
     M = data.oMf[model.getFrameId("tool")]
+    ref[REF_QDD] = 0.0
     ref[REF_P], ref[REF_R], ref[REF_W], ref[REF_V], ref[REF_QNS], ref[REF_HOLD] = (
         M.translation, M.rotation.ravel(), 0, 0, x[:7], 0)
     assert_allclose(sim.controller.compute(x, ref), pin.computeGeneralizedGravity(model, data, x[:9])[:7],
