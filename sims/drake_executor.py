@@ -346,9 +346,16 @@ class _ContactClassifier:
         del inspector
         self.hand_links = {"panda_hand", "panda_leftfinger", "panda_rightfinger", "panda_hand_tcp"}
         self.supports = {"table"}
+        self._memo: dict[tuple[Any, Any], tuple[str, str] | None] = {}
 
     def failing(self, id_a: Any, id_b: Any) -> tuple[str, str] | None:
-        """``(body, other)`` for a failing contact, else ``None``."""
+        """``(body, other)`` for a failing contact, else ``None`` (memoised per pair)."""
+        key = (id_a, id_b)
+        if key not in self._memo:
+            self._memo[key] = self._failing(id_a, id_b)
+        return self._memo[key]
+
+    def _failing(self, id_a: Any, id_b: Any) -> tuple[str, str] | None:
         ka, kb = self.kind_of.get(id_a), self.kind_of.get(id_b)
         a, b = self.body_of.get(id_a, "?"), self.body_of.get(id_b, "?")
         if kb in ("robot", "cube") and ka == "obstacle":

@@ -14,7 +14,7 @@
   while the cube is held;
 
 and the controllers: :class:`sims.impedance.CartesianImpedanceController` for the arm,
-:class:`sims.impedance.FingerController` for the fingers, both fed by
+:func:`sims.impedance.finger_controller` for the fingers, both fed by
 :class:`sims.impedance.PathReference` (the planned, timed joint path).
 
 Notation (Drake monogram): ``W`` world (= ``panda_link0``), ``T`` tool (``panda_hand_tcp``),
@@ -57,9 +57,9 @@ from models.franka_task import FrankaTask, franka_task
 from negfb_control.scene import Obstacle, Scene
 from sims.impedance import (
     CartesianImpedanceController,
-    FingerController,
     ImpedanceConfig,
     PathReference,
+    finger_controller,
 )
 
 __all__ = [
@@ -152,7 +152,7 @@ class SimDiagram:
     robot: ModelInstanceIndex
     cube: Any
     controller: CartesianImpedanceController
-    fingers: FingerController
+    fingers: Diagram
     reference: PathReference
     task: FrankaTask
     config: DrakeSceneConfig
@@ -291,8 +291,7 @@ def build_diagram(scene: Scene, config: DrakeSceneConfig | None = None,
     reference.set_name("reference")
     controller = builder.AddSystem(CartesianImpedanceController(plant, robot, cfg.impedance, cfg.control_period))
     controller.set_name("impedance_controller")
-    fingers = builder.AddSystem(FingerController(cfg.finger_force, cfg.control_period))
-    fingers.set_name("finger_controller")
+    fingers = builder.AddSystem(finger_controller(cfg.finger_force))
     mux = builder.AddSystem(Multiplexer([7, 2]))
     mux.set_name("actuation_mux")
     state = plant.get_state_output_port(robot)

@@ -23,7 +23,7 @@ franka_ros' ``cartesian_impedance_example_controller`` uses the same structure w
 and 10 N m/rad.
 
 Public API: :class:`ImpedanceConfig`, :func:`impedance_torque` (the law, pure),
-:class:`CartesianImpedanceController`, :class:`FingerController`, :class:`PathReference`,
+:class:`CartesianImpedanceController`, :func:`finger_controller`, :class:`PathReference`,
 :data:`REF_SIZE` and the slices of the reference vector.
 """
 
@@ -35,14 +35,16 @@ import numpy as np
 from numpy.typing import NDArray
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable, ModelInstanceIndex
-from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
+from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
+from pydrake.systems.primitives import TrajectorySource
+from pydrake.trajectories import PiecewisePolynomial
 
 __all__ = [
     "ImpedanceConfig",
     "impedance_torque",
     "rotation_error",
     "CartesianImpedanceController",
-    "FingerController",
+    "finger_controller",
     "PathReference",
     "REF_SIZE",
     "REF_P",
@@ -204,7 +206,7 @@ def impedance_torque(
     e = np.empty(6)
     e[:3] = rotation_error(reference[REF_R].reshape(3, 3), R)
     e[3:] = reference[REF_P] - p
-    np.clip(e, -lim, lim, out=e)
+    e = np.minimum(np.maximum(e, -lim), lim)  # np.clip's dispatch costs more than the maths here
     V = J @ v
     if config.velocity_feedforward:
         F = K * e + D * (reference[12:18] - V)  # REF_W then REF_V: [w_d; v_d]
@@ -252,8 +254,9 @@ class CartesianImpedanceController(LeafSystem):
         self.load_mass = float(self.config.load_mass or 0.0)
         self._gains = (self.config.stiffness, self.config.damping, self.config.clip)
         self._nq = plant.num_positions(robot)
-        self.DeclareVectorInputPort("robot_state", 2 * self._nq)
-        self.DeclareVectorInputPort("reference", REF_SIZE)
+        self._state_port = self.DeclareVectorInputPort("robot_state", 2 * self._nq)
+        self._ref_port = self.DeclareVectorInputPort("reference", REF_SIZE)
+        self._ix = np.ix_(self._iv, self._iv)
         self._state = self.DeclareDiscreteState(7)
         self.DeclareStateOutputPort("arm_torque", self._state)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
@@ -272,15 +275,15 @@ class CartesianImpedanceController(LeafSystem):
         bias = plant.CalcBiasTerm(ctx)[self._iv]
         gravity = -plant.CalcGravityGeneralizedForces(ctx)[self._iv]
         q, v = x[:7], x[nq:nq + 7]
-        M = plant.CalcMassMatrix(ctx)[np.ix_(self._iv, self._iv)] if self.config.acceleration_feedforward else None
+        M = plant.CalcMassMatrix(ctx)[self._ix] if self.config.acceleration_feedforward else None
         return impedance_torque(J, X.translation(), X.rotation().matrix(), v, q, reference, bias, gravity,
                                 self.config, self.load_mass, self._gains, M)
 
     def saturate(self, tau: NDArray[np.float64], tau_prev: NDArray[np.float64]) -> NDArray[np.float64]:
         """Torque-rate then torque limits."""
         step = self.config.max_torque_rate * self.period
-        tau = tau_prev + np.clip(tau - tau_prev, -step, step)
-        return np.clip(tau, -self.torque_limits, self.torque_limits)
+        tau = tau_prev + np.minimum(np.maximum(tau - tau_prev, -step), step)
+        return np.minimum(np.maximum(tau, -self.torque_limits), self.torque_limits)
 
     def _initialise(self, context: Context, discrete_state: DiscreteValues) -> None:
         x = self.get_input_port(0).Eval(context)
@@ -289,8 +292,8 @@ class CartesianImpedanceController(LeafSystem):
         discrete_state.set_value(np.clip(tau, -self.torque_limits, self.torque_limits))
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
-        x = self.get_input_port(0).Eval(context)
-        ref = self.get_input_port(1).Eval(context)
+        x = self._state_port.Eval(context)
+        ref = self._ref_port.Eval(context)
         tau_prev = context.get_discrete_state_vector().get_value()
         discrete_state.set_value(self.saturate(self.compute(x, ref), tau_prev))
         self.n_updates += 1
@@ -306,28 +309,37 @@ def _actuator_of(plant: MultibodyPlant, joint) -> object:  # noqa: ANN001
     raise ValueError(f"joint {joint.name()} has no actuator")
 
 
-class FingerController(LeafSystem):
-    """PD on the two finger joints towards the reference's finger target, force-limited.
+def finger_controller(max_force: float = 20.0, kp: float = 2000.0, kd: float = 40.0):  # noqa: ANN201
+    """PD on the two finger joints towards the reference's finger target, force-limited:
+    ``f = clip(kp (target - q_f) - kd v_f, +-max_force)`` (N), built from Drake's C++
+    primitives (no Python per step).
 
-    ``robot_state`` (18) and ``reference`` in, ``finger_force`` (2) out (N), direct
-    feedthrough (the plant is discrete, so it is evaluated once per plant step).
+    Returns a ``Diagram`` with inputs ``robot_state`` (18) and ``reference``
+    (:data:`REF_SIZE`) and output ``finger_force`` (2).
     """
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import Adder, MatrixGain, Saturation
 
-    def __init__(self, max_force: float = 20.0, period: float = 1e-3, kp: float = 2000.0, kd: float = 40.0) -> None:
-        super().__init__()
-        self.max_force, self.kp, self.kd = max_force, kp, kd
-        self.DeclareVectorInputPort("robot_state", 18)
-        self.DeclareVectorInputPort("reference", REF_SIZE)
-        self.DeclareVectorOutputPort("finger_force", 2, self._calc)
+    b = DiagramBuilder()
+    G_x = np.zeros((2, 18))
+    G_x[0, 7], G_x[1, 8], G_x[0, 16], G_x[1, 17] = -kp, -kp, -kd, -kd
+    G_r = np.zeros((2, REF_SIZE))
+    G_r[:, REF_FINGER] = kp
+    gx, gr = b.AddSystem(MatrixGain(G_x)), b.AddSystem(MatrixGain(G_r))
+    add = b.AddSystem(Adder(2, 2))
+    sat = b.AddSystem(Saturation(np.full(2, -max_force), np.full(2, max_force)))
+    b.Connect(gx.get_output_port(0), add.get_input_port(0))
+    b.Connect(gr.get_output_port(0), add.get_input_port(1))
+    b.Connect(add.get_output_port(0), sat.get_input_port(0))
+    b.ExportInput(gx.get_input_port(0), "robot_state")
+    b.ExportInput(gr.get_input_port(0), "reference")
+    b.ExportOutput(sat.get_output_port(0), "finger_force")
+    diagram = b.Build()
+    diagram.set_name("finger_controller")
+    return diagram
 
-    def _calc(self, context: Context, output: BasicVector) -> None:
-        x = self.get_input_port(0).Eval(context)
-        target = self.get_input_port(1).Eval(context)[REF_FINGER]
-        f = self.kp * (target - x[7:9]) - self.kd * x[16:18]
-        output.SetFromVector(np.clip(f, -self.max_force, self.max_force))
 
-
-class PathReference(LeafSystem):
+class PathReference(TrajectorySource):
     """The reference of the controllers from a planned, timed joint path.
 
     :meth:`set_path` samples, at every control tick, a clamped cubic spline of the joint
@@ -335,14 +347,18 @@ class PathReference(LeafSystem):
     the same robot, :class:`models.kinematics.JointChain`) and velocity (finite
     differences); after the last time the final sample is held. The finger target and the
     "held" flag follow a schedule (:meth:`set_path` arguments). Output ``reference``
-    (:data:`REF_SIZE`) is a table look-up at the context's time.
+    (:data:`REF_SIZE`) is the table's nearest tick, a Drake ``TrajectorySource`` (C++) of
+    a zero-order hold whose breaks sit half a tick early.
     """
 
     def __init__(self, period: float = 1e-3) -> None:
-        super().__init__()
         self.period = period
-        self._table = np.zeros((1, REF_SIZE))
-        self.DeclareVectorOutputPort("reference", REF_SIZE, self._calc)
+        self._table = np.zeros((2, REF_SIZE))
+        super().__init__(self._hold(self._table))
+
+    def _hold(self, table: NDArray[np.float64]) -> PiecewisePolynomial:
+        breaks = (np.arange(len(table)) - 0.5) * self.period
+        return PiecewisePolynomial.ZeroOrderHold(breaks, table.T)
 
     def set_path(self, times: NDArray[np.float64], q_path: NDArray[np.float64], finger_hold: float,
                  finger_open: float, release_time: float, end_time: float, chain=None) -> NDArray[np.float64]:  # noqa: ANN001
@@ -389,12 +405,9 @@ class PathReference(LeafSystem):
         table[:, REF_HOLD] = held.astype(float)
         table[:, REF_QDD] = Qdd
         self._table = table
+        self.UpdateTrajectory(self._hold(table))
         return table
 
     @property
     def table(self) -> NDArray[np.float64]:
         return self._table
-
-    def _calc(self, context: Context, output: BasicVector) -> None:
-        k = min(int(round(context.get_time() / self.period)), len(self._table) - 1)
-        output.SetFromVector(self._table[k])
