@@ -119,3 +119,62 @@ def test_unknown_option_value_exits_non_zero(capsys):
     with pytest.raises(SystemExit) as info:
         main(["feedback", "--task", "planar_simple", "--method", "magic"])
     assert info.value.code == 2
+
+
+@pytest.mark.parametrize(("args", "expected"), [
+    (["--threshold", "150"], "threshold is a percentage"),
+    (["--beta", "0"], "beta must be in (0, 1]"),
+    (["--cycles", "-1"], "cycles must be non-negative"),
+    (["--trials", "0"], "trials must be at least 1"),
+    (["--components", "0"], "n_components must be at least 1"),
+    (["--resume"], "nothing to resume"),
+])
+def test_cli_bad_option_values_are_named(args, expected, tmp_path, capsys):
+    scene = tmp_path / "scene.toml"
+    scene.write_text(SCENE.format(radius=0.3))
+    demos = tmp_path / "demos.csv"
+    demos.write_text(GOOD_CSV)
+    out = tmp_path / "out"
+    base = ["feedback", "--scene", str(scene), "--demos", str(demos), "--n-demos", "2", "--out", str(out), "--quiet"]
+    if "--trials" not in args:
+        base += ["--trials", "1"]
+    if "--cycles" not in args:
+        base += ["--cycles", "1"]
+    code = main(base + args)
+    err = capsys.readouterr().err
+    assert code == 2 and expected in err and len(err.strip().splitlines()) == 1
+    assert not (out / "results.json").exists()
+
+
+def test_resume_with_other_settings_is_refused(tmp_path, capsys):
+    scene = tmp_path / "scene.toml"
+    scene.write_text(SCENE.format(radius=0.3))
+    demos = tmp_path / "demos.csv"
+    demos.write_text(GOOD_CSV)
+    base = ["feedback", "--scene", str(scene), "--demos", str(demos), "--n-demos", "2", "--trials", "1",
+            "--out", str(tmp_path / "out"), "--quiet"]
+    assert main(base + ["--cycles", "1"]) == 0
+    before = (tmp_path / "out" / "results.json").read_bytes()
+    assert main(base + ["--cycles", "2", "--resume"]) == 2
+    assert "settings differ" in capsys.readouterr().err
+    assert (tmp_path / "out" / "results.json").read_bytes() == before
+
+
+@pytest.mark.parametrize(("arrays", "expected"), [
+    ({"x_0": np.zeros(5)}, "must have shape (n_steps, n_dims)"),
+    ({"x_0": np.array([["a", "b"], ["c", "d"]])}, "must be numeric"),
+    ({"x_0": np.zeros((4, 2)), "t_0": np.array([0.0, 1.0, 1.0, 2.0])}, "time must increase"),
+    ({"x_0": np.full((3, 2), np.inf)}, "NaN or infinity"),
+])
+def test_bad_npz_arrays(arrays, expected, tmp_path):
+    path = tmp_path / "d.npz"
+    np.savez(path, **arrays)
+    with pytest.raises(InputError, match=expected.replace("(", r"\(").replace(")", r"\)")):
+        load_demos(path)
+
+
+def test_unknown_demonstration_format(tmp_path):
+    path = tmp_path / "d.json"
+    path.write_text("[]")
+    with pytest.raises(InputError, match="unknown demonstrations format"):
+        load_demos(path)
