@@ -8,7 +8,9 @@ Cases (each solved ``--repeats`` times from different seeded draws of the policy
   before feedback and after two failures (analytic density, and the grid B-spline for
   comparison), MoE after two failures (grid), NW after two failures (analytic);
 - ``franka_joint_*``: franka_pick_place, 3 demonstrations (left, right, over), 50 knots in
-  joint space (7 x 49 variables, exact Hessian), PoE before feedback and after two failures.
+  joint space (7 x 49 variables, exact Hessian), PoE before feedback and after two failures;
+  ``warm_start_from_solution`` re-solves from each solution (what ``warm_start`` does when
+  the policy has not changed).
 
 The failures are the optimiser's own failed paths (as in the feedback loop). Times are
 wall-clock seconds of the IPOPT call (``solve``) and of building or fetching the NLP
@@ -123,11 +125,12 @@ def _franka(repeats: int, seed: int) -> dict[str, Any]:
             if not executor.execute(plan).success:
                 policy.add_failure(plan.trajectory)
         results = [gen.optimise(policy, np.random.default_rng([seed, i])) for i in range(repeats)]
+        warm = [gen.optimiser.optimise(policy, r.q) for r in results]  # restart from each solution
         n = gen.optimiser.joint_config.n_knots
         out[f"franka_joint_poe_{n_fail}_failures"] = dict(
             _summarise(results), n_knots=n, n_variables=7 * (n - 1), density="analytic", method="poe",
             n_failures=n_fail, ik_guess_s=_stats([r.stats["ik_s"] for r in results]),
-            duration_s=_stats([r.stats["duration_s"] for r in results]))
+            duration_s=_stats([r.stats["duration_s"] for r in results]), warm_start_from_solution=_summarise(warm))
     return out
 
 

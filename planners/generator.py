@@ -80,11 +80,11 @@ class OptimiseGenerator:
 def make_optimise_generator(scene: Scene, config: OptimiseConfig | None = None) -> Any:
     """The ``optimise`` generator for ``scene`` (wired by ``negfb --generator optimise``).
 
-    A scene with a ``[franka]`` table gets the joint-space generator (Franka), any other
-    the Cartesian one.
+    A scene with a ``[franka]`` table gets the joint-space generator (Franka, default
+    settings ``planners.joint_space.FRANKA_OPTIMISE_CONFIG``), any other the Cartesian one.
     """
     if "franka" in scene.extra:
         from planners.joint_space import FrankaOptimiseGenerator
 
-        return FrankaOptimiseGenerator(scene)
+        return FrankaOptimiseGenerator(scene, config)
     return OptimiseGenerator(scene.start, scene.goal, config)

@@ -51,7 +51,13 @@ from planners.cartesian import (
 )
 from planners.density import build_knot_densities
 
-__all__ = ["JointConfig", "JointResult", "FrankaOptimiser", "FrankaOptimiseGenerator", "time_path"]
+__all__ = ["JointConfig", "JointResult", "FrankaOptimiser", "FrankaOptimiseGenerator", "time_path",
+           "FRANKA_OPTIMISE_CONFIG"]
+
+#: The Franka's default settings: a smaller smoothness weight than the point robots' (1e-3),
+#: so that the tool path can bend around a region learnt from failures within the
+#: demonstrations' spread instead of shifting as a whole (measured: docs/benchmarks.md).
+FRANKA_OPTIMISE_CONFIG = OptimiseConfig(smoothness=1e-4)
 
 
 @dataclass(frozen=True)
@@ -144,7 +150,7 @@ class FrankaOptimiser:
 
         self.scene = scene
         self.task = franka_task(scene)
-        self.config = config or OptimiseConfig()
+        self.config = config or FRANKA_OPTIMISE_CONFIG
         self.joint_config = joint_config or JointConfig()
         self.model, _, _ = load_panda()
         self.limits = joint_limits(self.model)
