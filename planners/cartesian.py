@@ -125,7 +125,8 @@ def ipopt_options(config: OptimiseConfig, expand: bool = False) -> dict[str, Any
 
 
 def knot_costs(density: KnotDensity, eps: float) -> ca.Function:
-    """``c(x (d, 1), theta) = -log(pi* / peak + eps)``, the policy term of one knot."""
+    """``c(x (d, 1), theta) = -log(pi* / peak + eps)``, the policy term of one knot (the
+    closed form's parametric function)."""
     x = density.sym.sym("x", density.function.size1_in(0))
     th = density.sym.sym("theta", density.function.size1_in(1))
     return ca.Function("knot_cost", [x, th], [-ca.log(density.function(x, th) + eps)])
@@ -136,7 +137,10 @@ def path_cost(density: KnotDensity, X: Any, Theta: Any, inv_scale: Any, smoothne
     """``(J / n, policy part, smoothness part)`` for the knot positions ``X`` (d, n) (MX),
     the knots' density numbers ``Theta`` (n_theta, n) and ``inv_scale`` (d, 1) = 1 / s."""
     n = X.shape[1]
-    nll = ca.sum2(knot_costs(density, eps).map(n)(X, Theta)) / n
+    if density.per_knot is not None:
+        nll = sum(-ca.log(density.per_knot[k](X[:, k]) + eps) for k in range(n)) / n
+    else:
+        nll = ca.sum2(knot_costs(density, eps).map(n)(X, Theta)) / n
     D = float((n - 1) ** 2) * (X[:, 2:] - 2 * X[:, 1:-1] + X[:, :-2])
     smooth = ca.sumsqr(D * ca.repmat(inv_scale, 1, n - 2)) / n
     return nll + smoothness * smooth, nll, smooth

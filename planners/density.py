@@ -36,7 +36,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["KnotDensity", "build_knot_densities", "smooth_mask", "grid_interpolant", "cubic_bspline", "DENSITY_MODES", "MASK_MODES"]
+__all__ = ["KnotDensity", "build_knot_densities", "smooth_mask", "grid_interpolants", "cubic_bspline", "DENSITY_MODES", "MASK_MODES"]
 
 DENSITY_MODES = ("auto", "analytic", "grid")
 MASK_MODES = ("smooth", "initial")
@@ -168,21 +168,28 @@ def cubic_bspline(axes: list[NDArray[np.float64]], values: NDArray[np.float64], 
     return ca.Function("cubic_bspline", [z], [v])
 
 
-def grid_interpolant(times: NDArray[np.float64], grid: Any, density: NDArray[np.float64],
-                     floor: float) -> tuple[ca.Function, float]:
-    """A cubic B-spline over (t, x) of ``log(density / row max)`` floored at ``log(floor)``.
+def grid_interpolants(times: NDArray[np.float64], phases: NDArray[np.float64], grid: Any,
+                      density: NDArray[np.float64], floor: float) -> tuple[list[ca.Function], float]:
+    """One cubic B-spline in x per knot phase of ``log(density / row max)``, floored.
 
-    Returns the spline of ``G = max(log rel, log floor) - log floor`` (>= 0, and 0 far
-    outside the grid, which is therefore "at the floor") and ``log(floor)``, so that
-    ``log(pi / peak) = G + log(floor)``.
+    Each spline is of ``G = max(log rel, log floor) - log floor`` (>= 0, and 0 far outside
+    the grid, which is therefore "at the floor"), so ``log(pi / peak) = G + log(floor)``.
+    A knot between two of the policy's ``phases`` takes the linear blend of their rows.
+    One spline per knot over x alone, rather than one over (t, x): the exact Hessian of
+    100 two-dimensional splines builds in about 1 s, of one three-dimensional spline in 6 s.
     """
     rel = density / np.maximum(density.max(axis=1, keepdims=True), 1e-300)
     log_floor = float(np.log(floor))
     with np.errstate(divide="ignore"):
-        g = np.maximum(np.log(rel), log_floor) - log_floor
-    values = g.reshape((len(times), *grid.shape))
-    axes = [np.asarray(times, float)] + [np.asarray(a, float) for a in grid.axes]
-    return cubic_bspline(axes, values), log_floor
+        g = (np.maximum(np.log(rel), log_floor) - log_floor).reshape((len(phases), *grid.shape))
+    axes = [np.asarray(a, float) for a in grid.axes]
+    out = []
+    for tk in np.asarray(times, float):
+        u = np.interp(tk, phases, np.arange(len(phases)))
+        i = min(int(np.floor(u)), len(phases) - 2)
+        w = u - i
+        out.append(cubic_bspline(axes, (1 - w) * g[i] + w * g[i + 1]))
+    return out, log_floor
 
 
 @dataclass
@@ -197,10 +204,11 @@ class KnotDensity:
 
     times: NDArray[np.float64]
     mode: str
-    function: ca.Function
+    function: ca.Function | None
     theta: NDArray[np.float64]
     key: tuple | None
     info: dict[str, Any]
+    per_knot: list[ca.Function] | None = None
 
     @property
     def sym(self) -> Any:
@@ -209,6 +217,8 @@ class KnotDensity:
 
     def rel_density(self, k: int, x: Any) -> Any:
         """pi*(x | t_k) / peak_k at knot ``k`` (CasADi or numeric ``x`` (d,))."""
+        if self.per_knot is not None:
+            return self.per_knot[k](x)
         return self.function(x, self.theta[:, k])
 
 
@@ -288,12 +298,13 @@ def build_knot_densities(policy: Any, times: NDArray[np.float64], mode: str = "a
     d = policy.grid.n_dims
     info: dict[str, Any] = {"density": mode, "method": method}
     if mode == "grid":
-        interp, log_floor = grid_interpolant(policy.times, policy.grid, policy.density_grid(), grid_floor)
-        x = ca.MX.sym("x", d)  # MX: CasADi's B-spline node has no scalar (SX) form
-        th = ca.MX.sym("theta", 1)
-        f = ca.Function("rel_density", [x, th], [ca.exp(interp(ca.vertcat(th, x)) + log_floor)], ["x", "theta"], ["rel"])
+        splines, log_floor = grid_interpolants(times, policy.times, policy.grid, policy.density_grid(), grid_floor)
+        per_knot = []
+        for f in splines:
+            x = ca.MX.sym("x", d)  # MX: CasADi's B-spline node has no scalar (SX) form
+            per_knot.append(ca.Function("rel_density", [x], [ca.exp(f(x) + log_floor)], ["x"], ["rel"]))
         info["grid_floor"] = grid_floor
-        return KnotDensity(times, mode, f, times[None, :].copy(), None, info)
+        return KnotDensity(times, mode, None, np.zeros((0, n)), None, info, per_knot)
     expert = policy.current if method == "nw" else policy.positive
     pos = _positive_gaussians(expert, times)
     factors = list(getattr(policy, "factors", [])) if method == "poe" else []
