@@ -107,7 +107,8 @@ class OptimiseResult:
 
     def summary(self) -> dict[str, Any]:
         """The numbers a run record keeps (JSON-ready)."""
-        return {"success": self.success, "status": self.status, "iterations": self.iterations,
+        return {"success": self.success, "status": self.status, "ipopt_status": self.status,
+                "iterations": self.iterations,
                 "solve_s": self.solve_s, "build_s": self.build_s, "cost": self.cost, **self.stats}
 
 

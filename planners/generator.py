@@ -74,7 +74,11 @@ class OptimiseGenerator:
         return result
 
     def generate(self, policy: Any, rng: np.random.Generator) -> Plan:
-        return plan_from_result(self.optimise(policy, rng))
+        try:
+            result = self.optimise(policy, rng)
+        except Exception as exc:  # noqa: BLE001 -- honest failure: never raise out of the loop
+            return Plan(None, f"error: {type(exc).__name__}: {exc}", stats={"generator": "optimise"})
+        return plan_from_result(result)
 
 
 def make_optimise_generator(scene: Scene, config: OptimiseConfig | None = None) -> Any:

@@ -11,7 +11,7 @@ of ``models.kinematics.tool_fk_function`` (Pinocchio's model composed in CasADi)
           + smoothness (1/n) sum_k ||(n-1)^2 (p_{k+1} - 2 p_k + p_{k-1}) / s||^2  DESIGN's smoothness
           + orientation (1/n) sum_k ||R(q_k) - R_WT||_F^2                          keep the grasp
           + posture (1/n) sum_k ||q_k - q_0||^2                                    posture regulariser
-          + joint_smoothness (1/n) sum_k ||(q_{k+1} - 2 q_k + q_{k-1}) (n-1)^2||^2 / (n-1)^4 ... (see code)
+          + joint_smoothness (1/n) sum_k ||(n-1)^2 (q_{k+1} - 2 q_k + q_{k-1})||^2   smooth joints
 
 subject to p(q_{n-1}) = goal (the place pose, exactly), the joint position limits (minus
 ``limit_margin``), and the joint velocity limits at the nominal duration,
@@ -114,7 +114,8 @@ class JointResult:
     stats: dict[str, Any] = field(default_factory=dict)
 
     def summary(self) -> dict[str, Any]:
-        return {"success": self.success, "status": self.status, "iterations": self.iterations,
+        return {"success": self.success, "status": self.status, "ipopt_status": self.status,
+                "iterations": self.iterations,
                 "solve_s": self.solve_s, "build_s": self.build_s, "cost": self.cost, **self.stats}
 
 
