@@ -45,14 +45,18 @@ def _row(name: str, out, fcl_where: dict | None = None) -> dict[str, Any]:  # no
     return row
 
 
-def compare(plans: list[tuple[str, Plan]], scene: Any = None) -> dict[str, Any]:
-    """Simulate ``plans`` ((name, Plan) pairs) and tabulate FCL against Drake."""
+def compare(plans: list[tuple[str, Plan]], scene: Any = None, plain: bool = False) -> dict[str, Any]:
+    """Simulate ``plans`` ((name, Plan) pairs) and tabulate FCL against Drake; ``plain``
+    switches the controller's velocity and acceleration feed-forward off."""
     from models.franka_task import FRANKA_SCENE
     from negfb_control.scene import load_scene
     from sims.drake_executor import DrakeExecutorConfig, make_drake_executor
+    from sims.drake_scene import DrakeSceneConfig
+    from sims.impedance import ImpedanceConfig
 
     scene = scene or load_scene(FRANKA_SCENE)
-    ex = make_drake_executor(scene, DrakeExecutorConfig(simulate_all=True, stop_at_contact=False))
+    imp = ImpedanceConfig(velocity_feedforward=False, acceleration_feedforward=False) if plain else ImpedanceConfig()
+    ex = make_drake_executor(scene, DrakeExecutorConfig(scene=DrakeSceneConfig(impedance=imp), simulate_all=True))
     rows = []
     for name, plan in plans:
         out = ex.execute(plan)
@@ -95,10 +99,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--demos", type=int, default=0, metavar="N", help="N demonstrations of each behaviour")
     p.add_argument("--runs", nargs="*", default=[], metavar="DIR", help="run folders with recordings")
     p.add_argument("--limit", type=int, default=None, help="at most this many recorded plans, evenly spread")
+    p.add_argument("--plain", action="store_true", help="the plain impedance law (no feed-forward)")
     p.add_argument("--out", default=None)
     args = p.parse_args(argv)
     plans = (demo_plans(args.demos) if args.demos else []) + run_plans(args.runs, args.limit)
-    res = compare(plans)
+    res = compare(plans, plain=args.plain)
     demo_rows = [r for r in res["rows"] if r["plan"].startswith("demo") and r["drake"] == "success"]
     if demo_rows:
         res["demo_max_tracking_error"] = max(r["max_tracking_error"] for r in demo_rows)
