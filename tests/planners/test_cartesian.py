@@ -104,3 +104,35 @@ def test_every_method_optimises(planar_scene, planar_demos, method):
     result = optimise_cartesian(policy, planar_scene.start, planar_scene.goal, draw.x, draw.t)
     assert result.success, result.status
     assert result.stats["density"] == ("grid" if method == "moe" else "analytic")
+
+
+def test_a_three_dimensional_point_robot_path(rng):
+    from negfb_control.data import DemoSet
+
+    demos = []
+    for _ in range(4):
+        t = np.linspace(0.0, 1.0, 60)
+        x = np.column_stack([3 * t, np.sin(np.pi * t) * (1 + rng.normal(0, 0.05)), 0.5 * np.sin(np.pi * t)])
+        demos.append(Trajectory(t, x + rng.normal(0, 0.01, x.shape) * np.sin(np.pi * t)[:, None]))
+    policy = build_policy("poe", DemoSet(tuple(demos)), PolicyConfig(n_components=3, n_steps=40))
+    mean, _ = policy.positive.conditional(policy.times).moment()
+    policy.add_failure(Trajectory(policy.times, mean))
+    start, goal = np.zeros(3), np.array([3.0, 0.0, 0.0])
+    draw = SampleGenerator(start).generate(policy, rng).trajectory
+    result = optimise_cartesian(policy, start, goal, draw.x, draw.t)
+    assert result.success, result.status
+    assert result.x.shape == (40, 3)
+    assert_allclose(result.x[0], start, atol=ENDPOINT_TOL)
+    assert_allclose(result.x[-1], goal, atol=ENDPOINT_TOL)
+
+
+def test_the_optimiser_never_sees_the_obstacles(planar_scene, planar_demos):
+    from dataclasses import replace
+
+    from planners.generator import make_optimise_generator
+
+    policy = _poe_with_failure(planar_demos)
+    empty = replace(planar_scene, obstacles=())
+    a = make_optimise_generator(planar_scene).generate(policy, np.random.default_rng(9)).trajectory.x
+    b = make_optimise_generator(empty).generate(policy, np.random.default_rng(9)).trajectory.x
+    assert_allclose(a, b, atol=0)
