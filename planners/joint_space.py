@@ -51,7 +51,7 @@ from planners.cartesian import (
 )
 from planners.density import build_knot_densities
 
-__all__ = ["JointConfig", "JointResult", "FrankaOptimiser", "FrankaOptimiseGenerator", "time_path",
+__all__ = ["JointConfig", "JointResult", "FrankaOptimiser", "FrankaOptimiseGenerator", "time_path", "shared_optimiser",
            "FRANKA_OPTIMISE_CONFIG"]
 
 #: The Franka's default settings: a smaller smoothness weight than the point robots' (1e-3),
@@ -284,6 +284,19 @@ class FrankaOptimiser:
                            build_s, q0, stats)
 
 
+_OPTIMISERS: dict[tuple, FrankaOptimiser] = {}
+
+
+def shared_optimiser(scene: Scene, config: OptimiseConfig | None = None,
+                     joint_config: JointConfig | None = None) -> FrankaOptimiser:
+    """One :class:`FrankaOptimiser` per scene and settings in this process: the loop builds a
+    generator per trial, and loading the Panda and solving the start IK take about a second."""
+    key = (scene.source, scene.name, tuple(scene.start), tuple(scene.goal), repr(scene.extra), config, joint_config)
+    if key not in _OPTIMISERS:
+        _OPTIMISERS[key] = FrankaOptimiser(scene, config, joint_config)
+    return _OPTIMISERS[key]
+
+
 class FrankaOptimiseGenerator:
     """The ``optimise`` generator for the Franka: draw, IK, joint-space IPOPT, timing.
 
@@ -296,7 +309,7 @@ class FrankaOptimiseGenerator:
 
     def __init__(self, scene: Scene, config: OptimiseConfig | None = None, joint_config: JointConfig | None = None,
                  sample_config: SampleConfig | None = None) -> None:
-        self.optimiser = FrankaOptimiser(scene, config, joint_config)
+        self.optimiser = shared_optimiser(scene, config, joint_config)
         self.sampler = SampleGenerator(scene.start, sample_config)
         self._last: tuple[tuple[int, int], JointResult] | None = None
 
