@@ -13,7 +13,8 @@ Cases (each solved ``--repeats`` times from different seeded draws of the policy
   the policy has not changed).
 
 The failures are the optimiser's own failed paths (as in the feedback loop). Times are
-wall-clock seconds of the IPOPT call (``solve``) and of building or fetching the NLP
+wall-clock seconds of the IPOPT call (``solve``; ``solve_cpu`` its CPU time, the number to
+compare when the machine is shared) and of building or fetching the NLP
 (``build``: the first build of a structure; later cycles reuse it). ``density_accuracy``
 compares the grid B-spline with the closed form on the PoE policy: the log density at the
 optimised paths' knots where the closed form is above 1e-3 of its peak, up to one constant
@@ -42,7 +43,9 @@ def _stats(values: list[float]) -> dict[str, float]:
 
 
 def _summarise(results: list[Any]) -> dict[str, Any]:
-    return {"solve_s": _stats([r.solve_s for r in results]), "build_s": _stats([r.build_s for r in results]),
+    return {"solve_s": _stats([r.solve_s for r in results]),
+            "solve_cpu_s": _stats([r.stats.get("solve_cpu_s", np.nan) for r in results]),
+            "build_s": _stats([r.build_s for r in results]),
             "iterations": _stats([r.iterations for r in results]),
             "converged": float(np.mean([r.success for r in results])),
             "statuses": sorted({r.status for r in results})}
@@ -143,7 +146,8 @@ def run_benchmark(repeats: int = 20, seed: int = 0, franka: bool = True) -> dict
         cases.update(_franka(repeats, seed))
     import casadi
 
-    return {"cases": cases, "density_accuracy": accuracy, "repeats": repeats, "seed": seed,
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    return {"cases": cases, "density_accuracy": accuracy, "repeats": repeats, "seed": seed, "load_average_1min": load,
             "machine": {"python": platform.python_version(), "casadi": casadi.__version__,
                         "cpus": os.cpu_count(), "platform": platform.platform()},
             "total_s": time.perf_counter() - t0}
@@ -162,7 +166,8 @@ def main(argv: list[str] | None = None) -> int:
     out.write_text(json.dumps(results, indent=2) + "\n")
     for name, c in results["cases"].items():
         print(f"{name:34s} solve median {1e3 * c['solve_s']['median']:7.1f} ms "
-              f"[{1e3 * c['solve_s']['p25']:.1f}, {1e3 * c['solve_s']['p75']:.1f}]  "
+              f"[{1e3 * c['solve_s']['p25']:.1f}, {1e3 * c['solve_s']['p75']:.1f}] "
+              f"(CPU {1e3 * c['solve_cpu_s']['median']:.1f} ms)  "
               f"iterations median {c['iterations']['median']:.0f}  converged {100 * c['converged']:.0f} %")
     print("density accuracy (grid vs closed form):", results["density_accuracy"])
     print(f"results: {out}")

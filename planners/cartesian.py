@@ -273,9 +273,9 @@ def _solve(solver: ca.Function, parts: ca.Function, z0: NDArray, par: NDArray, l
            info: dict[str, Any], accepted: tuple[str, ...] = SUCCESS_STATUSES) -> OptimiseResult:
     d = len(start)
     try:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         sol = solver(x0=z0, p=par, lbx=lbx, ubx=ubx)
-        solve_s = time.perf_counter() - t0
+        solve_s, solve_cpu_s = time.perf_counter() - t0, time.process_time() - c0
         st = solver.stats()
         status = str(st.get("return_status", "unknown"))
         z = np.asarray(sol["x"]).ravel()
@@ -289,5 +289,6 @@ def _solve(solver: ca.Function, parts: ca.Function, z0: NDArray, par: NDArray, l
     if not finite:
         status = "nan"
     success = finite and status in accepted
-    stats = dict(info, policy_cost=nll, smoothness_cost=smooth, initial_cost=float(parts(z0, par)[0]))
+    stats = dict(info, policy_cost=nll, smoothness_cost=smooth, initial_cost=float(parts(z0, par)[0]),
+                 solve_cpu_s=solve_cpu_s)
     return OptimiseResult(success, status, x, t, J, iterations, solve_s, build_s, x0, stats)

@@ -257,9 +257,9 @@ class FrankaOptimiser:
         z0 = q0[1:].ravel()
         accepted = SUCCESS_STATUSES if cfg.accept_acceptable else SUCCESS_STATUSES[:1]
         try:
-            t_solve = time.perf_counter()
+            t_solve, c_solve = time.perf_counter(), time.process_time()
             sol = solver(x0=z0, p=par, lbx=np.tile(lo, n - 1), ubx=np.tile(hi, n - 1), lbg=lbg, ubg=ubg)
-            solve_s = time.perf_counter() - t_solve
+            solve_s, solve_cpu_s = time.perf_counter() - t_solve, time.process_time() - c_solve
             st = solver.stats()
             status = str(st.get("return_status", "unknown"))
             iterations = int(st.get("iter_count", -1))
@@ -279,7 +279,8 @@ class FrankaOptimiser:
         goal_error = float(np.linalg.norm(p[-1] - self.task.place)) if finite else float("nan")
         stats = dict(density.info, policy_cost=float(nll_v), smoothness_cost=float(smooth_v),
                      orientation_cost=float(orient_v), posture_cost=float(post_v), duration_s=duration,
-                     goal_error_m=goal_error, initial_cost=float(parts(z0, par)[0]), solver_cached=cached)
+                     goal_error_m=goal_error, initial_cost=float(parts(z0, par)[0]), solver_cached=cached,
+                     solve_cpu_s=solve_cpu_s)
         return JointResult(finite and status in accepted, status, q, p, t, times, cost, iterations, solve_s,
                            build_s, q0, stats)
 
