@@ -12,7 +12,7 @@ Measures
    Jacobian, bias and gravity), median over many calls;
 3. ``cycle``: the wall time of one full cycle of the loop on ``franka_pick_place``: build
    a PoE policy from 3 demonstrations, optimise a plan (``planners``), the FCL check, and
-   the Drake execution (simulated even if the check fails, to time it).
+   the Drake execution (the whole motion simulated even if the check fails, to time it).
 
 The machine's load (``os.getloadavg``) is written beside the numbers: the CPU is shared.
 """
@@ -95,7 +95,8 @@ def bench_cycle(repeats: int = 2, seed: int = 0) -> dict[str, Any]:
     scene = _scene()
     pool = bundled_pool(scene, "franka_pick_place", seed)
     generator = make_optimise_generator(scene)
-    ex = make_drake_executor(scene, DrakeExecutorConfig(simulate_all=True))
+    # the whole motion is simulated (no stop at the first contact), as for a successful plan
+    ex = make_drake_executor(scene, DrakeExecutorConfig(simulate_all=True, stop_at_contact=False))
     cycles = []
     for r in range(repeats):
         rng = np.random.default_rng([seed, r])
