@@ -166,7 +166,8 @@ class DrakeExecutor:
         self.sim = build_diagram(scene, scene_cfg)
         self.task = self.sim.task
         self.checker = FrankaCheckExecutor(scene) if cfg.precheck or cfg.simulate_all else None
-        self._model = load_panda()[0]
+        # one Pinocchio model for IK and the reference's FK: the checker's if there is one
+        self._model = self.checker.world.model if self.checker is not None else load_panda()[0]
         self.chain = JointChain(self._model)
         self._q_pick: NDArray | None = None
         rd = cfg.record_dir if cfg.record_dir is not None else os.environ.get(RECORD_DIR_ENV)
