@@ -1,0 +1,33 @@
+"""Smoke tests of the runnable tools: the benchmark and the agreement report."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+pytestmark = pytest.mark.drake
+
+
+def test_bench_controller_runs():
+    from sims.bench_sims import bench_controller
+
+    res = bench_controller(n=20)
+    assert res["n"] == 20 and res["controller_update_us_median"] > 0
+
+
+@pytest.mark.slow
+def test_agreement_on_one_recorded_plan(tmp_path, demo_paths, scene, capsys):
+    """A recorded plan (a demonstration) through ``python -m sims.agreement --runs``."""
+    from negfb_control.interfaces import Plan
+    from sims.agreement import main
+    from sims.drake_executor import DrakeExecutorConfig, make_drake_executor
+
+    ex = make_drake_executor(scene, DrakeExecutorConfig(), record_dir=tmp_path / "run" / "recordings")
+    out = ex.execute(Plan(demo_paths.demos.demos[0], joint_path=demo_paths.joint_paths[0], times=demo_paths.times[0]))
+    line = {"trial": 0, "cycle": 0, "success": out.success, "outcome": out.status,
+            "details": {"recording": out.details["recording"]}}
+    (tmp_path / "run" / "cycles.jsonl").write_text(json.dumps(line) + "\n")
+    assert main(["--runs", str(tmp_path / "run"), "--out", str(tmp_path / "agree.json")]) == 0
+    res = json.loads((tmp_path / "agree.json").read_text())
+    assert res["n_plans"] == 1 and res["table"] == {"fcl=success drake=success": 1}
