@@ -69,7 +69,9 @@ class JointConfig:
     differences (per phase^2, like the Cartesian term but in rad). limit_margin (rad):
     distance kept from the position limits. velocity_fraction: share of the velocity limit
     allowed at the nominal duration. time_fraction: share of the velocity and acceleration
-    limits the timing uses. min_duration (s): the shortest path duration.
+    limits the timing uses. min_duration (s): the shortest path duration (``None``: the
+    task's nominal duration, the demonstrations' pace, so the arm never moves faster than
+    the person showed it unless the limits ask for more time).
     """
 
     n_knots: int = 50
@@ -79,7 +81,7 @@ class JointConfig:
     limit_margin: float = 0.02
     velocity_fraction: float = 0.5
     time_fraction: float = 0.8
-    min_duration: float = 1.0
+    min_duration: float | None = None
 
     def __post_init__(self) -> None:
         if self.n_knots < 3:
@@ -90,7 +92,7 @@ class JointConfig:
         for name in ("velocity_fraction", "time_fraction"):
             if not 0 < getattr(self, name) <= 1:
                 raise ValueError(f"{name} must be in (0, 1]")
-        if self.min_duration <= 0:
+        if self.min_duration is not None and self.min_duration <= 0:
             raise ValueError("min_duration must be positive")
 
 
@@ -275,7 +277,7 @@ class FrankaOptimiser:
         if not finite:
             status = "nan"
         times, duration = time_path(q, self.limits.velocity, self.limits.acceleration, jc.time_fraction,
-                                    jc.min_duration) if finite else (t.copy(), float("nan"))
+                                    jc.min_duration or self.task.duration) if finite else (t.copy(), float("nan"))
         goal_error = float(np.linalg.norm(p[-1] - self.task.place)) if finite else float("nan")
         stats = dict(density.info, policy_cost=float(nll_v), smoothness_cost=float(smooth_v),
                      orientation_cost=float(orient_v), posture_cost=float(post_v), duration_s=duration,
