@@ -21,15 +21,15 @@ __all__ = ["register", "run"]
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("replay", help="replay a recorded Franka run on meshcat (localhost) and write a standalone HTML",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                       description=__doc__.split("\n\n")[0])
     p.add_argument("run", metavar="RUN", help="a run folder (with cycles.jsonl) or a recording .npz")
     p.add_argument("--trial", type=int, default=None, help="which trial of the run (default: the first recorded)")
     p.add_argument("--cycle", type=int, default=None, help="which cycle of the trial (default: its last recorded)")
     p.add_argument("--html", metavar="FILE", default=None,
                    help="where to write the HTML replay (default: beside RUN, replay_trial<T>_cycle<C>.html)")
-    p.add_argument("--port", type=int, default=0, help="meshcat port on localhost (0: a free one)")
+    p.add_argument("--port", type=int, default=0, help="meshcat port on localhost (default 0: a free one)")
     p.add_argument("--serve", type=float, default=0.0, metavar="SECONDS",
-                   help="keep the meshcat server up this long after drawing (-1: until interrupted)")
+                   help="keep the meshcat server up this long after drawing (default 0; -1: until interrupted)")
     p.set_defaults(func=run)
 
 
