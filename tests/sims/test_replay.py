@@ -94,10 +94,17 @@ def _screenshot(html: Path, png: Path) -> np.ndarray:
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(CHROMIUM is None, reason="needs Debian's chromium (installed by .ci/run)")
 def test_headless_chromium_draws_the_robot(rejected_recording, tmp_path):
     """Render the replay with and without the robot: the robot's pixels must differ, and
-    they must be its light grey (the Panda's visual meshes are white)."""
+    they must be its light grey (the Panda's visual meshes are white).
+
+    Skipped without a Chromium, unless ``NEGFB_REQUIRE_BROWSER=1`` (set by ``.ci/run``)."""
+    import os
+
+    if CHROMIUM is None:
+        if os.environ.get("NEGFB_REQUIRE_BROWSER") == "1":
+            pytest.fail("NEGFB_REQUIRE_BROWSER=1 but no chromium on PATH (apt-get install chromium)")
+        pytest.skip("needs Debian's chromium (installed by .ci/run)")
     from sims.replay import load_recording, replay
 
     rec = load_recording(rejected_recording[0])
