@@ -61,7 +61,9 @@ def run_cycle(policy: GridPolicy, generator: Generator, executor: Executor, rng:
     t2 = time.perf_counter()
     feedback: dict[str, Any] = {}
     if learn and not outcome.success and plan.ok:
-        feedback = policy.add_failure(plan.trajectory)
+        # a person judging the run may have named the part that failed (manual selection)
+        manual = outcome.where.get("manual_range")
+        feedback = policy.add_failure(plan.trajectory, tuple(manual) if manual is not None else None)
     t3 = time.perf_counter()
     parts = policy.nbytes()
     record = CycleRecord(cycle, policy.method, outcome.status, outcome.where, outcome.min_clearance,

@@ -56,14 +56,13 @@ def _planar(repeats: int, seed: int) -> tuple[dict[str, Any], dict[str, Any]]:
     from negfb_control.cli.wiring import task_scene_path
     from negfb_control.policies import build_policy
     from negfb_control.scene import load_scene
+    from planners.api import check_plan  # the models' check: planners never import sims
     from planners.cartesian import OptimiseConfig
     from planners.density import build_knot_densities
     from planners.generator import OptimiseGenerator
-    from sims.planar import PointCheckExecutor
 
     scene = load_scene(task_scene_path("planar_simple"))
     demos = generate_planar_demos(scene, 1, np.random.default_rng(seed))
-    executor = PointCheckExecutor(scene)
     out: dict[str, Any] = {}
     gen = OptimiseGenerator(scene.start, scene.goal)
 
@@ -72,7 +71,7 @@ def _planar(repeats: int, seed: int) -> tuple[dict[str, Any], dict[str, Any]]:
         r = np.random.default_rng([seed, 99])
         while policy.n_failures < n_fail:
             plan = gen.generate(policy, r)
-            if not executor.execute(plan).success:
+            if not check_plan(scene, plan).success:
                 policy.add_failure(plan.trajectory)
         return policy
 

@@ -86,15 +86,15 @@ def bench_controller(n: int = 2000, seed: int = 0) -> dict[str, Any]:
 
 def bench_cycle(repeats: int = 2, seed: int = 0) -> dict[str, Any]:
     """Wall time of optimise + FCL check + Drake execution, with a PoE policy from 3 demos."""
-    from negfb_control.cli.wiring import bundled_pool
+    # the optimiser comes through the composition root: sims never imports planners
+    from negfb_control.cli.wiring import bundled_pool, make_generator
     from negfb_control.experiment import draw_demos
     from negfb_control.policies import PolicyConfig, build_policy
-    from planners.generator import make_optimise_generator
     from sims.drake_executor import DrakeExecutorConfig, make_drake_executor
 
     scene = _scene()
     pool = bundled_pool(scene, "franka_pick_place", seed)
-    generator = make_optimise_generator(scene)
+    generator = make_generator("optimise", scene)()
     # the whole motion is simulated (no stop at the first contact), as for a successful plan
     ex = make_drake_executor(scene, DrakeExecutorConfig(simulate_all=True, stop_at_contact=False))
     cycles = []

@@ -11,6 +11,7 @@ FORBIDDEN = {"negfb_control": {"models", "planners", "sims", "pinocchio", "casad
 
 
 def _imports(path: Path) -> set[str]:
+    """Every top-level package imported anywhere in the file, function bodies included."""
     names = set()
     for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.Import):
@@ -31,6 +32,12 @@ def test_negfb_control_imports_nothing_of_ours_outside_its_command_line():
 def test_planners_never_import_sims():
     for path in (ROOT / "planners").rglob("*.py"):
         bad = _imports(path) & {"sims"}
+        assert not bad, f"{path.relative_to(ROOT)} imports {sorted(bad)}"
+
+
+def test_sims_never_import_planners():
+    for path in (ROOT / "sims").rglob("*.py"):
+        bad = _imports(path) & {"planners"}
         assert not bad, f"{path.relative_to(ROOT)} imports {sorted(bad)}"
 
 

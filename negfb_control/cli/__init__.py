@@ -71,6 +71,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--generator", choices=("sample", "optimise"), default="sample", help="how a path is drawn from the policy")
     g.add_argument("--executor", choices=("check", "drake"), default="check",
                    help="how a path is judged: the FCL check, or the Drake simulation (Franka)")
+    g.add_argument("--judge", choices=("auto", "human"), default="auto",
+                   help="who decides success: Drake's contacts, or a person shown each run's replay "
+                        "(who may also name the part that failed); human needs --executor drake")
     g.add_argument("--jobs", type=int, default=1, metavar="J", help="trials run in parallel (joblib)")
     g.add_argument("--scheduler", metavar="ADDRESS", default=None,
                    help="run the trials on this Dask distributed scheduler (tcp://host:port) instead")
@@ -114,9 +117,11 @@ def _cmd_feedback(args: argparse.Namespace) -> int:
         raise InputError("options", None, str(exc)) from None
     if args.n_demos > len(pool):
         raise InputError(args.demos or task, None, f"holds {len(pool)} demonstrations, fewer than --n-demos {args.n_demos}")
-    make_gen = make_generator(args.generator, scene)
-    make_exe = make_executor(args.executor, scene)
     out = Path(args.out) if args.out else None
+    if args.judge == "human" and (args.jobs != 1 or args.scheduler):
+        raise InputError("--judge", None, "a person judges one run at a time: use --jobs 1 and no --scheduler")
+    make_gen = make_generator(args.generator, scene)
+    make_exe = make_executor(args.executor, scene, out / "recordings" if out is not None else None, args.judge)
     bar = tqdm(total=config.trials * (config.cycles + 1), desc=f"{task} {args.method}", unit="cycle",
                disable=args.quiet, file=sys.stderr)
     try:

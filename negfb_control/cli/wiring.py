@@ -83,10 +83,10 @@ def _check_executor(scene: Scene) -> Executor:
     return PointCheckExecutor(scene)
 
 
-def _drake_executor(scene: Scene) -> Executor:
-    from sims.drake_executor import make_drake_executor
+def _drake_executor(scene: Scene, record_dir: Path | None = None, judge: str = "auto") -> Executor:
+    from sims.judge import make_judged_executor
 
-    return make_drake_executor(scene)
+    return make_judged_executor(scene, judge, record_dir=record_dir)
 
 
 def make_generator(name: str, scene: Scene) -> Callable[[], Generator]:
@@ -96,10 +96,18 @@ def make_generator(name: str, scene: Scene) -> Callable[[], Generator]:
     return functools.partial(table[name], scene)
 
 
-def make_executor(name: str, scene: Scene) -> Callable[[], Executor]:
+def make_executor(name: str, scene: Scene, record_dir: Path | None = None, judge: str = "auto") -> Callable[[], Executor]:
+    """A factory of the named executor; ``record_dir`` keeps Drake's recordings (for
+    ``negfb replay``), ``judge`` = ``"human"`` asks a person after each Drake run."""
     table = {"check": _check_executor, "drake": _drake_executor}
     if name not in table:
         raise InputError("--executor", None, f"unknown executor {name!r}; expected one of {', '.join(table)}")
     if name == "drake" and "franka" not in scene.extra:
         raise InputError("--executor", None, "the drake executor runs the Franka task only; point robots use 'check'")
+    if judge not in ("auto", "human"):
+        raise InputError("--judge", None, f"unknown judge {judge!r}; expected auto or human")
+    if name == "drake":
+        return functools.partial(_drake_executor, scene, record_dir, judge)
+    if judge == "human":
+        raise InputError("--judge", None, "a person judges Drake runs (with their replay): use --executor drake")
     return functools.partial(table[name], scene)
