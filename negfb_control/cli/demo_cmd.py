@@ -1,7 +1,10 @@
 """``negfb demo``: the main job on built-in defaults (the README's first command).
 
 Runs the simple ambiguous task through PoE negative feedback against no feedback, draws
-one trial's demonstrations, mask, failures and success, and writes a short report.
+one trial's demonstrations, mask, failures and success; then one Franka trial (three
+demonstrations, PoE, the CasADi optimiser, the FCL check, the Drake simulation) until it
+succeeds or three cycles pass, with the standalone HTML replay of its last run; and
+writes a short report of both.
 """
 
 from __future__ import annotations
@@ -60,10 +63,50 @@ def _cmd(args: argparse.Namespace) -> int:
     report = (f"# negfb demo\n\nTask `planar_simple` (over or under one disk), 2 demonstrations per trial, "
               f"{args.trials} trials, seed {args.seed}. Success rate (%) of the policy after c feedback cycles:\n\n"
               f"{table}\n\n![success](success.png)\n\n![trial](trial.png)\n")
+    if not args.no_franka:
+        report += _franka_trial(out, args.seed, args.quiet)
     atomic_write_text(out / "report.md", report)
     print(table)
     print(f"\nwritten: {out / 'report.md'}, {out / 'success.png'}, {out / 'trial.png'}")
     return 0
+
+
+def _franka_trial(out: Path, seed: int, quiet: bool) -> str:
+    """One Franka trial in Drake; returns its report section."""
+    import numpy as np
+
+    from negfb_control.cli.wiring import load_task, make_generator
+    from negfb_control.experiment import draw_demos
+    from negfb_control.feedback import learn_until_success
+    from negfb_control.policies import build_policy
+    from sims.replay import load_recording, replay
+
+    if not quiet:
+        print("franka_pick_place: one trial in Drake (optimise, FCL check, simulate) ...", file=sys.stderr)
+    scene, pool, _ = load_task("franka_pick_place", None, None, seed)
+    rng = np.random.default_rng([seed, 0])
+    policy = build_policy("poe", draw_demos(pool, 3, rng), None, int(rng.integers(2**31 - 1)))
+    generator = make_generator("optimise", scene)()
+    from sims.drake_executor import DrakeExecutorConfig, make_drake_executor
+
+    # simulate even plans the FCL check rejects, so that the demo always shows Drake at work
+    executor = make_drake_executor(scene, DrakeExecutorConfig(simulate_all=True), out / "franka" / "recordings")
+    result = learn_until_success(policy, generator, executor, rng, max_cycles=2)
+    lines = ["\n## One Franka trial in Drake\n", "| cycle | outcome | where | Drake | IPOPT iterations |",
+             "|---|---|---|---|---|"]
+    recording = None
+    for r in result.records:
+        where = r.where.get("obstacle") or r.where.get("distance") or ""
+        lines.append(f"| {r.cycle} | {r.status} | {r.where.get('body', '')} {where} | {r.details.get('drake', '')} | "
+                     f"{r.generator.get('iterations', '')} |")
+        recording = r.details.get("recording") or recording
+    if recording:
+        html = out / "franka" / "replay.html"
+        replay(load_recording(recording), html)
+        lines.append(f"\nReplay of the last run: [{html.name}](franka/{html.name}) (standalone HTML).")
+        print(f"franka replay: {html}")
+    lines.append(f"\n{'Succeeded' if result.success else 'Not solved'} after {len(result.records) - 1} feedback cycle(s).")
+    return "\n".join(lines) + "\n"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -73,5 +116,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--trials", type=int, default=30, help="trials per method")
     p.add_argument("--seed", type=int, default=0, help="seed of every random draw")
     p.add_argument("--force", action="store_true", help="replace an earlier demo in --out")
+    p.add_argument("--no-franka", action="store_true", help="skip the Franka trial in Drake (planar part only)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=_cmd)
