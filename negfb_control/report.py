@@ -29,9 +29,17 @@ def plot_success(rows: list[tuple[str, dict[str, Any]]], path: str | Path, title
     from negfb_control.io import atomic_write_bytes
 
     fig, ax = plt.subplots(figsize=(6.0, 3.8), dpi=120)
+    # "method, variant" labels: one colour per method, one line style per variant
+    methods = list(dict.fromkeys(label.split(",")[0] for label, _ in rows))
+    variants = list(dict.fromkeys(label.split(",")[1].strip() if "," in label else "" for label, _ in rows))
+    styles = ["-", "--", ":", "-."]
+    markers = ["o", "s", "^", "D"]
     for label, r in rows:
         rate = r["success_rate"]
-        ax.plot(range(len(rate)), [100 * v for v in rate], marker="o", label=label)
+        m = methods.index(label.split(",")[0])
+        v = variants.index(label.split(",")[1].strip() if "," in label else "")
+        ax.plot(range(len(rate)), [100 * x for x in rate], color=f"C{m % 10}", linestyle=styles[v % 4],
+                marker=markers[v % 4], ms=4, label=label)
     ax.set_xlabel("feedback cycle")
     ax.set_ylabel("success rate (%)")
     ax.set_ylim(-3, 103)
