@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 from negfb_control.errors import InputError
@@ -51,8 +52,9 @@ def _add_policy_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--readout", choices=("moment", "mixture"), default=d.readout,
                    help="GMR readout of the positive expert (default: %(default)s, the paper's)")
     g.add_argument("--beta", type=float, default=d.beta, help="avoidance strength in (0, 1] (default: %(default)s)")
-    g.add_argument("--avoid-width", type=float, default=d.avoid_width, metavar="W",
-                   help="avoidance expert's covariance floor, in the demonstrations' standard deviations (default: %(default)s)")
+    g.add_argument("--avoid-width", type=float, default=None, metavar="W",
+                   help="avoidance expert's covariance floor, in the demonstrations' standard deviations "
+                        f"(unset: the scene's [policy] avoid_width, else {d.avoid_width})")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -88,13 +90,16 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _policy_config(args: argparse.Namespace):  # noqa: ANN202
-    from negfb_control.policies import PolicyConfig
+def _policy_config(args: argparse.Namespace, scene):  # noqa: ANN001, ANN202
+    """PolicyConfig from the defaults, then the scene's ``[policy]`` table, then the options given."""
+    from negfb_control.cli.wiring import scene_policy_config
 
+    base = scene_policy_config(scene)
+    width = args.avoid_width if args.avoid_width is not None else base.avoid_width
     try:
-        return PolicyConfig(n_components=args.components, readout=args.readout, n_cells=args.cells,
-                            selection=args.selection, threshold=args.threshold, mask_cells=args.mask_cells,
-                            beta=args.beta, avoid_width=args.avoid_width)
+        return replace(base, n_components=args.components, readout=args.readout, n_cells=args.cells,
+                       selection=args.selection, threshold=args.threshold, mask_cells=args.mask_cells,
+                       beta=args.beta, avoid_width=width)
     except ValueError as exc:
         raise InputError("options", None, str(exc)) from None
 
@@ -107,8 +112,8 @@ def _cmd_feedback(args: argparse.Namespace) -> int:
 
     if args.resume and args.out is None:
         raise InputError("--resume", None, "needs --out DIR, the run to continue")
-    policy_config = _policy_config(args)
     scene, pool, task = load_task(args.task, args.scene, args.demos, args.seed)
+    policy_config = _policy_config(args, scene)
     try:
         config = ExperimentConfig(method=args.method, n_demos=args.n_demos, cycles=args.cycles, trials=args.trials,
                                   seed=args.seed, task=task, generator=args.generator, executor=args.executor,

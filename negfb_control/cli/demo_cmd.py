@@ -75,7 +75,7 @@ def _franka_trial(out: Path, seed: int, quiet: bool) -> str:
     """One Franka trial in Drake; returns its report section."""
     import numpy as np
 
-    from negfb_control.cli.wiring import load_task, make_generator
+    from negfb_control.cli.wiring import load_task, make_generator, scene_policy_config
     from negfb_control.experiment import draw_demos
     from negfb_control.feedback import learn_until_success
     from negfb_control.policies import build_policy
@@ -85,7 +85,7 @@ def _franka_trial(out: Path, seed: int, quiet: bool) -> str:
         print("franka_pick_place: one trial in Drake (optimise, FCL check, simulate) ...", file=sys.stderr)
     scene, pool, _ = load_task("franka_pick_place", None, None, seed)
     rng = np.random.default_rng([seed, 0])
-    policy = build_policy("poe", draw_demos(pool, 3, rng), None, int(rng.integers(2**31 - 1)))
+    policy = build_policy("poe", draw_demos(pool, 3, rng), scene_policy_config(scene), int(rng.integers(2**31 - 1)))
     generator = make_generator("optimise", scene)()
     from sims.drake_executor import DrakeExecutorConfig, make_drake_executor
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable
-from importlib import resources
+from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
@@ -18,9 +18,11 @@ import numpy as np
 from negfb_control.data import DemoSet, load_demos
 from negfb_control.errors import InputError
 from negfb_control.interfaces import Executor, Generator
+from negfb_control.policies import PolicyConfig
 from negfb_control.scene import Scene, load_scene
 
-__all__ = ["TASKS", "GENERATORS", "EXECUTORS", "task_scene_path", "load_task", "make_generator", "make_executor"]
+__all__ = ["TASKS", "GENERATORS", "EXECUTORS", "task_scene_path", "load_task", "make_generator", "make_executor",
+           "scene_policy_config"]
 
 TASKS = ("planar_simple", "planar_slalom", "franka_pick_place")
 GENERATORS = ("sample", "optimise")
@@ -33,7 +35,31 @@ POOL_PER_ROUTE = {"planar_simple": 10, "planar_slalom": 1, "franka_pick_place": 
 def task_scene_path(task: str) -> Path:
     if task not in TASKS:
         raise InputError("--task", None, f"unknown task {task!r}; expected one of {', '.join(TASKS)}")
-    return Path(str(resources.files("models") / "scenes" / f"{task}.toml"))
+    # from a module's file, not importlib.resources: a namespace 'models' folder elsewhere on
+    # sys.path (tests/models under some pytest set-ups) must not shadow the package's data
+    from models import point_world
+
+    return Path(point_world.__file__).resolve().parent / "scenes" / f"{task}.toml"
+
+
+def scene_policy_config(scene: Scene) -> PolicyConfig:
+    """The policy defaults, overridden by the scene's optional ``[policy]`` table.
+
+    A task may need its own defaults: the Franka's demonstrations meet at pick and place,
+    so their overall spread (the unit of ``avoid_width``) is small against the policy's
+    spread at the box, and its scene sets ``avoid_width = 1.0``.
+    """
+    table = scene.extra.get("policy", {})
+    if not isinstance(table, dict):
+        raise InputError(scene.source, "policy", "must be a table")
+    known = {f.name for f in fields(PolicyConfig)}
+    for key in table:
+        if key not in known:
+            raise InputError(scene.source, f"policy.{key}", f"unknown setting; expected one of {', '.join(sorted(known))}")
+    try:
+        return PolicyConfig(**table)
+    except (TypeError, ValueError) as exc:
+        raise InputError(scene.source, "policy", str(exc)) from None
 
 
 def bundled_pool(scene: Scene, task: str | None, seed: int) -> DemoSet:
