@@ -12,7 +12,6 @@ part by part from ``policy.nbytes()`` beside the dataset's own bytes.
 from __future__ import annotations
 
 import argparse
-import io
 import statistics
 import time
 from pathlib import Path
@@ -20,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from negfb_control.data import DemoSet, Trajectory
-from negfb_control.io import atomic_write_bytes, atomic_write_json
+from negfb_control.io import atomic_write_json
 from negfb_control.policies import PolicyConfig, build_policy
 
 SIZES = (10, 30, 100, 300, 1000)
@@ -72,6 +71,8 @@ def plot(results: dict[str, object], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from negfb_control.report import save_png
+
     rows = results["rows"]
     n = [r["n_demos"] for r in rows]
     fig, (a, b) = plt.subplots(1, 2, figsize=(9, 3.5), dpi=120)
@@ -89,10 +90,7 @@ def plot(results: dict[str, object], path: Path) -> None:
     b.legend()
     b.grid(alpha=0.3, which="both")
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    plt.close(fig)
-    atomic_write_bytes(path, buf.getvalue())
+    save_png(fig, path)
 
 
 def main(argv: list[str] | None = None) -> int:

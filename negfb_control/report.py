@@ -5,7 +5,21 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-__all__ = ["comparison_table", "plot_success"]
+__all__ = ["comparison_table", "plot_success", "plot_planar_trial", "save_png"]
+
+
+def save_png(fig, path: str | Path) -> None:  # noqa: ANN001 (a matplotlib Figure)
+    """Write ``fig`` as PNG atomically (a reader never sees half a plot), then close it."""
+    import io
+
+    import matplotlib.pyplot as plt
+
+    from negfb_control.io import atomic_write_bytes
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
 
 
 def comparison_table(rows: list[tuple[str, dict[str, Any]]], key: str = "success_rate") -> str:
@@ -19,14 +33,10 @@ def comparison_table(rows: list[tuple[str, dict[str, Any]]], key: str = "success
 
 def plot_success(rows: list[tuple[str, dict[str, Any]]], path: str | Path, title: str) -> None:
     """Success rate per cycle, one line per run, written as PNG (atomically)."""
-    import io
-
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from negfb_control.io import atomic_write_bytes
 
     fig, ax = plt.subplots(figsize=(6.0, 3.8), dpi=120)
     # "method, variant" labels: one colour per method, one line style per variant
@@ -47,10 +57,7 @@ def plot_success(rows: list[tuple[str, dict[str, Any]]], path: str | Path, title
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    plt.close(fig)
-    atomic_write_bytes(path, buf.getvalue())
+    save_png(fig, path)
 
 
 def plot_planar_trial(scene, demos, policy, paths, path: str | Path, title: str) -> None:  # noqa: ANN001
@@ -58,16 +65,12 @@ def plot_planar_trial(scene, demos, policy, paths, path: str | Path, title: str)
 
     ``paths`` is a list of (Trajectory, status) in cycle order.
     """
-    import io
-
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
     from matplotlib.patches import Circle, Rectangle
-
-    from negfb_control.io import atomic_write_bytes
 
     fig, ax = plt.subplots(figsize=(7.0, 4.2), dpi=120)
     if policy.mask is not None:
@@ -96,7 +99,4 @@ def plot_planar_trial(scene, demos, policy, paths, path: str | Path, title: str)
     ax.set_title(title, fontsize=9)
     ax.legend(fontsize=6, loc="upper right")
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    plt.close(fig)
-    atomic_write_bytes(path, buf.getvalue())
+    save_png(fig, path)

@@ -4,7 +4,6 @@ flag where the mean runs between behaviours (a collision predictable before anyt
 from __future__ import annotations
 
 import argparse
-import io
 from pathlib import Path
 
 from negfb_control.errors import InputError
@@ -20,7 +19,7 @@ def _plot(scene, demos, policy, profile, segments, path: Path) -> None:  # noqa:
     import numpy as np
     from matplotlib.patches import Circle, Rectangle
 
-    from negfb_control.io import atomic_write_bytes
+    from negfb_control.report import save_png
 
     pairs = [(0, 1)] if scene.dim == 2 else [(0, 1), (0, 2)]
     fig, axes = plt.subplots(1, len(pairs), figsize=(6.5 * len(pairs), 4.2), dpi=120, squeeze=False)
@@ -48,10 +47,7 @@ def _plot(scene, demos, policy, profile, segments, path: Path) -> None:  # noqa:
         ax.legend(fontsize=7)
     fig.suptitle(f"{scene.name}: {len(demos)} demonstrations; {len(segments)} ambiguous segment(s) flagged", fontsize=9)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    plt.close(fig)
-    atomic_write_bytes(path, buf.getvalue())
+    save_png(fig, path)
 
 
 def _cmd(args: argparse.Namespace) -> int:
