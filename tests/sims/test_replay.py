@@ -86,9 +86,12 @@ def test_replay_of_a_run_folder(rejected_recording, tmp_path, capsys):
 def _screenshot(html: Path, png: Path) -> np.ndarray:
     import matplotlib.image
 
+    # no network here: without the background-networking flags Chromium keeps retrying
+    # Google's hosts, and under load a screenshot then ran past its timeout
     cmd = [CHROMIUM, "--headless=new", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",
-           "--enable-unsafe-swiftshader", "--window-size=800,600", "--virtual-time-budget=15000",
-           f"--screenshot={png}", html.resolve().as_uri()]
+           "--enable-unsafe-swiftshader", "--disable-background-networking", "--disable-component-update",
+           "--disable-sync", "--disable-quic", "--no-first-run", f"--user-data-dir={png.parent / 'chromium-profile'}",
+           "--window-size=800,600", "--virtual-time-budget=15000", f"--screenshot={png}", html.resolve().as_uri()]
     subprocess.run(cmd, check=True, capture_output=True, timeout=180)
     return matplotlib.image.imread(png)[..., :3]
 
