@@ -19,8 +19,12 @@ setup: $(STAMP)
 demo: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/negfb demo --out runs/demo
 
+# The browser test runs in a process of its own: after the rest of the suite in the same
+# process, headless Chromium's screenshot hung past its timeout (seen twice in a fresh
+# clone; alone it takes about 20 s).
 test: $(STAMP)
-	MPLBACKEND=Agg $(BIN)/python -m pytest -q
+	MPLBACKEND=Agg $(BIN)/python -m pytest -q -m 'not browser'
+	MPLBACKEND=Agg $(BIN)/python -m pytest -q -m browser
 
 test-fast: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m pytest -q -m 'not slow'

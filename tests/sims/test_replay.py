@@ -97,6 +97,7 @@ def _screenshot(html: Path, png: Path) -> np.ndarray:
 
 
 @pytest.mark.slow
+@pytest.mark.browser
 def test_headless_chromium_draws_the_robot(rejected_recording, tmp_path):
     """Render the replay with and without the robot: the robot's pixels must differ, and
     they must be its light grey (the Panda's visual meshes are white).
