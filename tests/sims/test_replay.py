@@ -83,17 +83,35 @@ def test_replay_of_a_run_folder(rejected_recording, tmp_path, capsys):
     assert main(["replay", str(run), "--cycle", "7"]) == 2
 
 
-def _screenshot(html: Path, png: Path) -> np.ndarray:
+def _screenshot(html: Path, png: Path, attempts: int = 3, timeout: float = 90.0) -> np.ndarray:
+    """Screenshot ``html`` with headless Chromium; retried, since a run sometimes hangs.
+
+    Seen here: the same command that takes about 20 s sometimes spins in Chromium's GPU
+    process past any timeout (twice in fresh-clone CI runs). Each attempt runs in its own
+    process group, killed whole on timeout, with a fresh profile.
+    """
+    import os
+    import signal
+
     import matplotlib.image
 
-    # no network here: without the background-networking flags Chromium keeps retrying
-    # Google's hosts, and under load a screenshot then ran past its timeout
-    cmd = [CHROMIUM, "--headless=new", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",
-           "--enable-unsafe-swiftshader", "--disable-background-networking", "--disable-component-update",
-           "--disable-sync", "--disable-quic", "--no-first-run", f"--user-data-dir={png.parent / 'chromium-profile'}",
-           "--window-size=800,600", "--virtual-time-budget=15000", f"--screenshot={png}", html.resolve().as_uri()]
-    subprocess.run(cmd, check=True, capture_output=True, timeout=180)
-    return matplotlib.image.imread(png)[..., :3]
+    for attempt in range(attempts):
+        profile = png.parent / f"chromium-profile-{attempt}"
+        # no network here: without the background-networking flags Chromium keeps retrying Google's hosts
+        cmd = [CHROMIUM, "--headless=new", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",
+               "--enable-unsafe-swiftshader", "--disable-background-networking", "--disable-component-update",
+               "--disable-sync", "--disable-quic", "--no-first-run", f"--user-data-dir={profile}",
+               "--window-size=800,600", "--virtual-time-budget=15000", f"--screenshot={png}", html.resolve().as_uri()]
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+        try:
+            proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+            continue
+        if proc.returncode == 0 and png.exists():
+            return matplotlib.image.imread(png)[..., :3]
+    raise AssertionError(f"Chromium did not produce a screenshot in {attempts} attempts of {timeout:.0f} s")
 
 
 @pytest.mark.slow
