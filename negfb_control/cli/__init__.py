@@ -15,6 +15,7 @@ from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
+from negfb_control.cli.wiring import TASKS
 from negfb_control.errors import InputError
 
 __all__ = ["main", "build_parser", "COMMAND_MODULES"]
@@ -25,7 +26,7 @@ COMMAND_MODULES: tuple[str, ...] = ("experiment_cmd", "demo_cmd", "demos_cmd", "
 
 def _add_task_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("task")
-    g.add_argument("--task", choices=("planar_simple", "planar_slalom", "franka_pick_place"),
+    g.add_argument("--task", choices=TASKS,
                    help="a bundled task (scene and demonstration generator)")
     g.add_argument("--scene", metavar="FILE", help="a scene TOML file instead of --task")
     g.add_argument("--demos", metavar="FILE", help="demonstrations (CSV or NPZ); default: the bundled generator's pool")
