@@ -1,7 +1,13 @@
 """``negfb experiment``: the paper's experiments as named groups of runs, with a report.
 
     negfb experiment simple_methods --out runs/paper --trials 100
-    negfb experiment paper --out runs/paper            # every group
+    negfb experiment paper --out runs/paper --jobs 2   # every group (about an hour here)
+    negfb experiment paper --out runs/quick --quick    # every group, 10 trials (4 on the Franka)
+
+The groups are the paper's figures: the simple task's methods and selections, the slalom's
+methods and selections, the Franka pick-and-place simulated in Drake (its own, smaller
+trial count: each trial simulates every plan the FCL check passes), and the positive-only
+tools people use today as further no-feedback rows.
 
 Each run is an ordinary ``feedback`` run in ``OUT/GROUP/NAME`` (resumable with
 ``--resume``); the group's table goes to ``OUT/GROUP/table.md`` and its plot to
@@ -45,6 +51,11 @@ GROUPS: dict[str, dict[str, Any]] = {
                                         for m in ("poe", "moe", "nw", "none")]},
     "slalom_selection": {"title": "Slalom: selection methods (PoE, 4 demonstrations)",
                          "runs": lambda: _selection("planar_slalom", 4)},
+    "franka_methods": {"title": "Franka pick-and-place in Drake: the feedback methods (3 demonstrations)",
+                       "robot": True,
+                       "runs": lambda: [(METHOD_NAMES[m], {"task": "franka_pick_place", "method": m, "n_demos": 3,
+                                                           "generator": "optimise", "executor": "drake"})
+                                        for m in ("poe", "moe", "nw", "none")]},
     "simple_baselines": {"title": "Simple task: what people use today (no feedback), beside PoE",
                          "runs": lambda: [(f"{label}, {n} demos", {"task": "planar_simple", "method": "none",
                                                                      "n_demos": n, "baseline": b})
@@ -54,48 +65,63 @@ GROUPS: dict[str, dict[str, Any]] = {
 }
 
 
+def run_name(label: str) -> str:
+    """The folder of a run inside its group's folder, made from its label (never from user input)."""
+    return label.replace(" ", "_").replace(",", "").replace("%", "pct").replace(".", "")
+
+
+def _run_one(group: str, label: str, spec: dict[str, Any], run_dir: Path, trials: int, seed: int, cycles: int,
+             jobs: int, resume: bool, quiet: bool, scheduler: str | None) -> dict[str, Any]:
+    """One run of a group: a feedback run (or a no-feedback baseline) into ``run_dir``."""
+    from tqdm import tqdm
+
+    from negfb_control.cli.wiring import (
+        load_task,
+        make_executor,
+        make_generator,
+        scene_policy_config,
+    )
+    from negfb_control.experiment import ExperimentConfig, run_experiment
+
+    if (run_dir / "results.json").exists() and not resume:
+        raise InputError(run_dir, None, "already holds a run; use --resume to continue or choose another --out")
+    if (run_dir / "results.json").exists():
+        return json.loads((run_dir / "results.json").read_text())
+    scene, pool, _ = load_task(spec["task"], None, None, seed)
+    # the same policy defaults as ``negfb feedback``: the scene's [policy] table, then the run's selection
+    policy = replace(scene_policy_config(scene), selection=spec.get("selection", "mask"),
+                     threshold=spec.get("threshold", 50.0))
+    generator, executor_name = spec.get("generator", "sample"), spec.get("executor", "check")
+    config = ExperimentConfig(method=spec["method"], n_demos=spec["n_demos"], cycles=cycles, trials=trials,
+                              seed=seed, task=spec["task"], generator=generator, executor=executor_name,
+                              policy=policy)
+    executor = make_executor(executor_name, scene)
+    if "baseline" in spec:
+        from negfb_control.baselines import run_baseline
+        from negfb_control.io import atomic_write_json
+
+        results = run_baseline(spec["baseline"], config, pool, executor, scene.start)
+        atomic_write_json(run_dir / "results.json", results)
+        return results
+    bar = tqdm(total=trials * (cycles + 1), desc=f"{group}: {label}", unit="cycle", disable=quiet, file=sys.stderr)
+    try:
+        return run_experiment(config, pool, make_generator(generator, scene), executor,
+                              run_dir, resume=(run_dir / "config.json").exists(), n_jobs=jobs,
+                              progress=bar.update, scheduler=scheduler)
+    finally:
+        bar.close()
+
+
 def run_group(group: str, out: Path, trials: int, seed: int, cycles: int, jobs: int, resume: bool,
               quiet: bool, scheduler: str | None = None) -> list[tuple[str, dict[str, Any]]]:
     """Run every run of ``group`` into ``out/group`` and write its table and plot."""
-    from tqdm import tqdm
-
-    from negfb_control.cli.wiring import load_task, make_executor, make_generator
-    from negfb_control.experiment import ExperimentConfig, run_experiment
     from negfb_control.io import atomic_write_text
-    from negfb_control.policies import PolicyConfig
     from negfb_control.report import comparison_table, plot_success
 
-    runs = GROUPS[group]["runs"]()
     rows = []
-    for label, spec in runs:
-        name = label.replace(" ", "_").replace(",", "").replace("%", "pct").replace(".", "")
-        run_dir = out / group / name
-        policy = replace(PolicyConfig(), selection=spec.get("selection", "mask"), threshold=spec.get("threshold", 50.0))
-        config = ExperimentConfig(method=spec["method"], n_demos=spec["n_demos"], cycles=cycles, trials=trials,
-                                  seed=seed, task=spec["task"], policy=policy)
-        if (run_dir / "results.json").exists() and not resume:
-            raise InputError(run_dir, None, "already holds a run; use --resume to continue or choose another --out")
-        if (run_dir / "results.json").exists():
-            results = json.loads((run_dir / "results.json").read_text())
-        elif "baseline" in spec:
-            from negfb_control.baselines import run_baseline
-            from negfb_control.io import atomic_write_json
-
-            scene, pool, _ = load_task(spec["task"], None, None, seed)
-            results = run_baseline(spec["baseline"], config, pool, make_executor("check", scene), scene.start)
-            atomic_write_json(run_dir / "results.json", results)
-        else:
-            scene, pool, _ = load_task(spec["task"], None, None, seed)
-            bar = tqdm(total=trials * (cycles + 1), desc=f"{group}: {label}", unit="cycle", disable=quiet,
-                       file=sys.stderr)
-            try:
-                results = run_experiment(config, pool, make_generator("sample", scene),
-                                         make_executor("check", scene), run_dir,
-                                         resume=(run_dir / "config.json").exists(), n_jobs=jobs,
-                                         progress=bar.update, scheduler=scheduler)
-            finally:
-                bar.close()
-        rows.append((label, results))
+    for label, spec in GROUPS[group]["runs"]():
+        rows.append((label, _run_one(group, label, spec, out / group / run_name(label), trials, seed, cycles, jobs,
+                                     resume, quiet, scheduler)))
     table = comparison_table(rows)
     atomic_write_text(out / group / "table.md", f"## {GROUPS[group]['title']}\n\nsuccess rate (%) per feedback cycle, "
                       f"{trials} trials, seed {seed}\n\n{table}\n")
@@ -136,10 +162,80 @@ def efficiency_section(out: Path) -> str:
     return ("## Efficiency: PoE against negative weighting\n" + "\n".join(lines) + "\n") if lines else ""
 
 
+def _results(out: Path, group: str, label: str) -> dict[str, Any] | None:
+    path = out / group / run_name(label) / "results.json"
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+def _pct(results: dict[str, Any] | None, cycle: int) -> str:
+    if results is None:
+        return "not run"
+    if cycle >= len(results["success_rate"]):
+        return f"(no c{cycle})"
+    return f"{100 * results['success_rate'][cycle]:.0f} %"
+
+
+def _best_selection(out: Path, group: str) -> str:
+    """The selection(s) with the highest success rate at the last cycle, with that rate."""
+    rows = [(label, _results(out, group, label)) for label, _ in GROUPS[group]["runs"]()]
+    rows = [(label, r["success_rate"][-1]) for label, r in rows if r is not None]
+    if not rows:
+        return "not run"
+    best = max(rate for _, rate in rows)
+    return " and ".join(label for label, rate in rows if rate == best) + f" ({100 * best:.0f} %)"
+
+
+def _poe_leads(out: Path) -> str:
+    """At how many (demonstrations, cycle > 0) cells PoE is at or above both MoE and negative weighting."""
+    cells = met = 0
+    for n in (2, 4, 6, 8):
+        rates = [_results(out, "simple_methods", f"{METHOD_NAMES[m]}, {n} demos") for m in ("poe", "moe", "nw")]
+        if any(r is None for r in rates):
+            continue
+        for c in range(1, len(rates[0]["success_rate"])):
+            cells += 1
+            met += rates[0]["success_rate"][c] >= max(rates[1]["success_rate"][c], rates[2]["success_rate"][c])
+    return f"{met} of {cells} (demonstrations, cycle) cells" if cells else "not run"
+
+
+def _robot_memory(out: Path) -> str:
+    """Franka: the stored dataset (negative weighting keeps it) against PoE's state after the most feedback."""
+    poe = _cycle_lines(out / "franka_methods" / run_name(METHOD_NAMES["poe"]))
+    nw = _cycle_lines(out / "franka_methods" / run_name(METHOD_NAMES["nw"]))
+    if not poe or not nw:
+        return "not run"
+    data = min(r["policy_parts"].get("dataset", 0) for r in nw if r["cycle"] == 0)
+    last = max(poe, key=lambda r: r["policy_bytes"])
+    parts = ", ".join(f"{k} {v}" for k, v in sorted(last["policy_parts"].items()))
+    return f"{data} B of demonstrations against {last['policy_bytes']} B of PoE state ({parts})"
+
+
+def paper_section(out: Path) -> str:
+    """Each of the paper's figures beside ours, read from the finished runs in ``out``."""
+    poe2 = _results(out, "simple_methods", "PoE, 2 demos")
+    slalom = _results(out, "slalom_methods", "PoE")
+    robot = _results(out, "franka_methods", "PoE")
+    rows = [
+        ("simple task, 2 demos, PoE, before feedback (c0)", "0 %", _pct(poe2, 0)),
+        ("simple task, 2 demos, PoE, after 5 cycles (c5)", "60 %", _pct(poe2, 5)),
+        ("simple task: PoE at or above MoE and neg. weighting after c0", "yes (figure)", _poe_leads(out)),
+        ("simple task: best selection at the last cycle", "mask 50 %", _best_selection(out, "simple_selection")),
+        ("slalom, PoE, after 3 cycles (c3)", "50 %", _pct(slalom, 3)),
+        ("slalom: best selection at the last cycle", "mask 50 %", _best_selection(out, "slalom_selection")),
+        ("robot, 3 demos, PoE, c0 to c5 (ours: Franka in Drake)", "10 % to 100 %; 30 % to 80 %",
+         f"{_pct(robot, 0)} to {_pct(robot, 5)}"),
+        ("robot: stored dataset against the PoE state", "8768 B against 512 B", _robot_memory(out)),
+    ]
+    body = "\n".join(f"| {what} | {paper} | {ours} |" for what, paper, ours in rows)
+    return ("## Beside the paper\n\nThe paper's figures (10 trials per point, a real Franka) and ours (the trials "
+            "stated in each table below, the Franka simulated in Drake). Read each group's table for the whole "
+            "curve.\n\n| figure | paper | ours |\n|---|---|---|\n" + body + "\n")
+
+
 def _write_report(out: Path) -> Path:
     from negfb_control.io import atomic_write_text
 
-    parts = ["# negfb_control: the paper's experiments, regenerated\n"]
+    parts = ["# negfb_control: the paper's experiments, regenerated\n", paper_section(out)]
     for group in GROUPS:
         table = out / group / "table.md"
         if table.exists():
@@ -149,18 +245,29 @@ def _write_report(out: Path) -> Path:
     return out / "report.md"
 
 
-def _cmd(args: argparse.Namespace) -> int:
-    groups = list(GROUPS) if args.group == "paper" else [args.group]
-    out = Path(args.out)
-    if args.trials < 1 or args.cycles < 0 or args.jobs == 0:
-        raise InputError("options", None, "--trials must be at least 1, --cycles non-negative, --jobs non-zero")
-    for group in groups:
-        rows = run_group(group, out, args.trials, args.seed, args.cycles, args.jobs, args.resume, args.quiet,
-                         args.scheduler)
-        from negfb_control.report import comparison_table
+QUICK = {"trials": 10, "robot_trials": 4}
+FULL = {"trials": 100, "robot_trials": 20}
 
-        print(f"\n{GROUPS[group]['title']} ({args.trials} trials)\n{comparison_table(rows)}")
-    print(f"\nreport: {_write_report(out)}")
+
+def _cmd(args: argparse.Namespace) -> int:
+    import time
+
+    from negfb_control.report import comparison_table
+
+    groups = list(GROUPS) if args.group == "paper" else [args.group]
+    sizes = QUICK if args.quick else FULL
+    trials = getattr(args, "trials", sizes["trials"])
+    robot_trials = getattr(args, "robot_trials", sizes["robot_trials"])
+    out = Path(args.out)
+    if trials < 1 or robot_trials < 1 or args.cycles < 0 or args.jobs == 0:
+        raise InputError("options", None, "--trials and --robot-trials must be at least 1, --cycles non-negative, "
+                         "--jobs non-zero")
+    started = time.monotonic()
+    for group in groups:
+        n = robot_trials if GROUPS[group].get("robot") else trials
+        rows = run_group(group, out, n, args.seed, args.cycles, args.jobs, args.resume, args.quiet, args.scheduler)
+        print(f"\n{GROUPS[group]['title']} ({n} trials)\n{comparison_table(rows)}")
+    print(f"\nreport: {_write_report(out)} ({(time.monotonic() - started) / 60:.1f} min)")
     return 0
 
 
@@ -169,7 +276,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("group", choices=["paper", *GROUPS], help="one group of runs, or 'paper' for all")
     p.add_argument("--out", metavar="DIR", required=True, help="where runs, tables, plots and report.md go")
-    p.add_argument("--trials", type=int, default=100, help="trials per run")
+    p.add_argument("--trials", type=int, default=argparse.SUPPRESS,
+                   help=f"trials per planar run (default {FULL['trials']}, {QUICK['trials']} with --quick)")
+    p.add_argument("--robot-trials", type=int, default=argparse.SUPPRESS,
+                   help=f"trials per Franka (Drake) run (default {FULL['robot_trials']}, "
+                        f"{QUICK['robot_trials']} with --quick; the paper ran 10)")
+    p.add_argument("--quick", action="store_true",
+                   help="every group, with fewer trials: a check that the whole pipeline runs, not a result")
     p.add_argument("--cycles", type=int, default=5, help="feedback cycles per trial")
     p.add_argument("--seed", type=int, default=0, help="seed of every random draw")
     p.add_argument("--jobs", type=int, default=1, help="trials in parallel (joblib)")
