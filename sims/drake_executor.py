@@ -19,10 +19,28 @@
    p_WT then, as the FCL check reports it; ``contact_point`` is Drake's contact point, m;
    ``t`` in s from the start of the path; ``sample`` the plan sample nearest in time);
    otherwise the cube's final centre farther than the scene's ``goal_tolerance`` from the
-   place pose is ``"missed_goal"`` (``where = {"distance"}``); else ``"success"``.
+   place pose is ``"missed_goal"`` (``where = {"distance"}``); else ``"success"``;
+4. stops the run as a fault, ``"execution_failed"`` with ``where = {"kind", "reason", "t",
+   ...}``, when (whichever comes first, and before any failing contact):
+
+   - ``kind = "torque_limit"``: the impedance law demanded more than
+     ``max_torque_ratio`` times a joint's torque limit (the Panda's 87 / 12 N m). The
+     controller clips its output to those limits, so the simulated arm never receives
+     more; but a clipped law is no longer the impedance the plan was checked under (the
+     arm lags and the path is not the one verified), and the real Franka stops with a
+     reflex rather than run it. ``where`` names the joint, the demanded and the limit
+     torque. ``max_torque_ratio=None`` only records the clipping (``details["torque"]``);
+   - ``kind = "diverged"``: the state is not finite, an arm joint moves faster than
+     ``max_speed_ratio`` times its velocity limit (2.175 / 2.61 rad/s; the real arm's
+     reflex trips there), or the tool is farther than ``max_tool_error`` (0.1 m, twice
+     the controller's 0.05 m error clip) from its reference: the simulation, or the
+     controller, has lost the arm. A verified demonstration peaks at 0.7 of the torque
+     limits, 0.6 of the velocity limits and 1 mm of tool error;
+   - ``kind = "drake_error"``: Drake raised during the simulation (its message is kept).
 
 ``Outcome.details`` holds the FCL verdict (``fcl_status``, ``fcl_min_clearance``),
-whether they agree, the tracking error of the tool against the reference (``max`` and
+whether they agree, ``torque`` (:meth:`sims.impedance.TorqueLog.summary`: the law's peak
+demand against the limits, and how long it was clipped), the tracking error of the tool against the reference (``max`` and
 ``rms``, m, over the path), timings (``sim_time_s``, ``wall_time_s``, ``realtime_factor``),
 the cube's final position, and ``recording``: the path of the NPZ replay file
 (:mod:`sims.replay`) when a recording directory is set (``DrakeExecutorConfig.record_dir``
@@ -49,7 +67,7 @@ from pydrake.multibody.tree import BodyIndex
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import EventStatus
 
-from models.franka import load_panda
+from models.franka import joint_limits, load_panda
 from models.franka_executor import FrankaCheckExecutor
 from models.kinematics import JointChain, solve_ik, solve_ik_path
 from negfb_control.interfaces import Outcome, Plan
@@ -89,6 +107,13 @@ class DrakeExecutorConfig:
     duration
         Path duration (s) when the plan has no times and no trajectory phase (default the
         task's nominal ``duration``).
+    max_torque_ratio
+        A run whose impedance law demands more than this times a joint's torque limit is a
+        ``torque_limit`` fault (``None``: record the clipping only).
+    max_speed_ratio
+        A joint faster than this times its velocity limit is a ``diverged`` fault.
+    max_tool_error
+        A tool farther than this (m) from its reference is a ``diverged`` fault.
     """
 
     scene: DrakeSceneConfig = field(default_factory=DrakeSceneConfig)
@@ -101,6 +126,9 @@ class DrakeExecutorConfig:
     clearance_period: float = 0.05
     record_dir: str | None = None
     duration: float | None = None
+    max_torque_ratio: float | None = 1.0
+    max_speed_ratio: float = 1.0
+    max_tool_error: float = 0.1
 
     def __post_init__(self) -> None:
         for name in ("hold_time", "settle_time"):
@@ -110,14 +138,20 @@ class DrakeExecutorConfig:
             raise ValueError("DrakeExecutorConfig.record_period and clearance_period must be positive")
         if self.duration is not None and not self.duration > 0:
             raise ValueError("DrakeExecutorConfig.duration must be positive")
+        for name in ("max_torque_ratio", "max_speed_ratio", "max_tool_error"):
+            v = getattr(self, name)
+            if v is not None and not v > 0:
+                raise ValueError(f"DrakeExecutorConfig.{name} must be positive")
 
 
 @dataclass
 class SimulationResult:
     """One simulated run.
 
-    ``status`` is ``"success"``, ``"collision"`` or ``"missed_goal"``; ``contact`` the first
-    failing contact (``None`` if none); arrays of the recording are in ``recording``.
+    ``status`` is ``"success"``, ``"collision"``, ``"missed_goal"`` or ``"execution_failed"``
+    (a fault: ``fault`` says which, see the module docstring); ``contact`` the first failing
+    contact (``None`` if none); ``torque`` the controller's :class:`sims.impedance.TorqueLog`
+    summary; arrays of the recording are in ``recording``.
     """
 
     status: str
@@ -131,6 +165,8 @@ class SimulationResult:
     wall_time_s: float
     recording: Recording
     n_contact_checks: int = 0
+    fault: dict[str, Any] | None = None
+    torque: dict[str, Any] = field(default_factory=dict)
 
     @property
     def success(self) -> bool:
@@ -231,13 +267,16 @@ class DrakeExecutor:
             "sim_time_s": result.sim_time_s, "wall_time_s": result.wall_time_s,
             "realtime_factor": result.realtime_factor,
             "cube_final": result.cube_final.tolist(), "goal_distance": result.goal_distance,
+            "torque": result.torque,
         }
         if fcl is not None:
             details.update(fcl_status=fcl.status, fcl_min_clearance=fcl.min_clearance,
                            agree=fcl.status == result.status)
             if fcl.status == "collision":
                 details["fcl_where"] = {k: fcl.where.get(k) for k in ("obstacle", "body", "t", "point")}
-        if result.status == "collision":
+        if result.status == "execution_failed":
+            where = dict(result.fault)
+        elif result.status == "collision":
             where = dict(result.contact)
         elif result.status == "missed_goal":
             where = {"distance": result.goal_distance}
@@ -301,19 +340,26 @@ class DrakeExecutor:
         simulator = Simulator(sim.diagram, context)
         monitor = _Monitor(self, context, times, T, cfg.stop_at_contact)
         simulator.set_monitor(monitor)
+        sim.controller.log.reset()
         wall0 = time.perf_counter()
-        simulator.Initialize()
-        monitor.sample(context)
-        simulator.AdvanceTo(release)  # returns early if the monitor stops at a contact
-        if monitor.contact is None or not cfg.stop_at_contact:
-            if sim.weld_id is not None:
-                plant.SetConstraintActiveStatus(pc, sim.weld_id, False)
-            simulator.AdvanceTo(end)
+        try:
+            simulator.Initialize()
+            monitor.sample(context)
+            simulator.AdvanceTo(release)  # returns early if the monitor stops at a contact or a fault
+            if monitor.fault is None and (monitor.contact is None or not cfg.stop_at_contact):
+                if sim.weld_id is not None:
+                    plant.SetConstraintActiveStatus(pc, sim.weld_id, False)
+                simulator.AdvanceTo(end)
+        except RuntimeError as exc:  # e.g. the contact solver failing on a diverged state
+            monitor.fault = {"kind": "drake_error", "reason": f"Drake: {exc}", "t": float(context.get_time())}
         wall = time.perf_counter() - wall0
-        monitor.sample(context, force=True)
+        if monitor.fault is None:
+            monitor.sample(context, force=True)
         cube_final = plant.GetFreeBodyPose(pc, sim.cube).translation().copy()
         goal_distance = float(np.linalg.norm(cube_final - task.place))
-        if monitor.contact is not None:
+        if monitor.fault is not None and (monitor.contact is None or monitor.fault["t"] < monitor.contact["t"]):
+            status = "execution_failed"
+        elif monitor.contact is not None:
             status = "collision"
         elif goal_distance > task.goal_tolerance:
             status = "missed_goal"
@@ -324,7 +370,8 @@ class DrakeExecutor:
         return SimulationResult(status, monitor.contact, cube_final, goal_distance, monitor.min_clearance,
                                 float(err.max()) if len(err) else float("nan"),
                                 float(np.sqrt(np.mean(err**2))) if len(err) else float("nan"),
-                                float(context.get_time()), wall, rec, monitor.n_checks)
+                                float(context.get_time()), wall, rec, monitor.n_checks, monitor.fault,
+                                sim.controller.log.summary(sim.controller.period))
 
 
 class _ContactClassifier:
@@ -385,6 +432,12 @@ class _Monitor:
         self.times, self.T, self.stop = times, T, stop
         self.tool = sim.plant.GetFrameByName("panda_hand_tcp", sim.robot)
         self.contact: dict[str, Any] | None = None
+        self.fault: dict[str, Any] | None = None
+        cfg = executor.config
+        self.max_torque_ratio, self.max_tool_error = cfg.max_torque_ratio, cfg.max_tool_error
+        self.speed_limits = cfg.max_speed_ratio * joint_limits(executor._model).velocity
+        self.torque_log = sim.controller.log
+        self.arm_joints = [sim.plant.GetJointByName(f"panda_joint{i}", sim.robot).name() for i in range(1, 8)]
         self.min_clearance = float("inf")
         self.n_checks = 0
         self._next_record = 0.0
@@ -414,10 +467,48 @@ class _Monitor:
             hit = cls.failing(surface.id_M(), surface.id_N())
             if hit is not None and self.contact is None:
                 self._record_contact(context, hit, surface.centroid(), info.F_Ac_W().translational(), float("nan"))
+        if self.fault is None:
+            self.fault = self._check_fault(context)
+        if self.fault is not None:
+            return EventStatus.ReachedTermination(None, self.fault["kind"])
         self.sample(context)
+        if self.fault is not None:  # the tool error is checked on the recorded samples
+            return EventStatus.ReachedTermination(None, self.fault["kind"])
         if self.contact is not None and self.stop:
             return EventStatus.ReachedTermination(None, "contact")
         return EventStatus.Succeeded()
+
+    def _fault(self, context: Any, kind: str, reason: str, **extra: Any) -> dict[str, Any]:
+        t = float(context.get_time())
+        return {"kind": kind, "reason": reason, "t": t, "sample": int(np.argmin(np.abs(self.times - t))), **extra}
+
+    def _check_fault(self, context: Any) -> dict[str, Any] | None:
+        """A ``torque_limit`` or ``diverged`` fault at this step (module docstring), else ``None``."""
+        x = self.plant.GetPositionsAndVelocities(self.pc, self.sim.robot)
+        t = float(context.get_time())
+        if not np.all(np.isfinite(x)):
+            return self._fault(context, "diverged", f"the robot's state is not finite at t = {t:.3f} s")
+        log = self.torque_log
+        if self.max_torque_ratio is not None and log.first_excess is not None:
+            j = int(np.argmax(log.peak_ratio))
+            if not log.peak_ratio[j] <= self.max_torque_ratio:
+                limit = float(log.limits[j])
+                demanded = float(log.peak_ratio[j] * limit)
+                return self._fault(
+                    context, "torque_limit",
+                    f"{self.arm_joints[j]} demanded {demanded:.1f} N m, {log.peak_ratio[j]:.1f} times its "
+                    f"{limit:g} N m limit, by t = {t:.3f} s (first exceeded at t = {log.first_excess['t']:.3f} s)",
+                    joint=self.arm_joints[j], demanded_Nm=demanded, limit_Nm=limit,
+                    ratio=float(log.peak_ratio[j]), clipped_ticks=log.clipped_ticks)
+        v = np.abs(x[self.plant.num_positions(self.sim.robot):][:7])
+        ratio = v / self.speed_limits
+        j = int(np.argmax(ratio))
+        if ratio[j] > 1.0:
+            return self._fault(
+                context, "diverged",
+                f"{self.arm_joints[j]} moves at {v[j]:.2f} rad/s, beyond its bound {self.speed_limits[j]:.3g} rad/s, "
+                f"at t = {t:.3f} s", joint=self.arm_joints[j], speed=float(v[j]), bound=float(self.speed_limits[j]))
+        return None
 
     def _record_contact(self, context: Any, hit: tuple[str, str], point: Any, force: Any, depth: float) -> None:
         t = float(context.get_time())
@@ -445,6 +536,11 @@ class _Monitor:
         p_ref = self.sim.reference.table[k, :3]
         quat = X_WC.rotation().ToQuaternion()
         self.rows.append(np.r_[t, q, quat.wxyz(), X_WC.translation(), p_WT, p_ref])
+        error = float(np.linalg.norm(p_WT - p_ref))
+        if self.fault is None and not error <= self.max_tool_error:
+            self.fault = self._fault(context, "diverged",
+                                     f"the tool is {error:.3f} m from its reference (bound {self.max_tool_error:g} m) "
+                                     f"at t = {t:.3f} s", tool_error=error, point=p_WT.tolist())
 
     def _clearance(self) -> None:
         qo = self._query_port.Eval(self.sgc)

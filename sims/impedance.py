@@ -11,7 +11,10 @@ The law (Drake's spatial vectors, rows [angular; linear], world-aligned at the t
 
 then the torque rate is limited to ``max_torque_rate`` (the Franka's 1000 N m/s, i.e. 1 N m
 per 1 kHz tick, as franka_ros' ``saturateTorqueRate``) and the torque to the joints'
-effort limits (87 / 12 N m). ``K``, ``D`` are diagonal. The real robot adds gravity
+effort limits (87 / 12 N m). ``K``, ``D`` are diagonal. The controller keeps a
+:class:`TorqueLog` of what the law demanded against those limits (peak ratio per joint,
+clipped ticks, the first excess), so that the executor can tell a clipped run from a
+faithful one (:mod:`sims.drake_executor` fails a run whose law exceeded the limits). The real robot adds gravity
 itself; the simulation must, hence ``g(q)`` (and the held cube's weight, the Franka's
 "load" setting, while the cube is held).
 
@@ -44,6 +47,7 @@ __all__ = [
     "impedance_torque",
     "rotation_error",
     "CartesianImpedanceController",
+    "TorqueLog",
     "finger_controller",
     "PathReference",
     "REF_SIZE",
@@ -226,12 +230,49 @@ def impedance_torque(
     return tau
 
 
+class TorqueLog:
+    """What the impedance law demanded against the joints' torque limits, tick by tick.
+
+    ``peak_ratio`` (7,) is the largest ``|tau_law| / limit`` per joint; ``clipped_ticks``
+    the ticks at which some joint's demand exceeded its limit (and was clipped);
+    ``first_excess`` the first such tick (``t`` s, ``joint`` index, ``demanded`` and
+    ``limit`` N m), else ``None``. :meth:`reset` before each simulation.
+    """
+
+    def __init__(self, limits: NDArray[np.float64]) -> None:
+        self.limits = np.asarray(limits, dtype=float)
+        self.reset()
+
+    def reset(self) -> None:
+        self.peak_ratio = np.zeros(len(self.limits))
+        self.clipped_ticks = 0
+        self.first_excess: dict[str, float | int] | None = None
+
+    def record(self, t: float, tau: NDArray[np.float64]) -> None:
+        """Log the unsaturated torque ``tau`` (7,) of the tick at ``t`` s."""
+        ratio = np.abs(tau) / self.limits
+        np.maximum(self.peak_ratio, ratio, out=self.peak_ratio)
+        j = int(np.argmax(ratio))
+        if ratio[j] > 1.0 or not np.isfinite(ratio[j]):
+            self.clipped_ticks += 1
+            if self.first_excess is None:
+                self.first_excess = {"t": float(t), "joint": j, "demanded": float(tau[j]),
+                                     "limit": float(self.limits[j])}
+
+    def summary(self, period: float) -> dict[str, object]:
+        """JSON-ready: peak ratio per joint, the largest, clipped ticks and seconds, first excess."""
+        return {"peak_ratio": self.peak_ratio.round(4).tolist(), "max_ratio": float(self.peak_ratio.max()),
+                "clipped_ticks": self.clipped_ticks, "clipped_s": self.clipped_ticks * period,
+                "first_excess": self.first_excess}
+
+
 class CartesianImpedanceController(LeafSystem):
     """Drake system: ``robot_state`` (18: q then v of the 9 robot joints) and ``reference``
     (:data:`REF_SIZE`) in, ``arm_torque`` (7) out, updated every ``period`` s.
 
     The torque is a discrete state (one tick of delay, as on the real robot) so that its
     rate can be limited; it is initialised at the first state to the unsaturated law.
+    ``log`` (:class:`TorqueLog`) records every tick's unsaturated torque against the limits.
     """
 
     def __init__(self, plant: MultibodyPlant, robot: ModelInstanceIndex, config: ImpedanceConfig | None = None,
@@ -251,6 +292,7 @@ class CartesianImpedanceController(LeafSystem):
         else:
             self.torque_limits = np.array([plant.get_joint_actuator(_actuator_of(plant, j)).effort_limit()
                                            for j in joints])
+        self.log = TorqueLog(self.torque_limits)
         self.load_mass = float(self.config.load_mass or 0.0)
         self._gains = (self.config.stiffness, self.config.damping, self.config.clip)
         self._nq = plant.num_positions(robot)
@@ -289,13 +331,16 @@ class CartesianImpedanceController(LeafSystem):
         x = self.get_input_port(0).Eval(context)
         ref = self.get_input_port(1).Eval(context)
         tau = self.compute(x, ref)
+        self.log.record(context.get_time(), tau)
         discrete_state.set_value(np.clip(tau, -self.torque_limits, self.torque_limits))
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         x = self._state_port.Eval(context)
         ref = self._ref_port.Eval(context)
         tau_prev = context.get_discrete_state_vector().get_value()
-        discrete_state.set_value(self.saturate(self.compute(x, ref), tau_prev))
+        tau = self.compute(x, ref)
+        self.log.record(context.get_time(), tau)
+        discrete_state.set_value(self.saturate(tau, tau_prev))
         self.n_updates += 1
 
 

@@ -1,0 +1,138 @@
+"""Injected Drake faults (issue 7): a plan the motors cannot follow, absurd impedance
+gains and a too-large time step each end the simulation as a recorded
+``execution_failed`` outcome naming the fault, and the feedback loop goes on.
+
+The faults are real: the plan, the gains or the time step go in through the executor's
+ordinary inputs, and the executor's own checks find them. Each simulated run stops at the
+fault, within half a second of simulated time.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from negfb_control.interfaces import Plan
+
+pytestmark = pytest.mark.drake
+
+PANDA_LIMITS = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)
+
+
+def _executor(franka_scene, **config):
+    from sims.drake_executor import DrakeExecutorConfig, make_drake_executor
+
+    return make_drake_executor(franka_scene, DrakeExecutorConfig(**config))
+
+
+def _scene_config(**impedance_or_scene):
+    from sims.drake_scene import DrakeSceneConfig
+    from sims.impedance import ImpedanceConfig
+
+    imp = {k: v for k, v in impedance_or_scene.items() if k.endswith("stiffness")}
+    rest = {k: v for k, v in impedance_or_scene.items() if k not in imp}
+    return DrakeSceneConfig(impedance=ImpedanceConfig(**imp), **rest)
+
+
+@pytest.fixture(scope="module")
+def left(demo_paths):
+    """The verified 'left' demonstration: joint path (n, 7) and times from 0 (s)."""
+    i = demo_paths.demos.labels.index("left")
+    t = demo_paths.times[i]
+    return demo_paths.joint_paths[i][:, :7], t - t[0]
+
+
+def _start(left, fraction=0.125):
+    """The demonstration's first ``fraction``: a short motion (about 0.7 s)."""
+    q, t = left
+    n = max(3, int(len(t) * fraction))
+    return Plan(None, joint_path=q[:n], times=t[:n])
+
+
+def _assert_fault(out, kind):
+    assert out.status == "execution_failed", out
+    w = out.where
+    assert w["kind"] == kind and isinstance(w["reason"], str) and w["reason"]
+    assert out.details["drake"] == "simulated"
+    assert out.details["sim_time_s"] < 1.0  # stopped at the fault (the shortest full run here is 1.3 s)
+    json.dumps(out.where)  # recorded as it is
+
+
+def test_a_plan_too_fast_for_the_motors_is_a_torque_limit_fault(scene, left):
+    """The whole demonstration in 0.3 s instead of about 5: the FCL pre-check passes (the
+    path is clear), but the impedance law asks for more than the Panda's torques."""
+    q, t = left
+    ex = _executor(scene)
+    out = ex.execute(Plan(None, joint_path=q, times=t * 0.3 / t[-1]))
+    _assert_fault(out, "torque_limit")
+    w = out.where
+    assert out.details["fcl_status"] == "success"
+    assert w["joint"].startswith("panda_joint") and w["limit_Nm"] in PANDA_LIMITS
+    assert w["demanded_Nm"] > w["limit_Nm"] and w["joint"] in w["reason"] and "limit" in w["reason"]
+    torque = out.details["torque"]
+    assert torque["max_ratio"] == pytest.approx(w["ratio"]) and torque["max_ratio"] > 1.0
+    assert torque["clipped_ticks"] >= 1 and torque["first_excess"]["limit"] in PANDA_LIMITS
+
+
+def test_absurd_impedance_gains_exceed_the_torque_limits(scene, left):
+    """250 times the default stiffness (1e5 N/m, 1e4 N m/rad) on a short, gentle motion."""
+    ex = _executor(scene, precheck=False,
+                   scene=_scene_config(translational_stiffness=1e5, rotational_stiffness=1e4))
+    assert list(ex.sim.controller.torque_limits) == list(PANDA_LIMITS)
+    out = ex.execute(_start(left))
+    _assert_fault(out, "torque_limit")
+    assert out.where["demanded_Nm"] > out.where["limit_Nm"]
+
+
+@pytest.mark.parametrize("bound", ["speed", "tool_error"])
+def test_a_too_large_time_step_diverges(scene, left, bound):
+    """A 10 ms plant and control step (ten times the Franka's 1 kHz): the arm oscillates out
+    of control. The torque check is off (clipping only recorded), so that the divergence
+    check is what stops it: by joint speed, or (speed bound lifted) by the tool error."""
+    extra = {} if bound == "speed" else {"max_speed_ratio": 1e6}
+    ex = _executor(scene, precheck=False, max_torque_ratio=None,
+                   scene=_scene_config(time_step=0.01, control_period=0.01), **extra)
+    out = ex.execute(_start(left))
+    _assert_fault(out, "diverged")
+    w = out.where
+    if bound == "speed":
+        assert w["speed"] > w["bound"] and w["joint"] in w["reason"]
+    else:
+        assert w["tool_error"] > ex.config.max_tool_error and "reference" in w["reason"]
+    assert out.details["torque"]["clipped_ticks"] >= 1  # recorded, not judged: the law was clipped
+
+
+def test_a_short_verified_motion_is_no_fault(scene, left):
+    """The same short motion with the default gains and step: no fault, no clipping (the
+    run misses the goal only because it stops a seventh of the way)."""
+    ex = _executor(scene, precheck=False)
+    out = ex.execute(_start(left))
+    assert out.status == "missed_goal", out
+    torque = out.details["torque"]
+    assert torque["max_ratio"] < 1.0 and torque["clipped_ticks"] == 0 and torque["first_excess"] is None
+
+
+def test_the_loop_records_the_fault_and_goes_on(scene, left):
+    """Every cycle's plan is too fast: each becomes a recorded fault, none raises, and the
+    loop runs all its cycles (nothing to learn: the plan has no Cartesian trajectory)."""
+    from negfb_control.feedback import learn_until_success
+    from negfb_control.policies import PolicyConfig, build_policy
+    from tests.conftest import ambiguous_demos
+
+    q, t = left
+
+    class TooFast:
+        def generate(self, policy, rng):  # noqa: ANN001, ANN202
+            return Plan(None, joint_path=q, times=t * 0.3 / t[-1])
+
+    policy = build_policy("poe", ambiguous_demos(np.random.default_rng(0), 1),
+                          PolicyConfig(n_steps=20, n_cells=16, n_components=3), 0)
+    result = learn_until_success(policy, TooFast(), _executor(scene), np.random.default_rng(0), max_cycles=2)
+    assert not result.success and [r.cycle for r in result.records] == [0, 1, 2]
+    for r in result.records:
+        assert r.status == "execution_failed" and r.where["kind"] == "torque_limit"
+        assert r.details["torque"]["max_ratio"] > 1.0
+        json.dumps(r.to_json())
+    assert policy.factors == []
