@@ -114,14 +114,43 @@ def find_recordings(run: str | Path, trial: int | None = None) -> list[tuple[dic
 
 
 def make_meshcat(port: int | None = 0) -> Any:
-    """A Drake ``Meshcat`` listening on localhost only (``port`` 0 or ``None``: a free one)."""
+    """A Drake ``Meshcat`` listening on localhost only (``port`` 0 or ``None``: a free one).
+
+    Raises
+    ------
+    negfb_control.errors.InputError
+        If it cannot listen on ``port`` (Drake 1.51 raises a ``RuntimeError`` that names no
+        port, "Meshcat failed to open a websocket port."): the message names the port, and
+        says whether another program holds it.
+    """
     from pydrake.geometry import Meshcat, MeshcatParams
+
+    from negfb_control.errors import InputError
 
     params = MeshcatParams()
     params.host = "localhost"
     if port is not None:
         params.port = int(port)
-    return Meshcat(params)
+    try:
+        return Meshcat(params)
+    except RuntimeError as exc:
+        held = port not in (None, 0) and _port_in_use(int(port))
+        problem = (f"port {port} on localhost is already in use by another program; choose another port, "
+                   "or 0 for a free one" if held else f"meshcat cannot listen on localhost port {port or 'any'}")
+        raise InputError("meshcat", None, f"{problem} (Drake: {exc})") from None
+
+
+def _port_in_use(port: int) -> bool:
+    """Whether binding 127.0.0.1:``port`` fails because something holds it."""
+    import errno
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        try:
+            probe.bind(("127.0.0.1", port))
+        except OSError as exc:
+            return exc.errno == errno.EADDRINUSE
+    return False
 
 
 @dataclass
