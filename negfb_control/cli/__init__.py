@@ -5,6 +5,10 @@
 
 Every problem with what the user gave is one line on stderr naming the file or option,
 the field and the problem, exit status 2, and nothing written.
+
+Commands with an output folder (:data:`OUTPUT_FOLDER_COMMANDS`) run inside
+``negfb_control.io.output_root(--out)``: every file they write must resolve inside it, and
+a folder holding a symbolic link that leads out of it is refused before anything is written.
 """
 
 from __future__ import annotations
@@ -15,19 +19,22 @@ from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
+from negfb_control.cli.help import DefaultsHelpFormatter
 from negfb_control.cli.wiring import TASKS
 from negfb_control.errors import InputError
 
-__all__ = ["main", "build_parser", "COMMAND_MODULES"]
+__all__ = ["main", "build_parser", "COMMAND_MODULES", "OUTPUT_FOLDER_COMMANDS"]
 
 #: Modules under ``negfb_control.cli`` that each add one subcommand with ``register(sub)``.
 COMMAND_MODULES: tuple[str, ...] = ("experiment_cmd", "demo_cmd", "demos_cmd", "inspect_cmd", "replay_cmd")
+#: Subcommands whose ``--out`` is a folder they fill with names of their own (confined to it).
+OUTPUT_FOLDER_COMMANDS: tuple[str, ...] = ("feedback", "experiment", "demo")
 
 
 def _add_task_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("task")
     g.add_argument("--task", choices=TASKS,
-                   help="a bundled task (scene and demonstration generator)")
+                   help="a bundled task (scene and demonstration generator); give --task or --scene")
     g.add_argument("--scene", metavar="FILE", help="a scene TOML file instead of --task")
     g.add_argument("--demos", metavar="FILE", help="demonstrations (CSV or NPZ); default: the bundled generator's pool")
 
@@ -63,7 +70,7 @@ def build_parser() -> argparse.ArgumentParser:
                                      "and from the robot's own failures (PoE negative feedback).")
     sub = parser.add_subparsers(dest="command", required=True)
     fb = sub.add_parser("feedback", help="run trials of the negative-feedback loop and tabulate success per cycle",
-                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                        formatter_class=DefaultsHelpFormatter)
     _add_task_options(fb)
     _add_policy_options(fb)
     g = fb.add_argument_group("run")
@@ -79,8 +86,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "(who may also name the part that failed); human needs --executor drake")
     g.add_argument("--jobs", type=int, default=1, metavar="J", help="trials run in parallel (joblib)")
     g.add_argument("--scheduler", metavar="ADDRESS", default=None,
-                   help="run the trials on this Dask distributed scheduler (tcp://host:port) instead")
-    g.add_argument("--out", metavar="DIR", default=None, help="write results.json, cycles.jsonl and states here")
+                   help="run the trials on this Dask distributed scheduler (tcp://host:port) instead of here (unset: --jobs on this machine)")
+    g.add_argument("--out", metavar="DIR", default=None, help="write results.json, cycles.jsonl and states here (unset: print the table only, nothing is written)")
     g.add_argument("--resume", action="store_true", help="continue the run in --out from its last completed cycle")
     g.add_argument("--quiet", action="store_true", help="no progress bar")
     fb.set_defaults(func=_cmd_feedback)
@@ -144,13 +151,17 @@ def _cmd_feedback(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run the ``negfb`` command line; returns the exit status (2 for bad input)."""
+    from negfb_control.io import output_root
     from negfb_control.threads import limit_blas_threads
 
     limit_blas_threads()
     parser = build_parser()
     args = parser.parse_args(argv)
+    out = getattr(args, "out", None) if args.command in OUTPUT_FOLDER_COMMANDS else None
     try:
-        return args.func(args)
+        with output_root(out):
+            return args.func(args)
     except InputError as exc:
         print(f"negfb: error: {exc}", file=sys.stderr)
         return 2

@@ -13,6 +13,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from negfb_control.cli.help import DefaultsHelpFormatter
 from negfb_control.errors import InputError
 
 __all__ = ["register"]
@@ -111,7 +112,7 @@ def _franka_trial(out: Path, seed: int, quiet: bool) -> str:
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demo", help="the main job on built-in defaults: PoE feedback on the simple task, with plots",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                       formatter_class=DefaultsHelpFormatter)
     p.add_argument("--out", metavar="DIR", default="runs/demo", help="where the report and plots go")
     p.add_argument("--trials", type=int, default=30, help="trials per method")
     p.add_argument("--seed", type=int, default=0, help="seed of every random draw")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from negfb_control.cli.help import DefaultsHelpFormatter
 from negfb_control.cli.wiring import TASKS
 from negfb_control.errors import InputError
 
@@ -29,8 +30,8 @@ def _cmd(args: argparse.Namespace) -> int:
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demos", help="write a task's bundled demonstrations to CSV or NPZ",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--task", choices=TASKS, help="a bundled task")
+                       formatter_class=DefaultsHelpFormatter)
+    p.add_argument("--task", choices=TASKS, help="a bundled task; give --task or --scene")
     p.add_argument("--scene", metavar="FILE", help="a scene TOML with a [demos] route table, instead of --task")
     p.add_argument("--out", metavar="FILE", required=True, help="demonstrations file (.csv or .npz)")
     p.add_argument("--seed", type=int, default=0, help="seed of the demonstration generator")

@@ -23,6 +23,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from negfb_control.cli.help import DefaultsHelpFormatter
 from negfb_control.errors import InputError
 
 __all__ = ["GROUPS", "register", "run_group"]
@@ -204,10 +205,12 @@ def _robot_memory(out: Path) -> str:
     nw = _cycle_lines(out / "franka_methods" / run_name(METHOD_NAMES["nw"]))
     if not poe or not nw:
         return "not run"
-    data = min(r["policy_parts"].get("dataset", 0) for r in nw if r["cycle"] == 0)
+    data = sorted({r["policy_parts"].get("dataset", 0) for r in nw if r["cycle"] == 0})
+    data_text = f"{data[0]} B" if len(data) == 1 else f"{data[0]} to {data[-1]} B"
     last = max(poe, key=lambda r: r["policy_bytes"])
     parts = ", ".join(f"{k} {v}" for k, v in sorted(last["policy_parts"].items()))
-    return f"{data} B of demonstrations against {last['policy_bytes']} B of PoE state ({parts})"
+    return (f"{data_text} of demonstrations (the trials' draws differ in length) against "
+            f"{last['policy_bytes']} B of PoE state at most ({parts})")
 
 
 def paper_section(out: Path) -> str:
@@ -273,7 +276,7 @@ def _cmd(args: argparse.Namespace) -> int:
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("experiment", help="regenerate the paper's experiments with tables and plots",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                       formatter_class=DefaultsHelpFormatter)
     p.add_argument("group", choices=["paper", *GROUPS], help="one group of runs, or 'paper' for all")
     p.add_argument("--out", metavar="DIR", required=True, help="where runs, tables, plots and report.md go")
     p.add_argument("--trials", type=int, default=argparse.SUPPRESS,
@@ -286,7 +289,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--cycles", type=int, default=5, help="feedback cycles per trial")
     p.add_argument("--seed", type=int, default=0, help="seed of every random draw")
     p.add_argument("--jobs", type=int, default=1, help="trials in parallel (joblib)")
-    p.add_argument("--scheduler", metavar="ADDRESS", default=None, help="run trials on this Dask scheduler")
+    p.add_argument("--scheduler", metavar="ADDRESS", default=None, help="run trials on this Dask scheduler (tcp://host:port; unset: --jobs on this machine)")
     p.add_argument("--resume", action="store_true", help="reuse finished runs and continue unfinished ones")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=_cmd)

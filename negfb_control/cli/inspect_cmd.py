@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from negfb_control.cli.help import DefaultsHelpFormatter
 from negfb_control.cli.wiring import TASKS
 from negfb_control.errors import InputError
 
@@ -85,8 +86,8 @@ def _cmd(args: argparse.Namespace) -> int:
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("inspect", help="plot demonstrations, GMR mean and mask; flag where the mean runs between behaviours",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--task", choices=TASKS, help="a bundled task")
+                       formatter_class=DefaultsHelpFormatter)
+    p.add_argument("--task", choices=TASKS, help="a bundled task; give --task or --scene")
     p.add_argument("--scene", metavar="FILE", help="a scene TOML file instead of --task")
     p.add_argument("--demos", metavar="FILE", help="demonstrations (CSV or NPZ); default: the bundled pool")
     p.add_argument("--out", metavar="FILE", default="inspect.png", help="the plot (PNG)")

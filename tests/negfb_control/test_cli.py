@@ -55,3 +55,18 @@ def test_three_d_point_robot_scene_from_user_files(tmp_path, rng):
     assert line["outcome"] in ("success", "collision", "missed_goal")
     if line["outcome"] == "collision":
         assert line["where"]["obstacle"] == "sphere0" and len(line["where"]["point"]) == 3
+
+
+def test_every_option_of_every_command_is_explained(capsys):
+    import argparse
+
+    from negfb_control.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    for name, parser in sub.choices.items():
+        for action in parser._actions:
+            assert action.help, f"{name} {action.option_strings or action.dest} has no help"
+        with pytest.raises(SystemExit):
+            parser.parse_args(["--help"])
+        text = capsys.readouterr().out
+        assert "(default: None)" not in text and "(default: False)" not in text, name

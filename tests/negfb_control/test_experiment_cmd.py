@@ -64,4 +64,4 @@ def test_franka_group_runs_in_drake_with_the_scene_defaults(tmp_path):
     nw_cycle0 = [json.loads(line) for line in (out / "franka_methods" / "neg_weighting" / "cycles.jsonl")
                  .read_text().splitlines() if json.loads(line)["cycle"] == 0]
     report = (out / "report.md").read_text()
-    assert f"{nw_cycle0[0]['policy_parts']['dataset']} B of demonstrations against" in report
+    assert f"{nw_cycle0[0]['policy_parts']['dataset']} B of demonstrations" in report

@@ -1,0 +1,19 @@
+"""One help layout for every command: each option's default is shown, unless the help
+already says it in words, or the default carries no information (unset, or a flag)."""
+
+from __future__ import annotations
+
+import argparse
+
+__all__ = ["DefaultsHelpFormatter"]
+
+
+class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """``ArgumentDefaultsHelpFormatter`` without ``(default: None)`` or ``(default: False)``
+    after options whose help explains what happens when they are not given."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        if "default" in text or action.default in (None, False, argparse.SUPPRESS) or action.nargs == 0:
+            return text
+        return super()._get_help_string(action)
