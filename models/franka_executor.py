@@ -15,7 +15,9 @@ turned into a joint path by IK with the grasp orientation, from the pick posture
 - ``"missed_goal"``: ``where = {"distance"}`` (m, from the place pose);
 - ``"success"``;
 - ``"execution_failed"``: no joint path, a malformed one, or one outside the joint limits
-  (``where = {"reason", ...}``).
+  (``where = {"reason", ...}``);
+- ``"generator_failed"``: no path at all and a failure status from the generator (a NaN or
+  discarded unconverged solve): ``where = {"status"}``, the generator's (IPOPT's) word.
 
 ``min_clearance`` is the smallest distance (m) to an obstacle over the checked
 configurations (up to the first contact: the world it builds stops there,
@@ -69,6 +71,8 @@ class FrankaCheckExecutor:
         """Check ``plan.joint_path`` (and ``plan.times`` if given); see the module docstring."""
         world = self.world
         assert world is not None
+        if plan.trajectory is None and plan.joint_path is None and plan.status != "ok":
+            return Outcome("generator_failed", {"status": plan.status})  # the generator said why
         q = plan.joint_path
         times = plan.times
         if q is None and self.ik_fallback and plan.trajectory is not None:

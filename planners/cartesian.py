@@ -39,9 +39,11 @@ from numpy.typing import NDArray
 from planners.density import DENSITY_MODES, MASK_MODES, KnotDensity, build_knot_densities
 
 __all__ = ["OptimiseConfig", "OptimiseResult", "optimise_cartesian", "path_cost", "knot_costs", "ipopt_options",
-           "SUCCESS_STATUSES", "knot_times", "SolverCache", "cost_function", "pin_ends"]
+           "SUCCESS_STATUSES", "UNCONVERGED", "knot_times", "SolverCache", "cost_function", "pin_ends"]
 
 SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+#: What an unconverged solve hands the loop (``OptimiseConfig.unconverged``).
+UNCONVERGED = ("execute", "discard")
 
 
 @dataclass(frozen=True)
@@ -57,7 +59,12 @@ class OptimiseConfig:
     previous solution when the policy has not changed since (otherwise a fresh draw).
     expand: let CasADi expand the NLP to scalar expressions (``None``: only for the Franka,
     where it builds in about 1 s and solves about 5x faster; for the point robot it builds
-    slower and solves no faster). Built solvers are cached by structure.
+    slower and solves no faster). Built solvers are cached by structure. unconverged: what
+    a solve that ends without converging (IPOPT's ``Maximum_Iterations_Exceeded``,
+    ``Restoration_Failed``, ...) hands the loop: ``"execute"`` (default) its last iterate,
+    which the executor judges and a failure of which feeds back as usual; ``"discard"``
+    no path, so the loop records ``generator_failed`` with IPOPT's status and learns
+    nothing (a solver that gave up says nothing about where the policy is wrong).
     """
 
     n_knots: int | None = None
@@ -71,6 +78,7 @@ class OptimiseConfig:
     accept_acceptable: bool = True
     warm_start: bool = False
     expand: bool | None = None
+    unconverged: str = "execute"
 
     def __post_init__(self) -> None:
         checks = [
@@ -82,10 +90,16 @@ class OptimiseConfig:
             (self.mask_sigma >= 0, "mask_sigma must be non-negative"),
             (self.max_iter >= 1, "max_iter must be at least 1"),
             (self.tol > 0, "tol must be positive"),
+            (self.unconverged in UNCONVERGED, f"unconverged must be one of {UNCONVERGED}"),
         ]
         for ok, message in checks:
             if not ok:
                 raise ValueError(message)
+
+    def hands_on(self, success: bool, finite: bool) -> bool:
+        """Whether a solve's path goes to the executor: a finite one that converged, or any
+        finite one with ``unconverged="execute"``."""
+        return finite and (success or self.unconverged == "execute")
 
 
 @dataclass

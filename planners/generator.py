@@ -12,8 +12,10 @@ The initial guess is a draw of ``negfb_control.sampling.SampleGenerator`` with t
 ``rng``, so the optimiser explores the policy's modes as the sampler does, and converges
 to the nearest local optimum of ``-log pi* + smoothness``. A solve that does not converge
 still returns its last iterate, with IPOPT's status in ``Plan.status`` (the checker judges
-it, and a failure feeds back as usual); a path with NaN gives ``trajectory=None`` (the
-loop records ``generator_failed``). Nothing raises out of ``generate``.
+it, and a failure feeds back as usual), unless ``OptimiseConfig.unconverged="discard"``;
+a discarded solve and a path with NaN give ``trajectory=None`` (the loop records
+``generator_failed`` with the status, and learns nothing). Nothing raises out of
+``generate``.
 
 The optimiser never sees the obstacles: only the policy (demonstrations and failures).
 """
@@ -37,11 +39,13 @@ def _policy_version(policy: Any) -> tuple[int, int]:
     return id(policy), int(getattr(policy, "n_failures", 0))
 
 
-def plan_from_result(result: OptimiseResult, extra: dict[str, Any] | None = None) -> Plan:
-    """A ``Plan`` from a Cartesian result: status ``"ok"`` or IPOPT's, stats for the record."""
+def plan_from_result(result: OptimiseResult, extra: dict[str, Any] | None = None,
+                     config: OptimiseConfig | None = None) -> Plan:
+    """A ``Plan`` from a Cartesian result: status ``"ok"`` or IPOPT's, stats for the record;
+    no trajectory if the path is not finite, or did not converge and ``config`` discards it."""
     stats = dict(result.summary(), generator="optimise", **(extra or {}))
     status = "ok" if result.success else result.status
-    if not np.all(np.isfinite(result.x)):
+    if not (config or OptimiseConfig()).hands_on(result.success, bool(np.all(np.isfinite(result.x)))):
         return Plan(None, status, stats=stats)
     return Plan(Trajectory(result.t.copy(), result.x.copy()), status, stats=stats)
 
@@ -78,7 +82,7 @@ class OptimiseGenerator:
             result = self.optimise(policy, rng)
         except Exception as exc:  # noqa: BLE001 -- honest failure: never raise out of the loop
             return Plan(None, f"error: {type(exc).__name__}: {exc}", stats={"generator": "optimise"})
-        return plan_from_result(result)
+        return plan_from_result(result, config=self.config)
 
 
 def make_optimise_generator(scene: Scene, config: OptimiseConfig | None = None) -> Any:

@@ -345,7 +345,7 @@ class FrankaOptimiseGenerator:
             return Plan(None, f"error: {type(exc).__name__}: {exc}", stats={"generator": "optimise"})
         stats = dict(result.summary(), generator="optimise")
         status = "ok" if result.success else result.status
-        if not np.all(np.isfinite(result.q)):
+        if not self.config.hands_on(result.success, bool(np.all(np.isfinite(result.q)))):
             return Plan(None, status, stats=stats)
         phases = np.asarray(policy.times, float)
         q = _resample(result.q, result.t, phases)
