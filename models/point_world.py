@@ -9,8 +9,9 @@ contact found is the first along the path.
 an ``fcl.Sphere`` centred in the plane and a box an ``fcl.Box`` 4 scene-extents tall; by
 symmetry about z = 0 the closest points of a planar capsule and either shape lie in the
 plane, so 3-D distances are the planar ones. (Tall cylinders and very tall boxes go
-through FCL's GJK, which misreported distances by up to 0.02; the property tests found it.) Distances are signed (negative when
-penetrating), as FCL's GJK/EPA gives for primitives.
+through FCL's GJK, which misreported distances by up to 0.02; the property tests found it.) Clearances are FCL's
+unsigned distances (closed form for a capsule and a sphere), and where those find an
+overlap, the signed (negative) depth from FCL's GJK/EPA.
 """
 
 from __future__ import annotations
@@ -81,7 +82,11 @@ class PointWorld:
         self._objects = [_obstacle_object(o, self.dim, extent) for o in scene.obstacles]
         self._names = [o.name for o in scene.obstacles]
         self._request = fcl.CollisionRequest(enable_contact=True)
-        self._dist_request = fcl.DistanceRequest(enable_signed_distance=True)
+        # FCL's unsigned sphere/capsule distance is closed form; its signed one goes through
+        # GJK/EPA (off by up to 2.4e-5 where the property test looked). The signed query is
+        # only needed for a depth, so it runs only when the unsigned one finds an overlap.
+        self._dist_request = fcl.DistanceRequest()
+        self._depth_request = fcl.DistanceRequest(enable_signed_distance=True)
 
     def _segment(self, a: NDArray[np.float64], b: NDArray[np.float64]) -> fcl.CollisionObject:
         a3, b3 = np.zeros(3), np.zeros(3)
@@ -100,8 +105,9 @@ class PointWorld:
         for k in range(len(x) - 1 if len(x) > 1 else 1):
             seg = self._segment(x[k], x[min(k + 1, len(x) - 1)])
             for obj, name in zip(self._objects, self._names, strict=True):
-                dres = fcl.DistanceResult()
-                clearance = fcl.distance(seg, obj, self._dist_request, dres)
+                clearance = fcl.distance(seg, obj, self._dist_request, fcl.DistanceResult())
+                if clearance <= 0.0:
+                    clearance = min(fcl.distance(seg, obj, self._depth_request, fcl.DistanceResult()), 0.0)
                 min_clearance = min(min_clearance, clearance)
                 if first is None and clearance <= 0.0:
                     cres = fcl.CollisionResult()
