@@ -35,7 +35,7 @@ from negfb_control.data import DemoSet
 from negfb_control.errors import InputError
 from negfb_control.feedback import run_cycle
 from negfb_control.interfaces import Executor, Generator
-from negfb_control.io import append_jsonl, atomic_write_json, atomic_write_text
+from negfb_control.io import append_jsonl, atomic_write_json, atomic_write_text, output_root
 from negfb_control.persist import load_policy, save_policy
 from negfb_control.policies import METHODS, PolicyConfig, build_policy
 
@@ -156,8 +156,16 @@ def run_experiment(config: ExperimentConfig, pool: DemoSet, make_generator: Call
     Trials run in this process (``n_jobs`` = 1), in joblib worker processes on this machine
     (``n_jobs`` > 1 or -1), or on a Dask distributed cluster when ``scheduler`` is its
     address (``tcp://host:8786``); the workers must see ``out`` (a shared file system).
-    Every trial is seeded by its index, so all three give the same results.
+    Every trial is seeded by its index, so all three give the same results. Every file it
+    writes is confined to ``out`` (:func:`negfb_control.io.output_root`).
     """
+    with output_root(out):
+        return _run_experiment(config, pool, make_generator, make_executor, out, resume, n_jobs, progress, scheduler)
+
+
+def _run_experiment(config: ExperimentConfig, pool: DemoSet, make_generator: Callable[[], Generator],
+                    make_executor: Callable[[], Executor], out: Path | None, resume: bool, n_jobs: int,
+                    progress: Callable[[int], None] | None, scheduler: str | None) -> dict[str, Any]:
     if out is not None:
         out = Path(out)
         if resume:

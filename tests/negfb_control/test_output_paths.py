@@ -105,8 +105,9 @@ def test_a_link_that_stays_inside_is_allowed(world):
 
 
 def test_a_run_through_the_python_api_stops_at_a_link_planted_mid_run(world):
-    """``run_experiment`` under ``output_root``: a generator that plants ``out/state ->
-    elsewhere`` before the first state is saved; the save is refused, nothing lands there."""
+    """``run_experiment`` confines itself to ``out`` (no ``output_root`` block around it): a
+    generator that plants ``out/state -> elsewhere`` before the first state is saved; the
+    save is refused, nothing lands there."""
     from negfb_control.experiment import ExperimentConfig, run_experiment
     from negfb_control.policies import PolicyConfig
     from negfb_control.sampling import SampleGenerator
@@ -129,7 +130,7 @@ def test_a_run_through_the_python_api_stops_at_a_link_planted_mid_run(world):
     config = ExperimentConfig(n_demos=2, cycles=1, trials=1,
                               policy=PolicyConfig(n_steps=20, n_cells=16, n_components=2))
     pool = ambiguous_demos(np.random.default_rng(0), 1)
-    with pytest.raises(InputError, match="outside the output folder"), output_root(out):
+    with pytest.raises(InputError, match="outside the output folder"):
         run_experiment(config, pool, lambda: Planting(np.zeros(2)), Fails, out)
     _untouched(victim, elsewhere)
     assert not (out / "results.json").exists() and not (out / "cycles.jsonl").exists()
