@@ -26,3 +26,7 @@ class InputError(ValueError):
             parts.append(f"field '{field}'")
         prefix = ": ".join(parts)
         super().__init__(f"{prefix}: {problem}" if prefix else problem)
+
+    def __reduce__(self) -> tuple[type, tuple[str | None, str | None, str]]:
+        # so that an InputError raised in a joblib or Dask worker reaches the caller as itself
+        return (type(self), (self.source, self.field, self.problem))

@@ -96,7 +96,19 @@ def _state_path(out: Path, trial: int) -> Path:
 def run_trial(trial: int, config: ExperimentConfig, pool: DemoSet,
               make_generator: Callable[[], Generator], make_executor: Callable[[], Executor],
               out: Path | None = None, progress: Callable[[int], None] | None = None) -> list[dict[str, Any]]:
-    """Run (or resume) one trial; returns its records (one per cycle, cycle 0 first)."""
+    """Run (or resume) one trial; returns its records (one per cycle, cycle 0 first).
+
+    Its writes are confined to ``out`` here, in the process that runs it: a worker process
+    reused from an earlier run, or on another machine, does not carry the caller's
+    :func:`negfb_control.io.output_root`.
+    """
+    with output_root(out):
+        return _run_trial(trial, config, pool, make_generator, make_executor, out, progress)
+
+
+def _run_trial(trial: int, config: ExperimentConfig, pool: DemoSet, make_generator: Callable[[], Generator],
+               make_executor: Callable[[], Executor], out: Path | None,
+               progress: Callable[[int], None] | None) -> list[dict[str, Any]]:
     records: list[dict[str, Any]] = []
     state = None if out is None else _state_path(out, trial)
     policy = None

@@ -24,6 +24,29 @@ def test_joblib_processes_match_the_serial_run(demos):
     assert parallel == serial
 
 
+def test_reused_workers_write_each_run_into_its_own_folder(demos, tmp_path):
+    """joblib keeps its worker processes from one run to the next; each trial confines its
+    writes to its own run's folder, not to whatever folder the worker was started under."""
+    from joblib.externals.loky import get_reusable_executor
+
+    get_reusable_executor().shutdown(wait=True)  # the workers start inside the first run
+    first = run_experiment(CONFIG, demos, _generator, MiddleIsBlocked, tmp_path / "a", n_jobs=2)
+    second = run_experiment(CONFIG, demos, _generator, MiddleIsBlocked, tmp_path / "b", n_jobs=2)
+    assert first == second
+    for run in ("a", "b"):
+        assert len((tmp_path / run / "cycles.jsonl").read_text().splitlines()) == 4 * 3
+
+
+def test_input_error_crosses_process_boundaries():
+    import pickle
+
+    from negfb_control.errors import InputError
+
+    error = pickle.loads(pickle.dumps(InputError("scene.toml", "start", "inside obstacle 'disk'")))
+    assert isinstance(error, InputError) and str(error) == "scene.toml: field 'start': inside obstacle 'disk'"
+    assert (error.source, error.field, error.problem) == ("scene.toml", "start", "inside obstacle 'disk'")
+
+
 @pytest.mark.slow
 def test_local_dask_cluster_matches_the_serial_run(demos, tmp_path):
     distributed = pytest.importorskip("distributed")
