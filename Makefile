@@ -6,7 +6,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test test-fast bench lint
+.PHONY: setup demo test test-fast bench paper paper-quick lint
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -35,6 +35,18 @@ bench: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m models.bench_franka --out docs/bench-franka.json
 	MPLBACKEND=Agg $(BIN)/python -m planners.bench_planners --out docs/bench-planners.json
 	MPLBACKEND=Agg $(BIN)/python -m sims.bench_sims --out docs/bench-sims.json
+
+# Every experiment of the paper into runs/paper (finished runs are reused), then its report
+# and plots copied to docs/ (paper-report.md, figures/GROUP.png), as the README shows them.
+paper: $(STAMP)
+	MPLBACKEND=Agg $(BIN)/negfb experiment paper --out runs/paper --jobs 2 --resume
+	mkdir -p docs/figures
+	for png in runs/paper/*/success.png; do cp "$$png" "docs/figures/$$(basename "$$(dirname "$$png")").png"; done
+	sed -E 's#\]\(([a-z_]+)/success\.png\)#](figures/\1.png)#' runs/paper/report.md > docs/paper-report.md
+
+# The same groups with 10 trials (4 on the Franka): does the whole pipeline run?
+paper-quick: $(STAMP)
+	MPLBACKEND=Agg $(BIN)/negfb experiment paper --out runs/paper-quick --quick --jobs 2 --resume
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 from typing import Any
 
@@ -53,7 +54,7 @@ def plot_success(rows: list[tuple[str, dict[str, Any]]], path: str | Path, title
     ax.set_xlabel("feedback cycle")
     ax.set_ylabel("success rate (%)")
     ax.set_ylim(-3, 103)
-    ax.set_title(title)
+    ax.set_title(textwrap.fill(title, 60), fontsize=10)  # long group titles wrap, not run off the figure
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()

@@ -36,11 +36,17 @@ def _simple_methods() -> list[tuple[str, dict[str, Any]]]:
             for n in (2, 4, 6, 8) for m in ("poe", "moe", "nw", "none")]
 
 
-def _selection(task: str, n_demos: int) -> list[tuple[str, dict[str, Any]]]:
+def _selection(task: str, n_demos: int, generator: str = "sample") -> list[tuple[str, dict[str, Any]]]:
     cases = [("no selection", "none", 50.0), ("central", "central", 50.0), ("mask 25 %", "mask", 25.0),
              ("mask 50 %", "mask", 50.0), ("mask 75 %", "mask", 75.0)]
-    return [(label, {"task": task, "method": "poe", "n_demos": n_demos, "selection": sel, "threshold": th})
+    return [(label, {"task": task, "method": "poe", "n_demos": n_demos, "selection": sel, "threshold": th,
+                     "generator": generator})
             for label, sel, th in cases]
+
+
+def _methods(task: str, n_demos: int, generator: str = "sample") -> list[tuple[str, dict[str, Any]]]:
+    return [(METHOD_NAMES[m], {"task": task, "method": m, "n_demos": n_demos, "generator": generator})
+            for m in ("poe", "moe", "nw", "none")]
 
 
 GROUPS: dict[str, dict[str, Any]] = {
@@ -48,10 +54,15 @@ GROUPS: dict[str, dict[str, Any]] = {
     "simple_selection": {"title": "Simple task: selection methods (PoE, 2 demonstrations)",
                          "runs": lambda: _selection("planar_simple", 2)},
     "slalom_methods": {"title": "Slalom: the feedback methods (4 demonstrations)",
-                       "runs": lambda: [(METHOD_NAMES[m], {"task": "planar_slalom", "method": m, "n_demos": 4})
-                                        for m in ("poe", "moe", "nw", "none")]},
+                       "runs": lambda: _methods("planar_slalom", 4)},
     "slalom_selection": {"title": "Slalom: selection methods (PoE, 4 demonstrations)",
                          "runs": lambda: _selection("planar_slalom", 4)},
+    # the smooth CasADi generator: sampled paths wander about a grid cell per step, which the
+    # slalom's 2.7-cell corridors do not forgive
+    "slalom_optimise_methods": {"title": "Slalom, optimise generator: the feedback methods (4 demonstrations)",
+                                "runs": lambda: _methods("planar_slalom", 4, "optimise")},
+    "slalom_optimise_selection": {"title": "Slalom, optimise generator: selection methods (PoE, 4 demonstrations)",
+                                  "runs": lambda: _selection("planar_slalom", 4, "optimise")},
     "franka_methods": {"title": "Franka pick-and-place in Drake: the feedback methods (3 demonstrations)",
                        "robot": True,
                        "runs": lambda: [(METHOD_NAMES[m], {"task": "franka_pick_place", "method": m, "n_demos": 3,
@@ -217,6 +228,7 @@ def paper_section(out: Path) -> str:
     """Each of the paper's figures beside ours, read from the finished runs in ``out``."""
     poe2 = _results(out, "simple_methods", "PoE, 2 demos")
     slalom = _results(out, "slalom_methods", "PoE")
+    slalom_opt = _results(out, "slalom_optimise_methods", "PoE")
     robot = _results(out, "franka_methods", "PoE")
     rows = [
         ("simple task, 2 demos, PoE, before feedback (c0)", "0 %", _pct(poe2, 0)),
@@ -225,6 +237,9 @@ def paper_section(out: Path) -> str:
         ("simple task: best selection at the last cycle", "mask 50 %", _best_selection(out, "simple_selection")),
         ("slalom, PoE, after 3 cycles (c3)", "50 %", _pct(slalom, 3)),
         ("slalom: best selection at the last cycle", "mask 50 %", _best_selection(out, "slalom_selection")),
+        ("slalom, optimise generator, PoE, after 3 cycles (c3)", "50 %", _pct(slalom_opt, 3)),
+        ("slalom, optimise generator: best selection at the last cycle", "mask 50 %",
+         _best_selection(out, "slalom_optimise_selection")),
         ("robot, 3 demos, PoE, c0 to c5 (ours: Franka in Drake)", "10 % to 100 %; 30 % to 80 %",
          f"{_pct(robot, 0)} to {_pct(robot, 5)}"),
         ("robot: stored dataset against the PoE state", "8768 B against 512 B", _robot_memory(out)),

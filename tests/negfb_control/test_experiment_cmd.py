@@ -45,11 +45,14 @@ def test_finished_group_is_not_overwritten_without_resume(tmp_path):
     assert main([*args, "--resume"]) == 0
 
 
-def test_quick_runs_ten_planar_trials(tmp_path):
+def test_quick_runs_ten_planar_trials_on_two_workers(tmp_path):
+    """Also the five runs of the group on one pool of joblib workers, kept from run to run."""
     out = tmp_path / "quick"
-    assert main(["experiment", "simple_selection", "--out", str(out), "--quick", "--cycles", "0", "--quiet"]) == 0
-    results = json.loads((out / "simple_selection" / run_name("mask 50 %") / "results.json").read_text())
-    assert results["n_trials"] == 10
+    assert main(["experiment", "simple_selection", "--out", str(out), "--quick", "--cycles", "0", "--jobs", "2",
+                 "--quiet"]) == 0
+    for label, _ in GROUPS["simple_selection"]["runs"]():
+        results = json.loads((out / "simple_selection" / run_name(label) / "results.json").read_text())
+        assert results["n_trials"] == 10
 
 
 @pytest.mark.slow
