@@ -102,8 +102,19 @@ class OptimiseConfig:
         return finite and (success or self.unconverged == "execute")
 
 
+class SolveSummary:
+    """The record a run keeps of one solve (JSON-ready), shared by every result class with
+    ``success``, ``status``, ``iterations``, ``solve_s``, ``build_s``, ``cost`` and ``stats``."""
+
+    def summary(self) -> dict[str, Any]:
+        """The numbers a run record keeps (JSON-ready)."""
+        return {"success": self.success, "status": self.status, "ipopt_status": self.status,
+                "iterations": self.iterations,
+                "solve_s": self.solve_s, "build_s": self.build_s, "cost": self.cost, **self.stats}
+
+
 @dataclass
-class OptimiseResult:
+class OptimiseResult(SolveSummary):
     """One solve. ``x`` (n_knots, d) the path (the last iterate if not converged), ``t``
     (n_knots,) its phases; ``status`` IPOPT's return status (or ``"nan"``, ``"error: ..."``);
     ``cost`` J / n at ``x``; ``solve_s`` IPOPT's wall time, ``build_s`` building the NLP."""
@@ -118,12 +129,6 @@ class OptimiseResult:
     build_s: float
     x_init: NDArray[np.float64]
     stats: dict[str, Any] = field(default_factory=dict)
-
-    def summary(self) -> dict[str, Any]:
-        """The numbers a run record keeps (JSON-ready)."""
-        return {"success": self.success, "status": self.status, "ipopt_status": self.status,
-                "iterations": self.iterations,
-                "solve_s": self.solve_s, "build_s": self.build_s, "cost": self.cost, **self.stats}
 
 
 def knot_times(n_knots: int) -> NDArray[np.float64]:

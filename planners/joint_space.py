@@ -42,6 +42,7 @@ from planners.cartesian import (
     _CACHE,
     SUCCESS_STATUSES,
     OptimiseConfig,
+    SolveSummary,
     _resample,
     ipopt_options,
     knot_times,
@@ -97,7 +98,7 @@ class JointConfig:
 
 
 @dataclass
-class JointResult:
+class JointResult(SolveSummary):
     """One joint-space solve: ``q`` (n_knots, 7) rad, ``p`` (n_knots, 3) m the tool path,
     ``t`` (n_knots,) phases, ``times`` (n_knots,) s after :func:`time_path`; the rest as in
     ``planners.cartesian.OptimiseResult``."""
@@ -114,11 +115,6 @@ class JointResult:
     build_s: float
     q_init: NDArray[np.float64]
     stats: dict[str, Any] = field(default_factory=dict)
-
-    def summary(self) -> dict[str, Any]:
-        return {"success": self.success, "status": self.status, "ipopt_status": self.status,
-                "iterations": self.iterations,
-                "solve_s": self.solve_s, "build_s": self.build_s, "cost": self.cost, **self.stats}
 
 
 def time_path(q: NDArray[np.float64], velocity: NDArray[np.float64], acceleration: NDArray[np.float64],
