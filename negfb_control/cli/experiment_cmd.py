@@ -32,11 +32,11 @@ METHOD_NAMES = {"poe": "PoE", "moe": "MoE", "nw": "neg. weighting", "none": "no 
 
 
 def _simple_methods() -> list[tuple[str, dict[str, Any]]]:
-    return [(f"{METHOD_NAMES[m]}, {n} demos", {"task": "planar_simple", "method": m, "n_demos": n})
-            for n in (2, 4, 6, 8) for m in ("poe", "moe", "nw", "none")]
+    return [(f"{label}, {n} demos", spec) for n in (2, 4, 6, 8) for label, spec in _methods("planar_simple", n)]
 
 
 def _selection(task: str, n_demos: int, generator: str = "sample") -> list[tuple[str, dict[str, Any]]]:
+    """PoE with each selection of the part of a failure that is learned from."""
     cases = [("no selection", "none", 50.0), ("central", "central", 50.0), ("mask 25 %", "mask", 25.0),
              ("mask 50 %", "mask", 50.0), ("mask 75 %", "mask", 75.0)]
     return [(label, {"task": task, "method": "poe", "n_demos": n_demos, "selection": sel, "threshold": th,
@@ -44,8 +44,11 @@ def _selection(task: str, n_demos: int, generator: str = "sample") -> list[tuple
             for label, sel, th in cases]
 
 
-def _methods(task: str, n_demos: int, generator: str = "sample") -> list[tuple[str, dict[str, Any]]]:
-    return [(METHOD_NAMES[m], {"task": task, "method": m, "n_demos": n_demos, "generator": generator})
+def _methods(task: str, n_demos: int, generator: str = "sample",
+             executor: str = "check") -> list[tuple[str, dict[str, Any]]]:
+    """The four feedback methods on one task, labelled by method."""
+    return [(METHOD_NAMES[m], {"task": task, "method": m, "n_demos": n_demos, "generator": generator,
+                               "executor": executor})
             for m in ("poe", "moe", "nw", "none")]
 
 
@@ -69,9 +72,7 @@ GROUPS: dict[str, dict[str, Any]] = {
                                   "runs": lambda: _selection("planar_slalom", 4, "optimise")},
     "franka_methods": {"title": "Franka pick-and-place in Drake: the feedback methods (3 demonstrations)",
                        "robot": True,
-                       "runs": lambda: [(METHOD_NAMES[m], {"task": "franka_pick_place", "method": m, "n_demos": 3,
-                                                           "generator": "optimise", "executor": "drake"})
-                                        for m in ("poe", "moe", "nw", "none")]},
+                       "runs": lambda: _methods("franka_pick_place", 3, "optimise", "drake")},
     "simple_baselines": {"title": "Simple task: what people use today (no feedback), beside PoE",
                          "runs": lambda: [(f"{label}, {n} demos", {"task": "planar_simple", "method": "none",
                                                                      "n_demos": n, "baseline": b})
@@ -99,10 +100,9 @@ def _run_one(group: str, label: str, spec: dict[str, Any], run_dir: Path, trials
     )
     from negfb_control.experiment import ExperimentConfig, run_experiment
 
-    if (run_dir / "results.json").exists() and not resume:
+    finished = run_dir / "results.json"
+    if finished.exists() and not resume:
         raise InputError(run_dir, None, "already holds a run; use --resume to continue or choose another --out")
-    if (run_dir / "results.json").exists():
-        return json.loads((run_dir / "results.json").read_text())
     scene, pool, _ = load_task(spec["task"], None, None, seed)
     # the same policy defaults as ``negfb feedback``: the scene's [policy] table, then the run's selection
     policy = replace(scene_policy_config(scene), selection=spec.get("selection", "mask"),
@@ -111,6 +111,12 @@ def _run_one(group: str, label: str, spec: dict[str, Any], run_dir: Path, trials
     config = ExperimentConfig(method=spec["method"], n_demos=spec["n_demos"], cycles=cycles, trials=trials,
                               seed=seed, task=spec["task"], generator=generator, executor=executor_name,
                               policy=policy)
+    if finished.exists():  # reused only if it is this run (a resumed unfinished one is checked likewise)
+        results = json.loads(finished.read_text())
+        if results.get("config") != json.loads(json.dumps(config.to_json())):
+            raise InputError(finished, "config", "holds a run with other settings (trials, cycles, seed or policy); "
+                             "choose another --out")
+        return results
     executor = make_executor(executor_name, scene)
     if "baseline" in spec:
         from negfb_control.baselines import run_baseline

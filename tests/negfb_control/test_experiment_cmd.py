@@ -42,6 +42,10 @@ def test_finished_group_is_not_overwritten_without_resume(tmp_path):
     before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
     assert main(args) == 2
     assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+    # a finished run with other settings is not passed off as this one
+    assert main(["experiment", "slalom_methods", "--out", str(out), "--trials", "2", "--cycles", "0", "--quiet",
+                 "--resume"]) == 2
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
     assert main([*args, "--resume"]) == 0
 
 
