@@ -163,8 +163,8 @@ def efficiency_section(out: Path) -> str:
 
     lines = []
     for n in (2, 8):
-        poe = _cycle_lines(out / "simple_methods" / f"PoE_{n}_demos")
-        nw = _cycle_lines(out / "simple_methods" / f"neg_weighting_{n}_demos")
+        poe = _cycle_lines(out / "simple_methods" / run_name(f"{METHOD_NAMES['poe']}, {n} demos"))
+        nw = _cycle_lines(out / "simple_methods" / run_name(f"{METHOD_NAMES['nw']}, {n} demos"))
         if not poe or not nw:
             continue
         lines.append(f"\n### Feedback-step time, {n} demonstrations (mean over the trials that failed at that cycle)\n")
