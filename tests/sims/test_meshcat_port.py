@@ -59,3 +59,15 @@ def test_replay_command_on_a_taken_port_exits_2_and_writes_nothing(taken_port, t
     err = capsys.readouterr().err.strip()
     assert err.startswith("negfb: error:") and f"port {taken_port}" in err and len(err.splitlines()) == 1
     assert not html.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["run.npz"]
+
+
+def test_meshcat_listens_on_the_loopback_interface_only():
+    """Not only the URL says localhost: the listening socket itself is bound to loopback."""
+    psutil = pytest.importorskip("psutil")  # installed with dask.distributed (dev extra)
+    from sims.replay import make_meshcat
+
+    mc = make_meshcat(0)
+    listening = [c.laddr.ip for c in psutil.Process().net_connections(kind="inet")
+                 if c.status == psutil.CONN_LISTEN and c.laddr.port == mc.port()]
+    assert listening, "no listening socket found on meshcat's port"
+    assert set(listening) <= {"127.0.0.1", "::1"}, listening
