@@ -18,8 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from negfb_control.interfaces import Executor, Generator, Outcome, Plan
-from negfb_control.policies import GridPolicy
+from negfb_control.interfaces import Executor, Generator, Learner, Outcome, Plan
 
 __all__ = ["CycleRecord", "run_cycle", "learn_until_success", "FeedbackResult"]
 
@@ -51,7 +50,7 @@ class CycleRecord:
                 "generator": self.generator, "feedback": self.feedback, "details": self.details}
 
 
-def run_cycle(policy: GridPolicy, generator: Generator, executor: Executor, rng: np.random.Generator,
+def run_cycle(policy: Learner, generator: Generator, executor: Executor, rng: np.random.Generator,
               cycle: int, learn: bool = True) -> tuple[CycleRecord, Plan, Outcome]:
     """Generate from ``policy``, execute, and on failure feed the trajectory back (if ``learn``)."""
     t0 = time.perf_counter()
@@ -62,8 +61,7 @@ def run_cycle(policy: GridPolicy, generator: Generator, executor: Executor, rng:
     feedback: dict[str, Any] = {}
     if learn and not outcome.success and plan.ok:
         # a person judging the run may have named the part that failed (manual selection)
-        manual = outcome.where.get("manual_range")
-        feedback = policy.add_failure(plan.trajectory, tuple(manual) if manual is not None else None)
+        feedback = policy.add_failure(plan.trajectory, outcome.manual_range)
     t3 = time.perf_counter()
     parts = policy.nbytes()
     record = CycleRecord(cycle, policy.method, outcome.status, outcome.where, outcome.min_clearance,
@@ -82,7 +80,7 @@ class FeedbackResult:
     plan: Plan | None
 
 
-def learn_until_success(policy: GridPolicy, generator: Generator, executor: Executor,
+def learn_until_success(policy: Learner, generator: Generator, executor: Executor,
                         rng: np.random.Generator, max_cycles: int = 10) -> FeedbackResult:
     """Algorithm 1: generate, and while unsuccessful feed back and generate again."""
     records = []

@@ -7,6 +7,9 @@ satisfy them without importing upwards (DESIGN.md "Packages").
   arm the joint path that realises it), with a seeded ``numpy.random.Generator``.
 - An ``Executor`` runs or checks a plan and returns an ``Outcome``: success, or where and
   how it failed. For point robots the swept-disk collision check is the execution.
+- A ``Learner`` is what the loop feeds failures to; a ``Policy`` is a learner over the
+  discretised space whose density generators read, through its frozen
+  :class:`negfb_control.view.PolicyView` (never through a policy class's own state).
 """
 
 from __future__ import annotations
@@ -18,8 +21,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from negfb_control.data import Trajectory
+from negfb_control.space import Grid
+from negfb_control.view import PolicyView
 
-__all__ = ["Plan", "Outcome", "Generator", "Executor", "Policy", "OUTCOME_STATUSES"]
+__all__ = ["Plan", "Outcome", "Generator", "Executor", "Learner", "Policy", "OUTCOME_STATUSES"]
 
 OUTCOME_STATUSES = ("success", "collision", "missed_goal", "generator_failed", "execution_failed")
 
@@ -52,13 +57,16 @@ class Outcome:
     ``status`` is one of ``OUTCOME_STATUSES``. ``where`` says where a failure happened:
     for a collision ``{"obstacle", "body", "sample", "t", "point"}``; for a missed goal
     ``{"distance"}``. ``min_clearance`` is the smallest distance to any obstacle along the
-    path (negative when penetrating), in scene units.
+    path (negative when penetrating), in scene units. ``manual_range`` is ``[start, stop)``
+    sample indices of the plan's trajectory that a person named as the failed part (the
+    ``manual`` selection), else ``None``.
     """
 
     status: str
     where: dict[str, Any] = field(default_factory=dict)
     min_clearance: float = float("nan")
     details: dict[str, Any] = field(default_factory=dict)
+    manual_range: tuple[int, int] | None = None
 
     def __post_init__(self) -> None:
         if self.status not in OUTCOME_STATUSES:
@@ -70,21 +78,59 @@ class Outcome:
 
 
 @runtime_checkable
-class Policy(Protocol):
-    """A learned policy over a discretised space (see ``negfb_control.policies``)."""
+class Learner(Protocol):
+    """What the feedback loop needs of whatever it teaches: a name, a version that changes
+    when it learns, a way to learn from one failure, and its stored size and state."""
 
-    def density_on_grid(self, time_index: int) -> NDArray[np.float64]: ...
+    method: str
 
-    def add_failure(self, failure: Trajectory) -> dict[str, Any]: ...
+    @property
+    def version(self) -> int:
+        """Changes exactly when the learner learns (the number of failures given so far)."""
+        ...
 
-    def nbytes(self) -> dict[str, int]: ...
+    def add_failure(self, failure: Trajectory, manual_range: tuple[int, int] | None = None) -> dict[str, Any]:
+        """Learn from one failed trajectory (the part ``manual_range`` if a person named one)."""
+        ...
+
+    def nbytes(self) -> dict[str, int]:
+        """Stored bytes, part by part."""
+        ...
+
+    def state(self) -> dict[str, NDArray]:
+        """Arrays that restore the learner exactly (``negfb_control.persist``)."""
+        ...
+
+
+@runtime_checkable
+class Policy(Learner, Protocol):
+    """A learner over the discretised space ``times`` x ``grid`` (``negfb_control.policies``)."""
+
+    times: NDArray[np.float64]
+    grid: Grid
+
+    def density_grid(self) -> NDArray[np.float64]:
+        """The policy on its grid, normalised per phase: shape (n_steps, n_cells)."""
+        ...
+
+    def view(self) -> PolicyView:
+        """The frozen parameters of this version: what planners build their cost from."""
+        ...
 
 
 @runtime_checkable
 class Generator(Protocol):
-    def generate(self, policy: Policy, rng: np.random.Generator) -> Plan: ...
+    """Turns a policy into a plan with a seeded random generator."""
+
+    def generate(self, policy: Learner, rng: np.random.Generator) -> Plan:
+        """One plan from ``policy`` (a :class:`Policy`, or the model a baseline generator reads)."""
+        ...
 
 
 @runtime_checkable
 class Executor(Protocol):
-    def execute(self, plan: Plan) -> Outcome: ...
+    """Runs or checks a plan."""
+
+    def execute(self, plan: Plan) -> Outcome:
+        """The verdict on ``plan``."""
+        ...

@@ -46,10 +46,6 @@ class Mask:
         flat = self.grid.flat_indices(points)
         return 1.0 - self.protected.ravel()[flat].astype(float)
 
-    @property
-    def fraction_protected(self) -> float:
-        return float(self.protected.mean())
-
     def nbytes(self) -> int:
         """Stored size: one bit per cell, packed."""
         return int(np.packbits(self.protected.ravel()).nbytes)

@@ -1,8 +1,8 @@
 """Policies over the discretised space: PoE (the paper's method), MoE, negative weighting, none.
 
-All four share one interface (``density_grid`` normalised per phase, ``add_failure``,
-``nbytes``, ``state``) and one positive expert, so they differ only in how a failure
-enters (DESIGN.md "The mathematics"):
+All four satisfy :class:`negfb_control.interfaces.Policy` (``times``, ``grid``,
+``density_grid`` normalised per phase, ``add_failure``, ``version``, ``view``, ``nbytes``,
+``state``) and share one positive expert, so they differ only in how a failure enters:
 
 - ``PoEPolicy``:  pi*(x|t) = p+(x|t) prod_i f_i(t, x) / Z(t), with the avoidance factors
   f_i of ``negfb_control.experts``. It stores only parameters: the positive GMM, the
@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import time
 import warnings
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -43,6 +43,7 @@ from negfb_control.gmm import GMM, fit_weighted_gmm
 from negfb_control.gmr import READOUTS
 from negfb_control.masks import SELECTIONS, Mask, consensus_mask, select_region
 from negfb_control.space import Grid, grid_from_demos
+from negfb_control.view import PolicyView
 
 __all__ = ["PolicyConfig", "METHODS", "build_policy", "PoEPolicy", "MoEPolicy",
            "NegativeWeightingPolicy", "NoFeedbackPolicy", "GridPolicy", "normalise_rows", "restore_policy"]
@@ -115,7 +116,11 @@ def normalise_rows(density: NDArray[np.float64]) -> tuple[NDArray[np.float64], i
 
 
 class GridPolicy:
-    """What every policy shares: the phases, the grid, the positive expert and the mask."""
+    """What every policy shares: the phases, the grid, the positive expert and the mask.
+
+    Satisfies :class:`negfb_control.interfaces.Policy`. Subclasses say how a failure
+    enters (:meth:`_learn`) and which experts their view holds in closed form (:meth:`_closed_form`).
+    """
 
     method = "base"
 
@@ -128,10 +133,23 @@ class GridPolicy:
         self.n_failures = 0
         self.underflow_rows = 0
         self._positive_grid: NDArray[np.float64] | None = None
+        self._view: PolicyView | None = None
 
     @property
     def n_dims(self) -> int:
+        """Dimension of the space (2 or 3)."""
         return self.grid.n_dims
+
+    @property
+    def version(self) -> int:
+        """Changes exactly when the policy learns: the number of failures it was given."""
+        return self.n_failures
+
+    @property
+    def factor_mask(self) -> Mask | None:
+        """The mask mu applied to avoidance factors: the consensus mask under the ``mask``
+        selection, else none (mu = 1). The one place the selection decides mu."""
+        return self.mask if self.config.selection == "mask" else None
 
     def positive_grid(self) -> NDArray[np.float64]:
         """p+ on the grid, normalised per phase: shape (n_steps, n_cells)."""
@@ -145,27 +163,68 @@ class GridPolicy:
         """The policy on the grid, normalised per phase: shape (n_steps, n_cells)."""
         raise NotImplementedError
 
-    def density_on_grid(self, time_index: int) -> NDArray[np.float64]:
-        return self.density_grid()[time_index]
-
     def mu(self, points: NDArray[np.float64]) -> NDArray[np.float64]:
-        if self.config.selection == "mask" and self.mask is not None:
-            return self.mask.mu(points)
-        return np.ones(len(points))
+        """mu of the avoidance factors at ``points`` (n, n_dims): shape (n,)."""
+        mask = self.factor_mask
+        return mask.mu(points) if mask is not None else np.ones(len(points))
 
     def select(self, failure: Trajectory, manual_range: tuple[int, int] | None = None) -> Trajectory:
+        """The part of ``failure`` to learn from: a person's range if given, else the selection's."""
         selection = "manual" if manual_range is not None else self.config.selection
         return select_region(failure, selection, self.mask, manual_range)
 
     def add_failure(self, failure: Trajectory, manual_range: tuple[int, int] | None = None) -> dict[str, Any]:
-        """Learn from one failed trajectory; returns what was done and how long it took."""
+        """Learn from one failed trajectory.
+
+        Parameters
+        ----------
+        failure
+            The failed path (its phases and positions).
+        manual_range
+            ``[start, stop)`` sample indices a person named as the failed part; overrides
+            the configured selection for this failure.
+
+        Returns
+        -------
+        dict
+            What was learned (``learned``, ``selected_samples``, ...) and ``seconds``.
+        """
+        t0 = time.perf_counter()
+        info = self._learn(self.select(failure, manual_range))
+        self.n_failures += 1
+        self._view = None
+        return dict(info, seconds=time.perf_counter() - t0)
+
+    def _learn(self, segment: Trajectory) -> dict[str, Any]:
         raise NotImplementedError
+
+    def _avoidance_expert(self, segment: Trajectory) -> AvoidanceExpert | None:
+        """pi_alpha of one selected failed segment (shared by PoE and MoE)."""
+        return fit_avoidance_expert(segment, self.positive.scale, self.config.avoid_components,
+                                    self.config.avoid_width, self.config.beta)
+
+    def factor_grid(self, expert: AvoidanceExpert) -> NDArray[np.float64]:
+        """f(t, x) of one avoidance expert on the grid: shape (n_steps, n_cells)."""
+        centres = self.grid.centres
+        return expert.factor(self.times, centres, self.mu(centres))
+
+    def view(self) -> PolicyView:
+        """The frozen view of this version of the policy (cached until it learns)."""
+        if self._view is None:
+            positive, factors = self._closed_form()
+            self._view = PolicyView(self.times, self.grid, self.positive.scale, self.density_grid(), positive,
+                                    factors, self.factor_mask, self.version)
+        return self._view
+
+    def _closed_form(self) -> tuple[PositiveExpert | None, tuple[AvoidanceExpert, ...]]:
+        """The experts of the view: (p+ or ``None`` if there is no closed form, the factors)."""
+        return self.positive, ()
 
     def nbytes(self) -> dict[str, int]:
         """Stored bytes, part by part (what persistence writes, not the caches)."""
         parts = {"positive_expert": self.positive.nbytes()}
-        if self.mask is not None and self.config.selection == "mask":
-            parts["mask"] = self.mask.nbytes()
+        if self.factor_mask is not None:
+            parts["mask"] = self.factor_mask.nbytes()
         return parts
 
     def state(self) -> dict[str, NDArray]:
@@ -180,8 +239,11 @@ class GridPolicy:
             arrays["mask_n"] = np.array(self.mask.grid.n_per_axis)
         return arrays
 
-    def describe(self) -> dict[str, Any]:
-        return {"method": self.method, "config": asdict(self.config)}
+    @classmethod
+    def from_state(cls, positive: PositiveExpert, grid: Grid, mask: Mask | None, config: PolicyConfig,
+                   arrays: dict[str, NDArray]) -> GridPolicy:
+        """The policy of :meth:`state` arrays, given the parts every policy shares."""
+        return cls(positive, grid, mask, config)
 
 
 class NoFeedbackPolicy(GridPolicy):
@@ -190,11 +252,11 @@ class NoFeedbackPolicy(GridPolicy):
     method = "none"
 
     def density_grid(self) -> NDArray[np.float64]:
+        """p+ on the grid, normalised per phase: shape (n_steps, n_cells)."""
         return self.positive_grid()
 
-    def add_failure(self, failure: Trajectory, manual_range: tuple[int, int] | None = None) -> dict[str, Any]:
-        self.n_failures += 1
-        return {"learned": False, "seconds": 0.0}
+    def _learn(self, segment: Trajectory) -> dict[str, Any]:
+        return {"learned": False}
 
 
 class PoEPolicy(GridPolicy):
@@ -210,24 +272,18 @@ class PoEPolicy(GridPolicy):
         self._n_in_product = 0
 
     def add_factor(self, expert: AvoidanceExpert) -> None:
+        """Multiply one avoidance expert into the product (factors commute)."""
         self.factors.append(expert)
+        self._view = None
 
-    def add_failure(self, failure: Trajectory, manual_range: tuple[int, int] | None = None) -> dict[str, Any]:
-        t0 = time.perf_counter()
-        segment = self.select(failure, manual_range)
-        expert = fit_avoidance_expert(segment, self.positive.scale, self.config.avoid_components,
-                                      self.config.avoid_width, self.config.beta)
-        self.n_failures += 1
+    def _learn(self, segment: Trajectory) -> dict[str, Any]:
+        expert = self._avoidance_expert(segment)
         if expert is not None:
             self.add_factor(expert)
-        return {"learned": expert is not None, "selected_samples": segment.n_steps,
-                "seconds": time.perf_counter() - t0}
-
-    def factor_grid(self, expert: AvoidanceExpert) -> NDArray[np.float64]:
-        centres = self.grid.centres
-        return expert.factor(self.times, centres, self.mu(centres))
+        return {"learned": expert is not None, "selected_samples": segment.n_steps}
 
     def density_grid(self) -> NDArray[np.float64]:
+        """The normalised product on the grid, extended one factor at a time: (n_steps, n_cells)."""
         if self._product is None:
             self._product, self._n_in_product = self.positive_grid().copy(), 0
         if self._n_in_product < len(self.factors):
@@ -248,19 +304,34 @@ class PoEPolicy(GridPolicy):
                 out = out + np.log(expert.factor(t, points, mu))
         return out
 
+    def _closed_form(self) -> tuple[PositiveExpert | None, tuple[AvoidanceExpert, ...]]:
+        return self.positive, tuple(self.factors)
+
     def nbytes(self) -> dict[str, int]:
+        """Stored bytes: the shared parts and one small GMM per avoidance expert."""
         parts = super().nbytes()
         for i, expert in enumerate(self.factors):
             parts[f"avoidance_{i}"] = expert.nbytes()
         return parts
 
     def state(self) -> dict[str, NDArray]:
+        """The shared arrays and every avoidance expert's GMM, peak and beta."""
         arrays = super().state()
         for i, expert in enumerate(self.factors):
             arrays.update(expert.gmm.to_arrays(f"avoid{i}_"))
             arrays[f"avoid{i}_peak_beta"] = np.array([expert.peak, expert.beta])
         arrays["n_factors"] = np.array(len(self.factors))
         return arrays
+
+    @classmethod
+    def from_state(cls, positive: PositiveExpert, grid: Grid, mask: Mask | None, config: PolicyConfig,
+                   arrays: dict[str, NDArray]) -> PoEPolicy:
+        """The PoE policy of :meth:`state` arrays, its factors included."""
+        factors = []
+        for i in range(int(arrays["n_factors"])):
+            peak, beta = np.asarray(arrays[f"avoid{i}_peak_beta"], float)
+            factors.append(AvoidanceExpert(GMM.from_arrays(arrays, f"avoid{i}_"), float(peak), float(beta)))
+        return cls(positive, grid, mask, config, factors)
 
 
 class MoEPolicy(GridPolicy):
@@ -274,35 +345,41 @@ class MoEPolicy(GridPolicy):
         self.accumulated = accumulated
 
     def density_grid(self) -> NDArray[np.float64]:
+        """The accumulated mixture on the grid: shape (n_steps, n_cells)."""
         if self.accumulated is None:
             self.accumulated = self.positive_grid().copy()
         return self.accumulated
 
-    def add_failure(self, failure: Trajectory, manual_range: tuple[int, int] | None = None) -> dict[str, Any]:
-        t0 = time.perf_counter()
+    def _learn(self, segment: Trajectory) -> dict[str, Any]:
         current = self.density_grid()
-        segment = self.select(failure, manual_range)
-        expert = fit_avoidance_expert(segment, self.positive.scale, self.config.avoid_components,
-                                      self.config.avoid_width, self.config.beta)
-        self.n_failures += 1
+        expert = self._avoidance_expert(segment)
         if expert is not None:
-            centres = self.grid.centres
-            avoid, _ = normalise_rows(expert.factor(self.times, centres, self.mu(centres)))
+            avoid, _ = normalise_rows(self.factor_grid(expert))
             w = self.config.moe_weight
             self.accumulated, dead = normalise_rows((1.0 - w) * current + w * avoid)
             self.underflow_rows += dead
-        return {"learned": expert is not None, "selected_samples": segment.n_steps,
-                "seconds": time.perf_counter() - t0}
+        return {"learned": expert is not None, "selected_samples": segment.n_steps}
+
+    def _closed_form(self) -> tuple[PositiveExpert | None, tuple[AvoidanceExpert, ...]]:
+        return None, ()
 
     def nbytes(self) -> dict[str, int]:
+        """Stored bytes: the shared parts and the accumulated grid (fixed size)."""
         parts = super().nbytes()
         parts["accumulated_grid"] = int(self.density_grid().nbytes)
         return parts
 
     def state(self) -> dict[str, NDArray]:
+        """The shared arrays and the accumulated grid."""
         arrays = super().state()
         arrays["accumulated"] = self.density_grid()
         return arrays
+
+    @classmethod
+    def from_state(cls, positive: PositiveExpert, grid: Grid, mask: Mask | None, config: PolicyConfig,
+                   arrays: dict[str, NDArray]) -> MoEPolicy:
+        """The MoE policy of :meth:`state` arrays, its accumulated grid included."""
+        return cls(positive, grid, mask, config, np.asarray(arrays["accumulated"], float))
 
 
 class NegativeWeightingPolicy(GridPolicy):
@@ -311,14 +388,17 @@ class NegativeWeightingPolicy(GridPolicy):
     method = "nw"
 
     def __init__(self, positive: PositiveExpert, grid: Grid, mask: Mask | None, config: PolicyConfig,
-                 samples: NDArray[np.float64], weights: NDArray[np.float64]) -> None:
+                 samples: NDArray[np.float64], weights: NDArray[np.float64], current: PositiveExpert | None = None,
+                 random_state: int | None = None) -> None:
         super().__init__(positive, grid, mask, config)
         self.samples = samples
         self.weights = weights
-        self.current = positive
+        self.current = positive if current is None else current
+        self.random_state = random_state
         self._grid: NDArray[np.float64] | None = None
 
     def density_grid(self) -> NDArray[np.float64]:
+        """The current refit's density on the grid, clipped at zero and normalised per phase."""
         if self._grid is None:
             if self.current is self.positive:
                 self._grid = self.positive_grid()
@@ -329,10 +409,7 @@ class NegativeWeightingPolicy(GridPolicy):
                 self.underflow_rows += dead
         return self._grid
 
-    def add_failure(self, failure: Trajectory, manual_range: tuple[int, int] | None = None) -> dict[str, Any]:
-        t0 = time.perf_counter()
-        segment = self.select(failure, manual_range)
-        self.n_failures += 1
+    def _learn(self, segment: Trajectory) -> dict[str, Any]:
         if segment.n_steps > 0:
             z = np.column_stack([segment.t, segment.x])
             self.samples = np.vstack([self.samples, z])
@@ -340,23 +417,38 @@ class NegativeWeightingPolicy(GridPolicy):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
             gmm = fit_weighted_gmm(self.samples, self.weights, self.config.n_components,
-                                   random_state=0, init=self.positive.gmm, reg_covar=self.config.reg_covar)
+                                   random_state=self.random_state, init=self.positive.gmm,
+                                   reg_covar=self.config.reg_covar)
         self.current = PositiveExpert(gmm, self.positive.readout, self.positive.scale)
         self._grid = None
-        return {"learned": segment.n_steps > 0, "selected_samples": segment.n_steps,
-                "n_samples": len(self.samples), "seconds": time.perf_counter() - t0}
+        return {"learned": segment.n_steps > 0, "selected_samples": segment.n_steps, "n_samples": len(self.samples)}
+
+    def _closed_form(self) -> tuple[PositiveExpert | None, tuple[AvoidanceExpert, ...]]:
+        return self.current, ()
 
     def nbytes(self) -> dict[str, int]:
+        """Stored bytes: the shared parts, the current refit and the whole kept dataset."""
         parts = super().nbytes()
         parts["current_expert"] = self.current.nbytes()
         parts["dataset"] = int(self.samples.nbytes + self.weights.nbytes)
         return parts
 
     def state(self) -> dict[str, NDArray]:
+        """The shared arrays, the current refit and the kept dataset with its weights."""
         arrays = super().state()
         arrays.update(self.current.gmm.to_arrays("current_"))
         arrays["samples"], arrays["sample_weights"] = self.samples, self.weights
+        arrays["random_state"] = np.array(-1 if self.random_state is None else self.random_state)
         return arrays
+
+    @classmethod
+    def from_state(cls, positive: PositiveExpert, grid: Grid, mask: Mask | None, config: PolicyConfig,
+                   arrays: dict[str, NDArray]) -> NegativeWeightingPolicy:
+        """The negative-weighting policy of :meth:`state` arrays, its data and refit included."""
+        current = PositiveExpert(GMM.from_arrays(arrays, "current_"), config.readout, positive.scale)
+        seed = int(arrays.get("random_state", -1))
+        return cls(positive, grid, mask, config, np.asarray(arrays["samples"], float),
+                   np.asarray(arrays["sample_weights"], float), current, None if seed < 0 else seed)
 
 
 _CLASSES: dict[str, type[GridPolicy]] = {"poe": PoEPolicy, "moe": MoEPolicy,
@@ -365,22 +457,43 @@ _CLASSES: dict[str, type[GridPolicy]] = {"poe": PoEPolicy, "moe": MoEPolicy,
 
 def build_policy(method: str, demos: DemoSet, config: PolicyConfig | None = None,
                  random_state: int | np.random.Generator | None = 0) -> GridPolicy:
-    """Fit the positive expert and the mask from ``demos`` and wrap them as ``method``."""
+    """Fit the positive expert and the mask from ``demos`` and wrap them as ``method``.
+
+    Parameters
+    ----------
+    method
+        One of :data:`METHODS`.
+    demos
+        The positive demonstrations (never stored by PoE, MoE or no feedback).
+    config
+        The policy's settings (default ``PolicyConfig()``).
+    random_state
+        Seed of the positive expert's EM (and of negative weighting's refits).
+
+    Returns
+    -------
+    GridPolicy
+        A policy satisfying :class:`negfb_control.interfaces.Policy`.
+    """
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; expected one of {', '.join(METHODS)}")
     config = config or PolicyConfig()
+    if isinstance(random_state, np.random.Generator):
+        random_state = int(random_state.integers(2**31 - 1))
     positive = fit_positive_expert(demos, config.n_components, config.readout, random_state,
                                    config.max_iter, config.reg_covar)
     grid = grid_from_demos(demos, config.cells_for(demos.n_dims), config.margin)
     mask = consensus_mask(demos, grid.with_resolution(config.mask_cells), config.threshold)
     if method == "nw":
         z = demos.stacked()
-        return NegativeWeightingPolicy(positive, grid, mask, config, z, np.ones(len(z)))
+        return NegativeWeightingPolicy(positive, grid, mask, config, z, np.ones(len(z)), random_state=random_state)
     return _CLASSES[method](positive, grid, mask, config)
 
 
 def restore_policy(method: str, config: PolicyConfig, arrays: dict[str, NDArray]) -> GridPolicy:
     """Rebuild a policy from ``state()`` arrays (see ``negfb_control.persist``)."""
+    if method not in _CLASSES:
+        raise ValueError(f"unknown method {method!r}")
     positive = PositiveExpert(GMM.from_arrays(arrays, "positive_"), config.readout,
                               np.asarray(arrays["positive_scale"], float))
     grid = Grid(np.asarray(arrays["grid_lower"], float), np.asarray(arrays["grid_upper"], float),
@@ -390,23 +503,6 @@ def restore_policy(method: str, config: PolicyConfig, arrays: dict[str, NDArray]
         mgrid = grid.with_resolution(int(arrays["mask_n"]))
         bits = np.unpackbits(np.asarray(arrays["mask_bits"], np.uint8))[: mgrid.n_cells].astype(bool)
         mask = Mask(mgrid, bits.reshape(mgrid.shape), config.threshold)
-    if method == "poe":
-        factors = []
-        for i in range(int(arrays["n_factors"])):
-            peak, beta = np.asarray(arrays[f"avoid{i}_peak_beta"], float)
-            factors.append(AvoidanceExpert(GMM.from_arrays(arrays, f"avoid{i}_"), float(peak), float(beta)))
-        policy: GridPolicy = PoEPolicy(positive, grid, mask, config, factors)
-    elif method == "moe":
-        policy = MoEPolicy(positive, grid, mask, config, np.asarray(arrays["accumulated"], float))
-    elif method == "nw":
-        policy = NegativeWeightingPolicy(positive, grid, mask, config, np.asarray(arrays["samples"], float),
-                                         np.asarray(arrays["sample_weights"], float))
-        policy.current = PositiveExpert(GMM.from_arrays(arrays, "current_"), config.readout, positive.scale)
-    elif method == "none":
-        policy = NoFeedbackPolicy(positive, grid, mask, config)
-    else:
-        raise ValueError(f"unknown method {method!r}")
+    policy = _CLASSES[method].from_state(positive, grid, mask, config, arrays)
     policy.n_failures = int(arrays["n_failures"])
     return policy
-
-

@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 from scipy.ndimage import gaussian_filter, gaussian_filter1d
 
 from negfb_control.data import Trajectory
-from negfb_control.interfaces import Plan
+from negfb_control.interfaces import Plan, Policy
 
 __all__ = ["SampleConfig", "SampleGenerator"]
 
@@ -53,7 +53,8 @@ class SampleGenerator:
         self.start = None if start is None else np.asarray(start, dtype=float)
         self.config = config or SampleConfig()
 
-    def generate(self, policy, rng: np.random.Generator) -> Plan:  # noqa: ANN001 (any GridPolicy)
+    def generate(self, policy: Policy, rng: np.random.Generator) -> Plan:
+        """One FFBS draw from ``policy``'s grid density (see the module docstring)."""
         grid = policy.grid
         density = policy.density_grid()  # (T, n_cells)
         n_steps = density.shape[0]

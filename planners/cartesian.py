@@ -36,10 +36,13 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
+from negfb_control.data import Trajectory
+from negfb_control.view import PolicyView
 from planners.density import DENSITY_MODES, MASK_MODES, KnotDensity, build_knot_densities
 
 __all__ = ["OptimiseConfig", "OptimiseResult", "optimise_cartesian", "path_cost", "knot_costs", "ipopt_options",
-           "SUCCESS_STATUSES", "UNCONVERGED", "knot_times", "SolverCache", "cost_function", "pin_ends"]
+           "SUCCESS_STATUSES", "UNCONVERGED", "knot_times", "SolverCache", "cost_function", "pin_ends",
+           "CartesianProblem"]
 
 SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 #: What an unconverged solve hands the loop (``OptimiseConfig.unconverged``).
@@ -95,11 +98,6 @@ class OptimiseConfig:
         for ok, message in checks:
             if not ok:
                 raise ValueError(message)
-
-    def hands_on(self, success: bool, finite: bool) -> bool:
-        """Whether a solve's path goes to the executor: a finite one that converged, or any
-        finite one with ``unconverged="execute"``."""
-        return finite and (success or self.unconverged == "execute")
 
 
 class SolveSummary:
@@ -193,21 +191,39 @@ class SolverCache:
 _CACHE = SolverCache()
 
 
-def path_scale(policy: Any) -> float:
+def path_scale(view: PolicyView) -> float:
     """The one length ``s`` of the smoothness term: RMS of the demonstrations' per-axis spread."""
-    return float(np.sqrt(np.mean(np.asarray(policy.positive.scale[1:], float) ** 2)))
+    return float(np.sqrt(np.mean(np.asarray(view.scale[1:], float) ** 2)))
 
 
-def cost_function(policy: Any, n_knots: int | None = None, config: OptimiseConfig | None = None,
+def cost_function(view: PolicyView, n_knots: int | None = None, config: OptimiseConfig | None = None,
                   mu_initial: NDArray[np.float64] | None = None) -> ca.Function:
-    """The optimiser's cost as a CasADi function of a whole path: ``J(X (d, n)) -> J / n``
-    (the objective IPOPT sees, start and goal included as the path's first and last
-    columns). For tests and for researchers inspecting a path's cost."""
+    """The optimiser's cost as a CasADi function of a whole path: ``J(X (d, n)) -> J / n``.
+
+    The objective IPOPT sees, start and goal included as the path's first and last
+    columns; for tests and for researchers inspecting a path's cost.
+
+    Parameters
+    ----------
+    view
+        The policy's frozen view (``policy.view()``).
+    n_knots
+        Knots of the path (default: the config's, else the policy's phases).
+    config
+        The optimiser's settings.
+    mu_initial
+        The mask at the knots, shape (n_knots,), for ``mask="initial"``.
+
+    Returns
+    -------
+    casadi.Function
+        ``J(X)`` with ``X`` of shape (d, n_knots).
+    """
     cfg = config or OptimiseConfig()
-    n = n_knots or cfg.n_knots or len(policy.times)
-    density = build_knot_densities(policy, knot_times(n), cfg.density, cfg.mask, cfg.mask_sigma, mu_initial)
-    X = density.sym.sym("X", policy.grid.n_dims, n)
-    inv_s = ca.DM(np.full(policy.grid.n_dims, 1.0 / path_scale(policy)))
+    n = n_knots or cfg.n_knots or len(view.times)
+    density = build_knot_densities(view, knot_times(n), cfg.density, cfg.mask, cfg.mask_sigma, mu_initial)
+    X = density.sym.sym("X", view.n_dims, n)
+    inv_s = ca.DM(np.full(view.n_dims, 1.0 / path_scale(view)))
     J, _, _ = path_cost(density, X, ca.DM(density.theta), inv_s, cfg.smoothness, cfg.eps)
     return ca.Function("J", [X], [J], ["X"], ["J"])
 
@@ -227,18 +243,24 @@ def pin_ends(x: NDArray[np.float64], t: NDArray[np.float64], start: NDArray[np.f
     return x
 
 
-def optimise_cartesian(policy: Any, start: NDArray[np.float64], goal: NDArray[np.float64],
+def optimise_cartesian(view: PolicyView, start: NDArray[np.float64], goal: NDArray[np.float64],
                        x_init: NDArray[np.float64], t_init: NDArray[np.float64] | None = None,
                        config: OptimiseConfig | None = None) -> OptimiseResult:
     """Minimise J over a Cartesian path from ``start`` to ``goal`` (both (d,)).
 
     Parameters
     ----------
-    policy
-        A ``negfb_control.policies`` policy.
+    view
+        The policy's frozen view (``policy.view()``): the cost is built from it alone.
+    start, goal
+        The path's fixed ends, shape (d,), in scene units.
     x_init
         The initial guess (m, d) at phases ``t_init`` (default ``linspace(0, 1, m)``); it is
         resampled to the knots and its ends moved onto start and goal.
+    t_init
+        Phases of ``x_init``, shape (m,).
+    config
+        The optimiser's settings.
 
     Returns
     -------
@@ -250,15 +272,15 @@ def optimise_cartesian(policy: Any, start: NDArray[np.float64], goal: NDArray[np
     start, goal = np.asarray(start, float), np.asarray(goal, float)
     x_init = np.asarray(x_init, float)
     t_init = knot_times(len(x_init)) if t_init is None else np.asarray(t_init, float)
-    n = cfg.n_knots or len(policy.times)
+    n = cfg.n_knots or len(view.times)
     t = knot_times(n)
     d = len(start)
     x0 = pin_ends(_resample(x_init, t_init, t), t, start, goal)
-    lo, hi = policy.grid.lower, policy.grid.upper
+    lo, hi = view.grid.lower, view.grid.upper
     x0[1:-1] = np.clip(x0[1:-1], lo, hi)
     try:
-        mu0 = policy.mu(x0) if cfg.mask == "initial" else None
-        density = build_knot_densities(policy, t, cfg.density, cfg.mask, cfg.mask_sigma, mu0)
+        mu0 = view.mu(x0) if cfg.mask == "initial" else None
+        density = build_knot_densities(view, t, cfg.density, cfg.mask, cfg.mask_sigma, mu0)
         n_theta = density.theta.shape[0]
 
         def build() -> tuple[ca.Function, ca.Function]:
@@ -278,7 +300,7 @@ def optimise_cartesian(policy: Any, start: NDArray[np.float64], goal: NDArray[np
         return OptimiseResult(False, f"error: {type(exc).__name__}: {exc}", x0, t, float("nan"), 0, 0.0,
                               time.perf_counter() - t0, x0)
     build_s = time.perf_counter() - t0
-    par = np.concatenate([density.theta.ravel(order="F"), start, goal, np.full(d, 1.0 / path_scale(policy))])
+    par = np.concatenate([density.theta.ravel(order="F"), start, goal, np.full(d, 1.0 / path_scale(view))])
     lbx = np.tile(lo, n - 2)
     ubx = np.tile(hi, n - 2)
     z0 = x0[1:-1].ravel()  # (n-2, d) row-major == the columns of z (d, n-2), stacked by ca.vec
@@ -311,3 +333,33 @@ def _solve(solver: ca.Function, parts: ca.Function, z0: NDArray, par: NDArray, l
     stats = dict(info, policy_cost=nll, smoothness_cost=smooth, initial_cost=float(parts(z0, par)[0]),
                  solve_cpu_s=solve_cpu_s)
     return OptimiseResult(success, status, x, t, J, iterations, solve_s, build_s, x0, stats)
+
+
+@dataclass(frozen=True)
+class CartesianProblem:
+    """The point robot's path problem for :class:`planners.generator.OptimiseGenerator`:
+    a Cartesian path from ``start`` to ``goal`` (both (d,), scene units)."""
+
+    start: NDArray[np.float64]
+    goal: NDArray[np.float64]
+    config: OptimiseConfig = field(default_factory=OptimiseConfig)
+
+    def guess_from_draw(self, draw: Trajectory) -> tuple[tuple[NDArray, NDArray], dict[str, Any]]:
+        """The initial guess of a draw of the policy: its positions and phases."""
+        return (draw.x, draw.t), {}
+
+    def guess_from_result(self, result: OptimiseResult) -> tuple[NDArray, NDArray]:
+        """The initial guess that restarts from an earlier solution."""
+        return result.x, result.t
+
+    def solve(self, view: PolicyView, guess: tuple[NDArray, NDArray]) -> OptimiseResult:
+        """One IPOPT solve from ``guess``; see :func:`optimise_cartesian`."""
+        return optimise_cartesian(view, self.start, self.goal, guess[0], guess[1], self.config)
+
+    def finite(self, result: OptimiseResult) -> bool:
+        """Whether the solve's path is finite."""
+        return bool(np.all(np.isfinite(result.x)))
+
+    def plan_fields(self, result: OptimiseResult, view: PolicyView) -> dict[str, Any]:
+        """What the plan carries: the Cartesian path at the knots."""
+        return {"trajectory": Trajectory(result.t.copy(), result.x.copy())}

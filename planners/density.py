@@ -15,10 +15,11 @@ resulting Gaussians are turned into CasADi expressions):
   by a Gaussian of ``mask_sigma`` cells, in closed form, :func:`smooth_mask`) or as
   constants frozen at the initial guess (``mask="initial"``).
 
-Grid policies without a closed form (MoE's accumulated grid) use ``mode="grid"``: an
-interpolating cubic B-spline over (t, x) of the log of the policy's grid density, floored
-at ``grid_floor`` times each phase's maximum (:func:`cubic_bspline`). NW refits a GMM, so it has the closed form of
-its current expert.
+Everything is read from the policy's frozen view (``negfb_control.view.PolicyView``),
+never from a policy class: a view without a closed form (an accumulated grid, as the
+mixture of experts keeps) uses ``mode="grid"``, an interpolating cubic B-spline over x
+per knot of the log of the policy's grid density, floored at ``grid_floor`` times each
+phase's maximum (:func:`cubic_bspline`).
 
 Every knot's density is reported relative to a reference (the peak of p+ at that phase, or
 the grid maximum), so that ``eps`` in the cost ``-log(pi* + eps)`` is a relative floor:
@@ -35,6 +36,12 @@ from typing import Any
 import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
+
+from negfb_control.experts import AvoidanceExpert, PositiveExpert, time_marginal_log_pdf
+from negfb_control.gmr import condition_on_time
+from negfb_control.masks import Mask
+from negfb_control.space import Grid
+from negfb_control.view import PolicyView
 
 __all__ = ["KnotDensity", "build_knot_densities", "smooth_mask", "grid_interpolants", "cubic_bspline", "DENSITY_MODES", "MASK_MODES"]
 
@@ -114,7 +121,7 @@ def _runs(protected: NDArray[np.bool_]) -> list[tuple[tuple[int, ...], int, int]
     return runs
 
 
-def smooth_mask(mask: Any, sigma_cells: float) -> ca.Function:
+def smooth_mask(mask: Mask, sigma_cells: float) -> ca.Function:
     """``protected(x)`` in [0, 1]: the mask's protected cells blurred by a Gaussian of
     ``sigma_cells`` cells, in closed form.
 
@@ -168,7 +175,7 @@ def cubic_bspline(axes: list[NDArray[np.float64]], values: NDArray[np.float64], 
     return ca.Function("cubic_bspline", [z], [v])
 
 
-def grid_interpolants(times: NDArray[np.float64], phases: NDArray[np.float64], grid: Any,
+def grid_interpolants(times: NDArray[np.float64], phases: NDArray[np.float64], grid: Grid,
                       density: NDArray[np.float64], floor: float) -> tuple[list[ca.Function], float]:
     """One cubic B-spline in x per knot phase of ``log(density / row max)``, floored.
 
@@ -222,7 +229,7 @@ class KnotDensity:
         return self.function(x, self.theta[:, k])
 
 
-def _positive_gaussians(expert: Any, t: NDArray[np.float64]) -> list[_Gaussians]:
+def _positive_gaussians(expert: PositiveExpert, t: NDArray[np.float64]) -> list[_Gaussians]:
     """p+(x | t_k) / max_x p+ as Gaussian terms, per knot (the max taken over the component
     means: exact for the one-Gaussian ``moment`` readout)."""
     cm = expert.conditional(t)
@@ -234,11 +241,8 @@ def _positive_gaussians(expert: Any, t: NDArray[np.float64]) -> list[_Gaussians]
     return [_gaussians(log_w[k], cm.means[k], cm.covariances[k]) for k in range(len(t))]
 
 
-def _factor_gaussians(expert: Any, t: NDArray[np.float64]) -> list[_Gaussians]:
+def _factor_gaussians(expert: AvoidanceExpert, t: NDArray[np.float64]) -> list[_Gaussians]:
     """beta pi_alpha(t_k, x) / peak as Gaussian terms in x, per knot."""
-    from negfb_control.experts import time_marginal_log_pdf
-    from negfb_control.gmr import condition_on_time
-
     lt = time_marginal_log_pdf(expert.gmm, t)  # (n_t,)
     cm = condition_on_time(expert.gmm, t)
     with np.errstate(divide="ignore"):
@@ -265,61 +269,76 @@ def _analytic_function(d: int, n_pos: int, n_factors: int, n_avoid: int, protect
     return ca.Function("rel_density", [x, theta], [out], ["x", "theta"], ["rel"])
 
 
-def build_knot_densities(policy: Any, times: NDArray[np.float64], mode: str = "auto", mask: str = "smooth",
+def build_knot_densities(view: PolicyView, times: NDArray[np.float64], mode: str = "auto", mask: str = "smooth",
                          mask_sigma: float = 0.5, mu_initial: NDArray[np.float64] | None = None,
                          grid_floor: float = 1e-9, factor_slots: int = 1) -> KnotDensity:
-    """The relative density ``pi*(x | t_k) / peak_k`` of ``policy`` at phases ``times`` (n_knots,).
+    """The relative density ``pi*(x | t_k) / peak_k`` of a policy at phases ``times`` (n_knots,).
 
     Parameters
     ----------
-    policy
-        A ``negfb_control.policies`` policy (PoE, MoE, NW or none).
+    view
+        The policy's frozen view (``policy.view()``): its experts, or its grid density.
+    times
+        The knot phases in [0, 1], shape (n_knots,).
     mode
-        ``analytic`` (closed-form experts; PoE, NW, none), ``grid`` (B-spline of the grid
-        density; every method) or ``auto`` (analytic where it exists, else grid).
+        ``analytic`` (the view's closed form), ``grid`` (B-spline of the grid density;
+        every policy) or ``auto`` (analytic where a closed form exists, else grid).
     mask
-        PoE analytic only: ``smooth`` (blurred, interpolated mask) or ``initial`` (mu frozen
-        at ``mu_initial`` (n_knots,), the mask at the initial guess).
+        Analytic with factors only: ``smooth`` (the mask blurred by ``mask_sigma`` mask
+        cells, :func:`smooth_mask`) or ``initial`` (mu frozen at ``mu_initial`` (n_knots,),
+        the mask at the initial guess).
+    grid_floor
+        Grid mode: the relative density below which every point costs the same.
     factor_slots
         The function has room for a multiple of this many factors (the unused ones are
         padded with f = 1), so that solvers built on it serve several feedback cycles.
+
+    Returns
+    -------
+    KnotDensity
+        The parametric function and its numbers per knot.
+
+    Raises
+    ------
+    ValueError
+        For an unknown mode, or ``analytic`` on a view without a closed form.
     """
     if mode not in DENSITY_MODES:
         raise ValueError(f"mode must be one of {DENSITY_MODES}, got {mode!r}")
     if mask not in MASK_MODES:
         raise ValueError(f"mask must be one of {MASK_MODES}, got {mask!r}")
-    method = policy.method
     if mode == "auto":
-        mode = "grid" if method == "moe" else "analytic"
-    if mode == "analytic" and method == "moe":
-        raise ValueError("the MoE policy is an accumulated grid: it has no analytic form (use mode='grid')")
+        mode = "analytic" if view.closed_form else "grid"
+    if mode == "analytic" and not view.closed_form:
+        raise ValueError("this policy is an accumulated grid (mixture of experts): it has no analytic form "
+                         "(use mode='grid')")
     times = np.asarray(times, float)
     n = len(times)
-    d = policy.grid.n_dims
-    info: dict[str, Any] = {"density": mode, "method": method}
+    d = view.n_dims
+    info: dict[str, Any] = {"density": mode}
     if mode == "grid":
-        splines, log_floor = grid_interpolants(times, policy.times, policy.grid, policy.density_grid(), grid_floor)
+        splines, log_floor = grid_interpolants(times, view.times, view.grid, view.density, grid_floor)
         per_knot = []
         for f in splines:
             x = ca.MX.sym("x", d)  # MX: CasADi's B-spline node has no scalar (SX) form
             per_knot.append(ca.Function("rel_density", [x], [ca.exp(f(x) + log_floor)], ["x"], ["rel"]))
         info["grid_floor"] = grid_floor
         return KnotDensity(times, mode, None, np.zeros((0, n)), None, info, per_knot)
-    expert = policy.current if method == "nw" else policy.positive
-    pos = _positive_gaussians(expert, times)
-    factors = list(getattr(policy, "factors", [])) if method == "poe" else []
+    assert view.positive is not None  # closed_form
+    pos = _positive_gaussians(view.positive, times)
+    factors = list(view.factors)
     fac = [_factor_gaussians(f, times) for f in factors]
     n_pos = max(len(g.log_c) for g in pos)
     n_avoid = max([len(g.log_c) for fk in fac for g in fk], default=1)
-    use_mask = bool(factors) and policy.mask is not None and policy.config.selection == "mask"
+    use_mask = bool(factors) and view.mask is not None
     protected = None
     ab = np.tile([1.0, 0.0], (n, 1))  # mu = a + b (1 - protected(x))
     key_mask: tuple = ("none",)
     if use_mask and mask == "smooth":
-        protected = smooth_mask(policy.mask, mask_sigma)
+        protected = smooth_mask(view.mask, mask_sigma)
         ab[:] = [0.0, 1.0]
-        key_mask = ("smooth", mask_sigma, hash(policy.mask.protected.tobytes()),
-                    tuple(policy.mask.grid.lower), tuple(policy.mask.grid.upper), policy.mask.grid.n_per_axis)
+        key_mask = ("smooth", mask_sigma, hash(view.mask.protected.tobytes()),
+                    tuple(view.mask.grid.lower), tuple(view.mask.grid.upper), view.mask.grid.n_per_axis)
     elif use_mask:
         if mu_initial is None:
             raise ValueError("mask='initial' needs mu_initial, the mask at the initial guess")

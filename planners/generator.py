@@ -1,17 +1,19 @@
 """The ``optimise`` generator: a seeded draw of the policy, then IPOPT (DESIGN.md "Generators").
 
-Both generators satisfy ``negfb_control.interfaces.Generator`` by shape
-(``generate(policy, rng) -> Plan``):
+One generator, :class:`OptimiseGenerator`, satisfies ``negfb_control.interfaces.Generator``
+by shape (``generate(policy, rng) -> Plan``) for every robot; what differs is the path
+problem it solves:
 
-- :class:`OptimiseGenerator` -- point robots: the Cartesian optimiser of
-  :mod:`planners.cartesian`;
-- :class:`FrankaOptimiseGenerator` -- the Franka: the joint-space optimiser of
-  :mod:`planners.joint_space`, then timed within the joint velocity and acceleration limits.
+- :class:`planners.cartesian.CartesianProblem` -- point robots, a Cartesian path;
+- :class:`planners.joint_space.FrankaOptimiser` -- the Franka, a joint path through the
+  symbolic forward kinematics, timed within the joint limits.
 
-The initial guess is a draw of ``negfb_control.sampling.SampleGenerator`` with the cycle's
-``rng``, so the optimiser explores the policy's modes as the sampler does, and converges
-to the nearest local optimum of ``-log pi* + smoothness``. A solve that does not converge
-still returns its last iterate, with IPOPT's status in ``Plan.status`` (the checker judges
+The route goes one way: the generator takes the policy's frozen view
+(``policy.view()``), draws an initial guess with ``negfb_control.sampling.SampleGenerator``
+and the cycle's ``rng`` (so the optimiser explores the policy's modes as the sampler
+does), hands the view and the guess to the problem, which builds its cost from the view
+and solves, and then decides what it hands on. A solve that does not converge still
+hands on its last iterate, with IPOPT's status in ``Plan.status`` (the executor judges
 it, and a failure feeds back as usual), unless ``OptimiseConfig.unconverged="discard"``;
 a discarded solve and a path with NaN give ``trajectory=None`` (the loop records
 ``generator_failed`` with the status, and learns nothing). Nothing raises out of
@@ -22,77 +24,111 @@ The optimiser never sees the obstacles: only the policy (demonstrations and fail
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
 from negfb_control.data import Trajectory
-from negfb_control.interfaces import Plan
+from negfb_control.interfaces import Plan, Policy
 from negfb_control.sampling import SampleConfig, SampleGenerator
 from negfb_control.scene import Scene
-from planners.cartesian import OptimiseConfig, OptimiseResult, optimise_cartesian
+from negfb_control.view import PolicyView
+from planners.cartesian import CartesianProblem, OptimiseConfig
 
-__all__ = ["OptimiseGenerator", "make_optimise_generator", "plan_from_result"]
-
-
-def _policy_version(policy: Any) -> tuple[int, int]:
-    return id(policy), int(getattr(policy, "n_failures", 0))
+__all__ = ["PathProblem", "OptimiseGenerator", "make_optimise_generator"]
 
 
-def plan_from_result(result: OptimiseResult, extra: dict[str, Any] | None = None,
-                     config: OptimiseConfig | None = None) -> Plan:
-    """A ``Plan`` from a Cartesian result: status ``"ok"`` or IPOPT's, stats for the record;
-    no trajectory if the path is not finite, or did not converge and ``config`` discards it."""
-    stats = dict(result.summary(), generator="optimise", **(extra or {}))
-    status = "ok" if result.success else result.status
-    if not (config or OptimiseConfig()).hands_on(result.success, bool(np.all(np.isfinite(result.x)))):
-        return Plan(None, status, stats=stats)
-    return Plan(Trajectory(result.t.copy(), result.x.copy()), status, stats=stats)
+class PathProblem(Protocol):
+    """A path problem the generator solves: its settings, how a guess is made, the solve,
+    and what a plan of its result carries."""
+
+    config: OptimiseConfig
+
+    def guess_from_draw(self, draw: Trajectory) -> tuple[Any, dict[str, Any]]:
+        """The initial guess of a draw of the policy, and what making it recorded."""
+        ...
+
+    def guess_from_result(self, result: Any) -> Any:
+        """The initial guess that restarts from an earlier solution."""
+        ...
+
+    def solve(self, view: PolicyView, guess: Any) -> Any:
+        """One solve from ``guess``: a result with ``success``, ``status``, ``stats`` and ``summary()``."""
+        ...
+
+    def finite(self, result: Any) -> bool:
+        """Whether the result's path is finite."""
+        ...
+
+    def plan_fields(self, result: Any, view: PolicyView) -> dict[str, Any]:
+        """The ``Plan`` fields of a result (``trajectory``, and ``joint_path``/``times`` for arms)."""
+        ...
 
 
 class OptimiseGenerator:
-    """Optimise a Cartesian path from ``start`` to ``goal`` from a seeded draw of the policy."""
+    """Optimise a path from a seeded draw of the policy (see the module docstring).
+
+    Parameters
+    ----------
+    problem
+        The path problem (:class:`planners.cartesian.CartesianProblem` or
+        :class:`planners.joint_space.FrankaOptimiser`).
+    sampler
+        The draw of the initial guess (default: the ``sample`` generator from no pinned start).
+    """
 
     name = "optimise"
 
-    def __init__(self, start: Any, goal: Any, config: OptimiseConfig | None = None,
-                 sample_config: SampleConfig | None = None) -> None:
-        self.start = np.asarray(start, float)
-        self.goal = np.asarray(goal, float)
-        self.config = config or OptimiseConfig()
-        self.sampler = SampleGenerator(self.start, sample_config)
-        self._last: tuple[tuple[int, int], OptimiseResult] | None = None
+    def __init__(self, problem: PathProblem, sampler: SampleGenerator | None = None) -> None:
+        self.problem = problem
+        self.sampler = sampler or SampleGenerator(None)
+        self._last: tuple[PolicyView, Any] | None = None
 
-    def initial_guess(self, policy: Any, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, str]:
-        if self.config.warm_start and self._last is not None and self._last[0] == _policy_version(policy):
-            prev = self._last[1]
-            return prev.x, prev.t, "previous"
-        plan = self.sampler.generate(policy, rng)
-        return plan.trajectory.x, plan.trajectory.t, "sample"
+    @property
+    def config(self) -> OptimiseConfig:
+        """The optimiser's settings (the problem's)."""
+        return self.problem.config
 
-    def optimise(self, policy: Any, rng: np.random.Generator) -> OptimiseResult:
-        x0, t0, source = self.initial_guess(policy, rng)
-        result = optimise_cartesian(policy, self.start, self.goal, x0, t0, self.config)
-        result.stats["initial_guess"] = source
-        self._last = (_policy_version(policy), result)
+    def optimise(self, policy: Policy, rng: np.random.Generator) -> Any:
+        """One solve for ``policy``: from the previous solution if ``warm_start`` and the policy
+        has not learned since, else from a fresh draw; ``stats["initial_guess"]`` says which."""
+        view = policy.view()
+        if self.config.warm_start and self._last is not None and self._last[0] is view:
+            guess, info = self.problem.guess_from_result(self._last[1]), {"initial_guess": "previous"}
+        else:
+            draw = self.sampler.generate(policy, rng).trajectory
+            guess, info = self.problem.guess_from_draw(draw)
+            info = dict(info, initial_guess="sample")
+        result = self.problem.solve(view, guess)
+        result.stats.update(info)
+        self._last = (view, result)
         return result
 
-    def generate(self, policy: Any, rng: np.random.Generator) -> Plan:
+    def generate(self, policy: Policy, rng: np.random.Generator) -> Plan:
+        """A plan for ``policy`` (never raises: a failure is a plan without a path and a status)."""
         try:
             result = self.optimise(policy, rng)
+            stats = dict(result.summary(), generator=self.name)
+            status = "ok" if result.success else result.status
+            handed_on = self.problem.finite(result) and (result.success or self.config.unconverged == "execute")
+            if not handed_on:
+                return Plan(None, status, stats=stats)
+            return Plan(status=status, stats=stats, **self.problem.plan_fields(result, policy.view()))
         except Exception as exc:  # noqa: BLE001 -- honest failure: never raise out of the loop
-            return Plan(None, f"error: {type(exc).__name__}: {exc}", stats={"generator": "optimise"})
-        return plan_from_result(result, config=self.config)
+            return Plan(None, f"error: {type(exc).__name__}: {exc}", stats={"generator": self.name})
 
 
-def make_optimise_generator(scene: Scene, config: OptimiseConfig | None = None) -> Any:
+def make_optimise_generator(scene: Scene, config: OptimiseConfig | None = None,
+                            sample_config: SampleConfig | None = None) -> OptimiseGenerator:
     """The ``optimise`` generator for ``scene`` (wired by ``negfb --generator optimise``).
 
-    A scene with a ``[franka]`` table gets the joint-space generator (Franka, default
+    A scene with a ``[franka]`` table gets the joint-space problem (Franka, default
     settings ``planners.joint_space.FRANKA_OPTIMISE_CONFIG``), any other the Cartesian one.
     """
+    sampler = SampleGenerator(scene.start, sample_config)
     if "franka" in scene.extra:
-        from planners.joint_space import FrankaOptimiseGenerator
+        from planners.joint_space import shared_optimiser
 
-        return FrankaOptimiseGenerator(scene, config)
-    return OptimiseGenerator(scene.start, scene.goal, config)
+        return OptimiseGenerator(shared_optimiser(scene, config), sampler)
+    return OptimiseGenerator(CartesianProblem(np.asarray(scene.start, float), np.asarray(scene.goal, float),
+                                              config or OptimiseConfig()), sampler)

@@ -35,9 +35,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from negfb_control.data import Trajectory
-from negfb_control.interfaces import Plan
-from negfb_control.sampling import SampleConfig, SampleGenerator
 from negfb_control.scene import Scene
+from negfb_control.view import PolicyView
 from planners.cartesian import (
     _CACHE,
     SUCCESS_STATUSES,
@@ -52,7 +51,7 @@ from planners.cartesian import (
 )
 from planners.density import build_knot_densities
 
-__all__ = ["JointConfig", "JointResult", "FrankaOptimiser", "FrankaOptimiseGenerator", "time_path", "shared_optimiser",
+__all__ = ["JointConfig", "JointResult", "FrankaOptimiser", "time_path", "shared_optimiser",
            "FRANKA_OPTIMISE_CONFIG"]
 
 #: The Franka's default settings: a smaller smoothness weight than the point robots' (1e-3),
@@ -139,7 +138,11 @@ def time_path(q: NDArray[np.float64], velocity: NDArray[np.float64], acceleratio
 
 
 class FrankaOptimiser:
-    """The joint-space optimiser for one Franka scene (the model and FK are built once)."""
+    """The joint-space optimiser for one Franka scene (the model and FK are built once).
+
+    It is the Franka's path problem for :class:`planners.generator.OptimiseGenerator`
+    (``guess_from_draw``, ``solve``, ``plan_fields``, ...).
+    """
 
     def __init__(self, scene: Scene, config: OptimiseConfig | None = None,
                  joint_config: JointConfig | None = None) -> None:
@@ -207,24 +210,24 @@ class FrankaOptimiser:
                             ipopt_options(cfg, expand=density.mode == "analytic"))
         return solver, parts
 
-    def cost_function(self, policy: Any, q: NDArray[np.float64]) -> tuple[ca.Function, NDArray[np.float64]]:
+    def cost_function(self, view: PolicyView, q: NDArray[np.float64]) -> tuple[ca.Function, NDArray[np.float64]]:
         """The objective IPOPT sees as ``J(z)`` with ``z`` the stacked q_1..q_{n-1}, and ``z``
         of the joint path ``q`` (n_knots, 7) (for tests and inspection)."""
         cfg = self.config
         n = len(q)
         t = knot_times(n)
-        mu0 = policy.mu(self.tool_positions(q)) if cfg.mask == "initial" else None
-        density = build_knot_densities(policy, t, cfg.density, cfg.mask, cfg.mask_sigma, mu0)
+        mu0 = view.mu(self.tool_positions(q)) if cfg.mask == "initial" else None
+        density = build_knot_densities(view, t, cfg.density, cfg.mask, cfg.mask_sigma, mu0)
         _, parts = self._build(density, n, density.theta.shape[0], with_solver=False)
-        par = self._parameters(policy, density)
+        par = self._parameters(view, density)
         z = ca.MX.sym("z", 7 * (n - 1))
         return ca.Function("J", [z], [parts(z, par)[0]]), np.asarray(q[1:], float).ravel()
 
-    def _parameters(self, policy: Any, density: Any) -> NDArray[np.float64]:
+    def _parameters(self, view: PolicyView, density: Any) -> NDArray[np.float64]:
         return np.concatenate([density.theta.ravel(order="F"), self.q_start, self.task.place,
-                               np.full(3, 1.0 / path_scale(policy)), self.task.R_WT.ravel(order="F")])
+                               np.full(3, 1.0 / path_scale(view)), self.task.R_WT.ravel(order="F")])
 
-    def optimise(self, policy: Any, q_init: NDArray[np.float64]) -> JointResult:
+    def optimise(self, view: PolicyView, q_init: NDArray[np.float64]) -> JointResult:
         """Minimise J over joint paths from ``q_init`` (n_knots, 7); see the module docstring."""
         cfg, jc = self.config, self.joint_config
         t_build = time.perf_counter()
@@ -239,8 +242,8 @@ class FrankaOptimiser:
         q0[0] = self.q_start
         nan_p = np.full((n, 3), np.nan)
         try:
-            mu0 = policy.mu(self.tool_positions(q0)) if cfg.mask == "initial" else None
-            density = build_knot_densities(policy, t, cfg.density, cfg.mask, cfg.mask_sigma, mu0)
+            mu0 = view.mu(self.tool_positions(q0)) if cfg.mask == "initial" else None
+            density = build_knot_densities(view, t, cfg.density, cfg.mask, cfg.mask_sigma, mu0)
             n_theta = density.theta.shape[0]
             key = None if density.key is None else ("joint", n, density.key, cfg, jc)
             (solver, parts), cached = _CACHE.get(key, lambda: self._build(density, n, n_theta))
@@ -248,7 +251,7 @@ class FrankaOptimiser:
             return JointResult(False, f"error: {type(exc).__name__}: {exc}", q0, nan_p, t, t.copy(), float("nan"),
                                0, 0.0, time.perf_counter() - t_build, q0)
         build_s = time.perf_counter() - t_build
-        par = self._parameters(policy, density)
+        par = self._parameters(view, density)
         dq_max = jc.velocity_fraction * self.limits.velocity * self.task.duration / (n - 1)
         lbg = np.concatenate([np.zeros(3), np.tile(-dq_max, n - 1)])
         ubg = np.concatenate([np.zeros(3), np.tile(dq_max, n - 1)])
@@ -295,56 +298,33 @@ def shared_optimiser(scene: Scene, config: OptimiseConfig | None = None,
         _OPTIMISERS[key] = FrankaOptimiser(scene, config, joint_config)
     return _OPTIMISERS[key]
 
+    # --- the path problem of planners.generator.OptimiseGenerator ---
 
-class FrankaOptimiseGenerator:
-    """The ``optimise`` generator for the Franka: draw, IK, joint-space IPOPT, timing.
+    def guess_from_draw(self, draw: Trajectory) -> tuple[NDArray[np.float64], dict[str, Any]]:
+        """A joint path guess from a draw of the policy: resampled to the knots, its ends
+        moved onto pick and place, then IK (:meth:`ik_guess`)."""
+        t = knot_times(self.joint_config.n_knots)
+        p = pin_ends(_resample(draw.x, draw.t, t), t, self.task.pick, self.task.place)
+        return self.ik_guess(p)
 
-    ``generate`` returns a ``Plan`` whose ``trajectory`` is the tool path at the policy's
-    phases, ``joint_path`` (n_steps, 7) rad the knot path linearly resampled there (the
-    same piecewise-linear joint path the checker interpolates), ``times`` (n_steps,) s.
-    """
+    def guess_from_result(self, result: JointResult) -> NDArray[np.float64]:
+        """Restart from an earlier solution's joint path."""
+        return result.q
 
-    name = "optimise"
+    def solve(self, view: PolicyView, guess: NDArray[np.float64]) -> JointResult:
+        """One joint-space solve from the joint path ``guess``; see :meth:`optimise`."""
+        return self.optimise(view, guess)
 
-    def __init__(self, scene: Scene, config: OptimiseConfig | None = None, joint_config: JointConfig | None = None,
-                 sample_config: SampleConfig | None = None) -> None:
-        self.optimiser = shared_optimiser(scene, config, joint_config)
-        self.sampler = SampleGenerator(scene.start, sample_config)
-        self._last: tuple[tuple[int, int], JointResult] | None = None
+    def finite(self, result: JointResult) -> bool:
+        """Whether the solve's joint path is finite."""
+        return bool(np.all(np.isfinite(result.q)))
 
-    @property
-    def config(self) -> OptimiseConfig:
-        return self.optimiser.config
-
-    def initial_guess(self, policy: Any, rng: np.random.Generator) -> tuple[NDArray[np.float64], dict[str, Any]]:
-        version = (id(policy), int(getattr(policy, "n_failures", 0)))
-        if self.config.warm_start and self._last is not None and self._last[0] == version:
-            return self._last[1].q, {"initial_guess": "previous"}
-        n = self.optimiser.joint_config.n_knots
-        t = knot_times(n)
-        draw = self.sampler.generate(policy, rng).trajectory
-        p = pin_ends(_resample(draw.x, draw.t, t), t, self.optimiser.task.pick, self.optimiser.task.place)
-        q, info = self.optimiser.ik_guess(p)
-        return q, dict(info, initial_guess="sample")
-
-    def optimise(self, policy: Any, rng: np.random.Generator) -> JointResult:
-        q0, info = self.initial_guess(policy, rng)
-        result = self.optimiser.optimise(policy, q0)
-        result.stats.update(info)
-        self._last = ((id(policy), int(getattr(policy, "n_failures", 0))), result)
-        return result
-
-    def generate(self, policy: Any, rng: np.random.Generator) -> Plan:
-        try:
-            result = self.optimise(policy, rng)
-        except Exception as exc:  # noqa: BLE001 -- honest failure: never raise out of the loop
-            return Plan(None, f"error: {type(exc).__name__}: {exc}", stats={"generator": "optimise"})
-        stats = dict(result.summary(), generator="optimise")
-        status = "ok" if result.success else result.status
-        if not self.config.hands_on(result.success, bool(np.all(np.isfinite(result.q)))):
-            return Plan(None, status, stats=stats)
-        phases = np.asarray(policy.times, float)
+    def plan_fields(self, result: JointResult, view: PolicyView) -> dict[str, Any]:
+        """The plan of a solve: the tool path at the policy's phases, the knot path linearly
+        resampled there (``joint_path`` (n_steps, 7) rad, the same piecewise-linear path the
+        checker interpolates) and its ``times`` (n_steps,) s."""
+        phases = np.asarray(view.times, float)
         q = _resample(result.q, result.t, phases)
-        p = self.optimiser.tool_positions(q)
         duration = float(result.times[-1])
-        return Plan(Trajectory(phases.copy(), p), status, joint_path=q, times=phases * duration, stats=stats)
+        return {"trajectory": Trajectory(phases.copy(), self.tool_positions(q)), "joint_path": q,
+                "times": phases * duration}

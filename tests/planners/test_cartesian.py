@@ -26,7 +26,7 @@ def _poe_with_failure(demos, **policy_kwargs):
 def test_gradient_agrees_with_finite_differences(planar_demos, rng, mode):
     policy = _poe_with_failure(planar_demos, n_cells=32)
     n = 30
-    J = cost_function(policy, n, OptimiseConfig(density=mode))
+    J = cost_function(policy.view(), n, OptimiseConfig(density=mode))
     mean, _ = policy.positive.conditional(np.linspace(0, 1, n)).moment()
     X = mean.T + rng.normal(0.0, 0.3, (2, n))
     X_sym = ca.MX.sym("X", 2, n)
@@ -44,7 +44,7 @@ def test_gradient_agrees_with_finite_differences(planar_demos, rng, mode):
 def test_optimised_path_keeps_start_and_goal_and_the_bounds(planar_scene, planar_demos):
     policy = _poe_with_failure(planar_demos)
     draw = SampleGenerator(planar_scene.start).generate(policy, np.random.default_rng(3)).trajectory
-    result = optimise_cartesian(policy, planar_scene.start, planar_scene.goal, draw.x, draw.t)
+    result = optimise_cartesian(policy.view(), planar_scene.start, planar_scene.goal, draw.x, draw.t)
     assert result.success, result.status
     assert_allclose(result.x[0], planar_scene.start, atol=ENDPOINT_TOL)
     assert_allclose(result.x[-1], planar_scene.goal, atol=ENDPOINT_TOL)
@@ -60,7 +60,7 @@ def test_without_factors_the_optimum_follows_the_gmr_mean(arc_demos):
     start, goal = mean[0], mean[-1]
     guess = mean + np.random.default_rng(0).normal(0.0, 0.05, mean.shape)
     cfg = OptimiseConfig(smoothness=1e-8)  # nearly no smoothing: each knot at its maximum
-    result = optimise_cartesian(policy, start, goal, guess, policy.times, cfg)
+    result = optimise_cartesian(policy.view(), start, goal, guess, policy.times, cfg)
     assert result.success, result.status
     sd = np.sqrt(np.einsum("tii->ti", cov)).max()
     # the optimum of the one-Gaussian-per-knot policy term is the mean itself
@@ -70,8 +70,8 @@ def test_without_factors_the_optimum_follows_the_gmr_mean(arc_demos):
 def test_smoothness_pulls_towards_a_straighter_path_than_the_mean(arc_demos):
     policy = build_policy("none", arc_demos, PolicyConfig(n_components=4))
     mean, _ = policy.positive.conditional(policy.times).moment()
-    soft = optimise_cartesian(policy, mean[0], mean[-1], mean, policy.times, OptimiseConfig(smoothness=1e-8))
-    stiff = optimise_cartesian(policy, mean[0], mean[-1], mean, policy.times, OptimiseConfig(smoothness=1e-1))
+    soft = optimise_cartesian(policy.view(), mean[0], mean[-1], mean, policy.times, OptimiseConfig(smoothness=1e-8))
+    stiff = optimise_cartesian(policy.view(), mean[0], mean[-1], mean, policy.times, OptimiseConfig(smoothness=1e-1))
     def bend(x): return np.sum(np.diff(x, 2, axis=0) ** 2)
     assert bend(stiff.x) < bend(soft.x)
 
@@ -79,7 +79,7 @@ def test_smoothness_pulls_towards_a_straighter_path_than_the_mean(arc_demos):
 def test_a_solve_cut_short_is_a_reported_outcome(planar_scene, planar_demos):
     policy = _poe_with_failure(planar_demos)
     draw = SampleGenerator(planar_scene.start).generate(policy, np.random.default_rng(4)).trajectory
-    result = optimise_cartesian(policy, planar_scene.start, planar_scene.goal, draw.x, draw.t,
+    result = optimise_cartesian(policy.view(), planar_scene.start, planar_scene.goal, draw.x, draw.t,
                                 OptimiseConfig(max_iter=1))
     assert not result.success
     assert result.status == "Maximum_Iterations_Exceeded"
@@ -90,7 +90,7 @@ def test_a_solve_cut_short_is_a_reported_outcome(planar_scene, planar_demos):
 def test_a_nan_guess_is_a_reported_outcome(planar_scene, planar_demos):
     policy = _poe_with_failure(planar_demos)
     guess = np.full((20, 2), np.nan)
-    result = optimise_cartesian(policy, planar_scene.start, planar_scene.goal, guess)
+    result = optimise_cartesian(policy.view(), planar_scene.start, planar_scene.goal, guess)
     assert not result.success
     assert result.status != "Solve_Succeeded"
 
@@ -101,7 +101,7 @@ def test_every_method_optimises(planar_scene, planar_demos, method):
     mean, _ = policy.positive.conditional(policy.times).moment()
     policy.add_failure(Trajectory(policy.times, mean))
     draw = SampleGenerator(planar_scene.start).generate(policy, np.random.default_rng(5)).trajectory
-    result = optimise_cartesian(policy, planar_scene.start, planar_scene.goal, draw.x, draw.t)
+    result = optimise_cartesian(policy.view(), planar_scene.start, planar_scene.goal, draw.x, draw.t)
     assert result.success, result.status
     assert result.stats["density"] == ("grid" if method == "moe" else "analytic")
 
@@ -119,7 +119,7 @@ def test_a_three_dimensional_point_robot_path(rng):
     policy.add_failure(Trajectory(policy.times, mean))
     start, goal = np.zeros(3), np.array([3.0, 0.0, 0.0])
     draw = SampleGenerator(start).generate(policy, rng).trajectory
-    result = optimise_cartesian(policy, start, goal, draw.x, draw.t)
+    result = optimise_cartesian(policy.view(), start, goal, draw.x, draw.t)
     assert result.success, result.status
     assert result.x.shape == (40, 3)
     assert_allclose(result.x[0], start, atol=ENDPOINT_TOL)

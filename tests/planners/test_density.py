@@ -31,7 +31,7 @@ def test_analytic_poe_matches_policy_log_density_up_to_a_constant(planar_demos, 
     policy.add_failure(_through_middle(policy).segment(20, 80))
     assert len(policy.factors) == 2
     knots = np.array([0.2, 0.5, 0.8])
-    density = build_knot_densities(policy, knots, "analytic")
+    density = build_knot_densities(policy.view(), knots, "analytic")
     lo, hi = policy.grid.lower, policy.grid.upper
     pts = lo + (hi - lo) * rng.uniform(0.2, 0.8, (25, 2))
     ref = policy.log_density(knots, pts)  # (3, 25)
@@ -44,7 +44,7 @@ def test_analytic_poe_matches_policy_log_density_up_to_a_constant(planar_demos, 
 
 def test_relative_density_peaks_at_one_without_factors(arc_demos):
     policy = build_policy("none", arc_demos, PolicyConfig(n_components=3))
-    density = build_knot_densities(policy, policy.times[::10], "analytic")
+    density = build_knot_densities(policy.view(), policy.times[::10], "analytic")
     mean, _ = policy.positive.conditional(policy.times[::10]).moment()
     for k, m in enumerate(mean):
         assert_allclose(_rel(density, k, [m]), 1.0, rtol=1e-9)
@@ -73,7 +73,7 @@ def test_grid_mode_interpolates_the_grid_density(planar_demos):
     policy = build_policy("moe", planar_demos, PolicyConfig(n_cells=24))
     policy.add_failure(_through_middle(policy))
     k = 40
-    density = build_knot_densities(policy, policy.times[k:k + 1], "grid", grid_floor=1e-9)
+    density = build_knot_densities(policy.view(), policy.times[k:k + 1], "grid", grid_floor=1e-9)
     grid = policy.density_grid()[k]
     rel = np.maximum(grid / grid.max(), 1e-9)
     centres = policy.grid.centres
@@ -85,14 +85,14 @@ def test_grid_mode_interpolates_the_grid_density(planar_demos):
 def test_moe_has_no_analytic_form(planar_demos):
     policy = build_policy("moe", planar_demos)
     with pytest.raises(ValueError, match="no analytic form"):
-        build_knot_densities(policy, policy.times, "analytic")
+        build_knot_densities(policy.view(), policy.times, "analytic")
 
 
 def test_nw_analytic_uses_the_refitted_expert(planar_demos):
     policy = build_policy("nw", planar_demos, PolicyConfig(selection="none"))
     policy.add_failure(_through_middle(policy))
     knots = np.array([0.5])
-    density = build_knot_densities(policy, knots, "analytic")
+    density = build_knot_densities(policy.view(), knots, "analytic")
     pts = policy.grid.centres[::97]
     ref = policy.current.log_density(knots, pts)[0]
     ours = np.log(_rel(density, 0, pts))

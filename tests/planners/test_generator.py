@@ -10,8 +10,8 @@ from numpy.testing import assert_allclose
 from negfb_control.data import Trajectory
 from negfb_control.interfaces import Generator
 from negfb_control.policies import PolicyConfig, build_policy
-from planners.cartesian import OptimiseConfig, OptimiseResult
-from planners.generator import OptimiseGenerator, make_optimise_generator, plan_from_result
+from planners.cartesian import CartesianProblem, OptimiseConfig, OptimiseResult
+from planners.generator import OptimiseGenerator, make_optimise_generator
 
 
 def test_the_generator_satisfies_the_protocol_and_records_solver_stats(planar_scene, planar_demos, rng):
@@ -29,7 +29,7 @@ def test_the_generator_satisfies_the_protocol_and_records_solver_stats(planar_sc
 
 def test_the_same_seed_gives_the_same_path(planar_scene, planar_demos):
     policy = build_policy("poe", planar_demos)
-    gen = OptimiseGenerator(planar_scene.start, planar_scene.goal)
+    gen = make_optimise_generator(planar_scene)
     a = gen.generate(policy, np.random.default_rng(7)).trajectory.x
     b = gen.generate(policy, np.random.default_rng(7)).trajectory.x
     assert_allclose(a, b, atol=1e-9)
@@ -37,7 +37,7 @@ def test_the_same_seed_gives_the_same_path(planar_scene, planar_demos):
 
 def test_warm_start_reuses_the_solution_while_the_policy_is_unchanged(planar_scene, planar_demos, rng):
     policy = build_policy("poe", planar_demos)
-    gen = OptimiseGenerator(planar_scene.start, planar_scene.goal, OptimiseConfig(warm_start=True))
+    gen = make_optimise_generator(planar_scene, OptimiseConfig(warm_start=True))
     first = gen.optimise(policy, rng)
     again = gen.optimise(policy, rng)
     assert first.stats["initial_guess"] == "sample" and again.stats["initial_guess"] == "previous"
@@ -46,13 +46,21 @@ def test_warm_start_reuses_the_solution_while_the_policy_is_unchanged(planar_sce
     assert gen.optimise(policy, rng).stats["initial_guess"] == "sample"
 
 
-def test_a_nan_solution_becomes_a_plan_without_trajectory():
-    t = np.linspace(0, 1, 5)
-    x = np.full((5, 2), np.nan)
-    result = OptimiseResult(False, "nan", x, t, float("nan"), 3, 0.01, 0.01, x)
-    plan = plan_from_result(result)
-    assert plan.trajectory is None and not plan.ok
-    assert plan.status == "nan" and plan.stats["iterations"] == 3
+class _NanProblem(CartesianProblem):
+    """A solve that ends in NaN (as IPOPT's last iterate can), to see what the generator hands on."""
+
+    def solve(self, view, guess):
+        t = np.linspace(0, 1, 5)
+        x = np.full((5, 2), np.nan)
+        return OptimiseResult(False, "nan", x, t, float("nan"), 3, 0.01, 0.01, x)
+
+
+def test_a_nan_solution_becomes_a_plan_without_trajectory(planar_scene, planar_demos, rng):
+    for unconverged in ("execute", "discard"):
+        problem = _NanProblem(planar_scene.start, planar_scene.goal, OptimiseConfig(unconverged=unconverged))
+        plan = OptimiseGenerator(problem).generate(build_policy("poe", planar_demos), rng)
+        assert plan.trajectory is None and not plan.ok
+        assert plan.status == "nan" and plan.stats["iterations"] == 3
 
 
 def test_optimise_on_the_command_line_records_the_solver_statistics(tmp_path, capsys, planar_scene_file):

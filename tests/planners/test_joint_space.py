@@ -9,7 +9,8 @@ from numpy.testing import assert_allclose
 
 from negfb_control.data import Trajectory
 from negfb_control.policies import build_policy
-from planners.joint_space import FrankaOptimiseGenerator, time_path
+from planners.generator import make_optimise_generator
+from planners.joint_space import time_path
 
 ENDPOINT_TOL = 1e-6  # m, the requirement for start and goal
 
@@ -24,7 +25,7 @@ def franka():
     policy = build_policy("poe", demos)
     mean, _ = policy.positive.conditional(policy.times).moment()
     policy.add_failure(Trajectory(policy.times, mean))  # the mean runs into the box
-    return scene, policy, FrankaOptimiseGenerator(scene)
+    return scene, policy, make_optimise_generator(scene)
 
 
 @pytest.fixture(scope="module")
@@ -82,7 +83,7 @@ def test_plan_is_at_the_policys_phases_with_times_in_seconds(franka, solved):
     n = len(policy.times)
     assert plan.trajectory.x.shape == (n, 3) and plan.joint_path.shape == (n, 7) and plan.times.shape == (n,)
     assert_allclose(plan.trajectory.t, policy.times)
-    assert_allclose(plan.trajectory.x, gen.optimiser.tool_positions(plan.joint_path), atol=1e-12)
+    assert_allclose(plan.trajectory.x, gen.problem.tool_positions(plan.joint_path), atol=1e-12)
     assert plan.times[-1] == pytest.approx(plan.stats["duration_s"])
     for key in ("iterations", "solve_s", "cost", "success"):
         assert key in plan.stats
@@ -92,7 +93,7 @@ def test_plan_is_at_the_policys_phases_with_times_in_seconds(franka, solved):
 def test_joint_cost_gradient_agrees_with_finite_differences(franka, solved, rng):
     _, policy, gen = franka
     result, _ = solved
-    J, z0 = gen.optimiser.cost_function(policy, result.q)
+    J, z0 = gen.problem.cost_function(policy.view(), result.q)
     z = ca.MX.sym("z", z0.size)
     grad = ca.Function("g", [z], [ca.gradient(J(z), z)])
     g = np.asarray(grad(z0)).ravel()

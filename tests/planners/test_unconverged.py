@@ -14,7 +14,7 @@ import pytest
 from negfb_control.feedback import learn_until_success, run_cycle
 from negfb_control.policies import build_policy
 from planners.cartesian import OptimiseConfig
-from planners.generator import OptimiseGenerator
+from planners.generator import make_optimise_generator
 
 MAX_ITER = "Maximum_Iterations_Exceeded"
 
@@ -28,7 +28,7 @@ def checker(planar_scene):
 
 def test_an_unconverged_solve_is_executed_by_default_with_its_status_recorded(planar_scene, planar_demos, checker, rng):
     policy = build_policy("poe", planar_demos)
-    gen = OptimiseGenerator(planar_scene.start, planar_scene.goal, OptimiseConfig(max_iter=1))
+    gen = make_optimise_generator(planar_scene, OptimiseConfig(max_iter=1))
     record, plan, outcome = run_cycle(policy, gen, checker, rng, 0)
     assert plan.ok and plan.status == MAX_ITER  # the last iterate, judged by the checker
     assert record.generator["ipopt_status"] == MAX_ITER and record.generator["iterations"] == 1
@@ -38,7 +38,7 @@ def test_an_unconverged_solve_is_executed_by_default_with_its_status_recorded(pl
 def test_a_discarded_unconverged_solve_is_generator_failed_and_nothing_is_learned(planar_scene, planar_demos,
                                                                                  checker, rng):
     policy = build_policy("poe", planar_demos)
-    gen = OptimiseGenerator(planar_scene.start, planar_scene.goal, OptimiseConfig(max_iter=1, unconverged="discard"))
+    gen = make_optimise_generator(planar_scene, OptimiseConfig(max_iter=1, unconverged="discard"))
     result = learn_until_success(policy, gen, checker, rng, max_cycles=2)
     assert not result.success and [r.cycle for r in result.records] == [0, 1, 2]  # the loop went on
     for r in result.records:
@@ -52,7 +52,7 @@ def test_a_run_records_the_status_in_cycles_jsonl(planar_scene, planar_demos, ch
     from negfb_control.experiment import ExperimentConfig, run_experiment
 
     config = ExperimentConfig(n_demos=2, cycles=1, trials=2, generator="optimise")
-    make_gen = functools.partial(OptimiseGenerator, planar_scene.start, planar_scene.goal,
+    make_gen = functools.partial(make_optimise_generator, planar_scene,
                                  OptimiseConfig(max_iter=1, unconverged="discard"))
     results = run_experiment(config, planar_demos, make_gen, lambda: checker, tmp_path)
     assert results["success_rate"] == [0.0, 0.0]
@@ -73,11 +73,11 @@ def test_the_franka_generator_discards_an_unconverged_solve(rng):
     from models.franka_demos import generate_franka_demos
     from models.franka_executor import FrankaCheckExecutor
     from models.franka_task import load_franka_task
-    from planners.joint_space import FrankaOptimiseGenerator
+    from planners.generator import make_optimise_generator as make_franka_generator
 
     scene, _ = load_franka_task()
     policy = build_policy("poe", generate_franka_demos(scene, 1, np.random.default_rng(3)))
-    gen = FrankaOptimiseGenerator(scene, OptimiseConfig(smoothness=1e-4, max_iter=1, unconverged="discard"))
+    gen = make_franka_generator(scene, OptimiseConfig(smoothness=1e-4, max_iter=1, unconverged="discard"))
     record, plan, _ = run_cycle(policy, gen, FrankaCheckExecutor(scene), rng, 0)
     assert plan.trajectory is None and plan.status == MAX_ITER
     assert record.status == "generator_failed" and record.where == {"status": MAX_ITER}
