@@ -23,6 +23,7 @@ Files in the run folder:
 
 from __future__ import annotations
 
+import functools
 import json
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -34,17 +35,26 @@ import numpy as np
 from negfb_control.data import DemoSet
 from negfb_control.errors import InputError
 from negfb_control.feedback import run_cycle
-from negfb_control.interfaces import Executor, Generator
+from negfb_control.interfaces import Executor, Generator, Learner
 from negfb_control.io import append_jsonl, atomic_write_json, atomic_write_text, output_root
-from negfb_control.persist import load_policy, save_policy
-from negfb_control.policies import METHODS, PolicyConfig, build_policy
+from negfb_control.persist import LEARNERS, load_policy, save_policy
+from negfb_control.policies import PolicyConfig, build_policy
 
-__all__ = ["ExperimentConfig", "draw_demos", "run_trial", "run_experiment", "summarise", "format_table"]
+__all__ = ["ExperimentConfig", "draw_demos", "run_trial", "run_experiment", "summarise", "format_table",
+           "MakePolicy"]
+
+#: Fits a trial's learner to its demonstrations with its seed (default: :func:`build_policy` of the
+#: run's method); a baseline passes ``functools.partial(negfb_control.baselines.fit_baseline, name, ...)``.
+MakePolicy = Callable[[DemoSet, PolicyConfig, int], Learner]
 
 
 @dataclass(frozen=True)
 class ExperimentConfig:
-    """Settings of one run; ``task`` and ``generator``/``executor`` are names for the record."""
+    """Settings of one run; ``task`` and ``generator``/``executor`` are names for the record.
+
+    ``method`` is one of the policies' :data:`negfb_control.policies.METHODS` or a baseline
+    of :data:`negfb_control.baselines.BASELINES` (a positive-only model of another package).
+    """
 
     method: str = "poe"
     n_demos: int = 2
@@ -57,8 +67,8 @@ class ExperimentConfig:
     policy: PolicyConfig = field(default_factory=PolicyConfig)
 
     def __post_init__(self) -> None:
-        if self.method not in METHODS:
-            raise ValueError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
+        if self.method not in LEARNERS:
+            raise ValueError(f"method must be one of {', '.join(LEARNERS)}, got {self.method!r}")
         for name in ("n_demos", "trials"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be at least 1")
@@ -93,9 +103,14 @@ def _state_path(out: Path, trial: int) -> Path:
     return out / "state" / f"trial_{trial:05d}.npz"
 
 
+def _build_method(method: str, demos: DemoSet, config: PolicyConfig, seed: int) -> Learner:
+    return build_policy(method, demos, config, seed)
+
+
 def run_trial(trial: int, config: ExperimentConfig, pool: DemoSet,
               make_generator: Callable[[], Generator], make_executor: Callable[[], Executor],
-              out: Path | None = None, progress: Callable[[int], None] | None = None) -> list[dict[str, Any]]:
+              out: Path | None = None, progress: Callable[[int], None] | None = None,
+              make_policy: MakePolicy | None = None) -> list[dict[str, Any]]:
     """Run (or resume) one trial; returns its records (one per cycle, cycle 0 first).
 
     Its writes are confined to ``out`` here, in the process that runs it: a worker process
@@ -103,12 +118,12 @@ def run_trial(trial: int, config: ExperimentConfig, pool: DemoSet,
     :func:`negfb_control.io.output_root`.
     """
     with output_root(out):
-        return _run_trial(trial, config, pool, make_generator, make_executor, out, progress)
+        return _run_trial(trial, config, pool, make_generator, make_executor, out, progress, make_policy)
 
 
 def _run_trial(trial: int, config: ExperimentConfig, pool: DemoSet, make_generator: Callable[[], Generator],
                make_executor: Callable[[], Executor], out: Path | None,
-               progress: Callable[[int], None] | None) -> list[dict[str, Any]]:
+               progress: Callable[[int], None] | None, make_policy: MakePolicy | None) -> list[dict[str, Any]]:
     records: list[dict[str, Any]] = []
     state = None if out is None else _state_path(out, trial)
     policy = None
@@ -118,7 +133,8 @@ def _run_trial(trial: int, config: ExperimentConfig, pool: DemoSet, make_generat
     if policy is None:
         rng = np.random.default_rng([config.seed, trial])
         demos = draw_demos(pool, config.n_demos, rng)
-        policy = build_policy(config.method, demos, config.policy, int(rng.integers(2**31 - 1)))
+        fit = make_policy or functools.partial(_build_method, config.method)
+        policy = fit(demos, config.policy, int(rng.integers(2**31 - 1)))
     generator, executor = make_generator(), make_executor()
     for cycle in range(len(records), config.cycles + 1):
         rng = np.random.default_rng([config.seed, trial, cycle, 1])
@@ -162,7 +178,7 @@ def _timings(per_trial: list[list[dict[str, Any]]]) -> dict[str, Any]:
 def run_experiment(config: ExperimentConfig, pool: DemoSet, make_generator: Callable[[], Generator],
                    make_executor: Callable[[], Executor], out: Path | None = None, resume: bool = False,
                    n_jobs: int = 1, progress: Callable[[int], None] | None = None,
-                   scheduler: str | None = None) -> dict[str, Any]:
+                   scheduler: str | None = None, make_policy: MakePolicy | None = None) -> dict[str, Any]:
     """Run every trial and write the results.
 
     Trials run in this process (``n_jobs`` = 1), in joblib worker processes on this machine
@@ -170,14 +186,40 @@ def run_experiment(config: ExperimentConfig, pool: DemoSet, make_generator: Call
     address (``tcp://host:8786``); the workers must see ``out`` (a shared file system).
     Every trial is seeded by its index, so all three give the same results. Every file it
     writes is confined to ``out`` (:func:`negfb_control.io.output_root`).
+
+    Parameters
+    ----------
+    config
+        The run's settings (its identity for ``resume``).
+    pool
+        The demonstrations each trial draws ``config.n_demos`` from.
+    make_generator, make_executor
+        Factories (picklable, for worker processes) of the trial's generator and executor.
+    out
+        The run folder (``None``: nothing is written).
+    resume
+        Continue the run in ``out`` (refused if its settings differ).
+    n_jobs, scheduler
+        Where trials run (see above).
+    progress
+        Called with the number of cycles completed.
+    make_policy
+        Fits a trial's learner (default: ``build_policy`` of ``config.method``).
+
+    Returns
+    -------
+    dict
+        What ``results.json`` holds (:func:`summarise`).
     """
     with output_root(out):
-        return _run_experiment(config, pool, make_generator, make_executor, out, resume, n_jobs, progress, scheduler)
+        return _run_experiment(config, pool, make_generator, make_executor, out, resume, n_jobs, progress, scheduler,
+                               make_policy)
 
 
 def _run_experiment(config: ExperimentConfig, pool: DemoSet, make_generator: Callable[[], Generator],
                     make_executor: Callable[[], Executor], out: Path | None, resume: bool, n_jobs: int,
-                    progress: Callable[[int], None] | None, scheduler: str | None) -> dict[str, Any]:
+                    progress: Callable[[int], None] | None, scheduler: str | None,
+                    make_policy: MakePolicy | None) -> dict[str, Any]:
     if out is not None:
         out = Path(out)
         if resume:
@@ -193,10 +235,11 @@ def _run_experiment(config: ExperimentConfig, pool: DemoSet, make_generator: Cal
             out.mkdir(parents=True, exist_ok=True)
             atomic_write_json(out / "config.json", config.to_json())
     if n_jobs == 1 and scheduler is None:
-        per_trial = [run_trial(i, config, pool, make_generator, make_executor, out, progress)
+        per_trial = [run_trial(i, config, pool, make_generator, make_executor, out, progress, make_policy)
                      for i in range(config.trials)]
     else:
-        per_trial = _run_parallel(config, pool, make_generator, make_executor, out, n_jobs, progress, scheduler)
+        per_trial = _run_parallel(config, pool, make_generator, make_executor, out, n_jobs, progress, scheduler,
+                                  make_policy)
     results = summarise(config, per_trial)
     if out is not None:
         atomic_write_json(out / "results.json", results)
@@ -206,7 +249,8 @@ def _run_experiment(config: ExperimentConfig, pool: DemoSet, make_generator: Cal
 
 def _run_parallel(config: ExperimentConfig, pool: DemoSet, make_generator: Callable[[], Generator],
                   make_executor: Callable[[], Executor], out: Path | None, n_jobs: int,
-                  progress: Callable[[int], None] | None, scheduler: str | None) -> list[list[dict[str, Any]]]:
+                  progress: Callable[[int], None] | None, scheduler: str | None,
+                  make_policy: MakePolicy | None) -> list[list[dict[str, Any]]]:
     import contextlib
 
     from joblib import Parallel, delayed, parallel_config
@@ -224,7 +268,8 @@ def _run_parallel(config: ExperimentConfig, pool: DemoSet, make_generator: Calla
             raise InputError("--scheduler", None, f"cannot reach the Dask scheduler at {scheduler} ({exc})") from None
         context = parallel_config(backend="dask")
         n_jobs = -1
-    jobs = (delayed(run_trial)(i, config, pool, make_generator, make_executor, out) for i in range(config.trials))
+    jobs = (delayed(run_trial)(i, config, pool, make_generator, make_executor, out, None, make_policy)
+            for i in range(config.trials))
     per_trial = []
     try:
         with context:

@@ -83,6 +83,7 @@ class Learner(Protocol):
     when it learns, a way to learn from one failure, and its stored size and state."""
 
     method: str
+    config: Any  # its settings (a dataclass), saved beside its state
 
     @property
     def version(self) -> int:

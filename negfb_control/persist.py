@@ -18,14 +18,25 @@ import numpy as np
 
 from negfb_control.errors import InputError
 from negfb_control.io import atomic_write_bytes, to_jsonable
-from negfb_control.policies import GridPolicy, PolicyConfig, restore_policy
+from negfb_control.baselines import BASELINES
+from negfb_control.interfaces import Learner
+from negfb_control.policies import METHODS, PolicyConfig, restore_policy
 
-__all__ = ["SCHEMA_VERSION", "save_policy", "load_policy"]
+__all__ = ["SCHEMA_VERSION", "LEARNERS", "save_policy", "load_policy"]
 
 SCHEMA_VERSION = 1
 
+#: Every learner a state file may hold: the policies' methods and the baselines.
+LEARNERS: tuple[str, ...] = (*METHODS, *BASELINES)
 
-def save_policy(policy: GridPolicy, path: str | Path, extra: dict[str, Any] | None = None) -> int:
+
+def _restore(method: str, config: PolicyConfig, arrays: dict[str, np.ndarray]) -> Learner:
+    if method in BASELINES:
+        return BASELINES[method].from_state(config, arrays)
+    return restore_policy(method, config, arrays)
+
+
+def save_policy(policy: Learner, path: str | Path, extra: dict[str, Any] | None = None) -> int:
     """Write ``policy`` (and JSON-able ``extra`` metadata) to ``path``; returns bytes written."""
     header = {"schema_version": SCHEMA_VERSION, "method": policy.method,
               "config": asdict(policy.config), "extra": extra or {}}
@@ -38,7 +49,7 @@ def save_policy(policy: GridPolicy, path: str | Path, extra: dict[str, Any] | No
     return len(data)
 
 
-def load_policy(path: str | Path) -> tuple[GridPolicy, dict[str, Any]]:
+def load_policy(path: str | Path) -> tuple[Learner, dict[str, Any]]:
     """Read a policy state; returns the policy and the ``extra`` metadata saved with it."""
     path = Path(path)
     if not path.is_file():
@@ -59,7 +70,7 @@ def load_policy(path: str | Path) -> tuple[GridPolicy, dict[str, Any]]:
     known = {f.name for f in fields(PolicyConfig)}
     try:
         config = PolicyConfig(**{k: v for k, v in header["config"].items() if k in known})
-        policy = restore_policy(header["method"], config, arrays)
+        policy = _restore(header["method"], config, arrays)
     except (KeyError, ValueError, TypeError) as exc:
         raise InputError(path, None, f"inconsistent policy state ({exc})") from None
     return policy, header.get("extra", {})

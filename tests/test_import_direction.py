@@ -45,3 +45,40 @@ def test_models_never_import_planners_or_sims():
     for path in (ROOT / "models").rglob("*.py"):
         bad = _imports(path) & {"planners", "sims"}
         assert not bad, f"{path.relative_to(ROOT)} imports {sorted(bad)}"
+
+
+#: What ``planners`` and ``sims`` may use of ``negfb_control``: the protocols, the view and
+#: the data types, never the policy classes, the loop or the command line.
+ALLOWED_CORE = {"data", "errors", "interfaces", "io", "scene", "space", "view", "experts", "gmm", "gmr", "masks",
+                "sampling"}
+#: The members of ``negfb_control.interfaces.Policy`` (and ``Learner``): all a planner may read of a policy.
+PROTOCOL = {"times", "grid", "density_grid", "view", "version", "add_failure", "nbytes", "state", "method", "config"}
+
+
+def _core_modules(path: Path) -> set[str]:
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("negfb_control"):
+            parts = node.module.split(".")
+            names.add(parts[1] if len(parts) > 1 else "")
+        elif isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name.startswith("negfb_control"):
+                    parts = a.name.split(".")
+                    names.add(parts[1] if len(parts) > 1 else "")
+    return names
+
+
+def test_planners_and_sims_use_only_the_protocol_view_and_data_types_of_the_core():
+    for package in ("planners", "sims"):
+        for path in (ROOT / package).rglob("*.py"):
+            bad = _core_modules(path) - ALLOWED_CORE
+            assert not bad, f"{path.relative_to(ROOT)} imports negfb_control.{sorted(bad)}"
+
+
+def test_planners_and_sims_read_a_policy_only_through_its_protocol():
+    for package in ("planners", "sims"):
+        for path in (ROOT / package).rglob("*.py"):
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id == "policy":
+                    assert node.attr in PROTOCOL, f"{path.relative_to(ROOT)}:{node.lineno} reads policy.{node.attr}"

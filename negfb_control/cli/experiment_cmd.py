@@ -108,7 +108,15 @@ def _run_one(group: str, label: str, spec: dict[str, Any], run_dir: Path, trials
     policy = replace(scene_policy_config(scene), selection=spec.get("selection", "mask"),
                      threshold=spec.get("threshold", 50.0))
     generator, executor_name = spec.get("generator", "sample"), spec.get("executor", "check")
-    config = ExperimentConfig(method=spec["method"], n_demos=spec["n_demos"], cycles=cycles, trials=trials,
+    method, make_policy, make_gen = spec["method"], None, None
+    if "baseline" in spec:  # a positive-only model of another package, drawing its own paths
+        import functools
+
+        from negfb_control.baselines import BaselineGenerator, fit_baseline
+
+        method, generator, make_gen = spec["baseline"], BaselineGenerator.name, BaselineGenerator
+        make_policy = functools.partial(fit_baseline, method, start=scene.start)
+    config = ExperimentConfig(method=method, n_demos=spec["n_demos"], cycles=cycles, trials=trials,
                               seed=seed, task=spec["task"], generator=generator, executor=executor_name,
                               policy=policy)
     if finished.exists():  # reused only if it is this run (a resumed unfinished one is checked likewise)
@@ -118,18 +126,11 @@ def _run_one(group: str, label: str, spec: dict[str, Any], run_dir: Path, trials
                              "choose another --out")
         return results
     executor = make_executor(executor_name, scene)
-    if "baseline" in spec:
-        from negfb_control.baselines import run_baseline
-        from negfb_control.io import atomic_write_json
-
-        results = run_baseline(spec["baseline"], config, pool, executor, scene.start)
-        atomic_write_json(run_dir / "results.json", results)
-        return results
     bar = tqdm(total=trials * (cycles + 1), desc=f"{group}: {label}", unit="cycle", disable=quiet, file=sys.stderr)
     try:
-        return run_experiment(config, pool, make_generator(generator, scene), executor,
+        return run_experiment(config, pool, make_gen or make_generator(generator, scene), executor,
                               run_dir, resume=(run_dir / "config.json").exists(), n_jobs=jobs,
-                              progress=bar.update, scheduler=scheduler)
+                              progress=bar.update, scheduler=scheduler, make_policy=make_policy)
     finally:
         bar.close()
 

@@ -99,3 +99,17 @@ def test_nw_analytic_uses_the_refitted_expert(planar_demos):
     ok = ours > -600
     diff = ours[ok] - ref[ok]
     assert_allclose(diff, diff[0], atol=1e-8 * max(1.0, np.abs(ref[ok]).max()))
+
+
+def test_the_cost_of_a_restored_view_is_the_cost_of_the_policy(planar_demos):
+    """The planners read the view alone: a view rebuilt from its arrays gives the same numbers."""
+    from negfb_control.view import PolicyView
+
+    policy = build_policy("poe", planar_demos)
+    mean, _ = policy.positive.conditional(policy.times).moment()
+    policy.add_failure(Trajectory(policy.times, mean))
+    knots = policy.times[::10]
+    a = build_knot_densities(policy.view(), knots, "analytic")
+    b = build_knot_densities(PolicyView.from_arrays(policy.view().to_arrays()), knots, "analytic")
+    np.testing.assert_array_equal(a.theta, b.theta)
+    assert a.key == b.key
