@@ -16,10 +16,10 @@ from typing import Any
 
 import numpy as np
 
-from negfb_control.errors import InputError
-from negfb_control.io import atomic_write_bytes, to_jsonable
 from negfb_control.baselines import BASELINES
+from negfb_control.errors import InputError
 from negfb_control.interfaces import Learner
+from negfb_control.io import atomic_write_bytes, to_jsonable
 from negfb_control.policies import METHODS, PolicyConfig, restore_policy
 
 __all__ = ["SCHEMA_VERSION", "LEARNERS", "save_policy", "load_policy"]
