@@ -7,12 +7,35 @@
 
       f(t, x) = 1 - beta * mu(x) * pi_alpha(t, x) / max pi_alpha,
 
-  clipped to [0, 1] (DESIGN.md). A single trajectory is a thin curve, so its fitted
-  covariances would be nearly singular across the path; ``width`` sets their floor in the
-  positive expert's standardised units (the demonstrations' own spread per axis), which
-  makes the expert's reach a fixed fraction of the task's scale, whatever its units.
-  EM is initialised by cutting the segment into ``K`` consecutive pieces in time (a
-  trajectory is ordered), so the fit is deterministic and takes about a millisecond.
+  clipped to [0, 1] (DESIGN.md).
+
+The reach of an avoidance expert. A single trajectory is a thin curve, so its fitted
+covariances are nearly singular across the path: on their own they would move the next
+path by the curve's own noise. Each component j (mean phase t_j) is widened across the
+path by the positive expert's own spread at that phase,
+
+    S_j,xx  <-  S_j,xx + rho^2 Sigma+(t_j),        S_j,tt  <-  S_j,tt + (tau s_t)^2,
+
+where Sigma+(t) is the covariance of the conditional mixture p+(x | t) (the moment
+covariance: the spread of the demonstrations at phase t, between their behaviours and
+within them), s_t the spread of the demonstrations' phases and tau = ``TIME_WIDTH``. So
+the conditional covariance of the expert at t_j is at least rho^2 Sigma+(t_j): its reach
+is ``rho`` standard deviations of what the demonstrations do at that moment. It uses only
+what the paper's learner has (the demonstrations and the failed trajectory), is wide where
+the demonstrations disagree and narrow where they agree (at the start and the goal, where
+they all meet), follows their shape (a full covariance, not one width per axis), and is
+scale-free: multiplying the scene and the demonstrations by any unit factor multiplies
+Sigma+ by its square and leaves every factor value unchanged.
+
+Why that reach lets one failure be enough where the averaged path is the only way to fail:
+under the moment readout p+(x | t) = N(m(t), Sigma+(t)), the failed path lies near m(t),
+and p+ * f is then, in the Mahalanobis radius r of Sigma+, proportional to
+exp(-r^2 / 2) (1 - beta exp(-r^2 / (2 rho^2))), whose maximum with beta = 1 lies at
+r^2 = 2 rho^2 log(1 + 1 / rho^2): one standard deviation of the demonstrations' spread
+away from the mean for rho near 0.6, which is where the demonstrated behaviours are.
+
+EM is initialised by cutting the segment into ``K`` consecutive pieces in time (a
+trajectory is ordered), so the fit is deterministic and takes about a millisecond.
 """
 
 from __future__ import annotations
@@ -26,7 +49,7 @@ from negfb_control.data import DemoSet, Trajectory
 from negfb_control.gmm import GMM, fit_gmm, fit_weighted_gmm, logsumexp
 from negfb_control.gmr import READOUTS, ConditionalMixture, condition_on_time
 
-__all__ = ["PositiveExpert", "AvoidanceExpert", "fit_positive_expert", "fit_avoidance_expert",
+__all__ = ["PositiveExpert", "AvoidanceExpert", "fit_positive_expert", "fit_avoidance_expert", "TIME_WIDTH",
            "time_marginal_log_pdf"]
 
 
@@ -54,6 +77,11 @@ class PositiveExpert:
     def log_density(self, t: NDArray[np.float64], points: NDArray[np.float64]) -> NDArray[np.float64]:
         """log p+(x | t) for every phase and point: shape (n_t, n_pts)."""
         return self.conditional(t).log_pdf(points)
+
+    def spread(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Sigma+(t): the covariance of the conditional mixture p(x | t), whatever the
+        readout (the demonstrations' spread at each phase): shape (n_t, d, d)."""
+        return condition_on_time(self.gmm, np.atleast_1d(t)).moment()[1]
 
     def nbytes(self) -> int:
         return self.gmm.nbytes()
@@ -98,24 +126,55 @@ class AvoidanceExpert:
         return self.gmm.nbytes() + 16  # peak and beta
 
 
-def fit_avoidance_expert(segment: Trajectory, scale: NDArray[np.float64], n_components: int = 3,
-                         width: float = 0.15, beta: float = 1.0, max_iter: int = 30) -> AvoidanceExpert | None:
-    """Learn pi_alpha from one selected failed segment; ``None`` if fewer than 2 samples remain."""
+#: tau: the avoidance expert's width in phase, in units of the demonstrations' phase spread s_t.
+TIME_WIDTH = 0.25
+#: The EM floor (standardised units) that keeps a thin curve's components invertible.
+_EM_FLOOR = 1e-4
+
+
+def fit_avoidance_expert(segment: Trajectory, positive: PositiveExpert, n_components: int = 3,
+                         reach: float = 0.6, beta: float = 1.0, max_iter: int = 30) -> AvoidanceExpert | None:
+    """Learn pi_alpha from one selected failed segment (see the module docstring).
+
+    Parameters
+    ----------
+    segment
+        The selected part of the failed trajectory (phases and positions).
+    positive
+        The positive expert: its spread per phase sets the reach, its ``scale`` the units.
+    n_components
+        K, the components along the segment (fewer if it is short).
+    reach
+        rho: the expert's reach across the path, in standard deviations of p+(x | t).
+    beta
+        The factor's strength in (0, 1].
+    max_iter
+        EM iterations.
+
+    Returns
+    -------
+    AvoidanceExpert or None
+        ``None`` if fewer than 2 samples remain.
+    """
     if not 0.0 < beta <= 1.0:
         raise ValueError(f"beta must be in (0, 1], got {beta}")
+    if not reach > 0.0:
+        raise ValueError(f"reach must be positive, got {reach}")
     z = np.column_stack([segment.t, segment.x])
     if len(z) < 2:
         return None
+    scale = positive.scale
     k = max(1, min(n_components, len(z) // 2))
     pieces = np.array_split(np.arange(len(z)), k)
-    cov_floor = np.diag((width * scale) ** 2)
+    em_floor = np.diag(_EM_FLOOR * scale**2)
     init = GMM(np.array([len(p) for p in pieces], float) / len(z),
                np.array([z[p].mean(axis=0) for p in pieces]),
-               np.array([np.cov(z[p].T, bias=True).reshape(z.shape[1], z.shape[1]) + cov_floor for p in pieces]))
-    gmm = fit_weighted_gmm(z, np.ones(len(z)), k, init=init, max_iter=max_iter,
-                           reg_covar=width**2, scale=scale)
+               np.array([np.cov(z[p].T, bias=True).reshape(z.shape[1], z.shape[1]) + em_floor for p in pieces]))
+    fitted = fit_weighted_gmm(z, np.ones(len(z)), k, init=init, max_iter=max_iter, reg_covar=_EM_FLOOR, scale=scale)
+    covariances = fitted.covariances.copy()
+    covariances[:, 0, 0] += (TIME_WIDTH * scale[0]) ** 2
+    covariances[:, 1:, 1:] += reach**2 * positive.spread(fitted.means[:, 0])
+    gmm = GMM(fitted.weights, fitted.means, covariances)
     candidates = np.vstack([z, gmm.means])
     peak = float(np.exp(gmm.log_pdf(candidates).max()))
     return AvoidanceExpert(gmm, peak, float(beta))
-
-

@@ -59,8 +59,9 @@ class PolicyConfig:
     ``mixture``. n_steps: phases of the policy's time grid. n_cells: cells per axis of the
     density grid (``None``: 64 in 2-D, 24 in 3-D). margin: widening of the demonstrations'
     box (fraction of its largest extent). selection, threshold (percent), mask_cells: the
-    region selection and the consensus mask. beta, avoid_components, avoid_width: the
-    avoidance experts (width in standardised units). moe_weight: w of MoE. nw_weight: the
+    region selection and the consensus mask. beta, avoid_components, avoid_reach: the
+    avoidance experts (reach in standard deviations of p+(x | t) at the failure's phase,
+    ``negfb_control.experts``). moe_weight: w of MoE. nw_weight: the
     negative weight of a failure sample, relative to a demonstration sample.
     """
 
@@ -74,7 +75,7 @@ class PolicyConfig:
     mask_cells: int = 30
     beta: float = 1.0
     avoid_components: int = 3
-    avoid_width: float = 0.25
+    avoid_reach: float = 0.6
     moe_weight: float = 0.5
     nw_weight: float = 1.0
     max_iter: int = 200
@@ -92,7 +93,7 @@ class PolicyConfig:
             (self.mask_cells >= 2, "mask_cells must be at least 2"),
             (0 < self.beta <= 1, "beta must be in (0, 1]"),
             (self.avoid_components >= 1, "avoid_components must be at least 1"),
-            (self.avoid_width > 0, "avoid_width must be positive"),
+            (self.avoid_reach > 0, "avoid_reach must be positive"),
             (0 < self.moe_weight < 1, "moe_weight must be in (0, 1)"),
             (self.nw_weight > 0, "nw_weight must be positive"),
         ]
@@ -200,8 +201,8 @@ class GridPolicy:
 
     def _avoidance_expert(self, segment: Trajectory) -> AvoidanceExpert | None:
         """pi_alpha of one selected failed segment (shared by PoE and MoE)."""
-        return fit_avoidance_expert(segment, self.positive.scale, self.config.avoid_components,
-                                    self.config.avoid_width, self.config.beta)
+        return fit_avoidance_expert(segment, self.positive, self.config.avoid_components,
+                                    self.config.avoid_reach, self.config.beta)
 
     def factor_grid(self, expert: AvoidanceExpert) -> NDArray[np.float64]:
         """f(t, x) of one avoidance expert on the grid: shape (n_steps, n_cells)."""

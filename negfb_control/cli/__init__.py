@@ -60,9 +60,9 @@ def _add_policy_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--readout", choices=("moment", "mixture"), default=d.readout,
                    help="GMR readout of the positive expert (default: %(default)s, the paper's)")
     g.add_argument("--beta", type=float, default=d.beta, help="avoidance strength in (0, 1] (default: %(default)s)")
-    g.add_argument("--avoid-width", type=float, default=None, metavar="W",
-                   help="avoidance expert's covariance floor, in the demonstrations' standard deviations "
-                        f"(unset: the scene's [policy] avoid_width, else {d.avoid_width})")
+    g.add_argument("--avoid-reach", type=float, default=None, metavar="RHO",
+                   help="avoidance expert's reach across the path, in standard deviations of the "
+                        f"demonstrations at that phase (unset: the scene's [policy] avoid_reach, else {d.avoid_reach})")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -103,11 +103,11 @@ def _policy_config(args: argparse.Namespace, scene):  # noqa: ANN001, ANN202
     from negfb_control.cli.wiring import scene_policy_config
 
     base = scene_policy_config(scene)
-    width = args.avoid_width if args.avoid_width is not None else base.avoid_width
+    reach = args.avoid_reach if args.avoid_reach is not None else base.avoid_reach
     try:
         return replace(base, n_components=args.components, readout=args.readout, n_cells=args.cells,
                        selection=args.selection, threshold=args.threshold, mask_cells=args.mask_cells,
-                       beta=args.beta, avoid_width=width)
+                       beta=args.beta, avoid_reach=reach)
     except ValueError as exc:
         raise InputError("options", None, str(exc)) from None
 

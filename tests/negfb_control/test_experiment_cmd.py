@@ -67,7 +67,11 @@ def test_franka_group_runs_in_drake_with_the_scene_defaults(tmp_path):
                  "--quiet"]) == 0
     config = json.loads((out / "franka_methods" / "PoE" / "config.json").read_text())
     assert config["executor"] == "drake" and config["generator"] == "optimise" and config["trials"] == 1
-    assert config["policy"]["avoid_width"] == 1.0  # the Franka scene's [policy] table, as in `negfb feedback`
+    from dataclasses import asdict
+
+    from negfb_control.policies import PolicyConfig
+
+    assert config["policy"] == json.loads(json.dumps(asdict(PolicyConfig())))  # no per-task settings
     nw_cycle0 = [json.loads(line) for line in (out / "franka_methods" / "neg_weighting" / "cycles.jsonl")
                  .read_text().splitlines() if json.loads(line)["cycle"] == 0]
     report = (out / "report.md").read_text()

@@ -51,7 +51,7 @@ def test_factors_lie_in_unit_interval_and_commute(demos, rng):
     for _ in range(3):
         t = np.linspace(0, 1, 40)
         x = np.column_stack([10 * t, rng.normal(0, 1.0) + 0.3 * np.sin(5 * t)])
-        experts.append(fit_avoidance_expert(Trajectory(t, x), policy.positive.scale, 3, 0.25, 1.0))
+        experts.append(fit_avoidance_expert(Trajectory(t, x), policy.positive, 3, 0.6, 1.0))
     grids = [policy.factor_grid(e) for e in experts]
     for g in grids:
         assert g.min() >= 0.0 and g.max() <= 1.0

@@ -46,7 +46,7 @@ def test_policy_normalised_and_factors_in_unit_interval(seed, n_failures):
 def test_factors_commute_and_spare_protected_cells(seed):
     rng = np.random.default_rng(seed)
     base = build_policy("poe", ambiguous_demos(rng, 2), SMALL, 0)
-    experts = [e for e in (fit_avoidance_expert(_random_failure(rng), base.positive.scale) for _ in range(3)) if e]
+    experts = [e for e in (fit_avoidance_expert(_random_failure(rng), base.positive) for _ in range(3)) if e]
     forward, backward = (PoEPolicy(base.positive, base.grid, base.mask, SMALL) for _ in range(2))
     for e in experts:
         forward.add_factor(e)
