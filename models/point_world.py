@@ -1,66 +1,39 @@
-"""The FCL collision world of a point robot: a disk (2-D) or a sphere (3-D) of radius r.
+"""The collision world of a point robot: a disk (2-D) or a sphere (3-D) of radius r.
 
 The robot swept along a path segment is exactly a capsule of radius r around the segment,
-so the check covers the whole path, not only its samples: every segment [x_k, x_{k+1}]
-becomes an ``fcl.Capsule`` and is tested against every obstacle, in order, so the first
-contact found is the first along the path.
+so the check covers the whole path, not only its samples: every segment [x_k, x_{k+1}] is
+tested against every obstacle, and the first segment that touches one is the first
+contact along the path.
 
-2-D scenes are embedded in the plane z = 0: a disk obstacle (``sphere`` or ``cylinder``) is
-an ``fcl.Sphere`` centred in the plane and a box an ``fcl.Box`` 4 scene-extents tall; by
-symmetry about z = 0 the closest points of a planar capsule and either shape lie in the
-plane, so 3-D distances are the planar ones. (Tall cylinders and very tall boxes go
-through FCL's GJK, which misreported distances by up to 0.02; the property tests found it.) Clearances are FCL's
-unsigned distances (closed form for a capsule and a sphere), and where those find an
-overlap, the signed (negative) depth from FCL's GJK/EPA.
+Distances are closed-form or exactly solved (``models.primitives``): the clearance of a
+segment is the smallest signed distance of the robot to the obstacle along it (negative:
+minus the depth of its deepest position), in the scene's own units. Nothing depends on an
+absolute tolerance, so the check holds at any unit scale. (It used FCL before: its
+tolerances are absolute, and in sub-millimetre scenes its signed capsule-sphere distance
+threw C++ errors that aborted the process.)
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-import fcl
 import numpy as np
 from numpy.typing import NDArray
 
+from models.primitives import capsule_distance, first_touch
 from negfb_control.interfaces import Outcome
-from negfb_control.scene import Obstacle, Scene
+from negfb_control.scene import Scene
 
 __all__ = ["PointWorld", "PathCheck"]
-
-_TALL = 4.0  # prism height in scene extents: tall enough, yet GJK stays accurate (1e3 was not)
-
-
-def _rotation_z_to(direction: NDArray[np.float64]) -> NDArray[np.float64]:
-    """A rotation taking the local z axis onto the unit vector ``direction``."""
-    z = np.array([0.0, 0.0, 1.0])
-    v = np.cross(z, direction)
-    c = float(np.dot(z, direction))
-    if np.linalg.norm(v) < 1e-12:
-        return np.eye(3) if c > 0 else np.diag([1.0, -1.0, -1.0])
-    vx = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
-    return np.eye(3) + vx + vx @ vx * (1.0 / (1.0 + c))
-
-
-def _obstacle_object(obstacle: Obstacle, dim: int, extent: float) -> fcl.CollisionObject:
-    centre = np.zeros(3)
-    centre[:dim] = obstacle.center
-    if obstacle.shape == "box":
-        size = np.full(3, _TALL * extent)
-        size[:dim] = obstacle.size
-        geom = fcl.Box(*size)
-    elif obstacle.shape == "sphere" or dim == 2:
-        # a disk in 2-D is a sphere centred in the plane: its closest points to a planar
-        # capsule lie in the plane, and FCL's sphere-capsule distance is closed-form
-        # (a tall fcl.Cylinder went through GJK and was off by up to 0.02)
-        geom = fcl.Sphere(obstacle.radius)
-    else:
-        geom = fcl.Cylinder(obstacle.radius, obstacle.height)
-    return fcl.CollisionObject(geom, fcl.Transform(np.eye(3), centre))
 
 
 @dataclass(frozen=True)
 class PathCheck:
-    """First contact along a path, and the smallest signed clearance (scene units)."""
+    """First contact along a path, and the smallest signed clearance (scene units).
+
+    ``sample`` is the index of the segment [x_k, x_{k+1}] where the robot first touches an
+    obstacle, ``t`` its phase t_k, ``point`` the robot's centre (dim,) at the touch, and
+    ``obstacle`` the obstacle it touches first along that segment."""
 
     collided: bool
     obstacle: str | None
@@ -71,53 +44,47 @@ class PathCheck:
 
 
 class PointWorld:
-    """Obstacles of a ``Scene`` in FCL, checked against a disk or sphere robot."""
+    """Obstacles of a ``Scene``, checked against a disk or sphere robot."""
 
     def __init__(self, scene: Scene) -> None:
         self.scene = scene
         self.dim = scene.dim
-        self.radius = max(scene.robot_radius, 1e-9)
-        pts = [scene.start, scene.goal] + [o.center for o in scene.obstacles]
-        extent = float(np.ptp(np.vstack(pts), axis=0).max()) or 1.0
-        self._objects = [_obstacle_object(o, self.dim, extent) for o in scene.obstacles]
-        self._names = [o.name for o in scene.obstacles]
-        self._request = fcl.CollisionRequest(enable_contact=True)
-        # FCL's unsigned sphere/capsule distance is closed form; its signed one goes through
-        # GJK/EPA (off by up to 2.4e-5 where the property test looked). The signed query is
-        # only needed for a depth, so it runs only when the unsigned one finds an overlap.
-        self._dist_request = fcl.DistanceRequest()
-        self._depth_request = fcl.DistanceRequest(enable_signed_distance=True)
-
-    def _segment(self, a: NDArray[np.float64], b: NDArray[np.float64]) -> fcl.CollisionObject:
-        a3, b3 = np.zeros(3), np.zeros(3)
-        a3[: self.dim], b3[: self.dim] = a, b
-        axis = b3 - a3
-        length = float(np.linalg.norm(axis))
-        rotation = _rotation_z_to(axis / length) if length > 1e-12 else np.eye(3)
-        return fcl.CollisionObject(fcl.Capsule(self.radius, max(length, 1e-9)),
-                                   fcl.Transform(rotation, 0.5 * (a3 + b3)))
+        self.radius = float(scene.robot_radius)
 
     def check_path(self, t: NDArray[np.float64], x: NDArray[np.float64]) -> PathCheck:
-        """Sweep the robot along the polyline ``x`` (n, dim) with phases ``t`` (n,)."""
+        """Sweep the robot along a polyline.
+
+        Parameters
+        ----------
+        t : ndarray, shape (n,)
+            Phases of the samples.
+        x : ndarray, shape (n, dim)
+            Robot centre at each sample (scene units); a single sample is the robot at rest.
+
+        Returns
+        -------
+        PathCheck
+            The first contact (if any) and the smallest clearance over the whole path
+            (``inf`` without obstacles).
+        """
         x = np.asarray(x, dtype=float)
-        min_clearance = np.inf
-        first: PathCheck | None = None
-        for k in range(len(x) - 1 if len(x) > 1 else 1):
-            seg = self._segment(x[k], x[min(k + 1, len(x) - 1)])
-            for obj, name in zip(self._objects, self._names, strict=True):
-                clearance = fcl.distance(seg, obj, self._dist_request, fcl.DistanceResult())
-                if clearance <= 0.0:
-                    clearance = min(fcl.distance(seg, obj, self._depth_request, fcl.DistanceResult()), 0.0)
-                min_clearance = min(min_clearance, clearance)
-                if first is None and clearance <= 0.0:
-                    cres = fcl.CollisionResult()
-                    fcl.collide(seg, obj, self._request, cres)
-                    point = (np.asarray(cres.contacts[0].pos)[: self.dim] if cres.contacts
-                             else 0.5 * (x[k] + x[min(k + 1, len(x) - 1)]))
-                    first = PathCheck(True, name, k, float(t[k]), point, clearance)
-        if first is not None:
-            return PathCheck(True, first.obstacle, first.sample, first.t, first.point, float(min_clearance))
-        return PathCheck(False, None, None, None, None, float(min_clearance))
+        if x.ndim != 2 or x.shape[1] != self.dim or len(x) == 0:
+            raise ValueError(f"a path must have shape (n >= 1, {self.dim}), got {x.shape}")
+        a, b = (x[:-1], x[1:]) if len(x) > 1 else (x, x)
+        obstacles = self.scene.obstacles
+        if not obstacles:
+            return PathCheck(False, None, None, None, None, float("inf"))
+        clearance, where = np.array([capsule_distance(o, a, b, self.radius) for o in obstacles]).transpose(1, 0, 2)
+        min_clearance = float(clearance.min())
+        hits = clearance <= 0.0  # (obstacle, segment)
+        if not hits.any():
+            return PathCheck(False, None, None, None, None, min_clearance)
+        k = int(np.argmax(hits.any(axis=0)))
+        touched = np.flatnonzero(hits[:, k])
+        s_in = np.array([first_touch(obstacles[j], a[k], b[k], self.radius, where[j, k:k + 1])[0] for j in touched])
+        first = int(np.argmin(s_in))  # ties: the first in scene order
+        point = a[k] + s_in[first] * (b[k] - a[k])
+        return PathCheck(True, obstacles[touched[first]].name, k, float(t[k]), point, min_clearance)
 
     def outcome(self, t: NDArray[np.float64], x: NDArray[np.float64]) -> Outcome:
         """Collision first, then the goal tolerance (DESIGN.md "Tasks")."""
