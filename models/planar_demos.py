@@ -14,7 +14,7 @@ goal, then varied like a person would:
 - sensor noise of standard deviation ``noise``.
 
 Every demonstration is checked collision-free (with the robot inflated by 10 %) by the
-FCL world before it is kept; a draw that collides is drawn again.
+point world (``models.point_world``) before it is kept; a draw that collides is drawn again.
 """
 
 from __future__ import annotations

@@ -11,7 +11,8 @@ __all__ = ["PointCheckExecutor"]
 
 
 class PointCheckExecutor:
-    """Judges a plan's Cartesian path with the FCL swept-disk check and the goal tolerance."""
+    """Judges a plan's Cartesian path with the swept-disk check (``models.point_world``, closed
+    form at any unit scale) and the goal tolerance."""
 
     name = "check"
 

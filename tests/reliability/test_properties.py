@@ -83,8 +83,5 @@ def test_collision_check_agrees_with_analytic_distance(seed, dim):
     p = rng.uniform(-3, 6, dim)
     check = world.check_path(np.array([0.0, 1.0]), np.vstack([p, p]))
     expected = scene.clearance(p[None])[0] - scene.robot_radius
-    if expected > 1e-3:
-        assert not check.collided
-        assert_allclose(check.min_clearance, expected, rtol=1e-4, atol=5e-6)  # GJK's tolerance
-    elif expected < -1e-3:
-        assert check.collided
+    assert check.collided == (expected <= 0)
+    assert_allclose(check.min_clearance, expected, rtol=1e-12, atol=1e-12)  # closed forms both
