@@ -66,10 +66,17 @@ class PointWorld:
         PathCheck
             The first contact (if any) and the smallest clearance over the whole path
             (``inf`` without obstacles).
+
+        Raises
+        ------
+        ValueError
+            If ``x`` is not (n >= 1, dim) or not finite.
         """
         x = np.asarray(x, dtype=float)
         if x.ndim != 2 or x.shape[1] != self.dim or len(x) == 0:
             raise ValueError(f"a path must have shape (n >= 1, {self.dim}), got {x.shape}")
+        if not np.all(np.isfinite(x)):
+            raise ValueError("a path must be finite (NaN or inf would compare as no contact)")
         a, b = (x[:-1], x[1:]) if len(x) > 1 else (x, x)
         obstacles = self.scene.obstacles
         if not obstacles:

@@ -90,6 +90,8 @@ def test_a_path_of_the_wrong_shape_is_refused():
     world = PointWorld(_scene(2, []))
     with pytest.raises(ValueError, match="shape"):
         world.check_path(np.zeros(3), np.zeros((3, 3)))
+    with pytest.raises(ValueError, match="finite"):
+        world.check_path(np.zeros(2), np.array([[0.0, 0.0], [np.nan, 0.0]]))
     assert world.check_path(np.zeros(1), np.zeros((1, 2))).min_clearance == math.inf
 
 
