@@ -26,7 +26,7 @@ from negfb_control.errors import InputError
 __all__ = ["main", "build_parser", "COMMAND_MODULES", "OUTPUT_FOLDER_COMMANDS"]
 
 #: Modules under ``negfb_control.cli`` that each add one subcommand with ``register(sub)``.
-COMMAND_MODULES: tuple[str, ...] = ("experiment_cmd", "demo_cmd", "demos_cmd", "inspect_cmd", "replay_cmd")
+COMMAND_MODULES: tuple[str, ...] = ("experiment_cmd", "demo_cmd", "demos_cmd", "inspect_cmd", "replay_cmd", "benchmark_cmd")
 #: Subcommands whose ``--out`` is a folder they fill with names of their own (confined to it).
 OUTPUT_FOLDER_COMMANDS: tuple[str, ...] = ("feedback", "experiment", "demo")
 
