@@ -1,0 +1,226 @@
+"""Generated scenes: deterministic per seed, every demonstration collision-free and the
+average of the behaviours colliding (checked here with the closed-form distances of
+``negfb_control.scene``, not the FCL world the generator uses), disjoint tuning and test
+seeds, unit factors over six decades with every length scaled, and files that the
+project's own loaders read back."""
+
+from __future__ import annotations
+
+import ast
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose, assert_array_equal
+from scipy.stats import kstest
+
+from models.scene_family import (
+    TEST_SEED_OFFSET,
+    family_seeds,
+    make_case,
+    scene_family,
+    scene_toml,
+    unit_factor,
+    write_case,
+)
+from negfb_control.data import load_demos
+from negfb_control.scene import load_scene
+
+POINT_KINDS = ("point2d", "point3d")
+
+
+@pytest.fixture(scope="module")
+def point_cases():
+    return {kind: scene_family(kind, "tuning", 12) for kind in POINT_KINDS}
+
+
+def _dense(x: np.ndarray, step: float) -> np.ndarray:
+    """The polyline ``x`` (n, d) sampled every ``step`` or finer along each segment."""
+    pieces = []
+    for a, b in zip(x[:-1], x[1:], strict=True):
+        k = max(1, int(np.ceil(np.linalg.norm(b - a) / step)))
+        pieces.append(a + np.linspace(0.0, 1.0, k, endpoint=False)[:, None] * (b - a))
+    pieces.append(x[-1:])
+    return np.vstack(pieces)
+
+
+def _average(case) -> np.ndarray:
+    """The mean of the first demonstration of each behaviour at 200 common phases, by hand."""
+    phase = np.linspace(0.0, 1.0, 200)
+    firsts = {}
+    for d in case.demos.demos:
+        firsts.setdefault(d.label, d)
+    return np.mean([np.column_stack([np.interp(phase, d.t, d.x[:, j]) for j in range(d.n_dims)])
+                    for d in firsts.values()], axis=0)
+
+
+@pytest.mark.parametrize("kind", POINT_KINDS)
+def test_same_seed_same_case(kind):
+    a, b = make_case(kind, 3), make_case(kind, 3)
+    assert scene_toml(a.scene) == scene_toml(b.scene)
+    assert a.behaviours == b.behaviours and a.attempts == b.attempts
+    for da, db, ta, tb in zip(a.demos.demos, b.demos.demos, a.times, b.times, strict=True):
+        assert_array_equal(da.x, db.x)
+        assert_array_equal(ta, tb)
+    assert scene_toml(make_case(kind, 4).scene) != scene_toml(a.scene)
+
+
+@pytest.mark.parametrize("kind", POINT_KINDS)
+def test_demonstrations_clear_and_their_average_collides(point_cases, kind):
+    for case in point_cases[kind]:
+        scene, r = case.scene, case.scene.robot_radius
+        for d in case.demos.demos:
+            # every point of the swept path (sampled at r / 8) keeps the robot off every obstacle
+            assert scene.clearance(_dense(d.x, r / 8)).min() > r, (case.name, d.label)
+        # the average's centre line enters an obstacle: the robot certainly hits it
+        assert scene.clearance(_dense(_average(case), r / 8)).min() < 0, case.name
+
+
+@pytest.mark.parametrize("kind", POINT_KINDS)
+def test_cases_are_the_described_ambiguous_tasks(point_cases, kind):
+    dim = 2 if kind == "point2d" else 3
+    n_obstacles, n_behaviours = set(), set()
+    for case in point_cases[kind]:
+        scene = case.scene
+        assert scene.dim == dim and "policy" not in scene.extra
+        assert 2 <= case.n_behaviours <= 5 and len(set(case.behaviours)) == case.n_behaviours
+        assert sorted(set(case.demos.labels)) == sorted(case.behaviours)
+        n_behaviours.add(case.n_behaviours)
+        n_obstacles.add(len(scene.obstacles))
+        # every obstacle sits on the straight line from start to goal
+        line = scene.start + np.linspace(0, 1, 2001)[:, None] * (scene.goal - scene.start)
+        for o in scene.obstacles:
+            assert o.distance(line).min() < 0, (case.name, o.name)
+        for d, t in zip(case.demos.demos, case.times, strict=True):
+            assert 60 <= d.n_steps <= 140
+            assert_array_equal(d.x[0], scene.start)
+            assert_array_equal(d.x[-1], scene.goal)
+            # time stamps in seconds, uneven, and the phase is their normalisation
+            gaps = np.diff(t)
+            assert np.all(gaps > 0) and gaps.max() > 1.5 * gaps.min() and 2.0 <= t[-1] - t[0] <= 8.0
+            assert_allclose(d.t, (t - t[0]) / (t[-1] - t[0]), atol=1e-15)
+    assert n_obstacles == {1, 2, 3}
+    assert len(n_behaviours) >= 3
+
+
+def test_tuning_and_test_seeds_are_disjoint():
+    tuning, test = family_seeds("tuning", 50), family_seeds("test", 50)
+    assert tuning == list(range(50)) and test == [TEST_SEED_OFFSET + i for i in range(50)]
+    assert not set(family_seeds("tuning", TEST_SEED_OFFSET)) & set(family_seeds("test", TEST_SEED_OFFSET))
+    assert [c.seed for c in scene_family("point2d", "test", 2)] == [TEST_SEED_OFFSET, TEST_SEED_OFFSET + 1]
+    assert all(c.family == "test" for c in scene_family("point2d", "test", 2))
+    with pytest.raises(ValueError, match="disjoint"):
+        family_seeds("tuning", TEST_SEED_OFFSET + 1)
+    with pytest.raises(ValueError, match="family"):
+        family_seeds("validation", 3)
+
+
+@pytest.mark.parametrize("kind", POINT_KINDS)
+def test_unit_factors_are_log_uniform_over_six_decades(kind):
+    units = np.array([unit_factor(kind, s) for s in range(400)])
+    assert units.min() >= 1e-3 and units.max() <= 1e3
+    assert units.min() < 10**-2.8 and units.max() > 10**2.8
+    assert kstest(np.log10(units), "uniform", args=(-3, 6)).pvalue > 0.01
+    assert unit_factor("franka", 5) == 1.0
+
+
+@pytest.mark.parametrize("kind", POINT_KINDS)
+def test_every_length_scales_with_the_unit(kind):
+    for seed in (0, 1, 2):
+        drawn, unit = make_case(kind, seed), make_case(kind, seed, unit=1.0)
+        u = drawn.unit
+        assert drawn.attempts == unit.attempts
+        s, s1 = drawn.scene, unit.scene
+        assert_allclose(s.start, u * s1.start, rtol=1e-12)
+        assert_allclose(s.goal, u * s1.goal, rtol=1e-12)
+        assert s.goal_tolerance == pytest.approx(u * s1.goal_tolerance, rel=1e-12)
+        assert s.robot_radius == pytest.approx(u * s1.robot_radius, rel=1e-12)
+        for o, o1 in zip(s.obstacles, s1.obstacles, strict=True):
+            assert_allclose(o.center, u * o1.center, rtol=1e-12)
+            for field in ("radius", "height", "size"):
+                if getattr(o1, field) is not None:
+                    assert_allclose(getattr(o, field), u * np.asarray(getattr(o1, field)), rtol=1e-12)
+        for d, d1, t, t1 in zip(drawn.demos.demos, unit.demos.demos, drawn.times, unit.times, strict=True):
+            assert_allclose(d.x, u * d1.x, rtol=1e-9, atol=1e-12 * u)
+            assert_array_equal(t, t1)  # times are seconds, not lengths
+        # the nominal scene is 6 to 14 long whatever the unit
+        assert 6.0 <= np.linalg.norm(s1.goal - s1.start) <= 14.0
+
+
+@pytest.mark.parametrize("kind", POINT_KINDS)
+def test_written_files_load_with_the_projects_loaders(tmp_path, kind):
+    case = make_case(kind, 5)
+    scene_file, demos_file = write_case(case, tmp_path / "case")
+    scene = load_scene(scene_file)
+    assert scene.name == case.scene.name and scene.dim == case.scene.dim
+    assert_array_equal(scene.start, case.scene.start)
+    assert_array_equal(scene.goal, case.scene.goal)
+    assert (scene.goal_tolerance, scene.robot_radius) == (case.scene.goal_tolerance, case.scene.robot_radius)
+    for a, b in zip(scene.obstacles, case.scene.obstacles, strict=True):
+        assert (a.name, a.shape, a.radius, a.height) == (b.name, b.shape, b.radius, b.height)
+        assert_array_equal(a.center, b.center)
+        assert (a.size is None) == (b.size is None) and (a.size is None or np.array_equal(a.size, b.size))
+    assert scene.extra == case.scene.extra
+    demos = load_demos(demos_file, n_dims=scene.dim)
+    assert demos.labels == case.demos.labels
+    for d, ref in zip(demos.demos, case.demos.demos, strict=True):
+        assert_array_equal(d.x, ref.x)
+        assert_allclose(d.t, ref.t, atol=1e-12)
+    # the file keeps the time stamps in seconds
+    t_col = np.loadtxt(demos_file, delimiter=",", skiprows=1, usecols=1)
+    assert t_col[0] == case.times[0][0] > 0
+
+
+def test_the_generator_reads_no_policy_setting():
+    source = Path(__file__).resolve().parents[2] / "models" / "scene_family.py"
+    modules = set()
+    for node in ast.walk(ast.parse(source.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module:
+            modules.add(node.module)
+        elif isinstance(node, ast.Import):
+            modules.update(a.name for a in node.names)
+    assert not {m for m in modules if "polic" in m or m.startswith("negfb_control.cli")}
+    assert "policy" not in tomllib.loads(scene_toml(make_case("point3d", 0).scene))
+
+
+def test_bad_requests_are_refused():
+    with pytest.raises(ValueError, match="kind"):
+        make_case("point4d", 0)
+    with pytest.raises(ValueError, match="seed"):
+        make_case("point2d", -1)
+    with pytest.raises(ValueError, match="unit"):
+        make_case("franka", 0, unit=1e-3)
+
+
+@pytest.fixture(scope="module")
+def franka_cases():
+    return scene_family("franka", "tuning", 2)
+
+
+def test_franka_cases_are_reachable_clear_and_their_average_collides(franka_cases, tmp_path):
+    from models.franka_executor import FrankaCheckExecutor
+    from models.franka_task import franka_task
+    from negfb_control.data import Trajectory
+    from negfb_control.interfaces import Plan
+
+    for case in franka_cases:
+        assert case.unit == 1.0 and 2 <= case.n_behaviours <= 4 and "policy" not in case.scene.extra
+        task = franka_task(case.scene)
+        assert tuple(task.behaviours) == case.behaviours
+        obstacles = [o for o in case.scene.obstacles if o.name != "table"]
+        assert len(obstacles) == 1
+        # on the table, between pick and place
+        line = task.pick + np.linspace(0, 1, 201)[:, None] * (task.place - task.pick)
+        assert np.linalg.norm(line - obstacles[0].center, axis=1).min() < 0.1
+        executor = FrankaCheckExecutor(case.scene)
+        for d in case.demos.demos:
+            # closed form: the cube (5 cm) kept 1 cm from the obstacle, so its centre 3.5 cm
+            assert min(o.distance(d.x).min() for o in obstacles) >= 0.035 - 1e-6
+            assert executor.execute(Plan(d)).status == "success", (case.name, d.label)
+        average = _average(case)
+        outcome = executor.execute(Plan(Trajectory(np.linspace(0, 1, len(average)), average)))
+        assert outcome.status == "collision", (case.name, outcome.status)
+        scene_file, demos_file = write_case(case, tmp_path / case.name)
+        assert franka_task(load_scene(scene_file)).behaviours.keys() == task.behaviours.keys()
+        assert len(load_demos(demos_file, n_dims=3)) == len(case.demos)
