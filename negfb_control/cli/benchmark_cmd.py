@@ -32,9 +32,6 @@ from negfb_control.errors import InputError
 
 __all__ = ["register", "summarise_kind", "format_benchmark_table", "plot_benchmark"]
 
-SUITES = ("scenes",)
-
-
 def _count(n: int, noun: str) -> str:
     return f"{n} {noun}" + ("" if n == 1 else "s")
 
@@ -281,9 +278,12 @@ def _cmd(args: argparse.Namespace) -> int:
 def register(sub: argparse._SubParsersAction) -> None:
     from models.scene_family import FAMILIES, KINDS
 
-    p = sub.add_parser("benchmark", help="run the feedback loop on generated scenes and tabulate success per kind",
-                       formatter_class=DefaultsHelpFormatter)
-    p.add_argument("suite", choices=SUITES, help="what to benchmark: 'scenes', generated scenes with demonstrations")
+    bench = sub.add_parser("benchmark", help="run the feedback loop on many scenes and tabulate success",
+                           formatter_class=DefaultsHelpFormatter)
+    suites = bench.add_subparsers(dest="suite", required=True, metavar="SUITE",
+                                  help="what to benchmark: 'scenes', generated scenes with demonstrations")
+    p = suites.add_parser("scenes", help="generated scenes with their demonstrations, tabulated per kind",
+                          formatter_class=DefaultsHelpFormatter)
     g = p.add_argument_group("scenes")
     g.add_argument("--kind", nargs="+", choices=[*KINDS, "all"], default=["all"],
                    help="kinds of scene (one or more; 'all' for every kind)")
