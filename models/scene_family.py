@@ -117,6 +117,18 @@ def family_seeds(family: str, n: int) -> list[int]:
     """The seeds of the first ``n`` scenes of a family: tuning ``0..n-1``, test
     ``TEST_SEED_OFFSET + 0..n-1`` (disjoint as long as n <= TEST_SEED_OFFSET).
 
+    Parameters
+    ----------
+    family
+        ``"tuning"`` or ``"test"``.
+    n
+        Number of scenes, 0 to ``TEST_SEED_OFFSET``.
+
+    Returns
+    -------
+    list of int
+        ``n`` seeds, increasing.
+
     Raises
     ------
     ValueError
@@ -137,7 +149,20 @@ def _check_kind(kind: str) -> None:
 
 def unit_factor(kind: str, seed: int) -> float:
     """The factor every length of the case is scaled by: log-uniform in [1e-3, 1e3] for
-    point robots (drawn from its own stream, so redraws keep it), 1 for the Franka (m)."""
+    point robots (drawn from its own stream, so redraws keep it), 1 for the Franka (m).
+
+    Parameters
+    ----------
+    kind
+        One of :data:`KINDS`.
+    seed
+        The case's seed.
+
+    Returns
+    -------
+    float
+        The factor (scene lengths = nominal lengths x factor).
+    """
     _check_kind(kind)
     if kind == "franka":
         return 1.0
@@ -239,8 +264,21 @@ def _depth(scene: Scene, x: NDArray[np.float64]) -> float:
 
 
 def average_path(demos: DemoSet, n_steps: int = AVERAGE_STEPS) -> Trajectory:
-    """The mean of the first demonstration of each behaviour (labels in first-seen order),
-    each resampled to ``n_steps`` common phases: shape (n_steps, d)."""
+    """The average of the behaviours: the mean of the first demonstration of each label,
+    each resampled (linearly) to ``n_steps`` uniform phases.
+
+    Parameters
+    ----------
+    demos
+        Labelled demonstrations (n_dims d).
+    n_steps
+        Common phases.
+
+    Returns
+    -------
+    Trajectory
+        Phases (n_steps,) and mean positions (n_steps, d), in the demonstrations' units.
+    """
     reps: dict[str | None, Trajectory] = {}
     for d in demos.demos:
         reps.setdefault(d.label, d)
@@ -674,7 +712,19 @@ def _toml_table(prefix: str, table: dict[str, Any], lines: list[str]) -> None:
 
 def scene_toml(raw: dict[str, Any] | Scene) -> str:
     """The TOML text of a scene (the format of :mod:`negfb_control.scene`), numbers written
-    exactly (``repr``); ``raw`` is a scene table or a ``Scene`` (its extra tables kept)."""
+    exactly (``repr``), so that it reads back to the same values.
+
+    Parameters
+    ----------
+    raw
+        A scene table (as ``tomllib`` would give it; arrays may be numpy) or a ``Scene``
+        (its extra tables, e.g. ``[franka]``, kept).
+
+    Returns
+    -------
+    str
+        The text, headed by a comment naming the generated case.
+    """
     if isinstance(raw, Scene):
         scene = raw
         raw = {"name": scene.name, "dim": scene.dim, "start": scene.start, "goal": scene.goal,
@@ -690,6 +740,13 @@ def scene_toml(raw: dict[str, Any] | Scene) -> str:
 def write_case(case: Case, folder: str | Path) -> tuple[Path, Path]:
     """Write ``scene.toml`` and ``demos.csv`` (time stamps in seconds, labelled) into
     ``folder`` so that ``negfb feedback --scene ... --demos ...`` can reuse them.
+
+    Parameters
+    ----------
+    case
+        A generated case.
+    folder
+        Created if missing; the two files in it are replaced.
 
     Returns
     -------

@@ -77,7 +77,8 @@ def _run_scene(case: Any, args: argparse.Namespace, out: Path, bar: Any) -> dict
                                   executor=args.executor, policy=_policy_config(args, case.scene))
     except ValueError as exc:
         raise InputError("options", None, str(exc)) from None
-    if run_dir.exists():
+    kept = [run_dir / name for name in ("config.json", "scene.toml", "demos.csv")]
+    if kept[0].exists() or (kept[1].exists() and kept[2].exists()):
         if not _same_case(run_dir, case):
             raise InputError(run_dir, None, "holds another scene or other demonstrations than the generator gives "
                              "for this kind and seed; choose another --out")
@@ -131,7 +132,20 @@ def summarise_kind(scenes: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def format_benchmark_table(summary: dict[str, Any]) -> str:
-    """``table.md``: per kind the mean and pooled success per cycle, then every scene."""
+    """The markdown of ``table.md``: per kind the mean and pooled success per cycle, then
+    every scene's success before feedback and at the last cycle.
+
+    Parameters
+    ----------
+    summary
+        What ``summary.json`` holds: ``family``, ``settings`` and, per kind,
+        :func:`summarise_kind`'s result with ``scenes``.
+
+    Returns
+    -------
+    str
+        Markdown text; rates in percent.
+    """
     s = summary["settings"]
     lines = [f"# Generated scenes, {summary['family']} family",
              "",
@@ -166,7 +180,15 @@ def format_benchmark_table(summary: dict[str, Any]) -> str:
 
 
 def plot_benchmark(summary: dict[str, Any], path: str | Path) -> None:
-    """Pooled success per cycle, one line per kind with its 95 % Wilson interval as a band."""
+    """Pooled success per cycle, one line per kind with its 95 % Wilson interval as a band.
+
+    Parameters
+    ----------
+    summary
+        As for :func:`format_benchmark_table`.
+    path
+        The PNG file to write (atomically).
+    """
     import matplotlib
 
     matplotlib.use("Agg")

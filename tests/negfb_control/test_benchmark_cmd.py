@@ -154,3 +154,14 @@ def test_kind_all_is_every_kind():
     args = build_parser().parse_args(["benchmark", "scenes", "--kind", "point3d", "point2d", "point3d"])
     assert _kinds(args) == ("point3d", "point2d")
     assert np.all([k in KINDS for k in _kinds(args)])
+
+
+def test_a_run_interrupted_before_its_files_resumes(tmp_path):
+    out = tmp_path / "bench"
+    args = ["benchmark", "scenes", "--kind", "point2d", "--n-scenes", "1", "--trials", "1", "--cycles", "0",
+            "--out", str(out), "--quiet"]
+    (out / "point2d" / "0").mkdir(parents=True)  # killed after making the folder, before writing into it
+    assert main(args) == 2  # not without --resume
+    assert main([*args, "--resume"]) == 0
+    assert load_scene(out / "point2d" / "0" / "scene.toml").name == "point2d_0"
+    assert json.loads((out / "summary.json").read_text())["kinds"]["point2d"]["pooled"]["n"] == [1]
