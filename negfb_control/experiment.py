@@ -39,6 +39,7 @@ from negfb_control.interfaces import Executor, Generator, Learner
 from negfb_control.io import append_jsonl, atomic_write_json, atomic_write_text, output_root
 from negfb_control.persist import LEARNERS, load_policy, save_policy
 from negfb_control.policies import PolicyConfig, build_policy
+from negfb_control.stats import wilson_interval
 
 __all__ = ["ExperimentConfig", "draw_demos", "run_trial", "run_experiment", "summarise", "format_table",
            "MakePolicy"]
@@ -150,7 +151,7 @@ def _run_trial(trial: int, config: ExperimentConfig, pool: DemoSet, make_generat
 
 
 def summarise(config: ExperimentConfig, per_trial: list[list[dict[str, Any]]]) -> dict[str, Any]:
-    """success_rate[c], solved_by[c] and outcome counts per cycle, over all trials."""
+    """success_rate[c] with its 95 % Wilson interval, solved_by[c] and outcome counts per cycle."""
     n_cycles = config.cycles + 1
     success = np.array([[r["success"] for r in recs] for recs in per_trial], dtype=bool)
     statuses = [{} for _ in range(n_cycles)]
@@ -158,8 +159,10 @@ def summarise(config: ExperimentConfig, per_trial: list[list[dict[str, Any]]]) -
         for r in recs:
             statuses[r["cycle"]][r["outcome"]] = statuses[r["cycle"]].get(r["outcome"], 0) + 1
     solved = np.logical_or.accumulate(success, axis=1)
-    return {"config": config.to_json(), "n_trials": len(per_trial),
+    n = len(per_trial)
+    return {"config": config.to_json(), "n_trials": n,
             "success_rate": success.mean(axis=0).round(6).tolist(),
+            "success_interval": [[round(v, 6) for v in wilson_interval(int(k), n)] for k in success.sum(axis=0)],
             "solved_by": solved.mean(axis=0).round(6).tolist(),
             "outcomes": statuses,
             "policy_bytes_final": int(np.median([recs[-1]["policy_bytes"] for recs in per_trial]))}
@@ -298,10 +301,14 @@ def _rebuild_log(out: Path, config: ExperimentConfig) -> None:
 
 
 def format_table(results: dict[str, Any]) -> str:
-    """A markdown table of success rate and solved-by per cycle."""
+    """A markdown table of success rate (with its 95 % Wilson interval) and solved-by per cycle."""
     rate, solved = results["success_rate"], results["solved_by"]
     head = "| cycle | " + " | ".join(str(c) for c in range(len(rate))) + " |"
     sep = "|---|" + "---|" * len(rate)
     row1 = "| success rate | " + " | ".join(f"{100 * r:.0f} %" for r in rate) + " |"
-    row2 = "| solved by then | " + " | ".join(f"{100 * s:.0f} %" for s in solved) + " |"
-    return "\n".join([head, sep, row1, row2])
+    rows = [head, sep, row1]
+    if "success_interval" in results:
+        rows.append(f"| 95 % interval ({results['n_trials']} trials) | "
+                    + " | ".join(f"{100 * lo:.0f} to {100 * hi:.0f}" for lo, hi in results["success_interval"]) + " |")
+    rows.append("| solved by then | " + " | ".join(f"{100 * s:.0f} %" for s in solved) + " |")
+    return "\n".join(rows)

@@ -23,17 +23,30 @@ def save_png(fig, path: str | Path) -> None:  # noqa: ANN001 (a matplotlib Figur
     atomic_write_bytes(path, buf.getvalue())
 
 
+def _cell(results: dict[str, Any], key: str, c: int) -> str:
+    value = f"{100 * results[key][c]:.0f}"
+    interval = results.get("success_interval") if key == "success_rate" else None
+    if interval is None:
+        return value
+    lo, hi = interval[c]
+    return f"{value} ({100 * lo:.0f}-{100 * hi:.0f})"
+
+
 def comparison_table(rows: list[tuple[str, dict[str, Any]]], key: str = "success_rate") -> str:
-    """A markdown table: one row per (label, results), one column per cycle, in percent."""
+    """A markdown table: one row per (label, results), one column per cycle, in percent.
+
+    Success rates carry their 95 % Wilson interval in parentheses where the results hold it.
+    """
     n = max(len(r[key]) for _, r in rows)
     head = "| run | " + " | ".join(f"c{c}" for c in range(n)) + " |"
     sep = "|---|" + "---:|" * n
-    body = ["| " + label + " | " + " | ".join(f"{100 * v:.0f}" for v in r[key]) + " |" for label, r in rows]
+    body = ["| " + label + " | " + " | ".join(_cell(r, key, c) for c in range(len(r[key]))) + " |"
+            for label, r in rows]
     return "\n".join([head, sep, *body])
 
 
 def plot_success(rows: list[tuple[str, dict[str, Any]]], path: str | Path, title: str) -> None:
-    """Success rate per cycle, one line per run, written as PNG (atomically)."""
+    """Success rate per cycle, one line per run with its 95 % interval as a band, written as PNG."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -51,6 +64,10 @@ def plot_success(rows: list[tuple[str, dict[str, Any]]], path: str | Path, title
         v = variants.index(label.split(",")[1].strip() if "," in label else "")
         ax.plot(range(len(rate)), [100 * x for x in rate], color=f"C{m % 10}", linestyle=styles[v % 4],
                 marker=markers[v % 4], ms=4, label=label)
+        if "success_interval" in r:  # the 95 % Wilson interval as a band
+            lo, hi = zip(*r["success_interval"], strict=True)
+            ax.fill_between(range(len(rate)), [100 * x for x in lo], [100 * x for x in hi], color=f"C{m % 10}",
+                            alpha=0.12, linewidth=0)
     ax.set_xlabel("feedback cycle")
     ax.set_ylabel("success rate (%)")
     ax.set_ylim(-3, 103)
