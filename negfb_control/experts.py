@@ -101,7 +101,10 @@ def fit_positive_expert(demos: DemoSet, n_components: int, readout: str,
     z = z[np.lexsort(z.T[::-1])]
     gmm = fit_gmm(z, n_components, random_state, max_iter=max_iter, reg_covar=reg_covar)
     scale = z.std(axis=0)
-    return PositiveExpert(gmm, readout, np.where(scale > 1e-12, scale, 1.0))
+    # a flat axis (every demonstration at one height) takes the largest spatial spread, not
+    # an absolute unit: the policy's units stay the scene's own, whatever their scale
+    flat_unit = max(float(scale[1:].max()), np.finfo(float).tiny)
+    return PositiveExpert(gmm, readout, np.where(scale > 1e-12 * flat_unit, scale, flat_unit))
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,10 @@ standard deviations: one number, so the smoothness stays isotropic as in DESIGN.
 ``peak_k`` the peak of p+ at t_k (:mod:`planners.density`); DESIGN's lambda is
 ``smoothness (n-1)^4 / s^2``.
 The positions are bounded to the policy's grid box. IPOPT (exact Hessian, MUMPS) solves
-it from a seeded draw of the policy (``negfb_control.sampling.SampleGenerator``).
+it from a seeded draw of the policy (``negfb_control.sampling.SampleGenerator``), over
+the knots in normalised units, ``x = c + s z`` with ``c`` the grid box's centre: its
+tolerances are absolute, so this is what makes a solve the same in millimetres as in
+kilometres.
 
 A solve that does not converge or gives NaN is a result with ``success=False`` and the
 IPOPT status, never an exception.
@@ -284,11 +287,12 @@ def optimise_cartesian(view: PolicyView, start: NDArray[np.float64], goal: NDArr
         n_theta = density.theta.shape[0]
 
         def build() -> tuple[ca.Function, ca.Function]:
-            z = ca.MX.sym("x", d, n - 2)
-            par = ca.MX.sym("p", n_theta * n + 3 * d)
+            z = ca.MX.sym("z", d, n - 2)  # the interior knots in normalised units: x = centre + length z
+            par = ca.MX.sym("p", n_theta * n + 4 * d + 1)
             Theta = ca.reshape(par[:n_theta * n], n_theta, n)
-            s_, g_, inv_s = (par[n_theta * n + i * d:n_theta * n + (i + 1) * d] for i in range(3))
-            X = ca.horzcat(s_, z, g_)
+            s_, g_, inv_s, centre = (par[n_theta * n + i * d:n_theta * n + (i + 1) * d] for i in range(4))
+            length = par[n_theta * n + 4 * d]
+            X = ca.horzcat(s_, ca.repmat(centre, 1, n - 2) + length * z, g_)
             J, nll, smooth = path_cost(density, X, Theta, inv_s, cfg.smoothness, cfg.eps)
             zv = ca.vec(z)
             solver = ca.nlpsol("cartesian", "ipopt", {"x": zv, "p": par, "f": J}, ipopt_options(cfg))
@@ -300,18 +304,21 @@ def optimise_cartesian(view: PolicyView, start: NDArray[np.float64], goal: NDArr
         return OptimiseResult(False, f"error: {type(exc).__name__}: {exc}", x0, t, float("nan"), 0, 0.0,
                               time.perf_counter() - t0, x0)
     build_s = time.perf_counter() - t0
-    par = np.concatenate([density.theta.ravel(order="F"), start, goal, np.full(d, 1.0 / path_scale(view))])
-    lbx = np.tile(lo, n - 2)
-    ubx = np.tile(hi, n - 2)
-    z0 = x0[1:-1].ravel()  # (n-2, d) row-major == the columns of z (d, n-2), stacked by ca.vec
+    length = path_scale(view)
+    centre = 0.5 * (lo + hi)
+    par = np.concatenate([density.theta.ravel(order="F"), start, goal, np.full(d, 1.0 / length), centre, [length]])
+    lbx = np.tile((lo - centre) / length, n - 2)
+    ubx = np.tile((hi - centre) / length, n - 2)
+    z0 = ((x0[1:-1] - centre) / length).ravel()  # (n-2, d) row-major == the columns of z (d, n-2), by ca.vec
     accepted = SUCCESS_STATUSES if cfg.accept_acceptable else SUCCESS_STATUSES[:1]
     info = dict(density.info, solver_cached=cached)
-    return _solve(solver, parts, z0, par, lbx, ubx, start, goal, t, x0, build_s, info, accepted)
+    return _solve(solver, parts, z0, par, lbx, ubx, start, goal, t, x0, build_s, info, accepted, centre, length)
 
 
 def _solve(solver: ca.Function, parts: ca.Function, z0: NDArray, par: NDArray, lbx: NDArray, ubx: NDArray,
            start: NDArray, goal: NDArray, t: NDArray, x0: NDArray, build_s: float,
-           info: dict[str, Any], accepted: tuple[str, ...] = SUCCESS_STATUSES) -> OptimiseResult:
+           info: dict[str, Any], accepted: tuple[str, ...] = SUCCESS_STATUSES, centre: NDArray | float = 0.0,
+           length: float = 1.0) -> OptimiseResult:
     d = len(start)
     try:
         t0, c0 = time.perf_counter(), time.process_time()
@@ -324,7 +331,7 @@ def _solve(solver: ca.Function, parts: ca.Function, z0: NDArray, par: NDArray, l
     except Exception as exc:  # noqa: BLE001 -- IPOPT errors are reported outcomes
         return OptimiseResult(False, f"error: {type(exc).__name__}: {exc}", x0, t, float("nan"), 0, 0.0, build_s, x0,
                               dict(info))
-    x = np.vstack([start, z.reshape(-1, d), goal])
+    x = np.vstack([start, centre + length * z.reshape(-1, d), goal])
     J, nll, smooth = (float(v) for v in parts(z, par))
     finite = bool(np.all(np.isfinite(x)) and np.isfinite(J))
     if not finite:
