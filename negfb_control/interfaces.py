@@ -59,6 +59,7 @@ class Outcome:
     where: dict[str, Any] = field(default_factory=dict)
     min_clearance: float = float("nan")
     details: dict[str, Any] = field(default_factory=dict)
+    manual_range: tuple[int, int] | None = None
 
     def __post_init__(self) -> None:
         if self.status not in OUTCOME_STATUSES:

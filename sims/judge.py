@@ -7,9 +7,9 @@ of the planned trajectory. The person's verdict replaces the automatic one:
 
 - "yes": ``"success"``;
 - "no": the automatic failure status if there was one, else ``"execution_failed"``, with
-  ``where["judge"] = "human"`` and, if a part was named, ``where["manual_range"] =
-  [start, stop)`` (sample indices of ``plan.trajectory``) for the ``manual`` selection
-  (``policy.add_failure(trajectory, manual_range)``).
+  ``where["judge"] = "human"`` and, if a part was named, ``Outcome.manual_range =
+  (start, stop)`` (sample indices ``[start, stop)`` of ``plan.trajectory``) for the
+  ``manual`` selection (``policy.add_failure(trajectory, manual_range)``).
 
 The automatic verdict stays in ``details["auto_status"]``. Public API:
 :class:`HumanJudgeExecutor`, :func:`make_judged_executor`, :func:`parse_phase_range`.
@@ -89,18 +89,17 @@ class HumanJudgeExecutor:
             return Outcome("success", {}, auto.min_clearance, details)
         n = len(plan.trajectory.t) if plan.trajectory is not None else 0
         where = dict(auto.where, judge="human")
+        manual: tuple[int, int] | None = None
         while n > 1:
             text = self.ask("Which part failed? phase range a-b in [0, 1], blank to let the selection choose: ")
             try:
-                rng = parse_phase_range(text, n)
+                manual = parse_phase_range(text, n)
             except ValueError as exc:
                 self.say(str(exc))
                 continue
-            if rng is not None:
-                where["manual_range"] = list(rng)
             break
         status = auto.status if not auto.success else "execution_failed"
-        return Outcome(status, where, auto.min_clearance, details)
+        return Outcome(status, where, auto.min_clearance, details, manual_range=manual)
 
 
 def make_judged_executor(scene: Scene, judge: str = "auto", **kwargs: Any) -> Executor:

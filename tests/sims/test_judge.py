@@ -41,7 +41,8 @@ def test_phase_range():
 def test_person_overrules_a_success_and_names_the_part():
     judge, said = _judge(Outcome("success", details={"recording": "r.npz"}), ["maybe", "n", "0.9-0.2", "0.3-0.6"])
     out = judge.execute(_plan())
-    assert out.status == "execution_failed" and out.where["manual_range"] == [3, 7]
+    assert out.status == "execution_failed" and out.manual_range == (3, 7)
+    assert "manual_range" not in out.where  # the learning instruction is a field, not a place
     assert out.details["auto_status"] == "success" and out.where["judge"] == "human"
     assert any("y or n" in s for s in said)
 
@@ -49,10 +50,11 @@ def test_person_overrules_a_success_and_names_the_part():
 def test_person_accepts_a_collision():
     judge, _ = _judge(Outcome("collision", {"body": "panda_hand"}, details={"recording": "r.npz"}), ["y"])
     out = judge.execute(_plan())
-    assert out.success and out.details["auto_status"] == "collision"
+    assert out.success and out.details["auto_status"] == "collision" and out.manual_range is None
 
 
 def test_failure_without_a_part_keeps_the_automatic_status():
     judge, _ = _judge(Outcome("collision", {"body": "cube"}, details={"recording": "r.npz"}), ["no", ""])
     out = judge.execute(_plan())
-    assert out.status == "collision" and "manual_range" not in out.where
+    assert out.status == "collision" and out.manual_range is None and "manual_range" not in out.where
+    assert out.where == {"body": "cube", "judge": "human"}
