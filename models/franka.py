@@ -12,8 +12,9 @@ z along the approach direction, y along which the fingers close). ``X_WT`` is a 
 
 Configurations: the Pinocchio model has ``nq = 9`` (7 arm joints, then the two finger
 joints, each finger's distance from the centre in metres). Functions here and in
-:mod:`models.kinematics` accept an arm configuration of length 7 (the fingers are then at
-``finger_opening``) or a full one of length 9.
+:mod:`models.fk`, :mod:`models.symbolic_fk` and :mod:`models.ik` accept an arm
+configuration of length 7 (the fingers are then at ``finger_opening``) or a full one of
+length 9.
 
 Public API
 ----------

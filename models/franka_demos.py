@@ -11,7 +11,7 @@ pose. Human-like variation:
   sample times (uneven time stamps);
 - sensor-like noise (``noise_sigma``) on the recorded positions, zero at the ends.
 
-Each path is turned into a joint path by IK (:func:`models.kinematics.solve_ik_path`) with
+Each path is turned into a joint path by IK (:func:`models.ik.solve_ik_path`) with
 the grasp orientation ``R_WT`` held, and verified with the collision checker
 (:class:`models.franka_world.FrankaWorld`, the cube attached); a draw that IK cannot follow
 within ``IKConfig.tol_position``, or that touches anything or comes closer than
@@ -36,7 +36,7 @@ from scipy.interpolate import PchipInterpolator
 from models.franka import load_panda
 from models.franka_task import FrankaTask, franka_task
 from models.franka_world import FrankaWorld, PathCheckResult, WorldConfig
-from models.kinematics import IKConfig, solve_ik, solve_ik_path
+from models.ik import IKConfig, solve_ik, solve_ik_path
 from negfb_control.data import DemoSet, Trajectory, save_demos
 from negfb_control.io import atomic_write_bytes
 from negfb_control.scene import Scene

@@ -33,7 +33,7 @@ import numpy as np
 from models.franka_demos import make_franka_world
 from models.franka_task import franka_task
 from models.franka_world import FrankaWorld, WorldConfig
-from models.kinematics import solve_ik, solve_ik_path
+from models.ik import solve_ik, solve_ik_path
 from negfb_control.interfaces import Outcome, Plan
 from negfb_control.scene import Scene
 

@@ -34,7 +34,7 @@ bounds the neighbouring configurations (``d - |cumulative D|``, conservative adv
 then bisection with exact distances down to ``WorldConfig.resolution``. Hence nothing is
 skipped: a contact deeper than ``resolution`` (default 0.1 mm) anywhere along the
 interpolated path is found. The first contact is bisected to where it begins. The
-configurations are posed by :class:`models.kinematics.JointChain`, Pinocchio's kinematics
+configurations are posed by :class:`models.fk.JointChain`, Pinocchio's kinematics
 composed in numpy (tested equal to ``pinocchio.updateGeometryPlacements`` to 1e-12 m);
 single configurations (:meth:`FrankaWorld.check_configuration`) are posed by Pinocchio.
 
@@ -62,13 +62,13 @@ import pinocchio as pin
 import trimesh
 from numpy.typing import NDArray
 
+from models.fk import JointChain
 from models.franka import (
     DEFAULT_FINGER_OPENING,
     N_ARM,
     load_panda,
     validate_configuration,
 )
-from models.kinematics import JointChain
 from negfb_control.scene import Obstacle, Scene
 
 __all__ = [

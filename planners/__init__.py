@@ -16,7 +16,7 @@ Modules
   NW, a cubic B-spline of the grid for MoE.
 - :mod:`planners.cartesian` -- point robots (2-D and 3-D): :func:`optimise_cartesian`.
 - :mod:`planners.joint_space` -- the Franka: joint positions as decision variables, the
-  tool position by the symbolic FK of ``models.kinematics``, joint limits, grasp
+  tool position by the symbolic FK of ``models.symbolic_fk``, joint limits, grasp
   orientation and posture terms; :func:`time_path` times it within the limits.
 - :mod:`planners.generator` -- :class:`OptimiseGenerator`, ``FrankaOptimiseGenerator`` and
   :func:`make_optimise_generator` (``negfb --generator optimise``).

@@ -4,7 +4,7 @@ Decision variables: the joint positions q_1 .. q_{n-1} (7 each) at the knots
 t_k = k / (n - 1); q_0 is the start configuration (IK of the pick pose with the grasp
 orientation, solved once to 1e-9 m), so the start is kept exactly. The end-effector
 (tool = cube centre) position p(q) and rotation R(q) are the symbolic forward kinematics
-of ``models.kinematics.tool_fk_function`` (Pinocchio's model composed in CasADi). Cost
+of ``models.symbolic_fk.tool_fk_function`` (Pinocchio's model composed in CasADi). Cost
 (per knot, as in :mod:`planners.cartesian`):
 
     J / n = (1/n) sum_k -log(pi*(p(q_k) | t_k) / peak_k + eps)                  policy
@@ -145,7 +145,8 @@ class FrankaOptimiser:
                  joint_config: JointConfig | None = None) -> None:
         from models.franka import joint_limits, load_panda
         from models.franka_task import franka_task
-        from models.kinematics import IKConfig, solve_ik, tool_fk_function
+        from models.ik import IKConfig, solve_ik
+        from models.symbolic_fk import tool_fk_function
 
         self.scene = scene
         self.task = franka_task(scene)
@@ -172,7 +173,7 @@ class FrankaOptimiser:
         """A joint path (n, 7) following the Cartesian path ``p`` (n, 3) with the grasp
         orientation (damped least squares from the start configuration); unreachable points
         keep the best configuration found."""
-        from models.kinematics import IKConfig, solve_ik_path
+        from models.ik import IKConfig, solve_ik_path
 
         res = solve_ik_path(self.model, p, self.task.R_WT, q_start=self.q_start,
                             config=IKConfig(max_iters=50, n_restarts=0),

@@ -67,9 +67,10 @@ from pydrake.multibody.tree import BodyIndex
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import EventStatus
 
+from models.fk import JointChain
 from models.franka import joint_limits, load_panda
 from models.franka_executor import FrankaCheckExecutor
-from models.kinematics import JointChain, solve_ik, solve_ik_path
+from models.ik import solve_ik, solve_ik_path
 from negfb_control.interfaces import Outcome, Plan
 from negfb_control.scene import Scene
 from sims.drake_scene import DrakeSceneConfig, SimDiagram, build_diagram

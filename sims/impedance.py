@@ -389,7 +389,7 @@ class PathReference(TrajectorySource):
 
     :meth:`set_path` samples, at every control tick, a clamped cubic spline of the joint
     path (zero velocity at both ends), and from it the tool pose (forward kinematics of
-    the same robot, :class:`models.kinematics.JointChain`) and velocity (finite
+    the same robot, :class:`models.fk.JointChain`) and velocity (finite
     differences); after the last time the final sample is held. The finger target and the
     "held" flag follow a schedule (:meth:`set_path` arguments). Output ``reference``
     (:data:`REF_SIZE`) is the table's nearest tick, a Drake ``TrajectorySource`` (C++) of
@@ -417,8 +417,8 @@ class PathReference(TrajectorySource):
         from scipy.spatial.transform import Rotation
 
         if chain is None:
+            from models.fk import JointChain
             from models.franka import load_panda
-            from models.kinematics import JointChain
 
             chain = JointChain(load_panda()[0])
         times = np.asarray(times, dtype=float) - float(times[0])

@@ -8,7 +8,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from models.franka_demos import DemoConfig, draw_cartesian_path, save_franka_demos
-from models.kinematics import solve_ik, solve_ik_path
+from models.ik import solve_ik, solve_ik_path
 from negfb_control.data import load_demos
 
 IK_TOL = 1e-4  # m: the requirement

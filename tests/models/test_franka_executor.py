@@ -7,7 +7,7 @@ import pytest
 
 from models.franka import READY_Q
 from models.franka_executor import FrankaCheckExecutor
-from models.kinematics import solve_ik, solve_ik_path
+from models.ik import solve_ik, solve_ik_path
 from negfb_control.data import Trajectory
 from negfb_control.interfaces import Executor, Plan
 

@@ -9,6 +9,7 @@ import trimesh
 from numpy.testing import assert_allclose
 from scipy.spatial import ConvexHull
 
+from models.fk import JointChain
 from models.franka import READY_Q, ConfigurationError, full_configuration
 from models.franka_world import (
     FrankaWorld,
@@ -17,7 +18,7 @@ from models.franka_world import (
     load_convex_mesh,
     obstacle_geometry,
 )
-from models.kinematics import JointChain, solve_ik, solve_ik_path
+from models.ik import solve_ik, solve_ik_path
 from negfb_control.scene import Obstacle
 
 DIST_TOL = 1e-6  # m: GJK/EPA on convex shapes against closed forms (we see ~1e-9 near contact)

@@ -65,7 +65,7 @@ def test_joint_path_keeps_start_goal_limits_and_the_grasp(franka, solved):
     a = np.diff(np.vstack([np.zeros((1, 7)), v, np.zeros((1, 7))]), axis=0) / h
     assert np.all(np.abs(a) <= lim.acceleration + 1e-9)
     # the grasp orientation is kept (a cost, not a constraint): within a few degrees
-    from models.kinematics import forward_kinematics
+    from models.fk import forward_kinematics
 
     for q in result.q[::7]:
         R = forward_kinematics(opt.model, q)[:3, :3]

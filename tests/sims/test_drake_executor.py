@@ -27,7 +27,7 @@ def straight_plan(scene, demo_paths):
     """Pick to place along a low arc straight through the box: a collision."""
     from models.franka import load_panda
     from models.franka_task import franka_task
-    from models.kinematics import solve_ik_path
+    from models.ik import solve_ik_path
 
     task = franka_task(scene)
     x = np.linspace(scene.start, scene.goal, 40)

@@ -47,8 +47,8 @@ def test_scene_obstacles_and_cube(sim, scene):
 
 
 def test_tool_pose_matches_pinocchio(sim, rng):
+    from models.fk import forward_kinematics
     from models.franka import load_panda
-    from models.kinematics import forward_kinematics
 
     model = load_panda()[0]
     plant = sim.plant

@@ -151,7 +151,7 @@ def test_holds_a_pose_under_gravity(sim, scene):
     """Closed loop: a constant reference at the start pose is held within a millimetre."""
     from pydrake.systems.analysis import Simulator
 
-    from models.kinematics import solve_ik
+    from models.ik import solve_ik
 
     task = sim.task
     from models.franka import load_panda

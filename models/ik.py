@@ -1,26 +1,13 @@
-"""Kinematics of the Panda: Pinocchio FK and Jacobians, the same FK as CasADi and batched
-numpy expressions built from the ``pin.Model``, and inverse kinematics.
+"""Inverse kinematics of the Panda: damped least squares within the joint limits.
 
-Notation as in :mod:`models.franka`: ``X_WT`` (4, 4) the pose of the tool frame in the
-world, ``p_WT`` (3,) its position in metres, ``R_WT`` (3, 3) its rotation. Jacobians
-``J_WT`` are (6, nv) with rows [linear; angular], expressed in world-aligned axes at the
-frame origin (Pinocchio's ``LOCAL_WORLD_ALIGNED``; Drake orders the rows the other way).
+:func:`solve_ik` places the tool frame at a position ``p_WT`` (3,), m, and optionally a
+rotation ``R_WT`` (3, 3); :func:`solve_ik_path` follows a Cartesian path (n_points, 3)
+keeping the posture continuous. Joint angles in radians; configurations are arm
+configurations (7,) (the fingers are held at ``finger_opening``, m). Unreachable targets
+give a result with ``success`` and ``status``, never an exception.
 
-The symbolic FK composes, joint by joint, the parent's pose, the joint placement
-(``model.jointPlacements``) and the joint motion about or along its axis (read from the
-model by moving each joint alone), exactly as Pinocchio does; it exists because the ``pin``
-wheel has no ``pinocchio.casadi``. :class:`JointChain` is the same composition in numpy,
-vectorised over many configurations (the collision checker's broad phase uses it).
-
-Public API (used by ``planners`` and ``sims``)
-----------------------------------------------
-- :func:`forward_kinematics`, :func:`tool_position`, :func:`frame_jacobian`.
-- :func:`casadi_fk` -> ``casadi.Function`` ``q (n_q_in,) -> p_W<F> (3,1), R_W<F> (3,3)``
-  per frame; :func:`tool_fk_function` -> ``fk(q7) -> (p_WT, R_WT)``.
-- :class:`JointChain` (batched numpy FK).
-- :class:`IKConfig`, :func:`solve_ik` -> :class:`IKResult`, :func:`solve_ik_path` ->
-  :class:`IKPathResult` (damped least squares with joint limits; a result with
-  ``success`` and ``status`` for unreachable targets, never an exception).
+Public API: :class:`IKConfig`, :func:`solve_ik` -> :class:`IKResult`,
+:func:`solve_ik_path` -> :class:`IKPathResult`.
 
 Reference: Sugihara, "Solvability-unconcerned inverse kinematics by the Levenberg-Marquardt
 method", IEEE T-RO 2011 (the damping), Nakamura 1991 (null-space posture task).
@@ -30,233 +17,15 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any
 
-import casadi as ca
 import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
-from models.franka import (
-    DEFAULT_FINGER_OPENING,
-    N_ARM,
-    READY_Q,
-    TOOL_FRAME,
-    ConfigurationError,
-    full_configuration,
-)
+from models.fk import frame_id, joint_specs
+from models.franka import DEFAULT_FINGER_OPENING, N_ARM, READY_Q, TOOL_FRAME, full_configuration
 
-__all__ = [
-    "forward_kinematics",
-    "tool_position",
-    "frame_jacobian",
-    "JointSpec",
-    "JointChain",
-    "casadi_fk",
-    "tool_fk_function",
-    "IKConfig",
-    "IKResult",
-    "IKPathResult",
-    "solve_ik",
-    "solve_ik_path",
-]
-
-
-def _frame_id(model: pin.Model, frame: str) -> int:
-    fid = model.getFrameId(frame)
-    if fid >= model.nframes:
-        raise ValueError(f"the model has no frame {frame!r}")
-    return fid
-
-
-def forward_kinematics(
-    model: pin.Model,
-    q: NDArray[np.float64],
-    frame: str = TOOL_FRAME,
-    data: pin.Data | None = None,
-) -> NDArray[np.float64]:
-    """Pose ``X_WF`` (4, 4) of ``frame`` at configuration ``q`` ((7,) or (9,), rad/m)."""
-    data = data or model.createData()
-    qf = full_configuration(model, q)
-    fid = _frame_id(model, frame)
-    pin.forwardKinematics(model, data, qf)
-    return pin.updateFramePlacement(model, data, fid).homogeneous.copy()
-
-
-def tool_position(
-    model: pin.Model, q: NDArray[np.float64], data: pin.Data | None = None
-) -> NDArray[np.float64]:
-    """Position ``p_WT`` (3,) of the tool frame, in metres."""
-    return forward_kinematics(model, q, TOOL_FRAME, data)[:3, 3]
-
-
-def frame_jacobian(
-    model: pin.Model,
-    q: NDArray[np.float64],
-    frame: str = TOOL_FRAME,
-    data: pin.Data | None = None,
-) -> NDArray[np.float64]:
-    """Jacobian ``J_WF`` (6, nv), rows [linear; angular], world-aligned at the frame origin."""
-    data = data or model.createData()
-    qf = full_configuration(model, q)
-    return pin.computeFrameJacobian(
-        model, data, qf, _frame_id(model, frame), pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-    ).copy()
-
-
-# --------------------------------------------------------------------------- joint chain
-
-
-@dataclass(frozen=True)
-class JointSpec:
-    """One 1-DoF joint: ``kind`` ``"revolute"`` or ``"prismatic"``, unit ``axis`` (3,) in
-    the joint frame, ``placement`` (4, 4) in the parent joint frame, ``idx_q``."""
-
-    name: str
-    parent: int
-    placement: NDArray[np.float64]
-    kind: str
-    axis: NDArray[np.float64]
-    idx_q: int
-
-
-def _joint_specs(model: pin.Model) -> list[JointSpec]:
-    """Read each joint's kind and axis by moving it alone (Pinocchio's own joint models)."""
-    specs = []
-    data = model.createData()
-    theta = 0.5
-    for j in range(1, model.njoints):
-        jm = model.joints[j]
-        if jm.nq != 1 or jm.nv != 1:
-            raise NotImplementedError(f"joint {model.names[j]} has nq={jm.nq}: only 1-DoF joints are supported")
-        q = pin.neutral(model)
-        q[jm.idx_q] = theta
-        pin.forwardKinematics(model, data, q)
-        M = model.jointPlacements[j]
-        motion = M.inverse() * data.liMi[j]
-        rot_angle = np.linalg.norm(pin.log3(motion.rotation))
-        if rot_angle > 1e-12:
-            kind, axis = "revolute", pin.log3(motion.rotation) / theta
-        else:
-            kind, axis = "prismatic", motion.translation / theta
-        axis = axis / np.linalg.norm(axis)
-        # snap axis-aligned axes so that the symbolic FK is exact
-        axis = np.where(np.abs(axis) < 1e-12, 0.0, axis)
-        axis = np.where(np.abs(np.abs(axis) - 1.0) < 1e-12, np.sign(axis), axis)
-        specs.append(JointSpec(model.names[j], int(model.parents[j]), M.homogeneous.copy(), kind, axis, int(jm.idx_q)))
-    return specs
-
-
-def _skew(a: NDArray[np.float64]) -> NDArray[np.float64]:
-    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
-
-
-class JointChain:
-    """Pinocchio's forward kinematics in numpy, vectorised over configurations.
-
-    ``joint_poses(Q)`` for ``Q`` of shape (n, nq) returns ``X_WJ`` (n, njoints, 4, 4) with
-    index 0 the world; ``frame_poses(Q, frames)`` returns (n, len(frames), 4, 4).
-    """
-
-    def __init__(self, model: pin.Model) -> None:
-        self.model = model
-        self.specs = _joint_specs(model)
-        self.nq = model.nq
-        self._K = [_skew(s.axis) for s in self.specs]
-        self._K2 = [k @ k for k in self._K]
-
-    def joint_poses(self, Q: NDArray[np.float64]) -> NDArray[np.float64]:
-        Q = np.atleast_2d(np.asarray(Q, dtype=float))
-        if Q.shape[1] != self.nq:
-            raise ConfigurationError(f"JointChain needs configurations of length {self.nq}, got {Q.shape}")
-        n = len(Q)
-        X = np.empty((n, len(self.specs) + 1, 4, 4))
-        X[:, 0] = np.eye(4)
-        for j, s in enumerate(self.specs, start=1):
-            qj = Q[:, s.idx_q]
-            motion = np.zeros((n, 4, 4))
-            motion[:, 3, 3] = 1.0
-            if s.kind == "revolute":
-                sn, cs = np.sin(qj), np.cos(qj)
-                motion[:, :3, :3] = (
-                    np.eye(3) + sn[:, None, None] * self._K[j - 1] + (1.0 - cs)[:, None, None] * self._K2[j - 1]
-                )
-            else:
-                motion[:, :3, :3] = np.eye(3)
-                motion[:, :3, 3] = qj[:, None] * s.axis
-            X[:, j] = X[:, s.parent] @ (s.placement @ motion)
-        return X
-
-    def frame_poses(self, Q: NDArray[np.float64], frames: list[str] | tuple[str, ...]) -> NDArray[np.float64]:
-        X = self.joint_poses(Q)
-        out = np.empty((len(X), len(frames), 4, 4))
-        for i, name in enumerate(frames):
-            f = self.model.frames[_frame_id(self.model, name)]
-            out[:, i] = X[:, f.parentJoint] @ f.placement.homogeneous
-        return out
-
-
-# --------------------------------------------------------------------------- CasADi FK
-
-
-def casadi_fk(
-    model: pin.Model,
-    frames: tuple[str, ...] = (TOOL_FRAME,),
-    n_q_in: int = N_ARM,
-    finger_opening: float = DEFAULT_FINGER_OPENING,
-    name: str = "fk",
-) -> ca.Function:
-    """Symbolic forward kinematics of ``frames`` as a CasADi function (SX graph).
-
-    Parameters
-    ----------
-    n_q_in
-        Length of the input ``q``: 7 (arm; finger joints fixed at ``finger_opening``) or
-        ``model.nq``.
-
-    Returns
-    -------
-    casadi.Function
-        ``name(q) -> (p_W<F1> (3,1), R_W<F1> (3,3), p_W<F2>, ...)``; outputs named
-        ``p_<frame>`` and ``R_<frame>``.
-    """
-    if n_q_in not in (N_ARM, model.nq):
-        raise ValueError(f"n_q_in must be {N_ARM} or {model.nq}, got {n_q_in}")
-    q = ca.SX.sym("q", n_q_in)
-    q_all = [q[i] if i < n_q_in else finger_opening for i in range(model.nq)]
-    specs = _joint_specs(model)
-    R_W: list[Any] = [ca.SX.eye(3)]
-    p_W: list[Any] = [ca.SX.zeros(3, 1)]
-    for s in specs:
-        Rp, pp = R_W[s.parent], p_W[s.parent]
-        R_J = Rp @ ca.DM(s.placement[:3, :3])
-        p_J = pp + Rp @ ca.DM(s.placement[:3, 3])
-        qj = q_all[s.idx_q]
-        if s.kind == "revolute":
-            K = ca.DM(_skew(s.axis))
-            R_J = R_J @ (ca.DM.eye(3) + ca.sin(qj) * K + (1 - ca.cos(qj)) * (K @ K))
-        else:
-            p_J = p_J + R_J @ (ca.DM(s.axis) * qj)
-        R_W.append(R_J)
-        p_W.append(p_J)
-    outputs, names = [], []
-    for fname in frames:
-        f = model.frames[_frame_id(model, fname)]
-        Rj, pj = R_W[f.parentJoint], p_W[f.parentJoint]
-        outputs += [pj + Rj @ ca.DM(f.placement.translation), Rj @ ca.DM(f.placement.rotation)]
-        names += [f"p_{fname}", f"R_{fname}"]
-    return ca.Function(name, [q], outputs, ["q"], names)
-
-
-def tool_fk_function(model: pin.Model) -> ca.Function:
-    """``fk(q7) -> (p_WT (3,1), R_WT (3,3))``, the tool frame's pose as a CasADi function."""
-    f = casadi_fk(model, (TOOL_FRAME,), N_ARM, name="tool_fk")
-    q = ca.SX.sym("q", N_ARM)
-    p, R = f(q)
-    return ca.Function("tool_fk", [q], [p, R], ["q"], ["p_WT", "R_WT"])
-
-
-# --------------------------------------------------------------------------- IK
+__all__ = ["IKConfig", "IKResult", "IKPathResult", "solve_ik", "solve_ik_path"]
 
 
 @dataclass(frozen=True)
@@ -337,12 +106,12 @@ class _IKSolver:
         self.model = model
         self.cfg = config
         self.data = data or model.createData()
-        self.fid = _frame_id(model, frame)
+        self.fid = frame_id(model, frame)
         self.lo = model.lowerPositionLimit[:N_ARM] + config.limit_margin
         self.hi = model.upperPositionLimit[:N_ARM] - config.limit_margin
         self.finger = np.full(model.nq - N_ARM, finger_opening)
         # reach bound: distance from the shoulder (joint 2) to the tool, by the triangle inequality
-        chain = _joint_specs(model)
+        chain = joint_specs(model)
         f = model.frames[self.fid]
         self.shoulder = chain[0].placement[:3, 3] + chain[1].placement[:3, 3]
         self.reach = sum(np.linalg.norm(s.placement[:3, 3]) for s in chain[2:N_ARM]) + np.linalg.norm(
