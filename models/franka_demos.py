@@ -34,8 +34,9 @@ from numpy.typing import NDArray
 from scipy.interpolate import PchipInterpolator
 
 from models.franka import load_panda
+from models.franka_path_check import PathCheckResult
 from models.franka_task import FrankaTask, franka_task
-from models.franka_world import FrankaWorld, PathCheckResult, WorldConfig
+from models.franka_world import FrankaWorld, WorldConfig
 from models.ik import IKConfig, solve_ik, solve_ik_path
 from negfb_control.data import DemoSet, Trajectory, save_demos
 from negfb_control.io import atomic_write_bytes

@@ -14,8 +14,8 @@ turned into a joint path by IK with the grasp orientation, from the pick posture
   extras: ``kind``, ``fraction``, ``distance``, ``witness``);
 - ``"missed_goal"``: ``where = {"distance"}`` (m, from the place pose);
 - ``"success"``;
-- ``"execution_failed"``: no joint path, a malformed one, or one outside the joint limits
-  (``where = {"reason", ...}``);
+- ``"execution_failed"``: no joint path, a malformed one, one outside the joint limits, or
+  a check FCL failed on (``where = {"reason", ...}``);
 - ``"generator_failed"``: no path at all and a failure status from the generator (a NaN or
   discarded unconverged solve): ``where = {"status"}``, the generator's (IPOPT's) word.
 
@@ -97,7 +97,7 @@ class FrankaCheckExecutor:
             "check_status": result.status, "n_configurations": result.n_configurations,
             "n_exact": result.n_exact, "check_time_s": result.time_s,
         }
-        if result.status == "joint_limit":
+        if result.status in ("joint_limit", "check_error"):
             return Outcome("execution_failed", {"reason": result.message}, details=details)
         if result.first_contact is not None:
             return Outcome("collision", result.first_contact.as_where(), result.min_distance, details)

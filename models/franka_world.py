@@ -18,43 +18,38 @@ pairs the SRDF does not disable; the object against the arm links (not the hand 
 fingers that hold it). The carried object may rest on the table: for that pair contact
 counts only beyond ``WorldConfig.resting_tolerance`` of penetration.
 
-Path check and its spacing (the guarantee)
-------------------------------------------
-A joint path is piecewise linear between samples. For a joint step ``dq`` no point of a
-body ``b`` moves more than ``D_b(dq) = sum_j R_bj |dq_j|``, where ``R_bj`` bounds the
-distance from joint ``j``'s origin to any point of ``b`` (triangle inequality along the
-chain; 1 for a prismatic joint). Each segment is split so that ``max_b D_b <=
-WorldConfig.max_displacement`` (default 1 cm) between consecutive checked configurations.
-Along a sub-segment of bound ``D`` the distance of a pair cannot drop below
-``max(c_0 - u D, c_1 - (1 - u) D)``, so the pair is certified free when ``c_0 + c_1 > D``
-(``> D_a + D_b`` for two moving bodies), with ``c`` a lower bound on its distance at the
-ends: first bounding spheres (closed form, vectorised over all configurations); then, in
-path order, exact FCL distances where the spheres do not suffice, each of which also
-bounds the neighbouring configurations (``d - |cumulative D|``, conservative advancement);
-then bisection with exact distances down to ``WorldConfig.resolution``. Hence nothing is
-skipped: a contact deeper than ``resolution`` (default 0.1 mm) anywhere along the
-interpolated path is found. The first contact is bisected to where it begins. The
-configurations are posed by :class:`models.fk.JointChain`, Pinocchio's kinematics
-composed in numpy (tested equal to ``pinocchio.updateGeometryPlacements`` to 1e-12 m);
-single configurations (:meth:`FrankaWorld.check_configuration`) are posed by Pinocchio.
+Path check
+----------
+:meth:`FrankaWorld.check_path` is :func:`models.franka_path_check.check_path`: the
+interpolated path, checked with the spacing guarantee explained there, using this world's
+sphere bounds (:meth:`FrankaWorld._lower_bounds`), reach bounds and exact distances.
+Single configurations (:meth:`FrankaWorld.check_configuration`) are posed by Pinocchio.
+
+Every FCL call is guarded: an exception from it (python-fcl turns a C++ exception of a
+shape's constructor into ``RuntimeError``), or a distance that is not finite, becomes an
+:class:`FCLError` naming the geometry or pair, which the path check records as a result
+(status ``"check_error"``). python-fcl 0.7 does not declare ``fcl::distance`` as throwing,
+so a C++ exception inside it would end the process before Python sees it; only a
+binding that declares it (``except +``) would let it reach this guard.
 
 Public API (for ``planners`` and ``sims``)
 ------------------------------------------
 :class:`WorldConfig`, :class:`FrankaWorld` (``from_scene``, ``attach_box``, ``detach``,
 ``tool_positions``, ``body_names``,
 ``check_configuration`` -> :class:`ConfigurationCheck`, ``check_path`` ->
-:class:`PathCheckResult` with ``first_contact`` (:class:`Contact`) and ``min_distance``,
-``displacement_bound``), :func:`obstacle_geometry`, :func:`load_convex_mesh`.
+:class:`models.franka_path_check.PathCheckResult`, ``displacement_bound``),
+:func:`obstacle_geometry`, :func:`load_convex_mesh`, :class:`NotConvexError`,
+:class:`FCLError`.
 """
 
 from __future__ import annotations
 
 import functools
 import math
-import time
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import fcl
 import numpy as np
@@ -71,15 +66,17 @@ from models.franka import (
 )
 from negfb_control.scene import Obstacle, Scene
 
+if TYPE_CHECKING:
+    from models.franka_path_check import PathCheckResult
+
 __all__ = [
     "WorldConfig",
-    "Contact",
     "ConfigurationCheck",
-    "PathCheckResult",
     "FrankaWorld",
     "obstacle_geometry",
     "load_convex_mesh",
     "NotConvexError",
+    "FCLError",
 ]
 
 HULL_VOLUME_TOLERANCE = 5e-4  # relative; the Panda meshes are within 3.4e-4
@@ -87,6 +84,22 @@ HULL_VOLUME_TOLERANCE = 5e-4  # relative; the Panda meshes are within 3.4e-4
 
 class NotConvexError(ValueError):
     """A collision mesh that is not convex (so ``fcl.Convex`` would misrepresent it)."""
+
+
+class FCLError(RuntimeError):
+    """FCL failed: it raised, or gave a distance that is not finite."""
+
+
+_T = TypeVar("_T")
+
+
+def _fcl(what: str, call: Callable[..., _T], *args: Any) -> _T:
+    """``call(*args)``, an FCL call; an exception from it becomes an :class:`FCLError`
+    saying ``what`` was being done."""
+    try:
+        return call(*args)
+    except Exception as exc:
+        raise FCLError(f"FCL failed to {what}: {type(exc).__name__}: {exc}") from exc
 
 
 @dataclass(frozen=True)
@@ -137,33 +150,6 @@ class WorldConfig:
             raise ValueError("WorldConfig.resting_tolerance must be non-negative")
 
 
-@dataclass(frozen=True)
-class Contact:
-    """A contact (or the closest approach) between ``body`` (a link name or the object's
-    name) and ``other`` (an obstacle name, or a link for self-collision), at path sample
-    ``sample`` + ``fraction`` of the way to the next one, time ``t`` (the path's time
-    units). ``distance`` is signed (m, negative = penetration depth); ``point`` the tool
-    position ``p_WT`` (3,) at that instant; ``witness`` the nearest point on the body."""
-
-    body: str
-    other: str
-    kind: str  # "obstacle" | "self"
-    sample: int
-    fraction: float
-    t: float
-    distance: float
-    point: NDArray[np.float64]
-    witness: NDArray[np.float64]
-
-    def as_where(self) -> dict[str, Any]:
-        """The ``Outcome.where`` dictionary: obstacle, body, sample, t, point (+ extras)."""
-        return {
-            "obstacle": self.other, "body": self.body, "sample": self.sample, "t": self.t,
-            "point": self.point.tolist(), "kind": self.kind, "fraction": self.fraction,
-            "distance": self.distance, "witness": self.witness.tolist(),
-        }
-
-
 @dataclass
 class ConfigurationCheck:
     """All pairs at one configuration: ``contacts`` (distance < 0, resting pairs beyond the
@@ -176,32 +162,6 @@ class ConfigurationCheck:
     distances: dict[tuple[str, str], float]
 
 
-@dataclass
-class PathCheckResult:
-    """Verdict on a joint path.
-
-    ``status``: ``"collision_free"``, ``"collision"`` (an obstacle), ``"self_collision"``,
-    ``"joint_limit"`` (``message`` names the sample and joint; not checked further).
-    ``first_contact`` is the earliest contact along the path, located by bisection to
-    1/4096 of a sub-segment (its ``distance`` is then about zero, just inside);
-    ``min_distance`` (m) the smallest obstacle distance over the checked configurations
-    (resting pairs excluded; up to the first contact with ``stop_at_first_contact``), at
-    ``closest``. ``n_configurations`` counts the broad-phase configurations,
-    ``n_exact`` the exact FCL distance queries.
-    """
-
-    success: bool
-    status: str
-    first_contact: Contact | None
-    min_distance: float
-    closest: Contact | None
-    n_configurations: int = 0
-    n_exact: int = 0
-    time_s: float = 0.0
-    message: str = ""
-    timings: dict[str, float] = field(default_factory=dict)
-
-
 def obstacle_geometry(obstacle: Obstacle) -> fcl.CollisionGeometry:
     """The FCL shape of a scene obstacle (3-D only).
 
@@ -209,6 +169,8 @@ def obstacle_geometry(obstacle: Obstacle) -> fcl.CollisionGeometry:
     ------
     ValueError
         For an unknown shape, a 2-D obstacle or a missing size.
+    FCLError
+        If FCL cannot make the shape.
     """
     c = np.asarray(obstacle.center, dtype=float)
     if c.shape != (3,):
@@ -216,15 +178,16 @@ def obstacle_geometry(obstacle: Obstacle) -> fcl.CollisionGeometry:
     if obstacle.shape == "box":
         if obstacle.size is None or np.shape(obstacle.size) != (3,):
             raise ValueError(f"obstacle {obstacle.name!r}: a box needs size (3,)")
-        return fcl.Box(*map(float, obstacle.size))
+        return _fcl(f"make the box {obstacle.name!r}", fcl.Box, *map(float, obstacle.size))
     if obstacle.shape == "sphere":
         if obstacle.radius is None:
             raise ValueError(f"obstacle {obstacle.name!r}: a sphere needs a radius")
-        return fcl.Sphere(float(obstacle.radius))
+        return _fcl(f"make the sphere {obstacle.name!r}", fcl.Sphere, float(obstacle.radius))
     if obstacle.shape == "cylinder":
         if obstacle.radius is None or obstacle.height is None:
             raise ValueError(f"obstacle {obstacle.name!r}: a cylinder needs radius and height")
-        return fcl.Cylinder(float(obstacle.radius), float(obstacle.height))
+        return _fcl(f"make the cylinder {obstacle.name!r}", fcl.Cylinder, float(obstacle.radius),
+                    float(obstacle.height))
     raise ValueError(f"obstacle {obstacle.name!r}: unknown shape {obstacle.shape!r}; expected box, sphere or cylinder")
 
 
@@ -349,8 +312,9 @@ class FrankaWorld:
             raise ValueError(f"obstacle names must be unique, got {names}")
         self._obstacle_objs = []
         for o in self.obstacles:
-            obj = fcl.CollisionObject(obstacle_geometry(o), fcl.Transform(np.asarray(o.center, dtype=float)))
-            self._obstacle_objs.append(obj)
+            what = f"place the obstacle {o.name!r}"
+            X_WO = _fcl(what, fcl.Transform, np.asarray(o.center, dtype=float))
+            self._obstacle_objs.append(_fcl(what, fcl.CollisionObject, obstacle_geometry(o), X_WO))
         self.robot_bodies: list[_Body] = []
         for g in self.collision_model.geometryObjects:
             link = self.model.frames[g.parentFrame].name
@@ -358,10 +322,10 @@ class FrankaWorld:
             if type(geo).__name__ == "Box":
                 size = 2 * np.asarray(geo.halfSide, dtype=float)
                 V, F = _box_vertices(size), None
-                shape: fcl.CollisionGeometry = fcl.Box(*size)
+                shape: fcl.CollisionGeometry = _fcl(f"make the box of {g.name}", fcl.Box, *size)
             elif g.meshPath:
                 V, F = load_convex_mesh(g.meshPath, g.meshScale)
-                shape = _convex(V, F)
+                shape = _fcl(f"make the convex mesh of {g.name}", _convex, V, F)
             else:
                 raise ValueError(f"unsupported collision geometry {g.name} ({type(geo).__name__})")
             X_JB = g.placement.homogeneous.copy()
@@ -386,8 +350,9 @@ class FrankaWorld:
                    X_JB: NDArray, V: NDArray, F: NDArray | None, is_object: bool = False) -> _Body:
         c, r = _covering_spheres(V, F)
         c_J = c @ X_JB[:3, :3].T + X_JB[:3, 3]
-        return _Body(name, geom_name, fcl.CollisionObject(shape, fcl.Transform()), joint, X_JB,
-                     np.asarray(V), c_J, r, is_object)
+        what = f"make the collision object {geom_name!r}"
+        obj = _fcl(what, fcl.CollisionObject, shape, _fcl(what, fcl.Transform))
+        return _Body(name, geom_name, obj, joint, X_JB, np.asarray(V), c_J, r, is_object)
 
     def attach_box(self, size: NDArray[np.float64], X_TO: NDArray[np.float64] | None = None,
                    name: str = "cube") -> None:
@@ -401,7 +366,8 @@ class FrankaWorld:
             raise ValueError(f"the carried object's name {name!r} is already used")
         f = self.model.frames[self.tool_id]
         X_JO = f.placement.homogeneous @ X_TO
-        self.object = self._make_body(name, name, fcl.Box(*size), int(f.parentJoint), X_JO,
+        box = _fcl(f"make the carried box {name!r}", fcl.Box, *size)
+        self.object = self._make_body(name, name, box, int(f.parentJoint), X_JO,
                                       _box_vertices(size), None, is_object=True)
         self.object_size = size
         self._build_pairs()
@@ -499,21 +465,39 @@ class FrankaWorld:
     def _poses(self, X_J: NDArray, idx: list[int] | NDArray) -> NDArray:
         return np.stack([X_J[self.bodies[i].joint] @ self.bodies[i].X_JB for i in idx])
 
+    def _pair_names(self, pair: tuple[str, int, int]) -> str:
+        kind, i, j = pair
+        other = self.obstacles[j].name if kind == "o" else self.bodies[j].name
+        return f"{self.bodies[i].name} and {other}"
+
     def _exact(self, X_J: NDArray, pair: tuple[str, int, int]) -> tuple[float, NDArray]:
-        """Signed distance and witness point on the body, for an obstacle or self pair."""
+        """Signed distance and witness point on the body, for an obstacle or self pair
+        (``("o", body, obstacle)`` or ``("s", body, body)``) at joint poses ``X_J``.
+
+        Raises
+        ------
+        FCLError
+            If FCL raises, or its distance is not finite.
+        """
         kind, i, j = pair
         bodies = self.bodies
         a = bodies[i]
-        a.obj.setTransform(_fcl_transform(X_J[a.joint] @ a.X_JB))
-        if kind == "o":
-            other = self._obstacle_objs[j]
-        else:
-            b = bodies[j]
-            b.obj.setTransform(_fcl_transform(X_J[b.joint] @ b.X_JB))
-            other = b.obj
-        res = fcl.DistanceResult()
-        d = fcl.distance(a.obj, other, _SIGNED, res)
-        return float(d), np.asarray(res.nearest_points[0], dtype=float)
+        try:
+            a.obj.setTransform(_fcl_transform(X_J[a.joint] @ a.X_JB))
+            if kind == "o":
+                other = self._obstacle_objs[j]
+            else:
+                b = bodies[j]
+                b.obj.setTransform(_fcl_transform(X_J[b.joint] @ b.X_JB))
+                other = b.obj
+            res = fcl.DistanceResult()
+            d = fcl.distance(a.obj, other, _SIGNED, res)
+            witness = np.asarray(res.nearest_points[0], dtype=float)
+        except Exception as exc:
+            raise FCLError(f"FCL failed on {self._pair_names(pair)}: {type(exc).__name__}: {exc}") from exc
+        if not math.isfinite(d):
+            raise FCLError(f"FCL gave a distance of {d} between {self._pair_names(pair)}")
+        return float(d), witness
 
     def check_configuration(self, q: NDArray[np.float64]) -> ConfigurationCheck:
         """Every pair's exact signed distance at ``q`` (7,) or (9,), posed by Pinocchio.
@@ -522,6 +506,8 @@ class FrankaWorld:
         ------
         models.franka.ConfigurationError
             For a configuration of the wrong length, not finite, or outside the limits.
+        FCLError
+            If FCL fails on a pair (the message names it).
         """
         qf = validate_configuration(self.model, q, self.config.finger_opening)
         pin.forwardKinematics(self.model, self.data, qf)
@@ -575,237 +561,11 @@ class FrankaWorld:
         q_path: NDArray[np.float64],
         times: NDArray[np.float64] | None = None,
     ) -> PathCheckResult:
-        """Check the joint path ``q_path`` (n, 7) or (n, 9), linearly interpolated.
+        """Check the joint path ``q_path`` (n, 7) or (n, 9), linearly interpolated; see
+        :func:`models.franka_path_check.check_path` (parameters, result, guarantee)."""
+        from models.franka_path_check import check_path
 
-        Parameters
-        ----------
-        q_path
-            Joint positions (rad; fingers in m), one row a sample.
-        times
-            Sample times (n,), increasing (any unit; default the phase ``linspace(0, 1, n)``).
-
-        Returns
-        -------
-        PathCheckResult
-            The first contact along the path (obstacle or self), or none, and the minimum
-            obstacle distance. See the module docstring for the spacing guarantee.
-
-        Raises
-        ------
-        ValueError
-            For a malformed path (shape, NaN) or times; joint limits are a reported result.
-        """
-        t_start = time.perf_counter()
-        cfg = self.config
-        Q = np.asarray(q_path, dtype=float)
-        if Q.ndim != 2 or Q.shape[1] not in (N_ARM, self.model.nq) or len(Q) < 1:
-            raise ValueError(f"a joint path has shape (n, {N_ARM}) or (n, {self.model.nq}); got {Q.shape}")
-        if not np.all(np.isfinite(Q)):
-            raise ValueError("the joint path contains NaN or infinity")
-        n = len(Q)
-        if Q.shape[1] == N_ARM:
-            Q = np.hstack([Q, np.full((n, self.model.nq - N_ARM), cfg.finger_opening)])
-        T = np.linspace(0.0, 1.0, n) if times is None else np.asarray(times, dtype=float)
-        if T.shape != (n,) or not np.all(np.isfinite(T)) or (n > 1 and np.any(np.diff(T) <= 0)):
-            raise ValueError(f"times must be a strictly increasing finite array of shape ({n},)")
-        lo, hi = self.model.lowerPositionLimit, self.model.upperPositionLimit
-        bad = (Q < lo - 1e-9) | (Q > hi + 1e-9)
-        if bad.any():
-            k, j = map(int, np.argwhere(bad)[0])
-            msg = f"sample {k}: joint {self.model.names[j + 1]} = {Q[k, j]:.6g} outside [{lo[j]:.6g}, {hi[j]:.6g}]"
-            return PathCheckResult(False, "joint_limit", None, math.nan, None, message=msg,
-                                   time_s=time.perf_counter() - t_start)
-        # --- broad phase: sub-sample so that no point moves more than max_displacement
-        dQ = np.abs(np.diff(Q, axis=0))
-        D_seg = dQ @ self._R.T  # (n-1, n_bodies)
-        n_sub = np.maximum(1, np.ceil(D_seg.max(axis=1, initial=0.0) / cfg.max_displacement).astype(int))
-        seg = np.repeat(np.arange(n - 1), n_sub)
-        frac = np.concatenate([np.arange(m) / m for m in n_sub]) if n > 1 else np.zeros(0)
-        s_param = np.concatenate([seg + frac, [n - 1]])  # path parameter of each config
-        idx0 = np.minimum(np.floor(s_param).astype(int), n - 1)
-        u = s_param - idx0
-        idx1 = np.minimum(idx0 + 1, n - 1)
-        Qs = Q[idx0] + u[:, None] * (Q[idx1] - Q[idx0])
-        t_fk = time.perf_counter()
-        X = self.chain.joint_poses(Qs)
-        lb_obs, lb_self = self._lower_bounds(X)
-        t_lb = time.perf_counter()
-        # displacement bound of each sub-segment, per body
-        D_sub = (D_seg / n_sub[:, None])[seg] if n > 1 else np.zeros((0, len(self.bodies)))
-        D_obs = D_sub[:, self._obs_a]
-        D_self = D_sub[:, self._self_a] + D_sub[:, self._self_b]
-        state = _Exact(self, X)
-        contacts: list[tuple[float, str, int, int, float, NDArray]] = []
-        stop = cfg.stop_at_first_contact
-        kinds = []
-        items: list[tuple[int, int, int]] = []  # (sub-segment, kind index, pair), uncertified by spheres
-        for kind, lb, D, A, B in (("o", lb_obs, D_obs, self._obs_a, self._obs_o),
-                                  ("s", lb_self, D_self, self._self_a, self._self_b)):
-            if lb.shape[1] == 0:
-                continue
-            shift = self._obs_shift if kind == "o" else np.zeros(lb.shape[1])
-            cumD = np.vstack([np.zeros((1, lb.shape[1])), np.cumsum(D, axis=0)]) if len(D) else np.zeros((1, lb.shape[1]))
-            k = len(kinds)
-            kinds.append((kind, lb, D, cumD, A, B, shift))
-            if len(D):
-                for c, p in zip(*np.nonzero(lb[:-1] + lb[1:] <= D), strict=True):
-                    items.append((int(c), k, int(p)))
-            else:  # a single configuration: only the bounds at it
-                for p in np.flatnonzero(lb[0] <= 0):
-                    items.append((0, k, int(p)))
-        items.sort()
-        # Sweep the uncertified sub-segments in path order. An exact distance d at
-        # configuration c bounds the distance further on: >= d - (cumD[c'] - cumD[c])
-        # (conservative advancement), which certifies most of the following sub-segments.
-        last: dict[tuple[int, int], tuple[int, float]] = {}
-        c_stop = len(Qs)
-
-        def exact(c: int, k: int, p: int) -> float:
-            kind, _, _, _, A, B, shift = kinds[k]
-            d, w = state.get(c, (kind, int(A[p]), int(B[p])))
-            if d + shift[p] < 0:
-                contacts.append((s_param[c], kind, p, c, d, w))
-            if last.get((k, p), (-1, 0.0))[0] < c:
-                last[(k, p)] = (c, d + shift[p])
-            return d + shift[p]
-
-        for c, k, p in items:
-            if c >= c_stop:
-                break
-            kind, lb, D, cumD, A, B, shift = kinds[k]
-            if not len(D):
-                if exact(c, k, p) < 0 and stop:
-                    c_stop = c
-                continue
-
-            def bound(cc: int, k: int = k, p: int = p, lb: NDArray = lb, cumD: NDArray = cumD) -> float:
-                b = lb[cc, p]
-                if (k, p) in last:
-                    ce, de = last[(k, p)]
-                    if ce == cc:
-                        return de
-                    # the distance is 1-Lipschitz in the motion, forwards and backwards
-                    b = max(b, de - abs(cumD[cc, p] - cumD[ce, p]))
-                return b
-
-            b0, b1 = bound(c), bound(c + 1)
-            if b0 + b1 > D[c, p]:
-                continue
-            b1 = exact(c + 1, k, p)
-            if b1 < 0 and stop:
-                c_stop = min(c_stop, c + 1)
-            if b0 + b1 > D[c, p]:
-                continue
-            b0 = exact(c, k, p)
-            if b0 < 0 and stop:
-                c_stop = min(c_stop, c)
-            if b0 + b1 > D[c, p] or b0 < 0 or b1 < 0:
-                continue
-            hit = self._refine(Q, s_param[c], s_param[c + 1], b0, b1, float(D[c, p]),
-                               (kind, int(A[p]), int(B[p])), float(shift[p]), state)
-            if hit is not None:
-                contacts.append((hit[0], kind, p, -1, hit[1], hit[2]))
-                if stop:
-                    c_stop = min(c_stop, c + 1)
-        t_narrow = time.perf_counter()
-        # --- minimum obstacle distance over the checked configurations (branch and bound)
-        closest = None
-        best = math.inf
-        nonrest = np.flatnonzero(~self._obs_resting)
-        if len(nonrest):
-            L = lb_obs[: c_stop + 1, nonrest]
-            order = np.argsort(L, axis=None)
-            for flat_i in order:
-                c, pp = divmod(int(flat_i), L.shape[1])
-                if L[c, pp] >= best and L[c, pp] > 0:
-                    break  # a positive sphere bound is a lower bound: no closer pair remains
-                p = int(nonrest[pp])
-                d, w = state.get(c, ("o", int(self._obs_a[p]), int(self._obs_o[p])))
-                if d < best:
-                    best, closest = d, (c, p, w)
-        t_min = time.perf_counter()
-        timings = {"broad_phase": t_lb - t_fk, "narrow_phase": t_narrow - t_lb, "min_distance": t_min - t_narrow}
-        closest_contact = None
-        if closest is not None:
-            c, p, w = closest
-            closest_contact = self._contact(Q, T, s_param[c], "o", int(self._obs_a[p]), int(self._obs_o[p]), best, w)
-        first = None
-        status = "collision_free"
-        if contacts:
-            s_first = min(x[0] for x in contacts)
-            # contacts first seen at a checked configuration began after the one before it
-            # (free, or it would have been seen): bisect to where each begins
-            refined = []
-            for s_c, kind, p, c, d, w in contacts:
-                if s_c == s_first and c > 0:
-                    pair = (kind, int((self._obs_a if kind == "o" else self._self_a)[p]),
-                            int((self._obs_o if kind == "o" else self._self_b)[p]))
-                    shift = float(self._obs_shift[p]) if kind == "o" else 0.0
-                    s_c, d, w = self._entry(Q, float(s_param[c - 1]), float(s_c), d, w, pair, shift, state)
-                refined.append((s_c, kind, p, c, d, w))
-            s, kind, p, _, d, w = min(refined, key=lambda x: (x[0], x[4]))
-            if kind == "o":
-                first = self._contact(Q, T, s, "o", int(self._obs_a[p]), int(self._obs_o[p]), d, w)
-                status = "collision"
-            else:
-                first = self._contact(Q, T, s, "s", int(self._self_a[p]), int(self._self_b[p]), d, w)
-                status = "self_collision"
-        return PathCheckResult(
-            success=first is None, status=status, first_contact=first, min_distance=best,
-            closest=closest_contact, n_configurations=len(Qs), n_exact=state.n_exact,
-            time_s=time.perf_counter() - t_start, timings=timings,
-            message="" if first is None else f"{first.body} touches {first.other} at sample {first.sample} (t = {first.t:.4g})",
-        )
-
-    def _refine(self, Q: NDArray, s0: float, s1: float, c0: float, c1: float, D: float,
-                pair: tuple[str, int, int], shift: float, state: _Exact) -> tuple[float, float, NDArray] | None:
-        """Bisect a sub-segment whose ends are free but not certified; the earliest contact
-        (s, distance, witness) or None."""
-        stack = [(s0, s1, c0, c1, D)]
-        found: tuple[float, float, NDArray] | None = None
-        while stack:
-            a, b, ca_, cb, Dab = stack.pop()
-            if ca_ + cb > Dab or Dab <= self.config.resolution:
-                continue
-            m = 0.5 * (a + b)
-            d, w = state.at_param(Q, m, pair)
-            cm = d + shift
-            if cm < 0:
-                if found is None or m < found[0]:
-                    found = (m, d, w)
-                continue
-            # later half first on the stack so that the earlier half is processed first
-            stack.append((m, b, cm, cb, Dab / 2))
-            stack.append((a, m, ca_, cm, Dab / 2))
-        return found
-
-    def _entry(self, Q: NDArray, s_free: float, s_hit: float, d_hit: float, w_hit: NDArray,
-               pair: tuple[str, int, int], shift: float, state: _Exact,
-               n_iter: int = 12) -> tuple[float, float, NDArray]:
-        """Bisect between a free and a contact parameter to where the contact begins (to
-        1/4096 of a sub-segment)."""
-        lo, hi = s_free, s_hit
-        for _ in range(n_iter):
-            m = 0.5 * (lo + hi)
-            d, w = state.at_param(Q, m, pair)
-            if d + shift < 0:
-                hi, d_hit, w_hit = m, d, w
-            else:
-                lo = m
-        return hi, d_hit, w_hit
-
-    def _contact(self, Q: NDArray, T: NDArray, s: float, kind: str, i: int, j: int, d: float,
-                 w: NDArray) -> Contact:
-        n = len(Q)
-        k = min(int(math.floor(s)), n - 1)
-        u = s - k
-        k1 = min(k + 1, n - 1)
-        q = Q[k] + u * (Q[k1] - Q[k])
-        t = float(T[k] + u * (T[k1] - T[k]))
-        X = self.chain.frame_poses(q[None], ["tool"])[0, 0]
-        other = self.obstacles[j].name if kind == "o" else self.bodies[j].name
-        return Contact(self.bodies[i].name, other, "obstacle" if kind == "o" else "self", k, float(u), t,
-                       float(d), X[:3, 3].copy(), w)
+        return check_path(self, q_path, times)
 
     def tool_positions(self, q_path: NDArray[np.float64]) -> NDArray[np.float64]:
         """Tool positions ``p_WT`` (n, 3) along a joint path (n, 7) or (n, 9)."""
@@ -834,28 +594,3 @@ def _sdf(o: Obstacle, P: NDArray) -> NDArray:
         axial = np.abs(z) - float(o.height) / 2
         return np.hypot(np.maximum(radial, 0.0), np.maximum(axial, 0.0)) + np.minimum(np.maximum(radial, axial), 0.0)
     raise ValueError(f"obstacle {o.name!r}: unknown shape {o.shape!r}")
-
-
-class _Exact:
-    """Cache of exact distances at the broad-phase configurations."""
-
-    def __init__(self, world: FrankaWorld, X: NDArray) -> None:
-        self.world, self.X = world, X
-        self.cache: dict[tuple[int, tuple[str, int, int]], tuple[float, NDArray]] = {}
-        self.n_exact = 0
-
-    def get(self, c: int, pair: tuple[str, int, int]) -> tuple[float, NDArray]:
-        key = (c, pair)
-        if key not in self.cache:
-            self.cache[key] = self.world._exact(self.X[c], pair)
-            self.n_exact += 1
-        return self.cache[key]
-
-    def at_param(self, Q: NDArray, s: float, pair: tuple[str, int, int]) -> tuple[float, NDArray]:
-        n = len(Q)
-        k = min(int(math.floor(s)), n - 1)
-        u = s - k
-        q = Q[k] + u * (Q[min(k + 1, n - 1)] - Q[k])
-        X = self.world.chain.joint_poses(q[None])[0]
-        self.n_exact += 1
-        return self.world._exact(X, pair)

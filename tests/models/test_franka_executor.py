@@ -79,3 +79,17 @@ def test_bad_plans_are_reported(executor):
     q[1, 0] = 4.0
     out = executor.execute(_plan(q))
     assert out.status == "execution_failed" and "panda_joint1" in out.where["reason"]
+
+
+def test_an_fcl_failure_is_an_execution_failure(executor, monkeypatch):
+    """FCL raising during the check (as python-fcl does for a C++ exception) is an
+    ``execution_failed`` outcome saying so, and the loop goes on."""
+    import fcl
+
+    def fail(*args):
+        raise RuntimeError("simulated failure inside FCL")
+
+    monkeypatch.setattr(fcl, "distance", fail)
+    out = executor.execute(_plan(np.tile(READY_Q, (3, 1))))
+    assert out.status == "execution_failed" and out.details["check_status"] == "check_error"
+    assert "FCL failed on" in out.where["reason"] and "simulated failure" in out.where["reason"]

@@ -1,5 +1,6 @@
-"""The FCL collision world: distances against closed forms and trimesh, known contacts, the
-path check's spacing guarantee, self-collision, the carried cube, bad input."""
+"""The FCL collision world: distances against closed forms and trimesh, known contacts,
+self-collision, the carried cube, the bounds the path check relies on, bad input, and FCL
+failures reported with the pair they happened on."""
 
 from __future__ import annotations
 
@@ -10,15 +11,16 @@ from numpy.testing import assert_allclose
 from scipy.spatial import ConvexHull
 
 from models.fk import JointChain
-from models.franka import READY_Q, ConfigurationError, full_configuration
+from models.franka import READY_Q, full_configuration
 from models.franka_world import (
+    FCLError,
     FrankaWorld,
     NotConvexError,
     WorldConfig,
     load_convex_mesh,
     obstacle_geometry,
 )
-from models.ik import solve_ik, solve_ik_path
+from models.ik import solve_ik
 from negfb_control.scene import Obstacle
 
 DIST_TOL = 1e-6  # m: GJK/EPA on convex shapes against closed forms (we see ~1e-9 near contact)
@@ -175,91 +177,6 @@ def test_displacement_bound_holds(franka_world, rng):
             assert moved <= bound[bi] + 1e-12
 
 
-def test_path_check_finds_a_thin_plate_between_two_samples(panda):
-    """Two samples 30 cm apart on either side of a 2 mm plate: the samples are free, the
-    interpolated motion is not, and the check must say so."""
-    world = FrankaWorld([], WorldConfig(self_collision=False), panda)
-    model = panda[0]
-    R = np.diag([1.0, -1.0, -1.0])
-    qa = solve_ik(model, np.array([0.5, -0.15, 0.3]), R).q
-    qb = solve_ik(model, np.array([0.5, 0.15, 0.3]), R, q_init=qa).q
-    plate = _box("plate", [0.5, 0.0, 0.3], [0.3, 0.002, 0.3])
-    world = FrankaWorld([plate], WorldConfig(self_collision=False), panda)
-    assert not world.check_configuration(qa).in_collision
-    assert not world.check_configuration(qb).in_collision
-    res = world.check_path(np.vstack([qa, qb]), times=np.array([0.0, 2.0]))
-    assert res.status == "collision" and res.first_contact.other == "plate"
-    assert res.first_contact.sample == 0 and 0 < res.first_contact.t < 2.0
-    assert res.n_configurations >= 10  # the spacing, not the samples, decides
-
-
-def test_path_check_agrees_with_dense_sampling(franka_world, scene_task, rng):
-    """Random paths near the box against a brute-force check at 40 configurations per
-    segment: the same verdict, the contact's entry between the same dense samples, and the
-    minimum distances agree."""
-    scene, task = scene_task
-    w = franka_world
-    model = w.model
-    start = solve_ik(model, task.pick, task.R_WT, finger_opening=task.finger_opening).q
-    verdicts = set()
-    vias = np.array([[0.30, -0.2, 0.09], [0.5, -0.12, 0.15], [0.5, -0.12, 0.36], [0.7, -0.2, 0.09]])
-    for via in vias + rng.normal(0, 0.005, vias.shape):
-        P = np.vstack([np.linspace(task.pick + [0, 0, 0.05], via, 6), np.linspace(via, task.place + [0, 0, 0.05], 6)[1:]])
-        ik = solve_ik_path(model, P, task.R_WT, q_start=start, finger_opening=task.finger_opening)
-        res = w.check_path(ik.q_path)
-        dense = []
-        for k in range(len(P) - 1):
-            for u in np.linspace(0, 1, 40, endpoint=False):
-                dense.append(w.check_configuration(ik.q_path[k] + u * (ik.q_path[k + 1] - ik.q_path[k])))
-        dense_hit = next((i for i, c in enumerate(dense) if c.in_collision), None)
-        verdicts.add(dense_hit is None)
-        if dense_hit is not None:
-            assert not res.success
-            # the contact begins between the last free dense sample and the first hit
-            s_entry = res.first_contact.sample + res.first_contact.fraction
-            assert (dense_hit - 1) / 40 - 1e-9 <= s_entry <= dense_hit / 40 + 1e-9
-        dense_min = min(c.min_distance for c in dense)
-        # both sample the same continuous distance, each within its spacing of the minimum
-        assert abs(res.min_distance - dense_min) <= w.config.max_displacement
-    assert verdicts == {True, False}  # the seeded paths include free and colliding ones
-
-
-def test_stopping_at_the_first_contact_finds_the_same_contact(franka_demos, franka_world, panda, scene_task):
-    scene, task = scene_task
-    mean = np.mean([d.resampled(80).x for d in franka_demos.demos.demos], axis=0)
-    start = solve_ik(panda[0], task.pick, task.R_WT, finger_opening=task.finger_opening).q
-    q = solve_ik_path(panda[0], mean, task.R_WT, q_start=start, finger_opening=task.finger_opening).q_path
-    full = franka_world.check_path(q)
-    fast_world = FrankaWorld.from_scene(scene, WorldConfig(finger_opening=task.finger_opening, stop_at_first_contact=True), panda)
-    fast_world.attach_box(task.cube_extent)
-    fast = fast_world.check_path(q)
-    assert full.status == fast.status == "collision"
-    assert (fast.first_contact.body, fast.first_contact.other, fast.first_contact.sample) == (
-        full.first_contact.body, full.first_contact.other, full.first_contact.sample)
-    assert fast.first_contact.t == pytest.approx(full.first_contact.t)
-    assert fast.n_exact < full.n_exact
-    assert fast.min_distance >= full.min_distance
-
-
-def test_joint_limits_and_malformed_paths(franka_world):
-    w = franka_world
-    q = np.tile(READY_Q, (5, 1))
-    q[2, 3] = 0.3
-    res = w.check_path(q)
-    assert res.status == "joint_limit" and not res.success and "panda_joint4" in res.message
-    with pytest.raises(ValueError, match="shape"):
-        w.check_path(np.zeros((5, 6)))
-    with pytest.raises(ValueError, match="NaN"):
-        w.check_path(np.full((3, 7), np.nan))
-    with pytest.raises(ValueError, match="times"):
-        w.check_path(np.tile(READY_Q, (3, 1)), times=np.array([0.0, 0.0, 1.0]))
-    with pytest.raises(ConfigurationError):
-        w.check_configuration(np.zeros(3))
-    with pytest.raises(ConfigurationError, match="outside"):
-        w.check_configuration(q[2])
-    assert w.check_path(READY_Q[None]).success  # a single sample is a valid (static) path
-
-
 def test_unknown_obstacle_shape_is_a_clear_error(panda):
     cone = Obstacle("cone", np.zeros(3), radius=0.1, name="c")
     with pytest.raises(ValueError, match="unknown shape 'cone'"):
@@ -288,31 +205,6 @@ def test_cylinder_and_sphere_obstacles(panda):
     assert check.distances[("panda_hand", "ball")] > 0
 
 
-def test_half_millimetre_contacts_between_samples_are_found(panda):
-    """A sphere the fingers pass 0.5 mm from (free), or 0.5 mm into (contact), between two
-    samples 20 cm apart: the check tells the two apart (its resolution is 0.1 mm)."""
-    model = panda[0]
-    R = np.diag([1.0, -1.0, -1.0])
-    qa = solve_ik(model, np.array([0.45, -0.1, 0.3]), R).q
-    qb = solve_ik(model, np.array([0.45, 0.1, 0.3]), R, q_init=qa).q
-    chain = JointChain(model)
-    U = np.linspace(0, 1, 2001)
-    p_mid = chain.frame_poses(full_configuration(model, 0.5 * (qa + qb))[None], ["tool"])[0, 0, :3, 3]
-    centre = p_mid + [0.0, 0.0, -0.06]
-    probe = FrankaWorld([_sphere("ball", centre, 0.01)], WorldConfig(self_collision=False), panda)
-    dense = min(probe.check_configuration(qa + u * (qb - qa)).min_distance for u in U)
-    assert dense > 0.005
-    path = np.vstack([qa, qb])
-    for gap, expect in ((5e-4, True), (-5e-4, False)):
-        world = FrankaWorld([_sphere("ball", centre, 0.01 + dense - gap)], WorldConfig(self_collision=False), panda)
-        res = world.check_path(path)
-        assert res.success is expect, (gap, res)
-        if expect:
-            assert gap - 1e-6 <= res.min_distance <= gap + world.config.max_displacement
-        else:
-            assert res.first_contact.other == "ball" and res.first_contact.distance < 0
-
-
 def test_broad_phase_sdf_matches_the_scene_closed_forms(rng):
     from models.franka_world import _sdf
 
@@ -320,3 +212,27 @@ def test_broad_phase_sdf_matches_the_scene_closed_forms(rng):
     for o in (_sphere("s", [0.1, 0, 0], 0.2), _box("b", [0, 0.1, 0], [0.2, 0.3, 0.1]),
               Obstacle("cylinder", np.array([0.0, 0.0, 0.1]), radius=0.15, height=0.2, name="c")):
         assert_allclose(_sdf(o, P), o.distance(P), atol=1e-12)
+
+
+def _raise_like_a_cpp_exception(*args):
+    raise RuntimeError("simulated failure inside FCL")  # what python-fcl raises for one
+
+
+def test_an_fcl_failure_names_the_pair(franka_world, monkeypatch):
+    """FCL raising, or giving a distance that is not finite, is an FCLError naming the pair."""
+    import fcl
+
+    monkeypatch.setattr(fcl, "distance", _raise_like_a_cpp_exception)
+    with pytest.raises(FCLError, match=r"FCL failed on panda_link\d and \w+: RuntimeError: simulated failure"):
+        franka_world.check_configuration(READY_Q)
+    monkeypatch.setattr(fcl, "distance", lambda *args: float("nan"))
+    with pytest.raises(FCLError, match=r"FCL gave a distance of nan between panda_link\d and \w+"):
+        franka_world.check_configuration(READY_Q)
+
+
+def test_an_fcl_failure_while_building_names_the_geometry(panda, monkeypatch):
+    import fcl
+
+    monkeypatch.setattr(fcl, "Sphere", _raise_like_a_cpp_exception)
+    with pytest.raises(FCLError, match="FCL failed to make the sphere 'ball': RuntimeError: simulated failure"):
+        FrankaWorld([_sphere("ball", [0.5, 0.0, 0.3], 0.05)], robot=panda)
