@@ -6,7 +6,8 @@ collision world of the scene, the cube attached to the tool, and then whether th
 final position is within the scene's goal tolerance of the place pose. A plan with only a
 Cartesian trajectory (as the ``sample`` generator gives: cube positions (n, 3), m) is first
 turned into a joint path by IK with the grasp orientation, from the pick posture
-(``ik_fallback``, on by default); points IK cannot reach make the outcome
+(:class:`models.franka_plan.JointPlanner`, the step the Drake executor shares;
+``ik_fallback``, on by default); points IK cannot reach make the outcome
 ``"execution_failed"`` with ``where = {"reason", "sample", "point"}``.
 
 - ``"collision"``: ``where = {"obstacle", "body", "sample", "t", "point"}`` (``point`` the
@@ -31,9 +32,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from models.franka_demos import make_franka_world
+from models.franka_plan import JointPlanner
 from models.franka_task import franka_task
 from models.franka_world import FrankaWorld, WorldConfig
-from models.ik import solve_ik, solve_ik_path
 from negfb_control.interfaces import Outcome, Plan
 from negfb_control.scene import Scene
 
@@ -66,6 +67,7 @@ class FrankaCheckExecutor:
         if self.world is None:
             cfg = self.config or WorldConfig(finger_opening=self.task.finger_opening, stop_at_first_contact=True)
             self.world = make_franka_world(self.scene, self.task, cfg)
+        self.planner = JointPlanner(self.task, self.world.model)
 
     def execute(self, plan: Plan) -> Outcome:
         """Check ``plan.joint_path`` (and ``plan.times`` if given); see the module docstring."""
@@ -73,22 +75,13 @@ class FrankaCheckExecutor:
         assert world is not None
         if plan.trajectory is None and plan.joint_path is None and plan.status != "ok":
             return Outcome("generator_failed", {"status": plan.status})  # the generator said why
-        q = plan.joint_path
-        times = plan.times
-        if q is None and self.ik_fallback and plan.trajectory is not None:
-            x = plan.trajectory.x
-            if x.ndim != 2 or x.shape[1] != 3 or not np.all(np.isfinite(x)):
-                return Outcome("execution_failed", {"reason": f"the trajectory must be finite (n, 3) positions, got {x.shape}"})
-            ik = self._ik(x)
-            if not ik.success:
-                k = ik.failed_indices[0] if ik.failed_indices else (ik.discontinuities or [0])[0]
-                return Outcome("execution_failed", {"reason": f"IK: {ik.status} ({ik.message})", "sample": int(k),
-                                                    "point": x[k].tolist()}, details={"ik_status": ik.status})
-            q = ik.q_path
-            if times is None:
-                times = plan.trajectory.t * self.task.duration
-        if q is None:
+        if plan.joint_path is None and not self.ik_fallback:
             return Outcome("execution_failed", {"reason": "the plan has no joint path"})
+        path = self.planner.joint_path(plan)
+        if path.failure is not None:
+            return Outcome("execution_failed", path.failure,
+                           details={} if path.ik_status is None else {"ik_status": path.ik_status})
+        q, times = path.q, path.times
         try:
             result = world.check_path(np.asarray(q, dtype=float), times)
         except ValueError as exc:
@@ -109,12 +102,3 @@ class FrankaCheckExecutor:
         if miss > self.task.goal_tolerance:
             return Outcome("missed_goal", {"distance": miss}, result.min_distance, details)
         return Outcome("success", {}, result.min_distance, details)
-
-    def _ik(self, x: np.ndarray):
-        world = self.world
-        assert world is not None
-        if not hasattr(self, "_q_pick"):
-            self._q_pick = solve_ik(world.model, self.task.pick, self.task.R_WT,
-                                    finger_opening=self.task.finger_opening).q
-        return solve_ik_path(world.model, x, self.task.R_WT, q_start=self._q_pick,
-                             finger_opening=self.task.finger_opening)

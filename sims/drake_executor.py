@@ -70,7 +70,7 @@ from pydrake.systems.framework import EventStatus
 from models.fk import JointChain
 from models.franka import joint_limits, load_panda
 from models.franka_executor import FrankaCheckExecutor
-from models.ik import solve_ik, solve_ik_path
+from models.franka_plan import JointPlanner
 from negfb_control.interfaces import Outcome, Plan
 from negfb_control.scene import Scene
 from sims.drake_scene import DrakeSceneConfig, SimDiagram, build_diagram
@@ -203,35 +203,26 @@ class DrakeExecutor:
         self.sim = build_diagram(scene, scene_cfg)
         self.task = self.sim.task
         self.checker = FrankaCheckExecutor(scene) if cfg.precheck or cfg.simulate_all else None
-        # one Pinocchio model for IK and the reference's FK: the checker's if there is one
-        self._model = self.checker.world.model if self.checker is not None else load_panda()[0]
+        # one plan-to-joint-path step (and Pinocchio model, for the reference's FK too): the
+        # checker's if there is one
+        self.planner = (self.checker.planner if self.checker is not None
+                        else JointPlanner(self.task, load_panda()[0]))
+        self._model = self.planner.model
         self.chain = JointChain(self._model)
-        self._q_pick: NDArray | None = None
         rd = cfg.record_dir if cfg.record_dir is not None else os.environ.get(RECORD_DIR_ENV)
         self.record_dir = Path(rd) if rd else None
         self._classify = _ContactClassifier(self.sim)
 
     # ------------------------------------------------------------------ the plan
     def joint_path(self, plan: Plan) -> tuple[NDArray[np.float64] | None, NDArray[np.float64] | None, str]:
-        """The plan's joint path (n, 7) and times (n,) in s, solving IK and deriving the
-        timing where the plan lacks them; ``(None, None, reason)`` if impossible."""
-        q, times = plan.joint_path, plan.times
+        """The plan's joint path (n, 7) and times (n,) in s from 0, by IK
+        (:class:`models.franka_plan.JointPlanner`) where the plan has only a trajectory and
+        with the timing derived where it has none; ``(None, None, reason)`` if impossible."""
         duration = self.config.duration or self.task.duration
-        if q is None:
-            if plan.trajectory is None or not np.all(np.isfinite(plan.trajectory.x)):
-                return None, None, "the plan has no joint path and no finite trajectory"
-            x = plan.trajectory.x
-            if self._q_pick is None:
-                self._q_pick = solve_ik(self._model, self.task.pick, self.task.R_WT,
-                                        finger_opening=self.task.finger_opening).q
-            ik = solve_ik_path(self._model, x, self.task.R_WT, q_start=self._q_pick,
-                               finger_opening=self.task.finger_opening)
-            if not ik.success:
-                return None, None, f"IK: {ik.status} ({ik.message})"
-            q = ik.q_path
-            if times is None:
-                times = plan.trajectory.t * duration
-        q = np.asarray(q, dtype=float)[:, :7]
+        path = self.planner.joint_path(plan, duration)
+        if path.failure is not None:
+            return None, None, path.failure["reason"]
+        q, times = np.asarray(path.q, dtype=float)[:, :7], path.times
         if times is None:
             if plan.trajectory is not None and len(plan.trajectory.t) == len(q):
                 times = plan.trajectory.t * duration

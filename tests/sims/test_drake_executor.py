@@ -82,6 +82,23 @@ def test_untimed_plan_gets_the_task_duration(executor, demo_paths):
     assert reason
 
 
+def test_both_executors_turn_a_cartesian_plan_into_the_same_joints(executor, scene, demo_paths):
+    """One plan-to-joint-path step: the Drake executor uses its checker's; without a
+    checker it makes its own, from its own model, and gets the same joint path."""
+    from sims.drake_executor import DrakeExecutorConfig, make_drake_executor
+
+    assert executor.planner is executor.checker.planner
+    plan = Plan(demo_paths.demos.demos[0])
+    q, times, reason = executor.joint_path(plan)
+    assert reason == "" and q.shape == (len(plan.trajectory.t), 7)
+    alone = make_drake_executor(scene, DrakeExecutorConfig(precheck=False))
+    assert alone.checker is None and alone.planner.model is not executor.planner.model
+    q_alone, times_alone, _ = alone.joint_path(plan)
+    assert np.array_equal(q_alone, q) and np.array_equal(times_alone, times)
+    fcl = executor.checker.execute(plan)
+    assert fcl.status == "success" and fcl.details["joint_path_from_ik"]
+
+
 @pytest.mark.slow
 def test_a_demonstration_is_carried_to_the_place_pose(executor, demo_paths, tmp_path):
     """A verified demonstration: success in Drake as in FCL, the cube within tolerance."""
