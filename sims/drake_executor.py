@@ -1,53 +1,22 @@
 """The simulated executor of the Franka task: the FCL pre-check, then Drake.
 
 :class:`DrakeExecutor` satisfies :class:`negfb_control.interfaces.Executor` by shape:
-``execute(plan) -> Outcome``. For one plan it
-
-1. runs the FCL check (:class:`models.franka_executor.FrankaCheckExecutor`); if the check
-   already fails, the simulation is skipped (``details["drake"] = "skipped"``) and the
-   check's outcome is returned, unless ``DrakeExecutorConfig.simulate_all``;
-2. simulates the plan (:mod:`sims.drake_scene`): the robot starts at the path's first
-   configuration holding the cube on the table at the pick pose, the impedance controller
-   tracks the timed path, holds the last pose for ``hold_time``, opens the fingers and
-   releases the cube, and the scene settles for ``settle_time``;
-3. judges from Drake's own contact results, checked after every plant step:
-   any contact of a robot link, a finger or the cube with an obstacle (the box; the table
-   too, except the cube resting on it and the base standing on it), of the cube with a link
-   other than the hand and fingers, or between links the SRDF does not exempt, is a
-   ``"collision"`` with ``where = {"obstacle", "body", "sample", "t", "point",
-   "contact_point", "force", "kind": "drake_contact"}`` (``point`` is the tool position
-   p_WT then, as the FCL check reports it; ``contact_point`` is Drake's contact point, m;
-   ``t`` in s from the start of the path; ``sample`` the plan sample nearest in time);
-   otherwise the cube's final centre farther than the scene's ``goal_tolerance`` from the
-   place pose is ``"missed_goal"`` (``where = {"distance"}``); else ``"success"``;
-4. stops the run as a fault, ``"execution_failed"`` with ``where = {"kind", "reason", "t",
-   ...}``, when (whichever comes first, and before any failing contact):
-
-   - ``kind = "torque_limit"``: the impedance law demanded more than
-     ``max_torque_ratio`` times a joint's torque limit (the Panda's 87 / 12 N m). The
-     controller clips its output to those limits, so the simulated arm never receives
-     more; but a clipped law is no longer the impedance the plan was checked under (the
-     arm lags and the path is not the one verified), and the real Franka stops with a
-     reflex rather than run it. ``where`` names the joint, the demanded and the limit
-     torque. ``max_torque_ratio=None`` only records the clipping (``details["torque"]``);
-   - ``kind = "diverged"``: the state is not finite, an arm joint moves faster than
-     ``max_speed_ratio`` times its velocity limit (2.175 / 2.61 rad/s; the real arm's
-     reflex trips there), or the tool is farther than ``max_tool_error`` (0.1 m, twice
-     the controller's 0.05 m error clip) from its reference: the simulation, or the
-     controller, has lost the arm. A verified demonstration peaks at 0.7 of the torque
-     limits, 0.6 of the velocity limits and 1 mm of tool error;
-   - ``kind = "drake_error"``: Drake raised during the simulation (its message is kept).
-
-``Outcome.details`` holds the FCL verdict (``fcl_status``, ``fcl_min_clearance``),
-whether they agree, ``torque`` (:meth:`sims.impedance.TorqueLog.summary`: the law's peak
-demand against the limits, and how long it was clipped), the tracking error of the tool against the reference (``max`` and
-``rms``, m, over the path), timings (``sim_time_s``, ``wall_time_s``, ``realtime_factor``),
-the cube's final position, and ``recording``: the path of the NPZ replay file
-(:mod:`sims.replay`) when a recording directory is set (``DrakeExecutorConfig.record_dir``
-or the environment variable ``NEGFB_RECORD_DIR``).
+``execute(plan) -> Outcome``. For one plan it runs the FCL check
+(:class:`models.franka_executor.FrankaCheckExecutor`) and returns its verdict if it fails
+(``details["drake"] = "skipped"``, unless ``DrakeExecutorConfig.simulate_all``); else it
+simulates the plan (:mod:`sims.drake_scene`: the impedance controller tracks the timed
+path holding the cube, holds the last pose, releases the cube, and the scene settles) and
+judges it from Drake's own contacts, watched after every step
+(:mod:`sims.drake_monitor`): ``"collision"``, ``"missed_goal"`` (the cube's final centre
+beyond the scene's ``goal_tolerance``), ``"success"``, or ``"execution_failed"`` for a
+fault (``torque_limit``, ``diverged``, ``drake_error``). Positions in m, times in s from
+the start of the path; a Cartesian plan is turned into joints by
+:class:`models.franka_plan.JointPlanner`, the step the FCL check shares.
+docs/drake_executor.md lists every ``where`` and ``details`` field and why the fault
+bounds are where they are.
 
 Public API: :class:`DrakeExecutorConfig`, :class:`DrakeExecutor`,
-:func:`make_drake_executor`, :class:`SimulationResult`.
+:func:`make_drake_executor`, :class:`SimulationResult`, :data:`RECORD_DIR_ENV`.
 """
 
 from __future__ import annotations
@@ -63,9 +32,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 from pydrake.math import RigidTransform, RotationMatrix
-from pydrake.multibody.tree import BodyIndex
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import EventStatus
 
 from models.fk import JointChain
 from models.franka import joint_limits, load_panda
@@ -73,7 +40,8 @@ from models.franka_executor import FrankaCheckExecutor
 from models.franka_plan import JointPlanner
 from negfb_control.interfaces import Outcome, Plan
 from negfb_control.scene import Scene
-from sims.drake_scene import DrakeSceneConfig, SimDiagram, build_diagram
+from sims.drake_monitor import ContactClassifier, MonitorConfig, RunMonitor
+from sims.drake_scene import DrakeSceneConfig, build_diagram
 from sims.replay import Recording, save_recording
 
 __all__ = ["DrakeExecutorConfig", "DrakeExecutor", "SimulationResult", "make_drake_executor", "RECORD_DIR_ENV"]
@@ -211,7 +179,12 @@ class DrakeExecutor:
         self.chain = JointChain(self._model)
         rd = cfg.record_dir if cfg.record_dir is not None else os.environ.get(RECORD_DIR_ENV)
         self.record_dir = Path(rd) if rd else None
-        self._classify = _ContactClassifier(self.sim)
+        self._classify = ContactClassifier(self.sim)
+        self._monitor_config = MonitorConfig(
+            speed_limits=cfg.max_speed_ratio * joint_limits(self._model).velocity,
+            max_tool_error=cfg.max_tool_error, max_torque_ratio=cfg.max_torque_ratio,
+            record_period=cfg.record_period, clearance_period=cfg.clearance_period,
+            stop_at_contact=cfg.stop_at_contact)
 
     # ------------------------------------------------------------------ the plan
     def joint_path(self, plan: Plan) -> tuple[NDArray[np.float64] | None, NDArray[np.float64] | None, str]:
@@ -290,8 +263,7 @@ class DrakeExecutor:
         q, times, _ = self.joint_path(plan)
         if q is None:
             return
-        n = len(q)
-        Q = np.hstack([q, np.full((n, 2), self.task.finger_opening)])
+        Q = self._full(q)
         X = self.chain.frame_poses(Q, ["tool"])[:, 0]
         from scipy.spatial.transform import Rotation
 
@@ -306,6 +278,10 @@ class DrakeExecutor:
         path = self._record_path(q)
         save_recording(rec, path)
         outcome.details["recording"] = str(path)
+
+    def _full(self, q: NDArray) -> NDArray:
+        """Arm configurations (n, 7) with the fingers at the grasp opening, (n, 9)."""
+        return np.hstack([q, np.full((len(q), self.chain.nq - 7), self.task.finger_opening)])
 
     def _record_path(self, q: NDArray) -> Path:
         assert self.record_dir is not None
@@ -330,7 +306,7 @@ class DrakeExecutor:
         if sim.weld_id is not None:
             plant.SetConstraintActiveStatus(pc, sim.weld_id, True)
         simulator = Simulator(sim.diagram, context)
-        monitor = _Monitor(self, context, times, T, cfg.stop_at_contact)
+        monitor = RunMonitor(sim, context, self._classify, times, self._monitor_config)
         simulator.set_monitor(monitor)
         sim.controller.log.reset()
         wall0 = time.perf_counter()
@@ -357,208 +333,14 @@ class DrakeExecutor:
             status = "missed_goal"
         else:
             status = "success"
-        rec = monitor.recording(q_path, times, table)
+        plan_p = self.chain.frame_poses(self._full(q_path), ["tool"])[:, 0, :3, 3]
+        rec = monitor.recording(q_path, times, plan_p, self.scene.source)
         err = monitor.tracking_errors()
         return SimulationResult(status, monitor.contact, cube_final, goal_distance, monitor.min_clearance,
                                 float(err.max()) if len(err) else float("nan"),
                                 float(np.sqrt(np.mean(err**2))) if len(err) else float("nan"),
                                 float(context.get_time()), wall, rec, monitor.n_checks, monitor.fault,
                                 sim.controller.log.summary(sim.controller.period))
-
-
-class _ContactClassifier:
-    """Which point-pair contacts are failures, by geometry id."""
-
-    def __init__(self, sim: SimDiagram) -> None:
-        plant = sim.plant
-        inspector = sim.scene_graph.model_inspector()
-        self.body_of: dict[Any, str] = {}
-        self.kind_of: dict[Any, str] = {}  # "robot", "cube", "obstacle"
-        for i in range(plant.num_bodies()):
-            body = plant.get_body(BodyIndex(i))
-            for g in plant.GetCollisionGeometriesForBody(body):
-                if i in sim.obstacle_bodies:
-                    self.body_of[g], self.kind_of[g] = sim.obstacle_bodies[i], "obstacle"
-                elif body.index() == sim.cube.index():
-                    self.body_of[g], self.kind_of[g] = "cube", "cube"
-                else:
-                    self.body_of[g], self.kind_of[g] = body.name(), "robot"
-        del inspector
-        self.hand_links = {"panda_hand", "panda_leftfinger", "panda_rightfinger", "panda_hand_tcp"}
-        self.supports = {"table"}
-        self._memo: dict[tuple[Any, Any], tuple[str, str] | None] = {}
-
-    def failing(self, id_a: Any, id_b: Any) -> tuple[str, str] | None:
-        """``(body, other)`` for a failing contact, else ``None`` (memoised per pair)."""
-        key = (id_a, id_b)
-        if key not in self._memo:
-            self._memo[key] = self._failing(id_a, id_b)
-        return self._memo[key]
-
-    def _failing(self, id_a: Any, id_b: Any) -> tuple[str, str] | None:
-        ka, kb = self.kind_of.get(id_a), self.kind_of.get(id_b)
-        a, b = self.body_of.get(id_a, "?"), self.body_of.get(id_b, "?")
-        if kb in ("robot", "cube") and ka == "obstacle":
-            ka, kb, a, b = kb, ka, b, a
-        if kb == "obstacle":
-            if ka == "cube" and b in self.supports:
-                return None
-            return a, b
-        if {ka, kb} == {"cube", "robot"}:
-            link = a if ka == "robot" else b
-            return None if link in self.hand_links else ("cube", link)
-        if ka == "robot" and kb == "robot":
-            return a, b
-        return None
-
-
-class _Monitor:
-    """Called by the simulator after every step: contact check, recording, clearance."""
-
-    def __init__(self, executor: DrakeExecutor, context: Any, times: NDArray, T: float, stop: bool) -> None:
-        self.ex = executor
-        sim = executor.sim
-        self.plant, self.sim = sim.plant, sim
-        self.pc = sim.plant.GetMyContextFromRoot(context)
-        self.sgc = sim.scene_graph.GetMyContextFromRoot(context)
-        self.times, self.T, self.stop = times, T, stop
-        self.tool = sim.plant.GetFrameByName("panda_hand_tcp", sim.robot)
-        self.contact: dict[str, Any] | None = None
-        self.fault: dict[str, Any] | None = None
-        cfg = executor.config
-        self.max_torque_ratio, self.max_tool_error = cfg.max_torque_ratio, cfg.max_tool_error
-        self.speed_limits = cfg.max_speed_ratio * joint_limits(executor._model).velocity
-        self.torque_log = sim.controller.log
-        self.arm_joints = [sim.plant.GetJointByName(f"panda_joint{i}", sim.robot).name() for i in range(1, 8)]
-        self.min_clearance = float("inf")
-        self.n_checks = 0
-        self._next_record = 0.0
-        self._next_clear = 0.0
-        self.rows: list[NDArray] = []
-        cls = executor._classify
-        self._pairs = [(g, o) for g, k in cls.kind_of.items() if k in ("robot", "cube")
-                       for o, ko in cls.kind_of.items() if ko == "obstacle"
-                       and not (k == "cube" and cls.body_of[o] in cls.supports)
-                       and not (cls.body_of[g] == "panda_link0" and cls.body_of[o] == "table")]
-        self._contact_port = sim.plant.get_contact_results_output_port()
-        self._query_port = sim.scene_graph.get_query_output_port()
-
-    def __call__(self, context: Any) -> EventStatus:
-        self.n_checks += 1
-        cr = self._contact_port.Eval(self.pc)
-        cls = self.ex._classify
-        for i in range(cr.num_point_pair_contacts()):
-            info = cr.point_pair_contact_info(i)
-            pp = info.point_pair()
-            hit = cls.failing(pp.id_A, pp.id_B)
-            if hit is not None and self.contact is None:
-                self._record_contact(context, hit, info.contact_point(), info.contact_force(), pp.depth)
-        for i in range(cr.num_hydroelastic_contacts()):  # only with grasp = "friction"
-            info = cr.hydroelastic_contact_info(i)
-            surface = info.contact_surface()
-            hit = cls.failing(surface.id_M(), surface.id_N())
-            if hit is not None and self.contact is None:
-                self._record_contact(context, hit, surface.centroid(), info.F_Ac_W().translational(), float("nan"))
-        if self.fault is None:
-            self.fault = self._check_fault(context)
-        if self.fault is not None:
-            return EventStatus.ReachedTermination(None, self.fault["kind"])
-        self.sample(context)
-        if self.fault is not None:  # the tool error is checked on the recorded samples
-            return EventStatus.ReachedTermination(None, self.fault["kind"])
-        if self.contact is not None and self.stop:
-            return EventStatus.ReachedTermination(None, "contact")
-        return EventStatus.Succeeded()
-
-    def _fault(self, context: Any, kind: str, reason: str, **extra: Any) -> dict[str, Any]:
-        t = float(context.get_time())
-        return {"kind": kind, "reason": reason, "t": t, "sample": int(np.argmin(np.abs(self.times - t))), **extra}
-
-    def _check_fault(self, context: Any) -> dict[str, Any] | None:
-        """A ``torque_limit`` or ``diverged`` fault at this step (module docstring), else ``None``."""
-        x = self.plant.GetPositionsAndVelocities(self.pc, self.sim.robot)
-        t = float(context.get_time())
-        if not np.all(np.isfinite(x)):
-            return self._fault(context, "diverged", f"the robot's state is not finite at t = {t:.3f} s")
-        log = self.torque_log
-        if self.max_torque_ratio is not None and log.first_excess is not None:
-            j = int(np.argmax(log.peak_ratio))
-            if not log.peak_ratio[j] <= self.max_torque_ratio:
-                limit = float(log.limits[j])
-                demanded = float(log.peak_ratio[j] * limit)
-                return self._fault(
-                    context, "torque_limit",
-                    f"{self.arm_joints[j]} demanded {demanded:.1f} N m, {log.peak_ratio[j]:.1f} times its "
-                    f"{limit:g} N m limit, by t = {t:.3f} s (first exceeded at t = {log.first_excess['t']:.3f} s)",
-                    joint=self.arm_joints[j], demanded_Nm=demanded, limit_Nm=limit,
-                    ratio=float(log.peak_ratio[j]), clipped_ticks=log.clipped_ticks)
-        v = np.abs(x[self.plant.num_positions(self.sim.robot):][:7])
-        ratio = v / self.speed_limits
-        j = int(np.argmax(ratio))
-        if ratio[j] > 1.0:
-            return self._fault(
-                context, "diverged",
-                f"{self.arm_joints[j]} moves at {v[j]:.2f} rad/s, beyond its bound {self.speed_limits[j]:.3g} rad/s, "
-                f"at t = {t:.3f} s", joint=self.arm_joints[j], speed=float(v[j]), bound=float(self.speed_limits[j]))
-        return None
-
-    def _record_contact(self, context: Any, hit: tuple[str, str], point: Any, force: Any, depth: float) -> None:
-        t = float(context.get_time())
-        p_WT = self.tool.CalcPoseInWorld(self.pc).translation()
-        self.contact = {
-            "obstacle": hit[1], "body": hit[0],
-            "sample": int(np.argmin(np.abs(self.times - t))), "t": t,
-            "point": p_WT.tolist(), "contact_point": np.asarray(point).tolist(),
-            "force": float(np.linalg.norm(force)), "depth": float(depth), "kind": "drake_contact",
-        }
-        self.sample(context, force=True)
-
-    def sample(self, context: Any, force: bool = False) -> None:
-        t = float(context.get_time())
-        if t + 1e-9 >= self._next_clear:
-            self._next_clear = t + self.ex.config.clearance_period
-            self._clearance()
-        if not force and t + 1e-9 < self._next_record:
-            return
-        self._next_record = t + self.ex.config.record_period
-        q = self.plant.GetPositions(self.pc, self.sim.robot)
-        X_WC = self.plant.GetFreeBodyPose(self.pc, self.sim.cube)
-        p_WT = self.tool.CalcPoseInWorld(self.pc).translation()
-        k = min(int(round(t / self.sim.reference.period)), len(self.sim.reference.table) - 1)
-        p_ref = self.sim.reference.table[k, :3]
-        quat = X_WC.rotation().ToQuaternion()
-        self.rows.append(np.r_[t, q, quat.wxyz(), X_WC.translation(), p_WT, p_ref])
-        error = float(np.linalg.norm(p_WT - p_ref))
-        if self.fault is None and not error <= self.max_tool_error:
-            self.fault = self._fault(context, "diverged",
-                                     f"the tool is {error:.3f} m from its reference (bound {self.max_tool_error:g} m) "
-                                     f"at t = {t:.3f} s", tool_error=error, point=p_WT.tolist())
-
-    def _clearance(self) -> None:
-        qo = self._query_port.Eval(self.sgc)
-        best = self.min_clearance
-        for g, o in self._pairs:
-            d = qo.ComputeSignedDistancePairClosestPoints(g, o).distance
-            best = min(best, d)
-        self.min_clearance = float(best)
-
-    def tracking_errors(self) -> NDArray[np.float64]:
-        R = np.asarray(self.rows)
-        if not len(R):
-            return np.zeros(0)
-        on_path = R[:, 0] <= self.T + 1e-9
-        return np.linalg.norm(R[on_path, 17:20] - R[on_path, 20:23], axis=1)
-
-    def recording(self, q_path: NDArray, times: NDArray, table: NDArray) -> Recording:
-        R = np.asarray(self.rows)
-        X = self.ex.chain.frame_poses(
-            np.hstack([q_path, np.full((len(q_path), self.ex.chain.nq - 7), self.ex.task.finger_opening)]), ["tool"])
-        return Recording(
-            t=R[:, 0], q=R[:, 1:10], cube_quat=R[:, 10:14], cube_p=R[:, 14:17], p_WT=R[:, 17:20],
-            p_WT_ref=R[:, 20:23], plan_q=np.asarray(q_path), plan_times=np.asarray(times),
-            plan_p=X[:, 0, :3, 3], contact_point=(np.asarray(self.contact["contact_point"]) if self.contact
-                                                  else np.full(3, np.nan)),
-            scene=self.ex.scene.source, outcome={})
 
 
 def make_drake_executor(scene: Scene, config: DrakeExecutorConfig | None = None,

@@ -1,0 +1,76 @@
+"""The run monitor, handed only the diagram's handles, a context and the classifier: the
+clearance pairs, its settings, and a contact it finds in a posture pushed into the box
+(checked against the box's own geometry)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.drake
+
+CONTACT_TOL = 5e-3  # m: Drake's contact point lies on (or within the penetration of) the box
+
+
+def _config(**kw):
+    from sims.drake_monitor import MonitorConfig
+
+    args = dict(speed_limits=np.full(7, 2.0), max_tool_error=0.1, max_torque_ratio=1.0,
+                record_period=0.01, clearance_period=0.05)
+    return MonitorConfig(**(args | kw))
+
+
+def test_monitor_config_validated():
+    assert _config().stop_at_contact
+    for bad in (dict(speed_limits=np.ones(6)), dict(speed_limits=np.zeros(7)), dict(max_tool_error=0.0),
+                dict(record_period=-1.0), dict(max_torque_ratio=0.0)):
+        with pytest.raises(ValueError, match="MonitorConfig"):
+            _config(**bad)
+
+
+def test_clearance_pairs_leave_out_what_may_touch(sim):
+    from sims.drake_monitor import ContactClassifier
+
+    cls = ContactClassifier(sim)
+    names = {(cls.body_of[g], cls.body_of[o]) for g, o in cls.clearance_pairs()}
+    assert ("cube", "table") not in names and ("panda_link0", "table") not in names
+    assert ("cube", "box") in names and ("panda_link0", "box") in names and ("panda_hand", "table") in names
+    assert all(cls.kind_of[o] == "obstacle" for _, o in cls.clearance_pairs())
+
+
+def test_a_posture_in_the_box_is_a_failing_contact(scene):
+    """The arm held still with the fingers in the box: the first step's contact is found,
+    on the box, and the run stops there."""
+    from pydrake.math import RigidTransform
+    from pydrake.systems.analysis import Simulator
+
+    from models.franka import load_panda
+    from models.franka_task import franka_task
+    from models.ik import solve_ik
+    from sims.drake_monitor import ContactClassifier, RunMonitor
+    from sims.drake_scene import build_diagram
+
+    sim = build_diagram(scene)  # its own: the reference is set here
+    task = franka_task(scene)
+    box = next(o for o in scene.obstacles if o.name == "box")
+    ik = solve_ik(load_panda()[0], box.center + [0, 0, 0.05], task.R_WT, finger_opening=task.finger_opening)
+    assert ik.success
+    times = np.array([0.0, 1.0])
+    sim.reference.set_path(times, np.vstack([ik.q, ik.q]), task.finger_opening, 0.04, 1.0, 1.0)
+    context = sim.diagram.CreateDefaultContext()
+    pc = sim.plant.GetMyContextFromRoot(context)
+    sim.plant.SetPositions(pc, sim.robot, np.r_[ik.q, task.finger_opening, task.finger_opening])
+    tool = sim.plant.GetFrameByName("panda_hand_tcp", sim.robot).CalcPoseInWorld(pc)
+    sim.plant.SetFreeBodyPose(pc, sim.cube, RigidTransform(tool.rotation(), tool.translation()))
+    monitor = RunMonitor(sim, context, ContactClassifier(sim), times, _config(max_torque_ratio=None))
+    simulator = Simulator(sim.diagram, context)
+    simulator.set_monitor(monitor)
+    simulator.Initialize()
+    simulator.AdvanceTo(0.5)  # returns at the first failing contact
+    w = monitor.contact
+    assert w is not None and monitor.fault is None
+    assert w["obstacle"] == "box" and w["kind"] == "drake_contact" and w["sample"] == 0
+    assert 0 < w["t"] <= 2 * sim.plant.time_step() and context.get_time() == pytest.approx(w["t"])
+    assert np.linalg.norm(np.array(w["point"]) - tool.translation()) < 1e-3
+    assert abs(box.distance(np.array([w["contact_point"]]))[0]) < CONTACT_TOL
+    assert monitor.min_clearance < 0 and len(monitor.rows) >= 1
