@@ -32,9 +32,9 @@ test-fast: $(STAMP)
 bench: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m negfb_control.bench --out docs/bench-core.json
 	MPLBACKEND=Agg $(BIN)/python -m negfb_control.bench_scaling --out docs/bench-scaling.json --plot docs/scaling.png
-	MPLBACKEND=Agg $(BIN)/python -m models.bench_franka --out docs/bench-franka.json
-	MPLBACKEND=Agg $(BIN)/python -m planners.bench_planners --out docs/bench-planners.json
-	MPLBACKEND=Agg $(BIN)/python -m sims.bench_sims --out docs/bench-sims.json
+	MPLBACKEND=Agg $(BIN)/python -m benchmarks.bench_franka --out docs/bench-franka.json
+	MPLBACKEND=Agg $(BIN)/python -m benchmarks.bench_planners --out docs/bench-planners.json
+	MPLBACKEND=Agg $(BIN)/python -m benchmarks.bench_sims --out docs/bench-sims.json
 
 # Every experiment of the paper into runs/paper (finished runs are reused), then its report
 # and plots copied to docs/ (paper-report.md, figures/GROUP.png), as the README shows them.

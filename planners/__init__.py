@@ -21,7 +21,6 @@ Modules
 - :mod:`planners.generator` -- :class:`OptimiseGenerator`, ``FrankaOptimiseGenerator`` and
   :func:`make_optimise_generator` (``negfb --generator optimise``).
 - :mod:`planners.api` -- :func:`optimise_path` and :func:`check_plan` for scripts.
-- :mod:`planners.bench_planners` -- the solve-time benchmark (``docs/benchmarks.md``).
 
 The optimiser never sees the obstacles: it knows only the policy, i.e. the demonstrations
 and the failures; the collision check of ``models`` classifies each path.

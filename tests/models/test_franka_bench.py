@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from models import bench_franka
+from benchmarks import bench_franka
 
 
 def test_bench_writes_json(tmp_path):

@@ -10,7 +10,7 @@ pytestmark = pytest.mark.drake
 
 
 def test_bench_controller_runs():
-    from sims.bench_sims import bench_controller
+    from benchmarks.bench_sims import bench_controller
 
     res = bench_controller(n=20)
     assert res["n"] == 20 and res["controller_update_us_median"] > 0
@@ -18,9 +18,9 @@ def test_bench_controller_runs():
 
 @pytest.mark.slow
 def test_agreement_on_one_recorded_plan(tmp_path, demo_paths, scene, capsys):
-    """A recorded plan (a demonstration) through ``python -m sims.agreement --runs``."""
+    """A recorded plan (a demonstration) through ``python -m benchmarks.agreement --runs``."""
+    from benchmarks.agreement import main
     from negfb_control.interfaces import Plan
-    from sims.agreement import main
     from sims.drake_executor import DrakeExecutorConfig, make_drake_executor
 
     ex = make_drake_executor(scene, DrakeExecutorConfig(), record_dir=tmp_path / "run" / "recordings")

@@ -1,6 +1,6 @@
 """Benchmark of the optimiser: solve time, IPOPT iterations, and the density's two forms.
 
-    .venv/bin/python -m planners.bench_planners --out docs/bench-planners.json [--repeats 20]
+    .venv/bin/python -m benchmarks.bench_planners --out docs/bench-planners.json [--repeats 20]
 
 Cases (each solved ``--repeats`` times from different seeded draws of the policy):
 

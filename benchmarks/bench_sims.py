@@ -1,6 +1,6 @@
 """Benchmark of the Drake simulation (``docs/benchmarks.md``, section "sims (Drake)").
 
-    .venv/bin/python -m sims.bench_sims --out docs/bench-sims.json
+    .venv/bin/python -m benchmarks.bench_sims --out docs/bench-sims.json
 
 Measures
 

@@ -2,7 +2,7 @@
 
 Run::
 
-    .venv/bin/python -m models.bench_franka --out docs/bench-franka.json
+    .venv/bin/python -m benchmarks.bench_franka --out docs/bench-franka.json
 
 Measures (medians over ``--repeats``):
 

@@ -1,6 +1,6 @@
 """How often the FCL check and the Drake simulation disagree, and why.
 
-    .venv/bin/python -m sims.agreement --demos 3 --runs runs/franka_poe --limit 40 --out docs/sims-agreement.json
+    .venv/bin/python -m benchmarks.agreement --demos 3 --runs runs/franka_poe --limit 40 --out docs/sims-agreement.json
 
 Simulates every plan in Drake (``DrakeExecutorConfig(simulate_all=True)``, so plans the
 FCL check rejects are simulated too) and tabulates the two verdicts:

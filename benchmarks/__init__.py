@@ -1,0 +1,2 @@
+"""Benchmark and comparison scripts, run from the repository root as
+``python -m benchmarks.<name>`` (``docs/benchmarks.md``); not part of the installed packages."""
