@@ -1,7 +1,46 @@
-"""Robot and world models: the Franka Panda (Pinocchio, example-robot-data), symbolic FK
-for CasADi, IK, FCL collision worlds (point robots and the Franka), the bundled task
-scenes and their demonstration generators.
+"""Robot and world models: everything the planners and executors know about a robot and
+its world, and nothing about planning or simulating.
+
+What it owns
+------------
+- The Franka Panda, from ``example-robot-data`` (:mod:`models.franka`), its kinematics:
+  numeric FK and the batched :class:`~models.fk.JointChain` (:mod:`models.fk`), the same
+  FK as CasADi functions (:mod:`models.symbolic_fk`), IK (:mod:`models.ik`), and a
+  Drake-ready copy of its URDF (:mod:`models.drake_urdf`).
+- Collision worlds on FCL: the Franka's (:mod:`models.franka_world`) with its path check
+  (:mod:`models.franka_path_check`), and the point robots' (:mod:`models.point_world`).
+- The bundled task scenes (``models/scenes``): the ``franka_pick_place`` task
+  (:mod:`models.franka_task`), its demonstrations (:mod:`models.franka_demos`), the step
+  from a plan to a joint path (:mod:`models.franka_plan`) and the FCL check executor
+  (:mod:`models.franka_executor`); the planar tasks' demonstrations
+  (:mod:`models.planar_demos`).
+
+Notation
+--------
+Drake's monogram notation: ``p_AB`` (3,) is the position of frame B's origin in frame A,
+``R_AB`` (3, 3) its rotation, ``X_AB`` (4, 4) its pose; ``W`` is the world (the robot's
+base), ``T`` the tool frame (between the finger pads, where the cube's centre is held),
+``O`` the carried object, ``J`` a joint frame and ``B`` a collision body (``X_JB``, the
+body in its joint's frame). Lengths are in metres, angles and joint positions in radians
+(the finger joints in metres), times in seconds. Arrays are time-first: a path is
+(n_samples, 3) or (n_samples, n_joints).
 
 Submodules are imported explicitly (``from models.point_world import PointWorld``) so that
-importing ``models`` stays cheap.
+importing ``models`` stays cheap; ``__all__`` names them.
 """
+
+__all__ = [
+    "drake_urdf",
+    "fk",
+    "franka",
+    "franka_demos",
+    "franka_executor",
+    "franka_path_check",
+    "franka_plan",
+    "franka_task",
+    "franka_world",
+    "ik",
+    "planar_demos",
+    "point_world",
+    "symbolic_fk",
+]

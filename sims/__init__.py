@@ -1,2 +1,26 @@
-"""Executors: the planar (point-robot) executor, the Drake Franka simulation with a
-Cartesian impedance controller, and meshcat replay."""
+"""Executors: what happens when a plan is run, judged as an ``Outcome``.
+
+What it owns
+------------
+- The planar (point-robot) executor (:mod:`sims.planar`): the swept collision check is
+  the execution.
+- The Drake simulation of the Franka task: the scene and its diagram
+  (:mod:`sims.drake_scene`), the Cartesian impedance controller and its reference
+  (:mod:`sims.impedance`), the executor (:mod:`sims.drake_executor`) and the monitor that
+  judges a run step by step (:mod:`sims.drake_monitor`).
+- Recordings of simulated runs and their meshcat replay (:mod:`sims.replay`), and a
+  person as the judge (:mod:`sims.judge`).
+
+Notation
+--------
+As in :mod:`models`: Drake's monogram notation (``p_WT`` the tool's position in the
+world, ``X_WC`` the cube's pose in the world); lengths in metres, angles and
+joint positions in radians, times in seconds from the start of the path, torques in N m.
+Arrays are time-first: a recording's ``q`` is (n_samples, 9). Drake orders spatial
+vectors [angular; linear], Pinocchio [linear; angular]; each module says which it uses.
+
+Submodules are imported explicitly (``from sims.drake_executor import DrakeExecutor``) so
+that importing ``sims`` loads no Drake; ``__all__`` names them.
+"""
+
+__all__ = ["drake_executor", "drake_monitor", "drake_scene", "impedance", "judge", "planar", "replay"]
