@@ -118,7 +118,7 @@ class SimulationResult:
     """One simulated run.
 
     ``status`` is ``"success"``, ``"collision"``, ``"missed_goal"`` or ``"execution_failed"``
-    (a fault: ``fault`` says which, see the module docstring); ``contact`` the first failing
+    (a fault: ``fault`` says which, docs/drake_executor.md); ``contact`` the first failing
     contact (``None`` if none); ``torque`` the controller's :class:`sims.impedance.TorqueLog`
     summary; arrays of the recording are in ``recording``.
     """
