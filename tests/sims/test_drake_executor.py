@@ -27,7 +27,7 @@ def straight_plan(scene, demo_paths):
     """Pick to place along a low arc straight through the box: a collision."""
     from models.franka import load_panda
     from models.franka_task import franka_task
-    from models.kinematics import solve_ik_path
+    from models.ik import solve_ik_path
 
     task = franka_task(scene)
     x = np.linspace(scene.start, scene.goal, 40)
@@ -80,6 +80,23 @@ def test_untimed_plan_gets_the_task_duration(executor, demo_paths):
     assert np.all(np.diff(times) > 0)
     _, _, reason = executor.joint_path(Plan(None))
     assert reason
+
+
+def test_both_executors_turn_a_cartesian_plan_into_the_same_joints(executor, scene, demo_paths):
+    """One plan-to-joint-path step: the Drake executor uses its checker's; without a
+    checker it makes its own, from its own model, and gets the same joint path."""
+    from sims.drake_executor import DrakeExecutorConfig, make_drake_executor
+
+    assert executor.planner is executor.checker.planner
+    plan = Plan(demo_paths.demos.demos[0])
+    q, times, reason = executor.joint_path(plan)
+    assert reason == "" and q.shape == (len(plan.trajectory.t), 7)
+    alone = make_drake_executor(scene, DrakeExecutorConfig(precheck=False))
+    assert alone.checker is None and alone.planner.model is not executor.planner.model
+    q_alone, times_alone, _ = alone.joint_path(plan)
+    assert np.array_equal(q_alone, q) and np.array_equal(times_alone, times)
+    fcl = executor.checker.execute(plan)
+    assert fcl.status == "success" and fcl.details["joint_path_from_ik"]
 
 
 @pytest.mark.slow
