@@ -59,17 +59,17 @@ def _planar(repeats: int, seed: int) -> tuple[dict[str, Any], dict[str, Any]]:
     from planners.api import check_plan  # the models' check: planners never import sims
     from planners.cartesian import OptimiseConfig
     from planners.density import build_knot_densities
-    from planners.generator import OptimiseGenerator
+    from planners.generator import make_optimise_generator
 
     scene = load_scene(task_scene_path("planar_simple"))
     demos = generate_planar_demos(scene, 1, np.random.default_rng(seed))
     out: dict[str, Any] = {}
-    gen = OptimiseGenerator(scene.start, scene.goal)
+    gen = make_optimise_generator(scene)
 
     def with_failures(method: str, n_fail: int):
         policy = build_policy(method, demos)
         r = np.random.default_rng([seed, 99])
-        while policy.n_failures < n_fail:
+        while policy.version < n_fail:
             plan = gen.generate(policy, r)
             if not check_plan(scene, plan).success:
                 policy.add_failure(plan.trajectory)
@@ -81,15 +81,15 @@ def _planar(repeats: int, seed: int) -> tuple[dict[str, Any], dict[str, Any]]:
     accuracy: dict[str, Any] = {}
     for name, method, n_fail, density in cases:
         policy = with_failures(method, n_fail)
-        g = OptimiseGenerator(scene.start, scene.goal, OptimiseConfig(density=density))
+        g = make_optimise_generator(scene, OptimiseConfig(density=density))
         results = [g.optimise(policy, np.random.default_rng([seed, i])) for i in range(repeats)]
         out[name] = dict(_summarise(results), n_knots=len(policy.times), n_variables=2 * (len(policy.times) - 2),
                          density=density, method=method, n_failures=n_fail)
         if name == "planar_2d_poe_2_failures":
             pts = np.vstack([r.x for r in results])
             t = np.tile(results[0].t, len(results))
-            a = build_knot_densities(policy, results[0].t, "analytic")
-            gr = build_knot_densities(policy, results[0].t, "grid")
+            a = build_knot_densities(policy.view(), results[0].t, "analytic")
+            gr = build_knot_densities(policy.view(), results[0].t, "grid")
             n = len(results[0].t)
             la = np.array([float(a.rel_density(i % n, p)) for i, p in enumerate(pts)])
             lg = np.array([float(gr.rel_density(i % n, p)) for i, p in enumerate(pts)])
@@ -112,23 +112,23 @@ def _franka(repeats: int, seed: int) -> dict[str, Any]:
     from models.franka_executor import FrankaCheckExecutor
     from models.franka_task import load_franka_task
     from negfb_control.policies import build_policy
-    from planners.joint_space import FrankaOptimiseGenerator
+    from planners.generator import make_optimise_generator
 
     scene, _ = load_franka_task()
     demos = generate_franka_demos(scene, 1, np.random.default_rng(seed))
-    gen = FrankaOptimiseGenerator(scene)
+    gen = make_optimise_generator(scene)
     executor = FrankaCheckExecutor(scene)
     out: dict[str, Any] = {}
     for n_fail in (0, 2):
         policy = build_policy("poe", demos)
         r = np.random.default_rng([seed, 99])
-        while policy.n_failures < n_fail:
+        while policy.version < n_fail:
             plan = gen.generate(policy, r)
             if not executor.execute(plan).success:
                 policy.add_failure(plan.trajectory)
         results = [gen.optimise(policy, np.random.default_rng([seed, i])) for i in range(repeats)]
-        warm = [gen.optimiser.optimise(policy, r.q) for r in results]  # restart from each solution
-        n = gen.optimiser.joint_config.n_knots
+        warm = [gen.problem.optimise(policy.view(), r.q) for r in results]  # restart from each solution
+        n = gen.problem.joint_config.n_knots
         out[f"franka_joint_poe_{n_fail}_failures"] = dict(
             _summarise(results), n_knots=n, n_variables=7 * (n - 1), density="analytic", method="poe",
             n_failures=n_fail, ik_guess_s=_stats([r.stats["ik_s"] for r in results]),

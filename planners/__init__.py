@@ -12,14 +12,17 @@ rad, the tool (cube) position ``p_WT`` in m, times in s.
 Modules
 -------
 - :mod:`planners.density` -- the policy's density at fixed knot phases as CasADi
-  expressions: closed form for PoE (GMR Gaussians, avoidance factors, smoothed mask) and
-  NW, a cubic B-spline of the grid for MoE.
-- :mod:`planners.cartesian` -- point robots (2-D and 3-D): :func:`optimise_cartesian`.
+  expressions, built from its frozen view (``negfb_control.view.PolicyView``) alone:
+  the closed form where the view has one (GMR Gaussians, avoidance factors, smoothed
+  mask), else a cubic B-spline of the view's grid density.
+- :mod:`planners.cartesian` -- point robots (2-D and 3-D): :func:`optimise_cartesian`
+  and :class:`CartesianProblem`.
 - :mod:`planners.joint_space` -- the Franka: joint positions as decision variables, the
   tool position by the symbolic FK of ``models.symbolic_fk``, joint limits, grasp
   orientation and posture terms; :func:`time_path` times it within the limits.
-- :mod:`planners.generator` -- :class:`OptimiseGenerator`, ``FrankaOptimiseGenerator`` and
-  :func:`make_optimise_generator` (``negfb --generator optimise``).
+- :mod:`planners.generator` -- the one :class:`OptimiseGenerator` over a path problem
+  (Cartesian, or the Franka's ``FrankaOptimiser``) and :func:`make_optimise_generator`
+  (``negfb --generator optimise``).
 - :mod:`planners.api` -- :func:`optimise_path` and :func:`check_plan` for scripts.
 
 The optimiser never sees the obstacles: it knows only the policy, i.e. the demonstrations
@@ -27,8 +30,15 @@ and the failures; the collision check of ``models`` classifies each path.
 """
 
 from planners.api import check_plan, optimise_path
-from planners.cartesian import OptimiseConfig, OptimiseResult, cost_function, optimise_cartesian
+from planners.cartesian import (
+           CartesianProblem,
+           OptimiseConfig,
+           OptimiseResult,
+           cost_function,
+           optimise_cartesian,
+)
 from planners.generator import OptimiseGenerator, make_optimise_generator
 
-__all__ = ["OptimiseConfig", "OptimiseResult", "optimise_cartesian", "cost_function", "OptimiseGenerator",
+__all__ = ["OptimiseConfig", "OptimiseResult", "optimise_cartesian", "cost_function", "CartesianProblem",
+           "OptimiseGenerator",
            "make_optimise_generator", "optimise_path", "check_plan"]

@@ -18,9 +18,10 @@ from typing import Any
 
 import numpy as np
 
-from negfb_control.interfaces import Outcome, Plan
+from negfb_control.interfaces import Outcome, Plan, Policy
 from negfb_control.scene import Scene
 from planners.cartesian import OptimiseConfig
+from planners.generator import OptimiseGenerator
 
 __all__ = ["optimise_path", "check_plan", "generator_for"]
 
@@ -28,7 +29,7 @@ _GENERATORS: dict[tuple[int, Any], Any] = {}
 _CHECKERS: dict[int, Any] = {}
 
 
-def generator_for(scene: Scene, config: OptimiseConfig | None = None) -> Any:
+def generator_for(scene: Scene, config: OptimiseConfig | None = None) -> OptimiseGenerator:
     """The ``optimise`` generator of ``scene`` (Cartesian, or joint space for the Franka), cached."""
     from planners.generator import make_optimise_generator
 
@@ -38,7 +39,7 @@ def generator_for(scene: Scene, config: OptimiseConfig | None = None) -> Any:
     return _GENERATORS[key][1]
 
 
-def optimise_path(policy: Any, scene: Scene, rng: np.random.Generator | int | None = None,
+def optimise_path(policy: Policy, scene: Scene, rng: np.random.Generator | int | None = None,
                   config: OptimiseConfig | None = None) -> Plan:
     """Optimise one path of ``policy`` for ``scene`` from a seeded draw of the policy.
 
