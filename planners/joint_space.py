@@ -286,19 +286,6 @@ class FrankaOptimiser:
         return JointResult(finite and status in accepted, status, q, p, t, times, cost, iterations, solve_s,
                            build_s, q0, stats)
 
-
-_OPTIMISERS: dict[tuple, FrankaOptimiser] = {}
-
-
-def shared_optimiser(scene: Scene, config: OptimiseConfig | None = None,
-                     joint_config: JointConfig | None = None) -> FrankaOptimiser:
-    """One :class:`FrankaOptimiser` per scene and settings in this process: the loop builds a
-    generator per trial, and loading the Panda and solving the start IK take about a second."""
-    key = (scene.source, scene.name, tuple(scene.start), tuple(scene.goal), repr(scene.extra), config, joint_config)
-    if key not in _OPTIMISERS:
-        _OPTIMISERS[key] = FrankaOptimiser(scene, config, joint_config)
-    return _OPTIMISERS[key]
-
     # --- the path problem of planners.generator.OptimiseGenerator ---
 
     def guess_from_draw(self, draw: Trajectory) -> tuple[NDArray[np.float64], dict[str, Any]]:
@@ -329,3 +316,16 @@ def shared_optimiser(scene: Scene, config: OptimiseConfig | None = None,
         duration = float(result.times[-1])
         return {"trajectory": Trajectory(phases.copy(), self.tool_positions(q)), "joint_path": q,
                 "times": phases * duration}
+
+
+_OPTIMISERS: dict[tuple, FrankaOptimiser] = {}
+
+
+def shared_optimiser(scene: Scene, config: OptimiseConfig | None = None,
+                     joint_config: JointConfig | None = None) -> FrankaOptimiser:
+    """One :class:`FrankaOptimiser` per scene and settings in this process: the loop builds a
+    generator per trial, and loading the Panda and solving the start IK take about a second."""
+    key = (scene.source, scene.name, tuple(scene.start), tuple(scene.goal), repr(scene.extra), config, joint_config)
+    if key not in _OPTIMISERS:
+        _OPTIMISERS[key] = FrankaOptimiser(scene, config, joint_config)
+    return _OPTIMISERS[key]

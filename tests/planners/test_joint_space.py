@@ -53,7 +53,7 @@ def test_time_path_keeps_velocity_and_acceleration_within_the_limits(rng):
 def test_joint_path_keeps_start_goal_limits_and_the_grasp(franka, solved):
     scene, _, gen = franka
     result, _ = solved
-    opt = gen.optimiser
+    opt = gen.problem
     assert result.success, result.status
     assert_allclose(result.q[0], opt.q_start, atol=0)
     assert_allclose(opt.tool_positions(result.q[:1])[0], scene.start, atol=ENDPOINT_TOL)
