@@ -20,12 +20,15 @@ from negfb_control.errors import InputError
 from negfb_control.interfaces import Executor, Generator
 from negfb_control.policies import PolicyConfig
 from negfb_control.scene import Scene, load_scene
+from sims.judge import JUDGES
 
-__all__ = ["TASKS", "GENERATORS", "EXECUTORS", "task_scene_path", "load_task", "make_generator", "make_executor",
-           "scene_policy_config"]
+__all__ = ["TASKS", "GENERATORS", "EXECUTORS", "JUDGES", "task_scene_path", "load_task", "make_generator",
+           "make_executor", "scene_policy_config"]
 
 TASKS = ("planar_simple", "planar_slalom", "franka_pick_place")
+#: ``--generator``: how a path is drawn from the policy (``make_generator``)
 GENERATORS = ("sample", "optimise")
+#: ``--executor``: how a path is judged (``make_executor``)
 EXECUTORS = ("check", "drake")
 
 #: demonstrations per behaviour in the bundled pools (DESIGN.md "Tasks")
@@ -115,25 +118,44 @@ def _drake_executor(scene: Scene, record_dir: Path | None = None, judge: str = "
     return make_judged_executor(scene, judge, record_dir=record_dir)
 
 
+_GENERATOR_FACTORIES: dict[str, Callable[[Scene], Generator]] = dict(
+    zip(GENERATORS, (_sample_generator, _optimise_generator), strict=True))
+_EXECUTOR_FACTORIES: dict[str, Callable[..., Executor]] = dict(
+    zip(EXECUTORS, (_check_executor, _drake_executor), strict=True))
+
+
 def make_generator(name: str, scene: Scene) -> Callable[[], Generator]:
-    table = {"sample": _sample_generator, "optimise": _optimise_generator}
-    if name not in table:
-        raise InputError("--generator", None, f"unknown generator {name!r}; expected one of {', '.join(table)}")
-    return functools.partial(table[name], scene)
+    """A factory of the named generator (one of :data:`GENERATORS`) for ``scene``.
+
+    Parameters
+    ----------
+    name
+        ``"sample"`` (:class:`negfb_control.sampling.SampleGenerator`) or ``"optimise"``
+        (the CasADi optimiser of ``planners``).
+    scene
+        The task's scene (its start, and for the optimiser its bounds and robot).
+
+    Returns
+    -------
+    Callable[[], Generator]
+        A picklable callable that builds a fresh generator (one per worker).
+    """
+    if name not in _GENERATOR_FACTORIES:
+        raise InputError("--generator", None, f"unknown generator {name!r}; expected one of {', '.join(GENERATORS)}")
+    return functools.partial(_GENERATOR_FACTORIES[name], scene)
 
 
 def make_executor(name: str, scene: Scene, record_dir: Path | None = None, judge: str = "auto") -> Callable[[], Executor]:
     """A factory of the named executor; ``record_dir`` keeps Drake's recordings (for
     ``negfb replay``), ``judge`` = ``"human"`` asks a person after each Drake run."""
-    table = {"check": _check_executor, "drake": _drake_executor}
-    if name not in table:
-        raise InputError("--executor", None, f"unknown executor {name!r}; expected one of {', '.join(table)}")
+    if name not in _EXECUTOR_FACTORIES:
+        raise InputError("--executor", None, f"unknown executor {name!r}; expected one of {', '.join(EXECUTORS)}")
     if name == "drake" and "franka" not in scene.extra:
         raise InputError("--executor", None, "the drake executor runs the Franka task only; point robots use 'check'")
-    if judge not in ("auto", "human"):
+    if judge not in JUDGES:
         raise InputError("--judge", None, f"unknown judge {judge!r}; expected auto or human")
     if name == "drake":
         return functools.partial(_drake_executor, scene, record_dir, judge)
     if judge == "human":
         raise InputError("--judge", None, "a person judges Drake runs (with their replay): use --executor drake")
-    return functools.partial(table[name], scene)
+    return functools.partial(_EXECUTOR_FACTORIES[name], scene)
