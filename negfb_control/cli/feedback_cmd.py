@@ -1,0 +1,143 @@
+"""``negfb feedback``: trials of the negative-feedback loop, success tabulated per cycle.
+
+    negfb feedback --task planar_simple --method poe --selection mask --threshold 50 \
+                   --n-demos 2 --cycles 5 --trials 100 --out runs/simple
+
+The policy's settings come from :class:`negfb_control.policies.PolicyConfig`'s defaults,
+then the scene's ``[policy]`` table, then the options given.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+from negfb_control.cli.help import DefaultsHelpFormatter
+from negfb_control.cli.wiring import EXECUTORS, GENERATORS, JUDGES, TASKS
+from negfb_control.errors import InputError
+from negfb_control.gmr import READOUTS
+from negfb_control.masks import SELECTIONS
+from negfb_control.policies import METHODS, PolicyConfig
+from negfb_control.scene import Scene
+
+__all__ = ["register", "SELECTION_CHOICES"]
+
+#: ``--selection``: every selection but ``manual``, whose phase range a person names when
+#: judging a run (``--judge human``), not an option.
+SELECTION_CHOICES: tuple[str, ...] = tuple(s for s in SELECTIONS if s != "manual")
+
+
+def _add_task_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("task")
+    g.add_argument("--task", choices=TASKS,
+                   help="a bundled task (scene and demonstration generator); give --task or --scene")
+    g.add_argument("--scene", metavar="FILE", help="a scene TOML file instead of --task")
+    g.add_argument("--demos", metavar="FILE", help="demonstrations (CSV or NPZ); default: the bundled generator's pool")
+
+
+def _add_policy_options(p: argparse.ArgumentParser) -> None:
+    d = PolicyConfig()
+    g = p.add_argument_group("policy")
+    g.add_argument("--method", choices=METHODS, default="poe",
+                   help="how failures enter: product of experts (the paper), mixture of experts, "
+                        "negative weighting, or no feedback (default: %(default)s)")
+    g.add_argument("--selection", choices=SELECTION_CHOICES, default=d.selection,
+                   help="which part of a failure is learned from (default: %(default)s)")
+    g.add_argument("--threshold", type=float, default=d.threshold, metavar="PERCENT",
+                   help="mask: protect cells crossed by more than this percent of demonstrations (default: %(default)s)")
+    g.add_argument("--mask-cells", type=int, default=d.mask_cells, metavar="N",
+                   help="mask cells per axis (default: %(default)s)")
+    g.add_argument("--cells", type=int, default=None, metavar="N",
+                   help="density grid cells per axis (default: 64 in 2-D, 24 in 3-D)")
+    g.add_argument("--components", type=int, default=d.n_components, metavar="K",
+                   help="components of the positive GMM (default: %(default)s)")
+    g.add_argument("--readout", choices=READOUTS, default=d.readout,
+                   help="GMR readout of the positive expert (default: %(default)s, the paper's)")
+    g.add_argument("--beta", type=float, default=d.beta, help="avoidance strength in (0, 1] (default: %(default)s)")
+    g.add_argument("--avoid-width", type=float, default=None, metavar="W",
+                   help="avoidance expert's covariance floor, in the demonstrations' standard deviations "
+                        f"(unset: the scene's [policy] avoid_width, else {d.avoid_width})")
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("run")
+    g.add_argument("--n-demos", type=int, default=2, metavar="N", help="demonstrations per trial")
+    g.add_argument("--cycles", type=int, default=5, metavar="C", help="feedback cycles per trial")
+    g.add_argument("--trials", type=int, default=100, metavar="T", help="independent trials")
+    g.add_argument("--seed", type=int, default=0, help="seed of every random draw")
+    g.add_argument("--generator", choices=GENERATORS, default="sample", help="how a path is drawn from the policy")
+    g.add_argument("--executor", choices=EXECUTORS, default="check",
+                   help="how a path is judged: the FCL check, or the Drake simulation (Franka)")
+    g.add_argument("--judge", choices=JUDGES, default="auto",
+                   help="who decides success: Drake's contacts, or a person shown each run's replay "
+                        "(who may also name the part that failed); human needs --executor drake")
+    g.add_argument("--jobs", type=int, default=1, metavar="J", help="trials run in parallel (joblib)")
+    g.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                   help="run the trials on this Dask distributed scheduler (tcp://host:port) instead of here (unset: --jobs on this machine)")
+    g.add_argument("--out", metavar="DIR", default=None, help="write results.json, cycles.jsonl and states here (unset: print the table only, nothing is written)")
+    g.add_argument("--resume", action="store_true", help="continue the run in --out from its last completed cycle")
+    g.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``feedback`` subcommand to the ``negfb`` parser's subcommands ``sub``."""
+    p = sub.add_parser("feedback", help="run trials of the negative-feedback loop and tabulate success per cycle",
+                       formatter_class=DefaultsHelpFormatter)
+    _add_task_options(p)
+    _add_policy_options(p)
+    _add_run_options(p)
+    p.set_defaults(func=_cmd)
+
+
+def _policy_config(args: argparse.Namespace, scene: Scene) -> PolicyConfig:
+    """PolicyConfig from the defaults, then the scene's ``[policy]`` table, then the options given."""
+    from negfb_control.cli.wiring import scene_policy_config
+
+    base = scene_policy_config(scene)
+    width = args.avoid_width if args.avoid_width is not None else base.avoid_width
+    try:
+        return replace(base, n_components=args.components, readout=args.readout, n_cells=args.cells,
+                       selection=args.selection, threshold=args.threshold, mask_cells=args.mask_cells,
+                       beta=args.beta, avoid_width=width)
+    except ValueError as exc:
+        raise InputError("options", None, str(exc)) from None
+
+
+def _cmd(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from negfb_control.cli.wiring import load_task, make_executor, make_generator
+    from negfb_control.experiment import ExperimentConfig, format_table, run_experiment
+
+    if args.resume and args.out is None:
+        raise InputError("--resume", None, "needs --out DIR, the run to continue")
+    scene, pool, task = load_task(args.task, args.scene, args.demos, args.seed)
+    policy_config = _policy_config(args, scene)
+    try:
+        config = ExperimentConfig(method=args.method, n_demos=args.n_demos, cycles=args.cycles, trials=args.trials,
+                                  seed=args.seed, task=task, generator=args.generator, executor=args.executor,
+                                  policy=policy_config)
+    except ValueError as exc:
+        raise InputError("options", None, str(exc)) from None
+    if args.n_demos > len(pool):
+        raise InputError(args.demos or task, None, f"holds {len(pool)} demonstrations, fewer than --n-demos {args.n_demos}")
+    out = Path(args.out) if args.out else None
+    if args.judge == "human" and (args.jobs != 1 or args.scheduler):
+        raise InputError("--judge", None, "a person judges one run at a time: use --jobs 1 and no --scheduler")
+    make_gen = make_generator(args.generator, scene)
+    make_exe = make_executor(args.executor, scene, out / "recordings" if out is not None else None, args.judge)
+    bar = tqdm(total=config.trials * (config.cycles + 1), desc=f"{task} {args.method}", unit="cycle",
+               disable=args.quiet, file=sys.stderr)
+    try:
+        results = run_experiment(config, pool, make_gen, make_exe, out, resume=args.resume, n_jobs=args.jobs,
+                                 progress=bar.update, scheduler=args.scheduler)
+    finally:
+        bar.close()
+    print(f"{task}: method {args.method}, selection {args.selection}, {args.n_demos} demos, "
+          f"{args.trials} trials, seed {args.seed}")
+    print(format_table(results))
+    if out is not None:
+        print(f"results: {out / 'results.json'}")
+    return 0
