@@ -7,7 +7,9 @@
 The groups are the paper's figures: the simple task's methods and selections, the slalom's
 methods and selections, the Franka pick-and-place simulated in Drake (its own, smaller
 trial count: each trial simulates every plan the FCL check passes), and the positive-only
-tools people use today as further no-feedback rows.
+tools people use today as further no-feedback rows. What they hold, and the paper's
+reported figures, are data in :mod:`negfb_control.cli.paper_catalogue`; this module runs
+them and writes the report.
 
 Each run is an ordinary ``feedback`` run in ``OUT/GROUP/NAME`` (resumable with
 ``--resume``); the group's table goes to ``OUT/GROUP/table.md`` and its plot to
@@ -24,71 +26,42 @@ from pathlib import Path
 from typing import Any
 
 from negfb_control.cli.help import DefaultsHelpFormatter
+from negfb_control.cli.paper_catalogue import (
+    EFFICIENCY_DEMOS,
+    EFFICIENCY_GROUP,
+    GROUPS,
+    PAPER_FIGURES,
+    PAPER_ROBOT_DATASET_BYTES,
+    PAPER_ROBOT_POE_BYTES,
+    Group,
+    RunSpec,
+    method_label,
+    run_name,
+)
 from negfb_control.errors import InputError
 
-__all__ = ["GROUPS", "register", "run_group"]
-
-METHOD_NAMES = {"poe": "PoE", "moe": "MoE", "nw": "neg. weighting", "none": "no feedback"}
+__all__ = ["register", "run_group", "RunFolders", "paper_section", "efficiency_section"]
 
 
-def _simple_methods() -> list[tuple[str, dict[str, Any]]]:
-    return [(f"{label}, {n} demos", spec) for n in (2, 4, 6, 8) for label, spec in _methods("planar_simple", n)]
+class RunFolders:
+    """The finished runs under ``out`` (``OUT/GROUP/RUN_NAME``), read as the catalogue's figures need them."""
+
+    def __init__(self, out: Path) -> None:
+        self.out = out
+
+    def results(self, group: str, label: str) -> dict[str, Any] | None:
+        """The run's ``results.json``, or None if it has not finished."""
+        path = self.out / group / run_name(label) / "results.json"
+        return json.loads(path.read_text()) if path.exists() else None
+
+    def cycles(self, group: str, label: str) -> list[dict[str, Any]]:
+        """The run's cycle records (``cycles.jsonl``), empty if there are none."""
+        path = self.out / group / run_name(label) / "cycles.jsonl"
+        return [json.loads(line) for line in path.read_text().splitlines()] if path.exists() else []
 
 
-def _selection(task: str, n_demos: int, generator: str = "sample") -> list[tuple[str, dict[str, Any]]]:
-    """PoE with each selection of the part of a failure that is learned from."""
-    cases = [("no selection", "none", 50.0), ("central", "central", 50.0), ("mask 25 %", "mask", 25.0),
-             ("mask 50 %", "mask", 50.0), ("mask 75 %", "mask", 75.0)]
-    return [(label, {"task": task, "method": "poe", "n_demos": n_demos, "selection": sel, "threshold": th,
-                     "generator": generator})
-            for label, sel, th in cases]
-
-
-def _methods(task: str, n_demos: int, generator: str = "sample",
-             executor: str = "check") -> list[tuple[str, dict[str, Any]]]:
-    """The four feedback methods on one task, labelled by method."""
-    return [(METHOD_NAMES[m], {"task": task, "method": m, "n_demos": n_demos, "generator": generator,
-                               "executor": executor})
-            for m in ("poe", "moe", "nw", "none")]
-
-
-GROUPS: dict[str, dict[str, Any]] = {
-    "simple_methods": {"title": "Simple task: the four methods, 2 to 8 demonstrations", "runs": _simple_methods},
-    "simple_selection": {"title": "Simple task: selection methods (PoE, 2 demonstrations)",
-                         "runs": lambda: _selection("planar_simple", 2)},
-    "simple_optimise_methods": {"title": "Simple task, optimise generator: the four methods (2 demonstrations)",
-                                "runs": lambda: _methods("planar_simple", 2, "optimise")},
-    "simple_optimise_selection": {"title": "Simple task, optimise generator: selection methods (PoE, 2 demonstrations)",
-                                  "runs": lambda: _selection("planar_simple", 2, "optimise")},
-    "slalom_methods": {"title": "Slalom: the feedback methods (4 demonstrations)",
-                       "runs": lambda: _methods("planar_slalom", 4)},
-    "slalom_selection": {"title": "Slalom: selection methods (PoE, 4 demonstrations)",
-                         "runs": lambda: _selection("planar_slalom", 4)},
-    # the smooth CasADi generator: sampled paths wander about a grid cell per step, which the
-    # slalom's 2.7-cell corridors do not forgive
-    "slalom_optimise_methods": {"title": "Slalom, optimise generator: the feedback methods (4 demonstrations)",
-                                "runs": lambda: _methods("planar_slalom", 4, "optimise")},
-    "slalom_optimise_selection": {"title": "Slalom, optimise generator: selection methods (PoE, 4 demonstrations)",
-                                  "runs": lambda: _selection("planar_slalom", 4, "optimise")},
-    "franka_methods": {"title": "Franka pick-and-place in Drake: the feedback methods (3 demonstrations)",
-                       "robot": True,
-                       "runs": lambda: _methods("franka_pick_place", 3, "optimise", "drake")},
-    "simple_baselines": {"title": "Simple task: what people use today (no feedback), beside PoE",
-                         "runs": lambda: [(f"{label}, {n} demos", {"task": "planar_simple", "method": "none",
-                                                                     "n_demos": n, "baseline": b})
-                                          for n in (2, 4, 6, 8)
-                                          for label, b in (("gmr package (GMR mean)", "gmr_mean"),
-                                                           ("movement_primitives ProMP", "promp"))]},
-}
-
-
-def run_name(label: str) -> str:
-    """The folder of a run inside its group's folder, made from its label (never from user input)."""
-    return label.replace(" ", "_").replace(",", "").replace("%", "pct").replace(".", "")
-
-
-def _run_one(group: str, label: str, spec: dict[str, Any], run_dir: Path, trials: int, seed: int, cycles: int,
-             jobs: int, resume: bool, quiet: bool, scheduler: str | None) -> dict[str, Any]:
+def _run_one(group: Group, spec: RunSpec, run_dir: Path, trials: int, seed: int, cycles: int, jobs: int,
+             resume: bool, quiet: bool, scheduler: str | None) -> dict[str, Any]:
     """One run of a group: a feedback run (or a no-feedback baseline) into ``run_dir``."""
     from tqdm import tqdm
 
@@ -103,13 +76,11 @@ def _run_one(group: str, label: str, spec: dict[str, Any], run_dir: Path, trials
     finished = run_dir / "results.json"
     if finished.exists() and not resume:
         raise InputError(run_dir, None, "already holds a run; use --resume to continue or choose another --out")
-    scene, pool, _ = load_task(spec["task"], None, None, seed)
+    scene, pool, _ = load_task(spec.task, None, None, seed)
     # the same policy defaults as ``negfb feedback``: the scene's [policy] table, then the run's selection
-    policy = replace(scene_policy_config(scene), selection=spec.get("selection", "mask"),
-                     threshold=spec.get("threshold", 50.0))
-    generator, executor_name = spec.get("generator", "sample"), spec.get("executor", "check")
-    config = ExperimentConfig(method=spec["method"], n_demos=spec["n_demos"], cycles=cycles, trials=trials,
-                              seed=seed, task=spec["task"], generator=generator, executor=executor_name,
+    policy = replace(scene_policy_config(scene), selection=spec.selection, threshold=spec.threshold)
+    config = ExperimentConfig(method=spec.method, n_demos=spec.n_demos, cycles=cycles, trials=trials,
+                              seed=seed, task=spec.task, generator=spec.generator, executor=spec.executor,
                               policy=policy)
     if finished.exists():  # reused only if it is this run (a resumed unfinished one is checked likewise)
         results = json.loads(finished.read_text())
@@ -117,17 +88,18 @@ def _run_one(group: str, label: str, spec: dict[str, Any], run_dir: Path, trials
             raise InputError(finished, "config", "holds a run with other settings (trials, cycles, seed or policy); "
                              "choose another --out")
         return results
-    executor = make_executor(executor_name, scene)
-    if "baseline" in spec:
+    executor = make_executor(spec.executor, scene)
+    if spec.baseline is not None:  # a positive-only baseline: no feedback, its own runner
         from negfb_control.baselines import run_baseline
         from negfb_control.io import atomic_write_json
 
-        results = run_baseline(spec["baseline"], config, pool, executor, scene.start)
+        results = run_baseline(spec.baseline, config, pool, executor, scene.start)
         atomic_write_json(run_dir / "results.json", results)
         return results
-    bar = tqdm(total=trials * (cycles + 1), desc=f"{group}: {label}", unit="cycle", disable=quiet, file=sys.stderr)
+    bar = tqdm(total=trials * (cycles + 1), desc=f"{group.name}: {spec.label}", unit="cycle", disable=quiet,
+               file=sys.stderr)
     try:
-        return run_experiment(config, pool, make_generator(generator, scene), executor,
+        return run_experiment(config, pool, make_generator(spec.generator, scene), executor,
                               run_dir, resume=(run_dir / "config.json").exists(), n_jobs=jobs,
                               progress=bar.update, scheduler=scheduler)
     finally:
@@ -136,35 +108,56 @@ def _run_one(group: str, label: str, spec: dict[str, Any], run_dir: Path, trials
 
 def run_group(group: str, out: Path, trials: int, seed: int, cycles: int, jobs: int, resume: bool,
               quiet: bool, scheduler: str | None = None) -> list[tuple[str, dict[str, Any]]]:
-    """Run every run of ``group`` into ``out/group`` and write its table and plot."""
+    """Run every run of a group into ``out/group`` and write its table and plot.
+
+    Parameters
+    ----------
+    group
+        A name in :data:`negfb_control.cli.paper_catalogue.GROUPS`.
+    out
+        The experiment's folder; the group's runs go to ``out/group/RUN_NAME``, its table
+        to ``out/group/table.md`` and its plot to ``out/group/success.png``.
+    trials, seed, cycles
+        Of every run of the group (a finished run with other settings is refused).
+    jobs, scheduler
+        Trials in parallel on this machine (joblib), or on a Dask scheduler's address.
+    resume
+        Reuse finished runs and continue unfinished ones (else a finished run is an error).
+    quiet
+        No progress bars.
+
+    Returns
+    -------
+    list of (str, dict)
+        Each run's label and its results, in the group's order.
+    """
     from negfb_control.io import atomic_write_text
     from negfb_control.report import comparison_table, plot_success
 
-    rows = []
-    for label, spec in GROUPS[group]["runs"]():
-        rows.append((label, _run_one(group, label, spec, out / group / run_name(label), trials, seed, cycles, jobs,
-                                     resume, quiet, scheduler)))
+    g = GROUPS[group]
+    rows = [(spec.label, _run_one(g, spec, out / group / spec.run_name, trials, seed, cycles, jobs, resume, quiet,
+                                  scheduler))
+            for spec in g.runs]
     table = comparison_table(rows)
-    atomic_write_text(out / group / "table.md", f"## {GROUPS[group]['title']}\n\nsuccess rate (%) per feedback cycle, "
+    atomic_write_text(out / group / "table.md", f"## {g.title}\n\nsuccess rate (%) per feedback cycle, "
                       f"{trials} trials, seed {seed}\n\n{table}\n")
-    plot_success(rows, out / group / "success.png", GROUPS[group]["title"])
+    plot_success(rows, out / group / "success.png", g.title)
     return rows
 
 
-def _cycle_lines(run_dir: Path) -> list[dict[str, Any]]:
-    path = run_dir / "cycles.jsonl"
-    return [json.loads(line) for line in path.read_text().splitlines()] if path.exists() else []
-
-
 def efficiency_section(out: Path) -> str:
-    """Feedback-step time per cycle and stored bytes, PoE against negative weighting, read
-    from the ``simple_methods`` runs' cycle records (the paper's efficiency figure)."""
+    """Feedback-step time per cycle and stored bytes, PoE against negative weighting.
+
+    Read from the cycle records of the :data:`~negfb_control.cli.paper_catalogue.EFFICIENCY_GROUP`
+    runs under ``out`` (the paper's efficiency figure); empty if none has finished.
+    """
     import numpy as np
 
+    runs = RunFolders(out)
     lines = []
-    for n in (2, 8):
-        poe = _cycle_lines(out / "simple_methods" / run_name(f"{METHOD_NAMES['poe']}, {n} demos"))
-        nw = _cycle_lines(out / "simple_methods" / run_name(f"{METHOD_NAMES['nw']}, {n} demos"))
+    for n in EFFICIENCY_DEMOS:
+        poe = runs.cycles(EFFICIENCY_GROUP, method_label("poe", n))
+        nw = runs.cycles(EFFICIENCY_GROUP, method_label("nw", n))
         if not poe or not nw:
             continue
         lines.append(f"\n### Feedback-step time, {n} demonstrations (mean over the trials that failed at that cycle)\n")
@@ -179,84 +172,16 @@ def efficiency_section(out: Path) -> str:
         lines.append(f"\nStored after the most feedback ({n} demonstrations): PoE {last_poe['policy_bytes']} bytes "
                      f"({', '.join(f'{k} {v}' for k, v in sorted(last_poe['policy_parts'].items()))}); "
                      f"negative weighting {last_nw['policy_bytes']} bytes, of which the kept data "
-                     f"{last_nw['policy_parts'].get('dataset', 0)} bytes. The paper: 8768 bytes of data against "
-                     f"512 bytes of PoE state.")
+                     f"{last_nw['policy_parts'].get('dataset', 0)} bytes. The paper: {PAPER_ROBOT_DATASET_BYTES} "
+                     f"bytes of data against {PAPER_ROBOT_POE_BYTES} bytes of PoE state.")
     return ("## Efficiency: PoE against negative weighting\n" + "\n".join(lines) + "\n") if lines else ""
 
 
-def _results(out: Path, group: str, label: str) -> dict[str, Any] | None:
-    path = out / group / run_name(label) / "results.json"
-    return json.loads(path.read_text()) if path.exists() else None
-
-
-def _pct(results: dict[str, Any] | None, cycle: int) -> str:
-    if results is None:
-        return "not run"
-    if cycle >= len(results["success_rate"]):
-        return f"(no c{cycle})"
-    return f"{100 * results['success_rate'][cycle]:.0f} %"
-
-
-def _best_selection(out: Path, group: str) -> str:
-    """The selection(s) with the highest success rate at the last cycle, with that rate."""
-    rows = [(label, _results(out, group, label)) for label, _ in GROUPS[group]["runs"]()]
-    rows = [(label, r["success_rate"][-1]) for label, r in rows if r is not None]
-    if not rows:
-        return "not run"
-    best = max(rate for _, rate in rows)
-    return " and ".join(label for label, rate in rows if rate == best) + f" ({100 * best:.0f} %)"
-
-
-def _poe_leads(out: Path) -> str:
-    """At how many (demonstrations, cycle > 0) cells PoE is at or above both MoE and negative weighting."""
-    cells = met = 0
-    for n in (2, 4, 6, 8):
-        rates = [_results(out, "simple_methods", f"{METHOD_NAMES[m]}, {n} demos") for m in ("poe", "moe", "nw")]
-        if any(r is None for r in rates):
-            continue
-        for c in range(1, len(rates[0]["success_rate"])):
-            cells += 1
-            met += rates[0]["success_rate"][c] >= max(rates[1]["success_rate"][c], rates[2]["success_rate"][c])
-    return f"{met} of {cells} (demonstrations, cycle) cells" if cells else "not run"
-
-
-def _robot_memory(out: Path) -> str:
-    """Franka: the stored dataset (negative weighting keeps it) against PoE's state after the most feedback."""
-    poe = _cycle_lines(out / "franka_methods" / run_name(METHOD_NAMES["poe"]))
-    nw = _cycle_lines(out / "franka_methods" / run_name(METHOD_NAMES["nw"]))
-    if not poe or not nw:
-        return "not run"
-    data = sorted({r["policy_parts"].get("dataset", 0) for r in nw if r["cycle"] == 0})
-    data_text = f"{data[0]} B" if len(data) == 1 else f"{data[0]} to {data[-1]} B"
-    last = max(poe, key=lambda r: r["policy_bytes"])
-    parts = ", ".join(f"{k} {v}" for k, v in sorted(last["policy_parts"].items()))
-    return (f"{data_text} of demonstrations (the trials' draws differ in length) against "
-            f"{last['policy_bytes']} B of PoE state at most ({parts})")
-
-
 def paper_section(out: Path) -> str:
-    """Each of the paper's figures beside ours, read from the finished runs in ``out``."""
-    poe2 = _results(out, "simple_methods", "PoE, 2 demos")
-    slalom = _results(out, "slalom_methods", "PoE")
-    slalom_opt = _results(out, "slalom_optimise_methods", "PoE")
-    robot = _results(out, "franka_methods", "PoE")
-    rows = [
-        ("simple task, 2 demos, PoE, before feedback (c0)", "0 %", _pct(poe2, 0)),
-        ("simple task, 2 demos, PoE, after 5 cycles (c5)", "60 %", _pct(poe2, 5)),
-        ("simple task: PoE at or above MoE and neg. weighting after c0", "yes (figure)", _poe_leads(out)),
-        ("simple task: best selection at the last cycle", "mask 50 %", _best_selection(out, "simple_selection")),
-        ("simple task, optimise generator: best selection at the last cycle", "mask 50 %",
-         _best_selection(out, "simple_optimise_selection")),
-        ("slalom, PoE, after 3 cycles (c3)", "50 %", _pct(slalom, 3)),
-        ("slalom: best selection at the last cycle", "mask 50 %", _best_selection(out, "slalom_selection")),
-        ("slalom, optimise generator, PoE, after 3 cycles (c3)", "50 %", _pct(slalom_opt, 3)),
-        ("slalom, optimise generator: best selection at the last cycle", "mask 50 %",
-         _best_selection(out, "slalom_optimise_selection")),
-        ("robot, 3 demos, PoE, c0 to c5 (ours: Franka in Drake)", "10 % to 100 %; 30 % to 80 %",
-         f"{_pct(robot, 0)} to {_pct(robot, 5)}"),
-        ("robot: stored dataset against the PoE state", "8768 B against 512 B", _robot_memory(out)),
-    ]
-    body = "\n".join(f"| {what} | {paper} | {ours} |" for what, paper, ours in rows)
+    """Each of the paper's figures (:data:`~negfb_control.cli.paper_catalogue.PAPER_FIGURES`)
+    beside ours, read from the finished runs in ``out``: the report's Markdown section."""
+    runs = RunFolders(out)
+    body = "\n".join(f"| {f.what} | {f.paper} | {f.ours(runs)} |" for f in PAPER_FIGURES)
     return ("## Beside the paper\n\nThe paper's figures (10 trials per point, a real Franka) and ours (the trials "
             "stated in each table below, the Franka simulated in Drake). Read each group's table for the whole "
             "curve.\n\n| figure | paper | ours |\n|---|---|---|\n" + body + "\n")
@@ -294,14 +219,15 @@ def _cmd(args: argparse.Namespace) -> int:
                          "--jobs non-zero")
     started = time.monotonic()
     for group in groups:
-        n = robot_trials if GROUPS[group].get("robot") else trials
+        n = robot_trials if GROUPS[group].robot else trials
         rows = run_group(group, out, n, args.seed, args.cycles, args.jobs, args.resume, args.quiet, args.scheduler)
-        print(f"\n{GROUPS[group]['title']} ({n} trials)\n{comparison_table(rows)}")
+        print(f"\n{GROUPS[group].title} ({n} trials)\n{comparison_table(rows)}")
     print(f"\nreport: {_write_report(out)} ({(time.monotonic() - started) / 60:.1f} min)")
     return 0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``experiment`` subcommand to the ``negfb`` parser's subcommands ``sub``."""
     p = sub.add_parser("experiment", help="regenerate the paper's experiments with tables and plots",
                        formatter_class=DefaultsHelpFormatter)
     p.add_argument("group", choices=["paper", *GROUPS], help="one group of runs, or 'paper' for all")

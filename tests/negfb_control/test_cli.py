@@ -70,3 +70,21 @@ def test_every_option_of_every_command_is_explained(capsys):
             parser.parse_args(["--help"])
         text = capsys.readouterr().out
         assert "(default: None)" not in text and "(default: False)" not in text, name
+
+
+def test_choices_are_the_names_the_code_holds():
+    """The options offer exactly what the policies, masks, GMR readout and wiring implement."""
+    import argparse
+
+    from negfb_control.cli import build_parser
+    from negfb_control.cli.wiring import EXECUTORS, GENERATORS, JUDGES, TASKS
+    from negfb_control.gmr import READOUTS
+    from negfb_control.masks import SELECTIONS
+    from negfb_control.policies import METHODS
+
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    choices = {a.dest: tuple(a.choices) for a in sub.choices["feedback"]._actions if a.choices}
+    assert choices == {"task": TASKS, "method": METHODS, "readout": READOUTS, "generator": GENERATORS,
+                       "executor": EXECUTORS, "judge": JUDGES,
+                       "selection": tuple(s for s in SELECTIONS if s != "manual")}
+    assert "manual" in SELECTIONS  # given by a person judging a run, never an option

@@ -9,12 +9,12 @@ import json
 import pytest
 
 from negfb_control.cli import main
-from negfb_control.cli.experiment_cmd import GROUPS, run_name
+from negfb_control.cli.paper_catalogue import GROUPS
 
 
 def _rates(out, group):
-    return {label: json.loads((out / group / run_name(label) / "results.json").read_text())["success_rate"]
-            for label, _ in GROUPS[group]["runs"]()}
+    return {spec.label: json.loads((out / group / spec.run_name / "results.json").read_text())["success_rate"]
+            for spec in GROUPS[group].runs}
 
 
 def test_selection_group_writes_table_plot_and_paper_section(tmp_path, capsys):
@@ -54,8 +54,8 @@ def test_quick_runs_ten_planar_trials_on_two_workers(tmp_path):
     out = tmp_path / "quick"
     assert main(["experiment", "simple_selection", "--out", str(out), "--quick", "--cycles", "0", "--jobs", "2",
                  "--quiet"]) == 0
-    for label, _ in GROUPS["simple_selection"]["runs"]():
-        results = json.loads((out / "simple_selection" / run_name(label) / "results.json").read_text())
+    for spec in GROUPS["simple_selection"].runs:
+        results = json.loads((out / "simple_selection" / spec.run_name / "results.json").read_text())
         assert results["n_trials"] == 10
 
 
