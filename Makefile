@@ -30,8 +30,8 @@ test-fast: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m pytest -q -m 'not slow'
 
 bench: $(STAMP)
-	MPLBACKEND=Agg $(BIN)/python -m negfb_control.bench --out docs/bench-core.json
-	MPLBACKEND=Agg $(BIN)/python -m negfb_control.bench_scaling --out docs/bench-scaling.json --plot docs/scaling.png
+	MPLBACKEND=Agg $(BIN)/python -m benchmarks.bench_core --out docs/bench-core.json
+	MPLBACKEND=Agg $(BIN)/python -m benchmarks.bench_scaling --out docs/bench-scaling.json --plot docs/scaling.png
 	MPLBACKEND=Agg $(BIN)/python -m models.bench_franka --out docs/bench-franka.json
 	MPLBACKEND=Agg $(BIN)/python -m planners.bench_planners --out docs/bench-planners.json
 	MPLBACKEND=Agg $(BIN)/python -m sims.bench_sims --out docs/bench-sims.json

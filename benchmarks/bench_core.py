@@ -1,8 +1,8 @@
 """Benchmarks of the learning core, side by side with the `gmr` package in one run.
 
-    python -m negfb_control.bench --out docs/bench-core.json
+    python -m benchmarks.bench_core --out docs/bench-core.json
 
-Data: 10 demonstrations of 200 samples in (t, x, y, z), K = 8 (issue 2). Measured:
+Data: 10 demonstrations of 200 samples in (t, x, y, z), K = 8. Measured:
 EM fit (ours: scikit-learn, standardised; gmr: ``GMM.from_samples``), GMR prediction of
 200 steps (ours vectorised; gmr's ``predict``), and the feedback step of PoE (learn the
 avoidance expert from one failure and add it to the policy) and of negative weighting

@@ -1,7 +1,7 @@
 """How the feedback step and the stored policy scale with the dataset: PoE against negative
-weighting, from 10 to 1,000 demonstrations (issue 6).
+weighting, from 10 to 1,000 demonstrations.
 
-    python -m negfb_control.bench_scaling --out docs/bench-scaling.json --plot docs/scaling.png
+    python -m benchmarks.bench_scaling --out docs/bench-scaling.json --plot docs/scaling.png
 
 Demonstrations: planar over/under paths of 100 samples (as ``planar_simple``). For each
 size, both policies are fitted, then one failure (straight through the middle) is fed
