@@ -34,7 +34,7 @@ OUTPUT_FOLDER_COMMANDS: tuple[str, ...] = ("feedback", "experiment", "demo")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The ``negfb`` parser with every subcommand of :data:`COMMAND_MODULES`.
+    """Build the ``negfb`` parser with every subcommand of :data:`COMMAND_MODULES`.
 
     Returns
     -------

@@ -111,6 +111,7 @@ def _franka_trial(out: Path, seed: int, quiet: bool) -> str:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``demo`` subcommand to ``sub``, the ``negfb`` parser's subcommands."""
     p = sub.add_parser("demo", help="the main job on built-in defaults: PoE feedback on the simple task, with plots",
                        formatter_class=DefaultsHelpFormatter)
     p.add_argument("--out", metavar="DIR", default="runs/demo", help="where the report and plots go")

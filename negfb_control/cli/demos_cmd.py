@@ -29,6 +29,7 @@ def _cmd(args: argparse.Namespace) -> int:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``demos`` subcommand to ``sub``, the ``negfb`` parser's subcommands."""
     p = sub.add_parser("demos", help="write a task's bundled demonstrations to CSV or NPZ",
                        formatter_class=DefaultsHelpFormatter)
     p.add_argument("--task", choices=TASKS, help="a bundled task; give --task or --scene")

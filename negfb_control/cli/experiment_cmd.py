@@ -50,12 +50,12 @@ class RunFolders:
         self.out = out
 
     def results(self, group: str, label: str) -> dict[str, Any] | None:
-        """The run's ``results.json``, or None if it has not finished."""
+        """Read the run's ``results.json``; None if it has not finished."""
         path = self.out / group / run_name(label) / "results.json"
         return json.loads(path.read_text()) if path.exists() else None
 
     def cycles(self, group: str, label: str) -> list[dict[str, Any]]:
-        """The run's cycle records (``cycles.jsonl``), empty if there are none."""
+        """Read the run's cycle records (``cycles.jsonl``); empty if there are none."""
         path = self.out / group / run_name(label) / "cycles.jsonl"
         return [json.loads(line) for line in path.read_text().splitlines()] if path.exists() else []
 
@@ -146,7 +146,7 @@ def run_group(group: str, out: Path, trials: int, seed: int, cycles: int, jobs: 
 
 
 def efficiency_section(out: Path) -> str:
-    """Feedback-step time per cycle and stored bytes, PoE against negative weighting.
+    """Tabulate the feedback-step time per cycle and the stored bytes, PoE against negative weighting.
 
     Read from the cycle records of the :data:`~negfb_control.cli.paper_catalogue.EFFICIENCY_GROUP`
     runs under ``out`` (the paper's efficiency figure); empty if none has finished.
@@ -178,8 +178,11 @@ def efficiency_section(out: Path) -> str:
 
 
 def paper_section(out: Path) -> str:
-    """Each of the paper's figures (:data:`~negfb_control.cli.paper_catalogue.PAPER_FIGURES`)
-    beside ours, read from the finished runs in ``out``: the report's Markdown section."""
+    """Write each of the paper's figures beside ours, read from the finished runs in ``out``.
+
+    The figures are :data:`~negfb_control.cli.paper_catalogue.PAPER_FIGURES`; the section is
+    Markdown, the report's "Beside the paper".
+    """
     runs = RunFolders(out)
     body = "\n".join(f"| {f.what} | {f.paper} | {f.ours(runs)} |" for f in PAPER_FIGURES)
     return ("## Beside the paper\n\nThe paper's figures (10 trials per point, a real Franka) and ours (the trials "
@@ -227,7 +230,7 @@ def _cmd(args: argparse.Namespace) -> int:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add the ``experiment`` subcommand to the ``negfb`` parser's subcommands ``sub``."""
+    """Add the ``experiment`` subcommand to ``sub``, the ``negfb`` parser's subcommands."""
     p = sub.add_parser("experiment", help="regenerate the paper's experiments with tables and plots",
                        formatter_class=DefaultsHelpFormatter)
     p.add_argument("group", choices=["paper", *GROUPS], help="one group of runs, or 'paper' for all")

@@ -82,7 +82,7 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add the ``feedback`` subcommand to the ``negfb`` parser's subcommands ``sub``."""
+    """Add the ``feedback`` subcommand to ``sub``, the ``negfb`` parser's subcommands."""
     p = sub.add_parser("feedback", help="run trials of the negative-feedback loop and tabulate success per cycle",
                        formatter_class=DefaultsHelpFormatter)
     _add_task_options(p)

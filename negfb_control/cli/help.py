@@ -1,5 +1,8 @@
-"""One help layout for every command: each option's default is shown, unless the help
-already says it in words, or the default carries no information (unset, or a flag)."""
+"""One help layout for every command.
+
+Each option's default is shown, unless the help already says it in words, or the default
+carries no information (unset, or a flag).
+"""
 
 from __future__ import annotations
 
@@ -9,8 +12,11 @@ __all__ = ["DefaultsHelpFormatter"]
 
 
 class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
-    """``ArgumentDefaultsHelpFormatter`` without ``(default: None)`` or ``(default: False)``
-    after options whose help explains what happens when they are not given."""
+    """``ArgumentDefaultsHelpFormatter`` without the defaults that say nothing.
+
+    No ``(default: None)`` or ``(default: False)`` after options whose help explains what
+    happens when they are not given, nor a second default where the help states one.
+    """
 
     def _get_help_string(self, action: argparse.Action) -> str | None:
         text = action.help or ""

@@ -1,5 +1,8 @@
-"""``negfb inspect``: plot the demonstrations, the GMR mean with its spread and the mask, and
-flag where the mean runs between behaviours (a collision predictable before anything runs)."""
+"""``negfb inspect``: the demonstrations, the GMR mean and the mask, before anything runs.
+
+It plots the demonstrations, the GMR mean with its spread and the mask, and flags where the
+mean runs between behaviours (a collision predictable before anything runs).
+"""
 
 from __future__ import annotations
 
@@ -85,6 +88,7 @@ def _cmd(args: argparse.Namespace) -> int:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``inspect`` subcommand to ``sub``, the ``negfb`` parser's subcommands."""
     p = sub.add_parser("inspect", help="plot demonstrations, GMR mean and mask; flag where the mean runs between behaviours",
                        formatter_class=DefaultsHelpFormatter)
     p.add_argument("--task", choices=TASKS, help="a bundled task; give --task or --scene")

@@ -43,7 +43,7 @@ EFFICIENCY_DEMOS: tuple[int, ...] = (2, 8)
 
 
 def run_name(label: str) -> str:
-    """The folder of a run inside its group's folder, made from its label (never from user input).
+    """Return the folder of a run inside its group's folder, made from its label (never from user input).
 
     Parameters
     ----------
@@ -60,7 +60,7 @@ def run_name(label: str) -> str:
 
 
 def method_label(method: str, n_demos: int | None = None) -> str:
-    """The row label of a method's run: ``"PoE"``, or ``"PoE, 2 demos"`` in a group that varies them."""
+    """Return the row label of a method's run: ``"PoE"``, or ``"PoE, 2 demos"`` in a group that varies them."""
     return METHOD_NAMES[method] if n_demos is None else f"{METHOD_NAMES[method]}, {n_demos} demos"
 
 
@@ -132,7 +132,7 @@ class Group:
             raise ValueError(f"group {self.name!r}: two runs share a folder name ({names})")
 
     def labels(self) -> tuple[str, ...]:
-        """The runs' labels, in the group's order (the rows of its table)."""
+        """Return the runs' labels, in the group's order (the rows of its table)."""
         return tuple(r.label for r in self.runs)
 
 
@@ -151,7 +151,7 @@ _SIMPLE_DEMOS: tuple[int, ...] = (2, 4, 6, 8)
 
 def _methods(task: str, n_demos: int, generator: str = "sample", executor: str = "check",
              label_demos: bool = False) -> tuple[RunSpec, ...]:
-    """The four feedback methods on one task, labelled by method (and by ``n_demos`` if ``label_demos``)."""
+    """List the four feedback methods on one task, labelled by method (and by ``n_demos`` if ``label_demos``)."""
     return tuple(RunSpec(method_label(m, n_demos if label_demos else None), task, m, n_demos, generator=generator,
                          executor=executor)
                  for m in METHOD_NAMES)
@@ -195,10 +195,10 @@ class RunReader(Protocol):
     """What a figure reads of the finished runs (``experiment_cmd`` reads them from the run folders)."""
 
     def results(self, group: str, label: str) -> dict[str, Any] | None:
-        """The run's ``results.json``, or None if it has not finished."""
+        """Return the run's ``results.json``, or None if it has not finished."""
 
     def cycles(self, group: str, label: str) -> list[dict[str, Any]]:
-        """The run's cycle records (``cycles.jsonl``), empty if there are none."""
+        """Return the run's cycle records (``cycles.jsonl``), empty if there are none."""
 
 
 @dataclass(frozen=True)
@@ -223,17 +223,17 @@ def _pct(results: dict[str, Any] | None, cycle: int) -> str:
 
 
 def _rate(group: str, label: str, cycle: int) -> Callable[[RunReader], str]:
-    """The success rate of one run after ``cycle`` feedback cycles."""
+    """Measure the success rate of one run after ``cycle`` feedback cycles."""
     return lambda runs: _pct(runs.results(group, label), cycle)
 
 
 def _rate_span(group: str, label: str, first: int, last: int) -> Callable[[RunReader], str]:
-    """The success rates of one run after ``first`` and ``last`` cycles: ``"A to B"``."""
+    """Measure the success rates of one run after ``first`` and ``last`` cycles: ``"A to B"``."""
     return lambda runs: f"{_pct(runs.results(group, label), first)} to {_pct(runs.results(group, label), last)}"
 
 
 def _best_selection(group: str) -> Callable[[RunReader], str]:
-    """The selection(s) with the highest success rate at the last cycle, with that rate."""
+    """Measure which selection(s) have the highest success rate at the last cycle, with that rate."""
 
     def measure(runs: RunReader) -> str:
         rows = [(label, runs.results(group, label)) for label in GROUPS[group].labels()]

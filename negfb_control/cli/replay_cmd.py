@@ -20,6 +20,7 @@ __all__ = ["register", "run"]
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``replay`` subcommand to ``sub``, the ``negfb`` parser's subcommands."""
     p = sub.add_parser("replay", help="replay a recorded Franka run on meshcat (localhost) and write a standalone HTML",
                        description=__doc__.split("\n\n")[0])
     p.add_argument("run", metavar="RUN", help="a run folder (with cycles.jsonl) or a recording .npz")
@@ -34,6 +35,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Replay the run or recording ``args.run`` names (see the module); return the exit status."""
     from sims.replay import find_recordings, load_recording, replay
 
     path = Path(args.run)

@@ -1,5 +1,7 @@
-"""The composition root's wiring: task names to scenes and demonstration pools, and
-generator/executor names to the classes of ``planners`` and ``sims``.
+"""The composition root's wiring: names given on the command line to objects.
+
+Task names to scenes and demonstration pools, and generator/executor names to the classes
+of ``planners`` and ``sims``.
 
 This is the one place in ``negfb_control`` that imports the other packages (DESIGN.md).
 Factories are module-level callables wrapped in ``functools.partial`` so that joblib can
@@ -36,6 +38,7 @@ POOL_PER_ROUTE = {"planar_simple": 10, "planar_slalom": 1, "franka_pick_place": 
 
 
 def task_scene_path(task: str) -> Path:
+    """Return the scene file of a bundled task (one of :data:`TASKS`), shipped with ``models``."""
     if task not in TASKS:
         raise InputError("--task", None, f"unknown task {task!r}; expected one of {', '.join(TASKS)}")
     # from a module's file, not importlib.resources: a namespace 'models' folder elsewhere on
@@ -46,7 +49,7 @@ def task_scene_path(task: str) -> Path:
 
 
 def scene_policy_config(scene: Scene) -> PolicyConfig:
-    """The policy defaults, overridden by the scene's optional ``[policy]`` table.
+    """Return the policy defaults, overridden by the scene's optional ``[policy]`` table.
 
     A task may need its own defaults: the Franka's demonstrations meet at pick and place,
     so their overall spread (the unit of ``avoid_width``) is small against the policy's
@@ -66,7 +69,7 @@ def scene_policy_config(scene: Scene) -> PolicyConfig:
 
 
 def bundled_pool(scene: Scene, task: str | None, seed: int) -> DemoSet:
-    """The bundled generator's pool of demonstrations for a scene, seeded."""
+    """Draw the bundled generator's pool of demonstrations for a scene, seeded by ``seed``."""
     rng = np.random.default_rng([seed, 7919])
     if scene.dim == 3 and "franka" in scene.extra:
         from models.franka_demos import generate_franka_demos
@@ -125,7 +128,7 @@ _EXECUTOR_FACTORIES: dict[str, Callable[..., Executor]] = dict(
 
 
 def make_generator(name: str, scene: Scene) -> Callable[[], Generator]:
-    """A factory of the named generator (one of :data:`GENERATORS`) for ``scene``.
+    """Return a factory of the named generator (one of :data:`GENERATORS`) for ``scene``.
 
     Parameters
     ----------
@@ -146,8 +149,27 @@ def make_generator(name: str, scene: Scene) -> Callable[[], Generator]:
 
 
 def make_executor(name: str, scene: Scene, record_dir: Path | None = None, judge: str = "auto") -> Callable[[], Executor]:
-    """A factory of the named executor; ``record_dir`` keeps Drake's recordings (for
-    ``negfb replay``), ``judge`` = ``"human"`` asks a person after each Drake run."""
+    """Return a factory of the named executor (one of :data:`EXECUTORS`) for ``scene``.
+
+    Parameters
+    ----------
+    name
+        ``"check"`` (the collision check, no simulation: ``models.franka_executor`` for the
+        Franka, ``sims.planar`` for point robots) or ``"drake"`` (the Drake simulation,
+        Franka only).
+    scene
+        The task's scene.
+    record_dir
+        Where the Drake executor keeps its recordings (for ``negfb replay``); None keeps none.
+    judge
+        One of :data:`JUDGES`: ``"auto"`` (the executor decides) or ``"human"`` (a person
+        is asked after each Drake run).
+
+    Returns
+    -------
+    Callable[[], Executor]
+        A picklable callable that builds a fresh executor (one per worker).
+    """
     if name not in _EXECUTOR_FACTORIES:
         raise InputError("--executor", None, f"unknown executor {name!r}; expected one of {', '.join(EXECUTORS)}")
     if name == "drake" and "franka" not in scene.extra:
