@@ -17,7 +17,8 @@ Notation, used throughout:
 - ``D = 1 + n_dims``: the dimension of the joint (t, x) space the GMMs live in, phase first.
 - ``p+(x | t)``: the positive expert, learned from the demonstrations.
 - ``f_i(t, x)``: the avoidance factor learned from the i-th failure.
-- ``mu``: the mask, 0 in cells most demonstrations cross (protected), 1 elsewhere.
+- ``mu``: the mask, 0 in the cells that more than ``threshold`` percent of the
+  demonstrations cross (protected), 1 elsewhere.
 - ``pi*(x | t) = p+(x | t) prod_i f_i(t, x) / Z(t)``: the PoE policy.
 
 The names a user needs are importable from here (``from negfb_control import build_policy``);
