@@ -30,11 +30,11 @@ test-fast: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m pytest -q -m 'not slow'
 
 bench: $(STAMP)
-	MPLBACKEND=Agg $(BIN)/python -m negfb_control.bench --out docs/bench-core.json
-	MPLBACKEND=Agg $(BIN)/python -m negfb_control.bench_scaling --out docs/bench-scaling.json --plot docs/scaling.png
-	MPLBACKEND=Agg $(BIN)/python -m models.bench_franka --out docs/bench-franka.json
-	MPLBACKEND=Agg $(BIN)/python -m planners.bench_planners --out docs/bench-planners.json
-	MPLBACKEND=Agg $(BIN)/python -m sims.bench_sims --out docs/bench-sims.json
+	MPLBACKEND=Agg $(BIN)/python -m benchmarks.bench_core --out docs/bench-core.json
+	MPLBACKEND=Agg $(BIN)/python -m benchmarks.bench_scaling --out docs/bench-scaling.json --plot docs/scaling.png
+	MPLBACKEND=Agg $(BIN)/python -m benchmarks.bench_franka --out docs/bench-franka.json
+	MPLBACKEND=Agg $(BIN)/python -m benchmarks.bench_planners --out docs/bench-planners.json
+	MPLBACKEND=Agg $(BIN)/python -m benchmarks.bench_sims --out docs/bench-sims.json
 
 # Every experiment of the paper into runs/paper (finished runs are reused), then its report
 # and plots copied to docs/ (paper-report.md, figures/GROUP.png), as the README shows them.
@@ -48,5 +48,9 @@ paper: $(STAMP)
 paper-quick: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/negfb experiment paper --out runs/paper-quick --quick --jobs 2 --resume
 
+# pydocstyle (numpy convention, pyproject.toml) runs on the command line only for now: the
+# other packages still have several hundred findings. A --select on the command line drops
+# the file's ignore list, hence D105/D107 here again.
 lint: $(STAMP)
 	$(BIN)/ruff check .
+	$(BIN)/ruff check --select D --ignore D105,D107 negfb_control/cli

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 # the feedback command's option helpers (the one place they are imported from)
-from negfb_control.cli import _add_policy_options, _policy_config
+from negfb_control.cli.feedback_cmd import _add_policy_options, _policy_config
 from negfb_control.cli.help import DefaultsHelpFormatter
 from negfb_control.cli.wiring import EXECUTORS, GENERATORS
 from negfb_control.errors import InputError

@@ -53,7 +53,7 @@ def test_time_path_keeps_velocity_and_acceleration_within_the_limits(rng):
 def test_joint_path_keeps_start_goal_limits_and_the_grasp(franka, solved):
     scene, _, gen = franka
     result, _ = solved
-    opt = gen.optimiser
+    opt = gen.problem
     assert result.success, result.status
     assert_allclose(result.q[0], opt.q_start, atol=0)
     assert_allclose(opt.tool_positions(result.q[:1])[0], scene.start, atol=ENDPOINT_TOL)
@@ -66,7 +66,7 @@ def test_joint_path_keeps_start_goal_limits_and_the_grasp(franka, solved):
     a = np.diff(np.vstack([np.zeros((1, 7)), v, np.zeros((1, 7))]), axis=0) / h
     assert np.all(np.abs(a) <= lim.acceleration + 1e-9)
     # the grasp orientation is kept (a cost, not a constraint): within a few degrees
-    from models.kinematics import forward_kinematics
+    from models.fk import forward_kinematics
 
     for q in result.q[::7]:
         R = forward_kinematics(opt.model, q)[:3, :3]
