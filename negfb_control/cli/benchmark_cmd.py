@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 # the feedback command's option helpers (the one place they are imported from)
-from negfb_control.cli.feedback_cmd import _add_policy_options, _policy_config
+from negfb_control.cli.feedback_cmd import add_policy_options, policy_config_from_args
 from negfb_control.cli.help import DefaultsHelpFormatter
 from negfb_control.cli.wiring import EXECUTORS, GENERATORS
 from negfb_control.errors import InputError
@@ -74,7 +74,7 @@ def _run_scene(case: Any, args: argparse.Namespace, out: Path, bar: Any) -> dict
     try:
         config = ExperimentConfig(method=args.method, n_demos=len(case.demos), cycles=args.cycles,
                                   trials=args.trials, seed=args.seed, task=case.name, generator=args.generator,
-                                  executor=args.executor, policy=_policy_config(args, case.scene))
+                                  executor=args.executor, policy=policy_config_from_args(args, case.scene))
     except ValueError as exc:
         raise InputError("options", None, str(exc)) from None
     kept = [run_dir / name for name in ("config.json", "scene.toml", "demos.csv")]
@@ -316,7 +316,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="demonstrations drawn per behaviour (every trial learns from all of them)")
     g.add_argument("--write", metavar="DIR", default=None,
                    help="only write each scene's scene.toml and demos.csv to DIR/<kind>/<seed>/ (unset: run them)")
-    _add_policy_options(p)
+    add_policy_options(p)
     g = p.add_argument_group("run")
     g.add_argument("--cycles", type=int, default=5, metavar="C", help="feedback cycles per trial")
     g.add_argument("--trials", type=int, default=5, metavar="T", help="independent trials per scene")

@@ -37,7 +37,8 @@ def _add_task_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--demos", metavar="FILE", help="demonstrations (CSV or NPZ); default: the bundled generator's pool")
 
 
-def _add_policy_options(p: argparse.ArgumentParser) -> None:
+def add_policy_options(p: argparse.ArgumentParser) -> None:
+    """Add the policy options (shared by ``feedback`` and ``benchmark scenes``) to ``p``."""
     d = PolicyConfig()
     g = p.add_argument_group("policy")
     g.add_argument("--method", choices=METHODS, default="poe",
@@ -86,12 +87,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("feedback", help="run trials of the negative-feedback loop and tabulate success per cycle",
                        formatter_class=DefaultsHelpFormatter)
     _add_task_options(p)
-    _add_policy_options(p)
+    add_policy_options(p)
     _add_run_options(p)
     p.set_defaults(func=_cmd)
 
 
-def _policy_config(args: argparse.Namespace, scene: Scene) -> PolicyConfig:
+def policy_config_from_args(args: argparse.Namespace, scene: Scene) -> PolicyConfig:
     """PolicyConfig from the defaults, then the scene's ``[policy]`` table, then the options given."""
     from negfb_control.cli.wiring import scene_policy_config
 
@@ -114,7 +115,7 @@ def _cmd(args: argparse.Namespace) -> int:
     if args.resume and args.out is None:
         raise InputError("--resume", None, "needs --out DIR, the run to continue")
     scene, pool, task = load_task(args.task, args.scene, args.demos, args.seed)
-    policy_config = _policy_config(args, scene)
+    policy_config = policy_config_from_args(args, scene)
     try:
         config = ExperimentConfig(method=args.method, n_demos=args.n_demos, cycles=args.cycles, trials=args.trials,
                                   seed=args.seed, task=task, generator=args.generator, executor=args.executor,
