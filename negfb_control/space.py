@@ -16,7 +16,10 @@ from numpy.typing import NDArray
 
 from negfb_control.data import DemoSet
 
-__all__ = ["Grid", "grid_from_demos"]
+__all__ = ["Grid", "grid_from_demos", "BOUNDARY_NUDGE"]
+
+#: Cells: how far below a cell boundary a point still counts as on it (see ``Grid.cell_indices``).
+BOUNDARY_NUDGE = 1e-9
 
 
 @dataclass(frozen=True)
@@ -61,8 +64,15 @@ class Grid:
         return np.column_stack([m.ravel() for m in mesh])
 
     def cell_indices(self, points: NDArray[np.float64]) -> NDArray[np.int_]:
-        """Multi-indices (n, n_dims) of the cells holding ``points``, clipped to the grid."""
-        idx = np.floor((np.atleast_2d(points) - self.lower) / self.cell_size).astype(int)
+        """Multi-indices (n, n_dims) of the cells holding ``points``, clipped to the grid.
+
+        A point on a cell boundary belongs to the upper cell, decided with a margin of
+        ``BOUNDARY_NUDGE`` cells rather than by rounding: the demonstrations' extreme points
+        (the start, the goal) lie exactly on boundaries of grids built from their bounding
+        box (a 30-cell grid with a margin of 0.25 puts them 5 cells in), and rounding would
+        decide their cell differently in other units.
+        """
+        idx = np.floor((np.atleast_2d(points) - self.lower) / self.cell_size + BOUNDARY_NUDGE).astype(int)
         return np.clip(idx, 0, self.n_per_axis - 1)
 
     def flat_indices(self, points: NDArray[np.float64]) -> NDArray[np.int_]:
