@@ -11,7 +11,7 @@ from models.franka_demos import DemoConfig, draw_cartesian_path, save_franka_dem
 from models.ik import solve_ik, solve_ik_path
 from negfb_control.data import load_demos
 
-IK_TOL = 1e-4  # m: the requirement
+IK_TOL = 1e-4  # m: the required IK accuracy
 
 
 def test_three_labelled_behaviours(franka_demos):

@@ -9,7 +9,7 @@ from numpy.testing import assert_allclose
 from negfb_control.gmm import GMM, fit_gmm
 from negfb_control.gmr import condition_on_time
 
-AGREE = 1e-6  # the tolerance against the gmr package
+AGREE = 1e-6  # the required agreement with the gmr package
 
 
 def _fitted(rng: np.random.Generator) -> GMM:

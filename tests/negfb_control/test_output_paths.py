@@ -1,4 +1,4 @@
-"""Output paths that point outside ``--out`` (issue 7): a symbolic link planted inside the
+"""Output paths that point outside ``--out``: a symbolic link planted inside the
 output folder that leads elsewhere is refused with an InputError naming it, nothing is
 written through it, and the file it points at is unchanged."""
 

@@ -12,7 +12,7 @@ from negfb_control.policies import PolicyConfig, build_policy
 from negfb_control.sampling import SampleGenerator
 from planners.cartesian import OptimiseConfig, cost_function, optimise_cartesian
 
-ENDPOINT_TOL = 1e-6  # the requirement for start and goal
+ENDPOINT_TOL = 1e-6  # the required accuracy at start and goal
 
 
 def _poe_with_failure(demos, **policy_kwargs):

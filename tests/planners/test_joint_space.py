@@ -12,7 +12,7 @@ from negfb_control.policies import build_policy
 from planners.generator import make_optimise_generator
 from planners.joint_space import time_path
 
-ENDPOINT_TOL = 1e-6  # m, the requirement for start and goal
+ENDPOINT_TOL = 1e-6  # m, the required accuracy at start and goal
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""IPOPT non-convergence forced on purpose (issue 7): ``max_iter=1`` ends every solve at
+"""IPOPT non-convergence forced on purpose: ``max_iter=1`` ends every solve at
 ``Maximum_Iterations_Exceeded``. The status is in the record; with
 ``unconverged="discard"`` the cycle is ``generator_failed``, nothing is learned, and the
 loop goes on to its next cycle."""

@@ -1,4 +1,4 @@
-"""Faults become recorded outcomes, and the loop goes on (issue 7)."""
+"""Faults become recorded outcomes, and the loop goes on."""
 
 from __future__ import annotations
 

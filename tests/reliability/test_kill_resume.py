@@ -1,5 +1,5 @@
 """SIGKILL at random moments, then ``--resume``: nothing lost or duplicated, and the final
-results equal those of an uninterrupted run with the same seed (issue 7)."""
+results equal those of an uninterrupted run with the same seed."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Injected Drake faults (issue 7): a plan the motors cannot follow, absurd impedance
+"""Injected Drake faults: a plan the motors cannot follow, absurd impedance
 gains and a too-large time step each end the simulation as a recorded
 ``execution_failed`` outcome naming the fault, and the feedback loop goes on.
 

@@ -1,4 +1,4 @@
-"""A meshcat port already taken (issue 7): a clear error naming the port, through the API
+"""A meshcat port already taken: a clear error naming the port, through the API
 and ``negfb replay --port``, and nothing written.
 
 Measured with Drake 1.51.1: ``Meshcat(MeshcatParams(host="localhost", port=P))`` with P
