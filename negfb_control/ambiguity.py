@@ -30,8 +30,13 @@ __all__ = ["AmbiguityProfile", "ambiguity_profile", "flag_segments"]
 
 @dataclass(frozen=True)
 class AmbiguityProfile:
-    """Per phase t (n_t,): mean (n_t, d), covariance (n_t, d, d), valley ratio, active modes,
-    and the largest distance between the active components' means (separation)."""
+    """The conditional density p+(x | t) summarised per phase, to find where its mean misleads.
+
+    Per phase ``t`` (n_t,): the conditional ``mean`` (n_t, d) and ``covariance``
+    (n_t, d, d), the ``valley`` ratio (n_t,), the number of active modes ``n_modes``
+    (n_t,), and the largest distance between the active components' means,
+    ``separation`` (n_t,), in scene units.
+    """
 
     t: NDArray[np.float64]
     mean: NDArray[np.float64]
@@ -42,6 +47,26 @@ class AmbiguityProfile:
 
 
 def ambiguity_profile(gmm: GMM, t: NDArray[np.float64], min_weight: float = 0.1) -> AmbiguityProfile:
+    """The valley ratio, active modes and their separation of p+(x | t) at every phase ``t``.
+
+    See the module docstring for the valley ratio. A component is active at a phase when
+    its conditional weight h_k(t) is at least ``min_weight``.
+
+    Parameters
+    ----------
+    gmm : GMM
+        The positive GMM over (t, x), D = 1 + d.
+    t : ndarray, shape (n_t,)
+        Phases in [0, 1].
+    min_weight : float
+        Smallest conditional weight of an active component.
+
+    Returns
+    -------
+    AmbiguityProfile
+        Mean (n_t, d), covariance (n_t, d, d), valley ratio in [0, 1], number of active
+        components and the largest distance between their means (0 with fewer than two).
+    """
     cm = condition_on_time(gmm, t)
     mean, cov = cm.moment()
     valley = np.empty(len(t))
@@ -61,8 +86,12 @@ def ambiguity_profile(gmm: GMM, t: NDArray[np.float64], min_weight: float = 0.1)
 
 def flag_segments(profile: AmbiguityProfile, threshold: float = 0.25,
                   min_separation: float = 0.0, min_length: int = 3) -> list[tuple[int, int]]:
-    """Index ranges [start, stop) of at least ``min_length`` phases where the mean runs
-    through a valley between modes."""
+    """Index ranges [start, stop) of at least ``min_length`` phases where the mean runs between modes.
+
+    A phase is flagged when its valley ratio is below ``threshold``, at least two
+    components are active and their means lie farther apart than ``min_separation``
+    (scene units).
+    """
     bad = (profile.valley < threshold) & (profile.n_modes >= 2) & (profile.separation > min_separation)
     segments, start = [], None
     for i, b in enumerate(np.append(bad, False)):

@@ -45,10 +45,12 @@ class Trajectory:
 
     @property
     def n_steps(self) -> int:
+        """Number of samples along the path."""
         return len(self.t)
 
     @property
     def n_dims(self) -> int:
+        """Number of position coordinates per sample."""
         return self.x.shape[1]
 
     def resampled(self, n_steps: int) -> Trajectory:
@@ -58,6 +60,10 @@ class Trajectory:
         return Trajectory(t_new, x_new, self.label)
 
     def segment(self, start: int, stop: int) -> Trajectory:
+        """The samples ``start`` to ``stop - 1`` as a trajectory, phases and label kept.
+
+        The phases are not renormalised: a segment keeps its place in [0, 1].
+        """
         return Trajectory(self.t[start:stop], self.x[start:stop], self.label)
 
 
@@ -96,6 +102,7 @@ class DemoSet:
 
     @property
     def n_dims(self) -> int:
+        """Number of position coordinates, the same for every demonstration."""
         return self.demos[0].n_dims
 
     def __len__(self) -> int:
@@ -103,6 +110,7 @@ class DemoSet:
 
     @property
     def labels(self) -> list[str | None]:
+        """Each demonstration's label (None where it has none), in order."""
         return [d.label for d in self.demos]
 
     def stacked(self) -> NDArray[np.float64]:
@@ -110,6 +118,7 @@ class DemoSet:
         return np.vstack([np.column_stack([d.t, d.x]) for d in self.demos])
 
     def subset(self, indices: list[int] | NDArray[np.int_]) -> DemoSet:
+        """The demonstrations at ``indices`` (in that order), with the same source."""
         return DemoSet(tuple(self.demos[i] for i in indices), self.source)
 
     def nbytes(self) -> int:

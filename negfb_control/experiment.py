@@ -77,6 +77,7 @@ class ExperimentConfig:
             raise ValueError("cycles must be non-negative")
 
     def to_json(self) -> dict[str, Any]:
+        """The settings as a JSON-ready dict (the policy's settings nested), for ``config.json``."""
         return asdict(self)
 
 
@@ -184,7 +185,7 @@ def run_experiment(config: ExperimentConfig, pool: DemoSet, make_generator: Call
                    scheduler: str | None = None, make_policy: MakePolicy | None = None) -> dict[str, Any]:
     """Run every trial and write the results.
 
-    Trials run in this process (``n_jobs`` = 1), in joblib worker processes on this machine
+    Trials run in this process (``n_jobs`` = 1), in joblib worker processes on the local host
     (``n_jobs`` > 1 or -1), or on a Dask distributed cluster when ``scheduler`` is its
     address (``tcp://host:8786``); the workers must see ``out`` (a shared file system).
     Every trial is seeded by its index, so all three give the same results. Every file it
@@ -287,8 +288,10 @@ def _run_parallel(config: ExperimentConfig, pool: DemoSet, make_generator: Calla
 
 
 def _rebuild_log(out: Path, config: ExperimentConfig) -> None:
-    """Make cycles.jsonl exactly the records held by the trial states (nothing lost or doubled),
-    and remove temporary files that a kill left behind mid-write."""
+    """Make cycles.jsonl exactly the records held by the trial states, nothing lost or doubled.
+
+    Also remove the temporary files that a kill left behind mid-write.
+    """
     for stale in list(out.glob(".*.tmp")) + list((out / "state").glob(".*.tmp")):
         stale.unlink(missing_ok=True)
     lines = []

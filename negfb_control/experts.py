@@ -54,7 +54,7 @@ __all__ = ["PositiveExpert", "AvoidanceExpert", "fit_positive_expert", "fit_avoi
 
 
 def time_marginal_log_pdf(gmm: GMM, t: NDArray[np.float64]) -> NDArray[np.float64]:
-    """log p(t) of a GMM over (t, x), marginalised over x: shape (n_t,)."""
+    """The log density log p(t) of a GMM over (t, x), marginalised over x: shape (n_t,)."""
     t = np.atleast_1d(t)
     mt, stt = gmm.means[:, 0], gmm.covariances[:, 0, 0]
     comp = np.log(gmm.weights)[None, :] - 0.5 * (np.log(2 * np.pi * stt)[None, :]
@@ -71,19 +71,35 @@ class PositiveExpert:
     scale: NDArray[np.float64]
 
     def conditional(self, t: NDArray[np.float64]) -> ConditionalMixture:
+        """p+(x | t) at phases ``t`` (n_t,) in the expert's readout.
+
+        Parameters
+        ----------
+        t : ndarray, shape (n_t,)
+            Phases in [0, 1].
+
+        Returns
+        -------
+        ConditionalMixture
+            The whole conditional mixture (``mixture`` readout), or its moment Gaussian as
+            one component (``moment`` readout).
+        """
         cm = condition_on_time(self.gmm, t)
         return cm.as_moment() if self.readout == "moment" else cm
 
     def log_density(self, t: NDArray[np.float64], points: NDArray[np.float64]) -> NDArray[np.float64]:
-        """log p+(x | t) for every phase and point: shape (n_t, n_pts)."""
+        """The log density log p+(x | t) for every phase and point: shape (n_t, n_pts)."""
         return self.conditional(t).log_pdf(points)
 
     def spread(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Sigma+(t): the covariance of the conditional mixture p(x | t), whatever the
-        readout (the demonstrations' spread at each phase): shape (n_t, d, d)."""
+        """Sigma+(t): the covariance of the conditional mixture p(x | t), shape (n_t, d, d).
+
+        It is the same whatever the readout: the demonstrations' spread at each phase.
+        """
         return condition_on_time(self.gmm, np.atleast_1d(t)).moment()[1]
 
     def nbytes(self) -> int:
+        """Stored bytes: those of the GMM's parameters."""
         return self.gmm.nbytes()
 
 
@@ -116,7 +132,7 @@ class AvoidanceExpert:
     beta: float
 
     def log_pdf(self, t: NDArray[np.float64], points: NDArray[np.float64]) -> NDArray[np.float64]:
-        """log pi_alpha(t_i, x_j): shape (n_t, n_pts)."""
+        """The log density log pi_alpha(t_i, x_j) for every phase and point: shape (n_t, n_pts)."""
         return time_marginal_log_pdf(self.gmm, t)[:, None] + condition_on_time(self.gmm, t).log_pdf(points)
 
     def factor(self, t: NDArray[np.float64], points: NDArray[np.float64],
@@ -126,6 +142,7 @@ class AvoidanceExpert:
         return np.clip(1.0 - self.beta * mu[None, :] * ratio, 0.0, 1.0)
 
     def nbytes(self) -> int:
+        """Stored bytes: the GMM's parameters, the peak and beta (two float64)."""
         return self.gmm.nbytes() + 16  # peak and beta
 
 

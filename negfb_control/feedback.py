@@ -51,9 +51,14 @@ class CycleRecord:
 
     @property
     def success(self) -> bool:
+        """Whether the cycle's plan succeeded."""
         return self.status == "success"
 
     def to_json(self) -> dict[str, Any]:
+        """The record as a JSON-ready dict: a line of ``cycles.jsonl`` before the run adds ``trial``.
+
+        ``status`` is stored as ``outcome``, and ``success`` is added.
+        """
         return {"cycle": self.cycle, "method": self.method, "outcome": self.status, "success": self.success,
                 "where": self.where, "min_clearance": self.min_clearance, "timings": self.timings,
                 "policy_bytes": self.policy_bytes, "policy_parts": self.policy_parts,

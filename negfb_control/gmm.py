@@ -108,10 +108,12 @@ class GMM:
 
     @property
     def n_components(self) -> int:
+        """Number of Gaussians, K."""
         return len(self.weights)
 
     @property
     def n_features(self) -> int:
+        """Dimension D of the joint space (phase first, then position)."""
         return self.means.shape[1]
 
     def component_log_pdf(self, z: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -124,17 +126,46 @@ class GMM:
         return logsumexp(self.component_log_pdf(z), axis=0)
 
     def pdf(self, z: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Density at ``z`` (n, D), shape (n,): the exponential of ``log_pdf``."""
         return np.exp(self.log_pdf(z))
 
     def nbytes(self) -> int:
+        """Bytes of the stored parameters (weights, means and covariances)."""
         return int(self.weights.nbytes + self.means.nbytes + self.covariances.nbytes)
 
     def to_arrays(self, prefix: str) -> dict[str, NDArray]:
+        """The parameters as named arrays for an NPZ file, each name starting with ``prefix``.
+
+        Parameters
+        ----------
+        prefix : str
+            Prepended to ``weights``, ``means`` and ``covariances``, so that several
+            mixtures can share one file.
+
+        Returns
+        -------
+        dict of str to ndarray
+            ``{prefix}weights`` (K,), ``{prefix}means`` (K, D), ``{prefix}covariances`` (K, D, D).
+        """
         return {f"{prefix}weights": self.weights, f"{prefix}means": self.means,
                 f"{prefix}covariances": self.covariances}
 
     @classmethod
     def from_arrays(cls, arrays: dict[str, NDArray], prefix: str) -> GMM:
+        """The mixture stored by ``to_arrays`` under ``prefix`` (the inverse of ``to_arrays``).
+
+        Parameters
+        ----------
+        arrays : dict of str to ndarray
+            Named arrays, for instance an opened NPZ file.
+        prefix : str
+            The prefix the arrays were stored under.
+
+        Returns
+        -------
+        GMM
+            The mixture, its arrays converted to float.
+        """
         return cls(np.asarray(arrays[f"{prefix}weights"], float), np.asarray(arrays[f"{prefix}means"], float),
                    np.asarray(arrays[f"{prefix}covariances"], float))
 

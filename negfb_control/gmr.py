@@ -33,8 +33,10 @@ READOUTS = ("moment", "mixture")
 
 @dataclass(frozen=True)
 class ConditionalMixture:
-    """p(x | t) at ``n_t`` phases: ``weights`` (n_t, K), ``means`` (n_t, K, d),
-    ``covariances`` (n_t, K, d, d)."""
+    """The conditional mixture p(x | t) at ``n_t`` phases.
+
+    ``weights`` (n_t, K), ``means`` (n_t, K, d), ``covariances`` (n_t, K, d, d).
+    """
 
     weights: NDArray[np.float64]
     means: NDArray[np.float64]
@@ -55,7 +57,7 @@ class ConditionalMixture:
         return ConditionalMixture(np.ones((len(mean), 1)), mean[:, None, :], cov[:, None, :, :])
 
     def log_pdf(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
-        """log p(x | t_i) for points ``x`` (n_pts, d) at every phase: shape (n_t, n_pts)."""
+        """The log density log p(x | t_i) at points ``x`` (n_pts, d) for every phase: shape (n_t, n_pts)."""
         x = np.atleast_2d(x)
         comp = gaussian_log_pdf(x, self.means, self.covariances)  # (n_t, K, n_pts)
         with np.errstate(divide="ignore"):

@@ -47,6 +47,7 @@ class Plan:
 
     @property
     def ok(self) -> bool:
+        """Whether there is a trajectory to execute and all its positions are finite."""
         return self.trajectory is not None and np.all(np.isfinite(self.trajectory.x))
 
 
@@ -74,13 +75,17 @@ class Outcome:
 
     @property
     def success(self) -> bool:
+        """Whether the plan succeeded."""
         return self.status == "success"
 
 
 @runtime_checkable
 class Learner(Protocol):
-    """What the feedback loop needs of whatever it teaches: a name, a version that changes
-    when it learns, a way to learn from one failure, and its stored size and state."""
+    """What the feedback loop needs of whatever it teaches.
+
+    A name, a version that changes when it learns, a way to learn from one failure, and
+    its stored size and state.
+    """
 
     method: str
     config: Any  # its settings (a dataclass), saved beside its state

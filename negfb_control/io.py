@@ -67,8 +67,10 @@ def output_root(root: str | Path | None) -> Iterator[Path | None]:
 
 
 def check_no_escaping_links(root: str | Path) -> None:
-    """Refuse (``InputError``) any symbolic link inside the folder ``root`` that leads out of
-    it; links are not followed. A missing ``root`` passes (nothing is in it yet)."""
+    """Refuse (``InputError``) any symbolic link inside the folder ``root`` that leads out of it.
+
+    Links are not followed. A missing ``root`` passes (nothing is in it yet).
+    """
     top = Path(root)
     if not top.is_dir():
         return

@@ -19,7 +19,7 @@ All four satisfy :class:`negfb_control.interfaces.Policy` (``times``, ``grid``,
 References: Hinton (2002), "Training products of experts by minimizing contrastive
 divergence"; Jacobs et al. (1991), "Adaptive mixtures of local experts"; Bateman,
 Tyrrell, Zhu, "Addressing ambiguity in imitation learning through product of experts
-based negative feedback" (the paper in shared/paper).
+based negative feedback" (the paper this package implements).
 """
 
 from __future__ import annotations
@@ -102,6 +102,10 @@ class PolicyConfig:
                 raise ValueError(message)
 
     def cells_for(self, n_dims: int) -> int:
+        """Cells per axis of the density grid in ``n_dims`` dimensions.
+
+        ``n_cells`` when set, else 64 in 2-D and 24 otherwise.
+        """
         return self.n_cells if self.n_cells is not None else (64 if n_dims == 2 else 24)
 
 
@@ -148,8 +152,11 @@ class GridPolicy:
 
     @property
     def factor_mask(self) -> Mask | None:
-        """The mask mu applied to avoidance factors: the consensus mask under the ``mask``
-        selection, else none (mu = 1). The one place the selection decides mu."""
+        """The mask mu applied to avoidance factors: the consensus mask under the ``mask`` selection.
+
+        Under any other selection there is none (mu = 1). This is the one place the
+        selection decides mu.
+        """
         return self.mask if self.config.selection == "mask" else None
 
     def positive_grid(self) -> NDArray[np.float64]:
@@ -165,7 +172,7 @@ class GridPolicy:
         raise NotImplementedError
 
     def mu(self, points: NDArray[np.float64]) -> NDArray[np.float64]:
-        """mu of the avoidance factors at ``points`` (n, n_dims): shape (n,)."""
+        """The mask value mu of the avoidance factors at ``points`` (n, n_dims): shape (n,)."""
         mask = self.factor_mask
         return mask.mu(points) if mask is not None else np.ones(len(points))
 

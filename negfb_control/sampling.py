@@ -30,8 +30,11 @@ __all__ = ["SampleConfig", "SampleGenerator"]
 
 @dataclass(frozen=True)
 class SampleConfig:
-    """step_sigma: random-walk width in cells per phase step; smooth_steps: the time smoothing
-    (phases); pin_start: condition the first phase on the start cell."""
+    """Settings of the ``sample`` generator.
+
+    step_sigma: random-walk width in cells per phase step; smooth_steps: the time smoothing
+    (phases); pin_start: condition the first phase on the start cell.
+    """
 
     step_sigma: float = 1.0
     smooth_steps: float = 1.5

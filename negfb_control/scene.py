@@ -32,8 +32,11 @@ SHAPES = ("sphere", "box", "cylinder")
 
 @dataclass(frozen=True)
 class Obstacle:
-    """One obstacle; ``size`` is the full edge lengths of a box, ``radius`` of a sphere or
-    cylinder, ``height`` the full length of a 3-D cylinder along z."""
+    """One obstacle of shape ``sphere``, ``box`` or ``cylinder``, in scene units.
+
+    ``size`` is the full edge lengths of a box, ``radius`` that of a sphere or cylinder,
+    ``height`` the full length of a 3-D cylinder along z.
+    """
 
     shape: str
     center: NDArray[np.float64]

@@ -35,18 +35,22 @@ class Grid:
 
     @property
     def n_dims(self) -> int:
+        """Number of axes of the grid."""
         return len(self.lower)
 
     @property
     def shape(self) -> tuple[int, ...]:
+        """Cells per axis as an array shape: ``(n_per_axis,) * n_dims``."""
         return (self.n_per_axis,) * self.n_dims
 
     @property
     def n_cells(self) -> int:
+        """Total number of cells, ``n_per_axis ** n_dims``."""
         return self.n_per_axis**self.n_dims
 
     @property
     def cell_size(self) -> NDArray[np.float64]:
+        """Edge length of a cell along each axis, shape (n_dims,), in scene units."""
         return (self.upper - self.lower) / self.n_per_axis
 
     @cached_property
@@ -57,6 +61,7 @@ class Grid:
 
     @cached_property
     def centres(self) -> NDArray[np.float64]:
+        """Centres of all cells in C order, shape (n_cells, n_dims), in scene units."""
         mesh = np.meshgrid(*self.axes, indexing="ij")
         return np.column_stack([m.ravel() for m in mesh])
 
@@ -70,6 +75,7 @@ class Grid:
         return np.ravel_multi_index(tuple(self.cell_indices(points).T), self.shape)
 
     def with_resolution(self, n_per_axis: int) -> Grid:
+        """The same box with ``n_per_axis`` cells on every axis."""
         return Grid(self.lower, self.upper, n_per_axis)
 
 

@@ -1,6 +1,6 @@
-"""``negfb benchmark scenes``: the feedback loop on generated scenes, tabulated per kind.
+r"""``negfb benchmark scenes``: the feedback loop on generated scenes, tabulated per kind.
 
-    negfb benchmark scenes --kind point2d point3d --family tuning --n-scenes 10 --trials 5 \\
+    negfb benchmark scenes --kind point2d point3d --family tuning --n-scenes 10 --trials 5 \
                            --generator optimise --out runs/bench
     negfb benchmark scenes --kind point2d --n-scenes 3 --write scenes/   # only write them
 
@@ -97,8 +97,9 @@ def _run_scene(case: Any, args: argparse.Namespace, out: Path, bar: Any) -> dict
 
 
 def summarise_kind(scenes: list[dict[str, Any]]) -> dict[str, Any]:
-    """Mean success per cycle across scenes, and the pooled rate over all their trials
-    with its 95 % Wilson interval and summed outcome counts.
+    """Mean success per cycle across scenes, and the pooled rate over all their trials.
+
+    The pooled rate comes with its 95 % Wilson interval and the summed outcome counts.
 
     Parameters
     ----------
@@ -109,7 +110,7 @@ def summarise_kind(scenes: list[dict[str, Any]]) -> dict[str, Any]:
     Returns
     -------
     dict
-        ``mean_success`` (n_cycles,), ``pooled`` with ``successes``, ``n``, ``rate``,
+        ``n_scenes``, ``mean_success`` (n_cycles,), ``pooled`` with ``successes``, ``n``, ``rate``,
         ``wilson_low``, ``wilson_high`` and ``outcomes``, each per cycle.
     """
     from negfb_control.stats import wilson_interval
@@ -132,8 +133,9 @@ def summarise_kind(scenes: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def format_benchmark_table(summary: dict[str, Any]) -> str:
-    """The markdown of ``table.md``: per kind the mean and pooled success per cycle, then
-    every scene's success before feedback and at the last cycle.
+    """The markdown of ``table.md``: per kind, the mean and pooled success per cycle.
+
+    Then every scene's success before feedback and at the last cycle.
 
     Parameters
     ----------
@@ -298,6 +300,7 @@ def _cmd(args: argparse.Namespace) -> int:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``benchmark`` subcommand to ``sub``, the ``negfb`` parser's subcommands."""
     from models.scene_family import FAMILIES, KINDS
 
     bench = sub.add_parser("benchmark", help="run the feedback loop on many scenes and tabulate success",

@@ -121,7 +121,7 @@ def run_group(group: str, out: Path, trials: int, seed: int, cycles: int, jobs: 
     trials, seed, cycles
         Of every run of the group (a finished run with other settings is refused).
     jobs, scheduler
-        Trials in parallel on this machine (joblib), or on a Dask scheduler's address.
+        Trials in parallel on the local host (joblib), or on a Dask scheduler's address.
     resume
         Reuse finished runs and continue unfinished ones (else a finished run is an error).
     quiet
