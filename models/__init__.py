@@ -1,5 +1,6 @@
-"""Robot and world models: everything the planners and executors know about a robot and
-its world, and nothing about planning or simulating.
+"""Robot and world models: everything the planners and executors know of a robot and its world.
+
+Nothing here plans or simulates.
 
 What it owns
 ------------

@@ -1,5 +1,6 @@
-"""Numeric forward kinematics of the Panda: Pinocchio FK and Jacobians, and the same FK
-composed in numpy and vectorised over configurations (:class:`JointChain`).
+"""Numeric forward kinematics of the Panda: Pinocchio FK and Jacobians, and a numpy copy.
+
+The numpy copy, :class:`JointChain`, composes the same FK vectorised over configurations.
 
 Notation as in :mod:`models.franka`: ``X_WT`` (4, 4) the pose of the tool frame in the
 world, ``p_WT`` (3,) its position in metres, ``R_WT`` (3, 3) its rotation; joint angles in
@@ -85,8 +86,12 @@ def frame_jacobian(
 
 @dataclass(frozen=True)
 class JointSpec:
-    """One 1-DoF joint: ``kind`` ``"revolute"`` or ``"prismatic"``, unit ``axis`` (3,) in
-    the joint frame, ``placement`` (4, 4) in the parent joint frame, ``idx_q``."""
+    """One 1-DoF joint, as :class:`JointChain` composes it.
+
+    ``kind`` is ``"revolute"`` or ``"prismatic"``, ``axis`` (3,) the unit axis in the joint
+    frame, ``placement`` (4, 4) the joint frame in the parent joint frame, ``parent`` the
+    parent joint's index and ``idx_q`` the joint's index in the configuration vector.
+    """
 
     name: str
     parent: int
@@ -97,8 +102,10 @@ class JointSpec:
 
 
 def joint_specs(model: pin.Model) -> list[JointSpec]:
-    """Each 1-DoF joint of ``model`` in order (index 0 is joint 1): its kind and axis read by
-    moving it alone (Pinocchio's own joint models), its placement in the parent joint frame.
+    """Each 1-DoF joint of ``model`` in order (index 0 is joint 1), as a :class:`JointSpec`.
+
+    Its kind and axis are read by moving it alone (Pinocchio's own joint models); its
+    placement is the one in the parent joint frame.
 
     Raises
     ------
@@ -150,6 +157,23 @@ class JointChain:
         self._K2 = [k @ k for k in self._K]
 
     def joint_poses(self, Q: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The pose of every joint frame in the world for each configuration.
+
+        Parameters
+        ----------
+        Q : ndarray, shape (n, nq) or (nq,)
+            Configurations (rad; finger joints in m).
+
+        Returns
+        -------
+        ndarray, shape (n, njoints, 4, 4)
+            ``X_WJ``, index 0 the world (the identity), index j the model's joint j.
+
+        Raises
+        ------
+        ConfigurationError
+            If a configuration does not have ``nq`` entries.
+        """
         Q = np.atleast_2d(np.asarray(Q, dtype=float))
         if Q.shape[1] != self.nq:
             raise ConfigurationError(f"JointChain needs configurations of length {self.nq}, got {Q.shape}")
@@ -172,6 +196,20 @@ class JointChain:
         return X
 
     def frame_poses(self, Q: NDArray[np.float64], frames: list[str] | tuple[str, ...]) -> NDArray[np.float64]:
+        """The pose in the world of each named model frame for each configuration.
+
+        Parameters
+        ----------
+        Q : ndarray, shape (n, nq) or (nq,)
+            Configurations (rad; finger joints in m).
+        frames : sequence of str
+            Names of Pinocchio frames of the model.
+
+        Returns
+        -------
+        ndarray, shape (n, len(frames), 4, 4)
+            ``X_WF`` of each frame, in the order given.
+        """
         X = self.joint_poses(Q)
         out = np.empty((len(X), len(frames), 4, 4))
         for i, name in enumerate(frames):

@@ -185,9 +185,12 @@ def load_panda(
 
 @dataclass(frozen=True)
 class JointLimits:
-    """Joint limits, arrays of shape (n_joints,): position (rad or m), velocity (rad/s or
-    m/s), effort (N m or N) from the URDF; acceleration (rad/s^2) and jerk (rad/s^3) from
-    the Franka datasheet (``nan`` for the fingers)."""
+    """Joint limits, arrays of shape (n_joints,).
+
+    Position (rad or m), velocity (rad/s or m/s) and effort (N m or N) from the URDF;
+    acceleration (rad/s^2) and jerk (rad/s^3) from the Franka datasheet (``nan`` for the
+    fingers).
+    """
 
     names: tuple[str, ...]
     lower: NDArray[np.float64]
@@ -287,7 +290,9 @@ def link_of_geometry(model: pin.Model, collision_model: pin.GeometryModel, index
 def self_collision_pairs(
     model: pin.Model, collision_model: pin.GeometryModel
 ) -> list[tuple[int, int]]:
-    """Geometry index pairs checked for self-collision (44 for the Panda): all pairs on
-    different joints minus those whose links the SRDF disables (as loaded by
-    :func:`load_panda`)."""
+    """Geometry index pairs checked for self-collision (44 for the Panda).
+
+    All pairs on different joints minus those whose links the SRDF disables (as loaded by
+    :func:`load_panda`).
+    """
     return [(int(p.first), int(p.second)) for p in collision_model.collisionPairs]

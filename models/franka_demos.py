@@ -100,9 +100,12 @@ class DemoConfig:
 
 @dataclass
 class FrankaDemos:
-    """Verified demonstrations: ``demos`` (what the learner sees: phase and cube positions,
-    shape (M_i, 3), labelled), and for each the joint path (M_i, 7), the sample times (s)
-    and the checker's result; ``attempts`` counts draws per behaviour."""
+    """Verified demonstrations, in the learner's view and the robot's.
+
+    ``demos`` is what the learner sees (phase and cube positions, shape (M_i, 3),
+    labelled); for each there is the joint path (M_i, 7), the sample times (s) and the
+    checker's result; ``attempts`` counts draws per behaviour.
+    """
 
     demos: DemoSet
     joint_paths: tuple[NDArray[np.float64], ...]
@@ -243,14 +246,19 @@ def generate_franka_demo_paths(
 
 def generate_franka_demos(scene: Scene, n_per_behaviour: int, rng: np.random.Generator,
                           config: DemoConfig | None = None) -> DemoSet:
-    """The learner's view of :func:`generate_franka_demo_paths`: a ``DemoSet`` (d = 3) with
-    labels ``'left'``, ``'right'``, ``'over'``."""
+    """The learner's view of :func:`generate_franka_demo_paths`: a ``DemoSet`` (d = 3).
+
+    Its labels are ``'left'``, ``'right'`` and ``'over'``.
+    """
     return generate_franka_demo_paths(scene, n_per_behaviour, rng, config).demos
 
 
 def save_franka_demos(demos: FrankaDemos, path: str | Path) -> Path:
-    """Write the demonstrations (CSV or NPZ by suffix, via ``negfb_control.data.save_demos``)
-    and, beside them, ``<stem>_joints.npz`` with ``q_i`` (M_i, 7) and ``time_i`` (M_i,) in s.
+    """Write the demonstrations and, beside them, their joint paths.
+
+    The demonstrations go to ``path`` (CSV or NPZ by suffix, via
+    ``negfb_control.data.save_demos``), the joint paths to ``<stem>_joints.npz`` with
+    ``q_i`` (M_i, 7), ``time_i`` (M_i,) in s and the demonstration's ``label_i``.
 
     Returns the path of the joint file.
     """

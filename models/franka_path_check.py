@@ -1,4 +1,4 @@
-"""The path check of the Panda's collision world: is a joint path, linearly interpolated, free?
+"""The path check of the Panda's collision world: whether a linearly interpolated joint path is free.
 
 Spacing (the guarantee)
 -----------------------
@@ -52,11 +52,14 @@ obstacles."""
 
 @dataclass(frozen=True)
 class Contact:
-    """A contact (or the closest approach) between ``body`` (a link name or the object's
-    name) and ``other`` (an obstacle name, or a link for self-collision), at path sample
-    ``sample`` + ``fraction`` of the way to the next one, time ``t`` (the path's time
-    units). ``distance`` is signed (m, negative = penetration depth); ``point`` the tool
-    position ``p_WT`` (3,) at that instant; ``witness`` the nearest point on the body."""
+    """A contact (or the closest approach) between a body and an obstacle or another body.
+
+    ``body`` is a link name or the object's name, ``other`` an obstacle name (or a link
+    for self-collision); the contact is at path sample ``sample`` + ``fraction`` of the
+    way to the next one, time ``t`` (the path's time units). ``distance`` is signed (m,
+    negative = penetration depth); ``point`` the tool position ``p_WT`` (3,) at that
+    instant; ``witness`` the nearest point on the body.
+    """
 
     body: str
     other: str
@@ -109,11 +112,13 @@ class PathCheckResult:
 
 @dataclass(frozen=True)
 class _PairGroup:
-    """One kind of pair along the broad-phase configurations: ``kind`` ``"o"`` (a body and
-    an obstacle, pairs ``(a[p], b[p])``) or ``"s"`` (two bodies). ``lower`` (n_cfg,
-    n_pairs) are the sphere lower bounds (``shift`` added: the resting tolerance), ``D``
-    (n_cfg - 1, n_pairs) the displacement bound of each sub-segment, ``cumD`` (n_cfg,
-    n_pairs) its running sum, all in m."""
+    """One kind of pair along the broad-phase configurations, with its distance bounds.
+
+    ``kind`` is ``"o"`` (a body and an obstacle, pairs ``(a[p], b[p])``) or ``"s"`` (two
+    bodies). ``lower`` (n_cfg, n_pairs) are the sphere lower bounds (``shift`` added: the
+    resting tolerance), ``D`` (n_cfg - 1, n_pairs) the displacement bound of each
+    sub-segment, ``cumD`` (n_cfg, n_pairs) its running sum, all in m.
+    """
 
     kind: str
     lower: NDArray[np.float64]
@@ -129,10 +134,13 @@ class _PairGroup:
 
 @dataclass(frozen=True)
 class _Hit:
-    """A pair in contact (or, for the closest approach, nearest) at path parameter ``s``
-    (sample index + fraction): its ``pair``, resting ``shift`` (m), the broad-phase
-    configuration ``config`` it was seen at (-1 if found by bisection inside a
-    sub-segment), the signed ``distance`` (m) and the ``witness`` point on the body."""
+    """A pair in contact (or, for the closest approach, nearest) at path parameter ``s``.
+
+    ``s`` is the sample index + fraction. Also held: its ``pair``, resting ``shift`` (m),
+    the broad-phase configuration ``config`` it was seen at (-1 if found by bisection
+    inside a sub-segment), the signed ``distance`` (m) and the ``witness`` point on the
+    body.
+    """
 
     s: float
     pair: Pair
@@ -143,8 +151,10 @@ class _Hit:
 
 
 def _locate(n: int, s: float) -> tuple[int, int, float]:
-    """Sample ``k``, next sample ``k1`` and fraction ``u`` of path parameter ``s`` on a
-    path of ``n`` samples."""
+    """Sample ``k``, next sample ``k1`` and fraction ``u`` of path parameter ``s``.
+
+    On a path of ``n`` samples.
+    """
     k = min(int(math.floor(s)), n - 1)
     return k, min(k + 1, n - 1), s - k
 
@@ -156,8 +166,11 @@ def _configuration_at(Q: NDArray, s: float) -> NDArray:
 
 
 class _ExactDistances:
-    """Exact (FCL) distances along the path: cached at the broad-phase configurations
-    (poses ``X`` (n_cfg, njoints, 4, 4)), computed afresh between them; counts queries."""
+    """Exact (FCL) distances along the path; counts queries.
+
+    Cached at the broad-phase configurations (poses ``X`` (n_cfg, njoints, 4, 4)),
+    computed afresh between them.
+    """
 
     def __init__(self, world: FrankaWorld, X: NDArray) -> None:
         self.world, self.X = world, X
@@ -205,9 +218,10 @@ def _joint_limit_violation(world: FrankaWorld, Q: NDArray) -> str:
 
 
 def _subsample(Q: NDArray, R: NDArray, max_displacement: float) -> tuple[NDArray, NDArray, NDArray]:
-    """The broad-phase configurations: each segment split so that no point of any body
-    moves more than ``max_displacement`` (m) between consecutive ones, by the reach bounds
-    ``R`` (n_bodies, nq).
+    """The broad-phase configurations: each segment split by the reach bounds ``R`` (n_bodies, nq).
+
+    Each segment is split so that no point of any body moves more than
+    ``max_displacement`` (m) between consecutive configurations.
 
     Returns the path parameter of each configuration ``s`` (n_cfg,), the configurations
     ``Qs`` (n_cfg, nq) and the displacement bound of each sub-segment per body ``D``
@@ -258,8 +272,10 @@ def _uncertified(groups: list[_PairGroup]) -> list[tuple[int, int, int]]:
 
 def _refine(exact: _ExactDistances, Q: NDArray, s0: float, s1: float, c0: float, c1: float, D: float,
             pair: Pair, shift: float, resolution: float) -> tuple[float, float, NDArray] | None:
-    """Bisect a sub-segment whose ends are free but not certified; the earliest contact
-    ``(s, distance, witness)`` or None."""
+    """Bisect a sub-segment whose ends are free but not certified.
+
+    Returns the earliest contact ``(s, distance, witness)``, or None.
+    """
     stack = [(s0, s1, c0, c1, D)]
     found: tuple[float, float, NDArray] | None = None
     while stack:
@@ -280,8 +296,10 @@ def _refine(exact: _ExactDistances, Q: NDArray, s0: float, s1: float, c0: float,
 
 
 def _entry(exact: _ExactDistances, Q: NDArray, s_free: float, hit: _Hit, n_iter: int = 12) -> _Hit:
-    """Bisect between a free parameter and a contact to where the contact begins (to
-    1/4096 of a sub-segment)."""
+    """Bisect between a free parameter and a contact to where the contact begins.
+
+    ``n_iter`` halvings: by default to 1/4096 of a sub-segment.
+    """
     lo, hi = s_free, hit.s
     d_hit, w_hit = hit.distance, hit.witness
     for _ in range(n_iter):
@@ -312,8 +330,10 @@ class _NarrowPhase:
         self.c_stop = len(s_param)
 
     def distance(self, c: int, k: int, p: int) -> float:
-        """The exact distance (shift added) of pair ``p`` of group ``k`` at configuration
-        ``c``; records a contact and the latest exact value."""
+        """The exact distance (shift added) of pair ``p`` of group ``k`` at configuration ``c``.
+
+        Records a contact and the latest exact value.
+        """
         g = self.groups[k]
         d, w = self.exact.at_config(c, g.pair(p))
         if d + g.shift[p] < 0:
@@ -323,8 +343,11 @@ class _NarrowPhase:
         return d + g.shift[p]
 
     def bound(self, c: int, k: int, p: int) -> float:
-        """A lower bound on that distance: the sphere bound, or the latest exact distance
-        advanced by the motion since (the distance is 1-Lipschitz in it, both ways)."""
+        """A lower bound on that distance: the sphere bound, or the latest exact one advanced.
+
+        The latest exact distance is advanced by the motion since (the distance is
+        1-Lipschitz in it, both ways).
+        """
         g = self.groups[k]
         b = g.lower[c, p]
         if (k, p) in self.last:
@@ -367,8 +390,10 @@ class _NarrowPhase:
 
 def _closest_approach(world: FrankaWorld, lb_obs: NDArray, s_param: NDArray, c_stop: int,
                       exact: _ExactDistances) -> _Hit | None:
-    """The smallest exact obstacle distance over configurations ``0 .. c_stop`` (resting
-    pairs excluded), by branch and bound on the sphere bounds; None without such pairs."""
+    """The smallest exact obstacle distance over configurations ``0 .. c_stop``, resting pairs excluded.
+
+    Found by branch and bound on the sphere bounds; None without such pairs.
+    """
     closest = None
     best = math.inf
     nonrest = np.flatnonzero(~world._obs_resting)
@@ -388,9 +413,11 @@ def _closest_approach(world: FrankaWorld, lb_obs: NDArray, s_param: NDArray, c_s
 
 
 def _first_contact(exact: _ExactDistances, Q: NDArray, s_param: NDArray, hits: list[_Hit]) -> _Hit:
-    """The earliest of ``hits``: a contact first seen at a checked configuration began after
-    the one before it (free, or it would have been seen), so each earliest one is bisected
-    to where it begins."""
+    """The earliest of ``hits``, each earliest one bisected to where it begins.
+
+    A contact first seen at a checked configuration began after the one before it (free,
+    or it would have been seen).
+    """
     s_first = min(h.s for h in hits)
     refined = [_entry(exact, Q, float(s_param[h.config - 1]), h) if h.s == s_first and h.config > 0 else h
                for h in hits]

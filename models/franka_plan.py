@@ -47,6 +47,7 @@ class JointPath:
 
     @property
     def ok(self) -> bool:
+        """Whether the plan has a joint path (no ``failure``)."""
         return self.failure is None
 
 

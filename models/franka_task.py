@@ -53,6 +53,7 @@ class FrankaTask:
 
     @property
     def cube_extent(self) -> NDArray[np.float64]:
+        """Edge lengths of the cube, shape (3,), in m (all ``cube_size``)."""
         return np.full(3, self.cube_size)
 
 

@@ -94,8 +94,10 @@ _T = TypeVar("_T")
 
 
 def _fcl(what: str, call: Callable[..., _T], *args: Any) -> _T:
-    """``call(*args)``, an FCL call; an exception from it becomes an :class:`FCLError`
-    saying ``what`` was being done."""
+    """``call(*args)``, an FCL call; an exception from it becomes an :class:`FCLError`.
+
+    The error says ``what`` was being done.
+    """
     try:
         return call(*args)
     except Exception as exc:
@@ -152,8 +154,12 @@ class WorldConfig:
 
 @dataclass
 class ConfigurationCheck:
-    """All pairs at one configuration: ``contacts`` (distance < 0, resting pairs beyond the
-    tolerance), ``min_distance`` to obstacles (m; resting pairs excluded) and its pair."""
+    """All pairs at one configuration: the contacts and the closest approach to obstacles.
+
+    ``contacts`` are the pairs at distance < 0 (resting pairs beyond the tolerance),
+    ``min_distance`` is the smallest distance to obstacles (m; resting pairs excluded),
+    with its pair.
+    """
 
     in_collision: bool
     contacts: list[tuple[str, str, float]]
@@ -232,9 +238,11 @@ def _box_vertices(size: NDArray) -> NDArray:
 
 
 def _covering_spheres(V: NDArray, F: NDArray | None, n_max: int = 4) -> tuple[NDArray, NDArray]:
-    """Spheres (centres (k, 3), radii (k,)) whose union contains the convex hull of ``V``:
-    the hull is cut into slabs along its longest extent and each slab (its vertices plus the
-    hull edges' crossings of the slab planes) is bounded by one sphere."""
+    """Spheres (centres (k, 3), radii (k,)) whose union contains the convex hull of ``V``.
+
+    The hull is cut into slabs along its longest extent and each slab (its vertices plus
+    the hull edges' crossings of the slab planes) is bounded by one sphere.
+    """
     lo, hi = V.min(axis=0), V.max(axis=0)
     ext = hi - lo
     order = np.argsort(ext)[::-1]
@@ -356,8 +364,10 @@ class FrankaWorld:
 
     def attach_box(self, size: NDArray[np.float64], X_TO: NDArray[np.float64] | None = None,
                    name: str = "cube") -> None:
-        """Attach a box of edge lengths ``size`` (3,), m, at pose ``X_TO`` (4, 4) in the tool
-        frame (default: centred on the tool point, axes aligned with the tool's)."""
+        """Attach a box of edge lengths ``size`` (3,), m, at pose ``X_TO`` (4, 4) in the tool frame.
+
+        By default the box is centred on the tool point, its axes aligned with the tool's.
+        """
         size = np.asarray(size, dtype=float)
         if size.shape != (3,) or np.any(size <= 0) or not np.all(np.isfinite(size)):
             raise ValueError(f"a carried box has three positive edge lengths, got {size!r}")
@@ -453,13 +463,17 @@ class FrankaWorld:
 
     # ------------------------------------------------------------------ queries
     def displacement_bound(self, q_a: NDArray[np.float64], q_b: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Bound (m) on how far any point of each body moves along the straight joint-space
-        segment from ``q_a`` to ``q_b`` (full or arm configurations); shape (n_bodies,)."""
+        """Bound (m) on how far any point of each body moves from ``q_a`` to ``q_b``; shape (n_bodies,).
+
+        The motion is the straight joint-space segment between the two (full or arm
+        configurations).
+        """
         qa = validate_configuration(self.model, q_a, self.config.finger_opening, tolerance=np.inf)
         qb = validate_configuration(self.model, q_b, self.config.finger_opening, tolerance=np.inf)
         return self._R @ np.abs(qb - qa)
 
     def body_names(self) -> list[str]:
+        """Names of the collision bodies (link names, then any attached object's), in index order."""
         return [b.name for b in self.bodies]
 
     def _poses(self, X_J: NDArray, idx: list[int] | NDArray) -> NDArray:
@@ -471,8 +485,10 @@ class FrankaWorld:
         return f"{self.bodies[i].name} and {other}"
 
     def _exact(self, X_J: NDArray, pair: tuple[str, int, int]) -> tuple[float, NDArray]:
-        """Signed distance and witness point on the body, for an obstacle or self pair
-        (``("o", body, obstacle)`` or ``("s", body, body)``) at joint poses ``X_J``.
+        """Signed distance and witness point on the body, for one pair at joint poses ``X_J``.
+
+        The pair is an obstacle pair ``("o", body, obstacle)`` or a self pair
+        ``("s", body, body)``.
 
         Raises
         ------
@@ -561,8 +577,10 @@ class FrankaWorld:
         q_path: NDArray[np.float64],
         times: NDArray[np.float64] | None = None,
     ) -> PathCheckResult:
-        """Check the joint path ``q_path`` (n, 7) or (n, 9), linearly interpolated; see
-        :func:`models.franka_path_check.check_path` (parameters, result, guarantee)."""
+        """Check the joint path ``q_path`` (n, 7) or (n, 9), linearly interpolated.
+
+        See :func:`models.franka_path_check.check_path` (parameters, result, guarantee).
+        """
         from models.franka_path_check import check_path
 
         return check_path(self, q_path, times)

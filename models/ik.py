@@ -67,9 +67,12 @@ class IKConfig:
 
 @dataclass
 class IKResult:
-    """One IK solve. ``q`` (7,) is the best configuration found (inside the limits), whether
-    or not ``success``; ``status`` is ``"ok"``, ``"out_of_reach"`` (beyond the arm's reach,
-    not attempted) or ``"not_converged"``; errors in m and rad."""
+    """One IK solve.
+
+    ``q`` (7,) is the best configuration found (inside the limits), whether or not
+    ``success``; ``status`` is ``"ok"``, ``"out_of_reach"`` (beyond the arm's reach, not
+    attempted) or ``"not_converged"``; errors in m and rad.
+    """
 
     success: bool
     status: str
@@ -82,10 +85,13 @@ class IKResult:
 
 @dataclass
 class IKPathResult:
-    """IK of a Cartesian path. ``q_path`` (n_points, 7); ``failed_indices`` the points not
-    reached within tolerance; ``status`` ``"ok"``, ``"unreachable"``, ``"discontinuous"``
-    (a joint step larger than ``IKConfig.max_joint_step`` between consecutive points, at
-    ``discontinuities``) or ``"invalid_input"``."""
+    """IK of a Cartesian path.
+
+    ``q_path`` (n_points, 7); ``failed_indices`` the points not reached within
+    tolerance; ``status`` ``"ok"``, ``"unreachable"``, ``"discontinuous"`` (a joint step
+    larger than ``IKConfig.max_joint_step`` between consecutive points, at
+    ``discontinuities``) or ``"invalid_input"``.
+    """
 
     success: bool
     status: str
@@ -190,8 +196,9 @@ def solve_ik(
     frame: str = TOOL_FRAME,
     finger_opening: float = DEFAULT_FINGER_OPENING,
 ) -> IKResult:
-    """Joint configuration (7,) placing ``frame`` at ``p_target`` (3,), m, and, if given,
-    rotation ``R_target`` (3, 3), within the joint limits.
+    """Joint configuration (7,) placing ``frame`` at ``p_target`` (3,), m, within the joint limits.
+
+    If ``R_target`` (3, 3) is given, the frame's rotation is placed too.
 
     Starts at ``q_init`` (default :data:`models.franka.READY_Q`); if that fails, tries
     ``config.n_restarts`` random configurations drawn with ``rng`` (default seed 0) and
@@ -231,8 +238,9 @@ def solve_ik_path(
     frame: str = TOOL_FRAME,
     finger_opening: float = DEFAULT_FINGER_OPENING,
 ) -> IKPathResult:
-    """IK of a Cartesian path ``p_path`` (n_points, 3), m, with a fixed (3, 3) or per-point
-    (n_points, 3, 3) orientation, the posture chosen continuously.
+    """IK of a Cartesian path ``p_path`` (n_points, 3), m, the posture chosen continuously.
+
+    The orientation ``R_target``, if given, is fixed (3, 3) or per point (n_points, 3, 3).
 
     The first point is solved from ``q_start`` (default ``READY_Q``, with restarts); each
     next point is warm-started from the previous solution, whose posture the null-space

@@ -33,7 +33,8 @@ class PathCheck:
 
     ``sample`` is the index of the segment [x_k, x_{k+1}] where the robot first touches an
     obstacle, ``t`` its phase t_k, ``point`` the robot's centre (dim,) at the touch, and
-    ``obstacle`` the obstacle it touches first along that segment."""
+    ``obstacle`` the obstacle it touches first along that segment.
+    """
 
     collided: bool
     obstacle: str | None

@@ -46,7 +46,7 @@ _BISECT_STEPS = 60  # 2^-60 of the segment: below double precision of s in [0, 1
 
 
 def _divide(num: NDArray[np.float64], den: NDArray[np.float64]) -> NDArray[np.float64]:
-    """num / den where den is not zero, else 0 (a constant piece: any s is a minimiser)."""
+    """The quotient num / den where den is not zero, else 0 (a constant piece: any s is a minimiser)."""
     return np.divide(num, den, out=np.zeros(np.broadcast_shapes(num.shape, den.shape)), where=den != 0)
 
 
@@ -56,8 +56,11 @@ def _sphere_candidates(obstacle: Obstacle, a: NDArray[np.float64], d: NDArray[np
 
 
 def _patterns(dim: int) -> NDArray[np.float64]:
-    """Every sign pattern in {-1, 0, +1}^dim but all zeros: a face (one non-zero), an edge
-    (two) or a vertex (three) of a box, by the side of each coordinate it lies on."""
+    """Every sign pattern in {-1, 0, +1}^dim but all zeros, shape (3^dim - 1, dim).
+
+    A pattern names a face (one non-zero), an edge (two) or a vertex (three) of a box, by
+    the side of each coordinate it lies on.
+    """
     return np.array([p for p in itertools.product((-1.0, 0.0, 1.0), repeat=dim) if any(p)])
 
 

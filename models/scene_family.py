@@ -106,16 +106,20 @@ class Case:
 
     @property
     def name(self) -> str:
+        """The scene's name."""
         return self.scene.name
 
     @property
     def family(self) -> str:
+        """The family the seed belongs to: ``"test"`` from ``TEST_SEED_OFFSET`` on, else ``"tuning"``."""
         return "test" if self.seed >= TEST_SEED_OFFSET else "tuning"
 
 
 def family_seeds(family: str, n: int) -> list[int]:
-    """The seeds of the first ``n`` scenes of a family: tuning ``0..n-1``, test
-    ``TEST_SEED_OFFSET + 0..n-1`` (disjoint as long as n <= TEST_SEED_OFFSET).
+    """The seeds of the first ``n`` scenes of a family.
+
+    Tuning has ``0..n-1``, test ``TEST_SEED_OFFSET + 0..n-1`` (disjoint as long as
+    n <= TEST_SEED_OFFSET).
 
     Parameters
     ----------
@@ -148,8 +152,10 @@ def _check_kind(kind: str) -> None:
 
 
 def unit_factor(kind: str, seed: int) -> float:
-    """The factor every length of the case is scaled by: log-uniform in [1e-3, 1e3] for
-    point robots (drawn from its own stream, so redraws keep it), 1 for the Franka (m).
+    """The factor every length of the case is scaled by.
+
+    Log-uniform in [1e-3, 1e3] for point robots (drawn from its own stream, so redraws
+    keep it), 1 for the Franka (m).
 
     Parameters
     ----------
@@ -240,7 +246,7 @@ def make_case(kind: str, seed: int, n_per_behaviour: int = 1, unit: float | None
 
 
 def _support(o: Obstacle, d: NDArray[np.float64]) -> float:
-    """max over the obstacle's points p of d . (p - centre), for a unit vector ``d``."""
+    """The support value: max over the obstacle's points p of d . (p - centre), for a unit vector ``d``."""
     if o.shape == "box":
         return float(np.abs(d) @ (np.asarray(o.size) / 2.0))
     if o.shape == "sphere" or len(d) == 2:
@@ -258,14 +264,17 @@ def _inradius(o: Obstacle) -> float:
 
 
 def _depth(scene: Scene, x: NDArray[np.float64]) -> float:
-    """How deep the path's centre line goes into an obstacle, as a fraction of the
-    obstacle's inradius (0: it does not enter; 1: it reaches the deepest point)."""
+    """How deep the path's centre line goes into an obstacle, as a fraction of its inradius.
+
+    0: it does not enter; 1: it reaches the deepest point (the deepest over obstacles).
+    """
     return max(float(-o.distance(x).min()) / _inradius(o) for o in scene.obstacles)
 
 
 def average_path(demos: DemoSet, n_steps: int = AVERAGE_STEPS) -> Trajectory:
-    """The average of the behaviours: the mean of the first demonstration of each label,
-    each resampled (linearly) to ``n_steps`` uniform phases.
+    """The average of the behaviours: the mean of the first demonstration of each label.
+
+    Each is resampled (linearly) to ``n_steps`` uniform phases first.
 
     Parameters
     ----------
@@ -291,8 +300,11 @@ def _min_jerk(s: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 def _human_timing(rng: np.random.Generator, n: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Uneven time stamps (s) and the progress s in [0, 1] along the path at each of them:
-    a minimum-jerk profile of a randomly warped time (monotone: |warp| < 1)."""
+    """Uneven time stamps (s) and the progress s in [0, 1] along the path at each of them.
+
+    The progress is a minimum-jerk profile of a randomly warped time (monotone:
+    |warp| < 1).
+    """
     gaps = rng.uniform(0.6, 1.4, n - 1)
     tau = np.concatenate([[0.0], np.cumsum(gaps)])
     tau /= tau[-1]
@@ -341,8 +353,10 @@ class _Layout:
         return np.cos(angle) * self.lateral[0] + np.sin(angle) * self.lateral[1]
 
     def offset(self, i: int, index: int, level: int) -> NDArray[np.float64]:
-        """Lateral via vector (scene coordinates) past obstacle ``i`` in direction ``index``
-        at height ``level``: clears it by r + margin + level * gap (support-function bound)."""
+        """Lateral via vector (scene coordinates) past obstacle ``i`` in direction ``index`` at height ``level``.
+
+        It clears the obstacle by r + margin + level * gap (support-function bound).
+        """
         d = self.direction_vector(index)
         o = self.obstacles[i]
         on_line = self.start + self.along[i] * self.direction
@@ -420,8 +434,11 @@ def _route_label(dim: int, route: tuple[tuple[int, int], ...]) -> str:
 
 
 def _steepness(layout: _Layout, steps: list[tuple[int, int]]) -> float:
-    """The largest lateral change per unit length along the line between the held stretches
-    of a route (start to the first obstacle, obstacle to obstacle, the last to the goal)."""
+    """The largest lateral change per unit length along the line between a route's held stretches.
+
+    The stretches run from the start to the first obstacle, obstacle to obstacle, and
+    from the last to the goal.
+    """
     ends = [(0.0, np.zeros(layout.dim))]
     for i, (index, level) in enumerate(steps):
         v = layout.offset(i, index, level)
@@ -431,8 +448,11 @@ def _steepness(layout: _Layout, steps: list[tuple[int, int]]) -> float:
 
 
 def _draw_routes(rng: np.random.Generator, layout: _Layout, n_routes: int) -> list[tuple[str, NDArray]] | None:
-    """``n_routes`` distinct routes whose mean via point lies inside some obstacle (so the
-    average of the behaviours is meant to collide): label and (k, dim) via offsets."""
+    """``n_routes`` distinct routes whose mean via point lies inside some obstacle.
+
+    So the average of the behaviours is meant to collide. Each route is a label and its
+    (k, dim) via offsets; None if 50 attempts found no such routes.
+    """
     n_dirs = len(_DIRECTIONS[layout.dim])
     k = len(layout.obstacles)
     for _ in range(50):
@@ -711,8 +731,9 @@ def _toml_table(prefix: str, table: dict[str, Any], lines: list[str]) -> None:
 
 
 def scene_toml(raw: dict[str, Any] | Scene) -> str:
-    """The TOML text of a scene (the format of :mod:`negfb_control.scene`), numbers written
-    exactly (``repr``), so that it reads back to the same values.
+    """The TOML text of a scene (the format of :mod:`negfb_control.scene`), numbers written exactly.
+
+    Numbers are written by ``repr``, so that the text reads back to the same values.
 
     Parameters
     ----------
@@ -738,8 +759,10 @@ def scene_toml(raw: dict[str, Any] | Scene) -> str:
 
 
 def write_case(case: Case, folder: str | Path) -> tuple[Path, Path]:
-    """Write ``scene.toml`` and ``demos.csv`` (time stamps in seconds, labelled) into
-    ``folder`` so that ``negfb feedback --scene ... --demos ...`` can reuse them.
+    """Write ``scene.toml`` and ``demos.csv`` into ``folder``, for ``negfb feedback`` to reuse.
+
+    The demonstrations are written with time stamps in seconds, labelled, so that
+    ``negfb feedback --scene ... --demos ...`` can read them.
 
     Parameters
     ----------
