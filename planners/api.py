@@ -52,8 +52,11 @@ def optimise_path(policy: Policy, scene: Scene, rng: np.random.Generator | int |
 
 
 def check_plan(scene: Scene, plan: Plan) -> Outcome:
-    """Judge ``plan`` in ``scene``: the swept collision check and the goal tolerance
-    (``models.point_world`` for point robots, ``models.franka_executor`` for the Franka)."""
+    """Judge ``plan`` in ``scene``: the swept collision check and the goal tolerance.
+
+    The check is ``models.point_world``'s for point robots and ``models.franka_executor``'s
+    for the Franka.
+    """
     if id(scene) not in _CHECKERS:
         if "franka" in scene.extra:
             from models.franka_executor import FrankaCheckExecutor

@@ -104,8 +104,11 @@ class OptimiseConfig:
 
 
 class SolveSummary:
-    """The record a run keeps of one solve (JSON-ready), shared by every result class with
-    ``success``, ``status``, ``iterations``, ``solve_s``, ``build_s``, ``cost`` and ``stats``."""
+    """The record a run keeps of one solve (JSON-ready), shared by the solvers' result classes.
+
+    Every result class with ``success``, ``status``, ``iterations``, ``solve_s``,
+    ``build_s``, ``cost`` and ``stats`` uses it.
+    """
 
     def summary(self) -> dict[str, Any]:
         """The numbers a run record keeps (JSON-ready)."""
@@ -116,9 +119,12 @@ class SolveSummary:
 
 @dataclass
 class OptimiseResult(SolveSummary):
-    """One solve. ``x`` (n_knots, d) the path (the last iterate if not converged), ``t``
-    (n_knots,) its phases; ``status`` IPOPT's return status (or ``"nan"``, ``"error: ..."``);
-    ``cost`` J / n at ``x``; ``solve_s`` IPOPT's wall time, ``build_s`` building the NLP."""
+    """One solve of the Cartesian path problem.
+
+    ``x`` (n_knots, d) the path (the last iterate if not converged), ``t`` (n_knots,) its
+    phases; ``status`` IPOPT's return status (or ``"nan"``, ``"error: ..."``); ``cost``
+    J / n at ``x``; ``solve_s`` IPOPT's wall time (s), ``build_s`` building the NLP (s).
+    """
 
     success: bool
     status: str
@@ -133,6 +139,7 @@ class OptimiseResult(SolveSummary):
 
 
 def knot_times(n_knots: int) -> NDArray[np.float64]:
+    """The knots' phases: ``n_knots`` uniform phases from 0 to 1, shape (n_knots,)."""
     return np.linspace(0.0, 1.0, n_knots)
 
 
@@ -146,8 +153,10 @@ def ipopt_options(config: OptimiseConfig, expand: bool = False) -> dict[str, Any
 
 
 def knot_costs(density: KnotDensity, eps: float) -> ca.Function:
-    """``c(x (d, 1), theta) = -log(pi* / peak + eps)``, the policy term of one knot (the
-    closed form's parametric function)."""
+    """``c(x (d, 1), theta) = -log(pi* / peak + eps)``, the policy term of one knot.
+
+    It is the closed form's parametric function.
+    """
     x = density.sym.sym("x", density.function.size1_in(0))
     th = density.sym.sym("theta", density.function.size1_in(1))
     return ca.Function("knot_cost", [x, th], [-ca.log(density.function(x, th) + eps)])
@@ -155,8 +164,10 @@ def knot_costs(density: KnotDensity, eps: float) -> ca.Function:
 
 def path_cost(density: KnotDensity, X: Any, Theta: Any, inv_scale: Any, smoothness: float,
               eps: float) -> tuple[Any, Any, Any]:
-    """``(J / n, policy part, smoothness part)`` for the knot positions ``X`` (d, n) (MX),
-    the knots' density numbers ``Theta`` (n_theta, n) and ``inv_scale`` (d, 1) = 1 / s."""
+    """``(J / n, policy part, smoothness part)`` for the knot positions ``X`` (d, n) (MX).
+
+    ``Theta`` (n_theta, n) are the knots' density numbers and ``inv_scale`` (d, 1) = 1 / s.
+    """
     n = X.shape[1]
     if density.per_knot is not None:
         nll = sum(-ca.log(density.per_knot[k](X[:, k]) + eps) for k in range(n)) / n
@@ -168,9 +179,11 @@ def path_cost(density: KnotDensity, X: Any, Theta: Any, inv_scale: Any, smoothne
 
 
 class SolverCache:
-    """Built solvers by structure key (a small LRU): building the NLP and its exact
-    Hessian is the expensive part, and within a trial the structure changes only when a
-    failure adds a factor."""
+    """Built solvers by structure key (a small LRU).
+
+    Building the NLP and its exact Hessian is the expensive part, and within a trial the
+    structure changes only when a failure adds a factor.
+    """
 
     def __init__(self, size: int = 8) -> None:
         self.size = size
@@ -178,6 +191,21 @@ class SolverCache:
         self.hits = 0
 
     def get(self, key: Any, build: Any) -> tuple[Any, bool]:
+        """The solver stored under ``key``, built by ``build()`` and stored if missing.
+
+        Parameters
+        ----------
+        key : hashable or None
+            The structure key; None builds afresh and stores nothing.
+        build : callable
+            Called without arguments to build the value on a miss.
+
+        Returns
+        -------
+        (value, bool)
+            The value, and whether it came from the cache (a hit). A hit becomes the most
+            recent entry; beyond ``size`` entries the least recent is dropped.
+        """
         if key is not None and key in self._items:
             self.hits += 1
             value = self._items.pop(key)
@@ -344,8 +372,10 @@ def _solve(solver: ca.Function, parts: ca.Function, z0: NDArray, par: NDArray, l
 
 @dataclass(frozen=True)
 class CartesianProblem:
-    """The point robot's path problem for :class:`planners.generator.OptimiseGenerator`:
-    a Cartesian path from ``start`` to ``goal`` (both (d,), scene units)."""
+    """The point robot's path problem for :class:`planners.generator.OptimiseGenerator`.
+
+    A Cartesian path from ``start`` to ``goal`` (both (d,), scene units).
+    """
 
     start: NDArray[np.float64]
     goal: NDArray[np.float64]

@@ -52,8 +52,11 @@ _LOG_2PI = float(np.log(2.0 * np.pi))
 
 @dataclass(frozen=True)
 class _Gaussians:
-    """log c_j + log N(x | m_j, S_j) terms at one phase: ``log_c`` (K,), ``means`` (K, d),
-    ``chol_inv`` (K, d, d) with S_j^-1 = chol_inv^T chol_inv."""
+    """The terms log c_j + log N(x | m_j, S_j) at one phase.
+
+    ``log_c`` (K,), ``means`` (K, d), ``chol_inv`` (K, d, d) with
+    S_j^-1 = chol_inv^T chol_inv.
+    """
 
     log_c: NDArray[np.float64]
     means: NDArray[np.float64]
@@ -89,7 +92,7 @@ def _pack(g: _Gaussians, n_slots: int, d: int) -> NDArray[np.float64]:
 
 
 def _terms(x: Any, theta: Any, offset: int, n_slots: int, d: int) -> list[Any]:
-    """log c_j - 0.5 |L_j^-1 (x - m_j)|^2 for the packed blocks of ``theta`` from ``offset``."""
+    """The terms log c_j - 0.5 |L_j^-1 (x - m_j)|^2 for the packed blocks of ``theta`` from ``offset``."""
     size = 1 + d + d * d
     out = []
     for j in range(n_slots):
@@ -122,8 +125,9 @@ def _runs(protected: NDArray[np.bool_]) -> list[tuple[tuple[int, ...], int, int]
 
 
 def smooth_mask(mask: Mask, sigma_cells: float) -> ca.Function:
-    """``protected(x)`` in [0, 1]: the mask's protected cells blurred by a Gaussian of
-    ``sigma_cells`` cells, in closed form.
+    """``protected(x)`` in [0, 1]: the mask's protected cells blurred by a Gaussian, in closed form.
+
+    The Gaussian's width is ``sigma_cells`` cells.
 
     The blur of a box's indicator is separable, prod_j [Phi((x_j - lo_j) / s_j) -
     Phi((x_j - hi_j) / s_j)]; the protected cells are merged into runs along the last axis
@@ -230,8 +234,11 @@ class KnotDensity:
 
 
 def _positive_gaussians(expert: PositiveExpert, t: NDArray[np.float64]) -> list[_Gaussians]:
-    """p+(x | t_k) / max_x p+ as Gaussian terms, per knot (the max taken over the component
-    means: exact for the one-Gaussian ``moment`` readout)."""
+    """The ratio p+(x | t_k) / max_x p+ as Gaussian terms, per knot.
+
+    The max is taken over the component means: exact for the one-Gaussian ``moment``
+    readout.
+    """
     cm = expert.conditional(t)
     K, d = cm.means.shape[1], cm.means.shape[2]
     lp = cm.log_pdf(cm.means.reshape(-1, d))  # (n_t, n_t*K)
@@ -242,7 +249,7 @@ def _positive_gaussians(expert: PositiveExpert, t: NDArray[np.float64]) -> list[
 
 
 def _factor_gaussians(expert: AvoidanceExpert, t: NDArray[np.float64]) -> list[_Gaussians]:
-    """beta pi_alpha(t_k, x) / peak as Gaussian terms in x, per knot."""
+    """The scaled density beta pi_alpha(t_k, x) / peak as Gaussian terms in x, per knot."""
     lt = time_marginal_log_pdf(expert.gmm, t)  # (n_t,)
     cm = condition_on_time(expert.gmm, t)
     with np.errstate(divide="ignore"):

@@ -39,8 +39,10 @@ __all__ = ["PathProblem", "OptimiseGenerator", "make_optimise_generator"]
 
 
 class PathProblem(Protocol):
-    """A path problem the generator solves: its settings, how a guess is made, the solve,
-    and what a plan of its result carries."""
+    """A path problem the generator solves.
+
+    Its settings, how a guess is made, the solve, and what a plan of its result carries.
+    """
 
     config: OptimiseConfig
 
@@ -90,8 +92,11 @@ class OptimiseGenerator:
         return self.problem.config
 
     def optimise(self, policy: Policy, rng: np.random.Generator) -> Any:
-        """One solve for ``policy``: from the previous solution if ``warm_start`` and the policy
-        has not learned since, else from a fresh draw; ``stats["initial_guess"]`` says which."""
+        """One solve for ``policy``, from the previous solution or from a fresh draw.
+
+        From the previous solution if ``warm_start`` and the policy has not learned since,
+        else from a fresh draw; ``stats["initial_guess"]`` says which.
+        """
         view = policy.view()
         if self.config.warm_start and self._last is not None and self._last[0] is view:
             guess, info = self.problem.guess_from_result(self._last[1]), {"initial_guess": "previous"}

@@ -98,9 +98,12 @@ class JointConfig:
 
 @dataclass
 class JointResult(SolveSummary):
-    """One joint-space solve: ``q`` (n_knots, 7) rad, ``p`` (n_knots, 3) m the tool path,
-    ``t`` (n_knots,) phases, ``times`` (n_knots,) s after :func:`time_path`; the rest as in
-    ``planners.cartesian.OptimiseResult``."""
+    """One joint-space solve of the Franka's path problem.
+
+    ``q`` (n_knots, 7) rad, ``p`` (n_knots, 3) m the tool path, ``t`` (n_knots,) phases,
+    ``times`` (n_knots,) s after :func:`time_path`; the rest as in
+    ``planners.cartesian.OptimiseResult``.
+    """
 
     success: bool
     status: str
@@ -173,9 +176,11 @@ class FrankaOptimiser:
         return np.asarray(self._fk_num.map(len(q))(q.T)).T
 
     def ik_guess(self, p: NDArray[np.float64]) -> tuple[NDArray[np.float64], dict[str, Any]]:
-        """A joint path (n, 7) following the Cartesian path ``p`` (n, 3) with the grasp
-        orientation (damped least squares from the start configuration); unreachable points
-        keep the best configuration found."""
+        """A joint path (n, 7) following the Cartesian path ``p`` (n, 3) with the grasp orientation.
+
+        Damped least squares from the start configuration; unreachable points keep the
+        best configuration found.
+        """
         from models.ik import IKConfig, solve_ik_path
 
         res = solve_ik_path(self.model, p, self.task.R_WT, q_start=self.q_start,
@@ -212,8 +217,10 @@ class FrankaOptimiser:
         return solver, parts
 
     def cost_function(self, view: PolicyView, q: NDArray[np.float64]) -> tuple[ca.Function, NDArray[np.float64]]:
-        """The objective IPOPT sees as ``J(z)`` with ``z`` the stacked q_1..q_{n-1}, and ``z``
-        of the joint path ``q`` (n_knots, 7) (for tests and inspection)."""
+        """The objective IPOPT sees as ``J(z)``, and ``z`` of the joint path ``q`` (n_knots, 7).
+
+        ``z`` is the stacked q_1..q_{n-1}; the pair is for tests and inspection.
+        """
         cfg = self.config
         n = len(q)
         t = knot_times(n)
@@ -289,8 +296,11 @@ class FrankaOptimiser:
     # --- the path problem of planners.generator.OptimiseGenerator ---
 
     def guess_from_draw(self, draw: Trajectory) -> tuple[NDArray[np.float64], dict[str, Any]]:
-        """A joint path guess from a draw of the policy: resampled to the knots, its ends
-        moved onto pick and place, then IK (:meth:`ik_guess`)."""
+        """A joint path guess from a draw of the policy.
+
+        The draw is resampled to the knots, its ends moved onto pick and place, then IK
+        (:meth:`ik_guess`).
+        """
         t = knot_times(self.joint_config.n_knots)
         p = pin_ends(_resample(draw.x, draw.t, t), t, self.task.pick, self.task.place)
         return self.ik_guess(p)
@@ -308,9 +318,12 @@ class FrankaOptimiser:
         return bool(np.all(np.isfinite(result.q)))
 
     def plan_fields(self, result: JointResult, view: PolicyView) -> dict[str, Any]:
-        """The plan of a solve: the tool path at the policy's phases, the knot path linearly
-        resampled there (``joint_path`` (n_steps, 7) rad, the same piecewise-linear path the
-        checker interpolates) and its ``times`` (n_steps,) s."""
+        """The plan of a solve: the tool path at the policy's phases, with joint path and times.
+
+        The knot path is linearly resampled at those phases (``joint_path`` (n_steps, 7)
+        rad, the same piecewise-linear path the checker interpolates), with its ``times``
+        (n_steps,) s.
+        """
         phases = np.asarray(view.times, float)
         q = _resample(result.q, result.t, phases)
         duration = float(result.times[-1])
@@ -323,8 +336,11 @@ _OPTIMISERS: dict[tuple, FrankaOptimiser] = {}
 
 def shared_optimiser(scene: Scene, config: OptimiseConfig | None = None,
                      joint_config: JointConfig | None = None) -> FrankaOptimiser:
-    """One :class:`FrankaOptimiser` per scene and settings in this process: the loop builds a
-    generator per trial, and loading the Panda and solving the start IK take about a second."""
+    """One :class:`FrankaOptimiser` per scene and settings in this process.
+
+    The loop builds a generator per trial, and loading the Panda and solving the start IK
+    take about a second.
+    """
     key = (scene.source, scene.name, tuple(scene.start), tuple(scene.goal), repr(scene.extra), config, joint_config)
     if key not in _OPTIMISERS:
         _OPTIMISERS[key] = FrankaOptimiser(scene, config, joint_config)
