@@ -139,10 +139,15 @@ class SimulationResult:
 
     @property
     def success(self) -> bool:
+        """Whether the simulated run succeeded."""
         return self.status == "success"
 
     @property
     def realtime_factor(self) -> float:
+        """Simulated time per wall-clock time: above 1 is faster than real time.
+
+        Infinite when no wall time was measured.
+        """
         return self.sim_time_s / self.wall_time_s if self.wall_time_s > 0 else float("inf")
 
 
@@ -188,9 +193,13 @@ class DrakeExecutor:
 
     # ------------------------------------------------------------------ the plan
     def joint_path(self, plan: Plan) -> tuple[NDArray[np.float64] | None, NDArray[np.float64] | None, str]:
-        """The plan's joint path (n, 7) and times (n,) in s from 0, by IK
-        (:class:`models.franka_plan.JointPlanner`) where the plan has only a trajectory and
-        with the timing derived where it has none; ``(None, None, reason)`` if impossible."""
+        """The plan's joint path (n, 7) and times (n,) in s from 0, or ``(None, None, reason)``.
+
+        IK (:class:`models.franka_plan.JointPlanner`) gives the joint path where the plan
+        has only a trajectory, and the timing is derived where it has none (from the
+        trajectory's phases, else uniform over the duration); ``(None, None, reason)`` if
+        that is impossible. The reason is ``""`` on success.
+        """
         duration = self.config.duration or self.task.duration
         path = self.planner.joint_path(plan, duration)
         if path.failure is not None:
@@ -258,8 +267,11 @@ class DrakeExecutor:
         return outcome
 
     def _record_unsimulated(self, plan: Plan, outcome: Outcome) -> None:
-        """Record a plan the pre-check rejected: the planned motion itself, the cube in the
-        hand, and the FCL contact (its witness point on the body)."""
+        """Record a plan the pre-check rejected, without simulating it.
+
+        The recording holds the planned motion itself, the cube in the hand, and the FCL
+        contact (its witness point on the body).
+        """
         q, times, _ = self.joint_path(plan)
         if q is None:
             return

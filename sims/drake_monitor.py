@@ -78,8 +78,10 @@ class ContactClassifier:
         return None
 
     def clearance_pairs(self) -> list[tuple[Any, Any]]:
-        """(robot or cube geometry, obstacle geometry) pairs whose distance is the
-        clearance: all but the cube on a support and the base on the table."""
+        """The (robot or cube geometry, obstacle geometry) pairs whose distance is the clearance.
+
+        All such pairs but the cube on a support and the base on the table.
+        """
         return [(g, o) for g, k in self.kind_of.items() if k in ("robot", "cube")
                 for o, ko in self.kind_of.items() if ko == "obstacle"
                 and not (k == "cube" and self.body_of[o] in self.supports)
@@ -165,6 +167,21 @@ class RunMonitor:
         self._query_port = sim.scene_graph.get_query_output_port()
 
     def __call__(self, context: Any) -> EventStatus:
+        """Watch one simulator step: record failing contacts, faults and due samples.
+
+        Called by the simulator as its monitor after every step.
+
+        Parameters
+        ----------
+        context
+            The diagram's root context at the step.
+
+        Returns
+        -------
+        EventStatus
+            ``ReachedTermination`` on a fault (named by its kind) or, with
+            ``stop_at_contact``, on a failing contact; else ``Succeeded``.
+        """
         self.n_checks += 1
         cr = self._contact_port.Eval(self.pc)
         cls = self.classifier
@@ -237,8 +254,10 @@ class RunMonitor:
         self.sample(context, force=True)
 
     def sample(self, context: Any, force: bool = False) -> None:
-        """Record a sample if one is due (or ``force``), querying the clearance if due; a
-        tool too far from its reference is a ``diverged`` fault."""
+        """Record a sample if one is due (or ``force``), querying the clearance if due.
+
+        A tool too far from its reference is a ``diverged`` fault.
+        """
         t = float(context.get_time())
         if t + 1e-9 >= self._next_clear:
             self._next_clear = t + self.config.clearance_period
@@ -269,8 +288,10 @@ class RunMonitor:
         self.min_clearance = float(best)
 
     def tracking_errors(self) -> NDArray[np.float64]:
-        """Distance (m) of the tool from its reference at the recorded samples on the path
-        (not the hold and release after it), (n_samples,)."""
+        """Distance (m) of the tool from its reference at the samples on the path, (n_samples,).
+
+        The hold and release after the path are not included.
+        """
         R = np.asarray(self.rows)
         if not len(R):
             return np.zeros(0)
@@ -278,8 +299,11 @@ class RunMonitor:
         return np.linalg.norm(R[on_path, 17:20] - R[on_path, 20:23], axis=1)
 
     def recording(self, q_path: NDArray, times: NDArray, plan_p: NDArray, scene: str) -> Recording:
-        """The run's :class:`sims.replay.Recording` (outcome left empty), with the plan:
-        ``q_path`` (m, 7), ``times`` (m,) s and its tool positions ``plan_p`` (m, 3)."""
+        """The run's :class:`sims.replay.Recording` (outcome left empty), with the plan.
+
+        The plan is ``q_path`` (m, 7), ``times`` (m,) s and its tool positions ``plan_p``
+        (m, 3).
+        """
         R = np.asarray(self.rows)
         return Recording(
             t=R[:, 0], q=R[:, 1:10], cube_quat=R[:, 10:14], cube_p=R[:, 14:17], p_WT=R[:, 17:20],

@@ -170,8 +170,11 @@ def add_panda(plant: MultibodyPlant) -> ModelInstanceIndex:
 
 
 def _proximity(friction: float, hydroelastic: str | None = None) -> ProximityProperties:
-    """Friction, and optionally ``"compliant"`` or ``"rigid"`` hydroelastic properties
-    (used only by the hydroelastic contact models; point contact ignores them)."""
+    """Friction, and optionally ``"compliant"`` or ``"rigid"`` hydroelastic properties.
+
+    The hydroelastic ones are used only by the hydroelastic contact models; point contact
+    ignores them.
+    """
     from pydrake.geometry import (
         AddCompliantHydroelasticProperties,
         AddContactMaterial,
@@ -193,8 +196,10 @@ def _box_inertia(mass: float, size: NDArray) -> SpatialInertia:
 
 def add_scene_bodies(plant: MultibodyPlant, scene: Scene, task: FrankaTask,
                      friction: float = 1.0, cube_mass: float = 0.1) -> tuple[Any, dict[int, str]]:
-    """Add the obstacles (welded, one body each) and the free cube; returns
-    ``(cube_body, {body_index: obstacle_name})``."""
+    """Add the obstacles (welded, one body each) and the free cube to ``plant``.
+
+    Returns ``(cube_body, {body_index: obstacle_name})``.
+    """
     obstacle_bodies: dict[int, str] = {}
     for o in scene.obstacles:
         obstacle_bodies[int(_add_obstacle(plant, o, friction).index())] = o.name

@@ -1,5 +1,4 @@
-"""The Cartesian impedance controller of the Franka as a Drake system, its reference, and
-the finger controller.
+"""The Franka's Cartesian impedance controller (Drake), its reference and the finger controller.
 
 The law (Drake's spatial vectors, rows [angular; linear], world-aligned at the tool point):
 
@@ -148,12 +147,16 @@ class ImpedanceConfig:
 
     @property
     def clip(self) -> NDArray[np.float64]:
+        """Per-axis bound of the pose error, (6,), [rotational (rad); translational (m)]."""
         return np.r_[np.full(3, self.rotational_clip), np.full(3, self.translational_clip)]
 
 
 def rotation_error(R_desired: NDArray[np.float64], R: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Rotation vector (3,) of ``R_desired R^T`` (rad, world axes): the rotation that takes
-    ``R`` onto ``R_desired`` (the logarithm of SO(3), accurate near 0 and near pi)."""
+    """Rotation vector (3,) of ``R_desired R^T`` (rad, world axes).
+
+    It is the rotation that takes ``R`` onto ``R_desired`` (the logarithm of SO(3),
+    accurate near 0 and near pi).
+    """
     E = R_desired @ R.T
     c = min(1.0, max(-1.0, 0.5 * (E[0, 0] + E[1, 1] + E[2, 2] - 1.0)))
     s = np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])  # 2 sin(a) axis
@@ -244,6 +247,7 @@ class TorqueLog:
         self.reset()
 
     def reset(self) -> None:
+        """Forget every tick logged so far: no peak, no clipped tick, no first excess."""
         self.peak_ratio = np.zeros(len(self.limits))
         self.clipped_ticks = 0
         self.first_excess: dict[str, float | int] | None = None
@@ -267,8 +271,10 @@ class TorqueLog:
 
 
 class CartesianImpedanceController(LeafSystem):
-    """Drake system: ``robot_state`` (18: q then v of the 9 robot joints) and ``reference``
-    (:data:`REF_SIZE`) in, ``arm_torque`` (7) out, updated every ``period`` s.
+    """Drake system of the impedance law: robot state and reference in, arm torque out.
+
+    Inputs ``robot_state`` (18: q then v of the 9 robot joints) and ``reference``
+    (:data:`REF_SIZE`), output ``arm_torque`` (7), updated every ``period`` s.
 
     The torque is a discrete state (one tick of delay, as on the real robot) so that its
     rate can be limited; it is initialised at the first state to the unsaturated law.
@@ -355,7 +361,8 @@ def _actuator_of(plant: MultibodyPlant, joint) -> object:  # noqa: ANN001
 
 
 def finger_controller(max_force: float = 20.0, kp: float = 2000.0, kd: float = 40.0):  # noqa: ANN201
-    """PD on the two finger joints towards the reference's finger target, force-limited:
+    """PD on the two finger joints towards the reference's finger target, force-limited.
+
     ``f = clip(kp (target - q_f) - kd v_f, +-max_force)`` (N), built from Drake's C++
     primitives (no Python per step).
 
@@ -455,4 +462,5 @@ class PathReference(TrajectorySource):
 
     @property
     def table(self) -> NDArray[np.float64]:
+        """The reference vector at every controller tick, (n_ticks, REF_SIZE), as last set."""
         return self._table

@@ -74,6 +74,24 @@ class HumanJudgeExecutor:
         return html.resolve().as_uri()
 
     def execute(self, plan: Plan) -> Outcome:
+        """Run ``plan`` on the inner executor, then ask the person for the verdict.
+
+        A plan that failed before it ran (``generator_failed`` or ``execution_failed``
+        without a recording) keeps the automatic outcome. Otherwise
+        the person says whether the run succeeded and, if not, may name the failed part
+        as a phase range (the outcome's ``manual_range``); a failure that the automatic
+        judge called a success becomes ``execution_failed``.
+
+        Parameters
+        ----------
+        plan : Plan
+            The plan to execute.
+
+        Returns
+        -------
+        Outcome
+            The person's verdict; ``details`` keep the automatic status (``auto_status``).
+        """
         auto = self.inner.execute(plan)
         if auto.status in ("generator_failed", "execution_failed") and "recording" not in auto.details:
             return auto  # nothing was run: nothing to judge
@@ -103,8 +121,10 @@ class HumanJudgeExecutor:
 
 
 def make_judged_executor(scene: Scene, judge: str = "auto", **kwargs: Any) -> Executor:
-    """The Drake executor, judged automatically (``"auto"``, Drake's contacts) or by a
-    person (``"human"``); ``kwargs`` go to :func:`sims.drake_executor.make_drake_executor`."""
+    """The Drake executor, judged by Drake's contacts (``"auto"``) or by a person (``"human"``).
+
+    ``kwargs`` go to :func:`sims.drake_executor.make_drake_executor`.
+    """
     from sims.drake_executor import make_drake_executor
 
     if judge not in JUDGES:

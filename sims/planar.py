@@ -1,5 +1,8 @@
-"""The planar (point-robot) executor: for a disk or sphere robot the swept collision check
-is the execution (DESIGN.md). Satisfies ``negfb_control.interfaces.Executor``."""
+"""The planar (point-robot) executor: for a disk or sphere robot, the swept check is the execution.
+
+For such a robot the swept collision check is the execution (DESIGN.md). Satisfies
+``negfb_control.interfaces.Executor``.
+"""
 
 from __future__ import annotations
 
@@ -11,8 +14,10 @@ __all__ = ["PointCheckExecutor"]
 
 
 class PointCheckExecutor:
-    """Judges a plan's Cartesian path with the swept-disk check (``models.point_world``, closed
-    form at any unit scale) and the goal tolerance."""
+    """Judges a plan's Cartesian path with the swept-disk check and the goal tolerance.
+
+    The check is ``models.point_world``'s, closed form at any unit scale.
+    """
 
     name = "check"
 
@@ -20,6 +25,7 @@ class PointCheckExecutor:
         self.world = PointWorld(scene)
 
     def execute(self, plan: Plan) -> Outcome:
+        """The world's verdict on the plan's path; ``generator_failed`` without a finite path."""
         if not plan.ok:
             return Outcome("generator_failed", {"status": plan.status})
         traj = plan.trajectory

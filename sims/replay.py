@@ -64,6 +64,7 @@ class Recording:
 
     @property
     def status(self) -> str:
+        """The recorded outcome's status, ``"unknown"`` if the outcome has none."""
         return str(self.outcome.get("status", "unknown"))
 
 
@@ -91,8 +92,17 @@ def load_recording(path: str | Path) -> Recording:
 
 
 def find_recordings(run: str | Path, trial: int | None = None) -> list[tuple[dict[str, Any], Path]]:
-    """The records of a run folder (``cycles.jsonl``) that reference a recording, with its
-    path (absolute, or relative to the run folder), in file order; optionally one trial's."""
+    """The records of a run folder (``cycles.jsonl``) that reference a recording, with its path.
+
+    The path is as recorded (absolute, or relative to the run folder) or, failing that,
+    in the run's ``recordings`` folder; records come in file order, optionally only one
+    trial's, and a record whose file is found nowhere is left out.
+
+    Raises
+    ------
+    FileNotFoundError
+        If ``run`` holds no ``cycles.jsonl``.
+    """
     run = Path(run)
     out = []
     log = run / "cycles.jsonl"
