@@ -1,4 +1,4 @@
-"""The path check of the Panda's collision world: whether a linearly interpolated joint path is free.
+"""Path check of the Panda's collision world: whether a linearly interpolated joint path is free.
 
 Spacing (the guarantee)
 -----------------------
@@ -390,9 +390,10 @@ class _NarrowPhase:
 
 def _closest_approach(world: FrankaWorld, lb_obs: NDArray, s_param: NDArray, c_stop: int,
                       exact: _ExactDistances) -> _Hit | None:
-    """The smallest exact obstacle distance over configurations ``0 .. c_stop``, resting pairs excluded.
+    """The smallest exact obstacle distance over configurations ``0 .. c_stop``.
 
-    Found by branch and bound on the sphere bounds; None without such pairs.
+    Resting pairs are excluded. Found by branch and bound on the sphere bounds; None
+    without such pairs.
     """
     closest = None
     best = math.inf

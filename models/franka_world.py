@@ -463,7 +463,7 @@ class FrankaWorld:
 
     # ------------------------------------------------------------------ queries
     def displacement_bound(self, q_a: NDArray[np.float64], q_b: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Bound (m) on how far any point of each body moves from ``q_a`` to ``q_b``; shape (n_bodies,).
+        """Bound (m) on how far any point of each body moves from ``q_a`` to ``q_b``, (n_bodies,).
 
         The motion is the straight joint-space segment between the two (full or arm
         configurations).
@@ -473,7 +473,7 @@ class FrankaWorld:
         return self._R @ np.abs(qb - qa)
 
     def body_names(self) -> list[str]:
-        """Names of the collision bodies (link names, then any attached object's), in index order."""
+        """Names of the collision bodies in index order: the links', then an attached object's."""
         return [b.name for b in self.bodies]
 
     def _poses(self, X_J: NDArray, idx: list[int] | NDArray) -> NDArray:

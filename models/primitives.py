@@ -46,7 +46,10 @@ _BISECT_STEPS = 60  # 2^-60 of the segment: below double precision of s in [0, 1
 
 
 def _divide(num: NDArray[np.float64], den: NDArray[np.float64]) -> NDArray[np.float64]:
-    """The quotient num / den where den is not zero, else 0 (a constant piece: any s is a minimiser)."""
+    """The quotient num / den where den is not zero, else 0.
+
+    A zero ``den`` is a constant piece: any s is a minimiser.
+    """
     return np.divide(num, den, out=np.zeros(np.broadcast_shapes(num.shape, den.shape)), where=den != 0)
 
 

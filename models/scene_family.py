@@ -111,7 +111,7 @@ class Case:
 
     @property
     def family(self) -> str:
-        """The family the seed belongs to: ``"test"`` from ``TEST_SEED_OFFSET`` on, else ``"tuning"``."""
+        """The seed's family: ``"test"`` from ``TEST_SEED_OFFSET`` on, else ``"tuning"``."""
         return "test" if self.seed >= TEST_SEED_OFFSET else "tuning"
 
 
@@ -246,7 +246,7 @@ def make_case(kind: str, seed: int, n_per_behaviour: int = 1, unit: float | None
 
 
 def _support(o: Obstacle, d: NDArray[np.float64]) -> float:
-    """The support value: max over the obstacle's points p of d . (p - centre), for a unit vector ``d``."""
+    """The support value: max over the obstacle's points p of d . (p - centre), unit ``d``."""
     if o.shape == "box":
         return float(np.abs(d) @ (np.asarray(o.size) / 2.0))
     if o.shape == "sphere" or len(d) == 2:
@@ -353,9 +353,10 @@ class _Layout:
         return np.cos(angle) * self.lateral[0] + np.sin(angle) * self.lateral[1]
 
     def offset(self, i: int, index: int, level: int) -> NDArray[np.float64]:
-        """Lateral via vector (scene coordinates) past obstacle ``i`` in direction ``index`` at height ``level``.
+        """Lateral via vector (scene coordinates) past obstacle ``i``.
 
-        It clears the obstacle by r + margin + level * gap (support-function bound).
+        It points in direction ``index`` at height ``level`` and clears the obstacle by
+        r + margin + level * gap (support-function bound).
         """
         d = self.direction_vector(index)
         o = self.obstacles[i]

@@ -86,7 +86,7 @@ def ambiguity_profile(gmm: GMM, t: NDArray[np.float64], min_weight: float = 0.1)
 
 def flag_segments(profile: AmbiguityProfile, threshold: float = 0.25,
                   min_separation: float = 0.0, min_length: int = 3) -> list[tuple[int, int]]:
-    """Index ranges [start, stop) of at least ``min_length`` phases where the mean runs between modes.
+    """Index ranges [start, stop) of at least ``min_length`` phases where the mean is between modes.
 
     A phase is flagged when its valley ratio is below ``threshold``, at least two
     components are active and their means lie farther apart than ``min_separation``

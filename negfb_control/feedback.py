@@ -55,7 +55,7 @@ class CycleRecord:
         return self.status == "success"
 
     def to_json(self) -> dict[str, Any]:
-        """The record as a JSON-ready dict: a line of ``cycles.jsonl`` before the run adds ``trial``.
+        """The record as a JSON-ready dict: a line of ``cycles.jsonl`` but for its ``trial``.
 
         ``status`` is stored as ``outcome``, and ``success`` is added.
         """

@@ -57,7 +57,7 @@ class ConditionalMixture:
         return ConditionalMixture(np.ones((len(mean), 1)), mean[:, None, :], cov[:, None, :, :])
 
     def log_pdf(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
-        """The log density log p(x | t_i) at points ``x`` (n_pts, d) for every phase: shape (n_t, n_pts)."""
+        """The log density log p(x | t_i) at points ``x`` (n_pts, d): shape (n_t, n_pts)."""
         x = np.atleast_2d(x)
         comp = gaussian_log_pdf(x, self.means, self.covariances)  # (n_t, K, n_pts)
         with np.errstate(divide="ignore"):

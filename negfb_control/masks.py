@@ -42,7 +42,7 @@ class Mask:
     threshold: float
 
     def mu(self, points: NDArray[np.float64]) -> NDArray[np.float64]:
-        """The mask's value mu at ``points`` (n, n_dims): 0 in protected cells, 1 elsewhere (shape (n,))."""
+        """The mask value mu at ``points`` (n, n_dims), shape (n,): 0 in protected cells, else 1."""
         flat = self.grid.flat_indices(points)
         return 1.0 - self.protected.ravel()[flat].astype(float)
 

@@ -152,7 +152,7 @@ class GridPolicy:
 
     @property
     def factor_mask(self) -> Mask | None:
-        """The mask mu applied to avoidance factors: the consensus mask under the ``mask`` selection.
+        """The mask mu of the avoidance factors: the consensus mask under the ``mask`` selection.
 
         Under any other selection there is none (mu = 1). This is the one place the
         selection decides mu.

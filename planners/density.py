@@ -92,7 +92,10 @@ def _pack(g: _Gaussians, n_slots: int, d: int) -> NDArray[np.float64]:
 
 
 def _terms(x: Any, theta: Any, offset: int, n_slots: int, d: int) -> list[Any]:
-    """The terms log c_j - 0.5 |L_j^-1 (x - m_j)|^2 for the packed blocks of ``theta`` from ``offset``."""
+    """The terms log c_j - 0.5 |L_j^-1 (x - m_j)|^2 of the packed blocks of ``theta``.
+
+    The blocks start at ``offset``.
+    """
     size = 1 + d + d * d
     out = []
     for j in range(n_slots):
