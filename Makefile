@@ -48,9 +48,6 @@ paper: $(STAMP)
 paper-quick: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/negfb experiment paper --out runs/paper-quick --quick --jobs 2 --resume
 
-# pydocstyle (numpy convention, pyproject.toml) runs on the command line only for now: the
-# other packages still have several hundred findings. A --select on the command line drops
-# the file's ignore list, hence D105/D107 here again.
+# ruff's settings, pydocstyle (numpy convention) included, are in pyproject.toml.
 lint: $(STAMP)
 	$(BIN)/ruff check .
-	$(BIN)/ruff check --select D --ignore D105,D107 negfb_control/cli
