@@ -9,12 +9,16 @@ What it owns
   FK as CasADi functions (:mod:`models.symbolic_fk`), IK (:mod:`models.ik`), and a
   Drake-ready copy of its URDF (:mod:`models.drake_urdf`).
 - Collision worlds on FCL: the Franka's (:mod:`models.franka_world`) with its path check
-  (:mod:`models.franka_path_check`), and the point robots' (:mod:`models.point_world`).
+  (:mod:`models.franka_path_check`), and the point robots' (:mod:`models.point_world`),
+  whose swept distances to the primitive obstacles are closed forms
+  (:mod:`models.primitives`).
 - The bundled task scenes (``models/scenes``): the ``franka_pick_place`` task
   (:mod:`models.franka_task`), its demonstrations (:mod:`models.franka_demos`), the step
   from a plan to a joint path (:mod:`models.franka_plan`) and the FCL check executor
   (:mod:`models.franka_executor`); the planar tasks' demonstrations
   (:mod:`models.planar_demos`).
+- Generated scenes with their demonstrations, a tuning and a test family
+  (:mod:`models.scene_family`).
 
 Notation
 --------
