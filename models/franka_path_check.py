@@ -151,10 +151,7 @@ class _Hit:
 
 
 def _locate(n: int, s: float) -> tuple[int, int, float]:
-    """Sample ``k``, next sample ``k1`` and fraction ``u`` of path parameter ``s``.
-
-    On a path of ``n`` samples.
-    """
+    """Sample ``k``, next sample ``k1`` and fraction ``u`` of parameter ``s`` on ``n`` samples."""
     k = min(int(math.floor(s)), n - 1)
     return k, min(k + 1, n - 1), s - k
 
@@ -416,8 +413,8 @@ def _closest_approach(world: FrankaWorld, lb_obs: NDArray, s_param: NDArray, c_s
 def _first_contact(exact: _ExactDistances, Q: NDArray, s_param: NDArray, hits: list[_Hit]) -> _Hit:
     """The earliest of ``hits``, each earliest one bisected to where it begins.
 
-    A contact first seen at a checked configuration began after the one before it (free,
-    or it would have been seen).
+    The bisection is needed because a contact first seen at a checked configuration began
+    somewhere after the configuration before it (free, or it would have been seen).
     """
     s_first = min(h.s for h in hits)
     refined = [_entry(exact, Q, float(s_param[h.config - 1]), h) if h.s == s_first and h.config > 0 else h

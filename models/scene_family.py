@@ -266,7 +266,8 @@ def _inradius(o: Obstacle) -> float:
 def _depth(scene: Scene, x: NDArray[np.float64]) -> float:
     """How deep the path's centre line goes into an obstacle, as a fraction of its inradius.
 
-    0: it does not enter; 1: it reaches the deepest point (the deepest over obstacles).
+    The largest over the obstacles: 1 when it reaches an obstacle's deepest point, 0 when
+    it only touches, negative (minus the clearance over the inradius) when it enters none.
     """
     return max(float(-o.distance(x).min()) / _inradius(o) for o in scene.obstacles)
 
@@ -451,7 +452,7 @@ def _steepness(layout: _Layout, steps: list[tuple[int, int]]) -> float:
 def _draw_routes(rng: np.random.Generator, layout: _Layout, n_routes: int) -> list[tuple[str, NDArray]] | None:
     """``n_routes`` distinct routes whose mean via point lies inside some obstacle.
 
-    So the average of the behaviours is meant to collide. Each route is a label and its
+    The average of the behaviours is then meant to collide. Each route is a label and its
     (k, dim) via offsets; None if 50 attempts found no such routes.
     """
     n_dirs = len(_DIRECTIONS[layout.dim])

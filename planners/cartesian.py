@@ -104,10 +104,10 @@ class OptimiseConfig:
 
 
 class SolveSummary:
-    """The record a run keeps of one solve (JSON-ready), shared by the solvers' result classes.
+    """The record a run keeps of one solve (JSON-ready), for the solvers' result classes.
 
-    Every result class with ``success``, ``status``, ``iterations``, ``solve_s``,
-    ``build_s``, ``cost`` and ``stats`` uses it.
+    A result class that has ``success``, ``status``, ``iterations``, ``solve_s``,
+    ``build_s``, ``cost`` and ``stats`` inherits :meth:`summary` from it.
     """
 
     def summary(self) -> dict[str, Any]:

@@ -77,10 +77,10 @@ class HumanJudgeExecutor:
         """Run ``plan`` on the inner executor, then ask the person for the verdict.
 
         A plan that failed before it ran (``generator_failed`` or ``execution_failed``
-        without a recording) keeps the automatic outcome. Otherwise
-        the person says whether the run succeeded and, if not, may name the failed part
-        as a phase range (the outcome's ``manual_range``); a failure that the automatic
-        judge called a success becomes ``execution_failed``.
+        without a recording) keeps the automatic outcome. Otherwise the person says
+        whether the run succeeded and, if not, may name the failed part as a phase range
+        (the outcome's ``manual_range``); a failure that the automatic judge called a
+        success becomes ``execution_failed``.
 
         Parameters
         ----------
