@@ -47,5 +47,7 @@ __all__ = [
     "ik",
     "planar_demos",
     "point_world",
+    "primitives",
+    "scene_family",
     "symbolic_fk",
 ]

@@ -1,7 +1,7 @@
 """A Drake-ready copy of the Panda URDF, written once to a cache directory.
 
 Drake's pip wheel ships no Franka model and its parser rejects ``.stl`` collision meshes
-(DESIGN.md "Known facts"). :func:`drake_ready_urdf` writes, from the same
+(README, "The Franka Panda, in Drake"). :func:`drake_ready_urdf` writes, from the same
 ``example-robot-data`` files Pinocchio loads:
 
 - ``urdf/panda.urdf``: the original URDF with

@@ -95,7 +95,7 @@ class PointWorld:
         return PathCheck(True, obstacles[touched[first]].name, k, float(t[k]), point, min_clearance)
 
     def outcome(self, t: NDArray[np.float64], x: NDArray[np.float64]) -> Outcome:
-        """Collision first, then the goal tolerance (DESIGN.md "Tasks")."""
+        """Collision first, then the goal tolerance."""
         check = self.check_path(t, x)
         if check.collided:
             return Outcome("collision", {"obstacle": check.obstacle, "body": "robot", "sample": check.sample,

@@ -1,4 +1,4 @@
-"""Trajectories and demonstration sets, and their files (DESIGN.md "Formats").
+"""Trajectories and demonstration sets, and their files (README, "File formats").
 
 Notation used across the package: a trajectory has ``n_steps`` samples of phase
 ``t`` in [0, 1] (shape (n_steps,)) and positions ``x`` (shape (n_steps, n_dims)), in the

@@ -1,4 +1,4 @@
-"""Trials of the feedback loop, recorded so that a run can be resumed (DESIGN.md "Formats").
+"""Trials of the feedback loop, recorded so that a run can be resumed (README, "File formats").
 
 A run of ``trials`` independent trials, each ``cycles`` feedback cycles long:
 

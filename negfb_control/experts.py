@@ -7,7 +7,7 @@
 
       f(t, x) = 1 - beta * mu(x) * pi_alpha(t, x) / max pi_alpha,
 
-  clipped to [0, 1] (DESIGN.md).
+  clipped to [0, 1].
 
 The reach of an avoidance expert. A single trajectory is a thin curve, so its fitted
 covariances are nearly singular across the path: on their own they would move the next

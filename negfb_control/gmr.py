@@ -7,7 +7,7 @@ For a GMM with components (pi_k, m_k, S_k) over z = (t, x), conditioning on the 
     m_k(t)   = m_k^x + S_k^xt (S_k^tt)^-1 (t - m_k^t)
     S_k^x|t  = S_k^xx - S_k^xt (S_k^tt)^-1 S_k^tx
 
-Two readouts (DESIGN.md):
+Two readouts:
 
 - ``mixture``: the whole conditional mixture sum_k h_k(t) N(x | m_k(t), S_k^x|t);
 - ``moment``: one Gaussian per t with the mixture's mean sum_k h_k m_k and covariance

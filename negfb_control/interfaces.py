@@ -1,7 +1,7 @@
 """The small Protocols the feedback loop speaks to, and the records they exchange.
 
 The loop (``negfb_control.feedback``) only knows these shapes; ``planners`` and ``sims``
-satisfy them without importing upwards (DESIGN.md "Packages").
+satisfy them without importing upwards (``docs/architecture.md``).
 
 - A ``Generator`` turns a policy into a ``Plan`` (a Cartesian trajectory, and for a robot
   arm the joint path that realises it), with a seeded ``numpy.random.Generator``.

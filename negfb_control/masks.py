@@ -1,4 +1,4 @@
-"""The mask mu and the selection of the failed region (DESIGN.md; the paper, Sec. III).
+"""The mask mu and the selection of the failed region (the paper, Sec. III).
 
 The mask is the paper's "ant colony" consensus: the space is cut into cells (30 per axis
 by default); a cell through which more than ``threshold`` percent of the positive

@@ -1,4 +1,4 @@
-"""Scenes: start, goal, tolerance and obstacles, read from TOML (DESIGN.md "Formats").
+"""Scenes: start, goal, tolerance and obstacles, read from TOML (README, "File formats").
 
 A scene is the task the robot is given. The learner never reads the obstacles: only the
 checkers and executors do. Obstacles are axis-aligned shapes in the scene's own units:

@@ -1,6 +1,6 @@
 """The discretised policy space: ``n_steps`` phases times a regular grid of cells.
 
-The policy is normalised per phase over this grid (DESIGN.md). Bounds come from the
+The policy is normalised per phase over this grid. Bounds come from the
 positive demonstrations (their bounding box, widened by ``margin`` of its extent on each
 side), never from the obstacles, which the learner does not see. Cells are indexed in C
 order (the first axis slowest); ``centres`` has shape (n_cells_total, n_dims).

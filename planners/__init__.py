@@ -1,6 +1,6 @@
-"""Trajectory optimisation with CasADi: the ``optimise`` generator (DESIGN.md).
+"""Trajectory optimisation with CasADi: the ``optimise`` generator.
 
-The optimiser minimises DESIGN.md's cost
+The optimiser minimises the cost
 
     J = sum_k -log(pi*(x_k | t_k) + eps) + lambda sum_k ||x_{k+1} - 2 x_k + x_{k-1}||^2
 

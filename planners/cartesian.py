@@ -2,7 +2,7 @@
 
 Decision variables: the positions x_1 .. x_{n-2} at the interior knots (phases
 t_k = k / (n - 1)); x_0 = start and x_{n-1} = goal are constants, so both are kept
-exactly. The cost is DESIGN.md's
+exactly. The cost is
 
     J = sum_k -log(pi*(x_k | t_k) + eps) + lambda sum_k ||x_{k+1} - 2 x_k + x_{k-1}||^2
 
@@ -13,8 +13,8 @@ works whatever the scene's units and the number of knots:
             + smoothness (1/n) sum_k || (n - 1)^2 (x_{k+1} - 2 x_k + x_{k-1}) / s ||^2
 
 with ``s`` the demonstrations' spread (the root mean square over the axes of their
-standard deviations: one number, so the smoothness stays isotropic as in DESIGN.md) and
-``peak_k`` the peak of p+ at t_k (:mod:`planners.density`); DESIGN's lambda is
+standard deviations: one number, so the smoothness stays isotropic) and
+``peak_k`` the peak of p+ at t_k (:mod:`planners.density`); the lambda above is
 ``smoothness (n-1)^4 / s^2``.
 The positions are bounded to the policy's grid box. IPOPT (exact Hessian, MUMPS) solves
 it from a seeded draw of the policy (``negfb_control.sampling.SampleGenerator``), over

@@ -1,4 +1,4 @@
-"""The ``optimise`` generator: a seeded draw of the policy, then IPOPT (DESIGN.md "Generators").
+"""The ``optimise`` generator: a seeded draw of the policy, then IPOPT.
 
 One generator, :class:`OptimiseGenerator`, satisfies ``negfb_control.interfaces.Generator``
 by shape (``generate(policy, rng) -> Plan``) for every robot; what differs is the path

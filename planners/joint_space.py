@@ -8,7 +8,7 @@ of ``models.symbolic_fk.tool_fk_function`` (Pinocchio's model composed in CasADi
 (per knot, as in :mod:`planners.cartesian`):
 
     J / n = (1/n) sum_k -log(pi*(p(q_k) | t_k) / peak_k + eps)                  policy
-          + smoothness (1/n) sum_k ||(n-1)^2 (p_{k+1} - 2 p_k + p_{k-1}) / s||^2  DESIGN's smoothness
+          + smoothness (1/n) sum_k ||(n-1)^2 (p_{k+1} - 2 p_k + p_{k-1}) / s||^2  smoothness
           + orientation (1/n) sum_k ||R(q_k) - R_WT||_F^2                          keep the grasp
           + posture (1/n) sum_k ||q_k - q_0||^2                                    posture regulariser
           + joint_smoothness (1/n) sum_k ||(n-1)^2 (q_{k+1} - 2 q_k + q_{k-1})||^2   smooth joints
@@ -17,7 +17,7 @@ subject to p(q_{n-1}) = goal (the place pose, exactly), the joint position limit
 ``limit_margin``), and the joint velocity limits at the nominal duration,
 |q_{k+1} - q_k| <= velocity_fraction * v_max * duration / (n - 1).
 
-IPOPT needs the exact Hessian here (DESIGN.md: L-BFGS did not converge on this problem).
+IPOPT needs the exact Hessian here (L-BFGS did not converge on this problem).
 
 :func:`time_path` then picks the shortest uniform time scaling of the knot path whose
 finite-difference joint velocities and accelerations (from rest, to rest) are within

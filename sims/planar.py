@@ -1,6 +1,6 @@
 """The planar (point-robot) executor: the swept collision check of a disk or sphere robot.
 
-For such a robot the check is the execution (DESIGN.md). Satisfies
+For such a robot the check is the execution. Satisfies
 ``negfb_control.interfaces.Executor``.
 """
 

@@ -1,4 +1,4 @@
-"""DESIGN.md's direction of imports, read from the source: negfb_control imports none of our
+"""The direction of imports (docs/architecture.md), read from the source: negfb_control imports none of our
 other packages nor the heavy libraries, except in its command line (the composition root)."""
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 Task names to scenes and demonstration pools, and generator/executor names to the classes
 of ``planners`` and ``sims``.
 
-This is the one place in ``negfb_control`` that imports the other packages (DESIGN.md).
+This is the one place in ``negfb_control`` that imports the other packages (``docs/architecture.md``).
 Factories are module-level callables wrapped in ``functools.partial`` so that joblib can
 send them to worker processes.
 """
@@ -33,7 +33,7 @@ GENERATORS = ("sample", "optimise")
 #: ``--executor``: how a path is judged (``make_executor``)
 EXECUTORS = ("check", "drake")
 
-#: demonstrations per behaviour in the bundled pools (DESIGN.md "Tasks")
+#: demonstrations per behaviour in the bundled pools (README, "The pieces")
 POOL_PER_ROUTE = {"planar_simple": 10, "planar_slalom": 1, "franka_pick_place": 10}
 
 

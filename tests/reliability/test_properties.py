@@ -1,4 +1,4 @@
-"""Property tests (hypothesis): the invariants of DESIGN.md over random inputs."""
+"""Property tests (hypothesis): the method's invariants over random inputs."""
 
 from __future__ import annotations
 
