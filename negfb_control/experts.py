@@ -14,11 +14,14 @@ covariances are nearly singular across the path: on their own they would move th
 path by the curve's own noise. Each component j (mean phase t_j) is widened across the
 path by the positive expert's own spread at that phase,
 
-    S_j,xx  <-  S_j,xx + rho^2 Sigma+(t_j),        S_j,tt  <-  S_j,tt + (tau s_t)^2,
+    S_j,xx  <-  S_j,xx + rho^2 Sigma+(t_j) + w^2 diag(s_x)^2,        S_j,tt  <-  S_j,tt + (tau s_t)^2,
 
 where Sigma+(t) is the covariance of the conditional mixture p+(x | t) (the moment
 covariance: the spread of the demonstrations at phase t, between their behaviours and
-within them), s_t the spread of the demonstrations' phases and tau = ``TIME_WIDTH``. So
+within them), s_x and s_t the demonstrations' overall spread per axis and of their
+phases, and tau = ``TIME_WIDTH``. The first term reaches across the path as far as the
+demonstrations disagree at that moment; the second, w of the task's overall size per
+axis, reaches along the path too, where the demonstrations' timing varies. So
 the conditional covariance of the expert at t_j is at least rho^2 Sigma+(t_j): its reach
 is ``rho`` standard deviations of what the demonstrations do at that moment. It uses only
 what the paper's learner has (the demonstrations and the failed trajectory), is wide where
@@ -153,7 +156,8 @@ _EM_FLOOR = 1e-4
 
 
 def fit_avoidance_expert(segment: Trajectory, positive: PositiveExpert, n_components: int = 3,
-                         reach: float = 0.6, beta: float = 1.0, max_iter: int = 30) -> AvoidanceExpert | None:
+                         reach: float = 0.6, beta: float = 1.0, max_iter: int = 30,
+                         floor: float = 0.25) -> AvoidanceExpert | None:
     """Learn pi_alpha from one selected failed segment (see the module docstring).
 
     Parameters
@@ -166,6 +170,8 @@ def fit_avoidance_expert(segment: Trajectory, positive: PositiveExpert, n_compon
         K, the components along the segment (fewer if it is short).
     reach
         rho: the expert's reach across the path, in standard deviations of p+(x | t).
+    floor
+        w: its reach along every axis, in the demonstrations' overall standard deviations.
     beta
         The factor's strength in (0, 1].
     max_iter
@@ -193,7 +199,7 @@ def fit_avoidance_expert(segment: Trajectory, positive: PositiveExpert, n_compon
     fitted = fit_weighted_gmm(z, np.ones(len(z)), k, init=init, max_iter=max_iter, reg_covar=_EM_FLOOR, scale=scale)
     covariances = fitted.covariances.copy()
     covariances[:, 0, 0] += (TIME_WIDTH * scale[0]) ** 2
-    covariances[:, 1:, 1:] += reach**2 * positive.spread(fitted.means[:, 0])
+    covariances[:, 1:, 1:] += reach**2 * positive.spread(fitted.means[:, 0]) + np.diag((floor * scale[1:]) ** 2)
     gmm = GMM(fitted.weights, fitted.means, covariances)
     candidates = np.vstack([z, gmm.means])
     peak = float(np.exp(gmm.log_pdf(candidates).max()))

@@ -59,8 +59,9 @@ class PolicyConfig:
     ``mixture``. n_steps: phases of the policy's time grid. n_cells: cells per axis of the
     density grid (``None``: 64 in 2-D, 24 in 3-D). margin: widening of the demonstrations'
     box (fraction of its largest extent). selection, threshold (percent), mask_cells: the
-    region selection and the consensus mask. beta, avoid_components, avoid_reach: the
-    avoidance experts (reach in standard deviations of p+(x | t) at the failure's phase,
+    region selection and the consensus mask. beta, avoid_components, avoid_reach,
+    avoid_floor: the avoidance experts (reach in standard deviations of p+(x | t) at the
+    failure's phase, floor in the demonstrations' overall standard deviations per axis,
     ``negfb_control.experts``). moe_weight: w of MoE. nw_weight: the
     negative weight of a failure sample, relative to a demonstration sample.
     """
@@ -76,6 +77,7 @@ class PolicyConfig:
     beta: float = 1.0
     avoid_components: int = 3
     avoid_reach: float = 0.6
+    avoid_floor: float = 0.25
     moe_weight: float = 0.5
     nw_weight: float = 1.0
     max_iter: int = 200
@@ -94,6 +96,7 @@ class PolicyConfig:
             (0 < self.beta <= 1, "beta must be in (0, 1]"),
             (self.avoid_components >= 1, "avoid_components must be at least 1"),
             (self.avoid_reach > 0, "avoid_reach must be positive"),
+            (self.avoid_floor >= 0, "avoid_floor must be non-negative"),
             (0 < self.moe_weight < 1, "moe_weight must be in (0, 1)"),
             (self.nw_weight > 0, "nw_weight must be positive"),
         ]
@@ -209,7 +212,7 @@ class GridPolicy:
     def _avoidance_expert(self, segment: Trajectory) -> AvoidanceExpert | None:
         """pi_alpha of one selected failed segment (shared by PoE and MoE)."""
         return fit_avoidance_expert(segment, self.positive, self.config.avoid_components,
-                                    self.config.avoid_reach, self.config.beta)
+                                    self.config.avoid_reach, self.config.beta, floor=self.config.avoid_floor)
 
     def factor_grid(self, expert: AvoidanceExpert) -> NDArray[np.float64]:
         """f(t, x) of one avoidance expert on the grid: shape (n_steps, n_cells)."""

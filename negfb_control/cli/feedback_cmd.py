@@ -60,6 +60,9 @@ def add_policy_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--avoid-reach", type=float, default=None, metavar="RHO",
                    help="avoidance expert's reach across the path, in standard deviations of the "
                         f"demonstrations at that phase (unset: the scene's [policy] avoid_reach, else {d.avoid_reach})")
+    g.add_argument("--avoid-floor", type=float, default=None, metavar="W",
+                   help="avoidance expert's reach along every axis, in the demonstrations' overall standard "
+                        f"deviations (unset: the scene's [policy] avoid_floor, else {d.avoid_floor})")
 
 
 def _add_run_options(p: argparse.ArgumentParser) -> None:
@@ -98,10 +101,11 @@ def policy_config_from_args(args: argparse.Namespace, scene: Scene) -> PolicyCon
 
     base = scene_policy_config(scene)
     reach = args.avoid_reach if args.avoid_reach is not None else base.avoid_reach
+    floor = args.avoid_floor if args.avoid_floor is not None else base.avoid_floor
     try:
         return replace(base, n_components=args.components, readout=args.readout, n_cells=args.cells,
                        selection=args.selection, threshold=args.threshold, mask_cells=args.mask_cells,
-                       beta=args.beta, avoid_reach=reach)
+                       beta=args.beta, avoid_reach=reach, avoid_floor=floor)
     except ValueError as exc:
         raise InputError("options", None, str(exc)) from None
 
