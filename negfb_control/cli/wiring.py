@@ -51,9 +51,9 @@ def task_scene_path(task: str) -> Path:
 def scene_policy_config(scene: Scene) -> PolicyConfig:
     """Return the policy defaults, overridden by the scene's optional ``[policy]`` table.
 
-    A task may need its own defaults: the Franka's demonstrations meet at pick and place,
-    so their overall spread (the unit of ``avoid_width``) is small against the policy's
-    spread at the box, and its scene sets ``avoid_width = 1.0``.
+    No bundled scene has one: the defaults are chosen on the tuning family of generated
+    scenes (``negfb benchmark scenes --family tuning``) and need no per-task setting. A
+    user's scene may still set any ``PolicyConfig`` field; an unknown key is refused.
     """
     table = scene.extra.get("policy", {})
     if not isinstance(table, dict):
