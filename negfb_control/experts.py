@@ -37,6 +37,12 @@ exp(-r^2 / 2) (1 - beta exp(-r^2 / (2 rho^2))), whose maximum with beta = 1 lies
 r^2 = 2 rho^2 log(1 + 1 / rho^2): one standard deviation of the demonstrations' spread
 away from the mean for rho near 0.6, which is where the demonstrated behaviours are.
 
+The widened components are then weighted so that they all peak at the same height
+(w_j proportional to sqrt(det S_j)): the failure says the whole selected part is wrong,
+and without this the components where the demonstrations disagree, which the widening
+makes widest, would peak lowest, so the factor would be weakest exactly where the
+averaged path fails.
+
 EM is initialised by cutting the segment into ``K`` consecutive pieces in time (a
 trajectory is ordered), so the fit is deterministic and takes about a millisecond.
 """
@@ -200,7 +206,10 @@ def fit_avoidance_expert(segment: Trajectory, positive: PositiveExpert, n_compon
     covariances = fitted.covariances.copy()
     covariances[:, 0, 0] += (TIME_WIDTH * scale[0]) ** 2
     covariances[:, 1:, 1:] += reach**2 * positive.spread(fitted.means[:, 0]) + np.diag((floor * scale[1:]) ** 2)
-    gmm = GMM(fitted.weights, fitted.means, covariances)
+    # equal heights along the path: a failure says the whole selected part is wrong, not
+    # that it is more wrong where the demonstrations agree (narrow components peak higher)
+    heights = np.sqrt(np.linalg.det(covariances))
+    gmm = GMM(heights / heights.sum(), fitted.means, covariances)
     candidates = np.vstack([z, gmm.means])
     peak = float(np.exp(gmm.log_pdf(candidates).max()))
     return AvoidanceExpert(gmm, peak, float(beta))
