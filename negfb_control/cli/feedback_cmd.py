@@ -60,6 +60,9 @@ def add_policy_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--avoid-reach", type=float, default=None, metavar="RHO",
                    help="avoidance expert's reach across the path, in standard deviations of the "
                         f"demonstrations at that phase (unset: the scene's [policy] avoid_reach, else {d.avoid_reach})")
+    g.add_argument("--avoid-components", type=int, default=None, metavar="K",
+                   help="components of each avoidance expert along its failed path "
+                        f"(unset: the scene's [policy] avoid_components, else {d.avoid_components})")
     g.add_argument("--avoid-floor", type=float, default=None, metavar="W",
                    help="avoidance expert's reach along every axis, in the demonstrations' overall standard "
                         f"deviations (unset: the scene's [policy] avoid_floor, else {d.avoid_floor})")
@@ -102,10 +105,12 @@ def policy_config_from_args(args: argparse.Namespace, scene: Scene) -> PolicyCon
     base = scene_policy_config(scene)
     reach = args.avoid_reach if args.avoid_reach is not None else base.avoid_reach
     floor = args.avoid_floor if args.avoid_floor is not None else base.avoid_floor
+    k_avoid = args.avoid_components if args.avoid_components is not None else base.avoid_components
     try:
         return replace(base, n_components=args.components, readout=args.readout, n_cells=args.cells,
                        selection=args.selection, threshold=args.threshold, mask_cells=args.mask_cells,
-                       beta=args.beta, avoid_reach=reach, avoid_floor=floor)
+                       beta=args.beta, avoid_reach=reach, avoid_floor=floor,
+                       avoid_components=k_avoid)
     except ValueError as exc:
         raise InputError("options", None, str(exc)) from None
 
