@@ -661,7 +661,7 @@ def _franka_raw(rng: np.random.Generator, seed: int) -> dict[str, Any]:
 def _franka_case(seed: int, n_per_behaviour: int) -> Case:
     from models.franka_demos import DemoConfig, generate_franka_demo_paths, make_franka_world
     from models.franka_task import franka_task
-    from models.kinematics import solve_ik, solve_ik_path
+    from models.ik import solve_ik, solve_ik_path
 
     robot = _panda()
     for attempt in range(1, _MAX_ATTEMPTS["franka"] + 1):
