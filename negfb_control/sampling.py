@@ -12,6 +12,13 @@ kernel (``scipy.ndimage.gaussian_filter``), so one step costs O(n_cells); the ba
 pass draws one cell per phase. Each cell is turned into a point by uniform jitter within
 it, the point sequence is smoothed along time with a Gaussian of ``smooth_steps`` phases
 (so the path is differentiable at the cell scale), and the first sample is the start.
+
+Given a ``goal``, the draw is conditioned on the end as on the start: the backward pass
+starts from the goal's cell (FFBS conditioned on c_T = goal cell is exactly the backward
+pass from that cell), the last sample is the goal, and the smoothing's offsets are blended
+out at both ends. Every demonstration ends at the goal, so a policy that reaches it must
+not miss it by a jittered grid cell. The ``optimise`` generator draws its initial guess
+without a goal and pins both ends itself.
 """
 
 from __future__ import annotations
@@ -52,8 +59,10 @@ class SampleGenerator:
 
     name = "sample"
 
-    def __init__(self, start: NDArray[np.float64] | None, config: SampleConfig | None = None) -> None:
+    def __init__(self, start: NDArray[np.float64] | None, config: SampleConfig | None = None,
+                 goal: NDArray[np.float64] | None = None) -> None:
         self.start = None if start is None else np.asarray(start, dtype=float)
+        self.goal = None if goal is None else np.asarray(goal, dtype=float)
         self.config = config or SampleConfig()
 
     def generate(self, policy: Policy, rng: np.random.Generator) -> Plan:
@@ -77,8 +86,10 @@ class SampleGenerator:
                 alpha, total = density[k].copy(), density[k].sum()
             filtered[k] = alpha / total
         cells = np.empty((n_steps, grid.n_dims), dtype=int)
-        flat = rng.choice(grid.n_cells, p=filtered[-1])
-        cells[-1] = np.unravel_index(flat, shape)
+        if self.goal is not None:  # conditioned on the end: the backward pass starts at the goal's cell
+            cells[-1] = grid.cell_indices(self.goal[None])[0]
+        else:
+            cells[-1] = np.unravel_index(rng.choice(grid.n_cells, p=filtered[-1]), shape)
         all_idx = np.indices(shape).reshape(grid.n_dims, -1).T  # (n_cells, d)
         for k in range(n_steps - 2, -1, -1):
             d2 = np.sum((all_idx - cells[k + 1]) ** 2, axis=1)
@@ -89,12 +100,19 @@ class SampleGenerator:
         points = grid.lower + (cells + rng.uniform(0.0, 1.0, size=cells.shape)) * grid.cell_size
         if self.start is not None:
             points[0] = self.start
+        if self.goal is not None:
+            points[-1] = self.goal
         if self.config.smooth_steps > 0:
-            head = points[0].copy()
+            head, tail = points[0].copy(), points[-1].copy()
             points = gaussian_filter1d(points, self.config.smooth_steps, axis=0, mode="nearest")
+            decay = np.exp(-np.arange(n_steps) / max(self.config.smooth_steps, 1e-9))
             if self.start is not None:
                 # keep the start exact: blend the smoothing's offset out over the first steps
-                offset = head - points[0]
-                decay = np.exp(-np.arange(n_steps) / max(self.config.smooth_steps, 1e-9))
-                points += decay[:, None] * offset
+                points += decay[:, None] * (head - points[0])
+            if self.goal is not None:  # and the goal, over the last steps
+                points += decay[::-1, None] * (tail - points[-1])
+            if self.start is not None:
+                points[0] = self.start
+            if self.goal is not None:
+                points[-1] = self.goal
         return Plan(Trajectory(policy.times.copy(), points), stats={"generator": self.name})

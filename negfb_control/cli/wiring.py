@@ -96,7 +96,7 @@ def load_task(task: str | None, scene_file: str | None, demos_file: str | None, 
 def _sample_generator(scene: Scene) -> Generator:
     from negfb_control.sampling import SampleGenerator
 
-    return SampleGenerator(scene.start)
+    return SampleGenerator(scene.start, goal=scene.goal)
 
 
 def _optimise_generator(scene: Scene) -> Generator:
