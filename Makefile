@@ -39,7 +39,7 @@ bench: $(STAMP)
 # Every experiment of the paper into runs/paper (finished runs are reused), then its report
 # and plots copied to docs/ (paper-report.md, figures/GROUP.png), as the README shows them.
 paper: $(STAMP)
-	MPLBACKEND=Agg $(BIN)/negfb experiment paper --out runs/paper --jobs 2 --resume
+	MPLBACKEND=Agg $(BIN)/negfb experiment paper --out runs/paper --trials 50 --jobs 2 --resume
 	mkdir -p docs/figures
 	for png in runs/paper/*/success.png; do cp "$$png" "docs/figures/$$(basename "$$(dirname "$$png")").png"; done
 	sed -E 's#\]\(([a-z_]+)/success\.png\)#](figures/\1.png)#' runs/paper/report.md > docs/paper-report.md
