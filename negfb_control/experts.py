@@ -59,6 +59,7 @@ from negfb_control.gmm import GMM, fit_gmm, fit_weighted_gmm, logsumexp
 from negfb_control.gmr import READOUTS, ConditionalMixture, condition_on_time
 
 __all__ = ["PositiveExpert", "AvoidanceExpert", "fit_positive_expert", "fit_avoidance_expert", "TIME_WIDTH",
+           "factors_to_arrays", "factors_from_arrays",
            "time_marginal_log_pdf"]
 
 
@@ -213,3 +214,21 @@ def fit_avoidance_expert(segment: Trajectory, positive: PositiveExpert, n_compon
     candidates = np.vstack([z, gmm.means])
     peak = float(np.exp(gmm.log_pdf(candidates).max()))
     return AvoidanceExpert(gmm, peak, float(beta))
+
+
+def factors_to_arrays(factors: list[AvoidanceExpert] | tuple[AvoidanceExpert, ...]) -> dict[str, NDArray]:
+    """Plain arrays of avoidance experts: each one's GMM, peak and beta (``avoid{i}_*``)."""
+    arrays: dict[str, NDArray] = {}
+    for i, expert in enumerate(factors):
+        arrays.update(expert.gmm.to_arrays(f"avoid{i}_"))
+        arrays[f"avoid{i}_peak_beta"] = np.array([expert.peak, expert.beta])
+    return arrays
+
+
+def factors_from_arrays(arrays: dict[str, NDArray], n_factors: int) -> list[AvoidanceExpert]:
+    """The ``n_factors`` avoidance experts that :func:`factors_to_arrays` wrote."""
+    factors = []
+    for i in range(n_factors):
+        peak, beta = np.asarray(arrays[f"avoid{i}_peak_beta"], float)
+        factors.append(AvoidanceExpert(GMM.from_arrays(arrays, f"avoid{i}_"), float(peak), float(beta)))
+    return factors

@@ -50,6 +50,17 @@ class Mask:
         """Stored size: one bit per cell, packed."""
         return int(np.packbits(self.protected.ravel()).nbytes)
 
+    def to_arrays(self) -> dict[str, NDArray]:
+        """The protected bits, packed, and the mask grid's cells per axis."""
+        return {"mask_bits": np.packbits(self.protected.ravel()), "mask_n": np.array(self.grid.n_per_axis)}
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, NDArray], grid: Grid, threshold: float) -> Mask:
+        """The mask that :meth:`to_arrays` wrote, on ``grid``'s box at its own resolution."""
+        mgrid = grid.with_resolution(int(arrays["mask_n"]))
+        bits = np.unpackbits(np.asarray(arrays["mask_bits"], np.uint8))[: mgrid.n_cells].astype(bool)
+        return cls(mgrid, bits.reshape(mgrid.shape), threshold)
+
 
 def _visited_cells(x: NDArray[np.float64], grid: Grid) -> NDArray[np.int_]:
     steps = np.abs(np.diff(x, axis=0)) / (0.25 * grid.cell_size)

@@ -36,6 +36,8 @@ from negfb_control.data import DemoSet, Trajectory
 from negfb_control.experts import (
     AvoidanceExpert,
     PositiveExpert,
+    factors_from_arrays,
+    factors_to_arrays,
     fit_avoidance_expert,
     fit_positive_expert,
 )
@@ -246,8 +248,7 @@ class GridPolicy:
         arrays["grid_n"] = np.array(self.grid.n_per_axis)
         arrays["n_failures"] = np.array(self.n_failures)
         if self.mask is not None:
-            arrays["mask_bits"] = np.packbits(self.mask.protected.ravel())
-            arrays["mask_n"] = np.array(self.mask.grid.n_per_axis)
+            arrays.update(self.mask.to_arrays())
         return arrays
 
     @classmethod
@@ -328,9 +329,7 @@ class PoEPolicy(GridPolicy):
     def state(self) -> dict[str, NDArray]:
         """The shared arrays and every avoidance expert's GMM, peak and beta."""
         arrays = super().state()
-        for i, expert in enumerate(self.factors):
-            arrays.update(expert.gmm.to_arrays(f"avoid{i}_"))
-            arrays[f"avoid{i}_peak_beta"] = np.array([expert.peak, expert.beta])
+        arrays.update(factors_to_arrays(self.factors))
         arrays["n_factors"] = np.array(len(self.factors))
         return arrays
 
@@ -338,11 +337,7 @@ class PoEPolicy(GridPolicy):
     def from_state(cls, positive: PositiveExpert, grid: Grid, mask: Mask | None, config: PolicyConfig,
                    arrays: dict[str, NDArray]) -> PoEPolicy:
         """The PoE policy of :meth:`state` arrays, its factors included."""
-        factors = []
-        for i in range(int(arrays["n_factors"])):
-            peak, beta = np.asarray(arrays[f"avoid{i}_peak_beta"], float)
-            factors.append(AvoidanceExpert(GMM.from_arrays(arrays, f"avoid{i}_"), float(peak), float(beta)))
-        return cls(positive, grid, mask, config, factors)
+        return cls(positive, grid, mask, config, factors_from_arrays(arrays, int(arrays["n_factors"])))
 
 
 class MoEPolicy(GridPolicy):
@@ -509,11 +504,7 @@ def restore_policy(method: str, config: PolicyConfig, arrays: dict[str, NDArray]
                               np.asarray(arrays["positive_scale"], float))
     grid = Grid(np.asarray(arrays["grid_lower"], float), np.asarray(arrays["grid_upper"], float),
                 int(arrays["grid_n"]))
-    mask = None
-    if "mask_bits" in arrays:
-        mgrid = grid.with_resolution(int(arrays["mask_n"]))
-        bits = np.unpackbits(np.asarray(arrays["mask_bits"], np.uint8))[: mgrid.n_cells].astype(bool)
-        mask = Mask(mgrid, bits.reshape(mgrid.shape), config.threshold)
+    mask = Mask.from_arrays(arrays, grid, config.threshold) if "mask_bits" in arrays else None
     policy = _CLASSES[method].from_state(positive, grid, mask, config, arrays)
     policy.n_failures = int(arrays["n_failures"])
     return policy

@@ -27,7 +27,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from negfb_control.experts import AvoidanceExpert, PositiveExpert
+from negfb_control.experts import (
+    AvoidanceExpert,
+    PositiveExpert,
+    factors_from_arrays,
+    factors_to_arrays,
+)
 from negfb_control.gmm import GMM
 from negfb_control.masks import Mask
 from negfb_control.space import Grid
@@ -99,12 +104,9 @@ class PolicyView:
         if self.positive is not None:
             arrays.update(self.positive.gmm.to_arrays("positive_"))
             arrays["positive_readout"] = np.array(self.positive.readout)
-        for i, expert in enumerate(self.factors):
-            arrays.update(expert.gmm.to_arrays(f"avoid{i}_"))
-            arrays[f"avoid{i}_peak_beta"] = np.array([expert.peak, expert.beta])
+        arrays.update(factors_to_arrays(self.factors))
         if self.mask is not None:
-            arrays["mask_bits"] = np.packbits(self.mask.protected.ravel())
-            arrays["mask_n"] = np.array(self.mask.grid.n_per_axis)
+            arrays.update(self.mask.to_arrays())
             arrays["mask_threshold"] = np.array(self.mask.threshold)
         return arrays
 
@@ -117,14 +119,9 @@ class PolicyView:
         positive = None
         if "positive_readout" in arrays:
             positive = PositiveExpert(GMM.from_arrays(arrays, "positive_"), str(arrays["positive_readout"]), scale)
-        factors = []
-        for i in range(int(arrays["n_factors"])):
-            peak, beta = np.asarray(arrays[f"avoid{i}_peak_beta"], float)
-            factors.append(AvoidanceExpert(GMM.from_arrays(arrays, f"avoid{i}_"), float(peak), float(beta)))
+        factors = factors_from_arrays(arrays, int(arrays["n_factors"]))
         mask = None
         if "mask_bits" in arrays:
-            mgrid = grid.with_resolution(int(arrays["mask_n"]))
-            bits = np.unpackbits(np.asarray(arrays["mask_bits"], np.uint8))[: mgrid.n_cells].astype(bool)
-            mask = Mask(mgrid, bits.reshape(mgrid.shape), float(arrays["mask_threshold"]))
+            mask = Mask.from_arrays(arrays, grid, float(arrays["mask_threshold"]))
         return cls(np.asarray(arrays["times"], float), grid, scale, np.asarray(arrays["density"], float), positive,
                    tuple(factors), mask, int(arrays["version"]))
