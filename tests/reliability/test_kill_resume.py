@@ -14,9 +14,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-ARGS = ["feedback", "--task", "planar_simple", "--trials", "12", "--cycles", "4", "--cells", "32",
+TRIALS, CYCLES = 40, 4
+ARGS = ["feedback", "--task", "planar_simple", "--trials", str(TRIALS), "--cycles", str(CYCLES), "--cells", "32",
         "--seed", "11", "--quiet"]
 N_KILLS = 10
+# A cycle takes about 35 ms here; the random delay spans a few cycles, so a kill lands at any phase
+# of a cycle or a write, while 10 kills use well under half of the run even on a machine 5x faster.
+MAX_DELAY_S = 0.1
 
 
 def _lines(path: Path) -> int:
@@ -42,7 +46,7 @@ def test_random_kills_then_resume_lose_nothing(tmp_path):
         deadline = time.monotonic() + 120
         while _lines(run / "cycles.jsonl") <= before and proc.poll() is None and time.monotonic() < deadline:
             time.sleep(0.01)  # wait for progress, so that every kill lands mid-run
-        time.sleep(float(rng.uniform(0.0, 0.3)))  # then at a random moment: mid-cycle, mid-write
+        time.sleep(float(rng.uniform(0.0, MAX_DELAY_S)))  # then at a random moment: mid-cycle, mid-write
         if proc.poll() is not None:  # it finished before the kill
             break
         os.kill(proc.pid, signal.SIGKILL)
@@ -55,5 +59,5 @@ def test_random_kills_then_resume_lose_nothing(tmp_path):
     assert json.loads((run / "results.json").read_text()) == json.loads((reference / "results.json").read_text())
     lines = [json.loads(line) for line in (run / "cycles.jsonl").read_text().splitlines()]
     keys = [(r["trial"], r["cycle"]) for r in lines]
-    assert len(keys) == len(set(keys)) == 12 * 5  # every cycle once: nothing lost, nothing doubled
+    assert len(keys) == len(set(keys)) == TRIALS * (CYCLES + 1)  # every cycle once: nothing lost, nothing doubled
     assert not list(run.rglob(".*.tmp"))
