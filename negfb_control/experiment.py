@@ -39,6 +39,7 @@ from negfb_control.interfaces import Executor, Generator, Learner
 from negfb_control.io import append_jsonl, atomic_write_json, atomic_write_text, output_root
 from negfb_control.persist import LEARNERS, load_policy, save_policy
 from negfb_control.policies import PolicyConfig, build_policy
+from negfb_control.sampling import SampleConfig
 from negfb_control.stats import wilson_interval
 
 __all__ = ["ExperimentConfig", "draw_demos", "run_trial", "run_experiment", "summarise", "format_table",
@@ -53,6 +54,9 @@ MakePolicy = Callable[[DemoSet, PolicyConfig, int], Learner]
 class ExperimentConfig:
     """Settings of one run; ``task`` and ``generator``/``executor`` are names for the record.
 
+    ``sample`` holds the ``sample`` generator's settings (the ``optimise`` generator draws its
+    initial guess with its own, fixed ones); they are part of the run's identity.
+
     ``method`` is one of the policies' :data:`negfb_control.policies.METHODS` or a baseline
     of :data:`negfb_control.baselines.BASELINES` (a positive-only model of another package).
     """
@@ -66,6 +70,7 @@ class ExperimentConfig:
     generator: str = "sample"
     executor: str = "check"
     policy: PolicyConfig = field(default_factory=PolicyConfig)
+    sample: SampleConfig = field(default_factory=SampleConfig)
 
     def __post_init__(self) -> None:
         if self.method not in LEARNERS:

@@ -35,7 +35,7 @@ from negfb_control.scene import Scene
 from negfb_control.view import PolicyView
 from planners.cartesian import CartesianProblem, OptimiseConfig
 
-__all__ = ["PathProblem", "OptimiseGenerator", "make_optimise_generator"]
+__all__ = ["GUESS_SAMPLE_CONFIG", "PathProblem", "OptimiseGenerator", "make_optimise_generator"]
 
 
 class PathProblem(Protocol):
@@ -67,6 +67,12 @@ class PathProblem(Protocol):
         ...
 
 
+#: The initial guess's draw: a coarser walk and lighter smoothing than the ``sample``
+#: generator's defaults. The optimiser only needs a start in the right homotopy class; these
+#: are the settings its defaults were chosen with on the tuning family (docs/tuning.md).
+GUESS_SAMPLE_CONFIG = SampleConfig(step_sigma=1.0, smooth_steps=1.5)
+
+
 class OptimiseGenerator:
     """Optimise a path from a seeded draw of the policy (see the module docstring).
 
@@ -83,7 +89,7 @@ class OptimiseGenerator:
 
     def __init__(self, problem: PathProblem, sampler: SampleGenerator | None = None) -> None:
         self.problem = problem
-        self.sampler = sampler or SampleGenerator(None)
+        self.sampler = sampler or SampleGenerator(None, GUESS_SAMPLE_CONFIG)
         self._last: tuple[PolicyView, Any] | None = None
 
     @property
@@ -130,7 +136,7 @@ def make_optimise_generator(scene: Scene, config: OptimiseConfig | None = None,
     A scene with a ``[franka]`` table gets the joint-space problem (Franka, default
     settings ``planners.joint_space.FRANKA_OPTIMISE_CONFIG``), any other the Cartesian one.
     """
-    sampler = SampleGenerator(scene.start, sample_config)
+    sampler = SampleGenerator(scene.start, sample_config or GUESS_SAMPLE_CONFIG)
     if "franka" in scene.extra:
         from planners.joint_space import shared_optimiser
 

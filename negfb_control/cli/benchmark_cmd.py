@@ -25,7 +25,12 @@ from typing import Any
 import numpy as np
 
 # the feedback command's option helpers (the one place they are imported from)
-from negfb_control.cli.feedback_cmd import add_policy_options, policy_config_from_args
+from negfb_control.cli.feedback_cmd import (
+    add_policy_options,
+    add_sample_options,
+    policy_config_from_args,
+    sample_config_from_args,
+)
 from negfb_control.cli.help import DefaultsHelpFormatter
 from negfb_control.cli.wiring import EXECUTORS, GENERATORS
 from negfb_control.errors import InputError
@@ -74,7 +79,8 @@ def _run_scene(case: Any, args: argparse.Namespace, out: Path, bar: Any) -> dict
     try:
         config = ExperimentConfig(method=args.method, n_demos=len(case.demos), cycles=args.cycles,
                                   trials=args.trials, seed=args.seed, task=case.name, generator=args.generator,
-                                  executor=args.executor, policy=policy_config_from_args(args, case.scene))
+                                  executor=args.executor, policy=policy_config_from_args(args, case.scene),
+                                  sample=sample_config_from_args(args))
     except ValueError as exc:
         raise InputError("options", None, str(exc)) from None
     kept = [run_dir / name for name in ("config.json", "scene.toml", "demos.csv")]
@@ -91,7 +97,7 @@ def _run_scene(case: Any, args: argparse.Namespace, out: Path, bar: Any) -> dict
             raise InputError(finished, "config", "holds a run with other settings; choose another --out")
         bar.update(args.trials * (args.cycles + 1))
         return results
-    return run_experiment(config, case.demos, make_generator(args.generator, case.scene),
+    return run_experiment(config, case.demos, make_generator(args.generator, case.scene, config.sample),
                           make_executor(args.executor, case.scene), run_dir,
                           resume=(run_dir / "config.json").exists(), n_jobs=args.jobs, progress=bar.update)
 
@@ -154,7 +160,9 @@ def format_benchmark_table(summary: dict[str, Any]) -> str:
              f"method {s['method']}, generator {s['generator']}, executor {s['executor']}; {_count(s['trials'], 'trial')} per "
              f"scene, {_count(s['cycles'], 'cycle')}, seed {s['seed']}; each trial learns from all of the scene's "
              f"demonstrations ({s['demos_per_behaviour']} per behaviour). Policy: "
-             + ", ".join(f"{k} {v}" for k, v in s["policy"].items()) + ".",
+             + ", ".join(f"{k} {v}" for k, v in s["policy"].items()) + "."
+             + (" Sample generator: " + ", ".join(f"{k} {v}" for k, v in s["sample"].items()) + "."
+                if s["generator"] == "sample" and "sample" in s else ""),
              "",
              "Success rate (%) per feedback cycle. Pooled: all trials of all scenes together, with a 95 % Wilson "
              "interval that treats the trials as independent (the trials of one scene share its demonstrations, "
@@ -289,7 +297,7 @@ def _cmd(args: argparse.Namespace) -> int:
         summary["settings"] = {"method": args.method, "generator": args.generator, "executor": args.executor,
                                "trials": args.trials, "cycles": args.cycles, "seed": args.seed,
                                "n_scenes": args.n_scenes, "demos_per_behaviour": args.demos_per_behaviour,
-                               "policy": config["policy"]}
+                               "policy": config["policy"], "sample": config["sample"]}
         atomic_write_json(out / "summary.json", summary)
         table = format_benchmark_table(summary)
         atomic_write_text(out / "table.md", table)
@@ -320,6 +328,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--write", metavar="DIR", default=None,
                    help="only write each scene's scene.toml and demos.csv to DIR/<kind>/<seed>/ (unset: run them)")
     add_policy_options(p)
+    add_sample_options(p)
     g = p.add_argument_group("run")
     g.add_argument("--cycles", type=int, default=5, metavar="C", help="feedback cycles per trial")
     g.add_argument("--trials", type=int, default=5, metavar="T", help="independent trials per scene")

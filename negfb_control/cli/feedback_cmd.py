@@ -20,6 +20,7 @@ from negfb_control.errors import InputError
 from negfb_control.gmr import READOUTS
 from negfb_control.masks import SELECTIONS
 from negfb_control.policies import METHODS, PolicyConfig
+from negfb_control.sampling import SampleConfig
 from negfb_control.scene import Scene
 
 __all__ = ["register", "SELECTION_CHOICES"]
@@ -68,6 +69,24 @@ def add_policy_options(p: argparse.ArgumentParser) -> None:
                         f"deviations (unset: the scene's [policy] avoid_floor, else {d.avoid_floor})")
 
 
+def add_sample_options(p: argparse.ArgumentParser) -> None:
+    """Add the ``sample`` generator's options (shared by ``feedback`` and ``benchmark scenes``)."""
+    d = SampleConfig()
+    g = p.add_argument_group("sample generator")
+    g.add_argument("--sample-step", type=float, default=d.step_sigma, metavar="CELLS",
+                   help="random-walk width of a drawn path, in grid cells per phase step")
+    g.add_argument("--sample-smooth", type=float, default=d.smooth_steps, metavar="PHASES",
+                   help="time smoothing of a drawn path, in phases (0: none)")
+
+
+def sample_config_from_args(args: argparse.Namespace) -> SampleConfig:
+    """SampleConfig from the ``--sample-*`` options."""
+    try:
+        return SampleConfig(step_sigma=args.sample_step, smooth_steps=args.sample_smooth)
+    except ValueError as exc:
+        raise InputError("--sample-step/--sample-smooth", None, str(exc)) from None
+
+
 def _add_run_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("run")
     g.add_argument("--n-demos", type=int, default=2, metavar="N", help="demonstrations per trial")
@@ -94,6 +113,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                        formatter_class=DefaultsHelpFormatter)
     _add_task_options(p)
     add_policy_options(p)
+    add_sample_options(p)
     _add_run_options(p)
     p.set_defaults(func=_cmd)
 
@@ -128,7 +148,7 @@ def _cmd(args: argparse.Namespace) -> int:
     try:
         config = ExperimentConfig(method=args.method, n_demos=args.n_demos, cycles=args.cycles, trials=args.trials,
                                   seed=args.seed, task=task, generator=args.generator, executor=args.executor,
-                                  policy=policy_config)
+                                  policy=policy_config, sample=sample_config_from_args(args))
     except ValueError as exc:
         raise InputError("options", None, str(exc)) from None
     if args.n_demos > len(pool):
@@ -136,7 +156,7 @@ def _cmd(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else None
     if args.judge == "human" and (args.jobs != 1 or args.scheduler):
         raise InputError("--judge", None, "a person judges one run at a time: use --jobs 1 and no --scheduler")
-    make_gen = make_generator(args.generator, scene)
+    make_gen = make_generator(args.generator, scene, config.sample)
     make_exe = make_executor(args.executor, scene, out / "recordings" if out is not None else None, args.judge)
     bar = tqdm(total=config.trials * (config.cycles + 1), desc=f"{task} {args.method}", unit="cycle",
                disable=args.quiet, file=sys.stderr)

@@ -21,6 +21,7 @@ from negfb_control.data import DemoSet, load_demos
 from negfb_control.errors import InputError
 from negfb_control.interfaces import Executor, Generator
 from negfb_control.policies import PolicyConfig
+from negfb_control.sampling import SampleConfig
 from negfb_control.scene import Scene, load_scene
 from sims.judge import JUDGES
 
@@ -93,13 +94,14 @@ def load_task(task: str | None, scene_file: str | None, demos_file: str | None, 
     return scene, pool, task or scene.name
 
 
-def _sample_generator(scene: Scene) -> Generator:
+def _sample_generator(scene: Scene, sample_config: SampleConfig | None = None) -> Generator:
     from negfb_control.sampling import SampleGenerator
 
-    return SampleGenerator(scene.start, goal=scene.goal)
+    return SampleGenerator(scene.start, sample_config, goal=scene.goal)
 
 
-def _optimise_generator(scene: Scene) -> Generator:
+def _optimise_generator(scene: Scene, sample_config: SampleConfig | None = None) -> Generator:
+    del sample_config  # the optimiser draws its initial guess with its own settings
     from planners.generator import make_optimise_generator
 
     return make_optimise_generator(scene)
@@ -121,13 +123,13 @@ def _drake_executor(scene: Scene, record_dir: Path | None = None, judge: str = "
     return make_judged_executor(scene, judge, record_dir=record_dir)
 
 
-_GENERATOR_FACTORIES: dict[str, Callable[[Scene], Generator]] = dict(
+_GENERATOR_FACTORIES: dict[str, Callable[..., Generator]] = dict(
     zip(GENERATORS, (_sample_generator, _optimise_generator), strict=True))
 _EXECUTOR_FACTORIES: dict[str, Callable[..., Executor]] = dict(
     zip(EXECUTORS, (_check_executor, _drake_executor), strict=True))
 
 
-def make_generator(name: str, scene: Scene) -> Callable[[], Generator]:
+def make_generator(name: str, scene: Scene, sample_config: SampleConfig | None = None) -> Callable[[], Generator]:
     """Return a factory of the named generator (one of :data:`GENERATORS`) for ``scene``.
 
     Parameters
@@ -137,6 +139,9 @@ def make_generator(name: str, scene: Scene) -> Callable[[], Generator]:
         (the CasADi optimiser of ``planners``).
     scene
         The task's scene (its start, and for the optimiser its bounds and robot).
+    sample_config
+        The ``sample`` generator's settings (default ``SampleConfig()``); the optimiser
+        ignores them.
 
     Returns
     -------
@@ -145,7 +150,7 @@ def make_generator(name: str, scene: Scene) -> Callable[[], Generator]:
     """
     if name not in _GENERATOR_FACTORIES:
         raise InputError("--generator", None, f"unknown generator {name!r}; expected one of {', '.join(GENERATORS)}")
-    return functools.partial(_GENERATOR_FACTORIES[name], scene)
+    return functools.partial(_GENERATOR_FACTORIES[name], scene, sample_config)
 
 
 def make_executor(name: str, scene: Scene, record_dir: Path | None = None, judge: str = "auto") -> Callable[[], Executor]:
