@@ -54,8 +54,9 @@ MakePolicy = Callable[[DemoSet, PolicyConfig, int], Learner]
 class ExperimentConfig:
     """Settings of one run; ``task`` and ``generator``/``executor`` are names for the record.
 
-    ``sample`` holds the ``sample`` generator's settings (the ``optimise`` generator draws its
-    initial guess with its own, fixed ones); they are part of the run's identity.
+    ``sample`` holds the ``sample`` generator's settings, part of the run's identity; it is
+    None for every other generator (the ``optimise`` generator draws its initial guess with
+    its own, fixed settings) and then left out of ``config.json``.
 
     ``method`` is one of the policies' :data:`negfb_control.policies.METHODS` or a baseline
     of :data:`negfb_control.baselines.BASELINES` (a positive-only model of another package).
@@ -70,7 +71,7 @@ class ExperimentConfig:
     generator: str = "sample"
     executor: str = "check"
     policy: PolicyConfig = field(default_factory=PolicyConfig)
-    sample: SampleConfig = field(default_factory=SampleConfig)
+    sample: SampleConfig | None = None
 
     def __post_init__(self) -> None:
         if self.method not in LEARNERS:
@@ -80,10 +81,17 @@ class ExperimentConfig:
                 raise ValueError(f"{name} must be at least 1")
         if self.cycles < 0:
             raise ValueError("cycles must be non-negative")
+        if self.generator == "sample" and self.sample is None:
+            object.__setattr__(self, "sample", SampleConfig())
+        elif self.generator != "sample" and self.sample is not None:
+            raise ValueError(f"sample settings belong to the sample generator, not to {self.generator!r}")
 
     def to_json(self) -> dict[str, Any]:
         """The settings as a JSON-ready dict (the policy's settings nested), for ``config.json``."""
-        return asdict(self)
+        settings = asdict(self)
+        if settings["sample"] is None:
+            del settings["sample"]
+        return settings
 
 
 def draw_demos(pool: DemoSet, n_demos: int, rng: np.random.Generator) -> DemoSet:

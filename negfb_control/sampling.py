@@ -19,6 +19,17 @@ pass from that cell), the last sample is the goal, and the smoothing's offsets a
 out at both ends. Every demonstration ends at the goal, so a policy that reaches it must
 not miss it by a jittered grid cell. The ``optimise`` generator draws its initial guess
 without a goal and pins both ends itself.
+
+Resolution rule (the defaults), with no per-task setting. The walk sets the path's
+roughness: alone it moves a path by s sqrt(m) cells per axis in m phases. A corridor a few
+cells wide (the slalom's gaps are 2.7 cells at 64 cells per axis; a post takes about 10
+phases to pass) is wandered across at s = 1 (3.2 cells in 10 phases) but not at s = 0.5
+(1.6 cells). Smaller is not better: a unit step costs exp(-1 / (2 s^2)) against staying,
+e^-2 at s = 0.5 but e^-8 at s = 0.25, and the walk then outweighs the policy. The time
+smoothing (sigma = 3 phases) averages the cell jitter out. The walk is set in cells, so it
+follows the grid, which follows the demonstrations: the rule is scale-free. On the tuning
+family of generated scenes (50 trials per kind, PoE, cycle 5), s = 1 with sigma = 1.5 gave
+90 % (2-D) and 56 % (3-D); s = 0.5 with sigma = 3 gave 92 % and 74 % (docs/tuning.md).
 """
 
 from __future__ import annotations
@@ -40,11 +51,12 @@ class SampleConfig:
     """Settings of the ``sample`` generator.
 
     step_sigma: random-walk width in cells per phase step; smooth_steps: the time smoothing
-    (phases); pin_start: condition the first phase on the start cell.
+    (phases); pin_start: condition the first phase on the start cell. The defaults are the
+    resolution rule of the module docstring, chosen on the tuning family.
     """
 
-    step_sigma: float = 1.0
-    smooth_steps: float = 1.5
+    step_sigma: float = 0.5
+    smooth_steps: float = 3.0
     pin_start: bool = True
 
     def __post_init__(self) -> None:

@@ -162,7 +162,7 @@ def format_benchmark_table(summary: dict[str, Any]) -> str:
              f"demonstrations ({s['demos_per_behaviour']} per behaviour). Policy: "
              + ", ".join(f"{k} {v}" for k, v in s["policy"].items()) + "."
              + (" Sample generator: " + ", ".join(f"{k} {v}" for k, v in s["sample"].items()) + "."
-                if s["generator"] == "sample" and "sample" in s else ""),
+                if s.get("sample") else ""),
              "",
              "Success rate (%) per feedback cycle. Pooled: all trials of all scenes together, with a 95 % Wilson "
              "interval that treats the trials as independent (the trials of one scene share its demonstrations, "
@@ -297,7 +297,7 @@ def _cmd(args: argparse.Namespace) -> int:
         summary["settings"] = {"method": args.method, "generator": args.generator, "executor": args.executor,
                                "trials": args.trials, "cycles": args.cycles, "seed": args.seed,
                                "n_scenes": args.n_scenes, "demos_per_behaviour": args.demos_per_behaviour,
-                               "policy": config["policy"], "sample": config["sample"]}
+                               "policy": config["policy"], "sample": config.get("sample")}
         atomic_write_json(out / "summary.json", summary)
         table = format_benchmark_table(summary)
         atomic_write_text(out / "table.md", table)

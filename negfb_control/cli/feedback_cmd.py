@@ -73,16 +73,25 @@ def add_sample_options(p: argparse.ArgumentParser) -> None:
     """Add the ``sample`` generator's options (shared by ``feedback`` and ``benchmark scenes``)."""
     d = SampleConfig()
     g = p.add_argument_group("sample generator")
-    g.add_argument("--sample-step", type=float, default=d.step_sigma, metavar="CELLS",
-                   help="random-walk width of a drawn path, in grid cells per phase step")
-    g.add_argument("--sample-smooth", type=float, default=d.smooth_steps, metavar="PHASES",
-                   help="time smoothing of a drawn path, in phases (0: none)")
+    g.add_argument("--sample-step", type=float, default=None, metavar="CELLS",
+                   help=f"random-walk width of a drawn path, in grid cells per phase step (unset: {d.step_sigma}; "
+                        "only with --generator sample)")
+    g.add_argument("--sample-smooth", type=float, default=None, metavar="PHASES",
+                   help=f"time smoothing of a drawn path, in phases, 0 for none (unset: {d.smooth_steps}; "
+                        "only with --generator sample)")
 
 
-def sample_config_from_args(args: argparse.Namespace) -> SampleConfig:
-    """SampleConfig from the ``--sample-*`` options."""
+def sample_config_from_args(args: argparse.Namespace) -> SampleConfig | None:
+    """SampleConfig from the ``--sample-*`` options; None unless ``--generator sample``."""
+    given = {name: value for name, value in (("step_sigma", args.sample_step), ("smooth_steps", args.sample_smooth))
+             if value is not None}
+    if args.generator != "sample":
+        if given:
+            raise InputError("--sample-step/--sample-smooth", None,
+                             f"set the sample generator, but --generator is {args.generator}")
+        return None
     try:
-        return SampleConfig(step_sigma=args.sample_step, smooth_steps=args.sample_smooth)
+        return SampleConfig(**given)
     except ValueError as exc:
         raise InputError("--sample-step/--sample-smooth", None, str(exc)) from None
 

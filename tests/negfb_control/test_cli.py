@@ -88,3 +88,19 @@ def test_choices_are_the_names_the_code_holds():
                        "executor": EXECUTORS, "judge": JUDGES,
                        "selection": tuple(s for s in SELECTIONS if s != "manual")}
     assert "manual" in SELECTIONS  # given by a person judging a run, never an option
+
+
+def test_sample_settings_are_part_of_the_run_and_belong_to_the_sample_generator(tmp_path, capsys):
+    out = tmp_path / "run"
+    base = ["feedback", "--task", "planar_simple", "--trials", "1", "--cycles", "1", "--cells", "24", "--quiet",
+            "--out", str(out)]
+    assert main([*base, "--sample-step", "0.7"]) == 0
+    assert json.loads((out / "config.json").read_text())["sample"]["step_sigma"] == 0.7
+    capsys.readouterr()
+    assert main([*base, "--resume"]) == 2  # resumed with the default walk: refused
+    assert "settings differ" in capsys.readouterr().err
+    assert main([*base, "--resume", "--sample-step", "0.7"]) == 0
+    other = tmp_path / "optimise"
+    assert main(["feedback", "--task", "planar_simple", "--generator", "optimise", "--sample-smooth", "2",
+                 "--trials", "1", "--cycles", "0", "--out", str(other), "--quiet"]) == 2
+    assert "--generator is optimise" in capsys.readouterr().err and not other.exists()
