@@ -8,14 +8,39 @@ checkers and executors do. Obstacles are axis-aligned shapes in the scene's own 
 - ``cylinder``: ``center``, ``radius`` and, when ``dim`` = 3, ``height`` (axis along z; in
   2-D a cylinder seen from above is a disk).
 
-Extra tables (for instance ``[franka]`` for the pick-and-place task) are kept verbatim in
-``Scene.extra`` for the packages that understand them.
+Four more tables are kept in ``Scene.extra`` for the code that reads them: ``[franka]``
+(the pick-and-place robot, ``models.franka_task``), ``[demos]`` (the routes of the bundled
+planar demonstration generator, ``models.planar_demos``), ``[generated]`` (where a
+generated scene came from, ``models.scene_family``) and ``[policy]``
+(``negfb_control.policies.PolicyConfig`` settings).
+
+A scene is read strictly, because a typo must not run another task: a key the format does
+not know is refused at every level, naming the dotted field and the closest known key; a
+value must have its type (a bool is not a number, nor a float an integer), be finite and
+at most ``MAX_MAGNITUDE`` in size; lengths and radii are positive, vectors have ``dim``
+entries, strings hold at most ``MAX_STRING`` printable characters, arrays at most
+``MAX_ITEMS`` entries (``MAX_OBSTACLES`` obstacles), a file at most ``MAX_FILE_BYTES``.
+The ``[policy]`` table's keys are ``PolicyConfig``'s fields, which this module does not
+import (that would load scikit-learn wherever a scene is read): the command line checks
+them with :func:`check_settings` when it loads a scene
+(``negfb_control.cli.wiring.scene_policy_config``). Ranges only the reading code knows
+(the Panda's finger travel) are checked by that code.
+
+The checks are a small table of checkers written here rather than a validation library:
+none is installed, pydantic would be a dependency for some thirty keys, and its messages
+(nested locations, type names) would have to be rewritten into the one-line
+``InputError`` (file, dotted field, problem) anyway.
 """
 
 from __future__ import annotations
 
+import difflib
+import json
 import math
+import re
+import reprlib
 import tomllib
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,9 +50,23 @@ from numpy.typing import NDArray
 
 from negfb_control.errors import InputError
 
-__all__ = ["Obstacle", "Scene", "load_scene", "parse_scene", "SHAPES"]
+__all__ = ["Obstacle", "Scene", "load_scene", "parse_scene", "check_settings", "SHAPES", "MAX_FILE_BYTES",
+           "MAX_OBSTACLES", "MAX_ITEMS", "MAX_STRING", "MAX_MAGNITUDE", "MAX_ROUTES"]
 
 SHAPES = ("sphere", "box", "cylinder")
+
+#: a scene file's largest size: a hand-written scene is a few kB, 256 obstacles about 30 kB
+MAX_FILE_BYTES = 1_000_000
+#: most obstacles in a scene; each one is checked against every path segment of every cycle
+MAX_OBSTACLES = 256
+#: most entries of any other array (stages, gaps, via points, behaviours)
+MAX_ITEMS = 256
+#: longest string (names, labels)
+MAX_STRING = 256
+#: largest magnitude of any number; squared distances of such numbers stay finite and exact enough
+MAX_MAGNITUDE = 1e12
+#: most routes of the ``[demos]`` generator (the product of each stage's gaps); 20 in planar_slalom
+MAX_ROUTES = 1000
 
 
 @dataclass(frozen=True)
@@ -99,83 +138,285 @@ def load_scene(path: str | Path) -> Scene:
     if not path.is_file():
         raise InputError(path, None, "no such scene file")
     try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        size = path.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise InputError(path, None, f"is {size} bytes; a scene file is at most {MAX_FILE_BYTES}")
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise InputError(path, None, f"cannot be read ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
         raise InputError(path, None, f"not valid TOML ({exc})") from None
+    try:
+        raw = tomllib.loads(text)
+    except ValueError as exc:  # a TOMLDecodeError, or an integer of more digits than Python converts
+        raise InputError(path, None, f"not valid TOML ({exc})") from None
+    except RecursionError:
+        raise InputError(path, None, "not a usable TOML file: arrays or tables nested too deep") from None
     return parse_scene(raw, source=str(path))
 
 
-def _vector(raw: dict[str, Any], key: str, dim: int, source: str, where: str = "") -> NDArray:
-    name = f"{where}{key}"
-    if key not in raw:
-        raise InputError(source, name, "missing")
-    value = raw[key]
-    if not isinstance(value, list) or not all(
-        isinstance(v, (int, float)) and not isinstance(v, bool) for v in value
-    ):
-        raise InputError(source, name, f"must be a list of {dim} numbers, got {value!r}")
-    if len(value) != dim:
-        raise InputError(source, name, f"must have {dim} entries (dim = {dim}), got {len(value)}")
-    arr = np.asarray(value, dtype=float)
-    if not np.all(np.isfinite(arr)):
-        raise InputError(source, name, "must be finite")
-    return arr
+# --------------------------------------------------------------------------- checkers
+#
+# A checker takes (value, field, source), raises an InputError naming the source and the
+# dotted field, and returns the value as the program uses it.
+
+_Checker = Callable[[Any, str, str], Any]
+
+_SHOW = reprlib.Repr()
+_SHOW.maxlevel, _SHOW.maxstring, _SHOW.maxother, _SHOW.maxlong = 3, 40, 40, 40
+_BARE_KEY = re.compile(r"[A-Za-z0-9_-]{1,40}")
 
 
-def _positive(raw: dict[str, Any], key: str, source: str, where: str = "",
-              default: float | None = None, allow_zero: bool = False) -> float:
-    name = f"{where}{key}"
+def _show(value: Any) -> str:
+    """``value`` for a message: one line, bounded in length and depth, whatever the input."""
+    return _SHOW.repr(value)
+
+
+def _field(where: str, key: str) -> str:
+    """The dotted field of ``key`` in the table at ``where``; a key that is not bare is quoted as TOML would."""
+    name = key if _BARE_KEY.fullmatch(key) else json.dumps(key if len(key) <= 40 else key[:40] + "...")
+    return f"{where}.{name}" if where else name
+
+
+def _unknown(source: str, where: str, key: str, known: Iterable[str]) -> InputError:
+    """The error of a key the table does not have, suggesting the closest known one."""
+    known = sorted(known)
+    close = difflib.get_close_matches(key, known, n=1)
+    hint = f"did you mean {close[0]}?" if close else f"expected one of {', '.join(known)}"
+    return InputError(source, _field(where, key), f"unknown key; {hint}")
+
+
+def _number(minimum: float | None = None, positive: bool = False) -> _Checker:
+    """A finite number (an integer is one too, a bool is not), at least ``minimum``, or > 0."""
+    def check(value: Any, where: str, source: str) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise InputError(source, where, f"must be a number, got {_show(value)}")
+        if isinstance(value, float) and not math.isfinite(value):
+            raise InputError(source, where, f"must be finite, got {value}")
+        if abs(value) > MAX_MAGNITUDE:
+            raise InputError(source, where, f"must be at most {MAX_MAGNITUDE:g} in magnitude, got {_show(value)}")
+        if positive and value <= 0:
+            raise InputError(source, where, f"must be positive, got {value}")
+        if minimum is not None and value < minimum:
+            raise InputError(source, where, f"must be {'non-negative' if minimum == 0 else f'at least {minimum}'}, "
+                                            f"got {value}")
+        return float(value)
+    return check
+
+
+def _integer(minimum: int | None = None, maximum: int | None = None) -> _Checker:
+    """An integer (not a bool, nor a float), in [``minimum``, ``maximum``]."""
+    def check(value: Any, where: str, source: str) -> int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise InputError(source, where, f"must be an integer, got {_show(value)}")
+        if abs(value) > MAX_MAGNITUDE:
+            raise InputError(source, where, f"must be at most {MAX_MAGNITUDE:g} in magnitude, got {_show(value)}")
+        if (minimum is not None and value < minimum) or (maximum is not None and value > maximum):
+            raise InputError(source, where, f"must be in [{minimum}, {maximum}], got {value}")
+        return value
+    return check
+
+
+def _string(value: Any, where: str, source: str) -> str:
+    """Printable text of at most ``MAX_STRING`` characters."""
+    if not isinstance(value, str):
+        raise InputError(source, where, f"must be a string, got {_show(value)}")
+    if len(value) > MAX_STRING:
+        raise InputError(source, where, f"must be at most {MAX_STRING} characters, got {len(value)}")
+    if not value.isprintable():
+        raise InputError(source, where, f"must be printable text, got {_show(value)}")
+    return value
+
+
+def _scalar(value: Any, where: str, source: str) -> Any:
+    """A setting's value: a bool, a number or a string (what a setting's reader checks further)."""
+    if isinstance(value, str):
+        return _string(value, where, source)
+    if not isinstance(value, (bool, int, float)):
+        raise InputError(source, where, f"must be a number or a string, got {_show(value)}")
+    return value
+
+
+def _array(item: _Checker, min_items: int = 0, max_items: int = MAX_ITEMS) -> _Checker:
+    """An array of ``min_items`` to ``max_items`` entries, each checked by ``item``."""
+    def check(value: Any, where: str, source: str) -> list[Any]:
+        if not isinstance(value, list):
+            raise InputError(source, where, f"must be an array, got {_show(value)}")
+        if not min_items <= len(value) <= max_items:
+            raise InputError(source, where, f"must have {min_items} to {max_items} entries, got {len(value)}")
+        return [item(v, f"{where}[{i}]", source) for i, v in enumerate(value)]
+    return check
+
+
+def _vector(length: int, positive: bool = False, why: str = "") -> _Checker:
+    """``length`` numbers (positive ones if ``positive``), as a float array."""
+    number = _number(positive=positive)
+
+    def check(value: Any, where: str, source: str) -> NDArray[np.float64]:
+        if not isinstance(value, list):
+            raise InputError(source, where, f"must be a list of {length} numbers, got {_show(value)}")
+        if len(value) != length:
+            raise InputError(source, where, f"must have {length} entries{why}, got {len(value)}")
+        return np.array([number(v, f"{where}[{i}]", source) for i, v in enumerate(value)])
+    return check
+
+
+def _table(keys: Mapping[str, _Checker], required: Iterable[str] = (), values: _Checker | None = None,
+           then: Callable[[dict[str, Any], str, str], None] | None = None) -> _Checker:
+    """A table of ``keys`` (any other key refused), ``required`` ones present.
+
+    ``values`` checks the entries of a table whose keys are names chosen by the user (at
+    most ``MAX_ITEMS``); ``then`` checks what involves several keys.
+    """
+    def check(value: Any, where: str, source: str) -> dict[str, Any]:
+        if not isinstance(value, dict):
+            raise InputError(source, where, f"must be a table, got {_show(value)}")
+        if values is not None and len(value) > MAX_ITEMS:
+            raise InputError(source, where, f"must have at most {MAX_ITEMS} entries, got {len(value)}")
+        out = {}
+        for key, v in value.items():
+            if key in keys:
+                out[key] = keys[key](v, _field(where, key), source)
+            elif values is not None:
+                out[key] = values(v, _field(where, key), source)
+            else:
+                raise _unknown(source, where, key, keys)
+        for key in required:
+            if key not in value:
+                raise InputError(source, _field(where, key), "missing")
+        if then is not None:
+            then(out, where, source)
+        return out
+    return check
+
+
+def check_settings(table: Any, kinds: Mapping[str, type], where: str, source: str) -> dict[str, Any]:
+    """Check a table of settings against the types of its known keys; return it converted.
+
+    For tables whose keys another module defines (``[policy]``: ``PolicyConfig``'s fields).
+
+    Parameters
+    ----------
+    table
+        The table as read (``Scene.extra[where]``).
+    kinds
+        Each known key's type: ``int``, ``float`` (an integer is accepted and converted) or ``str``.
+    where, source
+        The table's dotted field and the file, for the messages.
+
+    Returns
+    -------
+    dict
+        The settings, floats as floats.
+
+    Raises
+    ------
+    InputError
+        On an unknown key (with the closest known one), or a value of another type.
+    """
+    checkers = {int: _integer(), float: _number(), str: _string}
+    return _table({key: checkers[kind] for key, kind in kinds.items()})(table, where, source)
+
+
+# --------------------------------------------------------------------------- the format
+
+
+def _labels_name_gaps(stage: dict[str, Any], where: str, source: str) -> None:
+    if "labels" in stage and len(stage["labels"]) != len(stage["gaps"]):
+        raise InputError(source, f"{where}.labels", f"must name each of the {len(stage['gaps'])} gaps, "
+                                                    f"got {len(stage['labels'])} labels")
+
+
+def _few_routes(demos: dict[str, Any], where: str, source: str) -> None:
+    n = math.prod(len(stage["gaps"]) for stage in demos.get("stages", []))
+    if n > MAX_ROUTES:
+        raise InputError(source, f"{where}.stages", f"gives {n} routes (the product of the stages' gaps); "
+                                                    f"at most {MAX_ROUTES}")
+
+
+_STAGE = _table({"x": _number(), "gaps": _array(_number(), min_items=1), "labels": _array(_string, min_items=1),
+                 "hold": _number(minimum=0), "jitter": _number(minimum=0)},
+                required=("x", "gaps", "labels"), then=_labels_name_gaps)
+
+#: the tables besides the obstacles, each with its checker
+_EXTRA_TABLES: dict[str, _Checker] = {
+    "franka": _table({
+        "cube_size": _number(positive=True), "grasp_rpy": _vector(3), "finger_opening": _number(minimum=0),
+        "table_height": _number(), "lift_height": _number(positive=True), "duration": _number(positive=True),
+        "n_samples": _integer(1, 10_000), "behaviours": _table({}, values=_array(_vector(3), min_items=1)),
+    }),
+    "demos": _table({"deviation": _number(minimum=0), "noise": _number(minimum=0), "stages": _array(_STAGE)},
+                    then=_few_routes),
+    "generated": _table({"kind": _string, "seed": _integer(), "unit": _number(positive=True),
+                         "behaviours": _array(_string)}),
+    "policy": _table({}, values=_scalar),
+}
+_TOP_KEYS = ("name", "dim", "start", "goal", "goal_tolerance", "robot_radius", "obstacles", *_EXTRA_TABLES)
+_OBSTACLE_KEYS = ("name", "shape", "center", "radius", "size", "height")
+
+
+def _shape_keys(shape: str, dim: int) -> tuple[str, ...]:
+    """The keys of an obstacle of ``shape`` in ``dim`` dimensions."""
+    sizes = {"sphere": ("radius",), "box": ("size",), "cylinder": ("radius", "height") if dim == 3 else ("radius",)}
+    return ("name", "shape", "center", *sizes[shape])
+
+
+def _required(raw: dict[str, Any], key: str, check: _Checker, where: str, source: str) -> Any:
     if key not in raw:
-        if default is not None:
-            return default
-        raise InputError(source, name, "missing")
-    value = raw[key]
-    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-        raise InputError(source, name, f"must be a finite number, got {value!r}")
-    if value < 0 or (value == 0 and not allow_zero):
-        raise InputError(source, name, f"must be {'non-negative' if allow_zero else 'positive'}, got {value}")
-    return float(value)
+        raise InputError(source, _field(where, key), "missing")
+    return check(raw[key], _field(where, key), source)
+
+
+def _obstacle(raw: Any, i: int, dim: int, source: str) -> Obstacle:
+    where = f"obstacles[{i}]"
+    if not isinstance(raw, dict):
+        raise InputError(source, where, "must be a table")
+    shape = raw.get("shape")
+    if shape not in SHAPES:
+        raise InputError(source, f"{where}.shape", f"unknown shape {_show(shape)}; expected one of {', '.join(SHAPES)}")
+    keys = _shape_keys(shape, dim)
+    for key in raw:
+        if key in _OBSTACLE_KEYS and key not in keys:
+            raise InputError(source, _field(where, key), f"a {dim}-D {shape} has no {key}; its keys are {', '.join(keys)}")
+        if key not in keys:
+            raise _unknown(source, where, key, keys)
+    center = _required(raw, "center", _vector(dim, why=f" (dim = {dim})"), where, source)
+    name = _string(raw["name"], f"{where}.name", source) if "name" in raw else f"{shape}{i}"
+    if shape == "box":
+        size = _required(raw, "size", _vector(dim, positive=True, why=f" (dim = {dim})"), where, source)
+        return Obstacle("box", center, size=size, name=name)
+    radius = _required(raw, "radius", _number(positive=True), where, source)
+    height = _required(raw, "height", _number(positive=True), where, source) if "height" in keys else None
+    return Obstacle(shape, center, radius=radius, height=height, name=name)
 
 
 def parse_scene(raw: dict[str, Any], source: str = "<scene>") -> Scene:
-    """Validate a scene already read from TOML (a dict)."""
+    """Validate a scene already read from TOML (a dict); every problem is an ``InputError``."""
+    if not isinstance(raw, dict):
+        raise InputError(source, None, f"must be a table, got {_show(raw)}")
+    for key in raw:
+        if key not in _TOP_KEYS:
+            raise _unknown(source, "", key, _TOP_KEYS)
     dim = raw.get("dim")
-    if dim not in (2, 3) or isinstance(dim, bool):
-        raise InputError(source, "dim", f"must be 2 or 3, got {dim!r}")
-    name = raw.get("name", Path(source).stem)
-    if not isinstance(name, str):
-        raise InputError(source, "name", "must be a string")
-    start = _vector(raw, "start", dim, source)
-    goal = _vector(raw, "goal", dim, source)
-    tol = _positive(raw, "goal_tolerance", source)
-    radius = _positive(raw, "robot_radius", source, default=0.0, allow_zero=True)
+    if isinstance(dim, bool) or not isinstance(dim, int) or dim not in (2, 3):
+        raise InputError(source, "dim", f"must be 2 or 3 (an integer), got {_show(dim)}")
+    name = _string(raw["name"], "name", source) if "name" in raw else Path(source).stem
+    vector = _vector(dim, why=f" (dim = {dim})")
+    start = _required(raw, "start", vector, "", source)
+    goal = _required(raw, "goal", vector, "", source)
+    tol = _required(raw, "goal_tolerance", _number(positive=True), "", source)
+    radius = _number(minimum=0)(raw["robot_radius"], "robot_radius", source) if "robot_radius" in raw else 0.0
     obstacles_raw = raw.get("obstacles", [])
     if not isinstance(obstacles_raw, list):
         raise InputError(source, "obstacles", "must be an array of tables ([[obstacles]])")
-    obstacles = []
-    for i, o in enumerate(obstacles_raw):
-        where = f"obstacles[{i}]."
-        if not isinstance(o, dict):
-            raise InputError(source, f"obstacles[{i}]", "must be a table")
-        shape = o.get("shape")
-        if shape not in SHAPES:
-            raise InputError(source, f"{where}shape", f"unknown shape {shape!r}; expected one of {', '.join(SHAPES)}")
-        center = _vector(o, "center", dim, source, where)
-        oname = o.get("name", f"{shape}{i}")
-        if not isinstance(oname, str):
-            raise InputError(source, f"{where}name", "must be a string")
-        if shape == "box":
-            size = _vector(o, "size", dim, source, where)
-            if np.any(size <= 0):
-                raise InputError(source, f"{where}size", f"edge lengths must be positive, got {size.tolist()}")
-            obstacles.append(Obstacle("box", center, size=size, name=oname))
-        else:
-            r = _positive(o, "radius", source, where)
-            height = _positive(o, "height", source, where) if (shape == "cylinder" and dim == 3) else None
-            obstacles.append(Obstacle(shape, center, radius=r, height=height, name=oname))
-    extra = {k: v for k, v in raw.items() if k not in
-             {"name", "dim", "start", "goal", "goal_tolerance", "robot_radius", "obstacles"}}
-    scene = Scene(name, dim, start, goal, tol, radius, tuple(obstacles), extra, source)
+    if len(obstacles_raw) > MAX_OBSTACLES:
+        raise InputError(source, "obstacles", f"at most {MAX_OBSTACLES} obstacles, got {len(obstacles_raw)}")
+    obstacles = tuple(_obstacle(o, i, dim, source) for i, o in enumerate(obstacles_raw))
+    for key, check in _EXTRA_TABLES.items():
+        if key in raw:
+            check(raw[key], key, source)
+    extra = {k: v for k, v in raw.items() if k in _EXTRA_TABLES}  # as read: the readers take them from here
+    scene = Scene(name, dim, start, goal, tol, radius, obstacles, extra, source)
     for key, point in (("start", start), ("goal", goal)):
         if obstacles:
             clearance = scene.clearance(point[None])[0]

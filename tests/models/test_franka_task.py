@@ -45,16 +45,16 @@ def test_box_is_a_third_of_the_way_and_blocks_the_straight_line():
         (lambda r: r["franka"].pop("cube_size"), "franka.cube_size"),
         (lambda r: r["franka"].__setitem__("grasp_rpy", [0, 0]), "franka.grasp_rpy"),
         (lambda r: r["franka"].__setitem__("finger_opening", 0.2), "franka.finger_opening"),
-        (lambda r: r["franka"]["behaviours"].__setitem__("left", [[0, 0]]), "franka.behaviours.left"),
+        (lambda r: r["franka"]["behaviours"].__setitem__("left", [[0, 0]]), "franka.behaviours.left[0]"),
         (lambda r: r.pop("franka"), "franka"),
     ],
 )
 def test_bad_franka_table(edit, field):
+    """Refused when the scene is read (types, lengths) or when the task is made of it (ranges)."""
     raw = copy.deepcopy(_raw())
     edit(raw)
-    scene = parse_scene(raw, source="test.toml")
     with pytest.raises(InputError) as err:
-        franka_task(scene)
+        franka_task(parse_scene(raw, source="test.toml"))
     assert err.value.field == field
 
 
