@@ -24,9 +24,10 @@ based negative feedback" (the paper this package implements).
 
 from __future__ import annotations
 
+import math
 import time
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -47,10 +48,22 @@ from negfb_control.masks import SELECTIONS, Mask, consensus_mask, select_region
 from negfb_control.space import Grid, grid_from_demos
 from negfb_control.view import PolicyView
 
-__all__ = ["PolicyConfig", "METHODS", "build_policy", "PoEPolicy", "MoEPolicy",
+__all__ = ["PolicyConfig", "SettingError", "METHODS", "build_policy", "PoEPolicy", "MoEPolicy",
            "NegativeWeightingPolicy", "NoFeedbackPolicy", "GridPolicy", "normalise_rows", "restore_policy"]
 
 METHODS = ("poe", "moe", "nw", "none")
+
+
+class SettingError(ValueError):
+    """A ``PolicyConfig`` setting out of its range; ``setting`` names the field, for the caller's message."""
+
+    def __init__(self, setting: str, problem: str) -> None:
+        super().__init__(problem)
+        self.setting = setting
+
+    def __reduce__(self) -> tuple[type, tuple[str, str]]:
+        # so that it reaches the caller as itself from a worker process
+        return (type(self), (self.setting, str(self)))
 
 
 @dataclass(frozen=True)
@@ -86,25 +99,29 @@ class PolicyConfig:
     reg_covar: float = 1e-4
 
     def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, float) and not math.isfinite(value):
+                raise SettingError(f.name, f"{f.name} must be finite, got {value}")
         checks = [
-            (self.n_components >= 1, "n_components must be at least 1"),
-            (self.readout in READOUTS, f"readout must be one of {READOUTS}"),
-            (self.n_steps >= 3, "n_steps must be at least 3"),
-            (self.n_cells is None or self.n_cells >= 4, "n_cells must be at least 4"),
-            (self.margin >= 0, "margin must be non-negative"),
-            (self.selection in SELECTIONS, f"selection must be one of {SELECTIONS}"),
-            (0 <= self.threshold <= 100, "threshold is a percentage in [0, 100]"),
-            (self.mask_cells >= 2, "mask_cells must be at least 2"),
-            (0 < self.beta <= 1, "beta must be in (0, 1]"),
-            (self.avoid_components >= 1, "avoid_components must be at least 1"),
-            (self.avoid_reach > 0, "avoid_reach must be positive"),
-            (self.avoid_floor >= 0, "avoid_floor must be non-negative"),
-            (0 < self.moe_weight < 1, "moe_weight must be in (0, 1)"),
-            (self.nw_weight > 0, "nw_weight must be positive"),
+            ("n_components", self.n_components >= 1, "n_components must be at least 1"),
+            ("readout", self.readout in READOUTS, f"readout must be one of {READOUTS}"),
+            ("n_steps", self.n_steps >= 3, "n_steps must be at least 3"),
+            ("n_cells", self.n_cells is None or self.n_cells >= 4, "n_cells must be at least 4"),
+            ("margin", self.margin >= 0, "margin must be non-negative"),
+            ("selection", self.selection in SELECTIONS, f"selection must be one of {SELECTIONS}"),
+            ("threshold", 0 <= self.threshold <= 100, "threshold is a percentage in [0, 100]"),
+            ("mask_cells", self.mask_cells >= 2, "mask_cells must be at least 2"),
+            ("beta", 0 < self.beta <= 1, "beta must be in (0, 1]"),
+            ("avoid_components", self.avoid_components >= 1, "avoid_components must be at least 1"),
+            ("avoid_reach", self.avoid_reach > 0, "avoid_reach must be positive"),
+            ("avoid_floor", self.avoid_floor >= 0, "avoid_floor must be non-negative"),
+            ("moe_weight", 0 < self.moe_weight < 1, "moe_weight must be in (0, 1)"),
+            ("nw_weight", self.nw_weight > 0, "nw_weight must be positive"),
         ]
-        for ok, message in checks:
+        for name, ok, message in checks:
             if not ok:
-                raise ValueError(message)
+                raise SettingError(name, message)
 
     def cells_for(self, n_dims: int) -> int:
         """Cells per axis of the density grid in ``n_dims`` dimensions.

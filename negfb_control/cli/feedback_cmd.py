@@ -19,11 +19,11 @@ from negfb_control.cli.wiring import EXECUTORS, GENERATORS, JUDGES, TASKS
 from negfb_control.errors import InputError
 from negfb_control.gmr import READOUTS
 from negfb_control.masks import SELECTIONS
-from negfb_control.policies import METHODS, PolicyConfig
+from negfb_control.policies import METHODS, PolicyConfig, SettingError
 from negfb_control.sampling import SampleConfig
 from negfb_control.scene import Scene
 
-__all__ = ["register", "SELECTION_CHOICES"]
+__all__ = ["register", "SELECTION_CHOICES", "POLICY_OPTIONS"]
 
 #: ``--selection``: every selection but ``manual``, whose phase range a person names when
 #: judging a run (``--judge human``), not an option.
@@ -38,35 +38,54 @@ def _add_task_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--demos", metavar="FILE", help="demonstrations (CSV or NPZ); default: the bundled generator's pool")
 
 
+#: each policy option's destination and the ``PolicyConfig`` field it sets
+POLICY_OPTIONS: dict[str, str] = {
+    "selection": "selection", "threshold": "threshold", "mask_cells": "mask_cells", "cells": "n_cells",
+    "components": "n_components", "readout": "readout", "beta": "beta", "avoid_reach": "avoid_reach",
+    "avoid_components": "avoid_components", "avoid_floor": "avoid_floor",
+}
+
+
 def add_policy_options(p: argparse.ArgumentParser) -> None:
-    """Add the policy options (shared by ``feedback`` and ``benchmark scenes``) to ``p``."""
+    """Add the policy options (shared by ``feedback`` and ``benchmark scenes``) to ``p``.
+
+    Their defaults are None, so that an option not given leaves the scene's ``[policy]``
+    setting, else ``PolicyConfig``'s default (:func:`policy_config_from_args`).
+    """
     d = PolicyConfig()
+
+    def unset(name: str, default: object) -> str:
+        return f"(unset: the scene's [policy] {name}, else {default})"
+
     g = p.add_argument_group("policy")
     g.add_argument("--method", choices=METHODS, default="poe",
                    help="how failures enter: product of experts (the paper), mixture of experts, "
                         "negative weighting, or no feedback (default: %(default)s)")
-    g.add_argument("--selection", choices=SELECTION_CHOICES, default=d.selection,
-                   help="which part of a failure is learned from (default: %(default)s)")
-    g.add_argument("--threshold", type=float, default=d.threshold, metavar="PERCENT",
-                   help="mask: protect cells crossed by more than this percent of demonstrations (default: %(default)s)")
-    g.add_argument("--mask-cells", type=int, default=d.mask_cells, metavar="N",
-                   help="mask cells per axis (default: %(default)s)")
+    g.add_argument("--selection", choices=SELECTION_CHOICES, default=None,
+                   help=f"which part of a failure is learned from {unset('selection', d.selection)}")
+    g.add_argument("--threshold", type=float, default=None, metavar="PERCENT",
+                   help="mask: protect cells crossed by more than this percent of demonstrations "
+                        f"{unset('threshold', d.threshold)}")
+    g.add_argument("--mask-cells", type=int, default=None, metavar="N",
+                   help=f"mask cells per axis {unset('mask_cells', d.mask_cells)}")
     g.add_argument("--cells", type=int, default=None, metavar="N",
-                   help="density grid cells per axis (default: 64 in 2-D, 24 in 3-D)")
-    g.add_argument("--components", type=int, default=d.n_components, metavar="K",
-                   help="components of the positive GMM (default: %(default)s)")
-    g.add_argument("--readout", choices=READOUTS, default=d.readout,
-                   help="GMR readout of the positive expert (default: %(default)s, the paper's)")
-    g.add_argument("--beta", type=float, default=d.beta, help="avoidance strength in (0, 1] (default: %(default)s)")
+                   help=f"density grid cells per axis {unset('n_cells', '64 in 2-D, 24 in 3-D')}")
+    g.add_argument("--components", type=int, default=None, metavar="K",
+                   help=f"components of the positive GMM {unset('n_components', d.n_components)}")
+    g.add_argument("--readout", choices=READOUTS, default=None,
+                   help="GMR readout of the positive expert "
+                        f"(unset: the scene's [policy] readout, else {d.readout}, the paper's)")
+    g.add_argument("--beta", type=float, default=None,
+                   help=f"avoidance strength in (0, 1] {unset('beta', d.beta)}")
     g.add_argument("--avoid-reach", type=float, default=None, metavar="RHO",
                    help="avoidance expert's reach across the path, in standard deviations of the "
-                        f"demonstrations at that phase (unset: the scene's [policy] avoid_reach, else {d.avoid_reach})")
+                        f"demonstrations at that phase {unset('avoid_reach', d.avoid_reach)}")
     g.add_argument("--avoid-components", type=int, default=None, metavar="K",
                    help="components of each avoidance expert along its failed path "
-                        f"(unset: the scene's [policy] avoid_components, else {d.avoid_components})")
+                        f"{unset('avoid_components', d.avoid_components)}")
     g.add_argument("--avoid-floor", type=float, default=None, metavar="W",
                    help="avoidance expert's reach along every axis, in the demonstrations' overall standard "
-                        f"deviations (unset: the scene's [policy] avoid_floor, else {d.avoid_floor})")
+                        f"deviations {unset('avoid_floor', d.avoid_floor)}")
 
 
 def add_sample_options(p: argparse.ArgumentParser) -> None:
@@ -119,20 +138,19 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def policy_config_from_args(args: argparse.Namespace, scene: Scene) -> PolicyConfig:
-    """PolicyConfig from the defaults, then the scene's ``[policy]`` table, then the options given."""
+    """PolicyConfig from the defaults, then the scene's ``[policy]`` table, then the options given.
+
+    A value out of its range is an ``InputError`` naming the option.
+    """
     from negfb_control.cli.wiring import scene_policy_config
 
+    given = {name: getattr(args, dest) for dest, name in POLICY_OPTIONS.items() if getattr(args, dest) is not None}
     base = scene_policy_config(scene)
-    reach = args.avoid_reach if args.avoid_reach is not None else base.avoid_reach
-    floor = args.avoid_floor if args.avoid_floor is not None else base.avoid_floor
-    k_avoid = args.avoid_components if args.avoid_components is not None else base.avoid_components
     try:
-        return replace(base, n_components=args.components, readout=args.readout, n_cells=args.cells,
-                       selection=args.selection, threshold=args.threshold, mask_cells=args.mask_cells,
-                       beta=args.beta, avoid_reach=reach, avoid_floor=floor,
-                       avoid_components=k_avoid)
-    except ValueError as exc:
-        raise InputError("options", None, str(exc)) from None
+        return replace(base, **given)
+    except SettingError as exc:
+        option = next(dest for dest, name in POLICY_OPTIONS.items() if name == exc.setting)
+        raise InputError(f"--{option.replace('_', '-')}", None, str(exc)) from None
 
 
 def _cmd(args: argparse.Namespace) -> int:
@@ -165,7 +183,7 @@ def _cmd(args: argparse.Namespace) -> int:
                                  progress=bar.update, scheduler=args.scheduler)
     finally:
         bar.close()
-    print(f"{task}: method {args.method}, selection {args.selection}, {args.n_demos} demos, "
+    print(f"{task}: method {args.method}, selection {policy_config.selection}, {args.n_demos} demos, "
           f"{args.trials} trials, seed {args.seed}")
     print(format_table(results))
     if out is not None:

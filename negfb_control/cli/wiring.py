@@ -14,15 +14,16 @@ import functools
 from collections.abc import Callable
 from dataclasses import fields
 from pathlib import Path
+from typing import get_args, get_type_hints
 
 import numpy as np
 
 from negfb_control.data import DemoSet, load_demos
 from negfb_control.errors import InputError
 from negfb_control.interfaces import Executor, Generator
-from negfb_control.policies import PolicyConfig
+from negfb_control.policies import PolicyConfig, SettingError
 from negfb_control.sampling import SampleConfig
-from negfb_control.scene import Scene, load_scene
+from negfb_control.scene import Scene, check_settings, load_scene
 from sims.judge import JUDGES
 
 __all__ = ["TASKS", "GENERATORS", "EXECUTORS", "JUDGES", "task_scene_path", "load_task", "make_generator",
@@ -49,24 +50,27 @@ def task_scene_path(task: str) -> Path:
     return Path(point_world.__file__).resolve().parent / "scenes" / f"{task}.toml"
 
 
+def _setting_kinds() -> dict[str, type]:
+    """Each ``PolicyConfig`` field's type, ``int | None`` read as ``int`` (TOML has no null)."""
+    hints = get_type_hints(PolicyConfig)
+    return {f.name: next(t for t in (get_args(hints[f.name]) or (hints[f.name],)) if t is not type(None))
+            for f in fields(PolicyConfig)}
+
+
 def scene_policy_config(scene: Scene) -> PolicyConfig:
     """Return the policy defaults, overridden by the scene's optional ``[policy]`` table.
 
     No bundled scene has one: the defaults are chosen on the tuning family of generated
     scenes (``negfb benchmark scenes --family tuning``) and need no per-task setting. A
-    user's scene may still set any ``PolicyConfig`` field; an unknown key is refused.
+    user's scene may still set any ``PolicyConfig`` field. An unknown key, a value of
+    another type (a bool is not an integer) or out of its range is an ``InputError``
+    naming ``policy.<key>``.
     """
-    table = scene.extra.get("policy", {})
-    if not isinstance(table, dict):
-        raise InputError(scene.source, "policy", "must be a table")
-    known = {f.name for f in fields(PolicyConfig)}
-    for key in table:
-        if key not in known:
-            raise InputError(scene.source, f"policy.{key}", f"unknown setting; expected one of {', '.join(sorted(known))}")
+    settings = check_settings(scene.extra.get("policy", {}), _setting_kinds(), "policy", scene.source)
     try:
-        return PolicyConfig(**table)
-    except (TypeError, ValueError) as exc:
-        raise InputError(scene.source, "policy", str(exc)) from None
+        return PolicyConfig(**settings)
+    except SettingError as exc:
+        raise InputError(scene.source, f"policy.{exc.setting}", str(exc)) from None
 
 
 def bundled_pool(scene: Scene, task: str | None, seed: int) -> DemoSet:
@@ -87,6 +91,12 @@ def load_task(task: str | None, scene_file: str | None, demos_file: str | None, 
     if (task is None) == (scene_file is None):
         raise InputError("--task/--scene", None, "give exactly one of --task NAME or --scene FILE")
     scene = load_scene(task_scene_path(task) if task else scene_file)
+    # the tables only some commands read are checked here, so that every command refuses them before it writes
+    scene_policy_config(scene)
+    if "franka" in scene.extra:
+        from models.franka_task import franka_task
+
+        franka_task(scene)
     if demos_file is not None:
         pool = load_demos(demos_file, n_dims=scene.dim)
     else:
