@@ -11,14 +11,28 @@ A run of ``trials`` independent trials, each ``cycles`` feedback cycles long:
   is a pure function of the seed and its index: it can run in any order, in parallel, or
   resume from its last saved state and reach the same result.
 
-Files in the run folder:
+Output folder (``out``):
 
-- ``config.json``: the settings;
+- ``config.json``: the settings, and the run's identity: ``scene_sha256`` and
+  ``demos_sha256``, content hashes of the scene (``None`` when the caller gave none) and
+  of the demonstration pool the trials drew from (:mod:`negfb_control.identity`: of the
+  data as loaded, not of the file's bytes), beside every option that changes results
+  (method, ``n_demos``, cycles, trials, seed, task, generator and its ``sample`` settings,
+  executor, judge, policy). Where trials run (``n_jobs``, ``scheduler``) changes nothing
+  and is not recorded;
 - ``state/trial_NNNNN.npz``: the policy after the trial's last completed cycle, with that
-  trial's records in its header (written atomically after every cycle: the truth);
+  trial's records, its number and ``run_sha256`` (:func:`run_sha256`, the hash of
+  ``config.json``'s contents) in its header (written atomically after every cycle: the truth);
 - ``cycles.jsonl``: one JSON line per completed cycle (appended after the state);
-- ``results.json``: ``success_rate`` and ``solved_by`` indexed by cycle (no timings, so the
-  same seed gives the same file), and ``timings.json`` with the medians.
+- ``results.json``: ``success_rate`` and ``solved_by`` indexed by cycle, and the settings
+  (no timings, so the same seed gives the same file), and ``timings.json`` with the medians.
+
+A fresh run refuses a folder that holds any of these (or ``recordings/``), naming what it
+found. ``resume`` continues the run only if ``config.json`` holds the same settings and
+hashes (it names each field that differs; a folder written before runs recorded their
+identity is refused as such), and only if every state file carries this run's identity
+and its own trial number; it then rewrites ``cycles.jsonl`` from the states. Every input
+is checked before the first file is written.
 """
 
 from __future__ import annotations
@@ -26,7 +40,7 @@ from __future__ import annotations
 import functools
 import json
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -35,15 +49,28 @@ import numpy as np
 from negfb_control.data import DemoSet
 from negfb_control.errors import InputError
 from negfb_control.feedback import run_cycle
+from negfb_control.identity import demos_sha256, json_sha256, scene_sha256, short
 from negfb_control.interfaces import Executor, Generator, Learner
-from negfb_control.io import append_jsonl, atomic_write_json, atomic_write_text, output_root
+from negfb_control.io import (
+    append_jsonl,
+    atomic_write_json,
+    atomic_write_text,
+    output_root,
+    to_jsonable,
+)
 from negfb_control.persist import LEARNERS, load_policy, save_policy
 from negfb_control.policies import PolicyConfig, build_policy
 from negfb_control.sampling import SampleConfig
+from negfb_control.scene import Scene
 from negfb_control.stats import wilson_interval
 
 __all__ = ["ExperimentConfig", "draw_demos", "run_trial", "run_experiment", "summarise", "format_table",
-           "MakePolicy"]
+           "MakePolicy", "RUN_FILES", "IDENTITY_FIELDS", "run_sha256", "check_same_run"]
+
+#: What a run writes into its folder; a fresh run refuses a folder holding any of them.
+RUN_FILES: tuple[str, ...] = ("config.json", "results.json", "timings.json", "cycles.jsonl", "state", "recordings")
+#: The content hashes in ``config.json`` (absent from runs written before they were recorded).
+IDENTITY_FIELDS: tuple[str, ...] = ("scene_sha256", "demos_sha256")
 
 #: Fits a trial's learner to its demonstrations with its seed (default: :func:`build_policy` of the
 #: run's method); a baseline passes ``functools.partial(negfb_control.baselines.fit_baseline, name, ...)``.
@@ -52,9 +79,10 @@ MakePolicy = Callable[[DemoSet, PolicyConfig, int], Learner]
 
 @dataclass(frozen=True)
 class ExperimentConfig:
-    """Settings of one run; ``task`` and ``generator``/``executor`` are names for the record.
+    """Settings of one run; ``task`` and ``generator``/``executor``/``judge`` are names for the record.
 
-    ``sample`` holds the ``sample`` generator's settings (the ``optimise`` generator draws its
+    ``scene_sha256`` and ``demos_sha256`` identify the inputs (:meth:`identified` fills them
+    in; ``run_experiment`` does so itself). ``sample`` holds the ``sample`` generator's settings (the ``optimise`` generator draws its
     initial guess with its own, fixed ones); they are part of the run's identity.
 
     ``method`` is one of the policies' :data:`negfb_control.policies.METHODS` or a baseline
@@ -69,8 +97,11 @@ class ExperimentConfig:
     task: str = ""
     generator: str = "sample"
     executor: str = "check"
+    judge: str = "auto"
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     sample: SampleConfig = field(default_factory=SampleConfig)
+    scene_sha256: str | None = None
+    demos_sha256: str | None = None
 
     def __post_init__(self) -> None:
         if self.method not in LEARNERS:
@@ -84,6 +115,89 @@ class ExperimentConfig:
     def to_json(self) -> dict[str, Any]:
         """The settings as a JSON-ready dict (the policy's settings nested), for ``config.json``."""
         return asdict(self)
+
+    def identified(self, pool: DemoSet, scene: Scene | None = None) -> ExperimentConfig:
+        """These settings with the content hashes of ``pool`` and ``scene`` (if given) filled in.
+
+        Parameters
+        ----------
+        pool
+            The demonstrations the trials draw from.
+        scene
+            The task's scene; ``None`` keeps ``scene_sha256`` as it is.
+
+        Returns
+        -------
+        ExperimentConfig
+            A copy; raises ``ValueError`` if a hash already set is not that of the input given.
+        """
+        hashes = {"demos_sha256": demos_sha256(pool)}
+        if scene is not None:
+            hashes["scene_sha256"] = scene_sha256(scene)
+        for name, value in hashes.items():
+            if getattr(self, name) not in (None, value):
+                raise ValueError(f"{name} is {getattr(self, name)}, not that of the input given ({value})")
+        return replace(self, **hashes)
+
+
+def _saved_form(config: ExperimentConfig) -> dict[str, Any]:
+    """The settings as ``config.json`` holds them once read back."""
+    return json.loads(json.dumps(to_jsonable(config.to_json())))
+
+
+def run_sha256(config: ExperimentConfig) -> str:
+    """The run's identity: SHA-256 of ``config.json``'s contents (canonical JSON), kept in every state."""
+    return json_sha256(_saved_form(config))
+
+
+def _flat(settings: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    flat: dict[str, Any] = {}
+    for key, value in settings.items():
+        if isinstance(value, dict):
+            flat.update(_flat(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat
+
+
+_THESE = {"scene_sha256": "this scene is", "demos_sha256": "these demonstrations are"}
+
+
+def check_same_run(saved: Any, config: ExperimentConfig, where: str | Path, kept: str = "the run being resumed") -> None:
+    """Refuse (``InputError`` on ``where``) settings ``saved`` by a run unless they are ``config``'s.
+
+    Parameters
+    ----------
+    saved
+        What the run recorded (``config.json``, or ``results.json``'s ``config``).
+    config
+        This run's settings, identified (:meth:`ExperimentConfig.identified`).
+    where
+        The file ``saved`` was read from, for the message.
+    kept
+        What the folder holds, for the message.
+
+    Raises
+    ------
+    InputError
+        Naming every field that differs with both values, or saying that ``saved`` predates
+        run identities (it has no ``scene_sha256``/``demos_sha256``).
+    """
+    if not isinstance(saved, dict) or any(name not in saved for name in IDENTITY_FIELDS):
+        raise InputError(where, None, f"{kept} predates run identities (no {' or '.join(IDENTITY_FIELDS)}), so "
+                         "these inputs cannot be checked against it; start a new run in another --out")
+    old, new = _flat(saved), _flat(_saved_form(config))
+    differ = []
+    for name in sorted(set(old) | set(new)):
+        if old.get(name, "absent") == new.get(name, "absent"):
+            continue
+        if name in _THESE:
+            differ.append(f"{name} differs: the run used {short(old.get(name))}, {_THESE[name]} {short(new.get(name))}")
+        else:
+            differ.append(f"{name} differs: the run used {json.dumps(old.get(name, 'absent'))}, "
+                          f"these settings give {json.dumps(new.get(name, 'absent'))}")
+    if differ:
+        raise InputError(where, None, f"the settings differ from {kept}: " + "; ".join(differ))
 
 
 def draw_demos(pool: DemoSet, n_demos: int, rng: np.random.Generator) -> DemoSet:
@@ -110,6 +224,20 @@ def _state_path(out: Path, trial: int) -> Path:
     return out / "state" / f"trial_{trial:05d}.npz"
 
 
+def _load_state(path: Path, trial: int, run_id: str) -> tuple[Learner, list[dict[str, Any]]]:
+    """A trial's saved policy and records, refused unless it carries this run's identity and trial."""
+    policy, extra = load_policy(path)
+    if extra.get("run_sha256") is None:
+        raise InputError(path, "run_sha256", "missing: this state predates run identities or is not of a run; "
+                         "start a new run in another --out")
+    if extra["run_sha256"] != run_id:
+        raise InputError(path, "run_sha256", f"is {short(extra['run_sha256'])}, but this run's is {short(run_id)}: "
+                         "the state belongs to another run")
+    if extra.get("trial") != trial:
+        raise InputError(path, "trial", f"is {extra.get('trial')!r}: the state of another trial, not of trial {trial}")
+    return policy, list(extra.get("records", []))
+
+
 def _build_method(method: str, demos: DemoSet, config: PolicyConfig, seed: int) -> Learner:
     return build_policy(method, demos, config, seed)
 
@@ -133,10 +261,10 @@ def _run_trial(trial: int, config: ExperimentConfig, pool: DemoSet, make_generat
                progress: Callable[[int], None] | None, make_policy: MakePolicy | None) -> list[dict[str, Any]]:
     records: list[dict[str, Any]] = []
     state = None if out is None else _state_path(out, trial)
+    run_id = run_sha256(config)
     policy = None
     if state is not None and state.exists():
-        policy, extra = load_policy(state)
-        records = list(extra.get("records", []))
+        policy, records = _load_state(state, trial, run_id)
     if policy is None:
         rng = np.random.default_rng([config.seed, trial])
         demos = draw_demos(pool, config.n_demos, rng)
@@ -149,7 +277,7 @@ def _run_trial(trial: int, config: ExperimentConfig, pool: DemoSet, make_generat
         line = dict(record.to_json(), trial=trial)
         records.append(line)
         if out is not None:
-            save_policy(policy, state, {"trial": trial, "records": records})
+            save_policy(policy, state, {"trial": trial, "run_sha256": run_id, "records": records})
             append_jsonl(out / "cycles.jsonl", line)
         if progress is not None:
             progress(1)
@@ -187,19 +315,23 @@ def _timings(per_trial: list[list[dict[str, Any]]]) -> dict[str, Any]:
 def run_experiment(config: ExperimentConfig, pool: DemoSet, make_generator: Callable[[], Generator],
                    make_executor: Callable[[], Executor], out: Path | None = None, resume: bool = False,
                    n_jobs: int = 1, progress: Callable[[int], None] | None = None,
-                   scheduler: str | None = None, make_policy: MakePolicy | None = None) -> dict[str, Any]:
+                   scheduler: str | None = None, make_policy: MakePolicy | None = None,
+                   scene: Scene | None = None) -> dict[str, Any]:
     """Run every trial and write the results.
 
     Trials run in this process (``n_jobs`` = 1), in joblib worker processes on the local host
-    (``n_jobs`` > 1 or -1), or on a Dask distributed cluster when ``scheduler`` is its
-    address (``tcp://host:8786``); the workers must see ``out`` (a shared file system).
-    Every trial is seeded by its index, so all three give the same results. Every file it
-    writes is confined to ``out`` (:func:`negfb_control.io.output_root`).
+    (``n_jobs`` > 1, or -1 for one per CPU; never more than there are trials), or on a Dask
+    distributed cluster when ``scheduler`` is its address (``tcp://host:8786``); the workers
+    must see ``out`` (a shared file system). Every trial is seeded by its index, so all three
+    give the same results. Every file it writes is confined to ``out``
+    (:func:`negfb_control.io.output_root`), and none is written before every input has been
+    checked (the folder, the states to resume, the pool's size, the scheduler).
 
     Parameters
     ----------
     config
-        The run's settings (its identity for ``resume``).
+        The run's settings; with the hashes of ``pool`` and ``scene`` (:meth:`ExperimentConfig.identified`)
+        its identity for ``resume``.
     pool
         The demonstrations each trial draws ``config.n_demos`` from.
     make_generator, make_executor
@@ -207,13 +339,15 @@ def run_experiment(config: ExperimentConfig, pool: DemoSet, make_generator: Call
     out
         The run folder (``None``: nothing is written).
     resume
-        Continue the run in ``out`` (refused if its settings differ).
+        Continue the run in ``out`` (refused if its settings or inputs differ).
     n_jobs, scheduler
         Where trials run (see above).
     progress
         Called with the number of cycles completed.
     make_policy
         Fits a trial's learner (default: ``build_policy`` of ``config.method``).
+    scene
+        The task's scene, hashed into the run's identity (``None``: ``config.scene_sha256`` as given).
 
     Returns
     -------
@@ -221,34 +355,46 @@ def run_experiment(config: ExperimentConfig, pool: DemoSet, make_generator: Call
         What ``results.json`` holds (:func:`summarise`).
     """
     with output_root(out):
-        return _run_experiment(config, pool, make_generator, make_executor, out, resume, n_jobs, progress, scheduler,
-                               make_policy)
+        return _run_experiment(config.identified(pool, scene), pool, make_generator, make_executor, out, resume,
+                               n_jobs, progress, scheduler, make_policy)
+
+
+def _n_workers(n_jobs: int, trials: int) -> int:
+    if n_jobs == -1:
+        from negfb_control.threads import available_cpus
+
+        n_jobs = available_cpus()
+    if n_jobs < 1:
+        raise ValueError(f"n_jobs must be at least 1, or -1 for one per CPU; got {n_jobs}")
+    return min(n_jobs, trials)
 
 
 def _run_experiment(config: ExperimentConfig, pool: DemoSet, make_generator: Callable[[], Generator],
                     make_executor: Callable[[], Executor], out: Path | None, resume: bool, n_jobs: int,
                     progress: Callable[[int], None] | None, scheduler: str | None,
                     make_policy: MakePolicy | None) -> dict[str, Any]:
+    # every check first: nothing is written until all of them pass
+    if config.n_demos > len(pool):
+        raise InputError(pool.source, None, f"holds {len(pool)} demonstrations, fewer than the {config.n_demos} "
+                         "each trial draws (n_demos)")
+    n_workers = _n_workers(n_jobs, config.trials)
+    log = None
     if out is not None:
         out = Path(out)
-        if resume:
-            saved = out / "config.json"
-            if not saved.is_file():
-                raise InputError(out, None, "nothing to resume: no config.json in this folder")
-            if json.loads(saved.read_text()) != json.loads(json.dumps(config.to_json())):
-                raise InputError(saved, None, "the settings differ from the run being resumed")
-            _rebuild_log(out, config)
+        log = _check_resume(out, config) if resume else _check_fresh(out)
+    client = _dask_client(scheduler) if scheduler is not None else None
+    try:
+        if out is not None:
+            _start_folder(out, config, log)
+        if n_workers == 1 and client is None:
+            per_trial = [run_trial(i, config, pool, make_generator, make_executor, out, progress, make_policy)
+                         for i in range(config.trials)]
         else:
-            if (out / "config.json").exists() or (out / "results.json").exists():
-                raise InputError(out, None, "already holds a run; use --resume to continue it or choose another --out")
-            out.mkdir(parents=True, exist_ok=True)
-            atomic_write_json(out / "config.json", config.to_json())
-    if n_jobs == 1 and scheduler is None:
-        per_trial = [run_trial(i, config, pool, make_generator, make_executor, out, progress, make_policy)
-                     for i in range(config.trials)]
-    else:
-        per_trial = _run_parallel(config, pool, make_generator, make_executor, out, n_jobs, progress, scheduler,
-                                  make_policy)
+            per_trial = _run_parallel(config, pool, make_generator, make_executor, out, n_workers, progress,
+                                      client is not None, make_policy)
+    finally:
+        if client is not None:
+            client.close()
     results = summarise(config, per_trial)
     if out is not None:
         atomic_write_json(out / "results.json", results)
@@ -256,56 +402,97 @@ def _run_experiment(config: ExperimentConfig, pool: DemoSet, make_generator: Cal
     return results
 
 
+def _check_fresh(out: Path) -> None:
+    """Refuse a folder that holds anything of a run (:data:`RUN_FILES`), naming what is there."""
+    found = [name + ("/" if (out / name).is_dir() else "") for name in RUN_FILES
+             if (out / name).exists() or (out / name).is_symlink()]
+    if "config.json" in found:
+        raise InputError(out, None, f"already holds a run ({', '.join(found)}); use --resume to continue it or "
+                         "choose another --out")
+    if found:
+        raise InputError(out, None, f"holds parts of a run ({', '.join(found)}) but no config.json, so they can "
+                         "be neither resumed nor replaced; choose another --out or remove them")
+
+
+def _check_resume(out: Path, config: ExperimentConfig) -> list[str]:
+    """Check the run in ``out`` is this one and its states are its own; returns the log they hold.
+
+    Returns the lines of ``cycles.jsonl`` rebuilt from the trial states: exactly their
+    records, nothing lost or doubled.
+    """
+    saved = out / "config.json"
+    if not saved.is_file():
+        raise InputError(out, None, "nothing to resume: no config.json in this folder")
+    try:
+        settings = json.loads(saved.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(saved, None, f"not readable JSON ({exc})") from None
+    check_same_run(settings, config, saved)
+    run_id = run_sha256(config)
+    states = {_state_path(out, trial).name: trial for trial in range(config.trials)}
+    records: dict[int, list[dict[str, Any]]] = {}
+    if (out / "state").is_dir():
+        for path in sorted((out / "state").iterdir()):
+            if path.name.startswith(".") and path.name.endswith(".tmp"):
+                continue  # a write a kill interrupted: removed when the run starts
+            if path.name not in states:
+                raise InputError(path, None, f"is not the state of a trial of this run (trial_00000.npz to "
+                                 f"{_state_path(out, config.trials - 1).name})")
+            records[states[path.name]] = _load_state(path, states[path.name], run_id)[1]
+    return [json.dumps(r, sort_keys=True) for trial in sorted(records) for r in records[trial]]
+
+
+def _start_folder(out: Path, config: ExperimentConfig, log: list[str] | None) -> None:
+    """Write a fresh run's ``config.json`` (``log`` None), or a resumed run's rebuilt ``cycles.jsonl``.
+
+    Also remove the temporary files that a kill left behind mid-write.
+    """
+    if log is None:
+        stale = [p for name in RUN_FILES for p in out.glob(f".{name}.*.tmp")]
+    else:
+        stale = list(out.glob(".*.tmp")) + list((out / "state").glob(".*.tmp"))
+    for path in stale:
+        path.unlink(missing_ok=True)
+    if log is None:
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_json(out / "config.json", config.to_json())
+    else:
+        atomic_write_text(out / "cycles.jsonl", "".join(line + "\n" for line in log))
+
+
+def _dask_client(scheduler: str) -> Any:
+    """A client of the Dask scheduler at ``scheduler`` (joblib's dask backend uses it)."""
+    try:
+        from distributed import Client
+    except ImportError:
+        raise InputError("--scheduler", None, "needs dask.distributed: pip install 'negfb-control[cluster]'") from None
+    try:
+        return Client(scheduler, timeout=10)
+    except OSError as exc:
+        raise InputError("--scheduler", None, f"cannot reach the Dask scheduler at {scheduler} ({exc})") from None
+
+
 def _run_parallel(config: ExperimentConfig, pool: DemoSet, make_generator: Callable[[], Generator],
-                  make_executor: Callable[[], Executor], out: Path | None, n_jobs: int,
-                  progress: Callable[[int], None] | None, scheduler: str | None,
+                  make_executor: Callable[[], Executor], out: Path | None, n_workers: int,
+                  progress: Callable[[int], None] | None, on_dask: bool,
                   make_policy: MakePolicy | None) -> list[list[dict[str, Any]]]:
     import contextlib
 
     from joblib import Parallel, delayed, parallel_config
 
     context: contextlib.AbstractContextManager = contextlib.nullcontext()
-    client = None
-    if scheduler is not None:
-        try:
-            from distributed import Client
-        except ImportError:
-            raise InputError("--scheduler", None, "needs dask.distributed: pip install 'negfb-control[cluster]'") from None
-        try:
-            client = Client(scheduler, timeout=10)
-        except OSError as exc:
-            raise InputError("--scheduler", None, f"cannot reach the Dask scheduler at {scheduler} ({exc})") from None
+    if on_dask:
         context = parallel_config(backend="dask")
-        n_jobs = -1
+        n_workers = -1  # the cluster's workers
     jobs = (delayed(run_trial)(i, config, pool, make_generator, make_executor, out, None, make_policy)
             for i in range(config.trials))
     per_trial = []
-    try:
-        with context:
-            for recs in Parallel(n_jobs=n_jobs, return_as="generator")(jobs):
-                per_trial.append(recs)
-                if progress is not None:
-                    progress(len(recs))
-    finally:
-        if client is not None:
-            client.close()
+    with context:
+        for recs in Parallel(n_jobs=n_workers, return_as="generator")(jobs):
+            per_trial.append(recs)
+            if progress is not None:
+                progress(len(recs))
     return per_trial
-
-
-def _rebuild_log(out: Path, config: ExperimentConfig) -> None:
-    """Make cycles.jsonl exactly the records held by the trial states, nothing lost or doubled.
-
-    Also remove the temporary files that a kill left behind mid-write.
-    """
-    for stale in list(out.glob(".*.tmp")) + list((out / "state").glob(".*.tmp")):
-        stale.unlink(missing_ok=True)
-    lines = []
-    for trial in range(config.trials):
-        state = _state_path(out, trial)
-        if state.exists():
-            _, extra = load_policy(state)
-            lines.extend(json.dumps(r, sort_keys=True) for r in extra.get("records", []))
-    atomic_write_text(out / "cycles.jsonl", "".join(line + "\n" for line in lines))
 
 
 def format_table(results: dict[str, Any]) -> str:

@@ -9,7 +9,7 @@ running trials in separate processes instead.
 
 from __future__ import annotations
 
-__all__ = ["limit_blas_threads"]
+__all__ = ["limit_blas_threads", "available_cpus"]
 
 _LIMITER = None
 
@@ -20,3 +20,13 @@ def limit_blas_threads(n: int = 1) -> None:
     from threadpoolctl import threadpool_limits
 
     _LIMITER = threadpool_limits(limits=n)
+
+
+def available_cpus() -> int:
+    """The CPUs this process may run on (its affinity where the system has one, else the CPU count)."""
+    import os
+
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
