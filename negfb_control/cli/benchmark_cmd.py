@@ -32,6 +32,7 @@ from negfb_control.cli.feedback_cmd import (
     sample_config_from_args,
 )
 from negfb_control.cli.help import DefaultsHelpFormatter
+from negfb_control.cli.jobs import add_jobs_options, jobs_from_args
 from negfb_control.cli.wiring import EXECUTORS, GENERATORS
 from negfb_control.errors import InputError
 
@@ -69,20 +70,22 @@ def _same_case(run_dir: Path, case: Any) -> bool:
         for a, b in zip(kept.demos, case.demos.demos, strict=True))
 
 
-def _run_scene(case: Any, args: argparse.Namespace, out: Path, bar: Any) -> dict[str, Any]:
-    """One scene's feedback run in ``OUT/<kind>/<seed>/``; a finished one is reused."""
+def _run_scene(case: Any, args: argparse.Namespace, out: Path, bar: Any, jobs: int) -> dict[str, Any]:
+    """One scene's feedback run in ``OUT/<kind>/<seed>/``; a finished one is reused if it is this run."""
     from models.scene_family import write_case
     from negfb_control.cli.wiring import make_executor, make_generator
-    from negfb_control.experiment import ExperimentConfig, run_experiment
+    from negfb_control.experiment import ExperimentConfig, check_same_run, run_experiment
 
     run_dir = _run_dir(out, case.kind, case.seed)
     try:
         config = ExperimentConfig(method=args.method, n_demos=len(case.demos), cycles=args.cycles,
                                   trials=args.trials, seed=args.seed, task=case.name, generator=args.generator,
                                   executor=args.executor, policy=policy_config_from_args(args, case.scene),
-                                  sample=sample_config_from_args(args))
+                                  sample=sample_config_from_args(args)).identified(case.demos, case.scene)
     except ValueError as exc:
         raise InputError("options", None, str(exc)) from None
+    make_gen = make_generator(args.generator, case.scene, config.sample)
+    make_exe = make_executor(args.executor, case.scene)
     kept = [run_dir / name for name in ("config.json", "scene.toml", "demos.csv")]
     if kept[0].exists() or (kept[1].exists() and kept[2].exists()):
         if not _same_case(run_dir, case):
@@ -93,13 +96,11 @@ def _run_scene(case: Any, args: argparse.Namespace, out: Path, bar: Any) -> dict
     finished = run_dir / "results.json"
     if finished.exists():
         results = json.loads(finished.read_text())
-        if results.get("config") != json.loads(json.dumps(config.to_json())):
-            raise InputError(finished, "config", "holds a run with other settings; choose another --out")
+        check_same_run(results.get("config"), config, finished, "the finished run kept here")
         bar.update(args.trials * (args.cycles + 1))
         return results
-    return run_experiment(config, case.demos, make_generator(args.generator, case.scene, config.sample),
-                          make_executor(args.executor, case.scene), run_dir,
-                          resume=(run_dir / "config.json").exists(), n_jobs=args.jobs, progress=bar.update)
+    return run_experiment(config, case.demos, make_gen, make_exe, run_dir, resume=(run_dir / "config.json").exists(),
+                          n_jobs=jobs, progress=bar.update, scene=case.scene)
 
 
 def summarise_kind(scenes: list[dict[str, Any]]) -> dict[str, Any]:
@@ -253,9 +254,10 @@ def _cmd(args: argparse.Namespace) -> int:
     from negfb_control.io import atomic_write_json, atomic_write_text, output_root
 
     kinds = _kinds(args)
-    if args.n_scenes < 1 or args.trials < 1 or args.cycles < 0 or args.jobs == 0 or args.demos_per_behaviour < 1:
+    if args.n_scenes < 1 or args.trials < 1 or args.cycles < 0 or args.demos_per_behaviour < 1:
         raise InputError("options", None, "--n-scenes, --trials and --demos-per-behaviour must be at least 1, "
-                         "--cycles non-negative, --jobs non-zero")
+                         "--cycles non-negative")
+    jobs = jobs_from_args(args)
     try:
         seeds = family_seeds(args.family, args.n_scenes)
     except ValueError as exc:
@@ -283,7 +285,7 @@ def _cmd(args: argparse.Namespace) -> int:
                 for seed in seeds:
                     bar.set_description(f"{kind} {seed}")
                     case = make_case(kind, seed, args.demos_per_behaviour)
-                    results = _run_scene(case, args, out, bar)
+                    results = _run_scene(case, args, out, bar, jobs)
                     scenes.append({"seed": seed, "name": case.name, "unit": case.unit,
                                    "n_behaviours": case.n_behaviours, "behaviours": list(case.behaviours),
                                    "obstacles": [o.shape for o in case.scene.obstacles if o.name != "table"],
@@ -336,7 +338,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--generator", choices=GENERATORS, default="sample", help="how a path is drawn from the policy")
     g.add_argument("--executor", choices=EXECUTORS, default="check",
                    help="how a path is judged: the FCL check, or the Drake simulation (Franka only)")
-    g.add_argument("--jobs", type=int, default=1, metavar="J", help="trials run in parallel (joblib)")
+    add_jobs_options(g)
     g.add_argument("--out", metavar="DIR", default=None,
                    help="runs go to DIR/<kind>/<seed>/, then summary.json, table.md and success.png")
     g.add_argument("--resume", action="store_true", help="reuse finished scenes and continue unfinished ones")

@@ -42,7 +42,8 @@ def _cmd(args: argparse.Namespace) -> int:
                    disable=args.quiet)
         try:
             results = run_experiment(config, pool, make_generator("sample", scene), make_executor("check", scene),
-                                     run_dir, resume=(run_dir / "config.json").exists(), progress=bar.update)
+                                     run_dir, resume=(run_dir / "config.json").exists(), progress=bar.update,
+                                     scene=scene)
         finally:
             bar.close()
         rows.append(("PoE negative feedback" if method == "poe" else "no feedback", results))

@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from negfb_control.cli.help import DefaultsHelpFormatter
+from negfb_control.cli.jobs import add_jobs_options, jobs_from_args
 from negfb_control.cli.paper_catalogue import (
     EFFICIENCY_DEMOS,
     EFFICIENCY_GROUP,
@@ -71,7 +72,7 @@ def _run_one(group: Group, spec: RunSpec, run_dir: Path, trials: int, seed: int,
         make_generator,
         scene_policy_config,
     )
-    from negfb_control.experiment import ExperimentConfig, run_experiment
+    from negfb_control.experiment import ExperimentConfig, check_same_run, run_experiment
 
     finished = run_dir / "results.json"
     if finished.exists() and not resume:
@@ -89,12 +90,10 @@ def _run_one(group: Group, spec: RunSpec, run_dir: Path, trials: int, seed: int,
         make_policy = functools.partial(fit_baseline, method, start=scene.start)
     config = ExperimentConfig(method=method, n_demos=spec.n_demos, cycles=cycles, trials=trials,
                               seed=seed, task=spec.task, generator=generator, executor=spec.executor,
-                              policy=policy)
+                              policy=policy).identified(pool, scene)
     if finished.exists():  # reused only if it is this run (a resumed unfinished one is checked likewise)
         results = json.loads(finished.read_text())
-        if results.get("config") != json.loads(json.dumps(config.to_json())):
-            raise InputError(finished, "config", "holds a run with other settings (trials, cycles, seed or policy); "
-                             "choose another --out")
+        check_same_run(results.get("config"), config, finished, "the finished run kept here")
         return results
     executor = make_executor(spec.executor, scene)
     bar = tqdm(total=trials * (cycles + 1), desc=f"{group.name}: {spec.label}", unit="cycle", disable=quiet,
@@ -102,7 +101,7 @@ def _run_one(group: Group, spec: RunSpec, run_dir: Path, trials: int, seed: int,
     try:
         return run_experiment(config, pool, make_gen or make_generator(generator, scene), executor,
                               run_dir, resume=(run_dir / "config.json").exists(), n_jobs=jobs,
-                              progress=bar.update, scheduler=scheduler, make_policy=make_policy)
+                              progress=bar.update, scheduler=scheduler, make_policy=make_policy, scene=scene)
     finally:
         bar.close()
 
@@ -218,13 +217,13 @@ def _cmd(args: argparse.Namespace) -> int:
     trials = getattr(args, "trials", sizes["trials"])
     robot_trials = getattr(args, "robot_trials", sizes["robot_trials"])
     out = Path(args.out)
-    if trials < 1 or robot_trials < 1 or args.cycles < 0 or args.jobs == 0:
-        raise InputError("options", None, "--trials and --robot-trials must be at least 1, --cycles non-negative, "
-                         "--jobs non-zero")
+    if trials < 1 or robot_trials < 1 or args.cycles < 0:
+        raise InputError("options", None, "--trials and --robot-trials must be at least 1, --cycles non-negative")
+    jobs = jobs_from_args(args, args.scheduler)
     started = time.monotonic()
     for group in groups:
         n = robot_trials if GROUPS[group].robot else trials
-        rows = run_group(group, out, n, args.seed, args.cycles, args.jobs, args.resume, args.quiet, args.scheduler)
+        rows = run_group(group, out, n, args.seed, args.cycles, jobs, args.resume, args.quiet, args.scheduler)
         print(f"\n{GROUPS[group].title} ({n} trials)\n{comparison_table(rows)}")
     print(f"\nreport: {_write_report(out)} ({(time.monotonic() - started) / 60:.1f} min)")
     return 0
@@ -245,7 +244,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="every group, with fewer trials: a check that the whole pipeline runs, not a result")
     p.add_argument("--cycles", type=int, default=5, help="feedback cycles per trial")
     p.add_argument("--seed", type=int, default=0, help="seed of every random draw")
-    p.add_argument("--jobs", type=int, default=1, help="trials in parallel (joblib)")
+    add_jobs_options(p)
     p.add_argument("--scheduler", metavar="ADDRESS", default=None, help="run trials on this Dask scheduler (tcp://host:port; unset: --jobs on this machine)")
     p.add_argument("--resume", action="store_true", help="reuse finished runs and continue unfinished ones")
     p.add_argument("--quiet", action="store_true", help="no progress bars")

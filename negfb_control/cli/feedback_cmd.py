@@ -15,6 +15,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from negfb_control.cli.help import DefaultsHelpFormatter
+from negfb_control.cli.jobs import add_jobs_options, jobs_from_args
 from negfb_control.cli.wiring import EXECUTORS, GENERATORS, JUDGES, TASKS
 from negfb_control.errors import InputError
 from negfb_control.gmr import READOUTS
@@ -99,7 +100,7 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--judge", choices=JUDGES, default="auto",
                    help="who decides success: Drake's contacts, or a person shown each run's replay "
                         "(who may also name the part that failed); human needs --executor drake")
-    g.add_argument("--jobs", type=int, default=1, metavar="J", help="trials run in parallel (joblib)")
+    add_jobs_options(g)
     g.add_argument("--scheduler", metavar="ADDRESS", default=None,
                    help="run the trials on this Dask distributed scheduler (tcp://host:port) instead of here (unset: --jobs on this machine)")
     g.add_argument("--out", metavar="DIR", default=None, help="write results.json, cycles.jsonl and states here (unset: print the table only, nothing is written)")
@@ -148,12 +149,13 @@ def _cmd(args: argparse.Namespace) -> int:
     try:
         config = ExperimentConfig(method=args.method, n_demos=args.n_demos, cycles=args.cycles, trials=args.trials,
                                   seed=args.seed, task=task, generator=args.generator, executor=args.executor,
-                                  policy=policy_config, sample=sample_config_from_args(args))
+                                  judge=args.judge, policy=policy_config, sample=sample_config_from_args(args))
     except ValueError as exc:
         raise InputError("options", None, str(exc)) from None
     if args.n_demos > len(pool):
         raise InputError(args.demos or task, None, f"holds {len(pool)} demonstrations, fewer than --n-demos {args.n_demos}")
     out = Path(args.out) if args.out else None
+    jobs = jobs_from_args(args, args.scheduler)
     if args.judge == "human" and (args.jobs != 1 or args.scheduler):
         raise InputError("--judge", None, "a person judges one run at a time: use --jobs 1 and no --scheduler")
     make_gen = make_generator(args.generator, scene, config.sample)
@@ -161,8 +163,8 @@ def _cmd(args: argparse.Namespace) -> int:
     bar = tqdm(total=config.trials * (config.cycles + 1), desc=f"{task} {args.method}", unit="cycle",
                disable=args.quiet, file=sys.stderr)
     try:
-        results = run_experiment(config, pool, make_gen, make_exe, out, resume=args.resume, n_jobs=args.jobs,
-                                 progress=bar.update, scheduler=args.scheduler)
+        results = run_experiment(config, pool, make_gen, make_exe, out, resume=args.resume, n_jobs=jobs,
+                                 progress=bar.update, scheduler=args.scheduler, scene=scene)
     finally:
         bar.close()
     print(f"{task}: method {args.method}, selection {args.selection}, {args.n_demos} demos, "
