@@ -232,10 +232,13 @@ def _run_experiment(config: ExperimentConfig, pool: DemoSet, make_generator: Cal
     if out is not None:
         out = Path(out)
         if resume:
+            # a truncated or edited config.json is a named error, not a traceback
+            from negfb_control.io import read_json
+
             saved = out / "config.json"
             if not saved.is_file():
                 raise InputError(out, None, "nothing to resume: no config.json in this folder")
-            if json.loads(saved.read_text()) != json.loads(json.dumps(config.to_json())):
+            if read_json(saved, "the run's settings") != json.loads(json.dumps(config.to_json())):
                 raise InputError(saved, None, "the settings differ from the run being resumed")
             _rebuild_log(out, config)
         else:

@@ -1,5 +1,8 @@
 """Atomic file writes and JSON helpers: a reader never sees a half-written file.
 
+:func:`read_json` reads back what the writers wrote, refusing a truncated or hand-edited
+file with an :class:`negfb_control.errors.InputError` naming it.
+
 Confinement: every file a run writes goes inside its output folder. The write helpers take
 ``root`` (the output folder); without it they use the folder of the innermost
 :func:`output_root` block, which the command line opens around every command that has an
@@ -25,7 +28,7 @@ import numpy as np
 
 from negfb_control.errors import InputError
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_write_json", "append_jsonl", "to_jsonable",
+__all__ = ["read_json", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "append_jsonl", "to_jsonable",
            "confined", "output_root", "check_no_escaping_links", "OUTPUT_ROOT_ENV"]
 
 #: The environment variable holding the active output folder (set by :func:`output_root`).
@@ -115,6 +118,39 @@ def atomic_write_bytes(path: str | Path, data: bytes, root: str | Path | None = 
 def atomic_write_text(path: str | Path, text: str, root: str | Path | None = None) -> None:
     """:func:`atomic_write_bytes` of ``text`` in UTF-8."""
     atomic_write_bytes(path, text.encode("utf-8"), root)
+
+
+def read_json(path: str | Path, what: str, kind: type = dict) -> Any:
+    """Read a JSON file the program wrote earlier (a run's ``config.json``, ``results.json``).
+
+    Such a file may since have been truncated or edited by hand, so anything but valid
+    UTF-8 JSON holding a ``kind`` (default: an object) is an ``InputError`` naming the file
+    and ``what`` it should hold, never a traceback.
+
+    Parameters
+    ----------
+    path
+        The file.
+    what
+        What it holds, for the message ("the run's settings").
+    kind
+        The type the top-level value must have (``dict`` or ``list``).
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise InputError(path, None, f"not UTF-8 text (should hold {what})") from None
+    except OSError as exc:
+        raise InputError(path, None, f"cannot be read ({exc.strerror}; should hold {what})") from None
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError(path, None, f"not valid JSON (truncated or edited?): {exc.msg} at line {exc.lineno} "
+                         f"column {exc.colno}; should hold {what}") from None
+    if not isinstance(value, kind):
+        raise InputError(path, None, f"holds a JSON {type(value).__name__}, not the {kind.__name__} of {what}")
+    return value
 
 
 def to_jsonable(obj: Any) -> Any:

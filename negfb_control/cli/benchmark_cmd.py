@@ -24,6 +24,8 @@ from typing import Any
 
 import numpy as np
 
+from negfb_control.cli.checks import check_grid_budget
+
 # the feedback command's option helpers (the one place they are imported from)
 from negfb_control.cli.feedback_cmd import (
     add_policy_options,
@@ -34,6 +36,8 @@ from negfb_control.cli.feedback_cmd import (
 from negfb_control.cli.help import DefaultsHelpFormatter
 from negfb_control.cli.wiring import EXECUTORS, GENERATORS
 from negfb_control.errors import InputError
+from negfb_control.io import read_json
+from negfb_control.policies import PolicyConfig
 
 __all__ = ["register", "summarise_kind", "format_benchmark_table", "plot_benchmark"]
 
@@ -92,7 +96,7 @@ def _run_scene(case: Any, args: argparse.Namespace, out: Path, bar: Any) -> dict
         write_case(case, run_dir)
     finished = run_dir / "results.json"
     if finished.exists():
-        results = json.loads(finished.read_text())
+        results = read_json(finished, "a finished run's results")
         if results.get("config") != json.loads(json.dumps(config.to_json())):
             raise InputError(finished, "config", "holds a run with other settings; choose another --out")
         bar.update(args.trials * (args.cycles + 1))
@@ -266,6 +270,8 @@ def _cmd(args: argparse.Namespace) -> int:
         return _write_only(args, kinds, seeds)
     if args.out is None:
         raise InputError("--out", None, "needs a folder for the runs (or --write DIR to only write the scenes)")
+    d, dim = PolicyConfig(), 2 if set(kinds) == {"point2d"} else 3
+    check_grid_budget(args.cells if args.cells is not None else d.cells_for(dim), args.mask_cells, d.n_steps, dim)
     if args.executor == "drake" and any(k != "franka" for k in kinds):
         raise InputError("--executor", None, "the drake executor runs the Franka only; use --kind franka or --executor check")
     out = Path(args.out)

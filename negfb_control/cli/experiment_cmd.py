@@ -39,6 +39,7 @@ from negfb_control.cli.paper_catalogue import (
     run_name,
 )
 from negfb_control.errors import InputError
+from negfb_control.io import read_json
 
 __all__ = ["register", "run_group", "RunFolders", "paper_section", "efficiency_section"]
 
@@ -52,7 +53,7 @@ class RunFolders:
     def results(self, group: str, label: str) -> dict[str, Any] | None:
         """Read the run's ``results.json``; None if it has not finished."""
         path = self.out / group / run_name(label) / "results.json"
-        return json.loads(path.read_text()) if path.exists() else None
+        return read_json(path, "a finished run's results") if path.exists() else None
 
     def cycles(self, group: str, label: str) -> list[dict[str, Any]]:
         """Read the run's cycle records (``cycles.jsonl``); empty if there are none."""
@@ -91,7 +92,7 @@ def _run_one(group: Group, spec: RunSpec, run_dir: Path, trials: int, seed: int,
                               seed=seed, task=spec.task, generator=generator, executor=spec.executor,
                               policy=policy)
     if finished.exists():  # reused only if it is this run (a resumed unfinished one is checked likewise)
-        results = json.loads(finished.read_text())
+        results = read_json(finished, "a finished run's results")
         if results.get("config") != json.loads(json.dumps(config.to_json())):
             raise InputError(finished, "config", "holds a run with other settings (trials, cycles, seed or policy); "
                              "choose another --out")
