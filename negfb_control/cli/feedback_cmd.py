@@ -14,6 +14,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
+from negfb_control.cli.checks import check_grid_budget
 from negfb_control.cli.help import DefaultsHelpFormatter
 from negfb_control.cli.wiring import EXECUTORS, GENERATORS, JUDGES, TASKS
 from negfb_control.errors import InputError
@@ -140,11 +141,15 @@ def _cmd(args: argparse.Namespace) -> int:
 
     from negfb_control.cli.wiring import load_task, make_executor, make_generator
     from negfb_control.experiment import ExperimentConfig, format_table, run_experiment
+    from sims.judge import check_stdin_open
 
     if args.resume and args.out is None:
         raise InputError("--resume", None, "needs --out DIR, the run to continue")
+    if args.judge == "human":
+        check_stdin_open("--judge human")
     scene, pool, task = load_task(args.task, args.scene, args.demos, args.seed)
     policy_config = policy_config_from_args(args, scene)
+    check_grid_budget(policy_config.cells_for(scene.dim), policy_config.mask_cells, policy_config.n_steps, scene.dim)
     try:
         config = ExperimentConfig(method=args.method, n_demos=args.n_demos, cycles=args.cycles, trials=args.trials,
                                   seed=args.seed, task=task, generator=args.generator, executor=args.executor,

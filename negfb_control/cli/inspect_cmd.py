@@ -65,8 +65,21 @@ def _cmd(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.suffix.lower() != ".png":
         raise InputError(out, None, "the plot must be a .png file")
+    if args.components < 1:
+        raise InputError("--components", None, f"must be at least 1, got {args.components}")
+    if not 0.0 < args.valley <= 1.0:
+        raise InputError("--valley", None, f"is a fraction in (0, 1], got {args.valley}")
+    if args.separation < 0.0:
+        raise InputError("--separation", None, f"must be non-negative, got {args.separation}")
+    try:
+        config = PolicyConfig(n_components=args.components, threshold=args.threshold)
+    except ValueError as exc:
+        raise InputError("options", None, str(exc)) from None
     scene, demos, task = load_task(args.task, args.scene, args.demos, args.seed)
-    policy = build_policy("none", demos, PolicyConfig(n_components=args.components, threshold=args.threshold), 0)
+    try:
+        policy = build_policy("none", demos, config, 0)
+    except ValueError as exc:  # e.g. more components than samples
+        raise InputError(args.demos or task, None, f"cannot fit {args.components} components: {exc}") from None
     t = np.linspace(0, 1, 200)
     profile = ambiguity_profile(policy.positive.gmm, t)
     extent = np.ptp(np.vstack([d.x for d in demos.demos]), axis=0).max()
