@@ -11,8 +11,16 @@ of the planned trajectory. The person's verdict replaces the automatic one:
   (start, stop)`` (sample indices ``[start, stop)`` of ``plan.trajectory``) for the
   ``manual`` selection (``policy.add_failure(trajectory, manual_range)``).
 
-The automatic verdict stays in ``details["auto_status"]``. Public API:
-:class:`HumanJudgeExecutor`, :func:`make_judged_executor`, :func:`parse_phase_range`.
+The automatic verdict stays in ``details["auto_status"]``.
+
+With no one to answer (standard input closed, or at its end), the run stops with an
+:class:`negfb_control.errors.InputError` rather than record a verdict: an outcome nobody
+gave would enter the run's data as a person's judgement. :func:`check_stdin_open` refuses
+a closed standard input before a run starts; reaching its end mid-run stops after the
+last completed cycle, which is kept (``--resume`` continues from it).
+
+Public API: :class:`HumanJudgeExecutor`, :func:`make_judged_executor`,
+:func:`parse_phase_range`, :func:`check_stdin_open`.
 """
 
 from __future__ import annotations
@@ -26,7 +34,7 @@ from typing import Any
 from negfb_control.interfaces import Executor, Outcome, Plan
 from negfb_control.scene import Scene
 
-__all__ = ["HumanJudgeExecutor", "make_judged_executor", "parse_phase_range", "JUDGES"]
+__all__ = ["HumanJudgeExecutor", "make_judged_executor", "parse_phase_range", "check_stdin_open", "JUDGES"]
 
 JUDGES = ("auto", "human")
 
@@ -53,6 +61,24 @@ def parse_phase_range(text: str, n_samples: int) -> tuple[int, int] | None:
     return start, max(stop, start + 1)
 
 
+def check_stdin_open(option: str = "--judge human") -> None:
+    """Refuse (``InputError``) to start a human-judged run when standard input is closed."""
+    import sys
+
+    from negfb_control.errors import InputError
+
+    if sys.stdin is None or sys.stdin.closed:
+        raise InputError(option, None, "asks a person for each verdict, but standard input is closed; "
+                         "run it at a terminal, or use --judge auto")
+
+
+def _no_answer(question: str) -> Exception:
+    from negfb_control.errors import InputError
+
+    return InputError("--judge human", None, f"standard input ended while asking {question.strip()!r}: no one "
+                      "to judge the run; completed cycles are kept, resume with --resume at a terminal")
+
+
 @dataclass
 class HumanJudgeExecutor:
     """Ask a person for the verdict on each run of ``inner`` (see the module docstring)."""
@@ -72,6 +98,12 @@ class HumanJudgeExecutor:
         html = Path(rec).with_suffix(".html")
         replay(load_recording(rec), html, **self.replay_kwargs)
         return html.resolve().as_uri()
+
+    def _ask(self, question: str) -> str:
+        try:
+            return self.ask(question)
+        except EOFError:
+            raise _no_answer(question) from None
 
     def execute(self, plan: Plan) -> Outcome:
         """Run ``plan`` on the inner executor, then ask the person for the verdict.
@@ -98,7 +130,7 @@ class HumanJudgeExecutor:
         link = self._link(auto)
         self.say(f"run finished (automatic verdict: {auto.status}); replay: {link or 'no recording'}")
         while True:
-            answer = self.ask("Did the run succeed? [y/n] ").strip().lower()
+            answer = self._ask("Did the run succeed? [y/n] ").strip().lower()
             if answer in ("y", "yes", "n", "no"):
                 break
             self.say("please answer y or n")
@@ -109,7 +141,7 @@ class HumanJudgeExecutor:
         where = dict(auto.where, judge="human")
         manual: tuple[int, int] | None = None
         while n > 1:
-            text = self.ask("Which part failed? phase range a-b in [0, 1], blank to let the selection choose: ")
+            text = self._ask("Which part failed? phase range a-b in [0, 1], blank to let the selection choose: ")
             try:
                 manual = parse_phase_range(text, n)
             except ValueError as exc:

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import io
 import json
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -28,7 +29,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["Recording", "save_recording", "load_recording", "find_recordings", "replay", "ReplayResult",
+__all__ = ["Recording", "save_recording", "load_recording", "find_recordings", "read_cycle_log", "replay", "ReplayResult",
            "make_meshcat", "CAMERA_POSITION", "CAMERA_TARGET", "RECORDING_VERSION"]
 
 RECORDING_VERSION = 1
@@ -83,38 +84,98 @@ def save_recording(rec: Recording, path: str | Path) -> Path:
 
 
 def load_recording(path: str | Path) -> Recording:
-    """Read a recording written by :func:`save_recording` (never unpickles)."""
-    with np.load(Path(path), allow_pickle=False) as z:
-        meta = json.loads(bytes(z["meta"]).decode())
-        if meta.get("version") != RECORDING_VERSION:
-            raise ValueError(f"{path}: recording version {meta.get('version')}, expected {RECORDING_VERSION}")
-        return Recording(**{k: z[k] for k in _ARRAYS}, scene=meta["scene"], outcome=meta["outcome"])
+    """Read a recording written by :func:`save_recording` (never unpickles).
+
+    Raises
+    ------
+    ValueError
+        If it is not such a recording (a bad archive, missing arrays, or metadata that is
+        not the JSON object :func:`save_recording` writes).
+    """
+    import zipfile
+
+    try:
+        with np.load(Path(path), allow_pickle=False) as z:
+            meta = json.loads(bytes(z["meta"]).decode())
+            if not isinstance(meta, dict) or not isinstance(meta.get("outcome", {}), dict):
+                raise ValueError("its metadata is not a JSON object with an outcome object")
+            if meta.get("version") != RECORDING_VERSION:
+                raise ValueError(f"{path}: recording version {meta.get('version')}, expected {RECORDING_VERSION}")
+            return Recording(**{k: z[k] for k in _ARRAYS}, scene=str(meta.get("scene", "")),
+                             outcome=meta.get("outcome", {}))
+    except (KeyError, OSError, EOFError, UnicodeDecodeError, zipfile.BadZipFile) as exc:
+        raise ValueError(f"{path}: not a recording ({exc})") from None
 
 
-def find_recordings(run: str | Path, trial: int | None = None) -> list[tuple[dict[str, Any], Path]]:
+def read_cycle_log(log: str | Path, warn: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
+    """The records of a run's ``cycles.jsonl``, tolerating the half-written last line a kill leaves.
+
+    ``append_jsonl`` writes one line per completed cycle and fsyncs it, so a run killed
+    mid-write can end in a partial line. That line is skipped, with ``warn`` told which
+    (default: a ``RuntimeWarning``): the records before it are whole, and the cycle it
+    was writing is still in the trial's state, which ``--resume`` rebuilds the log from.
+    Any other line that is not a JSON object is corruption, not a kill: refused.
+
+    Raises
+    ------
+    ValueError
+        Naming the line, for a malformed line other than the last.
+    """
+    log = Path(log)
+    raw = log.read_bytes()
+    lines = raw.split(b"\n")
+    records = []
+    for k, line in enumerate(lines, start=1):
+        if not line.strip():
+            continue
+        try:
+            rec = json.loads(line.decode("utf-8"))
+            if not isinstance(rec, dict):
+                raise ValueError(f"a JSON {type(rec).__name__}, not an object")
+        except (ValueError, UnicodeDecodeError) as exc:
+            last = all(not rest.strip() for rest in lines[k:])
+            if last and not raw.endswith(b"\n"):
+                message = f"{log}: line {k} is half-written (the run was stopped mid-write); skipped"
+                if warn is None:
+                    import warnings
+
+                    warnings.warn(message, RuntimeWarning, stacklevel=2)
+                else:
+                    warn(message)
+                continue
+            raise ValueError(f"{log}: line {k} is not a cycle record ({exc})") from None
+        records.append(rec)
+    return records
+
+
+def find_recordings(run: str | Path, trial: int | None = None,
+                    warn: Callable[[str], None] | None = None) -> list[tuple[dict[str, Any], Path]]:
     """The records of a run folder (``cycles.jsonl``) that reference a recording, with its path.
 
     The path is as recorded (absolute, or relative to the run folder) or, failing that,
     in the run's ``recordings`` folder; records come in file order, optionally only one
-    trial's, and a record whose file is found nowhere is left out.
+    trial's, and a record whose file is found nowhere is left out. A half-written last
+    line is skipped (see :func:`read_cycle_log`; ``warn`` is told).
 
     Raises
     ------
     FileNotFoundError
         If ``run`` holds no ``cycles.jsonl``.
+    ValueError
+        If a line of it, other than a half-written last one, is not a cycle record.
     """
     run = Path(run)
     out = []
     log = run / "cycles.jsonl"
     if not log.is_file():
         raise FileNotFoundError(f"{run}: no cycles.jsonl (not a run folder)")
-    for line in log.read_text().splitlines():
-        if not line.strip():
+    for k, rec in enumerate(read_cycle_log(log, warn), start=1):
+        details = rec.get("details") or {}
+        path = details.get("recording") if isinstance(details, dict) else None
+        if not isinstance(path, str) or not path or (trial is not None and rec.get("trial") != trial):
             continue
-        rec = json.loads(line)
-        path = (rec.get("details") or {}).get("recording")
-        if not path or (trial is not None and rec.get("trial") != trial):
-            continue
+        if not all(isinstance(rec.get(key, 0), int) for key in ("trial", "cycle")):
+            raise ValueError(f"{log}: record {k} has a trial or cycle that is not an integer")
         p = Path(path)
         for cand in (p, run / p, run / "recordings" / p.name):
             if cand.is_file():
@@ -129,13 +190,16 @@ def make_meshcat(port: int | None = 0) -> Any:
     Raises
     ------
     negfb_control.errors.InputError
-        If it cannot listen on ``port`` (Drake 1.51 raises a ``RuntimeError`` that names no
+        If ``port`` is outside 0..65535 (checked before Drake is touched), or it cannot
+        listen on ``port`` (Drake 1.51 raises a ``RuntimeError`` that names no
         port, "Meshcat failed to open a websocket port."): the message names the port, and
         says whether another program holds it.
     """
-    from pydrake.geometry import Meshcat, MeshcatParams
-
     from negfb_control.errors import InputError
+
+    if port is not None and not 0 <= int(port) <= 65535:  # before Drake, which aborts on -1 and wraps 70000
+        raise InputError("meshcat", None, f"port must be in 1..65535, or 0 for any free one; got {port}")
+    from pydrake.geometry import Meshcat, MeshcatParams
 
     params = MeshcatParams()
     params.host = "localhost"

@@ -4,17 +4,24 @@
     negfb replay runs/franka/recordings/drake_123_00004_ab12cd34ef.npz
 
 ``RUN`` is a run folder (its ``cycles.jsonl`` names the recordings the Drake executor
-wrote, ``details.recording``) or one recording (``.npz``). The meshcat server listens on
-localhost only; its URL is printed.
+wrote, ``details.recording``) or one recording (``.npz``). A half-written last line of
+``cycles.jsonl`` (a run killed mid-write) is skipped with a warning naming it; any other
+malformed line is refused. The meshcat server listens on localhost only; its URL is
+printed. ``--port`` is 1..65535, or 0 for any free port, checked before Drake starts.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from negfb_control.errors import InputError
+
+if TYPE_CHECKING:
+    from sims.replay import Recording
 
 __all__ = ["register", "run"]
 
@@ -28,32 +35,43 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--cycle", type=int, default=None, help="which cycle of the trial (default: its last recorded)")
     p.add_argument("--html", metavar="FILE", default=None,
                    help="where to write the HTML replay (default: beside RUN, replay_trial<T>_cycle<C>.html)")
-    p.add_argument("--port", type=int, default=0, help="meshcat port on localhost (default 0: a free one)")
+    p.add_argument("--port", type=int, default=0, help="meshcat port on localhost, 1..65535 (default 0: a free one)")
     p.add_argument("--serve", type=float, default=0.0, metavar="SECONDS",
                    help="keep the meshcat server up this long after drawing (default 0; -1: until interrupted)")
     p.set_defaults(func=run)
 
 
+def _load(path: Path) -> Recording:
+    from sims.replay import load_recording
+
+    try:
+        return load_recording(path)
+    except ValueError as exc:
+        raise InputError(path, None, f"not a recording ({str(exc).removeprefix(f'{path}: ')})") from None
+
+
 def run(args: argparse.Namespace) -> int:
     """Replay the run or recording ``args.run`` names (see the module); return the exit status."""
-    from sims.replay import find_recordings, load_recording, replay
+    from negfb_control.cli.checks import check_port
+
+    check_port(args.port)
+    from sims.replay import find_recordings, replay
 
     path = Path(args.run)
     if path.is_file():
         if path.suffix != ".npz":
             raise InputError(path, None, "a recording is an .npz file written by the drake executor")
-        try:
-            rec = load_recording(path)
-        except (ValueError, KeyError, OSError) as exc:
-            raise InputError(path, None, f"not a recording ({exc})") from None
+        rec = _load(path)
         failed = []
         html = Path(args.html) if args.html else path.with_suffix(".html")
         label = path.name
     elif path.is_dir():
         try:
-            entries = find_recordings(path)
+            entries = find_recordings(path, warn=lambda message: print(f"negfb: warning: {message}", file=sys.stderr))
         except FileNotFoundError as exc:
             raise InputError(path, None, str(exc)) from None
+        except ValueError as exc:
+            raise InputError(path / "cycles.jsonl", None, str(exc).removeprefix(f"{path / 'cycles.jsonl'}: ")) from None
         if not entries:
             raise InputError(path, None, "no recordings in this run (run with --executor drake and a recording folder)")
         trial = args.trial if args.trial is not None else int(entries[0][0].get("trial", 0))
@@ -68,8 +86,8 @@ def run(args: argparse.Namespace) -> int:
                 cycles = sorted({int(r.get("cycle", -1)) for r, _ in mine})
                 raise InputError("--cycle", None, f"trial {trial} has recordings for cycles {cycles}, not {args.cycle}")
             chosen = match[0]
-        rec = load_recording(chosen[1])
-        failed = [load_recording(p) for r, p in mine if p != chosen[1] and not r.get("success", False)]
+        rec = _load(chosen[1])
+        failed = [_load(p) for r, p in mine if p != chosen[1] and not r.get("success", False)]
         cycle = int(chosen[0].get("cycle", 0))
         html = Path(args.html) if args.html else path / f"replay_trial{trial}_cycle{cycle}.html"
         label = f"trial {trial}, cycle {cycle}"
