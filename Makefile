@@ -35,6 +35,7 @@ bench: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m benchmarks.bench_franka --out docs/bench-franka.json
 	MPLBACKEND=Agg $(BIN)/python -m benchmarks.bench_planners --out docs/bench-planners.json
 	MPLBACKEND=Agg $(BIN)/python -m benchmarks.bench_sims --out docs/bench-sims.json
+	MPLBACKEND=Agg $(BIN)/python -m benchmarks.bench_load --out docs/bench-load.json
 
 # Every experiment of the paper into runs/paper (finished runs are reused), then its report
 # and plots copied to docs/ (paper-report.md, figures/GROUP.png), as the README shows them.
