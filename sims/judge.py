@@ -123,6 +123,11 @@ class HumanJudgeExecutor:
         -------
         Outcome
             The person's verdict; ``details`` keep the automatic status (``auto_status``).
+
+        Raises
+        ------
+        negfb_control.errors.InputError
+            If standard input ends before the person answers (no verdict is invented).
         """
         auto = self.inner.execute(plan)
         if auto.status in ("generator_failed", "execution_failed") and "recording" not in auto.details:
