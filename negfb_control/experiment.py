@@ -56,6 +56,7 @@ from negfb_control.io import (
     atomic_write_json,
     atomic_write_text,
     output_root,
+    read_json,
     to_jsonable,
 )
 from negfb_control.persist import LEARNERS, load_policy, save_policy
@@ -432,11 +433,7 @@ def _check_resume(out: Path, config: ExperimentConfig) -> list[str]:
     saved = out / "config.json"
     if not saved.is_file():
         raise InputError(out, None, "nothing to resume: no config.json in this folder")
-    try:
-        settings = json.loads(saved.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(saved, None, f"not readable JSON ({exc})") from None
-    check_same_run(settings, config, saved)
+    check_same_run(read_json(saved, "the run's settings"), config, saved)
     run_id = run_sha256(config)
     states = {_state_path(out, trial).name: trial for trial in range(config.trials)}
     records: dict[int, list[dict[str, Any]]] = {}

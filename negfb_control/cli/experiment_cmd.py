@@ -40,6 +40,7 @@ from negfb_control.cli.paper_catalogue import (
     run_name,
 )
 from negfb_control.errors import InputError
+from negfb_control.io import read_json
 
 __all__ = ["register", "run_group", "RunFolders", "paper_section", "efficiency_section"]
 
@@ -53,7 +54,7 @@ class RunFolders:
     def results(self, group: str, label: str) -> dict[str, Any] | None:
         """Read the run's ``results.json``; None if it has not finished."""
         path = self.out / group / run_name(label) / "results.json"
-        return json.loads(path.read_text()) if path.exists() else None
+        return read_json(path, "a finished run's results") if path.exists() else None
 
     def cycles(self, group: str, label: str) -> list[dict[str, Any]]:
         """Read the run's cycle records (``cycles.jsonl``); empty if there are none."""
@@ -92,7 +93,7 @@ def _run_one(group: Group, spec: RunSpec, run_dir: Path, trials: int, seed: int,
                               seed=seed, task=spec.task, generator=generator, executor=spec.executor,
                               policy=policy).identified(pool, scene)
     if finished.exists():  # reused only if it is this run (a resumed unfinished one is checked likewise)
-        results = json.loads(finished.read_text())
+        results = read_json(finished, "a finished run's results")
         check_same_run(results.get("config"), config, finished, "the finished run kept here")
         return results
     executor = make_executor(spec.executor, scene)
