@@ -272,7 +272,9 @@ def _cmd(args: argparse.Namespace) -> int:
     if args.out is None:
         raise InputError("--out", None, "needs a folder for the runs (or --write DIR to only write the scenes)")
     d, dim = PolicyConfig(), 2 if set(kinds) == {"point2d"} else 3
-    check_grid_budget(args.cells if args.cells is not None else d.cells_for(dim), args.mask_cells, d.n_steps, dim)
+    # generated scenes have no [policy] table: the options given, else the defaults
+    check_grid_budget(args.cells if args.cells is not None else d.cells_for(dim),
+                      args.mask_cells if args.mask_cells is not None else d.mask_cells, d.n_steps, dim)
     if args.executor == "drake" and any(k != "franka" for k in kinds):
         raise InputError("--executor", None, "the drake executor runs the Franka only; use --kind franka or --executor check")
     out = Path(args.out)
