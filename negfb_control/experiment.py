@@ -295,13 +295,18 @@ def _run_trial(trial: int, config: ExperimentConfig, pool: DemoSet, make_generat
 
 
 def summarise(config: ExperimentConfig, per_trial: list[list[dict[str, Any]]]) -> dict[str, Any]:
-    """success_rate[c] with its 95 % Wilson interval, solved_by[c] and outcome counts per cycle."""
+    """success_rate[c] with its 95 % Wilson interval, solved_by[c], outcome counts per cycle, and
+    ``plans``: the generator's status over all cycles (``ok``, or IPOPT's word for a solve
+    that did not converge, or an error), so a table can say how many solves failed."""
     n_cycles = config.cycles + 1
     success = np.array([[r["success"] for r in recs] for recs in per_trial], dtype=bool)
-    statuses = [{} for _ in range(n_cycles)]
+    statuses: list[dict[str, int]] = [{} for _ in range(n_cycles)]
+    plans: dict[str, int] = {}  # the generator's word on every plan: "ok", or why there is none
     for recs in per_trial:
         for r in recs:
             statuses[r["cycle"]][r["outcome"]] = statuses[r["cycle"]].get(r["outcome"], 0) + 1
+            status = str(r.get("generator", {}).get("status", "ok"))
+            plans[status] = plans.get(status, 0) + 1
     solved = np.logical_or.accumulate(success, axis=1)
     n = len(per_trial)
     return {"config": config.to_json(), "n_trials": n,
@@ -309,6 +314,7 @@ def summarise(config: ExperimentConfig, per_trial: list[list[dict[str, Any]]]) -
             "success_interval": [[round(v, 6) for v in wilson_interval(int(k), n)] for k in success.sum(axis=0)],
             "solved_by": solved.mean(axis=0).round(6).tolist(),
             "outcomes": statuses,
+            "plans": dict(sorted(plans.items())),
             "policy_bytes_final": int(np.median([recs[-1]["policy_bytes"] for recs in per_trial]))}
 
 

@@ -67,10 +67,11 @@ class OptimiseConfig:
     where it builds in about 1 s and solves about 5x faster; for the point robot it builds
     slower and solves no faster). Built solvers are cached by structure. unconverged: what
     a solve that ends without converging (IPOPT's ``Maximum_Iterations_Exceeded``,
-    ``Restoration_Failed``, ...) hands the loop: ``"execute"`` (default) its last iterate,
-    which the executor judges and a failure of which feeds back as usual; ``"discard"``
-    no path, so the loop records ``generator_failed`` with IPOPT's status and learns
-    nothing (a solver that gave up says nothing about where the policy is wrong).
+    ``Restoration_Failed``, ...) hands the loop: ``"discard"`` (default) no path, so the
+    loop records ``generator_failed`` with IPOPT's status and learns nothing (a solver that
+    gave up says nothing about where the policy is wrong, and a path that was not optimised
+    is never scored as an optimised one); ``"execute"`` its last iterate, which the executor
+    judges and a failure of which feeds back as usual.
     """
 
     n_knots: int | None = None
@@ -84,7 +85,7 @@ class OptimiseConfig:
     accept_acceptable: bool = True
     warm_start: bool = False
     expand: bool | None = None
-    unconverged: str = "execute"
+    unconverged: str = "discard"
 
     def __post_init__(self) -> None:
         checks = [

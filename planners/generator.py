@@ -12,12 +12,11 @@ The route goes one way: the generator takes the policy's frozen view
 (``policy.view()``), draws an initial guess with ``negfb_control.sampling.SampleGenerator``
 and the cycle's ``rng`` (so the optimiser explores the policy's modes as the sampler
 does), hands the view and the guess to the problem, which builds its cost from the view
-and solves, and then decides what it hands on. A solve that does not converge still
-hands on its last iterate, with IPOPT's status in ``Plan.status`` (the executor judges
-it, and a failure feeds back as usual), unless ``OptimiseConfig.unconverged="discard"``;
-a discarded solve and a path with NaN give ``trajectory=None`` (the loop records
-``generator_failed`` with the status, and learns nothing). Nothing raises out of
-``generate``.
+and solves, and then decides what it hands on. A solve that does not converge, an
+exception and a path with NaN give ``trajectory=None`` with IPOPT's status (or the
+error) in ``Plan.status``: the loop records ``generator_failed`` and learns nothing.
+``OptimiseConfig(unconverged="execute")`` hands on an unconverged solve's last iterate
+instead, for the executor to judge. Nothing raises out of ``generate``.
 
 The optimiser never sees the obstacles: only the policy (demonstrations and failures).
 """

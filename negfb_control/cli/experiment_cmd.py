@@ -141,9 +141,29 @@ def run_group(group: str, out: Path, trials: int, seed: int, cycles: int, jobs: 
             for spec in g.runs]
     table = comparison_table(rows)
     atomic_write_text(out / group / "table.md", f"## {g.title}\n\nsuccess rate (%) per feedback cycle, "
-                      f"{trials} trials, seed {seed}\n\n{table}\n")
+                      f"{trials} trials, seed {seed}\n\n{table}\n{plans_note(rows)}")
     plot_success(rows, out / group / "success.png", g.title)
     return rows
+
+
+def plans_note(rows: list[tuple[str, dict[str, Any]]]) -> str:
+    """For a group of ``optimise`` runs, how many solves gave no plan, and why (else "").
+
+    A solve that does not converge, or fails, is ``generator_failed`` (nothing learned);
+    the note says so in numbers, so a success rate is never read as if every cycle had an
+    optimised path.
+    """
+    optimised = [(label, r) for label, r in rows if r["config"].get("generator") == "optimise"]
+    if not optimised:
+        return ""
+    parts = []
+    for label, r in optimised:
+        plans = r.get("plans", {})
+        failed = {status: n for status, n in plans.items() if status != "ok"}
+        why = ", ".join(f"{n} {status}" for status, n in sorted(failed.items()))
+        parts.append(f"{label} {sum(failed.values())} of {sum(plans.values())}" + (f" ({why})" if why else ""))
+    return ("\nSolves without a plan (unconverged or failed; each cycle `generator_failed`, nothing learned): "
+            + "; ".join(parts) + ".\n")
 
 
 def efficiency_section(out: Path) -> str:

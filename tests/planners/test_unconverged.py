@@ -1,7 +1,7 @@
 """IPOPT non-convergence forced on purpose: ``max_iter=1`` ends every solve at
-``Maximum_Iterations_Exceeded``. The status is in the record; with
-``unconverged="discard"`` the cycle is ``generator_failed``, nothing is learned, and the
-loop goes on to its next cycle."""
+``Maximum_Iterations_Exceeded``. The status is in the record; by default
+(``unconverged="discard"``) the cycle is ``generator_failed``, nothing is learned, and the
+loop goes on to its next cycle; with ``unconverged="execute"`` the last iterate is judged."""
 
 from __future__ import annotations
 
@@ -26,19 +26,20 @@ def checker(planar_scene):
     return PointCheckExecutor(planar_scene)
 
 
-def test_an_unconverged_solve_is_executed_by_default_with_its_status_recorded(planar_scene, planar_demos, checker, rng):
+def test_an_unconverged_solve_is_executed_when_asked_with_its_status_recorded(planar_scene, planar_demos, checker,
+                                                                               rng):
     policy = build_policy("poe", planar_demos)
-    gen = make_optimise_generator(planar_scene, OptimiseConfig(max_iter=1))
+    gen = make_optimise_generator(planar_scene, OptimiseConfig(max_iter=1, unconverged="execute"))
     record, plan, outcome = run_cycle(policy, gen, checker, rng, 0)
     assert plan.ok and plan.status == MAX_ITER  # the last iterate, judged by the checker
     assert record.generator["ipopt_status"] == MAX_ITER and record.generator["iterations"] == 1
     assert record.generator["success"] is False and outcome.status != "generator_failed"
 
 
-def test_a_discarded_unconverged_solve_is_generator_failed_and_nothing_is_learned(planar_scene, planar_demos,
-                                                                                 checker, rng):
+def test_an_unconverged_solve_is_generator_failed_by_default_and_nothing_is_learned(planar_scene, planar_demos,
+                                                                                   checker, rng):
     policy = build_policy("poe", planar_demos)
-    gen = make_optimise_generator(planar_scene, OptimiseConfig(max_iter=1, unconverged="discard"))
+    gen = make_optimise_generator(planar_scene, OptimiseConfig(max_iter=1))
     result = learn_until_success(policy, gen, checker, rng, max_cycles=2)
     assert not result.success and [r.cycle for r in result.records] == [0, 1, 2]  # the loop went on
     for r in result.records:
@@ -57,6 +58,10 @@ def test_a_run_records_the_status_in_cycles_jsonl(planar_scene, planar_demos, ch
     results = run_experiment(config, planar_demos, make_gen, lambda: checker, tmp_path)
     assert results["success_rate"] == [0.0, 0.0]
     assert results["outcomes"] == [{"generator_failed": 2}, {"generator_failed": 2}]
+    assert results["plans"] == {MAX_ITER: 4}  # what a table reports as solves without a plan
+    from negfb_control.cli.experiment_cmd import plans_note
+
+    assert "PoE 4 of 4 (4 Maximum_Iterations_Exceeded)" in plans_note([("PoE", results)])
     lines = [json.loads(line) for line in (tmp_path / "cycles.jsonl").read_text().splitlines()]
     assert len(lines) == 4
     assert all(r["outcome"] == "generator_failed" and r["generator"]["ipopt_status"] == MAX_ITER for r in lines)
