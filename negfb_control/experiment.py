@@ -295,9 +295,12 @@ def _run_trial(trial: int, config: ExperimentConfig, pool: DemoSet, make_generat
 
 
 def summarise(config: ExperimentConfig, per_trial: list[list[dict[str, Any]]]) -> dict[str, Any]:
-    """success_rate[c] with its 95 % Wilson interval, solved_by[c], outcome counts per cycle, and
-    ``plans``: the generator's status over all cycles (``ok``, or IPOPT's word for a solve
-    that did not converge, or an error), so a table can say how many solves failed."""
+    """Summarise a run: success per cycle, its interval, outcomes, and the generator's word.
+
+    success_rate[c] with its 95 % Wilson interval, solved_by[c], outcome counts per cycle,
+    and ``plans``: the generator's status over all cycles (``ok``, or IPOPT's word for a
+    solve that did not converge, or an error), so a table can say how many solves failed.
+    """
     n_cycles = config.cycles + 1
     success = np.array([[r["success"] for r in recs] for recs in per_trial], dtype=bool)
     statuses: list[dict[str, int]] = [{} for _ in range(n_cycles)]
