@@ -29,3 +29,12 @@ def test_importing_the_package_is_cheap(package):
     code = f"import sys, {package}; print(sorted(m for m in sys.modules if m.startswith('{package}.')))"
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+@pytest.mark.parametrize("module", ["pydrake.all", "planners.generator", "planners.joint_space", "sims.drake_executor",
+                                    "pinocchio", "casadi", "fcl"])
+def test_the_stack_imports(module):
+    """The stack is fixed: a missing Drake, planner or solver fails the suite instead of skipping it."""
+    import importlib
+
+    importlib.import_module(module)

@@ -50,7 +50,6 @@ def test_obj_meshes_are_the_fcl_hulls(drake_urdf):
 
 @pytest.mark.drake
 def test_drake_parses_it_with_pinocchio_link_poses(drake_urdf, rng):
-    pydrake = pytest.importorskip("pydrake")  # noqa: F841
     import pinocchio as pin
     from pydrake.multibody.parsing import Parser
     from pydrake.multibody.plant import AddMultibodyPlantSceneGraph

@@ -4,9 +4,8 @@ demonstrations, built once per session (tests must not modify them)."""
 from __future__ import annotations
 
 import numpy as np
+import pydrake  # noqa: F401 -- a hard dependency: the suite fails, never skips, without it
 import pytest
-
-pytest.importorskip("pydrake")
 
 
 @pytest.fixture(scope="session")
