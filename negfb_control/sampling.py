@@ -43,7 +43,13 @@ from scipy.ndimage import gaussian_filter, gaussian_filter1d
 from negfb_control.data import Trajectory
 from negfb_control.interfaces import Plan, Policy
 
-__all__ = ["SampleConfig", "SampleGenerator"]
+__all__ = ["SampleConfig", "SampleGenerator", "MAX_WIDTH"]
+
+
+#: Largest ``step_sigma`` (cells) and ``smooth_steps`` (phases): each is the width of a Gaussian
+#: kernel of 3 widths either side, which scipy builds as an array; wider than any grid the
+#: memory budget allows, and far short of a kernel that cannot be allocated.
+MAX_WIDTH = 1000.0
 
 
 @dataclass(frozen=True)
@@ -60,10 +66,10 @@ class SampleConfig:
     pin_start: bool = True
 
     def __post_init__(self) -> None:
-        if self.step_sigma <= 0:
-            raise ValueError("step_sigma must be positive")
-        if self.smooth_steps < 0:
-            raise ValueError("smooth_steps must be non-negative")
+        if not 0 < self.step_sigma <= MAX_WIDTH:
+            raise ValueError(f"step_sigma must be positive and at most {MAX_WIDTH:g} cells, got {self.step_sigma}")
+        if not 0 <= self.smooth_steps <= MAX_WIDTH:
+            raise ValueError(f"smooth_steps must be in [0, {MAX_WIDTH:g}] phases, got {self.smooth_steps}")
 
 
 class SampleGenerator:
