@@ -182,8 +182,12 @@ def _cmd(args: argparse.Namespace) -> int:
         config = ExperimentConfig(method=args.method, n_demos=args.n_demos, cycles=args.cycles, trials=args.trials,
                                   seed=args.seed, task=task, generator=args.generator, executor=args.executor,
                                   judge=args.judge, policy=policy_config, sample=sample_config_from_args(args))
-    except ValueError as exc:
-        raise InputError("options", None, str(exc)) from None
+    except ValueError as exc:  # a run size out of range: its message starts with the setting's name
+        if isinstance(exc, InputError):  # from the --sample-* options, named already
+            raise
+        name = str(exc).split(" ", 1)[0]
+        option = f"--{name.replace('_', '-')}" if name in ("n_demos", "cycles", "trials") else "options"
+        raise InputError(option, None, str(exc)) from None
     if args.n_demos > len(pool):
         raise InputError(args.demos or task, None, f"holds {len(pool)} demonstrations, fewer than --n-demos {args.n_demos}")
     out = Path(args.out) if args.out else None

@@ -60,7 +60,7 @@ def _cmd(args: argparse.Namespace) -> int:
 
     from negfb_control.ambiguity import ambiguity_profile, flag_segments
     from negfb_control.cli.wiring import load_task
-    from negfb_control.policies import PolicyConfig, build_policy
+    from negfb_control.policies import PolicyConfig, SettingError, build_policy
 
     out = Path(args.out)
     if out.suffix.lower() != ".png":
@@ -73,8 +73,9 @@ def _cmd(args: argparse.Namespace) -> int:
         raise InputError("--separation", None, f"must be non-negative, got {args.separation}")
     try:
         config = PolicyConfig(n_components=args.components, threshold=args.threshold)
-    except ValueError as exc:
-        raise InputError("options", None, str(exc)) from None
+    except SettingError as exc:
+        option = {"n_components": "--components", "threshold": "--threshold"}.get(exc.setting, "options")
+        raise InputError(option, None, str(exc)) from None
     scene, demos, task = load_task(args.task, args.scene, args.demos, args.seed)
     try:
         policy = build_policy("none", demos, config, 0)
