@@ -28,10 +28,12 @@ Reading is bounded, so that a small or malformed file cannot take the machine's 
 
 from __future__ import annotations
 
+import collections
 import csv
 import io
 import itertools
 import math
+import re
 import zipfile
 import zlib
 from collections.abc import Iterator
@@ -502,7 +504,8 @@ def _read_npy_member(archive: zipfile.ZipFile, info: zipfile.ZipInfo, path: Path
                                  f"it holds {len(data):,}")
             if fh.read(1):
                 raise InputError(path, name, f"holds more data than its shape {shape} of {dtype}")
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError, zlib.error) as exc:
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError, zlib.error, RuntimeError) as exc:
+        # RuntimeError: zipfile's word for a member it cannot read, encrypted or in an unknown method
         if isinstance(exc, InputError):
             raise
         raise InputError(path, name, f"not a readable array ({exc})") from None
@@ -532,10 +535,16 @@ def _load_npz(path: Path) -> DemoSet:
     src = str(path)
     try:
         archive = zipfile.ZipFile(path)
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError, RuntimeError) as exc:  # RuntimeError: an unknown zip version
         raise InputError(path, None, f"not a readable NPZ archive ({exc})") from None
     with archive:
-        members = {(i.filename[:-4] if i.filename.endswith(".npy") else i.filename): i for i in archive.infolist()}
+        infos = archive.infolist()
+        names = [i.filename[:-4] if i.filename.endswith(".npy") else i.filename for i in infos]
+        members = dict(zip(names, infos, strict=True))
+        if len(members) < len(names):
+            twice = next(name for name, count in collections.Counter(names).items() if count > 1)
+            raise InputError(path, twice, "appears more than once in the archive: which one holds the data is "
+                             "ambiguous")
         n = 0
         while f"x_{n}" in members:
             n += 1
@@ -543,6 +552,13 @@ def _load_npz(path: Path) -> DemoSet:
             raise InputError(path, "x_0", "missing: an NPZ of demonstrations holds arrays x_0, x_1, ...")
         if n > MAX_DEMOS:
             raise InputError(path, f"x_{n - 1}", f"{n:,} demonstrations, more than the {MAX_DEMOS:,} a file may hold")
+        known = {f"{k}_{i}" for i in range(n) for k in ("x", "t", "label")}
+        stray = next((name for name in names if name not in known), None)
+        if stray is not None:  # a gap in the numbering or a misnamed member would drop demonstrations silently
+            numbered = re.fullmatch(r"(x|t|label)_\d+", stray)
+            raise InputError(path, stray, f"is not an array of demonstrations x_0 .. x_{n - 1} (with their t_i and "
+                             "label_i), all an NPZ of demonstrations holds"
+                             + (f"; x_{n} is missing (a gap in the numbering?)" if numbered else ""))
         total = sum(members[f"{k}_{i}"].file_size for i in range(n) for k in ("x", "t", "label")
                     if f"{k}_{i}" in members)
         if total > MAX_NPZ_BYTES:
