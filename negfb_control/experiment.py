@@ -245,7 +245,17 @@ def _load_state(path: Path, trial: int, run_id: str) -> tuple[Learner, list[dict
                          "the state belongs to another run")
     if extra.get("trial") != trial:
         raise InputError(path, "trial", f"is {extra.get('trial')!r}: the state of another trial, not of trial {trial}")
-    return policy, list(extra.get("records", []))
+    records = extra.get("records", [])
+    if not isinstance(records, list):
+        raise InputError(path, "records", f"must be a list of the trial's cycles, got {type(records).__name__}")
+    for cycle, record in enumerate(records):  # what summarise reads from each, so that a bad one stops us here
+        ok = (isinstance(record, dict) and record.get("cycle") == cycle and record.get("trial") == trial
+              and isinstance(record.get("success"), bool) and isinstance(record.get("outcome"), str)
+              and isinstance(record.get("timings"), dict) and isinstance(record.get("feedback"), dict)
+              and "policy_bytes" in record)
+        if not ok:
+            raise InputError(path, f"records[{cycle}]", f"is not the record of cycle {cycle} of trial {trial}")
+    return policy, list(records)
 
 
 def _build_method(method: str, demos: DemoSet, config: PolicyConfig, seed: int) -> Learner:

@@ -148,6 +148,8 @@ def read_json(path: str | Path, what: str, kind: type = dict) -> Any:
     except json.JSONDecodeError as exc:
         raise InputError(path, None, f"not valid JSON (truncated or edited?): {exc.msg} at line {exc.lineno} "
                          f"column {exc.colno}; should hold {what}") from None
+    except RecursionError:  # arrays or objects nested deeper than the decoder goes
+        raise InputError(path, None, f"not usable JSON: nested too deep; should hold {what}") from None
     if not isinstance(value, kind):
         raise InputError(path, None, f"holds a JSON {type(value).__name__}, not the {kind.__name__} of {what}")
     return value

@@ -57,20 +57,23 @@ def load_policy(path: str | Path) -> tuple[Learner, dict[str, Any]]:
     try:
         with np.load(path, allow_pickle=False) as archive:
             arrays = {k: archive[k] for k in archive.files}
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError, RuntimeError) as exc:
+        # RuntimeError: zipfile's word for a member it cannot read, encrypted or in an unknown method
         raise InputError(path, None, f"not a readable policy state ({exc})") from None
     if "header_json" not in arrays:
         raise InputError(path, "header_json", "missing: not a negfb_control policy state")
     try:
         header = json.loads(arrays.pop("header_json").tobytes().decode())
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise InputError(path, "header_json", f"unreadable ({exc})") from None
+    if not isinstance(header, dict) or not isinstance(header.get("extra", {}), dict):
+        raise InputError(path, "header_json", "must hold a JSON object, its 'extra' an object too")
     if header.get("schema_version") != SCHEMA_VERSION:
         raise InputError(path, "schema_version", f"is {header.get('schema_version')!r}, this version reads {SCHEMA_VERSION}")
     known = {f.name for f in fields(PolicyConfig)}
     try:
         config = PolicyConfig(**{k: v for k, v in header["config"].items() if k in known})
         policy = _restore(header["method"], config, arrays)
-    except (KeyError, ValueError, TypeError) as exc:
+    except (KeyError, ValueError, TypeError, AttributeError) as exc:
         raise InputError(path, None, f"inconsistent policy state ({exc})") from None
     return policy, header.get("extra", {})
