@@ -321,10 +321,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     from models.scene_family import FAMILIES, KINDS
 
     bench = sub.add_parser("benchmark", help="run the feedback loop on many scenes and tabulate success",
+                           description="Benchmark suites of the feedback loop; 'scenes' runs it on a family of "
+                                       "generated scenes with their demonstrations.",
                            formatter_class=DefaultsHelpFormatter)
     suites = bench.add_subparsers(dest="suite", required=True, metavar="SUITE",
                                   help="what to benchmark: 'scenes', generated scenes with demonstrations")
     p = suites.add_parser("scenes", help="generated scenes with their demonstrations, tabulated per kind",
+                          description="Generate scenes of each kind with their demonstrations, run feedback "
+                                      "trials on each (learning from all of its demonstrations), and tabulate "
+                                      "success per kind; or only write the scenes (--write).",
                           formatter_class=DefaultsHelpFormatter)
     g = p.add_argument_group("scenes")
     g.add_argument("--kind", nargs="+", choices=[*KINDS, "all"], default=["all"],

@@ -114,6 +114,9 @@ def _franka_trial(out: Path, seed: int, quiet: bool) -> str:
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``demo`` subcommand to ``sub``, the ``negfb`` parser's subcommands."""
     p = sub.add_parser("demo", help="the main job on built-in defaults: PoE feedback on the simple task, with plots",
+                       description="Run the simple ambiguous task with PoE negative feedback and without feedback, "
+                                   "plot the success rates and one trial, then run one Franka trial in Drake with "
+                                   "its HTML replay, and write a short report. Run again to continue it.",
                        formatter_class=DefaultsHelpFormatter)
     p.add_argument("--out", metavar="DIR", default="runs/demo", help="where the report and plots go")
     p.add_argument("--trials", type=int, default=30, help="trials per method")

@@ -31,6 +31,9 @@ def _cmd(args: argparse.Namespace) -> int:
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``demos`` subcommand to ``sub``, the ``negfb`` parser's subcommands."""
     p = sub.add_parser("demos", help="write a task's bundled demonstrations to CSV or NPZ",
+                       description="Write the demonstrations a bundled task (or a scene with a [demos] route "
+                                   "table) generates to CSV or NPZ, with their labels, to inspect or edit and "
+                                   "give back with --demos.",
                        formatter_class=DefaultsHelpFormatter)
     p.add_argument("--task", choices=TASKS, help="a bundled task; give --task or --scene")
     p.add_argument("--scene", metavar="FILE", help="a scene TOML with a [demos] route table, instead of --task")

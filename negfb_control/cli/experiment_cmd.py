@@ -253,6 +253,9 @@ def _cmd(args: argparse.Namespace) -> int:
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``experiment`` subcommand to ``sub``, the ``negfb`` parser's subcommands."""
     p = sub.add_parser("experiment", help="regenerate the paper's experiments with tables and plots",
+                       description="Run the paper's experiments as named groups of feedback runs (or every "
+                                   "group: 'paper'), each run resumable, and write each group's table and plot "
+                                   "and a report beside the paper's figures.",
                        formatter_class=DefaultsHelpFormatter)
     p.add_argument("group", choices=["paper", *GROUPS], help="one group of runs, or 'paper' for all")
     p.add_argument("--out", metavar="DIR", required=True, help="where runs, tables, plots and report.md go")

@@ -140,6 +140,10 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``feedback`` subcommand to ``sub``, the ``negfb`` parser's subcommands."""
     p = sub.add_parser("feedback", help="run trials of the negative-feedback loop and tabulate success per cycle",
+                       description="Run independent trials of the negative-feedback loop: each trial fits a "
+                                   "policy to its demonstrations, then at every cycle generates a path, judges it, "
+                                   "and learns from a failure. Prints the success rate per cycle; with --out also "
+                                   "writes the run (resumable with --resume), every generated path, and plots.",
                        formatter_class=DefaultsHelpFormatter)
     _add_task_options(p)
     add_policy_options(p)

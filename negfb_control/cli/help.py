@@ -1,7 +1,8 @@
 """One help layout for every command.
 
 Each option's default is shown, unless the help already says it in words, or the default
-carries no information (unset, or a flag).
+carries no information (unset, or a flag). A default of ``0`` is information: it is shown
+(``0 == False`` in Python, so the test for "no information" is by identity).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
 
     def _get_help_string(self, action: argparse.Action) -> str | None:
         text = action.help or ""
-        if "default" in text or action.default in (None, False, argparse.SUPPRESS) or action.nargs == 0:
+        says_nothing = action.default is None or action.default is False or action.default is argparse.SUPPRESS
+        if "default" in text or says_nothing or action.nargs == 0:
             return text
         return super()._get_help_string(action)

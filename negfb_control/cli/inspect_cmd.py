@@ -103,6 +103,9 @@ def _cmd(args: argparse.Namespace) -> int:
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``inspect`` subcommand to ``sub``, the ``negfb`` parser's subcommands."""
     p = sub.add_parser("inspect", help="plot demonstrations, GMR mean and mask; flag where the mean runs between behaviours",
+                       description="Before anything runs: fit the positive model to the demonstrations, plot them "
+                                   "with the GMR mean, its spread and the mask, and list the phases where the mean "
+                                   "runs between behaviours (where it collides, if it does).",
                        formatter_class=DefaultsHelpFormatter)
     p.add_argument("--task", choices=TASKS, help="a bundled task; give --task or --scene")
     p.add_argument("--scene", metavar="FILE", help="a scene TOML file instead of --task")

@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from negfb_control.cli.help import DefaultsHelpFormatter
 from negfb_control.errors import InputError
 
 if TYPE_CHECKING:
@@ -29,7 +30,10 @@ __all__ = ["register", "run"]
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``replay`` subcommand to ``sub``, the ``negfb`` parser's subcommands."""
     p = sub.add_parser("replay", help="replay a recorded Franka run on meshcat (localhost) and write a standalone HTML",
-                       description=__doc__.split("\n\n")[0])
+                       description="Show a recorded Franka run on meshcat (served on localhost) and write a "
+                                   "standalone HTML replay. RUN is a run folder, whose cycles.jsonl names the "
+                                   "recordings the Drake executor wrote, or one recording (.npz).",
+                       formatter_class=DefaultsHelpFormatter)
     p.add_argument("run", metavar="RUN", help="a run folder (with cycles.jsonl) or a recording .npz")
     p.add_argument("--trial", type=int, default=None, help="which trial of the run (default: the first recorded)")
     p.add_argument("--cycle", type=int, default=None, help="which cycle of the trial (default: its last recorded)")

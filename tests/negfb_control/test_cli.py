@@ -57,19 +57,55 @@ def test_three_d_point_robot_scene_from_user_files(tmp_path, rng):
         assert line["where"]["obstacle"] == "sphere0" and len(line["where"]["point"]) == 3
 
 
-def test_every_option_of_every_command_is_explained(capsys):
+def _commands() -> dict[str, object]:
+    """Every (sub)command's parser by its name ("feedback", "benchmark scenes", ...)."""
     import argparse
 
     from negfb_control.cli import build_parser
 
-    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
-    for name, parser in sub.choices.items():
+    found, todo = {}, [("", build_parser())]
+    while todo:
+        prefix, parser = todo.pop()
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for name, child in action.choices.items():
+                    found[f"{prefix}{name}"] = child
+                    todo.append((f"{prefix}{name} ", child))
+    return found
+
+
+def test_every_option_of_every_command_is_explained(capsys):
+    """Every option has help that says its default, unless the default says nothing (unset, a flag)."""
+    import argparse
+
+    from negfb_control.cli.help import DefaultsHelpFormatter
+
+    commands = _commands()
+    assert {"feedback", "replay", "inspect", "demos", "demo", "benchmark scenes"} <= set(commands)
+    for name, parser in commands.items():
+        assert parser.formatter_class is DefaultsHelpFormatter, name
+        formatter = parser._get_formatter()
         for action in parser._actions:
             assert action.help, f"{name} {action.option_strings or action.dest} has no help"
+            informative = not (action.default is None or action.default is False
+                               or action.default is argparse.SUPPRESS or action.nargs == 0)
+            if informative:  # a default of 0 included: 0 == False, yet it says something
+                text = formatter._get_help_string(action)
+                assert "default" in text or "unset" in text, f"{name} {action.option_strings}: no default in {text!r}"
         with pytest.raises(SystemExit):
             parser.parse_args(["--help"])
         text = capsys.readouterr().out
         assert "(default: None)" not in text and "(default: False)" not in text, name
+
+
+def test_every_command_has_a_plain_text_description(capsys):
+    """``negfb CMD --help`` says what the command does, in plain text (no reST markup)."""
+    for name, parser in _commands().items():
+        assert parser.description and len(parser.description) > 40, f"negfb {name} has no description"
+        with pytest.raises(SystemExit):
+            parser.parse_args(["--help"])
+        text = capsys.readouterr().out
+        assert parser.description.split()[0] in text and "``" not in text and ":mod:" not in text, name
 
 
 def test_choices_are_the_names_the_code_holds():
