@@ -20,9 +20,20 @@ Output folder (``out``):
   (method, ``n_demos``, cycles, trials, seed, task, generator and its ``sample`` settings,
   executor, judge, policy). Where trials run (``n_jobs``, ``scheduler``) changes nothing
   and is not recorded;
-- ``state/trial_NNNNN.npz``: the policy after the trial's last completed cycle, with that
-  trial's records, its number and ``run_sha256`` (:func:`run_sha256`, the hash of
-  ``config.json``'s contents) in its header (written atomically after every cycle: the truth);
+- ``state/trial_NNNNN.npz``: the trial so far, rewritten atomically after every cycle (the
+  truth): the policy after its last completed cycle; the path generated at every cycle,
+  ``cycle_K`` (n_steps, n_dims) with its phases ``cycle_K_phase`` (n_steps,), absent for a
+  cycle whose generator gave no path (:data:`PATH_KEY`, read with :func:`load_trial`); and
+  in its header the trial's records, its number and ``run_sha256`` (:func:`run_sha256`,
+  the hash of ``config.json``'s contents). The paths live in the state file, not a file of
+  their own, so that the one atomic write keeps them in step with the records: a kill
+  leaves both at the same cycle, and a resumed trial continues both. Only the latest
+  policy is kept, because resuming needs no other and the others are implied by what is
+  kept: the policy after cycle c is the trial's fit (:func:`trial_draw`) with the failed
+  paths of cycles 0..c-1 added in order (those whose outcome teaches,
+  :data:`negfb_control.feedback.TEACHING_OUTCOMES`; a person's named range, under
+  ``--judge human``, is the one thing not kept), so every state stays a few KB for PoE
+  rather than growing with the cycles;
 - ``cycles.jsonl``: one JSON line per completed cycle (appended after the state);
 - ``results.json``: ``success_rate`` and ``solved_by`` indexed by cycle, and the settings
   (no timings, so the same seed gives the same file), and ``timings.json`` with the medians.
@@ -46,7 +57,7 @@ from typing import Any
 
 import numpy as np
 
-from negfb_control.data import DemoSet
+from negfb_control.data import DemoSet, Trajectory
 from negfb_control.errors import InputError
 from negfb_control.feedback import run_cycle
 from negfb_control.identity import demos_sha256, json_sha256, scene_sha256, short
@@ -59,17 +70,20 @@ from negfb_control.io import (
     read_json,
     to_jsonable,
 )
-from negfb_control.persist import LEARNERS, load_policy, save_policy
+from negfb_control.persist import LEARNERS, load_state, save_policy
 from negfb_control.policies import PolicyConfig, build_policy
 from negfb_control.sampling import SampleConfig
 from negfb_control.scene import Scene
 from negfb_control.stats import wilson_interval
 
-__all__ = ["ExperimentConfig", "draw_demos", "run_trial", "run_experiment", "summarise", "format_table",
-           "MakePolicy", "RUN_FILES", "IDENTITY_FIELDS", "run_sha256", "check_same_run"]
+__all__ = ["ExperimentConfig", "draw_demos", "trial_draw", "run_trial", "run_experiment", "summarise",
+           "format_table", "MakePolicy", "RUN_FILES", "IDENTITY_FIELDS", "run_sha256", "check_same_run",
+           "TrialState", "load_trial", "PATH_KEY"]
 
 #: What a run writes into its folder; a fresh run refuses a folder holding any of them.
 RUN_FILES: tuple[str, ...] = ("config.json", "results.json", "timings.json", "cycles.jsonl", "state", "recordings")
+#: The name of cycle K's generated path in a trial's state file (its phases: the name + ``"_phase"``).
+PATH_KEY = "cycle_{cycle}"
 #: The content hashes in ``config.json`` (absent from runs written before they were recorded).
 IDENTITY_FIELDS: tuple[str, ...] = ("scene_sha256", "demos_sha256")
 
@@ -230,13 +244,60 @@ def draw_demos(pool: DemoSet, n_demos: int, rng: np.random.Generator) -> DemoSet
     return pool.subset(sorted(picked))
 
 
+def trial_draw(config: ExperimentConfig, pool: DemoSet, trial: int) -> tuple[DemoSet, int]:
+    """A trial's demonstrations and the seed its policy is fitted with: a function of (seed, trial)."""
+    rng = np.random.default_rng([config.seed, trial])
+    demos = draw_demos(pool, config.n_demos, rng)
+    return demos, int(rng.integers(2**31 - 1))
+
+
+@dataclass(frozen=True)
+class TrialState:
+    """What a trial's state file holds: its latest policy, its records and every cycle's path.
+
+    ``paths[c]`` is the path generated at cycle c (``None`` if the generator gave none);
+    ``records[c]`` the line of ``cycles.jsonl`` for that cycle.
+    """
+
+    policy: Learner
+    records: list[dict[str, Any]]
+    paths: list[Trajectory | None]
+
+
+def _path_arrays(paths: list[Trajectory | None]) -> dict[str, np.ndarray]:
+    arrays = {}
+    for cycle, traj in enumerate(paths):
+        if traj is not None:
+            arrays[PATH_KEY.format(cycle=cycle)] = traj.x
+            arrays[PATH_KEY.format(cycle=cycle) + "_phase"] = traj.t
+    return arrays
+
+
+def _paths_from(arrays: dict[str, np.ndarray], n_cycles: int, path: Path) -> list[Trajectory | None]:
+    names = {PATH_KEY.format(cycle=c) for c in range(n_cycles)}
+    stray = sorted(k for k in arrays if k.removesuffix("_phase") not in names)
+    if stray:
+        raise InputError(path, stray[0], f"is not a path of the trial's {n_cycles} recorded cycles: an inconsistent state")
+    paths: list[Trajectory | None] = []
+    for c in range(n_cycles):
+        key = PATH_KEY.format(cycle=c)
+        if key not in arrays:
+            paths.append(None)
+            continue
+        try:
+            paths.append(Trajectory(arrays[key + "_phase"], arrays[key]))
+        except (KeyError, ValueError) as exc:
+            raise InputError(path, key, f"not a path with its phases ({exc})") from None
+    return paths
+
+
 def _state_path(out: Path, trial: int) -> Path:
     return out / "state" / f"trial_{trial:05d}.npz"
 
 
-def _load_state(path: Path, trial: int, run_id: str) -> tuple[Learner, list[dict[str, Any]]]:
-    """A trial's saved policy and records, refused unless it carries this run's identity and trial."""
-    policy, extra = load_policy(path)
+def _load_state(path: Path, trial: int, run_id: str) -> TrialState:
+    """A trial's saved state, refused unless it carries this run's identity and trial."""
+    policy, extra, arrays = load_state(path)
     if extra.get("run_sha256") is None:
         raise InputError(path, "run_sha256", "missing: this state predates run identities or is not of a run; "
                          "start a new run in another --out")
@@ -245,7 +306,28 @@ def _load_state(path: Path, trial: int, run_id: str) -> tuple[Learner, list[dict
                          "the state belongs to another run")
     if extra.get("trial") != trial:
         raise InputError(path, "trial", f"is {extra.get('trial')!r}: the state of another trial, not of trial {trial}")
-    return policy, list(extra.get("records", []))
+    records = list(extra.get("records", []))
+    return TrialState(policy, records, _paths_from(arrays, len(records), path))
+
+
+def load_trial(out: str | Path, config: ExperimentConfig, trial: int) -> TrialState:
+    """Read trial ``trial`` of the run in ``out`` (refused unless it is of the run ``config`` identifies).
+
+    Parameters
+    ----------
+    out
+        The run folder.
+    config
+        The run's settings with its hashes (:meth:`ExperimentConfig.identified`).
+    trial
+        The trial's index.
+
+    Returns
+    -------
+    TrialState
+        Its latest policy, its records and every completed cycle's path.
+    """
+    return _load_state(_state_path(Path(out), trial), trial, run_sha256(config))
 
 
 def _build_method(method: str, demos: DemoSet, config: PolicyConfig, seed: int) -> Learner:
@@ -270,24 +352,27 @@ def _run_trial(trial: int, config: ExperimentConfig, pool: DemoSet, make_generat
                make_executor: Callable[[], Executor], out: Path | None,
                progress: Callable[[int], None] | None, make_policy: MakePolicy | None) -> list[dict[str, Any]]:
     records: list[dict[str, Any]] = []
+    paths: list[Trajectory | None] = []
     state = None if out is None else _state_path(out, trial)
     run_id = run_sha256(config)
     policy = None
     if state is not None and state.exists():
-        policy, records = _load_state(state, trial, run_id)
+        saved = _load_state(state, trial, run_id)
+        policy, records, paths = saved.policy, saved.records, saved.paths
     if policy is None:
-        rng = np.random.default_rng([config.seed, trial])
-        demos = draw_demos(pool, config.n_demos, rng)
+        demos, fit_seed = trial_draw(config, pool, trial)
         fit = make_policy or functools.partial(_build_method, config.method)
-        policy = fit(demos, config.policy, int(rng.integers(2**31 - 1)))
+        policy = fit(demos, config.policy, fit_seed)
     generator, executor = make_generator(), make_executor()
     for cycle in range(len(records), config.cycles + 1):
         rng = np.random.default_rng([config.seed, trial, cycle, 1])
-        record, _, _ = run_cycle(policy, generator, executor, rng, cycle, learn=cycle < config.cycles)
+        record, plan, _ = run_cycle(policy, generator, executor, rng, cycle, learn=cycle < config.cycles)
         line = dict(record.to_json(), trial=trial)
         records.append(line)
-        if out is not None:
-            save_policy(policy, state, {"trial": trial, "run_sha256": run_id, "records": records})
+        paths.append(plan.trajectory)
+        if out is not None:  # the policy, the records and the paths in one atomic write
+            save_policy(policy, state, {"trial": trial, "run_sha256": run_id, "records": records},
+                        _path_arrays(paths))
             append_jsonl(out / "cycles.jsonl", line)
         if progress is not None:
             progress(1)
@@ -453,7 +538,7 @@ def _check_resume(out: Path, config: ExperimentConfig) -> list[str]:
             if path.name not in states:
                 raise InputError(path, None, f"is not the state of a trial of this run (trial_00000.npz to "
                                  f"{_state_path(out, config.trials - 1).name})")
-            records[states[path.name]] = _load_state(path, states[path.name], run_id)[1]
+            records[states[path.name]] = _load_state(path, states[path.name], run_id).records
     return [json.dumps(r, sort_keys=True) for trial in sorted(records) for r in records[trial]]
 
 

@@ -3,6 +3,10 @@
 Written atomically (temporary file, then rename), so a run killed at any moment leaves
 either the previous state or the new one, never a torn file. Read with
 ``allow_pickle=False``: a state file is data, never code.
+
+Beside the policy's arrays a state may keep further named arrays of its writer's
+(:func:`save_policy`'s ``arrays``: a run keeps its trial's generated paths there), stored
+under the prefix :data:`EXTRA_PREFIX` so that they never mix with the policy's.
 """
 
 from __future__ import annotations
@@ -22,9 +26,11 @@ from negfb_control.interfaces import Learner
 from negfb_control.io import atomic_write_bytes, to_jsonable
 from negfb_control.policies import METHODS, PolicyConfig, restore_policy
 
-__all__ = ["SCHEMA_VERSION", "LEARNERS", "save_policy", "load_policy"]
+__all__ = ["SCHEMA_VERSION", "LEARNERS", "EXTRA_PREFIX", "save_policy", "load_policy", "load_state"]
 
 SCHEMA_VERSION = 1
+#: The key prefix of the writer's own arrays in a state file (``arrays`` of :func:`save_policy`).
+EXTRA_PREFIX = "extra/"
 
 #: Every learner a state file may hold: the policies' methods and the baselines.
 LEARNERS: tuple[str, ...] = (*METHODS, *BASELINES)
@@ -36,11 +42,30 @@ def _restore(method: str, config: PolicyConfig, arrays: dict[str, np.ndarray]) -
     return restore_policy(method, config, arrays)
 
 
-def save_policy(policy: Learner, path: str | Path, extra: dict[str, Any] | None = None) -> int:
-    """Write ``policy`` (and JSON-able ``extra`` metadata) to ``path``; returns bytes written."""
+def save_policy(policy: Learner, path: str | Path, extra: dict[str, Any] | None = None,
+                arrays: dict[str, np.ndarray] | None = None) -> int:
+    """Write ``policy``, JSON-able ``extra`` metadata and named ``arrays`` to ``path`` in one file.
+
+    Parameters
+    ----------
+    policy
+        The learner whose ``state()`` is written.
+    path
+        The ``.npz`` file, replaced atomically.
+    extra
+        Metadata kept in the header (read back by :func:`load_policy`).
+    arrays
+        Numeric arrays kept beside the policy's (read back by :func:`load_state`), in the
+        same atomic write, so that they are never out of step with the policy.
+
+    Returns
+    -------
+    int
+        The bytes written.
+    """
     header = {"schema_version": SCHEMA_VERSION, "method": policy.method,
               "config": asdict(policy.config), "extra": extra or {}}
-    arrays = policy.state()
+    arrays = {**policy.state(), **{EXTRA_PREFIX + name: np.asarray(a) for name, a in (arrays or {}).items()}}
     arrays["header_json"] = np.frombuffer(json.dumps(to_jsonable(header)).encode(), dtype=np.uint8)
     buf = io.BytesIO()
     np.savez(buf, **arrays)
@@ -51,6 +76,20 @@ def save_policy(policy: Learner, path: str | Path, extra: dict[str, Any] | None 
 
 def load_policy(path: str | Path) -> tuple[Learner, dict[str, Any]]:
     """Read a policy state; returns the policy and the ``extra`` metadata saved with it."""
+    policy, extra, _ = load_state(path)
+    return policy, extra
+
+
+def load_state(path: str | Path) -> tuple[Learner, dict[str, Any], dict[str, np.ndarray]]:
+    """Read a policy state with everything kept beside it.
+
+    Returns
+    -------
+    tuple
+        The policy, the ``extra`` metadata and the named ``arrays`` saved with it
+        (:func:`save_policy`); raises ``InputError`` naming the file if it is not a
+        readable state.
+    """
     path = Path(path)
     if not path.is_file():
         raise InputError(path, None, "no such policy state file")
@@ -67,10 +106,11 @@ def load_policy(path: str | Path) -> tuple[Learner, dict[str, Any]]:
         raise InputError(path, "header_json", f"unreadable ({exc})") from None
     if header.get("schema_version") != SCHEMA_VERSION:
         raise InputError(path, "schema_version", f"is {header.get('schema_version')!r}, this version reads {SCHEMA_VERSION}")
+    kept = {k[len(EXTRA_PREFIX):]: arrays.pop(k) for k in list(arrays) if k.startswith(EXTRA_PREFIX)}
     known = {f.name for f in fields(PolicyConfig)}
     try:
         config = PolicyConfig(**{k: v for k, v in header["config"].items() if k in known})
         policy = _restore(header["method"], config, arrays)
     except (KeyError, ValueError, TypeError) as exc:
         raise InputError(path, None, f"inconsistent policy state ({exc})") from None
-    return policy, header.get("extra", {})
+    return policy, header.get("extra", {}), kept

@@ -1,5 +1,6 @@
 """SIGKILL at random moments, then ``--resume``: nothing lost or duplicated, and the final
-results equal those of an uninterrupted run with the same seed."""
+results, and every cycle's generated path kept in the states, equal those of an
+uninterrupted run with the same seed."""
 
 from __future__ import annotations
 
@@ -61,3 +62,11 @@ def test_random_kills_then_resume_lose_nothing(tmp_path):
     keys = [(r["trial"], r["cycle"]) for r in lines]
     assert len(keys) == len(set(keys)) == TRIALS * (CYCLES + 1)  # every cycle once: nothing lost, nothing doubled
     assert not list(run.rglob(".*.tmp"))
+    from negfb_control.persist import load_state
+
+    for trial in range(TRIALS):  # every cycle's path once, as the uninterrupted run generated it
+        name = f"state/trial_{trial:05d}.npz"
+        kept, ref = load_state(run / name)[2], load_state(reference / name)[2]
+        assert sorted(kept) == sorted(ref) == sorted(f"cycle_{c}{s}" for c in range(CYCLES + 1) for s in ("", "_phase"))
+        for key in ref:
+            np.testing.assert_array_equal(kept[key], ref[key])
