@@ -36,7 +36,9 @@ Output folder (``out``):
   rather than growing with the cycles;
 - ``cycles.jsonl``: one JSON line per completed cycle (appended after the state);
 - ``results.json``: ``success_rate`` and ``solved_by`` indexed by cycle, and the settings
-  (no timings, so the same seed gives the same file), and ``timings.json`` with the medians.
+  (no timings, so the same seed gives the same file), and ``timings.json`` with the medians;
+- ``success.png`` and ``trial.png``, written by ``negfb feedback`` from the above once the
+  run has finished (:func:`negfb_control.report.plot_run`).
 
 A fresh run refuses a folder that holds any of these (or ``recordings/``), naming what it
 found. ``resume`` continues the run only if ``config.json`` holds the same settings and
@@ -81,7 +83,9 @@ __all__ = ["ExperimentConfig", "draw_demos", "trial_draw", "run_trial", "run_exp
            "TrialState", "load_trial", "PATH_KEY"]
 
 #: What a run writes into its folder; a fresh run refuses a folder holding any of them.
-RUN_FILES: tuple[str, ...] = ("config.json", "results.json", "timings.json", "cycles.jsonl", "state", "recordings")
+#: (``negfb feedback`` adds its plots, ``success.png`` and ``trial.png``, once the run has finished.)
+RUN_FILES: tuple[str, ...] = ("config.json", "results.json", "timings.json", "cycles.jsonl", "state", "recordings",
+                              "success.png", "trial.png")
 #: The name of cycle K's generated path in a trial's state file (its phases: the name + ``"_phase"``).
 PATH_KEY = "cycle_{cycle}"
 #: The content hashes in ``config.json`` (absent from runs written before they were recorded).

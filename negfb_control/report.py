@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import textwrap
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-__all__ = ["comparison_table", "plot_success", "plot_planar_trial", "save_png"]
+__all__ = ["comparison_table", "plot_success", "plot_planar_trial", "plot_trials", "plot_run", "plot_run_trials", "draw_obstacles",
+           "save_png", "OUTCOME_COLOURS"]
 
 
 def save_png(fig, path: str | Path) -> None:  # noqa: ANN001 (a matplotlib Figure)
@@ -51,6 +53,7 @@ def plot_success(rows: list[tuple[str, dict[str, Any]]], path: str | Path, title
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     fig, ax = plt.subplots(figsize=(6.0, 3.8), dpi=120)
     # "method, variant" labels: one colour per method, one line style per variant
@@ -69,6 +72,7 @@ def plot_success(rows: list[tuple[str, dict[str, Any]]], path: str | Path, title
             ax.fill_between(range(len(rate)), [100 * x for x in lo], [100 * x for x in hi], color=f"C{m % 10}",
                             alpha=0.12, linewidth=0)
     ax.set_xlabel("feedback cycle")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_ylabel("success rate (%)")
     ax.set_ylim(-3, 103)
     ax.set_title(textwrap.fill(title, 60), fontsize=10)  # long group titles wrap, not run off the figure
@@ -78,43 +82,168 @@ def plot_success(rows: list[tuple[str, dict[str, Any]]], path: str | Path, title
     save_png(fig, path)
 
 
-def plot_planar_trial(scene, demos, policy, paths, path: str | Path, title: str) -> None:  # noqa: ANN001
-    """One planar trial: mask cells, obstacles, demonstrations, each generated path by outcome.
+#: Colour of each outcome in the trial plots (anything else: grey).
+OUTCOME_COLOURS = {"success": "tab:green", "collision": "tab:orange", "missed_goal": "tab:purple",
+                   "execution_failed": "tab:brown"}
 
-    ``paths`` is a list of (Trajectory, status) in cycle order.
+
+def _unit(scene: Any) -> str:
+    """The scene's length unit for axis labels: metres for the Franka, else the scene's own."""
+    return "m" if "franka" in scene.extra else "scene units"
+
+
+def draw_obstacles(ax: Any, scene: Any, i: int = 0, j: int = 1, alpha: float = 0.6) -> None:
+    """Draw ``scene``'s obstacles on ``ax``, projected onto the axes ``i`` and ``j``.
+
+    A sphere projects to a disk, a box to a rectangle, a 3-D cylinder (along z) to a disk
+    seen from above and to a rectangle from the side.
+    """
+    import numpy as np
+    from matplotlib.patches import Circle, Rectangle
+
+    for n, o in enumerate(scene.obstacles):
+        label = "obstacle" if n == 0 else None
+        round_here = o.shape == "sphere" or (o.shape == "cylinder" and (scene.dim == 2 or 2 not in (i, j)))
+        if round_here:
+            ax.add_patch(Circle(o.center[[i, j]], o.radius, color="tab:red", alpha=alpha, label=label))
+            continue
+        if o.shape == "box":
+            size = np.asarray(o.size, float)[[i, j]]
+        else:  # a 3-D cylinder from the side
+            size = np.array([o.height if k == 2 else 2 * o.radius for k in (i, j)], float)
+        ax.add_patch(Rectangle(o.center[[i, j]] - size / 2, size[0], size[1], color="tab:red", alpha=alpha,
+                               label=label))
+
+
+def _draw_trial(ax: Any, scene: Any, demos: Any, policy: Any, paths: list[tuple[Any, str]], i: int, j: int) -> None:
+    """One panel of a trial: mask, obstacles, demonstrations, paths by outcome, start and goal."""
+    import numpy as np
+    from matplotlib.patches import Patch
+
+    unit = _unit(scene)
+    mask = getattr(policy, "mask", None)
+    proxies = []  # legend entries without an artist of their own
+    if mask is not None and scene.dim == 2:
+        g = mask.grid
+        ax.imshow((~mask.protected).T.astype(float), origin="lower", extent=(g.lower[0], g.upper[0], g.lower[1],
+                  g.upper[1]), cmap="Blues", alpha=0.25, vmin=0, vmax=1.6, aspect="auto")
+        proxies.append(Patch(color="tab:blue", alpha=0.25, label="mask-free cells: feedback acts here (shaded)"))
+    draw_obstacles(ax, scene, i, j)
+    for k, d in enumerate(demos.demos):
+        ax.plot(d.x[:, i], d.x[:, j], color="tab:blue", lw=1.2, label="demonstration" if k == 0 else None)
+    for c, (traj, status) in enumerate(paths):
+        if traj is None:  # the generator gave no path: nothing to draw, but the legend says so
+            ax.plot([], [], color="grey", lw=1.0, label=f"cycle {c}: {status} (no path)")
+            continue
+        ax.plot(traj.x[:, i], traj.x[:, j], color=OUTCOME_COLOURS.get(status, "grey"),
+                lw=2.0 if status == "success" else 1.0, alpha=0.9, label=f"cycle {c}: {status}")
+    ax.plot(scene.start[i], scene.start[j], "ko", ms=4, label="start")
+    ax.plot(scene.goal[i], scene.goal[j], "k*", ms=8, label="goal")
+    ax.set_xlabel(f"{'xyz'[i]} ({unit})")
+    ax.set_ylabel(f"{'xyz'[j]} ({unit})")
+    grid = getattr(policy, "grid", None)
+    if scene.dim == 2 and grid is not None:
+        lo = np.minimum(grid.lower, np.minimum(scene.start, scene.goal))
+        hi = np.maximum(grid.upper, np.maximum(scene.start, scene.goal))
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        ax.set_aspect("equal")
+    else:
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.autoscale_view()
+    handles, _ = ax.get_legend_handles_labels()
+    ax.legend(handles=handles + proxies, fontsize=6, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # beside the paths
+
+
+def plot_trials(scene: Any, trials: list[tuple[str, Any, Any, list[tuple[Any, str]]]], path: str | Path,
+                title: str) -> None:
+    """Trials drawn in full, one row each, written as PNG.
+
+    Parameters
+    ----------
+    scene
+        The task's scene (a planar scene is drawn as it is, a 3-D one projected onto x-y and x-z).
+    trials
+        Per trial: its title, its demonstrations, its policy (for the mask and the grid),
+        and its paths as (Trajectory or None, outcome) in cycle order.
+    path
+        The PNG file.
+    title
+        Of the whole figure.
     """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
-    from matplotlib.patches import Circle, Rectangle
 
-    fig, ax = plt.subplots(figsize=(7.0, 4.2), dpi=120)
-    if policy.mask is not None:
-        g = policy.mask.grid
-        free = ~policy.mask.protected
-        ax.imshow(free.T.astype(float), origin="lower", extent=(g.lower[0], g.upper[0], g.lower[1], g.upper[1]),
-                  cmap="Blues", alpha=0.25, vmin=0, vmax=1.6, aspect="auto")
-    for o in scene.obstacles:
-        if o.shape == "box":
-            ax.add_patch(Rectangle(o.center - o.size / 2, o.size[0], o.size[1], color="tab:red", alpha=0.6))
-        else:
-            ax.add_patch(Circle(o.center, o.radius, color="tab:red", alpha=0.6))
-    for i, d in enumerate(demos.demos):
-        ax.plot(d.x[:, 0], d.x[:, 1], color="tab:blue", lw=1.2, label="demonstration" if i == 0 else None)
-    colours = {"success": "tab:green", "collision": "tab:orange", "missed_goal": "tab:purple"}
-    for c, (traj, status) in enumerate(paths):
-        ax.plot(traj.x[:, 0], traj.x[:, 1], color=colours.get(status, "grey"), lw=1.0 if status != "success" else 2.0,
-                alpha=0.9, label=f"cycle {c}: {status}")
-    ax.plot(*scene.start, "ko", ms=4)
-    ax.plot(*scene.goal, "k*", ms=8)
-    ax.set_aspect("equal")
-    lo = np.minimum(policy.grid.lower, scene.start)
-    hi = np.maximum(policy.grid.upper, scene.goal)
-    ax.set_xlim(lo[0], hi[0])
-    ax.set_ylim(lo[1], hi[1])
-    ax.set_title(title, fontsize=9)
-    ax.legend(fontsize=6, loc="upper right")
+    pairs = [(0, 1)] if scene.dim == 2 else [(0, 1), (0, 2)]
+    fig, axes = plt.subplots(len(trials), len(pairs), figsize=(9.0 * len(pairs), 4.2 * len(trials)), dpi=120,
+                             squeeze=False)
+    for row, (label, demos, policy, paths) in zip(axes, trials, strict=True):
+        for ax, (i, j) in zip(row, pairs, strict=True):
+            _draw_trial(ax, scene, demos, policy, paths, i, j)
+            ax.set_title(label, fontsize=9)
+    fig.suptitle(textwrap.fill(title, 100), fontsize=10)
     fig.tight_layout()
     save_png(fig, path)
+
+
+def plot_planar_trial(scene, demos, policy, paths, path: str | Path, title: str) -> None:  # noqa: ANN001
+    """One trial: mask cells, obstacles, demonstrations, each generated path by outcome.
+
+    ``paths`` is a list of (Trajectory, status) in cycle order (:func:`plot_trials` of one trial).
+    """
+    plot_trials(scene, [(title, demos, policy, paths)], path, "")
+
+
+def plot_run(out: str | Path, config: Any, pool: Any, scene: Any, results: dict[str, Any],
+             n_trials: int = 3) -> list[Path]:
+    """Write a finished run's ``success.png`` and ``trial.png`` into its folder ``out``.
+
+    Parameters
+    ----------
+    out
+        The run folder (its state files hold every cycle's path).
+    config
+        The run's settings with its hashes (:class:`negfb_control.experiment.ExperimentConfig`).
+    pool
+        The demonstrations the trials drew from (each trial's are drawn again from its seed).
+    scene
+        The task's scene.
+    results
+        What :func:`negfb_control.experiment.run_experiment` returned.
+    n_trials
+        How many trials, from the first, ``trial.png`` draws.
+
+    Returns
+    -------
+    list of Path
+        The files written.
+    """
+    out = Path(out)
+    what = f"{config.task}: {config.method}, selection {config.policy.selection}, {config.n_demos} demonstrations"
+    plot_success([(config.method, results)], out / "success.png",
+                 f"{what}; {results['n_trials']} trials, seed {config.seed} (band: 95 % Wilson interval)")
+    shown = min(n_trials, config.trials)
+    plot_run_trials(out, config, pool, scene, out / "trial.png",
+                    f"{what}: the first {shown} trial(s), every cycle's path", range(shown))
+    return [out / "success.png", out / "trial.png"]
+
+
+def plot_run_trials(out: str | Path, config: Any, pool: Any, scene: Any, path: str | Path, title: str,
+                    trials: Iterable[int]) -> None:
+    """Draw trials of the run in ``out`` in full (:func:`plot_trials`), from their state files.
+
+    Each trial's paths are those its state file kept, and its demonstrations are drawn
+    again from the pool with the trial's seed (:func:`negfb_control.experiment.trial_draw`),
+    so the plot shows the run as it ran, without generating anything again.
+    """
+    from negfb_control.experiment import load_trial, trial_draw
+
+    panels = []
+    for trial in trials:
+        state = load_trial(out, config, trial)
+        demos, _ = trial_draw(config, pool, trial)
+        paths = [(p, r["outcome"]) for p, r in zip(state.paths, state.records, strict=True)]
+        panels.append((f"trial {trial}", demos, state.policy, paths))
+    plot_trials(scene, panels, path, title)

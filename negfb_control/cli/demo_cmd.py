@@ -1,7 +1,7 @@
 """``negfb demo``: the main job on built-in defaults (the README's first command).
 
 Runs the simple ambiguous task through PoE negative feedback against no feedback, draws
-one trial's demonstrations, mask, failures and success; then one Franka trial (three
+one trial's demonstrations, mask and every cycle's path (as its run kept them); then one Franka trial (three
 demonstrations, PoE, the CasADi optimiser, the FCL check, the Drake simulation) until it
 succeeds or three cycles pass, with the standalone HTML replay of its last run; and
 writes a short report of both.
@@ -20,24 +20,22 @@ __all__ = ["register"]
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    import numpy as np
     from tqdm import tqdm
 
     from negfb_control.cli.wiring import load_task, make_executor, make_generator
-    from negfb_control.experiment import ExperimentConfig, draw_demos, run_experiment
-    from negfb_control.feedback import run_cycle
+    from negfb_control.experiment import ExperimentConfig, run_experiment
     from negfb_control.io import atomic_write_text
-    from negfb_control.policies import build_policy
-    from negfb_control.report import comparison_table, plot_planar_trial, plot_success
+    from negfb_control.report import comparison_table, plot_run_trials, plot_success
 
     out = Path(args.out)
     if (out / "report.md").exists() and not args.force:
         raise InputError(out, None, "already holds a demo report; pass --force to replace it or choose another --out")
     scene, pool, task = load_task("planar_simple", None, None, args.seed)
-    rows = []
+    rows, runs = [], {}
     for method in ("poe", "none"):
         config = ExperimentConfig(method=method, n_demos=2, cycles=5, trials=args.trials, seed=args.seed, task=task)
         run_dir = out / f"planar_simple_{method}"
+        runs[method] = (config.identified(pool, scene), run_dir)
         bar = tqdm(total=config.trials * 6, desc=f"planar_simple {method}", unit="cycle", file=sys.stderr,
                    disable=args.quiet)
         try:
@@ -48,19 +46,10 @@ def _cmd(args: argparse.Namespace) -> int:
             bar.close()
         rows.append(("PoE negative feedback" if method == "poe" else "no feedback", results))
     plot_success(rows, out / "success.png", "planar_simple, 2 demonstrations, mask 50 %")
-    # one trial drawn in full
-    rng = np.random.default_rng([args.seed, 0])
-    demos = draw_demos(pool, 2, rng)
-    policy = build_policy("poe", demos, None, int(rng.integers(2**31 - 1)))
-    generator, executor = make_generator("sample", scene)(), make_executor("check", scene)()
-    paths = []
-    for cycle in range(6):
-        _, plan, outcome = run_cycle(policy, generator, executor, np.random.default_rng([args.seed, 0, cycle, 1]), cycle)
-        paths.append((plan.trajectory, outcome.status))
-        if outcome.success:
-            break
-    plot_planar_trial(scene, demos, policy, paths, out / "trial.png",
-                      "one trial: demonstrations (blue), mask-free cells (shaded), failures and the success")
+    # one trial drawn in full, from the paths its run kept
+    config, run_dir = runs["poe"]
+    plot_run_trials(run_dir, config, pool, scene, out / "trial.png",
+                    "one trial of PoE feedback: demonstrations, mask-free cells (shaded), every cycle's path", [0])
     table = comparison_table(rows)
     report = (f"# negfb demo\n\nTask `planar_simple` (over or under one disk), 2 demonstrations per trial, "
               f"{args.trials} trials, seed {args.seed}. Success rate (%) of the policy after c feedback cycles:\n\n"

@@ -132,7 +132,8 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     add_jobs_options(g)
     g.add_argument("--scheduler", metavar="ADDRESS", default=None,
                    help="run the trials on this Dask distributed scheduler (tcp://host:port) instead of here (unset: --jobs on this machine)")
-    g.add_argument("--out", metavar="DIR", default=None, help="write results.json, cycles.jsonl and states here (unset: print the table only, nothing is written)")
+    g.add_argument("--out", metavar="DIR", default=None, help="write results.json, cycles.jsonl, the states (with every generated path) and the plots "
+                        "success.png and trial.png here (unset: print the table only, nothing is written)")
     g.add_argument("--resume", action="store_true", help="continue the run in --out from its last completed cycle")
     g.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -207,5 +208,9 @@ def _cmd(args: argparse.Namespace) -> int:
           f"{args.trials} trials, seed {args.seed}")
     print(format_table(results))
     if out is not None:
+        from negfb_control.report import plot_run
+
+        plots = plot_run(out, config.identified(pool, scene), pool, scene, results)
         print(f"results: {out / 'results.json'}")
+        print(f"plots: {', '.join(str(p) for p in plots)}")
     return 0
