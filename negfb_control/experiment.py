@@ -80,7 +80,7 @@ from negfb_control.stats import wilson_interval
 
 __all__ = ["ExperimentConfig", "draw_demos", "trial_draw", "run_trial", "run_experiment", "summarise",
            "format_table", "MakePolicy", "RUN_FILES", "IDENTITY_FIELDS", "run_sha256", "check_same_run",
-           "TrialState", "load_trial", "PATH_KEY"]
+           "balance_note", "TrialState", "load_trial", "PATH_KEY"]
 
 #: What a run writes into its folder; a fresh run refuses a folder holding any of them.
 #: (``negfb feedback`` adds its plots, ``success.png`` and ``trial.png``, once the run has finished.)
@@ -246,6 +246,32 @@ def draw_demos(pool: DemoSet, n_demos: int, rng: np.random.Generator) -> DemoSet
             if remaining[g] and len(picked) < n_demos:
                 picked.append(int(remaining[g].pop()))
     return pool.subset(sorted(picked))
+
+
+def balance_note(pool: DemoSet, n_demos: int) -> str | None:
+    """Why a draw of ``n_demos`` from ``pool`` cannot be balanced across labels, or None if it can.
+
+    :func:`draw_demos` takes the labels in turn; that is balanced when every label can give
+    its share. Not so when the pool has no labels (the draw is uniform), only one label, or
+    a label with fewer demonstrations than its share. Drawing the whole pool is never a
+    subsample, so it is always None then.
+    """
+    if n_demos >= len(pool):
+        return None
+    labels = [str(lab) for lab in pool.labels if lab is not None]
+    if len(labels) < len(pool):
+        return (f"{pool.source}: not every demonstration has a label, so each trial draws {n_demos} of its "
+                f"{len(pool)} at random, not balanced across behaviours")
+    counts = {lab: labels.count(lab) for lab in sorted(set(labels))}
+    if len(counts) == 1:
+        return (f"{pool.source}: every demonstration has the label {next(iter(counts))!r}, so each trial draws "
+                f"{n_demos} of its {len(pool)} from that one behaviour")
+    share = n_demos // len(counts)
+    short_of = [f"{lab} ({n})" for lab, n in counts.items() if n < share]
+    if short_of:
+        return (f"{pool.source}: each of its {len(counts)} labels would give {share} of the {n_demos} demonstrations "
+                f"per trial, but {', '.join(short_of)} hold fewer; the others make up the rest")
+    return None
 
 
 def trial_draw(config: ExperimentConfig, pool: DemoSet, trial: int) -> tuple[DemoSet, int]:

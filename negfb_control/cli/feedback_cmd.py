@@ -3,6 +3,13 @@
     negfb feedback --task planar_simple --method poe --selection mask --threshold 50 \
                    --n-demos 2 --cycles 5 --trials 100 --out runs/simple
 
+Each trial learns from ``--n-demos`` demonstrations of the pool: by default every one given
+with ``--demos`` (a user's file is used whole), or 2 of a bundled task's pool. A subsample
+is drawn balanced across the ``label`` column
+(:func:`negfb_control.experiment.draw_demos`); where the labels cannot balance it (none,
+one only, or a label with fewer demonstrations than its share) one line on stderr says so
+and the draw goes ahead (:func:`negfb_control.experiment.balance_note`).
+
 The policy's settings come from :class:`negfb_control.policies.PolicyConfig`'s defaults,
 then the scene's ``[policy]`` table, then the options given.
 """
@@ -25,7 +32,7 @@ from negfb_control.policies import METHODS, PolicyConfig, SettingError
 from negfb_control.sampling import SampleConfig
 from negfb_control.scene import Scene
 
-__all__ = ["register", "SELECTION_CHOICES", "POLICY_OPTIONS"]
+__all__ = ["register", "SELECTION_CHOICES", "POLICY_OPTIONS", "BUNDLED_N_DEMOS", "n_demos_from_args"]
 
 #: ``--selection``: every selection but ``manual``, whose phase range a person names when
 #: judging a run (``--judge human``), not an option.
@@ -38,6 +45,18 @@ def _add_task_options(p: argparse.ArgumentParser) -> None:
                    help="a bundled task (scene and demonstration generator); give --task or --scene")
     g.add_argument("--scene", metavar="FILE", help="a scene TOML file instead of --task")
     g.add_argument("--demos", metavar="FILE", help="demonstrations (CSV or NPZ); default: the bundled generator's pool")
+
+
+#: ``--n-demos`` unset with a bundled task's pool (no ``--demos``): one demonstration per behaviour of
+#: the simple task, as the paper's runs draw.
+BUNDLED_N_DEMOS = 2
+
+
+def n_demos_from_args(args: argparse.Namespace, pool_size: int) -> int:
+    """``--n-demos``, or when unset every demonstration of ``--demos``, else :data:`BUNDLED_N_DEMOS`."""
+    if args.n_demos is not None:
+        return args.n_demos
+    return pool_size if args.demos is not None else BUNDLED_N_DEMOS
 
 
 #: each policy option's destination and the ``PolicyConfig`` field it sets
@@ -119,7 +138,9 @@ def sample_config_from_args(args: argparse.Namespace) -> SampleConfig | None:
 
 def _add_run_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("run")
-    g.add_argument("--n-demos", type=int, default=2, metavar="N", help="demonstrations per trial")
+    g.add_argument("--n-demos", type=int, default=None, metavar="N",
+                   help=f"demonstrations per trial, drawn balanced across labels where they allow (unset: every "
+                        f"demonstration given with --demos, else {BUNDLED_N_DEMOS} of the bundled task's pool)")
     g.add_argument("--cycles", type=int, default=5, metavar="C", help="feedback cycles per trial")
     g.add_argument("--trials", type=int, default=100, metavar="T", help="independent trials")
     g.add_argument("--seed", type=int, default=0, help="seed of every random draw")
@@ -173,7 +194,12 @@ def _cmd(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from negfb_control.cli.wiring import load_task, make_executor, make_generator
-    from negfb_control.experiment import ExperimentConfig, format_table, run_experiment
+    from negfb_control.experiment import (
+        ExperimentConfig,
+        balance_note,
+        format_table,
+        run_experiment,
+    )
     from sims.judge import check_stdin_open
 
     if args.resume and args.out is None:
@@ -183,14 +209,18 @@ def _cmd(args: argparse.Namespace) -> int:
     scene, pool, task = load_task(args.task, args.scene, args.demos, args.seed)
     policy_config = policy_config_from_args(args, scene)
     check_grid_budget(policy_config.cells_for(scene.dim), policy_config.mask_cells, policy_config.n_steps, scene.dim)
+    n_demos = n_demos_from_args(args, len(pool))
     try:
-        config = ExperimentConfig(method=args.method, n_demos=args.n_demos, cycles=args.cycles, trials=args.trials,
+        config = ExperimentConfig(method=args.method, n_demos=n_demos, cycles=args.cycles, trials=args.trials,
                                   seed=args.seed, task=task, generator=args.generator, executor=args.executor,
                                   judge=args.judge, policy=policy_config, sample=sample_config_from_args(args))
     except ValueError as exc:
         raise InputError("options", None, str(exc)) from None
-    if args.n_demos > len(pool):
-        raise InputError(args.demos or task, None, f"holds {len(pool)} demonstrations, fewer than --n-demos {args.n_demos}")
+    if n_demos > len(pool):
+        raise InputError(args.demos or task, None, f"holds {len(pool)} demonstrations, fewer than --n-demos {n_demos}")
+    note = balance_note(pool, n_demos)
+    if note is not None:
+        print(f"negfb: note: {note}", file=sys.stderr)
     out = Path(args.out) if args.out else None
     jobs = jobs_from_args(args, args.scheduler)
     if args.judge == "human" and (args.jobs != 1 or args.scheduler):
@@ -204,7 +234,7 @@ def _cmd(args: argparse.Namespace) -> int:
                                  progress=bar.update, scheduler=args.scheduler, scene=scene)
     finally:
         bar.close()
-    print(f"{task}: method {args.method}, selection {policy_config.selection}, {args.n_demos} demos, "
+    print(f"{task}: method {args.method}, selection {policy_config.selection}, {n_demos} demos, "
           f"{args.trials} trials, seed {args.seed}")
     print(format_table(results))
     if out is not None:

@@ -1,6 +1,6 @@
 """What a run with ``--out`` leaves to look at: every cycle's generated path, kept in the
 trial's state (so it survives a kill and a resume as the state does), and the plots
-``success.png`` and ``trial.png``."""
+``success.png`` and ``trial.png``; and ``--n-demos`` using a user's whole file by default."""
 
 from __future__ import annotations
 
@@ -11,9 +11,11 @@ import pytest
 
 from negfb_control.cli import main
 from negfb_control.cli.wiring import load_task, make_executor, make_generator
+from negfb_control.data import DemoSet, Trajectory, save_demos
 from negfb_control.errors import InputError
 from negfb_control.experiment import (
     ExperimentConfig,
+    balance_note,
     load_trial,
     run_experiment,
     trial_draw,
@@ -125,3 +127,47 @@ def test_a_state_with_a_path_beyond_its_records_is_refused(tiny_run, tmp_path):
                 {**arrays, "cycle_7": state.paths[0].x, "cycle_7_phase": state.paths[0].t})
     with pytest.raises(InputError, match="cycle_7"):
         load_trial(tmp_path, config, 0)
+
+
+def _user_demos(tmp_path, n: int, labels: bool) -> str:
+    t = np.linspace(0.0, 1.0, 40)
+    demos = []
+    for k in range(n):
+        side = 1.0 if k % 2 == 0 else -1.0
+        x = np.column_stack([0.5 + 9.0 * t, 3.0 + side * (2.0 + 0.05 * k) * np.sin(np.pi * t)])
+        demos.append(Trajectory(t, x, ("over" if side > 0 else "under") if labels else None))
+    path = tmp_path / f"demos_{n}_{labels}.csv"
+    save_demos(DemoSet(tuple(demos)), path)
+    return str(path)
+
+
+def test_a_users_demonstrations_are_all_used_by_default(tmp_path, capsys):
+    demos = _user_demos(tmp_path, 6, labels=True)
+    out = tmp_path / "run"
+    assert main(["feedback", "--task", "planar_simple", "--demos", demos, *TINY, "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    assert json.loads((out / "config.json").read_text())["n_demos"] == 6
+    assert "6 demos" in captured.out and "note" not in captured.err
+    bundled = tmp_path / "bundled"
+    assert main(["feedback", "--task", "planar_simple", *TINY, "--out", str(bundled)]) == 0
+    assert json.loads((bundled / "config.json").read_text())["n_demos"] == 2  # a bundled pool: as before
+
+
+def test_a_subsample_the_labels_cannot_balance_is_said(tmp_path, capsys):
+    unlabelled = _user_demos(tmp_path, 6, labels=False)
+    assert main(["feedback", "--task", "planar_simple", "--demos", unlabelled, "--n-demos", "2", *TINY]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("negfb: note: ") and "not balanced" in err[0], err
+
+
+def test_balance_note_names_what_cannot_be_balanced():
+    t = np.linspace(0.0, 1.0, 5)
+
+    def pool(*labels: str | None) -> DemoSet:
+        return DemoSet(tuple(Trajectory(t, np.column_stack([t, t * k]), lab) for k, lab in enumerate(labels)))
+
+    assert balance_note(pool("a", "b", "a", "b"), 2) is None
+    assert balance_note(pool(None, None, None), 3) is None  # the whole pool: no subsample
+    assert "at random" in balance_note(pool(None, None, None), 2)
+    assert "one behaviour" in balance_note(pool("a", "a", "a"), 2)
+    assert "b (1)" in balance_note(pool("a", "a", "a", "a", "b"), 4)
