@@ -162,7 +162,8 @@ def plot_trials(scene: Any, trials: list[tuple[str, Any, Any, list[tuple[Any, st
     Parameters
     ----------
     scene
-        The task's scene (a planar scene is drawn as it is, a 3-D one projected onto x-y and x-z).
+        The task's scene (a planar scene is drawn as it is, a 3-D one projected onto x-y and
+        x-z, without the mask: a projection of 3-D cells would shade cells at every depth).
     trials
         Per trial: its title, its demonstrations, its policy (for the mask and the grid),
         and its paths as (Trajectory or None, outcome) in cycle order.
