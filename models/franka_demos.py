@@ -231,7 +231,7 @@ def generate_franka_demo_paths(
                 check = world.check_path(ik.q_path, t)
                 if not check.success or check.min_distance < cfg.min_clearance:
                     continue
-                trajs.append(Trajectory((t - t[0]) / (t[-1] - t[0]), x, b))
+                trajs.append(Trajectory.from_times(t, x, b))
                 qs.append(ik.q_path)
                 ts.append(t)
                 checks.append(check)

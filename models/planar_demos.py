@@ -89,7 +89,7 @@ def demonstrate(scene: Scene, gap_heights: list[float], rng: np.random.Generator
         t_sec, x = t_sec[keep], x[keep]
         if world.check_path(t_sec / t_sec[-1], x).collided:
             continue
-        return Trajectory((t_sec - t_sec[0]) / (t_sec[-1] - t_sec[0]), x, label)
+        return Trajectory.from_times(t_sec, x, label)
     raise RuntimeError(f"could not draw a collision-free demonstration of route {label} in {max_tries} tries")
 
 

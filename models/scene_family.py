@@ -785,7 +785,5 @@ def write_case(case: Case, folder: str | Path) -> tuple[Path, Path]:
     scene_path, demos_path = folder / "scene.toml", folder / "demos.csv"
     atomic_write_text(scene_path, scene_toml(case.scene))
     # the file format takes time stamps in seconds; its reader normalises them to phase
-    timed = DemoSet(tuple(Trajectory(t, d.x, d.label) for t, d in zip(case.times, case.demos.demos, strict=True)),
-                    case.demos.source)
-    save_demos(timed, demos_path)
+    save_demos(case.demos, demos_path, times=case.times)
     return scene_path, demos_path

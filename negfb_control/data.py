@@ -34,7 +34,7 @@ import itertools
 import math
 import zipfile
 import zlib
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO
@@ -82,8 +82,39 @@ class Trajectory:
         x = np.asarray(self.x, dtype=float)
         if x.ndim != 2 or t.shape != (len(x),):
             raise ValueError(f"t must have shape (n,) and x (n, d); got {t.shape} and {x.shape}")
+        _check_phases(t)
         object.__setattr__(self, "t", t)
         object.__setattr__(self, "x", x)
+
+    @classmethod
+    def from_times(cls, t_seconds: NDArray[np.float64], x: NDArray[np.float64], label: str | None = None) -> Trajectory:
+        """A trajectory from time stamps in any unit, normalised to phase ``(t - t0) / (t1 - t0)``.
+
+        The same normalisation and checks as the demonstration files' readers: at least two
+        samples, finite positions and stamps, stamps strictly increasing, and phases that
+        stay finite for huge spans.
+
+        Parameters
+        ----------
+        t_seconds : array_like, shape (n_steps,)
+            Time stamps, strictly increasing (seconds, or any unit: only ratios matter).
+        x : array_like, shape (n_steps, n_dims)
+            Positions, in the scene's units.
+        label : str, optional
+            The demonstration's behaviour, if known.
+
+        Returns
+        -------
+        Trajectory
+            Phases in [0, 1], the first 0 and the last 1.
+
+        Raises
+        ------
+        InputError
+            For anything the file readers refuse, naming the problem.
+        """
+        return _validated(np.asarray(t_seconds, dtype=float).ravel(), np.asarray(x, dtype=float),
+                          "Trajectory.from_times", "t", label)
 
     @property
     def n_steps(self) -> int:
@@ -107,6 +138,28 @@ class Trajectory:
         The phases are not renormalised: a segment keeps its place in [0, 1].
         """
         return Trajectory(self.t[start:stop], self.x[start:stop], self.label)
+
+
+def _check_phases(t: NDArray) -> None:
+    """Refuse phases that are not finite, decreasing or outside [0, 1] (seconds, most likely).
+
+    A policy is learned over phase; time stamps in seconds given as phases would make it
+    silently wrong, so the error says how to convert them.
+    """
+    if not t.size:
+        return
+    if not np.all(np.isfinite(t)):
+        raise InputError("Trajectory", "t", "phases contain NaN or infinity")
+    if np.any(np.diff(t) < 0):
+        k = int(np.argmax(np.diff(t) < 0))
+        raise InputError("Trajectory", "t", f"phases must not decrease; sample {k + 1} has t={t[k + 1]!r} "
+                         f"after t={t[k]!r}")
+    if t[-1] > 1.0:
+        raise InputError("Trajectory", "t", f"phases run to {t[-1]!r}, past 1: this looks like seconds: "
+                         "use Trajectory.from_times(t, x)")
+    if t[0] < 0.0:
+        raise InputError("Trajectory", "t", f"phases start at {t[0]!r}, below 0: a phase is in [0, 1]; "
+                         "for time stamps use Trajectory.from_times(t, x)")
 
 
 def _phases(t: NDArray, source: str, name: str) -> NDArray:
@@ -569,17 +622,32 @@ def _load_npz(path: Path) -> DemoSet:
             demos.append(_validated(t, x, src, f"x_{i}", lab))
     return DemoSet(tuple(demos), src)
 
-def save_demos(demos: DemoSet, path: str | Path) -> None:
-    """Write demonstrations as CSV or NPZ (by suffix), atomically."""
+def save_demos(demos: DemoSet, path: str | Path, times: Sequence[NDArray[np.float64]] | None = None) -> None:
+    """Write demonstrations as CSV or NPZ (by suffix), atomically.
+
+    Parameters
+    ----------
+    demos
+        The demonstrations.
+    path
+        A ``.csv`` or ``.npz`` file, replaced if it exists.
+    times
+        Time stamps to write instead of the phases, one array (n_steps,) per demonstration
+        (seconds, say: the readers normalise them to phase again).
+    """
     from negfb_control.io import atomic_write_bytes
 
     path = Path(path)
+    if times is not None:
+        if len(times) != len(demos) or any(np.shape(s) != (d.n_steps,) for s, d in zip(times, demos.demos, strict=False)):
+            raise ValueError("times must hold one array of shape (n_steps,) per demonstration")
+    stamps = [d.t for d in demos.demos] if times is None else [np.asarray(s, float) for s in times]
     if path.suffix.lower() == ".npz":
         buf = io.BytesIO()
         arrays: dict[str, NDArray] = {}
         for i, d in enumerate(demos.demos):
             arrays[f"x_{i}"] = d.x
-            arrays[f"t_{i}"] = d.t
+            arrays[f"t_{i}"] = stamps[i]
             if d.label is not None:
                 arrays[f"label_{i}"] = np.array(d.label)
         np.savez(buf, **arrays)
@@ -592,7 +660,7 @@ def save_demos(demos: DemoSet, path: str | Path) -> None:
     writer.writerow(["demo", "t", *axes] + (["label"] if has_label else []))
     for i, d in enumerate(demos.demos):
         for k in range(d.n_steps):
-            row = [i, repr(float(d.t[k]))] + [repr(float(v)) for v in d.x[k]]
+            row = [i, repr(float(stamps[i][k]))] + [repr(float(v)) for v in d.x[k]]
             if has_label:
                 row.append(d.label or "")
             writer.writerow(row)
