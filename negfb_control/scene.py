@@ -48,9 +48,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from negfb_control.data import DemoSet
 from negfb_control.errors import InputError
 
-__all__ = ["Obstacle", "Scene", "load_scene", "parse_scene", "check_settings", "SHAPES", "MAX_FILE_BYTES",
+__all__ = ["Obstacle", "Scene", "load_scene", "parse_scene", "check_settings", "check_units", "UNIT_TOLERANCE", "SHAPES", "MAX_FILE_BYTES",
            "MAX_OBSTACLES", "MAX_ITEMS", "MAX_STRING", "MAX_MAGNITUDE", "MAX_ROUTES"]
 
 SHAPES = ("sphere", "box", "cylinder")
@@ -423,3 +424,79 @@ def parse_scene(raw: dict[str, Any], source: str = "<scene>") -> Scene:
             if clearance < radius:
                 raise InputError(source, key, f"{point.tolist()} is inside an obstacle (clearance {clearance:.3g} < robot radius {radius:.3g})")
     return scene
+
+
+#: How far (a fraction of the scene's start-to-goal distance) a demonstration may start from
+#: the scene's start or end from its goal (:func:`check_units`).
+UNIT_TOLERANCE = 0.25
+#: Unit factors :func:`check_units` names: powers of ten, and inches against (centi/milli)metres.
+_UNIT_FACTORS = (*(10.0**k for k in range(-9, 10)), 2.54, 1 / 2.54, 25.4, 1 / 25.4, 0.0254, 1 / 0.0254)
+
+
+def _scene_length(scene: Scene) -> float:
+    """The scene's scale: its start-to-goal distance, else the diagonal of its start, goal and obstacles."""
+    length = float(np.linalg.norm(np.asarray(scene.goal, float) - np.asarray(scene.start, float)))
+    if length > 0:
+        return length
+    points = np.vstack([scene.start, scene.goal, *[o.center for o in scene.obstacles]])
+    return float(np.linalg.norm(points.max(axis=0) - points.min(axis=0)))
+
+
+def check_units(scene: Scene, demos: DemoSet) -> None:
+    """Refuse demonstrations that do not start at the scene's start and end at its goal.
+
+    Demonstrations in metres against a scene in centimetres would learn a policy a hundred
+    times too small, and every path would fail with no word of why. A demonstration whose
+    first sample is farther than ``UNIT_TOLERANCE`` (a quarter) of the scene's start-to-goal
+    distance ``L`` from the scene's start, or whose last sample is as far from its goal, is
+    refused, naming the file, the distance and the unit factor the ratio of the scene's span
+    to the demonstrations' suggests.
+
+    Why a quarter: demonstrations in a unit ``c`` times the scene's start at ``c s`` and end
+    at ``c g``, so one of their ends misses by ``|1 - c| max(|s|, |g|) >= |1 - c| L / 2``:
+    more than ``L / 4`` for every ``c < 0.5`` or ``c > 1.5``, so every power of ten and the
+    inch (2.54) is caught, wherever the scene's origin is. The bundled tasks and the
+    generated scene families (``models.scene_family``, in units from micrometres to
+    kilometres) miss by at most 1 % of ``L`` (the Franka's demonstrated tool path against
+    the cube's pose), 25 times below it; a start a quarter of the way along is another task.
+
+    Parameters
+    ----------
+    scene
+        The task (its start, goal and obstacles, in its units).
+    demos
+        The demonstrations; ``demos.source`` names them in the error.
+
+    Raises
+    ------
+    InputError
+        If any demonstration starts or ends too far away (see above).
+    """
+    length = _scene_length(scene)
+    if not length > 0:
+        return
+    start, goal = np.asarray(scene.start, float), np.asarray(scene.goal, float)
+    firsts = np.array([d.x[0] for d in demos.demos])
+    lasts = np.array([d.x[-1] for d in demos.demos])
+    miss = np.maximum(np.linalg.norm(firsts - start, axis=1), np.linalg.norm(lasts - goal, axis=1))
+    worst = int(np.argmax(miss))
+    if not miss[worst] > UNIT_TOLERANCE * length:
+        return
+    which = "starts" if np.linalg.norm(firsts[worst] - start) >= np.linalg.norm(lasts[worst] - goal) else "ends"
+    end = start if which == "starts" else goal
+    span = float(np.median(np.linalg.norm(lasts - firsts, axis=1)))
+    hint = ""
+    if span > 0:
+        ratio = length / span
+        factor = min(_UNIT_FACTORS, key=lambda c: abs(math.log(ratio / c)))
+        if abs(math.log(ratio)) < math.log(1.5):
+            hint = "; their length matches the scene's, so they may be in another frame (origin) than the scene"
+        elif abs(math.log(ratio / factor)) < math.log(1.5):
+            hint = (f"; the scene spans {ratio:.3g} times the demonstrations' length: they look like another "
+                    f"unit (multiply them by {factor:g})")
+        else:
+            hint = f"; the scene spans {ratio:.3g} times the demonstrations' length"
+    raise InputError(demos.source, None,
+                     f"demonstration {worst} {which} {miss[worst]:.3g} from the scene's "
+                     f"{'start' if which == 'starts' else 'goal'} {end.tolist()}, more than {UNIT_TOLERANCE:g} of "
+                     f"the scene's start-to-goal distance {length:.3g}{hint} (scene: {scene.source})")

@@ -23,7 +23,7 @@ from negfb_control.errors import InputError
 from negfb_control.interfaces import Executor, Generator
 from negfb_control.policies import PolicyConfig, SettingError
 from negfb_control.sampling import SampleConfig
-from negfb_control.scene import Scene, check_settings, load_scene
+from negfb_control.scene import Scene, check_settings, check_units, load_scene
 from sims.judge import JUDGES
 
 __all__ = ["TASKS", "GENERATORS", "EXECUTORS", "JUDGES", "task_scene_path", "load_task", "make_generator",
@@ -101,6 +101,7 @@ def load_task(task: str | None, scene_file: str | None, demos_file: str | None, 
         pool = load_demos(demos_file, n_dims=scene.dim)
     else:
         pool = bundled_pool(scene, task, seed)
+    check_units(scene, pool)
     return scene, pool, task or scene.name
 
 
