@@ -21,7 +21,9 @@ Notation, used throughout:
   demonstrations cross (protected), 1 elsewhere.
 - ``pi*(x | t) = p+(x | t) prod_i f_i(t, x) / Z(t)``: the PoE policy.
 
-The names a user needs are importable from here (``from negfb_control import build_policy``);
+The names a user needs are importable from here (``from negfb_control import PoE``: the
+estimators in scikit-learn's conventions, :mod:`negfb_control.estimator`; or the policies
+themselves, ``build_policy``);
 they are loaded on first use, so that importing a light module such as
 :mod:`negfb_control.errors` does not load scikit-learn.
 """
@@ -33,18 +35,20 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from negfb_control.data import DemoSet, Trajectory, load_demos
+    from negfb_control.estimator import MoE, NegativeWeighting, NoFeedback, PoE
     from negfb_control.experiment import ExperimentConfig, run_experiment
     from negfb_control.feedback import learn_until_success
     from negfb_control.interfaces import Outcome, Plan
     from negfb_control.policies import METHODS, PolicyConfig, build_policy
     from negfb_control.sampling import SampleConfig, SampleGenerator
-    from negfb_control.scene import Scene, load_scene
+    from negfb_control.scene import Scene, check_units, load_scene
 
 #: Each public name and the module that defines it (the same names as ``__all__`` and the
 #: imports for type checkers above; a test holds the three together).
 _EXPORTS: dict[str, str] = {
     "Trajectory": "data", "DemoSet": "data", "load_demos": "data",
-    "Scene": "scene", "load_scene": "scene",
+    "Scene": "scene", "load_scene": "scene", "check_units": "scene",
+    "PoE": "estimator", "MoE": "estimator", "NegativeWeighting": "estimator", "NoFeedback": "estimator",
     "PolicyConfig": "policies", "build_policy": "policies", "METHODS": "policies",
     "SampleGenerator": "sampling", "SampleConfig": "sampling",
     "run_experiment": "experiment", "ExperimentConfig": "experiment",
@@ -52,9 +56,9 @@ _EXPORTS: dict[str, str] = {
     "Outcome": "interfaces", "Plan": "interfaces",
 }
 
-__all__ = ["Trajectory", "DemoSet", "load_demos", "Scene", "load_scene", "PolicyConfig", "build_policy", "METHODS",
-           "SampleGenerator", "SampleConfig", "run_experiment", "ExperimentConfig", "learn_until_success", "Outcome",
-           "Plan"]
+__all__ = ["Trajectory", "DemoSet", "load_demos", "Scene", "load_scene", "check_units", "PoE", "MoE",
+           "NegativeWeighting", "NoFeedback", "PolicyConfig", "build_policy", "METHODS", "SampleGenerator",
+           "SampleConfig", "run_experiment", "ExperimentConfig", "learn_until_success", "Outcome", "Plan"]
 
 
 def __getattr__(name: str) -> Any:

@@ -1,0 +1,483 @@
+"""Estimators in scikit-learn's conventions: ``PoE(n_components=8).fit(demos)``.
+
+One class per method, as scikit-learn has one per model: each lists only the parameters
+that act in it (``moe_weight`` only in :class:`MoE`, ``nw_weight`` only in
+:class:`NegativeWeighting`, no mask settings in :class:`NoFeedback`), so ``get_params``,
+``clone`` and grid searches see exactly what matters, and the class says which method it
+is. They wrap :func:`negfb_control.policies.build_policy` and give the same policy (the
+same numbers) for the same settings; ``policy_`` is that policy, for the planners
+(``planners.api.optimise_path``) and the feedback loop.
+
+The conventions: ``__init__`` stores its parameters and nothing else; ``fit`` checks them,
+learns, sets the attributes ending in ``_`` and returns ``self``; a method that needs them
+before ``fit`` raises ``sklearn.exceptions.NotFittedError``; one seed, ``random_state``.
+
+Demonstrations (``fit``, ``score``) may be given as a :class:`negfb_control.data.DemoSet`;
+an array (n_steps, n_dims) per demonstration (a list of them, or one array
+(n_demos, n_steps, n_dims)), sampled uniformly in phase; or a list of ``(t_seconds, x)``
+pairs, whose time stamps are normalised to phase as the file readers do
+(:meth:`negfb_control.data.Trajectory.from_times`). A failure (``add_failure``) is one
+such path.
+
+The density. ``log_density(t, x)`` and ``grad_log_density(t, x)`` take PAIRED points
+(``t`` (n,), ``x`` (n, n_dims)) and give (n,) and (n, n_dims), unlike
+``GridPolicy.log_density`` (every phase with every point). For PoE,
+
+    log_density(t, x) = log( pi*(x | t) + floor * peak(t) ),
+    pi*(x | t) = p+(x | t) prod_i f_i(t, x) / Z(t),
+
+with ``peak(t)`` the largest value of p+(. | t) at its components' means (exact for the
+``moment`` readout) and ``Z(t)`` the mass the factors leave of p+ on the policy's grid
+(1 without factors), interpolated linearly in phase. The floor (``floor = 1e-6`` by
+default, the optimiser's ``eps``) keeps the log finite where a factor is 0, and its
+gradient finite and zero there rather than NaN; it is the same floor, relative to the
+peak, as the optimiser's cost ``-log(pi* / peak + eps)``. The gradient is analytic:
+the mask mu is constant within its cells and a factor clipped at 0 is flat, so both
+contribute nothing. Negative weighting and no feedback have no factors (their p+ is the
+current fit). The mixture of experts exists only on its grid: its density is the grid's,
+interpolated multilinearly in (t, x), and it has no gradient.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from sklearn.base import BaseEstimator
+from sklearn.utils.validation import check_is_fitted
+
+from negfb_control.data import DemoSet, Trajectory
+from negfb_control.experts import PositiveExpert
+from negfb_control.gmm import logsumexp
+from negfb_control.policies import GridPolicy, PolicyConfig, build_policy
+from negfb_control.sampling import SampleConfig, SampleGenerator
+
+__all__ = ["PoE", "MoE", "NegativeWeighting", "NoFeedback", "as_demos"]
+
+_LOG_2PI = float(np.log(2.0 * np.pi))
+
+
+def _as_path(item: Any, name: str) -> Trajectory:
+    """One demonstration or failure as a trajectory (see the module docstring)."""
+    if isinstance(item, Trajectory):
+        return item
+    if isinstance(item, tuple | list) and len(item) == 2 and np.ndim(item[0]) == 1:
+        return Trajectory.from_times(item[0], item[1])
+    x = np.asarray(item, dtype=float)
+    if x.ndim != 2:
+        raise ValueError(f"{name} must be an array (n_steps, n_dims), a (t_seconds, x) pair or a Trajectory; "
+                         f"got an array of shape {x.shape}")
+    return Trajectory(np.linspace(0.0, 1.0, len(x)), x)
+
+
+def as_demos(demos: DemoSet | ArrayLike | Sequence[Any]) -> DemoSet:
+    """Demonstrations in any of the forms the estimators accept, as a ``DemoSet``.
+
+    Parameters
+    ----------
+    demos
+        A ``DemoSet``; an array (n_demos, n_steps, n_dims) or (n_steps, n_dims) (one
+        demonstration); or a list of arrays (n_steps, n_dims), of ``(t_seconds, x)`` pairs
+        or of trajectories.
+
+    Returns
+    -------
+    DemoSet
+        The demonstrations, arrays sampled uniformly in phase, time stamps normalised.
+    """
+    if isinstance(demos, DemoSet):
+        return demos
+    if isinstance(demos, Trajectory):
+        return DemoSet((demos,))
+    if isinstance(demos, np.ndarray):
+        items = [demos] if demos.ndim == 2 else list(demos)
+    elif isinstance(demos, tuple) and len(demos) == 2 and np.ndim(demos[0]) == 1:
+        items = [demos]  # one (t_seconds, x) pair
+    else:
+        items = list(demos)
+    return DemoSet(tuple(_as_path(item, f"demonstration {i}") for i, item in enumerate(items)), "<arrays>")
+
+
+def _paired_gaussians(x: NDArray, means: NDArray, covs: NDArray) -> tuple[NDArray, NDArray]:
+    """Log N(x_n | m_nk, S_nk) (n, K) and S_nk^-1 (x_n - m_nk) (n, K, d), for paired points.
+
+    ``x`` (n, d), ``means`` (n, K, d), ``covs`` (n, K, d, d) or (K, d, d).
+    """
+    diff = x[:, None, :] - means
+    prec = np.linalg.inv(covs)
+    _, logdet = np.linalg.slogdet(covs)
+    solved = np.einsum("...ij,...j->...i", prec, diff)
+    quad = np.sum(diff * solved, axis=-1)
+    return -0.5 * (x.shape[1] * _LOG_2PI + logdet + quad), solved
+
+
+class _Estimator(BaseEstimator):
+    """What every method shares: fit, sample, the density, feedback, the score."""
+
+    _method = "base"
+
+    def _config(self) -> PolicyConfig:
+        fields = set(PolicyConfig.__dataclass_fields__)
+        return PolicyConfig(**{k: v for k, v in self.get_params().items() if k in fields})
+
+    def fit(self, demos: DemoSet | ArrayLike | Sequence[Any], y: None = None) -> _Estimator:
+        """Learn the policy from positive demonstrations.
+
+        Parameters
+        ----------
+        demos
+            The demonstrations, in any form of :func:`as_demos`.
+        y
+            Ignored (scikit-learn's signature).
+
+        Returns
+        -------
+        self
+            Fitted: ``policy_``, ``times_``, ``n_dims_``, ``start_``, ``goal_``, ``n_failures_``.
+        """
+        if not float(self.floor) > 0:
+            raise ValueError(f"floor must be positive, got {self.floor}")
+        data = as_demos(demos)
+        self.policy_: GridPolicy = build_policy(self._method, data, self._config(), self.random_state)
+        self.times_ = self.policy_.times.copy()
+        self.n_dims_ = data.n_dims
+        self.start_ = np.mean([d.x[0] for d in data.demos], axis=0)
+        self.goal_ = np.mean([d.x[-1] for d in data.demos], axis=0)
+        self.n_failures_ = 0
+        self._log_z: tuple[int, NDArray] | None = None
+        return self
+
+    def add_failure(self, path: Trajectory | ArrayLike | tuple[ArrayLike, ArrayLike],
+                    manual_range: tuple[int, int] | None = None) -> _Estimator:
+        """Learn from one failed path (the paper's negative feedback).
+
+        Parameters
+        ----------
+        path
+            The failed path: an array (n_steps, n_dims) sampled uniformly in phase (what
+            :meth:`sample` returns), a ``(t_seconds, x)`` pair or a trajectory.
+        manual_range
+            ``[start, stop)`` sample indices a person named as the failed part.
+
+        Returns
+        -------
+        self
+        """
+        check_is_fitted(self)
+        self.policy_.add_failure(_as_path(path, "the failure"), manual_range)
+        self.n_failures_ = self.policy_.n_failures
+        return self
+
+    def sample(self, n_samples: int = 1, random_state: int | np.random.Generator | None = None,
+               start: ArrayLike | None = None, goal: ArrayLike | None = None) -> NDArray[np.float64]:
+        """Draw paths from the policy (the ``sample`` generator: FFBS on its grid).
+
+        Parameters
+        ----------
+        n_samples
+            Paths to draw.
+        random_state
+            Seed of the draws (default: the estimator's ``random_state``).
+        start, goal
+            The paths' ends, shape (n_dims,) (default: the demonstrations' mean start and end).
+
+        Returns
+        -------
+        ndarray, shape (n_samples, n_steps, n_dims)
+            The paths, at the phases ``times_``.
+        """
+        check_is_fitted(self)
+        seed = self.random_state if random_state is None else random_state
+        rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        generator = SampleGenerator(self.start_ if start is None else np.asarray(start, float), SampleConfig(),
+                                    goal=self.goal_ if goal is None else np.asarray(goal, float))
+        return np.stack([generator.generate(self.policy_, rng).trajectory.x for _ in range(int(n_samples))])
+
+    def _paired(self, t: ArrayLike, x: ArrayLike) -> tuple[NDArray, NDArray]:
+        check_is_fitted(self)
+        t = np.asarray(t, dtype=float).ravel()
+        x = np.asarray(x, dtype=float)
+        if x.ndim != 2 or x.shape != (len(t), self.n_dims_):
+            raise ValueError(f"t must have shape (n,) and x (n, {self.n_dims_}); got {t.shape} and {x.shape}")
+        return t, x
+
+    def _terms(self, t: NDArray, x: NDArray, grad: bool) -> tuple[NDArray, NDArray | None]:
+        """log_density (n,) and, if ``grad``, its gradient in x (n, d): the closed form."""
+        view = self.policy_.view()
+        positive: PositiveExpert = view.positive
+        cm = positive.conditional(t)
+        with np.errstate(divide="ignore"):
+            log_w = np.log(cm.weights)
+        log_n, solved = _paired_gaussians(x, cm.means, cm.covariances)
+        log_comp = log_w + log_n
+        log_p = logsumexp(log_comp, axis=1)
+        # the floor: floor * the peak of p+(. | t), the largest value at its components' means
+        at_means, _ = _paired_gaussians(cm.means.reshape(-1, x.shape[1]),
+                                        np.repeat(cm.means, cm.means.shape[1], axis=0),
+                                        np.repeat(cm.covariances, cm.means.shape[1], axis=0))
+        n, k = cm.weights.shape
+        log_peak = logsumexp(np.repeat(log_w, k, axis=0) + at_means, axis=1).reshape(n, k).max(axis=1)
+        log_floor = np.log(float(self.floor)) + log_peak
+        mu = view.mu(x)
+        z = np.column_stack([t, x])
+        factors, factor_grads = [], []
+        for expert in view.factors:
+            gmm = expert.gmm
+            comp, solved_z = _paired_gaussians(z, np.broadcast_to(gmm.means, (n, *gmm.means.shape)),
+                                               gmm.covariances)
+            terms = np.log(gmm.weights) + comp - np.log(expert.peak)  # (n, K_a)
+            ratio = np.exp(logsumexp(terms, axis=1))
+            raw = 1.0 - expert.beta * mu * ratio
+            factors.append(np.clip(raw, 0.0, 1.0))
+            if grad:
+                d_ratio = -np.einsum("nk,nki->ni", np.exp(terms), solved_z[:, :, 1:])
+                factor_grads.append(np.where((raw > 0.0)[:, None], -expert.beta * mu[:, None] * d_ratio, 0.0))
+        log_z = self._log_normaliser(t)
+        with np.errstate(divide="ignore"):
+            log_f = np.sum(np.log(factors), axis=0) if factors else np.zeros(n)
+        log_pi = log_p + log_f - log_z
+        value = np.logaddexp(log_pi, log_floor)
+        if not grad:
+            return value, None
+        resp = np.exp(log_comp - log_p[:, None])
+        grad_log_p = -np.einsum("nk,nki->ni", resp, solved)
+        out = np.exp(log_pi - value)[:, None] * grad_log_p
+        if factors:
+            f = np.array(factors)  # (m, n)
+            scale = np.exp(log_p - log_z - value)
+            for i, g in enumerate(factor_grads):
+                others = np.prod(np.delete(f, i, axis=0), axis=0)
+                out = out + (scale * others)[:, None] * g
+        return value, out
+
+    def _log_normaliser(self, t: NDArray) -> NDArray:
+        """Log Z(t): the mass of p+ the factors leave, on the grid, interpolated in phase (0 without factors)."""
+        policy = self.policy_
+        factors = policy.view().factors
+        if not factors:
+            return np.zeros(len(t))
+        if self._log_z is None or self._log_z[0] != policy.version:
+            product = policy.positive_grid().copy()
+            for expert in factors:
+                product = product * policy.factor_grid(expert)
+            self._log_z = (policy.version, np.log(np.maximum(product.sum(axis=1), 1e-300)))
+        return np.interp(t, policy.times, self._log_z[1])
+
+    def log_density(self, t: ArrayLike, x: ArrayLike) -> NDArray[np.float64]:
+        """The floored log density at paired points (see the module docstring).
+
+        Parameters
+        ----------
+        t : array_like, shape (n,)
+            Phases in [0, 1].
+        x : array_like, shape (n, n_dims)
+            Positions, one per phase.
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            ``log(pi*(x_j | t_j) + floor * peak(t_j))``: finite everywhere.
+        """
+        t, x = self._paired(t, x)
+        return self._terms(t, x, grad=False)[0]
+
+    def grad_log_density(self, t: ArrayLike, x: ArrayLike) -> NDArray[np.float64]:
+        """The gradient of :meth:`log_density` with respect to x, analytic.
+
+        Parameters
+        ----------
+        t : array_like, shape (n,)
+            Phases in [0, 1].
+        x : array_like, shape (n, n_dims)
+            Positions, one per phase.
+
+        Returns
+        -------
+        ndarray, shape (n, n_dims)
+            Finite everywhere (zero where the floor dominates).
+        """
+        t, x = self._paired(t, x)
+        return self._terms(t, x, grad=True)[1]
+
+    def score(self, demos: DemoSet | ArrayLike | Sequence[Any], y: None = None) -> float:
+        """The mean log density of every sample of ``demos`` (higher: the policy explains them better).
+
+        Parameters
+        ----------
+        demos
+            Demonstrations, in any form of :func:`as_demos`.
+        y
+            Ignored (scikit-learn's signature).
+
+        Returns
+        -------
+        float
+            The mean of :meth:`log_density` over all samples.
+        """
+        z = as_demos(demos).stacked()
+        return float(np.mean(self.log_density(z[:, 0], z[:, 1:])))
+
+
+class PoE(_Estimator):
+    """Product-of-experts negative feedback, the paper's method: pi* = p+ prod_i f_i / Z.
+
+    Parameters
+    ----------
+    n_components : int
+        K of the positive GMM.
+    threshold : float
+        Percent of the demonstrations that must cross a cell for the mask to protect it.
+    selection : str
+        Which part of a failure is learned from: ``mask``, ``central`` or ``none``.
+    readout : str
+        GMR readout: ``moment`` (the paper's) or ``mixture``.
+    n_steps : int
+        Phases of the policy's time grid.
+    n_cells : int or None
+        Cells per axis of the density grid (None: 64 in 2-D, 24 in 3-D).
+    margin : float
+        Widening of the demonstrations' box, a fraction of its largest extent.
+    mask_cells : int
+        Cells per axis of the mask.
+    beta : float
+        Strength of each avoidance factor, in (0, 1].
+    avoid_components : int
+        Components of each avoidance expert.
+    avoid_reach : float
+        An avoidance expert's reach, in standard deviations of p+ at the failure's phase.
+    avoid_floor : float
+        Its reach along every axis, in the demonstrations' standard deviations.
+    max_iter : int
+        EM iterations of the positive GMM.
+    reg_covar : float
+        EM's covariance regularisation, in standardised units.
+    floor : float
+        The density floor of :meth:`log_density`, relative to p+'s peak.
+    random_state : int, numpy Generator or None
+        The one seed: EM's initialisation, and the default of :meth:`sample`.
+    """
+
+    _method = "poe"
+
+    def __init__(self, n_components: int = 8, threshold: float = 50.0, selection: str = "mask",
+                 readout: str = "moment", n_steps: int = 100, n_cells: int | None = None, margin: float = 0.25,
+                 mask_cells: int = 30, beta: float = 1.0, avoid_components: int = 3, avoid_reach: float = 0.6,
+                 avoid_floor: float = 0.25, max_iter: int = 200, reg_covar: float = 1e-4, floor: float = 1e-6,
+                 random_state: int | np.random.Generator | None = None) -> None:
+        self.n_components = n_components
+        self.threshold = threshold
+        self.selection = selection
+        self.readout = readout
+        self.n_steps = n_steps
+        self.n_cells = n_cells
+        self.margin = margin
+        self.mask_cells = mask_cells
+        self.beta = beta
+        self.avoid_components = avoid_components
+        self.avoid_reach = avoid_reach
+        self.avoid_floor = avoid_floor
+        self.max_iter = max_iter
+        self.reg_covar = reg_covar
+        self.floor = floor
+        self.random_state = random_state
+
+
+class MoE(_Estimator):
+    """The mixture-of-experts baseline: pi <- normalise((1 - w) pi + w normalise(f)), on its grid.
+
+    Parameters are :class:`PoE`'s and ``moe_weight`` (w, in (0, 1)). Its density is the
+    grid's, interpolated multilinearly; it has no gradient.
+    """
+
+    _method = "moe"
+
+    def __init__(self, n_components: int = 8, threshold: float = 50.0, selection: str = "mask",
+                 readout: str = "moment", n_steps: int = 100, n_cells: int | None = None, margin: float = 0.25,
+                 mask_cells: int = 30, beta: float = 1.0, avoid_components: int = 3, avoid_reach: float = 0.6,
+                 avoid_floor: float = 0.25, moe_weight: float = 0.5, max_iter: int = 200, reg_covar: float = 1e-4,
+                 floor: float = 1e-6, random_state: int | np.random.Generator | None = None) -> None:
+        self.n_components = n_components
+        self.threshold = threshold
+        self.selection = selection
+        self.readout = readout
+        self.n_steps = n_steps
+        self.n_cells = n_cells
+        self.margin = margin
+        self.mask_cells = mask_cells
+        self.beta = beta
+        self.avoid_components = avoid_components
+        self.avoid_reach = avoid_reach
+        self.avoid_floor = avoid_floor
+        self.moe_weight = moe_weight
+        self.max_iter = max_iter
+        self.reg_covar = reg_covar
+        self.floor = floor
+        self.random_state = random_state
+
+    def _terms(self, t: NDArray, x: NDArray, grad: bool) -> tuple[NDArray, NDArray | None]:
+        if grad:
+            raise NotImplementedError("the mixture of experts exists only on its grid: it has no gradient "
+                                      "(the optimiser uses a B-spline of its grid)")
+        from scipy.interpolate import RegularGridInterpolator
+
+        policy = self.policy_
+        grid = policy.grid
+        per_volume = policy.density_grid() / float(np.prod(grid.cell_size))
+        values = per_volume.reshape((len(policy.times), *grid.shape))
+        interp = RegularGridInterpolator((policy.times, *grid.axes), values, bounds_error=False, fill_value=None)
+        inside = np.clip(x, [a[0] for a in grid.axes], [a[-1] for a in grid.axes])
+        density = np.maximum(interp(np.column_stack([t, inside])), 0.0)
+        peak = np.interp(t, policy.times, per_volume.max(axis=1))
+        return np.log(density + float(self.floor) * peak), None
+
+
+class NegativeWeighting(_Estimator):
+    """Negative weighting: refit the GMM by weighted EM with failures weighted ``-nw_weight``.
+
+    Parameters are :class:`PoE`'s and ``nw_weight`` (the weight of a failure sample,
+    relative to a demonstration's; positive). It keeps every demonstration and failure.
+    """
+
+    _method = "nw"
+
+    def __init__(self, n_components: int = 8, threshold: float = 50.0, selection: str = "mask",
+                 readout: str = "moment", n_steps: int = 100, n_cells: int | None = None, margin: float = 0.25,
+                 mask_cells: int = 30, nw_weight: float = 1.0, max_iter: int = 200, reg_covar: float = 1e-4,
+                 floor: float = 1e-6, random_state: int | np.random.Generator | None = None) -> None:
+        self.n_components = n_components
+        self.threshold = threshold
+        self.selection = selection
+        self.readout = readout
+        self.n_steps = n_steps
+        self.n_cells = n_cells
+        self.margin = margin
+        self.mask_cells = mask_cells
+        self.nw_weight = nw_weight
+        self.max_iter = max_iter
+        self.reg_covar = reg_covar
+        self.floor = floor
+        self.random_state = random_state
+
+
+class NoFeedback(_Estimator):
+    """The positive expert alone (GMM + GMR): failures are ignored.
+
+    Parameters are those of :class:`PoE` that act on p+ and its grid.
+    """
+
+    _method = "none"
+
+    def __init__(self, n_components: int = 8, readout: str = "moment", n_steps: int = 100,
+                 n_cells: int | None = None, margin: float = 0.25, max_iter: int = 200, reg_covar: float = 1e-4,
+                 floor: float = 1e-6, random_state: int | np.random.Generator | None = None) -> None:
+        self.n_components = n_components
+        self.readout = readout
+        self.n_steps = n_steps
+        self.n_cells = n_cells
+        self.margin = margin
+        self.max_iter = max_iter
+        self.reg_covar = reg_covar
+        self.floor = floor
+        self.random_state = random_state
