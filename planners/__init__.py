@@ -23,13 +23,14 @@ Modules
 - :mod:`planners.generator` -- the one :class:`OptimiseGenerator` over a path problem
   (Cartesian, or the Franka's ``FrankaOptimiser``) and :func:`make_optimise_generator`
   (``negfb --generator optimise``).
-- :mod:`planners.api` -- :func:`optimise_path` and :func:`check_plan` for scripts.
+- :mod:`planners.api` -- :func:`optimise_path` and :func:`check_plan` for scripts, and
+  :func:`optimise_density` for a user's own density.
 
 The optimiser never sees the obstacles: it knows only the policy, i.e. the demonstrations
 and the failures; the collision check of ``models`` classifies each path.
 """
 
-from planners.api import check_plan, optimise_path
+from planners.api import check_plan, optimise_density, optimise_path
 from planners.cartesian import (
            CartesianProblem,
            OptimiseConfig,
@@ -41,4 +42,4 @@ from planners.generator import OptimiseGenerator, make_optimise_generator
 
 __all__ = ["OptimiseConfig", "OptimiseResult", "optimise_cartesian", "cost_function", "CartesianProblem",
            "OptimiseGenerator",
-           "make_optimise_generator", "optimise_path", "check_plan"]
+           "make_optimise_generator", "optimise_path", "check_plan", "optimise_density"]

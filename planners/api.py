@@ -8,22 +8,29 @@ A researcher's loop without the command line::
     if not outcome.success:
         policy.add_failure(plan.trajectory)        # negfb_control: learn from the failure
 
+:func:`optimise_density` optimises a path through any density a user writes (an object
+with ``log_density(t, x)`` and ``grad_log_density(t, x)`` on paired points, such as the
+estimators of ``negfb_control.estimator``), with the same smoothness cost.
+
 :func:`optimise_path` keeps one generator per scene (the Franka's model and the built
 solvers are reused), so calling it in a loop is cheap after the first call.
 """
 
 from __future__ import annotations
 
-from typing import Any
+import time
+from typing import Any, Protocol
 
+import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from negfb_control.interfaces import Outcome, Plan, Policy
 from negfb_control.scene import Scene
-from planners.cartesian import OptimiseConfig
+from planners.cartesian import SUCCESS_STATUSES, OptimiseConfig, OptimiseResult, knot_times
 from planners.generator import OptimiseGenerator
 
-__all__ = ["optimise_path", "check_plan", "generator_for"]
+__all__ = ["optimise_path", "check_plan", "generator_for", "optimise_density", "Density"]
 
 _GENERATORS: dict[tuple[int, Any], Any] = {}
 _CHECKERS: dict[int, Any] = {}
@@ -72,3 +79,170 @@ def check_plan(scene: Scene, plan: Plan) -> Outcome:
     if not plan.ok:
         return Outcome("generator_failed", {"status": plan.status})
     return checker.outcome(plan.trajectory.t, plan.trajectory.x)
+
+
+class Density(Protocol):
+    """What :func:`optimise_density` needs of a density: its log and gradient on paired points."""
+
+    def log_density(self, t: NDArray[np.float64], x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The log density log p(x_j | t_j) at phases ``t`` (n,) and positions ``x`` (n, d): (n,), finite."""
+        ...
+
+    def grad_log_density(self, t: NDArray[np.float64], x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The gradient of ``log_density`` with respect to x: shape (n, d)."""
+        ...
+
+
+class _PolicyTerm(ca.Callback):
+    """``-(1/n) sum_k log p(x_k | t_k)`` over the interior knots, a numpy density wrapped for CasADi.
+
+    The input is the knots' positions ``vec(X)`` of X (d, m) (column k is knot k); the
+    gradient comes from the density's own ``grad_log_density`` (CasADi's ``get_jacobian``).
+    """
+
+    def __init__(self, density: Density, t: NDArray, d: int, n: int, name: str = "policy_term") -> None:
+        ca.Callback.__init__(self)
+        self.density, self.t, self.d, self.n = density, t, d, n
+        self.size = d * len(t)
+        self._jacobian: Any = None
+        self.construct(name, {"enable_fd": False})
+
+    def _points(self, arg: Any) -> NDArray:
+        return np.asarray(arg, float).reshape(len(self.t), self.d)  # vec of (d, m) = rows of (m, d)
+
+    def get_n_in(self) -> int:
+        return 1
+
+    def get_n_out(self) -> int:
+        return 1
+
+    def get_sparsity_in(self, i: int) -> Any:
+        return ca.Sparsity.dense(self.size, 1)
+
+    def get_sparsity_out(self, i: int) -> Any:
+        return ca.Sparsity.dense(1, 1)
+
+    def eval(self, arg: list[Any]) -> list[Any]:
+        return [-float(np.sum(self.density.log_density(self.t, self._points(arg[0])))) / self.n]
+
+    def has_jacobian(self) -> bool:
+        return True
+
+    def get_jacobian(self, name: str, inames: list[str], onames: list[str], opts: dict[str, Any]) -> Any:
+        self._jacobian = _PolicyGradient(self, name)  # CasADi holds no reference to it: keep one
+        return self._jacobian
+
+
+class _PolicyGradient(ca.Callback):
+    """The Jacobian (1, d m) of :class:`_PolicyTerm`, from the density's gradient."""
+
+    def __init__(self, term: _PolicyTerm, name: str) -> None:
+        ca.Callback.__init__(self)
+        self.term = term
+        self.construct(name, {"enable_fd": False})
+
+    def get_n_in(self) -> int:
+        return 2  # the input and the (unused) output of the function
+
+    def get_n_out(self) -> int:
+        return 1
+
+    def get_sparsity_in(self, i: int) -> Any:
+        return ca.Sparsity.dense(self.term.size, 1) if i == 0 else ca.Sparsity.dense(1, 1)
+
+    def get_sparsity_out(self, i: int) -> Any:
+        return ca.Sparsity.dense(1, self.term.size)
+
+    def eval(self, arg: list[Any]) -> list[Any]:
+        term = self.term
+        grad = np.asarray(term.density.grad_log_density(term.t, term._points(arg[0])), float)
+        return [ca.DM(-grad.reshape(1, -1) / term.n)]
+
+
+def optimise_density(density: Density, start: ArrayLike, goal: ArrayLike, n_knots: int = 50,
+                     smoothness: float = 1e-3, random_state: int | np.random.Generator | None = None,
+                     x_init: ArrayLike | None = None, scale: float | None = None,
+                     max_iter: int = 300, tol: float = 1e-6) -> OptimiseResult:
+    """Optimise a path from ``start`` to ``goal`` through a user's density, with IPOPT.
+
+    The cost is the Cartesian optimiser's (:mod:`planners.cartesian`) with the density's
+    own log in place of the policy's:
+
+        J / n = -(1/n) sum_k log p(x_k | t_k) + smoothness (1/n) sum_k ||(n-1)^2 (x_{k+1} - 2 x_k + x_{k-1}) / s||^2
+
+    over the interior knots (start and goal fixed). The density is numpy code, wrapped
+    as a CasADi callback with its gradient; IPOPT approximates the Hessian (limited
+    memory, L-BFGS), as a callback has none.
+
+    Parameters
+    ----------
+    density
+        Any object with ``log_density(t, x)`` and ``grad_log_density(t, x)`` on paired
+        points (:class:`Density`), finite everywhere: ``negfb_control.PoE`` and the other
+        estimators, or a user's own.
+    start, goal
+        The path's fixed ends, shape (d,).
+    n_knots
+        Knots at phases ``linspace(0, 1, n_knots)``, the ends included.
+    smoothness
+        The weight of the second-difference term.
+    random_state
+        Seeds the initial guess when ``x_init`` is not given: the straight line bent by a
+        random smooth bump (a tenth of ``s`` per axis), so that different seeds may find
+        different modes of the density.
+    x_init
+        The initial guess (n_knots, d); its ends are replaced by ``start`` and ``goal``.
+    scale
+        ``s``, the length of the smoothness term and of the solver's units (default: the
+        start-to-goal distance, else 1).
+    max_iter, tol
+        IPOPT's.
+
+    Returns
+    -------
+    OptimiseResult
+        ``x`` (n_knots, d), ``t``, ``status`` (IPOPT's), ``cost`` (J / n), ``iterations``;
+        never raises for a failed solve.
+    """
+    t0 = time.perf_counter()
+    start, goal = np.asarray(start, float).ravel(), np.asarray(goal, float).ravel()
+    n, d = int(n_knots), len(start)
+    if n < 3 or goal.shape != (d,):
+        raise ValueError(f"need n_knots >= 3 and start, goal of the same shape; got {n}, {start.shape}, {goal.shape}")
+    t = knot_times(n)
+    length = float(scale) if scale is not None else float(np.linalg.norm(goal - start)) or 1.0
+    if x_init is None:
+        rng = random_state if isinstance(random_state, np.random.Generator) else np.random.default_rng(random_state)
+        x0 = start + t[:, None] * (goal - start) + 0.1 * length * np.sin(np.pi * t)[:, None] * rng.normal(size=d)
+    else:
+        x0 = np.array(x_init, float).reshape(n, d)
+    x0[0], x0[-1] = start, goal
+    centre = 0.5 * (start + goal)
+    z = ca.MX.sym("z", d, n - 2)
+    interior = ca.repmat(ca.DM(centre), 1, n - 2) + length * z
+    X = ca.horzcat(ca.DM(start), interior, ca.DM(goal))
+    term = _PolicyTerm(density, t[1:-1], d, n)
+    ends = -float(np.sum(density.log_density(t[[0, -1]], np.vstack([start, goal])))) / n
+    D = float((n - 1) ** 2) * (X[:, 2:] - 2 * X[:, 1:-1] + X[:, :-2])
+    smooth = ca.sumsqr(D / length) / n
+    J = ends + term(ca.vec(interior)) + smoothness * smooth
+    options = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": int(max_iter),
+               "ipopt.tol": float(tol), "ipopt.hessian_approximation": "limited-memory"}
+    z0 = ((x0[1:-1] - centre) / length).ravel()
+    build_s = time.perf_counter() - t0
+    try:
+        solver = ca.nlpsol("density_path", "ipopt", {"x": ca.vec(z), "f": J}, options)
+        t1 = time.perf_counter()
+        sol = solver(x0=z0)
+        solve_s = time.perf_counter() - t1
+        stats = solver.stats()
+        status, iterations = str(stats.get("return_status", "unknown")), int(stats.get("iter_count", -1))
+        zs = np.asarray(sol["x"], float).ravel()
+        cost = float(sol["f"])
+    except Exception as exc:  # noqa: BLE001 -- a failed solve is a reported outcome
+        return OptimiseResult(False, f"error: {type(exc).__name__}: {exc}", x0, t, float("nan"), 0, 0.0,
+                              time.perf_counter() - t0, x0)
+    x = np.vstack([start, centre + length * zs.reshape(n - 2, d), goal])
+    finite = bool(np.all(np.isfinite(x)) and np.isfinite(cost))
+    return OptimiseResult(finite and status in SUCCESS_STATUSES, status if finite else "nan", x, t, cost,
+                          iterations, solve_s, build_s, x0, {"hessian": "limited-memory"})
