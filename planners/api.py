@@ -196,7 +196,8 @@ def optimise_density(density: Density, start: ArrayLike, goal: ArrayLike, n_knot
         ``s``, the length of the smoothness term and of the solver's units (default: the
         start-to-goal distance, else 1).
     max_iter, tol
-        IPOPT's.
+        IPOPT's; as in the Cartesian optimiser, ``Solved_To_Acceptable_Level`` (ten
+        iterations within ``max(1e-4, 100 tol)``) counts as converged.
 
     Returns
     -------
@@ -227,7 +228,8 @@ def optimise_density(density: Density, start: ArrayLike, goal: ArrayLike, n_knot
     smooth = ca.sumsqr(D / length) / n
     J = ends + term(ca.vec(interior)) + smoothness * smooth
     options = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": int(max_iter),
-               "ipopt.tol": float(tol), "ipopt.hessian_approximation": "limited-memory"}
+               "ipopt.tol": float(tol), "ipopt.acceptable_tol": max(1e-4, 100 * float(tol)), "ipopt.acceptable_iter": 10,
+               "ipopt.hessian_approximation": "limited-memory"}
     z0 = ((x0[1:-1] - centre) / length).ravel()
     build_s = time.perf_counter() - t0
     try:
