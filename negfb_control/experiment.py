@@ -85,7 +85,7 @@ __all__ = ["ExperimentConfig", "draw_demos", "trial_draw", "run_trial", "run_exp
 #: What a run writes into its folder; a fresh run refuses a folder holding any of them.
 #: (``negfb feedback`` adds its plots, ``success.png`` and ``trial.png``, once the run has finished.)
 RUN_FILES: tuple[str, ...] = ("config.json", "results.json", "timings.json", "cycles.jsonl", "state", "recordings",
-                              "success.png", "trial.png")
+                              "success.png", "success.svg", "trial.png")
 #: The name of cycle K's generated path in a trial's state file (its phases: the name + ``"_phase"``).
 PATH_KEY = "cycle_{cycle}"
 #: The content hashes in ``config.json`` (absent from runs written before they were recorded).

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 __all__ = ["comparison_table", "plot_success", "plot_planar_trial", "plot_trials", "plot_run", "plot_run_trials", "draw_obstacles",
-           "save_png", "OUTCOME_COLOURS"]
+           "save_png", "save_svg", "OUTCOME_COLOURS"]
 
 
 def save_png(fig, path: str | Path) -> None:  # noqa: ANN001 (a matplotlib Figure)
@@ -47,39 +47,87 @@ def comparison_table(rows: list[tuple[str, dict[str, Any]]], key: str = "success
     return "\n".join([head, sep, *body])
 
 
+def _split_label(label: str) -> tuple[str, str]:
+    """``"method, variant"`` -> (method, variant); a label without a comma has no variant."""
+    method, _, variant = label.partition(",")
+    return method.strip(), variant.strip()
+
+
 def plot_success(rows: list[tuple[str, dict[str, Any]]], path: str | Path, title: str) -> None:
-    """Success rate per cycle, one line per run with its 95 % interval as a band, written as PNG."""
+    """Success rate per cycle with its 95 % interval as a band: one panel per variant.
+
+    Labels ``"method, variant"`` (``"PoE, 2 demos"``) give one panel per variant with a
+    line per method, so no panel holds more than a handful of lines; labels without a
+    comma share one panel. Every method keeps its colour and marker across panels, and the
+    hollow markers shrink from the first method to the last, so lines on top of one
+    another (all at 0 %, say) show as nested markers. The trial count is in the title. Written as PNG, and as SVG
+    beside it for print.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.ticker import MaxNLocator
 
-    fig, ax = plt.subplots(figsize=(6.0, 3.8), dpi=120)
-    # "method, variant" labels: one colour per method, one line style per variant
-    methods = list(dict.fromkeys(label.split(",")[0] for label, _ in rows))
-    variants = list(dict.fromkeys(label.split(",")[1].strip() if "," in label else "" for label, _ in rows))
-    styles = ["-", "--", ":", "-."]
-    markers = ["o", "s", "^", "D"]
-    for label, r in rows:
-        rate = r["success_rate"]
-        m = methods.index(label.split(",")[0])
-        v = variants.index(label.split(",")[1].strip() if "," in label else "")
-        ax.plot(range(len(rate)), [100 * x for x in rate], color=f"C{m % 10}", linestyle=styles[v % 4],
-                marker=markers[v % 4], ms=4, label=label)
-        if "success_interval" in r:  # the 95 % Wilson interval as a band
-            lo, hi = zip(*r["success_interval"], strict=True)
-            ax.fill_between(range(len(rate)), [100 * x for x in lo], [100 * x for x in hi], color=f"C{m % 10}",
-                            alpha=0.12, linewidth=0)
-    ax.set_xlabel("feedback cycle")
-    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-    ax.set_ylabel("success rate (%)")
-    ax.set_ylim(-3, 103)
-    ax.set_title(textwrap.fill(title, 60), fontsize=10)  # long group titles wrap, not run off the figure
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, ncol=2)
-    fig.tight_layout()
+    methods = list(dict.fromkeys(_split_label(label)[0] for label, _ in rows))
+    variants = list(dict.fromkeys(_split_label(label)[1] for label, _ in rows))
+    n_panels = len(variants)
+    n_cols = min(n_panels, 4)
+    n_rows = -(-n_panels // n_cols)
+    width = max(6.4, 3.2 * n_cols + 1.6)  # inches; the legend takes the last 1.6
+    fig, axes = plt.subplots(n_rows, n_cols, figsize=(width, 2.9 * n_rows + 0.9), dpi=120,
+                             sharex=True, sharey=True, squeeze=False)
+    markers = ["o", "s", "^", "D", "v", "P", "X", "*"]
+    for k, variant in enumerate(variants):
+        ax = axes[k // n_cols][k % n_cols]
+        for label, r in rows:
+            method, v = _split_label(label)
+            if v != variant:
+                continue
+            m = methods.index(method)
+            rate = r["success_rate"]
+            cycles = range(len(rate))
+            ax.plot(cycles, [100 * x for x in rate], color=f"C{m % 10}", marker=markers[m % len(markers)],
+                    ms=8 - 4.5 * m / max(len(methods) - 1, 1), mfc="none", mew=1.3,
+                    lw=1.4, label=method, zorder=3 + len(methods) - m)
+            if "success_interval" in r:  # the 95 % Wilson interval as a band
+                lo, hi = zip(*r["success_interval"], strict=True)
+                ax.fill_between(cycles, [100 * x for x in lo], [100 * x for x in hi], color=f"C{m % 10}",
+                                alpha=0.12, linewidth=0)
+        if variant:
+            ax.set_title(variant, fontsize=9)
+        ax.set_ylim(-4, 104)
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.grid(alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel("feedback cycle")
+    for row in axes:
+        row[0].set_ylabel("success rate (%)")
+    for k in range(n_panels, n_rows * n_cols):
+        axes[k // n_cols][k % n_cols].set_visible(False)
+    trials = sorted({int(r["n_trials"]) for _, r in rows if "n_trials" in r})
+    counts = f"{trials[0]} trials per line" if len(trials) == 1 else "trials per line: " + ", ".join(map(str, trials))
+    fig.suptitle(textwrap.fill(f"{title} ({counts}; bands: 95 % Wilson intervals)", int(14 * width)), fontsize=10)
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="center left", bbox_to_anchor=(1.0 - 1.5 / fig.get_figwidth(), 0.5),
+               fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0, 1.0 - 1.6 / fig.get_figwidth(), 1))
+    save_svg(fig, Path(path).with_suffix(".svg"))
     save_png(fig, path)
+
+
+def save_svg(fig, path: str | Path) -> None:  # noqa: ANN001 (a matplotlib Figure)
+    """Write ``fig`` as SVG atomically (for print; text stays text), leaving it open."""
+    import io
+
+    import matplotlib
+
+    from negfb_control.io import atomic_write_bytes
+
+    buf = io.BytesIO()
+    with matplotlib.rc_context({"svg.fonttype": "none"}):
+        fig.savefig(buf, format="svg")
+    atomic_write_bytes(path, buf.getvalue())
 
 
 #: Colour of each outcome in the trial plots (anything else: grey).

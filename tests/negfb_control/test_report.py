@@ -32,3 +32,15 @@ def test_tables_and_plots_show_the_interval(tmp_path):
     assert f"| 90 ({100 * lo:.0f}-{100 * hi:.0f}) |" in table
     plot_success([("PoE", results)], tmp_path / "s.png", "t")
     assert (tmp_path / "s.png").stat().st_size > 1000
+
+
+def test_runs_of_several_variants_get_a_panel_each_with_the_trial_count(tmp_path):
+    per_trial = [_records([False, True])] * 4
+    results = summarise(ExperimentConfig(cycles=1, trials=4), per_trial)
+    rows = [(f"{m}, {k} demos", results) for k in (2, 4, 6) for m in ("PoE", "MoE")]
+    plot_success(rows, tmp_path / "s.png", "Simple task")
+    svg = (tmp_path / "s.svg").read_text()
+    assert all(f"{k} demos" in svg for k in (2, 4, 6))  # one panel title per variant
+    assert "4 trials per line" in svg and "95 % Wilson" in svg
+    assert svg.count(">PoE<") == 1 and svg.count(">MoE<") == 1  # one shared legend
+    assert (tmp_path / "s.png").stat().st_size > 1000

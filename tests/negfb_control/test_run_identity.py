@@ -173,7 +173,7 @@ def test_a_fresh_run_refuses_a_finished_run_naming_what_it_holds(inputs, capsys)
     out = inputs / "out"
     assert main(_args(inputs, out)) == 0
     _refused(_args(inputs, out), capsys, "already holds a run (config.json, results.json, timings.json, "
-             "cycles.jsonl, state/, success.png, trial.png)", "--resume")
+             "cycles.jsonl, state/, success.png, success.svg, trial.png)", "--resume")
 
 
 def test_a_resumed_run_rewrites_its_log_from_the_states(inputs):
