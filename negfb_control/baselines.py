@@ -27,14 +27,22 @@ from negfb_control.errors import InputError
 from negfb_control.interfaces import Plan
 from negfb_control.policies import PolicyConfig
 
-__all__ = ["BASELINES", "GMRMeanBaseline", "ProMPBaseline", "BaselineGenerator", "fit_baseline"]
+__all__ = ["BASELINES", "GMRMeanBaseline", "ProMPBaseline", "BaselineGenerator", "fit_baseline", "check_available"]
 
 
 def _require(module: str) -> None:
     import importlib.util
 
     if importlib.util.find_spec(module) is None:
-        raise InputError("baseline", module, f"needs the {module!r} package: pip install 'negfb-control[dev]'")
+        raise InputError("baseline", module, f"needs the {module!r} package: pip install 'negfb-control[baselines]'")
+
+
+def check_available(baseline: str) -> None:
+    """Refuse (``InputError``, one line saying what to install) a baseline whose package is missing.
+
+    Called before a run starts, so that a missing extra never surfaces after hours of other runs.
+    """
+    _require(BASELINES[baseline].package)
 
 
 class _PositiveOnlyBaseline:

@@ -42,7 +42,8 @@ from negfb_control.cli.paper_catalogue import (
 from negfb_control.errors import InputError
 from negfb_control.io import read_json
 
-__all__ = ["register", "run_group", "RunFolders", "paper_section", "efficiency_section"]
+__all__ = ["register", "run_group", "RunFolders", "paper_section", "efficiency_section", "check_group_needs",
+           "plans_note"]
 
 
 class RunFolders:
@@ -228,6 +229,20 @@ QUICK = {"trials": 10, "robot_trials": 4}
 FULL = {"trials": 100, "robot_trials": 20}
 
 
+def check_group_needs(groups: list[str]) -> None:
+    """Refuse, before any run starts, groups that need a package this install lacks.
+
+    The baselines' packages are an extra (``[baselines]``); without this check the last
+    group would fail after every other group had run.
+    """
+    from negfb_control.baselines import check_available
+
+    for group in groups:
+        for spec in GROUPS[group].runs:
+            if spec.baseline is not None:
+                check_available(spec.baseline)
+
+
 def _cmd(args: argparse.Namespace) -> int:
     import time
 
@@ -241,6 +256,7 @@ def _cmd(args: argparse.Namespace) -> int:
     if trials < 1 or robot_trials < 1 or args.cycles < 0:
         raise InputError("options", None, "--trials and --robot-trials must be at least 1, --cycles non-negative")
     jobs = jobs_from_args(args, args.scheduler)
+    check_group_needs(groups)
     started = time.monotonic()
     for group in groups:
         n = robot_trials if GROUPS[group].robot else trials

@@ -76,3 +76,16 @@ def test_franka_group_runs_in_drake_with_the_scene_defaults(tmp_path):
                  .read_text().splitlines() if json.loads(line)["cycle"] == 0]
     report = (out / "report.md").read_text()
     assert f"{nw_cycle0[0]['policy_parts']['dataset']} B of demonstrations" in report
+
+
+def test_a_missing_baseline_package_is_refused_before_any_group_runs(tmp_path, capsys, monkeypatch):
+    """Without gmr, ``experiment paper`` used to crash at its last group, after every other had run."""
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "gmr" else real(name, *a))
+    out = tmp_path / "paper"
+    assert main(["experiment", "paper", "--out", str(out), "--quick", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "'gmr'" in err and "negfb-control[baselines]" in err
+    assert not out.exists()  # nothing ran, nothing written
