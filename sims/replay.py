@@ -30,13 +30,29 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = ["Recording", "save_recording", "load_recording", "find_recordings", "read_cycle_log", "replay", "ReplayResult",
-           "make_meshcat", "CAMERA_POSITION", "CAMERA_TARGET", "RECORDING_VERSION"]
+           "make_meshcat", "add_key", "CAMERA_POSITION", "CAMERA_TARGET", "RECORDING_VERSION", "KEY"]
 
 RECORDING_VERSION = 1
 VISUALIZER_PREFIX = "/drake/visualizer"
 #: Camera (m, world frame): in front of the robot, to the pick side, looking at the box.
 CAMERA_POSITION = (1.25, -0.75, 0.65)
 CAMERA_TARGET = (0.35, 0.0, 0.2)
+#: Path and contact colours (RGBA), chosen away from the scene's: the box's orange-red, the
+#: table's tan, the cube's blue (``sims.drake_scene``), the robot's white and the grey sky.
+PLANNED_COLOUR = (0.1, 0.8, 0.2, 1.0)
+EXECUTED_COLOUR = (0.0, 0.8, 0.9, 1.0)
+FAILED_COLOUR = (0.6, 0.2, 0.9, 0.85)
+CONTACT_COLOUR = (1.0, 0.9, 0.0, 1.0)
+#: Radii (m): about 3 to 6 pixels across at the default camera, 1.3 m away, in an 800 x 600 view.
+PLANNED_RADIUS = 0.013
+EXECUTED_RADIUS = 0.008
+FAILED_RADIUS = 0.005
+CONTACT_RADIUS = 0.025
+FAILED_CONTACT_RADIUS = 0.012
+#: What the HTML key lists: colour, then meaning.
+KEY = ((PLANNED_COLOUR, "planned tool path (beads)"), (EXECUTED_COLOUR, "executed tool path"),
+       (FAILED_COLOUR, "other failed plans"), (CONTACT_COLOUR, "first contact (small: other failed plans)"))
+_MAX_SEGMENTS = 200
 _ARRAYS = ("t", "q", "cube_quat", "cube_p", "p_WT", "p_WT_ref", "plan_q", "plan_times", "plan_p", "contact_point")
 
 
@@ -227,6 +243,77 @@ def _port_in_use(port: int) -> bool:
     return False
 
 
+def _polyline(points: Any, min_step: float) -> NDArray[np.float64]:
+    """The finite ``points`` (n, 3), thinned so consecutive ones are at least ``min_step`` apart.
+
+    The last point is kept; no more than ``_MAX_SEGMENTS`` segments are left.
+    """
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    if len(pts) < 2:
+        return pts
+    length = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+    step = max(min_step, length / _MAX_SEGMENTS)
+    kept = [pts[0]]
+    for p in pts[1:-1]:
+        if np.linalg.norm(p - kept[-1]) >= step:
+            kept.append(p)
+    if np.linalg.norm(pts[-1] - kept[-1]) > 1e-9:
+        kept.append(pts[-1])
+    return np.array(kept)
+
+
+def _draw_tube(mc: Any, path: str, points: Any, radius: float, rgba: Any) -> None:
+    """Draw ``points`` (n, 3) as a tube: a cylinder per segment, a sphere at each joint."""
+    from pydrake.geometry import Cylinder, Sphere
+    from pydrake.math import RigidTransform, RotationMatrix
+
+    pts = _polyline(points, radius)
+    for i, p in enumerate(pts):
+        mc.SetObject(f"{path}/joint{i}", Sphere(radius), rgba)
+        mc.SetTransform(f"{path}/joint{i}", RigidTransform(p))
+    for i, (a, b) in enumerate(zip(pts[:-1], pts[1:], strict=True)):
+        d = b - a
+        mc.SetObject(f"{path}/segment{i}", Cylinder(radius, float(np.linalg.norm(d))), rgba)
+        mc.SetTransform(f"{path}/segment{i}", RigidTransform(RotationMatrix.MakeFromOneVector(d, 2), (a + b) / 2))
+
+
+def _draw_beads(mc: Any, path: str, points: Any, radius: float, spacing: float, rgba: Any) -> None:
+    """Draw ``points`` (n, 3) as spheres ``spacing`` apart along the path (both ends included)."""
+    from pydrake.geometry import Sphere
+    from pydrake.math import RigidTransform
+
+    pts = _polyline(points, 1e-6)
+    if len(pts) == 0:
+        return
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+    at = np.linspace(0.0, s[-1], max(2, int(np.ceil(s[-1] / spacing)) + 1)) if s[-1] > 0 else s[:1]
+    beads = np.column_stack([np.interp(at, s, pts[:, k]) for k in range(3)])
+    for i, p in enumerate(beads):
+        mc.SetObject(f"{path}/{i}", Sphere(radius), rgba)
+        mc.SetTransform(f"{path}/{i}", RigidTransform(p))
+
+
+def add_key(html: str, key: tuple[tuple[tuple[float, ...], str], ...] = KEY) -> str:
+    """``html`` (a ``Meshcat.StaticHtml`` page) with a fixed colour key in its top left corner.
+
+    Meshcat has no legend widget, so a small absolutely positioned ``div`` (id
+    ``negfb-key``, inline CSS, no network) listing colour and meaning goes before
+    ``</body>``, or at the end if there is none.
+    """
+    import html as _html
+
+    rows = "".join(
+        '<div style="margin:2px 0"><span style="display:inline-block;width:12px;height:12px;'
+        f"margin-right:6px;vertical-align:middle;border:1px solid #333;background:rgb({int(255 * c[0])},"
+        f'{int(255 * c[1])},{int(255 * c[2])})"></span>{_html.escape(text)}</div>' for c, text in key)
+    div = ('<div id="negfb-key" style="position:absolute;top:8px;left:8px;z-index:10;padding:6px 8px;'
+           "background:rgba(255,255,255,0.85);border:1px solid #888;border-radius:4px;"
+           f'font:12px sans-serif;color:#111;pointer-events:none">{rows}</div>')
+    at = html.rfind("</body>")
+    return html + div if at < 0 else html[:at] + div + html[at:]
+
+
 @dataclass
 class ReplayResult:
     """What :func:`replay` drew: the HTML file (if written), the meshcat URL, frame count."""
@@ -283,16 +370,16 @@ def replay(recording: Recording, html: str | Path | None = None, failed: list[Re
     context = diagram.CreateDefaultContext()
     pc = plant.GetMyContextFromRoot(context)
     mc.SetCameraPose(np.array(CAMERA_POSITION), np.array(CAMERA_TARGET))
-    # paths and contact
-    mc.SetLine("/paths/planned", np.asarray(recording.plan_p, dtype=float).T, 3.0, Rgba(0.1, 0.75, 0.2, 1.0))
-    mc.SetLine("/paths/executed", np.asarray(recording.p_WT, dtype=float).T, 2.0, Rgba(0.15, 0.35, 0.95, 1.0))
+    # paths and contact: 3-D primitives, since WebGL ignores line widths
+    _draw_beads(mc, "/paths/planned", recording.plan_p, PLANNED_RADIUS, 4 * PLANNED_RADIUS, Rgba(*PLANNED_COLOUR))
+    _draw_tube(mc, "/paths/executed", recording.p_WT, EXECUTED_RADIUS, Rgba(*EXECUTED_COLOUR))
     for i, f in enumerate(failed):
-        mc.SetLine(f"/paths/failed/{i}", np.asarray(f.plan_p, dtype=float).T, 1.5, Rgba(0.9, 0.15, 0.1, 0.8))
+        _draw_tube(mc, f"/paths/failed/{i}", f.plan_p, FAILED_RADIUS, Rgba(*FAILED_COLOUR))
         if np.all(np.isfinite(f.contact_point)):
-            mc.SetObject(f"/contacts/failed/{i}", Sphere(0.008), Rgba(0.9, 0.3, 0.1, 0.6))
+            mc.SetObject(f"/contacts/failed/{i}", Sphere(FAILED_CONTACT_RADIUS), Rgba(*CONTACT_COLOUR))
             mc.SetTransform(f"/contacts/failed/{i}", RigidTransform(np.asarray(f.contact_point, dtype=float)))
     if np.all(np.isfinite(recording.contact_point)):
-        mc.SetObject("/contacts/this", Sphere(0.015), Rgba(1.0, 0.0, 0.0, 1.0))
+        mc.SetObject("/contacts/this", Sphere(CONTACT_RADIUS), Rgba(*CONTACT_COLOUR))
         mc.SetTransform("/contacts/this", RigidTransform(np.asarray(recording.contact_point, dtype=float)))
     # animation
     t = np.asarray(recording.t, dtype=float)
@@ -317,5 +404,5 @@ def replay(recording: Recording, html: str | Path | None = None, failed: list[Re
         out.parent.mkdir(parents=True, exist_ok=True)
         from negfb_control.io import atomic_write_text
 
-        atomic_write_text(out, mc.StaticHtml())
+        atomic_write_text(out, add_key(mc.StaticHtml()))
     return ReplayResult(out, mc.web_url(), len(idx), recording.status, mc)

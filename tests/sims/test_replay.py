@@ -139,3 +139,47 @@ def test_headless_chromium_draws_the_robot(rejected_recording, tmp_path):
     assert changed.mean() > 0.01, "the robot changed fewer than 1 % of the pixels"
     grey = (a.min(axis=2) > 0.55) & (a.max(axis=2) - a.min(axis=2) < 0.08)
     assert (changed & grey).sum() > 0.3 * changed.sum(), "the changed pixels are not the robot's light grey"
+
+
+#: Hue windows (degrees) of the path colours, between the scene's hues: the box's
+#: orange-red about 10, the table's tan 30, the cube's blue 217.
+_HUES = {"planned": (100, 150), "executed": (175, 200), "failed": (255, 290), "contact": (45, 62)}
+
+
+@pytest.mark.slow
+@pytest.mark.browser
+def test_headless_chromium_shows_the_paths_and_key(rejected_recording, tmp_path):
+    """Each path colour covers enough pixels outside the key, which is drawn and named.
+
+    The planned and executed paths of this recording coincide (it was not simulated), the
+    worst case: the executed tube shows only between the planned beads. The 1-pixel lines
+    drawn before covered 0.015 % (planned) and 0.009 % (executed) of this view.
+    Skipped without a Chromium, unless ``NEGFB_REQUIRE_BROWSER=1``."""
+    import dataclasses
+    import os
+
+    import matplotlib.colors
+
+    if CHROMIUM is None:
+        if os.environ.get("NEGFB_REQUIRE_BROWSER") == "1":
+            pytest.fail("NEGFB_REQUIRE_BROWSER=1 but no chromium on PATH (apt-get install chromium)")
+        pytest.skip("needs Debian's chromium (installed by .ci/run)")
+    from sims.replay import KEY, load_recording, replay
+
+    rec = load_recording(rejected_recording[0])
+    other = dataclasses.replace(rec, plan_p=rec.plan_p + [0.0, 0.0, 0.1], contact_point=rec.contact_point + [0.0, 0.0, 0.1])
+    html = replay(rec, tmp_path / "paths.html", failed=[other]).html
+    text = html.read_text()
+    assert 'id="negfb-key"' in text and all(meaning in text for _, meaning in KEY)
+    hsv = matplotlib.colors.rgb_to_hsv(_screenshot(html, tmp_path / "paths.png"))
+    hue, vivid = hsv[..., 0] * 360, (hsv[..., 1] > 0.5) & (hsv[..., 2] > 0.25)
+    key = np.zeros(hue.shape, dtype=bool)
+    key[:120, :320] = True  # the key's corner (top left), about 270 x 80 pixels
+    fraction = {}
+    for name, (lo, hi) in _HUES.items():
+        pixels = vivid & (hue > lo) & (hue < hi)
+        assert pixels[key].sum() >= 100, f"the key's {name} swatch is missing"
+        fraction[name] = pixels[~key].sum() / pixels.size
+    print({name: f"{100 * f:.3f} %" for name, f in fraction.items()})
+    assert fraction["planned"] > 4e-4 and fraction["executed"] > 4e-4, fraction
+    assert fraction["failed"] > 4e-4 and fraction["contact"] > 2e-4, fraction
