@@ -7,10 +7,15 @@ and tool positions), the first failing contact point, and the outcome (JSON).
 
 :func:`replay` draws recordings on a Drake ``Meshcat`` bound to localhost (``MeshcatParams(
 host="localhost")``: Drake's default listens on every interface): the robot, the table, the
-box and the cube animated, the planned tool path (green), the executed one (blue), the
-planned paths of other failed runs (red, thin), the contact (a red ball), with a camera
-that frames the robot and the obstacle, and writes a standalone HTML replay
-(``Meshcat.StaticHtml``).
+box and the cube animated, with a camera that frames the robot and the obstacle, and writes
+a standalone HTML replay (``Meshcat.StaticHtml``) with a colour key in its top left corner
+(:func:`add_key`, plain HTML, no network). The paths are 3-D primitives, not lines (WebGL
+draws every line 1 pixel wide): the planned tool path as green beads, the executed one as a
+cyan tube thinner than the beads (so where the two coincide, as they do to a millimetre or
+two, the tube shows between the beads), the planned paths of other failed runs as thin
+purple tubes, and the first contact as a yellow ball (smaller for the other runs). The
+colours keep away from the scene's: the box's orange-red, the table's tan, the cube's blue
+(hence cyan, not blue), the robot's white and the grey background.
 
 Public API: :class:`Recording`, :func:`save_recording`, :func:`load_recording`,
 :func:`find_recordings` (of a run folder), :func:`replay` -> :class:`ReplayResult`,
@@ -330,12 +335,14 @@ def replay(recording: Recording, html: str | Path | None = None, failed: list[Re
            hide: tuple[str, ...] = ()) -> ReplayResult:
     """Draw ``recording`` on meshcat and (if ``html``) write the standalone HTML replay.
 
+    The HTML carries the colour key (:data:`KEY`); the live meshcat page does not.
+
     Parameters
     ----------
     recording
         The run to animate.
     failed
-        Other (failed) runs whose planned tool paths are drawn in red.
+        Other (failed) runs whose planned tool paths (purple) and contacts are drawn too.
     meshcat
         A ``Meshcat`` to draw on (default :func:`make_meshcat`).
     scene
