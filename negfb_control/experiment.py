@@ -217,7 +217,8 @@ def check_same_run(saved: Any, config: ExperimentConfig, where: str | Path, kept
     old, new = _flat(saved), _flat(_saved_form(config))
     differ = []
     for name in sorted(set(old) | set(new)):
-        if old.get(name, "absent") == new.get(name, "absent"):
+        # compared as JSON text, so that a type counts too: 2.0 is not 2, true is not 1
+        if json.dumps(old.get(name, "absent")) == json.dumps(new.get(name, "absent")):
             continue
         if name in _THESE:
             differ.append(f"{name} differs: the run used {short(old.get(name))}, {_THESE[name]} {short(new.get(name))}")

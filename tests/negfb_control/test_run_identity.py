@@ -304,3 +304,14 @@ def test_one_job_runs_in_this_process(tmp_path, monkeypatch):
     assert main(["feedback", "--task", "planar_simple", "--trials", "2", "--cycles", "0", "--cells", "16",
                  "--quiet"]) == 0
     assert _Spy.asked == []
+
+
+def test_a_setting_of_another_type_is_a_difference(inputs, capsys):
+    """In an edited config.json, ``"trials": 2.0`` equals 2 and ``"cycles": true`` equals 1 in
+    Python; neither is this run's setting."""
+    out = inputs / "typed"
+    assert main(_args(inputs, out)) == 0  # cycles 1
+    saved = json.loads((out / "config.json").read_text())
+    for name, value in (("trials", float(saved["trials"])), ("cycles", True)):
+        (out / "config.json").write_text(json.dumps(dict(saved, **{name: value})))
+        _refused([*_args(inputs, out), "--resume"], capsys, f"{name} differs")
