@@ -313,7 +313,7 @@ def _read_header(path: Path, fh: BinaryIO) -> _CsvLayout:
     if len(line) > _CHUNK_BYTES:
         raise InputError(path, None, f"line 1 is longer than {_CHUNK_BYTES} bytes (no header)")
     try:
-        text = line.decode("utf-8")
+        text = line.decode("utf-8-sig")  # a byte-order mark (spreadsheets write one) is not part of "demo"
     except UnicodeDecodeError:
         raise InputError(path, None, "not a UTF-8 text file") from None
     try:

@@ -239,3 +239,16 @@ def test_limits_are_stated_in_the_module_docstring():
     for value in ("1 GiB", "10 million", "4,096", "256 MiB", "100,000", "1e150"):
         assert value in doc
     assert ast.literal_eval("10_000_000") == data.MAX_ROWS and data.MAX_MEMBER_BYTES == 256 << 20
+
+
+def test_csv_with_a_byte_order_mark_loads_as_without(tmp_path):
+    """Spreadsheets save UTF-8 CSV with a BOM; it used to be refused as a missing 'demo' column."""
+    plain = tmp_path / "plain.csv"
+    plain.write_text("demo,t,x,y\n0,0.0,0.0,0.0\n0,1.0,1.0,2.0\n1,0.0,0.0,0.5\n1,2.0,1.0,1.5\n")
+    marked = tmp_path / "bom.csv"
+    marked.write_bytes(b"\xef\xbb\xbf" + plain.read_bytes())
+    a, b = load_demos(plain), load_demos(marked)
+    assert len(a) == len(b) == 2
+    for d, e in zip(a.demos, b.demos, strict=True):
+        np.testing.assert_array_equal(d.t, e.t)
+        np.testing.assert_array_equal(d.x, e.x)
