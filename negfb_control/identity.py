@@ -23,24 +23,17 @@ from typing import Any
 import numpy as np
 
 from negfb_control.data import DemoSet
+from negfb_control.io import to_jsonable
 from negfb_control.scene import Scene
 
 __all__ = ["json_sha256", "scene_sha256", "demos_sha256", "short"]
 
 
 def _canonical(obj: Any) -> Any:
-    """Plain JSON values of ``obj`` (dataclasses by field, without ``source``; arrays as lists)."""
+    """Plain JSON values of ``obj``: a dataclass without its ``source`` (a path, not data)."""
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {f.name: _canonical(getattr(obj, f.name)) for f in dataclasses.fields(obj) if f.name != "source"}
-    if isinstance(obj, dict):
-        return {str(k): _canonical(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_canonical(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _canonical(obj.tolist())
-    if isinstance(obj, np.generic):
-        return obj.item()
-    return obj
+        obj = {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj) if f.name != "source"}
+    return to_jsonable(obj)
 
 
 def _dumps(obj: Any) -> bytes:

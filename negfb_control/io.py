@@ -16,6 +16,7 @@ root, for instance through a symbolic link planted inside it (``out/state ->
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import tempfile
@@ -156,7 +157,9 @@ def read_json(path: str | Path, what: str, kind: type = dict) -> Any:
 
 
 def to_jsonable(obj: Any) -> Any:
-    """Numpy scalars and arrays to plain Python, recursively."""
+    """Numpy scalars and arrays, and dataclasses (by field), to plain Python, recursively."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: to_jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
     if isinstance(obj, dict):
         return {str(k): to_jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
