@@ -73,7 +73,7 @@ from negfb_control.io import (
     to_jsonable,
 )
 from negfb_control.persist import LEARNERS, load_state, save_policy
-from negfb_control.policies import PolicyConfig, build_policy
+from negfb_control.policies import PolicyConfig, SettingError, build_policy
 from negfb_control.sampling import SampleConfig
 from negfb_control.scene import Scene
 from negfb_control.stats import wilson_interval
@@ -129,9 +129,9 @@ class ExperimentConfig:
             raise ValueError(f"method must be one of {', '.join(LEARNERS)}, got {self.method!r}")
         for name in ("n_demos", "trials"):
             if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be at least 1")
+                raise SettingError(name, f"{name} must be at least 1")
         if self.cycles < 0:
-            raise ValueError("cycles must be non-negative")
+            raise SettingError("cycles", "cycles must be non-negative")
         if self.generator == "sample" and self.sample is None:
             object.__setattr__(self, "sample", SampleConfig())
         elif self.generator != "sample" and self.sample is not None:

@@ -210,16 +210,15 @@ def _cmd(args: argparse.Namespace) -> int:
     policy_config = policy_config_from_args(args, scene)
     check_grid_budget(policy_config.cells_for(scene.dim), policy_config.mask_cells, policy_config.n_steps, scene.dim)
     n_demos = n_demos_from_args(args, len(pool))
+    sample_config = sample_config_from_args(args)
     try:
         config = ExperimentConfig(method=args.method, n_demos=n_demos, cycles=args.cycles, trials=args.trials,
                                   seed=args.seed, task=task, generator=args.generator, executor=args.executor,
-                                  judge=args.judge, policy=policy_config, sample=sample_config_from_args(args))
-    except ValueError as exc:  # a run size out of range: its message starts with the setting's name
-        if isinstance(exc, InputError):  # from the --sample-* options, named already
-            raise
-        name = str(exc).split(" ", 1)[0]
-        option = f"--{name.replace('_', '-')}" if name in ("n_demos", "cycles", "trials") else "options"
-        raise InputError(option, None, str(exc)) from None
+                                  judge=args.judge, policy=policy_config, sample=sample_config)
+    except SettingError as exc:  # a run size out of range, named by its option
+        raise InputError(f"--{exc.setting.replace('_', '-')}", None, str(exc)) from None
+    except ValueError as exc:
+        raise InputError("options", None, str(exc)) from None
     if n_demos > len(pool):
         raise InputError(args.demos or task, None, f"holds {len(pool)} demonstrations, fewer than --n-demos {n_demos}")
     note = balance_note(pool, n_demos)
