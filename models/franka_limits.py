@@ -56,9 +56,9 @@ __all__ = ["PandaLimits", "PANDA_LIMITS", "LimitViolation", "reference_spline", 
 #: The FCI's control period (s): 1 kHz.
 CONTROL_PERIOD = 1e-3
 #: The longest timed path accepted (s). Not a limit of the arm: a task's motion that needs
-#: longer has been stretched without end (one optimised path was, to 4 days, by repeated
-#: stretches after TOPPRA failed), and checking it tick by tick would need memory in
-#: proportion (7 floats per 1 ms tick).
+#: longer has gone wrong (TOPPRA once timed an optimised path at 4 days, which it had timed
+#: at 0.77 s a cycle before; such a result now falls back to the velocity timing), and
+#: checking it tick by tick would need memory in proportion (7 floats per 1 ms tick).
 MAX_DURATION = 120.0
 #: What :func:`validate_timed_path` checks, in the order it reports ties.
 QUANTITIES = ("duration", "position", "velocity", "acceleration", "jerk", "torque", "torque_rate")
@@ -394,6 +394,11 @@ def _toppra_times(q: NDArray, limits: PandaLimits, fraction: float, finger: floa
         # which pydrake raises as SystemExit
         raise _ToppraFailed(f"a parameterisation with {'non-finite' if not np.all(np.isfinite(breaks)) else 'unordered'} "
                             "segment times")
+    if breaks[-1] - breaks[0] > MAX_DURATION:
+        # seen twice on optimised Franka paths (60 s, then 396 326 s for the same path to
+        # 1e-10 of its cost): the validator would refuse it, where the velocity timing and
+        # its stretches give a path within the limits
+        raise _ToppraFailed(f"a parameterisation {breaks[-1] - breaks[0]:.4g} s long, beyond {MAX_DURATION:g} s")
     t_dense = np.linspace(breaks[0], breaks[-1], 20 * n)
     s_dense = np.array([st.value(t)[0, 0] for t in t_dense])
     s_dense = np.maximum.accumulate(np.clip(s_dense, 0.0, 1.0))

@@ -189,3 +189,33 @@ def test_when_toppra_fails_the_path_is_timed_by_the_velocity_limits(model, monke
     seg = np.diff(r.times)
     need = np.max(np.abs(np.diff(q, axis=0)) / (0.8 * PANDA_LIMITS.velocity), axis=1)
     assert np.all(seg >= need - 1e-12)  # no segment faster than 0.8 of a velocity limit
+
+
+def test_a_toppra_result_beyond_the_bound_falls_back_to_the_velocity_timing(model, monkeypatch):
+    """TOPPRA once gave 396,326 s for a path it had timed at 0.77 s a cycle before."""
+    import models.franka_limits as fl
+
+    q, _ = _profile(3, A=0.2, w=2.0, n=80)
+    good = fl._toppra_times(q, PANDA_LIMITS, 0.8, 0.04)
+    assert good[-1] < fl.MAX_DURATION
+    from pydrake.multibody.optimization import Toppra
+
+    real = Toppra.SolvePathParameterization
+
+    class Slowed:
+        """TOPPRA's trajectory, played 1e6 times slower."""
+
+        def __init__(self, st):
+            self.st = st
+
+        def get_segment_times(self):
+            return [1e6 * t for t in self.st.get_segment_times()]
+
+        def value(self, t):
+            return self.st.value(t / 1e6)
+
+    monkeypatch.setattr(Toppra, "SolvePathParameterization", lambda self: Slowed(real(self)))
+    with pytest.raises(fl._ToppraFailed, match="beyond"):
+        fl._toppra_times(q, PANDA_LIMITS, 0.8, 0.04)
+    r = fl.time_joint_path(q, model=model)
+    assert "beyond" in r.info["toppra"] and r.ok and r.duration < fl.MAX_DURATION
