@@ -25,6 +25,12 @@ Kinds
     scene's unit factor is drawn log-uniformly in [1e-3, 1e3] (millimetres to kilometres)
     and every length -- positions, sizes, radius, tolerance, demonstrations -- is scaled
     by it.
+``gates2d``
+    A disk robot through 2 or 3 walls across the start-goal line, each a row of 4 to 6
+    posts (spheres, cylinders or boxes) with 3 to 5 gaps: a behaviour goes through one
+    gap of every wall, as in the bundled slalom but at other sizes, spacings and angles.
+    A gap leaves the robot's centre 25 to 45 % of the post spacing. Demonstrations, unit
+    factor and verification as for ``point2d``.
 ``franka``
     The Panda's pick-and-place on a table (metres): pick and place poses on either side,
     an obstacle (box, sphere or cylinder) between them, 2 to 4 behaviours as via points
@@ -69,18 +75,18 @@ from negfb_control.scene import Obstacle, Scene, parse_scene
 __all__ = ["KINDS", "FAMILIES", "TEST_SEED_OFFSET", "Case", "family_seeds", "unit_factor", "make_case",
            "scene_family", "average_path", "scene_toml", "write_case"]
 
-KINDS = ("point2d", "point3d", "franka")
+KINDS = ("point2d", "point3d", "gates2d", "franka")
 FAMILIES = ("tuning", "test")
 #: the test family's seeds start here; the tuning family holds at most this many scenes
 TEST_SEED_OFFSET = 10_000
 #: phases at which the average of the behaviours is formed and checked
 AVERAGE_STEPS = 200
-_KIND_CODE = {"point2d": 2, "point3d": 3, "franka": 7}
+_KIND_CODE = {"point2d": 2, "point3d": 3, "gates2d": 12, "franka": 7}
 _MAX_SLOPE = 2.0  # a person moves more along the line than across it
 #: the average of the behaviours must go this deep into an obstacle (fraction of its inradius)
 _MIN_DEPTH = 0.25
 _UNIT_RANGE = (1e-3, 1e3)
-_MAX_ATTEMPTS = {"point2d": 300, "point3d": 300, "franka": 40}
+_MAX_ATTEMPTS = {"point2d": 300, "point3d": 300, "gates2d": 300, "franka": 40}
 
 
 @dataclass(frozen=True)
@@ -182,7 +188,7 @@ def scene_family(kind: str, family: str, n: int) -> list[Case]:
     Parameters
     ----------
     kind
-        ``"point2d"``, ``"point3d"`` or ``"franka"``.
+        One of :data:`KINDS`.
     family
         ``"tuning"`` or ``"test"``.
     n
@@ -203,7 +209,7 @@ def make_case(kind: str, seed: int, n_per_behaviour: int = 1, unit: float | None
     Parameters
     ----------
     kind
-        ``"point2d"``, ``"point3d"`` or ``"franka"``.
+        One of :data:`KINDS`.
     seed
         Non-negative seed; the same (kind, seed) always gives the same case.
     n_per_behaviour
@@ -233,10 +239,11 @@ def make_case(kind: str, seed: int, n_per_behaviour: int = 1, unit: float | None
     u = unit_factor(kind, seed) if unit is None else float(unit)
     if not u > 0 or not math.isfinite(u):
         raise ValueError(f"unit must be a positive finite number, got {unit}")
-    dim = 2 if kind == "point2d" else 3
+    dim = 3 if kind == "point3d" else 2
     for attempt in range(1, _MAX_ATTEMPTS[kind] + 1):
         rng = np.random.default_rng([_KIND_CODE[kind], seed, attempt])
-        case = _point_attempt(kind, seed, dim, u, n_per_behaviour, rng, attempt)
+        layout = _draw_gates(rng) if kind == "gates2d" else _draw_layout(rng, dim)
+        case = None if layout is None else _point_attempt(kind, seed, layout, u, n_per_behaviour, rng, attempt)
         if case is not None:
             return case
     raise RuntimeError(f"no {kind} scene for seed {seed} passed the verification in {_MAX_ATTEMPTS[kind]} attempts")
@@ -339,8 +346,11 @@ class _Layout:
     deviation: float
     noise: float
     obstacles: tuple[Obstacle, ...]
-    along: NDArray[np.float64]  # (k,) obstacle positions along the line
-    hold: NDArray[np.float64]  # (k,) half-lengths of the stretch held beside each obstacle
+    along: NDArray[np.float64]  # (k,) obstacle positions along the line (gates2d: the walls')
+    hold: NDArray[np.float64]  # (k,) half-lengths of the stretch held beside each obstacle (or wall)
+    #: gates2d: per wall, the lateral offsets (along ``lateral[0]``) of its gaps' centres;
+    #: empty for the other kinds, whose obstacles sit on the line one by one
+    gates: tuple[NDArray[np.float64], ...] = ()
 
     @property
     def goal(self) -> NDArray[np.float64]:
@@ -436,14 +446,19 @@ def _route_label(dim: int, route: tuple[tuple[int, int], ...]) -> str:
 
 
 def _steepness(layout: _Layout, steps: list[tuple[int, int]]) -> float:
+    """:func:`_slope` of the route that passes obstacle i on side ``steps[i] = (index, level)``."""
+    return _slope(layout, [layout.offset(i, index, level) for i, (index, level) in enumerate(steps)])
+
+
+def _slope(layout: _Layout, offsets: list[NDArray[np.float64]]) -> float:
     """The largest lateral change per unit length along the line between a route's held stretches.
 
-    The stretches run from the start to the first obstacle, obstacle to obstacle, and
-    from the last to the goal.
+    ``offsets[i]`` is the route's lateral vector beside obstacle (or wall) i. The stretches
+    run from the start to the first obstacle, obstacle to obstacle, and from the last to
+    the goal.
     """
     ends = [(0.0, np.zeros(layout.dim))]
-    for i, (index, level) in enumerate(steps):
-        v = layout.offset(i, index, level)
+    for i, v in enumerate(offsets):
         ends += [(layout.along[i] - layout.hold[i], v), (layout.along[i] + layout.hold[i], v)]
     ends.append((layout.length, np.zeros(layout.dim)))
     return max(float(np.linalg.norm(v1 - v0)) / (a1 - a0) for (a0, v0), (a1, v1) in zip(ends[::2], ends[1::2], strict=True))
@@ -484,6 +499,94 @@ def _draw_routes(rng: np.random.Generator, layout: _Layout, n_routes: int) -> li
     return None
 
 
+def _scaled_obstacle(raw: dict[str, Any], h: float) -> dict[str, Any]:
+    """``raw`` (drawn at size 1 by :func:`_draw_obstacle`) with every length times ``h``."""
+    out = dict(raw)
+    for key in ("size", "radius", "height"):
+        if key in out:
+            out[key] = out[key] * h
+    return out
+
+
+def _draw_gates(rng: np.random.Generator) -> _Layout | None:
+    """A 2-D course of 2 or 3 walls across the line, each of posts with 3 to 5 gaps between them.
+
+    A route goes through one gap of every wall (the bundled slalom's kind of ambiguity, at
+    other sizes, spacings, shapes and angles). The free width a gap leaves the robot's
+    centre is 25 to 45 % of the post spacing; the posts of one wall share a shape
+    (sphere, z-cylinder or box, all disks or rectangles in 2-D).
+    """
+    length = rng.uniform(8.0, 14.0)
+    start = rng.uniform(-0.5, 0.5, 2) * length
+    angle = rng.uniform(0, 2 * np.pi)
+    e = np.array([np.cos(angle), np.sin(angle)])
+    lat = np.array([-e[1], e[0]])
+    radius = rng.uniform(0.008, 0.02) * length
+    n_walls = int(rng.integers(2, 4))
+    walls = []
+    for _ in range(n_walls):
+        n_gaps = int(rng.integers(3, 6))
+        spacing = rng.uniform(0.1, 0.16) * length
+        free = rng.uniform(0.25, 0.45) * spacing  # what a gap leaves the robot's centre
+        unit_post = _draw_obstacle(rng, 2, 1.0, "")
+        probe = _make_obstacle(unit_post, np.zeros(2))
+        h = (spacing - 2 * radius - free) / (2 * _support(probe, lat))
+        if h <= 0:
+            return None
+        post = _scaled_obstacle(unit_post, h)
+        along_half = _support(_make_obstacle(post, np.zeros(2)), e)
+        hold = along_half + radius + rng.uniform(0.3, 0.6) * free
+        shift = rng.uniform(-0.25, 0.25) * spacing
+        walls.append((n_gaps, spacing, free, post, hold, shift))
+    holds = np.array([wall[4] for wall in walls])
+    lo, hi, min_gap = 0.15 * length, 0.85 * length, 0.04 * length
+    room = (hi - lo) - 2 * holds.sum() - (n_walls - 1) * min_gap
+    if room <= 0:
+        return None
+    gaps = rng.dirichlet(np.ones(n_walls + 1)) * room
+    along, cursor = np.empty(n_walls), lo
+    for w in range(n_walls):
+        cursor += gaps[w] + holds[w]
+        along[w] = cursor
+        cursor += holds[w] + min_gap
+    obstacles, gates = [], []
+    for w, (n_gaps, spacing, _free, post, _hold, shift) in enumerate(walls):
+        on_line = start + along[w] * e
+        for j in range(n_gaps + 1):
+            raw = dict(post, name=f"wall{w}_post{j}")
+            obstacles.append(_make_obstacle(raw, on_line + (shift + (j - n_gaps / 2) * spacing) * lat))
+        gates.append(shift + (np.arange(n_gaps) + 0.5 - n_gaps / 2) * spacing)
+    narrowest = min(wall[2] for wall in walls)
+    return _Layout(2, start, e, lat[None], length, radius, rng.uniform(0.03, 0.05) * length, narrowest / 2, 0.0,
+                   rng.uniform(0.05, 0.15) * narrowest, rng.uniform(0.0005, 0.0015) * length, tuple(obstacles),
+                   along, holds, tuple(gates))
+
+
+def _draw_gate_routes(rng: np.random.Generator, layout: _Layout, n_routes: int) -> list[tuple[str, NDArray]] | None:
+    """``n_routes`` distinct routes through the walls' gaps whose mean lies inside a post.
+
+    Like :func:`_draw_routes`: each route is a label (its gap per wall, ``A`` the first,
+    e.g. ``B-D``) and its (k, 2) lateral via offsets; None if 50 attempts found none.
+    """
+    for _ in range(50):
+        routes: set[tuple[int, ...]] = set()
+        for _b in range(20 * n_routes):
+            if len(routes) == n_routes:
+                break
+            route = tuple(int(rng.integers(len(g))) for g in layout.gates)
+            if _slope(layout, [layout.gates[w][g] * layout.lateral[0] for w, g in enumerate(route)]) <= _MAX_SLOPE:
+                routes.add(route)
+        if len(routes) < n_routes:
+            continue
+        ordered = sorted(routes)
+        offsets = [np.array([layout.gates[w][g] * layout.lateral[0] for w, g in enumerate(r)]) for r in ordered]
+        mean = np.mean(offsets, axis=0)
+        points = layout.start + layout.along[:, None] * layout.direction + mean
+        if any(o.distance(points)[w] < 0 for o in layout.obstacles for w in range(len(points))):
+            return [("-".join("ABCDE"[g] for g in r), off) for r, off in zip(ordered, offsets, strict=True)]
+    return None
+
+
 def _draw_point_demo(rng: np.random.Generator, layout: _Layout,
                      offsets: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """One human-like demonstration past the via offsets (k, dim): times (s) and positions."""
@@ -508,14 +611,15 @@ def _draw_point_demo(rng: np.random.Generator, layout: _Layout,
     return t_sec, x
 
 
-def _point_attempt(kind: str, seed: int, dim: int, unit: float, n_per_behaviour: int, rng: np.random.Generator,
-                   attempt: int) -> Case | None:
+def _point_attempt(kind: str, seed: int, layout: _Layout, unit: float, n_per_behaviour: int,
+                   rng: np.random.Generator, attempt: int) -> Case | None:
     from models.point_world import PointWorld
 
-    layout = _draw_layout(rng, dim)
-    if layout is None:
-        return None
-    routes = _draw_routes(rng, layout, int(rng.integers(2, 6)))
+    dim = layout.dim
+    if layout.gates:
+        routes = _draw_gate_routes(rng, layout, int(rng.integers(2, 6)))
+    else:
+        routes = _draw_routes(rng, layout, int(rng.integers(2, 6)))
     if routes is None:
         return None
     raw = {

@@ -51,6 +51,7 @@ from sklearn.utils.validation import check_is_fitted
 from negfb_control.data import DemoSet, Trajectory
 from negfb_control.experts import PositiveExpert
 from negfb_control.gmm import logsumexp
+from negfb_control.masks import MASK_THRESHOLD
 from negfb_control.policies import GridPolicy, PolicyConfig, build_policy
 from negfb_control.sampling import SampleConfig, SampleGenerator
 
@@ -361,7 +362,7 @@ class PoE(_Estimator):
 
     _method = "poe"
 
-    def __init__(self, n_components: int = 8, threshold: float = 50.0, selection: str = "mask",
+    def __init__(self, n_components: int = 8, threshold: float = MASK_THRESHOLD, selection: str = "mask",
                  readout: str = "moment", n_steps: int = 100, n_cells: int | None = None, margin: float = 0.25,
                  mask_cells: int = 30, beta: float = 1.0, avoid_components: int = 3, avoid_reach: float = 0.6,
                  avoid_floor: float = 0.25, max_iter: int = 200, reg_covar: float = 1e-4, floor: float = 1e-6,
@@ -393,7 +394,7 @@ class MoE(_Estimator):
 
     _method = "moe"
 
-    def __init__(self, n_components: int = 8, threshold: float = 50.0, selection: str = "mask",
+    def __init__(self, n_components: int = 8, threshold: float = MASK_THRESHOLD, selection: str = "mask",
                  readout: str = "moment", n_steps: int = 100, n_cells: int | None = None, margin: float = 0.25,
                  mask_cells: int = 30, beta: float = 1.0, avoid_components: int = 3, avoid_reach: float = 0.6,
                  avoid_floor: float = 0.25, moe_weight: float = 0.9, max_iter: int = 200, reg_covar: float = 1e-4,
@@ -445,7 +446,7 @@ class NegativeWeighting(_Estimator):
 
     _method = "nw"
 
-    def __init__(self, n_components: int = 8, threshold: float = 50.0, selection: str = "mask",
+    def __init__(self, n_components: int = 8, threshold: float = MASK_THRESHOLD, selection: str = "mask",
                  readout: str = "moment", n_steps: int = 100, n_cells: int | None = None, margin: float = 0.25,
                  mask_cells: int = 30, nw_weight: float = 1.0, nw_cap: float = 0.9, max_iter: int = 200,
                  reg_covar: float = 1e-4, floor: float = 1e-6,

@@ -28,9 +28,19 @@ from numpy.typing import NDArray
 from negfb_control.data import DemoSet, Trajectory
 from negfb_control.space import Grid
 
-__all__ = ["Mask", "consensus_mask", "select_region", "SELECTIONS"]
+__all__ = ["Mask", "consensus_mask", "select_region", "SELECTIONS", "MASK_THRESHOLD"]
 
 SELECTIONS = ("mask", "central", "none", "manual")
+#: The default threshold (percent): a cell more than a tenth of the demonstrations cross is
+#: protected, so with fewer than ten demonstrations every cell one of them crosses. The
+#: failure that feedback corrects, the average of the behaviours, lies between them, off
+#: the cells they cross; what the paper's 50 % leaves unprotected are the cells of a single
+#: behaviour, which an avoidance expert as wide as the demonstrations' disagreement then
+#: carves away (most on a course of many ways through, like the slalom, where each way has
+#: one demonstration). Chosen among 10, 25 and 50 % on the tuning family of generated
+#: scenes, gate courses included (docs/tuning.md); a tenth rather than none, so that one
+#: stray demonstration among many does not protect its cells alone.
+MASK_THRESHOLD = 10.0
 
 
 @dataclass(frozen=True)
@@ -45,6 +55,27 @@ class Mask:
         """The mask value mu at ``points`` (n, n_dims), shape (n,): 0 in protected cells, else 1."""
         flat = self.grid.flat_indices(points)
         return 1.0 - self.protected.ravel()[flat].astype(float)
+
+    def cell_average(self, grid: Grid) -> NDArray[np.float64]:
+        """The mean of mu over each cell of ``grid`` (same box, any resolution): shape (n_cells,).
+
+        Exact, from the overlap of the two grids' intervals per axis. Sampling mu at the
+        cells' centres instead makes a cell that straddles a protected cell's edge all or
+        nothing, and on a 64-cell grid over a 30-cell mask that alone shifted the
+        normaliser of pi* by 7 %.
+        """
+        if not (np.allclose(grid.lower, self.grid.lower) and np.allclose(grid.upper, self.grid.upper)):
+            raise ValueError("the grid must span the mask's box")
+        weights = []
+        for j in range(grid.n_dims):
+            a = np.linspace(grid.lower[j], grid.upper[j], grid.n_per_axis + 1)
+            b = np.linspace(self.grid.lower[j], self.grid.upper[j], self.grid.n_per_axis + 1)
+            overlap = np.clip(np.minimum(a[1:, None], b[None, 1:]) - np.maximum(a[:-1, None], b[None, :-1]), 0, None)
+            weights.append(overlap / overlap.sum(axis=1, keepdims=True))  # (n_grid, n_mask) per axis
+        free = 1.0 - self.protected.astype(float)
+        for j, w in enumerate(weights):  # contract axis j of the mask with its weights
+            free = np.moveaxis(np.tensordot(w, free, axes=([1], [j])), 0, j)
+        return free.ravel()
 
     def nbytes(self) -> int:
         """Stored size: one bit per cell, packed."""

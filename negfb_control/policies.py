@@ -74,7 +74,7 @@ from negfb_control.experts import (
 )
 from negfb_control.gmm import GMM, fit_weighted_gmm
 from negfb_control.gmr import READOUTS
-from negfb_control.masks import SELECTIONS, Mask, consensus_mask, select_region
+from negfb_control.masks import MASK_THRESHOLD, SELECTIONS, Mask, consensus_mask, select_region
 from negfb_control.space import Grid, grid_from_demos
 from negfb_control.view import PolicyView
 
@@ -121,7 +121,7 @@ class PolicyConfig:
     n_cells: int | None = None
     margin: float = 0.25
     selection: str = "mask"
-    threshold: float = 50.0
+    threshold: float = MASK_THRESHOLD
     mask_cells: int = 30
     beta: float = 1.0
     avoid_components: int = 3
@@ -202,6 +202,7 @@ class GridPolicy:
         self.n_failures = 0
         self.underflow_rows = 0
         self._positive_grid: NDArray[np.float64] | None = None
+        self._grid_mu: NDArray[np.float64] | None = None
         self._view: PolicyView | None = None
 
     @property
@@ -276,9 +277,15 @@ class GridPolicy:
                                     self.config.avoid_reach, self.config.beta, floor=self.config.avoid_floor)
 
     def factor_grid(self, expert: AvoidanceExpert) -> NDArray[np.float64]:
-        """f(t, x) of one avoidance expert on the grid: shape (n_steps, n_cells)."""
-        centres = self.grid.centres
-        return expert.factor(self.times, centres, self.mu(centres))
+        """f(t, x) of one avoidance expert on the grid: shape (n_steps, n_cells).
+
+        mu is averaged over each cell (:meth:`Mask.cell_average`), so the grid's sum is
+        the cell quadrature of p+ f where a cell straddles the mask's edge.
+        """
+        mask = self.factor_mask
+        if self._grid_mu is None:
+            self._grid_mu = mask.cell_average(self.grid) if mask is not None else np.ones(self.grid.n_cells)
+        return expert.factor(self.times, self.grid.centres, self._grid_mu)
 
     def view(self) -> PolicyView:
         """The frozen view of this version of the policy (cached until it learns)."""

@@ -1,6 +1,6 @@
 """The ``negfb`` command line (the composition root).
 
-    negfb feedback --task planar_simple --method poe --selection mask --threshold 50 \
+    negfb feedback --task planar_simple --method poe --selection mask --threshold 10 \
                    --n-demos 2 --cycles 5 --trials 100 --out runs/simple
 
 Every subcommand lives in a module of its own (:data:`COMMAND_MODULES`), which adds it to

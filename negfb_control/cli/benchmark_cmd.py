@@ -276,7 +276,7 @@ def _cmd(args: argparse.Namespace) -> int:
         return _write_only(args, kinds, seeds)
     if args.out is None:
         raise InputError("--out", None, "needs a folder for the runs (or --write DIR to only write the scenes)")
-    d, dim = PolicyConfig(), 2 if set(kinds) == {"point2d"} else 3
+    d, dim = PolicyConfig(), 2 if set(kinds) <= {"point2d", "gates2d"} else 3
     # generated scenes have no [policy] table: the options given, else the defaults
     check_grid_budget(args.cells if args.cells is not None else d.cells_for(dim),
                       args.mask_cells if args.mask_cells is not None else d.mask_cells, d.n_steps, dim)

@@ -26,6 +26,7 @@ def _cmd(args: argparse.Namespace) -> int:
     from negfb_control.cli.wiring import load_task, make_executor, make_generator
     from negfb_control.experiment import ExperimentConfig, run_experiment
     from negfb_control.io import atomic_write_text
+    from negfb_control.policies import PolicyConfig
     from negfb_control.report import comparison_table, plot_run_trials, plot_success
 
     out = Path(args.out)
@@ -49,7 +50,7 @@ def _cmd(args: argparse.Namespace) -> int:
         finally:
             bar.close()
         rows.append(("PoE negative feedback" if method == "poe" else "no feedback", results))
-    plot_success(rows, out / "success.png", "planar_simple, 2 demonstrations, mask 50 %")
+    plot_success(rows, out / "success.png", f"planar_simple, 2 demonstrations, mask {PolicyConfig().threshold:g} %")
     # one trial drawn in full, from the paths its run kept
     config, run_dir = runs["poe"]
     plot_run_trials(run_dir, config, pool, scene, out / "trial.png",

@@ -1,6 +1,6 @@
 """``negfb feedback``: trials of the negative-feedback loop, success tabulated per cycle.
 
-    negfb feedback --task planar_simple --method poe --selection mask --threshold 50 \
+    negfb feedback --task planar_simple --method poe --selection mask --threshold 10 \
                    --n-demos 2 --cycles 5 --trials 100 --out runs/simple
 
 Each trial learns from ``--n-demos`` demonstrations of the pool: by default every one given

@@ -12,6 +12,7 @@ from pathlib import Path
 from negfb_control.cli.help import DefaultsHelpFormatter
 from negfb_control.cli.wiring import TASKS
 from negfb_control.errors import InputError
+from negfb_control.masks import MASK_THRESHOLD
 
 __all__ = ["register"]
 
@@ -113,7 +114,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--demos", metavar="FILE", help="demonstrations (CSV or NPZ); default: the bundled pool")
     p.add_argument("--out", metavar="FILE", default="inspect.png", help="the plot (PNG)")
     p.add_argument("--components", type=int, default=8, help="components of the positive GMM")
-    p.add_argument("--threshold", type=float, default=50.0, help="mask threshold in percent")
+    p.add_argument("--threshold", type=float, default=MASK_THRESHOLD, help="mask threshold in percent")
     p.add_argument("--valley", type=float, default=0.25,
                    help="flag phases where the density at the mean is below this fraction of that at the best mode")
     p.add_argument("--separation", type=float, default=0.05,

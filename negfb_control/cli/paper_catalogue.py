@@ -21,7 +21,7 @@ from typing import Any, Protocol
 
 from negfb_control.cli.wiring import EXECUTORS, GENERATORS, TASKS
 from negfb_control.gmr import READOUTS
-from negfb_control.masks import SELECTIONS
+from negfb_control.masks import MASK_THRESHOLD, SELECTIONS
 from negfb_control.policies import METHODS
 
 __all__ = ["RunSpec", "Group", "GROUPS", "METHOD_NAMES", "method_label", "run_name", "RunReader", "PaperFigure",
@@ -84,7 +84,7 @@ class RunSpec:
     method: str
     n_demos: int
     selection: str = "mask"
-    threshold: float = 50.0
+    threshold: float = MASK_THRESHOLD
     generator: str = "sample"
     executor: str = "check"
     baseline: str | None = None

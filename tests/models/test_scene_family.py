@@ -27,7 +27,7 @@ from models.scene_family import (
 from negfb_control.data import load_demos
 from negfb_control.scene import load_scene
 
-POINT_KINDS = ("point2d", "point3d")
+POINT_KINDS = ("point2d", "point3d", "gates2d")
 
 
 @pytest.fixture(scope="module")
@@ -77,22 +77,13 @@ def test_demonstrations_clear_and_their_average_collides(point_cases, kind):
         assert scene.clearance(_dense(_average(case), r / 8)).min() < 0, case.name
 
 
-@pytest.mark.parametrize("kind", POINT_KINDS)
-def test_cases_are_the_described_ambiguous_tasks(point_cases, kind):
-    dim = 2 if kind == "point2d" else 3
-    n_obstacles, n_behaviours = set(), set()
-    for case in point_cases[kind]:
-        scene = case.scene
-        assert scene.dim == dim and "policy" not in scene.extra
-        assert 2 <= case.n_behaviours <= 5 and len(set(case.behaviours)) == case.n_behaviours
-        assert sorted(set(case.demos.labels)) == sorted(case.behaviours)
-        n_behaviours.add(case.n_behaviours)
-        n_obstacles.add(len(scene.obstacles))
-        # every obstacle sits on the straight line from start to goal
-        line = scene.start + np.linspace(0, 1, 2001)[:, None] * (scene.goal - scene.start)
-        for o in scene.obstacles:
-            assert o.distance(line).min() < 0, (case.name, o.name)
-        for d, t in zip(case.demos.demos, case.times, strict=True):
+def _check_demonstrations(case) -> None:
+    """Start and goal exact, 60 to 140 samples, uneven time stamps in seconds normalised to the phase."""
+    scene = case.scene
+    assert "policy" not in scene.extra
+    assert 2 <= case.n_behaviours <= 5 and len(set(case.behaviours)) == case.n_behaviours
+    assert sorted(set(case.demos.labels)) == sorted(case.behaviours)
+    for d, t in zip(case.demos.demos, case.times, strict=True):
             assert 60 <= d.n_steps <= 140
             assert_array_equal(d.x[0], scene.start)
             assert_array_equal(d.x[-1], scene.goal)
@@ -100,7 +91,55 @@ def test_cases_are_the_described_ambiguous_tasks(point_cases, kind):
             gaps = np.diff(t)
             assert np.all(gaps > 0) and gaps.max() > 1.5 * gaps.min() and 2.0 <= t[-1] - t[0] <= 8.0
             assert_allclose(d.t, (t - t[0]) / (t[-1] - t[0]), atol=1e-15)
+
+
+@pytest.mark.parametrize("kind", ["point2d", "point3d"])
+def test_cases_are_the_described_ambiguous_tasks(point_cases, kind):
+    dim = 2 if kind == "point2d" else 3
+    n_obstacles, n_behaviours = set(), set()
+    for case in point_cases[kind]:
+        scene = case.scene
+        assert scene.dim == dim
+        _check_demonstrations(case)
+        n_behaviours.add(case.n_behaviours)
+        n_obstacles.add(len(scene.obstacles))
+        # every obstacle sits on the straight line from start to goal
+        line = scene.start + np.linspace(0, 1, 2001)[:, None] * (scene.goal - scene.start)
+        for o in scene.obstacles:
+            assert o.distance(line).min() < 0, (case.name, o.name)
     assert n_obstacles == {1, 2, 3}
+    assert len(n_behaviours) >= 3
+
+
+def test_gate_cases_are_walls_of_posts_passed_through_one_gap_each(point_cases):
+    """2 or 3 walls of 4 to 6 posts; each behaviour crosses every wall between two neighbouring posts."""
+    n_walls_seen, n_behaviours = set(), set()
+    for case in point_cases["gates2d"]:
+        scene = case.scene
+        assert scene.dim == 2
+        _check_demonstrations(case)
+        n_behaviours.add(case.n_behaviours)
+        walls: dict[str, list] = {}
+        for o in scene.obstacles:
+            walls.setdefault(o.name.split("_")[0], []).append(o)
+        n_walls_seen.add(len(walls))
+        e = (scene.goal - scene.start) / np.linalg.norm(scene.goal - scene.start)
+        lat = np.array([-e[1], e[0]])
+        for posts in walls.values():
+            assert 4 <= len(posts) <= 6 and len({o.shape for o in posts}) == 1
+            centres = np.array([o.center for o in posts])
+            along = (centres - scene.start) @ e
+            assert np.ptp(along) < 1e-9 * max(1.0, abs(along).max())  # a straight wall across the line
+            side = np.sort((centres - scene.start) @ lat)
+            spacing = np.diff(side)
+            assert_allclose(spacing, spacing[0], rtol=1e-9)
+            for d in case.demos.demos:
+                # where the demonstration crosses the wall, it is between two neighbouring posts
+                a = (d.x - scene.start) @ e
+                k = int(np.argmax(a >= along[0]))
+                y = float((d.x[k] - scene.start) @ lat)
+                assert side[0] < y < side[-1], (case.name, d.label)
+    assert n_walls_seen == {2, 3}
     assert len(n_behaviours) >= 3
 
 

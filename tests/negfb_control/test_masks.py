@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from negfb_control.data import DemoSet, Trajectory
-from negfb_control.masks import consensus_mask, select_region
+from negfb_control.masks import Mask, consensus_mask, select_region
 from negfb_control.space import Grid
 
 
@@ -43,3 +44,19 @@ def test_selections():
     mask = consensus_mask(DemoSet((_line(0.5, 0.5).segment(0, 3),)), grid, 0.0)  # protects x < 5.5
     kept = select_region(failure, "mask", mask)
     assert np.all(kept.x[:, 0] >= 5.0)
+
+
+def test_the_cell_average_of_mu_is_the_protected_area_each_cell_leaves():
+    """Exact against a fine supersampling of mu, on a grid whose cells straddle the mask's."""
+    rng = np.random.default_rng(3)
+    for n_dims, n_grid in ((2, 7), (3, 5)):
+        box = Grid(np.zeros(n_dims), np.r_[2.0, 1.0, 3.0][:n_dims], 3)
+        mask = Mask(box, rng.uniform(size=box.shape) < 0.5, 50.0)
+        fine = box.with_resolution(n_grid * 3 * 8)  # every cell of both grids is whole cells of this one
+        mu_fine = mask.mu(fine.centres).reshape(fine.shape)
+        k = 3 * 8
+        expected = mu_fine.reshape(*[s for _ in range(n_dims) for s in (n_grid, k)]).mean(axis=tuple(range(1, 2 * n_dims, 2)))
+        np.testing.assert_allclose(mask.cell_average(box.with_resolution(n_grid)), expected.ravel(), atol=1e-12)
+        np.testing.assert_array_equal(mask.cell_average(box), 1.0 - mask.protected.ravel())  # its own grid: mu itself
+    with pytest.raises(ValueError, match="box"):
+        mask.cell_average(Grid(np.zeros(3), np.ones(3), 4))

@@ -3,6 +3,8 @@ stored size independent of the data (PoE) or growing with it (negative weighting
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
@@ -67,13 +69,23 @@ def test_factors_lie_in_unit_interval_and_commute(demos, rng):
 
 
 def test_protected_cells_are_never_changed_by_feedback(demos):
-    policy = build_policy("poe", demos, SMALL, 0)
-    protected = ~(policy.mu(policy.grid.centres) > 0)
+    # 60 cells per axis: two in every mask cell, so some lie wholly in a protected one
+    policy = build_policy("poe", demos, replace(SMALL, n_cells=60), 0)
+    # the grid cells wholly inside protected mask cells (a cell straddling a protected
+    # cell's edge is changed in proportion to the unprotected part of it only)
+    protected = policy.factor_mask.cell_average(policy.grid) == 0
     assert protected.any() and (~protected).any()
     for n in (40, 25, 60):
         policy.add_failure(_failure(n))
     for expert in policy.factors:
         assert np.all(policy.factor_grid(expert)[:, protected] == 1.0)
+    # and pointwise: anywhere in a protected mask cell, every factor is exactly 1
+    mgrid = policy.factor_mask.grid
+    cells = np.argwhere(policy.factor_mask.protected)
+    rng = np.random.default_rng(0)
+    points = mgrid.lower + (cells + rng.uniform(0.0, 1.0, cells.shape)) * mgrid.cell_size
+    for expert in policy.factors:
+        assert np.all(expert.factor(policy.times, points, policy.mu(points)) == 1.0)
     # the product differs from p+ in protected cells by the per-phase normaliser only
     after, before = policy.density_grid()[:, protected], policy.positive_grid()[:, protected]
     for row_after, row_before in zip(after, before, strict=True):

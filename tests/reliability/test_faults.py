@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from negfb_control.experts import AvoidanceExpert
@@ -36,7 +38,8 @@ class Always:
 
 def test_underflowing_density_falls_back_to_uniform_and_is_counted(rng):
     policy = build_policy("poe", ambiguous_demos(rng, 1), SMALL, 0)
-    template = build_policy("poe", ambiguous_demos(rng, 1), SMALL, 0)
+    # no selection: a demonstration given as the failure lies in protected cells throughout
+    template = build_policy("poe", ambiguous_demos(rng, 1), replace(SMALL, selection="none"), 0)
     template.add_failure(ambiguous_demos(rng, 1).demos[0])
     e = template.factors[0]
     policy.add_factor(ZeroEverywhere(e.gmm, e.peak, e.beta))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -45,7 +47,8 @@ def test_policy_normalised_and_factors_in_unit_interval(seed, n_failures):
 @given(seed=seeds)
 def test_factors_commute_and_spare_protected_cells(seed):
     rng = np.random.default_rng(seed)
-    base = build_policy("poe", ambiguous_demos(rng, 2), SMALL, 0)
+    # 60 cells per axis, two in every mask cell, so that some lie wholly in protected ones
+    base = build_policy("poe", ambiguous_demos(rng, 2), replace(SMALL, n_cells=60), 0)
     experts = [e for e in (fit_avoidance_expert(_random_failure(rng), base.positive) for _ in range(3)) if e]
     forward, backward = (PoEPolicy(base.positive, base.grid, base.mask, SMALL) for _ in range(2))
     for e in experts:
@@ -53,7 +56,8 @@ def test_factors_commute_and_spare_protected_cells(seed):
     for e in reversed(experts):
         backward.add_factor(e)
     assert_allclose(forward.density_grid(), backward.density_grid(), rtol=1e-10, atol=1e-300)
-    protected = base.mu(base.grid.centres) == 0
+    protected = base.factor_mask.cell_average(base.grid) == 0  # wholly inside protected mask cells
+    assert protected.any()
     for e in experts:
         assert np.all(base.factor_grid(e)[:, protected] == 1.0)
 
