@@ -28,7 +28,7 @@ def collides(path: np.ndarray) -> bool:
     return bool(np.min(np.linalg.norm(path - [5.0, 0.0], axis=1)) < 1.2)
 
 
-policy = PoE(n_components=8, threshold=50.0, random_state=0).fit(demos)
+policy = PoE(n_components=8, threshold=10.0, random_state=0).fit(demos)
 print("mean log density of the demonstrations:", round(policy.score(demos), 3))
 
 # one feedback cycle: the moment readout's mean runs between the behaviours, through the disk

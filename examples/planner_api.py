@@ -16,7 +16,7 @@ from planners import OptimiseConfig, check_plan, optimise_path
 
 scene, pool, _ = load_task("planar_simple", None, None, seed=0)  # scene + bundled demonstrations
 demos = draw_demos(pool, 2, np.random.default_rng(1))  # one per behaviour (labels unseen)
-policy = build_policy("poe", demos, PolicyConfig(selection="mask", threshold=50.0))
+policy = build_policy("poe", demos, PolicyConfig(selection="mask", threshold=10.0))
 config = OptimiseConfig(smoothness=1e-3)  # the defaults, spelled out
 
 for cycle in range(6):

@@ -31,9 +31,11 @@ with ``peak(t)`` the largest value of p+(. | t) at its components' means (exact 
 (1 without factors), interpolated linearly in phase. The floor (``floor = 1e-6`` by
 default, the optimiser's ``eps``) keeps the log finite where a factor is 0, and its
 gradient finite and zero there rather than NaN; it is the same floor, relative to the
-peak, as the optimiser's cost ``-log(pi* / peak + eps)``. The gradient is analytic:
-the mask mu is constant within its cells and a factor clipped at 0 is flat, so both
-contribute nothing. Negative weighting and no feedback have no factors (their p+ is the
+peak, as the optimiser's cost ``-log(pi* / peak + eps)``. The mask mu, a step at every
+protected edge, enters blurred by a Gaussian of ``MASK_BLUR`` (half a mask cell;
+:meth:`negfb_control.masks.Mask.blurred_mu`), as in the ``optimise`` generator's cost, so
+that the density is differentiable where a path meets a protected cell. The gradient is
+analytic, the blurred mask's included; a factor clipped at 0 is flat. Negative weighting and no feedback have no factors (their p+ is the
 current fit). The mixture of experts exists only on its grid: its density is the grid's,
 interpolated multilinearly in (t, x), and it has no gradient.
 """
@@ -51,7 +53,7 @@ from sklearn.utils.validation import check_is_fitted
 from negfb_control.data import DemoSet, Trajectory
 from negfb_control.experts import PositiveExpert
 from negfb_control.gmm import logsumexp
-from negfb_control.masks import MASK_THRESHOLD
+from negfb_control.masks import MASK_BLUR, MASK_THRESHOLD
 from negfb_control.policies import GridPolicy, PolicyConfig, build_policy
 from negfb_control.sampling import SampleConfig, SampleGenerator
 
@@ -221,7 +223,10 @@ class _Estimator(BaseEstimator):
         n, k = cm.weights.shape
         log_peak = logsumexp(np.repeat(log_w, k, axis=0) + at_means, axis=1).reshape(n, k).max(axis=1)
         log_floor = np.log(float(self.floor)) + log_peak
-        mu = view.mu(x)
+        if view.mask is not None:
+            mu, d_mu = view.mask.blurred_mu(x, MASK_BLUR)
+        else:
+            mu, d_mu = np.ones(n), np.zeros_like(x)
         z = np.column_stack([t, x])
         factors, factor_grads = [], []
         for expert in view.factors:
@@ -234,7 +239,8 @@ class _Estimator(BaseEstimator):
             factors.append(np.clip(raw, 0.0, 1.0))
             if grad:
                 d_ratio = -np.einsum("nk,nki->ni", np.exp(terms), solved_z[:, :, 1:])
-                factor_grads.append(np.where((raw > 0.0)[:, None], -expert.beta * mu[:, None] * d_ratio, 0.0))
+                d_raw = -expert.beta * (mu[:, None] * d_ratio + ratio[:, None] * d_mu)
+                factor_grads.append(np.where((raw > 0.0)[:, None], d_raw, 0.0))
         log_z = self._log_normaliser(t)
         with np.errstate(divide="ignore"):
             log_f = np.sum(np.log(factors), axis=0) if factors else np.zeros(n)

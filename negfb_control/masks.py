@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 from negfb_control.data import DemoSet, Trajectory
 from negfb_control.space import Grid
 
-__all__ = ["Mask", "consensus_mask", "select_region", "SELECTIONS", "MASK_THRESHOLD"]
+__all__ = ["Mask", "consensus_mask", "select_region", "SELECTIONS", "MASK_THRESHOLD", "MASK_BLUR"]
 
 SELECTIONS = ("mask", "central", "none", "manual")
 #: The default threshold (percent): a cell more than a tenth of the demonstrations cross is
@@ -41,6 +41,9 @@ SELECTIONS = ("mask", "central", "none", "manual")
 #: scenes, gate courses included (docs/tuning.md); a tenth rather than none, so that one
 #: stray demonstration among many does not protect its cells alone.
 MASK_THRESHOLD = 10.0
+#: Width (mask cells) of the blur of mu where a density must be differentiable: the
+#: estimators' ``log_density`` here, and the ``optimise`` generator's ``mask_sigma``.
+MASK_BLUR = 0.5
 
 
 @dataclass(frozen=True)
@@ -76,6 +79,41 @@ class Mask:
         for j, w in enumerate(weights):  # contract axis j of the mask with its weights
             free = np.moveaxis(np.tensordot(w, free, axes=([1], [j])), 0, j)
         return free.ravel()
+
+    def blurred_mu(self, points: NDArray[np.float64],
+                   sigma_cells: float = MASK_BLUR) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """mu with the protected cells blurred by a Gaussian of ``sigma_cells`` cells, and its gradient.
+
+        mu_s(x) = 1 - sum_c prod_j [Phi((x_j - lo_cj) / s_j) - Phi((x_j - hi_cj) / s_j)] over
+        the protected cells c (disjoint, so mu_s stays in [0, 1]), in closed form and
+        separable: a sum over the cells of products per axis. It is what a gradient-based
+        optimiser needs of mu, which is a step at every protected edge; the CasADi form
+        the ``optimise`` generator uses is ``planners.density.smooth_mask``.
+
+        Returns
+        -------
+        (ndarray (n,), ndarray (n, n_dims))
+            mu_s at ``points`` (n, n_dims) and its gradient.
+        """
+        from scipy.special import erf
+
+        x = np.atleast_2d(np.asarray(points, dtype=float))
+        grid = self.grid
+        s = max(float(sigma_cells), 1e-3) * grid.cell_size * np.sqrt(2.0)
+        phi, dphi = [], []
+        for j in range(grid.n_dims):
+            edges = grid.lower[j] + np.arange(grid.n_per_axis + 1) * grid.cell_size[j]
+            u = (x[:, j:j + 1] - edges[None, :]) / s[j]  # (n, n_cells + 1)
+            phi.append(0.5 * (erf(u[:, :-1]) - erf(u[:, 1:])))
+            g = np.exp(-(u**2)) / (np.sqrt(np.pi) * s[j])
+            dphi.append(g[:, :-1] - g[:, 1:])
+        bits = self.protected.astype(float)
+        letters = "ijk"[: grid.n_dims]
+        spec = ",".join(f"n{c}" for c in letters) + f",{letters}->n"
+        protected = np.einsum(spec, *phi, bits)
+        grad = np.column_stack([np.einsum(spec, *[dphi[a] if a == j else phi[a] for a in range(grid.n_dims)], bits)
+                                for j in range(grid.n_dims)])
+        return 1.0 - protected, -grad
 
     def nbytes(self) -> int:
         """Stored size: one bit per cell, packed."""

@@ -181,7 +181,9 @@ def test_the_gradient_of_the_other_closed_forms(cls):
 
 
 def test_the_log_density_is_finite_where_a_factor_is_zero_and_far_away():
-    est = _fitted_with_failures()
+    # no mask (the blurred mask is below 1 everywhere, so a factor under it never reaches 0)
+    est = PoE(selection="none", random_state=0).fit(_demos())
+    est.add_failure(_mean_path())
     view = est.policy_.view()
     # where a factor peaks it is exactly 0: at its components' means, or at a sample of its failure
     z = np.vstack([np.column_stack([T, _mean_path()])] + [e.gmm.means for e in view.factors])

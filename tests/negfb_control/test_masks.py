@@ -60,3 +60,23 @@ def test_the_cell_average_of_mu_is_the_protected_area_each_cell_leaves():
         np.testing.assert_array_equal(mask.cell_average(box), 1.0 - mask.protected.ravel())  # its own grid: mu itself
     with pytest.raises(ValueError, match="box"):
         mask.cell_average(Grid(np.zeros(3), np.ones(3), 4))
+
+
+def test_the_blurred_mask_tends_to_mu_and_its_gradient_is_exact():
+    rng = np.random.default_rng(5)
+    for n_dims in (2, 3):
+        box = Grid(np.zeros(n_dims), np.r_[2.0, 1.0, 3.0][:n_dims], 6)
+        mask = Mask(box, rng.uniform(size=box.shape) < 0.4, 50.0)
+        # cell centres: a sharp blur gives mu itself
+        np.testing.assert_allclose(mask.blurred_mu(box.centres, 1e-3)[0], mask.mu(box.centres), atol=1e-12)
+        x = box.lower + rng.uniform(size=(40, n_dims)) * (box.upper - box.lower)
+        mu, grad = mask.blurred_mu(x, 0.5)
+        assert np.all((mu >= -1e-12) & (mu <= 1 + 1e-12))
+        h = 1e-6
+        for j in range(n_dims):
+            e = np.zeros(n_dims)
+            e[j] = h
+            fd = (mask.blurred_mu(x + e, 0.5)[0] - mask.blurred_mu(x - e, 0.5)[0]) / (2 * h)
+            np.testing.assert_allclose(grad[:, j], fd, atol=1e-6)
+        # far outside the box nothing is protected
+        np.testing.assert_allclose(mask.blurred_mu(box.upper[None] + 10.0, 0.5)[0], 1.0)
