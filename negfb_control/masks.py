@@ -82,7 +82,7 @@ class Mask:
 
     def blurred_mu(self, points: NDArray[np.float64],
                    sigma_cells: float = MASK_BLUR) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """mu with the protected cells blurred by a Gaussian of ``sigma_cells`` cells, and its gradient.
+        """Mu with the protected cells blurred by a Gaussian of ``sigma_cells`` cells, and its gradient.
 
         mu_s(x) = 1 - sum_c prod_j [Phi((x_j - lo_cj) / s_j) - Phi((x_j - hi_cj) / s_j)] over
         the protected cells c (disjoint, so mu_s stays in [0, 1]), in closed form and
