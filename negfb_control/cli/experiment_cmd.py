@@ -190,7 +190,7 @@ def efficiency_section(out: Path) -> str:
             a = [r["feedback"]["seconds"] for r in poe if r["cycle"] == c and r["feedback"].get("seconds")]
             b = [r["feedback"]["seconds"] for r in nw if r["cycle"] == c and r["feedback"].get("seconds")]
             if a and b:
-                lines.append(f"| {c} | {1e3 * np.mean(a):.2f} | {1e3 * np.mean(b):.1f} | {np.mean(b) / np.mean(a):.0f} x |")
+                lines.append(f"| {c} | {1e3 * np.mean(a):.2f} | {1e3 * np.mean(b):.1f} | {np.mean(b) / np.mean(a):.2g} x |")
         last_poe = max(poe, key=lambda r: r["policy_bytes"])
         last_nw = max(nw, key=lambda r: r["policy_bytes"])
         lines.append(f"\nStored after the most feedback ({n} demonstrations): PoE {last_poe['policy_bytes']} bytes "

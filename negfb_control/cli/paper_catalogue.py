@@ -143,10 +143,11 @@ class Group:
         return tuple(r.label for r in self.runs)
 
 
-#: The paper's selections of the part of a failure that is learned from: (label, selection, threshold %).
+#: The paper's selections of the part of a failure that is learned from, and our default mask
+#: (10 %, docs/tuning.md): (label, selection, threshold %).
 _SELECTION_CASES: tuple[tuple[str, str, float], ...] = (
-    ("no selection", "none", 50.0), ("central", "central", 50.0), ("mask 25 %", "mask", 25.0),
-    ("mask 50 %", "mask", 50.0), ("mask 75 %", "mask", 75.0))
+    ("no selection", "none", 50.0), ("central", "central", 50.0), ("mask 10 %", "mask", 10.0),
+    ("mask 25 %", "mask", 25.0), ("mask 50 %", "mask", 50.0), ("mask 75 %", "mask", 75.0))
 
 #: The positive-only tools people use today: (label, name in negfb_control.baselines).
 _BASELINE_CASES: tuple[tuple[str, str], ...] = (
