@@ -22,13 +22,13 @@ FOLDERS = {
     "simple_methods": " ".join(f"{m}_{n}_demos" for n in (2, 4, 6, 8)
                                for m in ("PoE", "MoE", "neg_weighting", "no_feedback", "TLFSD")
                                if m != "TLFSD" or n == 2),
-    "simple_selection": "no_selection central mask_25_pct mask_50_pct mask_75_pct",
+    "simple_selection": "no_selection central mask_10_pct mask_25_pct mask_50_pct mask_75_pct",
     "simple_optimise_methods": "PoE MoE neg_weighting no_feedback TLFSD",
-    "simple_optimise_selection": "no_selection central mask_25_pct mask_50_pct mask_75_pct",
+    "simple_optimise_selection": "no_selection central mask_10_pct mask_25_pct mask_50_pct mask_75_pct",
     "slalom_methods": "PoE MoE neg_weighting no_feedback TLFSD",
-    "slalom_selection": "no_selection central mask_25_pct mask_50_pct mask_75_pct",
+    "slalom_selection": "no_selection central mask_10_pct mask_25_pct mask_50_pct mask_75_pct",
     "slalom_optimise_methods": "PoE MoE neg_weighting no_feedback TLFSD",
-    "slalom_optimise_selection": "no_selection central mask_25_pct mask_50_pct mask_75_pct",
+    "slalom_optimise_selection": "no_selection central mask_10_pct mask_25_pct mask_50_pct mask_75_pct",
     "franka_methods": "PoE MoE neg_weighting no_feedback",
     "simple_baselines": " ".join(f"{b}_{n}_demos" for n in (2, 4, 6, 8)
                                  for b in ("gmr_package_(GMR_mean)", "movement_primitives_ProMP")),

@@ -129,7 +129,7 @@ def test_bundled_tasks_pass(task):
     check_units(scene, pool)
 
 
-@pytest.mark.parametrize("kind", ["point2d", "point3d", "franka"])
+@pytest.mark.parametrize("kind", ["point2d", "point3d", "gates2d", "franka"])
 def test_generated_scenes_pass_in_every_unit(kind, tmp_path):
     from models.scene_family import family_seeds, make_case, write_case
 
