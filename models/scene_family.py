@@ -582,7 +582,7 @@ def _draw_gate_routes(rng: np.random.Generator, layout: _Layout, n_routes: int) 
         offsets = [np.array([layout.gates[w][g] * layout.lateral[0] for w, g in enumerate(r)]) for r in ordered]
         mean = np.mean(offsets, axis=0)
         points = layout.start + layout.along[:, None] * layout.direction + mean
-        if any(o.distance(points)[w] < 0 for o in layout.obstacles for w in range(len(points))):
+        if any(o.distance(points).min() < 0 for o in layout.obstacles):
             return [("-".join("ABCDE"[g] for g in r), off) for r, off in zip(ordered, offsets, strict=True)]
     return None
 
@@ -616,10 +616,8 @@ def _point_attempt(kind: str, seed: int, layout: _Layout, unit: float, n_per_beh
     from models.point_world import PointWorld
 
     dim = layout.dim
-    if layout.gates:
-        routes = _draw_gate_routes(rng, layout, int(rng.integers(2, 6)))
-    else:
-        routes = _draw_routes(rng, layout, int(rng.integers(2, 6)))
+    draw_routes = _draw_gate_routes if layout.gates else _draw_routes
+    routes = draw_routes(rng, layout, int(rng.integers(2, 6)))
     if routes is None:
         return None
     raw = {

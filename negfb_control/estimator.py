@@ -35,8 +35,8 @@ peak, as the optimiser's cost ``-log(pi* / peak + eps)``. The mask mu, a step at
 protected edge, enters blurred by a Gaussian of ``MASK_BLUR`` (half a mask cell;
 :meth:`negfb_control.masks.Mask.blurred_mu`), as in the ``optimise`` generator's cost, so
 that the density is differentiable where a path meets a protected cell. The gradient is
-analytic, the blurred mask's included; a factor clipped at 0 is flat. Negative weighting and no feedback have no factors (their p+ is the
-current fit). The mixture of experts exists only on its grid: its density is the grid's,
+analytic, the blurred mask's included; a factor clipped at 0 is flat. Negative weighting
+and no feedback have no factors (their p+ is the current fit). The mixture of experts exists only on its grid: its density is the grid's,
 interpolated multilinearly in (t, x), and it has no gradient.
 """
 

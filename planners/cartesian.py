@@ -40,6 +40,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from negfb_control.data import Trajectory
+from negfb_control.masks import MASK_BLUR
 from negfb_control.view import PolicyView
 from planners.density import DENSITY_MODES, MASK_MODES, KnotDensity, build_knot_densities
 
@@ -79,7 +80,7 @@ class OptimiseConfig:
     eps: float = 1e-6
     density: str = "auto"
     mask: str = "smooth"
-    mask_sigma: float = 0.5
+    mask_sigma: float = MASK_BLUR
     max_iter: int = 300
     tol: float = 1e-6
     accept_acceptable: bool = True

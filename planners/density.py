@@ -39,7 +39,7 @@ from numpy.typing import NDArray
 
 from negfb_control.experts import AvoidanceExpert, PositiveExpert, time_marginal_log_pdf
 from negfb_control.gmr import condition_on_time
-from negfb_control.masks import Mask
+from negfb_control.masks import MASK_BLUR, Mask
 from negfb_control.space import Grid
 from negfb_control.view import PolicyView
 
@@ -280,7 +280,7 @@ def _analytic_function(d: int, n_pos: int, n_factors: int, n_avoid: int, protect
 
 
 def build_knot_densities(view: PolicyView, times: NDArray[np.float64], mode: str = "auto", mask: str = "smooth",
-                         mask_sigma: float = 0.5, mu_initial: NDArray[np.float64] | None = None,
+                         mask_sigma: float = MASK_BLUR, mu_initial: NDArray[np.float64] | None = None,
                          grid_floor: float = 1e-9, factor_slots: int = 1) -> KnotDensity:
     """The relative density ``pi*(x | t_k) / peak_k`` of a policy at phases ``times`` (n_knots,).
 
