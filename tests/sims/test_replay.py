@@ -83,12 +83,16 @@ def test_replay_of_a_run_folder(rejected_recording, tmp_path, capsys):
     assert main(["replay", str(run), "--cycle", "7"]) == 2
 
 
-def _screenshot(html: Path, png: Path, attempts: int = 3, timeout: float = 90.0) -> np.ndarray:
-    """Screenshot ``html`` with headless Chromium; retried, since a run sometimes hangs.
+def _screenshot(html: Path, png: Path, attempts: int = 10, timeout: float = 25.0) -> np.ndarray:
+    """Screenshot ``html`` with headless Chromium; retried, since a run often hangs.
 
-    Seen here: the same command that takes about 20 s sometimes spins in Chromium's GPU
-    process past any timeout (twice in fresh-clone CI runs). Each attempt runs in its own
-    process group, killed whole on timeout, with a fresh profile.
+    Measured here on the replay of this file's fixture (Chromium 156, ``--virtual-time-budget``):
+    2 of 6 runs wrote the shot, in 5 and 6 s; the other 4 never finished (killed at 40 s);
+    with 3 attempts of 90 s, a fresh-clone CI run failed. So: many short attempts (a
+    success has taken at most 20 s). ``--timeout`` instead of the virtual budget never
+    hung, but took the shot at page load, sometimes before meshcat had drawn the scene.
+    Each attempt runs in its own process group, killed whole on timeout, with a fresh
+    profile.
     """
     import os
     import signal
