@@ -64,7 +64,7 @@ from negfb_control.errors import InputError
 from negfb_control.extras import require
 from negfb_control.feedback import run_cycle
 from negfb_control.identity import demos_sha256, json_sha256, scene_sha256, short
-from negfb_control.interfaces import Executor, Generator, Learner
+from negfb_control.interfaces import OPTIMISE_STARTS, Executor, Generator, Learner
 from negfb_control.io import (
     append_jsonl,
     atomic_write_json,
@@ -103,7 +103,9 @@ class ExperimentConfig:
 
     ``sample`` holds the ``sample`` generator's settings, part of the run's identity; it is
     None for every other generator (the ``optimise`` generator draws its initial guess with
-    its own, fixed settings) and then left out of ``config.json``. ``scene_sha256`` and
+    its own, fixed settings) and then left out of ``config.json``. ``starts`` is the
+    ``optimise`` generator's number of starts per plan (default
+    :data:`negfb_control.interfaces.OPTIMISE_STARTS`), None for every other generator. ``scene_sha256`` and
     ``demos_sha256`` identify the inputs (:meth:`identified` fills them in;
     ``run_experiment`` does so itself).
 
@@ -122,6 +124,7 @@ class ExperimentConfig:
     judge: str = "auto"
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     sample: SampleConfig | None = None
+    starts: int | None = None
     scene_sha256: str | None = None
     demos_sha256: str | None = None
 
@@ -137,12 +140,19 @@ class ExperimentConfig:
             object.__setattr__(self, "sample", SampleConfig())
         elif self.generator != "sample" and self.sample is not None:
             raise ValueError(f"sample settings belong to the sample generator, not to {self.generator!r}")
+        if self.generator == "optimise" and self.starts is None:
+            object.__setattr__(self, "starts", OPTIMISE_STARTS)
+        elif self.generator != "optimise" and self.starts is not None:
+            raise ValueError(f"starts belong to the optimise generator, not to {self.generator!r}")
+        if self.starts is not None and (not isinstance(self.starts, int) or self.starts < 1):
+            raise SettingError("starts", f"starts must be a whole number, at least 1, got {self.starts!r}")
 
     def to_json(self) -> dict[str, Any]:
         """The settings as a JSON-ready dict (the policy's settings nested), for ``config.json``."""
         settings = asdict(self)
-        if settings["sample"] is None:
-            del settings["sample"]
+        for name in ("sample", "starts"):
+            if settings[name] is None:
+                del settings[name]
         return settings
 
     def identified(self, pool: DemoSet, scene: Scene | None = None) -> ExperimentConfig:

@@ -25,7 +25,12 @@ from negfb_control.space import Grid
 from negfb_control.view import PolicyView
 
 __all__ = ["Plan", "Outcome", "Generator", "Executor", "Learner", "Policy", "OUTCOME_STATUSES",
-           "TEACHING_OUTCOMES", "NON_TEACHING_FAULTS"]
+           "TEACHING_OUTCOMES", "NON_TEACHING_FAULTS", "OPTIMISE_STARTS"]
+
+#: The ``optimise`` generator's default number of starts per plan
+#: (``planners.cartesian.OptimiseConfig.n_starts``), kept here so that a run's record can
+#: name it without loading CasADi. Chosen on the tuning family (docs/tuning.md).
+OPTIMISE_STARTS = 3
 
 OUTCOME_STATUSES = ("success", "collision", "missed_goal", "generator_failed", "execution_failed")
 

@@ -40,6 +40,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from negfb_control.data import Trajectory
+from negfb_control.interfaces import OPTIMISE_STARTS
 from negfb_control.masks import MASK_BLUR
 from negfb_control.view import PolicyView
 from planners.density import DENSITY_MODES, MASK_MODES, KnotDensity, build_knot_densities
@@ -62,8 +63,10 @@ class OptimiseConfig:
     relative density floor in ``-log(pi* + eps)``. density: ``auto`` | ``analytic`` |
     ``grid`` (:mod:`planners.density`); mask: ``smooth`` | ``initial``; mask_sigma: the
     blur of the mask, in mask cells. max_iter, tol: IPOPT's. accept_acceptable: count
-    IPOPT's ``Solved_To_Acceptable_Level`` as converged. warm_start: start from the
-    previous solution when the policy has not changed since (otherwise a fresh draw).
+    IPOPT's ``Solved_To_Acceptable_Level`` as converged. n_starts: solves per plan, each
+    from its own draw of the policy; the converged one of lowest cost is kept (a single
+    start can settle in a local minimum the policy does not prefer). warm_start: start from
+    the previous solution when the policy has not changed since (one solve, no fresh draw).
     expand: let CasADi expand the NLP to scalar expressions (``None``: only for the Franka,
     where it builds in about 1 s and solves about 5x faster; for the point robot it builds
     slower and solves no faster). Built solvers are cached by structure. unconverged: what
@@ -84,6 +87,7 @@ class OptimiseConfig:
     max_iter: int = 300
     tol: float = 1e-6
     accept_acceptable: bool = True
+    n_starts: int = OPTIMISE_STARTS
     warm_start: bool = False
     expand: bool | None = None
     unconverged: str = "discard"
@@ -98,6 +102,7 @@ class OptimiseConfig:
             (self.mask_sigma >= 0, "mask_sigma must be non-negative"),
             (self.max_iter >= 1, "max_iter must be at least 1"),
             (self.tol > 0, "tol must be positive"),
+            (isinstance(self.n_starts, int) and self.n_starts >= 1, "n_starts must be a whole number, at least 1"),
             (self.unconverged in UNCONVERGED, f"unconverged must be one of {UNCONVERGED}"),
         ]
         for ok, message in checks:

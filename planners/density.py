@@ -25,11 +25,17 @@ Every knot's density is reported relative to a reference (the peak of p+ at that
 the grid maximum), so that ``eps`` in the cost ``-log(pi* + eps)`` is a relative floor:
 ``pi*`` below ``eps`` times its phase's peak is "outside the policy" and costs the same.
 
+The last build is kept for its view: the optimiser's starts of one plan (and any other
+call with the same view and settings) share one density, and with it one built solver,
+also in grid mode, where each build gets a key of its own.
+
 Notation: ``d`` the space's dimension, ``x`` a CasADi column (d, 1).
 """
 
 from __future__ import annotations
 
+import itertools
+import weakref
 from dataclasses import dataclass
 from typing import Any
 
@@ -279,6 +285,12 @@ def _analytic_function(d: int, n_pos: int, n_factors: int, n_avoid: int, protect
     return ca.Function("rel_density", [x, theta], [out], ["x", "theta"], ["rel"])
 
 
+#: grid densities have no structure to share: each build is a key of its own
+_GRID_BUILDS = itertools.count()
+#: the last build without ``mu_initial``: (its view, weakly; its settings; the density)
+_last_build: tuple[Any, tuple, KnotDensity] | None = None
+
+
 def build_knot_densities(view: PolicyView, times: NDArray[np.float64], mode: str = "auto", mask: str = "smooth",
                          mask_sigma: float = MASK_BLUR, mu_initial: NDArray[np.float64] | None = None,
                          grid_floor: float = 1e-9, factor_slots: int = 1) -> KnotDensity:
@@ -313,6 +325,21 @@ def build_knot_densities(view: PolicyView, times: NDArray[np.float64], mode: str
     ValueError
         For an unknown mode, or ``analytic`` on a view without a closed form.
     """
+    global _last_build
+    times = np.asarray(times, float)
+    settings = (mode, mask, float(mask_sigma), float(grid_floor), int(factor_slots), times.tobytes())
+    last = _last_build
+    if mu_initial is None and last is not None and last[0]() is view and last[1] == settings:
+        return last[2]
+    density = _build_knot_densities(view, times, mode, mask, mask_sigma, mu_initial, grid_floor, factor_slots)
+    if mu_initial is None:
+        _last_build = (weakref.ref(view), settings, density)
+    return density
+
+
+def _build_knot_densities(view: PolicyView, times: NDArray[np.float64], mode: str, mask: str, mask_sigma: float,
+                          mu_initial: NDArray[np.float64] | None, grid_floor: float, factor_slots: int) -> KnotDensity:
+    """:func:`build_knot_densities` without the memo of the last build."""
     if mode not in DENSITY_MODES:
         raise ValueError(f"mode must be one of {DENSITY_MODES}, got {mode!r}")
     if mask not in MASK_MODES:
@@ -333,7 +360,7 @@ def build_knot_densities(view: PolicyView, times: NDArray[np.float64], mode: str
             x = ca.MX.sym("x", d)  # MX: CasADi's B-spline node has no scalar (SX) form
             per_knot.append(ca.Function("rel_density", [x], [ca.exp(f(x) + log_floor)], ["x"], ["rel"]))
         info["grid_floor"] = grid_floor
-        return KnotDensity(times, mode, None, np.zeros((0, n)), None, info, per_knot)
+        return KnotDensity(times, mode, None, np.zeros((0, n)), ("grid", next(_GRID_BUILDS)), info, per_knot)
     assert view.positive is not None  # closed_form
     pos = _positive_gaussians(view.positive, times)
     factors = list(view.factors)

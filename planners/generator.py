@@ -12,7 +12,12 @@ The route goes one way: the generator takes the policy's frozen view
 (``policy.view()``), draws an initial guess with ``negfb_control.sampling.SampleGenerator``
 and the cycle's ``rng`` (so the optimiser explores the policy's modes as the sampler
 does), hands the view and the guess to the problem, which builds its cost from the view
-and solves, and then decides what it hands on. A view that gives its policy's cost in
+and solves, and then decides what it hands on. With ``OptimiseConfig.n_starts`` = K it
+solves from K draws and keeps the converged solve of lowest cost (:func:`best_start`):
+the cost is non-convex (one basin per mode the policy allows), and a single draw can
+settle in a basin of higher cost that the policy, learnt from its failures, no longer
+prefers; a success then teaches nothing, and the next cycle's draw could fall into a
+colliding basin again. A view that gives its policy's cost in
 closed form per knot (``view.knot_terms(t)``, as TLFSD's does; its ``positive`` is None)
 is solved exactly through it on point robots (:mod:`planners.tlfsd`). A solve that does not converge, an
 exception and a path with NaN give ``trajectory=None`` with IPOPT's status (or the
@@ -25,6 +30,7 @@ The optimiser never sees the obstacles: only the policy (demonstrations and fail
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -36,7 +42,7 @@ from negfb_control.scene import Scene
 from negfb_control.view import PolicyView
 from planners.cartesian import CartesianProblem, OptimiseConfig
 
-__all__ = ["GUESS_SAMPLE_CONFIG", "PathProblem", "OptimiseGenerator", "make_optimise_generator"]
+__all__ = ["GUESS_SAMPLE_CONFIG", "PathProblem", "OptimiseGenerator", "best_start", "make_optimise_generator"]
 
 
 class PathProblem(Protocol):
@@ -99,26 +105,38 @@ class OptimiseGenerator:
         return self.problem.config
 
     def optimise(self, policy: Policy, rng: np.random.Generator) -> Any:
-        """One solve for ``policy``, from the previous solution or from a fresh draw.
+        """The solve kept for ``policy``: from the previous solution, or the best of fresh draws.
 
-        From the previous solution if ``warm_start`` and the policy has not learned since,
-        else from a fresh draw; ``stats["initial_guess"]`` says which.
+        From the previous solution if ``warm_start`` and the policy has not learned since;
+        else ``n_starts`` solves, each from its own draw, and the one kept is
+        :func:`best_start`'s. ``stats`` records ``initial_guess``, ``n_starts``, every
+        start's ``start_costs`` and the ``chosen_start``.
         """
         view = policy.view()
         if self.config.warm_start and self._last is not None and self._last[0] is view:
-            guess, info = self.problem.guess_from_result(self._last[1]), {"initial_guess": "previous"}
+            result = self._solve(view, self.problem.guess_from_result(self._last[1]))
+            result.stats.update(initial_guess="previous", n_starts=1)
         else:
-            draw = self.sampler.generate(policy, rng).trajectory
-            guess, info = self.problem.guess_from_draw(draw)
-            info = dict(info, initial_guess="sample")
-        terms = getattr(view, "knot_terms", None)
-        if terms is not None and isinstance(self.problem, CartesianProblem):
-            result = self._solve_terms(terms, view, guess)
-        else:
-            result = self.problem.solve(view, guess)
-        result.stats.update(info)
+            results = []
+            for _ in range(self.config.n_starts):
+                draw = self.sampler.generate(policy, rng).trajectory
+                guess, info = self.problem.guess_from_draw(draw)
+                result = self._solve(view, guess)
+                result.stats.update(info, initial_guess="sample")
+                results.append(result)
+            chosen = best_start(results, self.problem.finite)
+            result = results[chosen]
+            result.stats.update(n_starts=len(results), chosen_start=chosen,
+                                start_costs=[float(r.cost) for r in results])
         self._last = (view, result)
         return result
+
+    def _solve(self, view: PolicyView, guess: Any) -> Any:
+        """One solve from ``guess``: through the view's closed-form terms if it has them."""
+        terms = getattr(view, "knot_terms", None)
+        if terms is not None and isinstance(self.problem, CartesianProblem):
+            return self._solve_terms(terms, view, guess)
+        return self.problem.solve(view, guess)
 
     def _solve_terms(self, terms: Any, view: PolicyView, guess: tuple[Any, Any]) -> Any:
         """Solve a view that gives its cost in closed form per knot (``knot_terms``: TLFSD's) exactly.
@@ -151,17 +169,39 @@ class OptimiseGenerator:
             return Plan(None, f"error: {type(exc).__name__}: {exc}", stats={"generator": self.name})
 
 
+def best_start(results: list[Any], finite: Any) -> int:
+    """Index of the solve to keep among several starts: converged before not, then lowest cost.
+
+    A converged solve with a finite path always beats one that did not converge; among
+    equals the lowest cost ``J / n`` wins (the first on a tie), as the policy's preferred
+    path is the cost's lowest minimum, not whichever one the draw fell into.
+    """
+    def rank(k: int) -> tuple[int, float, int]:
+        r = results[k]
+        ok = bool(r.success) and bool(finite(r))
+        cost = float(r.cost) if np.isfinite(r.cost) and finite(r) else np.inf
+        return (0 if ok else 1, cost, k)
+
+    return min(range(len(results)), key=rank)
+
+
 def make_optimise_generator(scene: Scene, config: OptimiseConfig | None = None,
-                            sample_config: SampleConfig | None = None) -> OptimiseGenerator:
+                            sample_config: SampleConfig | None = None, n_starts: int | None = None) -> OptimiseGenerator:
     """The ``optimise`` generator for ``scene`` (wired by ``negfb --generator optimise``).
 
     A scene with a ``[franka]`` table gets the joint-space problem (Franka, default
     settings ``planners.joint_space.FRANKA_OPTIMISE_CONFIG``), any other the Cartesian one.
+    ``n_starts``, if given, replaces the settings' ``n_starts`` (``negfb --starts``).
     """
     sampler = SampleGenerator(scene.start, sample_config or GUESS_SAMPLE_CONFIG)
     if "franka" in scene.extra:
-        from planners.joint_space import shared_optimiser
+        from planners.joint_space import FRANKA_OPTIMISE_CONFIG, shared_optimiser
 
+        config = config or FRANKA_OPTIMISE_CONFIG
+    config = config or OptimiseConfig()
+    if n_starts is not None:
+        config = replace(config, n_starts=n_starts)
+    if "franka" in scene.extra:
         return OptimiseGenerator(shared_optimiser(scene, config), sampler)
     return OptimiseGenerator(CartesianProblem(np.asarray(scene.start, float), np.asarray(scene.goal, float),
-                                              config or OptimiseConfig()), sampler)
+                                              config), sampler)

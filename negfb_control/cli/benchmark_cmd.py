@@ -28,9 +28,11 @@ from negfb_control.cli.checks import check_grid_budget
 # the feedback command's option helpers (the one place they are imported from)
 from negfb_control.cli.feedback_cmd import (
     add_policy_options,
+    add_optimise_options,
     add_sample_options,
     policy_config_from_args,
     sample_config_from_args,
+    starts_from_args,
 )
 from negfb_control.cli.help import DefaultsHelpFormatter
 from negfb_control.cli.jobs import add_jobs_options, jobs_from_args
@@ -81,14 +83,15 @@ def _run_scene(case: Any, args: argparse.Namespace, out: Path, bar: Any, jobs: i
     from negfb_control.experiment import ExperimentConfig, check_same_run, run_experiment
 
     run_dir = _run_dir(out, case.kind, case.seed)
+    sample, starts = sample_config_from_args(args), starts_from_args(args)
     try:
         config = ExperimentConfig(method=args.method, n_demos=len(case.demos), cycles=args.cycles,
                                   trials=args.trials, seed=args.seed, task=case.name, generator=args.generator,
                                   executor=args.executor, policy=policy_config_from_args(args, case.scene),
-                                  sample=sample_config_from_args(args)).identified(case.demos, case.scene)
+                                  sample=sample, starts=starts).identified(case.demos, case.scene)
     except ValueError as exc:
         raise InputError("options", None, str(exc)) from None
-    make_gen = make_generator(args.generator, case.scene, config.sample)
+    make_gen = make_generator(args.generator, case.scene, config.sample, config.starts)
     make_exe = make_executor(args.executor, case.scene)
     kept = [run_dir / name for name in ("config.json", "scene.toml", "demos.csv")]
     if kept[0].exists() or (kept[1].exists() and kept[2].exists()):
@@ -167,7 +170,8 @@ def format_benchmark_table(summary: dict[str, Any]) -> str:
              f"demonstrations ({s['demos_per_behaviour']} per behaviour). Policy: "
              + ", ".join(f"{k} {v}" for k, v in s["policy"].items()) + "."
              + (" Sample generator: " + ", ".join(f"{k} {v}" for k, v in s["sample"].items()) + "."
-                if s.get("sample") else ""),
+                if s.get("sample") else "")
+             + (f" Optimiser: {_count(s['starts'], 'start')} per plan." if s.get("starts") else ""),
              "",
              "Success rate (%) per feedback cycle. Pooled: all trials of all scenes together, with a 95 % Wilson "
              "interval that treats the trials as independent (the trials of one scene share its demonstrations, "
@@ -311,7 +315,8 @@ def _cmd(args: argparse.Namespace) -> int:
         summary["settings"] = {"method": args.method, "generator": args.generator, "executor": args.executor,
                                "trials": args.trials, "cycles": args.cycles, "seed": args.seed,
                                "n_scenes": args.n_scenes, "demos_per_behaviour": args.demos_per_behaviour,
-                               "policy": config["policy"], "sample": config.get("sample")}
+                               "policy": config["policy"], "sample": config.get("sample"),
+                               "starts": config.get("starts")}
         atomic_write_json(out / "summary.json", summary)
         table = format_benchmark_table(summary)
         atomic_write_text(out / "table.md", table)
@@ -348,6 +353,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="only write each scene's scene.toml and demos.csv to DIR/<kind>/<seed>/ (unset: run them)")
     add_policy_options(p)
     add_sample_options(p)
+    add_optimise_options(p)
     g = p.add_argument_group("run")
     g.add_argument("--cycles", type=int, default=5, metavar="C", help="feedback cycles per trial")
     g.add_argument("--trials", type=int, default=5, metavar="T", help="independent trials per scene")

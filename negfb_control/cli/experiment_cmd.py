@@ -103,7 +103,7 @@ def _run_one(group: Group, spec: RunSpec, run_dir: Path, trials: int, seed: int,
     bar = tqdm(total=trials * (cycles + 1), desc=f"{group.name}: {spec.label}", unit="cycle", disable=quiet,
                file=sys.stderr)
     try:
-        return run_experiment(config, pool, make_gen or make_generator(generator, scene), executor,
+        return run_experiment(config, pool, make_gen or make_generator(generator, scene, None, config.starts), executor,
                               run_dir, resume=(run_dir / "config.json").exists(), n_jobs=jobs,
                               progress=bar.update, scheduler=scheduler, make_policy=make_policy, scene=scene)
     finally:

@@ -27,6 +27,7 @@ from negfb_control.cli.jobs import add_jobs_options, jobs_from_args
 from negfb_control.cli.wiring import EXECUTORS, GENERATORS, JUDGES, TASKS
 from negfb_control.errors import InputError
 from negfb_control.gmr import READOUTS
+from negfb_control.interfaces import OPTIMISE_STARTS
 from negfb_control.masks import SELECTIONS
 from negfb_control.policies import METHODS, PolicyConfig, SettingError
 from negfb_control.sampling import SampleConfig
@@ -136,6 +137,25 @@ def add_sample_options(p: argparse.ArgumentParser) -> None:
                         "only with --generator sample)")
 
 
+def add_optimise_options(p: argparse.ArgumentParser) -> None:
+    """Add the ``optimise`` generator's options (shared by ``feedback`` and ``benchmark scenes``)."""
+    g = p.add_argument_group("optimise generator")
+    g.add_argument("--starts", type=int, default=None, metavar="K",
+                   help=f"solves per plan, each from its own draw of the policy; the converged one of lowest "
+                        f"cost is kept (unset: {OPTIMISE_STARTS}; only with --generator optimise)")
+
+
+def starts_from_args(args: argparse.Namespace) -> int | None:
+    """``--starts``; refused unless ``--generator optimise`` (None: the optimiser's default)."""
+    if args.starts is None:
+        return None
+    if args.generator != "optimise":
+        raise InputError("--starts", None, f"sets the optimise generator, but --generator is {args.generator}")
+    if args.starts < 1:
+        raise InputError("--starts", None, f"must be at least 1, got {args.starts}")
+    return int(args.starts)
+
+
 def sample_config_from_args(args: argparse.Namespace) -> SampleConfig | None:
     """SampleConfig from the ``--sample-*`` options; None unless ``--generator sample``."""
     given = {name: value for name, value in (("step_sigma", args.sample_step), ("smooth_steps", args.sample_smooth))
@@ -186,6 +206,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     _add_task_options(p)
     add_policy_options(p)
     add_sample_options(p)
+    add_optimise_options(p)
     _add_run_options(p)
     p.set_defaults(func=_cmd)
 
@@ -226,11 +247,12 @@ def _cmd(args: argparse.Namespace) -> int:
     policy_config = policy_config_from_args(args, scene)
     check_grid_budget(policy_config.cells_for(scene.dim), policy_config.mask_cells, policy_config.n_steps, scene.dim)
     n_demos = n_demos_from_args(args, len(pool))
-    sample_config = sample_config_from_args(args)
+    sample_config, starts = sample_config_from_args(args), starts_from_args(args)
     try:
         config = ExperimentConfig(method=args.method, n_demos=n_demos, cycles=args.cycles, trials=args.trials,
                                   seed=args.seed, task=task, generator=args.generator, executor=args.executor,
-                                  judge=args.judge, policy=policy_config, sample=sample_config)
+                                  judge=args.judge, policy=policy_config, sample=sample_config,
+                                  starts=starts)
     except SettingError as exc:  # a run size out of range, named by its option
         raise InputError(f"--{exc.setting.replace('_', '-')}", None, str(exc)) from None
     except ValueError as exc:
@@ -244,7 +266,7 @@ def _cmd(args: argparse.Namespace) -> int:
     jobs = jobs_from_args(args, args.scheduler)
     if args.judge == "human" and (args.jobs != 1 or args.scheduler):
         raise InputError("--judge", None, "a person judges one run at a time: use --jobs 1 and no --scheduler")
-    make_gen = make_generator(args.generator, scene, config.sample)
+    make_gen = make_generator(args.generator, scene, config.sample, config.starts)
     make_exe = make_executor(args.executor, scene, out / "recordings" if out is not None else None, args.judge)
     bar = tqdm(total=config.trials * (config.cycles + 1), desc=f"{task} {args.method}", unit="cycle",
                disable=args.quiet, file=sys.stderr)

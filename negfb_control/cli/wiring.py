@@ -107,17 +107,18 @@ def load_task(task: str | None, scene_file: str | None, demos_file: str | None, 
     return scene, pool, task or scene.name
 
 
-def _sample_generator(scene: Scene, sample_config: SampleConfig | None = None) -> Generator:
+def _sample_generator(scene: Scene, sample_config: SampleConfig | None = None, starts: int | None = None) -> Generator:
+    del starts  # a draw of the sampler is its plan
     from negfb_control.sampling import SampleGenerator
 
     return SampleGenerator(scene.start, sample_config, goal=scene.goal)
 
 
-def _optimise_generator(scene: Scene, sample_config: SampleConfig | None = None) -> Generator:
+def _optimise_generator(scene: Scene, sample_config: SampleConfig | None = None, starts: int | None = None) -> Generator:
     del sample_config  # the optimiser draws its initial guess with its own settings
     from planners.generator import make_optimise_generator
 
-    return make_optimise_generator(scene)
+    return make_optimise_generator(scene, n_starts=starts)
 
 
 def _check_executor(scene: Scene) -> Executor:
@@ -148,7 +149,8 @@ _EXECUTOR_FACTORIES: dict[str, Callable[..., Executor]] = dict(
     zip(EXECUTORS, (_check_executor, _drake_executor, _hil_executor), strict=True))
 
 
-def make_generator(name: str, scene: Scene, sample_config: SampleConfig | None = None) -> Callable[[], Generator]:
+def make_generator(name: str, scene: Scene, sample_config: SampleConfig | None = None,
+                   starts: int | None = None) -> Callable[[], Generator]:
     """Return a factory of the named generator (one of :data:`GENERATORS`) for ``scene``.
 
     Parameters
@@ -161,6 +163,9 @@ def make_generator(name: str, scene: Scene, sample_config: SampleConfig | None =
     sample_config
         The ``sample`` generator's settings (default ``SampleConfig()``); the optimiser
         ignores them.
+    starts
+        The ``optimise`` generator's starts per plan (default: its settings'); the sampler
+        ignores them.
 
     Returns
     -------
@@ -169,7 +174,7 @@ def make_generator(name: str, scene: Scene, sample_config: SampleConfig | None =
     """
     if name not in _GENERATOR_FACTORIES:
         raise InputError("--generator", None, f"unknown generator {name!r}; expected one of {', '.join(GENERATORS)}")
-    return functools.partial(_GENERATOR_FACTORIES[name], scene, sample_config)
+    return functools.partial(_GENERATOR_FACTORIES[name], scene, sample_config, starts)
 
 
 def make_executor(name: str, scene: Scene, record_dir: Path | None = None, judge: str = "auto") -> Callable[[], Executor]:

@@ -126,6 +126,25 @@ def test_choices_are_the_names_the_code_holds():
     assert "manual" in SELECTIONS  # given by a person judging a run, never an option
 
 
+def test_the_optimisers_starts_are_part_of_the_run_and_belong_to_the_optimise_generator(tmp_path, capsys):
+    out = tmp_path / "run"
+    base = ["feedback", "--task", "planar_simple", "--generator", "optimise", "--trials", "1", "--cycles", "0",
+            "--quiet", "--out", str(out)]
+    assert main([*base, "--starts", "2"]) == 0
+    assert json.loads((out / "config.json").read_text())["starts"] == 2
+    record = json.loads((out / "cycles.jsonl").read_text().splitlines()[0])
+    assert record["generator"]["n_starts"] == 2 and len(record["generator"]["start_costs"]) == 2
+    capsys.readouterr()
+    assert main([*base, "--resume"]) == 2  # resumed with the default number of starts: refused
+    assert "settings differ" in capsys.readouterr().err
+    for wrong, message in ((["--generator", "sample"], "--starts: sets the optimise generator, but --generator is sample"), (["--generator", "optimise", "--starts", "0"], "--starts: must be at least 1")):
+        other = tmp_path / "other"
+        args = ["feedback", "--task", "planar_simple", "--starts", "2", "--trials", "1", "--cycles", "0", "--quiet",
+                "--out", str(other), *wrong]
+        assert main(args) == 2
+        assert message in capsys.readouterr().err and not other.exists()
+
+
 def test_sample_settings_are_part_of_the_run_and_belong_to_the_sample_generator(tmp_path, capsys):
     out = tmp_path / "run"
     base = ["feedback", "--task", "planar_simple", "--trials", "1", "--cycles", "1", "--cells", "24", "--quiet",

@@ -113,3 +113,18 @@ def test_the_cost_of_a_restored_view_is_the_cost_of_the_policy(planar_demos):
     b = build_knot_densities(PolicyView.from_arrays(policy.view().to_arrays()), knots, "analytic")
     np.testing.assert_array_equal(a.theta, b.theta)
     assert a.key == b.key
+
+
+def test_one_view_with_the_same_settings_shares_its_density_and_a_new_view_does_not(planar_demos):
+    knots = np.linspace(0, 1, 9)
+    policy = build_policy("moe", planar_demos, PolicyConfig(selection="none"))
+    view = policy.view()
+    first = build_knot_densities(view, knots, "grid")
+    assert build_knot_densities(view, knots, "grid") is first  # the starts of one plan: one build
+    assert build_knot_densities(view, knots[:-1], "grid") is not first  # other knots: built afresh
+    policy.add_failure(_through_middle(policy))
+    again = build_knot_densities(policy.view(), knots, "grid")
+    assert again is not first and again.key != first.key  # a grid build's key is its own
+    before = [float(first.rel_density(4, p)) for p in planar_demos.demos[0].x[::10]]
+    after = [float(again.rel_density(4, p)) for p in planar_demos.demos[0].x[::10]]
+    assert not np.allclose(before, after)  # the failure changed the density it was built from

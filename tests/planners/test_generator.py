@@ -5,13 +5,14 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 from numpy.testing import assert_allclose
 
 from negfb_control.data import Trajectory
 from negfb_control.interfaces import Generator
 from negfb_control.policies import PolicyConfig, build_policy
 from planners.cartesian import CartesianProblem, OptimiseConfig, OptimiseResult
-from planners.generator import OptimiseGenerator, make_optimise_generator
+from planners.generator import OptimiseGenerator, best_start, make_optimise_generator
 
 
 def test_the_generator_satisfies_the_protocol_and_records_solver_stats(planar_scene, planar_demos, rng):
@@ -44,6 +45,37 @@ def test_warm_start_reuses_the_solution_while_the_policy_is_unchanged(planar_sce
     assert_allclose(again.x, first.x, atol=1e-4)  # it starts at the optimum and stays there
     policy.add_failure(Trajectory(first.t, first.x))  # the policy changes: draw afresh
     assert gen.optimise(policy, rng).stats["initial_guess"] == "sample"
+
+
+def test_more_starts_keep_the_lowest_cost_and_never_a_worse_one_than_the_first(planar_scene, planar_demos):
+    policy = build_policy("poe", planar_demos)
+    one = make_optimise_generator(planar_scene, n_starts=1).optimise(policy, np.random.default_rng(3))
+    three = make_optimise_generator(planar_scene, n_starts=3).optimise(policy, np.random.default_rng(3))
+    assert one.stats["n_starts"] == 1 and three.stats["n_starts"] == 3
+    costs = three.stats["start_costs"]
+    assert len(costs) == 3 and costs[0] == pytest.approx(one.cost, rel=1e-9)  # the first draw is K = 1's
+    assert three.cost == min(costs) and three.stats["chosen_start"] == int(np.argmin(costs))
+    assert three.cost <= one.cost
+
+
+def _result(success, cost, finite=True):
+    x = np.zeros((3, 2)) if finite else np.full((3, 2), np.nan)
+    return OptimiseResult(success, "ok" if success else "Maximum_Iterations_Exceeded", x, np.linspace(0, 1, 3),
+                          cost, 1, 0.0, 0.0, x)
+
+
+def test_best_start_prefers_a_converged_finite_solve_then_the_lowest_cost():
+    finite = CartesianProblem(np.zeros(2), np.ones(2), OptimiseConfig()).finite
+    assert best_start([_result(False, 0.1), _result(True, 0.9), _result(True, 0.5)], finite) == 2
+    assert best_start([_result(True, 0.5, finite=False), _result(True, 0.7)], finite) == 1
+    assert best_start([_result(False, 0.4), _result(False, float("nan")), _result(False, 0.2)], finite) == 2
+    assert best_start([_result(True, 0.5), _result(True, 0.5)], finite) == 0  # a tie keeps the first
+
+
+def test_starts_must_be_a_whole_number_of_at_least_one():
+    for bad in (0, -1, 2.5):
+        with pytest.raises(ValueError, match="n_starts"):
+            OptimiseConfig(n_starts=bad)
 
 
 class _NanProblem(CartesianProblem):
