@@ -10,9 +10,15 @@ Cases (each solved ``--repeats`` times from different seeded draws of the policy
 - ``franka_joint_*``: franka_pick_place, 3 demonstrations (left, right, over), 50 knots in
   joint space (7 x 49 variables, exact Hessian), PoE before feedback and after two failures;
   ``warm_start_from_solution`` re-solves from each solution (what ``warm_start`` does when
-  the policy has not changed).
+  the policy has not changed);
+- ``plan_starts``: the wall time of a whole plan (``generate``: the draws, every start's
+  solve, and for the Franka the IK guesses and the timing) with 1 start and with the
+  default number, on both policies after two failures, interleaved so that both see the
+  same load; the ratio of the medians is the number to quote.
 
-The failures are the optimiser's own failed paths (as in the feedback loop). Times are
+The failures are the optimiser's own paths from a seeded draw, each taught as a failure
+(the first is the collision of cycle 0; with the current defaults the second plan may
+already succeed, and the timing needs a policy with two factors, not a realistic one). Times are
 wall-clock seconds of the IPOPT call (``solve``; ``solve_cpu`` its CPU time, the number to
 compare when the machine is shared) and of building or fetching the NLP
 (``build``: the first build of a structure; later cycles reuse it). ``density_accuracy``
@@ -51,12 +57,21 @@ def _summarise(results: list[Any]) -> dict[str, Any]:
             "statuses": sorted({r.status for r in results})}
 
 
+def _with_failures(policy: Any, generate: Any, n_fail: int, seed: int) -> Any:
+    """``policy`` after learning ``n_fail`` of the generator's own plans as failures."""
+    r = np.random.default_rng([seed, 99])
+    while policy.version < n_fail:
+        plan = generate(policy, r)
+        if plan.trajectory is not None:
+            policy.add_failure(plan.trajectory)
+    return policy
+
+
 def _planar(repeats: int, seed: int) -> tuple[dict[str, Any], dict[str, Any]]:
     from models.planar_demos import generate_planar_demos
     from negfb_control.cli.wiring import task_scene_path
     from negfb_control.policies import build_policy
     from negfb_control.scene import load_scene
-    from planners.api import check_plan  # the models' check: planners never import sims
     from planners.cartesian import OptimiseConfig
     from planners.density import build_knot_densities
     from planners.generator import make_optimise_generator
@@ -67,13 +82,7 @@ def _planar(repeats: int, seed: int) -> tuple[dict[str, Any], dict[str, Any]]:
     gen = make_optimise_generator(scene)
 
     def with_failures(method: str, n_fail: int):
-        policy = build_policy(method, demos)
-        r = np.random.default_rng([seed, 99])
-        while policy.version < n_fail:
-            plan = gen.generate(policy, r)
-            if not check_plan(scene, plan).success:
-                policy.add_failure(plan.trajectory)
-        return policy
+        return _with_failures(build_policy(method, demos), gen.generate, n_fail, seed)
 
     cases = [("planar_2d_poe_0_failures", "poe", 0, "analytic"), ("planar_2d_poe_2_failures", "poe", 2, "analytic"),
              ("planar_2d_poe_2_failures_grid", "poe", 2, "grid"), ("planar_2d_moe_2_failures", "moe", 2, "grid"),
@@ -109,7 +118,6 @@ def _planar(repeats: int, seed: int) -> tuple[dict[str, Any], dict[str, Any]]:
 
 def _franka(repeats: int, seed: int) -> dict[str, Any]:
     from models.franka_demos import generate_franka_demos
-    from models.franka_executor import FrankaCheckExecutor
     from models.franka_task import load_franka_task
     from negfb_control.policies import build_policy
     from planners.generator import make_optimise_generator
@@ -117,15 +125,9 @@ def _franka(repeats: int, seed: int) -> dict[str, Any]:
     scene, _ = load_franka_task()
     demos = generate_franka_demos(scene, 1, np.random.default_rng(seed))
     gen = make_optimise_generator(scene)
-    executor = FrankaCheckExecutor(scene)
     out: dict[str, Any] = {}
     for n_fail in (0, 2):
-        policy = build_policy("poe", demos)
-        r = np.random.default_rng([seed, 99])
-        while policy.version < n_fail:
-            plan = gen.generate(policy, r)
-            if not executor.execute(plan).success:
-                policy.add_failure(plan.trajectory)
+        policy = _with_failures(build_policy("poe", demos), gen.generate, n_fail, seed)
         results = [gen.optimise(policy, np.random.default_rng([seed, i])) for i in range(repeats)]
         warm = [gen.problem.optimise(policy.view(), r.q) for r in results]  # restart from each solution
         n = gen.problem.joint_config.n_knots
@@ -133,6 +135,42 @@ def _franka(repeats: int, seed: int) -> dict[str, Any]:
             _summarise(results), n_knots=n, n_variables=7 * (n - 1), density="analytic", method="poe",
             n_failures=n_fail, ik_guess_s=_stats([r.stats["ik_s"] for r in results]),
             duration_s=_stats([r.stats["duration_s"] for r in results]), warm_start_from_solution=_summarise(warm))
+    return out
+
+
+def _plan_starts(repeats: int, seed: int, franka: bool) -> dict[str, Any]:
+    """Plan wall time with one start and with the default ``n_starts``, interleaved."""
+    from models.planar_demos import generate_planar_demos
+    from negfb_control.cli.wiring import task_scene_path
+    from negfb_control.interfaces import OPTIMISE_STARTS
+    from negfb_control.policies import build_policy
+    from negfb_control.scene import load_scene
+    from planners.generator import make_optimise_generator
+
+    tasks = [("planar_2d_poe_2_failures", load_scene(task_scene_path("planar_simple")))]
+    if franka:
+        from models.franka_task import load_franka_task
+
+        tasks.append(("franka_joint_poe_2_failures", load_franka_task()[0]))
+    out: dict[str, Any] = {"default_starts": OPTIMISE_STARTS}
+    for name, scene in tasks:
+        if "franka" in scene.extra:
+            from models.franka_demos import generate_franka_demos
+
+            demos = generate_franka_demos(scene, 1, np.random.default_rng(seed))
+        else:
+            demos = generate_planar_demos(scene, 1, np.random.default_rng(seed))
+        gens = {k: make_optimise_generator(scene, n_starts=k) for k in (1, OPTIMISE_STARTS)}
+        policy = _with_failures(build_policy("poe", demos), gens[1].generate, 2, seed)
+        times: dict[int, list[float]] = {k: [] for k in gens}
+        for i in range(repeats):
+            for k, gen in gens.items():
+                t0 = time.perf_counter()
+                gen.generate(policy, np.random.default_rng([seed, i]))
+                times[k].append(time.perf_counter() - t0)
+        med = {k: float(np.median(v)) for k, v in times.items()}
+        out[name] = {f"plan_s_{k}_starts": _stats(v) for k, v in times.items()}
+        out[name]["median_ratio"] = med[OPTIMISE_STARTS] / med[1]
     return out
 
 
@@ -146,7 +184,9 @@ def run_benchmark(repeats: int = 20, seed: int = 0, franka: bool = True) -> dict
     import casadi
 
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    return {"cases": cases, "density_accuracy": accuracy, "repeats": repeats, "seed": seed, "load_average_1min": load,
+    starts = _plan_starts(repeats, seed, franka)
+    return {"cases": cases, "density_accuracy": accuracy, "plan_starts": starts, "repeats": repeats, "seed": seed,
+            "load_average_1min": load,
             "machine": {"python": platform.python_version(), "casadi": casadi.__version__,
                         "cpus": os.cpu_count(), "platform": platform.platform()},
             "total_s": time.perf_counter() - t0}
@@ -169,6 +209,12 @@ def main(argv: list[str] | None = None) -> int:
               f"(CPU {1e3 * c['solve_cpu_s']['median']:.1f} ms)  "
               f"iterations median {c['iterations']['median']:.0f}  converged {100 * c['converged']:.0f} %")
     print("density accuracy (grid vs closed form):", results["density_accuracy"])
+    starts = results["plan_starts"]
+    for name, c in starts.items():
+        if isinstance(c, dict):
+            k = starts["default_starts"]
+            print(f"{name:34s} plan median 1 start {1e3 * c['plan_s_1_starts']['median']:.0f} ms, "
+                  f"{k} starts {1e3 * c[f'plan_s_{k}_starts']['median']:.0f} ms (ratio {c['median_ratio']:.2f})")
     print(f"results: {out}")
     return 0
 

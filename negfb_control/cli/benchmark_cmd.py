@@ -27,8 +27,8 @@ from negfb_control.cli.checks import check_grid_budget
 
 # the feedback command's option helpers (the one place they are imported from)
 from negfb_control.cli.feedback_cmd import (
-    add_policy_options,
     add_optimise_options,
+    add_policy_options,
     add_sample_options,
     policy_config_from_args,
     sample_config_from_args,
