@@ -110,6 +110,9 @@ def load_state(path: str | Path) -> tuple[Learner, dict[str, Any], dict[str, np.
     if header.get("schema_version") != SCHEMA_VERSION:
         raise InputError(path, "schema_version", f"is {header.get('schema_version')!r}, this version reads {SCHEMA_VERSION}")
     kept = {k[len(EXTRA_PREFIX):]: arrays.pop(k) for k in list(arrays) if k.startswith(EXTRA_PREFIX)}
+    for name, array in arrays.items():  # a policy is real numbers: a complex or text array is refused, not cast
+        if array.dtype.kind not in "biuf":
+            raise InputError(path, name, f"has dtype {array.dtype}; a policy state holds real numbers")
     known = {f.name for f in fields(PolicyConfig)}
     try:
         config = PolicyConfig(**{k: v for k, v in header["config"].items() if k in known})

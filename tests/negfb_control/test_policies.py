@@ -122,3 +122,15 @@ def test_saved_policy_restores_the_same_density(method, demos, tmp_path):
     restored, extra = load_policy(tmp_path / "p.npz")
     assert extra == {"note": "x"} and restored.method == method
     assert_allclose(restored.density_grid(), policy.density_grid(), rtol=1e-12)
+
+
+def test_a_state_with_complex_numbers_is_refused_naming_the_array(demos, tmp_path):
+    from negfb_control.errors import InputError
+
+    save_policy(build_policy("poe", demos, SMALL, 0), tmp_path / "p.npz")
+    with np.load(tmp_path / "p.npz", allow_pickle=False) as archive:
+        arrays = {k: archive[k] for k in archive.files}
+    arrays["positive_means"] = arrays["positive_means"] + 1e-3j  # numpy casts this to real with a warning only
+    np.savez(tmp_path / "crafted.npz", **arrays)
+    with pytest.raises(InputError, match="positive_means.*complex128; a policy state holds real numbers"):
+        load_policy(tmp_path / "crafted.npz")
