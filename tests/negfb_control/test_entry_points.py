@@ -324,26 +324,33 @@ def test_human_judge_with_stdin_closed_is_refused_before_the_run(task, tmp_path,
 # --- interrupted runs -------------------------------------------------------------------
 
 
-def _start(out: Path, trials: int = 12) -> subprocess.Popen:
+def _as_from_a_terminal() -> None:
+    """In the child: SIGINT as a terminal leaves it, so that Python turns it into KeyboardInterrupt.
+
+    A test runner started in the background by a non-interactive shell (``cmd &``) has SIGINT
+    ignored, and a child inherits that: Ctrl-C would then never reach the run.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def _start(out: Path) -> subprocess.Popen:
     env = dict(os.environ, PYTHONPATH=str(ROOT), MPLBACKEND="Agg")
     return subprocess.Popen([sys.executable, "-m", "negfb_control", "feedback", "--task", "planar_simple",
-                             "--trials", str(trials), "--cycles", "2", "--seed", "3", "--quiet", "--out", str(out)],
-                            cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                             "--trials", "12", "--cycles", "2", "--seed", "3", "--quiet", "--out", str(out)],
+                            cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_as_from_a_terminal)
 
 
 @pytest.mark.parametrize(("sig", "status"), [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
 def test_interrupted_run_says_how_to_resume_and_resumes(sig, status, tmp_path, capsys):
-    for trials in (12, 48, 192):  # a run that finished before the signal arrived (a loaded machine) is run longer
-        out = tmp_path / f"run{trials}"
-        proc = _start(out, trials)
-        deadline = time.monotonic() + 120
-        while not ((out / "cycles.jsonl").exists() and (out / "cycles.jsonl").stat().st_size) and proc.poll() is None:
-            assert time.monotonic() < deadline
-            time.sleep(0.05)
-        proc.send_signal(sig)
-        _, err = proc.communicate(timeout=60)
-        if not (proc.returncode == 0 and (out / "results.json").exists()):
-            break
+    out = tmp_path / "run"
+    proc = _start(out)
+    deadline = time.monotonic() + 120
+    while not ((out / "cycles.jsonl").exists() and (out / "cycles.jsonl").stat().st_size) and proc.poll() is None:
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
     assert proc.returncode == status, err
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("negfb: interrupted; resume with: negfb feedback "), err
