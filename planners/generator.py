@@ -176,11 +176,10 @@ def best_start(results: list[Any], finite: Any) -> int:
     equals the lowest cost ``J / n`` wins (the first on a tie), as the policy's preferred
     path is the cost's lowest minimum, not whichever one the draw fell into.
     """
-    def rank(k: int) -> tuple[int, float, int]:
+    def rank(k: int) -> tuple[bool, float, int]:
         r = results[k]
-        ok = bool(r.success) and bool(finite(r))
-        cost = float(r.cost) if np.isfinite(r.cost) and finite(r) else np.inf
-        return (0 if ok else 1, cost, k)
+        usable = bool(finite(r)) and bool(np.isfinite(r.cost))
+        return (not (r.success and usable), float(r.cost) if usable else np.inf, k)
 
     return min(range(len(results)), key=rank)
 
@@ -197,11 +196,12 @@ def make_optimise_generator(scene: Scene, config: OptimiseConfig | None = None,
     if "franka" in scene.extra:
         from planners.joint_space import FRANKA_OPTIMISE_CONFIG, shared_optimiser
 
-        config = config or FRANKA_OPTIMISE_CONFIG
-    config = config or OptimiseConfig()
-    if n_starts is not None:
-        config = replace(config, n_starts=n_starts)
-    if "franka" in scene.extra:
+        config = _with_starts(config or FRANKA_OPTIMISE_CONFIG, n_starts)
         return OptimiseGenerator(shared_optimiser(scene, config), sampler)
+    config = _with_starts(config or OptimiseConfig(), n_starts)
     return OptimiseGenerator(CartesianProblem(np.asarray(scene.start, float), np.asarray(scene.goal, float),
                                               config), sampler)
+
+
+def _with_starts(config: OptimiseConfig, n_starts: int | None) -> OptimiseConfig:
+    return config if n_starts is None else replace(config, n_starts=n_starts)
