@@ -67,19 +67,34 @@ def _with_failures(policy: Any, generate: Any, n_fail: int, seed: int) -> Any:
     return policy
 
 
-def _planar(repeats: int, seed: int) -> tuple[dict[str, Any], dict[str, Any]]:
+def _planar_task(seed: int) -> tuple[Any, Any]:
+    """planar_simple and one demonstration per behaviour."""
     from models.planar_demos import generate_planar_demos
     from negfb_control.cli.wiring import task_scene_path
-    from negfb_control.policies import build_policy
     from negfb_control.scene import load_scene
+
+    scene = load_scene(task_scene_path("planar_simple"))
+    return scene, generate_planar_demos(scene, 1, np.random.default_rng(seed))
+
+
+def _franka_task(seed: int) -> tuple[Any, Any]:
+    """franka_pick_place and one demonstration per behaviour."""
+    from models.franka_demos import generate_franka_demos
+    from models.franka_task import load_franka_task
+
+    scene, _ = load_franka_task()
+    return scene, generate_franka_demos(scene, 1, np.random.default_rng(seed))
+
+
+def _planar(repeats: int, seed: int) -> tuple[dict[str, Any], dict[str, Any]]:
+    from negfb_control.policies import build_policy
     from planners.cartesian import OptimiseConfig
     from planners.density import build_knot_densities
     from planners.generator import make_optimise_generator
 
-    scene = load_scene(task_scene_path("planar_simple"))
-    demos = generate_planar_demos(scene, 1, np.random.default_rng(seed))
+    scene, demos = _planar_task(seed)
     out: dict[str, Any] = {}
-    gen = make_optimise_generator(scene)
+    gen = make_optimise_generator(scene, n_starts=1)
 
     def with_failures(method: str, n_fail: int):
         return _with_failures(build_policy(method, demos), gen.generate, n_fail, seed)
@@ -90,7 +105,7 @@ def _planar(repeats: int, seed: int) -> tuple[dict[str, Any], dict[str, Any]]:
     accuracy: dict[str, Any] = {}
     for name, method, n_fail, density in cases:
         policy = with_failures(method, n_fail)
-        g = make_optimise_generator(scene, OptimiseConfig(density=density))
+        g = make_optimise_generator(scene, OptimiseConfig(density=density, n_starts=1))  # one solve per case
         results = [g.optimise(policy, np.random.default_rng([seed, i])) for i in range(repeats)]
         out[name] = dict(_summarise(results), n_knots=len(policy.times), n_variables=2 * (len(policy.times) - 2),
                          density=density, method=method, n_failures=n_fail)
@@ -117,14 +132,11 @@ def _planar(repeats: int, seed: int) -> tuple[dict[str, Any], dict[str, Any]]:
 
 
 def _franka(repeats: int, seed: int) -> dict[str, Any]:
-    from models.franka_demos import generate_franka_demos
-    from models.franka_task import load_franka_task
     from negfb_control.policies import build_policy
     from planners.generator import make_optimise_generator
 
-    scene, _ = load_franka_task()
-    demos = generate_franka_demos(scene, 1, np.random.default_rng(seed))
-    gen = make_optimise_generator(scene)
+    scene, demos = _franka_task(seed)
+    gen = make_optimise_generator(scene, n_starts=1)  # one solve per case
     out: dict[str, Any] = {}
     for n_fail in (0, 2):
         policy = _with_failures(build_policy("poe", demos), gen.generate, n_fail, seed)
@@ -140,26 +152,14 @@ def _franka(repeats: int, seed: int) -> dict[str, Any]:
 
 def _plan_starts(repeats: int, seed: int, franka: bool) -> dict[str, Any]:
     """Plan wall time with one start and with the default ``n_starts``, interleaved."""
-    from models.planar_demos import generate_planar_demos
-    from negfb_control.cli.wiring import task_scene_path
     from negfb_control.interfaces import OPTIMISE_STARTS
     from negfb_control.policies import build_policy
-    from negfb_control.scene import load_scene
     from planners.generator import make_optimise_generator
 
-    tasks = [("planar_2d_poe_2_failures", load_scene(task_scene_path("planar_simple")))]
-    if franka:
-        from models.franka_task import load_franka_task
-
-        tasks.append(("franka_joint_poe_2_failures", load_franka_task()[0]))
+    tasks = [("planar_2d_poe_2_failures", _planar_task)] + ([("franka_joint_poe_2_failures", _franka_task)] if franka else [])
     out: dict[str, Any] = {"default_starts": OPTIMISE_STARTS}
-    for name, scene in tasks:
-        if "franka" in scene.extra:
-            from models.franka_demos import generate_franka_demos
-
-            demos = generate_franka_demos(scene, 1, np.random.default_rng(seed))
-        else:
-            demos = generate_planar_demos(scene, 1, np.random.default_rng(seed))
+    for name, task in tasks:
+        scene, demos = task(seed)
         gens = {k: make_optimise_generator(scene, n_starts=k) for k in (1, OPTIMISE_STARTS)}
         policy = _with_failures(build_policy("poe", demos), gens[1].generate, 2, seed)
         times: dict[int, list[float]] = {k: [] for k in gens}
