@@ -31,7 +31,7 @@ __all__ = ["main", "build_parser", "interrupted_message", "Terminated", "COMMAND
 #: Modules under ``negfb_control.cli`` that each add one subcommand with ``register(sub)``,
 #: in the order ``negfb --help`` lists them.
 COMMAND_MODULES: tuple[str, ...] = ("feedback_cmd", "experiment_cmd", "demo_cmd", "demos_cmd", "inspect_cmd",
-                                    "replay_cmd", "benchmark_cmd")
+                                    "replay_cmd", "benchmark_cmd", "plan_cmd", "export_cmd")
 #: Subcommands whose ``--out`` is a folder they fill with names of their own (confined to it).
 OUTPUT_FOLDER_COMMANDS: tuple[str, ...] = ("feedback", "experiment", "demo")
 
