@@ -4,7 +4,7 @@ gains and a too-large time step each end the simulation as a recorded
 
 The faults are real: the plan, the gains or the time step go in through the executor's
 ordinary inputs, and the executor's own checks find them. Each simulated run stops at the
-fault, within half a second of simulated time. The plans here break the Panda's limits on
+fault, before the run's scheduled end. The plans here break the Panda's limits on
 purpose (too fast, or cut short mid-motion), so the limit validation, which would refuse
 them before simulating (the last tests), is turned off (``validate_limits=False``).
 """
@@ -54,12 +54,22 @@ def _start(left, fraction=0.125):
     return Plan(None, joint_path=q[:n], times=t[:n])
 
 
-def _assert_fault(out, kind):
+def _full_run_time(ex, plan) -> float:
+    """Simulated time of a run that no fault stops: the plan, the hold, then the settling."""
+    return float(plan.times[-1]) + ex.config.hold_time + ex.config.settle_time
+
+
+def _assert_fault(out, kind, ex, plan):
     assert out.status == "execution_failed", out
     w = out.where
     assert w["kind"] == kind and isinstance(w["reason"], str) and w["reason"]
     assert out.details["drake"] == "simulated"
-    assert out.details["sim_time_s"] < 1.0  # stopped at the fault (the shortest full run here is 1.3 s)
+    # The fault stopped the run before its scheduled end. Not a tighter bound: when a
+    # divergence crosses its threshold depends on the floating-point path, which differs
+    # between CPUs and BLAS kernels (1.04 s on one AMD machine against under 1 s on an Intel
+    # one for the same 0.7 s plan). The margin is 0.1 s of the 0.6 s of hold and settling,
+    # ten control periods at the coarsest step used here.
+    assert out.details["sim_time_s"] < _full_run_time(ex, plan) - 0.1
     json.dumps(out.where)  # recorded as it is
 
 
@@ -68,8 +78,9 @@ def test_a_plan_too_fast_for_the_motors_is_a_torque_limit_fault(scene, left):
     path is clear), but the impedance law asks for more than the Panda's torques."""
     q, t = left
     ex = _executor(scene)
-    out = ex.execute(Plan(None, joint_path=q, times=t * 0.3 / t[-1]))
-    _assert_fault(out, "torque_limit")
+    plan = Plan(None, joint_path=q, times=t * 0.3 / t[-1])
+    out = ex.execute(plan)
+    _assert_fault(out, "torque_limit", ex, plan)
     w = out.where
     assert out.details["fcl_status"] == "success"
     assert w["joint"].startswith("panda_joint") and w["limit_Nm"] in PANDA_LIMITS
@@ -84,8 +95,9 @@ def test_absurd_impedance_gains_exceed_the_torque_limits(scene, left):
     ex = _executor(scene, precheck=False,
                    scene=_scene_config(translational_stiffness=1e5, rotational_stiffness=1e4))
     assert list(ex.sim.controller.torque_limits) == list(PANDA_LIMITS)
-    out = ex.execute(_start(left))
-    _assert_fault(out, "torque_limit")
+    plan = _start(left)
+    out = ex.execute(plan)
+    _assert_fault(out, "torque_limit", ex, plan)
     assert out.where["demanded_Nm"] > out.where["limit_Nm"]
 
 
@@ -97,8 +109,13 @@ def test_a_too_large_time_step_diverges(scene, left, bound):
     extra = {} if bound == "speed" else {"max_speed_ratio": 1e6}
     ex = _executor(scene, precheck=False, max_torque_ratio=None,
                    scene=_scene_config(time_step=0.01, control_period=0.01), **extra)
-    out = ex.execute(_start(left))
-    _assert_fault(out, "diverged")
+    # Half the demonstration (a 2.4 s plan, 3.0 s with hold and settling): the oscillation
+    # grows from the first steps and crossed the tool-error bound at 0.56 s, inside the
+    # motion. With an eighth (0.54 s, 1.14 s in all) it crossed during the settling, at
+    # 0.94 to 1.04 s depending on the CPU, too close to the end to tell a stop from a run.
+    plan = _start(left, fraction=0.5)
+    out = ex.execute(plan)
+    _assert_fault(out, "diverged", ex, plan)
     w = out.where
     if bound == "speed":
         assert w["speed"] > w["bound"] and w["joint"] in w["reason"]
