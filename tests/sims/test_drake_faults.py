@@ -112,7 +112,7 @@ def test_a_too_large_time_step_diverges(scene, left, bound):
     # Half the demonstration (a 2.4 s plan, 3.0 s with hold and settling): the oscillation
     # grows from the first steps and crossed the tool-error bound at 0.56 s, inside the
     # motion. With an eighth (0.54 s, 1.14 s in all) it crossed during the settling, at
-    # 0.94 to 1.04 s depending on the CPU, too close to the end to tell a stop from a run.
+    # under 1 s on one CPU and 1.04 s on another, too close to the end to tell a stop from a run.
     plan = _start(left, fraction=0.5)
     out = ex.execute(plan)
     _assert_fault(out, "diverged", ex, plan)
