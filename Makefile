@@ -8,10 +8,12 @@ STAMP := $(VENV)/.installed
 
 .PHONY: setup demo test test-fast bench paper paper-quick lint
 
-$(STAMP): pyproject.toml
+# constraints.txt pins every package to the version the suite was last run with (Python
+# 3.11), so that a fresh machine installs what was tested.
+$(STAMP): pyproject.toml constraints.txt
 	$(PY) -m venv $(VENV)
-	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[dev]'
+	$(BIN)/pip install --quiet -c constraints.txt --upgrade pip
+	$(BIN)/pip install --quiet -c constraints.txt -e '.[dev]'
 	touch $(STAMP)
 
 setup: $(STAMP)
