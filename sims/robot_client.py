@@ -18,6 +18,12 @@ time, the interval between states it received and the faults it was told to inje
 (:class:`FaultInjection`: added latency, jitter, dropped commands, a stalled controller, a
 killed robot process).
 
+A robot that refuses a message (``ERROR``: a START or command it found malformed or not
+finite) ends the motion as a ``fault`` result naming it (kind ``bad_start``,
+``bad_command`` or ``bad_message``), which the executor records as ``execution_failed``;
+the robot stays up for the next motion. Each ``START`` carries a fresh motion number, and
+answers to another (stale ones, or errors outside a motion) are dropped.
+
 Public API: :class:`RobotState`, :class:`Torques`, :class:`FaultInjection`,
 :class:`RobotFault`, :class:`RobotClient`.
 """
@@ -35,6 +41,7 @@ from numpy.typing import NDArray
 
 from sims.robot_sim import (
     COMMAND,
+    ERROR,
     N_STATE,
     QUIT,
     RESULT,
@@ -183,6 +190,7 @@ class RobotClient:
         self.gripper_target = 0.04
         self.gripper_holding = True
         self.log = ClientLog()
+        self._motion = 0
 
     def close(self) -> None:
         """Tell the robot to quit (if it still listens) and close the socket."""
@@ -241,14 +249,20 @@ class RobotClient:
         faults = faults or FaultInjection()
         rng = np.random.default_rng(faults.seed)
         self.log = log = ClientLog()
-        self.sock.send(pack(START, 0, start))
+        while self.sock.poll(0):  # what is left of an earlier motion: stragglers, stale answers
+            self.sock.recv()
+        self._motion += 1
+        motion = self._motion
+        self.sock.send(pack(START, motion, start))
         t, last, stalled, killed = 0.0, None, False, False
         while True:
             msg = self._wait(self.state_timeout, t)
             state_msg = None
             while True:  # keep the newest state only
-                if msg[:1] == RESULT:
-                    return self._result(msg, log)
+                if msg[:1] in (RESULT, ERROR):
+                    result = self._result(msg, log, motion)
+                    if result is not None:
+                        return result
                 if msg[:1] == STATE:
                     if state_msg is not None:
                         log.skipped_states += 1
@@ -291,12 +305,34 @@ class RobotClient:
                 end = time.perf_counter() + self.result_timeout
                 while time.perf_counter() < end:
                     msg = self._wait(max(1e-3, end - time.perf_counter()), t)
-                    if msg[:1] == RESULT:
-                        return self._result(msg, log)
+                    if msg[:1] in (RESULT, ERROR):
+                        result = self._result(msg, log, motion)
+                        if result is not None:
+                            return result
                 raise RobotFault("robot_timeout", f"no result within {self.result_timeout:g} s of the motion's end", t)
 
     @staticmethod
-    def _result(msg: bytes, log: ClientLog) -> dict[str, Any]:
-        result = json.loads(msg[1:].decode())
+    def _result(msg: bytes, log: ClientLog, motion: int) -> dict[str, Any] | None:
+        """The ``RESULT`` or ``ERROR`` ``msg`` of motion ``motion`` with this side's log; ``None`` if stale.
+
+        An answer that names no motion is taken as this one's only if it is a ``RESULT``
+        (a robot of before motion numbers); an ``ERROR`` without one answered a message
+        outside any motion. An answer that is not a JSON object is a ``fault`` result of
+        kind ``robot_protocol_error``.
+        """
+        try:
+            result = json.loads(msg[1:].decode())
+        except (ValueError, UnicodeDecodeError) as exc:
+            result = None
+            reason = f"the robot's answer is not JSON ({exc})"
+        else:
+            reason = "the robot's answer is not a JSON object"
+        if not isinstance(result, dict):
+            return {"status": "fault", "fault": {"kind": "robot_protocol_error", "reason": reason, "t": 0.0},
+                    "contact": None, "t": 0.0, "cube_final": [float("nan")] * 3, "stats": {}, "rows": [],
+                    "client": log.summary()}
+        tag = result.get("motion")
+        if tag != motion and (tag is not None or msg[:1] == ERROR):
+            return None
         result["client"] = log.summary()
         return result

@@ -34,6 +34,20 @@ The process exits when the client sends ``QUIT``, when nothing starts a motion w
 the executor that started it. Messages are fixed-layout little-endian float64 arrays (no
 pickles); :func:`pack` and :func:`unpack` are shared with the client.
 
+No message ends the process but ``QUIT``. A message that is malformed (too short, not whole
+float64s, an unknown kind, the wrong number of values), or a ``START`` or ``COMMAND`` whose
+values are not finite or out of range (:func:`check_start`, :func:`check_command`), stops
+the motion if one is running and is answered with ``ERROR``: the ``RESULT`` JSON with
+status ``"fault"`` and the fault's kind ``bad_message``, ``bad_start`` or ``bad_command``
+(and the motion's log so far); the process then serves the next ``START``. ``RESULT`` and
+``ERROR`` carry ``motion``, the tick number field of the ``START`` they answer (``None``
+for an error outside a motion), so that a client can tell an answer to its motion from a
+stale one. Well-formed commands that arrive between motions are stragglers of the last one
+and are dropped silently. Messages over :data:`MAX_MESSAGE_BYTES` are refused by ZeroMQ
+itself (it drops the connection, which the client's socket re-establishes), unanswered.
+The command line checks every option, the scene and ``--scene-config`` before it binds a
+socket: a bad one is one line on stderr naming it, and exit status 2.
+
 Public API: :class:`RobotSimConfig`, :class:`RobotSim`, :func:`pack`, :func:`unpack`,
 :func:`serve`, :func:`main`, the message kinds and :data:`MAX_CONSECUTIVE_MISSES`.
 """
@@ -54,13 +68,23 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = ["RobotSimConfig", "RobotSim", "pack", "unpack", "serve", "main", "summarise_durations",
-           "MAX_CONSECUTIVE_MISSES",
-           "START", "STATE", "COMMAND", "RESULT", "QUIT", "LOOPBACK", "N_STATE", "N_COMMAND", "N_START"]
+           "check_start", "check_command", "parse_scene_config", "MAX_CONSECUTIVE_MISSES", "MAX_MESSAGE_BYTES",
+           "START", "STATE", "COMMAND", "RESULT", "ERROR", "QUIT", "LOOPBACK", "N_STATE", "N_COMMAND", "N_START"]
 
 #: Consecutive missed commands that stop a motion (libfranka's documented 20).
 MAX_CONSECUTIVE_MISSES = 20
 LOOPBACK = "127.0.0.1"
-START, STATE, COMMAND, RESULT, QUIT = b"S", b"T", b"C", b"R", b"Q"
+START, STATE, COMMAND, RESULT, QUIT, ERROR = b"S", b"T", b"C", b"R", b"Q", b"E"
+#: Largest message the robot accepts (bytes; ZeroMQ's ``MAXMSGSIZE``): the longest valid
+#: one, a ``START``, is 177 bytes.
+MAX_MESSAGE_BYTES = 1 << 16
+#: Slack on the START's joint positions beyond the Panda's limits (rad), and the range of
+#: a finger's position or target (m; the Panda Hand's travel is 0 to 0.04 m a finger), of the
+#: cube's position (m from the robot's base) and of a START's rotation's orthonormality.
+START_JOINT_SLACK = 0.05
+FINGER_RANGE = (-0.005, 0.045)
+CUBE_REACH = 5.0
+ROTATION_TOLERANCE = 1e-6
 #: floats of each message after its kind and tick number
 N_STATE = 1 + 9 + 9 + 7  # t, q, dq, tau_J
 N_COMMAND = 7 + 3  # tau (no gravity), finger target, holding, motion finished
@@ -82,6 +106,69 @@ def unpack(msg: bytes, n_values: int | None = None) -> tuple[bytes, int, NDArray
     values = np.frombuffer(msg, dtype="<f8", offset=_HEAD.size)
     if n_values is not None and len(values) != n_values:
         raise ValueError(f"a {kind!r} message holds {n_values} values, got {len(values)}")
+    return kind, seq, values
+
+
+def check_start(values: NDArray[np.float64]) -> str | None:
+    """What is wrong with a ``START``'s values (:data:`N_START`,), or ``None``.
+
+    Finite; the arm within the Panda's joint limits (with :data:`START_JOINT_SLACK`), the
+    fingers within :data:`FINGER_RANGE`, the cube within :data:`CUBE_REACH` of the base and
+    its rotation a proper rotation matrix (to :data:`ROTATION_TOLERANCE`): what Drake needs
+    to set the state without failing (a NaN or a 1e300 ends it otherwise).
+    """
+    from models.franka_limits import PANDA_LIMITS
+
+    v = np.asarray(values, dtype=float)
+    if v.shape != (N_START,):
+        return f"a START holds {N_START} values, got {v.size}"
+    bad = np.flatnonzero(~np.isfinite(v))
+    if len(bad):
+        return f"value {int(bad[0])} of the START is {float(v[bad[0]])}, not finite"
+    q, fingers, p, R = v[:7], v[7:9], v[9:12], v[12:21].reshape(3, 3)
+    lo, hi = PANDA_LIMITS.lower - START_JOINT_SLACK, PANDA_LIMITS.upper + START_JOINT_SLACK
+    out = np.flatnonzero((q < lo) | (q > hi))
+    if len(out):
+        j = int(out[0])
+        return (f"panda_joint{j + 1} starts at {q[j]:.4g} rad, outside its limits "
+                f"[{PANDA_LIMITS.lower[j]:g}, {PANDA_LIMITS.upper[j]:g}] rad")
+    if not np.all((fingers >= FINGER_RANGE[0]) & (fingers <= FINGER_RANGE[1])):
+        return f"the fingers start at {fingers.tolist()} m, outside [0, 0.04] m"
+    if not np.linalg.norm(p) <= CUBE_REACH:
+        return f"the cube starts {np.linalg.norm(p):.4g} m from the robot's base, beyond {CUBE_REACH:g} m"
+    if not (np.abs(R @ R.T - np.eye(3)).max() <= ROTATION_TOLERANCE and np.linalg.det(R) > 0):
+        return "the cube's start rotation is not a rotation matrix (orthonormal, determinant +1)"
+    return None
+
+
+def check_command(values: NDArray[np.float64]) -> str | None:
+    """What is wrong with a ``COMMAND``'s values (:data:`N_COMMAND`,), or ``None``.
+
+    Finite, and the finger target within :data:`FINGER_RANGE`. Finite torques beyond the
+    limits are left to the torque reflex, which names the joint.
+    """
+    v = np.asarray(values, dtype=float)
+    if v.shape != (N_COMMAND,):
+        return f"a COMMAND holds {N_COMMAND} values, got {v.size}"
+    bad = np.flatnonzero(~np.isfinite(v))
+    if len(bad):
+        return f"value {int(bad[0])} of the COMMAND is {float(v[bad[0]])}, not finite"
+    if not FINGER_RANGE[0] <= v[7] <= FINGER_RANGE[1]:
+        return f"the finger target {v[7]:.4g} m is outside [0, 0.04] m"
+    return None
+
+
+def _classify(msg: bytes) -> tuple[bytes, int, NDArray[np.float64]] | str:
+    """``(kind, seq, values)`` of a well-formed message of a known kind the client sends, else the problem."""
+    try:
+        kind, seq, values = unpack(msg)
+    except ValueError as exc:
+        return str(exc)
+    expected = {START: N_START, COMMAND: N_COMMAND, QUIT: 0}
+    if kind not in expected:
+        return f"a message of unknown kind {kind!r} ({len(msg)} bytes)"
+    if len(values) != expected[kind]:
+        return f"a {kind.decode()} message holds {expected[kind]} values, got {len(values)}"
     return kind, seq, values
 
 
@@ -204,7 +291,7 @@ class RobotSim:
         self.plant.SetPositions(self.pc, self.sim.robot, q)
         self.plant.SetVelocities(self.pc, self.sim.robot, np.zeros(9))
         self.plant.SetFreeBodyPose(self.pc, self.sim.cube, RigidTransform(RotationMatrix(R), p))
-        self.plant.SetFreeBodySpatialVelocity(self.sim.cube, _zero_velocity(), self.pc)
+        self.plant.SetFreeBodySpatialVelocity(self.pc, self.sim.cube, _zero_velocity())
         if self.sim.weld_id is not None:
             self.plant.SetConstraintActiveStatus(self.pc, self.sim.weld_id, True)
         self._ref[self._ref_finger] = q[7]
@@ -310,12 +397,21 @@ class RobotSim:
                 remaining = deadline - time.perf_counter()
                 if remaining <= 0 or not sock.poll(max(1, math.ceil(remaining * 1e3))):
                     break
-                kind, seq, values = unpack(sock.recv())
+                parsed = _classify(sock.recv())
                 arrived = time.perf_counter()
+                if isinstance(parsed, str):
+                    fault = self._fault("bad_message", f"{parsed}, at tick {k}")
+                    break
+                kind, seq, values = parsed
                 if kind == QUIT:
                     return {"status": "quit"}
-                if kind != COMMAND or len(values) != N_COMMAND:
-                    continue
+                if kind == START:
+                    fault = self._fault("bad_message", f"a START during a motion, at tick {k}")
+                    break
+                problem = check_command(values)
+                if problem is not None:
+                    fault = self._fault("bad_command", f"{problem}, at tick {k}")
+                    break
                 if seq != k or arrived > deadline:
                     run.late += 1
                     continue
@@ -324,6 +420,8 @@ class RobotSim:
                 cmd = np.array(values[:7])
                 self._ref[self._ref_finger] = values[7]
                 holding, finished = values[8] > 0.5, values[9] > 0.5
+            if fault is not None:  # a malformed or non-finite message: the motion stops
+                break
             run.ticks += 1
             g = self.gravity()
             if got:
@@ -379,6 +477,7 @@ class RobotSim:
         X_WC = plant.GetFreeBodyPose(pc, self.sim.cube)
         status = "fault" if fault is not None else "collision" if contact is not None else "finished"
         return {
+            "error": fault is not None and fault["kind"] in ("bad_message", "bad_command"),
             "status": status, "fault": fault, "contact": contact, "t": float(self.context.get_time()),
             "cube_final": X_WC.translation().tolist(),
             "stats": {"ticks": run.ticks, "missed": run.missed, "late": run.late,
@@ -396,9 +495,86 @@ def _zero_velocity() -> Any:
     return SpatialVelocity(np.zeros(3), np.zeros(3))
 
 
+def _error_result(kind: str, reason: str, motion: int | None) -> dict[str, Any]:
+    """The ``ERROR`` answer to a message outside a motion (or a START refused): no log."""
+    return {"error": True, "status": "fault", "fault": {"kind": kind, "reason": reason, "t": 0.0}, "contact": None,
+            "t": 0.0, "cube_final": [float("nan")] * 3, "stats": {}, "rows": [], "motion": motion}
+
+
+def _answer(sock: Any, result: dict[str, Any]) -> None:
+    """Send ``result`` as ``ERROR`` if it reports a bad message, else as ``RESULT`` (never blocks)."""
+    import zmq
+
+    kind = ERROR if result.get("error") else RESULT
+    try:
+        sock.send(kind + json.dumps(result).encode(), zmq.NOBLOCK)
+    except zmq.Again:
+        pass
+
+
+#: Drake's discrete contact approximations (``MultibodyPlantConfig``).
+_APPROXIMATIONS = ("sap", "tamsi", "similar", "lagged")
+
+
+def parse_scene_config(text: str, source: str = "--scene-config") -> dict[str, Any]:
+    """The :class:`sims.drake_scene.DrakeSceneConfig` fields of the JSON ``text``, checked.
+
+    A JSON object of known fields (``impedance`` is accepted and ignored), each of its
+    default's type, the numbers finite and within what a 1 kHz robot can step: the plant's
+    and controllers' periods in [1e-5, 0.01] s, the cube at most the Panda's 3 kg payload,
+    friction in [0, 10], the finger force at most the Hand's 140 N peak.
+
+    Raises
+    ------
+    negfb_control.errors.InputError
+        Naming ``source``, the field and the problem.
+    """
+    import dataclasses
+
+    from negfb_control.errors import InputError
+    from sims.drake_scene import DrakeSceneConfig
+
+    try:
+        obj = json.loads(text)
+    except (ValueError, RecursionError) as exc:
+        raise InputError(source, None, f"not valid JSON ({exc})") from None
+    if not isinstance(obj, dict):
+        raise InputError(source, None, f"must be a JSON object of DrakeSceneConfig fields, got a {type(obj).__name__}")
+    known = {f.name: f for f in dataclasses.fields(DrakeSceneConfig)}
+    ranges = {"time_step": (1e-5, 0.01), "control_period": (1e-5, 0.01), "cube_mass": (1e-3, 3.0),
+              "friction": (0.0, 10.0), "finger_force": (1e-3, 140.0)}
+    fields: dict[str, Any] = {}
+    for key, value in obj.items():
+        if key not in known:
+            raise InputError(source, key, f"unknown field; known: {', '.join(sorted(known))}")
+        if key == "impedance":
+            continue
+        if key in ranges:
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise InputError(source, key, f"must be a number, got {value!r}")
+            lo, hi = ranges[key]
+            if not (math.isfinite(value) and lo <= value <= hi):
+                raise InputError(source, key, f"must be in [{lo:g}, {hi:g}], got {value!r}")
+            fields[key] = float(value)
+        else:
+            if not isinstance(value, str):
+                raise InputError(source, key, f"must be a string, got {value!r}")
+            if key == "discrete_contact_approximation" and value not in _APPROXIMATIONS:
+                raise InputError(source, key, f"must be one of {', '.join(_APPROXIMATIONS)}, got {value!r}")
+            fields[key] = value
+    try:
+        DrakeSceneConfig(**fields)
+    except ValueError as exc:
+        raise InputError(source, None, str(exc)) from None
+    return fields
+
+
 def serve(scene_file: str, scene_config: dict[str, Any] | None = None, config: RobotSimConfig | None = None,
           out: Any = None) -> int:
     """Bind on the loopback address, announce the address on ``out``, serve motions until told to quit.
+
+    The scene is loaded and the plant built before the socket is bound, so a bad scene
+    binds nothing. No message but ``QUIT`` ends the loop (see the module docstring).
 
     Parameters
     ----------
@@ -415,19 +591,32 @@ def serve(scene_file: str, scene_config: dict[str, Any] | None = None, config: R
     -------
     int
         The exit status: 0 when told to quit, 3 when idle too long or orphaned.
+
+    Raises
+    ------
+    negfb_control.errors.InputError
+        If the scene is missing, not valid, or not a Franka scene.
     """
     import zmq
 
+    from models.franka_task import franka_task
+    from negfb_control.errors import InputError
     from negfb_control.scene import load_scene
     from sims.drake_scene import DrakeSceneConfig
 
     config = config or RobotSimConfig()
     fields = {k: v for k, v in (scene_config or {}).items() if k != "impedance"}
-    robot = RobotSim(load_scene(scene_file), DrakeSceneConfig(**fields), config)
+    scene = load_scene(scene_file)
+    franka_task(scene)  # an InputError naming the field for a planar or incomplete scene
+    try:
+        robot = RobotSim(scene, DrakeSceneConfig(**fields), config)
+    except (RuntimeError, ValueError) as exc:  # Drake refusing a combination of settings
+        raise InputError("--scene-config", None, f"Drake cannot build the scene with it ({exc})") from None
     parent = os.getppid()
     ctx = zmq.Context()
     sock = ctx.socket(zmq.PAIR)
     sock.setsockopt(zmq.LINGER, 500)
+    sock.setsockopt(zmq.MAXMSGSIZE, MAX_MESSAGE_BYTES)
     port = sock.bind_to_random_port(f"tcp://{LOOPBACK}")
     out = out or sys.stdout
     print(f"READY tcp://{LOOPBACK}:{port}", file=out, flush=True)
@@ -441,23 +630,32 @@ def serve(scene_file: str, scene_config: dict[str, Any] | None = None, config: R
                 break
             if not sock.poll(200):
                 continue
-            try:
-                kind, _, values = unpack(sock.recv())
-            except ValueError:
+            parsed = _classify(sock.recv())
+            if isinstance(parsed, str):
+                _answer(sock, _error_result("bad_message", parsed, None))
                 continue
+            kind, seq, values = parsed
             if kind == QUIT:
                 status = 0
                 break
-            if kind != START or len(values) != N_START:
+            if kind == COMMAND:  # a straggler of the last motion, unless it is not even a command
+                problem = check_command(values)
+                if problem is not None:
+                    _answer(sock, _error_result("bad_command", f"{problem} (no motion is running)", None))
                 continue
-            result = robot.run(sock, np.array(values))
+            problem = check_start(values)
+            if problem is not None:
+                _answer(sock, _error_result("bad_start", problem, seq))
+                continue
+            try:
+                result = robot.run(sock, np.array(values))
+            except (RuntimeError, ValueError) as exc:  # Drake refusing a state check_start let through
+                result = _error_result("bad_start", f"Drake could not start the motion: {exc}", seq)
             if result["status"] == "quit":
                 status = 0
                 break
-            try:
-                sock.send(RESULT + json.dumps(result).encode(), zmq.NOBLOCK)
-            except zmq.Again:
-                pass
+            result["motion"] = seq
+            _answer(sock, result)
             idle_since = time.monotonic()
     finally:
         sock.close()
@@ -466,16 +664,32 @@ def serve(scene_file: str, scene_config: dict[str, Any] | None = None, config: R
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m sims.robot_sim --scene FILE [--scene-config JSON] [--idle-timeout S]``."""
+    """``python -m sims.robot_sim --scene FILE [--scene-config JSON] [--idle-timeout S] [--max-misses N]``.
+
+    Every option, the scene and ``--scene-config`` are checked before a socket is bound;
+    a bad one is one line on stderr naming it, and exit status 2.
+    """
+    from negfb_control.errors import InputError
+
     p = argparse.ArgumentParser(prog="python -m sims.robot_sim", description=__doc__.split("\n")[0])
     p.add_argument("--scene", required=True, help="the Franka scene (TOML)")
     p.add_argument("--scene-config", default="{}", help="DrakeSceneConfig fields as JSON (impedance ignored)")
-    p.add_argument("--idle-timeout", type=float, default=600.0, help="exit after this many seconds without a motion")
+    p.add_argument("--idle-timeout", type=float, default=600.0,
+                   help="exit after this many seconds without a motion (0 < S <= 86400)")
     p.add_argument("--max-misses", type=int, default=MAX_CONSECUTIVE_MISSES,
-                   help="missed commands in a row that stop a motion")
+                   help="missed commands in a row that stop a motion (1..1000)")
     args = p.parse_args(argv)
-    cfg = RobotSimConfig(idle_timeout=args.idle_timeout, max_consecutive_misses=args.max_misses)
-    return serve(args.scene, json.loads(args.scene_config), cfg)
+    try:
+        if not (math.isfinite(args.idle_timeout) and 0 < args.idle_timeout <= 86400):
+            raise InputError("--idle-timeout", None, f"must be a number of seconds in (0, 86400], got {args.idle_timeout}")
+        if not 1 <= args.max_misses <= 1000:
+            raise InputError("--max-misses", None, f"must be an integer in 1..1000, got {args.max_misses}")
+        fields = parse_scene_config(args.scene_config)
+        cfg = RobotSimConfig(idle_timeout=args.idle_timeout, max_consecutive_misses=args.max_misses)
+        return serve(args.scene, fields, cfg)
+    except InputError as exc:
+        print(f"python -m sims.robot_sim: error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":
