@@ -2,11 +2,30 @@
 
 Notation used across the package: a trajectory has ``n_steps`` samples of phase
 ``t`` in [0, 1] (shape (n_steps,)) and positions ``x`` (shape (n_steps, n_dims)), in the
-scene's own units. Times in seconds are normalised to phase per demonstration (robustly:
-a span of +-1e308 gives finite phases, and stamps too close for their span are refused).
+scene's own units. Time stamps are normalised to phase per demonstration (robustly: in
+:meth:`Trajectory.from_times` a span of +-1e308 gives finite phases; stamps too close for
+their span are refused).
 
-Files: CSV in long form with header ``demo,t,x,y[,z]`` (optional ``label``; each column
-once), or NPZ with arrays ``x_0 .. x_{n-1}`` (optional ``t_i``, ``label_i``).
+Files (:func:`load_demos`; every error one line naming the file, the column or array, and
+the problem):
+
+- CSV in long form, one row per sample: ``demo,t,x,y[,z][,label]``, each column once, in
+  any order and any case. ``demo`` ids are integers or text (``take1``), demonstrations in
+  the order of their first row. The time is ``t``, ``time`` or ``timestamp``, optionally
+  with its unit (``t[ns]``, ``time[ms]``; or ``time_unit``, ``--time-unit``: s, ms, us,
+  ns; a header unit that disagrees is refused). The separator is the header's most
+  frequent of comma, semicolon and tab. A column of another name is refused, with the
+  closest known one suggested, unless named in ``ignore_columns`` (``--ignore-columns``).
+  Without a ``demo`` column the file is one demonstration, named by its file.
+- NPZ with arrays ``x_0 .. x_{n-1}`` (optional ``t_i``, ``label_i``).
+- NPY of shape (n, T, d), n demonstrations, or (T, d), one; uniform in phase.
+- A folder of ``.csv``/``.npy`` files (other files are ignored), or a glob of them: one
+  demonstration per file (no ``demo`` column; an NPY of shape (T, d)), named by the file's
+  stem, in name order.
+
+``label`` (``--label``) labels every demonstration its file leaves unlabelled; one whose
+file gives another label is refused. Times are normalised to phase per demonstration, so
+the unit matters only to bound the span: at most :data:`MAX_TIME_SPAN_S` (1e9 s).
 
 Reading is bounded, so that a small or malformed file cannot take the machine's memory:
 
@@ -21,7 +40,10 @@ Reading is bounded, so that a small or malformed file cannot take the machine's 
   decompressed: at most :data:`MAX_MEMBER_BYTES` (256 MiB) per member,
   :data:`MAX_NPZ_BYTES` (1 GiB) in all, :data:`MAX_ROWS` rows; object dtypes, text time
   stamps and empty labels are refused, naming the member.
-- Both: at most :data:`MAX_DEMOS` (100,000) demonstrations; positions finite and at most
+- NPY: read with the same header checks (no pickles), at most :data:`MAX_NPZ_BYTES`.
+- A folder or glob: at most :data:`MAX_DEMOS` files, :data:`MAX_CSV_BYTES` and
+  :data:`MAX_ROWS` rows in all.
+- All: at most :data:`MAX_DEMOS` (100,000) demonstrations; positions finite and at most
   :data:`MAX_ABS_POSITION` (1e150) in magnitude, so that their squares, summed over
   every row, stay finite.
 """
@@ -30,6 +52,8 @@ from __future__ import annotations
 
 import collections
 import csv
+import difflib
+import glob
 import io
 import itertools
 import math
@@ -46,8 +70,9 @@ from numpy.typing import NDArray
 
 from negfb_control.errors import InputError
 
-__all__ = ["Trajectory", "DemoSet", "load_demos", "save_demos", "AXES", "MAX_ROWS", "MAX_DEMOS",
-           "MAX_FIELD_CHARS", "MAX_CSV_BYTES", "MAX_MEMBER_BYTES", "MAX_NPZ_BYTES", "MAX_ABS_POSITION"]
+__all__ = ["Trajectory", "DemoSet", "DemoSource", "load_demos", "save_demos", "AXES", "TIME_UNITS", "MAX_ROWS",
+           "MAX_DEMOS", "MAX_FIELD_CHARS", "MAX_CSV_BYTES", "MAX_MEMBER_BYTES", "MAX_NPZ_BYTES", "MAX_ABS_POSITION",
+           "MAX_TIME_SPAN_S"]
 
 AXES = ("x", "y", "z")
 
@@ -65,6 +90,10 @@ MAX_MEMBER_BYTES = 256 << 20
 MAX_NPZ_BYTES = 1 << 30
 #: Largest magnitude of a position coordinate.
 MAX_ABS_POSITION = 1e150
+#: Longest span of one demonstration's time stamps in a file, in seconds (about 32 years).
+MAX_TIME_SPAN_S = 1e9
+#: Units of a file's time stamps (``--time-unit``, or the header's ``t[ms]``), in seconds.
+TIME_UNITS: dict[str, float] = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
 #: Bytes of a CSV parsed at once (whole lines).
 _CHUNK_BYTES = 8 << 20
 #: Width labels are first read at (the C reader needs a fixed width; most labels are short).
@@ -182,12 +211,19 @@ def _phases(t: NDArray, source: str, name: str) -> NDArray:
     steps = np.diff(phase)
     if np.any(steps <= 0):
         k = int(np.argmax(steps <= 0))
-        raise InputError(source, name, f"time stamps too close for their span: t={t[k]!r} and t={t[k + 1]!r} "
-                         f"give the same phase over a span of {t[0]!r} to {t[-1]!r}")
+        raise InputError(source, name, f"time stamps too close for their span: t={float(t[k])!r} and t={float(t[k + 1])!r} "
+                         f"give the same phase over a span of {float(t[0])!r} to {float(t[-1])!r}")
     return phase
 
 
-def _validated(t: NDArray, x: NDArray, source: str, name: str, label: str | None) -> Trajectory:
+def _validated(t: NDArray, x: NDArray, source: str, name: str, label: str | None,
+               time_unit: str | None = None, time_field: str | None = None) -> Trajectory:
+    """Check one demonstration's samples and normalise its stamps to phases.
+
+    With ``time_unit`` (a file's stamps, in one of :data:`TIME_UNITS`) the span is bounded
+    by :data:`MAX_TIME_SPAN_S`, the error naming ``time_field``; the API's
+    :meth:`Trajectory.from_times` gives none, as its stamps may be in any unit.
+    """
     if x.ndim != 2:
         raise InputError(source, name, f"positions must have shape (n_steps, n_dims), got {x.shape}")
     if len(x) < 2:
@@ -204,8 +240,28 @@ def _validated(t: NDArray, x: NDArray, source: str, name: str, label: str | None
         dt = np.diff(t)
     if np.any(dt <= 0):
         k = int(np.argmax(dt <= 0))
-        raise InputError(source, name, f"time must increase strictly; sample {k + 1} has t={t[k + 1]!r} after t={t[k]!r}")
+        raise InputError(source, name, f"time must increase strictly; sample {k + 1} has t={float(t[k + 1])!r} after t={float(t[k])!r}")
+    if time_unit is not None:
+        _check_span(t, time_unit, source, time_field or name, name)
     return Trajectory(_phases(t, source, name), x, label)
+
+
+def _check_span(t: NDArray, unit: str, source: str, field: str, demo: str) -> None:
+    """Refuse stamps whose span, in seconds, is not finite or over :data:`MAX_TIME_SPAN_S`.
+
+    Phases are normalised per demonstration, so the unit changes nothing else; but a span
+    of centuries (or of +-1e308) is a unit or an export gone wrong, not a recording.
+    """
+    with np.errstate(over="ignore", invalid="ignore"):
+        span = float(t[-1]) - float(t[0])
+        seconds = span * TIME_UNITS[unit]
+    where = f"{demo}: " if demo != field else ""
+    if not math.isfinite(seconds):
+        raise InputError(source, field, f"{where}time spans {float(t[0])!r} to {float(t[-1])!r}: not a finite span")
+    if seconds > MAX_TIME_SPAN_S:
+        raise InputError(source, field, f"{where}time spans {span:g} {unit} ({seconds:.3g} s), more than the "
+                         f"{MAX_TIME_SPAN_S:g} s a recording may last: is the time unit right?")
+
 
 @dataclass(frozen=True)
 class DemoSet:
@@ -247,66 +303,265 @@ class DemoSet:
         return int(sum(d.t.nbytes + d.x.nbytes for d in self.demos))
 
 
-def load_demos(path: str | Path, n_dims: int | None = None) -> DemoSet:
-    """Read demonstrations from CSV or NPZ, validating every field; never unpickles.
+@dataclass(frozen=True)
+class DemoSource:
+    """Where demonstrations are and how to read them: what ``--demos`` and its options name.
 
     Parameters
     ----------
     path
-        A ``.csv`` or ``.npz`` file (see the module docstring for both layouts and limits).
+        A ``.csv``, ``.npz`` or ``.npy`` file, a folder of one-demonstration ``.csv``/``.npy``
+        files, or a glob of such files (``recs/*.csv``).
+    time_unit
+        The unit of the CSV time column and NPZ ``t_i`` (one of :data:`TIME_UNITS`); None
+        takes the header's (``t[ms]``), else seconds. It only bounds the span
+        (:data:`MAX_TIME_SPAN_S`): phases are normalised per demonstration.
+    label
+        The label of every demonstration its file leaves unlabelled.
+    ignore_columns
+        CSV columns to drop (any case); any other unknown column is refused.
+    """
+
+    path: str
+    time_unit: str | None = None
+    label: str | None = None
+    ignore_columns: tuple[str, ...] = ()
+
+    def __fspath__(self) -> str:
+        return self.path
+
+    def __str__(self) -> str:
+        return self.path
+
+
+@dataclass
+class _Options:
+    """The reading options, checked, and which ignored columns some file had."""
+
+    time_unit: str | None
+    label: str | None
+    ignore: frozenset[str]
+    ignored_seen: set[str]
+
+
+def _options(source: DemoSource) -> _Options:
+    if source.time_unit is not None and source.time_unit not in TIME_UNITS:
+        raise InputError("--time-unit", None, f"unknown unit {source.time_unit!r}; expected one of {', '.join(TIME_UNITS)}")
+    label = source.label
+    if label is not None:
+        label = label.strip()
+        if not label or len(label) > MAX_FIELD_CHARS or not label.isprintable():
+            raise InputError("--label", None, f"must be a printable name of 1 to {MAX_FIELD_CHARS} characters, "
+                             f"got {source.label[:40]!r}")
+    ignore = set()
+    for name in source.ignore_columns:
+        name = name.strip().lower()
+        if not name or len(name) > MAX_FIELD_CHARS:
+            raise InputError("--ignore-columns", None, "names columns by comma-separated names, one of them empty "
+                             "or too long")
+        ignore.add(name)
+    return _Options(source.time_unit, label, frozenset(ignore), set())
+
+
+def load_demos(path: str | Path | DemoSource, n_dims: int | None = None, *, time_unit: str | None = None,
+               label: str | None = None, ignore_columns: Sequence[str] | str = ()) -> DemoSet:
+    """Read demonstrations from CSV, NPZ or NPY files, validating every field; never unpickles.
+
+    Parameters
+    ----------
+    path
+        A ``.csv``, ``.npz`` or ``.npy`` file, a folder or a glob of one-demonstration
+        ``.csv``/``.npy`` files (see the module docstring for the layouts and limits), or a
+        :class:`DemoSource` holding the path and the options below.
     n_dims
         The scene's dimension, if the demonstrations must match it.
+    time_unit, label, ignore_columns
+        As :class:`DemoSource`'s (not with a ``DemoSource``, which holds its own).
 
     Returns
     -------
     DemoSet
-        The demonstrations in file order, their time stamps normalised to phases.
+        The demonstrations in file order (a folder's or glob's files in name order), their
+        time stamps normalised to phases.
 
     Raises
     ------
     InputError
-        Naming the file, the field (column, demonstration or NPZ member) and the problem,
-        for anything malformed or beyond the stated limits.
+        Naming the file, the field (column, demonstration or array) and the problem, for
+        anything malformed or beyond the stated limits.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(path, None, "no such demonstrations file")
+    if isinstance(ignore_columns, str):
+        ignore_columns = [c for c in ignore_columns.split(",")] if ignore_columns else []
+    if isinstance(path, DemoSource):
+        if time_unit is not None or label is not None or ignore_columns:
+            raise TypeError("give the options in the DemoSource or as arguments, not both")
+        source = path
+    else:
+        source = DemoSource(str(path), time_unit, label, tuple(ignore_columns))
+    opts = _options(source)
+    files, collection = _demo_files(source.path)
+    if collection:
+        demos = _load_collection(source.path, files, opts)
+    else:
+        demos = _load_file(files[0], opts, one_demo=False)
+    unmatched = sorted(opts.ignore - opts.ignored_seen)
+    if unmatched:
+        raise InputError("--ignore-columns", unmatched[0], f"no column of that name in {source.path}")
+    if n_dims is not None and demos.n_dims != n_dims:
+        raise InputError(source.path, None, f"demonstrations have {demos.n_dims} dimensions but the scene has dim = {n_dims}")
+    return demos
+
+
+_SUFFIXES = (".csv", ".npz", ".npy")
+
+
+def _demo_files(spec: str) -> tuple[list[Path], bool]:
+    """The files ``spec`` names, and whether it names a collection (a folder or a glob)."""
+    path = Path(spec)
+    if path.is_file():
+        if path.suffix.lower() not in _SUFFIXES:
+            raise InputError(path, None, f"unknown demonstrations format {path.suffix.lower()!r}; "
+                             "expected .csv, .npz or .npy")
+        return [path], False
+    if path.is_dir():
+        files = sorted(p for p in path.iterdir() if p.suffix.lower() in (".csv", ".npy") and p.is_file())
+        if not files:
+            raise InputError(path, None, "folder holds no .csv or .npy file (one demonstration per file)")
+        return files, True
+    if any(c in spec for c in "*?["):
+        files = sorted(Path(p) for p in glob.glob(spec))
+        if not files:
+            raise InputError(spec, None, "matches no file")
+        for p in files:
+            if not p.is_file() or p.suffix.lower() not in (".csv", ".npy"):
+                raise InputError(p, None, f"matched by {spec} but not a .csv or .npy file "
+                                 "(a glob names one-demonstration files)")
+        return files, True
+    raise InputError(path, None, "no such demonstrations file or folder")
+
+
+def _load_file(path: Path, opts: _Options, one_demo: bool, row_budget: int | None = None) -> DemoSet:
     suffix = path.suffix.lower()
     if suffix == ".csv":
-        demos = _load_csv(path)
-    elif suffix == ".npz":
-        demos = _load_npz(path)
-    else:
-        raise InputError(path, None, f"unknown demonstrations format {suffix!r}; expected .csv or .npz")
-    if n_dims is not None and demos.n_dims != n_dims:
-        raise InputError(path, None, f"demonstrations have {demos.n_dims} dimensions but the scene has dim = {n_dims}")
-    return demos
+        return _load_csv(path, opts, one_demo, MAX_ROWS if row_budget is None else row_budget)
+    if suffix == ".npy":
+        return _load_npy(path, opts, one_demo)
+    return _load_npz(path, opts)
+
+
+def _load_collection(spec: str, files: list[Path], opts: _Options) -> DemoSet:
+    """One demonstration per file, in name order, within the limits of one demonstrations file."""
+    if len(files) > MAX_DEMOS:
+        raise InputError(spec, None, f"holds {len(files):,} demonstration files, more than the {MAX_DEMOS:,} allowed")
+    total = sum(p.stat().st_size for p in files)
+    if total > MAX_CSV_BYTES:
+        raise InputError(spec, None, f"its files are {total / 2**20:.0f} MiB, more than the "
+                         f"{MAX_CSV_BYTES // 2**20} MiB demonstrations may take")
+    stems: dict[str, Path] = {}
+    demos: list[Trajectory] = []
+    rows = 0
+    for p in files:
+        if p.stem in stems:
+            raise InputError(p, None, f"gives demonstration {p.stem!r}, as {stems[p.stem]} does: which one is meant?")
+        stems[p.stem] = p
+        one = _load_file(p, opts, one_demo=True, row_budget=MAX_ROWS - rows).demos[0]
+        rows += one.n_steps
+        if rows > MAX_ROWS:
+            raise InputError(p, None, f"brings the rows to more than {MAX_ROWS:,}, the most demonstrations may hold")
+        if demos and one.n_dims != demos[0].n_dims:
+            raise InputError(p, None, f"has {one.n_dims} coordinates, {files[0]} has {demos[0].n_dims}")
+        demos.append(one)
+    return DemoSet(tuple(demos), spec)
+
+
+def _fill_label(label: str | None, opts: _Options, path: Path, field: str, demo: str) -> str | None:
+    """The file's label, or ``--label`` where the file gives none (or an empty one); refused if they differ."""
+    if opts.label is None:
+        return label
+    if label and label != opts.label:
+        raise InputError(path, field, f"{demo} is labelled {label!r} in the file, but --label is {opts.label!r}")
+    return opts.label
+
+
+# --------------------------------------------------------------------------- CSV
+
+#: What a demonstrations CSV's header may name (any case); the time as t, time or timestamp.
+_COLUMNS = ("demo", "t", "time", "timestamp", *AXES, "label")
+_TIME_HEADER = re.compile(r"(t|time|timestamp)\s*(?:\[\s*([^\]]*?)\s*\])?")
 
 
 @dataclass
 class _CsvLayout:
-    """The header of a demonstrations CSV: column names and where the known ones are."""
+    """The header of a demonstrations CSV: separator, names, and where the known columns are."""
 
     path: Path
+    sep: str
     header: list[str]
     col: dict[str, int]
     axes: list[str]
+    shown: dict[str, str]
+    time_unit: str
+    stem_id: str | None
 
     @property
     def has_label(self) -> bool:
         return "label" in self.col
 
+    @property
+    def has_demo(self) -> bool:
+        return "demo" in self.col
+
+    def name(self, column: str) -> str:
+        """The column's name as the file spells it (for errors)."""
+        return self.shown.get(column, column)
+
 
 @dataclass
 class _CsvChunk:
-    """Parsed rows of part of a CSV: demo ids (n,), values (n, 1 + n_dims), labels seen per demo."""
+    """Parsed rows of part of a CSV: demo codes (n,), values (n, 1 + n_dims), labels seen per demo."""
 
     ids: NDArray[np.int64]
     values: NDArray[np.float64]
     labels: set[tuple[int, str | None]]
 
 
-def _read_header(path: Path, fh: BinaryIO) -> _CsvLayout:
+class _DemoIds:
+    """Demonstration ids (text; an integer id in its plain form) to codes in order of first appearance."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.codes: dict[str, int] = {}
+
+    def code(self, key: str) -> int:
+        c = self.codes.get(key)
+        if c is None:
+            if len(self.codes) >= MAX_DEMOS:
+                raise InputError(self.path, "demo", f"holds {len(self.codes) + 1:,} demonstrations, more than the "
+                                 f"{MAX_DEMOS:,} a file may hold")
+            c = self.codes[key] = len(self.codes)
+        return c
+
+    @property
+    def names(self) -> list[str]:
+        return list(self.codes)
+
+
+_INTEGER = re.compile(r"[+-]?[0-9]+")
+
+
+def _demo_key(value: str) -> str:
+    """A demo id as compared: stripped, and an integer in its plain form (``01`` is ``1``)."""
+    value = value.strip()
+    return str(int(value)) if _INTEGER.fullmatch(value) else value
+
+
+def _separator(text: str) -> str:
+    """The header's separator: the most frequent of comma, semicolon and tab (comma on a tie)."""
+    counts = {sep: text.count(sep) for sep in ",;\t"}
+    return max(counts, key=lambda sep: counts[sep])
+
+
+def _read_header(path: Path, fh: BinaryIO, opts: _Options, one_demo: bool) -> _CsvLayout:
     line = fh.readline(_CHUNK_BYTES + 1)
     if not line:
         raise InputError(path, None, "is empty")
@@ -316,26 +571,67 @@ def _read_header(path: Path, fh: BinaryIO) -> _CsvLayout:
         text = line.decode("utf-8-sig")  # a byte-order mark (spreadsheets write one) is not part of "demo"
     except UnicodeDecodeError:
         raise InputError(path, None, "not a UTF-8 text file") from None
+    sep = _separator(text.rstrip("\r\n"))
     try:
-        header = [h.strip() for h in next(csv.reader([text]), [])]
+        header = [h.strip() for h in next(csv.reader([text], delimiter=sep), [])]
     except csv.Error as exc:
         raise InputError(path, None, f"line 1: {exc}") from None
     for name in header:
         if len(name) > MAX_FIELD_CHARS:
             raise InputError(path, None, f"line 1: a column name is longer than {MAX_FIELD_CHARS} characters")
-    for required in ("demo", "t", "x", "y"):
-        if required not in header:
-            raise InputError(path, required, f"missing column (header is {','.join(header)})")
-    for name in dict.fromkeys(header):
-        if name and header.count(name) > 1:
-            raise InputError(path, name, f"column appears {header.count(name)} times in the header; give each column once")
-    axes = [a for a in AXES if a in header]
+    col: dict[str, int] = {}
+    shown: dict[str, str] = {}
+    header_unit: str | None = None
+    for k, name in enumerate(header):
+        low = name.lower()
+        if low in opts.ignore:
+            opts.ignored_seen.add(low)
+            continue
+        if not name:
+            raise InputError(path, None, f"line 1: column {k + 1} has no name (a spreadsheet's index column or a "
+                             "trailing separator?); name it and give --ignore-columns NAME, or remove it")
+        timed = _TIME_HEADER.fullmatch(low)
+        if timed:
+            canon = "t"
+            if timed.group(2) is not None:
+                header_unit = timed.group(2).replace("µ", "u")
+                if header_unit not in TIME_UNITS:
+                    raise InputError(path, name, f"unknown time unit {timed.group(2)!r}; expected one of "
+                                     f"{', '.join(TIME_UNITS)}")
+        elif low in _COLUMNS:
+            canon = low
+        else:
+            close = difflib.get_close_matches(low, _COLUMNS, n=1, cutoff=0.5)
+            hint = f"did you mean {close[0]}?" if close else f"expected {', '.join(_COLUMNS)}"
+            raise InputError(path, name, f"unknown column; {hint} (--ignore-columns {name} drops it)")
+        if canon in col:
+            first = shown[canon]
+            if first.lower() == low:
+                count = sum(h.lower() == low for h in header)
+                raise InputError(path, name, f"column appears {count} times in the header; give each column once")
+            raise InputError(path, name, f"column gives the {canon if canon != 't' else 'time'} as {first} does; "
+                             "give one")
+        col[canon], shown[canon] = k, name
+    required = ("t", "x", "y")
+    for name in required:
+        if name not in col:
+            wanted = "t (or time, timestamp)" if name == "t" else name
+            raise InputError(path, name, f"missing column {wanted} (header is {sep.join(header)})")
+    if one_demo and "demo" in col:
+        raise InputError(path, shown["demo"], "a folder or glob holds one demonstration per file, named by the "
+                         "file; this one has a demo column: give it on its own")
+    axes = [a for a in AXES if a in col]
     if axes != list(AXES[: len(axes)]):
         raise InputError(path, None, f"coordinate columns must be x,y or x,y,z; got {axes}")
-    return _CsvLayout(path, header, {h: i for i, h in enumerate(header)}, axes)
+    if header_unit is not None and opts.time_unit is not None and header_unit != opts.time_unit:
+        raise InputError(path, shown["t"], f"the header gives the time in {header_unit}, but --time-unit is "
+                         f"{opts.time_unit}")
+    unit = header_unit or opts.time_unit or "s"
+    stem_id = None if "demo" in col else path.stem
+    return _CsvLayout(path, sep, header, col, axes, shown, unit, stem_id)
 
 
-def _parse_rows_checked(layout: _CsvLayout, text: str, first_line: int) -> _CsvChunk:
+def _parse_rows_checked(layout: _CsvLayout, ids: _DemoIds, text: str, first_line: int) -> _CsvChunk:
     """Parse ``text`` (whole lines from ``first_line`` on) row by row, with the exact error messages.
 
     The slow path: used for a part of the file that the fast parser refuses or whose values
@@ -343,13 +639,14 @@ def _parse_rows_checked(layout: _CsvLayout, text: str, first_line: int) -> _CsvC
     fast parser cannot, such as blank rows and quoted fields).
     """
     path, header, col, axes = layout.path, layout.header, layout.col, layout.axes
-    ids: list[int] = []
+    codes: list[int] = []
     values: list[list[float]] = []
     labels: set[tuple[int, str | None]] = set()
     for k, line in enumerate(text.split("\n")):
         if len(line) > MAX_FIELD_CHARS:  # before the csv module, which fails on fields over 131,072
             _check_long_line(layout, line, first_line + k)
-    reader = csv.reader(io.StringIO(text))
+    reader = csv.reader(io.StringIO(text), delimiter=layout.sep)
+    stem_code = ids.code(layout.stem_id) if layout.stem_id is not None else None
     while True:
         try:
             row = next(reader)
@@ -366,32 +663,35 @@ def _parse_rows_checked(layout: _CsvLayout, text: str, first_line: int) -> _CsvC
             if len(c) > MAX_FIELD_CHARS or "\n" in c or "\r" in c:
                 problem = "holds a line break" if len(c) <= MAX_FIELD_CHARS else f"longer than {MAX_FIELD_CHARS} characters"
                 raise InputError(path, name or None, f"line {line_no}: field {problem}")
-        try:
-            demo_id = int(row[col["demo"]])
-        except ValueError:
-            raise InputError(path, "demo", f"line {line_no}: not an integer: {row[col['demo']]!r}") from None
-        if not -(2**63) <= demo_id < 2**63:
-            raise InputError(path, "demo", f"line {line_no}: demo id {demo_id} is out of range (64-bit integers)")
+        if stem_code is None:
+            key = _demo_key(row[col["demo"]])
+            if not key:
+                raise InputError(path, layout.name("demo"), f"line {line_no}: empty demo id")
+            code = ids.code(key)
+        else:
+            code = stem_code
         vals = []
         for name in ["t", *axes]:
+            cell = row[col[name]]
             try:
-                v = float(row[col[name]])
+                v = float(cell)
             except ValueError:
-                raise InputError(path, name, f"line {line_no}: not a number: {row[col[name]]!r}") from None
+                hint = " (a decimal comma? write 0.5, not 0,5)" if "," in cell and layout.sep != "," else ""
+                raise InputError(path, layout.name(name), f"line {line_no}: not a number: {cell!r}{hint}") from None
             if not np.isfinite(v):
-                raise InputError(path, name, f"line {line_no}: NaN or infinity")
+                raise InputError(path, layout.name(name), f"line {line_no}: NaN or infinity")
             if name != "t" and abs(v) > MAX_ABS_POSITION:
-                raise InputError(path, name, f"line {line_no}: {v!r} exceeds {MAX_ABS_POSITION:g} in magnitude")
+                raise InputError(path, layout.name(name), f"line {line_no}: {v!r} exceeds {MAX_ABS_POSITION:g} in magnitude")
             vals.append(v)
-        ids.append(demo_id)
+        codes.append(code)
         values.append(vals)
-        labels.add((demo_id, row[col["label"]].strip() if layout.has_label else None))
-    return _CsvChunk(np.array(ids, dtype=np.int64), np.array(values, dtype=float).reshape(-1, 1 + len(axes)), labels)
+        labels.add((code, row[col["label"]].strip() if layout.has_label else None))
+    return _CsvChunk(np.array(codes, dtype=np.int64), np.array(values, dtype=float).reshape(-1, 1 + len(axes)), labels)
 
 
 def _check_long_line(layout: _CsvLayout, line: str, line_no: int) -> None:
     """Refuse a field of ``line`` longer than :data:`MAX_FIELD_CHARS`, naming its column if it can."""
-    fields = line.split(",")
+    fields = line.split(layout.sep)
     for k, value in enumerate(fields):
         if len(value) > MAX_FIELD_CHARS:
             name = layout.header[k] if len(fields) == len(layout.header) else None
@@ -400,36 +700,68 @@ def _check_long_line(layout: _CsvLayout, line: str, line_no: int) -> None:
         raise InputError(layout.path, None, f"line {line_no}: longer than {100 * MAX_FIELD_CHARS} characters")
 
 
-def _parse_rows_fast(layout: _CsvLayout, text: str, width: int) -> _CsvChunk | None:
+def _codes(ids: _DemoIds, raw: NDArray) -> NDArray[np.int64] | None:
+    """Codes of a block's demo ids (integers or text), registered in order of first appearance.
+
+    None if an id is empty (the row-by-row parser names its line).
+    """
+    uniq, first, inverse = np.unique(raw, return_index=True, return_inverse=True)
+    keys = [_demo_key(str(v)) for v in uniq.tolist()]
+    if not all(keys):
+        return None
+    table = np.empty(len(uniq), dtype=np.int64)
+    for j in np.argsort(first, kind="stable").tolist():
+        table[j] = ids.code(keys[j])
+    return table[inverse.ravel()]
+
+
+def _parse_rows_fast(layout: _CsvLayout, ids: _DemoIds, text: str, width: int) -> _CsvChunk | None:
     """Parse ``text`` with numpy's C reader; None if it refuses the text or a value fails a check.
 
-    ``numpy.loadtxt`` into one structured array: no Python object per row. Labels are read
-    at most :data:`_LABEL_GUESS` characters wide first, and again ``width`` wide (the longest
-    line) only if one may have been cut.
+    ``numpy.loadtxt`` into one structured array: no Python object per row. Demo ids are read
+    as integers, else as text; text columns are read at most :data:`_LABEL_GUESS` characters
+    wide first, and again ``width`` wide (the longest line) only if one may have been cut.
     """
     col = layout.col
-    for label_width in dict.fromkeys((min(width, _LABEL_GUESS), width)):
-        kinds = {"demo": "<i8", "t": "<f8", **dict.fromkeys(layout.axes, "<f8"), "label": f"<U{max(label_width, 1)}"}
-        dtype = np.dtype([(f"c{i}", kinds.get(h, "<U1")) for i, h in enumerate(layout.header)])
-        try:
-            rows = np.loadtxt(io.StringIO(text), dtype=dtype, delimiter=",", comments=None, quotechar='"', ndmin=1)
-        except ValueError:
-            return None
-        if not layout.has_label or label_width == width:
+    for demo_kind in ("<i8", "text") if layout.has_demo else ("<i8",):
+        text_cols = [c for c in ("label", "demo") if c in col and (c == "label" or demo_kind == "text")]
+        rows = None
+        for label_width in dict.fromkeys((min(width, _LABEL_GUESS), width)):
+            wide = f"<U{max(label_width, 1)}"
+            kinds = {"demo": wide if demo_kind == "text" else demo_kind, "t": "<f8",
+                     **dict.fromkeys(layout.axes, "<f8"), "label": wide}
+            names = {i: c for c, i in col.items()}
+            dtype = np.dtype([(f"c{i}", kinds.get(names.get(i, ""), "<U1")) for i in range(len(layout.header))])
+            try:
+                rows = np.loadtxt(io.StringIO(text), dtype=dtype, delimiter=layout.sep, comments=None, quotechar='"',
+                                  ndmin=1)
+            except ValueError:
+                rows = None
+                break
+            if not text_cols or label_width == width or len(rows) == 0:
+                break
+            if max(np.strings.str_len(rows[f"c{col[c]}"]).max() for c in text_cols) < label_width:
+                break
+        if rows is not None:
             break
-        if len(rows) == 0 or np.strings.str_len(rows[f"c{col['label']}"]).max() < label_width:
-            break
-    ids = np.ascontiguousarray(rows[f"c{col['demo']}"])
+    if rows is None:
+        return None
     values = np.column_stack([rows[f"c{col[name]}"] for name in ["t", *layout.axes]])
     if not np.all(np.isfinite(values)) or np.any(np.abs(values[:, 1:]) > MAX_ABS_POSITION):
         return None
+    if layout.has_demo:
+        codes = _codes(ids, rows[f"c{col['demo']}"])
+        if codes is None:
+            return None
+    else:
+        codes = np.full(len(rows), ids.code(layout.stem_id or ""), dtype=np.int64)
     if layout.has_label:
         lab = rows[f"c{col['label']}"]
-        starts = np.flatnonzero(np.r_[True, (ids[1:] != ids[:-1]) | (lab[1:] != lab[:-1])])
-        labels = {(i, str(a).strip()) for i, a in zip(ids[starts].tolist(), lab[starts].tolist(), strict=True)}
+        starts = np.flatnonzero(np.r_[True, (codes[1:] != codes[:-1]) | (lab[1:] != lab[:-1])])
+        labels = {(i, str(a).strip()) for i, a in zip(codes[starts].tolist(), lab[starts].tolist(), strict=True)}
     else:
-        labels = {(i, None) for i in np.unique(ids).tolist()}
-    return _CsvChunk(ids, values, labels)
+        labels = {(i, None) for i in np.unique(codes).tolist()}
+    return _CsvChunk(codes, values, labels)
 
 
 def _csv_chunks(path: Path, fh: BinaryIO) -> Iterator[tuple[bytes, int]]:
@@ -455,7 +787,7 @@ def _csv_chunks(path: Path, fh: BinaryIO) -> Iterator[tuple[bytes, int]]:
         line_no += chunk.count(b"\n")
 
 
-def _load_csv(path: Path) -> DemoSet:
+def _load_csv(path: Path, opts: _Options, one_demo: bool, max_rows: int) -> DemoSet:
     src = str(path)
     size = path.stat().st_size
     if size > MAX_CSV_BYTES:
@@ -463,13 +795,14 @@ def _load_csv(path: Path) -> DemoSet:
                          f"{MAX_CSV_BYTES // 2**20} MiB")
     parts: list[_CsvChunk] = []
     n_rows = 0
+    ids = _DemoIds(path)
     with open(path, "rb") as fh:
-        layout = _read_header(path, fh)
+        layout = _read_header(path, fh, opts, one_demo)
         for chunk, first_line in _csv_chunks(path, fh):
             newlines = np.flatnonzero(np.frombuffer(chunk, np.uint8) == 10)
             n_rows += len(newlines) + (not chunk.endswith(b"\n"))
-            if n_rows > MAX_ROWS:
-                raise InputError(path, None, f"has more than {MAX_ROWS:,} rows, the most a demonstrations file may hold")
+            if n_rows > max_rows:
+                raise InputError(path, None, f"has more than {max_rows:,} rows, the most a demonstrations file may hold")
             try:
                 text = chunk.decode("utf-8")
             except UnicodeDecodeError:
@@ -478,32 +811,41 @@ def _load_csv(path: Path) -> DemoSet:
             part = None
             plain = text.replace("\r\n", "\n") if "\r" in text else text
             if width <= MAX_FIELD_CHARS and "\r" not in plain and '"' not in plain:
-                part = _parse_rows_fast(layout, plain, width)
-            parts.append(part if part is not None else _parse_rows_checked(layout, text, first_line))
+                part = _parse_rows_fast(layout, ids, plain, width)
+            parts.append(part if part is not None else _parse_rows_checked(layout, ids, text, first_line))
     n = sum(len(p.ids) for p in parts)
     if n == 0:
         raise InputError(path, None, "has a header but no samples")
-    ids = np.concatenate([p.ids for p in parts])
+    codes = np.concatenate([p.ids for p in parts])
     values = np.concatenate([p.values for p in parts])
     labels: dict[int, set[str | None]] = {}
     for p in parts:
-        for demo_id, label in p.labels:
-            labels.setdefault(demo_id, set()).add(label)
+        for code, label in p.labels:
+            labels.setdefault(code, set()).add(label)
     del parts
-    if len(labels) > MAX_DEMOS:
-        raise InputError(path, "demo", f"holds {len(labels):,} demonstrations, more than the {MAX_DEMOS:,} a file may hold")
-    order, bounds = _group_by_first_appearance(ids)
+    names = ids.names
+    order, bounds = _group_by_first_appearance(codes)
     if order is not None:
-        ids, values = ids[order], values[order]
+        codes, values = codes[order], values[order]
+    time_field = layout.name("t")
     demos = []
     for a, b in itertools.pairwise(bounds):
-        demo_id = int(ids[a])
-        seen = labels[demo_id]
+        code = int(codes[a])
+        demo = f"demo {names[code]}" if layout.has_demo else time_field
+        seen = labels[code]
         if len(seen) > 1:
-            raise InputError(path, "label", f"demo {demo_id} has several labels {sorted(map(str, seen))}")
+            raise InputError(path, layout.name("label"), f"demo {names[code]} has several labels "
+                             f"{sorted(map(str, seen))}")
         t = np.ascontiguousarray(values[a:b, 0])
         x = np.ascontiguousarray(values[a:b, 1:])
-        demos.append(_validated(t, x, src, f"demo {demo_id}", next(iter(seen))))
+        label = _fill_label(next(iter(seen)), opts, path, layout.name("label"), demo)
+        try:
+            demos.append(_validated(t, x, src, demo, label, layout.time_unit, time_field))
+        except InputError as exc:
+            if layout.has_demo or "time must increase" not in exc.problem:
+                raise
+            raise InputError(path, exc.field, f"{exc.problem} (the file has no demo column, so it is read as one "
+                             "demonstration)") from None
     return DemoSet(tuple(demos), src)
 
 
@@ -524,6 +866,41 @@ def _group_by_first_appearance(ids: NDArray[np.int64]) -> tuple[NDArray[np.intp]
     return order, np.r_[0, np.flatnonzero(sorted_ids[1:] != sorted_ids[:-1]) + 1, len(ids)]
 
 
+# --------------------------------------------------------------------------- NPY and NPZ
+
+
+def _read_npy(fh: BinaryIO, path: Path, name: str | None, limit: int, what: str) -> NDArray:
+    """An array from a ``.npy`` stream, its header checked against the limits before its data is read.
+
+    Object dtypes (which would need unpickling), more than :data:`MAX_ROWS` rows or more
+    than ``limit`` bytes are refused from the header alone; then exactly the bytes the
+    header calls for are read, and one more read confirms the end.
+    """
+    version = np.lib.format.read_magic(fh)
+    if version == (1, 0):
+        shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh)
+    elif version in ((2, 0), (3, 0)):
+        shape, fortran, dtype = np.lib.format.read_array_header_2_0(fh)
+    else:
+        raise ValueError(f"unsupported .npy version {version}")
+    if dtype.hasobject:
+        raise InputError(path, name, f"cannot be read without unpickling (dtype {dtype} holds Python objects)")
+    rows = math.prod(shape[:-1]) if len(shape) == 3 else (shape[0] if shape else 0)
+    if rows > MAX_ROWS:
+        raise InputError(path, name, f"has {rows:,} rows, more than the {MAX_ROWS:,} allowed")
+    nbytes = math.prod(shape) * dtype.itemsize
+    if nbytes > limit:
+        raise InputError(path, name, f"shape {shape} of {dtype} needs {nbytes:,} bytes, more than the "
+                         f"{limit // 2**20} MiB {what} may hold")
+    data = fh.read(nbytes)
+    if len(data) != nbytes:
+        raise InputError(path, name, f"is truncated: shape {shape} of {dtype} needs {nbytes:,} bytes, "
+                         f"it holds {len(data):,}")
+    if fh.read(1):
+        raise InputError(path, name, f"holds more data than its shape {shape} of {dtype}")
+    return np.frombuffer(data, dtype=dtype).reshape(shape, order="F" if fortran else "C")
+
+
 def _read_npy_member(archive: zipfile.ZipFile, info: zipfile.ZipInfo, path: Path, name: str) -> NDArray:
     """One ``.npy`` member, its size and header checked before anything is decompressed.
 
@@ -536,33 +913,45 @@ def _read_npy_member(archive: zipfile.ZipFile, info: zipfile.ZipInfo, path: Path
                          f"{MAX_MEMBER_BYTES // 2**20} MiB an NPZ member may hold")
     try:
         with archive.open(info) as fh:
-            version = np.lib.format.read_magic(fh)
-            if version == (1, 0):
-                shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh)
-            elif version in ((2, 0), (3, 0)):
-                shape, fortran, dtype = np.lib.format.read_array_header_2_0(fh)
-            else:
-                raise ValueError(f"unsupported .npy version {version}")
-            if dtype.hasobject:
-                raise InputError(path, name, f"cannot be read without unpickling (dtype {dtype} holds Python objects)")
-            if shape and shape[0] > MAX_ROWS:
-                raise InputError(path, name, f"has {shape[0]:,} rows, more than the {MAX_ROWS:,} allowed")
-            nbytes = math.prod(shape) * dtype.itemsize
-            if nbytes > MAX_MEMBER_BYTES:
-                raise InputError(path, name, f"shape {shape} of {dtype} needs {nbytes:,} bytes, more than the "
-                                 f"{MAX_MEMBER_BYTES // 2**20} MiB an NPZ member may hold")
-            data = fh.read(nbytes)
-            if len(data) != nbytes:
-                raise InputError(path, name, f"is truncated: shape {shape} of {dtype} needs {nbytes:,} bytes, "
-                                 f"it holds {len(data):,}")
-            if fh.read(1):
-                raise InputError(path, name, f"holds more data than its shape {shape} of {dtype}")
+            return _read_npy(fh, path, name, MAX_MEMBER_BYTES, "an NPZ member")
     except (zipfile.BadZipFile, OSError, ValueError, EOFError, zlib.error, RuntimeError) as exc:
         # RuntimeError: zipfile's word for a member it cannot read, encrypted or in an unknown method
         if isinstance(exc, InputError):
             raise
         raise InputError(path, name, f"not a readable array ({exc})") from None
-    return np.frombuffer(data, dtype=dtype).reshape(shape, order="F" if fortran else "C")
+
+
+def _load_npy(path: Path, opts: _Options, one_demo: bool) -> DemoSet:
+    """An ``.npy`` array (n, T, d) of n demonstrations or (T, d) of one, uniform in phase; never unpickled."""
+    src = str(path)
+    size = path.stat().st_size
+    if size > MAX_NPZ_BYTES + 65536:  # the data, and a header of at most 64 KiB
+        raise InputError(path, None, f"is {size / 2**20:.0f} MiB, more than the {MAX_NPZ_BYTES // 2**20} MiB "
+                         "an .npy of demonstrations may hold")
+    try:
+        with open(path, "rb") as fh:
+            x = _read_npy(fh, path, None, MAX_NPZ_BYTES, "an .npy of demonstrations")
+    except (OSError, ValueError, EOFError) as exc:
+        if isinstance(exc, InputError):
+            raise
+        raise InputError(path, None, f"not a readable .npy array ({exc})") from None
+    if x.dtype.kind not in "fiu":
+        raise InputError(path, None, f"must be numeric, got dtype {x.dtype}")
+    if x.ndim not in (2, 3) or (one_demo and x.ndim != 2):
+        wanted = "(T, d), one demonstration per file in a folder or glob" if one_demo else \
+            "(n, T, d) for n demonstrations or (T, d) for one"
+        raise InputError(path, None, f"must have shape {wanted}; got {x.shape}")
+    if x.shape[-1] not in (2, 3):
+        raise InputError(path, None, f"has {x.shape[-1]} coordinates per sample; expected shape (n, T, d) or (T, d) "
+                         f"with d = 2 or 3 (got {x.shape}: is it transposed?)")
+    stack = x.reshape(-1, *x.shape[-2:]).astype(float)
+    if len(stack) > MAX_DEMOS:
+        raise InputError(path, None, f"holds {len(stack):,} demonstrations, more than the {MAX_DEMOS:,} a file may hold")
+    t = np.linspace(0.0, 1.0, stack.shape[1])
+    label = _fill_label(None, opts, path, "label", "")
+    demos = [_validated(t, np.ascontiguousarray(xi), src, f"demo {i}" if x.ndim == 3 else path.stem, label)
+             for i, xi in enumerate(stack)]
+    return DemoSet(tuple(demos), src)
 
 
 def _npz_label(label: NDArray, path: Path, name: str) -> str:
@@ -584,7 +973,7 @@ def _npz_label(label: NDArray, path: Path, name: str) -> str:
     return value
 
 
-def _load_npz(path: Path) -> DemoSet:
+def _load_npz(path: Path, opts: _Options) -> DemoSet:
     src = str(path)
     try:
         archive = zipfile.ZipFile(path)
@@ -625,18 +1014,22 @@ def _load_npz(path: Path) -> DemoSet:
             x = x.astype(float)
             if x.ndim != 2:
                 raise InputError(path, f"x_{i}", f"must have shape (n_steps, n_dims), got {x.shape}")
+            unit = None
             if f"t_{i}" in members:
                 t = _read_npy_member(archive, members[f"t_{i}"], path, f"t_{i}")
                 if t.dtype.kind not in "fiu":
                     raise InputError(path, f"t_{i}", f"must be numeric, got dtype {t.dtype}")
                 t = t.astype(float).ravel()
+                unit = opts.time_unit or "s"
             else:
                 t = np.linspace(0.0, 1.0, len(x))
             lab = None
             if f"label_{i}" in members:
                 lab = _npz_label(_read_npy_member(archive, members[f"label_{i}"], path, f"label_{i}"), path, f"label_{i}")
-            demos.append(_validated(t, x, src, f"x_{i}", lab))
+            lab = _fill_label(lab, opts, path, f"label_{i}", f"x_{i}")
+            demos.append(_validated(t, x, src, f"x_{i}", lab, unit, f"t_{i}"))
     return DemoSet(tuple(demos), src)
+
 
 def save_demos(demos: DemoSet, path: str | Path, times: Sequence[NDArray[np.float64]] | None = None) -> None:
     """Write demonstrations as CSV or NPZ (by suffix), atomically.

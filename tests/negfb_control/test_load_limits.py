@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from negfb_control import data
-from negfb_control.data import load_demos
+from negfb_control.data import Trajectory, load_demos
 from negfb_control.errors import InputError
 
 
@@ -183,16 +183,19 @@ def test_csv_positions_of_1e308_are_refused(tmp_path):
         load_demos(path)
 
 
-def test_csv_time_span_of_1e308_gives_finite_phases(tmp_path):
+def test_csv_time_span_of_1e308_is_refused_naming_the_column(tmp_path):
+    """A file's span is bounded (1e9 s); the API's ``from_times`` still gives finite phases for it."""
     path = tmp_path / "d.csv"
     path.write_text("demo,t,x,y\n0,-1e308,0,0\n0,0,1,1\n0,1e308,2,0\n")
-    demo = load_demos(path).demos[0]
+    with pytest.raises(InputError, match=r"field 't': demo 0: time spans -1e\+308 to 1e\+308: not a finite span"):
+        load_demos(path)
+    demo = Trajectory.from_times(np.array([-1e308, 0.0, 1e308]), np.zeros((3, 2)))
     assert np.all(np.isfinite(demo.t)) and np.allclose(demo.t, [0.0, 0.5, 1.0])
 
 
 def test_csv_time_stamps_too_close_for_their_span_are_refused(tmp_path):
     path = tmp_path / "d.csv"
-    path.write_text("demo,t,x,y\n0,-1e308,0,0\n0,1e-300,1,1\n0,2e-300,1,2\n0,1e308,2,0\n")
+    path.write_text("demo,t,x,y\n0,-1e8,0,0\n0,1e-300,1,1\n0,2e-300,1,2\n0,1e8,2,0\n")  # within the span bound
     with pytest.raises(InputError, match="field 'demo 0': time stamps too close for their span"):
         load_demos(path)
 
