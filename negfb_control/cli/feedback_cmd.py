@@ -25,6 +25,7 @@ from negfb_control.cli.checks import check_grid_budget
 from negfb_control.cli.help import DefaultsHelpFormatter
 from negfb_control.cli.jobs import add_jobs_options, jobs_from_args
 from negfb_control.cli.wiring import EXECUTORS, GENERATORS, JUDGES, TASKS
+from negfb_control.data import TIME_UNITS, DemoSource
 from negfb_control.errors import InputError
 from negfb_control.gmr import READOUTS
 from negfb_control.interfaces import OPTIMISE_STARTS
@@ -45,7 +46,28 @@ def _add_task_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--task", choices=TASKS,
                    help="a bundled task (scene and demonstration generator); give --task or --scene")
     g.add_argument("--scene", metavar="FILE", help="a scene TOML file instead of --task")
-    g.add_argument("--demos", metavar="FILE", help="demonstrations (CSV or NPZ); default: the bundled generator's pool")
+    g.add_argument("--demos", metavar="PATH",
+                   help="demonstrations: a CSV, NPZ or NPY file, a folder of one-demonstration CSV/NPY files, or a "
+                        "quoted glob of them ('recs/*.csv'); default: the bundled generator's pool")
+    g.add_argument("--time-unit", choices=tuple(TIME_UNITS), default=None,
+                   help="unit of the demonstrations' time column (unset: the header's, as in t[ms], else s); "
+                        "it bounds the span only, times are normalised to phase")
+    g.add_argument("--label", metavar="NAME", default=None,
+                   help="label every demonstration its file leaves unlabelled (a folder's files, say)")
+    g.add_argument("--ignore-columns", metavar="A,B", default=None,
+                   help="CSV columns of --demos to drop; any other unknown column is refused")
+
+
+def demo_source_from_args(args: argparse.Namespace) -> DemoSource | None:
+    """``--demos`` with ``--time-unit``, ``--label`` and ``--ignore-columns``; None without ``--demos``."""
+    options = {"--time-unit": args.time_unit, "--label": args.label, "--ignore-columns": args.ignore_columns}
+    if args.demos is None:
+        given = next((name for name, value in options.items() if value is not None), None)
+        if given is not None:
+            raise InputError(given, None, "sets how --demos is read, but no --demos is given")
+        return None
+    ignore = tuple(args.ignore_columns.split(",")) if args.ignore_columns is not None else ()
+    return DemoSource(args.demos, args.time_unit, args.label, ignore)
 
 
 #: ``--n-demos`` unset with a bundled task's pool (no ``--demos``): one demonstration per behaviour of
@@ -243,7 +265,7 @@ def _cmd(args: argparse.Namespace) -> int:
         raise InputError("--resume", None, "needs --out DIR, the run to continue")
     if args.judge == "human":
         check_stdin_open("--judge human")
-    scene, pool, task = load_task(args.task, args.scene, args.demos, args.seed)
+    scene, pool, task = load_task(args.task, args.scene, demo_source_from_args(args), args.seed)
     policy_config = policy_config_from_args(args, scene)
     check_grid_budget(policy_config.cells_for(scene.dim), policy_config.mask_cells, policy_config.n_steps, scene.dim)
     n_demos = n_demos_from_args(args, len(pool))
