@@ -33,6 +33,8 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
+from negfb_control._version import __version__
+
 if TYPE_CHECKING:
     from negfb_control.data import DemoSet, Trajectory, load_demos
     from negfb_control.estimator import MoE, NegativeWeighting, NoFeedback, PoE
@@ -58,7 +60,8 @@ _EXPORTS: dict[str, str] = {
 
 __all__ = ["Trajectory", "DemoSet", "load_demos", "Scene", "load_scene", "check_units", "PoE", "MoE",
            "NegativeWeighting", "NoFeedback", "PolicyConfig", "build_policy", "METHODS", "SampleGenerator",
-           "SampleConfig", "run_experiment", "ExperimentConfig", "learn_until_success", "Outcome", "Plan"]
+           "SampleConfig", "run_experiment", "ExperimentConfig", "learn_until_success", "Outcome", "Plan",
+           "__version__"]
 
 
 def __getattr__(name: str) -> Any:

@@ -23,7 +23,14 @@ def test_all_the_lazy_table_and_the_type_checking_imports_agree():
     block = next(n for n in tree.body if isinstance(n, ast.If) and getattr(n.test, "id", "") == "TYPE_CHECKING")
     typed = {f"{imp.module}.{a.name}" for imp in block.body for a in imp.names}
     assert typed == {f"negfb_control.{m}.{n}" for n, m in negfb_control._EXPORTS.items()}
-    assert sorted(negfb_control.__all__) == sorted(negfb_control._EXPORTS)
+    assert sorted(set(negfb_control.__all__) - {"__version__"}) == sorted(negfb_control._EXPORTS)
+
+
+def test_the_version_is_the_installed_distributions_and_the_package_is_typed():
+    from importlib.metadata import version
+
+    assert negfb_control.__version__ == version("negfb-control")
+    assert (Path(negfb_control.__file__).parent / "py.typed").is_file()
 
 
 def test_importing_a_light_module_does_not_load_the_learning_stack():
