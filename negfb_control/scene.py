@@ -14,6 +14,14 @@ planar demonstration generator, ``models.planar_demos``), ``[generated]`` (where
 generated scene came from, ``models.scene_family``) and ``[policy]``
 (``negfb_control.policies.PolicyConfig`` settings).
 
+An optional top-level ``units`` names the scene's length unit, for people: plots label
+their axes with it (``x (cm)``) and reports state it. It is one of :data:`UNITS`
+(``"m"``, ``"cm"``, ``"mm"``, ``"um"``, ``"km"``, ``"in"``, ``"ft"`` or ``"scene units"``);
+nothing converts by it, the numbers stay as written. Unset, :attr:`Scene.units` is ``"m"``
+for a scene with a ``[franka]`` table (the robot's frame is in metres) and ``"scene
+units"`` otherwise. A given ``units`` is kept in ``Scene.extra["units"]``, so a scene
+without it hashes as before (``negfb_control.identity``) and one with it as other data.
+
 A scene is read strictly, because a typo must not run another task: a key the format does
 not know is refused at every level, naming the dotted field and the closest known key; a
 value must have its type (a bool is not a number, nor a float an integer), be finite and
@@ -51,7 +59,7 @@ from numpy.typing import NDArray
 from negfb_control.data import DemoSet
 from negfb_control.errors import InputError
 
-__all__ = ["Obstacle", "Scene", "load_scene", "parse_scene", "check_settings", "check_units", "UNIT_TOLERANCE", "SHAPES", "MAX_FILE_BYTES",
+__all__ = ["Obstacle", "Scene", "load_scene", "UNITS", "DEFAULT_UNITS", "parse_scene", "check_settings", "check_units", "UNIT_TOLERANCE", "SHAPES", "MAX_FILE_BYTES",
            "MAX_OBSTACLES", "MAX_ITEMS", "MAX_STRING", "MAX_MAGNITUDE", "MAX_ROUTES"]
 
 SHAPES = ("sphere", "box", "cylinder")
@@ -66,6 +74,10 @@ MAX_ITEMS = 256
 MAX_STRING = 256
 #: largest magnitude of any number; squared distances of such numbers stay finite and exact enough
 MAX_MAGNITUDE = 1e12
+#: the length units a scene's optional ``units`` key may name (a label for people; nothing converts by it)
+UNITS = ("m", "cm", "mm", "um", "km", "in", "ft", "scene units")
+#: what axes and reports say when a scene names no unit (and has no ``[franka]`` table, which is in metres)
+DEFAULT_UNITS = "scene units"
 #: most routes of the ``[demos]`` generator (the product of each stage's gaps); 20 in planar_slalom
 MAX_ROUTES = 1000
 
@@ -124,6 +136,11 @@ class Scene:
     obstacles: tuple[Obstacle, ...]
     extra: dict[str, Any] = field(default_factory=dict)
     source: str = "<scene>"
+
+    @property
+    def units(self) -> str:
+        """The scene's length unit for labels: its ``units`` key, else ``"m"`` with a ``[franka]`` table, else :data:`DEFAULT_UNITS`."""
+        return str(self.extra.get("units", "m" if "franka" in self.extra else DEFAULT_UNITS))
 
     def clearance(self, points: NDArray[np.float64]) -> NDArray[np.float64]:
         """Closed-form distance from each point to the nearest obstacle surface (shape (n,))."""
@@ -352,8 +369,16 @@ _EXTRA_TABLES: dict[str, _Checker] = {
                          "behaviours": _array(_string)}),
     "policy": _table({}, values=_scalar),
 }
-_TOP_KEYS = ("name", "dim", "start", "goal", "goal_tolerance", "robot_radius", "obstacles", *_EXTRA_TABLES)
+_TOP_KEYS = ("name", "dim", "units", "start", "goal", "goal_tolerance", "robot_radius", "obstacles", *_EXTRA_TABLES)
 _OBSTACLE_KEYS = ("name", "shape", "center", "radius", "size", "height")
+
+
+def _units(value: Any, where: str, source: str) -> str:
+    """One of :data:`UNITS`, spelt exactly (a label, so ``"M"`` or ``"metres"`` is refused rather than guessed)."""
+    if not isinstance(value, str) or value not in UNITS:
+        choices = ", ".join(f'"{u}"' for u in UNITS)
+        raise InputError(source, where, f"must be one of {choices}, got {_show(value)}")
+    return value
 
 
 def _shape_keys(shape: str, dim: int) -> tuple[str, ...]:
@@ -417,6 +442,8 @@ def parse_scene(raw: dict[str, Any], source: str = "<scene>") -> Scene:
         if key in raw:
             check(raw[key], key, source)
     extra = {k: v for k, v in raw.items() if k in _EXTRA_TABLES}  # as read: the readers take them from here
+    if "units" in raw:
+        extra["units"] = _units(raw["units"], "units", source)
     scene = Scene(name, dim, start, goal, tol, radius, obstacles, extra, source)
     for key, point in (("start", start), ("goal", goal)):
         if obstacles:
