@@ -42,6 +42,8 @@ interpolated multilinearly in (t, x), and it has no gradient.
 
 from __future__ import annotations
 
+import math
+import numbers
 from collections.abc import Sequence
 from typing import Any
 
@@ -50,7 +52,7 @@ from numpy.typing import ArrayLike, NDArray
 from sklearn.base import BaseEstimator
 from sklearn.utils.validation import check_is_fitted
 
-from negfb_control.data import DemoSet, Trajectory
+from negfb_control.data import MAX_ABS_POSITION, DemoSet, Trajectory
 from negfb_control.experts import PositiveExpert
 from negfb_control.gmm import logsumexp
 from negfb_control.masks import MASK_BLUR, MASK_THRESHOLD
@@ -62,17 +64,64 @@ __all__ = ["PoE", "MoE", "NegativeWeighting", "NoFeedback", "as_demos"]
 _LOG_2PI = float(np.log(2.0 * np.pi))
 
 
+#: Most dimensions of a policy's space: its grid and mask are at most 3-D (``Mask.blurred_mu``).
+MAX_DIMS = 3
+
+
+def _real_array(value: Any, name: str) -> NDArray[np.float64]:
+    """``value`` as a float array, checked as scikit-learn's ``check_array`` does.
+
+    Real numbers only: complex, bool, string, object and date arrays are a ``TypeError``
+    (complex would lose its imaginary part in silence); a ragged sequence, NaN, infinity
+    or a magnitude over :data:`negfb_control.data.MAX_ABS_POSITION` (the file readers'
+    cap, so that squares stay finite) a ``ValueError``. Each message names ``name``.
+    """
+    try:
+        a = np.asarray(value)
+    except (ValueError, TypeError):
+        raise ValueError(f"{name} must be an array of numbers; got a ragged or mixed sequence") from None
+    if a.dtype.kind == "O":
+        if any(isinstance(v, complex | np.complexfloating) for v in a.ravel()):
+            raise TypeError(f"{name} holds complex numbers; positions and phases are real")
+        if any(isinstance(v, bool | np.bool_) or not isinstance(v, numbers.Real) for v in a.ravel()):
+            raise TypeError(f"{name} must hold real numbers, got an array of Python objects")
+        try:
+            a = a.astype(float)
+        except (OverflowError, ValueError, TypeError):
+            raise ValueError(f"{name} holds numbers too large for a float") from None
+    if a.dtype.kind == "c":
+        raise TypeError(f"{name} holds complex numbers; positions and phases are real")
+    if a.dtype.kind not in "iuf":
+        raise TypeError(f"{name} must hold real numbers, got dtype {a.dtype}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} contains NaN or infinity")
+    if np.any(np.abs(a) > MAX_ABS_POSITION):
+        raise ValueError(f"{name} has values beyond {MAX_ABS_POSITION:g} in magnitude (squares must stay finite)")
+    return a.astype(float)
+
+
+def _checked_path(path: Trajectory, name: str) -> Trajectory:
+    """A trajectory's positions checked like an array's (a ``Trajectory`` checks its phases only)."""
+    x = _real_array(path.x, name)
+    if len(x) < 2:
+        raise ValueError(f"{name} needs at least two samples, got {len(x)}")
+    if not 1 <= x.shape[1] <= MAX_DIMS:
+        raise ValueError(f"{name} has {x.shape[1]} dimensions; the policy's grid has 1 to {MAX_DIMS}")
+    return path
+
+
 def _as_path(item: Any, name: str) -> Trajectory:
-    """One demonstration or failure as a trajectory (see the module docstring)."""
+    """One demonstration or failure as a trajectory (see the module docstring), checked."""
     if isinstance(item, Trajectory):
-        return item
+        return _checked_path(item, name)
     if isinstance(item, tuple | list) and len(item) == 2 and np.ndim(item[0]) == 1:
-        return Trajectory.from_times(item[0], item[1])
-    x = np.asarray(item, dtype=float)
+        t = _real_array(item[0], f"{name}'s time stamps")
+        return _checked_path(Trajectory.from_times(t, _real_array(item[1], name)), name)
+    x = _real_array(item, name)
     if x.ndim != 2:
         raise ValueError(f"{name} must be an array (n_steps, n_dims), a (t_seconds, x) pair or a Trajectory; "
                          f"got an array of shape {x.shape}")
-    return Trajectory(np.linspace(0.0, 1.0, len(x)), x)
+    return _checked_path(Trajectory(np.linspace(0.0, 1.0, len(x)), x), name)
 
 
 def as_demos(demos: DemoSet | ArrayLike | Sequence[Any]) -> DemoSet:
@@ -89,18 +138,85 @@ def as_demos(demos: DemoSet | ArrayLike | Sequence[Any]) -> DemoSet:
     -------
     DemoSet
         The demonstrations, arrays sampled uniformly in phase, time stamps normalised.
+
+    Raises
+    ------
+    TypeError
+        For values that are not real numbers (complex, strings, bools, objects).
+    ValueError
+        For a wrong shape, fewer than two samples, more than 3 dimensions, NaN, infinity
+        or magnitudes over ``negfb_control.data.MAX_ABS_POSITION``; each names the
+        demonstration.
     """
     if isinstance(demos, DemoSet):
+        for i, d in enumerate(demos.demos):
+            _checked_path(d, f"demonstration {i}")
         return demos
     if isinstance(demos, Trajectory):
-        return DemoSet((demos,))
+        return DemoSet((_checked_path(demos, "demonstration 0"),))
+    if isinstance(demos, str | bytes | dict | set | numbers.Number) or demos is None:
+        raise TypeError(f"demos must be demonstrations (arrays, (t, x) pairs, trajectories or a DemoSet), "
+                        f"got {type(demos).__name__}")
     if isinstance(demos, np.ndarray):
+        if demos.ndim not in (2, 3):
+            raise ValueError(f"demos must be an array (n_demos, n_steps, n_dims) or (n_steps, n_dims), "
+                             f"got shape {demos.shape}")
         items = [demos] if demos.ndim == 2 else list(demos)
     elif isinstance(demos, tuple) and len(demos) == 2 and np.ndim(demos[0]) == 1:
         items = [demos]  # one (t_seconds, x) pair
     else:
-        items = list(demos)
-    return DemoSet(tuple(_as_path(item, f"demonstration {i}") for i, item in enumerate(items)), "<arrays>")
+        try:
+            items = list(demos)
+        except TypeError:
+            raise TypeError(f"demos must be a sequence of demonstrations, got {type(demos).__name__}") from None
+    if not items:
+        raise ValueError("demos holds no demonstrations")
+    paths = tuple(_as_path(item, f"demonstration {i}") for i, item in enumerate(items))
+    dims = sorted({p.n_dims for p in paths})
+    if len(dims) > 1:
+        raise ValueError(f"demonstrations have different dimensions {dims}")
+    return DemoSet(paths, "<arrays>")
+
+
+def _check_int(value: Any, name: str, minimum: int) -> int:
+    """An integer parameter: an ``Integral`` (not a bool, nor a float), at least ``minimum``."""
+    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Integral):
+        raise TypeError(f"{name} must be an integer, got {value!r}")
+    if value < minimum:
+        raise ValueError(f"{name} must be at least {minimum}, got {value}")
+    return int(value)
+
+
+def _check_real(value: Any, name: str, positive: bool = False, minimum: float | None = None) -> float:
+    """A real parameter: a finite ``Real`` (not a bool), positive or at least ``minimum`` if asked."""
+    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name} must be a real number, got {value!r}")
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value}")
+    if positive and not value > 0:
+        raise ValueError(f"{name} must be positive, got {value}")
+    if minimum is not None and value < minimum:
+        raise ValueError(f"{name} must be at least {minimum}, got {value}")
+    return float(value)
+
+
+def _check_seed(value: Any, name: str) -> int | np.random.Generator | None:
+    """A seed: None, a non-negative integer or a numpy ``Generator``."""
+    if value is None or isinstance(value, np.random.Generator):
+        return value
+    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Integral):
+        raise TypeError(f"{name} must be None, a non-negative integer or a numpy Generator, got {value!r}")
+    if value < 0:
+        raise ValueError(f"{name} must be a non-negative integer, got {value}")
+    return int(value)
+
+
+def _check_point(value: Any, name: str, n_dims: int) -> NDArray[np.float64]:
+    """A point of the space: a real, finite array of shape (n_dims,)."""
+    x = _real_array(value, name)
+    if x.shape != (n_dims,):
+        raise ValueError(f"{name} must have shape ({n_dims},), got {x.shape}")
+    return x
 
 
 def _paired_gaussians(x: NDArray, means: NDArray, covs: NDArray) -> tuple[NDArray, NDArray]:
@@ -116,14 +232,49 @@ def _paired_gaussians(x: NDArray, means: NDArray, covs: NDArray) -> tuple[NDArra
     return -0.5 * (x.shape[1] * _LOG_2PI + logdet + quad), solved
 
 
+def _check_range(manual_range: Any, n_steps: int) -> tuple[int, int]:
+    """``manual_range``: two integers ``[start, stop)`` with ``0 <= start < stop <= n_steps``."""
+    if isinstance(manual_range, str | bytes) or not isinstance(manual_range, Sequence) or len(manual_range) != 2:
+        raise TypeError(f"manual_range must be a pair (start, stop) of sample indices, got {manual_range!r}")
+    start = _check_int(manual_range[0], "manual_range[0]", 0)
+    stop = _check_int(manual_range[1], "manual_range[1]", 0)
+    if not start < stop <= n_steps:
+        raise ValueError(f"manual_range must satisfy 0 <= start < stop <= {n_steps} (the path's samples), "
+                         f"got ({start}, {stop})")
+    return start, stop
+
+
+def _check_grid(config: PolicyConfig, n_dims: int) -> None:
+    """Refuse a density grid or mask over the command line's memory budget, naming the parameter."""
+    from negfb_control.cli.checks import check_grid_budget
+
+    check_grid_budget(config.cells_for(n_dims), config.mask_cells, config.n_steps, n_dims,
+                      cells_name="n_cells", mask_name="mask_cells")
+
+
 class _Estimator(BaseEstimator):
     """What every method shares: fit, sample, the density, feedback, the score."""
 
     _method = "base"
 
     def _config(self) -> PolicyConfig:
+        """The estimator's parameters as a ``PolicyConfig``, which checks each one's type and range.
+
+        Raises ``negfb_control.policies.SettingError`` (a ``ValueError``) naming the
+        parameter, or ``SettingTypeError`` (also a ``TypeError``) for a value of another type.
+        """
         fields = set(PolicyConfig.__dataclass_fields__)
         return PolicyConfig(**{k: v for k, v in self.get_params().items() if k in fields})
+
+    def _check_params(self) -> PolicyConfig:
+        """Check every parameter, as scikit-learn does in ``fit`` (``__init__`` only stores them)."""
+        _check_real(self.floor, "floor", positive=True)
+        _check_seed(self.random_state, "random_state")
+        return self._config()
+
+    def _check_dims(self, data: DemoSet, name: str) -> None:
+        if data.n_dims != self.n_dims_:
+            raise ValueError(f"{name} have {data.n_dims} dimensions, but the estimator was fitted on {self.n_dims_}")
 
     def fit(self, demos: DemoSet | ArrayLike | Sequence[Any], y: None = None) -> _Estimator:
         """Learn the policy from positive demonstrations.
@@ -140,10 +291,10 @@ class _Estimator(BaseEstimator):
         self
             Fitted: ``policy_``, ``times_``, ``n_dims_``, ``start_``, ``goal_``, ``n_failures_``.
         """
-        if not float(self.floor) > 0:
-            raise ValueError(f"floor must be positive, got {self.floor}")
+        config = self._check_params()
         data = as_demos(demos)
-        self.policy_: GridPolicy = build_policy(self._method, data, self._config(), self.random_state)
+        _check_grid(config, data.n_dims)
+        self.policy_: GridPolicy = build_policy(self._method, data, config, self.random_state)
         self.times_ = self.policy_.times.copy()
         self.n_dims_ = data.n_dims
         self.start_ = np.mean([d.x[0] for d in data.demos], axis=0)
@@ -169,7 +320,12 @@ class _Estimator(BaseEstimator):
         self
         """
         check_is_fitted(self)
-        self.policy_.add_failure(_as_path(path, "the failure"), manual_range)
+        failure = _as_path(path, "path")
+        if failure.n_dims != self.n_dims_:
+            raise ValueError(f"path has {failure.n_dims} dimensions, but the estimator was fitted on {self.n_dims_}")
+        if manual_range is not None:
+            manual_range = _check_range(manual_range, failure.n_steps)
+        self.policy_.add_failure(failure, manual_range)
         self.n_failures_ = self.policy_.n_failures
         return self
 
@@ -192,18 +348,22 @@ class _Estimator(BaseEstimator):
             The paths, at the phases ``times_``.
         """
         check_is_fitted(self)
-        seed = self.random_state if random_state is None else random_state
+        n_samples = _check_int(n_samples, "n_samples", 1)
+        seed = self.random_state if random_state is None else _check_seed(random_state, "random_state")
         rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-        generator = SampleGenerator(self.start_ if start is None else np.asarray(start, float), SampleConfig(),
-                                    goal=self.goal_ if goal is None else np.asarray(goal, float))
-        return np.stack([generator.generate(self.policy_, rng).trajectory.x for _ in range(int(n_samples))])
+        start = self.start_ if start is None else _check_point(start, "start", self.n_dims_)
+        goal = self.goal_ if goal is None else _check_point(goal, "goal", self.n_dims_)
+        generator = SampleGenerator(start, SampleConfig(), goal=goal)
+        return np.stack([generator.generate(self.policy_, rng).trajectory.x for _ in range(n_samples)])
 
     def _paired(self, t: ArrayLike, x: ArrayLike) -> tuple[NDArray, NDArray]:
         check_is_fitted(self)
-        t = np.asarray(t, dtype=float).ravel()
-        x = np.asarray(x, dtype=float)
+        t = _real_array(t, "t").ravel()
+        x = _real_array(x, "x")
         if x.ndim != 2 or x.shape != (len(t), self.n_dims_):
             raise ValueError(f"t must have shape (n,) and x (n, {self.n_dims_}); got {t.shape} and {x.shape}")
+        if np.any((t < 0.0) | (t > 1.0)):
+            raise ValueError("t must hold phases in [0, 1]")
         return t, x
 
     def _terms(self, t: NDArray, x: NDArray, grad: bool) -> tuple[NDArray, NDArray | None]:
@@ -323,7 +483,10 @@ class _Estimator(BaseEstimator):
         float
             The mean of :meth:`log_density` over all samples.
         """
-        z = as_demos(demos).stacked()
+        check_is_fitted(self)
+        data = as_demos(demos)
+        self._check_dims(data, "demos")
+        z = data.stacked()
         return float(np.mean(self.log_density(z[:, 0], z[:, 1:])))
 
 

@@ -55,6 +55,7 @@ based negative feedback" (the paper this package implements).
 from __future__ import annotations
 
 import math
+import numbers
 import time
 import warnings
 from dataclasses import dataclass, fields
@@ -78,7 +79,7 @@ from negfb_control.masks import MASK_THRESHOLD, SELECTIONS, Mask, consensus_mask
 from negfb_control.space import Grid, grid_from_demos
 from negfb_control.view import PolicyView
 
-__all__ = ["PolicyConfig", "SettingError", "METHODS", "build_policy", "PoEPolicy", "MoEPolicy",
+__all__ = ["PolicyConfig", "SettingError", "SettingTypeError", "METHODS", "build_policy", "PoEPolicy", "MoEPolicy",
            "NegativeWeightingPolicy", "NoFeedbackPolicy", "GridPolicy", "normalise_rows", "restore_policy"]
 
 METHODS = ("poe", "moe", "nw", "none", "tlfsd")
@@ -94,6 +95,14 @@ class SettingError(ValueError):
     def __reduce__(self) -> tuple[type, tuple[str, str]]:
         # so that it reaches the caller as itself from a worker process
         return (type(self), (self.setting, str(self)))
+
+
+class SettingTypeError(SettingError, TypeError):
+    """A ``PolicyConfig`` setting of the wrong type (a string, a float or a bool for an integer, ...).
+
+    Both a ``SettingError`` (so the callers that name the setting catch it) and a
+    ``TypeError``, as scikit-learn's ``InvalidParameterError`` is both.
+    """
 
 
 @dataclass(frozen=True)
@@ -139,7 +148,16 @@ class PolicyConfig:
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
-            if isinstance(value, float) and not math.isfinite(value):
+            kind = _KINDS[f.name]
+            if value is None and f.name in _OPTIONAL:
+                continue
+            if kind is int and (isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Integral)):
+                raise SettingTypeError(f.name, f"{f.name} must be an integer, got {value!r}")
+            if kind is float and (isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real)):
+                raise SettingTypeError(f.name, f"{f.name} must be a real number, got {value!r}")
+            if kind is str and not isinstance(value, str):
+                raise SettingTypeError(f.name, f"{f.name} must be a string, got {value!r}")
+            if kind is float and not math.isfinite(value):
                 raise SettingError(f.name, f"{f.name} must be finite, got {value}")
         checks = [
             ("n_components", self.n_components >= 1, "n_components must be at least 1"),
@@ -160,10 +178,12 @@ class PolicyConfig:
             ("tlfsd_push", self.tlfsd_push >= 0, "tlfsd_push must be non-negative"),
             ("tlfsd_components", self.tlfsd_components >= 1, "tlfsd_components must be at least 1"),
             ("tlfsd_bound", 0 < self.tlfsd_bound < 1, "tlfsd_bound must be in (0, 1): the push stays below the pull"),
+            ("max_iter", self.max_iter >= 1, "max_iter must be at least 1 (EM iterations)"),
+            ("reg_covar", self.reg_covar >= 0, "reg_covar must be non-negative (EM's covariance regularisation)"),
         ]
         for name, ok, message in checks:
             if not ok:
-                raise SettingError(name, message)
+                raise SettingError(name, f"{message}, got {getattr(self, name)!r}")
 
     def cells_for(self, n_dims: int) -> int:
         """Cells per axis of the density grid in ``n_dims`` dimensions.
@@ -171,6 +191,18 @@ class PolicyConfig:
         ``n_cells`` when set, else 64 in 2-D and 24 otherwise.
         """
         return self.n_cells if self.n_cells is not None else (64 if n_dims == 2 else 24)
+
+
+#: Each ``PolicyConfig`` field's type (``int | None`` read as ``int``), checked in ``__post_init__``:
+#: an integer is no float nor bool (``n_components="8"`` or ``8.0`` is refused), a float
+#: field takes any real number but a bool.
+_KINDS: dict[str, type] = {"n_components": int, "readout": str, "n_steps": int, "n_cells": int, "margin": float,
+                           "selection": str, "threshold": float, "mask_cells": int, "beta": float,
+                           "avoid_components": int, "avoid_reach": float, "avoid_floor": float,
+                           "moe_weight": float, "nw_weight": float, "nw_cap": float, "tlfsd_push": float,
+                           "tlfsd_components": int, "tlfsd_bound": float, "max_iter": int, "reg_covar": float}
+#: the fields that may be ``None``
+_OPTIONAL = frozenset({"n_cells"})
 
 
 def normalise_rows(density: NDArray[np.float64]) -> tuple[NDArray[np.float64], int]:

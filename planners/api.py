@@ -18,19 +18,26 @@ solvers are reused), so calling it in a loop is cheap after the first call.
 
 from __future__ import annotations
 
+import math
+import numbers
 import time
+from dataclasses import replace
 from typing import Any, Protocol
 
 import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from negfb_control.data import MAX_ABS_POSITION
 from negfb_control.interfaces import Outcome, Plan, Policy
 from negfb_control.scene import Scene
 from planners.cartesian import OptimiseConfig, OptimiseResult, knot_times, solve_interior_knots
 from planners.generator import OptimiseGenerator
 
 __all__ = ["optimise_path", "check_plan", "generator_for", "optimise_density", "Density"]
+
+#: Most knots of :func:`optimise_density` (the solver's variables are d x (n_knots - 2)).
+MAX_KNOTS = 10_000
 
 _GENERATORS: dict[tuple[int, Any], Any] = {}
 _CHECKERS: dict[int, Any] = {}
@@ -105,7 +112,22 @@ class _PolicyTerm(ca.Callback):
         self.density, self.t, self.d, self.n = density, t, d, n
         self.size = d * len(t)
         self._jacobian: Any = None
+        #: the first error the density raised (or its wrong output) during the solve: CasADi
+        #: would print a traceback for an exception raised in a callback and go on, so the
+        #: callbacks return NaN instead, and the result names this error
+        self.error: str | None = None
         self.construct(name, {"enable_fd": False})
+
+    def call_density(self, method: str, points: NDArray) -> NDArray | None:
+        """``density.<method>(t, points)`` checked for its shape and finiteness; None (error kept) if not."""
+        shape = (len(self.t),) if method == "log_density" else (len(self.t), self.d)
+        try:
+            value = _density_output(self.density, method, self.t, points, shape)
+        except Exception as exc:  # noqa: BLE001 -- reported in the result, not printed by CasADi
+            if self.error is None:
+                self.error = f"{type(exc).__name__}: {exc}".splitlines()[0]
+            return None
+        return value
 
     def _points(self, arg: Any) -> NDArray:
         return np.asarray(arg, float).reshape(len(self.t), self.d)  # vec of (d, m) = rows of (m, d)
@@ -123,7 +145,8 @@ class _PolicyTerm(ca.Callback):
         return ca.Sparsity.dense(1, 1)
 
     def eval(self, arg: list[Any]) -> list[Any]:
-        return [-float(np.sum(self.density.log_density(self.t, self._points(arg[0])))) / self.n]
+        value = self.call_density("log_density", self._points(arg[0]))
+        return [float("nan") if value is None else -float(np.sum(value)) / self.n]
 
     def has_jacobian(self) -> bool:
         return True
@@ -155,8 +178,81 @@ class _PolicyGradient(ca.Callback):
 
     def eval(self, arg: list[Any]) -> list[Any]:
         term = self.term
-        grad = np.asarray(term.density.grad_log_density(term.t, term._points(arg[0])), float)
+        grad = term.call_density("grad_log_density", term._points(arg[0]))
+        if grad is None:
+            return [ca.DM(np.full((1, term.size), np.nan))]
         return [ca.DM(-grad.reshape(1, -1) / term.n)]
+
+
+def _density_output(density: Density, method: str, t: NDArray, x: NDArray, shape: tuple[int, ...]) -> NDArray:
+    """``density.<method>(t, x)`` as a float array of ``shape``, finite; else a ``ValueError`` naming it.
+
+    A ``NotImplementedError`` (the mixture of experts has no gradient in closed form)
+    becomes a ``TypeError``: that density cannot be optimised here.
+    """
+    try:
+        value = getattr(density, method)(t, x)
+    except NotImplementedError as exc:
+        raise TypeError(f"density.{method} is not available ({exc}); optimise_density needs the log density "
+                        "and its gradient in closed form".splitlines()[0]) from None
+    try:
+        value = np.asarray(value)
+    except (ValueError, TypeError):
+        raise ValueError(f"density.{method} returned a ragged sequence, not an array of shape {shape}") from None
+    if value.dtype.kind not in "iuf":
+        raise ValueError(f"density.{method} returned an array of dtype {value.dtype}, not of real numbers")
+    if value.shape != shape:
+        raise ValueError(f"density.{method} returned shape {value.shape} for {len(t)} points; expected {shape}")
+    value = value.astype(float)
+    if not np.all(np.isfinite(value)):
+        raise ValueError(f"density.{method} returned NaN or infinity; it must be finite everywhere")
+    return value
+
+
+def _real(value: Any, name: str, positive: bool = False, minimum: float | None = None) -> float:
+    """A real parameter: a finite number (not a bool), positive or at least ``minimum`` if asked."""
+    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name} must be a real number, got {value!r}")
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value}")
+    if positive and not value > 0:
+        raise ValueError(f"{name} must be positive, got {value}")
+    if minimum is not None and value < minimum:
+        raise ValueError(f"{name} must be at least {minimum:g}, got {value}")
+    return float(value)
+
+
+def _integer(value: Any, name: str, minimum: int, maximum: int) -> int:
+    """An integer parameter (not a bool, nor a float) in ``[minimum, maximum]``."""
+    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Integral):
+        raise TypeError(f"{name} must be an integer, got {value!r}")
+    if not minimum <= value <= maximum:
+        raise ValueError(f"{name} must be in [{minimum}, {maximum:,}], got {value}")
+    return int(value)
+
+
+def _real_array(value: Any, name: str) -> NDArray[np.float64]:
+    """Real, finite numbers of magnitude at most ``MAX_ABS_POSITION`` (complex is a ``TypeError``)."""
+    try:
+        a = np.asarray(value)
+    except (ValueError, TypeError):
+        raise ValueError(f"{name} must be an array of numbers; got a ragged or mixed sequence") from None
+    if a.dtype.kind == "c":
+        raise TypeError(f"{name} holds complex numbers; positions are real")
+    if a.dtype.kind not in "iuf":
+        raise TypeError(f"{name} must hold real numbers, got dtype {a.dtype}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} contains NaN or infinity")
+    if np.any(np.abs(a) > MAX_ABS_POSITION):
+        raise ValueError(f"{name} has values beyond {MAX_ABS_POSITION:g} in magnitude")
+    return a.astype(float)
+
+
+def _check_density(density: Any) -> None:
+    for method in ("log_density", "grad_log_density"):
+        if not callable(getattr(density, method, None)):
+            raise TypeError(f"density must have a method {method}(t, x) (planners.api.Density); "
+                            f"{type(density).__name__} has none")
 
 
 def optimise_density(density: Density, start: ArrayLike, goal: ArrayLike, n_knots: int = 50,
@@ -203,27 +299,63 @@ def optimise_density(density: Density, start: ArrayLike, goal: ArrayLike, n_knot
     -------
     OptimiseResult
         ``x`` (n_knots, d), ``t``, ``status`` (IPOPT's), ``cost`` (J / n), ``iterations``;
-        never raises for a failed solve.
+        never raises for a failed solve. A density that raises, or gives a wrong shape or
+        NaN, at an iterate ends the solve as failed with status ``"error: density: ..."``
+        naming it (CasADi would print its traceback and go on).
+
+    Raises
+    ------
+    TypeError
+        A density without ``log_density`` and ``grad_log_density``, or whose gradient is not
+        available (``NotImplementedError``: the mixture of experts has none in closed form);
+        parameters of the wrong type (``n_knots=5.0``, complex or string arrays).
+    ValueError
+        Before IPOPT starts: ``start``/``goal``/``x_init`` of the wrong shape, not finite
+        or over ``negfb_control.data.MAX_ABS_POSITION``; a start of another dimension than
+        the estimator's fit; ``n_knots`` outside [3, ``MAX_KNOTS``], ``max_iter`` < 1,
+        ``tol`` or ``scale`` not positive, ``smoothness`` negative; a density whose output
+        at the initial guess has the wrong shape or is not finite.
     """
     t0 = time.perf_counter()
-    start, goal = np.asarray(start, float).ravel(), np.asarray(goal, float).ravel()
-    n, d = int(n_knots), len(start)
-    if n < 3 or goal.shape != (d,):
-        raise ValueError(f"need n_knots >= 3 and start, goal of the same shape; got {n}, {start.shape}, {goal.shape}")
+    _check_density(density)
+    start, goal = _real_array(start, "start"), _real_array(goal, "goal")
+    if start.ndim != 1 or not 1 <= start.size:
+        raise ValueError(f"start must have shape (d,), got {start.shape}")
+    n, d = _integer(n_knots, "n_knots", 3, MAX_KNOTS), len(start)
+    if goal.shape != (d,):
+        raise ValueError(f"goal must have the shape of start ({d},), got {goal.shape}")
+    expected = getattr(density, "n_dims_", None)
+    if isinstance(expected, numbers.Integral) and d != expected:
+        raise ValueError(f"start and goal have {d} coordinates, but the density was fitted on {expected}")
+    smoothness = _real(smoothness, "smoothness", minimum=0.0)
+    max_iter = _integer(max_iter, "max_iter", 1, 10**9)
+    tol = _real(tol, "tol", positive=True)
+    if random_state is not None and not isinstance(random_state, np.random.Generator):
+        _integer(random_state, "random_state", 0, 2**63 - 1)
     t = knot_times(n)
-    length = float(scale) if scale is not None else float(np.linalg.norm(goal - start)) or 1.0
+    span = float(np.linalg.norm(goal - start))
+    length = _real(scale, "scale", positive=True) if scale is not None else span or 1.0
+    if not math.isfinite(span) or not math.isfinite(length * length):
+        raise ValueError(f"start and goal are too far apart for the solver's units ({span:g})")
     if x_init is None:
         rng = random_state if isinstance(random_state, np.random.Generator) else np.random.default_rng(random_state)
         x0 = start + t[:, None] * (goal - start) + 0.1 * length * np.sin(np.pi * t)[:, None] * rng.normal(size=d)
     else:
-        x0 = np.array(x_init, float).reshape(n, d)
+        x0 = _real_array(x_init, "x_init")
+        if x0.shape != (n, d):
+            raise ValueError(f"x_init must have shape (n_knots, d) = ({n}, {d}), got {x0.shape}")
+        x0 = x0.copy()
     x0[0], x0[-1] = start, goal
+    # the density is asked once before IPOPT: one that cannot give its log and gradient, or gives
+    # them in the wrong shape or not finite, is an error here rather than a failed solve
+    _density_output(density, "log_density", t, x0, (n,))
+    _density_output(density, "grad_log_density", t, x0, (n, d))
     centre = 0.5 * (start + goal)
     z = ca.MX.sym("z", d, n - 2)
     interior = ca.repmat(ca.DM(centre), 1, n - 2) + length * z
     X = ca.horzcat(ca.DM(start), interior, ca.DM(goal))
     term = _PolicyTerm(density, t[1:-1], d, n)
-    ends = -float(np.sum(density.log_density(t[[0, -1]], np.vstack([start, goal])))) / n
+    ends = -float(np.sum(_density_output(density, "log_density", t[[0, -1]], np.vstack([start, goal]), (2,)))) / n
     D = float((n - 1) ** 2) * (X[:, 2:] - 2 * X[:, 1:-1] + X[:, :-2])
     smooth = ca.sumsqr(D / length) / n
     J = ends + term(ca.vec(interior)) + smoothness * smooth
@@ -232,5 +364,8 @@ def optimise_density(density: Density, start: ArrayLike, goal: ArrayLike, n_knot
                "ipopt.hessian_approximation": "limited-memory"}
     z0 = ((x0[1:-1] - centre) / length).ravel()
     build_s = time.perf_counter() - t0
-    return solve_interior_knots("density_path", z, J, options, z0, x0, t, start, goal, centre, length, t0, build_s,
-                                {"hessian": "limited-memory"})
+    result = solve_interior_knots("density_path", z, J, options, z0, x0, t, start, goal, centre, length, t0, build_s,
+                                  {"hessian": "limited-memory"})
+    if term.error is not None:  # the density failed at an iterate: a failed solve that says why
+        return replace(result, success=False, status=f"error: density: {term.error}")
+    return result
