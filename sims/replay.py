@@ -17,9 +17,23 @@ purple tubes, and the first contact as a yellow ball (smaller for the other runs
 colours keep away from the scene's: the box's orange-red, the table's tan, the cube's blue
 (hence cyan, not blue), the robot's white and the grey background.
 
+A recording is user input: :func:`load_recording` reads each array's header before the
+array (so a crafted shape allocates nothing) and :func:`check_recording` refuses, naming
+the file and the array, one that is not real-valued, of the wrong shape, not finite,
+beyond :data:`MAX_ABS_VALUE` (metres, radians and seconds of a tabletop robot), longer than
+:data:`MAX_SAMPLES` samples, with time that decreases or spans more than
+:data:`MAX_DURATION` s, or with a zero quaternion. The animation has at most
+:data:`MAX_FRAMES` frames: a longer recording is decimated (frames further apart).
+
+A plan that was not simulated (the outcome's ``details["drake"]`` is ``"skipped"``,
+``"refused"`` or ``"not run"``) has no executed path: only its planned path is drawn. The
+HTML's ``<title>`` and the key (:func:`add_key`) name what is shown (:func:`describe`):
+the task, trial, cycle, method, executor, the outcome with its contact or fault, and
+whether the plan was simulated.
+
 Public API: :class:`Recording`, :func:`save_recording`, :func:`load_recording`,
-:func:`find_recordings` (of a run folder), :func:`replay` -> :class:`ReplayResult`,
-:func:`make_meshcat`.
+:func:`check_recording`, :func:`find_recordings` (of a run folder), :func:`describe`,
+:func:`replay` -> :class:`ReplayResult`, :func:`make_meshcat`.
 """
 
 from __future__ import annotations
@@ -34,8 +48,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["Recording", "save_recording", "load_recording", "find_recordings", "read_cycle_log", "replay", "ReplayResult",
-           "make_meshcat", "add_key", "CAMERA_POSITION", "CAMERA_TARGET", "RECORDING_VERSION", "KEY"]
+__all__ = ["Recording", "save_recording", "load_recording", "check_recording", "find_recordings", "read_cycle_log",
+           "replay", "ReplayResult", "describe", "is_simulated", "make_meshcat", "add_key", "CAMERA_POSITION",
+           "CAMERA_TARGET", "RECORDING_VERSION", "KEY", "MAX_SAMPLES", "MAX_DURATION", "MAX_FRAMES", "MAX_ABS_VALUE"]
 
 RECORDING_VERSION = 1
 VISUALIZER_PREFIX = "/drake/visualizer"
@@ -59,6 +74,27 @@ KEY = ((PLANNED_COLOUR, "planned tool path (beads)"), (EXECUTED_COLOUR, "execute
        (FAILED_COLOUR, "other failed plans"), (CONTACT_COLOUR, "first contact (small: other failed plans)"))
 _MAX_SEGMENTS = 200
 _ARRAYS = ("t", "q", "cube_quat", "cube_p", "p_WT", "p_WT_ref", "plan_q", "plan_times", "plan_p", "contact_point")
+#: Each array's shape: ``n`` the samples, ``m`` the planned path's points.
+_SHAPES: dict[str, tuple[str | int, ...]] = {
+    "t": ("n",), "q": ("n", 9), "cube_quat": ("n", 4), "cube_p": ("n", 3), "p_WT": ("n", 3), "p_WT_ref": ("n", 3),
+    "plan_q": ("m", 7), "plan_times": ("m",), "plan_p": ("m", 3), "contact_point": (3,)}
+#: Most samples of an array: 100 Hz for 10^4 s, far beyond the executors' (the robot
+#: process logs at 100 Hz and stops a motion after 60 s; the Drake executor samples the
+#: plan's few hundred points).
+MAX_SAMPLES = 1_000_000
+#: Longest recording (s): ten times the robot process's 60 s ``max_time``. A recording whose
+#: last time stamp was 1e5 s made meshcat grow past 1.4 GB within a minute.
+MAX_DURATION = 600.0
+#: Most animation frames: 120 s at 30 frames a second, twice the robot process's longest
+#: motion; a longer animation is decimated to this many (frames further apart). Measured
+#: here: 18 000 frames (600 s) took 16 s, 0.6 GB of memory and a 48 MB HTML file.
+MAX_FRAMES = 3_600
+#: Largest magnitude of any value of a recording (m, rad, s).
+MAX_ABS_VALUE = 1e3
+#: Largest metadata (bytes of JSON).
+MAX_META_BYTES = 1 << 20
+#: ``details["drake"]`` of a plan that was never simulated (no executed path).
+UNSIMULATED = ("skipped", "refused", "not run")
 
 
 @dataclass
@@ -104,28 +140,157 @@ def save_recording(rec: Recording, path: str | Path) -> Path:
     return path
 
 
+def _header(z: Any, name: str, path: Path) -> tuple[tuple[int, ...], np.dtype]:
+    """The shape and dtype of the NPZ member ``name``, read from its header alone."""
+    from negfb_control.errors import InputError
+
+    with z.zip.open(f"{name}.npy") as f:
+        try:
+            version = np.lib.format.read_magic(f)
+            if version == (1, 0):
+                shape, _, dtype = np.lib.format.read_array_header_1_0(f)
+            else:
+                shape, _, dtype = np.lib.format.read_array_header_2_0(f)
+        except ValueError as exc:
+            raise InputError(path, name, f"not a NumPy array ({exc})") from None
+    return tuple(shape), np.dtype(dtype)
+
+
 def load_recording(path: str | Path) -> Recording:
-    """Read a recording written by :func:`save_recording` (never unpickles).
+    """Read a recording written by :func:`save_recording` (never unpickles), checked.
+
+    Each array's header is read first: an array of a dtype that is not real (bool,
+    complex, text, objects), of the wrong number of dimensions or over
+    :data:`MAX_SAMPLES` rows is refused before it is read; then :func:`check_recording`.
 
     Raises
     ------
-    ValueError
-        If it is not such a recording (a bad archive, missing arrays, or metadata that is
-        not the JSON object :func:`save_recording` writes).
+    negfb_control.errors.InputError
+        (a ``ValueError``) Naming the file and the array or field: not such a recording (a
+        bad archive, a missing array, metadata that is not the JSON object
+        :func:`save_recording` writes), or an array :func:`check_recording` refuses.
     """
     import zipfile
 
+    from negfb_control.errors import InputError
+
+    path = Path(path)
     try:
-        with np.load(Path(path), allow_pickle=False) as z:
-            meta = json.loads(bytes(z["meta"]).decode())
+        z = np.load(path, allow_pickle=False)
+        if not isinstance(z, np.lib.npyio.NpzFile):
+            raise InputError(path, None, "not a recording (a single array, not an .npz archive)")
+        with z:
+            members = set(z.files)
+            for name in ("meta", *_ARRAYS):
+                if name not in members:
+                    raise InputError(path, name, "missing: not a recording written by the drake executor")
+                shape, dtype = _header(z, name, path)
+                want = (None,) if name == "meta" else _SHAPES[name]
+                if len(shape) != len(want):
+                    raise InputError(path, name, f"has shape {shape}, expected {_shape_text(name)}")
+                if name == "meta":
+                    if dtype != np.uint8 or shape[0] > MAX_META_BYTES:
+                        raise InputError(path, name, f"must be at most {MAX_META_BYTES} bytes of JSON (uint8), "
+                                                     f"got {dtype} of shape {shape}")
+                    continue
+                if dtype.kind not in "fiu":
+                    raise InputError(path, name, f"must hold real numbers, got dtype {dtype}")
+                if shape and shape[0] > MAX_SAMPLES:
+                    raise InputError(path, name, f"has {shape[0]} samples, more than the {MAX_SAMPLES} a recording holds")
+            try:
+                meta = json.loads(bytes(z["meta"]).decode())
+            except (ValueError, RecursionError) as exc:
+                raise InputError(path, "meta", f"not JSON ({exc})") from None
             if not isinstance(meta, dict) or not isinstance(meta.get("outcome", {}), dict):
-                raise ValueError("its metadata is not a JSON object with an outcome object")
+                raise InputError(path, "meta", "not a JSON object with an outcome object")
             if meta.get("version") != RECORDING_VERSION:
-                raise ValueError(f"{path}: recording version {meta.get('version')}, expected {RECORDING_VERSION}")
-            return Recording(**{k: z[k] for k in _ARRAYS}, scene=str(meta.get("scene", "")),
-                             outcome=meta.get("outcome", {}))
-    except (KeyError, OSError, EOFError, UnicodeDecodeError, zipfile.BadZipFile) as exc:
-        raise ValueError(f"{path}: not a recording ({exc})") from None
+                raise InputError(path, "meta.version", f"recording version {meta.get('version')!r}, "
+                                                       f"expected {RECORDING_VERSION}")
+            rec = Recording(**{k: np.asarray(z[k], dtype=float) for k in _ARRAYS}, scene=str(meta.get("scene", "")),
+                            outcome=meta.get("outcome", {}))
+    except InputError:
+        raise
+    except (KeyError, OSError, EOFError, UnicodeDecodeError, ValueError, zipfile.BadZipFile) as exc:
+        raise InputError(path, None, f"not a recording ({exc})") from None
+    check_recording(rec, path)
+    return rec
+
+
+def _shape_text(name: str) -> str:
+    return "(" + ", ".join(str(d) for d in _SHAPES[name]) + (",)" if len(_SHAPES[name]) == 1 else ")")
+
+
+def check_recording(rec: Recording, source: str | Path = "recording") -> None:
+    """Refuse a recording that cannot be drawn, naming ``source`` and the array or field.
+
+    Every array real, of its shape (:class:`Recording`: ``n`` samples of time, joints and
+    poses, ``m`` points of the planned path), finite and at most :data:`MAX_ABS_VALUE` in
+    magnitude (``contact_point`` may be all NaN: no contact); ``1 <= n <=``
+    :data:`MAX_SAMPLES`; time non-decreasing over at most :data:`MAX_DURATION` s; no zero
+    quaternion; the outcome's ``status`` a string and its ``where`` an object whose ``t``
+    (if any) is a finite number.
+
+    Raises
+    ------
+    negfb_control.errors.InputError
+        The first problem found.
+    """
+    from negfb_control.errors import InputError
+
+    sizes: dict[str, int] = {}
+    arrays: dict[str, NDArray[np.float64]] = {}
+    for name in _ARRAYS:
+        a = np.asarray(getattr(rec, name))
+        if a.dtype.kind not in "fiu":
+            raise InputError(source, name, f"must hold real numbers, got dtype {a.dtype}")
+        want = _SHAPES[name]
+        ok = a.ndim == len(want)
+        for d, w in zip(a.shape, want, strict=False):
+            if not ok:
+                break
+            if isinstance(w, int):
+                ok = d == w
+            else:
+                ok = sizes.setdefault(w, d) == d
+        if not ok:
+            known = ", ".join(f"{k} = {v}" for k, v in sizes.items())
+            raise InputError(source, name, f"has shape {a.shape}, expected {_shape_text(name)}"
+                                           + (f" ({known})" if known else ""))
+        a = a.astype(float)
+        if name == "contact_point" and np.all(np.isnan(a)):
+            continue
+        bad = ~np.isfinite(a)
+        if bad.any():
+            raise InputError(source, name, f"holds {int(bad.sum())} values that are not finite (NaN or inf)")
+        if a.size and not np.abs(a).max() <= MAX_ABS_VALUE:
+            raise InputError(source, name, f"holds {np.abs(a).max():.3g}, beyond the {MAX_ABS_VALUE:g} "
+                                           "(m, rad, s) a recording's values stay within")
+        arrays[name] = a
+    n = sizes["n"]
+    if not 1 <= n <= MAX_SAMPLES:
+        raise InputError(source, "t", f"has {n} samples; a recording has 1 to {MAX_SAMPLES}")
+    t = arrays["t"]
+    if np.any(np.diff(t) < 0):
+        raise InputError(source, "t", f"decreases at sample {int(np.argmax(np.diff(t) < 0)) + 1}")
+    if not t[-1] - t[0] <= MAX_DURATION:
+        raise InputError(source, "t", f"spans {t[-1] - t[0]:.4g} s, more than the {MAX_DURATION:g} s a recording holds")
+    norms = np.linalg.norm(arrays["cube_quat"], axis=1)
+    if not np.all(norms > 1e-6):
+        raise InputError(source, "cube_quat", f"sample {int(np.argmax(~(norms > 1e-6)))} is a zero quaternion")
+    outcome = rec.outcome
+    if not isinstance(outcome, dict):
+        raise InputError(source, "meta.outcome", "must be a JSON object")
+    if not isinstance(outcome.get("status", ""), str):
+        raise InputError(source, "meta.outcome.status", f"must be a string, got {outcome.get('status')!r}")
+    for key in ("where", "details"):
+        if not isinstance(outcome.get(key, {}), dict):
+            raise InputError(source, f"meta.outcome.{key}", f"must be a JSON object, got {outcome.get(key)!r}")
+    t_where = outcome.get("where", {}).get("t")
+    if t_where is not None and (isinstance(t_where, bool) or not isinstance(t_where, (int, float))
+                                or not np.isfinite(t_where)):
+        raise InputError(source, "meta.outcome.where.t", f"must be a finite number of seconds, got {t_where!r}")
+    if not isinstance(rec.scene, str):
+        raise InputError(source, "meta.scene", f"must be a string, got {rec.scene!r}")
 
 
 def read_cycle_log(log: str | Path, warn: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
@@ -183,7 +348,9 @@ def find_recordings(run: str | Path, trial: int | None = None,
     FileNotFoundError
         If ``run`` holds no ``cycles.jsonl``.
     ValueError
-        If a line of it, other than a half-written last one, is not a cycle record.
+        If a line of it, other than a half-written last one, is not a cycle record, or a
+        record that names a recording has no integer ``trial`` and ``cycle`` (or a
+        ``method``, ``outcome`` or ``success`` of the wrong type).
     """
     run = Path(run)
     out = []
@@ -195,11 +362,23 @@ def find_recordings(run: str | Path, trial: int | None = None,
         path = details.get("recording") if isinstance(details, dict) else None
         if not isinstance(path, str) or not path or (trial is not None and rec.get("trial") != trial):
             continue
-        if not all(isinstance(rec.get(key, 0), int) for key in ("trial", "cycle")):
-            raise ValueError(f"{log}: record {k} has a trial or cycle that is not an integer")
+        for key in ("trial", "cycle"):
+            if key not in rec:
+                raise ValueError(f"{log}: record {k} names a recording but has no '{key}'")
+            if isinstance(rec[key], bool) or not isinstance(rec[key], int) or rec[key] < 0:
+                raise ValueError(f"{log}: record {k} has a '{key}' that is not a non-negative integer: {rec[key]!r}")
+        for key in ("method", "outcome"):
+            if not isinstance(rec.get(key, ""), str):
+                raise ValueError(f"{log}: record {k} has a '{key}' that is not a string: {rec[key]!r}")
+        if not isinstance(rec.get("success", False), bool):
+            raise ValueError(f"{log}: record {k} has a 'success' that is not true or false: {rec['success']!r}")
         p = Path(path)
         for cand in (p, run / p, run / "recordings" / p.name):
-            if cand.is_file():
+            try:
+                found = cand.is_file()
+            except (OSError, ValueError):  # a name too long, or holding a NUL: no such file
+                found = False
+            if found:
                 out.append((rec, cand))
                 break
     return out
@@ -299,16 +478,84 @@ def _draw_beads(mc: Any, path: str, points: Any, radius: float, spacing: float, 
         mc.SetTransform(f"{path}/{i}", RigidTransform(p))
 
 
-def add_key(html: str, key: tuple[tuple[tuple[float, ...], str], ...] = KEY) -> str:
+def is_simulated(recording: Recording) -> bool:
+    """Whether the recorded plan was simulated (has an executed path); unknown counts as yes."""
+    details = recording.outcome.get("details", {})
+    return not (isinstance(details, dict) and details.get("drake") in UNSIMULATED)
+
+
+def describe(recording: Recording, record: dict[str, Any] | None = None, run_config: dict[str, Any] | None = None,
+             label: str | None = None) -> tuple[str, list[str]]:
+    """The title and the overlay's lines of a replay: what run, plan and outcome it shows.
+
+    Parameters
+    ----------
+    recording
+        The run drawn.
+    record
+        Its line of ``cycles.jsonl`` (trial, cycle, method, outcome), if known.
+    run_config
+        The run's ``config.json`` (task, executor), if known.
+    label
+        What to call it without a record (the file's name).
+
+    Returns
+    -------
+    tuple
+        ``(title, lines)``: the one-line title, and the overlay's lines (task and run;
+        outcome with its contact or fault; whether it was simulated).
+    """
+    record = record or {}
+    run_config = run_config if isinstance(run_config, dict) else {}
+    details = recording.outcome.get("details", {})
+    drake = details.get("drake") if isinstance(details, dict) else None
+    task = str(run_config.get("task") or "") or (Path(recording.scene).stem if recording.scene else "unknown task")
+    executor = str(run_config.get("executor") or "") or ("hil" if drake == "hil" else "drake")
+    if "trial" in record:
+        where_from = f"trial {record.get('trial')}, cycle {record.get('cycle')}"
+    else:
+        where_from = label or "a recording"
+    method = record.get("method") or run_config.get("method") or "method not recorded"
+    status = str(record.get("outcome") or recording.status)
+    where = recording.outcome.get("where", {})
+    where = where if isinstance(where, dict) else {}
+    if status == "collision" and where:
+        t = where.get("t")
+        at = f" at t = {t:.2f} s" if isinstance(t, (int, float)) and not isinstance(t, bool) else ""
+        status += f": {where.get('body', '?')} on {where.get('obstacle', '?')}{at}"
+    elif status == "execution_failed" and where:
+        status += f": {where.get('kind', 'fault')}" + (f" ({where['reason']})" if where.get("reason") else "")
+    simulated = ("simulated" + (" on the robot process" if drake == "hil" else "") if is_simulated(recording)
+                 else f"not simulated (drake: {drake}): planned path only")
+    title = f"negfb replay: {task}, {where_from}, {method}, executor {executor}: {status}; {simulated}"
+    return title, [f"task {task}, {where_from}", f"method {method}, executor {executor}", f"outcome: {status}",
+                   simulated]
+
+
+def add_key(html: str, key: tuple[tuple[tuple[float, ...], str], ...] = KEY, title: str | None = None,
+            info: list[str] | tuple[str, ...] = ()) -> str:
     """``html`` (a ``Meshcat.StaticHtml`` page) with a fixed colour key in its top left corner.
 
     Meshcat has no legend widget, so a small absolutely positioned ``div`` (id
     ``negfb-key``, inline CSS, no network) listing colour and meaning goes before
-    ``</body>``, or at the end if there is none.
+    ``</body>``, or at the end if there is none. ``info`` lines (:func:`describe`) go above
+    the colours, in a ``div`` of id ``negfb-info``; ``title`` replaces the page's
+    ``<title>`` (or is added to its head). All text is HTML-escaped.
     """
     import html as _html
+    import re
 
-    rows = "".join(
+    if title is not None:
+        tag = f"<title>{_html.escape(title)}</title>"
+        html, n = re.subn(r"<title>.*?</title>", lambda _: tag, html, count=1, flags=re.S | re.I)
+        if n == 0:
+            at = html.lower().find("<head>")
+            html = tag + html if at < 0 else html[:at + 6] + tag + html[at + 6:]
+    head = ""
+    if info:
+        head = ('<div id="negfb-info" style="margin:0 0 4px 0;padding-bottom:4px;border-bottom:1px solid #aaa">'
+                + "".join(f"<div>{_html.escape(line)}</div>" for line in info) + "</div>")
+    rows = head + "".join(
         '<div style="margin:2px 0"><span style="display:inline-block;width:12px;height:12px;'
         f"margin-right:6px;vertical-align:middle;border:1px solid #333;background:rgb({int(255 * c[0])},"
         f'{int(255 * c[1])},{int(255 * c[2])})"></span>{_html.escape(text)}</div>' for c, text in key)
@@ -332,10 +579,15 @@ class ReplayResult:
 
 def replay(recording: Recording, html: str | Path | None = None, failed: list[Recording] | tuple = (),
            meshcat: Any = None, scene: Any = None, frame_period: float = 1 / 30,
-           hide: tuple[str, ...] = ()) -> ReplayResult:
+           hide: tuple[str, ...] = (), record: dict[str, Any] | None = None,
+           run_config: dict[str, Any] | None = None, label: str | None = None) -> ReplayResult:
     """Draw ``recording`` on meshcat and (if ``html``) write the standalone HTML replay.
 
-    The HTML carries the colour key (:data:`KEY`); the live meshcat page does not.
+    The HTML carries the colour key (:data:`KEY`) and, in its title and above the key,
+    what it shows (:func:`describe` of ``recording``, ``record``, ``run_config`` and
+    ``label``); the live meshcat page does not. A plan that was not simulated gets its
+    planned path only. The recordings are checked first (:func:`check_recording`), and the
+    animation has at most :data:`MAX_FRAMES` frames (decimated past that).
 
     Parameters
     ----------
@@ -361,6 +613,11 @@ def replay(recording: Recording, html: str | Path | None = None, failed: list[Re
     from negfb_control.scene import load_scene
     from sims.drake_scene import add_panda, add_scene_bodies
 
+    check_recording(recording, label or "recording")
+    for i, f in enumerate(failed):
+        check_recording(f, f"failed recording {i}")
+    if not (np.isfinite(frame_period) and frame_period > 0):
+        raise ValueError(f"frame_period must be a positive number of seconds, got {frame_period}")
     if scene is None:
         scene = load_scene(recording.scene)
     task = franka_task(scene)
@@ -379,7 +636,9 @@ def replay(recording: Recording, html: str | Path | None = None, failed: list[Re
     mc.SetCameraPose(np.array(CAMERA_POSITION), np.array(CAMERA_TARGET))
     # paths and contact: 3-D primitives, since WebGL ignores line widths
     _draw_beads(mc, "/paths/planned", recording.plan_p, PLANNED_RADIUS, 4 * PLANNED_RADIUS, Rgba(*PLANNED_COLOUR))
-    _draw_tube(mc, "/paths/executed", recording.p_WT, EXECUTED_RADIUS, Rgba(*EXECUTED_COLOUR))
+    simulated = is_simulated(recording)
+    if simulated:  # an unsimulated plan's "executed" path would be its planned one, drawn again
+        _draw_tube(mc, "/paths/executed", recording.p_WT, EXECUTED_RADIUS, Rgba(*EXECUTED_COLOUR))
     for i, f in enumerate(failed):
         _draw_tube(mc, f"/paths/failed/{i}", f.plan_p, FAILED_RADIUS, Rgba(*FAILED_COLOUR))
         if np.all(np.isfinite(f.contact_point)):
@@ -390,7 +649,9 @@ def replay(recording: Recording, html: str | Path | None = None, failed: list[Re
         mc.SetTransform("/contacts/this", RigidTransform(np.asarray(recording.contact_point, dtype=float)))
     # animation
     t = np.asarray(recording.t, dtype=float)
-    frames = np.arange(t[0], t[-1] + 1e-9, frame_period) if len(t) > 1 else t
+    span = float(t[-1] - t[0])
+    period = max(frame_period, span / (MAX_FRAMES - 1))  # decimated past MAX_FRAMES, before allocating
+    frames = np.arange(t[0], t[-1] + 1e-9, period)[:MAX_FRAMES] if len(t) > 1 else t
     idx = np.minimum(np.searchsorted(t, frames), len(t) - 1)
     from pydrake.common.eigen_geometry import Quaternion
 
@@ -411,5 +672,7 @@ def replay(recording: Recording, html: str | Path | None = None, failed: list[Re
         out.parent.mkdir(parents=True, exist_ok=True)
         from negfb_control.io import atomic_write_text
 
-        atomic_write_text(out, add_key(mc.StaticHtml()))
+        title, info = describe(recording, record, run_config, label)
+        key = KEY if simulated else tuple(k for k in KEY if k[0] != EXECUTED_COLOUR)
+        atomic_write_text(out, add_key(mc.StaticHtml(), key, title, info))
     return ReplayResult(out, mc.web_url(), len(idx), recording.status, mc)

@@ -7,7 +7,11 @@
 wrote, ``details.recording``) or one recording (``.npz``). A half-written last line of
 ``cycles.jsonl`` (a run killed mid-write) is skipped with a warning naming it; any other
 malformed line is refused. The meshcat server listens on localhost only; its URL is
-printed. ``--port`` is 1..65535, or 0 for any free port, checked before Drake starts.
+printed. ``--port`` is 1..65535, or 0 for any free port, and ``--serve`` -1 or 0 to
+86400 s, both checked before Drake starts. Every recording read is checked
+(:func:`sims.replay.load_recording`): one that is not a whole, finite, bounded recording is
+refused naming the file and the array. The HTML's title and key name the task, trial,
+cycle, method, executor and outcome, and whether the plan was simulated.
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ from negfb_control.extras import require
 if TYPE_CHECKING:
     from sims.replay import Recording
 
-__all__ = ["register", "run"]
+__all__ = ["register", "run", "check_serve", "MAX_SERVE"]
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -42,8 +46,14 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="where to write the HTML replay (default: beside RUN, replay_trial<T>_cycle<C>.html)")
     p.add_argument("--port", type=int, default=0, help="meshcat port on localhost, 1..65535 (default 0: a free one)")
     p.add_argument("--serve", type=float, default=0.0, metavar="SECONDS",
-                   help="keep the meshcat server up this long after drawing (default 0; -1: until interrupted)")
+                   help="keep the meshcat server up this long after drawing, at most 86400 "
+                        "(default 0; -1: until interrupted)")
+    p.add_argument("--force", action="store_true", help="replace an existing --html file")
     p.set_defaults(func=run)
+
+
+#: Longest ``--serve`` (s): a day.
+MAX_SERVE = 86400.0
 
 
 def _load(path: Path) -> Recording:
@@ -51,8 +61,30 @@ def _load(path: Path) -> Recording:
 
     try:
         return load_recording(path)
+    except InputError:
+        raise
     except ValueError as exc:
         raise InputError(path, None, f"not a recording ({str(exc).removeprefix(f'{path}: ')})") from None
+
+
+def _run_config(run: Path) -> dict:
+    """The run's ``config.json`` for the replay's title, or ``{}`` if it is missing or not a JSON object."""
+    import json
+
+    try:
+        with open(run / "config.json", "rb") as f:
+            obj = json.loads(f.read(1 << 20).decode())
+    except (OSError, ValueError, RecursionError):
+        return {}
+    return obj if isinstance(obj, dict) else {}
+
+
+def check_serve(seconds: float) -> None:
+    """Refuse a ``--serve`` that is not -1, nor a finite number of seconds in [0, :data:`MAX_SERVE`]."""
+    import math
+
+    if not (seconds == -1 or (math.isfinite(seconds) and 0 <= seconds <= MAX_SERVE)):
+        raise InputError("--serve", None, f"must be -1 (until interrupted) or 0 to {MAX_SERVE:g} s, got {seconds}")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -60,6 +92,7 @@ def run(args: argparse.Namespace) -> int:
     from negfb_control.cli.checks import check_port
 
     check_port(args.port)
+    check_serve(args.serve)
     require("sim", "negfb replay")
     from sims.replay import find_recordings, replay
 
@@ -71,6 +104,7 @@ def run(args: argparse.Namespace) -> int:
         failed = []
         html = Path(args.html) if args.html else path.with_suffix(".html")
         label = path.name
+        record, run_config = None, None
     elif path.is_dir():
         try:
             entries = find_recordings(path, warn=lambda message: print(f"negfb: warning: {message}", file=sys.stderr))
@@ -97,14 +131,17 @@ def run(args: argparse.Namespace) -> int:
         cycle = int(chosen[0].get("cycle", 0))
         html = Path(args.html) if args.html else path / f"replay_trial{trial}_cycle{cycle}.html"
         label = f"trial {trial}, cycle {cycle}"
+        record, run_config = chosen[0], _run_config(path)
     else:
         raise InputError(path, None, "no such run folder or recording")
     from sims.replay import make_meshcat
 
     mc = make_meshcat(args.port)
-    result = replay(rec, html, failed=failed, meshcat=mc)
+    result = replay(rec, html, failed=failed, meshcat=mc, record=record, run_config=run_config, label=label)
     where = rec.outcome.get("where", {})
-    extra = f" ({where.get('body')} on {where.get('obstacle')} at t = {where.get('t', 0):.2f} s)" if rec.status == "collision" else ""
+    extra = ""
+    if rec.status == "collision":  # where.t is a finite number or absent (check_recording)
+        extra = f" ({where.get('body')} on {where.get('obstacle')} at t = {where.get('t', 0):.2f} s)"
     print(f"{label}: {rec.status}{extra}; {len(failed)} failed path(s) drawn")
     print(f"meshcat: {result.url}")
     print(f"html: {result.html}")

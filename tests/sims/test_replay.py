@@ -61,6 +61,39 @@ def test_replay_command_writes_html(rejected_recording, tmp_path, capsys):
     assert "meshcat: http://localhost:" in out and "collision" in out
     text = html.read_text()
     assert "<html" in text.lower() and len(text) > 1_000_000  # the scene's meshes are inlined
+    # the title and the overlay name what is shown: task, outcome with its contact, unsimulated
+    import re
+
+    title = re.search(r"<title>(.*?)</title>", text, re.S).group(1)
+    info = re.search(r'<div id="negfb-info"[^>]*>(.*?)</div></div>', text, re.S).group(1)
+    obstacle = load_recording_outcome(path)["where"]["obstacle"]
+    for piece in ("franka_pick_place", path.name, "executor drake", "collision", obstacle, "not simulated"):
+        assert piece in title, (piece, title)
+        assert piece in info, (piece, info)
+    assert "planned path only" in info and "executed tool path" not in text  # no executed path in the key
+
+
+def load_recording_outcome(path: Path) -> dict:
+    from sims.replay import load_recording
+
+    return load_recording(path).outcome
+
+
+def test_an_unsimulated_plan_gets_its_planned_path_only(rejected_recording, tmp_path):
+    """The FCL pre-check rejected the fixture's plan (drake skipped): its planned path, no executed one."""
+    import dataclasses
+
+    from sims.replay import load_recording, replay
+
+    rec = load_recording(rejected_recording[0])
+    assert rec.outcome["details"]["drake"] == "skipped"
+    shown = replay(rec, tmp_path / "skipped.html").meshcat
+    assert shown.HasPath("/paths/planned") and not shown.HasPath("/paths/executed")
+    simulated = dataclasses.replace(rec, outcome=dict(rec.outcome, details=dict(rec.outcome["details"], drake="simulated")))
+    result = replay(simulated, tmp_path / "simulated.html", meshcat=shown)
+    assert result.meshcat.HasPath("/paths/executed")
+    text = result.html.read_text()
+    assert "executed tool path" in text and "not simulated" not in text
 
 
 def test_replay_of_a_run_folder(rejected_recording, tmp_path, capsys):
@@ -76,10 +109,17 @@ def test_replay_of_a_run_folder(rejected_recording, tmp_path, capsys):
     shutil.copy(path, run / "recordings" / "second.npz")
     lines = [{"trial": 0, "cycle": c, "success": False, "outcome": "collision",
               "details": {"recording": f"recordings/{name}.npz"}} for c, name in enumerate(("first", "second"))]
+    for r in lines:
+        r["method"] = "poe"
     (run / "cycles.jsonl").write_text("".join(json.dumps(r) + "\n" for r in lines))
+    (run / "config.json").write_text(json.dumps({"task": "franka", "executor": "drake", "method": "poe"}))
     assert main(["replay", str(run), "--trial", "0", "--cycle", "1"]) == 0
     assert (run / "replay_trial0_cycle1.html").is_file()
     assert "1 failed path(s)" in capsys.readouterr().out
+    text = (run / "replay_trial0_cycle1.html").read_text()
+    title = text[text.index("<title>") + 7:text.index("</title>")]
+    for piece in ("franka", "trial 0, cycle 1", "poe", "executor drake", "collision"):
+        assert piece in title, (piece, title)
     assert main(["replay", str(run), "--cycle", "7"]) == 2
 
 
@@ -171,6 +211,8 @@ def test_headless_chromium_shows_the_paths_and_key(rejected_recording, tmp_path)
     from sims.replay import KEY, load_recording, replay
 
     rec = load_recording(rejected_recording[0])
+    # drawn as if simulated: an unsimulated plan (the fixture's) gets no executed path
+    rec = dataclasses.replace(rec, outcome=dict(rec.outcome, details=dict(rec.outcome["details"], drake="simulated")))
     other = dataclasses.replace(rec, plan_p=rec.plan_p + [0.0, 0.0, 0.1], contact_point=rec.contact_point + [0.0, 0.0, 0.1])
     html = replay(rec, tmp_path / "paths.html", failed=[other]).html
     text = html.read_text()
