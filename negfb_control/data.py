@@ -259,7 +259,8 @@ def _check_span(t: NDArray, unit: str, source: str, field: str, demo: str) -> No
     if not math.isfinite(seconds):
         raise InputError(source, field, f"{where}time spans {float(t[0])!r} to {float(t[-1])!r}: not a finite span")
     if seconds > MAX_TIME_SPAN_S:
-        raise InputError(source, field, f"{where}time spans {span:g} {unit} ({seconds:.3g} s), more than the "
+        in_seconds = f" ({seconds:.3g} s)" if unit != "s" else ""
+        raise InputError(source, field, f"{where}time spans {span:g} {unit}{in_seconds}, more than the "
                          f"{MAX_TIME_SPAN_S:g} s a recording may last: is the time unit right?")
 
 
@@ -838,7 +839,7 @@ def _load_csv(path: Path, opts: _Options, one_demo: bool, max_rows: int) -> Demo
                              f"{sorted(map(str, seen))}")
         t = np.ascontiguousarray(values[a:b, 0])
         x = np.ascontiguousarray(values[a:b, 1:])
-        label = _fill_label(next(iter(seen)), opts, path, layout.name("label"), demo)
+        label = _fill_label(next(iter(seen)), opts, path, layout.name("label"), f"demo {names[code]}")
         try:
             demos.append(_validated(t, x, src, demo, label, layout.time_unit, time_field))
         except InputError as exc:
