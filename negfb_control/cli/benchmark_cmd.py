@@ -208,12 +208,10 @@ def plot_benchmark(summary: dict[str, Any], path: str | Path) -> None:
     path
         The PNG file to write (atomically).
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    from negfb_control.plotting import pyplot
     from negfb_control.report import save_png
+
+    plt = pyplot()  # Agg, whatever MPLBACKEND holds
 
     fig, ax = plt.subplots(figsize=(6.0, 3.8), dpi=120)
     for i, (kind, k) in enumerate(summary["kinds"].items()):
