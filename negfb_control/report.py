@@ -93,11 +93,11 @@ def success_figure(rows: list[tuple[str, dict[str, Any]]], title: str) -> Any:
     the renderer and the panels are laid out in what is left (the figure widens for long
     labels), so no label is cut. Every text is plain (a ``$`` in a label is a ``$``).
     """
-    from matplotlib.ticker import MaxNLocator
-
     from negfb_control.plotting import plain_text, style
 
     with style() as plt:
+        from matplotlib.ticker import MaxNLocator
+
         methods = list(dict.fromkeys(_split_label(label)[0] for label, _ in rows))
         variants = list(dict.fromkeys(_split_label(label)[1] for label, _ in rows))
         n_panels = len(variants)

@@ -18,14 +18,13 @@ __all__ = ["register"]
 
 
 def _plot(scene, demos, policy, profile, segments, path: Path) -> None:  # noqa: ANN001
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     import numpy as np
-    from matplotlib.patches import Circle, Rectangle
 
+    from negfb_control.plotting import plain_text, pyplot
     from negfb_control.report import save_png
+
+    plt = pyplot()  # Agg, whatever MPLBACKEND holds (before any other matplotlib import)
+    from matplotlib.patches import Circle, Rectangle
 
     pairs = [(0, 1)] if scene.dim == 2 else [(0, 1), (0, 2)]
     fig, axes = plt.subplots(1, len(pairs), figsize=(6.5 * len(pairs), 4.2), dpi=120, squeeze=False)
@@ -47,11 +46,12 @@ def _plot(scene, demos, policy, profile, segments, path: Path) -> None:  # noqa:
         ax.fill_between(m[:, i], m[:, j] - 2 * s, m[:, j] + 2 * s, color="grey", alpha=0.2, label="mean ± 2 sd")
         for n, (a, b) in enumerate(segments):
             ax.plot(m[a:b, i], m[a:b, j], color="tab:red", lw=3, label="mean between behaviours" if n == 0 else None)
-        ax.set_xlabel("xyz"[i])
-        ax.set_ylabel("xyz"[j])
+        ax.set_xlabel(f"{'xyz'[i]} ({scene.units})")
+        ax.set_ylabel(f"{'xyz'[j]} ({scene.units})")
         ax.set_aspect("equal", adjustable="datalim")
         ax.legend(fontsize=7)
     fig.suptitle(f"{scene.name}: {len(demos)} demonstrations; {len(segments)} ambiguous segment(s) flagged", fontsize=9)
+    plain_text(fig)  # the scene's name is drawn as given, never as mathtext
     fig.tight_layout()
     save_png(fig, path)
 
