@@ -49,7 +49,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = ["Recording", "save_recording", "load_recording", "check_recording", "find_recordings", "read_cycle_log",
-           "replay", "ReplayResult", "describe", "is_simulated", "make_meshcat", "add_key", "CAMERA_POSITION",
+           "replay", "ReplayResult", "describe", "frame_times", "is_simulated", "make_meshcat", "add_key", "CAMERA_POSITION",
            "CAMERA_TARGET", "RECORDING_VERSION", "KEY", "MAX_SAMPLES", "MAX_DURATION", "MAX_FRAMES", "MAX_ABS_VALUE"]
 
 RECORDING_VERSION = 1
@@ -566,6 +566,21 @@ def add_key(html: str, key: tuple[tuple[tuple[float, ...], str], ...] = KEY, tit
     return html + div if at < 0 else html[:at] + div + html[at:]
 
 
+def frame_times(t: NDArray[np.float64], frame_period: float) -> NDArray[np.float64]:
+    """The animation's frame times over the sample times ``t``: ``frame_period`` apart, at most :data:`MAX_FRAMES`.
+
+    A span longer than ``MAX_FRAMES`` periods is decimated (the frames spread further
+    apart), the count fixed before anything is allocated.
+    """
+    t = np.asarray(t, dtype=float)
+    if len(t) < 2:
+        return t
+    span = float(t[-1] - t[0])
+    period = max(float(frame_period), span / (MAX_FRAMES - 1))
+    n = min(MAX_FRAMES, int(np.floor(span / period + 1e-9)) + 1)
+    return t[0] + period * np.arange(n)
+
+
 @dataclass
 class ReplayResult:
     """What :func:`replay` drew: the HTML file (if written), the meshcat URL, frame count."""
@@ -649,9 +664,7 @@ def replay(recording: Recording, html: str | Path | None = None, failed: list[Re
         mc.SetTransform("/contacts/this", RigidTransform(np.asarray(recording.contact_point, dtype=float)))
     # animation
     t = np.asarray(recording.t, dtype=float)
-    span = float(t[-1] - t[0])
-    period = max(frame_period, span / (MAX_FRAMES - 1))  # decimated past MAX_FRAMES, before allocating
-    frames = np.arange(t[0], t[-1] + 1e-9, period)[:MAX_FRAMES] if len(t) > 1 else t
+    frames = frame_times(t, frame_period)
     idx = np.minimum(np.searchsorted(t, frames), len(t) - 1)
     from pydrake.common.eigen_geometry import Quaternion
 
