@@ -12,12 +12,17 @@ table adds what only the robot needs:
 - ``[franka.behaviours]``: for each behaviour (``left``, ``right``, ``over``) a list of
   via points (m) the cube passes through.
 
+The obstacles' names must be non-empty and unique: the collision world and the Drake
+simulation name a body after each.
+
 Public API: :data:`FRANKA_SCENE` (the bundled file), :class:`FrankaTask`,
-:func:`franka_task` (from a ``Scene``), :func:`load_franka_task` (scene and task from a file).
+:func:`franka_task` (from a ``Scene``), :func:`load_franka_task` (scene and task from a file),
+:func:`check_reachable` (the start and goal within the arm's reach, by inverse kinematics).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,7 +35,7 @@ from numpy.typing import NDArray
 from negfb_control.errors import InputError
 from negfb_control.scene import Scene, load_scene
 
-__all__ = ["FRANKA_SCENE", "FrankaTask", "franka_task", "load_franka_task"]
+__all__ = ["FRANKA_SCENE", "FrankaTask", "franka_task", "load_franka_task", "check_reachable"]
 
 FRANKA_SCENE = Path(__file__).resolve().parent / "scenes" / "franka_pick_place.toml"
 
@@ -90,6 +95,15 @@ def franka_task(scene: Scene) -> FrankaTask:
     raw = scene.extra.get("franka")
     if not isinstance(raw, dict):
         raise InputError(src, "franka", "missing [franka] table")
+    seen: dict[str, int] = {}
+    for i, o in enumerate(scene.obstacles):
+        if not o.name.strip():
+            raise InputError(src, f"obstacles[{i}].name", f"must not be empty, got {o.name!r}: the Franka's collision "
+                                                          "world and simulation name a body after each obstacle")
+        if o.name in seen:
+            raise InputError(src, f"obstacles[{i}].name", f"{o.name!r} is also obstacles[{seen[o.name]}]'s name: the "
+                                                          "Franka's obstacles need unique names (the simulation's bodies)")
+        seen[o.name] = i
     rpy = raw.get("grasp_rpy")
     if not (isinstance(rpy, list) and len(rpy) == 3 and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in rpy)):
         raise InputError(src, "franka.grasp_rpy", f"must be [roll, pitch, yaw] in radians, got {rpy!r}")
@@ -117,6 +131,36 @@ def franka_task(scene: Scene) -> FrankaTask:
         n_samples=n_samples,
         behaviours=behaviours,
     )
+
+
+@functools.lru_cache(maxsize=1)
+def _panda_model() -> pin.Model:
+    from models.franka import load_panda
+
+    return load_panda()[0]
+
+
+def check_reachable(scene: Scene, task: FrankaTask) -> None:
+    """Refuse a start (pick) or goal (place) the Panda cannot reach with the grasp orientation.
+
+    One inverse-kinematics solve each (``models.ik.solve_ik``, a few ms after the model is
+    loaded once), so that an unreachable goal is named before anything is written, not as
+    every demonstration or plan failing.
+
+    Raises
+    ------
+    InputError
+        Naming the scene file and ``start`` or ``goal``.
+    """
+    from models.ik import solve_ik
+
+    model = _panda_model()
+    for key, point in (("start", task.pick), ("goal", task.place)):
+        result = solve_ik(model, point, task.R_WT, finger_opening=task.finger_opening)
+        if not result.success:
+            raise InputError(scene.source, key, f"{point.tolist()} is out of the Franka's reach with the grasp "
+                                                f"orientation franka.grasp_rpy (inverse kinematics: {result.status}, "
+                                                f"{result.position_error:.3g} m off)")
 
 
 def load_franka_task(path: str | Path = FRANKA_SCENE) -> tuple[Scene, FrankaTask]:

@@ -15,11 +15,20 @@ goal, then varied like a person would:
 
 Every demonstration is checked collision-free (with the robot inflated by 10 %) by the
 point world (``models.point_world``) before it is kept; a draw that collides is drawn again.
+
+What the table cannot give is an ``InputError`` naming the scene file and the ``[demos]``
+field, raised before any demonstration is drawn where it can be: the routes run along
+increasing x, so the start's x, each stage's crossing ``[x - hold, x + hold]`` (``hold``
+positive) and the goal's x must increase strictly (:func:`check_demos_table`; the curve
+through them is a function of x). A route that no draw of ``max_tries`` gets past the
+obstacles (a robot too wide for a gap, a box on a route, a wall across every route) is one
+too, naming the route and the obstacle the draws hit most.
 """
 
 from __future__ import annotations
 
 import itertools
+from collections import Counter
 from dataclasses import replace
 
 import numpy as np
@@ -30,7 +39,7 @@ from negfb_control.data import DemoSet, Trajectory
 from negfb_control.errors import InputError
 from negfb_control.scene import Scene
 
-__all__ = ["routes", "demonstrate", "generate_planar_demos"]
+__all__ = ["routes", "demonstrate", "generate_planar_demos", "check_demos_table"]
 
 
 def _stages(scene: Scene) -> list[dict]:
@@ -38,6 +47,41 @@ def _stages(scene: Scene) -> list[dict]:
     if not isinstance(demos, dict) or not demos.get("stages"):
         raise InputError(scene.source, "demos.stages", "this scene has no route description for the demonstration generator")
     return demos["stages"]
+
+
+def check_demos_table(scene: Scene) -> None:
+    """Refuse a ``[demos]`` table the generator cannot draw from, before anything is drawn.
+
+    The scene must be planar, and the start's x, every stage's crossing
+    ``[x - hold, x + hold]`` and the goal's x must increase strictly, with ``hold`` > 0.
+
+    Raises
+    ------
+    InputError
+        Naming the scene file and the field (``dim``, ``goal``, ``demos.stages[i].x`` or
+        ``demos.stages[i].hold``).
+    """
+    if scene.dim != 2:
+        raise InputError(scene.source, "dim", "the bundled demonstration generator draws planar routes only")
+    stages = _stages(scene)
+    x0, x1 = float(scene.start[0]), float(scene.goal[0])
+    if not x0 < x1:
+        raise InputError(scene.source, "goal", f"the [demos] generator draws routes along increasing x: the goal's "
+                                               f"x = {x1:g} must be greater than the start's x = {x0:g}")
+    before, what = x0, f"the start's x = {x0:g}"
+    for i, stage in enumerate(stages):
+        x, hold = float(stage["x"]), float(stage.get("hold", 0.5))
+        where = f"demos.stages[{i}]"
+        if not hold > 0:
+            raise InputError(scene.source, f"{where}.hold", f"must be positive (the straight crossing's half-length), "
+                                                            f"got {hold:g}")
+        if not before < x - hold:
+            raise InputError(scene.source, f"{where}.x", f"the crossing x - hold = {x:g} - {hold:g} must come after "
+                                                         f"{what} (routes run along increasing x)")
+        if not x + hold < x1:
+            raise InputError(scene.source, f"{where}.x", f"the crossing x + hold = {x:g} + {hold:g} must come before "
+                                                         f"the goal's x = {x1:g} (routes run along increasing x)")
+        before, what = x + hold, f"stage {i}'s crossing x + hold = {x:g} + {hold:g}"
 
 
 def routes(scene: Scene) -> list[tuple[str, list[float]]]:
@@ -52,14 +96,21 @@ def routes(scene: Scene) -> list[tuple[str, list[float]]]:
 
 def demonstrate(scene: Scene, gap_heights: list[float], rng: np.random.Generator, label: str | None = None,
                 max_tries: int = 200) -> Trajectory:
-    """One varied, collision-free demonstration of the route through ``gap_heights``."""
-    if scene.dim != 2:
-        raise InputError(scene.source, "dim", "the bundled demonstration generator draws planar routes only")
+    """One varied, collision-free demonstration of the route through ``gap_heights``.
+
+    Raises
+    ------
+    InputError
+        If the ``[demos]`` table cannot give one (:func:`check_demos_table`), or no draw of
+        ``max_tries`` is collision-free (naming the route and the obstacle hit most).
+    """
+    check_demos_table(scene)
     cfg = scene.extra.get("demos", {})
     stages = _stages(scene)
     deviation, noise = float(cfg.get("deviation", 0.1)), float(cfg.get("noise", 0.01))
     world = PointWorld(replace(scene, robot_radius=1.1 * scene.robot_radius))
     x0, x1 = scene.start[0], scene.goal[0]
+    hit: Counter[str] = Counter()
     for _ in range(max_tries):
         xs, ys = [x0], [scene.start[1]]
         for stage, y in zip(stages, gap_heights, strict=True):
@@ -87,10 +138,16 @@ def demonstrate(scene: Scene, gap_heights: list[float], rng: np.random.Generator
         t_sec = tau * duration
         keep = np.concatenate([[True], np.diff(t_sec) > 0])
         t_sec, x = t_sec[keep], x[keep]
-        if world.check_path(t_sec / t_sec[-1], x).collided:
+        check = world.check_path(t_sec / t_sec[-1], x)
+        if check.collided:
+            hit[str(check.obstacle)] += 1
             continue
         return Trajectory.from_times(t_sec, x, label)
-    raise RuntimeError(f"could not draw a collision-free demonstration of route {label} in {max_tries} tries")
+    name, count = hit.most_common(1)[0]
+    raise InputError(scene.source, "demos.stages",
+                     f"no collision-free demonstration of route {label!r} in {max_tries} draws: {count} of them hit "
+                     f"the obstacle {name!r} (robot radius {scene.robot_radius:g}, inflated by 10 %); widen the "
+                     "route's gaps, or move the obstacle or the route")
 
 
 def generate_planar_demos(scene: Scene, n_per_route: int, rng: np.random.Generator) -> DemoSet:

@@ -11,6 +11,7 @@ send them to worker processes.
 from __future__ import annotations
 
 import functools
+import sys
 from collections.abc import Callable
 from dataclasses import fields
 from pathlib import Path
@@ -28,7 +29,7 @@ from negfb_control.scene import Scene, check_settings, check_units, load_scene
 from sims.judge import JUDGES
 
 __all__ = ["TASKS", "GENERATORS", "EXECUTORS", "JUDGES", "task_scene_path", "load_task", "make_generator",
-           "make_executor", "scene_policy_config"]
+           "make_executor", "scene_policy_config", "bundled_pool", "colliding_note"]
 
 TASKS = ("planar_simple", "planar_slalom", "franka_pick_place")
 #: ``--generator``: how a path is drawn from the policy (``make_generator``)
@@ -75,20 +76,61 @@ def scene_policy_config(scene: Scene) -> PolicyConfig:
 
 
 def bundled_pool(scene: Scene, task: str | None, seed: int) -> DemoSet:
-    """Draw the bundled generator's pool of demonstrations for a scene, seeded by ``seed``."""
+    """Draw the bundled generator's pool of demonstrations for a scene, seeded by ``seed``.
+
+    A scene the generator cannot draw from is an ``InputError`` naming the scene file and
+    its ``[demos]`` field (the planar generator, ``models.planar_demos``) or
+    ``franka.behaviours`` (the Franka's, whose failure to find a collision-free, reachable
+    demonstration is a ``RuntimeError``).
+    """
     rng = np.random.default_rng([seed, 7919])
     if scene.dim == 3 and "franka" in scene.extra:
         from models.franka_demos import generate_franka_demos
 
-        return generate_franka_demos(scene, POOL_PER_ROUTE["franka_pick_place"], rng)
-    from models.planar_demos import generate_planar_demos
+        try:
+            return generate_franka_demos(scene, POOL_PER_ROUTE["franka_pick_place"], rng)
+        except RuntimeError as exc:
+            raise InputError(scene.source, "franka.behaviours", str(exc).splitlines()[0]) from None
+    from models.planar_demos import check_demos_table, generate_planar_demos
 
+    check_demos_table(scene)
     per_route = POOL_PER_ROUTE.get(task or scene.name, 1)
     return generate_planar_demos(scene, per_route, rng)
 
 
+def colliding_note(scene: Scene, pool: DemoSet) -> str | None:
+    """A note if every demonstration collides with the scene (point robots), else None.
+
+    The scene's own collision check (``models.point_world``, the robot's radius), stopping
+    at the first demonstration that is free. Not done for the Franka: its check needs each
+    demonstration's inverse kinematics, seconds per path.
+    """
+    if "franka" in scene.extra or not scene.obstacles:
+        return None
+    from models.point_world import PointWorld
+
+    world = PointWorld(scene)
+    hits: dict[str, int] = {}
+    for demo in pool.demos:
+        check = world.check_path(demo.t, demo.x)
+        if not check.collided:
+            return None
+        hits[str(check.obstacle)] = hits.get(str(check.obstacle), 0) + 1
+    name = max(hits, key=hits.__getitem__)
+    return (f"every one of the {len(pool)} demonstrations of {pool.source} collides with the scene {scene.source} "
+            f"({hits[name]} with the obstacle {name!r}); the policy learns them as they are")
+
+
 def load_task(task: str | None, scene_file: str | None, demos_file: str | None, seed: int) -> tuple[Scene, DemoSet, str]:
-    """Resolve ``--task``/``--scene``/``--demos`` to a scene, a demonstration pool and a name."""
+    """Resolve ``--task``/``--scene``/``--demos`` to a scene, a demonstration pool and a name.
+
+    Everything a scene's content can get wrong is found here, before a command writes
+    anything (each an ``InputError`` naming the scene file and the field): the ``[policy]``
+    table, the ``[franka]`` table with its obstacles' names and the reach of its start and
+    goal, and what the bundled generator cannot draw from (:func:`bundled_pool`). With
+    ``--demos``, demonstrations that all collide with a point scene give one note on
+    stderr (:func:`colliding_note`).
+    """
     if (task is None) == (scene_file is None):
         raise InputError("--task/--scene", None, "give exactly one of --task NAME or --scene FILE")
     scene = load_scene(task_scene_path(task) if task else scene_file)
@@ -96,14 +138,18 @@ def load_task(task: str | None, scene_file: str | None, demos_file: str | None, 
     scene_policy_config(scene)
     if "franka" in scene.extra:
         require("franka", f"the Franka task {task or scene_file}")
-        from models.franka_task import franka_task
+        from models.franka_task import check_reachable, franka_task
 
-        franka_task(scene)
+        check_reachable(scene, franka_task(scene))
     if demos_file is not None:
         pool = load_demos(demos_file, n_dims=scene.dim)
     else:
         pool = bundled_pool(scene, task, seed)
     check_units(scene, pool)
+    if demos_file is not None:
+        note = colliding_note(scene, pool)
+        if note is not None:
+            print(f"negfb: note: {note}", file=sys.stderr)
     return scene, pool, task or scene.name
 
 
