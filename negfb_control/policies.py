@@ -178,12 +178,12 @@ class PolicyConfig:
             ("tlfsd_push", self.tlfsd_push >= 0, "tlfsd_push must be non-negative"),
             ("tlfsd_components", self.tlfsd_components >= 1, "tlfsd_components must be at least 1"),
             ("tlfsd_bound", 0 < self.tlfsd_bound < 1, "tlfsd_bound must be in (0, 1): the push stays below the pull"),
-            ("max_iter", self.max_iter >= 1, "max_iter must be at least 1 (EM iterations)"),
-            ("reg_covar", self.reg_covar >= 0, "reg_covar must be non-negative (EM's covariance regularisation)"),
+            ("max_iter", self.max_iter >= 1, f"max_iter must be at least 1 (EM iterations), got {self.max_iter}"),
+            ("reg_covar", self.reg_covar >= 0, f"reg_covar must be non-negative (EM's covariance regularisation), got {self.reg_covar}"),
         ]
         for name, ok, message in checks:
             if not ok:
-                raise SettingError(name, f"{message}, got {getattr(self, name)!r}")
+                raise SettingError(name, message)
 
     def cells_for(self, n_dims: int) -> int:
         """Cells per axis of the density grid in ``n_dims`` dimensions.
