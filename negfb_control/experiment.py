@@ -44,14 +44,21 @@ A fresh run refuses a folder that holds any of these (or ``recordings/``), namin
 found. ``resume`` continues the run only if ``config.json`` holds the same settings and
 hashes (it names each field that differs; a folder written before runs recorded their
 identity is refused as such), and only if every state file carries this run's identity
-and its own trial number; it then rewrites ``cycles.jsonl`` from the states. Every input
-is checked before the first file is written.
+and its own trial number. The states are the truth: it rebuilds ``cycles.jsonl``,
+``results.json`` and ``timings.json`` from them (a ``results.json`` that disagreed is named
+in a note; a finished run whose states are missing or incomplete is refused). Every input
+is checked before the first file is written: the run's size (:data:`MAX_TRIALS`,
+:data:`MAX_CYCLES`, :data:`MAX_CYCLE_RECORDS`), the folder's layout (each path the run
+writes a file or a folder as the run keeps it, or absent), the states, the scheduler's
+address and that a scheduler answers there.
 """
 
 from __future__ import annotations
 
 import functools
 import json
+import re
+import sys
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -81,7 +88,8 @@ from negfb_control.stats import wilson_interval
 
 __all__ = ["ExperimentConfig", "draw_demos", "trial_draw", "run_trial", "run_experiment", "summarise",
            "format_table", "MakePolicy", "RUN_FILES", "IDENTITY_FIELDS", "run_sha256", "check_same_run",
-           "balance_note", "TrialState", "load_trial", "PATH_KEY"]
+           "balance_note", "TrialState", "load_trial", "PATH_KEY", "MAX_TRIALS", "MAX_CYCLES",
+           "MAX_CYCLE_RECORDS", "SCHEDULER_TIMEOUT_S", "check_scheduler_address", "check_run_size"]
 
 #: What a run writes into its folder; a fresh run refuses a folder holding any of them.
 #: (``negfb feedback`` adds its plots, ``success.png`` and ``trial.png``, once the run has finished.)
@@ -89,12 +97,39 @@ RUN_FILES: tuple[str, ...] = ("config.json", "results.json", "timings.json", "cy
                               "success.png", "success.svg", "trial.png")
 #: The name of cycle K's generated path in a trial's state file (its phases: the name + ``"_phase"``).
 PATH_KEY = "cycle_{cycle}"
+#: The largest run a config may ask for, checked in :class:`ExperimentConfig` before anything is
+#: allocated or written. A cycle record is about 0.5 KB in ``cycles.jsonl`` and a few KB as the
+#: Python dict that :func:`summarise` holds, and a cycle takes 0.05 to 1 s; so
+#: :data:`MAX_CYCLE_RECORDS` (trials x (cycles + 1)) bounds a run to about 0.5 GB of log, a few GB
+#: of memory and a day or more of one core, some 2,000 times the paper's 100 trials x 6 cycles.
+#: :data:`MAX_TRIALS` bounds the state files of one folder; :data:`MAX_CYCLES` a state file's
+#: header, which holds every cycle's record and path (the paper runs 5 cycles, 10 at most).
+MAX_TRIALS = 100_000
+MAX_CYCLES = 1_000
+MAX_CYCLE_RECORDS = 1_000_000
 #: The content hashes in ``config.json`` (absent from runs written before they were recorded).
 IDENTITY_FIELDS: tuple[str, ...] = ("scene_sha256", "demos_sha256")
 
 #: Fits a trial's learner to its demonstrations with its seed (default: :func:`build_policy` of the
 #: run's method); a baseline passes ``functools.partial(negfb_control.baselines.fit_baseline, name, ...)``.
 MakePolicy = Callable[[DemoSet, PolicyConfig, int], Learner]
+
+
+def check_run_size(trials: int, cycles: int) -> None:
+    """Refuse a run larger than :data:`MAX_TRIALS`, :data:`MAX_CYCLES` or :data:`MAX_CYCLE_RECORDS`.
+
+    Raises a ``SettingError`` naming ``trials`` or ``cycles`` (the command line names the
+    option); :class:`ExperimentConfig` calls it, and the commands call it before loading
+    anything.
+    """
+    if trials > MAX_TRIALS:
+        raise SettingError("trials", f"trials must be at most {MAX_TRIALS:,} (experiment.MAX_TRIALS), got {trials:,}")
+    if cycles > MAX_CYCLES:
+        raise SettingError("cycles", f"cycles must be at most {MAX_CYCLES:,} (experiment.MAX_CYCLES), got {cycles:,}")
+    if trials * (cycles + 1) > MAX_CYCLE_RECORDS:
+        raise SettingError("trials", f"trials x (cycles + 1) = {trials:,} x {cycles + 1:,} = {trials * (cycles + 1):,} "
+                           f"cycle records, over the {MAX_CYCLE_RECORDS:,} a run may hold "
+                           "(experiment.MAX_CYCLE_RECORDS); use fewer trials or cycles")
 
 
 @dataclass(frozen=True)
@@ -111,6 +146,8 @@ class ExperimentConfig:
 
     ``method`` is one of the policies' :data:`negfb_control.policies.METHODS` or a baseline
     of :data:`negfb_control.baselines.BASELINES` (a positive-only model of another package).
+    ``trials``, ``cycles`` and trials x (cycles + 1) are bounded by :data:`MAX_TRIALS`,
+    :data:`MAX_CYCLES` and :data:`MAX_CYCLE_RECORDS` (a ``SettingError`` naming the field).
     """
 
     method: str = "poe"
@@ -131,11 +168,17 @@ class ExperimentConfig:
     def __post_init__(self) -> None:
         if self.method not in LEARNERS:
             raise ValueError(f"method must be one of {', '.join(LEARNERS)}, got {self.method!r}")
+        for name in ("n_demos", "trials", "cycles"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | np.integer):
+                raise SettingError(name, f"{name} must be a whole number, got {value!r}")
         for name in ("n_demos", "trials"):
             if getattr(self, name) < 1:
                 raise SettingError(name, f"{name} must be at least 1")
         if self.cycles < 0:
             raise SettingError("cycles", "cycles must be non-negative")
+        # run sizes bounded here, before a state name, a progress bar or a record is allocated
+        check_run_size(self.trials, self.cycles)
         if self.generator == "sample" and self.sample is None:
             object.__setattr__(self, "sample", SampleConfig())
         elif self.generator != "sample" and self.sample is not None:
@@ -471,16 +514,22 @@ def run_experiment(config: ExperimentConfig, pool: DemoSet, make_generator: Call
                    make_executor: Callable[[], Executor], out: Path | None = None, resume: bool = False,
                    n_jobs: int = 1, progress: Callable[[int], None] | None = None,
                    scheduler: str | None = None, make_policy: MakePolicy | None = None,
-                   scene: Scene | None = None) -> dict[str, Any]:
+                   scene: Scene | None = None, notes: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Run every trial and write the results.
 
     Trials run in this process (``n_jobs`` = 1), in joblib worker processes on the local host
-    (``n_jobs`` > 1, or -1 for one per CPU; never more than there are trials), or on a Dask
-    distributed cluster when ``scheduler`` is its address (``tcp://host:8786``); the workers
-    must see ``out`` (a shared file system). Every trial is seeded by its index, so all three
-    give the same results. Every file it writes is confined to ``out``
-    (:func:`negfb_control.io.output_root`), and none is written before every input has been
-    checked (the folder, the states to resume, the pool's size, the scheduler).
+    (``n_jobs`` > 1, or -1 for one per CPU; never more than there are trials to run; each
+    worker ends itself when this process dies, even by ``kill -9``: :data:`_WATCH_PARENT`), or on a Dask
+    distributed cluster when ``scheduler`` is its address (``tcp://host:8786``,
+    :func:`check_scheduler_address`); the workers must see ``out`` (a shared file system).
+    Every trial is seeded by its index, so all three give the same results. Every file it
+    writes is confined to ``out`` (:func:`negfb_control.io.output_root`), and none is
+    written before every input has been checked (the run's size, the folder's layout, the
+    states to resume, the pool's size, the scheduler).
+
+    On ``resume`` the trial states are the truth: ``cycles.jsonl``, ``results.json`` and
+    ``timings.json`` are rebuilt from them (a finished run's states must all be there and
+    complete), and a ``results.json`` that disagreed is named in one note.
 
     Parameters
     ----------
@@ -503,6 +552,8 @@ def run_experiment(config: ExperimentConfig, pool: DemoSet, make_generator: Call
         Fits a trial's learner (default: ``build_policy`` of ``config.method``).
     scene
         The task's scene, hashed into the run's identity (``None``: ``config.scene_sha256`` as given).
+    notes
+        Called with each one-line note (a rewritten ``results.json``); default: a line on stderr.
 
     Returns
     -------
@@ -511,7 +562,7 @@ def run_experiment(config: ExperimentConfig, pool: DemoSet, make_generator: Call
     """
     with output_root(out):
         return _run_experiment(config.identified(pool, scene), pool, make_generator, make_executor, out, resume,
-                               n_jobs, progress, scheduler, make_policy)
+                               n_jobs, progress, scheduler, make_policy, notes)
 
 
 def _n_workers(n_jobs: int, trials: int) -> int:
@@ -524,37 +575,117 @@ def _n_workers(n_jobs: int, trials: int) -> int:
     return min(n_jobs, trials)
 
 
+def _stderr_note(message: str) -> None:
+    print(f"note: {message}", file=sys.stderr)
+
+
 def _run_experiment(config: ExperimentConfig, pool: DemoSet, make_generator: Callable[[], Generator],
                     make_executor: Callable[[], Executor], out: Path | None, resume: bool, n_jobs: int,
                     progress: Callable[[int], None] | None, scheduler: str | None,
-                    make_policy: MakePolicy | None) -> dict[str, Any]:
+                    make_policy: MakePolicy | None, notes: Callable[[str], None] | None) -> dict[str, Any]:
     # every check first: nothing is written until all of them pass
     if config.n_demos > len(pool):
         raise InputError(pool.source, None, f"holds {len(pool)} demonstrations, fewer than the {config.n_demos} "
                          "each trial draws (n_demos)")
     n_workers = _n_workers(n_jobs, config.trials)
-    log = None
+    if scheduler is not None:
+        scheduler = check_scheduler_address(scheduler)
+    done: dict[int, list[dict[str, Any]]] = {}  # each resumed trial's records, from its state
     if out is not None:
         out = Path(out)
-        log = _check_resume(out, config) if resume else _check_fresh(out)
+        if resume:
+            _check_layout(out)
+            done = _check_resume(out, config)
+        else:
+            _check_fresh(out)
+            _check_layout(out)
     client = _dask_client(scheduler) if scheduler is not None else None
+    per_trial = dict(done)
     try:
         if out is not None:
-            _start_folder(out, config, log)
-        if n_workers == 1 and client is None:
-            per_trial = [run_trial(i, config, pool, make_generator, make_executor, out, progress, make_policy)
-                         for i in range(config.trials)]
-        else:
-            per_trial = _run_parallel(config, pool, make_generator, make_executor, out, n_workers, progress,
-                                      client is not None, make_policy)
+            _start_folder(out, config, done if resume else None)
+        todo = [i for i in range(config.trials) if len(done.get(i, ())) < config.cycles + 1]
+        if progress is not None and len(todo) < config.trials:
+            progress(sum(len(recs) for i, recs in done.items() if i not in todo))
+        if client is None and min(n_workers, len(todo)) <= 1:
+            for i in todo:
+                per_trial[i] = run_trial(i, config, pool, make_generator, make_executor, out, progress, make_policy)
+        elif todo:
+            per_trial.update(zip(todo, _run_parallel(config, todo, pool, make_generator, make_executor, out,
+                                                     min(n_workers, len(todo)), progress, client is not None,
+                                                     make_policy), strict=True))
     finally:
         if client is not None:
             client.close()
-    results = summarise(config, per_trial)
+    ordered = [per_trial[i] for i in range(config.trials)]
+    results = summarise(config, ordered)
     if out is not None:
+        if resume:
+            note = _rebuilt_note(out / "results.json", results)
+            if note is not None:
+                (notes or _stderr_note)(note)
         atomic_write_json(out / "results.json", results)
-        atomic_write_json(out / "timings.json", _timings(per_trial))
+        atomic_write_json(out / "timings.json", _timings(ordered))
     return results
+
+
+def _rebuilt_note(path: Path, results: dict[str, Any]) -> str | None:
+    """What to say when the ``results.json`` found on resuming is not the one rebuilt from the states."""
+    if not path.exists():
+        return None
+    try:
+        old = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError):
+        return f"{path}: not readable JSON; rewritten from the trial states"
+    new = json.loads(json.dumps(to_jsonable(results)))
+    if old == new:
+        return None
+    if not isinstance(old, dict):
+        return f"{path}: held a {type(old).__name__}, not the run's results; rewritten from the trial states"
+    differ = sorted(k for k in set(old) | set(new) if old.get(k, "absent") != new.get(k, "absent"))
+    shown = ", ".join(differ[:4]) + (f" and {len(differ) - 4} more" if len(differ) > 4 else "")
+    return f"{path}: {shown} disagreed with the trial states; rewritten from them"
+
+
+#: The paths of :data:`RUN_FILES` that are folders; every other one is a file.
+_RUN_FOLDERS = ("state", "recordings")
+
+
+def _is_tmp(path: Path) -> bool:
+    """A temporary file of an atomic write (``.NAME.XXXX.tmp``), left behind if a kill interrupted it."""
+    return path.name.startswith(".") and path.name.endswith(".tmp")
+
+
+def _check_layout(out: Path) -> None:
+    """Refuse a folder where a path the run writes is of another kind than the run's.
+
+    Each file must be a regular file or absent, ``state/`` and ``recordings/`` folders or
+    absent, and each trial state and leftover temporary file a file. Checked before anything is written or truncated, so that a run never stops half-way (a
+    ``state`` file that no trial can be saved under, a ``results.json`` folder that the
+    finished run cannot be written to) and a refused folder is left as it was.
+    """
+    if (out.exists() or out.is_symlink()) and not out.is_dir():
+        raise InputError(out, None, "is a file, not a run folder")
+    if not out.is_dir():
+        return
+    for name in RUN_FILES:
+        path = out / name
+        if name in _RUN_FOLDERS:
+            if path.is_symlink() and not path.exists():
+                raise InputError(path, None, "is a link to nothing, where the run keeps a folder; remove it "
+                                 "or choose another --out")
+            if path.exists() and not path.is_dir():
+                raise InputError(path, None, "is a file, where the run keeps a folder; move it away or "
+                                 "choose another --out")
+        elif path.exists() and not path.is_file():
+            raise InputError(path, None, f"is {'a folder' if path.is_dir() else 'not a regular file'}, where the "
+                             "run writes a file; move it away or choose another --out")
+    state = out / "state"
+    entries = list(out.iterdir()) + (list(state.iterdir()) if state.is_dir() else [])
+    for path in entries:
+        if (_is_tmp(path) or path.parent == state) and path.exists() and not path.is_file():
+            raise InputError(path, None, "is a folder, where the run keeps a file (a trial's state or a "
+                             "temporary one); move it away or choose another --out")
 
 
 def _check_fresh(out: Path) -> None:
@@ -569,76 +700,235 @@ def _check_fresh(out: Path) -> None:
                          "be neither resumed nor replaced; choose another --out or remove them")
 
 
-def _check_resume(out: Path, config: ExperimentConfig) -> list[str]:
-    """Check the run in ``out`` is this one and its states are its own; returns the log they hold.
+def _trial_of(name: str, trials: int) -> int | None:
+    """The trial whose state file is called ``name`` (``trial_NNNNN.npz``), or None if no trial of the run's."""
+    digits = name.removeprefix("trial_").removesuffix(".npz")
+    if not (digits.isascii() and digits.isdigit()) or len(digits) > len(str(MAX_TRIALS)) + 1:
+        return None
+    trial = int(digits)
+    return trial if trial < trials and name == f"trial_{trial:05d}.npz" else None
 
-    Returns the lines of ``cycles.jsonl`` rebuilt from the trial states: exactly their
-    records, nothing lost or doubled.
+
+def _check_resume(out: Path, config: ExperimentConfig) -> dict[int, list[dict[str, Any]]]:
+    """Check the run in ``out`` is this one and its states are its own; returns each state's records.
+
+    The states are the truth that ``cycles.jsonl`` and ``results.json`` are rebuilt from. A
+    folder holding ``results.json`` says the run finished, so every trial's state must be
+    there, complete: otherwise the results cannot be rebuilt, and the run is refused.
     """
     saved = out / "config.json"
     if not saved.is_file():
         raise InputError(out, None, "nothing to resume: no config.json in this folder")
     check_same_run(read_json(saved, "the run's settings"), config, saved)
     run_id = run_sha256(config)
-    states = {_state_path(out, trial).name: trial for trial in range(config.trials)}
+    n_cycles = config.cycles + 1
     records: dict[int, list[dict[str, Any]]] = {}
     if (out / "state").is_dir():
         for path in sorted((out / "state").iterdir()):
-            if path.name.startswith(".") and path.name.endswith(".tmp"):
+            if _is_tmp(path):
                 continue  # a write a kill interrupted: removed when the run starts
-            if path.name not in states:
+            trial = _trial_of(path.name, config.trials)
+            if trial is None:
                 raise InputError(path, None, f"is not the state of a trial of this run (trial_00000.npz to "
                                  f"{_state_path(out, config.trials - 1).name})")
-            records[states[path.name]] = _load_state(path, states[path.name], run_id).records
-    return [json.dumps(r, sort_keys=True) for trial in sorted(records) for r in records[trial]]
+            records[trial] = _load_state(path, trial, run_id).records
+            if len(records[trial]) > n_cycles:
+                raise InputError(path, "records", f"holds {len(records[trial])} cycles, more than the run's "
+                                 f"{n_cycles} (cycles 0 to {config.cycles})")
+    if (out / "results.json").exists():
+        for trial in range(config.trials):
+            if len(records.get(trial, ())) < n_cycles:
+                what = ("is missing" if trial not in records else
+                        f"holds {len(records[trial])} of the run's {n_cycles} cycles")
+                raise InputError(_state_path(out, trial), None, f"{what}, but results.json says the run finished: "
+                                 "its results cannot be rebuilt from the trial states; remove results.json to run "
+                                 "the missing cycles")
+    return records
 
 
-def _start_folder(out: Path, config: ExperimentConfig, log: list[str] | None) -> None:
-    """Write a fresh run's ``config.json`` (``log`` None), or a resumed run's rebuilt ``cycles.jsonl``.
+def _start_folder(out: Path, config: ExperimentConfig, records: dict[int, list[dict[str, Any]]] | None) -> None:
+    """Write a fresh run's ``config.json`` (``records`` None), or a resumed run's ``cycles.jsonl``.
 
-    Also remove the temporary files that a kill left behind mid-write.
+    The log is rebuilt from the states' ``records``: exactly their records, nothing lost or doubled.
+
+    Also remove the temporary files that a kill left behind mid-write (checked to be files).
     """
-    if log is None:
+    if records is None:
         stale = [p for name in RUN_FILES for p in out.glob(f".{name}.*.tmp")]
     else:
         stale = list(out.glob(".*.tmp")) + list((out / "state").glob(".*.tmp"))
     for path in stale:
         path.unlink(missing_ok=True)
-    if log is None:
+    if records is None:
         out.mkdir(parents=True, exist_ok=True)
         atomic_write_json(out / "config.json", config.to_json())
     else:
+        log = [json.dumps(r, sort_keys=True) for trial in sorted(records) for r in records[trial]]
         atomic_write_text(out / "cycles.jsonl", "".join(line + "\n" for line in log))
 
 
-def _dask_client(scheduler: str) -> Any:
-    """A client of the Dask scheduler at ``scheduler`` (joblib's dask backend uses it)."""
+#: Seconds to reach a Dask scheduler and hear it answer, before ``--scheduler`` is refused.
+SCHEDULER_TIMEOUT_S = 10.0
+_HOST_NAME = re.compile(r"[A-Za-z0-9]([A-Za-z0-9-]*[A-Za-z0-9])?(\.[A-Za-z0-9]([A-Za-z0-9-]*[A-Za-z0-9])?)*\.?")
+
+
+def _shown(text: str) -> str:
+    return repr(text if len(text) <= 80 else text[:77] + "...")
+
+
+def check_scheduler_address(address: str) -> str:
+    """A Dask scheduler's address as ``tcp://host:port``, from ``tcp://host:port`` or ``host:port``.
+
+    The host is a name, an IPv4 address or a bracketed IPv6 one (``[::1]``), the port a
+    number in 1..65535; nothing else (no other protocol, path or spaces). Anything else is
+    an ``InputError`` naming ``--scheduler``, before anything runs.
+    """
+    import ipaddress
+
+    if not isinstance(address, str):
+        raise InputError("--scheduler", None, f"must be an address tcp://host:port, got {type(address).__name__}")
+    bad = f"{_shown(address)} is not a Dask scheduler address: give tcp://host:port or host:port"
+    rest = address.removeprefix("tcp://")
+    if "://" in rest:
+        raise InputError("--scheduler", None, f"{_shown(address)}: only tcp:// scheduler addresses are supported "
+                         "(tcp://host:port or host:port)")
+    host, colon, port = rest.rpartition(":")
+    if not colon or not host or not (port.isascii() and port.isdigit()) or len(port) > 5:
+        raise InputError("--scheduler", None, bad)
+    if not 1 <= int(port) <= 65535:
+        raise InputError("--scheduler", None, f"{_shown(address)}: the port must be in 1..65535, got {int(port)}")
+    if host.startswith("[") and host.endswith("]"):
+        try:
+            ipaddress.IPv6Address(host[1:-1])
+        except ValueError:
+            raise InputError("--scheduler", None, bad) from None
+    elif len(host) > 253 or not _HOST_NAME.fullmatch(host):
+        raise InputError("--scheduler", None, bad)
+    return f"tcp://{host}:{int(port)}"
+
+
+def _unreachable(address: str, why: str) -> InputError:
+    return InputError("--scheduler", None, f"cannot reach the Dask scheduler at {address} ({why})")
+
+
+def _probe_scheduler(address: str, timeout: float) -> None:
+    """Refuse unless a Dask scheduler answers at ``address`` within ``timeout`` seconds.
+
+    ``distributed.Client``'s own timeout covers the connection, not the handshake: a server
+    that accepts the connection and never answers (an HTTP server, say) hangs it for good.
+    So first a plain TCP connection (a refused or unknown address fails at once), then
+    Dask's ``identity`` call under a hard deadline, in a thread of its own (so that it also
+    works where the caller's thread runs an event loop).
+    """
+    import asyncio
+    import socket
+    import threading
+
+    from distributed.comm import connect
+
+    host, port = address.removeprefix("tcp://").rsplit(":", 1)
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+    except OSError as exc:
+        raise _unreachable(address, exc.strerror or type(exc).__name__) from None
+
+    async def identity() -> Any:
+        comm = await connect(address, timeout=timeout)
+        try:
+            await comm.write({"op": "identity", "reply": True})
+            return await comm.read()
+        finally:
+            comm.abort()
+
+    answer: dict[str, Any] = {}
+
+    def ask() -> None:
+        try:
+            answer["reply"] = asyncio.run(asyncio.wait_for(identity(), timeout))
+        except BaseException as exc:  # noqa: BLE001 - every failure becomes one line below
+            answer["error"] = exc
+
+    thread = threading.Thread(target=ask, name="negfb-scheduler-probe", daemon=True)
+    thread.start()
+    thread.join(timeout + 5.0)
+    if thread.is_alive() or isinstance(answer.get("error"), TimeoutError):
+        raise _unreachable(address, f"nothing answered as a Dask scheduler within {timeout:g} s")
+    if "error" in answer:
+        exc = answer["error"]
+        raise _unreachable(address, f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"[:200])
+    reply = answer.get("reply")
+    if not isinstance(reply, dict) or reply.get("type") != "Scheduler":
+        raise _unreachable(address, "what answered is not a Dask scheduler")
+
+
+def _dask_client(scheduler: str, timeout: float = SCHEDULER_TIMEOUT_S) -> Any:
+    """A client of the Dask scheduler at ``scheduler`` (joblib's dask backend uses it), within ``timeout``."""
     require("cluster", "--scheduler")
     from distributed import Client
 
+    _probe_scheduler(scheduler, timeout)
     try:
-        return Client(scheduler, timeout=10)
-    except OSError as exc:
-        raise InputError("--scheduler", None, f"cannot reach the Dask scheduler at {scheduler} ({exc})") from None
+        return Client(scheduler, timeout=timeout)
+    except Exception as exc:  # noqa: BLE001 - a failure to connect, whatever distributed raises, is one line
+        raise _unreachable(scheduler, f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"[:200]) \
+            from None
 
 
-def _run_parallel(config: ExperimentConfig, pool: DemoSet, make_generator: Callable[[], Generator],
+#: Seconds between a worker's looks at its parent (:data:`_WATCH_PARENT`).
+WATCH_PARENT_S = 0.2
+#: What each local worker process runs first (loky's initializer): end the worker once the
+#: process that started it (``{parent}``) has died. A loky worker outlives its parent when that
+#: is killed with SIGKILL (no clean-up runs), holding a core and the pipes its resource
+#: tracker waits on. Once the parent dies the worker is handed to another process (init or a
+#: subreaper), so ``os.getppid()`` changes: checked at once (the parent may have died while the
+#: worker started) and then every :data:`WATCH_PARENT_S` s by a daemon thread. It is code for
+#: the built-in ``exec``, not a function of this package, so that the worker runs it before it
+#: imports numpy and this package (20 s on a loaded machine), not after. Not
+#: ``prctl(PR_SET_PDEATHSIG)``: that fires when the *thread* that started the worker ends, and
+#: loky starts workers from whichever thread submits or resizes (its manager thread, a
+#: caller's short-lived thread), so it would kill live workers of a live run.
+_WATCH_PARENT = """
+import os, threading, time
+if os.getppid() != {parent}:
+    os._exit(1)
+def watch():
+    while True:
+        time.sleep({every})
+        if os.getppid() != {parent}:
+            os._exit(1)
+threading.Thread(target=watch, name="negfb-parent-watch", daemon=True).start()
+"""
+
+
+def _worker_initializer() -> dict[str, Any]:
+    """The loky options that make each local worker die with this process (:data:`_WATCH_PARENT`)."""
+    import os
+
+    return {"initializer": exec, "initargs": (_WATCH_PARENT.format(parent=os.getpid(), every=WATCH_PARENT_S), {})}
+
+
+def _run_parallel(config: ExperimentConfig, trials: list[int], pool: DemoSet, make_generator: Callable[[], Generator],
                   make_executor: Callable[[], Executor], out: Path | None, n_workers: int,
                   progress: Callable[[int], None] | None, on_dask: bool,
                   make_policy: MakePolicy | None) -> list[list[dict[str, Any]]]:
     import contextlib
 
     from joblib import Parallel, delayed, parallel_config
+    from joblib._parallel_backends import LokyBackend
+    from joblib.parallel import get_active_backend
 
     context: contextlib.AbstractContextManager = contextlib.nullcontext()
+    backend_args: dict[str, Any] = {}
     if on_dask:
         context = parallel_config(backend="dask")
         n_workers = -1  # the cluster's workers
+    elif isinstance(get_active_backend()[0], LokyBackend):  # joblib's default: local worker processes
+        backend_args = _worker_initializer()
     jobs = (delayed(run_trial)(i, config, pool, make_generator, make_executor, out, None, make_policy)
-            for i in range(config.trials))
+            for i in trials)
     per_trial = []
     with context:
-        for recs in Parallel(n_jobs=n_workers, return_as="generator")(jobs):
+        for recs in Parallel(n_jobs=n_workers, return_as="generator", **backend_args)(jobs):
             per_trial.append(recs)
             if progress is not None:
                 progress(len(recs))

@@ -267,6 +267,13 @@ def _cmd(args: argparse.Namespace) -> int:
     if args.n_scenes < 1 or args.trials < 1 or args.cycles < 0 or args.demos_per_behaviour < 1:
         raise InputError("options", None, "--n-scenes, --trials and --demos-per-behaviour must be at least 1, "
                          "--cycles non-negative")
+    from negfb_control.experiment import check_run_size
+    from negfb_control.policies import SettingError
+
+    try:  # each scene's run, bounded before any scene is generated
+        check_run_size(args.trials, args.cycles)
+    except SettingError as exc:
+        raise InputError(f"--{exc.setting}", None, str(exc)) from None
     jobs = jobs_from_args(args)
     try:
         seeds = family_seeds(args.family, args.n_scenes)

@@ -44,7 +44,7 @@ from negfb_control.errors import InputError
 from negfb_control.io import read_json
 
 __all__ = ["register", "run_group", "RunFolders", "paper_section", "efficiency_section", "check_group_needs",
-           "plans_note"]
+           "check_group_layout", "plans_note"]
 
 
 class RunFolders:
@@ -56,12 +56,34 @@ class RunFolders:
     def results(self, group: str, label: str) -> dict[str, Any] | None:
         """Read the run's ``results.json``; None if it has not finished."""
         path = self.out / group / run_name(label) / "results.json"
-        return read_json(path, "a finished run's results") if path.exists() else None
+        if not path.exists():
+            return None
+        results = read_json(path, "a finished run's results")
+        rate, solved = results.get("success_rate"), results.get("solved_by")
+        for name, value in (("success_rate", rate), ("solved_by", solved)):
+            if not (isinstance(value, list) and value and all(isinstance(v, int | float) and not isinstance(v, bool)
+                                                             and 0 <= v <= 1 for v in value)):
+                raise InputError(path, name, f"is not a rate per cycle; resume group {group!r} to rebuild it from "
+                                 "the trial states")
+        if not (isinstance(results.get("n_trials"), int) and isinstance(results.get("config"), dict)
+                and len(solved) == len(rate)):
+            raise InputError(path, None, f"is not a run's results; resume group {group!r} to rebuild it from the "
+                             "trial states")
+        return results
 
     def cycles(self, group: str, label: str) -> list[dict[str, Any]]:
         """Read the run's cycle records (``cycles.jsonl``); empty if there are none."""
         path = self.out / group / run_name(label) / "cycles.jsonl"
-        return [json.loads(line) for line in path.read_text().splitlines()] if path.exists() else []
+        if not path.exists():
+            return []
+        try:
+            records = [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines()]
+        except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
+            raise InputError(path, None, f"not a log of JSON lines ({type(exc).__name__}); resume group {group!r} "
+                             "to rebuild it from the trial states") from None
+        if not all(isinstance(r, dict) for r in records):
+            raise InputError(path, None, f"holds a line that is not a cycle's record; resume group {group!r}")
+        return records
 
 
 def _run_one(group: Group, spec: RunSpec, run_dir: Path, trials: int, seed: int, cycles: int, jobs: int,
@@ -75,7 +97,7 @@ def _run_one(group: Group, spec: RunSpec, run_dir: Path, trials: int, seed: int,
         make_generator,
         scene_policy_config,
     )
-    from negfb_control.experiment import ExperimentConfig, check_same_run, run_experiment
+    from negfb_control.experiment import ExperimentConfig, run_experiment
 
     finished = run_dir / "results.json"
     if finished.exists() and not resume:
@@ -95,17 +117,16 @@ def _run_one(group: Group, spec: RunSpec, run_dir: Path, trials: int, seed: int,
     config = ExperimentConfig(method=method, n_demos=spec.n_demos, cycles=cycles, trials=trials,
                               seed=seed, task=spec.task, generator=generator, executor=spec.executor,
                               policy=policy).identified(pool, scene)
-    if finished.exists():  # reused only if it is this run (a resumed unfinished one is checked likewise)
-        results = read_json(finished, "a finished run's results")
-        check_same_run(results.get("config"), config, finished, "the finished run kept here")
-        return results
+    # a finished run is resumed like an unfinished one: checked against its config.json, and its
+    # results.json rebuilt from the trial states (never trusted as it is), with a note if it disagreed
     executor = make_executor(spec.executor, scene)
     bar = tqdm(total=trials * (cycles + 1), desc=f"{group.name}: {spec.label}", unit="cycle", disable=quiet,
                file=sys.stderr)
     try:
         return run_experiment(config, pool, make_gen or make_generator(generator, scene, None, config.starts), executor,
                               run_dir, resume=(run_dir / "config.json").exists(), n_jobs=jobs,
-                              progress=bar.update, scheduler=scheduler, make_policy=make_policy, scene=scene)
+                              progress=bar.update, scheduler=scheduler, make_policy=make_policy, scene=scene,
+                              notes=lambda note: print(f"negfb: note: {note}", file=sys.stderr))
     finally:
         bar.close()
 
@@ -290,9 +311,33 @@ def check_group_needs(groups: list[str]) -> None:
                 require("sim", what)
 
 
+def check_group_layout(out: Path, groups: list[str]) -> None:
+    """Refuse, before any run starts, a path the experiment writes that is of another kind.
+
+    ``OUT/report.md`` and each group's ``table.md`` and ``success.png`` must be files or
+    absent, ``OUT``, each group's folder and each run's folder folders or absent (a run's
+    own files are checked when it starts, :func:`negfb_control.experiment.run_experiment`);
+    else the last write of a long experiment would fail after every run had finished.
+    """
+    def refuse(path: Path, kind: str) -> None:
+        raise InputError(path, None, f"is not a {kind}, where the experiment writes one; move it away or choose "
+                         "another --out")
+
+    folders = [out] + [out / g for g in groups] + [out / g / spec.run_name for g in groups for spec in GROUPS[g].runs]
+    for folder in folders:
+        if (folder.exists() or folder.is_symlink()) and not folder.is_dir():
+            refuse(folder, "folder")
+    files = [out / "report.md"] + [out / g / name for g in groups for name in ("table.md", "success.png", "success.svg")]
+    for path in files:
+        if path.exists() and not path.is_file():
+            refuse(path, "regular file")
+
+
 def _cmd(args: argparse.Namespace) -> int:
     import time
 
+    from negfb_control.experiment import check_run_size, check_scheduler_address
+    from negfb_control.policies import SettingError
     from negfb_control.report import comparison_table
 
     groups = list(GROUPS) if args.group == "paper" else [args.group]
@@ -302,8 +347,16 @@ def _cmd(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if trials < 1 or robot_trials < 1 or args.cycles < 0:
         raise InputError("options", None, "--trials and --robot-trials must be at least 1, --cycles non-negative")
+    for option, n in (("--trials", trials), ("--robot-trials", robot_trials)):
+        try:
+            check_run_size(n, args.cycles)
+        except SettingError as exc:
+            raise InputError(option if exc.setting == "trials" else "--cycles", None, str(exc)) from None
+    if args.scheduler is not None:
+        check_scheduler_address(args.scheduler)
     jobs = jobs_from_args(args, args.scheduler)
     check_group_needs(groups)
+    check_group_layout(out, groups)
     started = time.monotonic()
     for group in groups:
         n = robot_trials if GROUPS[group].robot else trials

@@ -34,7 +34,8 @@ from negfb_control.policies import METHODS, PolicyConfig, SettingError
 from negfb_control.sampling import SampleConfig
 from negfb_control.scene import Scene
 
-__all__ = ["register", "SELECTION_CHOICES", "POLICY_OPTIONS", "BUNDLED_N_DEMOS", "n_demos_from_args"]
+__all__ = ["register", "SELECTION_CHOICES", "POLICY_OPTIONS", "BUNDLED_N_DEMOS", "n_demos_from_args",
+           "BUNDLED_TRIALS", "DEMOS_TRIALS", "trials_from_args"]
 
 #: ``--selection``: every selection but ``manual``, whose phase range a person names when
 #: judging a run (``--judge human``), not an option.
@@ -73,6 +74,19 @@ def demo_source_from_args(args: argparse.Namespace) -> DemoSource | None:
 #: ``--n-demos`` unset with a bundled task's pool (no ``--demos``): one demonstration per behaviour of
 #: the simple task, as the paper's runs draw.
 BUNDLED_N_DEMOS = 2
+
+
+#: ``--trials`` unset: the bundled tasks' trials each draw their own demonstrations; with ``--demos``
+#: (every trial learns from the whole file unless ``--n-demos`` is given) a few fitted policies and plans.
+BUNDLED_TRIALS = 100
+DEMOS_TRIALS = 5
+
+
+def trials_from_args(args: argparse.Namespace) -> int:
+    """``--trials``, or when unset :data:`DEMOS_TRIALS` with ``--demos``, else :data:`BUNDLED_TRIALS`."""
+    if args.trials is not None:
+        return args.trials
+    return DEMOS_TRIALS if args.demos is not None else BUNDLED_TRIALS
 
 
 def n_demos_from_args(args: argparse.Namespace, pool_size: int) -> int:
@@ -199,7 +213,9 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                    help=f"demonstrations per trial, drawn balanced across labels where they allow (unset: every "
                         f"demonstration given with --demos, else {BUNDLED_N_DEMOS} of the bundled task's pool)")
     g.add_argument("--cycles", type=int, default=5, metavar="C", help="feedback cycles per trial")
-    g.add_argument("--trials", type=int, default=100, metavar="T", help="independent trials")
+    g.add_argument("--trials", type=int, default=None, metavar="T",
+                   help=f"independent trials (unset: {BUNDLED_TRIALS} with a bundled task's pool, {DEMOS_TRIALS} with "
+                        "--demos, whose trials all learn from the same demonstrations when --n-demos is unset)")
     g.add_argument("--seed", type=int, default=0, help="seed of every random draw")
     g.add_argument("--generator", choices=GENERATORS, default="sample", help="how a path is drawn from the policy")
     g.add_argument("--executor", choices=EXECUTORS, default="check",
@@ -256,6 +272,8 @@ def _cmd(args: argparse.Namespace) -> int:
     from negfb_control.experiment import (
         ExperimentConfig,
         balance_note,
+        check_run_size,
+        check_scheduler_address,
         format_table,
         run_experiment,
     )
@@ -263,6 +281,14 @@ def _cmd(args: argparse.Namespace) -> int:
 
     if args.resume and args.out is None:
         raise InputError("--resume", None, "needs --out DIR, the run to continue")
+    if args.scheduler is not None:
+        check_scheduler_address(args.scheduler)
+    trials = trials_from_args(args)
+    if trials >= 1 and args.cycles >= 0:  # smaller ones are named by ExperimentConfig below
+        try:
+            check_run_size(trials, args.cycles)
+        except SettingError as exc:
+            raise InputError(f"--{exc.setting}", None, str(exc)) from None
     if args.judge == "human":
         check_stdin_open("--judge human")
     scene, pool, task = load_task(args.task, args.scene, demo_source_from_args(args), args.seed)
@@ -271,7 +297,7 @@ def _cmd(args: argparse.Namespace) -> int:
     n_demos = n_demos_from_args(args, len(pool))
     sample_config, starts = sample_config_from_args(args), starts_from_args(args)
     try:
-        config = ExperimentConfig(method=args.method, n_demos=n_demos, cycles=args.cycles, trials=args.trials,
+        config = ExperimentConfig(method=args.method, n_demos=n_demos, cycles=args.cycles, trials=trials,
                                   seed=args.seed, task=task, generator=args.generator, executor=args.executor,
                                   judge=args.judge, policy=policy_config, sample=sample_config,
                                   starts=starts)
@@ -294,11 +320,12 @@ def _cmd(args: argparse.Namespace) -> int:
                disable=args.quiet, file=sys.stderr)
     try:
         results = run_experiment(config, pool, make_gen, make_exe, out, resume=args.resume, n_jobs=jobs,
-                                 progress=bar.update, scheduler=args.scheduler, scene=scene)
+                                 progress=bar.update, scheduler=args.scheduler, scene=scene,
+                                 notes=lambda note: print(f"negfb: note: {note}", file=sys.stderr))
     finally:
         bar.close()
     print(f"{task}: method {args.method}, selection {policy_config.selection}, {n_demos} demos, "
-          f"{args.trials} trials, seed {args.seed}")
+          f"{trials} trials, seed {args.seed}")
     print(format_table(results))
     if out is not None:
         from negfb_control.report import plot_run
