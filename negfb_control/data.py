@@ -425,7 +425,12 @@ def _demo_files(spec: str) -> tuple[list[Path], bool]:
                              "expected .csv, .npz or .npy")
         return [path], False
     if path.is_dir():
-        files = sorted(p for p in path.iterdir() if p.suffix.lower() in (".csv", ".npy") and p.is_file())
+        entries = sorted(path.iterdir())
+        npz = next((p for p in entries if p.suffix.lower() == ".npz"), None)
+        if npz is not None:  # a set of demonstrations, not one: reading the others without it would drop it silently
+            raise InputError(npz, None, "an NPZ holds a set of demonstrations: give it on its own, not in a folder "
+                             "of one-demonstration files")
+        files = [p for p in entries if p.suffix.lower() in (".csv", ".npy") and p.is_file()]
         if not files:
             raise InputError(path, None, "folder holds no .csv or .npy file (one demonstration per file)")
         return files, True
@@ -604,6 +609,8 @@ def _read_header(path: Path, fh: BinaryIO, opts: _Options, one_demo: bool) -> _C
         else:
             close = difflib.get_close_matches(low, _COLUMNS, n=1, cutoff=0.5)
             hint = f"did you mean {close[0]}?" if close else f"expected {', '.join(_COLUMNS)}"
+            if re.fullmatch(r"[xyz]\s*\[.*\]", low):
+                hint = f"positions are in the scene's units and carry none here: name it {low[0]}"
             raise InputError(path, name, f"unknown column; {hint} (--ignore-columns {name} drops it)")
         if canon in col:
             first = shown[canon]

@@ -50,9 +50,9 @@ def _add_task_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--demos", metavar="PATH",
                    help="demonstrations: a CSV, NPZ or NPY file, a folder of one-demonstration CSV/NPY files, or a "
                         "quoted glob of them ('recs/*.csv'); default: the bundled generator's pool")
-    g.add_argument("--time-unit", choices=tuple(TIME_UNITS), default=None,
-                   help="unit of the demonstrations' time column (unset: the header's, as in t[ms], else s); "
-                        "it bounds the span only, times are normalised to phase")
+    g.add_argument("--time-unit", metavar="UNIT", default=None,
+                   help=f"unit of the demonstrations' time column, one of {', '.join(TIME_UNITS)} (unset: the "
+                        "header's, as in t[ms], else s); it bounds the span only, times are normalised to phase")
     g.add_argument("--label", metavar="NAME", default=None,
                    help="label every demonstration its file leaves unlabelled (a folder's files, say)")
     g.add_argument("--ignore-columns", metavar="A,B", default=None,

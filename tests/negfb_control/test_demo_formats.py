@@ -150,7 +150,8 @@ def test_capital_z_is_the_third_axis_not_dropped(tmp_path):
 
 
 @pytest.mark.parametrize(("column", "hint"), [("lable", "did you mean label?"), ("demos", "did you mean demo?"),
-                                              ("speed", "expected demo, t, time")])
+                                              ("speed", "expected demo, t, time"),
+                                              ("x[mm]", "positions are in the scene's units")])
 def test_unknown_columns_are_refused_with_the_closest_known_one(column, hint, tmp_path):
     path = _write(tmp_path / "d.csv", f"demo,t,x,y,{column}\n0,0,0,0,a\n0,1,1,1,a\n")
     message = _error(path)
@@ -226,6 +227,8 @@ def test_a_folder_name_given_twice_and_empty_folders_are_refused(tmp_path):
     assert "take1.npy: gives demonstration 'take1'" in _error(folder)
     (tmp_path / "empty").mkdir()
     assert "folder holds no .csv or .npy file" in _error(tmp_path / "empty")
+    (tmp_path / "empty" / "set.npz").write_bytes(b"")
+    assert "set.npz: an NPZ holds a set of demonstrations: give it on its own" in _error(tmp_path / "empty")
     assert "no such demonstrations file or folder" in _error(tmp_path / "nowhere")
 
 
@@ -377,6 +380,7 @@ def test_feedback_runs_on_every_form(form, pool, tmp_path, capsys):
     ([], "demo,t,x,y,speed\n0,0,0,0,1\n0,1,1,1,1\n", ["field 'speed': unknown column"]),
     (["--ignore-columns", "speed,spead"], "demo,t,x,y,speed\n0,0,0,0,1\n0,1,1,1,1\n", ["--ignore-columns", "spead"]),
     (["--label", ""], PLAIN, ["--label"]),
+    (["--time-unit", "h"], PLAIN, ["--time-unit", "unknown unit 'h'"]),
 ])
 def test_feedback_refuses_bad_demonstration_options_in_one_line(extra, file_text, names, tmp_path, capsys):
     demos = _write(tmp_path / "d.csv", file_text)
