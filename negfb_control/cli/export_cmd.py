@@ -214,7 +214,7 @@ def _check_out(out: Path, run: Path, force: bool) -> None:
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    from negfb_control.io import atomic_write_text
+    from negfb_control.io import atomic_write_text, confined
 
     run, out = Path(args.run), Path(args.out)
     data = load_run(run)
@@ -236,6 +236,8 @@ def _cmd(args: argparse.Namespace) -> int:
             writer.writerow([trial, cycle, status, str(teaches(record, source)).lower(),
                              where_summary(status, where), name])
             n_cycles += 1
+    for name in [*files, _INDEX]:  # a link planted there that leads out: refused before anything is written
+        confined(out, out / name)
     for name, text in files.items():
         atomic_write_text(out / name, text, root=out)
     atomic_write_text(out / _INDEX, index.getvalue(), root=out)

@@ -169,6 +169,7 @@ def _same_file(a: Path, b: Path) -> bool:
 def _check_out(args: argparse.Namespace) -> Path:
     """Refuse ``--out`` unless a new ``.csv`` (or ``--force``) that is none of the inputs."""
     from negfb_control.cli.checks import check_output_folder
+    from negfb_control.io import confined
 
     out = Path(args.out)
     if out.suffix.lower() != ".csv":
@@ -189,6 +190,7 @@ def _check_out(args: argparse.Namespace) -> Path:
             raise InputError("--out", None, f"{out} is the input given with {option}; write the plan elsewhere")
     if out.exists() and not args.force:
         raise InputError("--out", None, f"{out} exists; pass --force to replace it")
+    confined(out.resolve().parent if not out.is_symlink() else Path(os.path.abspath(out)).parent, out)
     return out
 
 
@@ -313,14 +315,16 @@ def _cmd(args: argparse.Namespace) -> int:
                   f"written to {out}; try another --seed, or --generator optimise", file=sys.stderr)
             return EXIT_NO_PLAN
         q, times, made = joint
-        text, timing = _franka_csv(traj.x, q, times), f"t_s 0 to {times[-1]:.3g} s, {made}"
+        # the optimiser's tool path is the forward kinematics of its joint path, IK's joint path that of the path
+        x = traj.x if len(traj.x) == len(q) else executor.world.tool_positions(q)
+        text, timing = _franka_csv(x, q, times), f"t_s 0 to {times[-1]:.3g} s, {made}"
     elif plan.times is not None:
         stamps = np.asarray(plan.times, dtype=float)
         text, timing = path_csv(traj, stamps - stamps[0]), f"t in s, 0 to {stamps[-1] - stamps[0]:.3g}"
     else:
         text, timing = path_csv(traj), "t the phase"
     outcome = executor.execute(plan) if args.check else None
-    atomic_write_text(out, text, root=out.resolve().parent)
+    atomic_write_text(out, text, root=Path(os.path.abspath(out)).parent)
     learned = f"{taught} failed path(s) learned" if failures else "no failures given"
     print(f"{out}: {task}, {traj.n_steps} samples ({timing}), {args.generator} generator, {learned}; "
           f"check: {verdict(outcome)}")

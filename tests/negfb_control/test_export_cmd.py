@@ -86,12 +86,14 @@ def test_a_trial_without_a_state_is_noted_and_left_out(run, tmp_path, capsys):
 
 @pytest.mark.parametrize("case", ["not a run", "no such folder", "inside the run", "the run itself",
                                   "holds other files", "edited config", "retyped config", "truncated config",
-                                  "foreign state"])
+                                  "foreign state", "a link leading out"])
 def test_bad_input_is_one_line_exit_2_nothing_written(case, run, tmp_path, capsys):
     source, out = run, tmp_path / "paths"
     expected = {"not a run": "config.json", "no such folder": "no such run folder", "inside the run": "--out",
                 "the run itself": "--out", "holds other files": "--force", "edited config": "run_sha256", "retyped config": "config.json",
-                "truncated config": "config.json", "foreign state": "trial_00000.npz"}[case]
+                "truncated config": "config.json", "foreign state": "trial_00000.npz",
+                "a link leading out": "resolves to"}[case]
+    force = []
     if case == "not a run":
         source = tmp_path / "plain"
         source.mkdir()
@@ -102,6 +104,12 @@ def test_bad_input_is_one_line_exit_2_nothing_written(case, run, tmp_path, capsy
         out = run / "paths"
     elif case == "the run itself":
         out = run
+    elif case == "a link leading out":
+        victim = tmp_path / "victim.csv"
+        victim.write_text("victim\n")
+        out.mkdir()
+        (out / "trial_00000_cycle_0.csv").symlink_to(victim)
+        force = ["--force"]
     elif case == "holds other files":
         out.mkdir()
         (out / "notes.txt").write_text("mine")
@@ -117,12 +125,14 @@ def test_bad_input_is_one_line_exit_2_nothing_written(case, run, tmp_path, capsy
             (source / "config.json").write_text((run / "config.json").read_text()[:50])
         else:  # trial 1's state copied over trial 0's
             shutil.copy(source / "state" / "trial_00001.npz", source / "state" / "trial_00000.npz")
-    before = {p: sorted(q.name for q in p.iterdir()) for p in (tmp_path, run)}
-    line = _one_line_error(capsys, main(["export", str(source), "--out", str(out)]))
+    before = {p: sorted(q.name for q in p.iterdir()) for p in (tmp_path, run, out) if p.is_dir()}
+    line = _one_line_error(capsys, main(["export", str(source), "--out", str(out), *force]))
     assert expected in line, line
-    assert {p: sorted(q.name for q in p.iterdir()) for p in (tmp_path, run)} == before  # nothing written
+    assert {p: sorted(q.name for q in p.iterdir()) for p in (tmp_path, run, out) if p.is_dir()} == before  # nothing written
     if case == "holds other files":
         assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
+    if case == "a link leading out":
+        assert victim.read_text() == "victim\n"
 
 
 def test_load_run_refuses_a_config_with_an_unknown_setting(run, tmp_path):

@@ -149,7 +149,8 @@ def test_no_plan_is_exit_1_one_line_nothing_written(inputs, tmp_path, capsys, mo
 
 @pytest.mark.parametrize("case", ["missing demos file", "no --demos", "out is the demos", "out exists",
                                   "out is a failure", "out inside the run", "out not csv", "trial without run",
-                                  "trial not in run", "failure with NaN", "failure missing y", "3-D failure"])
+                                  "trial not in run", "failure with NaN", "failure missing y", "3-D failure",
+                                  "out a link leading out"])
 def test_bad_input_is_one_line_exit_2_nothing_written(case, inputs, tmp_path, capsys):
     demos, run = str(inputs["demos"]), str(inputs["run"])
     out = tmp_path / "plan.csv"
@@ -158,7 +159,7 @@ def test_bad_input_is_one_line_exit_2_nothing_written(case, inputs, tmp_path, ca
     expected = {"missing demos file": "nope.csv", "out is the demos": "--out", "out exists": "--force",
                 "out is a failure": "--out", "out inside the run": "--out", "out not csv": ".csv",
                 "trial without run": "--trial", "trial not in run": "--trial", "failure with NaN": "bad.csv",
-                "failure missing y": "'y'", "3-D failure": "'z'"}
+                "failure missing y": "'y'", "3-D failure": "'z'", "out a link leading out": "resolves to"}
     if case == "missing demos file":
         argv[4] = str(tmp_path / "nope.csv")
     elif case == "no --demos":
@@ -177,6 +178,11 @@ def test_bad_input_is_one_line_exit_2_nothing_written(case, inputs, tmp_path, ca
         argv += ["--failures", run]
     elif case == "out not csv":
         argv[argv.index(str(out))] = str(tmp_path / "plan.txt")
+    elif case == "out a link leading out":
+        victim = tmp_path.parent / f"{tmp_path.name}-victim.txt"
+        victim.write_text("victim\n")
+        out.symlink_to(victim)
+        argv.append("--force")
     elif case == "trial without run":
         argv += ["--trial", "0"]
     elif case == "trial not in run":
@@ -200,6 +206,8 @@ def test_bad_input_is_one_line_exit_2_nothing_written(case, inputs, tmp_path, ca
     assert sorted(p.name for p in Path(run).iterdir()) == run_before
     if case == "out exists":
         assert out.read_text() == "mine\n"
+    if case == "out a link leading out":
+        assert victim.read_text() == "victim\n"
 
 
 def test_failure_csv_forms(tmp_path):
