@@ -171,6 +171,7 @@ def load_recording(path: str | Path) -> Recording:
         :func:`save_recording` writes), or an array :func:`check_recording` refuses.
     """
     import zipfile
+    import zlib
 
     from negfb_control.errors import InputError
 
@@ -206,12 +207,15 @@ def load_recording(path: str | Path) -> Recording:
             if meta.get("version") != RECORDING_VERSION:
                 raise InputError(path, "meta.version", f"recording version {meta.get('version')!r}, "
                                                        f"expected {RECORDING_VERSION}")
-            rec = Recording(**{k: np.asarray(z[k], dtype=float) for k in _ARRAYS}, scene=str(meta.get("scene", "")),
+            if not isinstance(meta.get("scene", ""), str):
+                raise InputError(path, "meta.scene", f"must be the scene file's path, got {meta.get('scene')!r}")
+            rec = Recording(**{k: np.asarray(z[k], dtype=float) for k in _ARRAYS}, scene=meta.get("scene", ""),
                             outcome=meta.get("outcome", {}))
     except InputError:
         raise
-    except (KeyError, OSError, EOFError, UnicodeDecodeError, ValueError, zipfile.BadZipFile) as exc:
-        raise InputError(path, None, f"not a recording ({exc})") from None
+    except (KeyError, OSError, EOFError, UnicodeDecodeError, ValueError, zipfile.BadZipFile, zlib.error,
+            NotImplementedError, RuntimeError) as exc:  # zipfile: a compression it lacks, an encrypted member
+        raise InputError(path, None, f"not a recording ({type(exc).__name__}: {exc})") from None
     check_recording(rec, path)
     return rec
 
@@ -318,7 +322,9 @@ def read_cycle_log(log: str | Path, warn: Callable[[str], None] | None = None) -
             rec = json.loads(line.decode("utf-8"))
             if not isinstance(rec, dict):
                 raise ValueError(f"a JSON {type(rec).__name__}, not an object")
-        except (ValueError, UnicodeDecodeError) as exc:
+        except (ValueError, UnicodeDecodeError, RecursionError) as exc:
+            if isinstance(exc, RecursionError):
+                exc = ValueError("JSON nested too deep")
             last = all(not rest.strip() for rest in lines[k:])
             if last and not raw.endswith(b"\n"):
                 message = f"{log}: line {k} is half-written (the run was stopped mid-write); skipped"

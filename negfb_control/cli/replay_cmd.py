@@ -101,6 +101,7 @@ def run(args: argparse.Namespace) -> int:
         if path.suffix != ".npz":
             raise InputError(path, None, "a recording is an .npz file written by the drake executor")
         rec = _load(path)
+        chosen_path = path
         failed = []
         html = Path(args.html) if args.html else path.with_suffix(".html")
         label = path.name
@@ -127,6 +128,7 @@ def run(args: argparse.Namespace) -> int:
                 raise InputError("--cycle", None, f"trial {trial} has recordings for cycles {cycles}, not {args.cycle}")
             chosen = match[0]
         rec = _load(chosen[1])
+        chosen_path = chosen[1]
         failed = [_load(p) for r, p in mine if p != chosen[1] and not r.get("success", False)]
         cycle = int(chosen[0].get("cycle", 0))
         html = Path(args.html) if args.html else path / f"replay_trial{trial}_cycle{cycle}.html"
@@ -134,10 +136,15 @@ def run(args: argparse.Namespace) -> int:
         record, run_config = chosen[0], _run_config(path)
     else:
         raise InputError(path, None, "no such run folder or recording")
+    from negfb_control.scene import load_scene
     from sims.replay import make_meshcat
 
+    if not rec.scene:
+        raise InputError(chosen_path, "meta.scene", "names no scene file")
+    scene = load_scene(rec.scene)  # before Drake starts: a missing or bad scene is an InputError naming it
     mc = make_meshcat(args.port)
-    result = replay(rec, html, failed=failed, meshcat=mc, record=record, run_config=run_config, label=label)
+    result = replay(rec, html, failed=failed, meshcat=mc, scene=scene, record=record, run_config=run_config,
+                    label=label)
     where = rec.outcome.get("where", {})
     extra = ""
     if rec.status == "collision":  # where.t is a finite number or absent (check_recording)
