@@ -15,7 +15,8 @@ then the options given). Each ``--failures`` then teaches it, in the order given
   the demonstrations' long form (with a ``demo`` column) gives one failure per ``demo``;
 - a run folder (``negfb feedback --out``): the paths of trial ``--trial`` whose outcome
   teaches (:attr:`negfb_control.interfaces.Outcome.teaches`), every cycle's, from its state
-  file (read as ``negfb export`` reads it).
+  file (read as ``negfb export`` reads it). A part of a path a person named under
+  ``--judge human`` is not kept by a run, so the whole path goes to the selection.
 
 One plan is then generated with ``--generator`` (default ``optimise`` for every scene: on
 the test family of generated scenes it succeeds as often as ``sample`` or more at every

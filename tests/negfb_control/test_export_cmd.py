@@ -151,3 +151,31 @@ def test_where_summary_names_what_failed():
     assert where_summary("execution_failed", {"reason": "IK: unreachable"}) == "IK: unreachable"
     assert where_summary("generator_failed", {"status": "Maximum_Iterations_Exceeded"}) == "Maximum_Iterations_Exceeded"
     assert where_summary("success", {}) == ""
+
+
+class _NoPath:
+    """A generator whose solver never gives a path (each cycle ``generator_failed``)."""
+
+    def generate(self, policy, rng):
+        from negfb_control.interfaces import Plan
+
+        return Plan(None, status="Maximum_Iterations_Exceeded")
+
+
+def test_a_cycle_without_a_path_has_an_index_row_and_no_file(tmp_path):
+    import functools
+
+    from negfb_control.cli.wiring import load_task, make_executor
+    from negfb_control.experiment import ExperimentConfig, run_experiment
+    from negfb_control.policies import PolicyConfig
+
+    scene, pool, _ = load_task("planar_simple", None, None, 0)
+    config = ExperimentConfig(method="poe", n_demos=2, cycles=1, trials=1, task="planar_simple",
+                              generator="optimise", policy=PolicyConfig(n_cells=24))
+    run_experiment(config, pool, functools.partial(_NoPath), make_executor("check", scene), tmp_path / "run",
+                   scene=scene)
+    assert main(["export", str(tmp_path / "run"), "--out", str(tmp_path / "paths")]) == 0
+    index = _index(tmp_path / "paths")
+    assert [(r["status"], r["teaches"], r["where"], r["file"]) for r in index] == \
+        [("generator_failed", "false", "Maximum_Iterations_Exceeded", "")] * 2
+    assert [p.name for p in (tmp_path / "paths").iterdir()] == ["index.csv"]
