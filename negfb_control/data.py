@@ -58,6 +58,7 @@ import io
 import itertools
 import math
 import re
+import tokenize
 import zipfile
 import zlib
 from collections.abc import Iterator, Sequence
@@ -909,6 +910,11 @@ def _read_npy(fh: BinaryIO, path: Path, name: str | None, limit: int, what: str)
     return np.frombuffer(data, dtype=dtype).reshape(shape, order="F" if fortran else "C")
 
 
+def _plain(exc: BaseException) -> str:
+    """An exception's message on one line, without object addresses (which differ run to run)."""
+    return " ".join(re.sub(r" at 0x[0-9a-fA-F]+", "", str(exc)).split())[:300]
+
+
 def _read_npy_member(archive: zipfile.ZipFile, info: zipfile.ZipInfo, path: Path, name: str) -> NDArray:
     """One ``.npy`` member, its size and header checked before anything is decompressed.
 
@@ -922,11 +928,13 @@ def _read_npy_member(archive: zipfile.ZipFile, info: zipfile.ZipInfo, path: Path
     try:
         with archive.open(info) as fh:
             return _read_npy(fh, path, name, MAX_MEMBER_BYTES, "an NPZ member")
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError, zlib.error, RuntimeError) as exc:
-        # RuntimeError: zipfile's word for a member it cannot read, encrypted or in an unknown method
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError, zlib.error, RuntimeError, SyntaxError,
+            tokenize.TokenError) as exc:
+        # RuntimeError: zipfile's word for a member it cannot read, encrypted or in an unknown method;
+        # TokenError: numpy's reader of a header whose brackets do not close
         if isinstance(exc, InputError):
             raise
-        raise InputError(path, name, f"not a readable array ({exc})") from None
+        raise InputError(path, name, f"not a readable array ({_plain(exc)})") from None
 
 
 def _load_npy(path: Path, opts: _Options, one_demo: bool) -> DemoSet:
@@ -939,10 +947,10 @@ def _load_npy(path: Path, opts: _Options, one_demo: bool) -> DemoSet:
     try:
         with open(path, "rb") as fh:
             x = _read_npy(fh, path, None, MAX_NPZ_BYTES, "an .npy of demonstrations")
-    except (OSError, ValueError, EOFError) as exc:
+    except (OSError, ValueError, EOFError, SyntaxError, tokenize.TokenError) as exc:
         if isinstance(exc, InputError):
             raise
-        raise InputError(path, None, f"not a readable .npy array ({exc})") from None
+        raise InputError(path, None, f"not a readable .npy array ({_plain(exc)})") from None
     if x.dtype.kind not in "fiu":
         raise InputError(path, None, f"must be numeric, got dtype {x.dtype}")
     if x.ndim not in (2, 3) or (one_demo and x.ndim != 2):
