@@ -267,3 +267,25 @@ def test_the_process_exits_2_on_a_bad_scene_config_without_announcing():
                           cwd=ROOT, capture_output=True, timeout=120, stdin=subprocess.DEVNULL)
     err = proc.stderr.decode().strip().splitlines()
     assert proc.returncode == 2 and proc.stdout == b"" and len(err) == 1 and "time_step" in err[0], proc.stderr
+
+
+@pytest.mark.slow
+def test_the_hil_executor_records_a_refused_start_as_execution_failed(scene):
+    """A start the robot refuses (here a joint 0.3 rad past its limit) ends the motion as
+    ``execution_failed`` naming the fault, and the robot stays up for the next plan."""
+    from sims.drake_executor import DrakeExecutorConfig
+    from sims.hil_executor import make_hil_executor
+
+    ex = make_hil_executor(scene, DrakeExecutorConfig(precheck=False, hold_time=0.05, settle_time=0.05))
+    try:
+        q = np.tile(GOOD_START[:7], (3, 1))
+        q[:, 3] = -0.0698 + 0.3  # panda_joint4's upper limit is -0.0698 rad
+        result = ex.simulate(q, np.array([0.0, 0.1, 0.2]))
+        assert result.status == "execution_failed" and result.fault["kind"] == "bad_start", result.fault
+        assert "panda_joint4" in result.fault["reason"]
+        pid = ex.process.pid
+        again = ex.simulate(np.tile(GOOD_START[:7], (3, 1)), np.array([0.0, 0.1, 0.2]))
+        assert again.fault is None or again.fault["kind"] not in ("bad_start", "bad_command", "bad_message")
+        assert ex.process is not None and ex.process.pid == pid
+    finally:
+        ex.close()
