@@ -182,33 +182,34 @@ def load_recording(path: str | Path) -> Recording:
             raise InputError(path, None, "not a recording (a single array, not an .npz archive)")
         with z:
             members = set(z.files)
-            for name in ("meta", *_ARRAYS):
-                if name not in members:
-                    raise InputError(path, name, "missing: not a recording written by the drake executor")
-                shape, dtype = _header(z, name, path)
-                want = (None,) if name == "meta" else _SHAPES[name]
-                if len(shape) != len(want):
-                    raise InputError(path, name, f"has shape {shape}, expected {_shape_text(name)}")
-                if name == "meta":
-                    if dtype != np.uint8 or shape[0] > MAX_META_BYTES:
-                        raise InputError(path, name, f"must be at most {MAX_META_BYTES} bytes of JSON (uint8), "
-                                                     f"got {dtype} of shape {shape}")
-                    continue
-                if dtype.kind not in "fiu":
-                    raise InputError(path, name, f"must hold real numbers, got dtype {dtype}")
-                if shape and shape[0] > MAX_SAMPLES:
-                    raise InputError(path, name, f"has {shape[0]} samples, more than the {MAX_SAMPLES} a recording holds")
+            if "meta" not in members:
+                raise InputError(path, None, "not a recording (it has no metadata, 'meta')")
+            shape, dtype = _header(z, "meta", path)
+            if dtype != np.uint8 or len(shape) != 1 or shape[0] > MAX_META_BYTES:
+                raise InputError(path, None, f"not a recording (its metadata, 'meta', must be at most {MAX_META_BYTES} "
+                                             f"bytes of JSON (uint8), got {dtype} of shape {shape})")
             try:
                 meta = json.loads(bytes(z["meta"]).decode())
             except (ValueError, RecursionError) as exc:
-                raise InputError(path, "meta", f"not JSON ({exc})") from None
+                raise InputError(path, None, f"not a recording (its metadata, 'meta', is not JSON: {exc})") from None
             if not isinstance(meta, dict) or not isinstance(meta.get("outcome", {}), dict):
-                raise InputError(path, "meta", "not a JSON object with an outcome object")
+                raise InputError(path, None, "not a recording (its metadata, 'meta', is not a JSON object with an "
+                                             "outcome object)")
             if meta.get("version") != RECORDING_VERSION:
                 raise InputError(path, "meta.version", f"recording version {meta.get('version')!r}, "
                                                        f"expected {RECORDING_VERSION}")
             if not isinstance(meta.get("scene", ""), str):
                 raise InputError(path, "meta.scene", f"must be the scene file's path, got {meta.get('scene')!r}")
+            for name in _ARRAYS:
+                if name not in members:
+                    raise InputError(path, name, "missing: not a recording written by the drake executor")
+                shape, dtype = _header(z, name, path)
+                if len(shape) != len(_SHAPES[name]):
+                    raise InputError(path, name, f"has shape {shape}, expected {_shape_text(name)}")
+                if dtype.kind not in "fiu":
+                    raise InputError(path, name, f"must hold real numbers, got dtype {dtype}")
+                if shape and shape[0] > MAX_SAMPLES:
+                    raise InputError(path, name, f"has {shape[0]} samples, more than the {MAX_SAMPLES} a recording holds")
             rec = Recording(**{k: np.asarray(z[k], dtype=float) for k in _ARRAYS}, scene=meta.get("scene", ""),
                             outcome=meta.get("outcome", {}))
     except InputError:
@@ -372,7 +373,7 @@ def find_recordings(run: str | Path, trial: int | None = None,
             if key not in rec:
                 raise ValueError(f"{log}: record {k} names a recording but has no '{key}'")
             if isinstance(rec[key], bool) or not isinstance(rec[key], int) or rec[key] < 0:
-                raise ValueError(f"{log}: record {k} has a '{key}' that is not a non-negative integer: {rec[key]!r}")
+                raise ValueError(f"{log}: record {k} has a '{key}' that is not an integer >= 0: {rec[key]!r}")
         for key in ("method", "outcome"):
             if not isinstance(rec.get(key, ""), str):
                 raise ValueError(f"{log}: record {k} has a '{key}' that is not a string: {rec[key]!r}")
