@@ -17,6 +17,7 @@ root, for instance through a symbolic link planted inside it (``out/state ->
 from __future__ import annotations
 
 import dataclasses
+import fcntl
 import json
 import os
 import tempfile
@@ -30,10 +31,15 @@ import numpy as np
 from negfb_control.errors import InputError
 
 __all__ = ["read_json", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "append_jsonl", "to_jsonable",
-           "confined", "output_root", "check_no_escaping_links", "OUTPUT_ROOT_ENV"]
+           "confined", "output_root", "check_no_escaping_links", "OUTPUT_ROOT_ENV", "run_lock", "lock_holder",
+           "LOCK_NAME", "RunLock"]
 
 #: The environment variable holding the active output folder (set by :func:`output_root`).
 OUTPUT_ROOT_ENV = "NEGFB_OUTPUT_ROOT"
+#: The advisory lock file :func:`run_lock` keeps in an output folder while a command writes there.
+LOCK_NAME = ".negfb.lock"
+#: Longest file name (bytes) given a temporary name derived from it; longer ones get a short one.
+_LONG_NAME = 255 - len("..12345678.tmp")
 
 
 def confined(root: str | Path, path: str | Path) -> Path:
@@ -97,23 +103,210 @@ def atomic_write_bytes(path: str | Path, data: bytes, root: str | Path | None = 
     """Write ``data`` to a temporary file beside ``path``, fsync it, then rename over ``path``.
 
     ``path`` must resolve inside ``root`` (default: the active :func:`output_root`, if any).
+    The temporary file is ``.NAME.XXXXXXXX.tmp``, or ``.negfb-XXXXXXXX.tmp`` when ``NAME`` is
+    too long for that. An ``OSError`` (a full disk, a folder that cannot be written) leaves
+    ``path`` as it was, no temporary file behind, and names ``path`` in its ``filename``.
     """
     path = Path(path)
     _confine(path, root)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)  # as an ordinary open() would create it, not mkstemp's 0600
+    long_name = len(os.fsencode(path.name)) > _LONG_NAME
+    with _naming(path):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=".negfb-" if long_name else f".{path.name}.", suffix=".tmp",
+                                   dir=path.parent)
+        try:
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(tmp, 0o666 & ~umask)  # as an ordinary open() would create it, not mkstemp's 0600
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(data)
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+
+
+@contextmanager
+def _naming(path: Path) -> Iterator[None]:
+    """Give an ``OSError`` raised inside the block ``path`` as its file name, if it names none.
+
+    ``os.write`` and ``os.fsync`` failing on a full disk raise ``OSError(ENOSPC)`` without a
+    file name; the command line's one-line error names the file being written.
+    """
     try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        yield
+    except OSError as exc:
+        if exc.filename is None and exc.errno is not None:
+            raise OSError(exc.errno, exc.strerror or os.strerror(exc.errno), str(path)) from None
         raise
+
+
+def lock_holder(folder: str | Path) -> str | None:
+    """Who holds the :func:`run_lock` of ``folder``: ``"pid N (command)"``, or None if nobody does.
+
+    Tested with a shared lock, taken and dropped at once; the file is not written.
+    """
+    path = Path(folder) / LOCK_NAME
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC)
+    except OSError:
+        return None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return _describe(os.pread(fd, 65536, 0))
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        return None
+    finally:
+        os.close(fd)
+
+
+def _describe(content: bytes) -> str:
+    """``"pid N (command)"`` from a lock file's content (``pid N`` line, then the command line)."""
+    lines = content.decode("utf-8", "replace").splitlines()
+    pid = lines[0].strip() if lines else "pid unknown"
+    return f"{pid} ({lines[1].strip()})" if len(lines) > 1 else pid
+
+
+class RunLock:
+    """The lock :func:`run_lock` holds; ``stale`` names the dead holder whose lock file it took over."""
+
+    def __init__(self, folder: Path, stale: str | None) -> None:
+        self.folder = folder
+        self.stale = stale
+
+
+def _other_writer(folder: Path) -> tuple[Path, str] | None:
+    """A live writer of a folder above ``folder`` or inside it: (its folder, who), or None."""
+    top = Path(os.path.abspath(folder))
+    for above in top.parents:
+        who = lock_holder(above)
+        if who is not None:
+            return above, who
+    if top.is_dir():
+        for inner, _dirs, files in os.walk(top):
+            if LOCK_NAME in files and Path(inner) != top:
+                who = lock_holder(inner)
+                if who is not None:
+                    return Path(inner), who
+    return None
+
+
+def _busy(folder: Path, where: Path, who: str) -> InputError:
+    place = "" if where == folder else f" (in {where})"
+    return InputError(folder, None, f"is being written by another negfb process{place}: {who}; wait for it to "
+                      "end or choose another --out")
+
+
+def _take(path: Path, record: bytes, tries: int = 20) -> tuple[int, bytes | None]:
+    """Open and lock ``path`` exclusively; returns (fd, what it held before, None if it was created).
+
+    Retries a moment (another process may be testing the lock with :func:`lock_holder`),
+    then raises ``InputError`` naming the holder.
+    """
+    import time
+
+    created = False
+    for attempt in range(tries):
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
+            created = True
+        except FileExistsError:
+            try:
+                fd = os.open(path, os.O_RDWR | os.O_NOFOLLOW | os.O_CLOEXEC)
+            except FileNotFoundError:  # its holder removed it meanwhile
+                continue
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            who = _describe(os.pread(fd, 65536, 0))
+            os.close(fd)
+            if attempt == tries - 1:
+                raise _busy(path.parent, path.parent, who) from None
+            time.sleep(0.025)
+            continue
+        try:
+            same = os.fstat(fd).st_ino == os.stat(path, follow_symlinks=False).st_ino
+        except FileNotFoundError:
+            same = False
+        if not same:  # locked a file its holder removed as it ended: open the new one
+            os.close(fd)
+            continue
+        before = None if created and not os.fstat(fd).st_size else os.pread(fd, 65536, 0)
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, record, 0)
+        return fd, before
+    raise InputError(path, None, "could not be locked: it keeps being replaced by another process")
+
+
+def _make_folders(folder: Path) -> list[Path]:
+    """Create ``folder`` and its missing parents; returns those created, innermost first."""
+    missing = []
+    at = Path(os.path.abspath(folder))
+    while not at.exists() and not at.is_symlink() and at != at.parent:
+        missing.append(at)
+        at = at.parent
+    folder.mkdir(parents=True, exist_ok=True)
+    return missing
+
+
+@contextmanager
+def run_lock(folder: str | Path, command: str) -> Iterator[RunLock]:
+    """Hold the advisory write lock of ``folder`` (one writer per run folder) inside the block.
+
+    ``folder`` (created if missing) gets :data:`LOCK_NAME` holding this process's pid and
+    ``command``, locked with ``fcntl.flock``. Refused with an ``InputError`` naming the
+    holder's pid and command when another process holds it, or holds the lock of a folder
+    above ``folder`` or inside it (a run inside the other's). A lock file whose holder died
+    is taken over (the kernel dropped its lock; :attr:`RunLock.stale` names it).
+
+    On leaving the block the lock file is removed, and the folders created for it if they
+    are still empty. If the block raised an ``InputError`` (refused: nothing written), the
+    folder is left byte for byte as it was: a lock file that was there gets its content back.
+    """
+    folder = Path(folder)
+    other = _other_writer(folder)
+    if other is not None:
+        raise _busy(folder, *other)
+    created = _make_folders(folder)
+    path = folder / LOCK_NAME
+    record = f"pid {os.getpid()}\n{command}\n".encode()
+    try:
+        with _naming(path):
+            fd, before = _take(path, record)
+    except BaseException:
+        _remove_empty(created)
+        raise
+    stale = _describe(before) if before else None
+    refused = False
+    try:
+        yield RunLock(folder, stale)
+    except InputError:
+        refused = True
+        raise
+    finally:
+        try:
+            if refused and before is not None:
+                os.ftruncate(fd, 0)
+                os.pwrite(fd, before, 0)
+            else:
+                path.unlink(missing_ok=True)  # while still locked: a waiting writer then opens a new file
+        except OSError:
+            pass
+        finally:
+            os.close(fd)
+            _remove_empty(created)
+
+
+def _remove_empty(folders: list[Path]) -> None:
+    for f in folders:  # innermost first
+        try:
+            f.rmdir()
+        except OSError:
+            return
 
 
 def atomic_write_text(path: str | Path, text: str, root: str | Path | None = None) -> None:
@@ -185,9 +378,10 @@ def append_jsonl(path: str | Path, record: dict[str, Any], root: str | Path | No
     """
     path = Path(path)
     _confine(path, root)
-    path.parent.mkdir(parents=True, exist_ok=True)
     line = json.dumps(to_jsonable(record), sort_keys=True) + "\n"
-    with open(path, "a", encoding="utf-8") as fh:
-        fh.write(line)
-        fh.flush()
-        os.fsync(fh.fileno())
+    with _naming(path):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "a", encoding="utf-8") as fh:
+            fh.write(line)
+            fh.flush()
+            os.fsync(fh.fileno())

@@ -14,19 +14,40 @@ SIGTERM end a command with a line saying how to resume it, exit status 130 or 14
 Commands with an output folder (:data:`OUTPUT_FOLDER_COMMANDS`) run inside
 ``negfb_control.io.output_root(--out)``: every file they write must resolve inside it, and
 a folder holding a symbolic link that leads out of it is refused before anything is written.
+They also hold ``negfb_control.io.run_lock(--out)``: one writer per run folder; a second
+command writing the same folder (or one above or inside it) is refused naming the first's
+pid and command line.
+
+An output never replaces an input or another command's run: every output-file option
+(:data:`OUTPUT_FILE_OPTIONS`) refuses a path that is one of the command's inputs or a run's
+own file, and replaces an existing file or writes inside a run's folder only with
+``--force`` (which every such command has). An empty path is refused for every option.
+
+A write that fails while a command runs (a full disk, a folder that became unwritable) ends
+as one line, ``negfb: error: PATH: REASON (errno NAME)``, with the command that resumes a
+run, exit status 2 (:data:`EXIT_WRITE_FAILED`); the trial states written before it stay
+intact. Standard output closed early (``negfb ... | head -1``) is not an error: the command
+still writes all of its files and exits 0, printing nothing more. Standard output that
+cannot be written for another reason (``> /dev/full``) is one line on stderr, exit status
+2, after the command has written its files.
 """
 
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
+import os
+import shlex
 import sys
 from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, TextIO
 
 from negfb_control.errors import InputError
 
 __all__ = ["main", "build_parser", "interrupted_message", "Terminated", "COMMAND_MODULES", "OUTPUT_FOLDER_COMMANDS",
-           "OUTPUT_FOLDER_OPTIONS", "OUTPUT_FILE_OPTIONS", "EXIT_INTERRUPTED"]
+           "OUTPUT_FOLDER_OPTIONS", "OUTPUT_FILE_OPTIONS", "EXIT_INTERRUPTED", "EXIT_WRITE_FAILED", "POSITIONAL_NAMES"]
 
 #: Modules under ``negfb_control.cli`` that each add one subcommand with ``register(sub)``,
 #: in the order ``negfb --help`` lists them.
@@ -50,6 +71,11 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     for name in COMMAND_MODULES:
         importlib.import_module(f"negfb_control.cli.{name}").register(sub)
+    for command in OUTPUT_FILE_OPTIONS:  # every command writing a named file can be told to replace it
+        p = sub.choices[command]
+        if not any(action.dest == "force" for action in p._actions):
+            p.add_argument("--force", action="store_true",
+                           help="replace an existing output file, or write one inside a run's folder")
     return parser
 
 
@@ -60,6 +86,10 @@ OUTPUT_FOLDER_OPTIONS: dict[str, tuple[str, ...]] = {"feedback": ("out",), "expe
 OUTPUT_FILE_OPTIONS: dict[str, tuple[str, ...]] = {"inspect": ("out",), "demos": ("out",), "replay": ("html",)}
 #: Exit statuses when interrupted: 128 + the signal's number, as a shell reports it.
 EXIT_INTERRUPTED = {"SIGINT": 130, "SIGTERM": 143}
+#: Exit status when a write fails while the command runs (a full disk), as for bad input.
+EXIT_WRITE_FAILED = 2
+#: How an error names each positional argument (the others are named ``--option``).
+POSITIONAL_NAMES = {"run": "RUN", "group": "GROUP"}
 
 
 class Terminated(BaseException):
@@ -70,16 +100,44 @@ def _raise_terminated(signum: int, frame: object) -> None:
     raise Terminated()
 
 
+def _name(dest: str) -> str:
+    return POSITIONAL_NAMES.get(dest, "--" + dest.replace("_", "-"))
+
+
+def _inputs(args: argparse.Namespace) -> dict[str, Path]:
+    """Every argument that names an existing file or folder other than an output: the command's inputs."""
+    outputs = {*OUTPUT_FOLDER_OPTIONS.get(args.command, ()), *OUTPUT_FILE_OPTIONS.get(args.command, ())}
+    found = {}
+    for dest, value in vars(args).items():
+        if dest in outputs or dest == "command" or not isinstance(value, str):
+            continue
+        try:
+            if Path(value).exists():
+                found[_name(dest)] = Path(value)
+        except OSError:  # a name too long to be a file: not an input
+            continue
+    return found
+
+
 def _check_args(args: argparse.Namespace) -> None:
-    from negfb_control.cli.checks import check_option_values, check_output_file, check_output_folder
+    from negfb_control.cli.checks import (
+        check_option_values,
+        check_output_file,
+        check_output_folder,
+        check_path_given,
+    )
 
     check_option_values(args)
+    for dest, value in sorted(vars(args).items()):
+        if isinstance(value, str):
+            check_path_given(value, _name(dest))
+    inputs = _inputs(args)
     for dest in OUTPUT_FOLDER_OPTIONS.get(args.command, ()):
         if getattr(args, dest, None) is not None:
-            check_output_folder(getattr(args, dest), "--" + dest)
+            check_output_folder(getattr(args, dest), "--" + dest, inputs)
     for dest in OUTPUT_FILE_OPTIONS.get(args.command, ()):
         if getattr(args, dest, None) is not None:
-            check_output_file(getattr(args, dest), "--" + dest)
+            check_output_file(getattr(args, dest), "--" + dest, inputs, bool(getattr(args, "force", False)))
 
 
 def interrupted_message(args: argparse.Namespace, argv: Sequence[str]) -> str:
@@ -89,21 +147,85 @@ def interrupted_message(args: argparse.Namespace, argv: Sequence[str]) -> str:
     atomically after every cycle (``negfb_control.io``) and resuming rebuilds the cycle log
     from those states. ``--resume`` is offered only once the run's ``config.json`` exists.
     """
-    import shlex
-    from pathlib import Path
+    return _stopped_message("interrupted", args, argv)
 
+
+def _stopped_message(what: str, args: argparse.Namespace, argv: Sequence[str]) -> str:
+    """``what`` ("interrupted", or why a write failed), then how to continue the command."""
     out = getattr(args, "out", None) if args.command in OUTPUT_FOLDER_COMMANDS else None
     if out is None:
-        return "interrupted" + ("; nothing was written (no --out)" if args.command == "feedback" else "")
+        return what + ("; nothing was written (no --out)" if args.command == "feedback" else "")
     command = ["negfb", *argv]
     if args.command == "demo":  # the demo continues its runs by itself
-        return f"interrupted; continue with the same command: {shlex.join(command)}"
+        return f"{what}; continue with the same command: {shlex.join(command)}"
     started = (Path(out) / "config.json").exists() or args.command == "experiment"
     if not started:
-        return f"interrupted before the run started; nothing to resume; run again: {shlex.join(command)}"
+        return f"{what} before the run started; nothing to resume; run again: {shlex.join(command)}"
     if "--resume" not in command:
         command.append("--resume")
-    return f"interrupted; resume with: {shlex.join(command)}"
+    return f"{what}; resume with: {shlex.join(command)}"
+
+
+def write_failed_message(exc: OSError, args: argparse.Namespace, argv: Sequence[str]) -> str:
+    """The one line for a write that failed: ``PATH: REASON (errno NAME)``, then how to resume the run."""
+    name = errno.errorcode.get(exc.errno, str(exc.errno)) if exc.errno is not None else "unknown"
+    reason = exc.strerror or str(exc) or type(exc).__name__
+    where = f"{exc.filename}: " if exc.filename is not None else ""
+    return _stopped_message(f"{where}{reason} (errno {name})", args, argv)
+
+
+class _GuardedStdout:
+    """Standard output that a failed write cannot stop the command on.
+
+    Once a write or flush fails (a reader that closed the pipe, ``/dev/full``), the rest is
+    dropped: the command goes on to write its files. ``failure`` holds the first error.
+    """
+
+    def __init__(self, stream: TextIO) -> None:
+        self.stream = stream
+        self.failure: OSError | None = None
+
+    def _failed(self, exc: OSError) -> None:
+        if self.failure is None:
+            self.failure = exc
+        try:  # as Python's documentation advises for SIGPIPE: point the descriptor at devnull,
+            fd = self.stream.fileno()  # so that flushing the stream at exit does not fail again
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, fd)
+            os.close(devnull)
+        except (OSError, ValueError, AttributeError):
+            pass
+        self.stream = open(os.devnull, "w")  # noqa: SIM115 - lives as long as the process
+
+    def write(self, text: str) -> int:
+        if self.failure is None:
+            try:
+                return self.stream.write(text)
+            except OSError as exc:
+                self._failed(exc)
+        return len(text)
+
+    def flush(self) -> None:
+        if self.failure is None:
+            try:
+                self.stream.flush()
+            except OSError as exc:
+                self._failed(exc)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.stream, name)
+
+
+def _stdout_status(guard: _GuardedStdout, status: int) -> int:
+    """Flush standard output; on a failure other than a closed pipe, one line on stderr and status 2."""
+    guard.flush()
+    exc = guard.failure
+    if exc is None or isinstance(exc, BrokenPipeError) or status != 0:
+        return status
+    name = errno.errorcode.get(exc.errno, str(exc.errno)) if exc.errno is not None else "unknown"
+    print(f"negfb: error: standard output: {exc.strerror or exc} (errno {name}); what the command printed was "
+          "lost, the files it wrote are complete", file=sys.stderr)
+    return 2
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -123,20 +245,41 @@ def main(argv: Sequence[str] | None = None) -> int:
     import signal
     import threading
 
-    from negfb_control.io import output_root
     from negfb_control.threads import limit_blas_threads
 
     limit_blas_threads()
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args = parser.parse_args(argv)
-    out = getattr(args, "out", None) if args.command in OUTPUT_FOLDER_COMMANDS else None
     in_main = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGTERM, _raise_terminated) if in_main else None
+    guard = _GuardedStdout(sys.stdout)
+    sys.stdout = guard
+    try:
+        return _stdout_status(guard, _run(args, argv))
+    finally:
+        if sys.stdout is guard:
+            sys.stdout = guard.stream if guard.failure is None else sys.__stdout__
+        if in_main:
+            signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
+
+
+def _run(args: argparse.Namespace, argv: list[str]) -> int:
+    """Check the arguments, then run the command (in its output folder, holding its lock)."""
+    from contextlib import nullcontext
+
+    from negfb_control.io import output_root, run_lock
+
+    out = getattr(args, "out", None) if args.command in OUTPUT_FOLDER_COMMANDS else None
+    lock = None
     try:
         _check_args(args)
-        with output_root(out):
-            return args.func(args)
+        with output_root(out), (run_lock(out, shlex.join(["negfb", *argv])) if out is not None else nullcontext()) as lock:
+            status = args.func(args)
+        if lock is not None and lock.stale:
+            print(f"negfb: note: {out}: took over the lock file of {lock.stale}, which had ended without removing "
+                  "it", file=sys.stderr)
+        return status
     except InputError as exc:
         print(f"negfb: error: {exc}", file=sys.stderr)
         return 2
@@ -146,9 +289,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Terminated:
         print(f"negfb: {interrupted_message(args, argv)}", file=sys.stderr)
         return EXIT_INTERRUPTED["SIGTERM"]
-    finally:
-        if in_main:
-            signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
+    except OSError as exc:  # a write failed as the command ran (checked writable before it started)
+        print(f"negfb: error: {write_failed_message(exc, args, argv)}", file=sys.stderr)
+        return EXIT_WRITE_FAILED
 
 
 if __name__ == "__main__":

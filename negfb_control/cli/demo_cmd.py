@@ -30,8 +30,7 @@ def _cmd(args: argparse.Namespace) -> int:
     from negfb_control.report import comparison_table, plot_run_trials, plot_success
 
     out = Path(args.out)
-    if (out / "report.md").exists() and not args.force:
-        raise InputError(out, None, "already holds a demo report; pass --force to replace it or choose another --out")
+    _check_demo_folder(out, args.force)
     if not args.no_franka:
         for extra in ("franka", "sim"):
             require(extra, "negfb demo's Franka trial (--no-franka runs the planar part alone)")
@@ -65,6 +64,37 @@ def _cmd(args: argparse.Namespace) -> int:
     print(table)
     print(f"\nwritten: {out / 'report.md'}, {out / 'success.png'}, {out / 'trial.png'}")
     return 0
+
+
+#: What ``negfb demo`` writes into its own folder that a run also has (the plots).
+DEMO_FILES = ("success.png", "success.svg", "trial.png")
+
+
+def _check_demo_folder(out: Path, force: bool) -> None:
+    """Refuse ``out`` unless it is new, or a demo's folder (continued; replaced with ``force`` once finished).
+
+    A folder holding another command's run (its ``config.json``, ``state/``, ...: what
+    ``negfb_control.experiment`` refuses to mix a fresh run into) or another command's
+    report is refused whatever ``force`` says: the demo would mix its files into it and
+    overwrite its plots.
+    """
+    from negfb_control.experiment import RUN_FILES, _check_fresh
+
+    theirs = [name for name in RUN_FILES if name not in DEMO_FILES and ((out / name).exists() or (out / name).is_symlink())]
+    if theirs:
+        try:
+            _check_fresh(out)
+        except InputError as exc:
+            raise InputError(out, None, f"{exc.problem.split(';')[0]}: another command's run, which the demo "
+                             "would mix its files into; choose another --out") from None
+    report = out / "report.md"
+    if report.is_file():
+        with open(report, "rb") as fh:
+            first = fh.readline()
+        if not first.startswith(b"# negfb demo"):
+            raise InputError(out, None, "holds a report.md that is not a demo's; choose another --out")
+        if not force:
+            raise InputError(out, None, "already holds a demo report; pass --force to replace it or choose another --out")
 
 
 def _franka_trial(out: Path, seed: int, quiet: bool) -> str:

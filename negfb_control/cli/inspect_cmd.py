@@ -113,6 +113,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scene", metavar="FILE", help="a scene TOML file instead of --task")
     p.add_argument("--demos", metavar="FILE", help="demonstrations (CSV or NPZ); default: the bundled pool")
     p.add_argument("--out", metavar="FILE", default="inspect.png", help="the plot (PNG)")
+    p.add_argument("--force", action="store_true", help="replace an existing plot, or write one inside a run's folder")
     p.add_argument("--components", type=int, default=8, help="components of the positive GMM")
     p.add_argument("--threshold", type=float, default=MASK_THRESHOLD, help="mask threshold in percent")
     p.add_argument("--valley", type=float, default=0.25,
