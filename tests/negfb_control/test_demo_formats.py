@@ -118,6 +118,13 @@ def test_time_span_is_bounded_after_the_unit(tmp_path):
     assert "field 't': demo 0: time spans -1e+308 to 1e+308: not a finite span" in _error(huge)
 
 
+def test_npz_labels_and_the_label_option(tmp_path):
+    path = tmp_path / "d.npz"
+    np.savez(path, x_0=np.zeros((3, 2)), label_0=np.array("over"), x_1=np.ones((3, 2)))
+    assert load_demos(path, label="over").labels == ["over", "over"]
+    assert "field 'label_0': x_0 is labelled 'over' in the file, but --label is 'under'" in _error(path, label="under")
+
+
 def test_npz_time_stamps_are_bounded_too(tmp_path):
     path = tmp_path / "d.npz"
     np.savez(path, x_0=np.zeros((3, 2)), t_0=np.array([0.0, 1e12, 2e12]))
@@ -381,6 +388,7 @@ def test_feedback_runs_on_every_form(form, pool, tmp_path, capsys):
     (["--ignore-columns", "speed,spead"], "demo,t,x,y,speed\n0,0,0,0,1\n0,1,1,1,1\n", ["--ignore-columns", "spead"]),
     (["--label", ""], PLAIN, ["--label"]),
     (["--time-unit", "h"], PLAIN, ["--time-unit", "unknown unit 'h'"]),
+    ([], "demo,t,x,y\n0,-1e308,0,0\n0,1e308,1,1\n", ["field 't'", "not a finite span"]),
 ])
 def test_feedback_refuses_bad_demonstration_options_in_one_line(extra, file_text, names, tmp_path, capsys):
     demos = _write(tmp_path / "d.csv", file_text)
