@@ -142,6 +142,8 @@ def save_recording(rec: Recording, path: str | Path) -> Path:
 
 def _header(z: Any, name: str, path: Path) -> tuple[tuple[int, ...], np.dtype]:
     """The shape and dtype of the NPZ member ``name``, read from its header alone."""
+    import tokenize
+
     from negfb_control.errors import InputError
 
     with z.zip.open(f"{name}.npy") as f:
@@ -151,8 +153,8 @@ def _header(z: Any, name: str, path: Path) -> tuple[tuple[int, ...], np.dtype]:
                 shape, _, dtype = np.lib.format.read_array_header_1_0(f)
             else:
                 shape, _, dtype = np.lib.format.read_array_header_2_0(f)
-        except ValueError as exc:
-            raise InputError(path, name, f"not a NumPy array ({exc})") from None
+        except (ValueError, SyntaxError, TypeError, tokenize.TokenError) as exc:  # an unclosed bracket: TokenError
+            raise InputError(path, name, f"not a NumPy array (its header: {type(exc).__name__}: {exc})") from None
     return tuple(shape), np.dtype(dtype)
 
 

@@ -19,7 +19,9 @@ serve a valid ``START`` (states, then a ``RESULT`` of that motion).
 Each case draws from ``default_rng([SEED, k, i])`` (category ``k``, case ``i``), printed
 with any failure. Seed: :data:`SEED` (2424); cases per run: :data:`CASES` (recording 180,
 every third of them also on the command line, cycles 60, robot 110: 350 in all), plus
-four regression tests.
+five regression tests. The fuzz found: zip members zipfile cannot read (NotImplementedError,
+RuntimeError), metadata or a ``cycles.jsonl`` line nested too deep (RecursionError) and an
+unclosed bracket in an .npy header (tokenize.TokenError) escaping the reader.
 """
 
 from __future__ import annotations
@@ -115,6 +117,23 @@ class _Touch:
 
 
 _BAD_DTYPES = [complex, bool, "U3", "S3", "M8[s]", "m8[s]"]
+#: .npy header texts that are not a header numpy can use (the first one escaped as
+#: tokenize.TokenError before the reader caught it)
+_HEADERS = ["{'descr': '<f8', 'fortran_order': False, 'shape': (3,", "{'descr': '<f8', 'fortran_order': [",
+            "{'descr': ('<f8',",
+            "{'descr': '<f8', 'fortran_order': False, 'shape': (-1, 9), }",
+            "{'descr': '<f8', 'fortran_order': False, 'shape': ('a', 9), }",
+            "{'descr': 'xyz', 'fortran_order': False, 'shape': (9, 9), }",
+            "{'descr': '<f8', 'shape': (9, 9), }", "[1, 2, 3]", "", "{{{{", "{'descr': '<f8'} + 'x' * 10**9",
+            "{'descr': [('a', '<f8')], 'fortran_order': False, 'shape': (9, 9), }",
+            "{'descr': '<V8', 'fortran_order': False, 'shape': (9, 9), }"]
+
+
+def _raw_header(text: str) -> bytes:
+    """A .npy member whose header is ``text``, padded as numpy pads it, then some zeros."""
+    header = text.encode()
+    header += b" " * (63 - (len(header) + 10) % 64) + b"\n"
+    return b"\x93NUMPY\x01\x00" + len(header).to_bytes(2, "little") + header + b"\0" * 80
 
 
 def _recording_mutation(rng: np.random.Generator, marker: Path) -> tuple[str, bytes]:
@@ -188,7 +207,12 @@ def _recording_mutation(rng: np.random.Generator, marker: Path) -> tuple[str, by
     elif op == 9:  # a header that claims a huge array, or one that is not a NumPy header
         members = _members(arrays, meta)
         k = int(rng.integers(len(members)))
-        if rng.random() < 0.5:
+        kind = rng.random()
+        if kind < 0.6:
+            text = _HEADERS[int(rng.integers(len(_HEADERS)))]
+            members[k] = (members[k][0], _raw_header(text))
+            what = f"{members[k][0]} with the header {text[:50]!r}"
+        elif kind < 0.85:
             rows = int(rng.choice([10**7, 10**12, 2**62]))
             shape = (rows,) + (() if members[k][0] in ("t.npy", "plan_times.npy", "meta.npy") else (3,))
             descr = "|u1" if members[k][0] == "meta.npy" else "<f8"
@@ -487,6 +511,17 @@ def test_zipfile_member_too_deep_meta_is_an_input_error(tmp_path):
     path = tmp_path / "deep.npz"
     path.write_bytes(_zip(_members(_arrays(), b"[" * 100000 + b"]" * 100000)))
     with pytest.raises(InputError, match="meta"):
+        load_recording(path)
+
+
+def test_an_npy_header_with_an_unclosed_bracket_is_an_input_error(tmp_path):
+    """Regression: numpy's header parser raised tokenize.TokenError, which escaped the reader."""
+    from sims.replay import load_recording
+
+    members = [(m, _raw_header(_HEADERS[0]) if m == "q.npy" else d) for m, d in _members(_arrays(), _meta())]
+    path = tmp_path / "bracket.npz"
+    path.write_bytes(_zip(members))
+    with pytest.raises(InputError, match="field 'q': not a NumPy array"):
         load_recording(path)
 
 
