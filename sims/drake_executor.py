@@ -2,9 +2,11 @@
 
 :class:`DrakeExecutor` satisfies :class:`negfb_control.interfaces.Executor` by shape:
 ``execute(plan) -> Outcome``. For one plan it runs the FCL check
-(:class:`models.franka_executor.FrankaCheckExecutor`) and returns its verdict if it fails
-(``details["drake"] = "skipped"``, unless ``DrakeExecutorConfig.simulate_all``); else it
-simulates the plan (:mod:`sims.drake_scene`: the impedance controller tracks the timed
+(:class:`models.franka_executor.FrankaCheckExecutor`) and records its verdict
+(``details["fcl_status"]``); then it simulates the plan, colliding ones included, as the
+paper's robot ran them (``DrakeExecutorConfig.simulate_all``, the default: a plan the FCL
+check finds colliding is simulated too and judged by Drake; with it off, such a plan is
+not simulated, ``details["drake"] = "skipped"``, which is faster): it simulates the plan (:mod:`sims.drake_scene`: the impedance controller tracks the timed
 path holding the cube, holds the last pose, releases the cube, and the scene settles) and
 judges it from Drake's own contacts, watched after every step
 (:mod:`sims.drake_monitor`): ``"collision"``, ``"missed_goal"`` (the cube's final centre
@@ -12,8 +14,11 @@ beyond the scene's ``goal_tolerance``), ``"success"``, or ``"execution_failed"``
 fault (``torque_limit``, ``diverged``, ``drake_error``). Before it simulates, the timed
 joint path is validated against the Panda's published limits
 (:func:`models.franka_limits.validate_timed_path`: position, velocity, acceleration, jerk,
-torque and torque rate of the 1 kHz reference); a plan that breaks one is refused, without
-simulation, as ``"execution_failed"`` with ``where["kind"] = "plan_limits"`` naming the
+torque and torque rate of the 1 kHz reference). A plan whose own times break one (the
+``sample`` generator's Cartesian paths are timed by their phase) is timed again within the
+limits (:func:`models.franka_limits.time_joint_path`, never faster than the task's
+duration; ``details["retimed"]`` names the first violation of the original timing); a plan
+that still breaks one is refused, without simulation, as ``"execution_failed"`` with ``where["kind"] = "plan_limits"`` naming the
 joint, quantity, time, value and limit (``details["drake"] = "refused"``). A plan without
 times is timed first (:func:`models.franka_limits.time_joint_path`). Positions in m, times in s from
 the start of the path; a Cartesian plan is turned into joints by
@@ -66,10 +71,13 @@ class DrakeExecutorConfig:
     scene
         :class:`sims.drake_scene.DrakeSceneConfig` (time step, contact model, gains, grasp).
     precheck
-        Run the FCL check first and skip the simulation when it fails.
+        Run the FCL check first and record its verdict beside Drake's.
     simulate_all
-        Simulate even when the pre-check fails (to compare FCL and Drake); the Drake
-        verdict is returned.
+        Simulate every plan the arm can run, those the pre-check finds colliding included;
+        Drake's verdict is returned (the default, as the paper's robot ran its plans).
+        ``False`` skips the simulation of a plan the pre-check rejects and returns the
+        pre-check's verdict (``details["drake"] = "skipped"``): faster, and what a real arm
+        that must not touch anything would do.
     stop_at_contact
         End the simulation at the first failing contact (saves time in the loop).
     hold_time, settle_time
@@ -97,7 +105,7 @@ class DrakeExecutorConfig:
 
     scene: DrakeSceneConfig = field(default_factory=DrakeSceneConfig)
     precheck: bool = True
-    simulate_all: bool = False
+    simulate_all: bool = True
     stop_at_contact: bool = True
     hold_time: float = 0.2
     settle_time: float = 0.4
@@ -186,7 +194,7 @@ class DrakeExecutor:
             scene_cfg = replace(scene_cfg, impedance=replace(scene_cfg.impedance, load_mass=scene_cfg.cube_mass))
         self.sim = build_diagram(scene, scene_cfg)
         self.task = self.sim.task
-        self.checker = FrankaCheckExecutor(scene) if cfg.precheck or cfg.simulate_all else None
+        self.checker = FrankaCheckExecutor(scene) if cfg.precheck else None
         # one plan-to-joint-path step (and Pinocchio model, for the reference's FK too): the
         # checker's if there is one
         self.planner = (self.checker.planner if self.checker is not None
@@ -235,7 +243,7 @@ class DrakeExecutor:
             fcl = self.checker.execute(plan)
             if fcl.status in ("execution_failed", "generator_failed"):
                 return Outcome(fcl.status, fcl.where, fcl.min_clearance, dict(fcl.details, drake="skipped"))
-            if not fcl.success and cfg.precheck and not cfg.simulate_all:
+            if not fcl.success and not cfg.simulate_all:
                 details = dict(fcl.details, drake="skipped", fcl_status=fcl.status)
                 outcome = Outcome(fcl.status, fcl.where, fcl.min_clearance, details)
                 if self.record_dir is not None:
@@ -244,6 +252,7 @@ class DrakeExecutor:
         q, times, reason = self.joint_path(plan)
         if q is None:
             return Outcome("execution_failed", {"reason": reason}, details={"drake": "not run"})
+        q, times, retimed = self.within_limits(q, times)
         refused = self.refuse(q, times, fcl)
         if refused is not None:
             return refused
@@ -257,6 +266,8 @@ class DrakeExecutor:
             "cube_final": result.cube_final.tolist(), "goal_distance": result.goal_distance,
             "torque": result.torque,
         }
+        if retimed is not None:
+            details["retimed"] = retimed
         if fcl is not None:
             details.update(fcl_status=fcl.status, fcl_min_clearance=fcl.min_clearance,
                            agree=fcl.status == result.status)
@@ -279,6 +290,29 @@ class DrakeExecutor:
             save_recording(result.recording, path)
             details["recording"] = str(path)
         return outcome
+
+    def within_limits(self, q: NDArray[np.float64], times: NDArray[np.float64]
+                      ) -> tuple[NDArray[np.float64], NDArray[np.float64], dict[str, Any] | None]:
+        """The path (n, 7) at ``times`` (s), timed again within the Panda's limits if its own times break one.
+
+        Returns ``(q, times, retimed)``: ``retimed`` is ``None`` when the given times pass
+        (or validation is off), else the first violation of the given times (``"reason"``),
+        their duration and the new one (``"given_duration_s"``, ``"duration_s"``). The
+        new timing (:func:`models.franka_limits.time_joint_path`) is never faster than the
+        task's duration; if it cannot meet the limits either, :meth:`refuse` names its
+        violation.
+        """
+        if not self.config.validate_limits:
+            return q, times, None
+        violation = validate_timed_path(q, times, model=self._model, finger_opening=self.task.finger_opening)
+        if violation is None:
+            return q, times, None
+        duration = self.config.duration or self.task.duration
+        timing = time_joint_path(q, min_duration=max(duration, float(times[-1])), model=self._model,
+                                 finger_opening=self.task.finger_opening)
+        retimed = {"reason": violation.describe(), "given_duration_s": float(times[-1]),
+                   "duration_s": float(timing.duration)}
+        return q, np.asarray(timing.times, dtype=float), retimed
 
     def refuse(self, q: NDArray[np.float64], times: NDArray[np.float64], fcl: Outcome | None = None) -> Outcome | None:
         """The ``plan_limits`` outcome of a timed path (n, 7) that breaks the Panda's limits, else ``None``.

@@ -68,12 +68,16 @@ def test_collision_with_the_box_from_drake_contacts(executor, straight_plan, sce
     assert out.details["sim_time_s"] < straight_plan.times[-1]  # stopped at the first contact
 
 
-def test_precheck_failure_skips_the_simulation(scene, straight_plan):
-    from sims.drake_executor import make_drake_executor
+def test_a_plan_the_precheck_rejects_is_simulated_unless_asked_not_to(scene, straight_plan):
+    """By default Drake runs every plan the arm can run and judges it, the pre-check's
+    verdict recorded beside; ``simulate_all=False`` skips the simulation (faster)."""
+    from sims.drake_executor import DrakeExecutorConfig, make_drake_executor
 
-    ex = make_drake_executor(scene)
-    out = ex.execute(straight_plan)
-    assert out.status == "collision" and out.details["drake"] == "skipped"
+    out = make_drake_executor(scene).execute(straight_plan)
+    assert out.details["drake"] == "simulated" and out.details["fcl_status"] == "collision"
+    assert out.status == "collision" and out.where["kind"] == "drake_contact"
+    fast = make_drake_executor(scene, DrakeExecutorConfig(simulate_all=False)).execute(straight_plan)
+    assert fast.status == "collision" and fast.details["drake"] == "skipped"
 
 
 def test_untimed_plan_gets_the_task_duration(executor, demo_paths):
@@ -118,11 +122,13 @@ def test_a_demonstration_is_carried_to_the_place_pose(executor, demo_paths, tmp_
     ex = DrakeExecutor(executor.scene, replace(executor.config, record_dir=str(tmp_path)))
     i = demo_paths.demos.labels.index("left")
     q, t = demo_paths.joint_paths[i], demo_paths.times[i]
-    refused = ex.execute(Plan(demo_paths.demos.demos[i], joint_path=q, times=t))
-    assert refused.where["kind"] == "plan_limits" and refused.details["drake"] == "refused"
     times = time_joint_path(q[:, :7], min_duration=t[-1] - t[0]).times
+    _, retimed, note = ex.within_limits(q[:, :7], t - t[0])  # what the executor does with its own times
+    assert note is not None and "acceleration" in note["reason"] and note["duration_s"] >= t[-1] - t[0]
+    assert retimed[-1] == pytest.approx(max(times[-1], ex.task.duration), rel=0.05)
     out = ex.execute(Plan(demo_paths.demos.demos[i], joint_path=q, times=times))
     assert out.status == "success", out
+    assert "retimed" not in out.details  # already within the limits
     assert out.details["goal_distance"] < ex.task.goal_tolerance
     assert out.details["agree"]
     assert out.details["max_tracking_error"] < 0.03  # 400 N/m tracks to about a centimetre

@@ -158,18 +158,36 @@ def test_the_loop_records_the_fault_and_goes_on(scene, left):
     assert policy.factors == []
 
 
-def test_a_plan_beyond_the_limits_is_refused_and_teaches_nothing(scene, left):
-    """With the validation on, the too-fast plan is refused before Drake runs: the outcome
-    names the joint, quantity, time, value and limit, and no policy learns from it."""
-    from models.franka_limits import PANDA_LIMITS as TABLE
-    from models.franka_limits import QUANTITIES
+def test_a_plan_too_fast_for_the_limits_is_timed_again_within_them(scene, left):
+    """With the validation on, the too-fast plan (0.3 s) is not refused: its own times break
+    a limit, so it is timed again within the Panda's limits, no faster than the task's
+    duration, and the first violation of the original timing is kept."""
+    from models.franka_limits import validate_timed_path
 
     q, t = left
-    out = _executor(scene, validate_limits=True).execute(Plan(None, joint_path=q, times=t * 0.3 / t[-1]))
+    ex = _executor(scene, validate_limits=True)
+    q2, times, note = ex.within_limits(q, t * 0.3 / t[-1])
+    assert note is not None and note["given_duration_s"] == pytest.approx(0.3) and "limit" in note["reason"]
+    assert times[-1] >= ex.task.duration and note["duration_s"] == pytest.approx(times[-1])
+    assert validate_timed_path(q2, times, model=ex._model, finger_opening=ex.task.finger_opening) is None
+    assert ex.within_limits(q2, times)[2] is None  # a timing within the limits is kept as it is
+
+
+def test_a_plan_beyond_the_joint_range_is_refused_and_teaches_nothing(scene, left):
+    """A path no timing can fix (joint 4 past its upper position limit) is refused before
+    Drake runs: the outcome names the joint, quantity, time, value and limit, and no policy
+    learns from it."""
+    from models.franka_limits import PANDA_LIMITS as TABLE
+
+    q, t = left
+    q = q.copy()
+    s = np.linspace(0.0, 1.0, len(q))  # a smooth bump that takes joint 4 5 cm past its upper limit
+    q[:, 3] += (TABLE.upper[3] + 0.05 - q[:, 3].min()) * np.sin(np.pi * s) ** 2
+    assert q[:, 3].max() > TABLE.upper[3] + 0.04
+    # (the FCL pre-check would stop it first, as a joint-limit failure: off, to reach the validator)
+    out = _executor(scene, validate_limits=True, precheck=False).execute(Plan(None, joint_path=q, times=t))
     assert out.status == "execution_failed" and out.details["drake"] == "refused"
     w = out.where
-    assert w["kind"] == "plan_limits" and w["quantity"] in QUANTITIES and w["joint"].startswith("panda_joint")
-    j = int(w["joint"][-1]) - 1
-    assert w["limit"] == TABLE.limit(w["quantity"])[j] and abs(w["value"]) > w["limit"]
-    assert 0 <= w["t"] <= 0.3 and w["joint"] in w["reason"]
+    assert w["kind"] == "plan_limits" and w["joint"] == "panda_joint4" and "position" in w["quantity"]
+    assert w["limit"] == TABLE.upper[3] and w["value"] > w["limit"] and w["joint"] in w["reason"]
     assert not out.teaches

@@ -25,7 +25,7 @@ def rejected_recording(scene, demo_paths, tmp_path_factory):
     from sims.drake_executor import DrakeExecutorConfig, make_drake_executor
 
     out = tmp_path_factory.mktemp("recordings")
-    ex = make_drake_executor(scene, DrakeExecutorConfig(), record_dir=out)
+    ex = make_drake_executor(scene, DrakeExecutorConfig(simulate_all=False), record_dir=out)
     from models.franka import load_panda
     from models.ik import solve_ik_path
 
