@@ -18,7 +18,7 @@ serve a valid ``START`` (states, then a ``RESULT`` of that motion).
 
 Each case draws from ``default_rng([SEED, k, i])`` (category ``k``, case ``i``), printed
 with any failure. Seed: :data:`SEED` (2424); cases per run: :data:`CASES` (recording 180,
-every third of them also on the command line, cycles 60, robot 110: 350 in all), plus
+every third of them also on the command line, cycles 60, robot 120: 360 in all), plus
 five regression tests. The fuzz found: zip members zipfile cannot read (NotImplementedError,
 RuntimeError), metadata or a ``cycles.jsonl`` line nested too deep (RecursionError) and an
 unclosed bracket in an .npy header (tokenize.TokenError) escaping the reader.
@@ -48,7 +48,7 @@ pytestmark = pytest.mark.drake
 ROOT = Path(__file__).resolve().parents[2]
 SCENE = str(ROOT / "models" / "scenes" / "franka_pick_place.toml")
 SEED = 2424
-CASES = {"recording": 180, "cycles": 60, "robot": 110}
+CASES = {"recording": 180, "cycles": 60, "robot": 120}
 CATEGORY = {name: k for k, name in enumerate(CASES)}
 #: every recording case goes to the API; every CLI_EVERY-th also to ``negfb replay`` (whose
 #: parser alone takes 50 ms a call), the rest of the budget going to more mutations
@@ -440,6 +440,10 @@ def _robot_message(rng: np.random.Generator) -> tuple[str, bytes]:
     return f"kind {tag!r} with a {label}'s values", pack(tag, seq, values)
 
 
+#: the fault kinds of the robot's ERROR answers
+BAD = ("bad_message", "bad_command", "bad_start")
+
+
 def _wait(sock, want: bytes, timeout: float, motion: int | None = None) -> dict | bytes | None:
     """The next message of kind ``want`` (for ``RESULT``/``ERROR``: its JSON, of ``motion`` if given)."""
     from sims.robot_sim import STATE
@@ -460,7 +464,7 @@ def _wait(sock, want: bytes, timeout: float, motion: int | None = None) -> dict 
 
 
 def test_fuzz_robot_messages(robot):
-    from sims.robot_sim import ERROR, RESULT, START, STATE, pack
+    from sims.robot_sim import COMMAND, ERROR, RESULT, START, STATE, pack, unpack
 
     proc, sock = robot
     problems: list[str] = []
@@ -482,14 +486,18 @@ def test_fuzz_robot_messages(robot):
         err = _wait(sock, ERROR, 3.0)
         if err is None:
             problems.append(f"{where}: no ERROR within 3 s")
-        elif err.get("status") != "fault" or err["fault"]["kind"] not in ("bad_message", "bad_command", "bad_start"):
+        elif err.get("status") != "fault" or err["fault"]["kind"] not in BAD:
             problems.append(f"{where}: an ERROR of {err.get('fault')}")
         if proc.poll() is not None:
             problems.append(f"{where}: the robot process exited with {proc.returncode}")
             break
-        sock.send(pack(START, 20_000 + i, GOOD_START))  # and it serves the next motion
+        # and it serves the next motion: a valid START, its first state, a command that finishes it
+        sock.send(pack(START, 20_000 + i, GOOD_START))
+        state = _wait(sock, STATE, 3.0)
+        if state is not None:
+            sock.send(pack(COMMAND, unpack(state)[1], np.r_[GOOD_COMMAND[:9], 1.0]))
         res = _wait(sock, RESULT, 5.0, motion=20_000 + i)
-        if res is None or not res["stats"].get("ticks", 0) > 0:
+        if res is None or not res["stats"].get("ticks", 0) > 0 or res["status"] == "fault" and res["fault"]["kind"] in BAD:
             problems.append(f"{where}: a valid START afterwards was not served ({res})")
     print(f"fuzz robot: seed {SEED}, {n} cases ({mid_motion} mid-motion), {len(problems)} problems")
     assert not problems, f"{len(problems)} of {n} cases failed:\n" + "\n".join(problems[:20])
