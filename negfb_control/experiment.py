@@ -861,11 +861,15 @@ def _probe_scheduler(address: str, timeout: float) -> None:
         raise _unreachable(address, "what answered is not a Dask scheduler")
 
 
-def _dask_client(scheduler: str, timeout: float = SCHEDULER_TIMEOUT_S) -> Any:
-    """A client of the Dask scheduler at ``scheduler`` (joblib's dask backend uses it), within ``timeout``."""
+def _dask_client(scheduler: str, timeout: float | None = None) -> Any:
+    """A client of the Dask scheduler at ``scheduler`` (joblib's dask backend uses it), within ``timeout``.
+
+    ``timeout`` None: :data:`SCHEDULER_TIMEOUT_S`.
+    """
     require("cluster", "--scheduler")
     from distributed import Client
 
+    timeout = SCHEDULER_TIMEOUT_S if timeout is None else timeout
     _probe_scheduler(scheduler, timeout)
     try:
         return Client(scheduler, timeout=timeout)

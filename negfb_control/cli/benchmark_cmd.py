@@ -39,7 +39,6 @@ from negfb_control.cli.jobs import add_jobs_options, jobs_from_args
 from negfb_control.cli.wiring import EXECUTORS, GENERATORS
 from negfb_control.errors import InputError
 from negfb_control.extras import require
-from negfb_control.io import read_json
 from negfb_control.policies import PolicyConfig
 
 __all__ = ["register", "summarise_kind", "format_benchmark_table", "plot_benchmark"]
@@ -80,7 +79,7 @@ def _run_scene(case: Any, args: argparse.Namespace, out: Path, bar: Any, jobs: i
     """One scene's feedback run in ``OUT/<kind>/<seed>/``; a finished one is reused if it is this run."""
     from models.scene_family import write_case
     from negfb_control.cli.wiring import make_executor, make_generator
-    from negfb_control.experiment import ExperimentConfig, check_same_run, run_experiment
+    from negfb_control.experiment import ExperimentConfig, run_experiment
 
     run_dir = _run_dir(out, case.kind, case.seed)
     sample, starts = sample_config_from_args(args), starts_from_args(args)
@@ -100,14 +99,10 @@ def _run_scene(case: Any, args: argparse.Namespace, out: Path, bar: Any, jobs: i
                              "for this kind and seed; choose another --out")
     else:
         write_case(case, run_dir)
-    finished = run_dir / "results.json"
-    if finished.exists():
-        results = read_json(finished, "a finished run's results")
-        check_same_run(results.get("config"), config, finished, "the finished run kept here")
-        bar.update(args.trials * (args.cycles + 1))
-        return results
+    # a finished scene is resumed like an unfinished one: its results.json rebuilt from the trial states
     return run_experiment(config, case.demos, make_gen, make_exe, run_dir, resume=(run_dir / "config.json").exists(),
-                          n_jobs=jobs, progress=bar.update, scene=case.scene)
+                          n_jobs=jobs, progress=bar.update, scene=case.scene,
+                          notes=lambda note: print(f"negfb: note: {note}", file=sys.stderr))
 
 
 def summarise_kind(scenes: list[dict[str, Any]]) -> dict[str, Any]:
