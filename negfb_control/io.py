@@ -48,7 +48,10 @@ def confined(root: str | Path, path: str | Path) -> Path:
     Raises ``InputError`` naming ``path`` (and where it leads) otherwise.
     """
     top = Path(root).resolve()
-    target = Path(path).resolve()
+    try:
+        target = Path(path).resolve()
+    except (RuntimeError, OSError) as exc:  # a loop of links (RuntimeError before Python 3.13)
+        raise InputError(path, None, f"is a symbolic link that leads nowhere ({exc}); nothing was written") from None
     if target != top and top not in target.parents:
         raise InputError(path, None, f"resolves to {target}, outside the output folder {top}; nothing was written there")
     return target
