@@ -12,6 +12,17 @@ The conventions: ``__init__`` stores its parameters and nothing else; ``fit`` ch
 learns, sets the attributes ending in ``_`` and returns ``self``; a method that needs them
 before ``fit`` raises ``sklearn.exceptions.NotFittedError``; one seed, ``random_state``.
 
+Inputs are checked as scikit-learn's ``check_array`` checks them, before anything is
+computed, with a one-line message naming the argument: a ``TypeError`` for values of
+another type (complex, which would lose its imaginary part, strings, bools, objects; a
+parameter of another type, ``n_components="8"`` or ``8.0``: ``PolicyConfig`` checks each
+field's type and range), a ``ValueError`` for shapes (each demonstration (n_steps, d) with
+at least two samples, d from 1 to 3, and the fit's d in ``score``, ``add_failure``,
+``log_density`` and ``sample``'s ends), NaN, infinity, magnitudes over
+``negfb_control.data.MAX_ABS_POSITION`` (the file readers' cap), phases outside [0, 1],
+``n_samples`` < 1, a ``manual_range`` outside the path, and a grid over the command
+line's memory budget (``negfb_control.cli.checks.check_grid_budget``).
+
 Demonstrations (``fit``, ``score``) may be given as a :class:`negfb_control.data.DemoSet`;
 an array (n_steps, n_dims) per demonstration (a list of them, or one array
 (n_demos, n_steps, n_dims)), sampled uniformly in phase; or a list of ``(t_seconds, x)``
