@@ -142,9 +142,16 @@ def test_a_finished_benchmark_scene_that_predates_run_identities_is_not_reused(t
     assert main(args) == 0
     finished = out / "point2d" / "0" / "results.json"
     results = json.loads(finished.read_text())
-    del results["config"]["demos_sha256"]
-    finished.write_text(json.dumps(results))
-    _refused([*args, "--resume"], capsys, str(finished), "predates run identities")
+    # the finished results are not reused as they are: rebuilt from the trial states, with a note
+    finished.write_text(json.dumps({**results, "config": {k: v for k, v in results["config"].items()
+                                                          if k != "demos_sha256"}}))
+    capsys.readouterr()
+    assert main([*args, "--resume"]) == 0
+    assert "negfb: note: " in capsys.readouterr().err and json.loads(finished.read_text()) == results
+    # and the run's own record of its settings, predating run identities, is refused
+    saved = out / "point2d" / "0" / "config.json"
+    saved.write_text(json.dumps({k: v for k, v in json.loads(saved.read_text()).items() if k != "demos_sha256"}))
+    _refused([*args, "--resume"], capsys, str(saved), "predates run identities")
 
 
 # 2 and 3. a fresh run refuses any leftover of a run; a resume rewrites the log
