@@ -65,8 +65,11 @@ class RunFolders:
                                                              and 0 <= v <= 1 for v in value)):
                 raise InputError(path, name, f"is not a rate per cycle; resume group {group!r} to rebuild it from "
                                  "the trial states")
+        interval = results.get("success_interval")
+        pairs = interval is None or (isinstance(interval, list) and len(interval) == len(rate) and all(
+            isinstance(p, list) and len(p) == 2 and all(isinstance(v, int | float) for v in p) for p in interval))
         if not (isinstance(results.get("n_trials"), int) and isinstance(results.get("config"), dict)
-                and len(solved) == len(rate)):
+                and isinstance(results.get("plans", {}), dict) and len(solved) == len(rate) and pairs):
             raise InputError(path, None, f"is not a run's results; resume group {group!r} to rebuild it from the "
                              "trial states")
         return results

@@ -241,3 +241,21 @@ def test_demos_runs_default_to_a_few_trials_and_help_says_so(capsys):
         main(["feedback", "--help"])
     help_text = " ".join(capsys.readouterr().out.split())
     assert f"{DEMOS_TRIALS} with --demos" in help_text and f"{BUNDLED_TRIALS} with a bundled task" in help_text
+
+
+@pytest.mark.parametrize("content", ['{"config": {}, "n_trials": 1, "solved_by": [0.5]}',
+                                     '{"config": {}, "n_trials": 1, "success_rate": "0.77", "solved_by": [0.5]}',
+                                     '{"config": {}, "n_trials": 1, "success_rate": [0.5], "solved_by": [0.5], '
+                                     '"success_interval": [[0.1]]}', "[]"])
+def test_the_report_refuses_a_mangled_results_json_of_a_group_not_run(content, tmp_path):
+    """``experiment`` writes its report from every group's runs, including those not run this time."""
+    from negfb_control.cli.experiment_cmd import RunFolders
+    from negfb_control.cli.paper_catalogue import GROUPS, run_name
+
+    spec = GROUPS["simple_methods"].runs[0]
+    path = tmp_path / "simple_methods" / run_name(spec.label) / "results.json"
+    path.parent.mkdir(parents=True)
+    path.write_text(content)
+    with pytest.raises(InputError) as err:
+        RunFolders(tmp_path).results("simple_methods", spec.label)
+    assert str(err.value).startswith(str(path)) and "\n" not in str(err.value)
