@@ -210,7 +210,8 @@ def test_experiment_with_a_truncated_results_json(tmp_path, capsys, monkeypatch)
     monkeypatch.setattr(experiment_cmd, "_write_report", lambda out: out / "report.md")
     line = _one_line_error(capsys, main(["experiment", "simple_methods", "--out", str(tmp_path / "exp"), "--trials",
                                          "1", "--cycles", "0", "--quiet", "--resume"]))
-    assert str(finished) in line and "not valid JSON" in line
+    # results.json is never trusted: without the run's config.json and states it is a part of a run, refused
+    assert str(finished.parent) in line and "results.json" in line and "no config.json" in line
 
 
 # --- replay -----------------------------------------------------------------------------
