@@ -35,9 +35,11 @@ def test_the_quickstart_runs_and_learns_from_its_failure():
 
 
 def test_the_readme_shows_the_quickstart():
+    """The README's block is the quickstart shortened: its lines, in their order, are the example's."""
     readme = (ROOT / "README.md").read_text()
     section = readme.split("## Python API", 1)[1].split("\n## ", 1)[0]
-    code = EXAMPLE.read_text()
-    body = code.split('"""', 2)[2].strip()
-    assert body in section
+    assert "examples/api_quickstart.py" in section
+    shown = [line for line in section.split("```python\n", 1)[1].split("```", 1)[0].splitlines() if line.strip()]
+    remaining = iter(EXAMPLE.read_text().splitlines())
+    assert len(shown) >= 15 and all(any(line == other for other in remaining) for line in shown)
     assert "negfb_control.cli" not in section
