@@ -56,6 +56,7 @@ from __future__ import annotations
 import math
 import numbers
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -243,6 +244,38 @@ def _paired_gaussians(x: NDArray, means: NDArray, covs: NDArray) -> tuple[NDArra
     return -0.5 * (x.shape[1] * _LOG_2PI + logdet + quad), solved
 
 
+def _log_peak(cm: Any, log_w: NDArray) -> NDArray:
+    """Log of the peak of p+(. | t) per phase (n,): its largest value at its components' means.
+
+    ``cm`` is p+'s conditional at the phases (``PositiveExpert.conditional``), ``log_w``
+    the log of its weights (n, K).
+    """
+    at_means, _ = _paired_gaussians(cm.means.reshape(-1, cm.means.shape[2]),
+                                    np.repeat(cm.means, cm.means.shape[1], axis=0),
+                                    np.repeat(cm.covariances, cm.means.shape[1], axis=0))
+    n, k = cm.weights.shape
+    return logsumexp(np.repeat(log_w, k, axis=0) + at_means, axis=1).reshape(n, k).max(axis=1)
+
+
+#: The key of an estimator's own header in a policy state's ``extra`` (:meth:`_Estimator.save`).
+ESTIMATOR_KEY = "estimator"
+#: The bit generators a saved ``random_state`` may name (numpy's own; nothing else is built).
+_BIT_GENERATORS = ("PCG64", "PCG64DXSM", "Philox", "SFC64", "MT19937")
+
+
+def _seed_from_json(value: Any) -> int | np.random.Generator | None:
+    """A saved ``random_state``: None, an integer, or a numpy Generator from its bit generator's state."""
+    if not isinstance(value, dict):
+        return value
+    state = value.get("bit_generator")
+    name = state.get("bit_generator") if isinstance(state, dict) else None
+    if name not in _BIT_GENERATORS:
+        raise ValueError(f"random_state names no numpy bit generator of {_BIT_GENERATORS}")
+    bit_generator = getattr(np.random, name)()
+    bit_generator.state = state
+    return np.random.Generator(bit_generator)
+
+
 def _check_range(manual_range: Any, n_steps: int) -> tuple[int, int]:
     """``manual_range``: two integers ``[start, stop)`` with ``0 <= start < stop <= n_steps``."""
     if isinstance(manual_range, str | bytes) or not isinstance(manual_range, Sequence) or len(manual_range) != 2:
@@ -387,13 +420,8 @@ class _Estimator(BaseEstimator):
         log_n, solved = _paired_gaussians(x, cm.means, cm.covariances)
         log_comp = log_w + log_n
         log_p = logsumexp(log_comp, axis=1)
-        # the floor: floor * the peak of p+(. | t), the largest value at its components' means
-        at_means, _ = _paired_gaussians(cm.means.reshape(-1, x.shape[1]),
-                                        np.repeat(cm.means, cm.means.shape[1], axis=0),
-                                        np.repeat(cm.covariances, cm.means.shape[1], axis=0))
-        n, k = cm.weights.shape
-        log_peak = logsumexp(np.repeat(log_w, k, axis=0) + at_means, axis=1).reshape(n, k).max(axis=1)
-        log_floor = np.log(float(self.floor)) + log_peak
+        n = len(t)
+        log_floor = np.log(float(self.floor)) + _log_peak(cm, log_w)
         if view.mask is not None:
             mu, d_mu = view.mask.blurred_mu(x, MASK_BLUR)
         else:
@@ -443,6 +471,18 @@ class _Estimator(BaseEstimator):
             self._log_z = (policy.version, np.log(np.maximum(product.sum(axis=1), 1e-300)))
         return np.interp(t, policy.times, self._log_z[1])
 
+    def _knot_offsets(self, t: NDArray) -> tuple[NDArray, NDArray]:
+        """Log peak(t) and log Z(t) at phases ``t`` (n,), for the planners' closed form.
+
+        With them the density is the planners' relative one (``planners.density``,
+        ``rel = p+ prod_i f_i / peak``): ``log_density = log(rel + floor Z) + log peak - log Z``,
+        which is how :func:`planners.api.optimise_density` builds it symbolically.
+        """
+        cm = self.policy_.view().positive.conditional(t)
+        with np.errstate(divide="ignore"):
+            log_w = np.log(cm.weights)
+        return _log_peak(cm, log_w), self._log_normaliser(t)
+
     def log_density(self, t: ArrayLike, x: ArrayLike) -> NDArray[np.float64]:
         """The floored log density at paired points (see the module docstring).
 
@@ -478,6 +518,96 @@ class _Estimator(BaseEstimator):
         """
         t, x = self._paired(t, x)
         return self._terms(t, x, grad=True)[1]
+
+    def save(self, path: str | Path) -> int:
+        """Write the fitted estimator to ``path``: the runs' policy state (NPZ, never a pickle).
+
+        The file is what a run keeps of a trial's policy (:func:`negfb_control.persist.save_policy`:
+        the policy's arrays and a JSON header, written atomically), with the estimator's
+        class, parameters and ends in the header's ``extra`` and its arrays; read it back
+        with :meth:`load` (or the policy alone with ``negfb_control.persist.load_policy``).
+
+        Parameters
+        ----------
+        path
+            The ``.npz`` file, replaced atomically.
+
+        Returns
+        -------
+        int
+            The bytes written.
+        """
+        from negfb_control.persist import save_policy
+
+        check_is_fitted(self)
+        params = self.get_params()
+        seed = params["random_state"]
+        if isinstance(seed, np.random.Generator):  # its state is data: the bit generator's numbers
+            params["random_state"] = {"bit_generator": seed.bit_generator.state}
+        header = {"class": type(self).__name__, "params": params, "n_dims": self.n_dims_}
+        return save_policy(self.policy_, path, {ESTIMATOR_KEY: header},
+                           {"estimator_start": self.start_, "estimator_goal": self.goal_})
+
+    @classmethod
+    def load(cls, path: str | Path) -> _Estimator:
+        """Read an estimator written by :meth:`save`: fitted, its failures learned, as it was saved.
+
+        Parameters
+        ----------
+        path
+            The ``.npz`` file.
+
+        Returns
+        -------
+        estimator
+            An instance of this class.
+
+        Raises
+        ------
+        negfb_control.errors.InputError
+            On one line naming the file: not a readable policy state, a run's policy state
+            (no estimator in it), another estimator's class, or parameters and arrays that
+            do not agree with the policy.
+        """
+        from negfb_control.errors import InputError
+        from negfb_control.persist import load_state
+
+        policy, extra, arrays = load_state(path)
+        header = extra.get(ESTIMATOR_KEY)
+        if not isinstance(header, dict):
+            raise InputError(path, f"extra.{ESTIMATOR_KEY}", "missing: a policy state, not an estimator's "
+                             "(read a run's policy with negfb_control.persist.load_policy)")
+        if header.get("class") != cls.__name__:
+            raise InputError(path, f"extra.{ESTIMATOR_KEY}.class",
+                             f"holds a {str(header.get('class'))[:40]!s}, not a {cls.__name__}")
+        params = header.get("params")
+        names = set(cls._get_param_names())
+        if not isinstance(params, dict) or set(params) != names:
+            raise InputError(path, f"extra.{ESTIMATOR_KEY}.params", f"must name exactly {cls.__name__}'s parameters")
+        try:
+            params = dict(params, random_state=_seed_from_json(params["random_state"]))
+            est = cls(**params)
+            config = est._check_params()
+        except (ValueError, TypeError, KeyError, AttributeError) as exc:
+            raise InputError(path, f"extra.{ESTIMATOR_KEY}.params", str(exc).splitlines()[0]) from None
+        n_dims = header.get("n_dims")
+        if policy.method != cls._method or config != policy.config:
+            raise InputError(path, "config", f"is not the policy of these {cls.__name__} parameters")
+        if isinstance(n_dims, bool) or not isinstance(n_dims, int) or n_dims != policy.grid.n_dims:
+            raise InputError(path, f"extra.{ESTIMATOR_KEY}.n_dims", "does not match the policy's grid")
+        ends = []
+        for name in ("estimator_start", "estimator_goal"):
+            a = arrays.get(name)
+            if a is None or a.dtype.kind not in "iuf" or a.shape != (n_dims,) or not np.all(np.isfinite(a)):
+                raise InputError(path, name, f"must be {n_dims} finite numbers")
+            ends.append(a.astype(float))
+        est.policy_ = policy
+        est.times_ = policy.times.copy()
+        est.n_dims_ = n_dims
+        est.start_, est.goal_ = ends
+        est.n_failures_ = policy.n_failures
+        est._log_z = None
+        return est
 
     def score(self, demos: DemoSet | ArrayLike | Sequence[Any], y: None = None) -> float:
         """The mean log density of every sample of ``demos`` (higher: the policy explains them better).

@@ -63,6 +63,10 @@ def save_policy(policy: Learner, path: str | Path, extra: dict[str, Any] | None 
     int
         The bytes written.
     """
+    if not hasattr(policy, "method") and callable(getattr(policy, "save", None)):  # was: AttributeError 'method'
+        name = type(policy).__name__
+        raise TypeError(f"{name} is an estimator, not a policy: write it with its own .save(path) and read it "
+                        f"back with {name}.load(path) (or save its .policy_ here)")
     header = {"schema_version": SCHEMA_VERSION, "method": policy.method,
               "config": asdict(policy.config), "extra": extra or {}}
     arrays = {**policy.state(), **{EXTRA_PREFIX + name: np.asarray(a) for name, a in (arrays or {}).items()}}

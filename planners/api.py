@@ -9,8 +9,9 @@ A researcher's loop without the command line::
         policy.add_failure(plan.trajectory)        # negfb_control: learn from the failure
 
 :func:`optimise_density` optimises a path through any density a user writes (an object
-with ``log_density(t, x)`` and ``grad_log_density(t, x)`` on paired points, such as the
-estimators of ``negfb_control.estimator``), with the same smoothness cost.
+with ``log_density(t, x)`` and ``grad_log_density(t, x)`` on paired points), with the
+same smoothness cost; an estimator of ``negfb_control.estimator`` is built in closed form
+as :func:`optimise_path` builds its policy, a user's own density called back per iterate.
 
 :func:`optimise_path` keeps one generator per scene (the Franka's model and the built
 solvers are reused), so calling it in a loop is cheap after the first call.
@@ -30,8 +31,18 @@ from numpy.typing import ArrayLike, NDArray
 
 from negfb_control.data import MAX_ABS_POSITION
 from negfb_control.interfaces import Outcome, Plan, Policy
+from negfb_control.masks import MASK_BLUR
 from negfb_control.scene import Scene
-from planners.cartesian import OptimiseConfig, OptimiseResult, knot_times, solve_interior_knots
+from negfb_control.view import PolicyView
+from planners.cartesian import (
+    SUCCESS_STATUSES,
+    OptimiseConfig,
+    OptimiseResult,
+    SolverCache,
+    knot_times,
+    solve_interior_knots,
+)
+from planners.density import build_knot_densities
 from planners.generator import OptimiseGenerator
 
 __all__ = ["optimise_path", "check_plan", "generator_for", "optimise_density", "Density"]
@@ -41,6 +52,8 @@ MAX_KNOTS = 10_000
 
 _GENERATORS: dict[tuple[int, Any], Any] = {}
 _CHECKERS: dict[int, Any] = {}
+#: :func:`optimise_density`'s closed-form solvers by structure (a replan of the same policy reuses its solver)
+_DENSITY_SOLVERS = SolverCache(4)
 
 
 def generator_for(scene: Scene, config: OptimiseConfig | None = None) -> OptimiseGenerator:
@@ -255,6 +268,116 @@ def _check_density(density: Any) -> None:
                             f"{type(density).__name__} has none")
 
 
+def _closed_form_view(density: Any) -> PolicyView | None:
+    """The policy view of ``density`` if its density is the closed form the optimiser builds, else None.
+
+    That is a fitted estimator of ``negfb_control.estimator`` whose density is the package's
+    own (not redefined by a subclass: ``log_density``, ``grad_log_density`` and the terms
+    behind them unchanged) and whose policy has experts (``PolicyView.closed_form``; the
+    mixture of experts has only its grid). A user's own density, even one holding a
+    ``policy_``, keeps the callback route: its ``log_density`` is what is optimised.
+    """
+    from negfb_control.estimator import _Estimator
+
+    cls = type(density)
+    if not isinstance(density, _Estimator) or any(
+            getattr(cls, name) is not getattr(_Estimator, name)
+            for name in ("log_density", "grad_log_density", "_terms", "_log_normaliser", "_knot_offsets")):
+        return None
+    policy = getattr(density, "policy_", None)
+    view = policy.view() if callable(getattr(policy, "view", None)) else None
+    if not isinstance(view, PolicyView) or not view.closed_form or view.n_dims != getattr(density, "n_dims_", None):
+        return None
+    return view
+
+
+class _ClosedForm:
+    """An estimator's log density at fixed knots as CasADi expressions (:mod:`planners.density`).
+
+    ``log p(x | t_k) = log(rel_k(x) + eps_k) + offset_k`` with ``rel_k`` the policy's
+    relative density at knot k (``build_knot_densities``: p+ prod_i f_i / peak_k, the mask
+    blurred by ``MASK_BLUR`` as the estimator blurs it), ``eps_k = floor Z_k`` and
+    ``offset_k = log peak_k - log Z_k``: the estimator's ``log(pi* + floor peak)`` with
+    ``pi* = p+ prod_i f_i / Z``, term for term, so the two routes optimise the same cost.
+    """
+
+    def __init__(self, estimator: Any, view: PolicyView, t: NDArray[np.float64]) -> None:
+        self.density = build_knot_densities(view, t, "analytic", "smooth", MASK_BLUR)
+        log_peak, log_z = estimator._knot_offsets(t)
+        self.eps = float(estimator.floor) * np.exp(log_z)
+        self.offset = log_peak - log_z
+        f = self.density.function
+        x = ca.SX.sym("x", f.size1_in(0))
+        th, e = ca.SX.sym("theta", f.size1_in(1)), ca.SX.sym("eps")
+        #: -log(rel(x, theta) + eps) at one knot, mapped over the knots by the NLP
+        self.knot = ca.Function("knot_nll", [x, th, e], [-ca.log(f(x, th) + e)])
+
+    def log_density(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The log density at the knots' positions ``x`` (n_knots, d), evaluated through CasADi."""
+        n = len(x)
+        nll = self.knot.map(n)(ca.DM(x.T), ca.DM(self.density.theta), ca.DM(self.eps.reshape(1, -1)))
+        return -np.asarray(nll, float).ravel() + self.offset
+
+
+def _closed_form_solver(d: int, n: int, form: _ClosedForm, options: dict[str, Any]) -> tuple[Any, bool]:
+    """IPOPT on the closed form (exact Hessian), built once per structure and reused (``_DENSITY_SOLVERS``)."""
+    n_theta = form.density.theta.shape[0]
+
+    def build() -> tuple[Any, Any]:
+        z = ca.MX.sym("z", d, n - 2)
+        par = ca.MX.sym("p", (n_theta + 1) * (n - 2) + 3 * d + 3)
+        m = n - 2
+        Theta = ca.reshape(par[:n_theta * m], n_theta, m)
+        eps = ca.reshape(par[n_theta * m:(n_theta + 1) * m], 1, m)
+        rest = (n_theta + 1) * m
+        start, goal, centre = (par[rest + i * d:rest + (i + 1) * d] for i in range(3))
+        length, smoothness, ends = par[rest + 3 * d], par[rest + 3 * d + 1], par[rest + 3 * d + 2]
+        interior = ca.repmat(centre, 1, m) + length * z
+        X = ca.horzcat(start, interior, goal)
+        nll = ca.sum2(form.knot.map(m)(interior, Theta, eps)) / n
+        D = float((n - 1) ** 2) * (X[:, 2:] - 2 * X[:, 1:-1] + X[:, :-2])
+        J = ends + nll + smoothness * ca.sumsqr(D / length) / n
+        zv = ca.vec(z)
+        return ca.nlpsol("density_path", "ipopt", {"x": zv, "p": par, "f": J}, options), ca.Function("J", [zv, par], [J])
+
+    key = ("density_path", d, n, form.density.key, tuple(sorted(options.items())))
+    return _DENSITY_SOLVERS.get(key, build)
+
+
+def _optimise_closed_form(form: _ClosedForm, t: NDArray, x0: NDArray, start: NDArray, goal: NDArray,
+                          centre: NDArray, length: float, smoothness: float, ends: float, max_iter: int,
+                          tol: float, t0: float) -> OptimiseResult:
+    """:func:`optimise_density`'s solve on an estimator's closed form; the result as the callback route's."""
+    n, d = x0.shape
+    options = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": int(max_iter),
+               "ipopt.tol": float(tol), "ipopt.acceptable_tol": max(1e-4, 100 * float(tol)),
+               "ipopt.acceptable_iter": 10, "ipopt.hessian_approximation": "exact",
+               "ipopt.linear_solver": "mumps", "ipopt.mu_strategy": "adaptive"}
+    # the offsets log peak_k - log Z_k do not move the optimum; they make the cost the callback route's J / n
+    constant = ends - float(np.sum(form.offset[1:-1])) / n
+    par = np.concatenate([form.density.theta[:, 1:-1].ravel(order="F"), form.eps[1:-1], start, goal, centre,
+                          [length, smoothness, constant]])
+    z0 = ((x0[1:-1] - centre) / length).ravel()
+    info = {"hessian": "exact", "route": "closed-form", **form.density.info}
+    try:
+        (solver, cost), cached = _closed_form_solver(d, n, form, options)
+        build_s = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        sol = solver(x0=z0, p=par)
+        solve_s = time.perf_counter() - t1
+        stats: dict[str, Any] = solver.stats()
+        status, iterations = str(stats.get("return_status", "unknown")), int(stats.get("iter_count", -1))
+        zs = np.asarray(sol["x"], float).ravel()
+        J = float(cost(zs, par))
+    except Exception as exc:  # noqa: BLE001 -- a failed build or solve is a reported outcome
+        return OptimiseResult(False, f"error: {type(exc).__name__}: {exc}".splitlines()[0], x0, t, float("nan"),
+                              0, 0.0, time.perf_counter() - t0, x0, info)
+    x = np.vstack([start, centre + length * zs.reshape(n - 2, d), goal])
+    finite = bool(np.all(np.isfinite(x)) and np.isfinite(J))
+    return OptimiseResult(finite and status in SUCCESS_STATUSES, status if finite else "nan", x, t, J, iterations,
+                          solve_s, build_s, x0, dict(info, solver_cached=cached))
+
+
 def optimise_density(density: Density, start: ArrayLike, goal: ArrayLike, n_knots: int = 50,
                      smoothness: float = 1e-3, random_state: int | np.random.Generator | None = None,
                      x_init: ArrayLike | None = None, scale: float | None = None,
@@ -266,9 +389,18 @@ def optimise_density(density: Density, start: ArrayLike, goal: ArrayLike, n_knot
 
         J / n = -(1/n) sum_k log p(x_k | t_k) + smoothness (1/n) sum_k ||(n-1)^2 (x_{k+1} - 2 x_k + x_{k-1}) / s||^2
 
-    over the interior knots (start and goal fixed). The density is numpy code, wrapped
-    as a CasADi callback with its gradient; IPOPT approximates the Hessian (limited
-    memory, L-BFGS), as a callback has none.
+    over the interior knots (start and goal fixed). Two routes to the same cost:
+
+    - a fitted estimator of ``negfb_control.estimator`` with experts (``PoE``,
+      ``NegativeWeighting``, ``NoFeedback``) is built in closed form, as
+      :func:`optimise_path` builds its policy (:mod:`planners.density`, the estimator's
+      floor and normaliser Z(t) included, so its log density term for term), and solved
+      with IPOPT's exact Hessian; the solver is kept for the next call of the same
+      structure (``stats["route"] == "closed-form"``);
+    - any other density is numpy code, wrapped as a CasADi callback with its gradient,
+      called at every iterate; IPOPT approximates the Hessian (limited memory, L-BFGS),
+      as a callback has none (``stats["route"] == "callback"``). A subclass that redefines
+      the estimator's density takes this route too.
 
     Parameters
     ----------
@@ -351,11 +483,15 @@ def optimise_density(density: Density, start: ArrayLike, goal: ArrayLike, n_knot
     _density_output(density, "log_density", t, x0, (n,))
     _density_output(density, "grad_log_density", t, x0, (n, d))
     centre = 0.5 * (start + goal)
+    ends = -float(np.sum(_density_output(density, "log_density", t[[0, -1]], np.vstack([start, goal]), (2,)))) / n
+    view = _closed_form_view(density)
+    if view is not None:
+        return _optimise_closed_form(_ClosedForm(density, view, t), t, x0, start, goal, centre, length, smoothness,
+                                     ends, max_iter, tol, t0)
     z = ca.MX.sym("z", d, n - 2)
     interior = ca.repmat(ca.DM(centre), 1, n - 2) + length * z
     X = ca.horzcat(ca.DM(start), interior, ca.DM(goal))
     term = _PolicyTerm(density, t[1:-1], d, n)
-    ends = -float(np.sum(_density_output(density, "log_density", t[[0, -1]], np.vstack([start, goal]), (2,)))) / n
     D = float((n - 1) ** 2) * (X[:, 2:] - 2 * X[:, 1:-1] + X[:, :-2])
     smooth = ca.sumsqr(D / length) / n
     J = ends + term(ca.vec(interior)) + smoothness * smooth
@@ -365,7 +501,7 @@ def optimise_density(density: Density, start: ArrayLike, goal: ArrayLike, n_knot
     z0 = ((x0[1:-1] - centre) / length).ravel()
     build_s = time.perf_counter() - t0
     result = solve_interior_knots("density_path", z, J, options, z0, x0, t, start, goal, centre, length, t0, build_s,
-                                  {"hessian": "limited-memory"})
+                                  {"hessian": "limited-memory", "route": "callback"})
     if term.error is not None:  # the density failed at an iterate: a failed solve that says why
         return replace(result, success=False, status=f"error: density: {term.error}")
     return result
