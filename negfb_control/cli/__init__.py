@@ -21,7 +21,7 @@ pid and command line.
 An output never replaces an input or another command's run: every output-file option
 (:data:`OUTPUT_FILE_OPTIONS`) refuses a path that is one of the command's inputs or a run's
 own file, and replaces an existing file or writes inside a run's folder only with
-``--force`` (which every such command has). An empty path is refused for every option.
+``--force`` (which every such command has). An empty path is refused for every path option.
 
 A write that fails while a command runs (a full disk, a folder that became unwritable) ends
 as one line, ``negfb: error: PATH: REASON (errno NAME)``, with the command that resumes a
@@ -47,7 +47,8 @@ from typing import Any, TextIO
 from negfb_control.errors import InputError
 
 __all__ = ["main", "build_parser", "interrupted_message", "Terminated", "COMMAND_MODULES", "OUTPUT_FOLDER_COMMANDS",
-           "OUTPUT_FOLDER_OPTIONS", "OUTPUT_FILE_OPTIONS", "EXIT_INTERRUPTED", "EXIT_WRITE_FAILED", "POSITIONAL_NAMES"]
+           "OUTPUT_FOLDER_OPTIONS", "OUTPUT_FILE_OPTIONS", "EXIT_INTERRUPTED", "EXIT_WRITE_FAILED", "POSITIONAL_NAMES",
+           "INPUT_PATH_OPTIONS", "write_failed_message"]
 
 #: Modules under ``negfb_control.cli`` that each add one subcommand with ``register(sub)``,
 #: in the order ``negfb --help`` lists them.
@@ -88,6 +89,8 @@ OUTPUT_FILE_OPTIONS: dict[str, tuple[str, ...]] = {"inspect": ("out",), "demos":
 EXIT_INTERRUPTED = {"SIGINT": 130, "SIGTERM": 143}
 #: Exit status when a write fails while the command runs (a full disk), as for bad input.
 EXIT_WRITE_FAILED = 2
+#: Options (and positionals) naming an input file or folder, in any subcommand: none may be empty.
+INPUT_PATH_OPTIONS: tuple[str, ...] = ("run", "scene", "demos")
 #: How an error names each positional argument (the others are named ``--option``).
 POSITIONAL_NAMES = {"run": "RUN", "group": "GROUP"}
 
@@ -128,7 +131,9 @@ def _check_args(args: argparse.Namespace) -> None:
     )
 
     check_option_values(args)
-    for dest, value in sorted(vars(args).items()):
+    for dest in sorted({*INPUT_PATH_OPTIONS, *OUTPUT_FOLDER_OPTIONS.get(args.command, ()),
+                        *OUTPUT_FILE_OPTIONS.get(args.command, ())}):
+        value = getattr(args, dest, None)
         if isinstance(value, str):
             check_path_given(value, _name(dest))
     inputs = _inputs(args)
