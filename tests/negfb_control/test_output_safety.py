@@ -399,3 +399,18 @@ def test_stdout_on_a_full_device_writes_every_file_then_one_line(tmp_path):
     assert proc.returncode == 2 and len(lines) == 1, err
     assert lines[0].startswith("negfb: error: standard output: ") and "ENOSPC" in lines[0]
     assert (out / "results.json").exists() and (out / "success.png").exists()
+
+
+def test_demo_continues_its_own_folder(world):
+    """A demo folder interrupted before its report (its plots, its runs) passes the check; a finished one needs --force."""
+    from negfb_control.cli.demo_cmd import _check_demo_folder
+
+    own = world / "demo"
+    shutil.copytree(world / "run", own / "planar_simple_poe")
+    for name in ("success.png", "success.svg", "trial.png"):
+        shutil.copy(world / "run" / name, own / name)
+    _check_demo_folder(own, force=False)
+    (own / "report.md").write_text("# negfb demo\n\n...\n")
+    with pytest.raises(InputError, match="--force"):
+        _check_demo_folder(own, force=False)
+    _check_demo_folder(own, force=True)
