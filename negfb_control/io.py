@@ -184,7 +184,7 @@ class RunLock:
 
 def _other_writer(folder: Path) -> tuple[Path, str] | None:
     """A live writer of a folder above ``folder`` or inside it: (its folder, who), or None."""
-    top = Path(os.path.abspath(folder))
+    top = Path(os.path.realpath(folder))
     for above in top.parents:
         who = lock_holder(above)
         if who is not None:

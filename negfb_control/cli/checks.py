@@ -217,8 +217,9 @@ def check_output_folder(path: str | Path, option: str = "--out", inputs: Mapping
         for name, given in (inputs or {}).items():
             if _same(path, given):
                 raise InputError(option, None, f"{path} is this command's input ({name}); choose another folder")
-        run = run_own_file(path / "x")
-        if run is not None and run != path:
+        real = Path(os.path.realpath(path))  # a link to a run's state/ writes into it
+        run = run_own_file(real / "x")
+        if run is not None and run != real:
             raise InputError(option, None, f"{path} lies among the files of the run in {run}; choose another folder")
         _writable_folder(path, path, option)
 

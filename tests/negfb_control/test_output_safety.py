@@ -414,3 +414,10 @@ def test_demo_continues_its_own_folder(world):
     with pytest.raises(InputError, match="--force"):
         _check_demo_folder(own, force=False)
     _check_demo_folder(own, force=True)
+
+
+def test_an_output_folder_linked_into_a_runs_state_is_refused(world, capsys):
+    (world / "mylink").symlink_to(world / "run" / "state")
+    before = _tree(world)
+    _refused(capsys, ["feedback", *TINY, "--out", str(world / "mylink")], "among the files of the run")
+    assert _tree(world) == before
