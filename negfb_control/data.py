@@ -101,6 +101,16 @@ _CHUNK_BYTES = 8 << 20
 _LABEL_GUESS = 16
 
 
+#: Most distinct labels a ``DemoSet``'s repr names (the rest are counted).
+_REPR_LABELS = 5
+
+
+def _short(text: str, limit: int = 30) -> str:
+    """``text`` cut to ``limit`` characters with an ellipsis, for reprs."""
+    text = str(text)
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
 @dataclass(frozen=True)
 class Trajectory:
     """A path: phase ``t`` (n_steps,) increasing in [0, 1] and positions ``x`` (n_steps, n_dims)."""
@@ -117,6 +127,11 @@ class Trajectory:
         _check_phases(t)
         object.__setattr__(self, "t", t)
         object.__setattr__(self, "x", x)
+
+    def __repr__(self) -> str:
+        """A short summary, not the samples (those are ``t`` and ``x``)."""
+        label = "" if self.label is None else f", label={_short(self.label)!r}"
+        return f"Trajectory(n_steps={len(self.x)}, n_dims={self.x.shape[1]}{label})"
 
     @classmethod
     def from_times(cls, t_seconds: NDArray[np.float64], x: NDArray[np.float64], label: str | None = None) -> Trajectory:
@@ -184,13 +199,13 @@ def _check_phases(t: NDArray) -> None:
         raise InputError("Trajectory", "t", "phases contain NaN or infinity")
     if np.any(np.diff(t) < 0):
         k = int(np.argmax(np.diff(t) < 0))
-        raise InputError("Trajectory", "t", f"phases must not decrease; sample {k + 1} has t={t[k + 1]!r} "
-                         f"after t={t[k]!r}")
+        raise InputError("Trajectory", "t", f"phases must not decrease; sample {k + 1} has t={float(t[k + 1])!r} "
+                         f"after t={float(t[k])!r}")
     if t[-1] > 1.0:
-        raise InputError("Trajectory", "t", f"phases run to {t[-1]!r}, past 1: this looks like seconds: "
+        raise InputError("Trajectory", "t", f"phases run to {float(t[-1])!r}, past 1: this looks like seconds: "
                          "use Trajectory.from_times(t, x)")
     if t[0] < 0.0:
-        raise InputError("Trajectory", "t", f"phases start at {t[0]!r}, below 0: a phase is in [0, 1]; "
+        raise InputError("Trajectory", "t", f"phases start at {float(t[0])!r}, below 0: a phase is in [0, 1]; "
                          "for time stamps use Trajectory.from_times(t, x)")
 
 
@@ -283,6 +298,19 @@ class DemoSet:
     def n_dims(self) -> int:
         """Number of position coordinates, the same for every demonstration."""
         return self.demos[0].n_dims
+
+    def __repr__(self) -> str:
+        """A short summary: counts, dimensions, steps, labels and source (never the samples)."""
+        steps = sorted({len(d.x) for d in self.demos})
+        span = str(steps[0]) if len(steps) == 1 else f"{steps[0]}-{steps[-1]}"
+        counts: dict[str | None, int] = {}
+        for label in self.labels:
+            counts[label] = counts.get(label, 0) + 1
+        shown = [f"{'unlabelled' if k is None else repr(_short(k))} x{v}" for k, v in list(counts.items())[:_REPR_LABELS]]
+        if len(counts) > _REPR_LABELS:
+            shown.append(f"+{len(counts) - _REPR_LABELS} more")
+        return (f"DemoSet(n_demos={len(self.demos)}, n_dims={self.n_dims}, n_steps={span}, "
+                f"labels=[{', '.join(shown)}], source={_short(self.source, 80)!r})")
 
     def __len__(self) -> int:
         return len(self.demos)

@@ -190,10 +190,15 @@ def as_demos(demos: DemoSet | ArrayLike | Sequence[Any]) -> DemoSet:
     return DemoSet(paths, "<arrays>")
 
 
+def _plain(value: Any) -> Any:
+    """``value`` for a message: a numpy scalar as the plain number it holds (``3.0``, not ``np.float64(3.0)``)."""
+    return value.item() if isinstance(value, np.generic) else value
+
+
 def _check_int(value: Any, name: str, minimum: int) -> int:
     """An integer parameter: an ``Integral`` (not a bool, nor a float), at least ``minimum``."""
     if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Integral):
-        raise TypeError(f"{name} must be an integer, got {value!r}")
+        raise TypeError(f"{name} must be an integer, got {_plain(value)!r}")
     if value < minimum:
         raise ValueError(f"{name} must be at least {minimum}, got {value}")
     return int(value)
@@ -202,7 +207,7 @@ def _check_int(value: Any, name: str, minimum: int) -> int:
 def _check_real(value: Any, name: str, positive: bool = False, minimum: float | None = None) -> float:
     """A real parameter: a finite ``Real`` (not a bool), positive or at least ``minimum`` if asked."""
     if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real):
-        raise TypeError(f"{name} must be a real number, got {value!r}")
+        raise TypeError(f"{name} must be a real number, got {_plain(value)!r}")
     if not math.isfinite(value):
         raise ValueError(f"{name} must be finite, got {value}")
     if positive and not value > 0:
@@ -217,7 +222,7 @@ def _check_seed(value: Any, name: str) -> int | np.random.Generator | None:
     if value is None or isinstance(value, np.random.Generator):
         return value
     if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Integral):
-        raise TypeError(f"{name} must be None, a non-negative integer or a numpy Generator, got {value!r}")
+        raise TypeError(f"{name} must be None, a non-negative integer or a numpy Generator, got {_plain(value)!r}")
     if value < 0:
         raise ValueError(f"{name} must be a non-negative integer, got {value}")
     return int(value)
@@ -320,13 +325,14 @@ class _Estimator(BaseEstimator):
         if data.n_dims != self.n_dims_:
             raise ValueError(f"{name} have {data.n_dims} dimensions, but the estimator was fitted on {self.n_dims_}")
 
-    def fit(self, demos: DemoSet | ArrayLike | Sequence[Any], y: None = None) -> _Estimator:
+    def fit(self, X: DemoSet | ArrayLike | Sequence[Any], y: None = None) -> _Estimator:  # noqa: N803
         """Learn the policy from positive demonstrations.
 
         Parameters
         ----------
-        demos
-            The demonstrations, in any form of :func:`as_demos`.
+        X
+            The demonstrations, in any form of :func:`as_demos` (scikit-learn's name
+            ``X``, so that it generates no metadata request for it).
         y
             Ignored (scikit-learn's signature).
 
@@ -336,7 +342,7 @@ class _Estimator(BaseEstimator):
             Fitted: ``policy_``, ``times_``, ``n_dims_``, ``start_``, ``goal_``, ``n_failures_``.
         """
         config = self._check_params()
-        data = as_demos(demos)
+        data = as_demos(X)
         _check_grid(config, data.n_dims)
         self.policy_: GridPolicy = build_policy(self._method, data, config, self.random_state)
         self.times_ = self.policy_.times.copy()
@@ -609,13 +615,13 @@ class _Estimator(BaseEstimator):
         est._log_z = None
         return est
 
-    def score(self, demos: DemoSet | ArrayLike | Sequence[Any], y: None = None) -> float:
-        """The mean log density of every sample of ``demos`` (higher: the policy explains them better).
+    def score(self, X: DemoSet | ArrayLike | Sequence[Any], y: None = None) -> float:  # noqa: N803
+        """The mean log density of every sample of the demonstrations ``X`` (higher: explained better).
 
         Parameters
         ----------
-        demos
-            Demonstrations, in any form of :func:`as_demos`.
+        X
+            Demonstrations, in any form of :func:`as_demos` (scikit-learn's name).
         y
             Ignored (scikit-learn's signature).
 
@@ -625,7 +631,7 @@ class _Estimator(BaseEstimator):
             The mean of :meth:`log_density` over all samples.
         """
         check_is_fitted(self)
-        data = as_demos(demos)
+        data = as_demos(X)
         self._check_dims(data, "demos")
         z = data.stacked()
         return float(np.mean(self.log_density(z[:, 0], z[:, 1:])))

@@ -152,11 +152,11 @@ class PolicyConfig:
             if value is None and f.name in _OPTIONAL:
                 continue
             if kind is int and (isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Integral)):
-                raise SettingTypeError(f.name, f"{f.name} must be an integer, got {value!r}")
+                raise SettingTypeError(f.name, f"{f.name} must be an integer, got {value.item() if isinstance(value, np.generic) else value!r}")
             if kind is float and (isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real)):
-                raise SettingTypeError(f.name, f"{f.name} must be a real number, got {value!r}")
+                raise SettingTypeError(f.name, f"{f.name} must be a real number, got {value.item() if isinstance(value, np.generic) else value!r}")
             if kind is str and not isinstance(value, str):
-                raise SettingTypeError(f.name, f"{f.name} must be a string, got {value!r}")
+                raise SettingTypeError(f.name, f"{f.name} must be a string, got {value.item() if isinstance(value, np.generic) else value!r}")
             if kind is float and not math.isfinite(value):
                 raise SettingError(f.name, f"{f.name} must be finite, got {value}")
         checks = [

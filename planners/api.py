@@ -222,10 +222,15 @@ def _density_output(density: Density, method: str, t: NDArray, x: NDArray, shape
     return value
 
 
+def _plain(value: Any) -> Any:
+    """``value`` for a message: a numpy scalar as the plain number it holds (``3.0``, not ``np.float64(3.0)``)."""
+    return value.item() if isinstance(value, np.generic) else value
+
+
 def _real(value: Any, name: str, positive: bool = False, minimum: float | None = None) -> float:
     """A real parameter: a finite number (not a bool), positive or at least ``minimum`` if asked."""
     if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real):
-        raise TypeError(f"{name} must be a real number, got {value!r}")
+        raise TypeError(f"{name} must be a real number, got {_plain(value)!r}")
     if not math.isfinite(value):
         raise ValueError(f"{name} must be finite, got {value}")
     if positive and not value > 0:
@@ -238,7 +243,7 @@ def _real(value: Any, name: str, positive: bool = False, minimum: float | None =
 def _integer(value: Any, name: str, minimum: int, maximum: int) -> int:
     """An integer parameter (not a bool, nor a float) in ``[minimum, maximum]``."""
     if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Integral):
-        raise TypeError(f"{name} must be an integer, got {value!r}")
+        raise TypeError(f"{name} must be an integer, got {_plain(value)!r}")
     if not minimum <= value <= maximum:
         raise ValueError(f"{name} must be in [{minimum}, {maximum:,}], got {value}")
     return int(value)

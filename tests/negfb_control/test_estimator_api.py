@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import inspect
 import zipfile
 
 import numpy as np
 import pytest
+import sklearn
+from sklearn.base import clone
 
 from negfb_control import MoE, NegativeWeighting, NoFeedback, PoE
+from negfb_control.data import DemoSet, Trajectory
 from negfb_control.errors import InputError
 from negfb_control.persist import load_policy, save_policy
 
@@ -125,3 +129,54 @@ def test_a_tampered_estimator_header_is_refused(tmp_path):
             PoE.load(target)
         _one_line(exc, *words)
     assert zipfile.is_zipfile(path)
+
+
+def test_reprs_are_short_summaries():
+    # was: repr(load_demos(...)) of 30,539 characters, every sample printed
+    rng = np.random.default_rng(0)
+    demos = tuple(Trajectory(np.linspace(0, 1, 400 + k), rng.normal(size=(400 + k, 3)), ["left", "right", None][k % 3])
+                  for k in range(60))
+    text = repr(DemoSet(demos, "/data/" + "x" * 300 + ".csv"))
+    assert len(text) < 250, text
+    for part in ("n_demos=60", "n_dims=3", "n_steps=400-459", "'left' x20", "'right' x20", "unlabelled x20"):
+        assert part in text, (part, text)
+    many = DemoSet(tuple(Trajectory(np.linspace(0, 1, 5), np.zeros((5, 2)), f"label {k}") for k in range(40)))
+    assert "+35 more" in repr(many) and len(repr(many)) < 250
+    assert repr(demos[0]) == "Trajectory(n_steps=400, n_dims=3, label='left')"
+    assert repr(demos[2]) == "Trajectory(n_steps=402, n_dims=3)"
+
+
+@pytest.mark.parametrize("cls", CLASSES, ids=lambda c: c.__name__)
+def test_fit_takes_X_and_asks_scikit_learn_for_no_metadata(cls):
+    # was: fit(demos=...) made scikit-learn generate set_fit_request(demos=...)
+    assert list(inspect.signature(cls.fit).parameters)[1:] == ["X", "y"]
+    assert list(inspect.signature(cls.score).parameters)[1:] == ["X", "y"]
+    with sklearn.config_context(enable_metadata_routing=True):
+        est = cls(**SMALL)
+        assert not hasattr(est, "set_fit_request") and not hasattr(est, "set_score_request")
+    fitted = clone(est).fit(X=_demos())
+    assert np.isfinite(fitted.score(X=_demos()))
+
+
+def test_messages_print_plain_numbers():
+    # was: "phases run to np.float64(3.0), past 1"
+    from planners import optimise_density
+
+    messages = []
+    for t in ([0.0, 0.5, 0.2], [0.0, 1.0, 3.0], [-1.0, 0.0, 1.0]):
+        with pytest.raises(InputError) as exc:
+            Trajectory(np.array(t), np.zeros((3, 2)))
+        messages.append(str(exc.value))
+    assert "0.2 after t=0.5" in messages[0] and "run to 3.0," in messages[1] and "start at -1.0," in messages[2]
+    for kwargs in ({"n_components": np.float64(3.0)}, {"random_state": np.float64(2.0)}, {"floor": np.str_("a")}):
+        with pytest.raises(TypeError) as exc:
+            PoE(**kwargs).fit(_demos())
+        messages.append(str(exc.value))
+    est = NoFeedback(**SMALL).fit(_demos())
+    for kwargs in ({"n_knots": np.float64(10.0)}, {"smoothness": np.complex128(1j)}):
+        with pytest.raises(TypeError) as exc:
+            optimise_density(est, [0.0, 0.0], [10.0, 0.0], **kwargs)
+        messages.append(str(exc.value))
+    for message in messages:
+        assert "np.float64" not in message and "np.str_" not in message and "np.complex" not in message, message
+    assert messages[3].endswith("got 3.0") and messages[6].endswith("got 10.0"), messages
