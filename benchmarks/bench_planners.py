@@ -11,6 +11,9 @@ Cases (each solved ``--repeats`` times from different seeded draws of the policy
   joint space (7 x 49 variables, exact Hessian), PoE before feedback and after two failures;
   ``warm_start_from_solution`` re-solves from each solution (what ``warm_start`` does when
   the policy has not changed);
+- ``api_route``: ``optimise_density`` of a fitted ``PoE`` (the closed-form route) against
+  ``optimise_path`` of its policy on the README quickstart's problem, wall time of each
+  call (:func:`api_route`);
 - ``plan_starts``: the wall time of a whole plan (``generate``: the draws, every start's
   solve, and for the Franka the IK guesses and the timing) with 1 start and with the
   default number, on both policies after two failures, interleaved so that both see the
@@ -174,6 +177,59 @@ def _plan_starts(repeats: int, seed: int, franka: bool) -> dict[str, Any]:
     return out
 
 
+def api_route(repeats: int = 5, seed: int = 0) -> dict[str, Any]:
+    """``optimise_density(estimator)`` against ``optimise_path(estimator.policy_, scene)``, wall time.
+
+    The README quickstart's problem (examples/api_quickstart.py: six demonstrations over and
+    under a disk at (5, 0), PoE after the average path's failure, 50 knots); interleaved, so
+    both see the same load. The first calls (building the solvers) are timed apart; the
+    callback route (the estimator's density called back per iterate, as a user's own
+    density is) once, for scale::
+
+        .venv/bin/python -c "from benchmarks.bench_planners import api_route; print(api_route())"
+    """
+    from negfb_control import PoE
+    from negfb_control.scene import Obstacle, Scene
+    from planners import optimise_density, optimise_path
+
+    rng = np.random.default_rng(0)
+    t = np.linspace(0.0, 1.0, 80)
+    demos = []
+    for k in range(6):
+        x = np.column_stack([10 * t, (1.0 if k % 2 == 0 else -1.0) * 2.5 * np.sin(np.pi * t) + rng.normal(0, 0.05, 80)])
+        x[0], x[-1] = (0.0, 0.0), (10.0, 0.0)
+        demos.append(x)
+    est = PoE(n_components=8, threshold=10.0, random_state=seed).fit(demos)
+    est.add_failure(np.mean(demos, axis=0))
+    scene = Scene("api_quickstart", 2, np.array([0.0, 0.0]), np.array([10.0, 0.0]), 0.3, 0.0,
+                  (Obstacle("sphere", np.array([5.0, 0.0]), radius=1.2),))
+    kwargs = {"start": [0.0, 0.0], "goal": [10.0, 0.0], "n_knots": 50, "max_iter": 1000}
+
+    class Callback:  # the same density as a user's own class
+        log_density, grad_log_density = est.log_density, est.grad_log_density
+
+    def timed(call: Any) -> tuple[float, Any]:
+        t0 = time.perf_counter()
+        out = call()
+        return time.perf_counter() - t0, out
+
+    first = {"optimise_density": timed(lambda: optimise_density(est, random_state=seed, **kwargs))[0],
+             "optimise_path": timed(lambda: optimise_path(est.policy_, scene, rng=seed))[0]}
+    times: dict[str, list[float]] = {"optimise_density": [], "optimise_path": []}
+    results = []
+    for i in range(repeats):
+        dt, r = timed(lambda i=i: optimise_density(est, random_state=np.random.default_rng([seed, i]), **kwargs))
+        times["optimise_density"].append(dt)
+        results.append(r)
+        times["optimise_path"].append(timed(lambda i=i: optimise_path(est.policy_, scene, rng=[seed, i]))[0])
+    callback_s, callback = timed(lambda: optimise_density(Callback(), random_state=seed, **kwargs))
+    med = {k: float(np.median(v)) for k, v in times.items()}
+    return {"first_call_s": first, **{f"{k}_s": _stats(v) for k, v in times.items()},
+            "median_ratio": med["optimise_density"] / med["optimise_path"],
+            "optimise_density": _summarise(results), "callback_route_s": callback_s,
+            "callback_route_converged": bool(callback.success)}
+
+
 def run_benchmark(repeats: int = 20, seed: int = 0, franka: bool = True) -> dict[str, Any]:
     """Run every case; returns the JSON-ready results."""
     t0 = time.perf_counter()
@@ -185,7 +241,9 @@ def run_benchmark(repeats: int = 20, seed: int = 0, franka: bool = True) -> dict
 
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     starts = _plan_starts(repeats, seed, franka)
-    return {"cases": cases, "density_accuracy": accuracy, "plan_starts": starts, "repeats": repeats, "seed": seed,
+    api = api_route(min(repeats, 5), seed)
+    return {"cases": cases, "density_accuracy": accuracy, "plan_starts": starts, "api_route": api,
+            "repeats": repeats, "seed": seed,
             "load_average_1min": load,
             "machine": {"python": platform.python_version(), "casadi": casadi.__version__,
                         "cpus": os.cpu_count(), "platform": platform.platform()},
@@ -215,6 +273,10 @@ def main(argv: list[str] | None = None) -> int:
             k = starts["default_starts"]
             print(f"{name:34s} plan median 1 start {1e3 * c['plan_s_1_starts']['median']:.0f} ms, "
                   f"{k} starts {1e3 * c[f'plan_s_{k}_starts']['median']:.0f} ms (ratio {c['median_ratio']:.2f})")
+    api = results["api_route"]
+    print(f"{'api_quickstart':34s} optimise_density median {1e3 * api['optimise_density_s']['median']:.0f} ms, "
+          f"optimise_path {1e3 * api['optimise_path_s']['median']:.0f} ms (ratio {api['median_ratio']:.2f}); "
+          f"callback route {api['callback_route_s']:.1f} s")
     print(f"results: {out}")
     return 0
 
