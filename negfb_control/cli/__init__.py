@@ -244,8 +244,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     Returns
     -------
     int
-        The exit status: 0; 2 for bad input (one line on stderr); 130 when interrupted
-        (Ctrl-C) and 143 when terminated (SIGTERM), after a line saying how to resume.
+        The exit status: 0 (also when standard output was closed early, ``| head``); 2 for
+        bad input, for a write that failed (one line on stderr, with how to resume) and for
+        standard output that could not be written (after every file was); 130 when
+        interrupted (Ctrl-C) and 143 when terminated (SIGTERM), after a line saying how to
+        resume.
     """
     import signal
     import threading
