@@ -67,9 +67,11 @@ from sklearn.utils.validation import check_is_fitted
 from negfb_control.data import MAX_ABS_POSITION, DemoSet, Trajectory
 from negfb_control.experts import PositiveExpert
 from negfb_control.gmm import logsumexp
+from negfb_control.interfaces import KnotDensity
 from negfb_control.masks import MASK_BLUR, MASK_THRESHOLD
 from negfb_control.policies import GridPolicy, PolicyConfig, build_policy
 from negfb_control.sampling import SampleConfig, SampleGenerator
+from negfb_control.view import PolicyView
 
 __all__ = ["PoE", "MoE", "NegativeWeighting", "NoFeedback", "as_demos"]
 
@@ -488,6 +490,26 @@ class _Estimator(BaseEstimator):
         with np.errstate(divide="ignore"):
             log_w = np.log(cm.weights)
         return _log_peak(cm, log_w), self._log_normaliser(t)
+
+    def knot_density(self, t: ArrayLike) -> KnotDensity | None:
+        """The density at phases ``t`` (n,) in closed form, or ``None`` if it has none.
+
+        ``None`` for an unfitted estimator, a policy without experts (the mixture of experts
+        has only its grid) and a subclass that redefines the density (``log_density``,
+        ``grad_log_density`` or the terms behind them): its ``log_density`` is then what
+        must be optimised, through callbacks.
+        """
+        cls = type(self)
+        if any(getattr(cls, name) is not getattr(_Estimator, name)
+               for name in ("log_density", "grad_log_density", "_terms", "_log_normaliser", "_knot_offsets")):
+            return None
+        policy = getattr(self, "policy_", None)
+        view = policy.view() if callable(getattr(policy, "view", None)) else None
+        if not isinstance(view, PolicyView) or not view.closed_form or view.n_dims != getattr(self, "n_dims_", None):
+            return None
+        t = np.asarray(t, dtype=float)
+        log_peak, log_z = self._knot_offsets(t)
+        return KnotDensity(view, float(self.floor), log_peak, log_z)
 
     def log_density(self, t: ArrayLike, x: ArrayLike) -> NDArray[np.float64]:
         """The floored log density at paired points (see the module docstring).

@@ -24,7 +24,7 @@ from negfb_control.data import Trajectory
 from negfb_control.space import Grid
 from negfb_control.view import PolicyView
 
-__all__ = ["Plan", "Outcome", "Generator", "Executor", "Learner", "Policy", "OUTCOME_STATUSES",
+__all__ = ["Plan", "Outcome", "KnotDensity", "Generator", "Executor", "Learner", "Policy", "OUTCOME_STATUSES",
            "TEACHING_OUTCOMES", "NON_TEACHING_FAULTS", "OPTIMISE_STARTS"]
 
 #: The ``optimise`` generator's default number of starts per plan
@@ -48,6 +48,24 @@ NON_TEACHING_FAULTS = frozenset({
     "torque_limit", "diverged", "drake_error", "plan_limits", "communication_constraints_violation",
     "torque_rate_limit", "robot_process_died", "robot_timeout",
 })
+
+
+@dataclass(frozen=True)
+class KnotDensity:
+    """A density at fixed phases in the closed form a planner can build symbolically.
+
+    ``log p(x | t_k) = log(rel_k(x) + floor Z_k) + log peak_k - log Z_k``, where ``rel_k``
+    is the view's relative density at phase ``t_k`` (the positive expert times every factor
+    and the mask, over its peak: what ``planners.density`` builds), ``log_peak`` and
+    ``log_z`` are (n,) arrays at the phases asked for, and ``floor`` the density's floor.
+    An estimator whose density is this form gives it (``knot_density(t)``), so that the
+    optimiser needs no callback into Python per iteration.
+    """
+
+    view: PolicyView
+    floor: float
+    log_peak: NDArray[np.float64]
+    log_z: NDArray[np.float64]
 
 
 @dataclass(frozen=True)

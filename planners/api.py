@@ -30,10 +30,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from negfb_control.data import MAX_ABS_POSITION
-from negfb_control.interfaces import Outcome, Plan, Policy
+from negfb_control.interfaces import KnotDensity, Outcome, Plan, Policy
 from negfb_control.masks import MASK_BLUR
 from negfb_control.scene import Scene
-from negfb_control.view import PolicyView
 from planners.cartesian import (
     SUCCESS_STATUSES,
     OptimiseConfig,
@@ -273,27 +272,16 @@ def _check_density(density: Any) -> None:
                             f"{type(density).__name__} has none")
 
 
-def _closed_form_view(density: Any) -> PolicyView | None:
-    """The policy view of ``density`` if its density is the closed form the optimiser builds, else None.
+def _knot_density(density: Any, t: NDArray[np.float64]) -> KnotDensity | None:
+    """``density.knot_density(t)`` if the density offers its closed form, else None.
 
-    That is a fitted estimator of ``negfb_control.estimator`` whose density is the package's
-    own (not redefined by a subclass: ``log_density``, ``grad_log_density`` and the terms
-    behind them unchanged) and whose policy has experts (``PolicyView.closed_form``; the
-    mixture of experts has only its grid). A user's own density, even one holding a
-    ``policy_``, keeps the callback route: its ``log_density`` is what is optimised.
+    An estimator of ``negfb_control.estimator`` offers it, unless a subclass redefines its
+    density; a user's own density keeps the callback route, its ``log_density`` being what
+    is optimised.
     """
-    from negfb_control.estimator import _Estimator
-
-    cls = type(density)
-    if not isinstance(density, _Estimator) or any(
-            getattr(cls, name) is not getattr(_Estimator, name)
-            for name in ("log_density", "grad_log_density", "_terms", "_log_normaliser", "_knot_offsets")):
-        return None
-    policy = getattr(density, "policy_", None)
-    view = policy.view() if callable(getattr(policy, "view", None)) else None
-    if not isinstance(view, PolicyView) or not view.closed_form or view.n_dims != getattr(density, "n_dims_", None):
-        return None
-    return view
+    method = getattr(density, "knot_density", None)
+    form = method(t) if callable(method) else None
+    return form if isinstance(form, KnotDensity) else None
 
 
 class _ClosedForm:
@@ -306,11 +294,10 @@ class _ClosedForm:
     ``pi* = p+ prod_i f_i / Z``, term for term, so the two routes optimise the same cost.
     """
 
-    def __init__(self, estimator: Any, view: PolicyView, t: NDArray[np.float64]) -> None:
-        self.density = build_knot_densities(view, t, "analytic", "smooth", MASK_BLUR)
-        log_peak, log_z = estimator._knot_offsets(t)
-        self.eps = float(estimator.floor) * np.exp(log_z)
-        self.offset = log_peak - log_z
+    def __init__(self, form: KnotDensity, t: NDArray[np.float64]) -> None:
+        self.density = build_knot_densities(form.view, t, "analytic", "smooth", MASK_BLUR)
+        self.eps = form.floor * np.exp(form.log_z)
+        self.offset = form.log_peak - form.log_z
         f = self.density.function
         x = ca.SX.sym("x", f.size1_in(0))
         th, e = ca.SX.sym("theta", f.size1_in(1)), ca.SX.sym("eps")
@@ -489,9 +476,9 @@ def optimise_density(density: Density, start: ArrayLike, goal: ArrayLike, n_knot
     _density_output(density, "grad_log_density", t, x0, (n, d))
     centre = 0.5 * (start + goal)
     ends = -float(np.sum(_density_output(density, "log_density", t[[0, -1]], np.vstack([start, goal]), (2,)))) / n
-    view = _closed_form_view(density)
-    if view is not None:
-        return _optimise_closed_form(_ClosedForm(density, view, t), t, x0, start, goal, centre, length, smoothness,
+    form = _knot_density(density, t)
+    if form is not None:
+        return _optimise_closed_form(_ClosedForm(form, t), t, x0, start, goal, centre, length, smoothness,
                                      ends, max_iter, tol, t0)
     z = ca.MX.sym("z", d, n - 2)
     interior = ca.repmat(ca.DM(centre), 1, n - 2) + length * z

@@ -12,7 +12,7 @@ import pytest
 
 from negfb_control import NegativeWeighting, NoFeedback, PoE
 from planners import optimise_density
-from planners.api import _closed_form_view, _ClosedForm
+from planners.api import _ClosedForm
 from planners.cartesian import knot_times
 
 T = np.linspace(0.0, 1.0, 40)
@@ -73,9 +73,9 @@ def test_the_closed_form_is_the_estimators_log_density(poe):
     # points on the demonstrations' band, across the failure's mask edge and far out (where the floor rules)
     x = np.column_stack([10 * t + rng.normal(0, 0.5, len(t)), rng.uniform(-6.0, 6.0, len(t))])
     for est in estimators:
-        view = _closed_form_view(est)
-        assert view is not None, type(est).__name__
-        got = _ClosedForm(est, view, t).log_density(x)
+        form = est.knot_density(t)
+        assert form is not None, type(est).__name__
+        got = _ClosedForm(form, t).log_density(x)
         # the closed form's Cholesky factors carry a 1e-12 relative jitter: agreement to ~1e-9
         np.testing.assert_allclose(got, est.log_density(t, x), rtol=1e-7, atol=1e-8, err_msg=type(est).__name__)
 
@@ -84,9 +84,9 @@ def test_an_estimator_takes_the_closed_form_and_a_users_density_the_callback(poe
     assert optimise_density(poe, **ENDS, n_knots=12, max_iter=5).stats["route"] == "closed-form"
     assert optimise_density(_Callback(poe), **ENDS, n_knots=12, max_iter=5).stats["route"] == "callback"
     tilted = _Tilted(**SMALL).fit(_demos())
-    assert _closed_form_view(tilted) is None
+    assert tilted.knot_density(knot_times(12)) is None
     assert optimise_density(tilted, **ENDS, n_knots=12, max_iter=5).stats["route"] == "callback"
-    assert _closed_form_view(PoE(**SMALL)) is None  # not fitted: the callback route says so (NotFittedError)
+    assert PoE(**SMALL).knot_density(knot_times(12)) is None  # not fitted: the callback route says so (NotFittedError)
 
 
 def test_the_closed_form_cost_is_the_callback_routes_cost_at_its_path(poe):
@@ -128,5 +128,5 @@ def test_the_closed_form_after_a_new_failure_is_the_new_density(poe):
     est.add_failure(before.x)
     t = knot_times(20)
     x = before.x
-    np.testing.assert_allclose(_ClosedForm(est, _closed_form_view(est), t).log_density(x), est.log_density(t, x),
+    np.testing.assert_allclose(_ClosedForm(est.knot_density(t), t).log_density(x), est.log_density(t, x),
                                rtol=1e-7, atol=1e-8)
