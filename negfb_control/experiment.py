@@ -89,7 +89,8 @@ from negfb_control.stats import wilson_interval
 __all__ = ["ExperimentConfig", "draw_demos", "trial_draw", "run_trial", "run_experiment", "summarise",
            "format_table", "MakePolicy", "RUN_FILES", "IDENTITY_FIELDS", "run_sha256", "check_same_run",
            "balance_note", "TrialState", "load_trial", "PATH_KEY", "MAX_TRIALS", "MAX_CYCLES",
-           "MAX_CYCLE_RECORDS", "SCHEDULER_TIMEOUT_S", "check_scheduler_address", "check_run_size"]
+           "MAX_CYCLE_RECORDS", "SCHEDULER_TIMEOUT_S", "check_scheduler_address", "check_run_size",
+           "EXECUTION_KINDS", "execution_kind", "execution_note"]
 
 #: What a run writes into its folder; a fresh run refuses a folder holding any of them.
 #: (``negfb feedback`` adds its plots, ``success.png`` and ``trial.png``, once the run has finished.)
@@ -473,12 +474,33 @@ def _run_trial(trial: int, config: ExperimentConfig, pool: DemoSet, make_generat
     return records
 
 
+#: How a simulating executor (Drake in process, or the robot process) dealt with a plan, by
+#: its record's ``details["drake"]``: the name each is counted under in ``execution``.
+EXECUTION_KINDS: dict[str, str] = {"simulated": "simulated", "hil": "simulated", "skipped": "precheck",
+                                   "refused": "limits", "not run": "no_plan"}
+
+
+def execution_kind(record: dict[str, Any]) -> str | None:
+    """How a cycle's plan was executed, from its record.
+
+    ``simulated``, stopped by the ``precheck``, refused for the arm's ``limits``, or
+    ``no_plan`` (the generator or IK gave none); ``None`` for an executor that does not
+    simulate (the point robots' and the Franka's FCL check).
+    """
+    if record.get("outcome") == "generator_failed":
+        return "no_plan"
+    drake = (record.get("details") or {}).get("drake")
+    return EXECUTION_KINDS.get(drake) if isinstance(drake, str) else None
+
+
 def summarise(config: ExperimentConfig, per_trial: list[list[dict[str, Any]]]) -> dict[str, Any]:
     """Summarise a run: success per cycle, its interval, outcomes, and the generator's word.
 
     success_rate[c] with its 95 % Wilson interval, solved_by[c], outcome counts per cycle,
     and ``plans``: the generator's status over all cycles (``ok``, or IPOPT's word for a
     solve that did not converge, or an error), so a table can say how many solves failed.
+    With a simulating executor, ``execution[c]`` counts cycle c's plans by
+    :func:`execution_kind` (``simulated``, ``precheck``, ``limits``, ``no_plan``).
     """
     n_cycles = config.cycles + 1
     success = np.array([[r["success"] for r in recs] for recs in per_trial], dtype=bool)
@@ -491,7 +513,16 @@ def summarise(config: ExperimentConfig, per_trial: list[list[dict[str, Any]]]) -
             plans[status] = plans.get(status, 0) + 1
     solved = np.logical_or.accumulate(success, axis=1)
     n = len(per_trial)
-    return {"config": config.to_json(), "n_trials": n,
+    kinds = [[execution_kind(r) for r in recs] for recs in per_trial]
+    execution = None
+    if any(k is not None and k != "no_plan" for ks in kinds for k in ks):
+        execution = [{name: 0 for name in ("simulated", "precheck", "limits", "no_plan")} for _ in range(n_cycles)]
+        for recs, ks in zip(per_trial, kinds, strict=True):
+            for r, k in zip(recs, ks, strict=True):
+                if k is not None:
+                    execution[r["cycle"]][k] += 1
+    extra = {"execution": execution} if execution is not None else {}
+    return {"config": config.to_json(), "n_trials": n, **extra,
             "success_rate": success.mean(axis=0).round(6).tolist(),
             "success_interval": [[round(v, 6) for v in wilson_interval(int(k), n)] for k in success.sum(axis=0)],
             "solved_by": solved.mean(axis=0).round(6).tolist(),
@@ -950,4 +981,20 @@ def format_table(results: dict[str, Any]) -> str:
         rows.append(f"| 95 % interval ({results['n_trials']} trials) | "
                     + " | ".join(f"{100 * lo:.0f} to {100 * hi:.0f}" for lo, hi in results["success_interval"]) + " |")
     rows.append("| solved by then | " + " | ".join(f"{100 * s:.0f} %" for s in solved) + " |")
+    for key, label in (("simulated", "plans simulated"), ("precheck", "stopped by the pre-check"),
+                       ("limits", "refused for the arm's limits"), ("no_plan", "no plan")):
+        if results.get("execution"):
+            rows.append(f"| {label} | " + " | ".join(str(c[key]) for c in results["execution"]) + " |")
     return "\n".join(rows)
+
+
+def execution_note(results: dict[str, Any]) -> str | None:
+    """One line when a simulating executor simulated none of the run's plans, saying why; else None."""
+    execution = results.get("execution")
+    if not execution or any(c["simulated"] for c in execution):
+        return None
+    labels = {"precheck": "stopped by the FCL pre-check", "limits": "refused for the arm's limits",
+              "no_plan": "without a plan"}
+    counts = {k: sum(c[k] for c in execution) for k in labels}
+    why = ", ".join(f"{n} {labels[k]}" for k, n in counts.items() if n)
+    return f"no plan of this run was simulated ({why})"

@@ -4,7 +4,9 @@
                    --n-demos 2 --cycles 5 --trials 100 --out runs/simple
 
 Each trial learns from ``--n-demos`` demonstrations of the pool: by default every one given
-with ``--demos`` (a user's file is used whole), or 2 of a bundled task's pool. A subsample
+with ``--demos`` (a user's file is used whole), or of a bundled task's pool 2 for a point
+robot and 3 for the Franka (:func:`negfb_control.cli.wiring.run_defaults`, which also makes
+``optimise`` the Franka's default generator). A subsample
 is drawn balanced across the ``label`` column
 (:func:`negfb_control.experiment.draw_demos`); where the labels cannot balance it (none,
 one only, or a label with fewer demonstrations than its share) one line on stderr says so
@@ -24,7 +26,15 @@ from pathlib import Path
 from negfb_control.cli.checks import check_grid_budget
 from negfb_control.cli.help import DefaultsHelpFormatter
 from negfb_control.cli.jobs import add_jobs_options, jobs_from_args
-from negfb_control.cli.wiring import EXECUTORS, GENERATORS, JUDGES, TASKS
+from negfb_control.cli.wiring import (
+    ARM_RUN_DEFAULTS,
+    EXECUTORS,
+    GENERATORS,
+    JUDGES,
+    POINT_RUN_DEFAULTS,
+    TASKS,
+    run_defaults,
+)
 from negfb_control.data import TIME_UNITS, DemoSource
 from negfb_control.errors import InputError
 from negfb_control.gmr import READOUTS
@@ -71,9 +81,9 @@ def demo_source_from_args(args: argparse.Namespace) -> DemoSource | None:
     return DemoSource(args.demos, args.time_unit, args.label, ignore)
 
 
-#: ``--n-demos`` unset with a bundled task's pool (no ``--demos``): one demonstration per behaviour of
-#: the simple task, as the paper's runs draw.
-BUNDLED_N_DEMOS = 2
+#: ``--n-demos`` unset with a point robot's bundled pool (no ``--demos``): one demonstration per
+#: behaviour of the simple task, as the paper's runs draw (the Franka's: ``ARM_RUN_DEFAULTS``).
+BUNDLED_N_DEMOS: int = POINT_RUN_DEFAULTS["n_demos"]
 
 
 #: ``--trials`` unset: the bundled tasks' trials each draw their own demonstrations; with ``--demos``
@@ -89,11 +99,18 @@ def trials_from_args(args: argparse.Namespace) -> int:
     return DEMOS_TRIALS if args.demos is not None else BUNDLED_TRIALS
 
 
-def n_demos_from_args(args: argparse.Namespace, pool_size: int) -> int:
-    """``--n-demos``, or when unset every demonstration of ``--demos``, else :data:`BUNDLED_N_DEMOS`."""
+def n_demos_from_args(args: argparse.Namespace, pool_size: int, scene: Scene | None = None) -> int:
+    """``--n-demos``, or when unset every demonstration of ``--demos``, else the scene's robot's default."""
     if args.n_demos is not None:
         return args.n_demos
-    return pool_size if args.demos is not None else BUNDLED_N_DEMOS
+    if args.demos is not None:
+        return pool_size
+    return run_defaults(scene)["n_demos"] if scene is not None else BUNDLED_N_DEMOS
+
+
+def generator_from_args(args: argparse.Namespace, scene: Scene) -> str:
+    """``--generator``, or when unset the scene's robot's default (``optimise`` for the Franka)."""
+    return args.generator if args.generator is not None else run_defaults(scene)["generator"]
 
 
 #: each policy option's destination and the ``PolicyConfig`` field it sets
@@ -211,13 +228,16 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("run")
     g.add_argument("--n-demos", type=int, default=None, metavar="N",
                    help=f"demonstrations per trial, drawn balanced across labels where they allow (unset: every "
-                        f"demonstration given with --demos, else {BUNDLED_N_DEMOS} of the bundled task's pool)")
+                        f"demonstration given with --demos, else of the bundled task's pool {BUNDLED_N_DEMOS} for a "
+                        f"point robot, {ARM_RUN_DEFAULTS['n_demos']} for the Franka)")
     g.add_argument("--cycles", type=int, default=5, metavar="C", help="feedback cycles per trial")
     g.add_argument("--trials", type=int, default=None, metavar="T",
                    help=f"independent trials (unset: {BUNDLED_TRIALS} with a bundled task's pool, {DEMOS_TRIALS} with "
                         "--demos, whose trials all learn from the same demonstrations when --n-demos is unset)")
     g.add_argument("--seed", type=int, default=0, help="seed of every random draw")
-    g.add_argument("--generator", choices=GENERATORS, default="sample", help="how a path is drawn from the policy")
+    g.add_argument("--generator", choices=GENERATORS, default=None,
+                   help=f"how a path is drawn from the policy (unset: {POINT_RUN_DEFAULTS['generator']} for a point "
+                        f"robot, {ARM_RUN_DEFAULTS['generator']} for the Franka)")
     g.add_argument("--executor", choices=EXECUTORS, default="check",
                    help="how a path is judged: the FCL check, the Drake simulation (Franka), or the same "
                         "with the plant in a 1 kHz robot process on a loopback socket (hil)")
@@ -274,6 +294,7 @@ def _cmd(args: argparse.Namespace) -> int:
         balance_note,
         check_run_size,
         check_scheduler_address,
+        execution_note,
         format_table,
         run_experiment,
     )
@@ -292,9 +313,10 @@ def _cmd(args: argparse.Namespace) -> int:
     if args.judge == "human":
         check_stdin_open("--judge human")
     scene, pool, task = load_task(args.task, args.scene, demo_source_from_args(args), args.seed)
+    args.generator = generator_from_args(args, scene)
     policy_config = policy_config_from_args(args, scene)
     check_grid_budget(policy_config.cells_for(scene.dim), policy_config.mask_cells, policy_config.n_steps, scene.dim)
-    n_demos = n_demos_from_args(args, len(pool))
+    n_demos = n_demos_from_args(args, len(pool), scene)
     sample_config, starts = sample_config_from_args(args), starts_from_args(args)
     try:
         config = ExperimentConfig(method=args.method, n_demos=n_demos, cycles=args.cycles, trials=trials,
@@ -327,6 +349,9 @@ def _cmd(args: argparse.Namespace) -> int:
     print(f"{task}: method {args.method}, selection {policy_config.selection}, {n_demos} demos, "
           f"{trials} trials, seed {args.seed}")
     print(format_table(results))
+    note = execution_note(results)
+    if note is not None:
+        print(f"negfb: note: {note}", file=sys.stderr)
     if out is not None:
         from negfb_control.report import plot_run
 

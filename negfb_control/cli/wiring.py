@@ -15,7 +15,7 @@ import sys
 from collections.abc import Callable
 from dataclasses import fields
 from pathlib import Path
-from typing import get_args, get_type_hints
+from typing import Any, get_args, get_type_hints
 
 import numpy as np
 
@@ -29,7 +29,8 @@ from negfb_control.scene import Scene, check_settings, check_units, load_scene
 from sims.judge import JUDGES
 
 __all__ = ["TASKS", "GENERATORS", "EXECUTORS", "JUDGES", "task_scene_path", "load_task", "make_generator",
-           "make_executor", "scene_policy_config", "bundled_pool", "colliding_note"]
+           "make_executor", "scene_policy_config", "bundled_pool", "colliding_note", "run_defaults",
+           "ARM_RUN_DEFAULTS", "POINT_RUN_DEFAULTS"]
 
 TASKS = ("planar_simple", "planar_slalom", "franka_pick_place")
 #: ``--generator``: how a path is drawn from the policy (``make_generator``)
@@ -50,6 +51,20 @@ def task_scene_path(task: str) -> Path:
     from models import point_world
 
     return Path(point_world.__file__).resolve().parent / "scenes" / f"{task}.toml"
+
+
+#: How a robot arm's run goes by default, where a point robot's differ: the ``optimise``
+#: generator (the ``sample`` generator's random walk in Cartesian space hands the arm paths
+#: it can hardly follow and that the FCL check mostly rejects) and three demonstrations,
+#: one per behaviour of the bundled pool, as the paper's robot had. Options given override.
+ARM_RUN_DEFAULTS: dict[str, Any] = {"generator": "optimise", "n_demos": 3}
+#: The point robots' defaults for the same settings.
+POINT_RUN_DEFAULTS: dict[str, Any] = {"generator": "sample", "n_demos": 2}
+
+
+def run_defaults(scene: Scene) -> dict[str, Any]:
+    """The run settings a scene's robot takes when no option sets them (``generator``, ``n_demos``)."""
+    return dict(ARM_RUN_DEFAULTS if "franka" in scene.extra else POINT_RUN_DEFAULTS)
 
 
 def _setting_kinds() -> dict[str, type]:
