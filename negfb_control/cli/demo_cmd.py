@@ -30,7 +30,13 @@ def _cmd(args: argparse.Namespace) -> int:
     from negfb_control.report import comparison_table, plot_run_trials, plot_success
 
     out = Path(args.out)
-    _check_demo_folder(out, args.force)
+    if _check_demo_folder(out, args.force):
+        if args.force:
+            _clear_demo(out)
+            print(f"negfb: note: {out}: the earlier demo was removed; running afresh", file=sys.stderr)
+        else:
+            print(f"negfb: note: {out}: continuing the earlier demo (finished runs are reused, the plots and "
+                  "report drawn again; --force starts afresh)", file=sys.stderr)
     if not args.no_franka:
         for extra in ("franka", "sim"):
             require(extra, "negfb demo's Franka trial (--no-franka runs the planar part alone)")
@@ -68,10 +74,24 @@ def _cmd(args: argparse.Namespace) -> int:
 
 #: What ``negfb demo`` writes into its own folder that a run also has (the plots).
 DEMO_FILES = ("success.png", "success.svg", "trial.png")
+#: Everything else ``negfb demo`` writes into its folder: the report, a run per method, the Franka trial.
+DEMO_OWN = ("report.md", "planar_simple_poe", "planar_simple_none", "franka")
 
 
-def _check_demo_folder(out: Path, force: bool) -> None:
-    """Refuse ``out`` unless it is new, or a demo's folder (continued; replaced with ``force`` once finished).
+def _clear_demo(out: Path) -> None:
+    """Remove what an earlier demo wrote into ``out`` (its files and folders only), for ``--force``."""
+    import shutil
+
+    for name in (*DEMO_FILES, *DEMO_OWN):
+        path = out / name
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path)
+        elif path.exists() or path.is_symlink():
+            path.unlink()
+
+
+def _check_demo_folder(out: Path, force: bool) -> bool:
+    """Whether ``out`` holds an earlier demo (to continue, or with ``force`` to replace); refuse it if it holds another command's output.
 
     A folder holding another command's run (its ``config.json``, ``state/``, ...: what
     ``negfb_control.experiment`` refuses to mix a fresh run into) or another command's
@@ -93,8 +113,8 @@ def _check_demo_folder(out: Path, force: bool) -> None:
             first = fh.readline()
         if not first.startswith(b"# negfb demo"):
             raise InputError(out, None, "holds a report.md that is not a demo's; choose another --out")
-        if not force:
-            raise InputError(out, None, "already holds a demo report; pass --force to replace it or choose another --out")
+        return True
+    return any((out / name).exists() for name in DEMO_OWN)
 
 
 def _franka_trial(out: Path, seed: int, quiet: bool) -> str:
@@ -140,12 +160,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demo", help="the main job on built-in defaults: PoE feedback on the simple task, with plots",
                        description="Run the simple ambiguous task with PoE negative feedback and without feedback, "
                                    "plot the success rates and one trial, then run one Franka trial in Drake with "
-                                   "its HTML replay, and write a short report. Run again to continue it.",
+                                   "its HTML replay, and write a short report. Run again to continue it (finished runs "
+                                   "are reused), or with --force to start afresh.",
                        formatter_class=DefaultsHelpFormatter)
     p.add_argument("--out", metavar="DIR", default="runs/demo", help="where the report and plots go")
     p.add_argument("--trials", type=int, default=30, help="trials per method")
     p.add_argument("--seed", type=int, default=0, help="seed of every random draw")
-    p.add_argument("--force", action="store_true", help="replace an earlier demo in --out")
+    p.add_argument("--force", action="store_true", help="remove an earlier demo in --out and start afresh")
     p.add_argument("--no-franka", action="store_true", help="skip the Franka trial in Drake (planar part only)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=_cmd)

@@ -402,18 +402,38 @@ def test_stdout_on_a_full_device_writes_every_file_then_one_line(tmp_path):
 
 
 def test_demo_continues_its_own_folder(world):
-    """A demo folder interrupted before its report (its plots, its runs) passes the check; a finished one needs --force."""
+    """A demo folder, interrupted before its report or finished, is the demo's own: continued
+    (``--force`` replaces it); a new folder is not an earlier demo."""
     from negfb_control.cli.demo_cmd import _check_demo_folder
 
     own = world / "demo"
+    assert _check_demo_folder(own, force=False) is False
     shutil.copytree(world / "run", own / "planar_simple_poe")
     for name in ("success.png", "success.svg", "trial.png"):
         shutil.copy(world / "run" / name, own / name)
-    _check_demo_folder(own, force=False)
+    assert _check_demo_folder(own, force=False) is True
     (own / "report.md").write_text("# negfb demo\n\n...\n")
-    with pytest.raises(InputError, match="--force"):
-        _check_demo_folder(own, force=False)
-    _check_demo_folder(own, force=True)
+    assert _check_demo_folder(own, force=False) is True
+    assert _check_demo_folder(own, force=True) is True
+
+
+@pytest.mark.slow
+def test_demo_twice_in_a_row_then_with_force(tmp_path, capsys):
+    """``make demo`` a second time continues (exit 0, one note, same report); ``--force``
+    removes the earlier demo's own files and runs afresh; another command's files stay."""
+    out = tmp_path / "demo"
+    argv = ["demo", "--no-franka", "--trials", "2", "--quiet", "--out", str(out)]
+    assert main(argv) == 0
+    first = (out / "report.md").read_text()
+    capsys.readouterr()
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    assert "continuing the earlier demo" in err and len(err.strip().splitlines()) == 1
+    assert (out / "report.md").read_text() == first
+    (out / "notes.txt").write_text("mine")
+    assert main([*argv, "--force"]) == 0
+    assert "removed" in capsys.readouterr().err
+    assert (out / "report.md").read_text() == first and (out / "notes.txt").read_text() == "mine"
 
 
 def test_an_output_folder_linked_into_a_runs_state_is_refused(world, capsys):
