@@ -382,6 +382,31 @@ def test_feedback_runs_on_every_form(form, pool, tmp_path, capsys):
     assert "4 demos" in capsys.readouterr().out
 
 
+@pytest.mark.parametrize("form", ["csv", "folder", "npy"])
+def test_a_plan_comes_out_of_every_form(form, pool, tmp_path, capsys):
+    """The README's ``negfb plan`` on a recording in each new form (text ids and ``time`` in
+    ms, a folder of ``timestamp[ns]`` files, an ``.npy``): a plan CSV from start to goal."""
+    if form == "csv":
+        demos = tmp_path / "recording.csv"
+        _recording_csv(pool, demos)
+    elif form == "npy":
+        demos = tmp_path / "demos.npy"
+        _npy(pool, demos)
+    else:
+        _recordings_folder(pool, tmp_path / "recs")
+        demos = tmp_path / "recs"
+    plan = tmp_path / "plan.csv"
+    code = main(["plan", "--scene", str(SCENE), "--demos", str(demos), "--out", str(plan)])
+    assert code == 0, capsys.readouterr().err
+    rows = np.loadtxt(plan, delimiter=",", skiprows=1)
+    assert plan.read_text().splitlines()[0] == "t,x,y" and rows.shape[1] == 3 and np.all(np.isfinite(rows))
+    from negfb_control.scene import load_scene
+
+    scene = load_scene(SCENE)
+    np.testing.assert_allclose(rows[0, 1:], scene.start, atol=1e-9)
+    np.testing.assert_allclose(rows[-1, 1:], scene.goal, atol=1e-9)
+
+
 @pytest.mark.parametrize(("extra", "file_text", "names"), [
     (["--time-unit", "s"], "demo,t[ms],x,y\n0,0,0,0\n0,1,1,1\n", ["t[ms]", "--time-unit is s"]),
     ([], "demo,t,x,y,speed\n0,0,0,0,1\n0,1,1,1,1\n", ["field 'speed': unknown column"]),
