@@ -67,7 +67,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.interpolate import PchipInterpolator
 
 from negfb_control.data import DemoSet, Trajectory, save_demos
 from negfb_control.scene import Obstacle, Scene, parse_scene
@@ -590,6 +589,9 @@ def _draw_gate_routes(rng: np.random.Generator, layout: _Layout, n_routes: int) 
 def _draw_point_demo(rng: np.random.Generator, layout: _Layout,
                      offsets: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """One human-like demonstration past the via offsets (k, dim): times (s) and positions."""
+    # imported here, so that the command line's parser reads KINDS without loading SciPy
+    from scipy.interpolate import PchipInterpolator
+
     jitter = layout.deviation
     knots_a, knots_v = [0.0], [np.zeros(layout.dim)]
     for i, v in enumerate(offsets):

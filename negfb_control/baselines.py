@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 from negfb_control.data import DemoSet, Trajectory
 from negfb_control.extras import require
 from negfb_control.interfaces import Plan
-from negfb_control.policies import PolicyConfig
+from negfb_control.settings import PolicyConfig
 
 __all__ = ["BASELINES", "GMRMeanBaseline", "ProMPBaseline", "BaselineGenerator", "fit_baseline"]
 

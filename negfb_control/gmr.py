@@ -25,10 +25,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from negfb_control.gmm import GMM, gaussian_log_pdf, logsumexp
+from negfb_control.settings import READOUTS
 
 __all__ = ["ConditionalMixture", "condition_on_time", "READOUTS"]
-
-READOUTS = ("moment", "mixture")
 
 
 @dataclass(frozen=True)

@@ -15,14 +15,16 @@ satisfy them without importing upwards (``docs/architecture.md``).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
 
 from negfb_control.data import Trajectory
 from negfb_control.space import Grid
-from negfb_control.view import PolicyView
+
+if TYPE_CHECKING:  # annotations only: the view loads the learning stack (scikit-learn)
+    from negfb_control.view import PolicyView
 
 __all__ = ["Plan", "Outcome", "KnotDensity", "Generator", "Executor", "Learner", "Policy", "OUTCOME_STATUSES",
            "TEACHING_OUTCOMES", "NON_TEACHING_FAULTS", "OPTIMISE_STARTS"]

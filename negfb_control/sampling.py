@@ -34,42 +34,15 @@ family of generated scenes (50 trials per kind, PoE, cycle 5), s = 1 with sigma 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from numpy.typing import NDArray
 from scipy.ndimage import gaussian_filter, gaussian_filter1d
 
 from negfb_control.data import Trajectory
 from negfb_control.interfaces import Plan, Policy
+from negfb_control.settings import MAX_WIDTH, SampleConfig
 
 __all__ = ["SampleConfig", "SampleGenerator", "MAX_WIDTH"]
-
-
-#: Largest ``step_sigma`` (cells) and ``smooth_steps`` (phases): each is the width of a Gaussian
-#: kernel of 3 widths either side, which scipy builds as an array; wider than any grid the
-#: memory budget allows, and far short of a kernel that cannot be allocated.
-MAX_WIDTH = 1000.0
-
-
-@dataclass(frozen=True)
-class SampleConfig:
-    """Settings of the ``sample`` generator.
-
-    step_sigma: random-walk width in cells per phase step; smooth_steps: the time smoothing
-    (phases); pin_start: condition the first phase on the start cell. The defaults are the
-    resolution rule of the module docstring, chosen on the tuning family.
-    """
-
-    step_sigma: float = 0.5
-    smooth_steps: float = 3.0
-    pin_start: bool = True
-
-    def __post_init__(self) -> None:
-        if not 0 < self.step_sigma <= MAX_WIDTH:
-            raise ValueError(f"step_sigma must be positive and at most {MAX_WIDTH:g} cells, got {self.step_sigma}")
-        if not 0 <= self.smooth_steps <= MAX_WIDTH:
-            raise ValueError(f"smooth_steps must be in [0, {MAX_WIDTH:g}] phases, got {self.smooth_steps}")
 
 
 class SampleGenerator:

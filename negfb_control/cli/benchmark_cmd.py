@@ -39,7 +39,7 @@ from negfb_control.cli.jobs import add_jobs_options, jobs_from_args
 from negfb_control.cli.wiring import EXECUTORS, GENERATORS
 from negfb_control.errors import InputError
 from negfb_control.extras import require
-from negfb_control.policies import PolicyConfig
+from negfb_control.settings import PolicyConfig
 
 __all__ = ["register", "summarise_kind", "format_benchmark_table", "plot_benchmark"]
 

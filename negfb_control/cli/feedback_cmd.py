@@ -37,12 +37,10 @@ from negfb_control.cli.wiring import (
 )
 from negfb_control.data import TIME_UNITS, DemoSource
 from negfb_control.errors import InputError
-from negfb_control.gmr import READOUTS
 from negfb_control.interfaces import OPTIMISE_STARTS
 from negfb_control.masks import SELECTIONS
-from negfb_control.policies import METHODS, PolicyConfig, SettingError
-from negfb_control.sampling import SampleConfig
 from negfb_control.scene import Scene
+from negfb_control.settings import METHODS, READOUTS, PolicyConfig, SampleConfig, SettingError
 
 __all__ = ["register", "SELECTION_CHOICES", "POLICY_OPTIONS", "BUNDLED_N_DEMOS", "n_demos_from_args",
            "BUNDLED_TRIALS", "DEMOS_TRIALS", "trials_from_args"]

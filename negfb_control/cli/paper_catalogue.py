@@ -20,9 +20,8 @@ from types import MappingProxyType
 from typing import Any, Protocol
 
 from negfb_control.cli.wiring import EXECUTORS, GENERATORS, TASKS
-from negfb_control.gmr import READOUTS
 from negfb_control.masks import MASK_THRESHOLD, SELECTIONS
-from negfb_control.policies import METHODS
+from negfb_control.settings import METHODS, READOUTS
 
 __all__ = ["RunSpec", "Group", "GROUPS", "METHOD_NAMES", "method_label", "run_name", "RunReader", "PaperFigure",
            "PAPER_FIGURES", "MISSION_ROWS", "PAPER_ROBOT_DATASET_BYTES", "PAPER_ROBOT_POE_BYTES", "EFFICIENCY_GROUP",

@@ -23,9 +23,8 @@ from negfb_control.data import DemoSet, load_demos
 from negfb_control.errors import InputError
 from negfb_control.extras import require
 from negfb_control.interfaces import Executor, Generator
-from negfb_control.policies import PolicyConfig, SettingError
-from negfb_control.sampling import SampleConfig
 from negfb_control.scene import Scene, check_settings, check_units, load_scene
+from negfb_control.settings import PolicyConfig, SampleConfig, SettingError
 from sims.judge import JUDGES
 
 __all__ = ["TASKS", "GENERATORS", "EXECUTORS", "JUDGES", "task_scene_path", "load_task", "make_generator",
