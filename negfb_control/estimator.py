@@ -53,7 +53,6 @@ interpolated multilinearly in (t, x), and it has no gradient.
 
 from __future__ import annotations
 
-import math
 import numbers
 from collections.abc import Sequence
 from pathlib import Path
@@ -64,13 +63,14 @@ from numpy.typing import ArrayLike, NDArray
 from sklearn.base import BaseEstimator
 from sklearn.utils.validation import check_is_fitted
 
-from negfb_control.data import MAX_ABS_POSITION, DemoSet, Trajectory
+from negfb_control.data import DemoSet, Trajectory
 from negfb_control.experts import PositiveExpert
 from negfb_control.gmm import logsumexp
 from negfb_control.interfaces import KnotDensity
 from negfb_control.masks import MASK_BLUR, MASK_THRESHOLD
 from negfb_control.policies import GridPolicy, PolicyConfig, build_policy
 from negfb_control.sampling import SampleConfig, SampleGenerator
+from negfb_control.validation import check_int, check_real, plain, real_array
 from negfb_control.view import PolicyView
 
 __all__ = ["PoE", "MoE", "NegativeWeighting", "NoFeedback", "as_demos"]
@@ -82,41 +82,9 @@ _LOG_2PI = float(np.log(2.0 * np.pi))
 MAX_DIMS = 3
 
 
-def _real_array(value: Any, name: str) -> NDArray[np.float64]:
-    """``value`` as a float array, checked as scikit-learn's ``check_array`` does.
-
-    Real numbers only: complex, bool, string, object and date arrays are a ``TypeError``
-    (complex would lose its imaginary part in silence); a ragged sequence, NaN, infinity
-    or a magnitude over :data:`negfb_control.data.MAX_ABS_POSITION` (the file readers'
-    cap, so that squares stay finite) a ``ValueError``. Each message names ``name``.
-    """
-    try:
-        a = np.asarray(value)
-    except (ValueError, TypeError):
-        raise ValueError(f"{name} must be an array of numbers; got a ragged or mixed sequence") from None
-    if a.dtype.kind == "O":
-        if any(isinstance(v, complex | np.complexfloating) for v in a.ravel()):
-            raise TypeError(f"{name} holds complex numbers; positions and phases are real")
-        if any(isinstance(v, bool | np.bool_) or not isinstance(v, numbers.Real) for v in a.ravel()):
-            raise TypeError(f"{name} must hold real numbers, got an array of Python objects")
-        try:
-            a = a.astype(float)
-        except (OverflowError, ValueError, TypeError):
-            raise ValueError(f"{name} holds numbers too large for a float") from None
-    if a.dtype.kind == "c":
-        raise TypeError(f"{name} holds complex numbers; positions and phases are real")
-    if a.dtype.kind not in "iuf":
-        raise TypeError(f"{name} must hold real numbers, got dtype {a.dtype}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} contains NaN or infinity")
-    if np.any(np.abs(a) > MAX_ABS_POSITION):
-        raise ValueError(f"{name} has values beyond {MAX_ABS_POSITION:g} in magnitude (squares must stay finite)")
-    return a.astype(float)
-
-
 def _checked_path(path: Trajectory, name: str) -> Trajectory:
     """A trajectory's positions checked like an array's (a ``Trajectory`` checks its phases only)."""
-    x = _real_array(path.x, name)
+    x = real_array(path.x, name)
     if len(x) < 2:
         raise ValueError(f"{name} needs at least two samples, got {len(x)}")
     if not 1 <= x.shape[1] <= MAX_DIMS:
@@ -129,9 +97,9 @@ def _as_path(item: Any, name: str) -> Trajectory:
     if isinstance(item, Trajectory):
         return _checked_path(item, name)
     if isinstance(item, tuple | list) and len(item) == 2 and np.ndim(item[0]) == 1:
-        t = _real_array(item[0], f"{name}'s time stamps")
-        return _checked_path(Trajectory.from_times(t, _real_array(item[1], name)), name)
-    x = _real_array(item, name)
+        t = real_array(item[0], f"{name}'s time stamps")
+        return _checked_path(Trajectory.from_times(t, real_array(item[1], name)), name)
+    x = real_array(item, name)
     if x.ndim != 2:
         raise ValueError(f"{name} must be an array (n_steps, n_dims), a (t_seconds, x) pair or a Trajectory; "
                          f"got an array of shape {x.shape}")
@@ -192,39 +160,12 @@ def as_demos(demos: DemoSet | ArrayLike | Sequence[Any]) -> DemoSet:
     return DemoSet(paths, "<arrays>")
 
 
-def _plain(value: Any) -> Any:
-    """``value`` for a message: a numpy scalar as the plain number it holds (``3.0``, not ``np.float64(3.0)``)."""
-    return value.item() if isinstance(value, np.generic) else value
-
-
-def _check_int(value: Any, name: str, minimum: int) -> int:
-    """An integer parameter: an ``Integral`` (not a bool, nor a float), at least ``minimum``."""
-    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Integral):
-        raise TypeError(f"{name} must be an integer, got {_plain(value)!r}")
-    if value < minimum:
-        raise ValueError(f"{name} must be at least {minimum}, got {value}")
-    return int(value)
-
-
-def _check_real(value: Any, name: str, positive: bool = False, minimum: float | None = None) -> float:
-    """A real parameter: a finite ``Real`` (not a bool), positive or at least ``minimum`` if asked."""
-    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real):
-        raise TypeError(f"{name} must be a real number, got {_plain(value)!r}")
-    if not math.isfinite(value):
-        raise ValueError(f"{name} must be finite, got {value}")
-    if positive and not value > 0:
-        raise ValueError(f"{name} must be positive, got {value}")
-    if minimum is not None and value < minimum:
-        raise ValueError(f"{name} must be at least {minimum}, got {value}")
-    return float(value)
-
-
 def _check_seed(value: Any, name: str) -> int | np.random.Generator | None:
     """A seed: None, a non-negative integer or a numpy ``Generator``."""
     if value is None or isinstance(value, np.random.Generator):
         return value
     if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Integral):
-        raise TypeError(f"{name} must be None, a non-negative integer or a numpy Generator, got {_plain(value)!r}")
+        raise TypeError(f"{name} must be None, a non-negative integer or a numpy Generator, got {plain(value)!r}")
     if value < 0:
         raise ValueError(f"{name} must be a non-negative integer, got {value}")
     return int(value)
@@ -232,7 +173,7 @@ def _check_seed(value: Any, name: str) -> int | np.random.Generator | None:
 
 def _check_point(value: Any, name: str, n_dims: int) -> NDArray[np.float64]:
     """A point of the space: a real, finite array of shape (n_dims,)."""
-    x = _real_array(value, name)
+    x = real_array(value, name)
     if x.shape != (n_dims,):
         raise ValueError(f"{name} must have shape ({n_dims},), got {x.shape}")
     return x
@@ -287,8 +228,8 @@ def _check_range(manual_range: Any, n_steps: int) -> tuple[int, int]:
     """``manual_range``: two integers ``[start, stop)`` with ``0 <= start < stop <= n_steps``."""
     if isinstance(manual_range, str | bytes) or not isinstance(manual_range, Sequence) or len(manual_range) != 2:
         raise TypeError(f"manual_range must be a pair (start, stop) of sample indices, got {manual_range!r}")
-    start = _check_int(manual_range[0], "manual_range[0]", 0)
-    stop = _check_int(manual_range[1], "manual_range[1]", 0)
+    start = check_int(manual_range[0], "manual_range[0]", 0)
+    stop = check_int(manual_range[1], "manual_range[1]", 0)
     if not start < stop <= n_steps:
         raise ValueError(f"manual_range must satisfy 0 <= start < stop <= {n_steps} (the path's samples), "
                          f"got ({start}, {stop})")
@@ -319,7 +260,7 @@ class _Estimator(BaseEstimator):
 
     def _check_params(self) -> PolicyConfig:
         """Check every parameter, as scikit-learn does in ``fit`` (``__init__`` only stores them)."""
-        _check_real(self.floor, "floor", positive=True)
+        check_real(self.floor, "floor", positive=True)
         _check_seed(self.random_state, "random_state")
         return self._config()
 
@@ -400,7 +341,7 @@ class _Estimator(BaseEstimator):
             The paths, at the phases ``times_``.
         """
         check_is_fitted(self)
-        n_samples = _check_int(n_samples, "n_samples", 1)
+        n_samples = check_int(n_samples, "n_samples", 1)
         seed = self.random_state if random_state is None else _check_seed(random_state, "random_state")
         rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
         start = self.start_ if start is None else _check_point(start, "start", self.n_dims_)
@@ -410,8 +351,8 @@ class _Estimator(BaseEstimator):
 
     def _paired(self, t: ArrayLike, x: ArrayLike) -> tuple[NDArray, NDArray]:
         check_is_fitted(self)
-        t = _real_array(t, "t").ravel()
-        x = _real_array(x, "x")
+        t = real_array(t, "t").ravel()
+        x = real_array(x, "x")
         if x.ndim != 2 or x.shape != (len(t), self.n_dims_):
             raise ValueError(f"t must have shape (n,) and x (n, {self.n_dims_}); got {t.shape} and {x.shape}")
         if np.any((t < 0.0) | (t > 1.0)):

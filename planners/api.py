@@ -29,10 +29,10 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from negfb_control.data import MAX_ABS_POSITION
 from negfb_control.interfaces import KnotDensity, Outcome, Plan, Policy
 from negfb_control.masks import MASK_BLUR
 from negfb_control.scene import Scene
+from negfb_control.validation import check_int, check_real, real_array
 from planners.cartesian import (
     SUCCESS_STATUSES,
     OptimiseConfig,
@@ -221,50 +221,6 @@ def _density_output(density: Density, method: str, t: NDArray, x: NDArray, shape
     return value
 
 
-def _plain(value: Any) -> Any:
-    """``value`` for a message: a numpy scalar as the plain number it holds (``3.0``, not ``np.float64(3.0)``)."""
-    return value.item() if isinstance(value, np.generic) else value
-
-
-def _real(value: Any, name: str, positive: bool = False, minimum: float | None = None) -> float:
-    """A real parameter: a finite number (not a bool), positive or at least ``minimum`` if asked."""
-    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real):
-        raise TypeError(f"{name} must be a real number, got {_plain(value)!r}")
-    if not math.isfinite(value):
-        raise ValueError(f"{name} must be finite, got {value}")
-    if positive and not value > 0:
-        raise ValueError(f"{name} must be positive, got {value}")
-    if minimum is not None and value < minimum:
-        raise ValueError(f"{name} must be at least {minimum:g}, got {value}")
-    return float(value)
-
-
-def _integer(value: Any, name: str, minimum: int, maximum: int) -> int:
-    """An integer parameter (not a bool, nor a float) in ``[minimum, maximum]``."""
-    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Integral):
-        raise TypeError(f"{name} must be an integer, got {_plain(value)!r}")
-    if not minimum <= value <= maximum:
-        raise ValueError(f"{name} must be in [{minimum}, {maximum:,}], got {value}")
-    return int(value)
-
-
-def _real_array(value: Any, name: str) -> NDArray[np.float64]:
-    """Real, finite numbers of magnitude at most ``MAX_ABS_POSITION`` (complex is a ``TypeError``)."""
-    try:
-        a = np.asarray(value)
-    except (ValueError, TypeError):
-        raise ValueError(f"{name} must be an array of numbers; got a ragged or mixed sequence") from None
-    if a.dtype.kind == "c":
-        raise TypeError(f"{name} holds complex numbers; positions are real")
-    if a.dtype.kind not in "iuf":
-        raise TypeError(f"{name} must hold real numbers, got dtype {a.dtype}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} contains NaN or infinity")
-    if np.any(np.abs(a) > MAX_ABS_POSITION):
-        raise ValueError(f"{name} has values beyond {MAX_ABS_POSITION:g} in magnitude")
-    return a.astype(float)
-
-
 def _check_density(density: Any) -> None:
     for method in ("log_density", "grad_log_density"):
         if not callable(getattr(density, method, None)):
@@ -442,30 +398,30 @@ def optimise_density(density: Density, start: ArrayLike, goal: ArrayLike, n_knot
     """
     t0 = time.perf_counter()
     _check_density(density)
-    start, goal = _real_array(start, "start"), _real_array(goal, "goal")
+    start, goal = real_array(start, "start"), real_array(goal, "goal")
     if start.ndim != 1 or not 1 <= start.size:
         raise ValueError(f"start must have shape (d,), got {start.shape}")
-    n, d = _integer(n_knots, "n_knots", 3, MAX_KNOTS), len(start)
+    n, d = check_int(n_knots, "n_knots", 3, MAX_KNOTS), len(start)
     if goal.shape != (d,):
         raise ValueError(f"goal must have the shape of start ({d},), got {goal.shape}")
     expected = getattr(density, "n_dims_", None)
     if isinstance(expected, numbers.Integral) and d != expected:
         raise ValueError(f"start and goal have {d} coordinates, but the density was fitted on {expected}")
-    smoothness = _real(smoothness, "smoothness", minimum=0.0)
-    max_iter = _integer(max_iter, "max_iter", 1, 10**9)
-    tol = _real(tol, "tol", positive=True)
+    smoothness = check_real(smoothness, "smoothness", minimum=0.0)
+    max_iter = check_int(max_iter, "max_iter", 1, 10**9)
+    tol = check_real(tol, "tol", positive=True)
     if random_state is not None and not isinstance(random_state, np.random.Generator):
-        _integer(random_state, "random_state", 0, 2**63 - 1)
+        check_int(random_state, "random_state", 0, 2**63 - 1)
     t = knot_times(n)
     span = float(np.linalg.norm(goal - start))
-    length = _real(scale, "scale", positive=True) if scale is not None else span or 1.0
+    length = check_real(scale, "scale", positive=True) if scale is not None else span or 1.0
     if not math.isfinite(span) or not math.isfinite(length * length):
         raise ValueError(f"start and goal are too far apart for the solver's units ({span:g})")
     if x_init is None:
         rng = random_state if isinstance(random_state, np.random.Generator) else np.random.default_rng(random_state)
         x0 = start + t[:, None] * (goal - start) + 0.1 * length * np.sin(np.pi * t)[:, None] * rng.normal(size=d)
     else:
-        x0 = _real_array(x_init, "x_init")
+        x0 = real_array(x_init, "x_init")
         if x0.shape != (n, d):
             raise ValueError(f"x_init must have shape (n_knots, d) = ({n}, {d}), got {x0.shape}")
         x0 = x0.copy()
