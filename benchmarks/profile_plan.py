@@ -1,0 +1,290 @@
+"""Where one plan's time goes: its phases, wall and CPU, for the 2-D, 3-D and Franka cases.
+
+    .venv/bin/python -m benchmarks.profile_plan --out docs/profile-plan.json [--plans 5]
+
+Cases (each a PoE policy after two failures, the failures being the optimiser's own first
+plans taught as failures, as in :mod:`benchmarks.bench_planners`; ``n_starts=3``):
+
+- ``planar_2d``: planar_simple, one demonstration per behaviour;
+- ``point3d``: the generated point3d scene of seed 0 (:func:`models.scene_family.make_case`);
+- ``franka``: franka_pick_place, one demonstration per behaviour (IK guesses and timing included).
+
+One plan is ``OptimiseGenerator.generate`` followed by ``planners.api.check_plan`` (the
+executor's check). Its phases are measured by wrapping the functions the generator calls
+(nothing of the library is changed; the wrappers are removed afterwards), each inclusive:
+
+- ``draw``: the draws of the starts (``SampleGenerator.generate``);
+- ``guess``: the initial guesses (``guess_from_draw``: the resampling, and the IK for the Franka);
+- ``solve``: each start's solve (``problem.solve``), which holds ``density`` (building the
+  knot densities, memoised per view), ``nlp`` (building or fetching the NLP from the
+  solver cache), ``ipopt`` (IPOPT's call: wall and CPU), and for the Franka before the
+  timing was deferred, the timing too;
+- ``ipopt_eval_*``: IPOPT's own timing of its function evaluations (``solver.stats()``:
+  ``t_wall_nlp_f``, ``t_wall_nlp_grad_f``, ``t_wall_nlp_hess_l``, ``t_wall_nlp_g``,
+  ``t_wall_nlp_jac_g``), summed over the starts, and ``ipopt_iterations``;
+- ``timing``: ``planners.joint_space.time_path`` (TOPPRA and the limit validation), with
+  ``toppra`` (TOPPRA itself), ``validation`` (``validate_timed_path`` and the stretch
+  computation) and the number of times the reference's ratios were computed (``ratios_calls``);
+- ``check``: ``check_plan`` (the swept collision check);
+- ``plan``: the whole ``generate``, and ``total`` = plan + check.
+
+The first plan of each case (building the NLP of the two-failure structure) is reported
+apart (``first_plan``); then ``--plans`` plans per case, interleaved across the cases so
+that all see the same load, and their medians. Times are seconds; ``*_cpu`` are process
+CPU seconds (the number to compare on a shared machine). The plans' kept paths are
+recorded by a hash of their bytes (``path_sha1``), so that two runs of different code can
+be compared for identical results.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import hashlib
+import json
+import os
+import platform
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["main", "run_profile", "CASES"]
+
+CASES = ("planar_2d", "point3d", "franka")
+_EVAL_KEYS = ("nlp_f", "nlp_grad_f", "nlp_hess_l", "nlp_g", "nlp_jac_g")
+#: the phases of the table, in order
+PHASES = ("draw", "guess", "density", "nlp", "ipopt", *(f"ipopt_eval_{k}" for k in _EVAL_KEYS), "solve",
+          "timing", "toppra", "validation", "plan", "check", "total")
+
+
+class _Clock:
+    """Accumulated wall and CPU seconds per phase, and call counts, for the plan being timed."""
+
+    def __init__(self) -> None:
+        self.wall: dict[str, float] = {}
+        self.cpu: dict[str, float] = {}
+        self.calls: dict[str, int] = {}
+        self.extra: dict[str, Any] = {}
+
+    def add(self, phase: str, wall: float, cpu: float) -> None:
+        """Add one call's wall and CPU seconds to ``phase``."""
+        self.wall[phase] = self.wall.get(phase, 0.0) + wall
+        self.cpu[phase] = self.cpu.get(phase, 0.0) + cpu
+        self.calls[phase] = self.calls.get(phase, 0) + 1
+
+    def timed(self, phase: str, fn: Callable[..., Any]) -> Callable[..., Any]:
+        """``fn`` wrapped so that each call adds its times to ``phase``."""
+        def wrapper(*args: Any, **kwargs: Any) -> Any:
+            w, c = time.perf_counter(), time.process_time()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                self.add(phase, time.perf_counter() - w, time.process_time() - c)
+        return wrapper
+
+
+@contextlib.contextmanager
+def _patched(patches: list[tuple[Any, str, Any]]) -> Iterator[None]:
+    """Set each ``(object, attribute, value)`` for the block, and restore the originals after it."""
+    saved = [(obj, name, obj.__dict__.get(name, _MISSING) if hasattr(obj, "__dict__") else _MISSING)
+             for obj, name, _ in patches]
+    try:
+        for obj, name, value in patches:
+            object.__setattr__(obj, name, value)  # also on a frozen dataclass (CartesianProblem)
+        yield
+    finally:
+        for obj, name, old in reversed(saved):
+            if old is _MISSING:
+                with contextlib.suppress(AttributeError):
+                    object.__delattr__(obj, name)
+            else:
+                object.__setattr__(obj, name, old)
+
+
+_MISSING = object()
+
+
+def _load_case(name: str, seed: int) -> tuple[Any, Any]:
+    """The scene and demonstrations of a case."""
+    from benchmarks.bench_planners import _franka_task, _planar_task
+
+    if name == "planar_2d":
+        return _planar_task(seed)
+    if name == "franka":
+        return _franka_task(seed)
+    from models.scene_family import make_case
+
+    case = make_case("point3d", 0)
+    return case.scene, case.demos
+
+
+def _instrumented(clock: _Clock, gen: Any) -> list[tuple[Any, str, Any]]:
+    """The wrappers that time one plan's phases (see the module docstring)."""
+    import models.franka_limits as fl
+    import planners.cartesian as cart
+    import planners.joint_space as js
+
+    problem = gen.problem
+    cache = cart._CACHE
+    ratios = "_compute_ratios" if hasattr(fl, "_compute_ratios") else "_ratios"
+    last_solver: list[Any] = []
+    get = cache.get
+
+    def cache_get(key: Any, build: Any) -> Any:
+        value, cached = clock.timed("nlp", get)(key, build)
+        last_solver[:] = [value[0]]
+        clock.extra["nlp_cached"] = clock.extra.get("nlp_cached", []) + [bool(cached)]
+        return value, cached
+
+    solve = problem.solve
+
+    def timed_solve(view: Any, guess: Any) -> Any:
+        last_solver.clear()
+        result = clock.timed("solve", solve)(view, guess)
+        clock.add("ipopt", float(result.solve_s), float(result.stats.get("solve_cpu_s", np.nan)))
+        if last_solver:
+            st = last_solver[0].stats()
+            for k in _EVAL_KEYS:
+                clock.add(f"ipopt_eval_{k}", float(st.get(f"t_wall_{k}", 0.0)), float(st.get(f"t_proc_{k}", 0.0)))
+            clock.extra["ipopt_iterations"] = clock.extra.get("ipopt_iterations", 0) + int(st.get("iter_count", 0))
+        return result
+
+    patches: list[tuple[Any, str, Any]] = [
+        (gen.sampler, "generate", clock.timed("draw", gen.sampler.generate)),
+        (problem, "guess_from_draw", clock.timed("guess", problem.guess_from_draw)),
+        (problem, "solve", timed_solve),
+        (cache, "get", cache_get),
+        (cart, "build_knot_densities", clock.timed("density", cart.build_knot_densities)),
+        (js, "build_knot_densities", clock.timed("density", js.build_knot_densities)),
+        (js, "time_path", clock.timed("timing", js.time_path)),
+        (fl, "_toppra_times", clock.timed("toppra", fl._toppra_times)),
+        (fl, "validate_timed_path", clock.timed("validation", fl.validate_timed_path)),
+        (fl, "_worst_stretch", clock.timed("validation", fl._worst_stretch)),
+        # the reference's ratios actually computed (not those its memo served, where it has one)
+        (fl, ratios, clock.timed("ratios", getattr(fl, ratios))),
+    ]
+    return patches
+
+
+def _path_hash(plan: Any) -> str | None:
+    """SHA-1 of the kept path's bytes (and the Franka's joint path and times), or None without a path."""
+    if plan.trajectory is None:
+        return None
+    h = hashlib.sha1(np.ascontiguousarray(plan.trajectory.x, float).tobytes())
+    for extra in (plan.joint_path, plan.times):
+        if extra is not None:
+            h.update(np.ascontiguousarray(extra, float).tobytes())
+    return h.hexdigest()
+
+
+def _one_plan(scene: Any, gen: Any, policy: Any, rng: np.random.Generator) -> dict[str, Any]:
+    """One plan and its check, phase by phase."""
+    from planners.api import check_plan
+
+    clock = _Clock()
+    with _patched(_instrumented(clock, gen)):
+        w, c = time.perf_counter(), time.process_time()
+        plan = gen.generate(policy, rng)
+        clock.add("plan", time.perf_counter() - w, time.process_time() - c)
+        w2, c2 = time.perf_counter(), time.process_time()
+        outcome = check_plan(scene, plan)
+        clock.add("check", time.perf_counter() - w2, time.process_time() - c2)
+    clock.add("total", time.perf_counter() - w, time.process_time() - c)
+    return {"wall": clock.wall, "cpu": clock.cpu, "calls": clock.calls, **clock.extra,
+            "status": plan.status, "outcome": outcome.status,
+            "chosen_start": plan.stats.get("chosen_start"), "path_sha1": _path_hash(plan)}
+
+
+def _median(plans: list[dict[str, Any]], kind: str, phase: str) -> float:
+    return float(np.median([p[kind].get(phase, 0.0) for p in plans]))
+
+
+def _summary(plans: list[dict[str, Any]]) -> dict[str, Any]:
+    """Per phase: the median wall and CPU seconds, quartiles of the wall time, and the share of the plan's."""
+    total = _median(plans, "wall", "total")
+    out: dict[str, Any] = {}
+    for phase in PHASES:
+        wall = [p["wall"].get(phase, 0.0) for p in plans]
+        out[phase] = {"wall_median": float(np.median(wall)), "wall_p25": float(np.percentile(wall, 25)),
+                      "wall_p75": float(np.percentile(wall, 75)), "cpu_median": _median(plans, "cpu", phase),
+                      "share_of_total": float(np.median(wall)) / total if total > 0 else float("nan"),
+                      "calls_median": float(np.median([p["calls"].get(phase, 0) for p in plans]))}
+    out["ratios_calls_median"] = float(np.median([p["calls"].get("ratios", 0) for p in plans]))
+    out["ipopt_iterations_median"] = float(np.median([p.get("ipopt_iterations", 0) for p in plans]))
+    return out
+
+
+def run_profile(plans: int = 5, seed: int = 0, cases: tuple[str, ...] = CASES) -> dict[str, Any]:
+    """Profile ``plans`` plans per case (interleaved), after one first plan each; JSON-ready results."""
+    import casadi
+
+    from benchmarks.bench_planners import _with_failures
+    from negfb_control.policies import build_policy
+    from planners.generator import make_optimise_generator
+
+    t0 = time.perf_counter()
+    setup: dict[str, Any] = {}
+    for name in cases:
+        s0 = time.perf_counter()
+        scene, demos = _load_case(name, seed)
+        gen = make_optimise_generator(scene, n_starts=3)
+        policy = _with_failures(build_policy("poe", demos), make_optimise_generator(scene, n_starts=1).generate, 2,
+                                seed)
+        setup[name] = {"scene": scene, "gen": gen, "policy": policy, "setup_s": time.perf_counter() - s0}
+    first = {name: _one_plan(s["scene"], s["gen"], s["policy"], np.random.default_rng([seed, 10**6]))
+             for name, s in setup.items()}
+    runs: dict[str, list[dict[str, Any]]] = {name: [] for name in cases}
+    for i in range(plans):
+        for name, s in setup.items():
+            runs[name].append(_one_plan(s["scene"], s["gen"], s["policy"], np.random.default_rng([seed, i])))
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    return {"cases": {name: {"median": _summary(runs[name]), "first_plan": first[name], "plans": runs[name],
+                             "setup_s": setup[name]["setup_s"], "n_starts": 3, "n_failures": 2}
+                      for name in cases},
+            "phases": list(PHASES), "plans": plans, "seed": seed, "load_average_1min": load,
+            "machine": {"python": platform.python_version(), "casadi": casadi.__version__, "cpus": os.cpu_count(),
+                        "platform": platform.platform()},
+            "total_s": time.perf_counter() - t0}
+
+
+def table(results: dict[str, Any]) -> str:
+    """The medians as a text table: one row per phase, wall ms (CPU ms) per case."""
+    names = list(results["cases"])
+    lines = [f"{'phase (median ms, wall / CPU)':28s}" + "".join(f"{n:>22s}" for n in names)]
+    for phase in results["phases"]:
+        row = f"{phase:28s}"
+        for n in names:
+            m = results["cases"][n]["median"][phase]
+            row += f"{1e3 * m['wall_median']:>13.1f} / {1e3 * m['cpu_median']:<6.0f}"
+        lines.append(row)
+    for key, label in (("ipopt_iterations_median", "IPOPT iterations (3 starts)"),
+                       ("ratios_calls_median", "reference ratios computed")):
+        lines.append(f"{label:28s}" + "".join(f"{results['cases'][n]['median'][key]:>22.0f}" for n in names))
+    lines.append(f"{'first plan total (ms)':28s}"
+                 + "".join(f"{1e3 * results['cases'][n]['first_plan']['wall']['total']:>22.0f}" for n in names))
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="docs/profile-plan.json", help="where to write the JSON results")
+    parser.add_argument("--plans", type=int, default=5, help="plans per case after the first")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--cases", nargs="+", choices=CASES, default=list(CASES))
+    args = parser.parse_args(argv)
+    if args.plans < 1:
+        parser.error("--plans must be at least 1")
+    results = run_profile(args.plans, args.seed, tuple(args.cases))
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(results, indent=2) + "\n")
+    print(table(results))
+    print(f"load average {results['load_average_1min']:.2f}; total {results['total_s']:.0f} s; results: {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
