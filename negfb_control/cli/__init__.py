@@ -29,7 +29,16 @@ run, exit status 2 (:data:`EXIT_WRITE_FAILED`); the trial states written before 
 intact. Standard output closed early (``negfb ... | head -1``) is not an error: the command
 still writes all of its files and exits 0, printing nothing more. Standard output that
 cannot be written for another reason (``> /dev/full``) is one line on stderr, exit status
-2, after the command has written its files.
+2, after the command has written its files. A character the output's encoding cannot
+show (a scene named in Greek under ``PYTHONIOENCODING=ascii``) is printed as its
+backslash escape, never a crash.
+
+Global options: ``--version``; ``-v``/``--verbose`` (repeatable) and ``-q``/``--quiet``
+set how much Python's logging shows (:data:`NOISY_LOGGERS`: the INFO lines of libraries,
+such as Drake's ``Meshcat listening ...``, only with ``-v``; ``-q`` shows errors only and
+no progress). The command's own ``negfb: note:`` lines are not logging and always show.
+Building the parser (and ``--help``) loads no learning stack: each command imports what
+it runs inside its handler.
 """
 
 from __future__ import annotations
@@ -44,9 +53,10 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
+from negfb_control import __version__
 from negfb_control.errors import InputError
 
-__all__ = ["main", "build_parser", "interrupted_message", "Terminated", "COMMAND_MODULES", "OUTPUT_FOLDER_COMMANDS",
+__all__ = ["main", "build_parser", "NOISY_LOGGERS", "log_threshold", "interrupted_message", "Terminated", "COMMAND_MODULES", "OUTPUT_FOLDER_COMMANDS",
            "OUTPUT_FOLDER_OPTIONS", "OUTPUT_FILE_OPTIONS", "EXIT_INTERRUPTED", "EXIT_WRITE_FAILED", "POSITIONAL_NAMES",
            "INPUT_PATH_OPTIONS", "write_failed_message"]
 
@@ -69,6 +79,12 @@ def build_parser() -> argparse.ArgumentParser:
     """
     parser = argparse.ArgumentParser(prog="negfb", description="Learn motions from ambiguous demonstrations "
                                      "and from the robot's own failures (PoE negative feedback).")
+    parser.add_argument("--version", action="version", version=f"negfb {__version__}")
+    parser.add_argument("-v", "--verbose", action="count", default=0, dest="verbosity",
+                        help="show more of the libraries' log: -v their INFO lines (Drake's meshcat URL, ...), "
+                             "-vv their DEBUG lines")
+    parser.add_argument("-q", "--quiet", action="count", default=0, dest="quietness",
+                        help="show only errors of the libraries' log, and no progress")
     sub = parser.add_subparsers(dest="command", required=True)
     for name in COMMAND_MODULES:
         importlib.import_module(f"negfb_control.cli.{name}").register(sub)
@@ -93,6 +109,75 @@ EXIT_WRITE_FAILED = 2
 INPUT_PATH_OPTIONS: tuple[str, ...] = ("run", "scene", "demos")
 #: How an error names each positional argument (the others are named ``--option``).
 POSITIONAL_NAMES = {"run": "RUN", "group": "GROUP"}
+
+
+#: Libraries whose log speaks up below WARNING (pydrake sets its logger to INFO when imported, and
+#: prints ``INFO:drake:Meshcat listening for connections at ...``): shown per :func:`log_threshold`.
+NOISY_LOGGERS: tuple[str, ...] = ("drake", "matplotlib", "numba", "distributed", "PIL")
+
+
+def log_threshold(verbosity: int, quietness: int) -> int:
+    """The lowest level of the libraries' log shown: WARNING, INFO with ``-v``, DEBUG with ``-vv``, ERROR with ``-q``."""
+    import logging
+
+    step = verbosity - quietness
+    return logging.ERROR if step < 0 else (logging.WARNING, logging.INFO)[step] if step < 2 else logging.DEBUG
+
+
+class _AtLeast:
+    """A logging filter passing records of ``level`` and above.
+
+    A filter, not a level: pydrake sets its logger's level when it is imported, which may be
+    after :func:`main` starts.
+    """
+
+    def __init__(self) -> None:
+        self.level = 30
+
+    def filter(self, record: Any) -> bool:
+        return record.levelno >= self.level
+
+
+_LOG_FILTER = _AtLeast()
+
+
+def _set_verbosity(args: argparse.Namespace) -> Any:
+    """Apply ``-v``/``-q`` to the libraries' log (and ``-q`` to the progress); return what undoes it."""
+    import logging
+
+    level = log_threshold(getattr(args, "verbosity", 0), getattr(args, "quietness", 0))
+    _LOG_FILTER.level = level
+    for name in NOISY_LOGGERS:
+        logging.getLogger(name).addFilter(_LOG_FILTER)
+    root = logging.getLogger()
+    added, root_level = None, root.level
+    if level < logging.WARNING:  # -v: the INFO (-vv: DEBUG) lines of any library, on stderr
+        if not root.handlers:
+            added = logging.StreamHandler(sys.stderr)
+            added.setFormatter(logging.Formatter(logging.BASIC_FORMAT))
+            root.addHandler(added)
+        root.setLevel(level)
+    if getattr(args, "quietness", 0) and hasattr(args, "quiet"):
+        args.quiet = True  # the command's own --quiet: no progress
+
+    def undo() -> None:
+        for name in NOISY_LOGGERS:
+            logging.getLogger(name).removeFilter(_LOG_FILTER)
+        if added is not None:
+            root.removeHandler(added)
+        root.setLevel(root_level)
+
+    return undo
+
+
+def _escape_unencodable() -> None:
+    """Print what the output's encoding cannot show as backslash escapes rather than fail on it."""
+    for stream in (sys.stdout, sys.stderr):
+        if hasattr(stream, "reconfigure"):
+            try:
+                stream.reconfigure(errors="backslashreplace")
+            except (ValueError, OSError, TypeError):  # closed, or a stream that cannot change
+                pass
 
 
 class Terminated(BaseException):
@@ -256,9 +341,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     from negfb_control.threads import limit_blas_threads
 
     limit_blas_threads()
+    _escape_unencodable()
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args = parser.parse_args(argv)
+    undo_verbosity = _set_verbosity(args)
     in_main = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGTERM, _raise_terminated) if in_main else None
     guard = _GuardedStdout(sys.stdout)
@@ -270,6 +357,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             sys.stdout = guard.stream if guard.failure is None else sys.__stdout__
         if in_main:
             signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
+        undo_verbosity()
 
 
 def _run(args: argparse.Namespace, argv: list[str]) -> int:

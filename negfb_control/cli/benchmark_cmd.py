@@ -249,9 +249,8 @@ def _write_only(args: argparse.Namespace, kinds: tuple[str, ...], seeds: list[in
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
     from models.scene_family import family_seeds, make_case
+    from negfb_control.cli.progress import progress_bar
     from negfb_control.io import atomic_write_json, atomic_write_text, output_root
 
     kinds = _kinds(args)
@@ -294,12 +293,12 @@ def _cmd(args: argparse.Namespace) -> int:
     total = len(kinds) * len(seeds) * args.trials * (args.cycles + 1)
     summary: dict[str, Any] = {"benchmark": "scenes", "family": args.family, "kinds": {}}
     with output_root(out):
-        bar = tqdm(total=total, desc="benchmark", unit="cycle", disable=args.quiet, file=sys.stderr)
+        bar = progress_bar(total, "benchmark", disable=args.quiet)
         try:
             for kind in kinds:
                 scenes = []
                 for seed in seeds:
-                    bar.set_description(f"{kind} {seed}")
+                    bar.set_description(f"benchmark {kind} {seed}")
                     case = make_case(kind, seed, args.demos_per_behaviour)
                     results = _run_scene(case, args, out, bar, jobs)
                     scenes.append({"seed": seed, "name": case.name, "unit": case.unit,

@@ -227,7 +227,7 @@ def check_output_folder(path: str | Path, option: str = "--out", inputs: Mapping
 
 
 def check_output_file(path: str | Path, option: str = "--out", inputs: Mapping[str, Path] | None = None,
-                      force: bool = False) -> None:
+                      force: bool = False, beside_run: bool = False) -> None:
     """Refuse an output file that would overwrite what it must not, or cannot be written.
 
     Refused always: an empty path, a folder, a link to nothing or looping, a name too long,
@@ -235,6 +235,10 @@ def check_output_file(path: str | Path, option: str = "--out", inputs: Mapping[s
     (:func:`run_own_file`), or a file whose folder cannot be created or written in. Refused
     unless ``force``: an existing file, and a new file inside a run's folder
     (:func:`run_folder_of`).
+
+    ``beside_run``: ``path`` is a command's default file of a name of its own put beside its
+    input run (``negfb replay RUN``'s HTML): lying inside that run (its folder, its
+    ``recordings/``) is then no reason to refuse it, replacing an existing file still is.
     """
     check_path_given(path, option)
     path = Path(path)
@@ -246,10 +250,10 @@ def check_output_file(path: str | Path, option: str = "--out", inputs: Mapping[s
         for name, given in (inputs or {}).items():
             if _same(path, given):
                 raise InputError(option, None, f"{path} is this command's input ({name}); choose another file")
-        run = run_own_file(path)
+        run = None if beside_run else run_own_file(path)
         if run is not None:
             raise InputError(option, None, f"{path} is a file of the run in {run}; choose another file")
-        run = run_folder_of(path)
+        run = None if beside_run else run_folder_of(path)
         if run is not None and not force:
             raise InputError(option, None, f"{path} lies inside the run in {run}; pass --force to write there "
                              "or choose another file")

@@ -92,8 +92,7 @@ class RunFolders:
 def _run_one(group: Group, spec: RunSpec, run_dir: Path, trials: int, seed: int, cycles: int, jobs: int,
              resume: bool, quiet: bool, scheduler: str | None) -> dict[str, Any]:
     """One run of a group: a feedback run (or a no-feedback baseline) into ``run_dir``."""
-    from tqdm import tqdm
-
+    from negfb_control.cli.progress import progress_bar
     from negfb_control.cli.wiring import (
         load_task,
         make_executor,
@@ -123,8 +122,7 @@ def _run_one(group: Group, spec: RunSpec, run_dir: Path, trials: int, seed: int,
     # a finished run is resumed like an unfinished one: checked against its config.json, and its
     # results.json rebuilt from the trial states (never trusted as it is), with a note if it disagreed
     executor = make_executor(spec.executor, scene)
-    bar = tqdm(total=trials * (cycles + 1), desc=f"{group.name}: {spec.label}", unit="cycle", disable=quiet,
-               file=sys.stderr)
+    bar = progress_bar(trials * (cycles + 1), f"experiment {group.name}: {spec.label}", disable=quiet)
     try:
         return run_experiment(config, pool, make_gen or make_generator(generator, scene, None, config.starts), executor,
                               run_dir, resume=(run_dir / "config.json").exists(), n_jobs=jobs,

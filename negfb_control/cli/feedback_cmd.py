@@ -284,8 +284,7 @@ def policy_config_from_args(args: argparse.Namespace, scene: Scene) -> PolicyCon
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
+    from negfb_control.cli.progress import progress_bar
     from negfb_control.cli.wiring import load_task, make_executor, make_generator
     from negfb_control.experiment import (
         ExperimentConfig,
@@ -336,8 +335,7 @@ def _cmd(args: argparse.Namespace) -> int:
         raise InputError("--judge", None, "a person judges one run at a time: use --jobs 1 and no --scheduler")
     make_gen = make_generator(args.generator, scene, config.sample, config.starts)
     make_exe = make_executor(args.executor, scene, out / "recordings" if out is not None else None, args.judge)
-    bar = tqdm(total=config.trials * (config.cycles + 1), desc=f"{task} {args.method}", unit="cycle",
-               disable=args.quiet, file=sys.stderr)
+    bar = progress_bar(config.trials * (config.cycles + 1), f"feedback {task} {args.method}", disable=args.quiet)
     try:
         results = run_experiment(config, pool, make_gen, make_exe, out, resume=args.resume, n_jobs=jobs,
                                  progress=bar.update, scheduler=args.scheduler, scene=scene,

@@ -43,12 +43,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--trial", type=int, default=None, help="which trial of the run (default: the first recorded)")
     p.add_argument("--cycle", type=int, default=None, help="which cycle of the trial (default: its last recorded)")
     p.add_argument("--html", metavar="FILE", default=None,
-                   help="where to write the HTML replay (default: beside RUN, replay_trial<T>_cycle<C>.html)")
+                   help="where to write the HTML replay (default: beside RUN, replay_trial<T>_cycle<C>.html for a "
+                        "run folder, RECORDING.html for a recording; an existing one is replaced only with --force)")
     p.add_argument("--port", type=int, default=0, help="meshcat port on localhost, 1..65535 (default 0: a free one)")
     p.add_argument("--serve", type=float, default=0.0, metavar="SECONDS",
                    help="keep the meshcat server up this long after drawing, at most 86400 "
                         "(default 0; -1: until interrupted)")
-    p.add_argument("--force", action="store_true", help="replace an existing --html file")
+    p.add_argument("--force", action="store_true", help="replace an existing --html file (or the default one)")
     p.set_defaults(func=run)
 
 
@@ -136,6 +137,10 @@ def run(args: argparse.Namespace) -> int:
         record, run_config = chosen[0], _run_config(path)
     else:
         raise InputError(path, None, "no such run folder or recording")
+    if not args.html:  # the default file beside RUN: an earlier replay there is replaced only with --force
+        from negfb_control.cli.checks import check_output_file
+
+        check_output_file(html, "--html", {"RUN": path}, args.force, beside_run=True)
     from negfb_control.scene import load_scene
     from sims.replay import make_meshcat
 

@@ -318,8 +318,6 @@ def test_variables_read_at_start_up_do_not_lose_the_plots(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="needs negfb_control.cli.main to write stdout and stderr with errors='backslashreplace'",
-                   strict=False)
 def test_an_ascii_standard_output_prints_a_non_ascii_name_and_keeps_the_plots(tmp_path):
     scene = tmp_path / "scene.toml"
     scene.write_text((SCENES / "planar_simple.toml").read_text().replace('"planar_simple"', '"café ∂ 漢字"'),
