@@ -204,20 +204,52 @@ def _torques(Q: NDArray, V: NDArray, A: NDArray, model: Any, finger: float) -> t
     import pinocchio as pin
 
     data = model.createData()
-    nf = model.nq - 7
-    qf, zf = np.full(nf, finger), np.zeros(nf)
+    m = len(Q)
+    # the arm's rows with the fingers appended (at ``finger``, at rest), built once rather
+    # than per tick: the same numbers reach the dynamics, without a concatenation per call
+    Qf, Vf, Af = np.zeros((m, model.nq)), np.zeros((m, model.nq)), np.zeros((m, model.nq))
+    Qf[:, :7], Qf[:, 7:] = Q, finger
+    Vf[:, :7], Af[:, :7] = V, A
     tau = np.empty_like(Q)
     g = np.empty_like(Q)
-    for k in range(len(Q)):
-        qk = np.r_[Q[k], qf]
-        tau[k] = pin.rnea(model, data, qk, np.r_[V[k], zf], np.r_[A[k], zf])[:7]
-        g[k] = pin.computeGeneralizedGravity(model, data, qk)[:7]
+    rnea, gravity = pin.rnea, pin.computeGeneralizedGravity
+    for k in range(m):
+        qk = Qf[k]
+        tau[k] = rnea(model, data, qk, Vf[k], Af[k])[:7]
+        g[k] = gravity(model, data, qk)[:7]
     return tau, g
+
+
+#: the last :func:`_ratios` computed: (its key, the model it used, its result)
+_last_ratios: tuple[tuple, Any, tuple[NDArray, dict[str, tuple[NDArray, NDArray]]]] | None = None
 
 
 def _ratios(times: NDArray, q: NDArray, limits: PandaLimits, period: float, model: Any,
             finger: float, torques: bool) -> tuple[NDArray, dict[str, tuple[NDArray, NDArray]]]:
-    """Per quantity: (tick times (m,), |value| (m, 7)) and the bound they are checked against."""
+    """Per quantity: (tick times (m,), |value| (m, 7)) and the bound they are checked against.
+
+    The last result is kept (read-only) for the same path, times and settings: the timing
+    validates a path and then computes its stretch from the same reference, and the
+    dynamics along every tick are most of that time.
+    """
+    global _last_ratios
+    times, q = np.asarray(times, dtype=float), np.asarray(q, dtype=float)
+    key = (times.shape, q.shape, times.tobytes(), q.tobytes(), float(period), float(finger), bool(torques))
+    last = _last_ratios
+    if last is not None and last[0] == key and last[1] is model:
+        return last[2]
+    result = _compute_ratios(times, q, period, model, finger, torques)
+    for arrays in result[1].values():
+        for a in arrays:
+            a.setflags(write=False)
+    result[0].setflags(write=False)
+    _last_ratios = (key, model, result)
+    return result
+
+
+def _compute_ratios(times: NDArray, q: NDArray, period: float, model: Any, finger: float,
+                    torques: bool) -> tuple[NDArray, dict[str, tuple[NDArray, NDArray]]]:
+    """:func:`_ratios` without the memo of the last one."""
     t, Q = sample_reference(times, q, period)
     V = np.diff(Q, axis=0) / period
     A = np.diff(V, axis=0) / period
