@@ -128,8 +128,18 @@ class OptimiseGenerator:
             result = results[chosen]
             result.stats.update(n_starts=len(results), chosen_start=chosen,
                                 start_costs=[float(r.cost) for r in results])
+        result = self._finish(view, result)
         self._last = (view, result)
         return result
+
+    def _finish(self, view: PolicyView, result: Any) -> Any:
+        """The kept solve completed by the problem's ``finish`` (the Franka's timing), if it has one.
+
+        The starts are chosen by convergence and cost alone, so what ``finish`` adds (the
+        timing, which takes longer than a solve) is computed once, for the solve kept.
+        """
+        finish = getattr(self.problem, "finish", None)
+        return result if finish is None else finish(result, view)
 
     def _solve(self, view: PolicyView, guess: Any) -> Any:
         """One solve from ``guess``: through the view's closed-form terms if it has them."""

@@ -250,8 +250,13 @@ class FrankaOptimiser:
         return np.concatenate([density.theta.ravel(order="F"), self.q_start, self.task.place,
                                np.full(3, 1.0 / path_scale(view)), self.task.R_WT.ravel(order="F")])
 
-    def optimise(self, view: PolicyView, q_init: NDArray[np.float64]) -> JointResult:
-        """Minimise J over joint paths from ``q_init`` (n_knots, 7); see the module docstring."""
+    def optimise(self, view: PolicyView, q_init: NDArray[np.float64], timed: bool = True) -> JointResult:
+        """Minimise J over joint paths from ``q_init`` (n_knots, 7); see the module docstring.
+
+        ``timed=False`` leaves a finite solve untimed (``plan_times`` None, ``times`` the
+        phases, ``duration_s`` NaN) for :meth:`finish` to time later: the generator times
+        only the start it keeps, as the timing changes nothing of the choice.
+        """
         cfg, jc = self.config, self.joint_config
         t_build = time.perf_counter()
         n = jc.n_knots
@@ -300,10 +305,12 @@ class FrankaOptimiser:
             status = "nan"
         phases = np.asarray(view.times, float)
         timing: dict[str, Any] = {}
-        if finite:
-            plan_times, duration, timing = time_path(_resample(q, t, phases), jc.time_fraction,
-                                                     jc.min_duration or self.task.duration, self.task.finger_opening)
+        plan_times: NDArray[np.float64] | None
+        if finite and timed:
+            plan_times, duration, timing = self._time(q, t, phases)
             times = np.interp(t, phases, plan_times)
+        elif finite:  # timed by finish()
+            plan_times, times, duration = None, t.copy(), float("nan")
         else:
             plan_times, times, duration = phases.copy(), t.copy(), float("nan")
         goal_error = float(np.linalg.norm(p[-1] - self.task.place)) if finite else float("nan")
@@ -311,10 +318,45 @@ class FrankaOptimiser:
                      orientation_cost=float(orient_v), posture_cost=float(post_v), duration_s=duration,
                      goal_error_m=goal_error, initial_cost=float(parts(z0, par)[0]), solver_cached=cached,
                      solve_cpu_s=solve_cpu_s, **timing)
-        return JointResult(finite and status in accepted, status, q, p, t, times, cost, iterations, solve_s,
-                           build_s, q0, stats, plan_times)
+        result = JointResult(finite and status in accepted, status, q, p, t, times, cost, iterations, solve_s,
+                             build_s, q0, stats, plan_times)
+        if finite and not timed:
+            result._untimed = True  # not a field: for finish() alone
+        return result
+
+    def _time(self, q: NDArray[np.float64], t: NDArray[np.float64],
+              phases: NDArray[np.float64]) -> tuple[NDArray[np.float64], float, dict[str, Any]]:
+        """:func:`time_path` of the knot path ``q`` at ``t``, resampled at the policy's ``phases``."""
+        jc = self.joint_config
+        return time_path(_resample(q, t, phases), jc.time_fraction, jc.min_duration or self.task.duration,
+                         self.task.finger_opening)
+
+    def finish(self, result: JointResult, view: PolicyView) -> JointResult:
+        """Time ``result`` if :meth:`optimise` left it untimed (``timed=False``); else return it as is.
+
+        Fills ``plan_times``, ``times`` and the stats ``duration_s``, ``toppra_s``,
+        ``timing_stretches`` and ``timing_violation``, with the numbers ``optimise(...,
+        timed=True)`` gives: the timing is a function of the joint path and the phases alone.
+        """
+        if not getattr(result, "_untimed", False):
+            return result
+        phases = np.asarray(view.times, float)
+        plan_times, duration, timing = self._time(result.q, result.t, phases)
+        del result._untimed
+        result.plan_times = plan_times
+        result.times = np.interp(result.t, phases, plan_times)
+        stats: dict[str, Any] = {}
+        for key, value in result.stats.items():  # the keys in the order optimise(timed=True) gives them
+            stats[key] = duration if key == "duration_s" else value
+            if key == "solve_cpu_s":
+                stats.update(timing)
+        result.stats = stats
+        return result
 
     # --- the path problem of planners.generator.OptimiseGenerator ---
+
+    #: time every start's solve (the former route), not only the kept one's (:meth:`finish`); for tests
+    _time_every_start = False
 
     def guess_from_draw(self, draw: Trajectory) -> tuple[NDArray[np.float64], dict[str, Any]]:
         """A joint path guess from a draw of the policy.
@@ -331,8 +373,8 @@ class FrankaOptimiser:
         return result.q
 
     def solve(self, view: PolicyView, guess: NDArray[np.float64]) -> JointResult:
-        """One joint-space solve from the joint path ``guess``; see :meth:`optimise`."""
-        return self.optimise(view, guess)
+        """One joint-space solve from the joint path ``guess``, untimed; see :meth:`optimise` and :meth:`finish`."""
+        return self.optimise(view, guess, timed=self._time_every_start)
 
     def finite(self, result: JointResult) -> bool:
         """Whether the solve's joint path is finite."""
