@@ -25,9 +25,12 @@ Every knot's density is reported relative to a reference (the peak of p+ at that
 the grid maximum), so that ``eps`` in the cost ``-log(pi* + eps)`` is a relative floor:
 ``pi*`` below ``eps`` times its phase's peak is "outside the policy" and costs the same.
 
-The last build is kept for its view: the optimiser's starts of one plan (and any other
-call with the same view and settings) share one density, and with it one built solver,
-also in grid mode, where each build gets a key of its own.
+The last few builds are kept for their views: the optimiser's starts of one plan (and any
+other call with the same view and settings) share one density, and with it one built
+solver, also in grid mode, where each build gets a key of its own. The CasADi functions
+are kept by what they are built from: the blurred mask, computed once from the
+demonstrations, is built once per trial rather than once per feedback cycle (most of a
+3-D density's build).
 
 Notation: ``d`` the space's dimension, ``x`` a CasADi column (d, 1).
 """
@@ -287,8 +290,32 @@ def _analytic_function(d: int, n_pos: int, n_factors: int, n_avoid: int, protect
 
 #: grid densities have no structure to share: each build is a key of its own
 _GRID_BUILDS = itertools.count()
-#: the last build without ``mu_initial``: (its view, weakly; its settings; the density)
-_last_build: tuple[Any, tuple, KnotDensity] | None = None
+#: the last builds without ``mu_initial``, most recent last: (its view, weakly; its settings; the density)
+_last_builds: list[tuple[Any, tuple, KnotDensity]] = []
+#: builds kept in ``_last_builds`` (a few views planned in turn, as a benchmark's interleaved cases, share none)
+_LAST_BUILDS = 4
+#: built CasADi functions by everything they are built from (bytes, not hashes): the blurred
+#: mask, computed once from the demonstrations, is the same function every feedback cycle
+_FUNCTIONS: dict[tuple, ca.Function] = {}
+_FUNCTIONS_SIZE = 8
+
+
+def _memo_function(key: tuple, build: Any) -> ca.Function:
+    """The function built by ``build()`` for ``key``, built once (a small LRU, :data:`_FUNCTIONS_SIZE`)."""
+    if key in _FUNCTIONS:
+        f = _FUNCTIONS.pop(key)
+    else:
+        f = build()
+    _FUNCTIONS[key] = f
+    while len(_FUNCTIONS) > _FUNCTIONS_SIZE:
+        _FUNCTIONS.pop(next(iter(_FUNCTIONS)))
+    return f
+
+
+def _clear_memos() -> None:
+    """Forget every kept build and function (tests: the route that builds everything afresh)."""
+    _last_builds.clear()
+    _FUNCTIONS.clear()
 
 
 def build_knot_densities(view: PolicyView, times: NDArray[np.float64], mode: str = "auto", mask: str = "smooth",
@@ -325,15 +352,17 @@ def build_knot_densities(view: PolicyView, times: NDArray[np.float64], mode: str
     ValueError
         For an unknown mode, or ``analytic`` on a view without a closed form.
     """
-    global _last_build
     times = np.asarray(times, float)
     settings = (mode, mask, float(mask_sigma), float(grid_floor), int(factor_slots), times.tobytes())
-    last = _last_build
-    if mu_initial is None and last is not None and last[0]() is view and last[1] == settings:
-        return last[2]
+    if mu_initial is None:
+        for i, (ref, kept_settings, kept) in enumerate(_last_builds):
+            if ref() is view and kept_settings == settings:
+                _last_builds.append(_last_builds.pop(i))
+                return kept
     density = _build_knot_densities(view, times, mode, mask, mask_sigma, mu_initial, grid_floor, factor_slots)
     if mu_initial is None:
-        _last_build = (weakref.ref(view), settings, density)
+        _last_builds[:] = [b for b in _last_builds if b[0]() is not None][-(_LAST_BUILDS - 1):]
+        _last_builds.append((weakref.ref(view), settings, density))
     return density
 
 
@@ -371,8 +400,14 @@ def _build_knot_densities(view: PolicyView, times: NDArray[np.float64], mode: st
     protected = None
     ab = np.tile([1.0, 0.0], (n, 1))  # mu = a + b (1 - protected(x))
     key_mask: tuple = ("none",)
+    #: what the function is built from, in full (the structure ``key`` below holds a hash of the mask)
+    built_from: tuple = ("none",)
     if use_mask and mask == "smooth":
-        protected = smooth_mask(view.mask, mask_sigma)
+        m, sigma = view.mask, float(mask_sigma)
+        built_from = ("smooth", sigma, m.protected.shape, np.asarray(m.protected, bool).tobytes(),
+                      np.asarray(m.grid.lower, float).tobytes(), np.asarray(m.grid.upper, float).tobytes(),
+                      np.asarray(m.grid.n_per_axis).tobytes())
+        protected = _memo_function(("mask", *built_from), lambda: smooth_mask(m, sigma))
         ab[:] = [0.0, 1.0]
         key_mask = ("smooth", mask_sigma, hash(view.mask.protected.tobytes()),
                     tuple(view.mask.grid.lower), tuple(view.mask.grid.upper), view.mask.grid.n_per_axis)
@@ -389,6 +424,7 @@ def _build_knot_densities(view: PolicyView, times: NDArray[np.float64], mode: st
         for k in range(n)
     ])
     key = ("analytic", d, n_pos, n_slots, n_avoid, key_mask)
-    f = _analytic_function(d, n_pos, n_slots, n_avoid, protected)
+    f = _memo_function(("analytic", d, n_pos, n_slots, n_avoid, built_from),
+                       lambda: _analytic_function(d, n_pos, n_slots, n_avoid, protected))
     info.update(mask=key_mask[0], n_factors=len(factors), factor_slots=n_slots)
     return KnotDensity(times, mode, f, theta, key, info)
