@@ -1,6 +1,6 @@
 """Where one plan's time goes: its phases, wall and CPU, for the 2-D, 3-D and Franka cases.
 
-    .venv/bin/python -m benchmarks.profile_plan --out docs/profile-plan.json [--plans 5]
+    .venv/bin/python -m benchmarks.profile_plan --out docs/profile-plan.json [--plans 5] [--candidates]
 
 Cases (each a PoE policy after two failures, the failures being the optimiser's own first
 plans taught as failures, as in :mod:`benchmarks.bench_planners`; ``n_starts=3``):
@@ -33,7 +33,9 @@ apart (``first_plan``); then ``--plans`` plans per case, interleaved across the 
 that all see the same load, and their medians. Times are seconds; ``*_cpu`` are process
 CPU seconds (the number to compare on a shared machine). The plans' kept paths are
 recorded by a hash of their bytes (``path_sha1``), so that two runs of different code can
-be compared for identical results.
+be compared for identical results. ``--candidates`` also measures a change that would alter
+the numbers, and is not adopted: the point robots' NLP expanded to scalar expressions
+(:func:`expand_candidate`).
 """
 
 from __future__ import annotations
@@ -250,6 +252,47 @@ def run_profile(plans: int = 5, seed: int = 0, cases: tuple[str, ...] = CASES) -
             "total_s": time.perf_counter() - t0}
 
 
+def expand_candidate(plans: int = 3, seed: int = 0, cases: tuple[str, ...] = ("planar_2d", "point3d")) -> dict[str, Any]:
+    """A numerics-changing candidate, measured and left alone: the point robots' NLP expanded to scalars.
+
+    ``OptimiseConfig(expand=True)`` (the Franka's default) against the default (MX) for the
+    same policies and seeds: the first plan (which builds the NLP), the median IPOPT CPU of
+    ``plans`` plans, and the largest difference of the kept paths (scene units; expanding
+    changes the order of the floating-point operations, so the paths are not bitwise equal).
+    """
+    from benchmarks.bench_planners import _with_failures
+    from negfb_control.policies import build_policy
+    from planners.cartesian import OptimiseConfig
+    from planners.generator import make_optimise_generator
+
+    out: dict[str, Any] = {}
+    for name in cases:
+        scene, demos = _load_case(name, seed)
+        policy = _with_failures(build_policy("poe", demos), make_optimise_generator(scene, n_starts=1).generate, 2,
+                                seed)
+        routes = {"default": make_optimise_generator(scene, n_starts=3),
+                  "expand": make_optimise_generator(scene, OptimiseConfig(expand=True), n_starts=3)}
+        first = {k: _one_plan(scene, g, policy, np.random.default_rng([seed, 10**6])) for k, g in routes.items()}
+        runs: dict[str, list[dict[str, Any]]] = {k: [] for k in routes}
+        paths: dict[str, list[Any]] = {k: [] for k in routes}
+        for i in range(plans):
+            for k, g in routes.items():
+                runs[k].append(_one_plan(scene, g, policy, np.random.default_rng([seed, i])))
+                plan = g.generate(policy, np.random.default_rng([seed, i]))
+                paths[k].append(None if plan.trajectory is None else plan.trajectory.x)
+        diffs = [float(np.max(np.abs(a - b))) for a, b in zip(paths["default"], paths["expand"], strict=True)
+                 if a is not None and b is not None]
+        out[name] = {k: {"first_plan_nlp_s": first[k]["wall"].get("nlp", 0.0),
+                         "first_plan_total_s": first[k]["wall"]["total"],
+                         "ipopt_cpu_median_s": _median(runs[k], "cpu", "ipopt"),
+                         "plan_cpu_median_s": _median(runs[k], "cpu", "plan"),
+                         "plan_wall_median_s": _median(runs[k], "wall", "plan")} for k in routes}
+        out[name]["max_path_difference"] = max(diffs) if diffs else float("nan")
+        out[name]["same_chosen_starts"] = [a.get("chosen_start") == b.get("chosen_start")
+                                           for a, b in zip(runs["default"], runs["expand"], strict=True)]
+    return out
+
+
 def table(results: dict[str, Any]) -> str:
     """The medians as a text table: one row per phase, wall ms (CPU ms) per case."""
     names = list(results["cases"])
@@ -274,14 +317,26 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--plans", type=int, default=5, help="plans per case after the first")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--cases", nargs="+", choices=CASES, default=list(CASES))
+    parser.add_argument("--candidates", action="store_true",
+                        help="also measure the point robots with expand=True (numerics-changing, not adopted)")
     args = parser.parse_args(argv)
     if args.plans < 1:
         parser.error("--plans must be at least 1")
     results = run_profile(args.plans, args.seed, tuple(args.cases))
+    if args.candidates:
+        t0 = time.perf_counter()
+        results["candidates"] = {"expand": expand_candidate(min(args.plans, 3), args.seed,
+                                                            tuple(c for c in args.cases if c != "franka"))}
+        results["total_s"] += time.perf_counter() - t0
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(results, indent=2) + "\n")
     print(table(results))
+    for name, c in results.get("candidates", {}).get("expand", {}).items():
+        print(f"candidate expand=True, {name}: IPOPT CPU median {1e3 * c['default']['ipopt_cpu_median_s']:.0f} -> "
+              f"{1e3 * c['expand']['ipopt_cpu_median_s']:.0f} ms per plan, NLP build "
+              f"{1e3 * c['default']['first_plan_nlp_s']:.0f} -> {1e3 * c['expand']['first_plan_nlp_s']:.0f} ms, "
+              f"paths differ by up to {c['max_path_difference']:.2g}")
     print(f"load average {results['load_average_1min']:.2f}; total {results['total_s']:.0f} s; results: {out}")
     return 0
 

@@ -48,7 +48,9 @@ __all__ = ["GUESS_SAMPLE_CONFIG", "PathProblem", "OptimiseGenerator", "best_star
 class PathProblem(Protocol):
     """A path problem the generator solves.
 
-    Its settings, how a guess is made, the solve, and what a plan of its result carries.
+    Its settings, how a guess is made, the solve, and what a plan of its result carries. A
+    problem may also have ``finish(result, view) -> result``, which the generator calls on
+    the solve it keeps, alone (the Franka's timing: the starts are chosen without it).
     """
 
     config: OptimiseConfig
