@@ -21,8 +21,7 @@ __all__ = ["register"]
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
+    from negfb_control.cli.progress import progress_bar
     from negfb_control.cli.wiring import load_task, make_executor, make_generator
     from negfb_control.experiment import ExperimentConfig, run_experiment
     from negfb_control.io import atomic_write_text
@@ -46,8 +45,7 @@ def _cmd(args: argparse.Namespace) -> int:
         config = ExperimentConfig(method=method, n_demos=2, cycles=5, trials=args.trials, seed=args.seed, task=task)
         run_dir = out / f"planar_simple_{method}"
         runs[method] = (config.identified(pool, scene), run_dir)
-        bar = tqdm(total=config.trials * 6, desc=f"planar_simple {method}", unit="cycle", file=sys.stderr,
-                   disable=args.quiet)
+        bar = progress_bar(config.trials * 6, f"demo planar_simple {method}", disable=args.quiet)
         try:
             results = run_experiment(config, pool, make_generator("sample", scene), make_executor("check", scene),
                                      run_dir, resume=(run_dir / "config.json").exists(), progress=bar.update,

@@ -46,13 +46,15 @@ def test_a_free_port_still_works():
 
 def test_replay_command_on_a_taken_port_exits_2_and_writes_nothing(taken_port, tmp_path, capsys):
     from negfb_control.cli import main
+    from negfb_control.cli.wiring import task_scene_path
     from sims.replay import Recording, save_recording
 
     n = 3
     rec = Recording(t=np.linspace(0, 1, n), q=np.zeros((n, 9)), cube_quat=np.tile([1.0, 0, 0, 0], (n, 1)),
                     cube_p=np.zeros((n, 3)), p_WT=np.zeros((n, 3)), p_WT_ref=np.zeros((n, 3)),
                     plan_q=np.zeros((n, 7)), plan_times=np.linspace(0, 1, n), plan_p=np.zeros((n, 3)),
-                    contact_point=np.full(3, np.nan), outcome={"status": "success"})
+                    contact_point=np.full(3, np.nan), outcome={"status": "success"},
+                    scene=str(task_scene_path("franka_pick_place")))  # a recording names its scene
     path = save_recording(rec, tmp_path / "run.npz")
     html = tmp_path / "replay.html"
     assert main(["replay", str(path), "--html", str(html), "--port", str(taken_port)]) == 2
