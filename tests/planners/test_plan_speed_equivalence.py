@@ -278,3 +278,23 @@ def test_planar_plans_are_identical_to_plans_built_afresh(planar_scene, planar_p
         assert_array_equal(plan.trajectory.x, fresh[0].trajectory.x)
         assert_array_equal(plan.trajectory.t, fresh[0].trajectory.t)
         assert plan.stats["start_costs"] == fresh[0].stats["start_costs"]
+
+
+def test_the_profile_times_a_plans_phases_and_leaves_the_library_as_it_was(planar_scene, planar_policy):
+    """benchmarks.profile_plan wraps what the generator calls for one plan, and unwraps it after."""
+    import planners.cartesian as cart
+    import planners.density as pd
+    from benchmarks.profile_plan import PHASES, _one_plan, _summary, table
+    from planners.generator import make_optimise_generator
+
+    gen = make_optimise_generator(planar_scene, n_starts=3)
+    build, get, solve = cart.build_knot_densities, cart._CACHE.get, gen.problem.solve
+    one = _one_plan(planar_scene, gen, planar_policy, np.random.default_rng(0))
+    assert one["calls"]["solve"] == one["calls"]["draw"] == one["calls"]["ipopt"] == 3
+    assert one["ipopt_iterations"] > 0 and one["wall"]["ipopt_eval_nlp_hess_l"] > 0
+    assert one["wall"]["solve"] >= one["wall"]["ipopt"] and one["wall"]["total"] >= one["wall"]["plan"]
+    assert one["outcome"] in ("success", "collision", "missed_goal") and len(one["path_sha1"]) == 40
+    assert cart.build_knot_densities is build is pd.build_knot_densities and cart._CACHE.get == get
+    assert gen.problem.solve == solve and "solve" not in vars(gen.problem)
+    results = {"cases": {"planar_2d": {"median": _summary([one]), "first_plan": one}}, "phases": list(PHASES)}
+    assert "ipopt_eval_nlp_hess_l" in table(results)
