@@ -524,7 +524,8 @@ def describe(recording: Recording, record: dict[str, Any] | None = None, run_con
         where_from = f"trial {record.get('trial')}, cycle {record.get('cycle')}"
     else:
         where_from = label or "a recording"
-    method = record.get("method") or run_config.get("method") or "method not recorded"
+    method = record.get("method") or run_config.get("method")
+    method = f"method {method}" if method else "method not recorded"
     status = str(record.get("outcome") or recording.status)
     where = recording.outcome.get("where", {})
     where = where if isinstance(where, dict) else {}
@@ -537,7 +538,7 @@ def describe(recording: Recording, record: dict[str, Any] | None = None, run_con
     simulated = ("simulated" + (" on the robot process" if drake == "hil" else "") if is_simulated(recording)
                  else f"not simulated (drake: {drake}): planned path only")
     title = f"negfb replay: {task}, {where_from}, {method}, executor {executor}: {status}; {simulated}"
-    return title, [f"task {task}, {where_from}", f"method {method}, executor {executor}", f"outcome: {status}",
+    return title, [f"task {task}, {where_from}", f"{method}, executor {executor}", f"outcome: {status}",
                    simulated]
 
 

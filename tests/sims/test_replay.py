@@ -220,12 +220,16 @@ def test_headless_chromium_shows_the_paths_and_key(rejected_recording, tmp_path)
     hsv = matplotlib.colors.rgb_to_hsv(_screenshot(html, tmp_path / "paths.png"))
     hue, vivid = hsv[..., 0] * 360, (hsv[..., 1] > 0.5) & (hsv[..., 2] > 0.25)
     key = np.zeros(hue.shape, dtype=bool)
-    key[:120, :320] = True  # the key's corner (top left), about 270 x 80 pixels
+    key[:160, :345] = True  # the key's corner (top left): the run's description, then the colours, about 330 x 145 pixels
     fraction = {}
     for name, (lo, hi) in _HUES.items():
         pixels = vivid & (hue > lo) & (hue < hi)
         assert pixels[key].sum() >= 100, f"the key's {name} swatch is missing"
         fraction[name] = pixels[~key].sum() / pixels.size
+    # the run's description is drawn above the colours: dark text on the key's white (7 % of
+    # that band measured; the scene below the key, 0.5 %)
+    assert 'id="negfb-info"' in text and "outcome: collision" in text
+    assert (hsv[12:72, 12:335, 2] < 0.35).mean() > 0.02, "the key's description is not drawn"
     print({name: f"{100 * f:.3f} %" for name, f in fraction.items()})
     assert fraction["planned"] > 4e-4 and fraction["executed"] > 4e-4, fraction
     assert fraction["failed"] > 4e-4 and fraction["contact"] > 2e-4, fraction
