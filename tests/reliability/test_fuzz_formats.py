@@ -326,7 +326,7 @@ def test_regression_npy_header_with_an_unclosed_bracket(tmp_path):
     """Found as npy[1] and npy[44] (a flipped header byte): a TokenError traceback."""
     path = tmp_path / "d.npy"
     path.write_bytes(_raw_npy(_UNCLOSED, b"\0" * 48))
-    with pytest.raises(InputError, match=r"d\.npy: not a readable \.npy array \(\('EOF in multi-line statement'"):
+    with pytest.raises(InputError, match=r"d\.npy: not a readable \.npy array \(\('(unexpected )?EOF in multi-line statement'"):
         load_demos(path)
 
 

@@ -92,8 +92,12 @@ def test_a_run_records_its_timing(hil, short_plan):
     out = hil.execute(short_plan)
     h = out.details["hil"]
     assert out.details["drake"] == "hil" and h["ticks"] > 0
-    assert 0 < h["loop_rate_hz"] <= 1100 and h["latency_ms"]["median"] < 1.0  # some commands came in time
-    assert h["latency_ms"]["p99"] >= h["latency_ms"]["median"] and h["jitter_ms"]["std"] >= 0
+    assert 0 < h["loop_rate_hz"] <= 1100 and h["jitter_ms"]["std"] >= 0
+    latency = h["latency_ms"]
+    if np.isfinite(latency["median"]):  # commands that came in time came within their 1 ms deadline
+        assert latency["median"] < 1.0 and latency["p99"] >= latency["median"]
+    else:  # none came in time (a machine loaded several times over, as in one CI run): the FCI's rule stops it
+        assert out.status == "execution_failed" and out.where["kind"] == "communication_constraints_violation"
     assert isinstance(h["missed_deadlines"], int) and h["missed_deadlines"] >= h["max_consecutive_missed"]
     # a short, slow motion: no fault unless the shared machine delayed the controller; never a hang
     if out.status == "execution_failed":
