@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import shutil
 import subprocess
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -123,16 +124,27 @@ def test_replay_of_a_run_folder(rejected_recording, tmp_path, capsys):
     assert main(["replay", str(run), "--cycle", "7"]) == 2
 
 
-def _screenshot(html: Path, png: Path, attempts: int = 10, timeout: float = 25.0) -> np.ndarray:
-    """Screenshot ``html`` with headless Chromium; retried, since a run often hangs.
+def _drawn(image: np.ndarray) -> bool:
+    """Whether meshcat had drawn the scene: the table's tan covers a tenth of the view."""
+    import matplotlib.colors
 
-    Measured here on the replay of this file's fixture (Chromium 156, ``--virtual-time-budget``):
-    2 of 6 runs wrote the shot, in 5 and 6 s; the other 4 never finished (killed at 40 s);
-    with 3 attempts of 90 s, a fresh-clone CI run failed. So: many short attempts (a
-    success has taken at most 20 s). ``--timeout`` instead of the virtual budget never
-    hung, but took the shot at page load, sometimes before meshcat had drawn the scene.
-    Each attempt runs in its own process group, killed whole on timeout, with a fresh
-    profile.
+    hsv = matplotlib.colors.rgb_to_hsv(image)
+    tan = (hsv[..., 0] * 360 > 20) & (hsv[..., 0] * 360 < 40) & (hsv[..., 1] > 0.25) & (hsv[..., 2] > 0.4)
+    return tan.mean() > 0.1
+
+
+def _screenshot(html: Path, png: Path, attempts: int = 8, ready: Callable[[np.ndarray], bool] | None = None) -> np.ndarray:
+    """Screenshot ``html`` with headless Chromium, once meshcat has drawn the scene.
+
+    Chromium 156 here, on this file's fixture. With ``--virtual-time-budget=15000`` the shot
+    is of a settled scene, but runs often hang: 2 of 6 wrote it (in 5 and 6 s), and one
+    fresh-clone CI run saw 10 attempts of 25 s all hang. With ``--timeout`` (real time) no
+    run hung (7 s for ``--timeout=10000``, 3 of 3), but at 10 s a loaded machine had once
+    not yet loaded the robot's meshes nor settled the camera. So the attempts alternate: the
+    virtual budget (25 s at most), then 20 s of real time (45 s at most); a shot is kept only
+    if the scene is in it (:func:`_drawn`, or ``ready``: a test that needs more of the scene
+    drawn says what). Each attempt runs in its own process group, killed whole on timeout,
+    with a fresh profile.
     """
     import os
     import signal
@@ -141,21 +153,26 @@ def _screenshot(html: Path, png: Path, attempts: int = 10, timeout: float = 25.0
 
     for attempt in range(attempts):
         profile = png.parent / f"chromium-profile-{attempt}"
+        png.unlink(missing_ok=True)
+        virtual = attempt % 2 == 0
+        wait, limit = ("--virtual-time-budget=15000", 25.0) if virtual else ("--timeout=20000", 45.0)
         # no network here: without the background-networking flags Chromium keeps retrying Google's hosts
         cmd = [CHROMIUM, "--headless=new", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",
                "--enable-unsafe-swiftshader", "--disable-background-networking", "--disable-component-update",
                "--disable-sync", "--disable-quic", "--no-first-run", f"--user-data-dir={profile}",
-               "--window-size=800,600", "--virtual-time-budget=15000", f"--screenshot={png}", html.resolve().as_uri()]
+               "--window-size=800,600", wait, f"--screenshot={png}", html.resolve().as_uri()]
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
         try:
-            proc.wait(timeout=timeout)
+            proc.wait(timeout=limit)
         except subprocess.TimeoutExpired:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
             continue
         if proc.returncode == 0 and png.exists():
-            return matplotlib.image.imread(png)[..., :3]
-    raise AssertionError(f"Chromium did not produce a screenshot in {attempts} attempts of {timeout:.0f} s")
+            image = matplotlib.image.imread(png)[..., :3]
+            if (ready or _drawn)(image):
+                return image
+    raise AssertionError(f"Chromium did not produce a screenshot of the drawn scene in {attempts} attempts")
 
 
 @pytest.mark.slow
@@ -176,13 +193,23 @@ def test_headless_chromium_draws_the_robot(rejected_recording, tmp_path):
     rec = load_recording(rejected_recording[0])
     with_robot = replay(rec, tmp_path / "robot.html").html
     without = replay(rec, tmp_path / "empty.html", hide=("panda",)).html
-    a = _screenshot(with_robot, tmp_path / "robot.png")
-    b = _screenshot(without, tmp_path / "empty.png")
+
+    def robot_drawn(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+        changed = np.abs(a - b).max(axis=2) > 0.1
+        grey = (a.min(axis=2) > 0.55) & (a.max(axis=2) - a.min(axis=2) < 0.08)
+        return changed.mean(), (changed & grey).sum() / max(changed.sum(), 1)
+
+    # a shot taken before the meshes loaded or the camera settled (see _screenshot) differs
+    # from its pair by more than the robot: the pair is taken again, three times at most
+    for _ in range(3):
+        b = _screenshot(without, tmp_path / "empty.png", attempts=4)
+        a = _screenshot(with_robot, tmp_path / "robot.png", attempts=4)
+        share, grey_share = robot_drawn(a, b)
+        if share > 0.01 and grey_share > 0.3:
+            break
     assert a.shape == b.shape == (600, 800, 3)
-    changed = np.abs(a - b).max(axis=2) > 0.1
-    assert changed.mean() > 0.01, "the robot changed fewer than 1 % of the pixels"
-    grey = (a.min(axis=2) > 0.55) & (a.max(axis=2) - a.min(axis=2) < 0.08)
-    assert (changed & grey).sum() > 0.3 * changed.sum(), "the changed pixels are not the robot's light grey"
+    assert share > 0.01, "the robot changed fewer than 1 % of the pixels"
+    assert grey_share > 0.3, "the changed pixels are not the robot's light grey"
 
 
 #: Hue windows (degrees) of the path colours, between the scene's hues: the box's
@@ -214,7 +241,8 @@ def test_headless_chromium_shows_the_paths_and_key(rejected_recording, tmp_path)
     # drawn as if simulated: an unsimulated plan (the fixture's) gets no executed path
     rec = dataclasses.replace(rec, outcome=dict(rec.outcome, details=dict(rec.outcome["details"], drake="simulated")))
     other = dataclasses.replace(rec, plan_p=rec.plan_p + [0.0, 0.0, 0.1], contact_point=rec.contact_point + [0.0, 0.0, 0.1])
-    html = replay(rec, tmp_path / "paths.html", failed=[other]).html
+    # the robot hidden: its pose when the shot is taken varies and would hide parts of the paths
+    html = replay(rec, tmp_path / "paths.html", failed=[other], hide=("panda",)).html
     text = html.read_text()
     assert 'id="negfb-key"' in text and all(meaning in text for _, meaning in KEY)
     hsv = matplotlib.colors.rgb_to_hsv(_screenshot(html, tmp_path / "paths.png"))
