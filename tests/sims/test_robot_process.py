@@ -117,8 +117,12 @@ CCV = "communication_constraints_violation"
     # shaken past its velocity limit by the held torques first (the velocity reflex)
     (dict(jitter=0.006), (CCV, "diverged")),
     (dict(drop_probability=1.0), (CCV,)),
-    (dict(stall_at=0.02, stall_for=0.3), (CCV,)),
-    (dict(kill_at=0.02), ("robot_process_died",)),
+    # a stall: 20 misses in a row, or the torques held through it shake the wrist past its
+    # velocity limit first (seen in a fresh-clone CI run: diverged at t = 0.031 s)
+    (dict(stall_at=0.02, stall_for=0.3), (CCV, "diverged")),
+    # a kill at 0.02 s; on a loaded machine the loop's own delays may trip a reflex before it
+    # (seen: 20 misses in a row by t = 0.019 s), checked below to come before the kill
+    (dict(kill_at=0.02), ("robot_process_died", CCV, "diverged")),
 ], ids=["latency", "jitter", "dropped", "stalled", "killed"])
 def test_an_injected_fault_is_a_named_failure_and_no_hang(hil, short_plan, faults, kinds):
     from sims.robot_client import FaultInjection
@@ -132,6 +136,8 @@ def test_an_injected_fault_is_a_named_failure_and_no_hang(hil, short_plan, fault
     kind = out.where["kind"]
     assert out.status == "execution_failed" and kind in kinds, out.where
     assert isinstance(out.where["reason"], str) and not out.teaches
+    if "kill_at" in faults and kind != "robot_process_died":
+        assert out.where["t"] <= faults["kill_at"], out.where  # a reflex before the kill, not instead of it
     if kind == CCV:
         assert out.where["consecutive"] >= 20 and out.details["hil"]["missed_deadlines"] >= 20
     if kind != "robot_process_died":
