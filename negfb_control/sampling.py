@@ -34,6 +34,9 @@ family of generated scenes (50 trials per kind, PoE, cycle 5), s = 1 with sigma 
 
 from __future__ import annotations
 
+import weakref
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 from scipy.ndimage import gaussian_filter, gaussian_filter1d
@@ -41,8 +44,9 @@ from scipy.ndimage import gaussian_filter, gaussian_filter1d
 from negfb_control.data import Trajectory
 from negfb_control.interfaces import Plan, Policy
 from negfb_control.settings import MAX_WIDTH, SampleConfig
+from negfb_control.space import Grid
 
-__all__ = ["SampleConfig", "SampleGenerator", "MAX_WIDTH"]
+__all__ = ["SampleConfig", "SampleGenerator", "MAX_WIDTH", "categorical"]
 
 
 class SampleGenerator:
@@ -55,6 +59,7 @@ class SampleGenerator:
         self.start = None if start is None else np.asarray(start, dtype=float)
         self.goal = None if goal is None else np.asarray(goal, dtype=float)
         self.config = config or SampleConfig()
+        self._kept_pass: tuple[Any, tuple, NDArray[np.float64]] | None = None
 
     def generate(self, policy: Policy, rng: np.random.Generator) -> Plan:
         """One FFBS draw from ``policy``'s grid density (see the module docstring)."""
@@ -63,31 +68,24 @@ class SampleGenerator:
         n_steps = density.shape[0]
         shape = grid.shape
         s = self.config.step_sigma
-        filtered = np.empty_like(density)
-        alpha = density[0].copy()
-        if self.config.pin_start and self.start is not None:
-            alpha = np.zeros(grid.n_cells)
-            alpha[grid.flat_indices(self.start[None])[0]] = 1.0
-        filtered[0] = alpha / alpha.sum()
-        for k in range(1, n_steps):
-            predicted = gaussian_filter(filtered[k - 1].reshape(shape), s, mode="constant", truncate=3.0).ravel()
-            alpha = predicted * density[k]
-            total = alpha.sum()
-            if not total > 0:  # the policy and the walk do not meet: follow the policy alone
-                alpha, total = density[k].copy(), density[k].sum()
-            filtered[k] = alpha / total
+        filtered = self._filtered(policy, density)
         cells = np.empty((n_steps, grid.n_dims), dtype=int)
         if self.goal is not None:  # conditioned on the end: the backward pass starts at the goal's cell
             cells[-1] = grid.cell_indices(self.goal[None])[0]
         else:
-            cells[-1] = np.unravel_index(rng.choice(grid.n_cells, p=filtered[-1]), shape)
-        all_idx = np.indices(shape).reshape(grid.n_dims, -1).T  # (n_cells, d)
+            cells[-1] = np.unravel_index(categorical(rng, filtered[-1]), shape)
+        # the walk's weight exp(-d2 / (2 s^2)) of a squared cell distance d2 (an integer), tabulated:
+        # the same numbers as computing it cell by cell, in a fraction of the time
+        walk = np.exp(-0.5 * np.arange(int(sum((n - 1) ** 2 for n in shape)) + 1) / s**2)
+        steps = [np.arange(n) for n in shape]
         for k in range(n_steps - 2, -1, -1):
-            d2 = np.sum((all_idx - cells[k + 1]) ** 2, axis=1)
-            weights = filtered[k] * np.exp(-0.5 * d2 / s**2)
+            d2 = np.zeros(shape, dtype=int)
+            for j, c in enumerate(cells[k + 1]):  # sum_j (i_j - c_j)^2, by broadcasting
+                d2 += ((steps[j] - c) ** 2).reshape([-1 if i == j else 1 for i in range(grid.n_dims)])
+            weights = filtered[k] * walk[d2.ravel()]
             total = weights.sum()
             p = weights / total if total > 0 else filtered[k]
-            cells[k] = np.unravel_index(rng.choice(grid.n_cells, p=p), shape)
+            cells[k] = np.unravel_index(categorical(rng, p), shape)
         points = grid.lower + (cells + rng.uniform(0.0, 1.0, size=cells.shape)) * grid.cell_size
         if self.start is not None:
             points[0] = self.start
@@ -107,3 +105,54 @@ class SampleGenerator:
             if self.goal is not None:
                 points[-1] = self.goal
         return Plan(Trajectory(policy.times.copy(), points), stats={"generator": self.name})
+
+    def _filtered(self, policy: Policy, density: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The forward pass: the filtered density per phase, (n_steps, n_cells).
+
+        It depends on the policy, the start and the walk alone, not on the draw, so it is
+        kept for the policy's current view: the starts of one plan, and every plan until
+        the policy learns, share one pass.
+        """
+        view = policy.view() if hasattr(policy, "view") else None  # a bare grid policy: nothing to key on
+        key = (None if self.start is None else self.start.tobytes(), self.config.step_sigma, self.config.pin_start)
+        kept = self._kept_pass
+        if view is not None and kept is not None and kept[0]() is view and kept[1] == key and view.density is density:
+            return kept[2]
+        filtered = _forward_pass(density, policy.grid, self.start if self.config.pin_start else None,
+                                 self.config.step_sigma)
+        filtered.setflags(write=False)
+        if view is not None:
+            self._kept_pass = (weakref.ref(view), key, filtered)
+        return filtered
+
+
+def categorical(rng: np.random.Generator, p: NDArray[np.float64]) -> int:
+    """One index drawn with probabilities ``p`` (non-negative, summing to 1).
+
+    numpy's ``Generator.choice(len(p), p=p)`` without its checks of ``p`` (half of a
+    draw's backward pass): the same inverse-CDF step on one uniform, so the same index from
+    the same stream (``tests/negfb_control/test_sampling_speed.py`` compares the two).
+    """
+    cdf = np.cumsum(p)
+    cdf /= cdf[-1]
+    return int(cdf.searchsorted(rng.random(), side="right"))
+
+
+def _forward_pass(density: NDArray[np.float64], grid: Grid, start: NDArray[np.float64] | None,
+                  step_sigma: float) -> NDArray[np.float64]:
+    """FFBS's forward filtering: alpha_k = N_s * alpha_{k-1} . pi*(. | t_k), normalised per phase."""
+    shape = grid.shape
+    filtered = np.empty_like(density)
+    alpha = density[0].copy()
+    if start is not None:
+        alpha = np.zeros(grid.n_cells)
+        alpha[grid.flat_indices(start[None])[0]] = 1.0
+    filtered[0] = alpha / alpha.sum()
+    for k in range(1, density.shape[0]):
+        predicted = gaussian_filter(filtered[k - 1].reshape(shape), step_sigma, mode="constant", truncate=3.0).ravel()
+        alpha = predicted * density[k]
+        total = alpha.sum()
+        if not total > 0:  # the policy and the walk do not meet: follow the policy alone
+            alpha, total = density[k].copy(), density[k].sum()
+        filtered[k] = alpha / total
+    return filtered

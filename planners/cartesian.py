@@ -75,7 +75,10 @@ class OptimiseConfig:
     loop records ``generator_failed`` with IPOPT's status and learns nothing (a solver that
     gave up says nothing about where the policy is wrong, and a path that was not optimised
     is never scored as an optimised one); ``"execute"`` its last iterate, which the executor
-    judges and a failure of which feeds back as usual.
+    judges and a failure of which feeds back as usual. knot_hessian: give IPOPT the
+    gradient and exact Hessian assembled knot by knot (:func:`knot_derivatives`; the same
+    derivatives to rounding, about three times cheaper); ``False`` lets CasADi derive them
+    through the whole path (the former route). Analytic densities only.
     """
 
     n_knots: int | None = None
@@ -91,6 +94,7 @@ class OptimiseConfig:
     warm_start: bool = False
     expand: bool | None = None
     unconverged: str = "discard"
+    knot_hessian: bool = True
 
     def __post_init__(self) -> None:
         checks = [
@@ -169,6 +173,23 @@ def knot_costs(density: KnotDensity, eps: float) -> ca.Function:
     return ca.Function("knot_cost", [x, th], [-ca.log(density.function(x, th) + eps)])
 
 
+def knot_derivatives(density: KnotDensity, eps: float) -> tuple[ca.Function, ca.Function]:
+    """``(c, dc/dx (d, 1))`` and ``d2c/dx2 (d, d)`` of one knot's policy term, ``c = -log(pi* / peak + eps)``.
+
+    The cost is a sum over knots of this term (plus the smoothness, a quadratic), so its
+    exact Hessian is block diagonal in the knots: differentiated here once, on one knot's
+    scalar expression in ``d`` variables, rather than by CasADi through the whole path
+    (which colours the path's Hessian and sweeps every knot once per colour, about 20 times
+    the cost's own evaluation). Two functions, as IPOPT asks for the gradient more often
+    than for the Hessian. Analytic densities only (SX).
+    """
+    x = ca.SX.sym("x", density.function.size1_in(0))
+    th = ca.SX.sym("theta", density.function.size1_in(1))
+    c = -ca.log(density.function(x, th) + eps)
+    H, g = ca.hessian(c, x)
+    return ca.Function("knot_gradient", [x, th], [c, g]), ca.Function("knot_hessian", [x, th], [H])
+
+
 def path_cost(density: KnotDensity, X: Any, Theta: Any, inv_scale: Any, smoothness: float,
               eps: float) -> tuple[Any, Any, Any]:
     """``(J / n, policy part, smoothness part)`` for the knot positions ``X`` (d, n) (MX).
@@ -180,8 +201,7 @@ def path_cost(density: KnotDensity, X: Any, Theta: Any, inv_scale: Any, smoothne
         nll = sum(-ca.log(density.per_knot[k](X[:, k]) + eps) for k in range(n)) / n
     else:
         nll = ca.sum2(knot_costs(density, eps).map(n)(X, Theta)) / n
-    D = float((n - 1) ** 2) * (X[:, 2:] - 2 * X[:, 1:-1] + X[:, :-2])
-    smooth = ca.sumsqr(D * ca.repmat(inv_scale, 1, n - 2)) / n
+    smooth = _smoothness(X, inv_scale)
     return nll + smoothness * smooth, nll, smooth
 
 
@@ -330,7 +350,10 @@ def optimise_cartesian(view: PolicyView, start: NDArray[np.float64], goal: NDArr
             X = ca.horzcat(s_, ca.repmat(centre, 1, n - 2) + length * z, g_)
             J, nll, smooth = path_cost(density, X, Theta, inv_s, cfg.smoothness, cfg.eps)
             zv = ca.vec(z)
-            solver = ca.nlpsol("cartesian", "ipopt", {"x": zv, "p": par, "f": J}, ipopt_options(cfg))
+            options = ipopt_options(cfg)
+            if density.per_knot is None and cfg.knot_hessian:
+                options.update(_knot_wise_derivatives(density, cfg, X, Theta, inv_s, length, zv, par))
+            solver = ca.nlpsol("cartesian", "ipopt", {"x": zv, "p": par, "f": J}, options)
             return solver, ca.Function("parts", [zv, par], [J, nll, smooth])
 
         key = None if density.key is None else ("cartesian", n, d, density.key, cfg)
@@ -348,6 +371,38 @@ def optimise_cartesian(view: PolicyView, start: NDArray[np.float64], goal: NDArr
     accepted = SUCCESS_STATUSES if cfg.accept_acceptable else SUCCESS_STATUSES[:1]
     info = dict(density.info, solver_cached=cached)
     return _solve(solver, parts, z0, par, lbx, ubx, start, goal, t, x0, build_s, info, accepted, centre, length)
+
+
+def _knot_wise_derivatives(density: KnotDensity, cfg: OptimiseConfig, X: Any, Theta: Any, inv_s: Any, length: Any,
+                           zv: Any, par: Any) -> dict[str, ca.Function]:
+    """IPOPT's ``grad_f`` and ``hess_lag`` of ``J / n`` assembled knot by knot (:func:`knot_derivatives`).
+
+    ``X = [start, centre + length z, goal]``, so the policy term's gradient in ``z`` is
+    ``length / n`` times the knots' gradients and its Hessian ``length^2 / n`` times their
+    blocks; the smoothness term is a quadratic, differentiated by CasADi as a whole.
+    """
+    n = X.shape[1]
+    d = X.shape[0]
+    gradient, hessian = knot_derivatives(density, cfg.eps)
+    C, G = gradient.map(n)(X, Theta)
+    H = hessian.map(n)(X, Theta)
+    smooth = _smoothness(X, inv_s)
+    weight = cfg.smoothness
+    J = ca.sum2(C) / n + weight * smooth
+    grad = ca.vec(G[:, 1:-1]) * (length / n) + weight * ca.gradient(smooth, zv)
+    blocks = ca.diagcat(*[H[:, k * d:(k + 1) * d] for k in range(1, n - 1)])
+    sigma = ca.MX.sym("lam_f")
+    lam_g = ca.MX.sym("lam_g", 0, 1)
+    hess = sigma * (blocks * (length**2 / n) + weight * ca.hessian(smooth, zv)[0])
+    return {"grad_f": ca.Function("grad_f", [zv, par], [J, grad]),
+            "hess_lag": ca.Function("hess_lag", [zv, par, sigma, lam_g], [ca.triu(hess)])}
+
+
+def _smoothness(X: Any, inv_scale: Any) -> Any:
+    """The smoothness part of :func:`path_cost`: the mean squared scaled second difference."""
+    n = X.shape[1]
+    D = float((n - 1) ** 2) * (X[:, 2:] - 2 * X[:, 1:-1] + X[:, :-2])
+    return ca.sumsqr(D * ca.repmat(inv_scale, 1, n - 2)) / n
 
 
 def _solve(solver: ca.Function, parts: ca.Function, z0: NDArray, par: NDArray, lbx: NDArray, ubx: NDArray,

@@ -1,0 +1,134 @@
+"""The plan's second round of speed-ups, each against an independent or the former computation.
+
+- the blurred mask shares its cells' edges (``planners.density.smooth_mask``): the same value
+  in every bit as the former box-by-box expression (reproduced here), and the closed form of a
+  blurred box indicator evaluated in numpy with ``scipy.special.erf``;
+- IPOPT's gradient and exact Hessian are assembled knot by knot
+  (``planners.cartesian.knot_derivatives``): against CasADi's own derivatives of the whole
+  path's cost (``OptimiseConfig(knot_hessian=False)``, the former route) at random paths, and
+  the plans of both routes side by side (the same up to rounding, not bitwise: the adjoints
+  are summed in another order).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import casadi as ca
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose, assert_array_equal
+from scipy.special import erf
+
+from negfb_control.data import Trajectory
+from planners.cartesian import OptimiseConfig, knot_derivatives, knot_times
+from planners.density import _runs, build_knot_densities, smooth_mask
+
+
+@pytest.fixture(scope="module")
+def planar_policy(planar_demos):
+    """PoE on planar_simple after two failures (its mean path, then the mean shifted): factors and the mask."""
+    from negfb_control.policies import build_policy
+
+    policy = build_policy("poe", planar_demos)
+    mean, _ = policy.positive.conditional(policy.times).moment()
+    policy.add_failure(Trajectory(policy.times, mean))
+    policy.add_failure(Trajectory(policy.times, mean + np.array([0.0, 0.3])))
+    return policy
+
+
+def _former_smooth_mask(mask, sigma_cells):
+    """The former expression: every box written alone, six erf per box."""
+    grid = mask.grid
+    d, cs = grid.n_dims, grid.cell_size
+    s = np.maximum(sigma_cells, 1e-3) * cs * np.sqrt(2.0)
+    x = ca.SX.sym("x", d)
+    total = 0
+    for lead, a, b in _runs(np.asarray(mask.protected, bool)):
+        lo_idx, hi_idx = np.array([*lead, a], float), np.array([*lead, b], float)
+        hi_idx[:-1] += 1
+        lo, hi = grid.lower + lo_idx * cs, grid.lower + hi_idx * cs
+        term = 1
+        for j in range(d):
+            term = term * 0.5 * (ca.erf((x[j] - lo[j]) / s[j]) - ca.erf((x[j] - hi[j]) / s[j]))
+        total = total + term
+    return ca.Function("protected", [x], [total])
+
+
+def _blurred_cells(mask, sigma_cells, x):
+    """sum over protected cells of prod_j [Phi((x_j - lo_j)/s_j) - Phi((x_j - hi_j)/s_j)], in numpy."""
+    grid = mask.grid
+    s = np.maximum(sigma_cells, 1e-3) * grid.cell_size * np.sqrt(2.0)
+    total = np.zeros(len(x))
+    for cell in np.argwhere(np.asarray(mask.protected, bool)):
+        lo = grid.lower + cell * grid.cell_size
+        total += np.prod(0.5 * (erf((x - lo) / s) - erf((x - lo - grid.cell_size) / s)), axis=1)
+    return total
+
+
+def test_the_mask_with_shared_edges_is_the_former_box_sum_in_every_bit(planar_policy):
+    mask = planar_policy.view().mask
+    centres = mask.grid.lower + (np.argwhere(np.asarray(mask.protected, bool)) + 0.5) * mask.grid.cell_size
+    x = np.vstack([centres, np.random.default_rng(2).uniform(mask.grid.lower, mask.grid.upper, (3000, mask.grid.n_dims))])
+    for sigma in (0.5, 2.0):
+        ours, former = smooth_mask(mask, sigma), _former_smooth_mask(mask, sigma)
+        a = np.asarray(ours.map(len(x))(x.T)).ravel()
+        assert_array_equal(a, np.asarray(former.map(len(x))(x.T)).ravel())
+        assert a.max() > 0.2 and ours.n_instructions() < former.n_instructions()
+        assert_allclose(a, _blurred_cells(mask, sigma, x), rtol=0, atol=1e-12)
+
+
+def _the_nlp_functions(view, config):
+    """IPOPT's gradient and Hessian of one built solver, as the solver itself evaluates them."""
+    import planners.cartesian as cart
+
+    cache = cart.SolverCache()
+    old = cart._CACHE
+    cart._CACHE = cache
+    try:
+        n = len(view.times)
+        start, goal = view.grid.lower + 0.1, view.grid.upper - 0.1
+        line = np.linspace(start, goal, n)
+        cart.optimise_cartesian(view, start, goal, line, config=config)
+        (solver, _), = cache._items.values()
+    finally:
+        cart._CACHE = old
+    return solver.get_function("nlp_grad_f"), solver.get_function("nlp_hess_l"), n
+
+
+def test_the_knot_wise_gradient_and_hessian_are_casadis_own(planar_policy):
+    view = planar_policy.view()
+    fast = _the_nlp_functions(view, OptimiseConfig())
+    former = _the_nlp_functions(view, OptimiseConfig(knot_hessian=False))
+    n, d = fast[2], view.n_dims
+    density = build_knot_densities(view, knot_times(n))
+    length = float(np.sqrt(np.mean(np.asarray(view.scale[1:]) ** 2)))
+    centre = 0.5 * (view.grid.lower + view.grid.upper)
+    par = np.concatenate([density.theta.ravel(order="F"), view.grid.lower + 0.1, view.grid.upper - 0.1,
+                          np.full(d, 1.0 / length), centre, [length]])
+    rng = np.random.default_rng(5)
+    for _ in range(4):
+        z = rng.uniform(-1.0, 1.0, d * (n - 2)) * 0.8
+        f_a, g_a = (np.asarray(v) for v in fast[0](z, par))
+        f_b, g_b = (np.asarray(v) for v in former[0](z, par))
+        assert_allclose(f_a, f_b, rtol=1e-14)
+        assert_allclose(g_a, g_b, rtol=1e-9, atol=1e-12 * np.abs(g_b).max())
+        h_a = np.asarray(ca.DM(fast[1](z, par, 1.0, [])).full())
+        h_b = np.asarray(ca.DM(former[1](z, par, 1.0, [])).full())
+        assert_allclose(h_a, h_b, rtol=1e-9, atol=1e-10 * np.abs(h_b).max())
+        assert np.abs(np.diag(h_b)).max() > 0
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_plans_of_both_routes_agree_to_rounding(planar_scene, planar_policy, seed):
+    from planners.generator import make_optimise_generator
+
+    gen = make_optimise_generator(planar_scene, n_starts=3)
+    former = make_optimise_generator(planar_scene, n_starts=3)
+    former.problem = replace(former.problem, config=replace(former.problem.config, knot_hessian=False))
+    a = gen.generate(planar_policy, np.random.default_rng([seed, 9]))
+    b = former.generate(planar_policy, np.random.default_rng([seed, 9]))
+    assert a.ok and b.ok, (a.status, b.status)
+    assert a.stats["chosen_start"] == b.stats["chosen_start"]
+    span = float(np.max(planar_policy.grid.upper - planar_policy.grid.lower))
+    assert_allclose(a.trajectory.x, b.trajectory.x, rtol=0, atol=1e-8 * span)
