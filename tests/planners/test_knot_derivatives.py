@@ -21,7 +21,7 @@ from numpy.testing import assert_allclose, assert_array_equal
 from scipy.special import erf
 
 from negfb_control.data import Trajectory
-from planners.cartesian import OptimiseConfig, knot_derivatives, knot_times
+from planners.cartesian import OptimiseConfig, knot_times
 from planners.density import _runs, build_knot_densities, smooth_mask
 
 
