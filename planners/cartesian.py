@@ -47,7 +47,7 @@ from planners.density import DENSITY_MODES, MASK_MODES, KnotDensity, build_knot_
 
 __all__ = ["OptimiseConfig", "OptimiseResult", "optimise_cartesian", "solve_interior_knots", "path_cost", "knot_costs", "ipopt_options",
            "SUCCESS_STATUSES", "UNCONVERGED", "knot_times", "SolverCache", "cost_function", "pin_ends",
-           "CartesianProblem"]
+           "CartesianProblem", "knot_derivatives", "path_cost_smoothness"]
 
 SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 #: What an unconverged solve hands the loop (``OptimiseConfig.unconverged``).
@@ -201,7 +201,7 @@ def path_cost(density: KnotDensity, X: Any, Theta: Any, inv_scale: Any, smoothne
         nll = sum(-ca.log(density.per_knot[k](X[:, k]) + eps) for k in range(n)) / n
     else:
         nll = ca.sum2(knot_costs(density, eps).map(n)(X, Theta)) / n
-    smooth = _smoothness(X, inv_scale)
+    smooth = path_cost_smoothness(X, inv_scale)
     return nll + smoothness * smooth, nll, smooth
 
 
@@ -386,7 +386,7 @@ def _knot_wise_derivatives(density: KnotDensity, cfg: OptimiseConfig, X: Any, Th
     gradient, hessian = knot_derivatives(density, cfg.eps)
     C, G = gradient.map(n)(X, Theta)
     H = hessian.map(n)(X, Theta)
-    smooth = _smoothness(X, inv_s)
+    smooth = path_cost_smoothness(X, inv_s)
     weight = cfg.smoothness
     J = ca.sum2(C) / n + weight * smooth
     grad = ca.vec(G[:, 1:-1]) * (length / n) + weight * ca.gradient(smooth, zv)
@@ -398,7 +398,7 @@ def _knot_wise_derivatives(density: KnotDensity, cfg: OptimiseConfig, X: Any, Th
             "hess_lag": ca.Function("hess_lag", [zv, par, sigma, lam_g], [ca.triu(hess)])}
 
 
-def _smoothness(X: Any, inv_scale: Any) -> Any:
+def path_cost_smoothness(X: Any, inv_scale: Any) -> Any:
     """The smoothness part of :func:`path_cost`: the mean squared scaled second difference."""
     n = X.shape[1]
     D = float((n - 1) ** 2) * (X[:, 2:] - 2 * X[:, 1:-1] + X[:, :-2])

@@ -49,6 +49,7 @@ from planners.cartesian import (
     ipopt_options,
     knot_times,
     path_cost,
+    path_cost_smoothness,
     path_scale,
     pin_ends,
 )
@@ -227,9 +228,65 @@ class FrankaOptimiser:
         parts = ca.Function("parts", [zv, par], [total, nll, smooth, orient, posture, P.T])
         if not with_solver:
             return None, parts
-        solver = ca.nlpsol("joint_space", "ipopt", {"x": zv, "p": par, "f": total, "g": g},
-                            ipopt_options(cfg, expand=density.mode == "analytic"))
+        options = ipopt_options(cfg, expand=density.mode == "analytic")
+        if density.mode == "analytic" and cfg.knot_hessian:
+            options.update(self._knot_wise_derivatives(density, Z, par, Theta, q_s, inv_s, R_ref, total, zv))
+        solver = ca.nlpsol("joint_space", "ipopt", {"x": zv, "p": par, "f": total, "g": g}, options)
         return solver, parts
+
+    def _knot_wise_derivatives(self, density: Any, Z: Any, par: Any, Theta: Any, q_s: Any, inv_s: Any, R_ref: Any,
+                               total: Any, zv: Any) -> dict[str, ca.Function]:
+        """IPOPT's ``grad_f`` and ``hess_lag`` assembled knot by knot, with the exact second derivatives.
+
+        The objective is ``sum_k phi_k(q_k) + psi(P) + chi(Q)``: the per-knot terms (policy,
+        orientation, posture), the tool path's smoothness (a quadratic in the tool positions
+        ``P = p(Q)``) and the joints' (a quadratic in ``Q``); the only constraint with
+        curvature is the goal, ``p(q_{n-1}) = goal``. So, with ``w_k = sigma dpsi/dP_k`` (plus
+        the goal's multipliers at the last knot),
+
+            grad = [grad phi_k + J_k^T dpsi/dP_k]_k + grad chi
+            hess = blockdiag_k hess_q (sigma phi_k + w_k . p(q_k)) + J^T (sigma hess psi) J + sigma hess chi
+
+        with ``J = blockdiag_k dp/dq (q_k)``. Each knot's terms are differentiated once, on one
+        knot's expression in 7 variables, rather than through the whole path (the build of
+        that Hessian, expanded, took seconds per feedback cycle).
+        """
+        cfg, jc = self.config, self.joint_config
+        n = Z.shape[1] + 1
+        q = ca.SX.sym("q", 7)
+        th = ca.SX.sym("theta", density.function.size1_in(1))
+        q0, R0, w, sig = ca.SX.sym("q0", 7), ca.SX.sym("R0", 3, 3), ca.SX.sym("w", 3), ca.SX.sym("sigma")
+        p_k, R_k = self.fk(q)
+        phi = (-ca.log(density.function(p_k, th) + cfg.eps) + jc.orientation * ca.sumsqr(R_k - R0)
+               + jc.posture * ca.sumsqr(q - q0)) / n
+        lag = sig * phi + ca.dot(w, p_k)
+        H_k, g_k = ca.hessian(lag, q)
+        knot = ca.Function("knot_lagrangian", [q, th, q0, R0, w, sig], [g_k, ca.jacobian(p_k, q)])
+        knot_h = ca.Function("knot_hessian", [q, th, q0, R0, w, sig], [H_k])
+        Q = ca.horzcat(q_s, Z)
+        P = self.fk.map(n)(Q)[0]
+        P0, Pz, inv = ca.MX.sym("P0", 3), ca.MX.sym("P", 3, n - 1), ca.MX.sym("inv_s", 3)
+        psi = cfg.smoothness * path_cost_smoothness(ca.horzcat(P0, Pz), inv)
+        Pv = ca.vec(Pz)
+        psi_derivatives = ca.Function("psi", [P0, Pz, inv], [ca.gradient(psi, Pv), ca.hessian(psi, Pv)[0]])
+        dpsi, hess_psi = psi_derivatives(P[:, 0], P[:, 1:], inv_s)
+        dpsi = ca.reshape(dpsi, 3, n - 1)
+        c = float((n - 1) ** 2)
+        chi = jc.joint_smoothness * ca.sumsqr(c * (Q[:, 2:] - 2 * Q[:, 1:-1] + Q[:, :-2])) / n
+        args = (Z, Theta[:, 1:], ca.repmat(q_s, 1, n - 1), ca.repmat(R_ref, 1, n - 1))
+        G, _ = knot.map(n - 1)(*args, dpsi, 1.0)
+        grad = ca.vec(G) + ca.gradient(chi, zv)
+        sigma = ca.MX.sym("lam_f")
+        lam_g = ca.MX.sym("lam_g", 3 + 7 * (n - 1))
+        W = sigma * dpsi + ca.horzcat(ca.MX.zeros(3, n - 2), lam_g[:3])
+        H = knot_h.map(n - 1)(*args, W, sigma)
+        _, Jp = knot.map(n - 1)(*args, W, sigma)
+        blocks = ca.diagcat(*[H[:, 7 * k:7 * (k + 1)] for k in range(n - 1)])
+        J = ca.diagcat(*[Jp[:, 7 * k:7 * (k + 1)] for k in range(n - 1)])
+        hess = blocks + sigma * (ca.mtimes([J.T, hess_psi, J]) + ca.hessian(chi, zv)[0])
+        # left as MX: expanded to scalars they evaluate no faster (measured) and build 4 times slower
+        return {"grad_f": ca.Function("grad_f", [zv, par], [total, grad]),
+                "hess_lag": ca.Function("hess_lag", [zv, par, sigma, lam_g], [ca.triu(hess)])}
 
     def cost_function(self, view: PolicyView, q: NDArray[np.float64]) -> tuple[ca.Function, NDArray[np.float64]]:
         """The objective IPOPT sees as ``J(z)``, and ``z`` of the joint path ``q`` (n_knots, 7).

@@ -7,7 +7,7 @@
   (``planners.cartesian.knot_derivatives``): against CasADi's own derivatives of the whole
   path's cost (``OptimiseConfig(knot_hessian=False)``, the former route) at random paths, and
   the plans of both routes side by side (the same up to rounding, not bitwise: the adjoints
-  are summed in another order).
+  are summed in another order); the Franka's joint-space NLP likewise, the FK inside each knot.
 """
 
 from __future__ import annotations
@@ -132,3 +132,38 @@ def test_plans_of_both_routes_agree_to_rounding(planar_scene, planar_policy, see
     assert a.stats["chosen_start"] == b.stats["chosen_start"]
     span = float(np.max(planar_policy.grid.upper - planar_policy.grid.lower))
     assert_allclose(a.trajectory.x, b.trajectory.x, rtol=0, atol=1e-8 * span)
+
+
+@pytest.mark.slow  # the Panda and two builds of its NLP: about 20 s
+def test_the_franka_knot_wise_gradient_and_hessian_are_casadis_own():
+    """The joint-space NLP's derivatives (policy through the FK, orientation, both smoothness
+    terms, the goal constraint's curvature) against CasADi's derivatives of the whole path."""
+    from models.franka_demos import generate_franka_demos
+    from models.franka_task import load_franka_task
+    from negfb_control.policies import build_policy
+    from planners.joint_space import FrankaOptimiser
+
+    scene, _ = load_franka_task()
+    policy = build_policy("poe", generate_franka_demos(scene, 1, np.random.default_rng(3)))
+    mean, _ = policy.positive.conditional(policy.times).moment()
+    policy.add_failure(Trajectory(policy.times, mean))
+    view = policy.view()
+    opt = FrankaOptimiser(scene)
+    n = opt.joint_config.n_knots
+    density = build_knot_densities(view, knot_times(n), opt.config.density, opt.config.mask, opt.config.mask_sigma)
+    solvers = {}
+    for knot_wise in (True, False):
+        opt.config = replace(opt.config, knot_hessian=knot_wise)
+        solvers[knot_wise], _ = opt._build(density, n, density.theta.shape[0])
+    par = opt._parameters(view, density)
+    rng = np.random.default_rng(0)
+    for _ in range(2):
+        z = (opt.q_start + rng.normal(0, 0.2, (n - 1, 7))).ravel()
+        lam_g = rng.normal(0, 1, 3 + 7 * (n - 1))
+        (f_a, g_a), (f_b, g_b) = (solvers[k].get_function("nlp_grad_f")(z, par) for k in (True, False))
+        assert_allclose(float(f_a), float(f_b), rtol=1e-14)
+        g_b = np.asarray(g_b).ravel()
+        assert_allclose(np.asarray(g_a).ravel(), g_b, rtol=0, atol=1e-12 * np.abs(g_b).max())
+        h_a, h_b = (ca.DM(solvers[k].get_function("nlp_hess_l")(z, par, 0.7, lam_g)).full() for k in (True, False))
+        assert np.abs(h_b).max() > 0
+        assert_allclose(h_a, h_b, rtol=0, atol=1e-12 * np.abs(h_b).max())
