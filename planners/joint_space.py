@@ -260,27 +260,39 @@ class FrankaOptimiser:
         phi = (-ca.log(density.function(p_k, th) + cfg.eps) + jc.orientation * ca.sumsqr(R_k - R0)
                + jc.posture * ca.sumsqr(q - q0)) / n
         lag = sig * phi + ca.dot(w, p_k)
-        H_k, g_k = ca.hessian(lag, q)
-        knot = ca.Function("knot_lagrangian", [q, th, q0, R0, w, sig], [g_k, ca.jacobian(p_k, q)])
-        knot_h = ca.Function("knot_hessian", [q, th, q0, R0, w, sig], [H_k])
+        g_k = ca.gradient(lag, q)
+        J_k = ca.jacobian(p_k, q)
+        knot = ca.Function("knot_gradient", [q, th, q0, R0, w, sig], [g_k])
+        # its Hessian by the chain rule through the tool position, so that the density is
+        # differentiated in its 3 coordinates and the FK alone in the 7 joints (half the
+        # operations of differentiating the composition in q):
+        # hess = (sigma/n) J^T c_xx J + hess_q [v . p(q) + sigma (orientation + posture)]
+        # with v = (sigma/n) c_x + w held fixed
+        x, v = ca.SX.sym("x", 3), ca.SX.sym("v", 3)
+        c_xx, c_x = ca.hessian(-ca.log(density.function(x, th) + cfg.eps), x)
+        density_derivatives = ca.Function("density_derivatives", [x, th], [c_x, c_xx])
+        fk_part = ca.dot(v, p_k) + sig * (jc.orientation * ca.sumsqr(R_k - R0) + jc.posture * ca.sumsqr(q - q0)) / n
+        fk_hessian = ca.Function("fk_hessian", [q, v, q0, R0, sig], [ca.hessian(fk_part, q)[0]])
+        cx, cxx = density_derivatives(p_k, th)
+        H_k = (sig / n) * ca.mtimes([J_k.T, cxx, J_k]) + fk_hessian(q, (sig / n) * cx + w, q0, R0, sig)
+        knot_h = ca.Function("knot_hessian", [q, th, q0, R0, w, sig], [H_k, J_k])
         Q = ca.horzcat(q_s, Z)
         P = self.fk.map(n)(Q)[0]
         P0, Pz, inv = ca.MX.sym("P0", 3), ca.MX.sym("P", 3, n - 1), ca.MX.sym("inv_s", 3)
         psi = cfg.smoothness * path_cost_smoothness(ca.horzcat(P0, Pz), inv)
         Pv = ca.vec(Pz)
-        psi_derivatives = ca.Function("psi", [P0, Pz, inv], [ca.gradient(psi, Pv), ca.hessian(psi, Pv)[0]])
-        dpsi, hess_psi = psi_derivatives(P[:, 0], P[:, 1:], inv_s)
-        dpsi = ca.reshape(dpsi, 3, n - 1)
+        psi_gradient = ca.Function("psi_gradient", [P0, Pz, inv], [ca.gradient(psi, Pv)])
+        hess_psi = ca.Function("psi_hessian", [inv], [ca.hessian(psi, Pv)[0]])(inv_s)  # a quadratic: constant in P
+        dpsi = ca.reshape(psi_gradient(P[:, 0], P[:, 1:], inv_s), 3, n - 1)
         c = float((n - 1) ** 2)
         chi = jc.joint_smoothness * ca.sumsqr(c * (Q[:, 2:] - 2 * Q[:, 1:-1] + Q[:, :-2])) / n
         args = (Z, Theta[:, 1:], ca.repmat(q_s, 1, n - 1), ca.repmat(R_ref, 1, n - 1))
-        G, _ = knot.map(n - 1)(*args, dpsi, 1.0)
+        G = knot.map(n - 1)(*args, dpsi, 1.0)
         grad = ca.vec(G) + ca.gradient(chi, zv)
         sigma = ca.MX.sym("lam_f")
         lam_g = ca.MX.sym("lam_g", 3 + 7 * (n - 1))
         W = sigma * dpsi + ca.horzcat(ca.MX.zeros(3, n - 2), lam_g[:3])
-        H = knot_h.map(n - 1)(*args, W, sigma)
-        _, Jp = knot.map(n - 1)(*args, W, sigma)
+        H, Jp = knot_h.map(n - 1)(*args, W, sigma)
         blocks = ca.diagcat(*[H[:, 7 * k:7 * (k + 1)] for k in range(n - 1)])
         J = ca.diagcat(*[Jp[:, 7 * k:7 * (k + 1)] for k in range(n - 1)])
         hess = blocks + sigma * (ca.mtimes([J.T, hess_psi, J]) + ca.hessian(chi, zv)[0])
