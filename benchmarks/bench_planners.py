@@ -73,7 +73,7 @@ def _with_failures(policy: Any, generate: Any, n_fail: int, seed: int) -> Any:
 def _planar_task(seed: int) -> tuple[Any, Any]:
     """planar_simple and one demonstration per behaviour."""
     from models.planar_demos import generate_planar_demos
-    from negfb_control.cli.wiring import task_scene_path
+    from negfb.wiring import task_scene_path
     from negfb_control.scene import load_scene
 
     scene = load_scene(task_scene_path("planar_simple"))

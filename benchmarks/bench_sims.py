@@ -87,7 +87,7 @@ def bench_controller(n: int = 2000, seed: int = 0) -> dict[str, Any]:
 def bench_cycle(repeats: int = 2, seed: int = 0) -> dict[str, Any]:
     """Wall time of optimise + FCL check + Drake execution, with a PoE policy from 3 demos."""
     # the optimiser comes through the composition root: sims never imports planners
-    from negfb_control.cli.wiring import bundled_pool, make_generator
+    from negfb.wiring import bundled_pool, make_generator
     from negfb_control.experiment import draw_demos
     from negfb_control.policies import PolicyConfig, build_policy
     from sims.drake_executor import DrakeExecutorConfig, make_drake_executor

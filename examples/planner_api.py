@@ -9,7 +9,7 @@ factor (PoE, the paper's method) until the optimised path gets through.
 
 import numpy as np
 
-from negfb_control.cli.wiring import load_task
+from negfb.wiring import load_task
 from negfb_control.experiment import draw_demos
 from negfb_control.policies import PolicyConfig, build_policy
 from planners import OptimiseConfig, check_plan, optimise_path

@@ -7,7 +7,7 @@ failure enters (PoE, the paper's; MoE; negative weighting; none), the ``sample``
 generator, the feedback loop (the paper's Algorithm 1) and experiments of many trials with
 their records. It imports none of ``models`` (robots, collision checks), ``planners`` (the
 CasADi optimiser) or ``sims`` (Drake): those implement its small Protocols
-(:mod:`negfb_control.interfaces`), and only the command line, :mod:`negfb_control.cli`
+(:mod:`negfb_control.interfaces`), and only the command line, :mod:`negfb`
 (``negfb``), wires them together.
 
 Notation, used throughout:

@@ -21,7 +21,7 @@ at least two samples, d from 1 to 3, and the fit's d in ``score``, ``add_failure
 ``log_density`` and ``sample``'s ends), NaN, infinity, magnitudes over
 ``negfb_control.data.MAX_ABS_POSITION`` (the file readers' cap), phases outside [0, 1],
 ``n_samples`` < 1, a ``manual_range`` outside the path, and a grid over the command
-line's memory budget (``negfb_control.cli.checks.check_grid_budget``).
+line's memory budget (``negfb_control.validation.check_grid_budget``).
 
 Demonstrations (``fit``, ``score``) may be given as a :class:`negfb_control.data.DemoSet`;
 an array (n_steps, n_dims) per demonstration (a list of them, or one array
@@ -70,7 +70,7 @@ from negfb_control.interfaces import KnotDensity
 from negfb_control.masks import MASK_BLUR, MASK_THRESHOLD
 from negfb_control.policies import GridPolicy, PolicyConfig, build_policy
 from negfb_control.sampling import SampleConfig, SampleGenerator
-from negfb_control.validation import check_int, check_real, plain, real_array
+from negfb_control.validation import check_grid_budget, check_int, check_real, plain, real_array
 from negfb_control.view import PolicyView
 
 __all__ = ["PoE", "MoE", "NegativeWeighting", "NoFeedback", "as_demos"]
@@ -238,8 +238,6 @@ def _check_range(manual_range: Any, n_steps: int) -> tuple[int, int]:
 
 def _check_grid(config: PolicyConfig, n_dims: int) -> None:
     """Refuse a density grid or mask over the command line's memory budget, naming the parameter."""
-    from negfb_control.cli.checks import check_grid_budget
-
     check_grid_budget(config.cells_for(n_dims), config.mask_cells, config.n_steps, n_dims,
                       cells_name="n_cells", mask_name="mask_cells")
 

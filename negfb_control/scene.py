@@ -31,7 +31,7 @@ entries, strings hold at most ``MAX_STRING`` printable characters, arrays at mos
 The ``[policy]`` table's keys are ``PolicyConfig``'s fields, which this module does not
 import (that would load scikit-learn wherever a scene is read): the command line checks
 them with :func:`check_settings` when it loads a scene
-(``negfb_control.cli.wiring.scene_policy_config``). Ranges only the reading code knows
+(``negfb.wiring.scene_policy_config``). Ranges only the reading code knows
 (the Panda's finger travel) are checked by that code.
 
 The checks are a small table of checkers written here rather than a validation library:

@@ -42,4 +42,4 @@ def test_the_readme_shows_the_quickstart():
     shown = [line for line in section.split("```python\n", 1)[1].split("```", 1)[0].splitlines() if line.strip()]
     remaining = iter(EXAMPLE.read_text().splitlines())
     assert len(shown) >= 15 and all(any(line == other for other in remaining) for line in shown)
-    assert "negfb_control.cli" not in section
+    assert "from negfb import" not in section and "import negfb\n" not in section  # the API, not the command line

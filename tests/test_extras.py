@@ -24,7 +24,7 @@ def _negfb(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
     code = ("import sys\n"
             f"for name in {BLOCK!r}:\n"
             "    sys.modules[name] = None\n"
-            "from negfb_control.cli import main\n"
+            "from negfb import main\n"
             f"sys.exit(main({args!r}))\n")
     root = Path(__file__).resolve().parents[1]
     return subprocess.run([sys.executable, "-c", code], cwd=cwd, capture_output=True, text=True, timeout=300,

@@ -1,5 +1,6 @@
 """The direction of imports (docs/architecture.md), read from the source: negfb_control imports none of our
-other packages nor the heavy libraries, except in its command line (the composition root)."""
+other packages nor the heavy libraries; the command line, ``negfb`` (the composition root), is the
+floor above them all, and nothing below imports it."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ import ast
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-FORBIDDEN = {"negfb_control": {"models", "planners", "sims", "pinocchio", "casadi", "fcl", "pydrake", "meshcat"}}
+FORBIDDEN = {"negfb_control": {"negfb", "models", "planners", "sims", "pinocchio", "casadi", "fcl", "pydrake", "meshcat"}}
 
 
 def _imports(path: Path) -> set[str]:
@@ -21,12 +22,21 @@ def _imports(path: Path) -> set[str]:
     return names
 
 
-def test_negfb_control_imports_nothing_of_ours_outside_its_command_line():
+def test_negfb_control_imports_nothing_of_ours():
     for path in (ROOT / "negfb_control").rglob("*.py"):
-        if "cli" in path.relative_to(ROOT / "negfb_control").parts:
-            continue
         bad = _imports(path) & FORBIDDEN["negfb_control"]
         assert not bad, f"{path.relative_to(ROOT)} imports {sorted(bad)}"
+
+
+def test_no_package_below_imports_the_command_line():
+    for package in ("negfb_control", "models", "planners", "sims"):
+        for path in (ROOT / package).rglob("*.py"):
+            assert "negfb" not in _imports(path), f"{path.relative_to(ROOT)} imports the command line (negfb)"
+
+
+def test_the_command_line_is_a_package_of_its_own_at_the_top():
+    assert (ROOT / "negfb" / "__init__.py").is_file() and (ROOT / "negfb" / "__main__.py").is_file()
+    assert not list((ROOT / "negfb_control" / "cli").glob("*.py"))
 
 
 def test_planners_never_import_sims():

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from negfb_control.cli import build_parser
+from negfb import build_parser
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"

@@ -219,7 +219,7 @@ def test_the_generator_reads_no_policy_setting():
             modules.add(node.module)
         elif isinstance(node, ast.Import):
             modules.update(a.name for a in node.names)
-    assert not {m for m in modules if "polic" in m or m.startswith("negfb_control.cli")}
+    assert not {m for m in modules if "polic" in m or m == "negfb" or m.startswith("negfb.")}
     assert "policy" not in tomllib.loads(scene_toml(make_case("point3d", 0).scene))
 
 

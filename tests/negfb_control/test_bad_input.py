@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from negfb_control.cli import main
+from negfb import main
 from negfb_control.data import load_demos
 from negfb_control.errors import InputError
 from negfb_control.scene import load_scene

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from negfb_control.cli import main
-from negfb_control.cli.benchmark_cmd import summarise_kind
+from negfb import main
+from negfb.benchmark_cmd import summarise_kind
 from negfb_control.data import load_demos
 from negfb_control.policies import PolicyConfig
 from negfb_control.scene import load_scene
@@ -146,8 +146,8 @@ def test_bad_options_write_nothing(tmp_path, capsys, extra):
 
 def test_kind_all_is_every_kind():
     from models.scene_family import KINDS
-    from negfb_control.cli import build_parser
-    from negfb_control.cli.benchmark_cmd import _kinds
+    from negfb import build_parser
+    from negfb.benchmark_cmd import _kinds
 
     args = build_parser().parse_args(["benchmark", "scenes", "--kind", "all", "--out", "x"])
     assert _kinds(args) == KINDS

@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from negfb_control.cli import main
+from negfb import main
 from negfb_control.data import DemoSet, Trajectory, load_demos, save_demos
 
 
@@ -61,7 +61,7 @@ def _commands() -> dict[str, object]:
     """Every (sub)command's parser by its name ("feedback", "benchmark scenes", ...)."""
     import argparse
 
-    from negfb_control.cli import build_parser
+    from negfb import build_parser
 
     found, todo = {}, [("", build_parser())]
     while todo:
@@ -78,7 +78,7 @@ def test_every_option_of_every_command_is_explained(capsys):
     """Every option has help that says its default, unless the default says nothing (unset, a flag)."""
     import argparse
 
-    from negfb_control.cli.help import DefaultsHelpFormatter
+    from negfb.help import DefaultsHelpFormatter
 
     commands = _commands()
     assert {"feedback", "replay", "inspect", "demos", "demo", "benchmark scenes"} <= set(commands)
@@ -112,8 +112,8 @@ def test_choices_are_the_names_the_code_holds():
     """The options offer exactly what the policies, masks, GMR readout and wiring implement."""
     import argparse
 
-    from negfb_control.cli import build_parser
-    from negfb_control.cli.wiring import EXECUTORS, GENERATORS, JUDGES, TASKS
+    from negfb import build_parser
+    from negfb.wiring import EXECUTORS, GENERATORS, JUDGES, TASKS
     from negfb_control.gmr import READOUTS
     from negfb_control.masks import SELECTIONS
     from negfb_control.policies import METHODS

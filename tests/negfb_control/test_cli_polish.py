@@ -13,8 +13,8 @@ from types import SimpleNamespace
 import pytest
 
 import negfb_control
-from negfb_control.cli import NOISY_LOGGERS, _set_verbosity, build_parser, log_threshold, main
-from negfb_control.cli.progress import Progress, progress_bar
+from negfb import NOISY_LOGGERS, _set_verbosity, build_parser, log_threshold, main
+from negfb.progress import Progress, progress_bar
 
 ROOT = Path(__file__).resolve().parents[2]
 #: what building the parser and printing any command's help must not load
@@ -34,7 +34,7 @@ def test_help_loads_no_learning_stack_nor_simulator():
                 ["benchmark", "scenes", "--help"]]
     code = f"""
 import contextlib, io, json, sys
-from negfb_control.cli import build_parser
+from negfb import build_parser
 for argv in {commands!r}:
     with contextlib.redirect_stdout(io.StringIO()):
         try:
@@ -49,7 +49,7 @@ print(json.dumps(sorted(m for m in {HEAVY!r} if m in sys.modules)))
 
 
 def test_negfb_help_through_the_entry_point_is_plain_and_exits_0():
-    done = subprocess.run([sys.executable, "-c", "import sys; from negfb_control.cli import main; sys.exit(main())",
+    done = subprocess.run([sys.executable, "-c", "import sys; from negfb import main; sys.exit(main())",
                            "feedback", "--help"], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0 and "--task" in done.stdout and done.stderr == ""
 
@@ -99,7 +99,7 @@ def test_a_librarys_info_line_shows_only_with_verbose(argv, shown, drake_like_lo
 
 
 def _not_ours(logger: logging.Logger) -> bool:
-    from negfb_control.cli import _LOG_FILTER
+    from negfb import _LOG_FILTER
 
     return _LOG_FILTER not in logger.filters
 

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from negfb import main
 from negfb_control import data
-from negfb_control.cli import main
 from negfb_control.data import DemoSet, DemoSource, Trajectory, load_demos, save_demos
 from negfb_control.errors import InputError
 
@@ -331,7 +331,7 @@ def test_demo_source_carries_the_options_and_bad_options_are_named(tmp_path):
 
 @pytest.fixture(scope="module")
 def pool():
-    from negfb_control.cli.wiring import load_task
+    from negfb.wiring import load_task
 
     _, demos, _ = load_task("planar_simple", None, None, seed=0)
     return demos.subset([0, 1, 10, 11])  # two over, two under

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from negfb_control.cli import main
+from negfb import main
 from negfb_control.errors import InputError
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -69,7 +69,7 @@ def test_feedback_bad_option_values_are_named(args, expected, task, tmp_path, ca
 
 
 def test_grid_budget_allows_its_stated_maximum(task, tmp_path, capsys):
-    from negfb_control.cli.checks import check_grid_budget
+    from negfb.checks import check_grid_budget
 
     check_grid_budget(579, 5792, 100, 2)  # the largest the message above allows
     with pytest.raises(InputError, match="--cells"):
@@ -170,7 +170,7 @@ def test_output_file_commands_check_their_folder(command, option, tmp_path, caps
 
 
 def test_write_probe_leaves_nothing_behind(tmp_path):
-    from negfb_control.cli.checks import check_output_folder
+    from negfb.checks import check_output_folder
 
     check_output_folder(tmp_path / "new" / "run")
     check_output_folder(tmp_path)
@@ -200,8 +200,8 @@ def test_resume_with_a_crafted_or_truncated_config_json(content, expected, task,
 
 
 def test_experiment_with_a_truncated_results_json(tmp_path, capsys, monkeypatch):
-    from negfb_control.cli import experiment_cmd
-    from negfb_control.cli.paper_catalogue import GROUPS
+    from negfb import experiment_cmd
+    from negfb.paper_catalogue import GROUPS
 
     spec = GROUPS["simple_methods"].runs[0]
     finished = tmp_path / "exp" / "simple_methods" / spec.run_name / "results.json"
@@ -336,7 +336,7 @@ def _as_from_a_terminal() -> None:
 
 def _start(out: Path) -> subprocess.Popen:
     env = dict(os.environ, PYTHONPATH=str(ROOT), MPLBACKEND="Agg")
-    return subprocess.Popen([sys.executable, "-m", "negfb_control", "feedback", "--task", "planar_simple",
+    return subprocess.Popen([sys.executable, "-m", "negfb", "feedback", "--task", "planar_simple",
                              "--trials", "12", "--cycles", "2", "--seed", "3", "--quiet", "--out", str(out)],
                             cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                             preexec_fn=_as_from_a_terminal)
@@ -366,7 +366,7 @@ def test_interrupted_run_says_how_to_resume_and_resumes(sig, status, tmp_path, c
 
 
 def test_interrupt_message_without_out_and_before_a_run_started(tmp_path):
-    from negfb_control.cli import build_parser, interrupted_message
+    from negfb import build_parser, interrupted_message
 
     args = build_parser().parse_args(["feedback", "--task", "planar_simple"])
     assert interrupted_message(args, []) == "interrupted; nothing was written (no --out)"

@@ -8,8 +8,8 @@ import json
 
 import pytest
 
-from negfb_control.cli import main
-from negfb_control.cli.paper_catalogue import GROUPS
+from negfb import main
+from negfb.paper_catalogue import GROUPS
 
 
 def _rates(out, group):

@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from negfb_control.cli import main
-from negfb_control.cli.export_cmd import load_run, teaches, where_summary
+from negfb import main
+from negfb.export_cmd import load_run, teaches, where_summary
 from negfb_control.errors import InputError
 
 
@@ -165,7 +165,7 @@ class _NoPath:
 def test_a_cycle_without_a_path_has_an_index_row_and_no_file(tmp_path):
     import functools
 
-    from negfb_control.cli.wiring import load_task, make_executor
+    from negfb.wiring import load_task, make_executor
     from negfb_control.experiment import ExperimentConfig, run_experiment
     from negfb_control.policies import PolicyConfig
 

@@ -38,7 +38,7 @@ def _session_members(sid: int) -> dict[int, str]:
 
 @pytest.mark.slow
 def test_kill_9_of_a_parallel_run_leaves_no_worker_behind(tmp_path):
-    cmd = [sys.executable, "-m", "negfb_control", "feedback", "--task", "planar_simple", "--jobs", "2",
+    cmd = [sys.executable, "-m", "negfb", "feedback", "--task", "planar_simple", "--jobs", "2",
            "--oversubscribe", "--trials", "20", "--cycles", "5", "--cells", "16", "--quiet", "--out",
            str(tmp_path / "run")]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from negfb_control.cli import main
+from negfb import main
 from negfb_control.errors import InputError
 from negfb_control.io import (
     OUTPUT_ROOT_ENV,

@@ -18,8 +18,8 @@ from pathlib import Path
 
 import pytest
 
+from negfb import main
 from negfb_control import io as nio
-from negfb_control.cli import main
 from negfb_control.errors import InputError
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -282,7 +282,7 @@ def test_run_lock_is_exclusive_and_removed_on_release(tmp_path):
 def test_two_real_writers_of_one_run(tmp_path):
     """A slow run, then ``--resume`` of it while it runs: refused naming the first's pid; the first ends cleanly."""
     out = tmp_path / "run"
-    argv = [sys.executable, "-m", "negfb_control", "feedback", "--task", "planar_simple", "--trials", "30",
+    argv = [sys.executable, "-m", "negfb", "feedback", "--task", "planar_simple", "--trials", "30",
             "--cycles", "2", "--cells", "16", "--quiet", "--out", str(out)]
     env = {**os.environ, "MPLBACKEND": "Agg"}
     first = subprocess.Popen(argv, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
@@ -363,7 +363,7 @@ def test_run_lock_refusal_raises_input_error_when_held(tmp_path, holder):
 # --- standard output ---------------------------------------------------------------------------
 
 def _feedback_proc(out: Path, stdout) -> subprocess.Popen:  # noqa: ANN001
-    return subprocess.Popen([sys.executable, "-m", "negfb_control", "feedback", *TINY, "--out", str(out)], cwd=ROOT,
+    return subprocess.Popen([sys.executable, "-m", "negfb", "feedback", *TINY, "--out", str(out)], cwd=ROOT,
                             env={**os.environ, "MPLBACKEND": "Agg"}, stdout=stdout, stderr=subprocess.PIPE, text=True)
 
 
@@ -382,7 +382,7 @@ def test_a_closed_stdout_still_writes_every_file_and_exits_0(tmp_path):
 @pytest.mark.slow
 def test_stdout_piped_into_head(tmp_path):
     out = tmp_path / "run"
-    shell = subprocess.run(f"{sys.executable} -m negfb_control feedback {' '.join(TINY)} --out {out} | head -1",
+    shell = subprocess.run(f"{sys.executable} -m negfb feedback {' '.join(TINY)} --out {out} | head -1",
                            shell=True, cwd=ROOT, env={**os.environ, "MPLBACKEND": "Agg"}, capture_output=True,
                            text=True, timeout=300)
     assert shell.returncode == 0 and len(shell.stdout.splitlines()) == 1 and "Traceback" not in shell.stderr
@@ -404,7 +404,7 @@ def test_stdout_on_a_full_device_writes_every_file_then_one_line(tmp_path):
 def test_demo_continues_its_own_folder(world):
     """A demo folder, interrupted before its report or finished, is the demo's own: continued
     (``--force`` replaces it); a new folder is not an earlier demo."""
-    from negfb_control.cli.demo_cmd import _check_demo_folder
+    from negfb.demo_cmd import _check_demo_folder
 
     own = world / "demo"
     assert _check_demo_folder(own, force=False) is False

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from negfb_control.cli.paper_catalogue import (
+from negfb.paper_catalogue import (
     GROUPS,
     METHOD_NAMES,
     PAPER_FIGURES,
@@ -128,7 +128,7 @@ def test_a_run_spec_refuses_what_the_runner_could_not_run():
 
 
 def test_the_mission_table_reads_runs_the_groups_make():
-    from negfb_control.cli.paper_catalogue import MISSION_ROWS
+    from negfb.paper_catalogue import MISSION_ROWS
 
     for label, _, where in MISSION_ROWS:
         for w in where:
@@ -140,7 +140,7 @@ def test_the_mission_table_reads_runs_the_groups_make():
 def test_a_run_names_a_known_readout():
     import pytest
 
-    from negfb_control.cli.paper_catalogue import RunSpec
+    from negfb.paper_catalogue import RunSpec
 
     with pytest.raises(ValueError, match="readout must be one of moment, mixture"):
         RunSpec("PoE, mode", "planar_simple", "poe", 2, readout="mode")

@@ -12,9 +12,9 @@ import re
 import numpy as np
 import pytest
 
+from negfb import main
+from negfb.wiring import load_task, task_scene_path
 from negfb_control import Trajectory
-from negfb_control.cli import main
-from negfb_control.cli.wiring import load_task, task_scene_path
 from negfb_control.data import DemoSet, load_demos, save_demos
 from negfb_control.errors import InputError
 from negfb_control.scene import UNIT_TOLERANCE, check_units, load_scene, parse_scene

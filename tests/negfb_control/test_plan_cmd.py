@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from negfb_control.cli import main
-from negfb_control.cli.export_cmd import teaches
-from negfb_control.cli.plan_cmd import EXIT_NO_PLAN, read_failure_csv
-from negfb_control.cli.wiring import task_scene_path
+from negfb import main
+from negfb.export_cmd import teaches
+from negfb.plan_cmd import EXIT_NO_PLAN, read_failure_csv
+from negfb.wiring import task_scene_path
 from negfb_control.errors import InputError
 from negfb_control.extras import missing
 from negfb_control.interfaces import Plan
@@ -131,7 +131,7 @@ def test_no_plan_is_exit_1_one_line_nothing_written(inputs, tmp_path, capsys, mo
     """A solver that gives no path: exit status 1, one line naming its status, no file."""
     import functools
 
-    from negfb_control.cli import wiring
+    from negfb import wiring
 
     class Failing:
         def generate(self, policy, rng):

@@ -12,8 +12,8 @@ import argparse
 
 import pytest
 
-from negfb_control.cli.feedback_cmd import generator_from_args, n_demos_from_args
-from negfb_control.cli.wiring import ARM_RUN_DEFAULTS, POINT_RUN_DEFAULTS, task_scene_path
+from negfb.feedback_cmd import generator_from_args, n_demos_from_args
+from negfb.wiring import ARM_RUN_DEFAULTS, POINT_RUN_DEFAULTS, task_scene_path
 from negfb_control.experiment import (
     ExperimentConfig,
     execution_kind,

@@ -13,7 +13,7 @@ import joblib
 import numpy as np
 import pytest
 
-from negfb_control.cli import main
+from negfb import main
 from negfb_control.data import load_demos, save_demos
 from negfb_control.errors import InputError
 from negfb_control.experiment import RUN_FILES, ExperimentConfig, run_experiment

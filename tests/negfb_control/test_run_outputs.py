@@ -9,8 +9,8 @@ import json
 import numpy as np
 import pytest
 
-from negfb_control.cli import main
-from negfb_control.cli.wiring import load_task, make_executor, make_generator
+from negfb import main
+from negfb.wiring import load_task, make_executor, make_generator
 from negfb_control.data import DemoSet, Trajectory, save_demos
 from negfb_control.errors import InputError
 from negfb_control.experiment import (

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from negfb_control.cli import main
+from negfb import main
 from negfb_control.errors import InputError
 from negfb_control.experiment import (
     MAX_CYCLE_RECORDS,
@@ -232,7 +232,7 @@ def test_an_http_server_where_the_scheduler_should_be_is_one_line_within_the_tim
 
 
 def test_demos_runs_default_to_a_few_trials_and_help_says_so(capsys):
-    from negfb_control.cli.feedback_cmd import BUNDLED_TRIALS, DEMOS_TRIALS, trials_from_args
+    from negfb.feedback_cmd import BUNDLED_TRIALS, DEMOS_TRIALS, trials_from_args
 
     assert trials_from_args(argparse.Namespace(trials=None, demos="mine.csv")) == DEMOS_TRIALS < 10
     assert trials_from_args(argparse.Namespace(trials=None, demos=None)) == BUNDLED_TRIALS == 100
@@ -249,8 +249,8 @@ def test_demos_runs_default_to_a_few_trials_and_help_says_so(capsys):
                                      '"success_interval": [[0.1]]}', "[]"])
 def test_the_report_refuses_a_mangled_results_json_of_a_group_not_run(content, tmp_path):
     """``experiment`` writes its report from every group's runs, including those not run this time."""
-    from negfb_control.cli.experiment_cmd import RunFolders
-    from negfb_control.cli.paper_catalogue import GROUPS, run_name
+    from negfb.experiment_cmd import RunFolders
+    from negfb.paper_catalogue import GROUPS, run_name
 
     spec = GROUPS["simple_methods"].runs[0]
     path = tmp_path / "simple_methods" / run_name(spec.label) / "results.json"

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from negfb_control.cli import main
+from negfb import main
 
 SCENES = Path(__file__).resolve().parents[2] / "models" / "scenes"
 TINY = ["--trials", "1", "--cycles", "0", "--cells", "16", "--quiet"]

@@ -8,9 +8,9 @@ from dataclasses import replace
 import pytest
 
 from models.scene_family import scene_toml
-from negfb_control.cli import build_parser, main
-from negfb_control.cli.feedback_cmd import policy_config_from_args
-from negfb_control.cli.wiring import scene_policy_config, task_scene_path
+from negfb import build_parser, main
+from negfb.feedback_cmd import policy_config_from_args
+from negfb.wiring import scene_policy_config, task_scene_path
 from negfb_control.errors import InputError
 from negfb_control.policies import PolicyConfig
 from negfb_control.scene import MAX_FILE_BYTES, MAX_OBSTACLES, load_scene

@@ -96,7 +96,7 @@ def test_a_nan_solution_becomes_a_plan_without_trajectory(planar_scene, planar_d
 
 
 def test_optimise_on_the_command_line_records_the_solver_statistics(tmp_path, capsys, planar_scene_file):
-    from negfb_control.cli import main
+    from negfb import main
 
     out = tmp_path / "run"
     code = main(["feedback", "--scene", str(planar_scene_file), "--method", "poe",

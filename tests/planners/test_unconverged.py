@@ -59,7 +59,7 @@ def test_a_run_records_the_status_in_cycles_jsonl(planar_scene, planar_demos, ch
     assert results["success_rate"] == [0.0, 0.0]
     assert results["outcomes"] == [{"generator_failed": 2}, {"generator_failed": 2}]
     assert results["plans"] == {MAX_ITER: 4}  # what a table reports as solves without a plan
-    from negfb_control.cli.experiment_cmd import plans_note
+    from negfb.experiment_cmd import plans_note
 
     assert "PoE 4 of 4 (4 Maximum_Iterations_Exceeded)" in plans_note([("PoE", results)])
     lines = [json.loads(line) for line in (tmp_path / "cycles.jsonl").read_text().splitlines()]

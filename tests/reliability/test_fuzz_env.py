@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from negfb_control.cli import main
+from negfb import main
 from negfb_control.data import DemoSet, Trajectory
 from negfb_control.errors import InputError
 from negfb_control.plotting import pyplot
@@ -297,7 +297,7 @@ def _startup_env(tmp_path: Path, k: int) -> dict[str, str]:
 def test_variables_read_at_start_up_do_not_lose_the_plots(tmp_path):
     scene = tmp_path / "scene.toml"
     scene.write_text((SCENES / "planar_simple.toml").read_text().replace('"planar_simple"', f"'{_STARTUP_NAME}'"))
-    negfb = [sys.executable, "-c", "import sys; from negfb_control.cli import main; sys.exit(main())"]
+    negfb = [sys.executable, "-c", "import sys; from negfb import main; sys.exit(main())"]
     runs = []
     for k in range(2):
         out = tmp_path / f"run{k}"
@@ -323,7 +323,7 @@ def test_an_ascii_standard_output_prints_a_non_ascii_name_and_keeps_the_plots(tm
     scene.write_text((SCENES / "planar_simple.toml").read_text().replace('"planar_simple"', '"café ∂ 漢字"'),
                      encoding="utf-8")
     out = tmp_path / "run"
-    done = subprocess.run([sys.executable, "-c", "import sys; from negfb_control.cli import main; sys.exit(main())",
+    done = subprocess.run([sys.executable, "-c", "import sys; from negfb import main; sys.exit(main())",
                            "feedback", "--scene", str(scene), *TINY, "--out", str(out)], cwd=ROOT,
                           env={**os.environ, "PYTHONIOENCODING": "ascii"}, capture_output=True, timeout=600)
     assert done.returncode == 0 and b"Traceback" not in done.stderr, done.stderr.decode(errors="replace")

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from negfb_control.cli.wiring import load_task
+from negfb.wiring import load_task
 from negfb_control.data import DemoSet, load_demos
 from negfb_control.errors import InputError
 from tests.reliability.test_fuzz import SEED, Tally, _feedback, _npy_header, _Touch

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from negfb_control.cli import main
+from negfb import main
 
 ROOT = Path(__file__).resolve().parents[2]
 SEED = 2026

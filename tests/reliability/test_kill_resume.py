@@ -29,7 +29,7 @@ def _lines(path: Path) -> int:
 
 
 def _start(out: Path, resume: bool) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "negfb_control", *ARGS, "--out", str(out)] + (["--resume"] if resume else [])
+    cmd = [sys.executable, "-m", "negfb", *ARGS, "--out", str(out)] + (["--resume"] if resume else [])
     return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
 
 

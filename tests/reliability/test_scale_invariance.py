@@ -42,7 +42,7 @@ def _cases_with_every_shape() -> list[tuple[str, int]]:
 
 
 def _outcomes(scene: Scene, demos: DemoSet, generator: str) -> tuple[list[list[str]], list[np.ndarray]]:
-    from negfb_control.cli.wiring import make_executor, make_generator
+    from negfb.wiring import make_executor, make_generator
 
     config = ExperimentConfig(method="poe", n_demos=len(demos), cycles=2, trials=2, generator=generator)
     paths: list[np.ndarray] = []

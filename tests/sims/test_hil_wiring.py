@@ -42,7 +42,7 @@ def test_settings_are_checked():
 
 
 def test_hil_is_an_executor_of_the_franka_task_only():
-    from negfb_control.cli.wiring import EXECUTORS, load_task, make_executor
+    from negfb.wiring import EXECUTORS, load_task, make_executor
 
     assert "hil" in EXECUTORS
     planar, _, _ = load_task("planar_simple", None, None, 0)

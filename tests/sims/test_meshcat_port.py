@@ -45,8 +45,8 @@ def test_a_free_port_still_works():
 
 
 def test_replay_command_on_a_taken_port_exits_2_and_writes_nothing(taken_port, tmp_path, capsys):
-    from negfb_control.cli import main
-    from negfb_control.cli.wiring import task_scene_path
+    from negfb import main
+    from negfb.wiring import task_scene_path
     from sims.replay import Recording, save_recording
 
     n = 3

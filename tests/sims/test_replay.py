@@ -53,7 +53,7 @@ def test_recording_round_trip(rejected_recording, tmp_path):
 
 
 def test_replay_command_writes_html(rejected_recording, tmp_path, capsys):
-    from negfb_control.cli import main
+    from negfb import main
 
     path, _ = rejected_recording
     html = tmp_path / "replay.html"
@@ -100,7 +100,7 @@ def test_an_unsimulated_plan_gets_its_planned_path_only(rejected_recording, tmp_
 def test_replay_of_a_run_folder(rejected_recording, tmp_path, capsys):
     import json
 
-    from negfb_control.cli import main
+    from negfb import main
 
     path, _ = rejected_recording
     run = tmp_path / "run"

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from negfb_control.cli import main
+from negfb import main
 from negfb_control.errors import InputError
 
 N = 11
@@ -159,7 +159,7 @@ def test_serve_out_of_range_is_refused(seconds, tmp_path, capsys):
 def test_force_is_an_option_of_replay():
     import argparse
 
-    from negfb_control.cli import replay_cmd
+    from negfb import replay_cmd
 
     parser = argparse.ArgumentParser()
     replay_cmd.register(parser.add_subparsers())

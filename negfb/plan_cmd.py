@@ -53,7 +53,7 @@ from typing import Any
 
 import numpy as np
 
-from negfb_control.cli.help import DefaultsHelpFormatter
+from negfb.help import DefaultsHelpFormatter
 from negfb_control.data import AXES, MAX_FIELD_CHARS, MAX_ROWS, Trajectory
 from negfb_control.errors import InputError
 
@@ -169,7 +169,7 @@ def _same_file(a: Path, b: Path) -> bool:
 
 def _check_out(args: argparse.Namespace) -> Path:
     """Refuse ``--out`` unless a new ``.csv`` (or ``--force``) that is none of the inputs."""
-    from negfb_control.cli.checks import check_output_folder
+    from negfb.checks import check_output_folder
     from negfb_control.io import confined
 
     out = Path(args.out)
@@ -197,7 +197,7 @@ def _check_out(args: argparse.Namespace) -> Path:
 
 def _load_failures(args: argparse.Namespace, scene: Any) -> list[tuple[str, list[Trajectory]]]:
     """Every ``--failures`` as (what to call it, its failed paths), checked before anything runs."""
-    from negfb_control.cli.export_cmd import load_run, teaches
+    from negfb.export_cmd import load_run, teaches
     from negfb_control.identity import scene_sha256
 
     given = args.failures or []
@@ -261,7 +261,7 @@ def _franka_csv(x: np.ndarray, q: np.ndarray, times: np.ndarray) -> str:
 
 def verdict(outcome: Any) -> str:
     """The check's outcome in a few words: success, a collision and with what, a missed goal."""
-    from negfb_control.cli.export_cmd import where_summary
+    from negfb.export_cmd import where_summary
 
     if outcome is None:
         return "not checked (--no-check)"
@@ -275,14 +275,14 @@ def verdict(outcome: Any) -> str:
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    from negfb_control.cli.checks import check_grid_budget
-    from negfb_control.cli.export_cmd import path_csv
-    from negfb_control.cli.feedback_cmd import (
+    from negfb.checks import check_grid_budget
+    from negfb.export_cmd import path_csv
+    from negfb.feedback_cmd import (
         policy_config_from_args,
         sample_config_from_args,
         starts_from_args,
     )
-    from negfb_control.cli.wiring import load_task, make_executor, make_generator
+    from negfb.wiring import load_task, make_executor, make_generator
     from negfb_control.io import atomic_write_text
     from negfb_control.policies import build_policy
 
@@ -334,12 +334,12 @@ def _cmd(args: argparse.Namespace) -> int:
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``plan`` subcommand to ``sub``, the ``negfb`` parser's subcommands."""
-    from negfb_control.cli.feedback_cmd import (
+    from negfb.feedback_cmd import (
         add_optimise_options,
         add_policy_options,
         add_sample_options,
     )
-    from negfb_control.cli.wiring import GENERATORS, TASKS
+    from negfb.wiring import GENERATORS, TASKS
 
     p = sub.add_parser("plan", help="fit a policy on demonstrations, learn from failures, write one planned path",
                        description="Fit a policy on the demonstrations, teach it each failed path given with "

@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from negfb_control.cli.help import DefaultsHelpFormatter
+from negfb.help import DefaultsHelpFormatter
 from negfb_control.errors import InputError
 from negfb_control.extras import require
 
@@ -90,7 +90,7 @@ def check_serve(seconds: float) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Replay the run or recording ``args.run`` names (see the module); return the exit status."""
-    from negfb_control.cli.checks import check_port
+    from negfb.checks import check_port
 
     check_port(args.port)
     check_serve(args.serve)
@@ -138,7 +138,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         raise InputError(path, None, "no such run folder or recording")
     if not args.html:  # the default file beside RUN: an earlier replay there is replaced only with --force
-        from negfb_control.cli.checks import check_output_file
+        from negfb.checks import check_output_file
 
         check_output_file(html, "--html", {"RUN": path}, args.force, beside_run=True)
     from negfb_control.scene import load_scene

@@ -5,7 +5,7 @@
 
 Each trial learns from ``--n-demos`` demonstrations of the pool: by default every one given
 with ``--demos`` (a user's file is used whole), or of a bundled task's pool 2 for a point
-robot and 3 for the Franka (:func:`negfb_control.cli.wiring.run_defaults`, which also makes
+robot and 3 for the Franka (:func:`negfb.wiring.run_defaults`, which also makes
 ``optimise`` the Franka's default generator). A subsample
 is drawn balanced across the ``label`` column
 (:func:`negfb_control.experiment.draw_demos`); where the labels cannot balance it (none,
@@ -23,10 +23,10 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from negfb_control.cli.checks import check_grid_budget
-from negfb_control.cli.help import DefaultsHelpFormatter
-from negfb_control.cli.jobs import add_jobs_options, jobs_from_args
-from negfb_control.cli.wiring import (
+from negfb.checks import check_grid_budget
+from negfb.help import DefaultsHelpFormatter
+from negfb.jobs import add_jobs_options, jobs_from_args
+from negfb.wiring import (
     ARM_RUN_DEFAULTS,
     EXECUTORS,
     GENERATORS,
@@ -272,7 +272,7 @@ def policy_config_from_args(args: argparse.Namespace, scene: Scene) -> PolicyCon
 
     A value out of its range is an ``InputError`` naming the option.
     """
-    from negfb_control.cli.wiring import scene_policy_config
+    from negfb.wiring import scene_policy_config
 
     given = {name: getattr(args, dest) for dest, name in POLICY_OPTIONS.items() if getattr(args, dest) is not None}
     base = scene_policy_config(scene)
@@ -284,8 +284,8 @@ def policy_config_from_args(args: argparse.Namespace, scene: Scene) -> PolicyCon
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    from negfb_control.cli.progress import progress_bar
-    from negfb_control.cli.wiring import load_task, make_executor, make_generator
+    from negfb.progress import progress_bar
+    from negfb.wiring import load_task, make_executor, make_generator
     from negfb_control.experiment import (
         ExperimentConfig,
         balance_note,

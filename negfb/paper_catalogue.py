@@ -1,6 +1,6 @@
 """The paper's experiments as data: the groups of runs, and the paper's figures beside ours.
 
-``negfb experiment`` (:mod:`negfb_control.cli.experiment_cmd`) runs what this module
+``negfb experiment`` (:mod:`negfb.experiment_cmd`) runs what this module
 lists and writes the report; nothing here runs anything or writes a file.
 
 - :data:`GROUPS`: each group of runs (:class:`Group`) is one of the paper's figures; each
@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any, Protocol
 
-from negfb_control.cli.wiring import EXECUTORS, GENERATORS, TASKS
+from negfb.wiring import EXECUTORS, GENERATORS, TASKS
 from negfb_control.masks import MASK_THRESHOLD, SELECTIONS
 from negfb_control.settings import METHODS, READOUTS
 

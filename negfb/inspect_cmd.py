@@ -9,8 +9,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from negfb_control.cli.help import DefaultsHelpFormatter
-from negfb_control.cli.wiring import TASKS
+from negfb.help import DefaultsHelpFormatter
+from negfb.wiring import TASKS
 from negfb_control.errors import InputError
 from negfb_control.masks import MASK_THRESHOLD
 
@@ -59,8 +59,8 @@ def _plot(scene, demos, policy, profile, segments, path: Path) -> None:  # noqa:
 def _cmd(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from negfb.wiring import load_task
     from negfb_control.ambiguity import ambiguity_profile, flag_segments
-    from negfb_control.cli.wiring import load_task
     from negfb_control.policies import PolicyConfig, SettingError, build_policy
 
     out = Path(args.out)

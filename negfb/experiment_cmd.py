@@ -8,7 +8,7 @@ The groups are the paper's figures: the simple task's methods and selections, th
 methods and selections, the Franka pick-and-place simulated in Drake (its own, smaller
 trial count: each trial simulates every plan the FCL check passes), and the positive-only
 tools people use today as further no-feedback rows. What they hold, and the paper's
-reported figures, are data in :mod:`negfb_control.cli.paper_catalogue`; this module runs
+reported figures, are data in :mod:`negfb.paper_catalogue`; this module runs
 them and writes the report.
 
 Each run is an ordinary ``feedback`` run in ``OUT/GROUP/NAME`` (resumable with
@@ -25,9 +25,9 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from negfb_control.cli.help import DefaultsHelpFormatter
-from negfb_control.cli.jobs import add_jobs_options, jobs_from_args
-from negfb_control.cli.paper_catalogue import (
+from negfb.help import DefaultsHelpFormatter
+from negfb.jobs import add_jobs_options, jobs_from_args
+from negfb.paper_catalogue import (
     EFFICIENCY_DEMOS,
     EFFICIENCY_GROUP,
     GROUPS,
@@ -92,8 +92,8 @@ class RunFolders:
 def _run_one(group: Group, spec: RunSpec, run_dir: Path, trials: int, seed: int, cycles: int, jobs: int,
              resume: bool, quiet: bool, scheduler: str | None) -> dict[str, Any]:
     """One run of a group: a feedback run (or a no-feedback baseline) into ``run_dir``."""
-    from negfb_control.cli.progress import progress_bar
-    from negfb_control.cli.wiring import (
+    from negfb.progress import progress_bar
+    from negfb.wiring import (
         load_task,
         make_executor,
         make_generator,
@@ -139,7 +139,7 @@ def run_group(group: str, out: Path, trials: int, seed: int, cycles: int, jobs: 
     Parameters
     ----------
     group
-        A name in :data:`negfb_control.cli.paper_catalogue.GROUPS`.
+        A name in :data:`negfb.paper_catalogue.GROUPS`.
     out
         The experiment's folder; the group's runs go to ``out/group/RUN_NAME``, its table
         to ``out/group/table.md`` and its plot to ``out/group/success.png``.
@@ -194,7 +194,7 @@ def plans_note(rows: list[tuple[str, dict[str, Any]]]) -> str:
 def efficiency_section(out: Path) -> str:
     """Tabulate the feedback-step time per cycle and the stored bytes, PoE against negative weighting.
 
-    Read from the cycle records of the :data:`~negfb_control.cli.paper_catalogue.EFFICIENCY_GROUP`
+    Read from the cycle records of the :data:`~negfb.paper_catalogue.EFFICIENCY_GROUP`
     runs under ``out`` (the paper's efficiency figure); empty if none has finished.
     """
     import numpy as np
@@ -265,7 +265,7 @@ def mission_section(out: Path) -> str:
 def paper_section(out: Path) -> str:
     """Write each of the paper's figures beside ours, read from the finished runs in ``out``.
 
-    The figures are :data:`~negfb_control.cli.paper_catalogue.PAPER_FIGURES`; the section is
+    The figures are :data:`~negfb.paper_catalogue.PAPER_FIGURES`; the section is
     Markdown, the report's "Beside the paper".
     """
     runs = RunFolders(out)

@@ -13,7 +13,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from negfb_control.cli.help import DefaultsHelpFormatter
+from negfb.help import DefaultsHelpFormatter
 from negfb_control.errors import InputError
 from negfb_control.extras import require
 
@@ -21,8 +21,8 @@ __all__ = ["register"]
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    from negfb_control.cli.progress import progress_bar
-    from negfb_control.cli.wiring import load_task, make_executor, make_generator
+    from negfb.progress import progress_bar
+    from negfb.wiring import load_task, make_executor, make_generator
     from negfb_control.experiment import ExperimentConfig, run_experiment
     from negfb_control.io import atomic_write_text
     from negfb_control.policies import PolicyConfig
@@ -119,7 +119,7 @@ def _franka_trial(out: Path, seed: int, quiet: bool) -> str:
     """One Franka trial in Drake; returns its report section."""
     import numpy as np
 
-    from negfb_control.cli.wiring import load_task, make_generator, scene_policy_config
+    from negfb.wiring import load_task, make_generator, scene_policy_config
     from negfb_control.experiment import draw_demos
     from negfb_control.feedback import learn_until_success
     from negfb_control.policies import build_policy

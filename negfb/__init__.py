@@ -8,7 +8,7 @@ the parser with ``register(sub)``.
 
 Every problem with what the user gave is one line on stderr naming the file or option,
 the field and the problem, exit status 2, and nothing written: option values and output
-paths are checked (:mod:`negfb_control.cli.checks`) before a command starts. Ctrl-C and
+paths are checked (:mod:`negfb.checks`) before a command starts. Ctrl-C and
 SIGTERM end a command with a line saying how to resume it, exit status 130 or 143.
 
 Commands with an output folder (:data:`OUTPUT_FOLDER_COMMANDS`) run inside
@@ -60,7 +60,7 @@ __all__ = ["main", "build_parser", "NOISY_LOGGERS", "log_threshold", "interrupte
            "OUTPUT_FOLDER_OPTIONS", "OUTPUT_FILE_OPTIONS", "EXIT_INTERRUPTED", "EXIT_WRITE_FAILED", "POSITIONAL_NAMES",
            "INPUT_PATH_OPTIONS", "write_failed_message"]
 
-#: Modules under ``negfb_control.cli`` that each add one subcommand with ``register(sub)``,
+#: Modules under ``negfb`` that each add one subcommand with ``register(sub)``,
 #: in the order ``negfb --help`` lists them.
 COMMAND_MODULES: tuple[str, ...] = ("feedback_cmd", "experiment_cmd", "demo_cmd", "demos_cmd", "inspect_cmd",
                                     "replay_cmd", "benchmark_cmd", "plan_cmd", "export_cmd")
@@ -87,7 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="show only errors of the libraries' log, and no progress")
     sub = parser.add_subparsers(dest="command", required=True)
     for name in COMMAND_MODULES:
-        importlib.import_module(f"negfb_control.cli.{name}").register(sub)
+        importlib.import_module(f"negfb.{name}").register(sub)
     for command in OUTPUT_FILE_OPTIONS:  # every command writing a named file can be told to replace it
         p = sub.choices[command]
         if not any(action.dest == "force" for action in p._actions):
@@ -208,7 +208,7 @@ def _inputs(args: argparse.Namespace) -> dict[str, Path]:
 
 
 def _check_args(args: argparse.Namespace) -> None:
-    from negfb_control.cli.checks import (
+    from negfb.checks import (
         check_option_values,
         check_output_file,
         check_output_folder,

@@ -5,15 +5,15 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from negfb_control.cli.help import DefaultsHelpFormatter
-from negfb_control.cli.wiring import TASKS
+from negfb.help import DefaultsHelpFormatter
+from negfb.wiring import TASKS
 from negfb_control.errors import InputError
 
 __all__ = ["register"]
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    from negfb_control.cli.wiring import load_task
+    from negfb.wiring import load_task
     from negfb_control.data import save_demos
 
     out = Path(args.out)

@@ -26,15 +26,14 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 
 from negfb_control.errors import InputError
+from negfb_control.validation import (  # re-exported: the core checks its own grids
+    GRID_BUDGET_BYTES,
+    check_grid_budget,
+)
 
 __all__ = ["GRID_BUDGET_BYTES", "check_option_values", "check_grid_budget", "check_output_folder",
            "check_output_file", "check_port", "check_path_given", "run_folder_of", "run_own_file", "RUN_MARKERS"]
 
-#: Bytes one density grid (cells per axis ^ dim x phases x 8) or the mask's cell counts
-#: (mask cells per axis ^ dim x 8) may take. The policy holds a few grids at once (the
-#: positive expert's, the product, a factor being folded in), so a run needs a small
-#: multiple of this.
-GRID_BUDGET_BYTES = 256 << 20
 
 
 def _option(dest: str) -> str:
@@ -58,42 +57,6 @@ def check_option_values(args: argparse.Namespace) -> None:
     seed = getattr(args, "seed", None)
     if isinstance(seed, int) and seed < 0:
         raise InputError("--seed", None, f"must be a non-negative integer, got {seed}")
-
-
-def _mib(n: int) -> str:
-    for unit, size in (("TiB", 2**40), ("GiB", 2**30)):
-        if n >= size:
-            return f"{n / size:,.1f} {unit}"
-    return f"{n / 2**20:,.0f} MiB"
-
-
-def check_grid_budget(cells: int, mask_cells: int, n_steps: int, dim: int,
-                      cells_name: str = "--cells", mask_name: str = "--mask-cells") -> None:
-    """Refuse a density grid or a mask larger than :data:`GRID_BUDGET_BYTES`.
-
-    Parameters
-    ----------
-    cells, mask_cells
-        Cells per axis of the density grid and of the mask.
-    n_steps
-        Phases of the policy's time grid (rows of the density grid).
-    dim
-        Dimension of the scene.
-    cells_name, mask_name
-        What the error names as the source of each (the option, or a scene's setting).
-    """
-    grid = cells**dim * n_steps * 8
-    if grid > GRID_BUDGET_BYTES:
-        most = int((GRID_BUDGET_BYTES / (n_steps * 8)) ** (1 / dim))
-        raise InputError(cells_name, None, f"{cells} cells per axis in {dim}-D need a density grid of {cells}^{dim} "
-                         f"cells x {n_steps} phases x 8 bytes = {_mib(grid)}, over the {_mib(GRID_BUDGET_BYTES)} "
-                         f"budget (at most {most} cells per axis here)")
-    mask = mask_cells**dim * 8
-    if mask > GRID_BUDGET_BYTES:
-        most = int((GRID_BUDGET_BYTES / 8) ** (1 / dim))
-        raise InputError(mask_name, None, f"{mask_cells} cells per axis in {dim}-D need a mask of {mask_cells}^{dim} "
-                         f"cells x 8 bytes = {_mib(mask)}, over the {_mib(GRID_BUDGET_BYTES)} budget "
-                         f"(at most {most} cells per axis here)")
 
 
 def _writable_folder(path: Path, named: Path, option: str) -> None:

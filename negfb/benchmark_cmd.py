@@ -23,10 +23,10 @@ from typing import Any
 
 import numpy as np
 
-from negfb_control.cli.checks import check_grid_budget
+from negfb.checks import check_grid_budget
 
 # the feedback command's option helpers (the one place they are imported from)
-from negfb_control.cli.feedback_cmd import (
+from negfb.feedback_cmd import (
     add_optimise_options,
     add_policy_options,
     add_sample_options,
@@ -34,9 +34,9 @@ from negfb_control.cli.feedback_cmd import (
     sample_config_from_args,
     starts_from_args,
 )
-from negfb_control.cli.help import DefaultsHelpFormatter
-from negfb_control.cli.jobs import add_jobs_options, jobs_from_args
-from negfb_control.cli.wiring import EXECUTORS, GENERATORS
+from negfb.help import DefaultsHelpFormatter
+from negfb.jobs import add_jobs_options, jobs_from_args
+from negfb.wiring import EXECUTORS, GENERATORS
 from negfb_control.errors import InputError
 from negfb_control.extras import require
 from negfb_control.settings import PolicyConfig
@@ -78,7 +78,7 @@ def _same_case(run_dir: Path, case: Any) -> bool:
 def _run_scene(case: Any, args: argparse.Namespace, out: Path, bar: Any, jobs: int) -> dict[str, Any]:
     """One scene's feedback run in ``OUT/<kind>/<seed>/``; a finished one is reused if it is this run."""
     from models.scene_family import write_case
-    from negfb_control.cli.wiring import make_executor, make_generator
+    from negfb.wiring import make_executor, make_generator
     from negfb_control.experiment import ExperimentConfig, run_experiment
 
     run_dir = _run_dir(out, case.kind, case.seed)
@@ -250,7 +250,7 @@ def _write_only(args: argparse.Namespace, kinds: tuple[str, ...], seeds: list[in
 
 def _cmd(args: argparse.Namespace) -> int:
     from models.scene_family import family_seeds, make_case
-    from negfb_control.cli.progress import progress_bar
+    from negfb.progress import progress_bar
     from negfb_control.io import atomic_write_json, atomic_write_text, output_root
 
     kinds = _kinds(args)

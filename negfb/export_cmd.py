@@ -30,7 +30,7 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
-from negfb_control.cli.help import DefaultsHelpFormatter
+from negfb.help import DefaultsHelpFormatter
 from negfb_control.data import AXES, Trajectory
 from negfb_control.errors import InputError
 
@@ -196,7 +196,7 @@ def path_csv(traj: Trajectory, times: Any = None, time_column: str = "t") -> str
 
 def _check_out(out: Path, run: Path, force: bool) -> None:
     """Refuse ``--out`` where an export does not belong (see :func:`register`'s help)."""
-    from negfb_control.cli.checks import check_output_folder
+    from negfb.checks import check_output_folder
 
     check_output_folder(out, "--out")
     top, target = run.resolve(), out.resolve()
