@@ -25,7 +25,7 @@ demo: $(STAMP)
 # process, headless Chromium's screenshot hung past its timeout (seen twice in a fresh
 # clone; alone it takes about 20 s).
 test: $(STAMP)
-	MPLBACKEND=Agg $(BIN)/python -m pytest -q -m 'not browser'
+	MPLBACKEND=Agg $(BIN)/python -m pytest -q -m 'not browser' --durations=15
 	MPLBACKEND=Agg $(BIN)/python -m pytest -q -m browser
 
 test-fast: $(STAMP)

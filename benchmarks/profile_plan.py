@@ -311,6 +311,53 @@ def table(results: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def compare_table(before: dict[str, Any], after: dict[str, Any]) -> str:
+    """Markdown: per phase and case, the median CPU ms (wall in brackets) before, after, and their CPU ratio.
+
+    ``before`` and ``after`` are two profiles' JSON results (two checkouts of the code, run
+    one after the other on the same machine).
+    """
+    names = [n for n in after["cases"] if n in before["cases"]]
+    head = "| phase (median of the plans, ms CPU; wall in brackets) |" + "".join(
+        f" {n} before | after | ratio |" for n in names)
+    lines = [head, "|---|" + "---|---|---|" * len(names)]
+
+    def cell(result: dict[str, Any], name: str, phase: str) -> tuple[str, float]:
+        m = result["cases"][name]["median"][phase]
+        if m["wall_median"] == 0 and m["cpu_median"] == 0:
+            return "–", 0.0
+        if m["cpu_median"] < 5e-4:  # below a millisecond: no ratio worth printing
+            return "< 1", 0.0
+        return f"{1e3 * m['cpu_median']:.0f} ({1e3 * m['wall_median']:.0f})", m["cpu_median"]
+
+    for phase in after["phases"]:
+        row = f"| {phase} |"
+        for n in names:
+            (b, cb), (a, ca_) = cell(before, n, phase), cell(after, n, phase)
+            ratio = f"{ca_ / cb:.2f}" if cb > 0 else "–"
+            row += f" {b} | {a} | {ratio} |"
+        lines.append(row)
+    row = "| IPOPT iterations (3 starts) |"
+    for n in names:
+        row += (f" {before['cases'][n]['median']['ipopt_iterations_median']:.0f} |"
+                f" {after['cases'][n]['median']['ipopt_iterations_median']:.0f} | |")
+    lines.append(row)
+    row = "| first plan after the failures (builds the NLP), total ms CPU (wall) |"
+    for n in names:
+        fb, fa = before["cases"][n]["first_plan"], after["cases"][n]["first_plan"]
+        row += (f" {1e3 * fb['cpu']['total']:.0f} ({1e3 * fb['wall']['total']:.0f}) |"
+                f" {1e3 * fa['cpu']['total']:.0f} ({1e3 * fa['wall']['total']:.0f}) |"
+                f" {fa['cpu']['total'] / fb['cpu']['total']:.2f} |")
+    lines.append(row)
+    row = "| of which the NLP's build, ms CPU |"
+    for n in names:
+        nb = before["cases"][n]["first_plan"]["cpu"].get("nlp", 0.0)
+        na = after["cases"][n]["first_plan"]["cpu"].get("nlp", 0.0)
+        row += f" {1e3 * nb:.0f} | {1e3 * na:.0f} | {na / nb if nb else float('nan'):.2f} |"
+    lines.append(row)
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="docs/profile-plan.json", help="where to write the JSON results")
@@ -319,7 +366,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cases", nargs="+", choices=CASES, default=list(CASES))
     parser.add_argument("--candidates", action="store_true",
                         help="also measure the point robots with expand=True (numerics-changing, not adopted)")
+    parser.add_argument("--compare", nargs=2, metavar=("BEFORE", "AFTER"), default=None,
+                        help="print the markdown table of two profiles' JSON files, before and after (runs nothing)")
     args = parser.parse_args(argv)
+    if args.compare:
+        before, after = (json.loads(Path(p).read_text()) for p in args.compare)
+        print(compare_table(before, after))
+        return 0
     if args.plans < 1:
         parser.error("--plans must be at least 1")
     results = run_profile(args.plans, args.seed, tuple(args.cases))

@@ -298,3 +298,9 @@ def test_the_profile_times_a_plans_phases_and_leaves_the_library_as_it_was(plana
     assert gen.problem.solve == solve and "solve" not in vars(gen.problem)
     results = {"cases": {"planar_2d": {"median": _summary([one]), "first_plan": one}}, "phases": list(PHASES)}
     assert "ipopt_eval_nlp_hess_l" in table(results)
+    from benchmarks.profile_plan import compare_table
+
+    rows = {line.split(" | ")[0].lstrip("| "): line for line in compare_table(results, results).splitlines()}
+    assert rows["plan"].endswith("| 1.00 |") and rows["ipopt"].count("| 1.00 |") == 1
+    n = one["ipopt_iterations"]
+    assert rows["IPOPT iterations (3 starts)"] == f"| IPOPT iterations (3 starts) | {n} | {n} | |"
