@@ -41,7 +41,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
-from models.franka_limits import PANDA_LIMITS
+from models.franka_limits import DEFAULT_FINGER_OPENING, PANDA_LIMITS
 
 __all__ = [
     "ARM_JOINT_NAMES",
@@ -78,8 +78,6 @@ READY_Q = np.array([0.0, -math.pi / 4, 0.0, -3 * math.pi / 4, 0.0, math.pi / 2, 
 ACCELERATION_LIMITS = PANDA_LIMITS.acceleration
 #: Joint jerk limits (rad/s^3), from the same table.
 JERK_LIMITS = PANDA_LIMITS.jerk
-#: Finger opening (m, each finger from the centre) used when a 7-vector is given.
-DEFAULT_FINGER_OPENING = 0.04
 
 
 class RobotDataNotFoundError(FileNotFoundError):

@@ -55,6 +55,9 @@ __all__ = ["PandaLimits", "PANDA_LIMITS", "LimitViolation", "reference_spline", 
 
 #: The FCI's control period (s): 1 kHz.
 CONTROL_PERIOD = 1e-3
+#: Finger opening (m, each finger from the centre): the fingers open, and the default when a
+#: 7-vector of arm joints is given (re-exported by :mod:`models.franka`).
+DEFAULT_FINGER_OPENING = 0.04
 #: The longest timed path accepted (s). Not a limit of the arm: a task's motion that needs
 #: longer has gone wrong (TOPPRA once timed an optimised path at 4 days, which it had timed
 #: at 0.77 s a cycle before; such a result now falls back to the velocity timing), and
@@ -271,7 +274,7 @@ def _compute_ratios(times: NDArray, q: NDArray, period: float, model: Any, finge
 
 
 def validate_timed_path(q: NDArray[np.float64], times: NDArray[np.float64], limits: PandaLimits = PANDA_LIMITS,
-                        period: float = CONTROL_PERIOD, model: Any = None, finger_opening: float = 0.04,
+                        period: float = CONTROL_PERIOD, model: Any = None, finger_opening: float = DEFAULT_FINGER_OPENING,
                         torques: bool = True, tolerance: float = 1e-9) -> LimitViolation | None:
     """The first violation of ``limits`` by the reference of ``q`` at ``times``, else ``None``.
 
@@ -458,7 +461,7 @@ def _drake_arm_plant() -> Any:
 
 def time_joint_path(q: NDArray[np.float64], limits: PandaLimits = PANDA_LIMITS, fraction: float = 0.8,
                     min_duration: float = 0.0, period: float = CONTROL_PERIOD, model: Any = None,
-                    finger_opening: float = 0.04, max_stretches: int = 20) -> TimingResult:
+                    finger_opening: float = DEFAULT_FINGER_OPENING, max_stretches: int = 20) -> TimingResult:
     """Time the joint path ``q`` (n, 7) within ``limits`` (see the module docstring).
 
     Parameters

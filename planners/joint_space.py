@@ -37,6 +37,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
+from models.franka_limits import DEFAULT_FINGER_OPENING
 from negfb_control.data import Trajectory
 from negfb_control.scene import Scene
 from negfb_control.view import PolicyView
@@ -126,7 +127,7 @@ class JointResult(SolveSummary):
 
 
 def time_path(q: NDArray[np.float64], fraction: float = 0.8, min_duration: float = 1.0,
-              finger_opening: float = 0.04) -> tuple[NDArray[np.float64], float, dict[str, Any]]:
+              finger_opening: float = DEFAULT_FINGER_OPENING) -> tuple[NDArray[np.float64], float, dict[str, Any]]:
     """Sample times (n,) s of the joint path ``q`` (n, 7) within the Panda's limits.
 
     Parameters

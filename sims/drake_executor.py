@@ -46,7 +46,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.analysis import Simulator
 
 from models.fk import JointChain
-from models.franka import joint_limits, load_panda
+from models.franka import DEFAULT_FINGER_OPENING, joint_limits, load_panda
 from models.franka_executor import FrankaCheckExecutor
 from models.franka_limits import time_joint_path, validate_timed_path
 from models.franka_plan import JointPlanner
@@ -56,7 +56,8 @@ from sims.drake_monitor import ContactClassifier, MonitorConfig, RunMonitor
 from sims.drake_scene import DrakeSceneConfig, build_diagram
 from sims.replay import Recording, save_recording
 
-__all__ = ["DrakeExecutorConfig", "DrakeExecutor", "SimulationResult", "make_drake_executor", "RECORD_DIR_ENV"]
+__all__ = ["DrakeExecutorConfig", "DrakeExecutor", "SimulationResult", "make_drake_executor", "RECORD_DIR_ENV",
+           "grasp_schedule", "FINGER_SQUEEZE"]
 
 RECORD_DIR_ENV = "NEGFB_RECORD_DIR"
 _COUNTER = itertools.count()
@@ -168,6 +169,22 @@ class SimulationResult:
         Infinite when no wall time was measured.
         """
         return self.sim_time_s / self.wall_time_s if self.wall_time_s > 0 else float("inf")
+
+
+#: How far inside the cube's faces the fingers aim while holding it (m): the squeeze.
+FINGER_SQUEEZE = 0.003
+
+
+def grasp_schedule(times: NDArray[np.float64], finger_opening: float,
+                   config: DrakeExecutorConfig) -> tuple[float, float, float]:
+    """``(hold, release, end)`` of a run of the timed path ``times`` (s).
+
+    ``hold`` is the finger target while the cube is held (m, :data:`FINGER_SQUEEZE` inside
+    its faces); the fingers open at ``release``, ``config.hold_time`` after the path ends, and
+    the run ends ``config.settle_time`` later. The same for Drake and for the robot link.
+    """
+    release = float(times[-1]) + config.hold_time
+    return finger_opening - FINGER_SQUEEZE, release, release + config.settle_time
 
 
 class DrakeExecutor:
@@ -369,11 +386,8 @@ class DrakeExecutor:
         """Simulate the timed joint path ``q_path`` (n, 7) at ``times`` (n,) s."""
         cfg, sim, task = self.config, self.sim, self.task
         plant = sim.plant
-        T = float(times[-1])
-        release = T + cfg.hold_time
-        end = release + cfg.settle_time
-        hold = task.finger_opening - 0.003  # squeeze: aim 3 mm inside the cube's faces
-        table = sim.reference.set_path(times, q_path, hold, 0.04, release, end, chain=self.chain)
+        hold, release, end = grasp_schedule(times, task.finger_opening, cfg)
+        table = sim.reference.set_path(times, q_path, hold, DEFAULT_FINGER_OPENING, release, end, chain=self.chain)
         context = sim.diagram.CreateDefaultContext()
         pc = plant.GetMyContextFromRoot(context)
         plant.SetPositions(pc, sim.robot, np.r_[q_path[0], task.finger_opening, task.finger_opening])

@@ -47,10 +47,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from models.franka import DEFAULT_FINGER_OPENING
 from negfb_control.errors import InputError
 from negfb_control.interfaces import Outcome, Plan
 from negfb_control.scene import Scene
-from sims.drake_executor import DrakeExecutor, DrakeExecutorConfig, SimulationResult
+from sims.drake_executor import DrakeExecutor, DrakeExecutorConfig, SimulationResult, grasp_schedule
 from sims.impedance import REF_FINGER, REF_HOLD
 from sims.replay import Recording
 from sims.robot_client import FaultInjection, RobotClient, RobotFault, RobotState, Torques
@@ -210,10 +211,8 @@ class HilExecutor(DrakeExecutor):
         """Run the timed path ``q_path`` (n, 7) at ``times`` (n,) s on the robot process."""
         cfg, sim, task = self.config, self.sim, self.task
         T = float(times[-1])
-        release = T + cfg.hold_time
-        end = release + cfg.settle_time
-        hold = task.finger_opening - 0.003
-        table = sim.reference.set_path(times, q_path, hold, 0.04, release, end, chain=self.chain)
+        hold, release, end = grasp_schedule(times, task.finger_opening, cfg)
+        table = sim.reference.set_path(times, q_path, hold, DEFAULT_FINGER_OPENING, release, end, chain=self.chain)
         ctrl = sim.controller
         ctrl.log.reset()
         dt = ctrl.period
