@@ -63,11 +63,12 @@ def _config_from(saved: dict[str, Any], where: Path) -> Any:
     rebuilt from it must hash to what the file holds, which is the run's identity that
     every state carries.
     """
-    from negfb_control.experiment import ExperimentConfig, run_sha256
+    from negfb_control.experiment import CODE_VERSION_FIELD, ExperimentConfig, run_sha256
     from negfb_control.identity import json_sha256
     from negfb_control.policies import PolicyConfig
     from negfb_control.sampling import SampleConfig
 
+    saved = {k: v for k, v in saved.items() if k != CODE_VERSION_FIELD}  # the code's record, not a setting
     known = {f.name for f in fields(ExperimentConfig)}
     unknown = sorted(set(saved) - known)
     if unknown:

@@ -19,7 +19,8 @@ Output folder (``out``):
   data as loaded, not of the file's bytes), beside every option that changes results
   (method, ``n_demos``, cycles, trials, seed, task, generator and its ``sample`` settings,
   executor, judge, policy). Where trials run (``n_jobs``, ``scheduler``) changes nothing
-  and is not recorded;
+  and is not recorded. ``code_version`` records the code that wrote it
+  (:data:`CODE_VERSION_FIELD`);
 - ``state/trial_NNNNN.npz``: the trial so far, rewritten atomically after every cycle (the
   truth): the policy after its last completed cycle; the path generated at every cycle,
   ``cycle_K`` (n_steps, n_dims) with its phases ``cycle_K_phase`` (n_steps,), absent for a
@@ -66,6 +67,7 @@ from typing import Any
 
 import numpy as np
 
+from negfb_control._version import __version__
 from negfb_control.data import DemoSet, Trajectory
 from negfb_control.errors import InputError
 from negfb_control.extras import require
@@ -88,6 +90,7 @@ from negfb_control.stats import wilson_interval
 
 __all__ = ["ExperimentConfig", "draw_demos", "trial_draw", "run_trial", "run_experiment", "summarise",
            "format_table", "MakePolicy", "RUN_FILES", "IDENTITY_FIELDS", "run_sha256", "check_same_run",
+           "CODE_VERSION_FIELD",
            "balance_note", "TrialState", "load_trial", "PATH_KEY", "MAX_TRIALS", "MAX_CYCLES",
            "MAX_CYCLE_RECORDS", "SCHEDULER_TIMEOUT_S", "check_scheduler_address", "check_run_size",
            "EXECUTION_KINDS", "execution_kind", "execution_note"]
@@ -244,6 +247,10 @@ def _flat(settings: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 
 
 _THESE = {"scene_sha256": "this scene is", "demos_sha256": "these demonstrations are"}
+#: ``config.json``'s record of the code that wrote the run (``negfb_control.__version__``): not a
+#: setting and not part of the run's identity, but a resume by another version is refused.
+#: Runs written before it was recorded have none, and are resumed as before.
+CODE_VERSION_FIELD = "code_version"
 
 
 def check_same_run(saved: Any, config: ExperimentConfig, where: str | Path, kept: str = "the run being resumed") -> None:
@@ -264,8 +271,13 @@ def check_same_run(saved: Any, config: ExperimentConfig, where: str | Path, kept
     ------
     InputError
         Naming every field that differs with both values, or saying that ``saved`` predates
-        run identities (it has no ``scene_sha256``/``demos_sha256``).
+        run identities (it has no ``scene_sha256``/``demos_sha256``), or naming the version
+        of the code that wrote it (:data:`CODE_VERSION_FIELD`) if it is not this one.
     """
+    recorded = None
+    if isinstance(saved, dict):
+        saved = dict(saved)
+        recorded = saved.pop(CODE_VERSION_FIELD, None)
     if not isinstance(saved, dict) or any(name not in saved for name in IDENTITY_FIELDS):
         raise InputError(where, None, f"{kept} predates run identities (no {' or '.join(IDENTITY_FIELDS)}), so "
                          "these inputs cannot be checked against it; start a new run in another --out")
@@ -282,6 +294,10 @@ def check_same_run(saved: Any, config: ExperimentConfig, where: str | Path, kept
                           f"these settings give {json.dumps(new.get(name, 'absent'))}")
     if differ:
         raise InputError(where, None, f"the settings differ from {kept}: " + "; ".join(differ))
+    if recorded is not None and recorded != __version__:
+        raise InputError(where, CODE_VERSION_FIELD, f"{kept} was written by negfb_control {json.dumps(recorded)}, this "
+                         f"is {__version__}: its trials would mix two versions of the code; continue it with "
+                         f"{json.dumps(recorded)}, or start a new run in another --out")
 
 
 def draw_demos(pool: DemoSet, n_demos: int, rng: np.random.Generator) -> DemoSet:
@@ -522,7 +538,7 @@ def summarise(config: ExperimentConfig, per_trial: list[list[dict[str, Any]]]) -
                 if k is not None:
                     execution[r["cycle"]][k] += 1
     extra = {"execution": execution} if execution is not None else {}
-    return {"config": config.to_json(), "n_trials": n, **extra,
+    return {"config": dict(config.to_json(), **{CODE_VERSION_FIELD: __version__}), "n_trials": n, **extra,
             "success_rate": success.mean(axis=0).round(6).tolist(),
             "success_interval": [[round(v, 6) for v in wilson_interval(int(k), n)] for k in success.sum(axis=0)],
             "solved_by": solved.mean(axis=0).round(6).tolist(),
@@ -792,7 +808,7 @@ def _start_folder(out: Path, config: ExperimentConfig, records: dict[int, list[d
         path.unlink(missing_ok=True)
     if records is None:
         out.mkdir(parents=True, exist_ok=True)
-        atomic_write_json(out / "config.json", config.to_json())
+        atomic_write_json(out / "config.json", dict(config.to_json(), **{CODE_VERSION_FIELD: __version__}))
     else:
         log = [json.dumps(r, sort_keys=True) for trial in sorted(records) for r in records[trial]]
         atomic_write_text(out / "cycles.jsonl", "".join(line + "\n" for line in log))

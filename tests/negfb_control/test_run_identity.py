@@ -121,6 +121,25 @@ def test_config_records_every_setting_that_changes_results(inputs):
         assert name in config, name
     assert config["judge"] == "auto" and config["sample"]["step_sigma"] == 0.5 and config["n_demos"] == 2
     assert json.loads((out / "results.json").read_text())["config"] == config
+    assert "code_version" in config  # recorded, though not a setting (test below)
+
+
+def test_a_run_records_the_code_version_and_a_resume_by_another_is_refused(inputs, capsys):
+    from negfb_control import __version__
+
+    out = inputs / "out"
+    assert main(_args(inputs, out)) == 0
+    config = json.loads((out / "config.json").read_text())
+    assert config["code_version"] == __version__
+    assert json.loads((out / "results.json").read_text())["config"]["code_version"] == __version__
+    (out / "config.json").write_text(json.dumps(dict(config, code_version="0.0.1")))
+    before = _files(out)
+    _refused(_args(inputs, out, "--resume"), capsys, str(out / "config.json"), "field 'code_version'",
+             'written by negfb_control "0.0.1"', f"this is {__version__}")
+    assert _files(out) == before
+    del config["code_version"]  # a run written before versions were recorded: resumed as before
+    (out / "config.json").write_text(json.dumps(config))
+    assert main(_args(inputs, out, "--resume")) == 0
 
 
 def test_resume_of_a_folder_that_predates_run_identities_is_refused(inputs, capsys):

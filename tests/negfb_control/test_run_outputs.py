@@ -31,6 +31,7 @@ PNG = b"\x89PNG\r\n\x1a\n"
 def _config(out, **settings) -> ExperimentConfig:
     """The identified settings of the run in ``out``, as it recorded them."""
     saved = json.loads((out / "config.json").read_text())
+    saved.pop("code_version")  # the code's record, not a setting
     return ExperimentConfig(**{**saved, "policy": PolicyConfig(**saved["policy"]), "sample": None,
                                **settings})
 
