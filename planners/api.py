@@ -29,6 +29,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from negfb_control.identity import scene_sha256
 from negfb_control.interfaces import KnotDensity, Outcome, Plan, Policy
 from negfb_control.masks import MASK_BLUR
 from negfb_control.scene import Scene
@@ -49,8 +50,20 @@ __all__ = ["optimise_path", "check_plan", "generator_for", "optimise_density", "
 #: Most knots of :func:`optimise_density` (the solver's variables are d x (n_knots - 2)).
 MAX_KNOTS = 10_000
 
-_GENERATORS: dict[tuple[int, Any], Any] = {}
-_CHECKERS: dict[int, Any] = {}
+#: generators and checkers by what the scene holds (its content hash, not its ``id()``, which a
+#: new scene can reuse), the most recent last, at most :data:`_KEPT` of each
+_GENERATORS: dict[tuple[str, Any], Any] = {}
+_CHECKERS: dict[str, Any] = {}
+_KEPT = 8
+
+
+def _kept(store: dict[Any, Any], key: Any, build: Any) -> Any:
+    """``store[key]``, built by ``build()`` if missing; the least recent beyond :data:`_KEPT` is dropped."""
+    value = store.pop(key) if key in store else build()
+    store[key] = value
+    while len(store) > _KEPT:
+        store.pop(next(iter(store)))
+    return value
 #: :func:`optimise_density`'s closed-form solvers by structure (a replan of the same policy reuses its solver)
 _DENSITY_SOLVERS = SolverCache(4)
 
@@ -59,10 +72,7 @@ def generator_for(scene: Scene, config: OptimiseConfig | None = None) -> Optimis
     """The ``optimise`` generator of ``scene`` (Cartesian, or joint space for the Franka), cached."""
     from planners.generator import make_optimise_generator
 
-    key = (id(scene), config)
-    if key not in _GENERATORS:
-        _GENERATORS[key] = (scene, make_optimise_generator(scene, config))
-    return _GENERATORS[key][1]
+    return _kept(_GENERATORS, (scene_sha256(scene), config), lambda: make_optimise_generator(scene, config))
 
 
 def optimise_path(policy: Policy, scene: Scene, rng: np.random.Generator | int | None = None,
@@ -83,16 +93,16 @@ def check_plan(scene: Scene, plan: Plan) -> Outcome:
     The check is ``models.point_world``'s for point robots and ``models.franka_executor``'s
     for the Franka.
     """
-    if id(scene) not in _CHECKERS:
+    def build() -> Any:
         if "franka" in scene.extra:
             from models.franka_executor import FrankaCheckExecutor
 
-            _CHECKERS[id(scene)] = (scene, FrankaCheckExecutor(scene))
-        else:
-            from models.point_world import PointWorld
+            return FrankaCheckExecutor(scene)
+        from models.point_world import PointWorld
 
-            _CHECKERS[id(scene)] = (scene, PointWorld(scene))
-    checker = _CHECKERS[id(scene)][1]
+        return PointWorld(scene)
+
+    checker = _kept(_CHECKERS, scene_sha256(scene), build)
     if hasattr(checker, "execute"):
         return checker.execute(plan)
     if not plan.ok:

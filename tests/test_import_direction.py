@@ -59,8 +59,8 @@ def test_models_never_import_planners_or_sims():
 
 #: What ``planners`` and ``sims`` may use of ``negfb_control``: the protocols, the view and
 #: the data types, never the policy classes, the loop or the command line.
-ALLOWED_CORE = {"data", "errors", "interfaces", "io", "scene", "space", "view", "experts", "gmm", "gmr", "masks",
-                "sampling", "validation"}
+ALLOWED_CORE = {"data", "errors", "identity", "interfaces", "io", "scene", "space", "view", "experts", "gmm", "gmr",
+                "masks", "sampling", "validation"}
 #: The members of ``negfb_control.interfaces.Policy`` (and ``Learner``): all a planner may read of a policy.
 PROTOCOL = {"times", "grid", "density_grid", "view", "version", "add_failure", "nbytes", "state", "method", "config"}
 
