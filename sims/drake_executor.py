@@ -156,6 +156,10 @@ class SimulationResult:
     n_contact_checks: int = 0
     fault: dict[str, Any] | None = None
     torque: dict[str, Any] = field(default_factory=dict)
+    #: how it ran, the record's ``details["drake"]``: ``"simulated"`` (Drake in process) or ``"hil"``
+    ran: str = "simulated"
+    #: what the simulator adds to the record's details (the robot link's timing as ``"hil"``)
+    extra_details: dict[str, Any] = field(default_factory=dict)
 
     @property
     def success(self) -> bool:
@@ -262,10 +266,11 @@ class DrakeExecutor:
                 return Outcome(fcl.status, fcl.where, fcl.min_clearance, dict(fcl.details, drake="skipped"))
             if not fcl.success and not cfg.simulate_all:
                 details = dict(fcl.details, drake="skipped", fcl_status=fcl.status)
-                outcome = Outcome(fcl.status, fcl.where, fcl.min_clearance, details)
                 if self.record_dir is not None:
-                    self._record_unsimulated(plan, outcome)
-                return outcome
+                    recorded = self._record_unsimulated(plan, fcl, details)
+                    if recorded is not None:
+                        details["recording"] = recorded
+                return Outcome(fcl.status, fcl.where, fcl.min_clearance, details)
         q, times, reason = self.joint_path(plan)
         if q is None:
             return Outcome("execution_failed", {"reason": reason}, details={"drake": "not run"})
@@ -275,7 +280,7 @@ class DrakeExecutor:
             return refused
         result = self.simulate(q, times)
         details: dict[str, Any] = {
-            "drake": "simulated",
+            "drake": result.ran,
             "max_tracking_error": result.max_tracking_error,
             "rms_tracking_error": result.rms_tracking_error,
             "sim_time_s": result.sim_time_s, "wall_time_s": result.wall_time_s,
@@ -283,6 +288,7 @@ class DrakeExecutor:
             "cube_final": result.cube_final.tolist(), "goal_distance": result.goal_distance,
             "torque": result.torque,
         }
+        details.update(result.extra_details)
         if retimed is not None:
             details["retimed"] = retimed
         if fcl is not None:
@@ -298,15 +304,13 @@ class DrakeExecutor:
             where = {"distance": result.goal_distance}
         else:
             where = {}
-        outcome = Outcome(result.status, where, result.min_clearance, details)
         if self.record_dir is not None:
             path = self._record_path(q)
-            result.recording.outcome = {"status": outcome.status, "where": outcome.where,
-                                        "min_clearance": outcome.min_clearance,
-                                        "details": {k: v for k, v in details.items() if k != "recording"}}
+            result.recording.outcome = {"status": result.status, "where": where, "min_clearance": result.min_clearance,
+                                        "details": dict(details)}
             save_recording(result.recording, path)
             details["recording"] = str(path)
-        return outcome
+        return Outcome(result.status, where, result.min_clearance, details)  # built once, complete
 
     def within_limits(self, q: NDArray[np.float64], times: NDArray[np.float64]
                       ) -> tuple[NDArray[np.float64], NDArray[np.float64], dict[str, Any] | None]:
@@ -347,15 +351,16 @@ class DrakeExecutor:
         return Outcome("execution_failed", violation.as_where(), fcl.min_clearance if fcl is not None else float("nan"),
                        details)
 
-    def _record_unsimulated(self, plan: Plan, outcome: Outcome) -> None:
-        """Record a plan the pre-check rejected, without simulating it.
+    def _record_unsimulated(self, plan: Plan, outcome: Outcome, details: dict[str, Any]) -> str | None:
+        """Record a plan the pre-check rejected (its ``outcome``, the record's ``details``), without simulating it.
 
         The recording holds the planned motion itself, the cube in the hand, and the FCL
-        contact (its witness point on the body).
+        contact (its witness point on the body). Returns the recording's path, or ``None``
+        for a plan without a joint path.
         """
         q, times, _ = self.joint_path(plan)
         if q is None:
-            return
+            return None
         Q = self._full(q)
         X = self.chain.frame_poses(Q, ["tool"])[:, 0]
         from scipy.spatial.transform import Rotation
@@ -367,10 +372,10 @@ class DrakeExecutor:
                         contact_point=np.asarray(witness if witness is not None else [np.nan] * 3, dtype=float),
                         scene=self.scene.source,
                         outcome={"status": outcome.status, "where": outcome.where, "min_clearance": outcome.min_clearance,
-                                 "details": dict(outcome.details)})
+                                 "details": dict(details)})
         path = self._record_path(q)
         save_recording(rec, path)
-        outcome.details["recording"] = str(path)
+        return str(path)
 
     def _full(self, q: NDArray) -> NDArray:
         """Arm configurations (n, 7) with the fingers at the grasp opening, (n, 9)."""

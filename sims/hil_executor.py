@@ -49,7 +49,6 @@ from numpy.typing import NDArray
 
 from models.franka import DEFAULT_FINGER_OPENING
 from negfb_control.errors import InputError
-from negfb_control.interfaces import Outcome, Plan
 from negfb_control.scene import Scene
 from sims.drake_executor import DrakeExecutor, DrakeExecutorConfig, SimulationResult, grasp_schedule
 from sims.impedance import REF_FINGER, REF_HOLD
@@ -198,15 +197,6 @@ class HilExecutor(DrakeExecutor):
             self._stderr = None
 
     # ------------------------------------------------------------------ execute
-    def execute(self, plan: Plan) -> Outcome:
-        """As :meth:`sims.drake_executor.DrakeExecutor.execute`, with the run's link timing in ``details["hil"]``."""
-        self._last_hil: dict[str, Any] | None = None
-        outcome = super().execute(plan)
-        if self._last_hil is not None:
-            outcome.details["hil"] = self._last_hil
-            outcome.details["drake"] = "hil"
-        return outcome
-
     def simulate(self, q_path: NDArray[np.float64], times: NDArray[np.float64]) -> SimulationResult:
         """Run the timed path ``q_path`` (n, 7) at ``times`` (n,) s on the robot process."""
         cfg, sim, task = self.config, self.sim, self.task
@@ -282,14 +272,13 @@ class HilExecutor(DrakeExecutor):
             status = "missed_goal"
         else:
             status = "success"
-        self._last_hil = self._timing(result)
         rec = self._recording(result.get("rows", []), table, q_path, times, contact)
         err = np.asarray(errors)
         return SimulationResult(status, contact, cube_final, goal_distance, float("nan"),
                                 float(err.max()) if len(err) else float("nan"),
                                 float(np.sqrt(np.mean(err**2))) if len(err) else float("nan"),
                                 float(result.get("t", 0.0)), wall, rec, int(result.get("stats", {}).get("ticks", 0)),
-                                fault, ctrl.log.summary(dt))
+                                fault, ctrl.log.summary(dt), ran="hil", extra_details={"hil": self._timing(result)})
 
     def _timing(self, result: dict[str, Any]) -> dict[str, Any]:
         s = result.get("stats", {})

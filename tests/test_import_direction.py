@@ -92,3 +92,16 @@ def test_planners_and_sims_read_a_policy_only_through_its_protocol():
             for node in ast.walk(ast.parse(path.read_text())):
                 if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id == "policy":
                     assert node.attr in PROTOCOL, f"{path.relative_to(ROOT)}:{node.lineno} reads policy.{node.attr}"
+
+
+def test_no_executor_edits_an_outcome_after_building_it():
+    """An ``Outcome`` is built once, complete: nothing assigns into ``<something>.details[...]``."""
+    for package in ("sims", "models", "planners", "negfb_control"):
+        for path in (ROOT / package).rglob("*.py"):
+            for node in ast.walk(ast.parse(path.read_text())):
+                targets = node.targets if isinstance(node, ast.Assign) else [node.target] if isinstance(
+                    node, ast.AugAssign) else []
+                for target in targets:
+                    edited = (isinstance(target, ast.Subscript) and isinstance(target.value, ast.Attribute)
+                              and target.value.attr == "details")
+                    assert not edited, f"{path.relative_to(ROOT)}:{node.lineno} edits an outcome's details"
