@@ -38,6 +38,7 @@ from models.franka_path_check import PathCheckResult
 from models.franka_task import FrankaTask, franka_task
 from models.franka_world import FrankaWorld, WorldConfig
 from models.ik import IKConfig, solve_ik, solve_ik_path
+from models.motion import min_jerk
 from negfb_control.data import DemoSet, Trajectory, save_demos
 from negfb_control.io import atomic_write_bytes
 from negfb_control.scene import Scene
@@ -125,10 +126,6 @@ def make_franka_world(scene: Scene, task: FrankaTask | None = None,
     return world
 
 
-def _min_jerk(s: NDArray) -> NDArray:
-    return 10 * s**3 - 15 * s**4 + 6 * s**5
-
-
 def draw_cartesian_path(task: FrankaTask, behaviour: str, rng: np.random.Generator,
                         config: DemoConfig | None = None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """One human-like cube path: times (M,) in s and positions (M, 3) in m.
@@ -160,7 +157,7 @@ def draw_cartesian_path(task: FrankaTask, behaviour: str, rng: np.random.Generat
     tau = tau + jitter
     alpha = rng.uniform(-cfg.warp, cfg.warp)
     warped = tau + alpha * np.sin(2 * np.pi * tau) / (2 * np.pi)
-    s = _min_jerk(warped)
+    s = min_jerk(warped)
     x = curve(s)
     # smooth deviation: sine modes vanishing at the ends, faded in/out around pick and place
     fade = np.clip(np.minimum(s, 1 - s) / 0.15, 0.0, 1.0) ** 2

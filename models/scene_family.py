@@ -68,6 +68,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from models.motion import min_jerk
 from negfb_control.data import DemoSet, Trajectory, save_demos
 from negfb_control.scene import Obstacle, Scene, parse_scene
 
@@ -302,10 +303,6 @@ def average_path(demos: DemoSet, n_steps: int = AVERAGE_STEPS) -> Trajectory:
     return Trajectory(resampled[0].t, np.mean([r.x for r in resampled], axis=0), "average")
 
 
-def _min_jerk(s: NDArray[np.float64]) -> NDArray[np.float64]:
-    return 10 * s**3 - 15 * s**4 + 6 * s**5
-
-
 def _human_timing(rng: np.random.Generator, n: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Uneven time stamps (s) and the progress s in [0, 1] along the path at each of them.
 
@@ -316,7 +313,7 @@ def _human_timing(rng: np.random.Generator, n: int) -> tuple[NDArray[np.float64]
     tau = np.concatenate([[0.0], np.cumsum(gaps)])
     tau /= tau[-1]
     warp = rng.uniform(-0.5, 0.5)
-    s = _min_jerk(tau + warp * np.sin(2 * np.pi * tau) / (2 * np.pi))
+    s = min_jerk(tau + warp * np.sin(2 * np.pi * tau) / (2 * np.pi))
     t_sec = rng.uniform(0.0, 5.0) + tau * rng.uniform(2.0, 8.0)
     return t_sec, np.clip(s, 0.0, 1.0)
 
