@@ -293,7 +293,7 @@ def _cmd(args: argparse.Namespace) -> int:
     check_grid_budget(policy_config.cells_for(scene.dim), policy_config.mask_cells, policy_config.n_steps, scene.dim)
     sample_config, starts = sample_config_from_args(args), starts_from_args(args)
     failures = _load_failures(args, scene)
-    franka = "franka" in scene.extra
+    franka = scene.robot == "franka"
     generator = make_generator(args.generator, scene, sample_config, starts)()
     executor = make_executor("check", scene)() if args.check or franka else None
 

@@ -63,7 +63,7 @@ POINT_RUN_DEFAULTS: dict[str, Any] = {"generator": "sample", "n_demos": 2}
 
 def run_defaults(scene: Scene) -> dict[str, Any]:
     """The run settings a scene's robot takes when no option sets them (``generator``, ``n_demos``)."""
-    return dict(ARM_RUN_DEFAULTS if "franka" in scene.extra else POINT_RUN_DEFAULTS)
+    return dict(ARM_RUN_DEFAULTS if scene.robot == "franka" else POINT_RUN_DEFAULTS)
 
 
 def _setting_kinds() -> dict[str, type]:
@@ -98,7 +98,7 @@ def bundled_pool(scene: Scene, task: str | None, seed: int) -> DemoSet:
     demonstration is a ``RuntimeError``).
     """
     rng = np.random.default_rng([seed, 7919])
-    if scene.dim == 3 and "franka" in scene.extra:
+    if scene.dim == 3 and scene.robot == "franka":
         from models.franka_demos import generate_franka_demos
 
         try:
@@ -119,7 +119,7 @@ def colliding_note(scene: Scene, pool: DemoSet) -> str | None:
     at the first demonstration that is free. Not done for the Franka: its check needs each
     demonstration's inverse kinematics, seconds per path.
     """
-    if "franka" in scene.extra or not scene.obstacles:
+    if scene.robot == "franka" or not scene.obstacles:
         return None
     from models.point_world import PointWorld
 
@@ -150,7 +150,7 @@ def load_task(task: str | None, scene_file: str | None, demos_file: str | None, 
     scene = load_scene(task_scene_path(task) if task else scene_file)
     # the tables only some commands read are checked here, so that every command refuses them before it writes
     scene_policy_config(scene)
-    if "franka" in scene.extra:
+    if scene.robot == "franka":
         require("franka", f"the Franka task {task or scene_file}")
         from models.franka_task import check_reachable, franka_task
 
@@ -182,7 +182,7 @@ def _optimise_generator(scene: Scene, sample_config: SampleConfig | None = None,
 
 
 def _check_executor(scene: Scene) -> Executor:
-    if "franka" in scene.extra:
+    if scene.robot == "franka":
         from models.franka_executor import FrankaCheckExecutor
 
         return FrankaCheckExecutor(scene)
@@ -261,7 +261,7 @@ def make_executor(name: str, scene: Scene, record_dir: Path | None = None, judge
     """
     if name not in _EXECUTOR_FACTORIES:
         raise InputError("--executor", None, f"unknown executor {name!r}; expected one of {', '.join(EXECUTORS)}")
-    if name in ("drake", "hil") and "franka" not in scene.extra:
+    if name in ("drake", "hil") and scene.robot != "franka":
         raise InputError("--executor", None, f"the {name} executor runs the Franka task only; point robots use 'check'")
     if judge not in JUDGES:
         raise InputError("--judge", None, f"unknown judge {judge!r}; expected auto or human")

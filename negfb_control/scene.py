@@ -59,7 +59,7 @@ from numpy.typing import NDArray
 from negfb_control.data import DemoSet
 from negfb_control.errors import InputError
 
-__all__ = ["Obstacle", "Scene", "load_scene", "UNITS", "DEFAULT_UNITS", "parse_scene", "check_settings", "check_units", "UNIT_TOLERANCE", "SHAPES", "MAX_FILE_BYTES",
+__all__ = ["Obstacle", "Scene", "ROBOT_KINDS", "load_scene", "UNITS", "DEFAULT_UNITS", "parse_scene", "check_settings", "check_units", "UNIT_TOLERANCE", "SHAPES", "MAX_FILE_BYTES",
            "MAX_OBSTACLES", "MAX_ITEMS", "MAX_STRING", "MAX_MAGNITUDE", "MAX_ROUTES"]
 
 SHAPES = ("sphere", "box", "cylinder")
@@ -78,6 +78,8 @@ MAX_MAGNITUDE = 1e12
 UNITS = ("m", "cm", "mm", "um", "km", "in", "ft", "scene units")
 #: what axes and reports say when a scene names no unit (and has no ``[franka]`` table, which is in metres)
 DEFAULT_UNITS = "scene units"
+#: The robots a scene can be for (:attr:`Scene.robot`): a disk or sphere, or the Franka Panda.
+ROBOT_KINDS = ("point", "franka")
 #: most routes of the ``[demos]`` generator (the product of each stage's gaps); 20 in planar_slalom
 MAX_ROUTES = 1000
 
@@ -138,9 +140,17 @@ class Scene:
     source: str = "<scene>"
 
     @property
+    def robot(self) -> str:
+        """The robot kind, one of :data:`ROBOT_KINDS`: ``"franka"`` with a ``[franka]`` table, else ``"point"``.
+
+        The one place that reads it from the scene's tables; every other module asks this.
+        """
+        return "franka" if "franka" in self.extra else "point"
+
+    @property
     def units(self) -> str:
         """The scene's length unit for labels: its ``units`` key, else ``"m"`` with a ``[franka]`` table, else :data:`DEFAULT_UNITS`."""
-        return str(self.extra.get("units", "m" if "franka" in self.extra else DEFAULT_UNITS))
+        return str(self.extra.get("units", "m" if self.robot == "franka" else DEFAULT_UNITS))
 
     def clearance(self, points: NDArray[np.float64]) -> NDArray[np.float64]:
         """Closed-form distance from each point to the nearest obstacle surface (shape (n,))."""

@@ -94,7 +94,7 @@ def check_plan(scene: Scene, plan: Plan) -> Outcome:
     for the Franka.
     """
     def build() -> Any:
-        if "franka" in scene.extra:
+        if scene.robot == "franka":
             from models.franka_executor import FrankaCheckExecutor
 
             return FrankaCheckExecutor(scene)

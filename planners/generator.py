@@ -205,7 +205,7 @@ def make_optimise_generator(scene: Scene, config: OptimiseConfig | None = None,
     ``n_starts``, if given, replaces the settings' ``n_starts`` (``negfb --starts``).
     """
     sampler = SampleGenerator(scene.start, sample_config or GUESS_SAMPLE_CONFIG)
-    if "franka" in scene.extra:
+    if scene.robot == "franka":
         from planners.joint_space import FRANKA_OPTIMISE_CONFIG, shared_optimiser
 
         config = _with_starts(config or FRANKA_OPTIMISE_CONFIG, n_starts)

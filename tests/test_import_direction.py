@@ -105,3 +105,15 @@ def test_no_executor_edits_an_outcome_after_building_it():
                     edited = (isinstance(target, ast.Subscript) and isinstance(target.value, ast.Attribute)
                               and target.value.attr == "details")
                     assert not edited, f"{path.relative_to(ROOT)}:{node.lineno} edits an outcome's details"
+
+
+def test_only_the_scene_and_the_franka_task_read_the_franka_table_to_tell_the_robot():
+    """Every other module asks ``scene.robot`` instead of testing ``"franka" in scene.extra``."""
+    readers = {Path("negfb_control/scene.py"), Path("models/franka_task.py")}
+    for package in ("negfb", "negfb_control", "models", "planners", "sims", "benchmarks"):
+        for path in (ROOT / package).rglob("*.py"):
+            if path.relative_to(ROOT) in readers:
+                continue
+            text = path.read_text()
+            for probe in ('"franka" in scene.extra', '"franka" not in scene.extra', 'extra["franka"]'):
+                assert probe not in text, f"{path.relative_to(ROOT)} tests {probe}; use scene.robot"
