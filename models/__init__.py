@@ -19,7 +19,8 @@ What it owns
   (:mod:`models.franka_executor`); the planar tasks' demonstrations
   (:mod:`models.planar_demos`).
 - Generated scenes with their demonstrations, a tuning and a test family
-  (:mod:`models.scene_family`).
+  (:mod:`models.scene_family`); the timing profile both demonstration generators share
+  (:mod:`models.motion`).
 
 Notation
 --------
@@ -47,6 +48,7 @@ __all__ = [
     "franka_task",
     "franka_world",
     "ik",
+    "motion",
     "planar_demos",
     "point_world",
     "primitives",
