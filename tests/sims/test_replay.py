@@ -245,10 +245,20 @@ def test_headless_chromium_shows_the_paths_and_key(rejected_recording, tmp_path)
     html = replay(rec, tmp_path / "paths.html", failed=[other], hide=("panda",)).html
     text = html.read_text()
     assert 'id="negfb-key"' in text and all(meaning in text for _, meaning in KEY)
-    hsv = matplotlib.colors.rgb_to_hsv(_screenshot(html, tmp_path / "paths.png"))
-    hue, vivid = hsv[..., 0] * 360, (hsv[..., 1] > 0.5) & (hsv[..., 2] > 0.25)
-    key = np.zeros(hue.shape, dtype=bool)
-    key[:160, :345] = True  # the key's corner (top left): the run's description, then the colours, about 330 x 145 pixels
+    def hues(image: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        hsv = matplotlib.colors.rgb_to_hsv(image)
+        key = np.zeros(hsv.shape[:2], dtype=bool)
+        key[:160, :345] = True  # the key's corner (top left): the run's description, then the colours, about 330 x 145 pixels
+        return hsv, hsv[..., 0] * 360, (hsv[..., 1] > 0.5) & (hsv[..., 2] > 0.25), key
+
+    def paths_drawn(image: np.ndarray) -> bool:
+        """The scene, and 50 pixels of every path colour outside the key (the assertion below asks
+        about 190): a shot taken before meshcat drew the lines, with none of the planned or failed
+        paths' colours (seen in a fresh-clone CI run and once here), is taken again."""
+        _, hue, vivid, key = hues(image)
+        return _drawn(image) and all(((vivid & (hue > lo) & (hue < hi)) & ~key).sum() >= 50 for lo, hi in _HUES.values())
+
+    hsv, hue, vivid, key = hues(_screenshot(html, tmp_path / "paths.png", ready=paths_drawn))
     fraction = {}
     for name, (lo, hi) in _HUES.items():
         pixels = vivid & (hue > lo) & (hue < hi)
