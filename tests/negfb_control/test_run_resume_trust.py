@@ -9,6 +9,7 @@ import argparse
 import hashlib
 import http.server
 import json
+import re
 import shutil
 import threading
 import time
@@ -146,7 +147,10 @@ def test_experiment_resume_rebuilds_a_mangled_results_json(tmp_path, capsys):
     capsys.readouterr()
     assert main([*args, "--resume"]) == 0
     captured = capsys.readouterr()
-    assert "77" not in captured.out.split("\n", 2)[-1].replace("0.77", "")
+    # the table's rows show the states' rates, not the mangled 77 % (the folder's path, printed
+    # below the table, may hold a 77 of its own: pytest-177)
+    rows = [line for line in captured.out.splitlines() if line.startswith("| ")]
+    assert len(rows) >= 3 and not any(re.search(r"(?<![\d.])77(?![\d.])", row) for row in rows), rows
     assert sum("rewritten from the trial states" in line or "rewritten from them" in line
                for line in captured.err.splitlines()) == 2
     for path in runs[:2]:
