@@ -51,19 +51,10 @@ __all__ = ["optimise_path", "check_plan", "generator_for", "optimise_density", "
 MAX_KNOTS = 10_000
 
 #: generators and checkers by what the scene holds (its content hash, not its ``id()``, which a
-#: new scene can reuse), the most recent last, at most :data:`_KEPT` of each
-_GENERATORS: dict[tuple[str, Any], Any] = {}
-_CHECKERS: dict[str, Any] = {}
+#: new scene can reuse), at most :data:`_KEPT` of each
 _KEPT = 8
-
-
-def _kept(store: dict[Any, Any], key: Any, build: Any) -> Any:
-    """``store[key]``, built by ``build()`` if missing; the least recent beyond :data:`_KEPT` is dropped."""
-    value = store.pop(key) if key in store else build()
-    store[key] = value
-    while len(store) > _KEPT:
-        store.pop(next(iter(store)))
-    return value
+_GENERATORS = SolverCache(_KEPT)
+_CHECKERS = SolverCache(_KEPT)
 #: :func:`optimise_density`'s closed-form solvers by structure (a replan of the same policy reuses its solver)
 _DENSITY_SOLVERS = SolverCache(4)
 
@@ -72,7 +63,7 @@ def generator_for(scene: Scene, config: OptimiseConfig | None = None) -> Optimis
     """The ``optimise`` generator of ``scene`` (Cartesian, or joint space for the Franka), cached."""
     from planners.generator import make_optimise_generator
 
-    return _kept(_GENERATORS, (scene_sha256(scene), config), lambda: make_optimise_generator(scene, config))
+    return _GENERATORS.get((scene_sha256(scene), config), lambda: make_optimise_generator(scene, config))[0]
 
 
 def optimise_path(policy: Policy, scene: Scene, rng: np.random.Generator | int | None = None,
@@ -102,7 +93,7 @@ def check_plan(scene: Scene, plan: Plan) -> Outcome:
 
         return PointWorld(scene)
 
-    checker = _kept(_CHECKERS, scene_sha256(scene), build)
+    checker, _ = _CHECKERS.get(scene_sha256(scene), build)
     if hasattr(checker, "execute"):
         return checker.execute(plan)
     if not plan.ok:

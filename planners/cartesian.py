@@ -245,6 +245,12 @@ class SolverCache:
                 self._items.pop(next(iter(self._items)))
         return value, False
 
+    def __contains__(self, key: Any) -> bool:
+        return key in self._items
+
+    def __len__(self) -> int:
+        return len(self._items)
+
 
 _CACHE = SolverCache()
 

@@ -55,3 +55,15 @@ def arc_demos() -> DemoSet:
         x[1:-1] += r.normal(0.0, 0.01, x[1:-1].shape)
         demos.append(Trajectory(t, x))
     return DemoSet(tuple(demos), "arcs")
+
+
+@pytest.fixture(scope="module")
+def planar_policy(planar_demos):
+    """PoE on planar_simple after two failures (its mean path, then the mean shifted), so with factors and the mask."""
+    from negfb_control.policies import build_policy
+
+    policy = build_policy("poe", planar_demos)
+    mean, _ = policy.positive.conditional(policy.times).moment()
+    policy.add_failure(Trajectory(policy.times, mean))
+    policy.add_failure(Trajectory(policy.times, mean + np.array([0.0, 0.3])))
+    return policy

@@ -25,18 +25,6 @@ from planners.cartesian import OptimiseConfig, knot_times
 from planners.density import _runs, build_knot_densities, smooth_mask
 
 
-@pytest.fixture(scope="module")
-def planar_policy(planar_demos):
-    """PoE on planar_simple after two failures (its mean path, then the mean shifted): factors and the mask."""
-    from negfb_control.policies import build_policy
-
-    policy = build_policy("poe", planar_demos)
-    mean, _ = policy.positive.conditional(policy.times).moment()
-    policy.add_failure(Trajectory(policy.times, mean))
-    policy.add_failure(Trajectory(policy.times, mean + np.array([0.0, 0.3])))
-    return policy
-
-
 def _former_smooth_mask(mask, sigma_cells):
     """The former expression: every box written alone, six erf per box."""
     grid = mask.grid

@@ -200,18 +200,6 @@ def test_franka_plans_are_identical_when_only_the_kept_start_is_timed(franka_pol
     assert_array_equal(results[False].q, results[True].q)
 
 
-@pytest.fixture(scope="module")
-def planar_policy(planar_demos):
-    """PoE on planar_simple after two failures (its mean path, then the mean shifted), so with factors and the mask."""
-    from negfb_control.policies import build_policy
-
-    policy = build_policy("poe", planar_demos)
-    mean, _ = policy.positive.conditional(policy.times).moment()
-    policy.add_failure(Trajectory(policy.times, mean))
-    policy.add_failure(Trajectory(policy.times, mean + np.array([0.0, 0.3])))
-    return policy
-
-
 def test_kept_density_functions_evaluate_bitwise_as_fresh_builds(planar_policy, monkeypatch):
     import planners.density as pd
 
