@@ -34,18 +34,30 @@ __all__ = ["compare", "main"]
 
 def _row(name: str, out, fcl_where: dict | None = None) -> dict[str, Any]:  # noqa: ANN001
     d = out.details
-    row = {"plan": name, "fcl": d.get("fcl_status"), "drake": out.status, "agree": d.get("agree"),
-           "fcl_min_clearance": d.get("fcl_min_clearance"), "drake_min_clearance": out.min_clearance,
-           "max_tracking_error": d.get("max_tracking_error"), "rms_tracking_error": d.get("rms_tracking_error"),
-           "goal_distance": d.get("goal_distance"), "realtime_factor": d.get("realtime_factor")}
+    row = {
+        "plan": name,
+        "fcl": d.get("fcl_status"),
+        "drake": out.status,
+        "agree": d.get("agree"),
+        "fcl_min_clearance": d.get("fcl_min_clearance"),
+        "drake_min_clearance": out.min_clearance,
+        "max_tracking_error": d.get("max_tracking_error"),
+        "rms_tracking_error": d.get("rms_tracking_error"),
+        "goal_distance": d.get("goal_distance"),
+        "realtime_factor": d.get("realtime_factor"),
+    }
     if out.status == "collision":
-        row["drake_contact"] = {k: out.where.get(k) for k in ("body", "obstacle", "t", "depth", "contact_point")}
+        row["drake_contact"] = {
+            k: out.where.get(k) for k in ("body", "obstacle", "t", "depth", "contact_point")
+        }
     if d.get("fcl_where"):
         row["fcl_contact"] = d["fcl_where"]
     return row
 
 
-def compare(plans: list[tuple[str, Plan]], scene: Any = None, plain: bool = False) -> dict[str, Any]:
+def compare(
+    plans: list[tuple[str, Plan]], scene: Any = None, plain: bool = False
+) -> dict[str, Any]:
     """Simulate ``plans`` ((name, Plan) pairs) and tabulate FCL against Drake; ``plain``
     switches the controller's velocity and acceleration feed-forward off."""
     from models.franka_task import FRANKA_SCENE
@@ -55,8 +67,14 @@ def compare(plans: list[tuple[str, Plan]], scene: Any = None, plain: bool = Fals
     from sims.impedance import ImpedanceConfig
 
     scene = scene or load_scene(FRANKA_SCENE)
-    imp = ImpedanceConfig(velocity_feedforward=False, acceleration_feedforward=False) if plain else ImpedanceConfig()
-    ex = make_drake_executor(scene, DrakeExecutorConfig(scene=DrakeSceneConfig(impedance=imp), simulate_all=True))
+    imp = (
+        ImpedanceConfig(velocity_feedforward=False, acceleration_feedforward=False)
+        if plain
+        else ImpedanceConfig()
+    )
+    ex = make_drake_executor(
+        scene, DrakeExecutorConfig(scene=DrakeSceneConfig(impedance=imp), simulate_all=True)
+    )
     rows = []
     for name, plan in plans:
         out = ex.execute(plan)
@@ -64,9 +82,14 @@ def compare(plans: list[tuple[str, Plan]], scene: Any = None, plain: bool = Fals
     table = Counter((r["fcl"], r["drake"]) for r in rows)
     n = len(rows)
     disagree = [r for r in rows if not r["agree"]]
-    return {"n_plans": n, "n_disagree": len(disagree), "disagree_rate": len(disagree) / n if n else float("nan"),
-            "table": {f"fcl={a} drake={b}": c for (a, b), c in sorted(table.items())},
-            "disagreements": disagree, "rows": rows}
+    return {
+        "n_plans": n,
+        "n_disagree": len(disagree),
+        "disagree_rate": len(disagree) / n if n else float("nan"),
+        "table": {f"fcl={a} drake={b}": c for (a, b), c in sorted(table.items())},
+        "disagreements": disagree,
+        "rows": rows,
+    }
 
 
 def demo_plans(n_per_behaviour: int, seed: int = 11) -> list[tuple[str, Plan]]:
@@ -80,10 +103,22 @@ def demo_plans(n_per_behaviour: int, seed: int = 11) -> list[tuple[str, Plan]]:
     from models.franka_task import FRANKA_SCENE
     from negfb_control.scene import load_scene
 
-    demos = generate_franka_demo_paths(load_scene(FRANKA_SCENE), n_per_behaviour, np.random.default_rng(seed))
-    return [(f"demo {i} ({d.label})",
-             Plan(d, joint_path=q, times=time_joint_path(np.asarray(q)[:, :7], min_duration=t[-1] - t[0]).times))
-            for i, (d, q, t) in enumerate(zip(demos.demos.demos, demos.joint_paths, demos.times, strict=True))]
+    demos = generate_franka_demo_paths(
+        load_scene(FRANKA_SCENE), n_per_behaviour, np.random.default_rng(seed)
+    )
+    return [
+        (
+            f"demo {i} ({d.label})",
+            Plan(
+                d,
+                joint_path=q,
+                times=time_joint_path(np.asarray(q)[:, :7], min_duration=t[-1] - t[0]).times,
+            ),
+        )
+        for i, (d, q, t) in enumerate(
+            zip(demos.demos.demos, demos.joint_paths, demos.times, strict=True)
+        )
+    ]
 
 
 def run_plans(runs: list[str], limit: int | None) -> list[tuple[str, Plan]]:
@@ -93,8 +128,12 @@ def run_plans(runs: list[str], limit: int | None) -> list[tuple[str, Plan]]:
     for run in runs:
         for rec, path in find_recordings(run):
             r = load_recording(path)
-            plans.append((f"{run} trial {rec.get('trial')} cycle {rec.get('cycle')}",
-                          Plan(None, joint_path=r.plan_q, times=r.plan_times)))
+            plans.append(
+                (
+                    f"{run} trial {rec.get('trial')} cycle {rec.get('cycle')}",
+                    Plan(None, joint_path=r.plan_q, times=r.plan_times),
+                )
+            )
     if limit is not None and len(plans) > limit:
         idx = np.linspace(0, len(plans) - 1, limit).round().astype(int)
         plans = [plans[i] for i in idx]
@@ -102,10 +141,18 @@ def run_plans(runs: list[str], limit: int | None) -> list[tuple[str, Plan]]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--demos", type=int, default=0, metavar="N", help="N demonstrations of each behaviour")
-    p.add_argument("--runs", nargs="*", default=[], metavar="DIR", help="run folders with recordings")
-    p.add_argument("--limit", type=int, default=None, help="at most this many recorded plans, evenly spread")
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument(
+        "--demos", type=int, default=0, metavar="N", help="N demonstrations of each behaviour"
+    )
+    p.add_argument(
+        "--runs", nargs="*", default=[], metavar="DIR", help="run folders with recordings"
+    )
+    p.add_argument(
+        "--limit", type=int, default=None, help="at most this many recorded plans, evenly spread"
+    )
     p.add_argument("--plain", action="store_true", help="the plain impedance law (no feed-forward)")
     p.add_argument("--out", default=None)
     args = p.parse_args(argv)

@@ -34,7 +34,9 @@ def _demos(rng: np.random.Generator, n_demos: int = 10, n_steps: int = 200) -> D
     for i in range(n_demos):
         t = np.linspace(0, 1, n_steps)
         side = 1.0 if i % 2 else -1.0
-        x = np.column_stack([0.6 * t, side * 0.2 * np.sin(np.pi * t), 0.1 + 0.1 * np.sin(np.pi * t)])
+        x = np.column_stack(
+            [0.6 * t, side * 0.2 * np.sin(np.pi * t), 0.1 + 0.1 * np.sin(np.pi * t)]
+        )
         demos.append(Trajectory(t, x + rng.normal(0, 0.005, x.shape)))
     return DemoSet(tuple(demos))
 
@@ -47,7 +49,12 @@ def _time(fn: Callable[[], object], repeats: int) -> dict[str, float]:
         fn()
         samples.append(time.perf_counter() - t0)
     q = np.quantile(samples, [0.25, 0.75])
-    return {"median_s": statistics.median(samples), "q25_s": float(q[0]), "q75_s": float(q[1]), "n": repeats}
+    return {
+        "median_s": statistics.median(samples),
+        "q25_s": float(q[0]),
+        "q75_s": float(q[1]),
+        "n": repeats,
+    }
 
 
 def run(repeats: int = 20) -> dict[str, object]:
@@ -58,14 +65,24 @@ def run(repeats: int = 20) -> dict[str, object]:
     z = demos.stacked()
     t = np.linspace(0, 1, 200)
     ours_gmm = fit_gmm(z, 8, random_state=0)
-    ref = ReferenceGMM(n_components=8, priors=ours_gmm.weights, means=ours_gmm.means,
-                       covariances=ours_gmm.covariances, random_state=0)
+    ref = ReferenceGMM(
+        n_components=8,
+        priors=ours_gmm.weights,
+        means=ours_gmm.means,
+        covariances=ours_gmm.covariances,
+        random_state=0,
+    )
     results: dict[str, object] = {}
     results["fit_ours"] = _time(lambda: fit_gmm(z, 8, random_state=0), repeats)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        results["fit_gmr"] = _time(lambda: ReferenceGMM(n_components=8, random_state=0).from_samples(z), max(3, repeats // 4))
-    results["gmr_predict_ours"] = _time(lambda: condition_on_time(ours_gmm, t).moment(), repeats * 5)
+        results["fit_gmr"] = _time(
+            lambda: ReferenceGMM(n_components=8, random_state=0).from_samples(z),
+            max(3, repeats // 4),
+        )
+    results["gmr_predict_ours"] = _time(
+        lambda: condition_on_time(ours_gmm, t).moment(), repeats * 5
+    )
     results["gmr_predict_gmr"] = _time(lambda: ref.predict([0], t[:, None]), repeats)
     config = PolicyConfig(n_steps=100)
     failure = Trajectory(t, np.column_stack([0.6 * t, 0.0 * t, 0.1 + 0.05 * np.sin(np.pi * t)]))
@@ -80,17 +97,25 @@ def run(repeats: int = 20) -> dict[str, object]:
     expert_policy = build_policy("poe", demos, config, 0)
     expert_policy.add_failure(failure)
     expert = expert_policy.factors[0]
-    results["fold_factor_into_3d_grid"] = _time(lambda: expert_policy.factor_grid(expert), max(3, repeats // 4))
+    results["fold_factor_into_3d_grid"] = _time(
+        lambda: expert_policy.factor_grid(expert), max(3, repeats // 4)
+    )
     nw = build_policy("nw", demos, config, 0)
     results["feedback_step_nw"] = _time(lambda: nw.add_failure(failure), max(3, repeats // 4))
     results["ratios"] = {
         "fit_gmr_over_ours": results["fit_gmr"]["median_s"] / results["fit_ours"]["median_s"],
-        "predict_gmr_over_ours": results["gmr_predict_gmr"]["median_s"] / results["gmr_predict_ours"]["median_s"],
-        "feedback_nw_over_poe": results["feedback_step_nw"]["median_s"] / results["feedback_step_poe"]["median_s"],
+        "predict_gmr_over_ours": results["gmr_predict_gmr"]["median_s"]
+        / results["gmr_predict_ours"]["median_s"],
+        "feedback_nw_over_poe": results["feedback_step_nw"]["median_s"]
+        / results["feedback_step_poe"]["median_s"],
     }
     results["targets"] = {"fit_s": 0.5, "gmr_predict_s": 0.002, "feedback_step_s": 0.005}
-    results["machine"] = {"python": platform.python_version(), "processor": platform.machine(),
-                          "grid_cells": policy.grid.n_cells, "n_steps": config.n_steps}
+    results["machine"] = {
+        "python": platform.python_version(),
+        "processor": platform.machine(),
+        "grid_cells": policy.grid.n_cells,
+        "n_steps": config.n_steps,
+    }
     return results
 
 
@@ -106,7 +131,9 @@ def main(argv: list[str] | None = None) -> int:
     atomic_write_json(args.out, results)
     for key, value in results.items():
         if isinstance(value, dict) and "median_s" in value:
-            print(f"{key:28s} median {1e3 * value['median_s']:9.3f} ms  (IQR {1e3 * value['q25_s']:.3f}-{1e3 * value['q75_s']:.3f})")
+            print(
+                f"{key:28s} median {1e3 * value['median_s']:9.3f} ms  (IQR {1e3 * value['q25_s']:.3f}-{1e3 * value['q75_s']:.3f})"
+            )
     for key, value in results["ratios"].items():
         print(f"{key:28s} {value:9.1f} x")
     print(f"written: {args.out}")

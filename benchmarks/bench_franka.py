@@ -63,12 +63,16 @@ def run(repeats: int = 30, seed: int = 0, scene_path: str | Path = FRANKA_SCENE)
         paths[d.label] = ik.q_path
         cartesian[d.label] = x
     mean = np.mean([cartesian[b] for b in ("left", "right", "over")], axis=0)
-    paths["average (collides)"] = solve_ik_path(model, mean, task.R_WT, q_start=start,
-                                                finger_opening=task.finger_opening).q_path
+    paths["average (collides)"] = solve_ik_path(
+        model, mean, task.R_WT, q_start=start, finger_opening=task.finger_opening
+    ).q_path
     out: dict = {
         "load_average_1min": os.getloadavg()[0],
-        "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine(),
-                    "system": platform.platform()},
+        "machine": {
+            "python": platform.python_version(),
+            "processor": platform.processor() or platform.machine(),
+            "system": platform.platform(),
+        },
         "repeats": repeats,
         "path_check": {},
     }
@@ -77,19 +81,31 @@ def run(repeats: int = 30, seed: int = 0, scene_path: str | Path = FRANKA_SCENE)
         med, _ = _median_ms(lambda q=q: world.check_path(q), repeats)
         res = world.check_path(q)
         out["path_check"][name] = {
-            "n_samples": len(q), "median_ms": med, "median_cpu_ms": _CPU[-1], "status": res.status,
-            "min_distance_m": res.min_distance, "n_configurations": res.n_configurations,
+            "n_samples": len(q),
+            "median_ms": med,
+            "median_cpu_ms": _CPU[-1],
+            "status": res.status,
+            "min_distance_m": res.min_distance,
+            "n_configurations": res.n_configurations,
             "n_exact_queries": res.n_exact,
         }
-    fast = make_franka_world(scene, task, WorldConfig(finger_opening=task.finger_opening, stop_at_first_contact=True),
-                             robot=(world.model, world.collision_model, None))
+    fast = make_franka_world(
+        scene,
+        task,
+        WorldConfig(finger_opening=task.finger_opening, stop_at_first_contact=True),
+        robot=(world.model, world.collision_model, None),
+    )
     q = paths["average (collides)"]
     fast.check_path(q)
     med, _ = _median_ms(lambda: fast.check_path(q), repeats)
     res = fast.check_path(q)
     out["path_check"]["average, stop at first contact"] = {
-        "n_samples": len(q), "median_ms": med, "median_cpu_ms": _CPU[-1], "status": res.status,
-        "min_distance_m": res.min_distance, "n_configurations": res.n_configurations,
+        "n_samples": len(q),
+        "median_ms": med,
+        "median_cpu_ms": _CPU[-1],
+        "status": res.status,
+        "min_distance_m": res.min_distance,
+        "n_configurations": res.n_configurations,
         "n_exact_queries": res.n_exact,
     }
     fk = tool_fk_function(model)
@@ -102,14 +118,28 @@ def run(repeats: int = 30, seed: int = 0, scene_path: str | Path = FRANKA_SCENE)
     Q = paths["over"].T.copy()
     fk100(Q)
     med100, _ = _median_ms(lambda: fk100(Q), repeats)
-    out["symbolic_fk"] = {"single_eval_us": med / n_inner * 1e3, "single_eval_cpu_us": cpu1 / n_inner * 1e3,
-                          "map_100_ms": med100, "map_100_cpu_ms": _CPU[-1]}
+    out["symbolic_fk"] = {
+        "single_eval_us": med / n_inner * 1e3,
+        "single_eval_cpu_us": cpu1 / n_inner * 1e3,
+        "map_100_ms": med100,
+        "map_100_cpu_ms": _CPU[-1],
+    }
     x = cartesian["over"]
-    med_ik, _ = _median_ms(lambda: solve_ik_path(model, x, task.R_WT, q_start=start,
-                                                 finger_opening=task.finger_opening), repeats)
+    med_ik, _ = _median_ms(
+        lambda: solve_ik_path(
+            model, x, task.R_WT, q_start=start, finger_opening=task.finger_opening
+        ),
+        repeats,
+    )
     ik = solve_ik_path(model, x, task.R_WT, q_start=start, finger_opening=task.finger_opening)
-    out["ik_path"] = {"n_points": len(x), "median_ms": med_ik, "median_cpu_ms": _CPU[-1], "status": ik.status,
-                      "max_position_error_m": float(ik.position_errors.max()), "iterations": ik.iterations}
+    out["ik_path"] = {
+        "n_points": len(x),
+        "median_ms": med_ik,
+        "median_cpu_ms": _CPU[-1],
+        "status": ik.status,
+        "max_position_error_m": float(ik.position_errors.max()),
+        "iterations": ik.iterations,
+    }
     return out
 
 
@@ -126,13 +156,19 @@ def main(argv: list[str] | None = None) -> int:
     args.out.write_text(json.dumps(result, indent=2) + "\n")
     print(f"load average (1 min) at start: {result['load_average_1min']:.2f}; medians, wall (CPU)")
     for name, r in result["path_check"].items():
-        print(f"path check {name:32s} {r['median_ms']:7.2f} ms ({r['median_cpu_ms']:.2f})  {r['status']}  "
-              f"({r['n_configurations']} configurations, {r['n_exact_queries']} exact queries)")
+        print(
+            f"path check {name:32s} {r['median_ms']:7.2f} ms ({r['median_cpu_ms']:.2f})  {r['status']}  "
+            f"({r['n_configurations']} configurations, {r['n_exact_queries']} exact queries)"
+        )
     fk = result["symbolic_fk"]
-    print(f"symbolic FK: {fk['single_eval_us']:.1f} us ({fk['single_eval_cpu_us']:.1f}) / eval, "
-          f"{fk['map_100_ms']:.3f} ms ({fk['map_100_cpu_ms']:.3f}) for 100 (map)")
+    print(
+        f"symbolic FK: {fk['single_eval_us']:.1f} us ({fk['single_eval_cpu_us']:.1f}) / eval, "
+        f"{fk['map_100_ms']:.3f} ms ({fk['map_100_cpu_ms']:.3f}) for 100 (map)"
+    )
     ik = result["ik_path"]
-    print(f"IK of a {ik['n_points']}-point path: {ik['median_ms']:.1f} ms ({ik['median_cpu_ms']:.1f})")
+    print(
+        f"IK of a {ik['n_points']}-point path: {ik['median_ms']:.1f} ms ({ik['median_cpu_ms']:.1f})"
+    )
     return 0
 
 

@@ -26,18 +26,33 @@ __all__ = ["main"]
 
 def _hil_row(name: str, run: int, outcome: Any) -> dict[str, Any]:  # noqa: ANN401 (an Outcome)
     h = outcome.details.get("hil", {})
-    return {"plan": name, "run": run, "status": outcome.status, "kind": outcome.where.get("kind"),
-            "loop_rate_hz": h.get("loop_rate_hz"), "ticks": h.get("ticks"),
-            "latency_median_ms": (h.get("latency_ms") or {}).get("median"),
-            "latency_p99_ms": (h.get("latency_ms") or {}).get("p99"),
-            "jitter_std_ms": (h.get("jitter_ms") or {}).get("std"),
-            "missed": h.get("missed_deadlines"), "max_consecutive_missed": h.get("max_consecutive_missed")}
+    return {
+        "plan": name,
+        "run": run,
+        "status": outcome.status,
+        "kind": outcome.where.get("kind"),
+        "loop_rate_hz": h.get("loop_rate_hz"),
+        "ticks": h.get("ticks"),
+        "latency_median_ms": (h.get("latency_ms") or {}).get("median"),
+        "latency_p99_ms": (h.get("latency_ms") or {}).get("p99"),
+        "jitter_std_ms": (h.get("jitter_ms") or {}).get("std"),
+        "missed": h.get("missed_deadlines"),
+        "max_consecutive_missed": h.get("max_consecutive_missed"),
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--repeats", type=int, default=3, help="HIL runs of each plan")
-    p.add_argument("--runs", nargs="*", default=[], metavar="DIR", help="run folders whose recorded plans to add")
+    p.add_argument(
+        "--runs",
+        nargs="*",
+        default=[],
+        metavar="DIR",
+        help="run folders whose recorded plans to add",
+    )
     p.add_argument("--limit", type=int, default=None, help="at most this many recorded plans")
     p.add_argument("--out", default="docs/bench-hil.json")
     args = p.parse_args(argv)
@@ -62,15 +77,24 @@ def main(argv: list[str] | None = None) -> int:
                 row["in_process"] = ref.status
                 row["agree"] = row["status"] == ref.status
                 rows.append(row)
-                print(f"{name:28s} run {run}: in process {ref.status:16s} hil {row['status']:16s} "
-                      f"{row['kind'] or '':35s} {row['loop_rate_hz'] or 0:6.0f} Hz  latency "
-                      f"{row['latency_median_ms'] or 0:.2f} / {row['latency_p99_ms'] or 0:.2f} ms  "
-                      f"missed {row['missed']} of {row['ticks']}", flush=True)
+                print(
+                    f"{name:28s} run {run}: in process {ref.status:16s} hil {row['status']:16s} "
+                    f"{row['kind'] or '':35s} {row['loop_rate_hz'] or 0:6.0f} Hz  latency "
+                    f"{row['latency_median_ms'] or 0:.2f} / {row['latency_p99_ms'] or 0:.2f} ms  "
+                    f"missed {row['missed']} of {row['ticks']}",
+                    flush=True,
+                )
     finally:
         hil.close()
     load = os.getloadavg()
-    result = {"n_plans": len(plans), "repeats": args.repeats, "load_average": load,
-              "agree": sum(r["agree"] for r in rows), "n_runs": len(rows), "rows": rows}
+    result = {
+        "n_plans": len(plans),
+        "repeats": args.repeats,
+        "load_average": load,
+        "agree": sum(r["agree"] for r in rows),
+        "n_runs": len(rows),
+        "rows": rows,
+    }
     atomic_write_json(Path(args.out), result)
     print(f"agree {result['agree']} of {len(rows)}; load average {load[0]:.1f}; written {args.out}")
     return 0

@@ -56,18 +56,28 @@ def write_csv(path: Path, rows: int, per_demo: int = 5000, seed: int = 0) -> int
             n = min(per_demo, rows - start)
             demo = start // per_demo
             t = np.linspace(0.0, 2.5, n)
-            x = np.column_stack([t * 4.0, np.sin(t) * (1 if demo % 2 else -1)]) + rng.normal(0, 0.01, (n, 2))
+            x = np.column_stack([t * 4.0, np.sin(t) * (1 if demo % 2 else -1)]) + rng.normal(
+                0, 0.01, (n, 2)
+            )
             label = "over" if demo % 2 else "under"
-            fh.write("".join(f"{demo},{a!r},{b!r},{c!r},{label}\n"
-                             for a, b, c in zip(t.tolist(), x[:, 0].tolist(), x[:, 1].tolist(), strict=True)))
+            fh.write(
+                "".join(
+                    f"{demo},{a!r},{b!r},{c!r},{label}\n"
+                    for a, b, c in zip(t.tolist(), x[:, 0].tolist(), x[:, 1].tolist(), strict=True)
+                )
+            )
     return path.stat().st_size
 
 
 def _child(code: str, *args: str) -> dict:
     """Run ``code`` in a fresh interpreter on this checkout's package; what it prints (JSON)."""
     root = str(Path(__file__).resolve().parents[1])
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")])))
-    done = subprocess.run([sys.executable, "-c", code, *args], check=True, capture_output=True, text=True, env=env)
+    env = dict(
+        os.environ, PYTHONPATH=os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")]))
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code, *args], check=True, capture_output=True, text=True, env=env
+    )
     return json.loads(done.stdout)
 
 
@@ -85,11 +95,24 @@ def run(rows: int = 5_000_000, repeats: int = 3) -> dict[str, object]:
                 raise RuntimeError(f"loaded {out['rows']} rows, wrote {rows}")
             seconds.append(out["seconds"])
             peaks.append(out["peak_kb"] / 1024.0)
-    return {"rows": rows, "demos": out["demos"], "file_mb": size / 2**20, "write_s": written_s,
-            "median_s": statistics.median(seconds), "seconds": seconds, "peak_mb": max(peaks), "peaks_mb": peaks,
-            "import_only_mb": import_mb, "targets": TARGETS, "repeats": repeats,
-            "machine": {"python": platform.python_version(), "numpy": np.__version__,
-                        "processor": platform.machine()}}
+    return {
+        "rows": rows,
+        "demos": out["demos"],
+        "file_mb": size / 2**20,
+        "write_s": written_s,
+        "median_s": statistics.median(seconds),
+        "seconds": seconds,
+        "peak_mb": max(peaks),
+        "peaks_mb": peaks,
+        "import_only_mb": import_mb,
+        "targets": TARGETS,
+        "repeats": repeats,
+        "machine": {
+            "python": platform.python_version(),
+            "numpy": np.__version__,
+            "processor": platform.machine(),
+        },
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -100,9 +123,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     results = run(args.rows, args.repeats)
     atomic_write_json(args.out, results)
-    print(f"{results['rows']:,} rows ({results['file_mb']:.0f} MB, {results['demos']} demonstrations): "
-          f"median {results['median_s']:.2f} s, peak {results['peak_mb']:.0f} MB "
-          f"(import alone {results['import_only_mb']:.0f} MB)")
+    print(
+        f"{results['rows']:,} rows ({results['file_mb']:.0f} MB, {results['demos']} demonstrations): "
+        f"median {results['median_s']:.2f} s, peak {results['peak_mb']:.0f} MB "
+        f"(import alone {results['import_only_mb']:.0f} MB)"
+    )
     print(f"written: {args.out}")
     return 0
 

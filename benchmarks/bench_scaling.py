@@ -36,7 +36,9 @@ def planar_demos(n: int, rng: np.random.Generator, n_steps: int = 100) -> DemoSe
     return DemoSet(tuple(demos))
 
 
-def _median_step(method: str, demos: DemoSet, failure: Trajectory, repeats: int) -> tuple[float, dict[str, int]]:
+def _median_step(
+    method: str, demos: DemoSet, failure: Trajectory, repeats: int
+) -> tuple[float, dict[str, int]]:
     times, parts = [], {}
     for _ in range(repeats):
         policy = build_policy(method, demos, PolicyConfig(), 0)
@@ -56,12 +58,25 @@ def run(sizes: tuple[int, ...] = SIZES, repeats: int = 5) -> dict[str, object]:
         demos = planar_demos(n, rng)
         poe_s, poe_parts = _median_step("poe", demos, failure, repeats)
         nw_s, nw_parts = _median_step("nw", demos, failure, max(1, repeats if n <= 100 else 2))
-        rows.append({"n_demos": n, "dataset_bytes": demos.nbytes(), "poe_step_s": poe_s, "nw_step_s": nw_s,
-                     "poe_bytes": int(sum(poe_parts.values())), "nw_bytes": int(sum(nw_parts.values())),
-                     "poe_parts": poe_parts, "nw_parts": nw_parts, "speedup": nw_s / poe_s})
-        print(f"{n:5d} demos: PoE step {1e3 * poe_s:8.2f} ms, {rows[-1]['poe_bytes']:7d} B | "
-              f"NW step {1e3 * nw_s:9.1f} ms, {rows[-1]['nw_bytes']:9d} B | dataset {demos.nbytes():9d} B | "
-              f"NW/PoE {nw_s / poe_s:7.1f} x", flush=True)
+        rows.append(
+            {
+                "n_demos": n,
+                "dataset_bytes": demos.nbytes(),
+                "poe_step_s": poe_s,
+                "nw_step_s": nw_s,
+                "poe_bytes": int(sum(poe_parts.values())),
+                "nw_bytes": int(sum(nw_parts.values())),
+                "poe_parts": poe_parts,
+                "nw_parts": nw_parts,
+                "speedup": nw_s / poe_s,
+            }
+        )
+        print(
+            f"{n:5d} demos: PoE step {1e3 * poe_s:8.2f} ms, {rows[-1]['poe_bytes']:7d} B | "
+            f"NW step {1e3 * nw_s:9.1f} ms, {rows[-1]['nw_bytes']:9d} B | dataset {demos.nbytes():9d} B | "
+            f"NW/PoE {nw_s / poe_s:7.1f} x",
+            flush=True,
+        )
     return {"rows": rows, "repeats": repeats}
 
 

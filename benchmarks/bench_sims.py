@@ -48,22 +48,39 @@ def bench_realtime(repeats: int = 3, duration: float = 5.0, seed: int = 3) -> di
     demos = generate_franka_demo_paths(scene, 1, np.random.default_rng(seed), behaviours=("over",))
     q, t = demos.joint_paths[0], demos.times[0]
     times = (t - t[0]) / (t[-1] - t[0]) * duration
-    ex = make_drake_executor(scene, DrakeExecutorConfig(hold_time=0.0, settle_time=0.0, precheck=False))
+    ex = make_drake_executor(
+        scene, DrakeExecutorConfig(hold_time=0.0, settle_time=0.0, precheck=False)
+    )
     runs = []
     for _ in range(repeats):
         c0 = time.process_time()
         r = ex.simulate(q[:, :7], times)
         cpu = time.process_time() - c0
-        runs.append({"sim_s": r.sim_time_s, "wall_s": r.wall_time_s, "realtime_factor": r.realtime_factor,
-                     "cpu_s": cpu, "sim_per_cpu_s": r.sim_time_s / cpu,
-                     "status": r.status, "max_tracking_error_m": r.max_tracking_error,
-                     "n_contact_checks": r.n_contact_checks})
+        runs.append(
+            {
+                "sim_s": r.sim_time_s,
+                "wall_s": r.wall_time_s,
+                "realtime_factor": r.realtime_factor,
+                "cpu_s": cpu,
+                "sim_per_cpu_s": r.sim_time_s / cpu,
+                "status": r.status,
+                "max_tracking_error_m": r.max_tracking_error,
+                "n_contact_checks": r.n_contact_checks,
+            }
+        )
     rt = [r["realtime_factor"] for r in runs]
     per_cpu = [r["sim_per_cpu_s"] for r in runs]
-    return {"motion_s": duration, "plant_step_s": ex.sim.config.time_step, "control_period_s": ex.sim.config.control_period,
-            "contact_model": ex.sim.config.contact_model, "grasp": ex.sim.config.grasp,
-            "realtime_factor_median": float(np.median(rt)), "realtime_factor_best": float(np.max(rt)),
-            "sim_per_cpu_s_median": float(np.median(per_cpu)), "runs": runs}
+    return {
+        "motion_s": duration,
+        "plant_step_s": ex.sim.config.time_step,
+        "control_period_s": ex.sim.config.control_period,
+        "contact_model": ex.sim.config.contact_model,
+        "grasp": ex.sim.config.grasp,
+        "realtime_factor_median": float(np.median(rt)),
+        "realtime_factor_best": float(np.max(rt)),
+        "sim_per_cpu_s_median": float(np.median(per_cpu)),
+        "runs": runs,
+    }
 
 
 def bench_controller(n: int = 2000, seed: int = 0) -> dict[str, Any]:
@@ -100,7 +117,9 @@ def bench_cycle(repeats: int = 2, seed: int = 0) -> dict[str, Any]:
     cycles = []
     for r in range(repeats):
         rng = np.random.default_rng([seed, r])
-        policy = build_policy("poe", draw_demos(pool, 3, rng), PolicyConfig(), int(rng.integers(2**31 - 1)))
+        policy = build_policy(
+            "poe", draw_demos(pool, 3, rng), PolicyConfig(), int(rng.integers(2**31 - 1))
+        )
         c0 = time.process_time()
         t0 = time.perf_counter()
         plan = generator.generate(policy, rng)
@@ -111,23 +130,43 @@ def bench_cycle(repeats: int = 2, seed: int = 0) -> dict[str, Any]:
         t3 = time.perf_counter()
         cpu = time.process_time() - c0
         sim_wall = out.details.get("wall_time_s", float("nan"))
-        cycles.append({"optimise_s": t1 - t0, "check_s": t2 - t1, "execute_s": t3 - t2,
-                       "simulate_wall_s": sim_wall, "sim_s": out.details.get("sim_time_s"),
-                       "cycle_s": (t1 - t0) + (t2 - t1) + (t3 - t2 - (t2 - t1)), "cpu_s_incl_second_check": cpu,
-                       "plan_duration_s": float(plan.times[-1] - plan.times[0]) if plan.times is not None else None,
-                       "fcl": fcl.status, "drake": out.status,
-                       "max_tracking_error_m": out.details.get("max_tracking_error")})
+        cycles.append(
+            {
+                "optimise_s": t1 - t0,
+                "check_s": t2 - t1,
+                "execute_s": t3 - t2,
+                "simulate_wall_s": sim_wall,
+                "sim_s": out.details.get("sim_time_s"),
+                "cycle_s": (t1 - t0) + (t2 - t1) + (t3 - t2 - (t2 - t1)),
+                "cpu_s_incl_second_check": cpu,
+                "plan_duration_s": float(plan.times[-1] - plan.times[0])
+                if plan.times is not None
+                else None,
+                "fcl": fcl.status,
+                "drake": out.status,
+                "max_tracking_error_m": out.details.get("max_tracking_error"),
+            }
+        )
     return {"cycles": cycles, "cycle_s_median": float(np.median([c["cycle_s"] for c in cycles]))}
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--out", default=None, help="write the JSON here")
     p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--skip-cycle", action="store_true", help="no full-cycle timing (needs planners)")
+    p.add_argument(
+        "--skip-cycle", action="store_true", help="no full-cycle timing (needs planners)"
+    )
     args = p.parse_args(argv)
-    res: dict[str, Any] = {"machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
-                                       "loadavg_before": os.getloadavg()}}
+    res: dict[str, Any] = {
+        "machine": {
+            "python": platform.python_version(),
+            "cpus": os.cpu_count(),
+            "loadavg_before": os.getloadavg(),
+        }
+    }
     from importlib.metadata import version
 
     res["machine"]["drake"] = version("drake")

@@ -58,8 +58,21 @@ __all__ = ["main", "run_profile", "CASES"]
 CASES = ("planar_2d", "point3d", "franka")
 _EVAL_KEYS = ("nlp_f", "nlp_grad_f", "nlp_hess_l", "nlp_g", "nlp_jac_g")
 #: the phases of the table, in order
-PHASES = ("draw", "guess", "density", "nlp", "ipopt", *(f"ipopt_eval_{k}" for k in _EVAL_KEYS), "solve",
-          "timing", "toppra", "validation", "plan", "check", "total")
+PHASES = (
+    "draw",
+    "guess",
+    "density",
+    "nlp",
+    "ipopt",
+    *(f"ipopt_eval_{k}" for k in _EVAL_KEYS),
+    "solve",
+    "timing",
+    "toppra",
+    "validation",
+    "plan",
+    "check",
+    "total",
+)
 
 
 class _Clock:
@@ -79,20 +92,24 @@ class _Clock:
 
     def timed(self, phase: str, fn: Callable[..., Any]) -> Callable[..., Any]:
         """``fn`` wrapped so that each call adds its times to ``phase``."""
+
         def wrapper(*args: Any, **kwargs: Any) -> Any:
             w, c = time.perf_counter(), time.process_time()
             try:
                 return fn(*args, **kwargs)
             finally:
                 self.add(phase, time.perf_counter() - w, time.process_time() - c)
+
         return wrapper
 
 
 @contextlib.contextmanager
 def _patched(patches: list[tuple[Any, str, Any]]) -> Iterator[None]:
     """Set each ``(object, attribute, value)`` for the block, and restore the originals after it."""
-    saved = [(obj, name, obj.__dict__.get(name, _MISSING) if hasattr(obj, "__dict__") else _MISSING)
-             for obj, name, _ in patches]
+    saved = [
+        (obj, name, obj.__dict__.get(name, _MISSING) if hasattr(obj, "__dict__") else _MISSING)
+        for obj, name, _ in patches
+    ]
     try:
         for obj, name, value in patches:
             object.__setattr__(obj, name, value)  # also on a frozen dataclass (CartesianProblem)
@@ -150,8 +167,14 @@ def _instrumented(clock: _Clock, gen: Any) -> list[tuple[Any, str, Any]]:
         if last_solver:
             st = last_solver[0].stats()
             for k in _EVAL_KEYS:
-                clock.add(f"ipopt_eval_{k}", float(st.get(f"t_wall_{k}", 0.0)), float(st.get(f"t_proc_{k}", 0.0)))
-            clock.extra["ipopt_iterations"] = clock.extra.get("ipopt_iterations", 0) + int(st.get("iter_count", 0))
+                clock.add(
+                    f"ipopt_eval_{k}",
+                    float(st.get(f"t_wall_{k}", 0.0)),
+                    float(st.get(f"t_proc_{k}", 0.0)),
+                )
+            clock.extra["ipopt_iterations"] = clock.extra.get("ipopt_iterations", 0) + int(
+                st.get("iter_count", 0)
+            )
         return result
 
     patches: list[tuple[Any, str, Any]] = [
@@ -195,9 +218,16 @@ def _one_plan(scene: Any, gen: Any, policy: Any, rng: np.random.Generator) -> di
         outcome = check_plan(scene, plan)
         clock.add("check", time.perf_counter() - w2, time.process_time() - c2)
     clock.add("total", time.perf_counter() - w, time.process_time() - c)
-    return {"wall": clock.wall, "cpu": clock.cpu, "calls": clock.calls, **clock.extra,
-            "status": plan.status, "outcome": outcome.status,
-            "chosen_start": plan.stats.get("chosen_start"), "path_sha1": _path_hash(plan)}
+    return {
+        "wall": clock.wall,
+        "cpu": clock.cpu,
+        "calls": clock.calls,
+        **clock.extra,
+        "status": plan.status,
+        "outcome": outcome.status,
+        "chosen_start": plan.stats.get("chosen_start"),
+        "path_sha1": _path_hash(plan),
+    }
 
 
 def _median(plans: list[dict[str, Any]], kind: str, phase: str) -> float:
@@ -210,10 +240,14 @@ def _summary(plans: list[dict[str, Any]]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for phase in PHASES:
         wall = [p["wall"].get(phase, 0.0) for p in plans]
-        out[phase] = {"wall_median": float(np.median(wall)), "wall_p25": float(np.percentile(wall, 25)),
-                      "wall_p75": float(np.percentile(wall, 75)), "cpu_median": _median(plans, "cpu", phase),
-                      "share_of_total": float(np.median(wall)) / total if total > 0 else float("nan"),
-                      "calls_median": float(np.median([p["calls"].get(phase, 0) for p in plans]))}
+        out[phase] = {
+            "wall_median": float(np.median(wall)),
+            "wall_p25": float(np.percentile(wall, 25)),
+            "wall_p75": float(np.percentile(wall, 75)),
+            "cpu_median": _median(plans, "cpu", phase),
+            "share_of_total": float(np.median(wall)) / total if total > 0 else float("nan"),
+            "calls_median": float(np.median([p["calls"].get(phase, 0) for p in plans])),
+        }
     out["ratios_calls_median"] = float(np.median([p["calls"].get("ratios", 0) for p in plans]))
     out["ipopt_iterations_median"] = float(np.median([p.get("ipopt_iterations", 0) for p in plans]))
     return out
@@ -233,26 +267,55 @@ def run_profile(plans: int = 5, seed: int = 0, cases: tuple[str, ...] = CASES) -
         s0 = time.perf_counter()
         scene, demos = _load_case(name, seed)
         gen = make_optimise_generator(scene, n_starts=3)
-        policy = _with_failures(build_policy("poe", demos), make_optimise_generator(scene, n_starts=1).generate, 2,
-                                seed)
-        setup[name] = {"scene": scene, "gen": gen, "policy": policy, "setup_s": time.perf_counter() - s0}
-    first = {name: _one_plan(s["scene"], s["gen"], s["policy"], np.random.default_rng([seed, 10**6]))
-             for name, s in setup.items()}
+        policy = _with_failures(
+            build_policy("poe", demos), make_optimise_generator(scene, n_starts=1).generate, 2, seed
+        )
+        setup[name] = {
+            "scene": scene,
+            "gen": gen,
+            "policy": policy,
+            "setup_s": time.perf_counter() - s0,
+        }
+    first = {
+        name: _one_plan(s["scene"], s["gen"], s["policy"], np.random.default_rng([seed, 10**6]))
+        for name, s in setup.items()
+    }
     runs: dict[str, list[dict[str, Any]]] = {name: [] for name in cases}
     for i in range(plans):
         for name, s in setup.items():
-            runs[name].append(_one_plan(s["scene"], s["gen"], s["policy"], np.random.default_rng([seed, i])))
+            runs[name].append(
+                _one_plan(s["scene"], s["gen"], s["policy"], np.random.default_rng([seed, i]))
+            )
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    return {"cases": {name: {"median": _summary(runs[name]), "first_plan": first[name], "plans": runs[name],
-                             "setup_s": setup[name]["setup_s"], "n_starts": 3, "n_failures": 2}
-                      for name in cases},
-            "phases": list(PHASES), "plans": plans, "seed": seed, "load_average_1min": load,
-            "machine": {"python": platform.python_version(), "casadi": casadi.__version__, "cpus": os.cpu_count(),
-                        "platform": platform.platform()},
-            "total_s": time.perf_counter() - t0}
+    return {
+        "cases": {
+            name: {
+                "median": _summary(runs[name]),
+                "first_plan": first[name],
+                "plans": runs[name],
+                "setup_s": setup[name]["setup_s"],
+                "n_starts": 3,
+                "n_failures": 2,
+            }
+            for name in cases
+        },
+        "phases": list(PHASES),
+        "plans": plans,
+        "seed": seed,
+        "load_average_1min": load,
+        "machine": {
+            "python": platform.python_version(),
+            "casadi": casadi.__version__,
+            "cpus": os.cpu_count(),
+            "platform": platform.platform(),
+        },
+        "total_s": time.perf_counter() - t0,
+    }
 
 
-def expand_candidate(plans: int = 3, seed: int = 0, cases: tuple[str, ...] = ("planar_2d", "point3d")) -> dict[str, Any]:
+def expand_candidate(
+    plans: int = 3, seed: int = 0, cases: tuple[str, ...] = ("planar_2d", "point3d")
+) -> dict[str, Any]:
     """A numerics-changing candidate, measured and left alone: the point robots' NLP expanded to scalars.
 
     ``OptimiseConfig(expand=True)`` (the Franka's default) against the default (MX) for the
@@ -268,11 +331,17 @@ def expand_candidate(plans: int = 3, seed: int = 0, cases: tuple[str, ...] = ("p
     out: dict[str, Any] = {}
     for name in cases:
         scene, demos = _load_case(name, seed)
-        policy = _with_failures(build_policy("poe", demos), make_optimise_generator(scene, n_starts=1).generate, 2,
-                                seed)
-        routes = {"default": make_optimise_generator(scene, n_starts=3),
-                  "expand": make_optimise_generator(scene, OptimiseConfig(expand=True), n_starts=3)}
-        first = {k: _one_plan(scene, g, policy, np.random.default_rng([seed, 10**6])) for k, g in routes.items()}
+        policy = _with_failures(
+            build_policy("poe", demos), make_optimise_generator(scene, n_starts=1).generate, 2, seed
+        )
+        routes = {
+            "default": make_optimise_generator(scene, n_starts=3),
+            "expand": make_optimise_generator(scene, OptimiseConfig(expand=True), n_starts=3),
+        }
+        first = {
+            k: _one_plan(scene, g, policy, np.random.default_rng([seed, 10**6]))
+            for k, g in routes.items()
+        }
         runs: dict[str, list[dict[str, Any]]] = {k: [] for k in routes}
         paths: dict[str, list[Any]] = {k: [] for k in routes}
         for i in range(plans):
@@ -280,16 +349,26 @@ def expand_candidate(plans: int = 3, seed: int = 0, cases: tuple[str, ...] = ("p
                 runs[k].append(_one_plan(scene, g, policy, np.random.default_rng([seed, i])))
                 plan = g.generate(policy, np.random.default_rng([seed, i]))
                 paths[k].append(None if plan.trajectory is None else plan.trajectory.x)
-        diffs = [float(np.max(np.abs(a - b))) for a, b in zip(paths["default"], paths["expand"], strict=True)
-                 if a is not None and b is not None]
-        out[name] = {k: {"first_plan_nlp_s": first[k]["wall"].get("nlp", 0.0),
-                         "first_plan_total_s": first[k]["wall"]["total"],
-                         "ipopt_cpu_median_s": _median(runs[k], "cpu", "ipopt"),
-                         "plan_cpu_median_s": _median(runs[k], "cpu", "plan"),
-                         "plan_wall_median_s": _median(runs[k], "wall", "plan")} for k in routes}
+        diffs = [
+            float(np.max(np.abs(a - b)))
+            for a, b in zip(paths["default"], paths["expand"], strict=True)
+            if a is not None and b is not None
+        ]
+        out[name] = {
+            k: {
+                "first_plan_nlp_s": first[k]["wall"].get("nlp", 0.0),
+                "first_plan_total_s": first[k]["wall"]["total"],
+                "ipopt_cpu_median_s": _median(runs[k], "cpu", "ipopt"),
+                "plan_cpu_median_s": _median(runs[k], "cpu", "plan"),
+                "plan_wall_median_s": _median(runs[k], "wall", "plan"),
+            }
+            for k in routes
+        }
         out[name]["max_path_difference"] = max(diffs) if diffs else float("nan")
-        out[name]["same_chosen_starts"] = [a.get("chosen_start") == b.get("chosen_start")
-                                           for a, b in zip(runs["default"], runs["expand"], strict=True)]
+        out[name]["same_chosen_starts"] = [
+            a.get("chosen_start") == b.get("chosen_start")
+            for a, b in zip(runs["default"], runs["expand"], strict=True)
+        ]
     return out
 
 
@@ -303,11 +382,19 @@ def table(results: dict[str, Any]) -> str:
             m = results["cases"][n]["median"][phase]
             row += f"{1e3 * m['wall_median']:>13.1f} / {1e3 * m['cpu_median']:<6.0f}"
         lines.append(row)
-    for key, label in (("ipopt_iterations_median", "IPOPT iterations (3 starts)"),
-                       ("ratios_calls_median", "reference ratios computed")):
-        lines.append(f"{label:28s}" + "".join(f"{results['cases'][n]['median'][key]:>22.0f}" for n in names))
-    lines.append(f"{'first plan total (ms)':28s}"
-                 + "".join(f"{1e3 * results['cases'][n]['first_plan']['wall']['total']:>22.0f}" for n in names))
+    for key, label in (
+        ("ipopt_iterations_median", "IPOPT iterations (3 starts)"),
+        ("ratios_calls_median", "reference ratios computed"),
+    ):
+        lines.append(
+            f"{label:28s}" + "".join(f"{results['cases'][n]['median'][key]:>22.0f}" for n in names)
+        )
+    lines.append(
+        f"{'first plan total (ms)':28s}"
+        + "".join(
+            f"{1e3 * results['cases'][n]['first_plan']['wall']['total']:>22.0f}" for n in names
+        )
+    )
     return "\n".join(lines)
 
 
@@ -319,7 +406,8 @@ def compare_table(before: dict[str, Any], after: dict[str, Any]) -> str:
     """
     names = [n for n in after["cases"] if n in before["cases"]]
     head = "| phase (median of the plans, ms CPU; wall in brackets) |" + "".join(
-        f" {n} before | after | ratio |" for n in names)
+        f" {n} before | after | ratio |" for n in names
+    )
     lines = [head, "|---|" + "---|---|---|" * len(names)]
 
     def cell(result: dict[str, Any], name: str, phase: str) -> tuple[str, float]:
@@ -339,15 +427,19 @@ def compare_table(before: dict[str, Any], after: dict[str, Any]) -> str:
         lines.append(row)
     row = "| IPOPT iterations (3 starts) |"
     for n in names:
-        row += (f" {before['cases'][n]['median']['ipopt_iterations_median']:.0f} |"
-                f" {after['cases'][n]['median']['ipopt_iterations_median']:.0f} | |")
+        row += (
+            f" {before['cases'][n]['median']['ipopt_iterations_median']:.0f} |"
+            f" {after['cases'][n]['median']['ipopt_iterations_median']:.0f} | |"
+        )
     lines.append(row)
     row = "| first plan after the failures (builds the NLP), total ms CPU (wall) |"
     for n in names:
         fb, fa = before["cases"][n]["first_plan"], after["cases"][n]["first_plan"]
-        row += (f" {1e3 * fb['cpu']['total']:.0f} ({1e3 * fb['wall']['total']:.0f}) |"
-                f" {1e3 * fa['cpu']['total']:.0f} ({1e3 * fa['wall']['total']:.0f}) |"
-                f" {fa['cpu']['total'] / fb['cpu']['total']:.2f} |")
+        row += (
+            f" {1e3 * fb['cpu']['total']:.0f} ({1e3 * fb['wall']['total']:.0f}) |"
+            f" {1e3 * fa['cpu']['total']:.0f} ({1e3 * fa['wall']['total']:.0f}) |"
+            f" {fa['cpu']['total'] / fb['cpu']['total']:.2f} |"
+        )
     lines.append(row)
     row = "| of which the NLP's build, ms CPU |"
     for n in names:
@@ -360,14 +452,24 @@ def compare_table(before: dict[str, Any], after: dict[str, Any]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default="docs/profile-plan.json", help="where to write the JSON results")
+    parser.add_argument(
+        "--out", default="docs/profile-plan.json", help="where to write the JSON results"
+    )
     parser.add_argument("--plans", type=int, default=5, help="plans per case after the first")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--cases", nargs="+", choices=CASES, default=list(CASES))
-    parser.add_argument("--candidates", action="store_true",
-                        help="also measure the point robots with expand=True (numerics-changing, not adopted)")
-    parser.add_argument("--compare", nargs=2, metavar=("BEFORE", "AFTER"), default=None,
-                        help="print the markdown table of two profiles' JSON files, before and after (runs nothing)")
+    parser.add_argument(
+        "--candidates",
+        action="store_true",
+        help="also measure the point robots with expand=True (numerics-changing, not adopted)",
+    )
+    parser.add_argument(
+        "--compare",
+        nargs=2,
+        metavar=("BEFORE", "AFTER"),
+        default=None,
+        help="print the markdown table of two profiles' JSON files, before and after (runs nothing)",
+    )
     args = parser.parse_args(argv)
     if args.compare:
         before, after = (json.loads(Path(p).read_text()) for p in args.compare)
@@ -378,19 +480,26 @@ def main(argv: list[str] | None = None) -> int:
     results = run_profile(args.plans, args.seed, tuple(args.cases))
     if args.candidates:
         t0 = time.perf_counter()
-        results["candidates"] = {"expand": expand_candidate(min(args.plans, 3), args.seed,
-                                                            tuple(c for c in args.cases if c != "franka"))}
+        results["candidates"] = {
+            "expand": expand_candidate(
+                min(args.plans, 3), args.seed, tuple(c for c in args.cases if c != "franka")
+            )
+        }
         results["total_s"] += time.perf_counter() - t0
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(results, indent=2) + "\n")
     print(table(results))
     for name, c in results.get("candidates", {}).get("expand", {}).items():
-        print(f"candidate expand=True, {name}: IPOPT CPU median {1e3 * c['default']['ipopt_cpu_median_s']:.0f} -> "
-              f"{1e3 * c['expand']['ipopt_cpu_median_s']:.0f} ms per plan, NLP build "
-              f"{1e3 * c['default']['first_plan_nlp_s']:.0f} -> {1e3 * c['expand']['first_plan_nlp_s']:.0f} ms, "
-              f"paths differ by up to {c['max_path_difference']:.2g}")
-    print(f"load average {results['load_average_1min']:.2f}; total {results['total_s']:.0f} s; results: {out}")
+        print(
+            f"candidate expand=True, {name}: IPOPT CPU median {1e3 * c['default']['ipopt_cpu_median_s']:.0f} -> "
+            f"{1e3 * c['expand']['ipopt_cpu_median_s']:.0f} ms per plan, NLP build "
+            f"{1e3 * c['default']['first_plan_nlp_s']:.0f} -> {1e3 * c['expand']['first_plan_nlp_s']:.0f} ms, "
+            f"paths differ by up to {c['max_path_difference']:.2g}"
+        )
+    print(
+        f"load average {results['load_average_1min']:.2f}; total {results['total_s']:.0f} s; results: {out}"
+    )
     return 0
 
 

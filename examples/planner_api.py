@@ -22,8 +22,10 @@ config = OptimiseConfig(smoothness=1e-3)  # the defaults, spelled out
 for cycle in range(6):
     plan = optimise_path(policy, scene, rng=cycle, config=config)  # seeded draw, then IPOPT
     outcome = check_plan(scene, plan)  # the collision check: the optimiser never sees the disk
-    print(f"cycle {cycle}: {outcome.status:<10} IPOPT {plan.status!r}, {plan.stats['iterations']} iterations, "
-          f"{1e3 * plan.stats['solve_s']:.0f} ms, cost {plan.stats['cost']:.3f}")
+    print(
+        f"cycle {cycle}: {outcome.status:<10} IPOPT {plan.status!r}, {plan.stats['iterations']} iterations, "
+        f"{1e3 * plan.stats['solve_s']:.0f} ms, cost {plan.stats['cost']:.3f}"
+    )
     if outcome.success:
         print("path:", np.round(plan.trajectory.x[::20], 2).tolist())
         break

@@ -64,7 +64,7 @@ def default_cache_dir() -> Path:
 
 def _resolve(uri: str, files: PandaFiles) -> Path:
     if uri.startswith(PACKAGE_PREFIX):
-        return files.share_dir / uri[len(PACKAGE_PREFIX):]
+        return files.share_dir / uri[len(PACKAGE_PREFIX) :]
     p = Path(uri)
     return p if p.is_absolute() else files.urdf.parent / p
 
@@ -79,7 +79,11 @@ def _cache_key(files: PandaFiles) -> str:
 
 def _write_obj(V: np.ndarray, F: np.ndarray, path: Path) -> None:
     mesh = trimesh.Trimesh(vertices=V, faces=F, process=False)
-    path.write_text(trimesh.exchange.obj.export_obj(mesh, include_normals=False, include_texture=False, digits=17))
+    path.write_text(
+        trimesh.exchange.obj.export_obj(
+            mesh, include_normals=False, include_texture=False, digits=17
+        )
+    )
 
 
 def _build(files: PandaFiles, out: Path) -> None:
@@ -121,16 +125,21 @@ def _build(files: PandaFiles, out: Path) -> None:
         ET.SubElement(act, "mechanicalReduction").text = "1"
     # the SRDF's disabled pairs as Drake collision filter groups
     for i, (a, b) in enumerate(srdf_disabled_pairs(files)):
-        group = ET.SubElement(robot, f"{{{DRAKE_NS}}}collision_filter_group", {"name": f"srdf_disabled_{i}"})
+        group = ET.SubElement(
+            robot, f"{{{DRAKE_NS}}}collision_filter_group", {"name": f"srdf_disabled_{i}"}
+        )
         ET.SubElement(group, f"{{{DRAKE_NS}}}member", {"link": a})
         ET.SubElement(group, f"{{{DRAKE_NS}}}member", {"link": b})
-        ET.SubElement(group, f"{{{DRAKE_NS}}}ignored_collision_filter_group", {"name": f"srdf_disabled_{i}"})
+        ET.SubElement(
+            group, f"{{{DRAKE_NS}}}ignored_collision_filter_group", {"name": f"srdf_disabled_{i}"}
+        )
     ET.indent(tree)
     tree.write(out / "urdf" / "panda.urdf", encoding="unicode", xml_declaration=True)
 
 
-def drake_ready_urdf(cache_dir: str | Path | None = None, force: bool = False,
-                     files: PandaFiles | None = None) -> Path:
+def drake_ready_urdf(
+    cache_dir: str | Path | None = None, force: bool = False, files: PandaFiles | None = None
+) -> Path:
     """Path of the Drake-ready Panda URDF, built on first use and cached.
 
     Parameters

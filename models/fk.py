@@ -118,7 +118,9 @@ def joint_specs(model: pin.Model) -> list[JointSpec]:
     for j in range(1, model.njoints):
         jm = model.joints[j]
         if jm.nq != 1 or jm.nv != 1:
-            raise NotImplementedError(f"joint {model.names[j]} has nq={jm.nq}: only 1-DoF joints are supported")
+            raise NotImplementedError(
+                f"joint {model.names[j]} has nq={jm.nq}: only 1-DoF joints are supported"
+            )
         q = pin.neutral(model)
         q[jm.idx_q] = theta
         pin.forwardKinematics(model, data, q)
@@ -133,7 +135,16 @@ def joint_specs(model: pin.Model) -> list[JointSpec]:
         # snap axis-aligned axes so that the symbolic FK is exact
         axis = np.where(np.abs(axis) < 1e-12, 0.0, axis)
         axis = np.where(np.abs(np.abs(axis) - 1.0) < 1e-12, np.sign(axis), axis)
-        specs.append(JointSpec(model.names[j], int(model.parents[j]), M.homogeneous.copy(), kind, axis, int(jm.idx_q)))
+        specs.append(
+            JointSpec(
+                model.names[j],
+                int(model.parents[j]),
+                M.homogeneous.copy(),
+                kind,
+                axis,
+                int(jm.idx_q),
+            )
+        )
     return specs
 
 
@@ -176,7 +187,9 @@ class JointChain:
         """
         Q = np.atleast_2d(np.asarray(Q, dtype=float))
         if Q.shape[1] != self.nq:
-            raise ConfigurationError(f"JointChain needs configurations of length {self.nq}, got {Q.shape}")
+            raise ConfigurationError(
+                f"JointChain needs configurations of length {self.nq}, got {Q.shape}"
+            )
         n = len(Q)
         X = np.empty((n, len(self.specs) + 1, 4, 4))
         X[:, 0] = np.eye(4)
@@ -187,7 +200,9 @@ class JointChain:
             if s.kind == "revolute":
                 sn, cs = np.sin(qj), np.cos(qj)
                 motion[:, :3, :3] = (
-                    np.eye(3) + sn[:, None, None] * self._K[j - 1] + (1.0 - cs)[:, None, None] * self._K2[j - 1]
+                    np.eye(3)
+                    + sn[:, None, None] * self._K[j - 1]
+                    + (1.0 - cs)[:, None, None] * self._K2[j - 1]
                 )
             else:
                 motion[:, :3, :3] = np.eye(3)
@@ -195,7 +210,9 @@ class JointChain:
             X[:, j] = X[:, s.parent] @ (s.placement @ motion)
         return X
 
-    def frame_poses(self, Q: NDArray[np.float64], frames: list[str] | tuple[str, ...]) -> NDArray[np.float64]:
+    def frame_poses(
+        self, Q: NDArray[np.float64], frames: list[str] | tuple[str, ...]
+    ) -> NDArray[np.float64]:
         """The pose in the world of each named model frame for each configuration.
 
         Parameters

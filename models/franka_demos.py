@@ -83,8 +83,15 @@ class DemoConfig:
     max_attempts: int = 30
 
     def __post_init__(self) -> None:
-        for name in ("via_sigma", "lift_sigma", "deviation", "noise_sigma", "end_sigma", "time_jitter",
-                     "min_clearance"):
+        for name in (
+            "via_sigma",
+            "lift_sigma",
+            "deviation",
+            "noise_sigma",
+            "end_sigma",
+            "time_jitter",
+            "min_clearance",
+        ):
             if getattr(self, name) < 0:
                 raise ValueError(f"DemoConfig.{name} must be non-negative")
         if not 0 <= self.warp < 1:
@@ -116,8 +123,9 @@ class FrankaDemos:
     time_s: float = 0.0
 
 
-def make_franka_world(scene: Scene, task: FrankaTask | None = None,
-                      config: WorldConfig | None = None, robot=None) -> FrankaWorld:
+def make_franka_world(
+    scene: Scene, task: FrankaTask | None = None, config: WorldConfig | None = None, robot=None
+) -> FrankaWorld:
     """The scene's collision world with the cube attached at the tool point."""
     task = task or franka_task(scene)
     cfg = config or WorldConfig(finger_opening=task.finger_opening)
@@ -126,8 +134,9 @@ def make_franka_world(scene: Scene, task: FrankaTask | None = None,
     return world
 
 
-def draw_cartesian_path(task: FrankaTask, behaviour: str, rng: np.random.Generator,
-                        config: DemoConfig | None = None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def draw_cartesian_path(
+    task: FrankaTask, behaviour: str, rng: np.random.Generator, config: DemoConfig | None = None
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """One human-like cube path: times (M,) in s and positions (M, 3) in m.
 
     Raises
@@ -138,10 +147,14 @@ def draw_cartesian_path(task: FrankaTask, behaviour: str, rng: np.random.Generat
     cfg = config or DemoConfig()
     if behaviour not in task.behaviours:
         raise KeyError(f"unknown behaviour {behaviour!r}; the task has {sorted(task.behaviours)}")
-    vias = task.behaviours[behaviour] + rng.normal(0.0, cfg.via_sigma, task.behaviours[behaviour].shape)
+    vias = task.behaviours[behaviour] + rng.normal(
+        0.0, cfg.via_sigma, task.behaviours[behaviour].shape
+    )
     lift = max(0.02, task.lift_height + rng.normal(0.0, cfg.lift_sigma))
     end = task.place.copy()
-    end[:2] += np.clip(rng.normal(0.0, cfg.end_sigma, 2), -task.goal_tolerance / 4, task.goal_tolerance / 4)
+    end[:2] += np.clip(
+        rng.normal(0.0, cfg.end_sigma, 2), -task.goal_tolerance / 4, task.goal_tolerance / 4
+    )
     up = np.array([0.0, 0.0, lift])
     knots = np.vstack([task.pick, task.pick + up, vias, end + up, end])
     # parameter: cumulative chord length, normalised
@@ -212,7 +225,9 @@ def generate_franka_demo_paths(
     ik_cfg = ik_config or IKConfig()
     start = solve_ik(model, task.pick, task.R_WT, config=ik_cfg, finger_opening=task.finger_opening)
     if not start.success:
-        raise RuntimeError(f"the pick pose {task.pick.tolist()} is not reachable with the grasp orientation")
+        raise RuntimeError(
+            f"the pick pose {task.pick.tolist()} is not reachable with the grasp orientation"
+        )
     trajs, qs, ts, checks = [], [], [], []
     attempts: dict[str, int] = {}
     for b in names:
@@ -221,8 +236,14 @@ def generate_franka_demo_paths(
             for _attempt in range(cfg.max_attempts):
                 attempts[b] += 1
                 t, x = draw_cartesian_path(task, b, rng, cfg)
-                ik = solve_ik_path(model, x, task.R_WT, q_start=start.q, config=ik_cfg,
-                                   finger_opening=task.finger_opening)
+                ik = solve_ik_path(
+                    model,
+                    x,
+                    task.R_WT,
+                    q_start=start.q,
+                    config=ik_cfg,
+                    finger_opening=task.finger_opening,
+                )
                 if not ik.success:
                     continue
                 check = world.check_path(ik.q_path, t)
@@ -238,11 +259,14 @@ def generate_franka_demo_paths(
                     f"could not draw a collision-free, reachable '{b}' demonstration in {cfg.max_attempts} attempts"
                 )
     demos = DemoSet(tuple(trajs), source=f"franka demos ({scene.name})")
-    return FrankaDemos(demos, tuple(qs), tuple(ts), tuple(checks), attempts, time.perf_counter() - t0)
+    return FrankaDemos(
+        demos, tuple(qs), tuple(ts), tuple(checks), attempts, time.perf_counter() - t0
+    )
 
 
-def generate_franka_demos(scene: Scene, n_per_behaviour: int, rng: np.random.Generator,
-                          config: DemoConfig | None = None) -> DemoSet:
+def generate_franka_demos(
+    scene: Scene, n_per_behaviour: int, rng: np.random.Generator, config: DemoConfig | None = None
+) -> DemoSet:
     """The learner's view of :func:`generate_franka_demo_paths`: a ``DemoSet`` (d = 3).
 
     Its labels are ``'left'``, ``'right'`` and ``'over'``.

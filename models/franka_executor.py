@@ -65,7 +65,9 @@ class FrankaCheckExecutor:
     def __post_init__(self) -> None:
         self.task = franka_task(self.scene)
         if self.world is None:
-            cfg = self.config or WorldConfig(finger_opening=self.task.finger_opening, stop_at_first_contact=True)
+            cfg = self.config or WorldConfig(
+                finger_opening=self.task.finger_opening, stop_at_first_contact=True
+            )
             self.world = make_franka_world(self.scene, self.task, cfg)
         self.planner = JointPlanner(self.task, self.world.model)
 
@@ -79,21 +81,28 @@ class FrankaCheckExecutor:
             return Outcome("execution_failed", {"reason": "the plan has no joint path"})
         path = self.planner.joint_path(plan)
         if path.failure is not None:
-            return Outcome("execution_failed", path.failure,
-                           details={} if path.ik_status is None else {"ik_status": path.ik_status})
+            return Outcome(
+                "execution_failed",
+                path.failure,
+                details={} if path.ik_status is None else {"ik_status": path.ik_status},
+            )
         q, times = path.q, path.times
         try:
             result = world.check_path(np.asarray(q, dtype=float), times)
         except ValueError as exc:
             return Outcome("execution_failed", {"reason": str(exc)})
         details = {
-            "check_status": result.status, "n_configurations": result.n_configurations,
-            "n_exact": result.n_exact, "check_time_s": result.time_s,
+            "check_status": result.status,
+            "n_configurations": result.n_configurations,
+            "n_exact": result.n_exact,
+            "check_time_s": result.time_s,
         }
         if result.status in ("joint_limit", "check_error"):
             return Outcome("execution_failed", {"reason": result.message}, details=details)
         if result.first_contact is not None:
-            return Outcome("collision", result.first_contact.as_where(), result.min_distance, details)
+            return Outcome(
+                "collision", result.first_contact.as_where(), result.min_distance, details
+            )
         p_end = world.tool_positions(np.asarray(q, dtype=float)[-1:])[0]
         miss = float(np.linalg.norm(p_end - self.task.place))
         details["final_position"] = p_end.tolist()

@@ -50,8 +50,19 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["PandaLimits", "PANDA_LIMITS", "LimitViolation", "reference_spline", "sample_reference",
-           "validate_timed_path", "time_joint_path", "TimingResult", "CONTROL_PERIOD", "QUANTITIES", "MAX_DURATION"]
+__all__ = [
+    "PandaLimits",
+    "PANDA_LIMITS",
+    "LimitViolation",
+    "reference_spline",
+    "sample_reference",
+    "validate_timed_path",
+    "time_joint_path",
+    "TimingResult",
+    "CONTROL_PERIOD",
+    "QUANTITIES",
+    "MAX_DURATION",
+]
 
 #: The FCI's control period (s): 1 kHz.
 CONTROL_PERIOD = 1e-3
@@ -65,8 +76,15 @@ DEFAULT_FINGER_OPENING = 0.04
 MAX_DURATION = 120.0
 #: What :func:`validate_timed_path` checks, in the order it reports ties.
 QUANTITIES = ("duration", "position", "velocity", "acceleration", "jerk", "torque", "torque_rate")
-_UNITS = {"duration": "s", "position": "rad", "velocity": "rad/s", "acceleration": "rad/s^2", "jerk": "rad/s^3",
-          "torque": "N m", "torque_rate": "N m/s"}
+_UNITS = {
+    "duration": "s",
+    "position": "rad",
+    "velocity": "rad/s",
+    "acceleration": "rad/s^2",
+    "jerk": "rad/s^3",
+    "torque": "N m",
+    "torque_rate": "N m/s",
+}
 
 
 @dataclass(frozen=True)
@@ -111,8 +129,16 @@ class PandaLimits:
         """These limits with velocity, acceleration and jerk times ``fraction`` (a margin)."""
         if not 0 < fraction <= 1:
             raise ValueError("fraction must be in (0, 1]")
-        return PandaLimits(self.lower, self.upper, fraction * self.velocity, fraction * self.acceleration,
-                           fraction * self.jerk, self.torque, self.torque_rate, self.names)
+        return PandaLimits(
+            self.lower,
+            self.upper,
+            fraction * self.velocity,
+            fraction * self.acceleration,
+            fraction * self.jerk,
+            self.torque,
+            self.torque_rate,
+            self.names,
+        )
 
 
 PANDA_LIMITS = PandaLimits(
@@ -147,13 +173,23 @@ class LimitViolation:
 
     def describe(self) -> str:
         """One line: which joint broke which limit, when, by how much."""
-        return (f"{self.joint} {self.quantity} {self.value:.4g} {self.unit} beyond its limit {self.limit:.4g} "
-                f"{self.unit} at t = {self.t:.3f} s")
+        return (
+            f"{self.joint} {self.quantity} {self.value:.4g} {self.unit} beyond its limit {self.limit:.4g} "
+            f"{self.unit} at t = {self.t:.3f} s"
+        )
 
     def as_where(self) -> dict[str, Any]:
         """``Outcome.where`` of a refused plan: ``kind = "plan_limits"`` and the fields."""
-        return {"kind": "plan_limits", "reason": self.describe(), "joint": self.joint, "quantity": self.quantity,
-                "t": self.t, "value": self.value, "limit": self.limit, "unit": self.unit}
+        return {
+            "kind": "plan_limits",
+            "reason": self.describe(),
+            "joint": self.joint,
+            "quantity": self.quantity,
+            "t": self.t,
+            "value": self.value,
+            "limit": self.limit,
+            "unit": self.unit,
+        }
 
 
 def reference_spline(times: NDArray[np.float64], q: NDArray[np.float64]) -> Any:
@@ -167,8 +203,12 @@ def reference_spline(times: NDArray[np.float64], q: NDArray[np.float64]) -> Any:
     return CubicSpline(times - times[0], np.asarray(q, dtype=float), axis=0, bc_type="clamped")
 
 
-def sample_reference(times: NDArray[np.float64], q: NDArray[np.float64], period: float = CONTROL_PERIOD,
-                     rest_ticks: int = 3) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def sample_reference(
+    times: NDArray[np.float64],
+    q: NDArray[np.float64],
+    period: float = CONTROL_PERIOD,
+    rest_ticks: int = 3,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The reference at every tick, with ``rest_ticks`` ticks at rest before and after.
 
     Parameters
@@ -191,7 +231,11 @@ def sample_reference(times: NDArray[np.float64], q: NDArray[np.float64], period:
     Q = reference_spline(times, q)(t_path)
     before = np.repeat(Q[:1], rest_ticks, axis=0)
     after = np.repeat(Q[-1:], rest_ticks, axis=0)
-    t = np.r_[-period * np.arange(rest_ticks, 0, -1), np.arange(n) * period, (n - 1 + np.arange(1, rest_ticks + 1)) * period]
+    t = np.r_[
+        -period * np.arange(rest_ticks, 0, -1),
+        np.arange(n) * period,
+        (n - 1 + np.arange(1, rest_ticks + 1)) * period,
+    ]
     return t, np.vstack([before, Q, after])
 
 
@@ -202,7 +246,9 @@ def _panda_model() -> Any:
     return load_panda()[0]
 
 
-def _torques(Q: NDArray, V: NDArray, A: NDArray, model: Any, finger: float) -> tuple[NDArray, NDArray]:
+def _torques(
+    Q: NDArray, V: NDArray, A: NDArray, model: Any, finger: float
+) -> tuple[NDArray, NDArray]:
     """Inverse-dynamics torque (with gravity) and gravity (m, 7) of the arm along (Q, V, A) (m, 7)."""
     import pinocchio as pin
 
@@ -227,8 +273,15 @@ def _torques(Q: NDArray, V: NDArray, A: NDArray, model: Any, finger: float) -> t
 _last_ratios: tuple[tuple, Any, tuple[NDArray, dict[str, tuple[NDArray, NDArray]]]] | None = None
 
 
-def _ratios(times: NDArray, q: NDArray, limits: PandaLimits, period: float, model: Any,
-            finger: float, torques: bool) -> tuple[NDArray, dict[str, tuple[NDArray, NDArray]]]:
+def _ratios(
+    times: NDArray,
+    q: NDArray,
+    limits: PandaLimits,
+    period: float,
+    model: Any,
+    finger: float,
+    torques: bool,
+) -> tuple[NDArray, dict[str, tuple[NDArray, NDArray]]]:
     """Per quantity: (tick times (m,), |value| (m, 7)) and the bound they are checked against.
 
     The last result is kept (read-only) for the same path, times and settings: the timing
@@ -237,7 +290,15 @@ def _ratios(times: NDArray, q: NDArray, limits: PandaLimits, period: float, mode
     """
     global _last_ratios
     times, q = np.asarray(times, dtype=float), np.asarray(q, dtype=float)
-    key = (times.shape, q.shape, times.tobytes(), q.tobytes(), float(period), float(finger), bool(torques))
+    key = (
+        times.shape,
+        q.shape,
+        times.tobytes(),
+        q.tobytes(),
+        float(period),
+        float(finger),
+        bool(torques),
+    )
     last = _last_ratios
     if last is not None and last[0] == key and last[1] is model:
         return last[2]
@@ -250,8 +311,9 @@ def _ratios(times: NDArray, q: NDArray, limits: PandaLimits, period: float, mode
     return result
 
 
-def _compute_ratios(times: NDArray, q: NDArray, period: float, model: Any, finger: float,
-                    torques: bool) -> tuple[NDArray, dict[str, tuple[NDArray, NDArray]]]:
+def _compute_ratios(
+    times: NDArray, q: NDArray, period: float, model: Any, finger: float, torques: bool
+) -> tuple[NDArray, dict[str, tuple[NDArray, NDArray]]]:
     """:func:`_ratios` without the memo of the last one."""
     t, Q = sample_reference(times, q, period)
     V = np.diff(Q, axis=0) / period
@@ -273,9 +335,16 @@ def _compute_ratios(times: NDArray, q: NDArray, period: float, model: Any, finge
     return t, out
 
 
-def validate_timed_path(q: NDArray[np.float64], times: NDArray[np.float64], limits: PandaLimits = PANDA_LIMITS,
-                        period: float = CONTROL_PERIOD, model: Any = None, finger_opening: float = DEFAULT_FINGER_OPENING,
-                        torques: bool = True, tolerance: float = 1e-9) -> LimitViolation | None:
+def validate_timed_path(
+    q: NDArray[np.float64],
+    times: NDArray[np.float64],
+    limits: PandaLimits = PANDA_LIMITS,
+    period: float = CONTROL_PERIOD,
+    model: Any = None,
+    finger_opening: float = DEFAULT_FINGER_OPENING,
+    torques: bool = True,
+    tolerance: float = 1e-9,
+) -> LimitViolation | None:
     """The first violation of ``limits`` by the reference of ``q`` at ``times``, else ``None``.
 
     Parameters
@@ -311,18 +380,24 @@ def validate_timed_path(q: NDArray[np.float64], times: NDArray[np.float64], limi
     q = np.asarray(q, dtype=float)
     times = np.asarray(times, dtype=float)
     if q.ndim != 2 or q.shape[1] not in (7, 9) or times.shape != (len(q),) or len(q) < 2:
-        raise ValueError(f"a timed path is q (n, 7) and times (n,), n >= 2; got {q.shape} and {times.shape}")
+        raise ValueError(
+            f"a timed path is q (n, 7) and times (n,), n >= 2; got {q.shape} and {times.shape}"
+        )
     if not (np.all(np.isfinite(q)) and np.all(np.isfinite(times))):
         raise ValueError("the timed path holds NaN or infinity")
     if np.any(np.diff(times) <= 0):
         raise ValueError("the times of a timed path must increase strictly")
     if times[-1] - times[0] > MAX_DURATION:
-        return LimitViolation("path", "duration", float(times[-1]), float(times[-1] - times[0]), MAX_DURATION)
+        return LimitViolation(
+            "path", "duration", float(times[-1]), float(times[-1] - times[0]), MAX_DURATION
+        )
     q = q[:, :7]
     if torques and model is None:
         model = _panda_model()
     _, parts = _ratios(times, q, limits, period, model, finger_opening, torques)
-    best: tuple[float, int, float, int, float, float] | None = None  # (t, quantity index, -ratio, joint, value, bound)
+    best: tuple[float, int, float, int, float, float] | None = (
+        None  # (t, quantity index, -ratio, joint, value, bound)
+    )
     for qi, name in enumerate(QUANTITIES):
         if name not in parts:
             continue
@@ -352,15 +427,21 @@ def validate_timed_path(q: NDArray[np.float64], times: NDArray[np.float64], limi
     return LimitViolation(limits.names[j], QUANTITIES[qi], t, value, bound)
 
 
-def _worst_stretch(q: NDArray, times: NDArray, limits: PandaLimits, period: float, model: Any,
-                   finger: float) -> float:
+def _worst_stretch(
+    q: NDArray, times: NDArray, limits: PandaLimits, period: float, model: Any, finger: float
+) -> float:
     """The uniform stretch ``max(v, a^(1/2), j^(1/3), dtau^(1/3), tau^(1/2))`` of the worst ratios (1 if none over)."""
     _, parts = _ratios(times, q, limits, period, model, finger, True)
     k = 1.0
-    for name, power in (("velocity", 1.0), ("acceleration", 0.5), ("jerk", 1 / 3), ("torque", 0.5),
-                        ("torque_rate", 1 / 3)):
+    for name, power in (
+        ("velocity", 1.0),
+        ("acceleration", 0.5),
+        ("jerk", 1 / 3),
+        ("torque", 0.5),
+        ("torque_rate", 1 / 3),
+    ):
         r = float(np.max(np.abs(parts[name][1]) / limits.limit(name)))
-        k = max(k, r ** power)
+        k = max(k, r**power)
     return k
 
 
@@ -409,8 +490,9 @@ def _toppra_times(q: NDArray, limits: PandaLimits, fraction: float, finger: floa
     n = len(q)
     s = np.linspace(0.0, 1.0, n)
     Q9 = np.hstack([q, np.full((n, plant.num_positions() - 7), finger)])
-    path = PiecewisePolynomial.CubicWithContinuousSecondDerivatives(s, Q9.T, np.zeros(Q9.shape[1]),
-                                                                    np.zeros(Q9.shape[1]))
+    path = PiecewisePolynomial.CubicWithContinuousSecondDerivatives(
+        s, Q9.T, np.zeros(Q9.shape[1]), np.zeros(Q9.shape[1])
+    )
     opts = CalcGridPointsOptions()
     opts.min_points = max(2 * n, 100)
     grid = Toppra.CalcGridPoints(path, opts)
@@ -427,13 +509,17 @@ def _toppra_times(q: NDArray, limits: PandaLimits, fraction: float, finger: floa
     if not (np.all(np.isfinite(breaks)) and np.all(np.diff(breaks) > 0)):
         # seen on an optimised path: evaluating such a trajectory fails a Drake assertion,
         # which pydrake raises as SystemExit
-        raise _ToppraFailed(f"a parameterisation with {'non-finite' if not np.all(np.isfinite(breaks)) else 'unordered'} "
-                            "segment times")
+        raise _ToppraFailed(
+            f"a parameterisation with {'non-finite' if not np.all(np.isfinite(breaks)) else 'unordered'} "
+            "segment times"
+        )
     if breaks[-1] - breaks[0] > MAX_DURATION:
         # seen twice on optimised Franka paths (60 s, then 396 326 s for the same path to
         # 1e-10 of its cost): the validator would refuse it, where the velocity timing and
         # its stretches give a path within the limits
-        raise _ToppraFailed(f"a parameterisation {breaks[-1] - breaks[0]:.4g} s long, beyond {MAX_DURATION:g} s")
+        raise _ToppraFailed(
+            f"a parameterisation {breaks[-1] - breaks[0]:.4g} s long, beyond {MAX_DURATION:g} s"
+        )
     t_dense = np.linspace(breaks[0], breaks[-1], 20 * n)
     s_dense = np.array([st.value(t)[0, 0] for t in t_dense])
     s_dense = np.maximum.accumulate(np.clip(s_dense, 0.0, 1.0))
@@ -459,9 +545,16 @@ def _drake_arm_plant() -> Any:
     return plant
 
 
-def time_joint_path(q: NDArray[np.float64], limits: PandaLimits = PANDA_LIMITS, fraction: float = 0.8,
-                    min_duration: float = 0.0, period: float = CONTROL_PERIOD, model: Any = None,
-                    finger_opening: float = DEFAULT_FINGER_OPENING, max_stretches: int = 20) -> TimingResult:
+def time_joint_path(
+    q: NDArray[np.float64],
+    limits: PandaLimits = PANDA_LIMITS,
+    fraction: float = 0.8,
+    min_duration: float = 0.0,
+    period: float = CONTROL_PERIOD,
+    model: Any = None,
+    finger_opening: float = DEFAULT_FINGER_OPENING,
+    max_stretches: int = 20,
+) -> TimingResult:
     """Time the joint path ``q`` (n, 7) within ``limits`` (see the module docstring).
 
     Parameters
@@ -487,25 +580,39 @@ def time_joint_path(q: NDArray[np.float64], limits: PandaLimits = PANDA_LIMITS, 
     """
     q = np.asarray(q, dtype=float)[:, :7]
     if q.ndim != 2 or len(q) < 2 or not np.all(np.isfinite(q)):
-        raise ValueError(f"time_joint_path needs a finite joint path (n >= 2, 7), got shape {q.shape}")
+        raise ValueError(
+            f"time_joint_path needs a finite joint path (n >= 2, 7), got shape {q.shape}"
+        )
     if not 0 < fraction <= 1:
         raise ValueError("fraction must be in (0, 1]")
     model = model if model is not None else _panda_model()
     if np.allclose(q, q[0], atol=1e-12, rtol=0):  # standing still: any duration will do
         times = np.linspace(0.0, max(min_duration, period * (len(q) - 1)), len(q))
-        return TimingResult(times, float(times[-1]), 0.0, 0,
-                            validate_timed_path(q, times, limits, period, model, finger_opening))
+        return TimingResult(
+            times,
+            float(times[-1]),
+            0.0,
+            0,
+            validate_timed_path(q, times, limits, period, model, finger_opening),
+        )
     info: dict[str, Any] = {}
     try:
         times = _toppra_times(q, limits, fraction, finger_opening)
     except _ToppraFailed as exc:
-        times, info["toppra"] = _velocity_times(q, limits, fraction), f"failed ({exc}); timed by the velocity limits"
+        times, info["toppra"] = (
+            _velocity_times(q, limits, fraction),
+            f"failed ({exc}); timed by the velocity limits",
+        )
     toppra_s = float(times[-1])
     if toppra_s < min_duration:
         times = times * (min_duration / toppra_s)
     stretches = 0
     violation = validate_timed_path(q, times, limits, period, model, finger_opening)
-    while violation is not None and violation.quantity not in ("position", "duration") and stretches < max_stretches:
+    while (
+        violation is not None
+        and violation.quantity not in ("position", "duration")
+        and stretches < max_stretches
+    ):
         k = max(1.02, _worst_stretch(q, times, limits, period, model, finger_opening) * 1.01)
         times = times * k
         stretches += 1

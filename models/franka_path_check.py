@@ -74,9 +74,15 @@ class Contact:
     def as_where(self) -> dict[str, Any]:
         """The ``Outcome.where`` dictionary: obstacle, body, sample, t, point (+ extras)."""
         return {
-            "obstacle": self.other, "body": self.body, "sample": self.sample, "t": self.t,
-            "point": self.point.tolist(), "kind": self.kind, "fraction": self.fraction,
-            "distance": self.distance, "witness": self.witness.tolist(),
+            "obstacle": self.other,
+            "body": self.body,
+            "sample": self.sample,
+            "t": self.t,
+            "point": self.point.tolist(),
+            "kind": self.kind,
+            "fraction": self.fraction,
+            "distance": self.distance,
+            "witness": self.witness.tolist(),
         }
 
 
@@ -187,7 +193,9 @@ class _ExactDistances:
         return self.world._exact(X, pair)
 
 
-def _validated_path(world: FrankaWorld, q_path: NDArray, times: NDArray | None) -> tuple[NDArray, NDArray]:
+def _validated_path(
+    world: FrankaWorld, q_path: NDArray, times: NDArray | None
+) -> tuple[NDArray, NDArray]:
     """The path as full configurations (n, nq) and its times (n,); ``ValueError`` if malformed."""
     Q = np.asarray(q_path, dtype=float)
     nq = world.model.nq
@@ -239,16 +247,29 @@ def _subsample(Q: NDArray, R: NDArray, max_displacement: float) -> tuple[NDArray
     return s_param, Qs, D_sub
 
 
-def _pair_groups(world: FrankaWorld, lb_obs: NDArray, lb_self: NDArray, D_sub: NDArray) -> list[_PairGroup]:
+def _pair_groups(
+    world: FrankaWorld, lb_obs: NDArray, lb_self: NDArray, D_sub: NDArray
+) -> list[_PairGroup]:
     """The obstacle pairs, then the self pairs (each only if there are any)."""
     groups = []
-    for kind, lb, D, A, B in (("o", lb_obs, D_sub[:, world._obs_a], world._obs_a, world._obs_o),
-                              ("s", lb_self, D_sub[:, world._self_a] + D_sub[:, world._self_b],
-                               world._self_a, world._self_b)):
+    for kind, lb, D, A, B in (
+        ("o", lb_obs, D_sub[:, world._obs_a], world._obs_a, world._obs_o),
+        (
+            "s",
+            lb_self,
+            D_sub[:, world._self_a] + D_sub[:, world._self_b],
+            world._self_a,
+            world._self_b,
+        ),
+    ):
         if lb.shape[1] == 0:
             continue
         shift = world._obs_shift if kind == "o" else np.zeros(lb.shape[1])
-        cumD = np.vstack([np.zeros((1, lb.shape[1])), np.cumsum(D, axis=0)]) if len(D) else np.zeros((1, lb.shape[1]))
+        cumD = (
+            np.vstack([np.zeros((1, lb.shape[1])), np.cumsum(D, axis=0)])
+            if len(D)
+            else np.zeros((1, lb.shape[1]))
+        )
         groups.append(_PairGroup(kind, lb, D, cumD, A, B, shift))
     return groups
 
@@ -267,8 +288,18 @@ def _uncertified(groups: list[_PairGroup]) -> list[tuple[int, int, int]]:
     return items
 
 
-def _refine(exact: _ExactDistances, Q: NDArray, s0: float, s1: float, c0: float, c1: float, D: float,
-            pair: Pair, shift: float, resolution: float) -> tuple[float, float, NDArray] | None:
+def _refine(
+    exact: _ExactDistances,
+    Q: NDArray,
+    s0: float,
+    s1: float,
+    c0: float,
+    c1: float,
+    D: float,
+    pair: Pair,
+    shift: float,
+    resolution: float,
+) -> tuple[float, float, NDArray] | None:
     """Bisect a sub-segment whose ends are free but not certified.
 
     Returns the earliest contact ``(s, distance, witness)``, or None.
@@ -318,12 +349,21 @@ class _NarrowPhase:
     With ``stop`` nothing beyond the first configuration in contact is looked at.
     """
 
-    def __init__(self, exact: _ExactDistances, Q: NDArray, s_param: NDArray, groups: list[_PairGroup],
-                 stop: bool, resolution: float) -> None:
+    def __init__(
+        self,
+        exact: _ExactDistances,
+        Q: NDArray,
+        s_param: NDArray,
+        groups: list[_PairGroup],
+        stop: bool,
+        resolution: float,
+    ) -> None:
         self.exact, self.Q, self.s_param, self.groups = exact, Q, s_param, groups
         self.stop, self.resolution = stop, resolution
         self.hits: list[_Hit] = []
-        self.last: dict[tuple[int, int], tuple[int, float]] = {}  # (group, pair) -> (config, d + shift)
+        self.last: dict[
+            tuple[int, int], tuple[int, float]
+        ] = {}  # (group, pair) -> (config, d + shift)
         self.c_stop = len(s_param)
 
     def distance(self, c: int, k: int, p: int) -> float:
@@ -377,16 +417,27 @@ class _NarrowPhase:
             if b0 + b1 > g.D[c, p] or b0 < 0 or b1 < 0:
                 continue
             pair, shift = g.pair(p), float(g.shift[p])
-            found = _refine(self.exact, self.Q, self.s_param[c], self.s_param[c + 1], b0, b1, float(g.D[c, p]),
-                            pair, shift, self.resolution)
+            found = _refine(
+                self.exact,
+                self.Q,
+                self.s_param[c],
+                self.s_param[c + 1],
+                b0,
+                b1,
+                float(g.D[c, p]),
+                pair,
+                shift,
+                self.resolution,
+            )
             if found is not None:
                 self.hits.append(_Hit(found[0], pair, shift, -1, found[1], found[2]))
                 if self.stop:
                     self.c_stop = min(self.c_stop, c + 1)
 
 
-def _closest_approach(world: FrankaWorld, lb_obs: NDArray, s_param: NDArray, c_stop: int,
-                      exact: _ExactDistances) -> _Hit | None:
+def _closest_approach(
+    world: FrankaWorld, lb_obs: NDArray, s_param: NDArray, c_stop: int, exact: _ExactDistances
+) -> _Hit | None:
     """The smallest exact obstacle distance over configurations ``0 .. c_stop``.
 
     Resting pairs are excluded. Found by branch and bound on the sphere bounds; None
@@ -417,8 +468,10 @@ def _first_contact(exact: _ExactDistances, Q: NDArray, s_param: NDArray, hits: l
     somewhere after the configuration before it (free, or it would have been seen).
     """
     s_first = min(h.s for h in hits)
-    refined = [_entry(exact, Q, float(s_param[h.config - 1]), h) if h.s == s_first and h.config > 0 else h
-               for h in hits]
+    refined = [
+        _entry(exact, Q, float(s_param[h.config - 1]), h) if h.s == s_first and h.config > 0 else h
+        for h in hits
+    ]
     return min(refined, key=lambda h: (h.s, h.distance))
 
 
@@ -429,15 +482,25 @@ def _contact(world: FrankaWorld, Q: NDArray, T: NDArray, hit: _Hit) -> Contact:
     t = float(T[k] + u * (T[k1] - T[k]))
     X = world.chain.frame_poses(q[None], ["tool"])[0, 0]
     other = world.obstacles[j].name if kind == "o" else world.bodies[j].name
-    return Contact(world.bodies[i].name, other, "obstacle" if kind == "o" else "self", k, float(u), t,
-                   float(hit.distance), X[:3, 3].copy(), hit.witness)
+    return Contact(
+        world.bodies[i].name,
+        other,
+        "obstacle" if kind == "o" else "self",
+        k,
+        float(u),
+        t,
+        float(hit.distance),
+        X[:3, 3].copy(),
+        hit.witness,
+    )
 
 
 # --------------------------------------------------------------------------- the check
 
 
-def check_path(world: FrankaWorld, q_path: NDArray[np.float64], times: NDArray[np.float64] | None = None
-               ) -> PathCheckResult:
+def check_path(
+    world: FrankaWorld, q_path: NDArray[np.float64], times: NDArray[np.float64] | None = None
+) -> PathCheckResult:
     """Check the joint path ``q_path`` in ``world``, linearly interpolated.
 
     Parameters
@@ -466,8 +529,15 @@ def check_path(world: FrankaWorld, q_path: NDArray[np.float64], times: NDArray[n
     Q, T = _validated_path(world, q_path, times)
     limit = _joint_limit_violation(world, Q)
     if limit:
-        return PathCheckResult(False, "joint_limit", None, math.nan, None, message=limit,
-                               time_s=time.perf_counter() - t_start)
+        return PathCheckResult(
+            False,
+            "joint_limit",
+            None,
+            math.nan,
+            None,
+            message=limit,
+            time_s=time.perf_counter() - t_start,
+        )
     s_param, Qs, D_sub = _subsample(Q, world._R, cfg.max_displacement)
     t_fk = time.perf_counter()
     X = world.chain.joint_poses(Qs)
@@ -475,29 +545,53 @@ def check_path(world: FrankaWorld, q_path: NDArray[np.float64], times: NDArray[n
     t_lb = time.perf_counter()
     exact = _ExactDistances(world, X)
     try:
-        narrow = _NarrowPhase(exact, Q, s_param, _pair_groups(world, lb_obs, lb_self, D_sub),
-                              cfg.stop_at_first_contact, cfg.resolution)
+        narrow = _NarrowPhase(
+            exact,
+            Q,
+            s_param,
+            _pair_groups(world, lb_obs, lb_self, D_sub),
+            cfg.stop_at_first_contact,
+            cfg.resolution,
+        )
         narrow.run(_uncertified(narrow.groups))
         t_narrow = time.perf_counter()
         closest = _closest_approach(world, lb_obs, s_param, narrow.c_stop, exact)
         t_min = time.perf_counter()
         first = _first_contact(exact, Q, s_param, narrow.hits) if narrow.hits else None
     except FCLError as exc:
-        return PathCheckResult(False, "check_error", None, math.nan, None, n_configurations=len(Qs),
-                               n_exact=exact.n_exact, time_s=time.perf_counter() - t_start,
-                               message=f"the path check failed: {exc}")
-    timings = {"broad_phase": t_lb - t_fk, "narrow_phase": t_narrow - t_lb, "min_distance": t_min - t_narrow}
+        return PathCheckResult(
+            False,
+            "check_error",
+            None,
+            math.nan,
+            None,
+            n_configurations=len(Qs),
+            n_exact=exact.n_exact,
+            time_s=time.perf_counter() - t_start,
+            message=f"the path check failed: {exc}",
+        )
+    timings = {
+        "broad_phase": t_lb - t_fk,
+        "narrow_phase": t_narrow - t_lb,
+        "min_distance": t_min - t_narrow,
+    }
     closest_contact = _contact(world, Q, T, closest) if closest is not None else None
     first_contact = _contact(world, Q, T, first) if first is not None else None
     status = "collision_free"
     if first is not None:
         status = "collision" if first.pair[0] == "o" else "self_collision"
     return PathCheckResult(
-        success=first_contact is None, status=status, first_contact=first_contact,
+        success=first_contact is None,
+        status=status,
+        first_contact=first_contact,
         min_distance=closest.distance if closest is not None else math.inf,
-        closest=closest_contact, n_configurations=len(Qs), n_exact=exact.n_exact,
-        time_s=time.perf_counter() - t_start, timings=timings,
-        message="" if first_contact is None else
-        f"{first_contact.body} touches {first_contact.other} at sample {first_contact.sample} "
+        closest=closest_contact,
+        n_configurations=len(Qs),
+        n_exact=exact.n_exact,
+        time_s=time.perf_counter() - t_start,
+        timings=timings,
+        message=""
+        if first_contact is None
+        else f"{first_contact.body} touches {first_contact.other} at sample {first_contact.sample} "
         f"(t = {first_contact.t:.4g})",
     )

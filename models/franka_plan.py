@@ -64,7 +64,9 @@ class JointPlanner:
 
     def __init__(self, task: FrankaTask, model: pin.Model) -> None:
         self.task, self.model = task, model
-        self.pick: IKResult = solve_ik(model, task.pick, task.R_WT, finger_opening=task.finger_opening)
+        self.pick: IKResult = solve_ik(
+            model, task.pick, task.R_WT, finger_opening=task.finger_opening
+        )
 
     @property
     def q_pick(self) -> NDArray[np.float64]:
@@ -94,12 +96,22 @@ class JointPlanner:
             return JointPath(None, None, {"reason": "the plan has no joint path"})
         x = plan.trajectory.x
         if x.ndim != 2 or x.shape[1] != 3 or not np.all(np.isfinite(x)):
-            return JointPath(None, None, {"reason": f"the trajectory must be finite (n, 3) positions, got {x.shape}"})
+            return JointPath(
+                None,
+                None,
+                {"reason": f"the trajectory must be finite (n, 3) positions, got {x.shape}"},
+            )
         task = self.task
-        ik = solve_ik_path(self.model, x, task.R_WT, q_start=self.q_pick, finger_opening=task.finger_opening)
+        ik = solve_ik_path(
+            self.model, x, task.R_WT, q_start=self.q_pick, finger_opening=task.finger_opening
+        )
         if not ik.success:
             k = ik.failed_indices[0] if ik.failed_indices else (ik.discontinuities or [0])[0]
-            failure = {"reason": f"IK: {ik.status} ({ik.message})", "sample": int(k), "point": x[k].tolist()}
+            failure = {
+                "reason": f"IK: {ik.status} ({ik.message})",
+                "sample": int(k),
+                "point": x[k].tolist(),
+            }
             return JointPath(None, None, failure, ik.status)
         times = plan.times
         if times is None:

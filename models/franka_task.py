@@ -62,7 +62,9 @@ class FrankaTask:
         return np.full(3, self.cube_size)
 
 
-def _number(raw: dict[str, Any], key: str, source: str, positive: bool = True, default: float | None = None) -> float:
+def _number(
+    raw: dict[str, Any], key: str, source: str, positive: bool = True, default: float | None = None
+) -> float:
     name = f"franka.{key}"
     if key not in raw:
         if default is None:
@@ -77,13 +79,23 @@ def _number(raw: dict[str, Any], key: str, source: str, positive: bool = True, d
 
 
 def _points(value: Any, source: str, name: str) -> NDArray[np.float64]:
-    ok = isinstance(value, list) and len(value) > 0 and all(
-        isinstance(p, list) and len(p) == 3
-        and all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in p)
-        for p in value
+    ok = (
+        isinstance(value, list)
+        and len(value) > 0
+        and all(
+            isinstance(p, list)
+            and len(p) == 3
+            and all(
+                isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c)
+                for c in p
+            )
+            for p in value
+        )
     )
     if not ok:
-        raise InputError(source, name, f"must be a non-empty list of [x, y, z] points, got {value!r}")
+        raise InputError(
+            source, name, f"must be a non-empty list of [x, y, z] points, got {value!r}"
+        )
     return np.asarray(value, dtype=float)
 
 
@@ -98,25 +110,45 @@ def franka_task(scene: Scene) -> FrankaTask:
     seen: dict[str, int] = {}
     for i, o in enumerate(scene.obstacles):
         if not o.name.strip():
-            raise InputError(src, f"obstacles[{i}].name", f"must not be empty, got {o.name!r}: the Franka's collision "
-                                                          "world and simulation name a body after each obstacle")
+            raise InputError(
+                src,
+                f"obstacles[{i}].name",
+                f"must not be empty, got {o.name!r}: the Franka's collision "
+                "world and simulation name a body after each obstacle",
+            )
         if o.name in seen:
-            raise InputError(src, f"obstacles[{i}].name", f"{o.name!r} is also obstacles[{seen[o.name]}]'s name: the "
-                                                          "Franka's obstacles need unique names (the simulation's bodies)")
+            raise InputError(
+                src,
+                f"obstacles[{i}].name",
+                f"{o.name!r} is also obstacles[{seen[o.name]}]'s name: the "
+                "Franka's obstacles need unique names (the simulation's bodies)",
+            )
         seen[o.name] = i
     rpy = raw.get("grasp_rpy")
-    if not (isinstance(rpy, list) and len(rpy) == 3 and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in rpy)):
-        raise InputError(src, "franka.grasp_rpy", f"must be [roll, pitch, yaw] in radians, got {rpy!r}")
+    if not (
+        isinstance(rpy, list)
+        and len(rpy) == 3
+        and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in rpy)
+    ):
+        raise InputError(
+            src, "franka.grasp_rpy", f"must be [roll, pitch, yaw] in radians, got {rpy!r}"
+        )
     cube = _number(raw, "cube_size", src)
     opening = _number(raw, "finger_opening", src, default=cube / 2)
     if not 0 <= opening <= 0.04:
-        raise InputError(src, "franka.finger_opening", f"must be in [0, 0.04] m (the Panda's finger travel), got {opening}")
+        raise InputError(
+            src,
+            "franka.finger_opening",
+            f"must be in [0, 0.04] m (the Panda's finger travel), got {opening}",
+        )
     n_samples = raw.get("n_samples", 100)
     if isinstance(n_samples, bool) or not isinstance(n_samples, int) or n_samples < 10:
         raise InputError(src, "franka.n_samples", f"must be an integer >= 10, got {n_samples!r}")
     beh_raw = raw.get("behaviours", {})
     if not isinstance(beh_raw, dict) or not beh_raw:
-        raise InputError(src, "franka.behaviours", "must be a table of behaviour = [[x, y, z], ...]")
+        raise InputError(
+            src, "franka.behaviours", "must be a table of behaviour = [[x, y, z], ...]"
+        )
     behaviours = {str(k): _points(v, src, f"franka.behaviours.{k}") for k, v in beh_raw.items()}
     return FrankaTask(
         pick=scene.start.copy(),
@@ -158,9 +190,13 @@ def check_reachable(scene: Scene, task: FrankaTask) -> None:
     for key, point in (("start", task.pick), ("goal", task.place)):
         result = solve_ik(model, point, task.R_WT, finger_opening=task.finger_opening)
         if not result.success:
-            raise InputError(scene.source, key, f"{point.tolist()} is out of the Franka's reach with the grasp "
-                                                f"orientation franka.grasp_rpy (inverse kinematics: {result.status}, "
-                                                f"{result.position_error:.3g} m off)")
+            raise InputError(
+                scene.source,
+                key,
+                f"{point.tolist()} is out of the Franka's reach with the grasp "
+                f"orientation franka.grasp_rpy (inverse kinematics: {result.status}, "
+                f"{result.position_error:.3g} m off)",
+            )
 
 
 def load_franka_task(path: str | Path = FRANKA_SCENE) -> tuple[Scene, FrankaTask]:

@@ -145,7 +145,9 @@ class WorldConfig:
 
     def __post_init__(self) -> None:
         if not self.max_displacement > 0:
-            raise ValueError(f"WorldConfig.max_displacement must be positive, got {self.max_displacement}")
+            raise ValueError(
+                f"WorldConfig.max_displacement must be positive, got {self.max_displacement}"
+            )
         if not 0 < self.resolution <= self.max_displacement:
             raise ValueError("WorldConfig.resolution must be in (0, max_displacement]")
         if self.resting_tolerance < 0:
@@ -180,7 +182,9 @@ def obstacle_geometry(obstacle: Obstacle) -> fcl.CollisionGeometry:
     """
     c = np.asarray(obstacle.center, dtype=float)
     if c.shape != (3,):
-        raise ValueError(f"obstacle {obstacle.name!r}: the Franka world is 3-D, got center {c.tolist()}")
+        raise ValueError(
+            f"obstacle {obstacle.name!r}: the Franka world is 3-D, got center {c.tolist()}"
+        )
     if obstacle.shape == "box":
         if obstacle.size is None or np.shape(obstacle.size) != (3,):
             raise ValueError(f"obstacle {obstacle.name!r}: a box needs size (3,)")
@@ -192,9 +196,15 @@ def obstacle_geometry(obstacle: Obstacle) -> fcl.CollisionGeometry:
     if obstacle.shape == "cylinder":
         if obstacle.radius is None or obstacle.height is None:
             raise ValueError(f"obstacle {obstacle.name!r}: a cylinder needs radius and height")
-        return _fcl(f"make the cylinder {obstacle.name!r}", fcl.Cylinder, float(obstacle.radius),
-                    float(obstacle.height))
-    raise ValueError(f"obstacle {obstacle.name!r}: unknown shape {obstacle.shape!r}; expected box, sphere or cylinder")
+        return _fcl(
+            f"make the cylinder {obstacle.name!r}",
+            fcl.Cylinder,
+            float(obstacle.radius),
+            float(obstacle.height),
+        )
+    raise ValueError(
+        f"obstacle {obstacle.name!r}: unknown shape {obstacle.shape!r}; expected box, sphere or cylinder"
+    )
 
 
 @functools.lru_cache(maxsize=64)
@@ -203,7 +213,9 @@ def _hull(path: str, scale: tuple[float, float, float]) -> tuple[NDArray, NDArra
     mesh.apply_scale(np.asarray(scale))
     hull = mesh.convex_hull
     ratio = abs(mesh.volume) / hull.volume if hull.volume > 0 else 0.0
-    on_hull = len(np.unique(hull.vertices.round(9), axis=0)) >= len(np.unique(mesh.vertices.round(9), axis=0))
+    on_hull = len(np.unique(hull.vertices.round(9), axis=0)) >= len(
+        np.unique(mesh.vertices.round(9), axis=0)
+    )
     if not (on_hull and ratio >= 1.0 - HULL_VOLUME_TOLERANCE):
         raise NotConvexError(
             f"{path} is not convex (volume / hull volume = {ratio:.6f}, all vertices on hull: {on_hull})"
@@ -247,10 +259,16 @@ def _covering_spheres(V: NDArray, F: NDArray | None, n_max: int = 4) -> tuple[ND
     ext = hi - lo
     order = np.argsort(ext)[::-1]
     a = int(order[0])
-    k = 1 if F is None else int(min(n_max, max(1, math.ceil(ext[a] / max(ext[order[1]], 1e-9) - 0.25))))
+    k = (
+        1
+        if F is None
+        else int(min(n_max, max(1, math.ceil(ext[a] / max(ext[order[1]], 1e-9) - 0.25))))
+    )
     cuts = np.linspace(lo[a], hi[a], k + 1)
     if F is not None:
-        edges = np.unique(np.sort(np.vstack([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1), axis=0)
+        edges = np.unique(
+            np.sort(np.vstack([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1), axis=0
+        )
         P0, P1 = V[edges[:, 0]], V[edges[:, 1]]
     centres, radii = [], []
     for i in range(k):
@@ -337,7 +355,9 @@ class FrankaWorld:
             else:
                 raise ValueError(f"unsupported collision geometry {g.name} ({type(geo).__name__})")
             X_JB = g.placement.homogeneous.copy()
-            self.robot_bodies.append(self._make_body(link, g.name, shape, int(g.parentJoint), X_JB, V, F))
+            self.robot_bodies.append(
+                self._make_body(link, g.name, shape, int(g.parentJoint), X_JB, V, F)
+            )
         self._self_pairs = []
         if self.config.self_collision:
             for p in self.collision_model.collisionPairs:
@@ -346,24 +366,40 @@ class FrankaWorld:
         self._build_pairs()
 
     @classmethod
-    def from_scene(cls, scene: Scene, config: WorldConfig | None = None,
-                   robot: tuple[pin.Model, pin.GeometryModel, pin.GeometryModel] | None = None) -> FrankaWorld:
+    def from_scene(
+        cls,
+        scene: Scene,
+        config: WorldConfig | None = None,
+        robot: tuple[pin.Model, pin.GeometryModel, pin.GeometryModel] | None = None,
+    ) -> FrankaWorld:
         """The world of a 3-D scene (all its obstacles, the table among them)."""
         if scene.dim != 3:
-            raise ValueError(f"scene {scene.name!r} has dim = {scene.dim}; the Franka world needs dim = 3")
+            raise ValueError(
+                f"scene {scene.name!r} has dim = {scene.dim}; the Franka world needs dim = 3"
+            )
         return cls(scene.obstacles, config, robot)
 
     # ------------------------------------------------------------------ construction
-    def _make_body(self, name: str, geom_name: str, shape: fcl.CollisionGeometry, joint: int,
-                   X_JB: NDArray, V: NDArray, F: NDArray | None, is_object: bool = False) -> _Body:
+    def _make_body(
+        self,
+        name: str,
+        geom_name: str,
+        shape: fcl.CollisionGeometry,
+        joint: int,
+        X_JB: NDArray,
+        V: NDArray,
+        F: NDArray | None,
+        is_object: bool = False,
+    ) -> _Body:
         c, r = _covering_spheres(V, F)
         c_J = c @ X_JB[:3, :3].T + X_JB[:3, 3]
         what = f"make the collision object {geom_name!r}"
         obj = _fcl(what, fcl.CollisionObject, shape, _fcl(what, fcl.Transform))
         return _Body(name, geom_name, obj, joint, X_JB, np.asarray(V), c_J, r, is_object)
 
-    def attach_box(self, size: NDArray[np.float64], X_TO: NDArray[np.float64] | None = None,
-                   name: str = "cube") -> None:
+    def attach_box(
+        self, size: NDArray[np.float64], X_TO: NDArray[np.float64] | None = None, name: str = "cube"
+    ) -> None:
         """Attach a box of edge lengths ``size`` (3,), m, at pose ``X_TO`` (4, 4) in the tool frame.
 
         By default the box is centred on the tool point, its axes aligned with the tool's.
@@ -377,8 +413,9 @@ class FrankaWorld:
         f = self.model.frames[self.tool_id]
         X_JO = f.placement.homogeneous @ X_TO
         box = _fcl(f"make the carried box {name!r}", fcl.Box, *size)
-        self.object = self._make_body(name, name, box, int(f.parentJoint), X_JO,
-                                      _box_vertices(size), None, is_object=True)
+        self.object = self._make_body(
+            name, name, box, int(f.parentJoint), X_JO, _box_vertices(size), None, is_object=True
+        )
         self.object_size = size
         self._build_pairs()
 
@@ -418,7 +455,9 @@ class FrankaWorld:
         self._self_a = np.array([p[0] for p in pairs], dtype=int)
         self._self_b = np.array([p[1] for p in pairs], dtype=int)
         # spheres
-        self._sph_body = np.concatenate([np.full(len(b.sphere_radii), i) for i, b in enumerate(bodies)])
+        self._sph_body = np.concatenate(
+            [np.full(len(b.sphere_radii), i) for i, b in enumerate(bodies)]
+        )
         self._sph_joint = np.array([bodies[i].joint for i in self._sph_body])
         self._sph_c = np.vstack([b.sphere_centres for b in bodies])
         self._sph_r = np.concatenate([b.sphere_radii for b in bodies])
@@ -434,7 +473,11 @@ class FrankaWorld:
         self._sp_b = np.concatenate(sb) if sb else np.zeros(0, int)
         self._sp_id = np.concatenate(pid) if pid else np.zeros(0, int)
         self._sph_r_pair = self._sph_r[self._sp_a] + self._sph_r[self._sp_b]
-        self._sp_starts = np.flatnonzero(np.r_[True, np.diff(self._sp_id) != 0]) if len(self._sp_id) else np.zeros(0, int)
+        self._sp_starts = (
+            np.flatnonzero(np.r_[True, np.diff(self._sp_id) != 0])
+            if len(self._sp_id)
+            else np.zeros(0, int)
+        )
         self._R = self._reach_bounds()
 
     def _reach_bounds(self) -> NDArray[np.float64]:
@@ -455,14 +498,19 @@ class FrankaWorld:
                     R[bi, s.idx_q] = length
                 else:
                     R[bi, s.idx_q] = 1.0
-                    qmax = max(abs(model.lowerPositionLimit[s.idx_q]), abs(model.upperPositionLimit[s.idx_q]))
+                    qmax = max(
+                        abs(model.lowerPositionLimit[s.idx_q]),
+                        abs(model.upperPositionLimit[s.idx_q]),
+                    )
                     length += qmax
                 length += float(np.linalg.norm(s.placement[:3, 3]))
                 j = s.parent
         return R
 
     # ------------------------------------------------------------------ queries
-    def displacement_bound(self, q_a: NDArray[np.float64], q_b: NDArray[np.float64]) -> NDArray[np.float64]:
+    def displacement_bound(
+        self, q_a: NDArray[np.float64], q_b: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
         """Bound (m) on how far any point of each body moves from ``q_a`` to ``q_b``, (n_bodies,).
 
         The motion is the straight joint-space segment between the two (full or arm
@@ -510,7 +558,9 @@ class FrankaWorld:
             d = fcl.distance(a.obj, other, _SIGNED, res)
             witness = np.asarray(res.nearest_points[0], dtype=float)
         except Exception as exc:
-            raise FCLError(f"FCL failed on {self._pair_names(pair)}: {type(exc).__name__}: {exc}") from exc
+            raise FCLError(
+                f"FCL failed on {self._pair_names(pair)}: {type(exc).__name__}: {exc}"
+            ) from exc
         if not math.isfinite(d):
             raise FCLError(f"FCL gave a distance of {d} between {self._pair_names(pair)}")
         return float(d), witness
@@ -553,7 +603,10 @@ class FrankaWorld:
         """Sphere lower bounds (n_cfg, n_obs_pairs) (shift added) and (n_cfg, n_self_pairs)."""
         n = len(X)
         Xs = X[:, self._sph_joint]  # (n, S, 4, 4)
-        C = np.einsum("nsij,sj->nsi", Xs[:, :, :3, :3], self._sph_c, optimize=False) + Xs[:, :, :3, 3]  # (n, S, 3)
+        C = (
+            np.einsum("nsij,sj->nsi", Xs[:, :, :3, :3], self._sph_c, optimize=False)
+            + Xs[:, :, :3, 3]
+        )  # (n, S, 3)
         lb_bo = np.empty((n, len(self.bodies), len(self.obstacles)))
         starts = self._body_starts()
         for oi, o in enumerate(self.obstacles):
@@ -606,9 +659,13 @@ def _sdf(o: Obstacle, P: NDArray) -> NDArray:
         h = np.asarray(o.size, dtype=float) / 2
         qx, qy, qz = np.abs(x) - h[0], np.abs(y) - h[1], np.abs(z) - h[2]
         ox, oy, oz = np.maximum(qx, 0.0), np.maximum(qy, 0.0), np.maximum(qz, 0.0)
-        return np.sqrt(ox * ox + oy * oy + oz * oz) + np.minimum(np.maximum(np.maximum(qx, qy), qz), 0.0)
+        return np.sqrt(ox * ox + oy * oy + oz * oz) + np.minimum(
+            np.maximum(np.maximum(qx, qy), qz), 0.0
+        )
     if o.shape == "cylinder":
         radial = np.sqrt(x * x + y * y) - float(o.radius)
         axial = np.abs(z) - float(o.height) / 2
-        return np.hypot(np.maximum(radial, 0.0), np.maximum(axial, 0.0)) + np.minimum(np.maximum(radial, axial), 0.0)
+        return np.hypot(np.maximum(radial, 0.0), np.maximum(axial, 0.0)) + np.minimum(
+            np.maximum(radial, axial), 0.0
+        )
     raise ValueError(f"obstacle {o.name!r}: unknown shape {o.shape!r}")

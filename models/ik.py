@@ -55,7 +55,13 @@ class IKConfig:
     max_joint_step: float = 0.35
 
     def __post_init__(self) -> None:
-        for name in ("tol_position", "tol_rotation", "orientation_weight", "max_step", "max_joint_step"):
+        for name in (
+            "tol_position",
+            "tol_rotation",
+            "orientation_weight",
+            "max_step",
+            "max_joint_step",
+        ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"IKConfig.{name} must be positive, got {getattr(self, name)}")
         for name in ("damping", "limit_margin", "posture_gain"):
@@ -107,8 +113,14 @@ class IKPathResult:
 
 
 class _IKSolver:
-    def __init__(self, model: pin.Model, config: IKConfig, data: pin.Data | None, frame: str,
-                 finger_opening: float) -> None:
+    def __init__(
+        self,
+        model: pin.Model,
+        config: IKConfig,
+        data: pin.Data | None,
+        frame: str,
+        finger_opening: float,
+    ) -> None:
         self.model = model
         self.cfg = config
         self.data = data or model.createData()
@@ -120,17 +132,19 @@ class _IKSolver:
         chain = joint_specs(model)
         f = model.frames[self.fid]
         self.shoulder = chain[0].placement[:3, 3] + chain[1].placement[:3, 3]
-        self.reach = sum(np.linalg.norm(s.placement[:3, 3]) for s in chain[2:N_ARM]) + np.linalg.norm(
-            f.placement.translation
-        )
+        self.reach = sum(
+            np.linalg.norm(s.placement[:3, 3]) for s in chain[2:N_ARM]
+        ) + np.linalg.norm(f.placement.translation)
 
     def errors(self, q: NDArray, p_t: NDArray, R_t: NDArray | None) -> tuple[NDArray, float, float]:
         pin.forwardKinematics(self.model, self.data, np.concatenate([q, self.finger]))
         X = pin.updateFramePlacement(self.model, self.data, self.fid)
         e_p = p_t - X.translation
         e_R = pin.log3(R_t @ X.rotation.T) if R_t is not None else np.zeros(3)
-        return np.concatenate([e_p, self.cfg.orientation_weight * e_R]), float(np.linalg.norm(e_p)), float(
-            np.linalg.norm(e_R)
+        return (
+            np.concatenate([e_p, self.cfg.orientation_weight * e_R]),
+            float(np.linalg.norm(e_p)),
+            float(np.linalg.norm(e_R)),
         )
 
     def solve(self, p_t: NDArray, R_t: NDArray | None, q0: NDArray, q_ref: NDArray) -> IKResult:
@@ -150,7 +164,10 @@ class _IKSolver:
             if it == cfg.max_iters:
                 break
             J = pin.computeFrameJacobian(
-                self.model, self.data, np.concatenate([q, self.finger]), self.fid,
+                self.model,
+                self.data,
+                np.concatenate([q, self.finger]),
+                self.fid,
                 pin.ReferenceFrame.LOCAL_WORLD_ALIGNED,
             )[:, :N_ARM].copy()
             J[3:] *= cfg.orientation_weight
@@ -180,7 +197,11 @@ def _check_target(p: NDArray, R: NDArray | None) -> tuple[NDArray, NDArray | Non
         raise ValueError(f"an IK target position has shape (3,) and is finite; got {p!r}")
     if R is not None:
         R = np.asarray(R, dtype=float)
-        if R.shape != (3, 3) or not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+        if (
+            R.shape != (3, 3)
+            or not np.allclose(R.T @ R, np.eye(3), atol=1e-6)
+            or np.linalg.det(R) < 0
+        ):
             raise ValueError("an IK target rotation is a (3, 3) rotation matrix")
     return p, R
 
@@ -219,7 +240,10 @@ def solve_ik(
         res = solver.solve(p, R, qr, q0)
         total_iters += res.iterations
         total_time += res.time_s
-        if (res.success, -res.position_error - res.rotation_error) > (best.success, -best.position_error - best.rotation_error):
+        if (res.success, -res.position_error - res.rotation_error) > (
+            best.success,
+            -best.position_error - best.rotation_error,
+        ):
             best = res
         if best.success:
             break
@@ -254,8 +278,14 @@ def solve_ik_path(
     n = len(P) if P.ndim == 2 else 0
     empty = np.zeros((0, N_ARM))
     if P.ndim != 2 or P.shape[1] != 3 or n == 0 or not np.all(np.isfinite(P)):
-        return IKPathResult(False, "invalid_input", empty, np.zeros(0), np.zeros(0),
-                            message=f"p_path must be a finite (n_points, 3) array, got shape {P.shape}")
+        return IKPathResult(
+            False,
+            "invalid_input",
+            empty,
+            np.zeros(0),
+            np.zeros(0),
+            message=f"p_path must be a finite (n_points, 3) array, got shape {P.shape}",
+        )
     if R_target is None:
         Rs: list[NDArray | None] = [None] * n
     else:
@@ -265,15 +295,26 @@ def solve_ik_path(
         elif Ra.shape == (n, 3, 3):
             Rs = list(Ra)
         else:
-            return IKPathResult(False, "invalid_input", empty, np.zeros(0), np.zeros(0),
-                                message=f"R_target must be (3, 3) or ({n}, 3, 3), got {Ra.shape}")
+            return IKPathResult(
+                False,
+                "invalid_input",
+                empty,
+                np.zeros(0),
+                np.zeros(0),
+                message=f"R_target must be (3, 3) or ({n}, 3, 3), got {Ra.shape}",
+            )
     solver = _IKSolver(model, cfg, data, frame, finger_opening)
     Q = np.empty((n, N_ARM))
     ep, eR = np.empty(n), np.empty(n)
     failed: list[int] = []
     iters = 0
     first = solve_ik(model, P[0], Rs[0], q_start, cfg, solver.data, rng, frame, finger_opening)
-    Q[0], ep[0], eR[0], iters = first.q, first.position_error, first.rotation_error, first.iterations
+    Q[0], ep[0], eR[0], iters = (
+        first.q,
+        first.position_error,
+        first.rotation_error,
+        first.iterations,
+    )
     if not first.success:
         failed.append(0)
     for k in range(1, n):
@@ -291,8 +332,15 @@ def solve_ik_path(
     elif jumps:
         msg = f"joint step above {cfg.max_joint_step} rad before points {jumps[:5]}"
     return IKPathResult(
-        success=status == "ok", status=status, q_path=Q, position_errors=ep, rotation_errors=eR,
-        failed_indices=failed, discontinuities=jumps,
+        success=status == "ok",
+        status=status,
+        q_path=Q,
+        position_errors=ep,
+        rotation_errors=eR,
+        failed_indices=failed,
+        discontinuities=jumps,
         max_joint_step=float(steps.max()) if steps.size else 0.0,
-        iterations=iters, time_s=time.perf_counter() - t0, message=msg,
+        iterations=iters,
+        time_s=time.perf_counter() - t0,
+        message=msg,
     )

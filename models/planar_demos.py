@@ -45,7 +45,11 @@ __all__ = ["routes", "demonstrate", "generate_planar_demos", "check_demos_table"
 def _stages(scene: Scene) -> list[dict]:
     demos = scene.extra.get("demos")
     if not isinstance(demos, dict) or not demos.get("stages"):
-        raise InputError(scene.source, "demos.stages", "this scene has no route description for the demonstration generator")
+        raise InputError(
+            scene.source,
+            "demos.stages",
+            "this scene has no route description for the demonstration generator",
+        )
     return demos["stages"]
 
 
@@ -62,25 +66,42 @@ def check_demos_table(scene: Scene) -> None:
         ``demos.stages[i].hold``).
     """
     if scene.dim != 2:
-        raise InputError(scene.source, "dim", "the bundled demonstration generator draws planar routes only")
+        raise InputError(
+            scene.source, "dim", "the bundled demonstration generator draws planar routes only"
+        )
     stages = _stages(scene)
     x0, x1 = float(scene.start[0]), float(scene.goal[0])
     if not x0 < x1:
-        raise InputError(scene.source, "goal", f"the [demos] generator draws routes along increasing x: the goal's "
-                                               f"x = {x1:g} must be greater than the start's x = {x0:g}")
+        raise InputError(
+            scene.source,
+            "goal",
+            f"the [demos] generator draws routes along increasing x: the goal's "
+            f"x = {x1:g} must be greater than the start's x = {x0:g}",
+        )
     before, what = x0, f"the start's x = {x0:g}"
     for i, stage in enumerate(stages):
         x, hold = float(stage["x"]), float(stage.get("hold", 0.5))
         where = f"demos.stages[{i}]"
         if not hold > 0:
-            raise InputError(scene.source, f"{where}.hold", f"must be positive (the straight crossing's half-length), "
-                                                            f"got {hold:g}")
+            raise InputError(
+                scene.source,
+                f"{where}.hold",
+                f"must be positive (the straight crossing's half-length), got {hold:g}",
+            )
         if not before < x - hold:
-            raise InputError(scene.source, f"{where}.x", f"the crossing x - hold = {x:g} - {hold:g} must come after "
-                                                         f"{what} (routes run along increasing x)")
+            raise InputError(
+                scene.source,
+                f"{where}.x",
+                f"the crossing x - hold = {x:g} - {hold:g} must come after "
+                f"{what} (routes run along increasing x)",
+            )
         if not x + hold < x1:
-            raise InputError(scene.source, f"{where}.x", f"the crossing x + hold = {x:g} + {hold:g} must come before "
-                                                         f"the goal's x = {x1:g} (routes run along increasing x)")
+            raise InputError(
+                scene.source,
+                f"{where}.x",
+                f"the crossing x + hold = {x:g} + {hold:g} must come before "
+                f"the goal's x = {x1:g} (routes run along increasing x)",
+            )
         before, what = x + hold, f"stage {i}'s crossing x + hold = {x:g} + {hold:g}"
 
 
@@ -94,8 +115,13 @@ def routes(scene: Scene) -> list[tuple[str, list[float]]]:
     return out
 
 
-def demonstrate(scene: Scene, gap_heights: list[float], rng: np.random.Generator, label: str | None = None,
-                max_tries: int = 200) -> Trajectory:
+def demonstrate(
+    scene: Scene,
+    gap_heights: list[float],
+    rng: np.random.Generator,
+    label: str | None = None,
+    max_tries: int = 200,
+) -> Trajectory:
     """One varied, collision-free demonstration of the route through ``gap_heights``.
 
     Raises
@@ -144,13 +170,20 @@ def demonstrate(scene: Scene, gap_heights: list[float], rng: np.random.Generator
             continue
         return Trajectory.from_times(t_sec, x, label)
     name, count = hit.most_common(1)[0]
-    raise InputError(scene.source, "demos.stages",
-                     f"no collision-free demonstration of route {label!r} in {max_tries} draws: {count} of them hit "
-                     f"the obstacle {name!r} (robot radius {scene.robot_radius:g}, inflated by 10 %); widen the "
-                     "route's gaps, or move the obstacle or the route")
+    raise InputError(
+        scene.source,
+        "demos.stages",
+        f"no collision-free demonstration of route {label!r} in {max_tries} draws: {count} of them hit "
+        f"the obstacle {name!r} (robot radius {scene.robot_radius:g}, inflated by 10 %); widen the "
+        "route's gaps, or move the obstacle or the route",
+    )
 
 
 def generate_planar_demos(scene: Scene, n_per_route: int, rng: np.random.Generator) -> DemoSet:
     """``n_per_route`` demonstrations of every route of the scene, labelled by route."""
-    demos = [demonstrate(scene, gaps, rng, label) for label, gaps in routes(scene) for _ in range(n_per_route)]
+    demos = [
+        demonstrate(scene, gaps, rng, label)
+        for label, gaps in routes(scene)
+        for _ in range(n_per_route)
+    ]
     return DemoSet(tuple(demos), f"<{scene.name} demonstrations>")

@@ -82,14 +82,21 @@ class PointWorld:
         obstacles = self.scene.obstacles
         if not obstacles:
             return PathCheck(False, None, None, None, None, float("inf"))
-        clearance, where = np.array([capsule_distance(o, a, b, self.radius) for o in obstacles]).transpose(1, 0, 2)
+        clearance, where = np.array(
+            [capsule_distance(o, a, b, self.radius) for o in obstacles]
+        ).transpose(1, 0, 2)
         min_clearance = float(clearance.min())
         hits = clearance <= 0.0  # (obstacle, segment)
         if not hits.any():
             return PathCheck(False, None, None, None, None, min_clearance)
         k = int(np.argmax(hits.any(axis=0)))
         touched = np.flatnonzero(hits[:, k])
-        s_in = np.array([first_touch(obstacles[j], a[k], b[k], self.radius, where[j, k:k + 1])[0] for j in touched])
+        s_in = np.array(
+            [
+                first_touch(obstacles[j], a[k], b[k], self.radius, where[j, k : k + 1])[0]
+                for j in touched
+            ]
+        )
         first = int(np.argmin(s_in))  # ties: the first in scene order
         point = a[k] + s_in[first] * (b[k] - a[k])
         return PathCheck(True, obstacles[touched[first]].name, k, float(t[k]), point, min_clearance)
@@ -98,8 +105,17 @@ class PointWorld:
         """Collision first, then the goal tolerance."""
         check = self.check_path(t, x)
         if check.collided:
-            return Outcome("collision", {"obstacle": check.obstacle, "body": "robot", "sample": check.sample,
-                                         "t": check.t, "point": check.point}, check.min_clearance)
+            return Outcome(
+                "collision",
+                {
+                    "obstacle": check.obstacle,
+                    "body": "robot",
+                    "sample": check.sample,
+                    "t": check.t,
+                    "point": check.point,
+                },
+                check.min_clearance,
+            )
         miss = float(np.linalg.norm(x[-1] - self.scene.goal))
         if miss > self.scene.goal_tolerance:
             return Outcome("missed_goal", {"distance": miss}, check.min_clearance)

@@ -50,10 +50,14 @@ def _divide(num: NDArray[np.float64], den: NDArray[np.float64]) -> NDArray[np.fl
 
     A zero ``den`` is a constant piece: any s is a minimiser.
     """
-    return np.divide(num, den, out=np.zeros(np.broadcast_shapes(num.shape, den.shape)), where=den != 0)
+    return np.divide(
+        num, den, out=np.zeros(np.broadcast_shapes(num.shape, den.shape)), where=den != 0
+    )
 
 
-def _sphere_candidates(obstacle: Obstacle, a: NDArray[np.float64], d: NDArray[np.float64]) -> NDArray[np.float64]:
+def _sphere_candidates(
+    obstacle: Obstacle, a: NDArray[np.float64], d: NDArray[np.float64]
+) -> NDArray[np.float64]:
     s = _divide(np.einsum("ij,ij->i", obstacle.center - a, d), np.einsum("ij,ij->i", d, d))
     return s[:, None]
 
@@ -67,7 +71,9 @@ def _patterns(dim: int) -> NDArray[np.float64]:
     return np.array([p for p in itertools.product((-1.0, 0.0, 1.0), repeat=dim) if any(p)])
 
 
-def _box_candidates(obstacle: Obstacle, a: NDArray[np.float64], d: NDArray[np.float64]) -> NDArray[np.float64]:
+def _box_candidates(
+    obstacle: Obstacle, a: NDArray[np.float64], d: NDArray[np.float64]
+) -> NDArray[np.float64]:
     half = np.asarray(obstacle.size, dtype=float) / 2.0
     a = a - obstacle.center
     dim = a.shape[1]
@@ -87,7 +93,9 @@ def _box_candidates(obstacle: Obstacle, a: NDArray[np.float64], d: NDArray[np.fl
     return np.concatenate([ends, quadratic, kinks], axis=1)
 
 
-def _golden_candidates(obstacle: Obstacle, a: NDArray[np.float64], d: NDArray[np.float64]) -> NDArray[np.float64]:
+def _golden_candidates(
+    obstacle: Obstacle, a: NDArray[np.float64], d: NDArray[np.float64]
+) -> NDArray[np.float64]:
     def f(s: NDArray[np.float64]) -> NDArray[np.float64]:
         return obstacle.distance(a + s[:, None] * d)
 
@@ -106,8 +114,9 @@ def _golden_candidates(obstacle: Obstacle, a: NDArray[np.float64], d: NDArray[np
     return np.column_stack([np.zeros(n), np.ones(n), lo, hi, x1, x2])
 
 
-def segment_min_sdf(obstacle: Obstacle, a: NDArray[np.float64],
-                    b: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def segment_min_sdf(
+    obstacle: Obstacle, a: NDArray[np.float64], b: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The smallest signed distance from ``obstacle`` of a point on each segment [a, b].
 
     Parameters
@@ -136,14 +145,17 @@ def segment_min_sdf(obstacle: Obstacle, a: NDArray[np.float64],
         s = _golden_candidates(obstacle, a, d)
     s = np.clip(s, 0.0, 1.0)
     n, k = s.shape
-    values = obstacle.distance((a[:, None, :] + s[..., None] * d[:, None, :]).reshape(n * k, -1)).reshape(n, k)
+    values = obstacle.distance(
+        (a[:, None, :] + s[..., None] * d[:, None, :]).reshape(n * k, -1)
+    ).reshape(n, k)
     best = np.argmin(values, axis=1)
     rows = np.arange(n)
     return values[rows, best], s[rows, best]
 
 
-def capsule_distance(obstacle: Obstacle, a: NDArray[np.float64], b: NDArray[np.float64],
-                     radius: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def capsule_distance(
+    obstacle: Obstacle, a: NDArray[np.float64], b: NDArray[np.float64], radius: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Signed clearance of a disk or sphere of ``radius`` swept along each segment [a, b].
 
     Parameters
@@ -167,8 +179,13 @@ def capsule_distance(obstacle: Obstacle, a: NDArray[np.float64], b: NDArray[np.f
     return distance - radius, s
 
 
-def first_touch(obstacle: Obstacle, a: NDArray[np.float64], b: NDArray[np.float64], radius: float,
-                s_min: NDArray[np.float64]) -> NDArray[np.float64]:
+def first_touch(
+    obstacle: Obstacle,
+    a: NDArray[np.float64],
+    b: NDArray[np.float64],
+    radius: float,
+    s_min: NDArray[np.float64],
+) -> NDArray[np.float64]:
     """Where along each segment the robot first touches ``obstacle``.
 
     The clearance is convex in s, so it decreases on [0, s_min] and the first touch is its

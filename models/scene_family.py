@@ -72,8 +72,19 @@ from models.motion import min_jerk
 from negfb_control.data import DemoSet, Trajectory, save_demos
 from negfb_control.scene import Obstacle, Scene, parse_scene
 
-__all__ = ["KINDS", "FAMILIES", "TEST_SEED_OFFSET", "Case", "family_seeds", "unit_factor", "make_case",
-           "scene_family", "average_path", "scene_toml", "write_case"]
+__all__ = [
+    "KINDS",
+    "FAMILIES",
+    "TEST_SEED_OFFSET",
+    "Case",
+    "family_seeds",
+    "unit_factor",
+    "make_case",
+    "scene_family",
+    "average_path",
+    "scene_toml",
+    "write_case",
+]
 
 KINDS = ("point2d", "point3d", "gates2d", "franka")
 FAMILIES = ("tuning", "test")
@@ -147,7 +158,9 @@ def family_seeds(family: str, n: int) -> list[int]:
     if family not in FAMILIES:
         raise ValueError(f"family must be one of {', '.join(FAMILIES)}, got {family!r}")
     if not 0 <= n <= TEST_SEED_OFFSET:
-        raise ValueError(f"n must be in [0, {TEST_SEED_OFFSET}] so that the families stay disjoint, got {n}")
+        raise ValueError(
+            f"n must be in [0, {TEST_SEED_OFFSET}] so that the families stay disjoint, got {n}"
+        )
     offset = 0 if family == "tuning" else TEST_SEED_OFFSET
     return [offset + i for i in range(n)]
 
@@ -243,10 +256,16 @@ def make_case(kind: str, seed: int, n_per_behaviour: int = 1, unit: float | None
     for attempt in range(1, _MAX_ATTEMPTS[kind] + 1):
         rng = np.random.default_rng([_KIND_CODE[kind], seed, attempt])
         layout = _draw_gates(rng) if kind == "gates2d" else _draw_layout(rng, dim)
-        case = None if layout is None else _point_attempt(kind, seed, layout, u, n_per_behaviour, rng, attempt)
+        case = (
+            None
+            if layout is None
+            else _point_attempt(kind, seed, layout, u, n_per_behaviour, rng, attempt)
+        )
         if case is not None:
             return case
-    raise RuntimeError(f"no {kind} scene for seed {seed} passed the verification in {_MAX_ATTEMPTS[kind]} attempts")
+    raise RuntimeError(
+        f"no {kind} scene for seed {seed} passed the verification in {_MAX_ATTEMPTS[kind]} attempts"
+    )
 
 
 # --------------------------------------------------------------------------- geometry
@@ -303,7 +322,9 @@ def average_path(demos: DemoSet, n_steps: int = AVERAGE_STEPS) -> Trajectory:
     return Trajectory(resampled[0].t, np.mean([r.x for r in resampled], axis=0), "average")
 
 
-def _human_timing(rng: np.random.Generator, n: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def _human_timing(
+    rng: np.random.Generator, n: int
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Uneven time stamps (s) and the progress s in [0, 1] along the path at each of them.
 
     The progress is a minimum-jerk profile of a randomly warped time (monotone:
@@ -343,7 +364,9 @@ class _Layout:
     noise: float
     obstacles: tuple[Obstacle, ...]
     along: NDArray[np.float64]  # (k,) obstacle positions along the line (gates2d: the walls')
-    hold: NDArray[np.float64]  # (k,) half-lengths of the stretch held beside each obstacle (or wall)
+    hold: NDArray[
+        np.float64
+    ]  # (k,) half-lengths of the stretch held beside each obstacle (or wall)
     #: gates2d: per wall, the lateral offsets (along ``lateral[0]``) of its gaps' centres;
     #: empty for the other kinds, whose obstacles sit on the line one by one
     gates: tuple[NDArray[np.float64], ...] = ()
@@ -368,7 +391,13 @@ class _Layout:
         d = self.direction_vector(index)
         o = self.obstacles[i]
         on_line = self.start + self.along[i] * self.direction
-        o_len = _support(o, d) + float(d @ (o.center - on_line)) + self.radius + self.margin + level * self.gap
+        o_len = (
+            _support(o, d)
+            + float(d @ (o.center - on_line))
+            + self.radius
+            + self.margin
+            + level * self.gap
+        )
         return o_len * d
 
 
@@ -385,9 +414,14 @@ def _draw_obstacle(rng: np.random.Generator, dim: int, size: float, name: str) -
 
 
 def _make_obstacle(raw: dict[str, Any], center: NDArray[np.float64]) -> Obstacle:
-    return Obstacle(raw["shape"], center, radius=raw.get("radius"),
-                    size=None if "size" not in raw else np.asarray(raw["size"]), height=raw.get("height"),
-                    name=raw["name"])
+    return Obstacle(
+        raw["shape"],
+        center,
+        radius=raw.get("radius"),
+        size=None if "size" not in raw else np.asarray(raw["size"]),
+        height=raw.get("height"),
+        name=raw["name"],
+    )
 
 
 def _draw_layout(rng: np.random.Generator, dim: int) -> _Layout | None:
@@ -408,7 +442,10 @@ def _draw_layout(rng: np.random.Generator, dim: int) -> _Layout | None:
     spread = rng.uniform(0.08, 0.3)  # the demonstrators' spread, relative to the margin
     k = int(rng.integers(1, 4))
     size_range = {1: (0.05, 0.12), 2: (0.035, 0.08), 3: (0.025, 0.05)}[k]
-    raws = [_draw_obstacle(rng, dim, rng.uniform(*size_range) * length, f"obstacle{i}") for i in range(k)]
+    raws = [
+        _draw_obstacle(rng, dim, rng.uniform(*size_range) * length, f"obstacle{i}")
+        for i in range(k)
+    ]
     # extents along the line, with the centre still at the origin
     probes = [_make_obstacle(r, np.zeros(dim)) for r in raws]
     hold = np.array([_support(p, e) + radius + margin for p in probes])
@@ -431,19 +468,36 @@ def _draw_layout(rng: np.random.Generator, dim: int) -> _Layout | None:
         if _make_obstacle(raw, centre).distance(on_line[None])[0] >= -radius:
             centre = on_line  # the line must pass through the obstacle, deep enough for the robot
         obstacles.append(_make_obstacle(raw, centre))
-    return _Layout(dim, start, e, lateral, length, radius, rng.uniform(0.03, 0.05) * length, margin,
-                   rng.uniform(1.5, 2.5) * margin, spread * margin, rng.uniform(0.0005, 0.002) * length,
-                   tuple(obstacles), along, hold)
+    return _Layout(
+        dim,
+        start,
+        e,
+        lateral,
+        length,
+        radius,
+        rng.uniform(0.03, 0.05) * length,
+        margin,
+        rng.uniform(1.5, 2.5) * margin,
+        spread * margin,
+        rng.uniform(0.0005, 0.002) * length,
+        tuple(obstacles),
+        along,
+        hold,
+    )
 
 
 def _route_label(dim: int, route: tuple[tuple[int, int], ...]) -> str:
-    names = [_DIRECTIONS[dim][index] + ("" if level == 0 else str(level + 1)) for index, level in route]
+    names = [
+        _DIRECTIONS[dim][index] + ("" if level == 0 else str(level + 1)) for index, level in route
+    ]
     return names[0] if len(set(names)) == 1 else "-".join(names)
 
 
 def _steepness(layout: _Layout, steps: list[tuple[int, int]]) -> float:
     """:func:`_slope` of the route that passes obstacle i on side ``steps[i] = (index, level)``."""
-    return _slope(layout, [layout.offset(i, index, level) for i, (index, level) in enumerate(steps)])
+    return _slope(
+        layout, [layout.offset(i, index, level) for i, (index, level) in enumerate(steps)]
+    )
 
 
 def _slope(layout: _Layout, offsets: list[NDArray[np.float64]]) -> float:
@@ -457,10 +511,15 @@ def _slope(layout: _Layout, offsets: list[NDArray[np.float64]]) -> float:
     for i, v in enumerate(offsets):
         ends += [(layout.along[i] - layout.hold[i], v), (layout.along[i] + layout.hold[i], v)]
     ends.append((layout.length, np.zeros(layout.dim)))
-    return max(float(np.linalg.norm(v1 - v0)) / (a1 - a0) for (a0, v0), (a1, v1) in zip(ends[::2], ends[1::2], strict=True))
+    return max(
+        float(np.linalg.norm(v1 - v0)) / (a1 - a0)
+        for (a0, v0), (a1, v1) in zip(ends[::2], ends[1::2], strict=True)
+    )
 
 
-def _draw_routes(rng: np.random.Generator, layout: _Layout, n_routes: int) -> list[tuple[str, NDArray]] | None:
+def _draw_routes(
+    rng: np.random.Generator, layout: _Layout, n_routes: int
+) -> list[tuple[str, NDArray]] | None:
     """``n_routes`` distinct routes whose mean via point lies inside some obstacle.
 
     The average of the behaviours is then meant to collide. Each route is a label and its
@@ -480,18 +539,27 @@ def _draw_routes(rng: np.random.Generator, layout: _Layout, n_routes: int) -> li
             for _i in range(k):
                 steps.append((index, level))
                 if rng.uniform() < 0.3:  # the next obstacle passed on another side
-                    index = (index + (1 if layout.dim == 2 else int(rng.integers(1, n_dirs)))) % n_dirs
+                    index = (
+                        index + (1 if layout.dim == 2 else int(rng.integers(1, n_dirs)))
+                    ) % n_dirs
             if _steepness(layout, steps) <= _MAX_SLOPE:
                 routes.add(tuple(steps))
         if len(routes) < n_routes:
             continue
         ordered = sorted(routes)
-        offsets = [np.array([layout.offset(i, idx, lev) for i, (idx, lev) in enumerate(r)]) for r in ordered]
+        offsets = [
+            np.array([layout.offset(i, idx, lev) for i, (idx, lev) in enumerate(r)])
+            for r in ordered
+        ]
         mean = np.mean(offsets, axis=0)
-        inside = [o.distance((layout.start + layout.along[i] * layout.direction + mean[i])[None])[0] < 0
-                  for i, o in enumerate(layout.obstacles)]
+        inside = [
+            o.distance((layout.start + layout.along[i] * layout.direction + mean[i])[None])[0] < 0
+            for i, o in enumerate(layout.obstacles)
+        ]
         if any(inside):
-            return [(_route_label(layout.dim, r), off) for r, off in zip(ordered, offsets, strict=True)]
+            return [
+                (_route_label(layout.dim, r), off) for r, off in zip(ordered, offsets, strict=True)
+            ]
     return None
 
 
@@ -550,15 +618,33 @@ def _draw_gates(rng: np.random.Generator) -> _Layout | None:
         on_line = start + along[w] * e
         for j in range(n_gaps + 1):
             raw = dict(post, name=f"wall{w}_post{j}")
-            obstacles.append(_make_obstacle(raw, on_line + (shift + (j - n_gaps / 2) * spacing) * lat))
+            obstacles.append(
+                _make_obstacle(raw, on_line + (shift + (j - n_gaps / 2) * spacing) * lat)
+            )
         gates.append(shift + (np.arange(n_gaps) + 0.5 - n_gaps / 2) * spacing)
     narrowest = min(wall[2] for wall in walls)
-    return _Layout(2, start, e, lat[None], length, radius, rng.uniform(0.03, 0.05) * length, narrowest / 2, 0.0,
-                   rng.uniform(0.05, 0.15) * narrowest, rng.uniform(0.0005, 0.0015) * length, tuple(obstacles),
-                   along, holds, tuple(gates))
+    return _Layout(
+        2,
+        start,
+        e,
+        lat[None],
+        length,
+        radius,
+        rng.uniform(0.03, 0.05) * length,
+        narrowest / 2,
+        0.0,
+        rng.uniform(0.05, 0.15) * narrowest,
+        rng.uniform(0.0005, 0.0015) * length,
+        tuple(obstacles),
+        along,
+        holds,
+        tuple(gates),
+    )
 
 
-def _draw_gate_routes(rng: np.random.Generator, layout: _Layout, n_routes: int) -> list[tuple[str, NDArray]] | None:
+def _draw_gate_routes(
+    rng: np.random.Generator, layout: _Layout, n_routes: int
+) -> list[tuple[str, NDArray]] | None:
     """``n_routes`` distinct routes through the walls' gaps whose mean lies inside a post.
 
     Like :func:`_draw_routes`: each route is a label (its gap per wall, ``A`` the first,
@@ -570,21 +656,33 @@ def _draw_gate_routes(rng: np.random.Generator, layout: _Layout, n_routes: int) 
             if len(routes) == n_routes:
                 break
             route = tuple(int(rng.integers(len(g))) for g in layout.gates)
-            if _slope(layout, [layout.gates[w][g] * layout.lateral[0] for w, g in enumerate(route)]) <= _MAX_SLOPE:
+            if (
+                _slope(
+                    layout, [layout.gates[w][g] * layout.lateral[0] for w, g in enumerate(route)]
+                )
+                <= _MAX_SLOPE
+            ):
                 routes.add(route)
         if len(routes) < n_routes:
             continue
         ordered = sorted(routes)
-        offsets = [np.array([layout.gates[w][g] * layout.lateral[0] for w, g in enumerate(r)]) for r in ordered]
+        offsets = [
+            np.array([layout.gates[w][g] * layout.lateral[0] for w, g in enumerate(r)])
+            for r in ordered
+        ]
         mean = np.mean(offsets, axis=0)
         points = layout.start + layout.along[:, None] * layout.direction + mean
         if any(o.distance(points).min() < 0 for o in layout.obstacles):
-            return [("-".join("ABCDE"[g] for g in r), off) for r, off in zip(ordered, offsets, strict=True)]
+            return [
+                ("-".join("ABCDE"[g] for g in r), off)
+                for r, off in zip(ordered, offsets, strict=True)
+            ]
     return None
 
 
-def _draw_point_demo(rng: np.random.Generator, layout: _Layout,
-                     offsets: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def _draw_point_demo(
+    rng: np.random.Generator, layout: _Layout, offsets: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """One human-like demonstration past the via offsets (k, dim): times (s) and positions."""
     # imported here, so that the command line's parser reads KINDS without loading SciPy
     from scipy.interpolate import PchipInterpolator
@@ -605,13 +703,23 @@ def _draw_point_demo(rng: np.random.Generator, layout: _Layout,
     x = layout.start + a[:, None] * layout.direction + curve(a)
     for j in (1, 2, 3):
         x += np.sin(j * np.pi * s)[:, None] * rng.normal(0.0, layout.deviation / j, layout.dim)
-    x += rng.normal(0.0, layout.noise, x.shape) * np.clip(np.minimum(s, 1 - s) / 0.05, 0.0, 1.0)[:, None]
+    x += (
+        rng.normal(0.0, layout.noise, x.shape)
+        * np.clip(np.minimum(s, 1 - s) / 0.05, 0.0, 1.0)[:, None]
+    )
     x[0], x[-1] = layout.start, layout.goal
     return t_sec, x
 
 
-def _point_attempt(kind: str, seed: int, layout: _Layout, unit: float, n_per_behaviour: int,
-                   rng: np.random.Generator, attempt: int) -> Case | None:
+def _point_attempt(
+    kind: str,
+    seed: int,
+    layout: _Layout,
+    unit: float,
+    n_per_behaviour: int,
+    rng: np.random.Generator,
+    attempt: int,
+) -> Case | None:
     from models.point_world import PointWorld
 
     dim = layout.dim
@@ -620,10 +728,19 @@ def _point_attempt(kind: str, seed: int, layout: _Layout, unit: float, n_per_beh
     if routes is None:
         return None
     raw = {
-        "name": f"{kind}_{seed}", "dim": dim, "start": unit * layout.start, "goal": unit * layout.goal,
-        "goal_tolerance": unit * layout.tolerance, "robot_radius": unit * layout.radius,
+        "name": f"{kind}_{seed}",
+        "dim": dim,
+        "start": unit * layout.start,
+        "goal": unit * layout.goal,
+        "goal_tolerance": unit * layout.tolerance,
+        "robot_radius": unit * layout.radius,
         "obstacles": [_obstacle_table(o, unit) for o in layout.obstacles],
-        "generated": {"kind": kind, "seed": seed, "unit": unit, "behaviours": [label for label, _ in routes]},
+        "generated": {
+            "kind": kind,
+            "seed": seed,
+            "unit": unit,
+            "behaviours": [label for label, _ in routes],
+        },
     }
     scene = _parse_generated(raw)
     check = PointWorld(replace(scene, robot_radius=1.1 * scene.robot_radius))
@@ -642,10 +759,22 @@ def _point_attempt(kind: str, seed: int, layout: _Layout, unit: float, n_per_beh
             times.append(t_sec)
     demos = DemoSet(tuple(trajs), f"<{scene.name} demonstrations>")
     average = average_path(demos)
-    if not PointWorld(scene).check_path(average.t, average.x).collided or _depth(scene, average.x) < _MIN_DEPTH:
+    if (
+        not PointWorld(scene).check_path(average.t, average.x).collided
+        or _depth(scene, average.x) < _MIN_DEPTH
+    ):
         return None
-    return Case(kind, seed, unit, len(routes), scene, demos, tuple(times), tuple(label for label, _ in routes),
-                attempt)
+    return Case(
+        kind,
+        seed,
+        unit,
+        len(routes),
+        scene,
+        demos,
+        tuple(times),
+        tuple(label for label, _ in routes),
+        attempt,
+    )
 
 
 def _obstacle_table(o: Obstacle, unit: float) -> dict[str, Any]:
@@ -668,8 +797,13 @@ def _parse_generated(raw: dict[str, Any]) -> Scene:
 # --------------------------------------------------------------------------- Franka
 
 _TABLE = {"name": "table", "shape": "box", "center": [0.35, 0.0, -0.025], "size": [1.3, 1.4, 0.05]}
-_FRANKA = {"cube_size": 0.05, "grasp_rpy": [math.pi, 0.0, 0.0], "finger_opening": 0.025, "table_height": 0.0,
-           "lift_height": 0.06}
+_FRANKA = {
+    "cube_size": 0.05,
+    "grasp_rpy": [math.pi, 0.0, 0.0],
+    "finger_opening": 0.025,
+    "table_height": 0.0,
+    "lift_height": 0.06,
+}
 
 
 #: horizontal distances (m) from the robot's base within which the Panda, pointing down,
@@ -701,7 +835,9 @@ def _franka_raw(rng: np.random.Generator, seed: int) -> dict[str, Any]:
     e[2] = 0.0
     e /= np.linalg.norm(e)
     side = np.array([-e[1], e[0], 0.0])
-    if side[0] > 0:  # "left" is the side toward the robot's base (smaller x), as in the bundled scene
+    if (
+        side[0] > 0
+    ):  # "left" is the side toward the robot's base (smaller x), as in the bundled scene
         side = -side
     mid = pick + rng.uniform(0.35, 0.6) * (place - pick)
     shape = str(rng.choice(["box", "sphere", "cylinder"]))
@@ -728,19 +864,28 @@ def _franka_raw(rng: np.random.Generator, seed: int) -> dict[str, Any]:
         lateral = half_side + clearance
         z = rng.uniform(0.07, 0.10)
         before, after = ground - (half_along + 0.05) * e, ground + (half_along + 0.05) * e
-        return [before + 0.8 * lateral * direction + [0, 0, z - 0.01], ground + lateral * direction + [0, 0, z],
-                after + 0.8 * lateral * direction + [0, 0, z - 0.01]]
+        return [
+            before + 0.8 * lateral * direction + [0, 0, z - 0.01],
+            ground + lateral * direction + [0, 0, z],
+            after + 0.8 * lateral * direction + [0, 0, z - 0.01],
+        ]
 
     over_z = top + rng.uniform(0.12, 0.15)
     reach = half_along + rng.uniform(0.11, 0.15)
     behaviours = {
         "left": around(side, rng.uniform(0.11, 0.14)),
         "right": around(-side, rng.uniform(0.11, 0.14)),
-        "over": [ground - reach * e + [0, 0, top + 0.04], ground + [0, 0, over_z], ground + reach * e + [0, 0, top + 0.04]],
+        "over": [
+            ground - reach * e + [0, 0, top + 0.04],
+            ground + [0, 0, over_z],
+            ground + reach * e + [0, 0, top + 0.04],
+        ],
     }
     n_behaviours = int(rng.integers(2, 5))
     if n_behaviours == 2:
-        names = [["left", "right"], ["left", "over"], ["right", "over"]][int(rng.choice(3, p=[0.6, 0.2, 0.2]))]
+        names = [["left", "right"], ["left", "over"], ["right", "over"]][
+            int(rng.choice(3, p=[0.6, 0.2, 0.2]))
+        ]
     else:
         names = ["left", "right", "over"]
     if n_behaviours == 4:  # a wider way round the side with more room to the arm's reach
@@ -751,10 +896,18 @@ def _franka_raw(rng: np.random.Generator, seed: int) -> dict[str, Any]:
         behaviours[f"wide_{best}"] = wide[best]
         names.append(f"wide_{best}")
     return {
-        "name": f"franka_{seed}", "dim": 3, "start": pick, "goal": place, "goal_tolerance": 0.02,
+        "name": f"franka_{seed}",
+        "dim": 3,
+        "start": pick,
+        "goal": place,
+        "goal_tolerance": 0.02,
         "obstacles": [obstacle, dict(_TABLE)],
-        "franka": dict(_FRANKA, duration=rng.uniform(4.0, 6.0), n_samples=int(rng.integers(75, 116)),
-                       behaviours={b: np.array(behaviours[b]) for b in names}),
+        "franka": dict(
+            _FRANKA,
+            duration=rng.uniform(4.0, 6.0),
+            n_samples=int(rng.integers(75, 116)),
+            behaviours={b: np.array(behaviours[b]) for b in names},
+        ),
         "generated": {"kind": "franka", "seed": seed, "unit": 1.0, "behaviours": names},
     }
 
@@ -773,20 +926,29 @@ def _franka_case(seed: int, n_per_behaviour: int) -> Case:
         targets = [task.pick, task.place, *np.vstack(list(task.behaviours.values()))]
         if _reach_room(np.array(targets)) < 0:
             continue
-        ik = [solve_ik(model, p, task.R_WT, finger_opening=task.finger_opening) for p in targets[:2]]
+        ik = [
+            solve_ik(model, p, task.R_WT, finger_opening=task.finger_opening) for p in targets[:2]
+        ]
         if not all(r.success for r in ik):
             continue  # pick or place out of reach with the grasp orientation
-        if not all(solve_ik(model, p, task.R_WT, q_init=ik[0].q, finger_opening=task.finger_opening).success
-                   for p in targets[2:]):
+        if not all(
+            solve_ik(
+                model, p, task.R_WT, q_init=ik[0].q, finger_opening=task.finger_opening
+            ).success
+            for p in targets[2:]
+        ):
             continue
         world = make_franka_world(scene, task, robot=robot)
         try:
-            drawn = generate_franka_demo_paths(scene, n_per_behaviour, rng, DemoConfig(max_attempts=8),
-                                               world=world)
+            drawn = generate_franka_demo_paths(
+                scene, n_per_behaviour, rng, DemoConfig(max_attempts=8), world=world
+            )
         except RuntimeError:
             continue  # a behaviour could not be demonstrated collision-free
         average = average_path(drawn.demos, task.n_samples)
-        path = solve_ik_path(model, average.x, task.R_WT, q_start=ik[0].q, finger_opening=task.finger_opening)
+        path = solve_ik_path(
+            model, average.x, task.R_WT, q_start=ik[0].q, finger_opening=task.finger_opening
+        )
         if not path.success:
             continue  # the average must be executable, and collide
         if world.check_path(path.q_path).first_contact is None:
@@ -794,7 +956,9 @@ def _franka_case(seed: int, n_per_behaviour: int) -> Case:
         names = tuple(task.behaviours)
         demos = DemoSet(drawn.demos.demos, f"<{scene.name} demonstrations>")
         return Case("franka", seed, 1.0, len(names), scene, demos, drawn.times, names, attempt)
-    raise RuntimeError(f"no franka scene for seed {seed} passed the verification in {_MAX_ATTEMPTS['franka']} attempts")
+    raise RuntimeError(
+        f"no franka scene for seed {seed} passed the verification in {_MAX_ATTEMPTS['franka']} attempts"
+    )
 
 
 # --------------------------------------------------------------------------- files
@@ -820,7 +984,11 @@ def _toml_value(v: Any) -> str:
 
 def _toml_table(prefix: str, table: dict[str, Any], lines: list[str]) -> None:
     tables = {k: v for k, v in table.items() if isinstance(v, dict)}
-    arrays = {k: v for k, v in table.items() if isinstance(v, list) and v and all(isinstance(x, dict) for x in v)}
+    arrays = {
+        k: v
+        for k, v in table.items()
+        if isinstance(v, list) and v and all(isinstance(x, dict) for x in v)
+    }
     for k, v in table.items():
         if k not in tables and k not in arrays:
             lines.append(f"{k} = {_toml_value(v)}")
@@ -851,12 +1019,21 @@ def scene_toml(raw: dict[str, Any] | Scene) -> str:
     """
     if isinstance(raw, Scene):
         scene = raw
-        raw = {"name": scene.name, "dim": scene.dim, "start": scene.start, "goal": scene.goal,
-               "goal_tolerance": scene.goal_tolerance, "robot_radius": scene.robot_radius,
-               "obstacles": [_obstacle_table(o, 1.0) for o in scene.obstacles], **scene.extra}
+        raw = {
+            "name": scene.name,
+            "dim": scene.dim,
+            "start": scene.start,
+            "goal": scene.goal,
+            "goal_tolerance": scene.goal_tolerance,
+            "robot_radius": scene.robot_radius,
+            "obstacles": [_obstacle_table(o, 1.0) for o in scene.obstacles],
+            **scene.extra,
+        }
     generated = raw.get("generated", {})
-    lines = [f"# A generated scene (models.scene_family): kind {generated.get('kind', '?')}, "
-             f"seed {generated.get('seed', '?')}, unit factor {generated.get('unit', '?')}."]
+    lines = [
+        f"# A generated scene (models.scene_family): kind {generated.get('kind', '?')}, "
+        f"seed {generated.get('seed', '?')}, unit factor {generated.get('unit', '?')}."
+    ]
     _toml_table("", raw, lines)
     return "\n".join(lines) + "\n"
 

@@ -56,14 +56,37 @@ from typing import Any, TextIO
 from negfb_control import __version__
 from negfb_control.errors import InputError
 
-__all__ = ["main", "build_parser", "NOISY_LOGGERS", "log_threshold", "interrupted_message", "Terminated", "COMMAND_MODULES", "OUTPUT_FOLDER_COMMANDS",
-           "OUTPUT_FOLDER_OPTIONS", "OUTPUT_FILE_OPTIONS", "EXIT_INTERRUPTED", "EXIT_WRITE_FAILED", "POSITIONAL_NAMES",
-           "INPUT_PATH_OPTIONS", "write_failed_message"]
+__all__ = [
+    "main",
+    "build_parser",
+    "NOISY_LOGGERS",
+    "log_threshold",
+    "interrupted_message",
+    "Terminated",
+    "COMMAND_MODULES",
+    "OUTPUT_FOLDER_COMMANDS",
+    "OUTPUT_FOLDER_OPTIONS",
+    "OUTPUT_FILE_OPTIONS",
+    "EXIT_INTERRUPTED",
+    "EXIT_WRITE_FAILED",
+    "POSITIONAL_NAMES",
+    "INPUT_PATH_OPTIONS",
+    "write_failed_message",
+]
 
 #: Modules under ``negfb`` that each add one subcommand with ``register(sub)``,
 #: in the order ``negfb --help`` lists them.
-COMMAND_MODULES: tuple[str, ...] = ("feedback_cmd", "experiment_cmd", "demo_cmd", "demos_cmd", "inspect_cmd",
-                                    "replay_cmd", "benchmark_cmd", "plan_cmd", "export_cmd")
+COMMAND_MODULES: tuple[str, ...] = (
+    "feedback_cmd",
+    "experiment_cmd",
+    "demo_cmd",
+    "demos_cmd",
+    "inspect_cmd",
+    "replay_cmd",
+    "benchmark_cmd",
+    "plan_cmd",
+    "export_cmd",
+)
 #: Subcommands whose ``--out`` is a folder they fill with names of their own (confined to it).
 OUTPUT_FOLDER_COMMANDS: tuple[str, ...] = ("feedback", "experiment", "demo")
 
@@ -77,30 +100,58 @@ def build_parser() -> argparse.ArgumentParser:
         Its parsed namespace holds ``command`` (the subcommand's name) and ``func``, the
         subcommand's handler, which takes the namespace and returns the exit status.
     """
-    parser = argparse.ArgumentParser(prog="negfb", description="Learn motions from ambiguous demonstrations "
-                                     "and from the robot's own failures (PoE negative feedback).")
+    parser = argparse.ArgumentParser(
+        prog="negfb",
+        description="Learn motions from ambiguous demonstrations "
+        "and from the robot's own failures (PoE negative feedback).",
+    )
     parser.add_argument("--version", action="version", version=f"negfb {__version__}")
-    parser.add_argument("-v", "--verbose", action="count", default=0, dest="verbosity",
-                        help="show more of the libraries' log: -v their INFO lines (Drake's meshcat URL, ...), "
-                             "-vv their DEBUG lines")
-    parser.add_argument("-q", "--quiet", action="count", default=0, dest="quietness",
-                        help="show only errors of the libraries' log, and no progress")
+    parser.add_argument(
+        "-v",
+        "--verbose",
+        action="count",
+        default=0,
+        dest="verbosity",
+        help="show more of the libraries' log: -v their INFO lines (Drake's meshcat URL, ...), "
+        "-vv their DEBUG lines",
+    )
+    parser.add_argument(
+        "-q",
+        "--quiet",
+        action="count",
+        default=0,
+        dest="quietness",
+        help="show only errors of the libraries' log, and no progress",
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     for name in COMMAND_MODULES:
         importlib.import_module(f"negfb.{name}").register(sub)
-    for command in OUTPUT_FILE_OPTIONS:  # every command writing a named file can be told to replace it
+    for (
+        command
+    ) in OUTPUT_FILE_OPTIONS:  # every command writing a named file can be told to replace it
         p = sub.choices[command]
         if not any(action.dest == "force" for action in p._actions):
-            p.add_argument("--force", action="store_true",
-                           help="replace an existing output file, or write one inside a run's folder")
+            p.add_argument(
+                "--force",
+                action="store_true",
+                help="replace an existing output file, or write one inside a run's folder",
+            )
     return parser
 
 
 #: Options naming an output folder, per subcommand: checked writable before anything runs.
-OUTPUT_FOLDER_OPTIONS: dict[str, tuple[str, ...]] = {"feedback": ("out",), "experiment": ("out",), "demo": ("out",),
-                                                     "benchmark": ("out", "write")}
+OUTPUT_FOLDER_OPTIONS: dict[str, tuple[str, ...]] = {
+    "feedback": ("out",),
+    "experiment": ("out",),
+    "demo": ("out",),
+    "benchmark": ("out", "write"),
+}
 #: Options naming an output file, per subcommand: its folder checked writable likewise.
-OUTPUT_FILE_OPTIONS: dict[str, tuple[str, ...]] = {"inspect": ("out",), "demos": ("out",), "replay": ("html",)}
+OUTPUT_FILE_OPTIONS: dict[str, tuple[str, ...]] = {
+    "inspect": ("out",),
+    "demos": ("out",),
+    "replay": ("html",),
+}
 #: Exit statuses when interrupted: 128 + the signal's number, as a shell reports it.
 EXIT_INTERRUPTED = {"SIGINT": 130, "SIGTERM": 143}
 #: Exit status when a write fails while the command runs (a full disk), as for bad input.
@@ -121,7 +172,13 @@ def log_threshold(verbosity: int, quietness: int) -> int:
     import logging
 
     step = verbosity - quietness
-    return logging.ERROR if step < 0 else (logging.WARNING, logging.INFO)[step] if step < 2 else logging.DEBUG
+    return (
+        logging.ERROR
+        if step < 0
+        else (logging.WARNING, logging.INFO)[step]
+        if step < 2
+        else logging.DEBUG
+    )
 
 
 class _AtLeast:
@@ -194,7 +251,10 @@ def _name(dest: str) -> str:
 
 def _inputs(args: argparse.Namespace) -> dict[str, Path]:
     """Every argument that names an existing file or folder other than an output: the command's inputs."""
-    outputs = {*OUTPUT_FOLDER_OPTIONS.get(args.command, ()), *OUTPUT_FILE_OPTIONS.get(args.command, ())}
+    outputs = {
+        *OUTPUT_FOLDER_OPTIONS.get(args.command, ()),
+        *OUTPUT_FILE_OPTIONS.get(args.command, ()),
+    }
     found = {}
     for dest, value in vars(args).items():
         if dest in outputs or dest == "command" or not isinstance(value, str):
@@ -216,8 +276,13 @@ def _check_args(args: argparse.Namespace) -> None:
     )
 
     check_option_values(args)
-    for dest in sorted({*INPUT_PATH_OPTIONS, *OUTPUT_FOLDER_OPTIONS.get(args.command, ()),
-                        *OUTPUT_FILE_OPTIONS.get(args.command, ())}):
+    for dest in sorted(
+        {
+            *INPUT_PATH_OPTIONS,
+            *OUTPUT_FOLDER_OPTIONS.get(args.command, ()),
+            *OUTPUT_FILE_OPTIONS.get(args.command, ()),
+        }
+    ):
         value = getattr(args, dest, None)
         if isinstance(value, str):
             check_path_given(value, _name(dest))
@@ -227,7 +292,9 @@ def _check_args(args: argparse.Namespace) -> None:
             check_output_folder(getattr(args, dest), "--" + dest, inputs)
     for dest in OUTPUT_FILE_OPTIONS.get(args.command, ()):
         if getattr(args, dest, None) is not None:
-            check_output_file(getattr(args, dest), "--" + dest, inputs, bool(getattr(args, "force", False)))
+            check_output_file(
+                getattr(args, dest), "--" + dest, inputs, bool(getattr(args, "force", False))
+            )
 
 
 def interrupted_message(args: argparse.Namespace, argv: Sequence[str]) -> str:
@@ -313,8 +380,11 @@ def _stdout_status(guard: _GuardedStdout, status: int) -> int:
     if exc is None or isinstance(exc, BrokenPipeError) or status != 0:
         return status
     name = errno.errorcode.get(exc.errno, str(exc.errno)) if exc.errno is not None else "unknown"
-    print(f"negfb: error: standard output: {exc.strerror or exc} (errno {name}); what the command printed was "
-          "lost, the files it wrote are complete", file=sys.stderr)
+    print(
+        f"negfb: error: standard output: {exc.strerror or exc} (errno {name}); what the command printed was "
+        "lost, the files it wrote are complete",
+        file=sys.stderr,
+    )
     return 2
 
 
@@ -370,11 +440,19 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
     lock = None
     try:
         _check_args(args)
-        with output_root(out), (run_lock(out, shlex.join(["negfb", *argv])) if out is not None else nullcontext()) as lock:
+        with (
+            output_root(out),
+            (
+                run_lock(out, shlex.join(["negfb", *argv])) if out is not None else nullcontext()
+            ) as lock,
+        ):
             status = args.func(args)
         if lock is not None and lock.stale:
-            print(f"negfb: note: {out}: took over the lock file of {lock.stale}, which had ended without removing "
-                  "it", file=sys.stderr)
+            print(
+                f"negfb: note: {out}: took over the lock file of {lock.stale}, which had ended without removing "
+                "it",
+                file=sys.stderr,
+            )
         return status
     except InputError as exc:
         print(f"negfb: error: {exc}", file=sys.stderr)

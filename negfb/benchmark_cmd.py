@@ -43,6 +43,7 @@ from negfb_control.settings import PolicyConfig
 
 __all__ = ["register", "summarise_kind", "format_benchmark_table", "plot_benchmark"]
 
+
 def _count(n: int, noun: str) -> str:
     return f"{n} {noun}" + ("" if n == 1 else "s")
 
@@ -71,11 +72,17 @@ def _same_case(run_dir: Path, case: Any) -> bool:
         return False
     kept = load_demos(demos_file, n_dims=case.scene.dim)
     return len(kept) == len(case.demos) and all(
-        a.label == b.label and a.x.shape == b.x.shape and np.array_equal(a.x, b.x) and np.allclose(a.t, b.t, atol=1e-12)
-        for a, b in zip(kept.demos, case.demos.demos, strict=True))
+        a.label == b.label
+        and a.x.shape == b.x.shape
+        and np.array_equal(a.x, b.x)
+        and np.allclose(a.t, b.t, atol=1e-12)
+        for a, b in zip(kept.demos, case.demos.demos, strict=True)
+    )
 
 
-def _run_scene(case: Any, args: argparse.Namespace, out: Path, bar: Any, jobs: int) -> dict[str, Any]:
+def _run_scene(
+    case: Any, args: argparse.Namespace, out: Path, bar: Any, jobs: int
+) -> dict[str, Any]:
     """One scene's feedback run in ``OUT/<kind>/<seed>/``; a finished one is reused if it is this run."""
     from models.scene_family import write_case
     from negfb.wiring import make_executor, make_generator
@@ -84,10 +91,19 @@ def _run_scene(case: Any, args: argparse.Namespace, out: Path, bar: Any, jobs: i
     run_dir = _run_dir(out, case.kind, case.seed)
     sample, starts = sample_config_from_args(args), starts_from_args(args)
     try:
-        config = ExperimentConfig(method=args.method, n_demos=len(case.demos), cycles=args.cycles,
-                                  trials=args.trials, seed=args.seed, task=case.name, generator=args.generator,
-                                  executor=args.executor, policy=policy_config_from_args(args, case.scene),
-                                  sample=sample, starts=starts).identified(case.demos, case.scene)
+        config = ExperimentConfig(
+            method=args.method,
+            n_demos=len(case.demos),
+            cycles=args.cycles,
+            trials=args.trials,
+            seed=args.seed,
+            task=case.name,
+            generator=args.generator,
+            executor=args.executor,
+            policy=policy_config_from_args(args, case.scene),
+            sample=sample,
+            starts=starts,
+        ).identified(case.demos, case.scene)
     except ValueError as exc:
         raise InputError("options", None, str(exc)) from None
     make_gen = make_generator(args.generator, case.scene, config.sample, config.starts)
@@ -95,14 +111,27 @@ def _run_scene(case: Any, args: argparse.Namespace, out: Path, bar: Any, jobs: i
     kept = [run_dir / name for name in ("config.json", "scene.toml", "demos.csv")]
     if kept[0].exists() or (kept[1].exists() and kept[2].exists()):
         if not _same_case(run_dir, case):
-            raise InputError(run_dir, None, "holds another scene or other demonstrations than the generator gives "
-                             "for this kind and seed; choose another --out")
+            raise InputError(
+                run_dir,
+                None,
+                "holds another scene or other demonstrations than the generator gives "
+                "for this kind and seed; choose another --out",
+            )
     else:
         write_case(case, run_dir)
     # a finished scene is resumed like an unfinished one: its results.json rebuilt from the trial states
-    return run_experiment(config, case.demos, make_gen, make_exe, run_dir, resume=(run_dir / "config.json").exists(),
-                          n_jobs=jobs, progress=bar.update, scene=case.scene,
-                          notes=lambda note: print(f"negfb: note: {note}", file=sys.stderr))
+    return run_experiment(
+        config,
+        case.demos,
+        make_gen,
+        make_exe,
+        run_dir,
+        resume=(run_dir / "config.json").exists(),
+        n_jobs=jobs,
+        progress=bar.update,
+        scene=case.scene,
+        notes=lambda note: print(f"negfb: note: {note}", file=sys.stderr),
+    )
 
 
 def summarise_kind(scenes: list[dict[str, Any]]) -> dict[str, Any]:
@@ -134,11 +163,18 @@ def summarise_kind(scenes: list[dict[str, Any]]) -> dict[str, Any]:
         for c, counts in enumerate(s["outcomes"]):
             for status, count in counts.items():
                 outcomes[c][status] = outcomes[c].get(status, 0) + int(count)
-    return {"n_scenes": len(scenes), "mean_success": rates.mean(axis=0).round(6).tolist(),
-            "pooled": {"successes": successes.tolist(), "n": [n] * rates.shape[1],
-                       "rate": (successes / n).round(6).tolist(),
-                       "wilson_low": [round(lo, 6) for lo, _ in bounds],
-                       "wilson_high": [round(hi, 6) for _, hi in bounds], "outcomes": outcomes}}
+    return {
+        "n_scenes": len(scenes),
+        "mean_success": rates.mean(axis=0).round(6).tolist(),
+        "pooled": {
+            "successes": successes.tolist(),
+            "n": [n] * rates.shape[1],
+            "rate": (successes / n).round(6).tolist(),
+            "wilson_low": [round(lo, 6) for lo, _ in bounds],
+            "wilson_high": [round(hi, 6) for _, hi in bounds],
+            "outcomes": outcomes,
+        },
+    }
 
 
 def format_benchmark_table(summary: dict[str, Any]) -> str:
@@ -158,38 +194,67 @@ def format_benchmark_table(summary: dict[str, Any]) -> str:
         Markdown text; rates in percent.
     """
     s = summary["settings"]
-    lines = [f"# Generated scenes, {summary['family']} family",
-             "",
-             f"method {s['method']}, generator {s['generator']}, executor {s['executor']}; {_count(s['trials'], 'trial')} per "
-             f"scene, {_count(s['cycles'], 'cycle')}, seed {s['seed']}; each trial learns from all of the scene's "
-             f"demonstrations ({s['demos_per_behaviour']} per behaviour). Policy: "
-             + ", ".join(f"{k} {v}" for k, v in s["policy"].items()) + "."
-             + (" Sample generator: " + ", ".join(f"{k} {v}" for k, v in s["sample"].items()) + "."
-                if s.get("sample") else "")
-             + (f" Optimiser: {_count(s['starts'], 'start')} per plan." if s.get("starts") else ""),
-             "",
-             "Success rate (%) per feedback cycle. Pooled: all trials of all scenes together, with a 95 % Wilson "
-             "interval that treats the trials as independent (the trials of one scene share its demonstrations, "
-             "so the spread between scenes is wider than the interval says)."]
+    lines = [
+        f"# Generated scenes, {summary['family']} family",
+        "",
+        f"method {s['method']}, generator {s['generator']}, executor {s['executor']}; {_count(s['trials'], 'trial')} per "
+        f"scene, {_count(s['cycles'], 'cycle')}, seed {s['seed']}; each trial learns from all of the scene's "
+        f"demonstrations ({s['demos_per_behaviour']} per behaviour). Policy: "
+        + ", ".join(f"{k} {v}" for k, v in s["policy"].items())
+        + "."
+        + (
+            " Sample generator: " + ", ".join(f"{k} {v}" for k, v in s["sample"].items()) + "."
+            if s.get("sample")
+            else ""
+        )
+        + (f" Optimiser: {_count(s['starts'], 'start')} per plan." if s.get("starts") else ""),
+        "",
+        "Success rate (%) per feedback cycle. Pooled: all trials of all scenes together, with a 95 % Wilson "
+        "interval that treats the trials as independent (the trials of one scene share its demonstrations, "
+        "so the spread between scenes is wider than the interval says).",
+    ]
     for kind, k in summary["kinds"].items():
         n_cycles = len(k["mean_success"])
         pooled = k["pooled"]
         head = "| | " + " | ".join(f"c{c}" for c in range(n_cycles)) + " |"
         sep = "|---|" + "---:|" * n_cycles
-        mean = f"| mean over {_count(k['n_scenes'], 'scene')} | " + " | ".join(f"{100 * v:.0f}" for v in k["mean_success"]) + " |"
-        pool = (f"| pooled, {_count(pooled['n'][0], 'trial')} [95 % CI] | "
-                + " | ".join(f"{100 * r:.0f} [{100 * lo:.0f}, {100 * hi:.0f}]"
-                             for r, lo, hi in zip(pooled["rate"], pooled["wilson_low"], pooled["wilson_high"],
-                                                  strict=True)) + " |")
+        mean = (
+            f"| mean over {_count(k['n_scenes'], 'scene')} | "
+            + " | ".join(f"{100 * v:.0f}" for v in k["mean_success"])
+            + " |"
+        )
+        pool = (
+            f"| pooled, {_count(pooled['n'][0], 'trial')} [95 % CI] | "
+            + " | ".join(
+                f"{100 * r:.0f} [{100 * lo:.0f}, {100 * hi:.0f}]"
+                for r, lo, hi in zip(
+                    pooled["rate"], pooled["wilson_low"], pooled["wilson_high"], strict=True
+                )
+            )
+            + " |"
+        )
         last = pooled["outcomes"][-1]
         outcome_text = ", ".join(f"{status} {count}" for status, count in sorted(last.items()))
-        lines += ["", f"## {kind}", "", head, sep, mean, pool, "",
-                  f"Outcomes at the last cycle (c{n_cycles - 1}), pooled: {outcome_text}.", "",
-                  f"| seed | unit | behaviours | obstacles | c0 | c{n_cycles - 1} |", "|---:|---:|---|---|---:|---:|"]
+        lines += [
+            "",
+            f"## {kind}",
+            "",
+            head,
+            sep,
+            mean,
+            pool,
+            "",
+            f"Outcomes at the last cycle (c{n_cycles - 1}), pooled: {outcome_text}.",
+            "",
+            f"| seed | unit | behaviours | obstacles | c0 | c{n_cycles - 1} |",
+            "|---:|---:|---|---|---:|---:|",
+        ]
         for sc in k["scenes"]:
             rate = sc["success_rate"]
-            lines.append(f"| {sc['seed']} | {sc['unit']:.3g} | {sc['n_behaviours']} ({', '.join(sc['behaviours'])}) | "
-                         f"{', '.join(sc['obstacles'])} | {100 * rate[0]:.0f} | {100 * rate[-1]:.0f} |")
+            lines.append(
+                f"| {sc['seed']} | {sc['unit']:.3g} | {sc['n_behaviours']} ({', '.join(sc['behaviours'])}) | "
+                f"{', '.join(sc['obstacles'])} | {100 * rate[0]:.0f} | {100 * rate[-1]:.0f} |"
+            )
     return "\n".join(lines) + "\n"
 
 
@@ -212,16 +277,30 @@ def plot_benchmark(summary: dict[str, Any], path: str | Path) -> None:
     for i, (kind, k) in enumerate(summary["kinds"].items()):
         pooled = k["pooled"]
         cycles = np.arange(len(pooled["rate"]))
-        ax.fill_between(cycles, 100 * np.array(pooled["wilson_low"]), 100 * np.array(pooled["wilson_high"]),
-                        color=f"C{i}", alpha=0.2, linewidth=0)
-        ax.plot(cycles, 100 * np.array(pooled["rate"]), color=f"C{i}", marker="o", ms=4,
-                label=f"{kind} ({_count(k['n_scenes'], 'scene')}, {_count(pooled['n'][0], 'trial')})")
+        ax.fill_between(
+            cycles,
+            100 * np.array(pooled["wilson_low"]),
+            100 * np.array(pooled["wilson_high"]),
+            color=f"C{i}",
+            alpha=0.2,
+            linewidth=0,
+        )
+        ax.plot(
+            cycles,
+            100 * np.array(pooled["rate"]),
+            color=f"C{i}",
+            marker="o",
+            ms=4,
+            label=f"{kind} ({_count(k['n_scenes'], 'scene')}, {_count(pooled['n'][0], 'trial')})",
+        )
     s = summary["settings"]
     ax.set_xlabel("feedback cycle")
     ax.set_ylabel("success rate (%)")
     ax.set_ylim(-3, 103)
-    ax.set_title(f"Generated scenes ({summary['family']}): {s['method']}, {s['generator']}; 95 % Wilson band",
-                 fontsize=9)
+    ax.set_title(
+        f"Generated scenes ({summary['family']}): {s['method']}, {s['generator']}; 95 % Wilson band",
+        fontsize=9,
+    )
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     fig.tight_layout()
@@ -236,15 +315,19 @@ def _write_only(args: argparse.Namespace, kinds: tuple[str, ...], seeds: list[in
     for kind in kinds:
         for seed in seeds:
             if _run_dir(folder, kind, seed).exists():
-                raise InputError(_run_dir(folder, kind, seed), None, "exists; choose another --write folder")
+                raise InputError(
+                    _run_dir(folder, kind, seed), None, "exists; choose another --write folder"
+                )
     with output_root(folder):
         for kind in kinds:
             for seed in seeds:
                 case = make_case(kind, seed, args.demos_per_behaviour)
                 scene_file, demos_file = write_case(case, _run_dir(folder, kind, seed))
-                print(f"{kind} {seed}: {len(case.demos)} demonstrations ({', '.join(case.behaviours)}), unit "
-                      f"{case.unit:.3g}: negfb feedback --scene {scene_file} --demos {demos_file} "
-                      f"--n-demos {len(case.demos)}")
+                print(
+                    f"{kind} {seed}: {len(case.demos)} demonstrations ({', '.join(case.behaviours)}), unit "
+                    f"{case.unit:.3g}: negfb feedback --scene {scene_file} --demos {demos_file} "
+                    f"--n-demos {len(case.demos)}"
+                )
     return 0
 
 
@@ -259,8 +342,12 @@ def _cmd(args: argparse.Namespace) -> int:
     if args.executor == "drake":
         require("sim", "--executor drake")
     if args.n_scenes < 1 or args.trials < 1 or args.cycles < 0 or args.demos_per_behaviour < 1:
-        raise InputError("options", None, "--n-scenes, --trials and --demos-per-behaviour must be at least 1, "
-                         "--cycles non-negative")
+        raise InputError(
+            "options",
+            None,
+            "--n-scenes, --trials and --demos-per-behaviour must be at least 1, "
+            "--cycles non-negative",
+        )
     from negfb_control.experiment import check_run_size
     from negfb_control.policies import SettingError
 
@@ -275,21 +362,37 @@ def _cmd(args: argparse.Namespace) -> int:
         raise InputError("--n-scenes", None, str(exc)) from None
     if args.write is not None:
         if args.out is not None:
-            raise InputError("--write", None, "only writes the scenes; give --out (without --write) to run them")
+            raise InputError(
+                "--write", None, "only writes the scenes; give --out (without --write) to run them"
+            )
         return _write_only(args, kinds, seeds)
     if args.out is None:
-        raise InputError("--out", None, "needs a folder for the runs (or --write DIR to only write the scenes)")
+        raise InputError(
+            "--out", None, "needs a folder for the runs (or --write DIR to only write the scenes)"
+        )
     d, dim = PolicyConfig(), 2 if set(kinds) <= {"point2d", "gates2d"} else 3
     # generated scenes have no [policy] table: the options given, else the defaults
-    check_grid_budget(args.cells if args.cells is not None else d.cells_for(dim),
-                      args.mask_cells if args.mask_cells is not None else d.mask_cells, d.n_steps, dim)
+    check_grid_budget(
+        args.cells if args.cells is not None else d.cells_for(dim),
+        args.mask_cells if args.mask_cells is not None else d.mask_cells,
+        d.n_steps,
+        dim,
+    )
     if args.executor == "drake" and any(k != "franka" for k in kinds):
-        raise InputError("--executor", None, "the drake executor runs the Franka only; use --kind franka or --executor check")
+        raise InputError(
+            "--executor",
+            None,
+            "the drake executor runs the Franka only; use --kind franka or --executor check",
+        )
     out = Path(args.out)
     if not args.resume:
         for path in [out / "summary.json"] + [_run_dir(out, k, s) for k in kinds for s in seeds]:
             if path.exists():
-                raise InputError(path, None, "already holds a run; use --resume to continue it or choose another --out")
+                raise InputError(
+                    path,
+                    None,
+                    "already holds a run; use --resume to continue it or choose another --out",
+                )
     total = len(kinds) * len(seeds) * args.trials * (args.cycles + 1)
     summary: dict[str, Any] = {"benchmark": "scenes", "family": args.family, "kinds": {}}
     with output_root(out):
@@ -301,21 +404,40 @@ def _cmd(args: argparse.Namespace) -> int:
                     bar.set_description(f"benchmark {kind} {seed}")
                     case = make_case(kind, seed, args.demos_per_behaviour)
                     results = _run_scene(case, args, out, bar, jobs)
-                    scenes.append({"seed": seed, "name": case.name, "unit": case.unit,
-                                   "n_behaviours": case.n_behaviours, "behaviours": list(case.behaviours),
-                                   "obstacles": [o.shape for o in case.scene.obstacles if o.name != "table"],
-                                   "n_demos": len(case.demos), "n_trials": results["n_trials"],
-                                   "success_rate": results["success_rate"], "solved_by": results["solved_by"],
-                                   "outcomes": results["outcomes"]})
+                    scenes.append(
+                        {
+                            "seed": seed,
+                            "name": case.name,
+                            "unit": case.unit,
+                            "n_behaviours": case.n_behaviours,
+                            "behaviours": list(case.behaviours),
+                            "obstacles": [
+                                o.shape for o in case.scene.obstacles if o.name != "table"
+                            ],
+                            "n_demos": len(case.demos),
+                            "n_trials": results["n_trials"],
+                            "success_rate": results["success_rate"],
+                            "solved_by": results["solved_by"],
+                            "outcomes": results["outcomes"],
+                        }
+                    )
                     config = results["config"]
                 summary["kinds"][kind] = dict(summarise_kind(scenes), scenes=scenes)
         finally:
             bar.close()
-        summary["settings"] = {"method": args.method, "generator": args.generator, "executor": args.executor,
-                               "trials": args.trials, "cycles": args.cycles, "seed": args.seed,
-                               "n_scenes": args.n_scenes, "demos_per_behaviour": args.demos_per_behaviour,
-                               "policy": config["policy"], "sample": config.get("sample"),
-                               "starts": config.get("starts")}
+        summary["settings"] = {
+            "method": args.method,
+            "generator": args.generator,
+            "executor": args.executor,
+            "trials": args.trials,
+            "cycles": args.cycles,
+            "seed": args.seed,
+            "n_scenes": args.n_scenes,
+            "demos_per_behaviour": args.demos_per_behaviour,
+            "policy": config["policy"],
+            "sample": config.get("sample"),
+            "starts": config.get("starts"),
+        }
         atomic_write_json(out / "summary.json", summary)
         table = format_benchmark_table(summary)
         atomic_write_text(out / "table.md", table)
@@ -329,40 +451,90 @@ def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``benchmark`` subcommand to ``sub``, the ``negfb`` parser's subcommands."""
     from models.scene_family import FAMILIES, KINDS
 
-    bench = sub.add_parser("benchmark", help="run the feedback loop on many scenes and tabulate success",
-                           description="Benchmark suites of the feedback loop; 'scenes' runs it on a family of "
-                                       "generated scenes with their demonstrations.",
-                           formatter_class=DefaultsHelpFormatter)
-    suites = bench.add_subparsers(dest="suite", required=True, metavar="SUITE",
-                                  help="what to benchmark: 'scenes', generated scenes with demonstrations")
-    p = suites.add_parser("scenes", help="generated scenes with their demonstrations, tabulated per kind",
-                          description="Generate scenes of each kind with their demonstrations, run feedback "
-                                      "trials on each (learning from all of its demonstrations), and tabulate "
-                                      "success per kind; or only write the scenes (--write).",
-                          formatter_class=DefaultsHelpFormatter)
+    bench = sub.add_parser(
+        "benchmark",
+        help="run the feedback loop on many scenes and tabulate success",
+        description="Benchmark suites of the feedback loop; 'scenes' runs it on a family of "
+        "generated scenes with their demonstrations.",
+        formatter_class=DefaultsHelpFormatter,
+    )
+    suites = bench.add_subparsers(
+        dest="suite",
+        required=True,
+        metavar="SUITE",
+        help="what to benchmark: 'scenes', generated scenes with demonstrations",
+    )
+    p = suites.add_parser(
+        "scenes",
+        help="generated scenes with their demonstrations, tabulated per kind",
+        description="Generate scenes of each kind with their demonstrations, run feedback "
+        "trials on each (learning from all of its demonstrations), and tabulate "
+        "success per kind; or only write the scenes (--write).",
+        formatter_class=DefaultsHelpFormatter,
+    )
     g = p.add_argument_group("scenes")
-    g.add_argument("--kind", nargs="+", choices=[*KINDS, "all"], default=["all"],
-                   help="kinds of scene (one or more; 'all' for every kind)")
-    g.add_argument("--family", choices=FAMILIES, default="tuning",
-                   help="tuning (seeds 0..N-1) to choose settings on; test (seeds 10000+i) to report them")
+    g.add_argument(
+        "--kind",
+        nargs="+",
+        choices=[*KINDS, "all"],
+        default=["all"],
+        help="kinds of scene (one or more; 'all' for every kind)",
+    )
+    g.add_argument(
+        "--family",
+        choices=FAMILIES,
+        default="tuning",
+        help="tuning (seeds 0..N-1) to choose settings on; test (seeds 10000+i) to report them",
+    )
     g.add_argument("--n-scenes", type=int, default=10, metavar="N", help="scenes per kind")
-    g.add_argument("--demos-per-behaviour", type=int, default=1, metavar="K",
-                   help="demonstrations drawn per behaviour (every trial learns from all of them)")
-    g.add_argument("--write", metavar="DIR", default=None,
-                   help="only write each scene's scene.toml and demos.csv to DIR/<kind>/<seed>/ (unset: run them)")
+    g.add_argument(
+        "--demos-per-behaviour",
+        type=int,
+        default=1,
+        metavar="K",
+        help="demonstrations drawn per behaviour (every trial learns from all of them)",
+    )
+    g.add_argument(
+        "--write",
+        metavar="DIR",
+        default=None,
+        help="only write each scene's scene.toml and demos.csv to DIR/<kind>/<seed>/ (unset: run them)",
+    )
     add_policy_options(p)
     add_sample_options(p)
     add_optimise_options(p)
     g = p.add_argument_group("run")
     g.add_argument("--cycles", type=int, default=5, metavar="C", help="feedback cycles per trial")
-    g.add_argument("--trials", type=int, default=5, metavar="T", help="independent trials per scene")
-    g.add_argument("--seed", type=int, default=0, help="seed of every random draw of the trials (not of the scenes)")
-    g.add_argument("--generator", choices=GENERATORS, default="sample", help="how a path is drawn from the policy")
-    g.add_argument("--executor", choices=EXECUTORS, default="check",
-                   help="how a path is judged: the FCL check, or the Drake simulation (Franka only)")
+    g.add_argument(
+        "--trials", type=int, default=5, metavar="T", help="independent trials per scene"
+    )
+    g.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="seed of every random draw of the trials (not of the scenes)",
+    )
+    g.add_argument(
+        "--generator",
+        choices=GENERATORS,
+        default="sample",
+        help="how a path is drawn from the policy",
+    )
+    g.add_argument(
+        "--executor",
+        choices=EXECUTORS,
+        default="check",
+        help="how a path is judged: the FCL check, or the Drake simulation (Franka only)",
+    )
     add_jobs_options(g)
-    g.add_argument("--out", metavar="DIR", default=None,
-                   help="runs go to DIR/<kind>/<seed>/, then summary.json, table.md and success.png")
-    g.add_argument("--resume", action="store_true", help="reuse finished scenes and continue unfinished ones")
+    g.add_argument(
+        "--out",
+        metavar="DIR",
+        default=None,
+        help="runs go to DIR/<kind>/<seed>/, then summary.json, table.md and success.png",
+    )
+    g.add_argument(
+        "--resume", action="store_true", help="reuse finished scenes and continue unfinished ones"
+    )
     g.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd)

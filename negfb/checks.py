@@ -31,9 +31,18 @@ from negfb_control.validation import (  # re-exported: the core checks its own g
     check_grid_budget,
 )
 
-__all__ = ["GRID_BUDGET_BYTES", "check_option_values", "check_grid_budget", "check_output_folder",
-           "check_output_file", "check_port", "check_path_given", "run_folder_of", "run_own_file", "RUN_MARKERS"]
-
+__all__ = [
+    "GRID_BUDGET_BYTES",
+    "check_option_values",
+    "check_grid_budget",
+    "check_output_folder",
+    "check_output_file",
+    "check_port",
+    "check_path_given",
+    "run_folder_of",
+    "run_own_file",
+    "RUN_MARKERS",
+]
 
 
 def _option(dest: str) -> str:
@@ -69,11 +78,15 @@ def _writable_folder(path: Path, named: Path, option: str) -> None:
     while not ancestor.exists() and ancestor != ancestor.parent:
         ancestor = ancestor.parent
     if not ancestor.is_dir():
-        raise InputError(option, None, f"{named} cannot be created: {ancestor} is a file, not a folder")
+        raise InputError(
+            option, None, f"{named} cannot be created: {ancestor} is a file, not a folder"
+        )
     try:  # a real write, not os.access: a read-only file system, or root's view of a 0555 folder
         fd, probe = tempfile.mkstemp(prefix=".negfb-write-check-", dir=ancestor)
     except OSError as exc:
-        raise InputError(option, None, f"{named} cannot be written: no writing in {ancestor} ({exc.strerror})") from None
+        raise InputError(
+            option, None, f"{named} cannot be written: no writing in {ancestor} ({exc.strerror})"
+        ) from None
     os.close(fd)
     os.unlink(probe)
 
@@ -152,8 +165,12 @@ def _no_broken_link(path: Path, option: str) -> None:
             why = "nothing"
         except OSError as exc:
             why = exc.strerror
-        raise InputError(option, None, f"{path} is a symbolic link to {os.readlink(path)}, which leads nowhere "
-                         f"({why}); give a real path")
+        raise InputError(
+            option,
+            None,
+            f"{path} is a symbolic link to {os.readlink(path)}, which leads nowhere "
+            f"({why}); give a real path",
+        )
 
 
 def _os_checked(check: Callable[[], None], path: Path, option: str) -> None:
@@ -164,7 +181,9 @@ def _os_checked(check: Callable[[], None], path: Path, option: str) -> None:
         raise InputError(option, None, f"{path} cannot be used: {exc.strerror}") from None
 
 
-def check_output_folder(path: str | Path, option: str = "--out", inputs: Mapping[str, Path] | None = None) -> None:
+def check_output_folder(
+    path: str | Path, option: str = "--out", inputs: Mapping[str, Path] | None = None
+) -> None:
     """Refuse an output folder that is a file, lies under a file, or cannot be written in.
 
     Also refused: an empty path, a link to nothing, a name too long, a folder that is one of
@@ -179,18 +198,29 @@ def check_output_folder(path: str | Path, option: str = "--out", inputs: Mapping
         _no_broken_link(path, option)
         for name, given in (inputs or {}).items():
             if _same(path, given):
-                raise InputError(option, None, f"{path} is this command's input ({name}); choose another folder")
+                raise InputError(
+                    option, None, f"{path} is this command's input ({name}); choose another folder"
+                )
         real = Path(os.path.realpath(path))  # a link to a run's state/ writes into it
         run = run_own_file(real / "x")
         if run is not None and run != real:
-            raise InputError(option, None, f"{path} lies among the files of the run in {run}; choose another folder")
+            raise InputError(
+                option,
+                None,
+                f"{path} lies among the files of the run in {run}; choose another folder",
+            )
         _writable_folder(path, path, option)
 
     _os_checked(check, path, option)
 
 
-def check_output_file(path: str | Path, option: str = "--out", inputs: Mapping[str, Path] | None = None,
-                      force: bool = False, beside_run: bool = False) -> None:
+def check_output_file(
+    path: str | Path,
+    option: str = "--out",
+    inputs: Mapping[str, Path] | None = None,
+    force: bool = False,
+    beside_run: bool = False,
+) -> None:
     """Refuse an output file that would overwrite what it must not, or cannot be written.
 
     Refused always: an empty path, a folder, a link to nothing or looping, a name too long,
@@ -212,14 +242,22 @@ def check_output_file(path: str | Path, option: str = "--out", inputs: Mapping[s
             raise InputError(option, None, f"{path} is a folder, not a file")
         for name, given in (inputs or {}).items():
             if _same(path, given):
-                raise InputError(option, None, f"{path} is this command's input ({name}); choose another file")
+                raise InputError(
+                    option, None, f"{path} is this command's input ({name}); choose another file"
+                )
         run = None if beside_run else run_own_file(path)
         if run is not None:
-            raise InputError(option, None, f"{path} is a file of the run in {run}; choose another file")
+            raise InputError(
+                option, None, f"{path} is a file of the run in {run}; choose another file"
+            )
         run = None if beside_run else run_folder_of(path)
         if run is not None and not force:
-            raise InputError(option, None, f"{path} lies inside the run in {run}; pass --force to write there "
-                             "or choose another file")
+            raise InputError(
+                option,
+                None,
+                f"{path} lies inside the run in {run}; pass --force to write there "
+                "or choose another file",
+            )
         if (path.exists() or path.is_symlink()) and not force:
             raise InputError(option, None, f"{path} exists; pass --force to replace it")
         _writable_folder(path.parent if str(path.parent) else Path("."), path, option)
@@ -230,4 +268,6 @@ def check_output_file(path: str | Path, option: str = "--out", inputs: Mapping[s
 def check_port(port: int | None, option: str = "--port") -> None:
     """Refuse a TCP port outside 1..65535 (0 or None: any free port)."""
     if port is not None and not 0 <= port <= 65535:
-        raise InputError(option, None, f"must be a TCP port in 1..65535, or 0 for any free port; got {port}")
+        raise InputError(
+            option, None, f"must be a TCP port in 1..65535, or 0 for any free port; got {port}"
+        )

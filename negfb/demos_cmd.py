@@ -30,14 +30,21 @@ def _cmd(args: argparse.Namespace) -> int:
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``demos`` subcommand to ``sub``, the ``negfb`` parser's subcommands."""
-    p = sub.add_parser("demos", help="write a task's bundled demonstrations to CSV or NPZ",
-                       description="Write the demonstrations a bundled task (or a scene with a [demos] route "
-                                   "table) generates to CSV or NPZ, with their labels, to inspect or edit and "
-                                   "give back with --demos.",
-                       formatter_class=DefaultsHelpFormatter)
+    p = sub.add_parser(
+        "demos",
+        help="write a task's bundled demonstrations to CSV or NPZ",
+        description="Write the demonstrations a bundled task (or a scene with a [demos] route "
+        "table) generates to CSV or NPZ, with their labels, to inspect or edit and "
+        "give back with --demos.",
+        formatter_class=DefaultsHelpFormatter,
+    )
     p.add_argument("--task", choices=TASKS, help="a bundled task; give --task or --scene")
-    p.add_argument("--scene", metavar="FILE", help="a scene TOML with a [demos] route table, instead of --task")
-    p.add_argument("--out", metavar="FILE", required=True, help="demonstrations file (.csv or .npz)")
+    p.add_argument(
+        "--scene", metavar="FILE", help="a scene TOML with a [demos] route table, instead of --task"
+    )
+    p.add_argument(
+        "--out", metavar="FILE", required=True, help="demonstrations file (.csv or .npz)"
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the demonstration generator")
     p.add_argument("--force", action="store_true", help="replace an existing file")
     p.set_defaults(func=_cmd)

@@ -68,11 +68,15 @@ def _config_from(saved: dict[str, Any], where: Path) -> Any:
     from negfb_control.policies import PolicyConfig
     from negfb_control.sampling import SampleConfig
 
-    saved = {k: v for k, v in saved.items() if k != CODE_VERSION_FIELD}  # the code's record, not a setting
+    saved = {
+        k: v for k, v in saved.items() if k != CODE_VERSION_FIELD
+    }  # the code's record, not a setting
     known = {f.name for f in fields(ExperimentConfig)}
     unknown = sorted(set(saved) - known)
     if unknown:
-        raise InputError(where, unknown[0], "is not a setting of a run: not a config.json this program wrote")
+        raise InputError(
+            where, unknown[0], "is not a setting of a run: not a config.json this program wrote"
+        )
     try:
         settings = dict(saved)
         if not isinstance(settings.get("policy"), dict):
@@ -87,8 +91,11 @@ def _config_from(saved: dict[str, Any], where: Path) -> Any:
     except (TypeError, ValueError, KeyError) as exc:
         raise InputError(where, None, f"not the settings of a run ({exc})") from None
     if not same:
-        raise InputError(where, None, "its settings do not read back as written (edited by hand?): not a run's "
-                         "config.json")
+        raise InputError(
+            where,
+            None,
+            "its settings do not read back as written (edited by hand?): not a run's config.json",
+        )
     return config
 
 
@@ -116,20 +123,36 @@ def load_run(folder: str | Path, trials: list[int] | None = None) -> RunData:
         raise InputError(folder, None, "no such run folder")
     saved = folder / "config.json"
     if not saved.is_file():
-        raise InputError(folder, None, "not a run folder: it holds no config.json (written by negfb feedback --out)")
+        raise InputError(
+            folder,
+            None,
+            "not a run folder: it holds no config.json (written by negfb feedback --out)",
+        )
     config = _config_from(read_json(saved, "the run's settings"), saved)
-    exists = [t for t in range(config.trials) if (folder / "state" / f"trial_{t:05d}.npz").is_file()]
+    exists = [
+        t for t in range(config.trials) if (folder / "state" / f"trial_{t:05d}.npz").is_file()
+    ]
     if trials is None:
         wanted, missing = exists, [t for t in range(config.trials) if t not in exists]
         if not wanted:
-            raise InputError(folder, None, "holds no trial states yet (state/trial_NNNNN.npz): nothing was run")
+            raise InputError(
+                folder, None, "holds no trial states yet (state/trial_NNNNN.npz): nothing was run"
+            )
     else:
         for t in trials:
             if not 0 <= t < config.trials:
-                raise InputError("--trial", None, f"the run in {folder} has trials 0 to {config.trials - 1}, not {t}")
+                raise InputError(
+                    "--trial",
+                    None,
+                    f"the run in {folder} has trials 0 to {config.trials - 1}, not {t}",
+                )
             if t not in exists:
-                raise InputError("--trial", None, f"trial {t} of the run in {folder} has no state yet "
-                                 "(the run stopped before it)")
+                raise InputError(
+                    "--trial",
+                    None,
+                    f"trial {t} of the run in {folder} has no state yet "
+                    "(the run stopped before it)",
+                )
         wanted, missing = list(trials), []
     states = {t: load_trial(folder, config, t) for t in wanted}
     return RunData(folder, config, states, missing)
@@ -150,7 +173,11 @@ def teaches(record: dict[str, Any], source: str | Path) -> bool:
 
 
 def _number(value: Any) -> str:
-    return f"{value:.4g}" if isinstance(value, int | float) and not isinstance(value, bool) else str(value)
+    return (
+        f"{value:.4g}"
+        if isinstance(value, int | float) and not isinstance(value, bool)
+        else str(value)
+    )
 
 
 def where_summary(status: str, where: dict[str, Any]) -> str:
@@ -202,16 +229,25 @@ def _check_out(out: Path, run: Path, force: bool) -> None:
     check_output_folder(out, "--out")
     top, target = run.resolve(), out.resolve()
     if target == top:
-        raise InputError("--out", None, f"{out} is the run folder itself; export into a folder of its own")
+        raise InputError(
+            "--out", None, f"{out} is the run folder itself; export into a folder of its own"
+        )
     if top in target.parents and not force:
-        raise InputError("--out", None, f"{out} is inside the run folder {run}; choose a folder outside it, or "
-                         "pass --force")
+        raise InputError(
+            "--out",
+            None,
+            f"{out} is inside the run folder {run}; choose a folder outside it, or pass --force",
+        )
     if out.is_dir() and not force:
         held = sorted(p.name for p in out.iterdir())
         if held:
             shown = ", ".join(held[:3]) + (", ..." if len(held) > 3 else "")
-            raise InputError("--out", None, f"{out} already holds files ({shown}); choose an empty or new folder, "
-                             "or pass --force to write over an earlier export there")
+            raise InputError(
+                "--out",
+                None,
+                f"{out} already holds files ({shown}); choose an empty or new folder, "
+                "or pass --force to write over an earlier export there",
+            )
 
 
 def _cmd(args: argparse.Namespace) -> int:
@@ -234,10 +270,21 @@ def _cmd(args: argparse.Namespace) -> int:
                 files[name] = path_csv(path)
             status = str(record["outcome"])
             where = record.get("where") if isinstance(record.get("where"), dict) else {}
-            writer.writerow([trial, cycle, status, str(teaches(record, source)).lower(),
-                             where_summary(status, where), name])
+            writer.writerow(
+                [
+                    trial,
+                    cycle,
+                    status,
+                    str(teaches(record, source)).lower(),
+                    where_summary(status, where),
+                    name,
+                ]
+            )
             n_cycles += 1
-    for name in [*files, _INDEX]:  # a link planted there that leads out: refused before anything is written
+    for name in [
+        *files,
+        _INDEX,
+    ]:  # a link planted there that leads out: refused before anything is written
         confined(out, out / name)
     for name, text in files.items():
         atomic_write_text(out / name, text, root=out)
@@ -246,26 +293,41 @@ def _cmd(args: argparse.Namespace) -> int:
     for p in stale:  # an earlier export's paths (--force): the folder must agree with its index
         p.unlink()
     if data.missing:
-        print(f"negfb: note: trials {', '.join(map(str, data.missing))} of {run} have no state yet "
-              "(the run stopped before them)", file=sys.stderr)
-    print(f"{run}: {len(data.states)} trial(s), {n_cycles} cycle(s), {len(files)} path(s) written to {out} "
-          f"(index: {out / _INDEX})")
+        print(
+            f"negfb: note: trials {', '.join(map(str, data.missing))} of {run} have no state yet "
+            "(the run stopped before them)",
+            file=sys.stderr,
+        )
+    print(
+        f"{run}: {len(data.states)} trial(s), {n_cycles} cycle(s), {len(files)} path(s) written to {out} "
+        f"(index: {out / _INDEX})"
+    )
     return 0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``export`` subcommand to ``sub``, the ``negfb`` parser's subcommands."""
-    p = sub.add_parser("export", help="write every generated path of a run as CSV, with an index",
-                       description="Write every trial's and cycle's generated path of a run (kept in its state "
-                                   "files) as CSV, DIR/trial_NNNNN_cycle_K.csv with columns t,x,y(,z), t the "
-                                   "phase in [0, 1], and DIR/index.csv with each cycle's trial, cycle, status, "
-                                   "whether it teaches, where it failed, and its file. Exit status 0, or 2 with "
-                                   "one line when RUN is not a run or DIR is refused; nothing is written then.",
-                       formatter_class=DefaultsHelpFormatter)
+    p = sub.add_parser(
+        "export",
+        help="write every generated path of a run as CSV, with an index",
+        description="Write every trial's and cycle's generated path of a run (kept in its state "
+        "files) as CSV, DIR/trial_NNNNN_cycle_K.csv with columns t,x,y(,z), t the "
+        "phase in [0, 1], and DIR/index.csv with each cycle's trial, cycle, status, "
+        "whether it teaches, where it failed, and its file. Exit status 0, or 2 with "
+        "one line when RUN is not a run or DIR is refused; nothing is written then.",
+        formatter_class=DefaultsHelpFormatter,
+    )
     p.add_argument("run", metavar="RUN", help="a run folder written by negfb feedback --out")
-    p.add_argument("--out", metavar="DIR", required=True,
-                   help="the folder to write into: new or empty, and outside RUN (unless --force)")
-    p.add_argument("--force", action="store_true",
-                   help="write into a folder that holds files or lies inside RUN; the files of an earlier export "
-                        "there (index.csv, trial_NNNNN_cycle_K.csv) are replaced or removed, others left")
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        required=True,
+        help="the folder to write into: new or empty, and outside RUN (unless --force)",
+    )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="write into a folder that holds files or lies inside RUN; the files of an earlier export "
+        "there (index.csv, trial_NNNNN_cycle_K.csv) are replaced or removed, others left",
+    )
     p.set_defaults(func=_cmd)

@@ -42,8 +42,16 @@ from negfb_control.masks import SELECTIONS
 from negfb_control.scene import Scene
 from negfb_control.settings import METHODS, READOUTS, PolicyConfig, SampleConfig, SettingError
 
-__all__ = ["register", "SELECTION_CHOICES", "POLICY_OPTIONS", "BUNDLED_N_DEMOS", "n_demos_from_args",
-           "BUNDLED_TRIALS", "DEMOS_TRIALS", "trials_from_args"]
+__all__ = [
+    "register",
+    "SELECTION_CHOICES",
+    "POLICY_OPTIONS",
+    "BUNDLED_N_DEMOS",
+    "n_demos_from_args",
+    "BUNDLED_TRIALS",
+    "DEMOS_TRIALS",
+    "trials_from_args",
+]
 
 #: ``--selection``: every selection but ``manual``, whose phase range a person names when
 #: judging a run (``--judge human``), not an option.
@@ -52,24 +60,46 @@ SELECTION_CHOICES: tuple[str, ...] = tuple(s for s in SELECTIONS if s != "manual
 
 def _add_task_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("task")
-    g.add_argument("--task", choices=TASKS,
-                   help="a bundled task (scene and demonstration generator); give --task or --scene")
+    g.add_argument(
+        "--task",
+        choices=TASKS,
+        help="a bundled task (scene and demonstration generator); give --task or --scene",
+    )
     g.add_argument("--scene", metavar="FILE", help="a scene TOML file instead of --task")
-    g.add_argument("--demos", metavar="PATH",
-                   help="demonstrations: a CSV, NPZ or NPY file, a folder of one-demonstration CSV/NPY files, or a "
-                        "quoted glob of them ('recs/*.csv'); default: the bundled generator's pool")
-    g.add_argument("--time-unit", metavar="UNIT", default=None,
-                   help=f"unit of the demonstrations' time column, one of {', '.join(TIME_UNITS)} (unset: the "
-                        "header's, as in t[ms], else s); it bounds the span only, times are normalised to phase")
-    g.add_argument("--label", metavar="NAME", default=None,
-                   help="label every demonstration its file leaves unlabelled (a folder's files, say)")
-    g.add_argument("--ignore-columns", metavar="A,B", default=None,
-                   help="CSV columns of --demos to drop; any other unknown column is refused")
+    g.add_argument(
+        "--demos",
+        metavar="PATH",
+        help="demonstrations: a CSV, NPZ or NPY file, a folder of one-demonstration CSV/NPY files, or a "
+        "quoted glob of them ('recs/*.csv'); default: the bundled generator's pool",
+    )
+    g.add_argument(
+        "--time-unit",
+        metavar="UNIT",
+        default=None,
+        help=f"unit of the demonstrations' time column, one of {', '.join(TIME_UNITS)} (unset: the "
+        "header's, as in t[ms], else s); it bounds the span only, times are normalised to phase",
+    )
+    g.add_argument(
+        "--label",
+        metavar="NAME",
+        default=None,
+        help="label every demonstration its file leaves unlabelled (a folder's files, say)",
+    )
+    g.add_argument(
+        "--ignore-columns",
+        metavar="A,B",
+        default=None,
+        help="CSV columns of --demos to drop; any other unknown column is refused",
+    )
 
 
 def demo_source_from_args(args: argparse.Namespace) -> DemoSource | None:
     """``--demos`` with ``--time-unit``, ``--label`` and ``--ignore-columns``; None without ``--demos``."""
-    options = {"--time-unit": args.time_unit, "--label": args.label, "--ignore-columns": args.ignore_columns}
+    options = {
+        "--time-unit": args.time_unit,
+        "--label": args.label,
+        "--ignore-columns": args.ignore_columns,
+    }
     if args.demos is None:
         given = next((name for name, value in options.items() if value is not None), None)
         if given is not None:
@@ -113,10 +143,20 @@ def generator_from_args(args: argparse.Namespace, scene: Scene) -> str:
 
 #: each policy option's destination and the ``PolicyConfig`` field it sets
 POLICY_OPTIONS: dict[str, str] = {
-    "selection": "selection", "threshold": "threshold", "mask_cells": "mask_cells", "cells": "n_cells",
-    "components": "n_components", "readout": "readout", "beta": "beta", "avoid_reach": "avoid_reach",
-    "avoid_components": "avoid_components", "avoid_floor": "avoid_floor",
-    "moe_weight": "moe_weight", "nw_weight": "nw_weight", "nw_cap": "nw_cap", "tlfsd_push": "tlfsd_push",
+    "selection": "selection",
+    "threshold": "threshold",
+    "mask_cells": "mask_cells",
+    "cells": "n_cells",
+    "components": "n_components",
+    "readout": "readout",
+    "beta": "beta",
+    "avoid_reach": "avoid_reach",
+    "avoid_components": "avoid_components",
+    "avoid_floor": "avoid_floor",
+    "moe_weight": "moe_weight",
+    "nw_weight": "nw_weight",
+    "nw_cap": "nw_cap",
+    "tlfsd_push": "tlfsd_push",
     "tlfsd_bound": "tlfsd_bound",
 }
 
@@ -133,67 +173,158 @@ def add_policy_options(p: argparse.ArgumentParser) -> None:
         return f"(unset: the scene's [policy] {name}, else {default})"
 
     g = p.add_argument_group("policy")
-    g.add_argument("--method", choices=METHODS, default="poe",
-                   help="how failures enter: product of experts (the paper), mixture of experts, "
-                        "negative weighting, no feedback, or TLFSD (Hertel & Ahmadzadeh 2021) "
-                        "(default: %(default)s)")
-    g.add_argument("--selection", choices=SELECTION_CHOICES, default=None,
-                   help=f"which part of a failure is learned from {unset('selection', d.selection)}")
-    g.add_argument("--threshold", type=float, default=None, metavar="PERCENT",
-                   help="mask: protect cells crossed by more than this percent of demonstrations "
-                        f"{unset('threshold', d.threshold)}")
-    g.add_argument("--mask-cells", type=int, default=None, metavar="N",
-                   help=f"mask cells per axis {unset('mask_cells', d.mask_cells)}")
-    g.add_argument("--cells", type=int, default=None, metavar="N",
-                   help=f"density grid cells per axis {unset('n_cells', '64 in 2-D, 24 in 3-D')}")
-    g.add_argument("--components", type=int, default=None, metavar="K",
-                   help=f"components of the positive GMM {unset('n_components', d.n_components)}")
-    g.add_argument("--readout", choices=READOUTS, default=None,
-                   help="GMR readout of the positive expert "
-                        f"(unset: the scene's [policy] readout, else {d.readout}, the paper's)")
-    g.add_argument("--beta", type=float, default=None,
-                   help=f"avoidance strength in (0, 1] {unset('beta', d.beta)}")
-    g.add_argument("--avoid-reach", type=float, default=None, metavar="RHO",
-                   help="avoidance expert's reach across the path, in standard deviations of the "
-                        f"demonstrations at that phase {unset('avoid_reach', d.avoid_reach)}")
-    g.add_argument("--avoid-components", type=int, default=None, metavar="K",
-                   help="components of each avoidance expert along its failed path "
-                        f"{unset('avoid_components', d.avoid_components)}")
-    g.add_argument("--avoid-floor", type=float, default=None, metavar="W",
-                   help="avoidance expert's reach along every axis, in the demonstrations' overall standard "
-                        f"deviations {unset('avoid_floor', d.avoid_floor)}")
-    g.add_argument("--moe-weight", type=float, default=None, metavar="W",
-                   help=f"MoE: weight of each avoidance expert in the sum {unset('moe_weight', d.moe_weight)}")
-    g.add_argument("--nw-weight", type=float, default=None, metavar="A",
-                   help=f"negative weighting: |weight| of a failure sample {unset('nw_weight', d.nw_weight)}")
-    g.add_argument("--nw-cap", type=float, default=None, metavar="F",
-                   help="negative weighting: the failures' total |weight| at most this fraction of the "
-                        f"demonstrations' {unset('nw_cap', d.nw_cap)}")
-    g.add_argument("--tlfsd-push", type=float, default=None, metavar="LAMBDA",
-                   help=f"TLFSD: weight of the push from the failure model {unset('tlfsd_push', d.tlfsd_push)}")
-    g.add_argument("--tlfsd-bound", type=float, default=None, metavar="RHO",
-                   help="TLFSD: the push's curvature at most this fraction of the pull's, in (0, 1) "
-                        f"{unset('tlfsd_bound', d.tlfsd_bound)}")
+    g.add_argument(
+        "--method",
+        choices=METHODS,
+        default="poe",
+        help="how failures enter: product of experts (the paper), mixture of experts, "
+        "negative weighting, no feedback, or TLFSD (Hertel & Ahmadzadeh 2021) "
+        "(default: %(default)s)",
+    )
+    g.add_argument(
+        "--selection",
+        choices=SELECTION_CHOICES,
+        default=None,
+        help=f"which part of a failure is learned from {unset('selection', d.selection)}",
+    )
+    g.add_argument(
+        "--threshold",
+        type=float,
+        default=None,
+        metavar="PERCENT",
+        help="mask: protect cells crossed by more than this percent of demonstrations "
+        f"{unset('threshold', d.threshold)}",
+    )
+    g.add_argument(
+        "--mask-cells",
+        type=int,
+        default=None,
+        metavar="N",
+        help=f"mask cells per axis {unset('mask_cells', d.mask_cells)}",
+    )
+    g.add_argument(
+        "--cells",
+        type=int,
+        default=None,
+        metavar="N",
+        help=f"density grid cells per axis {unset('n_cells', '64 in 2-D, 24 in 3-D')}",
+    )
+    g.add_argument(
+        "--components",
+        type=int,
+        default=None,
+        metavar="K",
+        help=f"components of the positive GMM {unset('n_components', d.n_components)}",
+    )
+    g.add_argument(
+        "--readout",
+        choices=READOUTS,
+        default=None,
+        help="GMR readout of the positive expert "
+        f"(unset: the scene's [policy] readout, else {d.readout}, the paper's)",
+    )
+    g.add_argument(
+        "--beta",
+        type=float,
+        default=None,
+        help=f"avoidance strength in (0, 1] {unset('beta', d.beta)}",
+    )
+    g.add_argument(
+        "--avoid-reach",
+        type=float,
+        default=None,
+        metavar="RHO",
+        help="avoidance expert's reach across the path, in standard deviations of the "
+        f"demonstrations at that phase {unset('avoid_reach', d.avoid_reach)}",
+    )
+    g.add_argument(
+        "--avoid-components",
+        type=int,
+        default=None,
+        metavar="K",
+        help="components of each avoidance expert along its failed path "
+        f"{unset('avoid_components', d.avoid_components)}",
+    )
+    g.add_argument(
+        "--avoid-floor",
+        type=float,
+        default=None,
+        metavar="W",
+        help="avoidance expert's reach along every axis, in the demonstrations' overall standard "
+        f"deviations {unset('avoid_floor', d.avoid_floor)}",
+    )
+    g.add_argument(
+        "--moe-weight",
+        type=float,
+        default=None,
+        metavar="W",
+        help=f"MoE: weight of each avoidance expert in the sum {unset('moe_weight', d.moe_weight)}",
+    )
+    g.add_argument(
+        "--nw-weight",
+        type=float,
+        default=None,
+        metavar="A",
+        help=f"negative weighting: |weight| of a failure sample {unset('nw_weight', d.nw_weight)}",
+    )
+    g.add_argument(
+        "--nw-cap",
+        type=float,
+        default=None,
+        metavar="F",
+        help="negative weighting: the failures' total |weight| at most this fraction of the "
+        f"demonstrations' {unset('nw_cap', d.nw_cap)}",
+    )
+    g.add_argument(
+        "--tlfsd-push",
+        type=float,
+        default=None,
+        metavar="LAMBDA",
+        help=f"TLFSD: weight of the push from the failure model {unset('tlfsd_push', d.tlfsd_push)}",
+    )
+    g.add_argument(
+        "--tlfsd-bound",
+        type=float,
+        default=None,
+        metavar="RHO",
+        help="TLFSD: the push's curvature at most this fraction of the pull's, in (0, 1) "
+        f"{unset('tlfsd_bound', d.tlfsd_bound)}",
+    )
 
 
 def add_sample_options(p: argparse.ArgumentParser) -> None:
     """Add the ``sample`` generator's options (shared by ``feedback`` and ``benchmark scenes``)."""
     d = SampleConfig()
     g = p.add_argument_group("sample generator")
-    g.add_argument("--sample-step", type=float, default=None, metavar="CELLS",
-                   help=f"random-walk width of a drawn path, in grid cells per phase step (unset: {d.step_sigma}; "
-                        "only with --generator sample)")
-    g.add_argument("--sample-smooth", type=float, default=None, metavar="PHASES",
-                   help=f"time smoothing of a drawn path, in phases, 0 for none (unset: {d.smooth_steps}; "
-                        "only with --generator sample)")
+    g.add_argument(
+        "--sample-step",
+        type=float,
+        default=None,
+        metavar="CELLS",
+        help=f"random-walk width of a drawn path, in grid cells per phase step (unset: {d.step_sigma}; "
+        "only with --generator sample)",
+    )
+    g.add_argument(
+        "--sample-smooth",
+        type=float,
+        default=None,
+        metavar="PHASES",
+        help=f"time smoothing of a drawn path, in phases, 0 for none (unset: {d.smooth_steps}; "
+        "only with --generator sample)",
+    )
 
 
 def add_optimise_options(p: argparse.ArgumentParser) -> None:
     """Add the ``optimise`` generator's options (shared by ``feedback`` and ``benchmark scenes``)."""
     g = p.add_argument_group("optimise generator")
-    g.add_argument("--starts", type=int, default=None, metavar="K",
-                   help=f"solves per plan, each from its own draw of the policy; the converged one of lowest "
-                        f"cost is kept (unset: {OPTIMISE_STARTS}; only with --generator optimise)")
+    g.add_argument(
+        "--starts",
+        type=int,
+        default=None,
+        metavar="K",
+        help=f"solves per plan, each from its own draw of the policy; the converged one of lowest "
+        f"cost is kept (unset: {OPTIMISE_STARTS}; only with --generator optimise)",
+    )
 
 
 def starts_from_args(args: argparse.Namespace) -> int | None:
@@ -201,7 +332,9 @@ def starts_from_args(args: argparse.Namespace) -> int | None:
     if args.starts is None:
         return None
     if args.generator != "optimise":
-        raise InputError("--starts", None, f"sets the optimise generator, but --generator is {args.generator}")
+        raise InputError(
+            "--starts", None, f"sets the optimise generator, but --generator is {args.generator}"
+        )
     if args.starts < 1:
         raise InputError("--starts", None, f"must be at least 1, got {args.starts}")
     return int(args.starts)
@@ -209,12 +342,18 @@ def starts_from_args(args: argparse.Namespace) -> int | None:
 
 def sample_config_from_args(args: argparse.Namespace) -> SampleConfig | None:
     """SampleConfig from the ``--sample-*`` options; None unless ``--generator sample``."""
-    given = {name: value for name, value in (("step_sigma", args.sample_step), ("smooth_steps", args.sample_smooth))
-             if value is not None}
+    given = {
+        name: value
+        for name, value in (("step_sigma", args.sample_step), ("smooth_steps", args.sample_smooth))
+        if value is not None
+    }
     if args.generator != "sample":
         if given:
-            raise InputError("--sample-step/--sample-smooth", None,
-                             f"set the sample generator, but --generator is {args.generator}")
+            raise InputError(
+                "--sample-step/--sample-smooth",
+                None,
+                f"set the sample generator, but --generator is {args.generator}",
+            )
         return None
     try:
         return SampleConfig(**given)
@@ -224,41 +363,79 @@ def sample_config_from_args(args: argparse.Namespace) -> SampleConfig | None:
 
 def _add_run_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("run")
-    g.add_argument("--n-demos", type=int, default=None, metavar="N",
-                   help=f"demonstrations per trial, drawn balanced across labels where they allow (unset: every "
-                        f"demonstration given with --demos, else of the bundled task's pool {BUNDLED_N_DEMOS} for a "
-                        f"point robot, {ARM_RUN_DEFAULTS['n_demos']} for the Franka)")
+    g.add_argument(
+        "--n-demos",
+        type=int,
+        default=None,
+        metavar="N",
+        help=f"demonstrations per trial, drawn balanced across labels where they allow (unset: every "
+        f"demonstration given with --demos, else of the bundled task's pool {BUNDLED_N_DEMOS} for a "
+        f"point robot, {ARM_RUN_DEFAULTS['n_demos']} for the Franka)",
+    )
     g.add_argument("--cycles", type=int, default=5, metavar="C", help="feedback cycles per trial")
-    g.add_argument("--trials", type=int, default=None, metavar="T",
-                   help=f"independent trials (unset: {BUNDLED_TRIALS} with a bundled task's pool, {DEMOS_TRIALS} with "
-                        "--demos, whose trials all learn from the same demonstrations when --n-demos is unset)")
+    g.add_argument(
+        "--trials",
+        type=int,
+        default=None,
+        metavar="T",
+        help=f"independent trials (unset: {BUNDLED_TRIALS} with a bundled task's pool, {DEMOS_TRIALS} with "
+        "--demos, whose trials all learn from the same demonstrations when --n-demos is unset)",
+    )
     g.add_argument("--seed", type=int, default=0, help="seed of every random draw")
-    g.add_argument("--generator", choices=GENERATORS, default=None,
-                   help=f"how a path is drawn from the policy (unset: {POINT_RUN_DEFAULTS['generator']} for a point "
-                        f"robot, {ARM_RUN_DEFAULTS['generator']} for the Franka)")
-    g.add_argument("--executor", choices=EXECUTORS, default="check",
-                   help="how a path is judged: the FCL check, the Drake simulation (Franka), or the same "
-                        "with the plant in a 1 kHz robot process on a loopback socket (hil)")
-    g.add_argument("--judge", choices=JUDGES, default="auto",
-                   help="who decides success: Drake's contacts, or a person shown each run's replay "
-                        "(who may also name the part that failed); human needs --executor drake")
+    g.add_argument(
+        "--generator",
+        choices=GENERATORS,
+        default=None,
+        help=f"how a path is drawn from the policy (unset: {POINT_RUN_DEFAULTS['generator']} for a point "
+        f"robot, {ARM_RUN_DEFAULTS['generator']} for the Franka)",
+    )
+    g.add_argument(
+        "--executor",
+        choices=EXECUTORS,
+        default="check",
+        help="how a path is judged: the FCL check, the Drake simulation (Franka), or the same "
+        "with the plant in a 1 kHz robot process on a loopback socket (hil)",
+    )
+    g.add_argument(
+        "--judge",
+        choices=JUDGES,
+        default="auto",
+        help="who decides success: Drake's contacts, or a person shown each run's replay "
+        "(who may also name the part that failed); human needs --executor drake",
+    )
     add_jobs_options(g)
-    g.add_argument("--scheduler", metavar="ADDRESS", default=None,
-                   help="run the trials on this Dask distributed scheduler (tcp://host:port) instead of here (unset: --jobs on this machine)")
-    g.add_argument("--out", metavar="DIR", default=None, help="write results.json, cycles.jsonl, the states (with every generated path) and the plots "
-                        "success.png and trial.png here (unset: print the table only, nothing is written)")
-    g.add_argument("--resume", action="store_true", help="continue the run in --out from its last completed cycle")
+    g.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        default=None,
+        help="run the trials on this Dask distributed scheduler (tcp://host:port) instead of here (unset: --jobs on this machine)",
+    )
+    g.add_argument(
+        "--out",
+        metavar="DIR",
+        default=None,
+        help="write results.json, cycles.jsonl, the states (with every generated path) and the plots "
+        "success.png and trial.png here (unset: print the table only, nothing is written)",
+    )
+    g.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run in --out from its last completed cycle",
+    )
     g.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``feedback`` subcommand to ``sub``, the ``negfb`` parser's subcommands."""
-    p = sub.add_parser("feedback", help="run trials of the negative-feedback loop and tabulate success per cycle",
-                       description="Run independent trials of the negative-feedback loop: each trial fits a "
-                                   "policy to its demonstrations, then at every cycle generates a path, judges it, "
-                                   "and learns from a failure. Prints the success rate per cycle; with --out also "
-                                   "writes the run (resumable with --resume), every generated path, and plots.",
-                       formatter_class=DefaultsHelpFormatter)
+    p = sub.add_parser(
+        "feedback",
+        help="run trials of the negative-feedback loop and tabulate success per cycle",
+        description="Run independent trials of the negative-feedback loop: each trial fits a "
+        "policy to its demonstrations, then at every cycle generates a path, judges it, "
+        "and learns from a failure. Prints the success rate per cycle; with --out also "
+        "writes the run (resumable with --resume), every generated path, and plots.",
+        formatter_class=DefaultsHelpFormatter,
+    )
     _add_task_options(p)
     add_policy_options(p)
     add_sample_options(p)
@@ -274,7 +451,11 @@ def policy_config_from_args(args: argparse.Namespace, scene: Scene) -> PolicyCon
     """
     from negfb.wiring import scene_policy_config
 
-    given = {name: getattr(args, dest) for dest, name in POLICY_OPTIONS.items() if getattr(args, dest) is not None}
+    given = {
+        name: getattr(args, dest)
+        for dest, name in POLICY_OPTIONS.items()
+        if getattr(args, dest) is not None
+    }
     base = scene_policy_config(scene)
     try:
         return replace(base, **given)
@@ -312,38 +493,75 @@ def _cmd(args: argparse.Namespace) -> int:
     scene, pool, task = load_task(args.task, args.scene, demo_source_from_args(args), args.seed)
     args.generator = generator_from_args(args, scene)
     policy_config = policy_config_from_args(args, scene)
-    check_grid_budget(policy_config.cells_for(scene.dim), policy_config.mask_cells, policy_config.n_steps, scene.dim)
+    check_grid_budget(
+        policy_config.cells_for(scene.dim),
+        policy_config.mask_cells,
+        policy_config.n_steps,
+        scene.dim,
+    )
     n_demos = n_demos_from_args(args, len(pool), scene)
     sample_config, starts = sample_config_from_args(args), starts_from_args(args)
     try:
-        config = ExperimentConfig(method=args.method, n_demos=n_demos, cycles=args.cycles, trials=trials,
-                                  seed=args.seed, task=task, generator=args.generator, executor=args.executor,
-                                  judge=args.judge, policy=policy_config, sample=sample_config,
-                                  starts=starts)
+        config = ExperimentConfig(
+            method=args.method,
+            n_demos=n_demos,
+            cycles=args.cycles,
+            trials=trials,
+            seed=args.seed,
+            task=task,
+            generator=args.generator,
+            executor=args.executor,
+            judge=args.judge,
+            policy=policy_config,
+            sample=sample_config,
+            starts=starts,
+        )
     except SettingError as exc:  # a run size out of range, named by its option
         raise InputError(f"--{exc.setting.replace('_', '-')}", None, str(exc)) from None
     except ValueError as exc:
         raise InputError("options", None, str(exc)) from None
     if n_demos > len(pool):
-        raise InputError(args.demos or task, None, f"holds {len(pool)} demonstrations, fewer than --n-demos {n_demos}")
+        raise InputError(
+            args.demos or task,
+            None,
+            f"holds {len(pool)} demonstrations, fewer than --n-demos {n_demos}",
+        )
     note = balance_note(pool, n_demos)
     if note is not None:
         print(f"negfb: note: {note}", file=sys.stderr)
     out = Path(args.out) if args.out else None
     jobs = jobs_from_args(args, args.scheduler)
     if args.judge == "human" and (args.jobs != 1 or args.scheduler):
-        raise InputError("--judge", None, "a person judges one run at a time: use --jobs 1 and no --scheduler")
+        raise InputError(
+            "--judge", None, "a person judges one run at a time: use --jobs 1 and no --scheduler"
+        )
     make_gen = make_generator(args.generator, scene, config.sample, config.starts)
-    make_exe = make_executor(args.executor, scene, out / "recordings" if out is not None else None, args.judge)
-    bar = progress_bar(config.trials * (config.cycles + 1), f"feedback {task} {args.method}", disable=args.quiet)
+    make_exe = make_executor(
+        args.executor, scene, out / "recordings" if out is not None else None, args.judge
+    )
+    bar = progress_bar(
+        config.trials * (config.cycles + 1), f"feedback {task} {args.method}", disable=args.quiet
+    )
     try:
-        results = run_experiment(config, pool, make_gen, make_exe, out, resume=args.resume, n_jobs=jobs,
-                                 progress=bar.update, scheduler=args.scheduler, scene=scene,
-                                 notes=lambda note: print(f"negfb: note: {note}", file=sys.stderr))
+        results = run_experiment(
+            config,
+            pool,
+            make_gen,
+            make_exe,
+            out,
+            resume=args.resume,
+            n_jobs=jobs,
+            progress=bar.update,
+            scheduler=args.scheduler,
+            scene=scene,
+            notes=lambda note: print(f"negfb: note: {note}", file=sys.stderr),
+        )
     finally:
         bar.close()
-    print(f"{task}: method {args.method}, selection {policy_config.selection}, {n_demos} demos, "
-          f"{trials} trials, seed {args.seed}")
+    print(
+        f"{task}: method {args.method}, selection {policy_config.selection}, {n_demos} demos, "
+        f"{trials} trials, seed {args.seed}"
+    )
     print(format_table(results))
     note = execution_note(results)
     if note is not None:

@@ -21,7 +21,9 @@ class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
 
     def _get_help_string(self, action: argparse.Action) -> str | None:
         text = action.help or ""
-        says_nothing = action.default is None or action.default is False or action.default is argparse.SUPPRESS
+        says_nothing = (
+            action.default is None or action.default is False or action.default is argparse.SUPPRESS
+        )
         if "default" in text or says_nothing or action.nargs == 0:
             return text
         return super()._get_help_string(action)

@@ -18,11 +18,19 @@ __all__ = ["add_jobs_options", "jobs_from_args"]
 
 def add_jobs_options(group: argparse._ActionsContainer) -> None:
     """Add ``--jobs`` and ``--oversubscribe`` to ``group``."""
-    group.add_argument("--jobs", type=int, default=1, metavar="J",
-                       help="trials run in parallel processes (joblib): at most one per CPU this process may use "
-                            "(unless --oversubscribe) and one per trial")
-    group.add_argument("--oversubscribe", action="store_true",
-                       help="allow --jobs above the CPUs this process may use")
+    group.add_argument(
+        "--jobs",
+        type=int,
+        default=1,
+        metavar="J",
+        help="trials run in parallel processes (joblib): at most one per CPU this process may use "
+        "(unless --oversubscribe) and one per trial",
+    )
+    group.add_argument(
+        "--oversubscribe",
+        action="store_true",
+        help="allow --jobs above the CPUs this process may use",
+    )
 
 
 def jobs_from_args(args: argparse.Namespace, scheduler: str | None = None) -> int:
@@ -46,7 +54,10 @@ def jobs_from_args(args: argparse.Namespace, scheduler: str | None = None) -> in
         raise InputError("--jobs", None, f"must be at least 1, got {args.jobs}")
     cpus = available_cpus()
     if args.jobs > cpus and not args.oversubscribe and scheduler is None:
-        print(f"negfb: --jobs {args.jobs} lowered to {cpus}, the CPUs this process may use "
-              f"(--oversubscribe keeps {args.jobs})", file=sys.stderr)
+        print(
+            f"negfb: --jobs {args.jobs} lowered to {cpus}, the CPUs this process may use "
+            f"(--oversubscribe keeps {args.jobs})",
+            file=sys.stderr,
+        )
         return cpus
     return args.jobs

@@ -95,11 +95,17 @@ def read_failure_csv(path: str | Path, n_dims: int) -> list[Trajectory]:
 
     path = Path(path)
     if not path.is_file():
-        raise InputError(path, None, "no such failures file (a CSV of a failed path, or a run folder)")
+        raise InputError(
+            path, None, "no such failures file (a CSV of a failed path, or a run folder)"
+        )
     size = path.stat().st_size
     if size > MAX_FAILURE_BYTES:
-        raise InputError(path, None, f"is {size / 2**20:.0f} MiB; a failed path's CSV may hold at most "
-                         f"{MAX_FAILURE_BYTES >> 20} MiB")
+        raise InputError(
+            path,
+            None,
+            f"is {size / 2**20:.0f} MiB; a failed path's CSV may hold at most "
+            f"{MAX_FAILURE_BYTES >> 20} MiB",
+        )
     try:
         text = path.read_bytes().decode("utf-8-sig")
     except UnicodeDecodeError:
@@ -113,18 +119,29 @@ def read_failure_csv(path: str | Path, n_dims: int) -> list[Trajectory]:
         raise InputError(path, None, "is empty")
     for name in dict.fromkeys(header):
         if name and header.count(name) > 1:
-            raise InputError(path, name, f"column appears {header.count(name)} times in the header; give each "
-                             "column once")
+            raise InputError(
+                path,
+                name,
+                f"column appears {header.count(name)} times in the header; give each column once",
+            )
     if "demo" in header:
         return list(load_demos(path, n_dims=n_dims).demos)
     times = [c for c in _TIME_COLUMNS if c in header]
     if len(times) != 1:
         problem = "missing column" if not times else "give one time column, not both t and t_s"
-        raise InputError(path, "t", f"{problem} (header is {','.join(header)}; expected t,{','.join(AXES[:n_dims])})")
+        raise InputError(
+            path,
+            "t",
+            f"{problem} (header is {','.join(header)}; expected t,{','.join(AXES[:n_dims])})",
+        )
     axes = AXES[:n_dims]
     for axis in axes:
         if axis not in header:
-            raise InputError(path, axis, f"missing column (header is {','.join(header)}; the scene is {n_dims}-D)")
+            raise InputError(
+                path,
+                axis,
+                f"missing column (header is {','.join(header)}; the scene is {n_dims}-D)",
+            )
     if n_dims == 2 and "z" in header:
         raise InputError(path, "z", "the path is 3-D but the scene is 2-D")
     cols = [header.index(times[0]), *(header.index(a) for a in axes)]
@@ -138,16 +155,22 @@ def read_failure_csv(path: str | Path, n_dims: int) -> list[Trajectory]:
             if len(values) >= MAX_ROWS:
                 raise InputError(path, None, f"has more than {MAX_ROWS:,} rows")
             if len(row) != len(header):
-                raise InputError(path, f"line {line}", f"has {len(row)} fields, the header {len(header)}")
+                raise InputError(
+                    path, f"line {line}", f"has {len(row)} fields, the header {len(header)}"
+                )
             sample = []
             for c, name in zip(cols, names, strict=True):
                 field = row[c].strip()
                 if len(field) > MAX_FIELD_CHARS:
-                    raise InputError(path, name, f"line {line}: a field longer than {MAX_FIELD_CHARS} characters")
+                    raise InputError(
+                        path, name, f"line {line}: a field longer than {MAX_FIELD_CHARS} characters"
+                    )
                 try:
                     sample.append(float(field))
                 except ValueError:
-                    raise InputError(path, name, f"line {line}: {field[:40]!r} is not a number") from None
+                    raise InputError(
+                        path, name, f"line {line}: {field[:40]!r} is not a number"
+                    ) from None
             values.append(sample)
     except csv.Error as exc:
         raise InputError(path, f"line {line + 1}", str(exc)) from None
@@ -174,24 +197,38 @@ def _check_out(args: argparse.Namespace) -> Path:
 
     out = Path(args.out)
     if out.suffix.lower() != ".csv":
-        raise InputError("--out", None, f"{out!s:.200} must end in .csv (the plan is written as CSV)")
+        raise InputError(
+            "--out", None, f"{out!s:.200} must end in .csv (the plan is written as CSV)"
+        )
     if out.is_dir():
         raise InputError("--out", None, f"{out} is a folder, not a file")
     check_output_folder(out.parent if str(out.parent) else Path("."), "--out")
-    inputs = [("--demos", args.demos), ("--scene", args.scene)] + [("--failures", f) for f in args.failures or []]
+    inputs = [("--demos", args.demos), ("--scene", args.scene)] + [
+        ("--failures", f) for f in args.failures or []
+    ]
     for option, given in inputs:
         if given is None:
             continue
         path = Path(given)
         if path.is_dir():
             if path.resolve() in out.resolve().parents:
-                raise InputError("--out", None, f"{out} is inside the run folder {path} given with {option}; "
-                                 "write the plan elsewhere")
-        elif (out.exists() and path.exists() and _same_file(out, path)) or out.resolve() == path.resolve():
-            raise InputError("--out", None, f"{out} is the input given with {option}; write the plan elsewhere")
+                raise InputError(
+                    "--out",
+                    None,
+                    f"{out} is inside the run folder {path} given with {option}; "
+                    "write the plan elsewhere",
+                )
+        elif (
+            out.exists() and path.exists() and _same_file(out, path)
+        ) or out.resolve() == path.resolve():
+            raise InputError(
+                "--out", None, f"{out} is the input given with {option}; write the plan elsewhere"
+            )
     if out.exists() and not args.force:
         raise InputError("--out", None, f"{out} exists; pass --force to replace it")
-    confined(out.resolve().parent if not out.is_symlink() else Path(os.path.abspath(out)).parent, out)
+    confined(
+        out.resolve().parent if not out.is_symlink() else Path(os.path.abspath(out)).parent, out
+    )
     return out
 
 
@@ -203,7 +240,9 @@ def _load_failures(args: argparse.Namespace, scene: Any) -> list[tuple[str, list
     given = args.failures or []
     runs = [f for f in given if Path(f).is_dir()]
     if args.trial is not None and not runs:
-        raise InputError("--trial", None, "chooses the trial of a run folder given with --failures, but none is")
+        raise InputError(
+            "--trial", None, "chooses the trial of a run folder given with --failures, but none is"
+        )
     trial = 0 if args.trial is None else args.trial
     loaded = []
     for item in given:
@@ -214,13 +253,21 @@ def _load_failures(args: argparse.Namespace, scene: Any) -> list[tuple[str, list
         data = load_run(path, [trial])
         state = data.states[trial]
         source = path / "state" / f"trial_{trial:05d}.npz"
-        failed = [p for p, r in zip(state.paths, state.records, strict=True)
-                  if p is not None and teaches(r, source)]
+        failed = [
+            p
+            for p, r in zip(state.paths, state.records, strict=True)
+            if p is not None and teaches(r, source)
+        ]
         if failed and failed[0].n_dims != scene.dim:
-            raise InputError(path, None, f"its paths are {failed[0].n_dims}-D but the scene is {scene.dim}-D")
+            raise InputError(
+                path, None, f"its paths are {failed[0].n_dims}-D but the scene is {scene.dim}-D"
+            )
         if data.config.scene_sha256 not in (None, scene_sha256(scene)):
-            print(f"negfb: note: {path} was run on another scene than this one (scene_sha256 differs); its "
-                  "failed paths are learned from all the same", file=sys.stderr)
+            print(
+                f"negfb: note: {path} was run on another scene than this one (scene_sha256 differs); its "
+                "failed paths are learned from all the same",
+                file=sys.stderr,
+            )
         loaded.append((f"{path} trial {trial}", failed))
     return loaded
 
@@ -242,8 +289,12 @@ def _franka_joint_path(executor: Any, plan: Any) -> tuple[np.ndarray, np.ndarray
         from models.franka_limits import time_joint_path
 
         task = executor.task
-        times = time_joint_path(q, min_duration=task.duration, model=executor.planner.model,
-                                finger_opening=task.finger_opening).times
+        times = time_joint_path(
+            q,
+            min_duration=task.duration,
+            model=executor.planner.model,
+            finger_opening=task.finger_opening,
+        ).times
     times = np.asarray(times, dtype=float)
     if times.shape != (len(q),) or np.any(np.diff(times) <= 0):
         return f"its times are not strictly increasing, shape ({len(q)},)"
@@ -255,7 +306,13 @@ def _franka_csv(x: np.ndarray, q: np.ndarray, times: np.ndarray) -> str:
     writer = csv.writer(out, lineterminator="\n")
     writer.writerow(["t_s", "x", "y", "z", *(f"q{j + 1}" for j in range(q.shape[1]))])
     for k in range(len(q)):
-        writer.writerow([repr(float(times[k])), *(repr(float(v)) for v in x[k]), *(repr(float(v)) for v in q[k])])
+        writer.writerow(
+            [
+                repr(float(times[k])),
+                *(repr(float(v)) for v in x[k]),
+                *(repr(float(v)) for v in q[k]),
+            ]
+        )
     return out.getvalue()
 
 
@@ -269,8 +326,12 @@ def verdict(outcome: Any) -> str:
         clearance = outcome.min_clearance
         return "success" + (f" (clearance {clearance:.4g})" if np.isfinite(clearance) else "")
     where = where_summary(outcome.status, outcome.where)
-    word = {"collision": "collision with", "missed_goal": "missed goal", "execution_failed": "execution failed:",
-            "generator_failed": "no plan:"}.get(outcome.status, outcome.status)
+    word = {
+        "collision": "collision with",
+        "missed_goal": "missed goal",
+        "execution_failed": "execution failed:",
+        "generator_failed": "no plan:",
+    }.get(outcome.status, outcome.status)
     return f"{word} {where}".strip()
 
 
@@ -290,7 +351,12 @@ def _cmd(args: argparse.Namespace) -> int:
     out = _check_out(args)
     scene, pool, task = load_task(args.task, args.scene, args.demos, args.seed)
     policy_config = policy_config_from_args(args, scene)
-    check_grid_budget(policy_config.cells_for(scene.dim), policy_config.mask_cells, policy_config.n_steps, scene.dim)
+    check_grid_budget(
+        policy_config.cells_for(scene.dim),
+        policy_config.mask_cells,
+        policy_config.n_steps,
+        scene.dim,
+    )
     sample_config, starts = sample_config_from_args(args), starts_from_args(args)
     failures = _load_failures(args, scene)
     franka = scene.robot == "franka"
@@ -305,15 +371,21 @@ def _cmd(args: argparse.Namespace) -> int:
             taught += 1
     plan = generator.generate(policy, np.random.default_rng([args.seed, 1]))
     if not plan.ok:
-        print(f"negfb: no plan: the {args.generator} generator gave no path ({plan.status}); nothing written "
-              f"to {out}; try another --seed, or --generator sample", file=sys.stderr)
+        print(
+            f"negfb: no plan: the {args.generator} generator gave no path ({plan.status}); nothing written "
+            f"to {out}; try another --seed, or --generator sample",
+            file=sys.stderr,
+        )
         return EXIT_NO_PLAN
     traj = plan.trajectory
     if franka:
         joint = _franka_joint_path(executor, plan)
         if isinstance(joint, str):
-            print(f"negfb: no plan: the {args.generator} generator's path has no joint path ({joint}); nothing "
-                  f"written to {out}; try another --seed, or --generator optimise", file=sys.stderr)
+            print(
+                f"negfb: no plan: the {args.generator} generator's path has no joint path ({joint}); nothing "
+                f"written to {out}; try another --seed, or --generator optimise",
+                file=sys.stderr,
+            )
             return EXIT_NO_PLAN
         q, times, made = joint
         # the optimiser's tool path is the forward kinematics of its joint path, IK's joint path that of the path
@@ -321,14 +393,19 @@ def _cmd(args: argparse.Namespace) -> int:
         text, timing = _franka_csv(x, q, times), f"t_s 0 to {times[-1]:.3g} s, {made}"
     elif plan.times is not None:
         stamps = np.asarray(plan.times, dtype=float)
-        text, timing = path_csv(traj, stamps - stamps[0]), f"t in s, 0 to {stamps[-1] - stamps[0]:.3g}"
+        text, timing = (
+            path_csv(traj, stamps - stamps[0]),
+            f"t in s, 0 to {stamps[-1] - stamps[0]:.3g}",
+        )
     else:
         text, timing = path_csv(traj), "t the phase"
     outcome = executor.execute(plan) if args.check else None
     atomic_write_text(out, text, root=Path(os.path.abspath(out)).parent)
     learned = f"{taught} failed path(s) learned" if failures else "no failures given"
-    print(f"{out}: {task}, {traj.n_steps} samples ({timing}), {args.generator} generator, {learned}; "
-          f"check: {verdict(outcome)}")
+    print(
+        f"{out}: {task}, {traj.n_steps} samples ({timing}), {args.generator} generator, {learned}; "
+        f"check: {verdict(outcome)}"
+    )
     return 0
 
 
@@ -341,34 +418,59 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     from negfb.wiring import GENERATORS, TASKS
 
-    p = sub.add_parser("plan", help="fit a policy on demonstrations, learn from failures, write one planned path",
-                       description="Fit a policy on the demonstrations, teach it each failed path given with "
-                                   "--failures (a CSV t,x,y(,z), or a run folder: the failed paths of one of its "
-                                   "trials), plan one path from it, check it against the scene, and write it as "
-                                   "CSV: t,x,y(,z) for point robots (t the phase), t_s,x,y,z,q1..q7 for the "
-                                   "Franka. Exit status 0 when the plan was written, even if the check found a "
-                                   "collision (the summary line says so); 1 when no plan could be made (the "
-                                   "solver or the IK failed), nothing written; 2 for bad input.",
-                       formatter_class=DefaultsHelpFormatter)
+    p = sub.add_parser(
+        "plan",
+        help="fit a policy on demonstrations, learn from failures, write one planned path",
+        description="Fit a policy on the demonstrations, teach it each failed path given with "
+        "--failures (a CSV t,x,y(,z), or a run folder: the failed paths of one of its "
+        "trials), plan one path from it, check it against the scene, and write it as "
+        "CSV: t,x,y(,z) for point robots (t the phase), t_s,x,y,z,q1..q7 for the "
+        "Franka. Exit status 0 when the plan was written, even if the check found a "
+        "collision (the summary line says so); 1 when no plan could be made (the "
+        "solver or the IK failed), nothing written; 2 for bad input.",
+        formatter_class=DefaultsHelpFormatter,
+    )
     g = p.add_argument_group("task")
     g.add_argument("--task", choices=TASKS, help="a bundled task's scene; give --task or --scene")
     g.add_argument("--scene", metavar="FILE", help="a scene TOML file instead of --task")
-    g.add_argument("--demos", metavar="FILE", required=True, help="the demonstrations to fit (CSV or NPZ)")
-    g.add_argument("--failures", metavar="RUN_OR_CSV", nargs="+", action="extend", default=None,
-                   help="failed paths to learn from, in order: CSV files (t,x,y(,z)) or run folders (the paths "
-                        "of --trial whose outcome teaches) (unset: none)")
-    g.add_argument("--trial", type=int, default=None,
-                   help="which trial of a run folder given with --failures (unset: trial 0)")
+    g.add_argument(
+        "--demos", metavar="FILE", required=True, help="the demonstrations to fit (CSV or NPZ)"
+    )
+    g.add_argument(
+        "--failures",
+        metavar="RUN_OR_CSV",
+        nargs="+",
+        action="extend",
+        default=None,
+        help="failed paths to learn from, in order: CSV files (t,x,y(,z)) or run folders (the paths "
+        "of --trial whose outcome teaches) (unset: none)",
+    )
+    g.add_argument(
+        "--trial",
+        type=int,
+        default=None,
+        help="which trial of a run folder given with --failures (unset: trial 0)",
+    )
     add_policy_options(p)
     add_sample_options(p)
     add_optimise_options(p)
     g = p.add_argument_group("plan")
-    g.add_argument("--generator", choices=GENERATORS, default="optimise",
-                   help="how the path is made from the policy: the optimiser (smooth, start and goal exact), or "
-                        "a draw of the sampler")
-    g.add_argument("--seed", type=int, default=0, help="seed of the policy's fit and of the plan's draw")
-    g.add_argument("--check", action=argparse.BooleanOptionalAction, default=True,
-                   help="check the plan with the scene's collision check and goal tolerance (default: check)")
+    g.add_argument(
+        "--generator",
+        choices=GENERATORS,
+        default="optimise",
+        help="how the path is made from the policy: the optimiser (smooth, start and goal exact), or "
+        "a draw of the sampler",
+    )
+    g.add_argument(
+        "--seed", type=int, default=0, help="seed of the policy's fit and of the plan's draw"
+    )
+    g.add_argument(
+        "--check",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="check the plan with the scene's collision check and goal tolerance (default: check)",
+    )
     g.add_argument("--out", metavar="FILE", required=True, help="the plan's CSV file (.csv)")
     g.add_argument("--force", action="store_true", help="replace an existing --out")
     p.set_defaults(func=_cmd)

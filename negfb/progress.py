@@ -43,8 +43,14 @@ class Progress:
         Write nothing (``--quiet``).
     """
 
-    def __init__(self, total: int, desc: str, unit: str = "cycle", stream: TextIO | None = None,
-                 disable: bool = False) -> None:
+    def __init__(
+        self,
+        total: int,
+        desc: str,
+        unit: str = "cycle",
+        stream: TextIO | None = None,
+        disable: bool = False,
+    ) -> None:
         self.total, self.desc, self.unit, self.disable = int(total), desc, unit, disable
         self.stream = stream if stream is not None else sys.stderr
         self.n = 0
@@ -63,8 +69,11 @@ class Progress:
                 self._tenths = tenths
                 elapsed = time.monotonic() - self._start
                 try:
-                    print(f"{self.desc}: {tenths * 10} % ({self.n}/{self.total} {self.unit}s, {elapsed:.0f} s)",
-                          file=self.stream, flush=True)
+                    print(
+                        f"{self.desc}: {tenths * 10} % ({self.n}/{self.total} {self.unit}s, {elapsed:.0f} s)",
+                        file=self.stream,
+                        flush=True,
+                    )
                 except (OSError, ValueError):  # progress is never worth stopping a run for
                     self.disable = True
 
@@ -82,8 +91,9 @@ class Progress:
         self.close()
 
 
-def progress_bar(total: int, desc: str, unit: str = "cycle", disable: bool = False,
-                 stream: TextIO | None = None) -> Any:
+def progress_bar(
+    total: int, desc: str, unit: str = "cycle", disable: bool = False, stream: TextIO | None = None
+) -> Any:
     """A progress display for ``total`` units: tqdm's bar on a terminal, else a :class:`Progress`.
 
     Parameters

@@ -34,22 +34,53 @@ __all__ = ["register", "run", "check_serve", "MAX_SERVE"]
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``replay`` subcommand to ``sub``, the ``negfb`` parser's subcommands."""
-    p = sub.add_parser("replay", help="replay a recorded Franka run on meshcat (localhost) and write a standalone HTML",
-                       description="Show a recorded Franka run on meshcat (served on localhost) and write a "
-                                   "standalone HTML replay. RUN is a run folder, whose cycles.jsonl names the "
-                                   "recordings the Drake executor wrote, or one recording (.npz).",
-                       formatter_class=DefaultsHelpFormatter)
-    p.add_argument("run", metavar="RUN", help="a run folder (with cycles.jsonl) or a recording .npz")
-    p.add_argument("--trial", type=int, default=None, help="which trial of the run (default: the first recorded)")
-    p.add_argument("--cycle", type=int, default=None, help="which cycle of the trial (default: its last recorded)")
-    p.add_argument("--html", metavar="FILE", default=None,
-                   help="where to write the HTML replay (default: beside RUN, replay_trial<T>_cycle<C>.html for a "
-                        "run folder, RECORDING.html for a recording; an existing one is replaced only with --force)")
-    p.add_argument("--port", type=int, default=0, help="meshcat port on localhost, 1..65535 (default 0: a free one)")
-    p.add_argument("--serve", type=float, default=0.0, metavar="SECONDS",
-                   help="keep the meshcat server up this long after drawing, at most 86400 "
-                        "(default 0; -1: until interrupted)")
-    p.add_argument("--force", action="store_true", help="replace an existing --html file (or the default one)")
+    p = sub.add_parser(
+        "replay",
+        help="replay a recorded Franka run on meshcat (localhost) and write a standalone HTML",
+        description="Show a recorded Franka run on meshcat (served on localhost) and write a "
+        "standalone HTML replay. RUN is a run folder, whose cycles.jsonl names the "
+        "recordings the Drake executor wrote, or one recording (.npz).",
+        formatter_class=DefaultsHelpFormatter,
+    )
+    p.add_argument(
+        "run", metavar="RUN", help="a run folder (with cycles.jsonl) or a recording .npz"
+    )
+    p.add_argument(
+        "--trial",
+        type=int,
+        default=None,
+        help="which trial of the run (default: the first recorded)",
+    )
+    p.add_argument(
+        "--cycle",
+        type=int,
+        default=None,
+        help="which cycle of the trial (default: its last recorded)",
+    )
+    p.add_argument(
+        "--html",
+        metavar="FILE",
+        default=None,
+        help="where to write the HTML replay (default: beside RUN, replay_trial<T>_cycle<C>.html for a "
+        "run folder, RECORDING.html for a recording; an existing one is replaced only with --force)",
+    )
+    p.add_argument(
+        "--port",
+        type=int,
+        default=0,
+        help="meshcat port on localhost, 1..65535 (default 0: a free one)",
+    )
+    p.add_argument(
+        "--serve",
+        type=float,
+        default=0.0,
+        metavar="SECONDS",
+        help="keep the meshcat server up this long after drawing, at most 86400 "
+        "(default 0; -1: until interrupted)",
+    )
+    p.add_argument(
+        "--force", action="store_true", help="replace an existing --html file (or the default one)"
+    )
     p.set_defaults(func=run)
 
 
@@ -65,7 +96,9 @@ def _load(path: Path) -> Recording:
     except InputError:
         raise
     except ValueError as exc:
-        raise InputError(path, None, f"not a recording ({str(exc).removeprefix(f'{path}: ')})") from None
+        raise InputError(
+            path, None, f"not a recording ({str(exc).removeprefix(f'{path}: ')})"
+        ) from None
 
 
 def _run_config(run: Path) -> dict:
@@ -85,7 +118,11 @@ def check_serve(seconds: float) -> None:
     import math
 
     if not (seconds == -1 or (math.isfinite(seconds) and 0 <= seconds <= MAX_SERVE)):
-        raise InputError("--serve", None, f"must be -1 (until interrupted) or 0 to {MAX_SERVE:g} s, got {seconds}")
+        raise InputError(
+            "--serve",
+            None,
+            f"must be -1 (until interrupted) or 0 to {MAX_SERVE:g} s, got {seconds}",
+        )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -100,7 +137,9 @@ def run(args: argparse.Namespace) -> int:
     path = Path(args.run)
     if path.is_file():
         if path.suffix != ".npz":
-            raise InputError(path, None, "a recording is an .npz file written by the drake executor")
+            raise InputError(
+                path, None, "a recording is an .npz file written by the drake executor"
+            )
         rec = _load(path)
         chosen_path = path
         failed = []
@@ -109,13 +148,21 @@ def run(args: argparse.Namespace) -> int:
         record, run_config = None, None
     elif path.is_dir():
         try:
-            entries = find_recordings(path, warn=lambda message: print(f"negfb: warning: {message}", file=sys.stderr))
+            entries = find_recordings(
+                path, warn=lambda message: print(f"negfb: warning: {message}", file=sys.stderr)
+            )
         except FileNotFoundError as exc:
             raise InputError(path, None, str(exc)) from None
         except ValueError as exc:
-            raise InputError(path / "cycles.jsonl", None, str(exc).removeprefix(f"{path / 'cycles.jsonl'}: ")) from None
+            raise InputError(
+                path / "cycles.jsonl", None, str(exc).removeprefix(f"{path / 'cycles.jsonl'}: ")
+            ) from None
         if not entries:
-            raise InputError(path, None, "no recordings in this run (run with --executor drake and a recording folder)")
+            raise InputError(
+                path,
+                None,
+                "no recordings in this run (run with --executor drake and a recording folder)",
+            )
         trial = args.trial if args.trial is not None else int(entries[0][0].get("trial", 0))
         mine = [(r, p) for r, p in entries if int(r.get("trial", 0)) == trial]
         if not mine:
@@ -126,7 +173,11 @@ def run(args: argparse.Namespace) -> int:
             match = [(r, p) for r, p in mine if int(r.get("cycle", -1)) == args.cycle]
             if not match:
                 cycles = sorted({int(r.get("cycle", -1)) for r, _ in mine})
-                raise InputError("--cycle", None, f"trial {trial} has recordings for cycles {cycles}, not {args.cycle}")
+                raise InputError(
+                    "--cycle",
+                    None,
+                    f"trial {trial} has recordings for cycles {cycles}, not {args.cycle}",
+                )
             chosen = match[0]
         rec = _load(chosen[1])
         chosen_path = chosen[1]
@@ -137,7 +188,9 @@ def run(args: argparse.Namespace) -> int:
         record, run_config = chosen[0], _run_config(path)
     else:
         raise InputError(path, None, "no such run folder or recording")
-    if not args.html:  # the default file beside RUN: an earlier replay there is replaced only with --force
+    if (
+        not args.html
+    ):  # the default file beside RUN: an earlier replay there is replaced only with --force
         from negfb.checks import check_output_file
 
         check_output_file(html, "--html", {"RUN": path}, args.force, beside_run=True)
@@ -146,14 +199,26 @@ def run(args: argparse.Namespace) -> int:
 
     if not rec.scene:
         raise InputError(chosen_path, "meta.scene", "names no scene file")
-    scene = load_scene(rec.scene)  # before Drake starts: a missing or bad scene is an InputError naming it
+    scene = load_scene(
+        rec.scene
+    )  # before Drake starts: a missing or bad scene is an InputError naming it
     mc = make_meshcat(args.port)
-    result = replay(rec, html, failed=failed, meshcat=mc, scene=scene, record=record, run_config=run_config,
-                    label=label)
+    result = replay(
+        rec,
+        html,
+        failed=failed,
+        meshcat=mc,
+        scene=scene,
+        record=record,
+        run_config=run_config,
+        label=label,
+    )
     where = rec.outcome.get("where", {})
     extra = ""
     if rec.status == "collision":  # where.t is a finite number or absent (check_recording)
-        extra = f" ({where.get('body')} on {where.get('obstacle')} at t = {where.get('t', 0):.2f} s)"
+        extra = (
+            f" ({where.get('body')} on {where.get('obstacle')} at t = {where.get('t', 0):.2f} s)"
+        )
     print(f"{label}: {rec.status}{extra}; {len(failed)} failed path(s) drawn")
     print(f"meshcat: {result.url}")
     print(f"html: {result.html}")

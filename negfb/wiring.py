@@ -27,9 +27,22 @@ from negfb_control.scene import Scene, check_settings, check_units, load_scene
 from negfb_control.settings import PolicyConfig, SampleConfig, SettingError
 from sims.judge import JUDGES
 
-__all__ = ["TASKS", "GENERATORS", "EXECUTORS", "JUDGES", "task_scene_path", "load_task", "make_generator",
-           "make_executor", "scene_policy_config", "bundled_pool", "colliding_note", "run_defaults",
-           "ARM_RUN_DEFAULTS", "POINT_RUN_DEFAULTS"]
+__all__ = [
+    "TASKS",
+    "GENERATORS",
+    "EXECUTORS",
+    "JUDGES",
+    "task_scene_path",
+    "load_task",
+    "make_generator",
+    "make_executor",
+    "scene_policy_config",
+    "bundled_pool",
+    "colliding_note",
+    "run_defaults",
+    "ARM_RUN_DEFAULTS",
+    "POINT_RUN_DEFAULTS",
+]
 
 TASKS = ("planar_simple", "planar_slalom", "franka_pick_place")
 #: ``--generator``: how a path is drawn from the policy (``make_generator``)
@@ -44,7 +57,9 @@ POOL_PER_ROUTE = {"planar_simple": 10, "planar_slalom": 1, "franka_pick_place": 
 def task_scene_path(task: str) -> Path:
     """Return the scene file of a bundled task (one of :data:`TASKS`), shipped with ``models``."""
     if task not in TASKS:
-        raise InputError("--task", None, f"unknown task {task!r}; expected one of {', '.join(TASKS)}")
+        raise InputError(
+            "--task", None, f"unknown task {task!r}; expected one of {', '.join(TASKS)}"
+        )
     # from a module's file, not importlib.resources: a namespace 'models' folder elsewhere on
     # sys.path (tests/models under some pytest set-ups) must not shadow the package's data
     from models import point_world
@@ -69,8 +84,12 @@ def run_defaults(scene: Scene) -> dict[str, Any]:
 def _setting_kinds() -> dict[str, type]:
     """Each ``PolicyConfig`` field's type, ``int | None`` read as ``int`` (TOML has no null)."""
     hints = get_type_hints(PolicyConfig)
-    return {f.name: next(t for t in (get_args(hints[f.name]) or (hints[f.name],)) if t is not type(None))
-            for f in fields(PolicyConfig)}
+    return {
+        f.name: next(
+            t for t in (get_args(hints[f.name]) or (hints[f.name],)) if t is not type(None)
+        )
+        for f in fields(PolicyConfig)
+    }
 
 
 def scene_policy_config(scene: Scene) -> PolicyConfig:
@@ -82,7 +101,9 @@ def scene_policy_config(scene: Scene) -> PolicyConfig:
     another type (a bool is not an integer) or out of its range is an ``InputError``
     naming ``policy.<key>``.
     """
-    settings = check_settings(scene.extra.get("policy", {}), _setting_kinds(), "policy", scene.source)
+    settings = check_settings(
+        scene.extra.get("policy", {}), _setting_kinds(), "policy", scene.source
+    )
     try:
         return PolicyConfig(**settings)
     except SettingError as exc:
@@ -131,11 +152,15 @@ def colliding_note(scene: Scene, pool: DemoSet) -> str | None:
             return None
         hits[str(check.obstacle)] = hits.get(str(check.obstacle), 0) + 1
     name = max(hits, key=hits.__getitem__)
-    return (f"every one of the {len(pool)} demonstrations of {pool.source} collides with the scene {scene.source} "
-            f"({hits[name]} with the obstacle {name!r}); the policy learns them as they are")
+    return (
+        f"every one of the {len(pool)} demonstrations of {pool.source} collides with the scene {scene.source} "
+        f"({hits[name]} with the obstacle {name!r}); the policy learns them as they are"
+    )
 
 
-def load_task(task: str | None, scene_file: str | None, demos_file: str | None, seed: int) -> tuple[Scene, DemoSet, str]:
+def load_task(
+    task: str | None, scene_file: str | None, demos_file: str | None, seed: int
+) -> tuple[Scene, DemoSet, str]:
     """Resolve ``--task``/``--scene``/``--demos`` to a scene, a demonstration pool and a name.
 
     Everything a scene's content can get wrong is found here, before a command writes
@@ -167,14 +192,18 @@ def load_task(task: str | None, scene_file: str | None, demos_file: str | None, 
     return scene, pool, task or scene.name
 
 
-def _sample_generator(scene: Scene, sample_config: SampleConfig | None = None, starts: int | None = None) -> Generator:
+def _sample_generator(
+    scene: Scene, sample_config: SampleConfig | None = None, starts: int | None = None
+) -> Generator:
     del starts  # a draw of the sampler is its plan
     from negfb_control.sampling import SampleGenerator
 
     return SampleGenerator(scene.start, sample_config, goal=scene.goal)
 
 
-def _optimise_generator(scene: Scene, sample_config: SampleConfig | None = None, starts: int | None = None) -> Generator:
+def _optimise_generator(
+    scene: Scene, sample_config: SampleConfig | None = None, starts: int | None = None
+) -> Generator:
     del sample_config  # the optimiser draws its initial guess with its own settings
     from planners.generator import make_optimise_generator
 
@@ -204,13 +233,16 @@ def _hil_executor(scene: Scene, record_dir: Path | None = None) -> Executor:
 
 
 _GENERATOR_FACTORIES: dict[str, Callable[..., Generator]] = dict(
-    zip(GENERATORS, (_sample_generator, _optimise_generator), strict=True))
+    zip(GENERATORS, (_sample_generator, _optimise_generator), strict=True)
+)
 _EXECUTOR_FACTORIES: dict[str, Callable[..., Executor]] = dict(
-    zip(EXECUTORS, (_check_executor, _drake_executor, _hil_executor), strict=True))
+    zip(EXECUTORS, (_check_executor, _drake_executor, _hil_executor), strict=True)
+)
 
 
-def make_generator(name: str, scene: Scene, sample_config: SampleConfig | None = None,
-                   starts: int | None = None) -> Callable[[], Generator]:
+def make_generator(
+    name: str, scene: Scene, sample_config: SampleConfig | None = None, starts: int | None = None
+) -> Callable[[], Generator]:
     """Return a factory of the named generator (one of :data:`GENERATORS`) for ``scene``.
 
     Parameters
@@ -233,11 +265,17 @@ def make_generator(name: str, scene: Scene, sample_config: SampleConfig | None =
         A picklable callable that builds a fresh generator (one per worker).
     """
     if name not in _GENERATOR_FACTORIES:
-        raise InputError("--generator", None, f"unknown generator {name!r}; expected one of {', '.join(GENERATORS)}")
+        raise InputError(
+            "--generator",
+            None,
+            f"unknown generator {name!r}; expected one of {', '.join(GENERATORS)}",
+        )
     return functools.partial(_GENERATOR_FACTORIES[name], scene, sample_config, starts)
 
 
-def make_executor(name: str, scene: Scene, record_dir: Path | None = None, judge: str = "auto") -> Callable[[], Executor]:
+def make_executor(
+    name: str, scene: Scene, record_dir: Path | None = None, judge: str = "auto"
+) -> Callable[[], Executor]:
     """Return a factory of the named executor (one of :data:`EXECUTORS`) for ``scene``.
 
     Parameters
@@ -260,16 +298,24 @@ def make_executor(name: str, scene: Scene, record_dir: Path | None = None, judge
         A picklable callable that builds a fresh executor (one per worker).
     """
     if name not in _EXECUTOR_FACTORIES:
-        raise InputError("--executor", None, f"unknown executor {name!r}; expected one of {', '.join(EXECUTORS)}")
+        raise InputError(
+            "--executor", None, f"unknown executor {name!r}; expected one of {', '.join(EXECUTORS)}"
+        )
     if name in ("drake", "hil") and scene.robot != "franka":
-        raise InputError("--executor", None, f"the {name} executor runs the Franka task only; point robots use 'check'")
+        raise InputError(
+            "--executor",
+            None,
+            f"the {name} executor runs the Franka task only; point robots use 'check'",
+        )
     if judge not in JUDGES:
         raise InputError("--judge", None, f"unknown judge {judge!r}; expected auto or human")
     if name == "drake":
         require("sim", "--executor drake")
         return functools.partial(_drake_executor, scene, record_dir, judge)
     if judge == "human":
-        raise InputError("--judge", None, "a person judges Drake runs (with their replay): use --executor drake")
+        raise InputError(
+            "--judge", None, "a person judges Drake runs (with their replay): use --executor drake"
+        )
     if name == "hil":
         require("sim", "--executor hil")
         return functools.partial(_hil_executor, scene, record_dir)

@@ -48,20 +48,51 @@ if TYPE_CHECKING:
 #: Each public name and the module that defines it (the same names as ``__all__`` and the
 #: imports for type checkers above; a test holds the three together).
 _EXPORTS: dict[str, str] = {
-    "Trajectory": "data", "DemoSet": "data", "load_demos": "data",
-    "Scene": "scene", "load_scene": "scene", "check_units": "scene",
-    "PoE": "estimator", "MoE": "estimator", "NegativeWeighting": "estimator", "NoFeedback": "estimator",
-    "PolicyConfig": "policies", "build_policy": "policies", "METHODS": "policies",
-    "SampleGenerator": "sampling", "SampleConfig": "sampling",
-    "run_experiment": "experiment", "ExperimentConfig": "experiment",
+    "Trajectory": "data",
+    "DemoSet": "data",
+    "load_demos": "data",
+    "Scene": "scene",
+    "load_scene": "scene",
+    "check_units": "scene",
+    "PoE": "estimator",
+    "MoE": "estimator",
+    "NegativeWeighting": "estimator",
+    "NoFeedback": "estimator",
+    "PolicyConfig": "policies",
+    "build_policy": "policies",
+    "METHODS": "policies",
+    "SampleGenerator": "sampling",
+    "SampleConfig": "sampling",
+    "run_experiment": "experiment",
+    "ExperimentConfig": "experiment",
     "learn_until_success": "feedback",
-    "Outcome": "interfaces", "Plan": "interfaces",
+    "Outcome": "interfaces",
+    "Plan": "interfaces",
 }
 
-__all__ = ["Trajectory", "DemoSet", "load_demos", "Scene", "load_scene", "check_units", "PoE", "MoE",
-           "NegativeWeighting", "NoFeedback", "PolicyConfig", "build_policy", "METHODS", "SampleGenerator",
-           "SampleConfig", "run_experiment", "ExperimentConfig", "learn_until_success", "Outcome", "Plan",
-           "__version__"]
+__all__ = [
+    "Trajectory",
+    "DemoSet",
+    "load_demos",
+    "Scene",
+    "load_scene",
+    "check_units",
+    "PoE",
+    "MoE",
+    "NegativeWeighting",
+    "NoFeedback",
+    "PolicyConfig",
+    "build_policy",
+    "METHODS",
+    "SampleGenerator",
+    "SampleConfig",
+    "run_experiment",
+    "ExperimentConfig",
+    "learn_until_success",
+    "Outcome",
+    "Plan",
+    "__version__",
+]
 
 
 def __getattr__(name: str) -> Any:

@@ -46,7 +46,9 @@ class AmbiguityProfile:
     separation: NDArray[np.float64]
 
 
-def ambiguity_profile(gmm: GMM, t: NDArray[np.float64], min_weight: float = 0.1) -> AmbiguityProfile:
+def ambiguity_profile(
+    gmm: GMM, t: NDArray[np.float64], min_weight: float = 0.1
+) -> AmbiguityProfile:
     """The valley ratio, active modes and their separation of p+(x | t) at every phase ``t``.
 
     See the module docstring for the valley ratio. A component is active at a phase when
@@ -84,15 +86,23 @@ def ambiguity_profile(gmm: GMM, t: NDArray[np.float64], min_weight: float = 0.1)
     return AmbiguityProfile(np.asarray(t), mean, cov, valley, active.sum(axis=1), separation)
 
 
-def flag_segments(profile: AmbiguityProfile, threshold: float = 0.25,
-                  min_separation: float = 0.0, min_length: int = 3) -> list[tuple[int, int]]:
+def flag_segments(
+    profile: AmbiguityProfile,
+    threshold: float = 0.25,
+    min_separation: float = 0.0,
+    min_length: int = 3,
+) -> list[tuple[int, int]]:
     """Index ranges [start, stop) of at least ``min_length`` phases where the mean is between modes.
 
     A phase is flagged when its valley ratio is below ``threshold``, at least two
     components are active and their means lie farther apart than ``min_separation``
     (scene units).
     """
-    bad = (profile.valley < threshold) & (profile.n_modes >= 2) & (profile.separation > min_separation)
+    bad = (
+        (profile.valley < threshold)
+        & (profile.n_modes >= 2)
+        & (profile.separation > min_separation)
+    )
     segments, start = [], None
     for i, b in enumerate(np.append(bad, False)):
         if b and start is None:

@@ -47,7 +47,9 @@ class _PositiveOnlyBaseline:
         """The number of failures given (the model never changes)."""
         return self.n_failures
 
-    def add_failure(self, failure: Trajectory, manual_range: tuple[int, int] | None = None) -> dict[str, Any]:
+    def add_failure(
+        self, failure: Trajectory, manual_range: tuple[int, int] | None = None
+    ) -> dict[str, Any]:
         """Count the failure and learn nothing: these methods learn from demonstrations only."""
         t0 = time.perf_counter()
         self.n_failures += 1
@@ -81,8 +83,13 @@ class GMRMeanBaseline(_PositiveOnlyBaseline):
     package = "gmr"
 
     @classmethod
-    def fit(cls, demos: DemoSet, config: PolicyConfig, start: NDArray[np.float64] | None,
-            random_state: int) -> GMRMeanBaseline:
+    def fit(
+        cls,
+        demos: DemoSet,
+        config: PolicyConfig,
+        start: NDArray[np.float64] | None,
+        random_state: int,
+    ) -> GMRMeanBaseline:
         """Fit by the package's own EM on the stacked (t, x) samples and predict the mean path."""
         require("baselines", f"the {cls.method} baseline")
         from gmr import GMM
@@ -105,8 +112,13 @@ class ProMPBaseline(_PositiveOnlyBaseline):
     package = "movement_primitives"
 
     @classmethod
-    def fit(cls, demos: DemoSet, config: PolicyConfig, start: NDArray[np.float64] | None,
-            random_state: int) -> ProMPBaseline:
+    def fit(
+        cls,
+        demos: DemoSet,
+        config: PolicyConfig,
+        start: NDArray[np.float64] | None,
+        random_state: int,
+    ) -> ProMPBaseline:
         """Imitate the demonstrations and condition the weight distribution on ``start``."""
         require("baselines", f"the {cls.method} baseline")
         from movement_primitives.promp import ProMP
@@ -115,25 +127,42 @@ class ProMPBaseline(_PositiveOnlyBaseline):
         promp.imitate([d.t for d in demos.demos], [d.x for d in demos.demos])
         if start is not None:
             promp = promp.condition_position(np.asarray(start, float), t=0.0, t_max=1.0)
-        return cls(config, {"weight_mean": np.asarray(promp.weight_mean, float),
-                            "weight_cov": np.asarray(promp.weight_cov, float),
-                            "n_dims": np.array(demos.n_dims), "n_weights_per_dim": np.array(10)})
+        return cls(
+            config,
+            {
+                "weight_mean": np.asarray(promp.weight_mean, float),
+                "weight_cov": np.asarray(promp.weight_cov, float),
+                "n_dims": np.array(demos.n_dims),
+                "n_weights_per_dim": np.array(10),
+            },
+        )
 
     def sample_path(self, rng: np.random.Generator) -> Trajectory:
         """A path drawn from the weight distribution (seeded by ``rng``)."""
         from movement_primitives.promp import ProMP
 
-        promp = ProMP(n_dims=int(self.arrays["n_dims"]), n_weights_per_dim=int(self.arrays["n_weights_per_dim"]))
+        promp = ProMP(
+            n_dims=int(self.arrays["n_dims"]),
+            n_weights_per_dim=int(self.arrays["n_weights_per_dim"]),
+        )
         promp.from_weight_distribution(self.arrays["weight_mean"], self.arrays["weight_cov"])
         state = np.random.RandomState(int(rng.integers(2**31 - 1)))
         return Trajectory(self.times, promp.sample_trajectories(self.times, 1, state)[0])
 
 
-BASELINES: dict[str, type[_PositiveOnlyBaseline]] = {"gmr_mean": GMRMeanBaseline, "promp": ProMPBaseline}
+BASELINES: dict[str, type[_PositiveOnlyBaseline]] = {
+    "gmr_mean": GMRMeanBaseline,
+    "promp": ProMPBaseline,
+}
 
 
-def fit_baseline(name: str, demos: DemoSet, config: PolicyConfig, random_state: int,
-                 start: NDArray[np.float64] | None = None) -> _PositiveOnlyBaseline:
+def fit_baseline(
+    name: str,
+    demos: DemoSet,
+    config: PolicyConfig,
+    random_state: int,
+    start: NDArray[np.float64] | None = None,
+) -> _PositiveOnlyBaseline:
     """Fit the baseline ``name`` to one trial's demonstrations.
 
     Parameters

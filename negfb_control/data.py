@@ -71,9 +71,23 @@ from numpy.typing import NDArray
 
 from negfb_control.errors import InputError
 
-__all__ = ["Trajectory", "DemoSet", "DemoSource", "load_demos", "save_demos", "AXES", "TIME_UNITS", "MAX_ROWS",
-           "MAX_DEMOS", "MAX_FIELD_CHARS", "MAX_CSV_BYTES", "MAX_MEMBER_BYTES", "MAX_NPZ_BYTES", "MAX_ABS_POSITION",
-           "MAX_TIME_SPAN_S"]
+__all__ = [
+    "Trajectory",
+    "DemoSet",
+    "DemoSource",
+    "load_demos",
+    "save_demos",
+    "AXES",
+    "TIME_UNITS",
+    "MAX_ROWS",
+    "MAX_DEMOS",
+    "MAX_FIELD_CHARS",
+    "MAX_CSV_BYTES",
+    "MAX_MEMBER_BYTES",
+    "MAX_NPZ_BYTES",
+    "MAX_ABS_POSITION",
+    "MAX_TIME_SPAN_S",
+]
 
 AXES = ("x", "y", "z")
 
@@ -108,7 +122,7 @@ _REPR_LABELS = 5
 def _short(text: str, limit: int = 30) -> str:
     """``text`` cut to ``limit`` characters with an ellipsis, for reprs."""
     text = str(text)
-    return text if len(text) <= limit else text[:limit - 3] + "..."
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 @dataclass(frozen=True)
@@ -134,7 +148,9 @@ class Trajectory:
         return f"Trajectory(n_steps={len(self.x)}, n_dims={self.x.shape[1]}{label})"
 
     @classmethod
-    def from_times(cls, t_seconds: NDArray[np.float64], x: NDArray[np.float64], label: str | None = None) -> Trajectory:
+    def from_times(
+        cls, t_seconds: NDArray[np.float64], x: NDArray[np.float64], label: str | None = None
+    ) -> Trajectory:
         """A trajectory from time stamps in any unit, normalised to phase ``(t - t0) / (t1 - t0)``.
 
         The same normalisation and checks as the demonstration files' readers: at least two
@@ -160,8 +176,13 @@ class Trajectory:
         InputError
             For anything the file readers refuse, naming the problem.
         """
-        return _validated(np.asarray(t_seconds, dtype=float).ravel(), np.asarray(x, dtype=float),
-                          "Trajectory.from_times", "t", label)
+        return _validated(
+            np.asarray(t_seconds, dtype=float).ravel(),
+            np.asarray(x, dtype=float),
+            "Trajectory.from_times",
+            "t",
+            label,
+        )
 
     @property
     def n_steps(self) -> int:
@@ -176,7 +197,9 @@ class Trajectory:
     def resampled(self, n_steps: int) -> Trajectory:
         """The same path at ``n_steps`` uniform phases (linear interpolation)."""
         t_new = np.linspace(0.0, 1.0, n_steps)
-        x_new = np.column_stack([np.interp(t_new, self.t, self.x[:, j]) for j in range(self.n_dims)])
+        x_new = np.column_stack(
+            [np.interp(t_new, self.t, self.x[:, j]) for j in range(self.n_dims)]
+        )
         return Trajectory(t_new, x_new, self.label)
 
     def segment(self, start: int, stop: int) -> Trajectory:
@@ -199,14 +222,26 @@ def _check_phases(t: NDArray) -> None:
         raise InputError("Trajectory", "t", "phases contain NaN or infinity")
     if np.any(np.diff(t) < 0):
         k = int(np.argmax(np.diff(t) < 0))
-        raise InputError("Trajectory", "t", f"phases must not decrease; sample {k + 1} has t={float(t[k + 1])!r} "
-                         f"after t={float(t[k])!r}")
+        raise InputError(
+            "Trajectory",
+            "t",
+            f"phases must not decrease; sample {k + 1} has t={float(t[k + 1])!r} "
+            f"after t={float(t[k])!r}",
+        )
     if t[-1] > 1.0:
-        raise InputError("Trajectory", "t", f"phases run to {float(t[-1])!r}, past 1: this looks like seconds: "
-                         "use Trajectory.from_times(t, x)")
+        raise InputError(
+            "Trajectory",
+            "t",
+            f"phases run to {float(t[-1])!r}, past 1: this looks like seconds: "
+            "use Trajectory.from_times(t, x)",
+        )
     if t[0] < 0.0:
-        raise InputError("Trajectory", "t", f"phases start at {float(t[0])!r}, below 0: a phase is in [0, 1]; "
-                         "for time stamps use Trajectory.from_times(t, x)")
+        raise InputError(
+            "Trajectory",
+            "t",
+            f"phases start at {float(t[0])!r}, below 0: a phase is in [0, 1]; "
+            "for time stamps use Trajectory.from_times(t, x)",
+        )
 
 
 def _phases(t: NDArray, source: str, name: str) -> NDArray:
@@ -227,13 +262,24 @@ def _phases(t: NDArray, source: str, name: str) -> NDArray:
     steps = np.diff(phase)
     if np.any(steps <= 0):
         k = int(np.argmax(steps <= 0))
-        raise InputError(source, name, f"time stamps too close for their span: t={float(t[k])!r} and t={float(t[k + 1])!r} "
-                         f"give the same phase over a span of {float(t[0])!r} to {float(t[-1])!r}")
+        raise InputError(
+            source,
+            name,
+            f"time stamps too close for their span: t={float(t[k])!r} and t={float(t[k + 1])!r} "
+            f"give the same phase over a span of {float(t[0])!r} to {float(t[-1])!r}",
+        )
     return phase
 
 
-def _validated(t: NDArray, x: NDArray, source: str, name: str, label: str | None,
-               time_unit: str | None = None, time_field: str | None = None) -> Trajectory:
+def _validated(
+    t: NDArray,
+    x: NDArray,
+    source: str,
+    name: str,
+    label: str | None,
+    time_unit: str | None = None,
+    time_field: str | None = None,
+) -> Trajectory:
     """Check one demonstration's samples and normalise its stamps to phases.
 
     With ``time_unit`` (a file's stamps, in one of :data:`TIME_UNITS`) the span is bounded
@@ -241,13 +287,19 @@ def _validated(t: NDArray, x: NDArray, source: str, name: str, label: str | None
     :meth:`Trajectory.from_times` gives none, as its stamps may be in any unit.
     """
     if x.ndim != 2:
-        raise InputError(source, name, f"positions must have shape (n_steps, n_dims), got {x.shape}")
+        raise InputError(
+            source, name, f"positions must have shape (n_steps, n_dims), got {x.shape}"
+        )
     if len(x) < 2:
         raise InputError(source, name, f"needs at least two samples, got {len(x)}")
     if not np.all(np.isfinite(x)):
         raise InputError(source, name, "positions contain NaN or infinity")
     if np.any(np.abs(x) > MAX_ABS_POSITION):
-        raise InputError(source, name, f"positions exceed {MAX_ABS_POSITION:g} in magnitude (squares must stay finite)")
+        raise InputError(
+            source,
+            name,
+            f"positions exceed {MAX_ABS_POSITION:g} in magnitude (squares must stay finite)",
+        )
     if t.shape != (len(x),):
         raise InputError(source, name, f"has {len(x)} positions but {t.size} time stamps")
     if not np.all(np.isfinite(t)):
@@ -256,7 +308,11 @@ def _validated(t: NDArray, x: NDArray, source: str, name: str, label: str | None
         dt = np.diff(t)
     if np.any(dt <= 0):
         k = int(np.argmax(dt <= 0))
-        raise InputError(source, name, f"time must increase strictly; sample {k + 1} has t={float(t[k + 1])!r} after t={float(t[k])!r}")
+        raise InputError(
+            source,
+            name,
+            f"time must increase strictly; sample {k + 1} has t={float(t[k + 1])!r} after t={float(t[k])!r}",
+        )
     if time_unit is not None:
         _check_span(t, time_unit, source, time_field or name, name)
     return Trajectory(_phases(t, source, name), x, label)
@@ -273,11 +329,19 @@ def _check_span(t: NDArray, unit: str, source: str, field: str, demo: str) -> No
         seconds = span * TIME_UNITS[unit]
     where = f"{demo}: " if demo != field else ""
     if not math.isfinite(seconds):
-        raise InputError(source, field, f"{where}time spans {float(t[0])!r} to {float(t[-1])!r}: not a finite span")
+        raise InputError(
+            source,
+            field,
+            f"{where}time spans {float(t[0])!r} to {float(t[-1])!r}: not a finite span",
+        )
     if seconds > MAX_TIME_SPAN_S:
         in_seconds = f" ({seconds:.3g} s)" if unit != "s" else ""
-        raise InputError(source, field, f"{where}time spans {span:g} {unit}{in_seconds}, more than the "
-                         f"{MAX_TIME_SPAN_S:g} s a recording may last: is the time unit right?")
+        raise InputError(
+            source,
+            field,
+            f"{where}time spans {span:g} {unit}{in_seconds}, more than the "
+            f"{MAX_TIME_SPAN_S:g} s a recording may last: is the time unit right?",
+        )
 
 
 @dataclass(frozen=True)
@@ -292,7 +356,9 @@ class DemoSet:
             raise InputError(self.source, None, "contains no demonstrations")
         dims = {d.n_dims for d in self.demos}
         if len(dims) != 1:
-            raise InputError(self.source, None, f"demonstrations have different dimensions {sorted(dims)}")
+            raise InputError(
+                self.source, None, f"demonstrations have different dimensions {sorted(dims)}"
+            )
 
     @property
     def n_dims(self) -> int:
@@ -306,11 +372,16 @@ class DemoSet:
         counts: dict[str | None, int] = {}
         for label in self.labels:
             counts[label] = counts.get(label, 0) + 1
-        shown = [f"{'unlabelled' if k is None else repr(_short(k))} x{v}" for k, v in list(counts.items())[:_REPR_LABELS]]
+        shown = [
+            f"{'unlabelled' if k is None else repr(_short(k))} x{v}"
+            for k, v in list(counts.items())[:_REPR_LABELS]
+        ]
         if len(counts) > _REPR_LABELS:
             shown.append(f"+{len(counts) - _REPR_LABELS} more")
-        return (f"DemoSet(n_demos={len(self.demos)}, n_dims={self.n_dims}, n_steps={span}, "
-                f"labels=[{', '.join(shown)}], source={_short(self.source, 80)!r})")
+        return (
+            f"DemoSet(n_demos={len(self.demos)}, n_dims={self.n_dims}, n_steps={span}, "
+            f"labels=[{', '.join(shown)}], source={_short(self.source, 80)!r})"
+        )
 
     def __len__(self) -> int:
         return len(self.demos)
@@ -376,25 +447,42 @@ class _Options:
 
 def _options(source: DemoSource) -> _Options:
     if source.time_unit is not None and source.time_unit not in TIME_UNITS:
-        raise InputError("--time-unit", None, f"unknown unit {source.time_unit!r}; expected one of {', '.join(TIME_UNITS)}")
+        raise InputError(
+            "--time-unit",
+            None,
+            f"unknown unit {source.time_unit!r}; expected one of {', '.join(TIME_UNITS)}",
+        )
     label = source.label
     if label is not None:
         label = label.strip()
         if not label or len(label) > MAX_FIELD_CHARS or not label.isprintable():
-            raise InputError("--label", None, f"must be a printable name of 1 to {MAX_FIELD_CHARS} characters, "
-                             f"got {source.label[:40]!r}")
+            raise InputError(
+                "--label",
+                None,
+                f"must be a printable name of 1 to {MAX_FIELD_CHARS} characters, "
+                f"got {source.label[:40]!r}",
+            )
     ignore = set()
     for name in source.ignore_columns:
         name = name.strip().lower()
         if not name or len(name) > MAX_FIELD_CHARS:
-            raise InputError("--ignore-columns", None, "names columns by comma-separated names, one of them empty "
-                             "or too long")
+            raise InputError(
+                "--ignore-columns",
+                None,
+                "names columns by comma-separated names, one of them empty or too long",
+            )
         ignore.add(name)
     return _Options(source.time_unit, label, frozenset(ignore), set())
 
 
-def load_demos(path: str | Path | DemoSource, n_dims: int | None = None, *, time_unit: str | None = None,
-               label: str | None = None, ignore_columns: Sequence[str] | str = ()) -> DemoSet:
+def load_demos(
+    path: str | Path | DemoSource,
+    n_dims: int | None = None,
+    *,
+    time_unit: str | None = None,
+    label: str | None = None,
+    ignore_columns: Sequence[str] | str = (),
+) -> DemoSet:
     """Read demonstrations from CSV, NPZ or NPY files, validating every field; never unpickles.
 
     Parameters
@@ -436,9 +524,15 @@ def load_demos(path: str | Path | DemoSource, n_dims: int | None = None, *, time
         demos = _load_file(files[0], opts, one_demo=False)
     unmatched = sorted(opts.ignore - opts.ignored_seen)
     if unmatched:
-        raise InputError("--ignore-columns", unmatched[0], f"no column of that name in {source.path}")
+        raise InputError(
+            "--ignore-columns", unmatched[0], f"no column of that name in {source.path}"
+        )
     if n_dims is not None and demos.n_dims != n_dims:
-        raise InputError(source.path, None, f"demonstrations have {demos.n_dims} dimensions but the scene has dim = {n_dims}")
+        raise InputError(
+            source.path,
+            None,
+            f"demonstrations have {demos.n_dims} dimensions but the scene has dim = {n_dims}",
+        )
     return demos
 
 
@@ -450,18 +544,30 @@ def _demo_files(spec: str) -> tuple[list[Path], bool]:
     path = Path(spec)
     if path.is_file():
         if path.suffix.lower() not in _SUFFIXES:
-            raise InputError(path, None, f"unknown demonstrations format {path.suffix.lower()!r}; "
-                             "expected .csv, .npz or .npy")
+            raise InputError(
+                path,
+                None,
+                f"unknown demonstrations format {path.suffix.lower()!r}; "
+                "expected .csv, .npz or .npy",
+            )
         return [path], False
     if path.is_dir():
         entries = sorted(path.iterdir())
         npz = next((p for p in entries if p.suffix.lower() == ".npz"), None)
-        if npz is not None:  # a set of demonstrations, not one: reading the others without it would drop it silently
-            raise InputError(npz, None, "an NPZ holds a set of demonstrations: give it on its own, not in a folder "
-                             "of one-demonstration files")
+        if (
+            npz is not None
+        ):  # a set of demonstrations, not one: reading the others without it would drop it silently
+            raise InputError(
+                npz,
+                None,
+                "an NPZ holds a set of demonstrations: give it on its own, not in a folder "
+                "of one-demonstration files",
+            )
         files = [p for p in entries if p.suffix.lower() in (".csv", ".npy") and p.is_file()]
         if not files:
-            raise InputError(path, None, "folder holds no .csv or .npy file (one demonstration per file)")
+            raise InputError(
+                path, None, "folder holds no .csv or .npy file (one demonstration per file)"
+            )
         return files, True
     if any(c in spec for c in "*?["):
         files = sorted(Path(p) for p in glob.glob(spec))
@@ -469,13 +575,19 @@ def _demo_files(spec: str) -> tuple[list[Path], bool]:
             raise InputError(spec, None, "matches no file")
         for p in files:
             if not p.is_file() or p.suffix.lower() not in (".csv", ".npy"):
-                raise InputError(p, None, f"matched by {spec} but not a .csv or .npy file "
-                                 "(a glob names one-demonstration files)")
+                raise InputError(
+                    p,
+                    None,
+                    f"matched by {spec} but not a .csv or .npy file "
+                    "(a glob names one-demonstration files)",
+                )
         return files, True
     raise InputError(path, None, "no such demonstrations file or folder")
 
 
-def _load_file(path: Path, opts: _Options, one_demo: bool, row_budget: int | None = None) -> DemoSet:
+def _load_file(
+    path: Path, opts: _Options, one_demo: bool, row_budget: int | None = None
+) -> DemoSet:
     suffix = path.suffix.lower()
     if suffix == ".csv":
         return _load_csv(path, opts, one_demo, MAX_ROWS if row_budget is None else row_budget)
@@ -487,24 +599,42 @@ def _load_file(path: Path, opts: _Options, one_demo: bool, row_budget: int | Non
 def _load_collection(spec: str, files: list[Path], opts: _Options) -> DemoSet:
     """One demonstration per file, in name order, within the limits of one demonstrations file."""
     if len(files) > MAX_DEMOS:
-        raise InputError(spec, None, f"holds {len(files):,} demonstration files, more than the {MAX_DEMOS:,} allowed")
+        raise InputError(
+            spec,
+            None,
+            f"holds {len(files):,} demonstration files, more than the {MAX_DEMOS:,} allowed",
+        )
     total = sum(p.stat().st_size for p in files)
     if total > MAX_CSV_BYTES:
-        raise InputError(spec, None, f"its files are {total / 2**20:.0f} MiB, more than the "
-                         f"{MAX_CSV_BYTES // 2**20} MiB demonstrations may take")
+        raise InputError(
+            spec,
+            None,
+            f"its files are {total / 2**20:.0f} MiB, more than the "
+            f"{MAX_CSV_BYTES // 2**20} MiB demonstrations may take",
+        )
     stems: dict[str, Path] = {}
     demos: list[Trajectory] = []
     rows = 0
     for p in files:
         if p.stem in stems:
-            raise InputError(p, None, f"gives demonstration {p.stem!r}, as {stems[p.stem]} does: which one is meant?")
+            raise InputError(
+                p,
+                None,
+                f"gives demonstration {p.stem!r}, as {stems[p.stem]} does: which one is meant?",
+            )
         stems[p.stem] = p
         one = _load_file(p, opts, one_demo=True, row_budget=MAX_ROWS - rows).demos[0]
         rows += one.n_steps
         if rows > MAX_ROWS:
-            raise InputError(p, None, f"brings the rows to more than {MAX_ROWS:,}, the most demonstrations may hold")
+            raise InputError(
+                p,
+                None,
+                f"brings the rows to more than {MAX_ROWS:,}, the most demonstrations may hold",
+            )
         if demos and one.n_dims != demos[0].n_dims:
-            raise InputError(p, None, f"has {one.n_dims} coordinates, {files[0]} has {demos[0].n_dims}")
+            raise InputError(
+                p, None, f"has {one.n_dims} coordinates, {files[0]} has {demos[0].n_dims}"
+            )
         demos.append(one)
     return DemoSet(tuple(demos), spec)
 
@@ -514,7 +644,9 @@ def _fill_label(label: str | None, opts: _Options, path: Path, field: str, demo:
     if opts.label is None:
         return label
     if label and label != opts.label:
-        raise InputError(path, field, f"{demo} is labelled {label!r} in the file, but --label is {opts.label!r}")
+        raise InputError(
+            path, field, f"{demo} is labelled {label!r} in the file, but --label is {opts.label!r}"
+        )
     return opts.label
 
 
@@ -571,8 +703,12 @@ class _DemoIds:
         c = self.codes.get(key)
         if c is None:
             if len(self.codes) >= MAX_DEMOS:
-                raise InputError(self.path, "demo", f"holds {len(self.codes) + 1:,} demonstrations, more than the "
-                                 f"{MAX_DEMOS:,} a file may hold")
+                raise InputError(
+                    self.path,
+                    "demo",
+                    f"holds {len(self.codes) + 1:,} demonstrations, more than the "
+                    f"{MAX_DEMOS:,} a file may hold",
+                )
             c = self.codes[key] = len(self.codes)
         return c
 
@@ -603,7 +739,9 @@ def _read_header(path: Path, fh: BinaryIO, opts: _Options, one_demo: bool) -> _C
     if len(line) > _CHUNK_BYTES:
         raise InputError(path, None, f"line 1 is longer than {_CHUNK_BYTES} bytes (no header)")
     try:
-        text = line.decode("utf-8-sig")  # a byte-order mark (spreadsheets write one) is not part of "demo"
+        text = line.decode(
+            "utf-8-sig"
+        )  # a byte-order mark (spreadsheets write one) is not part of "demo"
     except UnicodeDecodeError:
         raise InputError(path, None, "not a UTF-8 text file") from None
     sep = _separator(text.rstrip("\r\n"))
@@ -613,7 +751,9 @@ def _read_header(path: Path, fh: BinaryIO, opts: _Options, one_demo: bool) -> _C
         raise InputError(path, None, f"line 1: {exc}") from None
     for name in header:
         if len(name) > MAX_FIELD_CHARS:
-            raise InputError(path, None, f"line 1: a column name is longer than {MAX_FIELD_CHARS} characters")
+            raise InputError(
+                path, None, f"line 1: a column name is longer than {MAX_FIELD_CHARS} characters"
+            )
     col: dict[str, int] = {}
     shown: dict[str, str] = {}
     header_unit: str | None = None
@@ -623,16 +763,24 @@ def _read_header(path: Path, fh: BinaryIO, opts: _Options, one_demo: bool) -> _C
             opts.ignored_seen.add(low)
             continue
         if not name:
-            raise InputError(path, None, f"line 1: column {k + 1} has no name (a spreadsheet's index column or a "
-                             "trailing separator?); name it and give --ignore-columns NAME, or remove it")
+            raise InputError(
+                path,
+                None,
+                f"line 1: column {k + 1} has no name (a spreadsheet's index column or a "
+                "trailing separator?); name it and give --ignore-columns NAME, or remove it",
+            )
         timed = _TIME_HEADER.fullmatch(low)
         if timed:
             canon = "t"
             if timed.group(2) is not None:
                 header_unit = timed.group(2).replace("µ", "u")
                 if header_unit not in TIME_UNITS:
-                    raise InputError(path, name, f"unknown time unit {timed.group(2)!r}; expected one of "
-                                     f"{', '.join(TIME_UNITS)}")
+                    raise InputError(
+                        path,
+                        name,
+                        f"unknown time unit {timed.group(2)!r}; expected one of "
+                        f"{', '.join(TIME_UNITS)}",
+                    )
         elif low in _COLUMNS:
             canon = low
         else:
@@ -640,14 +788,21 @@ def _read_header(path: Path, fh: BinaryIO, opts: _Options, one_demo: bool) -> _C
             hint = f"did you mean {close[0]}?" if close else f"expected {', '.join(_COLUMNS)}"
             if re.fullmatch(r"[xyz]\s*\[.*\]", low):
                 hint = f"positions are in the scene's units and carry none here: name it {low[0]}"
-            raise InputError(path, name, f"unknown column; {hint} (--ignore-columns {name} drops it)")
+            raise InputError(
+                path, name, f"unknown column; {hint} (--ignore-columns {name} drops it)"
+            )
         if canon in col:
             first = shown[canon]
             if first.lower() == low:
                 count = sum(h.lower() == low for h in header)
-                raise InputError(path, name, f"column appears {count} times in the header; give each column once")
-            raise InputError(path, name, f"column gives the {canon if canon != 't' else 'time'} as {first} does; "
-                             "give one")
+                raise InputError(
+                    path, name, f"column appears {count} times in the header; give each column once"
+                )
+            raise InputError(
+                path,
+                name,
+                f"column gives the {canon if canon != 't' else 'time'} as {first} does; give one",
+            )
         col[canon], shown[canon] = k, name
     required = ("t", "x", "y")
     for name in required:
@@ -655,14 +810,21 @@ def _read_header(path: Path, fh: BinaryIO, opts: _Options, one_demo: bool) -> _C
             wanted = "t (or time, timestamp)" if name == "t" else name
             raise InputError(path, name, f"missing column {wanted} (header is {sep.join(header)})")
     if one_demo and "demo" in col:
-        raise InputError(path, shown["demo"], "a folder or glob holds one demonstration per file, named by the "
-                         "file; this one has a demo column: give it on its own")
+        raise InputError(
+            path,
+            shown["demo"],
+            "a folder or glob holds one demonstration per file, named by the "
+            "file; this one has a demo column: give it on its own",
+        )
     axes = [a for a in AXES if a in col]
     if axes != list(AXES[: len(axes)]):
         raise InputError(path, None, f"coordinate columns must be x,y or x,y,z; got {axes}")
     if header_unit is not None and opts.time_unit is not None and header_unit != opts.time_unit:
-        raise InputError(path, shown["t"], f"the header gives the time in {header_unit}, but --time-unit is "
-                         f"{opts.time_unit}")
+        raise InputError(
+            path,
+            shown["t"],
+            f"the header gives the time in {header_unit}, but --time-unit is {opts.time_unit}",
+        )
     unit = header_unit or opts.time_unit or "s"
     stem_id = None if "demo" in col else path.stem
     return _CsvLayout(path, sep, header, col, axes, shown, unit, stem_id)
@@ -690,15 +852,23 @@ def _parse_rows_checked(layout: _CsvLayout, ids: _DemoIds, text: str, first_line
         except StopIteration:
             break
         except csv.Error as exc:
-            raise InputError(path, None, f"line {first_line + reader.line_num - 1}: {exc}") from None
+            raise InputError(
+                path, None, f"line {first_line + reader.line_num - 1}: {exc}"
+            ) from None
         line_no = first_line + reader.line_num - 1
         if not row or all(not c.strip() for c in row):
             continue
         if len(row) != len(header):
-            raise InputError(path, None, f"line {line_no} has {len(row)} values, header has {len(header)}")
+            raise InputError(
+                path, None, f"line {line_no} has {len(row)} values, header has {len(header)}"
+            )
         for name, c in zip(header, row, strict=True):
             if len(c) > MAX_FIELD_CHARS or "\n" in c or "\r" in c:
-                problem = "holds a line break" if len(c) <= MAX_FIELD_CHARS else f"longer than {MAX_FIELD_CHARS} characters"
+                problem = (
+                    "holds a line break"
+                    if len(c) <= MAX_FIELD_CHARS
+                    else f"longer than {MAX_FIELD_CHARS} characters"
+                )
                 raise InputError(path, name or None, f"line {line_no}: field {problem}")
         if stem_code is None:
             key = _demo_key(row[col["demo"]])
@@ -713,17 +883,31 @@ def _parse_rows_checked(layout: _CsvLayout, ids: _DemoIds, text: str, first_line
             try:
                 v = float(cell)
             except ValueError:
-                hint = " (a decimal comma? write 0.5, not 0,5)" if "," in cell and layout.sep != "," else ""
-                raise InputError(path, layout.name(name), f"line {line_no}: not a number: {cell!r}{hint}") from None
+                hint = (
+                    " (a decimal comma? write 0.5, not 0,5)"
+                    if "," in cell and layout.sep != ","
+                    else ""
+                )
+                raise InputError(
+                    path, layout.name(name), f"line {line_no}: not a number: {cell!r}{hint}"
+                ) from None
             if not np.isfinite(v):
                 raise InputError(path, layout.name(name), f"line {line_no}: NaN or infinity")
             if name != "t" and abs(v) > MAX_ABS_POSITION:
-                raise InputError(path, layout.name(name), f"line {line_no}: {v!r} exceeds {MAX_ABS_POSITION:g} in magnitude")
+                raise InputError(
+                    path,
+                    layout.name(name),
+                    f"line {line_no}: {v!r} exceeds {MAX_ABS_POSITION:g} in magnitude",
+                )
             vals.append(v)
         codes.append(code)
         values.append(vals)
         labels.add((code, row[col["label"]].strip() if layout.has_label else None))
-    return _CsvChunk(np.array(codes, dtype=np.int64), np.array(values, dtype=float).reshape(-1, 1 + len(axes)), labels)
+    return _CsvChunk(
+        np.array(codes, dtype=np.int64),
+        np.array(values, dtype=float).reshape(-1, 1 + len(axes)),
+        labels,
+    )
 
 
 def _check_long_line(layout: _CsvLayout, line: str, line_no: int) -> None:
@@ -732,9 +916,15 @@ def _check_long_line(layout: _CsvLayout, line: str, line_no: int) -> None:
     for k, value in enumerate(fields):
         if len(value) > MAX_FIELD_CHARS:
             name = layout.header[k] if len(fields) == len(layout.header) else None
-            raise InputError(layout.path, name or None, f"line {line_no}: field longer than {MAX_FIELD_CHARS} characters")
+            raise InputError(
+                layout.path,
+                name or None,
+                f"line {line_no}: field longer than {MAX_FIELD_CHARS} characters",
+            )
     if len(line) > 100 * MAX_FIELD_CHARS:
-        raise InputError(layout.path, None, f"line {line_no}: longer than {100 * MAX_FIELD_CHARS} characters")
+        raise InputError(
+            layout.path, None, f"line {line_no}: longer than {100 * MAX_FIELD_CHARS} characters"
+        )
 
 
 def _codes(ids: _DemoIds, raw: NDArray) -> NDArray[np.int64] | None:
@@ -761,17 +951,31 @@ def _parse_rows_fast(layout: _CsvLayout, ids: _DemoIds, text: str, width: int) -
     """
     col = layout.col
     for demo_kind in ("<i8", "text") if layout.has_demo else ("<i8",):
-        text_cols = [c for c in ("label", "demo") if c in col and (c == "label" or demo_kind == "text")]
+        text_cols = [
+            c for c in ("label", "demo") if c in col and (c == "label" or demo_kind == "text")
+        ]
         rows = None
         for label_width in dict.fromkeys((min(width, _LABEL_GUESS), width)):
             wide = f"<U{max(label_width, 1)}"
-            kinds = {"demo": wide if demo_kind == "text" else demo_kind, "t": "<f8",
-                     **dict.fromkeys(layout.axes, "<f8"), "label": wide}
+            kinds = {
+                "demo": wide if demo_kind == "text" else demo_kind,
+                "t": "<f8",
+                **dict.fromkeys(layout.axes, "<f8"),
+                "label": wide,
+            }
             names = {i: c for c, i in col.items()}
-            dtype = np.dtype([(f"c{i}", kinds.get(names.get(i, ""), "<U1")) for i in range(len(layout.header))])
+            dtype = np.dtype(
+                [(f"c{i}", kinds.get(names.get(i, ""), "<U1")) for i in range(len(layout.header))]
+            )
             try:
-                rows = np.loadtxt(io.StringIO(text), dtype=dtype, delimiter=layout.sep, comments=None, quotechar='"',
-                                  ndmin=1)
+                rows = np.loadtxt(
+                    io.StringIO(text),
+                    dtype=dtype,
+                    delimiter=layout.sep,
+                    comments=None,
+                    quotechar='"',
+                    ndmin=1,
+                )
             except ValueError:
                 rows = None
                 break
@@ -795,7 +999,10 @@ def _parse_rows_fast(layout: _CsvLayout, ids: _DemoIds, text: str, width: int) -
     if layout.has_label:
         lab = rows[f"c{col['label']}"]
         starts = np.flatnonzero(np.r_[True, (codes[1:] != codes[:-1]) | (lab[1:] != lab[:-1])])
-        labels = {(i, str(a).strip()) for i, a in zip(codes[starts].tolist(), lab[starts].tolist(), strict=True)}
+        labels = {
+            (i, str(a).strip())
+            for i, a in zip(codes[starts].tolist(), lab[starts].tolist(), strict=True)
+        }
     else:
         labels = {(i, None) for i in np.unique(codes).tolist()}
     return _CsvChunk(codes, values, labels)
@@ -811,8 +1018,12 @@ def _csv_chunks(path: Path, fh: BinaryIO) -> Iterator[tuple[bytes, int]]:
             cut = data.rfind(b"\n") + 1
             if cut == 0:
                 if len(data) > _CHUNK_BYTES:
-                    raise InputError(path, None, f"line {line_no} is longer than {_CHUNK_BYTES} bytes "
-                                     f"(fields hold at most {MAX_FIELD_CHARS} characters)")
+                    raise InputError(
+                        path,
+                        None,
+                        f"line {line_no} is longer than {_CHUNK_BYTES} bytes "
+                        f"(fields hold at most {MAX_FIELD_CHARS} characters)",
+                    )
                 rest = data
                 continue
             chunk, rest = data[:cut], data[cut:]
@@ -828,8 +1039,12 @@ def _load_csv(path: Path, opts: _Options, one_demo: bool, max_rows: int) -> Demo
     src = str(path)
     size = path.stat().st_size
     if size > MAX_CSV_BYTES:
-        raise InputError(path, None, f"is {size / 2**20:.0f} MiB; a demonstrations CSV may hold at most "
-                         f"{MAX_CSV_BYTES // 2**20} MiB")
+        raise InputError(
+            path,
+            None,
+            f"is {size / 2**20:.0f} MiB; a demonstrations CSV may hold at most "
+            f"{MAX_CSV_BYTES // 2**20} MiB",
+        )
     parts: list[_CsvChunk] = []
     n_rows = 0
     ids = _DemoIds(path)
@@ -839,17 +1054,27 @@ def _load_csv(path: Path, opts: _Options, one_demo: bool, max_rows: int) -> Demo
             newlines = np.flatnonzero(np.frombuffer(chunk, np.uint8) == 10)
             n_rows += len(newlines) + (not chunk.endswith(b"\n"))
             if n_rows > max_rows:
-                raise InputError(path, None, f"has more than {max_rows:,} rows, the most a demonstrations file may hold")
+                raise InputError(
+                    path,
+                    None,
+                    f"has more than {max_rows:,} rows, the most a demonstrations file may hold",
+                )
             try:
                 text = chunk.decode("utf-8")
             except UnicodeDecodeError:
                 raise InputError(path, None, "not a UTF-8 text file") from None
-            width = int(np.diff(newlines, prepend=-1).max(initial=len(chunk) - (newlines[-1] if len(newlines) else -1)))
+            width = int(
+                np.diff(newlines, prepend=-1).max(
+                    initial=len(chunk) - (newlines[-1] if len(newlines) else -1)
+                )
+            )
             part = None
             plain = text.replace("\r\n", "\n") if "\r" in text else text
             if width <= MAX_FIELD_CHARS and "\r" not in plain and '"' not in plain:
                 part = _parse_rows_fast(layout, ids, plain, width)
-            parts.append(part if part is not None else _parse_rows_checked(layout, ids, text, first_line))
+            parts.append(
+                part if part is not None else _parse_rows_checked(layout, ids, text, first_line)
+            )
     n = sum(len(p.ids) for p in parts)
     if n == 0:
         raise InputError(path, None, "has a header but no samples")
@@ -871,22 +1096,32 @@ def _load_csv(path: Path, opts: _Options, one_demo: bool, max_rows: int) -> Demo
         demo = f"demo {names[code]}" if layout.has_demo else time_field
         seen = labels[code]
         if len(seen) > 1:
-            raise InputError(path, layout.name("label"), f"demo {names[code]} has several labels "
-                             f"{sorted(map(str, seen))}")
+            raise InputError(
+                path,
+                layout.name("label"),
+                f"demo {names[code]} has several labels {sorted(map(str, seen))}",
+            )
         t = np.ascontiguousarray(values[a:b, 0])
         x = np.ascontiguousarray(values[a:b, 1:])
-        label = _fill_label(next(iter(seen)), opts, path, layout.name("label"), f"demo {names[code]}")
+        label = _fill_label(
+            next(iter(seen)), opts, path, layout.name("label"), f"demo {names[code]}"
+        )
         try:
             demos.append(_validated(t, x, src, demo, label, layout.time_unit, time_field))
         except InputError as exc:
             if layout.has_demo or "time must increase" not in exc.problem:
                 raise
-            raise InputError(path, exc.field, f"{exc.problem} (the file has no demo column, so it is read as one "
-                             "demonstration)") from None
+            raise InputError(
+                path,
+                exc.field,
+                f"{exc.problem} (the file has no demo column, so it is read as one demonstration)",
+            ) from None
     return DemoSet(tuple(demos), src)
 
 
-def _group_by_first_appearance(ids: NDArray[np.int64]) -> tuple[NDArray[np.intp] | None, NDArray[np.intp]]:
+def _group_by_first_appearance(
+    ids: NDArray[np.int64],
+) -> tuple[NDArray[np.intp] | None, NDArray[np.intp]]:
     """A stable permutation gathering each demo's rows, and the bounds of each demo's rows.
 
     Demos keep the order of their first appearance; the permutation is None if each demo's
@@ -921,18 +1156,28 @@ def _read_npy(fh: BinaryIO, path: Path, name: str | None, limit: int, what: str)
     else:
         raise ValueError(f"unsupported .npy version {version}")
     if dtype.hasobject:
-        raise InputError(path, name, f"cannot be read without unpickling (dtype {dtype} holds Python objects)")
+        raise InputError(
+            path, name, f"cannot be read without unpickling (dtype {dtype} holds Python objects)"
+        )
     rows = math.prod(shape[:-1]) if len(shape) == 3 else (shape[0] if shape else 0)
     if rows > MAX_ROWS:
         raise InputError(path, name, f"has {rows:,} rows, more than the {MAX_ROWS:,} allowed")
     nbytes = math.prod(shape) * dtype.itemsize
     if nbytes > limit:
-        raise InputError(path, name, f"shape {shape} of {dtype} needs {nbytes:,} bytes, more than the "
-                         f"{limit // 2**20} MiB {what} may hold")
+        raise InputError(
+            path,
+            name,
+            f"shape {shape} of {dtype} needs {nbytes:,} bytes, more than the "
+            f"{limit // 2**20} MiB {what} may hold",
+        )
     data = fh.read(nbytes)
     if len(data) != nbytes:
-        raise InputError(path, name, f"is truncated: shape {shape} of {dtype} needs {nbytes:,} bytes, "
-                         f"it holds {len(data):,}")
+        raise InputError(
+            path,
+            name,
+            f"is truncated: shape {shape} of {dtype} needs {nbytes:,} bytes, "
+            f"it holds {len(data):,}",
+        )
     if fh.read(1):
         raise InputError(path, name, f"holds more data than its shape {shape} of {dtype}")
     return np.frombuffer(data, dtype=dtype).reshape(shape, order="F" if fortran else "C")
@@ -943,7 +1188,9 @@ def _plain(exc: BaseException) -> str:
     return " ".join(re.sub(r" at 0x[0-9a-fA-F]+", "", str(exc)).split())[:300]
 
 
-def _read_npy_member(archive: zipfile.ZipFile, info: zipfile.ZipInfo, path: Path, name: str) -> NDArray:
+def _read_npy_member(
+    archive: zipfile.ZipFile, info: zipfile.ZipInfo, path: Path, name: str
+) -> NDArray:
     """One ``.npy`` member, its size and header checked before anything is decompressed.
 
     The member's declared uncompressed size (the zip header) and the array header (shape,
@@ -951,13 +1198,25 @@ def _read_npy_member(archive: zipfile.ZipFile, info: zipfile.ZipInfo, path: Path
     for are decompressed, and one more read confirms the end (and the zip's CRC).
     """
     if info.file_size > MAX_MEMBER_BYTES:
-        raise InputError(path, name, f"is {info.file_size:,} bytes uncompressed, more than the "
-                         f"{MAX_MEMBER_BYTES // 2**20} MiB an NPZ member may hold")
+        raise InputError(
+            path,
+            name,
+            f"is {info.file_size:,} bytes uncompressed, more than the "
+            f"{MAX_MEMBER_BYTES // 2**20} MiB an NPZ member may hold",
+        )
     try:
         with archive.open(info) as fh:
             return _read_npy(fh, path, name, MAX_MEMBER_BYTES, "an NPZ member")
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError, zlib.error, RuntimeError, SyntaxError,
-            tokenize.TokenError) as exc:
+    except (
+        zipfile.BadZipFile,
+        OSError,
+        ValueError,
+        EOFError,
+        zlib.error,
+        RuntimeError,
+        SyntaxError,
+        tokenize.TokenError,
+    ) as exc:
         # RuntimeError: zipfile's word for a member it cannot read, encrypted or in an unknown method;
         # TokenError: numpy's reader of a header whose brackets do not close
         if isinstance(exc, InputError):
@@ -970,8 +1229,12 @@ def _load_npy(path: Path, opts: _Options, one_demo: bool) -> DemoSet:
     src = str(path)
     size = path.stat().st_size
     if size > MAX_NPZ_BYTES + 65536:  # the data, and a header of at most 64 KiB
-        raise InputError(path, None, f"is {size / 2**20:.0f} MiB, more than the {MAX_NPZ_BYTES // 2**20} MiB "
-                         "an .npy of demonstrations may hold")
+        raise InputError(
+            path,
+            None,
+            f"is {size / 2**20:.0f} MiB, more than the {MAX_NPZ_BYTES // 2**20} MiB "
+            "an .npy of demonstrations may hold",
+        )
     try:
         with open(path, "rb") as fh:
             x = _read_npy(fh, path, None, MAX_NPZ_BYTES, "an .npy of demonstrations")
@@ -982,19 +1245,34 @@ def _load_npy(path: Path, opts: _Options, one_demo: bool) -> DemoSet:
     if x.dtype.kind not in "fiu":
         raise InputError(path, None, f"must be numeric, got dtype {x.dtype}")
     if x.ndim not in (2, 3) or (one_demo and x.ndim != 2):
-        wanted = "(T, d), one demonstration per file in a folder or glob" if one_demo else \
-            "(n, T, d) for n demonstrations or (T, d) for one"
+        wanted = (
+            "(T, d), one demonstration per file in a folder or glob"
+            if one_demo
+            else "(n, T, d) for n demonstrations or (T, d) for one"
+        )
         raise InputError(path, None, f"must have shape {wanted}; got {x.shape}")
     if x.shape[-1] not in (2, 3):
-        raise InputError(path, None, f"has {x.shape[-1]} coordinates per sample; expected shape (n, T, d) or (T, d) "
-                         f"with d = 2 or 3 (got {x.shape}: is it transposed?)")
+        raise InputError(
+            path,
+            None,
+            f"has {x.shape[-1]} coordinates per sample; expected shape (n, T, d) or (T, d) "
+            f"with d = 2 or 3 (got {x.shape}: is it transposed?)",
+        )
     stack = x.reshape(-1, *x.shape[-2:]).astype(float)
     if len(stack) > MAX_DEMOS:
-        raise InputError(path, None, f"holds {len(stack):,} demonstrations, more than the {MAX_DEMOS:,} a file may hold")
+        raise InputError(
+            path,
+            None,
+            f"holds {len(stack):,} demonstrations, more than the {MAX_DEMOS:,} a file may hold",
+        )
     t = np.linspace(0.0, 1.0, stack.shape[1])
     label = _fill_label(None, opts, path, "label", "")
-    demos = [_validated(t, np.ascontiguousarray(xi), src, f"demo {i}" if x.ndim == 3 else path.stem, label)
-             for i, xi in enumerate(stack)]
+    demos = [
+        _validated(
+            t, np.ascontiguousarray(xi), src, f"demo {i}" if x.ndim == 3 else path.stem, label
+        )
+        for i, xi in enumerate(stack)
+    ]
     return DemoSet(tuple(demos), src)
 
 
@@ -1021,7 +1299,13 @@ def _load_npz(path: Path, opts: _Options) -> DemoSet:
     src = str(path)
     try:
         archive = zipfile.ZipFile(path)
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError, RuntimeError) as exc:  # RuntimeError: an unknown zip version
+    except (
+        zipfile.BadZipFile,
+        OSError,
+        ValueError,
+        EOFError,
+        RuntimeError,
+    ) as exc:  # RuntimeError: an unknown zip version
         raise InputError(path, None, f"not a readable NPZ archive ({exc})") from None
     with archive:
         infos = archive.infolist()
@@ -1029,27 +1313,50 @@ def _load_npz(path: Path, opts: _Options) -> DemoSet:
         members = dict(zip(names, infos, strict=True))
         if len(members) < len(names):
             twice = next(name for name, count in collections.Counter(names).items() if count > 1)
-            raise InputError(path, twice, "appears more than once in the archive: which one holds the data is "
-                             "ambiguous")
+            raise InputError(
+                path,
+                twice,
+                "appears more than once in the archive: which one holds the data is ambiguous",
+            )
         n = 0
         while f"x_{n}" in members:
             n += 1
         if n == 0:
-            raise InputError(path, "x_0", "missing: an NPZ of demonstrations holds arrays x_0, x_1, ...")
+            raise InputError(
+                path, "x_0", "missing: an NPZ of demonstrations holds arrays x_0, x_1, ..."
+            )
         if n > MAX_DEMOS:
-            raise InputError(path, f"x_{n - 1}", f"{n:,} demonstrations, more than the {MAX_DEMOS:,} a file may hold")
+            raise InputError(
+                path,
+                f"x_{n - 1}",
+                f"{n:,} demonstrations, more than the {MAX_DEMOS:,} a file may hold",
+            )
         known = {f"{k}_{i}" for i in range(n) for k in ("x", "t", "label")}
         stray = next((name for name in names if name not in known), None)
-        if stray is not None:  # a gap in the numbering or a misnamed member would drop demonstrations silently
+        if (
+            stray is not None
+        ):  # a gap in the numbering or a misnamed member would drop demonstrations silently
             numbered = re.fullmatch(r"(x|t|label)_\d+", stray)
-            raise InputError(path, stray, f"is not an array of demonstrations x_0 .. x_{n - 1} (with their t_i and "
-                             "label_i), all an NPZ of demonstrations holds"
-                             + (f"; x_{n} is missing (a gap in the numbering?)" if numbered else ""))
-        total = sum(members[f"{k}_{i}"].file_size for i in range(n) for k in ("x", "t", "label")
-                    if f"{k}_{i}" in members)
+            raise InputError(
+                path,
+                stray,
+                f"is not an array of demonstrations x_0 .. x_{n - 1} (with their t_i and "
+                "label_i), all an NPZ of demonstrations holds"
+                + (f"; x_{n} is missing (a gap in the numbering?)" if numbered else ""),
+            )
+        total = sum(
+            members[f"{k}_{i}"].file_size
+            for i in range(n)
+            for k in ("x", "t", "label")
+            if f"{k}_{i}" in members
+        )
         if total > MAX_NPZ_BYTES:
-            raise InputError(path, None, f"its demonstrations are {total:,} bytes uncompressed, more than the "
-                             f"{MAX_NPZ_BYTES // 2**20} MiB allowed")
+            raise InputError(
+                path,
+                None,
+                f"its demonstrations are {total:,} bytes uncompressed, more than the "
+                f"{MAX_NPZ_BYTES // 2**20} MiB allowed",
+            )
         demos = []
         for i in range(n):
             x = _read_npy_member(archive, members[f"x_{i}"], path, f"x_{i}")
@@ -1057,7 +1364,9 @@ def _load_npz(path: Path, opts: _Options) -> DemoSet:
                 raise InputError(path, f"x_{i}", f"must be numeric, got dtype {x.dtype}")
             x = x.astype(float)
             if x.ndim != 2:
-                raise InputError(path, f"x_{i}", f"must have shape (n_steps, n_dims), got {x.shape}")
+                raise InputError(
+                    path, f"x_{i}", f"must have shape (n_steps, n_dims), got {x.shape}"
+                )
             unit = None
             if f"t_{i}" in members:
                 t = _read_npy_member(archive, members[f"t_{i}"], path, f"t_{i}")
@@ -1069,13 +1378,19 @@ def _load_npz(path: Path, opts: _Options) -> DemoSet:
                 t = np.linspace(0.0, 1.0, len(x))
             lab = None
             if f"label_{i}" in members:
-                lab = _npz_label(_read_npy_member(archive, members[f"label_{i}"], path, f"label_{i}"), path, f"label_{i}")
+                lab = _npz_label(
+                    _read_npy_member(archive, members[f"label_{i}"], path, f"label_{i}"),
+                    path,
+                    f"label_{i}",
+                )
             lab = _fill_label(lab, opts, path, f"label_{i}", f"x_{i}")
             demos.append(_validated(t, x, src, f"x_{i}", lab, unit, f"t_{i}"))
     return DemoSet(tuple(demos), src)
 
 
-def save_demos(demos: DemoSet, path: str | Path, times: Sequence[NDArray[np.float64]] | None = None) -> None:
+def save_demos(
+    demos: DemoSet, path: str | Path, times: Sequence[NDArray[np.float64]] | None = None
+) -> None:
     """Write demonstrations as CSV or NPZ (by suffix), atomically.
 
     Parameters
@@ -1092,7 +1407,9 @@ def save_demos(demos: DemoSet, path: str | Path, times: Sequence[NDArray[np.floa
 
     path = Path(path)
     if times is not None:
-        if len(times) != len(demos) or any(np.shape(s) != (d.n_steps,) for s, d in zip(times, demos.demos, strict=False)):
+        if len(times) != len(demos) or any(
+            np.shape(s) != (d.n_steps,) for s, d in zip(times, demos.demos, strict=False)
+        ):
             raise ValueError("times must hold one array of shape (n_steps,) per demonstration")
     stamps = [d.t for d in demos.demos] if times is None else [np.asarray(s, float) for s in times]
     if path.suffix.lower() == ".npz":

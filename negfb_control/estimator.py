@@ -88,7 +88,9 @@ def _checked_path(path: Trajectory, name: str) -> Trajectory:
     if len(x) < 2:
         raise ValueError(f"{name} needs at least two samples, got {len(x)}")
     if not 1 <= x.shape[1] <= MAX_DIMS:
-        raise ValueError(f"{name} has {x.shape[1]} dimensions; the policy's grid has 1 to {MAX_DIMS}")
+        raise ValueError(
+            f"{name} has {x.shape[1]} dimensions; the policy's grid has 1 to {MAX_DIMS}"
+        )
     return path
 
 
@@ -101,8 +103,10 @@ def _as_path(item: Any, name: str) -> Trajectory:
         return _checked_path(Trajectory.from_times(t, real_array(item[1], name)), name)
     x = real_array(item, name)
     if x.ndim != 2:
-        raise ValueError(f"{name} must be an array (n_steps, n_dims), a (t_seconds, x) pair or a Trajectory; "
-                         f"got an array of shape {x.shape}")
+        raise ValueError(
+            f"{name} must be an array (n_steps, n_dims), a (t_seconds, x) pair or a Trajectory; "
+            f"got an array of shape {x.shape}"
+        )
     return _checked_path(Trajectory(np.linspace(0.0, 1.0, len(x)), x), name)
 
 
@@ -137,12 +141,16 @@ def as_demos(demos: DemoSet | ArrayLike | Sequence[Any]) -> DemoSet:
     if isinstance(demos, Trajectory):
         return DemoSet((_checked_path(demos, "demonstration 0"),))
     if isinstance(demos, str | bytes | dict | set | numbers.Number) or demos is None:
-        raise TypeError(f"demos must be demonstrations (arrays, (t, x) pairs, trajectories or a DemoSet), "
-                        f"got {type(demos).__name__}")
+        raise TypeError(
+            f"demos must be demonstrations (arrays, (t, x) pairs, trajectories or a DemoSet), "
+            f"got {type(demos).__name__}"
+        )
     if isinstance(demos, np.ndarray):
         if demos.ndim not in (2, 3):
-            raise ValueError(f"demos must be an array (n_demos, n_steps, n_dims) or (n_steps, n_dims), "
-                             f"got shape {demos.shape}")
+            raise ValueError(
+                f"demos must be an array (n_demos, n_steps, n_dims) or (n_steps, n_dims), "
+                f"got shape {demos.shape}"
+            )
         items = [demos] if demos.ndim == 2 else list(demos)
     elif isinstance(demos, tuple) and len(demos) == 2 and np.ndim(demos[0]) == 1:
         items = [demos]  # one (t_seconds, x) pair
@@ -150,7 +158,9 @@ def as_demos(demos: DemoSet | ArrayLike | Sequence[Any]) -> DemoSet:
         try:
             items = list(demos)
         except TypeError:
-            raise TypeError(f"demos must be a sequence of demonstrations, got {type(demos).__name__}") from None
+            raise TypeError(
+                f"demos must be a sequence of demonstrations, got {type(demos).__name__}"
+            ) from None
     if not items:
         raise ValueError("demos holds no demonstrations")
     paths = tuple(_as_path(item, f"demonstration {i}") for i, item in enumerate(items))
@@ -165,7 +175,9 @@ def _check_seed(value: Any, name: str) -> int | np.random.Generator | None:
     if value is None or isinstance(value, np.random.Generator):
         return value
     if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Integral):
-        raise TypeError(f"{name} must be None, a non-negative integer or a numpy Generator, got {plain(value)!r}")
+        raise TypeError(
+            f"{name} must be None, a non-negative integer or a numpy Generator, got {plain(value)!r}"
+        )
     if value < 0:
         raise ValueError(f"{name} must be a non-negative integer, got {value}")
     return int(value)
@@ -198,9 +210,11 @@ def _log_peak(cm: Any, log_w: NDArray) -> NDArray:
     ``cm`` is p+'s conditional at the phases (``PositiveExpert.conditional``), ``log_w``
     the log of its weights (n, K).
     """
-    at_means, _ = _paired_gaussians(cm.means.reshape(-1, cm.means.shape[2]),
-                                    np.repeat(cm.means, cm.means.shape[1], axis=0),
-                                    np.repeat(cm.covariances, cm.means.shape[1], axis=0))
+    at_means, _ = _paired_gaussians(
+        cm.means.reshape(-1, cm.means.shape[2]),
+        np.repeat(cm.means, cm.means.shape[1], axis=0),
+        np.repeat(cm.covariances, cm.means.shape[1], axis=0),
+    )
     n, k = cm.weights.shape
     return logsumexp(np.repeat(log_w, k, axis=0) + at_means, axis=1).reshape(n, k).max(axis=1)
 
@@ -226,20 +240,34 @@ def _seed_from_json(value: Any) -> int | np.random.Generator | None:
 
 def _check_range(manual_range: Any, n_steps: int) -> tuple[int, int]:
     """``manual_range``: two integers ``[start, stop)`` with ``0 <= start < stop <= n_steps``."""
-    if isinstance(manual_range, str | bytes) or not isinstance(manual_range, Sequence) or len(manual_range) != 2:
-        raise TypeError(f"manual_range must be a pair (start, stop) of sample indices, got {manual_range!r}")
+    if (
+        isinstance(manual_range, str | bytes)
+        or not isinstance(manual_range, Sequence)
+        or len(manual_range) != 2
+    ):
+        raise TypeError(
+            f"manual_range must be a pair (start, stop) of sample indices, got {manual_range!r}"
+        )
     start = check_int(manual_range[0], "manual_range[0]", 0)
     stop = check_int(manual_range[1], "manual_range[1]", 0)
     if not start < stop <= n_steps:
-        raise ValueError(f"manual_range must satisfy 0 <= start < stop <= {n_steps} (the path's samples), "
-                         f"got ({start}, {stop})")
+        raise ValueError(
+            f"manual_range must satisfy 0 <= start < stop <= {n_steps} (the path's samples), "
+            f"got ({start}, {stop})"
+        )
     return start, stop
 
 
 def _check_grid(config: PolicyConfig, n_dims: int) -> None:
     """Refuse a density grid or mask over the command line's memory budget, naming the parameter."""
-    check_grid_budget(config.cells_for(n_dims), config.mask_cells, config.n_steps, n_dims,
-                      cells_name="n_cells", mask_name="mask_cells")
+    check_grid_budget(
+        config.cells_for(n_dims),
+        config.mask_cells,
+        config.n_steps,
+        n_dims,
+        cells_name="n_cells",
+        mask_name="mask_cells",
+    )
 
 
 class _Estimator(BaseEstimator):
@@ -264,7 +292,9 @@ class _Estimator(BaseEstimator):
 
     def _check_dims(self, data: DemoSet, name: str) -> None:
         if data.n_dims != self.n_dims_:
-            raise ValueError(f"{name} have {data.n_dims} dimensions, but the estimator was fitted on {self.n_dims_}")
+            raise ValueError(
+                f"{name} have {data.n_dims} dimensions, but the estimator was fitted on {self.n_dims_}"
+            )
 
     def fit(self, X: DemoSet | ArrayLike | Sequence[Any], y: None = None) -> _Estimator:  # noqa: N803
         """Learn the policy from positive demonstrations.
@@ -294,8 +324,11 @@ class _Estimator(BaseEstimator):
         self._log_z: tuple[int, NDArray] | None = None
         return self
 
-    def add_failure(self, path: Trajectory | ArrayLike | tuple[ArrayLike, ArrayLike],
-                    manual_range: tuple[int, int] | None = None) -> _Estimator:
+    def add_failure(
+        self,
+        path: Trajectory | ArrayLike | tuple[ArrayLike, ArrayLike],
+        manual_range: tuple[int, int] | None = None,
+    ) -> _Estimator:
         """Learn from one failed path (the paper's negative feedback).
 
         Parameters
@@ -313,15 +346,22 @@ class _Estimator(BaseEstimator):
         check_is_fitted(self)
         failure = _as_path(path, "path")
         if failure.n_dims != self.n_dims_:
-            raise ValueError(f"path has {failure.n_dims} dimensions, but the estimator was fitted on {self.n_dims_}")
+            raise ValueError(
+                f"path has {failure.n_dims} dimensions, but the estimator was fitted on {self.n_dims_}"
+            )
         if manual_range is not None:
             manual_range = _check_range(manual_range, failure.n_steps)
         self.policy_.add_failure(failure, manual_range)
         self.n_failures_ = self.policy_.n_failures
         return self
 
-    def sample(self, n_samples: int = 1, random_state: int | np.random.Generator | None = None,
-               start: ArrayLike | None = None, goal: ArrayLike | None = None) -> NDArray[np.float64]:
+    def sample(
+        self,
+        n_samples: int = 1,
+        random_state: int | np.random.Generator | None = None,
+        start: ArrayLike | None = None,
+        goal: ArrayLike | None = None,
+    ) -> NDArray[np.float64]:
         """Draw paths from the policy (the ``sample`` generator: FFBS on its grid).
 
         Parameters
@@ -340,19 +380,25 @@ class _Estimator(BaseEstimator):
         """
         check_is_fitted(self)
         n_samples = check_int(n_samples, "n_samples", 1)
-        seed = self.random_state if random_state is None else _check_seed(random_state, "random_state")
+        seed = (
+            self.random_state if random_state is None else _check_seed(random_state, "random_state")
+        )
         rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
         start = self.start_ if start is None else _check_point(start, "start", self.n_dims_)
         goal = self.goal_ if goal is None else _check_point(goal, "goal", self.n_dims_)
         generator = SampleGenerator(start, SampleConfig(), goal=goal)
-        return np.stack([generator.generate(self.policy_, rng).trajectory.x for _ in range(n_samples)])
+        return np.stack(
+            [generator.generate(self.policy_, rng).trajectory.x for _ in range(n_samples)]
+        )
 
     def _paired(self, t: ArrayLike, x: ArrayLike) -> tuple[NDArray, NDArray]:
         check_is_fitted(self)
         t = real_array(t, "t").ravel()
         x = real_array(x, "x")
         if x.ndim != 2 or x.shape != (len(t), self.n_dims_):
-            raise ValueError(f"t must have shape (n,) and x (n, {self.n_dims_}); got {t.shape} and {x.shape}")
+            raise ValueError(
+                f"t must have shape (n,) and x (n, {self.n_dims_}); got {t.shape} and {x.shape}"
+            )
         if np.any((t < 0.0) | (t > 1.0)):
             raise ValueError("t must hold phases in [0, 1]")
         return t, x
@@ -377,8 +423,9 @@ class _Estimator(BaseEstimator):
         factors, factor_grads = [], []
         for expert in view.factors:
             gmm = expert.gmm
-            comp, solved_z = _paired_gaussians(z, np.broadcast_to(gmm.means, (n, *gmm.means.shape)),
-                                               gmm.covariances)
+            comp, solved_z = _paired_gaussians(
+                z, np.broadcast_to(gmm.means, (n, *gmm.means.shape)), gmm.covariances
+            )
             terms = np.log(gmm.weights) + comp - np.log(expert.peak)  # (n, K_a)
             ratio = np.exp(logsumexp(terms, axis=1))
             raw = 1.0 - expert.beta * mu * ratio
@@ -439,12 +486,24 @@ class _Estimator(BaseEstimator):
         must be optimised, through callbacks.
         """
         cls = type(self)
-        if any(getattr(cls, name) is not getattr(_Estimator, name)
-               for name in ("log_density", "grad_log_density", "_terms", "_log_normaliser", "_knot_offsets")):
+        if any(
+            getattr(cls, name) is not getattr(_Estimator, name)
+            for name in (
+                "log_density",
+                "grad_log_density",
+                "_terms",
+                "_log_normaliser",
+                "_knot_offsets",
+            )
+        ):
             return None
         policy = getattr(self, "policy_", None)
         view = policy.view() if callable(getattr(policy, "view", None)) else None
-        if not isinstance(view, PolicyView) or not view.closed_form or view.n_dims != getattr(self, "n_dims_", None):
+        if (
+            not isinstance(view, PolicyView)
+            or not view.closed_form
+            or view.n_dims != getattr(self, "n_dims_", None)
+        ):
             return None
         t = np.asarray(t, dtype=float)
         log_peak, log_z = self._knot_offsets(t)
@@ -512,8 +571,12 @@ class _Estimator(BaseEstimator):
         if isinstance(seed, np.random.Generator):  # its state is data: the bit generator's numbers
             params["random_state"] = {"bit_generator": seed.bit_generator.state}
         header = {"class": type(self).__name__, "params": params, "n_dims": self.n_dims_}
-        return save_policy(self.policy_, path, {ESTIMATOR_KEY: header},
-                           {"estimator_start": self.start_, "estimator_goal": self.goal_})
+        return save_policy(
+            self.policy_,
+            path,
+            {ESTIMATOR_KEY: header},
+            {"estimator_start": self.start_, "estimator_goal": self.goal_},
+        )
 
     @classmethod
     def load(cls, path: str | Path) -> _Estimator:
@@ -542,30 +605,52 @@ class _Estimator(BaseEstimator):
         policy, extra, arrays = load_state(path)
         header = extra.get(ESTIMATOR_KEY)
         if not isinstance(header, dict):
-            raise InputError(path, f"extra.{ESTIMATOR_KEY}", "missing: a policy state, not an estimator's "
-                             "(read a run's policy with negfb_control.persist.load_policy)")
+            raise InputError(
+                path,
+                f"extra.{ESTIMATOR_KEY}",
+                "missing: a policy state, not an estimator's "
+                "(read a run's policy with negfb_control.persist.load_policy)",
+            )
         if header.get("class") != cls.__name__:
-            raise InputError(path, f"extra.{ESTIMATOR_KEY}.class",
-                             f"holds a {str(header.get('class'))[:40]!s}, not a {cls.__name__}")
+            raise InputError(
+                path,
+                f"extra.{ESTIMATOR_KEY}.class",
+                f"holds a {str(header.get('class'))[:40]!s}, not a {cls.__name__}",
+            )
         params = header.get("params")
         names = set(cls._get_param_names())
         if not isinstance(params, dict) or set(params) != names:
-            raise InputError(path, f"extra.{ESTIMATOR_KEY}.params", f"must name exactly {cls.__name__}'s parameters")
+            raise InputError(
+                path,
+                f"extra.{ESTIMATOR_KEY}.params",
+                f"must name exactly {cls.__name__}'s parameters",
+            )
         try:
             params = dict(params, random_state=_seed_from_json(params["random_state"]))
             est = cls(**params)
             config = est._check_params()
         except (ValueError, TypeError, KeyError, AttributeError) as exc:
-            raise InputError(path, f"extra.{ESTIMATOR_KEY}.params", str(exc).splitlines()[0]) from None
+            raise InputError(
+                path, f"extra.{ESTIMATOR_KEY}.params", str(exc).splitlines()[0]
+            ) from None
         n_dims = header.get("n_dims")
         if policy.method != cls._method or config != policy.config:
-            raise InputError(path, "config", f"is not the policy of these {cls.__name__} parameters")
+            raise InputError(
+                path, "config", f"is not the policy of these {cls.__name__} parameters"
+            )
         if isinstance(n_dims, bool) or not isinstance(n_dims, int) or n_dims != policy.grid.n_dims:
-            raise InputError(path, f"extra.{ESTIMATOR_KEY}.n_dims", "does not match the policy's grid")
+            raise InputError(
+                path, f"extra.{ESTIMATOR_KEY}.n_dims", "does not match the policy's grid"
+            )
         ends = []
         for name in ("estimator_start", "estimator_goal"):
             a = arrays.get(name)
-            if a is None or a.dtype.kind not in "iuf" or a.shape != (n_dims,) or not np.all(np.isfinite(a)):
+            if (
+                a is None
+                or a.dtype.kind not in "iuf"
+                or a.shape != (n_dims,)
+                or not np.all(np.isfinite(a))
+            ):
                 raise InputError(path, name, f"must be {n_dims} finite numbers")
             ends.append(a.astype(float))
         est.policy_ = policy
@@ -639,11 +724,25 @@ class PoE(_Estimator):
 
     _method = "poe"
 
-    def __init__(self, n_components: int = 8, threshold: float = MASK_THRESHOLD, selection: str = "mask",
-                 readout: str = "moment", n_steps: int = 100, n_cells: int | None = None, margin: float = 0.25,
-                 mask_cells: int = 30, beta: float = 1.0, avoid_components: int = 3, avoid_reach: float = 0.6,
-                 avoid_floor: float = 0.25, max_iter: int = 200, reg_covar: float = 1e-4, floor: float = 1e-6,
-                 random_state: int | np.random.Generator | None = None) -> None:
+    def __init__(
+        self,
+        n_components: int = 8,
+        threshold: float = MASK_THRESHOLD,
+        selection: str = "mask",
+        readout: str = "moment",
+        n_steps: int = 100,
+        n_cells: int | None = None,
+        margin: float = 0.25,
+        mask_cells: int = 30,
+        beta: float = 1.0,
+        avoid_components: int = 3,
+        avoid_reach: float = 0.6,
+        avoid_floor: float = 0.25,
+        max_iter: int = 200,
+        reg_covar: float = 1e-4,
+        floor: float = 1e-6,
+        random_state: int | np.random.Generator | None = None,
+    ) -> None:
         self.n_components = n_components
         self.threshold = threshold
         self.selection = selection
@@ -671,11 +770,26 @@ class MoE(_Estimator):
 
     _method = "moe"
 
-    def __init__(self, n_components: int = 8, threshold: float = MASK_THRESHOLD, selection: str = "mask",
-                 readout: str = "moment", n_steps: int = 100, n_cells: int | None = None, margin: float = 0.25,
-                 mask_cells: int = 30, beta: float = 1.0, avoid_components: int = 3, avoid_reach: float = 0.6,
-                 avoid_floor: float = 0.25, moe_weight: float = 0.9, max_iter: int = 200, reg_covar: float = 1e-4,
-                 floor: float = 1e-6, random_state: int | np.random.Generator | None = None) -> None:
+    def __init__(
+        self,
+        n_components: int = 8,
+        threshold: float = MASK_THRESHOLD,
+        selection: str = "mask",
+        readout: str = "moment",
+        n_steps: int = 100,
+        n_cells: int | None = None,
+        margin: float = 0.25,
+        mask_cells: int = 30,
+        beta: float = 1.0,
+        avoid_components: int = 3,
+        avoid_reach: float = 0.6,
+        avoid_floor: float = 0.25,
+        moe_weight: float = 0.9,
+        max_iter: int = 200,
+        reg_covar: float = 1e-4,
+        floor: float = 1e-6,
+        random_state: int | np.random.Generator | None = None,
+    ) -> None:
         self.n_components = n_components
         self.threshold = threshold
         self.selection = selection
@@ -696,15 +810,19 @@ class MoE(_Estimator):
 
     def _terms(self, t: NDArray, x: NDArray, grad: bool) -> tuple[NDArray, NDArray | None]:
         if grad:
-            raise NotImplementedError("the mixture of experts exists only on its grid: it has no gradient "
-                                      "(the optimiser uses a B-spline of its grid)")
+            raise NotImplementedError(
+                "the mixture of experts exists only on its grid: it has no gradient "
+                "(the optimiser uses a B-spline of its grid)"
+            )
         from scipy.interpolate import RegularGridInterpolator
 
         policy = self.policy_
         grid = policy.grid
         per_volume = policy.density_grid() / float(np.prod(grid.cell_size))
         values = per_volume.reshape((len(policy.times), *grid.shape))
-        interp = RegularGridInterpolator((policy.times, *grid.axes), values, bounds_error=False, fill_value=None)
+        interp = RegularGridInterpolator(
+            (policy.times, *grid.axes), values, bounds_error=False, fill_value=None
+        )
         inside = np.clip(x, [a[0] for a in grid.axes], [a[-1] for a in grid.axes])
         density = np.maximum(interp(np.column_stack([t, inside])), 0.0)
         peak = np.interp(t, policy.times, per_volume.max(axis=1))
@@ -723,11 +841,23 @@ class NegativeWeighting(_Estimator):
 
     _method = "nw"
 
-    def __init__(self, n_components: int = 8, threshold: float = MASK_THRESHOLD, selection: str = "mask",
-                 readout: str = "moment", n_steps: int = 100, n_cells: int | None = None, margin: float = 0.25,
-                 mask_cells: int = 30, nw_weight: float = 1.0, nw_cap: float = 0.9, max_iter: int = 200,
-                 reg_covar: float = 1e-4, floor: float = 1e-6,
-                 random_state: int | np.random.Generator | None = None) -> None:
+    def __init__(
+        self,
+        n_components: int = 8,
+        threshold: float = MASK_THRESHOLD,
+        selection: str = "mask",
+        readout: str = "moment",
+        n_steps: int = 100,
+        n_cells: int | None = None,
+        margin: float = 0.25,
+        mask_cells: int = 30,
+        nw_weight: float = 1.0,
+        nw_cap: float = 0.9,
+        max_iter: int = 200,
+        reg_covar: float = 1e-4,
+        floor: float = 1e-6,
+        random_state: int | np.random.Generator | None = None,
+    ) -> None:
         self.n_components = n_components
         self.threshold = threshold
         self.selection = selection
@@ -752,9 +882,18 @@ class NoFeedback(_Estimator):
 
     _method = "none"
 
-    def __init__(self, n_components: int = 8, readout: str = "moment", n_steps: int = 100,
-                 n_cells: int | None = None, margin: float = 0.25, max_iter: int = 200, reg_covar: float = 1e-4,
-                 floor: float = 1e-6, random_state: int | np.random.Generator | None = None) -> None:
+    def __init__(
+        self,
+        n_components: int = 8,
+        readout: str = "moment",
+        n_steps: int = 100,
+        n_cells: int | None = None,
+        margin: float = 0.25,
+        max_iter: int = 200,
+        reg_covar: float = 1e-4,
+        floor: float = 1e-6,
+        random_state: int | np.random.Generator | None = None,
+    ) -> None:
         self.n_components = n_components
         self.readout = readout
         self.n_steps = n_steps

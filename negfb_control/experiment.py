@@ -88,17 +88,48 @@ from negfb_control.sampling import SampleConfig
 from negfb_control.scene import Scene
 from negfb_control.stats import wilson_interval
 
-__all__ = ["ExperimentConfig", "draw_demos", "trial_draw", "run_trial", "run_experiment", "summarise",
-           "format_table", "MakePolicy", "RUN_FILES", "IDENTITY_FIELDS", "run_sha256", "check_same_run",
-           "CODE_VERSION_FIELD",
-           "balance_note", "TrialState", "load_trial", "PATH_KEY", "MAX_TRIALS", "MAX_CYCLES",
-           "MAX_CYCLE_RECORDS", "SCHEDULER_TIMEOUT_S", "check_scheduler_address", "check_run_size",
-           "EXECUTION_KINDS", "execution_kind", "execution_note"]
+__all__ = [
+    "ExperimentConfig",
+    "draw_demos",
+    "trial_draw",
+    "run_trial",
+    "run_experiment",
+    "summarise",
+    "format_table",
+    "MakePolicy",
+    "RUN_FILES",
+    "IDENTITY_FIELDS",
+    "run_sha256",
+    "check_same_run",
+    "CODE_VERSION_FIELD",
+    "balance_note",
+    "TrialState",
+    "load_trial",
+    "PATH_KEY",
+    "MAX_TRIALS",
+    "MAX_CYCLES",
+    "MAX_CYCLE_RECORDS",
+    "SCHEDULER_TIMEOUT_S",
+    "check_scheduler_address",
+    "check_run_size",
+    "EXECUTION_KINDS",
+    "execution_kind",
+    "execution_note",
+]
 
 #: What a run writes into its folder; a fresh run refuses a folder holding any of them.
 #: (``negfb feedback`` adds its plots, ``success.png`` and ``trial.png``, once the run has finished.)
-RUN_FILES: tuple[str, ...] = ("config.json", "results.json", "timings.json", "cycles.jsonl", "state", "recordings",
-                              "success.png", "success.svg", "trial.png")
+RUN_FILES: tuple[str, ...] = (
+    "config.json",
+    "results.json",
+    "timings.json",
+    "cycles.jsonl",
+    "state",
+    "recordings",
+    "success.png",
+    "success.svg",
+    "trial.png",
+)
 #: The name of cycle K's generated path in a trial's state file (its phases: the name + ``"_phase"``).
 PATH_KEY = "cycle_{cycle}"
 #: The largest run a config may ask for, checked in :class:`ExperimentConfig` before anything is
@@ -127,13 +158,22 @@ def check_run_size(trials: int, cycles: int) -> None:
     anything.
     """
     if trials > MAX_TRIALS:
-        raise SettingError("trials", f"trials must be at most {MAX_TRIALS:,} (experiment.MAX_TRIALS), got {trials:,}")
+        raise SettingError(
+            "trials",
+            f"trials must be at most {MAX_TRIALS:,} (experiment.MAX_TRIALS), got {trials:,}",
+        )
     if cycles > MAX_CYCLES:
-        raise SettingError("cycles", f"cycles must be at most {MAX_CYCLES:,} (experiment.MAX_CYCLES), got {cycles:,}")
+        raise SettingError(
+            "cycles",
+            f"cycles must be at most {MAX_CYCLES:,} (experiment.MAX_CYCLES), got {cycles:,}",
+        )
     if trials * (cycles + 1) > MAX_CYCLE_RECORDS:
-        raise SettingError("trials", f"trials x (cycles + 1) = {trials:,} x {cycles + 1:,} = {trials * (cycles + 1):,} "
-                           f"cycle records, over the {MAX_CYCLE_RECORDS:,} a run may hold "
-                           "(experiment.MAX_CYCLE_RECORDS); use fewer trials or cycles")
+        raise SettingError(
+            "trials",
+            f"trials x (cycles + 1) = {trials:,} x {cycles + 1:,} = {trials * (cycles + 1):,} "
+            f"cycle records, over the {MAX_CYCLE_RECORDS:,} a run may hold "
+            "(experiment.MAX_CYCLE_RECORDS); use fewer trials or cycles",
+        )
 
 
 @dataclass(frozen=True)
@@ -186,13 +226,17 @@ class ExperimentConfig:
         if self.generator == "sample" and self.sample is None:
             object.__setattr__(self, "sample", SampleConfig())
         elif self.generator != "sample" and self.sample is not None:
-            raise ValueError(f"sample settings belong to the sample generator, not to {self.generator!r}")
+            raise ValueError(
+                f"sample settings belong to the sample generator, not to {self.generator!r}"
+            )
         if self.generator == "optimise" and self.starts is None:
             object.__setattr__(self, "starts", OPTIMISE_STARTS)
         elif self.generator != "optimise" and self.starts is not None:
             raise ValueError(f"starts belong to the optimise generator, not to {self.generator!r}")
         if self.starts is not None and (not isinstance(self.starts, int) or self.starts < 1):
-            raise SettingError("starts", f"starts must be a whole number, at least 1, got {self.starts!r}")
+            raise SettingError(
+                "starts", f"starts must be a whole number, at least 1, got {self.starts!r}"
+            )
 
     def to_json(self) -> dict[str, Any]:
         """The settings as a JSON-ready dict (the policy's settings nested), for ``config.json``."""
@@ -222,7 +266,9 @@ class ExperimentConfig:
             hashes["scene_sha256"] = scene_sha256(scene)
         for name, value in hashes.items():
             if getattr(self, name) not in (None, value):
-                raise ValueError(f"{name} is {getattr(self, name)}, not that of the input given ({value})")
+                raise ValueError(
+                    f"{name} is {getattr(self, name)}, not that of the input given ({value})"
+                )
         return replace(self, **hashes)
 
 
@@ -253,7 +299,9 @@ _THESE = {"scene_sha256": "this scene is", "demos_sha256": "these demonstrations
 CODE_VERSION_FIELD = "code_version"
 
 
-def check_same_run(saved: Any, config: ExperimentConfig, where: str | Path, kept: str = "the run being resumed") -> None:
+def check_same_run(
+    saved: Any, config: ExperimentConfig, where: str | Path, kept: str = "the run being resumed"
+) -> None:
     """Refuse (``InputError`` on ``where``) settings ``saved`` by a run unless they are ``config``'s.
 
     Parameters
@@ -279,8 +327,12 @@ def check_same_run(saved: Any, config: ExperimentConfig, where: str | Path, kept
         saved = dict(saved)
         recorded = saved.pop(CODE_VERSION_FIELD, None)
     if not isinstance(saved, dict) or any(name not in saved for name in IDENTITY_FIELDS):
-        raise InputError(where, None, f"{kept} predates run identities (no {' or '.join(IDENTITY_FIELDS)}), so "
-                         "these inputs cannot be checked against it; start a new run in another --out")
+        raise InputError(
+            where,
+            None,
+            f"{kept} predates run identities (no {' or '.join(IDENTITY_FIELDS)}), so "
+            "these inputs cannot be checked against it; start a new run in another --out",
+        )
     old, new = _flat(saved), _flat(_saved_form(config))
     differ = []
     for name in sorted(set(old) | set(new)):
@@ -288,22 +340,34 @@ def check_same_run(saved: Any, config: ExperimentConfig, where: str | Path, kept
         if json.dumps(old.get(name, "absent")) == json.dumps(new.get(name, "absent")):
             continue
         if name in _THESE:
-            differ.append(f"{name} differs: the run used {short(old.get(name))}, {_THESE[name]} {short(new.get(name))}")
+            differ.append(
+                f"{name} differs: the run used {short(old.get(name))}, {_THESE[name]} {short(new.get(name))}"
+            )
         else:
-            differ.append(f"{name} differs: the run used {json.dumps(old.get(name, 'absent'))}, "
-                          f"these settings give {json.dumps(new.get(name, 'absent'))}")
+            differ.append(
+                f"{name} differs: the run used {json.dumps(old.get(name, 'absent'))}, "
+                f"these settings give {json.dumps(new.get(name, 'absent'))}"
+            )
     if differ:
         raise InputError(where, None, f"the settings differ from {kept}: " + "; ".join(differ))
     if recorded is not None and recorded != __version__:
-        raise InputError(where, CODE_VERSION_FIELD, f"{kept} was written by negfb_control {json.dumps(recorded)}, this "
-                         f"is {__version__}: its trials would mix two versions of the code; continue it with "
-                         f"{json.dumps(recorded)}, or start a new run in another --out")
+        raise InputError(
+            where,
+            CODE_VERSION_FIELD,
+            f"{kept} was written by negfb_control {json.dumps(recorded)}, this "
+            f"is {__version__}: its trials would mix two versions of the code; continue it with "
+            f"{json.dumps(recorded)}, or start a new run in another --out",
+        )
 
 
 def draw_demos(pool: DemoSet, n_demos: int, rng: np.random.Generator) -> DemoSet:
     """``n_demos`` demonstrations without replacement, as balanced across labels as possible."""
     if n_demos > len(pool):
-        raise InputError(pool.source, None, f"holds {len(pool)} demonstrations, fewer than the {n_demos} asked for")
+        raise InputError(
+            pool.source,
+            None,
+            f"holds {len(pool)} demonstrations, fewer than the {n_demos} asked for",
+        )
     labels = pool.labels
     if all(lab is None for lab in labels):
         return pool.subset(rng.choice(len(pool), n_demos, replace=False))
@@ -332,17 +396,23 @@ def balance_note(pool: DemoSet, n_demos: int) -> str | None:
         return None
     labels = [str(lab) for lab in pool.labels if lab is not None]
     if len(labels) < len(pool):
-        return (f"{pool.source}: not every demonstration has a label, so each trial draws {n_demos} of its "
-                f"{len(pool)} at random, not balanced across behaviours")
+        return (
+            f"{pool.source}: not every demonstration has a label, so each trial draws {n_demos} of its "
+            f"{len(pool)} at random, not balanced across behaviours"
+        )
     counts = {lab: labels.count(lab) for lab in sorted(set(labels))}
     if len(counts) == 1:
-        return (f"{pool.source}: every demonstration has the label {next(iter(counts))!r}, so each trial draws "
-                f"{n_demos} of its {len(pool)} from that one behaviour")
+        return (
+            f"{pool.source}: every demonstration has the label {next(iter(counts))!r}, so each trial draws "
+            f"{n_demos} of its {len(pool)} from that one behaviour"
+        )
     share = n_demos // len(counts)
     short_of = [f"{lab} ({n})" for lab, n in counts.items() if n < share]
     if short_of:
-        return (f"{pool.source}: each of its {len(counts)} labels would give {share} of the {n_demos} demonstrations "
-                f"per trial, but {', '.join(short_of)} hold fewer; the others make up the rest")
+        return (
+            f"{pool.source}: each of its {len(counts)} labels would give {share} of the {n_demos} demonstrations "
+            f"per trial, but {', '.join(short_of)} hold fewer; the others make up the rest"
+        )
     return None
 
 
@@ -375,11 +445,17 @@ def _path_arrays(paths: list[Trajectory | None]) -> dict[str, np.ndarray]:
     return arrays
 
 
-def _paths_from(arrays: dict[str, np.ndarray], n_cycles: int, path: Path) -> list[Trajectory | None]:
+def _paths_from(
+    arrays: dict[str, np.ndarray], n_cycles: int, path: Path
+) -> list[Trajectory | None]:
     names = {PATH_KEY.format(cycle=c) for c in range(n_cycles)}
     stray = sorted(k for k in arrays if k.removesuffix("_phase") not in names)
     if stray:
-        raise InputError(path, stray[0], f"is not a path of the trial's {n_cycles} recorded cycles: an inconsistent state")
+        raise InputError(
+            path,
+            stray[0],
+            f"is not a path of the trial's {n_cycles} recorded cycles: an inconsistent state",
+        )
     paths: list[Trajectory | None] = []
     for c in range(n_cycles):
         key = PATH_KEY.format(cycle=c)
@@ -401,23 +477,47 @@ def _load_state(path: Path, trial: int, run_id: str) -> TrialState:
     """A trial's saved state, refused unless it carries this run's identity and trial."""
     policy, extra, arrays = load_state(path)
     if extra.get("run_sha256") is None:
-        raise InputError(path, "run_sha256", "missing: this state predates run identities or is not of a run; "
-                         "start a new run in another --out")
+        raise InputError(
+            path,
+            "run_sha256",
+            "missing: this state predates run identities or is not of a run; "
+            "start a new run in another --out",
+        )
     if extra["run_sha256"] != run_id:
-        raise InputError(path, "run_sha256", f"is {short(extra['run_sha256'])}, but this run's is {short(run_id)}: "
-                         "the state belongs to another run")
+        raise InputError(
+            path,
+            "run_sha256",
+            f"is {short(extra['run_sha256'])}, but this run's is {short(run_id)}: "
+            "the state belongs to another run",
+        )
     if extra.get("trial") != trial:
-        raise InputError(path, "trial", f"is {extra.get('trial')!r}: the state of another trial, not of trial {trial}")
+        raise InputError(
+            path,
+            "trial",
+            f"is {extra.get('trial')!r}: the state of another trial, not of trial {trial}",
+        )
     records = extra.get("records", [])
     if not isinstance(records, list):
-        raise InputError(path, "records", f"must be a list of the trial's cycles, got {type(records).__name__}")
-    for cycle, record in enumerate(records):  # what summarise reads from each, so that a bad one stops us here
-        ok = (isinstance(record, dict) and record.get("cycle") == cycle and record.get("trial") == trial
-              and isinstance(record.get("success"), bool) and isinstance(record.get("outcome"), str)
-              and isinstance(record.get("timings"), dict) and isinstance(record.get("feedback"), dict)
-              and "policy_bytes" in record)
+        raise InputError(
+            path, "records", f"must be a list of the trial's cycles, got {type(records).__name__}"
+        )
+    for cycle, record in enumerate(
+        records
+    ):  # what summarise reads from each, so that a bad one stops us here
+        ok = (
+            isinstance(record, dict)
+            and record.get("cycle") == cycle
+            and record.get("trial") == trial
+            and isinstance(record.get("success"), bool)
+            and isinstance(record.get("outcome"), str)
+            and isinstance(record.get("timings"), dict)
+            and isinstance(record.get("feedback"), dict)
+            and "policy_bytes" in record
+        )
         if not ok:
-            raise InputError(path, f"records[{cycle}]", f"is not the record of cycle {cycle} of trial {trial}")
+            raise InputError(
+                path, f"records[{cycle}]", f"is not the record of cycle {cycle} of trial {trial}"
+            )
     return TrialState(policy, list(records), _paths_from(arrays, len(records), path))
 
 
@@ -445,10 +545,16 @@ def _build_method(method: str, demos: DemoSet, config: PolicyConfig, seed: int) 
     return build_policy(method, demos, config, seed)
 
 
-def run_trial(trial: int, config: ExperimentConfig, pool: DemoSet,
-              make_generator: Callable[[], Generator], make_executor: Callable[[], Executor],
-              out: Path | None = None, progress: Callable[[int], None] | None = None,
-              make_policy: MakePolicy | None = None) -> list[dict[str, Any]]:
+def run_trial(
+    trial: int,
+    config: ExperimentConfig,
+    pool: DemoSet,
+    make_generator: Callable[[], Generator],
+    make_executor: Callable[[], Executor],
+    out: Path | None = None,
+    progress: Callable[[int], None] | None = None,
+    make_policy: MakePolicy | None = None,
+) -> list[dict[str, Any]]:
     """Run (or resume) one trial; returns its records (one per cycle, cycle 0 first).
 
     Its writes are confined to ``out`` here, in the process that runs it: a worker process
@@ -456,12 +562,21 @@ def run_trial(trial: int, config: ExperimentConfig, pool: DemoSet,
     :func:`negfb_control.io.output_root`.
     """
     with output_root(out):
-        return _run_trial(trial, config, pool, make_generator, make_executor, out, progress, make_policy)
+        return _run_trial(
+            trial, config, pool, make_generator, make_executor, out, progress, make_policy
+        )
 
 
-def _run_trial(trial: int, config: ExperimentConfig, pool: DemoSet, make_generator: Callable[[], Generator],
-               make_executor: Callable[[], Executor], out: Path | None,
-               progress: Callable[[int], None] | None, make_policy: MakePolicy | None) -> list[dict[str, Any]]:
+def _run_trial(
+    trial: int,
+    config: ExperimentConfig,
+    pool: DemoSet,
+    make_generator: Callable[[], Generator],
+    make_executor: Callable[[], Executor],
+    out: Path | None,
+    progress: Callable[[int], None] | None,
+    make_policy: MakePolicy | None,
+) -> list[dict[str, Any]]:
     records: list[dict[str, Any]] = []
     paths: list[Trajectory | None] = []
     state = None if out is None else _state_path(out, trial)
@@ -477,13 +592,19 @@ def _run_trial(trial: int, config: ExperimentConfig, pool: DemoSet, make_generat
     generator, executor = make_generator(), make_executor()
     for cycle in range(len(records), config.cycles + 1):
         rng = np.random.default_rng([config.seed, trial, cycle, 1])
-        record, plan, _ = run_cycle(policy, generator, executor, rng, cycle, learn=cycle < config.cycles)
+        record, plan, _ = run_cycle(
+            policy, generator, executor, rng, cycle, learn=cycle < config.cycles
+        )
         line = dict(record.to_json(), trial=trial)
         records.append(line)
         paths.append(plan.trajectory)
         if out is not None:  # the policy, the records and the paths in one atomic write
-            save_policy(policy, state, {"trial": trial, "run_sha256": run_id, "records": records},
-                        _path_arrays(paths))
+            save_policy(
+                policy,
+                state,
+                {"trial": trial, "run_sha256": run_id, "records": records},
+                _path_arrays(paths),
+            )
             append_jsonl(out / "cycles.jsonl", line)
         if progress is not None:
             progress(1)
@@ -492,8 +613,13 @@ def _run_trial(trial: int, config: ExperimentConfig, pool: DemoSet, make_generat
 
 #: How a simulating executor (Drake in process, or the robot process) dealt with a plan, by
 #: its record's ``details["drake"]``: the name each is counted under in ``execution``.
-EXECUTION_KINDS: dict[str, str] = {"simulated": "simulated", "hil": "simulated", "skipped": "precheck",
-                                   "refused": "limits", "not run": "no_plan"}
+EXECUTION_KINDS: dict[str, str] = {
+    "simulated": "simulated",
+    "hil": "simulated",
+    "skipped": "precheck",
+    "refused": "limits",
+    "not run": "no_plan",
+}
 
 
 def execution_kind(record: dict[str, Any]) -> str | None:
@@ -532,19 +658,28 @@ def summarise(config: ExperimentConfig, per_trial: list[list[dict[str, Any]]]) -
     kinds = [[execution_kind(r) for r in recs] for recs in per_trial]
     execution = None
     if any(k is not None and k != "no_plan" for ks in kinds for k in ks):
-        execution = [{name: 0 for name in ("simulated", "precheck", "limits", "no_plan")} for _ in range(n_cycles)]
+        execution = [
+            {name: 0 for name in ("simulated", "precheck", "limits", "no_plan")}
+            for _ in range(n_cycles)
+        ]
         for recs, ks in zip(per_trial, kinds, strict=True):
             for r, k in zip(recs, ks, strict=True):
                 if k is not None:
                     execution[r["cycle"]][k] += 1
     extra = {"execution": execution} if execution is not None else {}
-    return {"config": dict(config.to_json(), **{CODE_VERSION_FIELD: __version__}), "n_trials": n, **extra,
-            "success_rate": success.mean(axis=0).round(6).tolist(),
-            "success_interval": [[round(v, 6) for v in wilson_interval(int(k), n)] for k in success.sum(axis=0)],
-            "solved_by": solved.mean(axis=0).round(6).tolist(),
-            "outcomes": statuses,
-            "plans": dict(sorted(plans.items())),
-            "policy_bytes_final": int(np.median([recs[-1]["policy_bytes"] for recs in per_trial]))}
+    return {
+        "config": dict(config.to_json(), **{CODE_VERSION_FIELD: __version__}),
+        "n_trials": n,
+        **extra,
+        "success_rate": success.mean(axis=0).round(6).tolist(),
+        "success_interval": [
+            [round(v, 6) for v in wilson_interval(int(k), n)] for k in success.sum(axis=0)
+        ],
+        "solved_by": solved.mean(axis=0).round(6).tolist(),
+        "outcomes": statuses,
+        "plans": dict(sorted(plans.items())),
+        "policy_bytes_final": int(np.median([recs[-1]["policy_bytes"] for recs in per_trial])),
+    }
 
 
 def _timings(per_trial: list[list[dict[str, Any]]]) -> dict[str, Any]:
@@ -552,16 +687,27 @@ def _timings(per_trial: list[list[dict[str, Any]]]) -> dict[str, Any]:
     for key in ("generate", "execute", "feedback"):
         values = [r["timings"][key] for recs in per_trial for r in recs]
         out[f"{key}_median_s"] = float(np.median(values)) if values else None
-    fb = [r["feedback"]["seconds"] for recs in per_trial for r in recs if r["feedback"].get("seconds")]
+    fb = [
+        r["feedback"]["seconds"] for recs in per_trial for r in recs if r["feedback"].get("seconds")
+    ]
     out["feedback_step_median_s"] = float(np.median(fb)) if fb else None
     return out
 
 
-def run_experiment(config: ExperimentConfig, pool: DemoSet, make_generator: Callable[[], Generator],
-                   make_executor: Callable[[], Executor], out: Path | None = None, resume: bool = False,
-                   n_jobs: int = 1, progress: Callable[[int], None] | None = None,
-                   scheduler: str | None = None, make_policy: MakePolicy | None = None,
-                   scene: Scene | None = None, notes: Callable[[str], None] | None = None) -> dict[str, Any]:
+def run_experiment(
+    config: ExperimentConfig,
+    pool: DemoSet,
+    make_generator: Callable[[], Generator],
+    make_executor: Callable[[], Executor],
+    out: Path | None = None,
+    resume: bool = False,
+    n_jobs: int = 1,
+    progress: Callable[[int], None] | None = None,
+    scheduler: str | None = None,
+    make_policy: MakePolicy | None = None,
+    scene: Scene | None = None,
+    notes: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
     """Run every trial and write the results.
 
     Trials run in this process (``n_jobs`` = 1), in joblib worker processes on the local host
@@ -608,8 +754,19 @@ def run_experiment(config: ExperimentConfig, pool: DemoSet, make_generator: Call
         What ``results.json`` holds (:func:`summarise`).
     """
     with output_root(out):
-        return _run_experiment(config.identified(pool, scene), pool, make_generator, make_executor, out, resume,
-                               n_jobs, progress, scheduler, make_policy, notes)
+        return _run_experiment(
+            config.identified(pool, scene),
+            pool,
+            make_generator,
+            make_executor,
+            out,
+            resume,
+            n_jobs,
+            progress,
+            scheduler,
+            make_policy,
+            notes,
+        )
 
 
 def _n_workers(n_jobs: int, trials: int) -> int:
@@ -626,14 +783,27 @@ def _stderr_note(message: str) -> None:
     print(f"note: {message}", file=sys.stderr)
 
 
-def _run_experiment(config: ExperimentConfig, pool: DemoSet, make_generator: Callable[[], Generator],
-                    make_executor: Callable[[], Executor], out: Path | None, resume: bool, n_jobs: int,
-                    progress: Callable[[int], None] | None, scheduler: str | None,
-                    make_policy: MakePolicy | None, notes: Callable[[str], None] | None) -> dict[str, Any]:
+def _run_experiment(
+    config: ExperimentConfig,
+    pool: DemoSet,
+    make_generator: Callable[[], Generator],
+    make_executor: Callable[[], Executor],
+    out: Path | None,
+    resume: bool,
+    n_jobs: int,
+    progress: Callable[[int], None] | None,
+    scheduler: str | None,
+    make_policy: MakePolicy | None,
+    notes: Callable[[str], None] | None,
+) -> dict[str, Any]:
     # every check first: nothing is written until all of them pass
     if config.n_demos > len(pool):
-        raise InputError(pool.source, None, f"holds {len(pool)} demonstrations, fewer than the {config.n_demos} "
-                         "each trial draws (n_demos)")
+        raise InputError(
+            pool.source,
+            None,
+            f"holds {len(pool)} demonstrations, fewer than the {config.n_demos} "
+            "each trial draws (n_demos)",
+        )
     n_workers = _n_workers(n_jobs, config.trials)
     if scheduler is not None:
         scheduler = check_scheduler_address(scheduler)
@@ -656,11 +826,28 @@ def _run_experiment(config: ExperimentConfig, pool: DemoSet, make_generator: Cal
             progress(sum(len(recs) for i, recs in done.items() if i not in todo))
         if client is None and min(n_workers, len(todo)) <= 1:
             for i in todo:
-                per_trial[i] = run_trial(i, config, pool, make_generator, make_executor, out, progress, make_policy)
+                per_trial[i] = run_trial(
+                    i, config, pool, make_generator, make_executor, out, progress, make_policy
+                )
         elif todo:
-            per_trial.update(zip(todo, _run_parallel(config, todo, pool, make_generator, make_executor, out,
-                                                     min(n_workers, len(todo)), progress, client is not None,
-                                                     make_policy), strict=True))
+            per_trial.update(
+                zip(
+                    todo,
+                    _run_parallel(
+                        config,
+                        todo,
+                        pool,
+                        make_generator,
+                        make_executor,
+                        out,
+                        min(n_workers, len(todo)),
+                        progress,
+                        client is not None,
+                        make_policy,
+                    ),
+                    strict=True,
+                )
+            )
     finally:
         if client is not None:
             client.close()
@@ -719,32 +906,58 @@ def _check_layout(out: Path) -> None:
         path = out / name
         if name in _RUN_FOLDERS:
             if path.is_symlink() and not path.exists():
-                raise InputError(path, None, "is a link to nothing, where the run keeps a folder; remove it "
-                                 "or choose another --out")
+                raise InputError(
+                    path,
+                    None,
+                    "is a link to nothing, where the run keeps a folder; remove it "
+                    "or choose another --out",
+                )
             if path.exists() and not path.is_dir():
-                raise InputError(path, None, "is a file, where the run keeps a folder; move it away or "
-                                 "choose another --out")
+                raise InputError(
+                    path,
+                    None,
+                    "is a file, where the run keeps a folder; move it away or choose another --out",
+                )
         elif path.exists() and not path.is_file():
-            raise InputError(path, None, f"is {'a folder' if path.is_dir() else 'not a regular file'}, where the "
-                             "run writes a file; move it away or choose another --out")
+            raise InputError(
+                path,
+                None,
+                f"is {'a folder' if path.is_dir() else 'not a regular file'}, where the "
+                "run writes a file; move it away or choose another --out",
+            )
     state = out / "state"
     entries = list(out.iterdir()) + (list(state.iterdir()) if state.is_dir() else [])
     for path in entries:
         if (_is_tmp(path) or path.parent == state) and path.exists() and not path.is_file():
-            raise InputError(path, None, "is a folder, where the run keeps a file (a trial's state or a "
-                             "temporary one); move it away or choose another --out")
+            raise InputError(
+                path,
+                None,
+                "is a folder, where the run keeps a file (a trial's state or a "
+                "temporary one); move it away or choose another --out",
+            )
 
 
 def _check_fresh(out: Path) -> None:
     """Refuse a folder that holds anything of a run (:data:`RUN_FILES`), naming what is there."""
-    found = [name + ("/" if (out / name).is_dir() else "") for name in RUN_FILES
-             if (out / name).exists() or (out / name).is_symlink()]
+    found = [
+        name + ("/" if (out / name).is_dir() else "")
+        for name in RUN_FILES
+        if (out / name).exists() or (out / name).is_symlink()
+    ]
     if "config.json" in found:
-        raise InputError(out, None, f"already holds a run ({', '.join(found)}); use --resume to continue it or "
-                         "choose another --out")
+        raise InputError(
+            out,
+            None,
+            f"already holds a run ({', '.join(found)}); use --resume to continue it or "
+            "choose another --out",
+        )
     if found:
-        raise InputError(out, None, f"holds parts of a run ({', '.join(found)}) but no config.json, so they can "
-                         "be neither resumed nor replaced; choose another --out or remove them")
+        raise InputError(
+            out,
+            None,
+            f"holds parts of a run ({', '.join(found)}) but no config.json, so they can "
+            "be neither resumed nor replaced; choose another --out or remove them",
+        )
 
 
 def _trial_of(name: str, trials: int) -> int | None:
@@ -776,24 +989,41 @@ def _check_resume(out: Path, config: ExperimentConfig) -> dict[int, list[dict[st
                 continue  # a write a kill interrupted: removed when the run starts
             trial = _trial_of(path.name, config.trials)
             if trial is None:
-                raise InputError(path, None, f"is not the state of a trial of this run (trial_00000.npz to "
-                                 f"{_state_path(out, config.trials - 1).name})")
+                raise InputError(
+                    path,
+                    None,
+                    f"is not the state of a trial of this run (trial_00000.npz to "
+                    f"{_state_path(out, config.trials - 1).name})",
+                )
             records[trial] = _load_state(path, trial, run_id).records
             if len(records[trial]) > n_cycles:
-                raise InputError(path, "records", f"holds {len(records[trial])} cycles, more than the run's "
-                                 f"{n_cycles} (cycles 0 to {config.cycles})")
+                raise InputError(
+                    path,
+                    "records",
+                    f"holds {len(records[trial])} cycles, more than the run's "
+                    f"{n_cycles} (cycles 0 to {config.cycles})",
+                )
     if (out / "results.json").exists():
         for trial in range(config.trials):
             if len(records.get(trial, ())) < n_cycles:
-                what = ("is missing" if trial not in records else
-                        f"holds {len(records[trial])} of the run's {n_cycles} cycles")
-                raise InputError(_state_path(out, trial), None, f"{what}, but results.json says the run finished: "
-                                 "its results cannot be rebuilt from the trial states; remove results.json to run "
-                                 "the missing cycles")
+                what = (
+                    "is missing"
+                    if trial not in records
+                    else f"holds {len(records[trial])} of the run's {n_cycles} cycles"
+                )
+                raise InputError(
+                    _state_path(out, trial),
+                    None,
+                    f"{what}, but results.json says the run finished: "
+                    "its results cannot be rebuilt from the trial states; remove results.json to run "
+                    "the missing cycles",
+                )
     return records
 
 
-def _start_folder(out: Path, config: ExperimentConfig, records: dict[int, list[dict[str, Any]]] | None) -> None:
+def _start_folder(
+    out: Path, config: ExperimentConfig, records: dict[int, list[dict[str, Any]]] | None
+) -> None:
     """Write a fresh run's ``config.json`` (``records`` None), or a resumed run's ``cycles.jsonl``.
 
     The log is rebuilt from the states' ``records``: exactly their records, nothing lost or doubled.
@@ -808,7 +1038,9 @@ def _start_folder(out: Path, config: ExperimentConfig, records: dict[int, list[d
         path.unlink(missing_ok=True)
     if records is None:
         out.mkdir(parents=True, exist_ok=True)
-        atomic_write_json(out / "config.json", dict(config.to_json(), **{CODE_VERSION_FIELD: __version__}))
+        atomic_write_json(
+            out / "config.json", dict(config.to_json(), **{CODE_VERSION_FIELD: __version__})
+        )
     else:
         log = [json.dumps(r, sort_keys=True) for trial in sorted(records) for r in records[trial]]
         atomic_write_text(out / "cycles.jsonl", "".join(line + "\n" for line in log))
@@ -816,7 +1048,9 @@ def _start_folder(out: Path, config: ExperimentConfig, records: dict[int, list[d
 
 #: Seconds to reach a Dask scheduler and hear it answer, before ``--scheduler`` is refused.
 SCHEDULER_TIMEOUT_S = 10.0
-_HOST_NAME = re.compile(r"[A-Za-z0-9]([A-Za-z0-9-]*[A-Za-z0-9])?(\.[A-Za-z0-9]([A-Za-z0-9-]*[A-Za-z0-9])?)*\.?")
+_HOST_NAME = re.compile(
+    r"[A-Za-z0-9]([A-Za-z0-9-]*[A-Za-z0-9])?(\.[A-Za-z0-9]([A-Za-z0-9-]*[A-Za-z0-9])?)*\.?"
+)
 
 
 def _shown(text: str) -> str:
@@ -833,17 +1067,25 @@ def check_scheduler_address(address: str) -> str:
     import ipaddress
 
     if not isinstance(address, str):
-        raise InputError("--scheduler", None, f"must be an address tcp://host:port, got {type(address).__name__}")
+        raise InputError(
+            "--scheduler", None, f"must be an address tcp://host:port, got {type(address).__name__}"
+        )
     bad = f"{_shown(address)} is not a Dask scheduler address: give tcp://host:port or host:port"
     rest = address.removeprefix("tcp://")
     if "://" in rest:
-        raise InputError("--scheduler", None, f"{_shown(address)}: only tcp:// scheduler addresses are supported "
-                         "(tcp://host:port or host:port)")
+        raise InputError(
+            "--scheduler",
+            None,
+            f"{_shown(address)}: only tcp:// scheduler addresses are supported "
+            "(tcp://host:port or host:port)",
+        )
     host, colon, port = rest.rpartition(":")
     if not colon or not host or not (port.isascii() and port.isdigit()) or len(port) > 5:
         raise InputError("--scheduler", None, bad)
     if not 1 <= int(port) <= 65535:
-        raise InputError("--scheduler", None, f"{_shown(address)}: the port must be in 1..65535, got {int(port)}")
+        raise InputError(
+            "--scheduler", None, f"{_shown(address)}: the port must be in 1..65535, got {int(port)}"
+        )
     if host.startswith("[") and host.endswith("]"):
         try:
             ipaddress.IPv6Address(host[1:-1])
@@ -902,7 +1144,9 @@ def _probe_scheduler(address: str, timeout: float) -> None:
         raise _unreachable(address, f"nothing answered as a Dask scheduler within {timeout:g} s")
     if "error" in answer:
         exc = answer["error"]
-        raise _unreachable(address, f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"[:200])
+        raise _unreachable(
+            address, f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"[:200]
+        )
     reply = answer.get("reply")
     if not isinstance(reply, dict) or reply.get("type") != "Scheduler":
         raise _unreachable(address, "what answered is not a Dask scheduler")
@@ -921,8 +1165,9 @@ def _dask_client(scheduler: str, timeout: float | None = None) -> Any:
     try:
         return Client(scheduler, timeout=timeout)
     except Exception as exc:  # noqa: BLE001 - a failure to connect, whatever distributed raises, is one line
-        raise _unreachable(scheduler, f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"[:200]) \
-            from None
+        raise _unreachable(
+            scheduler, f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"[:200]
+        ) from None
 
 
 #: Seconds between a worker's looks at its parent (:data:`_WATCH_PARENT`).
@@ -955,13 +1200,24 @@ def _worker_initializer() -> dict[str, Any]:
     """The loky options that make each local worker die with this process (:data:`_WATCH_PARENT`)."""
     import os
 
-    return {"initializer": exec, "initargs": (_WATCH_PARENT.format(parent=os.getpid(), every=WATCH_PARENT_S), {})}
+    return {
+        "initializer": exec,
+        "initargs": (_WATCH_PARENT.format(parent=os.getpid(), every=WATCH_PARENT_S), {}),
+    }
 
 
-def _run_parallel(config: ExperimentConfig, trials: list[int], pool: DemoSet, make_generator: Callable[[], Generator],
-                  make_executor: Callable[[], Executor], out: Path | None, n_workers: int,
-                  progress: Callable[[int], None] | None, on_dask: bool,
-                  make_policy: MakePolicy | None) -> list[list[dict[str, Any]]]:
+def _run_parallel(
+    config: ExperimentConfig,
+    trials: list[int],
+    pool: DemoSet,
+    make_generator: Callable[[], Generator],
+    make_executor: Callable[[], Executor],
+    out: Path | None,
+    n_workers: int,
+    progress: Callable[[int], None] | None,
+    on_dask: bool,
+    make_policy: MakePolicy | None,
+) -> list[list[dict[str, Any]]]:
     import contextlib
 
     from joblib import Parallel, delayed, parallel_config
@@ -973,10 +1229,14 @@ def _run_parallel(config: ExperimentConfig, trials: list[int], pool: DemoSet, ma
     if on_dask:
         context = parallel_config(backend="dask")
         n_workers = -1  # the cluster's workers
-    elif isinstance(get_active_backend()[0], LokyBackend):  # joblib's default: local worker processes
+    elif isinstance(
+        get_active_backend()[0], LokyBackend
+    ):  # joblib's default: local worker processes
         backend_args = _worker_initializer()
-    jobs = (delayed(run_trial)(i, config, pool, make_generator, make_executor, out, None, make_policy)
-            for i in trials)
+    jobs = (
+        delayed(run_trial)(i, config, pool, make_generator, make_executor, out, None, make_policy)
+        for i in trials
+    )
     per_trial = []
     with context:
         for recs in Parallel(n_jobs=n_workers, return_as="generator", **backend_args)(jobs):
@@ -994,13 +1254,24 @@ def format_table(results: dict[str, Any]) -> str:
     row1 = "| success rate | " + " | ".join(f"{100 * r:.0f} %" for r in rate) + " |"
     rows = [head, sep, row1]
     if "success_interval" in results:
-        rows.append(f"| 95 % interval ({results['n_trials']} trials) | "
-                    + " | ".join(f"{100 * lo:.0f} to {100 * hi:.0f}" for lo, hi in results["success_interval"]) + " |")
+        rows.append(
+            f"| 95 % interval ({results['n_trials']} trials) | "
+            + " | ".join(
+                f"{100 * lo:.0f} to {100 * hi:.0f}" for lo, hi in results["success_interval"]
+            )
+            + " |"
+        )
     rows.append("| solved by then | " + " | ".join(f"{100 * s:.0f} %" for s in solved) + " |")
-    for key, label in (("simulated", "plans simulated"), ("precheck", "stopped by the pre-check"),
-                       ("limits", "refused for the arm's limits"), ("no_plan", "no plan")):
+    for key, label in (
+        ("simulated", "plans simulated"),
+        ("precheck", "stopped by the pre-check"),
+        ("limits", "refused for the arm's limits"),
+        ("no_plan", "no plan"),
+    ):
         if results.get("execution"):
-            rows.append(f"| {label} | " + " | ".join(str(c[key]) for c in results["execution"]) + " |")
+            rows.append(
+                f"| {label} | " + " | ".join(str(c[key]) for c in results["execution"]) + " |"
+            )
     return "\n".join(rows)
 
 
@@ -1009,8 +1280,11 @@ def execution_note(results: dict[str, Any]) -> str | None:
     execution = results.get("execution")
     if not execution or any(c["simulated"] for c in execution):
         return None
-    labels = {"precheck": "stopped by the FCL pre-check", "limits": "refused for the arm's limits",
-              "no_plan": "without a plan"}
+    labels = {
+        "precheck": "stopped by the FCL pre-check",
+        "limits": "refused for the arm's limits",
+        "no_plan": "without a plan",
+    }
     counts = {k: sum(c[k] for c in execution) for k in labels}
     why = ", ".join(f"{n} {labels[k]}" for k, n in counts.items() if n)
     return f"no plan of this run was simulated ({why})"

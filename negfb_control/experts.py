@@ -58,17 +58,25 @@ from negfb_control.data import DemoSet, Trajectory
 from negfb_control.gmm import GMM, fit_gmm, fit_weighted_gmm, logsumexp
 from negfb_control.gmr import READOUTS, ConditionalMixture, condition_on_time
 
-__all__ = ["PositiveExpert", "AvoidanceExpert", "fit_positive_expert", "fit_avoidance_expert", "TIME_WIDTH",
-           "factors_to_arrays", "factors_from_arrays",
-           "time_marginal_log_pdf"]
+__all__ = [
+    "PositiveExpert",
+    "AvoidanceExpert",
+    "fit_positive_expert",
+    "fit_avoidance_expert",
+    "TIME_WIDTH",
+    "factors_to_arrays",
+    "factors_from_arrays",
+    "time_marginal_log_pdf",
+]
 
 
 def time_marginal_log_pdf(gmm: GMM, t: NDArray[np.float64]) -> NDArray[np.float64]:
     """The log density log p(t) of a GMM over (t, x), marginalised over x: shape (n_t,)."""
     t = np.atleast_1d(t)
     mt, stt = gmm.means[:, 0], gmm.covariances[:, 0, 0]
-    comp = np.log(gmm.weights)[None, :] - 0.5 * (np.log(2 * np.pi * stt)[None, :]
-                                                  + (t[:, None] - mt[None, :]) ** 2 / stt[None, :])
+    comp = np.log(gmm.weights)[None, :] - 0.5 * (
+        np.log(2 * np.pi * stt)[None, :] + (t[:, None] - mt[None, :]) ** 2 / stt[None, :]
+    )
     return logsumexp(comp, axis=1)
 
 
@@ -97,7 +105,9 @@ class PositiveExpert:
         cm = condition_on_time(self.gmm, t)
         return cm.as_moment() if self.readout == "moment" else cm
 
-    def log_density(self, t: NDArray[np.float64], points: NDArray[np.float64]) -> NDArray[np.float64]:
+    def log_density(
+        self, t: NDArray[np.float64], points: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
         """The log density log p+(x | t) for every phase and point: shape (n_t, n_pts)."""
         return self.conditional(t).log_pdf(points)
 
@@ -113,9 +123,14 @@ class PositiveExpert:
         return self.gmm.nbytes()
 
 
-def fit_positive_expert(demos: DemoSet, n_components: int, readout: str,
-                        random_state: int | np.random.Generator | None,
-                        max_iter: int = 200, reg_covar: float = 1e-4) -> PositiveExpert:
+def fit_positive_expert(
+    demos: DemoSet,
+    n_components: int,
+    readout: str,
+    random_state: int | np.random.Generator | None,
+    max_iter: int = 200,
+    reg_covar: float = 1e-4,
+) -> PositiveExpert:
     """EM (scikit-learn) on the stacked (t, x) samples of every demonstration.
 
     The samples are sorted first, so the fit does not depend on the order in which the
@@ -143,10 +158,13 @@ class AvoidanceExpert:
 
     def log_pdf(self, t: NDArray[np.float64], points: NDArray[np.float64]) -> NDArray[np.float64]:
         """The log density log pi_alpha(t_i, x_j) for every phase and point: shape (n_t, n_pts)."""
-        return time_marginal_log_pdf(self.gmm, t)[:, None] + condition_on_time(self.gmm, t).log_pdf(points)
+        return time_marginal_log_pdf(self.gmm, t)[:, None] + condition_on_time(self.gmm, t).log_pdf(
+            points
+        )
 
-    def factor(self, t: NDArray[np.float64], points: NDArray[np.float64],
-               mu: NDArray[np.float64]) -> NDArray[np.float64]:
+    def factor(
+        self, t: NDArray[np.float64], points: NDArray[np.float64], mu: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
         """f(t_i, x_j) = clip(1 - beta mu(x_j) pi_alpha / peak, 0, 1): shape (n_t, n_pts)."""
         ratio = np.exp(self.log_pdf(t, points) - np.log(self.peak))
         return np.clip(1.0 - self.beta * mu[None, :] * ratio, 0.0, 1.0)
@@ -162,9 +180,15 @@ TIME_WIDTH = 0.25
 _EM_FLOOR = 1e-4
 
 
-def fit_avoidance_expert(segment: Trajectory, positive: PositiveExpert, n_components: int = 3,
-                         reach: float = 0.6, beta: float = 1.0, max_iter: int = 30,
-                         floor: float = 0.25) -> AvoidanceExpert | None:
+def fit_avoidance_expert(
+    segment: Trajectory,
+    positive: PositiveExpert,
+    n_components: int = 3,
+    reach: float = 0.6,
+    beta: float = 1.0,
+    max_iter: int = 30,
+    floor: float = 0.25,
+) -> AvoidanceExpert | None:
     """Learn pi_alpha from one selected failed segment (see the module docstring).
 
     Parameters
@@ -200,13 +224,21 @@ def fit_avoidance_expert(segment: Trajectory, positive: PositiveExpert, n_compon
     k = max(1, min(n_components, len(z) // 2))
     pieces = np.array_split(np.arange(len(z)), k)
     em_floor = np.diag(_EM_FLOOR * scale**2)
-    init = GMM(np.array([len(p) for p in pieces], float) / len(z),
-               np.array([z[p].mean(axis=0) for p in pieces]),
-               np.array([np.cov(z[p].T, bias=True).reshape(z.shape[1], z.shape[1]) + em_floor for p in pieces]))
-    fitted = fit_weighted_gmm(z, np.ones(len(z)), k, init=init, max_iter=max_iter, reg_covar=_EM_FLOOR, scale=scale)
+    init = GMM(
+        np.array([len(p) for p in pieces], float) / len(z),
+        np.array([z[p].mean(axis=0) for p in pieces]),
+        np.array(
+            [np.cov(z[p].T, bias=True).reshape(z.shape[1], z.shape[1]) + em_floor for p in pieces]
+        ),
+    )
+    fitted = fit_weighted_gmm(
+        z, np.ones(len(z)), k, init=init, max_iter=max_iter, reg_covar=_EM_FLOOR, scale=scale
+    )
     covariances = fitted.covariances.copy()
     covariances[:, 0, 0] += (TIME_WIDTH * scale[0]) ** 2
-    covariances[:, 1:, 1:] += reach**2 * positive.spread(fitted.means[:, 0]) + np.diag((floor * scale[1:]) ** 2)
+    covariances[:, 1:, 1:] += reach**2 * positive.spread(fitted.means[:, 0]) + np.diag(
+        (floor * scale[1:]) ** 2
+    )
     # equal heights along the path: a failure says the whole selected part is wrong, not
     # that it is more wrong where the demonstrations agree (narrow components peak higher)
     heights = np.sqrt(np.linalg.det(covariances))
@@ -216,7 +248,9 @@ def fit_avoidance_expert(segment: Trajectory, positive: PositiveExpert, n_compon
     return AvoidanceExpert(gmm, peak, float(beta))
 
 
-def factors_to_arrays(factors: list[AvoidanceExpert] | tuple[AvoidanceExpert, ...]) -> dict[str, NDArray]:
+def factors_to_arrays(
+    factors: list[AvoidanceExpert] | tuple[AvoidanceExpert, ...],
+) -> dict[str, NDArray]:
     """Plain arrays of avoidance experts: each one's GMM, peak and beta (``avoid{i}_*``)."""
     arrays: dict[str, NDArray] = {}
     for i, expert in enumerate(factors):
@@ -230,5 +264,7 @@ def factors_from_arrays(arrays: dict[str, NDArray], n_factors: int) -> list[Avoi
     factors = []
     for i in range(n_factors):
         peak, beta = np.asarray(arrays[f"avoid{i}_peak_beta"], float)
-        factors.append(AvoidanceExpert(GMM.from_arrays(arrays, f"avoid{i}_"), float(peak), float(beta)))
+        factors.append(
+            AvoidanceExpert(GMM.from_arrays(arrays, f"avoid{i}_"), float(peak), float(beta))
+        )
     return factors

@@ -54,5 +54,9 @@ def require(extra: str, what: str) -> None:
     """
     lacking = missing(extra)
     if lacking:
-        raise InputError(what, None, f"needs the [{extra}] extra ({', '.join(lacking)} not installed): "
-                                     f"pip install 'negfb-control[{extra}]'")
+        raise InputError(
+            what,
+            None,
+            f"needs the [{extra}] extra ({', '.join(lacking)} not installed): "
+            f"pip install 'negfb-control[{extra}]'",
+        )

@@ -60,14 +60,30 @@ class CycleRecord:
 
         ``status`` is stored as ``outcome``, and ``success`` is added.
         """
-        return {"cycle": self.cycle, "method": self.method, "outcome": self.status, "success": self.success,
-                "where": self.where, "min_clearance": self.min_clearance, "timings": self.timings,
-                "policy_bytes": self.policy_bytes, "policy_parts": self.policy_parts,
-                "generator": self.generator, "feedback": self.feedback, "details": self.details}
+        return {
+            "cycle": self.cycle,
+            "method": self.method,
+            "outcome": self.status,
+            "success": self.success,
+            "where": self.where,
+            "min_clearance": self.min_clearance,
+            "timings": self.timings,
+            "policy_bytes": self.policy_bytes,
+            "policy_parts": self.policy_parts,
+            "generator": self.generator,
+            "feedback": self.feedback,
+            "details": self.details,
+        }
 
 
-def run_cycle(policy: Learner, generator: Generator, executor: Executor, rng: np.random.Generator,
-              cycle: int, learn: bool = True) -> tuple[CycleRecord, Plan, Outcome]:
+def run_cycle(
+    policy: Learner,
+    generator: Generator,
+    executor: Executor,
+    rng: np.random.Generator,
+    cycle: int,
+    learn: bool = True,
+) -> tuple[CycleRecord, Plan, Outcome]:
     """Generate from ``policy``, execute, and on failure feed the trajectory back (if ``learn``)."""
     t0 = time.perf_counter()
     plan = generator.generate(policy, rng)
@@ -80,10 +96,19 @@ def run_cycle(policy: Learner, generator: Generator, executor: Executor, rng: np
         feedback = policy.add_failure(plan.trajectory, outcome.manual_range)
     t3 = time.perf_counter()
     parts = policy.nbytes()
-    record = CycleRecord(cycle, policy.method, outcome.status, outcome.where, outcome.min_clearance,
-                         {"generate": t1 - t0, "execute": t2 - t1, "feedback": t3 - t2},
-                         int(sum(parts.values())), parts, dict(plan.stats, status=plan.status), feedback,
-                         outcome.details)
+    record = CycleRecord(
+        cycle,
+        policy.method,
+        outcome.status,
+        outcome.where,
+        outcome.min_clearance,
+        {"generate": t1 - t0, "execute": t2 - t1, "feedback": t3 - t2},
+        int(sum(parts.values())),
+        parts,
+        dict(plan.stats, status=plan.status),
+        feedback,
+        outcome.details,
+    )
     return record, plan, outcome
 
 
@@ -96,12 +121,19 @@ class FeedbackResult:
     plan: Plan | None
 
 
-def learn_until_success(policy: Learner, generator: Generator, executor: Executor,
-                        rng: np.random.Generator, max_cycles: int = 10) -> FeedbackResult:
+def learn_until_success(
+    policy: Learner,
+    generator: Generator,
+    executor: Executor,
+    rng: np.random.Generator,
+    max_cycles: int = 10,
+) -> FeedbackResult:
     """Algorithm 1: generate, and while unsuccessful feed back and generate again."""
     records = []
     for cycle in range(max_cycles + 1):
-        record, plan, outcome = run_cycle(policy, generator, executor, rng, cycle, learn=cycle < max_cycles)
+        record, plan, outcome = run_cycle(
+            policy, generator, executor, rng, cycle, learn=cycle < max_cycles
+        )
         records.append(record)
         if outcome.success:
             return FeedbackResult(True, records, plan)

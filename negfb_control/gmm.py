@@ -93,7 +93,9 @@ def gaussian_log_pdf(
     iu, ju = np.triu_indices(D)
     quad = (prec * (2.0 - np.eye(D)))[..., iu, ju]  # off-diagonal terms appear twice
     prec_mean = np.einsum("...ij,...j->...i", prec, mean)
-    coeffs = np.concatenate([quad, -2.0 * prec_mean, np.einsum("...i,...i->...", mean, prec_mean)[..., None]], axis=-1)
+    coeffs = np.concatenate(
+        [quad, -2.0 * prec_mean, np.einsum("...i,...i->...", mean, prec_mean)[..., None]], axis=-1
+    )
     feats = np.concatenate([z[:, iu] * z[:, ju], z, np.ones((len(z), 1))], axis=1)  # (n, F)
     maha = np.maximum(coeffs @ feats.T, 0.0)
     return -0.5 * (D * _LOG_2PI + log_det[..., None] + maha)
@@ -165,8 +167,11 @@ class GMM:
         dict of str to ndarray
             ``{prefix}weights`` (K,), ``{prefix}means`` (K, D), ``{prefix}covariances`` (K, D, D).
         """
-        return {f"{prefix}weights": self.weights, f"{prefix}means": self.means,
-                f"{prefix}covariances": self.covariances}
+        return {
+            f"{prefix}weights": self.weights,
+            f"{prefix}means": self.means,
+            f"{prefix}covariances": self.covariances,
+        }
 
     @classmethod
     def from_arrays(cls, arrays: dict[str, NDArray], prefix: str) -> GMM:
@@ -184,8 +189,11 @@ class GMM:
         GMM
             The mixture, its arrays converted to float.
         """
-        return cls(np.asarray(arrays[f"{prefix}weights"], float), np.asarray(arrays[f"{prefix}means"], float),
-                   np.asarray(arrays[f"{prefix}covariances"], float))
+        return cls(
+            np.asarray(arrays[f"{prefix}weights"], float),
+            np.asarray(arrays[f"{prefix}means"], float),
+            np.asarray(arrays[f"{prefix}covariances"], float),
+        )
 
 
 def _standardise(z: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
@@ -223,14 +231,22 @@ def fit_gmm(
     zs, centre, scale = _standardise(z)
     k = int(min(n_components, len(np.unique(zs, axis=0))))
     seed = _seed(random_state)
-    model = GaussianMixture(n_components=k, covariance_type="full", reg_covar=reg_covar,
-                            max_iter=max_iter, n_init=n_init, init_params=init_params,
-                            random_state=seed)
+    model = GaussianMixture(
+        n_components=k,
+        covariance_type="full",
+        reg_covar=reg_covar,
+        max_iter=max_iter,
+        n_init=n_init,
+        init_params=init_params,
+        random_state=seed,
+    )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
         model.fit(zs)
     if not model.converged_:
-        warnings.warn(f"GMM EM did not converge in {max_iter} iterations", ConvergenceWarning, stacklevel=2)
+        warnings.warn(
+            f"GMM EM did not converge in {max_iter} iterations", ConvergenceWarning, stacklevel=2
+        )
     gmm = GMM(model.weights_.copy(), model.means_.copy(), model.covariances_.copy())
     return _unstandardise(gmm, centre, scale)
 
@@ -295,7 +311,9 @@ def fit_weighted_gmm(
     if init is None:
         gmm = fit_gmm(zs[positive], n_components, random_state, reg_covar=reg_covar)
     else:
-        gmm = GMM(init.weights, (init.means - centre) / scale, init.covariances / np.outer(scale, scale))
+        gmm = GMM(
+            init.weights, (init.means - centre) / scale, init.covariances / np.outer(scale, scale)
+        )
     weights, means, covs = gmm.weights.copy(), gmm.means.copy(), gmm.covariances.copy()
     positive_mass = float(w[positive].sum())
     floor = min_count_fraction * positive_mass
@@ -308,12 +326,16 @@ def fit_weighted_gmm(
         objective = float(np.dot(w, log_p)) / positive_mass
         n_pos, n_neg = resp @ w_pos, resp @ w_neg
         c = np.minimum(1.0, max_negative_fraction * n_pos / np.maximum(n_neg, 1e-300))
-        wr = resp * w_pos - c[:, None] * resp * w_neg  # signed, the negative part capped per component
+        wr = (
+            resp * w_pos - c[:, None] * resp * w_neg
+        )  # signed, the negative part capped per component
         counts = np.maximum(wr.sum(axis=1), floor)
         supported = n_pos >= floor  # a component no demonstration supports keeps its parameters
         new_means = (wr @ zs) / counts[:, None]
         diff = zs[None, :, :] - new_means[:, None, :]
-        new_covs = _project_psd(np.einsum("kn,kni,knj->kij", wr, diff, diff) / counts[:, None, None], reg_covar)
+        new_covs = _project_psd(
+            np.einsum("kn,kni,knj->kij", wr, diff, diff) / counts[:, None, None], reg_covar
+        )
         means = np.where(supported[:, None], new_means, means)
         covs = np.where(supported[:, None, None], new_covs, covs)
         weights = counts / counts.sum()

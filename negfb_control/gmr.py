@@ -45,7 +45,9 @@ class ConditionalMixture:
         """Mean (n_t, d) and covariance (n_t, d, d) of the conditional mixture."""
         h = self.weights
         mean = np.einsum("tk,tkd->td", h, self.means)
-        second = np.einsum("tk,tkij->tij", h, self.covariances + np.einsum("tki,tkj->tkij", self.means, self.means))
+        second = np.einsum(
+            "tk,tkij->tij", h, self.covariances + np.einsum("tki,tkj->tkij", self.means, self.means)
+        )
         cov = second - np.einsum("ti,tj->tij", mean, mean)
         cov = 0.5 * (cov + np.swapaxes(cov, -1, -2))
         return mean, cov
@@ -73,8 +75,9 @@ def condition_on_time(gmm: GMM, t: NDArray[np.float64]) -> ConditionalMixture:
     sxt = gmm.covariances[:, 1:, 0]  # (K, d)
     sxx = gmm.covariances[:, 1:, 1:]  # (K, d, d)
     # responsibilities of the components for each t
-    log_h = (np.log(gmm.weights)[None, :]
-             - 0.5 * (np.log(2.0 * np.pi * stt)[None, :] + (t[:, None] - mt[None, :]) ** 2 / stt[None, :]))
+    log_h = np.log(gmm.weights)[None, :] - 0.5 * (
+        np.log(2.0 * np.pi * stt)[None, :] + (t[:, None] - mt[None, :]) ** 2 / stt[None, :]
+    )
     log_h -= logsumexp(log_h, axis=1, keepdims=True)
     gain = sxt / stt[:, None]  # (K, d)
     means = mx[None, :, :] + gain[None, :, :] * (t[:, None, None] - mt[None, :, None])

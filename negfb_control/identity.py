@@ -37,7 +37,9 @@ def _canonical(obj: Any) -> Any:
 
 
 def _dumps(obj: Any) -> bytes:
-    return json.dumps(_canonical(obj), sort_keys=True, separators=(",", ":"), ensure_ascii=False).encode("utf-8")
+    return json.dumps(
+        _canonical(obj), sort_keys=True, separators=(",", ":"), ensure_ascii=False
+    ).encode("utf-8")
 
 
 def json_sha256(obj: Any) -> str:
@@ -53,8 +55,14 @@ def scene_sha256(scene: Scene) -> str:
 def demos_sha256(demos: DemoSet) -> str:
     """SHA-256 (hex) of the demonstrations' labels, shapes and float64 values, in order."""
     h = hashlib.sha256(b"negfb demos 1\n")
-    h.update(_dumps({"n_dims": demos.n_dims,
-                     "demos": [{"label": d.label, "n_steps": d.n_steps} for d in demos.demos]}))
+    h.update(
+        _dumps(
+            {
+                "n_dims": demos.n_dims,
+                "demos": [{"label": d.label, "n_steps": d.n_steps} for d in demos.demos],
+            }
+        )
+    )
     for d in demos.demos:
         h.update(np.ascontiguousarray(d.t, dtype="<f8").tobytes())
         h.update(np.ascontiguousarray(d.x, dtype="<f8").tobytes())

@@ -26,8 +26,19 @@ from negfb_control.space import Grid
 if TYPE_CHECKING:  # annotations only: the view loads the learning stack (scikit-learn)
     from negfb_control.view import PolicyView
 
-__all__ = ["Plan", "Outcome", "KnotDensity", "Generator", "Executor", "Learner", "Policy", "OUTCOME_STATUSES",
-           "TEACHING_OUTCOMES", "NON_TEACHING_FAULTS", "OPTIMISE_STARTS"]
+__all__ = [
+    "Plan",
+    "Outcome",
+    "KnotDensity",
+    "Generator",
+    "Executor",
+    "Learner",
+    "Policy",
+    "OUTCOME_STATUSES",
+    "TEACHING_OUTCOMES",
+    "NON_TEACHING_FAULTS",
+    "OPTIMISE_STARTS",
+]
 
 #: The ``optimise`` generator's default number of starts per plan
 #: (``planners.cartesian.OptimiseConfig.n_starts``), kept here so that a run's record can
@@ -46,10 +57,18 @@ TEACHING_OUTCOMES = ("collision", "execution_failed")
 #: faults of a robot process: commands missing their deadlines, a torque-rate or torque
 #: reflex on the commands received, a robot process that died or stopped answering. (A
 #: stalled controller shows as the missed deadlines it causes.)
-NON_TEACHING_FAULTS = frozenset({
-    "torque_limit", "diverged", "drake_error", "plan_limits", "communication_constraints_violation",
-    "torque_rate_limit", "robot_process_died", "robot_timeout",
-})
+NON_TEACHING_FAULTS = frozenset(
+    {
+        "torque_limit",
+        "diverged",
+        "drake_error",
+        "plan_limits",
+        "communication_constraints_violation",
+        "torque_rate_limit",
+        "robot_process_died",
+        "robot_timeout",
+    }
+)
 
 
 @dataclass(frozen=True)
@@ -129,7 +148,9 @@ class Outcome:
         """
         if self.status not in TEACHING_OUTCOMES:
             return False
-        return not (self.status == "execution_failed" and self.where.get("kind") in NON_TEACHING_FAULTS)
+        return not (
+            self.status == "execution_failed" and self.where.get("kind") in NON_TEACHING_FAULTS
+        )
 
 
 @runtime_checkable
@@ -148,7 +169,9 @@ class Learner(Protocol):
         """Changes exactly when the learner learns (the number of failures given so far)."""
         ...
 
-    def add_failure(self, failure: Trajectory, manual_range: tuple[int, int] | None = None) -> dict[str, Any]:
+    def add_failure(
+        self, failure: Trajectory, manual_range: tuple[int, int] | None = None
+    ) -> dict[str, Any]:
         """Learn from one failed trajectory (the part ``manual_range`` if a person named one)."""
         ...
 

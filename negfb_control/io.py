@@ -30,9 +30,22 @@ import numpy as np
 
 from negfb_control.errors import InputError
 
-__all__ = ["read_json", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "append_jsonl", "to_jsonable",
-           "confined", "output_root", "check_no_escaping_links", "OUTPUT_ROOT_ENV", "run_lock", "lock_holder",
-           "LOCK_NAME", "RunLock"]
+__all__ = [
+    "read_json",
+    "atomic_write_bytes",
+    "atomic_write_text",
+    "atomic_write_json",
+    "append_jsonl",
+    "to_jsonable",
+    "confined",
+    "output_root",
+    "check_no_escaping_links",
+    "OUTPUT_ROOT_ENV",
+    "run_lock",
+    "lock_holder",
+    "LOCK_NAME",
+    "RunLock",
+]
 
 #: The environment variable holding the active output folder (set by :func:`output_root`).
 OUTPUT_ROOT_ENV = "NEGFB_OUTPUT_ROOT"
@@ -51,9 +64,15 @@ def confined(root: str | Path, path: str | Path) -> Path:
     try:
         target = Path(path).resolve()
     except (RuntimeError, OSError) as exc:  # a loop of links (RuntimeError before Python 3.13)
-        raise InputError(path, None, f"is a symbolic link that leads nowhere ({exc}); nothing was written") from None
+        raise InputError(
+            path, None, f"is a symbolic link that leads nowhere ({exc}); nothing was written"
+        ) from None
     if target != top and top not in target.parents:
-        raise InputError(path, None, f"resolves to {target}, outside the output folder {top}; nothing was written there")
+        raise InputError(
+            path,
+            None,
+            f"resolves to {target}, outside the output folder {top}; nothing was written there",
+        )
     return target
 
 
@@ -115,12 +134,15 @@ def atomic_write_bytes(path: str | Path, data: bytes, root: str | Path | None = 
     long_name = len(os.fsencode(path.name)) > _LONG_NAME
     with _naming(path):
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=".negfb-" if long_name else f".{path.name}.", suffix=".tmp",
-                                   dir=path.parent)
+        fd, tmp = tempfile.mkstemp(
+            prefix=".negfb-" if long_name else f".{path.name}.", suffix=".tmp", dir=path.parent
+        )
         try:
             umask = os.umask(0)
             os.umask(umask)
-            os.chmod(tmp, 0o666 & ~umask)  # as an ordinary open() would create it, not mkstemp's 0600
+            os.chmod(
+                tmp, 0o666 & ~umask
+            )  # as an ordinary open() would create it, not mkstemp's 0600
             with os.fdopen(fd, "wb") as fh:
                 fh.write(data)
                 fh.flush()
@@ -200,8 +222,12 @@ def _other_writer(folder: Path) -> tuple[Path, str] | None:
 
 def _busy(folder: Path, where: Path, who: str) -> InputError:
     place = "" if where == folder else f" (in {where})"
-    return InputError(folder, None, f"is being written by another negfb process{place}: {who}; wait for it to "
-                      "end or choose another --out")
+    return InputError(
+        folder,
+        None,
+        f"is being written by another negfb process{place}: {who}; wait for it to "
+        "end or choose another --out",
+    )
 
 
 def _take(path: Path, record: bytes, tries: int = 20) -> tuple[int, bytes | None]:
@@ -215,7 +241,9 @@ def _take(path: Path, record: bytes, tries: int = 20) -> tuple[int, bytes | None
     created = False
     for attempt in range(tries):
         try:
-            fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
+            fd = os.open(
+                path, os.O_RDWR | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644
+            )
             created = True
         except FileExistsError:
             try:
@@ -296,7 +324,9 @@ def run_lock(folder: str | Path, command: str) -> Iterator[RunLock]:
                 os.ftruncate(fd, 0)
                 os.pwrite(fd, before, 0)
             else:
-                path.unlink(missing_ok=True)  # while still locked: a waiting writer then opens a new file
+                path.unlink(
+                    missing_ok=True
+                )  # while still locked: a waiting writer then opens a new file
         except OSError:
             pass
         finally:
@@ -339,16 +369,26 @@ def read_json(path: str | Path, what: str, kind: type = dict) -> Any:
     except UnicodeDecodeError:
         raise InputError(path, None, f"not UTF-8 text (should hold {what})") from None
     except OSError as exc:
-        raise InputError(path, None, f"cannot be read ({exc.strerror}; should hold {what})") from None
+        raise InputError(
+            path, None, f"cannot be read ({exc.strerror}; should hold {what})"
+        ) from None
     try:
         value = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise InputError(path, None, f"not valid JSON (truncated or edited?): {exc.msg} at line {exc.lineno} "
-                         f"column {exc.colno}; should hold {what}") from None
+        raise InputError(
+            path,
+            None,
+            f"not valid JSON (truncated or edited?): {exc.msg} at line {exc.lineno} "
+            f"column {exc.colno}; should hold {what}",
+        ) from None
     except RecursionError:  # arrays or objects nested deeper than the decoder goes
-        raise InputError(path, None, f"not usable JSON: nested too deep; should hold {what}") from None
+        raise InputError(
+            path, None, f"not usable JSON: nested too deep; should hold {what}"
+        ) from None
     if not isinstance(value, kind):
-        raise InputError(path, None, f"holds a JSON {type(value).__name__}, not the {kind.__name__} of {what}")
+        raise InputError(
+            path, None, f"holds a JSON {type(value).__name__}, not the {kind.__name__} of {what}"
+        )
     return value
 
 

@@ -67,21 +67,30 @@ class Mask:
         nothing, and on a 64-cell grid over a 30-cell mask that alone shifted the
         normaliser of pi* by 7 %.
         """
-        if not (np.allclose(grid.lower, self.grid.lower) and np.allclose(grid.upper, self.grid.upper)):
+        if not (
+            np.allclose(grid.lower, self.grid.lower) and np.allclose(grid.upper, self.grid.upper)
+        ):
             raise ValueError("the grid must span the mask's box")
         weights = []
         for j in range(grid.n_dims):
             a = np.linspace(grid.lower[j], grid.upper[j], grid.n_per_axis + 1)
             b = np.linspace(self.grid.lower[j], self.grid.upper[j], self.grid.n_per_axis + 1)
-            overlap = np.clip(np.minimum(a[1:, None], b[None, 1:]) - np.maximum(a[:-1, None], b[None, :-1]), 0, None)
-            weights.append(overlap / overlap.sum(axis=1, keepdims=True))  # (n_grid, n_mask) per axis
+            overlap = np.clip(
+                np.minimum(a[1:, None], b[None, 1:]) - np.maximum(a[:-1, None], b[None, :-1]),
+                0,
+                None,
+            )
+            weights.append(
+                overlap / overlap.sum(axis=1, keepdims=True)
+            )  # (n_grid, n_mask) per axis
         free = 1.0 - self.protected.astype(float)
         for j, w in enumerate(weights):  # contract axis j of the mask with its weights
             free = np.moveaxis(np.tensordot(w, free, axes=([1], [j])), 0, j)
         return free.ravel()
 
-    def blurred_mu(self, points: NDArray[np.float64],
-                   sigma_cells: float = MASK_BLUR) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def blurred_mu(
+        self, points: NDArray[np.float64], sigma_cells: float = MASK_BLUR
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Mu with the protected cells blurred by a Gaussian of ``sigma_cells`` cells, and its gradient.
 
         mu_s(x) = 1 - sum_c prod_j [Phi((x_j - lo_cj) / s_j) - Phi((x_j - hi_cj) / s_j)] over
@@ -103,7 +112,7 @@ class Mask:
         phi, dphi = [], []
         for j in range(grid.n_dims):
             edges = grid.lower[j] + np.arange(grid.n_per_axis + 1) * grid.cell_size[j]
-            u = (x[:, j:j + 1] - edges[None, :]) / s[j]  # (n, n_cells + 1)
+            u = (x[:, j : j + 1] - edges[None, :]) / s[j]  # (n, n_cells + 1)
             phi.append(0.5 * (erf(u[:, :-1]) - erf(u[:, 1:])))
             g = np.exp(-(u**2)) / (np.sqrt(np.pi) * s[j])
             dphi.append(g[:, :-1] - g[:, 1:])
@@ -111,8 +120,12 @@ class Mask:
         letters = "ijk"[: grid.n_dims]
         spec = ",".join(f"n{c}" for c in letters) + f",{letters}->n"
         protected = np.einsum(spec, *phi, bits)
-        grad = np.column_stack([np.einsum(spec, *[dphi[a] if a == j else phi[a] for a in range(grid.n_dims)], bits)
-                                for j in range(grid.n_dims)])
+        grad = np.column_stack(
+            [
+                np.einsum(spec, *[dphi[a] if a == j else phi[a] for a in range(grid.n_dims)], bits)
+                for j in range(grid.n_dims)
+            ]
+        )
         return 1.0 - protected, -grad
 
     def nbytes(self) -> int:
@@ -121,13 +134,18 @@ class Mask:
 
     def to_arrays(self) -> dict[str, NDArray]:
         """The protected bits, packed, and the mask grid's cells per axis."""
-        return {"mask_bits": np.packbits(self.protected.ravel()), "mask_n": np.array(self.grid.n_per_axis)}
+        return {
+            "mask_bits": np.packbits(self.protected.ravel()),
+            "mask_n": np.array(self.grid.n_per_axis),
+        }
 
     @classmethod
     def from_arrays(cls, arrays: dict[str, NDArray], grid: Grid, threshold: float) -> Mask:
         """The mask that :meth:`to_arrays` wrote, on ``grid``'s box at its own resolution."""
         mgrid = grid.with_resolution(int(arrays["mask_n"]))
-        bits = np.unpackbits(np.asarray(arrays["mask_bits"], np.uint8))[: mgrid.n_cells].astype(bool)
+        bits = np.unpackbits(np.asarray(arrays["mask_bits"], np.uint8))[: mgrid.n_cells].astype(
+            bool
+        )
         return cls(mgrid, bits.reshape(mgrid.shape), threshold)
 
 
@@ -169,7 +187,9 @@ def select_region(
             raise ValueError("manual selection needs an index range")
         start, stop = manual_range
         if not 0 <= start < stop <= n:
-            raise ValueError(f"manual range [{start}, {stop}) is outside the trajectory's {n} samples")
+            raise ValueError(
+                f"manual range [{start}, {stop}) is outside the trajectory's {n} samples"
+            )
         return failure.segment(start, stop)
     if selection == "mask":
         if mask is None:

@@ -42,8 +42,12 @@ def _restore(method: str, config: PolicyConfig, arrays: dict[str, np.ndarray]) -
     return restore_policy(method, config, arrays)
 
 
-def save_policy(policy: Learner, path: str | Path, extra: dict[str, Any] | None = None,
-                arrays: dict[str, np.ndarray] | None = None) -> int:
+def save_policy(
+    policy: Learner,
+    path: str | Path,
+    extra: dict[str, Any] | None = None,
+    arrays: dict[str, np.ndarray] | None = None,
+) -> int:
     """Write ``policy``, JSON-able ``extra`` metadata and named ``arrays`` to ``path`` in one file.
 
     Parameters
@@ -63,13 +67,24 @@ def save_policy(policy: Learner, path: str | Path, extra: dict[str, Any] | None 
     int
         The bytes written.
     """
-    if not hasattr(policy, "method") and callable(getattr(policy, "save", None)):  # was: AttributeError 'method'
+    if not hasattr(policy, "method") and callable(
+        getattr(policy, "save", None)
+    ):  # was: AttributeError 'method'
         name = type(policy).__name__
-        raise TypeError(f"{name} is an estimator, not a policy: write it with its own .save(path) and read it "
-                        f"back with {name}.load(path) (or save its .policy_ here)")
-    header = {"schema_version": SCHEMA_VERSION, "method": policy.method,
-              "config": asdict(policy.config), "extra": extra or {}}
-    arrays = {**policy.state(), **{EXTRA_PREFIX + name: np.asarray(a) for name, a in (arrays or {}).items()}}
+        raise TypeError(
+            f"{name} is an estimator, not a policy: write it with its own .save(path) and read it "
+            f"back with {name}.load(path) (or save its .policy_ here)"
+        )
+    header = {
+        "schema_version": SCHEMA_VERSION,
+        "method": policy.method,
+        "config": asdict(policy.config),
+        "extra": extra or {},
+    }
+    arrays = {
+        **policy.state(),
+        **{EXTRA_PREFIX + name: np.asarray(a) for name, a in (arrays or {}).items()},
+    }
     arrays["header_json"] = np.frombuffer(json.dumps(to_jsonable(header)).encode(), dtype=np.uint8)
     buf = io.BytesIO()
     np.savez(buf, **arrays)
@@ -112,11 +127,22 @@ def load_state(path: str | Path) -> tuple[Learner, dict[str, Any], dict[str, np.
     if not isinstance(header, dict) or not isinstance(header.get("extra", {}), dict):
         raise InputError(path, "header_json", "must hold a JSON object, its 'extra' an object too")
     if header.get("schema_version") != SCHEMA_VERSION:
-        raise InputError(path, "schema_version", f"is {header.get('schema_version')!r}, this version reads {SCHEMA_VERSION}")
-    kept = {k[len(EXTRA_PREFIX):]: arrays.pop(k) for k in list(arrays) if k.startswith(EXTRA_PREFIX)}
-    for name, array in arrays.items():  # a policy is real numbers: a complex or text array is refused, not cast
+        raise InputError(
+            path,
+            "schema_version",
+            f"is {header.get('schema_version')!r}, this version reads {SCHEMA_VERSION}",
+        )
+    kept = {
+        k[len(EXTRA_PREFIX) :]: arrays.pop(k) for k in list(arrays) if k.startswith(EXTRA_PREFIX)
+    }
+    for (
+        name,
+        array,
+    ) in arrays.items():  # a policy is real numbers: a complex or text array is refused, not cast
         if array.dtype.kind not in "biuf":
-            raise InputError(path, name, f"has dtype {array.dtype}; a policy state holds real numbers")
+            raise InputError(
+                path, name, f"has dtype {array.dtype}; a policy state holds real numbers"
+            )
     known = {f.name for f in fields(PolicyConfig)}
     try:
         config = PolicyConfig(**{k: v for k, v in header["config"].items() if k in known})

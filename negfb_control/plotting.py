@@ -46,8 +46,11 @@ def _import_matplotlib() -> Any:
         try:
             rcsetup.validate_backend(value)
         except ValueError:
-            print(f"negfb: note: MPLBACKEND={ascii(value)} is not a matplotlib backend; ignored, plots are "
-                  "drawn with Agg", file=sys.stderr)
+            print(
+                f"negfb: note: MPLBACKEND={ascii(value)} is not a matplotlib backend; ignored, plots are "
+                "drawn with Agg",
+                file=sys.stderr,
+            )
     return matplotlib
 
 
@@ -97,7 +100,9 @@ def quiet_glyphs() -> Iterator[None]:
     """Keep matplotlib's "Glyph ... missing from font" warnings off stderr (the glyph is a box)."""
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=r"Glyph \d+ .*missing from", category=UserWarning)
-        warnings.filterwarnings("ignore", message=r"Matplotlib currently does not support", category=UserWarning)
+        warnings.filterwarnings(
+            "ignore", message=r"Matplotlib currently does not support", category=UserWarning
+        )
         yield
 
 

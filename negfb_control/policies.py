@@ -76,8 +76,20 @@ from negfb_control.settings import METHODS, PolicyConfig, SettingError, SettingT
 from negfb_control.space import Grid, grid_from_demos
 from negfb_control.view import PolicyView
 
-__all__ = ["PolicyConfig", "SettingError", "SettingTypeError", "METHODS", "build_policy", "PoEPolicy", "MoEPolicy",
-           "NegativeWeightingPolicy", "NoFeedbackPolicy", "GridPolicy", "normalise_rows", "restore_policy"]
+__all__ = [
+    "PolicyConfig",
+    "SettingError",
+    "SettingTypeError",
+    "METHODS",
+    "build_policy",
+    "PoEPolicy",
+    "MoEPolicy",
+    "NegativeWeightingPolicy",
+    "NoFeedbackPolicy",
+    "GridPolicy",
+    "normalise_rows",
+    "restore_policy",
+]
 
 
 def normalise_rows(density: NDArray[np.float64]) -> tuple[NDArray[np.float64], int]:
@@ -87,7 +99,9 @@ def normalise_rows(density: NDArray[np.float64]) -> tuple[NDArray[np.float64], i
     """
     sums = density.sum(axis=1, keepdims=True)
     dead = ~(sums[:, 0] > 0) | ~np.isfinite(sums[:, 0])
-    out = np.where(dead[:, None], 1.0 / density.shape[1], density / np.where(dead[:, None], 1.0, sums))
+    out = np.where(
+        dead[:, None], 1.0 / density.shape[1], density / np.where(dead[:, None], 1.0, sums)
+    )
     return out, int(dead.sum())
 
 
@@ -100,7 +114,9 @@ class GridPolicy:
 
     method = "base"
 
-    def __init__(self, positive: PositiveExpert, grid: Grid, mask: Mask | None, config: PolicyConfig) -> None:
+    def __init__(
+        self, positive: PositiveExpert, grid: Grid, mask: Mask | None, config: PolicyConfig
+    ) -> None:
         self.positive = positive
         self.grid = grid
         self.mask = mask
@@ -148,12 +164,16 @@ class GridPolicy:
         mask = self.factor_mask
         return mask.mu(points) if mask is not None else np.ones(len(points))
 
-    def select(self, failure: Trajectory, manual_range: tuple[int, int] | None = None) -> Trajectory:
+    def select(
+        self, failure: Trajectory, manual_range: tuple[int, int] | None = None
+    ) -> Trajectory:
         """The part of ``failure`` to learn from: a person's range if given, else the selection's."""
         selection = "manual" if manual_range is not None else self.config.selection
         return select_region(failure, selection, self.mask, manual_range)
 
-    def add_failure(self, failure: Trajectory, manual_range: tuple[int, int] | None = None) -> dict[str, Any]:
+    def add_failure(
+        self, failure: Trajectory, manual_range: tuple[int, int] | None = None
+    ) -> dict[str, Any]:
         """Learn from one failed trajectory.
 
         Parameters
@@ -180,8 +200,14 @@ class GridPolicy:
 
     def _avoidance_expert(self, segment: Trajectory) -> AvoidanceExpert | None:
         """pi_alpha of one selected failed segment (shared by PoE and MoE)."""
-        return fit_avoidance_expert(segment, self.positive, self.config.avoid_components,
-                                    self.config.avoid_reach, self.config.beta, floor=self.config.avoid_floor)
+        return fit_avoidance_expert(
+            segment,
+            self.positive,
+            self.config.avoid_components,
+            self.config.avoid_reach,
+            self.config.beta,
+            floor=self.config.avoid_floor,
+        )
 
     def factor_grid(self, expert: AvoidanceExpert) -> NDArray[np.float64]:
         """f(t, x) of one avoidance expert on the grid: shape (n_steps, n_cells).
@@ -191,15 +217,25 @@ class GridPolicy:
         """
         mask = self.factor_mask
         if self._grid_mu is None:
-            self._grid_mu = mask.cell_average(self.grid) if mask is not None else np.ones(self.grid.n_cells)
+            self._grid_mu = (
+                mask.cell_average(self.grid) if mask is not None else np.ones(self.grid.n_cells)
+            )
         return expert.factor(self.times, self.grid.centres, self._grid_mu)
 
     def view(self) -> PolicyView:
         """The frozen view of this version of the policy (cached until it learns)."""
         if self._view is None:
             positive, factors = self._closed_form()
-            self._view = PolicyView(self.times, self.grid, self.positive.scale, self.density_grid(), positive,
-                                    factors, self.factor_mask, self.version)
+            self._view = PolicyView(
+                self.times,
+                self.grid,
+                self.positive.scale,
+                self.density_grid(),
+                positive,
+                factors,
+                self.factor_mask,
+                self.version,
+            )
         return self._view
 
     def _closed_form(self) -> tuple[PositiveExpert | None, tuple[AvoidanceExpert, ...]]:
@@ -225,8 +261,14 @@ class GridPolicy:
         return arrays
 
     @classmethod
-    def from_state(cls, positive: PositiveExpert, grid: Grid, mask: Mask | None, config: PolicyConfig,
-                   arrays: dict[str, NDArray]) -> GridPolicy:
+    def from_state(
+        cls,
+        positive: PositiveExpert,
+        grid: Grid,
+        mask: Mask | None,
+        config: PolicyConfig,
+        arrays: dict[str, NDArray],
+    ) -> GridPolicy:
         """The policy of :meth:`state` arrays, given the parts every policy shares."""
         return cls(positive, grid, mask, config)
 
@@ -249,8 +291,14 @@ class PoEPolicy(GridPolicy):
 
     method = "poe"
 
-    def __init__(self, positive: PositiveExpert, grid: Grid, mask: Mask | None, config: PolicyConfig,
-                 factors: list[AvoidanceExpert] | None = None) -> None:
+    def __init__(
+        self,
+        positive: PositiveExpert,
+        grid: Grid,
+        mask: Mask | None,
+        config: PolicyConfig,
+        factors: list[AvoidanceExpert] | None = None,
+    ) -> None:
         super().__init__(positive, grid, mask, config)
         self.factors: list[AvoidanceExpert] = list(factors or [])
         self._product: NDArray[np.float64] | None = None
@@ -273,14 +321,16 @@ class PoEPolicy(GridPolicy):
             self._product, self._n_in_product = self.positive_grid().copy(), 0
         if self._n_in_product < len(self.factors):
             product = self._product
-            for expert in self.factors[self._n_in_product:]:
+            for expert in self.factors[self._n_in_product :]:
                 product = product * self.factor_grid(expert)
             self._product, dead = normalise_rows(product)
             self.underflow_rows += dead
             self._n_in_product = len(self.factors)
         return self._product
 
-    def log_density(self, t: NDArray[np.float64], points: NDArray[np.float64]) -> NDArray[np.float64]:
+    def log_density(
+        self, t: NDArray[np.float64], points: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
         """Unnormalised log pi*(x | t) at any points (n_t, n_pts), analytic (no grid)."""
         out = self.positive.log_density(t, points)
         mu = self.mu(points)
@@ -307,10 +357,18 @@ class PoEPolicy(GridPolicy):
         return arrays
 
     @classmethod
-    def from_state(cls, positive: PositiveExpert, grid: Grid, mask: Mask | None, config: PolicyConfig,
-                   arrays: dict[str, NDArray]) -> PoEPolicy:
+    def from_state(
+        cls,
+        positive: PositiveExpert,
+        grid: Grid,
+        mask: Mask | None,
+        config: PolicyConfig,
+        arrays: dict[str, NDArray],
+    ) -> PoEPolicy:
         """The PoE policy of :meth:`state` arrays, its factors included."""
-        return cls(positive, grid, mask, config, factors_from_arrays(arrays, int(arrays["n_factors"])))
+        return cls(
+            positive, grid, mask, config, factors_from_arrays(arrays, int(arrays["n_factors"]))
+        )
 
 
 class MoEPolicy(GridPolicy):
@@ -318,8 +376,14 @@ class MoEPolicy(GridPolicy):
 
     method = "moe"
 
-    def __init__(self, positive: PositiveExpert, grid: Grid, mask: Mask | None, config: PolicyConfig,
-                 accumulated: NDArray[np.float64] | None = None) -> None:
+    def __init__(
+        self,
+        positive: PositiveExpert,
+        grid: Grid,
+        mask: Mask | None,
+        config: PolicyConfig,
+        accumulated: NDArray[np.float64] | None = None,
+    ) -> None:
         super().__init__(positive, grid, mask, config)
         self.accumulated = accumulated
 
@@ -355,8 +419,14 @@ class MoEPolicy(GridPolicy):
         return arrays
 
     @classmethod
-    def from_state(cls, positive: PositiveExpert, grid: Grid, mask: Mask | None, config: PolicyConfig,
-                   arrays: dict[str, NDArray]) -> MoEPolicy:
+    def from_state(
+        cls,
+        positive: PositiveExpert,
+        grid: Grid,
+        mask: Mask | None,
+        config: PolicyConfig,
+        arrays: dict[str, NDArray],
+    ) -> MoEPolicy:
         """The MoE policy of :meth:`state` arrays, its accumulated grid included."""
         return cls(positive, grid, mask, config, np.asarray(arrays["accumulated"], float))
 
@@ -375,9 +445,17 @@ class NegativeWeightingPolicy(GridPolicy):
 
     method = "nw"
 
-    def __init__(self, positive: PositiveExpert, grid: Grid, mask: Mask | None, config: PolicyConfig,
-                 samples: NDArray[np.float64], weights: NDArray[np.float64], current: PositiveExpert | None = None,
-                 random_state: int | None = None) -> None:
+    def __init__(
+        self,
+        positive: PositiveExpert,
+        grid: Grid,
+        mask: Mask | None,
+        config: PolicyConfig,
+        samples: NDArray[np.float64],
+        weights: NDArray[np.float64],
+        current: PositiveExpert | None = None,
+        random_state: int | None = None,
+    ) -> None:
         super().__init__(positive, grid, mask, config)
         self.samples = samples
         self.weights = weights
@@ -404,7 +482,9 @@ class NegativeWeightingPolicy(GridPolicy):
         failure samples, so the failures' total |weight| is at most ``nw_cap`` P.
         """
         n_pos, n_neg = int(np.sum(self.weights > 0)), int(np.sum(self.weights < 0))
-        return float(min(self.config.nw_weight, self.config.nw_cap * n_pos / n_neg)) if n_neg else 0.0
+        return (
+            float(min(self.config.nw_weight, self.config.nw_cap * n_pos / n_neg)) if n_neg else 0.0
+        )
 
     def sample_weights(self) -> NDArray[np.float64]:
         """The signed EM weights of the kept samples: +1 per demonstration sample, -a per failure sample."""
@@ -414,17 +494,29 @@ class NegativeWeightingPolicy(GridPolicy):
         if segment.n_steps > 0:
             z = np.column_stack([segment.t, segment.x])
             self.samples = np.vstack([self.samples, z])
-            self.weights = np.concatenate([self.weights, -np.ones(len(z))])  # the sign; the size is failure_weight
+            self.weights = np.concatenate(
+                [self.weights, -np.ones(len(z))]
+            )  # the sign; the size is failure_weight
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
-            gmm = fit_weighted_gmm(self.samples, self.sample_weights(), self.config.n_components,
-                                   random_state=self.random_state, init=self.positive.gmm,
-                                   reg_covar=self.config.reg_covar, max_iter=NW_EM_STEPS,
-                                   max_negative_fraction=self.config.nw_cap)
+            gmm = fit_weighted_gmm(
+                self.samples,
+                self.sample_weights(),
+                self.config.n_components,
+                random_state=self.random_state,
+                init=self.positive.gmm,
+                reg_covar=self.config.reg_covar,
+                max_iter=NW_EM_STEPS,
+                max_negative_fraction=self.config.nw_cap,
+            )
         self.current = PositiveExpert(gmm, self.positive.readout, self.positive.scale)
         self._grid = None
-        return {"learned": segment.n_steps > 0, "selected_samples": segment.n_steps, "n_samples": len(self.samples),
-                "failure_weight": self.failure_weight()}
+        return {
+            "learned": segment.n_steps > 0,
+            "selected_samples": segment.n_steps,
+            "n_samples": len(self.samples),
+            "failure_weight": self.failure_weight(),
+        }
 
     def _closed_form(self) -> tuple[PositiveExpert | None, tuple[AvoidanceExpert, ...]]:
         return self.current, ()
@@ -445,17 +537,37 @@ class NegativeWeightingPolicy(GridPolicy):
         return arrays
 
     @classmethod
-    def from_state(cls, positive: PositiveExpert, grid: Grid, mask: Mask | None, config: PolicyConfig,
-                   arrays: dict[str, NDArray]) -> NegativeWeightingPolicy:
+    def from_state(
+        cls,
+        positive: PositiveExpert,
+        grid: Grid,
+        mask: Mask | None,
+        config: PolicyConfig,
+        arrays: dict[str, NDArray],
+    ) -> NegativeWeightingPolicy:
         """The negative-weighting policy of :meth:`state` arrays, its data and refit included."""
-        current = PositiveExpert(GMM.from_arrays(arrays, "current_"), config.readout, positive.scale)
+        current = PositiveExpert(
+            GMM.from_arrays(arrays, "current_"), config.readout, positive.scale
+        )
         seed = int(arrays.get("random_state", -1))
-        return cls(positive, grid, mask, config, np.asarray(arrays["samples"], float),
-                   np.asarray(arrays["sample_weights"], float), current, None if seed < 0 else seed)
+        return cls(
+            positive,
+            grid,
+            mask,
+            config,
+            np.asarray(arrays["samples"], float),
+            np.asarray(arrays["sample_weights"], float),
+            current,
+            None if seed < 0 else seed,
+        )
 
 
-_CLASSES: dict[str, type[GridPolicy]] = {"poe": PoEPolicy, "moe": MoEPolicy,
-                                         "nw": NegativeWeightingPolicy, "none": NoFeedbackPolicy}
+_CLASSES: dict[str, type[GridPolicy]] = {
+    "poe": PoEPolicy,
+    "moe": MoEPolicy,
+    "nw": NegativeWeightingPolicy,
+    "none": NoFeedbackPolicy,
+}
 
 
 def _policy_class(method: str) -> type[GridPolicy]:
@@ -469,8 +581,12 @@ def _policy_class(method: str) -> type[GridPolicy]:
     return _CLASSES[method]
 
 
-def build_policy(method: str, demos: DemoSet, config: PolicyConfig | None = None,
-                 random_state: int | np.random.Generator | None = 0) -> GridPolicy:
+def build_policy(
+    method: str,
+    demos: DemoSet,
+    config: PolicyConfig | None = None,
+    random_state: int | np.random.Generator | None = 0,
+) -> GridPolicy:
     """Fit the positive expert and the mask from ``demos`` and wrap them as ``method``.
 
     Parameters
@@ -494,13 +610,16 @@ def build_policy(method: str, demos: DemoSet, config: PolicyConfig | None = None
     config = config or PolicyConfig()
     if isinstance(random_state, np.random.Generator):
         random_state = int(random_state.integers(2**31 - 1))
-    positive = fit_positive_expert(demos, config.n_components, config.readout, random_state,
-                                   config.max_iter, config.reg_covar)
+    positive = fit_positive_expert(
+        demos, config.n_components, config.readout, random_state, config.max_iter, config.reg_covar
+    )
     grid = grid_from_demos(demos, config.cells_for(demos.n_dims), config.margin)
     mask = consensus_mask(demos, grid.with_resolution(config.mask_cells), config.threshold)
     if method == "nw":
         z = demos.stacked()
-        return NegativeWeightingPolicy(positive, grid, mask, config, z, np.ones(len(z)), random_state=random_state)
+        return NegativeWeightingPolicy(
+            positive, grid, mask, config, z, np.ones(len(z)), random_state=random_state
+        )
     if method == "tlfsd":
         return _policy_class(method)(positive, grid, mask, config, random_state=random_state)
     return _policy_class(method)(positive, grid, mask, config)
@@ -509,10 +628,16 @@ def build_policy(method: str, demos: DemoSet, config: PolicyConfig | None = None
 def restore_policy(method: str, config: PolicyConfig, arrays: dict[str, NDArray]) -> GridPolicy:
     """Rebuild a policy from ``state()`` arrays (see ``negfb_control.persist``)."""
     cls = _policy_class(method)
-    positive = PositiveExpert(GMM.from_arrays(arrays, "positive_"), config.readout,
-                              np.asarray(arrays["positive_scale"], float))
-    grid = Grid(np.asarray(arrays["grid_lower"], float), np.asarray(arrays["grid_upper"], float),
-                int(arrays["grid_n"]))
+    positive = PositiveExpert(
+        GMM.from_arrays(arrays, "positive_"),
+        config.readout,
+        np.asarray(arrays["positive_scale"], float),
+    )
+    grid = Grid(
+        np.asarray(arrays["grid_lower"], float),
+        np.asarray(arrays["grid_upper"], float),
+        int(arrays["grid_n"]),
+    )
     mask = Mask.from_arrays(arrays, grid, config.threshold) if "mask_bits" in arrays else None
     policy = cls.from_state(positive, grid, mask, config, arrays)
     policy.n_failures = int(arrays["n_failures"])

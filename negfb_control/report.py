@@ -7,8 +7,19 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-__all__ = ["comparison_table", "plot_success", "success_figure", "plot_planar_trial", "plot_trials", "plot_run", "plot_run_trials", "draw_obstacles",
-           "save_png", "save_svg", "OUTCOME_COLOURS"]
+__all__ = [
+    "comparison_table",
+    "plot_success",
+    "success_figure",
+    "plot_planar_trial",
+    "plot_trials",
+    "plot_run",
+    "plot_run_trials",
+    "draw_obstacles",
+    "save_png",
+    "save_svg",
+    "OUTCOME_COLOURS",
+]
 
 
 def save_png(fig, path: str | Path) -> None:  # noqa: ANN001 (a matplotlib Figure)
@@ -56,8 +67,10 @@ def comparison_table(rows: list[tuple[str, dict[str, Any]]], key: str = "success
     n = max(len(r[key]) for _, r in rows)
     head = "| run | " + " | ".join(f"c{c}" for c in range(n)) + " |"
     sep = "|---|" + "---:|" * n
-    body = ["| " + label + " | " + " | ".join(_cell(r, key, c) for c in range(len(r[key]))) + " |"
-            for label, r in rows]
+    body = [
+        "| " + label + " | " + " | ".join(_cell(r, key, c) for c in range(len(r[key]))) + " |"
+        for label, r in rows
+    ]
     return "\n".join([head, sep, *body])
 
 
@@ -104,8 +117,15 @@ def success_figure(rows: list[tuple[str, dict[str, Any]]], title: str) -> Any:
         n_cols = min(n_panels, 4)
         n_rows = -(-n_panels // n_cols)
         width = 3.2 * n_cols + 1.6  # inches; the legend's room is set once it is measured
-        fig, axes = plt.subplots(n_rows, n_cols, figsize=(max(width, 6.4), 2.9 * n_rows + 0.9), dpi=120,
-                                 sharex=True, sharey=True, squeeze=False)
+        fig, axes = plt.subplots(
+            n_rows,
+            n_cols,
+            figsize=(max(width, 6.4), 2.9 * n_rows + 0.9),
+            dpi=120,
+            sharex=True,
+            sharey=True,
+            squeeze=False,
+        )
         markers = ["o", "s", "^", "D", "v", "P", "X", "*"]
         for k, variant in enumerate(variants):
             ax = axes[k // n_cols][k % n_cols]
@@ -116,13 +136,28 @@ def success_figure(rows: list[tuple[str, dict[str, Any]]], title: str) -> Any:
                 m = methods.index(method)
                 rate = r["success_rate"]
                 cycles = range(len(rate))
-                ax.plot(cycles, [100 * x for x in rate], color=f"C{m % 10}", marker=markers[m % len(markers)],
-                        ms=8 - 4.5 * m / max(len(methods) - 1, 1), mfc="none", mew=1.3,
-                        lw=1.4, label=method, zorder=3 + len(methods) - m)
+                ax.plot(
+                    cycles,
+                    [100 * x for x in rate],
+                    color=f"C{m % 10}",
+                    marker=markers[m % len(markers)],
+                    ms=8 - 4.5 * m / max(len(methods) - 1, 1),
+                    mfc="none",
+                    mew=1.3,
+                    lw=1.4,
+                    label=method,
+                    zorder=3 + len(methods) - m,
+                )
                 if "success_interval" in r:  # the 95 % Wilson interval as a band
                     lo, hi = zip(*r["success_interval"], strict=True)
-                    ax.fill_between(cycles, [100 * x for x in lo], [100 * x for x in hi], color=f"C{m % 10}",
-                                    alpha=0.12, linewidth=0)
+                    ax.fill_between(
+                        cycles,
+                        [100 * x for x in lo],
+                        [100 * x for x in hi],
+                        color=f"C{m % 10}",
+                        alpha=0.12,
+                        linewidth=0,
+                    )
             if variant:
                 ax.set_title(variant, fontsize=9)
             ax.set_ylim(-4, 104)
@@ -150,13 +185,22 @@ def success_figure(rows: list[tuple[str, dict[str, Any]]], title: str) -> Any:
                 if lab not in labels:
                     handles.append(h)
                     labels.append(lab)
-        legend = fig.legend(handles, labels, loc="center right", bbox_to_anchor=(1.0, 0.5), fontsize=8,
-                            frameon=False)
+        legend = fig.legend(
+            handles,
+            labels,
+            loc="center right",
+            bbox_to_anchor=(1.0, 0.5),
+            fontsize=8,
+            frameon=False,
+        )
         plain_text(fig)
         legend_in = legend.get_window_extent(fig.canvas.get_renderer()).width / fig.dpi + 0.15
         fig.set_figwidth(max(3.2 * n_cols + legend_in, 6.4))
-        fig.suptitle(textwrap.fill(f"{title} ({counts})", int(14 * fig.get_figwidth())), fontsize=10,
-                     parse_math=False)
+        fig.suptitle(
+            textwrap.fill(f"{title} ({counts})", int(14 * fig.get_figwidth())),
+            fontsize=10,
+            parse_math=False,
+        )
         fig.tight_layout(rect=(0, 0, 1.0 - legend_in / fig.get_figwidth(), 1))
     return fig
 
@@ -176,8 +220,12 @@ def save_svg(fig, path: str | Path) -> None:  # noqa: ANN001 (a matplotlib Figur
 
 
 #: Colour of each outcome in the trial plots (anything else: grey).
-OUTCOME_COLOURS = {"success": "tab:green", "collision": "tab:orange", "missed_goal": "tab:purple",
-                   "execution_failed": "tab:brown"}
+OUTCOME_COLOURS = {
+    "success": "tab:green",
+    "collision": "tab:orange",
+    "missed_goal": "tab:purple",
+    "execution_failed": "tab:brown",
+}
 
 
 def _unit(scene: Any) -> str:
@@ -213,7 +261,9 @@ def _patch(o: Any, scene: Any, i: int, j: int, **style: Any) -> Any:
     import numpy as np
     from matplotlib.patches import Circle, Rectangle
 
-    round_here = o.shape == "sphere" or (o.shape == "cylinder" and (scene.dim == 2 or 2 not in (i, j)))
+    round_here = o.shape == "sphere" or (
+        o.shape == "cylinder" and (scene.dim == 2 or 2 not in (i, j))
+    )
     if round_here:
         return Circle(o.center[[i, j]], o.radius, **style)
     if o.shape == "box":
@@ -236,12 +286,38 @@ def draw_obstacles(ax: Any, scene: Any, i: int = 0, j: int = 1, alpha: float = 0
     filled = 0
     for o in scene.obstacles:
         if dropped is not None and _beyond(scene, o, dropped):
-            where = "below" if _extent(o, dropped, scene.dim)[1] <= min(scene.start[dropped], scene.goal[dropped]) \
+            where = (
+                "below"
+                if _extent(o, dropped, scene.dim)[1]
+                <= min(scene.start[dropped], scene.goal[dropped])
                 else "above"
-            ax.add_artist(_patch(o, scene, i, j, fill=False, edgecolor="tab:red", linestyle="--", lw=0.8,
-                                 alpha=0.7, label=f"{o.name or o.shape} ({where} start and goal; outline)"))
+            )
+            ax.add_artist(
+                _patch(
+                    o,
+                    scene,
+                    i,
+                    j,
+                    fill=False,
+                    edgecolor="tab:red",
+                    linestyle="--",
+                    lw=0.8,
+                    alpha=0.7,
+                    label=f"{o.name or o.shape} ({where} start and goal; outline)",
+                )
+            )
             continue
-        ax.add_patch(_patch(o, scene, i, j, color="tab:red", alpha=alpha, label="obstacle" if filled == 0 else None))
+        ax.add_patch(
+            _patch(
+                o,
+                scene,
+                i,
+                j,
+                color="tab:red",
+                alpha=alpha,
+                label="obstacle" if filled == 0 else None,
+            )
+        )
         filled += 1
 
 
@@ -258,11 +334,13 @@ def _cycles(cycles: list[int]) -> str:
             start = prev = c
     text = ", ".join(runs)
     if len(text) > 40:
-        text = text[:text.rfind(",", 0, 40)] + ", ..."
+        text = text[: text.rfind(",", 0, 40)] + ", ..."
     return ("cycle " if len(cycles) == 1 else f"{len(cycles)} cycles: ") + text
 
 
-def _draw_trial(ax: Any, scene: Any, demos: Any, policy: Any, paths: list[tuple[Any, str]], i: int, j: int) -> None:
+def _draw_trial(
+    ax: Any, scene: Any, demos: Any, policy: Any, paths: list[tuple[Any, str]], i: int, j: int
+) -> None:
     """One panel of a trial: mask, obstacles, demonstrations, paths by outcome, start and goal.
 
     The mask is shaded where feedback may act (mu = 1, the cells too few demonstrations
@@ -278,26 +356,62 @@ def _draw_trial(ax: Any, scene: Any, demos: Any, policy: Any, paths: list[tuple[
     proxies = []  # legend entries without an artist of their own
     if mask is not None and scene.dim == 2:
         g = mask.grid
-        ax.imshow((~mask.protected).T.astype(float), origin="lower", extent=(g.lower[0], g.upper[0], g.lower[1],
-                  g.upper[1]), cmap="Blues", alpha=0.25, vmin=0, vmax=1.6, aspect="auto")
-        proxies.append(Patch(facecolor="tab:blue", alpha=0.25, edgecolor="none",
-                             label="shaded: feedback may act here"))
-        proxies.append(Patch(facecolor="white", edgecolor="0.6", lw=0.6,
-                             label="white: protected (the demonstrations' cells)"))
+        ax.imshow(
+            (~mask.protected).T.astype(float),
+            origin="lower",
+            extent=(g.lower[0], g.upper[0], g.lower[1], g.upper[1]),
+            cmap="Blues",
+            alpha=0.25,
+            vmin=0,
+            vmax=1.6,
+            aspect="auto",
+        )
+        proxies.append(
+            Patch(
+                facecolor="tab:blue",
+                alpha=0.25,
+                edgecolor="none",
+                label="shaded: feedback may act here",
+            )
+        )
+        proxies.append(
+            Patch(
+                facecolor="white",
+                edgecolor="0.6",
+                lw=0.6,
+                label="white: protected (the demonstrations' cells)",
+            )
+        )
     draw_obstacles(ax, scene, i, j)
     for k, d in enumerate(demos.demos):
-        ax.plot(d.x[:, i], d.x[:, j], color="tab:blue", lw=1.2, label="demonstration" if k == 0 else None)
+        ax.plot(
+            d.x[:, i],
+            d.x[:, j],
+            color="tab:blue",
+            lw=1.2,
+            label="demonstration" if k == 0 else None,
+        )
     by_outcome: dict[tuple[str, bool], list[int]] = {}
     for c, (traj, status) in enumerate(paths):
         by_outcome.setdefault((status, traj is None), []).append(c)
         if traj is None:  # the generator gave no path: nothing to draw, but the legend says so
             continue
-        ax.plot(traj.x[:, i], traj.x[:, j], color=OUTCOME_COLOURS.get(status, "grey"),
-                lw=2.0 if status == "success" else 1.0, alpha=0.9)
+        ax.plot(
+            traj.x[:, i],
+            traj.x[:, j],
+            color=OUTCOME_COLOURS.get(status, "grey"),
+            lw=2.0 if status == "success" else 1.0,
+            alpha=0.9,
+        )
     for (status, no_path), cycles in by_outcome.items():
         colour = "grey" if no_path else OUTCOME_COLOURS.get(status, "grey")
-        ax.plot([], [], color=colour, lw=2.0 if status == "success" and not no_path else 1.0,
-                label=f"{status}{' (no path)' if no_path else ''}, {_cycles(cycles)}")
+        ax.plot(
+            [],
+            [],
+            color=colour,
+            lw=2.0 if status == "success" and not no_path else 1.0,
+            label=f"{status}{' (no path)' if no_path else ''}, {_cycles(cycles)}",
+        )
     ax.plot(scene.start[i], scene.start[j], "ko", ms=4, label="start")
     ax.plot(scene.goal[i], scene.goal[j], "k*", ms=8, label="goal")
     ax.set_xlabel(f"{'xyz'[i]} ({unit})")
@@ -313,11 +427,17 @@ def _draw_trial(ax: Any, scene: Any, demos: Any, policy: Any, paths: list[tuple[
         ax.set_aspect("equal", adjustable="datalim")
         ax.autoscale_view()
     handles, _ = ax.get_legend_handles_labels()
-    ax.legend(handles=handles + proxies, fontsize=6, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # beside the paths
+    ax.legend(
+        handles=handles + proxies, fontsize=6, loc="upper left", bbox_to_anchor=(1.01, 1.0)
+    )  # beside the paths
 
 
-def plot_trials(scene: Any, trials: list[tuple[str, Any, Any, list[tuple[Any, str]]]], path: str | Path,
-                title: str) -> None:
+def plot_trials(
+    scene: Any,
+    trials: list[tuple[str, Any, Any, list[tuple[Any, str]]]],
+    path: str | Path,
+    title: str,
+) -> None:
     """Trials drawn in full, one row each, written as PNG.
 
     Parameters
@@ -338,8 +458,13 @@ def plot_trials(scene: Any, trials: list[tuple[str, Any, Any, list[tuple[Any, st
 
     with style() as plt:
         pairs = [(0, 1)] if scene.dim == 2 else [(0, 1), (0, 2)]
-        fig, axes = plt.subplots(len(trials), len(pairs), figsize=(9.0 * len(pairs), 4.2 * len(trials)), dpi=120,
-                                 squeeze=False)
+        fig, axes = plt.subplots(
+            len(trials),
+            len(pairs),
+            figsize=(9.0 * len(pairs), 4.2 * len(trials)),
+            dpi=120,
+            squeeze=False,
+        )
         for row, (label, demos, policy, paths) in zip(axes, trials, strict=True):
             for ax, (i, j) in zip(row, pairs, strict=True):
                 _draw_trial(ax, scene, demos, policy, paths, i, j)
@@ -359,8 +484,9 @@ def plot_planar_trial(scene, demos, policy, paths, path: str | Path, title: str)
     plot_trials(scene, [(title, demos, policy, paths)], path, "")
 
 
-def plot_run(out: str | Path, config: Any, pool: Any, scene: Any, results: dict[str, Any],
-             n_trials: int = 3) -> list[Path]:
+def plot_run(
+    out: str | Path, config: Any, pool: Any, scene: Any, results: dict[str, Any], n_trials: int = 3
+) -> list[Path]:
     """Write a finished run's ``success.png`` and ``trial.png`` into its folder ``out``.
 
     Parameters
@@ -387,13 +513,27 @@ def plot_run(out: str | Path, config: Any, pool: Any, scene: Any, results: dict[
     what = f"{config.task}: {config.method}, selection {config.policy.selection}, {config.n_demos} demonstrations"
     plot_success([(config.method, results)], out / "success.png", f"{what}; seed {config.seed}")
     shown = min(n_trials, config.trials)
-    plot_run_trials(out, config, pool, scene, out / "trial.png",
-                    f"{what}: the first {shown} trial(s), every cycle's path", range(shown))
+    plot_run_trials(
+        out,
+        config,
+        pool,
+        scene,
+        out / "trial.png",
+        f"{what}: the first {shown} trial(s), every cycle's path",
+        range(shown),
+    )
     return [out / "success.png", out / "trial.png"]
 
 
-def plot_run_trials(out: str | Path, config: Any, pool: Any, scene: Any, path: str | Path, title: str,
-                    trials: Iterable[int]) -> None:
+def plot_run_trials(
+    out: str | Path,
+    config: Any,
+    pool: Any,
+    scene: Any,
+    path: str | Path,
+    title: str,
+    trials: Iterable[int],
+) -> None:
     """Draw trials of the run in ``out`` in full (:func:`plot_trials`), from their state files.
 
     Each trial's paths are those its state file kept, and its demonstrations are drawn

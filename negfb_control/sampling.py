@@ -54,8 +54,12 @@ class SampleGenerator:
 
     name = "sample"
 
-    def __init__(self, start: NDArray[np.float64] | None, config: SampleConfig | None = None,
-                 goal: NDArray[np.float64] | None = None) -> None:
+    def __init__(
+        self,
+        start: NDArray[np.float64] | None,
+        config: SampleConfig | None = None,
+        goal: NDArray[np.float64] | None = None,
+    ) -> None:
         self.start = None if start is None else np.asarray(start, dtype=float)
         self.goal = None if goal is None else np.asarray(goal, dtype=float)
         self.config = config or SampleConfig()
@@ -70,7 +74,9 @@ class SampleGenerator:
         s = self.config.step_sigma
         filtered = self._filtered(policy, density)
         cells = np.empty((n_steps, grid.n_dims), dtype=int)
-        if self.goal is not None:  # conditioned on the end: the backward pass starts at the goal's cell
+        if (
+            self.goal is not None
+        ):  # conditioned on the end: the backward pass starts at the goal's cell
             cells[-1] = grid.cell_indices(self.goal[None])[0]
         else:
             cells[-1] = np.unravel_index(categorical(rng, filtered[-1]), shape)
@@ -81,7 +87,9 @@ class SampleGenerator:
         for k in range(n_steps - 2, -1, -1):
             d2 = np.zeros(shape, dtype=int)
             for j, c in enumerate(cells[k + 1]):  # sum_j (i_j - c_j)^2, by broadcasting
-                d2 += ((steps[j] - c) ** 2).reshape([-1 if i == j else 1 for i in range(grid.n_dims)])
+                d2 += ((steps[j] - c) ** 2).reshape(
+                    [-1 if i == j else 1 for i in range(grid.n_dims)]
+                )
             weights = filtered[k] * walk[d2.ravel()]
             total = weights.sum()
             p = weights / total if total > 0 else filtered[k]
@@ -113,13 +121,29 @@ class SampleGenerator:
         kept for the policy's current view: the starts of one plan, and every plan until
         the policy learns, share one pass.
         """
-        view = policy.view() if hasattr(policy, "view") else None  # a bare grid policy: nothing to key on
-        key = (None if self.start is None else self.start.tobytes(), self.config.step_sigma, self.config.pin_start)
+        view = (
+            policy.view() if hasattr(policy, "view") else None
+        )  # a bare grid policy: nothing to key on
+        key = (
+            None if self.start is None else self.start.tobytes(),
+            self.config.step_sigma,
+            self.config.pin_start,
+        )
         kept = self._kept_pass
-        if view is not None and kept is not None and kept[0]() is view and kept[1] == key and view.density is density:
+        if (
+            view is not None
+            and kept is not None
+            and kept[0]() is view
+            and kept[1] == key
+            and view.density is density
+        ):
             return kept[2]
-        filtered = _forward_pass(density, policy.grid, self.start if self.config.pin_start else None,
-                                 self.config.step_sigma)
+        filtered = _forward_pass(
+            density,
+            policy.grid,
+            self.start if self.config.pin_start else None,
+            self.config.step_sigma,
+        )
         filtered.setflags(write=False)
         if view is not None:
             self._kept_pass = (weakref.ref(view), key, filtered)
@@ -138,8 +162,9 @@ def categorical(rng: np.random.Generator, p: NDArray[np.float64]) -> int:
     return int(cdf.searchsorted(rng.random(), side="right"))
 
 
-def _forward_pass(density: NDArray[np.float64], grid: Grid, start: NDArray[np.float64] | None,
-                  step_sigma: float) -> NDArray[np.float64]:
+def _forward_pass(
+    density: NDArray[np.float64], grid: Grid, start: NDArray[np.float64] | None, step_sigma: float
+) -> NDArray[np.float64]:
     """FFBS's forward filtering: alpha_k = N_s * alpha_{k-1} . pi*(. | t_k), normalised per phase."""
     shape = grid.shape
     filtered = np.empty_like(density)
@@ -149,7 +174,9 @@ def _forward_pass(density: NDArray[np.float64], grid: Grid, start: NDArray[np.fl
         alpha[grid.flat_indices(start[None])[0]] = 1.0
     filtered[0] = alpha / alpha.sum()
     for k in range(1, density.shape[0]):
-        predicted = gaussian_filter(filtered[k - 1].reshape(shape), step_sigma, mode="constant", truncate=3.0).ravel()
+        predicted = gaussian_filter(
+            filtered[k - 1].reshape(shape), step_sigma, mode="constant", truncate=3.0
+        ).ravel()
         alpha = predicted * density[k]
         total = alpha.sum()
         if not total > 0:  # the policy and the walk do not meet: follow the policy alone

@@ -59,8 +59,25 @@ from numpy.typing import NDArray
 from negfb_control.data import DemoSet
 from negfb_control.errors import InputError
 
-__all__ = ["Obstacle", "Scene", "ROBOT_KINDS", "load_scene", "UNITS", "DEFAULT_UNITS", "parse_scene", "check_settings", "check_units", "UNIT_TOLERANCE", "SHAPES", "MAX_FILE_BYTES",
-           "MAX_OBSTACLES", "MAX_ITEMS", "MAX_STRING", "MAX_MAGNITUDE", "MAX_ROUTES"]
+__all__ = [
+    "Obstacle",
+    "Scene",
+    "ROBOT_KINDS",
+    "load_scene",
+    "UNITS",
+    "DEFAULT_UNITS",
+    "parse_scene",
+    "check_settings",
+    "check_units",
+    "UNIT_TOLERANCE",
+    "SHAPES",
+    "MAX_FILE_BYTES",
+    "MAX_OBSTACLES",
+    "MAX_ITEMS",
+    "MAX_STRING",
+    "MAX_MAGNITUDE",
+    "MAX_ROUTES",
+]
 
 SHAPES = ("sphere", "box", "cylinder")
 
@@ -168,7 +185,9 @@ def load_scene(path: str | Path) -> Scene:
     try:
         size = path.stat().st_size
         if size > MAX_FILE_BYTES:
-            raise InputError(path, None, f"is {size} bytes; a scene file is at most {MAX_FILE_BYTES}")
+            raise InputError(
+                path, None, f"is {size} bytes; a scene file is at most {MAX_FILE_BYTES}"
+            )
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise InputError(path, None, f"cannot be read ({exc.strerror})") from None
@@ -176,10 +195,14 @@ def load_scene(path: str | Path) -> Scene:
         raise InputError(path, None, f"not valid TOML ({exc})") from None
     try:
         raw = tomllib.loads(text)
-    except ValueError as exc:  # a TOMLDecodeError, or an integer of more digits than Python converts
+    except (
+        ValueError
+    ) as exc:  # a TOMLDecodeError, or an integer of more digits than Python converts
         raise InputError(path, None, f"not valid TOML ({exc})") from None
     except RecursionError:
-        raise InputError(path, None, "not a usable TOML file: arrays or tables nested too deep") from None
+        raise InputError(
+            path, None, "not a usable TOML file: arrays or tables nested too deep"
+        ) from None
     return parse_scene(raw, source=str(path))
 
 
@@ -202,7 +225,9 @@ def _show(value: Any) -> str:
 
 def _field(where: str, key: str) -> str:
     """The dotted field of ``key`` in the table at ``where``; a key that is not bare is quoted as TOML would."""
-    name = key if _BARE_KEY.fullmatch(key) else json.dumps(key if len(key) <= 40 else key[:40] + "...")
+    name = (
+        key if _BARE_KEY.fullmatch(key) else json.dumps(key if len(key) <= 40 else key[:40] + "...")
+    )
     return f"{where}.{name}" if where else name
 
 
@@ -216,32 +241,43 @@ def _unknown(source: str, where: str, key: str, known: Iterable[str]) -> InputEr
 
 def _number(minimum: float | None = None, positive: bool = False) -> _Checker:
     """A finite number (an integer is one too, a bool is not), at least ``minimum``, or > 0."""
+
     def check(value: Any, where: str, source: str) -> float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise InputError(source, where, f"must be a number, got {_show(value)}")
         if isinstance(value, float) and not math.isfinite(value):
             raise InputError(source, where, f"must be finite, got {value}")
         if abs(value) > MAX_MAGNITUDE:
-            raise InputError(source, where, f"must be at most {MAX_MAGNITUDE:g} in magnitude, got {_show(value)}")
+            raise InputError(
+                source, where, f"must be at most {MAX_MAGNITUDE:g} in magnitude, got {_show(value)}"
+            )
         if positive and value <= 0:
             raise InputError(source, where, f"must be positive, got {value}")
         if minimum is not None and value < minimum:
-            raise InputError(source, where, f"must be {'non-negative' if minimum == 0 else f'at least {minimum}'}, "
-                                            f"got {value}")
+            raise InputError(
+                source,
+                where,
+                f"must be {'non-negative' if minimum == 0 else f'at least {minimum}'}, got {value}",
+            )
         return float(value)
+
     return check
 
 
 def _integer(minimum: int | None = None, maximum: int | None = None) -> _Checker:
     """An integer (not a bool, nor a float), in [``minimum``, ``maximum``]."""
+
     def check(value: Any, where: str, source: str) -> int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise InputError(source, where, f"must be an integer, got {_show(value)}")
         if abs(value) > MAX_MAGNITUDE:
-            raise InputError(source, where, f"must be at most {MAX_MAGNITUDE:g} in magnitude, got {_show(value)}")
+            raise InputError(
+                source, where, f"must be at most {MAX_MAGNITUDE:g} in magnitude, got {_show(value)}"
+            )
         if (minimum is not None and value < minimum) or (maximum is not None and value > maximum):
             raise InputError(source, where, f"must be in [{minimum}, {maximum}], got {value}")
         return value
+
     return check
 
 
@@ -250,7 +286,9 @@ def _string(value: Any, where: str, source: str) -> str:
     if not isinstance(value, str):
         raise InputError(source, where, f"must be a string, got {_show(value)}")
     if len(value) > MAX_STRING:
-        raise InputError(source, where, f"must be at most {MAX_STRING} characters, got {len(value)}")
+        raise InputError(
+            source, where, f"must be at most {MAX_STRING} characters, got {len(value)}"
+        )
     if not value.isprintable():
         raise InputError(source, where, f"must be printable text, got {_show(value)}")
     return value
@@ -267,12 +305,16 @@ def _scalar(value: Any, where: str, source: str) -> Any:
 
 def _array(item: _Checker, min_items: int = 0, max_items: int = MAX_ITEMS) -> _Checker:
     """An array of ``min_items`` to ``max_items`` entries, each checked by ``item``."""
+
     def check(value: Any, where: str, source: str) -> list[Any]:
         if not isinstance(value, list):
             raise InputError(source, where, f"must be an array, got {_show(value)}")
         if not min_items <= len(value) <= max_items:
-            raise InputError(source, where, f"must have {min_items} to {max_items} entries, got {len(value)}")
+            raise InputError(
+                source, where, f"must have {min_items} to {max_items} entries, got {len(value)}"
+            )
         return [item(v, f"{where}[{i}]", source) for i, v in enumerate(value)]
+
     return check
 
 
@@ -282,25 +324,35 @@ def _vector(length: int, positive: bool = False, why: str = "") -> _Checker:
 
     def check(value: Any, where: str, source: str) -> NDArray[np.float64]:
         if not isinstance(value, list):
-            raise InputError(source, where, f"must be a list of {length} numbers, got {_show(value)}")
+            raise InputError(
+                source, where, f"must be a list of {length} numbers, got {_show(value)}"
+            )
         if len(value) != length:
             raise InputError(source, where, f"must have {length} entries{why}, got {len(value)}")
         return np.array([number(v, f"{where}[{i}]", source) for i, v in enumerate(value)])
+
     return check
 
 
-def _table(keys: Mapping[str, _Checker], required: Iterable[str] = (), values: _Checker | None = None,
-           then: Callable[[dict[str, Any], str, str], None] | None = None) -> _Checker:
+def _table(
+    keys: Mapping[str, _Checker],
+    required: Iterable[str] = (),
+    values: _Checker | None = None,
+    then: Callable[[dict[str, Any], str, str], None] | None = None,
+) -> _Checker:
     """A table of ``keys`` (any other key refused), ``required`` ones present.
 
     ``values`` checks the entries of a table whose keys are names chosen by the user (at
     most ``MAX_ITEMS``); ``then`` checks what involves several keys.
     """
+
     def check(value: Any, where: str, source: str) -> dict[str, Any]:
         if not isinstance(value, dict):
             raise InputError(source, where, f"must be a table, got {_show(value)}")
         if values is not None and len(value) > MAX_ITEMS:
-            raise InputError(source, where, f"must have at most {MAX_ITEMS} entries, got {len(value)}")
+            raise InputError(
+                source, where, f"must have at most {MAX_ITEMS} entries, got {len(value)}"
+            )
         out = {}
         for key, v in value.items():
             if key in keys:
@@ -315,10 +367,13 @@ def _table(keys: Mapping[str, _Checker], required: Iterable[str] = (), values: _
         if then is not None:
             then(out, where, source)
         return out
+
     return check
 
 
-def check_settings(table: Any, kinds: Mapping[str, type], where: str, source: str) -> dict[str, Any]:
+def check_settings(
+    table: Any, kinds: Mapping[str, type], where: str, source: str
+) -> dict[str, Any]:
     """Check a table of settings against the types of its known keys; return it converted.
 
     For tables whose keys another module defines (``[policy]``: ``PolicyConfig``'s fields).
@@ -351,35 +406,74 @@ def check_settings(table: Any, kinds: Mapping[str, type], where: str, source: st
 
 def _labels_name_gaps(stage: dict[str, Any], where: str, source: str) -> None:
     if "labels" in stage and len(stage["labels"]) != len(stage["gaps"]):
-        raise InputError(source, f"{where}.labels", f"must name each of the {len(stage['gaps'])} gaps, "
-                                                    f"got {len(stage['labels'])} labels")
+        raise InputError(
+            source,
+            f"{where}.labels",
+            f"must name each of the {len(stage['gaps'])} gaps, got {len(stage['labels'])} labels",
+        )
 
 
 def _few_routes(demos: dict[str, Any], where: str, source: str) -> None:
     n = math.prod(len(stage["gaps"]) for stage in demos.get("stages", []))
     if n > MAX_ROUTES:
-        raise InputError(source, f"{where}.stages", f"gives {n} routes (the product of the stages' gaps); "
-                                                    f"at most {MAX_ROUTES}")
+        raise InputError(
+            source,
+            f"{where}.stages",
+            f"gives {n} routes (the product of the stages' gaps); at most {MAX_ROUTES}",
+        )
 
 
-_STAGE = _table({"x": _number(), "gaps": _array(_number(), min_items=1), "labels": _array(_string, min_items=1),
-                 "hold": _number(minimum=0), "jitter": _number(minimum=0)},
-                required=("x", "gaps", "labels"), then=_labels_name_gaps)
+_STAGE = _table(
+    {
+        "x": _number(),
+        "gaps": _array(_number(), min_items=1),
+        "labels": _array(_string, min_items=1),
+        "hold": _number(minimum=0),
+        "jitter": _number(minimum=0),
+    },
+    required=("x", "gaps", "labels"),
+    then=_labels_name_gaps,
+)
 
 #: the tables besides the obstacles, each with its checker
 _EXTRA_TABLES: dict[str, _Checker] = {
-    "franka": _table({
-        "cube_size": _number(positive=True), "grasp_rpy": _vector(3), "finger_opening": _number(minimum=0),
-        "table_height": _number(), "lift_height": _number(positive=True), "duration": _number(positive=True),
-        "n_samples": _integer(1, 10_000), "behaviours": _table({}, values=_array(_vector(3), min_items=1)),
-    }),
-    "demos": _table({"deviation": _number(minimum=0), "noise": _number(minimum=0), "stages": _array(_STAGE)},
-                    then=_few_routes),
-    "generated": _table({"kind": _string, "seed": _integer(), "unit": _number(positive=True),
-                         "behaviours": _array(_string)}),
+    "franka": _table(
+        {
+            "cube_size": _number(positive=True),
+            "grasp_rpy": _vector(3),
+            "finger_opening": _number(minimum=0),
+            "table_height": _number(),
+            "lift_height": _number(positive=True),
+            "duration": _number(positive=True),
+            "n_samples": _integer(1, 10_000),
+            "behaviours": _table({}, values=_array(_vector(3), min_items=1)),
+        }
+    ),
+    "demos": _table(
+        {"deviation": _number(minimum=0), "noise": _number(minimum=0), "stages": _array(_STAGE)},
+        then=_few_routes,
+    ),
+    "generated": _table(
+        {
+            "kind": _string,
+            "seed": _integer(),
+            "unit": _number(positive=True),
+            "behaviours": _array(_string),
+        }
+    ),
     "policy": _table({}, values=_scalar),
 }
-_TOP_KEYS = ("name", "dim", "units", "start", "goal", "goal_tolerance", "robot_radius", "obstacles", *_EXTRA_TABLES)
+_TOP_KEYS = (
+    "name",
+    "dim",
+    "units",
+    "start",
+    "goal",
+    "goal_tolerance",
+    "robot_radius",
+    "obstacles",
+    *_EXTRA_TABLES,
+)
 _OBSTACLE_KEYS = ("name", "shape", "center", "radius", "size", "height")
 
 
@@ -393,7 +487,11 @@ def _units(value: Any, where: str, source: str) -> str:
 
 def _shape_keys(shape: str, dim: int) -> tuple[str, ...]:
     """The keys of an obstacle of ``shape`` in ``dim`` dimensions."""
-    sizes = {"sphere": ("radius",), "box": ("size",), "cylinder": ("radius", "height") if dim == 3 else ("radius",)}
+    sizes = {
+        "sphere": ("radius",),
+        "box": ("size",),
+        "cylinder": ("radius", "height") if dim == 3 else ("radius",),
+    }
     return ("name", "shape", "center", *sizes[shape])
 
 
@@ -409,20 +507,34 @@ def _obstacle(raw: Any, i: int, dim: int, source: str) -> Obstacle:
         raise InputError(source, where, "must be a table")
     shape = raw.get("shape")
     if shape not in SHAPES:
-        raise InputError(source, f"{where}.shape", f"unknown shape {_show(shape)}; expected one of {', '.join(SHAPES)}")
+        raise InputError(
+            source,
+            f"{where}.shape",
+            f"unknown shape {_show(shape)}; expected one of {', '.join(SHAPES)}",
+        )
     keys = _shape_keys(shape, dim)
     for key in raw:
         if key in _OBSTACLE_KEYS and key not in keys:
-            raise InputError(source, _field(where, key), f"a {dim}-D {shape} has no {key}; its keys are {', '.join(keys)}")
+            raise InputError(
+                source,
+                _field(where, key),
+                f"a {dim}-D {shape} has no {key}; its keys are {', '.join(keys)}",
+            )
         if key not in keys:
             raise _unknown(source, where, key, keys)
     center = _required(raw, "center", _vector(dim, why=f" (dim = {dim})"), where, source)
     name = _string(raw["name"], f"{where}.name", source) if "name" in raw else f"{shape}{i}"
     if shape == "box":
-        size = _required(raw, "size", _vector(dim, positive=True, why=f" (dim = {dim})"), where, source)
+        size = _required(
+            raw, "size", _vector(dim, positive=True, why=f" (dim = {dim})"), where, source
+        )
         return Obstacle("box", center, size=size, name=name)
     radius = _required(raw, "radius", _number(positive=True), where, source)
-    height = _required(raw, "height", _number(positive=True), where, source) if "height" in keys else None
+    height = (
+        _required(raw, "height", _number(positive=True), where, source)
+        if "height" in keys
+        else None
+    )
     return Obstacle(shape, center, radius=radius, height=height, name=name)
 
 
@@ -441,17 +553,25 @@ def parse_scene(raw: dict[str, Any], source: str = "<scene>") -> Scene:
     start = _required(raw, "start", vector, "", source)
     goal = _required(raw, "goal", vector, "", source)
     tol = _required(raw, "goal_tolerance", _number(positive=True), "", source)
-    radius = _number(minimum=0)(raw["robot_radius"], "robot_radius", source) if "robot_radius" in raw else 0.0
+    radius = (
+        _number(minimum=0)(raw["robot_radius"], "robot_radius", source)
+        if "robot_radius" in raw
+        else 0.0
+    )
     obstacles_raw = raw.get("obstacles", [])
     if not isinstance(obstacles_raw, list):
         raise InputError(source, "obstacles", "must be an array of tables ([[obstacles]])")
     if len(obstacles_raw) > MAX_OBSTACLES:
-        raise InputError(source, "obstacles", f"at most {MAX_OBSTACLES} obstacles, got {len(obstacles_raw)}")
+        raise InputError(
+            source, "obstacles", f"at most {MAX_OBSTACLES} obstacles, got {len(obstacles_raw)}"
+        )
     obstacles = tuple(_obstacle(o, i, dim, source) for i, o in enumerate(obstacles_raw))
     for key, check in _EXTRA_TABLES.items():
         if key in raw:
             check(raw[key], key, source)
-    extra = {k: v for k, v in raw.items() if k in _EXTRA_TABLES}  # as read: the readers take them from here
+    extra = {
+        k: v for k, v in raw.items() if k in _EXTRA_TABLES
+    }  # as read: the readers take them from here
     if "units" in raw:
         extra["units"] = _units(raw["units"], "units", source)
     scene = Scene(name, dim, start, goal, tol, radius, obstacles, extra, source)
@@ -459,7 +579,11 @@ def parse_scene(raw: dict[str, Any], source: str = "<scene>") -> Scene:
         if obstacles:
             clearance = scene.clearance(point[None])[0]
             if clearance < radius:
-                raise InputError(source, key, f"{point.tolist()} is inside an obstacle (clearance {clearance:.3g} < robot radius {radius:.3g})")
+                raise InputError(
+                    source,
+                    key,
+                    f"{point.tolist()} is inside an obstacle (clearance {clearance:.3g} < robot radius {radius:.3g})",
+                )
     return scene
 
 
@@ -467,7 +591,15 @@ def parse_scene(raw: dict[str, Any], source: str = "<scene>") -> Scene:
 #: the scene's start or end from its goal (:func:`check_units`).
 UNIT_TOLERANCE = 0.25
 #: Unit factors :func:`check_units` names: powers of ten, and inches against (centi/milli)metres.
-_UNIT_FACTORS = (*(10.0**k for k in range(-9, 10)), 2.54, 1 / 2.54, 25.4, 1 / 25.4, 0.0254, 1 / 0.0254)
+_UNIT_FACTORS = (
+    *(10.0**k for k in range(-9, 10)),
+    2.54,
+    1 / 2.54,
+    25.4,
+    1 / 25.4,
+    0.0254,
+    1 / 0.0254,
+)
 
 
 def _scene_length(scene: Scene) -> float:
@@ -519,7 +651,11 @@ def check_units(scene: Scene, demos: DemoSet) -> None:
     worst = int(np.argmax(miss))
     if not miss[worst] > UNIT_TOLERANCE * length:
         return
-    which = "starts" if np.linalg.norm(firsts[worst] - start) >= np.linalg.norm(lasts[worst] - goal) else "ends"
+    which = (
+        "starts"
+        if np.linalg.norm(firsts[worst] - start) >= np.linalg.norm(lasts[worst] - goal)
+        else "ends"
+    )
     end = start if which == "starts" else goal
     span = float(np.median(np.linalg.norm(lasts - firsts, axis=1)))
     hint = ""
@@ -529,11 +665,16 @@ def check_units(scene: Scene, demos: DemoSet) -> None:
         if abs(math.log(ratio)) < math.log(1.5):
             hint = "; their length matches the scene's, so they may be in another frame (origin) than the scene"
         elif abs(math.log(ratio / factor)) < math.log(1.5):
-            hint = (f"; the scene spans {ratio:.3g} times the demonstrations' length: they look like another "
-                    f"unit (multiply them by {factor:g})")
+            hint = (
+                f"; the scene spans {ratio:.3g} times the demonstrations' length: they look like another "
+                f"unit (multiply them by {factor:g})"
+            )
         else:
             hint = f"; the scene spans {ratio:.3g} times the demonstrations' length"
-    raise InputError(demos.source, None,
-                     f"demonstration {worst} {which} {miss[worst]:.3g} from the scene's "
-                     f"{'start' if which == 'starts' else 'goal'} {end.tolist()}, more than {UNIT_TOLERANCE:g} of "
-                     f"the scene's start-to-goal distance {length:.3g}{hint} (scene: {scene.source})")
+    raise InputError(
+        demos.source,
+        None,
+        f"demonstration {worst} {which} {miss[worst]:.3g} from the scene's "
+        f"{'start' if which == 'starts' else 'goal'} {end.tolist()}, more than {UNIT_TOLERANCE:g} of "
+        f"the scene's start-to-goal distance {length:.3g}{hint} (scene: {scene.source})",
+    )

@@ -17,7 +17,15 @@ import numpy as np
 
 from negfb_control.masks import MASK_THRESHOLD, SELECTIONS
 
-__all__ = ["PolicyConfig", "SettingError", "SettingTypeError", "METHODS", "READOUTS", "SampleConfig", "MAX_WIDTH"]
+__all__ = [
+    "PolicyConfig",
+    "SettingError",
+    "SettingTypeError",
+    "METHODS",
+    "READOUTS",
+    "SampleConfig",
+    "MAX_WIDTH",
+]
 
 #: GMR readouts of the positive expert (``negfb_control.gmr``)
 READOUTS = ("moment", "mixture")
@@ -92,12 +100,25 @@ class PolicyConfig:
             kind = _KINDS[f.name]
             if value is None and f.name in _OPTIONAL:
                 continue
-            if kind is int and (isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Integral)):
-                raise SettingTypeError(f.name, f"{f.name} must be an integer, got {value.item() if isinstance(value, np.generic) else value!r}")
-            if kind is float and (isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real)):
-                raise SettingTypeError(f.name, f"{f.name} must be a real number, got {value.item() if isinstance(value, np.generic) else value!r}")
+            if kind is int and (
+                isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Integral)
+            ):
+                raise SettingTypeError(
+                    f.name,
+                    f"{f.name} must be an integer, got {value.item() if isinstance(value, np.generic) else value!r}",
+                )
+            if kind is float and (
+                isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real)
+            ):
+                raise SettingTypeError(
+                    f.name,
+                    f"{f.name} must be a real number, got {value.item() if isinstance(value, np.generic) else value!r}",
+                )
             if kind is str and not isinstance(value, str):
-                raise SettingTypeError(f.name, f"{f.name} must be a string, got {value.item() if isinstance(value, np.generic) else value!r}")
+                raise SettingTypeError(
+                    f.name,
+                    f"{f.name} must be a string, got {value.item() if isinstance(value, np.generic) else value!r}",
+                )
             if kind is float and not math.isfinite(value):
                 raise SettingError(f.name, f"{f.name} must be finite, got {value}")
         checks = [
@@ -115,12 +136,28 @@ class PolicyConfig:
             ("avoid_floor", self.avoid_floor >= 0, "avoid_floor must be non-negative"),
             ("moe_weight", 0 < self.moe_weight < 1, "moe_weight must be in (0, 1)"),
             ("nw_weight", self.nw_weight > 0, "nw_weight must be positive"),
-            ("nw_cap", 0 < self.nw_cap < 1, "nw_cap must be in (0, 1): failures never outweigh the demonstrations"),
+            (
+                "nw_cap",
+                0 < self.nw_cap < 1,
+                "nw_cap must be in (0, 1): failures never outweigh the demonstrations",
+            ),
             ("tlfsd_push", self.tlfsd_push >= 0, "tlfsd_push must be non-negative"),
             ("tlfsd_components", self.tlfsd_components >= 1, "tlfsd_components must be at least 1"),
-            ("tlfsd_bound", 0 < self.tlfsd_bound < 1, "tlfsd_bound must be in (0, 1): the push stays below the pull"),
-            ("max_iter", self.max_iter >= 1, f"max_iter must be at least 1 (EM iterations), got {self.max_iter}"),
-            ("reg_covar", self.reg_covar >= 0, f"reg_covar must be non-negative (EM's covariance regularisation), got {self.reg_covar}"),
+            (
+                "tlfsd_bound",
+                0 < self.tlfsd_bound < 1,
+                "tlfsd_bound must be in (0, 1): the push stays below the pull",
+            ),
+            (
+                "max_iter",
+                self.max_iter >= 1,
+                f"max_iter must be at least 1 (EM iterations), got {self.max_iter}",
+            ),
+            (
+                "reg_covar",
+                self.reg_covar >= 0,
+                f"reg_covar must be non-negative (EM's covariance regularisation), got {self.reg_covar}",
+            ),
         ]
         for name, ok, message in checks:
             if not ok:
@@ -137,11 +174,28 @@ class PolicyConfig:
 #: Each ``PolicyConfig`` field's type (``int | None`` read as ``int``), checked in ``__post_init__``:
 #: an integer is no float nor bool (``n_components="8"`` or ``8.0`` is refused), a float
 #: field takes any real number but a bool.
-_KINDS: dict[str, type] = {"n_components": int, "readout": str, "n_steps": int, "n_cells": int, "margin": float,
-                           "selection": str, "threshold": float, "mask_cells": int, "beta": float,
-                           "avoid_components": int, "avoid_reach": float, "avoid_floor": float,
-                           "moe_weight": float, "nw_weight": float, "nw_cap": float, "tlfsd_push": float,
-                           "tlfsd_components": int, "tlfsd_bound": float, "max_iter": int, "reg_covar": float}
+_KINDS: dict[str, type] = {
+    "n_components": int,
+    "readout": str,
+    "n_steps": int,
+    "n_cells": int,
+    "margin": float,
+    "selection": str,
+    "threshold": float,
+    "mask_cells": int,
+    "beta": float,
+    "avoid_components": int,
+    "avoid_reach": float,
+    "avoid_floor": float,
+    "moe_weight": float,
+    "nw_weight": float,
+    "nw_cap": float,
+    "tlfsd_push": float,
+    "tlfsd_components": int,
+    "tlfsd_bound": float,
+    "max_iter": int,
+    "reg_covar": float,
+}
 #: the fields that may be ``None``
 _OPTIONAL = frozenset({"n_cells"})
 
@@ -167,6 +221,10 @@ class SampleConfig:
 
     def __post_init__(self) -> None:
         if not 0 < self.step_sigma <= MAX_WIDTH:
-            raise ValueError(f"step_sigma must be positive and at most {MAX_WIDTH:g} cells, got {self.step_sigma}")
+            raise ValueError(
+                f"step_sigma must be positive and at most {MAX_WIDTH:g} cells, got {self.step_sigma}"
+            )
         if not 0 <= self.smooth_steps <= MAX_WIDTH:
-            raise ValueError(f"smooth_steps must be in [0, {MAX_WIDTH:g}] phases, got {self.smooth_steps}")
+            raise ValueError(
+                f"smooth_steps must be in [0, {MAX_WIDTH:g}] phases, got {self.smooth_steps}"
+            )

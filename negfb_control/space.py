@@ -59,8 +59,10 @@ class Grid:
     @cached_property
     def axes(self) -> list[NDArray[np.float64]]:
         """Cell-centre coordinates along each axis."""
-        return [self.lower[j] + (np.arange(self.n_per_axis) + 0.5) * self.cell_size[j]
-                for j in range(self.n_dims)]
+        return [
+            self.lower[j] + (np.arange(self.n_per_axis) + 0.5) * self.cell_size[j]
+            for j in range(self.n_dims)
+        ]
 
     @cached_property
     def centres(self) -> NDArray[np.float64]:
@@ -77,7 +79,9 @@ class Grid:
         box (a 30-cell grid with a margin of 0.25 puts them 5 cells in), and rounding would
         decide their cell differently in other units.
         """
-        idx = np.floor((np.atleast_2d(points) - self.lower) / self.cell_size + BOUNDARY_NUDGE).astype(int)
+        idx = np.floor(
+            (np.atleast_2d(points) - self.lower) / self.cell_size + BOUNDARY_NUDGE
+        ).astype(int)
         return np.clip(idx, 0, self.n_per_axis - 1)
 
     def flat_indices(self, points: NDArray[np.float64]) -> NDArray[np.int_]:

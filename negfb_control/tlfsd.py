@@ -66,6 +66,7 @@ from negfb_control.view import PolicyView
 
 __all__ = ["TLFSDPolicy", "TLFSDView"]
 
+
 @dataclass(frozen=True, eq=False)
 class TLFSDView(PolicyView):
     """A TLFSD policy's view: its grid (``positive`` is None) and its cost's pieces per knot.
@@ -83,18 +84,29 @@ class TLFSDPolicy(GridPolicy):
 
     method = "tlfsd"
 
-    def __init__(self, positive: PositiveExpert, grid: Grid, mask: Mask | None, config: PolicyConfig,
-                 failure_samples: NDArray[np.float64] | None = None, failure_gmm: GMM | None = None,
-                 random_state: int | None = None) -> None:
+    def __init__(
+        self,
+        positive: PositiveExpert,
+        grid: Grid,
+        mask: Mask | None,
+        config: PolicyConfig,
+        failure_samples: NDArray[np.float64] | None = None,
+        failure_gmm: GMM | None = None,
+        random_state: int | None = None,
+    ) -> None:
         super().__init__(positive, grid, mask, config)
         d = positive.gmm.n_features
-        self.failure_samples = np.empty((0, d)) if failure_samples is None else np.asarray(failure_samples, float)
+        self.failure_samples = (
+            np.empty((0, d)) if failure_samples is None else np.asarray(failure_samples, float)
+        )
         self.failure_gmm = failure_gmm
         self.random_state = random_state
         self._grid: NDArray[np.float64] | None = None
 
     # -- the models ---------------------------------------------------------------------
-    def add_failure(self, failure: Trajectory, manual_range: tuple[int, int] | None = None) -> dict[str, Any]:
+    def add_failure(
+        self, failure: Trajectory, manual_range: tuple[int, int] | None = None
+    ) -> dict[str, Any]:
         """Add ``failure`` to the failure set and refit the failure GMM on every failure.
 
         Parameters
@@ -115,13 +127,21 @@ class TLFSDPolicy(GridPolicy):
         k = min(self.config.tlfsd_components, max(1, len(self.failure_samples) // 10))
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            self.failure_gmm = fit_gmm(self.failure_samples, k, self.random_state, max_iter=self.config.max_iter,
-                                       reg_covar=self.config.reg_covar)
+            self.failure_gmm = fit_gmm(
+                self.failure_samples,
+                k,
+                self.random_state,
+                max_iter=self.config.max_iter,
+                reg_covar=self.config.reg_covar,
+            )
         self.n_failures += 1
         self._grid = None
         self._view = None
-        return {"learned": True, "n_failure_samples": len(self.failure_samples),
-                "seconds": time.perf_counter() - t0}
+        return {
+            "learned": True,
+            "n_failure_samples": len(self.failure_samples),
+            "seconds": time.perf_counter() - t0,
+        }
 
     def _pull_mixture(self, t: NDArray[np.float64]) -> ConditionalMixture:
         return self.positive.conditional(t)
@@ -136,10 +156,14 @@ class TLFSDPolicy(GridPolicy):
         if self.failure_gmm is None or self.config.tlfsd_push == 0:
             return np.zeros((len(t), d)), np.zeros((len(t), d, d))
         m_f, s_f = condition_on_time(self.failure_gmm, t).moment()
-        p_f = np.linalg.inv(s_f + 1e-12 * np.eye(d) * np.trace(s_f, axis1=1, axis2=2)[:, None, None])
+        p_f = np.linalg.inv(
+            s_f + 1e-12 * np.eye(d) * np.trace(s_f, axis1=1, axis2=2)[:, None, None]
+        )
         m_s = condition_on_time(self.positive.gmm, t).moment()[0]
-        ref_s, ref_f = condition_on_time(self.positive.gmm, self.times).moment()[0], \
-            condition_on_time(self.failure_gmm, self.times).moment()[0]
+        ref_s, ref_f = (
+            condition_on_time(self.positive.gmm, self.times).moment()[0],
+            condition_on_time(self.failure_gmm, self.times).moment()[0],
+        )
         top = float(np.max(np.linalg.norm(ref_s - ref_f, axis=1)))
         w = np.linalg.norm(m_s - m_f, axis=1) / top if top > 0 else np.zeros(len(t))
         a = self.config.tlfsd_push * np.minimum(w, 1.0)
@@ -149,10 +173,14 @@ class TLFSDPolicy(GridPolicy):
         sym = np.einsum("tji,tkjl,tlm->tkim", chol, comps, chol)
         top_eig = np.linalg.eigvalsh(sym)[..., -1].max(axis=1)  # (n_t,)
         with np.errstate(divide="ignore", invalid="ignore"):
-            c = np.where(a * top_eig > 0, np.minimum(1.0, self.config.tlfsd_bound / (a * top_eig)), 0.0)
+            c = np.where(
+                a * top_eig > 0, np.minimum(1.0, self.config.tlfsd_bound / (a * top_eig)), 0.0
+            )
         return m_f, (a * c)[:, None, None] * p_f
 
-    def stage_cost(self, t: NDArray[np.float64], points: NDArray[np.float64]) -> NDArray[np.float64]:
+    def stage_cost(
+        self, t: NDArray[np.float64], points: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
         """c_s(t, x) - A q_f(t, x), every phase against every point: shape (n_t, n_pts).
 
         ``c_s = -2 log p_s(x | t)`` (the readout's), so under ``moment`` it is the
@@ -181,12 +209,18 @@ class TLFSDPolicy(GridPolicy):
         """The frozen view of this version, with the cost's pieces (cached until it learns)."""
         if not isinstance(self._view, TLFSDView):
             base = super().view()
-            snapshot = copy.copy(self)  # its models are replaced, never changed in place, on learning
-            self._view = TLFSDView(**{f.name: getattr(base, f.name) for f in fields(PolicyView)},
-                                   knot_terms=snapshot.knot_terms)
+            snapshot = copy.copy(
+                self
+            )  # its models are replaced, never changed in place, on learning
+            self._view = TLFSDView(
+                **{f.name: getattr(base, f.name) for f in fields(PolicyView)},
+                knot_terms=snapshot.knot_terms,
+            )
         return self._view
 
-    def stages(self, t: NDArray[np.float64], x: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def stages(
+        self, t: NDArray[np.float64], x: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The per-phase cost of paired points, each at its own phase, and its gradient.
 
         Parameters
@@ -208,8 +242,9 @@ class TLFSDPolicy(GridPolicy):
         prec = np.linalg.inv(cm.covariances)
         maha = np.einsum("nki,nkij,nkj->nk", diff, prec, diff)
         with np.errstate(divide="ignore"):
-            log_terms = np.log(cm.weights) - 0.5 * (np.linalg.slogdet(cm.covariances)[1] + maha
-                                                    + x.shape[1] * np.log(2 * np.pi))
+            log_terms = np.log(cm.weights) - 0.5 * (
+                np.linalg.slogdet(cm.covariances)[1] + maha + x.shape[1] * np.log(2 * np.pi)
+            )
         peak = log_terms.max(axis=1, keepdims=True)
         r = np.exp(log_terms - peak)
         log_p = np.log(r.sum(axis=1)) + peak[:, 0]
@@ -220,8 +255,9 @@ class TLFSDPolicy(GridPolicy):
         cost = -2.0 * log_p - np.einsum("ni,nij,nj->n", df, a_p, df)
         return cost, grad - 2.0 * np.einsum("nij,nj->ni", a_p, df)
 
-    def path_cost(self, t: NDArray[np.float64], x: NDArray[np.float64],
-                  elastic: float) -> tuple[float, NDArray[np.float64]]:
+    def path_cost(
+        self, t: NDArray[np.float64], x: NDArray[np.float64], elastic: float
+    ) -> tuple[float, NDArray[np.float64]]:
         """The paper's whole cost J of a path and its gradient.
 
         Parameters
@@ -243,7 +279,7 @@ class TLFSDPolicy(GridPolicy):
         grad = grad.copy()
         grad[:-1] -= elastic * step
         grad[1:] += elastic * step
-        return float(cost.sum()) + 0.5 * elastic * float(np.sum(step ** 2)), grad
+        return float(cost.sum()) + 0.5 * elastic * float(np.sum(step**2)), grad
 
     def knot_terms(self, t: NDArray[np.float64]) -> dict[str, NDArray[np.float64]]:
         """The closed-form pieces of the per-phase cost at phases ``t`` (n,), for an optimiser.
@@ -257,8 +293,13 @@ class TLFSDPolicy(GridPolicy):
         """
         cm = self._pull_mixture(np.atleast_1d(np.asarray(t, float)))
         m_f, a_p = self.push_terms(t)
-        return {"weights": cm.weights, "means": cm.means, "covariances": cm.covariances,
-                "push_mean": m_f, "push_precision": a_p}
+        return {
+            "weights": cm.weights,
+            "means": cm.means,
+            "covariances": cm.covariances,
+            "push_mean": m_f,
+            "push_precision": a_p,
+        }
 
     # -- persistence --------------------------------------------------------------------
     def nbytes(self) -> dict[str, int]:
@@ -279,11 +320,23 @@ class TLFSDPolicy(GridPolicy):
         return arrays
 
     @classmethod
-    def from_state(cls, positive: PositiveExpert, grid: Grid, mask: Mask | None, config: PolicyConfig,
-                   arrays: dict[str, NDArray]) -> TLFSDPolicy:
+    def from_state(
+        cls,
+        positive: PositiveExpert,
+        grid: Grid,
+        mask: Mask | None,
+        config: PolicyConfig,
+        arrays: dict[str, NDArray],
+    ) -> TLFSDPolicy:
         """The TLFSD policy of :meth:`state` arrays, its failures and failure model included."""
         gmm = GMM.from_arrays(arrays, "failure_") if "failure_weights" in arrays else None
         seed = int(arrays.get("random_state", -1))
-        return cls(positive, grid, mask, config, np.asarray(arrays["failure_samples"], float), gmm,
-                   None if seed < 0 else seed)
-
+        return cls(
+            positive,
+            grid,
+            mask,
+            config,
+            np.asarray(arrays["failure_samples"], float),
+            gmm,
+            None if seed < 0 else seed,
+        )

@@ -18,14 +18,20 @@ from numpy.typing import NDArray
 from negfb_control.data import MAX_ABS_POSITION
 from negfb_control.errors import InputError
 
-__all__ = ["plain", "real_array", "check_int", "check_real", "GRID_BUDGET_BYTES", "check_grid_budget"]
+__all__ = [
+    "plain",
+    "real_array",
+    "check_int",
+    "check_real",
+    "GRID_BUDGET_BYTES",
+    "check_grid_budget",
+]
 
 #: Bytes one density grid (cells per axis ^ dim x phases x 8) or the mask's cell counts
 #: (mask cells per axis ^ dim x 8) may take. The policy holds a few grids at once (the
 #: positive expert's, the product, a factor being folded in), so a run needs a small
 #: multiple of this.
 GRID_BUDGET_BYTES = 256 << 20
-
 
 
 def plain(value: Any) -> Any:
@@ -44,11 +50,15 @@ def real_array(value: Any, name: str) -> NDArray[np.float64]:
     try:
         a = np.asarray(value)
     except (ValueError, TypeError):
-        raise ValueError(f"{name} must be an array of numbers; got a ragged or mixed sequence") from None
+        raise ValueError(
+            f"{name} must be an array of numbers; got a ragged or mixed sequence"
+        ) from None
     if a.dtype.kind == "O":
         if any(isinstance(v, complex | np.complexfloating) for v in a.ravel()):
             raise TypeError(f"{name} holds complex numbers; positions and phases are real")
-        if any(isinstance(v, bool | np.bool_) or not isinstance(v, numbers.Real) for v in a.ravel()):
+        if any(
+            isinstance(v, bool | np.bool_) or not isinstance(v, numbers.Real) for v in a.ravel()
+        ):
             raise TypeError(f"{name} must hold real numbers, got an array of Python objects")
         try:
             a = a.astype(float)
@@ -61,7 +71,9 @@ def real_array(value: Any, name: str) -> NDArray[np.float64]:
     if not np.all(np.isfinite(a)):
         raise ValueError(f"{name} contains NaN or infinity")
     if np.any(np.abs(a) > MAX_ABS_POSITION):
-        raise ValueError(f"{name} has values beyond {MAX_ABS_POSITION:g} in magnitude (squares must stay finite)")
+        raise ValueError(
+            f"{name} has values beyond {MAX_ABS_POSITION:g} in magnitude (squares must stay finite)"
+        )
     return a.astype(float)
 
 
@@ -76,7 +88,9 @@ def check_int(value: Any, name: str, minimum: int, maximum: int | None = None) -
     return int(value)
 
 
-def check_real(value: Any, name: str, positive: bool = False, minimum: float | None = None) -> float:
+def check_real(
+    value: Any, name: str, positive: bool = False, minimum: float | None = None
+) -> float:
     """A real parameter: a finite ``Real`` (not a bool), positive or at least ``minimum`` if asked."""
     if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real):
         raise TypeError(f"{name} must be a real number, got {plain(value)!r}")
@@ -96,8 +110,14 @@ def _mib(n: int) -> str:
     return f"{n / 2**20:,.0f} MiB"
 
 
-def check_grid_budget(cells: int, mask_cells: int, n_steps: int, dim: int,
-                      cells_name: str = "--cells", mask_name: str = "--mask-cells") -> None:
+def check_grid_budget(
+    cells: int,
+    mask_cells: int,
+    n_steps: int,
+    dim: int,
+    cells_name: str = "--cells",
+    mask_name: str = "--mask-cells",
+) -> None:
     """Refuse a density grid or a mask larger than :data:`GRID_BUDGET_BYTES`.
 
     Parameters
@@ -114,12 +134,20 @@ def check_grid_budget(cells: int, mask_cells: int, n_steps: int, dim: int,
     grid = cells**dim * n_steps * 8
     if grid > GRID_BUDGET_BYTES:
         most = int((GRID_BUDGET_BYTES / (n_steps * 8)) ** (1 / dim))
-        raise InputError(cells_name, None, f"{cells} cells per axis in {dim}-D need a density grid of {cells}^{dim} "
-                         f"cells x {n_steps} phases x 8 bytes = {_mib(grid)}, over the {_mib(GRID_BUDGET_BYTES)} "
-                         f"budget (at most {most} cells per axis here)")
+        raise InputError(
+            cells_name,
+            None,
+            f"{cells} cells per axis in {dim}-D need a density grid of {cells}^{dim} "
+            f"cells x {n_steps} phases x 8 bytes = {_mib(grid)}, over the {_mib(GRID_BUDGET_BYTES)} "
+            f"budget (at most {most} cells per axis here)",
+        )
     mask = mask_cells**dim * 8
     if mask > GRID_BUDGET_BYTES:
         most = int((GRID_BUDGET_BYTES / 8) ** (1 / dim))
-        raise InputError(mask_name, None, f"{mask_cells} cells per axis in {dim}-D need a mask of {mask_cells}^{dim} "
-                         f"cells x 8 bytes = {_mib(mask)}, over the {_mib(GRID_BUDGET_BYTES)} budget "
-                         f"(at most {most} cells per axis here)")
+        raise InputError(
+            mask_name,
+            None,
+            f"{mask_cells} cells per axis in {dim}-D need a mask of {mask_cells}^{dim} "
+            f"cells x 8 bytes = {_mib(mask)}, over the {_mib(GRID_BUDGET_BYTES)} budget "
+            f"(at most {most} cells per axis here)",
+        )

@@ -76,9 +76,13 @@ class PolicyView:
     def __post_init__(self) -> None:
         expected = (len(self.times), self.grid.n_cells)
         if np.shape(self.density) != expected:
-            raise ValueError(f"density must have shape {expected} (phases, cells), got {np.shape(self.density)}")
+            raise ValueError(
+                f"density must have shape {expected} (phases, cells), got {np.shape(self.density)}"
+            )
         if self.factors and self.positive is None:
-            raise ValueError("avoidance factors multiply a closed-form positive expert; this view has none")
+            raise ValueError(
+                "avoidance factors multiply a closed-form positive expert; this view has none"
+            )
 
     @property
     def n_dims(self) -> int:
@@ -97,10 +101,16 @@ class PolicyView:
 
     def to_arrays(self) -> dict[str, NDArray]:
         """Plain arrays that :meth:`from_arrays` turns back into an equal view."""
-        arrays: dict[str, NDArray] = {"times": self.times, "grid_lower": self.grid.lower,
-                                      "grid_upper": self.grid.upper, "grid_n": np.array(self.grid.n_per_axis),
-                                      "scale": self.scale, "version": np.array(self.version),
-                                      "n_factors": np.array(len(self.factors)), "density": self.density}
+        arrays: dict[str, NDArray] = {
+            "times": self.times,
+            "grid_lower": self.grid.lower,
+            "grid_upper": self.grid.upper,
+            "grid_n": np.array(self.grid.n_per_axis),
+            "scale": self.scale,
+            "version": np.array(self.version),
+            "n_factors": np.array(len(self.factors)),
+            "density": self.density,
+        }
         if self.positive is not None:
             arrays.update(self.positive.gmm.to_arrays("positive_"))
             arrays["positive_readout"] = np.array(self.positive.readout)
@@ -113,15 +123,28 @@ class PolicyView:
     @classmethod
     def from_arrays(cls, arrays: dict[str, NDArray]) -> PolicyView:
         """The view that :meth:`to_arrays` wrote."""
-        grid = Grid(np.asarray(arrays["grid_lower"], float), np.asarray(arrays["grid_upper"], float),
-                    int(arrays["grid_n"]))
+        grid = Grid(
+            np.asarray(arrays["grid_lower"], float),
+            np.asarray(arrays["grid_upper"], float),
+            int(arrays["grid_n"]),
+        )
         scale = np.asarray(arrays["scale"], float)
         positive = None
         if "positive_readout" in arrays:
-            positive = PositiveExpert(GMM.from_arrays(arrays, "positive_"), str(arrays["positive_readout"]), scale)
+            positive = PositiveExpert(
+                GMM.from_arrays(arrays, "positive_"), str(arrays["positive_readout"]), scale
+            )
         factors = factors_from_arrays(arrays, int(arrays["n_factors"]))
         mask = None
         if "mask_bits" in arrays:
             mask = Mask.from_arrays(arrays, grid, float(arrays["mask_threshold"]))
-        return cls(np.asarray(arrays["times"], float), grid, scale, np.asarray(arrays["density"], float), positive,
-                   tuple(factors), mask, int(arrays["version"]))
+        return cls(
+            np.asarray(arrays["times"], float),
+            grid,
+            scale,
+            np.asarray(arrays["density"], float),
+            positive,
+            tuple(factors),
+            mask,
+            int(arrays["version"]),
+        )

@@ -32,14 +32,23 @@ and the failures; the collision check of ``models`` classifies each path.
 
 from planners.api import check_plan, optimise_density, optimise_path
 from planners.cartesian import (
-           CartesianProblem,
-           OptimiseConfig,
-           OptimiseResult,
-           cost_function,
-           optimise_cartesian,
+    CartesianProblem,
+    OptimiseConfig,
+    OptimiseResult,
+    cost_function,
+    optimise_cartesian,
 )
 from planners.generator import OptimiseGenerator, make_optimise_generator
 
-__all__ = ["OptimiseConfig", "OptimiseResult", "optimise_cartesian", "cost_function", "CartesianProblem",
-           "OptimiseGenerator",
-           "make_optimise_generator", "optimise_path", "check_plan", "optimise_density"]
+__all__ = [
+    "OptimiseConfig",
+    "OptimiseResult",
+    "optimise_cartesian",
+    "cost_function",
+    "CartesianProblem",
+    "OptimiseGenerator",
+    "make_optimise_generator",
+    "optimise_path",
+    "check_plan",
+    "optimise_density",
+]

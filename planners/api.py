@@ -63,11 +63,17 @@ def generator_for(scene: Scene, config: OptimiseConfig | None = None) -> Optimis
     """The ``optimise`` generator of ``scene`` (Cartesian, or joint space for the Franka), cached."""
     from planners.generator import make_optimise_generator
 
-    return _GENERATORS.get((scene_sha256(scene), config), lambda: make_optimise_generator(scene, config))[0]
+    return _GENERATORS.get(
+        (scene_sha256(scene), config), lambda: make_optimise_generator(scene, config)
+    )[0]
 
 
-def optimise_path(policy: Policy, scene: Scene, rng: np.random.Generator | int | None = None,
-                  config: OptimiseConfig | None = None) -> Plan:
+def optimise_path(
+    policy: Policy,
+    scene: Scene,
+    rng: np.random.Generator | int | None = None,
+    config: OptimiseConfig | None = None,
+) -> Plan:
     """Optimise one path of ``policy`` for ``scene`` from a seeded draw of the policy.
 
     Returns the ``Plan`` the feedback loop would get: ``trajectory`` (the Cartesian or tool
@@ -84,6 +90,7 @@ def check_plan(scene: Scene, plan: Plan) -> Outcome:
     The check is ``models.point_world``'s for point robots and ``models.franka_executor``'s
     for the Franka.
     """
+
     def build() -> Any:
         if scene.robot == "franka":
             from models.franka_executor import FrankaCheckExecutor
@@ -108,7 +115,9 @@ class Density(Protocol):
         """The log density log p(x_j | t_j) at phases ``t`` (n,) and positions ``x`` (n, d): (n,), finite."""
         ...
 
-    def grad_log_density(self, t: NDArray[np.float64], x: NDArray[np.float64]) -> NDArray[np.float64]:
+    def grad_log_density(
+        self, t: NDArray[np.float64], x: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
         """The gradient of ``log_density`` with respect to x: shape (n, d)."""
         ...
 
@@ -120,7 +129,9 @@ class _PolicyTerm(ca.Callback):
     gradient comes from the density's own ``grad_log_density`` (CasADi's ``get_jacobian``).
     """
 
-    def __init__(self, density: Density, t: NDArray, d: int, n: int, name: str = "policy_term") -> None:
+    def __init__(
+        self, density: Density, t: NDArray, d: int, n: int, name: str = "policy_term"
+    ) -> None:
         ca.Callback.__init__(self)
         self.density, self.t, self.d, self.n = density, t, d, n
         self.size = d * len(t)
@@ -164,7 +175,9 @@ class _PolicyTerm(ca.Callback):
     def has_jacobian(self) -> bool:
         return True
 
-    def get_jacobian(self, name: str, inames: list[str], onames: list[str], opts: dict[str, Any]) -> Any:
+    def get_jacobian(
+        self, name: str, inames: list[str], onames: list[str], opts: dict[str, Any]
+    ) -> Any:
         self._jacobian = _PolicyGradient(self, name)  # CasADi holds no reference to it: keep one
         return self._jacobian
 
@@ -197,7 +210,9 @@ class _PolicyGradient(ca.Callback):
         return [ca.DM(-grad.reshape(1, -1) / term.n)]
 
 
-def _density_output(density: Density, method: str, t: NDArray, x: NDArray, shape: tuple[int, ...]) -> NDArray:
+def _density_output(
+    density: Density, method: str, t: NDArray, x: NDArray, shape: tuple[int, ...]
+) -> NDArray:
     """``density.<method>(t, x)`` as a float array of ``shape``, finite; else a ``ValueError`` naming it.
 
     A ``NotImplementedError`` (the mixture of experts has no gradient in closed form)
@@ -206,16 +221,24 @@ def _density_output(density: Density, method: str, t: NDArray, x: NDArray, shape
     try:
         value = getattr(density, method)(t, x)
     except NotImplementedError as exc:
-        raise TypeError(f"density.{method} is not available ({exc}); optimise_density needs the log density "
-                        "and its gradient in closed form".splitlines()[0]) from None
+        raise TypeError(
+            f"density.{method} is not available ({exc}); optimise_density needs the log density "
+            "and its gradient in closed form".splitlines()[0]
+        ) from None
     try:
         value = np.asarray(value)
     except (ValueError, TypeError):
-        raise ValueError(f"density.{method} returned a ragged sequence, not an array of shape {shape}") from None
+        raise ValueError(
+            f"density.{method} returned a ragged sequence, not an array of shape {shape}"
+        ) from None
     if value.dtype.kind not in "iuf":
-        raise ValueError(f"density.{method} returned an array of dtype {value.dtype}, not of real numbers")
+        raise ValueError(
+            f"density.{method} returned an array of dtype {value.dtype}, not of real numbers"
+        )
     if value.shape != shape:
-        raise ValueError(f"density.{method} returned shape {value.shape} for {len(t)} points; expected {shape}")
+        raise ValueError(
+            f"density.{method} returned shape {value.shape} for {len(t)} points; expected {shape}"
+        )
     value = value.astype(float)
     if not np.all(np.isfinite(value)):
         raise ValueError(f"density.{method} returned NaN or infinity; it must be finite everywhere")
@@ -225,8 +248,10 @@ def _density_output(density: Density, method: str, t: NDArray, x: NDArray, shape
 def _check_density(density: Any) -> None:
     for method in ("log_density", "grad_log_density"):
         if not callable(getattr(density, method, None)):
-            raise TypeError(f"density must have a method {method}(t, x) (planners.api.Density); "
-                            f"{type(density).__name__} has none")
+            raise TypeError(
+                f"density must have a method {method}(t, x) (planners.api.Density); "
+                f"{type(density).__name__} has none"
+            )
 
 
 def _knot_density(density: Any, t: NDArray[np.float64]) -> KnotDensity | None:
@@ -264,11 +289,15 @@ class _ClosedForm:
     def log_density(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
         """The log density at the knots' positions ``x`` (n_knots, d), evaluated through CasADi."""
         n = len(x)
-        nll = self.knot.map(n)(ca.DM(x.T), ca.DM(self.density.theta), ca.DM(self.eps.reshape(1, -1)))
+        nll = self.knot.map(n)(
+            ca.DM(x.T), ca.DM(self.density.theta), ca.DM(self.eps.reshape(1, -1))
+        )
         return -np.asarray(nll, float).ravel() + self.offset
 
 
-def _closed_form_solver(d: int, n: int, form: _ClosedForm, options: dict[str, Any]) -> tuple[Any, bool]:
+def _closed_form_solver(
+    d: int, n: int, form: _ClosedForm, options: dict[str, Any]
+) -> tuple[Any, bool]:
     """IPOPT on the closed form (exact Hessian), built once per structure and reused (``_DENSITY_SOLVERS``)."""
     n_theta = form.density.theta.shape[0]
 
@@ -276,10 +305,10 @@ def _closed_form_solver(d: int, n: int, form: _ClosedForm, options: dict[str, An
         z = ca.MX.sym("z", d, n - 2)
         par = ca.MX.sym("p", (n_theta + 1) * (n - 2) + 3 * d + 3)
         m = n - 2
-        Theta = ca.reshape(par[:n_theta * m], n_theta, m)
-        eps = ca.reshape(par[n_theta * m:(n_theta + 1) * m], 1, m)
+        Theta = ca.reshape(par[: n_theta * m], n_theta, m)
+        eps = ca.reshape(par[n_theta * m : (n_theta + 1) * m], 1, m)
         rest = (n_theta + 1) * m
-        start, goal, centre = (par[rest + i * d:rest + (i + 1) * d] for i in range(3))
+        start, goal, centre = (par[rest + i * d : rest + (i + 1) * d] for i in range(3))
         length, smoothness, ends = par[rest + 3 * d], par[rest + 3 * d + 1], par[rest + 3 * d + 2]
         interior = ca.repmat(centre, 1, m) + length * z
         X = ca.horzcat(start, interior, goal)
@@ -287,25 +316,54 @@ def _closed_form_solver(d: int, n: int, form: _ClosedForm, options: dict[str, An
         D = float((n - 1) ** 2) * (X[:, 2:] - 2 * X[:, 1:-1] + X[:, :-2])
         J = ends + nll + smoothness * ca.sumsqr(D / length) / n
         zv = ca.vec(z)
-        return ca.nlpsol("density_path", "ipopt", {"x": zv, "p": par, "f": J}, options), ca.Function("J", [zv, par], [J])
+        return ca.nlpsol(
+            "density_path", "ipopt", {"x": zv, "p": par, "f": J}, options
+        ), ca.Function("J", [zv, par], [J])
 
     key = ("density_path", d, n, form.density.key, tuple(sorted(options.items())))
     return _DENSITY_SOLVERS.get(key, build)
 
 
-def _optimise_closed_form(form: _ClosedForm, t: NDArray, x0: NDArray, start: NDArray, goal: NDArray,
-                          centre: NDArray, length: float, smoothness: float, ends: float, max_iter: int,
-                          tol: float, t0: float) -> OptimiseResult:
+def _optimise_closed_form(
+    form: _ClosedForm,
+    t: NDArray,
+    x0: NDArray,
+    start: NDArray,
+    goal: NDArray,
+    centre: NDArray,
+    length: float,
+    smoothness: float,
+    ends: float,
+    max_iter: int,
+    tol: float,
+    t0: float,
+) -> OptimiseResult:
     """:func:`optimise_density`'s solve on an estimator's closed form; the result as the callback route's."""
     n, d = x0.shape
-    options = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": int(max_iter),
-               "ipopt.tol": float(tol), "ipopt.acceptable_tol": max(1e-4, 100 * float(tol)),
-               "ipopt.acceptable_iter": 10, "ipopt.hessian_approximation": "exact",
-               "ipopt.linear_solver": "mumps", "ipopt.mu_strategy": "adaptive"}
+    options = {
+        "ipopt.print_level": 0,
+        "print_time": False,
+        "ipopt.sb": "yes",
+        "ipopt.max_iter": int(max_iter),
+        "ipopt.tol": float(tol),
+        "ipopt.acceptable_tol": max(1e-4, 100 * float(tol)),
+        "ipopt.acceptable_iter": 10,
+        "ipopt.hessian_approximation": "exact",
+        "ipopt.linear_solver": "mumps",
+        "ipopt.mu_strategy": "adaptive",
+    }
     # the offsets log peak_k - log Z_k do not move the optimum; they make the cost the callback route's J / n
     constant = ends - float(np.sum(form.offset[1:-1])) / n
-    par = np.concatenate([form.density.theta[:, 1:-1].ravel(order="F"), form.eps[1:-1], start, goal, centre,
-                          [length, smoothness, constant]])
+    par = np.concatenate(
+        [
+            form.density.theta[:, 1:-1].ravel(order="F"),
+            form.eps[1:-1],
+            start,
+            goal,
+            centre,
+            [length, smoothness, constant],
+        ]
+    )
     z0 = ((x0[1:-1] - centre) / length).ravel()
     info = {"hessian": "exact", "route": "closed-form", **form.density.info}
     try:
@@ -315,22 +373,53 @@ def _optimise_closed_form(form: _ClosedForm, t: NDArray, x0: NDArray, start: NDA
         sol = solver(x0=z0, p=par)
         solve_s = time.perf_counter() - t1
         stats: dict[str, Any] = solver.stats()
-        status, iterations = str(stats.get("return_status", "unknown")), int(stats.get("iter_count", -1))
+        status, iterations = (
+            str(stats.get("return_status", "unknown")),
+            int(stats.get("iter_count", -1)),
+        )
         zs = np.asarray(sol["x"], float).ravel()
         J = float(cost(zs, par))
     except Exception as exc:  # noqa: BLE001 -- a failed build or solve is a reported outcome
-        return OptimiseResult(False, f"error: {type(exc).__name__}: {exc}".splitlines()[0], x0, t, float("nan"),
-                              0, 0.0, time.perf_counter() - t0, x0, info)
+        return OptimiseResult(
+            False,
+            f"error: {type(exc).__name__}: {exc}".splitlines()[0],
+            x0,
+            t,
+            float("nan"),
+            0,
+            0.0,
+            time.perf_counter() - t0,
+            x0,
+            info,
+        )
     x = np.vstack([start, centre + length * zs.reshape(n - 2, d), goal])
     finite = bool(np.all(np.isfinite(x)) and np.isfinite(J))
-    return OptimiseResult(finite and status in SUCCESS_STATUSES, status if finite else "nan", x, t, J, iterations,
-                          solve_s, build_s, x0, dict(info, solver_cached=cached))
+    return OptimiseResult(
+        finite and status in SUCCESS_STATUSES,
+        status if finite else "nan",
+        x,
+        t,
+        J,
+        iterations,
+        solve_s,
+        build_s,
+        x0,
+        dict(info, solver_cached=cached),
+    )
 
 
-def optimise_density(density: Density, start: ArrayLike, goal: ArrayLike, n_knots: int = 50,
-                     smoothness: float = 1e-3, random_state: int | np.random.Generator | None = None,
-                     x_init: ArrayLike | None = None, scale: float | None = None,
-                     max_iter: int = 300, tol: float = 1e-6) -> OptimiseResult:
+def optimise_density(
+    density: Density,
+    start: ArrayLike,
+    goal: ArrayLike,
+    n_knots: int = 50,
+    smoothness: float = 1e-3,
+    random_state: int | np.random.Generator | None = None,
+    x_init: ArrayLike | None = None,
+    scale: float | None = None,
+    max_iter: int = 300,
+    tol: float = 1e-6,
+) -> OptimiseResult:
     """Optimise a path from ``start`` to ``goal`` through a user's density, with IPOPT.
 
     The cost is the Cartesian optimiser's (:mod:`planners.cartesian`) with the density's
@@ -407,7 +496,9 @@ def optimise_density(density: Density, start: ArrayLike, goal: ArrayLike, n_knot
         raise ValueError(f"goal must have the shape of start ({d},), got {goal.shape}")
     expected = getattr(density, "n_dims_", None)
     if isinstance(expected, numbers.Integral) and d != expected:
-        raise ValueError(f"start and goal have {d} coordinates, but the density was fitted on {expected}")
+        raise ValueError(
+            f"start and goal have {d} coordinates, but the density was fitted on {expected}"
+        )
     smoothness = check_real(smoothness, "smoothness", minimum=0.0)
     max_iter = check_int(max_iter, "max_iter", 1, 10**9)
     tol = check_real(tol, "tol", positive=True)
@@ -419,8 +510,16 @@ def optimise_density(density: Density, start: ArrayLike, goal: ArrayLike, n_knot
     if not math.isfinite(span) or not math.isfinite(length * length):
         raise ValueError(f"start and goal are too far apart for the solver's units ({span:g})")
     if x_init is None:
-        rng = random_state if isinstance(random_state, np.random.Generator) else np.random.default_rng(random_state)
-        x0 = start + t[:, None] * (goal - start) + 0.1 * length * np.sin(np.pi * t)[:, None] * rng.normal(size=d)
+        rng = (
+            random_state
+            if isinstance(random_state, np.random.Generator)
+            else np.random.default_rng(random_state)
+        )
+        x0 = (
+            start
+            + t[:, None] * (goal - start)
+            + 0.1 * length * np.sin(np.pi * t)[:, None] * rng.normal(size=d)
+        )
     else:
         x0 = real_array(x_init, "x_init")
         if x0.shape != (n, d):
@@ -432,11 +531,30 @@ def optimise_density(density: Density, start: ArrayLike, goal: ArrayLike, n_knot
     _density_output(density, "log_density", t, x0, (n,))
     _density_output(density, "grad_log_density", t, x0, (n, d))
     centre = 0.5 * (start + goal)
-    ends = -float(np.sum(_density_output(density, "log_density", t[[0, -1]], np.vstack([start, goal]), (2,)))) / n
+    ends = (
+        -float(
+            np.sum(
+                _density_output(density, "log_density", t[[0, -1]], np.vstack([start, goal]), (2,))
+            )
+        )
+        / n
+    )
     form = _knot_density(density, t)
     if form is not None:
-        return _optimise_closed_form(_ClosedForm(form, t), t, x0, start, goal, centre, length, smoothness,
-                                     ends, max_iter, tol, t0)
+        return _optimise_closed_form(
+            _ClosedForm(form, t),
+            t,
+            x0,
+            start,
+            goal,
+            centre,
+            length,
+            smoothness,
+            ends,
+            max_iter,
+            tol,
+            t0,
+        )
     z = ca.MX.sym("z", d, n - 2)
     interior = ca.repmat(ca.DM(centre), 1, n - 2) + length * z
     X = ca.horzcat(ca.DM(start), interior, ca.DM(goal))
@@ -444,13 +562,34 @@ def optimise_density(density: Density, start: ArrayLike, goal: ArrayLike, n_knot
     D = float((n - 1) ** 2) * (X[:, 2:] - 2 * X[:, 1:-1] + X[:, :-2])
     smooth = ca.sumsqr(D / length) / n
     J = ends + term(ca.vec(interior)) + smoothness * smooth
-    options = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": int(max_iter),
-               "ipopt.tol": float(tol), "ipopt.acceptable_tol": max(1e-4, 100 * float(tol)), "ipopt.acceptable_iter": 10,
-               "ipopt.hessian_approximation": "limited-memory"}
+    options = {
+        "ipopt.print_level": 0,
+        "print_time": False,
+        "ipopt.sb": "yes",
+        "ipopt.max_iter": int(max_iter),
+        "ipopt.tol": float(tol),
+        "ipopt.acceptable_tol": max(1e-4, 100 * float(tol)),
+        "ipopt.acceptable_iter": 10,
+        "ipopt.hessian_approximation": "limited-memory",
+    }
     z0 = ((x0[1:-1] - centre) / length).ravel()
     build_s = time.perf_counter() - t0
-    result = solve_interior_knots("density_path", z, J, options, z0, x0, t, start, goal, centre, length, t0, build_s,
-                                  {"hessian": "limited-memory", "route": "callback"})
+    result = solve_interior_knots(
+        "density_path",
+        z,
+        J,
+        options,
+        z0,
+        x0,
+        t,
+        start,
+        goal,
+        centre,
+        length,
+        t0,
+        build_s,
+        {"hessian": "limited-memory", "route": "callback"},
+    )
     if term.error is not None:  # the density failed at an iterate: a failed solve that says why
         return replace(result, success=False, status=f"error: density: {term.error}")
     return result

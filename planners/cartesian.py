@@ -45,9 +45,24 @@ from negfb_control.masks import MASK_BLUR
 from negfb_control.view import PolicyView
 from planners.density import DENSITY_MODES, MASK_MODES, KnotDensity, build_knot_densities
 
-__all__ = ["OptimiseConfig", "OptimiseResult", "optimise_cartesian", "solve_interior_knots", "path_cost", "knot_costs", "ipopt_options",
-           "SUCCESS_STATUSES", "UNCONVERGED", "knot_times", "SolverCache", "cost_function", "pin_ends",
-           "CartesianProblem", "knot_derivatives", "path_cost_smoothness"]
+__all__ = [
+    "OptimiseConfig",
+    "OptimiseResult",
+    "optimise_cartesian",
+    "solve_interior_knots",
+    "path_cost",
+    "knot_costs",
+    "ipopt_options",
+    "SUCCESS_STATUSES",
+    "UNCONVERGED",
+    "knot_times",
+    "SolverCache",
+    "cost_function",
+    "pin_ends",
+    "CartesianProblem",
+    "knot_derivatives",
+    "path_cost_smoothness",
+]
 
 SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 #: What an unconverged solve hands the loop (``OptimiseConfig.unconverged``).
@@ -106,7 +121,10 @@ class OptimiseConfig:
             (self.mask_sigma >= 0, "mask_sigma must be non-negative"),
             (self.max_iter >= 1, "max_iter must be at least 1"),
             (self.tol > 0, "tol must be positive"),
-            (isinstance(self.n_starts, int) and self.n_starts >= 1, "n_starts must be a whole number, at least 1"),
+            (
+                isinstance(self.n_starts, int) and self.n_starts >= 1,
+                "n_starts must be a whole number, at least 1",
+            ),
             (self.unconverged in UNCONVERGED, f"unconverged must be one of {UNCONVERGED}"),
         ]
         for ok, message in checks:
@@ -123,9 +141,16 @@ class SolveSummary:
 
     def summary(self) -> dict[str, Any]:
         """The numbers a run record keeps (JSON-ready)."""
-        return {"success": self.success, "status": self.status, "ipopt_status": self.status,
-                "iterations": self.iterations,
-                "solve_s": self.solve_s, "build_s": self.build_s, "cost": self.cost, **self.stats}
+        return {
+            "success": self.success,
+            "status": self.status,
+            "ipopt_status": self.status,
+            "iterations": self.iterations,
+            "solve_s": self.solve_s,
+            "build_s": self.build_s,
+            "cost": self.cost,
+            **self.stats,
+        }
 
 
 @dataclass
@@ -156,11 +181,19 @@ def knot_times(n_knots: int) -> NDArray[np.float64]:
 
 def ipopt_options(config: OptimiseConfig, expand: bool = False) -> dict[str, Any]:
     """IPOPT's options: exact Hessian, MUMPS, quiet; ``expand`` when ``config.expand`` is None."""
-    return {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-            "ipopt.max_iter": config.max_iter, "ipopt.tol": config.tol,
-            "ipopt.acceptable_tol": max(1e-4, 100 * config.tol), "ipopt.acceptable_iter": 10,
-            "ipopt.hessian_approximation": "exact", "ipopt.linear_solver": "mumps",
-            "ipopt.mu_strategy": "adaptive", "expand": expand if config.expand is None else config.expand}
+    return {
+        "ipopt.print_level": 0,
+        "print_time": False,
+        "ipopt.sb": "yes",
+        "ipopt.max_iter": config.max_iter,
+        "ipopt.tol": config.tol,
+        "ipopt.acceptable_tol": max(1e-4, 100 * config.tol),
+        "ipopt.acceptable_iter": 10,
+        "ipopt.hessian_approximation": "exact",
+        "ipopt.linear_solver": "mumps",
+        "ipopt.mu_strategy": "adaptive",
+        "expand": expand if config.expand is None else config.expand,
+    }
 
 
 def knot_costs(density: KnotDensity, eps: float) -> ca.Function:
@@ -190,8 +223,9 @@ def knot_derivatives(density: KnotDensity, eps: float) -> tuple[ca.Function, ca.
     return ca.Function("knot_gradient", [x, th], [c, g]), ca.Function("knot_hessian", [x, th], [H])
 
 
-def path_cost(density: KnotDensity, X: Any, Theta: Any, inv_scale: Any, smoothness: float,
-              eps: float) -> tuple[Any, Any, Any]:
+def path_cost(
+    density: KnotDensity, X: Any, Theta: Any, inv_scale: Any, smoothness: float, eps: float
+) -> tuple[Any, Any, Any]:
     """``(J / n, policy part, smoothness part)`` for the knot positions ``X`` (d, n) (MX).
 
     ``Theta`` (n_theta, n) are the knots' density numbers and ``inv_scale`` (d, 1) = 1 / s.
@@ -260,8 +294,12 @@ def path_scale(view: PolicyView) -> float:
     return float(np.sqrt(np.mean(np.asarray(view.scale[1:], float) ** 2)))
 
 
-def cost_function(view: PolicyView, n_knots: int | None = None, config: OptimiseConfig | None = None,
-                  mu_initial: NDArray[np.float64] | None = None) -> ca.Function:
+def cost_function(
+    view: PolicyView,
+    n_knots: int | None = None,
+    config: OptimiseConfig | None = None,
+    mu_initial: NDArray[np.float64] | None = None,
+) -> ca.Function:
     """The optimiser's cost as a CasADi function of a whole path: ``J(X (d, n)) -> J / n``.
 
     The objective IPOPT sees, start and goal included as the path's first and last
@@ -285,21 +323,29 @@ def cost_function(view: PolicyView, n_knots: int | None = None, config: Optimise
     """
     cfg = config or OptimiseConfig()
     n = n_knots or cfg.n_knots or len(view.times)
-    density = build_knot_densities(view, knot_times(n), cfg.density, cfg.mask, cfg.mask_sigma, mu_initial)
+    density = build_knot_densities(
+        view, knot_times(n), cfg.density, cfg.mask, cfg.mask_sigma, mu_initial
+    )
     X = density.sym.sym("X", view.n_dims, n)
     inv_s = ca.DM(np.full(view.n_dims, 1.0 / path_scale(view)))
     J, _, _ = path_cost(density, X, ca.DM(density.theta), inv_s, cfg.smoothness, cfg.eps)
     return ca.Function("J", [X], [J], ["X"], ["J"])
 
 
-def _resample(x: NDArray[np.float64], t_from: NDArray[np.float64], t_to: NDArray[np.float64]) -> NDArray[np.float64]:
+def _resample(
+    x: NDArray[np.float64], t_from: NDArray[np.float64], t_to: NDArray[np.float64]
+) -> NDArray[np.float64]:
     if len(t_from) == len(t_to) and np.allclose(t_from, t_to):
         return x.copy()
     return np.column_stack([np.interp(t_to, t_from, x[:, j]) for j in range(x.shape[1])])
 
 
-def pin_ends(x: NDArray[np.float64], t: NDArray[np.float64], start: NDArray[np.float64],
-             goal: NDArray[np.float64]) -> NDArray[np.float64]:
+def pin_ends(
+    x: NDArray[np.float64],
+    t: NDArray[np.float64],
+    start: NDArray[np.float64],
+    goal: NDArray[np.float64],
+) -> NDArray[np.float64]:
     """Move a path so that it starts at ``start`` and ends at ``goal`` (linear blend in phase)."""
     x = np.array(x, float)
     s = (t - t[0]) / (t[-1] - t[0])
@@ -307,9 +353,14 @@ def pin_ends(x: NDArray[np.float64], t: NDArray[np.float64], start: NDArray[np.f
     return x
 
 
-def optimise_cartesian(view: PolicyView, start: NDArray[np.float64], goal: NDArray[np.float64],
-                       x_init: NDArray[np.float64], t_init: NDArray[np.float64] | None = None,
-                       config: OptimiseConfig | None = None) -> OptimiseResult:
+def optimise_cartesian(
+    view: PolicyView,
+    start: NDArray[np.float64],
+    goal: NDArray[np.float64],
+    x_init: NDArray[np.float64],
+    t_init: NDArray[np.float64] | None = None,
+    config: OptimiseConfig | None = None,
+) -> OptimiseResult:
     """Minimise J over a Cartesian path from ``start`` to ``goal`` (both (d,)).
 
     Parameters
@@ -348,39 +399,82 @@ def optimise_cartesian(view: PolicyView, start: NDArray[np.float64], goal: NDArr
         n_theta = density.theta.shape[0]
 
         def build() -> tuple[ca.Function, ca.Function]:
-            z = ca.MX.sym("z", d, n - 2)  # the interior knots in normalised units: x = centre + length z
+            z = ca.MX.sym(
+                "z", d, n - 2
+            )  # the interior knots in normalised units: x = centre + length z
             par = ca.MX.sym("p", n_theta * n + 4 * d + 1)
-            Theta = ca.reshape(par[:n_theta * n], n_theta, n)
-            s_, g_, inv_s, centre = (par[n_theta * n + i * d:n_theta * n + (i + 1) * d] for i in range(4))
+            Theta = ca.reshape(par[: n_theta * n], n_theta, n)
+            s_, g_, inv_s, centre = (
+                par[n_theta * n + i * d : n_theta * n + (i + 1) * d] for i in range(4)
+            )
             length = par[n_theta * n + 4 * d]
             X = ca.horzcat(s_, ca.repmat(centre, 1, n - 2) + length * z, g_)
             J, nll, smooth = path_cost(density, X, Theta, inv_s, cfg.smoothness, cfg.eps)
             zv = ca.vec(z)
             options = ipopt_options(cfg)
             if density.per_knot is None and cfg.knot_hessian:
-                options.update(_knot_wise_derivatives(density, cfg, X, Theta, inv_s, length, zv, par))
+                options.update(
+                    _knot_wise_derivatives(density, cfg, X, Theta, inv_s, length, zv, par)
+                )
             solver = ca.nlpsol("cartesian", "ipopt", {"x": zv, "p": par, "f": J}, options)
             return solver, ca.Function("parts", [zv, par], [J, nll, smooth])
 
         key = None if density.key is None else ("cartesian", n, d, density.key, cfg)
         (solver, parts), cached = _CACHE.get(key, build)
     except Exception as exc:  # noqa: BLE001 -- a failed build is a reported outcome
-        return OptimiseResult(False, f"error: {type(exc).__name__}: {exc}", x0, t, float("nan"), 0, 0.0,
-                              time.perf_counter() - t0, x0)
+        return OptimiseResult(
+            False,
+            f"error: {type(exc).__name__}: {exc}",
+            x0,
+            t,
+            float("nan"),
+            0,
+            0.0,
+            time.perf_counter() - t0,
+            x0,
+        )
     build_s = time.perf_counter() - t0
     length = path_scale(view)
     centre = 0.5 * (lo + hi)
-    par = np.concatenate([density.theta.ravel(order="F"), start, goal, np.full(d, 1.0 / length), centre, [length]])
+    par = np.concatenate(
+        [density.theta.ravel(order="F"), start, goal, np.full(d, 1.0 / length), centre, [length]]
+    )
     lbx = np.tile((lo - centre) / length, n - 2)
     ubx = np.tile((hi - centre) / length, n - 2)
-    z0 = ((x0[1:-1] - centre) / length).ravel()  # (n-2, d) row-major == the columns of z (d, n-2), by ca.vec
+    z0 = (
+        (x0[1:-1] - centre) / length
+    ).ravel()  # (n-2, d) row-major == the columns of z (d, n-2), by ca.vec
     accepted = SUCCESS_STATUSES if cfg.accept_acceptable else SUCCESS_STATUSES[:1]
     info = dict(density.info, solver_cached=cached)
-    return _solve(solver, parts, z0, par, lbx, ubx, start, goal, t, x0, build_s, info, accepted, centre, length)
+    return _solve(
+        solver,
+        parts,
+        z0,
+        par,
+        lbx,
+        ubx,
+        start,
+        goal,
+        t,
+        x0,
+        build_s,
+        info,
+        accepted,
+        centre,
+        length,
+    )
 
 
-def _knot_wise_derivatives(density: KnotDensity, cfg: OptimiseConfig, X: Any, Theta: Any, inv_s: Any, length: Any,
-                           zv: Any, par: Any) -> dict[str, ca.Function]:
+def _knot_wise_derivatives(
+    density: KnotDensity,
+    cfg: OptimiseConfig,
+    X: Any,
+    Theta: Any,
+    inv_s: Any,
+    length: Any,
+    zv: Any,
+    par: Any,
+) -> dict[str, ca.Function]:
     """IPOPT's ``grad_f`` and ``hess_lag`` of ``J / n`` assembled knot by knot (:func:`knot_derivatives`).
 
     ``X = [start, centre + length z, goal]``, so the policy term's gradient in ``z`` is
@@ -396,12 +490,14 @@ def _knot_wise_derivatives(density: KnotDensity, cfg: OptimiseConfig, X: Any, Th
     weight = cfg.smoothness
     J = ca.sum2(C) / n + weight * smooth
     grad = ca.vec(G[:, 1:-1]) * (length / n) + weight * ca.gradient(smooth, zv)
-    blocks = ca.diagcat(*[H[:, k * d:(k + 1) * d] for k in range(1, n - 1)])
+    blocks = ca.diagcat(*[H[:, k * d : (k + 1) * d] for k in range(1, n - 1)])
     sigma = ca.MX.sym("lam_f")
     lam_g = ca.MX.sym("lam_g", 0, 1)
     hess = sigma * (blocks * (length**2 / n) + weight * ca.hessian(smooth, zv)[0])
-    return {"grad_f": ca.Function("grad_f", [zv, par], [J, grad]),
-            "hess_lag": ca.Function("hess_lag", [zv, par, sigma, lam_g], [ca.triu(hess)])}
+    return {
+        "grad_f": ca.Function("grad_f", [zv, par], [J, grad]),
+        "hess_lag": ca.Function("hess_lag", [zv, par, sigma, lam_g], [ca.triu(hess)]),
+    }
 
 
 def path_cost_smoothness(X: Any, inv_scale: Any) -> Any:
@@ -411,10 +507,23 @@ def path_cost_smoothness(X: Any, inv_scale: Any) -> Any:
     return ca.sumsqr(D * ca.repmat(inv_scale, 1, n - 2)) / n
 
 
-def _solve(solver: ca.Function, parts: ca.Function, z0: NDArray, par: NDArray, lbx: NDArray, ubx: NDArray,
-           start: NDArray, goal: NDArray, t: NDArray, x0: NDArray, build_s: float,
-           info: dict[str, Any], accepted: tuple[str, ...] = SUCCESS_STATUSES, centre: NDArray | float = 0.0,
-           length: float = 1.0) -> OptimiseResult:
+def _solve(
+    solver: ca.Function,
+    parts: ca.Function,
+    z0: NDArray,
+    par: NDArray,
+    lbx: NDArray,
+    ubx: NDArray,
+    start: NDArray,
+    goal: NDArray,
+    t: NDArray,
+    x0: NDArray,
+    build_s: float,
+    info: dict[str, Any],
+    accepted: tuple[str, ...] = SUCCESS_STATUSES,
+    centre: NDArray | float = 0.0,
+    length: float = 1.0,
+) -> OptimiseResult:
     d = len(start)
     try:
         t0, c0 = time.perf_counter(), time.process_time()
@@ -425,16 +534,31 @@ def _solve(solver: ca.Function, parts: ca.Function, z0: NDArray, par: NDArray, l
         z = np.asarray(sol["x"]).ravel()
         iterations = int(st.get("iter_count", -1))
     except Exception as exc:  # noqa: BLE001 -- IPOPT errors are reported outcomes
-        return OptimiseResult(False, f"error: {type(exc).__name__}: {exc}", x0, t, float("nan"), 0, 0.0, build_s, x0,
-                              dict(info))
+        return OptimiseResult(
+            False,
+            f"error: {type(exc).__name__}: {exc}",
+            x0,
+            t,
+            float("nan"),
+            0,
+            0.0,
+            build_s,
+            x0,
+            dict(info),
+        )
     x = np.vstack([start, centre + length * z.reshape(-1, d), goal])
     J, nll, smooth = (float(v) for v in parts(z, par))
     finite = bool(np.all(np.isfinite(x)) and np.isfinite(J))
     if not finite:
         status = "nan"
     success = finite and status in accepted
-    stats = dict(info, policy_cost=nll, smoothness_cost=smooth, initial_cost=float(parts(z0, par)[0]),
-                 solve_cpu_s=solve_cpu_s)
+    stats = dict(
+        info,
+        policy_cost=nll,
+        smoothness_cost=smooth,
+        initial_cost=float(parts(z0, par)[0]),
+        solve_cpu_s=solve_cpu_s,
+    )
     return OptimiseResult(success, status, x, t, J, iterations, solve_s, build_s, x0, stats)
 
 
@@ -470,10 +594,22 @@ class CartesianProblem:
         return {"trajectory": Trajectory(result.t.copy(), result.x.copy())}
 
 
-def solve_interior_knots(name: str, z: ca.MX, J: ca.MX, options: dict[str, Any], z0: NDArray[np.float64],
-                         x0: NDArray[np.float64], t: NDArray[np.float64], start: NDArray[np.float64],
-                         goal: NDArray[np.float64], centre: NDArray[np.float64], scale: float, t0: float,
-                         build_s: float, info: dict[str, Any]) -> OptimiseResult:
+def solve_interior_knots(
+    name: str,
+    z: ca.MX,
+    J: ca.MX,
+    options: dict[str, Any],
+    z0: NDArray[np.float64],
+    x0: NDArray[np.float64],
+    t: NDArray[np.float64],
+    start: NDArray[np.float64],
+    goal: NDArray[np.float64],
+    centre: NDArray[np.float64],
+    scale: float,
+    t0: float,
+    build_s: float,
+    info: dict[str, Any],
+) -> OptimiseResult:
     """Minimise ``J`` over the interior knots ``z`` (d, n - 2, in units of ``scale`` about ``centre``) with IPOPT.
 
     The one solve step of the optimisers that fix the start and goal and scale the knots
@@ -489,13 +625,35 @@ def solve_interior_knots(name: str, z: ca.MX, J: ca.MX, options: dict[str, Any],
         sol = solver(x0=z0)
         solve_s = time.perf_counter() - t1
         stats: dict[str, Any] = solver.stats()
-        status, iterations = str(stats.get("return_status", "unknown")), int(stats.get("iter_count", -1))
+        status, iterations = (
+            str(stats.get("return_status", "unknown")),
+            int(stats.get("iter_count", -1)),
+        )
         zs = np.asarray(sol["x"], float).ravel()
         cost = float(sol["f"])
     except Exception as exc:  # noqa: BLE001 -- a failed solve is a reported outcome
-        return OptimiseResult(False, f"error: {type(exc).__name__}: {exc}", x0, t, float("nan"), 0, 0.0,
-                              time.perf_counter() - t0, x0)
+        return OptimiseResult(
+            False,
+            f"error: {type(exc).__name__}: {exc}",
+            x0,
+            t,
+            float("nan"),
+            0,
+            0.0,
+            time.perf_counter() - t0,
+            x0,
+        )
     x = np.vstack([start, centre + scale * zs.reshape(n - 2, d), goal])
     finite = bool(np.all(np.isfinite(x)) and np.isfinite(cost))
-    return OptimiseResult(finite and status in SUCCESS_STATUSES, status if finite else "nan", x, t, cost,
-                          iterations, solve_s, build_s, x0, info)
+    return OptimiseResult(
+        finite and status in SUCCESS_STATUSES,
+        status if finite else "nan",
+        x,
+        t,
+        cost,
+        iterations,
+        solve_s,
+        build_s,
+        x0,
+        info,
+    )

@@ -52,7 +52,15 @@ from negfb_control.masks import MASK_BLUR, Mask
 from negfb_control.space import Grid
 from negfb_control.view import PolicyView
 
-__all__ = ["KnotDensity", "build_knot_densities", "smooth_mask", "grid_interpolants", "cubic_bspline", "DENSITY_MODES", "MASK_MODES"]
+__all__ = [
+    "KnotDensity",
+    "build_knot_densities",
+    "smooth_mask",
+    "grid_interpolants",
+    "cubic_bspline",
+    "DENSITY_MODES",
+    "MASK_MODES",
+]
 
 DENSITY_MODES = ("auto", "analytic", "grid")
 MASK_MODES = ("smooth", "initial")
@@ -72,12 +80,18 @@ class _Gaussians:
     chol_inv: NDArray[np.float64]
 
 
-def _gaussians(log_w: NDArray[np.float64], means: NDArray[np.float64], covs: NDArray[np.float64],
-               keep_above: float = -np.inf) -> _Gaussians:
+def _gaussians(
+    log_w: NDArray[np.float64],
+    means: NDArray[np.float64],
+    covs: NDArray[np.float64],
+    keep_above: float = -np.inf,
+) -> _Gaussians:
     """Normalised Gaussian terms; drops components whose peak log value is below ``keep_above``."""
     d = means.shape[-1]
     covs = 0.5 * (covs + np.swapaxes(covs, -1, -2))
-    chol = np.linalg.cholesky(covs + 1e-12 * np.eye(d) * np.trace(covs, axis1=-2, axis2=-1)[:, None, None] / d)
+    chol = np.linalg.cholesky(
+        covs + 1e-12 * np.eye(d) * np.trace(covs, axis1=-2, axis2=-1)[:, None, None] / d
+    )
     log_det = 2.0 * np.sum(np.log(np.diagonal(chol, axis1=-2, axis2=-1)), axis=-1)
     log_c = log_w - 0.5 * (d * _LOG_2PI + log_det)
     keep = np.flatnonzero(np.isfinite(log_c) & (log_c > keep_above))
@@ -91,12 +105,12 @@ def _pack(g: _Gaussians, n_slots: int, d: int) -> NDArray[np.float64]:
     """Gaussian terms as ``n_slots`` blocks (log c, mean (d), chol_inv (d*d) row-major), padded."""
     block = np.zeros((n_slots, 1 + d + d * d))
     block[:, 0] = _PAD_LOG
-    block[:, 1 + d:] = np.eye(d).ravel()
+    block[:, 1 + d :] = np.eye(d).ravel()
     m = min(n_slots, len(g.log_c))
     order = np.argsort(-g.log_c)[:m]
     block[:m, 0] = g.log_c[order]
-    block[:m, 1:1 + d] = g.means[order]
-    block[:m, 1 + d:] = g.chol_inv[order].reshape(m, d * d)
+    block[:m, 1 : 1 + d] = g.means[order]
+    block[:m, 1 + d :] = g.chol_inv[order].reshape(m, d * d)
     return block.ravel()
 
 
@@ -109,8 +123,8 @@ def _terms(x: Any, theta: Any, offset: int, n_slots: int, d: int) -> list[Any]:
     out = []
     for j in range(n_slots):
         b = offset + j * size
-        mean = theta[b + 1:b + 1 + d]
-        L = ca.reshape(theta[b + 1 + d:b + size], d, d).T  # row-major in theta
+        mean = theta[b + 1 : b + 1 + d]
+        L = ca.reshape(theta[b + 1 + d : b + size], d, d).T  # row-major in theta
         out.append(theta[b] - 0.5 * ca.sumsqr(ca.mtimes(L, x - mean)))
     return out
 
@@ -179,7 +193,9 @@ def smooth_mask(mask: Mask, sigma_cells: float) -> ca.Function:
     return ca.Function("protected", [x], [total])
 
 
-def cubic_bspline(axes: list[NDArray[np.float64]], values: NDArray[np.float64], pad: int = 3) -> ca.Function:
+def cubic_bspline(
+    axes: list[NDArray[np.float64]], values: NDArray[np.float64], pad: int = 3
+) -> ca.Function:
     """An interpolating cubic B-spline over a regular grid, as a CasADi function of (D, 1).
 
     ``axes`` are uniformly spaced coordinates, ``values`` of shape ``[len(a) for a in axes]``.
@@ -203,8 +219,13 @@ def cubic_bspline(axes: list[NDArray[np.float64]], values: NDArray[np.float64], 
     return ca.Function("cubic_bspline", [z], [v])
 
 
-def grid_interpolants(times: NDArray[np.float64], phases: NDArray[np.float64], grid: Grid,
-                      density: NDArray[np.float64], floor: float) -> tuple[list[ca.Function], float]:
+def grid_interpolants(
+    times: NDArray[np.float64],
+    phases: NDArray[np.float64],
+    grid: Grid,
+    density: NDArray[np.float64],
+    floor: float,
+) -> tuple[list[ca.Function], float]:
     """One cubic B-spline in x per knot phase of ``log(density / row max)``, floored.
 
     Each spline is of ``G = max(log rel, log floor) - log floor`` (>= 0, and 0 far outside
@@ -266,7 +287,7 @@ def _positive_gaussians(expert: PositiveExpert, t: NDArray[np.float64]) -> list[
     cm = expert.conditional(t)
     K, d = cm.means.shape[1], cm.means.shape[2]
     lp = cm.log_pdf(cm.means.reshape(-1, d))  # (n_t, n_t*K)
-    ref = np.array([lp[k, k * K:(k + 1) * K].max() for k in range(len(t))])
+    ref = np.array([lp[k, k * K : (k + 1) * K].max() for k in range(len(t))])
     with np.errstate(divide="ignore"):
         log_w = np.log(cm.weights) - ref[:, None]
     return [_gaussians(log_w[k], cm.means[k], cm.covariances[k]) for k in range(len(t))]
@@ -281,7 +302,9 @@ def _factor_gaussians(expert: AvoidanceExpert, t: NDArray[np.float64]) -> list[_
     return [_gaussians(log_w[k], cm.means[k], cm.covariances[k]) for k in range(len(t))]
 
 
-def _analytic_function(d: int, n_pos: int, n_factors: int, n_avoid: int, protected: ca.Function | None) -> ca.Function:
+def _analytic_function(
+    d: int, n_pos: int, n_factors: int, n_avoid: int, protected: ca.Function | None
+) -> ca.Function:
     size = 1 + d + d * d
     n_theta = (n_pos + n_factors * n_avoid) * size + 2
     x = ca.SX.sym("x", d)
@@ -330,9 +353,16 @@ def _clear_memos() -> None:
     _FUNCTIONS.clear()
 
 
-def build_knot_densities(view: PolicyView, times: NDArray[np.float64], mode: str = "auto", mask: str = "smooth",
-                         mask_sigma: float = MASK_BLUR, mu_initial: NDArray[np.float64] | None = None,
-                         grid_floor: float = 1e-9, factor_slots: int = 1) -> KnotDensity:
+def build_knot_densities(
+    view: PolicyView,
+    times: NDArray[np.float64],
+    mode: str = "auto",
+    mask: str = "smooth",
+    mask_sigma: float = MASK_BLUR,
+    mu_initial: NDArray[np.float64] | None = None,
+    grid_floor: float = 1e-9,
+    factor_slots: int = 1,
+) -> KnotDensity:
     """The relative density ``pi*(x | t_k) / peak_k`` of a policy at phases ``times`` (n_knots,).
 
     Parameters
@@ -365,21 +395,38 @@ def build_knot_densities(view: PolicyView, times: NDArray[np.float64], mode: str
         For an unknown mode, or ``analytic`` on a view without a closed form.
     """
     times = np.asarray(times, float)
-    settings = (mode, mask, float(mask_sigma), float(grid_floor), int(factor_slots), times.tobytes())
+    settings = (
+        mode,
+        mask,
+        float(mask_sigma),
+        float(grid_floor),
+        int(factor_slots),
+        times.tobytes(),
+    )
     if mu_initial is None:
         for i, (ref, kept_settings, kept) in enumerate(_last_builds):
             if ref() is view and kept_settings == settings:
                 _last_builds.append(_last_builds.pop(i))
                 return kept
-    density = _build_knot_densities(view, times, mode, mask, mask_sigma, mu_initial, grid_floor, factor_slots)
+    density = _build_knot_densities(
+        view, times, mode, mask, mask_sigma, mu_initial, grid_floor, factor_slots
+    )
     if mu_initial is None:
-        _last_builds[:] = [b for b in _last_builds if b[0]() is not None][-(_LAST_BUILDS - 1):]
+        _last_builds[:] = [b for b in _last_builds if b[0]() is not None][-(_LAST_BUILDS - 1) :]
         _last_builds.append((weakref.ref(view), settings, density))
     return density
 
 
-def _build_knot_densities(view: PolicyView, times: NDArray[np.float64], mode: str, mask: str, mask_sigma: float,
-                          mu_initial: NDArray[np.float64] | None, grid_floor: float, factor_slots: int) -> KnotDensity:
+def _build_knot_densities(
+    view: PolicyView,
+    times: NDArray[np.float64],
+    mode: str,
+    mask: str,
+    mask_sigma: float,
+    mu_initial: NDArray[np.float64] | None,
+    grid_floor: float,
+    factor_slots: int,
+) -> KnotDensity:
     """:func:`build_knot_densities` without the memo of the last build."""
     if mode not in DENSITY_MODES:
         raise ValueError(f"mode must be one of {DENSITY_MODES}, got {mode!r}")
@@ -388,20 +435,28 @@ def _build_knot_densities(view: PolicyView, times: NDArray[np.float64], mode: st
     if mode == "auto":
         mode = "analytic" if view.closed_form else "grid"
     if mode == "analytic" and not view.closed_form:
-        raise ValueError("this policy is an accumulated grid (mixture of experts): it has no analytic form "
-                         "(use mode='grid')")
+        raise ValueError(
+            "this policy is an accumulated grid (mixture of experts): it has no analytic form "
+            "(use mode='grid')"
+        )
     times = np.asarray(times, float)
     n = len(times)
     d = view.n_dims
     info: dict[str, Any] = {"density": mode}
     if mode == "grid":
-        splines, log_floor = grid_interpolants(times, view.times, view.grid, view.density, grid_floor)
+        splines, log_floor = grid_interpolants(
+            times, view.times, view.grid, view.density, grid_floor
+        )
         per_knot = []
         for f in splines:
             x = ca.MX.sym("x", d)  # MX: CasADi's B-spline node has no scalar (SX) form
-            per_knot.append(ca.Function("rel_density", [x], [ca.exp(f(x) + log_floor)], ["x"], ["rel"]))
+            per_knot.append(
+                ca.Function("rel_density", [x], [ca.exp(f(x) + log_floor)], ["x"], ["rel"])
+            )
         info["grid_floor"] = grid_floor
-        return KnotDensity(times, mode, None, np.zeros((0, n)), ("grid", next(_GRID_BUILDS)), info, per_knot)
+        return KnotDensity(
+            times, mode, None, np.zeros((0, n)), ("grid", next(_GRID_BUILDS)), info, per_knot
+        )
     assert view.positive is not None  # closed_form
     pos = _positive_gaussians(view.positive, times)
     factors = list(view.factors)
@@ -416,13 +471,25 @@ def _build_knot_densities(view: PolicyView, times: NDArray[np.float64], mode: st
     built_from: tuple = ("none",)
     if use_mask and mask == "smooth":
         m, sigma = view.mask, float(mask_sigma)
-        built_from = ("smooth", sigma, m.protected.shape, np.asarray(m.protected, bool).tobytes(),
-                      np.asarray(m.grid.lower, float).tobytes(), np.asarray(m.grid.upper, float).tobytes(),
-                      np.asarray(m.grid.n_per_axis).tobytes())
+        built_from = (
+            "smooth",
+            sigma,
+            m.protected.shape,
+            np.asarray(m.protected, bool).tobytes(),
+            np.asarray(m.grid.lower, float).tobytes(),
+            np.asarray(m.grid.upper, float).tobytes(),
+            np.asarray(m.grid.n_per_axis).tobytes(),
+        )
         protected = _memo_function(("mask", *built_from), lambda: smooth_mask(m, sigma))
         ab[:] = [0.0, 1.0]
-        key_mask = ("smooth", mask_sigma, hash(view.mask.protected.tobytes()),
-                    tuple(view.mask.grid.lower), tuple(view.mask.grid.upper), view.mask.grid.n_per_axis)
+        key_mask = (
+            "smooth",
+            mask_sigma,
+            hash(view.mask.protected.tobytes()),
+            tuple(view.mask.grid.lower),
+            tuple(view.mask.grid.upper),
+            view.mask.grid.n_per_axis,
+        )
     elif use_mask:
         if mu_initial is None:
             raise ValueError("mask='initial' needs mu_initial, the mask at the initial guess")
@@ -431,12 +498,18 @@ def _build_knot_densities(view: PolicyView, times: NDArray[np.float64], mode: st
     n_slots = -(-len(factors) // factor_slots) * factor_slots
     empty = _Gaussians(np.zeros(0), np.zeros((0, d)), np.zeros((0, d, d)))
     pad = [_pack(empty, n_avoid, d)] * (n_slots - len(factors))
-    theta = np.column_stack([
-        np.concatenate([_pack(pos[k], n_pos, d)] + [_pack(fk[k], n_avoid, d) for fk in fac] + pad + [ab[k]])
-        for k in range(n)
-    ])
+    theta = np.column_stack(
+        [
+            np.concatenate(
+                [_pack(pos[k], n_pos, d)] + [_pack(fk[k], n_avoid, d) for fk in fac] + pad + [ab[k]]
+            )
+            for k in range(n)
+        ]
+    )
     key = ("analytic", d, n_pos, n_slots, n_avoid, key_mask)
-    f = _memo_function(("analytic", d, n_pos, n_slots, n_avoid, built_from),
-                       lambda: _analytic_function(d, n_pos, n_slots, n_avoid, protected))
+    f = _memo_function(
+        ("analytic", d, n_pos, n_slots, n_avoid, built_from),
+        lambda: _analytic_function(d, n_pos, n_slots, n_avoid, protected),
+    )
     info.update(mask=key_mask[0], n_factors=len(factors), factor_slots=n_slots)
     return KnotDensity(times, mode, f, theta, key, info)

@@ -42,7 +42,13 @@ from negfb_control.scene import Scene
 from negfb_control.view import PolicyView
 from planners.cartesian import CartesianProblem, OptimiseConfig
 
-__all__ = ["GUESS_SAMPLE_CONFIG", "PathProblem", "OptimiseGenerator", "best_start", "make_optimise_generator"]
+__all__ = [
+    "GUESS_SAMPLE_CONFIG",
+    "PathProblem",
+    "OptimiseGenerator",
+    "best_start",
+    "make_optimise_generator",
+]
 
 
 class PathProblem(Protocol):
@@ -128,8 +134,11 @@ class OptimiseGenerator:
                 results.append(result)
             chosen = best_start(results, self.problem.finite)
             result = results[chosen]
-            result.stats.update(n_starts=len(results), chosen_start=chosen,
-                                start_costs=[float(r.cost) for r in results])
+            result.stats.update(
+                n_starts=len(results),
+                chosen_start=chosen,
+                start_costs=[float(r.cost) for r in results],
+            )
         result = self._finish(view, result)
         self._last = (view, result)
         return result
@@ -163,8 +172,12 @@ class OptimiseGenerator:
         n = cfg.n_knots or len(view.times)
         t = np.linspace(0.0, 1.0, n)
         x, t_init = guess
-        x0 = pin_ends(np.column_stack([np.interp(t, t_init, x[:, j]) for j in range(x.shape[1])]), t,
-                      problem.start, problem.goal)
+        x0 = pin_ends(
+            np.column_stack([np.interp(t, t_init, x[:, j]) for j in range(x.shape[1])]),
+            t,
+            problem.start,
+            problem.goal,
+        )
         return optimise_tlfsd(terms(t), problem.start, problem.goal, x0, path_scale(view), cfg)
 
     def generate(self, policy: Policy, rng: np.random.Generator) -> Plan:
@@ -173,10 +186,14 @@ class OptimiseGenerator:
             result = self.optimise(policy, rng)
             stats = dict(result.summary(), generator=self.name)
             status = "ok" if result.success else result.status
-            handed_on = self.problem.finite(result) and (result.success or self.config.unconverged == "execute")
+            handed_on = self.problem.finite(result) and (
+                result.success or self.config.unconverged == "execute"
+            )
             if not handed_on:
                 return Plan(None, status, stats=stats)
-            return Plan(status=status, stats=stats, **self.problem.plan_fields(result, policy.view()))
+            return Plan(
+                status=status, stats=stats, **self.problem.plan_fields(result, policy.view())
+            )
         except Exception as exc:  # noqa: BLE001 -- honest failure: never raise out of the loop
             return Plan(None, f"error: {type(exc).__name__}: {exc}", stats={"generator": self.name})
 
@@ -188,6 +205,7 @@ def best_start(results: list[Any], finite: Any) -> int:
     equals the lowest cost ``J / n`` wins (the first on a tie), as the policy's preferred
     path is the cost's lowest minimum, not whichever one the draw fell into.
     """
+
     def rank(k: int) -> tuple[bool, float, int]:
         r = results[k]
         usable = bool(finite(r)) and bool(np.isfinite(r.cost))
@@ -196,8 +214,12 @@ def best_start(results: list[Any], finite: Any) -> int:
     return min(range(len(results)), key=rank)
 
 
-def make_optimise_generator(scene: Scene, config: OptimiseConfig | None = None,
-                            sample_config: SampleConfig | None = None, n_starts: int | None = None) -> OptimiseGenerator:
+def make_optimise_generator(
+    scene: Scene,
+    config: OptimiseConfig | None = None,
+    sample_config: SampleConfig | None = None,
+    n_starts: int | None = None,
+) -> OptimiseGenerator:
     """The ``optimise`` generator for ``scene`` (wired by ``negfb --generator optimise``).
 
     A scene with a ``[franka]`` table gets the joint-space problem (Franka, default
@@ -211,8 +233,10 @@ def make_optimise_generator(scene: Scene, config: OptimiseConfig | None = None,
         config = _with_starts(config or FRANKA_OPTIMISE_CONFIG, n_starts)
         return OptimiseGenerator(shared_optimiser(scene, config), sampler)
     config = _with_starts(config or OptimiseConfig(), n_starts)
-    return OptimiseGenerator(CartesianProblem(np.asarray(scene.start, float), np.asarray(scene.goal, float),
-                                              config), sampler)
+    return OptimiseGenerator(
+        CartesianProblem(np.asarray(scene.start, float), np.asarray(scene.goal, float), config),
+        sampler,
+    )
 
 
 def _with_starts(config: OptimiseConfig, n_starts: int | None) -> OptimiseConfig:

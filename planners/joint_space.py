@@ -56,8 +56,14 @@ from planners.cartesian import (
 )
 from planners.density import build_knot_densities
 
-__all__ = ["JointConfig", "JointResult", "FrankaOptimiser", "time_path", "shared_optimiser",
-           "FRANKA_OPTIMISE_CONFIG"]
+__all__ = [
+    "JointConfig",
+    "JointResult",
+    "FrankaOptimiser",
+    "time_path",
+    "shared_optimiser",
+    "FRANKA_OPTIMISE_CONFIG",
+]
 
 #: The Franka's default settings: a smaller smoothness weight than the point robots' (1e-3),
 #: so that the tool path can bend around a region learnt from failures within the
@@ -126,8 +132,12 @@ class JointResult(SolveSummary):
     plan_times: NDArray[np.float64] | None = None
 
 
-def time_path(q: NDArray[np.float64], fraction: float = 0.8, min_duration: float = 1.0,
-              finger_opening: float = DEFAULT_FINGER_OPENING) -> tuple[NDArray[np.float64], float, dict[str, Any]]:
+def time_path(
+    q: NDArray[np.float64],
+    fraction: float = 0.8,
+    min_duration: float = 1.0,
+    finger_opening: float = DEFAULT_FINGER_OPENING,
+) -> tuple[NDArray[np.float64], float, dict[str, Any]]:
     """Sample times (n,) s of the joint path ``q`` (n, 7) within the Panda's limits.
 
     Parameters
@@ -151,9 +161,14 @@ def time_path(q: NDArray[np.float64], fraction: float = 0.8, min_duration: float
     """
     from models.franka_limits import time_joint_path
 
-    timing = time_joint_path(q, fraction=fraction, min_duration=min_duration, finger_opening=finger_opening)
-    info = {"toppra_s": timing.toppra_s, "timing_stretches": timing.stretches,
-            "timing_violation": None if timing.ok else timing.violation.describe()}
+    timing = time_joint_path(
+        q, fraction=fraction, min_duration=min_duration, finger_opening=finger_opening
+    )
+    info = {
+        "toppra_s": timing.toppra_s,
+        "timing_stretches": timing.stretches,
+        "timing_violation": None if timing.ok else timing.violation.describe(),
+    }
     return timing.times, timing.duration, info
 
 
@@ -164,8 +179,12 @@ class FrankaOptimiser:
     (``guess_from_draw``, ``solve``, ``plan_fields``, ...).
     """
 
-    def __init__(self, scene: Scene, config: OptimiseConfig | None = None,
-                 joint_config: JointConfig | None = None) -> None:
+    def __init__(
+        self,
+        scene: Scene,
+        config: OptimiseConfig | None = None,
+        joint_config: JointConfig | None = None,
+    ) -> None:
         from models.franka import joint_limits, load_panda
         from models.franka_task import franka_task
         from models.ik import IKConfig, solve_ik
@@ -179,10 +198,17 @@ class FrankaOptimiser:
         self.limits = joint_limits(self.model)
         self.fk = tool_fk_function(self.model)
         self.ik_config = IKConfig(tol_position=1e-9, tol_rotation=1e-8, max_iters=500)
-        start = solve_ik(self.model, self.task.pick, self.task.R_WT, config=self.ik_config,
-                         finger_opening=self.task.finger_opening)
+        start = solve_ik(
+            self.model,
+            self.task.pick,
+            self.task.R_WT,
+            config=self.ik_config,
+            finger_opening=self.task.finger_opening,
+        )
         if not start.success:
-            raise RuntimeError(f"the pick pose {self.task.pick.tolist()} is not reachable ({start.status})")
+            raise RuntimeError(
+                f"the pick pose {self.task.pick.tolist()} is not reachable ({start.status})"
+            )
         self.q_start = start.q
         q_sym = ca.SX.sym("q", 7)
         self._fk_num = ca.Function("p", [q_sym], [self.fk(q_sym)[0]])
@@ -200,22 +226,33 @@ class FrankaOptimiser:
         """
         from models.ik import IKConfig, solve_ik_path
 
-        res = solve_ik_path(self.model, p, self.task.R_WT, q_start=self.q_start,
-                            config=IKConfig(max_iters=50, n_restarts=0),
-                            finger_opening=self.task.finger_opening)
+        res = solve_ik_path(
+            self.model,
+            p,
+            self.task.R_WT,
+            q_start=self.q_start,
+            config=IKConfig(max_iters=50, n_restarts=0),
+            finger_opening=self.task.finger_opening,
+        )
         q = res.q_path.copy()
         q[0] = self.q_start
-        return q, {"ik_status": res.status, "ik_failed_points": len(res.failed_indices), "ik_s": res.time_s}
+        return q, {
+            "ik_status": res.status,
+            "ik_failed_points": len(res.failed_indices),
+            "ik_s": res.time_s,
+        }
 
-    def _build(self, density: Any, n: int, n_theta: int, with_solver: bool = True) -> tuple[Any, ca.Function]:
+    def _build(
+        self, density: Any, n: int, n_theta: int, with_solver: bool = True
+    ) -> tuple[Any, ca.Function]:
         """The NLP for ``n`` knots, with every number (density, start, goal, grasp) a parameter."""
         cfg, jc = self.config, self.joint_config
         Z = ca.MX.sym("q", 7, n - 1)
         par = ca.MX.sym("p", n_theta * n + 7 + 3 + 3 + 9)
         o = n_theta * n
         Theta = ca.reshape(par[:o], n_theta, n)
-        q_s, goal, inv_s = par[o:o + 7], par[o + 7:o + 10], par[o + 10:o + 13]
-        R_ref = ca.reshape(par[o + 13:o + 22], 3, 3)
+        q_s, goal, inv_s = par[o : o + 7], par[o + 7 : o + 10], par[o + 10 : o + 13]
+        R_ref = ca.reshape(par[o + 13 : o + 22], 3, 3)
         Q = ca.horzcat(q_s, Z)
         P, R = self.fk.map(n)(Q)  # (3, n), (3, 3n)
         J, nll, smooth = path_cost(density, P, Theta, inv_s, cfg.smoothness, cfg.eps)
@@ -231,12 +268,24 @@ class FrankaOptimiser:
             return None, parts
         options = ipopt_options(cfg, expand=density.mode == "analytic")
         if density.mode == "analytic" and cfg.knot_hessian:
-            options.update(self._knot_wise_derivatives(density, Z, par, Theta, q_s, inv_s, R_ref, total, zv))
+            options.update(
+                self._knot_wise_derivatives(density, Z, par, Theta, q_s, inv_s, R_ref, total, zv)
+            )
         solver = ca.nlpsol("joint_space", "ipopt", {"x": zv, "p": par, "f": total, "g": g}, options)
         return solver, parts
 
-    def _knot_wise_derivatives(self, density: Any, Z: Any, par: Any, Theta: Any, q_s: Any, inv_s: Any, R_ref: Any,
-                               total: Any, zv: Any) -> dict[str, ca.Function]:
+    def _knot_wise_derivatives(
+        self,
+        density: Any,
+        Z: Any,
+        par: Any,
+        Theta: Any,
+        q_s: Any,
+        inv_s: Any,
+        R_ref: Any,
+        total: Any,
+        zv: Any,
+    ) -> dict[str, ca.Function]:
         """IPOPT's ``grad_f`` and ``hess_lag`` assembled knot by knot, with the exact second derivatives.
 
         The objective is ``sum_k phi_k(q_k) + psi(P) + chi(Q)``: the per-knot terms (policy,
@@ -256,10 +305,18 @@ class FrankaOptimiser:
         n = Z.shape[1] + 1
         q = ca.SX.sym("q", 7)
         th = ca.SX.sym("theta", density.function.size1_in(1))
-        q0, R0, w, sig = ca.SX.sym("q0", 7), ca.SX.sym("R0", 3, 3), ca.SX.sym("w", 3), ca.SX.sym("sigma")
+        q0, R0, w, sig = (
+            ca.SX.sym("q0", 7),
+            ca.SX.sym("R0", 3, 3),
+            ca.SX.sym("w", 3),
+            ca.SX.sym("sigma"),
+        )
         p_k, R_k = self.fk(q)
-        phi = (-ca.log(density.function(p_k, th) + cfg.eps) + jc.orientation * ca.sumsqr(R_k - R0)
-               + jc.posture * ca.sumsqr(q - q0)) / n
+        phi = (
+            -ca.log(density.function(p_k, th) + cfg.eps)
+            + jc.orientation * ca.sumsqr(R_k - R0)
+            + jc.posture * ca.sumsqr(q - q0)
+        ) / n
         lag = sig * phi + ca.dot(w, p_k)
         g_k = ca.gradient(lag, q)
         J_k = ca.jacobian(p_k, q)
@@ -272,10 +329,15 @@ class FrankaOptimiser:
         x, v = ca.SX.sym("x", 3), ca.SX.sym("v", 3)
         c_xx, c_x = ca.hessian(-ca.log(density.function(x, th) + cfg.eps), x)
         density_derivatives = ca.Function("density_derivatives", [x, th], [c_x, c_xx])
-        fk_part = ca.dot(v, p_k) + sig * (jc.orientation * ca.sumsqr(R_k - R0) + jc.posture * ca.sumsqr(q - q0)) / n
+        fk_part = (
+            ca.dot(v, p_k)
+            + sig * (jc.orientation * ca.sumsqr(R_k - R0) + jc.posture * ca.sumsqr(q - q0)) / n
+        )
         fk_hessian = ca.Function("fk_hessian", [q, v, q0, R0, sig], [ca.hessian(fk_part, q)[0]])
         cx, cxx = density_derivatives(p_k, th)
-        H_k = (sig / n) * ca.mtimes([J_k.T, cxx, J_k]) + fk_hessian(q, (sig / n) * cx + w, q0, R0, sig)
+        H_k = (sig / n) * ca.mtimes([J_k.T, cxx, J_k]) + fk_hessian(
+            q, (sig / n) * cx + w, q0, R0, sig
+        )
         knot_h = ca.Function("knot_hessian", [q, th, q0, R0, w, sig], [H_k, J_k])
         Q = ca.horzcat(q_s, Z)
         P = self.fk.map(n)(Q)[0]
@@ -283,7 +345,9 @@ class FrankaOptimiser:
         psi = cfg.smoothness * path_cost_smoothness(ca.horzcat(P0, Pz), inv)
         Pv = ca.vec(Pz)
         psi_gradient = ca.Function("psi_gradient", [P0, Pz, inv], [ca.gradient(psi, Pv)])
-        hess_psi = ca.Function("psi_hessian", [inv], [ca.hessian(psi, Pv)[0]])(inv_s)  # a quadratic: constant in P
+        hess_psi = ca.Function("psi_hessian", [inv], [ca.hessian(psi, Pv)[0]])(
+            inv_s
+        )  # a quadratic: constant in P
         dpsi = ca.reshape(psi_gradient(P[:, 0], P[:, 1:], inv_s), 3, n - 1)
         c = float((n - 1) ** 2)
         chi = jc.joint_smoothness * ca.sumsqr(c * (Q[:, 2:] - 2 * Q[:, 1:-1] + Q[:, :-2])) / n
@@ -294,14 +358,18 @@ class FrankaOptimiser:
         lam_g = ca.MX.sym("lam_g", 3 + 7 * (n - 1))
         W = sigma * dpsi + ca.horzcat(ca.MX.zeros(3, n - 2), lam_g[:3])
         H, Jp = knot_h.map(n - 1)(*args, W, sigma)
-        blocks = ca.diagcat(*[H[:, 7 * k:7 * (k + 1)] for k in range(n - 1)])
-        J = ca.diagcat(*[Jp[:, 7 * k:7 * (k + 1)] for k in range(n - 1)])
+        blocks = ca.diagcat(*[H[:, 7 * k : 7 * (k + 1)] for k in range(n - 1)])
+        J = ca.diagcat(*[Jp[:, 7 * k : 7 * (k + 1)] for k in range(n - 1)])
         hess = blocks + sigma * (ca.mtimes([J.T, hess_psi, J]) + ca.hessian(chi, zv)[0])
         # left as MX: expanded to scalars they evaluate no faster (measured) and build 4 times slower
-        return {"grad_f": ca.Function("grad_f", [zv, par], [total, grad]),
-                "hess_lag": ca.Function("hess_lag", [zv, par, sigma, lam_g], [ca.triu(hess)])}
+        return {
+            "grad_f": ca.Function("grad_f", [zv, par], [total, grad]),
+            "hess_lag": ca.Function("hess_lag", [zv, par, sigma, lam_g], [ca.triu(hess)]),
+        }
 
-    def cost_function(self, view: PolicyView, q: NDArray[np.float64]) -> tuple[ca.Function, NDArray[np.float64]]:
+    def cost_function(
+        self, view: PolicyView, q: NDArray[np.float64]
+    ) -> tuple[ca.Function, NDArray[np.float64]]:
         """The objective IPOPT sees as ``J(z)``, and ``z`` of the joint path ``q`` (n_knots, 7).
 
         ``z`` is the stacked q_1..q_{n-1}; the pair is for tests and inspection.
@@ -317,10 +385,19 @@ class FrankaOptimiser:
         return ca.Function("J", [z], [parts(z, par)[0]]), np.asarray(q[1:], float).ravel()
 
     def _parameters(self, view: PolicyView, density: Any) -> NDArray[np.float64]:
-        return np.concatenate([density.theta.ravel(order="F"), self.q_start, self.task.place,
-                               np.full(3, 1.0 / path_scale(view)), self.task.R_WT.ravel(order="F")])
+        return np.concatenate(
+            [
+                density.theta.ravel(order="F"),
+                self.q_start,
+                self.task.place,
+                np.full(3, 1.0 / path_scale(view)),
+                self.task.R_WT.ravel(order="F"),
+            ]
+        )
 
-    def optimise(self, view: PolicyView, q_init: NDArray[np.float64], timed: bool = True) -> JointResult:
+    def optimise(
+        self, view: PolicyView, q_init: NDArray[np.float64], timed: bool = True
+    ) -> JointResult:
         """Minimise J over joint paths from ``q_init`` (n_knots, 7); see the module docstring.
 
         ``timed=False`` leaves a finite solve untimed (``plan_times`` None, ``times`` the
@@ -346,8 +423,19 @@ class FrankaOptimiser:
             key = None if density.key is None else ("joint", n, density.key, cfg, jc)
             (solver, parts), cached = _CACHE.get(key, lambda: self._build(density, n, n_theta))
         except Exception as exc:  # noqa: BLE001 -- a failed build is a reported outcome
-            return JointResult(False, f"error: {type(exc).__name__}: {exc}", q0, nan_p, t, t.copy(), float("nan"),
-                               0, 0.0, time.perf_counter() - t_build, q0)
+            return JointResult(
+                False,
+                f"error: {type(exc).__name__}: {exc}",
+                q0,
+                nan_p,
+                t,
+                t.copy(),
+                float("nan"),
+                0,
+                0.0,
+                time.perf_counter() - t_build,
+                q0,
+            )
         build_s = time.perf_counter() - t_build
         par = self._parameters(view, density)
         dq_max = jc.velocity_fraction * self.limits.velocity * self.task.duration / (n - 1)
@@ -357,15 +445,29 @@ class FrankaOptimiser:
         accepted = SUCCESS_STATUSES if cfg.accept_acceptable else SUCCESS_STATUSES[:1]
         try:
             t_solve, c_solve = time.perf_counter(), time.process_time()
-            sol = solver(x0=z0, p=par, lbx=np.tile(lo, n - 1), ubx=np.tile(hi, n - 1), lbg=lbg, ubg=ubg)
+            sol = solver(
+                x0=z0, p=par, lbx=np.tile(lo, n - 1), ubx=np.tile(hi, n - 1), lbg=lbg, ubg=ubg
+            )
             solve_s, solve_cpu_s = time.perf_counter() - t_solve, time.process_time() - c_solve
             st = solver.stats()
             status = str(st.get("return_status", "unknown"))
             iterations = int(st.get("iter_count", -1))
             z = np.asarray(sol["x"]).ravel()
         except Exception as exc:  # noqa: BLE001 -- IPOPT errors are reported outcomes
-            return JointResult(False, f"error: {type(exc).__name__}: {exc}", q0, nan_p, t, t.copy(), float("nan"),
-                               0, 0.0, build_s, q0, dict(density.info))
+            return JointResult(
+                False,
+                f"error: {type(exc).__name__}: {exc}",
+                q0,
+                nan_p,
+                t,
+                t.copy(),
+                float("nan"),
+                0,
+                0.0,
+                build_s,
+                q0,
+                dict(density.info),
+            )
         q = np.vstack([self.q_start, z.reshape(n - 1, 7)])
         total_v, nll_v, smooth_v, orient_v, post_v, p = parts(z, par)
         p = np.asarray(p)
@@ -384,22 +486,49 @@ class FrankaOptimiser:
         else:
             plan_times, times, duration = phases.copy(), t.copy(), float("nan")
         goal_error = float(np.linalg.norm(p[-1] - self.task.place)) if finite else float("nan")
-        stats = dict(density.info, policy_cost=float(nll_v), smoothness_cost=float(smooth_v),
-                     orientation_cost=float(orient_v), posture_cost=float(post_v), duration_s=duration,
-                     goal_error_m=goal_error, initial_cost=float(parts(z0, par)[0]), solver_cached=cached,
-                     solve_cpu_s=solve_cpu_s, **timing)
-        result = JointResult(finite and status in accepted, status, q, p, t, times, cost, iterations, solve_s,
-                             build_s, q0, stats, plan_times)
+        stats = dict(
+            density.info,
+            policy_cost=float(nll_v),
+            smoothness_cost=float(smooth_v),
+            orientation_cost=float(orient_v),
+            posture_cost=float(post_v),
+            duration_s=duration,
+            goal_error_m=goal_error,
+            initial_cost=float(parts(z0, par)[0]),
+            solver_cached=cached,
+            solve_cpu_s=solve_cpu_s,
+            **timing,
+        )
+        result = JointResult(
+            finite and status in accepted,
+            status,
+            q,
+            p,
+            t,
+            times,
+            cost,
+            iterations,
+            solve_s,
+            build_s,
+            q0,
+            stats,
+            plan_times,
+        )
         if finite and not timed:
             result._untimed = True  # not a field: for finish() alone
         return result
 
-    def _time(self, q: NDArray[np.float64], t: NDArray[np.float64],
-              phases: NDArray[np.float64]) -> tuple[NDArray[np.float64], float, dict[str, Any]]:
+    def _time(
+        self, q: NDArray[np.float64], t: NDArray[np.float64], phases: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], float, dict[str, Any]]:
         """:func:`time_path` of the knot path ``q`` at ``t``, resampled at the policy's ``phases``."""
         jc = self.joint_config
-        return time_path(_resample(q, t, phases), jc.time_fraction, jc.min_duration or self.task.duration,
-                         self.task.finger_opening)
+        return time_path(
+            _resample(q, t, phases),
+            jc.time_fraction,
+            jc.min_duration or self.task.duration,
+            self.task.finger_opening,
+        )
 
     def finish(self, result: JointResult, view: PolicyView) -> JointResult:
         """Time ``result`` if :meth:`optimise` left it untimed (``timed=False``); else return it as is.
@@ -416,7 +545,10 @@ class FrankaOptimiser:
         result.plan_times = plan_times
         result.times = np.interp(result.t, phases, plan_times)
         stats: dict[str, Any] = {}
-        for key, value in result.stats.items():  # the keys in the order optimise(timed=True) gives them
+        for (
+            key,
+            value,
+        ) in result.stats.items():  # the keys in the order optimise(timed=True) gives them
             stats[key] = duration if key == "duration_s" else value
             if key == "solve_cpu_s":
                 stats.update(timing)
@@ -459,22 +591,36 @@ class FrankaOptimiser:
         """
         phases = np.asarray(view.times, float)
         q = _resample(result.q, result.t, phases)
-        times = result.plan_times if result.plan_times is not None else phases * float(result.times[-1])
-        return {"trajectory": Trajectory(phases.copy(), self.tool_positions(q)), "joint_path": q,
-                "times": np.asarray(times, float).copy()}
+        times = (
+            result.plan_times if result.plan_times is not None else phases * float(result.times[-1])
+        )
+        return {
+            "trajectory": Trajectory(phases.copy(), self.tool_positions(q)),
+            "joint_path": q,
+            "times": np.asarray(times, float).copy(),
+        }
 
 
 _OPTIMISERS: dict[tuple, FrankaOptimiser] = {}
 
 
-def shared_optimiser(scene: Scene, config: OptimiseConfig | None = None,
-                     joint_config: JointConfig | None = None) -> FrankaOptimiser:
+def shared_optimiser(
+    scene: Scene, config: OptimiseConfig | None = None, joint_config: JointConfig | None = None
+) -> FrankaOptimiser:
     """One :class:`FrankaOptimiser` per scene and settings in this process.
 
     The loop builds a generator per trial, and loading the Panda and solving the start IK
     take about a second.
     """
-    key = (scene.source, scene.name, tuple(scene.start), tuple(scene.goal), repr(scene.extra), config, joint_config)
+    key = (
+        scene.source,
+        scene.name,
+        tuple(scene.start),
+        tuple(scene.goal),
+        repr(scene.extra),
+        config,
+        joint_config,
+    )
     if key not in _OPTIMISERS:
         _OPTIMISERS[key] = FrankaOptimiser(scene, config, joint_config)
     return _OPTIMISERS[key]

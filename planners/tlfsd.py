@@ -27,8 +27,14 @@ from planners.cartesian import OptimiseConfig, OptimiseResult, knot_times, solve
 __all__ = ["optimise_tlfsd"]
 
 
-def optimise_tlfsd(terms: dict[str, NDArray[np.float64]], start: NDArray[np.float64], goal: NDArray[np.float64],
-                   x_init: NDArray[np.float64], scale: float, config: OptimiseConfig | None = None) -> OptimiseResult:
+def optimise_tlfsd(
+    terms: dict[str, NDArray[np.float64]],
+    start: NDArray[np.float64],
+    goal: NDArray[np.float64],
+    x_init: NDArray[np.float64],
+    scale: float,
+    config: OptimiseConfig | None = None,
+) -> OptimiseResult:
     """Minimise TLFSD's cost over a path from ``start`` to ``goal`` at the knots of ``terms``.
 
     Parameters
@@ -63,13 +69,17 @@ def optimise_tlfsd(terms: dict[str, NDArray[np.float64]], start: NDArray[np.floa
     z = ca.SX.sym("z", d, n - 2)
     X = ca.horzcat(ca.DM(start), ca.repmat(ca.DM(centre), 1, n - 2) + scale * z, ca.DM(goal))
     chol_inv = np.linalg.inv(np.linalg.cholesky(covs))  # S^-1 = L^-T L^-1
-    log_c = np.log(np.maximum(weights, 1e-300)) - np.sum(np.log(np.diagonal(np.linalg.cholesky(covs), axis1=-2,
-                                                                              axis2=-1)), axis=-1)
+    log_c = np.log(np.maximum(weights, 1e-300)) - np.sum(
+        np.log(np.diagonal(np.linalg.cholesky(covs), axis1=-2, axis2=-1)), axis=-1
+    )
     stage = 0
     for k in range(n):
         x = X[:, k]
-        comps = [float(log_c[k, j]) - 0.5 * ca.sumsqr(ca.mtimes(ca.DM(chol_inv[k, j]), x - ca.DM(means[k, j])))
-                 for j in range(n_comp)]
+        comps = [
+            float(log_c[k, j])
+            - 0.5 * ca.sumsqr(ca.mtimes(ca.DM(chol_inv[k, j]), x - ca.DM(means[k, j])))
+            for j in range(n_comp)
+        ]
         if n_comp == 1:
             log_p = comps[0]
         else:
@@ -80,12 +90,33 @@ def optimise_tlfsd(terms: dict[str, NDArray[np.float64]], start: NDArray[np.floa
         stage += -log_p - 0.5 * ca.mtimes([df.T, ca.DM(a_f[k]), df])
     D = float((n - 1) ** 2) * (X[:, 2:] - 2 * X[:, 1:-1] + X[:, :-2])
     J = stage / n + cfg.smoothness * ca.sumsqr(D / scale) / n
-    options = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": int(cfg.max_iter),
-               "ipopt.tol": float(cfg.tol)}
+    options = {
+        "ipopt.print_level": 0,
+        "print_time": False,
+        "ipopt.sb": "yes",
+        "ipopt.max_iter": int(cfg.max_iter),
+        "ipopt.tol": float(cfg.tol),
+    }
     if cfg.accept_acceptable:
-        options.update({"ipopt.acceptable_tol": max(1e-4, 100 * float(cfg.tol)), "ipopt.acceptable_iter": 10})
+        options.update(
+            {"ipopt.acceptable_tol": max(1e-4, 100 * float(cfg.tol)), "ipopt.acceptable_iter": 10}
+        )
     x0 = np.array(x_init, float)
     z0 = ((x0[1:-1] - centre) / scale).ravel()  # vec of (d, n - 2) is the rows of (n - 2, d)
     build_s = time.perf_counter() - t0
-    return solve_interior_knots("tlfsd_path", z, J, options, z0, x0, t, start, goal, centre, scale, t0, build_s,
-                                {"hessian": "exact", "cost_model": "tlfsd"})
+    return solve_interior_knots(
+        "tlfsd_path",
+        z,
+        J,
+        options,
+        z0,
+        x0,
+        t,
+        start,
+        goal,
+        centre,
+        scale,
+        t0,
+        build_s,
+        {"hessian": "exact", "cost_model": "tlfsd"},
+    )

@@ -26,5 +26,15 @@ Submodules are imported explicitly (``from sims.drake_executor import DrakeExecu
 that importing ``sims`` loads no Drake; ``__all__`` names them.
 """
 
-__all__ = ["drake_executor", "drake_monitor", "drake_scene", "hil_executor", "impedance", "judge", "planar", "replay",
-           "robot_client", "robot_sim"]
+__all__ = [
+    "drake_executor",
+    "drake_monitor",
+    "drake_scene",
+    "hil_executor",
+    "impedance",
+    "judge",
+    "planar",
+    "replay",
+    "robot_client",
+    "robot_sim",
+]

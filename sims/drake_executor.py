@@ -56,8 +56,15 @@ from sims.drake_monitor import ContactClassifier, MonitorConfig, RunMonitor
 from sims.drake_scene import DrakeSceneConfig, build_diagram
 from sims.replay import Recording, save_recording
 
-__all__ = ["DrakeExecutorConfig", "DrakeExecutor", "SimulationResult", "make_drake_executor", "RECORD_DIR_ENV",
-           "grasp_schedule", "FINGER_SQUEEZE"]
+__all__ = [
+    "DrakeExecutorConfig",
+    "DrakeExecutor",
+    "SimulationResult",
+    "make_drake_executor",
+    "RECORD_DIR_ENV",
+    "grasp_schedule",
+    "FINGER_SQUEEZE",
+]
 
 RECORD_DIR_ENV = "NEGFB_RECORD_DIR"
 _COUNTER = itertools.count()
@@ -124,7 +131,9 @@ class DrakeExecutorConfig:
             if getattr(self, name) < 0:
                 raise ValueError(f"DrakeExecutorConfig.{name} must be non-negative")
         if not self.record_period > 0 or not self.clearance_period > 0:
-            raise ValueError("DrakeExecutorConfig.record_period and clearance_period must be positive")
+            raise ValueError(
+                "DrakeExecutorConfig.record_period and clearance_period must be positive"
+            )
         if self.duration is not None and not self.duration > 0:
             raise ValueError("DrakeExecutorConfig.duration must be positive")
         for name in ("max_torque_ratio", "max_speed_ratio", "max_tool_error"):
@@ -179,8 +188,9 @@ class SimulationResult:
 FINGER_SQUEEZE = 0.003
 
 
-def grasp_schedule(times: NDArray[np.float64], finger_opening: float,
-                   config: DrakeExecutorConfig) -> tuple[float, float, float]:
+def grasp_schedule(
+    times: NDArray[np.float64], finger_opening: float, config: DrakeExecutorConfig
+) -> tuple[float, float, float]:
     """``(hold, release, end)`` of a run of the timed path ``times`` (s).
 
     ``hold`` is the finger target while the cube is held (m, :data:`FINGER_SQUEEZE` inside
@@ -212,14 +222,19 @@ class DrakeExecutor:
         if scene_cfg.impedance.load_mass is None:
             from dataclasses import replace
 
-            scene_cfg = replace(scene_cfg, impedance=replace(scene_cfg.impedance, load_mass=scene_cfg.cube_mass))
+            scene_cfg = replace(
+                scene_cfg, impedance=replace(scene_cfg.impedance, load_mass=scene_cfg.cube_mass)
+            )
         self.sim = build_diagram(scene, scene_cfg)
         self.task = self.sim.task
         self.checker = FrankaCheckExecutor(scene) if cfg.precheck else None
         # one plan-to-joint-path step (and Pinocchio model, for the reference's FK too): the
         # checker's if there is one
-        self.planner = (self.checker.planner if self.checker is not None
-                        else JointPlanner(self.task, load_panda()[0]))
+        self.planner = (
+            self.checker.planner
+            if self.checker is not None
+            else JointPlanner(self.task, load_panda()[0])
+        )
         self._model = self.planner.model
         self.chain = JointChain(self._model)
         rd = cfg.record_dir if cfg.record_dir is not None else os.environ.get(RECORD_DIR_ENV)
@@ -227,12 +242,17 @@ class DrakeExecutor:
         self._classify = ContactClassifier(self.sim)
         self._monitor_config = MonitorConfig(
             speed_limits=cfg.max_speed_ratio * joint_limits(self._model).velocity,
-            max_tool_error=cfg.max_tool_error, max_torque_ratio=cfg.max_torque_ratio,
-            record_period=cfg.record_period, clearance_period=cfg.clearance_period,
-            stop_at_contact=cfg.stop_at_contact)
+            max_tool_error=cfg.max_tool_error,
+            max_torque_ratio=cfg.max_torque_ratio,
+            record_period=cfg.record_period,
+            clearance_period=cfg.clearance_period,
+            stop_at_contact=cfg.stop_at_contact,
+        )
 
     # ------------------------------------------------------------------ the plan
-    def joint_path(self, plan: Plan) -> tuple[NDArray[np.float64] | None, NDArray[np.float64] | None, str]:
+    def joint_path(
+        self, plan: Plan
+    ) -> tuple[NDArray[np.float64] | None, NDArray[np.float64] | None, str]:
         """The plan's joint path (n, 7) and times (n,) in s from 0, or ``(None, None, reason)``.
 
         IK (:class:`models.franka_plan.JointPlanner`) gives the joint path where the plan
@@ -248,8 +268,9 @@ class DrakeExecutor:
         if times is None:
             if len(q) < 2:
                 return None, None, "a joint path needs at least two samples"
-            times = time_joint_path(q, min_duration=duration, model=self._model,
-                                    finger_opening=self.task.finger_opening).times
+            times = time_joint_path(
+                q, min_duration=duration, model=self._model, finger_opening=self.task.finger_opening
+            ).times
         times = np.asarray(times, dtype=float)
         if times.shape != (len(q),) or np.any(np.diff(times) <= 0):
             return None, None, f"times must be strictly increasing, shape ({len(q)},)"
@@ -263,7 +284,9 @@ class DrakeExecutor:
         if self.checker is not None:
             fcl = self.checker.execute(plan)
             if fcl.status in ("execution_failed", "generator_failed"):
-                return Outcome(fcl.status, fcl.where, fcl.min_clearance, dict(fcl.details, drake="skipped"))
+                return Outcome(
+                    fcl.status, fcl.where, fcl.min_clearance, dict(fcl.details, drake="skipped")
+                )
             if not fcl.success and not cfg.simulate_all:
                 details = dict(fcl.details, drake="skipped", fcl_status=fcl.status)
                 if self.record_dir is not None:
@@ -283,19 +306,26 @@ class DrakeExecutor:
             "drake": result.ran,
             "max_tracking_error": result.max_tracking_error,
             "rms_tracking_error": result.rms_tracking_error,
-            "sim_time_s": result.sim_time_s, "wall_time_s": result.wall_time_s,
+            "sim_time_s": result.sim_time_s,
+            "wall_time_s": result.wall_time_s,
             "realtime_factor": result.realtime_factor,
-            "cube_final": result.cube_final.tolist(), "goal_distance": result.goal_distance,
+            "cube_final": result.cube_final.tolist(),
+            "goal_distance": result.goal_distance,
             "torque": result.torque,
         }
         details.update(result.extra_details)
         if retimed is not None:
             details["retimed"] = retimed
         if fcl is not None:
-            details.update(fcl_status=fcl.status, fcl_min_clearance=fcl.min_clearance,
-                           agree=fcl.status == result.status)
+            details.update(
+                fcl_status=fcl.status,
+                fcl_min_clearance=fcl.min_clearance,
+                agree=fcl.status == result.status,
+            )
             if fcl.status == "collision":
-                details["fcl_where"] = {k: fcl.where.get(k) for k in ("obstacle", "body", "t", "point")}
+                details["fcl_where"] = {
+                    k: fcl.where.get(k) for k in ("obstacle", "body", "t", "point")
+                }
         if result.status == "execution_failed":
             where = dict(result.fault)
         elif result.status == "collision":
@@ -306,14 +336,19 @@ class DrakeExecutor:
             where = {}
         if self.record_dir is not None:
             path = self._record_path(q)
-            result.recording.outcome = {"status": result.status, "where": where, "min_clearance": result.min_clearance,
-                                        "details": dict(details)}
+            result.recording.outcome = {
+                "status": result.status,
+                "where": where,
+                "min_clearance": result.min_clearance,
+                "details": dict(details),
+            }
             save_recording(result.recording, path)
             details["recording"] = str(path)
         return Outcome(result.status, where, result.min_clearance, details)  # built once, complete
 
-    def within_limits(self, q: NDArray[np.float64], times: NDArray[np.float64]
-                      ) -> tuple[NDArray[np.float64], NDArray[np.float64], dict[str, Any] | None]:
+    def within_limits(
+        self, q: NDArray[np.float64], times: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], dict[str, Any] | None]:
         """The path (n, 7) at ``times`` (s), timed again within the Panda's limits if its own times break one.
 
         Returns ``(q, times, retimed)``: ``retimed`` is ``None`` when the given times pass
@@ -325,33 +360,52 @@ class DrakeExecutor:
         """
         if not self.config.validate_limits:
             return q, times, None
-        violation = validate_timed_path(q, times, model=self._model, finger_opening=self.task.finger_opening)
+        violation = validate_timed_path(
+            q, times, model=self._model, finger_opening=self.task.finger_opening
+        )
         if violation is None:
             return q, times, None
         duration = self.config.duration or self.task.duration
-        timing = time_joint_path(q, min_duration=max(duration, float(times[-1])), model=self._model,
-                                 finger_opening=self.task.finger_opening)
-        retimed = {"reason": violation.describe(), "given_duration_s": float(times[-1]),
-                   "duration_s": float(timing.duration)}
+        timing = time_joint_path(
+            q,
+            min_duration=max(duration, float(times[-1])),
+            model=self._model,
+            finger_opening=self.task.finger_opening,
+        )
+        retimed = {
+            "reason": violation.describe(),
+            "given_duration_s": float(times[-1]),
+            "duration_s": float(timing.duration),
+        }
         return q, np.asarray(timing.times, dtype=float), retimed
 
-    def refuse(self, q: NDArray[np.float64], times: NDArray[np.float64], fcl: Outcome | None = None) -> Outcome | None:
+    def refuse(
+        self, q: NDArray[np.float64], times: NDArray[np.float64], fcl: Outcome | None = None
+    ) -> Outcome | None:
         """The ``plan_limits`` outcome of a timed path (n, 7) that breaks the Panda's limits, else ``None``.
 
         ``None`` too when ``config.validate_limits`` is off.
         """
         if not self.config.validate_limits:
             return None
-        violation = validate_timed_path(q, times, model=self._model, finger_opening=self.task.finger_opening)
+        violation = validate_timed_path(
+            q, times, model=self._model, finger_opening=self.task.finger_opening
+        )
         if violation is None:
             return None
         details: dict[str, Any] = {"drake": "refused"}
         if fcl is not None:
             details.update(fcl_status=fcl.status, fcl_min_clearance=fcl.min_clearance)
-        return Outcome("execution_failed", violation.as_where(), fcl.min_clearance if fcl is not None else float("nan"),
-                       details)
+        return Outcome(
+            "execution_failed",
+            violation.as_where(),
+            fcl.min_clearance if fcl is not None else float("nan"),
+            details,
+        )
 
-    def _record_unsimulated(self, plan: Plan, outcome: Outcome, details: dict[str, Any]) -> str | None:
+    def _record_unsimulated(
+        self, plan: Plan, outcome: Outcome, details: dict[str, Any]
+    ) -> str | None:
         """Record a plan the pre-check rejected (its ``outcome``, the record's ``details``), without simulating it.
 
         The recording holds the planned motion itself, the cube in the hand, and the FCL
@@ -367,12 +421,25 @@ class DrakeExecutor:
 
         quat = Rotation.from_matrix(X[:, :3, :3]).as_quat()[:, [3, 0, 1, 2]]
         witness = outcome.where.get("witness", outcome.where.get("point"))
-        rec = Recording(t=times, q=Q, cube_quat=quat, cube_p=X[:, :3, 3], p_WT=X[:, :3, 3], p_WT_ref=X[:, :3, 3],
-                        plan_q=q, plan_times=times, plan_p=X[:, :3, 3],
-                        contact_point=np.asarray(witness if witness is not None else [np.nan] * 3, dtype=float),
-                        scene=self.scene.source,
-                        outcome={"status": outcome.status, "where": outcome.where, "min_clearance": outcome.min_clearance,
-                                 "details": dict(details)})
+        rec = Recording(
+            t=times,
+            q=Q,
+            cube_quat=quat,
+            cube_p=X[:, :3, 3],
+            p_WT=X[:, :3, 3],
+            p_WT_ref=X[:, :3, 3],
+            plan_q=q,
+            plan_times=times,
+            plan_p=X[:, :3, 3],
+            contact_point=np.asarray(witness if witness is not None else [np.nan] * 3, dtype=float),
+            scene=self.scene.source,
+            outcome={
+                "status": outcome.status,
+                "where": outcome.where,
+                "min_clearance": outcome.min_clearance,
+                "details": dict(details),
+            },
+        )
         path = self._record_path(q)
         save_recording(rec, path)
         return str(path)
@@ -392,10 +459,14 @@ class DrakeExecutor:
         cfg, sim, task = self.config, self.sim, self.task
         plant = sim.plant
         hold, release, end = grasp_schedule(times, task.finger_opening, cfg)
-        table = sim.reference.set_path(times, q_path, hold, DEFAULT_FINGER_OPENING, release, end, chain=self.chain)
+        table = sim.reference.set_path(
+            times, q_path, hold, DEFAULT_FINGER_OPENING, release, end, chain=self.chain
+        )
         context = sim.diagram.CreateDefaultContext()
         pc = plant.GetMyContextFromRoot(context)
-        plant.SetPositions(pc, sim.robot, np.r_[q_path[0], task.finger_opening, task.finger_opening])
+        plant.SetPositions(
+            pc, sim.robot, np.r_[q_path[0], task.finger_opening, task.finger_opening]
+        )
         X_WT0 = RigidTransform(RotationMatrix(table[0, 3:12].reshape(3, 3)), table[0, :3])
         plant.SetFreeBodyPose(pc, sim.cube, X_WT0)
         if sim.weld_id is not None:
@@ -408,19 +479,27 @@ class DrakeExecutor:
         try:
             simulator.Initialize()
             monitor.sample(context)
-            simulator.AdvanceTo(release)  # returns early if the monitor stops at a contact or a fault
+            simulator.AdvanceTo(
+                release
+            )  # returns early if the monitor stops at a contact or a fault
             if monitor.fault is None and (monitor.contact is None or not cfg.stop_at_contact):
                 if sim.weld_id is not None:
                     plant.SetConstraintActiveStatus(pc, sim.weld_id, False)
                 simulator.AdvanceTo(end)
         except RuntimeError as exc:  # e.g. the contact solver failing on a diverged state
-            monitor.fault = {"kind": "drake_error", "reason": f"Drake: {exc}", "t": float(context.get_time())}
+            monitor.fault = {
+                "kind": "drake_error",
+                "reason": f"Drake: {exc}",
+                "t": float(context.get_time()),
+            }
         wall = time.perf_counter() - wall0
         if monitor.fault is None:
             monitor.sample(context, force=True)
         cube_final = plant.GetFreeBodyPose(pc, sim.cube).translation().copy()
         goal_distance = float(np.linalg.norm(cube_final - task.place))
-        if monitor.fault is not None and (monitor.contact is None or monitor.fault["t"] < monitor.contact["t"]):
+        if monitor.fault is not None and (
+            monitor.contact is None or monitor.fault["t"] < monitor.contact["t"]
+        ):
             status = "execution_failed"
         elif monitor.contact is not None:
             status = "collision"
@@ -431,15 +510,26 @@ class DrakeExecutor:
         plan_p = self.chain.frame_poses(self._full(q_path), ["tool"])[:, 0, :3, 3]
         rec = monitor.recording(q_path, times, plan_p, self.scene.source)
         err = monitor.tracking_errors()
-        return SimulationResult(status, monitor.contact, cube_final, goal_distance, monitor.min_clearance,
-                                float(err.max()) if len(err) else float("nan"),
-                                float(np.sqrt(np.mean(err**2))) if len(err) else float("nan"),
-                                float(context.get_time()), wall, rec, monitor.n_checks, monitor.fault,
-                                sim.controller.log.summary(sim.controller.period))
+        return SimulationResult(
+            status,
+            monitor.contact,
+            cube_final,
+            goal_distance,
+            monitor.min_clearance,
+            float(err.max()) if len(err) else float("nan"),
+            float(np.sqrt(np.mean(err**2))) if len(err) else float("nan"),
+            float(context.get_time()),
+            wall,
+            rec,
+            monitor.n_checks,
+            monitor.fault,
+            sim.controller.log.summary(sim.controller.period),
+        )
 
 
-def make_drake_executor(scene: Scene, config: DrakeExecutorConfig | None = None,
-                        record_dir: str | Path | None = None) -> DrakeExecutor:
+def make_drake_executor(
+    scene: Scene, config: DrakeExecutorConfig | None = None, record_dir: str | Path | None = None
+) -> DrakeExecutor:
     """The ``drake`` executor for ``scene`` (wired by ``negfb feedback --executor drake``).
 
     ``record_dir`` overrides ``config.record_dir`` (and ``$NEGFB_RECORD_DIR``).

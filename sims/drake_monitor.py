@@ -82,10 +82,15 @@ class ContactClassifier:
 
         All such pairs but the cube on a support and the base on the table.
         """
-        return [(g, o) for g, k in self.kind_of.items() if k in ("robot", "cube")
-                for o, ko in self.kind_of.items() if ko == "obstacle"
-                and not (k == "cube" and self.body_of[o] in self.supports)
-                and not (self.body_of[g] == "panda_link0" and self.body_of[o] == "table")]
+        return [
+            (g, o)
+            for g, k in self.kind_of.items()
+            if k in ("robot", "cube")
+            for o, ko in self.kind_of.items()
+            if ko == "obstacle"
+            and not (k == "cube" and self.body_of[o] in self.supports)
+            and not (self.body_of[g] == "panda_link0" and self.body_of[o] == "table")
+        ]
 
 
 @dataclass(frozen=True)
@@ -117,12 +122,18 @@ class MonitorConfig:
     def __post_init__(self) -> None:
         limits = np.asarray(self.speed_limits)
         if limits.shape != (7,) or not np.all(limits > 0):
-            raise ValueError(f"MonitorConfig.speed_limits must be 7 positive speeds, got {limits!r}")
+            raise ValueError(
+                f"MonitorConfig.speed_limits must be 7 positive speeds, got {limits!r}"
+            )
         for name in ("max_tool_error", "record_period", "clearance_period"):
             if not getattr(self, name) > 0:
-                raise ValueError(f"MonitorConfig.{name} must be positive, got {getattr(self, name)}")
+                raise ValueError(
+                    f"MonitorConfig.{name} must be positive, got {getattr(self, name)}"
+                )
         if self.max_torque_ratio is not None and not self.max_torque_ratio > 0:
-            raise ValueError(f"MonitorConfig.max_torque_ratio must be positive, got {self.max_torque_ratio}")
+            raise ValueError(
+                f"MonitorConfig.max_torque_ratio must be positive, got {self.max_torque_ratio}"
+            )
 
 
 class RunMonitor:
@@ -146,8 +157,14 @@ class RunMonitor:
     :meth:`tracking_errors` and :meth:`recording`.
     """
 
-    def __init__(self, sim: SimDiagram, context: Any, classifier: ContactClassifier, times: NDArray,
-                 config: MonitorConfig) -> None:
+    def __init__(
+        self,
+        sim: SimDiagram,
+        context: Any,
+        classifier: ContactClassifier,
+        times: NDArray,
+        config: MonitorConfig,
+    ) -> None:
         self.plant, self.sim, self.classifier, self.config = sim.plant, sim, classifier, config
         self.pc = sim.plant.GetMyContextFromRoot(context)
         self.sgc = sim.scene_graph.GetMyContextFromRoot(context)
@@ -156,7 +173,9 @@ class RunMonitor:
         self.contact: dict[str, Any] | None = None
         self.fault: dict[str, Any] | None = None
         self.torque_log = sim.controller.log
-        self.arm_joints = [sim.plant.GetJointByName(f"panda_joint{i}", sim.robot).name() for i in range(1, 8)]
+        self.arm_joints = [
+            sim.plant.GetJointByName(f"panda_joint{i}", sim.robot).name() for i in range(1, 8)
+        ]
         self.min_clearance = float("inf")
         self.n_checks = 0
         self._next_record = 0.0
@@ -190,13 +209,17 @@ class RunMonitor:
             pp = info.point_pair()
             hit = cls.failing(pp.id_A, pp.id_B)
             if hit is not None and self.contact is None:
-                self._record_contact(context, hit, info.contact_point(), info.contact_force(), pp.depth)
+                self._record_contact(
+                    context, hit, info.contact_point(), info.contact_force(), pp.depth
+                )
         for i in range(cr.num_hydroelastic_contacts()):  # only with grasp = "friction"
             info = cr.hydroelastic_contact_info(i)
             surface = info.contact_surface()
             hit = cls.failing(surface.id_M(), surface.id_N())
             if hit is not None and self.contact is None:
-                self._record_contact(context, hit, surface.centroid(), info.F_Ac_W().translational(), float("nan"))
+                self._record_contact(
+                    context, hit, surface.centroid(), info.F_Ac_W().translational(), float("nan")
+                )
         if self.fault is None:
             self.fault = self._check_fault(context)
         if self.fault is not None:
@@ -210,14 +233,22 @@ class RunMonitor:
 
     def _fault(self, context: Any, kind: str, reason: str, **extra: Any) -> dict[str, Any]:
         t = float(context.get_time())
-        return {"kind": kind, "reason": reason, "t": t, "sample": int(np.argmin(np.abs(self.times - t))), **extra}
+        return {
+            "kind": kind,
+            "reason": reason,
+            "t": t,
+            "sample": int(np.argmin(np.abs(self.times - t))),
+            **extra,
+        }
 
     def _check_fault(self, context: Any) -> dict[str, Any] | None:
         """A ``torque_limit`` or ``diverged`` fault at this step, else ``None``."""
         x = self.plant.GetPositionsAndVelocities(self.pc, self.sim.robot)
         t = float(context.get_time())
         if not np.all(np.isfinite(x)):
-            return self._fault(context, "diverged", f"the robot's state is not finite at t = {t:.3f} s")
+            return self._fault(
+                context, "diverged", f"the robot's state is not finite at t = {t:.3f} s"
+            )
         log = self.torque_log
         max_ratio = self.config.max_torque_ratio
         if max_ratio is not None and log.first_excess is not None:
@@ -226,30 +257,47 @@ class RunMonitor:
                 limit = float(log.limits[j])
                 demanded = float(log.peak_ratio[j] * limit)
                 return self._fault(
-                    context, "torque_limit",
+                    context,
+                    "torque_limit",
                     f"{self.arm_joints[j]} demanded {demanded:.1f} N m, {log.peak_ratio[j]:.1f} times its "
                     f"{limit:g} N m limit, by t = {t:.3f} s (first exceeded at t = {log.first_excess['t']:.3f} s)",
-                    joint=self.arm_joints[j], demanded_Nm=demanded, limit_Nm=limit,
-                    ratio=float(log.peak_ratio[j]), clipped_ticks=log.clipped_ticks)
-        v = np.abs(x[self.plant.num_positions(self.sim.robot):][:7])
+                    joint=self.arm_joints[j],
+                    demanded_Nm=demanded,
+                    limit_Nm=limit,
+                    ratio=float(log.peak_ratio[j]),
+                    clipped_ticks=log.clipped_ticks,
+                )
+        v = np.abs(x[self.plant.num_positions(self.sim.robot) :][:7])
         speed_limits = self.config.speed_limits
         ratio = v / speed_limits
         j = int(np.argmax(ratio))
         if ratio[j] > 1.0:
             return self._fault(
-                context, "diverged",
+                context,
+                "diverged",
                 f"{self.arm_joints[j]} moves at {v[j]:.2f} rad/s, beyond its bound {speed_limits[j]:.3g} rad/s, "
-                f"at t = {t:.3f} s", joint=self.arm_joints[j], speed=float(v[j]), bound=float(speed_limits[j]))
+                f"at t = {t:.3f} s",
+                joint=self.arm_joints[j],
+                speed=float(v[j]),
+                bound=float(speed_limits[j]),
+            )
         return None
 
-    def _record_contact(self, context: Any, hit: tuple[str, str], point: Any, force: Any, depth: float) -> None:
+    def _record_contact(
+        self, context: Any, hit: tuple[str, str], point: Any, force: Any, depth: float
+    ) -> None:
         t = float(context.get_time())
         p_WT = self.tool.CalcPoseInWorld(self.pc).translation()
         self.contact = {
-            "obstacle": hit[1], "body": hit[0],
-            "sample": int(np.argmin(np.abs(self.times - t))), "t": t,
-            "point": p_WT.tolist(), "contact_point": np.asarray(point).tolist(),
-            "force": float(np.linalg.norm(force)), "depth": float(depth), "kind": "drake_contact",
+            "obstacle": hit[1],
+            "body": hit[0],
+            "sample": int(np.argmin(np.abs(self.times - t))),
+            "t": t,
+            "point": p_WT.tolist(),
+            "contact_point": np.asarray(point).tolist(),
+            "force": float(np.linalg.norm(force)),
+            "depth": float(depth),
+            "kind": "drake_contact",
         }
         self.sample(context, force=True)
 
@@ -275,9 +323,14 @@ class RunMonitor:
         error = float(np.linalg.norm(p_WT - p_ref))
         max_error = self.config.max_tool_error
         if self.fault is None and not error <= max_error:
-            self.fault = self._fault(context, "diverged",
-                                     f"the tool is {error:.3f} m from its reference (bound {max_error:g} m) "
-                                     f"at t = {t:.3f} s", tool_error=error, point=p_WT.tolist())
+            self.fault = self._fault(
+                context,
+                "diverged",
+                f"the tool is {error:.3f} m from its reference (bound {max_error:g} m) "
+                f"at t = {t:.3f} s",
+                tool_error=error,
+                point=p_WT.tolist(),
+            )
 
     def _clearance(self) -> None:
         qo = self._query_port.Eval(self.sgc)
@@ -306,8 +359,18 @@ class RunMonitor:
         """
         R = np.asarray(self.rows)
         return Recording(
-            t=R[:, 0], q=R[:, 1:10], cube_quat=R[:, 10:14], cube_p=R[:, 14:17], p_WT=R[:, 17:20],
-            p_WT_ref=R[:, 20:23], plan_q=np.asarray(q_path), plan_times=np.asarray(times),
-            plan_p=plan_p, contact_point=(np.asarray(self.contact["contact_point"]) if self.contact
-                                          else np.full(3, np.nan)),
-            scene=scene, outcome={})
+            t=R[:, 0],
+            q=R[:, 1:10],
+            cube_quat=R[:, 10:14],
+            cube_p=R[:, 14:17],
+            p_WT=R[:, 17:20],
+            p_WT_ref=R[:, 20:23],
+            plan_q=np.asarray(q_path),
+            plan_times=np.asarray(times),
+            plan_p=plan_p,
+            contact_point=(
+                np.asarray(self.contact["contact_point"]) if self.contact else np.full(3, np.nan)
+            ),
+            scene=scene,
+            outcome={},
+        )

@@ -133,7 +133,9 @@ class DrakeSceneConfig:
         if self.contact_model not in ("point", "hydroelastic_with_fallback", "hydroelastic"):
             raise ValueError(f"unknown contact_model {self.contact_model!r}")
         if self.grasp not in ("weld", "friction"):
-            raise ValueError(f"DrakeSceneConfig.grasp must be 'weld' or 'friction', got {self.grasp!r}")
+            raise ValueError(
+                f"DrakeSceneConfig.grasp must be 'weld' or 'friction', got {self.grasp!r}"
+            )
         if not self.cube_mass > 0 or not self.friction >= 0 or not self.finger_force > 0:
             raise ValueError("cube_mass and finger_force must be positive, friction non-negative")
 
@@ -184,7 +186,9 @@ def _proximity(friction: float, hydroelastic: str | None = None) -> ProximityPro
     props = ProximityProperties()
     AddContactMaterial(friction=CoulombFriction(friction, friction), properties=props)
     if hydroelastic == "compliant":
-        AddCompliantHydroelasticProperties(resolution_hint=0.01, hydroelastic_modulus=5e7, properties=props)
+        AddCompliantHydroelasticProperties(
+            resolution_hint=0.01, hydroelastic_modulus=5e7, properties=props
+        )
     elif hydroelastic == "rigid":
         AddRigidHydroelasticProperties(resolution_hint=0.01, properties=props)
     return props
@@ -194,8 +198,13 @@ def _box_inertia(mass: float, size: NDArray) -> SpatialInertia:
     return SpatialInertia(mass, np.zeros(3), UnitInertia.SolidBox(*map(float, size)))
 
 
-def add_scene_bodies(plant: MultibodyPlant, scene: Scene, task: FrankaTask,
-                     friction: float = 1.0, cube_mass: float = 0.1) -> tuple[Any, dict[int, str]]:
+def add_scene_bodies(
+    plant: MultibodyPlant,
+    scene: Scene,
+    task: FrankaTask,
+    friction: float = 1.0,
+    cube_mass: float = 0.1,
+) -> tuple[Any, dict[int, str]]:
     """Add the obstacles (welded, one body each) and the free cube to ``plant``.
 
     Returns ``(cube_body, {body_index: obstacle_name})``.
@@ -206,9 +215,12 @@ def add_scene_bodies(plant: MultibodyPlant, scene: Scene, task: FrankaTask,
     instance = plant.AddModelInstance(CUBE_BODY)
     size = task.cube_extent
     cube = plant.AddRigidBody(CUBE_BODY, instance, _box_inertia(cube_mass, size))
-    plant.RegisterCollisionGeometry(cube, RigidTransform(), Box(*size), "cube_collision",
-                                    _proximity(friction, "compliant"))
-    plant.RegisterVisualGeometry(cube, RigidTransform(), Box(*size), "cube_visual", np.array(CUBE_COLOUR))
+    plant.RegisterCollisionGeometry(
+        cube, RigidTransform(), Box(*size), "cube_collision", _proximity(friction, "compliant")
+    )
+    plant.RegisterVisualGeometry(
+        cube, RigidTransform(), Box(*size), "cube_visual", np.array(CUBE_COLOUR)
+    )
     return cube, obstacle_bodies
 
 
@@ -224,14 +236,24 @@ def _add_obstacle(plant: MultibodyPlant, o: Obstacle, friction: float):
     else:
         shape = Cylinder(float(o.radius), float(o.height))
     colour = TABLE_COLOUR if o.name == "table" else OBSTACLE_COLOUR
-    plant.RegisterCollisionGeometry(body, RigidTransform(), shape, f"{o.name}_collision", _proximity(friction))
-    plant.RegisterVisualGeometry(body, RigidTransform(), shape, f"{o.name}_visual", np.array(colour))
-    plant.WeldFrames(plant.world_frame(), body.body_frame(), RigidTransform(np.asarray(o.center, dtype=float)))
+    plant.RegisterCollisionGeometry(
+        body, RigidTransform(), shape, f"{o.name}_collision", _proximity(friction)
+    )
+    plant.RegisterVisualGeometry(
+        body, RigidTransform(), shape, f"{o.name}_visual", np.array(colour)
+    )
+    plant.WeldFrames(
+        plant.world_frame(), body.body_frame(), RigidTransform(np.asarray(o.center, dtype=float))
+    )
     return body
 
 
-def _filter_base_on_table(plant: MultibodyPlant, scene_graph: Any, robot: ModelInstanceIndex,
-                          obstacle_bodies: dict[int, str]) -> None:
+def _filter_base_on_table(
+    plant: MultibodyPlant,
+    scene_graph: Any,
+    robot: ModelInstanceIndex,
+    obstacle_bodies: dict[int, str],
+) -> None:
     """The base stands on the table (the FCL world allows the same pair)."""
     from pydrake.multibody.tree import BodyIndex
 
@@ -239,13 +261,20 @@ def _filter_base_on_table(plant: MultibodyPlant, scene_graph: Any, robot: ModelI
     for idx, name in obstacle_bodies.items():
         if name == "table":
             table = plant.get_body(BodyIndex(idx))
-            ids = list(plant.GetCollisionGeometriesForBody(base)) + list(plant.GetCollisionGeometriesForBody(table))
+            ids = list(plant.GetCollisionGeometriesForBody(base)) + list(
+                plant.GetCollisionGeometriesForBody(table)
+            )
             scene_graph.collision_filter_manager().Apply(
-                CollisionFilterDeclaration().ExcludeWithin(GeometrySet(ids)))
+                CollisionFilterDeclaration().ExcludeWithin(GeometrySet(ids))
+            )
 
 
-def build_diagram(scene: Scene, config: DrakeSceneConfig | None = None,
-                  meshcat: Meshcat | None = None, external_arm: bool = False) -> SimDiagram:
+def build_diagram(
+    scene: Scene,
+    config: DrakeSceneConfig | None = None,
+    meshcat: Meshcat | None = None,
+    external_arm: bool = False,
+) -> SimDiagram:
     """Build the simulation of ``scene`` (a Franka scene with a ``[franka]`` table).
 
     Parameters
@@ -275,9 +304,13 @@ def build_diagram(scene: Scene, config: DrakeSceneConfig | None = None,
     builder = DiagramBuilder()
     contact_model = "hydroelastic_with_fallback" if cfg.grasp == "friction" else cfg.contact_model
     plant, scene_graph = AddMultibodyPlant(
-        MultibodyPlantConfig(time_step=cfg.time_step, contact_model=contact_model,
-                             discrete_contact_approximation=cfg.discrete_contact_approximation),
-        builder)
+        MultibodyPlantConfig(
+            time_step=cfg.time_step,
+            contact_model=contact_model,
+            discrete_contact_approximation=cfg.discrete_contact_approximation,
+        ),
+        builder,
+    )
     plant.set_name("plant")
     scene_graph.set_name("scene_graph")
     robot = add_panda(plant)
@@ -296,7 +329,9 @@ def build_diagram(scene: Scene, config: DrakeSceneConfig | None = None,
 
         for name in ("panda_leftfinger", "panda_rightfinger"):
             for g in plant.GetCollisionGeometriesForBody(plant.GetBodyByName(name, robot)):
-                scene_graph.AssignRole(plant.get_source_id(), g, _proximity(cfg.friction, "rigid"), RoleAssign.kReplace)
+                scene_graph.AssignRole(
+                    plant.get_source_id(), g, _proximity(cfg.friction, "rigid"), RoleAssign.kReplace
+                )
 
     fingers = builder.AddSystem(finger_controller(cfg.finger_force))
     mux = builder.AddSystem(Multiplexer([7, 2]))
@@ -311,7 +346,9 @@ def build_diagram(scene: Scene, config: DrakeSceneConfig | None = None,
     else:
         reference = builder.AddSystem(PathReference(cfg.control_period))
         reference.set_name("reference")
-        controller = builder.AddSystem(CartesianImpedanceController(plant, robot, cfg.impedance, cfg.control_period))
+        controller = builder.AddSystem(
+            CartesianImpedanceController(plant, robot, cfg.impedance, cfg.control_period)
+        )
         controller.set_name("impedance_controller")
         builder.Connect(state, controller.get_input_port(0))
         builder.Connect(reference.get_output_port(0), controller.get_input_port(1))
@@ -323,11 +360,29 @@ def build_diagram(scene: Scene, config: DrakeSceneConfig | None = None,
         from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role
 
         visualizer = MeshcatVisualizer.AddToBuilder(
-            builder, scene_graph, meshcat, MeshcatVisualizerParams(role=Role.kIllustration, publish_period=1 / 30))
+            builder,
+            scene_graph,
+            meshcat,
+            MeshcatVisualizerParams(role=Role.kIllustration, publish_period=1 / 30),
+        )
     diagram = builder.Build()
     diagram.set_name("franka_pick_place")
-    return SimDiagram(diagram, plant, scene_graph, robot, cube, controller, fingers, reference, task, cfg,
-                      obstacle_bodies, weld_id, meshcat, visualizer)
+    return SimDiagram(
+        diagram,
+        plant,
+        scene_graph,
+        robot,
+        cube,
+        controller,
+        fingers,
+        reference,
+        task,
+        cfg,
+        obstacle_bodies,
+        weld_id,
+        meshcat,
+        visualizer,
+    )
 
 
 def rgba(colour: tuple[float, float, float, float]) -> _Rgba:

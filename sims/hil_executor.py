@@ -124,9 +124,13 @@ class HilExecutor(DrakeExecutor):
 
     name = "hil"
 
-    def __init__(self, scene: Scene, config: DrakeExecutorConfig | None = None, hil: HilConfig | None = None) -> None:
+    def __init__(
+        self, scene: Scene, config: DrakeExecutorConfig | None = None, hil: HilConfig | None = None
+    ) -> None:
         if not Path(scene.source).is_file():
-            raise InputError(scene.source, None, "the hil executor's robot process loads the scene from its file")
+            raise InputError(
+                scene.source, None, "the hil executor's robot process loads the scene from its file"
+            )
         super().__init__(scene, config)
         self.hil = hil or HilConfig()
         self.process: subprocess.Popen | None = None
@@ -150,12 +154,27 @@ class HilExecutor(DrakeExecutor):
             return str(self.address)
         self.close()
         scene_cfg = {k: v for k, v in asdict(self.config.scene).items() if k != "impedance"}
-        env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(_PACKAGE_ROOT), os.environ.get("PYTHONPATH", "")]))
+        env = dict(
+            os.environ,
+            PYTHONPATH=os.pathsep.join([str(_PACKAGE_ROOT), os.environ.get("PYTHONPATH", "")]),
+        )
         self._stderr = tempfile.TemporaryFile()
         self.process = subprocess.Popen(
-            [sys.executable, "-m", "sims.robot_sim", "--scene", str(self.scene.source),
-             "--scene-config", json.dumps(scene_cfg)],
-            stdout=subprocess.PIPE, stderr=self._stderr, stdin=subprocess.DEVNULL, env=env, cwd=str(_PACKAGE_ROOT))
+            [
+                sys.executable,
+                "-m",
+                "sims.robot_sim",
+                "--scene",
+                str(self.scene.source),
+                "--scene-config",
+                json.dumps(scene_cfg),
+            ],
+            stdout=subprocess.PIPE,
+            stderr=self._stderr,
+            stdin=subprocess.DEVNULL,
+            env=env,
+            cwd=str(_PACKAGE_ROOT),
+        )
         self._finalizer.detach()
         self._finalizer = weakref.finalize(self, _stop, self.process, None, self.hil.stop_timeout)
         end = time.monotonic() + self.hil.start_timeout
@@ -169,13 +188,22 @@ class HilExecutor(DrakeExecutor):
             if self.process.poll() is not None:
                 reason = self._stderr_tail()
                 self.close()
-                raise RobotFault("robot_process_died", f"the robot process exited before it was ready: {reason}", 0.0)
+                raise RobotFault(
+                    "robot_process_died",
+                    f"the robot process exited before it was ready: {reason}",
+                    0.0,
+                )
         else:
             self.close()
-            raise RobotFault("robot_timeout", f"the robot process was not ready within {self.hil.start_timeout:g} s",
-                             0.0)
+            raise RobotFault(
+                "robot_timeout",
+                f"the robot process was not ready within {self.hil.start_timeout:g} s",
+                0.0,
+            )
         self.address = line.decode().split()[1]
-        self.client = RobotClient(self.address, self.process, self.hil.state_timeout, self.hil.result_timeout)
+        self.client = RobotClient(
+            self.address, self.process, self.hil.state_timeout, self.hil.result_timeout
+        )
         return self.address
 
     def _stderr_tail(self) -> str:
@@ -202,11 +230,15 @@ class HilExecutor(DrakeExecutor):
         cfg, sim, task = self.config, self.sim, self.task
         T = float(times[-1])
         hold, release, end = grasp_schedule(times, task.finger_opening, cfg)
-        table = sim.reference.set_path(times, q_path, hold, DEFAULT_FINGER_OPENING, release, end, chain=self.chain)
+        table = sim.reference.set_path(
+            times, q_path, hold, DEFAULT_FINGER_OPENING, release, end, chain=self.chain
+        )
         ctrl = sim.controller
         ctrl.log.reset()
         dt = ctrl.period
-        start = np.r_[q_path[0], task.finger_opening, task.finger_opening, table[0, :3], table[0, 3:12]]
+        start = np.r_[
+            q_path[0], task.finger_opening, task.finger_opening, table[0, :3], table[0, 3:12]
+        ]
         step = ctrl.config.max_torque_rate * dt
         limits = ctrl.torque_limits
         errors: list[float] = []
@@ -230,19 +262,31 @@ class HilExecutor(DrakeExecutor):
                 p = ctrl.last_tool_position
                 errors.append(float(np.linalg.norm(p - ref[:3])))
                 if errors[-1] > cfg.max_tool_error and ctl["fault"] is None:
-                    ctl["fault"] = {"kind": "diverged", "reason": f"the tool is {errors[-1]:.3f} m from its reference "
-                                    f"(bound {cfg.max_tool_error:g} m) at t = {state.time:.3f} s",
-                                    "t": state.time, "tool_error": errors[-1], "point": p.tolist()}
+                    ctl["fault"] = {
+                        "kind": "diverged",
+                        "reason": f"the tool is {errors[-1]:.3f} m from its reference "
+                        f"(bound {cfg.max_tool_error:g} m) at t = {state.time:.3f} s",
+                        "t": state.time,
+                        "tool_error": errors[-1],
+                        "point": p.tolist(),
+                    }
             log = ctrl.log
             if max_ratio is not None and log.first_excess is not None and ctl["fault"] is None:
                 j = int(np.argmax(log.peak_ratio))
                 if not log.peak_ratio[j] <= max_ratio:
                     lim = float(log.limits[j])
-                    ctl["fault"] = {"kind": "torque_limit", "reason": f"panda_joint{j + 1} demanded "
-                                    f"{log.peak_ratio[j] * lim:.1f} N m, {log.peak_ratio[j]:.1f} times its {lim:g} N m "
-                                    f"limit, by t = {state.time:.3f} s", "t": state.time, "joint": f"panda_joint{j + 1}",
-                                    "demanded_Nm": float(log.peak_ratio[j] * lim), "limit_Nm": lim,
-                                    "ratio": float(log.peak_ratio[j]), "clipped_ticks": log.clipped_ticks}
+                    ctl["fault"] = {
+                        "kind": "torque_limit",
+                        "reason": f"panda_joint{j + 1} demanded "
+                        f"{log.peak_ratio[j] * lim:.1f} N m, {log.peak_ratio[j]:.1f} times its {lim:g} N m "
+                        f"limit, by t = {state.time:.3f} s",
+                        "t": state.time,
+                        "joint": f"panda_joint{j + 1}",
+                        "demanded_Nm": float(log.peak_ratio[j] * lim),
+                        "limit_Nm": lim,
+                        "ratio": float(log.peak_ratio[j]),
+                        "clipped_ticks": log.clipped_ticks,
+                    }
             return Torques(c, motion_finished=ctl["fault"] is not None or state.time >= end - 1e-9)
 
         wall0 = time.perf_counter()
@@ -253,8 +297,16 @@ class HilExecutor(DrakeExecutor):
             result = self.client.control(callback, start, self.hil.faults)
         except RobotFault as exc:
             self.close()  # a dead or silent robot is restarted for the next plan
-            result = {"status": "fault", "fault": exc.as_fault(), "contact": None, "t": exc.t,
-                      "cube_final": [float("nan")] * 3, "stats": {}, "rows": [], "client": {}}
+            result = {
+                "status": "fault",
+                "fault": exc.as_fault(),
+                "contact": None,
+                "t": exc.t,
+                "cube_final": [float("nan")] * 3,
+                "stats": {},
+                "rows": [],
+                "client": {},
+            }
         wall = time.perf_counter() - wall0
         fault, contact = result.get("fault"), result.get("contact")
         if ctl["fault"] is not None and fault is None:
@@ -274,37 +326,78 @@ class HilExecutor(DrakeExecutor):
             status = "success"
         rec = self._recording(result.get("rows", []), table, q_path, times, contact)
         err = np.asarray(errors)
-        return SimulationResult(status, contact, cube_final, goal_distance, float("nan"),
-                                float(err.max()) if len(err) else float("nan"),
-                                float(np.sqrt(np.mean(err**2))) if len(err) else float("nan"),
-                                float(result.get("t", 0.0)), wall, rec, int(result.get("stats", {}).get("ticks", 0)),
-                                fault, ctrl.log.summary(dt), ran="hil", extra_details={"hil": self._timing(result)})
+        return SimulationResult(
+            status,
+            contact,
+            cube_final,
+            goal_distance,
+            float("nan"),
+            float(err.max()) if len(err) else float("nan"),
+            float(np.sqrt(np.mean(err**2))) if len(err) else float("nan"),
+            float(result.get("t", 0.0)),
+            wall,
+            rec,
+            int(result.get("stats", {}).get("ticks", 0)),
+            fault,
+            ctrl.log.summary(dt),
+            ran="hil",
+            extra_details={"hil": self._timing(result)},
+        )
 
     def _timing(self, result: dict[str, Any]) -> dict[str, Any]:
         s = result.get("stats", {})
         period = s.get("period_ms", {})
-        return {"loop_rate_hz": s.get("loop_rate_hz"), "ticks": s.get("ticks"),
-                "latency_ms": {k: s.get("response_ms", {}).get(k) for k in ("median", "p99", "max")},
-                "jitter_ms": {"std": period.get("std"), "p99_period": period.get("p99"),
-                              "median_period": period.get("median")},
-                "missed_deadlines": s.get("missed"), "late_commands": s.get("late"),
-                "max_consecutive_missed": s.get("max_consecutive_missed"), "robot_overruns": s.get("overruns"),
-                "robot_step_ms": s.get("step_ms"), "client": result.get("client", {}),
-                "injected": self.hil.faults.active}
+        return {
+            "loop_rate_hz": s.get("loop_rate_hz"),
+            "ticks": s.get("ticks"),
+            "latency_ms": {k: s.get("response_ms", {}).get(k) for k in ("median", "p99", "max")},
+            "jitter_ms": {
+                "std": period.get("std"),
+                "p99_period": period.get("p99"),
+                "median_period": period.get("median"),
+            },
+            "missed_deadlines": s.get("missed"),
+            "late_commands": s.get("late"),
+            "max_consecutive_missed": s.get("max_consecutive_missed"),
+            "robot_overruns": s.get("overruns"),
+            "robot_step_ms": s.get("step_ms"),
+            "client": result.get("client", {}),
+            "injected": self.hil.faults.active,
+        }
 
-    def _recording(self, rows: list[list[float]], table: NDArray, q_path: NDArray, times: NDArray,
-                   contact: dict[str, Any] | None) -> Recording:
+    def _recording(
+        self,
+        rows: list[list[float]],
+        table: NDArray,
+        q_path: NDArray,
+        times: NDArray,
+        contact: dict[str, Any] | None,
+    ) -> Recording:
         R = np.asarray(rows, dtype=float).reshape(-1, 20)
         k = np.minimum(np.round(R[:, 0] / self.sim.controller.period).astype(int), len(table) - 1)
         plan_p = self.chain.frame_poses(self._full(q_path), ["tool"])[:, 0, :3, 3]
-        return Recording(t=R[:, 0], q=R[:, 1:10], cube_quat=R[:, 10:14], cube_p=R[:, 14:17], p_WT=R[:, 17:20],
-                         p_WT_ref=table[k, :3], plan_q=np.asarray(q_path), plan_times=np.asarray(times), plan_p=plan_p,
-                         contact_point=np.asarray(contact["contact_point"]) if contact else np.full(3, np.nan),
-                         scene=self.scene.source, outcome={})
+        return Recording(
+            t=R[:, 0],
+            q=R[:, 1:10],
+            cube_quat=R[:, 10:14],
+            cube_p=R[:, 14:17],
+            p_WT=R[:, 17:20],
+            p_WT_ref=table[k, :3],
+            plan_q=np.asarray(q_path),
+            plan_times=np.asarray(times),
+            plan_p=plan_p,
+            contact_point=np.asarray(contact["contact_point"]) if contact else np.full(3, np.nan),
+            scene=self.scene.source,
+            outcome={},
+        )
 
 
-def make_hil_executor(scene: Scene, config: DrakeExecutorConfig | None = None, record_dir: str | Path | None = None,
-                      hil: HilConfig | None = None) -> HilExecutor:
+def make_hil_executor(
+    scene: Scene,
+    config: DrakeExecutorConfig | None = None,
+    record_dir: str | Path | None = None,
+    hil: HilConfig | None = None,
+) -> HilExecutor:
     """The ``hil`` executor for ``scene`` (wired by ``negfb feedback --executor hil``).
 
     ``record_dir`` overrides ``config.record_dir`` (and ``$NEGFB_RECORD_DIR``).

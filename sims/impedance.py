@@ -119,8 +119,13 @@ class ImpedanceConfig:
     acceleration_feedforward: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("translational_stiffness", "rotational_stiffness", "translational_clip",
-                     "rotational_clip", "max_torque_rate"):
+        for name in (
+            "translational_stiffness",
+            "rotational_stiffness",
+            "translational_clip",
+            "rotational_clip",
+            "max_torque_rate",
+        ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"ImpedanceConfig.{name} must be positive")
         if self.nullspace_stiffness < 0:
@@ -135,14 +140,23 @@ class ImpedanceConfig:
     @property
     def stiffness(self) -> NDArray[np.float64]:
         """Diagonal of K, (6,), [rotational; translational]."""
-        return np.r_[np.full(3, self.rotational_stiffness), np.full(3, self.translational_stiffness)]
+        return np.r_[
+            np.full(3, self.rotational_stiffness), np.full(3, self.translational_stiffness)
+        ]
 
     @property
     def damping(self) -> NDArray[np.float64]:
         """Diagonal of D, (6,), [rotational; translational]."""
-        dr = self.rotational_damping if self.rotational_damping is not None else 2 * np.sqrt(self.rotational_stiffness)
-        dt = (self.translational_damping if self.translational_damping is not None
-              else 2 * np.sqrt(self.translational_stiffness))
+        dr = (
+            self.rotational_damping
+            if self.rotational_damping is not None
+            else 2 * np.sqrt(self.rotational_stiffness)
+        )
+        dt = (
+            self.translational_damping
+            if self.translational_damping is not None
+            else 2 * np.sqrt(self.translational_stiffness)
+        )
         return np.r_[np.full(3, dr), np.full(3, dt)]
 
     @property
@@ -260,14 +274,22 @@ class TorqueLog:
         if ratio[j] > 1.0 or not np.isfinite(ratio[j]):
             self.clipped_ticks += 1
             if self.first_excess is None:
-                self.first_excess = {"t": float(t), "joint": j, "demanded": float(tau[j]),
-                                     "limit": float(self.limits[j])}
+                self.first_excess = {
+                    "t": float(t),
+                    "joint": j,
+                    "demanded": float(tau[j]),
+                    "limit": float(self.limits[j]),
+                }
 
     def summary(self, period: float) -> dict[str, object]:
         """JSON-ready: peak ratio per joint, the largest, clipped ticks and seconds, first excess."""
-        return {"peak_ratio": self.peak_ratio.round(4).tolist(), "max_ratio": float(self.peak_ratio.max()),
-                "clipped_ticks": self.clipped_ticks, "clipped_s": self.clipped_ticks * period,
-                "first_excess": self.first_excess}
+        return {
+            "peak_ratio": self.peak_ratio.round(4).tolist(),
+            "max_ratio": float(self.peak_ratio.max()),
+            "clipped_ticks": self.clipped_ticks,
+            "clipped_s": self.clipped_ticks * period,
+            "first_excess": self.first_excess,
+        }
 
 
 class CartesianImpedanceController(LeafSystem):
@@ -281,8 +303,14 @@ class CartesianImpedanceController(LeafSystem):
     ``log`` (:class:`TorqueLog`) records every tick's unsaturated torque against the limits.
     """
 
-    def __init__(self, plant: MultibodyPlant, robot: ModelInstanceIndex, config: ImpedanceConfig | None = None,
-                 period: float = 1e-3, tool_frame: str = "panda_hand_tcp") -> None:
+    def __init__(
+        self,
+        plant: MultibodyPlant,
+        robot: ModelInstanceIndex,
+        config: ImpedanceConfig | None = None,
+        period: float = 1e-3,
+        tool_frame: str = "panda_hand_tcp",
+    ) -> None:
         super().__init__()
         self.config = config or ImpedanceConfig()
         self.period = period
@@ -296,8 +324,9 @@ class CartesianImpedanceController(LeafSystem):
         if self.config.torque_limits is not None:
             self.torque_limits = np.asarray(self.config.torque_limits, dtype=float)
         else:
-            self.torque_limits = np.array([plant.get_joint_actuator(_actuator_of(plant, j)).effort_limit()
-                                           for j in joints])
+            self.torque_limits = np.array(
+                [plant.get_joint_actuator(_actuator_of(plant, j)).effort_limit() for j in joints]
+            )
         self.log = TorqueLog(self.torque_limits)
         self.load_mass = float(self.config.load_mass or 0.0)
         self._gains = (self.config.stiffness, self.config.damping, self.config.clip)
@@ -312,7 +341,9 @@ class CartesianImpedanceController(LeafSystem):
         self.n_updates = 0
 
     # -- the law with this plant's kinematics and dynamics
-    def compute(self, x: NDArray[np.float64], reference: NDArray[np.float64]) -> NDArray[np.float64]:
+    def compute(
+        self, x: NDArray[np.float64], reference: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
         """Unsaturated torque (7,) at robot state ``x`` (18,) for ``reference``.
 
         It also leaves, for a caller that sends torques without gravity to a robot that
@@ -323,17 +354,32 @@ class CartesianImpedanceController(LeafSystem):
         nq = self._nq
         plant.SetPositionsAndVelocities(ctx, self._robot, x)
         X = self._tool.CalcPoseInWorld(ctx)
-        J = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, self._tool, np.zeros(3),
-                                              self._world, self._world)[:, self._iv]
+        J = plant.CalcJacobianSpatialVelocity(
+            ctx, JacobianWrtVariable.kV, self._tool, np.zeros(3), self._world, self._world
+        )[:, self._iv]
         bias = plant.CalcBiasTerm(ctx)[self._iv]
         gravity = -plant.CalcGravityGeneralizedForces(ctx)[self._iv]
         self.last_gravity, self.last_tool_position = gravity, X.translation()
-        q, v = x[:7], x[nq:nq + 7]
+        q, v = x[:7], x[nq : nq + 7]
         M = plant.CalcMassMatrix(ctx)[self._ix] if self.config.acceleration_feedforward else None
-        return impedance_torque(J, X.translation(), X.rotation().matrix(), v, q, reference, bias, gravity,
-                                self.config, self.load_mass, self._gains, M)
+        return impedance_torque(
+            J,
+            X.translation(),
+            X.rotation().matrix(),
+            v,
+            q,
+            reference,
+            bias,
+            gravity,
+            self.config,
+            self.load_mass,
+            self._gains,
+            M,
+        )
 
-    def saturate(self, tau: NDArray[np.float64], tau_prev: NDArray[np.float64]) -> NDArray[np.float64]:
+    def saturate(
+        self, tau: NDArray[np.float64], tau_prev: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
         """Torque-rate then torque limits."""
         step = self.config.max_torque_rate * self.period
         tau = tau_prev + np.minimum(np.maximum(tau - tau_prev, -step), step)
@@ -418,8 +464,16 @@ class PathReference(TrajectorySource):
         breaks = (np.arange(len(table)) - 0.5) * self.period
         return PiecewisePolynomial.ZeroOrderHold(breaks, table.T)
 
-    def set_path(self, times: NDArray[np.float64], q_path: NDArray[np.float64], finger_hold: float,
-                 finger_open: float, release_time: float, end_time: float, chain=None) -> NDArray[np.float64]:  # noqa: ANN001
+    def set_path(
+        self,
+        times: NDArray[np.float64],
+        q_path: NDArray[np.float64],
+        finger_hold: float,
+        finger_open: float,
+        release_time: float,
+        end_time: float,
+        chain=None,
+    ) -> NDArray[np.float64]:  # noqa: ANN001
         """Tabulate the reference from ``q_path`` (n, 7) at ``times`` (n,) s.
 
         Until ``release_time`` the fingers aim at ``finger_hold`` and the cube counts as

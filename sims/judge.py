@@ -34,7 +34,13 @@ from typing import Any
 from negfb_control.interfaces import Executor, Outcome, Plan
 from negfb_control.scene import Scene
 
-__all__ = ["HumanJudgeExecutor", "make_judged_executor", "parse_phase_range", "check_stdin_open", "JUDGES"]
+__all__ = [
+    "HumanJudgeExecutor",
+    "make_judged_executor",
+    "parse_phase_range",
+    "check_stdin_open",
+    "JUDGES",
+]
 
 JUDGES = ("auto", "human")
 
@@ -68,15 +74,23 @@ def check_stdin_open(option: str = "--judge human") -> None:
     from negfb_control.errors import InputError
 
     if sys.stdin is None or sys.stdin.closed:
-        raise InputError(option, None, "asks a person for each verdict, but standard input is closed; "
-                         "run it at a terminal, or use --judge auto")
+        raise InputError(
+            option,
+            None,
+            "asks a person for each verdict, but standard input is closed; "
+            "run it at a terminal, or use --judge auto",
+        )
 
 
 def _no_answer(question: str) -> Exception:
     from negfb_control.errors import InputError
 
-    return InputError("--judge human", None, f"standard input ended while asking {question.strip()!r}: no one "
-                      "to judge the run; completed cycles are kept, resume with --resume at a terminal")
+    return InputError(
+        "--judge human",
+        None,
+        f"standard input ended while asking {question.strip()!r}: no one "
+        "to judge the run; completed cycles are kept, resume with --resume at a terminal",
+    )
 
 
 @dataclass
@@ -130,10 +144,15 @@ class HumanJudgeExecutor:
             If standard input ends before the person answers (no verdict is invented).
         """
         auto = self.inner.execute(plan)
-        if auto.status in ("generator_failed", "execution_failed") and "recording" not in auto.details:
+        if (
+            auto.status in ("generator_failed", "execution_failed")
+            and "recording" not in auto.details
+        ):
             return auto  # nothing was run: nothing to judge
         link = self._link(auto)
-        self.say(f"run finished (automatic verdict: {auto.status}); replay: {link or 'no recording'}")
+        self.say(
+            f"run finished (automatic verdict: {auto.status}); replay: {link or 'no recording'}"
+        )
         while True:
             answer = self._ask("Did the run succeed? [y/n] ").strip().lower()
             if answer in ("y", "yes", "n", "no"):
@@ -146,7 +165,9 @@ class HumanJudgeExecutor:
         where = dict(auto.where, judge="human")
         manual: tuple[int, int] | None = None
         while n > 1:
-            text = self._ask("Which part failed? phase range a-b in [0, 1], blank to let the selection choose: ")
+            text = self._ask(
+                "Which part failed? phase range a-b in [0, 1], blank to let the selection choose: "
+            )
             try:
                 manual = parse_phase_range(text, n)
             except ValueError as exc:

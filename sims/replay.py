@@ -48,9 +48,29 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["Recording", "save_recording", "load_recording", "check_recording", "find_recordings", "read_cycle_log",
-           "replay", "ReplayResult", "describe", "frame_times", "is_simulated", "make_meshcat", "add_key", "CAMERA_POSITION",
-           "CAMERA_TARGET", "RECORDING_VERSION", "KEY", "MAX_SAMPLES", "MAX_DURATION", "MAX_FRAMES", "MAX_ABS_VALUE"]
+__all__ = [
+    "Recording",
+    "save_recording",
+    "load_recording",
+    "check_recording",
+    "find_recordings",
+    "read_cycle_log",
+    "replay",
+    "ReplayResult",
+    "describe",
+    "frame_times",
+    "is_simulated",
+    "make_meshcat",
+    "add_key",
+    "CAMERA_POSITION",
+    "CAMERA_TARGET",
+    "RECORDING_VERSION",
+    "KEY",
+    "MAX_SAMPLES",
+    "MAX_DURATION",
+    "MAX_FRAMES",
+    "MAX_ABS_VALUE",
+]
 
 RECORDING_VERSION = 1
 VISUALIZER_PREFIX = "/drake/visualizer"
@@ -70,14 +90,38 @@ FAILED_RADIUS = 0.005
 CONTACT_RADIUS = 0.025
 FAILED_CONTACT_RADIUS = 0.012
 #: What the HTML key lists: colour, then meaning.
-KEY = ((PLANNED_COLOUR, "planned tool path (beads)"), (EXECUTED_COLOUR, "executed tool path"),
-       (FAILED_COLOUR, "other failed plans"), (CONTACT_COLOUR, "first contact (small: other failed plans)"))
+KEY = (
+    (PLANNED_COLOUR, "planned tool path (beads)"),
+    (EXECUTED_COLOUR, "executed tool path"),
+    (FAILED_COLOUR, "other failed plans"),
+    (CONTACT_COLOUR, "first contact (small: other failed plans)"),
+)
 _MAX_SEGMENTS = 200
-_ARRAYS = ("t", "q", "cube_quat", "cube_p", "p_WT", "p_WT_ref", "plan_q", "plan_times", "plan_p", "contact_point")
+_ARRAYS = (
+    "t",
+    "q",
+    "cube_quat",
+    "cube_p",
+    "p_WT",
+    "p_WT_ref",
+    "plan_q",
+    "plan_times",
+    "plan_p",
+    "contact_point",
+)
 #: Each array's shape: ``n`` the samples, ``m`` the planned path's points.
 _SHAPES: dict[str, tuple[str | int, ...]] = {
-    "t": ("n",), "q": ("n", 9), "cube_quat": ("n", 4), "cube_p": ("n", 3), "p_WT": ("n", 3), "p_WT_ref": ("n", 3),
-    "plan_q": ("m", 7), "plan_times": ("m",), "plan_p": ("m", 3), "contact_point": (3,)}
+    "t": ("n",),
+    "q": ("n", 9),
+    "cube_quat": ("n", 4),
+    "cube_p": ("n", 3),
+    "p_WT": ("n", 3),
+    "p_WT_ref": ("n", 3),
+    "plan_q": ("m", 7),
+    "plan_times": ("m",),
+    "plan_p": ("m", 3),
+    "contact_point": (3,),
+}
 #: Most samples of an array: 100 Hz for 10^4 s, far beyond the executors' (the robot
 #: process logs at 100 Hz and stops a motion after 60 s; the Drake executor samples the
 #: plan's few hundred points).
@@ -153,8 +197,15 @@ def _header(z: Any, name: str, path: Path) -> tuple[tuple[int, ...], np.dtype]:
                 shape, _, dtype = np.lib.format.read_array_header_1_0(f)
             else:
                 shape, _, dtype = np.lib.format.read_array_header_2_0(f)
-        except (ValueError, SyntaxError, TypeError, tokenize.TokenError) as exc:  # an unclosed bracket: TokenError
-            raise InputError(path, name, f"not a NumPy array (its header: {type(exc).__name__}: {exc})") from None
+        except (
+            ValueError,
+            SyntaxError,
+            TypeError,
+            tokenize.TokenError,
+        ) as exc:  # an unclosed bracket: TokenError
+            raise InputError(
+                path, name, f"not a NumPy array (its header: {type(exc).__name__}: {exc})"
+            ) from None
     return tuple(shape), np.dtype(dtype)
 
 
@@ -188,43 +239,78 @@ def load_recording(path: str | Path) -> Recording:
                 raise InputError(path, None, "not a recording (it has no metadata, 'meta')")
             shape, dtype = _header(z, "meta", path)
             if dtype != np.uint8 or len(shape) != 1 or shape[0] > MAX_META_BYTES:
-                raise InputError(path, None, f"not a recording (its metadata, 'meta', must be at most {MAX_META_BYTES} "
-                                             f"bytes of JSON (uint8), got {dtype} of shape {shape})")
+                raise InputError(
+                    path,
+                    None,
+                    f"not a recording (its metadata, 'meta', must be at most {MAX_META_BYTES} "
+                    f"bytes of JSON (uint8), got {dtype} of shape {shape})",
+                )
             try:
                 meta = json.loads(bytes(z["meta"]).decode())
             except (ValueError, RecursionError) as exc:
-                raise InputError(path, None, f"not a recording (its metadata, 'meta', is not JSON: {exc})") from None
+                raise InputError(
+                    path, None, f"not a recording (its metadata, 'meta', is not JSON: {exc})"
+                ) from None
             if not isinstance(meta, dict) or not isinstance(meta.get("outcome", {}), dict):
-                raise InputError(path, None, "not a recording (its metadata, 'meta', is not a JSON object with an "
-                                             "outcome object)")
+                raise InputError(
+                    path,
+                    None,
+                    "not a recording (its metadata, 'meta', is not a JSON object with an "
+                    "outcome object)",
+                )
             if meta.get("version") != RECORDING_VERSION:
-                raise InputError(path, "meta.version", f"recording version {meta.get('version')!r}, "
-                                                       f"expected {RECORDING_VERSION}")
+                raise InputError(
+                    path,
+                    "meta.version",
+                    f"recording version {meta.get('version')!r}, expected {RECORDING_VERSION}",
+                )
             if not isinstance(meta.get("scene", ""), str):
-                raise InputError(path, "meta.scene", f"must be the scene file's path, got {meta.get('scene')!r}")
+                raise InputError(
+                    path, "meta.scene", f"must be the scene file's path, got {meta.get('scene')!r}"
+                )
             for name in _ARRAYS:
                 if name not in members:
-                    raise InputError(path, name, "missing: not a recording written by the drake executor")
+                    raise InputError(
+                        path, name, "missing: not a recording written by the drake executor"
+                    )
                 shape, dtype = _header(z, name, path)
                 if len(shape) != len(_SHAPES[name]):
                     raise InputError(path, name, f"has shape {shape}, expected {_shape_text(name)}")
                 if dtype.kind not in "fiu":
                     raise InputError(path, name, f"must hold real numbers, got dtype {dtype}")
                 if shape and shape[0] > MAX_SAMPLES:
-                    raise InputError(path, name, f"has {shape[0]} samples, more than the {MAX_SAMPLES} a recording holds")
-            rec = Recording(**{k: np.asarray(z[k], dtype=float) for k in _ARRAYS}, scene=meta.get("scene", ""),
-                            outcome=meta.get("outcome", {}))
+                    raise InputError(
+                        path,
+                        name,
+                        f"has {shape[0]} samples, more than the {MAX_SAMPLES} a recording holds",
+                    )
+            rec = Recording(
+                **{k: np.asarray(z[k], dtype=float) for k in _ARRAYS},
+                scene=meta.get("scene", ""),
+                outcome=meta.get("outcome", {}),
+            )
     except InputError:
         raise
-    except (KeyError, OSError, EOFError, UnicodeDecodeError, ValueError, zipfile.BadZipFile, zlib.error,
-            NotImplementedError, RuntimeError) as exc:  # zipfile: a compression it lacks, an encrypted member
+    except (
+        KeyError,
+        OSError,
+        EOFError,
+        UnicodeDecodeError,
+        ValueError,
+        zipfile.BadZipFile,
+        zlib.error,
+        NotImplementedError,
+        RuntimeError,
+    ) as exc:  # zipfile: a compression it lacks, an encrypted member
         raise InputError(path, None, f"not a recording ({type(exc).__name__}: {exc})") from None
     check_recording(rec, path)
     return rec
 
 
 def _shape_text(name: str) -> str:
-    return "(" + ", ".join(str(d) for d in _SHAPES[name]) + (",)" if len(_SHAPES[name]) == 1 else ")")
+    return (
+        "(" + ", ".join(str(d) for d in _SHAPES[name]) + (",)" if len(_SHAPES[name]) == 1 else ")")
+    )
 
 
 def check_recording(rec: Recording, source: str | Path = "recording") -> None:
@@ -261,17 +347,27 @@ def check_recording(rec: Recording, source: str | Path = "recording") -> None:
                 ok = sizes.setdefault(w, d) == d
         if not ok:
             known = ", ".join(f"{k} = {v}" for k, v in sizes.items())
-            raise InputError(source, name, f"has shape {a.shape}, expected {_shape_text(name)}"
-                                           + (f" ({known})" if known else ""))
+            raise InputError(
+                source,
+                name,
+                f"has shape {a.shape}, expected {_shape_text(name)}"
+                + (f" ({known})" if known else ""),
+            )
         a = a.astype(float)
         if name == "contact_point" and np.all(np.isnan(a)):
             continue
         bad = ~np.isfinite(a)
         if bad.any():
-            raise InputError(source, name, f"holds {int(bad.sum())} values that are not finite (NaN or inf)")
+            raise InputError(
+                source, name, f"holds {int(bad.sum())} values that are not finite (NaN or inf)"
+            )
         if a.size and not np.abs(a).max() <= MAX_ABS_VALUE:
-            raise InputError(source, name, f"holds {np.abs(a).max():.3g}, beyond the {MAX_ABS_VALUE:g} "
-                                           "(m, rad, s) a recording's values stay within")
+            raise InputError(
+                source,
+                name,
+                f"holds {np.abs(a).max():.3g}, beyond the {MAX_ABS_VALUE:g} "
+                "(m, rad, s) a recording's values stay within",
+            )
         arrays[name] = a
     n = sizes["n"]
     if not 1 <= n <= MAX_SAMPLES:
@@ -280,27 +376,44 @@ def check_recording(rec: Recording, source: str | Path = "recording") -> None:
     if np.any(np.diff(t) < 0):
         raise InputError(source, "t", f"decreases at sample {int(np.argmax(np.diff(t) < 0)) + 1}")
     if not t[-1] - t[0] <= MAX_DURATION:
-        raise InputError(source, "t", f"spans {t[-1] - t[0]:.4g} s, more than the {MAX_DURATION:g} s a recording holds")
+        raise InputError(
+            source,
+            "t",
+            f"spans {t[-1] - t[0]:.4g} s, more than the {MAX_DURATION:g} s a recording holds",
+        )
     norms = np.linalg.norm(arrays["cube_quat"], axis=1)
     if not np.all(norms > 1e-6):
-        raise InputError(source, "cube_quat", f"sample {int(np.argmax(~(norms > 1e-6)))} is a zero quaternion")
+        raise InputError(
+            source, "cube_quat", f"sample {int(np.argmax(~(norms > 1e-6)))} is a zero quaternion"
+        )
     outcome = rec.outcome
     if not isinstance(outcome, dict):
         raise InputError(source, "meta.outcome", "must be a JSON object")
     if not isinstance(outcome.get("status", ""), str):
-        raise InputError(source, "meta.outcome.status", f"must be a string, got {outcome.get('status')!r}")
+        raise InputError(
+            source, "meta.outcome.status", f"must be a string, got {outcome.get('status')!r}"
+        )
     for key in ("where", "details"):
         if not isinstance(outcome.get(key, {}), dict):
-            raise InputError(source, f"meta.outcome.{key}", f"must be a JSON object, got {outcome.get(key)!r}")
+            raise InputError(
+                source, f"meta.outcome.{key}", f"must be a JSON object, got {outcome.get(key)!r}"
+            )
     t_where = outcome.get("where", {}).get("t")
-    if t_where is not None and (isinstance(t_where, bool) or not isinstance(t_where, (int, float))
-                                or not np.isfinite(t_where)):
-        raise InputError(source, "meta.outcome.where.t", f"must be a finite number of seconds, got {t_where!r}")
+    if t_where is not None and (
+        isinstance(t_where, bool)
+        or not isinstance(t_where, (int, float))
+        or not np.isfinite(t_where)
+    ):
+        raise InputError(
+            source, "meta.outcome.where.t", f"must be a finite number of seconds, got {t_where!r}"
+        )
     if not isinstance(rec.scene, str):
         raise InputError(source, "meta.scene", f"must be a string, got {rec.scene!r}")
 
 
-def read_cycle_log(log: str | Path, warn: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
+def read_cycle_log(
+    log: str | Path, warn: Callable[[str], None] | None = None
+) -> list[dict[str, Any]]:
     """The records of a run's ``cycles.jsonl``, tolerating the half-written last line a kill leaves.
 
     ``append_jsonl`` writes one line per completed cycle and fsyncs it, so a run killed
@@ -330,7 +443,9 @@ def read_cycle_log(log: str | Path, warn: Callable[[str], None] | None = None) -
                 exc = ValueError("JSON nested too deep")
             last = all(not rest.strip() for rest in lines[k:])
             if last and not raw.endswith(b"\n"):
-                message = f"{log}: line {k} is half-written (the run was stopped mid-write); skipped"
+                message = (
+                    f"{log}: line {k} is half-written (the run was stopped mid-write); skipped"
+                )
                 if warn is None:
                     import warnings
 
@@ -343,8 +458,9 @@ def read_cycle_log(log: str | Path, warn: Callable[[str], None] | None = None) -
     return records
 
 
-def find_recordings(run: str | Path, trial: int | None = None,
-                    warn: Callable[[str], None] | None = None) -> list[tuple[dict[str, Any], Path]]:
+def find_recordings(
+    run: str | Path, trial: int | None = None, warn: Callable[[str], None] | None = None
+) -> list[tuple[dict[str, Any], Path]]:
     """The records of a run folder (``cycles.jsonl``) that reference a recording, with its path.
 
     The path is as recorded (absolute, or relative to the run folder) or, failing that,
@@ -369,18 +485,28 @@ def find_recordings(run: str | Path, trial: int | None = None,
     for k, rec in enumerate(read_cycle_log(log, warn), start=1):
         details = rec.get("details") or {}
         path = details.get("recording") if isinstance(details, dict) else None
-        if not isinstance(path, str) or not path or (trial is not None and rec.get("trial") != trial):
+        if (
+            not isinstance(path, str)
+            or not path
+            or (trial is not None and rec.get("trial") != trial)
+        ):
             continue
         for key in ("trial", "cycle"):
             if key not in rec:
                 raise ValueError(f"{log}: record {k} names a recording but has no '{key}'")
             if isinstance(rec[key], bool) or not isinstance(rec[key], int) or rec[key] < 0:
-                raise ValueError(f"{log}: record {k} has a '{key}' that is not an integer >= 0: {rec[key]!r}")
+                raise ValueError(
+                    f"{log}: record {k} has a '{key}' that is not an integer >= 0: {rec[key]!r}"
+                )
         for key in ("method", "outcome"):
             if not isinstance(rec.get(key, ""), str):
-                raise ValueError(f"{log}: record {k} has a '{key}' that is not a string: {rec[key]!r}")
+                raise ValueError(
+                    f"{log}: record {k} has a '{key}' that is not a string: {rec[key]!r}"
+                )
         if not isinstance(rec.get("success", False), bool):
-            raise ValueError(f"{log}: record {k} has a 'success' that is not true or false: {rec['success']!r}")
+            raise ValueError(
+                f"{log}: record {k} has a 'success' that is not true or false: {rec['success']!r}"
+            )
         p = Path(path)
         for cand in (p, run / p, run / "recordings" / p.name):
             try:
@@ -406,8 +532,12 @@ def make_meshcat(port: int | None = 0) -> Any:
     """
     from negfb_control.errors import InputError
 
-    if port is not None and not 0 <= int(port) <= 65535:  # before Drake, which aborts on -1 and wraps 70000
-        raise InputError("meshcat", None, f"port must be in 1..65535, or 0 for any free one; got {port}")
+    if (
+        port is not None and not 0 <= int(port) <= 65535
+    ):  # before Drake, which aborts on -1 and wraps 70000
+        raise InputError(
+            "meshcat", None, f"port must be in 1..65535, or 0 for any free one; got {port}"
+        )
     from pydrake.geometry import Meshcat, MeshcatParams
 
     params = MeshcatParams()
@@ -418,8 +548,12 @@ def make_meshcat(port: int | None = 0) -> Any:
         return Meshcat(params)
     except RuntimeError as exc:
         held = port not in (None, 0) and _port_in_use(int(port))
-        problem = (f"port {port} on localhost is already in use by another program; choose another port, "
-                   "or 0 for a free one" if held else f"meshcat cannot listen on localhost port {port or 'any'}")
+        problem = (
+            f"port {port} on localhost is already in use by another program; choose another port, "
+            "or 0 for a free one"
+            if held
+            else f"meshcat cannot listen on localhost port {port or 'any'}"
+        )
         raise InputError("meshcat", None, f"{problem} (Drake: {exc})") from None
 
 
@@ -468,7 +602,10 @@ def _draw_tube(mc: Any, path: str, points: Any, radius: float, rgba: Any) -> Non
     for i, (a, b) in enumerate(zip(pts[:-1], pts[1:], strict=True)):
         d = b - a
         mc.SetObject(f"{path}/segment{i}", Cylinder(radius, float(np.linalg.norm(d))), rgba)
-        mc.SetTransform(f"{path}/segment{i}", RigidTransform(RotationMatrix.MakeFromOneVector(d, 2), (a + b) / 2))
+        mc.SetTransform(
+            f"{path}/segment{i}",
+            RigidTransform(RotationMatrix.MakeFromOneVector(d, 2), (a + b) / 2),
+        )
 
 
 def _draw_beads(mc: Any, path: str, points: Any, radius: float, spacing: float, rgba: Any) -> None:
@@ -493,8 +630,12 @@ def is_simulated(recording: Recording) -> bool:
     return not (isinstance(details, dict) and details.get("drake") in UNSIMULATED)
 
 
-def describe(recording: Recording, record: dict[str, Any] | None = None, run_config: dict[str, Any] | None = None,
-             label: str | None = None) -> tuple[str, list[str]]:
+def describe(
+    recording: Recording,
+    record: dict[str, Any] | None = None,
+    run_config: dict[str, Any] | None = None,
+    label: str | None = None,
+) -> tuple[str, list[str]]:
     """The title and the overlay's lines of a replay: what run, plan and outcome it shows.
 
     Parameters
@@ -518,7 +659,9 @@ def describe(recording: Recording, record: dict[str, Any] | None = None, run_con
     run_config = run_config if isinstance(run_config, dict) else {}
     details = recording.outcome.get("details", {})
     drake = details.get("drake") if isinstance(details, dict) else None
-    task = str(run_config.get("task") or "") or (Path(recording.scene).stem if recording.scene else "unknown task")
+    task = str(run_config.get("task") or "") or (
+        Path(recording.scene).stem if recording.scene else "unknown task"
+    )
     executor = str(run_config.get("executor") or "") or ("hil" if drake == "hil" else "drake")
     if "trial" in record:
         where_from = f"trial {record.get('trial')}, cycle {record.get('cycle')}"
@@ -534,16 +677,31 @@ def describe(recording: Recording, record: dict[str, Any] | None = None, run_con
         at = f" at t = {t:.2f} s" if isinstance(t, (int, float)) and not isinstance(t, bool) else ""
         status += f": {where.get('body', '?')} on {where.get('obstacle', '?')}{at}"
     elif status == "execution_failed" and where:
-        status += f": {where.get('kind', 'fault')}" + (f" ({where['reason']})" if where.get("reason") else "")
-    simulated = ("simulated" + (" on the robot process" if drake == "hil" else "") if is_simulated(recording)
-                 else f"not simulated (drake: {drake}): planned path only")
-    title = f"negfb replay: {task}, {where_from}, {method}, executor {executor}: {status}; {simulated}"
-    return title, [f"task {task}, {where_from}", f"{method}, executor {executor}", f"outcome: {status}",
-                   simulated]
+        status += f": {where.get('kind', 'fault')}" + (
+            f" ({where['reason']})" if where.get("reason") else ""
+        )
+    simulated = (
+        "simulated" + (" on the robot process" if drake == "hil" else "")
+        if is_simulated(recording)
+        else f"not simulated (drake: {drake}): planned path only"
+    )
+    title = (
+        f"negfb replay: {task}, {where_from}, {method}, executor {executor}: {status}; {simulated}"
+    )
+    return title, [
+        f"task {task}, {where_from}",
+        f"{method}, executor {executor}",
+        f"outcome: {status}",
+        simulated,
+    ]
 
 
-def add_key(html: str, key: tuple[tuple[tuple[float, ...], str], ...] = KEY, title: str | None = None,
-            info: list[str] | tuple[str, ...] = ()) -> str:
+def add_key(
+    html: str,
+    key: tuple[tuple[tuple[float, ...], str], ...] = KEY,
+    title: str | None = None,
+    info: list[str] | tuple[str, ...] = (),
+) -> str:
     """``html`` (a ``Meshcat.StaticHtml`` page) with a fixed colour key in its top left corner.
 
     Meshcat has no legend widget, so a small absolutely positioned ``div`` (id
@@ -560,18 +718,25 @@ def add_key(html: str, key: tuple[tuple[tuple[float, ...], str], ...] = KEY, tit
         html, n = re.subn(r"<title>.*?</title>", lambda _: tag, html, count=1, flags=re.S | re.I)
         if n == 0:
             at = html.lower().find("<head>")
-            html = tag + html if at < 0 else html[:at + 6] + tag + html[at + 6:]
+            html = tag + html if at < 0 else html[: at + 6] + tag + html[at + 6 :]
     head = ""
     if info:
-        head = ('<div id="negfb-info" style="margin:0 0 4px 0;padding-bottom:4px;border-bottom:1px solid #aaa">'
-                + "".join(f"<div>{_html.escape(line)}</div>" for line in info) + "</div>")
+        head = (
+            '<div id="negfb-info" style="margin:0 0 4px 0;padding-bottom:4px;border-bottom:1px solid #aaa">'
+            + "".join(f"<div>{_html.escape(line)}</div>" for line in info)
+            + "</div>"
+        )
     rows = head + "".join(
         '<div style="margin:2px 0"><span style="display:inline-block;width:12px;height:12px;'
         f"margin-right:6px;vertical-align:middle;border:1px solid #333;background:rgb({int(255 * c[0])},"
-        f'{int(255 * c[1])},{int(255 * c[2])})"></span>{_html.escape(text)}</div>' for c, text in key)
-    div = ('<div id="negfb-key" style="position:absolute;top:8px;left:8px;z-index:10;padding:6px 8px;'
-           "background:rgba(255,255,255,0.85);border:1px solid #888;border-radius:4px;"
-           f'font:12px sans-serif;color:#111;pointer-events:none">{rows}</div>')
+        f'{int(255 * c[1])},{int(255 * c[2])})"></span>{_html.escape(text)}</div>'
+        for c, text in key
+    )
+    div = (
+        '<div id="negfb-key" style="position:absolute;top:8px;left:8px;z-index:10;padding:6px 8px;'
+        "background:rgba(255,255,255,0.85);border:1px solid #888;border-radius:4px;"
+        f'font:12px sans-serif;color:#111;pointer-events:none">{rows}</div>'
+    )
     at = html.rfind("</body>")
     return html + div if at < 0 else html[:at] + div + html[at:]
 
@@ -602,10 +767,18 @@ class ReplayResult:
     meshcat: Any = None
 
 
-def replay(recording: Recording, html: str | Path | None = None, failed: list[Recording] | tuple = (),
-           meshcat: Any = None, scene: Any = None, frame_period: float = 1 / 30,
-           hide: tuple[str, ...] = (), record: dict[str, Any] | None = None,
-           run_config: dict[str, Any] | None = None, label: str | None = None) -> ReplayResult:
+def replay(
+    recording: Recording,
+    html: str | Path | None = None,
+    failed: list[Recording] | tuple = (),
+    meshcat: Any = None,
+    scene: Any = None,
+    frame_period: float = 1 / 30,
+    hide: tuple[str, ...] = (),
+    record: dict[str, Any] | None = None,
+    run_config: dict[str, Any] | None = None,
+    label: str | None = None,
+) -> ReplayResult:
     """Draw ``recording`` on meshcat and (if ``html``) write the standalone HTML replay.
 
     The HTML carries the colour key (:data:`KEY`) and, in its title and above the key,
@@ -653,25 +826,42 @@ def replay(recording: Recording, html: str | Path | None = None, failed: list[Re
     robot = add_panda(plant)
     cube, _ = add_scene_bodies(plant, scene, task)
     plant.Finalize()
-    vis = MeshcatVisualizer.AddToBuilder(builder, scene_graph, mc,
-                                         MeshcatVisualizerParams(role=Role.kIllustration, delete_on_initialization_event=False))
+    vis = MeshcatVisualizer.AddToBuilder(
+        builder,
+        scene_graph,
+        mc,
+        MeshcatVisualizerParams(role=Role.kIllustration, delete_on_initialization_event=False),
+    )
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
     pc = plant.GetMyContextFromRoot(context)
     mc.SetCameraPose(np.array(CAMERA_POSITION), np.array(CAMERA_TARGET))
     # paths and contact: 3-D primitives, since WebGL ignores line widths
-    _draw_beads(mc, "/paths/planned", recording.plan_p, PLANNED_RADIUS, 4 * PLANNED_RADIUS, Rgba(*PLANNED_COLOUR))
+    _draw_beads(
+        mc,
+        "/paths/planned",
+        recording.plan_p,
+        PLANNED_RADIUS,
+        4 * PLANNED_RADIUS,
+        Rgba(*PLANNED_COLOUR),
+    )
     simulated = is_simulated(recording)
     if simulated:  # an unsimulated plan's "executed" path would be its planned one, drawn again
         _draw_tube(mc, "/paths/executed", recording.p_WT, EXECUTED_RADIUS, Rgba(*EXECUTED_COLOUR))
     for i, f in enumerate(failed):
         _draw_tube(mc, f"/paths/failed/{i}", f.plan_p, FAILED_RADIUS, Rgba(*FAILED_COLOUR))
         if np.all(np.isfinite(f.contact_point)):
-            mc.SetObject(f"/contacts/failed/{i}", Sphere(FAILED_CONTACT_RADIUS), Rgba(*CONTACT_COLOUR))
-            mc.SetTransform(f"/contacts/failed/{i}", RigidTransform(np.asarray(f.contact_point, dtype=float)))
+            mc.SetObject(
+                f"/contacts/failed/{i}", Sphere(FAILED_CONTACT_RADIUS), Rgba(*CONTACT_COLOUR)
+            )
+            mc.SetTransform(
+                f"/contacts/failed/{i}", RigidTransform(np.asarray(f.contact_point, dtype=float))
+            )
     if np.all(np.isfinite(recording.contact_point)):
         mc.SetObject("/contacts/this", Sphere(CONTACT_RADIUS), Rgba(*CONTACT_COLOUR))
-        mc.SetTransform("/contacts/this", RigidTransform(np.asarray(recording.contact_point, dtype=float)))
+        mc.SetTransform(
+            "/contacts/this", RigidTransform(np.asarray(recording.contact_point, dtype=float))
+        )
     # animation
     t = np.asarray(recording.t, dtype=float)
     frames = frame_times(t, frame_period)

@@ -75,7 +75,15 @@ class RobotState:
     @classmethod
     def from_values(cls, seq: int, v: NDArray[np.float64]) -> RobotState:
         """The state of a ``STATE`` message's values (:data:`sims.robot_sim.N_STATE`,)."""
-        return cls(seq, float(v[0]), v[1:8].copy(), v[10:17].copy(), v[8:10].copy(), v[17:19].copy(), v[19:26].copy())
+        return cls(
+            seq,
+            float(v[0]),
+            v[1:8].copy(),
+            v[10:17].copy(),
+            v[8:10].copy(),
+            v[17:19].copy(),
+            v[19:26].copy(),
+        )
 
     @property
     def x(self) -> NDArray[np.float64]:
@@ -129,8 +137,14 @@ class FaultInjection:
     @property
     def active(self) -> dict[str, Any]:
         """The injected faults that are on, by name (for the run record)."""
-        d = {"latency": self.latency, "jitter": self.jitter, "drop_probability": self.drop_probability,
-             "stall_at": self.stall_at, "stall_for": self.stall_for, "kill_at": self.kill_at}
+        d = {
+            "latency": self.latency,
+            "jitter": self.jitter,
+            "drop_probability": self.drop_probability,
+            "stall_at": self.stall_at,
+            "stall_for": self.stall_for,
+            "kill_at": self.kill_at,
+        }
         return {k: v for k, v in d.items() if v not in (None, 0, 0.0)}
 
 
@@ -157,8 +171,12 @@ class ClientLog:
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready: the callback's compute time and the state intervals (ms), skips and drops."""
-        return {"compute_ms": summarise_durations(self.compute), "state_interval_ms": summarise_durations(self.interval),
-                "skipped_states": self.skipped_states, "dropped_commands": self.dropped}
+        return {
+            "compute_ms": summarise_durations(self.compute),
+            "state_interval_ms": summarise_durations(self.interval),
+            "skipped_states": self.skipped_states,
+            "dropped_commands": self.dropped,
+        }
 
 
 class RobotClient:
@@ -177,8 +195,13 @@ class RobotClient:
         Longest wait (s) for the result after the motion ends.
     """
 
-    def __init__(self, address: str, process: Any = None, state_timeout: float = 0.5,
-                 result_timeout: float = 5.0) -> None:
+    def __init__(
+        self,
+        address: str,
+        process: Any = None,
+        state_timeout: float = 0.5,
+        result_timeout: float = 5.0,
+    ) -> None:
         import zmq
 
         self.address, self.process = address, process
@@ -213,15 +236,27 @@ class RobotClient:
             if self.sock.poll(max(1, int(min(left, 0.05) * 1e3))):
                 return self.sock.recv()
             if self.process is not None and self.process.poll() is not None:
-                raise RobotFault("robot_process_died",
-                                 f"the robot process exited (status {self.process.returncode}) at t = {t:.3f} s", t)
+                raise RobotFault(
+                    "robot_process_died",
+                    f"the robot process exited (status {self.process.returncode}) at t = {t:.3f} s",
+                    t,
+                )
         if self.process is not None and self.process.poll() is not None:
-            raise RobotFault("robot_process_died",
-                             f"the robot process exited (status {self.process.returncode}) at t = {t:.3f} s", t)
-        raise RobotFault("robot_timeout", f"no message from the robot for {timeout:g} s at t = {t:.3f} s", t)
+            raise RobotFault(
+                "robot_process_died",
+                f"the robot process exited (status {self.process.returncode}) at t = {t:.3f} s",
+                t,
+            )
+        raise RobotFault(
+            "robot_timeout", f"no message from the robot for {timeout:g} s at t = {t:.3f} s", t
+        )
 
-    def control(self, callback: Callable[[RobotState, float], Torques], start: NDArray[np.float64],
-                faults: FaultInjection | None = None) -> dict[str, Any]:
+    def control(
+        self,
+        callback: Callable[[RobotState, float], Torques],
+        start: NDArray[np.float64],
+        faults: FaultInjection | None = None,
+    ) -> dict[str, Any]:
         """Run ``callback`` at every state until it finishes the motion or the robot stops it.
 
         Parameters
@@ -283,7 +318,12 @@ class RobotClient:
             c0 = time.perf_counter()
             out = callback(state, period)
             log.compute.append(time.perf_counter() - c0)
-            if faults.kill_at is not None and not killed and t >= faults.kill_at and self.process is not None:
+            if (
+                faults.kill_at is not None
+                and not killed
+                and t >= faults.kill_at
+                and self.process is not None
+            ):
                 self.process.kill()
                 killed = True
             if faults.stall_at is not None and not stalled and t >= faults.stall_at:
@@ -296,7 +336,9 @@ class RobotClient:
                 log.dropped += 1
                 continue
             tau = np.asarray(out.tau_J, dtype=float)
-            cmd = np.r_[tau, self.gripper_target, float(self.gripper_holding), float(out.motion_finished)]
+            cmd = np.r_[
+                tau, self.gripper_target, float(self.gripper_holding), float(out.motion_finished)
+            ]
             try:
                 self.sock.send(pack(COMMAND, seq, cmd), zmq.NOBLOCK)
             except zmq.Again:
@@ -309,7 +351,11 @@ class RobotClient:
                         result = self._result(msg, log, motion)
                         if result is not None:
                             return result
-                raise RobotFault("robot_timeout", f"no result within {self.result_timeout:g} s of the motion's end", t)
+                raise RobotFault(
+                    "robot_timeout",
+                    f"no result within {self.result_timeout:g} s of the motion's end",
+                    t,
+                )
 
     @staticmethod
     def _result(msg: bytes, log: ClientLog, motion: int) -> dict[str, Any] | None:
@@ -328,9 +374,16 @@ class RobotClient:
         else:
             reason = "the robot's answer is not a JSON object"
         if not isinstance(result, dict):
-            return {"status": "fault", "fault": {"kind": "robot_protocol_error", "reason": reason, "t": 0.0},
-                    "contact": None, "t": 0.0, "cube_final": [float("nan")] * 3, "stats": {}, "rows": [],
-                    "client": log.summary()}
+            return {
+                "status": "fault",
+                "fault": {"kind": "robot_protocol_error", "reason": reason, "t": 0.0},
+                "contact": None,
+                "t": 0.0,
+                "cube_final": [float("nan")] * 3,
+                "stats": {},
+                "rows": [],
+                "client": log.summary(),
+            }
         tag = result.get("motion")
         if tag != motion and (tag is not None or msg[:1] == ERROR):
             return None

@@ -67,9 +67,30 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["RobotSimConfig", "RobotSim", "pack", "unpack", "serve", "main", "summarise_durations",
-           "check_start", "check_command", "parse_scene_config", "MAX_CONSECUTIVE_MISSES", "MAX_MESSAGE_BYTES",
-           "START", "STATE", "COMMAND", "RESULT", "ERROR", "QUIT", "LOOPBACK", "N_STATE", "N_COMMAND", "N_START"]
+__all__ = [
+    "RobotSimConfig",
+    "RobotSim",
+    "pack",
+    "unpack",
+    "serve",
+    "main",
+    "summarise_durations",
+    "check_start",
+    "check_command",
+    "parse_scene_config",
+    "MAX_CONSECUTIVE_MISSES",
+    "MAX_MESSAGE_BYTES",
+    "START",
+    "STATE",
+    "COMMAND",
+    "RESULT",
+    "ERROR",
+    "QUIT",
+    "LOOPBACK",
+    "N_STATE",
+    "N_COMMAND",
+    "N_START",
+]
 
 #: Consecutive missed commands that stop a motion (libfranka's documented 20).
 MAX_CONSECUTIVE_MISSES = 20
@@ -130,8 +151,10 @@ def check_start(values: NDArray[np.float64]) -> str | None:
     out = np.flatnonzero((q < lo) | (q > hi))
     if len(out):
         j = int(out[0])
-        return (f"panda_joint{j + 1} starts at {q[j]:.4g} rad, outside its limits "
-                f"[{PANDA_LIMITS.lower[j]:g}, {PANDA_LIMITS.upper[j]:g}] rad")
+        return (
+            f"panda_joint{j + 1} starts at {q[j]:.4g} rad, outside its limits "
+            f"[{PANDA_LIMITS.lower[j]:g}, {PANDA_LIMITS.upper[j]:g}] rad"
+        )
     if not np.all((fingers >= FINGER_RANGE[0]) & (fingers <= FINGER_RANGE[1])):
         return f"the fingers start at {fingers.tolist()} m, outside [0, 0.04] m"
     if not np.linalg.norm(p) <= CUBE_REACH:
@@ -218,10 +241,21 @@ def summarise_durations(x: list[float]) -> dict[str, float]:
         ``median``, ``p99``, ``max``, ``std`` (ms; NaN when empty) and ``n``.
     """
     if not x:
-        return {"median": float("nan"), "p99": float("nan"), "max": float("nan"), "std": float("nan"), "n": 0}
+        return {
+            "median": float("nan"),
+            "p99": float("nan"),
+            "max": float("nan"),
+            "std": float("nan"),
+            "n": 0,
+        }
     a = np.asarray(x) * 1e3
-    return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99)), "max": float(a.max()),
-            "std": float(a.std()), "n": int(len(a))}
+    return {
+        "median": float(np.median(a)),
+        "p99": float(np.percentile(a, 99)),
+        "max": float(a.max()),
+        "std": float(a.std()),
+        "n": int(len(a)),
+    }
 
 
 @dataclass
@@ -254,7 +288,9 @@ class RobotSim:
         :class:`RobotSimConfig`.
     """
 
-    def __init__(self, scene: Any, scene_config: Any = None, config: RobotSimConfig | None = None) -> None:
+    def __init__(
+        self, scene: Any, scene_config: Any = None, config: RobotSimConfig | None = None
+    ) -> None:
         from pydrake.systems.analysis import Simulator
 
         from models.franka_limits import PANDA_LIMITS
@@ -306,27 +342,39 @@ class RobotSim:
             pp = info.point_pair()
             hit = self.classifier.failing(pp.id_A, pp.id_B)
             if hit is not None:
-                return {"obstacle": hit[1], "body": hit[0], "t": float(self.context.get_time()),
-                        "point": self.tool.CalcPoseInWorld(self.pc).translation().tolist(),
-                        "contact_point": np.asarray(info.contact_point()).tolist(),
-                        "force": float(np.linalg.norm(info.contact_force())), "depth": float(pp.depth),
-                        "kind": "drake_contact"}
+                return {
+                    "obstacle": hit[1],
+                    "body": hit[0],
+                    "t": float(self.context.get_time()),
+                    "point": self.tool.CalcPoseInWorld(self.pc).translation().tolist(),
+                    "contact_point": np.asarray(info.contact_point()).tolist(),
+                    "force": float(np.linalg.norm(info.contact_force())),
+                    "depth": float(pp.depth),
+                    "kind": "drake_contact",
+                }
         for i in range(cr.num_hydroelastic_contacts()):
             info = cr.hydroelastic_contact_info(i)
             s = info.contact_surface()
             hit = self.classifier.failing(s.id_M(), s.id_N())
             if hit is not None:
-                return {"obstacle": hit[1], "body": hit[0], "t": float(self.context.get_time()),
-                        "point": self.tool.CalcPoseInWorld(self.pc).translation().tolist(),
-                        "contact_point": np.asarray(s.centroid()).tolist(),
-                        "force": float(np.linalg.norm(info.F_Ac_W().translational())), "depth": float("nan"),
-                        "kind": "drake_contact"}
+                return {
+                    "obstacle": hit[1],
+                    "body": hit[0],
+                    "t": float(self.context.get_time()),
+                    "point": self.tool.CalcPoseInWorld(self.pc).translation().tolist(),
+                    "contact_point": np.asarray(s.centroid()).tolist(),
+                    "force": float(np.linalg.norm(info.F_Ac_W().translational())),
+                    "depth": float("nan"),
+                    "kind": "drake_contact",
+                }
         return None
 
     def _fault(self, kind: str, reason: str, **extra: Any) -> dict[str, Any]:
         return {"kind": kind, "reason": reason, "t": float(self.context.get_time()), **extra}
 
-    def _check_command(self, tau: NDArray, g: NDArray, prev: NDArray | None, ticks: int = 1) -> dict[str, Any] | None:
+    def _check_command(
+        self, tau: NDArray, g: NDArray, prev: NDArray | None, ticks: int = 1
+    ) -> dict[str, Any] | None:
         """A torque or torque-rate reflex on the command ``tau`` (7,) (without gravity ``g``).
 
         The rate is the change from the previous command received, ``prev``, over the
@@ -336,18 +384,27 @@ class RobotSim:
         ratio = np.abs(total) / self.limits.torque
         j = int(np.argmax(ratio))
         if not ratio[j] <= 1.0 + 1e-9:
-            return self._fault("torque_limit", f"{self.arm_joints[j]} commanded {total[j]:.1f} N m, beyond its "
-                               f"{self.limits.torque[j]:g} N m limit (the arm's reflex)",
-                               joint=self.arm_joints[j], demanded_Nm=float(total[j]),
-                               limit_Nm=float(self.limits.torque[j]), ratio=float(ratio[j]))
+            return self._fault(
+                "torque_limit",
+                f"{self.arm_joints[j]} commanded {total[j]:.1f} N m, beyond its "
+                f"{self.limits.torque[j]:g} N m limit (the arm's reflex)",
+                joint=self.arm_joints[j],
+                demanded_Nm=float(total[j]),
+                limit_Nm=float(self.limits.torque[j]),
+                ratio=float(ratio[j]),
+            )
         if prev is not None:
             rate = np.abs(tau - prev) / (self.config.period * max(1, ticks))
             j = int(np.argmax(rate / self.limits.torque_rate))
             if not rate[j] <= self.limits.torque_rate[j] * (1 + 1e-6):
-                return self._fault("torque_rate_limit", f"{self.arm_joints[j]} torque changed at {rate[j]:.0f} N m/s, "
-                                   f"beyond its {self.limits.torque_rate[j]:g} N m/s limit (the arm's reflex)",
-                                   joint=self.arm_joints[j], rate_Nm_s=float(rate[j]),
-                                   limit_Nm_s=float(self.limits.torque_rate[j]))
+                return self._fault(
+                    "torque_rate_limit",
+                    f"{self.arm_joints[j]} torque changed at {rate[j]:.0f} N m/s, "
+                    f"beyond its {self.limits.torque_rate[j]:g} N m/s limit (the arm's reflex)",
+                    joint=self.arm_joints[j],
+                    rate_Nm_s=float(rate[j]),
+                    limit_Nm_s=float(self.limits.torque_rate[j]),
+                )
         return None
 
     def run(self, sock: Any, start: NDArray[np.float64]) -> dict[str, Any]:
@@ -388,8 +445,15 @@ class RobotSim:
             if t_sim + 1e-9 >= next_record:
                 next_record = t_sim + cfg.record_period
                 X_WC = plant.GetFreeBodyPose(pc, self.sim.cube)
-                run.rows.append([t_sim, *x[:9], *X_WC.rotation().ToQuaternion().wxyz(), *X_WC.translation(),
-                                 *self.tool.CalcPoseInWorld(pc).translation()])
+                run.rows.append(
+                    [
+                        t_sim,
+                        *x[:9],
+                        *X_WC.rotation().ToQuaternion().wxyz(),
+                        *X_WC.translation(),
+                        *self.tool.CalcPoseInWorld(pc).translation(),
+                    ]
+                )
             # wait for this tick's command, at most one period after its state went out
             deadline = t_pub + dt
             got = False
@@ -433,13 +497,20 @@ class RobotSim:
                 run.consecutive += 1
                 run.max_consecutive = max(run.max_consecutive, run.consecutive)
                 if run.consecutive >= cfg.max_consecutive_misses:
-                    fault = self._fault("communication_constraints_violation",
-                                        f"{run.consecutive} commands in a row missed their 1 ms deadline "
-                                        f"({run.missed} of {run.ticks} ticks missed)",
-                                        consecutive=run.consecutive, missed=run.missed)
+                    fault = self._fault(
+                        "communication_constraints_violation",
+                        f"{run.consecutive} commands in a row missed their 1 ms deadline "
+                        f"({run.missed} of {run.ticks} ticks missed)",
+                        consecutive=run.consecutive,
+                        missed=run.missed,
+                    )
             if fault is not None or finished:
                 break
-            if not holding and self.sim.weld_id is not None and plant.GetConstraintActiveStatus(pc, self.sim.weld_id):
+            if (
+                not holding
+                and self.sim.weld_id is not None
+                and plant.GetConstraintActiveStatus(pc, self.sim.weld_id)
+            ):
                 plant.SetConstraintActiveStatus(pc, self.sim.weld_id, False)
             self.arm_port.FixValue(self.context, cmd + g)
             self.hand_port.FixValue(self.context, self._ref)
@@ -457,15 +528,22 @@ class RobotSim:
                 break
             j = int(np.argmax(v / self.limits.velocity))
             if v[j] > self.limits.velocity[j]:
-                fault = self._fault("diverged", f"{self.arm_joints[j]} moves at {v[j]:.2f} rad/s, beyond its "
-                                    f"{self.limits.velocity[j]:.3g} rad/s limit (the arm's reflex)",
-                                    joint=self.arm_joints[j], speed=float(v[j]), bound=float(self.limits.velocity[j]))
+                fault = self._fault(
+                    "diverged",
+                    f"{self.arm_joints[j]} moves at {v[j]:.2f} rad/s, beyond its "
+                    f"{self.limits.velocity[j]:.3g} rad/s limit (the arm's reflex)",
+                    joint=self.arm_joints[j],
+                    speed=float(v[j]),
+                    bound=float(self.limits.velocity[j]),
+                )
                 break
             contact = self._contact()
             if contact is not None:
                 break
             if self.context.get_time() >= cfg.max_time:
-                fault = self._fault("robot_timeout", f"the motion ran past the robot's {cfg.max_time:g} s")
+                fault = self._fault(
+                    "robot_timeout", f"the motion ran past the robot's {cfg.max_time:g} s"
+                )
                 break
             k += 1
             t_sched += dt
@@ -475,16 +553,28 @@ class RobotSim:
                 t_sched = now
         wall = time.perf_counter() - wall0
         X_WC = plant.GetFreeBodyPose(pc, self.sim.cube)
-        status = "fault" if fault is not None else "collision" if contact is not None else "finished"
+        status = (
+            "fault" if fault is not None else "collision" if contact is not None else "finished"
+        )
         return {
             "error": fault is not None and fault["kind"] in ("bad_message", "bad_command"),
-            "status": status, "fault": fault, "contact": contact, "t": float(self.context.get_time()),
+            "status": status,
+            "fault": fault,
+            "contact": contact,
+            "t": float(self.context.get_time()),
             "cube_final": X_WC.translation().tolist(),
-            "stats": {"ticks": run.ticks, "missed": run.missed, "late": run.late,
-                      "max_consecutive_missed": run.max_consecutive, "overruns": run.overruns, "wall_s": wall,
-                      "loop_rate_hz": run.ticks / wall if wall > 0 else float("nan"),
-                      "response_ms": summarise_durations(run.response), "period_ms": summarise_durations(run.period),
-                      "step_ms": summarise_durations(run.step)},
+            "stats": {
+                "ticks": run.ticks,
+                "missed": run.missed,
+                "late": run.late,
+                "max_consecutive_missed": run.max_consecutive,
+                "overruns": run.overruns,
+                "wall_s": wall,
+                "loop_rate_hz": run.ticks / wall if wall > 0 else float("nan"),
+                "response_ms": summarise_durations(run.response),
+                "period_ms": summarise_durations(run.period),
+                "step_ms": summarise_durations(run.step),
+            },
             "rows": run.rows,
         }
 
@@ -497,8 +587,17 @@ def _zero_velocity() -> Any:
 
 def _error_result(kind: str, reason: str, motion: int | None) -> dict[str, Any]:
     """The ``ERROR`` answer to a message outside a motion (or a START refused): no log."""
-    return {"error": True, "status": "fault", "fault": {"kind": kind, "reason": reason, "t": 0.0}, "contact": None,
-            "t": 0.0, "cube_final": [float("nan")] * 3, "stats": {}, "rows": [], "motion": motion}
+    return {
+        "error": True,
+        "status": "fault",
+        "fault": {"kind": kind, "reason": reason, "t": 0.0},
+        "contact": None,
+        "t": 0.0,
+        "cube_final": [float("nan")] * 3,
+        "stats": {},
+        "rows": [],
+        "motion": motion,
+    }
 
 
 def _answer(sock: Any, result: dict[str, Any]) -> None:
@@ -539,10 +638,19 @@ def parse_scene_config(text: str, source: str = "--scene-config") -> dict[str, A
     except (ValueError, RecursionError) as exc:
         raise InputError(source, None, f"not valid JSON ({exc})") from None
     if not isinstance(obj, dict):
-        raise InputError(source, None, f"must be a JSON object of DrakeSceneConfig fields, got a {type(obj).__name__}")
+        raise InputError(
+            source,
+            None,
+            f"must be a JSON object of DrakeSceneConfig fields, got a {type(obj).__name__}",
+        )
     known = {f.name: f for f in dataclasses.fields(DrakeSceneConfig)}
-    ranges = {"time_step": (1e-5, 0.01), "control_period": (1e-5, 0.01), "cube_mass": (1e-3, 3.0),
-              "friction": (0.0, 10.0), "finger_force": (1e-3, 140.0)}
+    ranges = {
+        "time_step": (1e-5, 0.01),
+        "control_period": (1e-5, 0.01),
+        "cube_mass": (1e-3, 3.0),
+        "friction": (0.0, 10.0),
+        "finger_force": (1e-3, 140.0),
+    }
     fields: dict[str, Any] = {}
     for key, value in obj.items():
         if key not in known:
@@ -560,7 +668,9 @@ def parse_scene_config(text: str, source: str = "--scene-config") -> dict[str, A
             if not isinstance(value, str):
                 raise InputError(source, key, f"must be a string, got {value!r}")
             if key == "discrete_contact_approximation" and value not in _APPROXIMATIONS:
-                raise InputError(source, key, f"must be one of {', '.join(_APPROXIMATIONS)}, got {value!r}")
+                raise InputError(
+                    source, key, f"must be one of {', '.join(_APPROXIMATIONS)}, got {value!r}"
+                )
             fields[key] = value
     try:
         DrakeSceneConfig(**fields)
@@ -569,8 +679,12 @@ def parse_scene_config(text: str, source: str = "--scene-config") -> dict[str, A
     return fields
 
 
-def serve(scene_file: str, scene_config: dict[str, Any] | None = None, config: RobotSimConfig | None = None,
-          out: Any = None) -> int:
+def serve(
+    scene_file: str,
+    scene_config: dict[str, Any] | None = None,
+    config: RobotSimConfig | None = None,
+    out: Any = None,
+) -> int:
     """Bind on the loopback address, announce the address on ``out``, serve motions until told to quit.
 
     The scene is loaded and the plant built before the socket is bound, so a bad scene
@@ -611,7 +725,9 @@ def serve(scene_file: str, scene_config: dict[str, Any] | None = None, config: R
     try:
         robot = RobotSim(scene, DrakeSceneConfig(**fields), config)
     except (RuntimeError, ValueError) as exc:  # Drake refusing a combination of settings
-        raise InputError("--scene-config", None, f"Drake cannot build the scene with it ({exc})") from None
+        raise InputError(
+            "--scene-config", None, f"Drake cannot build the scene with it ({exc})"
+        ) from None
     parent = os.getppid()
     ctx = zmq.Context()
     sock = ctx.socket(zmq.PAIR)
@@ -641,7 +757,10 @@ def serve(scene_file: str, scene_config: dict[str, Any] | None = None, config: R
             if kind == COMMAND:  # a straggler of the last motion, unless it is not even a command
                 problem = check_command(values)
                 if problem is not None:
-                    _answer(sock, _error_result("bad_command", f"{problem} (no motion is running)", None))
+                    _answer(
+                        sock,
+                        _error_result("bad_command", f"{problem} (no motion is running)", None),
+                    )
                 continue
             problem = check_start(values)
             if problem is not None:
@@ -649,7 +768,10 @@ def serve(scene_file: str, scene_config: dict[str, Any] | None = None, config: R
                 continue
             try:
                 result = robot.run(sock, np.array(values))
-            except (RuntimeError, ValueError) as exc:  # Drake refusing a state check_start let through
+            except (
+                RuntimeError,
+                ValueError,
+            ) as exc:  # Drake refusing a state check_start let through
                 result = _error_result("bad_start", f"Drake could not start the motion: {exc}", seq)
             if result["status"] == "quit":
                 status = 0
@@ -673,17 +795,33 @@ def main(argv: list[str] | None = None) -> int:
 
     p = argparse.ArgumentParser(prog="python -m sims.robot_sim", description=__doc__.split("\n")[0])
     p.add_argument("--scene", required=True, help="the Franka scene (TOML)")
-    p.add_argument("--scene-config", default="{}", help="DrakeSceneConfig fields as JSON (impedance ignored)")
-    p.add_argument("--idle-timeout", type=float, default=600.0,
-                   help="exit after this many seconds without a motion (0 < S <= 86400)")
-    p.add_argument("--max-misses", type=int, default=MAX_CONSECUTIVE_MISSES,
-                   help="missed commands in a row that stop a motion (1..1000)")
+    p.add_argument(
+        "--scene-config", default="{}", help="DrakeSceneConfig fields as JSON (impedance ignored)"
+    )
+    p.add_argument(
+        "--idle-timeout",
+        type=float,
+        default=600.0,
+        help="exit after this many seconds without a motion (0 < S <= 86400)",
+    )
+    p.add_argument(
+        "--max-misses",
+        type=int,
+        default=MAX_CONSECUTIVE_MISSES,
+        help="missed commands in a row that stop a motion (1..1000)",
+    )
     args = p.parse_args(argv)
     try:
         if not (math.isfinite(args.idle_timeout) and 0 < args.idle_timeout <= 86400):
-            raise InputError("--idle-timeout", None, f"must be a number of seconds in (0, 86400], got {args.idle_timeout}")
+            raise InputError(
+                "--idle-timeout",
+                None,
+                f"must be a number of seconds in (0, 86400], got {args.idle_timeout}",
+            )
         if not 1 <= args.max_misses <= 1000:
-            raise InputError("--max-misses", None, f"must be an integer in 1..1000, got {args.max_misses}")
+            raise InputError(
+                "--max-misses", None, f"must be an integer in 1..1000, got {args.max_misses}"
+            )
         fields = parse_scene_config(args.scene_config)
         cfg = RobotSimConfig(idle_timeout=args.idle_timeout, max_consecutive_misses=args.max_misses)
         return serve(args.scene, fields, cfg)

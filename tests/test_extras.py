@@ -21,14 +21,22 @@ BLOCK = ("pinocchio", "pydrake", "gmr", "movement_primitives", "trimesh")
 
 
 def _negfb(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
-    code = ("import sys\n"
-            f"for name in {BLOCK!r}:\n"
-            "    sys.modules[name] = None\n"
-            "from negfb import main\n"
-            f"sys.exit(main({args!r}))\n")
+    code = (
+        "import sys\n"
+        f"for name in {BLOCK!r}:\n"
+        "    sys.modules[name] = None\n"
+        "from negfb import main\n"
+        f"sys.exit(main({args!r}))\n"
+    )
     root = Path(__file__).resolve().parents[1]
-    return subprocess.run([sys.executable, "-c", code], cwd=cwd, capture_output=True, text=True, timeout=300,
-                          env={"PYTHONPATH": str(root), "MPLBACKEND": "Agg", "PATH": "/usr/bin:/bin"})
+    return subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={"PYTHONPATH": str(root), "MPLBACKEND": "Agg", "PATH": "/usr/bin:/bin"},
+    )
 
 
 def test_every_extra_names_modules_this_install_has():
@@ -42,30 +50,52 @@ def test_a_missing_module_is_one_line_naming_the_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "pydrake", None)
     with pytest.raises(InputError) as err:
         require("sim", "--executor drake")
-    assert str(err.value) == ("--executor drake: needs the [sim] extra (pydrake not installed): "
-                              "pip install 'negfb-control[sim]'")
+    assert str(err.value) == (
+        "--executor drake: needs the [sim] extra (pydrake not installed): "
+        "pip install 'negfb-control[sim]'"
+    )
 
 
 def test_a_core_install_runs_the_planar_task(tmp_path):
     out = tmp_path / "run"
-    done = _negfb(["feedback", "--task", "planar_simple", "--trials", "2", "--cycles", "1", "--out", str(out),
-                   "--quiet"], tmp_path)
+    done = _negfb(
+        [
+            "feedback",
+            "--task",
+            "planar_simple",
+            "--trials",
+            "2",
+            "--cycles",
+            "1",
+            "--out",
+            str(out),
+            "--quiet",
+        ],
+        tmp_path,
+    )
     assert done.returncode == 0, done.stderr
     assert len(json.loads((out / "results.json").read_text())["success_rate"]) == 2
 
 
-@pytest.mark.parametrize(("args", "extra"), [
-    (["feedback", "--task", "franka_pick_place", "--trials", "1", "--cycles", "0"], "franka"),
-    (["inspect", "--task", "franka_pick_place"], "franka"),
-    (["benchmark", "scenes", "--kind", "franka", "--n-scenes", "1", "--trials", "1"], "franka"),
-    (["experiment", "paper", "--quick"], "franka"),  # the first group that needs one
-    (["replay", "nothing.npz"], "sim"),
-    (["demo"], "franka"),
-])
+@pytest.mark.parametrize(
+    ("args", "extra"),
+    [
+        (["feedback", "--task", "franka_pick_place", "--trials", "1", "--cycles", "0"], "franka"),
+        (["inspect", "--task", "franka_pick_place"], "franka"),
+        (["benchmark", "scenes", "--kind", "franka", "--n-scenes", "1", "--trials", "1"], "franka"),
+        (["experiment", "paper", "--quick"], "franka"),  # the first group that needs one
+        (["replay", "nothing.npz"], "sim"),
+        (["demo"], "franka"),
+    ],
+)
 def test_a_core_install_refuses_what_needs_an_extra_in_one_line(tmp_path, args, extra):
     out = tmp_path / "out"
-    done = _negfb(args + ["--out", str(out)] if args[0] in ("feedback", "experiment", "benchmark", "demo") else args,
-                  tmp_path)
+    done = _negfb(
+        args + ["--out", str(out)]
+        if args[0] in ("feedback", "experiment", "benchmark", "demo")
+        else args,
+        tmp_path,
+    )
     assert done.returncode == 2, (done.stdout, done.stderr)
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and f"pip install 'negfb-control[{extra}]'" in lines[0], done.stderr

@@ -8,7 +8,19 @@ import ast
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-FORBIDDEN = {"negfb_control": {"negfb", "models", "planners", "sims", "pinocchio", "casadi", "fcl", "pydrake", "meshcat"}}
+FORBIDDEN = {
+    "negfb_control": {
+        "negfb",
+        "models",
+        "planners",
+        "sims",
+        "pinocchio",
+        "casadi",
+        "fcl",
+        "pydrake",
+        "meshcat",
+    }
+}
 
 
 def _imports(path: Path) -> set[str]:
@@ -31,7 +43,9 @@ def test_negfb_control_imports_nothing_of_ours():
 def test_no_package_below_imports_the_command_line():
     for package in ("negfb_control", "models", "planners", "sims"):
         for path in (ROOT / package).rglob("*.py"):
-            assert "negfb" not in _imports(path), f"{path.relative_to(ROOT)} imports the command line (negfb)"
+            assert "negfb" not in _imports(path), (
+                f"{path.relative_to(ROOT)} imports the command line (negfb)"
+            )
 
 
 def test_the_command_line_is_a_package_of_its_own_at_the_top():
@@ -59,16 +73,45 @@ def test_models_never_import_planners_or_sims():
 
 #: What ``planners`` and ``sims`` may use of ``negfb_control``: the protocols, the view and
 #: the data types, never the policy classes, the loop or the command line.
-ALLOWED_CORE = {"data", "errors", "identity", "interfaces", "io", "scene", "space", "view", "experts", "gmm", "gmr",
-                "masks", "sampling", "validation"}
+ALLOWED_CORE = {
+    "data",
+    "errors",
+    "identity",
+    "interfaces",
+    "io",
+    "scene",
+    "space",
+    "view",
+    "experts",
+    "gmm",
+    "gmr",
+    "masks",
+    "sampling",
+    "validation",
+}
 #: The members of ``negfb_control.interfaces.Policy`` (and ``Learner``): all a planner may read of a policy.
-PROTOCOL = {"times", "grid", "density_grid", "view", "version", "add_failure", "nbytes", "state", "method", "config"}
+PROTOCOL = {
+    "times",
+    "grid",
+    "density_grid",
+    "view",
+    "version",
+    "add_failure",
+    "nbytes",
+    "state",
+    "method",
+    "config",
+}
 
 
 def _core_modules(path: Path) -> set[str]:
     names = set()
     for node in ast.walk(ast.parse(path.read_text())):
-        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("negfb_control"):
+        if (
+            isinstance(node, ast.ImportFrom)
+            and node.module
+            and node.module.startswith("negfb_control")
+        ):
             parts = node.module.split(".")
             names.add(parts[1] if len(parts) > 1 else "")
         elif isinstance(node, ast.Import):
@@ -90,8 +133,14 @@ def test_planners_and_sims_read_a_policy_only_through_its_protocol():
     for package in ("planners", "sims"):
         for path in (ROOT / package).rglob("*.py"):
             for node in ast.walk(ast.parse(path.read_text())):
-                if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id == "policy":
-                    assert node.attr in PROTOCOL, f"{path.relative_to(ROOT)}:{node.lineno} reads policy.{node.attr}"
+                if (
+                    isinstance(node, ast.Attribute)
+                    and isinstance(node.value, ast.Name)
+                    and node.value.id == "policy"
+                ):
+                    assert node.attr in PROTOCOL, (
+                        f"{path.relative_to(ROOT)}:{node.lineno} reads policy.{node.attr}"
+                    )
 
 
 def test_no_executor_edits_an_outcome_after_building_it():
@@ -99,12 +148,22 @@ def test_no_executor_edits_an_outcome_after_building_it():
     for package in ("sims", "models", "planners", "negfb_control"):
         for path in (ROOT / package).rglob("*.py"):
             for node in ast.walk(ast.parse(path.read_text())):
-                targets = node.targets if isinstance(node, ast.Assign) else [node.target] if isinstance(
-                    node, ast.AugAssign) else []
+                targets = (
+                    node.targets
+                    if isinstance(node, ast.Assign)
+                    else [node.target]
+                    if isinstance(node, ast.AugAssign)
+                    else []
+                )
                 for target in targets:
-                    edited = (isinstance(target, ast.Subscript) and isinstance(target.value, ast.Attribute)
-                              and target.value.attr == "details")
-                    assert not edited, f"{path.relative_to(ROOT)}:{node.lineno} edits an outcome's details"
+                    edited = (
+                        isinstance(target, ast.Subscript)
+                        and isinstance(target.value, ast.Attribute)
+                        and target.value.attr == "details"
+                    )
+                    assert not edited, (
+                        f"{path.relative_to(ROOT)}:{node.lineno} edits an outcome's details"
+                    )
 
 
 def test_only_the_scene_and_the_franka_task_read_the_franka_table_to_tell_the_robot():
@@ -115,5 +174,9 @@ def test_only_the_scene_and_the_franka_task_read_the_franka_table_to_tell_the_ro
             if path.relative_to(ROOT) in readers:
                 continue
             text = path.read_text()
-            for probe in ('"franka" in scene.extra', '"franka" not in scene.extra', 'extra["franka"]'):
+            for probe in (
+                '"franka" in scene.extra',
+                '"franka" not in scene.extra',
+                'extra["franka"]',
+            ):
                 assert probe not in text, f"{path.relative_to(ROOT)} tests {probe}; use scene.robot"

@@ -28,9 +28,11 @@ README = ROOT / "README.md"
 MOVED_DOCS = ("docs/results.md", "docs/method.md", "docs/formats.md")
 WALKTHROUGH_MARKER = "<!-- walkthrough -->"
 #: Command lines that hold a placeholder (``...``) and so cannot parse; every other line must.
-PLACEHOLDER_LINES = frozenset({
-    "negfb feedback --out runs/simple --resume ...same options...",
-})
+PLACEHOLDER_LINES = frozenset(
+    {
+        "negfb feedback --out runs/simple --resume ...same options...",
+    }
+)
 #: The README is a guide; the tables and the mathematics live in docs/.
 MAX_README_LINES = 350
 
@@ -100,7 +102,9 @@ def test_every_negfb_command_line_of_the_readme_parses():
     unparsed = []
     for command in commands:
         if "..." in command:
-            assert command in PLACEHOLDER_LINES, f"a placeholder line not listed in PLACEHOLDER_LINES: {command}"
+            assert command in PLACEHOLDER_LINES, (
+                f"a placeholder line not listed in PLACEHOLDER_LINES: {command}"
+            )
             continue
         try:
             parser.parse_args(shlex.split(command)[1:])
@@ -129,8 +133,13 @@ def test_every_relative_link_leads_to_a_file_of_the_repository(name):
 
 def test_a_broken_link_is_found(tmp_path):
     page = tmp_path / "page.md"
-    page.write_text("# Title\n\n[ok](page.md#title) [gone](missing.md) [bad anchor](page.md#nowhere)\n")
-    assert [b.split(":")[0] for b in _broken_links(page, tmp_path)] == ["missing.md", "page.md#nowhere"]
+    page.write_text(
+        "# Title\n\n[ok](page.md#title) [gone](missing.md) [bad anchor](page.md#nowhere)\n"
+    )
+    assert [b.split(":")[0] for b in _broken_links(page, tmp_path)] == [
+        "missing.md",
+        "page.md#nowhere",
+    ]
 
 
 def test_the_readme_stays_a_guide():
@@ -149,12 +158,20 @@ def test_the_walkthrough_runs_verbatim_and_writes_a_plan(tmp_path):
     script = _walkthrough(README.read_text())
     assert "my_plan.csv" in script and "runs/mine" in script
     bin_dir = _venv_bin()
-    env = dict(os.environ, PATH=f"{bin_dir}{os.pathsep}{os.environ.get('PATH', '')}", MPLBACKEND="Agg")
+    env = dict(
+        os.environ, PATH=f"{bin_dir}{os.pathsep}{os.environ.get('PATH', '')}", MPLBACKEND="Agg"
+    )
     env.pop("PYTHONPATH", None)  # negfb as installed, not the test run's import path
     negfb = shutil.which("negfb", path=env["PATH"])
     assert negfb is not None and Path(negfb).parent == bin_dir, negfb
-    done = subprocess.run(["bash", "-euo", "pipefail", "-c", script], cwd=tmp_path, env=env, capture_output=True,
-                          text=True, timeout=1200)
+    done = subprocess.run(
+        ["bash", "-euo", "pipefail", "-c", script],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=1200,
+    )
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-4000:]
     with open(tmp_path / "my_plan.csv", newline="") as f:
         rows = list(csv.reader(f))

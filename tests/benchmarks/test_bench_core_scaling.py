@@ -12,7 +12,12 @@ from benchmarks import bench_core, bench_scaling
 
 def test_scaling_bench_writes_rows_whose_bytes_add_up(tmp_path):
     out, png = tmp_path / "scaling.json", tmp_path / "scaling.png"
-    assert bench_scaling.main(["--out", str(out), "--plot", str(png), "--sizes", "10", "--repeats", "1"]) == 0
+    assert (
+        bench_scaling.main(
+            ["--out", str(out), "--plot", str(png), "--sizes", "10", "--repeats", "1"]
+        )
+        == 0
+    )
     (row,) = json.loads(out.read_text())["rows"]
     assert row["n_demos"] == 10 and row["poe_step_s"] > 0 and row["nw_step_s"] > 0
     assert row["poe_bytes"] == sum(row["poe_parts"].values())
@@ -28,9 +33,17 @@ def test_core_bench_writes_every_timing_and_its_ratios(tmp_path):
     assert bench_core.main(["--out", str(out), "--repeats", "1"]) == 0
     results = json.loads(out.read_text())
     timed = {k: v for k, v in results.items() if isinstance(v, dict) and "median_s" in v}
-    assert set(timed) == {"fit_ours", "fit_gmr", "gmr_predict_ours", "gmr_predict_gmr", "feedback_step_poe",
-                          "fold_factor_into_3d_grid", "feedback_step_nw"}
+    assert set(timed) == {
+        "fit_ours",
+        "fit_gmr",
+        "gmr_predict_ours",
+        "gmr_predict_gmr",
+        "feedback_step_poe",
+        "fold_factor_into_3d_grid",
+        "feedback_step_nw",
+    }
     for name, t in timed.items():
         assert 0 < t["q25_s"] <= t["median_s"] <= t["q75_s"], name
     assert results["ratios"]["feedback_nw_over_poe"] == pytest.approx(
-        timed["feedback_step_nw"]["median_s"] / timed["feedback_step_poe"]["median_s"])
+        timed["feedback_step_nw"]["median_s"] / timed["feedback_step_poe"]["median_s"]
+    )

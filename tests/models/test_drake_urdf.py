@@ -42,7 +42,9 @@ def test_obj_meshes_are_the_fcl_hulls(drake_urdf):
         if stl.stem == "finger":  # not used by the URDF's collision elements
             continue
         V, _ = load_convex_mesh(stl)
-        obj = trimesh.load(root / "meshes" / "collision" / (stl.stem + ".obj"), force="mesh", process=False)
+        obj = trimesh.load(
+            root / "meshes" / "collision" / (stl.stem + ".obj"), force="mesh", process=False
+        )
         a = np.unique(np.round(V, 9), axis=0)
         b = np.unique(np.round(np.asarray(obj.vertices), 9), axis=0)
         assert_allclose(a, b, atol=1e-9)
@@ -67,10 +69,19 @@ def test_drake_parses_it_with_pinocchio_link_poses(drake_urdf, rng):
     model, collision, _ = load_panda()
     data = model.createData()
     assert plant.num_positions() == model.nq
-    starts = [plant.GetJointByName(model.names[j]).position_start() for j in range(1, model.njoints)]
-    efforts = sorted(plant.get_joint_actuator(i).effort_limit() for i in plant.GetJointActuatorIndices())
+    starts = [
+        plant.GetJointByName(model.names[j]).position_start() for j in range(1, model.njoints)
+    ]
+    efforts = sorted(
+        plant.get_joint_actuator(i).effort_limit() for i in plant.GetJointActuatorIndices()
+    )
     assert_allclose(efforts, sorted(model.effortLimit))
-    links = [f"panda_link{i}" for i in range(8)] + ["panda_hand", "panda_leftfinger", "panda_rightfinger", "panda_hand_tcp"]
+    links = [f"panda_link{i}" for i in range(8)] + [
+        "panda_hand",
+        "panda_leftfinger",
+        "panda_rightfinger",
+        "panda_hand_tcp",
+    ]
     for q in rng.uniform(model.lowerPositionLimit, model.upperPositionLimit, size=(20, model.nq)):
         qd = np.zeros(plant.num_positions())
         qd[starts] = q
@@ -86,12 +97,22 @@ def test_drake_parses_it_with_pinocchio_link_poses(drake_urdf, rng):
     def link(gid):
         return plant.GetBodyFromFrameId(inspector.GetFrameId(gid)).name()
 
-    proximity = [g for g in inspector.GetAllGeometryIds() if inspector.GetProximityProperties(g) is not None]
+    proximity = [
+        g for g in inspector.GetAllGeometryIds() if inspector.GetProximityProperties(g) is not None
+    ]
     assert len(proximity) == len(collision.geometryObjects)
-    drake_pairs = Counter(tuple(sorted((link(a), link(b)))) for a, b in inspector.GetCollisionCandidates())
+    drake_pairs = Counter(
+        tuple(sorted((link(a), link(b)))) for a, b in inspector.GetCollisionCandidates()
+    )
     pin_pairs = Counter(
-        tuple(sorted((model.frames[collision.geometryObjects[p.first].parentFrame].name,
-                      model.frames[collision.geometryObjects[p.second].parentFrame].name)))
+        tuple(
+            sorted(
+                (
+                    model.frames[collision.geometryObjects[p.first].parentFrame].name,
+                    model.frames[collision.geometryObjects[p.second].parentFrame].name,
+                )
+            )
+        )
         for p in collision.collisionPairs
     )
     assert drake_pairs == pin_pairs

@@ -27,7 +27,11 @@ def test_batched_chain_matches_pinocchio_geometry_placements(panda, rng):
     for i, q in enumerate(Q):
         pin.updateGeometryPlacements(model, data, collision, gdata, q)
         for g, obj in enumerate(collision.geometryObjects):
-            assert_allclose(X[i, obj.parentJoint] @ obj.placement.homogeneous, gdata.oMg[g].homogeneous, atol=1e-12)
+            assert_allclose(
+                X[i, obj.parentJoint] @ obj.placement.homogeneous,
+                gdata.oMg[g].homogeneous,
+                atol=1e-12,
+            )
 
 
 def test_jacobian_against_finite_differences(panda, rng):

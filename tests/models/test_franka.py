@@ -51,7 +51,10 @@ def test_tool_frame_is_between_the_finger_pads(panda):
     q = ready_configuration(finger_opening=0.03)
     pin.framesForwardKinematics(model, data, q)
     pin.updateGeometryPlacements(model, data, collision, gdata, q)
-    pads = [gdata.oMg[collision.getGeometryId(f"panda_{side}finger_3")].translation for side in ("left", "right")]
+    pads = [
+        gdata.oMg[collision.getGeometryId(f"panda_{side}finger_3")].translation
+        for side in ("left", "right")
+    ]
     X_WT = data.oMf[model.getFrameId(TOOL_FRAME)]
     # the rubber pads' centres are 1.5e-4 m beyond the TCP along the approach axis
     assert_allclose(X_WT.translation, (pads[0] + pads[1]) / 2, atol=5e-4)
@@ -73,7 +76,9 @@ def test_limits_from_the_urdf(panda):
 
 def test_ready_posture(panda):
     model = panda[0]
-    assert_allclose(READY_Q, [0, -np.pi / 4, 0, -3 * np.pi / 4, 0, np.pi / 2, np.pi / 4], atol=EXACT)
+    assert_allclose(
+        READY_Q, [0, -np.pi / 4, 0, -3 * np.pi / 4, 0, np.pi / 2, np.pi / 4], atol=EXACT
+    )
     q = validate_configuration(model, READY_Q)
     assert q.shape == (9,)
 
@@ -98,6 +103,15 @@ def test_srdf_pairs(panda):
     assert ("panda_link0", "panda_link1") in disabled
     pairs = self_collision_pairs(model, collision)
     assert len(pairs) == 44
-    links = {tuple(sorted((model.frames[collision.geometryObjects[a].parentFrame].name,
-                           model.frames[collision.geometryObjects[b].parentFrame].name))) for a, b in pairs}
+    links = {
+        tuple(
+            sorted(
+                (
+                    model.frames[collision.geometryObjects[a].parentFrame].name,
+                    model.frames[collision.geometryObjects[b].parentFrame].name,
+                )
+            )
+        )
+        for a, b in pairs
+    }
     assert not links & set(disabled)

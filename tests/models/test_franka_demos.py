@@ -24,8 +24,13 @@ def test_three_labelled_behaviours(franka_demos):
 
 def test_demos_are_verified(franka_demos, franka_world, scene_task):
     _, task = scene_task
-    for d, q, t, check in zip(franka_demos.demos.demos, franka_demos.joint_paths, franka_demos.times,
-                              franka_demos.checks, strict=True):
+    for d, q, t, check in zip(
+        franka_demos.demos.demos,
+        franka_demos.joint_paths,
+        franka_demos.times,
+        franka_demos.checks,
+        strict=True,
+    ):
         assert check.success and check.min_distance >= DemoConfig().min_clearance
         assert q.shape == (d.n_steps, 7)
         # the joint path realises the demonstration: IK reached every point within 1e-4 m
@@ -73,7 +78,9 @@ def test_the_average_of_the_behaviours_collides(franka_demos, franka_world, scen
     _, task = scene_task
     mean = np.mean([d.resampled(100).x for d in franka_demos.demos.demos], axis=0)
     start = solve_ik(franka_world.model, task.pick, task.R_WT, finger_opening=task.finger_opening)
-    ik = solve_ik_path(franka_world.model, mean, task.R_WT, q_start=start.q, finger_opening=task.finger_opening)
+    ik = solve_ik_path(
+        franka_world.model, mean, task.R_WT, q_start=start.q, finger_opening=task.finger_opening
+    )
     assert ik.success and ik.position_errors.max() <= IK_TOL
     res = franka_world.check_path(ik.q_path)
     assert res.status == "collision" and res.first_contact.other == "box"

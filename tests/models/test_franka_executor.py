@@ -36,9 +36,16 @@ def test_average_collides_with_where(executor, franka_demos, franka_world, scene
     _, task = scene_task
     mean = np.mean([d.resampled(60).x for d in franka_demos.demos.demos], axis=0)
     start = solve_ik(franka_world.model, task.pick, task.R_WT, finger_opening=task.finger_opening)
-    ik = solve_ik_path(franka_world.model, mean, task.R_WT, q_start=start.q, finger_opening=task.finger_opening)
-    out = executor.execute(Plan(Trajectory(np.linspace(0, 1, 60), mean), joint_path=ik.q_path,
-                                times=np.linspace(0, 5, 60)))
+    ik = solve_ik_path(
+        franka_world.model, mean, task.R_WT, q_start=start.q, finger_opening=task.finger_opening
+    )
+    out = executor.execute(
+        Plan(
+            Trajectory(np.linspace(0, 1, 60), mean),
+            joint_path=ik.q_path,
+            times=np.linspace(0, 5, 60),
+        )
+    )
     assert out.status == "collision"
     assert {"obstacle", "body", "sample", "t", "point"} <= set(out.where)
     assert out.where["obstacle"] == "box" and 0 < out.where["t"] < 5

@@ -92,14 +92,25 @@ def test_position_violation_and_torque_from_the_dynamics(model):
     A, w = 0.4, 2.0  # joint 4 rises 2 pi A = 2.5 rad from -2.356, past its -0.0698 rad limit
     q_bad, t_bad = _profile(3, A, w)
     v = validate_timed_path(q_bad, t_bad, model=model)
-    assert v is not None and (v.joint, v.quantity) == ("panda_joint4", "position") and v.limit == -0.0698
+    assert (
+        v is not None
+        and (v.joint, v.quantity) == ("panda_joint4", "position")
+        and v.limit == -0.0698
+    )
     t_cross = brentq(lambda s: READY_Q[3] + A * (w * s - np.sin(w * s)) + 0.0698, 0, np.pi)
     assert v.t == pytest.approx(t_cross, abs=2e-3) and v.value > -0.0698
     q, t = _profile(0, A=0.05, w=4.0)
     # torque: with 1 N m limits the arm's weight breaks them before it moves; the value is
     # Pinocchio's gravity torque at the start, computed here directly
-    weak = PandaLimits(PANDA_LIMITS.lower, PANDA_LIMITS.upper, PANDA_LIMITS.velocity, PANDA_LIMITS.acceleration,
-                       PANDA_LIMITS.jerk, np.full(7, 1.0), PANDA_LIMITS.torque_rate)
+    weak = PandaLimits(
+        PANDA_LIMITS.lower,
+        PANDA_LIMITS.upper,
+        PANDA_LIMITS.velocity,
+        PANDA_LIMITS.acceleration,
+        PANDA_LIMITS.jerk,
+        np.full(7, 1.0),
+        PANDA_LIMITS.torque_rate,
+    )
     v = validate_timed_path(q, t, limits=weak, model=model)
     g = pin.computeGeneralizedGravity(model, model.createData(), np.r_[q[0], 0.04, 0.04])[:7]
     j = int(np.argmax(np.abs(g) / 1.0))
@@ -113,7 +124,12 @@ def test_torque_rate_from_rest_and_its_cure_by_stretching(model):
     q = np.vstack([READY_Q, READY_Q + np.array([0.6, 0.3, 0, 0, 0, 0, 0])])
     t = np.array([0.0, 0.8])
     v = validate_timed_path(q, t, model=model)
-    assert v is not None and v.quantity == "torque_rate" and v.t == pytest.approx(1e-3) and abs(v.value) > 1000
+    assert (
+        v is not None
+        and v.quantity == "torque_rate"
+        and v.t == pytest.approx(1e-3)
+        and abs(v.value) > 1000
+    )
     assert validate_timed_path(q, 3 * t, model=model) is None
 
 
@@ -131,8 +147,10 @@ def _uniform_duration(q, fraction):
     h = 1.0 / (len(q) - 1)
     dq = np.diff(q, axis=0)
     d2q = np.diff(np.vstack([np.zeros((1, 7)), dq, np.zeros((1, 7))]), axis=0)
-    return max(np.max(np.abs(dq) / (fraction * PANDA_LIMITS.velocity)) / h,
-               np.sqrt(np.max(np.abs(d2q) / (fraction * PANDA_LIMITS.acceleration))) / h)
+    return max(
+        np.max(np.abs(dq) / (fraction * PANDA_LIMITS.velocity)) / h,
+        np.sqrt(np.max(np.abs(d2q) / (fraction * PANDA_LIMITS.acceleration))) / h,
+    )
 
 
 @pytest.mark.parametrize("seed", [0, 1])
@@ -146,7 +164,11 @@ def test_timing_is_within_every_limit_and_beats_the_uniform_scaling(model, seed)
     q = CubicSpline(np.linspace(0, 1, 6), knots, bc_type="clamped")(s)
     r = time_joint_path(q, model=model)
     assert r.ok and validate_timed_path(q, r.times, model=model) is None
-    assert r.times[0] == 0 and np.all(np.diff(r.times) > 0) and r.duration == pytest.approx(r.times[-1])
+    assert (
+        r.times[0] == 0
+        and np.all(np.diff(r.times) > 0)
+        and r.duration == pytest.approx(r.times[-1])
+    )
     # TOPPRA, before the jerk stretches, is no slower than the uniform scaling at the same share
     assert r.toppra_s <= _uniform_duration(q, 0.8) * 1.001
     slow = time_joint_path(q, model=model, min_duration=2 * r.duration)
@@ -159,7 +181,12 @@ def test_a_path_longer_than_the_bound_is_refused_without_checking_every_tick(mod
 
     q, t = _profile(1, A=0.05, w=4.0)
     v = validate_timed_path(q, t * (4 * 86400 / t[-1]), model=model)  # four days
-    assert v is not None and v.quantity == "duration" and v.limit == MAX_DURATION and v.value == pytest.approx(4 * 86400)
+    assert (
+        v is not None
+        and v.quantity == "duration"
+        and v.limit == MAX_DURATION
+        and v.value == pytest.approx(4 * 86400)
+    )
     assert "duration" in v.describe() and validate_timed_path(q, t, model=model) is None
 
 
@@ -169,9 +196,15 @@ def test_a_stretch_that_cures_nothing_stops_at_the_bound(model, monkeypatch):
 
     q, _ = _profile(1, A=0.3, w=2.0, n=60)
     monkeypatch.setattr(fl, "_worst_stretch", lambda *a: 50.0)  # every stretch by 50
-    monkeypatch.setattr(fl, "validate_timed_path", lambda q, times, *a, **k: (
-        fl.LimitViolation("path", "duration", times[-1], times[-1], fl.MAX_DURATION) if times[-1] > fl.MAX_DURATION
-        else fl.LimitViolation("panda_joint1", "torque_rate", 0.001, 2000.0, 1000.0)))
+    monkeypatch.setattr(
+        fl,
+        "validate_timed_path",
+        lambda q, times, *a, **k: (
+            fl.LimitViolation("path", "duration", times[-1], times[-1], fl.MAX_DURATION)
+            if times[-1] > fl.MAX_DURATION
+            else fl.LimitViolation("panda_joint1", "torque_rate", 0.001, 2000.0, 1000.0)
+        ),
+    )
     r = fl.time_joint_path(q, model=model)
     assert r.violation.quantity == "duration" and r.stretches <= 3 and not r.ok
 
@@ -185,7 +218,11 @@ def test_when_toppra_fails_the_path_is_timed_by_the_velocity_limits(model, monke
     monkeypatch.setattr(fl, "_toppra_times", fail)
     q, _ = _profile(3, A=0.2, w=2.0, n=80)
     r = fl.time_joint_path(q, model=model)
-    assert "failed" in r.info["toppra"] and r.ok and validate_timed_path(q, r.times, model=model) is None
+    assert (
+        "failed" in r.info["toppra"]
+        and r.ok
+        and validate_timed_path(q, r.times, model=model) is None
+    )
     seg = np.diff(r.times)
     need = np.max(np.abs(np.diff(q, axis=0)) / (0.8 * PANDA_LIMITS.velocity), axis=1)
     assert np.all(seg >= need - 1e-12)  # no segment faster than 0.8 of a velocity limit

@@ -20,7 +20,9 @@ def _sphere(name, center, r):
 
 
 def _box(name, center, size):
-    return Obstacle("box", np.asarray(center, dtype=float), size=np.asarray(size, dtype=float), name=name)
+    return Obstacle(
+        "box", np.asarray(center, dtype=float), size=np.asarray(size, dtype=float), name=name
+    )
 
 
 def test_path_check_finds_a_thin_plate_between_two_samples(panda):
@@ -52,13 +54,20 @@ def test_path_check_agrees_with_dense_sampling(franka_world, scene_task, rng):
     verdicts = set()
     vias = np.array([[0.30, -0.2, 0.09], [0.5, -0.12, 0.15], [0.5, -0.12, 0.36], [0.7, -0.2, 0.09]])
     for via in vias + rng.normal(0, 0.005, vias.shape):
-        P = np.vstack([np.linspace(task.pick + [0, 0, 0.05], via, 6), np.linspace(via, task.place + [0, 0, 0.05], 6)[1:]])
+        P = np.vstack(
+            [
+                np.linspace(task.pick + [0, 0, 0.05], via, 6),
+                np.linspace(via, task.place + [0, 0, 0.05], 6)[1:],
+            ]
+        )
         ik = solve_ik_path(model, P, task.R_WT, q_start=start, finger_opening=task.finger_opening)
         res = w.check_path(ik.q_path)
         dense = []
         for k in range(len(P) - 1):
             for u in np.linspace(0, 1, 40, endpoint=False):
-                dense.append(w.check_configuration(ik.q_path[k] + u * (ik.q_path[k + 1] - ik.q_path[k])))
+                dense.append(
+                    w.check_configuration(ik.q_path[k] + u * (ik.q_path[k + 1] - ik.q_path[k]))
+                )
         dense_hit = next((i for i, c in enumerate(dense) if c.in_collision), None)
         verdicts.add(dense_hit is None)
         if dense_hit is not None:
@@ -72,18 +81,27 @@ def test_path_check_agrees_with_dense_sampling(franka_world, scene_task, rng):
     assert verdicts == {True, False}  # the seeded paths include free and colliding ones
 
 
-def test_stopping_at_the_first_contact_finds_the_same_contact(franka_demos, franka_world, panda, scene_task):
+def test_stopping_at_the_first_contact_finds_the_same_contact(
+    franka_demos, franka_world, panda, scene_task
+):
     scene, task = scene_task
     mean = np.mean([d.resampled(80).x for d in franka_demos.demos.demos], axis=0)
     start = solve_ik(panda[0], task.pick, task.R_WT, finger_opening=task.finger_opening).q
-    q = solve_ik_path(panda[0], mean, task.R_WT, q_start=start, finger_opening=task.finger_opening).q_path
+    q = solve_ik_path(
+        panda[0], mean, task.R_WT, q_start=start, finger_opening=task.finger_opening
+    ).q_path
     full = franka_world.check_path(q)
-    fast_world = FrankaWorld.from_scene(scene, WorldConfig(finger_opening=task.finger_opening, stop_at_first_contact=True), panda)
+    fast_world = FrankaWorld.from_scene(
+        scene, WorldConfig(finger_opening=task.finger_opening, stop_at_first_contact=True), panda
+    )
     fast_world.attach_box(task.cube_extent)
     fast = fast_world.check_path(q)
     assert full.status == fast.status == "collision"
     assert (fast.first_contact.body, fast.first_contact.other, fast.first_contact.sample) == (
-        full.first_contact.body, full.first_contact.other, full.first_contact.sample)
+        full.first_contact.body,
+        full.first_contact.other,
+        full.first_contact.sample,
+    )
     assert fast.first_contact.t == pytest.approx(full.first_contact.t)
     assert fast.n_exact < full.n_exact
     assert fast.min_distance >= full.min_distance
@@ -117,14 +135,18 @@ def test_half_millimetre_contacts_between_samples_are_found(panda):
     qb = solve_ik(model, np.array([0.45, 0.1, 0.3]), R, q_init=qa).q
     chain = JointChain(model)
     U = np.linspace(0, 1, 2001)
-    p_mid = chain.frame_poses(full_configuration(model, 0.5 * (qa + qb))[None], ["tool"])[0, 0, :3, 3]
+    p_mid = chain.frame_poses(full_configuration(model, 0.5 * (qa + qb))[None], ["tool"])[
+        0, 0, :3, 3
+    ]
     centre = p_mid + [0.0, 0.0, -0.06]
     probe = FrankaWorld([_sphere("ball", centre, 0.01)], WorldConfig(self_collision=False), panda)
     dense = min(probe.check_configuration(qa + u * (qb - qa)).min_distance for u in U)
     assert dense > 0.005
     path = np.vstack([qa, qb])
     for gap, expect in ((5e-4, True), (-5e-4, False)):
-        world = FrankaWorld([_sphere("ball", centre, 0.01 + dense - gap)], WorldConfig(self_collision=False), panda)
+        world = FrankaWorld(
+            [_sphere("ball", centre, 0.01 + dense - gap)], WorldConfig(self_collision=False), panda
+        )
         res = world.check_path(path)
         assert res.success is expect, (gap, res)
         if expect:
@@ -139,7 +161,9 @@ def test_an_fcl_failure_is_a_recorded_result(franka_world, scene_task, monkeypat
     status "check_error" and a message naming the pair, not an exception."""
     _, task = scene_task
     q0 = solve_ik(franka_world.model, task.pick, task.R_WT, finger_opening=task.finger_opening).q
-    path = np.linspace(q0, q0 + [0.0, -0.2, 0.0, 0.2, 0.0, 0.0, 0.0], 4)  # the cube rests on the table
+    path = np.linspace(
+        q0, q0 + [0.0, -0.2, 0.0, 0.2, 0.0, 0.0, 0.0], 4
+    )  # the cube rests on the table
     assert franka_world.check_path(path).n_exact >= 3
     real, calls = fcl.distance, []
 
@@ -152,7 +176,10 @@ def test_an_fcl_failure_is_a_recorded_result(franka_world, scene_task, monkeypat
     monkeypatch.setattr(fcl, "distance", fail_on_the_third)
     res = franka_world.check_path(path)
     assert res.status == "check_error" and not res.success and res.first_contact is None
-    assert res.message.startswith("the path check failed: FCL failed on ") and "simulated failure" in res.message
+    assert (
+        res.message.startswith("the path check failed: FCL failed on ")
+        and "simulated failure" in res.message
+    )
     assert np.isnan(res.min_distance) and res.n_configurations > len(path)
     monkeypatch.setattr(fcl, "distance", lambda *args: float("nan"))
     res = franka_world.check_path(path)

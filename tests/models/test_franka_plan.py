@@ -35,13 +35,17 @@ def test_a_joint_path_is_taken_as_it_is(planner):
     assert planner.joint_path(Plan(None, joint_path=q)).times is None
 
 
-def test_a_cartesian_plan_is_solved_from_the_pick_and_timed(planner, franka_demos, franka_world, scene_task):
+def test_a_cartesian_plan_is_solved_from_the_pick_and_timed(
+    planner, franka_demos, franka_world, scene_task
+):
     _, task = scene_task
     demo = franka_demos.demos.demos[0]
     path = planner.joint_path(Plan(demo))
     assert path.ok and path.ik_status == "ok"
     assert np.linalg.norm(franka_world.tool_positions(path.q) - demo.x, axis=1).max() <= IK_TOL
-    assert np.max(np.abs(path.q[0] - planner.q_pick)) < 0.05  # the posture of the pick, not another branch
+    assert (
+        np.max(np.abs(path.q[0] - planner.q_pick)) < 0.05
+    )  # the posture of the pick, not another branch
     assert_allclose(path.times, demo.t * task.duration)
     assert_allclose(planner.joint_path(Plan(demo), duration=2.0).times, demo.t * 2.0)
     own = np.linspace(0.0, 7.0, len(demo.t))

@@ -33,7 +33,9 @@ def test_bundled_scene():
 def test_box_is_a_third_of_the_way_and_blocks_the_straight_line():
     scene, task = load_franka_task()
     box = next(o for o in scene.obstacles if o.name == "box")
-    frac = np.dot(box.center - task.pick, task.place - task.pick) / np.sum((task.place - task.pick) ** 2)
+    frac = np.dot(box.center - task.pick, task.place - task.pick) / np.sum(
+        (task.place - task.pick) ** 2
+    )
     assert frac == pytest.approx(1 / 3, abs=0.01)
     line = np.linspace(task.pick, task.place, 200)
     assert box.distance(line).min() < 0
@@ -45,7 +47,10 @@ def test_box_is_a_third_of_the_way_and_blocks_the_straight_line():
         (lambda r: r["franka"].pop("cube_size"), "franka.cube_size"),
         (lambda r: r["franka"].__setitem__("grasp_rpy", [0, 0]), "franka.grasp_rpy"),
         (lambda r: r["franka"].__setitem__("finger_opening", 0.2), "franka.finger_opening"),
-        (lambda r: r["franka"]["behaviours"].__setitem__("left", [[0, 0]]), "franka.behaviours.left[0]"),
+        (
+            lambda r: r["franka"]["behaviours"].__setitem__("left", [[0, 0]]),
+            "franka.behaviours.left[0]",
+        ),
         (lambda r: r.pop("franka"), "franka"),
     ],
 )

@@ -25,7 +25,9 @@ from negfb_control.scene import Obstacle
 
 DIST_TOL = 1e-6  # m: GJK/EPA on convex shapes against closed forms (we see ~1e-9 near contact)
 DIST_RTOL = 2e-5  # libccd's GJK on a sphere (curved support) stops at ~1e-5 relative far away
-SELF_COLLIDING_Q = np.array([0.0, -0.785, 1.954, -3.028, 0.0, 1.571, 0.785])  # hand folded into link1
+SELF_COLLIDING_Q = np.array(
+    [0.0, -0.785, 1.954, -3.028, 0.0, 1.571, 0.785]
+)  # hand folded into link1
 
 
 def _sphere(name, center, r):
@@ -33,7 +35,9 @@ def _sphere(name, center, r):
 
 
 def _box(name, center, size):
-    return Obstacle("box", np.asarray(center, dtype=float), size=np.asarray(size, dtype=float), name=name)
+    return Obstacle(
+        "box", np.asarray(center, dtype=float), size=np.asarray(size, dtype=float), name=name
+    )
 
 
 def test_collision_meshes_are_convex(panda):
@@ -79,7 +83,8 @@ def test_fcl_distances_against_closed_forms_and_trimesh(panda, rng):
             d, _ = world._exact(X_J, ("o", world.robot_bodies.index(body), 0))
             assert_allclose(d, expected, rtol=DIST_RTOL, atol=DIST_TOL)
         assert check.min_distance == pytest.approx(
-            min(world._exact(X_J, ("o", i, 0))[0] for i in range(len(world.robot_bodies))))
+            min(world._exact(X_J, ("o", i, 0))[0] for i in range(len(world.robot_bodies)))
+        )
 
 
 def _point_triangle_distance(p, a, b, c):
@@ -143,7 +148,9 @@ def test_cube_rests_on_the_table_but_cannot_go_into_it(franka_world, scene_task)
     check = w.check_configuration(at_pick.q)
     assert not check.in_collision
     assert check.distances[("cube", "table")] == pytest.approx(0.0, abs=1e-4)
-    into = solve_ik(w.model, task.pick - [0, 0, 0.01], task.R_WT, finger_opening=task.finger_opening)
+    into = solve_ik(
+        w.model, task.pick - [0, 0, 0.01], task.R_WT, finger_opening=task.finger_opening
+    )
     check = w.check_configuration(into.q)
     assert ("cube", "table") in {(a, b) for a, b, _ in check.contacts}
 
@@ -151,7 +158,9 @@ def test_cube_rests_on_the_table_but_cannot_go_into_it(franka_world, scene_task)
 def test_self_collision(panda):
     world = FrankaWorld([], WorldConfig(), panda)
     check = world.check_configuration(SELF_COLLIDING_Q)
-    assert check.in_collision and ("panda_link1", "panda_hand") in {(a, b) for a, b, _ in check.contacts}
+    assert check.in_collision and ("panda_link1", "panda_hand") in {
+        (a, b) for a, b, _ in check.contacts
+    }
     assert not world.check_configuration(READY_Q).in_collision
     path = np.linspace(READY_Q, SELF_COLLIDING_Q, 5)
     res = world.check_path(path)
@@ -195,7 +204,9 @@ def test_world_config_validated():
 
 
 def test_cylinder_and_sphere_obstacles(panda):
-    X_T = JointChain(panda[0]).frame_poses(full_configuration(panda[0], READY_Q)[None], ["tool"])[0, 0]
+    X_T = JointChain(panda[0]).frame_poses(full_configuration(panda[0], READY_Q)[None], ["tool"])[
+        0, 0
+    ]
     p = X_T[:3, 3]
     cyl = Obstacle("cylinder", p + [0, 0, -0.1], radius=0.05, height=0.3, name="post")
     sph = _sphere("ball", p + [0.3, 0, 0], 0.05)
@@ -209,8 +220,11 @@ def test_broad_phase_sdf_matches_the_scene_closed_forms(rng):
     from models.franka_world import _sdf
 
     P = rng.uniform(-0.5, 0.5, (500, 3))
-    for o in (_sphere("s", [0.1, 0, 0], 0.2), _box("b", [0, 0.1, 0], [0.2, 0.3, 0.1]),
-              Obstacle("cylinder", np.array([0.0, 0.0, 0.1]), radius=0.15, height=0.2, name="c")):
+    for o in (
+        _sphere("s", [0.1, 0, 0], 0.2),
+        _box("b", [0, 0.1, 0], [0.2, 0.3, 0.1]),
+        Obstacle("cylinder", np.array([0.0, 0.0, 0.1]), radius=0.15, height=0.2, name="c"),
+    ):
         assert_allclose(_sdf(o, P), o.distance(P), atol=1e-12)
 
 
@@ -223,7 +237,9 @@ def test_an_fcl_failure_names_the_pair(franka_world, monkeypatch):
     import fcl
 
     monkeypatch.setattr(fcl, "distance", _raise_like_a_cpp_exception)
-    with pytest.raises(FCLError, match=r"FCL failed on panda_link\d and \w+: RuntimeError: simulated failure"):
+    with pytest.raises(
+        FCLError, match=r"FCL failed on panda_link\d and \w+: RuntimeError: simulated failure"
+    ):
         franka_world.check_configuration(READY_Q)
     monkeypatch.setattr(fcl, "distance", lambda *args: float("nan"))
     with pytest.raises(FCLError, match=r"FCL gave a distance of nan between panda_link\d and \w+"):
@@ -234,5 +250,7 @@ def test_an_fcl_failure_while_building_names_the_geometry(panda, monkeypatch):
     import fcl
 
     monkeypatch.setattr(fcl, "Sphere", _raise_like_a_cpp_exception)
-    with pytest.raises(FCLError, match="FCL failed to make the sphere 'ball': RuntimeError: simulated failure"):
+    with pytest.raises(
+        FCLError, match="FCL failed to make the sphere 'ball': RuntimeError: simulated failure"
+    ):
         FrankaWorld([_sphere("ball", [0.5, 0.0, 0.3], 0.05)], robot=panda)

@@ -38,7 +38,9 @@ def test_ik_unreachable_targets_are_reported(panda):
     far = solve_ik(model, np.array([2.0, 0.0, 0.5]))
     assert not far.success and far.status == "out_of_reach"
     R_up = np.diag([1.0, 1.0, 1.0])  # pointing up, at the edge of the workspace: no solution
-    edge = solve_ik(model, np.array([0.0, 0.8, 0.25]), R_up, config=IKConfig(n_restarts=2, max_iters=100))
+    edge = solve_ik(
+        model, np.array([0.0, 0.8, 0.25]), R_up, config=IKConfig(n_restarts=2, max_iters=100)
+    )
     assert not edge.success and edge.status == "not_converged"
     lo, hi = model.lowerPositionLimit[:N_ARM], model.upperPositionLimit[:N_ARM]
     assert np.all(edge.q >= lo) and np.all(edge.q <= hi)

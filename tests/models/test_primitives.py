@@ -41,12 +41,19 @@ def _obstacle(rng: np.random.Generator, dim: int, shape: str, scale: float = 1.0
 
 def _scaled(obstacle: Obstacle, k: float) -> Obstacle:
     """The obstacle with every length multiplied by ``k``."""
-    return Obstacle(obstacle.shape, obstacle.center * k, None if obstacle.radius is None else obstacle.radius * k,
-                    None if obstacle.size is None else obstacle.size * k,
-                    None if obstacle.height is None else obstacle.height * k, obstacle.name)
+    return Obstacle(
+        obstacle.shape,
+        obstacle.center * k,
+        None if obstacle.radius is None else obstacle.radius * k,
+        None if obstacle.size is None else obstacle.size * k,
+        None if obstacle.height is None else obstacle.height * k,
+        obstacle.name,
+    )
 
 
-def _segments(rng: np.random.Generator, obstacle: Obstacle, n: int) -> tuple[np.ndarray, np.ndarray]:
+def _segments(
+    rng: np.random.Generator, obstacle: Obstacle, n: int
+) -> tuple[np.ndarray, np.ndarray]:
     """Segments about the obstacle: through it, beside it, inside it, along the axes
     (zero components of b - a, which make the box's pieces constant) and points (a == b)."""
     dim, scale = len(obstacle.center), 2.5
@@ -82,11 +89,19 @@ def _surface(obstacle: Obstacle, dim: int) -> tuple[np.ndarray, np.ndarray]:
     n = 720 if dim == 2 else 360
     phi = np.linspace(0, 2 * np.pi, n, endpoint=False)
     if dim == 2:  # a disk (sphere or cylinder)
-        return c + r * np.column_stack([np.cos(phi), np.sin(phi)]), 2 * r * math.sin(math.pi / (2 * n))
+        return c + r * np.column_stack([np.cos(phi), np.sin(phi)]), 2 * r * math.sin(
+            math.pi / (2 * n)
+        )
     if obstacle.shape == "sphere":
         theta = np.linspace(0, np.pi, n // 2 + 1)
         tt, pp = np.meshgrid(theta, phi, indexing="ij")
-        pts = r * np.column_stack([(np.sin(tt) * np.cos(pp)).ravel(), (np.sin(tt) * np.sin(pp)).ravel(), np.cos(tt).ravel()])
+        pts = r * np.column_stack(
+            [
+                (np.sin(tt) * np.cos(pp)).ravel(),
+                (np.sin(tt) * np.sin(pp)).ravel(),
+                np.cos(tt).ravel(),
+            ]
+        )
         return c + pts, r * (theta[1] + phi[1]) / 2
     hh = float(obstacle.height) / 2
     z = np.linspace(-hh, hh, math.ceil(2 * hh / (r * phi[1])) + 1)
@@ -106,7 +121,9 @@ def _inside(obstacle: Obstacle, p: np.ndarray) -> np.ndarray:
         return np.all(np.abs(q) < np.asarray(obstacle.size) / 2, axis=1)
     if obstacle.shape == "sphere" or p.shape[1] == 2:
         return np.sum(q**2, axis=1) < obstacle.radius**2
-    return (np.sum(q[:, :2] ** 2, axis=1) < obstacle.radius**2) & (np.abs(q[:, 2]) < obstacle.height / 2)
+    return (np.sum(q[:, :2] ** 2, axis=1) < obstacle.radius**2) & (
+        np.abs(q[:, 2]) < obstacle.height / 2
+    )
 
 
 @settings(max_examples=60, deadline=None)
@@ -129,7 +146,8 @@ def test_against_sampled_surface_and_segment(seed, case):
         # minimum over the segment is within half a spacing (times its length) of the sampled
         spacing = np.linalg.norm(b[i] - a[i]) * (s[1] - s[0]) / 2
         assert reference - cover - spacing - 1e-12 <= got[i] <= reference + cover + 1e-12, (
-            f"{shape} {dim}-D segment {a[i]} -> {b[i]}: {got[i]} vs sampled {reference} (+- {cover + spacing})")
+            f"{shape} {dim}-D segment {a[i]} -> {b[i]}: {got[i]} vs sampled {reference} (+- {cover + spacing})"
+        )
 
 
 @PROPS
@@ -152,7 +170,9 @@ def test_the_minimum_is_attained_and_not_beaten_along_the_segment(seed, case, sc
         # convex in s: no smaller value within 1e-9 either side means none anywhere, and
         # the error is at most 1e-9 of the segment
         near = np.clip(s_min[i] + np.array([-1e-9, 1e-9]), 0.0, 1.0)
-        assert np.all(obstacle.distance(a[i] + near[:, None] * d) >= got[i] - fp - 1e-15 * length[i])
+        assert np.all(
+            obstacle.distance(a[i] + near[:, None] * d) >= got[i] - fp - 1e-15 * length[i]
+        )
 
 
 @PROPS

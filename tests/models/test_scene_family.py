@@ -51,8 +51,13 @@ def _average(case) -> np.ndarray:
     firsts = {}
     for d in case.demos.demos:
         firsts.setdefault(d.label, d)
-    return np.mean([np.column_stack([np.interp(phase, d.t, d.x[:, j]) for j in range(d.n_dims)])
-                    for d in firsts.values()], axis=0)
+    return np.mean(
+        [
+            np.column_stack([np.interp(phase, d.t, d.x[:, j]) for j in range(d.n_dims)])
+            for d in firsts.values()
+        ],
+        axis=0,
+    )
 
 
 @pytest.mark.parametrize("kind", POINT_KINDS)
@@ -84,13 +89,13 @@ def _check_demonstrations(case) -> None:
     assert 2 <= case.n_behaviours <= 5 and len(set(case.behaviours)) == case.n_behaviours
     assert sorted(set(case.demos.labels)) == sorted(case.behaviours)
     for d, t in zip(case.demos.demos, case.times, strict=True):
-            assert 60 <= d.n_steps <= 140
-            assert_array_equal(d.x[0], scene.start)
-            assert_array_equal(d.x[-1], scene.goal)
-            # time stamps in seconds, uneven, and the phase is their normalisation
-            gaps = np.diff(t)
-            assert np.all(gaps > 0) and gaps.max() > 1.5 * gaps.min() and 2.0 <= t[-1] - t[0] <= 8.0
-            assert_allclose(d.t, (t - t[0]) / (t[-1] - t[0]), atol=1e-15)
+        assert 60 <= d.n_steps <= 140
+        assert_array_equal(d.x[0], scene.start)
+        assert_array_equal(d.x[-1], scene.goal)
+        # time stamps in seconds, uneven, and the phase is their normalisation
+        gaps = np.diff(t)
+        assert np.all(gaps > 0) and gaps.max() > 1.5 * gaps.min() and 2.0 <= t[-1] - t[0] <= 8.0
+        assert_allclose(d.t, (t - t[0]) / (t[-1] - t[0]), atol=1e-15)
 
 
 @pytest.mark.parametrize("kind", ["point2d", "point3d"])
@@ -129,7 +134,9 @@ def test_gate_cases_are_walls_of_posts_passed_through_one_gap_each(point_cases):
             assert 4 <= len(posts) <= 6 and len({o.shape for o in posts}) == 1
             centres = np.array([o.center for o in posts])
             along = (centres - scene.start) @ e
-            assert np.ptp(along) < 1e-9 * max(1.0, abs(along).max())  # a straight wall across the line
+            assert np.ptp(along) < 1e-9 * max(
+                1.0, abs(along).max()
+            )  # a straight wall across the line
             side = np.sort((centres - scene.start) @ lat)
             spacing = np.diff(side)
             assert_allclose(spacing, spacing[0], rtol=1e-9)
@@ -146,8 +153,13 @@ def test_gate_cases_are_walls_of_posts_passed_through_one_gap_each(point_cases):
 def test_tuning_and_test_seeds_are_disjoint():
     tuning, test = family_seeds("tuning", 50), family_seeds("test", 50)
     assert tuning == list(range(50)) and test == [TEST_SEED_OFFSET + i for i in range(50)]
-    assert not set(family_seeds("tuning", TEST_SEED_OFFSET)) & set(family_seeds("test", TEST_SEED_OFFSET))
-    assert [c.seed for c in scene_family("point2d", "test", 2)] == [TEST_SEED_OFFSET, TEST_SEED_OFFSET + 1]
+    assert not set(family_seeds("tuning", TEST_SEED_OFFSET)) & set(
+        family_seeds("test", TEST_SEED_OFFSET)
+    )
+    assert [c.seed for c in scene_family("point2d", "test", 2)] == [
+        TEST_SEED_OFFSET,
+        TEST_SEED_OFFSET + 1,
+    ]
     assert all(c.family == "test" for c in scene_family("point2d", "test", 2))
     with pytest.raises(ValueError, match="disjoint"):
         family_seeds("tuning", TEST_SEED_OFFSET + 1)
@@ -179,8 +191,12 @@ def test_every_length_scales_with_the_unit(kind):
             assert_allclose(o.center, u * o1.center, rtol=1e-12)
             for field in ("radius", "height", "size"):
                 if getattr(o1, field) is not None:
-                    assert_allclose(getattr(o, field), u * np.asarray(getattr(o1, field)), rtol=1e-12)
-        for d, d1, t, t1 in zip(drawn.demos.demos, unit.demos.demos, drawn.times, unit.times, strict=True):
+                    assert_allclose(
+                        getattr(o, field), u * np.asarray(getattr(o1, field)), rtol=1e-12
+                    )
+        for d, d1, t, t1 in zip(
+            drawn.demos.demos, unit.demos.demos, drawn.times, unit.times, strict=True
+        ):
             assert_allclose(d.x, u * d1.x, rtol=1e-9, atol=1e-12 * u)
             assert_array_equal(t, t1)  # times are seconds, not lengths
         # the nominal scene is 6 to 14 long whatever the unit
@@ -195,11 +211,16 @@ def test_written_files_load_with_the_projects_loaders(tmp_path, kind):
     assert scene.name == case.scene.name and scene.dim == case.scene.dim
     assert_array_equal(scene.start, case.scene.start)
     assert_array_equal(scene.goal, case.scene.goal)
-    assert (scene.goal_tolerance, scene.robot_radius) == (case.scene.goal_tolerance, case.scene.robot_radius)
+    assert (scene.goal_tolerance, scene.robot_radius) == (
+        case.scene.goal_tolerance,
+        case.scene.robot_radius,
+    )
     for a, b in zip(scene.obstacles, case.scene.obstacles, strict=True):
         assert (a.name, a.shape, a.radius, a.height) == (b.name, b.shape, b.radius, b.height)
         assert_array_equal(a.center, b.center)
-        assert (a.size is None) == (b.size is None) and (a.size is None or np.array_equal(a.size, b.size))
+        assert (a.size is None) == (b.size is None) and (
+            a.size is None or np.array_equal(a.size, b.size)
+        )
     assert scene.extra == case.scene.extra
     demos = load_demos(demos_file, n_dims=scene.dim)
     assert demos.labels == case.demos.labels

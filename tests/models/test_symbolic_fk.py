@@ -28,7 +28,7 @@ def test_symbolic_fk_matches_pinocchio_at_1000_configurations(panda, rng):
         pin.framesForwardKinematics(model, data, q)
         X = data.oMf[model.getFrameId(TOOL_FRAME)]
         assert_allclose(P7[:, i], X.translation, atol=FK_TOL)
-        assert_allclose(R7[:, 3 * i:3 * i + 3], X.rotation, atol=FK_TOL)
+        assert_allclose(R7[:, 3 * i : 3 * i + 3], X.rotation, atol=FK_TOL)
         p9, R9 = fk9(q)
         assert_allclose(np.array(p9).ravel(), X.translation, atol=FK_TOL)
         assert_allclose(np.array(R9), X.rotation, atol=FK_TOL)
@@ -54,4 +54,6 @@ def test_symbolic_fk_is_differentiable(panda):
     fk = tool_fk_function(panda[0])
     q = ca.SX.sym("q", N_ARM)
     J = ca.Function("J", [q], [ca.jacobian(fk(q)[0], q)])
-    assert_allclose(np.array(J(READY_Q)), frame_jacobian(panda[0], READY_Q)[:3, :N_ARM], atol=FK_TOL)
+    assert_allclose(
+        np.array(J(READY_Q)), frame_jacobian(panda[0], READY_Q)[:3, :N_ARM], atol=FK_TOL
+    )

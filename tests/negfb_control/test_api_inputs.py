@@ -28,7 +28,9 @@ def _demos(n_dims: int = 2, n: int = 4, scale: float = 1.0) -> list[np.ndarray]:
     for k in range(n):
         x = np.zeros((len(T), n_dims))
         x[:, 0] = 10 * T
-        x[:, 1:] = (1 if k % 2 else -1) * 2 * np.sin(np.pi * T)[:, None] + rng.normal(0, 0.05, (len(T), n_dims - 1))
+        x[:, 1:] = (1 if k % 2 else -1) * 2 * np.sin(np.pi * T)[:, None] + rng.normal(
+            0, 0.05, (len(T), n_dims - 1)
+        )
         out.append(scale * x)
     return out
 
@@ -62,9 +64,14 @@ def test_parameters_of_the_wrong_type_are_refused_at_fit_not_at_init():
     # was: TypeError "'>=' not supported between instances of 'str' and 'int'"
     est = PoE(n_components="8")
     assert clone(est).get_params()["n_components"] == "8"  # __init__ stores, as scikit-learn's
-    for bad, name in (({"n_components": "8"}, "n_components"), ({"n_components": 8.0}, "n_components"),
-                      ({"beta": True}, "beta"), ({"floor": "1e-6"}, "floor"), ({"random_state": -1}, "random_state"),
-                      ({"readout": 3}, "readout")):
+    for bad, name in (
+        ({"n_components": "8"}, "n_components"),
+        ({"n_components": 8.0}, "n_components"),
+        ({"beta": True}, "beta"),
+        ({"floor": "1e-6"}, "floor"),
+        ({"random_state": -1}, "random_state"),
+        ({"readout": 3}, "readout"),
+    ):
         with pytest.raises((TypeError, ValueError)) as exc:
             PoE(**{**SMALL, **bad}).fit(_demos())
         _one_line(exc, name)
@@ -167,13 +174,19 @@ def test_a_density_that_fails_during_the_solve_is_a_failed_result_naming_it(capf
 
 def test_optimise_density_checks_its_ends_and_parameters(poe, capfd):
     # was: start=[nan, 0] returned a NaN path; max_iter=-5 printed IPOPT's option error
-    cases = [({"start": [np.nan, 0.0]}, ValueError, "start"), ({"max_iter": -5}, ValueError, "max_iter"),
-             ({"goal": [10.0, 0.0, 0.0]}, ValueError, "goal"), ({"start": [0.0, 0.0, 0.0], "goal": [1.0, 0.0, 0.0]},
-                                                              ValueError, "fitted on 2"),
-             ({"n_knots": 2}, ValueError, "n_knots"), ({"n_knots": 10.0}, TypeError, "n_knots"),
-             ({"tol": 0.0}, ValueError, "tol"), ({"smoothness": -1.0}, ValueError, "smoothness"),
-             ({"scale": np.inf}, ValueError, "scale"), ({"x_init": np.zeros((9, 2))}, ValueError, "x_init"),
-             ({"start": [1j, 0.0]}, TypeError, "start")]
+    cases = [
+        ({"start": [np.nan, 0.0]}, ValueError, "start"),
+        ({"max_iter": -5}, ValueError, "max_iter"),
+        ({"goal": [10.0, 0.0, 0.0]}, ValueError, "goal"),
+        ({"start": [0.0, 0.0, 0.0], "goal": [1.0, 0.0, 0.0]}, ValueError, "fitted on 2"),
+        ({"n_knots": 2}, ValueError, "n_knots"),
+        ({"n_knots": 10.0}, TypeError, "n_knots"),
+        ({"tol": 0.0}, ValueError, "tol"),
+        ({"smoothness": -1.0}, ValueError, "smoothness"),
+        ({"scale": np.inf}, ValueError, "scale"),
+        ({"x_init": np.zeros((9, 2))}, ValueError, "x_init"),
+        ({"start": [1j, 0.0]}, TypeError, "start"),
+    ]
     for change, kind, name in cases:
         kwargs = {"start": [0.0, 0.0], "goal": [10.0, 0.0], "n_knots": 10, **change}
         with pytest.raises(kind) as exc:
@@ -204,28 +217,43 @@ def test_demonstrations_just_inside_the_cap_give_a_finite_score():
 def test_complex_input_is_a_type_error_everywhere(poe):
     # was: the imaginary part dropped with a ComplexWarning, and a result
     complex_demos = [x + 1j for x in _demos()]
-    calls = [lambda: PoE(**SMALL).fit(complex_demos), lambda: poe.score(complex_demos),
-             lambda: poe.log_density(T, _demos()[0] + 0j), lambda: poe.log_density(T + 0j, _demos()[0]),
-             lambda: poe.add_failure(complex_demos[0]), lambda: poe.sample(1, start=[0j, 0.0]),
-             lambda: PoE(**SMALL).fit([(4.0 * T + 0j, x) for x in _demos()])]
+    calls = [
+        lambda: PoE(**SMALL).fit(complex_demos),
+        lambda: poe.score(complex_demos),
+        lambda: poe.log_density(T, _demos()[0] + 0j),
+        lambda: poe.log_density(T + 0j, _demos()[0]),
+        lambda: poe.add_failure(complex_demos[0]),
+        lambda: poe.sample(1, start=[0j, 0.0]),
+        lambda: PoE(**SMALL).fit([(4.0 * T + 0j, x) for x in _demos()]),
+    ]
     for call in calls:
         with pytest.raises(TypeError, match="complex"):
             call()
 
 
 def test_log_density_checks_phases_and_positions(poe):
-    for t, x, name in ((T * 2, _demos()[0], "t"), (T, np.where(T[:, None] > 0.5, np.inf, _demos()[0]), "x"),
-                       (np.array(["a"] * len(T)), _demos()[0], "t")):
+    for t, x, name in (
+        (T * 2, _demos()[0], "t"),
+        (T, np.where(T[:, None] > 0.5, np.inf, _demos()[0]), "x"),
+        (np.array(["a"] * len(T)), _demos()[0], "t"),
+    ):
         with pytest.raises((ValueError, TypeError)) as exc:
             poe.log_density(t, x)
         _one_line(exc, name)
 
 
 def test_demonstrations_that_are_not_arrays_of_numbers_are_refused():
-    for demos, kind in ((None, TypeError), ("abc", TypeError), (3, TypeError), ([], ValueError),
-                        ([np.zeros((30, 2), bool)], TypeError), ([[[0.0, 1.0], [1.0]]], ValueError),
-                        ([np.zeros((1, 2))], ValueError), (np.zeros(5), ValueError),
-                        ([np.array([["a", "b"]] * 30)], TypeError)):
+    for demos, kind in (
+        (None, TypeError),
+        ("abc", TypeError),
+        (3, TypeError),
+        ([], ValueError),
+        ([np.zeros((30, 2), bool)], TypeError),
+        ([[[0.0, 1.0], [1.0]]], ValueError),
+        ([np.zeros((1, 2))], ValueError),
+        (np.zeros(5), ValueError),
+        ([np.array([["a", "b"]] * 30)], TypeError),
+    ):
         with pytest.raises(kind) as exc:
             PoE(**SMALL).fit(demos)
         assert "\n" not in str(exc.value)

@@ -62,14 +62,23 @@ def test_dimension_mismatch_between_scene_and_demos(tmp_path):
         load_demos(path, n_dims=2)
 
 
-@pytest.mark.parametrize(("text", "expected"), [
-    (SCENE.format(radius=-0.5), "obstacles[0].radius': must be positive"),
-    (SCENE.format(radius=0.5).replace('"sphere"', '"torus"'), "unknown shape 'torus'"),
-    (SCENE.format(radius=0.5).replace("goal = [2.0, 0.0]", "goal = [1.1, 0.0]"), "'goal': [1.1, 0.0] is inside an obstacle"),
-    (SCENE.format(radius=0.5).replace("dim = 2", "dim = 4"), "'dim': must be 2 or 3"),
-    (SCENE.format(radius=0.5).replace("start = [0.0, 0.0]", "start = [0.0]"), "'start': must have 2 entries"),
-    ("name = [", "not valid TOML"),
-])
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        (SCENE.format(radius=-0.5), "obstacles[0].radius': must be positive"),
+        (SCENE.format(radius=0.5).replace('"sphere"', '"torus"'), "unknown shape 'torus'"),
+        (
+            SCENE.format(radius=0.5).replace("goal = [2.0, 0.0]", "goal = [1.1, 0.0]"),
+            "'goal': [1.1, 0.0] is inside an obstacle",
+        ),
+        (SCENE.format(radius=0.5).replace("dim = 2", "dim = 4"), "'dim': must be 2 or 3"),
+        (
+            SCENE.format(radius=0.5).replace("start = [0.0, 0.0]", "start = [0.0]"),
+            "'start': must have 2 entries",
+        ),
+        ("name = [", "not valid TOML"),
+    ],
+)
 def test_bad_scene_is_a_named_input_error(text, expected, tmp_path):
     path = tmp_path / "scene.toml"
     path.write_text(text)
@@ -85,14 +94,24 @@ def _cli(tmp_path, capsys, *args):
     return code, err, out
 
 
-@pytest.mark.parametrize("case", ["missing demos", "nan demos", "negative radius", "too many demos", "mismatch"])
+@pytest.mark.parametrize(
+    "case", ["missing demos", "nan demos", "negative radius", "too many demos", "mismatch"]
+)
 def test_cli_reports_bad_input_in_one_line_and_writes_nothing(case, tmp_path, capsys):
     scene = tmp_path / "scene.toml"
     scene.write_text(SCENE.format(radius=-1.0 if case == "negative radius" else 0.3))
     demos = tmp_path / "demos.csv"
-    demos.write_text({"nan demos": CSV_CASES["nan"][0],
-                      "mismatch": "demo,t,x,y,z\n0,0,0,0,0\n0,1,1,1,1\n"}.get(case, GOOD_CSV))
-    args = ["--scene", str(scene), "--demos", str(tmp_path / "nope.csv" if case == "missing demos" else demos)]
+    demos.write_text(
+        {"nan demos": CSV_CASES["nan"][0], "mismatch": "demo,t,x,y,z\n0,0,0,0,0\n0,1,1,1,1\n"}.get(
+            case, GOOD_CSV
+        )
+    )
+    args = [
+        "--scene",
+        str(scene),
+        "--demos",
+        str(tmp_path / "nope.csv" if case == "missing demos" else demos),
+    ]
     if case == "too many demos":
         args += ["--n-demos", "5"]
     code, err, out = _cli(tmp_path, capsys, *args)
@@ -121,21 +140,35 @@ def test_unknown_option_value_exits_non_zero(capsys):
     assert info.value.code == 2
 
 
-@pytest.mark.parametrize(("args", "expected"), [
-    (["--threshold", "150"], "threshold is a percentage"),
-    (["--beta", "0"], "beta must be in (0, 1]"),
-    (["--cycles", "-1"], "cycles must be non-negative"),
-    (["--trials", "0"], "trials must be at least 1"),
-    (["--components", "0"], "n_components must be at least 1"),
-    (["--resume"], "nothing to resume"),
-])
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        (["--threshold", "150"], "threshold is a percentage"),
+        (["--beta", "0"], "beta must be in (0, 1]"),
+        (["--cycles", "-1"], "cycles must be non-negative"),
+        (["--trials", "0"], "trials must be at least 1"),
+        (["--components", "0"], "n_components must be at least 1"),
+        (["--resume"], "nothing to resume"),
+    ],
+)
 def test_cli_bad_option_values_are_named(args, expected, tmp_path, capsys):
     scene = tmp_path / "scene.toml"
     scene.write_text(SCENE.format(radius=0.3))
     demos = tmp_path / "demos.csv"
     demos.write_text(GOOD_CSV)
     out = tmp_path / "out"
-    base = ["feedback", "--scene", str(scene), "--demos", str(demos), "--n-demos", "2", "--out", str(out), "--quiet"]
+    base = [
+        "feedback",
+        "--scene",
+        str(scene),
+        "--demos",
+        str(demos),
+        "--n-demos",
+        "2",
+        "--out",
+        str(out),
+        "--quiet",
+    ]
     if "--trials" not in args:
         base += ["--trials", "1"]
     if "--cycles" not in args:
@@ -151,8 +184,20 @@ def test_resume_with_other_settings_is_refused(tmp_path, capsys):
     scene.write_text(SCENE.format(radius=0.3))
     demos = tmp_path / "demos.csv"
     demos.write_text(GOOD_CSV)
-    base = ["feedback", "--scene", str(scene), "--demos", str(demos), "--n-demos", "2", "--trials", "1",
-            "--out", str(tmp_path / "out"), "--quiet"]
+    base = [
+        "feedback",
+        "--scene",
+        str(scene),
+        "--demos",
+        str(demos),
+        "--n-demos",
+        "2",
+        "--trials",
+        "1",
+        "--out",
+        str(tmp_path / "out"),
+        "--quiet",
+    ]
     assert main(base + ["--cycles", "1"]) == 0
     before = (tmp_path / "out" / "results.json").read_bytes()
     assert main(base + ["--cycles", "2", "--resume"]) == 2
@@ -160,12 +205,15 @@ def test_resume_with_other_settings_is_refused(tmp_path, capsys):
     assert (tmp_path / "out" / "results.json").read_bytes() == before
 
 
-@pytest.mark.parametrize(("arrays", "expected"), [
-    ({"x_0": np.zeros(5)}, "must have shape (n_steps, n_dims)"),
-    ({"x_0": np.array([["a", "b"], ["c", "d"]])}, "must be numeric"),
-    ({"x_0": np.zeros((4, 2)), "t_0": np.array([0.0, 1.0, 1.0, 2.0])}, "time must increase"),
-    ({"x_0": np.full((3, 2), np.inf)}, "NaN or infinity"),
-])
+@pytest.mark.parametrize(
+    ("arrays", "expected"),
+    [
+        ({"x_0": np.zeros(5)}, "must have shape (n_steps, n_dims)"),
+        ({"x_0": np.array([["a", "b"], ["c", "d"]])}, "must be numeric"),
+        ({"x_0": np.zeros((4, 2)), "t_0": np.array([0.0, 1.0, 1.0, 2.0])}, "time must increase"),
+        ({"x_0": np.full((3, 2), np.inf)}, "NaN or infinity"),
+    ],
+)
 def test_bad_npz_arrays(arrays, expected, tmp_path):
     path = tmp_path / "d.npz"
     np.savez(path, **arrays)

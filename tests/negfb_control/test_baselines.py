@@ -34,7 +34,9 @@ def test_gmr_mean_is_the_gmr_packages_prediction(demos):
     model = fit_baseline("gmr_mean", demos, PolicyConfig(n_steps=40), random_state=3)
     reference = GMM(n_components=8, random_state=3).from_samples(demos.stacked())
     t = np.linspace(0, 1, 40)
-    assert_allclose(model.sample_path(np.random.default_rng(0)).x, reference.predict([0], t[:, None]))
+    assert_allclose(
+        model.sample_path(np.random.default_rng(0)).x, reference.predict([0], t[:, None])
+    )
 
 
 @pytest.mark.parametrize("name", ["gmr_mean", "promp"])
@@ -45,20 +47,38 @@ def test_a_baselines_state_restores_the_same_paths(name, demos, tmp_path):
     back, _ = load_policy(tmp_path / "state.npz")
     assert back.method == name and back.version == 1
     for seed in range(3):
-        assert_array_equal(back.sample_path(np.random.default_rng(seed)).x,
-                           model.sample_path(np.random.default_rng(seed)).x)
+        assert_array_equal(
+            back.sample_path(np.random.default_rng(seed)).x,
+            model.sample_path(np.random.default_rng(seed)).x,
+        )
 
 
 def test_baselines_resume_and_run_in_parallel_like_every_method(demos, tmp_path):
     config = ExperimentConfig(method="promp", n_demos=2, cycles=2, trials=4, generator="baseline")
     make_policy = functools.partial(fit_baseline, "promp", start=np.zeros(2))
-    serial = run_experiment(config, demos, BaselineGenerator, _EndsAbove, tmp_path / "a", make_policy=make_policy)
-    parallel = run_experiment(config, demos, BaselineGenerator, _EndsAbove, tmp_path / "b", n_jobs=2,
-                              make_policy=make_policy)
+    serial = run_experiment(
+        config, demos, BaselineGenerator, _EndsAbove, tmp_path / "a", make_policy=make_policy
+    )
+    parallel = run_experiment(
+        config,
+        demos,
+        BaselineGenerator,
+        _EndsAbove,
+        tmp_path / "b",
+        n_jobs=2,
+        make_policy=make_policy,
+    )
     assert serial == parallel
     (tmp_path / "a" / "results.json").unlink()
-    resumed = run_experiment(config, demos, BaselineGenerator, _EndsAbove, tmp_path / "a", resume=True,
-                             make_policy=make_policy)
+    resumed = run_experiment(
+        config,
+        demos,
+        BaselineGenerator,
+        _EndsAbove,
+        tmp_path / "a",
+        resume=True,
+        make_policy=make_policy,
+    )
     assert resumed == serial
     lines = (tmp_path / "a" / "cycles.jsonl").read_text().splitlines()
     assert len(lines) == 4 * 3 and all(json.loads(r)["method"] == "promp" for r in lines)

@@ -19,8 +19,12 @@ from negfb_control.scene import load_scene
 from negfb_control.stats import wilson_interval
 
 # Newcombe (1998), Statistics in Medicine 17:857, Table I, method 3 (Wilson score, no correction)
-NEWCOMBE = [((81, 263), (0.2553, 0.3662)), ((15, 148), (0.0624, 0.1605)), ((0, 20), (0.0, 0.1611)),
-            ((1, 29), (0.0061, 0.1718))]
+NEWCOMBE = [
+    ((81, 263), (0.2553, 0.3662)),
+    ((15, 148), (0.0624, 0.1605)),
+    ((0, 20), (0.0, 0.1611)),
+    ((1, 29), (0.0061, 0.1718)),
+]
 
 
 @pytest.mark.parametrize(("counts", "expected"), NEWCOMBE)
@@ -30,7 +34,9 @@ def test_wilson_interval_matches_published_values(counts, expected):
     assert high == pytest.approx(expected[1], abs=5e-5)
 
 
-@pytest.mark.parametrize(("s", "n", "z"), [(0, 4, 1.96), (3, 10, 1.96), (7, 7, 1.96), (12, 50, 2.576), (1, 1, 1.0)])
+@pytest.mark.parametrize(
+    ("s", "n", "z"), [(0, 4, 1.96), (3, 10, 1.96), (7, 7, 1.96), (12, 50, 2.576), (1, 1, 1.0)]
+)
 def test_wilson_bounds_solve_the_score_equation(s, n, z):
     """The bounds are the rates p where |s/n - p| = z sqrt(p (1 - p) / n), found by root-finding."""
     phat = s / n
@@ -52,14 +58,26 @@ def test_wilson_interval_refuses_impossible_counts():
 
 
 def test_summarise_kind_pools_trials_over_scenes():
-    scenes = [{"success_rate": [0.0, 0.5], "n_trials": 2, "outcomes": [{"collision": 2}, {"collision": 1, "success": 1}]},
-              {"success_rate": [0.25, 1.0], "n_trials": 4, "outcomes": [{"collision": 3, "success": 1}, {"success": 4}]}]
+    scenes = [
+        {
+            "success_rate": [0.0, 0.5],
+            "n_trials": 2,
+            "outcomes": [{"collision": 2}, {"collision": 1, "success": 1}],
+        },
+        {
+            "success_rate": [0.25, 1.0],
+            "n_trials": 4,
+            "outcomes": [{"collision": 3, "success": 1}, {"success": 4}],
+        },
+    ]
     out = summarise_kind(scenes)
     assert out["mean_success"] == [0.125, 0.75]
     pooled = out["pooled"]
     assert pooled["successes"] == [1, 5] and pooled["n"] == [6, 6]
     assert pooled["rate"] == [round(1 / 6, 6), round(5 / 6, 6)]
-    assert (pooled["wilson_low"][1], pooled["wilson_high"][1]) == tuple(round(v, 6) for v in wilson_interval(5, 6))
+    assert (pooled["wilson_low"][1], pooled["wilson_high"][1]) == tuple(
+        round(v, 6) for v in wilson_interval(5, 6)
+    )
     assert pooled["outcomes"] == [{"collision": 5, "success": 1}, {"collision": 1, "success": 5}]
 
 
@@ -69,8 +87,21 @@ def _files(folder):
 
 def test_tiny_benchmark_writes_its_table_from_ordinary_runs(tmp_path, capsys):
     out = tmp_path / "bench"
-    args = ["benchmark", "scenes", "--kind", "point2d", "--n-scenes", "2", "--trials", "2", "--cycles", "1",
-            "--out", str(out), "--quiet"]
+    args = [
+        "benchmark",
+        "scenes",
+        "--kind",
+        "point2d",
+        "--n-scenes",
+        "2",
+        "--trials",
+        "2",
+        "--cycles",
+        "1",
+        "--out",
+        str(out),
+        "--quiet",
+    ]
     assert main(args) == 0
     table = (out / "table.md").read_text()
     assert "## point2d" in table and "pooled, 4 trials" in table
@@ -79,8 +110,11 @@ def test_tiny_benchmark_writes_its_table_from_ordinary_runs(tmp_path, capsys):
     kind = summary["kinds"]["point2d"]
     assert [s["seed"] for s in kind["scenes"]] == [0, 1]
     # the pooled counts are the successes recorded cycle by cycle in the runs
-    records = [json.loads(line) for seed in (0, 1) for line in
-               (out / "point2d" / str(seed) / "cycles.jsonl").read_text().splitlines()]
+    records = [
+        json.loads(line)
+        for seed in (0, 1)
+        for line in (out / "point2d" / str(seed) / "cycles.jsonl").read_text().splitlines()
+    ]
     for c in (0, 1):
         k = sum(r["success"] for r in records if r["cycle"] == c)
         assert kind["pooled"]["successes"][c] == k
@@ -89,15 +123,40 @@ def test_tiny_benchmark_writes_its_table_from_ordinary_runs(tmp_path, capsys):
         run = out / "point2d" / str(seed)
         config = json.loads((run / "config.json").read_text())
         demos = load_demos(run / "demos.csv")
-        assert config["n_demos"] == len(demos) == len(set(demos.labels))  # all of them, one per behaviour
-        assert config["policy"] == asdict(PolicyConfig())  # today's defaults: the scene has no [policy]
+        assert (
+            config["n_demos"] == len(demos) == len(set(demos.labels))
+        )  # all of them, one per behaviour
+        assert config["policy"] == asdict(
+            PolicyConfig()
+        )  # today's defaults: the scene has no [policy]
         # the same run through `negfb feedback` on the written files gives the same results
         again = tmp_path / f"feedback{seed}"
-        assert main(["feedback", "--scene", str(run / "scene.toml"), "--demos", str(run / "demos.csv"),
-                     "--n-demos", str(len(demos)), "--trials", "2", "--cycles", "1", "--out", str(again),
-                     "--quiet"]) == 0
+        assert (
+            main(
+                [
+                    "feedback",
+                    "--scene",
+                    str(run / "scene.toml"),
+                    "--demos",
+                    str(run / "demos.csv"),
+                    "--n-demos",
+                    str(len(demos)),
+                    "--trials",
+                    "2",
+                    "--cycles",
+                    "1",
+                    "--out",
+                    str(again),
+                    "--quiet",
+                ]
+            )
+            == 0
+        )
         mine, theirs = (json.loads((d / "results.json").read_text()) for d in (run, again))
-        assert mine["success_rate"] == theirs["success_rate"] and mine["outcomes"] == theirs["outcomes"]
+        assert (
+            mine["success_rate"] == theirs["success_rate"]
+            and mine["outcomes"] == theirs["outcomes"]
+        )
     assert "## point2d" in capsys.readouterr().out
 
     # finished: not overwritten without --resume, reused with it
@@ -114,29 +173,88 @@ def test_tiny_benchmark_writes_its_table_from_ordinary_runs(tmp_path, capsys):
 
 def test_write_only_gives_files_the_loaders_and_feedback_read(tmp_path, capsys):
     folder = tmp_path / "scenes"
-    assert main(["benchmark", "scenes", "--kind", "point2d", "point3d", "--n-scenes", "2", "--family", "test",
-                 "--write", str(folder)]) == 0
+    assert (
+        main(
+            [
+                "benchmark",
+                "scenes",
+                "--kind",
+                "point2d",
+                "point3d",
+                "--n-scenes",
+                "2",
+                "--family",
+                "test",
+                "--write",
+                str(folder),
+            ]
+        )
+        == 0
+    )
     printed = capsys.readouterr().out
     for kind in ("point2d", "point3d"):
         for seed in (10_000, 10_001):
             scene = load_scene(folder / kind / str(seed) / "scene.toml")
             demos = load_demos(folder / kind / str(seed) / "demos.csv", n_dims=scene.dim)
-            assert scene.extra["generated"] == {"kind": kind, "seed": seed, "unit": scene.extra["generated"]["unit"],
-                                                "behaviours": sorted(set(demos.labels), key=demos.labels.index)}
-            assert f"--demos {folder / kind / str(seed) / 'demos.csv'} --n-demos {len(demos)}" in printed
+            assert scene.extra["generated"] == {
+                "kind": kind,
+                "seed": seed,
+                "unit": scene.extra["generated"]["unit"],
+                "behaviours": sorted(set(demos.labels), key=demos.labels.index),
+            }
+            assert (
+                f"--demos {folder / kind / str(seed) / 'demos.csv'} --n-demos {len(demos)}"
+                in printed
+            )
     assert not (folder / "point2d" / "0").exists()  # the test family only
     before = _files(folder)
-    assert main(["benchmark", "scenes", "--kind", "point2d", "--n-scenes", "1", "--family", "test",
-                 "--write", str(folder)]) == 2
+    assert (
+        main(
+            [
+                "benchmark",
+                "scenes",
+                "--kind",
+                "point2d",
+                "--n-scenes",
+                "1",
+                "--family",
+                "test",
+                "--write",
+                str(folder),
+            ]
+        )
+        == 2
+    )
     assert _files(folder) == before
 
 
-@pytest.mark.parametrize("extra", [["--executor", "drake"], ["--n-scenes", "0"], ["--trials", "0"],
-                                   ["--n-scenes", "10001"], ["--beta", "2"], []])
+@pytest.mark.parametrize(
+    "extra",
+    [
+        ["--executor", "drake"],
+        ["--n-scenes", "0"],
+        ["--trials", "0"],
+        ["--n-scenes", "10001"],
+        ["--beta", "2"],
+        [],
+    ],
+)
 def test_bad_options_write_nothing(tmp_path, capsys, extra):
     out = tmp_path / "bench"
-    argv = ["benchmark", "scenes", "--kind", "point2d", "--n-scenes", "1", "--trials", "1", "--cycles", "0",
-            "--quiet", *extra]
+    argv = [
+        "benchmark",
+        "scenes",
+        "--kind",
+        "point2d",
+        "--n-scenes",
+        "1",
+        "--trials",
+        "1",
+        "--cycles",
+        "0",
+        "--quiet",
+        *extra,
+    ]
     if extra:
         argv += ["--out", str(out)]
     assert main(argv) == 2  # without options to fault, the missing --out is the fault
@@ -151,16 +269,33 @@ def test_kind_all_is_every_kind():
 
     args = build_parser().parse_args(["benchmark", "scenes", "--kind", "all", "--out", "x"])
     assert _kinds(args) == KINDS
-    args = build_parser().parse_args(["benchmark", "scenes", "--kind", "point3d", "point2d", "point3d"])
+    args = build_parser().parse_args(
+        ["benchmark", "scenes", "--kind", "point3d", "point2d", "point3d"]
+    )
     assert _kinds(args) == ("point3d", "point2d")
     assert np.all([k in KINDS for k in _kinds(args)])
 
 
 def test_a_run_interrupted_before_its_files_resumes(tmp_path):
     out = tmp_path / "bench"
-    args = ["benchmark", "scenes", "--kind", "point2d", "--n-scenes", "1", "--trials", "1", "--cycles", "0",
-            "--out", str(out), "--quiet"]
-    (out / "point2d" / "0").mkdir(parents=True)  # killed after making the folder, before writing into it
+    args = [
+        "benchmark",
+        "scenes",
+        "--kind",
+        "point2d",
+        "--n-scenes",
+        "1",
+        "--trials",
+        "1",
+        "--cycles",
+        "0",
+        "--out",
+        str(out),
+        "--quiet",
+    ]
+    (out / "point2d" / "0").mkdir(
+        parents=True
+    )  # killed after making the folder, before writing into it
     assert main(args) == 2  # not without --resume
     assert main([*args, "--resume"]) == 0
     assert load_scene(out / "point2d" / "0" / "scene.toml").name == "point2d_0"

@@ -19,8 +19,22 @@ def test_bundled_demos_round_trip_through_files(suffix, tmp_path, capsys):
     demos = load_demos(path, n_dims=2)
     assert len(demos) == 20 and sorted(set(demos.labels)) == ["over", "under"]
     out = tmp_path / "run"
-    code = main(["feedback", "--task", "planar_simple", "--demos", str(path), "--trials", "2", "--cycles", "1",
-                 "--out", str(out), "--quiet"])
+    code = main(
+        [
+            "feedback",
+            "--task",
+            "planar_simple",
+            "--demos",
+            str(path),
+            "--trials",
+            "2",
+            "--cycles",
+            "1",
+            "--out",
+            str(out),
+            "--quiet",
+        ]
+    )
     assert code == 0
     results = json.loads((out / "results.json").read_text())
     assert len(results["success_rate"]) == 2 and results["n_trials"] == 2
@@ -38,9 +52,11 @@ def test_save_and_load_keep_samples_and_labels(tmp_path, demos):
 
 def test_three_d_point_robot_scene_from_user_files(tmp_path, rng):
     scene = tmp_path / "scene.toml"
-    scene.write_text('name = "ball"\ndim = 3\nstart = [0.0, 0.0, 0.0]\ngoal = [1.0, 0.0, 0.0]\n'
-                     'goal_tolerance = 0.05\nrobot_radius = 0.02\n'
-                     '[[obstacles]]\nshape = "sphere"\ncenter = [0.5, 0.0, 0.0]\nradius = 0.1\n')
+    scene.write_text(
+        'name = "ball"\ndim = 3\nstart = [0.0, 0.0, 0.0]\ngoal = [1.0, 0.0, 0.0]\n'
+        "goal_tolerance = 0.05\nrobot_radius = 0.02\n"
+        '[[obstacles]]\nshape = "sphere"\ncenter = [0.5, 0.0, 0.0]\nradius = 0.1\n'
+    )
     demos = []
     for side in (1.0, -1.0):
         t = np.linspace(0, 1, 50)
@@ -48,8 +64,24 @@ def test_three_d_point_robot_scene_from_user_files(tmp_path, rng):
         demos.append(Trajectory(t, x + rng.normal(0, 1e-3, x.shape)))
     save_demos(DemoSet(tuple(demos)), tmp_path / "demos.csv")
     out = tmp_path / "run"
-    code = main(["feedback", "--scene", str(scene), "--demos", str(tmp_path / "demos.csv"), "--trials", "1",
-                 "--cycles", "1", "--cells", "12", "--out", str(out), "--quiet"])
+    code = main(
+        [
+            "feedback",
+            "--scene",
+            str(scene),
+            "--demos",
+            str(tmp_path / "demos.csv"),
+            "--trials",
+            "1",
+            "--cycles",
+            "1",
+            "--cells",
+            "12",
+            "--out",
+            str(out),
+            "--quiet",
+        ]
+    )
     assert code == 0
     line = json.loads((out / "cycles.jsonl").read_text().splitlines()[0])
     assert line["outcome"] in ("success", "collision", "missed_goal")
@@ -87,11 +119,17 @@ def test_every_option_of_every_command_is_explained(capsys):
         formatter = parser._get_formatter()
         for action in parser._actions:
             assert action.help, f"{name} {action.option_strings or action.dest} has no help"
-            informative = not (action.default is None or action.default is False
-                               or action.default is argparse.SUPPRESS or action.nargs == 0)
+            informative = not (
+                action.default is None
+                or action.default is False
+                or action.default is argparse.SUPPRESS
+                or action.nargs == 0
+            )
             if informative:  # a default of 0 included: 0 == False, yet it says something
                 text = formatter._get_help_string(action)
-                assert "default" in text or "unset" in text, f"{name} {action.option_strings}: no default in {text!r}"
+                assert "default" in text or "unset" in text, (
+                    f"{name} {action.option_strings}: no default in {text!r}"
+                )
         with pytest.raises(SystemExit):
             parser.parse_args(["--help"])
         text = capsys.readouterr().out
@@ -101,11 +139,15 @@ def test_every_option_of_every_command_is_explained(capsys):
 def test_every_command_has_a_plain_text_description(capsys):
     """``negfb CMD --help`` says what the command does, in plain text (no reST markup)."""
     for name, parser in _commands().items():
-        assert parser.description and len(parser.description) > 40, f"negfb {name} has no description"
+        assert parser.description and len(parser.description) > 40, (
+            f"negfb {name} has no description"
+        )
         with pytest.raises(SystemExit):
             parser.parse_args(["--help"])
         text = capsys.readouterr().out
-        assert parser.description.split()[0] in text and "``" not in text and ":mod:" not in text, name
+        assert parser.description.split()[0] in text and "``" not in text and ":mod:" not in text, (
+            name
+        )
 
 
 def test_choices_are_the_names_the_code_holds():
@@ -120,16 +162,36 @@ def test_choices_are_the_names_the_code_holds():
 
     sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
     choices = {a.dest: tuple(a.choices) for a in sub.choices["feedback"]._actions if a.choices}
-    assert choices == {"task": TASKS, "method": METHODS, "readout": READOUTS, "generator": GENERATORS,
-                       "executor": EXECUTORS, "judge": JUDGES,
-                       "selection": tuple(s for s in SELECTIONS if s != "manual")}
+    assert choices == {
+        "task": TASKS,
+        "method": METHODS,
+        "readout": READOUTS,
+        "generator": GENERATORS,
+        "executor": EXECUTORS,
+        "judge": JUDGES,
+        "selection": tuple(s for s in SELECTIONS if s != "manual"),
+    }
     assert "manual" in SELECTIONS  # given by a person judging a run, never an option
 
 
-def test_the_optimisers_starts_are_part_of_the_run_and_belong_to_the_optimise_generator(tmp_path, capsys):
+def test_the_optimisers_starts_are_part_of_the_run_and_belong_to_the_optimise_generator(
+    tmp_path, capsys
+):
     out = tmp_path / "run"
-    base = ["feedback", "--task", "planar_simple", "--generator", "optimise", "--trials", "1", "--cycles", "0",
-            "--quiet", "--out", str(out)]
+    base = [
+        "feedback",
+        "--task",
+        "planar_simple",
+        "--generator",
+        "optimise",
+        "--trials",
+        "1",
+        "--cycles",
+        "0",
+        "--quiet",
+        "--out",
+        str(out),
+    ]
     assert main([*base, "--starts", "2"]) == 0
     assert json.loads((out / "config.json").read_text())["starts"] == 2
     record = json.loads((out / "cycles.jsonl").read_text().splitlines()[0])
@@ -137,18 +199,49 @@ def test_the_optimisers_starts_are_part_of_the_run_and_belong_to_the_optimise_ge
     capsys.readouterr()
     assert main([*base, "--resume"]) == 2  # resumed with the default number of starts: refused
     assert "settings differ" in capsys.readouterr().err
-    for wrong, message in ((["--generator", "sample"], "--starts: sets the optimise generator, but --generator is sample"), (["--generator", "optimise", "--starts", "0"], "--starts: must be at least 1")):
+    for wrong, message in (
+        (
+            ["--generator", "sample"],
+            "--starts: sets the optimise generator, but --generator is sample",
+        ),
+        (["--generator", "optimise", "--starts", "0"], "--starts: must be at least 1"),
+    ):
         other = tmp_path / "other"
-        args = ["feedback", "--task", "planar_simple", "--starts", "2", "--trials", "1", "--cycles", "0", "--quiet",
-                "--out", str(other), *wrong]
+        args = [
+            "feedback",
+            "--task",
+            "planar_simple",
+            "--starts",
+            "2",
+            "--trials",
+            "1",
+            "--cycles",
+            "0",
+            "--quiet",
+            "--out",
+            str(other),
+            *wrong,
+        ]
         assert main(args) == 2
         assert message in capsys.readouterr().err and not other.exists()
 
 
 def test_sample_settings_are_part_of_the_run_and_belong_to_the_sample_generator(tmp_path, capsys):
     out = tmp_path / "run"
-    base = ["feedback", "--task", "planar_simple", "--trials", "1", "--cycles", "1", "--cells", "24", "--quiet",
-            "--out", str(out)]
+    base = [
+        "feedback",
+        "--task",
+        "planar_simple",
+        "--trials",
+        "1",
+        "--cycles",
+        "1",
+        "--cells",
+        "24",
+        "--quiet",
+        "--out",
+        str(out),
+    ]
     assert main([*base, "--sample-step", "0.7"]) == 0
     assert json.loads((out / "config.json").read_text())["sample"]["step_sigma"] == 0.7
     capsys.readouterr()
@@ -156,6 +249,25 @@ def test_sample_settings_are_part_of_the_run_and_belong_to_the_sample_generator(
     assert "settings differ" in capsys.readouterr().err
     assert main([*base, "--resume", "--sample-step", "0.7"]) == 0
     other = tmp_path / "optimise"
-    assert main(["feedback", "--task", "planar_simple", "--generator", "optimise", "--sample-smooth", "2",
-                 "--trials", "1", "--cycles", "0", "--out", str(other), "--quiet"]) == 2
+    assert (
+        main(
+            [
+                "feedback",
+                "--task",
+                "planar_simple",
+                "--generator",
+                "optimise",
+                "--sample-smooth",
+                "2",
+                "--trials",
+                "1",
+                "--cycles",
+                "0",
+                "--out",
+                str(other),
+                "--quiet",
+            ]
+        )
+        == 2
+    )
     assert "--generator is optimise" in capsys.readouterr().err and not other.exists()

@@ -30,8 +30,11 @@ def test_version_prints_the_package_version(capsys):
 
 def test_help_loads_no_learning_stack_nor_simulator():
     """Every command's --help, in a fresh interpreter: none of the heavy libraries is imported."""
-    commands = [["--help"], *([name, "--help"] for name in build_parser()._subparsers._group_actions[0].choices),
-                ["benchmark", "scenes", "--help"]]
+    commands = [
+        ["--help"],
+        *([name, "--help"] for name in build_parser()._subparsers._group_actions[0].choices),
+        ["benchmark", "scenes", "--help"],
+    ]
     code = f"""
 import contextlib, io, json, sys
 from negfb import build_parser
@@ -43,19 +46,41 @@ for argv in {commands!r}:
             pass
 print(json.dumps(sorted(m for m in {HEAVY!r} if m in sys.modules)))
 """
-    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    done = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120
+    )
     assert done.returncode == 0, done.stderr
     assert json.loads(done.stdout) == []
 
 
 def test_negfb_help_through_the_entry_point_is_plain_and_exits_0():
-    done = subprocess.run([sys.executable, "-c", "import sys; from negfb import main; sys.exit(main())",
-                           "feedback", "--help"], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            "import sys; from negfb import main; sys.exit(main())",
+            "feedback",
+            "--help",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert done.returncode == 0 and "--task" in done.stdout and done.stderr == ""
 
 
-@pytest.mark.parametrize(("v", "q", "level"), [(0, 0, logging.WARNING), (1, 0, logging.INFO), (2, 0, logging.DEBUG),
-                                               (5, 0, logging.DEBUG), (0, 1, logging.ERROR), (1, 1, logging.WARNING)])
+@pytest.mark.parametrize(
+    ("v", "q", "level"),
+    [
+        (0, 0, logging.WARNING),
+        (1, 0, logging.INFO),
+        (2, 0, logging.DEBUG),
+        (5, 0, logging.DEBUG),
+        (0, 1, logging.ERROR),
+        (1, 1, logging.WARNING),
+    ],
+)
 def test_verbosity_counts_to_a_log_level(v, q, level):
     assert log_threshold(v, q) == level
 
@@ -95,7 +120,9 @@ def test_a_librarys_info_line_shows_only_with_verbose(argv, shown, drake_like_lo
     messages = [r.getMessage() for r in caplog.records]
     assert ("Meshcat listening for connections at http://localhost:7000" in messages) == shown
     assert ("a warning" in messages) == (argv != ["-q"])
-    assert all(_not_ours(logging.getLogger(name)) for name in NOISY_LOGGERS)  # undone: nothing left behind
+    assert all(
+        _not_ours(logging.getLogger(name)) for name in NOISY_LOGGERS
+    )  # undone: nothing left behind
 
 
 def _not_ours(logger: logging.Logger) -> bool:
@@ -139,8 +166,12 @@ def test_progress_off_a_terminal_is_a_line_per_tenth_without_carriage_returns():
     text = stream.getvalue()
     lines = text.splitlines()
     assert "\r" not in text and 1 <= len(lines) <= 11
-    assert [line.split(": ")[1].split(" %")[0] for line in lines] == [str(10 * k) for k in range(1, 11)]
-    assert lines[2].startswith("feedback planar_simple poe: 30 % (18/60 cycles, ") and lines[2].endswith(" s)")
+    assert [line.split(": ")[1].split(" %")[0] for line in lines] == [
+        str(10 * k) for k in range(1, 11)
+    ]
+    assert lines[2].startswith("feedback planar_simple poe: 30 % (18/60 cycles, ") and lines[
+        2
+    ].endswith(" s)")
 
 
 def test_progress_jumps_write_one_line_and_a_new_description_names_the_next_lines():
@@ -176,10 +207,29 @@ def test_a_closed_stream_does_not_stop_the_count():
 
 
 def test_feedback_off_a_terminal_prints_plain_progress_lines(capsys):
-    assert main(["feedback", "--task", "planar_simple", "--trials", "1", "--cycles", "2", "--cells", "16"]) == 0
+    assert (
+        main(
+            [
+                "feedback",
+                "--task",
+                "planar_simple",
+                "--trials",
+                "1",
+                "--cycles",
+                "2",
+                "--cells",
+                "16",
+            ]
+        )
+        == 0
+    )
     err = capsys.readouterr().err
     lines = [line for line in err.splitlines() if line.startswith("feedback planar_simple poe: ")]
-    assert "\r" not in err and lines and lines[-1].startswith("feedback planar_simple poe: 100 % (3/3 cycles")
+    assert (
+        "\r" not in err
+        and lines
+        and lines[-1].startswith("feedback planar_simple poe: 100 % (3/3 cycles")
+    )
 
 
 @pytest.fixture
@@ -204,7 +254,9 @@ def fake_replay(monkeypatch, tmp_path):
         drawn.append(html)
         return SimpleNamespace(url="http://127.0.0.1:7000", html=Path(html))
 
-    monkeypatch.setattr(sims.replay, "find_recordings", lambda path, warn=None: [(record, recording)])
+    monkeypatch.setattr(
+        sims.replay, "find_recordings", lambda path, warn=None: [(record, recording)]
+    )
     monkeypatch.setattr(sims.replay, "load_recording", lambda path: rec)
     monkeypatch.setattr(sims.replay, "make_meshcat", lambda port: None)
     monkeypatch.setattr(sims.replay, "replay", replay)
@@ -219,7 +271,9 @@ def test_replay_default_file_is_replaced_only_with_force(fake_replay, capsys):
     assert main(["replay", str(run)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--html" in err and "exists; pass --force" in err
-    assert default.read_text() == "replay 0" and len(drawn) == 1  # refused before anything was drawn
+    assert (
+        default.read_text() == "replay 0" and len(drawn) == 1
+    )  # refused before anything was drawn
     assert main(["replay", str(run), "--force"]) == 0 and default.read_text() == "replay 1"
 
 
@@ -227,6 +281,8 @@ def test_replay_of_one_recording_writes_beside_it_and_keeps_an_earlier_one(fake_
     run, recording, drawn = fake_replay
     recording.write_bytes(b"x")
     beside = recording.with_suffix(".html")
-    assert main(["replay", str(recording)]) == 0 and beside.is_file()  # inside recordings/: its own name, allowed
+    assert (
+        main(["replay", str(recording)]) == 0 and beside.is_file()
+    )  # inside recordings/: its own name, allowed
     assert main(["replay", str(recording)]) == 2 and beside.read_text() == "replay 0"
     assert "exists; pass --force" in capsys.readouterr().err

@@ -51,19 +51,27 @@ def _error(path, **options) -> str:
 def test_text_demo_ids_in_order_of_first_appearance(tmp_path):
     text = PLAIN.replace("\n0,", "\ntake_b,").replace("\n1,", "\ntake_a,")
     demos = load_demos(_write(tmp_path / "d.csv", text))
-    _same(demos, load_demos(_write(tmp_path / "plain.csv", PLAIN)))  # take_b first, as it comes first
+    _same(
+        demos, load_demos(_write(tmp_path / "plain.csv", PLAIN))
+    )  # take_b first, as it comes first
 
 
-def test_text_ids_interleaved_and_read_in_small_blocks_give_the_same_demonstrations(tmp_path, monkeypatch):
+def test_text_ids_interleaved_and_read_in_small_blocks_give_the_same_demonstrations(
+    tmp_path, monkeypatch
+):
     rng = np.random.default_rng(5)
     lines = ["demo,t,x,y"]
     for k in range(300):
-        lines.append(f"run-{int(rng.integers(0, 5))}-{'x' * 20},{k * 0.1!r},{rng.normal()!r},{rng.normal()!r}")
+        lines.append(
+            f"run-{int(rng.integers(0, 5))}-{'x' * 20},{k * 0.1!r},{rng.normal()!r},{rng.normal()!r}"
+        )
     path = _write(tmp_path / "d.csv", "\n".join(lines) + "\n")
     whole = load_demos(path)
     monkeypatch.setattr(data, "_CHUNK_BYTES", 256)
     _same(whole, load_demos(path))
-    assert whole.demos[0].n_steps == sum(line.startswith(lines[1].split(",")[0] + ",") for line in lines)
+    assert whole.demos[0].n_steps == sum(
+        line.startswith(lines[1].split(",")[0] + ",") for line in lines
+    )
 
 
 def test_integer_ids_keep_their_meaning_01_is_1(tmp_path):
@@ -85,23 +93,36 @@ def test_too_many_text_ids_are_refused_while_reading(tmp_path, monkeypatch):
 # --- time columns and units -----------------------------------------------------------
 
 
-@pytest.mark.parametrize("name", ["time", "timestamp", "TIME", "t[s]", "time [ms]", "Timestamp[ns]", "t[us]"])
+@pytest.mark.parametrize(
+    "name", ["time", "timestamp", "TIME", "t[s]", "time [ms]", "Timestamp[ns]", "t[us]"]
+)
 def test_time_columns_and_header_units_give_the_same_phases(name, tmp_path):
     text = PLAIN.replace("demo,t,", f"demo,{name},")
-    _same(load_demos(_write(tmp_path / "d.csv", text)), load_demos(_write(tmp_path / "plain.csv", PLAIN)))
+    _same(
+        load_demos(_write(tmp_path / "d.csv", text)),
+        load_demos(_write(tmp_path / "plain.csv", PLAIN)),
+    )
 
 
 def test_a_header_unit_that_disagrees_with_time_unit_is_refused(tmp_path):
     path = _write(tmp_path / "d.csv", PLAIN.replace("demo,t,", "demo,t[ns],"))
     assert load_demos(path, time_unit="ns").n_dims == 2
     message = _error(path, time_unit="ms")
-    assert str(path) in message and "field 't[ns]'" in message and "in ns, but --time-unit is ms" in message
+    assert (
+        str(path) in message
+        and "field 't[ns]'" in message
+        and "in ns, but --time-unit is ms" in message
+    )
 
 
 def test_unknown_time_unit_and_two_time_columns_are_refused(tmp_path):
-    assert "unknown time unit 'min'" in _error(_write(tmp_path / "a.csv", PLAIN.replace(",t,", ",t[min],")))
+    assert "unknown time unit 'min'" in _error(
+        _write(tmp_path / "a.csv", PLAIN.replace(",t,", ",t[min],"))
+    )
     text = "demo,t,time,x,y\n0,0,0,0,0\n0,1,1,1,1\n"
-    assert "field 'time': column gives the time as t does" in _error(_write(tmp_path / "b.csv", text))
+    assert "field 'time': column gives the time as t does" in _error(
+        _write(tmp_path / "b.csv", text)
+    )
     with pytest.raises(InputError, match="--time-unit.*unknown unit 'h'"):
         load_demos(tmp_path / "b.csv", time_unit="h")
 
@@ -122,7 +143,9 @@ def test_npz_labels_and_the_label_option(tmp_path):
     path = tmp_path / "d.npz"
     np.savez(path, x_0=np.zeros((3, 2)), label_0=np.array("over"), x_1=np.ones((3, 2)))
     assert load_demos(path, label="over").labels == ["over", "over"]
-    assert "field 'label_0': x_0 is labelled 'over' in the file, but --label is 'under'" in _error(path, label="under")
+    assert "field 'label_0': x_0 is labelled 'over' in the file, but --label is 'under'" in _error(
+        path, label="under"
+    )
 
 
 def test_npz_time_stamps_are_bounded_too(tmp_path):
@@ -141,7 +164,10 @@ def test_separators_and_header_case_are_detected(sep, upper, tmp_path):
     if upper:
         head, rest = text.split("\n", 1)
         text = head.upper() + "\n" + rest
-    _same(load_demos(_write(tmp_path / "d.csv", text)), load_demos(_write(tmp_path / "plain.csv", PLAIN)))
+    _same(
+        load_demos(_write(tmp_path / "d.csv", text)),
+        load_demos(_write(tmp_path / "plain.csv", PLAIN)),
+    )
 
 
 def test_a_decimal_comma_is_named(tmp_path):
@@ -156,9 +182,15 @@ def test_capital_z_is_the_third_axis_not_dropped(tmp_path):
     assert "3 dimensions but the scene has dim = 2" in _error(path, n_dims=2)
 
 
-@pytest.mark.parametrize(("column", "hint"), [("lable", "did you mean label?"), ("demos", "did you mean demo?"),
-                                              ("speed", "expected demo, t, time"),
-                                              ("x[mm]", "positions are in the scene's units")])
+@pytest.mark.parametrize(
+    ("column", "hint"),
+    [
+        ("lable", "did you mean label?"),
+        ("demos", "did you mean demo?"),
+        ("speed", "expected demo, t, time"),
+        ("x[mm]", "positions are in the scene's units"),
+    ],
+)
 def test_unknown_columns_are_refused_with_the_closest_known_one(column, hint, tmp_path):
     path = _write(tmp_path / "d.csv", f"demo,t,x,y,{column}\n0,0,0,0,a\n0,1,1,1,a\n")
     message = _error(path)
@@ -170,7 +202,9 @@ def test_ignore_columns_drops_named_columns_deliberately(tmp_path):
     path = _write(tmp_path / "d.csv", "demo,t,x,y,z,Speed\n0,0,0,0,5,a\n0,1,1,1,6,b\n")
     assert load_demos(path, ignore_columns=["speed"]).n_dims == 3
     assert load_demos(path, ignore_columns="SPEED,z").n_dims == 2  # z dropped on purpose: 2-D
-    with pytest.raises(InputError, match=r"--ignore-columns: field 'spead': no column of that name in"):
+    with pytest.raises(
+        InputError, match=r"--ignore-columns: field 'spead': no column of that name in"
+    ):
         load_demos(path, ignore_columns=["speed", "spead"])
 
 
@@ -186,7 +220,9 @@ def test_a_file_without_a_demo_column_is_one_demonstration(tmp_path):
     demos = load_demos(_write(tmp_path / "take1.csv", "t,x,y\n0,0,0\n1,1,1\n2,2,0\n"))
     assert len(demos) == 1 and demos.labels == [None]
     merged = _write(tmp_path / "two.csv", "t,x,y\n0,0,0\n1,1,1\n0,0,0\n1,1,1\n")
-    assert "field 't': time must increase strictly" in _error(merged) and "no demo column" in _error(merged)
+    assert "field 't': time must increase strictly" in _error(
+        merged
+    ) and "no demo column" in _error(merged)
 
 
 def _folder(tmp_path: Path, labels: tuple[str | None, ...] = (None, None, None)) -> Path:
@@ -213,8 +249,13 @@ def test_a_folder_of_one_demonstration_files_in_name_order(tmp_path):
 def test_a_folders_label_column_and_label_option(tmp_path):
     folder = _folder(tmp_path, ("over", "under", None))
     assert load_demos(folder).labels == ["over", "under", None]
-    message = _error(folder, label="over")  # --label fills in take2's, and must not contradict take1's
-    assert "take1.csv: field 'label': demo take1 is labelled 'under' in the file, but --label is 'over'" in message
+    message = _error(
+        folder, label="over"
+    )  # --label fills in take2's, and must not contradict take1's
+    assert (
+        "take1.csv: field 'label': demo take1 is labelled 'under' in the file, but --label is 'over'"
+        in message
+    )
     (folder / "take1.csv").unlink()
     assert load_demos(folder, label="over").labels == ["over", "over"]
 
@@ -222,7 +263,9 @@ def test_a_folders_label_column_and_label_option(tmp_path):
 def test_a_folder_file_with_a_demo_column_or_another_dimension_is_refused(tmp_path):
     folder = _folder(tmp_path)
     (folder / "all.csv").write_text(PLAIN)
-    assert "all.csv: field 'demo': a folder or glob holds one demonstration per file" in _error(folder)
+    assert "all.csv: field 'demo': a folder or glob holds one demonstration per file" in _error(
+        folder
+    )
     (folder / "all.csv").unlink()
     (folder / "zz.csv").write_text("t,x,y,z\n0,0,0,0\n1,1,1,1\n")
     assert "zz.csv: has 3 coordinates" in _error(folder)
@@ -235,7 +278,9 @@ def test_a_folder_name_given_twice_and_empty_folders_are_refused(tmp_path):
     (tmp_path / "empty").mkdir()
     assert "folder holds no .csv or .npy file" in _error(tmp_path / "empty")
     (tmp_path / "empty" / "set.npz").write_bytes(b"")
-    assert "set.npz: an NPZ holds a set of demonstrations: give it on its own" in _error(tmp_path / "empty")
+    assert "set.npz: an NPZ holds a set of demonstrations: give it on its own" in _error(
+        tmp_path / "empty"
+    )
     assert "no such demonstrations file or folder" in _error(tmp_path / "nowhere")
 
 
@@ -275,17 +320,25 @@ def test_npy_of_n_demonstrations_and_of_one(tmp_path):
 
 def _npy_header(shape: tuple[int, ...], descr: str = "<f8") -> bytes:
     buf = io.BytesIO()
-    np.lib.format.write_array_header_1_0(buf, {"descr": descr, "fortran_order": False, "shape": shape})
+    np.lib.format.write_array_header_1_0(
+        buf, {"descr": descr, "fortran_order": False, "shape": shape}
+    )
     return buf.getvalue()
 
 
-@pytest.mark.parametrize(("payload", "expected"), [
-    (_npy_header((10**6, 10**6, 2)) + b"\0" * 64, "has 1,000,000,000,000 rows, more than the 10,000,000"),
-    (_npy_header((100, 10**5, 3)) + b"\0" * 64, "needs 240,000,000 bytes"),
-    (_npy_header((3, 10, 2)) + b"\0" * 80, "is truncated: shape (3, 10, 2)"),
-    (_npy_header((3,), "|O") + b"\x80\x04evil", "cannot be read without unpickling"),
-    (b"not an npy file at all", "not a readable .npy array"),
-])
+@pytest.mark.parametrize(
+    ("payload", "expected"),
+    [
+        (
+            _npy_header((10**6, 10**6, 2)) + b"\0" * 64,
+            "has 1,000,000,000,000 rows, more than the 10,000,000",
+        ),
+        (_npy_header((100, 10**5, 3)) + b"\0" * 64, "needs 240,000,000 bytes"),
+        (_npy_header((3, 10, 2)) + b"\0" * 80, "is truncated: shape (3, 10, 2)"),
+        (_npy_header((3,), "|O") + b"\x80\x04evil", "cannot be read without unpickling"),
+        (b"not an npy file at all", "not a readable .npy array"),
+    ],
+)
 def test_bad_npy_is_refused_from_its_header(payload, expected, tmp_path, monkeypatch):
     monkeypatch.setattr(data, "MAX_NPZ_BYTES", 100 << 20)
     path = tmp_path / "d.npy"
@@ -294,13 +347,19 @@ def test_bad_npy_is_refused_from_its_header(payload, expected, tmp_path, monkeyp
     assert message.startswith(f"{path}: ") and expected in message
 
 
-@pytest.mark.parametrize(("array", "expected"), [
-    (np.zeros((3, 2, 20)), "has 20 coordinates per sample"),
-    (np.zeros(20), "must have shape (n, T, d) for n demonstrations or (T, d) for one; got (20,)"),
-    (np.zeros((2, 1, 2)), "needs at least two samples"),
-    (np.array([["a", "b"], ["c", "d"]]), "must be numeric"),
-    (np.full((4, 2), np.nan), "NaN or infinity"),
-])
+@pytest.mark.parametrize(
+    ("array", "expected"),
+    [
+        (np.zeros((3, 2, 20)), "has 20 coordinates per sample"),
+        (
+            np.zeros(20),
+            "must have shape (n, T, d) for n demonstrations or (T, d) for one; got (20,)",
+        ),
+        (np.zeros((2, 1, 2)), "needs at least two samples"),
+        (np.array([["a", "b"], ["c", "d"]]), "must be numeric"),
+        (np.full((4, 2), np.nan), "NaN or infinity"),
+    ],
+)
 def test_npy_of_the_wrong_shape_or_values(array, expected, tmp_path):
     np.save(tmp_path / "d.npy", array)
     assert expected in _error(tmp_path / "d.npy")
@@ -319,7 +378,10 @@ def test_npy_in_a_folder_holds_one_demonstration(tmp_path):
 
 def test_demo_source_carries_the_options_and_bad_options_are_named(tmp_path):
     path = _write(tmp_path / "d.csv", PLAIN.replace("demo,t,", "demo,t[ms],"))
-    assert load_demos(DemoSource(str(path), time_unit="ms", label="over")).labels == ["over", "over"]
+    assert load_demos(DemoSource(str(path), time_unit="ms", label="over")).labels == [
+        "over",
+        "over",
+    ]
     with pytest.raises(InputError, match="--label: must be a printable name"):
         load_demos(path, label=" ")
     with pytest.raises(TypeError):
@@ -341,14 +403,20 @@ def _recording_csv(pool: DemoSet, path: Path) -> None:
     """The pool as a ROS-like export: text ids, a time column in ms, semicolons, capitals."""
     lines = ["Demo;Time[ms];X;Y;Label"]
     for k, d in enumerate(pool.demos):
-        lines += [f"take{k};{float(1000 * (5 + 3 * t))!r};{float(x)!r};{float(y)!r};{d.label}" for t, (x, y) in zip(d.t, d.x, strict=True)]
+        lines += [
+            f"take{k};{float(1000 * (5 + 3 * t))!r};{float(x)!r};{float(y)!r};{d.label}"
+            for t, (x, y) in zip(d.t, d.x, strict=True)
+        ]
     path.write_text("\n".join(lines) + "\n")
 
 
 def _recordings_folder(pool: DemoSet, folder: Path) -> None:
     folder.mkdir()
     for k, d in enumerate(pool.demos):
-        rows = "".join(f"{float(1.7e18 + 1e9 * t)!r},{float(x)!r},{float(y)!r},{d.label}\n" for t, (x, y) in zip(d.t, d.x, strict=True))
+        rows = "".join(
+            f"{float(1.7e18 + 1e9 * t)!r},{float(x)!r},{float(y)!r},{d.label}\n"
+            for t, (x, y) in zip(d.t, d.x, strict=True)
+        )
         (folder / f"rec_{k:02d}.csv").write_text("timestamp[ns],x,y,label\n" + rows)
 
 
@@ -375,8 +443,22 @@ def test_feedback_runs_on_every_form(form, pool, tmp_path, capsys):
             np.testing.assert_allclose(d.t, e.t, atol=1e-6)
             np.testing.assert_array_equal(d.x, e.x)
     out = tmp_path / "out"
-    code = main(["feedback", "--scene", str(SCENE), "--demos", str(demos), "--trials", "1", "--cycles", "1",
-                 "--out", str(out), "--quiet"])
+    code = main(
+        [
+            "feedback",
+            "--scene",
+            str(SCENE),
+            "--demos",
+            str(demos),
+            "--trials",
+            "1",
+            "--cycles",
+            "1",
+            "--out",
+            str(out),
+            "--quiet",
+        ]
+    )
     assert code == 0, capsys.readouterr().err
     assert (out / "results.json").is_file()
     assert "4 demos" in capsys.readouterr().out
@@ -399,7 +481,11 @@ def test_a_plan_comes_out_of_every_form(form, pool, tmp_path, capsys):
     code = main(["plan", "--scene", str(SCENE), "--demos", str(demos), "--out", str(plan)])
     assert code == 0, capsys.readouterr().err
     rows = np.loadtxt(plan, delimiter=",", skiprows=1)
-    assert plan.read_text().splitlines()[0] == "t,x,y" and rows.shape[1] == 3 and np.all(np.isfinite(rows))
+    assert (
+        plan.read_text().splitlines()[0] == "t,x,y"
+        and rows.shape[1] == 3
+        and np.all(np.isfinite(rows))
+    )
     from negfb_control.scene import load_scene
 
     scene = load_scene(SCENE)
@@ -407,19 +493,43 @@ def test_a_plan_comes_out_of_every_form(form, pool, tmp_path, capsys):
     np.testing.assert_allclose(rows[-1, 1:], scene.goal, atol=1e-9)
 
 
-@pytest.mark.parametrize(("extra", "file_text", "names"), [
-    (["--time-unit", "s"], "demo,t[ms],x,y\n0,0,0,0\n0,1,1,1\n", ["t[ms]", "--time-unit is s"]),
-    ([], "demo,t,x,y,speed\n0,0,0,0,1\n0,1,1,1,1\n", ["field 'speed': unknown column"]),
-    (["--ignore-columns", "speed,spead"], "demo,t,x,y,speed\n0,0,0,0,1\n0,1,1,1,1\n", ["--ignore-columns", "spead"]),
-    (["--label", ""], PLAIN, ["--label"]),
-    (["--time-unit", "h"], PLAIN, ["--time-unit", "unknown unit 'h'"]),
-    ([], "demo,t,x,y\n0,-1e308,0,0\n0,1e308,1,1\n", ["field 't'", "not a finite span"]),
-])
-def test_feedback_refuses_bad_demonstration_options_in_one_line(extra, file_text, names, tmp_path, capsys):
+@pytest.mark.parametrize(
+    ("extra", "file_text", "names"),
+    [
+        (["--time-unit", "s"], "demo,t[ms],x,y\n0,0,0,0\n0,1,1,1\n", ["t[ms]", "--time-unit is s"]),
+        ([], "demo,t,x,y,speed\n0,0,0,0,1\n0,1,1,1,1\n", ["field 'speed': unknown column"]),
+        (
+            ["--ignore-columns", "speed,spead"],
+            "demo,t,x,y,speed\n0,0,0,0,1\n0,1,1,1,1\n",
+            ["--ignore-columns", "spead"],
+        ),
+        (["--label", ""], PLAIN, ["--label"]),
+        (["--time-unit", "h"], PLAIN, ["--time-unit", "unknown unit 'h'"]),
+        ([], "demo,t,x,y\n0,-1e308,0,0\n0,1e308,1,1\n", ["field 't'", "not a finite span"]),
+    ],
+)
+def test_feedback_refuses_bad_demonstration_options_in_one_line(
+    extra, file_text, names, tmp_path, capsys
+):
     demos = _write(tmp_path / "d.csv", file_text)
     out = tmp_path / "out"
-    code = main(["feedback", "--scene", str(SCENE), "--demos", str(demos), "--trials", "1", "--cycles", "1",
-                 "--out", str(out), "--quiet", *extra])
+    code = main(
+        [
+            "feedback",
+            "--scene",
+            str(SCENE),
+            "--demos",
+            str(demos),
+            "--trials",
+            "1",
+            "--cycles",
+            "1",
+            "--out",
+            str(out),
+            "--quiet",
+            *extra,
+        ]
+    )
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and err.startswith("negfb: error: ")
     assert all(name in err for name in names), err
@@ -427,16 +537,37 @@ def test_feedback_refuses_bad_demonstration_options_in_one_line(extra, file_text
 
 
 def test_feedback_refuses_reading_options_without_demos(tmp_path, capsys):
-    code = main(["feedback", "--scene", str(SCENE), "--label", "over", "--trials", "1", "--cycles", "1",
-                 "--out", str(tmp_path / "out"), "--quiet"])
+    code = main(
+        [
+            "feedback",
+            "--scene",
+            str(SCENE),
+            "--label",
+            "over",
+            "--trials",
+            "1",
+            "--cycles",
+            "1",
+            "--out",
+            str(tmp_path / "out"),
+            "--quiet",
+        ]
+    )
     err = capsys.readouterr().err.strip()
-    assert code == 2 and err == "negfb: error: --label: sets how --demos is read, but no --demos is given"
+    assert (
+        code == 2
+        and err == "negfb: error: --label: sets how --demos is read, but no --demos is given"
+    )
 
 
 def test_save_demos_round_trip_is_unchanged(tmp_path):
     """The writer's own files (integer ids, t, lower case) still load to what was saved."""
-    demos = DemoSet((Trajectory(np.linspace(0, 1, 5), np.arange(10.0).reshape(5, 2), "over"),
-                     Trajectory(np.linspace(0, 1, 4), np.arange(8.0).reshape(4, 2), "under")))
+    demos = DemoSet(
+        (
+            Trajectory(np.linspace(0, 1, 5), np.arange(10.0).reshape(5, 2), "over"),
+            Trajectory(np.linspace(0, 1, 4), np.arange(8.0).reshape(4, 2), "under"),
+        )
+    )
     for name in ("d.csv", "d.npz"):
         save_demos(demos, tmp_path / name)
         _same(load_demos(tmp_path / name), demos)

@@ -31,7 +31,19 @@ def task(tmp_path) -> list[str]:
     scene, demos = tmp_path / "scene.toml", tmp_path / "demos.csv"
     scene.write_text(SCENE)
     demos.write_text(GOOD_CSV)
-    return ["--scene", str(scene), "--demos", str(demos), "--n-demos", "2", "--trials", "1", "--cycles", "1", "--quiet"]
+    return [
+        "--scene",
+        str(scene),
+        "--demos",
+        str(demos),
+        "--n-demos",
+        "2",
+        "--trials",
+        "1",
+        "--cycles",
+        "1",
+        "--quiet",
+    ]
 
 
 def _one_line_error(capsys, code: int) -> str:
@@ -49,18 +61,27 @@ def _files(folder: Path) -> list[Path]:
 # --- option values ----------------------------------------------------------------------
 
 
-@pytest.mark.parametrize(("args", "expected"), [
-    (["--seed", "-1"], "--seed: must be a non-negative integer, got -1"),
-    (["--avoid-reach", "inf"], "--avoid-reach: must be a finite number, got inf"),
-    (["--avoid-reach", "nan"], "--avoid-reach: must be a finite number, got nan"),
-    (["--beta=-inf"], "--beta: must be a finite number, got -inf"),
-    (["--threshold", "nan"], "--threshold: must be a finite number"),
-    (["--sample-step", "inf"], "--sample-step: must be a finite number"),
-    (["--cells", "100000"], "--cells: 100000 cells per axis in 2-D need a density grid of 100000^2 cells x 100 "
-                            "phases x 8 bytes = 7.3 TiB, over the 256 MiB budget (at most 579 cells per axis here)"),
-    (["--mask-cells", "100000"], "--mask-cells: 100000 cells per axis in 2-D need a mask of 100000^2 cells x 8 "
-                                 "bytes = 74.5 GiB"),
-])
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        (["--seed", "-1"], "--seed: must be a non-negative integer, got -1"),
+        (["--avoid-reach", "inf"], "--avoid-reach: must be a finite number, got inf"),
+        (["--avoid-reach", "nan"], "--avoid-reach: must be a finite number, got nan"),
+        (["--beta=-inf"], "--beta: must be a finite number, got -inf"),
+        (["--threshold", "nan"], "--threshold: must be a finite number"),
+        (["--sample-step", "inf"], "--sample-step: must be a finite number"),
+        (
+            ["--cells", "100000"],
+            "--cells: 100000 cells per axis in 2-D need a density grid of 100000^2 cells x 100 "
+            "phases x 8 bytes = 7.3 TiB, over the 256 MiB budget (at most 579 cells per axis here)",
+        ),
+        (
+            ["--mask-cells", "100000"],
+            "--mask-cells: 100000 cells per axis in 2-D need a mask of 100000^2 cells x 8 "
+            "bytes = 74.5 GiB",
+        ),
+    ],
+)
 def test_feedback_bad_option_values_are_named(args, expected, task, tmp_path, capsys):
     out = tmp_path / "out"
     line = _one_line_error(capsys, main(["feedback", *task, "--out", str(out), *args]))
@@ -78,12 +99,15 @@ def test_grid_budget_allows_its_stated_maximum(task, tmp_path, capsys):
         check_grid_budget(24, 5793, 100, 2)
 
 
-@pytest.mark.parametrize("command", [
-    ["demos", "--task", "planar_simple", "--out", "{tmp}/d.csv", "--seed", "-3"],
-    ["inspect", "--task", "planar_simple", "--out", "{tmp}/i.png", "--seed", "-3"],
-    ["demo", "--out", "{tmp}/demo", "--seed", "-3", "--trials", "1", "--no-franka"],
-    ["experiment", "simple_methods", "--out", "{tmp}/exp", "--seed", "-3"],
-])
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["demos", "--task", "planar_simple", "--out", "{tmp}/d.csv", "--seed", "-3"],
+        ["inspect", "--task", "planar_simple", "--out", "{tmp}/i.png", "--seed", "-3"],
+        ["demo", "--out", "{tmp}/demo", "--seed", "-3", "--trials", "1", "--no-franka"],
+        ["experiment", "simple_methods", "--out", "{tmp}/exp", "--seed", "-3"],
+    ],
+)
 def test_negative_seed_is_refused_by_every_command(command, tmp_path, capsys):
     argv = [a.format(tmp=tmp_path) for a in command]
     line = _one_line_error(capsys, main(argv))
@@ -91,15 +115,20 @@ def test_negative_seed_is_refused_by_every_command(command, tmp_path, capsys):
     assert _files(tmp_path) == []
 
 
-@pytest.mark.parametrize(("args", "expected"), [
-    (["--components", "0"], "--components: must be at least 1, got 0"),
-    (["--valley", "inf"], "--valley: must be a finite number"),
-    (["--valley", "2"], "--valley: is a fraction in (0, 1], got 2.0"),
-    (["--threshold", "150"], "threshold is a percentage"),
-])
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        (["--components", "0"], "--components: must be at least 1, got 0"),
+        (["--valley", "inf"], "--valley: must be a finite number"),
+        (["--valley", "2"], "--valley: is a fraction in (0, 1], got 2.0"),
+        (["--threshold", "150"], "threshold is a percentage"),
+    ],
+)
 def test_inspect_bad_option_values_are_named(args, expected, tmp_path, capsys):
     out = tmp_path / "i.png"
-    line = _one_line_error(capsys, main(["inspect", "--task", "planar_simple", "--out", str(out), *args]))
+    line = _one_line_error(
+        capsys, main(["inspect", "--task", "planar_simple", "--out", str(out), *args])
+    )
     assert expected in line
     assert not out.exists()
 
@@ -142,8 +171,11 @@ def _read_only_folder(tmp_path: Path) -> Path:
 def test_out_in_a_read_only_folder(command, task, tmp_path, capsys):
     folder = _read_only_folder(tmp_path)
     out = folder / "run"
-    argv = {"feedback": ["feedback", *task], "demo": ["demo", "--trials", "1", "--no-franka", "--quiet"],
-            "experiment": ["experiment", "simple_methods", "--trials", "1", "--quiet"]}[command]
+    argv = {
+        "feedback": ["feedback", *task],
+        "demo": ["demo", "--trials", "1", "--no-franka", "--quiet"],
+        "experiment": ["experiment", "simple_methods", "--trials", "1", "--quiet"],
+    }[command]
     try:
         line = _one_line_error(capsys, main([*argv, "--out", str(out)]))
     finally:
@@ -152,10 +184,13 @@ def test_out_in_a_read_only_folder(command, task, tmp_path, capsys):
     assert not out.exists()
 
 
-@pytest.mark.parametrize(("command", "option"), [
-    (["demos", "--task", "planar_simple", "--out"], "--out"),
-    (["inspect", "--task", "planar_simple", "--out"], "--out"),
-])
+@pytest.mark.parametrize(
+    ("command", "option"),
+    [
+        (["demos", "--task", "planar_simple", "--out"], "--out"),
+        (["inspect", "--task", "planar_simple", "--out"], "--out"),
+    ],
+)
 def test_output_file_commands_check_their_folder(command, option, tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("")
@@ -180,12 +215,15 @@ def test_write_probe_leaves_nothing_behind(tmp_path):
 # --- config.json given to --resume ------------------------------------------------------
 
 
-@pytest.mark.parametrize(("content", "expected"), [
-    ('{"method": "poe", "trials": ', "not valid JSON (truncated or edited?)"),
-    ("[1, 2, 3]", "holds a JSON list, not the dict of the run's settings"),
-    ('"poe"', "holds a JSON str"),
-    (b"\xff\xfe{}", "not UTF-8 text"),
-])
+@pytest.mark.parametrize(
+    ("content", "expected"),
+    [
+        ('{"method": "poe", "trials": ', "not valid JSON (truncated or edited?)"),
+        ("[1, 2, 3]", "holds a JSON list, not the dict of the run's settings"),
+        ('"poe"', "holds a JSON str"),
+        (b"\xff\xfe{}", "not UTF-8 text"),
+    ],
+)
 def test_resume_with_a_crafted_or_truncated_config_json(content, expected, task, tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["feedback", *task, "--out", str(out)]) == 0
@@ -208,8 +246,23 @@ def test_experiment_with_a_truncated_results_json(tmp_path, capsys, monkeypatch)
     finished.parent.mkdir(parents=True)
     finished.write_text('{"config": {"meth')
     monkeypatch.setattr(experiment_cmd, "_write_report", lambda out: out / "report.md")
-    line = _one_line_error(capsys, main(["experiment", "simple_methods", "--out", str(tmp_path / "exp"), "--trials",
-                                         "1", "--cycles", "0", "--quiet", "--resume"]))
+    line = _one_line_error(
+        capsys,
+        main(
+            [
+                "experiment",
+                "simple_methods",
+                "--out",
+                str(tmp_path / "exp"),
+                "--trials",
+                "1",
+                "--cycles",
+                "0",
+                "--quiet",
+                "--resume",
+            ]
+        ),
+    )
     # results.json is never trusted: without the run's config.json and states it is a part of a run, refused
     assert str(finished.parent) in line and "results.json" in line and "no config.json" in line
 
@@ -242,7 +295,9 @@ def _run_with_recordings(tmp_path: Path) -> tuple[Path, list[dict]]:
     for cycle in range(3):
         name = f"rec{cycle}.npz"
         (run / "recordings" / name).write_bytes(b"not a recording")
-        records.append({"trial": 0, "cycle": cycle, "success": False, "details": {"recording": name}})
+        records.append(
+            {"trial": 0, "cycle": cycle, "success": False, "details": {"recording": name}}
+        )
     return run, records
 
 
@@ -251,29 +306,42 @@ def test_cycle_log_with_a_half_written_last_line_is_replayable(tmp_path):
 
     run, records = _run_with_recordings(tmp_path)
     whole = "".join(json.dumps(r) + "\n" for r in records)
-    cut = whole[: whole.rindex("\n", 0, len(whole) - 1) + 1] + json.dumps(records[-1])[:25]  # a kill mid-write
+    cut = (
+        whole[: whole.rindex("\n", 0, len(whole) - 1) + 1] + json.dumps(records[-1])[:25]
+    )  # a kill mid-write
     (run / "cycles.jsonl").write_text(cut)
     warned = []
     found = find_recordings(run, warn=warned.append)
     assert [r["cycle"] for r, _ in found] == [0, 1]
-    assert len(warned) == 1 and "line 3 is half-written" in warned[0] and "cycles.jsonl" in warned[0]
+    assert (
+        len(warned) == 1 and "line 3 is half-written" in warned[0] and "cycles.jsonl" in warned[0]
+    )
 
 
 def test_replay_command_warns_on_a_half_written_last_line_and_goes_on(tmp_path, capsys):
     run, records = _run_with_recordings(tmp_path)
-    (run / "cycles.jsonl").write_text("".join(json.dumps(r) + "\n" for r in records[:2]) + '{"trial": 0, "cyc')
+    (run / "cycles.jsonl").write_text(
+        "".join(json.dumps(r) + "\n" for r in records[:2]) + '{"trial": 0, "cyc'
+    )
     code = main(["replay", str(run), "--port", "0"])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2  # it got past the log to the recordings (fakes here), which it names
     assert err[0].startswith("negfb: warning: ") and "line 3 is half-written" in err[0]
-    assert err[1].startswith("negfb: error: ") and "rec1.npz: not a recording" in err[1] and len(err) == 2
+    assert (
+        err[1].startswith("negfb: error: ")
+        and "rec1.npz: not a recording" in err[1]
+        and len(err) == 2
+    )
 
 
-@pytest.mark.parametrize(("log", "expected"), [
-    ('{"trial": 0, "cyc\n{"trial": 0, "cycle": 1}\n', "line 1 is not a cycle record"),
-    ("[1, 2]\n", "line 1 is not a cycle record (a JSON list, not an object)"),
-    ('{"trial": "zero", "cycle": 0, "details": {"recording": "rec0.npz"}}\n', "not an integer"),
-])
+@pytest.mark.parametrize(
+    ("log", "expected"),
+    [
+        ('{"trial": 0, "cyc\n{"trial": 0, "cycle": 1}\n', "line 1 is not a cycle record"),
+        ("[1, 2]\n", "line 1 is not a cycle record (a JSON list, not an object)"),
+        ('{"trial": "zero", "cycle": 0, "details": {"recording": "rec0.npz"}}\n', "not an integer"),
+    ],
+)
 def test_replay_refuses_a_corrupt_cycle_log(log, expected, tmp_path, capsys):
     run, _ = _run_with_recordings(tmp_path)
     (run / "cycles.jsonl").write_text(log)
@@ -285,7 +353,9 @@ def test_replay_of_a_crafted_recording_is_an_input_error(tmp_path, capsys):
     from sims.replay import _ARRAYS
 
     rec = tmp_path / "r.npz"
-    np.savez(rec, meta=np.frombuffer(b"[1, 2]", dtype=np.uint8), **{k: np.zeros(3) for k in _ARRAYS})
+    np.savez(
+        rec, meta=np.frombuffer(b"[1, 2]", dtype=np.uint8), **{k: np.zeros(3) for k in _ARRAYS}
+    )
     line = _one_line_error(capsys, main(["replay", str(rec)]))
     assert f"{rec}: not a recording" in line and "metadata" in line
 
@@ -313,11 +383,15 @@ def test_human_judge_with_stdin_at_its_end_stops_with_a_named_error():
     assert "--judge human" in str(info.value) and "standard input ended" in str(info.value)
 
 
-def test_human_judge_with_stdin_closed_is_refused_before_the_run(task, tmp_path, capsys, monkeypatch):
+def test_human_judge_with_stdin_closed_is_refused_before_the_run(
+    task, tmp_path, capsys, monkeypatch
+):
     monkeypatch.setattr(sys, "stdin", None)
     out = tmp_path / "out"
-    line = _one_line_error(capsys, main(["feedback", *task, "--out", str(out), "--judge", "human",
-                                         "--executor", "drake"]))
+    line = _one_line_error(
+        capsys,
+        main(["feedback", *task, "--out", str(out), "--judge", "human", "--executor", "drake"]),
+    )
     assert "--judge human: asks a person for each verdict, but standard input is closed" in line
     assert not out.exists()
 
@@ -336,10 +410,31 @@ def _as_from_a_terminal() -> None:
 
 def _start(out: Path) -> subprocess.Popen:
     env = dict(os.environ, PYTHONPATH=str(ROOT), MPLBACKEND="Agg")
-    return subprocess.Popen([sys.executable, "-m", "negfb", "feedback", "--task", "planar_simple",
-                             "--trials", "12", "--cycles", "2", "--seed", "3", "--quiet", "--out", str(out)],
-                            cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=_as_from_a_terminal)
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "negfb",
+            "feedback",
+            "--task",
+            "planar_simple",
+            "--trials",
+            "12",
+            "--cycles",
+            "2",
+            "--seed",
+            "3",
+            "--quiet",
+            "--out",
+            str(out),
+        ],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=_as_from_a_terminal,
+    )
 
 
 @pytest.mark.parametrize(("sig", "status"), [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
@@ -347,21 +442,29 @@ def test_interrupted_run_says_how_to_resume_and_resumes(sig, status, tmp_path, c
     out = tmp_path / "run"
     proc = _start(out)
     deadline = time.monotonic() + 120
-    while not ((out / "cycles.jsonl").exists() and (out / "cycles.jsonl").stat().st_size) and proc.poll() is None:
+    while (
+        not ((out / "cycles.jsonl").exists() and (out / "cycles.jsonl").stat().st_size)
+        and proc.poll() is None
+    ):
         assert time.monotonic() < deadline
         time.sleep(0.05)
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == status, err
     lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("negfb: interrupted; resume with: negfb feedback "), err
+    assert len(lines) == 1 and lines[0].startswith(
+        "negfb: interrupted; resume with: negfb feedback "
+    ), err
     assert not (out / "results.json").exists()
     command = shlex.split(lines[0].split("resume with: ", 1)[1])
     assert command[-1] == "--resume"
     assert main(command[1:]) == 0
     results = json.loads((out / "results.json").read_text())
     assert results["n_trials"] == 12
-    keys = [(r["trial"], r["cycle"]) for r in map(json.loads, (out / "cycles.jsonl").read_text().splitlines())]
+    keys = [
+        (r["trial"], r["cycle"])
+        for r in map(json.loads, (out / "cycles.jsonl").read_text().splitlines())
+    ]
     assert len(keys) == len(set(keys))
 
 
@@ -372,7 +475,9 @@ def test_interrupt_message_without_out_and_before_a_run_started(tmp_path):
     assert interrupted_message(args, []) == "interrupted; nothing was written (no --out)"
     argv = ["feedback", "--task", "planar_simple", "--out", str(tmp_path / "new")]
     args = build_parser().parse_args(argv)
-    assert interrupted_message(args, argv).startswith("interrupted before the run started; nothing to resume")
+    assert interrupted_message(args, argv).startswith(
+        "interrupted before the run started; nothing to resume"
+    )
 
 
 def _listening_addresses(port: int) -> list[str]:
@@ -390,7 +495,9 @@ def _listening_addresses(port: int) -> list[str]:
 
 
 @pytest.mark.drake
-@pytest.mark.skipif(not Path("/proc/net/tcp").exists(), reason="reads the kernel's socket table (Linux)")
+@pytest.mark.skipif(
+    not Path("/proc/net/tcp").exists(), reason="reads the kernel's socket table (Linux)"
+)
 def test_meshcat_listens_on_localhost_only():
     from sims.replay import make_meshcat
 

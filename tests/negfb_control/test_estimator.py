@@ -63,8 +63,12 @@ def test_scikit_learn_conventions(cls):
     assert clone(est).get_params() == est.get_params()
     assert est.set_params(n_components=5) is est and est.get_params()["n_components"] == 5
     assert not [k for k in vars(est) if k.endswith("_")]
-    for call in (lambda: est.sample(), lambda: est.log_density(T, _mean_path()), lambda: est.add_failure(_mean_path()),
-                 lambda: est.score(_demos())):
+    for call in (
+        lambda: est.sample(),
+        lambda: est.log_density(T, _mean_path()),
+        lambda: est.add_failure(_mean_path()),
+        lambda: est.score(_demos()),
+    ):
         with pytest.raises(NotFittedError):
             call()
     assert est.fit(_demos()) is est
@@ -74,7 +78,10 @@ def test_scikit_learn_conventions(cls):
 
 def test_each_estimator_lists_only_its_own_parameters():
     assert "moe_weight" in MoE().get_params() and "moe_weight" not in PoE().get_params()
-    assert "nw_weight" in NegativeWeighting().get_params() and "beta" not in NegativeWeighting().get_params()
+    assert (
+        "nw_weight" in NegativeWeighting().get_params()
+        and "beta" not in NegativeWeighting().get_params()
+    )
     assert "threshold" not in NoFeedback().get_params()
 
 
@@ -88,14 +95,21 @@ def test_bad_parameters_are_refused_at_fit():
 def test_the_estimator_is_build_policy():
     demos = _demos()
     est = PoE(threshold=40.0, random_state=0).fit(demos)
-    policy = build_policy("poe", DemoSet(tuple(Trajectory(T, x) for x in demos)), PolicyConfig(threshold=40.0), 0)
+    policy = build_policy(
+        "poe", DemoSet(tuple(Trajectory(T, x) for x in demos)), PolicyConfig(threshold=40.0), 0
+    )
     np.testing.assert_array_equal(est.policy_.density_grid(), policy.density_grid())
 
 
 def test_every_form_of_demonstrations_gives_the_same_policy():
     demos = _demos()
     seconds = 4.0 * T  # a power of two: the same phases exactly
-    forms = [demos, np.stack(demos), [(seconds, x) for x in demos], DemoSet(tuple(Trajectory(T, x) for x in demos))]
+    forms = [
+        demos,
+        np.stack(demos),
+        [(seconds, x) for x in demos],
+        DemoSet(tuple(Trajectory(T, x) for x in demos)),
+    ]
     grids = [PoE(random_state=0).fit(f).policy_.density_grid() for f in forms]
     for g in grids[1:]:
         np.testing.assert_array_equal(g, grids[0])
@@ -113,7 +127,9 @@ def test_one_seed_name_and_reproducible_draws():
 
 def _fitted_with_failures(n_dims: int = 2, readout: str = "moment") -> PoE:
     # in 3-D the two behaviours share most cells, so the mask would protect most of the failure
-    est = PoE(readout=readout, selection="mask" if n_dims == 2 else "none", random_state=0).fit(_demos(n_dims))
+    est = PoE(readout=readout, selection="mask" if n_dims == 2 else "none", random_state=0).fit(
+        _demos(n_dims)
+    )
     mean = _mean_path(n_dims)
     est.add_failure(mean)
     est.add_failure(mean + np.r_[0.0, 0.4, np.zeros(n_dims - 2)] * np.sin(np.pi * T)[:, None])
@@ -140,8 +156,8 @@ def _smooth_there(est, t, x, h):
         keep &= (view.mu(x + e) == view.mu(x)) & (view.mu(x - e) == view.mu(x))
     for expert in view.factors:
         for n in range(len(t)):
-            ratio = np.exp(expert.log_pdf(t[n:n + 1], x[n:n + 1])[0, 0] - np.log(expert.peak))
-            keep[n] &= abs(1.0 - expert.beta * view.mu(x[n:n + 1])[0] * ratio) > 1e-3
+            ratio = np.exp(expert.log_pdf(t[n : n + 1], x[n : n + 1])[0, 0] - np.log(expert.peak))
+            keep[n] &= abs(1.0 - expert.beta * view.mu(x[n : n + 1])[0] * ratio) > 1e-3
     return keep
 
 
@@ -154,12 +170,23 @@ def test_the_gradient_is_the_central_difference_everywhere(n_dims, readout):
     x = _mean_path(n_dims)[np.clip((t * 59).astype(int), 0, 59)] + rng.normal(0, 1.5, (n, n_dims))
     # and points near the failures, where a factor is close to 0
     near_t = rng.uniform(0.2, 0.8, n)
-    spread = [0.0, 0.3, 0.02][:n_dims]  # about the demonstrations' own spread per axis (z varies little)
+    spread = [0.0, 0.3, 0.02][
+        :n_dims
+    ]  # about the demonstrations' own spread per axis (z varies little)
     near = _mean_path(n_dims, near_t) + rng.normal(0, 1, (n, n_dims)) * spread
     t, x = np.r_[t, near_t], np.vstack([x, near])
-    factors = np.array([[e.factor(t[k:k + 1], x[k:k + 1], est.policy_.view().mu(x[k:k + 1]))[0, 0]
-                         for k in range(len(t))] for e in est.policy_.factors])
-    assert np.sum((factors.min(axis=0) > 1e-4) & (factors.min(axis=0) < 0.2)) >= 20  # near a failure indeed
+    factors = np.array(
+        [
+            [
+                e.factor(t[k : k + 1], x[k : k + 1], est.policy_.view().mu(x[k : k + 1]))[0, 0]
+                for k in range(len(t))
+            ]
+            for e in est.policy_.factors
+        ]
+    )
+    assert (
+        np.sum((factors.min(axis=0) > 1e-4) & (factors.min(axis=0) < 0.2)) >= 20
+    )  # near a failure indeed
     h = 1e-6
     keep = _smooth_there(est, t, x, h)
     assert keep.mean() > 0.8
@@ -176,8 +203,9 @@ def test_the_gradient_of_the_other_closed_forms(cls):
     rng = np.random.default_rng(2)
     t = rng.uniform(0.02, 0.98, 200)
     x = np.column_stack([10 * t, rng.normal(0, 2.0, 200)])
-    np.testing.assert_allclose(est.grad_log_density(t, x), _central_differences(est, t, x, 1e-6), rtol=1e-4,
-                               atol=1e-6)
+    np.testing.assert_allclose(
+        est.grad_log_density(t, x), _central_differences(est, t, x, 1e-6), rtol=1e-4, atol=1e-6
+    )
 
 
 def test_the_log_density_is_finite_where_a_factor_is_zero_and_far_away():
@@ -187,7 +215,9 @@ def test_the_log_density_is_finite_where_a_factor_is_zero_and_far_away():
     view = est.policy_.view()
     # where a factor peaks it is exactly 0: at its components' means, or at a sample of its failure
     z = np.vstack([np.column_stack([T, _mean_path()])] + [e.gmm.means for e in view.factors])
-    f = np.prod([e.factor(z[:, 0], z[:, 1:], view.mu(z[:, 1:])).diagonal() for e in view.factors], axis=0)
+    f = np.prod(
+        [e.factor(z[:, 0], z[:, 1:], view.mu(z[:, 1:])).diagonal() for e in view.factors], axis=0
+    )
     t, x = z[f == 0.0, 0], z[f == 0.0, 1:]
     assert len(t) >= 1
     far = np.array([[1e6, -1e6]] * len(t))
@@ -195,7 +225,9 @@ def test_the_log_density_is_finite_where_a_factor_is_zero_and_far_away():
         value, grad = est.log_density(t, pts), est.grad_log_density(t, pts)
         assert np.all(np.isfinite(value)) and np.all(np.isfinite(grad))
     floor = est.log_density(t, far)
-    np.testing.assert_allclose(est.log_density(t, x), floor, rtol=1e-9)  # the floor, and nothing less
+    np.testing.assert_allclose(
+        est.log_density(t, x), floor, rtol=1e-9
+    )  # the floor, and nothing less
 
 
 def test_paired_points_are_the_diagonal_of_the_grid_policys_outer_product():
@@ -204,10 +236,16 @@ def test_paired_points_are_the_diagonal_of_the_grid_policys_outer_product():
     t = rng.uniform(0, 1, 30)
     x = np.column_stack([10 * t, rng.normal(0, 1.0, 30)])
     outer = est.policy_.positive.log_density(t, x).diagonal()
-    cov = est.policy_.positive.conditional(t).covariances[:, 0]  # moment readout: one Gaussian, peak at its mean
+    cov = est.policy_.positive.conditional(t).covariances[
+        :, 0
+    ]  # moment readout: one Gaussian, peak at its mean
     log_peak = -0.5 * (2 * np.log(2 * np.pi) + np.linalg.slogdet(cov)[1])
-    np.testing.assert_allclose(est.log_density(t, x), np.logaddexp(outer, np.log(1e-6) + log_peak), atol=1e-9)
-    assert np.sum(outer < np.log(1e-6) + log_peak) >= 1  # the floor is met, and it is what the docstring says
+    np.testing.assert_allclose(
+        est.log_density(t, x), np.logaddexp(outer, np.log(1e-6) + log_peak), atol=1e-9
+    )
+    assert (
+        np.sum(outer < np.log(1e-6) + log_peak) >= 1
+    )  # the floor is met, and it is what the docstring says
 
 
 def test_the_product_is_normalised_over_x():

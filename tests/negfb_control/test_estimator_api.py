@@ -24,7 +24,9 @@ def _demos(n: int = 4) -> list[np.ndarray]:
     rng = np.random.default_rng(0)
     out = []
     for k in range(n):
-        x = np.column_stack([10 * T, (1 if k % 2 else -1) * 2 * np.sin(np.pi * T) + rng.normal(0, 0.05, len(T))])
+        x = np.column_stack(
+            [10 * T, (1 if k % 2 else -1) * 2 * np.sin(np.pi * T) + rng.normal(0, 0.05, len(T))]
+        )
         out.append(x)
     return out
 
@@ -64,7 +66,9 @@ def test_save_and_load_round_trip(cls, tmp_path):
     est.add_failure(second)
     loaded.add_failure(second)
     np.testing.assert_allclose(loaded.log_density(t, x), est.log_density(t, x), rtol=1e-12)
-    np.testing.assert_allclose(loaded.sample(2, random_state=3), est.sample(2, random_state=3), rtol=1e-12)
+    np.testing.assert_allclose(
+        loaded.sample(2, random_state=3), est.sample(2, random_state=3), rtol=1e-12
+    )
 
 
 def test_a_generator_seed_is_saved_as_its_state(tmp_path):
@@ -72,8 +76,9 @@ def test_a_generator_seed_is_saved_as_its_state(tmp_path):
     est.save(tmp_path / "est.npz")
     loaded = PoE.load(tmp_path / "est.npz")
     assert isinstance(loaded.random_state, np.random.Generator)
-    np.testing.assert_array_equal(loaded.random_state.integers(1 << 30, size=4),
-                                  est.random_state.integers(1 << 30, size=4))
+    np.testing.assert_array_equal(
+        loaded.random_state.integers(1 << 30, size=4), est.random_state.integers(1 << 30, size=4)
+    )
 
 
 def test_save_policy_of_an_estimator_says_what_to_use(tmp_path):
@@ -98,8 +103,13 @@ def test_files_that_are_not_an_estimators_state_are_refused_on_one_line(tmp_path
     plain = tmp_path / "plain.npz"
     np.savez(plain, a=np.zeros(3))
     est.save(tmp_path / "poe.npz")
-    cases = [(run_state, "estimator", "load_policy"), (text, "not a readable policy state"),
-             (plain, "header_json"), (tmp_path / "missing.npz", "no such"), (tmp_path / "poe.npz", "not a MoE")]
+    cases = [
+        (run_state, "estimator", "load_policy"),
+        (text, "not a readable policy state"),
+        (plain, "header_json"),
+        (tmp_path / "missing.npz", "no such"),
+        (tmp_path / "poe.npz", "not a MoE"),
+    ]
     for path, *words in cases:
         cls = MoE if path.name == "poe.npz" else PoE
         with pytest.raises(InputError) as exc:
@@ -116,10 +126,12 @@ def test_a_tampered_estimator_header_is_refused(tmp_path):
     with np.load(path, allow_pickle=False) as archive:
         arrays = {k: archive[k] for k in archive.files}
     header = json.loads(arrays["header_json"].tobytes().decode())
-    for change, words in [({"n_components": "8"}, ("params", "n_components")),
-                          ({"n_components": 5}, ("config",)),
-                          ({"bogus": 1}, ("params",)),
-                          ({"random_state": {"bit_generator": {"bit_generator": "os.system"}}}, ("random_state",))]:
+    for change, words in [
+        ({"n_components": "8"}, ("params", "n_components")),
+        ({"n_components": 5}, ("config",)),
+        ({"bogus": 1}, ("params",)),
+        ({"random_state": {"bit_generator": {"bit_generator": "os.system"}}}, ("random_state",)),
+    ]:
         bad = json.loads(json.dumps(header))
         bad["extra"]["estimator"]["params"].update(change)
         arrays["header_json"] = np.frombuffer(json.dumps(bad).encode(), dtype=np.uint8)
@@ -134,13 +146,28 @@ def test_a_tampered_estimator_header_is_refused(tmp_path):
 def test_reprs_are_short_summaries():
     # was: repr(load_demos(...)) of 30,539 characters, every sample printed
     rng = np.random.default_rng(0)
-    demos = tuple(Trajectory(np.linspace(0, 1, 400 + k), rng.normal(size=(400 + k, 3)), ["left", "right", None][k % 3])
-                  for k in range(60))
+    demos = tuple(
+        Trajectory(
+            np.linspace(0, 1, 400 + k),
+            rng.normal(size=(400 + k, 3)),
+            ["left", "right", None][k % 3],
+        )
+        for k in range(60)
+    )
     text = repr(DemoSet(demos, "/data/" + "x" * 300 + ".csv"))
     assert len(text) < 250, text
-    for part in ("n_demos=60", "n_dims=3", "n_steps=400-459", "'left' x20", "'right' x20", "unlabelled x20"):
+    for part in (
+        "n_demos=60",
+        "n_dims=3",
+        "n_steps=400-459",
+        "'left' x20",
+        "'right' x20",
+        "unlabelled x20",
+    ):
         assert part in text, (part, text)
-    many = DemoSet(tuple(Trajectory(np.linspace(0, 1, 5), np.zeros((5, 2)), f"label {k}") for k in range(40)))
+    many = DemoSet(
+        tuple(Trajectory(np.linspace(0, 1, 5), np.zeros((5, 2)), f"label {k}") for k in range(40))
+    )
     assert "+35 more" in repr(many) and len(repr(many)) < 250
     assert repr(demos[0]) == "Trajectory(n_steps=400, n_dims=3, label='left')"
     assert repr(demos[2]) == "Trajectory(n_steps=402, n_dims=3)"
@@ -167,8 +194,16 @@ def test_messages_print_plain_numbers():
         with pytest.raises(InputError) as exc:
             Trajectory(np.array(t), np.zeros((3, 2)))
         messages.append(str(exc.value))
-    assert "0.2 after t=0.5" in messages[0] and "run to 3.0," in messages[1] and "start at -1.0," in messages[2]
-    for kwargs in ({"n_components": np.float64(3.0)}, {"random_state": np.float64(2.0)}, {"floor": np.str_("a")}):
+    assert (
+        "0.2 after t=0.5" in messages[0]
+        and "run to 3.0," in messages[1]
+        and "start at -1.0," in messages[2]
+    )
+    for kwargs in (
+        {"n_components": np.float64(3.0)},
+        {"random_state": np.float64(2.0)},
+        {"floor": np.str_("a")},
+    ):
         with pytest.raises(TypeError) as exc:
             PoE(**kwargs).fit(_demos())
         messages.append(str(exc.value))
@@ -178,5 +213,7 @@ def test_messages_print_plain_numbers():
             optimise_density(est, [0.0, 0.0], [10.0, 0.0], **kwargs)
         messages.append(str(exc.value))
     for message in messages:
-        assert "np.float64" not in message and "np.str_" not in message and "np.complex" not in message, message
+        assert (
+            "np.float64" not in message and "np.str_" not in message and "np.complex" not in message
+        ), message
     assert messages[3].endswith("got 3.0") and messages[6].endswith("got 10.0"), messages

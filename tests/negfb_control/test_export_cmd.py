@@ -26,8 +26,25 @@ def _one_line_error(capsys, code: int) -> str:
 @pytest.fixture(scope="module")
 def run(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("export") / "run"
-    assert main(["feedback", "--task", "planar_simple", "--trials", "2", "--cycles", "2", "--cells", "24", "--quiet",
-                 "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "feedback",
+                "--task",
+                "planar_simple",
+                "--trials",
+                "2",
+                "--cycles",
+                "2",
+                "--cells",
+                "24",
+                "--quiet",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     return out
 
 
@@ -42,8 +59,9 @@ def test_export_writes_one_csv_per_cycle_and_an_index_matching_the_log(run, tmp_
     assert str(out) in capsys.readouterr().out
     log = [json.loads(line) for line in (run / "cycles.jsonl").read_text().splitlines()]
     index = _index(out)
-    assert sorted((int(r["trial"]), int(r["cycle"]), r["status"]) for r in index) == \
-        sorted((r["trial"], r["cycle"], r["outcome"]) for r in log)
+    assert sorted((int(r["trial"]), int(r["cycle"]), r["status"]) for r in index) == sorted(
+        (r["trial"], r["cycle"], r["outcome"]) for r in log
+    )
     by_key = {(r["trial"], r["cycle"]): r for r in log}
     data = load_run(run)
     written = set()
@@ -84,15 +102,35 @@ def test_a_trial_without_a_state_is_noted_and_left_out(run, tmp_path, capsys):
     assert {r["trial"] for r in _index(tmp_path / "paths")} == {"0"}
 
 
-@pytest.mark.parametrize("case", ["not a run", "no such folder", "inside the run", "the run itself",
-                                  "holds other files", "edited config", "retyped config", "truncated config",
-                                  "foreign state", "a link leading out"])
+@pytest.mark.parametrize(
+    "case",
+    [
+        "not a run",
+        "no such folder",
+        "inside the run",
+        "the run itself",
+        "holds other files",
+        "edited config",
+        "retyped config",
+        "truncated config",
+        "foreign state",
+        "a link leading out",
+    ],
+)
 def test_bad_input_is_one_line_exit_2_nothing_written(case, run, tmp_path, capsys):
     source, out = run, tmp_path / "paths"
-    expected = {"not a run": "config.json", "no such folder": "no such run folder", "inside the run": "--out",
-                "the run itself": "--out", "holds other files": "--force", "edited config": "run_sha256", "retyped config": "config.json",
-                "truncated config": "config.json", "foreign state": "trial_00000.npz",
-                "a link leading out": "resolves to"}[case]
+    expected = {
+        "not a run": "config.json",
+        "no such folder": "no such run folder",
+        "inside the run": "--out",
+        "the run itself": "--out",
+        "holds other files": "--force",
+        "edited config": "run_sha256",
+        "retyped config": "config.json",
+        "truncated config": "config.json",
+        "foreign state": "trial_00000.npz",
+        "a link leading out": "resolves to",
+    }[case]
     force = []
     if case == "not a run":
         source = tmp_path / "plain"
@@ -117,7 +155,9 @@ def test_bad_input_is_one_line_exit_2_nothing_written(case, run, tmp_path, capsy
         source = tmp_path / "run"
         shutil.copytree(run, source)
         config = json.loads((source / "config.json").read_text())
-        if case == "edited config":  # the states carry the run's identity: they are not this config's
+        if (
+            case == "edited config"
+        ):  # the states carry the run's identity: they are not this config's
             (source / "config.json").write_text(json.dumps(dict(config, cycles=7)))
         elif case == "retyped config":
             (source / "config.json").write_text(json.dumps(dict(config, cycles="two")))
@@ -128,7 +168,9 @@ def test_bad_input_is_one_line_exit_2_nothing_written(case, run, tmp_path, capsy
     before = {p: sorted(q.name for q in p.iterdir()) for p in (tmp_path, run, out) if p.is_dir()}
     line = _one_line_error(capsys, main(["export", str(source), "--out", str(out), *force]))
     assert expected in line, line
-    assert {p: sorted(q.name for q in p.iterdir()) for p in (tmp_path, run, out) if p.is_dir()} == before  # nothing written
+    assert {
+        p: sorted(q.name for q in p.iterdir()) for p in (tmp_path, run, out) if p.is_dir()
+    } == before  # nothing written
     if case == "holds other files":
         assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
     if case == "a link leading out":
@@ -145,11 +187,18 @@ def test_load_run_refuses_a_config_with_an_unknown_setting(run, tmp_path):
 
 
 def test_where_summary_names_what_failed():
-    assert where_summary("collision", {"obstacle": "disk", "body": "robot", "sample": 34, "t": 0.3434343}) == \
-        "disk (robot) at sample 34, t = 0.3434"
+    assert (
+        where_summary(
+            "collision", {"obstacle": "disk", "body": "robot", "sample": 34, "t": 0.3434343}
+        )
+        == "disk (robot) at sample 34, t = 0.3434"
+    )
     assert where_summary("missed_goal", {"distance": 0.25}) == "by 0.25"
     assert where_summary("execution_failed", {"reason": "IK: unreachable"}) == "IK: unreachable"
-    assert where_summary("generator_failed", {"status": "Maximum_Iterations_Exceeded"}) == "Maximum_Iterations_Exceeded"
+    assert (
+        where_summary("generator_failed", {"status": "Maximum_Iterations_Exceeded"})
+        == "Maximum_Iterations_Exceeded"
+    )
     assert where_summary("success", {}) == ""
 
 
@@ -170,12 +219,26 @@ def test_a_cycle_without_a_path_has_an_index_row_and_no_file(tmp_path):
     from negfb_control.policies import PolicyConfig
 
     scene, pool, _ = load_task("planar_simple", None, None, 0)
-    config = ExperimentConfig(method="poe", n_demos=2, cycles=1, trials=1, task="planar_simple",
-                              generator="optimise", policy=PolicyConfig(n_cells=24))
-    run_experiment(config, pool, functools.partial(_NoPath), make_executor("check", scene), tmp_path / "run",
-                   scene=scene)
+    config = ExperimentConfig(
+        method="poe",
+        n_demos=2,
+        cycles=1,
+        trials=1,
+        task="planar_simple",
+        generator="optimise",
+        policy=PolicyConfig(n_cells=24),
+    )
+    run_experiment(
+        config,
+        pool,
+        functools.partial(_NoPath),
+        make_executor("check", scene),
+        tmp_path / "run",
+        scene=scene,
+    )
     assert main(["export", str(tmp_path / "run"), "--out", str(tmp_path / "paths")]) == 0
     index = _index(tmp_path / "paths")
-    assert [(r["status"], r["teaches"], r["where"], r["file"]) for r in index] == \
-        [("generator_failed", "false", "Maximum_Iterations_Exceeded", "")] * 2
+    assert [(r["status"], r["teaches"], r["where"], r["file"]) for r in index] == [
+        ("generator_failed", "false", "Maximum_Iterations_Exceeded", "")
+    ] * 2
     assert [p.name for p in (tmp_path / "paths").iterdir()] == ["index.csv"]

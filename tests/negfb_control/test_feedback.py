@@ -23,7 +23,11 @@ class FailsThenSucceeds:
 
     def execute(self, plan: Plan) -> Outcome:
         self.calls += 1
-        return Outcome("success") if self.calls > self.n else Outcome("collision", {"obstacle": "fake"})
+        return (
+            Outcome("success")
+            if self.calls > self.n
+            else Outcome("collision", {"obstacle": "fake"})
+        )
 
 
 class MiddleIsBlocked:
@@ -31,7 +35,11 @@ class MiddleIsBlocked:
 
     def execute(self, plan: Plan) -> Outcome:
         d = np.linalg.norm(plan.trajectory.x - np.array([5.0, 0.0]), axis=1)
-        return Outcome("collision", {"sample": int(np.argmin(d))}) if d.min() < 1.0 else Outcome("success")
+        return (
+            Outcome("collision", {"sample": int(np.argmin(d))})
+            if d.min() < 1.0
+            else Outcome("success")
+        )
 
 
 def test_loop_stops_on_first_success(demos, rng):
@@ -45,12 +53,16 @@ def test_loop_stops_on_first_success(demos, rng):
 
 def test_loop_gives_up_after_max_cycles(demos, rng):
     policy = build_policy("poe", demos, SMALL, 0)
-    result = learn_until_success(policy, SampleGenerator(np.zeros(2)), FailsThenSucceeds(100), rng, max_cycles=3)
+    result = learn_until_success(
+        policy, SampleGenerator(np.zeros(2)), FailsThenSucceeds(100), rng, max_cycles=3
+    )
     assert not result.success and len(result.records) == 4 and len(policy.factors) == 3
 
 
 def _run(demos, out, **kw):
-    config = ExperimentConfig(method="poe", n_demos=2, cycles=3, trials=4, seed=3, policy=SMALL, **kw)
+    config = ExperimentConfig(
+        method="poe", n_demos=2, cycles=3, trials=4, seed=3, policy=SMALL, **kw
+    )
     return run_experiment(config, demos, lambda: SampleGenerator(np.zeros(2)), MiddleIsBlocked, out)
 
 
@@ -75,6 +87,8 @@ def test_resume_after_losing_the_tail_reaches_the_same_results(demos, tmp_path):
     log = (part / "cycles.jsonl").read_text().splitlines()
     (part / "cycles.jsonl").write_text("\n".join(log[:-3]) + "\n")
     config = ExperimentConfig(method="poe", n_demos=2, cycles=3, trials=4, seed=3, policy=SMALL)
-    resumed = run_experiment(config, demos, lambda: SampleGenerator(np.zeros(2)), MiddleIsBlocked, part, resume=True)
+    resumed = run_experiment(
+        config, demos, lambda: SampleGenerator(np.zeros(2)), MiddleIsBlocked, part, resume=True
+    )
     assert resumed == full
     assert len((part / "cycles.jsonl").read_text().splitlines()) == 16

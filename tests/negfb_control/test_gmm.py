@@ -14,12 +14,20 @@ def test_gaussian_log_pdf_matches_scipy(rng):
     a = rng.normal(size=(3, 3))
     cov = a @ a.T + 0.1 * np.eye(3)
     mean = rng.normal(size=3)
-    assert_allclose(gaussian_log_pdf(z, mean, cov), multivariate_normal(mean, cov).logpdf(z), rtol=1e-10, atol=1e-9)
+    assert_allclose(
+        gaussian_log_pdf(z, mean, cov),
+        multivariate_normal(mean, cov).logpdf(z),
+        rtol=1e-10,
+        atol=1e-9,
+    )
 
 
 def test_log_pdf_is_finite_far_away_and_for_singular_covariances():
-    gmm = GMM(np.array([0.5, 0.5]), np.array([[0.0, 0.0], [1.0, 1.0]]),
-              np.array([np.eye(2) * 1e-3, np.array([[1.0, 1.0], [1.0, 1.0]])]))  # second is singular
+    gmm = GMM(
+        np.array([0.5, 0.5]),
+        np.array([[0.0, 0.0], [1.0, 1.0]]),
+        np.array([np.eye(2) * 1e-3, np.array([[1.0, 1.0], [1.0, 1.0]])]),
+    )  # second is singular
     values = gmm.log_pdf(np.array([[1e6, -1e6], [0.0, 0.0], [2.0, 2.0]]))
     assert np.all(np.isfinite(values))
 
@@ -44,7 +52,11 @@ def test_negative_weights_lower_the_density_at_the_negatives(rng):
     z = rng.normal([0, 0], 1.0, (400, 2))
     negatives = rng.normal([0.0, 0.0], 0.2, (100, 2))
     plain = fit_weighted_gmm(z, np.ones(len(z)), 3, random_state=0)
-    signed = fit_weighted_gmm(np.vstack([z, negatives]), np.r_[np.ones(len(z)), -np.ones(len(negatives))],
-                              3, random_state=0)
+    signed = fit_weighted_gmm(
+        np.vstack([z, negatives]),
+        np.r_[np.ones(len(z)), -np.ones(len(negatives))],
+        3,
+        random_state=0,
+    )
     assert signed.log_pdf(negatives).mean() < plain.log_pdf(negatives).mean()
     assert np.all(np.linalg.eigvalsh(signed.covariances) > 0)

@@ -14,15 +14,30 @@ AGREE = 1e-6  # the required agreement with the gmr package
 
 def _fitted(rng: np.random.Generator) -> GMM:
     t = np.linspace(0, 1, 150)
-    z = np.vstack([np.column_stack([t, np.sin(3 * t) + rng.normal(0, 0.1, t.size),
-                                    np.cos(2 * t) + rng.normal(0, 0.1, t.size), t**2]) for _ in range(6)])
+    z = np.vstack(
+        [
+            np.column_stack(
+                [
+                    t,
+                    np.sin(3 * t) + rng.normal(0, 0.1, t.size),
+                    np.cos(2 * t) + rng.normal(0, 0.1, t.size),
+                    t**2,
+                ]
+            )
+            for _ in range(6)
+        ]
+    )
     return fit_gmm(z, 5, random_state=0)
 
 
 def test_conditional_mixture_matches_gmr_package(rng):
     gmm = _fitted(rng)
-    ref = ReferenceGMM(n_components=gmm.n_components, priors=gmm.weights, means=gmm.means,
-                       covariances=gmm.covariances)
+    ref = ReferenceGMM(
+        n_components=gmm.n_components,
+        priors=gmm.weights,
+        means=gmm.means,
+        covariances=gmm.covariances,
+    )
     t = np.array([0.0, 0.13, 0.5, 0.77, 1.0])
     ours = condition_on_time(gmm, t)
     for i, ti in enumerate(t):
@@ -34,8 +49,12 @@ def test_conditional_mixture_matches_gmr_package(rng):
 
 def test_moment_readout_matches_gmr_predict(rng):
     gmm = _fitted(rng)
-    ref = ReferenceGMM(n_components=gmm.n_components, priors=gmm.weights, means=gmm.means,
-                       covariances=gmm.covariances)
+    ref = ReferenceGMM(
+        n_components=gmm.n_components,
+        priors=gmm.weights,
+        means=gmm.means,
+        covariances=gmm.covariances,
+    )
     t = np.linspace(0, 1, 200)
     mean, _ = condition_on_time(gmm, t).moment()
     assert_allclose(mean, ref.predict([0], t[:, None]), atol=AGREE)
@@ -47,9 +66,15 @@ def test_moment_covariance_matches_sampled_mixture(rng):
     cm = condition_on_time(gmm, np.array([0.4]))
     _, cov = cm.moment()
     ks = rng.choice(gmm.n_components, 200_000, p=cm.weights[0])
-    samples = np.array([rng.multivariate_normal(cm.means[0, k], cm.covariances[0, k]) for k in range(gmm.n_components)])
-    draws = cm.means[0][ks] + np.einsum("nij,nj->ni", np.linalg.cholesky(cm.covariances[0][ks]),
-                                        rng.normal(size=(len(ks), 3)))
+    samples = np.array(
+        [
+            rng.multivariate_normal(cm.means[0, k], cm.covariances[0, k])
+            for k in range(gmm.n_components)
+        ]
+    )
+    draws = cm.means[0][ks] + np.einsum(
+        "nij,nj->ni", np.linalg.cholesky(cm.covariances[0][ks]), rng.normal(size=(len(ks), 3))
+    )
     del samples
     assert_allclose(np.cov(draws.T), cov[0], atol=5e-3)  # Monte Carlo error of 2e5 draws
 

@@ -16,7 +16,9 @@ from negfb_control.errors import InputError
 
 def _npy_header(shape: tuple[int, ...], descr: str = "<f8") -> bytes:
     buf = io.BytesIO()
-    np.lib.format.write_array_header_1_0(buf, {"descr": descr, "fortran_order": False, "shape": shape})
+    np.lib.format.write_array_header_1_0(
+        buf, {"descr": descr, "fortran_order": False, "shape": shape}
+    )
     return buf.getvalue()
 
 
@@ -42,10 +44,16 @@ def test_npz_member_too_large_uncompressed_is_refused_before_decompressing(tmp_p
     assert path.stat().st_size < 50_000
     reads = []
     real_read = zipfile.ZipExtFile.read
-    monkeypatch.setattr(zipfile.ZipExtFile, "read", lambda self, *a: reads.append(a) or real_read(self, *a))
+    monkeypatch.setattr(
+        zipfile.ZipExtFile, "read", lambda self, *a: reads.append(a) or real_read(self, *a)
+    )
     with pytest.raises(InputError) as info:
         load_demos(path)
-    assert "field 'x_0'" in str(info.value) and "uncompressed" in str(info.value) and "1 MiB" in str(info.value)
+    assert (
+        "field 'x_0'" in str(info.value)
+        and "uncompressed" in str(info.value)
+        and "1 MiB" in str(info.value)
+    )
     assert reads == []  # refused from the zip header alone
 
 
@@ -80,13 +88,28 @@ def test_npz_members_together_over_the_total_limit(tmp_path, monkeypatch):
         load_demos(path)
 
 
-@pytest.mark.parametrize(("arrays", "member", "expected"), [
-    ({"x_0": np.zeros((3, 2)), "t_0": np.array(["0", "1", "2"])}, "t_0", "must be numeric, got dtype <U1"),
-    ({"x_0": np.zeros((3, 2)), "t_0": np.array([0, 1, 2], dtype=complex)}, "t_0", "must be numeric"),
-    ({"x_0": np.zeros((3, 2)), "label_0": np.array("")}, "label_0", "is empty"),
-    ({"x_0": np.zeros((3, 2)), "label_0": np.array([], dtype="U3")}, "label_0", "must hold one string, holds 0"),
-    ({"x_0": np.zeros((3, 2)), "label_0": np.array(3.0)}, "label_0", "must be text"),
-])
+@pytest.mark.parametrize(
+    ("arrays", "member", "expected"),
+    [
+        (
+            {"x_0": np.zeros((3, 2)), "t_0": np.array(["0", "1", "2"])},
+            "t_0",
+            "must be numeric, got dtype <U1",
+        ),
+        (
+            {"x_0": np.zeros((3, 2)), "t_0": np.array([0, 1, 2], dtype=complex)},
+            "t_0",
+            "must be numeric",
+        ),
+        ({"x_0": np.zeros((3, 2)), "label_0": np.array("")}, "label_0", "is empty"),
+        (
+            {"x_0": np.zeros((3, 2)), "label_0": np.array([], dtype="U3")},
+            "label_0",
+            "must hold one string, holds 0",
+        ),
+        ({"x_0": np.zeros((3, 2)), "label_0": np.array(3.0)}, "label_0", "must be text"),
+    ],
+)
 def test_npz_bad_times_and_labels_name_the_member(arrays, member, expected, tmp_path):
     path = tmp_path / "d.npz"
     np.savez(path, **arrays)
@@ -98,8 +121,13 @@ def test_npz_bad_times_and_labels_name_the_member(arrays, member, expected, tmp_
 def test_npz_object_label_and_object_times_are_refused_unopened(tmp_path):
     for member in ("t_0", "label_0"):
         path = tmp_path / f"{member}.npz"
-        _zip(path, {"x_0.npy": _npy(np.zeros((3, 2))),
-                    f"{member}.npy": _npy_header((3,), "|O") + b"\x80\x04evil"})
+        _zip(
+            path,
+            {
+                "x_0.npy": _npy(np.zeros((3, 2))),
+                f"{member}.npy": _npy_header((3,), "|O") + b"\x80\x04evil",
+            },
+        )
         with pytest.raises(InputError) as info:
             load_demos(path)
         assert f"field '{member}'" in str(info.value) and "without unpickling" in str(info.value)
@@ -118,8 +146,13 @@ def test_npz_bad_crc_is_a_named_input_error(tmp_path):
 
 def test_npz_valid_files_load_as_before(tmp_path):
     path = tmp_path / "ok.npz"
-    x0, x1 = np.random.default_rng(0).normal(size=(5, 3)), np.asfortranarray(np.arange(12.0).reshape(4, 3))
-    np.savez_compressed(path, x_0=x0, t_0=np.arange(5).astype(">i4") * 2, label_0=np.array("over"), x_1=x1)
+    x0, x1 = (
+        np.random.default_rng(0).normal(size=(5, 3)),
+        np.asfortranarray(np.arange(12.0).reshape(4, 3)),
+    )
+    np.savez_compressed(
+        path, x_0=x0, t_0=np.arange(5).astype(">i4") * 2, label_0=np.array("over"), x_1=x1
+    )
     demos = load_demos(path)
     assert np.array_equal(demos.demos[0].x, x0) and np.array_equal(demos.demos[1].x, x1)
     assert np.array_equal(demos.demos[0].t, np.linspace(0, 1, 5)) and demos.labels == ["over", None]
@@ -138,7 +171,9 @@ def test_csv_duplicated_column_is_refused_naming_it(tmp_path):
 def test_csv_field_longer_than_the_limit_is_refused(tmp_path):
     path = tmp_path / "d.csv"
     path.write_text("demo,t,x,y,label\n0,0,0,0,a\n0,1,1,1," + "a" * 200_000 + "\n")
-    with pytest.raises(InputError, match=r"field 'label': line 3: field longer than 4096 characters"):
+    with pytest.raises(
+        InputError, match=r"field 'label': line 3: field longer than 4096 characters"
+    ):
         load_demos(path)
 
 
@@ -179,7 +214,9 @@ def test_csv_more_demonstrations_than_the_limit(tmp_path, monkeypatch):
 def test_csv_positions_of_1e308_are_refused(tmp_path):
     path = tmp_path / "d.csv"
     path.write_text("demo,t,x,y\n0,0,0,0\n0,1,1e308,0\n")
-    with pytest.raises(InputError, match=r"field 'x': line 3: 1e\+308 exceeds 1e\+150 in magnitude"):
+    with pytest.raises(
+        InputError, match=r"field 'x': line 3: 1e\+308 exceeds 1e\+150 in magnitude"
+    ):
         load_demos(path)
 
 
@@ -187,7 +224,9 @@ def test_csv_time_span_of_1e308_is_refused_naming_the_column(tmp_path):
     """A file's span is bounded (1e9 s); the API's ``from_times`` still gives finite phases for it."""
     path = tmp_path / "d.csv"
     path.write_text("demo,t,x,y\n0,-1e308,0,0\n0,0,1,1\n0,1e308,2,0\n")
-    with pytest.raises(InputError, match=r"field 't': demo 0: time spans -1e\+308 to 1e\+308: not a finite span"):
+    with pytest.raises(
+        InputError, match=r"field 't': demo 0: time spans -1e\+308 to 1e\+308: not a finite span"
+    ):
         load_demos(path)
     demo = Trajectory.from_times(np.array([-1e308, 0.0, 1e308]), np.zeros((3, 2)))
     assert np.all(np.isfinite(demo.t)) and np.allclose(demo.t, [0.0, 0.5, 1.0])
@@ -195,7 +234,9 @@ def test_csv_time_span_of_1e308_is_refused_naming_the_column(tmp_path):
 
 def test_csv_time_stamps_too_close_for_their_span_are_refused(tmp_path):
     path = tmp_path / "d.csv"
-    path.write_text("demo,t,x,y\n0,-1e8,0,0\n0,1e-300,1,1\n0,2e-300,1,2\n0,1e8,2,0\n")  # within the span bound
+    path.write_text(
+        "demo,t,x,y\n0,-1e8,0,0\n0,1e-300,1,1\n0,2e-300,1,2\n0,1e8,2,0\n"
+    )  # within the span bound
     with pytest.raises(InputError, match="field 'demo 0': time stamps too close for their span"):
         load_demos(path)
 
@@ -205,7 +246,9 @@ def test_csv_read_in_small_blocks_gives_the_same_demonstrations(tmp_path, monkey
     lines = ["demo,t,x,y,label"]
     for k in range(400):  # interleaved demos, long labels, a blank line and a quoted field
         d = int(rng.integers(0, 7))
-        lines.append(f"{d},{k * 0.01!r},{rng.normal()!r},{rng.normal()!r},label_number_{d}_is_rather_long")
+        lines.append(
+            f"{d},{k * 0.01!r},{rng.normal()!r},{rng.normal()!r},label_number_{d}_is_rather_long"
+        )
     lines.insert(100, "")
     lines[200] = lines[200].replace("label_", '"label_', 1) + '"'
     path = tmp_path / "d.csv"
@@ -214,7 +257,9 @@ def test_csv_read_in_small_blocks_gives_the_same_demonstrations(tmp_path, monkey
     monkeypatch.setattr(data, "_CHUNK_BYTES", 256)
     blocks = load_demos(path)
     assert [d.label for d in whole.demos] == [d.label for d in blocks.demos]
-    assert [d.label for d in whole.demos][0] == f"label_number_{lines[1].split(',')[0]}_is_rather_long"
+    assert [d.label for d in whole.demos][
+        0
+    ] == f"label_number_{lines[1].split(',')[0]}_is_rather_long"
     for a, b in zip(whole.demos, blocks.demos, strict=True):
         assert np.array_equal(a.t, b.t) and np.array_equal(a.x, b.x)
 
@@ -232,7 +277,9 @@ def test_csv_error_in_a_later_block_names_its_line(tmp_path, monkeypatch):
 def test_csv_several_labels_across_blocks(tmp_path, monkeypatch):
     monkeypatch.setattr(data, "_CHUNK_BYTES", 64)
     path = tmp_path / "d.csv"
-    path.write_text("demo,t,x,y,label\n" + "".join(f"0,{k},0,0,{'a' if k < 20 else 'b'}\n" for k in range(40)))
+    path.write_text(
+        "demo,t,x,y,label\n" + "".join(f"0,{k},0,0,{'a' if k < 20 else 'b'}\n" for k in range(40))
+    )
     with pytest.raises(InputError, match=r"field 'label': demo 0 has several labels \['a', 'b'\]"):
         load_demos(path)
 

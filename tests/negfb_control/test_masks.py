@@ -52,12 +52,20 @@ def test_the_cell_average_of_mu_is_the_protected_area_each_cell_leaves():
     for n_dims, n_grid in ((2, 7), (3, 5)):
         box = Grid(np.zeros(n_dims), np.r_[2.0, 1.0, 3.0][:n_dims], 3)
         mask = Mask(box, rng.uniform(size=box.shape) < 0.5, 50.0)
-        fine = box.with_resolution(n_grid * 3 * 8)  # every cell of both grids is whole cells of this one
+        fine = box.with_resolution(
+            n_grid * 3 * 8
+        )  # every cell of both grids is whole cells of this one
         mu_fine = mask.mu(fine.centres).reshape(fine.shape)
         k = 3 * 8
-        expected = mu_fine.reshape(*[s for _ in range(n_dims) for s in (n_grid, k)]).mean(axis=tuple(range(1, 2 * n_dims, 2)))
-        np.testing.assert_allclose(mask.cell_average(box.with_resolution(n_grid)), expected.ravel(), atol=1e-12)
-        np.testing.assert_array_equal(mask.cell_average(box), 1.0 - mask.protected.ravel())  # its own grid: mu itself
+        expected = mu_fine.reshape(*[s for _ in range(n_dims) for s in (n_grid, k)]).mean(
+            axis=tuple(range(1, 2 * n_dims, 2))
+        )
+        np.testing.assert_allclose(
+            mask.cell_average(box.with_resolution(n_grid)), expected.ravel(), atol=1e-12
+        )
+        np.testing.assert_array_equal(
+            mask.cell_average(box), 1.0 - mask.protected.ravel()
+        )  # its own grid: mu itself
     with pytest.raises(ValueError, match="box"):
         mask.cell_average(Grid(np.zeros(3), np.ones(3), 4))
 
@@ -68,7 +76,9 @@ def test_the_blurred_mask_tends_to_mu_and_its_gradient_is_exact():
         box = Grid(np.zeros(n_dims), np.r_[2.0, 1.0, 3.0][:n_dims], 6)
         mask = Mask(box, rng.uniform(size=box.shape) < 0.4, 50.0)
         # cell centres: a sharp blur gives mu itself
-        np.testing.assert_allclose(mask.blurred_mu(box.centres, 1e-3)[0], mask.mu(box.centres), atol=1e-12)
+        np.testing.assert_allclose(
+            mask.blurred_mu(box.centres, 1e-3)[0], mask.mu(box.centres), atol=1e-12
+        )
         x = box.lower + rng.uniform(size=(40, n_dims)) * (box.upper - box.lower)
         mu, grad = mask.blurred_mu(x, 0.5)
         assert np.all((mu >= -1e-12) & (mu <= 1 + 1e-12))

@@ -30,7 +30,9 @@ def _session_members(sid: int) -> dict[int, str]:
             cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
         except OSError:
             continue  # ended meanwhile
-        fields = stat[stat.rindex(")") + 2:].split()  # after "pid (comm) ": state, ppid, pgrp, session, ...
+        fields = stat[
+            stat.rindex(")") + 2 :
+        ].split()  # after "pid (comm) ": state, ppid, pgrp, session, ...
         if fields[0] != "Z" and int(fields[3]) == sid:
             members[int(entry.name)] = cmdline
     return members
@@ -38,19 +40,44 @@ def _session_members(sid: int) -> dict[int, str]:
 
 @pytest.mark.slow
 def test_kill_9_of_a_parallel_run_leaves_no_worker_behind(tmp_path):
-    cmd = [sys.executable, "-m", "negfb", "feedback", "--task", "planar_simple", "--jobs", "2",
-           "--oversubscribe", "--trials", "20", "--cycles", "5", "--cells", "16", "--quiet", "--out",
-           str(tmp_path / "run")]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+    cmd = [
+        sys.executable,
+        "-m",
+        "negfb",
+        "feedback",
+        "--task",
+        "planar_simple",
+        "--jobs",
+        "2",
+        "--oversubscribe",
+        "--trials",
+        "20",
+        "--cycles",
+        "5",
+        "--cells",
+        "16",
+        "--quiet",
+        "--out",
+        str(tmp_path / "run"),
+    ]
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True
+    )
     try:
         deadline = time.monotonic() + 120
         workers: dict[int, str] = {}
         while time.monotonic() < deadline and proc.poll() is None:
-            workers = {pid: c for pid, c in _session_members(proc.pid).items() if pid != proc.pid and "loky" in c}
+            workers = {
+                pid: c
+                for pid, c in _session_members(proc.pid).items()
+                if pid != proc.pid and "loky" in c
+            }
             if len([c for c in workers.values() if "resource_tracker" not in c]) >= 2:
                 break
             time.sleep(0.1)
-        assert proc.poll() is None, f"the run ended before its workers were seen: {proc.stderr.read().decode()}"
+        assert proc.poll() is None, (
+            f"the run ended before its workers were seen: {proc.stderr.read().decode()}"
+        )
         assert len([c for c in workers.values() if "resource_tracker" not in c]) >= 2, workers
         time.sleep(1.0)  # the workers at their trials
         os.kill(proc.pid, signal.SIGKILL)

@@ -54,7 +54,10 @@ def _untouched(victim: Path, elsewhere: Path) -> None:
 
 def test_confined_resolves_inside_and_refuses_outside(world):
     out, victim, _ = world
-    assert confined(out, out / "state" / "trial_00000.npz") == out.resolve() / "state" / "trial_00000.npz"
+    assert (
+        confined(out, out / "state" / "trial_00000.npz")
+        == out.resolve() / "state" / "trial_00000.npz"
+    )
     with pytest.raises(InputError, match="outside the output folder"):
         confined(out, out / ".." / "victim")
 
@@ -64,14 +67,18 @@ def test_a_link_to_a_file_outside_is_refused_by_every_write_helper(write, world)
     """``out/results.json -> ../victim``: an append would have gone into the victim."""
     out, victim, elsewhere = world
     link = _plant(out, "results.json", victim, elsewhere)
-    call = {"atomic_write_json": lambda: atomic_write_json(link, {"a": 1}, root=out),
-            "atomic_write_bytes": lambda: atomic_write_bytes(link, b"x", root=out),
-            "append_jsonl": lambda: append_jsonl(link, {"a": 1}, root=out)}[write]
+    call = {
+        "atomic_write_json": lambda: atomic_write_json(link, {"a": 1}, root=out),
+        "atomic_write_bytes": lambda: atomic_write_bytes(link, b"x", root=out),
+        "append_jsonl": lambda: append_jsonl(link, {"a": 1}, root=out),
+    }[write]
     with pytest.raises(InputError) as err:
         call()
     assert str(link) in str(err.value) and str(victim.resolve()) in str(err.value)
     _untouched(victim, elsewhere)
-    assert link.is_symlink() and sorted(os.listdir(out)) == ["results.json"]  # no temporary file left
+    assert link.is_symlink() and sorted(os.listdir(out)) == [
+        "results.json"
+    ]  # no temporary file left
 
 
 def test_a_linked_folder_outside_is_refused_inside_output_root(world):
@@ -127,8 +134,9 @@ def test_a_run_through_the_python_api_stops_at_a_link_planted_mid_run(world):
 
             return Outcome("collision")
 
-    config = ExperimentConfig(n_demos=2, cycles=1, trials=1,
-                              policy=PolicyConfig(n_steps=20, n_cells=16, n_components=2))
+    config = ExperimentConfig(
+        n_demos=2, cycles=1, trials=1, policy=PolicyConfig(n_steps=20, n_cells=16, n_components=2)
+    )
     pool = ambiguous_demos(np.random.default_rng(0), 1)
     with pytest.raises(InputError, match="outside the output folder"):
         run_experiment(config, pool, lambda: Planting(np.zeros(2)), Fails, out)
@@ -140,8 +148,23 @@ def _feedback(tmp_path: Path, out: Path, *extra: str) -> list[str]:
     scene, demos = tmp_path / "scene.toml", tmp_path / "demos.csv"
     scene.write_text(SCENE)
     demos.write_text(DEMOS)
-    return ["feedback", "--scene", str(scene), "--demos", str(demos), "--n-demos", "2", "--trials", "1",
-            "--cycles", "1", "--out", str(out), "--quiet", *extra]
+    return [
+        "feedback",
+        "--scene",
+        str(scene),
+        "--demos",
+        str(demos),
+        "--n-demos",
+        "2",
+        "--trials",
+        "1",
+        "--cycles",
+        "1",
+        "--out",
+        str(out),
+        "--quiet",
+        *extra,
+    ]
 
 
 @pytest.mark.parametrize("name", ["state", "results.json", "cycles.jsonl", "config.json"])

@@ -71,21 +71,49 @@ def world(finished_run, tmp_path) -> Path:
 
 # --- outputs pointed at inputs and at runs ---------------------------------------------------
 
-@pytest.mark.parametrize("target", ["run/config.json", "run/state/trial_00000.npz", "run/cycles.jsonl",
-                                    "run/results.json", "run/success.png"])
+
+@pytest.mark.parametrize(
+    "target",
+    [
+        "run/config.json",
+        "run/state/trial_00000.npz",
+        "run/cycles.jsonl",
+        "run/results.json",
+        "run/success.png",
+    ],
+)
 @pytest.mark.parametrize("force", [False, True])
 def test_replay_html_never_replaces_a_run_file(target, force, world, capsys):
     before = _tree(world)
-    _refused(capsys, ["replay", str(world / "run"), "--html", str(world / target), *(["--force"] if force else [])],
-             "--html", str(world / target))
+    _refused(
+        capsys,
+        [
+            "replay",
+            str(world / "run"),
+            "--html",
+            str(world / target),
+            *(["--force"] if force else []),
+        ],
+        "--html",
+        str(world / target),
+    )
     assert _tree(world) == before
 
 
 @pytest.mark.parametrize("force", [False, True])
 def test_replay_html_never_replaces_the_recording_it_replays(force, world, capsys):
     before = _tree(world)
-    line = _refused(capsys, ["replay", str(world / "rec.npz"), "--html", str(world / "rec.npz"),
-                             *(["--force"] if force else [])], "RUN")
+    line = _refused(
+        capsys,
+        [
+            "replay",
+            str(world / "rec.npz"),
+            "--html",
+            str(world / "rec.npz"),
+            *(["--force"] if force else []),
+        ],
+        "RUN",
+    )
     assert "input" in line
     assert _tree(world) == before
 
@@ -93,12 +121,20 @@ def test_replay_html_never_replaces_the_recording_it_replays(force, world, capsy
 def test_an_output_through_a_link_to_an_input_is_refused(world, capsys):
     (world / "alias.npz").symlink_to("rec.npz")
     before = _tree(world)
-    _refused(capsys, ["replay", str(world / "rec.npz"), "--html", str(world / "alias.npz"), "--force"], "input")
+    _refused(
+        capsys,
+        ["replay", str(world / "rec.npz"), "--html", str(world / "alias.npz"), "--force"],
+        "input",
+    )
     assert _tree(world) == before
 
 
-@pytest.mark.parametrize("command", [["inspect", "--task", "planar_simple"], ["demos", "--task", "planar_simple"]])
-def test_a_file_output_inside_a_run_needs_force_and_a_run_file_is_never_replaced(command, world, capsys):
+@pytest.mark.parametrize(
+    "command", [["inspect", "--task", "planar_simple"], ["demos", "--task", "planar_simple"]]
+)
+def test_a_file_output_inside_a_run_needs_force_and_a_run_file_is_never_replaced(
+    command, world, capsys
+):
     before = _tree(world)
     name = "new.png" if command[0] == "inspect" else "new.csv"
     _refused(capsys, [*command, "--out", str(world / "run" / name)], "--force", str(world / "run"))
@@ -110,7 +146,9 @@ def test_a_file_output_inside_a_run_needs_force_and_a_run_file_is_never_replaced
 def test_inspect_replaces_an_existing_plot_only_with_force(world, capsys):
     plot = world / "plot.png"
     plot.write_bytes(b"kept")
-    _refused(capsys, ["inspect", "--task", "planar_simple", "--out", str(plot)], "exists", "--force")
+    _refused(
+        capsys, ["inspect", "--task", "planar_simple", "--out", str(plot)], "exists", "--force"
+    )
     assert plot.read_bytes() == b"kept"
     assert main(["inspect", "--task", "planar_simple", "--out", str(plot), "--force"]) == 0
     assert plot.read_bytes().startswith(b"\x89PNG")
@@ -119,37 +157,63 @@ def test_inspect_replaces_an_existing_plot_only_with_force(world, capsys):
 def test_an_output_that_is_an_input_is_refused_even_with_force(world, capsys):
     scene = world / "scene.toml"
     before = _tree(world)
-    _refused(capsys, ["inspect", "--scene", str(scene), "--out", str(scene), "--force"], "--scene", "input")
-    _refused(capsys, ["demos", "--scene", str(scene), "--out", str(scene), "--force"], "--scene", "input")
+    _refused(
+        capsys,
+        ["inspect", "--scene", str(scene), "--out", str(scene), "--force"],
+        "--scene",
+        "input",
+    )
+    _refused(
+        capsys, ["demos", "--scene", str(scene), "--out", str(scene), "--force"], "--scene", "input"
+    )
     assert _tree(world) == before
 
 
 def test_demo_refuses_a_folder_holding_another_commands_run(world, capsys):
     before = _tree(world)
     for force in ([], ["--force"]):
-        _refused(capsys, ["demo", "--no-franka", "--quiet", "--out", str(world / "run"), *force], str(world / "run"),
-                 "another command's run")
+        _refused(
+            capsys,
+            ["demo", "--no-franka", "--quiet", "--out", str(world / "run"), *force],
+            str(world / "run"),
+            "another command's run",
+        )
     other = world / "exp"
     other.mkdir()
     (other / "report.md").write_text("# negfb_control: the paper's experiments, regenerated\n")
     before = _tree(world)
-    _refused(capsys, ["demo", "--no-franka", "--quiet", "--out", str(other), "--force"], "not a demo's")
+    _refused(
+        capsys, ["demo", "--no-franka", "--quiet", "--out", str(other), "--force"], "not a demo's"
+    )
     assert _tree(world) == before
 
 
 def test_an_output_folder_inside_a_runs_state_is_refused(world, capsys):
     before = _tree(world)
-    _refused(capsys, ["feedback", *TINY, "--out", str(world / "run" / "state")], "among the files of the run")
+    _refused(
+        capsys,
+        ["feedback", *TINY, "--out", str(world / "run" / "state")],
+        "among the files of the run",
+    )
     assert _tree(world) == before
 
 
 # --- paths that name nothing usable --------------------------------------------------------
 
-@pytest.mark.parametrize("argv", [
-    ["feedback", *TINY, "--out", ""], ["demo", "--out", ""], ["demos", "--task", "planar_simple", "--out", ""],
-    ["inspect", "--task", "planar_simple", "--out", ""], ["replay", "run", "--html", ""], ["replay", ""],
-    ["inspect", "--scene", "", "--out", "x.png"], ["feedback", "--task", "planar_simple", "--demos", " "],
-])
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["feedback", *TINY, "--out", ""],
+        ["demo", "--out", ""],
+        ["demos", "--task", "planar_simple", "--out", ""],
+        ["inspect", "--task", "planar_simple", "--out", ""],
+        ["replay", "run", "--html", ""],
+        ["replay", ""],
+        ["inspect", "--scene", "", "--out", "x.png"],
+        ["feedback", "--task", "planar_simple", "--demos", " "],
+    ],
+)
 def test_an_empty_path_is_refused(argv, world, capsys, monkeypatch):
     monkeypatch.chdir(world)
     before = _tree(world)
@@ -157,13 +221,16 @@ def test_an_empty_path_is_refused(argv, world, capsys, monkeypatch):
     assert _tree(world) == before
 
 
-@pytest.mark.parametrize("argv", [
-    lambda w: ["feedback", *TINY, "--out", str(w / LONG)],
-    lambda w: ["feedback", *TINY, "--out", str(w / "/".join(["b" * 200] * 25))],
-    lambda w: ["inspect", "--task", "planar_simple", "--out", str(w / LONG / "x.png")],
-    lambda w: ["demos", "--task", "planar_simple", "--out", str(w / (LONG + ".csv"))],
-    lambda w: ["demo", "--out", str(w / "/".join(["c" * 250] * 20))],
-])
+@pytest.mark.parametrize(
+    "argv",
+    [
+        lambda w: ["feedback", *TINY, "--out", str(w / LONG)],
+        lambda w: ["feedback", *TINY, "--out", str(w / "/".join(["b" * 200] * 25))],
+        lambda w: ["inspect", "--task", "planar_simple", "--out", str(w / LONG / "x.png")],
+        lambda w: ["demos", "--task", "planar_simple", "--out", str(w / (LONG + ".csv"))],
+        lambda w: ["demo", "--out", str(w / "/".join(["c" * 250] * 20))],
+    ],
+)
 def test_a_name_too_long_is_one_line(argv, world, capsys):
     before = _tree(world)
     _refused(capsys, argv(world), "--out", "too long")
@@ -189,8 +256,11 @@ def test_a_link_to_nowhere_as_the_output_is_one_line(link, command, world, capsy
     out = world / f"{link}.png"
     out.symlink_to("nowhere" if link == "dangling" else out.name)
     before = _tree(world)
-    argv = {"feedback": ["feedback", *TINY], "demos": ["demos", "--task", "planar_simple"],
-            "inspect": ["inspect", "--task", "planar_simple"]}[command]
+    argv = {
+        "feedback": ["feedback", *TINY],
+        "demos": ["demos", "--task", "planar_simple"],
+        "inspect": ["inspect", "--task", "planar_simple"],
+    }[command]
     _refused(capsys, [*argv, "--out", str(out)], str(out), "symbolic link")
     assert _tree(world) == before
 
@@ -221,8 +291,9 @@ def holder(tmp_path):
     procs = []
 
     def start(folder: Path) -> int:
-        proc = subprocess.Popen([sys.executable, "-c", HOLDER, str(folder)], cwd=ROOT, stdout=subprocess.PIPE,
-                                text=True)
+        proc = subprocess.Popen(
+            [sys.executable, "-c", HOLDER, str(folder)], cwd=ROOT, stdout=subprocess.PIPE, text=True
+        )
         procs.append(proc)
         assert proc.stdout.readline().strip() == "locked"
         return proc.pid
@@ -239,8 +310,12 @@ def test_a_second_writer_is_refused_naming_the_holder(where, holder, world, caps
     held = {"same": run, "above": world, "inside": run / "state"}[where]
     pid = holder(held)
     before = _tree(world)
-    line = _refused(capsys, ["feedback", *TINY, "--out", str(run), "--resume"], f"pid {pid}",
-                    "negfb feedback --out held")
+    line = _refused(
+        capsys,
+        ["feedback", *TINY, "--out", str(run), "--resume"],
+        f"pid {pid}",
+        "negfb feedback --out held",
+    )
     assert (where == "same") == ("(in " not in line)
     assert _tree(world) == before
 
@@ -269,7 +344,9 @@ def test_a_refused_fresh_run_leaves_no_folder_and_a_finished_run_no_lock_file(wo
 def test_run_lock_is_exclusive_and_removed_on_release(tmp_path):
     with nio.run_lock(tmp_path, "first") as lock:
         assert lock.stale is None
-        assert nio.lock_holder(tmp_path) == f"pid {os.getpid()} (first)"  # flock: per open file, even in one process
+        assert (
+            nio.lock_holder(tmp_path) == f"pid {os.getpid()} (first)"
+        )  # flock: per open file, even in one process
         with pytest.raises(InputError, match="another negfb process"):
             with nio.run_lock(tmp_path / "inner", "second"):
                 pass
@@ -282,32 +359,66 @@ def test_run_lock_is_exclusive_and_removed_on_release(tmp_path):
 def test_two_real_writers_of_one_run(tmp_path):
     """A slow run, then ``--resume`` of it while it runs: refused naming the first's pid; the first ends cleanly."""
     out = tmp_path / "run"
-    argv = [sys.executable, "-m", "negfb", "feedback", "--task", "planar_simple", "--trials", "30",
-            "--cycles", "2", "--cells", "16", "--quiet", "--out", str(out)]
+    argv = [
+        sys.executable,
+        "-m",
+        "negfb",
+        "feedback",
+        "--task",
+        "planar_simple",
+        "--trials",
+        "30",
+        "--cycles",
+        "2",
+        "--cells",
+        "16",
+        "--quiet",
+        "--out",
+        str(out),
+    ]
     env = {**os.environ, "MPLBACKEND": "Agg"}
-    first = subprocess.Popen(argv, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    first = subprocess.Popen(
+        argv, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+    )
     try:
         deadline = time.monotonic() + 120
-        while not (out / "config.json").exists() and first.poll() is None and time.monotonic() < deadline:
+        while (
+            not (out / "config.json").exists()
+            and first.poll() is None
+            and time.monotonic() < deadline
+        ):
             time.sleep(0.05)
         assert first.poll() is None, "the first run ended before the second started"
-        second = subprocess.run([*argv, "--resume"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+        second = subprocess.run(
+            [*argv, "--resume"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=120
+        )
         assert first.poll() is None, "the first run ended before the second was refused"
         assert second.returncode == 2, second.stderr
         lines = second.stderr.strip().splitlines()
-        assert len(lines) == 1 and f"pid {first.pid}" in lines[0] and "negfb feedback" in lines[0], second.stderr
+        assert (
+            len(lines) == 1 and f"pid {first.pid}" in lines[0] and "negfb feedback" in lines[0]
+        ), second.stderr
         first.terminate()
         assert first.wait(timeout=60) == 143, first.stderr.read()
     finally:
         first.kill()
         first.wait()
     assert not (out / nio.LOCK_NAME).exists()
-    resumed = subprocess.run([*argv, "--resume", "--trials", "3"], cwd=ROOT, env=env, capture_output=True, text=True,
-                             timeout=120)
-    assert resumed.returncode == 2 and "pid" not in resumed.stderr  # refused for its settings, not for a lock
+    resumed = subprocess.run(
+        [*argv, "--resume", "--trials", "3"],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert (
+        resumed.returncode == 2 and "pid" not in resumed.stderr
+    )  # refused for its settings, not for a lock
 
 
 # --- late write failures ----------------------------------------------------------------------
+
 
 def _fail_on_call(monkeypatch, name: str, n: int, code: int) -> None:
     """Make ``os.<name>`` as negfb_control.io calls it raise OSError(code) from its n-th call on."""
@@ -323,17 +434,30 @@ def _fail_on_call(monkeypatch, name: str, n: int, code: int) -> None:
     monkeypatch.setattr(nio.os, name, failing)
 
 
-@pytest.mark.parametrize(("name", "n", "code"), [("fsync", 4, errno.ENOSPC), ("fsync", 1, errno.ENOSPC),
-                                                 ("replace", 3, errno.EACCES), ("fsync", 9, errno.EIO)])
-def test_a_failed_write_is_one_line_and_resume_gives_the_same_results(name, n, code, tmp_path, capsys,
-                                                                        monkeypatch):
+@pytest.mark.parametrize(
+    ("name", "n", "code"),
+    [
+        ("fsync", 4, errno.ENOSPC),
+        ("fsync", 1, errno.ENOSPC),
+        ("replace", 3, errno.EACCES),
+        ("fsync", 9, errno.EIO),
+    ],
+)
+def test_a_failed_write_is_one_line_and_resume_gives_the_same_results(
+    name, n, code, tmp_path, capsys, monkeypatch
+):
     reference = tmp_path / "reference"
     assert main(["feedback", *TINY, "--out", str(reference)]) == 0
     out = tmp_path / "run"
     with monkeypatch.context() as m:
         _fail_on_call(m, name, n, code)
-        line = _refused(capsys, ["feedback", *TINY, "--out", str(out)], f"(errno {errno.errorcode[code]})",
-                        os.strerror(code), str(out))
+        line = _refused(
+            capsys,
+            ["feedback", *TINY, "--out", str(out)],
+            f"(errno {errno.errorcode[code]})",
+            os.strerror(code),
+            str(out),
+        )
     if (out / "config.json").exists():
         assert line.endswith("--out " + str(out) + " --resume")
         assert main(["feedback", *TINY, "--out", str(out), "--resume"]) == 0
@@ -362,9 +486,16 @@ def test_run_lock_refusal_raises_input_error_when_held(tmp_path, holder):
 
 # --- standard output ---------------------------------------------------------------------------
 
+
 def _feedback_proc(out: Path, stdout) -> subprocess.Popen:  # noqa: ANN001
-    return subprocess.Popen([sys.executable, "-m", "negfb", "feedback", *TINY, "--out", str(out)], cwd=ROOT,
-                            env={**os.environ, "MPLBACKEND": "Agg"}, stdout=stdout, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [sys.executable, "-m", "negfb", "feedback", *TINY, "--out", str(out)],
+        cwd=ROOT,
+        env={**os.environ, "MPLBACKEND": "Agg"},
+        stdout=stdout,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def test_a_closed_stdout_still_writes_every_file_and_exits_0(tmp_path):
@@ -382,10 +513,20 @@ def test_a_closed_stdout_still_writes_every_file_and_exits_0(tmp_path):
 @pytest.mark.slow
 def test_stdout_piped_into_head(tmp_path):
     out = tmp_path / "run"
-    shell = subprocess.run(f"{sys.executable} -m negfb feedback {' '.join(TINY)} --out {out} | head -1",
-                           shell=True, cwd=ROOT, env={**os.environ, "MPLBACKEND": "Agg"}, capture_output=True,
-                           text=True, timeout=300)
-    assert shell.returncode == 0 and len(shell.stdout.splitlines()) == 1 and "Traceback" not in shell.stderr
+    shell = subprocess.run(
+        f"{sys.executable} -m negfb feedback {' '.join(TINY)} --out {out} | head -1",
+        shell=True,
+        cwd=ROOT,
+        env={**os.environ, "MPLBACKEND": "Agg"},
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert (
+        shell.returncode == 0
+        and len(shell.stdout.splitlines()) == 1
+        and "Traceback" not in shell.stderr
+    )
     assert (out / "results.json").exists() and (out / "success.png").exists()
 
 
@@ -439,5 +580,7 @@ def test_demo_twice_in_a_row_then_with_force(tmp_path, capsys):
 def test_an_output_folder_linked_into_a_runs_state_is_refused(world, capsys):
     (world / "mylink").symlink_to(world / "run" / "state")
     before = _tree(world)
-    _refused(capsys, ["feedback", *TINY, "--out", str(world / "mylink")], "among the files of the run")
+    _refused(
+        capsys, ["feedback", *TINY, "--out", str(world / "mylink")], "among the files of the run"
+    )
     assert _tree(world) == before

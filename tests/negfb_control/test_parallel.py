@@ -10,8 +10,14 @@ from negfb_control.policies import PolicyConfig
 from negfb_control.sampling import SampleGenerator
 from tests.negfb_control.test_feedback import MiddleIsBlocked
 
-CONFIG = ExperimentConfig(method="poe", n_demos=2, cycles=2, trials=4, seed=5,
-                          policy=PolicyConfig(n_steps=30, n_cells=24, n_components=4))
+CONFIG = ExperimentConfig(
+    method="poe",
+    n_demos=2,
+    cycles=2,
+    trials=4,
+    seed=5,
+    policy=PolicyConfig(n_steps=30, n_cells=24, n_components=4),
+)
 
 
 def _generator() -> SampleGenerator:
@@ -43,17 +49,31 @@ def test_input_error_crosses_process_boundaries():
     from negfb_control.errors import InputError
 
     error = pickle.loads(pickle.dumps(InputError("scene.toml", "start", "inside obstacle 'disk'")))
-    assert isinstance(error, InputError) and str(error) == "scene.toml: field 'start': inside obstacle 'disk'"
-    assert (error.source, error.field, error.problem) == ("scene.toml", "start", "inside obstacle 'disk'")
+    assert (
+        isinstance(error, InputError)
+        and str(error) == "scene.toml: field 'start': inside obstacle 'disk'"
+    )
+    assert (error.source, error.field, error.problem) == (
+        "scene.toml",
+        "start",
+        "inside obstacle 'disk'",
+    )
 
 
 @pytest.mark.slow
 def test_local_dask_cluster_matches_the_serial_run(demos, tmp_path):
     distributed = pytest.importorskip("distributed")
     serial = run_experiment(CONFIG, demos, _generator, MiddleIsBlocked)
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                  dashboard_address=None) as cluster:
-        on_dask = run_experiment(CONFIG, demos, _generator, MiddleIsBlocked, tmp_path / "run",
-                                 scheduler=cluster.scheduler_address)
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+    ) as cluster:
+        on_dask = run_experiment(
+            CONFIG,
+            demos,
+            _generator,
+            MiddleIsBlocked,
+            tmp_path / "run",
+            scheduler=cluster.scheduler_address,
+        )
     assert on_dask == serial
     assert len((tmp_path / "run" / "cycles.jsonl").read_text().splitlines()) == 4 * 3

@@ -40,8 +40,24 @@ def inputs(tmp_path_factory) -> dict[str, Path]:
     folder = tmp_path_factory.mktemp("plan")
     demos, run = folder / "demos.csv", folder / "run"
     assert main(["demos", "--task", "planar_simple", "--out", str(demos)]) == 0
-    assert main(["feedback", "--task", "planar_simple", "--trials", "1", "--cycles", "2", *FAST, "--quiet",
-                 "--out", str(run)]) == 0
+    assert (
+        main(
+            [
+                "feedback",
+                "--task",
+                "planar_simple",
+                "--trials",
+                "1",
+                "--cycles",
+                "2",
+                *FAST,
+                "--quiet",
+                "--out",
+                str(run),
+            ]
+        )
+        == 0
+    )
     return {"folder": folder, "demos": demos, "run": run}
 
 
@@ -54,8 +70,21 @@ def first_plan(inputs) -> tuple[Path, str]:
 
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
-        assert main(["plan", "--task", "planar_simple", "--demos", str(inputs["demos"]), *FAST,
-                     "--out", str(out)]) == 0
+        assert (
+            main(
+                [
+                    "plan",
+                    "--task",
+                    "planar_simple",
+                    "--demos",
+                    str(inputs["demos"]),
+                    *FAST,
+                    "--out",
+                    str(out),
+                ]
+            )
+            == 0
+        )
     return out, buf.getvalue()
 
 
@@ -80,8 +109,20 @@ def test_failures_from_a_csv_are_learned_and_change_the_plan(inputs, first_plan,
     failed, _ = first_plan
     out = inputs["folder"] / "plan_after_csv.csv"
     capsys.readouterr()
-    code = main(["plan", "--task", "planar_simple", "--demos", str(inputs["demos"]), *FAST,
-                 "--failures", str(failed), "--out", str(out)])
+    code = main(
+        [
+            "plan",
+            "--task",
+            "planar_simple",
+            "--demos",
+            str(inputs["demos"]),
+            *FAST,
+            "--failures",
+            str(failed),
+            "--out",
+            str(out),
+        ]
+    )
     printed = capsys.readouterr().out
     assert code == 0
     assert "1 failed path(s) learned" in printed and "check: " in printed
@@ -98,22 +139,75 @@ def test_failures_from_a_run_folder_are_its_teaching_paths(inputs, tmp_path, cap
     n_taught = sum(teaches(r, run) for r in records)
     from_run, from_csv = tmp_path / "from_run.csv", tmp_path / "from_csv.csv"
     capsys.readouterr()
-    assert main(["plan", "--task", "planar_simple", "--demos", str(inputs["demos"]), *FAST,
-                 "--failures", str(run), "--trial", "0", "--out", str(from_run)]) == 0
+    assert (
+        main(
+            [
+                "plan",
+                "--task",
+                "planar_simple",
+                "--demos",
+                str(inputs["demos"]),
+                *FAST,
+                "--failures",
+                str(run),
+                "--trial",
+                "0",
+                "--out",
+                str(from_run),
+            ]
+        )
+        == 0
+    )
     assert f"{n_taught} failed path(s) learned" in capsys.readouterr().out
     assert main(["export", str(run), "--out", str(tmp_path / "paths")]) == 0
-    exported = [str(tmp_path / "paths" / f"trial_00000_cycle_{r['cycle']}.csv") for r in records if teaches(r, run)]
+    exported = [
+        str(tmp_path / "paths" / f"trial_00000_cycle_{r['cycle']}.csv")
+        for r in records
+        if teaches(r, run)
+    ]
     args = ["--failures", *exported] if exported else []
-    assert main(["plan", "--task", "planar_simple", "--demos", str(inputs["demos"]), *FAST, *args,
-                 "--out", str(from_csv)]) == 0
+    assert (
+        main(
+            [
+                "plan",
+                "--task",
+                "planar_simple",
+                "--demos",
+                str(inputs["demos"]),
+                *FAST,
+                *args,
+                "--out",
+                str(from_csv),
+            ]
+        )
+        == 0
+    )
     assert from_run.read_text() == from_csv.read_text()
 
 
 def test_sample_generator_and_no_check(inputs, tmp_path, capsys):
     out = tmp_path / "drawn.csv"
     capsys.readouterr()
-    assert main(["plan", "--task", "planar_simple", "--demos", str(inputs["demos"]), *FAST, "--generator", "sample",
-                 "--no-check", "--seed", "3", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "plan",
+                "--task",
+                "planar_simple",
+                "--demos",
+                str(inputs["demos"]),
+                *FAST,
+                "--generator",
+                "sample",
+                "--no-check",
+                "--seed",
+                "3",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     assert "check: not checked" in capsys.readouterr().out
     header, rows = _read(out)
     assert header == ["t", "x", "y"] and np.all(np.isfinite(rows))
@@ -122,8 +216,25 @@ def test_sample_generator_and_no_check(inputs, tmp_path, capsys):
 def test_force_replaces_an_existing_plan(inputs, tmp_path):
     out = tmp_path / "plan.csv"
     out.write_text("old\n")
-    assert main(["plan", "--task", "planar_simple", "--demos", str(inputs["demos"]), *FAST, "--no-check",
-                 "--generator", "sample", "--out", str(out), "--force"]) == 0
+    assert (
+        main(
+            [
+                "plan",
+                "--task",
+                "planar_simple",
+                "--demos",
+                str(inputs["demos"]),
+                *FAST,
+                "--no-check",
+                "--generator",
+                "sample",
+                "--out",
+                str(out),
+                "--force",
+            ]
+        )
+        == 0
+    )
     assert out.read_text().startswith("t,x,y\n")
 
 
@@ -140,26 +251,61 @@ def test_no_plan_is_exit_1_one_line_nothing_written(inputs, tmp_path, capsys, mo
     monkeypatch.setattr(wiring, "make_generator", lambda *a, **k: functools.partial(Failing))
     out = tmp_path / "plan.csv"
     capsys.readouterr()
-    code = main(["plan", "--task", "planar_simple", "--demos", str(inputs["demos"]), *FAST, "--out", str(out)])
+    code = main(
+        [
+            "plan",
+            "--task",
+            "planar_simple",
+            "--demos",
+            str(inputs["demos"]),
+            *FAST,
+            "--out",
+            str(out),
+        ]
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert code == EXIT_NO_PLAN == 1
     assert len(err) == 1 and "no plan" in err[0] and "Maximum_Iterations_Exceeded" in err[0]
     assert not out.exists() and list(tmp_path.iterdir()) == []
 
 
-@pytest.mark.parametrize("case", ["missing demos file", "no --demos", "out is the demos", "out exists",
-                                  "out is a failure", "out inside the run", "out not csv", "trial without run",
-                                  "trial not in run", "failure with NaN", "failure missing y", "3-D failure",
-                                  "out a link leading out"])
+@pytest.mark.parametrize(
+    "case",
+    [
+        "missing demos file",
+        "no --demos",
+        "out is the demos",
+        "out exists",
+        "out is a failure",
+        "out inside the run",
+        "out not csv",
+        "trial without run",
+        "trial not in run",
+        "failure with NaN",
+        "failure missing y",
+        "3-D failure",
+        "out a link leading out",
+    ],
+)
 def test_bad_input_is_one_line_exit_2_nothing_written(case, inputs, tmp_path, capsys):
     demos, run = str(inputs["demos"]), str(inputs["run"])
     out = tmp_path / "plan.csv"
     bad = tmp_path / "bad.csv"
     argv = ["plan", "--task", "planar_simple", "--demos", demos, *FAST, "--out", str(out)]
-    expected = {"missing demos file": "nope.csv", "out is the demos": "--out", "out exists": "--force",
-                "out is a failure": "--out", "out inside the run": "--out", "out not csv": ".csv",
-                "trial without run": "--trial", "trial not in run": "--trial", "failure with NaN": "bad.csv",
-                "failure missing y": "'y'", "3-D failure": "'z'", "out a link leading out": "resolves to"}
+    expected = {
+        "missing demos file": "nope.csv",
+        "out is the demos": "--out",
+        "out exists": "--force",
+        "out is a failure": "--out",
+        "out inside the run": "--out",
+        "out not csv": ".csv",
+        "trial without run": "--trial",
+        "trial not in run": "--trial",
+        "failure with NaN": "bad.csv",
+        "failure missing y": "'y'",
+        "3-D failure": "'z'",
+        "out a link leading out": "resolves to",
+    }
     if case == "missing demos file":
         argv[4] = str(tmp_path / "nope.csv")
     elif case == "no --demos":
@@ -188,9 +334,13 @@ def test_bad_input_is_one_line_exit_2_nothing_written(case, inputs, tmp_path, ca
     elif case == "trial not in run":
         argv += ["--failures", run, "--trial", "5"]
     else:
-        bad.write_text({"failure with NaN": "t,x,y\n0,0.5,3\n0.5,nan,3\n1,9.5,3\n",
-                        "failure missing y": "t,x\n0,0.5\n1,9.5\n",
-                        "3-D failure": "t,x,y,z\n0,0.5,3,0\n1,9.5,3,0\n"}[case])
+        bad.write_text(
+            {
+                "failure with NaN": "t,x,y\n0,0.5,3\n0.5,nan,3\n1,9.5,3\n",
+                "failure missing y": "t,x\n0,0.5\n1,9.5\n",
+                "3-D failure": "t,x,y,z\n0,0.5,3,0\n1,9.5,3,0\n",
+            }[case]
+        )
         argv += ["--failures", str(bad)]
     before = sorted(p.name for p in tmp_path.iterdir())
     run_before = sorted(p.name for p in Path(run).iterdir())
@@ -237,8 +387,22 @@ def test_franka_plan_has_the_joint_path_at_increasing_times(tmp_path, capsys):
     demos, out = tmp_path / "demos.csv", tmp_path / "plan.csv"
     assert main(["demos", "--task", "franka_pick_place", "--out", str(demos)]) == 0
     capsys.readouterr()
-    assert main(["plan", "--task", "franka_pick_place", "--demos", str(demos), "--starts", "1",
-                 "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "plan",
+                "--task",
+                "franka_pick_place",
+                "--demos",
+                str(demos),
+                "--starts",
+                "1",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     printed = capsys.readouterr().out
     assert "optimiser's joint path" in printed and "check: " in printed
     header, rows = _read(out)

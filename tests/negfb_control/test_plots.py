@@ -36,8 +36,11 @@ HOSTILE = r"x $\frac{1}{$ y $^^$"
 
 def _results(n_cycles: int = 3, n_trials: int = 4) -> dict:
     rate = [min(1.0, c / 2) for c in range(n_cycles)]
-    return {"success_rate": rate, "success_interval": [[max(0.0, r - 0.3), min(1.0, r + 0.3)] for r in rate],
-            "n_trials": n_trials}
+    return {
+        "success_rate": rate,
+        "success_interval": [[max(0.0, r - 0.3), min(1.0, r + 0.3)] for r in rate],
+        "n_trials": n_trials,
+    }
 
 
 def _raw(name: str = "planar_simple") -> dict:
@@ -53,7 +56,11 @@ def _planar(scene) -> tuple[DemoSet, SimpleNamespace, list]:  # noqa: ANN001
     demos = DemoSet((Trajectory(t, line + bump), Trajectory(t, line - bump)))
     grid = Grid(np.array([-1.0, -1.0]), np.array([11.0, 7.0]), 16)
     mask = consensus_mask(demos, grid, 10.0)
-    paths = [(Trajectory(t, line), "collision"), (None, "generator_failed"), (demos.demos[0], "success")]
+    paths = [
+        (Trajectory(t, line), "collision"),
+        (None, "generator_failed"),
+        (demos.demos[0], "success"),
+    ]
     return demos, SimpleNamespace(mask=mask, grid=grid), paths
 
 
@@ -69,7 +76,9 @@ def test_a_mathtext_hostile_name_draws_as_written(tmp_path):
     raw["obstacles"][0]["name"] = "$\\sqrt{$"
     scene = parse_scene(raw)  # the strict reader accepts it
     demos, policy, paths = _planar(scene)
-    plot_trials(scene, [(f"trial 0 of {HOSTILE}", demos, policy, paths)], tmp_path / "trial.png", HOSTILE)
+    plot_trials(
+        scene, [(f"trial 0 of {HOSTILE}", demos, policy, paths)], tmp_path / "trial.png", HOSTILE
+    )
     rows = [(f"{HOSTILE}, 2 demos", _results()), ("$_$, 2 demos", _results())]
     plot_success(rows, tmp_path / "success.png", HOSTILE)
     for name in ("trial.png", "success.png", "success.svg"):
@@ -95,18 +104,28 @@ def test_plain_text_leaves_the_tick_labels_to_matplotlib():
         fig.canvas.draw()
         plain_text(fig)
         assert not ax.get_legend().get_texts()[0].get_parse_math()
-        assert all(t.get_parse_math() for t in ax.xaxis.get_ticklabels())  # 10^k on log axes is mathtext
+        assert all(
+            t.get_parse_math() for t in ax.xaxis.get_ticklabels()
+        )  # 10^k on log axes is mathtext
     finally:
         plt.close(fig)
 
 
 def test_an_unknown_mplbackend_falls_back_to_agg_with_one_line(tmp_path):
-    code = ("import json, sys; from negfb_control.report import plot_success; "
-            "plot_success([('PoE', json.loads(sys.argv[1]))], sys.argv[2], 't'); "
-            "import matplotlib; print(matplotlib.get_backend())")
+    code = (
+        "import json, sys; from negfb_control.report import plot_success; "
+        "plot_success([('PoE', json.loads(sys.argv[1]))], sys.argv[2], 't'); "
+        "import matplotlib; print(matplotlib.get_backend())"
+    )
     env = {**os.environ, "MPLBACKEND": "bogus"}
-    done = subprocess.run([sys.executable, "-c", code, json.dumps(_results()), str(tmp_path / "s.png")], env=env,
-                          capture_output=True, text=True, cwd=ROOT, timeout=300)
+    done = subprocess.run(
+        [sys.executable, "-c", code, json.dumps(_results()), str(tmp_path / "s.png")],
+        env=env,
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=300,
+    )
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip().lower() == "agg"
     assert (tmp_path / "s.png").stat().st_size > 1000
@@ -115,14 +134,25 @@ def test_an_unknown_mplbackend_falls_back_to_agg_with_one_line(tmp_path):
 
 
 def test_the_legend_lies_inside_the_figure_whatever_its_labels():
-    rows = [("PoE negative feedback", _results()), ("no feedback", _results()),
-            ("negative weighting with a label far longer than the room the legend used to have", _results())]
+    rows = [
+        ("PoE negative feedback", _results()),
+        ("no feedback", _results()),
+        (
+            "negative weighting with a label far longer than the room the legend used to have",
+            _results(),
+        ),
+    ]
     for selected in (rows[:2], rows):
         fig = success_figure(selected, "planar_simple, 2 demonstrations, mask 10 %")
         try:
             renderer = fig.canvas.get_renderer()
             box, frame = fig.legends[0].get_window_extent(renderer), fig.bbox
-            assert frame.x0 <= box.x0 and box.x1 <= frame.x1 and frame.y0 <= box.y0 and box.y1 <= frame.y1
+            assert (
+                frame.x0 <= box.x0
+                and box.x1 <= frame.x1
+                and frame.y0 <= box.y0
+                and box.y1 <= frame.y1
+            )
             for ax in fig.axes:  # and clear of every panel
                 assert ax.get_window_extent(renderer).x1 <= box.x0
         finally:
@@ -135,8 +165,14 @@ def test_a_runs_success_plot_states_its_interval_once(tmp_path, monkeypatch):
     titles = []
     monkeypatch.setattr(report, "plot_success", lambda rows, path, title: titles.append(title))
     monkeypatch.setattr(report, "plot_run_trials", lambda *a, **k: None)
-    config = SimpleNamespace(task="t", method="poe", policy=SimpleNamespace(selection="mask"), n_demos=2, seed=0,
-                             trials=4)
+    config = SimpleNamespace(
+        task="t",
+        method="poe",
+        policy=SimpleNamespace(selection="mask"),
+        n_demos=2,
+        seed=0,
+        trials=4,
+    )
     plot_run(tmp_path, config, None, None, _results())
     fig = success_figure([("poe", _results())], titles[0])
     try:
@@ -166,7 +202,12 @@ def test_the_mask_shading_says_where_feedback_may_act_and_what_is_protected():
 def test_a_table_under_a_3d_scene_is_an_outline_seen_from_above():
     scene = load_scene(SCENES / "franka_pick_place.toml")
     t = np.linspace(0.0, 1.0, 30)
-    demo = Trajectory(t, scene.start + t[:, None] * (scene.goal - scene.start) + [0.0, 0.0, 0.1] * np.sin(np.pi * t)[:, None])
+    demo = Trajectory(
+        t,
+        scene.start
+        + t[:, None] * (scene.goal - scene.start)
+        + [0.0, 0.0, 0.1] * np.sin(np.pi * t)[:, None],
+    )
     plt = pyplot()
     fig, (top, side) = plt.subplots(1, 2)
     try:
@@ -175,7 +216,9 @@ def test_a_table_under_a_3d_scene_is_an_outline_seen_from_above():
         _draw_trial(side, scene, DemoSet((demo,)), policy, [(demo, "success")], 0, 2)
         table_top = next(p for p in top.patches if p.get_label().startswith("table"))
         assert not table_top.get_fill() and "below start and goal" in table_top.get_label()
-        assert top.get_ylim()[1] - top.get_ylim()[0] < 1.4  # the table (1.4 m along y) does not set the view
+        assert (
+            top.get_ylim()[1] - top.get_ylim()[0] < 1.4
+        )  # the table (1.4 m along y) does not set the view
         assert all(p.get_fill() for p in side.patches)  # from the side the table is a slab, filled
     finally:
         plt.close(fig)

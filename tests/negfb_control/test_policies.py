@@ -20,7 +20,9 @@ SMALL = PolicyConfig(n_steps=30, n_cells=24, n_components=4)
 
 def _failure(n: int = 40) -> Trajectory:
     t = np.linspace(0, 1, n)
-    return Trajectory(t, np.column_stack([10 * t, 0.05 * np.sin(7 * t)]))  # straight through the middle
+    return Trajectory(
+        t, np.column_stack([10 * t, 0.05 * np.sin(7 * t)])
+    )  # straight through the middle
 
 
 @pytest.mark.parametrize("method", METHODS)
@@ -130,7 +132,11 @@ def test_a_state_with_complex_numbers_is_refused_naming_the_array(demos, tmp_pat
     save_policy(build_policy("poe", demos, SMALL, 0), tmp_path / "p.npz")
     with np.load(tmp_path / "p.npz", allow_pickle=False) as archive:
         arrays = {k: archive[k] for k in archive.files}
-    arrays["positive_means"] = arrays["positive_means"] + 1e-3j  # numpy casts this to real with a warning only
+    arrays["positive_means"] = (
+        arrays["positive_means"] + 1e-3j
+    )  # numpy casts this to real with a warning only
     np.savez(tmp_path / "crafted.npz", **arrays)
-    with pytest.raises(InputError, match="positive_means.*complex128; a policy state holds real numbers"):
+    with pytest.raises(
+        InputError, match="positive_means.*complex128; a policy state holds real numbers"
+    ):
         load_policy(tmp_path / "crafted.npz")

@@ -8,8 +8,10 @@ from negfb_control.stats import wilson_interval
 
 
 def _records(successes: list[bool]) -> list[dict]:
-    return [{"cycle": c, "success": s, "outcome": "success" if s else "collision", "policy_bytes": 10}
-            for c, s in enumerate(successes)]
+    return [
+        {"cycle": c, "success": s, "outcome": "success" if s else "collision", "policy_bytes": 10}
+        for c, s in enumerate(successes)
+    ]
 
 
 def test_results_hold_the_wilson_interval_of_each_cycle():
@@ -19,7 +21,9 @@ def test_results_hold_the_wilson_interval_of_each_cycle():
     for (lo, hi), k in zip(results["success_interval"], (0, 2), strict=True):
         ref = wilson_interval(k, 3)
         assert abs(lo - ref[0]) < 1e-6 and abs(hi - ref[1]) < 1e-6
-    assert results["success_interval"][0][0] == 0.0 and results["success_interval"][0][1] > 0.5  # 0 of 3 is no proof
+    assert (
+        results["success_interval"][0][0] == 0.0 and results["success_interval"][0][1] > 0.5
+    )  # 0 of 3 is no proof
     text = format_table(results)
     assert "95 % interval (3 trials)" in text and "0 to 56" in text
 

@@ -29,9 +29,14 @@ def _args(**given) -> argparse.Namespace:
     return argparse.Namespace(**{**base, **given})
 
 
-@pytest.mark.parametrize("task, expected", [("franka_pick_place", ARM_RUN_DEFAULTS),
-                                            ("planar_simple", POINT_RUN_DEFAULTS),
-                                            ("planar_slalom", POINT_RUN_DEFAULTS)])
+@pytest.mark.parametrize(
+    "task, expected",
+    [
+        ("franka_pick_place", ARM_RUN_DEFAULTS),
+        ("planar_simple", POINT_RUN_DEFAULTS),
+        ("planar_slalom", POINT_RUN_DEFAULTS),
+    ],
+)
 def test_each_robot_takes_its_own_defaults_and_options_given_win(task, expected):
     scene = load_scene(task_scene_path(task))
     assert generator_from_args(_args(), scene) == expected["generator"]
@@ -48,8 +53,15 @@ def test_the_arm_defaults_are_the_optimiser_and_three_demonstrations():
 
 def _record(cycle: int, outcome: str, drake: str | None) -> dict:
     details = {} if drake is None else {"drake": drake}
-    return {"cycle": cycle, "outcome": outcome, "success": outcome == "success", "details": details,
-            "generator": {"status": "ok"}, "policy_bytes": 10, "where": {}}
+    return {
+        "cycle": cycle,
+        "outcome": outcome,
+        "success": outcome == "success",
+        "details": details,
+        "generator": {"status": "ok"},
+        "policy_bytes": 10,
+        "where": {},
+    }
 
 
 def test_execution_kinds_from_the_records():
@@ -64,22 +76,32 @@ def test_execution_kinds_from_the_records():
 
 def test_the_summary_and_table_count_each_cycles_plans():
     config = ExperimentConfig(trials=2, cycles=1)
-    per_trial = [[_record(0, "collision", "simulated"), _record(1, "success", "simulated")],
-                 [_record(0, "collision", "skipped"), _record(1, "execution_failed", "refused")]]
+    per_trial = [
+        [_record(0, "collision", "simulated"), _record(1, "success", "simulated")],
+        [_record(0, "collision", "skipped"), _record(1, "execution_failed", "refused")],
+    ]
     results = summarise(config, per_trial)
-    assert results["execution"] == [{"simulated": 1, "precheck": 1, "limits": 0, "no_plan": 0},
-                                    {"simulated": 1, "precheck": 0, "limits": 1, "no_plan": 0}]
+    assert results["execution"] == [
+        {"simulated": 1, "precheck": 1, "limits": 0, "no_plan": 0},
+        {"simulated": 1, "precheck": 0, "limits": 1, "no_plan": 0},
+    ]
     table = format_table(results)
-    assert "| plans simulated | 1 | 1 |" in table and "| stopped by the pre-check | 1 | 0 |" in table
+    assert (
+        "| plans simulated | 1 | 1 |" in table and "| stopped by the pre-check | 1 | 0 |" in table
+    )
     assert "| refused for the arm's limits | 0 | 1 |" in table and "| no plan | 0 | 0 |" in table
     assert execution_note(results) is None
 
 
 def test_a_run_that_simulated_nothing_says_so_and_a_check_run_has_no_counts():
     config = ExperimentConfig(trials=2, cycles=0)
-    none = summarise(config, [[_record(0, "collision", "skipped")], [_record(0, "execution_failed", "refused")]])
-    assert execution_note(none) == ("no plan of this run was simulated (1 stopped by the FCL pre-check, "
-                                    "1 refused for the arm's limits)")
+    none = summarise(
+        config, [[_record(0, "collision", "skipped")], [_record(0, "execution_failed", "refused")]]
+    )
+    assert execution_note(none) == (
+        "no plan of this run was simulated (1 stopped by the FCL pre-check, "
+        "1 refused for the arm's limits)"
+    )
     checked = summarise(config, [[_record(0, "collision", None)], [_record(0, "success", None)]])
     assert "execution" not in checked and execution_note(checked) is None
     assert "plans simulated" not in format_table(checked)

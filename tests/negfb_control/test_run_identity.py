@@ -44,9 +44,26 @@ def inputs(tmp_path):
     return tmp_path
 
 
-def _args(folder: Path, out: Path, *extra: str, scene: str = "scene.toml", demos: str = "demos.csv") -> list[str]:
-    return ["feedback", "--scene", str(folder / scene), "--demos", str(folder / demos), "--n-demos", "2",
-            "--trials", str(TRIALS), "--cycles", "1", "--out", str(out), "--quiet", *extra]
+def _args(
+    folder: Path, out: Path, *extra: str, scene: str = "scene.toml", demos: str = "demos.csv"
+) -> list[str]:
+    return [
+        "feedback",
+        "--scene",
+        str(folder / scene),
+        "--demos",
+        str(folder / demos),
+        "--n-demos",
+        "2",
+        "--trials",
+        str(TRIALS),
+        "--cycles",
+        "1",
+        "--out",
+        str(out),
+        "--quiet",
+        *extra,
+    ]
 
 
 def _refused(args: list[str], capsys, *expected: str) -> str:
@@ -69,8 +86,12 @@ def test_resume_with_other_demonstrations_is_refused_naming_demos_sha256(inputs,
     before = _files(out)
     used = json.loads((out / "config.json").read_text())["demos_sha256"]
     these = demos_sha256(load_demos(inputs / "other.csv"))
-    err = _refused(_args(inputs, out, "--resume", demos="other.csv"), capsys, str(out / "config.json"),
-                   f"demos_sha256 differs: the run used {used[:12]}…, these demonstrations are {these[:12]}…")
+    err = _refused(
+        _args(inputs, out, "--resume", demos="other.csv"),
+        capsys,
+        str(out / "config.json"),
+        f"demos_sha256 differs: the run used {used[:12]}…, these demonstrations are {these[:12]}…",
+    )
     assert "scene_sha256" not in err  # only what differs is named
     assert _files(out) == before
 
@@ -80,17 +101,38 @@ def test_resume_with_another_scene_of_the_same_name_is_refused_naming_scene_sha2
     assert main(_args(inputs, out)) == 0
     (inputs / "moved.toml").write_text(SCENE.format(radius=0.35))  # name "s" still
     before = _files(out)
-    _refused(_args(inputs, out, "--resume", scene="moved.toml"), capsys, "scene_sha256 differs: the run used ")
+    _refused(
+        _args(inputs, out, "--resume", scene="moved.toml"),
+        capsys,
+        "scene_sha256 differs: the run used ",
+    )
     assert _files(out) == before
 
 
 def test_every_differing_field_is_named(tmp_path, capsys):
     """Another --seed draws another bundled pool: both are named."""
-    base = ["feedback", "--task", "planar_simple", "--trials", "1", "--cycles", "0", "--cells", "16", "--quiet",
-            "--out", str(tmp_path / "out")]
+    base = [
+        "feedback",
+        "--task",
+        "planar_simple",
+        "--trials",
+        "1",
+        "--cycles",
+        "0",
+        "--cells",
+        "16",
+        "--quiet",
+        "--out",
+        str(tmp_path / "out"),
+    ]
     assert main([*base, "--seed", "1"]) == 0
-    _refused([*base, "--seed", "2", "--n-demos", "3", "--resume"], capsys, "demos_sha256 differs",
-             "n_demos differs: the run used 2, these settings give 3", "seed differs: the run used 1, these settings give 2")
+    _refused(
+        [*base, "--seed", "2", "--n-demos", "3", "--resume"],
+        capsys,
+        "demos_sha256 differs",
+        "n_demos differs: the run used 2, these settings give 3",
+        "seed differs: the run used 1, these settings give 2",
+    )
 
 
 def test_the_same_data_gives_the_same_hashes_wherever_it_is_kept(inputs, capsys):
@@ -100,15 +142,21 @@ def test_the_same_data_gives_the_same_hashes_wherever_it_is_kept(inputs, capsys)
     assert main(_args(inputs, out)) == 0
     save_demos(load_demos(inputs / "demos.csv"), inputs / "demos.npz")
     (inputs / "elsewhere").mkdir()
-    text = "# the same scene, commented\n" + SCENE.format(radius=0.3).replace("dim = 2\n", "dim = 2  # planar\n")
+    text = "# the same scene, commented\n" + SCENE.format(radius=0.3).replace(
+        "dim = 2\n", "dim = 2  # planar\n"
+    )
     (inputs / "elsewhere" / "scene.toml").write_text(text)
     config = json.loads((out / "config.json").read_text())
     assert config["demos_sha256"] == demos_sha256(load_demos(inputs / "demos.npz"))
     assert config["scene_sha256"] == scene_sha256(load_scene(inputs / "elsewhere" / "scene.toml"))
     results = (out / "results.json").read_bytes()
-    assert main(_args(inputs, out, "--resume", scene="elsewhere/scene.toml", demos="demos.npz")) == 0
+    assert (
+        main(_args(inputs, out, "--resume", scene="elsewhere/scene.toml", demos="demos.npz")) == 0
+    )
     assert (out / "results.json").read_bytes() == results
-    (inputs / "elsewhere" / "scene.toml").write_text(text.replace("robot_radius = 0.1", "robot_radius = 0.1000001"))
+    (inputs / "elsewhere" / "scene.toml").write_text(
+        text.replace("robot_radius = 0.1", "robot_radius = 0.1000001")
+    )
     assert scene_sha256(load_scene(inputs / "elsewhere" / "scene.toml")) != config["scene_sha256"]
 
 
@@ -116,10 +164,27 @@ def test_config_records_every_setting_that_changes_results(inputs):
     out = inputs / "out"
     assert main(_args(inputs, out, "--generator", "sample", "--sample-step", "0.5")) == 0
     config = json.loads((out / "config.json").read_text())
-    for name in ("method", "n_demos", "cycles", "trials", "seed", "task", "generator", "executor", "judge",
-                 "policy", "sample", "scene_sha256", "demos_sha256"):
+    for name in (
+        "method",
+        "n_demos",
+        "cycles",
+        "trials",
+        "seed",
+        "task",
+        "generator",
+        "executor",
+        "judge",
+        "policy",
+        "sample",
+        "scene_sha256",
+        "demos_sha256",
+    ):
         assert name in config, name
-    assert config["judge"] == "auto" and config["sample"]["step_sigma"] == 0.5 and config["n_demos"] == 2
+    assert (
+        config["judge"] == "auto"
+        and config["sample"]["step_sigma"] == 0.5
+        and config["n_demos"] == 2
+    )
     assert json.loads((out / "results.json").read_text())["config"] == config
     assert "code_version" in config  # recorded, though not a setting (test below)
 
@@ -134,8 +199,14 @@ def test_a_run_records_the_code_version_and_a_resume_by_another_is_refused(input
     assert json.loads((out / "results.json").read_text())["config"]["code_version"] == __version__
     (out / "config.json").write_text(json.dumps(dict(config, code_version="0.0.1")))
     before = _files(out)
-    _refused(_args(inputs, out, "--resume"), capsys, str(out / "config.json"), "field 'code_version'",
-             'written by negfb_control "0.0.1"', f"this is {__version__}")
+    _refused(
+        _args(inputs, out, "--resume"),
+        capsys,
+        str(out / "config.json"),
+        "field 'code_version'",
+        'written by negfb_control "0.0.1"',
+        f"this is {__version__}",
+    )
     assert _files(out) == before
     del config["code_version"]  # a run written before versions were recorded: resumed as before
     (out / "config.json").write_text(json.dumps(config))
@@ -156,20 +227,45 @@ def test_resume_of_a_folder_that_predates_run_identities_is_refused(inputs, caps
 
 def test_a_finished_benchmark_scene_that_predates_run_identities_is_not_reused(tmp_path, capsys):
     out = tmp_path / "bench"
-    args = ["benchmark", "scenes", "--kind", "point2d", "--n-scenes", "1", "--trials", "1", "--cycles", "0",
-            "--cells", "16", "--out", str(out), "--quiet"]
+    args = [
+        "benchmark",
+        "scenes",
+        "--kind",
+        "point2d",
+        "--n-scenes",
+        "1",
+        "--trials",
+        "1",
+        "--cycles",
+        "0",
+        "--cells",
+        "16",
+        "--out",
+        str(out),
+        "--quiet",
+    ]
     assert main(args) == 0
     finished = out / "point2d" / "0" / "results.json"
     results = json.loads(finished.read_text())
     # the finished results are not reused as they are: rebuilt from the trial states, with a note
-    finished.write_text(json.dumps({**results, "config": {k: v for k, v in results["config"].items()
-                                                          if k != "demos_sha256"}}))
+    finished.write_text(
+        json.dumps(
+            {
+                **results,
+                "config": {k: v for k, v in results["config"].items() if k != "demos_sha256"},
+            }
+        )
+    )
     capsys.readouterr()
     assert main([*args, "--resume"]) == 0
-    assert "negfb: note: " in capsys.readouterr().err and json.loads(finished.read_text()) == results
+    assert (
+        "negfb: note: " in capsys.readouterr().err and json.loads(finished.read_text()) == results
+    )
     # and the run's own record of its settings, predating run identities, is refused
     saved = out / "point2d" / "0" / "config.json"
-    saved.write_text(json.dumps({k: v for k, v in json.loads(saved.read_text()).items() if k != "demos_sha256"}))
+    saved.write_text(
+        json.dumps({k: v for k, v in json.loads(saved.read_text()).items() if k != "demos_sha256"})
+    )
     _refused([*args, "--resume"], capsys, str(saved), "predates run identities")
 
 
@@ -191,15 +287,22 @@ def test_a_fresh_run_refuses_a_folder_holding_part_of_a_run(name, inputs, capsys
         shutil.copy(first / name, out / name)
     before = _files(out)
     shown = name + ("/" if (out / name).is_dir() else "")
-    _refused(_args(inputs, out), capsys, str(out), f"holds parts of a run ({shown}) but no config.json")
+    _refused(
+        _args(inputs, out), capsys, str(out), f"holds parts of a run ({shown}) but no config.json"
+    )
     assert _files(out) == before and not (out / "config.json").exists()
 
 
 def test_a_fresh_run_refuses_a_finished_run_naming_what_it_holds(inputs, capsys):
     out = inputs / "out"
     assert main(_args(inputs, out)) == 0
-    _refused(_args(inputs, out), capsys, "already holds a run (config.json, results.json, timings.json, "
-             "cycles.jsonl, state/, success.png, success.svg, trial.png)", "--resume")
+    _refused(
+        _args(inputs, out),
+        capsys,
+        "already holds a run (config.json, results.json, timings.json, "
+        "cycles.jsonl, state/, success.png, success.svg, trial.png)",
+        "--resume",
+    )
 
 
 def test_a_resumed_run_rewrites_its_log_from_the_states(inputs):
@@ -222,8 +325,13 @@ def test_a_state_copied_over_another_trials_is_refused(inputs, capsys):
     victim = out / "state" / "trial_00001.npz"
     shutil.copy(out / "state" / "trial_00000.npz", victim)
     before = _files(out)
-    _refused(_args(inputs, out, "--resume"), capsys, str(victim), "field 'trial'",
-             "the state of another trial, not of trial 1")
+    _refused(
+        _args(inputs, out, "--resume"),
+        capsys,
+        str(victim),
+        "field 'trial'",
+        "the state of another trial, not of trial 1",
+    )
     assert _files(out) == before
 
 
@@ -234,8 +342,13 @@ def test_a_state_of_another_run_is_refused(inputs, capsys):
     assert main(_args(inputs, out)) == 0
     shutil.copy(other / "state" / "trial_00001.npz", out / "state" / "trial_00001.npz")
     before = _files(out)
-    _refused(_args(inputs, out, "--resume"), capsys, str(out / "state" / "trial_00001.npz"),
-             "field 'run_sha256'", "belongs to another run")
+    _refused(
+        _args(inputs, out, "--resume"),
+        capsys,
+        str(out / "state" / "trial_00001.npz"),
+        "field 'run_sha256'",
+        "belongs to another run",
+    )
     assert _files(out) == before
 
 
@@ -244,12 +357,16 @@ def test_a_state_without_a_run_identity_or_of_no_trial_is_refused(inputs, capsys
     assert main(_args(inputs, out)) == 0
     state = out / "state" / "trial_00000.npz"
     policy, extra = load_policy(state)
-    save_policy(policy, state, {"trial": 0, "records": extra["records"]})  # as written before identities
+    save_policy(
+        policy, state, {"trial": 0, "records": extra["records"]}
+    )  # as written before identities
     _refused(_args(inputs, out, "--resume"), capsys, str(state), "field 'run_sha256'", "missing")
     save_policy(policy, state, extra)
     stray = out / "state" / "trial_00005.npz"
     shutil.copy(state, stray)
-    _refused(_args(inputs, out, "--resume"), capsys, str(stray), "not the state of a trial of this run")
+    _refused(
+        _args(inputs, out, "--resume"), capsys, str(stray), "not the state of a trial of this run"
+    )
     stray.unlink()
     assert main(_args(inputs, out, "--resume")) == 0  # the control: its own states are accepted
 
@@ -259,8 +376,12 @@ def test_a_state_without_a_run_identity_or_of_no_trial_is_refused(inputs, capsys
 
 def test_too_few_demonstrations_through_the_api_writes_nothing(demos, tmp_path):
     config = ExperimentConfig(n_demos=len(demos) + 1, cycles=0, trials=1, policy=SMALL)
-    with pytest.raises(InputError, match=f"holds {len(demos)} demonstrations, fewer than the {len(demos) + 1}"):
-        run_experiment(config, demos, lambda: SampleGenerator(np.zeros(2)), MiddleIsBlocked, tmp_path / "out")
+    with pytest.raises(
+        InputError, match=f"holds {len(demos)} demonstrations, fewer than the {len(demos) + 1}"
+    ):
+        run_experiment(
+            config, demos, lambda: SampleGenerator(np.zeros(2)), MiddleIsBlocked, tmp_path / "out"
+        )
     assert not (tmp_path / "out").exists()
 
 
@@ -272,7 +393,12 @@ def test_an_unreachable_scheduler_writes_nothing(inputs, capsys, monkeypatch):
 
     monkeypatch.setattr(distributed, "Client", unreachable)
     out = inputs / "out"
-    _refused(_args(inputs, out, "--scheduler", "tcp://127.0.0.1:9"), capsys, "--scheduler", "cannot reach")
+    _refused(
+        _args(inputs, out, "--scheduler", "tcp://127.0.0.1:9"),
+        capsys,
+        "--scheduler",
+        "cannot reach",
+    )
     assert not out.exists()
 
 
@@ -282,8 +408,12 @@ def test_a_bad_state_on_resume_leaves_the_log_alone(inputs, capsys):
     (out / "results.json").unlink()
     (out / "cycles.jsonl").write_text("not the rebuilt log\n")
     (out / "state" / "trial_00001.npz").write_bytes(b"torn")
-    _refused(_args(inputs, out, "--resume"), capsys, "trial_00001.npz", "not a readable policy state")
-    assert (out / "cycles.jsonl").read_text() == "not the rebuilt log\n" and not (out / "results.json").exists()
+    _refused(
+        _args(inputs, out, "--resume"), capsys, "trial_00001.npz", "not a readable policy state"
+    )
+    assert (out / "cycles.jsonl").read_text() == "not the rebuilt log\n" and not (
+        out / "results.json"
+    ).exists()
 
 
 # 6. --jobs
@@ -292,7 +422,9 @@ def test_a_bad_state_on_resume_leaves_the_log_alone(inputs, capsys):
 @pytest.mark.parametrize("jobs", ["0", "-1", "-4"])
 def test_jobs_below_one_is_refused_before_anything_is_written(jobs, inputs, capsys):
     out = inputs / "out"
-    _refused(_args(inputs, out, "--jobs", jobs), capsys, "--jobs", f"must be at least 1, got {jobs}")
+    _refused(
+        _args(inputs, out, "--jobs", jobs), capsys, "--jobs", f"must be at least 1, got {jobs}"
+    )
     assert not out.exists()
 
 
@@ -306,19 +438,41 @@ class _Spy(joblib.Parallel):
         super().__init__(n_jobs=1, **kwargs)
 
 
-@pytest.mark.parametrize(("jobs", "trials", "extra", "workers", "note"), [
-    (8, 8, (), 2, True),  # capped at the CPUs
-    (8, 3, ("--oversubscribe",), 3, False),  # forced above them, but no more than the trials
-    (8, 2, (), 2, True),
-    (2, 8, (), 2, False),
-])
-def test_jobs_are_capped_at_the_cpus_and_the_trials(jobs, trials, extra, workers, note, tmp_path, capsys,
-                                                    monkeypatch):
+@pytest.mark.parametrize(
+    ("jobs", "trials", "extra", "workers", "note"),
+    [
+        (8, 8, (), 2, True),  # capped at the CPUs
+        (8, 3, ("--oversubscribe",), 3, False),  # forced above them, but no more than the trials
+        (8, 2, (), 2, True),
+        (2, 8, (), 2, False),
+    ],
+)
+def test_jobs_are_capped_at_the_cpus_and_the_trials(
+    jobs, trials, extra, workers, note, tmp_path, capsys, monkeypatch
+):
     monkeypatch.setattr("negfb_control.threads.available_cpus", lambda: 2)
     monkeypatch.setattr(joblib, "Parallel", _Spy)
     _Spy.asked = []
-    assert main(["feedback", "--task", "planar_simple", "--trials", str(trials), "--cycles", "0", "--cells", "16",
-                 "--quiet", "--jobs", str(jobs), *extra]) == 0
+    assert (
+        main(
+            [
+                "feedback",
+                "--task",
+                "planar_simple",
+                "--trials",
+                str(trials),
+                "--cycles",
+                "0",
+                "--cells",
+                "16",
+                "--quiet",
+                "--jobs",
+                str(jobs),
+                *extra,
+            ]
+        )
+        == 0
+    )
     assert _Spy.asked == [workers]
     err = capsys.readouterr().err
     assert (f"--jobs {jobs} lowered to 2" in err) == note
@@ -327,8 +481,23 @@ def test_jobs_are_capped_at_the_cpus_and_the_trials(jobs, trials, extra, workers
 def test_one_job_runs_in_this_process(tmp_path, monkeypatch):
     monkeypatch.setattr(joblib, "Parallel", _Spy)
     _Spy.asked = []
-    assert main(["feedback", "--task", "planar_simple", "--trials", "2", "--cycles", "0", "--cells", "16",
-                 "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "feedback",
+                "--task",
+                "planar_simple",
+                "--trials",
+                "2",
+                "--cycles",
+                "0",
+                "--cells",
+                "16",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     assert _Spy.asked == []
 
 

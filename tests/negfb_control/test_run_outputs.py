@@ -32,8 +32,9 @@ def _config(out, **settings) -> ExperimentConfig:
     """The identified settings of the run in ``out``, as it recorded them."""
     saved = json.loads((out / "config.json").read_text())
     saved.pop("code_version")  # the code's record, not a setting
-    return ExperimentConfig(**{**saved, "policy": PolicyConfig(**saved["policy"]), "sample": None,
-                               **settings})
+    return ExperimentConfig(
+        **{**saved, "policy": PolicyConfig(**saved["policy"]), "sample": None, **settings}
+    )
 
 
 @pytest.fixture(scope="module")
@@ -48,8 +49,15 @@ def test_every_cycle_path_is_kept_and_is_the_generators(tiny_run):
     out = tiny_run
     scene, pool, _ = load_task("planar_simple", None, None, 0)
     saved = json.loads((out / "config.json").read_text())
-    config = ExperimentConfig(method="poe", n_demos=2, cycles=2, trials=2, seed=0, task="planar_simple",
-                              policy=PolicyConfig(**saved["policy"])).identified(pool, scene)
+    config = ExperimentConfig(
+        method="poe",
+        n_demos=2,
+        cycles=2,
+        trials=2,
+        seed=0,
+        task="planar_simple",
+        policy=PolicyConfig(**saved["policy"]),
+    ).identified(pool, scene)
     for trial in range(2):
         state = load_trial(out, config, trial)
         assert len(state.paths) == len(state.records) == 3
@@ -77,7 +85,9 @@ def test_the_latest_policy_is_the_fit_plus_the_kept_failures(tiny_run):
         state = load_trial(tiny_run, config, trial)
         demos, fit_seed = trial_draw(config, pool, trial)
         rebuilt = build_policy("poe", demos, config.policy, fit_seed)
-        for path, record in zip(state.paths[:-1], state.records[:-1], strict=True):  # the last cycle learns nothing
+        for path, record in zip(
+            state.paths[:-1], state.records[:-1], strict=True
+        ):  # the last cycle learns nothing
             if record["outcome"] in TEACHING_OUTCOMES:
                 rebuilt.add_failure(path)
         kept, again = state.policy.state(), rebuilt.state()
@@ -95,7 +105,9 @@ def test_the_run_is_plotted(tiny_run):
 def test_a_resumed_run_keeps_every_path_once(tmp_path):
     """Interrupted after four cycles (each saved), then resumed: the paths of an uninterrupted run."""
     scene, pool, _ = load_task("planar_simple", None, None, 0)
-    config = ExperimentConfig(cycles=2, trials=2, task="planar_simple", policy=PolicyConfig(n_cells=24))
+    config = ExperimentConfig(
+        cycles=2, trials=2, task="planar_simple", policy=PolicyConfig(n_cells=24)
+    )
     gen, exe = make_generator("sample", scene), make_executor("check", scene)
     run_experiment(config, pool, gen, exe, tmp_path / "reference", scene=scene)
     done = []
@@ -106,12 +118,18 @@ def test_a_resumed_run_keeps_every_path_once(tmp_path):
             raise KeyboardInterrupt  # as a kill would, after the fourth cycle's state was written
 
     with pytest.raises(KeyboardInterrupt):
-        run_experiment(config, pool, gen, exe, tmp_path / "run", progress=stop_after_four, scene=scene)
+        run_experiment(
+            config, pool, gen, exe, tmp_path / "run", progress=stop_after_four, scene=scene
+        )
     identified = config.identified(pool, scene)
-    assert len(load_trial(tmp_path / "run", identified, 1).paths) == 1  # trial 1 stopped after its first cycle
+    assert (
+        len(load_trial(tmp_path / "run", identified, 1).paths) == 1
+    )  # trial 1 stopped after its first cycle
     run_experiment(config, pool, gen, exe, tmp_path / "run", resume=True, scene=scene)
     for trial in range(2):
-        ref, back = (load_trial(tmp_path / name, identified, trial) for name in ("reference", "run"))
+        ref, back = (
+            load_trial(tmp_path / name, identified, trial) for name in ("reference", "run")
+        )
         assert len(back.paths) == 3 and all(p is not None for p in back.paths)
         for a, b in zip(ref.paths, back.paths, strict=True):
             np.testing.assert_array_equal(a.x, b.x)
@@ -124,8 +142,12 @@ def test_a_state_with_a_path_beyond_its_records_is_refused(tiny_run, tmp_path):
     state = load_trial(tiny_run, config, 0)
     policy, extra, arrays = load_state(tiny_run / "state" / "trial_00000.npz")
     (tmp_path / "state").mkdir()
-    save_policy(policy, tmp_path / "state" / "trial_00000.npz", extra,
-                {**arrays, "cycle_7": state.paths[0].x, "cycle_7_phase": state.paths[0].t})
+    save_policy(
+        policy,
+        tmp_path / "state" / "trial_00000.npz",
+        extra,
+        {**arrays, "cycle_7": state.paths[0].x, "cycle_7_phase": state.paths[0].t},
+    )
     with pytest.raises(InputError, match="cycle_7"):
         load_trial(tmp_path, config, 0)
 
@@ -145,18 +167,28 @@ def _user_demos(tmp_path, n: int, labels: bool) -> str:
 def test_a_users_demonstrations_are_all_used_by_default(tmp_path, capsys):
     demos = _user_demos(tmp_path, 6, labels=True)
     out = tmp_path / "run"
-    assert main(["feedback", "--task", "planar_simple", "--demos", demos, *TINY, "--out", str(out)]) == 0
+    assert (
+        main(["feedback", "--task", "planar_simple", "--demos", demos, *TINY, "--out", str(out)])
+        == 0
+    )
     captured = capsys.readouterr()
     assert json.loads((out / "config.json").read_text())["n_demos"] == 6
     assert "6 demos" in captured.out and "note" not in captured.err
     bundled = tmp_path / "bundled"
     assert main(["feedback", "--task", "planar_simple", *TINY, "--out", str(bundled)]) == 0
-    assert json.loads((bundled / "config.json").read_text())["n_demos"] == 2  # a bundled pool: as before
+    assert (
+        json.loads((bundled / "config.json").read_text())["n_demos"] == 2
+    )  # a bundled pool: as before
 
 
 def test_a_subsample_the_labels_cannot_balance_is_said(tmp_path, capsys):
     unlabelled = _user_demos(tmp_path, 6, labels=False)
-    assert main(["feedback", "--task", "planar_simple", "--demos", unlabelled, "--n-demos", "2", *TINY]) == 0
+    assert (
+        main(
+            ["feedback", "--task", "planar_simple", "--demos", unlabelled, "--n-demos", "2", *TINY]
+        )
+        == 0
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("negfb: note: ") and "not balanced" in err[0], err
 
@@ -165,7 +197,9 @@ def test_balance_note_names_what_cannot_be_balanced():
     t = np.linspace(0.0, 1.0, 5)
 
     def pool(*labels: str | None) -> DemoSet:
-        return DemoSet(tuple(Trajectory(t, np.column_stack([t, t * k]), lab) for k, lab in enumerate(labels)))
+        return DemoSet(
+            tuple(Trajectory(t, np.column_stack([t, t * k]), lab) for k, lab in enumerate(labels))
+        )
 
     assert balance_note(pool("a", "b", "a", "b"), 2) is None
     assert balance_note(pool(None, None, None), 3) is None  # the whole pool: no subsample

@@ -28,8 +28,12 @@ def test_a_draw_starts_at_the_start_and_ends_at_the_goal(seed):
 
 def test_without_a_goal_the_end_is_drawn_from_the_policy(rng):
     policy = build_policy("poe", ambiguous_demos(rng), SMALL)
-    ends = {tuple(SampleGenerator(np.zeros(2)).generate(policy, np.random.default_rng(s)).trajectory.x[-1])
-            for s in range(5)}
+    ends = {
+        tuple(
+            SampleGenerator(np.zeros(2)).generate(policy, np.random.default_rng(s)).trajectory.x[-1]
+        )
+        for s in range(5)
+    }
     assert len(ends) > 1  # jittered within the end cells, not pinned
 
 
@@ -70,7 +74,9 @@ def test_the_draw_conditioned_on_both_ends_is_the_exact_posterior():
         exact[1, path[2]] += w
     # the forward filter truncates its kernel at 3 sigma: on 5 cells that drops a few
     # 4-cell jumps, whose weight is exp(-8) of a stay; the tolerance covers that and the draws
-    gen = SampleGenerator(np.array([0.5]), SampleConfig(step_sigma=s, smooth_steps=0.0), goal=np.array([4.5]))
+    gen = SampleGenerator(
+        np.array([0.5]), SampleConfig(step_sigma=s, smooth_steps=0.0), goal=np.array([4.5])
+    )
     n = 4000
     counts = np.zeros((2, 5))
     for i in range(n):

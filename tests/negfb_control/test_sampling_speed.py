@@ -32,7 +32,9 @@ def _former_generate(gen: SampleGenerator, policy, rng) -> np.ndarray:
         alpha[grid.flat_indices(gen.start[None])[0]] = 1.0
     filtered[0] = alpha / alpha.sum()
     for k in range(1, n_steps):
-        predicted = gaussian_filter(filtered[k - 1].reshape(shape), s, mode="constant", truncate=3.0).ravel()
+        predicted = gaussian_filter(
+            filtered[k - 1].reshape(shape), s, mode="constant", truncate=3.0
+        ).ravel()
         alpha = predicted * density[k]
         total = alpha.sum()
         if not total > 0:
@@ -77,20 +79,31 @@ def test_draws_are_the_former_draws_in_every_bit_before_and_after_learning(dims)
         from negfb_control.data import DemoSet
 
         z = np.random.default_rng(1)
-        demos = DemoSet(tuple(Trajectory(d.t, np.column_stack([d.x, z.normal(0, 0.3) + 0 * d.t])) for d in demos.demos))
-    policy = build_policy("poe", demos, PolicyConfig(n_steps=30, n_cells=16 if dims == 3 else 32, n_components=4))
+        demos = DemoSet(
+            tuple(
+                Trajectory(d.t, np.column_stack([d.x, z.normal(0, 0.3) + 0 * d.t]))
+                for d in demos.demos
+            )
+        )
+    policy = build_policy(
+        "poe", demos, PolicyConfig(n_steps=30, n_cells=16 if dims == 3 else 32, n_components=4)
+    )
     start = policy.positive.conditional(policy.times[:1]).moment()[0][0]
     for goal in (None, policy.positive.conditional(policy.times[-1:]).moment()[0][0]):
         gen = SampleGenerator(start, SampleConfig(), goal=goal)
         for learned in range(3):
             for seed in range(3):  # the later draws reuse the kept forward pass
                 ours = gen.generate(policy, np.random.default_rng([seed, learned])).trajectory.x
-                assert_array_equal(ours, _former_generate(gen, policy, np.random.default_rng([seed, learned])))
+                assert_array_equal(
+                    ours, _former_generate(gen, policy, np.random.default_rng([seed, learned]))
+                )
             policy.add_failure(Trajectory(policy.times, ours))
 
 
 def test_the_kept_forward_pass_is_read_only_and_belongs_to_one_view():
-    policy = build_policy("poe", ambiguous_demos(np.random.default_rng(0)), PolicyConfig(n_steps=30, n_cells=24))
+    policy = build_policy(
+        "poe", ambiguous_demos(np.random.default_rng(0)), PolicyConfig(n_steps=30, n_cells=24)
+    )
     gen = SampleGenerator(np.zeros(2))
     gen.generate(policy, np.random.default_rng(0))
     kept = gen._kept_pass[2]

@@ -26,13 +26,17 @@ class Says:
 def _cycle(demos, outcome: Outcome) -> tuple[int, int, dict]:
     policy = build_policy("poe", demos, SMALL, 0)
     before = policy.version
-    record, plan, _ = run_cycle(policy, SampleGenerator(np.zeros(2)), Says(outcome), np.random.default_rng(0), 0)
+    record, plan, _ = run_cycle(
+        policy, SampleGenerator(np.zeros(2)), Says(outcome), np.random.default_rng(0), 0
+    )
     assert plan.ok
     return before, policy.version, record.feedback
 
 
 def test_a_torque_limit_reflex_leaves_the_policy_unchanged(demos):
-    fault = Outcome("execution_failed", {"kind": "torque_limit", "joint": "panda_joint2", "reason": "87 N m"})
+    fault = Outcome(
+        "execution_failed", {"kind": "torque_limit", "joint": "panda_joint2", "reason": "87 N m"}
+    )
     before, after, feedback = _cycle(demos, fault)
     assert after == before and feedback == {} and not fault.teaches
 

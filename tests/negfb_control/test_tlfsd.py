@@ -32,8 +32,12 @@ def policy(rng):
 
 @pytest.mark.parametrize("readout", ["moment", "mixture"])
 def test_path_cost_gradient_matches_finite_differences(rng, readout):
-    policy = build_policy("tlfsd", ambiguous_demos(rng, 2), PolicyConfig(n_steps=30, n_cells=24, n_components=4,
-                                                                         readout=readout), 0)
+    policy = build_policy(
+        "tlfsd",
+        ambiguous_demos(rng, 2),
+        PolicyConfig(n_steps=30, n_cells=24, n_components=4, readout=readout),
+        0,
+    )
     policy.add_failure(_offset_failure(rng, 0.5))
     t = np.linspace(0, 1, 12)
     x = np.column_stack([10 * t, 0.7 * np.sin(np.pi * t)]) + rng.normal(0, 0.2, (12, 2))
@@ -44,7 +48,9 @@ def test_path_cost_gradient_matches_finite_differences(rng, readout):
         for j in range(x.shape[1]):
             e = np.zeros_like(x)
             e[i, j] = h
-            numeric[i, j] = (policy.path_cost(t, x + e, 0.3)[0] - policy.path_cost(t, x - e, 0.3)[0]) / (2 * h)
+            numeric[i, j] = (
+                policy.path_cost(t, x + e, 0.3)[0] - policy.path_cost(t, x - e, 0.3)[0]
+            ) / (2 * h)
     assert np.isfinite(cost)
     assert_allclose(grad, numeric, rtol=1e-5, atol=1e-5 * np.abs(numeric).max())
 
@@ -63,7 +69,9 @@ def test_push_never_outweighs_the_pull(policy):
     _, a_p = policy.push_terms(t)
     s_s = condition_on_time(policy.positive.gmm, t).moment()[1]
     p_s = np.linalg.inv(s_s)
-    assert np.all(np.linalg.eigvalsh(policy.config.tlfsd_bound * p_s - a_p) > -1e-9 * np.abs(p_s).max())
+    assert np.all(
+        np.linalg.eigvalsh(policy.config.tlfsd_bound * p_s - a_p) > -1e-9 * np.abs(p_s).max()
+    )
     assert np.any(np.abs(a_p) > 0)
 
 
@@ -74,10 +82,16 @@ def test_minimiser_moves_away_from_the_failure_model():
     t = np.linspace(0, 1, 80)
     demos = ambiguous_demos(rng, 3)
     over = type(demos)(tuple(d for d in demos.demos if d.label == "over"))
-    policy = build_policy("tlfsd", over, PolicyConfig(n_steps=40, n_cells=48, n_components=4, tlfsd_push=1.0), 0)
+    policy = build_policy(
+        "tlfsd", over, PolicyConfig(n_steps=40, n_cells=48, n_components=4, tlfsd_push=1.0), 0
+    )
     before = policy.density_grid().copy()
     for _ in range(2):
-        policy.add_failure(Trajectory(t, np.column_stack([10 * t, 1.0 * np.sin(np.pi * t) + rng.normal(0, 0.1, 80)])))
+        policy.add_failure(
+            Trajectory(
+                t, np.column_stack([10 * t, 1.0 * np.sin(np.pi * t) + rng.normal(0, 0.1, 80)])
+            )
+        )
     after = policy.density_grid()
     y = policy.grid.centres[:, 1]
     mid = slice(12, 28)
@@ -90,8 +104,12 @@ def test_minimiser_moves_away_from_the_failure_model():
 def test_without_failures_or_push_it_is_the_positive_expert(rng):
     demos = ambiguous_demos(rng, 2)
     policy = build_policy("tlfsd", demos, SMALL, 0)
-    assert_allclose(policy.density_grid(), build_policy("none", demos, SMALL, 0).density_grid(), atol=1e-12)
-    pushless = build_policy("tlfsd", demos, PolicyConfig(n_steps=30, n_cells=24, n_components=4, tlfsd_push=0.0), 0)
+    assert_allclose(
+        policy.density_grid(), build_policy("none", demos, SMALL, 0).density_grid(), atol=1e-12
+    )
+    pushless = build_policy(
+        "tlfsd", demos, PolicyConfig(n_steps=30, n_cells=24, n_components=4, tlfsd_push=0.0), 0
+    )
     pushless.add_failure(_offset_failure(rng, 0.5))
     assert_allclose(pushless.density_grid(), policy.density_grid(), atol=1e-12)
 

@@ -16,7 +16,9 @@ SMALL = PolicyConfig(n_steps=30, n_cells=24, n_components=4)
 
 def _failure(n: int = 40) -> Trajectory:
     t = np.linspace(0, 1, n)
-    return Trajectory(t, np.column_stack([10 * t, 0.05 * np.sin(7 * t)]))  # straight through the middle
+    return Trajectory(
+        t, np.column_stack([10 * t, 0.05 * np.sin(7 * t)])
+    )  # straight through the middle
 
 
 @pytest.mark.parametrize("method", METHODS)
@@ -47,7 +49,9 @@ def test_the_view_holds_closed_forms_where_they_exist(demos):
 
 def test_the_selection_decides_the_views_mask_in_one_place(demos):
     for selection, has_mask in (("mask", True), ("central", False), ("none", False)):
-        policy = build_policy("poe", demos, PolicyConfig(n_steps=30, n_cells=24, n_components=4, selection=selection))
+        policy = build_policy(
+            "poe", demos, PolicyConfig(n_steps=30, n_cells=24, n_components=4, selection=selection)
+        )
         view = policy.view()
         assert (view.mask is not None) == has_mask
         pts = policy.grid.centres

@@ -44,7 +44,9 @@ def test_gradient_agrees_with_finite_differences(planar_demos, rng, mode):
 def test_optimised_path_keeps_start_and_goal_and_the_bounds(planar_scene, planar_demos):
     policy = _poe_with_failure(planar_demos)
     draw = SampleGenerator(planar_scene.start).generate(policy, np.random.default_rng(3)).trajectory
-    result = optimise_cartesian(policy.view(), planar_scene.start, planar_scene.goal, draw.x, draw.t)
+    result = optimise_cartesian(
+        policy.view(), planar_scene.start, planar_scene.goal, draw.x, draw.t
+    )
     assert result.success, result.status
     assert_allclose(result.x[0], planar_scene.start, atol=ENDPOINT_TOL)
     assert_allclose(result.x[-1], planar_scene.goal, atol=ENDPOINT_TOL)
@@ -70,17 +72,30 @@ def test_without_factors_the_optimum_follows_the_gmr_mean(arc_demos):
 def test_smoothness_pulls_towards_a_straighter_path_than_the_mean(arc_demos):
     policy = build_policy("none", arc_demos, PolicyConfig(n_components=4))
     mean, _ = policy.positive.conditional(policy.times).moment()
-    soft = optimise_cartesian(policy.view(), mean[0], mean[-1], mean, policy.times, OptimiseConfig(smoothness=1e-8))
-    stiff = optimise_cartesian(policy.view(), mean[0], mean[-1], mean, policy.times, OptimiseConfig(smoothness=1e-1))
-    def bend(x): return np.sum(np.diff(x, 2, axis=0) ** 2)
+    soft = optimise_cartesian(
+        policy.view(), mean[0], mean[-1], mean, policy.times, OptimiseConfig(smoothness=1e-8)
+    )
+    stiff = optimise_cartesian(
+        policy.view(), mean[0], mean[-1], mean, policy.times, OptimiseConfig(smoothness=1e-1)
+    )
+
+    def bend(x):
+        return np.sum(np.diff(x, 2, axis=0) ** 2)
+
     assert bend(stiff.x) < bend(soft.x)
 
 
 def test_a_solve_cut_short_is_a_reported_outcome(planar_scene, planar_demos):
     policy = _poe_with_failure(planar_demos)
     draw = SampleGenerator(planar_scene.start).generate(policy, np.random.default_rng(4)).trajectory
-    result = optimise_cartesian(policy.view(), planar_scene.start, planar_scene.goal, draw.x, draw.t,
-                                OptimiseConfig(max_iter=1))
+    result = optimise_cartesian(
+        policy.view(),
+        planar_scene.start,
+        planar_scene.goal,
+        draw.x,
+        draw.t,
+        OptimiseConfig(max_iter=1),
+    )
     assert not result.success
     assert result.status == "Maximum_Iterations_Exceeded"
     assert result.iterations == 1
@@ -101,7 +116,9 @@ def test_every_method_optimises(planar_scene, planar_demos, method):
     mean, _ = policy.positive.conditional(policy.times).moment()
     policy.add_failure(Trajectory(policy.times, mean))
     draw = SampleGenerator(planar_scene.start).generate(policy, np.random.default_rng(5)).trajectory
-    result = optimise_cartesian(policy.view(), planar_scene.start, planar_scene.goal, draw.x, draw.t)
+    result = optimise_cartesian(
+        policy.view(), planar_scene.start, planar_scene.goal, draw.x, draw.t
+    )
     assert result.success, result.status
     assert result.stats["density"] == ("grid" if method == "moe" else "analytic")
 
@@ -112,7 +129,9 @@ def test_a_three_dimensional_point_robot_path(rng):
     demos = []
     for _ in range(4):
         t = np.linspace(0.0, 1.0, 60)
-        x = np.column_stack([3 * t, np.sin(np.pi * t) * (1 + rng.normal(0, 0.05)), 0.5 * np.sin(np.pi * t)])
+        x = np.column_stack(
+            [3 * t, np.sin(np.pi * t) * (1 + rng.normal(0, 0.05)), 0.5 * np.sin(np.pi * t)]
+        )
         demos.append(Trajectory(t, x + rng.normal(0, 0.01, x.shape) * np.sin(np.pi * t)[:, None]))
     policy = build_policy("poe", DemoSet(tuple(demos)), PolicyConfig(n_components=3, n_steps=40))
     mean, _ = policy.positive.conditional(policy.times).moment()
@@ -133,6 +152,10 @@ def test_the_optimiser_never_sees_the_obstacles(planar_scene, planar_demos):
 
     policy = _poe_with_failure(planar_demos)
     empty = replace(planar_scene, obstacles=())
-    a = make_optimise_generator(planar_scene).generate(policy, np.random.default_rng(9)).trajectory.x
+    a = (
+        make_optimise_generator(planar_scene)
+        .generate(policy, np.random.default_rng(9))
+        .trajectory.x
+    )
     b = make_optimise_generator(empty).generate(policy, np.random.default_rng(9)).trajectory.x
     assert_allclose(a, b, atol=0)

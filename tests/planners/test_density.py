@@ -73,7 +73,7 @@ def test_grid_mode_interpolates_the_grid_density(planar_demos):
     policy = build_policy("moe", planar_demos, PolicyConfig(n_cells=24))
     policy.add_failure(_through_middle(policy))
     k = 40
-    density = build_knot_densities(policy.view(), policy.times[k:k + 1], "grid", grid_floor=1e-9)
+    density = build_knot_densities(policy.view(), policy.times[k : k + 1], "grid", grid_floor=1e-9)
     grid = policy.density_grid()[k]
     rel = np.maximum(grid / grid.max(), 1e-9)
     centres = policy.grid.centres

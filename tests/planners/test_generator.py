@@ -15,7 +15,9 @@ from planners.cartesian import CartesianProblem, OptimiseConfig, OptimiseResult
 from planners.generator import OptimiseGenerator, best_start, make_optimise_generator
 
 
-def test_the_generator_satisfies_the_protocol_and_records_solver_stats(planar_scene, planar_demos, rng):
+def test_the_generator_satisfies_the_protocol_and_records_solver_stats(
+    planar_scene, planar_demos, rng
+):
     gen = make_optimise_generator(planar_scene)
     assert isinstance(gen, Generator) and isinstance(gen, OptimiseGenerator)
     policy = build_policy("poe", planar_demos)
@@ -36,7 +38,9 @@ def test_the_same_seed_gives_the_same_path(planar_scene, planar_demos):
     assert_allclose(a, b, atol=1e-9)
 
 
-def test_warm_start_reuses_the_solution_while_the_policy_is_unchanged(planar_scene, planar_demos, rng):
+def test_warm_start_reuses_the_solution_while_the_policy_is_unchanged(
+    planar_scene, planar_demos, rng
+):
     policy = build_policy("poe", planar_demos)
     gen = make_optimise_generator(planar_scene, OptimiseConfig(warm_start=True))
     first = gen.optimise(policy, rng)
@@ -47,29 +51,51 @@ def test_warm_start_reuses_the_solution_while_the_policy_is_unchanged(planar_sce
     assert gen.optimise(policy, rng).stats["initial_guess"] == "sample"
 
 
-def test_more_starts_keep_the_lowest_cost_and_never_a_worse_one_than_the_first(planar_scene, planar_demos):
+def test_more_starts_keep_the_lowest_cost_and_never_a_worse_one_than_the_first(
+    planar_scene, planar_demos
+):
     policy = build_policy("poe", planar_demos)
-    one = make_optimise_generator(planar_scene, n_starts=1).optimise(policy, np.random.default_rng(3))
-    three = make_optimise_generator(planar_scene, n_starts=3).optimise(policy, np.random.default_rng(3))
+    one = make_optimise_generator(planar_scene, n_starts=1).optimise(
+        policy, np.random.default_rng(3)
+    )
+    three = make_optimise_generator(planar_scene, n_starts=3).optimise(
+        policy, np.random.default_rng(3)
+    )
     assert one.stats["n_starts"] == 1 and three.stats["n_starts"] == 3
     costs = three.stats["start_costs"]
-    assert len(costs) == 3 and costs[0] == pytest.approx(one.cost, rel=1e-9)  # the first draw is K = 1's
+    assert len(costs) == 3 and costs[0] == pytest.approx(
+        one.cost, rel=1e-9
+    )  # the first draw is K = 1's
     assert three.cost == min(costs) and three.stats["chosen_start"] == int(np.argmin(costs))
     assert three.cost <= one.cost
 
 
 def _result(success, cost, finite=True):
     x = np.zeros((3, 2)) if finite else np.full((3, 2), np.nan)
-    return OptimiseResult(success, "ok" if success else "Maximum_Iterations_Exceeded", x, np.linspace(0, 1, 3),
-                          cost, 1, 0.0, 0.0, x)
+    return OptimiseResult(
+        success,
+        "ok" if success else "Maximum_Iterations_Exceeded",
+        x,
+        np.linspace(0, 1, 3),
+        cost,
+        1,
+        0.0,
+        0.0,
+        x,
+    )
 
 
 def test_best_start_prefers_a_converged_finite_solve_then_the_lowest_cost():
     finite = CartesianProblem(np.zeros(2), np.ones(2), OptimiseConfig()).finite
     assert best_start([_result(False, 0.1), _result(True, 0.9), _result(True, 0.5)], finite) == 2
     assert best_start([_result(True, 0.5, finite=False), _result(True, 0.7)], finite) == 1
-    assert best_start([_result(False, 0.4), _result(False, float("nan")), _result(False, 0.2)], finite) == 2
-    assert best_start([_result(True, 0.5), _result(True, 0.5)], finite) == 0  # a tie keeps the first
+    assert (
+        best_start([_result(False, 0.4), _result(False, float("nan")), _result(False, 0.2)], finite)
+        == 2
+    )
+    assert (
+        best_start([_result(True, 0.5), _result(True, 0.5)], finite) == 0
+    )  # a tie keeps the first
 
 
 def test_starts_must_be_a_whole_number_of_at_least_one():
@@ -89,19 +115,40 @@ class _NanProblem(CartesianProblem):
 
 def test_a_nan_solution_becomes_a_plan_without_trajectory(planar_scene, planar_demos, rng):
     for unconverged in ("execute", "discard"):
-        problem = _NanProblem(planar_scene.start, planar_scene.goal, OptimiseConfig(unconverged=unconverged))
+        problem = _NanProblem(
+            planar_scene.start, planar_scene.goal, OptimiseConfig(unconverged=unconverged)
+        )
         plan = OptimiseGenerator(problem).generate(build_policy("poe", planar_demos), rng)
         assert plan.trajectory is None and not plan.ok
         assert plan.status == "nan" and plan.stats["iterations"] == 3
 
 
-def test_optimise_on_the_command_line_records_the_solver_statistics(tmp_path, capsys, planar_scene_file):
+def test_optimise_on_the_command_line_records_the_solver_statistics(
+    tmp_path, capsys, planar_scene_file
+):
     from negfb import main
 
     out = tmp_path / "run"
-    code = main(["feedback", "--scene", str(planar_scene_file), "--method", "poe",
-                 "--generator", "optimise", "--n-demos", "2", "--cycles", "1", "--trials", "2",
-                 "--quiet", "--out", str(out)])
+    code = main(
+        [
+            "feedback",
+            "--scene",
+            str(planar_scene_file),
+            "--method",
+            "poe",
+            "--generator",
+            "optimise",
+            "--n-demos",
+            "2",
+            "--cycles",
+            "1",
+            "--trials",
+            "2",
+            "--quiet",
+            "--out",
+            str(out),
+        ]
+    )
     assert code == 0
     assert "success rate" in capsys.readouterr().out
     records = [json.loads(line) for line in (out / "cycles.jsonl").read_text().splitlines()]
@@ -109,7 +156,12 @@ def test_optimise_on_the_command_line_records_the_solver_statistics(tmp_path, ca
     for r in records:
         g = r["generator"]
         assert g["generator"] == "optimise"
-        assert g["iterations"] >= 1 and g["solve_s"] > 0 and "cost" in g and isinstance(g["status"], str)
+        assert (
+            g["iterations"] >= 1
+            and g["solve_s"] > 0
+            and "cost" in g
+            and isinstance(g["status"], str)
+        )
 
 
 def test_every_method_runs_through_the_generator(planar_scene, planar_demos, rng):

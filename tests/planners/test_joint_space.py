@@ -81,7 +81,11 @@ def test_plan_is_at_the_policys_phases_with_times_in_seconds(franka, solved):
     _, plan = solved
     assert plan.status == "ok"
     n = len(policy.times)
-    assert plan.trajectory.x.shape == (n, 3) and plan.joint_path.shape == (n, 7) and plan.times.shape == (n,)
+    assert (
+        plan.trajectory.x.shape == (n, 3)
+        and plan.joint_path.shape == (n, 7)
+        and plan.times.shape == (n,)
+    )
     assert_allclose(plan.trajectory.t, policy.times)
     assert_allclose(plan.trajectory.x, gen.problem.tool_positions(plan.joint_path), atol=1e-12)
     assert plan.times[-1] == pytest.approx(plan.stats["duration_s"])

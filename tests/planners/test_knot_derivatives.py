@@ -56,8 +56,18 @@ def _blurred_cells(mask, sigma_cells, x):
 
 def test_the_mask_with_shared_edges_is_the_former_box_sum_in_every_bit(planar_policy):
     mask = planar_policy.view().mask
-    centres = mask.grid.lower + (np.argwhere(np.asarray(mask.protected, bool)) + 0.5) * mask.grid.cell_size
-    x = np.vstack([centres, np.random.default_rng(2).uniform(mask.grid.lower, mask.grid.upper, (3000, mask.grid.n_dims))])
+    centres = (
+        mask.grid.lower
+        + (np.argwhere(np.asarray(mask.protected, bool)) + 0.5) * mask.grid.cell_size
+    )
+    x = np.vstack(
+        [
+            centres,
+            np.random.default_rng(2).uniform(
+                mask.grid.lower, mask.grid.upper, (3000, mask.grid.n_dims)
+            ),
+        ]
+    )
     for sigma in (0.5, 2.0):
         ours, former = smooth_mask(mask, sigma), _former_smooth_mask(mask, sigma)
         a = np.asarray(ours.map(len(x))(x.T)).ravel()
@@ -78,7 +88,7 @@ def _the_nlp_functions(view, config):
         start, goal = view.grid.lower + 0.1, view.grid.upper - 0.1
         line = np.linspace(start, goal, n)
         cart.optimise_cartesian(view, start, goal, line, config=config)
-        (solver, _), = cache._items.values()
+        ((solver, _),) = cache._items.values()
     finally:
         cart._CACHE = old
     return solver.get_function("nlp_grad_f"), solver.get_function("nlp_hess_l"), n
@@ -92,8 +102,16 @@ def test_the_knot_wise_gradient_and_hessian_are_casadis_own(planar_policy):
     density = build_knot_densities(view, knot_times(n))
     length = float(np.sqrt(np.mean(np.asarray(view.scale[1:]) ** 2)))
     centre = 0.5 * (view.grid.lower + view.grid.upper)
-    par = np.concatenate([density.theta.ravel(order="F"), view.grid.lower + 0.1, view.grid.upper - 0.1,
-                          np.full(d, 1.0 / length), centre, [length]])
+    par = np.concatenate(
+        [
+            density.theta.ravel(order="F"),
+            view.grid.lower + 0.1,
+            view.grid.upper - 0.1,
+            np.full(d, 1.0 / length),
+            centre,
+            [length],
+        ]
+    )
     rng = np.random.default_rng(5)
     for _ in range(4):
         z = rng.uniform(-1.0, 1.0, d * (n - 2)) * 0.8
@@ -113,7 +131,9 @@ def test_plans_of_both_routes_agree_to_rounding(planar_scene, planar_policy, see
 
     gen = make_optimise_generator(planar_scene, n_starts=3)
     former = make_optimise_generator(planar_scene, n_starts=3)
-    former.problem = replace(former.problem, config=replace(former.problem.config, knot_hessian=False))
+    former.problem = replace(
+        former.problem, config=replace(former.problem.config, knot_hessian=False)
+    )
     a = gen.generate(planar_policy, np.random.default_rng([seed, 9]))
     b = former.generate(planar_policy, np.random.default_rng([seed, 9]))
     assert a.ok and b.ok, (a.status, b.status)
@@ -138,7 +158,9 @@ def test_the_franka_knot_wise_gradient_and_hessian_are_casadis_own():
     view = policy.view()
     opt = FrankaOptimiser(scene)
     n = opt.joint_config.n_knots
-    density = build_knot_densities(view, knot_times(n), opt.config.density, opt.config.mask, opt.config.mask_sigma)
+    density = build_knot_densities(
+        view, knot_times(n), opt.config.density, opt.config.mask, opt.config.mask_sigma
+    )
     solvers = {}
     for knot_wise in (True, False):
         opt.config = replace(opt.config, knot_hessian=knot_wise)
@@ -148,10 +170,15 @@ def test_the_franka_knot_wise_gradient_and_hessian_are_casadis_own():
     for _ in range(2):
         z = (opt.q_start + rng.normal(0, 0.2, (n - 1, 7))).ravel()
         lam_g = rng.normal(0, 1, 3 + 7 * (n - 1))
-        (f_a, g_a), (f_b, g_b) = (solvers[k].get_function("nlp_grad_f")(z, par) for k in (True, False))
+        (f_a, g_a), (f_b, g_b) = (
+            solvers[k].get_function("nlp_grad_f")(z, par) for k in (True, False)
+        )
         assert_allclose(float(f_a), float(f_b), rtol=1e-14)
         g_b = np.asarray(g_b).ravel()
         assert_allclose(np.asarray(g_a).ravel(), g_b, rtol=0, atol=1e-12 * np.abs(g_b).max())
-        h_a, h_b = (ca.DM(solvers[k].get_function("nlp_hess_l")(z, par, 0.7, lam_g)).full() for k in (True, False))
+        h_a, h_b = (
+            ca.DM(solvers[k].get_function("nlp_hess_l")(z, par, 0.7, lam_g)).full()
+            for k in (True, False)
+        )
         assert np.abs(h_b).max() > 0
         assert_allclose(h_a, h_b, rtol=0, atol=1e-12 * np.abs(h_b).max())

@@ -25,7 +25,12 @@ def _demos() -> list[np.ndarray]:
     rng = np.random.default_rng(0)
     out = []
     for k in range(4):
-        x = np.column_stack([10 * T, (1 if k % 2 == 0 else -1) * 2.5 * np.sin(np.pi * T) + rng.normal(0, 0.05, len(T))])
+        x = np.column_stack(
+            [
+                10 * T,
+                (1 if k % 2 == 0 else -1) * 2.5 * np.sin(np.pi * T) + rng.normal(0, 0.05, len(T)),
+            ]
+        )
         x[0], x[-1] = (0.0, 0.0), (10.0, 0.0)
         out.append(x)
     return out
@@ -65,8 +70,11 @@ class _Tilted(PoE):
 
 def test_the_closed_form_is_the_estimators_log_density(poe):
     demos = _demos()
-    estimators = [poe, NegativeWeighting(**{k: v for k, v in SMALL.items() if k != "threshold"}).fit(demos),
-                  NoFeedback(**{k: v for k, v in SMALL.items() if k not in ("threshold",)}).fit(demos)]
+    estimators = [
+        poe,
+        NegativeWeighting(**{k: v for k, v in SMALL.items() if k != "threshold"}).fit(demos),
+        NoFeedback(**{k: v for k, v in SMALL.items() if k not in ("threshold",)}).fit(demos),
+    ]
     estimators[1].add_failure(np.mean(demos, axis=0))
     t = knot_times(25)
     rng = np.random.default_rng(3)
@@ -77,16 +85,23 @@ def test_the_closed_form_is_the_estimators_log_density(poe):
         assert form is not None, type(est).__name__
         got = _ClosedForm(form, t).log_density(x)
         # the closed form's Cholesky factors carry a 1e-12 relative jitter: agreement to ~1e-9
-        np.testing.assert_allclose(got, est.log_density(t, x), rtol=1e-7, atol=1e-8, err_msg=type(est).__name__)
+        np.testing.assert_allclose(
+            got, est.log_density(t, x), rtol=1e-7, atol=1e-8, err_msg=type(est).__name__
+        )
 
 
 def test_an_estimator_takes_the_closed_form_and_a_users_density_the_callback(poe):
     assert optimise_density(poe, **ENDS, n_knots=12, max_iter=5).stats["route"] == "closed-form"
-    assert optimise_density(_Callback(poe), **ENDS, n_knots=12, max_iter=5).stats["route"] == "callback"
+    assert (
+        optimise_density(_Callback(poe), **ENDS, n_knots=12, max_iter=5).stats["route"]
+        == "callback"
+    )
     tilted = _Tilted(**SMALL).fit(_demos())
     assert tilted.knot_density(knot_times(12)) is None
     assert optimise_density(tilted, **ENDS, n_knots=12, max_iter=5).stats["route"] == "callback"
-    assert PoE(**SMALL).knot_density(knot_times(12)) is None  # not fitted: the callback route says so (NotFittedError)
+    assert (
+        PoE(**SMALL).knot_density(knot_times(12)) is None
+    )  # not fitted: the callback route says so (NotFittedError)
 
 
 def test_the_closed_form_cost_is_the_callback_routes_cost_at_its_path(poe):
@@ -128,5 +143,9 @@ def test_the_closed_form_after_a_new_failure_is_the_new_density(poe):
     est.add_failure(before.x)
     t = knot_times(20)
     x = before.x
-    np.testing.assert_allclose(_ClosedForm(est.knot_density(t), t).log_density(x), est.log_density(t, x),
-                               rtol=1e-7, atol=1e-8)
+    np.testing.assert_allclose(
+        _ClosedForm(est.knot_density(t), t).log_density(x),
+        est.log_density(t, x),
+        rtol=1e-7,
+        atol=1e-8,
+    )

@@ -36,11 +36,15 @@ def _jerky_path(seed: int, n: int = 40) -> np.ndarray:
 
     r = np.random.default_rng([seed, 7])
     s = np.linspace(0.0, 1.0, n)[:, None]
-    bump = np.sin(np.pi * s) ** 2 * r.normal(0, 0.2, 7) + np.sin(3 * np.pi * s) * r.normal(0, 0.05, 7)
+    bump = np.sin(np.pi * s) ** 2 * r.normal(0, 0.2, 7) + np.sin(3 * np.pi * s) * r.normal(
+        0, 0.05, 7
+    )
     return READY_Q[:7] + bump
 
 
-def _former_torques(Q: np.ndarray, V: np.ndarray, A: np.ndarray, model: Any, finger: float) -> tuple[Any, Any]:
+def _former_torques(
+    Q: np.ndarray, V: np.ndarray, A: np.ndarray, model: Any, finger: float
+) -> tuple[Any, Any]:
     """The former ``_torques``: the fingers concatenated per tick."""
     import pinocchio as pin
 
@@ -69,7 +73,9 @@ def test_the_ratios_memo_serves_the_same_reference_and_recomputes_for_new_times(
     q = _jerky_path(2)
     times = np.linspace(0.0, 2.0, len(q))
     first = fl._ratios(times, q, fl.PANDA_LIMITS, fl.CONTROL_PERIOD, model, 0.04, True)
-    again = fl._ratios(times.copy(), q.copy(), fl.PANDA_LIMITS, fl.CONTROL_PERIOD, model, 0.04, True)
+    again = fl._ratios(
+        times.copy(), q.copy(), fl.PANDA_LIMITS, fl.CONTROL_PERIOD, model, 0.04, True
+    )
     assert again is first  # equal bytes: the memo's
     fresh = fl._compute_ratios(times, q, fl.CONTROL_PERIOD, model, 0.04, True)
     assert set(first[1]) == set(fresh[1])
@@ -98,14 +104,25 @@ def test_timing_with_the_memo_is_the_former_timing_with_fewer_dynamics(model, mo
     n_new = calls["n"]
     calls["n"] = 0
     # the former route: every call computes the reference afresh
-    monkeypatch.setattr(fl, "_ratios", lambda times, q, limits, period, model, finger, torques:
-                        counted(np.asarray(times, float), np.asarray(q, float), period, model, finger, torques))
+    monkeypatch.setattr(
+        fl,
+        "_ratios",
+        lambda times, q, limits, period, model, finger, torques: counted(
+            np.asarray(times, float), np.asarray(q, float), period, model, finger, torques
+        ),
+    )
     monkeypatch.setattr(fl, "_torques", _former_torques)
     old = fl.time_joint_path(q, model=model, min_duration=0.0)
-    assert new.stretches >= 1  # the case the memo is for: validation, then the stretch of the same times
+    assert (
+        new.stretches >= 1
+    )  # the case the memo is for: validation, then the stretch of the same times
     assert_array_equal(new.times, old.times)
-    assert (new.duration, new.toppra_s, new.stretches, new.violation) == (old.duration, old.toppra_s, old.stretches,
-                                                                           old.violation)
+    assert (new.duration, new.toppra_s, new.stretches, new.violation) == (
+        old.duration,
+        old.toppra_s,
+        old.stretches,
+        old.violation,
+    )
     assert calls["n"] == 2 * new.stretches + 1 and n_new == new.stretches + 1
 
 
@@ -128,7 +145,9 @@ class _Problem:
     def solve(self, view: PolicyView, guess: Any) -> Any:
         from types import SimpleNamespace
 
-        return SimpleNamespace(success=True, cost=self.costs.pop(0), stats={}, status="Solve_Succeeded")
+        return SimpleNamespace(
+            success=True, cost=self.costs.pop(0), stats={}, status="Solve_Succeeded"
+        )
 
     def finite(self, result: Any) -> bool:
         return True
@@ -169,7 +188,9 @@ def franka_policy():
 
 @pytest.mark.slow  # the Panda, three demonstrations and 12 joint-space solves: about 30 s
 @pytest.mark.parametrize("seed", [0, 1])
-def test_franka_plans_are_identical_when_only_the_kept_start_is_timed(franka_policy, monkeypatch, seed):
+def test_franka_plans_are_identical_when_only_the_kept_start_is_timed(
+    franka_policy, monkeypatch, seed
+):
     import planners.joint_space as js
 
     scene, policy, gen = franka_policy
@@ -185,7 +206,9 @@ def test_franka_plans_are_identical_when_only_the_kept_start_is_timed(franka_pol
         plans[every, "timings"] = len(timed)
     old, new = plans[True], plans[False]
     assert new.ok and old.ok, (old.status, new.status)
-    assert plans[False, "timings"] == 2 < plans[True, "timings"]  # once per plan, against once per finite start
+    assert (
+        plans[False, "timings"] == 2 < plans[True, "timings"]
+    )  # once per plan, against once per finite start
     assert_array_equal(new.trajectory.x, old.trajectory.x)
     assert_array_equal(new.trajectory.t, old.trajectory.t)
     assert_array_equal(new.joint_path, old.joint_path)
@@ -194,7 +217,9 @@ def test_franka_plans_are_identical_when_only_the_kept_start_is_timed(franka_pol
         keep_old = {k: v for k, v in r_old.stats.items() if k not in _WALL_CLOCK}
         keep_new = {k: v for k, v in r_new.stats.items() if k not in _WALL_CLOCK}
         assert list(r_new.stats) == list(r_old.stats)  # the same record, in the same order
-        assert repr(keep_new) == repr(keep_old)  # repr: every float to the last bit, and NaN equal to NaN
+        assert repr(keep_new) == repr(
+            keep_old
+        )  # repr: every float to the last bit, and NaN equal to NaN
     assert_array_equal(results[False].plan_times, results[True].plan_times)
     assert_array_equal(results[False].times, results[True].times)
     assert_array_equal(results[False].q, results[True].q)
@@ -225,8 +250,10 @@ def test_kept_density_functions_evaluate_bitwise_as_fresh_builds(planar_policy, 
     assert_array_equal(again.theta, kept.theta)
     x = np.random.default_rng(4).uniform(view.grid.lower, view.grid.upper, (200, 2))
     for k in (0, 7, 29):
-        a = np.asarray(again.function(x.T, np.repeat(again.theta[:, k:k + 1], 200, axis=1))).ravel()
-        b = np.asarray(kept.function(x.T, np.repeat(kept.theta[:, k:k + 1], 200, axis=1))).ravel()
+        a = np.asarray(
+            again.function(x.T, np.repeat(again.theta[:, k : k + 1], 200, axis=1))
+        ).ravel()
+        b = np.asarray(kept.function(x.T, np.repeat(kept.theta[:, k : k + 1], 200, axis=1))).ravel()
         assert_array_equal(a, b)
         assert np.any(a > 0)
 
@@ -241,12 +268,16 @@ def test_the_density_memo_keeps_a_few_views_and_only_the_same_settings(planar_po
     b = pd.build_knot_densities(other, t)
     assert pd.build_knot_densities(planar_policy.view(), t) is a  # planned in turn: both kept
     assert pd.build_knot_densities(other, t) is b
-    assert pd.build_knot_densities(other, t, mask_sigma=2.0) is not b  # other settings: another build
+    assert (
+        pd.build_knot_densities(other, t, mask_sigma=2.0) is not b
+    )  # other settings: another build
     assert pd.build_knot_densities(other, np.linspace(0.0, 1.0, 31)) is not b
 
 
 @pytest.mark.parametrize("seed", [0, 1])
-def test_planar_plans_are_identical_to_plans_built_afresh(planar_scene, planar_policy, monkeypatch, seed):
+def test_planar_plans_are_identical_to_plans_built_afresh(
+    planar_scene, planar_policy, monkeypatch, seed
+):
     """Every density, mask function and solver built anew per plan (the former route at a new view) gives the same path."""
     import planners.cartesian as cart
     import planners.density as pd
@@ -268,7 +299,9 @@ def test_planar_plans_are_identical_to_plans_built_afresh(planar_scene, planar_p
         assert plan.stats["start_costs"] == fresh[0].stats["start_costs"]
 
 
-def test_the_profile_times_a_plans_phases_and_leaves_the_library_as_it_was(planar_scene, planar_policy):
+def test_the_profile_times_a_plans_phases_and_leaves_the_library_as_it_was(
+    planar_scene, planar_policy
+):
     """benchmarks.profile_plan wraps what the generator calls for one plan, and unwraps it after."""
     import planners.cartesian as cart
     import planners.density as pd
@@ -280,15 +313,23 @@ def test_the_profile_times_a_plans_phases_and_leaves_the_library_as_it_was(plana
     one = _one_plan(planar_scene, gen, planar_policy, np.random.default_rng(0))
     assert one["calls"]["solve"] == one["calls"]["draw"] == one["calls"]["ipopt"] == 3
     assert one["ipopt_iterations"] > 0 and one["wall"]["ipopt_eval_nlp_hess_l"] > 0
-    assert one["wall"]["solve"] >= one["wall"]["ipopt"] and one["wall"]["total"] >= one["wall"]["plan"]
+    assert (
+        one["wall"]["solve"] >= one["wall"]["ipopt"] and one["wall"]["total"] >= one["wall"]["plan"]
+    )
     assert one["outcome"] in ("success", "collision", "missed_goal") and len(one["path_sha1"]) == 40
     assert cart.build_knot_densities is build is pd.build_knot_densities and cart._CACHE.get == get
     assert gen.problem.solve == solve and "solve" not in vars(gen.problem)
-    results = {"cases": {"planar_2d": {"median": _summary([one]), "first_plan": one}}, "phases": list(PHASES)}
+    results = {
+        "cases": {"planar_2d": {"median": _summary([one]), "first_plan": one}},
+        "phases": list(PHASES),
+    }
     assert "ipopt_eval_nlp_hess_l" in table(results)
     from benchmarks.profile_plan import compare_table
 
-    rows = {line.split(" | ")[0].lstrip("| "): line for line in compare_table(results, results).splitlines()}
+    rows = {
+        line.split(" | ")[0].lstrip("| "): line
+        for line in compare_table(results, results).splitlines()
+    }
     assert rows["plan"].endswith("| 1.00 |") and rows["ipopt"].count("| 1.00 |") == 1
     n = one["ipopt_iterations"]
     assert rows["IPOPT iterations (3 starts)"] == f"| IPOPT iterations (3 starts) | {n} | {n} | |"

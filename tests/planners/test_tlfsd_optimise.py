@@ -14,12 +14,16 @@ from planners.generator import OptimiseGenerator
 def test_optimised_tlfsd_path_moves_away_from_the_failures(arc_demos, rng):
     config = PolicyConfig(n_steps=60, n_cells=48, n_components=4)
     policy = build_policy("tlfsd", arc_demos, config, 0)
-    gen = OptimiseGenerator(CartesianProblem(np.array([0.0, 0.0]), np.array([4.0, 0.0]), OptimiseConfig()))
+    gen = OptimiseGenerator(
+        CartesianProblem(np.array([0.0, 0.0]), np.array([4.0, 0.0]), OptimiseConfig())
+    )
     before = gen.generate(policy, np.random.default_rng(1))
     assert before.ok, before.status
     t = np.linspace(0, 1, 80)
     for k in range(2):  # failures just under the arcs
-        policy.add_failure(Trajectory(t, np.column_stack([4 * t, 0.8 * np.sin(np.pi * t) + 0.01 * k])))
+        policy.add_failure(
+            Trajectory(t, np.column_stack([4 * t, 0.8 * np.sin(np.pi * t) + 0.01 * k]))
+        )
     after = gen.generate(policy, np.random.default_rng(1))
     assert after.ok, after.status
     mid = slice(int(0.35 * len(after.trajectory.t)), int(0.65 * len(after.trajectory.t)))
@@ -32,7 +36,9 @@ def test_moment_solve_equals_the_quadratic_s_linear_solve(arc_demos):
     from planners.cartesian import knot_times
     from planners.tlfsd import optimise_tlfsd
 
-    policy = build_policy("tlfsd", arc_demos, PolicyConfig(n_steps=40, n_cells=32, n_components=4), 0)
+    policy = build_policy(
+        "tlfsd", arc_demos, PolicyConfig(n_steps=40, n_cells=32, n_components=4), 0
+    )
     t_f = np.linspace(0, 1, 80)
     policy.add_failure(Trajectory(t_f, np.column_stack([4 * t_f, 0.8 * np.sin(np.pi * t_f)])))
     n, d, mu, s = 25, 2, 1e-3, 1.3
@@ -45,16 +51,18 @@ def test_moment_solve_equals_the_quadratic_s_linear_solve(arc_demos):
     H = np.zeros((n * d, n * d))
     b = np.zeros(n * d)
     for k in range(n):
-        H[k * d:(k + 1) * d, k * d:(k + 1) * d] = (P[k] - A[k]) / n
-        b[k * d:(k + 1) * d] = (P[k] @ terms["means"][k, 0] - A[k] @ terms["push_mean"][k]) / n
+        H[k * d : (k + 1) * d, k * d : (k + 1) * d] = (P[k] - A[k]) / n
+        b[k * d : (k + 1) * d] = (P[k] @ terms["means"][k, 0] - A[k] @ terms["push_mean"][k]) / n
     D = np.zeros((n - 2, n))
     for k in range(n - 2):
-        D[k, k:k + 3] = (1.0, -2.0, 1.0)
-    H += 2 * mu * (n - 1) ** 4 / (n * s ** 2) * np.kron(D.T @ D, np.eye(d))
+        D[k, k : k + 3] = (1.0, -2.0, 1.0)
+    H += 2 * mu * (n - 1) ** 4 / (n * s**2) * np.kron(D.T @ D, np.eye(d))
     inner = slice(d, (n - 1) * d)
     ends = np.r_[start, np.zeros((n - 2) * d), goal]
     x_inner = np.linalg.solve(H[inner, inner], b[inner] - H[inner] @ ends)
     x0 = np.column_stack([4 * t, np.zeros(n)])
-    result = optimise_tlfsd(terms, start, goal, x0, s, OptimiseConfig(smoothness=mu, tol=1e-10, accept_acceptable=False))
+    result = optimise_tlfsd(
+        terms, start, goal, x0, s, OptimiseConfig(smoothness=mu, tol=1e-10, accept_acceptable=False)
+    )
     assert result.success, result.status
     assert_allclose(result.x[1:-1].ravel(), x_inner, atol=1e-6)

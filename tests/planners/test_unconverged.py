@@ -26,8 +26,9 @@ def checker(planar_scene):
     return PointCheckExecutor(planar_scene)
 
 
-def test_an_unconverged_solve_is_executed_when_asked_with_its_status_recorded(planar_scene, planar_demos, checker,
-                                                                               rng):
+def test_an_unconverged_solve_is_executed_when_asked_with_its_status_recorded(
+    planar_scene, planar_demos, checker, rng
+):
     policy = build_policy("poe", planar_demos)
     gen = make_optimise_generator(planar_scene, OptimiseConfig(max_iter=1, unconverged="execute"))
     record, plan, outcome = run_cycle(policy, gen, checker, rng, 0)
@@ -36,8 +37,9 @@ def test_an_unconverged_solve_is_executed_when_asked_with_its_status_recorded(pl
     assert record.generator["success"] is False and outcome.status != "generator_failed"
 
 
-def test_an_unconverged_solve_is_generator_failed_by_default_and_nothing_is_learned(planar_scene, planar_demos,
-                                                                                   checker, rng):
+def test_an_unconverged_solve_is_generator_failed_by_default_and_nothing_is_learned(
+    planar_scene, planar_demos, checker, rng
+):
     policy = build_policy("poe", planar_demos)
     gen = make_optimise_generator(planar_scene, OptimiseConfig(max_iter=1))
     result = learn_until_success(policy, gen, checker, rng, max_cycles=2)
@@ -53,8 +55,9 @@ def test_a_run_records_the_status_in_cycles_jsonl(planar_scene, planar_demos, ch
     from negfb_control.experiment import ExperimentConfig, run_experiment
 
     config = ExperimentConfig(n_demos=2, cycles=1, trials=2, generator="optimise")
-    make_gen = functools.partial(make_optimise_generator, planar_scene,
-                                 OptimiseConfig(max_iter=1, unconverged="discard"))
+    make_gen = functools.partial(
+        make_optimise_generator, planar_scene, OptimiseConfig(max_iter=1, unconverged="discard")
+    )
     results = run_experiment(config, planar_demos, make_gen, lambda: checker, tmp_path)
     assert results["success_rate"] == [0.0, 0.0]
     assert results["outcomes"] == [{"generator_failed": 2}, {"generator_failed": 2}]
@@ -64,7 +67,10 @@ def test_a_run_records_the_status_in_cycles_jsonl(planar_scene, planar_demos, ch
     assert "PoE 4 of 4 (4 Maximum_Iterations_Exceeded)" in plans_note([("PoE", results)])
     lines = [json.loads(line) for line in (tmp_path / "cycles.jsonl").read_text().splitlines()]
     assert len(lines) == 4
-    assert all(r["outcome"] == "generator_failed" and r["generator"]["ipopt_status"] == MAX_ITER for r in lines)
+    assert all(
+        r["outcome"] == "generator_failed" and r["generator"]["ipopt_status"] == MAX_ITER
+        for r in lines
+    )
     assert all(r["feedback"] == {} for r in lines)
 
 
@@ -82,7 +88,9 @@ def test_the_franka_generator_discards_an_unconverged_solve(rng):
 
     scene, _ = load_franka_task()
     policy = build_policy("poe", generate_franka_demos(scene, 1, np.random.default_rng(3)))
-    gen = make_franka_generator(scene, OptimiseConfig(smoothness=1e-4, max_iter=1, unconverged="discard"))
+    gen = make_franka_generator(
+        scene, OptimiseConfig(smoothness=1e-4, max_iter=1, unconverged="discard")
+    )
     record, plan, _ = run_cycle(policy, gen, FrankaCheckExecutor(scene), rng, 0)
     assert plan.trajectory is None and plan.status == MAX_ITER
     assert record.status == "generator_failed" and record.where == {"status": MAX_ITER}

@@ -46,7 +46,9 @@ def test_underflowing_density_falls_back_to_uniform_and_is_counted(rng):
     grid = policy.density_grid()
     np.testing.assert_allclose(grid, 1.0 / grid.shape[1])
     assert policy.underflow_rows == SMALL.n_steps
-    record, plan, outcome = run_cycle(policy, SampleGenerator(np.zeros(2)), Always("collision"), rng, 0)
+    record, plan, outcome = run_cycle(
+        policy, SampleGenerator(np.zeros(2)), Always("collision"), rng, 0
+    )
     assert plan.ok and record.status == "collision"  # still draws a path, and learns from it
 
 
@@ -56,9 +58,16 @@ def test_a_failed_solve_is_a_recorded_outcome_not_an_exception(rng):
 
     class Judge:
         def execute(self, plan: Plan) -> Outcome:
-            return Outcome("generator_failed", {"status": plan.status}) if not plan.ok else executor_sees_nothing.execute(plan)
+            return (
+                Outcome("generator_failed", {"status": plan.status})
+                if not plan.ok
+                else executor_sees_nothing.execute(plan)
+            )
 
     record, _, _ = run_cycle(policy, FailingGenerator(), Judge(), rng, 0)
-    assert record.status == "generator_failed" and record.where["status"] == "Infeasible_Problem_Detected"
+    assert (
+        record.status == "generator_failed"
+        and record.where["status"] == "Infeasible_Problem_Detected"
+    )
     assert record.feedback == {}  # nothing to learn from: the policy is unchanged
     assert policy.factors == []

@@ -66,8 +66,10 @@ MAX_VALID_SHARE = 0.05
 #: the options of a valid run small enough to take well under a second
 TINY = ["--trials", "1", "--cycles", "0", "--cells", "16", "--quiet"]
 #: a 3-D demonstration set for the Franka scene (two paths over the box)
-DEMOS_3D = ("demo,t,x,y,z\n0,0.0,0.5,-0.35,0.025\n0,0.5,0.5,-0.1167,0.31\n0,1.0,0.5,0.35,0.025\n"
-            "1,0.0,0.5,-0.35,0.025\n1,0.4,0.5,-0.11,0.3\n1,1.0,0.5,0.35,0.025\n")
+DEMOS_3D = (
+    "demo,t,x,y,z\n0,0.0,0.5,-0.35,0.025\n0,0.5,0.5,-0.1167,0.31\n0,1.0,0.5,0.35,0.025\n"
+    "1,0.0,0.5,-0.35,0.025\n1,0.4,0.5,-0.11,0.3\n1,1.0,0.5,0.35,0.025\n"
+)
 
 
 def _rng(category: str, i: int) -> np.random.Generator:
@@ -78,8 +80,12 @@ def _tree(folder: Path) -> dict[str, str]:
     """Every path under ``folder`` with the SHA-256 of its bytes (folders as "dir")."""
     if not folder.exists():
         return {}
-    return {str(p.relative_to(folder)): ("dir" if p.is_dir() else hashlib.sha256(p.read_bytes()).hexdigest())
-            for p in sorted(folder.rglob("*"))}
+    return {
+        str(p.relative_to(folder)): (
+            "dir" if p.is_dir() else hashlib.sha256(p.read_bytes()).hexdigest()
+        )
+        for p in sorted(folder.rglob("*"))
+    }
 
 
 def _cli(argv: list[str], capsys) -> tuple[int | None, str, bool, str | None]:
@@ -104,11 +110,21 @@ class Tally:
         self.problems: list[str] = []
 
     def problem(self, i: int, what: str, why: str) -> None:
-        self.problems.append(f"case {self.category}[{i}] (seed [{SEED}, {CATEGORY[self.category]}, {i}]) "
-                             f"{what}: {why}")
+        self.problems.append(
+            f"case {self.category}[{i}] (seed [{SEED}, {CATEGORY[self.category]}, {i}]) "
+            f"{what}: {why}"
+        )
 
-    def cli(self, i: int, what: str, argv: list[str], capsys, names: list[str], out: Path,
-            before: dict[str, str] | None = None) -> str | None:
+    def cli(
+        self,
+        i: int,
+        what: str,
+        argv: list[str],
+        capsys,
+        names: list[str],
+        out: Path,
+        before: dict[str, str] | None = None,
+    ) -> str | None:
         """Run one case on the command line; returns the error line (None if valid or a problem)."""
         code, err, by_argparse, tb = _cli(argv, capsys)
         lines = err.strip().splitlines()
@@ -154,9 +170,13 @@ class Tally:
 
     def check(self, n: int) -> None:
         total = self.refused + len(self.valid)
-        print(f"fuzz {self.category}: seed {SEED}, {n} cases, {self.refused} refused, {len(self.valid)} valid "
-              f"({', '.join(self.valid[:8])})")
-        assert not self.problems, f"{len(self.problems)} of {n} cases failed:\n" + "\n".join(self.problems[:20])
+        print(
+            f"fuzz {self.category}: seed {SEED}, {n} cases, {self.refused} refused, {len(self.valid)} valid "
+            f"({', '.join(self.valid[:8])})"
+        )
+        assert not self.problems, f"{len(self.problems)} of {n} cases failed:\n" + "\n".join(
+            self.problems[:20]
+        )
         assert total == n
         assert len(self.valid) <= MAX_VALID_SHARE * n, f"too many valid mutations: {self.valid}"
 
@@ -173,12 +193,33 @@ def inputs(tmp_path_factory) -> dict[str, Path]:
     assert main(["demos", "--task", "planar_simple", "--out", str(npz)]) == 0
     (folder / "demos3.csv").write_text(DEMOS_3D)
     run = folder / "run"
-    assert main(["feedback", "--task", "planar_simple", "--demos", str(csv), "--trials", "2", "--cycles", "1",
-                 "--cells", "16", "--quiet", "--out", str(run)]) == 0
+    assert (
+        main(
+            [
+                "feedback",
+                "--task",
+                "planar_simple",
+                "--demos",
+                str(csv),
+                "--trials",
+                "2",
+                "--cycles",
+                "1",
+                "--cells",
+                "16",
+                "--quiet",
+                "--out",
+                str(run),
+            ]
+        )
+        == 0
+    )
     return {"csv": csv, "npz": npz, "csv3": folder / "demos3.csv", "run": run}
 
 
-def _feedback(demos: Path, out: Path, *extra: str, task: tuple[str, ...] = ("--task", "planar_simple")) -> list[str]:
+def _feedback(
+    demos: Path, out: Path, *extra: str, task: tuple[str, ...] = ("--task", "planar_simple")
+) -> list[str]:
     return ["feedback", *task, "--demos", str(demos), *TINY, "--out", str(out), *extra]
 
 
@@ -201,7 +242,13 @@ def _toml(value: Any) -> str:
     if isinstance(value, int):
         return str(value)
     if isinstance(value, float):
-        return "nan" if math.isnan(value) else ("inf" if value > 0 else "-inf") if math.isinf(value) else repr(value)
+        return (
+            "nan"
+            if math.isnan(value)
+            else ("inf" if value > 0 else "-inf")
+            if math.isinf(value)
+            else repr(value)
+        )
     if isinstance(value, str):
         return json.dumps(value)
     if isinstance(value, list):
@@ -217,16 +264,34 @@ def _dump_toml(scene: dict[str, Any]) -> str:
 
 
 #: keys a scene cannot do without, by where they are (an obstacle's size keys by shape)
-_REQUIRED = {(): ("dim", "start", "goal", "goal_tolerance"), ("franka",): ("grasp_rpy", "cube_size"),
-             ("stage",): ("x", "gaps", "labels")}
+_REQUIRED = {
+    (): ("dim", "start", "goal", "goal_tolerance"),
+    ("franka",): ("grasp_rpy", "cube_size"),
+    ("stage",): ("x", "gaps", "labels"),
+}
 #: numbers that must be positive (-0.0 is refused there)
-_POSITIVE = {"goal_tolerance", "radius", "size", "height", "cube_size", "lift_height", "duration", "unit"}
+_POSITIVE = {
+    "goal_tolerance",
+    "radius",
+    "size",
+    "height",
+    "cube_size",
+    "lift_height",
+    "duration",
+    "unit",
+}
 
 
 def _walk(value: Any, path: tuple = ()) -> list[tuple[tuple, Any]]:
     """Every (path, value) below ``value``, ``value`` itself first."""
     found = [(path, value)]
-    items = value.items() if isinstance(value, dict) else enumerate(value) if isinstance(value, list) else ()
+    items = (
+        value.items()
+        if isinstance(value, dict)
+        else enumerate(value)
+        if isinstance(value, list)
+        else ()
+    )
     for key, v in items:
         found += _walk(v, (*path, key))
     return found
@@ -248,9 +313,15 @@ def _user_named(path: tuple) -> bool:
 
 
 def _typo(key: str, rng: np.random.Generator) -> str:
-    ops = [lambda k: k[:-1] + k[-1] * 2, lambda k: k + "s", lambda k: k.upper(), lambda k: "_" + k,
-           lambda k: k[1:] if len(k) > 1 else k + "_", lambda k: k[::-1] if len(k) > 1 else k + "x",
-           lambda k: k.replace("_", "-") if "_" in k else k + "-"]
+    ops = [
+        lambda k: k[:-1] + k[-1] * 2,
+        lambda k: k + "s",
+        lambda k: k.upper(),
+        lambda k: "_" + k,
+        lambda k: k[1:] if len(k) > 1 else k + "_",
+        lambda k: k[::-1] if len(k) > 1 else k + "x",
+        lambda k: k.replace("_", "-") if "_" in k else k + "-",
+    ]
     return ops[int(rng.integers(len(ops)))](key)
 
 
@@ -258,7 +329,9 @@ def _required_paths(raw: dict[str, Any]) -> list[tuple]:
     paths = [(k,) for k in _REQUIRED[()] if k in raw]
     paths += [("franka", k) for k in _REQUIRED[("franka",)] if "franka" in raw]
     for i, o in enumerate(raw.get("obstacles", [])):
-        sizes = {"sphere": ("radius",), "box": ("size",), "cylinder": ("radius", "height")}[o["shape"]]
+        sizes = {"sphere": ("radius",), "box": ("size",), "cylinder": ("radius", "height")}[
+            o["shape"]
+        ]
         paths += [("obstacles", i, k) for k in ("shape", "center", *sizes)]
     for j, _ in enumerate(raw.get("demos", {}).get("stages", [])):
         paths += [("demos", "stages", j, k) for k in _REQUIRED[("stage",)]]
@@ -288,8 +361,18 @@ def _scene_mutation(text: str, rng: np.random.Generator) -> tuple[str, str]:
     tree = copy.deepcopy(raw)
     leaves = [(p, v) for p, v in _walk(tree) if p and not isinstance(v, (dict, list))]
     numbers = [(p, v) for p, v in leaves if isinstance(v, float | int) and not isinstance(v, bool)]
-    op = ["delete", "rename", "retype", "extreme", "length", "nesting", "duplicate", "truncate", "flip",
-          "bitflip"][int(rng.integers(10))]
+    op = [
+        "delete",
+        "rename",
+        "retype",
+        "extreme",
+        "length",
+        "nesting",
+        "duplicate",
+        "truncate",
+        "flip",
+        "bitflip",
+    ][int(rng.integers(10))]
     if op == "delete":
         paths = _required_paths(tree)
         path = paths[int(rng.integers(len(paths)))]
@@ -305,7 +388,11 @@ def _scene_mutation(text: str, rng: np.random.Generator) -> tuple[str, str]:
         parent[new] = parent.pop(path[-1])
         return f"rename {path} to {new!r}", _dump_toml(tree)
     if op == "retype":
-        typed = [(p, v) for p, v in _walk(tree) if p and not _user_named(p[:-1] + ("",)) and p[-1] != "behaviours"]
+        typed = [
+            (p, v)
+            for p, v in _walk(tree)
+            if p and not _user_named(p[:-1] + ("",)) and p[-1] != "behaviours"
+        ]
         path, value = typed[int(rng.integers(len(typed)))]
         new = _other_type(value, rng)
         _set(tree, path, new)
@@ -313,27 +400,48 @@ def _scene_mutation(text: str, rng: np.random.Generator) -> tuple[str, str]:
     if op == "extreme":
         path, value = numbers[int(rng.integers(len(numbers)))]
         key = next(k for k in reversed(path) if isinstance(k, str))
-        options = [1e308, -1e308, 1e13, _Raw("9" * 400), _Raw("-" + "7" * 400), float("nan"), float("inf"),
-                   float("-inf"), _Raw("9" * 5000)]
+        options = [
+            1e308,
+            -1e308,
+            1e13,
+            _Raw("9" * 400),
+            _Raw("-" + "7" * 400),
+            float("nan"),
+            float("inf"),
+            float("-inf"),
+            _Raw("9" * 5000),
+        ]
         if key in _POSITIVE:
             options += [-0.0, 0.0, -1e-300]
         new = options[int(rng.integers(len(options)))]
         _set(tree, path, new)
         return f"extreme {path} = {str(new)[:20]}", _dump_toml(tree)
     if op == "length":
-        lists = [(p, v) for p, v in _walk(tree) if p and isinstance(v, list) and v
-                 and all(isinstance(x, float | int | str) and not isinstance(x, bool) for x in v)]
+        lists = [
+            (p, v)
+            for p, v in _walk(tree)
+            if p
+            and isinstance(v, list)
+            and v
+            and all(isinstance(x, float | int | str) and not isinstance(x, bool) for x in v)
+        ]
         path, value = lists[int(rng.integers(len(lists)))]
         new = value[:-1] if rng.random() < 0.5 or len(value) > 8 else [*value, value[-1]]
         if path[-1] == "gaps" or path[-1] == "labels" or len(new) == len(value):
-            new = [*value, value[-1]]  # a gap too many or too few leaves the labels naming the wrong number
+            new = [
+                *value,
+                value[-1],
+            ]  # a gap too many or too few leaves the labels naming the wrong number
         _set(tree, path, new)
         return f"length {path} {len(value)} -> {len(new)}", _dump_toml(tree)
     if op == "nesting":
         path, _ = leaves[int(rng.integers(len(leaves)))]
         depth = int(rng.choice([20, 200, 3000]))
-        new = _Raw("[" * depth + "1.0" + "]" * depth) if rng.random() < 0.5 else \
-            _Raw("{a = " * depth + "1.0" + "}" * depth)
+        new = (
+            _Raw("[" * depth + "1.0" + "]" * depth)
+            if rng.random() < 0.5
+            else _Raw("{a = " * depth + "1.0" + "}" * depth)
+        )
         _set(tree, path, new)
         return f"nesting {path} {depth} deep", _dump_toml(tree)
     lines = text.splitlines(keepends=True)
@@ -344,9 +452,11 @@ def _scene_mutation(text: str, rng: np.random.Generator) -> tuple[str, str]:
             k = headers[int(rng.integers(len(headers)))]
             return f"duplicate table {lines[k].strip()}", text + lines[k]
         k = keys[int(rng.integers(len(keys)))]
-        return f"duplicate key line {k + 1}", "".join(lines[: k + 1] + [lines[k]] + lines[k + 1:])
+        return f"duplicate key line {k + 1}", "".join(lines[: k + 1] + [lines[k]] + lines[k + 1 :])
     data = text.encode()
-    if op == "truncate":  # before the last required key's line ends: a key, a value or a table goes missing
+    if (
+        op == "truncate"
+    ):  # before the last required key's line ends: a key, a value or a table goes missing
         end = data.index(b"goal_tolerance")
         end = data.index(b"\n", end)
         cut = int(rng.integers(0, end))
@@ -354,13 +464,16 @@ def _scene_mutation(text: str, rng: np.random.Generator) -> tuple[str, str]:
     if op == "flip":  # a byte no TOML file holds there: a control character or not UTF-8
         pos = int(rng.integers(len(data)))
         byte = int(rng.choice([0x00, 0x01, 0x08, 0x7F, 0x80, 0xC3, 0xFE, 0xFF]))
-        return f"byte {pos} -> {byte:#04x}", (data[:pos] + bytes([byte]) + data[pos + 1:]).decode("latin-1")
+        return f"byte {pos} -> {byte:#04x}", (data[:pos] + bytes([byte]) + data[pos + 1 :]).decode(
+            "latin-1"
+        )
     # bitflip: one bit of a byte of the syntax (=, [, ], ", ., comma)
     positions = [k for k, b in enumerate(data) if chr(b) in '=[]".,' and not _in_comment(data, k)]
     pos = positions[int(rng.integers(len(positions)))]
     byte = data[pos] ^ (1 << int(rng.integers(8)))
-    return f"bit flip at byte {pos} ({chr(data[pos])!r} -> {byte:#04x})", \
-        (data[:pos] + bytes([byte]) + data[pos + 1:]).decode("latin-1")
+    return f"bit flip at byte {pos} ({chr(data[pos])!r} -> {byte:#04x})", (
+        data[:pos] + bytes([byte]) + data[pos + 1 :]
+    ).decode("latin-1")
 
 
 def _in_comment(data: bytes, k: int) -> bool:
@@ -377,13 +490,22 @@ def test_fuzz_scene_files(inputs, tmp_path, capsys):
         what, text = _scene_mutation(source.read_text(), rng)
         what = f"{source.name}: {what}"
         path = tmp_path / f"scene_{i}.toml"
-        path.write_bytes(text.encode("latin-1") if what.split(": ", 1)[1].startswith(("byte", "bit"))
-                         else text.encode("utf-8"))
+        path.write_bytes(
+            text.encode("latin-1")
+            if what.split(": ", 1)[1].startswith(("byte", "bit"))
+            else text.encode("utf-8")
+        )
         error = tally.api(i, what, lambda path=path: load_scene(path), path)
         demos = inputs["csv3"] if "franka" in source.name else inputs["csv"]
         out = tmp_path / f"out_{i}"
-        line = tally.cli(i, what, _feedback(demos, out, "--n-demos", "2", task=("--scene", str(path))), capsys,
-                         [str(path), str(demos)], out)
+        line = tally.cli(
+            i,
+            what,
+            _feedback(demos, out, "--n-demos", "2", task=("--scene", str(path))),
+            capsys,
+            [str(path), str(demos)],
+            out,
+        )
         if error is not None and line is not None and line != f"negfb: error: {error}":
             tally.problem(i, what, f"the command line says {line!r}, the API {error}")
     tally.check(CASES["scene"])
@@ -392,7 +514,21 @@ def test_fuzz_scene_files(inputs, tmp_path, capsys):
 # --------------------------------------------------------------------------- 2. CSV
 
 
-_NOT_NUMBERS = ["abc", "", " ", "1.2.3", "one", "0x10", "1e", "--1", "1,5", "∞", "TRUE", "null", "+-2"]
+_NOT_NUMBERS = [
+    "abc",
+    "",
+    " ",
+    "1.2.3",
+    "one",
+    "0x10",
+    "1e",
+    "--1",
+    "1,5",
+    "∞",
+    "TRUE",
+    "null",
+    "+-2",
+]
 _NON_FINITE = ["nan", "NaN", "inf", "-inf", "Infinity", "1e999", "-1e400"]
 
 
@@ -406,13 +542,29 @@ def _csv_mutation(text: str, rng: np.random.Generator) -> tuple[str, bytes]:
     inner = [k for k in range(len(rows) - 1) if demo_of[k] == demo_of[k + 1]]
 
     def out(rows_: list[list[str]], head: list[str] | None = None, newline: str = "\n") -> bytes:
-        return newline.join(",".join(r) for r in [head or header, *rows_]).encode() + newline.encode()
+        return (
+            newline.join(",".join(r) for r in [head or header, *rows_]).encode() + newline.encode()
+        )
 
     crlf = rng.random() < 0.15  # some cases in CRLF, as a Windows editor writes them
     nl = "\r\n" if crlf else "\n"
     tag = " (CRLF)" if crlf else ""
-    op = ["truncate", "flip", "swap", "duplicate", "missing", "cell", "nonfinite", "huge", "decreasing",
-          "repeated", "ragged", "empty", "bom", "crlf"][int(rng.integers(14))]
+    op = [
+        "truncate",
+        "flip",
+        "swap",
+        "duplicate",
+        "missing",
+        "cell",
+        "nonfinite",
+        "huge",
+        "decreasing",
+        "repeated",
+        "ragged",
+        "empty",
+        "bom",
+        "crlf",
+    ][int(rng.integers(14))]
     k = inner[int(rng.integers(len(inner)))]
     if op == "truncate":  # inside a row: a field or the label cut short
         line = ",".join(rows[k])
@@ -421,10 +573,17 @@ def _csv_mutation(text: str, rng: np.random.Generator) -> tuple[str, bytes]:
     if op == "flip":
         data = out(rows)
         pos = int(rng.integers(len(header) + 1, len(data)))
-        byte = rng.choice(list(b"xq#;|,\n\"") + [0x00, 0xFF, 0xC3, 0x0D])
-        return f"byte {pos} -> {int(byte):#04x}", data[:pos] + bytes([int(byte)]) + data[pos + 1:]
+        byte = rng.choice(list(b'xq#;|,\n"') + [0x00, 0xFF, 0xC3, 0x0D])
+        return f"byte {pos} -> {int(byte):#04x}", data[:pos] + bytes([int(byte)]) + data[pos + 1 :]
     if op == "swap":
-        pairs = [("demo", "t"), ("demo", "label"), ("t", "label"), ("x", "label"), ("y", "label"), ("demo", "x")]
+        pairs = [
+            ("demo", "t"),
+            ("demo", "label"),
+            ("t", "label"),
+            ("x", "label"),
+            ("y", "label"),
+            ("demo", "x"),
+        ]
         a, b = pairs[int(rng.integers(len(pairs)))]
         head = list(header)
         head[col[a]], head[col[b]] = b, a
@@ -436,7 +595,9 @@ def _csv_mutation(text: str, rng: np.random.Generator) -> tuple[str, bytes]:
     if op == "missing":
         name = ["demo", "t", "x", "y"][int(rng.integers(4))]
         c = col[name]
-        return f"missing column {name}{tag}", out([r[:c] + r[c + 1:] for r in rows], header[:c] + header[c + 1:], nl)
+        return f"missing column {name}{tag}", out(
+            [r[:c] + r[c + 1 :] for r in rows], header[:c] + header[c + 1 :], nl
+        )
     new = [list(r) for r in rows]
     if op == "cell":
         name = ["demo", "t", "x", "y"][int(rng.integers(4))]
@@ -448,8 +609,14 @@ def _csv_mutation(text: str, rng: np.random.Generator) -> tuple[str, bytes]:
         new[k][col[name]] = _NON_FINITE[int(rng.integers(len(_NON_FINITE)))]
         return f"row {k} {name} = {new[k][col[name]]}{tag}", out(new, newline=nl)
     if op == "huge":
-        name, value = [("x", "1e200"), ("y", "-1e151"), ("x", "9" * 400), ("t", "1e308"), ("demo", "9" * 30),
-                       ("y", "1.5e308")][int(rng.integers(6))]
+        name, value = [
+            ("x", "1e200"),
+            ("y", "-1e151"),
+            ("x", "9" * 400),
+            ("t", "1e308"),
+            ("demo", "9" * 30),
+            ("y", "1.5e308"),
+        ][int(rng.integers(6))]
         new[k][col[name]] = value
         return f"row {k} {name} = {value[:12]}{tag}", out(new, newline=nl)
     if op == "decreasing":
@@ -462,16 +629,21 @@ def _csv_mutation(text: str, rng: np.random.Generator) -> tuple[str, bytes]:
         new[k] = new[k][:-1] if rng.random() < 0.5 else [*new[k], "1.0"]
         return f"row {k} has {len(new[k])} fields{tag}", out(new, newline=nl)
     if op == "empty":
-        return ["empty file", "header only", "blank lines only"][k % 3], \
-            [b"", out([]), b"\n\n\n"][k % 3]
-    if op == "bom":  # a byte-order mark, with a bad row so that the case is invalid whatever the BOM does
+        return ["empty file", "header only", "blank lines only"][k % 3], [b"", out([]), b"\n\n\n"][
+            k % 3
+        ]
+    if (
+        op == "bom"
+    ):  # a byte-order mark, with a bad row so that the case is invalid whatever the BOM does
         new[k] = new[k][:-1]
         return f"BOM and row {k} short a field{tag}", b"\xef\xbb\xbf" + out(new, newline=nl)
     # crlf: line endings mixed: a bare CR ends one row
     data = out(rows)
     nth = data.split(b"\n")
     nth[k + 1] += b"\r"
-    return f"row {k} ends in a bare CR", b"\r".join([b"\n".join(nth[: k + 2]), b"\n".join(nth[k + 2:])])
+    return f"row {k} ends in a bare CR", b"\r".join(
+        [b"\n".join(nth[: k + 2]), b"\n".join(nth[k + 2 :])]
+    )
 
 
 def test_fuzz_demonstration_csv(inputs, tmp_path, capsys):
@@ -532,11 +704,13 @@ def _zip_structure(data: bytes) -> list[int]:
     such as times and attributes, a flip leaves valid).
     """
     spots = []
-    for sig, fields, lengths in ((b"PK\x03\x04", [*range(4), *range(26, 30)], 26),
-                                 (b"PK\x01\x02", [*range(4), *range(8, 12), *range(16, 34), *range(42, 46)], 28)):
+    for sig, fields, lengths in (
+        (b"PK\x03\x04", [*range(4), *range(26, 30)], 26),
+        (b"PK\x01\x02", [*range(4), *range(8, 12), *range(16, 34), *range(42, 46)], 28),
+    ):
         start = data.find(sig)
         while start >= 0:
-            name = int.from_bytes(data[start + lengths:start + lengths + 2], "little")
+            name = int.from_bytes(data[start + lengths : start + lengths + 2], "little")
             head = 30 if lengths == 26 else 46
             spots += [start + k for k in fields] + list(range(start + head, start + head + name))
             start = data.find(sig, start + 1)
@@ -551,15 +725,19 @@ def _zip_field(data: bytes, rng: np.random.Generator) -> tuple[str, bytes]:
         entries.append(start)
         start = data.find(b"PK\x01\x02", start + 1)
     at = entries[int(rng.integers(len(entries)))]
-    field, offset, values = [("flags", 8, [0x01, 0x20, 0x40, 0x41]),
-                             ("method", 10, [1, 6, 9, 12, 14, 93, 98, 99, 0xFFFF])][int(rng.integers(2))]
+    field, offset, values = [
+        ("flags", 8, [0x01, 0x20, 0x40, 0x41]),
+        ("method", 10, [1, 6, 9, 12, 14, 93, 98, 99, 0xFFFF]),
+    ][int(rng.integers(2))]
     value = values[int(rng.integers(len(values)))]
-    return f"central entry at {at}: {field} = {value:#x}", \
-        data[:at + offset] + value.to_bytes(2, "little") + data[at + offset + 2:]
+    return f"central entry at {at}: {field} = {value:#x}", data[: at + offset] + value.to_bytes(
+        2, "little"
+    ) + data[at + offset + 2 :]
 
 
-def _npz_mutation(arrays: dict[str, np.ndarray], raw: bytes, marker: Path,
-                  rng: np.random.Generator) -> tuple[str, bytes]:
+def _npz_mutation(
+    arrays: dict[str, np.ndarray], raw: bytes, marker: Path, rng: np.random.Generator
+) -> tuple[str, bytes]:
     """One mutation of a valid demonstrations NPZ: (its description, the mutated bytes)."""
     n = sum(1 for k in arrays if k.startswith("x_"))
     i = int(rng.integers(n))
@@ -569,34 +747,62 @@ def _npz_mutation(arrays: dict[str, np.ndarray], raw: bytes, marker: Path,
         return [(m, data if m == f"{name}.npy" else d) for m, d in members]
 
     x, t = arrays[f"x_{i}"], arrays[f"t_{i}"]
-    op = ["dtype", "shape", "missing", "extra", "truncate", "flip", "pickle", "huge", "garbage",
-          "zipfield"][int(rng.integers(10))]
+    op = [
+        "dtype",
+        "shape",
+        "missing",
+        "extra",
+        "truncate",
+        "flip",
+        "pickle",
+        "huge",
+        "garbage",
+        "zipfield",
+    ][int(rng.integers(10))]
     if op == "zipfield":
         return _zip_field(raw, rng)
     if op == "dtype":
         name, value = [
-            (f"x_{i}", x.astype(object)), (f"x_{i}", x.astype(str)), (f"x_{i}", x.astype(complex)),
-            (f"x_{i}", x > 0), (f"x_{i}", x.astype("datetime64[s]")), (f"t_{i}", t.astype(str)),
-            (f"t_{i}", t.astype(complex)), (f"t_{i}", t.astype(object)),
+            (f"x_{i}", x.astype(object)),
+            (f"x_{i}", x.astype(str)),
+            (f"x_{i}", x.astype(complex)),
+            (f"x_{i}", x > 0),
+            (f"x_{i}", x.astype("datetime64[s]")),
+            (f"t_{i}", t.astype(str)),
+            (f"t_{i}", t.astype(complex)),
+            (f"t_{i}", t.astype(object)),
             (f"x_{i}", np.zeros(len(x), dtype=[("a", "<f8"), ("b", "<f8")])),
-            (f"label_{i}", np.array(3)), (f"label_{i}", np.array("over", dtype=object)),
-            (f"label_{i}", np.array("")), (f"label_{i}", np.array(["over", "under"])),
+            (f"label_{i}", np.array(3)),
+            (f"label_{i}", np.array("over", dtype=object)),
+            (f"label_{i}", np.array("")),
+            (f"label_{i}", np.array(["over", "under"])),
             (f"t_{i}", t.astype("timedelta64[s]")),
         ][int(rng.integers(14))]
         return f"{name} as {value.dtype}{value.shape}", _zip(replace(name, _npy(value)))
     if op == "shape":
         name, value = [
-            (f"x_{i}", x.ravel()), (f"x_{i}", x[:, None, :]), (f"x_{i}", np.column_stack([x, x[:, :1]])),
-            (f"x_{i}", x[:1]), (f"x_{i}", x[:0]), (f"x_{i}", x.T.copy()), (f"t_{i}", t[:-1]),
-            (f"t_{i}", np.r_[t, t[-1] + 1]), (f"x_{i}", np.array(1.0)), (f"x_{i}", x[:, :0]),
+            (f"x_{i}", x.ravel()),
+            (f"x_{i}", x[:, None, :]),
+            (f"x_{i}", np.column_stack([x, x[:, :1]])),
+            (f"x_{i}", x[:1]),
+            (f"x_{i}", x[:0]),
+            (f"x_{i}", x.T.copy()),
+            (f"t_{i}", t[:-1]),
+            (f"t_{i}", np.r_[t, t[-1] + 1]),
+            (f"x_{i}", np.array(1.0)),
+            (f"x_{i}", x[:, :0]),
         ][int(rng.integers(10))]
         return f"{name} of shape {value.shape}", _zip(replace(name, _npy(value)))
     if op == "missing":
         return f"x_{i} missing", _zip([(m, d) for m, d in members if m != f"x_{i}.npy"])
     if op == "extra":
-        name, data = [(f"t_{n}.npy", _npy(t)), (f"label_{n}.npy", _npy(np.array("over"))),
-                      (f"x_{n + 1}.npy", _npy(x)), (f"x_{i}.npy", _npy(x[::-1].copy())), (f"x_{i}", _npy(x))
-                      ][int(rng.integers(5))]
+        name, data = [
+            (f"t_{n}.npy", _npy(t)),
+            (f"label_{n}.npy", _npy(np.array("over"))),
+            (f"x_{n + 1}.npy", _npy(x)),
+            (f"x_{i}.npy", _npy(x[::-1].copy())),
+            (f"x_{i}", _npy(x)),
+        ][int(rng.integers(5))]
         return f"extra member {name}", _zip([*members, (name, data)])
     if op == "truncate":
         cut = int(rng.integers(len(raw) - 1))
@@ -605,18 +811,32 @@ def _npz_mutation(arrays: dict[str, np.ndarray], raw: bytes, marker: Path,
         spots = _zip_structure(raw)
         pos = int(rng.choice(spots)) if rng.random() < 0.7 else int(rng.integers(len(raw)))
         byte = raw[pos] ^ int(rng.integers(1, 256))
-        return f"byte {pos} xor -> {byte:#04x}", raw[:pos] + bytes([byte]) + raw[pos + 1:]
+        return f"byte {pos} xor -> {byte:#04x}", raw[:pos] + bytes([byte]) + raw[pos + 1 :]
     if op == "pickle":
         obj = np.array([_Touch(marker)], dtype=object)
         name = [f"x_{i}", f"t_{i}", f"label_{i}"][int(rng.integers(3))]
         plain = pickle.dumps(_Touch(marker)) if rng.random() < 0.3 else _npy(obj)
         return f"{name} a pickled object", _zip(replace(name, plain))
     if op == "huge":
-        shape, descr = [((10**12, 2), "<f8"), ((2**40, 2**40), "<f8"), ((100, 10**9), "<f8"), ((10**7, 10**7), "<u1"),
-                        ((-1, 2), "<f8"), ((2**63 - 1,), "<f8"), ((50, 2), "<U1000000000")][int(rng.integers(7))]
+        shape, descr = [
+            ((10**12, 2), "<f8"),
+            ((2**40, 2**40), "<f8"),
+            ((100, 10**9), "<f8"),
+            ((10**7, 10**7), "<u1"),
+            ((-1, 2), "<f8"),
+            ((2**63 - 1,), "<f8"),
+            ((50, 2), "<U1000000000"),
+        ][int(rng.integers(7))]
         name = [f"x_{i}", f"t_{i}"][int(rng.integers(2))]
-        return f"{name} header claims {shape} of {descr}", _zip(replace(name, _npy_header(shape, descr, b"\0" * 64)))
-    garbage = [raw[::-1], b"not a zip at all\n", b"PK\x05\x06" + b"\0" * 18, b"PK\x03\x04" + bytes(rng.bytes(200))]
+        return f"{name} header claims {shape} of {descr}", _zip(
+            replace(name, _npy_header(shape, descr, b"\0" * 64))
+        )
+    garbage = [
+        raw[::-1],
+        b"not a zip at all\n",
+        b"PK\x05\x06" + b"\0" * 18,
+        b"PK\x03\x04" + bytes(rng.bytes(200)),
+    ]
     k = int(rng.integers(len(garbage)))
     return f"garbage file #{k}", garbage[k]
 
@@ -670,7 +890,9 @@ _FEEDBACK = {
 }
 
 
-def _feedback_case(rng: np.random.Generator, demos: Path, out: Path) -> tuple[str, list[str], list[str]]:
+def _feedback_case(
+    rng: np.random.Generator, demos: Path, out: Path
+) -> tuple[str, list[str], list[str]]:
     """A random combination of options, one to three of them bad: (description, argv, options to name)."""
     names = list(_FEEDBACK)
     chosen = [names[k] for k in rng.permutation(len(names))[: int(rng.integers(1, 7))]]
@@ -683,15 +905,33 @@ def _feedback_case(rng: np.random.Generator, demos: Path, out: Path) -> tuple[st
         settings[name] = pool[int(rng.integers(len(pool)))]
         if k < n_bad:
             bad.append(name)
-    argv = ["feedback", "--task", "planar_simple", "--demos", str(demos), "--quiet", "--out", str(out)]
+    argv = [
+        "feedback",
+        "--task",
+        "planar_simple",
+        "--demos",
+        str(demos),
+        "--quiet",
+        "--out",
+        str(out),
+    ]
     for name, value in settings.items():
         argv.append(f"{name}={value}")
-    if n_bad and rng.random() < 0.1:  # a bad combination instead: --sample-* with the optimiser, --resume of nothing
-        extra, option = [(["--generator", "optimise", "--sample-step", "1"], "--sample-step"),
-                         (["--resume"], str(out)), (["--scene", str(demos)], "--task/--scene")][int(rng.integers(3))]
+    if (
+        n_bad and rng.random() < 0.1
+    ):  # a bad combination instead: --sample-* with the optimiser, --resume of nothing
+        extra, option = [
+            (["--generator", "optimise", "--sample-step", "1"], "--sample-step"),
+            (["--resume"], str(out)),
+            (["--scene", str(demos)], "--task/--scene"),
+        ][int(rng.integers(3))]
         argv += extra
         bad.append(option)
-    return f"{settings}{' ' + ' '.join(argv[len(argv) - 3:]) if bad and bad[-1] not in settings else ''}", argv, bad
+    return (
+        f"{settings}{' ' + ' '.join(argv[len(argv) - 3 :]) if bad and bad[-1] not in settings else ''}",
+        argv,
+        bad,
+    )
 
 
 #: options of ``inspect``, ``demos`` and ``replay``, each case one bad value
@@ -732,12 +972,18 @@ def test_fuzz_command_line_options(inputs, tmp_path, capsys):
         rng = _rng("options", i)
         args, option = _OTHERS[j % len(_OTHERS)]
         out = tmp_path / f"other_{i}"
-        target = {"inspect": out / "plot.png", "demos": out / ("demos.npz" if rng.random() < 0.5 else "demos.csv")}
+        target = {
+            "inspect": out / "plot.png",
+            "demos": out / ("demos.npz" if rng.random() < 0.5 else "demos.csv"),
+        }
         argv = list(args)
         if args[0] in target:
             argv += ["--out", str(target[args[0]])]
         else:
-            argv = [a if a != "RUN" else str(inputs["run"]) for a in argv] + ["--html", str(out / "r.html")]
+            argv = [a if a != "RUN" else str(inputs["run"]) for a in argv] + [
+                "--html",
+                str(out / "r.html"),
+            ]
         tally.cli(i, " ".join(argv), argv, capsys, [option], out)
     tally.check(CASES["options"])
 
@@ -756,16 +1002,25 @@ def _json_mutation(text: str, rng: np.random.Generator) -> tuple[str, bytes]:
     if op == "bytes":
         data = text.encode()
         pos = int(rng.integers(len(data)))
-        return f"config.json byte {pos} -> 0xff", data[:pos] + b"\xff" + data[pos + 1:]
+        return f"config.json byte {pos} -> 0xff", data[:pos] + b"\xff" + data[pos + 1 :]
     if op == "deep":
         depth = int(rng.choice([50, 5000, 100_000]))
         path, _ = flat[int(rng.integers(len(flat)))]
         _set(config, path, "@DEEP@")
-        return f"config.json {path} nested {depth} deep", \
-            json.dumps(config).replace('"@DEEP@"', "[" * depth + "1" + "]" * depth).encode()
+        return f"config.json {path} nested {depth} deep", json.dumps(config).replace(
+            '"@DEEP@"', "[" * depth + "1" + "]" * depth
+        ).encode()
     if op == "kind":
-        value = ["[]", "null", "42", '"config"', "[" + text + "]", "{}", '{"scene_sha256": null, "demos_sha256": null}',
-                 '{"trials": ' + "9" * 5000 + "}"][int(rng.integers(8))]
+        value = [
+            "[]",
+            "null",
+            "42",
+            '"config"',
+            "[" + text + "]",
+            "{}",
+            '{"scene_sha256": null, "demos_sha256": null}',
+            '{"trials": ' + "9" * 5000 + "}",
+        ][int(rng.integers(8))]
         return f"config.json is {value[:30]!r}", value.encode()
     path, value = flat[int(rng.integers(len(flat)))]
     if op == "field":
@@ -820,7 +1075,7 @@ def _state_mutation(run: Path, rng: np.random.Generator) -> str:
         spots = _zip_structure(data)
         pos = int(rng.choice(spots)) if rng.random() < 0.7 else int(rng.integers(len(data)))
         byte = data[pos] ^ int(rng.integers(1, 256))
-        path.write_bytes(data[:pos] + bytes([byte]) + data[pos + 1:])
+        path.write_bytes(data[:pos] + bytes([byte]) + data[pos + 1 :])
         return f"{path.name} byte {pos} xor -> {byte:#04x}"
     if op == "swap":
         a, b = states[0].read_bytes(), states[1].read_bytes()
@@ -834,18 +1089,26 @@ def _state_mutation(run: Path, rng: np.random.Generator) -> str:
         _rewrite_npz(path, lambda arrays: arrays.pop(name))
         return f"{path.name} without {name}"
     if op == "member":
-        value = [np.array("text"), np.zeros((2, 2, 2, 2)), np.array([np.nan]), np.array([], dtype=float),
-                 np.array([1 + 2j])][int(rng.integers(5))]
+        value = [
+            np.array("text"),
+            np.zeros((2, 2, 2, 2)),
+            np.array([np.nan]),
+            np.array([], dtype=float),
+            np.array([1 + 2j]),
+        ][int(rng.integers(5))]
         if name == "header_json":
             value = np.frombuffer(b"\xff\xfe not json", dtype=np.uint8)
 
         def put(arrays: dict[str, np.ndarray]) -> None:
             arrays[name] = value
+
         _rewrite_npz(path, put)
         return f"{path.name} {name} replaced by {value.dtype}{value.shape}"
     with np.load(path) as z:
         header = json.loads(z["header_json"].tobytes())
-    change = ["list", "extra", "config", "method", "schema", "trial", "records", "run"][int(rng.integers(8))]
+    change = ["list", "extra", "config", "method", "schema", "trial", "records", "run"][
+        int(rng.integers(8))
+    ]
     if change == "list":
         header = [header]
     elif change == "extra":
@@ -865,6 +1128,7 @@ def _state_mutation(run: Path, rng: np.random.Generator) -> str:
 
     def put_header(arrays: dict[str, np.ndarray]) -> None:
         arrays["header_json"] = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
+
     _rewrite_npz(path, put_header)
     return f"{path.name} header: {change}"
 
@@ -872,8 +1136,21 @@ def _state_mutation(run: Path, rng: np.random.Generator) -> str:
 def test_fuzz_resume_files(inputs, tmp_path, capsys):
     tally = Tally("resume")
     base = inputs["run"]
-    argv = ["feedback", "--task", "planar_simple", "--demos", str(inputs["csv"]), "--trials", "2", "--cycles", "1",
-            "--cells", "16", "--quiet", "--resume"]
+    argv = [
+        "feedback",
+        "--task",
+        "planar_simple",
+        "--demos",
+        str(inputs["csv"]),
+        "--trials",
+        "2",
+        "--cycles",
+        "1",
+        "--cells",
+        "16",
+        "--quiet",
+        "--resume",
+    ]
     for i in range(CASES["resume"]):
         rng = _rng("resume", i)
         run = tmp_path / f"run_{i}"
@@ -903,7 +1180,9 @@ def _one_line(capsys, code: int, *expected: str) -> str:
 
 
 @pytest.mark.parametrize("option", ["--sample-step", "--sample-smooth"])
-def test_regression_sample_width_of_1e308_is_refused_before_the_run(option, inputs, tmp_path, capsys):
+def test_regression_sample_width_of_1e308_is_refused_before_the_run(
+    option, inputs, tmp_path, capsys
+):
     # was an OverflowError from scipy's kernel, after config.json had been written
     out = tmp_path / "out"
     capsys.readouterr()
@@ -911,24 +1190,41 @@ def test_regression_sample_width_of_1e308_is_refused_before_the_run(option, inpu
     assert not out.exists()
 
 
-@pytest.mark.parametrize(("field", "offset", "value"), [("flags", 8, 0x01), ("flags", 8, 0x20), ("flags", 8, 0x40),
-                                                       ("method", 10, 99), ("version", 6, 0x59)])
-def test_regression_npz_entry_zipfile_cannot_read_is_an_input_error(field, offset, value, inputs, tmp_path):
+@pytest.mark.parametrize(
+    ("field", "offset", "value"),
+    [
+        ("flags", 8, 0x01),
+        ("flags", 8, 0x20),
+        ("flags", 8, 0x40),
+        ("method", 10, 99),
+        ("version", 6, 0x59),
+    ],
+)
+def test_regression_npz_entry_zipfile_cannot_read_is_an_input_error(
+    field, offset, value, inputs, tmp_path
+):
     # encrypted, patched or strongly encrypted entries, an unknown method or zip version: were
     # RuntimeError and NotImplementedError tracebacks from load_demos and load_policy
     from negfb_control.persist import load_policy
 
-    for source, load in ((inputs["npz"], load_demos), (inputs["run"] / "state" / "trial_00000.npz", load_policy)):
+    for source, load in (
+        (inputs["npz"], load_demos),
+        (inputs["run"] / "state" / "trial_00000.npz", load_policy),
+    ):
         data = source.read_bytes()
         at = data.find(b"PK\x01\x02")
         path = tmp_path / source.name
-        path.write_bytes(data[:at + offset] + value.to_bytes(2, "little") + data[at + offset + 2:])
+        path.write_bytes(
+            data[: at + offset] + value.to_bytes(2, "little") + data[at + offset + 2 :]
+        )
         with pytest.raises(InputError, match="not a readable"):
             load(path)
 
 
-@pytest.mark.parametrize(("drop", "add", "member"), [("x_5", None, "t_5"), (None, "t_20", "t_20"),
-                                                      (None, "x_3", "x_3"), (None, "notes", "notes")])
+@pytest.mark.parametrize(
+    ("drop", "add", "member"),
+    [("x_5", None, "t_5"), (None, "t_20", "t_20"), (None, "x_3", "x_3"), (None, "notes", "notes")],
+)
 def test_regression_npz_member_outside_x0_to_xn_is_refused(drop, add, member, inputs, tmp_path):
     # a gap in the numbering silently dropped every later demonstration; a second x_3, the one read
     with np.load(inputs["npz"]) as z:
@@ -947,8 +1243,23 @@ def test_regression_config_json_nested_too_deep_is_refused(inputs, tmp_path, cap
     shutil.copytree(inputs["run"], run)
     (run / "config.json").write_text("[" * 100_000 + "]" * 100_000)
     before = _tree(run)
-    argv = ["feedback", "--task", "planar_simple", "--demos", str(inputs["csv"]), "--trials", "2", "--cycles", "1",
-            "--cells", "16", "--quiet", "--resume", "--out", str(run)]
+    argv = [
+        "feedback",
+        "--task",
+        "planar_simple",
+        "--demos",
+        str(inputs["csv"]),
+        "--trials",
+        "2",
+        "--cycles",
+        "1",
+        "--cells",
+        "16",
+        "--quiet",
+        "--resume",
+        "--out",
+        str(run),
+    ]
     capsys.readouterr()
     _one_line(capsys, main(argv), str(run / "config.json"), "nested too deep")
     assert _tree(run) == before
@@ -963,22 +1274,47 @@ def test_regression_state_header_of_another_shape_is_refused(change, inputs, tmp
     path = run / "state" / "trial_00001.npz"
     with np.load(path) as z:
         header = json.loads(z["header_json"].tobytes())
-    header = {"list": lambda h: [h], "extra": lambda h: {**h, "extra": ["x"]},
-              "records": lambda h: {**h, "extra": {**h["extra"], "records": [{"cycle": 0}, "two"]}}}[change](header)
+    header = {
+        "list": lambda h: [h],
+        "extra": lambda h: {**h, "extra": ["x"]},
+        "records": lambda h: {**h, "extra": {**h["extra"], "records": [{"cycle": 0}, "two"]}},
+    }[change](header)
 
     def put(arrays: dict[str, np.ndarray]) -> None:
         arrays["header_json"] = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
+
     _rewrite_npz(path, put)
     before = _tree(run)
-    argv = ["feedback", "--task", "planar_simple", "--demos", str(inputs["csv"]), "--trials", "2", "--cycles", "1",
-            "--cells", "16", "--quiet", "--resume", "--out", str(run)]
+    argv = [
+        "feedback",
+        "--task",
+        "planar_simple",
+        "--demos",
+        str(inputs["csv"]),
+        "--trials",
+        "2",
+        "--cycles",
+        "1",
+        "--cells",
+        "16",
+        "--quiet",
+        "--resume",
+        "--out",
+        str(run),
+    ]
     capsys.readouterr()
     _one_line(capsys, main(argv), str(path))
     assert _tree(run) == before
 
 
-@pytest.mark.parametrize(("args", "option"), [(["--trials", "-1"], "--trials"), (["--n-demos", "0"], "--n-demos"),
-                                              (["--cycles", "-1"], "--cycles")])
+@pytest.mark.parametrize(
+    ("args", "option"),
+    [
+        (["--trials", "-1"], "--trials"),
+        (["--n-demos", "0"], "--n-demos"),
+        (["--cycles", "-1"], "--cycles"),
+    ],
+)
 def test_regression_run_size_errors_name_their_option(args, option, inputs, tmp_path, capsys):
     # were "options: trials must be at least 1"
     out = tmp_path / "out"
@@ -989,6 +1325,19 @@ def test_regression_run_size_errors_name_their_option(args, option, inputs, tmp_
 
 def test_regression_inspect_threshold_error_names_the_option(tmp_path, capsys):
     capsys.readouterr()
-    _one_line(capsys, main(["inspect", "--task", "planar_simple", "--threshold", "101", "--out",
-                            str(tmp_path / "p.png")]), "negfb: error: --threshold: ")
+    _one_line(
+        capsys,
+        main(
+            [
+                "inspect",
+                "--task",
+                "planar_simple",
+                "--threshold",
+                "101",
+                "--out",
+                str(tmp_path / "p.png"),
+            ]
+        ),
+        "negfb: error: --threshold: ",
+    )
     assert not (tmp_path / "p.png").exists()

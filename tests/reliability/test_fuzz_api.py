@@ -65,8 +65,12 @@ def _where(family: str, i: int) -> str:
 
 def _demos(n: int = 4, seed: int = 0) -> list[np.ndarray]:
     rng = np.random.default_rng(seed)
-    return [np.column_stack([10 * T, (1 if k % 2 else -1) * 2 * np.sin(np.pi * T) + rng.normal(0, 0.05, len(T))])
-            for k in range(n)]
+    return [
+        np.column_stack(
+            [10 * T, (1 if k % 2 else -1) * 2 * np.sin(np.pi * T) + rng.normal(0, 0.05, len(T))]
+        )
+        for k in range(n)
+    ]
 
 
 @pytest.fixture(scope="module")
@@ -86,14 +90,29 @@ def _mutated_point(rng: np.random.Generator) -> tuple[str, Any]:
     return op, value
 
 
-def _mutated_array(a: np.ndarray, rng: np.random.Generator, allow_dims: bool = True,
-                   point: bool = False) -> tuple[str, Any]:
+def _mutated_array(
+    a: np.ndarray, rng: np.random.Generator, allow_dims: bool = True, point: bool = False
+) -> tuple[str, Any]:
     """One mutation of a valid (n, d) array into something no API call may accept.
 
     ``point``: ``a`` is one point as a row (1, d), whose flattening would be valid.
     """
-    ops = ["nan", "inf", "huge", "complex", "string", "object", "bool", "datetime", "ragged", "columns", "one row",
-           "empty", "transposed", "scalar"]
+    ops = [
+        "nan",
+        "inf",
+        "huge",
+        "complex",
+        "string",
+        "object",
+        "bool",
+        "datetime",
+        "ragged",
+        "columns",
+        "one row",
+        "empty",
+        "transposed",
+        "scalar",
+    ]
     if not point:
         ops.append("flattened")
     if allow_dims:
@@ -164,11 +183,14 @@ _BAD_PARAMS: dict[str, list[Any]] = {
 }
 
 
-def _api_case(fitted: dict[str, Any], rng: np.random.Generator) -> tuple[str, Callable[[], Any], tuple[str, ...],
-                                                                        Any]:
+def _api_case(
+    fitted: dict[str, Any], rng: np.random.Generator
+) -> tuple[str, Callable[[], Any], tuple[str, ...], Any]:
     """(what, the call, names one of which the message must hold, the estimator the call may touch)."""
     demos = _demos()
-    target = ["fit", "params", "score", "sample", "add_failure", "log_density", "optimise"][int(rng.integers(7))]
+    target = ["fit", "params", "score", "sample", "add_failure", "log_density", "optimise"][
+        int(rng.integers(7))
+    ]
     name = CLASSES[int(rng.integers(len(CLASSES)))].__name__
     est = fitted[name]
     if target == "fit":
@@ -177,12 +199,19 @@ def _api_case(fitted: dict[str, Any], rng: np.random.Generator) -> tuple[str, Ca
         if form == 0:  # one demonstration mutated
             k = int(rng.integers(len(demos)))
             op, demos[k] = _mutated_array(demos[k], rng)
-            return f"{name}.fit demo {k} {op}", lambda: cls(**SMALL).fit(demos), ("demonstration", "demos"), None
+            return (
+                f"{name}.fit demo {k} {op}",
+                lambda: cls(**SMALL).fit(demos),
+                ("demonstration", "demos"),
+                None,
+            )
         if form == 1:  # (t_seconds, x) pairs, one time stamp array mutated
             k = int(rng.integers(len(demos)))
             pairs = [(4.0 * T, x) for x in demos]
             t = pairs[k][0].copy()
-            op = ["nan", "decreasing", "repeated", "complex", "short", "string"][int(rng.integers(6))]
+            op = ["nan", "decreasing", "repeated", "complex", "short", "string"][
+                int(rng.integers(6))
+            ]
             j = int(rng.integers(1, len(t) - 1))
             if op == "nan":
                 t[j] = np.nan
@@ -190,47 +219,89 @@ def _api_case(fitted: dict[str, Any], rng: np.random.Generator) -> tuple[str, Ca
                 t[j] = t[j - 1] - 1.0
             elif op == "repeated":
                 t[j] = t[j - 1]
-            pairs[k] = (t + 0j if op == "complex" else t[:-3] if op == "short" else t.astype(str) if op == "string"
-                        else t, pairs[k][1])
-            return (f"{name}.fit pair {k} times {op}", lambda: cls(**SMALL).fit(pairs),
-                    ("t", "time", "demonstration"), None)
-        junk = [None, 3, "abc", {}, [], set(), np.zeros(7), np.zeros((2, 3, 4, 5)), b"xy", 2.5][int(rng.integers(10))]
-        return f"{name}.fit demos={junk!r:.30}", lambda: cls(**SMALL).fit(junk), ("demos", "demonstration"), None
+            pairs[k] = (
+                t + 0j
+                if op == "complex"
+                else t[:-3]
+                if op == "short"
+                else t.astype(str)
+                if op == "string"
+                else t,
+                pairs[k][1],
+            )
+            return (
+                f"{name}.fit pair {k} times {op}",
+                lambda: cls(**SMALL).fit(pairs),
+                ("t", "time", "demonstration"),
+                None,
+            )
+        junk = [None, 3, "abc", {}, [], set(), np.zeros(7), np.zeros((2, 3, 4, 5)), b"xy", 2.5][
+            int(rng.integers(10))
+        ]
+        return (
+            f"{name}.fit demos={junk!r:.30}",
+            lambda: cls(**SMALL).fit(junk),
+            ("demos", "demonstration"),
+            None,
+        )
     if target == "params":
         cls = type(est)
         keys = [k for k in cls().get_params() if k in _BAD_PARAMS]
         key = keys[int(rng.integers(len(keys)))]
         value = _BAD_PARAMS[key][int(rng.integers(len(_BAD_PARAMS[key])))]
         names = (key, "n_cells", "phases") if key == "n_steps" else (key,)
-        return f"{name}({key}={value!r})", lambda: cls(**{**SMALL, key: value}).fit(demos), names, None
+        return (
+            f"{name}({key}={value!r})",
+            lambda: cls(**{**SMALL, key: value}).fit(demos),
+            names,
+            None,
+        )
     if target == "score":
         k = int(rng.integers(len(demos)))
         op, demos[k] = _mutated_array(demos[k], rng)
-        return f"{name}.score demo {k} {op}", lambda: est.score(demos), ("demonstration", "demos", "dimensions"), est
+        return (
+            f"{name}.score demo {k} {op}",
+            lambda: est.score(demos),
+            ("demonstration", "demos", "dimensions"),
+            est,
+        )
     if target == "sample":
         arg = ["n_samples", "random_state", "start", "goal"][int(rng.integers(4))]
         if arg == "n_samples":
-            value = [0, -1, -10**6, 2.5, "3", None, True, np.nan, [2]][int(rng.integers(9))]
+            value = [0, -1, -(10**6), 2.5, "3", None, True, np.nan, [2]][int(rng.integers(9))]
             return f"{name}.sample({value!r})", lambda: est.sample(value), ("n_samples",), est
         if arg == "random_state":
             value = [-1, "0", 1.5, [0], True][int(rng.integers(5))]
-            return f"{name}.sample(random_state={value!r})", lambda: est.sample(1, random_state=value), (arg,), est
+            return (
+                f"{name}.sample(random_state={value!r})",
+                lambda: est.sample(1, random_state=value),
+                (arg,),
+                est,
+            )
         op, value = _mutated_point(rng)
         return f"{name}.sample({arg}={op})", lambda: est.sample(1, **{arg: value}), (arg,), est
     if target == "add_failure":
         if rng.random() < 0.75:
             op, path = _mutated_array(demos[0], rng)
             return f"{name}.add_failure {op}", lambda: est.add_failure(path), ("path",), est
-        rng_value = [(10, 5), (0, 10**6), (-1, 3), ("a", 3), (1.5, 3), 7, (3,), "0:5", (5, 5)][int(rng.integers(9))]
-        return (f"{name}.add_failure manual_range={rng_value!r}",
-                lambda: est.add_failure(demos[0], manual_range=rng_value), ("manual_range",), est)
+        rng_value = [(10, 5), (0, 10**6), (-1, 3), ("a", 3), (1.5, 3), 7, (3,), "0:5", (5, 5)][
+            int(rng.integers(9))
+        ]
+        return (
+            f"{name}.add_failure manual_range={rng_value!r}",
+            lambda: est.add_failure(demos[0], manual_range=rng_value),
+            ("manual_range",),
+            est,
+        )
     if target == "log_density":
         method = getattr(est, ["log_density", "grad_log_density"][int(rng.integers(2))])
         x, t = demos[0], T.copy()
         if rng.random() < 0.5:
             op, x = _mutated_array(x, rng)
             return f"{name}.{method.__name__} x {op}", lambda: method(t, x), ("x", "t"), est
-        op = ["nan", "inf", "above 1", "below 0", "complex", "string", "short", "bool"][int(rng.integers(8))]
+        op = ["nan", "inf", "above 1", "below 0", "complex", "string", "short", "bool"][
+            int(rng.integers(8))
+        ]
         j = int(rng.integers(len(t)))
         if op == "nan":
             t[j] = np.nan
@@ -240,31 +311,82 @@ def _api_case(fitted: dict[str, Any], rng: np.random.Generator) -> tuple[str, Ca
             t[j] = 1.0 + rng.uniform(1e-9, 1e6)
         elif op == "below 0":
             t[j] = -rng.uniform(1e-9, 1e6)
-        value = (t + 0j if op == "complex" else t.astype(str) if op == "string" else t[:-2] if op == "short"
-                 else t > 0.5 if op == "bool" else t)
+        value = (
+            t + 0j
+            if op == "complex"
+            else t.astype(str)
+            if op == "string"
+            else t[:-2]
+            if op == "short"
+            else t > 0.5
+            if op == "bool"
+            else t
+        )
         return f"{name}.{method.__name__} t {op}", lambda: method(value, x), ("t",), est
     # optimise_density: a bad density, or a good one with one bad argument
     density: Any = fitted[["PoE", "NegativeWeighting", "NoFeedback"][int(rng.integers(3))]]
-    kwargs: dict[str, Any] = {"start": [0.0, 0.0], "goal": [10.0, 0.0], "n_knots": 12, "max_iter": 5}
-    arg = ["density", "start", "goal", "n_knots", "max_iter", "tol", "smoothness", "scale", "x_init",
-           "random_state"][int(rng.integers(10))]
+    kwargs: dict[str, Any] = {
+        "start": [0.0, 0.0],
+        "goal": [10.0, 0.0],
+        "n_knots": 12,
+        "max_iter": 5,
+    }
+    arg = [
+        "density",
+        "start",
+        "goal",
+        "n_knots",
+        "max_iter",
+        "tol",
+        "smoothness",
+        "scale",
+        "x_init",
+        "random_state",
+    ][int(rng.integers(10))]
     if arg == "density":
-        kind = ["moe", "shape", "nan", "none", "strings", "grad shape", "not implemented"][int(rng.integers(7))]
+        kind = ["moe", "shape", "nan", "none", "strings", "grad shape", "not implemented"][
+            int(rng.integers(7))
+        ]
         density = fitted["MoE"] if kind == "moe" else _BadDensity(kind)
-        return f"optimise_density(density={kind})", lambda: optimise_density(density, **kwargs), ("density",), None
+        return (
+            f"optimise_density(density={kind})",
+            lambda: optimise_density(density, **kwargs),
+            ("density",),
+            None,
+        )
     if arg in ("start", "goal"):
         op, value = _mutated_point(rng)
         kwargs[arg] = value
-        return f"optimise_density({arg}={op})", lambda: optimise_density(density, **kwargs), (arg, "start"), None
+        return (
+            f"optimise_density({arg}={op})",
+            lambda: optimise_density(density, **kwargs),
+            (arg, "start"),
+            None,
+        )
     if arg == "x_init":
         op, value = _mutated_array(np.zeros((12, 2)), rng, allow_dims=True)
         kwargs["x_init"] = value
-        return f"optimise_density(x_init={op})", lambda: optimise_density(density, **kwargs), ("x_init",), None
-    bad = {"n_knots": [2, 0, -4, 12.0, "12", True, None, 10**7], "max_iter": [0, -5, 1.5, "3", None],
-           "tol": [0.0, -1.0, np.nan, np.inf, "1e-6"], "smoothness": [-1.0, np.nan, np.inf, "x", 1j],
-           "scale": [0.0, -1.0, np.nan, np.inf, "1"], "random_state": [-1, 1.5, "7", [1]]}[arg]
+        return (
+            f"optimise_density(x_init={op})",
+            lambda: optimise_density(density, **kwargs),
+            ("x_init",),
+            None,
+        )
+    bad = {
+        "n_knots": [2, 0, -4, 12.0, "12", True, None, 10**7],
+        "max_iter": [0, -5, 1.5, "3", None],
+        "tol": [0.0, -1.0, np.nan, np.inf, "1e-6"],
+        "smoothness": [-1.0, np.nan, np.inf, "x", 1j],
+        "scale": [0.0, -1.0, np.nan, np.inf, "1"],
+        "random_state": [-1, 1.5, "7", [1]],
+    }[arg]
     kwargs[arg] = bad[int(rng.integers(len(bad)))]
-    return (f"optimise_density({arg}={kwargs[arg]!r})", lambda: optimise_density(density, **kwargs), (arg,), None)
+    return (
+        f"optimise_density({arg}={kwargs[arg]!r})",
+        lambda: optimise_density(density, **kwargs),
+        (arg,),
+        None,
+    )
 
 
 class _BadDensity:
@@ -319,15 +441,23 @@ def test_fuzz_api_inputs(fitted, capfd):
             problems.append(f"{where}: not a ValueError or TypeError:\n{traceback.format_exc()}")
         else:
             values = getattr(result, "x", result)
-            nan = isinstance(values, np.ndarray) and values.dtype.kind == "f" and not np.all(np.isfinite(values))
-            problems.append(f"{where}: accepted{' with a NaN result' if nan else ''}: {type(result).__name__}")
+            nan = (
+                isinstance(values, np.ndarray)
+                and values.dtype.kind == "f"
+                and not np.all(np.isfinite(values))
+            )
+            problems.append(
+                f"{where}: accepted{' with a NaN result' if nan else ''}: {type(result).__name__}"
+            )
         out, err = capfd.readouterr()
         if "Traceback" in out + err or "Error" in err:
             problems.append(f"{where}: printed {err[-300:]!r}")
         if _state(est) != before:
             problems.append(f"{where}: a refused call changed the estimator")
     print(f"fuzz api: seed {SEED}, {API_CASES} cases, refused {kinds}")
-    assert not problems, f"{len(problems)} of {API_CASES} cases failed:\n" + "\n".join(problems[:20])
+    assert not problems, f"{len(problems)} of {API_CASES} cases failed:\n" + "\n".join(
+        problems[:20]
+    )
 
 
 # --------------------------------------------------------------------------- 2. scene content
@@ -340,8 +470,12 @@ class _SceneTally(Tally):
         self.problems.append(f"{_where('scene', i)} {what}: {why}")
 
     def check(self, n: int) -> None:  # noqa: D102
-        print(f"fuzz scene content: seed {SEED}, {n} cases, {self.refused} refused, {len(self.valid)} valid")
-        assert not self.problems, f"{len(self.problems)} of {n} cases failed:\n" + "\n".join(self.problems[:20])
+        print(
+            f"fuzz scene content: seed {SEED}, {n} cases, {self.refused} refused, {len(self.valid)} valid"
+        )
+        assert not self.problems, f"{len(self.problems)} of {n} cases failed:\n" + "\n".join(
+            self.problems[:20]
+        )
         assert self.refused == n and not self.valid, self.valid
 
 
@@ -364,19 +498,32 @@ def _scene_case(i: int, rng: np.random.Generator) -> tuple[str, dict[str, Any], 
     if i in _COLLISION_CASES:
         raw = tomllib.loads((SCENES / "planar_simple.toml").read_text())
         if rng.random() < 0.5:
-            raw["robot_radius"] = float(rng.uniform(2.05, 3.3))  # wider than the gaps, narrower than the start's clearance
+            raw["robot_radius"] = float(
+                rng.uniform(2.05, 3.3)
+            )  # wider than the gaps, narrower than the start's clearance
             return f"robot_radius {raw['robot_radius']:.3g}", raw, ("demos.stages",)
         gap = float(raw["demos"]["stages"][0]["gaps"][int(rng.integers(2))])
-        raw["obstacles"].append({"name": "lid", "shape": "box", "center": [5.0, gap], "size": [1.0, 1.0]})
+        raw["obstacles"].append(
+            {"name": "lid", "shape": "box", "center": [5.0, gap], "size": [1.0, 1.0]}
+        )
         return f"a box on the gap at y = {gap}", raw, ("demos.stages",)
     family = ["planar", "planar", "slalom", "franka", "franka", "policy"][int(rng.integers(6))]
     if family in ("planar", "slalom"):
-        raw = tomllib.loads((SCENES / f"planar_{'simple' if family == 'planar' else 'slalom'}.toml").read_text())
+        raw = tomllib.loads(
+            (SCENES / f"planar_{'simple' if family == 'planar' else 'slalom'}.toml").read_text()
+        )
         stages = raw["demos"]["stages"]
         k = int(rng.integers(len(stages)))
         x0, x1 = raw["start"][0], raw["goal"][0]
-        op = ["start = goal", "goal behind", "stage beyond", "stage before", "hold 0", "hold huge",
-              "out of order"][int(rng.integers(7))]
+        op = [
+            "start = goal",
+            "goal behind",
+            "stage beyond",
+            "stage before",
+            "hold 0",
+            "hold huge",
+            "out of order",
+        ][int(rng.integers(7))]
         if op == "out of order" and len(stages) < 2:
             op = "hold huge"
         if op == "start = goal":
@@ -397,21 +544,32 @@ def _scene_case(i: int, rng: np.random.Generator) -> tuple[str, dict[str, Any], 
         return f"{family} {op} (stage {k})", raw, ("goal", "demos.stages")
     if family == "franka":
         raw = tomllib.loads((SCENES / "franka_pick_place.toml").read_text())
-        op = ["equal names", "empty name", "blank name", "goal out of reach", "start out of reach"][int(rng.integers(5))]
+        op = ["equal names", "empty name", "blank name", "goal out of reach", "start out of reach"][
+            int(rng.integers(5))
+        ]
         if op == "equal names":
             raw["obstacles"][1]["name"] = raw["obstacles"][0]["name"]
             return op, raw, ("obstacles[1].name",)
         if op in ("empty name", "blank name"):
             k = int(rng.integers(2))
-            raw["obstacles"][k]["name"] = "" if op == "empty name" else " " * int(rng.integers(1, 4))
+            raw["obstacles"][k]["name"] = (
+                "" if op == "empty name" else " " * int(rng.integers(1, 4))
+            )
             return f"{op} of obstacle {k}", raw, (f"obstacles[{k}].name",)
         key = "goal" if op.startswith("goal") else "start"
         raw[key] = _far_point(rng)
         return f"{op} {raw[key]}", raw, (key,)
     raw = tomllib.loads((SCENES / "planar_simple.toml").read_text())
-    key, value = [("reg_covar", -float(10 ** rng.uniform(-9, 3))), ("max_iter", 0), ("max_iter", -3),
-                  ("n_components", 0), ("beta", 1.5), ("moe_weight", 1.0), ("nw_cap", 0.0),
-                  ("avoid_reach", 0.0)][int(rng.integers(8))]
+    key, value = [
+        ("reg_covar", -float(10 ** rng.uniform(-9, 3))),
+        ("max_iter", 0),
+        ("max_iter", -3),
+        ("n_components", 0),
+        ("beta", 1.5),
+        ("moe_weight", 1.0),
+        ("nw_cap", 0.0),
+        ("avoid_reach", 0.0),
+    ][int(rng.integers(8))]
     raw["policy"] = {key: value}
     return f"[policy] {key} = {value}", raw, (f"policy.{key}",)
 
@@ -423,8 +581,14 @@ def test_fuzz_scene_content(tmp_path, capsys):
         scene = tmp_path / f"scene{i}.toml"
         scene.write_text(_dump_toml(copy.deepcopy(raw)))
         out = tmp_path / f"run{i}"
-        line = tally.cli(i, what, ["feedback", "--scene", str(scene), *TINY, "--out", str(out)], capsys,
-                         [str(scene)], out)
+        line = tally.cli(
+            i,
+            what,
+            ["feedback", "--scene", str(scene), *TINY, "--out", str(out)],
+            capsys,
+            [str(scene)],
+            out,
+        )
         if line is not None and not any(f"'{field}" in line for field in fields):
             tally.problem(i, what, f"the error names none of the fields {fields}: {line!r}")
     tally.check(SCENE_CASES)

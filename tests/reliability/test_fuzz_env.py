@@ -59,9 +59,42 @@ CATEGORY = {name: k for k, name in enumerate(CASES)}
 TINY = ["--trials", "1", "--cycles", "0", "--cells", "16", "--quiet"]
 
 #: pieces of names that mathtext, TeX, SVG, printf-style formatting or a terminal treat specially
-PIECES = ["$", "$$", r"\frac{1}{", "$^^$", "$_$", r"\$", r"$\alpha$", r"\mathrm{", "{", "}", "%", "%s", "{0}",
-          "&", "&amp;", "<svg>", "</text>", "#", "~", "^", "_", "\\", "'", '"', "-", "--out", " ", "é", "∂",
-          "漢字", "😀", "עברית", "a\u0301", "x" * 40]
+PIECES = [
+    "$",
+    "$$",
+    r"\frac{1}{",
+    "$^^$",
+    "$_$",
+    r"\$",
+    r"$\alpha$",
+    r"\mathrm{",
+    "{",
+    "}",
+    "%",
+    "%s",
+    "{0}",
+    "&",
+    "&amp;",
+    "<svg>",
+    "</text>",
+    "#",
+    "~",
+    "^",
+    "_",
+    "\\",
+    "'",
+    '"',
+    "-",
+    "--out",
+    " ",
+    "é",
+    "∂",
+    "漢字",
+    "😀",
+    "עברית",
+    "a\u0301",
+    "x" * 40,
+]
 #: pieces the scene reader refuses (not printable): now and then one of them
 UNPRINTABLE = ["\u202e", "\t", "\x1b[31m", "\u200b", "\x00"]
 
@@ -95,7 +128,7 @@ def _name(rng: np.random.Generator) -> str:
         cut = int(rng.integers(len(name) + 1))
         name = name[:cut] + str(rng.choice(UNPRINTABLE)) + name[cut:]
     if rng.random() < 0.08:
-        name = (name * (257 // max(len(name), 1) + 1))[:257 + int(rng.integers(3))]
+        name = (name * (257 // max(len(name), 1) + 1))[: 257 + int(rng.integers(3))]
     return name
 
 
@@ -104,7 +137,9 @@ def _scene_text(rng: np.random.Generator) -> tuple[str, int, list[str]]:
     import tomllib
 
     dim = 3 if rng.random() < 0.25 else 2
-    raw = tomllib.loads((SCENES / ("franka_pick_place.toml" if dim == 3 else "planar_simple.toml")).read_text())
+    raw = tomllib.loads(
+        (SCENES / ("franka_pick_place.toml" if dim == 3 else "planar_simple.toml")).read_text()
+    )
     raw.pop("franka", None)
     raw.pop("demos", None)
     raw["name"] = _name(rng)
@@ -113,7 +148,11 @@ def _scene_text(rng: np.random.Generator) -> tuple[str, int, list[str]]:
             o["name"] = _name(rng)
     if rng.random() < 0.3:
         raw["units"] = str(rng.choice(UNITS)) if rng.random() < 0.8 else _name(rng)
-    return "".join(f"{k} = {_toml(v)}\n" for k, v in raw.items()), dim, [raw["name"], *(o.get("name", "") for o in raw["obstacles"])]
+    return (
+        "".join(f"{k} = {_toml(v)}\n" for k, v in raw.items()),
+        dim,
+        [raw["name"], *(o.get("name", "") for o in raw["obstacles"])],
+    )
 
 
 def _trial(scene) -> tuple[DemoSet, object, list]:  # noqa: ANN001
@@ -126,7 +165,11 @@ def _trial(scene) -> tuple[DemoSet, object, list]:  # noqa: ANN001
     up[-1] = 0.2 * float(np.linalg.norm(scene.goal - scene.start))
     bump = np.sin(np.pi * t)[:, None] * up
     demos = DemoSet((Trajectory(t, line + bump), Trajectory(t, line - bump)))
-    paths = [(Trajectory(t, line), "collision"), (None, "generator_failed"), (demos.demos[0], "success")]
+    paths = [
+        (Trajectory(t, line), "collision"),
+        (None, "generator_failed"),
+        (demos.demos[0], "success"),
+    ]
     return demos, SimpleNamespace(mask=None, grid=None), paths
 
 
@@ -141,11 +184,18 @@ def _rows(scene) -> list:  # noqa: ANN001
 def _draw(scene, folder: Path) -> list[str]:  # noqa: ANN001
     """Draw ``scene`` as a run does, to files; returns the problems (plots missing)."""
     demos, policy, paths = _trial(scene)
-    plot_trials(scene, [(f"trial 0: {scene.name}", demos, policy, paths)], folder / "trial.png",
-                f"{scene.name}: the first trial")
+    plot_trials(
+        scene,
+        [(f"trial 0: {scene.name}", demos, policy, paths)],
+        folder / "trial.png",
+        f"{scene.name}: the first trial",
+    )
     plot_success(_rows(scene), folder / "success.png", f"{scene.name}; seed 0")
-    return [f"{f} not written" for f in ("trial.png", "success.png", "success.svg")
-            if not (folder / f).is_file() or (folder / f).stat().st_size < 100]
+    return [
+        f"{f} not written"
+        for f in ("trial.png", "success.png", "success.svg")
+        if not (folder / f).is_file() or (folder / f).stat().st_size < 100
+    ]
 
 
 def _names_case(i: int, folder: Path, full: bool) -> str | None:
@@ -185,18 +235,40 @@ def test_fuzz_hostile_names_in_plots(tmp_path):
     assert drawn >= CASES["names"] // 2  # most names are accepted and drawn, not refused
 
 
-_LOCALES = ["C", "POSIX", "C.UTF-8", "en_US.UTF-8", "xx_YY.bogus", "", "de_DE.ISO-8859-1", "tr_TR.UTF-8"]
+_LOCALES = [
+    "C",
+    "POSIX",
+    "C.UTF-8",
+    "en_US.UTF-8",
+    "xx_YY.bogus",
+    "",
+    "de_DE.ISO-8859-1",
+    "tr_TR.UTF-8",
+]
 _COLUMNS = ["0", "-3", "1", "7", "100000", "abc", ""]
 _TERMS = ["dumb", "xterm-256color", "", "unknown-terminal\x7f"]
 _BACKENDS = ["bogus", "", "module://no_such_backend", "agg", "TkAgg"]
-_COMMANDS = ["feedback", "experiment", "demo", "demos", "inspect", "replay", "benchmark", "plan", "export"]
+_COMMANDS = [
+    "feedback",
+    "experiment",
+    "demo",
+    "demos",
+    "inspect",
+    "replay",
+    "benchmark",
+    "plan",
+    "export",
+]
 
 
 def _environment(rng: np.random.Generator, monkeypatch, tmp_path: Path) -> list[str]:
     """Set 2 to 6 variables; returns what was set, for the failure message."""
     done = []
-    for var in rng.choice(["LANG", "LC_ALL", "TERM", "COLUMNS", "NO_COLOR", "TMPDIR", "HOME", "MPLBACKEND"],
-                          size=int(rng.integers(2, 7)), replace=False):
+    for var in rng.choice(
+        ["LANG", "LC_ALL", "TERM", "COLUMNS", "NO_COLOR", "TMPDIR", "HOME", "MPLBACKEND"],
+        size=int(rng.integers(2, 7)),
+        replace=False,
+    ):
         var = str(var)
         if var in ("LANG", "LC_ALL"):
             value = str(rng.choice(_LOCALES))
@@ -237,7 +309,11 @@ def _one_line_or_help(argv: list[str], capsys, want_help: bool) -> str | None:
         code = exc.code
     out, err = capsys.readouterr()
     if want_help:
-        return None if code == 0 and "usage:" in out and not err else f"--help: exit {code}, stderr {err!r}"
+        return (
+            None
+            if code == 0 and "usage:" in out and not err
+            else f"--help: exit {code}, stderr {err!r}"
+        )
     lines = err.strip().splitlines()
     if code != 2 or len(lines) != 1 or "units" not in lines[0]:
         return f"exit {code}, stderr {err!r} (wanted one line naming units)"
@@ -246,7 +322,9 @@ def _one_line_or_help(argv: list[str], capsys, want_help: bool) -> str | None:
 
 def test_fuzz_environment_in_process(tmp_path, monkeypatch, capsys):
     bad_units = tmp_path / "bad-units.toml"
-    bad_units.write_text((SCENES / "planar_simple.toml").read_text().replace('dim = 2', 'dim = 2\nunits = "metres"'))
+    bad_units.write_text(
+        (SCENES / "planar_simple.toml").read_text().replace("dim = 2", 'dim = 2\nunits = "metres"')
+    )
     problems, runs = [], {5}  # the case that is a whole run
     for i in range(CASES["env"]):
         rng = _rng("env", i)
@@ -264,9 +342,13 @@ def test_fuzz_environment_in_process(tmp_path, monkeypatch, capsys):
                 else:
                     action = int(rng.integers(3))
                     if action == 0:
-                        problem = _one_line_or_help([str(rng.choice(_COMMANDS)), "--help"], capsys, True)
+                        problem = _one_line_or_help(
+                            [str(rng.choice(_COMMANDS)), "--help"], capsys, True
+                        )
                     elif action == 1:
-                        problem = _one_line_or_help(["feedback", "--scene", str(bad_units), *TINY], capsys, False)
+                        problem = _one_line_or_help(
+                            ["feedback", "--scene", str(bad_units), *TINY], capsys, False
+                        )
                     else:
                         problem = _names_case(1000 + i, folder, full=False)
             except Exception:  # noqa: BLE001
@@ -288,43 +370,93 @@ def _startup_env(tmp_path: Path, k: int) -> dict[str, str]:
         env.update(MPLBACKEND="bogus", LC_ALL="C", LANG="C", TMPDIR=str(tmp_path / "missing"))
     else:
         (tmp_path / "a-file").write_text("x")
-        env.update(PYTHONIOENCODING="ascii", LANG="xx_YY.bogus", TERM="dumb", COLUMNS="0", NO_COLOR="1",
-                   MPLBACKEND="module://no_such_backend", TMPDIR=str(tmp_path / "a-file" / "tmp"), HOME="")
+        env.update(
+            PYTHONIOENCODING="ascii",
+            LANG="xx_YY.bogus",
+            TERM="dumb",
+            COLUMNS="0",
+            NO_COLOR="1",
+            MPLBACKEND="module://no_such_backend",
+            TMPDIR=str(tmp_path / "a-file" / "tmp"),
+            HOME="",
+        )
         env.pop("HOME")
     return env
 
 
 def test_variables_read_at_start_up_do_not_lose_the_plots(tmp_path):
     scene = tmp_path / "scene.toml"
-    scene.write_text((SCENES / "planar_simple.toml").read_text().replace('"planar_simple"', f"'{_STARTUP_NAME}'"))
+    scene.write_text(
+        (SCENES / "planar_simple.toml").read_text().replace('"planar_simple"', f"'{_STARTUP_NAME}'")
+    )
     negfb = [sys.executable, "-c", "import sys; from negfb import main; sys.exit(main())"]
     runs = []
     for k in range(2):
         out = tmp_path / f"run{k}"
-        runs.append((k, out, subprocess.Popen([*negfb, "feedback", "--scene", str(scene), *TINY, "--out", str(out)],
-                                              cwd=ROOT, env=_startup_env(tmp_path, k), stdout=subprocess.PIPE,
-                                              stderr=subprocess.PIPE, text=True, encoding="utf-8",
-                                              errors="replace")))
+        runs.append(
+            (
+                k,
+                out,
+                subprocess.Popen(
+                    [*negfb, "feedback", "--scene", str(scene), *TINY, "--out", str(out)],
+                    cwd=ROOT,
+                    env=_startup_env(tmp_path, k),
+                    stdout=subprocess.PIPE,
+                    stderr=subprocess.PIPE,
+                    text=True,
+                    encoding="utf-8",
+                    errors="replace",
+                ),
+            )
+        )
     problems = []
     for k, out, proc in runs:
         stdout, stderr = proc.communicate(timeout=600)
         lines = stderr.strip().splitlines()
-        allowed = [line for line in lines if "MPLBACKEND" in line and line.startswith("negfb: note: ")]
+        allowed = [
+            line for line in lines if "MPLBACKEND" in line and line.startswith("negfb: note: ")
+        ]
         missing = [f for f in ("success.png", "trial.png") if not (out / f).is_file()]
-        if proc.returncode != 0 or missing or "Traceback" in stderr or len(lines) > (1 if k == 0 else 0) \
-                or len(allowed) != len(lines) or _STARTUP_NAME not in stdout:
-            problems.append(f"start-up case {k}: exit {proc.returncode}, missing {missing}, stderr {stderr!r}")
+        if (
+            proc.returncode != 0
+            or missing
+            or "Traceback" in stderr
+            or len(lines) > (1 if k == 0 else 0)
+            or len(allowed) != len(lines)
+            or _STARTUP_NAME not in stdout
+        ):
+            problems.append(
+                f"start-up case {k}: exit {proc.returncode}, missing {missing}, stderr {stderr!r}"
+            )
     assert not problems, "\n".join(problems)
 
 
 @pytest.mark.slow
 def test_an_ascii_standard_output_prints_a_non_ascii_name_and_keeps_the_plots(tmp_path):
     scene = tmp_path / "scene.toml"
-    scene.write_text((SCENES / "planar_simple.toml").read_text().replace('"planar_simple"', '"café ∂ 漢字"'),
-                     encoding="utf-8")
+    scene.write_text(
+        (SCENES / "planar_simple.toml").read_text().replace('"planar_simple"', '"café ∂ 漢字"'),
+        encoding="utf-8",
+    )
     out = tmp_path / "run"
-    done = subprocess.run([sys.executable, "-c", "import sys; from negfb import main; sys.exit(main())",
-                           "feedback", "--scene", str(scene), *TINY, "--out", str(out)], cwd=ROOT,
-                          env={**os.environ, "PYTHONIOENCODING": "ascii"}, capture_output=True, timeout=600)
-    assert done.returncode == 0 and b"Traceback" not in done.stderr, done.stderr.decode(errors="replace")
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            "import sys; from negfb import main; sys.exit(main())",
+            "feedback",
+            "--scene",
+            str(scene),
+            *TINY,
+            "--out",
+            str(out),
+        ],
+        cwd=ROOT,
+        env={**os.environ, "PYTHONIOENCODING": "ascii"},
+        capture_output=True,
+        timeout=600,
+    )
+    assert done.returncode == 0 and b"Traceback" not in done.stderr, done.stderr.decode(
+        errors="replace"
+    )
     assert (out / "success.png").is_file() and (out / "trial.png").is_file()

@@ -35,8 +35,10 @@ class _Tally(Tally):
     """Tally of a category of this file (its own seeds in the messages)."""
 
     def problem(self, i: int, what: str, why: str) -> None:
-        self.problems.append(f"case {self.category}[{i}] (seed [{SEED}, {CATEGORY[self.category]}, {i}]) "
-                             f"{what}: {why}")
+        self.problems.append(
+            f"case {self.category}[{i}] (seed [{SEED}, {CATEGORY[self.category]}, {i}]) "
+            f"{what}: {why}"
+        )
 
 
 def _rng(category: str, i: int) -> np.random.Generator:
@@ -52,16 +54,29 @@ def pool() -> DemoSet:
 def _recording(pool: DemoSet) -> tuple[list[str], list[list[str]]]:
     """The pool as a ROS-like export: header and rows (text ids, ms, semicolons, capitals)."""
     header = ["Demo", "Time[ms]", "X", "Y", "Label"]
-    rows = [[f"take{k}", repr(float(1000 * (5 + 3 * t))), repr(float(x)), repr(float(y)), str(d.label)]
-            for k, d in enumerate(pool.demos) for t, (x, y) in zip(d.t, d.x, strict=True)]
+    rows = [
+        [f"take{k}", repr(float(1000 * (5 + 3 * t))), repr(float(x)), repr(float(y)), str(d.label)]
+        for k, d in enumerate(pool.demos)
+        for t, (x, y) in zip(d.t, d.x, strict=True)
+    ]
     return header, rows
 
 
-def _run(tally: Tally, i: int, what: str, path: Path | str, options: dict[str, str], tmp_path: Path, capsys,
-         named: Path) -> None:
+def _run(
+    tally: Tally,
+    i: int,
+    what: str,
+    path: Path | str,
+    options: dict[str, str],
+    tmp_path: Path,
+    capsys,
+    named: Path,
+) -> None:
     """One case through the API and the command line; every error must name ``named`` (the file or folder)."""
-    api = {k.lstrip("-").replace("-", "_"): (v.split(",") if k == "--ignore-columns" else v)
-           for k, v in options.items()}
+    api = {
+        k.lstrip("-").replace("-", "_"): (v.split(",") if k == "--ignore-columns" else v)
+        for k, v in options.items()
+    }
     error = tally.api(i, what, lambda: load_demos(path, n_dims=2, **api), named)
     out = tmp_path / f"out_{i}"
     extra = [a for k, v in options.items() for a in (k, v)]
@@ -73,16 +88,31 @@ def _run(tally: Tally, i: int, what: str, path: Path | str, options: dict[str, s
 _UNKNOWN = ["speed", "Z2", "lable", "x[mm]", "demo2", "stamp", "%time", "Tme"]
 
 
-def _recording_case(header: list[str], rows: list[list[str]], rng: np.random.Generator
-                    ) -> tuple[str, str, dict[str, str]]:
+def _recording_case(
+    header: list[str], rows: list[list[str]], rng: np.random.Generator
+) -> tuple[str, str, dict[str, str]]:
     """One mutation of the recording: (description, the file's text, options given with it)."""
     head, new = list(header), [list(r) for r in rows]
     k = int(rng.integers(len(new) - 1))
     while new[k][0] != new[k + 1][0]:  # a row with a successor in its demonstration
         k = int(rng.integers(len(new) - 1))
     options: dict[str, str] = {}
-    op = ["unknown", "unit", "bad-unit", "span", "separator", "decimal", "empty-id", "two-times", "decreasing",
-          "truncate", "ignore-absent", "label", "one-sample", "nan"][int(rng.integers(14))]
+    op = [
+        "unknown",
+        "unit",
+        "bad-unit",
+        "span",
+        "separator",
+        "decimal",
+        "empty-id",
+        "two-times",
+        "decreasing",
+        "truncate",
+        "ignore-absent",
+        "label",
+        "one-sample",
+        "nan",
+    ][int(rng.integers(14))]
     if op == "unknown":
         name = _UNKNOWN[int(rng.integers(len(_UNKNOWN)))]
         head.append(name)
@@ -116,7 +146,7 @@ def _recording_case(header: list[str], rows: list[list[str]], rng: np.random.Gen
         new[k][1], new[k + 1][1] = new[k + 1][1], new[k][1]
         what = f"rows {k} and {k + 1} swap their times"
     elif op == "truncate":
-        text = "\n".join(";".join(r) for r in [head, *new[:k + 1]])
+        text = "\n".join(";".join(r) for r in [head, *new[: k + 1]])
         return f"truncated in row {k}", text[: len(text) - int(rng.integers(1, 6))], options
     elif op == "ignore-absent":
         options["--ignore-columns"] = ["speed", "Label,lable", "%time"][int(rng.integers(3))]
@@ -152,8 +182,13 @@ def _write_folder(pool: DemoSet, folder: Path) -> list[Path]:
     files = []
     for k, d in enumerate(pool.demos):
         path = folder / f"take{k}.csv"
-        path.write_text("timestamp,x,y,label\n" + "".join(f"{float(5 + 3 * t)!r},{float(x)!r},{float(y)!r},{d.label}\n"
-                                                          for t, (x, y) in zip(d.t, d.x, strict=True)))
+        path.write_text(
+            "timestamp,x,y,label\n"
+            + "".join(
+                f"{float(5 + 3 * t)!r},{float(x)!r},{float(y)!r},{d.label}\n"
+                for t, (x, y) in zip(d.t, d.x, strict=True)
+            )
+        )
         files.append(path)
     return files
 
@@ -165,18 +200,23 @@ def _op(name: str):  # noqa: ANN202 - a registering decorator
     def register(fn):  # noqa: ANN001, ANN202
         _FOLDER_OPS[name] = fn
         return fn
+
     return register
 
 
 @_op("no-y")
 def _no_y(folder: Path, victim: Path, rng: np.random.Generator) -> tuple[str, dict[str, str]]:
     lines = victim.read_text().splitlines()
-    victim.write_text("\n".join(",".join(r.split(",")[:2] + r.split(",")[3:]) for r in lines) + "\n")
+    victim.write_text(
+        "\n".join(",".join(r.split(",")[:2] + r.split(",")[3:]) for r in lines) + "\n"
+    )
     return f"{victim.name} without y", {}
 
 
 @_op("demo-column")
-def _demo_column(folder: Path, victim: Path, rng: np.random.Generator) -> tuple[str, dict[str, str]]:
+def _demo_column(
+    folder: Path, victim: Path, rng: np.random.Generator
+) -> tuple[str, dict[str, str]]:
     lines = victim.read_text().splitlines()
     victim.write_text("\n".join([f"demo,{lines[0]}", *(f"0,{r}" for r in lines[1:])]) + "\n")
     return f"{victim.name} with a demo column", {}
@@ -186,8 +226,15 @@ def _demo_column(folder: Path, victim: Path, rng: np.random.Generator) -> tuple[
 def _third_axis(folder: Path, victim: Path, rng: np.random.Generator) -> tuple[str, dict[str, str]]:
     lines = victim.read_text().splitlines()
     head = lines[0].split(",")
-    victim.write_text("\n".join([",".join([*head[:3], "z", head[3]]),
-                                 *(",".join([*r.split(",")[:3], "0.1", r.split(",")[3]]) for r in lines[1:])]) + "\n")
+    victim.write_text(
+        "\n".join(
+            [
+                ",".join([*head[:3], "z", head[3]]),
+                *(",".join([*r.split(",")[:3], "0.1", r.split(",")[3]]) for r in lines[1:]),
+            ]
+        )
+        + "\n"
+    )
     return f"{victim.name} in 3-D", {}
 
 
@@ -253,15 +300,38 @@ def test_fuzz_folder(pool, tmp_path, capsys):
         name = names[int(rng.integers(len(names)))]
         victim = files[int(rng.integers(len(files)))]
         what, options = _FOLDER_OPS[name](folder, victim, rng)
-        use_glob = name == "glob" or (name != "npz" and rng.random() < 0.3)  # a glob take* would miss all.npz
+        use_glob = name == "glob" or (
+            name != "npz" and rng.random() < 0.3
+        )  # a glob take* would miss all.npz
         spec = str(folder / "take*") if use_glob else str(folder)
-        _run(tally, i, what + (" (glob)" if use_glob else ""), spec, options, tmp_path, capsys, folder)
+        _run(
+            tally,
+            i,
+            what + (" (glob)" if use_glob else ""),
+            spec,
+            options,
+            tmp_path,
+            capsys,
+            folder,
+        )
     tally.check(CASES["folder"])
 
 
 def _npy_case(x: np.ndarray, rng: np.random.Generator, marker: Path) -> tuple[str, bytes]:
-    op = ["huge", "object", "pickled", "truncated", "longer", "text", "complex", "ndim", "d", "nan", "version",
-          "flip"][int(rng.integers(12))]
+    op = [
+        "huge",
+        "object",
+        "pickled",
+        "truncated",
+        "longer",
+        "text",
+        "complex",
+        "ndim",
+        "d",
+        "nan",
+        "version",
+        "flip",
+    ][int(rng.integers(12))]
     body = x.astype("<f8").tobytes()
     if op == "huge":
         shape = [(10**6, 10**6, 2), (10**9, 2), (4, 10**8, 3)][int(rng.integers(3))]
@@ -269,8 +339,9 @@ def _npy_case(x: np.ndarray, rng: np.random.Generator, marker: Path) -> tuple[st
     if op == "object":
         return "object dtype", _npy_header(x.shape, "|O", b"\x80\x04evil")
     if op == "pickled":
-        return "a pickle in an object array", _npy_header((1,), "|O", pickle.dumps(np.array([_Touch(marker)],
-                                                                                            dtype=object)))
+        return "a pickle in an object array", _npy_header(
+            (1,), "|O", pickle.dumps(np.array([_Touch(marker)], dtype=object))
+        )
     if op == "truncated":
         return "data cut short", _npy_header(x.shape, "<f8", body[: -int(rng.integers(1, 64))])
     if op == "longer":
@@ -288,12 +359,14 @@ def _npy_case(x: np.ndarray, rng: np.random.Generator, marker: Path) -> tuple[st
     if op == "nan":
         y = x.copy()
         y.flat[int(rng.integers(y.size))] = [np.nan, np.inf, 1e200][int(rng.integers(3))]
-        return "a value NaN, infinite or over 1e150", _npy_header(x.shape, "<f8", y.astype("<f8").tobytes())
+        return "a value NaN, infinite or over 1e150", _npy_header(
+            x.shape, "<f8", y.astype("<f8").tobytes()
+        )
     data = _npy_header(x.shape, "<f8", body)
     if op == "version":
         return "format version 9", data[:6] + b"\x09\x00" + data[8:]
     pos = int(rng.integers(8, 80))  # inside the header's dictionary
-    return f"header byte {pos} flipped", data[:pos] + bytes([data[pos] ^ 0x55]) + data[pos + 1:]
+    return f"header byte {pos} flipped", data[:pos] + bytes([data[pos] ^ 0x55]) + data[pos + 1 :]
 
 
 def test_fuzz_npy(pool, tmp_path, capsys):
@@ -326,7 +399,10 @@ def test_regression_npy_header_with_an_unclosed_bracket(tmp_path):
     """Found as npy[1] and npy[44] (a flipped header byte): a TokenError traceback."""
     path = tmp_path / "d.npy"
     path.write_bytes(_raw_npy(_UNCLOSED, b"\0" * 48))
-    with pytest.raises(InputError, match=r"d\.npy: not a readable \.npy array \(\('(unexpected )?EOF in multi-line statement'"):
+    with pytest.raises(
+        InputError,
+        match=r"d\.npy: not a readable \.npy array \(\('(unexpected )?EOF in multi-line statement'",
+    ):
         load_demos(path)
 
 
@@ -342,7 +418,9 @@ def test_regression_npz_member_header_with_an_unclosed_bracket(tmp_path):
 def test_regression_unreadable_header_errors_carry_no_object_address(tmp_path):
     """Found as npy[44]: 'malformed node ... <ast.Name object at 0x7f00...>', different on every run."""
     path = tmp_path / "d.npy"
-    path.write_bytes(_raw_npy("{'descr': '<f8', 'fortran_order': Flase, 'shape': (3, 2), }", b"\0" * 48))
+    path.write_bytes(
+        _raw_npy("{'descr': '<f8', 'fortran_order': Flase, 'shape': (3, 2), }", b"\0" * 48)
+    )
     with pytest.raises(InputError) as info:
         load_demos(path)
     assert " at 0x" not in str(info.value) and "\n" not in str(info.value)

@@ -34,12 +34,36 @@ ROOT = Path(__file__).resolve().parents[2]
 SEED = 2026
 CASES = 180
 TINY = ["--task", "planar_simple", "--trials", "2", "--cycles", "1", "--cells", "16", "--quiet"]
-KINDS = ("input", "input_link", "run_file", "inside_run", "existing", "other_run", "empty", "long_component",
-         "path_max", "dangling", "looping", "under_file", "locked_same", "locked_above", "locked_inside")
+KINDS = (
+    "input",
+    "input_link",
+    "run_file",
+    "inside_run",
+    "existing",
+    "other_run",
+    "empty",
+    "long_component",
+    "path_max",
+    "dangling",
+    "looping",
+    "under_file",
+    "locked_same",
+    "locked_above",
+    "locked_inside",
+)
 FILE_COMMANDS = ("inspect", "demos", "replay")
 FOLDER_COMMANDS = ("feedback", "demo", "experiment")
-RUN_MEMBERS = ("config.json", "cycles.jsonl", "results.json", "timings.json", "success.png", "success.svg",
-               "trial.png", "state/trial_00000.npz", "state/trial_00001.npz")
+RUN_MEMBERS = (
+    "config.json",
+    "cycles.jsonl",
+    "results.json",
+    "timings.json",
+    "success.png",
+    "success.svg",
+    "trial.png",
+    "state/trial_00000.npz",
+    "state/trial_00001.npz",
+)
 
 HOLDER = """
 import sys, time
@@ -87,8 +111,19 @@ def world(tmp_path_factory):
     shutil.copytree(w / "run", w / "busy")
     (w / "outer").mkdir()
     (w / "inner" / "deep").mkdir(parents=True)
-    proc = subprocess.Popen([sys.executable, "-c", HOLDER, str(w / "busy"), str(w / "outer"), str(w / "inner" / "deep")],
-                            cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            HOLDER,
+            str(w / "busy"),
+            str(w / "outer"),
+            str(w / "inner" / "deep"),
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert proc.stdout.readline().strip() == "locked"
         yield w
@@ -104,8 +139,10 @@ def _inputs(command: str, w: Path, rng: np.random.Generator) -> tuple[list[str],
         return [str(run)], [run] if run.is_file() else [w / "run" / "cycles.jsonl"]
     if command == "inspect":
         if rng.random() < 0.5:
-            return ["--scene", str(w / "scene.toml"), "--demos", str(w / "demos.csv")], [w / "scene.toml",
-                                                                                           w / "demos.csv"]
+            return ["--scene", str(w / "scene.toml"), "--demos", str(w / "demos.csv")], [
+                w / "scene.toml",
+                w / "demos.csv",
+            ]
         return ["--task", "planar_simple", "--demos", str(w / "demos.csv")], [w / "demos.csv"]
     if command == "demos":
         return ["--scene", str(w / "scene.toml")], [w / "scene.toml"]
@@ -123,7 +160,11 @@ def _long(rng: np.random.Generator, n: int) -> str:
 def _case(w: Path, rng: np.random.Generator) -> tuple[str, list[str], list[str]]:
     """(what, argv, names the error line may give) for one case."""
     kind = KINDS[int(rng.integers(len(KINDS)))]
-    commands = FOLDER_COMMANDS if kind == "other_run" or kind.startswith("locked") else FILE_COMMANDS + FOLDER_COMMANDS
+    commands = (
+        FOLDER_COMMANDS
+        if kind == "other_run" or kind.startswith("locked")
+        else FILE_COMMANDS + FOLDER_COMMANDS
+    )
     command = commands[int(rng.integers(len(commands)))]
     args, given = _inputs(command, w, rng)
     option = "--html" if command == "replay" else "--out"
@@ -133,8 +174,11 @@ def _case(w: Path, rng: np.random.Generator) -> tuple[str, list[str], list[str]]
     if kind == "input":
         target = str(given[int(rng.integers(len(given)))]) if given else str(w / "scene.toml")
     elif kind == "input_link":
-        target = str(w / f"alias-{given[0].name}") if given and (w / f"alias-{given[0].name}").exists() \
+        target = (
+            str(w / f"alias-{given[0].name}")
+            if given and (w / f"alias-{given[0].name}").exists()
             else str(w / "alias-scene.toml")
+        )
         force = True if not folder else force
     elif kind == "run_file":
         member = RUN_MEMBERS[int(rng.integers(len(RUN_MEMBERS)))]
@@ -142,7 +186,9 @@ def _case(w: Path, rng: np.random.Generator) -> tuple[str, list[str], list[str]]
     elif kind == "inside_run":
         target = str(w / "run" / (_long(rng, int(rng.integers(1, 12))) + suffix))
         force = False
-        if folder:  # a folder command pointed at a run: a fresh run into it, or the demo mixing into it
+        if (
+            folder
+        ):  # a folder command pointed at a run: a fresh run into it, or the demo mixing into it
             target = str(w / "run")
     elif kind == "existing":
         target = str(w / ("other.csv" if command == "demos" else "other.png"))
@@ -161,7 +207,10 @@ def _case(w: Path, rng: np.random.Generator) -> tuple[str, list[str], list[str]]
             parts.append("x" + suffix)
         target = os.path.join(*parts)
     elif kind == "path_max":
-        target = os.path.join(str(w), *[_long(rng, 200) for _ in range(int(rng.integers(21, 30)))]) + suffix
+        target = (
+            os.path.join(str(w), *[_long(rng, 200) for _ in range(int(rng.integers(21, 30)))])
+            + suffix
+        )
     elif kind in ("dangling", "looping"):
         target = str(w / kind)
     elif kind == "under_file":
@@ -180,7 +229,11 @@ def _case(w: Path, rng: np.random.Generator) -> tuple[str, list[str], list[str]]
     names = [option] if not target.strip() else [target]
     if kind.startswith("locked"):
         names = ["pid "]
-    return f"{kind} {command} {option} {target[:60]!r}{' --force' if '--force' in argv else ''}", argv, names
+    return (
+        f"{kind} {command} {option} {target[:60]!r}{' --force' if '--force' in argv else ''}",
+        argv,
+        names,
+    )
 
 
 def test_fuzz_output_paths(world, capsys, monkeypatch):

@@ -50,8 +50,14 @@ from tests.reliability.test_fuzz import _cli
 SEED = 2317
 CASES = {"folder": 140, "size": 60, "scheduler": 80}
 CATEGORY = {name: k for k, name in enumerate(CASES)}
-CONFIG = ExperimentConfig(method="poe", n_demos=2, cycles=2, trials=3, seed=9,
-                          policy=PolicyConfig(n_steps=30, n_cells=24, n_components=4))
+CONFIG = ExperimentConfig(
+    method="poe",
+    n_demos=2,
+    cycles=2,
+    trials=3,
+    seed=9,
+    policy=PolicyConfig(n_steps=30, n_cells=24, n_components=4),
+)
 
 
 def _rng(category: str, i: int) -> np.random.Generator:
@@ -59,8 +65,12 @@ def _rng(category: str, i: int) -> np.random.Generator:
 
 
 def _tree(folder: Path) -> dict[str, str]:
-    return {str(p.relative_to(folder)): ("dir" if p.is_dir() else hashlib.sha256(p.read_bytes()).hexdigest())
-            for p in sorted(folder.rglob("*"))}
+    return {
+        str(p.relative_to(folder)): (
+            "dir" if p.is_dir() else hashlib.sha256(p.read_bytes()).hexdigest()
+        )
+        for p in sorted(folder.rglob("*"))
+    }
 
 
 def _generator() -> SampleGenerator:
@@ -76,8 +86,10 @@ class Outcomes:
         self.problems: list[str] = []
 
     def problem(self, i: int, what: str, why: str) -> None:
-        self.problems.append(f"case {self.category}[{i}] (seed [{SEED}, {CATEGORY[self.category]}, {i}]) {what}: "
-                             f"{why}")
+        self.problems.append(
+            f"case {self.category}[{i}] (seed [{SEED}, {CATEGORY[self.category]}, {i}]) {what}: "
+            f"{why}"
+        )
 
     def refused(self, i: int, what: str, exc: BaseException, names: list[str]) -> None:
         text = str(exc)
@@ -90,7 +102,9 @@ class Outcomes:
 
     def check(self, n: int) -> None:
         print(f"fuzz {self.category}: seed {SEED}, {n} cases, {self.counts}")
-        assert not self.problems, f"{len(self.problems)} of {n} cases failed:\n" + "\n".join(self.problems[:20])
+        assert not self.problems, f"{len(self.problems)} of {n} cases failed:\n" + "\n".join(
+            self.problems[:20]
+        )
         assert sum(self.counts.values()) == n
 
 
@@ -104,8 +118,13 @@ def reference(tmp_path_factory) -> dict[str, Any]:
     run = tmp_path_factory.mktemp("fuzz-runs") / "run"
     results = run_experiment(CONFIG, pool, _generator, MiddleIsBlocked, run)
     log = _log(run)
-    return {"pool": pool, "run": run, "results": results, "results_bytes": (run / "results.json").read_bytes(),
-            "log": log}
+    return {
+        "pool": pool,
+        "run": run,
+        "results": results,
+        "results_bytes": (run / "results.json").read_bytes(),
+        "log": log,
+    }
 
 
 def _log(run: Path) -> list[tuple]:
@@ -133,7 +152,9 @@ def _json_edit(text: str, rng: np.random.Generator) -> str:
     op = int(rng.integers(7))
     key = str(rng.choice(sorted(data)))
     if op == 0:
-        data["success_rate"][int(rng.integers(len(data["success_rate"])))] = float(rng.choice([0.77, 1.5, -1.0]))
+        data["success_rate"][int(rng.integers(len(data["success_rate"])))] = float(
+            rng.choice([0.77, 1.5, -1.0])
+        )
     elif op == 1:
         del data[key]
     elif op == 2:
@@ -164,7 +185,10 @@ def _mutate(run: Path, rng: np.random.Generator) -> tuple[str, str, Path]:
         if how == 0:
             kept = "".join(lines)[: int(rng.integers(len("".join(lines))))]
         elif how == 1:
-            kept = "".join(lines[i] for i in sorted(rng.choice(len(lines), int(rng.integers(len(lines))), False)))
+            kept = "".join(
+                lines[i]
+                for i in sorted(rng.choice(len(lines), int(rng.integers(len(lines))), False))
+            )
         elif how == 2:
             kept = "".join(lines + lines[: int(rng.integers(1, len(lines)))])
         else:
@@ -172,7 +196,9 @@ def _mutate(run: Path, rng: np.random.Generator) -> tuple[str, str, Path]:
         (run / "cycles.jsonl").write_text(kept)
         return f"cycles.jsonl cut or doubled ({how})", "rebuild", run / "cycles.jsonl"
     if op == 2:
-        (run / "timings.json").write_text(["", "{", "[1]", '{"generate_median_s": "x"}'][int(rng.integers(4))])
+        (run / "timings.json").write_text(
+            ["", "{", "[1]", '{"generate_median_s": "x"}'][int(rng.integers(4))]
+        )
         return "timings.json edited", "rebuild", run / "timings.json"
     if op == 3:  # an unfinished run (no results.json) missing a state: that trial runs again
         (run / "results.json").unlink()
@@ -182,9 +208,21 @@ def _mutate(run: Path, rng: np.random.Generator) -> tuple[str, str, Path]:
         state.unlink()
         return f"finished, state {trial} missing", "refuse", state
     if op == 5:
-        name = str(rng.choice(["results.json", "cycles.jsonl", "timings.json", "config.json", "success.png",
-                               "trial.png", f"state/trial_{trial:05d}.npz", ".cycles.jsonl.x1.tmp",
-                               f"state/.trial_{trial:05d}.npz.x2.tmp"]))
+        name = str(
+            rng.choice(
+                [
+                    "results.json",
+                    "cycles.jsonl",
+                    "timings.json",
+                    "config.json",
+                    "success.png",
+                    "trial.png",
+                    f"state/trial_{trial:05d}.npz",
+                    ".cycles.jsonl.x1.tmp",
+                    f"state/.trial_{trial:05d}.npz.x2.tmp",
+                ]
+            )
+        )
         _replace(run / name, "folder")
         return f"{name} replaced by a folder", "refuse", run / name
     if op == 6:
@@ -196,8 +234,18 @@ def _mutate(run: Path, rng: np.random.Generator) -> tuple[str, str, Path]:
         state.write_bytes(data[: int(rng.integers(len(data)))])
         return f"state {trial} truncated", "refuse", state
     if op == 8:
-        name = str(rng.choice(["trial_00003.npz", "trial_1.npz", "trial_000001.npz", "notes.txt", "trial_99999.npz",
-                               "trial_-0001.npz"]))
+        name = str(
+            rng.choice(
+                [
+                    "trial_00003.npz",
+                    "trial_1.npz",
+                    "trial_000001.npz",
+                    "notes.txt",
+                    "trial_99999.npz",
+                    "trial_-0001.npz",
+                ]
+            )
+        )
         (run / "state" / name).write_bytes(b"stray")
         return f"stray state/{name}", "refuse", run / "state" / name
     other = run / "state" / f"trial_{(trial + 1) % CONFIG.trials:05d}.npz"
@@ -216,8 +264,15 @@ def test_fuzz_resumed_run_folders(reference, tmp_path):
         before = _tree(run)
         notes: list[str] = []
         try:
-            results = run_experiment(CONFIG, reference["pool"], _generator, MiddleIsBlocked, run, resume=True,
-                                     notes=notes.append)
+            results = run_experiment(
+                CONFIG,
+                reference["pool"],
+                _generator,
+                MiddleIsBlocked,
+                run,
+                resume=True,
+                notes=notes.append,
+            )
         except InputError as exc:
             if expected == "refuse":
                 outcomes.refused(i, what, exc, [str(path)])
@@ -265,7 +320,11 @@ def test_fuzz_run_sizes(tmp_path, capsys):
     for i in range(n):
         rng = _rng("size", i)
         trials, cycles, field = _size(rng)
-        if trials * (cycles + 1) <= MAX_CYCLE_RECORDS and trials <= MAX_TRIALS and cycles <= MAX_CYCLES:
+        if (
+            trials * (cycles + 1) <= MAX_CYCLE_RECORDS
+            and trials <= MAX_TRIALS
+            and cycles <= MAX_CYCLES
+        ):
             field = "none"  # op 2 capped at MAX_TRIALS can fall inside; then the API must accept it
         what = f"trials {trials}, cycles {cycles}"
         out = tmp_path / f"out{i}"
@@ -290,10 +349,20 @@ def test_fuzz_run_sizes(tmp_path, capsys):
             outcomes.counts["rebuilt"] += 1
             continue
         option = "--" + field
-        argv = {1: ["feedback", "--task", "planar_simple", "--trials", str(trials), "--cycles", str(cycles)]
-                + (["--resume"] if rng.random() < 0.5 else []),
-                2: ["experiment", "simple_methods", "--trials", str(trials), "--cycles", str(cycles)],
-                3: ["benchmark", "scenes", "--trials", str(trials), "--cycles", str(cycles)]}[where]
+        argv = {
+            1: [
+                "feedback",
+                "--task",
+                "planar_simple",
+                "--trials",
+                str(trials),
+                "--cycles",
+                str(cycles),
+            ]
+            + (["--resume"] if rng.random() < 0.5 else []),
+            2: ["experiment", "simple_methods", "--trials", str(trials), "--cycles", str(cycles)],
+            3: ["benchmark", "scenes", "--trials", str(trials), "--cycles", str(cycles)],
+        }[where]
         code, err, _, tb = _cli([*argv, "--out", str(out)], capsys)
         lines = err.strip().splitlines()
         if tb is not None:
@@ -310,10 +379,18 @@ def test_fuzz_run_sizes(tmp_path, capsys):
 # --------------------------------------------------------------------------- 3. scheduler addresses
 
 #: Each part of an address: (well-formed choices, broken ones); a part is well-formed with probability 0.7.
-PREFIXES = (["", "tcp://"], ["udp://", "inproc://", "tls://", "ws://", "tcp:/", "TCP://", "tcp://tcp://"])
-HOSTS = (["127.0.0.1", "localhost", "sched.example", "[::1]", "10.0.0.7"],
-         ["", "a b", "host_name", "x" * 300, "[zz]", "::1", "é.local", "-lead", "127.0.0.1\n"])
-PORTS = (["8786", "1", "65535", "443"], ["0", "65536", "-1", "", "99999999", "80a", " 1", "1 ", "0x10", "٣"])
+PREFIXES = (
+    ["", "tcp://"],
+    ["udp://", "inproc://", "tls://", "ws://", "tcp:/", "TCP://", "tcp://tcp://"],
+)
+HOSTS = (
+    ["127.0.0.1", "localhost", "sched.example", "[::1]", "10.0.0.7"],
+    ["", "a b", "host_name", "x" * 300, "[zz]", "::1", "é.local", "-lead", "127.0.0.1\n"],
+)
+PORTS = (
+    ["8786", "1", "65535", "443"],
+    ["0", "65536", "-1", "", "99999999", "80a", " 1", "1 ", "0x10", "٣"],
+)
 SUFFIXES = ([""], ["/", "/path", "?x", " ", ":1"])
 
 
@@ -322,17 +399,31 @@ def test_fuzz_scheduler_addresses(tmp_path, capsys):
     n = CASES["scheduler"]
     for i in range(n):
         rng = _rng("scheduler", i)
-        parts = [str(rng.choice(good if rng.random() < 0.7 else bad)) for good, bad in (PREFIXES, HOSTS, PORTS, SUFFIXES)]
+        parts = [
+            str(rng.choice(good if rng.random() < 0.7 else bad))
+            for good, bad in (PREFIXES, HOSTS, PORTS, SUFFIXES)
+        ]
         address = f"{parts[0]}{parts[1]}:{parts[2]}{parts[3]}" if rng.random() < 0.9 else parts[1]
         what = f"--scheduler {address!r}"
         try:
             normal = check_scheduler_address(address)
         except InputError as exc:
             outcomes.refused(i, what, exc, ["--scheduler"])
-            if rng.random() < 0.5:  # and on the command line: exit 2, one line, before anything is loaded
+            if (
+                rng.random() < 0.5
+            ):  # and on the command line: exit 2, one line, before anything is loaded
                 out = tmp_path / f"out{i}"
-                code, err, _, tb = _cli(["feedback", "--task", "planar_simple", f"--scheduler={address}",
-                                         "--out", str(out)], capsys)
+                code, err, _, tb = _cli(
+                    [
+                        "feedback",
+                        "--task",
+                        "planar_simple",
+                        f"--scheduler={address}",
+                        "--out",
+                        str(out),
+                    ],
+                    capsys,
+                )
                 lines = err.strip().splitlines()
                 if tb is not None:
                     outcomes.problem(i, what, f"exception escaped:\n{tb}")
@@ -342,8 +433,14 @@ def test_fuzz_scheduler_addresses(tmp_path, capsys):
             outcomes.problem(i, what, f"exception escaped:\n{traceback.format_exc()}")
         else:
             host, _, port = normal.removeprefix("tcp://").rpartition(":")
-            ok = (normal == f"tcp://{parts[1]}:{parts[2]}" and parts[0] in PREFIXES[0] and parts[1] in HOSTS[0]
-                  and parts[2] in PORTS[0] and parts[3] == "" and 1 <= int(port) <= 65535)
+            ok = (
+                normal == f"tcp://{parts[1]}:{parts[2]}"
+                and parts[0] in PREFIXES[0]
+                and parts[1] in HOSTS[0]
+                and parts[2] in PORTS[0]
+                and parts[3] == ""
+                and 1 <= int(port) <= 65535
+            )
             if not ok:
                 outcomes.problem(i, what, f"accepted as {normal!r}")
             else:

@@ -68,32 +68,65 @@ class SimTally(Tally):
     """:class:`tests.reliability.test_fuzz.Tally` with this file's seed and categories."""
 
     def problem(self, i: int, what: str, why: str) -> None:
-        self.problems.append(f"case {self.category}[{i}] (seed [{SEED}, {CATEGORY[self.category]}, {i}]) "
-                             f"{what}: {why}")
+        self.problems.append(
+            f"case {self.category}[{i}] (seed [{SEED}, {CATEGORY[self.category]}, {i}]) "
+            f"{what}: {why}"
+        )
 
     def check(self, n: int) -> None:
-        print(f"fuzz {self.category}: seed {SEED}, {n} cases, {self.refused} refused by the command line, "
-              f"{len(self.valid)} valid ({', '.join(self.valid[:8])})")
-        assert not self.problems, f"{len(self.problems)} of {n} cases failed:\n" + "\n".join(self.problems[:20])
+        print(
+            f"fuzz {self.category}: seed {SEED}, {n} cases, {self.refused} refused by the command line, "
+            f"{len(self.valid)} valid ({', '.join(self.valid[:8])})"
+        )
+        assert not self.problems, f"{len(self.problems)} of {n} cases failed:\n" + "\n".join(
+            self.problems[:20]
+        )
         assert len(self.valid) <= MAX_VALID_SHARE * n, f"too many valid mutations: {self.valid}"
 
 
 # --------------------------------------------------------------------------- recordings
 
-_ARRAYS = ("t", "q", "cube_quat", "cube_p", "p_WT", "p_WT_ref", "plan_q", "plan_times", "plan_p", "contact_point")
+_ARRAYS = (
+    "t",
+    "q",
+    "cube_quat",
+    "cube_p",
+    "p_WT",
+    "p_WT_ref",
+    "plan_q",
+    "plan_times",
+    "plan_p",
+    "contact_point",
+)
 
 
 def _arrays() -> dict[str, np.ndarray]:
     q, p = np.tile(HOME, (N, 1)), np.tile(TOOL, (N, 1))
-    return {"t": np.linspace(0.0, 0.8, N), "q": q, "cube_quat": np.tile([0.0, 1.0, 0.0, 0.0], (N, 1)), "cube_p": p,
-            "p_WT": p.copy(), "p_WT_ref": p.copy(), "plan_q": q[:, :7].copy(), "plan_times": np.linspace(0.0, 0.8, N),
-            "plan_p": p.copy(), "contact_point": np.full(3, np.nan)}
+    return {
+        "t": np.linspace(0.0, 0.8, N),
+        "q": q,
+        "cube_quat": np.tile([0.0, 1.0, 0.0, 0.0], (N, 1)),
+        "cube_p": p,
+        "p_WT": p.copy(),
+        "p_WT_ref": p.copy(),
+        "plan_q": q[:, :7].copy(),
+        "plan_times": np.linspace(0.0, 0.8, N),
+        "plan_p": p.copy(),
+        "contact_point": np.full(3, np.nan),
+    }
 
 
 def _meta() -> dict:
-    return {"version": 1, "scene": SCENE,
-            "outcome": {"status": "collision", "where": {"body": "panda_hand", "obstacle": "box", "t": 0.4},
-                        "min_clearance": -0.01, "details": {"drake": "simulated"}}}
+    return {
+        "version": 1,
+        "scene": SCENE,
+        "outcome": {
+            "status": "collision",
+            "where": {"body": "panda_hand", "obstacle": "box", "t": 0.4},
+            "min_clearance": -0.01,
+            "details": {"drake": "simulated"},
+        },
+    }
 
 
 def _members(arrays: dict[str, np.ndarray], meta: dict | bytes) -> list[tuple[str, bytes]]:
@@ -119,14 +152,21 @@ class _Touch:
 _BAD_DTYPES = [complex, bool, "U3", "S3", "M8[s]", "m8[s]"]
 #: .npy header texts that are not a header numpy can use (the first one escaped as
 #: tokenize.TokenError before the reader caught it)
-_HEADERS = ["{'descr': '<f8', 'fortran_order': False, 'shape': (3,", "{'descr': '<f8', 'fortran_order': [",
-            "{'descr': ('<f8',",
-            "{'descr': '<f8', 'fortran_order': False, 'shape': (-1, 9), }",
-            "{'descr': '<f8', 'fortran_order': False, 'shape': ('a', 9), }",
-            "{'descr': 'xyz', 'fortran_order': False, 'shape': (9, 9), }",
-            "{'descr': '<f8', 'shape': (9, 9), }", "[1, 2, 3]", "", "{{{{", "{'descr': '<f8'} + 'x' * 10**9",
-            "{'descr': [('a', '<f8')], 'fortran_order': False, 'shape': (9, 9), }",
-            "{'descr': '<V8', 'fortran_order': False, 'shape': (9, 9), }"]
+_HEADERS = [
+    "{'descr': '<f8', 'fortran_order': False, 'shape': (3,",
+    "{'descr': '<f8', 'fortran_order': [",
+    "{'descr': ('<f8',",
+    "{'descr': '<f8', 'fortran_order': False, 'shape': (-1, 9), }",
+    "{'descr': '<f8', 'fortran_order': False, 'shape': ('a', 9), }",
+    "{'descr': 'xyz', 'fortran_order': False, 'shape': (9, 9), }",
+    "{'descr': '<f8', 'shape': (9, 9), }",
+    "[1, 2, 3]",
+    "",
+    "{{{{",
+    "{'descr': '<f8'} + 'x' * 10**9",
+    "{'descr': [('a', '<f8')], 'fortran_order': False, 'shape': (9, 9), }",
+    "{'descr': '<V8', 'fortran_order': False, 'shape': (9, 9), }",
+]
 
 
 def _raw_header(text: str) -> bytes:
@@ -196,11 +236,19 @@ def _recording_mutation(rng: np.random.Generator, marker: Path) -> tuple[str, by
         raws = [b"{not json", b"[1, 2]", b"\xff\xfe", b"[" * 100000 + b"]" * 100000, b"null"]
         if kind < len(raws):
             return f"meta {raws[kind][:10]!r}", _zip(_members(arrays, raws[kind]))
-        key, value = [("version", 2), ("outcome", [1]), ("scene", 7), ("outcome", {"status": 4}),
-                      ("outcome", {"where": "there"})][kind - len(raws)]
+        key, value = [
+            ("version", 2),
+            ("outcome", [1]),
+            ("scene", 7),
+            ("outcome", {"status": 4}),
+            ("outcome", {"where": "there"}),
+        ][kind - len(raws)]
         meta[key] = value
         if kind - len(raws) == 4:
-            meta["outcome"] = {"status": "collision", "where": {"t": ["soon", "NaN", True][int(rng.integers(3))]}}
+            meta["outcome"] = {
+                "status": "collision",
+                "where": {"t": ["soon", "NaN", True][int(rng.integers(3))]},
+            }
             if meta["outcome"]["where"]["t"] == "NaN":
                 meta["outcome"]["where"]["t"] = float("nan")
         return f"meta {key} = {meta[key]!r}", _zip(_members(arrays, meta))
@@ -214,7 +262,9 @@ def _recording_mutation(rng: np.random.Generator, marker: Path) -> tuple[str, by
             what = f"{members[k][0]} with the header {text[:50]!r}"
         elif kind < 0.85:
             rows = int(rng.choice([10**7, 10**12, 2**62]))
-            shape = (rows,) + (() if members[k][0] in ("t.npy", "plan_times.npy", "meta.npy") else (3,))
+            shape = (rows,) + (
+                () if members[k][0] in ("t.npy", "plan_times.npy", "meta.npy") else (3,)
+            )
             descr = "|u1" if members[k][0] == "meta.npy" else "<f8"
             members[k] = (members[k][0], _npy_header(shape, descr, b"\0" * 64))
             what = f"{members[k][0]} claiming shape {shape}"
@@ -225,8 +275,12 @@ def _recording_mutation(rng: np.random.Generator, marker: Path) -> tuple[str, by
     elif op == 10:  # not an NPZ archive at all
         kind = int(rng.integers(4))
         good = _zip(_members(arrays, meta))
-        data = [b"", bytes(rng.integers(0, 256, 200, dtype=np.uint8)), good[: int(rng.integers(10, len(good) - 10))],
-                _npy_header((3,), "<f8", bytes(24))][kind]
+        data = [
+            b"",
+            bytes(rng.integers(0, 256, 200, dtype=np.uint8)),
+            good[: int(rng.integers(10, len(good) - 10))],
+            _npy_header((3,), "<f8", bytes(24)),
+        ][kind]
         return ["empty", "random bytes", "a truncated archive", "a bare .npy"][kind], data
     elif op == 11:  # a pickled member: never unpickled
         members = _members(arrays, meta)
@@ -270,7 +324,14 @@ def test_fuzz_recordings(tmp_path, capsys):
             tally.valid.append(f"{i}: {what}")
             continue
         if i % CLI_EVERY == 0:
-            tally.cli(i, what, ["replay", str(path), "--html", str(out / "replay.html")], capsys, [str(path)], out)
+            tally.cli(
+                i,
+                what,
+                ["replay", str(path), "--html", str(out / "replay.html")],
+                capsys,
+                [str(path)],
+                out,
+            )
     assert not marker.exists(), "a pickled member was unpickled"
     tally.check(n)
 
@@ -280,13 +341,25 @@ def test_fuzz_recordings(tmp_path, capsys):
 
 def _cycles_mutation(rng: np.random.Generator, run: Path) -> tuple[str, bytes]:
     """One invalid ``cycles.jsonl`` for ``run`` (whose recordings/a.npz is valid)."""
-    good = {"trial": 0, "cycle": 0, "method": "poe", "outcome": "collision", "success": False,
-            "details": {"recording": "recordings/a.npz"}}
+    good = {
+        "trial": 0,
+        "cycle": 0,
+        "method": "poe",
+        "outcome": "collision",
+        "success": False,
+        "details": {"recording": "recordings/a.npz"},
+    }
     lines = [json.dumps(dict(good, cycle=c)).encode() for c in range(3)]
     k = int(rng.integers(3))
     op = int(rng.integers(7))
     if op == 0:  # not JSON (a whole line, so not a half-written last one)
-        bad = [b"{not json", b'{"trial": 0,', b"\xff\xfe{}", b"[" * 50000 + b"]" * 50000, b"NaN NaN"][int(rng.integers(5))]
+        bad = [
+            b"{not json",
+            b'{"trial": 0,',
+            b"\xff\xfe{}",
+            b"[" * 50000 + b"]" * 50000,
+            b"NaN NaN",
+        ][int(rng.integers(5))]
         lines[k] = bad
         what = f"line {k + 1} = {bad[:12]!r}"
     elif op == 1:  # JSON, not an object
@@ -317,11 +390,15 @@ def _cycles_mutation(rng: np.random.Generator, run: Path) -> tuple[str, bytes]:
         crafted = run / "recordings" / "bad.npz"
         what_rec, data = _recording_mutation(rng, run / "unpickled")
         crafted.write_bytes(data)
-        lines = [json.dumps(dict(good, cycle=c, details={"recording": "recordings/bad.npz"})).encode()
-                 for c in range(3)]
+        lines = [
+            json.dumps(dict(good, cycle=c, details={"recording": "recordings/bad.npz"})).encode()
+            for c in range(3)
+        ]
         what = f"recording {what_rec}"
     else:  # no record names a recording that exists
-        details = [{"recording": "recordings/none.npz"}, {"recording": 5}, "recordings/a.npz", {}][int(rng.integers(4))]
+        details = [{"recording": "recordings/none.npz"}, {"recording": 5}, "recordings/a.npz", {}][
+            int(rng.integers(4))
+        ]
         lines = [json.dumps(dict(good, cycle=c, details=details)).encode() for c in range(3)]
         what = f"details = {details!r}"
     return what, b"\n".join(lines) + b"\n"
@@ -352,7 +429,14 @@ def test_fuzz_cycles_logs(tmp_path, capsys):
         except Exception:  # noqa: BLE001
             tally.problem(i, what, f"not a ValueError:\n{traceback.format_exc()}")
             continue
-        tally.cli(i, what, ["replay", str(run), "--html", str(out / "replay.html")], capsys, [str(run)], out)
+        tally.cli(
+            i,
+            what,
+            ["replay", str(run), "--html", str(out / "replay.html")],
+            capsys,
+            [str(run)],
+            out,
+        )
         assert not (run / "unpickled").exists()
     tally.check(n)
 
@@ -364,8 +448,13 @@ def test_fuzz_cycles_logs(tmp_path, capsys):
 def robot_process():
     """The module's one robot process, started with the module's first test so that it boots
     (several seconds: Drake) while the replay cases run; :func:`robot` waits for it."""
-    proc = subprocess.Popen([sys.executable, "-m", "sims.robot_sim", "--scene", SCENE, "--idle-timeout", "120"],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sims.robot_sim", "--scene", SCENE, "--idle-timeout", "120"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        stdin=subprocess.DEVNULL,
+    )
     yield proc
     if proc.poll() is None:
         proc.kill()
@@ -406,7 +495,7 @@ def _robot_message(rng: np.random.Generator) -> tuple[str, bytes]:
     start = rng.random() < 0.5
     kind, values = (START, GOOD_START.copy()) if start else (COMMAND, GOOD_COMMAND.copy())
     label = "START" if start else "COMMAND"
-    seq = int(rng.integers(-2**40, 2**40))
+    seq = int(rng.integers(-(2**40), 2**40))
     op = int(rng.integers(7))
     if op == 0:  # truncated
         full = pack(kind, seq, values)
@@ -416,14 +505,20 @@ def _robot_message(rng: np.random.Generator) -> tuple[str, bytes]:
         extra = rng.normal(size=int(rng.integers(1, 8000)))
         return f"{label} with {len(extra)} extra values", pack(kind, seq, np.r_[values, extra])
     if op == 2:  # not whole float64 values
-        body = bytes(rng.integers(0, 256, int(rng.integers(1, 300)) * 8 + int(rng.integers(1, 8)), dtype=np.uint8))
+        body = bytes(
+            rng.integers(
+                0, 256, int(rng.integers(1, 300)) * 8 + int(rng.integers(1, 8)), dtype=np.uint8
+            )
+        )
         return f"{label} of {len(body)} body bytes", _HEAD.pack(kind, seq) + body
     if op in (3, 4):  # NaN or inf
         value = [np.nan, np.inf, -np.inf][int(rng.integers(3))]
         k = int(rng.integers(len(values)))
         values[k] = value
         return f"{label} value {k} = {value}", pack(kind, seq, values)
-    if op == 5:  # huge: a START's any value, a COMMAND's finger target (huge torques are the reflex's)
+    if (
+        op == 5
+    ):  # huge: a START's any value, a COMMAND's finger target (huge torques are the reflex's)
         value = float(rng.choice([1e300, -1e300, 1e20, 1.7e308]))
         if start:
             k = int(rng.integers(len(values)))
@@ -497,7 +592,12 @@ def test_fuzz_robot_messages(robot):
         if state is not None:
             sock.send(pack(COMMAND, unpack(state)[1], np.r_[GOOD_COMMAND[:9], 1.0]))
         res = _wait(sock, RESULT, 5.0, motion=20_000 + i)
-        if res is None or not res["stats"].get("ticks", 0) > 0 or res["status"] == "fault" and res["fault"]["kind"] in BAD:
+        if (
+            res is None
+            or not res["stats"].get("ticks", 0) > 0
+            or res["status"] == "fault"
+            and res["fault"]["kind"] in BAD
+        ):
             problems.append(f"{where}: a valid START afterwards was not served ({res})")
     print(f"fuzz robot: seed {SEED}, {n} cases ({mid_motion} mid-motion), {len(problems)} problems")
     assert not problems, f"{len(problems)} of {n} cases failed:\n" + "\n".join(problems[:20])
@@ -526,7 +626,10 @@ def test_an_npy_header_with_an_unclosed_bracket_is_an_input_error(tmp_path):
     """Regression: numpy's header parser raised tokenize.TokenError, which escaped the reader."""
     from sims.replay import load_recording
 
-    members = [(m, _raw_header(_HEADERS[0]) if m == "q.npy" else d) for m, d in _members(_arrays(), _meta())]
+    members = [
+        (m, _raw_header(_HEADERS[0]) if m == "q.npy" else d)
+        for m, d in _members(_arrays(), _meta())
+    ]
     path = tmp_path / "bracket.npz"
     path.write_bytes(_zip(members))
     with pytest.raises(InputError, match="field 'q': not a NumPy array"):
@@ -539,7 +642,9 @@ def test_zip_member_of_unsupported_compression_is_an_input_error(tmp_path):
 
     data = bytearray(_zip(_members(_arrays(), _meta())))
     at = data.find(b"PK\x01\x02")
-    data[at + 10:at + 12] = (14).to_bytes(2, "little")  # LZMA's id on a stored member's central entry
+    data[at + 10 : at + 12] = (14).to_bytes(
+        2, "little"
+    )  # LZMA's id on a stored member's central entry
     path = tmp_path / "lzma.npz"
     path.write_bytes(bytes(data))
     with pytest.raises(InputError):

@@ -16,8 +16,20 @@ import numpy as np
 import pytest
 
 TRIALS, CYCLES = 40, 4
-ARGS = ["feedback", "--task", "planar_simple", "--trials", str(TRIALS), "--cycles", str(CYCLES), "--cells", "32",
-        "--seed", "11", "--quiet"]
+ARGS = [
+    "feedback",
+    "--task",
+    "planar_simple",
+    "--trials",
+    str(TRIALS),
+    "--cycles",
+    str(CYCLES),
+    "--cells",
+    "32",
+    "--seed",
+    "11",
+    "--quiet",
+]
 N_KILLS = 10
 # A cycle takes about 35 ms here; the random delay spans a few cycles, so a kill lands at any phase
 # of a cycle or a write, while 10 kills use well under half of the run even on a machine 5x faster.
@@ -29,7 +41,9 @@ def _lines(path: Path) -> int:
 
 
 def _start(out: Path, resume: bool) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "negfb", *ARGS, "--out", str(out)] + (["--resume"] if resume else [])
+    cmd = [sys.executable, "-m", "negfb", *ARGS, "--out", str(out)] + (
+        ["--resume"] if resume else []
+    )
     return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
 
 
@@ -45,9 +59,15 @@ def test_random_kills_then_resume_lose_nothing(tmp_path):
         before = _lines(run / "cycles.jsonl")
         proc = _start(run, resume=(run / "config.json").exists())
         deadline = time.monotonic() + 120
-        while _lines(run / "cycles.jsonl") <= before and proc.poll() is None and time.monotonic() < deadline:
+        while (
+            _lines(run / "cycles.jsonl") <= before
+            and proc.poll() is None
+            and time.monotonic() < deadline
+        ):
             time.sleep(0.01)  # wait for progress, so that every kill lands mid-run
-        time.sleep(float(rng.uniform(0.0, MAX_DELAY_S)))  # then at a random moment: mid-cycle, mid-write
+        time.sleep(
+            float(rng.uniform(0.0, MAX_DELAY_S))
+        )  # then at a random moment: mid-cycle, mid-write
         if proc.poll() is not None:  # it finished before the kill
             break
         os.kill(proc.pid, signal.SIGKILL)
@@ -57,16 +77,24 @@ def test_random_kills_then_resume_lose_nothing(tmp_path):
         proc = _start(run, resume=(run / "config.json").exists())
         assert proc.wait(timeout=300) == 0, proc.stderr.read().decode()
     assert kills == N_KILLS, f"the run finished after {kills} kills; lengthen ARGS"
-    assert json.loads((run / "results.json").read_text()) == json.loads((reference / "results.json").read_text())
+    assert json.loads((run / "results.json").read_text()) == json.loads(
+        (reference / "results.json").read_text()
+    )
     lines = [json.loads(line) for line in (run / "cycles.jsonl").read_text().splitlines()]
     keys = [(r["trial"], r["cycle"]) for r in lines]
-    assert len(keys) == len(set(keys)) == TRIALS * (CYCLES + 1)  # every cycle once: nothing lost, nothing doubled
+    assert (
+        len(keys) == len(set(keys)) == TRIALS * (CYCLES + 1)
+    )  # every cycle once: nothing lost, nothing doubled
     assert not list(run.rglob(".*.tmp"))
     from negfb_control.persist import load_state
 
     for trial in range(TRIALS):  # every cycle's path once, as the uninterrupted run generated it
         name = f"state/trial_{trial:05d}.npz"
         kept, ref = load_state(run / name)[2], load_state(reference / name)[2]
-        assert sorted(kept) == sorted(ref) == sorted(f"cycle_{c}{s}" for c in range(CYCLES + 1) for s in ("", "_phase"))
+        assert (
+            sorted(kept)
+            == sorted(ref)
+            == sorted(f"cycle_{c}{s}" for c in range(CYCLES + 1) for s in ("", "_phase"))
+        )
         for key in ref:
             np.testing.assert_array_equal(kept[key], ref[key])

@@ -49,7 +49,11 @@ def test_factors_commute_and_spare_protected_cells(seed):
     rng = np.random.default_rng(seed)
     # 60 cells per axis, two in every mask cell, so that some lie wholly in protected ones
     base = build_policy("poe", ambiguous_demos(rng, 2), replace(SMALL, n_cells=60), 0)
-    experts = [e for e in (fit_avoidance_expert(_random_failure(rng), base.positive) for _ in range(3)) if e]
+    experts = [
+        e
+        for e in (fit_avoidance_expert(_random_failure(rng), base.positive) for _ in range(3))
+        if e
+    ]
     forward, backward = (PoEPolicy(base.positive, base.grid, base.mask, SMALL) for _ in range(2))
     for e in experts:
         forward.add_factor(e)
@@ -79,10 +83,26 @@ def test_gmr_does_not_depend_on_the_order_of_demonstrations(seed):
 @given(seed=seeds, dim=st.sampled_from([2, 3]))
 def test_collision_check_agrees_with_analytic_distance(seed, dim):
     rng = np.random.default_rng(seed)
-    sphere = {"shape": "sphere", "center": rng.uniform(-1, 1, dim).tolist(), "radius": float(rng.uniform(0.2, 1))}
-    box = {"shape": "box", "center": (rng.uniform(-1, 1, dim) + 3).tolist(), "size": rng.uniform(0.2, 1.5, dim).tolist()}
-    scene = parse_scene({"dim": dim, "start": [-9.0] * dim, "goal": [9.0] * dim, "goal_tolerance": 0.1,
-                         "robot_radius": float(rng.uniform(0.01, 0.2)), "obstacles": [sphere, box]})
+    sphere = {
+        "shape": "sphere",
+        "center": rng.uniform(-1, 1, dim).tolist(),
+        "radius": float(rng.uniform(0.2, 1)),
+    }
+    box = {
+        "shape": "box",
+        "center": (rng.uniform(-1, 1, dim) + 3).tolist(),
+        "size": rng.uniform(0.2, 1.5, dim).tolist(),
+    }
+    scene = parse_scene(
+        {
+            "dim": dim,
+            "start": [-9.0] * dim,
+            "goal": [9.0] * dim,
+            "goal_tolerance": 0.1,
+            "robot_radius": float(rng.uniform(0.01, 0.2)),
+            "obstacles": [sphere, box],
+        }
+    )
     world = PointWorld(scene)
     p = rng.uniform(-3, 6, dim)
     check = world.check_path(np.array([0.0, 1.0]), np.vstack([p, p]))

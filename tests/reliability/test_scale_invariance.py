@@ -17,12 +17,27 @@ FACTORS = (1e-3, 1e3)
 
 
 def _scaled(scene: Scene, demos: DemoSet, k: float) -> tuple[Scene, DemoSet]:
-    obstacles = tuple(replace(o, center=k * o.center, radius=None if o.radius is None else k * o.radius,
-                              size=None if o.size is None else k * o.size,
-                              height=None if o.height is None else k * o.height) for o in scene.obstacles)
-    scaled = replace(scene, start=k * scene.start, goal=k * scene.goal, goal_tolerance=k * scene.goal_tolerance,
-                     robot_radius=k * scene.robot_radius, obstacles=obstacles)
-    return scaled, DemoSet(tuple(Trajectory(d.t, k * d.x, d.label) for d in demos.demos), demos.source)
+    obstacles = tuple(
+        replace(
+            o,
+            center=k * o.center,
+            radius=None if o.radius is None else k * o.radius,
+            size=None if o.size is None else k * o.size,
+            height=None if o.height is None else k * o.height,
+        )
+        for o in scene.obstacles
+    )
+    scaled = replace(
+        scene,
+        start=k * scene.start,
+        goal=k * scene.goal,
+        goal_tolerance=k * scene.goal_tolerance,
+        robot_radius=k * scene.robot_radius,
+        obstacles=obstacles,
+    )
+    return scaled, DemoSet(
+        tuple(Trajectory(d.t, k * d.x, d.label) for d in demos.demos), demos.source
+    )
 
 
 def _cases_with_every_shape() -> list[tuple[str, int]]:
@@ -41,10 +56,14 @@ def _cases_with_every_shape() -> list[tuple[str, int]]:
     return picked
 
 
-def _outcomes(scene: Scene, demos: DemoSet, generator: str) -> tuple[list[list[str]], list[np.ndarray]]:
+def _outcomes(
+    scene: Scene, demos: DemoSet, generator: str
+) -> tuple[list[list[str]], list[np.ndarray]]:
     from negfb.wiring import make_executor, make_generator
 
-    config = ExperimentConfig(method="poe", n_demos=len(demos), cycles=2, trials=2, generator=generator)
+    config = ExperimentConfig(
+        method="poe", n_demos=len(demos), cycles=2, trials=2, generator=generator
+    )
     paths: list[np.ndarray] = []
     make_gen = make_generator(generator, scene)
 

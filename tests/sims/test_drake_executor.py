@@ -33,8 +33,13 @@ def straight_plan(scene, demo_paths):
     task = franka_task(scene)
     x = np.linspace(scene.start, scene.goal, 40)
     x[:, 2] += 0.06 * np.sin(np.linspace(0, np.pi, 40))
-    ik = solve_ik_path(load_panda()[0], x, task.R_WT, q_start=demo_paths.joint_paths[0][0],
-                       finger_opening=task.finger_opening)
+    ik = solve_ik_path(
+        load_panda()[0],
+        x,
+        task.R_WT,
+        q_start=demo_paths.joint_paths[0][0],
+        finger_opening=task.finger_opening,
+    )
     assert ik.success
     timing = time_joint_path(ik.q_path[:, :7], min_duration=4.0)
     assert timing.ok and timing.duration == pytest.approx(4.0)  # the arc is slow enough at 4 s
@@ -45,7 +50,11 @@ def test_contact_classification(executor):
     cls = executor._classify
     sim = executor.sim
     cube, box, table = _ids(sim, "cube")[0], _ids(sim, "box")[0], _ids(sim, "table")[0]
-    hand, link3, link5 = _ids(sim, "panda_hand")[0], _ids(sim, "panda_link3")[0], _ids(sim, "panda_link5")[0]
+    hand, link3, link5 = (
+        _ids(sim, "panda_hand")[0],
+        _ids(sim, "panda_link3")[0],
+        _ids(sim, "panda_link5")[0],
+    )
     finger = _ids(sim, "panda_leftfinger")[0]
     assert cls.failing(cube, table) is None  # the cube rests on the table
     assert cls.failing(box, cube) == ("cube", "box")
@@ -60,7 +69,9 @@ def test_collision_with_the_box_from_drake_contacts(executor, straight_plan, sce
     assert out.status == "collision"
     w = out.where
     assert w["obstacle"] == "box" and w["kind"] == "drake_contact"
-    assert w["body"] in {"cube", "panda_hand", "panda_leftfinger", "panda_rightfinger"} or w["body"].startswith("panda_link")
+    assert w["body"] in {"cube", "panda_hand", "panda_leftfinger", "panda_rightfinger"} or w[
+        "body"
+    ].startswith("panda_link")
     assert 0 < w["t"] < straight_plan.times[-1] and 0 <= w["sample"] < 40
     box = next(o for o in scene.obstacles if o.name == "box")
     assert abs(box.distance(np.array([w["contact_point"]]))[0]) < CONTACT_TOL
@@ -76,7 +87,9 @@ def test_a_plan_the_precheck_rejects_is_simulated_unless_asked_not_to(scene, str
     out = make_drake_executor(scene).execute(straight_plan)
     assert out.details["drake"] == "simulated" and out.details["fcl_status"] == "collision"
     assert out.status == "collision" and out.where["kind"] == "drake_contact"
-    fast = make_drake_executor(scene, DrakeExecutorConfig(simulate_all=False)).execute(straight_plan)
+    fast = make_drake_executor(scene, DrakeExecutorConfig(simulate_all=False)).execute(
+        straight_plan
+    )
     assert fast.status == "collision" and fast.details["drake"] == "skipped"
 
 
@@ -123,8 +136,12 @@ def test_a_demonstration_is_carried_to_the_place_pose(executor, demo_paths, tmp_
     i = demo_paths.demos.labels.index("left")
     q, t = demo_paths.joint_paths[i], demo_paths.times[i]
     times = time_joint_path(q[:, :7], min_duration=t[-1] - t[0]).times
-    _, retimed, note = ex.within_limits(q[:, :7], t - t[0])  # what the executor does with its own times
-    assert note is not None and "acceleration" in note["reason"] and note["duration_s"] >= t[-1] - t[0]
+    _, retimed, note = ex.within_limits(
+        q[:, :7], t - t[0]
+    )  # what the executor does with its own times
+    assert (
+        note is not None and "acceleration" in note["reason"] and note["duration_s"] >= t[-1] - t[0]
+    )
     assert retimed[-1] == pytest.approx(max(times[-1], ex.task.duration), rel=0.05)
     out = ex.execute(Plan(demo_paths.demos.demos[i], joint_path=q, times=times))
     assert out.status == "success", out
@@ -144,7 +161,9 @@ def test_friction_grasp_carries_the_cube(scene, demo_paths):
     from sims.drake_executor import DrakeExecutorConfig, make_drake_executor
     from sims.drake_scene import DrakeSceneConfig
 
-    ex = make_drake_executor(scene, DrakeExecutorConfig(scene=DrakeSceneConfig(grasp="friction"), precheck=False))
+    ex = make_drake_executor(
+        scene, DrakeExecutorConfig(scene=DrakeSceneConfig(grasp="friction"), precheck=False)
+    )
     assert ex.sim.weld_id is None
     i = demo_paths.demos.labels.index("left")
     q, t = demo_paths.joint_paths[i], demo_paths.times[i]
@@ -154,5 +173,7 @@ def test_friction_grasp_carries_the_cube(scene, demo_paths):
     held = rec.t <= t[-1] - t[0]
     slip = np.linalg.norm(rec.cube_p[held] - rec.p_WT[held], axis=1)
     assert slip.max() < 5e-3  # m: the cube stays between the pads
-    tilt = np.degrees(np.arccos(np.abs(Rotation.from_quat(rec.cube_quat[-1, [1, 2, 3, 0]]).as_matrix()[2, 2])))
+    tilt = np.degrees(
+        np.arccos(np.abs(Rotation.from_quat(rec.cube_quat[-1, [1, 2, 3, 0]]).as_matrix()[2, 2]))
+    )
     assert tilt < 5.0  # degrees: it lands flat

@@ -92,8 +92,11 @@ def test_a_plan_too_fast_for_the_motors_is_a_torque_limit_fault(scene, left):
 
 def test_absurd_impedance_gains_exceed_the_torque_limits(scene, left):
     """250 times the default stiffness (1e5 N/m, 1e4 N m/rad) on a short, gentle motion."""
-    ex = _executor(scene, precheck=False,
-                   scene=_scene_config(translational_stiffness=1e5, rotational_stiffness=1e4))
+    ex = _executor(
+        scene,
+        precheck=False,
+        scene=_scene_config(translational_stiffness=1e5, rotational_stiffness=1e4),
+    )
     assert list(ex.sim.controller.torque_limits) == list(PANDA_LIMITS)
     plan = _start(left)
     out = ex.execute(plan)
@@ -107,8 +110,13 @@ def test_a_too_large_time_step_diverges(scene, left, bound):
     of control. The torque check is off (clipping only recorded), so that the divergence
     check is what stops it: by joint speed, or (speed bound lifted) by the tool error."""
     extra = {} if bound == "speed" else {"max_speed_ratio": 1e6}
-    ex = _executor(scene, precheck=False, max_torque_ratio=None,
-                   scene=_scene_config(time_step=0.01, control_period=0.01), **extra)
+    ex = _executor(
+        scene,
+        precheck=False,
+        max_torque_ratio=None,
+        scene=_scene_config(time_step=0.01, control_period=0.01),
+        **extra,
+    )
     # Half the demonstration (a 2.4 s plan, 3.0 s with hold and settling): the oscillation
     # grows from the first steps and crossed the tool-error bound at 0.56 s, inside the
     # motion. With an eighth (0.54 s, 1.14 s in all) it crossed during the settling, at
@@ -131,7 +139,11 @@ def test_a_short_verified_motion_is_no_fault(scene, left):
     out = ex.execute(_start(left))
     assert out.status == "missed_goal", out
     torque = out.details["torque"]
-    assert torque["max_ratio"] < 1.0 and torque["clipped_ticks"] == 0 and torque["first_excess"] is None
+    assert (
+        torque["max_ratio"] < 1.0
+        and torque["clipped_ticks"] == 0
+        and torque["first_excess"] is None
+    )
 
 
 def test_the_loop_records_the_fault_and_goes_on(scene, left):
@@ -147,9 +159,15 @@ def test_the_loop_records_the_fault_and_goes_on(scene, left):
         def generate(self, policy, rng):  # noqa: ANN001, ANN202
             return Plan(None, joint_path=q, times=t * 0.3 / t[-1])
 
-    policy = build_policy("poe", ambiguous_demos(np.random.default_rng(0), 1),
-                          PolicyConfig(n_steps=20, n_cells=16, n_components=3), 0)
-    result = learn_until_success(policy, TooFast(), _executor(scene), np.random.default_rng(0), max_cycles=2)
+    policy = build_policy(
+        "poe",
+        ambiguous_demos(np.random.default_rng(0), 1),
+        PolicyConfig(n_steps=20, n_cells=16, n_components=3),
+        0,
+    )
+    result = learn_until_success(
+        policy, TooFast(), _executor(scene), np.random.default_rng(0), max_cycles=2
+    )
     assert not result.success and [r.cycle for r in result.records] == [0, 1, 2]
     for r in result.records:
         assert r.status == "execution_failed" and r.where["kind"] == "torque_limit"
@@ -167,9 +185,16 @@ def test_a_plan_too_fast_for_the_limits_is_timed_again_within_them(scene, left):
     q, t = left
     ex = _executor(scene, validate_limits=True)
     q2, times, note = ex.within_limits(q, t * 0.3 / t[-1])
-    assert note is not None and note["given_duration_s"] == pytest.approx(0.3) and "limit" in note["reason"]
+    assert (
+        note is not None
+        and note["given_duration_s"] == pytest.approx(0.3)
+        and "limit" in note["reason"]
+    )
     assert times[-1] >= ex.task.duration and note["duration_s"] == pytest.approx(times[-1])
-    assert validate_timed_path(q2, times, model=ex._model, finger_opening=ex.task.finger_opening) is None
+    assert (
+        validate_timed_path(q2, times, model=ex._model, finger_opening=ex.task.finger_opening)
+        is None
+    )
     assert ex.within_limits(q2, times)[2] is None  # a timing within the limits is kept as it is
 
 
@@ -185,9 +210,13 @@ def test_a_plan_beyond_the_joint_range_is_refused_and_teaches_nothing(scene, lef
     q[:, 3] += (TABLE.upper[3] + 0.05 - q[:, 3].min()) * np.sin(np.pi * s) ** 2
     assert q[:, 3].max() > TABLE.upper[3] + 0.04
     # (the FCL pre-check would stop it first, as a joint-limit failure: off, to reach the validator)
-    out = _executor(scene, validate_limits=True, precheck=False).execute(Plan(None, joint_path=q, times=t))
+    out = _executor(scene, validate_limits=True, precheck=False).execute(
+        Plan(None, joint_path=q, times=t)
+    )
     assert out.status == "execution_failed" and out.details["drake"] == "refused"
     w = out.where
-    assert w["kind"] == "plan_limits" and w["joint"] == "panda_joint4" and "position" in w["quantity"]
+    assert (
+        w["kind"] == "plan_limits" and w["joint"] == "panda_joint4" and "position" in w["quantity"]
+    )
     assert w["limit"] == TABLE.upper[3] and w["value"] > w["limit"] and w["joint"] in w["reason"]
     assert not out.teaches

@@ -15,15 +15,25 @@ CONTACT_TOL = 5e-3  # m: Drake's contact point lies on (or within the penetratio
 def _config(**kw):
     from sims.drake_monitor import MonitorConfig
 
-    args = dict(speed_limits=np.full(7, 2.0), max_tool_error=0.1, max_torque_ratio=1.0,
-                record_period=0.01, clearance_period=0.05)
+    args = dict(
+        speed_limits=np.full(7, 2.0),
+        max_tool_error=0.1,
+        max_torque_ratio=1.0,
+        record_period=0.01,
+        clearance_period=0.05,
+    )
     return MonitorConfig(**(args | kw))
 
 
 def test_monitor_config_validated():
     assert _config().stop_at_contact
-    for bad in (dict(speed_limits=np.ones(6)), dict(speed_limits=np.zeros(7)), dict(max_tool_error=0.0),
-                dict(record_period=-1.0), dict(max_torque_ratio=0.0)):
+    for bad in (
+        dict(speed_limits=np.ones(6)),
+        dict(speed_limits=np.zeros(7)),
+        dict(max_tool_error=0.0),
+        dict(record_period=-1.0),
+        dict(max_torque_ratio=0.0),
+    ):
         with pytest.raises(ValueError, match="MonitorConfig"):
             _config(**bad)
 
@@ -34,7 +44,11 @@ def test_clearance_pairs_leave_out_what_may_touch(sim):
     cls = ContactClassifier(sim)
     names = {(cls.body_of[g], cls.body_of[o]) for g, o in cls.clearance_pairs()}
     assert ("cube", "table") not in names and ("panda_link0", "table") not in names
-    assert ("cube", "box") in names and ("panda_link0", "box") in names and ("panda_hand", "table") in names
+    assert (
+        ("cube", "box") in names
+        and ("panda_link0", "box") in names
+        and ("panda_hand", "table") in names
+    )
     assert all(cls.kind_of[o] == "obstacle" for _, o in cls.clearance_pairs())
 
 
@@ -53,7 +67,9 @@ def test_a_posture_in_the_box_is_a_failing_contact(scene):
     sim = build_diagram(scene)  # its own: the reference is set here
     task = franka_task(scene)
     box = next(o for o in scene.obstacles if o.name == "box")
-    ik = solve_ik(load_panda()[0], box.center + [0, 0, 0.05], task.R_WT, finger_opening=task.finger_opening)
+    ik = solve_ik(
+        load_panda()[0], box.center + [0, 0, 0.05], task.R_WT, finger_opening=task.finger_opening
+    )
     assert ik.success
     times = np.array([0.0, 1.0])
     sim.reference.set_path(times, np.vstack([ik.q, ik.q]), task.finger_opening, 0.04, 1.0, 1.0)
@@ -62,7 +78,9 @@ def test_a_posture_in_the_box_is_a_failing_contact(scene):
     sim.plant.SetPositions(pc, sim.robot, np.r_[ik.q, task.finger_opening, task.finger_opening])
     tool = sim.plant.GetFrameByName("panda_hand_tcp", sim.robot).CalcPoseInWorld(pc)
     sim.plant.SetFreeBodyPose(pc, sim.cube, RigidTransform(tool.rotation(), tool.translation()))
-    monitor = RunMonitor(sim, context, ContactClassifier(sim), times, _config(max_torque_ratio=None))
+    monitor = RunMonitor(
+        sim, context, ContactClassifier(sim), times, _config(max_torque_ratio=None)
+    )
     simulator = Simulator(sim.diagram, context)
     simulator.set_monitor(monitor)
     simulator.Initialize()

@@ -14,8 +14,12 @@ def test_actuators_have_the_franka_effort_limits(sim):
     from pydrake.multibody.tree import JointActuatorIndex
 
     plant = sim.plant
-    limits = {plant.get_joint_actuator(JointActuatorIndex(i)).joint().name():
-              plant.get_joint_actuator(JointActuatorIndex(i)).effort_limit() for i in range(plant.num_actuators())}
+    limits = {
+        plant.get_joint_actuator(JointActuatorIndex(i)).joint().name(): plant.get_joint_actuator(
+            JointActuatorIndex(i)
+        ).effort_limit()
+        for i in range(plant.num_actuators())
+    }
     assert [limits[f"panda_joint{i}"] for i in range(1, 8)] == [87.0] * 4 + [12.0] * 3
     assert limits["panda_finger_joint1"] == 100.0
 
@@ -26,8 +30,14 @@ def test_self_collision_candidates_are_the_fcl_pairs(sim):
 
     inspector = sim.scene_graph.model_inspector()
     plant = sim.plant
-    robot_ids = {g for b in plant.GetBodyIndices(sim.robot) for g in plant.GetCollisionGeometriesForBody(plant.get_body(b))}
-    pairs = [p for p in inspector.GetCollisionCandidates() if p[0] in robot_ids and p[1] in robot_ids]
+    robot_ids = {
+        g
+        for b in plant.GetBodyIndices(sim.robot)
+        for g in plant.GetCollisionGeometriesForBody(plant.get_body(b))
+    }
+    pairs = [
+        p for p in inspector.GetCollisionCandidates() if p[0] in robot_ids and p[1] in robot_ids
+    ]
     _, collision_model, _ = load_panda()
     assert len(pairs) == len(collision_model.collisionPairs) == 44
 
@@ -58,4 +68,6 @@ def test_tool_pose_matches_pinocchio(sim, rng):
     for _ in range(5):
         q = rng.uniform(lo, hi)
         plant.SetPositions(ctx, sim.robot, q)
-        assert_allclose(tool.CalcPoseInWorld(ctx).GetAsMatrix4(), forward_kinematics(model, q), atol=FK_TOL)
+        assert_allclose(
+            tool.CalcPoseInWorld(ctx).GetAsMatrix4(), forward_kinematics(model, q), atol=FK_TOL
+        )

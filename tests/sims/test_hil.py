@@ -20,12 +20,23 @@ def test_the_loop_runs_on_drake(scene, tmp_path):
     from sims.replay import find_recordings
 
     pool = bundled_pool(scene, "franka_pick_place", 0)
-    config = ExperimentConfig(method="poe", n_demos=3, cycles=2, trials=1, seed=0, task="franka_pick_place",
-                              generator="optimise", executor="drake")
+    config = ExperimentConfig(
+        method="poe",
+        n_demos=3,
+        cycles=2,
+        trials=1,
+        seed=0,
+        task="franka_pick_place",
+        generator="optimise",
+        executor="drake",
+    )
     # simulate every plan, even those the FCL check rejects, so that Drake runs each cycle
-    make_exe = functools.partial(make_drake_executor, scene, DrakeExecutorConfig(simulate_all=True),
-                                 tmp_path / "recordings")
-    results = run_experiment(config, pool, functools.partial(make_optimise_generator, scene), make_exe, tmp_path)
+    make_exe = functools.partial(
+        make_drake_executor, scene, DrakeExecutorConfig(simulate_all=True), tmp_path / "recordings"
+    )
+    results = run_experiment(
+        config, pool, functools.partial(make_optimise_generator, scene), make_exe, tmp_path
+    )
     assert len(results["success_rate"]) == 3
     records = [json.loads(line) for line in (tmp_path / "cycles.jsonl").read_text().splitlines()]
     assert len(records) == 3
@@ -42,4 +53,6 @@ def test_the_loop_runs_on_drake(scene, tmp_path):
     # failures were fed back: the policy grew by one expert per failed, learning cycle
     learnt = [r for r in records[:-1] if not r["success"]]
     assert all(r["feedback"] for r in learnt)
-    assert len(find_recordings(tmp_path)) == sum(r["outcome"] != "generator_failed" for r in records)
+    assert len(find_recordings(tmp_path)) == sum(
+        r["outcome"] != "generator_failed" for r in records
+    )

@@ -45,7 +45,9 @@ def _pin_law(model, data, x, ref, cfg: ImpedanceConfig, load_mass: float):
     clip = np.r_[[cfg.rotational_clip] * 3, [cfg.translational_clip] * 3]
     e = np.clip(e, -clip, clip)
     K = np.diag([cfg.rotational_stiffness] * 3 + [cfg.translational_stiffness] * 3)
-    D = np.diag([2 * np.sqrt(cfg.rotational_stiffness)] * 3 + [2 * np.sqrt(cfg.translational_stiffness)] * 3)
+    D = np.diag(
+        [2 * np.sqrt(cfg.rotational_stiffness)] * 3 + [2 * np.sqrt(cfg.translational_stiffness)] * 3
+    )
     v = v9[:7]
     tau = J.T @ (K @ e + D @ (np.r_[ref[REF_W], ref[REF_V]] - J @ v))
     k = cfg.nullspace_stiffness
@@ -89,22 +91,32 @@ def test_torque_matches_pinocchio_law(sim, rng, near):
     ctrl = sim.controller
     for _ in range(20):
         x, ref = _random_case(model, rng, near)
-        assert_allclose(ctrl.compute(x, ref), _pin_law(model, data, x, ref, ctrl.config, ctrl.load_mass),
-                        atol=TORQUE_TOL, rtol=0)
+        assert_allclose(
+            ctrl.compute(x, ref),
+            _pin_law(model, data, x, ref, ctrl.config, ctrl.load_mass),
+            atol=TORQUE_TOL,
+            rtol=0,
+        )
 
 
 def test_acceleration_feedforward_matches_pinocchio(scene, rng):
     from models.franka import load_panda
     from sims.drake_scene import DrakeSceneConfig, build_diagram
 
-    sim = build_diagram(scene, DrakeSceneConfig(impedance=ImpedanceConfig(acceleration_feedforward=True)))
+    sim = build_diagram(
+        scene, DrakeSceneConfig(impedance=ImpedanceConfig(acceleration_feedforward=True))
+    )
     model = load_panda()[0]
     data = model.createData()
     for _ in range(5):
         x, ref = _random_case(model, rng, near=True)
         ctrl = sim.controller
-        assert_allclose(ctrl.compute(x, ref), _pin_law(model, data, x, ref, ctrl.config, ctrl.load_mass),
-                        atol=TORQUE_TOL, rtol=0)
+        assert_allclose(
+            ctrl.compute(x, ref),
+            _pin_law(model, data, x, ref, ctrl.config, ctrl.load_mass),
+            atol=TORQUE_TOL,
+            rtol=0,
+        )
 
 
 def test_gravity_only_at_the_reference(sim, rng):
@@ -119,9 +131,18 @@ def test_gravity_only_at_the_reference(sim, rng):
     M = data.oMf[model.getFrameId("tool")]
     ref[REF_QDD] = 0.0
     ref[REF_P], ref[REF_R], ref[REF_W], ref[REF_V], ref[REF_QNS], ref[REF_HOLD] = (
-        M.translation, M.rotation.ravel(), 0, 0, x[:7], 0)
-    assert_allclose(sim.controller.compute(x, ref), pin.computeGeneralizedGravity(model, data, x[:9])[:7],
-                    atol=TORQUE_TOL)
+        M.translation,
+        M.rotation.ravel(),
+        0,
+        0,
+        x[:7],
+        0,
+    )
+    assert_allclose(
+        sim.controller.compute(x, ref),
+        pin.computeGeneralizedGravity(model, data, x[:9])[:7],
+        atol=TORQUE_TOL,
+    )
 
 
 def test_rotation_error_is_log3(rng):
@@ -157,7 +178,9 @@ def test_holds_a_pose_under_gravity(sim, scene):
     from models.franka import load_panda
 
     model = load_panda()[0]
-    q0 = solve_ik(model, task.pick + [0, 0, 0.1], task.R_WT, finger_opening=task.finger_opening).q[:7]
+    q0 = solve_ik(model, task.pick + [0, 0, 0.1], task.R_WT, finger_opening=task.finger_opening).q[
+        :7
+    ]
     sim.reference.set_path(np.array([0.0, 1.0]), np.vstack([q0, q0]), 0.04, 0.04, 0.0, 1.0)
     ctx = sim.diagram.CreateDefaultContext()
     pc = sim.plant.GetMyContextFromRoot(ctx)

@@ -26,7 +26,9 @@ def _plan(n: int = 11) -> Plan:
 def _judge(outcome: Outcome, answers: list[str]):
     said: list[str] = []
     it = iter(answers)
-    return HumanJudgeExecutor(_Fixed(outcome), ask=lambda _: next(it), say=said.append, write_html=False), said
+    return HumanJudgeExecutor(
+        _Fixed(outcome), ask=lambda _: next(it), say=said.append, write_html=False
+    ), said
 
 
 def test_phase_range():
@@ -39,7 +41,9 @@ def test_phase_range():
 
 
 def test_person_overrules_a_success_and_names_the_part():
-    judge, said = _judge(Outcome("success", details={"recording": "r.npz"}), ["maybe", "n", "0.9-0.2", "0.3-0.6"])
+    judge, said = _judge(
+        Outcome("success", details={"recording": "r.npz"}), ["maybe", "n", "0.9-0.2", "0.3-0.6"]
+    )
     out = judge.execute(_plan())
     assert out.status == "execution_failed" and out.manual_range == (3, 7)
     assert "manual_range" not in out.where  # the learning instruction is a field, not a place
@@ -48,13 +52,19 @@ def test_person_overrules_a_success_and_names_the_part():
 
 
 def test_person_accepts_a_collision():
-    judge, _ = _judge(Outcome("collision", {"body": "panda_hand"}, details={"recording": "r.npz"}), ["y"])
+    judge, _ = _judge(
+        Outcome("collision", {"body": "panda_hand"}, details={"recording": "r.npz"}), ["y"]
+    )
     out = judge.execute(_plan())
     assert out.success and out.details["auto_status"] == "collision" and out.manual_range is None
 
 
 def test_failure_without_a_part_keeps_the_automatic_status():
-    judge, _ = _judge(Outcome("collision", {"body": "cube"}, details={"recording": "r.npz"}), ["no", ""])
+    judge, _ = _judge(
+        Outcome("collision", {"body": "cube"}, details={"recording": "r.npz"}), ["no", ""]
+    )
     out = judge.execute(_plan())
-    assert out.status == "collision" and out.manual_range is None and "manual_range" not in out.where
+    assert (
+        out.status == "collision" and out.manual_range is None and "manual_range" not in out.where
+    )
     assert out.where == {"body": "cube", "judge": "human"}

@@ -50,16 +50,29 @@ def test_replay_command_on_a_taken_port_exits_2_and_writes_nothing(taken_port, t
     from sims.replay import Recording, save_recording
 
     n = 3
-    rec = Recording(t=np.linspace(0, 1, n), q=np.zeros((n, 9)), cube_quat=np.tile([1.0, 0, 0, 0], (n, 1)),
-                    cube_p=np.zeros((n, 3)), p_WT=np.zeros((n, 3)), p_WT_ref=np.zeros((n, 3)),
-                    plan_q=np.zeros((n, 7)), plan_times=np.linspace(0, 1, n), plan_p=np.zeros((n, 3)),
-                    contact_point=np.full(3, np.nan), outcome={"status": "success"},
-                    scene=str(task_scene_path("franka_pick_place")))  # a recording names its scene
+    rec = Recording(
+        t=np.linspace(0, 1, n),
+        q=np.zeros((n, 9)),
+        cube_quat=np.tile([1.0, 0, 0, 0], (n, 1)),
+        cube_p=np.zeros((n, 3)),
+        p_WT=np.zeros((n, 3)),
+        p_WT_ref=np.zeros((n, 3)),
+        plan_q=np.zeros((n, 7)),
+        plan_times=np.linspace(0, 1, n),
+        plan_p=np.zeros((n, 3)),
+        contact_point=np.full(3, np.nan),
+        outcome={"status": "success"},
+        scene=str(task_scene_path("franka_pick_place")),
+    )  # a recording names its scene
     path = save_recording(rec, tmp_path / "run.npz")
     html = tmp_path / "replay.html"
     assert main(["replay", str(path), "--html", str(html), "--port", str(taken_port)]) == 2
     err = capsys.readouterr().err.strip()
-    assert err.startswith("negfb: error:") and f"port {taken_port}" in err and len(err.splitlines()) == 1
+    assert (
+        err.startswith("negfb: error:")
+        and f"port {taken_port}" in err
+        and len(err.splitlines()) == 1
+    )
     assert not html.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["run.npz"]
 
 
@@ -69,7 +82,10 @@ def test_meshcat_listens_on_the_loopback_interface_only():
     from sims.replay import make_meshcat
 
     mc = make_meshcat(0)
-    listening = [c.laddr.ip for c in psutil.Process().net_connections(kind="inet")
-                 if c.status == psutil.CONN_LISTEN and c.laddr.port == mc.port()]
+    listening = [
+        c.laddr.ip
+        for c in psutil.Process().net_connections(kind="inet")
+        if c.status == psutil.CONN_LISTEN and c.laddr.port == mc.port()
+    ]
     assert listening, "no listening socket found on meshcat's port"
     assert set(listening) <= {"127.0.0.1", "::1"}, listening

@@ -16,7 +16,10 @@ from negfb_control.interfaces import Plan
 
 pytestmark = pytest.mark.drake
 
-CHROMIUM = next((p for p in (shutil.which(n) for n in ("chromium", "chromium-browser", "google-chrome")) if p), None)
+CHROMIUM = next(
+    (p for p in (shutil.which(n) for n in ("chromium", "chromium-browser", "google-chrome")) if p),
+    None,
+)
 
 
 @pytest.fixture(scope="module")
@@ -33,7 +36,13 @@ def rejected_recording(scene, demo_paths, tmp_path_factory):
     x = np.linspace(scene.start, scene.goal, 40)
     x[:, 2] += 0.06 * np.sin(np.linspace(0, np.pi, 40))
     model = load_panda()[0]
-    ik = solve_ik_path(model, x, ex.task.R_WT, q_start=demo_paths.joint_paths[0][0], finger_opening=ex.task.finger_opening)
+    ik = solve_ik_path(
+        model,
+        x,
+        ex.task.R_WT,
+        q_start=demo_paths.joint_paths[0][0],
+        finger_opening=ex.task.finger_opening,
+    )
     assert ik.success
     outcome = ex.execute(Plan(None, joint_path=ik.q_path, times=np.linspace(0, 4, 40)))
     assert outcome.status == "collision" and outcome.details["drake"] == "skipped"
@@ -45,7 +54,9 @@ def test_recording_round_trip(rejected_recording, tmp_path):
 
     path, outcome = rejected_recording
     rec = load_recording(path)
-    assert rec.status == "collision" and rec.outcome["where"]["obstacle"] == outcome.where["obstacle"]
+    assert (
+        rec.status == "collision" and rec.outcome["where"]["obstacle"] == outcome.where["obstacle"]
+    )
     assert rec.q.shape == (len(rec.t), 9) and np.all(np.isfinite(rec.contact_point))
     again = load_recording(save_recording(rec, tmp_path / "again.npz"))
     assert_array_equal(again.q, rec.q)
@@ -68,10 +79,19 @@ def test_replay_command_writes_html(rejected_recording, tmp_path, capsys):
     title = re.search(r"<title>(.*?)</title>", text, re.S).group(1)
     info = re.search(r'<div id="negfb-info"[^>]*>(.*?)</div></div>', text, re.S).group(1)
     obstacle = load_recording_outcome(path)["where"]["obstacle"]
-    for piece in ("franka_pick_place", path.name, "executor drake", "collision", obstacle, "not simulated"):
+    for piece in (
+        "franka_pick_place",
+        path.name,
+        "executor drake",
+        "collision",
+        obstacle,
+        "not simulated",
+    ):
         assert piece in title, (piece, title)
         assert piece in info, (piece, info)
-    assert "planned path only" in info and "executed tool path" not in text  # no executed path in the key
+    assert (
+        "planned path only" in info and "executed tool path" not in text
+    )  # no executed path in the key
 
 
 def load_recording_outcome(path: Path) -> dict:
@@ -90,7 +110,9 @@ def test_an_unsimulated_plan_gets_its_planned_path_only(rejected_recording, tmp_
     assert rec.outcome["details"]["drake"] == "skipped"
     shown = replay(rec, tmp_path / "skipped.html").meshcat
     assert shown.HasPath("/paths/planned") and not shown.HasPath("/paths/executed")
-    simulated = dataclasses.replace(rec, outcome=dict(rec.outcome, details=dict(rec.outcome["details"], drake="simulated")))
+    simulated = dataclasses.replace(
+        rec, outcome=dict(rec.outcome, details=dict(rec.outcome["details"], drake="simulated"))
+    )
     result = replay(simulated, tmp_path / "simulated.html", meshcat=shown)
     assert result.meshcat.HasPath("/paths/executed")
     text = result.html.read_text()
@@ -108,17 +130,27 @@ def test_replay_of_a_run_folder(rejected_recording, tmp_path, capsys):
     (run / "recordings").mkdir()
     shutil.copy(path, run / "recordings" / "first.npz")
     shutil.copy(path, run / "recordings" / "second.npz")
-    lines = [{"trial": 0, "cycle": c, "success": False, "outcome": "collision",
-              "details": {"recording": f"recordings/{name}.npz"}} for c, name in enumerate(("first", "second"))]
+    lines = [
+        {
+            "trial": 0,
+            "cycle": c,
+            "success": False,
+            "outcome": "collision",
+            "details": {"recording": f"recordings/{name}.npz"},
+        }
+        for c, name in enumerate(("first", "second"))
+    ]
     for r in lines:
         r["method"] = "poe"
     (run / "cycles.jsonl").write_text("".join(json.dumps(r) + "\n" for r in lines))
-    (run / "config.json").write_text(json.dumps({"task": "franka", "executor": "drake", "method": "poe"}))
+    (run / "config.json").write_text(
+        json.dumps({"task": "franka", "executor": "drake", "method": "poe"})
+    )
     assert main(["replay", str(run), "--trial", "0", "--cycle", "1"]) == 0
     assert (run / "replay_trial0_cycle1.html").is_file()
     assert "1 failed path(s)" in capsys.readouterr().out
     text = (run / "replay_trial0_cycle1.html").read_text()
-    title = text[text.index("<title>") + 7:text.index("</title>")]
+    title = text[text.index("<title>") + 7 : text.index("</title>")]
     for piece in ("franka", "trial 0, cycle 1", "poe", "executor drake", "collision"):
         assert piece in title, (piece, title)
     assert main(["replay", str(run), "--cycle", "7"]) == 2
@@ -129,11 +161,18 @@ def _drawn(image: np.ndarray) -> bool:
     import matplotlib.colors
 
     hsv = matplotlib.colors.rgb_to_hsv(image)
-    tan = (hsv[..., 0] * 360 > 20) & (hsv[..., 0] * 360 < 40) & (hsv[..., 1] > 0.25) & (hsv[..., 2] > 0.4)
+    tan = (
+        (hsv[..., 0] * 360 > 20)
+        & (hsv[..., 0] * 360 < 40)
+        & (hsv[..., 1] > 0.25)
+        & (hsv[..., 2] > 0.4)
+    )
     return tan.mean() > 0.1
 
 
-def _screenshot(html: Path, png: Path, attempts: int = 8, ready: Callable[[np.ndarray], bool] | None = None) -> np.ndarray:
+def _screenshot(
+    html: Path, png: Path, attempts: int = 8, ready: Callable[[np.ndarray], bool] | None = None
+) -> np.ndarray:
     """Screenshot ``html`` with headless Chromium, once meshcat has drawn the scene.
 
     Chromium 156 here, on this file's fixture. With ``--virtual-time-budget=15000`` the shot
@@ -155,13 +194,31 @@ def _screenshot(html: Path, png: Path, attempts: int = 8, ready: Callable[[np.nd
         profile = png.parent / f"chromium-profile-{attempt}"
         png.unlink(missing_ok=True)
         virtual = attempt % 2 == 0
-        wait, limit = ("--virtual-time-budget=15000", 25.0) if virtual else ("--timeout=20000", 45.0)
+        wait, limit = (
+            ("--virtual-time-budget=15000", 25.0) if virtual else ("--timeout=20000", 45.0)
+        )
         # no network here: without the background-networking flags Chromium keeps retrying Google's hosts
-        cmd = [CHROMIUM, "--headless=new", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",
-               "--enable-unsafe-swiftshader", "--disable-background-networking", "--disable-component-update",
-               "--disable-sync", "--disable-quic", "--no-first-run", f"--user-data-dir={profile}",
-               "--window-size=800,600", wait, f"--screenshot={png}", html.resolve().as_uri()]
-        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+        cmd = [
+            CHROMIUM,
+            "--headless=new",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--use-angle=swiftshader",
+            "--enable-unsafe-swiftshader",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            "--disable-quic",
+            "--no-first-run",
+            f"--user-data-dir={profile}",
+            "--window-size=800,600",
+            wait,
+            f"--screenshot={png}",
+            html.resolve().as_uri(),
+        ]
+        proc = subprocess.Popen(
+            cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
+        )
         try:
             proc.wait(timeout=limit)
         except subprocess.TimeoutExpired:
@@ -172,7 +229,9 @@ def _screenshot(html: Path, png: Path, attempts: int = 8, ready: Callable[[np.nd
             image = matplotlib.image.imread(png)[..., :3]
             if (ready or _drawn)(image):
                 return image
-    raise AssertionError(f"Chromium did not produce a screenshot of the drawn scene in {attempts} attempts")
+    raise AssertionError(
+        f"Chromium did not produce a screenshot of the drawn scene in {attempts} attempts"
+    )
 
 
 @pytest.mark.slow
@@ -186,7 +245,9 @@ def test_headless_chromium_draws_the_robot(rejected_recording, tmp_path):
 
     if CHROMIUM is None:
         if os.environ.get("NEGFB_REQUIRE_BROWSER") == "1":
-            pytest.fail("NEGFB_REQUIRE_BROWSER=1 but no chromium on PATH (apt-get install chromium)")
+            pytest.fail(
+                "NEGFB_REQUIRE_BROWSER=1 but no chromium on PATH (apt-get install chromium)"
+            )
         pytest.skip("needs Debian's chromium (installed by .ci/run)")
     from sims.replay import load_recording, replay
 
@@ -233,22 +294,31 @@ def test_headless_chromium_shows_the_paths_and_key(rejected_recording, tmp_path)
 
     if CHROMIUM is None:
         if os.environ.get("NEGFB_REQUIRE_BROWSER") == "1":
-            pytest.fail("NEGFB_REQUIRE_BROWSER=1 but no chromium on PATH (apt-get install chromium)")
+            pytest.fail(
+                "NEGFB_REQUIRE_BROWSER=1 but no chromium on PATH (apt-get install chromium)"
+            )
         pytest.skip("needs Debian's chromium (installed by .ci/run)")
     from sims.replay import KEY, load_recording, replay
 
     rec = load_recording(rejected_recording[0])
     # drawn as if simulated: an unsimulated plan (the fixture's) gets no executed path
-    rec = dataclasses.replace(rec, outcome=dict(rec.outcome, details=dict(rec.outcome["details"], drake="simulated")))
-    other = dataclasses.replace(rec, plan_p=rec.plan_p + [0.0, 0.0, 0.1], contact_point=rec.contact_point + [0.0, 0.0, 0.1])
+    rec = dataclasses.replace(
+        rec, outcome=dict(rec.outcome, details=dict(rec.outcome["details"], drake="simulated"))
+    )
+    other = dataclasses.replace(
+        rec, plan_p=rec.plan_p + [0.0, 0.0, 0.1], contact_point=rec.contact_point + [0.0, 0.0, 0.1]
+    )
     # the robot hidden: its pose when the shot is taken varies and would hide parts of the paths
     html = replay(rec, tmp_path / "paths.html", failed=[other], hide=("panda",)).html
     text = html.read_text()
     assert 'id="negfb-key"' in text and all(meaning in text for _, meaning in KEY)
+
     def hues(image: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         hsv = matplotlib.colors.rgb_to_hsv(image)
         key = np.zeros(hsv.shape[:2], dtype=bool)
-        key[:160, :345] = True  # the key's corner (top left): the run's description, then the colours, about 330 x 145 pixels
+        key[:160, :345] = (
+            True  # the key's corner (top left): the run's description, then the colours, about 330 x 145 pixels
+        )
         return hsv, hsv[..., 0] * 360, (hsv[..., 1] > 0.5) & (hsv[..., 2] > 0.25), key
 
     def paths_drawn(image: np.ndarray) -> bool:
@@ -256,7 +326,9 @@ def test_headless_chromium_shows_the_paths_and_key(rejected_recording, tmp_path)
         about 190): a shot taken before meshcat drew the lines, with none of the planned or failed
         paths' colours (seen in a fresh-clone CI run and once here), is taken again."""
         _, hue, vivid, key = hues(image)
-        return _drawn(image) and all(((vivid & (hue > lo) & (hue < hi)) & ~key).sum() >= 50 for lo, hi in _HUES.values())
+        return _drawn(image) and all(
+            ((vivid & (hue > lo) & (hue < hi)) & ~key).sum() >= 50 for lo, hi in _HUES.values()
+        )
 
     hsv, hue, vivid, key = hues(_screenshot(html, tmp_path / "paths.png", ready=paths_drawn))
     fraction = {}

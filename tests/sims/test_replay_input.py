@@ -27,17 +27,33 @@ def valid_arrays() -> dict[str, np.ndarray]:
     """The arrays of a valid 1 s recording of the arm at rest, the cube in the hand."""
     q = np.tile(HOME, (N, 1))
     p = np.tile(TOOL, (N, 1))
-    return {"t": np.linspace(0.0, 1.0, N), "q": q, "cube_quat": np.tile([0.0, 1.0, 0.0, 0.0], (N, 1)), "cube_p": p,
-            "p_WT": p, "p_WT_ref": p, "plan_q": q[:, :7].copy(), "plan_times": np.linspace(0.0, 1.0, N), "plan_p": p,
-            "contact_point": np.full(3, np.nan)}
+    return {
+        "t": np.linspace(0.0, 1.0, N),
+        "q": q,
+        "cube_quat": np.tile([0.0, 1.0, 0.0, 0.0], (N, 1)),
+        "cube_p": p,
+        "p_WT": p,
+        "p_WT_ref": p,
+        "plan_q": q[:, :7].copy(),
+        "plan_times": np.linspace(0.0, 1.0, N),
+        "plan_p": p,
+        "contact_point": np.full(3, np.nan),
+    }
 
 
 def valid_meta() -> dict:
     from models.franka_task import FRANKA_SCENE
 
-    return {"version": 1, "scene": str(FRANKA_SCENE),
-            "outcome": {"status": "collision", "where": {"body": "panda_hand", "obstacle": "box", "t": 0.5},
-                        "min_clearance": -0.01, "details": {"drake": "simulated"}}}
+    return {
+        "version": 1,
+        "scene": str(FRANKA_SCENE),
+        "outcome": {
+            "status": "collision",
+            "where": {"body": "panda_hand", "obstacle": "box", "t": 0.5},
+            "min_clearance": -0.01,
+            "details": {"drake": "simulated"},
+        },
+    }
 
 
 def write_npz(path: Path, arrays: dict[str, np.ndarray], meta: dict | bytes | None = None) -> Path:
@@ -89,18 +105,35 @@ CRAFTED = [
     ("complex q", _changed(q=np.tile(HOME, (N, 1)).astype(complex)), None, "q"),
     ("boolean t", _changed(t=np.ones(N, dtype=bool)), None, "t"),
     ("time that decreases", _changed(t=np.linspace(1, 0, N)), None, "t"),
-    ("plan_times of another length", _changed(plan_times=np.linspace(0, 1, N + 1)), None, "plan_times"),
+    (
+        "plan_times of another length",
+        _changed(plan_times=np.linspace(0, 1, N + 1)),
+        None,
+        "plan_times",
+    ),
     ("a position of 1e300 m", _changed(cube_p=np.full((N, 3), 1e300)), None, "cube_p"),
-    ("no samples", {k: v[:0] if v.ndim and len(v) == N else v for k, v in valid_arrays().items()}, None, "t"),
+    (
+        "no samples",
+        {k: v[:0] if v.ndim and len(v) == N else v for k, v in valid_arrays().items()},
+        None,
+        "t",
+    ),
     ("missing p_WT", {k: v for k, v in valid_arrays().items() if k != "p_WT"}, None, "p_WT"),
     ("meta not JSON", valid_arrays(), b"{not json", "meta"),
     ("meta a list", valid_arrays(), b"[1, 2]", "meta"),
-    ("status a number", valid_arrays(), {**valid_meta(), "outcome": {"status": 3}}, "outcome.status"),
+    (
+        "status a number",
+        valid_arrays(),
+        {**valid_meta(), "outcome": {"status": 3}},
+        "outcome.status",
+    ),
 ]
 
 
 @pytest.mark.parametrize("what, arrays, meta, field", CRAFTED, ids=[c[0] for c in CRAFTED])
-def test_a_crafted_recording_is_refused_naming_file_and_array(what, arrays, meta, field, tmp_path, capsys):
+def test_a_crafted_recording_is_refused_naming_file_and_array(
+    what, arrays, meta, field, tmp_path, capsys
+):
     from sims.replay import load_recording
 
     path = write_npz(tmp_path / "crafted.npz", arrays, meta)
@@ -123,7 +156,9 @@ def test_a_header_claiming_a_huge_array_is_refused_before_it_is_read(tmp_path):
     path = write_npz(tmp_path / "huge.npz", {k: v for k, v in valid_arrays().items() if k != "q"})
     with zipfile.ZipFile(path, "a") as z:
         z.writestr("q.npy", npy)
-    with pytest.raises(InputError, match=rf"field 'q': has {10**12} samples, more than the {MAX_SAMPLES}"):
+    with pytest.raises(
+        InputError, match=rf"field 'q': has {10**12} samples, more than the {MAX_SAMPLES}"
+    ):
         load_recording(path)
 
 
@@ -175,20 +210,62 @@ def _run_folder(tmp_path: Path, lines: list[str]) -> Path:
     return run
 
 
-GOOD_LINE = json.dumps({"trial": 0, "cycle": 0, "method": "poe", "outcome": "collision", "success": False,
-                        "details": {"recording": "recordings/a.npz"}})
+GOOD_LINE = json.dumps(
+    {
+        "trial": 0,
+        "cycle": 0,
+        "method": "poe",
+        "outcome": "collision",
+        "success": False,
+        "details": {"recording": "recordings/a.npz"},
+    }
+)
 
 
-@pytest.mark.parametrize("line, names", [
-    ("{not json", "line 1"),
-    ('["a list"]', "line 1"),
-    (json.dumps({"cycle": 0, "details": {"recording": "recordings/a.npz"}}), "'trial'"),
-    (json.dumps({"trial": 0, "details": {"recording": "recordings/a.npz"}}), "'cycle'"),
-    (json.dumps({"trial": "0", "cycle": 0, "details": {"recording": "recordings/a.npz"}}), "'trial'"),
-    (json.dumps({"trial": 0, "cycle": True, "details": {"recording": "recordings/a.npz"}}), "'cycle'"),
-    (json.dumps({"trial": 0, "cycle": 0, "method": 5, "details": {"recording": "recordings/a.npz"}}), "'method'"),
-    (json.dumps({"trial": 0, "cycle": 0, "success": "no", "details": {"recording": "recordings/a.npz"}}), "'success'"),
-], ids=["not-json", "a-list", "no-trial", "no-cycle", "trial-string", "cycle-bool", "method-number", "success-string"])
+@pytest.mark.parametrize(
+    "line, names",
+    [
+        ("{not json", "line 1"),
+        ('["a list"]', "line 1"),
+        (json.dumps({"cycle": 0, "details": {"recording": "recordings/a.npz"}}), "'trial'"),
+        (json.dumps({"trial": 0, "details": {"recording": "recordings/a.npz"}}), "'cycle'"),
+        (
+            json.dumps({"trial": "0", "cycle": 0, "details": {"recording": "recordings/a.npz"}}),
+            "'trial'",
+        ),
+        (
+            json.dumps({"trial": 0, "cycle": True, "details": {"recording": "recordings/a.npz"}}),
+            "'cycle'",
+        ),
+        (
+            json.dumps(
+                {"trial": 0, "cycle": 0, "method": 5, "details": {"recording": "recordings/a.npz"}}
+            ),
+            "'method'",
+        ),
+        (
+            json.dumps(
+                {
+                    "trial": 0,
+                    "cycle": 0,
+                    "success": "no",
+                    "details": {"recording": "recordings/a.npz"},
+                }
+            ),
+            "'success'",
+        ),
+    ],
+    ids=[
+        "not-json",
+        "a-list",
+        "no-trial",
+        "no-cycle",
+        "trial-string",
+        "cycle-bool",
+        "method-number",
+        "success-string",
+    ],
+)
 def test_a_bad_cycles_line_is_refused_naming_it(line, names, tmp_path, capsys):
     run = _run_folder(tmp_path, [line, GOOD_LINE])
     out = _one_error_line(capsys, main(["replay", str(run)]))
@@ -199,8 +276,14 @@ def test_a_recording_path_too_long_for_the_system_is_no_file(tmp_path):
     from sims.replay import find_recordings
 
     long = json.dumps({"trial": 0, "cycle": 1, "details": {"recording": "x" * 5000 + ".npz"}})
-    run = _run_folder(tmp_path, [GOOD_LINE, long, json.dumps({"trial": 0, "cycle": 2,
-                                                              "details": {"recording": "a\u0000b.npz"}})])
+    run = _run_folder(
+        tmp_path,
+        [
+            GOOD_LINE,
+            long,
+            json.dumps({"trial": 0, "cycle": 2, "details": {"recording": "a\u0000b.npz"}}),
+        ],
+    )
     assert [r["cycle"] for r, _ in find_recordings(run)] == [0]
 
 
@@ -208,14 +291,27 @@ def test_describe_names_run_method_executor_outcome_and_simulation():
     from sims.replay import Recording, describe
 
     arrays = valid_arrays()
-    fault = {"status": "execution_failed", "where": {"kind": "bad_command", "reason": "value 3 is nan"},
-             "details": {"drake": "simulated"}}
+    fault = {
+        "status": "execution_failed",
+        "where": {"kind": "bad_command", "reason": "value 3 is nan"},
+        "details": {"drake": "simulated"},
+    }
     rec = Recording(**arrays, scene="models/scenes/franka_pick_place.toml", outcome=fault)
     record = {"trial": 2, "cycle": 5, "method": "poe", "outcome": "execution_failed"}
     title, lines = describe(rec, record, {"task": "franka", "executor": "hil"})
-    for piece in ("franka", "trial 2, cycle 5", "poe", "executor hil", "execution_failed", "bad_command", "simulated"):
+    for piece in (
+        "franka",
+        "trial 2, cycle 5",
+        "poe",
+        "executor hil",
+        "execution_failed",
+        "bad_command",
+        "simulated",
+    ):
         assert piece in title and any(piece in line for line in lines), piece
-    skipped = Recording(**arrays, scene="s.toml", outcome={"status": "collision", "details": {"drake": "skipped"}})
+    skipped = Recording(
+        **arrays, scene="s.toml", outcome={"status": "collision", "details": {"drake": "skipped"}}
+    )
     title, lines = describe(skipped, label="one.npz")
     assert "one.npz" in title and "not simulated" in title and "planned path only" in lines[-1]
 

@@ -38,7 +38,9 @@ def hil(scene):
     from sims.drake_executor import DrakeExecutorConfig
     from sims.hil_executor import make_hil_executor
 
-    ex = make_hil_executor(scene, DrakeExecutorConfig(precheck=False, hold_time=0.05, settle_time=0.05))
+    ex = make_hil_executor(
+        scene, DrakeExecutorConfig(precheck=False, hold_time=0.05, settle_time=0.05)
+    )
     yield ex
     ex.close()
 
@@ -57,7 +59,7 @@ def _children_running_robot_sim() -> list[int]:
         except OSError:
             continue
         ppid = int(stat.rsplit(")", 1)[1].split()[1])
-        if ppid == me and b"sims.robot_sim" in cmd and " Z " not in stat[stat.rfind(")"):][:4]:
+        if ppid == me and b"sims.robot_sim" in cmd and " Z " not in stat[stat.rfind(")") :][:4]:
             found.append(int(pid))
     return found
 
@@ -97,33 +99,51 @@ def test_a_run_records_its_timing(hil, short_plan):
     if np.isfinite(latency["median"]):  # commands that came in time came within their 1 ms deadline
         assert latency["median"] < 1.0 and latency["p99"] >= latency["median"]
     else:  # none came in time (a machine loaded several times over, as in one CI run): the FCI's rule stops it
-        assert out.status == "execution_failed" and out.where["kind"] == "communication_constraints_violation"
-    assert isinstance(h["missed_deadlines"], int) and h["missed_deadlines"] >= h["max_consecutive_missed"]
+        assert (
+            out.status == "execution_failed"
+            and out.where["kind"] == "communication_constraints_violation"
+        )
+    assert (
+        isinstance(h["missed_deadlines"], int)
+        and h["missed_deadlines"] >= h["max_consecutive_missed"]
+    )
     # a short, slow motion: no fault unless the shared machine delayed the controller; never a hang
     if out.status == "execution_failed":
-        assert not out.teaches and out.where["kind"] in ("communication_constraints_violation", "torque_limit",
-                                                         "torque_rate_limit", "diverged")
+        assert not out.teaches and out.where["kind"] in (
+            "communication_constraints_violation",
+            "torque_limit",
+            "torque_rate_limit",
+            "diverged",
+        )
     else:
-        assert out.status == "missed_goal" and h["max_consecutive_missed"] < 20  # it stops an eighth of the way
-        assert h["ticks"] >= round((short_plan.times[-1] + 0.1) / 1e-3)  # the path, the hold and the settling
+        assert (
+            out.status == "missed_goal" and h["max_consecutive_missed"] < 20
+        )  # it stops an eighth of the way
+        assert h["ticks"] >= round(
+            (short_plan.times[-1] + 0.1) / 1e-3
+        )  # the path, the hold and the settling
 
 
 CCV = "communication_constraints_violation"
 
 
-@pytest.mark.parametrize("faults, kinds", [
-    (dict(latency=0.003), (CCV,)),  # every command late: none is ever applied
-    # commands applied 0 to 6 ms late, the rest held: 20 misses in a row, or the wrist
-    # shaken past its velocity limit by the held torques first (the velocity reflex)
-    (dict(jitter=0.006), (CCV, "diverged")),
-    (dict(drop_probability=1.0), (CCV,)),
-    # a stall: 20 misses in a row, or the torques held through it shake the wrist past its
-    # velocity limit first (seen in a fresh-clone CI run: diverged at t = 0.031 s)
-    (dict(stall_at=0.02, stall_for=0.3), (CCV, "diverged")),
-    # a kill at 0.02 s; on a loaded machine the loop's own delays may trip a reflex before it
-    # (seen: 20 misses in a row by t = 0.019 s), checked below to come before the kill
-    (dict(kill_at=0.02), ("robot_process_died", CCV, "diverged")),
-], ids=["latency", "jitter", "dropped", "stalled", "killed"])
+@pytest.mark.parametrize(
+    "faults, kinds",
+    [
+        (dict(latency=0.003), (CCV,)),  # every command late: none is ever applied
+        # commands applied 0 to 6 ms late, the rest held: 20 misses in a row, or the wrist
+        # shaken past its velocity limit by the held torques first (the velocity reflex)
+        (dict(jitter=0.006), (CCV, "diverged")),
+        (dict(drop_probability=1.0), (CCV,)),
+        # a stall: 20 misses in a row, or the torques held through it shake the wrist past its
+        # velocity limit first (seen in a fresh-clone CI run: diverged at t = 0.031 s)
+        (dict(stall_at=0.02, stall_for=0.3), (CCV, "diverged")),
+        # a kill at 0.02 s; on a loaded machine the loop's own delays may trip a reflex before it
+        # (seen: 20 misses in a row by t = 0.019 s), checked below to come before the kill
+        (dict(kill_at=0.02), ("robot_process_died", CCV, "diverged")),
+    ],
+    ids=["latency", "jitter", "dropped", "stalled", "killed"],
+)
 def test_an_injected_fault_is_a_named_failure_and_no_hang(hil, short_plan, faults, kinds):
     from sims.robot_client import FaultInjection
 
@@ -137,12 +157,16 @@ def test_an_injected_fault_is_a_named_failure_and_no_hang(hil, short_plan, fault
     assert out.status == "execution_failed" and kind in kinds, out.where
     assert isinstance(out.where["reason"], str) and not out.teaches
     if "kill_at" in faults and kind != "robot_process_died":
-        assert out.where["t"] <= faults["kill_at"], out.where  # a reflex before the kill, not instead of it
+        assert out.where["t"] <= faults["kill_at"], (
+            out.where
+        )  # a reflex before the kill, not instead of it
     if kind == CCV:
         assert out.where["consecutive"] >= 20 and out.details["hil"]["missed_deadlines"] >= 20
     if kind != "robot_process_died":
         assert out.details["hil"]["missed_deadlines"] > 0
-        assert hil.process is not None and hil.process.pid == pid  # the robot stays up for the next motion
+        assert (
+            hil.process is not None and hil.process.pid == pid
+        )  # the robot stays up for the next motion
     else:
         assert hil.process is None  # the dead robot was reaped
         with pytest.raises(ProcessLookupError):
@@ -160,7 +184,9 @@ def test_no_process_is_left_behind(scene, short_plan):
     from sims.robot_client import FaultInjection
 
     before = set(_children_running_robot_sim())  # the module's executor keeps its robot up
-    ex = make_hil_executor(scene, DrakeExecutorConfig(precheck=False, hold_time=0.05, settle_time=0.05))
+    ex = make_hil_executor(
+        scene, DrakeExecutorConfig(precheck=False, hold_time=0.05, settle_time=0.05)
+    )
     ex.hil = replace(ex.hil, faults=FaultInjection(drop_probability=1.0))
     ex.execute(short_plan)
     pid = ex.process.pid
@@ -185,8 +211,13 @@ def test_python_m_robot_sim_runs_alone_and_quits_when_told(tmp_path):
 
     scene, _ = load_franka_task()
     root = Path(__file__).resolve().parents[2]
-    proc = subprocess.Popen([sys.executable, "-m", "sims.robot_sim", "--scene", scene.source], cwd=root,
-                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sims.robot_sim", "--scene", scene.source],
+        cwd=root,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        stdin=subprocess.DEVNULL,
+    )
     try:
         import select
 

@@ -26,14 +26,40 @@ ROOT = Path(__file__).resolve().parents[2]
 SCENE = str(ROOT / "models" / "scenes" / "franka_pick_place.toml")
 #: A valid START: the arm at a comfortable pose, the fingers open, the cube at the tool
 #: (its pose there from the forward kinematics, to the millimetre), upside down as held.
-GOOD_START = np.r_[0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785, 0.04, 0.04, 0.307, 0.0, 0.487,
-                   1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0]
+GOOD_START = np.r_[
+    0.0,
+    -0.785,
+    0.0,
+    -2.356,
+    0.0,
+    1.571,
+    0.785,
+    0.04,
+    0.04,
+    0.307,
+    0.0,
+    0.487,
+    1.0,
+    0.0,
+    0.0,
+    0.0,
+    -1.0,
+    0.0,
+    0.0,
+    0.0,
+    -1.0,
+]
 
 
 def start_robot(*extra: str) -> tuple[subprocess.Popen, str]:
     """``python -m sims.robot_sim`` on the Franka scene; returns it and its address."""
-    proc = subprocess.Popen([sys.executable, "-m", "sims.robot_sim", "--scene", SCENE, "--idle-timeout", "120", *extra],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sims.robot_sim", "--scene", SCENE, "--idle-timeout", "120", *extra],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        stdin=subprocess.DEVNULL,
+    )
     if not select.select([proc.stdout], [], [], 120)[0]:
         proc.kill()
         raise AssertionError("the robot process announced no address within 120 s")
@@ -99,7 +125,12 @@ class Link:
         self.drain()
         self.sock.send(pack(START, motion, GOOD_START))
         got = self.answer(5.0)
-        return got is not None and got[0] == RESULT and got[1].get("motion") == motion and got[1]["stats"]["ticks"] > 0
+        return (
+            got is not None
+            and got[0] == RESULT
+            and got[1].get("motion") == motion
+            and got[1]["stats"]["ticks"] > 0
+        )
 
     def close(self) -> None:
         self.sock.close(linger=0)
@@ -140,7 +171,13 @@ def _bad_starts() -> list[tuple[str, np.ndarray]]:
     inf[10] = np.inf
     zero_rot[12:21] = 0.0
     far[9] = 1e6
-    return [("NaN", nan), ("1e300", huge), ("inf", inf), ("zero rotation", zero_rot), ("cube 1000 km away", far)]
+    return [
+        ("NaN", nan),
+        ("1e300", huge),
+        ("inf", inf),
+        ("zero rotation", zero_rot),
+        ("cube 1000 km away", far),
+    ]
 
 
 @pytest.mark.parametrize("what, values", _bad_starts(), ids=[w for w, _ in _bad_starts()])
@@ -156,15 +193,27 @@ def test_a_bad_start_is_answered_with_an_error_and_the_next_one_served(robot, wh
     assert robot.alive() and link.serves(8)
 
 
-@pytest.mark.parametrize("what, message", [
-    ("3 bytes", b"abc"),
-    ("a NaN torque", "nan-torque"),
-    ("an inf finger target", "inf-finger"),
-    ("a finger target of 1e300 m", "huge-finger"),
-    ("a START", "start"),
-    ("an unknown kind", b"Z" + bytes(8) + bytes(80)),
-    ("a COMMAND of 9 values", "short-command"),
-], ids=["3-bytes", "nan-torque", "inf-finger", "huge-finger", "start", "unknown-kind", "short-command"])
+@pytest.mark.parametrize(
+    "what, message",
+    [
+        ("3 bytes", b"abc"),
+        ("a NaN torque", "nan-torque"),
+        ("an inf finger target", "inf-finger"),
+        ("a finger target of 1e300 m", "huge-finger"),
+        ("a START", "start"),
+        ("an unknown kind", b"Z" + bytes(8) + bytes(80)),
+        ("a COMMAND of 9 values", "short-command"),
+    ],
+    ids=[
+        "3-bytes",
+        "nan-torque",
+        "inf-finger",
+        "huge-finger",
+        "start",
+        "unknown-kind",
+        "short-command",
+    ],
+)
 def test_a_bad_message_mid_motion_stops_it_with_an_error(robot, what, message):
     from sims.robot_sim import COMMAND, START, pack
 
@@ -176,7 +225,11 @@ def test_a_bad_message_mid_motion_stops_it_with_an_error(robot, what, message):
         elif message == "short-command":
             message = pack(COMMAND, 0, cmd[:9])
         else:
-            at, value = {"nan-torque": (3, np.nan), "inf-finger": (7, np.inf), "huge-finger": (7, 1e300)}[message]
+            at, value = {
+                "nan-torque": (3, np.nan),
+                "inf-finger": (7, np.inf),
+                "huge-finger": (7, 1e300),
+            }[message]
             cmd[at] = value
             message = pack(COMMAND, 0, cmd)
     assert link.first_state(11)
@@ -212,11 +265,22 @@ def test_the_client_turns_an_error_into_a_named_fault_and_goes_on(robot):
     client = RobotClient(robot.address, robot.proc, state_timeout=2.0)
     try:
         out = client.control(lambda state, period: Torques(np.full(7, np.nan)), GOOD_START)
-        assert out["status"] == "fault" and out["fault"]["kind"] == "bad_command" and "not finite" in out["fault"]["reason"]
+        assert (
+            out["status"] == "fault"
+            and out["fault"]["kind"] == "bad_command"
+            and "not finite" in out["fault"]["reason"]
+        )
         client.sock.send(b"xyz")  # answered with an ERROR of no motion
         time.sleep(0.1)
-        out = client.control(lambda state, period: Torques(np.zeros(7), motion_finished=state.time >= 0.01), GOOD_START)
-        assert out["status"] != "fault" or out["fault"]["kind"] not in ("bad_command", "bad_message", "bad_start")
+        out = client.control(
+            lambda state, period: Torques(np.zeros(7), motion_finished=state.time >= 0.01),
+            GOOD_START,
+        )
+        assert out["status"] != "fault" or out["fault"]["kind"] not in (
+            "bad_command",
+            "bad_message",
+            "bad_start",
+        )
         assert robot.alive()
     finally:
         client.sock.close(linger=0)
@@ -227,24 +291,56 @@ def test_the_client_turns_an_error_into_a_named_fault_and_goes_on(robot):
 # ------------------------------------------------------------------ the command line
 
 
-@pytest.mark.parametrize("argv, names", [
-    (["--scene", "/no/such/scene.toml"], ["/no/such/scene.toml", "no such scene file"]),
-    (["--scene", str(ROOT / "models" / "scenes" / "planar_simple.toml")], ["planar_simple.toml", "'dim'"]),
-    (["--scene", SCENE, "--scene-config", "not json"], ["--scene-config", "not valid JSON"]),
-    (["--scene", SCENE, "--scene-config", "[1]"], ["--scene-config", "JSON object"]),
-    (["--scene", SCENE, "--scene-config", '{"bogus": 1}'], ["--scene-config", "'bogus'", "unknown field"]),
-    (["--scene", SCENE, "--scene-config", '{"time_step": -1}'], ["--scene-config", "'time_step'"]),
-    (["--scene", SCENE, "--scene-config", '{"time_step": "1"}'], ["--scene-config", "'time_step'", "number"]),
-    (["--scene", SCENE, "--scene-config", '{"grasp": "glue"}'], ["--scene-config", "grasp"]),
-    (["--scene", SCENE, "--scene-config", '{"discrete_contact_approximation": "x"}'],
-     ["--scene-config", "'discrete_contact_approximation'"]),
-    (["--scene", SCENE, "--idle-timeout", "-1"], ["--idle-timeout"]),
-    (["--scene", SCENE, "--idle-timeout", "nan"], ["--idle-timeout"]),
-    (["--scene", SCENE, "--idle-timeout", "inf"], ["--idle-timeout"]),
-    (["--scene", SCENE, "--max-misses", "-1"], ["--max-misses"]),
-    (["--scene", SCENE, "--max-misses", "0"], ["--max-misses"]),
-], ids=["missing-scene", "planar-scene", "not-json", "a-list", "unknown-field", "negative-step", "step-string",
-        "bad-grasp", "bad-approximation", "negative-idle", "nan-idle", "inf-idle", "negative-misses", "zero-misses"])
+@pytest.mark.parametrize(
+    "argv, names",
+    [
+        (["--scene", "/no/such/scene.toml"], ["/no/such/scene.toml", "no such scene file"]),
+        (
+            ["--scene", str(ROOT / "models" / "scenes" / "planar_simple.toml")],
+            ["planar_simple.toml", "'dim'"],
+        ),
+        (["--scene", SCENE, "--scene-config", "not json"], ["--scene-config", "not valid JSON"]),
+        (["--scene", SCENE, "--scene-config", "[1]"], ["--scene-config", "JSON object"]),
+        (
+            ["--scene", SCENE, "--scene-config", '{"bogus": 1}'],
+            ["--scene-config", "'bogus'", "unknown field"],
+        ),
+        (
+            ["--scene", SCENE, "--scene-config", '{"time_step": -1}'],
+            ["--scene-config", "'time_step'"],
+        ),
+        (
+            ["--scene", SCENE, "--scene-config", '{"time_step": "1"}'],
+            ["--scene-config", "'time_step'", "number"],
+        ),
+        (["--scene", SCENE, "--scene-config", '{"grasp": "glue"}'], ["--scene-config", "grasp"]),
+        (
+            ["--scene", SCENE, "--scene-config", '{"discrete_contact_approximation": "x"}'],
+            ["--scene-config", "'discrete_contact_approximation'"],
+        ),
+        (["--scene", SCENE, "--idle-timeout", "-1"], ["--idle-timeout"]),
+        (["--scene", SCENE, "--idle-timeout", "nan"], ["--idle-timeout"]),
+        (["--scene", SCENE, "--idle-timeout", "inf"], ["--idle-timeout"]),
+        (["--scene", SCENE, "--max-misses", "-1"], ["--max-misses"]),
+        (["--scene", SCENE, "--max-misses", "0"], ["--max-misses"]),
+    ],
+    ids=[
+        "missing-scene",
+        "planar-scene",
+        "not-json",
+        "a-list",
+        "unknown-field",
+        "negative-step",
+        "step-string",
+        "bad-grasp",
+        "bad-approximation",
+        "negative-idle",
+        "nan-idle",
+        "inf-idle",
+        "negative-misses",
+        "zero-misses",
+    ],
+)
 def test_a_bad_option_is_one_line_and_exit_2_before_binding(argv, names, capsys, monkeypatch):
     import zmq
 
@@ -263,10 +359,25 @@ def test_a_bad_option_is_one_line_and_exit_2_before_binding(argv, names, capsys,
 
 
 def test_the_process_exits_2_on_a_bad_scene_config_without_announcing():
-    proc = subprocess.run([sys.executable, "-m", "sims.robot_sim", "--scene", SCENE, "--scene-config", '{"time_step":-1}'],
-                          cwd=ROOT, capture_output=True, timeout=120, stdin=subprocess.DEVNULL)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "sims.robot_sim",
+            "--scene",
+            SCENE,
+            "--scene-config",
+            '{"time_step":-1}',
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        timeout=120,
+        stdin=subprocess.DEVNULL,
+    )
     err = proc.stderr.decode().strip().splitlines()
-    assert proc.returncode == 2 and proc.stdout == b"" and len(err) == 1 and "time_step" in err[0], proc.stderr
+    assert (
+        proc.returncode == 2 and proc.stdout == b"" and len(err) == 1 and "time_step" in err[0]
+    ), proc.stderr
 
 
 @pytest.mark.slow
@@ -276,16 +387,24 @@ def test_the_hil_executor_records_a_refused_start_as_execution_failed(scene):
     from sims.drake_executor import DrakeExecutorConfig
     from sims.hil_executor import make_hil_executor
 
-    ex = make_hil_executor(scene, DrakeExecutorConfig(precheck=False, hold_time=0.05, settle_time=0.05))
+    ex = make_hil_executor(
+        scene, DrakeExecutorConfig(precheck=False, hold_time=0.05, settle_time=0.05)
+    )
     try:
         q = np.tile(GOOD_START[:7], (3, 1))
         q[:, 3] = -0.0698 + 0.3  # panda_joint4's upper limit is -0.0698 rad
         result = ex.simulate(q, np.array([0.0, 0.1, 0.2]))
-        assert result.status == "execution_failed" and result.fault["kind"] == "bad_start", result.fault
+        assert result.status == "execution_failed" and result.fault["kind"] == "bad_start", (
+            result.fault
+        )
         assert "panda_joint4" in result.fault["reason"]
         pid = ex.process.pid
         again = ex.simulate(np.tile(GOOD_START[:7], (3, 1)), np.array([0.0, 0.1, 0.2]))
-        assert again.fault is None or again.fault["kind"] not in ("bad_start", "bad_command", "bad_message")
+        assert again.fault is None or again.fault["kind"] not in (
+            "bad_start",
+            "bad_command",
+            "bad_message",
+        )
         assert ex.process is not None and ex.process.pid == pid
     finally:
         ex.close()

@@ -24,12 +24,21 @@ def test_agreement_on_one_recorded_plan(tmp_path, demo_paths, scene, capsys):
     from negfb_control.interfaces import Plan
     from sims.drake_executor import DrakeExecutorConfig, make_drake_executor
 
-    ex = make_drake_executor(scene, DrakeExecutorConfig(), record_dir=tmp_path / "run" / "recordings")
+    ex = make_drake_executor(
+        scene, DrakeExecutorConfig(), record_dir=tmp_path / "run" / "recordings"
+    )
     q, t = demo_paths.joint_paths[0], demo_paths.times[0]
-    times = time_joint_path(q[:, :7], min_duration=t[-1] - t[0]).times  # its own times break the limits
+    times = time_joint_path(
+        q[:, :7], min_duration=t[-1] - t[0]
+    ).times  # its own times break the limits
     out = ex.execute(Plan(demo_paths.demos.demos[0], joint_path=q, times=times))
-    line = {"trial": 0, "cycle": 0, "success": out.success, "outcome": out.status,
-            "details": {"recording": out.details["recording"]}}
+    line = {
+        "trial": 0,
+        "cycle": 0,
+        "success": out.success,
+        "outcome": out.status,
+        "details": {"recording": out.details["recording"]},
+    }
     (tmp_path / "run" / "cycles.jsonl").write_text(json.dumps(line) + "\n")
     assert main(["--runs", str(tmp_path / "run"), "--out", str(tmp_path / "agree.json")]) == 0
     res = json.loads((tmp_path / "agree.json").read_text())
