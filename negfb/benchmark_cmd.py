@@ -29,6 +29,7 @@ from negfb.checks import check_grid_budget
 from negfb.feedback_cmd import (
     add_optimise_options,
     add_policy_options,
+    add_protocol_option,
     add_sample_options,
     policy_config_from_args,
     sample_config_from_args,
@@ -103,6 +104,7 @@ def _run_scene(
             policy=policy_config_from_args(args, case.scene),
             sample=sample,
             starts=starts,
+            keep_success=not args.paper_protocol,
         ).identified(case.demos, case.scene)
     except ValueError as exc:
         raise InputError("options", None, str(exc)) from None
@@ -148,7 +150,8 @@ def summarise_kind(scenes: list[dict[str, Any]]) -> dict[str, Any]:
     Returns
     -------
     dict
-        ``n_scenes``, ``mean_success`` (n_cycles,), ``pooled`` with ``successes``, ``n``, ``rate``,
+        ``n_scenes``, ``lost_successes`` (summed; None if a scene has no count), ``mean_success``
+        (n_cycles,), ``pooled`` with ``successes``, ``n``, ``rate``,
         ``wilson_low``, ``wilson_high`` and ``outcomes``, each per cycle.
     """
     from negfb_control.stats import wilson_interval
@@ -159,12 +162,15 @@ def summarise_kind(scenes: list[dict[str, Any]]) -> dict[str, Any]:
     n = int(trials.sum())
     bounds = [wilson_interval(int(k), n) for k in successes]
     outcomes: list[dict[str, int]] = [{} for _ in range(rates.shape[1])]
+    # results.json written before the count existed has none: then the kind's count is unknown
+    lost = [s.get("lost_successes") for s in scenes]
     for s in scenes:
         for c, counts in enumerate(s["outcomes"]):
             for status, count in counts.items():
                 outcomes[c][status] = outcomes[c].get(status, 0) + int(count)
     return {
         "n_scenes": len(scenes),
+        "lost_successes": None if None in lost else int(sum(lost)),
         "mean_success": rates.mean(axis=0).round(6).tolist(),
         "pooled": {
             "successes": successes.tolist(),
@@ -207,7 +213,12 @@ def format_benchmark_table(summary: dict[str, Any]) -> str:
             if s.get("sample")
             else ""
         )
-        + (f" Optimiser: {_count(s['starts'], 'start')} per plan." if s.get("starts") else ""),
+        + (f" Optimiser: {_count(s['starts'], 'start')} per plan." if s.get("starts") else "")
+        + (
+            " A success is planned again while the policy is unchanged."
+            if s.get("keep_success")
+            else " Every cycle draws afresh (the paper's protocol)."
+        ),
         "",
         "Success rate (%) per feedback cycle. Pooled: all trials of all scenes together, with a 95 % Wilson "
         "interval that treats the trials as independent (the trials of one scene share its demonstrations, "
@@ -244,7 +255,14 @@ def format_benchmark_table(summary: dict[str, Any]) -> str:
             mean,
             pool,
             "",
-            f"Outcomes at the last cycle (c{n_cycles - 1}), pooled: {outcome_text}.",
+            f"Outcomes at the last cycle (c{n_cycles - 1}), pooled: {outcome_text}."
+            + (
+                ""
+                if k.get("lost_successes") is None
+                else f" Successes lost (a success, then a failure at the next cycle under the "
+                f"same policy): {k['lost_successes']} of "
+                f"{pooled['n'][0] * (n_cycles - 1)} steps."
+            ),
             "",
             f"| seed | unit | behaviours | obstacles | c0 | c{n_cycles - 1} |",
             "|---:|---:|---|---|---:|---:|",
@@ -437,6 +455,7 @@ def _cmd(args: argparse.Namespace) -> int:
             "policy": config["policy"],
             "sample": config.get("sample"),
             "starts": config.get("starts"),
+            "keep_success": bool(config.get("keep_success", False)),
         }
         atomic_write_json(out / "summary.json", summary)
         table = format_benchmark_table(summary)
@@ -505,6 +524,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_optimise_options(p)
     g = p.add_argument_group("run")
     g.add_argument("--cycles", type=int, default=5, metavar="C", help="feedback cycles per trial")
+    add_protocol_option(g)
     g.add_argument(
         "--trials", type=int, default=5, metavar="T", help="independent trials per scene"
     )

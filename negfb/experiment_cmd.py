@@ -181,6 +181,7 @@ def _run_one(
         generator=generator,
         executor=spec.executor,
         policy=policy,
+        keep_success=False,  # the paper's protocol: the catalogue reproduces its figures
     ).identified(pool, scene)
     # a finished run is resumed like an unfinished one: checked against its config.json, and its
     # results.json rebuilt from the trial states (never trusted as it is), with a note if it disagreed

@@ -86,6 +86,8 @@ def _config_from(saved: dict[str, Any], where: Path) -> Any:
             if not isinstance(settings["sample"], dict):
                 raise TypeError("sample must be an object of sampler settings")
             settings["sample"] = SampleConfig(**settings["sample"])
+        # written only when true (ExperimentConfig.to_json): absent is the paper's protocol
+        settings.setdefault("keep_success", False)
         config = ExperimentConfig(**settings)
         same = run_sha256(config) == json_sha256(saved)
     except (TypeError, ValueError, KeyError) as exc:

@@ -327,6 +327,16 @@ def add_optimise_options(p: argparse.ArgumentParser) -> None:
     )
 
 
+def add_protocol_option(group: argparse._ActionsContainer) -> None:
+    """Add ``--paper-protocol`` (shared by ``feedback`` and ``benchmark scenes``)."""
+    group.add_argument(
+        "--paper-protocol",
+        action="store_true",
+        help="draw every cycle's plan afresh, as the paper did (unset: a plan that succeeded is "
+        "planned again while the policy is unchanged, so a success repeats)",
+    )
+
+
 def starts_from_args(args: argparse.Namespace) -> int | None:
     """``--starts``; refused unless ``--generator optimise`` (None: the optimiser's default)."""
     if args.starts is None:
@@ -373,6 +383,7 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
         f"point robot, {ARM_RUN_DEFAULTS['n_demos']} for the Franka)",
     )
     g.add_argument("--cycles", type=int, default=5, metavar="C", help="feedback cycles per trial")
+    add_protocol_option(g)
     g.add_argument(
         "--trials",
         type=int,
@@ -515,6 +526,7 @@ def _cmd(args: argparse.Namespace) -> int:
             policy=policy_config,
             sample=sample_config,
             starts=starts,
+            keep_success=not args.paper_protocol,
         )
     except SettingError as exc:  # a run size out of range, named by its option
         raise InputError(f"--{exc.setting.replace('_', '-')}", None, str(exc)) from None

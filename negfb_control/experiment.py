@@ -71,7 +71,7 @@ from negfb_control._version import __version__
 from negfb_control.data import DemoSet, Trajectory
 from negfb_control.errors import InputError
 from negfb_control.extras import require
-from negfb_control.feedback import run_cycle
+from negfb_control.feedback import KEPT_FROM, draw_cycle, run_cycle
 from negfb_control.identity import demos_sha256, json_sha256, scene_sha256, short
 from negfb_control.interfaces import OPTIMISE_STARTS, Executor, Generator, Learner
 from negfb_control.io import (
@@ -188,6 +188,11 @@ class ExperimentConfig:
     ``demos_sha256`` identify the inputs (:meth:`identified` fills them in;
     ``run_experiment`` does so itself).
 
+    ``keep_success`` (default) plans a success again while the policy is unchanged
+    (:func:`negfb_control.feedback.draw_cycle`); False is the paper's protocol, where every
+    cycle draws afresh, and is left out of ``config.json`` (runs written before the setting
+    existed are runs of the paper's protocol, with the same identity).
+
     ``method`` is one of the policies' :data:`negfb_control.policies.METHODS` or a baseline
     of :data:`negfb_control.baselines.BASELINES` (a positive-only model of another package).
     ``trials``, ``cycles`` and trials x (cycles + 1) are bounded by :data:`MAX_TRIALS`,
@@ -206,6 +211,7 @@ class ExperimentConfig:
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     sample: SampleConfig | None = None
     starts: int | None = None
+    keep_success: bool = True
     scene_sha256: str | None = None
     demos_sha256: str | None = None
 
@@ -233,6 +239,10 @@ class ExperimentConfig:
             object.__setattr__(self, "starts", OPTIMISE_STARTS)
         elif self.generator != "optimise" and self.starts is not None:
             raise ValueError(f"starts belong to the optimise generator, not to {self.generator!r}")
+        if not isinstance(self.keep_success, bool):
+            raise SettingError(
+                "keep_success", f"keep_success must be true or false, got {self.keep_success!r}"
+            )
         if self.starts is not None and (not isinstance(self.starts, int) or self.starts < 1):
             raise SettingError(
                 "starts", f"starts must be a whole number, at least 1, got {self.starts!r}"
@@ -244,6 +254,8 @@ class ExperimentConfig:
         for name in ("sample", "starts"):
             if settings[name] is None:
                 del settings[name]
+        if not self.keep_success:  # the paper's protocol: as written before the setting existed
+            del settings["keep_success"]
         return settings
 
     def identified(self, pool: DemoSet, scene: Scene | None = None) -> ExperimentConfig:
@@ -342,6 +354,12 @@ def check_same_run(
         if name in _THESE:
             differ.append(
                 f"{name} differs: the run used {short(old.get(name))}, {_THESE[name]} {short(new.get(name))}"
+            )
+        elif name == "keep_success":  # written only when true
+            protocol = {True: "a kept success", False: "the paper's protocol"}
+            differ.append(
+                f"keep_success differs: the run used {protocol[name in old]}, these settings "
+                f"give {protocol[name in new]} (--paper-protocol chooses the paper's)"
             )
         else:
             differ.append(
@@ -591,11 +609,14 @@ def _run_trial(
         policy = fit(demos, config.policy, fit_seed)
     generator, executor = make_generator(), make_executor()
     for cycle in range(len(records), config.cycles + 1):
-        rng = np.random.default_rng([config.seed, trial, cycle, 1])
+        draw = draw_cycle(records, cycle, config.keep_success)
+        rng = np.random.default_rng([config.seed, trial, draw, 1])
         record, plan, _ = run_cycle(
             policy, generator, executor, rng, cycle, learn=cycle < config.cycles
         )
         line = dict(record.to_json(), trial=trial)
+        if draw != cycle:
+            line["generator"] = dict(line["generator"], **{KEPT_FROM: draw})
         records.append(line)
         paths.append(plan.trajectory)
         if out is not None:  # the policy, the records and the paths in one atomic write
@@ -643,6 +664,9 @@ def summarise(config: ExperimentConfig, per_trial: list[list[dict[str, Any]]]) -
     solve that did not converge, or an error), so a table can say how many solves failed.
     With a simulating executor, ``execution[c]`` counts cycle c's plans by
     :func:`execution_kind` (``simulated``, ``precheck``, ``limits``, ``no_plan``).
+    ``lost_successes`` counts the steps from a success to a failure at the next cycle: the
+    policy is unchanged between them (a success teaches nothing), so each is a success the
+    generator did not repeat (0 when a success is kept, on a deterministic executor).
     """
     n_cycles = config.cycles + 1
     success = np.array([[r["success"] for r in recs] for recs in per_trial], dtype=bool)
@@ -676,6 +700,7 @@ def summarise(config: ExperimentConfig, per_trial: list[list[dict[str, Any]]]) -
             [round(v, 6) for v in wilson_interval(int(k), n)] for k in success.sum(axis=0)
         ],
         "solved_by": solved.mean(axis=0).round(6).tolist(),
+        "lost_successes": int((success[:, :-1] & ~success[:, 1:]).sum()),
         "outcomes": statuses,
         "plans": dict(sorted(plans.items())),
         "policy_bytes_final": int(np.median([recs[-1]["policy_bytes"] for recs in per_trial])),

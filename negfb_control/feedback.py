@@ -24,6 +24,7 @@ demonstrations agree. Nor does a plan without a path (``generator_failed``).
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -31,7 +32,18 @@ import numpy as np
 
 from negfb_control.interfaces import TEACHING_OUTCOMES, Executor, Generator, Learner, Outcome, Plan
 
-__all__ = ["CycleRecord", "run_cycle", "learn_until_success", "FeedbackResult", "TEACHING_OUTCOMES"]
+__all__ = [
+    "CycleRecord",
+    "run_cycle",
+    "draw_cycle",
+    "KEPT_FROM",
+    "learn_until_success",
+    "FeedbackResult",
+    "TEACHING_OUTCOMES",
+]
+
+#: A record's ``generator`` key naming the cycle whose draw it repeated (:func:`draw_cycle`).
+KEPT_FROM = "kept_from"
 
 
 @dataclass(frozen=True)
@@ -110,6 +122,34 @@ def run_cycle(
         outcome.details,
     )
     return record, plan, outcome
+
+
+def draw_cycle(previous: Sequence[Mapping[str, Any]], cycle: int, keep_success: bool) -> int:
+    """The cycle whose random stream draws the plan of ``cycle``: ``cycle`` itself, or a kept success.
+
+    With ``keep_success``, a plan that succeeded is planned again as long as the policy has
+    not changed since: when the record before ``cycle`` is a success that taught nothing
+    (a success never does), the plan of ``cycle`` is drawn with that success's stream, so a
+    deterministic generator returns the same path (the random stream is all a plan draws;
+    the generators' caches hold structure only). Nothing is stored but the cycle's number
+    (:data:`KEPT_FROM` in the record's ``generator``), so a resumed trial keeps it too.
+    Without it (the paper's protocol), every cycle draws afresh.
+
+    Parameters
+    ----------
+    previous
+        The trial's records so far (``CycleRecord.to_json`` form), cycle 0 first.
+    cycle
+        The cycle about to run.
+    keep_success
+        Whether a success is kept.
+    """
+    if not keep_success or not previous:
+        return cycle
+    last = previous[-1]
+    if not last["success"] or last["feedback"]:
+        return cycle
+    return int(last["generator"].get(KEPT_FROM, last["cycle"]))
 
 
 @dataclass(frozen=True)

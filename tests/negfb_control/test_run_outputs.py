@@ -20,7 +20,7 @@ from negfb_control.experiment import (
     run_experiment,
     trial_draw,
 )
-from negfb_control.feedback import TEACHING_OUTCOMES, run_cycle
+from negfb_control.feedback import TEACHING_OUTCOMES, draw_cycle, run_cycle
 from negfb_control.persist import load_state, save_policy
 from negfb_control.policies import PolicyConfig, build_policy
 
@@ -68,7 +68,9 @@ def test_every_cycle_path_is_kept_and_is_the_generators(tiny_run):
         policy = build_policy("poe", demos, config.policy, fit_seed)
         generator, executor = make_generator("sample", scene)(), make_executor("check", scene)()
         for cycle in range(3):
-            rng = np.random.default_rng([0, trial, cycle, 1])
+            # a success is kept: the cycle after it draws with the success's stream
+            draw = draw_cycle(state.records[:cycle], cycle, config.keep_success)
+            rng = np.random.default_rng([0, trial, draw, 1])
             _, plan, outcome = run_cycle(policy, generator, executor, rng, cycle, learn=cycle < 2)
             kept = state.paths[cycle]
             assert arrays[f"cycle_{cycle}"].shape == (plan.trajectory.n_steps, 2)
