@@ -65,7 +65,7 @@ from sklearn.utils.validation import check_is_fitted
 
 from negfb_control.data import DemoSet, Trajectory
 from negfb_control.experts import PositiveExpert
-from negfb_control.gmm import logsumexp
+from negfb_control.gmm import logsumexp, paired_gaussian_log_pdf
 from negfb_control.interfaces import KnotDensity
 from negfb_control.masks import MASK_BLUR, MASK_THRESHOLD
 from negfb_control.policies import GridPolicy, PolicyConfig, build_policy
@@ -74,9 +74,6 @@ from negfb_control.validation import check_grid_budget, check_int, check_real, p
 from negfb_control.view import PolicyView
 
 __all__ = ["PoE", "MoE", "NegativeWeighting", "NoFeedback", "as_demos"]
-
-_LOG_2PI = float(np.log(2.0 * np.pi))
-
 
 #: Most dimensions of a policy's space: its grid and mask are at most 3-D (``Mask.blurred_mu``).
 MAX_DIMS = 3
@@ -191,26 +188,13 @@ def _check_point(value: Any, name: str, n_dims: int) -> NDArray[np.float64]:
     return x
 
 
-def _paired_gaussians(x: NDArray, means: NDArray, covs: NDArray) -> tuple[NDArray, NDArray]:
-    """Log N(x_n | m_nk, S_nk) (n, K) and S_nk^-1 (x_n - m_nk) (n, K, d), for paired points.
-
-    ``x`` (n, d), ``means`` (n, K, d), ``covs`` (n, K, d, d) or (K, d, d).
-    """
-    diff = x[:, None, :] - means
-    prec = np.linalg.inv(covs)
-    _, logdet = np.linalg.slogdet(covs)
-    solved = np.einsum("...ij,...j->...i", prec, diff)
-    quad = np.sum(diff * solved, axis=-1)
-    return -0.5 * (x.shape[1] * _LOG_2PI + logdet + quad), solved
-
-
 def _log_peak(cm: Any, log_w: NDArray) -> NDArray:
     """Log of the peak of p+(. | t) per phase (n,): its largest value at its components' means.
 
     ``cm`` is p+'s conditional at the phases (``PositiveExpert.conditional``), ``log_w``
     the log of its weights (n, K).
     """
-    at_means, _ = _paired_gaussians(
+    at_means, _ = paired_gaussian_log_pdf(
         cm.means.reshape(-1, cm.means.shape[2]),
         np.repeat(cm.means, cm.means.shape[1], axis=0),
         np.repeat(cm.covariances, cm.means.shape[1], axis=0),
@@ -410,7 +394,7 @@ class _Estimator(BaseEstimator):
         cm = positive.conditional(t)
         with np.errstate(divide="ignore"):
             log_w = np.log(cm.weights)
-        log_n, solved = _paired_gaussians(x, cm.means, cm.covariances)
+        log_n, solved = paired_gaussian_log_pdf(x, cm.means, cm.covariances)
         log_comp = log_w + log_n
         log_p = logsumexp(log_comp, axis=1)
         n = len(t)
@@ -423,7 +407,7 @@ class _Estimator(BaseEstimator):
         factors, factor_grads = [], []
         for expert in view.factors:
             gmm = expert.gmm
-            comp, solved_z = _paired_gaussians(
+            comp, solved_z = paired_gaussian_log_pdf(
                 z, np.broadcast_to(gmm.means, (n, *gmm.means.shape)), gmm.covariances
             )
             terms = np.log(gmm.weights) + comp - np.log(expert.peak)  # (n, K_a)

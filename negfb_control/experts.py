@@ -56,7 +56,12 @@ from numpy.typing import NDArray
 
 from negfb_control.data import DemoSet, Trajectory
 from negfb_control.gmm import GMM, fit_gmm, fit_weighted_gmm, logsumexp
-from negfb_control.gmr import READOUTS, ConditionalMixture, condition_on_time
+from negfb_control.gmr import (
+    READOUTS,
+    ConditionalMixture,
+    condition_on_time,
+    time_component_log_pdf,
+)
 
 __all__ = [
     "PositiveExpert",
@@ -67,17 +72,13 @@ __all__ = [
     "factors_to_arrays",
     "factors_from_arrays",
     "time_marginal_log_pdf",
+    "TLFSDPush",
 ]
 
 
 def time_marginal_log_pdf(gmm: GMM, t: NDArray[np.float64]) -> NDArray[np.float64]:
     """The log density log p(t) of a GMM over (t, x), marginalised over x: shape (n_t,)."""
-    t = np.atleast_1d(t)
-    mt, stt = gmm.means[:, 0], gmm.covariances[:, 0, 0]
-    comp = np.log(gmm.weights)[None, :] - 0.5 * (
-        np.log(2 * np.pi * stt)[None, :] + (t[:, None] - mt[None, :]) ** 2 / stt[None, :]
-    )
-    return logsumexp(comp, axis=1)
+    return logsumexp(time_component_log_pdf(gmm, t), axis=1)
 
 
 @dataclass(frozen=True)
@@ -268,3 +269,71 @@ def factors_from_arrays(arrays: dict[str, NDArray], n_factors: int) -> list[Avoi
             AvoidanceExpert(GMM.from_arrays(arrays, f"avoid{i}_"), float(peak), float(beta))
         )
     return factors
+
+
+@dataclass(frozen=True)
+class TLFSDPush:
+    """TLFSD's push from its failure model, bounded below the pull (``negfb_control.policies.tlfsd``).
+
+    ``gmm`` is the failure model over (t, x) (``None``: no failure yet), ``push`` lambda,
+    ``bound`` rho < 1, and ``reference`` the phases (n_steps,) over which the weight's
+    largest success-failure distance is taken (the policy's). Plain data: the policy's
+    grid and an optimiser's closed form read the same :meth:`terms`.
+    """
+
+    gmm: GMM | None
+    push: float
+    bound: float
+    reference: NDArray[np.float64]
+
+    def terms(
+        self, pull: PositiveExpert, t: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The failure model's GMR mean m_f (n_t, d) and its weighted precision A_n S_f^-1 (n_t, d, d).
+
+        ``A_n = lambda w_n c_n``, with ``w_n = |m_s(t_n) - m_f(t_n)| / max |m_s - m_f|``
+        over :attr:`reference` and ``c_n = min(1, rho / (lambda w_n max_k eig_max(S_k
+        S_f^-1)))`` over the components k of ``pull`` at t_n, so that ``A_n S_f^-1 <= rho
+        S_k^-1``. Zero precision where there is no failure yet or ``push`` is 0.
+        """
+        t = np.atleast_1d(np.asarray(t, float))
+        d = pull.gmm.n_features - 1
+        if self.gmm is None or self.push == 0:
+            return np.zeros((len(t), d)), np.zeros((len(t), d, d))
+        m_f, s_f = condition_on_time(self.gmm, t).moment()
+        p_f = np.linalg.inv(
+            s_f + 1e-12 * np.eye(d) * np.trace(s_f, axis1=1, axis2=2)[:, None, None]
+        )
+        m_s = condition_on_time(pull.gmm, t).moment()[0]
+        ref_s, ref_f = (
+            condition_on_time(pull.gmm, self.reference).moment()[0],
+            condition_on_time(self.gmm, self.reference).moment()[0],
+        )
+        top = float(np.max(np.linalg.norm(ref_s - ref_f, axis=1)))
+        w = np.linalg.norm(m_s - m_f, axis=1) / top if top > 0 else np.zeros(len(t))
+        a = self.push * np.minimum(w, 1.0)
+        comps = pull.conditional(t).covariances  # (n_t, K, d, d)
+        # eig_max(S_k S_f^-1) = eig_max of the symmetric S_f^-1/2 S_k S_f^-1/2
+        chol = np.linalg.cholesky(p_f)  # p_f = L L^T
+        sym = np.einsum("tji,tkjl,tlm->tkim", chol, comps, chol)
+        top_eig = np.linalg.eigvalsh(sym)[..., -1].max(axis=1)  # (n_t,)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            c = np.where(a * top_eig > 0, np.minimum(1.0, self.bound / (a * top_eig)), 0.0)
+        return m_f, (a * c)[:, None, None] * p_f
+
+    def to_arrays(self, prefix: str) -> dict[str, NDArray]:
+        """Plain arrays of the push (``{prefix}lambda_rho``, ``{prefix}reference``, the GMM's)."""
+        arrays: dict[str, NDArray] = {
+            f"{prefix}lambda_rho": np.array([self.push, self.bound]),
+            f"{prefix}reference": self.reference,
+        }
+        if self.gmm is not None:
+            arrays.update(self.gmm.to_arrays(prefix))
+        return arrays
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, NDArray], prefix: str) -> TLFSDPush:
+        """The push that :meth:`to_arrays` wrote under ``prefix``."""
+        push, bound = np.asarray(arrays[f"{prefix}lambda_rho"], float)
+        gmm = GMM.from_arrays(arrays, prefix) if f"{prefix}weights" in arrays else None
+        return cls(gmm, float(push), float(bound), np.asarray(arrays[f"{prefix}reference"], float))

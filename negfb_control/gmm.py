@@ -54,7 +54,16 @@ from numpy.typing import NDArray
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture
 
-__all__ = ["GMM", "fit_gmm", "fit_weighted_gmm", "gaussian_log_pdf", "logsumexp"]
+__all__ = [
+    "GMM",
+    "as_seed",
+    "fit_gmm",
+    "fit_weighted_gmm",
+    "gaussian_factors",
+    "gaussian_log_pdf",
+    "paired_gaussian_log_pdf",
+    "logsumexp",
+]
 
 _LOG_2PI = np.log(2.0 * np.pi)
 
@@ -86,10 +95,8 @@ def gaussian_log_pdf(
     """
     z = np.atleast_2d(z)
     D = mean.shape[-1]
-    chol = _safe_cholesky(cov)
-    chol_inv = np.linalg.inv(chol)
+    chol_inv, log_det = gaussian_factors(cov)
     prec = np.swapaxes(chol_inv, -1, -2) @ chol_inv
-    log_det = 2.0 * np.sum(np.log(np.diagonal(chol, axis1=-2, axis2=-1)), axis=-1)
     iu, ju = np.triu_indices(D)
     quad = (prec * (2.0 - np.eye(D)))[..., iu, ju]  # off-diagonal terms appear twice
     prec_mean = np.einsum("...ij,...j->...i", prec, mean)
@@ -99,6 +106,69 @@ def gaussian_log_pdf(
     feats = np.concatenate([z[:, iu] * z[:, ju], z, np.ones((len(z), 1))], axis=1)  # (n, F)
     maha = np.maximum(coeffs @ feats.T, 0.0)
     return -0.5 * (D * _LOG_2PI + log_det[..., None] + maha)
+
+
+def gaussian_factors(
+    cov: NDArray[np.float64], jitter: float = 0.0
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The inverse Cholesky factor and log determinant of covariances: the one factorisation.
+
+    Every Gaussian of the package is evaluated from these (the grid's, the paired points',
+    the CasADi expressions'), so they share one robustness: a covariance that is not
+    numerically positive definite is projected onto the positive definite matrices and
+    given a tiny jitter, so a finite input never gives NaN nor raises.
+
+    Parameters
+    ----------
+    cov : ndarray, shape (..., D, D)
+        Covariances (batched over the leading axes).
+    jitter : float
+        A ridge added first, relative to the mean variance ``trace / D`` (0: none).
+
+    Returns
+    -------
+    chol_inv : ndarray, shape (..., D, D)
+        ``L^-1`` with ``cov = L L^T``, so that ``cov^-1 = L^-T L^-1``.
+    log_det : ndarray, shape (...)
+        ``log det cov``.
+    """
+    if jitter:
+        D = cov.shape[-1]
+        cov = cov + jitter * np.eye(D) * np.trace(cov, axis1=-2, axis2=-1)[..., None, None] / D
+    chol = _safe_cholesky(cov)
+    log_det = 2.0 * np.sum(np.log(np.diagonal(chol, axis1=-2, axis2=-1)), axis=-1)
+    return np.linalg.inv(chol), log_det
+
+
+def paired_gaussian_log_pdf(
+    x: NDArray[np.float64], means: NDArray[np.float64], covs: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Log N(x_n | m_nk, S_nk) for paired points, and the gradient's ``S_nk^-1 (x_n - m_nk)``.
+
+    Unlike :func:`gaussian_log_pdf` (every point against every Gaussian), point n meets only
+    its own K Gaussians (each at its own phase), as a path's knots do.
+
+    Parameters
+    ----------
+    x : ndarray, shape (n, d)
+        The points.
+    means : ndarray, shape (n, K, d)
+        Each point's Gaussians' means.
+    covs : ndarray, shape (n, K, d, d) or (K, d, d)
+        Their covariances (shared by every point if 3-D).
+
+    Returns
+    -------
+    log_pdf : ndarray, shape (n, K)
+    solved : ndarray, shape (n, K, d)
+        ``S^-1 (x - m)``: minus the gradient of the log density in x.
+    """
+    chol_inv, log_det = gaussian_factors(covs)
+    diff = x[:, None, :] - means
+    white = np.einsum("...ij,...j->...i", chol_inv, diff)  # L^-1 (x - m)
+    solved = np.einsum("...ji,...j->...i", chol_inv, white)  # L^-T L^-1 (x - m)
+    quad = np.sum(white**2, axis=-1)
+    return -0.5 * (x.shape[1] * _LOG_2PI + log_det + quad), solved
 
 
 def _safe_cholesky(cov: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -230,7 +300,7 @@ def fit_gmm(
         raise ValueError("samples contain NaN or infinity")
     zs, centre, scale = _standardise(z)
     k = int(min(n_components, len(np.unique(zs, axis=0))))
-    seed = _seed(random_state)
+    seed = as_seed(random_state)
     model = GaussianMixture(
         n_components=k,
         covariance_type="full",
@@ -251,7 +321,8 @@ def fit_gmm(
     return _unstandardise(gmm, centre, scale)
 
 
-def _seed(random_state: int | np.random.Generator | None) -> int | None:
+def as_seed(random_state: int | np.random.Generator | None) -> int | None:
+    """An integer seed (or None): a ``Generator`` gives one draw of ``integers(2**31 - 1)``."""
     if isinstance(random_state, np.random.Generator):
         return int(random_state.integers(2**31 - 1))
     return random_state

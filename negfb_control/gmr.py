@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 from negfb_control.gmm import GMM, gaussian_log_pdf, logsumexp
 from negfb_control.settings import READOUTS
 
-__all__ = ["ConditionalMixture", "condition_on_time", "READOUTS"]
+__all__ = ["ConditionalMixture", "condition_on_time", "time_component_log_pdf", "READOUTS"]
 
 
 @dataclass(frozen=True)
@@ -66,6 +66,19 @@ class ConditionalMixture:
         return logsumexp(comp + log_w[:, :, None], axis=1)
 
 
+def time_component_log_pdf(gmm: GMM, t: NDArray[np.float64]) -> NDArray[np.float64]:
+    """log(pi_k N(t | m_k^t, S_k^tt)) of every component at phases ``t`` (n_t,): shape (n_t, K).
+
+    The phase marginal of a GMM over (t, x), per component: GMR's responsibilities are its
+    softmax, and its log-sum-exp is the log density of the phase.
+    """
+    t = np.atleast_1d(np.asarray(t, dtype=float))
+    mt, stt = gmm.means[:, 0], gmm.covariances[:, 0, 0]
+    return np.log(gmm.weights)[None, :] - 0.5 * (
+        np.log(2.0 * np.pi * stt)[None, :] + (t[:, None] - mt[None, :]) ** 2 / stt[None, :]
+    )
+
+
 def condition_on_time(gmm: GMM, t: NDArray[np.float64]) -> ConditionalMixture:
     """Condition a GMM over (t, x) on phases ``t`` (n_t,): the GMR of Calinon 2007."""
     t = np.atleast_1d(np.asarray(t, dtype=float))
@@ -75,9 +88,7 @@ def condition_on_time(gmm: GMM, t: NDArray[np.float64]) -> ConditionalMixture:
     sxt = gmm.covariances[:, 1:, 0]  # (K, d)
     sxx = gmm.covariances[:, 1:, 1:]  # (K, d, d)
     # responsibilities of the components for each t
-    log_h = np.log(gmm.weights)[None, :] - 0.5 * (
-        np.log(2.0 * np.pi * stt)[None, :] + (t[:, None] - mt[None, :]) ** 2 / stt[None, :]
-    )
+    log_h = time_component_log_pdf(gmm, t)
     log_h -= logsumexp(log_h, axis=1, keepdims=True)
     gain = sxt / stt[:, None]  # (K, d)
     means = mx[None, :, :] + gain[None, :, :] * (t[:, None, None] - mt[None, :, None])

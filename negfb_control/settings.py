@@ -70,7 +70,7 @@ class PolicyConfig:
     the most the failures' total |weight| may be, as a fraction of the demonstrations'
     (negative weighting, module docstring). tlfsd_push: lambda, the weight of TLFSD's push
     from the failure model, tlfsd_bound: the most the push's curvature may be, as a fraction
-    of the pull's, and tlfsd_components: K of its GMMs (``negfb_control.tlfsd``).
+    of the pull's, and tlfsd_components: K of its GMMs (``negfb_control.policies.tlfsd``).
     """
 
     n_components: int = 8

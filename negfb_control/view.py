@@ -16,13 +16,22 @@ one exists, else the policy's accumulated grid:
   policy has one, and it is the whole policy where no closed form exists (the mixture of
   experts, whose ``positive`` is then ``None``).
 
+A policy whose cost is not that product says so in data: :class:`TLFSDView` (TLFSD's,
+``cost_model = "tlfsd"``) holds its pull (the success model) and its push (the failure
+model, :class:`negfb_control.experts.TLFSDPush`), from which :meth:`TLFSDView.knot_terms`
+gives its cost's pieces in closed form at any phases; its ``positive`` is ``None`` (p+
+alone is not that policy), so a planner without a problem for its cost model solves its
+grid. ``cost_model`` is what a generator looks its path problem up by.
+
 A view is immutable and serialises to plain arrays (:meth:`PolicyView.to_arrays`,
-:meth:`PolicyView.from_arrays`), so it can be stored or sent to another process.
+:func:`view_from_arrays`, which reads back the view class its ``cost_model`` names), so
+it can be stored or sent to another process.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
+from typing import ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -30,6 +39,7 @@ from numpy.typing import NDArray
 from negfb_control.experts import (
     AvoidanceExpert,
     PositiveExpert,
+    TLFSDPush,
     factors_from_arrays,
     factors_to_arrays,
 )
@@ -37,7 +47,7 @@ from negfb_control.gmm import GMM
 from negfb_control.masks import Mask
 from negfb_control.space import Grid
 
-__all__ = ["PolicyView"]
+__all__ = ["PolicyView", "TLFSDView", "view_from_arrays"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -62,7 +72,12 @@ class PolicyView:
         The policy on its grid, normalised per phase.
     version : int
         How many failures the policy had been given when the view was taken.
+    cost_model : str
+        Which cost the view gives (a class constant): ``"density"``, the product above
+        (or its grid).
     """
+
+    cost_model: ClassVar[str] = "density"
 
     times: NDArray[np.float64]
     grid: Grid
@@ -99,9 +114,31 @@ class PolicyView:
         points = np.atleast_2d(points)
         return np.ones(len(points)) if self.mask is None else self.mask.mu(points)
 
+    def log_density(
+        self, t: NDArray[np.float64], points: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """The product's log, log p+(x | t) + sum_i log f_i(t, x), each phase at each point: (n_t, n_pts).
+
+        The product of the module docstring up to its per-phase normaliser, in closed form
+        (no grid), the mask sharp: the definition the policy's grid (a cell quadrature of
+        it), the estimators' paired points and the planners' CasADi expressions evaluate
+        (``tests/planners/test_density.py`` holds the four equal). ``-inf`` where a
+        factor is 0; only for a view with a closed form.
+        """
+        if self.positive is None:
+            raise ValueError("this view has no closed form (its policy is its grid alone)")
+        points = np.atleast_2d(points)
+        out = self.positive.log_density(t, points)
+        mu = self.mu(points)
+        with np.errstate(divide="ignore"):
+            for expert in self.factors:
+                out = out + np.log(expert.factor(t, points, mu))
+        return out
+
     def to_arrays(self) -> dict[str, NDArray]:
         """Plain arrays that :meth:`from_arrays` turns back into an equal view."""
         arrays: dict[str, NDArray] = {
+            "cost_model": np.array(self.cost_model),
             "times": self.times,
             "grid_lower": self.grid.lower,
             "grid_upper": self.grid.upper,
@@ -148,3 +185,78 @@ class PolicyView:
             mask,
             int(arrays["version"]),
         )
+
+
+@dataclass(frozen=True, eq=False)
+class TLFSDView(PolicyView):
+    """A TLFSD policy's view: its grid and its cost's two models (see the module docstring).
+
+    Attributes
+    ----------
+    pull : PositiveExpert
+        The success model in the policy's readout: the pull ``-2 log p_s(x | t)``.
+    push : TLFSDPush
+        The failure model and its bounded push.
+    """
+
+    cost_model: ClassVar[str] = "tlfsd"
+
+    pull: PositiveExpert | None = None
+    push: TLFSDPush | None = None
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.pull is None or self.push is None:
+            raise ValueError("a TLFSD view needs its pull and its push")
+
+    def knot_terms(self, t: NDArray[np.float64]) -> dict[str, NDArray[np.float64]]:
+        """The closed-form pieces of the per-phase cost at phases ``t`` (n,), for an optimiser.
+
+        Returns
+        -------
+        dict of str to ndarray
+            The pull's conditional mixture in the policy's readout: ``weights`` (n, K),
+            ``means`` (n, K, d), ``covariances`` (n, K, d, d); the push: ``push_mean``
+            m_f (n, d) and ``push_precision`` A S_f^-1 (n, d, d) (:meth:`TLFSDPush.terms`).
+        """
+        assert self.pull is not None and self.push is not None  # __post_init__
+        cm = self.pull.conditional(np.atleast_1d(np.asarray(t, float)))
+        m_f, a_p = self.push.terms(self.pull, t)
+        return {
+            "weights": cm.weights,
+            "means": cm.means,
+            "covariances": cm.covariances,
+            "push_mean": m_f,
+            "push_precision": a_p,
+        }
+
+    def to_arrays(self) -> dict[str, NDArray]:
+        """The view's arrays with the pull's (``pull_*``) and the push's (``push_*``)."""
+        assert self.pull is not None and self.push is not None  # __post_init__
+        arrays = super().to_arrays()
+        arrays.update(self.pull.gmm.to_arrays("pull_"))
+        arrays["pull_readout"] = np.array(self.pull.readout)
+        arrays.update(self.push.to_arrays("push_"))
+        return arrays
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, NDArray]) -> TLFSDView:
+        """The TLFSD view that :meth:`to_arrays` wrote."""
+        base = PolicyView.from_arrays(arrays)
+        pull = PositiveExpert(
+            GMM.from_arrays(arrays, "pull_"), str(arrays["pull_readout"]), base.scale
+        )
+        return cls(
+            **{f.name: getattr(base, f.name) for f in fields(PolicyView)},
+            pull=pull,
+            push=TLFSDPush.from_arrays(arrays, "push_"),
+        )
+
+
+#: The view class of each cost model (what :func:`view_from_arrays` builds).
+VIEW_CLASSES: dict[str, type[PolicyView]] = {cls.cost_model: cls for cls in (PolicyView, TLFSDView)}
+
+
+def view_from_arrays(arrays: dict[str, NDArray]) -> PolicyView:
+    """The view that ``to_arrays`` wrote, of the class its ``cost_model`` names."""
+    return VIEW_CLASSES[str(arrays.get("cost_model", PolicyView.cost_model))].from_arrays(arrays)

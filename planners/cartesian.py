@@ -589,6 +589,10 @@ class CartesianProblem:
         """Whether the solve's path is finite."""
         return bool(np.all(np.isfinite(result.x)))
 
+    def finish(self, result: OptimiseResult, view: PolicyView) -> OptimiseResult:
+        """The kept solve as it is: a point robot's path needs no timing."""
+        return result
+
     def plan_fields(self, result: OptimiseResult, view: PolicyView) -> dict[str, Any]:
         """What the plan carries: the Cartesian path at the knots."""
         return {"trajectory": Trajectory(result.t.copy(), result.x.copy())}

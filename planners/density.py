@@ -47,6 +47,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from negfb_control.experts import AvoidanceExpert, PositiveExpert, time_marginal_log_pdf
+from negfb_control.gmm import gaussian_factors
 from negfb_control.gmr import condition_on_time
 from negfb_control.masks import MASK_BLUR, Mask
 from negfb_control.space import Grid
@@ -60,6 +61,7 @@ __all__ = [
     "cubic_bspline",
     "DENSITY_MODES",
     "MASK_MODES",
+    "logsumexp_terms",
 ]
 
 DENSITY_MODES = ("auto", "analytic", "grid")
@@ -88,14 +90,12 @@ def _gaussians(
 ) -> _Gaussians:
     """Normalised Gaussian terms; drops components whose peak log value is below ``keep_above``."""
     d = means.shape[-1]
-    covs = 0.5 * (covs + np.swapaxes(covs, -1, -2))
-    chol = np.linalg.cholesky(
-        covs + 1e-12 * np.eye(d) * np.trace(covs, axis1=-2, axis2=-1)[:, None, None] / d
-    )
-    log_det = 2.0 * np.sum(np.log(np.diagonal(chol, axis1=-2, axis2=-1)), axis=-1)
+    # symmetric, and a ridge of 1e-12 of the mean variance: the inverse factor enters the
+    # expression IPOPT differentiates, so a covariance on the edge of singular stays finite
+    chol_inv, log_det = gaussian_factors(0.5 * (covs + np.swapaxes(covs, -1, -2)), jitter=1e-12)
     log_c = log_w - 0.5 * (d * _LOG_2PI + log_det)
     keep = np.flatnonzero(np.isfinite(log_c) & (log_c > keep_above))
-    return _Gaussians(log_c[keep], means[keep], np.linalg.inv(chol[keep]))
+    return _Gaussians(log_c[keep], means[keep], chol_inv[keep])
 
 
 _PAD_LOG = -700.0  # log c of a padding component: exp() is 1e-304, never NaN
@@ -129,7 +129,8 @@ def _terms(x: Any, theta: Any, offset: int, n_slots: int, d: int) -> list[Any]:
     return out
 
 
-def _logsumexp(terms: list[Any]) -> Any:
+def logsumexp_terms(terms: list[Any]) -> Any:
+    """Log sum_j exp(terms_j) of CasADi expressions, stable (the one term itself if alone)."""
     if len(terms) == 1:
         return terms[0]
     v = ca.vertcat(*terms)
@@ -310,7 +311,7 @@ def _analytic_function(
     x = ca.SX.sym("x", d)
     theta = ca.SX.sym("theta", n_theta)
     pos = _terms(x, theta, 0, n_pos, d)
-    out = ca.exp(_logsumexp(pos))
+    out = ca.exp(logsumexp_terms(pos))
     if n_factors:
         a, b = theta[n_theta - 2], theta[n_theta - 1]
         mu = a

@@ -17,9 +17,14 @@ solves from K draws and keeps the converged solve of lowest cost (:func:`best_st
 the cost is non-convex (one basin per mode the policy allows), and a single draw can
 settle in a basin of higher cost that the policy, learnt from its failures, no longer
 prefers; a success then teaches nothing, and the next cycle's draw could fall into a
-colliding basin again. A view that gives its policy's cost in
-closed form per knot (``view.knot_terms(t)``, as TLFSD's does; its ``positive`` is None)
-is solved exactly through it on point robots (:mod:`planners.tlfsd`). A solve that does not converge, an
+colliding basin again.
+
+Which problem solves a view is data: the view's ``cost_model`` (``"density"`` for the
+product of experts or its grid, ``"tlfsd"`` for TLFSD's cost) is looked up in the
+generator's ``problems``; a cost model without a problem of its own is solved by the
+robot's problem, from the density every view has. On a point robot TLFSD's views are solved
+exactly by :class:`planners.tlfsd.TLFSDProblem`; on the Franka, from their grid. A solve
+that does not converge, an
 exception and a path with NaN give ``trajectory=None`` with IPOPT's status (or the
 error) in ``Plan.status``: the loop records ``generator_failed`` and learns nothing.
 ``OptimiseConfig(unconverged="execute")`` hands on an unconverged solve's last iterate
@@ -30,6 +35,7 @@ The optimiser never sees the obstacles: only the policy (demonstrations and fail
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import replace
 from typing import Any, Protocol
 
@@ -39,8 +45,9 @@ from negfb_control.data import Trajectory
 from negfb_control.interfaces import Plan, Policy
 from negfb_control.sampling import SampleConfig, SampleGenerator
 from negfb_control.scene import Scene
-from negfb_control.view import PolicyView
+from negfb_control.view import PolicyView, TLFSDView
 from planners.cartesian import CartesianProblem, OptimiseConfig
+from planners.tlfsd import TLFSDProblem
 
 __all__ = [
     "GUESS_SAMPLE_CONFIG",
@@ -54,9 +61,8 @@ __all__ = [
 class PathProblem(Protocol):
     """A path problem the generator solves.
 
-    Its settings, how a guess is made, the solve, and what a plan of its result carries. A
-    problem may also have ``finish(result, view) -> result``, which the generator calls on
-    the solve it keeps, alone (the Franka's timing: the starts are chosen without it).
+    Its settings, how a guess is made, the solve, what completes the solve kept, and what a
+    plan of its result carries.
     """
 
     config: OptimiseConfig
@@ -77,6 +83,10 @@ class PathProblem(Protocol):
         """Whether the result's path is finite."""
         ...
 
+    def finish(self, result: Any, view: PolicyView) -> Any:
+        """The kept solve completed (the Franka's timing; the starts are chosen without it)."""
+        ...
+
     def plan_fields(self, result: Any, view: PolicyView) -> dict[str, Any]:
         """The ``Plan`` fields of a result (``trajectory``, and ``joint_path``/``times`` for arms)."""
         ...
@@ -94,18 +104,32 @@ class OptimiseGenerator:
     Parameters
     ----------
     problem
-        The path problem (:class:`planners.cartesian.CartesianProblem` or
-        :class:`planners.joint_space.FrankaOptimiser`).
+        The robot's path problem (:class:`planners.cartesian.CartesianProblem` or
+        :class:`planners.joint_space.FrankaOptimiser`): it makes the guesses and plans, and
+        solves every view whose cost model has no problem of its own.
     sampler
         The draw of the initial guess (default: the ``sample`` generator from no pinned start).
+    problems
+        The problems of other cost models, by a view's ``cost_model`` (``{"tlfsd":
+        TLFSDProblem}`` on a point robot); each makes the same guesses and plans as ``problem``.
     """
 
     name = "optimise"
 
-    def __init__(self, problem: PathProblem, sampler: SampleGenerator | None = None) -> None:
+    def __init__(
+        self,
+        problem: PathProblem,
+        sampler: SampleGenerator | None = None,
+        problems: Mapping[str, PathProblem] | None = None,
+    ) -> None:
         self.problem = problem
         self.sampler = sampler or SampleGenerator(None, GUESS_SAMPLE_CONFIG)
+        self.problems: dict[str, PathProblem] = dict(problems or {})
         self._last: tuple[PolicyView, Any] | None = None
+
+    def problem_for(self, view: PolicyView) -> PathProblem:
+        """The problem that solves ``view``: its cost model's own, else the robot's."""
+        return self.problems.get(view.cost_model, self.problem)
 
     @property
     def config(self) -> OptimiseConfig:
@@ -144,41 +168,16 @@ class OptimiseGenerator:
         return result
 
     def _finish(self, view: PolicyView, result: Any) -> Any:
-        """The kept solve completed by the problem's ``finish`` (the Franka's timing), if it has one.
+        """The kept solve completed by its problem's ``finish`` (the Franka's timing).
 
         The starts are chosen by convergence and cost alone, so what ``finish`` adds (the
         timing, which takes longer than a solve) is computed once, for the solve kept.
         """
-        finish = getattr(self.problem, "finish", None)
-        return result if finish is None else finish(result, view)
+        return self.problem_for(view).finish(result, view)
 
     def _solve(self, view: PolicyView, guess: Any) -> Any:
-        """One solve from ``guess``: through the view's closed-form terms if it has them."""
-        terms = getattr(view, "knot_terms", None)
-        if terms is not None and isinstance(self.problem, CartesianProblem):
-            return self._solve_terms(terms, view, guess)
-        return self.problem.solve(view, guess)
-
-    def _solve_terms(self, terms: Any, view: PolicyView, guess: tuple[Any, Any]) -> Any:
-        """Solve a view that gives its cost in closed form per knot (``knot_terms``: TLFSD's) exactly.
-
-        :func:`planners.tlfsd.optimise_tlfsd`: the same knots, smoothness and IPOPT settings
-        as the Cartesian problem, the policy's own terms in place of its view (only a grid).
-        """
-        from planners.cartesian import path_scale, pin_ends
-        from planners.tlfsd import optimise_tlfsd
-
-        cfg, problem = self.config, self.problem
-        n = cfg.n_knots or len(view.times)
-        t = np.linspace(0.0, 1.0, n)
-        x, t_init = guess
-        x0 = pin_ends(
-            np.column_stack([np.interp(t, t_init, x[:, j]) for j in range(x.shape[1])]),
-            t,
-            problem.start,
-            problem.goal,
-        )
-        return optimise_tlfsd(terms(t), problem.start, problem.goal, x0, path_scale(view), cfg)
+        """One solve from ``guess`` by the problem of the view's cost model."""
+        return self.problem_for(view).solve(view, guess)
 
     def generate(self, policy: Policy, rng: np.random.Generator) -> Plan:
         """A plan for ``policy`` (never raises: a failure is a plan without a path and a status)."""
@@ -223,7 +222,8 @@ def make_optimise_generator(
     """The ``optimise`` generator for ``scene`` (wired by ``negfb --generator optimise``).
 
     A scene with a ``[franka]`` table gets the joint-space problem (Franka, default
-    settings ``planners.joint_space.FRANKA_OPTIMISE_CONFIG``), any other the Cartesian one.
+    settings ``planners.joint_space.FRANKA_OPTIMISE_CONFIG``), which solves every view from
+    its density; any other the Cartesian one, and TLFSD's own for TLFSD's views.
     ``n_starts``, if given, replaces the settings' ``n_starts`` (``negfb --starts``).
     """
     sampler = SampleGenerator(scene.start, sample_config or GUESS_SAMPLE_CONFIG)
@@ -233,9 +233,11 @@ def make_optimise_generator(
         config = _with_starts(config or FRANKA_OPTIMISE_CONFIG, n_starts)
         return OptimiseGenerator(shared_optimiser(scene, config), sampler)
     config = _with_starts(config or OptimiseConfig(), n_starts)
+    start, goal = np.asarray(scene.start, float), np.asarray(scene.goal, float)
     return OptimiseGenerator(
-        CartesianProblem(np.asarray(scene.start, float), np.asarray(scene.goal, float), config),
+        CartesianProblem(start, goal, config),
         sampler,
+        {TLFSDView.cost_model: TLFSDProblem(start, goal, config)},
     )
 
 

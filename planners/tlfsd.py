@@ -1,9 +1,10 @@
 """TLFSD's path problem in CasADi, with IPOPT's exact Hessian.
 
-TLFSD (``negfb_control.tlfsd``) minimises, per knot, the pull of the demonstrations'
+TLFSD (``negfb_control.policies.tlfsd``) minimises, per knot, the pull of the demonstrations'
 GMR minus the bounded push from the failures' GMR. The paper solves its whole cost by
 finite-difference BFGS (``scipy.optimize.minimize``); here each knot's term is a CasADi
-expression in closed form, read from the policy's ``knot_terms`` at the knots' phases:
+expression in closed form, read from the view's ``knot_terms`` at the knots' phases
+(:class:`negfb_control.view.TLFSDView`, plain data: the success and failure models):
 
     J / n = (1/n) sum_k (1/2) [ -2 log sum_j h_kj N(x_k | m_kj, S_kj) - (x_k - m_f,k)^T A_k (x_k - m_f,k) ]
             + smoothness (1/n) sum_k |(n - 1)^2 (x_{k+1} - 2 x_k + x_{k-1}) / s|^2
@@ -12,19 +13,35 @@ with the start and goal fixed; the smoothness term is the Cartesian optimiser's
 (:mod:`planners.cartesian`), in place of the paper's first-difference elastic term.
 Under the ``moment`` readout (one Gaussian per knot) the cost is a strictly convex
 quadratic (the push is bounded below the pull), so IPOPT converges in a step or two.
+
+:class:`TLFSDProblem` is TLFSD's path problem for a point robot
+(:class:`planners.generator.OptimiseGenerator` looks it up by the view's
+``cost_model``): the Cartesian problem's guesses and plans, this solve.
 """
 
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-from planners.cartesian import OptimiseConfig, OptimiseResult, knot_times, solve_interior_knots
+from negfb_control.gmm import gaussian_factors
+from negfb_control.view import PolicyView, TLFSDView
+from planners.cartesian import (
+    CartesianProblem,
+    OptimiseConfig,
+    OptimiseResult,
+    knot_times,
+    path_scale,
+    pin_ends,
+    solve_interior_knots,
+)
+from planners.density import logsumexp_terms
 
-__all__ = ["optimise_tlfsd"]
+__all__ = ["TLFSDProblem", "optimise_tlfsd"]
 
 
 def optimise_tlfsd(
@@ -40,7 +57,7 @@ def optimise_tlfsd(
     Parameters
     ----------
     terms
-        At the n knots' phases (``negfb_control.tlfsd.TLFSDPolicy.knot_terms``):
+        At the n knots' phases (``negfb_control.view.TLFSDView.knot_terms``):
         ``weights`` (n, K) of the pull's components, ``means`` (n, K, d), ``covariances``
         (n, K, d, d); ``push_mean`` (n, d) and ``push_precision`` (n, d, d), the failure
         model's mean and its weighted, bounded precision A_k.
@@ -68,24 +85,19 @@ def optimise_tlfsd(
     centre = 0.5 * (start + goal)
     z = ca.SX.sym("z", d, n - 2)
     X = ca.horzcat(ca.DM(start), ca.repmat(ca.DM(centre), 1, n - 2) + scale * z, ca.DM(goal))
-    chol_inv = np.linalg.inv(np.linalg.cholesky(covs))  # S^-1 = L^-T L^-1
-    log_c = np.log(np.maximum(weights, 1e-300)) - np.sum(
-        np.log(np.diagonal(np.linalg.cholesky(covs), axis1=-2, axis2=-1)), axis=-1
-    )
+    chol_inv, log_det = gaussian_factors(covs)  # S^-1 = L^-T L^-1
+    # log h - log det(S) / 2: the pull up to the constant d log(2 pi) / 2, which moves no optimum
+    log_c = np.log(np.maximum(weights, 1e-300)) - 0.5 * log_det
     stage = 0
     for k in range(n):
         x = X[:, k]
-        comps = [
-            float(log_c[k, j])
-            - 0.5 * ca.sumsqr(ca.mtimes(ca.DM(chol_inv[k, j]), x - ca.DM(means[k, j])))
-            for j in range(n_comp)
-        ]
-        if n_comp == 1:
-            log_p = comps[0]
-        else:
-            v = ca.vertcat(*comps)
-            peak = ca.mmax(v)
-            log_p = peak + ca.log(ca.sum1(ca.exp(v - peak)))
+        log_p = logsumexp_terms(
+            [
+                float(log_c[k, j])
+                - 0.5 * ca.sumsqr(ca.mtimes(ca.DM(chol_inv[k, j]), x - ca.DM(means[k, j])))
+                for j in range(n_comp)
+            ]
+        )
         df = x - ca.DM(m_f[k])
         stage += -log_p - 0.5 * ca.mtimes([df.T, ca.DM(a_f[k]), df])
     D = float((n - 1) ** 2) * (X[:, 2:] - 2 * X[:, 1:-1] + X[:, :-2])
@@ -120,3 +132,32 @@ def optimise_tlfsd(
         build_s,
         {"hessian": "exact", "cost_model": "tlfsd"},
     )
+
+
+@dataclass(frozen=True)
+class TLFSDProblem(CartesianProblem):
+    """TLFSD's path problem on a point robot: the Cartesian problem with TLFSD's own solve.
+
+    Its guesses, plans and settings are :class:`planners.cartesian.CartesianProblem`'s
+    (the same knots, smoothness and IPOPT settings); its solve minimises TLFSD's cost in
+    closed form (:func:`optimise_tlfsd`), as it is, without the Cartesian solve's box on
+    the policy's grid.
+    """
+
+    def solve(self, view: PolicyView, guess: tuple[NDArray, NDArray]) -> OptimiseResult:
+        """One IPOPT solve of ``view``'s cost (a :class:`TLFSDView`) from the guess (x, t)."""
+        if not isinstance(view, TLFSDView):
+            raise TypeError(
+                f"TLFSD's path problem solves a TLFSD view, not a {type(view).__name__}"
+            )
+        cfg = self.config
+        n = cfg.n_knots or len(view.times)
+        t = np.linspace(0.0, 1.0, n)
+        x, t_init = guess
+        x0 = pin_ends(
+            np.column_stack([np.interp(t, t_init, x[:, j]) for j in range(x.shape[1])]),
+            t,
+            self.start,
+            self.goal,
+        )
+        return optimise_tlfsd(view.knot_terms(t), self.start, self.goal, x0, path_scale(view), cfg)

@@ -36,8 +36,9 @@ The policy's density at phase t_n is the Gibbs density of its per-phase cost,
 ``pi(x | t_n) ~ exp(-(c_s - A_n q_f) / 2)``, normalised on the grid, so both generators
 apply: ``sample`` draws from it (the sampler's random walk in place of the elastic
 term), and ``optimise`` solves ``-log pi + smoothness`` with our CasADi/IPOPT
-optimiser (``planners.tlfsd``: each knot's term in closed form from :meth:`TLFSDPolicy.knot_terms`,
-IPOPT with the exact Hessian; on the Franka, the joint-space optimiser's grid mode), in
+optimiser (``planners.tlfsd``, its own path problem: each knot's term in closed form from
+the view's :meth:`~negfb_control.view.TLFSDView.knot_terms`, IPOPT with the exact Hessian;
+on the Franka, the joint-space optimiser's grid mode), in
 place of the paper's finite-difference BFGS (``scipy.optimize.minimize``), and with our
 second-difference smoothness in place of the first-difference elastic term.
 :meth:`TLFSDPolicy.path_cost` is the paper's whole cost with its gradient.
@@ -45,44 +46,31 @@ second-difference smoothness in place of the first-difference elastic term.
 
 from __future__ import annotations
 
-import copy
 import time
 import warnings
-from collections.abc import Callable
-from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from negfb_control.data import Trajectory
-from negfb_control.experts import PositiveExpert
-from negfb_control.gmm import GMM, fit_gmm
-from negfb_control.gmr import ConditionalMixture, condition_on_time
+from negfb_control.data import DemoSet, Trajectory
+from negfb_control.experts import PositiveExpert, TLFSDPush
+from negfb_control.gmm import GMM, as_seed, fit_gmm, paired_gaussian_log_pdf
+from negfb_control.gmr import ConditionalMixture
 from negfb_control.masks import Mask
-from negfb_control.policies import GridPolicy, PolicyConfig, normalise_rows
+from negfb_control.policies.base import GridPolicy, fit_shared_parts, normalise_rows
+from negfb_control.settings import PolicyConfig
 from negfb_control.space import Grid
-from negfb_control.view import PolicyView
+from negfb_control.view import TLFSDView
 
-__all__ = ["TLFSDPolicy", "TLFSDView"]
-
-
-@dataclass(frozen=True, eq=False)
-class TLFSDView(PolicyView):
-    """A TLFSD policy's view: its grid (``positive`` is None) and its cost's pieces per knot.
-
-    ``knot_terms(t)`` is :meth:`TLFSDPolicy.knot_terms` of the policy as it was when the
-    view was taken, so an optimiser can build the cost in closed form
-    (``planners.tlfsd``). ``to_arrays`` keeps the grid only.
-    """
-
-    knot_terms: Callable[[NDArray[np.float64]], dict[str, NDArray[np.float64]]] | None = None
+__all__ = ["TLFSDPolicy"]
 
 
 class TLFSDPolicy(GridPolicy):
     """TLFSD's success and failure models and its cost (see the module docstring)."""
 
     method = "tlfsd"
+    view_class = TLFSDView
 
     def __init__(
         self,
@@ -102,6 +90,18 @@ class TLFSDPolicy(GridPolicy):
         self.failure_gmm = failure_gmm
         self.random_state = random_state
         self._grid: NDArray[np.float64] | None = None
+
+    @classmethod
+    def from_demos(
+        cls,
+        demos: DemoSet,
+        config: PolicyConfig | None = None,
+        random_state: int | np.random.Generator | None = 0,
+    ) -> TLFSDPolicy:
+        """The shared parts of ``demos``; ``random_state`` also seeds every failure model's EM."""
+        config = config or PolicyConfig()
+        seed = as_seed(random_state)
+        return cls(*fit_shared_parts(demos, config, seed), config, random_state=seed)
 
     # -- the models ---------------------------------------------------------------------
     def add_failure(
@@ -146,37 +146,19 @@ class TLFSDPolicy(GridPolicy):
     def _pull_mixture(self, t: NDArray[np.float64]) -> ConditionalMixture:
         return self.positive.conditional(t)
 
+    def push(self) -> TLFSDPush:
+        """The failure model and its bounded push as they are now (replaced, never changed, on learning)."""
+        return TLFSDPush(
+            self.failure_gmm, self.config.tlfsd_push, self.config.tlfsd_bound, self.times
+        )
+
     def push_terms(self, t: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The failure model's GMR mean m_f (n_t, d) and its weighted precision A_n S_f^-1 (n_t, d, d).
 
-        Zero precision where there is no failure yet or ``tlfsd_push`` is 0.
+        Zero precision where there is no failure yet or ``tlfsd_push`` is 0
+        (:meth:`negfb_control.experts.TLFSDPush.terms`).
         """
-        t = np.atleast_1d(np.asarray(t, float))
-        d = self.n_dims
-        if self.failure_gmm is None or self.config.tlfsd_push == 0:
-            return np.zeros((len(t), d)), np.zeros((len(t), d, d))
-        m_f, s_f = condition_on_time(self.failure_gmm, t).moment()
-        p_f = np.linalg.inv(
-            s_f + 1e-12 * np.eye(d) * np.trace(s_f, axis1=1, axis2=2)[:, None, None]
-        )
-        m_s = condition_on_time(self.positive.gmm, t).moment()[0]
-        ref_s, ref_f = (
-            condition_on_time(self.positive.gmm, self.times).moment()[0],
-            condition_on_time(self.failure_gmm, self.times).moment()[0],
-        )
-        top = float(np.max(np.linalg.norm(ref_s - ref_f, axis=1)))
-        w = np.linalg.norm(m_s - m_f, axis=1) / top if top > 0 else np.zeros(len(t))
-        a = self.config.tlfsd_push * np.minimum(w, 1.0)
-        comps = self._pull_mixture(t).covariances  # (n_t, K, d, d)
-        # eig_max(S_k S_f^-1) = eig_max of the symmetric S_f^-1/2 S_k S_f^-1/2
-        chol = np.linalg.cholesky(p_f)  # p_f = L L^T
-        sym = np.einsum("tji,tkjl,tlm->tkim", chol, comps, chol)
-        top_eig = np.linalg.eigvalsh(sym)[..., -1].max(axis=1)  # (n_t,)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            c = np.where(
-                a * top_eig > 0, np.minimum(1.0, self.config.tlfsd_bound / (a * top_eig)), 0.0
-            )
-        return m_f, (a * c)[:, None, None] * p_f
+        return self.push().terms(self.positive, t)
 
     def stage_cost(
         self, t: NDArray[np.float64], points: NDArray[np.float64]
@@ -203,20 +185,10 @@ class TLFSDPolicy(GridPolicy):
         return self._grid
 
     def _closed_form(self) -> tuple[PositiveExpert | None, tuple[Any, ...]]:
-        return None, ()  # p+ alone is not this policy: its closed form is ``knot_terms``
+        return None, ()  # p+ alone is not this policy: its closed form is the view's pull and push
 
-    def view(self) -> TLFSDView:
-        """The frozen view of this version, with the cost's pieces (cached until it learns)."""
-        if not isinstance(self._view, TLFSDView):
-            base = super().view()
-            snapshot = copy.copy(
-                self
-            )  # its models are replaced, never changed in place, on learning
-            self._view = TLFSDView(
-                **{f.name: getattr(base, f.name) for f in fields(PolicyView)},
-                knot_terms=snapshot.knot_terms,
-            )
-        return self._view
+    def _view_fields(self) -> dict[str, Any]:
+        return {"pull": self.positive, "push": self.push()}
 
     def stages(
         self, t: NDArray[np.float64], x: NDArray[np.float64]
@@ -238,18 +210,14 @@ class TLFSDPolicy(GridPolicy):
         t, x = np.atleast_1d(np.asarray(t, float)), np.atleast_2d(np.asarray(x, float))
         cm = self._pull_mixture(t)
         # pull: -2 log sum_k h_k N(x_n | m_k, S_k) at each own phase, and its gradient
-        diff = x[:, None, :] - cm.means  # (N, K, d)
-        prec = np.linalg.inv(cm.covariances)
-        maha = np.einsum("nki,nkij,nkj->nk", diff, prec, diff)
+        log_n, solved = paired_gaussian_log_pdf(x, cm.means, cm.covariances)
         with np.errstate(divide="ignore"):
-            log_terms = np.log(cm.weights) - 0.5 * (
-                np.linalg.slogdet(cm.covariances)[1] + maha + x.shape[1] * np.log(2 * np.pi)
-            )
+            log_terms = np.log(cm.weights) + log_n
         peak = log_terms.max(axis=1, keepdims=True)
         r = np.exp(log_terms - peak)
         log_p = np.log(r.sum(axis=1)) + peak[:, 0]
         r /= r.sum(axis=1, keepdims=True)
-        grad = 2.0 * np.einsum("nk,nkij,nkj->ni", r, prec, diff)
+        grad = 2.0 * np.einsum("nk,nki->ni", r, solved)
         m_f, a_p = self.push_terms(t)
         df = x - m_f
         cost = -2.0 * log_p - np.einsum("ni,nij,nj->n", df, a_p, df)
@@ -282,24 +250,11 @@ class TLFSDPolicy(GridPolicy):
         return float(cost.sum()) + 0.5 * elastic * float(np.sum(step**2)), grad
 
     def knot_terms(self, t: NDArray[np.float64]) -> dict[str, NDArray[np.float64]]:
-        """The closed-form pieces of the per-phase cost at phases ``t`` (n,), for an optimiser.
+        """The closed-form pieces of the per-phase cost at phases ``t`` (n,): the view's.
 
-        Returns
-        -------
-        dict of str to ndarray
-            The pull's conditional mixture in the policy's readout: ``weights`` (n, K),
-            ``means`` (n, K, d), ``covariances`` (n, K, d, d); the push: ``push_mean``
-            m_f (n, d) and ``push_precision`` A S_f^-1 (n, d, d) (:meth:`push_terms`).
+        See :meth:`negfb_control.view.TLFSDView.knot_terms`.
         """
-        cm = self._pull_mixture(np.atleast_1d(np.asarray(t, float)))
-        m_f, a_p = self.push_terms(t)
-        return {
-            "weights": cm.weights,
-            "means": cm.means,
-            "covariances": cm.covariances,
-            "push_mean": m_f,
-            "push_precision": a_p,
-        }
+        return self.view().knot_terms(t)
 
     # -- persistence --------------------------------------------------------------------
     def nbytes(self) -> dict[str, int]:
