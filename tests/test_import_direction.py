@@ -7,6 +7,8 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 FORBIDDEN = {
     "negfb_control": {
@@ -180,3 +182,113 @@ def test_only_the_scene_and_the_franka_task_read_the_franka_table_to_tell_the_ro
                 'extra["franka"]',
             ):
                 assert probe not in text, f"{path.relative_to(ROOT)} tests {probe}; use scene.robot"
+
+
+def _module_name(path: Path, root: Path) -> str:
+    parts = list(path.relative_to(root).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def module_graph(package: str, root: Path = ROOT) -> dict[str, set[str]]:
+    """Each module of ``package`` and the modules of the same package it imports, anywhere in it.
+
+    Function bodies count (an import inside a function that holds a circle open is still a
+    circle). ``from a.b import c`` is an edge to ``a.b.c`` if that is a module, else to
+    ``a.b``; relative imports are resolved. Importing a module also runs its parents'
+    ``__init__``, which is not counted as an edge (it is what every import of a package does).
+    """
+    files = {_module_name(p, root): p for p in (root / package).rglob("*.py")}
+    graph: dict[str, set[str]] = {name: set() for name in files}
+    for name, path in files.items():
+        here = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    anchor = here.split(".")[: len(here.split(".")) - (node.level - 1)]
+                    base = ".".join([*anchor, *([base] if base else [])])
+                targets = [
+                    f"{base}.{a.name}" if f"{base}.{a.name}" in files else base for a in node.names
+                ]
+            else:
+                continue
+            graph[name].update(t for t in targets if t in files and t != name)
+    return graph
+
+
+def import_circles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected groups of more than one module (Tarjan), each sorted: the circles."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    circles: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            group = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                group.append(w)
+                if w == v:
+                    break
+            if len(group) > 1:
+                circles.append(sorted(group))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return circles
+
+
+def test_the_circle_finder_finds_a_circle_held_open_inside_a_function():
+    graph = {"p.a": {"p.b"}, "p.b": {"p.c"}, "p.c": {"p.a"}, "p.d": {"p.a"}}
+    assert import_circles(graph) == [["p.a", "p.b", "p.c"]]
+    assert import_circles({"p.a": {"p.b"}, "p.b": set()}) == []
+
+
+def test_the_module_graph_counts_imports_inside_functions(tmp_path):
+    package = tmp_path / "pkg"
+    (package / "sub").mkdir(parents=True)
+    (package / "__init__.py").write_text("")
+    (package / "sub" / "__init__.py").write_text("from pkg.sub import b\n")
+    (package / "a.py").write_text("def f():\n    from pkg.sub.b import g\n")
+    (package / "sub" / "b.py").write_text("from .. import a\n")
+    graph = module_graph("pkg", tmp_path)
+    assert graph["pkg.a"] == {"pkg.sub.b"} and graph["pkg.sub.b"] == {"pkg.a"}
+    assert graph["pkg.sub"] == {"pkg.sub.b"}
+    assert import_circles(graph) == [["pkg.a", "pkg.sub.b"]]
+
+
+@pytest.mark.parametrize(
+    "package",
+    [
+        "negfb_control",
+        "planners",
+        "sims",
+        "negfb",
+        pytest.param(
+            "models",
+            marks=pytest.mark.xfail(
+                strict=True,
+                reason="one circle among fk, franka, franka_limits, drake_urdf, franka_world and "
+                "franka_path_check, held open by imports inside functions",
+            ),
+        ),
+    ],
+)
+def test_no_import_circle_between_the_modules_of_a_package(package):
+    circles = import_circles(module_graph(package))
+    assert not circles, f"import circles in {package}: {circles}"
