@@ -140,3 +140,26 @@ def test_a_state_with_complex_numbers_is_refused_naming_the_array(demos, tmp_pat
         InputError, match="positive_means.*complex128; a policy state holds real numbers"
     ):
         load_policy(tmp_path / "crafted.npz")
+
+
+def test_every_method_is_registered_once_in_its_own_module():
+    import negfb_control.policies as policies
+
+    assert tuple(policies.POLICIES) == METHODS
+    for method, cls in policies.POLICIES.items():
+        assert cls.method == method
+        assert cls.__module__ == f"negfb_control.policies.{method}"
+    with pytest.raises(ValueError, match="unknown method 'pie'; expected one of poe"):
+        build_policy("pie", None)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_each_class_fits_itself_from_demonstrations(method, demos):
+    from negfb_control.policies import POLICIES
+
+    policy = POLICIES[method].from_demos(demos, SMALL, np.random.default_rng(4))
+    assert type(policy) is POLICIES[method] and policy.version == 0
+    again = build_policy(method, demos, SMALL, np.random.default_rng(4))
+    np.testing.assert_array_equal(policy.density_grid(), again.density_grid())
+    policy.add_failure(_failure())
+    assert policy.version == 1

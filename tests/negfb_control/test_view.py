@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import fields
+
 import numpy as np
 import pytest
 from numpy.testing import assert_array_equal
@@ -9,7 +11,7 @@ from numpy.testing import assert_array_equal
 from negfb_control.data import Trajectory
 from negfb_control.interfaces import Learner, Policy
 from negfb_control.policies import METHODS, PolicyConfig, build_policy
-from negfb_control.view import PolicyView
+from negfb_control.view import PolicyView, TLFSDView, view_from_arrays
 
 SMALL = PolicyConfig(n_steps=30, n_cells=24, n_components=4)
 
@@ -65,7 +67,8 @@ def test_a_view_round_trips_through_plain_arrays(method, demos):
     view = policy.view()
     arrays = view.to_arrays()
     assert all(isinstance(a, np.ndarray) and a.dtype != object for a in arrays.values())
-    back = PolicyView.from_arrays(arrays)
+    back = view_from_arrays(arrays)
+    assert type(back) is type(view)
     assert back.version == view.version and back.closed_form == view.closed_form
     assert_array_equal(back.density, view.density)
     assert len(back.factors) == len(view.factors)
@@ -81,3 +84,34 @@ def test_a_view_refuses_a_density_of_the_wrong_shape(demos):
     view = build_policy("poe", demos, SMALL).view()
     with pytest.raises(ValueError, match="density must have shape"):
         PolicyView(view.times, view.grid, view.scale, view.density[:, :5], view.positive)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_a_view_is_plain_data(method, demos):
+    """No field of a view is a function (a bound method of a policy would carry the policy)."""
+    policy = build_policy(method, demos, SMALL)
+    policy.add_failure(_failure())
+    view = policy.view()
+    assert not [f.name for f in fields(view) if callable(getattr(view, f.name))]
+
+
+def test_a_tlfsd_view_carries_its_cost_as_data_and_keeps_it_when_the_policy_learns(demos):
+    policy = build_policy("tlfsd", demos, SMALL)
+    policy.add_failure(_failure())
+    view = policy.view()
+    assert isinstance(view, TLFSDView) and view.cost_model == "tlfsd" and not view.closed_form
+    t = policy.times[::5]
+    terms = view.knot_terms(t)
+    m_f, a_p = policy.push_terms(t)
+    assert_array_equal(terms["push_mean"], m_f)
+    assert_array_equal(terms["push_precision"], a_p)
+    assert_array_equal(terms["covariances"], policy.positive.conditional(t).covariances)
+    assert np.abs(a_p).max() > 0  # a failure pushes
+    back = view_from_arrays(view.to_arrays())
+    for name, value in back.knot_terms(t).items():
+        assert_array_equal(value, terms[name], err_msg=name)
+    policy.add_failure(_failure(60))
+    assert policy.view() is not view
+    for name, value in view.knot_terms(t).items():  # the view is of the version it was taken at
+        assert_array_equal(value, terms[name], err_msg=name)
+    assert np.abs(policy.view().knot_terms(t)["push_mean"] - m_f).max() > 0

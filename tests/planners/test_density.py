@@ -128,3 +128,45 @@ def test_one_view_with_the_same_settings_shares_its_density_and_a_new_view_does_
     before = [float(first.rel_density(4, p)) for p in planar_demos.demos[0].x[::10]]
     after = [float(again.rel_density(4, p)) for p in planar_demos.demos[0].x[::10]]
     assert not np.allclose(before, after)  # the failure changed the density it was built from
+
+
+@pytest.mark.parametrize("readout", ["moment", "mixture"])
+def test_the_poe_density_is_one_on_the_grid_at_points_and_in_casadi(planar_demos, rng, readout):
+    """One product, four evaluations: the grid, the view's closed form, the estimator's paired
+    points and the CasADi expression, at random cells of random phases, up to each phase's
+    normaliser (the grid's sum, the estimator's Z, the CasADi peak).
+
+    Without a mask (``selection="none"``), whose four treatments differ by design (the grid's cell
+    average, the sharp mask, the estimator's and CasADi's blur); the estimator's floor is made
+    negligible. The evaluations differ in their order of operations and the CasADi factors' 1e-12
+    jitter only (up to about 1e-8 of the log's size, through the Mahalanobis terms of nearly
+    singular conditionals), while any difference in what is computed (a factor, a weight, the
+    readout) is of order one.
+    """
+    from negfb_control import PoE
+
+    est = PoE(selection="none", readout=readout, floor=1e-300, random_state=0).fit(planar_demos)
+    policy = est.policy_
+    est.add_failure(_through_middle(policy))
+    est.add_failure(_through_middle(policy).segment(20, 80))
+    assert len(policy.factors) == 2
+    view = policy.view()
+    ks = np.sort(rng.choice(np.arange(5, len(policy.times) - 5), 4, replace=False))
+    knots = build_knot_densities(view, policy.times[ks], "analytic")
+    grid = policy.density_grid()
+    centres = policy.grid.centres
+    for j, k in enumerate(ks):
+        alive = np.flatnonzero(grid[k] > 1e-3 * grid[k].max())
+        cells = np.r_[np.argmax(grid[k]), rng.choice(alive, min(12, len(alive)), replace=False)]
+        x, t = centres[cells], np.full(len(cells), policy.times[k])
+        evaluations = {
+            "grid": np.log(grid[k, cells]),
+            "view": view.log_density(policy.times[k : k + 1], x)[0],
+            "points": est.log_density(t, x),
+            "casadi": np.log(_rel(knots, j, x)),
+        }
+        relative = {name: v - v[0] for name, v in evaluations.items()}  # against the row's peak
+        scale = max(1.0, np.abs(evaluations["view"]).max())  # the log's size: its rounding's
+        for name, v in relative.items():
+            assert_allclose(v, relative["view"], atol=LOG_TOL * scale, err_msg=f"{name} at {k}")
+        assert np.ptp(relative["view"]) > 0.5  # the cells span the density, not one value

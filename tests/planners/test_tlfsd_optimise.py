@@ -9,13 +9,16 @@ from negfb_control.data import Trajectory
 from negfb_control.policies import PolicyConfig, build_policy
 from planners.cartesian import CartesianProblem, OptimiseConfig
 from planners.generator import OptimiseGenerator
+from planners.tlfsd import TLFSDProblem
 
 
 def test_optimised_tlfsd_path_moves_away_from_the_failures(arc_demos, rng):
     config = PolicyConfig(n_steps=60, n_cells=48, n_components=4)
     policy = build_policy("tlfsd", arc_demos, config, 0)
+    ends = np.array([0.0, 0.0]), np.array([4.0, 0.0])
     gen = OptimiseGenerator(
-        CartesianProblem(np.array([0.0, 0.0]), np.array([4.0, 0.0]), OptimiseConfig())
+        CartesianProblem(*ends, OptimiseConfig()),
+        problems={"tlfsd": TLFSDProblem(*ends, OptimiseConfig())},
     )
     before = gen.generate(policy, np.random.default_rng(1))
     assert before.ok, before.status
@@ -66,3 +69,22 @@ def test_moment_solve_equals_the_quadratic_s_linear_solve(arc_demos):
     )
     assert result.success, result.status
     assert_allclose(result.x[1:-1].ravel(), x_inner, atol=1e-6)
+
+
+def test_the_generator_solves_a_view_by_the_problem_of_its_cost_model(arc_demos):
+    # TLFSD's view goes to TLFSD's own problem (its closed form, stats cost_model "tlfsd"), a
+    # PoE view to the robot's; a cost model without its own problem is solved from its grid
+    from negfb_control.scene import Scene
+    from planners.generator import make_optimise_generator
+
+    config = PolicyConfig(n_steps=40, n_cells=32, n_components=4)
+    scene = Scene("arc", 2, np.array([0.0, 0.0]), np.array([4.0, 0.0]), 0.4, 0.1, ())
+    gen = make_optimise_generator(scene, n_starts=1)
+    tlfsd = build_policy("tlfsd", arc_demos, config, 0)
+    plan = gen.generate(tlfsd, np.random.default_rng(1))
+    assert plan.ok and plan.stats["cost_model"] == "tlfsd"
+    poe = gen.generate(build_policy("poe", arc_demos, config, 0), np.random.default_rng(1))
+    assert poe.ok and "cost_model" not in poe.stats
+    robot_only = OptimiseGenerator(gen.problem)
+    grid = robot_only.generate(tlfsd, np.random.default_rng(1))
+    assert grid.ok and grid.stats["density"] == "grid" and "cost_model" not in grid.stats
