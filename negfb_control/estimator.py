@@ -403,19 +403,14 @@ class _Estimator(BaseEstimator):
             mu, d_mu = view.mask.blurred_mu(x, MASK_BLUR)
         else:
             mu, d_mu = np.ones(n), np.zeros_like(x)
-        z = np.column_stack([t, x])
         factors, factor_grads = [], []
         for expert in view.factors:
-            gmm = expert.gmm
-            comp, solved_z = paired_gaussian_log_pdf(
-                z, np.broadcast_to(gmm.means, (n, *gmm.means.shape)), gmm.covariances
-            )
-            terms = np.log(gmm.weights) + comp - np.log(expert.peak)  # (n, K_a)
+            terms, solved_x = expert.paired_log_terms(t, x)  # (n, K_a), (n, K_a, d)
             ratio = np.exp(logsumexp(terms, axis=1))
-            raw = 1.0 - expert.beta * mu * ratio
+            raw = expert.raw_factor(ratio, mu)
             factors.append(np.clip(raw, 0.0, 1.0))
             if grad:
-                d_ratio = -np.einsum("nk,nki->ni", np.exp(terms), solved_z[:, :, 1:])
+                d_ratio = -np.einsum("nk,nki->ni", np.exp(terms), solved_x)
                 d_raw = -expert.beta * (mu[:, None] * d_ratio + ratio[:, None] * d_mu)
                 factor_grads.append(np.where((raw > 0.0)[:, None], d_raw, 0.0))
         log_z = self._log_normaliser(t)

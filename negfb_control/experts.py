@@ -55,7 +55,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from negfb_control.data import DemoSet, Trajectory
-from negfb_control.gmm import GMM, fit_gmm, fit_weighted_gmm, logsumexp
+from negfb_control.gmm import GMM, fit_gmm, fit_weighted_gmm, logsumexp, paired_gaussian_log_pdf
 from negfb_control.gmr import (
     READOUTS,
     ConditionalMixture,
@@ -168,7 +168,43 @@ class AvoidanceExpert:
     ) -> NDArray[np.float64]:
         """f(t_i, x_j) = clip(1 - beta mu(x_j) pi_alpha / peak, 0, 1): shape (n_t, n_pts)."""
         ratio = np.exp(self.log_pdf(t, points) - np.log(self.peak))
-        return np.clip(1.0 - self.beta * mu[None, :] * ratio, 0.0, 1.0)
+        return np.clip(self.raw_factor(ratio, mu[None, :]), 0.0, 1.0)
+
+    def raw_factor(
+        self, ratio: NDArray[np.float64], mu: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """``1 - beta mu ratio`` for ``ratio = pi_alpha / peak``: the factor before its clip to [0, 1].
+
+        Where it is below 0 the factor is 0 and flat (no gradient).
+        """
+        return 1.0 - self.beta * mu * ratio
+
+    def paired_log_terms(
+        self, t: NDArray[np.float64], x: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """log(w_k N((t_n, x_n) | m_k, S_k) / peak) for paired points, and their gradients' parts.
+
+        Parameters
+        ----------
+        t : ndarray, shape (n,)
+            Phases, one per point.
+        x : ndarray, shape (n, d)
+            Positions.
+
+        Returns
+        -------
+        terms : ndarray, shape (n, K)
+            Their log-sum-exp is log(pi_alpha(t_n, x_n) / peak).
+        solved : ndarray, shape (n, K, d)
+            The x part of ``S_k^-1 (z_n - m_k)``: the gradient of each term is minus it.
+        """
+        z = np.column_stack([t, x])
+        comp, solved = paired_gaussian_log_pdf(
+            z,
+            np.broadcast_to(self.gmm.means, (len(z), *self.gmm.means.shape)),
+            self.gmm.covariances,
+        )
+        return np.log(self.gmm.weights) + comp - np.log(self.peak), solved[:, :, 1:]
 
     def nbytes(self) -> int:
         """Stored bytes: the GMM's parameters, the peak and beta (two float64)."""
