@@ -20,8 +20,12 @@ Modules
 - :mod:`planners.joint_space` -- the Franka: joint positions as decision variables, the
   tool position by the symbolic FK of ``models.symbolic_fk``, joint limits, grasp
   orientation and posture terms; :func:`time_path` times it within the limits.
-- :mod:`planners.generator` -- the one :class:`OptimiseGenerator` over a path problem
-  (Cartesian, or the Franka's ``FrankaOptimiser``) and :func:`make_optimise_generator`
+- :mod:`planners.tlfsd` -- TLFSD's own path problem on point robots
+  (:class:`~planners.tlfsd.TLFSDProblem`): its pull and push in closed form, from its
+  view's data (``negfb_control.view.TLFSDView``).
+- :mod:`planners.generator` -- the one :class:`OptimiseGenerator` over the robot's path
+  problem (Cartesian, or the Franka's ``FrankaOptimiser``) and the problems of other cost
+  models, looked up by the view's ``cost_model``, and :func:`make_optimise_generator`
   (``negfb --generator optimise``).
 - :mod:`planners.api` -- :func:`optimise_path` and :func:`check_plan` for scripts, and
   :func:`optimise_density` for a user's own density.
