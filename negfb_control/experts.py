@@ -8,6 +8,8 @@
       f(t, x) = 1 - beta * mu(x) * pi_alpha(t, x) / max pi_alpha,
 
   clipped to [0, 1].
+- ``TLFSDPush``: TLFSD's failure model and its push, bounded below the pull
+  (``negfb_control.policies.tlfsd``); plain data, read by the policy and by its view.
 
 The reach of an avoidance expert. A single trajectory is a thin curve, so its fitted
 covariances are nearly singular across the path: on their own they would move the next
