@@ -65,7 +65,7 @@ from sklearn.utils.validation import check_is_fitted
 
 from negfb_control.data import DemoSet, Trajectory
 from negfb_control.experts import PositiveExpert
-from negfb_control.gmm import logsumexp, paired_gaussian_log_pdf
+from negfb_control.gmm import logsumexp
 from negfb_control.interfaces import KnotDensity
 from negfb_control.masks import MASK_BLUR, MASK_THRESHOLD
 from negfb_control.policies import GridPolicy, PolicyConfig, build_policy
@@ -186,21 +186,6 @@ def _check_point(value: Any, name: str, n_dims: int) -> NDArray[np.float64]:
     if x.shape != (n_dims,):
         raise ValueError(f"{name} must have shape ({n_dims},), got {x.shape}")
     return x
-
-
-def _log_peak(cm: Any, log_w: NDArray) -> NDArray:
-    """Log of the peak of p+(. | t) per phase (n,): its largest value at its components' means.
-
-    ``cm`` is p+'s conditional at the phases (``PositiveExpert.conditional``), ``log_w``
-    the log of its weights (n, K).
-    """
-    at_means, _ = paired_gaussian_log_pdf(
-        cm.means.reshape(-1, cm.means.shape[2]),
-        np.repeat(cm.means, cm.means.shape[1], axis=0),
-        np.repeat(cm.covariances, cm.means.shape[1], axis=0),
-    )
-    n, k = cm.weights.shape
-    return logsumexp(np.repeat(log_w, k, axis=0) + at_means, axis=1).reshape(n, k).max(axis=1)
 
 
 #: The key of an estimator's own header in a policy state's ``extra`` (:meth:`_Estimator.save`).
@@ -392,13 +377,10 @@ class _Estimator(BaseEstimator):
         view = self.policy_.view()
         positive: PositiveExpert = view.positive
         cm = positive.conditional(t)
-        with np.errstate(divide="ignore"):
-            log_w = np.log(cm.weights)
-        log_n, solved = paired_gaussian_log_pdf(x, cm.means, cm.covariances)
-        log_comp = log_w + log_n
+        log_comp, solved = cm.paired_log_terms(x)
         log_p = logsumexp(log_comp, axis=1)
         n = len(t)
-        log_floor = np.log(float(self.floor)) + _log_peak(cm, log_w)
+        log_floor = np.log(float(self.floor)) + cm.log_peak()
         if view.mask is not None:
             mu, d_mu = view.mask.blurred_mu(x, MASK_BLUR)
         else:
@@ -451,10 +433,7 @@ class _Estimator(BaseEstimator):
         ``rel = p+ prod_i f_i / peak``): ``log_density = log(rel + floor Z) + log peak - log Z``,
         which is how :func:`planners.api.optimise_density` builds it symbolically.
         """
-        cm = self.policy_.view().positive.conditional(t)
-        with np.errstate(divide="ignore"):
-            log_w = np.log(cm.weights)
-        return _log_peak(cm, log_w), self._log_normaliser(t)
+        return self.policy_.view().positive.conditional(t).log_peak(), self._log_normaliser(t)
 
     def knot_density(self, t: ArrayLike) -> KnotDensity | None:
         """The density at phases ``t`` (n,) in closed form, or ``None`` if it has none.

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from negfb_control.gmm import GMM, gaussian_log_pdf, logsumexp
+from negfb_control.gmm import GMM, gaussian_log_pdf, logsumexp, paired_gaussian_log_pdf
 from negfb_control.settings import READOUTS
 
 __all__ = ["ConditionalMixture", "condition_on_time", "time_component_log_pdf", "READOUTS"]
@@ -56,6 +56,35 @@ class ConditionalMixture:
         """The moment readout as a one-component conditional mixture."""
         mean, cov = self.moment()
         return ConditionalMixture(np.ones((len(mean), 1)), mean[:, None, :], cov[:, None, :, :])
+
+    def paired_log_terms(
+        self, x: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """log(h_k N(x_n | m_k, S_k)) with point n at the n-th phase, and ``S_k^-1 (x_n - m_k)``.
+
+        Shapes (n, K) and (n, K, d) for ``x`` (n, d), one point per phase: their log-sum-exp
+        over k is the log density of each point at its own phase (a path's knots), and minus
+        the responsibility-weighted sum of the second is its gradient.
+        """
+        log_n, solved = paired_gaussian_log_pdf(x, self.means, self.covariances)
+        with np.errstate(divide="ignore"):
+            log_w = np.log(self.weights)
+        return log_w + log_n, solved
+
+    def log_peak(self) -> NDArray[np.float64]:
+        """Log of the mixture's largest value at its components' means, per phase: (n_t,).
+
+        Exact for one Gaussian (the ``moment`` readout); a mixture's peak may lie between
+        its means.
+        """
+        n, k, d = self.means.shape
+        at_means = ConditionalMixture(
+            np.repeat(self.weights, k, axis=0),
+            np.repeat(self.means, k, axis=0),
+            np.repeat(self.covariances, k, axis=0),
+        )
+        terms, _ = at_means.paired_log_terms(self.means.reshape(-1, d))
+        return logsumexp(terms, axis=1).reshape(n, k).max(axis=1)
 
     def log_pdf(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
         """The log density log p(x | t_i) at points ``x`` (n_pts, d): shape (n_t, n_pts)."""

@@ -55,7 +55,7 @@ from numpy.typing import NDArray
 
 from negfb_control.data import DemoSet, Trajectory
 from negfb_control.experts import PositiveExpert, TLFSDPush
-from negfb_control.gmm import GMM, as_seed, fit_gmm, paired_gaussian_log_pdf
+from negfb_control.gmm import GMM, as_seed, fit_gmm
 from negfb_control.gmr import ConditionalMixture
 from negfb_control.masks import Mask
 from negfb_control.policies.base import GridPolicy, fit_shared_parts, normalise_rows
@@ -210,9 +210,7 @@ class TLFSDPolicy(GridPolicy):
         t, x = np.atleast_1d(np.asarray(t, float)), np.atleast_2d(np.asarray(x, float))
         cm = self._pull_mixture(t)
         # pull: -2 log sum_k h_k N(x_n | m_k, S_k) at each own phase, and its gradient
-        log_n, solved = paired_gaussian_log_pdf(x, cm.means, cm.covariances)
-        with np.errstate(divide="ignore"):
-            log_terms = np.log(cm.weights) + log_n
+        log_terms, solved = cm.paired_log_terms(x)
         peak = log_terms.max(axis=1, keepdims=True)
         r = np.exp(log_terms - peak)
         log_p = np.log(r.sum(axis=1)) + peak[:, 0]
