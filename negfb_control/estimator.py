@@ -75,9 +75,6 @@ from negfb_control.view import PolicyView
 
 __all__ = ["PoE", "MoE", "NegativeWeighting", "NoFeedback", "as_demos"]
 
-_LOG_2PI = float(np.log(2.0 * np.pi))
-
-
 #: Most dimensions of a policy's space: its grid and mask are at most 3-D (``Mask.blurred_mu``).
 MAX_DIMS = 3
 
@@ -189,34 +186,6 @@ def _check_point(value: Any, name: str, n_dims: int) -> NDArray[np.float64]:
     if x.shape != (n_dims,):
         raise ValueError(f"{name} must have shape ({n_dims},), got {x.shape}")
     return x
-
-
-def _paired_gaussians(x: NDArray, means: NDArray, covs: NDArray) -> tuple[NDArray, NDArray]:
-    """Log N(x_n | m_nk, S_nk) (n, K) and S_nk^-1 (x_n - m_nk) (n, K, d), for paired points.
-
-    ``x`` (n, d), ``means`` (n, K, d), ``covs`` (n, K, d, d) or (K, d, d).
-    """
-    diff = x[:, None, :] - means
-    prec = np.linalg.inv(covs)
-    _, logdet = np.linalg.slogdet(covs)
-    solved = np.einsum("...ij,...j->...i", prec, diff)
-    quad = np.sum(diff * solved, axis=-1)
-    return -0.5 * (x.shape[1] * _LOG_2PI + logdet + quad), solved
-
-
-def _log_peak(cm: Any, log_w: NDArray) -> NDArray:
-    """Log of the peak of p+(. | t) per phase (n,): its largest value at its components' means.
-
-    ``cm`` is p+'s conditional at the phases (``PositiveExpert.conditional``), ``log_w``
-    the log of its weights (n, K).
-    """
-    at_means, _ = _paired_gaussians(
-        cm.means.reshape(-1, cm.means.shape[2]),
-        np.repeat(cm.means, cm.means.shape[1], axis=0),
-        np.repeat(cm.covariances, cm.means.shape[1], axis=0),
-    )
-    n, k = cm.weights.shape
-    return logsumexp(np.repeat(log_w, k, axis=0) + at_means, axis=1).reshape(n, k).max(axis=1)
 
 
 #: The key of an estimator's own header in a policy state's ``extra`` (:meth:`_Estimator.save`).
@@ -408,30 +377,22 @@ class _Estimator(BaseEstimator):
         view = self.policy_.view()
         positive: PositiveExpert = view.positive
         cm = positive.conditional(t)
-        with np.errstate(divide="ignore"):
-            log_w = np.log(cm.weights)
-        log_n, solved = _paired_gaussians(x, cm.means, cm.covariances)
-        log_comp = log_w + log_n
+        log_comp, solved = cm.paired_log_terms(x)
         log_p = logsumexp(log_comp, axis=1)
         n = len(t)
-        log_floor = np.log(float(self.floor)) + _log_peak(cm, log_w)
+        log_floor = np.log(float(self.floor)) + cm.log_peak()
         if view.mask is not None:
             mu, d_mu = view.mask.blurred_mu(x, MASK_BLUR)
         else:
             mu, d_mu = np.ones(n), np.zeros_like(x)
-        z = np.column_stack([t, x])
         factors, factor_grads = [], []
         for expert in view.factors:
-            gmm = expert.gmm
-            comp, solved_z = _paired_gaussians(
-                z, np.broadcast_to(gmm.means, (n, *gmm.means.shape)), gmm.covariances
-            )
-            terms = np.log(gmm.weights) + comp - np.log(expert.peak)  # (n, K_a)
+            terms, solved_x = expert.paired_log_terms(t, x)  # (n, K_a), (n, K_a, d)
             ratio = np.exp(logsumexp(terms, axis=1))
-            raw = 1.0 - expert.beta * mu * ratio
+            raw = expert.raw_factor(ratio, mu)
             factors.append(np.clip(raw, 0.0, 1.0))
             if grad:
-                d_ratio = -np.einsum("nk,nki->ni", np.exp(terms), solved_z[:, :, 1:])
+                d_ratio = -np.einsum("nk,nki->ni", np.exp(terms), solved_x)
                 d_raw = -expert.beta * (mu[:, None] * d_ratio + ratio[:, None] * d_mu)
                 factor_grads.append(np.where((raw > 0.0)[:, None], d_raw, 0.0))
         log_z = self._log_normaliser(t)
@@ -472,10 +433,7 @@ class _Estimator(BaseEstimator):
         ``rel = p+ prod_i f_i / peak``): ``log_density = log(rel + floor Z) + log peak - log Z``,
         which is how :func:`planners.api.optimise_density` builds it symbolically.
         """
-        cm = self.policy_.view().positive.conditional(t)
-        with np.errstate(divide="ignore"):
-            log_w = np.log(cm.weights)
-        return _log_peak(cm, log_w), self._log_normaliser(t)
+        return self.policy_.view().positive.conditional(t).log_peak(), self._log_normaliser(t)
 
     def knot_density(self, t: ArrayLike) -> KnotDensity | None:
         """The density at phases ``t`` (n,) in closed form, or ``None`` if it has none.

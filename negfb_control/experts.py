@@ -8,6 +8,8 @@
       f(t, x) = 1 - beta * mu(x) * pi_alpha(t, x) / max pi_alpha,
 
   clipped to [0, 1].
+- ``TLFSDPush``: TLFSD's failure model and its push, bounded below the pull
+  (``negfb_control.policies.tlfsd``); plain data, read by the policy and by its view.
 
 The reach of an avoidance expert. A single trajectory is a thin curve, so its fitted
 covariances are nearly singular across the path: on their own they would move the next
@@ -55,8 +57,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from negfb_control.data import DemoSet, Trajectory
-from negfb_control.gmm import GMM, fit_gmm, fit_weighted_gmm, logsumexp
-from negfb_control.gmr import READOUTS, ConditionalMixture, condition_on_time
+from negfb_control.gmm import GMM, fit_gmm, fit_weighted_gmm, logsumexp, paired_gaussian_log_pdf
+from negfb_control.gmr import (
+    READOUTS,
+    ConditionalMixture,
+    condition_on_time,
+    time_component_log_pdf,
+)
 
 __all__ = [
     "PositiveExpert",
@@ -67,17 +74,13 @@ __all__ = [
     "factors_to_arrays",
     "factors_from_arrays",
     "time_marginal_log_pdf",
+    "TLFSDPush",
 ]
 
 
 def time_marginal_log_pdf(gmm: GMM, t: NDArray[np.float64]) -> NDArray[np.float64]:
     """The log density log p(t) of a GMM over (t, x), marginalised over x: shape (n_t,)."""
-    t = np.atleast_1d(t)
-    mt, stt = gmm.means[:, 0], gmm.covariances[:, 0, 0]
-    comp = np.log(gmm.weights)[None, :] - 0.5 * (
-        np.log(2 * np.pi * stt)[None, :] + (t[:, None] - mt[None, :]) ** 2 / stt[None, :]
-    )
-    return logsumexp(comp, axis=1)
+    return logsumexp(time_component_log_pdf(gmm, t), axis=1)
 
 
 @dataclass(frozen=True)
@@ -167,7 +170,43 @@ class AvoidanceExpert:
     ) -> NDArray[np.float64]:
         """f(t_i, x_j) = clip(1 - beta mu(x_j) pi_alpha / peak, 0, 1): shape (n_t, n_pts)."""
         ratio = np.exp(self.log_pdf(t, points) - np.log(self.peak))
-        return np.clip(1.0 - self.beta * mu[None, :] * ratio, 0.0, 1.0)
+        return np.clip(self.raw_factor(ratio, mu[None, :]), 0.0, 1.0)
+
+    def raw_factor(
+        self, ratio: NDArray[np.float64], mu: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """``1 - beta mu ratio`` for ``ratio = pi_alpha / peak``: the factor before its clip to [0, 1].
+
+        Where it is below 0 the factor is 0 and flat (no gradient).
+        """
+        return 1.0 - self.beta * mu * ratio
+
+    def paired_log_terms(
+        self, t: NDArray[np.float64], x: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """log(w_k N((t_n, x_n) | m_k, S_k) / peak) for paired points, and their gradients' parts.
+
+        Parameters
+        ----------
+        t : ndarray, shape (n,)
+            Phases, one per point.
+        x : ndarray, shape (n, d)
+            Positions.
+
+        Returns
+        -------
+        terms : ndarray, shape (n, K)
+            Their log-sum-exp is log(pi_alpha(t_n, x_n) / peak).
+        solved : ndarray, shape (n, K, d)
+            The x part of ``S_k^-1 (z_n - m_k)``: the gradient of each term is minus it.
+        """
+        z = np.column_stack([t, x])
+        comp, solved = paired_gaussian_log_pdf(
+            z,
+            np.broadcast_to(self.gmm.means, (len(z), *self.gmm.means.shape)),
+            self.gmm.covariances,
+        )
+        return np.log(self.gmm.weights) + comp - np.log(self.peak), solved[:, :, 1:]
 
     def nbytes(self) -> int:
         """Stored bytes: the GMM's parameters, the peak and beta (two float64)."""
@@ -268,3 +307,71 @@ def factors_from_arrays(arrays: dict[str, NDArray], n_factors: int) -> list[Avoi
             AvoidanceExpert(GMM.from_arrays(arrays, f"avoid{i}_"), float(peak), float(beta))
         )
     return factors
+
+
+@dataclass(frozen=True)
+class TLFSDPush:
+    """TLFSD's push from its failure model, bounded below the pull (``negfb_control.policies.tlfsd``).
+
+    ``gmm`` is the failure model over (t, x) (``None``: no failure yet), ``push`` lambda,
+    ``bound`` rho < 1, and ``reference`` the phases (n_steps,) over which the weight's
+    largest success-failure distance is taken (the policy's). Plain data: the policy's
+    grid and an optimiser's closed form read the same :meth:`terms`.
+    """
+
+    gmm: GMM | None
+    push: float
+    bound: float
+    reference: NDArray[np.float64]
+
+    def terms(
+        self, pull: PositiveExpert, t: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The failure model's GMR mean m_f (n_t, d) and its weighted precision A_n S_f^-1 (n_t, d, d).
+
+        ``A_n = lambda w_n c_n``, with ``w_n = |m_s(t_n) - m_f(t_n)| / max |m_s - m_f|``
+        over :attr:`reference` and ``c_n = min(1, rho / (lambda w_n max_k eig_max(S_k
+        S_f^-1)))`` over the components k of ``pull`` at t_n, so that ``A_n S_f^-1 <= rho
+        S_k^-1``. Zero precision where there is no failure yet or ``push`` is 0.
+        """
+        t = np.atleast_1d(np.asarray(t, float))
+        d = pull.gmm.n_features - 1
+        if self.gmm is None or self.push == 0:
+            return np.zeros((len(t), d)), np.zeros((len(t), d, d))
+        m_f, s_f = condition_on_time(self.gmm, t).moment()
+        p_f = np.linalg.inv(
+            s_f + 1e-12 * np.eye(d) * np.trace(s_f, axis1=1, axis2=2)[:, None, None]
+        )
+        m_s = condition_on_time(pull.gmm, t).moment()[0]
+        ref_s, ref_f = (
+            condition_on_time(pull.gmm, self.reference).moment()[0],
+            condition_on_time(self.gmm, self.reference).moment()[0],
+        )
+        top = float(np.max(np.linalg.norm(ref_s - ref_f, axis=1)))
+        w = np.linalg.norm(m_s - m_f, axis=1) / top if top > 0 else np.zeros(len(t))
+        a = self.push * np.minimum(w, 1.0)
+        comps = pull.conditional(t).covariances  # (n_t, K, d, d)
+        # eig_max(S_k S_f^-1) = eig_max of the symmetric S_f^-1/2 S_k S_f^-1/2
+        chol = np.linalg.cholesky(p_f)  # p_f = L L^T
+        sym = np.einsum("tji,tkjl,tlm->tkim", chol, comps, chol)
+        top_eig = np.linalg.eigvalsh(sym)[..., -1].max(axis=1)  # (n_t,)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            c = np.where(a * top_eig > 0, np.minimum(1.0, self.bound / (a * top_eig)), 0.0)
+        return m_f, (a * c)[:, None, None] * p_f
+
+    def to_arrays(self, prefix: str) -> dict[str, NDArray]:
+        """Plain arrays of the push (``{prefix}lambda_rho``, ``{prefix}reference``, the GMM's)."""
+        arrays: dict[str, NDArray] = {
+            f"{prefix}lambda_rho": np.array([self.push, self.bound]),
+            f"{prefix}reference": self.reference,
+        }
+        if self.gmm is not None:
+            arrays.update(self.gmm.to_arrays(prefix))
+        return arrays
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, NDArray], prefix: str) -> TLFSDPush:
+        """The push that :meth:`to_arrays` wrote under ``prefix``."""
+        push, bound = np.asarray(arrays[f"{prefix}lambda_rho"], float)
+        gmm = GMM.from_arrays(arrays, prefix) if f"{prefix}weights" in arrays else None
+        return cls(gmm, float(push), float(bound), np.asarray(arrays[f"{prefix}reference"], float))
