@@ -436,6 +436,7 @@ def _cmd(args: argparse.Namespace) -> int:
                             "n_trials": results["n_trials"],
                             "success_rate": results["success_rate"],
                             "solved_by": results["solved_by"],
+                            "lost_successes": results.get("lost_successes"),
                             "outcomes": results["outcomes"],
                         }
                     )

@@ -79,6 +79,10 @@ def test_summarise_kind_pools_trials_over_scenes():
         round(v, 6) for v in wilson_interval(5, 6)
     )
     assert pooled["outcomes"] == [{"collision": 5, "success": 1}, {"collision": 1, "success": 5}]
+    assert out["lost_successes"] is None  # these results predate the count
+    counted = [dict(s, lost_successes=k) for s, k in zip(scenes, (1, 2), strict=True)]
+    assert summarise_kind(counted)["lost_successes"] == 3
+    assert summarise_kind([counted[0], scenes[1]])["lost_successes"] is None
 
 
 def _files(folder):
@@ -115,6 +119,28 @@ def test_tiny_benchmark_writes_its_table_from_ordinary_runs(tmp_path, capsys):
         for seed in (0, 1)
         for line in (out / "point2d" / str(seed) / "cycles.jsonl").read_text().splitlines()
     ]
+    lost = sum(
+        a["success"] and not b["success"]
+        for seed in (0, 1)
+        for rs in [
+            sorted(
+                (
+                    json.loads(line)
+                    for line in (out / "point2d" / str(seed) / "cycles.jsonl")
+                    .read_text()
+                    .splitlines()
+                ),
+                key=lambda r: (r["trial"], r["cycle"]),
+            )
+        ]
+        for a, b in zip(rs[:-1], rs[1:], strict=True)
+        if a["trial"] == b["trial"]
+    )
+    assert kind["lost_successes"] == lost
+    assert (
+        f"Successes lost (a success, then a failure at the next cycle under the same policy): {lost} of"
+        in table
+    )
     for c in (0, 1):
         k = sum(r["success"] for r in records if r["cycle"] == c)
         assert kind["pooled"]["successes"][c] == k
