@@ -130,7 +130,7 @@ def run_plans(runs: list[str], limit: int | None) -> list[tuple[str, Plan]]:
             r = load_recording(path)
             plans.append(
                 (
-                    f"{run} trial {rec.get('trial')} cycle {rec.get('cycle')}",
+                    f"{run} trial {rec.trial} cycle {rec.cycle}",
                     Plan(None, joint_path=r.plan_q, times=r.plan_times),
                 )
             )

@@ -105,8 +105,8 @@ def bench_cycle(repeats: int = 2, seed: int = 0) -> dict[str, Any]:
     """Wall time of optimise + FCL check + Drake execution, with a PoE policy from 3 demos."""
     # the optimiser comes through the composition root: sims never imports planners
     from negfb.wiring import bundled_pool, make_generator
-    from negfb_control.experiment import draw_demos
     from negfb_control.policies import PolicyConfig, build_policy
+    from negfb_control.runs.draw import draw_demos
     from sims.drake_executor import DrakeExecutorConfig, make_drake_executor
 
     scene = _scene()

@@ -10,8 +10,8 @@ factor (PoE, the paper's method) until the optimised path gets through.
 import numpy as np
 
 from negfb.wiring import load_task
-from negfb_control.experiment import draw_demos
 from negfb_control.policies import PolicyConfig, build_policy
+from negfb_control.runs.draw import draw_demos
 from planners import OptimiseConfig, check_plan, optimise_path
 
 scene, pool, _ = load_task("planar_simple", None, None, seed=0)  # scene + bundled demonstrations

@@ -1038,7 +1038,7 @@ def scene_toml(raw: dict[str, Any] | Scene) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_case(case: Case, folder: str | Path) -> tuple[Path, Path]:
+def write_case(case: Case, folder: str | Path, root: str | Path | None = None) -> tuple[Path, Path]:
     """Write ``scene.toml`` and ``demos.csv`` into ``folder``, for ``negfb feedback`` to reuse.
 
     The demonstrations are written with time stamps in seconds, labelled, so that
@@ -1050,6 +1050,9 @@ def write_case(case: Case, folder: str | Path) -> tuple[Path, Path]:
         A generated case.
     folder
         Created if missing; the two files in it are replaced.
+    root
+        The output folder both files must resolve inside (:mod:`negfb_control.io`); None:
+        not checked.
 
     Returns
     -------
@@ -1061,7 +1064,7 @@ def write_case(case: Case, folder: str | Path) -> tuple[Path, Path]:
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     scene_path, demos_path = folder / "scene.toml", folder / "demos.csv"
-    atomic_write_text(scene_path, scene_toml(case.scene))
+    atomic_write_text(scene_path, scene_toml(case.scene), root)
     # the file format takes time stamps in seconds; its reader normalises them to phase
-    save_demos(case.demos, demos_path, times=case.times)
+    save_demos(case.demos, demos_path, times=case.times, root=root)
     return scene_path, demos_path

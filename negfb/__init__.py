@@ -11,9 +11,13 @@ the field and the problem, exit status 2, and nothing written: option values and
 paths are checked (:mod:`negfb.checks`) before a command starts. Ctrl-C and
 SIGTERM end a command with a line saying how to resume it, exit status 130 or 143.
 
-Commands with an output folder (:data:`OUTPUT_FOLDER_COMMANDS`) run inside
-``negfb_control.io.output_root(--out)``: every file they write must resolve inside it, and
-a folder holding a symbolic link that leads out of it is refused before anything is written.
+Commands with an output folder (:data:`OUTPUT_FOLDER_COMMANDS`) write only inside it: a
+folder holding a symbolic link that leads out of it is refused before anything is written
+(``negfb_control.io.check_no_escaping_links``), and each command passes ``--out`` down as
+the root every one of its writes must resolve inside (a run's own files through its
+``negfb_control.runs.folder.RunFolder``). Nothing is passed through the environment.
+No setting is read from the environment: ``NEGFB_OUTPUT_ROOT`` and ``NEGFB_RECORD_DIR``,
+which earlier versions read, are refused if set (:data:`RETIRED_ENVIRONMENT`).
 They also hold ``negfb_control.io.run_lock(--out)``: one writer per run folder; a second
 command writing the same folder (or one above or inside it) is refused naming the first's
 pid and command line.
@@ -59,6 +63,8 @@ from negfb_control.errors import InputError
 __all__ = [
     "main",
     "build_parser",
+    "check_retired_environment",
+    "RETIRED_ENVIRONMENT",
     "NOISY_LOGGERS",
     "log_threshold",
     "interrupted_message",
@@ -267,6 +273,26 @@ def _inputs(args: argparse.Namespace) -> dict[str, Path]:
     return found
 
 
+#: Environment variables earlier versions read, each with what replaced it. Settings reach the
+#: code as arguments now, never through the environment, so one still set is refused rather
+#: than silently ignored.
+RETIRED_ENVIRONMENT: dict[str, str] = {
+    "NEGFB_OUTPUT_ROOT": "every command confines its writes to its --out, passed down as an argument",
+    "NEGFB_RECORD_DIR": "recordings go to --out's recordings/ (DrakeExecutorConfig.record_dir in Python)",
+}
+
+
+def check_retired_environment(environ: dict[str, str] | None = None) -> None:
+    """Refuse (``InputError`` naming it) any variable of :data:`RETIRED_ENVIRONMENT` set in ``environ``.
+
+    ``environ`` defaults to ``os.environ``; read here once, by the command line only.
+    """
+    environ = os.environ if environ is None else environ
+    for name, instead in RETIRED_ENVIRONMENT.items():
+        if name in environ:
+            raise InputError(name, None, f"is no longer read ({instead}); unset it")
+
+
 def _check_args(args: argparse.Namespace) -> None:
     from negfb.checks import (
         check_option_values,
@@ -275,6 +301,7 @@ def _check_args(args: argparse.Namespace) -> None:
         check_path_given,
     )
 
+    check_retired_environment()
     check_option_values(args)
     for dest in sorted(
         {
@@ -434,18 +461,17 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
     """Check the arguments, then run the command (in its output folder, holding its lock)."""
     from contextlib import nullcontext
 
-    from negfb_control.io import output_root, run_lock
+    from negfb_control.io import check_no_escaping_links, run_lock
 
     out = getattr(args, "out", None) if args.command in OUTPUT_FOLDER_COMMANDS else None
     lock = None
     try:
         _check_args(args)
+        if out is not None:
+            check_no_escaping_links(out)
         with (
-            output_root(out),
-            (
-                run_lock(out, shlex.join(["negfb", *argv])) if out is not None else nullcontext()
-            ) as lock,
-        ):
+            run_lock(out, shlex.join(["negfb", *argv])) if out is not None else nullcontext()
+        ) as lock:
             status = args.func(args)
         if lock is not None and lock.stale:
             print(

@@ -87,9 +87,12 @@ def _run_scene(
     """One scene's feedback run in ``OUT/<kind>/<seed>/``; a finished one is reused if it is this run."""
     from models.scene_family import write_case
     from negfb.wiring import make_executor, make_generator
-    from negfb_control.experiment import ExperimentConfig, run_experiment
+    from negfb_control.runs.config import ExperimentConfig
+    from negfb_control.runs.execute import run_experiment
+    from negfb_control.runs.folder import RunFolder
 
     run_dir = _run_dir(out, case.kind, case.seed)
+    folder = RunFolder(run_dir)
     sample, starts = sample_config_from_args(args), starts_from_args(args)
     try:
         config = ExperimentConfig(
@@ -110,7 +113,7 @@ def _run_scene(
         raise InputError("options", None, str(exc)) from None
     make_gen = make_generator(args.generator, case.scene, config.sample, config.starts)
     make_exe = make_executor(args.executor, case.scene)
-    kept = [run_dir / name for name in ("config.json", "scene.toml", "demos.csv")]
+    kept = [folder.config_file, run_dir / "scene.toml", run_dir / "demos.csv"]
     if kept[0].exists() or (kept[1].exists() and kept[2].exists()):
         if not _same_case(run_dir, case):
             raise InputError(
@@ -120,15 +123,15 @@ def _run_scene(
                 "for this kind and seed; choose another --out",
             )
     else:
-        write_case(case, run_dir)
+        write_case(case, run_dir, root=out)
     # a finished scene is resumed like an unfinished one: its results.json rebuilt from the trial states
     return run_experiment(
         config,
         case.demos,
         make_gen,
         make_exe,
-        run_dir,
-        resume=(run_dir / "config.json").exists(),
+        folder,
+        resume=folder.config_file.exists(),
         n_jobs=jobs,
         progress=bar.update,
         scene=case.scene,
@@ -276,7 +279,9 @@ def format_benchmark_table(summary: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def plot_benchmark(summary: dict[str, Any], path: str | Path) -> None:
+def plot_benchmark(
+    summary: dict[str, Any], path: str | Path, root: str | Path | None = None
+) -> None:
     """Pooled success per cycle, one line per kind with its 95 % Wilson interval as a band.
 
     Parameters
@@ -285,6 +290,8 @@ def plot_benchmark(summary: dict[str, Any], path: str | Path) -> None:
         As for :func:`format_benchmark_table`.
     path
         The PNG file to write (atomically).
+    root
+        The output folder ``path`` must resolve inside; None: not checked.
     """
     from negfb_control.plotting import pyplot
     from negfb_control.report import save_png
@@ -322,12 +329,12 @@ def plot_benchmark(summary: dict[str, Any], path: str | Path) -> None:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     fig.tight_layout()
-    save_png(fig, path)
+    save_png(fig, path, root)
 
 
 def _write_only(args: argparse.Namespace, kinds: tuple[str, ...], seeds: list[int]) -> int:
     from models.scene_family import make_case, write_case
-    from negfb_control.io import output_root
+    from negfb_control.io import check_no_escaping_links
 
     folder = Path(args.write)
     for kind in kinds:
@@ -336,23 +343,23 @@ def _write_only(args: argparse.Namespace, kinds: tuple[str, ...], seeds: list[in
                 raise InputError(
                     _run_dir(folder, kind, seed), None, "exists; choose another --write folder"
                 )
-    with output_root(folder):
-        for kind in kinds:
-            for seed in seeds:
-                case = make_case(kind, seed, args.demos_per_behaviour)
-                scene_file, demos_file = write_case(case, _run_dir(folder, kind, seed))
-                print(
-                    f"{kind} {seed}: {len(case.demos)} demonstrations ({', '.join(case.behaviours)}), unit "
-                    f"{case.unit:.3g}: negfb feedback --scene {scene_file} --demos {demos_file} "
-                    f"--n-demos {len(case.demos)}"
-                )
+    check_no_escaping_links(folder)
+    for kind in kinds:
+        for seed in seeds:
+            case = make_case(kind, seed, args.demos_per_behaviour)
+            scene_file, demos_file = write_case(case, _run_dir(folder, kind, seed), folder)
+            print(
+                f"{kind} {seed}: {len(case.demos)} demonstrations ({', '.join(case.behaviours)}), unit "
+                f"{case.unit:.3g}: negfb feedback --scene {scene_file} --demos {demos_file} "
+                f"--n-demos {len(case.demos)}"
+            )
     return 0
 
 
 def _cmd(args: argparse.Namespace) -> int:
     from models.scene_family import family_seeds, make_case
     from negfb.progress import progress_bar
-    from negfb_control.io import atomic_write_json, atomic_write_text, output_root
+    from negfb_control.io import atomic_write_json, atomic_write_text, check_no_escaping_links
 
     kinds = _kinds(args)
     if "franka" in kinds:
@@ -366,8 +373,8 @@ def _cmd(args: argparse.Namespace) -> int:
             "--n-scenes, --trials and --demos-per-behaviour must be at least 1, "
             "--cycles non-negative",
         )
-    from negfb_control.experiment import check_run_size
     from negfb_control.policies import SettingError
+    from negfb_control.runs.config import check_run_size
 
     try:  # each scene's run, bounded before any scene is generated
         check_run_size(args.trials, args.cycles)
@@ -413,55 +420,53 @@ def _cmd(args: argparse.Namespace) -> int:
                 )
     total = len(kinds) * len(seeds) * args.trials * (args.cycles + 1)
     summary: dict[str, Any] = {"benchmark": "scenes", "family": args.family, "kinds": {}}
-    with output_root(out):
-        bar = progress_bar(total, "benchmark", disable=args.quiet)
-        try:
-            for kind in kinds:
-                scenes = []
-                for seed in seeds:
-                    bar.set_description(f"benchmark {kind} {seed}")
-                    case = make_case(kind, seed, args.demos_per_behaviour)
-                    results = _run_scene(case, args, out, bar, jobs)
-                    scenes.append(
-                        {
-                            "seed": seed,
-                            "name": case.name,
-                            "unit": case.unit,
-                            "n_behaviours": case.n_behaviours,
-                            "behaviours": list(case.behaviours),
-                            "obstacles": [
-                                o.shape for o in case.scene.obstacles if o.name != "table"
-                            ],
-                            "n_demos": len(case.demos),
-                            "n_trials": results["n_trials"],
-                            "success_rate": results["success_rate"],
-                            "solved_by": results["solved_by"],
-                            "lost_successes": results.get("lost_successes"),
-                            "outcomes": results["outcomes"],
-                        }
-                    )
-                    config = results["config"]
-                summary["kinds"][kind] = dict(summarise_kind(scenes), scenes=scenes)
-        finally:
-            bar.close()
-        summary["settings"] = {
-            "method": args.method,
-            "generator": args.generator,
-            "executor": args.executor,
-            "trials": args.trials,
-            "cycles": args.cycles,
-            "seed": args.seed,
-            "n_scenes": args.n_scenes,
-            "demos_per_behaviour": args.demos_per_behaviour,
-            "policy": config["policy"],
-            "sample": config.get("sample"),
-            "starts": config.get("starts"),
-            "keep_success": bool(config.get("keep_success", False)),
-        }
-        atomic_write_json(out / "summary.json", summary)
-        table = format_benchmark_table(summary)
-        atomic_write_text(out / "table.md", table)
-        plot_benchmark(summary, out / "success.png")
+    check_no_escaping_links(out)  # and every write below is confined to it
+    bar = progress_bar(total, "benchmark", disable=args.quiet)
+    try:
+        for kind in kinds:
+            scenes = []
+            for seed in seeds:
+                bar.set_description(f"benchmark {kind} {seed}")
+                case = make_case(kind, seed, args.demos_per_behaviour)
+                results = _run_scene(case, args, out, bar, jobs)
+                scenes.append(
+                    {
+                        "seed": seed,
+                        "name": case.name,
+                        "unit": case.unit,
+                        "n_behaviours": case.n_behaviours,
+                        "behaviours": list(case.behaviours),
+                        "obstacles": [o.shape for o in case.scene.obstacles if o.name != "table"],
+                        "n_demos": len(case.demos),
+                        "n_trials": results["n_trials"],
+                        "success_rate": results["success_rate"],
+                        "solved_by": results["solved_by"],
+                        "outcomes": results["outcomes"],
+                        "lost_successes": results.get("lost_successes"),
+                    }
+                )
+                config = results["config"]
+            summary["kinds"][kind] = dict(summarise_kind(scenes), scenes=scenes)
+    finally:
+        bar.close()
+    summary["settings"] = {
+        "method": args.method,
+        "generator": args.generator,
+        "executor": args.executor,
+        "trials": args.trials,
+        "cycles": args.cycles,
+        "seed": args.seed,
+        "n_scenes": args.n_scenes,
+        "demos_per_behaviour": args.demos_per_behaviour,
+        "policy": config["policy"],
+        "sample": config.get("sample"),
+        "starts": config.get("starts"),
+        "keep_success": bool(config.get("keep_success", False)),
+    }
+    atomic_write_json(out / "summary.json", summary, root=out)
+    table = format_benchmark_table(summary)
+    atomic_write_text(out / "table.md", table, root=out)
+    plot_benchmark(summary, out / "success.png", root=out)
     print(table)
     print(f"summary: {out / 'summary.json'}")
     return 0

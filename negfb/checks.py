@@ -136,7 +136,7 @@ def run_folder_of(path: str | Path) -> Path | None:
 
 def run_own_file(path: str | Path) -> Path | None:
     """The run whose own file ``path`` is (one of its files, or anything in its ``state/`` or ``recordings/``)."""
-    from negfb_control.experiment import RUN_FILES
+    from negfb_control.runs.folder import RUN_FILES
 
     target = Path(os.path.abspath(path))
     if _holds_run(target.parent) and target.name in (*RUN_FILES, "report.md", "table.md"):

@@ -23,10 +23,12 @@ __all__ = ["register"]
 def _cmd(args: argparse.Namespace) -> int:
     from negfb.progress import progress_bar
     from negfb.wiring import load_task, make_executor, make_generator
-    from negfb_control.experiment import ExperimentConfig, run_experiment
     from negfb_control.io import atomic_write_text
     from negfb_control.policies import PolicyConfig
     from negfb_control.report import comparison_table, plot_run_trials, plot_success
+    from negfb_control.runs.config import ExperimentConfig
+    from negfb_control.runs.execute import run_experiment
+    from negfb_control.runs.folder import RunFolder
 
     out = Path(args.out)
     if _check_demo_folder(out, args.force):
@@ -50,7 +52,7 @@ def _cmd(args: argparse.Namespace) -> int:
         config = ExperimentConfig(
             method=method, n_demos=2, cycles=5, trials=args.trials, seed=args.seed, task=task
         )
-        run_dir = out / f"planar_simple_{method}"
+        run_dir = RunFolder(out / f"planar_simple_{method}")
         runs[method] = (config.identified(pool, scene), run_dir)
         bar = progress_bar(config.trials * 6, f"demo planar_simple {method}", disable=args.quiet)
         try:
@@ -60,7 +62,7 @@ def _cmd(args: argparse.Namespace) -> int:
                 make_generator("sample", scene),
                 make_executor("check", scene),
                 run_dir,
-                resume=(run_dir / "config.json").exists(),
+                resume=run_dir.config_file.exists(),
                 progress=bar.update,
                 scene=scene,
             )
@@ -71,17 +73,19 @@ def _cmd(args: argparse.Namespace) -> int:
         rows,
         out / "success.png",
         f"planar_simple, 2 demonstrations, mask {PolicyConfig().threshold:g} %",
+        root=out,
     )
     # one trial drawn in full, from the paths its run kept
     config, run_dir = runs["poe"]
     plot_run_trials(
-        run_dir,
+        run_dir.path,
         config,
         pool,
         scene,
         out / "trial.png",
         "one trial of PoE feedback: demonstrations, mask-free cells (shaded), every cycle's path",
         [0],
+        root=out,
     )
     table = comparison_table(rows)
     report = (
@@ -91,7 +95,7 @@ def _cmd(args: argparse.Namespace) -> int:
     )
     if not args.no_franka:
         report += _franka_trial(out, args.seed, args.quiet)
-    atomic_write_text(out / "report.md", report)
+    atomic_write_text(out / "report.md", report, root=out)
     print(table)
     print(f"\nwritten: {out / 'report.md'}, {out / 'success.png'}, {out / 'trial.png'}")
     return 0
@@ -119,11 +123,11 @@ def _check_demo_folder(out: Path, force: bool) -> bool:
     """Whether ``out`` holds an earlier demo (to continue, or with ``force`` to replace); refuse it if it holds another command's output.
 
     A folder holding another command's run (its ``config.json``, ``state/``, ...: what
-    ``negfb_control.experiment`` refuses to mix a fresh run into) or another command's
+    ``negfb_control.runs.folder.RunFolder`` refuses to mix a fresh run into) or another command's
     report is refused whatever ``force`` says: the demo would mix its files into it and
     overwrite its plots.
     """
-    from negfb_control.experiment import RUN_FILES, _check_fresh
+    from negfb_control.runs.folder import RUN_FILES, RunFolder
 
     theirs = [
         name
@@ -132,7 +136,7 @@ def _check_demo_folder(out: Path, force: bool) -> bool:
     ]
     if theirs:
         try:
-            _check_fresh(out)
+            RunFolder(out).check_fresh()
         except InputError as exc:
             raise InputError(
                 out,
@@ -157,9 +161,9 @@ def _franka_trial(out: Path, seed: int, quiet: bool) -> str:
     import numpy as np
 
     from negfb.wiring import load_task, make_generator, scene_policy_config
-    from negfb_control.experiment import draw_demos
     from negfb_control.feedback import learn_until_success
     from negfb_control.policies import build_policy
+    from negfb_control.runs.draw import draw_demos
     from sims.replay import load_recording, replay
 
     if not quiet:
@@ -195,7 +199,7 @@ def _franka_trial(out: Path, seed: int, quiet: bool) -> str:
         recording = r.details.get("recording") or recording
     if recording:
         html = out / "franka" / "replay.html"
-        replay(load_recording(recording), html)
+        replay(load_recording(recording), html, root=out)
         lines.append(
             f"\nReplay of the last run: [{html.name}](franka/{html.name}) (standalone HTML)."
         )

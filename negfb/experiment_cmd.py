@@ -19,11 +19,10 @@ Each run is an ordinary ``feedback`` run in ``OUT/GROUP/NAME`` (resumable with
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from negfb.help import DefaultsHelpFormatter
 from negfb.jobs import add_jobs_options, jobs_from_args
@@ -42,6 +41,9 @@ from negfb.paper_catalogue import (
 )
 from negfb_control.errors import InputError
 from negfb_control.io import read_json
+
+if TYPE_CHECKING:
+    from negfb_control.feedback import CycleRecord
 
 __all__ = [
     "register",
@@ -63,7 +65,9 @@ class RunFolders:
 
     def results(self, group: str, label: str) -> dict[str, Any] | None:
         """Read the run's ``results.json``; None if it has not finished."""
-        path = self.out / group / run_name(label) / "results.json"
+        from negfb_control.runs.folder import RunFolder
+
+        path = RunFolder(self.out / group / run_name(label)).results_file
         if not path.exists():
             return None
         results = read_json(path, "a finished run's results")
@@ -107,25 +111,26 @@ class RunFolders:
             )
         return results
 
-    def cycles(self, group: str, label: str) -> list[dict[str, Any]]:
+    def cycles(self, group: str, label: str) -> list[CycleRecord]:
         """Read the run's cycle records (``cycles.jsonl``); empty if there are none."""
-        path = self.out / group / run_name(label) / "cycles.jsonl"
-        if not path.exists():
+        from negfb_control.runs.folder import RunFolder
+
+        folder = RunFolder(self.out / group / run_name(label))
+        if not folder.cycles_file.exists():
             return []
+
+        def refuse(message: str) -> None:
+            raise ValueError(message)
+
         try:
-            records = [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines()]
-        except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
+            return folder.read_cycle_log(warn=refuse)
+        except (OSError, ValueError) as exc:
             raise InputError(
-                path,
+                folder.cycles_file,
                 None,
-                f"not a log of JSON lines ({type(exc).__name__}); resume group {group!r} "
-                "to rebuild it from the trial states",
+                f"not a log of cycle records ({str(exc).removeprefix(f'{folder.cycles_file}: ')}); "
+                f"resume group {group!r} to rebuild it from the trial states",
             ) from None
-        if not all(isinstance(r, dict) for r in records):
-            raise InputError(
-                path, None, f"holds a line that is not a cycle's record; resume group {group!r}"
-            )
-        return records
 
 
 def _run_one(
@@ -148,10 +153,12 @@ def _run_one(
         make_generator,
         scene_policy_config,
     )
-    from negfb_control.experiment import ExperimentConfig, run_experiment
+    from negfb_control.runs.config import ExperimentConfig
+    from negfb_control.runs.execute import run_experiment
+    from negfb_control.runs.folder import RunFolder
 
-    finished = run_dir / "results.json"
-    if finished.exists() and not resume:
+    folder = RunFolder(run_dir)
+    if folder.results_file.exists() and not resume:
         raise InputError(
             run_dir, None, "already holds a run; use --resume to continue or choose another --out"
         )
@@ -195,8 +202,8 @@ def _run_one(
             pool,
             make_gen or make_generator(generator, scene, None, config.starts),
             executor,
-            run_dir,
-            resume=(run_dir / "config.json").exists(),
+            folder,
+            resume=folder.config_file.exists(),
             n_jobs=jobs,
             progress=bar.update,
             scheduler=scheduler,
@@ -269,8 +276,9 @@ def run_group(
         out / group / "table.md",
         f"## {g.title}\n\nsuccess rate (%) per feedback cycle, "
         f"{trials} trials, seed {seed}\n\n{table}\n{plans_note(rows)}",
+        root=out,
     )
-    plot_success(rows, out / group / "success.png", g.title)
+    plot_success(rows, out / group / "success.png", g.title, root=out)
     return rows
 
 
@@ -319,28 +327,20 @@ def efficiency_section(out: Path) -> str:
             f"\n### Feedback-step time, {n} demonstrations (mean over the trials that failed at that cycle)\n"
         )
         lines.append("| cycle | PoE (ms) | negative weighting (ms) | ratio |\n|---|---:|---:|---:|")
-        for c in range(max(r["cycle"] for r in poe)):
-            a = [
-                r["feedback"]["seconds"]
-                for r in poe
-                if r["cycle"] == c and r["feedback"].get("seconds")
-            ]
-            b = [
-                r["feedback"]["seconds"]
-                for r in nw
-                if r["cycle"] == c and r["feedback"].get("seconds")
-            ]
+        for c in range(max(r.cycle for r in poe)):
+            a = [r.feedback["seconds"] for r in poe if r.cycle == c and r.feedback.get("seconds")]
+            b = [r.feedback["seconds"] for r in nw if r.cycle == c and r.feedback.get("seconds")]
             if a and b:
                 lines.append(
                     f"| {c} | {1e3 * np.mean(a):.2f} | {1e3 * np.mean(b):.1f} | {np.mean(b) / np.mean(a):.2g} x |"
                 )
-        last_poe = max(poe, key=lambda r: r["policy_bytes"])
-        last_nw = max(nw, key=lambda r: r["policy_bytes"])
+        last_poe = max(poe, key=lambda r: r.policy_bytes)
+        last_nw = max(nw, key=lambda r: r.policy_bytes)
         lines.append(
-            f"\nStored after the most feedback ({n} demonstrations): PoE {last_poe['policy_bytes']} bytes "
-            f"({', '.join(f'{k} {v}' for k, v in sorted(last_poe['policy_parts'].items()))}); "
-            f"negative weighting {last_nw['policy_bytes']} bytes, of which the kept data "
-            f"{last_nw['policy_parts'].get('dataset', 0)} bytes. The paper: {PAPER_ROBOT_DATASET_BYTES} "
+            f"\nStored after the most feedback ({n} demonstrations): PoE {last_poe.policy_bytes} bytes "
+            f"({', '.join(f'{k} {v}' for k, v in sorted(last_poe.policy_parts.items()))}); "
+            f"negative weighting {last_nw.policy_bytes} bytes, of which the kept data "
+            f"{last_nw.policy_parts.get('dataset', 0)} bytes. The paper: {PAPER_ROBOT_DATASET_BYTES} "
             f"bytes of data against {PAPER_ROBOT_POE_BYTES} bytes of PoE state."
         )
     return (
@@ -370,12 +370,12 @@ def mission_section(out: Path) -> str:
         if all(r is None for r in results):
             continue
         cycles = runs.cycles(*where[0]) + (runs.cycles(*where[1]) if where[1] else [])
-        data = max((r["policy_parts"].get("dataset", 0) for r in cycles), default=0)
-        biggest = max((r["policy_bytes"] for r in cycles), default=0)
+        data = max((r.policy_parts.get("dataset", 0) for r in cycles), default=0)
+        biggest = max((r.policy_bytes for r in cycles), default=0)
         steps = [
-            r["feedback"]["seconds"]
+            r.feedback["seconds"]
             for r in cycles
-            if r["feedback"].get("learned") and r["feedback"].get("seconds") is not None
+            if r.feedback.get("learned") and r.feedback.get("seconds") is not None
         ]
         rates = [rate_with_interval(r, len(r["success_rate"]) - 1) if r else "—" for r in results]
         lines.append(
@@ -424,7 +424,7 @@ def _write_report(out: Path) -> Path:
             parts.append(table.read_text() + f"\n![{group}]({group}/success.png)\n")
     parts.append(efficiency_section(out))
     parts.append(mission_section(out))
-    atomic_write_text(out / "report.md", "\n".join(parts))
+    atomic_write_text(out / "report.md", "\n".join(parts), root=out)
     return out / "report.md"
 
 
@@ -456,7 +456,7 @@ def check_group_layout(out: Path, groups: list[str]) -> None:
 
     ``OUT/report.md`` and each group's ``table.md`` and ``success.png`` must be files or
     absent, ``OUT``, each group's folder and each run's folder folders or absent (a run's
-    own files are checked when it starts, :func:`negfb_control.experiment.run_experiment`);
+    own files are checked when it starts, :func:`negfb_control.runs.execute.run_experiment`);
     else the last write of a long experiment would fail after every run had finished.
     """
 
@@ -487,9 +487,10 @@ def check_group_layout(out: Path, groups: list[str]) -> None:
 def _cmd(args: argparse.Namespace) -> int:
     import time
 
-    from negfb_control.experiment import check_run_size, check_scheduler_address
     from negfb_control.policies import SettingError
     from negfb_control.report import comparison_table
+    from negfb_control.runs.cluster import check_scheduler_address
+    from negfb_control.runs.config import check_run_size
 
     groups = list(GROUPS) if args.group == "paper" else [args.group]
     sizes = QUICK if args.quick else FULL

@@ -13,7 +13,7 @@ without a path).
 
 The run is read as ``--resume`` reads it: ``config.json`` (:func:`negfb_control.io.read_json`)
 gives the run's settings and identity, and each state is loaded with
-:func:`negfb_control.experiment.load_trial`, refused unless it carries that identity and
+:meth:`negfb_control.runs.folder.RunFolder.load_trial`, refused unless it carries that identity and
 its own trial. The records come from the states, the truth that ``cycles.jsonl`` is
 rebuilt from on ``--resume`` (after a kill the log may lack the last cycle). Every file is
 written atomically, inside ``DIR``, and only after every state has been read.
@@ -28,11 +28,14 @@ import re
 import sys
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from negfb.help import DefaultsHelpFormatter
 from negfb_control.data import AXES, Trajectory
 from negfb_control.errors import InputError
+
+if TYPE_CHECKING:
+    from negfb_control.feedback import CycleRecord
 
 __all__ = ["register", "RunData", "load_run", "where_summary", "path_csv", "teaches", "EXPORT_FILE"]
 
@@ -46,7 +49,7 @@ _INDEX = "index.csv"
 class RunData:
     """A run folder as read back: its settings, and the state of every trial that has one.
 
-    ``states`` maps a trial's index to its :class:`negfb_control.experiment.TrialState`;
+    ``states`` maps a trial's index to its :class:`negfb_control.runs.folder.TrialState`;
     ``missing`` lists the trials without a state file yet (a run interrupted before them).
     """
 
@@ -57,15 +60,15 @@ class RunData:
 
 
 def _config_from(saved: dict[str, Any], where: Path) -> Any:
-    """The :class:`negfb_control.experiment.ExperimentConfig` that ``config.json`` records.
+    """The :class:`negfb_control.runs.config.ExperimentConfig` that ``config.json`` records.
 
     Refused (``InputError`` on ``where``) unless it is one this program writes: the settings
     rebuilt from it must hash to what the file holds, which is the run's identity that
     every state carries.
     """
-    from negfb_control.experiment import CODE_VERSION_FIELD, ExperimentConfig, run_sha256
     from negfb_control.identity import json_sha256
     from negfb_control.policies import PolicyConfig
+    from negfb_control.runs.config import CODE_VERSION_FIELD, ExperimentConfig, run_sha256
     from negfb_control.sampling import SampleConfig
 
     saved = {
@@ -117,13 +120,14 @@ def load_run(folder: str | Path, trials: list[int] | None = None) -> RunData:
     RunData
         The settings and the states read.
     """
-    from negfb_control.experiment import load_trial
     from negfb_control.io import read_json
+    from negfb_control.runs.folder import RunFolder
 
     folder = Path(folder)
     if not folder.is_dir():
         raise InputError(folder, None, "no such run folder")
-    saved = folder / "config.json"
+    run = RunFolder(folder)
+    saved = run.config_file
     if not saved.is_file():
         raise InputError(
             folder,
@@ -131,9 +135,7 @@ def load_run(folder: str | Path, trials: list[int] | None = None) -> RunData:
             "not a run folder: it holds no config.json (written by negfb feedback --out)",
         )
     config = _config_from(read_json(saved, "the run's settings"), saved)
-    exists = [
-        t for t in range(config.trials) if (folder / "state" / f"trial_{t:05d}.npz").is_file()
-    ]
+    exists = [t for t in range(config.trials) if run.state_file(t).is_file()]
     if trials is None:
         wanted, missing = exists, [t for t in range(config.trials) if t not in exists]
         if not wanted:
@@ -156,22 +158,21 @@ def load_run(folder: str | Path, trials: list[int] | None = None) -> RunData:
                     "(the run stopped before it)",
                 )
         wanted, missing = list(trials), []
-    states = {t: load_trial(folder, config, t) for t in wanted}
+    states = {t: run.load_trial(config, t) for t in wanted}
     return RunData(folder, config, states, missing)
 
 
-def teaches(record: dict[str, Any], source: str | Path) -> bool:
+def teaches(record: CycleRecord, source: str | Path) -> bool:
     """Whether the cycle ``record`` (a line of ``cycles.jsonl``) failed in a way a policy learns from.
 
     :attr:`negfb_control.interfaces.Outcome.teaches` of its outcome and ``where``.
     """
     from negfb_control.interfaces import Outcome
 
-    where = record.get("where")
     try:
-        return Outcome(str(record.get("outcome")), where if isinstance(where, dict) else {}).teaches
+        return Outcome(record.status, record.where).teaches
     except ValueError as exc:
-        raise InputError(source, f"records[{record.get('cycle')}]", str(exc)) from None
+        raise InputError(source, f"records[{record.cycle}]", str(exc)) from None
 
 
 def _number(value: Any) -> str:
@@ -254,6 +255,7 @@ def _check_out(out: Path, run: Path, force: bool) -> None:
 
 def _cmd(args: argparse.Namespace) -> int:
     from negfb_control.io import atomic_write_text, confined
+    from negfb_control.runs.folder import RunFolder
 
     run, out = Path(args.run), Path(args.out)
     data = load_run(run)
@@ -264,14 +266,13 @@ def _cmd(args: argparse.Namespace) -> int:
     writer.writerow(["trial", "cycle", "status", "teaches", "where", "file"])
     n_cycles = 0
     for trial, state in data.states.items():
-        source = run / "state" / f"trial_{trial:05d}.npz"
+        source = RunFolder(run).state_file(trial)
         for cycle, (record, path) in enumerate(zip(state.records, state.paths, strict=True)):
             name = ""
             if path is not None:
                 name = EXPORT_FILE.format(trial=trial, cycle=cycle)
                 files[name] = path_csv(path)
-            status = str(record["outcome"])
-            where = record.get("where") if isinstance(record.get("where"), dict) else {}
+            status, where = record.status, record.where
             writer.writerow(
                 [
                     trial,

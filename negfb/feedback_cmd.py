@@ -8,9 +8,9 @@ with ``--demos`` (a user's file is used whole), or of a bundled task's pool 2 fo
 robot and 3 for the Franka (:func:`negfb.wiring.run_defaults`, which also makes
 ``optimise`` the Franka's default generator). A subsample
 is drawn balanced across the ``label`` column
-(:func:`negfb_control.experiment.draw_demos`); where the labels cannot balance it (none,
+(:func:`negfb_control.runs.draw.draw_demos`); where the labels cannot balance it (none,
 one only, or a label with fewer demonstrations than its share) one line on stderr says so
-and the draw goes ahead (:func:`negfb_control.experiment.balance_note`).
+and the draw goes ahead (:func:`negfb_control.runs.draw.balance_note`).
 
 The policy's settings come from :class:`negfb_control.policies.PolicyConfig`'s defaults,
 then the scene's ``[policy]`` table, then the options given.
@@ -478,15 +478,12 @@ def policy_config_from_args(args: argparse.Namespace, scene: Scene) -> PolicyCon
 def _cmd(args: argparse.Namespace) -> int:
     from negfb.progress import progress_bar
     from negfb.wiring import load_task, make_executor, make_generator
-    from negfb_control.experiment import (
-        ExperimentConfig,
-        balance_note,
-        check_run_size,
-        check_scheduler_address,
-        execution_note,
-        format_table,
-        run_experiment,
-    )
+    from negfb_control.runs.cluster import check_scheduler_address
+    from negfb_control.runs.config import ExperimentConfig, check_run_size
+    from negfb_control.runs.draw import balance_note
+    from negfb_control.runs.execute import run_experiment
+    from negfb_control.runs.folder import RunFolder
+    from negfb_control.runs.summary import execution_note, format_table
     from sims.judge import check_stdin_open
 
     if args.resume and args.out is None:
@@ -542,6 +539,7 @@ def _cmd(args: argparse.Namespace) -> int:
     if note is not None:
         print(f"negfb: note: {note}", file=sys.stderr)
     out = Path(args.out) if args.out else None
+    folder = RunFolder(out) if out is not None else None
     jobs = jobs_from_args(args, args.scheduler)
     if args.judge == "human" and (args.jobs != 1 or args.scheduler):
         raise InputError(
@@ -549,7 +547,7 @@ def _cmd(args: argparse.Namespace) -> int:
         )
     make_gen = make_generator(args.generator, scene, config.sample, config.starts)
     make_exe = make_executor(
-        args.executor, scene, out / "recordings" if out is not None else None, args.judge
+        args.executor, scene, folder.recordings_folder if folder is not None else None, args.judge
     )
     bar = progress_bar(
         config.trials * (config.cycles + 1), f"feedback {task} {args.method}", disable=args.quiet
@@ -560,7 +558,7 @@ def _cmd(args: argparse.Namespace) -> int:
             pool,
             make_gen,
             make_exe,
-            out,
+            folder,
             resume=args.resume,
             n_jobs=jobs,
             progress=bar.update,
@@ -582,6 +580,6 @@ def _cmd(args: argparse.Namespace) -> int:
         from negfb_control.report import plot_run
 
         plots = plot_run(out, config.identified(pool, scene), pool, scene, results)
-        print(f"results: {out / 'results.json'}")
+        print(f"results: {RunFolder(out).results_file}")
         print(f"plots: {', '.join(str(p) for p in plots)}")
     return 0

@@ -17,11 +17,14 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 from negfb.wiring import EXECUTORS, GENERATORS, TASKS
 from negfb_control.masks import MASK_THRESHOLD, SELECTIONS
 from negfb_control.settings import METHODS, READOUTS
+
+if TYPE_CHECKING:
+    from negfb_control.feedback import CycleRecord
 
 __all__ = [
     "RunSpec",
@@ -353,7 +356,7 @@ class RunReader(Protocol):
     def results(self, group: str, label: str) -> dict[str, Any] | None:
         """Return the run's ``results.json``, or None if it has not finished."""
 
-    def cycles(self, group: str, label: str) -> list[dict[str, Any]]:
+    def cycles(self, group: str, label: str) -> list[CycleRecord]:
         """Return the run's cycle records (``cycles.jsonl``), empty if there are none."""
 
 
@@ -427,13 +430,13 @@ def _robot_memory(runs: RunReader) -> str:
     nw = runs.cycles("franka_methods", method_label("nw"))
     if not poe or not nw:
         return "not run"
-    data = sorted({r["policy_parts"].get("dataset", 0) for r in nw if r["cycle"] == 0})
+    data = sorted({r.policy_parts.get("dataset", 0) for r in nw if r.cycle == 0})
     data_text = f"{data[0]} B" if len(data) == 1 else f"{data[0]} to {data[-1]} B"
-    last = max(poe, key=lambda r: r["policy_bytes"])
-    parts = ", ".join(f"{k} {v}" for k, v in sorted(last["policy_parts"].items()))
+    last = max(poe, key=lambda r: r.policy_bytes)
+    parts = ", ".join(f"{k} {v}" for k, v in sorted(last.policy_parts.items()))
     return (
         f"{data_text} of demonstrations (the trials' draws differ in length) against "
-        f"{last['policy_bytes']} B of PoE state at most ({parts})"
+        f"{last.policy_bytes} B of PoE state at most ({parts})"
     )
 
 

@@ -236,6 +236,7 @@ def _load_failures(args: argparse.Namespace, scene: Any) -> list[tuple[str, list
     """Every ``--failures`` as (what to call it, its failed paths), checked before anything runs."""
     from negfb.export_cmd import load_run, teaches
     from negfb_control.identity import scene_sha256
+    from negfb_control.runs.folder import RunFolder
 
     given = args.failures or []
     runs = [f for f in given if Path(f).is_dir()]
@@ -252,7 +253,7 @@ def _load_failures(args: argparse.Namespace, scene: Any) -> list[tuple[str, list
             continue
         data = load_run(path, [trial])
         state = data.states[trial]
-        source = path / "state" / f"trial_{trial:05d}.npz"
+        source = RunFolder(path).state_file(trial)
         failed = [
             p
             for p, r in zip(state.paths, state.records, strict=True)

@@ -105,8 +105,10 @@ def _run_config(run: Path) -> dict:
     """The run's ``config.json`` for the replay's title, or ``{}`` if it is missing or not a JSON object."""
     import json
 
+    from negfb_control.runs.folder import RunFolder
+
     try:
-        with open(run / "config.json", "rb") as f:
+        with open(RunFolder(run).config_file, "rb") as f:
             obj = json.loads(f.read(1 << 20).decode())
     except (OSError, ValueError, RecursionError):
         return {}
@@ -132,6 +134,7 @@ def run(args: argparse.Namespace) -> int:
     check_port(args.port)
     check_serve(args.serve)
     require("sim", "negfb replay")
+    from negfb_control.runs.folder import RunFolder
     from sims.replay import find_recordings, replay
 
     path = Path(args.run)
@@ -154,25 +157,24 @@ def run(args: argparse.Namespace) -> int:
         except FileNotFoundError as exc:
             raise InputError(path, None, str(exc)) from None
         except ValueError as exc:
-            raise InputError(
-                path / "cycles.jsonl", None, str(exc).removeprefix(f"{path / 'cycles.jsonl'}: ")
-            ) from None
+            log = RunFolder(path).cycles_file
+            raise InputError(log, None, str(exc).removeprefix(f"{log}: ")) from None
         if not entries:
             raise InputError(
                 path,
                 None,
                 "no recordings in this run (run with --executor drake and a recording folder)",
             )
-        trial = args.trial if args.trial is not None else int(entries[0][0].get("trial", 0))
-        mine = [(r, p) for r, p in entries if int(r.get("trial", 0)) == trial]
+        trial = args.trial if args.trial is not None else entries[0][0].trial
+        mine = [(r, p) for r, p in entries if r.trial == trial]
         if not mine:
             raise InputError("--trial", None, f"trial {trial} has no recordings in {path}")
         if args.cycle is None:
             chosen = mine[-1]
         else:
-            match = [(r, p) for r, p in mine if int(r.get("cycle", -1)) == args.cycle]
+            match = [(r, p) for r, p in mine if r.cycle == args.cycle]
             if not match:
-                cycles = sorted({int(r.get("cycle", -1)) for r, _ in mine})
+                cycles = sorted({r.cycle for r, _ in mine})
                 raise InputError(
                     "--cycle",
                     None,
@@ -181,8 +183,8 @@ def run(args: argparse.Namespace) -> int:
             chosen = match[0]
         rec = _load(chosen[1])
         chosen_path = chosen[1]
-        failed = [_load(p) for r, p in mine if p != chosen[1] and not r.get("success", False)]
-        cycle = int(chosen[0].get("cycle", 0))
+        failed = [_load(p) for r, p in mine if p != chosen[1] and not r.success]
+        cycle = chosen[0].cycle
         html = Path(args.html) if args.html else path / f"replay_trial{trial}_cycle{cycle}.html"
         label = f"trial {trial}, cycle {cycle}"
         record, run_config = chosen[0], _run_config(path)

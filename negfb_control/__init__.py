@@ -38,10 +38,11 @@ from negfb_control._version import __version__
 if TYPE_CHECKING:
     from negfb_control.data import DemoSet, Trajectory, load_demos
     from negfb_control.estimator import MoE, NegativeWeighting, NoFeedback, PoE
-    from negfb_control.experiment import ExperimentConfig, run_experiment
     from negfb_control.feedback import learn_until_success
     from negfb_control.interfaces import Outcome, Plan
     from negfb_control.policies import METHODS, PolicyConfig, build_policy
+    from negfb_control.runs.config import ExperimentConfig
+    from negfb_control.runs.execute import run_experiment
     from negfb_control.sampling import SampleConfig, SampleGenerator
     from negfb_control.scene import Scene, check_units, load_scene
 
@@ -63,8 +64,8 @@ _EXPORTS: dict[str, str] = {
     "METHODS": "policies",
     "SampleGenerator": "sampling",
     "SampleConfig": "sampling",
-    "run_experiment": "experiment",
-    "ExperimentConfig": "experiment",
+    "run_experiment": "runs.execute",
+    "ExperimentConfig": "runs.config",
     "learn_until_success": "feedback",
     "Outcome": "interfaces",
     "Plan": "interfaces",

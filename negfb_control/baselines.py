@@ -7,7 +7,7 @@
 
 Each is a learner (``negfb_control.interfaces.Learner``) that learns nothing from a
 failure, paired with :class:`BaselineGenerator`, which draws the learner's own path. So
-they run through the same ``negfb_control.experiment.run_experiment`` as every method:
+they run through the same ``negfb_control.runs.execute.run_experiment`` as every method:
 the same demonstrations per trial, the same seeds, resume, parallel trials and Dask.
 Both packages are the ``baselines`` extra (``pip install 'negfb-control[baselines]'``); they are imported only
 when a baseline is fitted or restored.

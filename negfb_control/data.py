@@ -1389,7 +1389,10 @@ def _load_npz(path: Path, opts: _Options) -> DemoSet:
 
 
 def save_demos(
-    demos: DemoSet, path: str | Path, times: Sequence[NDArray[np.float64]] | None = None
+    demos: DemoSet,
+    path: str | Path,
+    times: Sequence[NDArray[np.float64]] | None = None,
+    root: str | Path | None = None,
 ) -> None:
     """Write demonstrations as CSV or NPZ (by suffix), atomically.
 
@@ -1402,6 +1405,8 @@ def save_demos(
     times
         Time stamps to write instead of the phases, one array (n_steps,) per demonstration
         (seconds, say: the readers normalise them to phase again).
+    root
+        The output folder ``path`` must resolve inside (:mod:`negfb_control.io`); None: not checked.
     """
     from negfb_control.io import atomic_write_bytes
 
@@ -1421,7 +1426,7 @@ def save_demos(
             if d.label is not None:
                 arrays[f"label_{i}"] = np.array(d.label)
         np.savez(buf, **arrays)
-        atomic_write_bytes(path, buf.getvalue())
+        atomic_write_bytes(path, buf.getvalue(), root)
         return
     axes = AXES[: demos.n_dims]
     has_label = any(d.label is not None for d in demos.demos)
@@ -1434,4 +1439,4 @@ def save_demos(
             if has_label:
                 row.append(d.label or "")
             writer.writerow(row)
-    atomic_write_bytes(path, out.getvalue().encode())
+    atomic_write_bytes(path, out.getvalue().encode(), root)

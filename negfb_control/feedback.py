@@ -23,8 +23,9 @@ demonstrations agree. Nor does a plan without a path (``generator_failed``).
 
 from __future__ import annotations
 
+import json
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -48,7 +49,12 @@ KEPT_FROM = "kept_from"
 
 @dataclass(frozen=True)
 class CycleRecord:
-    """One cycle: the outcome of the policy after ``cycle`` feedback steps, and what it cost."""
+    """One cycle: the outcome of the policy after ``cycle`` feedback steps, and what it cost.
+
+    ``trial`` is the trial of a run the cycle belongs to (None outside a run: ``run_cycle``
+    knows no trial; the run sets it). A line of ``cycles.jsonl`` is :meth:`to_json`, read
+    back by :meth:`from_json`.
+    """
 
     cycle: int
     method: str
@@ -61,6 +67,7 @@ class CycleRecord:
     generator: dict[str, Any] = field(default_factory=dict)
     feedback: dict[str, Any] = field(default_factory=dict)
     details: dict[str, Any] = field(default_factory=dict)
+    trial: int | None = None
 
     @property
     def success(self) -> bool:
@@ -68,10 +75,11 @@ class CycleRecord:
         return self.status == "success"
 
     def to_json(self) -> dict[str, Any]:
-        """The record as a JSON-ready dict: a line of ``cycles.jsonl`` but for its ``trial``.
+        """The record as a JSON-ready dict: a line of ``cycles.jsonl``.
 
-        ``status`` is stored as ``outcome``, and ``success`` is added.
+        ``status`` is stored as ``outcome``, and ``success`` is added; ``trial`` only when set.
         """
+        trial = {} if self.trial is None else {"trial": self.trial}
         return {
             "cycle": self.cycle,
             "method": self.method,
@@ -85,7 +93,84 @@ class CycleRecord:
             "generator": self.generator,
             "feedback": self.feedback,
             "details": self.details,
-        }
+        } | trial
+
+    @classmethod
+    def from_json(cls, line: Any) -> CycleRecord:
+        """The record :meth:`to_json` wrote, from its dict (a line of ``cycles.jsonl``).
+
+        Raises
+        ------
+        ValueError
+            Naming the first field that is missing or of the wrong type (``success`` must
+            also agree with ``outcome``), so that a reader can say which line is bad.
+        """
+        if not isinstance(line, dict):
+            raise ValueError(f"a JSON {type(line).__name__}, not an object")
+        for name, kinds in _FIELD_TYPES.items():
+            if name not in line:
+                if name == "trial":
+                    continue
+                raise ValueError(f"no '{name}'")
+            value = line[name]
+            if isinstance(value, bool) and bool not in kinds:
+                raise ValueError(f"'{name}' is {value!r}, not {_KIND_NAMES[kinds]}")
+            if not isinstance(value, kinds):
+                raise ValueError(f"'{name}' is {_shown(value)}, not {_KIND_NAMES[kinds]}")
+        for name in ("cycle", "trial", "policy_bytes"):
+            if line.get(name, 0) < 0:
+                raise ValueError(f"'{name}' is {line[name]}, not an integer >= 0")
+        if line["success"] != (line["outcome"] == "success"):
+            raise ValueError(
+                f"'success' is {json.dumps(line['success'])} but 'outcome' is {line['outcome']!r}"
+            )
+        return cls(
+            cycle=line["cycle"],
+            method=line["method"],
+            status=line["outcome"],
+            where=line["where"],
+            min_clearance=float("nan")
+            if line["min_clearance"] is None
+            else float(line["min_clearance"]),
+            timings=line["timings"],
+            policy_bytes=line["policy_bytes"],
+            policy_parts=line["policy_parts"],
+            generator=line["generator"],
+            feedback=line["feedback"],
+            details=line["details"],
+            trial=line.get("trial"),
+        )
+
+
+#: Each field of a ``cycles.jsonl`` line and the JSON types it may hold (``trial`` may be absent;
+#: ``min_clearance`` is null when not finite, as :func:`negfb_control.io.to_jsonable` writes it).
+_FIELD_TYPES: dict[str, tuple[type, ...]] = {
+    "cycle": (int,),
+    "trial": (int,),
+    "method": (str,),
+    "outcome": (str,),
+    "success": (bool,),
+    "where": (dict,),
+    "min_clearance": (int, float, type(None)),
+    "timings": (dict,),
+    "policy_bytes": (int,),
+    "policy_parts": (dict,),
+    "generator": (dict,),
+    "feedback": (dict,),
+    "details": (dict,),
+}
+_KIND_NAMES = {
+    (int,): "an integer",
+    (str,): "a string",
+    (bool,): "true or false",
+    (dict,): "an object",
+    (int, float, type(None)): "a number or null",
+}
+
+
+def _shown(value: Any) -> str:
+    text = json.dumps(value) if not isinstance(value, float) else repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
 
 
 def run_cycle(
@@ -124,7 +209,7 @@ def run_cycle(
     return record, plan, outcome
 
 
-def draw_cycle(previous: Sequence[Mapping[str, Any]], cycle: int, keep_success: bool) -> int:
+def draw_cycle(previous: Sequence[CycleRecord], cycle: int, keep_success: bool) -> int:
     """The cycle whose random stream draws the plan of ``cycle``: ``cycle`` itself, or a kept success.
 
     With ``keep_success``, a plan that succeeded is planned again as long as the policy has
@@ -138,7 +223,7 @@ def draw_cycle(previous: Sequence[Mapping[str, Any]], cycle: int, keep_success: 
     Parameters
     ----------
     previous
-        The trial's records so far (``CycleRecord.to_json`` form), cycle 0 first.
+        The trial's records so far, cycle 0 first.
     cycle
         The cycle about to run.
     keep_success
@@ -147,9 +232,9 @@ def draw_cycle(previous: Sequence[Mapping[str, Any]], cycle: int, keep_success: 
     if not keep_success or not previous:
         return cycle
     last = previous[-1]
-    if not last["success"] or last["feedback"]:
+    if not last.success or last.feedback:
         return cycle
-    return int(last["generator"].get(KEPT_FROM, last["cycle"]))
+    return int(last.generator.get(KEPT_FROM, last.cycle))
 
 
 @dataclass(frozen=True)

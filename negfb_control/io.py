@@ -4,14 +4,15 @@
 file with an :class:`negfb_control.errors.InputError` naming it.
 
 Confinement: every file a run writes goes inside its output folder. The write helpers take
-``root`` (the output folder); without it they use the folder of the innermost
-:func:`output_root` block, which the command line opens around every command that has an
-output folder (it is kept in the environment variable :data:`OUTPUT_ROOT_ENV`, so that
-worker processes started inside the block inherit it). A path that resolves outside the
-root, for instance through a symbolic link planted inside it (``out/state ->
+``root``, the output folder, from their caller (a run's
+:class:`negfb_control.runs.folder.RunFolder` passes its own; the command line passes
+``--out``): nothing is read from the environment or kept between calls, so a write is
+confined the same way in any process, a worker's included. A path that resolves outside
+the root, for instance through a symbolic link planted inside it (``out/state ->
 /elsewhere``, ``out/results.json -> ../victim``), is refused with an
-:class:`negfb_control.errors.InputError` naming it, before anything is written.
-:func:`check_no_escaping_links` refuses such links in an existing folder up front.
+:class:`negfb_control.errors.InputError` naming it, before anything is written. Without a
+``root`` nothing is checked. :func:`check_no_escaping_links` refuses such links in an
+existing folder up front.
 """
 
 from __future__ import annotations
@@ -38,17 +39,13 @@ __all__ = [
     "append_jsonl",
     "to_jsonable",
     "confined",
-    "output_root",
     "check_no_escaping_links",
-    "OUTPUT_ROOT_ENV",
     "run_lock",
     "lock_holder",
     "LOCK_NAME",
     "RunLock",
 ]
 
-#: The environment variable holding the active output folder (set by :func:`output_root`).
-OUTPUT_ROOT_ENV = "NEGFB_OUTPUT_ROOT"
 #: The advisory lock file :func:`run_lock` keeps in an output folder while a command writes there.
 LOCK_NAME = ".negfb.lock"
 #: Longest file name (bytes) given a temporary name derived from it; longer ones get a short one.
@@ -76,28 +73,6 @@ def confined(root: str | Path, path: str | Path) -> Path:
     return target
 
 
-@contextmanager
-def output_root(root: str | Path | None) -> Iterator[Path | None]:
-    """Confine the write helpers to ``root`` inside the block (``None``: no change).
-
-    Checks ``root`` first with :func:`check_no_escaping_links`.
-    """
-    if root is None:
-        yield None
-        return
-    check_no_escaping_links(root)
-    top = Path(root).resolve()
-    previous = os.environ.get(OUTPUT_ROOT_ENV)
-    os.environ[OUTPUT_ROOT_ENV] = str(top)
-    try:
-        yield top
-    finally:
-        if previous is None:
-            os.environ.pop(OUTPUT_ROOT_ENV, None)
-        else:
-            os.environ[OUTPUT_ROOT_ENV] = previous
-
-
 def check_no_escaping_links(root: str | Path) -> None:
     """Refuse (``InputError``) any symbolic link inside the folder ``root`` that leads out of it.
 
@@ -114,9 +89,8 @@ def check_no_escaping_links(root: str | Path) -> None:
 
 
 def _confine(path: Path, root: str | Path | None) -> None:
-    """Check ``path`` and its folder against ``root``, or the active :func:`output_root`."""
-    root = root if root is not None else os.environ.get(OUTPUT_ROOT_ENV)
-    if root:
+    """Check ``path`` and its folder against ``root`` (None: nothing to check)."""
+    if root is not None:
         confined(root, path.parent)
         confined(root, path)
 
@@ -124,7 +98,7 @@ def _confine(path: Path, root: str | Path | None) -> None:
 def atomic_write_bytes(path: str | Path, data: bytes, root: str | Path | None = None) -> None:
     """Write ``data`` to a temporary file beside ``path``, fsync it, then rename over ``path``.
 
-    ``path`` must resolve inside ``root`` (default: the active :func:`output_root`, if any).
+    ``path`` must resolve inside ``root``, if given.
     The temporary file is ``.NAME.XXXXXXXX.tmp``, or ``.negfb-XXXXXXXX.tmp`` when ``NAME`` is
     too long for that. An ``OSError`` (a full disk, a folder that cannot be written) leaves
     ``path`` as it was, no temporary file behind, and names ``path`` in its ``filename``.
@@ -417,7 +391,7 @@ def atomic_write_json(path: str | Path, obj: Any, root: str | Path | None = None
 def append_jsonl(path: str | Path, record: dict[str, Any], root: str | Path | None = None) -> None:
     """Append one JSON line and fsync, so a completed cycle's record survives a kill.
 
-    ``path`` must resolve inside ``root`` (default: the active :func:`output_root`, if any).
+    ``path`` must resolve inside ``root``, if given.
     """
     path = Path(path)
     _confine(path, root)

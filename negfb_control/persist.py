@@ -47,6 +47,7 @@ def save_policy(
     path: str | Path,
     extra: dict[str, Any] | None = None,
     arrays: dict[str, np.ndarray] | None = None,
+    root: str | Path | None = None,
 ) -> int:
     """Write ``policy``, JSON-able ``extra`` metadata and named ``arrays`` to ``path`` in one file.
 
@@ -61,6 +62,9 @@ def save_policy(
     arrays
         Numeric arrays kept beside the policy's (read back by :func:`load_state`), in the
         same atomic write, so that they are never out of step with the policy.
+    root
+        The folder ``path`` must resolve inside (:func:`negfb_control.io.atomic_write_bytes`);
+        None: not checked.
 
     Returns
     -------
@@ -89,7 +93,7 @@ def save_policy(
     buf = io.BytesIO()
     np.savez(buf, **arrays)
     data = buf.getvalue()
-    atomic_write_bytes(path, data)
+    atomic_write_bytes(path, data, root)
     return len(data)
 
 

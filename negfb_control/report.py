@@ -22,8 +22,10 @@ __all__ = [
 ]
 
 
-def save_png(fig, path: str | Path) -> None:  # noqa: ANN001 (a matplotlib Figure)
+def save_png(fig, path: str | Path, root: str | Path | None = None) -> None:  # noqa: ANN001 (a matplotlib Figure)
     """Write ``fig`` as PNG atomically (a reader never sees half a plot), then close it.
+
+    ``root``: the output folder ``path`` must resolve inside (:mod:`negfb_control.io`); None: not checked.
 
     Every text but the tick labels is drawn plain (:func:`negfb_control.plotting.plain_text`:
     a ``$`` in a name is a ``$``), and the file is cropped to everything drawn
@@ -41,7 +43,7 @@ def save_png(fig, path: str | Path) -> None:  # noqa: ANN001 (a matplotlib Figur
             fig.savefig(buf, format="png", bbox_inches="tight", pad_inches=0.08)
         finally:
             plt.close(fig)
-    atomic_write_bytes(path, buf.getvalue())
+    atomic_write_bytes(path, buf.getvalue(), root)
 
 
 def _cell(results: dict[str, Any], key: str, c: int) -> str:
@@ -80,7 +82,12 @@ def _split_label(label: str) -> tuple[str, str]:
     return method.strip(), variant.strip()
 
 
-def plot_success(rows: list[tuple[str, dict[str, Any]]], path: str | Path, title: str) -> None:
+def plot_success(
+    rows: list[tuple[str, dict[str, Any]]],
+    path: str | Path,
+    title: str,
+    root: str | Path | None = None,
+) -> None:
     """Success rate per cycle with its 95 % interval as a band: one panel per variant.
 
     Labels ``"method, variant"`` (``"PoE, 2 demos"``) give one panel per variant with a
@@ -89,14 +96,14 @@ def plot_success(rows: list[tuple[str, dict[str, Any]]], path: str | Path, title
     hollow markers shrink from the first method to the last, so lines on top of one
     another (all at 0 %, say) show as nested markers. The trial count and what the band is
     are added to ``title`` here (callers give neither). Written as PNG, and as SVG beside
-    it for print (:func:`success_figure`).
+    it for print (:func:`success_figure`), both inside ``root`` if given.
     """
     from negfb_control.plotting import style
 
     with style():
         fig = success_figure(rows, title)
-        save_svg(fig, Path(path).with_suffix(".svg"))
-        save_png(fig, path)
+        save_svg(fig, Path(path).with_suffix(".svg"), root)
+        save_png(fig, path, root)
 
 
 def success_figure(rows: list[tuple[str, dict[str, Any]]], title: str) -> Any:
@@ -205,7 +212,7 @@ def success_figure(rows: list[tuple[str, dict[str, Any]]], title: str) -> Any:
     return fig
 
 
-def save_svg(fig, path: str | Path) -> None:  # noqa: ANN001 (a matplotlib Figure)
+def save_svg(fig, path: str | Path, root: str | Path | None = None) -> None:  # noqa: ANN001 (a matplotlib Figure)
     """Write ``fig`` as SVG atomically (for print; text stays text), leaving it open; plain text as :func:`save_png`."""
     import io
 
@@ -216,7 +223,7 @@ def save_svg(fig, path: str | Path) -> None:  # noqa: ANN001 (a matplotlib Figur
     with style():
         plain_text(fig)
         fig.savefig(buf, format="svg", bbox_inches="tight", pad_inches=0.08)
-    atomic_write_bytes(path, buf.getvalue())
+    atomic_write_bytes(path, buf.getvalue(), root)
 
 
 #: Colour of each outcome in the trial plots (anything else: grey).
@@ -437,8 +444,9 @@ def plot_trials(
     trials: list[tuple[str, Any, Any, list[tuple[Any, str]]]],
     path: str | Path,
     title: str,
+    root: str | Path | None = None,
 ) -> None:
-    """Trials drawn in full, one row each, written as PNG.
+    """Trials drawn in full, one row each, written as PNG (inside ``root`` if given).
 
     Parameters
     ----------
@@ -473,7 +481,7 @@ def plot_trials(
             fig.suptitle(textwrap.fill(title, 100), fontsize=10)
         plain_text(fig)
         fig.tight_layout()
-        save_png(fig, path)
+        save_png(fig, path, root)
 
 
 def plot_planar_trial(scene, demos, policy, paths, path: str | Path, title: str) -> None:  # noqa: ANN001
@@ -487,20 +495,20 @@ def plot_planar_trial(scene, demos, policy, paths, path: str | Path, title: str)
 def plot_run(
     out: str | Path, config: Any, pool: Any, scene: Any, results: dict[str, Any], n_trials: int = 3
 ) -> list[Path]:
-    """Write a finished run's ``success.png`` and ``trial.png`` into its folder ``out``.
+    """Write a finished run's ``success.png`` and ``trial.png`` into its folder ``out`` (confined to it).
 
     Parameters
     ----------
     out
         The run folder (its state files hold every cycle's path).
     config
-        The run's settings with its hashes (:class:`negfb_control.experiment.ExperimentConfig`).
+        The run's settings with its hashes (:class:`negfb_control.runs.config.ExperimentConfig`).
     pool
         The demonstrations the trials drew from (each trial's are drawn again from its seed).
     scene
         The task's scene.
     results
-        What :func:`negfb_control.experiment.run_experiment` returned.
+        What :func:`negfb_control.runs.execute.run_experiment` returned.
     n_trials
         How many trials, from the first, ``trial.png`` draws.
 
@@ -511,7 +519,9 @@ def plot_run(
     """
     out = Path(out)
     what = f"{config.task}: {config.method}, selection {config.policy.selection}, {config.n_demos} demonstrations"
-    plot_success([(config.method, results)], out / "success.png", f"{what}; seed {config.seed}")
+    plot_success(
+        [(config.method, results)], out / "success.png", f"{what}; seed {config.seed}", out
+    )
     shown = min(n_trials, config.trials)
     plot_run_trials(
         out,
@@ -521,6 +531,7 @@ def plot_run(
         out / "trial.png",
         f"{what}: the first {shown} trial(s), every cycle's path",
         range(shown),
+        out,
     )
     return [out / "success.png", out / "trial.png"]
 
@@ -533,19 +544,22 @@ def plot_run_trials(
     path: str | Path,
     title: str,
     trials: Iterable[int],
+    root: str | Path | None = None,
 ) -> None:
     """Draw trials of the run in ``out`` in full (:func:`plot_trials`), from their state files.
 
     Each trial's paths are those its state file kept, and its demonstrations are drawn
-    again from the pool with the trial's seed (:func:`negfb_control.experiment.trial_draw`),
-    so the plot shows the run as it ran, without generating anything again.
+    again from the pool with the trial's seed (:func:`negfb_control.runs.draw.trial_draw`),
+    so the plot shows the run as it ran, without generating anything again. The PNG is
+    written inside ``root`` if given.
     """
-    from negfb_control.experiment import load_trial, trial_draw
+    from negfb_control.runs.draw import trial_draw
+    from negfb_control.runs.folder import RunFolder
 
     panels = []
     for trial in trials:
-        state = load_trial(out, config, trial)
+        state = RunFolder(Path(out)).load_trial(config, trial)
         demos, _ = trial_draw(config, pool, trial)
-        paths = [(p, r["outcome"]) for p, r in zip(state.paths, state.records, strict=True)]
+        paths = [(p, r.status) for p, r in zip(state.paths, state.records, strict=True)]
         panels.append((f"trial {trial}", demos, state.policy, paths))
-    plot_trials(scene, panels, path, title)
+    plot_trials(scene, panels, path, title, root)

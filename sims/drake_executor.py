@@ -27,7 +27,7 @@ docs/drake_executor.md lists every ``where`` and ``details`` field and why the f
 bounds are where they are.
 
 Public API: :class:`DrakeExecutorConfig`, :class:`DrakeExecutor`,
-:func:`make_drake_executor`, :class:`SimulationResult`, :data:`RECORD_DIR_ENV`.
+:func:`make_drake_executor`, :class:`SimulationResult`.
 """
 
 from __future__ import annotations
@@ -61,12 +61,10 @@ __all__ = [
     "DrakeExecutor",
     "SimulationResult",
     "make_drake_executor",
-    "RECORD_DIR_ENV",
     "grasp_schedule",
     "FINGER_SQUEEZE",
 ]
 
-RECORD_DIR_ENV = "NEGFB_RECORD_DIR"
 _COUNTER = itertools.count()
 
 
@@ -95,7 +93,7 @@ class DrakeExecutorConfig:
     clearance_period
         Period (s) of the signed-distance query that gives ``min_clearance``.
     record_dir
-        Where the NPZ recordings go (default ``$NEGFB_RECORD_DIR``; none if unset).
+        Where the NPZ recordings go (none if unset); each is written inside it.
     duration
         Path duration (s) when the plan has no times and no trajectory phase (default the
         task's nominal ``duration``).
@@ -237,8 +235,7 @@ class DrakeExecutor:
         )
         self._model = self.planner.model
         self.chain = JointChain(self._model)
-        rd = cfg.record_dir if cfg.record_dir is not None else os.environ.get(RECORD_DIR_ENV)
-        self.record_dir = Path(rd) if rd else None
+        self.record_dir = Path(cfg.record_dir) if cfg.record_dir else None
         self._classify = ContactClassifier(self.sim)
         self._monitor_config = MonitorConfig(
             speed_limits=cfg.max_speed_ratio * joint_limits(self._model).velocity,
@@ -342,7 +339,7 @@ class DrakeExecutor:
                 "min_clearance": result.min_clearance,
                 "details": dict(details),
             }
-            save_recording(result.recording, path)
+            save_recording(result.recording, path, root=self.record_dir)
             details["recording"] = str(path)
         return Outcome(result.status, where, result.min_clearance, details)  # built once, complete
 
@@ -441,7 +438,7 @@ class DrakeExecutor:
             },
         )
         path = self._record_path(q)
-        save_recording(rec, path)
+        save_recording(rec, path, root=self.record_dir)
         return str(path)
 
     def _full(self, q: NDArray) -> NDArray:
@@ -532,7 +529,7 @@ def make_drake_executor(
 ) -> DrakeExecutor:
     """The ``drake`` executor for ``scene`` (wired by ``negfb feedback --executor drake``).
 
-    ``record_dir`` overrides ``config.record_dir`` (and ``$NEGFB_RECORD_DIR``).
+    ``record_dir`` overrides ``config.record_dir``.
     """
     cfg = config or DrakeExecutorConfig()
     if record_dir is not None:

@@ -400,7 +400,7 @@ def make_hil_executor(
 ) -> HilExecutor:
     """The ``hil`` executor for ``scene`` (wired by ``negfb feedback --executor hil``).
 
-    ``record_dir`` overrides ``config.record_dir`` (and ``$NEGFB_RECORD_DIR``).
+    ``record_dir`` overrides ``config.record_dir``.
     """
     from dataclasses import replace
 

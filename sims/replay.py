@@ -48,13 +48,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from negfb_control.feedback import CycleRecord
+from negfb_control.runs.folder import RunFolder
+
 __all__ = [
     "Recording",
     "save_recording",
     "load_recording",
     "check_recording",
     "find_recordings",
-    "read_cycle_log",
     "replay",
     "ReplayResult",
     "describe",
@@ -170,8 +172,12 @@ class Recording:
         return str(self.outcome.get("status", "unknown"))
 
 
-def save_recording(rec: Recording, path: str | Path) -> Path:
-    """Write ``rec`` as NPZ atomically; returns the path."""
+def save_recording(rec: Recording, path: str | Path, root: str | Path | None = None) -> Path:
+    """Write ``rec`` as NPZ atomically; returns the path.
+
+    ``root``: the folder ``path`` must resolve inside (a link planted there that leads out
+    is refused, :func:`negfb_control.io.confined`); None: not checked.
+    """
     from negfb_control.io import atomic_write_bytes, to_jsonable
 
     arrays = {k: np.asarray(getattr(rec, k), dtype=float) for k in _ARRAYS}
@@ -180,7 +186,7 @@ def save_recording(rec: Recording, path: str | Path) -> Path:
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)
     path = Path(path)
-    atomic_write_bytes(path, buf.getvalue())
+    atomic_write_bytes(path, buf.getvalue(), root)
     return path
 
 
@@ -411,62 +417,16 @@ def check_recording(rec: Recording, source: str | Path = "recording") -> None:
         raise InputError(source, "meta.scene", f"must be a string, got {rec.scene!r}")
 
 
-def read_cycle_log(
-    log: str | Path, warn: Callable[[str], None] | None = None
-) -> list[dict[str, Any]]:
-    """The records of a run's ``cycles.jsonl``, tolerating the half-written last line a kill leaves.
-
-    ``append_jsonl`` writes one line per completed cycle and fsyncs it, so a run killed
-    mid-write can end in a partial line. That line is skipped, with ``warn`` told which
-    (default: a ``RuntimeWarning``): the records before it are whole, and the cycle it
-    was writing is still in the trial's state, which ``--resume`` rebuilds the log from.
-    Any other line that is not a JSON object is corruption, not a kill: refused.
-
-    Raises
-    ------
-    ValueError
-        Naming the line, for a malformed line other than the last.
-    """
-    log = Path(log)
-    raw = log.read_bytes()
-    lines = raw.split(b"\n")
-    records = []
-    for k, line in enumerate(lines, start=1):
-        if not line.strip():
-            continue
-        try:
-            rec = json.loads(line.decode("utf-8"))
-            if not isinstance(rec, dict):
-                raise ValueError(f"a JSON {type(rec).__name__}, not an object")
-        except (ValueError, UnicodeDecodeError, RecursionError) as exc:
-            if isinstance(exc, RecursionError):
-                exc = ValueError("JSON nested too deep")
-            last = all(not rest.strip() for rest in lines[k:])
-            if last and not raw.endswith(b"\n"):
-                message = (
-                    f"{log}: line {k} is half-written (the run was stopped mid-write); skipped"
-                )
-                if warn is None:
-                    import warnings
-
-                    warnings.warn(message, RuntimeWarning, stacklevel=2)
-                else:
-                    warn(message)
-                continue
-            raise ValueError(f"{log}: line {k} is not a cycle record ({exc})") from None
-        records.append(rec)
-    return records
-
-
 def find_recordings(
     run: str | Path, trial: int | None = None, warn: Callable[[str], None] | None = None
-) -> list[tuple[dict[str, Any], Path]]:
+) -> list[tuple[CycleRecord, Path]]:
     """The records of a run folder (``cycles.jsonl``) that reference a recording, with its path.
 
-    The path is as recorded (absolute, or relative to the run folder) or, failing that,
-    in the run's ``recordings`` folder; records come in file order, optionally only one
-    trial's, and a record whose file is found nowhere is left out. A half-written last
-    line is skipped (see :func:`read_cycle_log`; ``warn`` is told).
+    The log is read by :meth:`negfb_control.runs.folder.RunFolder.read_cycle_log` (a
+    half-written last line is skipped, ``warn`` is told). The path is as recorded
+    (absolute, or relative to the run folder) or, failing that, in the run's
+    ``recordings`` folder; records come in file order, optionally only one trial's, and a
+    record whose file is found nowhere is left out.
 
     Raises
     ------
@@ -474,41 +434,20 @@ def find_recordings(
         If ``run`` holds no ``cycles.jsonl``.
     ValueError
         If a line of it, other than a half-written last one, is not a cycle record, or a
-        record that names a recording has no integer ``trial`` and ``cycle`` (or a
-        ``method``, ``outcome`` or ``success`` of the wrong type).
+        record that names a recording has no ``trial``.
     """
-    run = Path(run)
+    folder = RunFolder(Path(run))
     out = []
-    log = run / "cycles.jsonl"
-    if not log.is_file():
-        raise FileNotFoundError(f"{run}: no cycles.jsonl (not a run folder)")
-    for k, rec in enumerate(read_cycle_log(log, warn), start=1):
-        details = rec.get("details") or {}
-        path = details.get("recording") if isinstance(details, dict) else None
-        if (
-            not isinstance(path, str)
-            or not path
-            or (trial is not None and rec.get("trial") != trial)
-        ):
+    for k, rec in enumerate(folder.read_cycle_log(warn), start=1):
+        path = rec.details.get("recording")
+        if not isinstance(path, str) or not path or (trial is not None and rec.trial != trial):
             continue
-        for key in ("trial", "cycle"):
-            if key not in rec:
-                raise ValueError(f"{log}: record {k} names a recording but has no '{key}'")
-            if isinstance(rec[key], bool) or not isinstance(rec[key], int) or rec[key] < 0:
-                raise ValueError(
-                    f"{log}: record {k} has a '{key}' that is not an integer >= 0: {rec[key]!r}"
-                )
-        for key in ("method", "outcome"):
-            if not isinstance(rec.get(key, ""), str):
-                raise ValueError(
-                    f"{log}: record {k} has a '{key}' that is not a string: {rec[key]!r}"
-                )
-        if not isinstance(rec.get("success", False), bool):
+        if rec.trial is None:
             raise ValueError(
-                f"{log}: record {k} has a 'success' that is not true or false: {rec['success']!r}"
+                f"{folder.cycles_file}: record {k} names a recording but has no 'trial'"
             )
         p = Path(path)
-        for cand in (p, run / p, run / "recordings" / p.name):
+        for cand in (p, folder.path / p, folder.recordings_folder / p.name):
             try:
                 found = cand.is_file()
             except (OSError, ValueError):  # a name too long, or holding a NUL: no such file
@@ -632,7 +571,7 @@ def is_simulated(recording: Recording) -> bool:
 
 def describe(
     recording: Recording,
-    record: dict[str, Any] | None = None,
+    record: CycleRecord | None = None,
     run_config: dict[str, Any] | None = None,
     label: str | None = None,
 ) -> tuple[str, list[str]]:
@@ -655,7 +594,6 @@ def describe(
         ``(title, lines)``: the one-line title, and the overlay's lines (task and run;
         outcome with its contact or fault; whether it was simulated).
     """
-    record = record or {}
     run_config = run_config if isinstance(run_config, dict) else {}
     details = recording.outcome.get("details", {})
     drake = details.get("drake") if isinstance(details, dict) else None
@@ -663,13 +601,13 @@ def describe(
         Path(recording.scene).stem if recording.scene else "unknown task"
     )
     executor = str(run_config.get("executor") or "") or ("hil" if drake == "hil" else "drake")
-    if "trial" in record:
-        where_from = f"trial {record.get('trial')}, cycle {record.get('cycle')}"
+    if record is not None and record.trial is not None:
+        where_from = f"trial {record.trial}, cycle {record.cycle}"
     else:
         where_from = label or "a recording"
-    method = record.get("method") or run_config.get("method")
+    method = (record.method if record is not None else None) or run_config.get("method")
     method = f"method {method}" if method else "method not recorded"
-    status = str(record.get("outcome") or recording.status)
+    status = str((record.status if record is not None else None) or recording.status)
     where = recording.outcome.get("where", {})
     where = where if isinstance(where, dict) else {}
     if status == "collision" and where:
@@ -775,9 +713,10 @@ def replay(
     scene: Any = None,
     frame_period: float = 1 / 30,
     hide: tuple[str, ...] = (),
-    record: dict[str, Any] | None = None,
+    record: CycleRecord | None = None,
     run_config: dict[str, Any] | None = None,
     label: str | None = None,
+    root: str | Path | None = None,
 ) -> ReplayResult:
     """Draw ``recording`` on meshcat and (if ``html``) write the standalone HTML replay.
 
@@ -801,6 +740,8 @@ def replay(
         Seconds between animation frames.
     hide
         Model instances not to show (``"panda"``, ``"cube"``, ``"obstacle_box"``, ...).
+    root
+        The output folder ``html`` must resolve inside (:mod:`negfb_control.io`); None: not checked.
     """
     from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Rgba, Role, Sphere
     from pydrake.math import RigidTransform
@@ -887,5 +828,5 @@ def replay(
 
         title, info = describe(recording, record, run_config, label)
         key = KEY if simulated else tuple(k for k in KEY if k[0] != EXECUTED_COLOUR)
-        atomic_write_text(out, add_key(mc.StaticHtml(), key, title, info))
+        atomic_write_text(out, add_key(mc.StaticHtml(), key, title, info), root)
     return ReplayResult(out, mc.web_url(), len(idx), recording.status, mc)

@@ -106,22 +106,39 @@ PROTOCOL = {
 }
 
 
-def _core_modules(path: Path) -> set[str]:
-    names = set()
+#: Names a planner or simulator may import from a core module outside :data:`ALLOWED_CORE`:
+#: the cycle record and the run folder that reads it (the replay reads a run's cycle log),
+#: never the loop (``run_cycle``) or a run's execution.
+ALLOWED_NAMES = {"feedback": {"CycleRecord"}, "runs.folder": {"RunFolder"}}
+
+
+def _core_imports(path: Path) -> list[tuple[str, set[str]]]:
+    """Each import of ``negfb_control``: the module below it (``runs.folder`` for a subpackage's), and the names."""
+    found = []
     for node in ast.walk(ast.parse(path.read_text())):
+        modules = []
         if (
             isinstance(node, ast.ImportFrom)
             and node.module
             and node.module.startswith("negfb_control")
         ):
-            parts = node.module.split(".")
-            names.add(parts[1] if len(parts) > 1 else "")
+            modules = [(node.module, {a.name for a in node.names})]
         elif isinstance(node, ast.Import):
-            for a in node.names:
-                if a.name.startswith("negfb_control"):
-                    parts = a.name.split(".")
-                    names.add(parts[1] if len(parts) > 1 else "")
-    return names
+            modules = [(a.name, {"*"}) for a in node.names if a.name.startswith("negfb_control")]
+        for module, names in modules:
+            parts = module.split(".")
+            found.append(
+                (".".join(parts[1:3]) if parts[1:2] == ["runs"] else ".".join(parts[1:2]), names)
+            )
+    return found
+
+
+def _core_modules(path: Path) -> set[str]:
+    return {
+        module
+        for module, names in _core_imports(path)
+        if not names <= ALLOWED_NAMES.get(module, set())
+    }
 
 
 def test_planners_and_sims_use_only_the_protocol_view_and_data_types_of_the_core():
@@ -129,6 +146,20 @@ def test_planners_and_sims_use_only_the_protocol_view_and_data_types_of_the_core
         for path in (ROOT / package).rglob("*.py"):
             bad = _core_modules(path) - ALLOWED_CORE
             assert not bad, f"{path.relative_to(ROOT)} imports negfb_control.{sorted(bad)}"
+
+
+#: The modules of ``negfb_control.runs``, each importing only those before it.
+RUNS_ORDER = ["config", "draw", "folder", "summary", "cluster", "execute"]
+
+
+def test_the_runs_modules_import_only_those_before_them():
+    on_disk = sorted(p.stem for p in (ROOT / "negfb_control" / "runs").glob("*.py"))
+    assert on_disk == sorted([*RUNS_ORDER, "__init__"])
+    for i, name in enumerate(RUNS_ORDER):
+        path = ROOT / "negfb_control" / "runs" / f"{name}.py"
+        used = {m.removeprefix("runs.") for m, _ in _core_imports(path) if m.startswith("runs.")}
+        later = used - set(RUNS_ORDER[:i])
+        assert not later, f"negfb_control/runs/{name}.py imports runs.{sorted(later)}"
 
 
 def test_planners_and_sims_read_a_policy_only_through_its_protocol():

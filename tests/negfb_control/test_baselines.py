@@ -10,9 +10,10 @@ import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
 from negfb_control.baselines import BaselineGenerator, fit_baseline
-from negfb_control.experiment import ExperimentConfig, run_experiment
 from negfb_control.persist import load_policy, save_policy
 from negfb_control.policies import PolicyConfig
+from negfb_control.runs.config import ExperimentConfig
+from negfb_control.runs.execute import run_experiment
 
 pytest.importorskip("gmr")
 pytest.importorskip("movement_primitives")

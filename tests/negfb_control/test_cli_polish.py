@@ -238,6 +238,7 @@ def fake_replay(monkeypatch, tmp_path):
     pytest.importorskip("pydrake")
     import negfb_control.scene
     import sims.replay
+    from negfb_control.feedback import CycleRecord
 
     run = tmp_path / "run"
     (run / "recordings").mkdir(parents=True)
@@ -245,7 +246,7 @@ def fake_replay(monkeypatch, tmp_path):
     (run / "config.json").write_text("{}")
     recording = run / "recordings" / "a.npz"
     recording.write_bytes(b"")
-    record = {"trial": 0, "cycle": 1, "success": False}
+    record = CycleRecord(1, "poe", "collision", {}, 0.0, {}, 10, {}, trial=0)
     rec = SimpleNamespace(scene="scene.toml", status="collision", outcome={})
     drawn = []
 

@@ -19,6 +19,7 @@ import pytest
 
 from negfb import main
 from negfb_control.errors import InputError
+from negfb_control.feedback import CycleRecord
 
 ROOT = Path(__file__).resolve().parents[2]
 GOOD_CSV = "demo,t,x,y\n0,0.0,0,0\n0,0.5,1,1\n0,1.0,2,0\n1,0.0,0,0\n1,0.7,1,-1\n1,1.4,2,0\n"
@@ -296,7 +297,9 @@ def _run_with_recordings(tmp_path: Path) -> tuple[Path, list[dict]]:
         name = f"rec{cycle}.npz"
         (run / "recordings" / name).write_bytes(b"not a recording")
         records.append(
-            {"trial": 0, "cycle": cycle, "success": False, "details": {"recording": name}}
+            CycleRecord(
+                cycle, "poe", "collision", {}, 0.1, {}, 10, {}, details={"recording": name}, trial=0
+            ).to_json()
         )
     return run, records
 
@@ -312,7 +315,7 @@ def test_cycle_log_with_a_half_written_last_line_is_replayable(tmp_path):
     (run / "cycles.jsonl").write_text(cut)
     warned = []
     found = find_recordings(run, warn=warned.append)
-    assert [r["cycle"] for r, _ in found] == [0, 1]
+    assert [r.cycle for r, _ in found] == [0, 1]
     assert (
         len(warned) == 1 and "line 3 is half-written" in warned[0] and "cycles.jsonl" in warned[0]
     )

@@ -13,6 +13,7 @@ import pytest
 from negfb import main
 from negfb.export_cmd import load_run, teaches, where_summary
 from negfb_control.errors import InputError
+from negfb_control.feedback import CycleRecord
 
 
 def _one_line_error(capsys, code: int) -> str:
@@ -67,9 +68,9 @@ def test_export_writes_one_csv_per_cycle_and_an_index_matching_the_log(run, tmp_
     written = set()
     for row in index:
         trial, cycle = int(row["trial"]), int(row["cycle"])
-        record = by_key[(trial, cycle)]
+        record = CycleRecord.from_json(by_key[(trial, cycle)])
         assert row["teaches"] == str(teaches(record, run)).lower()
-        assert row["where"] == where_summary(record["outcome"], record["where"])
+        assert row["where"] == where_summary(record.status, record.where)
         path = data.states[trial].paths[cycle]
         assert path is not None and row["file"] == f"trial_{trial:05d}_cycle_{cycle}.csv"
         rows = list(csv.reader((out / row["file"]).read_text().splitlines()))
@@ -215,8 +216,9 @@ def test_a_cycle_without_a_path_has_an_index_row_and_no_file(tmp_path):
     import functools
 
     from negfb.wiring import load_task, make_executor
-    from negfb_control.experiment import ExperimentConfig, run_experiment
     from negfb_control.policies import PolicyConfig
+    from negfb_control.runs.config import ExperimentConfig
+    from negfb_control.runs.execute import run_experiment
 
     scene, pool, _ = load_task("planar_simple", None, None, 0)
     config = ExperimentConfig(

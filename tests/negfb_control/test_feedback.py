@@ -6,10 +6,11 @@ import json
 
 import numpy as np
 
-from negfb_control.experiment import ExperimentConfig, run_experiment
 from negfb_control.feedback import learn_until_success
 from negfb_control.interfaces import Outcome, Plan
 from negfb_control.policies import PolicyConfig, build_policy
+from negfb_control.runs.config import ExperimentConfig
+from negfb_control.runs.execute import run_experiment
 from negfb_control.sampling import SampleGenerator
 
 SMALL = PolicyConfig(n_steps=30, n_cells=24, n_components=4)

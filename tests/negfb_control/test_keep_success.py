@@ -13,19 +13,24 @@ import numpy as np
 import pytest
 
 from negfb import main
-from negfb_control.experiment import ExperimentConfig, load_trial, run_experiment, run_sha256
-from negfb_control.feedback import KEPT_FROM, draw_cycle
+from negfb_control.feedback import KEPT_FROM, CycleRecord, draw_cycle
 from negfb_control.policies import PolicyConfig
+from negfb_control.runs.config import ExperimentConfig, run_sha256
+from negfb_control.runs.execute import run_experiment
+from negfb_control.runs.folder import RunFolder
 from negfb_control.sampling import SampleConfig, SampleGenerator
 from tests.negfb_control.test_feedback import SMALL, MiddleIsBlocked
 
 TRIALS, CYCLES = 8, 4
 
 
-def _record(cycle: int, success: bool, kept_from: int | None = None, taught: bool = False):
+def _record(
+    cycle: int, success: bool, kept_from: int | None = None, taught: bool = False
+) -> CycleRecord:
     generator = {} if kept_from is None else {KEPT_FROM: kept_from}
     feedback = {"factor": 1} if taught else {}
-    return {"cycle": cycle, "success": success, "generator": generator, "feedback": feedback}
+    status = "success" if success else "collision"
+    return CycleRecord(cycle, "poe", status, {}, 0.0, {}, 10, {}, generator, feedback, trial=0)
 
 
 def test_draw_cycle_repeats_the_first_success_of_an_unbroken_streak():
@@ -86,7 +91,7 @@ def test_after_a_success_every_cycle_plans_the_same_path_and_succeeds(kept_run):
     )
     kept = 0
     for trial, records in _by_trial(kept_run).items():
-        paths = load_trial(kept_run, run, trial).paths
+        paths = RunFolder(kept_run).load_trial(run, trial).paths
         first = next((r["cycle"] for r in records if r["success"]), None)
         if first is None:
             continue

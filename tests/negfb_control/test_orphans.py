@@ -1,6 +1,6 @@
 """``kill -9`` of a run with ``--jobs 2`` leaves no process behind: the joblib (loky) workers
 watch their parent and exit once it is gone, and the resource trackers exit once nothing
-holds their pipe (``negfb_control.experiment._WATCH_PARENT``).
+holds their pipe (``negfb_control.runs.cluster._WATCH_PARENT``).
 
 The run is started in a session of its own, so every process it starts carries that
 session's id (``/proc/PID/stat``) even after the kill hands it to another parent."""

@@ -14,12 +14,11 @@ import pytest
 from negfb import main
 from negfb_control.errors import InputError
 from negfb_control.io import (
-    OUTPUT_ROOT_ENV,
     append_jsonl,
     atomic_write_bytes,
     atomic_write_json,
+    check_no_escaping_links,
     confined,
-    output_root,
 )
 
 VICTIM = b"someone else's file\n"
@@ -81,42 +80,39 @@ def test_a_link_to_a_file_outside_is_refused_by_every_write_helper(write, world)
     ]  # no temporary file left
 
 
-def test_a_linked_folder_outside_is_refused_inside_output_root(world):
-    """``out/state -> elsewhere`` with the helpers confined by ``output_root`` (no ``root=``)."""
+def test_a_linked_folder_outside_is_refused_by_the_root_passed_in(world):
+    """``out/state -> elsewhere``, planted between two writes confined to ``root=out``."""
     out, victim, elsewhere = world
-    with output_root(out):
-        atomic_write_json(out / "config.json", {"ok": True})  # inside: fine
-        _plant(out, "state", victim, elsewhere)  # planted during the run
-        with pytest.raises(InputError, match="state"):
-            atomic_write_bytes(out / "state" / "trial_00000.npz", b"policy")
-    assert OUTPUT_ROOT_ENV not in os.environ
+    atomic_write_json(out / "config.json", {"ok": True}, root=out)  # inside: fine
+    _plant(out, "state", victim, elsewhere)  # planted during the run
+    with pytest.raises(InputError, match="state"):
+        atomic_write_bytes(out / "state" / "trial_00000.npz", b"policy", root=out)
     _untouched(victim, elsewhere)
 
 
-def test_output_root_refuses_a_folder_holding_an_escaping_link(world):
+def test_a_folder_holding_an_escaping_link_is_refused_up_front(world):
     out, victim, elsewhere = world
     _plant(out, "state", victim, elsewhere)
-    with pytest.raises(InputError) as err, output_root(out):
-        pass
+    with pytest.raises(InputError) as err:
+        check_no_escaping_links(out)
     assert str(out / "state") in str(err.value)
-    assert OUTPUT_ROOT_ENV not in os.environ
 
 
 def test_a_link_that_stays_inside_is_allowed(world):
     out, _, _ = world
     (out / "runs").mkdir()
     (out / "latest").symlink_to("runs")
-    with output_root(out):
-        atomic_write_json(out / "latest" / "results.json", {"ok": True})
+    atomic_write_json(out / "latest" / "results.json", {"ok": True}, root=out)
     assert json.loads((out / "runs" / "results.json").read_text()) == {"ok": True}
 
 
 def test_a_run_through_the_python_api_stops_at_a_link_planted_mid_run(world):
-    """``run_experiment`` confines itself to ``out`` (no ``output_root`` block around it): a
+    """``run_experiment`` confines itself to ``out`` (its ``RunFolder`` passes it to every write): a
     generator that plants ``out/state -> elsewhere`` before the first state is saved; the
     save is refused, nothing lands there."""
-    from negfb_control.experiment import ExperimentConfig, run_experiment
     from negfb_control.policies import PolicyConfig
+    from negfb_control.runs.config import ExperimentConfig
+    from negfb_control.runs.execute import run_experiment
     from negfb_control.sampling import SampleGenerator
     from tests.conftest import ambiguous_demos
 
@@ -193,3 +189,14 @@ def test_cli_resume_refuses_a_link_planted_in_a_finished_run(world, tmp_path, ca
     assert len(err) == 1 and str(link) in err[0]
     _untouched(victim, elsewhere)
     assert (out / "cycles.jsonl").read_bytes() == log and link.is_symlink()
+
+
+@pytest.mark.parametrize("name", ["NEGFB_OUTPUT_ROOT", "NEGFB_RECORD_DIR"])
+def test_a_retired_environment_variable_is_refused_naming_it(name, monkeypatch, tmp_path, capsys):
+    """Settings reach the code as arguments: a variable an earlier version read is not ignored."""
+    monkeypatch.setenv(name, str(tmp_path / "elsewhere"))
+    out = tmp_path / "run"
+    code = main(["feedback", "--task", "planar_simple", "--trials", "1", "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and err[0].startswith(f"negfb: error: {name}: ")
+    assert "no longer read" in err[0] and not out.exists()

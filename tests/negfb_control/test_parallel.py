@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from negfb_control.experiment import ExperimentConfig, run_experiment
 from negfb_control.policies import PolicyConfig
+from negfb_control.runs.config import ExperimentConfig
+from negfb_control.runs.execute import run_experiment
 from negfb_control.sampling import SampleGenerator
 from tests.negfb_control.test_feedback import MiddleIsBlocked
 

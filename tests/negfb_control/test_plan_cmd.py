@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import json
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +15,7 @@ from negfb.wiring import task_scene_path
 from negfb_control.errors import InputError
 from negfb_control.extras import missing
 from negfb_control.interfaces import Plan
+from negfb_control.runs.folder import RunFolder
 from negfb_control.scene import load_scene
 
 FAST = ["--cells", "24"]  # a coarser density grid: the same command, a quicker fit
@@ -135,7 +135,7 @@ def test_failures_from_a_csv_are_learned_and_change_the_plan(inputs, first_plan,
 def test_failures_from_a_run_folder_are_its_teaching_paths(inputs, tmp_path, capsys):
     """A run folder gives the paths whose outcome taught; the same path exported as CSV plans the same."""
     run = inputs["run"]
-    records = [json.loads(line) for line in (run / "cycles.jsonl").read_text().splitlines()]
+    records = RunFolder(run).read_cycle_log()
     n_taught = sum(teaches(r, run) for r in records)
     from_run, from_csv = tmp_path / "from_run.csv", tmp_path / "from_csv.csv"
     capsys.readouterr()
@@ -161,7 +161,7 @@ def test_failures_from_a_run_folder_are_its_teaching_paths(inputs, tmp_path, cap
     assert f"{n_taught} failed path(s) learned" in capsys.readouterr().out
     assert main(["export", str(run), "--out", str(tmp_path / "paths")]) == 0
     exported = [
-        str(tmp_path / "paths" / f"trial_00000_cycle_{r['cycle']}.csv")
+        str(tmp_path / "paths" / f"trial_00000_cycle_{r.cycle}.csv")
         for r in records
         if teaches(r, run)
     ]

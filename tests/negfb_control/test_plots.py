@@ -163,7 +163,9 @@ def test_a_runs_success_plot_states_its_interval_once(tmp_path, monkeypatch):
     import negfb_control.report as report
 
     titles = []
-    monkeypatch.setattr(report, "plot_success", lambda rows, path, title: titles.append(title))
+    monkeypatch.setattr(
+        report, "plot_success", lambda rows, path, title, root=None: titles.append(title)
+    )
     monkeypatch.setattr(report, "plot_run_trials", lambda *a, **k: None)
     config = SimpleNamespace(
         task="t",

@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
-from negfb_control.experiment import ExperimentConfig, format_table, summarise
+from negfb_control.feedback import CycleRecord
 from negfb_control.report import comparison_table, plot_success
+from negfb_control.runs.config import ExperimentConfig
+from negfb_control.runs.summary import format_table, summarise
 from negfb_control.stats import wilson_interval
 
 
-def _records(successes: list[bool]) -> list[dict]:
+def _records(successes: list[bool]) -> list[CycleRecord]:
     return [
-        {"cycle": c, "success": s, "outcome": "success" if s else "collision", "policy_bytes": 10}
+        CycleRecord(c, "poe", "success" if s else "collision", {}, 0.0, {}, 10, {}, trial=0)
         for c, s in enumerate(successes)
     ]
 

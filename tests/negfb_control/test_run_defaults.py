@@ -14,13 +14,9 @@ import pytest
 
 from negfb.feedback_cmd import generator_from_args, n_demos_from_args
 from negfb.wiring import ARM_RUN_DEFAULTS, POINT_RUN_DEFAULTS, task_scene_path
-from negfb_control.experiment import (
-    ExperimentConfig,
-    execution_kind,
-    execution_note,
-    format_table,
-    summarise,
-)
+from negfb_control.feedback import CycleRecord
+from negfb_control.runs.config import ExperimentConfig
+from negfb_control.runs.summary import execution_kind, execution_note, format_table, summarise
 from negfb_control.scene import load_scene
 
 
@@ -51,17 +47,11 @@ def test_the_arm_defaults_are_the_optimiser_and_three_demonstrations():
     assert POINT_RUN_DEFAULTS == {"generator": "sample", "n_demos": 2}
 
 
-def _record(cycle: int, outcome: str, drake: str | None) -> dict:
+def _record(cycle: int, outcome: str, drake: str | None) -> CycleRecord:
     details = {} if drake is None else {"drake": drake}
-    return {
-        "cycle": cycle,
-        "outcome": outcome,
-        "success": outcome == "success",
-        "details": details,
-        "generator": {"status": "ok"},
-        "policy_bytes": 10,
-        "where": {},
-    }
+    return CycleRecord(
+        cycle, "poe", outcome, {}, 0.0, {}, 10, {}, {"status": "ok"}, {}, details, trial=0
+    )
 
 
 def test_execution_kinds_from_the_records():

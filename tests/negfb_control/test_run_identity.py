@@ -16,10 +16,12 @@ import pytest
 from negfb import main
 from negfb_control.data import load_demos, save_demos
 from negfb_control.errors import InputError
-from negfb_control.experiment import RUN_FILES, ExperimentConfig, run_experiment
 from negfb_control.identity import demos_sha256, scene_sha256
 from negfb_control.persist import load_policy, save_policy
 from negfb_control.policies import PolicyConfig
+from negfb_control.runs.config import ExperimentConfig
+from negfb_control.runs.execute import run_experiment
+from negfb_control.runs.folder import RUN_FILES
 from negfb_control.sampling import SampleGenerator
 from negfb_control.scene import load_scene
 from tests.negfb_control.test_feedback import MiddleIsBlocked

@@ -13,16 +13,13 @@ from negfb import main
 from negfb.wiring import load_task, make_executor, make_generator
 from negfb_control.data import DemoSet, Trajectory, save_demos
 from negfb_control.errors import InputError
-from negfb_control.experiment import (
-    ExperimentConfig,
-    balance_note,
-    load_trial,
-    run_experiment,
-    trial_draw,
-)
 from negfb_control.feedback import TEACHING_OUTCOMES, draw_cycle, run_cycle
 from negfb_control.persist import load_state, save_policy
 from negfb_control.policies import PolicyConfig, build_policy
+from negfb_control.runs.config import ExperimentConfig
+from negfb_control.runs.draw import balance_note, trial_draw
+from negfb_control.runs.execute import run_experiment
+from negfb_control.runs.folder import RunFolder
 
 TINY = ["--trials", "2", "--cycles", "2", "--cells", "24", "--quiet"]
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -59,7 +56,7 @@ def test_every_cycle_path_is_kept_and_is_the_generators(tiny_run):
         policy=PolicyConfig(**saved["policy"]),
     ).identified(pool, scene)
     for trial in range(2):
-        state = load_trial(out, config, trial)
+        state = RunFolder(out).load_trial(config, trial)
         assert len(state.paths) == len(state.records) == 3
         _, _, arrays = load_state(out / "state" / f"trial_{trial:05d}.npz")
         assert sorted(arrays) == sorted(f"cycle_{c}{s}" for c in range(3) for s in ("", "_phase"))
@@ -76,7 +73,7 @@ def test_every_cycle_path_is_kept_and_is_the_generators(tiny_run):
             assert arrays[f"cycle_{cycle}"].shape == (plan.trajectory.n_steps, 2)
             np.testing.assert_array_equal(kept.x, plan.trajectory.x)
             np.testing.assert_array_equal(kept.t, plan.trajectory.t)
-            assert state.records[cycle]["outcome"] == outcome.status
+            assert state.records[cycle].status == outcome.status
 
 
 def test_the_latest_policy_is_the_fit_plus_the_kept_failures(tiny_run):
@@ -84,13 +81,13 @@ def test_the_latest_policy_is_the_fit_plus_the_kept_failures(tiny_run):
     scene, pool, _ = load_task("planar_simple", None, None, 0)
     config = _config(tiny_run).identified(pool, scene)
     for trial in range(2):
-        state = load_trial(tiny_run, config, trial)
+        state = RunFolder(tiny_run).load_trial(config, trial)
         demos, fit_seed = trial_draw(config, pool, trial)
         rebuilt = build_policy("poe", demos, config.policy, fit_seed)
         for path, record in zip(
             state.paths[:-1], state.records[:-1], strict=True
         ):  # the last cycle learns nothing
-            if record["outcome"] in TEACHING_OUTCOMES:
+            if record.status in TEACHING_OUTCOMES:
                 rebuilt.add_failure(path)
         kept, again = state.policy.state(), rebuilt.state()
         assert sorted(kept) == sorted(again)
@@ -125,12 +122,13 @@ def test_a_resumed_run_keeps_every_path_once(tmp_path):
         )
     identified = config.identified(pool, scene)
     assert (
-        len(load_trial(tmp_path / "run", identified, 1).paths) == 1
+        len(RunFolder(tmp_path / "run").load_trial(identified, 1).paths) == 1
     )  # trial 1 stopped after its first cycle
     run_experiment(config, pool, gen, exe, tmp_path / "run", resume=True, scene=scene)
     for trial in range(2):
         ref, back = (
-            load_trial(tmp_path / name, identified, trial) for name in ("reference", "run")
+            RunFolder(tmp_path / name).load_trial(identified, trial)
+            for name in ("reference", "run")
         )
         assert len(back.paths) == 3 and all(p is not None for p in back.paths)
         for a, b in zip(ref.paths, back.paths, strict=True):
@@ -141,7 +139,7 @@ def test_a_resumed_run_keeps_every_path_once(tmp_path):
 def test_a_state_with_a_path_beyond_its_records_is_refused(tiny_run, tmp_path):
     scene, pool, _ = load_task("planar_simple", None, None, 0)
     config = _config(tiny_run).identified(pool, scene)
-    state = load_trial(tiny_run, config, 0)
+    state = RunFolder(tiny_run).load_trial(config, 0)
     policy, extra, arrays = load_state(tiny_run / "state" / "trial_00000.npz")
     (tmp_path / "state").mkdir()
     save_policy(
@@ -151,7 +149,7 @@ def test_a_state_with_a_path_beyond_its_records_is_refused(tiny_run, tmp_path):
         {**arrays, "cycle_7": state.paths[0].x, "cycle_7_phase": state.paths[0].t},
     )
     with pytest.raises(InputError, match="cycle_7"):
-        load_trial(tmp_path, config, 0)
+        RunFolder(tmp_path).load_trial(config, 0)
 
 
 def _user_demos(tmp_path, n: int, labels: bool) -> str:

@@ -20,15 +20,10 @@ import pytest
 
 from negfb import main
 from negfb_control.errors import InputError
-from negfb_control.experiment import (
-    MAX_CYCLE_RECORDS,
-    MAX_CYCLES,
-    MAX_TRIALS,
-    ExperimentConfig,
-    check_scheduler_address,
-    run_experiment,
-)
 from negfb_control.policies import PolicyConfig, SettingError
+from negfb_control.runs.cluster import check_scheduler_address
+from negfb_control.runs.config import MAX_CYCLE_RECORDS, MAX_CYCLES, MAX_TRIALS, ExperimentConfig
+from negfb_control.runs.execute import run_experiment
 from negfb_control.sampling import SampleGenerator
 from tests.negfb_control.test_feedback import MiddleIsBlocked
 
@@ -300,9 +295,9 @@ def test_an_http_server_where_the_scheduler_should_be_is_one_line_within_the_tim
     monkeypatch, capsys, tmp_path
 ):
     pytest.importorskip("distributed")
-    import negfb_control.experiment as experiment
+    import negfb_control.runs.cluster as cluster
 
-    monkeypatch.setattr(experiment, "SCHEDULER_TIMEOUT_S", 1.0)
+    monkeypatch.setattr(cluster, "SCHEDULER_TIMEOUT_S", 1.0)
 
     class Quiet(http.server.SimpleHTTPRequestHandler):
         def log_message(self, *args: object) -> None:  # its log is not the command's stderr

@@ -52,7 +52,8 @@ def test_an_unconverged_solve_is_generator_failed_by_default_and_nothing_is_lear
 
 def test_a_run_records_the_status_in_cycles_jsonl(planar_scene, planar_demos, checker, tmp_path):
     """Through ``run_experiment``, as ``negfb feedback --generator optimise`` runs it."""
-    from negfb_control.experiment import ExperimentConfig, run_experiment
+    from negfb_control.runs.config import ExperimentConfig
+    from negfb_control.runs.execute import run_experiment
 
     config = ExperimentConfig(n_demos=2, cycles=1, trials=2, generator="optimise")
     make_gen = functools.partial(

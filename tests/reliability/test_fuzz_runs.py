@@ -13,10 +13,10 @@ prints both) and must end one of two ways, with no other exception (no traceback
 Categories and cases per run (seed :data:`SEED`): ``folder`` 140 (a finished run of 3 trials x
 3 cycles, through the API: summaries edited, truncated or replaced; paths swapped for
 folders or files; states truncated, removed or joined by strays), ``size`` 60 (trials and
-cycles over :data:`negfb_control.experiment.MAX_TRIALS`, ``MAX_CYCLES`` or
+cycles over :data:`negfb_control.runs.config.MAX_TRIALS`, ``MAX_CYCLES`` or
 ``MAX_CYCLE_RECORDS`` through the API and the ``feedback``, ``experiment`` and ``benchmark``
 commands) and ``scheduler`` 80 (addresses built from valid and broken parts, through
-:func:`negfb_control.experiment.check_scheduler_address` and, for the malformed ones, the
+:func:`negfb_control.runs.cluster.check_scheduler_address` and, for the malformed ones, the
 command line), so 280 in all.
 """
 
@@ -33,15 +33,10 @@ import numpy as np
 import pytest
 
 from negfb_control.errors import InputError
-from negfb_control.experiment import (
-    MAX_CYCLE_RECORDS,
-    MAX_CYCLES,
-    MAX_TRIALS,
-    ExperimentConfig,
-    check_scheduler_address,
-    run_experiment,
-)
 from negfb_control.policies import PolicyConfig, SettingError
+from negfb_control.runs.cluster import check_scheduler_address
+from negfb_control.runs.config import MAX_CYCLE_RECORDS, MAX_CYCLES, MAX_TRIALS, ExperimentConfig
+from negfb_control.runs.execute import run_experiment
 from negfb_control.sampling import SampleGenerator
 from tests.conftest import ambiguous_demos
 from tests.negfb_control.test_feedback import MiddleIsBlocked

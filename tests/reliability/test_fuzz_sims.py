@@ -347,8 +347,15 @@ def _cycles_mutation(rng: np.random.Generator, run: Path) -> tuple[str, bytes]:
         "method": "poe",
         "outcome": "collision",
         "success": False,
+        "where": {},
+        "min_clearance": 0.1,
+        "timings": {},
+        "policy_bytes": 10,
+        "policy_parts": {},
+        "generator": {},
+        "feedback": {},
         "details": {"recording": "recordings/a.npz"},
-    }
+    }  # a whole line of cycles.jsonl (CycleRecord.to_json)
     lines = [json.dumps(dict(good, cycle=c)).encode() for c in range(3)]
     k = int(rng.integers(3))
     op = int(rng.integers(7))

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from negfb_control.data import DemoSet, Trajectory
-from negfb_control.experiment import ExperimentConfig, run_experiment
+from negfb_control.runs.config import ExperimentConfig
+from negfb_control.runs.execute import run_experiment
 from negfb_control.scene import Scene
 
 FACTORS = (1e-3, 1e3)

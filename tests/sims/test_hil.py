@@ -14,7 +14,8 @@ pytestmark = [pytest.mark.drake, pytest.mark.slow]
 
 def test_the_loop_runs_on_drake(scene, tmp_path):
     from negfb.wiring import bundled_pool
-    from negfb_control.experiment import ExperimentConfig, run_experiment
+    from negfb_control.runs.config import ExperimentConfig
+    from negfb_control.runs.execute import run_experiment
     from planners.generator import make_optimise_generator
     from sims.drake_executor import DrakeExecutorConfig, make_drake_executor
     from sims.replay import find_recordings

@@ -130,18 +130,23 @@ def test_replay_of_a_run_folder(rejected_recording, tmp_path, capsys):
     (run / "recordings").mkdir()
     shutil.copy(path, run / "recordings" / "first.npz")
     shutil.copy(path, run / "recordings" / "second.npz")
+    from negfb_control.feedback import CycleRecord
+
     lines = [
-        {
-            "trial": 0,
-            "cycle": c,
-            "success": False,
-            "outcome": "collision",
-            "details": {"recording": f"recordings/{name}.npz"},
-        }
+        CycleRecord(
+            c,
+            "poe",
+            "collision",
+            {},
+            0.0,
+            {},
+            10,
+            {},
+            details={"recording": f"recordings/{name}.npz"},
+            trial=0,
+        ).to_json()
         for c, name in enumerate(("first", "second"))
     ]
-    for r in lines:
-        r["method"] = "poe"
     (run / "cycles.jsonl").write_text("".join(json.dumps(r) + "\n" for r in lines))
     (run / "config.json").write_text(
         json.dumps({"task": "franka", "executor": "drake", "method": "poe"})

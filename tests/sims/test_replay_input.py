@@ -210,16 +210,28 @@ def _run_folder(tmp_path: Path, lines: list[str]) -> Path:
     return run
 
 
-GOOD_LINE = json.dumps(
-    {
-        "trial": 0,
-        "cycle": 0,
-        "method": "poe",
-        "outcome": "collision",
-        "success": False,
-        "details": {"recording": "recordings/a.npz"},
-    }
-)
+def _line(drop: str | None = None, **changes: object) -> str:
+    """A whole line of ``cycles.jsonl`` naming ``recordings/a.npz``, with ``changes`` made and ``drop`` left out."""
+    from negfb_control.feedback import CycleRecord
+
+    record = CycleRecord(
+        0,
+        "poe",
+        "collision",
+        {},
+        0.1,
+        {},
+        10,
+        {},
+        details={"recording": "recordings/a.npz"},
+        trial=0,
+    ).to_json()
+    record.update(changes)
+    record.pop(drop, None)
+    return json.dumps(record)
+
+
+GOOD_LINE = _line()
 
 
 @pytest.mark.parametrize(
@@ -227,33 +239,12 @@ GOOD_LINE = json.dumps(
     [
         ("{not json", "line 1"),
         ('["a list"]', "line 1"),
-        (json.dumps({"cycle": 0, "details": {"recording": "recordings/a.npz"}}), "'trial'"),
-        (json.dumps({"trial": 0, "details": {"recording": "recordings/a.npz"}}), "'cycle'"),
-        (
-            json.dumps({"trial": "0", "cycle": 0, "details": {"recording": "recordings/a.npz"}}),
-            "'trial'",
-        ),
-        (
-            json.dumps({"trial": 0, "cycle": True, "details": {"recording": "recordings/a.npz"}}),
-            "'cycle'",
-        ),
-        (
-            json.dumps(
-                {"trial": 0, "cycle": 0, "method": 5, "details": {"recording": "recordings/a.npz"}}
-            ),
-            "'method'",
-        ),
-        (
-            json.dumps(
-                {
-                    "trial": 0,
-                    "cycle": 0,
-                    "success": "no",
-                    "details": {"recording": "recordings/a.npz"},
-                }
-            ),
-            "'success'",
-        ),
+        (_line(drop="trial"), "'trial'"),
+        (_line(drop="cycle"), "'cycle'"),
+        (_line(trial="0"), "'trial'"),
+        (_line(cycle=True), "'cycle'"),
+        (_line(method=5), "'method'"),
+        (_line(success="no"), "'success'"),
     ],
     ids=[
         "not-json",
@@ -275,19 +266,20 @@ def test_a_bad_cycles_line_is_refused_naming_it(line, names, tmp_path, capsys):
 def test_a_recording_path_too_long_for_the_system_is_no_file(tmp_path):
     from sims.replay import find_recordings
 
-    long = json.dumps({"trial": 0, "cycle": 1, "details": {"recording": "x" * 5000 + ".npz"}})
+    long = _line(cycle=1, details={"recording": "x" * 5000 + ".npz"})
     run = _run_folder(
         tmp_path,
         [
             GOOD_LINE,
             long,
-            json.dumps({"trial": 0, "cycle": 2, "details": {"recording": "a\u0000b.npz"}}),
+            _line(cycle=2, details={"recording": "a\u0000b.npz"}),
         ],
     )
-    assert [r["cycle"] for r, _ in find_recordings(run)] == [0]
+    assert [r.cycle for r, _ in find_recordings(run)] == [0]
 
 
 def test_describe_names_run_method_executor_outcome_and_simulation():
+    from negfb_control.feedback import CycleRecord
     from sims.replay import Recording, describe
 
     arrays = valid_arrays()
@@ -297,7 +289,7 @@ def test_describe_names_run_method_executor_outcome_and_simulation():
         "details": {"drake": "simulated"},
     }
     rec = Recording(**arrays, scene="models/scenes/franka_pick_place.toml", outcome=fault)
-    record = {"trial": 2, "cycle": 5, "method": "poe", "outcome": "execution_failed"}
+    record = CycleRecord(5, "poe", "execution_failed", {}, 0.0, {}, 10, {}, trial=2)
     title, lines = describe(rec, record, {"task": "franka", "executor": "hil"})
     for piece in (
         "franka",
