@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 from negfb_control.feedback import learn_until_success
 from negfb_control.interfaces import Outcome, Plan
@@ -93,3 +94,51 @@ def test_resume_after_losing_the_tail_reaches_the_same_results(demos, tmp_path):
     )
     assert resumed == full
     assert len((part / "cycles.jsonl").read_text().splitlines()) == 16
+
+
+def test_a_cycle_record_reads_back_as_it_was_written():
+    """``cycles.jsonl`` holds ``CycleRecord.to_json``; ``from_json`` gives the record back, typed."""
+    from negfb_control.feedback import CycleRecord
+    from negfb_control.io import to_jsonable
+
+    record = CycleRecord(
+        2,
+        "poe",
+        "collision",
+        {"obstacle": "disk"},
+        np.float64(0.25),
+        {"generate": 0.1},
+        120,
+        {"prior": 120},
+        {"status": "ok"},
+        {"learned": True},
+        {"drake": "simulated"},
+        trial=3,
+    )
+    line = json.loads(json.dumps(to_jsonable(record.to_json())))
+    assert line["trial"] == 3 and line["outcome"] == "collision" and line["success"] is False
+    assert CycleRecord.from_json(line) == record
+    untried = CycleRecord(0, "poe", "success", {}, float("nan"), {}, 1, {})
+    back = CycleRecord.from_json(json.loads(json.dumps(to_jsonable(untried.to_json()))))
+    assert "trial" not in untried.to_json() and back.trial is None and np.isnan(back.min_clearance)
+
+
+@pytest.mark.parametrize(
+    ("change", "named"),
+    [
+        ({"success": True}, "'success'"),  # disagrees with the outcome
+        ({"cycle": -1}, "'cycle'"),
+        ({"policy_bytes": "120"}, "'policy_bytes'"),
+        ({"where": []}, "'where'"),
+    ],
+)
+def test_a_cycle_record_that_is_not_one_is_refused_naming_the_field(change, named):
+    from negfb_control.feedback import CycleRecord
+
+    line = CycleRecord(0, "poe", "collision", {}, 0.1, {}, 10, {}, trial=0).to_json() | change
+    with pytest.raises(ValueError, match=named):
+        CycleRecord.from_json(line)
+    missing = CycleRecord(0, "poe", "collision", {}, 0.1, {}, 10, {}).to_json()
+    del missing["timings"]
+    with pytest.raises(ValueError, match="no 'timings'"):
+        CycleRecord.from_json(missing)
