@@ -180,5 +180,3 @@ def worker_initializer() -> dict[str, Any]:
         "initializer": exec,
         "initargs": (_WATCH_PARENT.format(parent=os.getpid(), every=WATCH_PARENT_S), {}),
     }
-
-

@@ -281,4 +281,3 @@ def check_same_run(
             f"is {__version__}: its trials would mix two versions of the code; continue it with "
             f"{json.dumps(recorded)}, or start a new run in another --out",
         )
-

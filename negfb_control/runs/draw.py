@@ -78,4 +78,3 @@ def trial_draw(config: ExperimentConfig, pool: DemoSet, trial: int) -> tuple[Dem
     rng = np.random.default_rng([config.seed, trial])
     demos = draw_demos(pool, config.n_demos, rng)
     return demos, int(rng.integers(2**31 - 1))
-

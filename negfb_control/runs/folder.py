@@ -350,9 +350,7 @@ class RunFolder:
 
     # --- writes, each confined to the folder --------------------------------------------
 
-    def start(
-        self, config: ExperimentConfig, records: dict[int, list[CycleRecord]] | None
-    ) -> None:
+    def start(self, config: ExperimentConfig, records: dict[int, list[CycleRecord]] | None) -> None:
         """Write a fresh run's ``config.json`` (``records`` None), or a resumed run's ``cycles.jsonl``.
 
         The log is rebuilt from the states' ``records``: exactly their records, nothing lost
@@ -491,7 +489,9 @@ class RunFolder:
                 ) from None
             if record.cycle != cycle or record.trial != trial:
                 raise InputError(
-                    path, f"records[{cycle}]", f"is not the record of cycle {cycle} of trial {trial}"
+                    path,
+                    f"records[{cycle}]",
+                    f"is not the record of cycle {cycle} of trial {trial}",
                 )
             records.append(record)
         return TrialState(policy, records, _paths_from(arrays, len(records), path))

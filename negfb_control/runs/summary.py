@@ -108,13 +108,9 @@ def timings(per_trial: list[list[CycleRecord]]) -> dict[str, Any]:
     for key in ("generate", "execute", "feedback"):
         values = [r.timings[key] for recs in per_trial for r in recs]
         out[f"{key}_median_s"] = float(np.median(values)) if values else None
-    fb = [
-        r.feedback["seconds"] for recs in per_trial for r in recs if r.feedback.get("seconds")
-    ]
+    fb = [r.feedback["seconds"] for recs in per_trial for r in recs if r.feedback.get("seconds")]
     out["feedback_step_median_s"] = float(np.median(fb)) if fb else None
     return out
-
-
 
 
 def format_table(results: dict[str, Any]) -> str:
