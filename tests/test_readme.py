@@ -154,6 +154,7 @@ def _venv_bin() -> Path:
 
 
 @pytest.mark.slow  # a 5-trial feedback run and a plan: 30 s of CPU, 105 s on 2 shared cores
+@pytest.mark.timeout(1500)  # beyond the run's own 1200 s limit below, which then says more
 def test_the_walkthrough_runs_verbatim_and_writes_a_plan(tmp_path):
     script = _walkthrough(README.read_text())
     assert "my_plan.csv" in script and "runs/mine" in script

@@ -182,8 +182,8 @@ def _screenshot(
     not yet loaded the robot's meshes nor settled the camera. So the attempts alternate: the
     virtual budget (25 s at most), then 20 s of real time (45 s at most); a shot is kept only
     if the scene is in it (:func:`_drawn`, or ``ready``: a test that needs more of the scene
-    drawn says what). Each attempt runs in its own process group, killed whole on timeout,
-    with a fresh profile.
+    drawn says what). Each attempt runs in its own process group, killed whole on timeout
+    (its own, or the test's), with a fresh profile.
     """
     import os
     import signal
@@ -221,9 +221,11 @@ def _screenshot(
         )
         try:
             proc.wait(timeout=limit)
-        except subprocess.TimeoutExpired:
+        except BaseException as stop:  # this attempt's limit, or pytest-timeout's for the test
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
+            if not isinstance(stop, subprocess.TimeoutExpired):
+                raise
             continue
         if proc.returncode == 0 and png.exists():
             image = matplotlib.image.imread(png)[..., :3]
