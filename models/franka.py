@@ -104,7 +104,7 @@ class PandaFiles:
 
 
 def _candidate_share_dirs() -> list[Path]:
-    dirs = []
+    dirs: list[Path] = []
     try:
         dist = importlib.metadata.distribution(ROBOT_DATA_DISTRIBUTION)
     except importlib.metadata.PackageNotFoundError:
@@ -113,8 +113,8 @@ def _candidate_share_dirs() -> list[Path]:
         parts = Path(str(f)).parts
         if "panda.urdf" in parts[-1:] and "share" in parts:
             i = parts.index("share")
-            dirs.append(Path(dist.locate_file(Path(*parts[: i + 1]))))
-    dirs.append(Path(dist.locate_file("cmeel.prefix/share")))
+            dirs.append(Path(str(dist.locate_file(Path(*parts[: i + 1])))))
+    dirs.append(Path(str(dist.locate_file("cmeel.prefix/share"))))
     return dirs
 
 

@@ -293,7 +293,8 @@ def save_franka_demos(demos: FrankaDemos, path: str | Path) -> Path:
         arrays[f"time_{i}"] = t
         arrays[f"label_{i}"] = np.array(demos.demos.demos[i].label or "")
     buf = io.BytesIO()
-    np.savez(buf, **arrays)
+    # numpy's stub fears a key named allow_pickle; these are q_i, time_i and label_i
+    np.savez(buf, **arrays)  # type: ignore[arg-type]
     joints = path.with_name(path.stem + "_joints.npz")
     atomic_write_bytes(joints, buf.getvalue())
     return joints

@@ -423,8 +423,8 @@ def validate_timed_path(
             best = cand
     if best is None:
         return None
-    t, qi, _, j, value, bound = best
-    return LimitViolation(limits.names[j], QUANTITIES[qi], t, value, bound)
+    at, qi, _, j, value, limit = best
+    return LimitViolation(limits.names[j], QUANTITIES[qi], at, value, limit)
 
 
 def _worst_stretch(

@@ -49,7 +49,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar, cast
 
 import fcl
 import numpy as np
@@ -209,7 +209,7 @@ def obstacle_geometry(obstacle: Obstacle) -> fcl.CollisionGeometry:
 
 @functools.lru_cache(maxsize=64)
 def _hull(path: str, scale: tuple[float, float, float]) -> tuple[NDArray, NDArray]:
-    mesh = trimesh.load(path, force="mesh")
+    mesh = cast("trimesh.Trimesh", trimesh.load(path, force="mesh"))  # force="mesh": one Trimesh
     mesh.apply_scale(np.asarray(scale))
     hull = mesh.convex_hull
     ratio = abs(mesh.volume) / hull.volume if hull.volume > 0 else 0.0
@@ -236,7 +236,7 @@ def load_convex_mesh(path: str | Path, scale: NDArray | None = None) -> tuple[ND
         If some vertex lies inside the hull or the volumes differ by more than 0.05 %.
     """
     s = (1.0, 1.0, 1.0) if scale is None else tuple(float(v) for v in scale)
-    return _hull(str(path), s)  # type: ignore[arg-type]
+    return _hull(str(path), s)
 
 
 def _convex(V: NDArray, F: NDArray) -> fcl.Convex:
@@ -654,6 +654,7 @@ def _sdf(o: Obstacle, P: NDArray) -> NDArray:
     c = np.asarray(o.center, dtype=float)
     x, y, z = P[..., 0] - c[0], P[..., 1] - c[1], P[..., 2] - c[2]
     if o.shape == "sphere":
+        assert o.radius is not None, "a sphere has a radius"
         return np.sqrt(x * x + y * y + z * z) - float(o.radius)
     if o.shape == "box":
         h = np.asarray(o.size, dtype=float) / 2
@@ -663,6 +664,7 @@ def _sdf(o: Obstacle, P: NDArray) -> NDArray:
             np.maximum(np.maximum(qx, qy), qz), 0.0
         )
     if o.shape == "cylinder":
+        assert o.radius is not None and o.height is not None, "a 3-D cylinder has both"
         radial = np.sqrt(x * x + y * y) - float(o.radius)
         axial = np.abs(z) - float(o.height) / 2
         return np.hypot(np.maximum(radial, 0.0), np.maximum(axial, 0.0)) + np.minimum(

@@ -275,15 +275,19 @@ def _support(o: Obstacle, d: NDArray[np.float64]) -> float:
     """The support value: max over the obstacle's points p of d . (p - centre), unit ``d``."""
     if o.shape == "box":
         return float(np.abs(d) @ (np.asarray(o.size) / 2.0))
+    assert o.radius is not None, "a sphere or cylinder has a radius"
     if o.shape == "sphere" or len(d) == 2:
         return float(o.radius)
+    assert o.height is not None, "a 3-D cylinder has a height"
     return float(o.radius * np.linalg.norm(d[:2]) + o.height / 2.0 * abs(d[2]))
 
 
 def _inradius(o: Obstacle) -> float:
     """The radius of the largest ball inside the obstacle."""
     if o.shape == "box":
+        assert o.size is not None, "a box has a size"
         return float(np.min(o.size)) / 2.0
+    assert o.radius is not None, "a sphere or cylinder has a radius"
     if o.shape == "cylinder" and o.height is not None:
         return min(float(o.radius), float(o.height) / 2.0)
     return float(o.radius)
@@ -613,7 +617,8 @@ def _draw_gates(rng: np.random.Generator) -> _Layout | None:
         cursor += gaps[w] + holds[w]
         along[w] = cursor
         cursor += holds[w] + min_gap
-    obstacles, gates = [], []
+    obstacles: list[Obstacle] = []
+    gates: list[NDArray[np.float64]] = []
     for w, (n_gaps, spacing, _free, post, _hold, shift) in enumerate(walls):
         on_line = start + along[w] * e
         for j in range(n_gaps + 1):
@@ -621,7 +626,7 @@ def _draw_gates(rng: np.random.Generator) -> _Layout | None:
             obstacles.append(
                 _make_obstacle(raw, on_line + (shift + (j - n_gaps / 2) * spacing) * lat)
             )
-        gates.append(shift + (np.arange(n_gaps) + 0.5 - n_gaps / 2) * spacing)
+        gates.append(np.asarray(shift + (np.arange(n_gaps) + 0.5 - n_gaps / 2) * spacing, float))
     narrowest = min(wall[2] for wall in walls)
     return _Layout(
         2,
@@ -782,6 +787,7 @@ def _obstacle_table(o: Obstacle, unit: float) -> dict[str, Any]:
     if o.shape == "box":
         table["size"] = unit * np.asarray(o.size)
     else:
+        assert o.radius is not None, "a sphere or cylinder has a radius"
         table["radius"] = unit * o.radius
         if o.height is not None:
             table["height"] = unit * o.height
@@ -797,7 +803,7 @@ def _parse_generated(raw: dict[str, Any]) -> Scene:
 # --------------------------------------------------------------------------- Franka
 
 _TABLE = {"name": "table", "shape": "box", "center": [0.35, 0.0, -0.025], "size": [1.3, 1.4, 0.05]}
-_FRANKA = {
+_FRANKA: dict[str, Any] = {
     "cube_size": 0.05,
     "grasp_rpy": [math.pi, 0.0, 0.0],
     "finger_opening": 0.025,

@@ -162,7 +162,7 @@ def _no_broken_link(path: Path, option: str) -> None:
     if path.is_symlink() and not path.exists():
         try:
             path.stat()
-            why = "nothing"
+            why: str | None = "nothing"
         except OSError as exc:
             why = exc.strerror
         raise InputError(

@@ -501,7 +501,13 @@ def _cmd(args: argparse.Namespace) -> int:
             raise InputError(f"--{exc.setting}", None, str(exc)) from None
     if args.judge == "human":
         check_stdin_open("--judge human")
-    scene, pool, task = load_task(args.task, args.scene, demo_source_from_args(args), args.seed)
+    # load_task takes a DemoSource; its annotation in negfb.wiring still says a str
+    scene, pool, task = load_task(
+        args.task,
+        args.scene,
+        demo_source_from_args(args),  # type: ignore[arg-type]
+        args.seed,
+    )
     args.generator = generator_from_args(args, scene)
     policy_config = policy_config_from_args(args, scene)
     check_grid_budget(

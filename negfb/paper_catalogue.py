@@ -306,7 +306,10 @@ _GROUPS: tuple[Group, ...] = (
 
 #: The mission table's rows: (label, method or baseline, (group, label) of its runs on the
 #: simple task with sample / optimise, the slalom with sample / optimise; None where not run).
-MISSION_ROWS: tuple[tuple[str, str, tuple[tuple[str, str] | None, ...]], ...] = (
+_RunKey = tuple[str, str]  # (group, label)
+MISSION_ROWS: tuple[
+    tuple[str, str, tuple[_RunKey, _RunKey | None, _RunKey | None, _RunKey | None]], ...
+] = (
     *(
         (
             METHOD_NAMES[m],
@@ -394,8 +397,8 @@ def _best_selection(group: str) -> Callable[[RunReader], str]:
     """Measure which selection(s) have the highest success rate at the last cycle, with that rate."""
 
     def measure(runs: RunReader) -> str:
-        rows = [(label, runs.results(group, label)) for label in GROUPS[group].labels()]
-        rows = [(label, r["success_rate"][-1]) for label, r in rows if r is not None]
+        found = [(label, runs.results(group, label)) for label in GROUPS[group].labels()]
+        rows = [(label, r["success_rate"][-1]) for label, r in found if r is not None]
         if not rows:
             return "not run"
         best = max(rate for _, rate in rows)
@@ -410,8 +413,9 @@ def _poe_leads(runs: RunReader) -> str:
     """At how many (demonstrations, cycle > 0) cells PoE is at or above both MoE and negative weighting."""
     cells = met = 0
     for n in _SIMPLE_DEMOS:
-        rates = [runs.results("simple_methods", method_label(m, n)) for m in ("poe", "moe", "nw")]
-        if any(r is None for r in rates):
+        found = [runs.results("simple_methods", method_label(m, n)) for m in ("poe", "moe", "nw")]
+        rates = [r for r in found if r is not None]
+        if len(rates) < len(found):
             continue
         for c in range(1, len(rates[0]["success_rate"])):
             cells += 1

@@ -361,7 +361,8 @@ def _cmd(args: argparse.Namespace) -> int:
     failures = _load_failures(args, scene)
     franka = scene.robot == "franka"
     generator = make_generator(args.generator, scene, sample_config, starts)()
-    executor = make_executor("check", scene)() if args.check or franka else None
+    # the scene's check executor; a Franka's (FrankaCheckExecutor) also lends its planner and world
+    executor: Any = make_executor("check", scene)() if args.check or franka else None
 
     policy = build_policy(args.method, pool, policy_config, args.seed)
     taught = 0
@@ -378,6 +379,7 @@ def _cmd(args: argparse.Namespace) -> int:
         )
         return EXIT_NO_PLAN
     traj = plan.trajectory
+    assert traj is not None  # plan.ok
     if franka:
         joint = _franka_joint_path(executor, plan)
         if isinstance(joint, str):

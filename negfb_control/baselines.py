@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 
 from negfb_control.data import DemoSet, Trajectory
 from negfb_control.extras import require
-from negfb_control.interfaces import Plan
+from negfb_control.interfaces import Learner, Plan
 from negfb_control.settings import PolicyConfig
 
 __all__ = ["BASELINES", "GMRMeanBaseline", "ProMPBaseline", "BaselineGenerator", "fit_baseline"]
@@ -33,7 +33,7 @@ __all__ = ["BASELINES", "GMRMeanBaseline", "ProMPBaseline", "BaselineGenerator",
 class _PositiveOnlyBaseline:
     """The learner side every baseline shares: a fixed model and a failure count."""
 
-    method: ClassVar[str] = ""
+    method: str = ""  # the class's name for it; an instance attribute to the Learner protocol
     package: ClassVar[str] = ""
 
     def __init__(self, config: PolicyConfig, arrays: dict[str, NDArray]) -> None:
@@ -70,6 +70,17 @@ class _PositiveOnlyBaseline:
         model = cls(config, {k: np.asarray(v) for k, v in arrays.items() if k != "n_failures"})
         model.n_failures = int(arrays["n_failures"])
         return model
+
+    @classmethod
+    def fit(
+        cls,
+        demos: DemoSet,
+        config: PolicyConfig,
+        start: NDArray[np.float64] | None,
+        random_state: int,
+    ) -> _PositiveOnlyBaseline:
+        """The baseline fitted to ``demos`` (:func:`fit_baseline` says what each argument is)."""
+        raise NotImplementedError
 
     def sample_path(self, rng: np.random.Generator) -> Trajectory:
         """One path of the model, at the policy's phases."""
@@ -192,6 +203,8 @@ class BaselineGenerator:
 
     name = "baseline"
 
-    def generate(self, policy: _PositiveOnlyBaseline, rng: np.random.Generator) -> Plan:
+    def generate(self, policy: Learner, rng: np.random.Generator) -> Plan:
         """One path of the baseline's model, drawn with ``rng``."""
+        if not isinstance(policy, _PositiveOnlyBaseline):
+            raise TypeError(f"the baseline generator draws from a baseline, not a {policy.method}")
         return Plan(policy.sample_path(rng), stats={"generator": policy.method})

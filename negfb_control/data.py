@@ -64,7 +64,7 @@ import zlib
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import BinaryIO
+from typing import IO, BinaryIO
 
 import numpy as np
 from numpy.typing import NDArray
@@ -452,15 +452,15 @@ def _options(source: DemoSource) -> _Options:
             None,
             f"unknown unit {source.time_unit!r}; expected one of {', '.join(TIME_UNITS)}",
         )
-    label = source.label
-    if label is not None:
-        label = label.strip()
+    label = given = source.label
+    if given is not None:
+        label = given.strip()
         if not label or len(label) > MAX_FIELD_CHARS or not label.isprintable():
             raise InputError(
                 "--label",
                 None,
                 f"must be a printable name of 1 to {MAX_FIELD_CHARS} characters, "
-                f"got {source.label[:40]!r}",
+                f"got {given[:40]!r}",
             )
     ignore = set()
     for name in source.ignore_columns:
@@ -996,6 +996,7 @@ def _parse_rows_fast(layout: _CsvLayout, ids: _DemoIds, text: str, width: int) -
             return None
     else:
         codes = np.full(len(rows), ids.code(layout.stem_id or ""), dtype=np.int64)
+    labels: set[tuple[int, str | None]]
     if layout.has_label:
         lab = rows[f"c{col['label']}"]
         starts = np.flatnonzero(np.r_[True, (codes[1:] != codes[:-1]) | (lab[1:] != lab[:-1])])
@@ -1141,7 +1142,7 @@ def _group_by_first_appearance(
 # --------------------------------------------------------------------------- NPY and NPZ
 
 
-def _read_npy(fh: BinaryIO, path: Path, name: str | None, limit: int, what: str) -> NDArray:
+def _read_npy(fh: IO[bytes], path: Path, name: str | None, limit: int, what: str) -> NDArray:
     """An array from a ``.npy`` stream, its header checked against the limits before its data is read.
 
     Object dtypes (which would need unpickling), more than :data:`MAX_ROWS` rows or more
@@ -1420,7 +1421,8 @@ def save_demos(
             arrays[f"t_{i}"] = stamps[i]
             if d.label is not None:
                 arrays[f"label_{i}"] = np.array(d.label)
-        np.savez(buf, **arrays)
+        # numpy's stub fears a key named allow_pickle; these are x_i, t_i and label_i
+        np.savez(buf, **arrays)  # type: ignore[arg-type]
         atomic_write_bytes(path, buf.getvalue())
         return
     axes = AXES[: demos.n_dims]

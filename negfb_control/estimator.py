@@ -64,7 +64,6 @@ from sklearn.base import BaseEstimator
 from sklearn.utils.validation import check_is_fitted
 
 from negfb_control.data import DemoSet, Trajectory
-from negfb_control.experts import PositiveExpert
 from negfb_control.gmm import logsumexp
 from negfb_control.interfaces import KnotDensity
 from negfb_control.masks import MASK_BLUR, MASK_THRESHOLD
@@ -151,12 +150,12 @@ def as_demos(demos: DemoSet | ArrayLike | Sequence[Any]) -> DemoSet:
                 f"demos must be an array (n_demos, n_steps, n_dims) or (n_steps, n_dims), "
                 f"got shape {demos.shape}"
             )
-        items = [demos] if demos.ndim == 2 else list(demos)
+        items: list[Any] = [demos] if demos.ndim == 2 else list(demos)
     elif isinstance(demos, tuple) and len(demos) == 2 and np.ndim(demos[0]) == 1:
         items = [demos]  # one (t_seconds, x) pair
     else:
-        try:
-            items = list(demos)
+        try:  # what is left is tried as an iterable; the TypeError says it is none
+            items = list(demos)  # type: ignore[arg-type]
         except TypeError:
             raise TypeError(
                 f"demos must be a sequence of demonstrations, got {type(demos).__name__}"
@@ -387,9 +386,12 @@ class _Estimator(BaseEstimator):
         start = self.start_ if start is None else _check_point(start, "start", self.n_dims_)
         goal = self.goal_ if goal is None else _check_point(goal, "goal", self.n_dims_)
         generator = SampleGenerator(start, SampleConfig(), goal=goal)
-        return np.stack(
-            [generator.generate(self.policy_, rng).trajectory.x for _ in range(n_samples)]
-        )
+        paths = []
+        for _ in range(n_samples):
+            path = generator.generate(self.policy_, rng).trajectory
+            assert path is not None, "the sample generator always draws a path"
+            paths.append(path.x)
+        return np.stack(paths)
 
     def _paired(self, t: ArrayLike, x: ArrayLike) -> tuple[NDArray, NDArray]:
         check_is_fitted(self)
@@ -406,7 +408,8 @@ class _Estimator(BaseEstimator):
     def _terms(self, t: NDArray, x: NDArray, grad: bool) -> tuple[NDArray, NDArray | None]:
         """log_density (n,) and, if ``grad``, its gradient in x (n, d): the closed form."""
         view = self.policy_.view()
-        positive: PositiveExpert = view.positive
+        positive = view.positive
+        assert positive is not None, "a fitted policy has its positive expert"
         cm = positive.conditional(t)
         with np.errstate(divide="ignore"):
             log_w = np.log(cm.weights)
@@ -472,7 +475,9 @@ class _Estimator(BaseEstimator):
         ``rel = p+ prod_i f_i / peak``): ``log_density = log(rel + floor Z) + log peak - log Z``,
         which is how :func:`planners.api.optimise_density` builds it symbolically.
         """
-        cm = self.policy_.view().positive.conditional(t)
+        positive = self.policy_.view().positive
+        assert positive is not None, "a fitted policy has its positive expert"
+        cm = positive.conditional(t)
         with np.errstate(divide="ignore"):
             log_w = np.log(cm.weights)
         return _log_peak(cm, log_w), self._log_normaliser(t)
@@ -498,7 +503,11 @@ class _Estimator(BaseEstimator):
         ):
             return None
         policy = getattr(self, "policy_", None)
-        view = policy.view() if callable(getattr(policy, "view", None)) else None
+        view = (
+            policy.view()
+            if policy is not None and callable(getattr(policy, "view", None))
+            else None
+        )
         if (
             not isinstance(view, PolicyView)
             or not view.closed_form
@@ -543,7 +552,9 @@ class _Estimator(BaseEstimator):
             Finite everywhere (zero where the floor dominates).
         """
         t, x = self._paired(t, x)
-        return self._terms(t, x, grad=True)[1]
+        _, grad = self._terms(t, x, grad=True)
+        assert grad is not None, "asked for with grad=True"
+        return grad
 
     def save(self, path: str | Path) -> int:
         """Write the fitted estimator to ``path``: the runs' policy state (NPZ, never a pickle).
@@ -634,7 +645,11 @@ class _Estimator(BaseEstimator):
                 path, f"extra.{ESTIMATOR_KEY}.params", str(exc).splitlines()[0]
             ) from None
         n_dims = header.get("n_dims")
-        if policy.method != cls._method or config != policy.config:
+        if (
+            not isinstance(policy, GridPolicy)
+            or policy.method != cls._method
+            or config != policy.config
+        ):
             raise InputError(
                 path, "config", f"is not the policy of these {cls.__name__} parameters"
             )

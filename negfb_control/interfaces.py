@@ -108,7 +108,7 @@ class Plan:
     @property
     def ok(self) -> bool:
         """Whether there is a trajectory to execute and all its positions are finite."""
-        return self.trajectory is not None and np.all(np.isfinite(self.trajectory.x))
+        return self.trajectory is not None and bool(np.all(np.isfinite(self.trajectory.x)))
 
 
 @dataclass(frozen=True)

@@ -87,7 +87,8 @@ def save_policy(
     }
     arrays["header_json"] = np.frombuffer(json.dumps(to_jsonable(header)).encode(), dtype=np.uint8)
     buf = io.BytesIO()
-    np.savez(buf, **arrays)
+    # numpy's stub fears a key named allow_pickle; state names and extra/... never are
+    np.savez(buf, **arrays)  # type: ignore[arg-type]
     data = buf.getvalue()
     atomic_write_bytes(path, data)
     return len(data)

@@ -24,12 +24,15 @@ import os
 import sys
 import warnings
 from collections.abc import Iterator
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # matplotlib is imported late, with MPLBACKEND set aside (below)
+    from matplotlib.typing import RcKeyType
 
 __all__ = ["pyplot", "plain_text", "style", "quiet_glyphs"]
 
 #: what matplotlib is told while the package draws (``rc_context``)
-_RC: dict[str, Any] = {"text.usetex": False, "svg.fonttype": "none"}
+_RC: dict[RcKeyType, Any] = {"text.usetex": False, "svg.fonttype": "none"}
 
 
 def _import_matplotlib() -> Any:

@@ -123,11 +123,13 @@ class Obstacle:
         """
         p = np.atleast_2d(np.asarray(points, dtype=float)) - self.center
         d = p.shape[1]
-        if self.shape == "sphere" or (self.shape == "cylinder" and d == 2):
-            return np.linalg.norm(p, axis=1) - float(self.radius)
         if self.shape == "box":
             return _box_sdf(p, np.asarray(self.size) / 2.0)
+        assert self.radius is not None, "a sphere or cylinder has a radius"
+        if self.shape == "sphere" or (self.shape == "cylinder" and d == 2):
+            return np.linalg.norm(p, axis=1) - float(self.radius)
         # 3-D cylinder along z
+        assert self.height is not None, "a 3-D cylinder has a height"
         radial = np.linalg.norm(p[:, :2], axis=1) - float(self.radius)
         axial = np.abs(p[:, 2]) - float(self.height) / 2.0
         outside = np.hypot(np.maximum(radial, 0.0), np.maximum(axial, 0.0))

@@ -81,11 +81,12 @@ def check_int(value: Any, name: str, minimum: int, maximum: int | None = None) -
     """An integer parameter: an ``Integral`` (not a bool, nor a float), at least ``minimum``, at most ``maximum``."""
     if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Integral):
         raise TypeError(f"{name} must be an integer, got {plain(value)!r}")
-    if maximum is not None and not minimum <= value <= maximum:
+    number = int(value)  # exact for an Integral, and what the comparisons below are typed for
+    if maximum is not None and not minimum <= number <= maximum:
         raise ValueError(f"{name} must be in [{minimum}, {maximum:,}], got {value}")
-    if value < minimum:
+    if number < minimum:
         raise ValueError(f"{name} must be at least {minimum}, got {value}")
-    return int(value)
+    return number
 
 
 def check_real(
@@ -96,11 +97,12 @@ def check_real(
         raise TypeError(f"{name} must be a real number, got {plain(value)!r}")
     if not math.isfinite(value):
         raise ValueError(f"{name} must be finite, got {value}")
-    if positive and not value > 0:
+    number = float(value)  # finite, so exact enough; what the comparisons below are typed for
+    if positive and not number > 0:
         raise ValueError(f"{name} must be positive, got {value}")
-    if minimum is not None and value < minimum:
+    if minimum is not None and number < minimum:
         raise ValueError(f"{name} must be at least {minimum:g}, got {value}")
-    return float(value)
+    return number
 
 
 def _mib(n: int) -> str:

@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 import numbers
 import time
+from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from typing import Any, Protocol
 
@@ -103,9 +104,10 @@ def check_plan(scene: Scene, plan: Plan) -> Outcome:
     checker, _ = _CHECKERS.get(scene_sha256(scene), build)
     if hasattr(checker, "execute"):
         return checker.execute(plan)
-    if not plan.ok:
+    traj = plan.trajectory
+    if traj is None or not plan.ok:
         return Outcome("generator_failed", {"status": plan.status})
-    return checker.outcome(plan.trajectory.t, plan.trajectory.x)
+    return checker.outcome(traj.t, traj.x)
 
 
 class Density(Protocol):
@@ -168,7 +170,7 @@ class _PolicyTerm(ca.Callback):
     def get_sparsity_out(self, i: int) -> Any:
         return ca.Sparsity.dense(1, 1)
 
-    def eval(self, arg: list[Any]) -> list[Any]:
+    def eval(self, arg: Sequence[Any]) -> list[Any]:
         value = self.call_density("log_density", self._points(arg[0]))
         return [float("nan") if value is None else -float(np.sum(value)) / self.n]
 
@@ -176,7 +178,7 @@ class _PolicyTerm(ca.Callback):
         return True
 
     def get_jacobian(
-        self, name: str, inames: list[str], onames: list[str], opts: dict[str, Any]
+        self, name: str, inames: Sequence[str], onames: Sequence[str], opts: Mapping[str, Any]
     ) -> Any:
         self._jacobian = _PolicyGradient(self, name)  # CasADi holds no reference to it: keep one
         return self._jacobian
@@ -202,7 +204,7 @@ class _PolicyGradient(ca.Callback):
     def get_sparsity_out(self, i: int) -> Any:
         return ca.Sparsity.dense(1, self.term.size)
 
-    def eval(self, arg: list[Any]) -> list[Any]:
+    def eval(self, arg: Sequence[Any]) -> list[Any]:
         term = self.term
         grad = term.call_density("grad_log_density", term._points(arg[0]))
         if grad is None:
@@ -281,6 +283,7 @@ class _ClosedForm:
         self.eps = form.floor * np.exp(form.log_z)
         self.offset = form.log_peak - form.log_z
         f = self.density.function
+        assert f is not None, "an analytic density has one parametric function"
         x = ca.SX.sym("x", f.size1_in(0))
         th, e = ca.SX.sym("theta", f.size1_in(1)), ca.SX.sym("eps")
         #: -log(rel(x, theta) + eps) at one knot, mapped over the knots by the NLP

@@ -139,6 +139,15 @@ class SolveSummary:
     ``build_s``, ``cost`` and ``stats`` inherits :meth:`summary` from it.
     """
 
+    # what summary() reads; declared only (not fields: this is no dataclass), set by the subclass
+    success: bool
+    status: str
+    iterations: int
+    solve_s: float
+    build_s: float
+    cost: float
+    stats: dict[str, Any]
+
     def summary(self) -> dict[str, Any]:
         """The numbers a run record keeps (JSON-ready)."""
         return {
@@ -201,9 +210,11 @@ def knot_costs(density: KnotDensity, eps: float) -> ca.Function:
 
     It is the closed form's parametric function.
     """
-    x = density.sym.sym("x", density.function.size1_in(0))
-    th = density.sym.sym("theta", density.function.size1_in(1))
-    return ca.Function("knot_cost", [x, th], [-ca.log(density.function(x, th) + eps)])
+    f = density.function
+    assert f is not None, "a closed form has one parametric function"
+    x = density.sym.sym("x", f.size1_in(0))
+    th = density.sym.sym("theta", f.size1_in(1))
+    return ca.Function("knot_cost", [x, th], [-ca.log(f(x, th) + eps)])
 
 
 def knot_derivatives(density: KnotDensity, eps: float) -> tuple[ca.Function, ca.Function]:
@@ -216,9 +227,11 @@ def knot_derivatives(density: KnotDensity, eps: float) -> tuple[ca.Function, ca.
     the cost's own evaluation). Two functions, as IPOPT asks for the gradient more often
     than for the Hessian. Analytic densities only (SX).
     """
-    x = ca.SX.sym("x", density.function.size1_in(0))
-    th = ca.SX.sym("theta", density.function.size1_in(1))
-    c = -ca.log(density.function(x, th) + eps)
+    f = density.function
+    assert f is not None, "an analytic density has one parametric function"
+    x = ca.SX.sym("x", f.size1_in(0))
+    th = ca.SX.sym("theta", f.size1_in(1))
+    c = -ca.log(f(x, th) + eps)
     H, g = ca.hessian(c, x)
     return ca.Function("knot_gradient", [x, th], [c, g]), ca.Function("knot_hessian", [x, th], [H])
 

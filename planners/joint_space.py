@@ -130,6 +130,8 @@ class JointResult(SolveSummary):
     q_init: NDArray[np.float64]
     stats: dict[str, Any] = field(default_factory=dict)
     plan_times: NDArray[np.float64] | None = None
+    #: set by :meth:`JointProblem.optimise` for ``timed=False``; :meth:`JointProblem.finish` times it
+    untimed: bool = field(default=False, repr=False, compare=False)
 
 
 def time_path(
@@ -167,7 +169,7 @@ def time_path(
     info = {
         "toppra_s": timing.toppra_s,
         "timing_stretches": timing.stretches,
-        "timing_violation": None if timing.ok else timing.violation.describe(),
+        "timing_violation": None if timing.violation is None else timing.violation.describe(),
     }
     return timing.times, timing.duration, info
 
@@ -515,7 +517,7 @@ class FrankaOptimiser:
             plan_times,
         )
         if finite and not timed:
-            result._untimed = True  # not a field: for finish() alone
+            result.untimed = True
         return result
 
     def _time(
@@ -537,11 +539,11 @@ class FrankaOptimiser:
         ``timing_stretches`` and ``timing_violation``, with the numbers ``optimise(...,
         timed=True)`` gives: the timing is a function of the joint path and the phases alone.
         """
-        if not getattr(result, "_untimed", False):
+        if not result.untimed:
             return result
         phases = np.asarray(view.times, float)
         plan_times, duration, timing = self._time(result.q, result.t, phases)
-        del result._untimed
+        result.untimed = False
         result.plan_times = plan_times
         result.times = np.interp(result.t, phases, plan_times)
         stats: dict[str, Any] = {}

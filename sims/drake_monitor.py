@@ -172,6 +172,7 @@ class RunMonitor:
         self.tool = sim.plant.GetFrameByName("panda_hand_tcp", sim.robot)
         self.contact: dict[str, Any] | None = None
         self.fault: dict[str, Any] | None = None
+        assert sim.controller is not None, "the monitor reads the impedance controller's log"
         self.torque_log = sim.controller.log
         self.arm_joints = [
             sim.plant.GetJointByName(f"panda_joint{i}", sim.robot).name() for i in range(1, 8)
@@ -316,8 +317,10 @@ class RunMonitor:
         q = self.plant.GetPositions(self.pc, self.sim.robot)
         X_WC = self.plant.GetFreeBodyPose(self.pc, self.sim.cube)
         p_WT = self.tool.CalcPoseInWorld(self.pc).translation()
-        k = min(int(round(t / self.sim.reference.period)), len(self.sim.reference.table) - 1)
-        p_ref = self.sim.reference.table[k, :3]
+        reference = self.sim.reference
+        assert reference is not None, "the monitor records the reference it is given"
+        k = min(int(round(t / reference.period)), len(reference.table) - 1)
+        p_ref = reference.table[k, :3]
         quat = X_WC.rotation().ToQuaternion()
         self.rows.append(np.r_[t, q, quat.wxyz(), X_WC.translation(), p_WT, p_ref])
         error = float(np.linalg.norm(p_WT - p_ref))

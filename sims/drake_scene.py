@@ -229,11 +229,15 @@ def _add_obstacle(plant: MultibodyPlant, o: Obstacle, friction: float):
 
     instance = plant.AddModelInstance(f"obstacle_{o.name}")
     body = plant.AddRigidBody(o.name, instance, SpatialInertia.SolidSphereWithMass(1.0, 0.01))
+    shape: Box | Sphere | Cylinder
     if o.shape == "box":
+        assert o.size is not None, "a box has a size"
         shape = Box(*map(float, o.size))
     elif o.shape == "sphere":
+        assert o.radius is not None, "a sphere has a radius"
         shape = Sphere(float(o.radius))
     else:
+        assert o.radius is not None and o.height is not None, "a 3-D cylinder has both"
         shape = Cylinder(float(o.radius), float(o.height))
     colour = TABLE_COLOUR if o.name == "table" else OBSTACLE_COLOUR
     plant.RegisterCollisionGeometry(

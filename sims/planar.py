@@ -26,7 +26,7 @@ class PointCheckExecutor:
 
     def execute(self, plan: Plan) -> Outcome:
         """The world's verdict on the plan's path; ``generator_failed`` without a finite path."""
-        if not plan.ok:
-            return Outcome("generator_failed", {"status": plan.status})
         traj = plan.trajectory
+        if traj is None or not plan.ok:
+            return Outcome("generator_failed", {"status": plan.status})
         return self.world.outcome(traj.t, traj.x)
