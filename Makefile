@@ -51,6 +51,8 @@ paper: $(STAMP)
 paper-quick: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/negfb experiment paper --out runs/paper-quick --quick --jobs 2 --resume
 
-# ruff's settings, pydocstyle (numpy convention) included, are in pyproject.toml.
+# ruff's settings, pydocstyle (numpy convention) included, and mypy's are in pyproject.toml.
 lint: $(STAMP)
 	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+	$(BIN)/mypy
