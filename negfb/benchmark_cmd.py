@@ -164,13 +164,14 @@ def summarise_kind(scenes: list[dict[str, Any]]) -> dict[str, Any]:
     outcomes: list[dict[str, int]] = [{} for _ in range(rates.shape[1])]
     # results.json written before the count existed has none: then the kind's count is unknown
     lost = [s.get("lost_successes") for s in scenes]
+    known = [int(k) for k in lost if k is not None]
     for s in scenes:
         for c, counts in enumerate(s["outcomes"]):
             for status, count in counts.items():
                 outcomes[c][status] = outcomes[c].get(status, 0) + int(count)
     return {
         "n_scenes": len(scenes),
-        "lost_successes": None if None in lost else int(sum(lost)),
+        "lost_successes": sum(known) if len(known) == len(lost) else None,
         "mean_success": rates.mean(axis=0).round(6).tolist(),
         "pooled": {
             "successes": successes.tolist(),
