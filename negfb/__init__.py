@@ -53,7 +53,7 @@ import importlib
 import os
 import shlex
 import sys
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -282,14 +282,14 @@ RETIRED_ENVIRONMENT: dict[str, str] = {
 }
 
 
-def check_retired_environment(environ: dict[str, str] | None = None) -> None:
+def check_retired_environment(environ: Mapping[str, str] | None = None) -> None:
     """Refuse (``InputError`` naming it) any variable of :data:`RETIRED_ENVIRONMENT` set in ``environ``.
 
     ``environ`` defaults to ``os.environ``; read here once, by the command line only.
     """
-    environ = os.environ if environ is None else environ
+    seen: Mapping[str, str] = os.environ if environ is None else environ
     for name, instead in RETIRED_ENVIRONMENT.items():
-        if name in environ:
+        if name in seen:
             raise InputError(name, None, f"is no longer read ({instead}); unset it")
 
 

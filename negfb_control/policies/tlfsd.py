@@ -252,7 +252,9 @@ class TLFSDPolicy(GridPolicy):
 
         See :meth:`negfb_control.view.TLFSDView.knot_terms`.
         """
-        return self.view().knot_terms(t)
+        view = self.view()
+        assert isinstance(view, TLFSDView), "a TLFSD policy's view_class is TLFSDView"
+        return view.knot_terms(t)
 
     # -- persistence --------------------------------------------------------------------
     def nbytes(self) -> dict[str, int]:

@@ -119,10 +119,9 @@ def _probe_scheduler(address: str, timeout: float) -> None:
     if thread.is_alive() or isinstance(answer.get("error"), TimeoutError):
         raise _unreachable(address, f"nothing answered as a Dask scheduler within {timeout:g} s")
     if "error" in answer:
-        exc = answer["error"]
-        raise _unreachable(
-            address, f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"[:200]
-        )
+        error = answer["error"]
+        first = str(error).splitlines()[0] if str(error) else ""
+        raise _unreachable(address, f"{type(error).__name__}: {first}"[:200])
     reply = answer.get("reply")
     if not isinstance(reply, dict) or reply.get("type") != "Scheduler":
         raise _unreachable(address, "what answered is not a Dask scheduler")

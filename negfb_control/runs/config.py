@@ -186,7 +186,11 @@ class ExperimentConfig:
                 raise ValueError(
                     f"{name} is {getattr(self, name)}, not that of the input given ({value})"
                 )
-        return replace(self, **hashes)
+        return replace(
+            self,
+            demos_sha256=hashes["demos_sha256"],
+            scene_sha256=hashes.get("scene_sha256", self.scene_sha256),
+        )
 
 
 def _saved_form(config: ExperimentConfig) -> dict[str, Any]:
