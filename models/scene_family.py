@@ -74,10 +74,13 @@ from negfb_control.scene import Obstacle, Scene, parse_scene
 
 __all__ = [
     "KINDS",
+    "FRANKA_KINDS",
     "FAMILIES",
+    "ASIDE_CLEARANCE",
     "TEST_SEED_OFFSET",
     "Case",
     "family_seeds",
+    "kind_dim",
     "unit_factor",
     "make_case",
     "scene_family",
@@ -86,18 +89,39 @@ __all__ = [
     "write_case",
 ]
 
-KINDS = ("point2d", "point3d", "gates2d", "franka")
+KINDS = ("point2d", "point3d", "gates2d", "franka", "bend2d", "bend3d", "franka2")
+#: the kinds on the Panda (in metres, needing the ``franka`` extra); the others are point robots
+FRANKA_KINDS = ("franka", "franka2")
 FAMILIES = ("tuning", "test")
 #: the test family's seeds start here; the tuning family holds at most this many scenes
 TEST_SEED_OFFSET = 10_000
 #: phases at which the average of the behaviours is formed and checked
 AVERAGE_STEPS = 200
-_KIND_CODE = {"point2d": 2, "point3d": 3, "gates2d": 12, "franka": 7}
+_KIND_CODE = {
+    "point2d": 2,
+    "point3d": 3,
+    "gates2d": 12,
+    "franka": 7,
+    "bend2d": 22,
+    "bend3d": 23,
+    "franka2": 17,
+}
 _MAX_SLOPE = 2.0  # a person moves more along the line than across it
 #: the average of the behaviours must go this deep into an obstacle (fraction of its inradius)
 _MIN_DEPTH = 0.25
 _UNIT_RANGE = (1e-3, 1e3)
-_MAX_ATTEMPTS = {"point2d": 300, "point3d": 300, "gates2d": 300, "franka": 40}
+_MAX_ATTEMPTS = {
+    "point2d": 300,
+    "point3d": 300,
+    "gates2d": 300,
+    "franka": 40,
+    "bend2d": 300,
+    "bend3d": 300,
+    "franka2": 60,
+}
+#: bend kinds: every demonstration keeps the robot's surface at least this far from the
+#: obstacle beside the route (a fraction of the start-goal distance)
+ASIDE_CLEARANCE = 0.04
 
 
 @dataclass(frozen=True)
@@ -170,6 +194,23 @@ def _check_kind(kind: str) -> None:
         raise ValueError(f"kind must be one of {', '.join(KINDS)}, got {kind!r}")
 
 
+def kind_dim(kind: str) -> int:
+    """The dimension of a kind's scenes: 2 for the planar point robots, else 3.
+
+    Parameters
+    ----------
+    kind
+        One of :data:`KINDS`.
+
+    Returns
+    -------
+    int
+        2 or 3.
+    """
+    _check_kind(kind)
+    return 2 if kind in ("point2d", "gates2d", "bend2d") else 3
+
+
 def unit_factor(kind: str, seed: int) -> float:
     """The factor every length of the case is scaled by.
 
@@ -189,7 +230,7 @@ def unit_factor(kind: str, seed: int) -> float:
         The factor (scene lengths = nominal lengths x factor).
     """
     _check_kind(kind)
-    if kind == "franka":
+    if kind in FRANKA_KINDS:
         return 1.0
     lo, hi = np.log10(_UNIT_RANGE)
     return float(10.0 ** np.random.default_rng([_KIND_CODE[kind], seed, 0]).uniform(lo, hi))
@@ -245,17 +286,21 @@ def make_case(kind: str, seed: int, n_per_behaviour: int = 1, unit: float | None
         raise ValueError(f"seed must be non-negative, got {seed}")
     if n_per_behaviour < 1:
         raise ValueError(f"n_per_behaviour must be at least 1, got {n_per_behaviour}")
-    if kind == "franka":
+    if kind in FRANKA_KINDS:
         if unit not in (None, 1.0):
             raise ValueError("the Franka scenes are in metres: unit must be 1")
-        return _franka_case(seed, n_per_behaviour)
+        return _franka_case(kind, seed, n_per_behaviour)
     u = unit_factor(kind, seed) if unit is None else float(unit)
     if not u > 0 or not math.isfinite(u):
         raise ValueError(f"unit must be a positive finite number, got {unit}")
-    dim = 3 if kind == "point3d" else 2
+    dim = kind_dim(kind)
     for attempt in range(1, _MAX_ATTEMPTS[kind] + 1):
         rng = np.random.default_rng([_KIND_CODE[kind], seed, attempt])
-        layout = _draw_gates(rng) if kind == "gates2d" else _draw_layout(rng, dim)
+        layout = (
+            _draw_gates(rng)
+            if kind == "gates2d"
+            else _draw_layout(rng, dim, bend=kind.startswith("bend"))
+        )
         case = (
             None
             if layout is None
@@ -296,6 +341,20 @@ def _depth(scene: Scene, x: NDArray[np.float64]) -> float:
     it only touches, negative (minus the clearance over the inradius) when it enters none.
     """
     return max(float(-o.distance(x).min()) / _inradius(o) for o in scene.obstacles)
+
+
+def _swept_clearance(o: Obstacle, x: NDArray[np.float64]) -> float:
+    """A lower bound on the distance from the obstacle to the polyline ``x`` (n, d).
+
+    Each segment is sampled at a hundredth of the obstacle's inradius or finer; the least
+    distance of the samples less half that step bounds every point of the segments.
+    """
+    step = _inradius(o) / 100.0
+    n = np.maximum(1, np.ceil(np.linalg.norm(np.diff(x, axis=0), axis=1) / step)).astype(int)
+    pieces = [
+        a + np.arange(k)[:, None] / k * (b - a) for a, b, k in zip(x[:-1], x[1:], n, strict=True)
+    ]
+    return float(o.distance(np.vstack([*pieces, x[-1:]])).min()) - step / 2
 
 
 def average_path(demos: DemoSet, n_steps: int = AVERAGE_STEPS) -> Trajectory:
@@ -348,6 +407,63 @@ _DIRECTIONS = {
 
 
 @dataclass(frozen=True)
+class _Spine:
+    """A bent route's centre line: a quadratic Bezier curve, tabulated by arc length.
+
+    ``points[j]`` is the curve at arc length ``a[j]``; ``theta[j]`` the angle its tangent has
+    turned there since the start, in the plane of the unit vectors ``e1`` (the start
+    tangent) and ``e2`` (the in-plane normal at the start).
+    """
+
+    a: NDArray[np.float64]
+    points: NDArray[np.float64]
+    theta: NDArray[np.float64]
+    e1: NDArray[np.float64]
+    e2: NDArray[np.float64]
+
+    @property
+    def length(self) -> float:
+        return float(self.a[-1])
+
+    def at(self, a: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The centre line's points (n, dim) at arc lengths ``a`` (n,)."""
+        return np.column_stack([np.interp(a, self.a, p) for p in self.points.T])
+
+    def rotate(self, a: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Vectors ``v`` (n, dim), given in the start's frame, turned as the tangent at ``a`` (n,)."""
+        th = np.interp(a, self.a, self.theta)[:, None]
+        c1, c2 = (v @ self.e1)[:, None], (v @ self.e2)[:, None]
+        rest = v - c1 * self.e1 - c2 * self.e2
+        cos, sin = np.cos(th), np.sin(th)
+        return rest + (c1 * cos - c2 * sin) * self.e1 + (c1 * sin + c2 * cos) * self.e2
+
+
+def _draw_spine(
+    rng: np.random.Generator,
+    start: NDArray[np.float64],
+    chord: float,
+    e: NDArray[np.float64],
+    n: NDArray[np.float64],
+) -> _Spine:
+    """A Bezier centre line from ``start`` to ``start + chord e`` bowing towards unit ``n``.
+
+    Its tangent leaves at an angle of 25 to 50 degrees from ``e`` towards ``n`` and arrives
+    as far turned the other way, so the route bends by 50 to 100 degrees in all.
+    """
+    beta = np.radians(rng.uniform(25.0, 50.0))
+    p0, p2 = start, start + chord * e
+    p1 = start + chord / 2 * e + chord / 2 * np.tan(beta) * n
+    u = np.linspace(0.0, 1.0, 4001)[:, None]
+    points = (1 - u) ** 2 * p0 + 2 * u * (1 - u) * p1 + u**2 * p2
+    tangent = 2 * (1 - u) * (p1 - p0) + 2 * u * (p2 - p1)
+    a = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))]
+    theta = np.unwrap(np.arctan2(tangent @ n, tangent @ e)) - beta
+    e1 = np.cos(beta) * e + np.sin(beta) * n
+    e2 = -np.sin(beta) * e + np.cos(beta) * n
+    return _Spine(a, points, theta, e1, e2)
+
+
+@dataclass(frozen=True)
 class _Layout:
     """A point scene in nominal units (unit factor 1); lengths relative to ``length``."""
 
@@ -370,10 +486,30 @@ class _Layout:
     #: gates2d: per wall, the lateral offsets (along ``lateral[0]``) of its gaps' centres;
     #: empty for the other kinds, whose obstacles sit on the line one by one
     gates: tuple[NDArray[np.float64], ...] = ()
+    #: bend kinds: the bent centre line (``along`` and ``length`` are then arc lengths on
+    #: it, ``direction`` and ``lateral`` its frame at the start); None: the straight line
+    spine: _Spine | None = None
+    #: bend kinds: the obstacle beside the route, which no route passes
+    aside: tuple[Obstacle, ...] = ()
 
     @property
     def goal(self) -> NDArray[np.float64]:
+        if self.spine is not None:
+            return self.spine.points[-1]
         return self.start + self.length * self.direction
+
+    def point(self, a: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Scene points (n, dim) at ``a`` (n,) along the route, offset by ``v`` (n, dim).
+
+        ``v`` is lateral in the start's frame; on a bent route it turns with the tangent.
+        """
+        if self.spine is None:
+            return self.start + a[:, None] * self.direction + v
+        return self.spine.at(a) + self.spine.rotate(a, v)
+
+    def turned(self, a: float, v: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The start-frame vector ``v`` (dim,) as the route's frame at ``a`` has it."""
+        return v if self.spine is None else self.spine.rotate(np.array([a]), v[None])[0]
 
     def direction_vector(self, index: int) -> NDArray[np.float64]:
         """Unit lateral direction (in scene coordinates) of direction ``index``."""
@@ -390,10 +526,11 @@ class _Layout:
         """
         d = self.direction_vector(index)
         o = self.obstacles[i]
-        on_line = self.start + self.along[i] * self.direction
+        on_line = self.point(self.along[i : i + 1], np.zeros((1, self.dim)))[0]
+        d_here = self.turned(float(self.along[i]), d)
         o_len = (
-            _support(o, d)
-            + float(d @ (o.center - on_line))
+            _support(o, d_here)
+            + float(d_here @ (o.center - on_line))
             + self.radius
             + self.margin
             + level * self.gap
@@ -424,7 +561,23 @@ def _make_obstacle(raw: dict[str, Any], center: NDArray[np.float64]) -> Obstacle
     )
 
 
-def _draw_layout(rng: np.random.Generator, dim: int) -> _Layout | None:
+def _circumradius(o: Obstacle) -> float:
+    """The radius of the smallest ball about the obstacle's centre holding it."""
+    if o.shape == "box":
+        return float(np.linalg.norm(o.size)) / 2.0
+    if o.shape == "cylinder" and o.height is not None:
+        return float(math.hypot(o.radius, o.height / 2.0))
+    return float(o.radius)
+
+
+def _draw_layout(rng: np.random.Generator, dim: int, bend: bool = False) -> _Layout | None:
+    """A scene of 1 to 3 obstacles on the start-goal line (``bend``: 2 or 3 on a bent route).
+
+    A bent route's centre line is :func:`_draw_spine`'s curve, bowing to the left or right
+    (3-D: horizontally); the obstacles sit on it in a row, each passed on a side of its
+    own, and one more obstacle stands beside it, farther out than any route goes (see
+    :func:`_place_aside`).
+    """
     length = rng.uniform(6.0, 14.0)
     start = rng.uniform(-0.5, 0.5, dim) * length
     if dim == 2:
@@ -437,18 +590,26 @@ def _draw_layout(rng: np.random.Generator, dim: int) -> _Layout | None:
         left = np.cross([0.0, 0.0, 1.0], e)
         left /= np.linalg.norm(left)
         lateral = np.array([left, np.cross(e, left)])
+    spine = None
+    if bend:
+        toward = 1.0 if rng.uniform() < 0.5 else -1.0
+        spine = _draw_spine(rng, start, length, e, toward * lateral[0])
+        # the start's frame: "left" (2-D "over") stays on the same side, the second axis is the plane's normal
+        e, lateral = spine.e1, np.vstack([toward * spine.e2, lateral[1:]])
+        length = spine.length
     radius = rng.uniform(0.008, 0.025) * length
     margin = rng.uniform(0.015, 0.04) * length
     spread = rng.uniform(0.08, 0.3)  # the demonstrators' spread, relative to the margin
-    k = int(rng.integers(1, 4))
+    k = int(rng.integers(2, 4)) if bend else int(rng.integers(1, 4))
     size_range = {1: (0.05, 0.12), 2: (0.035, 0.08), 3: (0.025, 0.05)}[k]
     raws = [
         _draw_obstacle(rng, dim, rng.uniform(*size_range) * length, f"obstacle{i}")
         for i in range(k)
     ]
-    # extents along the line, with the centre still at the origin
+    # extents along the line, with the centre still at the origin (on a bent route, in any direction)
     probes = [_make_obstacle(r, np.zeros(dim)) for r in raws]
-    hold = np.array([_support(p, e) + radius + margin for p in probes])
+    extent = _circumradius if bend else (lambda p: _support(p, e))
+    hold = np.array([extent(p) + radius + margin for p in probes])
     lo, hi, min_gap = 0.12 * length, 0.88 * length, 0.04 * length
     free = (hi - lo) - 2 * hold.sum() - (k - 1) * min_gap
     if free <= 0:
@@ -462,13 +623,17 @@ def _draw_layout(rng: np.random.Generator, dim: int) -> _Layout | None:
         cursor += hold[i] + min_gap
     obstacles = []
     for i, (raw, probe) in enumerate(zip(raws, probes, strict=True)):
-        on_line = start + along[i] * e
-        shift = sum(rng.uniform(-0.25, 0.25) * _support(probe, b) * b for b in lateral)
+        if spine is None:
+            on_line, here = start + along[i] * e, lateral
+        else:
+            on_line = spine.at(along[i : i + 1])[0]
+            here = spine.rotate(np.full(len(lateral), along[i]), lateral)
+        shift = sum(rng.uniform(-0.25, 0.25) * _support(probe, b) * b for b in here)
         centre = on_line + shift
         if _make_obstacle(raw, centre).distance(on_line[None])[0] >= -radius:
             centre = on_line  # the line must pass through the obstacle, deep enough for the robot
         obstacles.append(_make_obstacle(raw, centre))
-    return _Layout(
+    layout = _Layout(
         dim,
         start,
         e,
@@ -483,7 +648,42 @@ def _draw_layout(rng: np.random.Generator, dim: int) -> _Layout | None:
         tuple(obstacles),
         along,
         hold,
+        spine=spine,
     )
+    return (
+        layout
+        if spine is None
+        else _place_aside(rng, layout, np.linalg.norm(spine.points[-1] - start))
+    )
+
+
+def _place_aside(rng: np.random.Generator, layout: _Layout, chord: float) -> _Layout:
+    """``layout`` with an obstacle beside its bent route, out of every route's way.
+
+    It stands 30 to 70 % of the way along, on a random side, its near surface farther out
+    than any route's via offset (the third height included) by the demonstrators' spread,
+    the robot's radius and ``ASIDE_CLEARANCE`` plus 1 to 5 % of the start-goal distance
+    ``chord``. The demonstrations are checked against it afterwards (:func:`_point_attempt`).
+    """
+    n_dirs = len(_DIRECTIONS[layout.dim])
+    farthest = max(
+        float(np.linalg.norm(layout.offset(i, index, 2)))
+        for i in range(len(layout.obstacles))
+        for index in range(n_dirs)
+    )
+    a = rng.uniform(0.3, 0.7) * layout.length
+    d = layout.direction_vector(int(rng.integers(n_dirs)))
+    raw = _draw_obstacle(rng, layout.dim, rng.uniform(0.03, 0.07) * chord, "aside")
+    d_here = layout.turned(a, d)
+    gap = (
+        farthest
+        + 4 * layout.deviation
+        + layout.radius
+        + (ASIDE_CLEARANCE + rng.uniform(0.01, 0.05)) * chord
+        + _support(_make_obstacle(raw, np.zeros(layout.dim)), d_here)
+    )
+    centre = layout.point(np.array([a]), gap * d[None])[0]
+    return replace(layout, aside=(_make_obstacle(raw, centre),))
 
 
 def _route_label(dim: int, route: tuple[tuple[int, int], ...]) -> str:
@@ -523,10 +723,13 @@ def _draw_routes(
     """``n_routes`` distinct routes whose mean via point lies inside some obstacle.
 
     The average of the behaviours is then meant to collide. Each route is a label and its
-    (k, dim) via offsets; None if 50 attempts found no such routes.
+    (k, dim) via offsets; None if 50 attempts found no such routes. On a straight line a
+    route passes the next obstacle on another side with probability 0.3; on a bent route
+    each obstacle's side is drawn on its own (uniformly).
     """
     n_dirs = len(_DIRECTIONS[layout.dim])
     k = len(layout.obstacles)
+    switch = 0.3 if layout.spine is None else 1.0 - 1.0 / n_dirs
     for _ in range(50):
         bases = rng.permutation(n_dirs)  # distinct sides first, then any
         routes: set[tuple[tuple[int, int], ...]] = set()
@@ -538,7 +741,7 @@ def _draw_routes(
             steps = []
             for _i in range(k):
                 steps.append((index, level))
-                if rng.uniform() < 0.3:  # the next obstacle passed on another side
+                if rng.uniform() < switch:  # the next obstacle passed on another side
                     index = (
                         index + (1 if layout.dim == 2 else int(rng.integers(1, n_dirs)))
                     ) % n_dirs
@@ -551,11 +754,8 @@ def _draw_routes(
             np.array([layout.offset(i, idx, lev) for i, (idx, lev) in enumerate(r)])
             for r in ordered
         ]
-        mean = np.mean(offsets, axis=0)
-        inside = [
-            o.distance((layout.start + layout.along[i] * layout.direction + mean[i])[None])[0] < 0
-            for i, o in enumerate(layout.obstacles)
-        ]
+        mean = layout.point(layout.along, np.mean(offsets, axis=0))
+        inside = [o.distance(mean[i : i + 1])[0] < 0 for i, o in enumerate(layout.obstacles)]
         if any(inside):
             return [
                 (_route_label(layout.dim, r), off) for r, off in zip(ordered, offsets, strict=True)
@@ -700,7 +900,7 @@ def _draw_point_demo(
     n = int(rng.integers(60, 141))
     t_sec, s = _human_timing(rng, n)
     a = s * layout.length
-    x = layout.start + a[:, None] * layout.direction + curve(a)
+    x = layout.point(a, curve(a))
     for j in (1, 2, 3):
         x += np.sin(j * np.pi * s)[:, None] * rng.normal(0.0, layout.deviation / j, layout.dim)
     x += (
@@ -724,7 +924,8 @@ def _point_attempt(
 
     dim = layout.dim
     draw_routes = _draw_gate_routes if layout.gates else _draw_routes
-    routes = draw_routes(rng, layout, int(rng.integers(2, 6)))
+    # 2 to 5 behaviours; 2 to 4 on a bent route, whose obstacles are passed each on its own side
+    routes = draw_routes(rng, layout, int(rng.integers(2, 6 if layout.spine is None else 5)))
     if routes is None:
         return None
     raw = {
@@ -734,7 +935,7 @@ def _point_attempt(
         "goal": unit * layout.goal,
         "goal_tolerance": unit * layout.tolerance,
         "robot_radius": unit * layout.radius,
-        "obstacles": [_obstacle_table(o, unit) for o in layout.obstacles],
+        "obstacles": [_obstacle_table(o, unit) for o in layout.obstacles + layout.aside],
         "generated": {
             "kind": kind,
             "seed": seed,
@@ -744,6 +945,11 @@ def _point_attempt(
     }
     scene = _parse_generated(raw)
     check = PointWorld(replace(scene, robot_radius=1.1 * scene.robot_radius))
+    aside = [o for o in scene.obstacles if o.name == "aside"]
+    # how near the robot's centre may come to the obstacle beside the route
+    keep_off = scene.robot_radius + ASIDE_CLEARANCE * float(
+        np.linalg.norm(scene.goal - scene.start)
+    )
     trajs, times = [], []
     for label, offsets in routes:
         for _ in range(n_per_behaviour):
@@ -754,6 +960,8 @@ def _point_attempt(
                 if not check.check_path(phase, x).collided:
                     break
             else:
+                return None
+            if any(_swept_clearance(o, x) < keep_off for o in aside):
                 return None
             trajs.append(Trajectory(phase, x, label))
             times.append(t_sec)
@@ -824,8 +1032,14 @@ def _panda() -> tuple[Any, Any, Any]:
     return load_panda()
 
 
-def _franka_raw(rng: np.random.Generator, seed: int) -> dict[str, Any]:
-    """A pick-and-place layout: poses, obstacle, via points of 2 to 4 behaviours."""
+def _franka_carry(
+    rng: np.random.Generator,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Pick and place on either side of the table's centre line, the carry and its side.
+
+    Returns pick, place, the carry's horizontal unit direction ``e`` and ``side``, the
+    horizontal normal toward the robot's base ("left", as in the bundled scene).
+    """
     cube = _FRANKA["cube_size"]
     pick = np.array([rng.uniform(0.38, 0.62), rng.uniform(-0.42, -0.28), cube / 2])
     place = np.array([rng.uniform(0.38, 0.62), rng.uniform(0.28, 0.42), cube / 2])
@@ -835,40 +1049,74 @@ def _franka_raw(rng: np.random.Generator, seed: int) -> dict[str, Any]:
     e[2] = 0.0
     e /= np.linalg.norm(e)
     side = np.array([-e[1], e[0], 0.0])
-    if (
-        side[0] > 0
-    ):  # "left" is the side toward the robot's base (smaller x), as in the bundled scene
+    if side[0] > 0:
         side = -side
-    mid = pick + rng.uniform(0.35, 0.6) * (place - pick)
+    return pick, place, e, side
+
+
+def _franka_obstacle(
+    rng: np.random.Generator, mid: NDArray[np.float64], name: str, scale: float = 1.0
+) -> tuple[dict[str, Any], float]:
+    """An obstacle standing on the table at ``mid`` (box, sphere or cylinder) and its top's height.
+
+    Its sizes are drawn for the one-obstacle layout and multiplied by ``scale``.
+    """
     shape = str(rng.choice(["box", "sphere", "cylinder"]))
-    obstacle: dict[str, Any] = {"name": "obstacle", "shape": shape}
+    obstacle: dict[str, Any] = {"name": name, "shape": shape}
     if shape == "box":
-        size = np.array([rng.uniform(0.10, 0.18), rng.uniform(0.06, 0.10), rng.uniform(0.12, 0.20)])
+        size = scale * np.array(
+            [rng.uniform(0.10, 0.18), rng.uniform(0.06, 0.10), rng.uniform(0.12, 0.20)]
+        )
         obstacle["size"], top = size, size[2]
         centre_z = size[2] / 2
     elif shape == "sphere":
-        r = rng.uniform(0.05, 0.08)
+        r = scale * rng.uniform(0.05, 0.08)
         centre_z = r + rng.uniform(0.0, 0.04)
         obstacle["radius"], top = r, centre_z + r
     else:
-        r, h = rng.uniform(0.04, 0.07), rng.uniform(0.12, 0.20)
+        r, h = scale * rng.uniform(0.04, 0.07), scale * rng.uniform(0.12, 0.20)
         obstacle["radius"], obstacle["height"], top = r, h, h
         centre_z = h / 2
-    centre = np.array([mid[0], mid[1], centre_z])
-    obstacle["center"] = centre
+    obstacle["center"] = np.array([mid[0], mid[1], centre_z])
+    return obstacle, float(top)
+
+
+def _franka_around(
+    rng: np.random.Generator,
+    obstacle: dict[str, Any],
+    e: NDArray[np.float64],
+    direction: NDArray[np.float64],
+    clearance: float,
+) -> list[NDArray[np.float64]]:
+    """Three via points past the obstacle on the side ``direction`` (unit, horizontal).
+
+    Before, beside and after it along the carry ``e``, ``clearance`` beyond its side, at a
+    drawn height of 7 to 10 cm (a centimetre lower before and after).
+    """
     probe = _make_obstacle(obstacle, np.zeros(3))
-    half_along, half_side = _support(probe, e), _support(probe, side)
-    ground = np.array([centre[0], centre[1], 0.0])
+    half_along, half_side = _support(probe, e), _support(probe, direction)
+    ground = np.array([obstacle["center"][0], obstacle["center"][1], 0.0])
+    lateral = half_side + clearance
+    z = rng.uniform(0.07, 0.10)
+    before, after = ground - (half_along + 0.05) * e, ground + (half_along + 0.05) * e
+    return [
+        before + 0.8 * lateral * direction + [0, 0, z - 0.01],
+        ground + lateral * direction + [0, 0, z],
+        after + 0.8 * lateral * direction + [0, 0, z - 0.01],
+    ]
+
+
+def _franka_raw(rng: np.random.Generator, seed: int) -> dict[str, Any]:
+    """A pick-and-place layout: poses, obstacle, via points of 2 to 4 behaviours."""
+    pick, place, e, side = _franka_carry(rng)
+    mid = pick + rng.uniform(0.35, 0.6) * (place - pick)
+    obstacle, top = _franka_obstacle(rng, mid, "obstacle")
+    probe = _make_obstacle(obstacle, np.zeros(3))
+    half_along = _support(probe, e)
+    ground = np.array([mid[0], mid[1], 0.0])
 
     def around(direction: NDArray, clearance: float) -> list[NDArray]:
-        lateral = half_side + clearance
-        z = rng.uniform(0.07, 0.10)
-        before, after = ground - (half_along + 0.05) * e, ground + (half_along + 0.05) * e
-        return [
-            before + 0.8 * lateral * direction + [0, 0, z - 0.01],
-            ground + lateral * direction + [0, 0, z],
-            after + 0.8 * lateral * direction + [0, 0, z - 0.01],
-        ]
+        return _franka_around(rng, obstacle, e, direction, clearance)
 
     over_z = top + rng.uniform(0.12, 0.15)
     reach = half_along + rng.uniform(0.11, 0.15)
@@ -912,15 +1160,65 @@ def _franka_raw(rng: np.random.Generator, seed: int) -> dict[str, Any]:
     }
 
 
-def _franka_case(seed: int, n_per_behaviour: int) -> Case:
+def _franka2_raw(rng: np.random.Generator, seed: int) -> dict[str, Any] | None:
+    """A pick-and-place layout with two obstacles in a row on the carry, each passed on its own side.
+
+    The obstacles (70 % of the one-obstacle sizes) stand a quarter to two fifths and three
+    fifths to three quarters of the way; a behaviour passes each on the left or the right
+    (``left-right``: left of the first, right of the second), 2 to 4 of the 4 ways. None if
+    the two obstacles' via points would overlap along the carry.
+    """
+    pick, place, e, side = _franka_carry(rng)
+    mids = [pick + rng.uniform(*f) * (place - pick) for f in ((0.25, 0.4), (0.6, 0.75))]
+    obstacles = [_franka_obstacle(rng, m, f"obstacle{i}", 0.7)[0] for i, m in enumerate(mids)]
+    ways = [
+        {
+            "left": _franka_around(rng, o, e, side, rng.uniform(0.10, 0.13)),
+            "right": _franka_around(rng, o, e, -side, rng.uniform(0.10, 0.13)),
+        }
+        for o in obstacles
+    ]
+    # the first obstacle's last via point must come well before the second's first
+    last = max(float((v[-1] - pick) @ e) for v in ways[0].values())
+    first = min(float((v[0] - pick) @ e) for v in ways[1].values())
+    if first - last < 0.04:
+        return None
+    combos = [(a, b) for a in ("left", "right") for b in ("left", "right")]
+    picked = rng.choice(len(combos), size=int(rng.integers(2, 5)), replace=False)
+    names = [f"{combos[j][0]}-{combos[j][1]}" for j in sorted(picked)]
+    behaviours = {
+        f"{a}-{b}": np.array(ways[0][a] + ways[1][b]) for a, b in combos if f"{a}-{b}" in names
+    }
+    return {
+        "name": f"franka2_{seed}",
+        "dim": 3,
+        "start": pick,
+        "goal": place,
+        "goal_tolerance": 0.02,
+        "obstacles": [*obstacles, dict(_TABLE)],
+        "franka": dict(
+            _FRANKA,
+            duration=rng.uniform(5.0, 7.0),
+            n_samples=int(rng.integers(90, 131)),
+            behaviours={b: behaviours[b] for b in names},
+        ),
+        "generated": {"kind": "franka2", "seed": seed, "unit": 1.0, "behaviours": names},
+    }
+
+
+def _franka_case(kind: str, seed: int, n_per_behaviour: int) -> Case:
     from models.franka_demos import DemoConfig, generate_franka_demo_paths, make_franka_world
     from models.franka_task import franka_task
     from models.ik import solve_ik, solve_ik_path
 
     robot = _panda()
-    for attempt in range(1, _MAX_ATTEMPTS["franka"] + 1):
-        rng = np.random.default_rng([_KIND_CODE["franka"], seed, attempt])
-        scene = _parse_generated(_franka_raw(rng, seed))
+    draw = _franka_raw if kind == "franka" else _franka2_raw
+    for attempt in range(1, _MAX_ATTEMPTS[kind] + 1):
+        rng = np.random.default_rng([_KIND_CODE[kind], seed, attempt])
+        raw = draw(rng, seed)
+        if raw is None:
+            continue
+        scene = _parse_generated(raw)
         task = franka_task(scene)
         model = robot[0]
         targets = [task.pick, task.place, *np.vstack(list(task.behaviours.values()))]
@@ -955,9 +1253,9 @@ def _franka_case(seed: int, n_per_behaviour: int) -> Case:
             continue
         names = tuple(task.behaviours)
         demos = DemoSet(drawn.demos.demos, f"<{scene.name} demonstrations>")
-        return Case("franka", seed, 1.0, len(names), scene, demos, drawn.times, names, attempt)
+        return Case(kind, seed, 1.0, len(names), scene, demos, drawn.times, names, attempt)
     raise RuntimeError(
-        f"no franka scene for seed {seed} passed the verification in {_MAX_ATTEMPTS['franka']} attempts"
+        f"no {kind} scene for seed {seed} passed the verification in {_MAX_ATTEMPTS[kind]} attempts"
     )
 
 

@@ -332,13 +332,14 @@ def _write_only(args: argparse.Namespace, kinds: tuple[str, ...], seeds: list[in
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    from models.scene_family import family_seeds, make_case
+    from models.scene_family import FRANKA_KINDS, family_seeds, kind_dim, make_case
     from negfb.progress import progress_bar
     from negfb_control.io import atomic_write_json, atomic_write_text, output_root
 
     kinds = _kinds(args)
-    if "franka" in kinds:
-        require("franka", "--kind franka")
+    for kind in kinds:
+        if kind in FRANKA_KINDS:
+            require("franka", f"--kind {kind}")
     if args.executor == "drake":
         require("sim", "--executor drake")
     if args.n_scenes < 1 or args.trials < 1 or args.cycles < 0 or args.demos_per_behaviour < 1:
@@ -370,7 +371,7 @@ def _cmd(args: argparse.Namespace) -> int:
         raise InputError(
             "--out", None, "needs a folder for the runs (or --write DIR to only write the scenes)"
         )
-    d, dim = PolicyConfig(), 2 if set(kinds) <= {"point2d", "gates2d"} else 3
+    d, dim = PolicyConfig(), max(kind_dim(k) for k in kinds)
     # generated scenes have no [policy] table: the options given, else the defaults
     check_grid_budget(
         args.cells if args.cells is not None else d.cells_for(dim),
@@ -378,11 +379,13 @@ def _cmd(args: argparse.Namespace) -> int:
         d.n_steps,
         dim,
     )
-    if args.executor == "drake" and any(k != "franka" for k in kinds):
+    if args.executor == "drake" and any(k not in FRANKA_KINDS for k in kinds):
         raise InputError(
             "--executor",
             None,
-            "the drake executor runs the Franka only; use --kind franka or --executor check",
+            "the drake executor runs the Franka only; use --kind "
+            + " or ".join(FRANKA_KINDS)
+            + " or --executor check",
         )
     out = Path(args.out)
     if not args.resume:
