@@ -39,6 +39,22 @@ Kinds
     ``[policy]`` table); pick, place and every via point must be reachable by IK with the
     grasp orientation, and :func:`models.franka_demos.generate_franka_demo_paths` draws
     the demonstrations and verifies each with the arm's collision world.
+``bend2d``, ``bend3d``
+    As ``point2d`` / ``point3d``, but the route bends: its centre line is a quadratic
+    Bezier curve from start to goal whose tangent turns by 50 to 100 degrees (3-D: in a
+    plane through the start-goal line and its horizontal normal), and 2 or 3 obstacles
+    sit on it in a row. The via offsets are lateral in the frame of the curve's tangent,
+    and each obstacle's side is drawn on its own, so that a route may pass the first on
+    one side and the next on the other; 2 to 4 routes. One more obstacle, ``aside``,
+    stands beside the route 30 to 70 % of the way along, farther out than any route's
+    via offset: every demonstration keeps the robot's surface at least
+    :data:`ASIDE_CLEARANCE` times the start-goal distance from it (checked on the
+    demonstration's segments; a draw that comes nearer is redrawn). A planner that cuts
+    a corner or strays from the demonstrations can still hit it.
+``franka2``
+    As ``franka`` with two obstacles (70 % of its sizes) in a row on the carry, a
+    quarter to two fifths and three fifths to three quarters of the way; a behaviour
+    passes each on its own side, left or right (``left-right``, ...), 2 to 4 of the 4.
 
 Verification
 ------------
@@ -50,8 +66,9 @@ collides (point robots: ``PointWorld``; the Franka: IK of the average cube path,
 arm's world check must find a contact). Otherwise the case is redrawn from the next
 attempt's seed, so the result stays deterministic.
 
-Public API: :data:`KINDS`, :data:`FAMILIES`, :data:`TEST_SEED_OFFSET`, :class:`Case`,
-:func:`family_seeds`, :func:`unit_factor`, :func:`make_case`, :func:`scene_family`,
+Public API: :data:`KINDS`, :data:`FRANKA_KINDS`, :data:`FAMILIES`,
+:data:`TEST_SEED_OFFSET`, :data:`ASIDE_CLEARANCE`, :class:`Case`, :func:`family_seeds`,
+:func:`kind_dim`, :func:`unit_factor`, :func:`make_case`, :func:`scene_family`,
 :func:`average_path`, :func:`scene_toml`, :func:`write_case`.
 """
 

@@ -16,6 +16,7 @@ from numpy.testing import assert_allclose, assert_array_equal
 from scipy.stats import kstest
 
 from models.scene_family import (
+    ASIDE_CLEARANCE,
     TEST_SEED_OFFSET,
     family_seeds,
     make_case,
@@ -27,7 +28,7 @@ from models.scene_family import (
 from negfb_control.data import load_demos
 from negfb_control.scene import load_scene
 
-POINT_KINDS = ("point2d", "point3d", "gates2d")
+POINT_KINDS = ("point2d", "point3d", "gates2d", "bend2d", "bend3d")
 
 
 @pytest.fixture(scope="module")
@@ -284,3 +285,135 @@ def test_franka_cases_are_reachable_clear_and_their_average_collides(franka_case
         scene_file, demos_file = write_case(case, tmp_path / case.name)
         assert franka_task(load_scene(scene_file)).behaviours.keys() == task.behaviours.keys()
         assert len(load_demos(demos_file, n_dims=3)) == len(case.demos)
+
+
+# --------------------------------------------------------------------------- bent routes
+
+
+def _route_obstacles(scene) -> list:
+    return [o for o in scene.obstacles if o.name != "aside"]
+
+
+def _heading(x: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """The unit direction from the path's point at fraction ``lo`` of its samples to ``hi``."""
+    d = x[int(hi * (len(x) - 1))] - x[int(lo * (len(x) - 1))]
+    return d / np.linalg.norm(d)
+
+
+@pytest.mark.parametrize("kind", ["bend2d", "bend3d"])
+def test_bent_cases_meet_obstacles_in_a_row_and_keep_off_the_one_beside(point_cases, kind):
+    """A bent route past 2 or 3 obstacles, met in the same order by every demonstration, each
+    passed on a side of its own (2 to 4 routes); one obstacle beside it that every
+    demonstration keeps ASIDE_CLEARANCE of the start-goal distance from, but not far."""
+    n_route, n_behaviours, mixed = set(), set(), 0
+    for case in point_cases[kind]:
+        scene, r = case.scene, case.scene.robot_radius
+        chord = float(np.linalg.norm(scene.goal - scene.start))
+        _check_demonstrations(case)
+        route = _route_obstacles(scene)
+        aside = [o for o in scene.obstacles if o.name == "aside"]
+        assert len(aside) == 1 and len(route) + 1 == len(scene.obstacles)
+        n_route.add(len(route))
+        assert 2 <= case.n_behaviours <= 4
+        n_behaviours.add(case.n_behaviours)
+        # a label names one side for every obstacle, or one side for all of them
+        parts = [label.split("-") for label in case.behaviours]
+        assert all(len(p) in (1, len(route)) for p in parts), case.behaviours
+        mixed += any(len(set(p)) > 1 for p in parts)
+        nearest = []
+        for d in case.demos.demos:
+            x = _dense(d.x, r / 8)
+            # in a row: the closest approaches come in the obstacles' order
+            order = [int(np.argmin(o.distance(x))) for o in route]
+            assert order == sorted(order) and len(set(order)) == len(order), (case.name, d.label)
+            # beside, out of the way: the robot's surface keeps its distance, not far off
+            gap = float(aside[0].distance(x).min()) - r
+            assert gap >= ASIDE_CLEARANCE * chord, (case.name, d.label, gap / chord)
+            nearest.append(gap)
+        assert min(nearest) < 0.5 * chord, case.name
+        # the route bends: the average's heading turns by more than 30 degrees
+        average = _average(case)
+        turn = np.degrees(np.arccos(_heading(average, 0.0, 0.25) @ _heading(average, 0.75, 1.0)))
+        assert turn > 30.0, (case.name, turn)
+        # the average of the behaviours runs into an obstacle of the route
+        dense = _dense(average, r / 8)
+        assert min(o.distance(dense).min() for o in route) < 0, case.name
+    assert n_route == {2, 3}
+    assert len(n_behaviours) >= 2 and mixed > 0
+
+
+def test_planar_bent_routes_pass_each_obstacle_on_the_side_their_label_names(point_cases):
+    """2-D: "over" keeps the obstacle on the right of the heading, "under" on the left, per obstacle."""
+    for case in point_cases["bend2d"]:
+        route = _route_obstacles(case.scene)
+        for d in case.demos.demos:
+            sides = [p.rstrip("0123456789") for p in d.label.split("-")]
+            sides = sides * len(route) if len(sides) == 1 else sides
+            for o, side in zip(route, sides, strict=True):
+                k = int(np.clip(np.argmin(o.distance(d.x)), 1, d.n_steps - 2))
+                heading, to_obstacle = d.x[k + 1] - d.x[k - 1], o.center - d.x[k]
+                cross = heading[0] * to_obstacle[1] - heading[1] * to_obstacle[0]
+                assert (cross < 0) == (side == "over"), (case.name, d.label, o.name)
+
+
+@pytest.mark.parametrize("kind", ["bend2d", "bend3d"])
+def test_written_bent_cases_pass_the_unit_check_of_load_task(kind, tmp_path):
+    from negfb.wiring import load_task
+
+    for seed in family_seeds("test", 2):
+        scene_file, demos_file = write_case(make_case(kind, seed), tmp_path / str(seed))
+        load_task(None, str(scene_file), str(demos_file), seed=0)
+
+
+# --------------------------------------------------------------------------- two Franka obstacles
+
+
+@pytest.fixture(scope="module")
+def franka2_cases():
+    return scene_family("franka2", "tuning", 2)
+
+
+def test_franka2_is_in_metres():
+    assert unit_factor("franka2", 3) == 1.0
+    with pytest.raises(ValueError, match="unit"):
+        make_case("franka2", 0, unit=2.0)
+
+
+def test_franka2_cases_pass_two_obstacles_each_on_its_own_side(franka2_cases, tmp_path):
+    from models.franka_executor import FrankaCheckExecutor
+    from models.franka_task import franka_task
+    from negfb_control.data import Trajectory
+    from negfb_control.interfaces import Plan
+
+    for case in franka2_cases:
+        assert case.kind == "franka2" and case.unit == 1.0 and 2 <= case.n_behaviours <= 4
+        again = make_case("franka2", case.seed)
+        assert scene_toml(again.scene) == scene_toml(case.scene)
+        for a, b in zip(again.demos.demos, case.demos.demos, strict=True):
+            assert_array_equal(a.x, b.x)
+        task = franka_task(case.scene)
+        obstacles = [o for o in case.scene.obstacles if o.name != "table"]
+        assert len(obstacles) == 2
+        # in a row between pick and place: the first nearer the pick
+        along = [
+            float((o.center - task.pick)[:2] @ (task.place - task.pick)[:2]) for o in obstacles
+        ]
+        assert 0 < along[0] < along[1] < float(np.sum((task.place - task.pick)[:2] ** 2))
+        # each behaviour names a side per obstacle: left (toward the robot's base) or right
+        for name in case.behaviours:
+            assert [s in ("left", "right") for s in name.split("-")] == [True, True], name
+        e = (task.place - task.pick)[:2] / np.linalg.norm((task.place - task.pick)[:2])
+        left = np.array([-e[1], e[0]]) * (-1.0 if -e[1] > 0 else 1.0)
+        executor = FrankaCheckExecutor(case.scene)
+        for d in case.demos.demos:
+            for o, side in zip(obstacles, d.label.split("-"), strict=True):
+                # where the carry passes the obstacle's centre
+                k = int(np.argmin(np.abs((d.x[:, :2] - o.center[:2]) @ e)))
+                assert ((d.x[k, :2] - o.center[:2]) @ left > 0) == (side == "left"), d.label
+            assert min(o.distance(d.x).min() for o in obstacles) >= 0.035 - 1e-6
+            assert executor.execute(Plan(d)).status == "success", (case.name, d.label)
+        average = _average(case)
+        outcome = executor.execute(Plan(Trajectory(np.linspace(0, 1, len(average)), average)))
+        assert outcome.status == "collision", (case.name, outcome.status)
+        scene_file, demos_file = write_case(case, tmp_path / case.name)
+        assert franka_task(load_scene(scene_file)).behaviours.keys() == task.behaviours.keys()
