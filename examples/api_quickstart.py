@@ -36,18 +36,13 @@ average = np.mean(demos, axis=0)
 print("the average path collides:", collides(average))
 policy.add_failure(average)  # learn from that one failure
 paths = policy.sample(n_samples=5, random_state=1)  # (5, n_steps, 2), at the phases policy.times_
-print(
-    "sampled paths that collide after one failure:",
-    sum(collides(p) for p in paths),
-    "of",
-    len(paths),
-)
+n_colliding = sum(collides(p) for p in paths)
+print("sampled paths that collide after one failure:", n_colliding, "of", len(paths))
 
 # optimise a path through the learned density (start and goal fixed); the density is far
 # narrower along the path than across it, so the limited-memory Hessian needs a few hundred steps
-result = optimise_density(
-    policy, start=[0.0, 0.0], goal=[10.0, 0.0], n_knots=50, random_state=2, max_iter=1000
-)
+ends = {"start": [0.0, 0.0], "goal": [10.0, 0.0]}
+result = optimise_density(policy, **ends, n_knots=50, random_state=2, max_iter=1000)
 print("optimised on the policy:", result.status, "collides:", collides(result.x))
 
 
