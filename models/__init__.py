@@ -9,6 +9,8 @@ What it owns
   FK as CasADi functions (:mod:`models.symbolic_fk`), IK (:mod:`models.ik`), and a
   Drake-ready copy of its URDF (:mod:`models.drake_urdf`); its published limits, the
   timing of joint paths within them and their validator (:mod:`models.franka_limits`).
+- The FR3 beside it, from the description ``franky-sim`` ships (:mod:`models.fr3`), and
+  the arms a Franka task runs on, by name (:mod:`models.arms`).
 - Collision worlds on FCL: the Franka's (:mod:`models.franka_world`) with its path check
   (:mod:`models.franka_path_check`), and the point robots' (:mod:`models.point_world`),
   whose swept distances to the primitive obstacles are closed forms
@@ -37,6 +39,7 @@ importing ``models`` stays cheap; ``__all__`` names them.
 """
 
 __all__ = [
+    "arms",
     "drake_urdf",
     "fk",
     "franka",
@@ -47,6 +50,7 @@ __all__ = [
     "franka_plan",
     "franka_task",
     "franka_world",
+    "fr3",
     "ik",
     "motion",
     "planar_demos",

@@ -131,6 +131,10 @@ class WorldConfig:
         Compute nothing beyond the first configuration found in contact: the first contact
         is the same, ``min_distance`` then covers the path up to it (faster on colliding
         paths; what an executor needs).
+    convex_hulls
+        Take each collision mesh's convex hull, which contains it (a contact is never
+        missed, a near miss may count as one), instead of refusing a mesh that is not
+        convex. The Panda's meshes are convex; the FR3's (``models.fr3``) are not.
     """
 
     max_displacement: float = 0.01
@@ -142,6 +146,7 @@ class WorldConfig:
     object_ignored_links: tuple[str, ...] = ("panda_hand", "panda_leftfinger", "panda_rightfinger")
     self_collision: bool = True
     stop_at_first_contact: bool = False
+    convex_hulls: bool = False
 
     def __post_init__(self) -> None:
         if not self.max_displacement > 0:
@@ -208,7 +213,9 @@ def obstacle_geometry(obstacle: Obstacle) -> fcl.CollisionGeometry:
 
 
 @functools.lru_cache(maxsize=64)
-def _hull(path: str, scale: tuple[float, float, float]) -> tuple[NDArray, NDArray]:
+def _hull(
+    path: str, scale: tuple[float, float, float], any_mesh: bool = False
+) -> tuple[NDArray, NDArray]:
     mesh = trimesh.load(path, force="mesh")
     mesh.apply_scale(np.asarray(scale))
     hull = mesh.convex_hull
@@ -216,7 +223,7 @@ def _hull(path: str, scale: tuple[float, float, float]) -> tuple[NDArray, NDArra
     on_hull = len(np.unique(hull.vertices.round(9), axis=0)) >= len(
         np.unique(mesh.vertices.round(9), axis=0)
     )
-    if not (on_hull and ratio >= 1.0 - HULL_VOLUME_TOLERANCE):
+    if not any_mesh and not (on_hull and ratio >= 1.0 - HULL_VOLUME_TOLERANCE):
         raise NotConvexError(
             f"{path} is not convex (volume / hull volume = {ratio:.6f}, all vertices on hull: {on_hull})"
         )
@@ -227,8 +234,12 @@ def _hull(path: str, scale: tuple[float, float, float]) -> tuple[NDArray, NDArra
     return V, F
 
 
-def load_convex_mesh(path: str | Path, scale: NDArray | None = None) -> tuple[NDArray, NDArray]:
+def load_convex_mesh(
+    path: str | Path, scale: NDArray | None = None, any_mesh: bool = False
+) -> tuple[NDArray, NDArray]:
     """Vertices (n, 3) and triangles (m, 3) of a convex mesh's hull, checked convex.
+
+    ``any_mesh`` takes the hull of any mesh, unchecked (:attr:`WorldConfig.convex_hulls`).
 
     Raises
     ------
@@ -236,7 +247,7 @@ def load_convex_mesh(path: str | Path, scale: NDArray | None = None) -> tuple[ND
         If some vertex lies inside the hull or the volumes differ by more than 0.05 %.
     """
     s = (1.0, 1.0, 1.0) if scale is None else tuple(float(v) for v in scale)
-    return _hull(str(path), s)  # type: ignore[arg-type]
+    return _hull(str(path), s, any_mesh)  # type: ignore[arg-type]
 
 
 def _convex(V: NDArray, F: NDArray) -> fcl.Convex:
@@ -350,7 +361,7 @@ class FrankaWorld:
                 V, F = _box_vertices(size), None
                 shape: fcl.CollisionGeometry = _fcl(f"make the box of {g.name}", fcl.Box, *size)
             elif g.meshPath:
-                V, F = load_convex_mesh(g.meshPath, g.meshScale)
+                V, F = load_convex_mesh(g.meshPath, g.meshScale, self.config.convex_hulls)
                 shape = _fcl(f"make the convex mesh of {g.name}", _convex, V, F)
             else:
                 raise ValueError(f"unsupported collision geometry {g.name} ({type(geo).__name__})")
