@@ -32,6 +32,7 @@ from negfb.wiring import (
     GENERATORS,
     JUDGES,
     POINT_RUN_DEFAULTS,
+    ROBOTS,
     TASKS,
     run_defaults,
 )
@@ -393,8 +394,23 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
         "--executor",
         choices=EXECUTORS,
         default="check",
-        help="how a path is judged: the FCL check, the Drake simulation (Franka), or the same "
-        "with the plant in a 1 kHz robot process on a loopback socket (hil)",
+        help="how a path is judged: the FCL check, the Drake simulation (Franka), the same "
+        "with the plant in a 1 kHz robot process on a loopback socket (hil), or the arm "
+        "itself through libfranka (franka: --robot fr3 --robot-ip IP)",
+    )
+    g.add_argument(
+        "--robot",
+        choices=ROBOTS,
+        default="panda",
+        help="the arm of a Franka task: the Panda (every executor) or the FR3 (its limits and "
+        "geometry: --executor check, or franka on the arm itself)",
+    )
+    g.add_argument(
+        "--robot-ip",
+        metavar="IP",
+        default=None,
+        help="the arm's address for --executor franka (libfranka, the FR3); no default: "
+        "nothing moves without it",
     )
     g.add_argument(
         "--judge",
@@ -537,7 +553,12 @@ def _cmd(args: argparse.Namespace) -> int:
         )
     make_gen = make_generator(args.generator, scene, config.sample, config.starts)
     make_exe = make_executor(
-        args.executor, scene, out / "recordings" if out is not None else None, args.judge
+        args.executor,
+        scene,
+        out / "recordings" if out is not None else None,
+        args.judge,
+        robot=args.robot,
+        robot_ip=args.robot_ip,
     )
     bar = progress_bar(
         config.trials * (config.cycles + 1), f"feedback {task} {args.method}", disable=args.quiet

@@ -19,6 +19,7 @@ from typing import Any, get_args, get_type_hints
 
 import numpy as np
 
+from models.arms import ROBOTS
 from negfb_control.data import DemoSet, load_demos
 from negfb_control.errors import InputError
 from negfb_control.extras import require
@@ -31,6 +32,7 @@ __all__ = [
     "TASKS",
     "GENERATORS",
     "EXECUTORS",
+    "ROBOTS",
     "JUDGES",
     "task_scene_path",
     "load_task",
@@ -48,7 +50,8 @@ TASKS = ("planar_simple", "planar_slalom", "franka_pick_place")
 #: ``--generator``: how a path is drawn from the policy (``make_generator``)
 GENERATORS = ("sample", "optimise")
 #: ``--executor``: how a path is judged (``make_executor``)
-EXECUTORS = ("check", "drake", "hil")
+EXECUTORS = ("check", "drake", "hil", "franka")
+
 
 #: demonstrations per behaviour in the bundled pools (README, "The pieces")
 POOL_PER_ROUTE = {"planar_simple": 10, "planar_slalom": 1, "franka_pick_place": 10}
@@ -232,11 +235,37 @@ def _hil_executor(scene: Scene, record_dir: Path | None = None) -> Executor:
     return make_hil_executor(scene, record_dir=record_dir)
 
 
+def _franka_executor(
+    scene: Scene, robot_ip: str, robot: str, record_dir: Path | None = None
+) -> Executor:
+    from sims.franka_link import FrankaLinkConfig, make_franka_executor
+
+    return make_franka_executor(scene, FrankaLinkConfig(robot_ip, robot), record_dir=record_dir)
+
+
+def _robot_check_executor(scene: Scene, robot: str) -> Executor:
+    from models.arms import franka_arm
+    from models.franka_demos import make_franka_world
+    from models.franka_executor import FrankaCheckExecutor
+    from models.franka_task import franka_task
+    from models.franka_world import WorldConfig
+
+    arm, task = franka_arm(robot), franka_task(scene)
+    config = arm.world_config(
+        WorldConfig(finger_opening=task.finger_opening, stop_at_first_contact=True)
+    )
+    return FrankaCheckExecutor(scene, world=make_franka_world(scene, task, config, arm.load()))
+
+
 _GENERATOR_FACTORIES: dict[str, Callable[..., Generator]] = dict(
     zip(GENERATORS, (_sample_generator, _optimise_generator), strict=True)
 )
 _EXECUTOR_FACTORIES: dict[str, Callable[..., Executor]] = dict(
-    zip(EXECUTORS, (_check_executor, _drake_executor, _hil_executor), strict=True)
+    zip(
+        EXECUTORS,
+        (_check_executor, _drake_executor, _hil_executor, _franka_executor),
+        strict=True,
+    )
 )
 
 
@@ -274,7 +303,12 @@ def make_generator(
 
 
 def make_executor(
-    name: str, scene: Scene, record_dir: Path | None = None, judge: str = "auto"
+    name: str,
+    scene: Scene,
+    record_dir: Path | None = None,
+    judge: str = "auto",
+    robot: str = "panda",
+    robot_ip: str | None = None,
 ) -> Callable[[], Executor]:
     """Return a factory of the named executor (one of :data:`EXECUTORS`) for ``scene``.
 
@@ -291,6 +325,12 @@ def make_executor(
     judge
         One of :data:`JUDGES`: ``"auto"`` (the executor decides) or ``"human"`` (a person
         is asked after each Drake run).
+    robot
+        One of :data:`ROBOTS`, the arm of a Franka task: ``"panda"`` (every executor) or
+        ``"fr3"`` (``check``, with the FR3's limits and geometry, and ``franka``).
+    robot_ip
+        The arm's address, which ``"franka"`` (the arm through libfranka) needs and no
+        other executor takes: never a default, so that nothing moves unasked.
 
     Returns
     -------
@@ -309,6 +349,7 @@ def make_executor(
         )
     if judge not in JUDGES:
         raise InputError("--judge", None, f"unknown judge {judge!r}; expected auto or human")
+    _check_robot(name, scene, robot, robot_ip)
     if name == "drake":
         require("sim", "--executor drake")
         return functools.partial(_drake_executor, scene, record_dir, judge)
@@ -319,4 +360,52 @@ def make_executor(
     if name == "hil":
         require("sim", "--executor hil")
         return functools.partial(_hil_executor, scene, record_dir)
+    if name == "franka":
+        return functools.partial(_franka_executor, scene, robot_ip, robot, record_dir)
+    if robot == "fr3":
+        return functools.partial(_robot_check_executor, scene, robot)
     return functools.partial(_EXECUTOR_FACTORIES[name], scene)
+
+
+def _check_robot(name: str, scene: Scene, robot: str, robot_ip: str | None) -> None:
+    """Refuse a ``--robot``/``--robot-ip`` the executor ``name`` cannot take, in one line."""
+    if robot not in ROBOTS:
+        raise InputError(
+            "--robot", None, f"unknown robot {robot!r}; expected one of {', '.join(ROBOTS)}"
+        )
+    if robot != "panda" and scene.robot != "franka":
+        raise InputError(
+            "--robot", None, "chooses the arm of a Franka task; point robots have none"
+        )
+    if name == "franka":
+        if scene.robot != "franka":
+            raise InputError("--executor", None, "the franka executor runs the Franka task only")
+        if robot != "fr3":
+            raise InputError(
+                "--robot",
+                None,
+                "the franka executor speaks libfranka 0.21, which only the FR3 understands "
+                "(the Panda needs libfranka 0.9): give --robot fr3",
+            )
+        if not robot_ip:
+            raise InputError(
+                "--robot-ip",
+                None,
+                "the franka executor moves a real arm: give its address explicitly "
+                "(there is no default)",
+            )
+        require("sim", "--executor franka")
+        require("robot", "--executor franka")
+        return
+    if robot_ip is not None:
+        raise InputError(
+            "--robot-ip", None, f"only the franka executor takes an address, not {name}"
+        )
+    if robot == "fr3":
+        if name != "check":
+            raise InputError(
+                "--robot",
+                None,
+                f"the {name} executor simulates the Panda; the FR3 runs on --executor check or franka",
+            )
+        require("robot", "--robot fr3")

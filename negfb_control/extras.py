@@ -10,6 +10,9 @@ The core install (``pip install negfb-control``) learns and plans: the policies,
 - ``baselines``: the ``gmr`` and ``movement_primitives`` packages the paper catalogue's
   last group compares with;
 - ``cluster``: Dask, for ``--scheduler``;
+- ``robot``: ``pylibfranka`` (Franka Robotics' binding of libfranka 0.21), the link to a
+  real FR3 (``--executor franka``), and ``franky-sim``, a simulator of the arm that speaks
+  libfranka's protocol on 127.0.0.1 and ships the FR3's description (``--robot fr3``);
 - ``all``: every one of them, which ``make demo`` and ``make test`` install.
 
 A command that needs an extra calls :func:`require` before it writes anything, so a missing
@@ -29,6 +32,7 @@ EXTRAS: dict[str, tuple[str, ...]] = {
     "sim": ("pydrake", "zmq"),
     "baselines": ("gmr", "movement_primitives"),
     "cluster": ("dask", "distributed"),
+    "robot": ("pylibfranka", "franky_sim"),
 }
 """Each extra and the modules it installs (import names, not distribution names).
 

@@ -55,8 +55,10 @@ TEACHING_OUTCOMES = ("collision", "execution_failed")
 #: (:attr:`Outcome.teaches`). A reflex on the torque limits, a diverged simulation or
 #: controller, an error of the simulator, a plan timed beyond the arm's limits, and the
 #: faults of a robot process: commands missing their deadlines, a torque-rate or torque
-#: reflex on the commands received, a robot process that died or stopped answering. (A
-#: stalled controller shows as the missed deadlines it causes.)
+#: reflex on the commands received, a robot process that died or stopped answering (A
+#: stalled controller shows as the missed deadlines it causes.); on the arm through
+#: libfranka (``sims.franka_link``), a reflex other than a collision, a lost connection, any
+#: other libfranka error, and an arm that is not at the plan's start.
 NON_TEACHING_FAULTS = frozenset(
     {
         "torque_limit",
@@ -67,6 +69,10 @@ NON_TEACHING_FAULTS = frozenset(
         "torque_rate_limit",
         "robot_process_died",
         "robot_timeout",
+        "robot_reflex",
+        "robot_network",
+        "robot_error",
+        "start_mismatch",
     }
 )
 

@@ -10,7 +10,9 @@ What it owns
   judges a run step by step (:mod:`sims.drake_monitor`).
 - Hardware in the loop: the plant alone in a robot process at 1 kHz with the FCI's
   deadlines (:mod:`sims.robot_sim`), its libfranka-shaped client (:mod:`sims.robot_client`)
-  and the executor whose controller talks to it (:mod:`sims.hil_executor`).
+  and the executor whose controller talks to it (:mod:`sims.hil_executor`); the same
+  controller on a real FR3 through libfranka (:mod:`sims.franka_link`); the torque
+  callback both links share (:mod:`sims.link_control`).
 - Recordings of simulated runs and their meshcat replay (:mod:`sims.replay`), and a
   person as the judge (:mod:`sims.judge`).
 
@@ -30,9 +32,11 @@ __all__ = [
     "drake_executor",
     "drake_monitor",
     "drake_scene",
+    "franka_link",
     "hil_executor",
     "impedance",
     "judge",
+    "link_control",
     "planar",
     "replay",
     "robot_client",

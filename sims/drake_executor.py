@@ -48,7 +48,7 @@ from pydrake.systems.analysis import Simulator
 from models.fk import JointChain
 from models.franka import DEFAULT_FINGER_OPENING, joint_limits, load_panda
 from models.franka_executor import FrankaCheckExecutor
-from models.franka_limits import time_joint_path, validate_timed_path
+from models.franka_limits import PANDA_LIMITS, time_joint_path, validate_timed_path
 from models.franka_plan import JointPlanner
 from negfb_control.interfaces import Outcome, Plan
 from negfb_control.scene import Scene
@@ -237,6 +237,8 @@ class DrakeExecutor:
         )
         self._model = self.planner.model
         self.chain = JointChain(self._model)
+        #: the published limits plans are timed and validated against (an executor of another arm sets its own)
+        self.limits = PANDA_LIMITS
         rd = cfg.record_dir if cfg.record_dir is not None else os.environ.get(RECORD_DIR_ENV)
         self.record_dir = Path(rd) if rd else None
         self._classify = ContactClassifier(self.sim)
@@ -269,7 +271,11 @@ class DrakeExecutor:
             if len(q) < 2:
                 return None, None, "a joint path needs at least two samples"
             times = time_joint_path(
-                q, min_duration=duration, model=self._model, finger_opening=self.task.finger_opening
+                q,
+                limits=self.limits,
+                min_duration=duration,
+                model=self._model,
+                finger_opening=self.task.finger_opening,
             ).times
         times = np.asarray(times, dtype=float)
         if times.shape != (len(q),) or np.any(np.diff(times) <= 0):
@@ -361,13 +367,14 @@ class DrakeExecutor:
         if not self.config.validate_limits:
             return q, times, None
         violation = validate_timed_path(
-            q, times, model=self._model, finger_opening=self.task.finger_opening
+            q, times, self.limits, model=self._model, finger_opening=self.task.finger_opening
         )
         if violation is None:
             return q, times, None
         duration = self.config.duration or self.task.duration
         timing = time_joint_path(
             q,
+            limits=self.limits,
             min_duration=max(duration, float(times[-1])),
             model=self._model,
             finger_opening=self.task.finger_opening,
@@ -389,7 +396,7 @@ class DrakeExecutor:
         if not self.config.validate_limits:
             return None
         violation = validate_timed_path(
-            q, times, model=self._model, finger_opening=self.task.finger_opening
+            q, times, self.limits, model=self._model, finger_opening=self.task.finger_opening
         )
         if violation is None:
             return None

@@ -52,6 +52,7 @@ from negfb_control.errors import InputError
 from negfb_control.scene import Scene
 from sims.drake_executor import DrakeExecutor, DrakeExecutorConfig, SimulationResult, grasp_schedule
 from sims.impedance import REF_FINGER, REF_HOLD
+from sims.link_control import LinkTorque
 from sims.replay import Recording
 from sims.robot_client import FaultInjection, RobotClient, RobotFault, RobotState, Torques
 
@@ -234,60 +235,24 @@ class HilExecutor(DrakeExecutor):
             times, q_path, hold, DEFAULT_FINGER_OPENING, release, end, chain=self.chain
         )
         ctrl = sim.controller
-        ctrl.log.reset()
-        dt = ctrl.period
         start = np.r_[
             q_path[0], task.finger_opening, task.finger_opening, table[0, :3], table[0, 3:12]
         ]
-        step = ctrl.config.max_torque_rate * dt
-        limits = ctrl.torque_limits
-        errors: list[float] = []
-        ctl: dict[str, Any] = {"prev": None, "fault": None}
-        max_ratio = cfg.max_torque_ratio
+        torque = LinkTorque(
+            ctrl,
+            table,
+            T,
+            cfg.max_tool_error,
+            cfg.max_torque_ratio,
+            tuple(f"panda_joint{i}" for i in range(1, 8)),
+        )
 
         def callback(state: RobotState, period: float) -> Torques:
-            k = min(int(round(state.time / dt)), len(table) - 1)
-            ref = table[k]
-            law = ctrl.compute(state.x, ref)
-            ctrl.log.record(state.time, law)
-            g = ctrl.last_gravity
-            c = law - g
-            if ctl["prev"] is not None:
-                c = ctl["prev"] + np.clip(c - ctl["prev"], -step, step)
-            c = np.clip(c + g, -limits, limits) - g
-            ctl["prev"] = c
+            c = torque(state.time, state.x)
+            ref = torque.reference(state.time)
             self.client.gripper_target = float(ref[REF_FINGER])
             self.client.gripper_holding = bool(ref[REF_HOLD] > 0.5)
-            if state.time <= T + 1e-9:
-                p = ctrl.last_tool_position
-                errors.append(float(np.linalg.norm(p - ref[:3])))
-                if errors[-1] > cfg.max_tool_error and ctl["fault"] is None:
-                    ctl["fault"] = {
-                        "kind": "diverged",
-                        "reason": f"the tool is {errors[-1]:.3f} m from its reference "
-                        f"(bound {cfg.max_tool_error:g} m) at t = {state.time:.3f} s",
-                        "t": state.time,
-                        "tool_error": errors[-1],
-                        "point": p.tolist(),
-                    }
-            log = ctrl.log
-            if max_ratio is not None and log.first_excess is not None and ctl["fault"] is None:
-                j = int(np.argmax(log.peak_ratio))
-                if not log.peak_ratio[j] <= max_ratio:
-                    lim = float(log.limits[j])
-                    ctl["fault"] = {
-                        "kind": "torque_limit",
-                        "reason": f"panda_joint{j + 1} demanded "
-                        f"{log.peak_ratio[j] * lim:.1f} N m, {log.peak_ratio[j]:.1f} times its {lim:g} N m "
-                        f"limit, by t = {state.time:.3f} s",
-                        "t": state.time,
-                        "joint": f"panda_joint{j + 1}",
-                        "demanded_Nm": float(log.peak_ratio[j] * lim),
-                        "limit_Nm": lim,
-                        "ratio": float(log.peak_ratio[j]),
-                        "clipped_ticks": log.clipped_ticks,
-                    }
-            return Torques(c, motion_finished=ctl["fault"] is not None or state.time >= end - 1e-9)
+            return Torques(c, motion_finished=torque.fault is not None or state.time >= end - 1e-9)
 
         wall0 = time.perf_counter()
         result: dict[str, Any]
@@ -309,8 +274,8 @@ class HilExecutor(DrakeExecutor):
             }
         wall = time.perf_counter() - wall0
         fault, contact = result.get("fault"), result.get("contact")
-        if ctl["fault"] is not None and fault is None:
-            fault = ctl["fault"]
+        if torque.fault is not None and fault is None:
+            fault = torque.fault
         cube_final = np.asarray(result["cube_final"], dtype=float)
         goal_distance = float(np.linalg.norm(cube_final - task.place))
         for w in (fault, contact):
@@ -325,21 +290,21 @@ class HilExecutor(DrakeExecutor):
         else:
             status = "success"
         rec = self._recording(result.get("rows", []), table, q_path, times, contact)
-        err = np.asarray(errors)
+        max_error, rms_error = torque.tracking()
         return SimulationResult(
             status,
             contact,
             cube_final,
             goal_distance,
             float("nan"),
-            float(err.max()) if len(err) else float("nan"),
-            float(np.sqrt(np.mean(err**2))) if len(err) else float("nan"),
+            max_error,
+            rms_error,
             float(result.get("t", 0.0)),
             wall,
             rec,
             int(result.get("stats", {}).get("ticks", 0)),
             fault,
-            ctrl.log.summary(dt),
+            ctrl.log.summary(ctrl.period),
             ran="hil",
             extra_details={"hil": self._timing(result)},
         )

@@ -1,0 +1,585 @@
+"""The Franka task's plans on a real arm: libfranka's own protocol, through ``pylibfranka``.
+
+:class:`FrankaLinkExecutor` (``--executor franka --robot fr3 --robot-ip IP``) is the Drake
+executor (:class:`sims.drake_executor.DrakeExecutor`: the plan to a joint path, the FCL
+pre-check, the timing and validation within the arm's published limits, the same
+``Outcome`` fields and recordings) whose simulation step is the arm. The Cartesian
+impedance controller (the same law, reference and checks as in process, through
+:class:`sims.link_control.LinkTorque`) runs as libfranka's torque loop
+(``Robot.start_torque_control``, then ``readOnce``/``writeOnce`` every 1 ms): it sends its
+torque without gravity, rate-limited to 1 N m per tick, and the arm adds gravity itself.
+
+Why ``pylibfranka`` and not ``franky``: it is Franka Robotics' own binding of libfranka
+(Apache-2.0, libfranka 0.21 bundled), one-to-one with libfranka's C++ API and its
+documentation (``RobotState``, ``Torques``, ``Errors``, the exceptions). Our controller
+brings its own reference and law, so franky's motion generators (ruckig) would only stand
+between our callback and libfranka. The two cannot be imported in one process.
+
+Before it moves:
+
+- it never connects without an address given explicitly (``FrankaLinkConfig.robot_ip``,
+  ``--robot-ip``; there is no default), and it speaks to the FR3 only (libfranka 0.10 and
+  later; the Panda needs libfranka 0.9);
+- with the pre-check (the default), a plan the FCL check of the arm's own geometry finds
+  colliding is not run (``DrakeExecutorConfig.simulate_all`` is off for a real arm): its
+  verdict is the check's, and the arm stays where it is;
+- the plan is timed again within the arm's limits if its own times break one, and refused
+  (``plan_limits``) if it still breaks one;
+- the measured joint positions must match the plan's start within
+  ``FrankaLinkConfig.start_tolerance``. If they do not, and ``approach`` is on and no joint
+  is farther than ``max_approach``, the arm is first brought there by the same controller:
+  the tool raised to :data:`APPROACH_HEIGHT` m, moved over the start and lowered, along straight
+  joint segments timed within the limits (no faster than ``approach_duration``) and checked
+  by FCL without the cube (it was placed); otherwise, or if it still does not match, the
+  plan is refused as ``start_mismatch``, naming the joint and the difference.
+
+The outcome comes from libfranka's own errors and reflexes and from our checks:
+
+- a ``ControlException`` whose errors hold a collision reflex (``cartesian_reflex``,
+  ``joint_reflex``): ``"collision"``, ``where["kind"] = "robot_reflex"`` with the errors and
+  the nearest obstacle (FCL at the last measured configuration);
+- ``communication_constraints_violation``: ``"execution_failed"`` with that kind; any other
+  reflex (a limit, a discontinuity): ``robot_reflex`` with the errors;
+- a ``NetworkException`` (the robot stopped answering, or nothing listens at the address):
+  ``robot_network``; any other libfranka error: ``robot_error``;
+- our controller's ``torque_limit`` and ``diverged``, as in process;
+- after the motion, the FCL path check of the measured joint path: a contact is a
+  ``"collision"`` (``where["measured"] = True``). This is the contact check where the robot
+  cannot tell (franky-sim simulates no collision);
+- else the tool point measured at the release stands for the cube's centre (the cube is
+  not sensed, as in the check executor): ``"missed_goal"`` beyond the goal tolerance of the
+  place pose, else ``"success"``.
+
+None of the faults teaches the policy (:data:`negfb_control.interfaces.NON_TEACHING_FAULTS`).
+A reflex is acknowledged (``automatic_error_recovery``) before the next plan, and a lost
+connection is opened again for the next plan. The gripper is not commanded: the motion
+is the arm's, and the grasp is assumed.
+
+``details["franka"]`` holds the client's view of the loop: the loop rate (wall clock),
+the robot ticks without a fresh command (libfranka's ``Duration`` since the last read,
+beyond 1 ms), libfranka's command success rate, the latency from the state read to the
+command written (our controller's time; median, p99, max ms) and the period between
+reads. The recording (:class:`sims.replay.Recording`, for ``negfb replay``) holds the
+measured joint positions.
+
+Public API: :class:`FrankaLinkConfig`, :class:`FrankaLinkExecutor`,
+:func:`make_franka_executor`, :data:`REFLEX_COLLISIONS`.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from models.arms import franka_arm
+from models.fk import JointChain
+from models.franka import DEFAULT_FINGER_OPENING
+from models.franka_demos import make_franka_world
+from models.franka_executor import FrankaCheckExecutor
+from models.franka_limits import time_joint_path
+from models.franka_plan import JointPlanner
+from models.franka_world import FrankaWorld, WorldConfig
+from negfb_control.scene import Scene
+from sims.drake_executor import DrakeExecutor, DrakeExecutorConfig, SimulationResult, grasp_schedule
+from sims.link_control import LinkTorque
+from sims.replay import Recording
+
+__all__ = [
+    "FrankaLinkConfig",
+    "FrankaLinkExecutor",
+    "make_franka_executor",
+    "REFLEX_COLLISIONS",
+    "error_names",
+]
+
+#: libfranka's errors that mean the arm hit something (its collision reflexes).
+REFLEX_COLLISIONS = frozenset({"cartesian_reflex", "joint_reflex"})
+_PERIOD = 1e-3
+#: How high above the table (m) the tool passes on the way back to a plan's start (the box is 0.18 m).
+APPROACH_HEIGHT = 0.3
+
+
+@dataclass(frozen=True)
+class FrankaLinkConfig:
+    """How to reach the arm, and the checks before it moves.
+
+    Parameters
+    ----------
+    robot_ip
+        The robot's address (the FCI's, or a simulator's): no default, never guessed.
+    robot
+        The arm (``"fr3"``: libfranka 0.21 speaks to the FR3 only).
+    start_tolerance
+        Largest difference (rad) of a measured joint from the plan's start.
+    approach
+        Bring the arm to the plan's start first when it is not there.
+    max_approach
+        Largest joint difference (rad) the approach may cover; beyond it the plan is refused.
+    approach_duration
+        Shortest duration (s) of the approach.
+    realtime
+        Ask libfranka for real-time scheduling (``RealtimeConfig.kEnforce``); off, as a
+        kernel without real-time capabilities needs.
+    torque_thresholds, force_thresholds
+        The collision reflex's thresholds (N m per joint, N and N m per Cartesian axis),
+        lower and upper alike (``Robot.set_collision_behavior``); libfranka's examples'.
+    """
+
+    robot_ip: str
+    robot: str = "fr3"
+    start_tolerance: float = 0.15
+    approach: bool = True
+    max_approach: float = 2.0
+    approach_duration: float = 3.0
+    realtime: bool = False
+    torque_thresholds: tuple[float, ...] = (20.0, 20.0, 18.0, 18.0, 16.0, 14.0, 12.0)
+    force_thresholds: tuple[float, ...] = (20.0, 20.0, 20.0, 25.0, 25.0, 25.0)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.robot_ip, str) or not self.robot_ip.strip():
+            raise ValueError("FrankaLinkConfig.robot_ip must name the robot's address")
+        if self.robot != "fr3":
+            raise ValueError(
+                f"the franka executor speaks libfranka 0.21, which the FR3 only understands "
+                f"(the Panda needs libfranka 0.9); got robot {self.robot!r}"
+            )
+        for name in ("start_tolerance", "max_approach", "approach_duration"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"FrankaLinkConfig.{name} must be positive")
+        if len(self.torque_thresholds) != 7 or len(self.force_thresholds) != 6:
+            raise ValueError("FrankaLinkConfig needs 7 torque and 6 force thresholds")
+
+
+def error_names(errors: Any) -> list[str]:
+    """The names of the flags set in a libfranka ``Errors`` (its ``bool`` properties)."""
+    return sorted(
+        n for n in dir(type(errors)) if not n.startswith("_") and getattr(errors, n) is True
+    )
+
+
+class _LinkFault(Exception):
+    """A fault of the link or the robot before or during a motion (``where`` its outcome)."""
+
+    def __init__(self, where: dict[str, Any]) -> None:
+        super().__init__(where["reason"])
+        self.where = where
+
+
+class FrankaLinkExecutor(DrakeExecutor):
+    """Execute plans of the Franka task on an arm through libfranka (see the module docstring).
+
+    Parameters
+    ----------
+    scene
+        The Franka scene.
+    config
+        :class:`sims.drake_executor.DrakeExecutorConfig` (the controller, the bounds, the
+        times); default: the pre-check on and no colliding plan run (``simulate_all`` off).
+    link
+        :class:`FrankaLinkConfig`: the address and the checks.
+    """
+
+    name = "franka"
+
+    def __init__(
+        self, scene: Scene, config: DrakeExecutorConfig | None, link: FrankaLinkConfig
+    ) -> None:
+        cfg = config or DrakeExecutorConfig(simulate_all=False)
+        # the Drake diagram gives the reference and the controller's model (the Panda's
+        # inertias, the FR3's kinematics: the same chain); the check and the limits are the arm's
+        super().__init__(scene, replace(cfg, precheck=False))
+        self.config, self.link = cfg, link
+        self.arm = franka_arm(link.robot)
+        self.limits = self.arm.limits
+        world_cfg = self.arm.world_config(
+            WorldConfig(finger_opening=self.task.finger_opening, stop_at_first_contact=True)
+        )
+        robot_models = self.arm.load()
+        self.world = make_franka_world(scene, self.task, world_cfg, robot_models)
+        # the way back to the start carries no cube (it was placed)
+        self.free_world = FrankaWorld.from_scene(scene, world_cfg, robot_models)
+        # the gripper is not commanded and no cube is carried: no load to compensate
+        self.sim.controller.load_mass = 0.0
+        self.checker = FrankaCheckExecutor(scene, world=self.world) if cfg.precheck else None
+        self.planner = (
+            self.checker.planner
+            if self.checker is not None
+            else JointPlanner(self.task, self.world.model)
+        )
+        self._model = self.world.model
+        self.chain = JointChain(self._model)
+        self.robot: Any = None
+        self._needs_recovery = False
+
+    # ------------------------------------------------------------------ the robot
+    def connect(self) -> Any:
+        """The connected ``pylibfranka.Robot`` (connected once, again after a lost link)."""
+        import pylibfranka as pf
+
+        if self.robot is None:
+            rt = pf.RealtimeConfig.kEnforce if self.link.realtime else pf.RealtimeConfig.kIgnore
+            robot = pf.Robot(self.link.robot_ip, rt)
+            t, f = list(self.link.torque_thresholds), list(self.link.force_thresholds)
+            robot.set_collision_behavior(t, t, f, f)
+            self.robot, self._needs_recovery = robot, False
+        if self._needs_recovery:
+            self.robot.automatic_error_recovery()
+            self._needs_recovery = False
+        return self.robot
+
+    def close(self) -> None:
+        """Drop the connection (libfranka closes it when the ``Robot`` is deleted)."""
+        self.robot = None
+
+    def measured_q(self) -> NDArray[np.float64]:
+        """The arm's 7 joint positions now (rad)."""
+        return np.asarray(self.connect().read_once().q, dtype=float)
+
+    # ------------------------------------------------------------------ the start
+    def start_mismatch(self, q: NDArray[np.float64], start: NDArray[np.float64]) -> str | None:
+        """Why the measured ``q`` (7,) is not the plan's ``start`` (7,), or ``None`` if it is."""
+        diff = np.asarray(q, dtype=float) - np.asarray(start, dtype=float)
+        j = int(np.argmax(np.abs(diff)))
+        if abs(diff[j]) <= self.link.start_tolerance:
+            return None
+        return (
+            f"the robot's {self.limits.names[j]} is at {q[j]:.4f} rad, {diff[j]:+.4f} rad from "
+            f"the plan's start {start[j]:.4f} rad (tolerance {self.link.start_tolerance:g} rad)"
+        )
+
+    def _to_start(self, start: NDArray[np.float64]) -> dict[str, Any] | None:
+        """Bring the arm to ``start`` if needed and allowed; the approach's stats, or ``None``.
+
+        Raises
+        ------
+        _LinkFault
+            ``start_mismatch`` when the arm is not at the start and cannot be brought there.
+        """
+        q = self.measured_q()
+        why = self.start_mismatch(q, start)
+        if why is None:
+            return None
+        far = float(np.max(np.abs(q - start)))
+        blocked = None
+        if not self.link.approach:
+            blocked = "the approach is off"
+        elif far > self.link.max_approach:
+            blocked = f"the approach covers at most {self.link.max_approach:g} rad, not {far:.3f}"
+        if blocked is None:
+            path, blocked = self._approach_path(q, start)
+        if blocked is None:
+            times = time_joint_path(
+                path,
+                self.limits,
+                min_duration=self.link.approach_duration,
+                model=self._model,
+                finger_opening=self.task.finger_opening,
+            ).times
+            check = self.free_world.check_path(path, times)
+            if check.first_contact is not None:
+                hit = check.first_contact.as_where()
+                blocked = f"the way there meets {hit['obstacle']} ({hit['body']})"
+            elif check.status in ("joint_limit", "check_error"):
+                blocked = f"the way there fails its check: {check.message}"
+        if blocked is None:
+            times = np.asarray(times, dtype=float)
+            _, _, end = grasp_schedule(times, self.task.finger_opening, self.config)
+            table = self.sim.reference.set_path(
+                times, path, DEFAULT_FINGER_OPENING, DEFAULT_FINGER_OPENING, 0.0, end, self.chain
+            )
+            run = self._run(table, float(times[-1]), end)
+            if run["fault"] is not None:
+                raise _LinkFault(
+                    dict(
+                        run["fault"],
+                        reason="on the way to the plan's start: " + run["fault"]["reason"],
+                    )
+                )
+            why = self.start_mismatch(self.measured_q(), start)
+            if why is None:
+                return {"duration_s": float(times[-1]), **run["stats"]}
+            blocked = "the approach did not get there"
+        raise _LinkFault({"kind": "start_mismatch", "reason": f"{why}; {blocked}", "t": 0.0})
+
+    def _approach_path(
+        self, q: NDArray[np.float64], start: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], str | None]:
+        """The way from ``q`` to ``start`` (7,): up, across, down; or why there is none.
+
+        Straight joint segments (10 samples each) through the configurations that put the
+        tool :data:`APPROACH_HEIGHT` m above the table over where it is (when it is lower)
+        and over the start (IK, the grasp's orientation).
+        """
+        from models.ik import solve_ik
+
+        p = self.world.tool_positions(np.vstack([q, start]))
+        height = self.task.table_height + APPROACH_HEIGHT
+        vias = [q]
+        for p_i, seed in ((p[0], q), (p[1], start)):
+            if p_i[2] >= height:
+                continue
+            target = np.r_[p_i[:2], height]
+            lift = solve_ik(
+                self._model,
+                target,
+                self.task.R_WT,
+                q_init=seed,
+                finger_opening=self.task.finger_opening,
+            )
+            if not lift.success:
+                return q[None], f"no configuration puts the tool at {target.round(3).tolist()}"
+            vias.append(lift.q)
+        vias.append(start)
+        segments = [
+            np.linspace(a, b, 10, endpoint=False) for a, b in zip(vias[:-1], vias[1:], strict=True)
+        ]
+        return np.vstack([*segments, start[None]]), None
+
+    # ------------------------------------------------------------------ the loop
+    def _run(self, table: NDArray[np.float64], path_end: float, end: float) -> dict[str, Any]:
+        """One torque-controlled motion through ``table`` until ``end`` s: measured rows, fault, stats."""
+        import pylibfranka as pf
+
+        robot = self.connect()
+        torque = LinkTorque(
+            self.sim.controller,
+            table,
+            path_end,
+            self.config.max_tool_error,
+            self.config.max_torque_ratio,
+            self.limits.names,
+        )
+        n_max = len(table) + 1000
+        Q = np.zeros((n_max, 7))
+        T = np.zeros(n_max)
+        latency, period = np.zeros(n_max), np.zeros(n_max)
+        x = np.zeros(18)
+        x[7:9] = self.task.finger_opening
+        t, k, missed, success = 0.0, 0, 0, 1.0
+        fault: dict[str, Any] | None = None
+        wall0 = last = time.perf_counter()
+        try:
+            control = robot.start_torque_control()
+            while True:
+                state, duration = control.readOnce()
+                now = time.perf_counter()
+                ticks = max(1, int(round(duration.to_sec() / _PERIOD))) if k else 0
+                missed += max(0, ticks - 1)
+                t += ticks * _PERIOD
+                x[:7], x[9:16] = state.q, state.dq
+                c = torque(t, x)
+                finished = torque.fault is not None or t >= end - 1e-9 or k >= n_max - 1
+                command = pf.Torques(c.tolist())
+                command.motion_finished = finished
+                control.writeOnce(command)
+                done = time.perf_counter()
+                Q[k], T[k], latency[k], period[k] = x[:7], t, done - now, now - last
+                success = min(success, float(state.control_command_success_rate))
+                last, k = now, k + 1
+                if finished:
+                    break
+        except pf.ControlException as exc:
+            fault = self._reflex(exc, t, Q[k - 1] if k else self.measured_q())
+        except pf.NetworkException as exc:
+            self.close()
+            fault = {"kind": "robot_network", "reason": f"libfranka: {exc}", "t": t}
+        except pf.FrankaException as exc:
+            self._needs_recovery = True
+            fault = {"kind": "robot_error", "reason": f"libfranka: {exc}", "t": t}
+        wall = time.perf_counter() - wall0
+        if fault is None:
+            fault = torque.fault
+        lat_ms, per_ms = latency[:k] * 1e3, period[1:k] * 1e3
+        stats = {
+            "ticks": k,
+            "loop_rate_hz": float(k / wall) if wall > 0 else None,
+            "missed_ticks": int(missed),
+            "command_success_rate_min": success,
+            "latency_ms": _percentiles(lat_ms),
+            "period_ms": _percentiles(per_ms),
+        }
+        return {
+            "t": t,
+            "q": Q[:k],
+            "times": T[:k],
+            "fault": fault,
+            "stats": stats,
+            "torque": torque,
+            "wall": wall,
+        }
+
+    def _reflex(self, exc: Exception, t: float, q: NDArray[np.float64]) -> dict[str, Any]:
+        """The ``where`` of a libfranka ``ControlException`` from the errors it reports."""
+        self._needs_recovery = True
+        try:
+            names = error_names(self.robot.read_once().last_motion_errors)
+        except Exception:  # noqa: BLE001 -- the reflex is named from the message then
+            names = []
+        where: dict[str, Any] = {"reason": f"libfranka: {exc}", "t": t, "errors": names}
+        if REFLEX_COLLISIONS & set(names):
+            near = self.world.check_configuration(q)
+            where.update(
+                kind="robot_reflex",
+                body=near.min_pair[0],
+                obstacle=near.min_pair[1],
+                point=self.world.tool_positions(q[None])[0].tolist(),
+                collision=True,
+            )
+        elif "communication_constraints_violation" in names or (
+            not names and "communication_constraints_violation" in str(exc)
+        ):
+            where["kind"] = "communication_constraints_violation"
+        else:
+            where["kind"] = "robot_reflex"
+        return where
+
+    # ------------------------------------------------------------------ execute
+    def simulate(self, q_path: NDArray[np.float64], times: NDArray[np.float64]) -> SimulationResult:
+        """Run the timed path ``q_path`` (n, 7) at ``times`` (n,) s on the arm."""
+        cfg, task = self.config, self.task
+        T = float(times[-1])
+        hold, release, end = grasp_schedule(times, task.finger_opening, cfg)
+        table = self.sim.reference.set_path(
+            times, q_path, hold, DEFAULT_FINGER_OPENING, release, end, chain=self.chain
+        )
+        wall0 = time.perf_counter()
+        approach: dict[str, Any] | None = None
+        run: dict[str, Any] | None = None
+        try:
+            approach = self._to_start(np.asarray(q_path[0], dtype=float))
+            run = self._run(table, T, end)
+            fault = run["fault"]
+        except _LinkFault as exc:
+            fault = exc.where
+        except Exception as exc:  # noqa: BLE001 -- libfranka's errors before the motion
+            import pylibfranka as pf
+
+            if not isinstance(exc, pf.FrankaException):
+                raise
+            self.close()
+            kind = "robot_network" if isinstance(exc, pf.NetworkException) else "robot_error"
+            fault = {"kind": kind, "reason": f"libfranka: {exc}", "t": 0.0}
+        wall = time.perf_counter() - wall0
+        Qm = run["q"] if run is not None else np.zeros((0, 7))
+        tm = run["times"] if run is not None else np.zeros(0)
+        contact: dict[str, Any] | None = None
+        if fault is not None and fault.pop("collision", False):
+            contact, fault = fault, None
+        elif fault is None and len(Qm) > 1:
+            held = tm <= release + 1e-9
+            check = self.world.check_path(Qm[held], tm[held])
+            if check.first_contact is not None:
+                contact = dict(check.first_contact.as_where(), measured=True)
+        p_meas = self.world.tool_positions(Qm) if len(Qm) else np.zeros((0, 3))
+        if len(Qm):
+            i_rel = int(np.searchsorted(tm, release))
+            cube_final = p_meas[min(i_rel, len(p_meas) - 1)]
+        else:
+            cube_final = np.full(3, np.nan)
+        goal_distance = float(np.linalg.norm(cube_final - task.place))
+        for w in (fault, contact):
+            if w is not None:
+                w["sample"] = int(np.argmin(np.abs(times - w.get("t", 0.0))))
+        if fault is not None:
+            status = "execution_failed"
+        elif contact is not None:
+            status = "collision"
+        elif not goal_distance <= task.goal_tolerance:
+            status = "missed_goal"
+        else:
+            status = "success"
+        torque = run["torque"] if run is not None else None
+        max_err, rms_err = torque.tracking() if torque is not None else (float("nan"),) * 2
+        details = {"approach": approach, **(run["stats"] if run is not None else {})}
+        rec = self._recording(tm, Qm, p_meas, table, q_path, times, release, contact)
+        return SimulationResult(
+            status,
+            contact,
+            cube_final,
+            goal_distance,
+            float("nan"),
+            max_err,
+            rms_err,
+            float(run["t"]) if run is not None else 0.0,
+            wall,
+            rec,
+            int(run["stats"]["ticks"]) if run is not None else 0,
+            fault,
+            self.sim.controller.log.summary(self.sim.controller.period) if run is not None else {},
+            ran="franka",
+            extra_details={"franka": details},
+        )
+
+    def _recording(
+        self,
+        tm: NDArray,
+        Qm: NDArray,
+        p_meas: NDArray,
+        table: NDArray,
+        q_path: NDArray,
+        times: NDArray,
+        release: float,
+        contact: dict[str, Any] | None,
+    ) -> Recording:
+        """The measured motion at ``record_period``, the cube in the hand until the release."""
+        keep = np.flatnonzero(np.diff(np.floor(tm / self.config.record_period), prepend=-1) > 0)
+        t, Q, P = tm[keep], Qm[keep], p_meas[keep]
+        Qf = self._full(Q) if len(Q) else np.zeros((0, 9))
+        X = self.chain.frame_poses(Qf, ["tool"])[:, 0] if len(Q) else np.zeros((0, 4, 4))
+        from scipy.spatial.transform import Rotation
+
+        quat = (
+            Rotation.from_matrix(X[:, :3, :3]).as_quat()[:, [3, 0, 1, 2]]
+            if len(Q)
+            else np.zeros((0, 4))
+        )
+        cube = P.copy()
+        after = t > release
+        if after.any() and (~after).any():
+            cube[after] = P[~after][-1]
+            quat[after] = quat[~after][-1]
+        k = np.minimum(np.round(t / _PERIOD).astype(int), len(table) - 1)
+        plan_p = self.chain.frame_poses(self._full(q_path), ["tool"])[:, 0, :3, 3]
+        point = contact.get("witness", contact.get("point")) if contact else None
+        return Recording(
+            t=t,
+            q=Qf,
+            cube_quat=quat,
+            cube_p=cube,
+            p_WT=P,
+            p_WT_ref=table[k, :3],
+            plan_q=np.asarray(q_path),
+            plan_times=np.asarray(times),
+            plan_p=plan_p,
+            contact_point=np.asarray(point if point is not None else [np.nan] * 3, dtype=float),
+            scene=self.scene.source,
+            outcome={},
+        )
+
+
+def _percentiles(values: NDArray[np.float64]) -> dict[str, float | None]:
+    """Median, 99th percentile and maximum of ``values`` (ms), ``None`` for none."""
+    if not len(values):
+        return {"median": None, "p99": None, "max": None}
+    p50, p99 = np.percentile(values, [50, 99])
+    return {"median": float(p50), "p99": float(p99), "max": float(values.max())}
+
+
+def make_franka_executor(
+    scene: Scene,
+    link: FrankaLinkConfig,
+    config: DrakeExecutorConfig | None = None,
+    record_dir: str | None = None,
+) -> FrankaLinkExecutor:
+    """The ``franka`` executor for ``scene`` on the arm ``link`` names (``negfb feedback --executor franka``).
+
+    ``record_dir`` overrides ``config.record_dir`` (and ``$NEGFB_RECORD_DIR``).
+    """
+    cfg = config or DrakeExecutorConfig(simulate_all=False)
+    if record_dir is not None:
+        cfg = replace(cfg, record_dir=str(record_dir))
+    return FrankaLinkExecutor(scene, cfg, link)
