@@ -369,6 +369,8 @@ def make_executor(
 
 def _check_robot(name: str, scene: Scene, robot: str, robot_ip: str | None) -> None:
     """Refuse a ``--robot``/``--robot-ip`` the executor ``name`` cannot take, in one line."""
+    if name == "franka" and scene.robot != "franka":
+        raise InputError("--executor", None, "the franka executor runs the Franka task only")
     if robot not in ROBOTS:
         raise InputError(
             "--robot", None, f"unknown robot {robot!r}; expected one of {', '.join(ROBOTS)}"
@@ -378,8 +380,6 @@ def _check_robot(name: str, scene: Scene, robot: str, robot_ip: str | None) -> N
             "--robot", None, "chooses the arm of a Franka task; point robots have none"
         )
     if name == "franka":
-        if scene.robot != "franka":
-            raise InputError("--executor", None, "the franka executor runs the Franka task only")
         if robot != "fr3":
             raise InputError(
                 "--robot",

@@ -46,9 +46,10 @@ The outcome comes from libfranka's own errors and reflexes and from our checks:
 - after the motion, the FCL path check of the measured joint path: a contact is a
   ``"collision"`` (``where["measured"] = True``). This is the contact check where the robot
   cannot tell (franky-sim simulates no collision);
-- else the tool point measured at the release stands for the cube's centre (the cube is
-  not sensed, as in the check executor): ``"missed_goal"`` beyond the goal tolerance of the
-  place pose, else ``"success"``.
+- else the cube is taken to land on the table straight below the tool point measured at
+  the release (the cube is not sensed; Drake's verdict is where the released cube comes
+  to rest): ``"missed_goal"`` beyond the goal tolerance of the place pose, else
+  ``"success"``.
 
 None of the faults teaches the policy (:data:`negfb_control.interfaces.NON_TEACHING_FAULTS`).
 A reflex is acknowledged (``automatic_error_recovery``) before the next plan, and a lost
@@ -63,7 +64,8 @@ reads. The recording (:class:`sims.replay.Recording`, for ``negfb replay``) hold
 measured joint positions.
 
 Public API: :class:`FrankaLinkConfig`, :class:`FrankaLinkExecutor`,
-:func:`make_franka_executor`, :data:`REFLEX_COLLISIONS`.
+:func:`make_franka_executor`, :data:`REFLEX_COLLISIONS`, :func:`error_names`,
+:class:`FrankySim` (the protocol simulator as a child process, for tests and trials).
 """
 
 from __future__ import annotations
@@ -94,6 +96,7 @@ __all__ = [
     "make_franka_executor",
     "REFLEX_COLLISIONS",
     "error_names",
+    "FrankySim",
 ]
 
 #: libfranka's errors that mean the arm hit something (its collision reflexes).
@@ -293,11 +296,10 @@ class FrankaLinkExecutor(DrakeExecutor):
             )
             run = self._run(table, float(times[-1]), end)
             if run["fault"] is not None:
+                fault = run["fault"]
+                fault.pop("collision", None)  # a collision on the way teaches nothing of the plan
                 raise _LinkFault(
-                    dict(
-                        run["fault"],
-                        reason="on the way to the plan's start: " + run["fault"]["reason"],
-                    )
+                    dict(fault, reason="on the way to the plan's start: " + fault["reason"])
                 )
             why = self.start_mismatch(self.measured_q(), start)
             if why is None:
@@ -382,14 +384,8 @@ class FrankaLinkExecutor(DrakeExecutor):
                 last, k = now, k + 1
                 if finished:
                     break
-        except pf.ControlException as exc:
-            fault = self._reflex(exc, t, Q[k - 1] if k else self.measured_q())
-        except pf.NetworkException as exc:
-            self.close()
-            fault = {"kind": "robot_network", "reason": f"libfranka: {exc}", "t": t}
-        except pf.FrankaException as exc:
-            self._needs_recovery = True
-            fault = {"kind": "robot_error", "reason": f"libfranka: {exc}", "t": t}
+        except Exception as exc:  # noqa: BLE001 -- libfranka's are named, others raised
+            fault = self._libfranka_fault(exc, t, Q[k - 1] if k else None)
         wall = time.perf_counter() - wall0
         if fault is None:
             fault = torque.fault
@@ -412,15 +408,47 @@ class FrankaLinkExecutor(DrakeExecutor):
             "wall": wall,
         }
 
-    def _reflex(self, exc: Exception, t: float, q: NDArray[np.float64]) -> dict[str, Any]:
+    def _libfranka_fault(
+        self, exc: Exception, t: float, q: NDArray[np.float64] | None
+    ) -> dict[str, Any]:
+        """The ``where`` of libfranka's exception ``exc`` at ``t`` s (``q`` the last measured joints).
+
+        Raises
+        ------
+        Exception
+            ``exc`` again if it is not libfranka's (pylibfranka's exceptions share no base).
+        """
+        import pylibfranka as pf
+
+        text = str(exc)
+        reason = text if text.startswith("libfranka") else f"libfranka: {text}"
+        if isinstance(exc, pf.ControlException):
+            return self._reflex(reason, t, q)
+        if isinstance(exc, pf.NetworkException):
+            self.close()
+            return {"kind": "robot_network", "reason": reason, "t": t}
+        others = (
+            pf.FrankaException,
+            pf.CommandException,
+            pf.RealtimeException,
+            pf.InvalidOperationException,
+        )
+        if isinstance(exc, others):
+            self._needs_recovery = True
+            return {"kind": "robot_error", "reason": reason, "t": t}
+        raise exc
+
+    def _reflex(self, reason: str, t: float, q: NDArray[np.float64] | None) -> dict[str, Any]:
         """The ``where`` of a libfranka ``ControlException`` from the errors it reports."""
         self._needs_recovery = True
         try:
             names = error_names(self.robot.read_once().last_motion_errors)
+            if q is None:
+                q = self.measured_q()
         except Exception:  # noqa: BLE001 -- the reflex is named from the message then
             names = []
-        where: dict[str, Any] = {"reason": f"libfranka: {exc}", "t": t, "errors": names}
-        if REFLEX_COLLISIONS & set(names):
+        where: dict[str, Any] = {"reason": reason, "t": t, "errors": names}
+        if REFLEX_COLLISIONS & set(names) and q is not None:
             near = self.world.check_configuration(q)
             where.update(
                 kind="robot_reflex",
@@ -430,7 +458,7 @@ class FrankaLinkExecutor(DrakeExecutor):
                 collision=True,
             )
         elif "communication_constraints_violation" in names or (
-            not names and "communication_constraints_violation" in str(exc)
+            not names and "communication_constraints_violation" in reason
         ):
             where["kind"] = "communication_constraints_violation"
         else:
@@ -456,13 +484,7 @@ class FrankaLinkExecutor(DrakeExecutor):
         except _LinkFault as exc:
             fault = exc.where
         except Exception as exc:  # noqa: BLE001 -- libfranka's errors before the motion
-            import pylibfranka as pf
-
-            if not isinstance(exc, pf.FrankaException):
-                raise
-            self.close()
-            kind = "robot_network" if isinstance(exc, pf.NetworkException) else "robot_error"
-            fault = {"kind": kind, "reason": f"libfranka: {exc}", "t": 0.0}
+            fault = self._libfranka_fault(exc, 0.0, None)
         wall = time.perf_counter() - wall0
         Qm = run["q"] if run is not None else np.zeros((0, 7))
         tm = run["times"] if run is not None else np.zeros(0)
@@ -476,8 +498,10 @@ class FrankaLinkExecutor(DrakeExecutor):
                 contact = dict(check.first_contact.as_where(), measured=True)
         p_meas = self.world.tool_positions(Qm) if len(Qm) else np.zeros((0, 3))
         if len(Qm):
+            # released there, the cube drops straight onto the table below (the place is on it)
             i_rel = int(np.searchsorted(tm, release))
-            cube_final = p_meas[min(i_rel, len(p_meas) - 1)]
+            cube_final = p_meas[min(i_rel, len(p_meas) - 1)].copy()
+            cube_final[2] = task.table_height + task.cube_extent[2] / 2
         else:
             cube_final = np.full(3, np.nan)
         goal_distance = float(np.linalg.norm(cube_final - task.place))
@@ -559,6 +583,89 @@ class FrankaLinkExecutor(DrakeExecutor):
             scene=self.scene.source,
             outcome={},
         )
+
+
+class FrankySim:
+    """franky-sim (the [robot] extra's MuJoCo FR3 speaking libfranka's protocol) as a child process.
+
+    It binds TCP 1337 (the robot) and 1338 (the gripper) on ``host``, by default the first
+    127.0.0.x where both are free: the loopback only. (Its state goes out over UDP from a
+    socket bound to 0.0.0.0 at a free port, as libfranka's server does.) :meth:`stop`
+    terminates it, kills it if it does not exit, and reaps it; so does leaving a ``with``.
+
+    Raises
+    ------
+    RuntimeError
+        If it exits or does not announce its address within ``timeout`` s.
+    """
+
+    def __init__(self, host: str | None = None, timeout: float = 90.0) -> None:
+        import os
+        import select
+        import subprocess
+        import sys
+        import threading
+        from pathlib import Path
+
+        self.host = host or _free_loopback()
+        exe = Path(sys.executable).with_name("franky-sim")
+        self.proc = subprocess.Popen(
+            [str(exe), "-s", "mujoco", "--hostname", self.host],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            env=dict(os.environ, PYTHONUNBUFFERED="1"),  # its ready line, not a full buffer
+        )
+        end = time.monotonic() + timeout
+        lines: list[bytes] = []
+        while time.monotonic() < end:
+            ready, _, _ = select.select([self.proc.stdout], [], [], 0.5)
+            line = self.proc.stdout.readline() if ready else b""
+            lines.append(line)
+            if b"Connect to the server using" in line:
+                break
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"franky-sim exited: {b''.join(lines).decode().strip()}")
+        else:
+            self.stop()
+            raise RuntimeError(f"franky-sim announced no address within {timeout:g} s")
+        # drain its output so that it never blocks on a full pipe
+        threading.Thread(target=self.proc.stdout.read, daemon=True).start()
+
+    def stop(self) -> None:
+        """Terminate (then kill) the simulator and reap it."""
+        import subprocess
+
+        for signal_it in (self.proc.terminate, self.proc.kill):
+            if self.proc.poll() is None:
+                signal_it()
+            try:
+                self.proc.wait(5)
+                return
+            except subprocess.TimeoutExpired:
+                continue
+
+    def __enter__(self) -> FrankySim:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def _free_loopback() -> str:
+    """The first 127.0.0.x whose TCP ports 1337 (robot) and 1338 (gripper) are free."""
+    import socket
+
+    for x in range(1, 255):
+        host = f"127.0.0.{x}"
+        try:
+            for port in (1337, 1338):
+                with socket.socket() as s:
+                    s.bind((host, port))
+        except OSError:
+            continue
+        return host
+    raise RuntimeError("no loopback address has the ports 1337 and 1338 free")
 
 
 def _percentiles(values: NDArray[np.float64]) -> dict[str, float | None]:
