@@ -611,11 +611,13 @@ def _run_trial(
     return records
 
 
-#: How a simulating executor (Drake in process, or the robot process) dealt with a plan, by
-#: its record's ``details["drake"]``: the name each is counted under in ``execution``.
+#: How a simulating executor (Drake in process, the robot process, or the arm through
+#: libfranka) dealt with a plan, by its record's ``details["drake"]``: the name each is
+#: counted under in ``execution`` (a plan run on the arm counts as simulated).
 EXECUTION_KINDS: dict[str, str] = {
     "simulated": "simulated",
     "hil": "simulated",
+    "franka": "simulated",
     "skipped": "precheck",
     "refused": "limits",
     "not run": "no_plan",

@@ -127,6 +127,8 @@ class FrankaLinkConfig:
     realtime
         Ask libfranka for real-time scheduling (``RealtimeConfig.kEnforce``); off, as a
         kernel without real-time capabilities needs.
+    connect_timeout
+        Longest wait (s) for the robot to answer libfranka's connection.
     torque_thresholds, force_thresholds
         The collision reflex's thresholds (N m per joint, N and N m per Cartesian axis),
         lower and upper alike (``Robot.set_collision_behavior``); libfranka's examples'.
@@ -139,6 +141,7 @@ class FrankaLinkConfig:
     max_approach: float = 2.0
     approach_duration: float = 3.0
     realtime: bool = False
+    connect_timeout: float = 10.0
     torque_thresholds: tuple[float, ...] = (20.0, 20.0, 18.0, 18.0, 16.0, 14.0, 12.0)
     force_thresholds: tuple[float, ...] = (20.0, 20.0, 20.0, 25.0, 25.0, 25.0)
 
@@ -150,7 +153,7 @@ class FrankaLinkConfig:
                 f"the franka executor speaks libfranka 0.21, which the FR3 only understands "
                 f"(the Panda needs libfranka 0.9); got robot {self.robot!r}"
             )
-        for name in ("start_tolerance", "max_approach", "approach_duration"):
+        for name in ("start_tolerance", "max_approach", "approach_duration", "connect_timeout"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"FrankaLinkConfig.{name} must be positive")
         if len(self.torque_thresholds) != 7 or len(self.force_thresholds) != 6:
@@ -225,7 +228,7 @@ class FrankaLinkExecutor(DrakeExecutor):
 
         if self.robot is None:
             rt = pf.RealtimeConfig.kEnforce if self.link.realtime else pf.RealtimeConfig.kIgnore
-            robot = pf.Robot(self.link.robot_ip, rt)
+            robot = _connect(self.link.robot_ip, rt, self.link.connect_timeout)
             t, f = list(self.link.torque_thresholds), list(self.link.force_thresholds)
             robot.set_collision_behavior(t, t, f, f)
             self.robot, self._needs_recovery = robot, False
@@ -666,6 +669,42 @@ def _free_loopback() -> str:
             continue
         return host
     raise RuntimeError("no loopback address has the ports 1337 and 1338 free")
+
+
+def _connect(address: str, realtime: Any, timeout: float) -> Any:
+    """``pylibfranka.Robot(address, realtime)``, or ``robot_network`` if it does not answer in ``timeout`` s.
+
+    libfranka's connection waits without a bound for a robot that accepts the socket but
+    never answers (franky-sim serving another client does so); the wait runs in a thread
+    left behind, blocked, when it times out.
+    """
+    import threading
+
+    import pylibfranka as pf
+
+    box: dict[str, Any] = {}
+
+    def connect() -> None:
+        try:
+            box["robot"] = pf.Robot(address, realtime)
+        except Exception as exc:  # noqa: BLE001 -- handed to the caller's thread
+            box["error"] = exc
+
+    thread = threading.Thread(target=connect, name=f"libfranka-connect-{address}", daemon=True)
+    thread.start()
+    thread.join(timeout)
+    if "error" in box:
+        raise box["error"]
+    if "robot" not in box:
+        raise _LinkFault(
+            {
+                "kind": "robot_network",
+                "reason": f"the robot at {address} accepted no libfranka connection within "
+                f"{timeout:g} s (is another client connected?)",
+                "t": 0.0,
+            }
+        )
+    return box["robot"]
 
 
 def _percentiles(values: NDArray[np.float64]) -> dict[str, float | None]:

@@ -112,11 +112,12 @@ def test_a_plan_into_the_box_is_a_collision_without_moving_the_arm(arm, scene):
     np.testing.assert_allclose(arm.measured_q(), before, atol=2e-3)
 
 
-def test_without_the_pre_check_the_measured_path_is_found_in_the_box(scene, simulator):
+def test_without_the_pre_check_the_measured_path_is_found_in_the_box(arm, scene, simulator):
     """franky-sim lets the arm pass through the box (it simulates no collision): the FCL check
     of the measured joint path, after the motion, reports it."""
     from sims.franka_link import FrankaLinkConfig, make_franka_executor
 
+    arm.close()  # franky-sim serves one client at a time; the fixture's reconnects next time
     ex = make_franka_executor(scene, FrankaLinkConfig(simulator.host), _config(precheck=False))
     try:
         out = ex.execute(_into_the_box(scene))
@@ -127,24 +128,40 @@ def test_without_the_pre_check_the_measured_path_is_found_in_the_box(scene, simu
     assert out.teaches
 
 
-def test_a_robot_away_from_the_start_is_refused_naming_the_joint(arm, demo_paths):
+def test_a_robot_away_from_the_start_is_refused_naming_the_joint(arm):
     from dataclasses import replace as dc_replace
 
-    plan = _demo(demo_paths, "right")
-    q = arm.measured_q()
-    shifted = plan.joint_path.copy()
-    shifted[:, 2] += q[2] - shifted[0, 2] + 0.3  # joint 3 starts 0.3 rad from where the arm is
+    from models.franka_limits import time_joint_path
+
+    before = arm.measured_q()
+    start = before.copy()
+    start[2] += 0.3  # the plan starts with joint 3 0.3 rad from where the arm is
+    q = np.linspace(start, start + [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.1], 10)
+    plan = Plan(None, joint_path=q, times=time_joint_path(q, arm.limits, min_duration=1.0).times)
     link = arm.link
     arm.link = dc_replace(link, approach=False)
     try:
-        before = arm.measured_q()
-        out = arm.execute(Plan(None, joint_path=shifted, times=plan.times))
+        out = arm.execute(plan)
     finally:
         arm.link = link
     assert out.status == "execution_failed" and out.where["kind"] == "start_mismatch"
-    assert "fr3_joint3" in out.where["reason"] and "+0.3" in out.where["reason"]
+    assert "fr3_joint3" in out.where["reason"] and "-0.3000 rad" in out.where["reason"]
     assert not out.teaches
     np.testing.assert_allclose(arm.measured_q(), before, atol=2e-3)
+
+
+def test_a_second_client_is_refused_in_bounded_time(arm, simulator):
+    """franky-sim serves one client; libfranka would wait for it without a bound."""
+    import pylibfranka as pf
+
+    from sims.franka_link import _connect, _LinkFault
+
+    arm.measured_q()  # the fixture's executor holds the connection
+    t0 = time.monotonic()
+    with pytest.raises(_LinkFault) as err:
+        _connect(simulator.host, pf.RealtimeConfig.kIgnore, 3.0)
+    assert time.monotonic() - t0 < 10.0
+    assert err.value.where["kind"] == "robot_network" and simulator.host in str(err.value)
 
 
 def test_a_killed_simulator_ends_the_motion_as_a_network_fault_in_bounded_time(scene, demo_paths):
