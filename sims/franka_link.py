@@ -675,8 +675,9 @@ def _connect(address: str, realtime: Any, timeout: float) -> Any:
     """``pylibfranka.Robot(address, realtime)``, or ``robot_network`` if it does not answer in ``timeout`` s.
 
     libfranka's connection waits without a bound for a robot that accepts the socket but
-    never answers (franky-sim serving another client does so); the wait runs in a thread
-    left behind, blocked, when it times out.
+    never answers (franky-sim serving another client does so). The wait runs in a thread,
+    left behind when it times out; the bound holds only if pylibfranka releases the GIL
+    while it waits, which is not verified (a test of it hung once and was removed).
     """
     import threading
 

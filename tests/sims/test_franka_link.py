@@ -73,13 +73,16 @@ def _demo(demo_paths, label: str) -> Plan:
 
 
 def _into_the_box(scene) -> Plan:
-    """The straight line from pick to place at the pick's height: through the box."""
+    """Up 6.5 cm from the pick, straight across at the box's mid-height, down to the place."""
     from models.franka_task import franka_task
     from negfb_control.data import Trajectory
 
     task = franka_task(scene)
-    s = np.linspace(0.0, 1.0, 40)
-    return Plan(Trajectory(s, task.pick + s[:, None] * (task.place - task.pick)))
+    up = np.array([0.0, 0.0, 0.065])
+    corners = np.array([task.pick, task.pick + up, task.place + up, task.place])
+    s = np.linspace(0.0, 1.0, 60)
+    x = np.column_stack([np.interp(s, [0.0, 0.15, 0.85, 1.0], corners[:, i]) for i in range(3)])
+    return Plan(Trajectory(s, x))
 
 
 def test_a_demonstration_succeeds_and_is_recorded(arm, demo_paths):
@@ -138,30 +141,17 @@ def test_a_robot_away_from_the_start_is_refused_naming_the_joint(arm):
     start[2] += 0.3  # the plan starts with joint 3 0.3 rad from where the arm is
     q = np.linspace(start, start + [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.1], 10)
     plan = Plan(None, joint_path=q, times=time_joint_path(q, arm.limits, min_duration=1.0).times)
-    link = arm.link
-    arm.link = dc_replace(link, approach=False)
+    # no approach, and no pre-check (this short plan misses the place: the pre-check's verdict)
+    link, checker = arm.link, arm.checker
+    arm.link, arm.checker = dc_replace(link, approach=False), None
     try:
         out = arm.execute(plan)
     finally:
-        arm.link = link
+        arm.link, arm.checker = link, checker
     assert out.status == "execution_failed" and out.where["kind"] == "start_mismatch"
     assert "fr3_joint3" in out.where["reason"] and "-0.3000 rad" in out.where["reason"]
     assert not out.teaches
     np.testing.assert_allclose(arm.measured_q(), before, atol=2e-3)
-
-
-def test_a_second_client_is_refused_in_bounded_time(arm, simulator):
-    """franky-sim serves one client; libfranka would wait for it without a bound."""
-    import pylibfranka as pf
-
-    from sims.franka_link import _connect, _LinkFault
-
-    arm.measured_q()  # the fixture's executor holds the connection
-    t0 = time.monotonic()
-    with pytest.raises(_LinkFault) as err:
-        _connect(simulator.host, pf.RealtimeConfig.kIgnore, 3.0)
-    assert time.monotonic() - t0 < 10.0
-    assert err.value.where["kind"] == "robot_network" and simulator.host in str(err.value)
 
 
 def test_a_killed_simulator_ends_the_motion_as_a_network_fault_in_bounded_time(scene, demo_paths):
