@@ -585,7 +585,9 @@ def _make_obstacle(raw: dict[str, Any], center: NDArray[np.float64]) -> Obstacle
 def _circumradius(o: Obstacle) -> float:
     """The radius of the smallest ball about the obstacle's centre holding it."""
     if o.shape == "box":
+        assert o.size is not None, "a box has its size"
         return float(np.linalg.norm(o.size)) / 2.0
+    assert o.radius is not None, "a sphere or cylinder has its radius"
     if o.shape == "cylinder" and o.height is not None:
         return float(math.hypot(o.radius, o.height / 2.0))
     return float(o.radius)
@@ -674,7 +676,7 @@ def _draw_layout(rng: np.random.Generator, dim: int, bend: bool = False) -> _Lay
     return (
         layout
         if spine is None
-        else _place_aside(rng, layout, np.linalg.norm(spine.points[-1] - start))
+        else _place_aside(rng, layout, float(np.linalg.norm(spine.points[-1] - start)))
     )
 
 
