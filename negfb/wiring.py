@@ -175,7 +175,7 @@ def load_task(
     """
     if (task is None) == (scene_file is None):
         raise InputError("--task/--scene", None, "give exactly one of --task NAME or --scene FILE")
-    scene = load_scene(task_scene_path(task) if task else scene_file)
+    scene = load_scene(task_scene_path(task) if task else scene_file)  # type: ignore[arg-type]  # one of the two is given (checked above)
     # the tables only some commands read are checked here, so that every command refuses them before it writes
     scene_policy_config(scene)
     if scene.robot == "franka":
@@ -201,7 +201,9 @@ def _sample_generator(
     del starts  # a draw of the sampler is its plan
     from negfb_control.sampling import SampleGenerator
 
-    return SampleGenerator(scene.start, sample_config, goal=scene.goal)
+    # the protocol takes any Learner; the point-robot and Franka generators read a Policy,
+    # which every method's learner is (a baseline's model has a generator of its own)
+    return SampleGenerator(scene.start, sample_config, goal=scene.goal)  # type: ignore[return-value]
 
 
 def _optimise_generator(
@@ -210,7 +212,7 @@ def _optimise_generator(
     del sample_config  # the optimiser draws its initial guess with its own settings
     from planners.generator import make_optimise_generator
 
-    return make_optimise_generator(scene, n_starts=starts)
+    return make_optimise_generator(scene, n_starts=starts)  # type: ignore[return-value]  # as above
 
 
 def _check_executor(scene: Scene) -> Executor:
@@ -361,6 +363,7 @@ def make_executor(
         require("sim", "--executor hil")
         return functools.partial(_hil_executor, scene, record_dir)
     if name == "franka":
+        assert robot_ip is not None  # _check_robot refuses the franka executor without one
         return functools.partial(_franka_executor, scene, robot_ip, robot, record_dir)
     if robot == "fr3":
         return functools.partial(_robot_check_executor, scene, robot)

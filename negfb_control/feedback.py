@@ -188,7 +188,7 @@ def run_cycle(
     outcome = executor.execute(plan)
     t2 = time.perf_counter()
     feedback: dict[str, Any] = {}
-    if learn and outcome.teaches and plan.ok:
+    if learn and outcome.teaches and plan.trajectory is not None and plan.ok:
         # a person judging the run may have named the part that failed (manual selection)
         feedback = policy.add_failure(plan.trajectory, outcome.manual_range)
     t3 = time.perf_counter()

@@ -137,7 +137,7 @@ def gaussian_factors(
         cov = cov + jitter * np.eye(D) * np.trace(cov, axis1=-2, axis2=-1)[..., None, None] / D
     chol = _safe_cholesky(cov)
     log_det = 2.0 * np.sum(np.log(np.diagonal(chol, axis1=-2, axis2=-1)), axis=-1)
-    return np.linalg.inv(chol), log_det
+    return np.asarray(np.linalg.inv(chol), dtype=np.float64), np.asarray(log_det, dtype=np.float64)
 
 
 def paired_gaussian_log_pdf(
@@ -168,12 +168,13 @@ def paired_gaussian_log_pdf(
     white = np.einsum("...ij,...j->...i", chol_inv, diff)  # L^-1 (x - m)
     solved = np.einsum("...ji,...j->...i", chol_inv, white)  # L^-T L^-1 (x - m)
     quad = np.sum(white**2, axis=-1)
-    return -0.5 * (x.shape[1] * _LOG_2PI + log_det + quad), solved
+    log_pdf = -0.5 * (x.shape[1] * _LOG_2PI + log_det + quad)
+    return np.asarray(log_pdf, dtype=np.float64), np.asarray(solved, dtype=np.float64)
 
 
 def _safe_cholesky(cov: NDArray[np.float64]) -> NDArray[np.float64]:
     try:
-        return np.linalg.cholesky(cov)
+        return np.asarray(np.linalg.cholesky(cov), dtype=np.float64)
     except np.linalg.LinAlgError:
         D = cov.shape[-1]
         scale = np.maximum(np.trace(cov, axis1=-2, axis2=-1) / D, 1e-300)

@@ -613,8 +613,8 @@ class CartesianProblem:
 
 def solve_interior_knots(
     name: str,
-    z: ca.MX,
-    J: ca.MX,
+    z: Any,  # the CasADi symbols of either class (MX, or SX for TLFSD's closed form)
+    J: Any,
     options: dict[str, Any],
     z0: NDArray[np.float64],
     x0: NDArray[np.float64],

@@ -276,6 +276,7 @@ class KnotDensity:
         """pi*(x | t_k) / peak_k at knot ``k`` (CasADi or numeric ``x`` (d,))."""
         if self.per_knot is not None:
             return self.per_knot[k](x)
+        assert self.function is not None, "a closed-form density has its function"
         return self.function(x, self.theta[:, k])
 
 
@@ -472,6 +473,7 @@ def _build_knot_densities(
     built_from: tuple = ("none",)
     if use_mask and mask == "smooth":
         m, sigma = view.mask, float(mask_sigma)
+        assert m is not None  # use_mask
         built_from = (
             "smooth",
             sigma,
@@ -486,10 +488,10 @@ def _build_knot_densities(
         key_mask = (
             "smooth",
             mask_sigma,
-            hash(view.mask.protected.tobytes()),
-            tuple(view.mask.grid.lower),
-            tuple(view.mask.grid.upper),
-            view.mask.grid.n_per_axis,
+            hash(m.protected.tobytes()),
+            tuple(m.grid.lower),
+            tuple(m.grid.upper),
+            m.grid.n_per_axis,
         )
     elif use_mask:
         if mu_initial is None:

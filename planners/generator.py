@@ -65,7 +65,10 @@ class PathProblem(Protocol):
     plan of its result carries.
     """
 
-    config: OptimiseConfig
+    @property
+    def config(self) -> OptimiseConfig:
+        """The optimiser's settings."""
+        ...
 
     def guess_from_draw(self, draw: Trajectory) -> tuple[Any, dict[str, Any]]:
         """The initial guess of a draw of the policy, and what making it recorded."""
@@ -152,6 +155,7 @@ class OptimiseGenerator:
             results = []
             for _ in range(self.config.n_starts):
                 draw = self.sampler.generate(policy, rng).trajectory
+                assert draw is not None, "the sample generator always draws a path"
                 guess, info = self.problem.guess_from_draw(draw)
                 result = self._solve(view, guess)
                 result.stats.update(info, initial_guess="sample")

@@ -72,6 +72,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -608,7 +609,6 @@ class FrankySim:
         import subprocess
         import sys
         import threading
-        from pathlib import Path
 
         self.host = host or _free_loopback()
         exe = Path(sys.executable).with_name("franky-sim")
@@ -720,7 +720,7 @@ def make_franka_executor(
     scene: Scene,
     link: FrankaLinkConfig,
     config: DrakeExecutorConfig | None = None,
-    record_dir: str | None = None,
+    record_dir: str | Path | None = None,
 ) -> FrankaLinkExecutor:
     """The ``franka`` executor for ``scene`` on the arm ``link`` names (``negfb feedback --executor franka``).
 

@@ -155,6 +155,7 @@ def test_choices_are_the_names_the_code_holds():
     import argparse
 
     from negfb import build_parser
+    from models.arms import ROBOTS
     from negfb.wiring import EXECUTORS, GENERATORS, JUDGES, TASKS
     from negfb_control.gmr import READOUTS
     from negfb_control.masks import SELECTIONS
@@ -170,6 +171,7 @@ def test_choices_are_the_names_the_code_holds():
         "executor": EXECUTORS,
         "judge": JUDGES,
         "selection": tuple(s for s in SELECTIONS if s != "manual"),
+        "robot": ROBOTS,
     }
     assert "manual" in SELECTIONS  # given by a person judging a run, never an option
 
