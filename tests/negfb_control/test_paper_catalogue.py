@@ -14,6 +14,7 @@ from negfb.paper_catalogue import (
     method_label,
     run_name,
 )
+from negfb_control.feedback import CycleRecord
 from negfb_control.policies import METHODS
 
 #: The run folders ``negfb experiment`` has written since the groups were first named; a
@@ -127,19 +128,20 @@ def test_rates_ties_and_the_poe_lead_count_from_known_results():
     )
 
 
+def _cycle(cycle: int, method: str, parts: dict[str, int]) -> CycleRecord:
+    """A record with its cycle and stored parts, the rest of no interest here."""
+    return CycleRecord(cycle, method, "success", {}, 0.0, {}, sum(parts.values()), parts)
+
+
 def test_robot_memory_reads_the_dataset_and_the_largest_poe_state():
     poe = [
-        {"cycle": 0, "policy_bytes": 900, "policy_parts": {"mask": 100, "positive_expert": 800}},
-        {
-            "cycle": 1,
-            "policy_bytes": 1228,
-            "policy_parts": {"avoidance_0": 328, "mask": 100, "positive_expert": 800},
-        },
+        _cycle(0, "poe", {"mask": 100, "positive_expert": 800}),
+        _cycle(1, "poe", {"avoidance_0": 328, "mask": 100, "positive_expert": 800}),
     ]
     nw = [
-        {"cycle": 0, "policy_parts": {"dataset": 8000}},
-        {"cycle": 0, "policy_parts": {"dataset": 9000}},
-        {"cycle": 1, "policy_parts": {"dataset": 99999}},
+        _cycle(0, "nw", {"dataset": 8000}),
+        _cycle(0, "nw", {"dataset": 9000}),
+        _cycle(1, "nw", {"dataset": 99999}),
     ]
     runs = Runs(cycles={("franka_methods", "PoE"): poe, ("franka_methods", "neg. weighting"): nw})
     figure = _figure("robot: stored dataset against the PoE state")
