@@ -32,14 +32,21 @@ def test_agreement_on_one_recorded_plan(tmp_path, demo_paths, scene, capsys):
         q[:, :7], min_duration=t[-1] - t[0]
     ).times  # its own times break the limits
     out = ex.execute(Plan(demo_paths.demos.demos[0], joint_path=q, times=times))
-    line = {
-        "trial": 0,
-        "cycle": 0,
-        "success": out.success,
-        "outcome": out.status,
-        "details": {"recording": out.details["recording"]},
-    }
-    (tmp_path / "run" / "cycles.jsonl").write_text(json.dumps(line) + "\n")
+    from negfb_control.feedback import CycleRecord
+
+    record = CycleRecord(
+        0,
+        "poe",
+        out.status,
+        out.where,
+        out.min_clearance,
+        {},
+        0,
+        {},
+        details={"recording": out.details["recording"]},
+        trial=0,
+    )
+    (tmp_path / "run" / "cycles.jsonl").write_text(json.dumps(record.to_json()) + "\n")
     assert main(["--runs", str(tmp_path / "run"), "--out", str(tmp_path / "agree.json")]) == 0
     res = json.loads((tmp_path / "agree.json").read_text())
     assert res["n_plans"] == 1 and res["table"] == {"fcl=success drake=success": 1}
