@@ -119,22 +119,16 @@ def test_tiny_benchmark_writes_its_table_from_ordinary_runs(tmp_path, capsys):
         for seed in (0, 1)
         for line in (out / "point2d" / str(seed) / "cycles.jsonl").read_text().splitlines()
     ]
-    lost = sum(
-        a["success"] and not b["success"]
+    # a success followed by a failure at the next cycle of the same trial of the same scene
+    success = {
+        (seed, r["trial"], r["cycle"]): r["success"]
         for seed in (0, 1)
-        for rs in [
-            sorted(
-                (
-                    json.loads(line)
-                    for line in (out / "point2d" / str(seed) / "cycles.jsonl")
-                    .read_text()
-                    .splitlines()
-                ),
-                key=lambda r: (r["trial"], r["cycle"]),
-            )
-        ]
-        for a, b in zip(rs[:-1], rs[1:], strict=True)
-        if a["trial"] == b["trial"]
+        for r in map(
+            json.loads, (out / "point2d" / str(seed) / "cycles.jsonl").read_text().splitlines()
+        )
+    }
+    lost = sum(
+        ok and not success.get((seed, t, c + 1), True) for (seed, t, c), ok in success.items()
     )
     assert kind["lost_successes"] == lost
     assert (
