@@ -117,6 +117,8 @@ class ExperimentConfig:
     sample: SampleConfig | None = None
     starts: int | None = None
     keep_success: bool = True
+    arm: str | None = None
+    robot_address: str | None = None
     scene_sha256: str | None = None
     demos_sha256: str | None = None
 
@@ -148,6 +150,15 @@ class ExperimentConfig:
             raise SettingError(
                 "keep_success", f"keep_success must be true or false, got {self.keep_success!r}"
             )
+        for name in ("arm", "robot_address"):
+            value = getattr(self, name)
+            if value is not None and (not isinstance(value, str) or not value.strip()):
+                raise SettingError(name, f"{name} must be a name or None, got {value!r}")
+        if self.robot_address is not None and self.executor != "franka":
+            raise SettingError(
+                "robot_address",
+                f"only the franka executor runs on an arm's address, not {self.executor!r}",
+            )
         if self.starts is not None and (not isinstance(self.starts, int) or self.starts < 1):
             raise SettingError(
                 "starts", f"starts must be a whole number, at least 1, got {self.starts!r}"
@@ -156,7 +167,7 @@ class ExperimentConfig:
     def to_json(self) -> dict[str, Any]:
         """The settings as a JSON-ready dict (the policy's settings nested), for ``config.json``."""
         settings = asdict(self)
-        for name in ("sample", "starts"):
+        for name in ("sample", "starts", "arm", "robot_address"):
             if settings[name] is None:
                 del settings[name]
         if not self.keep_success:  # the paper's protocol: as written before the setting existed
@@ -214,6 +225,8 @@ def _flat(settings: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 
 
 _THESE = {"scene_sha256": "this scene is", "demos_sha256": "these demonstrations are"}
+#: What a setting left out of ``config.json`` when None stands for, in a resume's refusal.
+_ABSENT_MEANS = {"arm": "the Panda", "robot_address": "no arm (a simulation or check)"}
 #: ``config.json``'s record of the code that wrote the run (``negfb_control.__version__``): not a
 #: setting and not part of the run's identity, but a resume by another version is refused.
 #: Runs written before it was recorded have none, and are resumed as before.
@@ -271,10 +284,9 @@ def check_same_run(
                 f"give {protocol[name in new]} (--paper-protocol chooses the paper's)"
             )
         else:
-            differ.append(
-                f"{name} differs: the run used {json.dumps(old.get(name, 'absent'))}, "
-                f"these settings give {json.dumps(new.get(name, 'absent'))}"
-            )
+            absent = _ABSENT_MEANS.get(name, "absent")
+            used, given = (json.dumps(d[name]) if name in d else absent for d in (old, new))
+            differ.append(f"{name} differs: the run used {used}, these settings give {given}")
     if differ:
         raise InputError(where, None, f"the settings differ from {kept}: " + "; ".join(differ))
     if recorded is not None and recorded != __version__:
