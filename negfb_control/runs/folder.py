@@ -51,7 +51,7 @@ from negfb_control._version import __version__
 from negfb_control.data import Trajectory
 from negfb_control.errors import InputError
 from negfb_control.feedback import CycleRecord
-from negfb_control.identity import short
+from negfb_control.identity import json_sha256, short
 from negfb_control.interfaces import Learner
 from negfb_control.io import (
     append_jsonl,
@@ -443,6 +443,17 @@ class RunFolder:
             Its latest policy, its records and every completed cycle's path.
         """
         return self._load_state(trial, run_sha256(config))
+
+    def read_trial(self, trial: int) -> TrialState:
+        """Read trial ``trial`` of the run this folder holds, checked against its own ``config.json``.
+
+        For tools that study a finished run (its paths, its policy's factors) without the
+        inputs that made it; a state of another run, or a folder without ``config.json``,
+        is refused naming the file.
+        """
+        saved = read_json(self.config_file, "the run's settings")
+        saved.pop(CODE_VERSION_FIELD, None)
+        return self._load_state(trial, json_sha256(saved))
 
     def has_state(self, trial: int) -> bool:
         """Whether trial ``trial`` has a state file (it has run at least one cycle)."""
