@@ -99,8 +99,8 @@ def demo_plans(n_per_behaviour: int, seed: int = 11) -> list[tuple[str, Plan]]:
     torque-rate limits, and the Drake executor would refuse them.
     """
     from models.franka_demos import generate_franka_demo_paths
-    from models.franka_limits import time_joint_path
     from models.franka_task import FRANKA_SCENE
+    from models.franka_timing import time_joint_path
     from negfb_control.scene import load_scene
 
     demos = generate_franka_demo_paths(

@@ -7,8 +7,9 @@ What it owns
 - The Franka Panda, from ``example-robot-data`` (:mod:`models.franka`), its kinematics:
   numeric FK and the batched :class:`~models.fk.JointChain` (:mod:`models.fk`), the same
   FK as CasADi functions (:mod:`models.symbolic_fk`), IK (:mod:`models.ik`), and a
-  Drake-ready copy of its URDF (:mod:`models.drake_urdf`); its published limits, the
-  timing of joint paths within them and their validator (:mod:`models.franka_limits`).
+  Drake-ready copy of its URDF (:mod:`models.drake_urdf`); its published limits
+  (:mod:`models.franka_limits`), the timing of joint paths within them and their validator
+  (:mod:`models.franka_timing`).
 - The FR3 beside it, from the description ``franky-sim`` ships (:mod:`models.fr3`), and
   the arms a Franka task runs on, by name (:mod:`models.arms`).
 - Collision worlds on FCL: the Franka's (:mod:`models.franka_world`) with its path check
@@ -49,6 +50,7 @@ __all__ = [
     "franka_path_check",
     "franka_plan",
     "franka_task",
+    "franka_timing",
     "franka_world",
     "fr3",
     "ik",

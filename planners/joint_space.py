@@ -20,7 +20,7 @@ subject to p(q_{n-1}) = goal (the place pose, exactly), the joint position limit
 IPOPT needs the exact Hessian here (L-BFGS did not converge on this problem).
 
 :func:`time_path` then times the plan's joint path (the knot path resampled at the
-policy's phases, what the executor runs) with :func:`models.franka_limits.time_joint_path`:
+policy's phases, what the executor runs) with :func:`models.franka_timing.time_joint_path`:
 TOPPRA's time-optimal timing within ``time_fraction`` of the Panda's velocity and
 acceleration limits, stretched until the 1 kHz reference the arm tracks is within every
 limit of the published table (jerk and torque rate included), and never faster than the
@@ -158,10 +158,10 @@ def time_path(
     times, T, info
         Times (n,) from 0, the duration T (s), and ``info``: ``toppra_s`` (TOPPRA's
         duration before any stretch), ``timing_stretches`` and ``timing_violation`` (the
-        first limit still broken, :meth:`models.franka_limits.LimitViolation.describe`,
+        first limit still broken, :meth:`models.franka_timing.LimitViolation.describe`,
         or ``None``).
     """
-    from models.franka_limits import time_joint_path
+    from models.franka_timing import time_joint_path
 
     timing = time_joint_path(
         q, fraction=fraction, min_duration=min_duration, finger_opening=finger_opening

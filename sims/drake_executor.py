@@ -13,14 +13,14 @@ judges it from Drake's own contacts, watched after every step
 beyond the scene's ``goal_tolerance``), ``"success"``, or ``"execution_failed"`` for a
 fault (``torque_limit``, ``diverged``, ``drake_error``). Before it simulates, the timed
 joint path is validated against the Panda's published limits
-(:func:`models.franka_limits.validate_timed_path`: position, velocity, acceleration, jerk,
+(:func:`models.franka_timing.validate_timed_path`: position, velocity, acceleration, jerk,
 torque and torque rate of the 1 kHz reference). A plan whose own times break one (the
 ``sample`` generator's Cartesian paths are timed by their phase) is timed again within the
-limits (:func:`models.franka_limits.time_joint_path`, never faster than the task's
+limits (:func:`models.franka_timing.time_joint_path`, never faster than the task's
 duration; ``details["retimed"]`` names the first violation of the original timing); a plan
 that still breaks one is refused, without simulation, as ``"execution_failed"`` with ``where["kind"] = "plan_limits"`` naming the
 joint, quantity, time, value and limit (``details["drake"] = "refused"``). A plan without
-times is timed first (:func:`models.franka_limits.time_joint_path`). Positions in m, times in s from
+times is timed first (:func:`models.franka_timing.time_joint_path`). Positions in m, times in s from
 the start of the path; a Cartesian plan is turned into joints by
 :class:`models.franka_plan.JointPlanner`, the step the FCL check shares.
 docs/drake_executor.md lists every ``where`` and ``details`` field and why the fault
@@ -48,8 +48,9 @@ from pydrake.systems.analysis import Simulator
 from models.fk import JointChain
 from models.franka import DEFAULT_FINGER_OPENING, joint_limits, load_panda
 from models.franka_executor import FrankaCheckExecutor
-from models.franka_limits import PANDA_LIMITS, time_joint_path, validate_timed_path
+from models.franka_limits import PANDA_LIMITS
 from models.franka_plan import JointPlanner
+from models.franka_timing import time_joint_path, validate_timed_path
 from negfb_control.interfaces import Outcome, Plan
 from negfb_control.scene import Scene
 from sims.drake_monitor import ContactClassifier, MonitorConfig, RunMonitor
@@ -256,7 +257,7 @@ class DrakeExecutor:
 
         IK (:class:`models.franka_plan.JointPlanner`) gives the joint path where the plan
         has only a trajectory, and a path without times is timed within the Panda's limits
-        and no faster than the duration (:func:`models.franka_limits.time_joint_path`);
+        and no faster than the duration (:func:`models.franka_timing.time_joint_path`);
         ``(None, None, reason)`` if that is impossible. The reason is ``""`` on success.
         """
         duration = self.config.duration or self.task.duration
@@ -357,7 +358,7 @@ class DrakeExecutor:
         Returns ``(q, times, retimed)``: ``retimed`` is ``None`` when the given times pass
         (or validation is off), else the first violation of the given times (``"reason"``),
         their duration and the new one (``"given_duration_s"``, ``"duration_s"``). The
-        new timing (:func:`models.franka_limits.time_joint_path`) is never faster than the
+        new timing (:func:`models.franka_timing.time_joint_path`) is never faster than the
         task's duration; if it cannot meet the limits either, :meth:`refuse` names its
         violation.
         """

@@ -83,8 +83,8 @@ from models.fk import JointChain
 from models.franka import DEFAULT_FINGER_OPENING
 from models.franka_demos import make_franka_world
 from models.franka_executor import FrankaCheckExecutor
-from models.franka_limits import time_joint_path
 from models.franka_plan import JointPlanner
+from models.franka_timing import time_joint_path
 from models.franka_world import FrankaWorld, WorldConfig
 from negfb_control.scene import Scene
 from sims.drake_executor import DrakeExecutor, DrakeExecutorConfig, SimulationResult, grasp_schedule

@@ -447,7 +447,7 @@ class PathReference(TrajectorySource):
     """The reference of the controllers from a planned, timed joint path.
 
     :meth:`set_path` samples, at every control tick, a clamped cubic spline of the joint
-    path (zero velocity at both ends, :func:`models.franka_limits.reference_spline`), and from it the tool pose (forward kinematics of
+    path (zero velocity at both ends, :func:`models.franka_timing.reference_spline`), and from it the tool pose (forward kinematics of
     the same robot, :class:`models.fk.JointChain`) and velocity (finite
     differences); after the last time the final sample is held. The finger target and the
     "held" flag follow a schedule (:meth:`set_path` arguments). Output ``reference``
@@ -482,7 +482,7 @@ class PathReference(TrajectorySource):
         """
         from scipy.spatial.transform import Rotation
 
-        from models.franka_limits import reference_spline
+        from models.franka_timing import reference_spline
 
         if chain is None:
             from models.fk import JointChain

@@ -38,7 +38,7 @@ def solved(franka):
 
 def test_time_path_is_within_the_pandas_limits_and_the_demonstrations_pace(rng):
     from models.franka import READY_Q
-    from models.franka_limits import validate_timed_path
+    from models.franka_timing import validate_timed_path
 
     q = READY_Q + np.cumsum(rng.normal(0, 0.02, (40, 7)), axis=0)
     times, T, info = time_path(q, fraction=0.8, min_duration=0.1)
@@ -60,7 +60,7 @@ def test_joint_path_keeps_start_goal_limits_and_the_grasp(franka, solved):
     assert_allclose(opt.tool_positions(result.q[-1:])[0], scene.goal, atol=ENDPOINT_TOL)
     lim = opt.limits
     assert np.all(result.q >= lim.lower) and np.all(result.q <= lim.upper)
-    from models.franka_limits import validate_timed_path
+    from models.franka_timing import validate_timed_path
 
     _, plan = solved
     assert validate_timed_path(plan.joint_path, plan.times) is None  # what the executor runs

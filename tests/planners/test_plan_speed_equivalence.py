@@ -4,7 +4,7 @@
   start, not for every start (``FrankaOptimiser.finish``); the former route is kept behind
   ``FrankaOptimiser._time_every_start``;
 - the validation's dynamics are computed once per (path, times): the stretch reuses the
-  reference the validation just computed (``models.franka_limits._ratios``' memo);
+  reference the validation just computed (``models.franka_timing._ratios``' memo);
 - the inverse dynamics along the ticks no longer concatenate the fingers per tick.
 
 Each is compared with the former computation run in this session (the former code is
@@ -19,7 +19,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_array_equal
 
-import models.franka_limits as fl
+import models.franka_timing as fl
+from models.franka_limits import PANDA_LIMITS
 from negfb_control.data import Trajectory
 from negfb_control.view import PolicyView
 from planners.generator import OptimiseGenerator
@@ -72,10 +73,8 @@ def test_torques_are_bitwise_the_per_tick_concatenations(model):
 def test_the_ratios_memo_serves_the_same_reference_and_recomputes_for_new_times(model):
     q = _jerky_path(2)
     times = np.linspace(0.0, 2.0, len(q))
-    first = fl._ratios(times, q, fl.PANDA_LIMITS, fl.CONTROL_PERIOD, model, 0.04, True)
-    again = fl._ratios(
-        times.copy(), q.copy(), fl.PANDA_LIMITS, fl.CONTROL_PERIOD, model, 0.04, True
-    )
+    first = fl._ratios(times, q, PANDA_LIMITS, fl.CONTROL_PERIOD, model, 0.04, True)
+    again = fl._ratios(times.copy(), q.copy(), PANDA_LIMITS, fl.CONTROL_PERIOD, model, 0.04, True)
     assert again is first  # equal bytes: the memo's
     fresh = fl._compute_ratios(times, q, fl.CONTROL_PERIOD, model, 0.04, True)
     assert set(first[1]) == set(fresh[1])
@@ -83,9 +82,9 @@ def test_the_ratios_memo_serves_the_same_reference_and_recomputes_for_new_times(
         assert_array_equal(first[1][name][0], t)
         assert_array_equal(first[1][name][1], X)
         assert not first[1][name][1].flags.writeable  # a caller cannot change what the memo serves
-    slower = fl._ratios(times * 1.5, q, fl.PANDA_LIMITS, fl.CONTROL_PERIOD, model, 0.04, True)
+    slower = fl._ratios(times * 1.5, q, PANDA_LIMITS, fl.CONTROL_PERIOD, model, 0.04, True)
     assert slower is not first and slower[1]["velocity"][1].max() < first[1]["velocity"][1].max()
-    no_torques = fl._ratios(times * 1.5, q, fl.PANDA_LIMITS, fl.CONTROL_PERIOD, model, 0.04, False)
+    no_torques = fl._ratios(times * 1.5, q, PANDA_LIMITS, fl.CONTROL_PERIOD, model, 0.04, False)
     assert "torque" not in no_torques[1]  # the settings are part of the key
 
 

@@ -180,7 +180,7 @@ def test_a_plan_too_fast_for_the_limits_is_timed_again_within_them(scene, left):
     """With the validation on, the too-fast plan (0.3 s) is not refused: its own times break
     a limit, so it is timed again within the Panda's limits, no faster than the task's
     duration, and the first violation of the original timing is kept."""
-    from models.franka_limits import validate_timed_path
+    from models.franka_timing import validate_timed_path
 
     q, t = left
     ex = _executor(scene, validate_limits=True)

@@ -134,7 +134,7 @@ def test_without_the_pre_check_the_measured_path_is_found_in_the_box(arm, scene,
 def test_a_robot_away_from_the_start_is_refused_naming_the_joint(arm):
     from dataclasses import replace as dc_replace
 
-    from models.franka_limits import time_joint_path
+    from models.franka_timing import time_joint_path
 
     before = arm.measured_q()
     start = before.copy()

@@ -23,7 +23,7 @@ pytestmark = [pytest.mark.drake, pytest.mark.slow]
 @pytest.fixture(scope="module")
 def short_plan(demo_paths):
     """The 'left' demonstration's first eighth (about 0.6 s), timed from rest to rest within the limits."""
-    from models.franka_limits import time_joint_path
+    from models.franka_timing import time_joint_path
 
     i = demo_paths.demos.labels.index("left")
     q = demo_paths.joint_paths[i][:, :7]
