@@ -3,11 +3,8 @@
 Geometry
 --------
 - Robot: the 10 collision STLs of ``example-robot-data`` as ``fcl.Convex`` (their convex
-  hulls: every STL vertex is a hull vertex and the hull volume is within 0.05 % of the
-  mesh's, i.e. the meshes are convex up to tessellation noise below 1 mm; the hull contains
-  the mesh, so it errs on the safe side, and it is what Drake uses for a mesh's point
-  contact too). Convex shapes give true signed distances (negative = penetration depth).
-  The 8 finger boxes as ``fcl.Box``.
+  hulls, checked convex: :func:`models.franka_meshes.load_convex_mesh`). Convex shapes give
+  true signed distances (negative = penetration depth). The 8 finger boxes as ``fcl.Box``.
 - Scene obstacles (:class:`negfb_control.scene.Obstacle`, axis-aligned ``box``,
   ``sphere``, ``cylinder`` along z), the table among them (by name, ``"table"``).
 - An optional carried object, a box attached to the tool frame (:meth:`FrankaWorld.attach_box`).
@@ -38,23 +35,19 @@ Public API (for ``planners`` and ``sims``)
 ``tool_positions``, ``body_names``,
 ``check_configuration`` -> :class:`ConfigurationCheck`, ``check_path`` ->
 :class:`models.franka_path_check.PathCheckResult`, ``displacement_bound``),
-:func:`obstacle_geometry`, :func:`load_convex_mesh`, :class:`NotConvexError`,
-:class:`FCLError`.
+:func:`obstacle_geometry`, :class:`FCLError`.
 """
 
 from __future__ import annotations
 
-import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
-from typing import TYPE_CHECKING, Any, TypeVar, cast
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import fcl
 import numpy as np
 import pinocchio as pin
-import trimesh
 from numpy.typing import NDArray
 
 from models.fk import JointChain
@@ -64,6 +57,7 @@ from models.franka import (
     load_panda,
     validate_configuration,
 )
+from models.franka_meshes import load_convex_mesh
 from negfb_control.scene import Obstacle, Scene
 
 if TYPE_CHECKING:
@@ -74,16 +68,8 @@ __all__ = [
     "ConfigurationCheck",
     "FrankaWorld",
     "obstacle_geometry",
-    "load_convex_mesh",
-    "NotConvexError",
     "FCLError",
 ]
-
-HULL_VOLUME_TOLERANCE = 5e-4  # relative; the Panda meshes are within 3.4e-4
-
-
-class NotConvexError(ValueError):
-    """A collision mesh that is not convex (so ``fcl.Convex`` would misrepresent it)."""
 
 
 class FCLError(RuntimeError):
@@ -210,44 +196,6 @@ def obstacle_geometry(obstacle: Obstacle) -> fcl.CollisionGeometry:
     raise ValueError(
         f"obstacle {obstacle.name!r}: unknown shape {obstacle.shape!r}; expected box, sphere or cylinder"
     )
-
-
-@functools.lru_cache(maxsize=64)
-def _hull(
-    path: str, scale: tuple[float, float, float], any_mesh: bool = False
-) -> tuple[NDArray, NDArray]:
-    mesh = cast("trimesh.Trimesh", trimesh.load(path, force="mesh"))  # force="mesh": one Trimesh
-    mesh.apply_scale(np.asarray(scale))
-    hull = mesh.convex_hull
-    ratio = abs(mesh.volume) / hull.volume if hull.volume > 0 else 0.0
-    on_hull = len(np.unique(hull.vertices.round(9), axis=0)) >= len(
-        np.unique(mesh.vertices.round(9), axis=0)
-    )
-    if not any_mesh and not (on_hull and ratio >= 1.0 - HULL_VOLUME_TOLERANCE):
-        raise NotConvexError(
-            f"{path} is not convex (volume / hull volume = {ratio:.6f}, all vertices on hull: {on_hull})"
-        )
-    V = np.asarray(hull.vertices, dtype=float)
-    F = np.asarray(hull.faces, dtype=np.int64)
-    V.setflags(write=False)
-    F.setflags(write=False)
-    return V, F
-
-
-def load_convex_mesh(
-    path: str | Path, scale: NDArray | None = None, any_mesh: bool = False
-) -> tuple[NDArray, NDArray]:
-    """Vertices (n, 3) and triangles (m, 3) of a convex mesh's hull, checked convex.
-
-    ``any_mesh`` takes the hull of any mesh, unchecked (:attr:`WorldConfig.convex_hulls`).
-
-    Raises
-    ------
-    NotConvexError
-        If some vertex lies inside the hull or the volumes differ by more than 0.05 %.
-    """
-    s = (1.0, 1.0, 1.0) if scale is None else tuple(float(v) for v in scale)
-    return _hull(str(path), s, any_mesh)
 
 
 def _convex(V: NDArray, F: NDArray) -> fcl.Convex:

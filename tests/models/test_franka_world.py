@@ -12,14 +12,8 @@ from scipy.spatial import ConvexHull
 
 from models.fk import JointChain
 from models.franka import READY_Q, full_configuration
-from models.franka_world import (
-    FCLError,
-    FrankaWorld,
-    NotConvexError,
-    WorldConfig,
-    load_convex_mesh,
-    obstacle_geometry,
-)
+from models.franka_meshes import NotConvexError, load_convex_mesh
+from models.franka_world import FCLError, FrankaWorld, WorldConfig, obstacle_geometry
 from models.ik import solve_ik
 from negfb_control.scene import Obstacle
 
