@@ -21,33 +21,113 @@ The configurations are posed by :class:`models.fk.JointChain`, Pinocchio's kinem
 composed in numpy (tested equal to ``pinocchio.updateGeometryPlacements`` to 1e-12 m).
 The geometry, the pair index arrays, the sphere bounds and the exact distances are the
 world's (:class:`models.franka_world.FrankaWorld`, whose ``check_path`` calls
-:func:`check_path`); this module only decides where to look.
+:func:`check_path`); this module only decides where to look. What it reads of the world is
+:class:`CollisionWorld`, so that it needs nothing of the world's module, which builds on it.
 
 An FCL failure during the check (an exception from the library, or a distance that is not
-finite) is a recorded result, status ``"check_error"`` with the message, not a crash.
+finite: the world raises :class:`FCLError`) is a recorded result, status ``"check_error"``
+with the message, not a crash.
 
 Public API: :func:`check_path` -> :class:`PathCheckResult` (``first_contact`` a
-:class:`Contact`).
+:class:`Contact`), :class:`CollisionWorld`, :class:`FCLError`.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
+from models.fk import JointChain
 from models.franka import N_ARM
-from models.franka_world import FCLError, FrankaWorld
+from negfb_control.scene import Obstacle
 
-__all__ = ["Contact", "PathCheckResult", "check_path"]
+__all__ = ["Contact", "PathCheckResult", "check_path", "CollisionWorld", "FCLError"]
 
 Pair = tuple[str, int, int]
 """``("o", body, obstacle)`` or ``("s", body, body)``: indices into the world's bodies and
 obstacles."""
+
+
+class FCLError(RuntimeError):
+    """FCL failed: it raised, or gave a distance that is not finite."""
+
+
+class _Named(Protocol):
+    @property
+    def name(self) -> str: ...
+
+
+class _CheckSettings(Protocol):
+    """The settings the check reads (:class:`models.franka_world.WorldConfig`)."""
+
+    @property
+    def max_displacement(self) -> float: ...
+    @property
+    def resolution(self) -> float: ...
+    @property
+    def finger_opening(self) -> float: ...
+    @property
+    def stop_at_first_contact(self) -> bool: ...
+
+
+class CollisionWorld(Protocol):
+    """What :func:`check_path` reads of a collision world (:class:`models.franka_world.FrankaWorld`).
+
+    Beside the public members, the world's own arrays and queries: the pair index arrays
+    (``_obs_a``, ``_obs_o`` the body and obstacle of each obstacle pair, ``_obs_shift`` its
+    resting tolerance, ``_obs_resting`` whether it has one; ``_self_a``, ``_self_b`` the
+    bodies of each self pair), the reach bounds ``_R`` (n_bodies, nq), the sphere lower
+    bounds at joint poses (``_lower_bounds``) and the exact distance of one pair
+    (``_exact``, which raises :class:`FCLError` when FCL fails).
+    """
+
+    @property
+    def model(self) -> Any:
+        """The Pinocchio model (its joint limits and names)."""
+        ...
+
+    @property
+    def config(self) -> _CheckSettings:
+        """The settings: spacing, resolution, finger opening, whether to stop at a contact."""
+        ...
+
+    @property
+    def chain(self) -> JointChain:
+        """The kinematics that pose the joints along the path."""
+        ...
+
+    @property
+    def bodies(self) -> Sequence[_Named]:
+        """The collision bodies, in the index order of the pairs."""
+        ...
+
+    @property
+    def obstacles(self) -> Sequence[Obstacle]:
+        """The scene's obstacles, in the index order of the pairs."""
+        ...
+
+    @property
+    def _obs_a(self) -> NDArray[np.int_]: ...
+    @property
+    def _obs_o(self) -> NDArray[np.int_]: ...
+    @property
+    def _obs_shift(self) -> NDArray[np.float64]: ...
+    @property
+    def _obs_resting(self) -> NDArray[np.bool_]: ...
+    @property
+    def _self_a(self) -> NDArray[np.int_]: ...
+    @property
+    def _self_b(self) -> NDArray[np.int_]: ...
+    @property
+    def _R(self) -> NDArray[np.float64]: ...
+    def _lower_bounds(self, X: NDArray) -> tuple[NDArray, NDArray]: ...
+    def _exact(self, X_J: NDArray, pair: Pair) -> tuple[float, NDArray]: ...
 
 
 @dataclass(frozen=True)
@@ -175,7 +255,7 @@ class _ExactDistances:
     computed afresh between them.
     """
 
-    def __init__(self, world: FrankaWorld, X: NDArray) -> None:
+    def __init__(self, world: CollisionWorld, X: NDArray) -> None:
         self.world, self.X = world, X
         self.cache: dict[tuple[int, Pair], tuple[float, NDArray]] = {}
         self.n_exact = 0
@@ -194,7 +274,7 @@ class _ExactDistances:
 
 
 def _validated_path(
-    world: FrankaWorld, q_path: NDArray, times: NDArray | None
+    world: CollisionWorld, q_path: NDArray, times: NDArray | None
 ) -> tuple[NDArray, NDArray]:
     """The path as full configurations (n, nq) and its times (n,); ``ValueError`` if malformed."""
     Q = np.asarray(q_path, dtype=float)
@@ -212,7 +292,7 @@ def _validated_path(
     return Q, T
 
 
-def _joint_limit_violation(world: FrankaWorld, Q: NDArray) -> str:
+def _joint_limit_violation(world: CollisionWorld, Q: NDArray) -> str:
     """The first sample and joint outside the limits, in words; ``""`` if none."""
     lo, hi = world.model.lowerPositionLimit, world.model.upperPositionLimit
     bad = (Q < lo - 1e-9) | (Q > hi + 1e-9)
@@ -248,7 +328,7 @@ def _subsample(Q: NDArray, R: NDArray, max_displacement: float) -> tuple[NDArray
 
 
 def _pair_groups(
-    world: FrankaWorld, lb_obs: NDArray, lb_self: NDArray, D_sub: NDArray
+    world: CollisionWorld, lb_obs: NDArray, lb_self: NDArray, D_sub: NDArray
 ) -> list[_PairGroup]:
     """The obstacle pairs, then the self pairs (each only if there are any)."""
     groups = []
@@ -436,7 +516,7 @@ class _NarrowPhase:
 
 
 def _closest_approach(
-    world: FrankaWorld, lb_obs: NDArray, s_param: NDArray, c_stop: int, exact: _ExactDistances
+    world: CollisionWorld, lb_obs: NDArray, s_param: NDArray, c_stop: int, exact: _ExactDistances
 ) -> _Hit | None:
     """The smallest exact obstacle distance over configurations ``0 .. c_stop``.
 
@@ -475,7 +555,7 @@ def _first_contact(exact: _ExactDistances, Q: NDArray, s_param: NDArray, hits: l
     return min(refined, key=lambda h: (h.s, h.distance))
 
 
-def _contact(world: FrankaWorld, Q: NDArray, T: NDArray, hit: _Hit) -> Contact:
+def _contact(world: CollisionWorld, Q: NDArray, T: NDArray, hit: _Hit) -> Contact:
     kind, i, j = hit.pair
     k, k1, u = _locate(len(Q), hit.s)
     q = Q[k] + u * (Q[k1] - Q[k])
@@ -499,7 +579,7 @@ def _contact(world: FrankaWorld, Q: NDArray, T: NDArray, hit: _Hit) -> Contact:
 
 
 def check_path(
-    world: FrankaWorld, q_path: NDArray[np.float64], times: NDArray[np.float64] | None = None
+    world: CollisionWorld, q_path: NDArray[np.float64], times: NDArray[np.float64] | None = None
 ) -> PathCheckResult:
     """Check the joint path ``q_path`` in ``world``, linearly interpolated.
 

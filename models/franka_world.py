@@ -24,7 +24,8 @@ Single configurations (:meth:`FrankaWorld.check_configuration`) are posed by Pin
 
 Every FCL call is guarded: an exception from it (python-fcl turns a C++ exception of a
 shape's constructor into ``RuntimeError``), or a distance that is not finite, becomes an
-:class:`FCLError` naming the geometry or pair, which the path check records as a result
+:class:`models.franka_path_check.FCLError` naming the geometry or pair, which the path
+check records as a result
 (status ``"check_error"``). python-fcl 0.7 does not declare ``fcl::distance`` as throwing,
 so a C++ exception inside it would end the process before Python sees it; only a
 binding that declares it (``except +``) would let it reach this guard.
@@ -35,7 +36,7 @@ Public API (for ``planners`` and ``sims``)
 ``tool_positions``, ``body_names``,
 ``check_configuration`` -> :class:`ConfigurationCheck`, ``check_path`` ->
 :class:`models.franka_path_check.PathCheckResult`, ``displacement_bound``),
-:func:`obstacle_geometry`, :class:`FCLError`.
+:func:`obstacle_geometry`.
 """
 
 from __future__ import annotations
@@ -43,7 +44,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, TypeVar
+from typing import Any, TypeVar
 
 import fcl
 import numpy as np
@@ -58,22 +59,15 @@ from models.franka import (
     validate_configuration,
 )
 from models.franka_meshes import load_convex_mesh
+from models.franka_path_check import FCLError, PathCheckResult, check_path
 from negfb_control.scene import Obstacle, Scene
-
-if TYPE_CHECKING:
-    from models.franka_path_check import PathCheckResult
 
 __all__ = [
     "WorldConfig",
     "ConfigurationCheck",
     "FrankaWorld",
     "obstacle_geometry",
-    "FCLError",
 ]
-
-
-class FCLError(RuntimeError):
-    """FCL failed: it raised, or gave a distance that is not finite."""
 
 
 _T = TypeVar("_T")
@@ -593,8 +587,6 @@ class FrankaWorld:
 
         See :func:`models.franka_path_check.check_path` (parameters, result, guarantee).
         """
-        from models.franka_path_check import check_path
-
         return check_path(self, q_path, times)
 
     def tool_positions(self, q_path: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -303,23 +303,7 @@ def test_the_module_graph_counts_imports_inside_functions(tmp_path):
     assert import_circles(graph) == [["pkg.a", "pkg.sub.b"]]
 
 
-@pytest.mark.parametrize(
-    "package",
-    [
-        "negfb_control",
-        "planners",
-        "sims",
-        "negfb",
-        pytest.param(
-            "models",
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="one circle among fk, franka, franka_limits, drake_urdf, franka_world and "
-                "franka_path_check, held open by imports inside functions",
-            ),
-        ),
-    ],
-)
+@pytest.mark.parametrize("package", ["negfb_control", "planners", "sims", "negfb", "models"])
 def test_no_import_circle_between_the_modules_of_a_package(package):
     circles = import_circles(module_graph(package))
     assert not circles, f"import circles in {package}: {circles}"

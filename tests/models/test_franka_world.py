@@ -13,7 +13,8 @@ from scipy.spatial import ConvexHull
 from models.fk import JointChain
 from models.franka import READY_Q, full_configuration
 from models.franka_meshes import NotConvexError, load_convex_mesh
-from models.franka_world import FCLError, FrankaWorld, WorldConfig, obstacle_geometry
+from models.franka_path_check import FCLError
+from models.franka_world import FrankaWorld, WorldConfig, obstacle_geometry
 from models.ik import solve_ik
 from negfb_control.scene import Obstacle
 
