@@ -60,7 +60,7 @@ def compare(
 ) -> dict[str, Any]:
     """Simulate ``plans`` ((name, Plan) pairs) and tabulate FCL against Drake; ``plain``
     switches the controller's velocity and acceleration feed-forward off."""
-    from models.franka_task import FRANKA_SCENE
+    from models.franka.task import FRANKA_SCENE
     from negfb_control.scene import load_scene
     from sims.drake_executor import DrakeExecutorConfig, make_drake_executor
     from sims.drake_scene import DrakeSceneConfig
@@ -98,9 +98,9 @@ def demo_plans(n_per_behaviour: int, seed: int = 11) -> list[tuple[str, Plan]]:
     At their own times the splines through their samples can break the acceleration or
     torque-rate limits, and the Drake executor would refuse them.
     """
-    from models.franka_demos import generate_franka_demo_paths
-    from models.franka_task import FRANKA_SCENE
-    from models.franka_timing import time_joint_path
+    from models.franka.demos import generate_franka_demo_paths
+    from models.franka.task import FRANKA_SCENE
+    from models.franka.timing import time_joint_path
     from negfb_control.scene import load_scene
 
     demos = generate_franka_demo_paths(

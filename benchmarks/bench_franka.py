@@ -11,7 +11,7 @@ Measures (medians over ``--repeats``):
   average of the three (the paper's failure case), in full and stopping at the first
   contact (as the executor does); target < 20 ms;
 - one evaluation of the CasADi tool FK (``tool_fk_function``), and 100 through ``map``;
-- IK (:func:`models.ik.solve_ik_path`) of a 100-point Cartesian demonstration.
+- IK (:func:`models.franka.ik.solve_ik_path`) of a 100-point Cartesian demonstration.
 """
 
 from __future__ import annotations
@@ -26,11 +26,11 @@ from pathlib import Path
 
 import numpy as np
 
-from models.franka_demos import generate_franka_demo_paths, make_franka_world
-from models.franka_task import FRANKA_SCENE, load_franka_task
-from models.franka_world import WorldConfig
-from models.ik import solve_ik, solve_ik_path
-from models.symbolic_fk import tool_fk_function
+from models.franka.demos import generate_franka_demo_paths, make_franka_world
+from models.franka.ik import solve_ik, solve_ik_path
+from models.franka.symbolic_fk import tool_fk_function
+from models.franka.task import FRANKA_SCENE, load_franka_task
+from models.franka.world import WorldConfig
 
 _CPU: list[float] = []
 

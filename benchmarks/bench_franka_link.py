@@ -26,8 +26,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--n", type=int, default=10, help="plans")
     args = parser.parse_args(argv)
 
-    from models.franka_demos import generate_franka_demo_paths
-    from models.franka_task import FRANKA_SCENE
+    from models.franka.demos import generate_franka_demo_paths
+    from models.franka.task import FRANKA_SCENE
     from negfb_control.interfaces import Plan
     from negfb_control.scene import load_scene
     from sims.drake_executor import DrakeExecutorConfig, make_drake_executor

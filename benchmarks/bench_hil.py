@@ -57,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default="docs/bench-hil.json")
     args = p.parse_args(argv)
 
-    from models.franka_task import FRANKA_SCENE
+    from models.franka.task import FRANKA_SCENE
     from negfb_control.io import atomic_write_json
     from negfb_control.scene import load_scene
     from sims.drake_executor import DrakeExecutorConfig, make_drake_executor

@@ -90,8 +90,8 @@ def _planar_task(seed: int) -> tuple[Any, Any]:
 
 def _franka_task(seed: int) -> tuple[Any, Any]:
     """franka_pick_place and one demonstration per behaviour."""
-    from models.franka_demos import generate_franka_demos
-    from models.franka_task import load_franka_task
+    from models.franka.demos import generate_franka_demos
+    from models.franka.task import load_franka_task
 
     scene, _ = load_franka_task()
     return scene, generate_franka_demos(scene, 1, np.random.default_rng(seed))

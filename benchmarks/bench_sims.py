@@ -33,7 +33,7 @@ __all__ = ["bench_realtime", "bench_controller", "bench_cycle", "main"]
 
 
 def _scene():
-    from models.franka_task import FRANKA_SCENE
+    from models.franka.task import FRANKA_SCENE
     from negfb_control.scene import load_scene
 
     return load_scene(FRANKA_SCENE)
@@ -41,7 +41,7 @@ def _scene():
 
 def bench_realtime(repeats: int = 3, duration: float = 5.0, seed: int = 3) -> dict[str, Any]:
     """Sim seconds per wall second for a ``duration``-second motion."""
-    from models.franka_demos import generate_franka_demo_paths
+    from models.franka.demos import generate_franka_demo_paths
     from sims.drake_executor import DrakeExecutorConfig, make_drake_executor
 
     scene = _scene()

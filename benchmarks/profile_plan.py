@@ -142,7 +142,7 @@ def _load_case(name: str, seed: int) -> tuple[Any, Any]:
 
 def _instrumented(clock: _Clock, gen: Any) -> list[tuple[Any, str, Any]]:
     """The wrappers that time one plan's phases (see the module docstring)."""
-    import models.franka_timing as fl
+    import models.franka.timing as fl
     import planners.cartesian as cart
     import planners.joint_space as js
 

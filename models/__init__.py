@@ -4,23 +4,13 @@ Nothing here plans or simulates.
 
 What it owns
 ------------
-- The Franka Panda, from ``example-robot-data`` (:mod:`models.franka`), its kinematics:
-  numeric FK and the batched :class:`~models.fk.JointChain` (:mod:`models.fk`), the same
-  FK as CasADi functions (:mod:`models.symbolic_fk`), IK (:mod:`models.ik`), and a
-  Drake-ready copy of its URDF (:mod:`models.drake_urdf`); its published limits
-  (:mod:`models.franka_limits`), the timing of joint paths within them and their validator
-  (:mod:`models.franka_timing`).
-- The FR3 beside it, from the description ``franky-sim`` ships (:mod:`models.fr3`), and
-  the arms a Franka task runs on, by name (:mod:`models.arms`).
-- Collision worlds on FCL: the Franka's (:mod:`models.franka_world`) with its path check
-  (:mod:`models.franka_path_check`), and the point robots' (:mod:`models.point_world`),
-  whose swept distances to the primitive obstacles are closed forms
-  (:mod:`models.primitives`).
-- The bundled task scenes (``models/scenes``): the ``franka_pick_place`` task
-  (:mod:`models.franka_task`), its demonstrations (:mod:`models.franka_demos`), the step
-  from a plan to a joint path (:mod:`models.franka_plan`) and the FCL check executor
-  (:mod:`models.franka_executor`); the planar tasks' demonstrations
-  (:mod:`models.planar_demos`).
+- The Franka arms, the Panda and the FR3 (the package :mod:`models.franka`): their models,
+  kinematics, published limits and the timing within them, collision meshes, FCL world and
+  path check; the ``franka_pick_place`` task (``models/scenes``), its demonstrations, the
+  step from a plan to a joint path and the FCL check executor.
+- The point robots: their collision world (:mod:`models.point_world`), whose swept
+  distances to the primitive obstacles are closed forms (:mod:`models.primitives`), and the
+  planar tasks' demonstrations (:mod:`models.planar_demos`, the scenes in ``models/scenes``).
 - Generated scenes with their demonstrations, a tuning and a test family
   (:mod:`models.scene_family`); the timing profile both demonstration generators share
   (:mod:`models.motion`).
@@ -40,24 +30,10 @@ importing ``models`` stays cheap; ``__all__`` names them.
 """
 
 __all__ = [
-    "arms",
-    "drake_urdf",
-    "fk",
     "franka",
-    "franka_demos",
-    "franka_executor",
-    "franka_limits",
-    "franka_path_check",
-    "franka_plan",
-    "franka_task",
-    "franka_timing",
-    "franka_world",
-    "fr3",
-    "ik",
     "motion",
     "planar_demos",
     "point_world",
     "primitives",
     "scene_family",
-    "symbolic_fk",
 ]

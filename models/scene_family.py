@@ -37,7 +37,7 @@ Kinds
     (left of it, right of it, over it, a wider way round one side). The scene is TOML
     text with a ``[franka]`` table like ``models/scenes/franka_pick_place.toml`` (and no
     ``[policy]`` table); pick, place and every via point must be reachable by IK with the
-    grasp orientation, and :func:`models.franka_demos.generate_franka_demo_paths` draws
+    grasp orientation, and :func:`models.franka.demos.generate_franka_demo_paths` draws
     the demonstrations and verifies each with the arm's collision world.
 ``bend2d``, ``bend3d``
     As ``point2d`` / ``point3d``, but the route bends: its centre line is a quadratic
@@ -1052,7 +1052,7 @@ def _reach_room(points: NDArray[np.float64]) -> float:
 
 @functools.lru_cache(maxsize=1)
 def _panda() -> tuple[Any, Any, Any]:
-    from models.franka import load_panda
+    from models.franka.robot import load_panda
 
     return load_panda()
 
@@ -1232,9 +1232,9 @@ def _franka2_raw(rng: np.random.Generator, seed: int) -> dict[str, Any] | None:
 
 
 def _franka_case(kind: str, seed: int, n_per_behaviour: int) -> Case:
-    from models.franka_demos import DemoConfig, generate_franka_demo_paths, make_franka_world
-    from models.franka_task import franka_task
-    from models.ik import solve_ik, solve_ik_path
+    from models.franka.demos import DemoConfig, generate_franka_demo_paths, make_franka_world
+    from models.franka.ik import solve_ik, solve_ik_path
+    from models.franka.task import franka_task
 
     robot = _panda()
     draw = _franka_raw if kind == "franka" else _franka2_raw

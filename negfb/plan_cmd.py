@@ -30,8 +30,8 @@ to ``--out``:
   generator timed the plan);
 - the Franka: ``t_s,x,y,z,q1..q7``, the tool (cube) path in m and the joint path in rad at
   its times in s from 0: the optimiser's joint path and timing
-  (:func:`models.franka_timing.time_joint_path`) when the plan has one, else the joint
-  path the check executor itself makes by IK (:meth:`models.franka_plan.JointPlanner.joint_path`,
+  (:func:`models.franka.timing.time_joint_path`) when the plan has one, else the joint
+  path the check executor itself makes by IK (:meth:`models.franka.plan.JointPlanner.joint_path`,
   timed by phase times the task's duration).
 
 Exit status: 0 when the plan was written, whatever the check found (the summary line says:
@@ -276,9 +276,9 @@ def _load_failures(args: argparse.Namespace, scene: Any) -> list[tuple[str, list
 def _franka_joint_path(executor: Any, plan: Any) -> tuple[np.ndarray, np.ndarray, str] | str:
     """The plan's joint path (n, 7) and times (n,) s from 0, and where they came from; or why none.
 
-    The check executor's own :meth:`models.franka_plan.JointPlanner.joint_path`: the plan's
+    The check executor's own :meth:`models.franka.plan.JointPlanner.joint_path`: the plan's
     joint path and times if it has them, else IK of its Cartesian path. A joint path without
-    times is timed as the Drake executor times it (:func:`models.franka_timing.time_joint_path`).
+    times is timed as the Drake executor times it (:func:`models.franka.timing.time_joint_path`).
     """
     path = executor.planner.joint_path(plan)
     if path.failure is not None:
@@ -287,7 +287,7 @@ def _franka_joint_path(executor: Any, plan: Any) -> tuple[np.ndarray, np.ndarray
     made = "the optimiser's joint path" if plan.joint_path is not None else "a joint path by IK"
     times = path.times
     if times is None:
-        from models.franka_timing import time_joint_path
+        from models.franka.timing import time_joint_path
 
         task = executor.task
         times = time_joint_path(

@@ -19,7 +19,7 @@ from typing import Any, get_args, get_type_hints
 
 import numpy as np
 
-from models.arms import ROBOTS
+from models.franka.arms import ROBOTS
 from negfb_control.data import DemoSet, load_demos
 from negfb_control.errors import InputError
 from negfb_control.extras import require
@@ -123,7 +123,7 @@ def bundled_pool(scene: Scene, task: str | None, seed: int) -> DemoSet:
     """
     rng = np.random.default_rng([seed, 7919])
     if scene.dim == 3 and scene.robot == "franka":
-        from models.franka_demos import generate_franka_demos
+        from models.franka.demos import generate_franka_demos
 
         try:
             return generate_franka_demos(scene, POOL_PER_ROUTE["franka_pick_place"], rng)
@@ -180,7 +180,7 @@ def load_task(
     scene_policy_config(scene)
     if scene.robot == "franka":
         require("franka", f"the Franka task {task or scene_file}")
-        from models.franka_task import check_reachable, franka_task
+        from models.franka.task import check_reachable, franka_task
 
         check_reachable(scene, franka_task(scene))
     if demos_file is not None:
@@ -217,7 +217,7 @@ def _optimise_generator(
 
 def _check_executor(scene: Scene) -> Executor:
     if scene.robot == "franka":
-        from models.franka_executor import FrankaCheckExecutor
+        from models.franka.executor import FrankaCheckExecutor
 
         return FrankaCheckExecutor(scene)
     from sims.planar import PointCheckExecutor
@@ -246,11 +246,11 @@ def _franka_executor(
 
 
 def _robot_check_executor(scene: Scene, robot: str) -> Executor:
-    from models.arms import franka_arm
-    from models.franka_demos import make_franka_world
-    from models.franka_executor import FrankaCheckExecutor
-    from models.franka_task import franka_task
-    from models.franka_world import WorldConfig
+    from models.franka.arms import franka_arm
+    from models.franka.demos import make_franka_world
+    from models.franka.executor import FrankaCheckExecutor
+    from models.franka.task import franka_task
+    from models.franka.world import WorldConfig
 
     arm, task = franka_arm(robot), franka_task(scene)
     config = arm.world_config(
@@ -317,7 +317,7 @@ def make_executor(
     Parameters
     ----------
     name
-        ``"check"`` (the collision check, no simulation: ``models.franka_executor`` for the
+        ``"check"`` (the collision check, no simulation: ``models.franka.executor`` for the
         Franka, ``sims.planar`` for point robots) or ``"drake"`` (the Drake simulation,
         Franka only).
     scene

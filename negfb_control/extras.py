@@ -4,7 +4,7 @@ The core install (``pip install negfb-control``) learns and plans: the policies,
 ``sample`` and ``optimise`` generators and the point-robot tasks. The extras add:
 
 - ``franka``: Pinocchio and example-robot-data, the Panda's model, kinematics and FCL
-  world (``models.franka*``);
+  world (``models.franka``);
 - ``sim``: Drake, the simulated Panda (``--executor drake``) and ``negfb replay``, and
   ZeroMQ, the link to the robot process of ``--executor hil``;
 - ``baselines``: the ``gmr`` and ``movement_primitives`` packages the paper catalogue's
@@ -37,7 +37,7 @@ EXTRAS: dict[str, tuple[str, ...]] = {
 """Each extra and the modules it installs (import names, not distribution names).
 
 example-robot-data has no module (it is the Panda's URDF and meshes);
-:func:`models.franka.find_panda_files` finds it and names it if it is missing.
+:func:`models.franka.robot.find_panda_files` finds it and names it if it is missing.
 """
 
 

@@ -9,7 +9,7 @@ checkers and executors do. Obstacles are axis-aligned shapes in the scene's own 
   2-D a cylinder seen from above is a disk).
 
 Four more tables are kept in ``Scene.extra`` for the code that reads them: ``[franka]``
-(the pick-and-place robot, ``models.franka_task``), ``[demos]`` (the routes of the bundled
+(the pick-and-place robot, ``models.franka.task``), ``[demos]`` (the routes of the bundled
 planar demonstration generator, ``models.planar_demos``), ``[generated]`` (where a
 generated scene came from, ``models.scene_family``) and ``[policy]``
 (``negfb_control.policies.PolicyConfig`` settings).

@@ -18,7 +18,7 @@ Modules
 - :mod:`planners.cartesian` -- point robots (2-D and 3-D): :func:`optimise_cartesian`
   and :class:`CartesianProblem`.
 - :mod:`planners.joint_space` -- the Franka: joint positions as decision variables, the
-  tool position by the symbolic FK of ``models.symbolic_fk``, joint limits, grasp
+  tool position by the symbolic FK of ``models.franka.symbolic_fk``, joint limits, grasp
   orientation and posture terms; :func:`time_path` times it within the limits.
 - :mod:`planners.tlfsd` -- TLFSD's own path problem on point robots
   (:class:`~planners.tlfsd.TLFSDProblem`): its pull and push in closed form, from its

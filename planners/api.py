@@ -88,13 +88,13 @@ def optimise_path(
 def check_plan(scene: Scene, plan: Plan) -> Outcome:
     """Judge ``plan`` in ``scene``: the swept collision check and the goal tolerance.
 
-    The check is ``models.point_world``'s for point robots and ``models.franka_executor``'s
+    The check is ``models.point_world``'s for point robots and ``models.franka.executor``'s
     for the Franka.
     """
 
     def build() -> Any:
         if scene.robot == "franka":
-            from models.franka_executor import FrankaCheckExecutor
+            from models.franka.executor import FrankaCheckExecutor
 
             return FrankaCheckExecutor(scene)
         from models.point_world import PointWorld

@@ -4,7 +4,7 @@ Decision variables: the joint positions q_1 .. q_{n-1} (7 each) at the knots
 t_k = k / (n - 1); q_0 is the start configuration (IK of the pick pose with the grasp
 orientation, solved once to 1e-9 m), so the start is kept exactly. The end-effector
 (tool = cube centre) position p(q) and rotation R(q) are the symbolic forward kinematics
-of ``models.symbolic_fk.tool_fk_function`` (Pinocchio's model composed in CasADi). Cost
+of ``models.franka.symbolic_fk.tool_fk_function`` (Pinocchio's model composed in CasADi). Cost
 (per knot, as in :mod:`planners.cartesian`):
 
     J / n = (1/n) sum_k -log(pi*(p(q_k) | t_k) / peak_k + eps)                  policy
@@ -20,7 +20,7 @@ subject to p(q_{n-1}) = goal (the place pose, exactly), the joint position limit
 IPOPT needs the exact Hessian here (L-BFGS did not converge on this problem).
 
 :func:`time_path` then times the plan's joint path (the knot path resampled at the
-policy's phases, what the executor runs) with :func:`models.franka_timing.time_joint_path`:
+policy's phases, what the executor runs) with :func:`models.franka.timing.time_joint_path`:
 TOPPRA's time-optimal timing within ``time_fraction`` of the Panda's velocity and
 acceleration limits, stretched until the 1 kHz reference the arm tracks is within every
 limit of the published table (jerk and torque rate included), and never faster than the
@@ -37,7 +37,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-from models.franka_limits import DEFAULT_FINGER_OPENING
+from models.franka.limits import DEFAULT_FINGER_OPENING
 from negfb_control.data import Trajectory
 from negfb_control.scene import Scene
 from negfb_control.view import PolicyView
@@ -158,10 +158,10 @@ def time_path(
     times, T, info
         Times (n,) from 0, the duration T (s), and ``info``: ``toppra_s`` (TOPPRA's
         duration before any stretch), ``timing_stretches`` and ``timing_violation`` (the
-        first limit still broken, :meth:`models.franka_timing.LimitViolation.describe`,
+        first limit still broken, :meth:`models.franka.timing.LimitViolation.describe`,
         or ``None``).
     """
-    from models.franka_timing import time_joint_path
+    from models.franka.timing import time_joint_path
 
     timing = time_joint_path(
         q, fraction=fraction, min_duration=min_duration, finger_opening=finger_opening
@@ -187,10 +187,10 @@ class FrankaOptimiser:
         config: OptimiseConfig | None = None,
         joint_config: JointConfig | None = None,
     ) -> None:
-        from models.franka import joint_limits, load_panda
-        from models.franka_task import franka_task
-        from models.ik import IKConfig, solve_ik
-        from models.symbolic_fk import tool_fk_function
+        from models.franka.ik import IKConfig, solve_ik
+        from models.franka.robot import joint_limits, load_panda
+        from models.franka.symbolic_fk import tool_fk_function
+        from models.franka.task import franka_task
 
         self.scene = scene
         self.task = franka_task(scene)
@@ -226,7 +226,7 @@ class FrankaOptimiser:
         Damped least squares from the start configuration; unreachable points keep the
         best configuration found.
         """
-        from models.ik import IKConfig, solve_ik_path
+        from models.franka.ik import IKConfig, solve_ik_path
 
         res = solve_ik_path(
             self.model,

@@ -2,7 +2,7 @@
 
 :class:`DrakeExecutor` satisfies :class:`negfb_control.interfaces.Executor` by shape:
 ``execute(plan) -> Outcome``. For one plan it runs the FCL check
-(:class:`models.franka_executor.FrankaCheckExecutor`) and records its verdict
+(:class:`models.franka.executor.FrankaCheckExecutor`) and records its verdict
 (``details["fcl_status"]``); then it simulates the plan, colliding ones included, as the
 paper's robot ran them (``DrakeExecutorConfig.simulate_all``, the default: a plan the FCL
 check finds colliding is simulated too and judged by Drake; with it off, such a plan is
@@ -13,16 +13,16 @@ judges it from Drake's own contacts, watched after every step
 beyond the scene's ``goal_tolerance``), ``"success"``, or ``"execution_failed"`` for a
 fault (``torque_limit``, ``diverged``, ``drake_error``). Before it simulates, the timed
 joint path is validated against the Panda's published limits
-(:func:`models.franka_timing.validate_timed_path`: position, velocity, acceleration, jerk,
+(:func:`models.franka.timing.validate_timed_path`: position, velocity, acceleration, jerk,
 torque and torque rate of the 1 kHz reference). A plan whose own times break one (the
 ``sample`` generator's Cartesian paths are timed by their phase) is timed again within the
-limits (:func:`models.franka_timing.time_joint_path`, never faster than the task's
+limits (:func:`models.franka.timing.time_joint_path`, never faster than the task's
 duration; ``details["retimed"]`` names the first violation of the original timing); a plan
 that still breaks one is refused, without simulation, as ``"execution_failed"`` with ``where["kind"] = "plan_limits"`` naming the
 joint, quantity, time, value and limit (``details["drake"] = "refused"``). A plan without
-times is timed first (:func:`models.franka_timing.time_joint_path`). Positions in m, times in s from
+times is timed first (:func:`models.franka.timing.time_joint_path`). Positions in m, times in s from
 the start of the path; a Cartesian plan is turned into joints by
-:class:`models.franka_plan.JointPlanner`, the step the FCL check shares.
+:class:`models.franka.plan.JointPlanner`, the step the FCL check shares.
 docs/drake_executor.md lists every ``where`` and ``details`` field and why the fault
 bounds are where they are.
 
@@ -45,12 +45,12 @@ from numpy.typing import NDArray
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.analysis import Simulator
 
-from models.fk import JointChain
-from models.franka import DEFAULT_FINGER_OPENING, joint_limits, load_panda
-from models.franka_executor import FrankaCheckExecutor
-from models.franka_limits import PANDA_LIMITS
-from models.franka_plan import JointPlanner
-from models.franka_timing import time_joint_path, validate_timed_path
+from models.franka.executor import FrankaCheckExecutor
+from models.franka.fk import JointChain
+from models.franka.limits import DEFAULT_FINGER_OPENING, PANDA_LIMITS
+from models.franka.plan import JointPlanner
+from models.franka.robot import joint_limits, load_panda
+from models.franka.timing import time_joint_path, validate_timed_path
 from negfb_control.interfaces import Outcome, Plan
 from negfb_control.scene import Scene
 from sims.drake_monitor import ContactClassifier, MonitorConfig, RunMonitor
@@ -255,9 +255,9 @@ class DrakeExecutor:
     ) -> tuple[NDArray[np.float64] | None, NDArray[np.float64] | None, str]:
         """The plan's joint path (n, 7) and times (n,) in s from 0, or ``(None, None, reason)``.
 
-        IK (:class:`models.franka_plan.JointPlanner`) gives the joint path where the plan
+        IK (:class:`models.franka.plan.JointPlanner`) gives the joint path where the plan
         has only a trajectory, and a path without times is timed within the Panda's limits
-        and no faster than the duration (:func:`models.franka_timing.time_joint_path`);
+        and no faster than the duration (:func:`models.franka.timing.time_joint_path`);
         ``(None, None, reason)`` if that is impossible. The reason is ``""`` on success.
         """
         duration = self.config.duration or self.task.duration
@@ -358,7 +358,7 @@ class DrakeExecutor:
         Returns ``(q, times, retimed)``: ``retimed`` is ``None`` when the given times pass
         (or validation is off), else the first violation of the given times (``"reason"``),
         their duration and the new one (``"given_duration_s"``, ``"duration_s"``). The
-        new timing (:func:`models.franka_timing.time_joint_path`) is never faster than the
+        new timing (:func:`models.franka.timing.time_joint_path`) is never faster than the
         task's duration; if it cannot meet the limits either, :meth:`refuse` names its
         violation.
         """

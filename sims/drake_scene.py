@@ -3,7 +3,7 @@
 :func:`build_diagram` (in the style of ``manipulation``'s ``MakeHardwareStation``) returns a
 :class:`SimDiagram`: a discrete ``MultibodyPlant`` holding
 
-- the Drake-ready Panda of :mod:`models.drake_urdf` (the same convex collision hulls and
+- the Drake-ready Panda of :mod:`models.franka.drake_urdf` (the same convex collision hulls and
   finger boxes the FCL world checks; one actuator per joint with the URDF effort limits,
   87 / 12 N m and 100 N; self-collision filtered with the SRDF's disabled pairs, so that
   Drake's candidate self-collision pairs are the FCL world's 44), base welded to the world;
@@ -52,8 +52,8 @@ from pydrake.multibody.tree import ModelInstanceIndex, SpatialInertia, UnitInert
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import Multiplexer
 
-from models.drake_urdf import drake_ready_urdf
-from models.franka_task import FrankaTask, franka_task
+from models.franka.drake_urdf import drake_ready_urdf
+from models.franka.task import FrankaTask, franka_task
 from negfb_control.scene import Obstacle, Scene
 from sims.impedance import (
     CartesianImpedanceController,

@@ -78,14 +78,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from models.arms import franka_arm
-from models.fk import JointChain
-from models.franka import DEFAULT_FINGER_OPENING
-from models.franka_demos import make_franka_world
-from models.franka_executor import FrankaCheckExecutor
-from models.franka_plan import JointPlanner
-from models.franka_timing import time_joint_path
-from models.franka_world import FrankaWorld, WorldConfig
+from models.franka.arms import franka_arm
+from models.franka.demos import make_franka_world
+from models.franka.executor import FrankaCheckExecutor
+from models.franka.fk import JointChain
+from models.franka.limits import DEFAULT_FINGER_OPENING
+from models.franka.plan import JointPlanner
+from models.franka.timing import time_joint_path
+from models.franka.world import FrankaWorld, WorldConfig
 from negfb_control.scene import Scene
 from sims.drake_executor import DrakeExecutor, DrakeExecutorConfig, SimulationResult, grasp_schedule
 from sims.link_control import LinkTorque
@@ -320,7 +320,7 @@ class FrankaLinkExecutor(DrakeExecutor):
         tool :data:`APPROACH_HEIGHT` m above the table over where it is (when it is lower)
         and over the start (IK, the grasp's orientation).
         """
-        from models.ik import solve_ik
+        from models.franka.ik import solve_ik
 
         p = self.world.tool_positions(np.vstack([q, start]))
         height = self.task.table_height + APPROACH_HEIGHT

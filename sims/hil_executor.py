@@ -47,7 +47,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from models.franka import DEFAULT_FINGER_OPENING
+from models.franka.limits import DEFAULT_FINGER_OPENING
 from negfb_control.errors import InputError
 from negfb_control.scene import Scene
 from sims.drake_executor import DrakeExecutor, DrakeExecutorConfig, SimulationResult, grasp_schedule

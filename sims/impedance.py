@@ -447,8 +447,8 @@ class PathReference(TrajectorySource):
     """The reference of the controllers from a planned, timed joint path.
 
     :meth:`set_path` samples, at every control tick, a clamped cubic spline of the joint
-    path (zero velocity at both ends, :func:`models.franka_timing.reference_spline`), and from it the tool pose (forward kinematics of
-    the same robot, :class:`models.fk.JointChain`) and velocity (finite
+    path (zero velocity at both ends, :func:`models.franka.timing.reference_spline`), and from it the tool pose (forward kinematics of
+    the same robot, :class:`models.franka.fk.JointChain`) and velocity (finite
     differences); after the last time the final sample is held. The finger target and the
     "held" flag follow a schedule (:meth:`set_path` arguments). Output ``reference``
     (:data:`REF_SIZE`) is the table's nearest tick, a Drake ``TrajectorySource`` (C++) of
@@ -482,11 +482,11 @@ class PathReference(TrajectorySource):
         """
         from scipy.spatial.transform import Rotation
 
-        from models.franka_timing import reference_spline
+        from models.franka.timing import reference_spline
 
         if chain is None:
-            from models.fk import JointChain
-            from models.franka import load_panda
+            from models.franka.fk import JointChain
+            from models.franka.robot import load_panda
 
             chain = JointChain(load_panda()[0])
         times = np.asarray(times, dtype=float) - float(times[0])

@@ -748,7 +748,7 @@ def replay(
     from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
     from pydrake.systems.framework import DiagramBuilder
 
-    from models.franka_task import franka_task
+    from models.franka.task import franka_task
     from negfb_control.scene import load_scene
     from sims.drake_scene import add_panda, add_scene_bodies
 

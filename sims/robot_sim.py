@@ -22,7 +22,7 @@ control box serves libfranka:
 - reflexes on the commands received: a torque (with gravity) beyond a joint's limit
   (``torque_limit``), a torque change beyond the 1000 N m/s torque rate, 1 N m per tick
   since the previous command received (``torque_rate_limit``, from the second command on), a joint faster than its velocity
-  limit (``diverged``), all from :data:`models.franka_limits.PANDA_LIMITS`; and Drake's
+  limit (``diverged``), all from :data:`models.franka.limits.PANDA_LIMITS`; and Drake's
   contacts, classified as the in-process executor does (:class:`sims.drake_monitor.ContactClassifier`),
   stop a motion as a ``collision``;
 - at the end (the client's "motion finished", a fault, a contact, or ``max_time``) the
@@ -138,7 +138,7 @@ def check_start(values: NDArray[np.float64]) -> str | None:
     its rotation a proper rotation matrix (to :data:`ROTATION_TOLERANCE`): what Drake needs
     to set the state without failing (a NaN or a 1e300 ends it otherwise).
     """
-    from models.franka_limits import PANDA_LIMITS
+    from models.franka.limits import PANDA_LIMITS
 
     v = np.asarray(values, dtype=float)
     if v.shape != (N_START,):
@@ -293,7 +293,7 @@ class RobotSim:
     ) -> None:
         from pydrake.systems.analysis import Simulator
 
-        from models.franka_limits import PANDA_LIMITS
+        from models.franka.limits import PANDA_LIMITS
         from sims.drake_monitor import ContactClassifier
         from sims.drake_scene import DrakeSceneConfig, build_diagram
 
@@ -713,7 +713,7 @@ def serve(
     """
     import zmq
 
-    from models.franka_task import franka_task
+    from models.franka.task import franka_task
     from negfb_control.errors import InputError
     from negfb_control.scene import load_scene
     from sims.drake_scene import DrakeSceneConfig

@@ -201,7 +201,7 @@ def test_no_executor_edits_an_outcome_after_building_it():
 
 def test_only_the_scene_and_the_franka_task_read_the_franka_table_to_tell_the_robot():
     """Every other module asks ``scene.robot`` instead of testing ``"franka" in scene.extra``."""
-    readers = {Path("negfb_control/scene.py"), Path("models/franka_task.py")}
+    readers = {Path("negfb_control/scene.py"), Path("models/franka/task.py")}
     for package in ("negfb", "negfb_control", "models", "planners", "sims", "benchmarks"):
         for path in (ROOT / package).rglob("*.py"):
             if path.relative_to(ROOT) in readers:
@@ -301,6 +301,43 @@ def test_the_module_graph_counts_imports_inside_functions(tmp_path):
     assert graph["pkg.a"] == {"pkg.sub.b"} and graph["pkg.sub.b"] == {"pkg.a"}
     assert graph["pkg.sub"] == {"pkg.sub.b"}
     assert import_circles(graph) == [["pkg.a", "pkg.sub.b"]]
+
+
+#: The modules of ``models.franka``, each importing only those before it (function bodies
+#: included): the published data, the robot, its kinematics, meshes and timing, the check,
+#: the world, then the task and what runs it.
+FRANKA_ORDER = [
+    "limits",
+    "robot",
+    "fr3",
+    "arms",
+    "fk",
+    "symbolic_fk",
+    "ik",
+    "meshes",
+    "drake_urdf",
+    "timing",
+    "path_check",
+    "world",
+    "task",
+    "plan",
+    "demos",
+    "executor",
+]
+
+
+def test_the_franka_modules_import_only_those_before_them():
+    on_disk = sorted(p.stem for p in (ROOT / "models" / "franka").glob("*.py"))
+    assert on_disk == sorted([*FRANKA_ORDER, "__init__"])
+    graph = module_graph("models")
+    for i, name in enumerate(FRANKA_ORDER):
+        used = {
+            m.removeprefix("models.franka.")
+            for m in graph[f"models.franka.{name}"]
+            if m.startswith("models.franka.")
+        }
+        later = used - set(FRANKA_ORDER[:i])
+        assert not later, f"models/franka/{name}.py imports models.franka.{sorted(later)}"
 
 
 @pytest.mark.parametrize("package", ["negfb_control", "planners", "sims", "negfb", "models"])

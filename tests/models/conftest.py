@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from models.franka import load_panda
-from models.franka_task import load_franka_task
+from models.franka.robot import load_panda
+from models.franka.task import load_franka_task
 
 
 @pytest.fixture
@@ -28,7 +28,7 @@ def scene_task():
 
 @pytest.fixture(scope="session")
 def franka_world(panda, scene_task):
-    from models.franka_demos import make_franka_world
+    from models.franka.demos import make_franka_world
 
     scene, task = scene_task
     return make_franka_world(scene, task, robot=panda)
@@ -37,7 +37,7 @@ def franka_world(panda, scene_task):
 @pytest.fixture(scope="session")
 def franka_demos(panda, scene_task, franka_world):
     """Three verified demonstrations of each behaviour (seeded)."""
-    from models.franka_demos import generate_franka_demo_paths
+    from models.franka.demos import generate_franka_demo_paths
 
     scene, _ = scene_task
     return generate_franka_demo_paths(scene, 3, np.random.default_rng(7), world=franka_world)

@@ -10,9 +10,9 @@ import pytest
 import trimesh
 from numpy.testing import assert_allclose
 
-from models.drake_urdf import drake_ready_urdf
-from models.franka import find_panda_files, load_panda
-from models.franka_meshes import load_convex_mesh
+from models.franka.drake_urdf import drake_ready_urdf
+from models.franka.meshes import load_convex_mesh
+from models.franka.robot import find_panda_files, load_panda
 
 POSE_TOL = 1e-12  # m: the same kinematic tree evaluated by two libraries
 

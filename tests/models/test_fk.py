@@ -8,8 +8,8 @@ import pinocchio as pin
 import pytest
 from numpy.testing import assert_allclose
 
-from models.fk import JointChain, forward_kinematics, frame_jacobian, tool_position
-from models.franka import ConfigurationError
+from models.franka.fk import JointChain, forward_kinematics, frame_jacobian, tool_position
+from models.franka.robot import ConfigurationError
 
 FD_TOL = 1e-6  # central differences with h = 1e-6: O(h^2) truncation + rounding
 
@@ -54,7 +54,7 @@ def test_fk_rejects_wrong_length(panda):
 
 
 def test_skew_is_the_cross_product(rng):
-    from models.fk import skew
+    from models.franka.fk import skew
 
     for _ in range(10):
         a, b = rng.normal(size=3), rng.normal(size=3)

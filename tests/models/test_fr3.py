@@ -12,14 +12,14 @@ pytest.importorskip(
 
 @pytest.fixture(scope="module")
 def fr3():
-    from models.fr3 import load_fr3
+    from models.franka.fr3 import load_fr3
 
     return load_fr3()
 
 
 @pytest.fixture(scope="module")
 def panda():
-    from models.franka import load_panda
+    from models.franka.robot import load_panda
 
     return load_panda()
 
@@ -31,9 +31,9 @@ def test_the_flange_and_the_tool_agree_with_the_panda_inside_both_limit_sets(fr3
     difference (the URDFs give offsets to 0.1 mm) and far above double rounding over 8
     joint transforms.
     """
-    from models.fk import forward_kinematics
-    from models.fr3 import FR3_LIMITS
-    from models.franka_limits import PANDA_LIMITS
+    from models.franka.fk import forward_kinematics
+    from models.franka.fr3 import FR3_LIMITS
+    from models.franka.limits import PANDA_LIMITS
 
     lo = np.maximum(FR3_LIMITS.lower, PANDA_LIMITS.lower)
     hi = np.minimum(FR3_LIMITS.upper, PANDA_LIMITS.upper)
@@ -50,7 +50,7 @@ def test_the_model_keeps_the_published_table_inside_the_urdf_range(fr3):
     """The published position limits lie inside the URDF's, and the model is narrowed to them."""
     import pinocchio as pin
 
-    from models.fr3 import FR3_LIMITS, find_fr3_urdf
+    from models.franka.fr3 import FR3_LIMITS, find_fr3_urdf
 
     urdf = pin.buildModelFromUrdf(str(find_fr3_urdf()))
     assert np.all(urdf.lowerPositionLimit[:7] <= FR3_LIMITS.lower)
@@ -68,12 +68,12 @@ def test_the_model_keeps_the_published_table_inside_the_urdf_range(fr3):
 def test_the_fr3_world_sees_the_box_and_the_panda_limits_refuse_what_the_fr3_allows(fr3):
     """The FR3's collision world (its meshes' hulls) finds a configuration in the box, and a
     joint-6 value below the Panda's range (allowed there) is outside the FR3's."""
-    from models.arms import franka_arm
-    from models.franka import ConfigurationError, validate_configuration
-    from models.franka_demos import make_franka_world
-    from models.franka_task import load_franka_task
-    from models.franka_world import WorldConfig
-    from models.ik import solve_ik
+    from models.franka.arms import franka_arm
+    from models.franka.demos import make_franka_world
+    from models.franka.ik import solve_ik
+    from models.franka.robot import ConfigurationError, validate_configuration
+    from models.franka.task import load_franka_task
+    from models.franka.world import WorldConfig
 
     scene, task = load_franka_task()
     arm = franka_arm("fr3")

@@ -7,7 +7,7 @@ import pinocchio as pin
 import pytest
 from numpy.testing import assert_allclose
 
-from models.franka import (
+from models.franka.robot import (
     N_ARM,
     READY_Q,
     TOOL_FRAME,

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from models.franka_demos import DemoConfig, draw_cartesian_path, save_franka_demos
-from models.ik import solve_ik, solve_ik_path
+from models.franka.demos import DemoConfig, draw_cartesian_path, save_franka_demos
+from models.franka.ik import solve_ik, solve_ik_path
 from negfb_control.data import load_demos
 
 IK_TOL = 1e-4  # m: the required IK accuracy
@@ -109,7 +109,7 @@ def test_draw_is_seeded(scene_task):
 
 
 def test_ten_of_each(scene_task):
-    from models.franka_demos import generate_franka_demos
+    from models.franka.demos import generate_franka_demos
 
     scene, _ = scene_task
     demos = generate_franka_demos(scene, 10, np.random.default_rng(11))

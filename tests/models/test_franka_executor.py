@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from models.franka import READY_Q
-from models.franka_executor import FrankaCheckExecutor
-from models.ik import solve_ik, solve_ik_path
+from models.franka.executor import FrankaCheckExecutor
+from models.franka.ik import solve_ik, solve_ik_path
+from models.franka.robot import READY_Q
 from negfb_control.data import Trajectory
 from negfb_control.interfaces import Executor, Plan
 

@@ -12,9 +12,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from models.franka import READY_Q, joint_limits, load_panda
-from models.franka_limits import PANDA_LIMITS, PandaLimits
-from models.franka_timing import time_joint_path, validate_timed_path
+from models.franka.limits import PANDA_LIMITS, PandaLimits
+from models.franka.robot import READY_Q, joint_limits, load_panda
+from models.franka.timing import time_joint_path, validate_timed_path
 
 
 @pytest.fixture(scope="module")
@@ -173,7 +173,7 @@ def test_timing_is_within_every_limit_and_beats_the_uniform_scaling(model, seed)
 
 def test_a_path_longer_than_the_bound_is_refused_without_checking_every_tick(model):
     """One optimised path was stretched to 396,325,872 ticks; checking it asked for 20.7 GiB."""
-    from models.franka_timing import MAX_DURATION
+    from models.franka.timing import MAX_DURATION
 
     q, t = _profile(1, A=0.05, w=4.0)
     v = validate_timed_path(q, t * (4 * 86400 / t[-1]), model=model)  # four days
@@ -188,7 +188,7 @@ def test_a_path_longer_than_the_bound_is_refused_without_checking_every_tick(mod
 
 def test_a_stretch_that_cures_nothing_stops_at_the_bound(model, monkeypatch):
     """A violation stretching cannot remove ends the stretches at the bound, not in a huge plan."""
-    import models.franka_timing as fl
+    import models.franka.timing as fl
 
     q, _ = _profile(1, A=0.3, w=2.0, n=60)
     monkeypatch.setattr(fl, "_worst_stretch", lambda *a: 50.0)  # every stretch by 50
@@ -206,7 +206,7 @@ def test_a_stretch_that_cures_nothing_stops_at_the_bound(model, monkeypatch):
 
 
 def test_when_toppra_fails_the_path_is_timed_by_the_velocity_limits(model, monkeypatch):
-    import models.franka_timing as fl
+    import models.franka.timing as fl
 
     def fail(*a, **k):
         raise fl._ToppraFailed("a parameterisation with unordered segment times")
@@ -226,7 +226,7 @@ def test_when_toppra_fails_the_path_is_timed_by_the_velocity_limits(model, monke
 
 def test_a_toppra_result_beyond_the_bound_falls_back_to_the_velocity_timing(model, monkeypatch):
     """TOPPRA once gave 396,326 s for a path it had timed at 0.77 s a cycle before."""
-    import models.franka_timing as fl
+    import models.franka.timing as fl
 
     q, _ = _profile(3, A=0.2, w=2.0, n=80)
     good = fl._toppra_times(q, PANDA_LIMITS, 0.8, 0.04)

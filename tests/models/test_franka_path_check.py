@@ -8,10 +8,10 @@ import fcl
 import numpy as np
 import pytest
 
-from models.fk import JointChain
-from models.franka import READY_Q, ConfigurationError, full_configuration
-from models.franka_world import FrankaWorld, WorldConfig
-from models.ik import solve_ik, solve_ik_path
+from models.franka.fk import JointChain
+from models.franka.ik import solve_ik, solve_ik_path
+from models.franka.robot import READY_Q, ConfigurationError, full_configuration
+from models.franka.world import FrankaWorld, WorldConfig
 from negfb_control.scene import Obstacle
 
 

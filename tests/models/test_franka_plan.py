@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from models.fk import forward_kinematics
-from models.franka_plan import JointPlanner
+from models.franka.fk import forward_kinematics
+from models.franka.plan import JointPlanner
 from negfb_control.data import Trajectory
 from negfb_control.interfaces import Plan
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from models.franka_task import FRANKA_SCENE, franka_task, load_franka_task
+from models.franka.task import FRANKA_SCENE, franka_task, load_franka_task
 from negfb_control.errors import InputError
 from negfb_control.scene import parse_scene
 

@@ -10,12 +10,12 @@ import trimesh
 from numpy.testing import assert_allclose
 from scipy.spatial import ConvexHull
 
-from models.fk import JointChain
-from models.franka import READY_Q, full_configuration
-from models.franka_meshes import NotConvexError, load_convex_mesh
-from models.franka_path_check import FCLError
-from models.franka_world import FrankaWorld, WorldConfig, obstacle_geometry
-from models.ik import solve_ik
+from models.franka.fk import JointChain
+from models.franka.ik import solve_ik
+from models.franka.meshes import NotConvexError, load_convex_mesh
+from models.franka.path_check import FCLError
+from models.franka.robot import READY_Q, full_configuration
+from models.franka.world import FrankaWorld, WorldConfig, obstacle_geometry
 from negfb_control.scene import Obstacle
 
 DIST_TOL = 1e-6  # m: GJK/EPA on convex shapes against closed forms (we see ~1e-9 near contact)
@@ -212,7 +212,7 @@ def test_cylinder_and_sphere_obstacles(panda):
 
 
 def test_broad_phase_sdf_matches_the_scene_closed_forms(rng):
-    from models.franka_world import _sdf
+    from models.franka.world import _sdf
 
     P = rng.uniform(-0.5, 0.5, (500, 3))
     for o in (

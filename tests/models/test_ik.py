@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from models.fk import forward_kinematics, tool_position
-from models.franka import N_ARM, READY_Q
-from models.ik import IKConfig, solve_ik, solve_ik_path
+from models.franka.fk import forward_kinematics, tool_position
+from models.franka.ik import IKConfig, solve_ik, solve_ik_path
+from models.franka.robot import N_ARM, READY_Q
 
 IK_TOL = 1e-4  # m: the accuracy required of demonstration paths
 

@@ -260,8 +260,8 @@ def franka_cases():
 
 
 def test_franka_cases_are_reachable_clear_and_their_average_collides(franka_cases, tmp_path):
-    from models.franka_executor import FrankaCheckExecutor
-    from models.franka_task import franka_task
+    from models.franka.executor import FrankaCheckExecutor
+    from models.franka.task import franka_task
     from negfb_control.data import Trajectory
     from negfb_control.interfaces import Plan
 
@@ -380,8 +380,8 @@ def test_franka2_is_in_metres():
 
 
 def test_franka2_cases_pass_two_obstacles_each_on_its_own_side(franka2_cases, tmp_path):
-    from models.franka_executor import FrankaCheckExecutor
-    from models.franka_task import franka_task
+    from models.franka.executor import FrankaCheckExecutor
+    from models.franka.task import franka_task
     from negfb_control.data import Trajectory
     from negfb_control.interfaces import Plan
 

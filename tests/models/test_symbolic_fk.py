@@ -6,9 +6,9 @@ import numpy as np
 import pinocchio as pin
 from numpy.testing import assert_allclose
 
-from models.fk import frame_jacobian
-from models.franka import N_ARM, READY_Q, TOOL_FRAME
-from models.symbolic_fk import casadi_fk, tool_fk_function
+from models.franka.fk import frame_jacobian
+from models.franka.robot import N_ARM, READY_Q, TOOL_FRAME
+from models.franka.symbolic_fk import casadi_fk, tool_fk_function
 
 FK_TOL = 1e-9  # m and rotation-matrix entries: the required accuracy (we get ~1e-15)
 

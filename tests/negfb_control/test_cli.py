@@ -154,7 +154,7 @@ def test_choices_are_the_names_the_code_holds():
     """The options offer exactly what the policies, masks, GMR readout and wiring implement."""
     import argparse
 
-    from models.arms import ROBOTS
+    from models.franka.arms import ROBOTS
     from negfb import build_parser
     from negfb.wiring import EXECUTORS, GENERATORS, JUDGES, TASKS
     from negfb_control.gmr import READOUTS

@@ -17,8 +17,8 @@ ENDPOINT_TOL = 1e-6  # m, the required accuracy at start and goal
 
 @pytest.fixture(scope="module")
 def franka():
-    from models.franka_demos import generate_franka_demos
-    from models.franka_task import load_franka_task
+    from models.franka.demos import generate_franka_demos
+    from models.franka.task import load_franka_task
 
     scene, _ = load_franka_task()
     demos = generate_franka_demos(scene, 1, np.random.default_rng(3))  # left, right, over
@@ -37,8 +37,8 @@ def solved(franka):
 
 
 def test_time_path_is_within_the_pandas_limits_and_the_demonstrations_pace(rng):
-    from models.franka import READY_Q
-    from models.franka_timing import validate_timed_path
+    from models.franka.robot import READY_Q
+    from models.franka.timing import validate_timed_path
 
     q = READY_Q + np.cumsum(rng.normal(0, 0.02, (40, 7)), axis=0)
     times, T, info = time_path(q, fraction=0.8, min_duration=0.1)
@@ -60,13 +60,13 @@ def test_joint_path_keeps_start_goal_limits_and_the_grasp(franka, solved):
     assert_allclose(opt.tool_positions(result.q[-1:])[0], scene.goal, atol=ENDPOINT_TOL)
     lim = opt.limits
     assert np.all(result.q >= lim.lower) and np.all(result.q <= lim.upper)
-    from models.franka_timing import validate_timed_path
+    from models.franka.timing import validate_timed_path
 
     _, plan = solved
     assert validate_timed_path(plan.joint_path, plan.times) is None  # what the executor runs
     assert result.stats["timing_violation"] is None and np.all(np.diff(result.times) > 0)
     # the grasp orientation is kept (a cost, not a constraint): within a few degrees
-    from models.fk import forward_kinematics
+    from models.franka.fk import forward_kinematics
 
     for q in result.q[::7]:
         R = forward_kinematics(opt.model, q)[:3, :3]
@@ -111,7 +111,7 @@ def test_joint_cost_gradient_agrees_with_finite_differences(franka, solved, rng)
 
 @pytest.mark.slow  # the Panda, three verified demonstrations and one solve: about 10 s
 def test_the_check_judges_the_plan(franka, solved):
-    from models.franka_executor import FrankaCheckExecutor
+    from models.franka.executor import FrankaCheckExecutor
 
     scene, _, _ = franka
     _, plan = solved

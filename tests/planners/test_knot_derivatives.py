@@ -146,8 +146,8 @@ def test_plans_of_both_routes_agree_to_rounding(planar_scene, planar_policy, see
 def test_the_franka_knot_wise_gradient_and_hessian_are_casadis_own():
     """The joint-space NLP's derivatives (policy through the FK, orientation, both smoothness
     terms, the goal constraint's curvature) against CasADi's derivatives of the whole path."""
-    from models.franka_demos import generate_franka_demos
-    from models.franka_task import load_franka_task
+    from models.franka.demos import generate_franka_demos
+    from models.franka.task import load_franka_task
     from negfb_control.policies import build_policy
     from planners.joint_space import FrankaOptimiser
 

@@ -4,7 +4,7 @@
   start, not for every start (``FrankaOptimiser.finish``); the former route is kept behind
   ``FrankaOptimiser._time_every_start``;
 - the validation's dynamics are computed once per (path, times): the stretch reuses the
-  reference the validation just computed (``models.franka_timing._ratios``' memo);
+  reference the validation just computed (``models.franka.timing._ratios``' memo);
 - the inverse dynamics along the ticks no longer concatenate the fingers per tick.
 
 Each is compared with the former computation run in this session (the former code is
@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_array_equal
 
-import models.franka_timing as fl
-from models.franka_limits import PANDA_LIMITS
+import models.franka.timing as fl
+from models.franka.limits import PANDA_LIMITS
 from negfb_control.data import Trajectory
 from negfb_control.view import PolicyView
 from planners.generator import OptimiseGenerator
@@ -33,7 +33,7 @@ def model() -> Any:
 
 def _jerky_path(seed: int, n: int = 40) -> np.ndarray:
     """A joint path from rest to rest near the ready pose, bent enough that its timing needs stretches."""
-    from models.franka import READY_Q
+    from models.franka.robot import READY_Q
 
     r = np.random.default_rng([seed, 7])
     s = np.linspace(0.0, 1.0, n)[:, None]
@@ -172,8 +172,8 @@ _WALL_CLOCK = ("solve_s", "build_s", "solve_cpu_s", "ik_s", "solver_cached")
 
 @pytest.fixture(scope="module")
 def franka_policy():
-    from models.franka_demos import generate_franka_demos
-    from models.franka_task import load_franka_task
+    from models.franka.demos import generate_franka_demos
+    from models.franka.task import load_franka_task
     from negfb_control.policies import build_policy
     from planners.generator import make_optimise_generator
 

@@ -82,9 +82,9 @@ def test_unconverged_must_be_execute_or_discard():
 
 @pytest.mark.slow  # the Panda, three verified demonstrations and one joint-space build: about 10 s
 def test_the_franka_generator_discards_an_unconverged_solve(rng):
-    from models.franka_demos import generate_franka_demos
-    from models.franka_executor import FrankaCheckExecutor
-    from models.franka_task import load_franka_task
+    from models.franka.demos import generate_franka_demos
+    from models.franka.executor import FrankaCheckExecutor
+    from models.franka.task import load_franka_task
     from planners.generator import make_optimise_generator as make_franka_generator
 
     scene, _ = load_franka_task()

@@ -10,7 +10,7 @@ import pytest
 
 @pytest.fixture(scope="session")
 def scene():
-    from models.franka_task import FRANKA_SCENE
+    from models.franka.task import FRANKA_SCENE
     from negfb_control.scene import load_scene
 
     return load_scene(FRANKA_SCENE)
@@ -26,7 +26,7 @@ def sim(scene):
 @pytest.fixture(scope="session")
 def demo_paths(scene):
     """One verified demonstration of each behaviour (left, right, over), seeded."""
-    from models.franka_demos import generate_franka_demo_paths
+    from models.franka.demos import generate_franka_demo_paths
 
     return generate_franka_demo_paths(scene, 1, np.random.default_rng(3))
 

@@ -25,10 +25,10 @@ def _ids(sim, body_name):
 @pytest.fixture(scope="module")
 def straight_plan(scene, demo_paths):
     """Pick to place along a low arc straight through the box: a collision (timed within the limits)."""
-    from models.franka import load_panda
-    from models.franka_task import franka_task
-    from models.franka_timing import time_joint_path
-    from models.ik import solve_ik_path
+    from models.franka.ik import solve_ik_path
+    from models.franka.robot import load_panda
+    from models.franka.task import franka_task
+    from models.franka.timing import time_joint_path
 
     task = franka_task(scene)
     x = np.linspace(scene.start, scene.goal, 40)
@@ -128,7 +128,7 @@ def test_a_demonstration_is_carried_to_the_place_pose(executor, demo_paths, tmp_
     """
     from dataclasses import replace
 
-    from models.franka_timing import time_joint_path
+    from models.franka.timing import time_joint_path
     from sims.drake_executor import DrakeExecutor
     from sims.replay import load_recording
 

@@ -180,7 +180,7 @@ def test_a_plan_too_fast_for_the_limits_is_timed_again_within_them(scene, left):
     """With the validation on, the too-fast plan (0.3 s) is not refused: its own times break
     a limit, so it is timed again within the Panda's limits, no faster than the task's
     duration, and the first violation of the original timing is kept."""
-    from models.franka_timing import validate_timed_path
+    from models.franka.timing import validate_timed_path
 
     q, t = left
     ex = _executor(scene, validate_limits=True)
@@ -202,7 +202,7 @@ def test_a_plan_beyond_the_joint_range_is_refused_and_teaches_nothing(scene, lef
     """A path no timing can fix (joint 4 past its upper position limit) is refused before
     Drake runs: the outcome names the joint, quantity, time, value and limit, and no policy
     learns from it."""
-    from models.franka_limits import PANDA_LIMITS as TABLE
+    from models.franka.limits import PANDA_LIMITS as TABLE
 
     q, t = left
     q = q.copy()

@@ -58,9 +58,9 @@ def test_a_posture_in_the_box_is_a_failing_contact(scene):
     from pydrake.math import RigidTransform
     from pydrake.systems.analysis import Simulator
 
-    from models.franka import load_panda
-    from models.franka_task import franka_task
-    from models.ik import solve_ik
+    from models.franka.ik import solve_ik
+    from models.franka.robot import load_panda
+    from models.franka.task import franka_task
     from sims.drake_monitor import ContactClassifier, RunMonitor
     from sims.drake_scene import build_diagram
 

@@ -26,7 +26,7 @@ def test_actuators_have_the_franka_effort_limits(sim):
 
 def test_self_collision_candidates_are_the_fcl_pairs(sim):
     """The SRDF filters leave Drake the 44 robot pairs the FCL world checks."""
-    from models.franka import load_panda
+    from models.franka.robot import load_panda
 
     inspector = sim.scene_graph.model_inspector()
     plant = sim.plant
@@ -57,8 +57,8 @@ def test_scene_obstacles_and_cube(sim, scene):
 
 
 def test_tool_pose_matches_pinocchio(sim, rng):
-    from models.fk import forward_kinematics
-    from models.franka import load_panda
+    from models.franka.fk import forward_kinematics
+    from models.franka.robot import load_panda
 
     model = load_panda()[0]
     plant = sim.plant

@@ -74,7 +74,7 @@ def _demo(demo_paths, label: str) -> Plan:
 
 def _into_the_box(scene) -> Plan:
     """Up 6.5 cm from the pick, straight across at the box's mid-height, down to the place."""
-    from models.franka_task import franka_task
+    from models.franka.task import franka_task
     from negfb_control.data import Trajectory
 
     task = franka_task(scene)
@@ -134,7 +134,7 @@ def test_without_the_pre_check_the_measured_path_is_found_in_the_box(arm, scene,
 def test_a_robot_away_from_the_start_is_refused_naming_the_joint(arm):
     from dataclasses import replace as dc_replace
 
-    from models.franka_timing import time_joint_path
+    from models.franka.timing import time_joint_path
 
     before = arm.measured_q()
     start = before.copy()

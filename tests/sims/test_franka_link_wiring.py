@@ -86,7 +86,7 @@ def test_the_check_executor_runs_on_the_fr3(franka_scene, tmp_path):
     pytest.importorskip("franky_sim", reason="the FR3's description comes with the [robot] extra")
     import numpy as np
 
-    from models.franka_task import franka_task
+    from models.franka.task import franka_task
     from negfb.wiring import make_executor
     from negfb_control.data import Trajectory
     from negfb_control.interfaces import Plan

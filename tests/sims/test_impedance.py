@@ -84,7 +84,7 @@ def _random_case(model, rng, near: bool):
 
 @pytest.mark.parametrize("near", [True, False], ids=["small-error", "clipped-error"])
 def test_torque_matches_pinocchio_law(sim, rng, near):
-    from models.franka import load_panda
+    from models.franka.robot import load_panda
 
     model = load_panda()[0]
     data = model.createData()
@@ -100,7 +100,7 @@ def test_torque_matches_pinocchio_law(sim, rng, near):
 
 
 def test_acceleration_feedforward_matches_pinocchio(scene, rng):
-    from models.franka import load_panda
+    from models.franka.robot import load_panda
     from sims.drake_scene import DrakeSceneConfig, build_diagram
 
     sim = build_diagram(
@@ -121,7 +121,7 @@ def test_acceleration_feedforward_matches_pinocchio(scene, rng):
 
 def test_gravity_only_at_the_reference(sim, rng):
     """At rest on the reference (and its nullspace posture) the torque is g(q) alone."""
-    from models.franka import load_panda
+    from models.franka.robot import load_panda
 
     model = load_panda()[0]
     data = model.createData()
@@ -172,10 +172,10 @@ def test_holds_a_pose_under_gravity(sim, scene):
     """Closed loop: a constant reference at the start pose is held within a millimetre."""
     from pydrake.systems.analysis import Simulator
 
-    from models.ik import solve_ik
+    from models.franka.ik import solve_ik
 
     task = sim.task
-    from models.franka import load_panda
+    from models.franka.robot import load_panda
 
     model = load_panda()[0]
     q0 = solve_ik(model, task.pick + [0, 0, 0.1], task.R_WT, finger_opening=task.finger_opening).q[

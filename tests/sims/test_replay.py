@@ -30,8 +30,8 @@ def rejected_recording(scene, demo_paths, tmp_path_factory):
 
     out = tmp_path_factory.mktemp("recordings")
     ex = make_drake_executor(scene, DrakeExecutorConfig(simulate_all=False), record_dir=out)
-    from models.franka import load_panda
-    from models.ik import solve_ik_path
+    from models.franka.ik import solve_ik_path
+    from models.franka.robot import load_panda
 
     x = np.linspace(scene.start, scene.goal, 40)
     x[:, 2] += 0.06 * np.sin(np.linspace(0, np.pi, 40))

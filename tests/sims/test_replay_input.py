@@ -42,7 +42,7 @@ def valid_arrays() -> dict[str, np.ndarray]:
 
 
 def valid_meta() -> dict:
-    from models.franka_task import FRANKA_SCENE
+    from models.franka.task import FRANKA_SCENE
 
     return {
         "version": 1,

@@ -23,7 +23,7 @@ pytestmark = [pytest.mark.drake, pytest.mark.slow]
 @pytest.fixture(scope="module")
 def short_plan(demo_paths):
     """The 'left' demonstration's first eighth (about 0.6 s), timed from rest to rest within the limits."""
-    from models.franka_timing import time_joint_path
+    from models.franka.timing import time_joint_path
 
     i = demo_paths.demos.labels.index("left")
     q = demo_paths.joint_paths[i][:, :7]
@@ -206,7 +206,7 @@ def test_python_m_robot_sim_runs_alone_and_quits_when_told(tmp_path):
 
     import zmq
 
-    from models.franka_task import load_franka_task
+    from models.franka.task import load_franka_task
     from sims.robot_sim import QUIT, pack
 
     scene, _ = load_franka_task()

@@ -20,7 +20,7 @@ def test_bench_controller_runs():
 def test_agreement_on_one_recorded_plan(tmp_path, demo_paths, scene, capsys):
     """A recorded plan (a demonstration) through ``python -m benchmarks.agreement --runs``."""
     from benchmarks.agreement import main
-    from models.franka_timing import time_joint_path
+    from models.franka.timing import time_joint_path
     from negfb_control.interfaces import Plan
     from sims.drake_executor import DrakeExecutorConfig, make_drake_executor
 

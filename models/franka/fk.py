@@ -2,7 +2,7 @@
 
 The numpy copy, :class:`JointChain`, composes the same FK vectorised over configurations.
 
-Notation as in :mod:`models.franka`: ``X_WT`` (4, 4) the pose of the tool frame in the
+Notation as in :mod:`models.franka.robot`: ``X_WT`` (4, 4) the pose of the tool frame in the
 world, ``p_WT`` (3,) its position in metres, ``R_WT`` (3, 3) its rotation; joint angles in
 radians, finger joints in metres. Jacobians ``J_WT`` are (6, nv) with rows [linear;
 angular], expressed in world-aligned axes at the frame origin (Pinocchio's
@@ -12,7 +12,7 @@ angular], expressed in world-aligned axes at the frame origin (Pinocchio's
 (``model.jointPlacements``) and the joint motion about or along its axis (read from the
 model by moving each joint alone, :func:`joint_specs`), exactly as Pinocchio does; the
 collision checker's broad phase uses it on thousands of configurations at once, and
-:mod:`models.symbolic_fk` builds the same composition in CasADi.
+:mod:`models.franka.symbolic_fk` builds the same composition in CasADi.
 
 Public API: :func:`forward_kinematics`, :func:`tool_position`, :func:`frame_jacobian`,
 :class:`JointChain`, and the pieces the other kinematics modules share: :class:`JointSpec`,
@@ -27,7 +27,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
-from models.franka import TOOL_FRAME, ConfigurationError, full_configuration
+from models.franka.robot import TOOL_FRAME, ConfigurationError, full_configuration
 
 __all__ = [
     "forward_kinematics",

@@ -16,7 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Any
 
-from models.franka_limits import PANDA_LIMITS, PandaLimits
+from models.franka.limits import PANDA_LIMITS, PandaLimits
 
 __all__ = ["ROBOTS", "FrankaArm", "franka_arm"]
 
@@ -33,12 +33,12 @@ class FrankaArm:
     prefix: str
 
     def load(self) -> tuple[Any, Any, Any]:
-        """``(model, collision_model, visual_model)``: :func:`models.franka.load_panda` or :func:`models.fr3.load_fr3`."""
+        """``(model, collision_model, visual_model)``: :func:`models.franka.robot.load_panda` or :func:`models.franka.fr3.load_fr3`."""
         if self.name == "fr3":
-            from models.fr3 import load_fr3
+            from models.franka.fr3 import load_fr3
 
             return load_fr3()
-        from models.franka import load_panda
+        from models.franka.robot import load_panda
 
         return load_panda()
 
@@ -47,7 +47,7 @@ class FrankaArm:
         return self.prefix + panda_name.removeprefix("panda_")
 
     def world_config(self, config: Any) -> Any:
-        """``config`` (:class:`models.franka_world.WorldConfig`) with this arm's link names.
+        """``config`` (:class:`models.franka.world.WorldConfig`) with this arm's link names.
 
         The FR3's collision meshes are not convex: its world takes their convex hulls.
         """
@@ -73,7 +73,7 @@ def franka_arm(name: str) -> FrankaArm:
         For another name.
     """
     if name == "fr3" and "fr3" not in _ARMS:
-        from models.fr3 import FR3_LIMITS
+        from models.franka.fr3 import FR3_LIMITS
 
         _ARMS["fr3"] = FrankaArm("fr3", FR3_LIMITS, "fr3_")
     if name not in ROBOTS:

@@ -1,6 +1,6 @@
 """Symbolic forward kinematics of the Panda for CasADi, built from the ``pin.Model``.
 
-The same composition as :class:`models.fk.JointChain` (parent pose, joint placement, joint
+The same composition as :class:`models.franka.fk.JointChain` (parent pose, joint placement, joint
 motion about or along its axis), as an SX graph; it exists because the ``pin`` wheel has no
 ``pinocchio.casadi``. Positions in metres, joint angles in radians.
 
@@ -15,8 +15,9 @@ from typing import Any
 import casadi as ca
 import pinocchio as pin
 
-from models.fk import frame_id, joint_specs, skew
-from models.franka import DEFAULT_FINGER_OPENING, N_ARM, TOOL_FRAME
+from models.franka.fk import frame_id, joint_specs, skew
+from models.franka.limits import DEFAULT_FINGER_OPENING
+from models.franka.robot import N_ARM, TOOL_FRAME
 
 __all__ = ["casadi_fk", "tool_fk_function"]
 

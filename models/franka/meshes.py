@@ -6,9 +6,9 @@ a mesh is taken as its convex hull. The hull contains the mesh, so it errs on th
 side, and it is what Drake uses for a mesh's point contact too. :func:`load_convex_mesh`
 gives the hull's vertices and triangles and refuses a mesh that is not convex
 (:class:`NotConvexError`), unless any mesh's hull is asked for (the FR3's meshes are not
-convex: :attr:`models.franka_world.WorldConfig.convex_hulls`). The FCL world
-(:mod:`models.franka_world`) makes its ``fcl.Convex`` shapes of them and the Drake-ready
-URDF (:mod:`models.drake_urdf`) writes them as OBJ files, so that both hold the same
+convex: :attr:`models.franka.world.WorldConfig.convex_hulls`). The FCL world
+(:mod:`models.franka.world`) makes its ``fcl.Convex`` shapes of them and the Drake-ready
+URDF (:mod:`models.franka.drake_urdf`) writes them as OBJ files, so that both hold the same
 geometry.
 
 Public API: :func:`load_convex_mesh`, :class:`NotConvexError`,
@@ -61,7 +61,7 @@ def load_convex_mesh(
 ) -> tuple[NDArray, NDArray]:
     """Vertices (n, 3) and triangles (m, 3) of a convex mesh's hull, checked convex.
 
-    ``any_mesh`` takes the hull of any mesh, unchecked (:attr:`models.franka_world.WorldConfig.convex_hulls`).
+    ``any_mesh`` takes the hull of any mesh, unchecked (:attr:`models.franka.world.WorldConfig.convex_hulls`).
 
     Raises
     ------

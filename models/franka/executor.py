@@ -6,7 +6,7 @@ collision world of the scene, the cube attached to the tool, and then whether th
 final position is within the scene's goal tolerance of the place pose. A plan with only a
 Cartesian trajectory (as the ``sample`` generator gives: cube positions (n, 3), m) is first
 turned into a joint path by IK with the grasp orientation, from the pick posture
-(:class:`models.franka_plan.JointPlanner`, the step the Drake executor shares;
+(:class:`models.franka.plan.JointPlanner`, the step the Drake executor shares;
 ``ik_fallback``, on by default); points IK cannot reach make the outcome
 ``"execution_failed"`` with ``where = {"reason", "sample", "point"}``.
 
@@ -31,10 +31,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from models.franka_demos import make_franka_world
-from models.franka_plan import JointPlanner
-from models.franka_task import franka_task
-from models.franka_world import FrankaWorld, WorldConfig
+from models.franka.demos import make_franka_world
+from models.franka.plan import JointPlanner
+from models.franka.task import franka_task
+from models.franka.world import FrankaWorld, WorldConfig
 from negfb_control.interfaces import Outcome, Plan
 from negfb_control.scene import Scene
 

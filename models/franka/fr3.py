@@ -47,8 +47,13 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from models.franka import HAND_TCP_FRAME, TOOL_FRAME, RobotDataNotFoundError, srdf_disabled_pairs
-from models.franka_limits import PandaLimits
+from models.franka.limits import PandaLimits
+from models.franka.robot import (
+    HAND_TCP_FRAME,
+    TOOL_FRAME,
+    RobotDataNotFoundError,
+    srdf_disabled_pairs,
+)
 
 __all__ = ["FR3_LIMITS", "FR3_DISTRIBUTION", "find_fr3_urdf", "load_fr3"]
 
@@ -105,7 +110,7 @@ def _disabled_pairs_srdf() -> str:
 def load_fr3(
     urdf: str | Path | None = None,
 ) -> tuple[pin.Model, pin.GeometryModel, pin.GeometryModel]:
-    """Pinocchio models of the FR3 with the hand, the ``"tool"`` frame added (as :func:`models.franka.load_panda`).
+    """Pinocchio models of the FR3 with the hand, the ``"tool"`` frame added (as :func:`models.franka.robot.load_panda`).
 
     The arm's position, velocity and torque limits are set to :data:`FR3_LIMITS`.
 

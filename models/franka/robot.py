@@ -12,7 +12,7 @@ z along the approach direction, y along which the fingers close). ``X_WT`` is a 
 
 Configurations: the Pinocchio model has ``nq = 9`` (7 arm joints, then the two finger
 joints, each finger's distance from the centre in metres). Functions here and in
-:mod:`models.fk`, :mod:`models.symbolic_fk` and :mod:`models.ik` accept an arm
+:mod:`models.franka.fk`, :mod:`models.franka.symbolic_fk` and :mod:`models.franka.ik` accept an arm
 configuration of length 7 (the fingers are then at ``finger_opening``) or a full one of
 length 9.
 
@@ -41,7 +41,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
-from models.franka_limits import DEFAULT_FINGER_OPENING, PANDA_LIMITS
+from models.franka.limits import DEFAULT_FINGER_OPENING, PANDA_LIMITS
 
 __all__ = [
     "ARM_JOINT_NAMES",
@@ -74,7 +74,7 @@ HAND_TCP_FRAME = "panda_hand_tcp"
 N_ARM = 7
 #: The standard Franka ``ready`` posture (rad), also the SRDF ``default`` group state.
 READY_Q = np.array([0.0, -math.pi / 4, 0.0, -3 * math.pi / 4, 0.0, math.pi / 2, math.pi / 4])
-#: Joint acceleration limits (rad/s^2), from the published table (:data:`models.franka_limits.PANDA_LIMITS`).
+#: Joint acceleration limits (rad/s^2), from the published table (:data:`models.franka.limits.PANDA_LIMITS`).
 ACCELERATION_LIMITS = PANDA_LIMITS.acceleration
 #: Joint jerk limits (rad/s^3), from the same table.
 JERK_LIMITS = PANDA_LIMITS.jerk

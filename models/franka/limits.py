@@ -17,7 +17,7 @@ dtau_max   1000    1000    1000    1000     1000    1000    1000    N m/s
 =========  ======  ======  ======  =======  ======  ======  ======  =======
 
 The timing of joint paths within these limits, and their validator, are
-:mod:`models.franka_timing`; the FR3's table is :data:`models.fr3.FR3_LIMITS`.
+:mod:`models.franka.timing`; the FR3's table is :data:`models.franka.fr3.FR3_LIMITS`.
 
 Public API: :class:`PandaLimits`, :data:`PANDA_LIMITS`, :data:`DEFAULT_FINGER_OPENING`.
 """

@@ -37,7 +37,7 @@ from negfb_control.scene import Scene, load_scene
 
 __all__ = ["FRANKA_SCENE", "FrankaTask", "franka_task", "load_franka_task", "check_reachable"]
 
-FRANKA_SCENE = Path(__file__).resolve().parent / "scenes" / "franka_pick_place.toml"
+FRANKA_SCENE = Path(__file__).resolve().parents[1] / "scenes" / "franka_pick_place.toml"
 
 
 @dataclass(frozen=True)
@@ -167,7 +167,7 @@ def franka_task(scene: Scene) -> FrankaTask:
 
 @functools.lru_cache(maxsize=1)
 def _panda_model() -> pin.Model:
-    from models.franka import load_panda
+    from models.franka.robot import load_panda
 
     return load_panda()[0]
 
@@ -175,7 +175,7 @@ def _panda_model() -> pin.Model:
 def check_reachable(scene: Scene, task: FrankaTask) -> None:
     """Refuse a start (pick) or goal (place) the Panda cannot reach with the grasp orientation.
 
-    One inverse-kinematics solve each (``models.ik.solve_ik``, a few ms after the model is
+    One inverse-kinematics solve each (``models.franka.ik.solve_ik``, a few ms after the model is
     loaded once), so that an unreachable goal is named before anything is written, not as
     every demonstration or plan failing.
 
@@ -184,7 +184,7 @@ def check_reachable(scene: Scene, task: FrankaTask) -> None:
     InputError
         Naming the scene file and ``start`` or ``goal``.
     """
-    from models.ik import solve_ik
+    from models.franka.ik import solve_ik
 
     model = _panda_model()
     for key, point in (("start", task.pick), ("goal", task.place)):

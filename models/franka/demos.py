@@ -1,7 +1,7 @@
 """Demonstrations of the ``franka_pick_place`` task: left of, right of and over the box.
 
 A demonstration is drawn as a human would move the cube: lift it straight up, pass the
-box near the behaviour's via points (:mod:`models.franka_task`), lower it onto the place
+box near the behaviour's via points (:mod:`models.franka.task`), lower it onto the place
 pose. Human-like variation:
 
 - the via points and the lift height are displaced at random (``DemoConfig.via_sigma``);
@@ -11,9 +11,9 @@ pose. Human-like variation:
   sample times (uneven time stamps);
 - sensor-like noise (``noise_sigma``) on the recorded positions, zero at the ends.
 
-Each path is turned into a joint path by IK (:func:`models.ik.solve_ik_path`) with
+Each path is turned into a joint path by IK (:func:`models.franka.ik.solve_ik_path`) with
 the grasp orientation ``R_WT`` held, and verified with the collision checker
-(:class:`models.franka_world.FrankaWorld`, the cube attached); a draw that IK cannot follow
+(:class:`models.franka.world.FrankaWorld`, the cube attached); a draw that IK cannot follow
 within ``IKConfig.tol_position``, or that touches anything or comes closer than
 ``DemoConfig.min_clearance`` (1 cm) to it, is rejected and redrawn. The learner
 sees only the end-effector (cube) positions, d = 3, as in the paper; the joint paths are kept.
@@ -33,11 +33,11 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.interpolate import PchipInterpolator
 
-from models.franka import load_panda
-from models.franka_path_check import PathCheckResult
-from models.franka_task import FrankaTask, franka_task
-from models.franka_world import FrankaWorld, WorldConfig
-from models.ik import IKConfig, solve_ik, solve_ik_path
+from models.franka.ik import IKConfig, solve_ik, solve_ik_path
+from models.franka.path_check import PathCheckResult
+from models.franka.robot import load_panda
+from models.franka.task import FrankaTask, franka_task
+from models.franka.world import FrankaWorld, WorldConfig
 from models.motion import min_jerk
 from negfb_control.data import DemoSet, Trajectory, save_demos
 from negfb_control.io import atomic_write_bytes

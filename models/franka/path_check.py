@@ -17,10 +17,10 @@ then bisection with exact distances down to ``WorldConfig.resolution``. Hence no
 skipped: a contact deeper than ``resolution`` (default 0.1 mm) anywhere along the
 interpolated path is found. The first contact is bisected to where it begins.
 
-The configurations are posed by :class:`models.fk.JointChain`, Pinocchio's kinematics
+The configurations are posed by :class:`models.franka.fk.JointChain`, Pinocchio's kinematics
 composed in numpy (tested equal to ``pinocchio.updateGeometryPlacements`` to 1e-12 m).
 The geometry, the pair index arrays, the sphere bounds and the exact distances are the
-world's (:class:`models.franka_world.FrankaWorld`, whose ``check_path`` calls
+world's (:class:`models.franka.world.FrankaWorld`, whose ``check_path`` calls
 :func:`check_path`); this module only decides where to look. What it reads of the world is
 :class:`CollisionWorld`, so that it needs nothing of the world's module, which builds on it.
 
@@ -43,8 +43,8 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from models.fk import JointChain
-from models.franka import N_ARM
+from models.franka.fk import JointChain
+from models.franka.robot import N_ARM
 from negfb_control.scene import Obstacle
 
 __all__ = ["Contact", "PathCheckResult", "check_path", "CollisionWorld", "FCLError"]
@@ -64,7 +64,7 @@ class _Named(Protocol):
 
 
 class _CheckSettings(Protocol):
-    """The settings the check reads (:class:`models.franka_world.WorldConfig`)."""
+    """The settings the check reads (:class:`models.franka.world.WorldConfig`)."""
 
     @property
     def max_displacement(self) -> float: ...
@@ -77,7 +77,7 @@ class _CheckSettings(Protocol):
 
 
 class CollisionWorld(Protocol):
-    """What :func:`check_path` reads of a collision world (:class:`models.franka_world.FrankaWorld`).
+    """What :func:`check_path` reads of a collision world (:class:`models.franka.world.FrankaWorld`).
 
     Beside the public members, the world's own arrays and queries: the pair index arrays
     (``_obs_a``, ``_obs_o`` the body and obstacle of each obstacle pair, ``_obs_shift`` its

@@ -22,8 +22,9 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
-from models.fk import frame_id, joint_specs
-from models.franka import DEFAULT_FINGER_OPENING, N_ARM, READY_Q, TOOL_FRAME, full_configuration
+from models.franka.fk import frame_id, joint_specs
+from models.franka.limits import DEFAULT_FINGER_OPENING
+from models.franka.robot import N_ARM, READY_Q, TOOL_FRAME, full_configuration
 
 __all__ = ["IKConfig", "IKResult", "IKPathResult", "solve_ik", "solve_ik_path"]
 
@@ -221,7 +222,7 @@ def solve_ik(
 
     If ``R_target`` (3, 3) is given, the frame's rotation is placed too.
 
-    Starts at ``q_init`` (default :data:`models.franka.READY_Q`); if that fails, tries
+    Starts at ``q_init`` (default :data:`models.franka.robot.READY_Q`); if that fails, tries
     ``config.n_restarts`` random configurations drawn with ``rng`` (default seed 0) and
     returns the best. An unreachable target gives ``success=False``, never an exception;
     malformed input (wrong shapes, NaN) raises ``ValueError``.

@@ -3,7 +3,7 @@
 Geometry
 --------
 - Robot: the 10 collision STLs of ``example-robot-data`` as ``fcl.Convex`` (their convex
-  hulls, checked convex: :func:`models.franka_meshes.load_convex_mesh`). Convex shapes give
+  hulls, checked convex: :func:`models.franka.meshes.load_convex_mesh`). Convex shapes give
   true signed distances (negative = penetration depth). The 8 finger boxes as ``fcl.Box``.
 - Scene obstacles (:class:`negfb_control.scene.Obstacle`, axis-aligned ``box``,
   ``sphere``, ``cylinder`` along z), the table among them (by name, ``"table"``).
@@ -17,14 +17,14 @@ counts only beyond ``WorldConfig.resting_tolerance`` of penetration.
 
 Path check
 ----------
-:meth:`FrankaWorld.check_path` is :func:`models.franka_path_check.check_path`: the
+:meth:`FrankaWorld.check_path` is :func:`models.franka.path_check.check_path`: the
 interpolated path, checked with the spacing guarantee explained there, using this world's
 sphere bounds (:meth:`FrankaWorld._lower_bounds`), reach bounds and exact distances.
 Single configurations (:meth:`FrankaWorld.check_configuration`) are posed by Pinocchio.
 
 Every FCL call is guarded: an exception from it (python-fcl turns a C++ exception of a
 shape's constructor into ``RuntimeError``), or a distance that is not finite, becomes an
-:class:`models.franka_path_check.FCLError` naming the geometry or pair, which the path
+:class:`models.franka.path_check.FCLError` naming the geometry or pair, which the path
 check records as a result
 (status ``"check_error"``). python-fcl 0.7 does not declare ``fcl::distance`` as throwing,
 so a C++ exception inside it would end the process before Python sees it; only a
@@ -35,7 +35,7 @@ Public API (for ``planners`` and ``sims``)
 :class:`WorldConfig`, :class:`FrankaWorld` (``from_scene``, ``attach_box``, ``detach``,
 ``tool_positions``, ``body_names``,
 ``check_configuration`` -> :class:`ConfigurationCheck`, ``check_path`` ->
-:class:`models.franka_path_check.PathCheckResult`, ``displacement_bound``),
+:class:`models.franka.path_check.PathCheckResult`, ``displacement_bound``),
 :func:`obstacle_geometry`.
 """
 
@@ -51,15 +51,11 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
-from models.fk import JointChain
-from models.franka import (
-    DEFAULT_FINGER_OPENING,
-    N_ARM,
-    load_panda,
-    validate_configuration,
-)
-from models.franka_meshes import load_convex_mesh
-from models.franka_path_check import FCLError, PathCheckResult, check_path
+from models.franka.fk import JointChain
+from models.franka.limits import DEFAULT_FINGER_OPENING
+from models.franka.meshes import load_convex_mesh
+from models.franka.path_check import FCLError, PathCheckResult, check_path
+from models.franka.robot import N_ARM, load_panda, validate_configuration
 from negfb_control.scene import Obstacle, Scene
 
 __all__ = [
@@ -114,7 +110,7 @@ class WorldConfig:
     convex_hulls
         Take each collision mesh's convex hull, which contains it (a contact is never
         missed, a near miss may count as one), instead of refusing a mesh that is not
-        convex. The Panda's meshes are convex; the FR3's (``models.fr3``) are not.
+        convex. The Panda's meshes are convex; the FR3's (``models.franka.fr3``) are not.
     """
 
     max_displacement: float = 0.01
@@ -270,7 +266,7 @@ class FrankaWorld:
     config
         :class:`WorldConfig`.
     robot
-        ``(model, collision_model, visual_model)`` from :func:`models.franka.load_panda`
+        ``(model, collision_model, visual_model)`` from :func:`models.franka.robot.load_panda`
         (loaded if omitted).
     """
 
@@ -523,7 +519,7 @@ class FrankaWorld:
 
         Raises
         ------
-        models.franka.ConfigurationError
+        models.franka.robot.ConfigurationError
             For a configuration of the wrong length, not finite, or outside the limits.
         FCLError
             If FCL fails on a pair (the message names it).
@@ -585,7 +581,7 @@ class FrankaWorld:
     ) -> PathCheckResult:
         """Check the joint path ``q_path`` (n, 7) or (n, 9), linearly interpolated.
 
-        See :func:`models.franka_path_check.check_path` (parameters, result, guarantee).
+        See :func:`models.franka.path_check.check_path` (parameters, result, guarantee).
         """
         return check_path(self, q_path, times)
 

@@ -1,6 +1,6 @@
 """The timing of the Panda's joint paths within its published limits, and their validator.
 
-The limits are :data:`models.franka_limits.PANDA_LIMITS` (the published table).
+The limits are :data:`models.franka.limits.PANDA_LIMITS` (the published table).
 
 What the arm executes is not the plan's samples but the reference the controller tracks
 at 1 kHz: the clamped cubic spline through the samples (:func:`reference_spline`, the one
@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from models.franka_limits import DEFAULT_FINGER_OPENING, PANDA_LIMITS, PandaLimits
+from models.franka.limits import DEFAULT_FINGER_OPENING, PANDA_LIMITS, PandaLimits
 
 __all__ = [
     "LimitViolation",
@@ -159,7 +159,7 @@ def sample_reference(
 
 @functools.lru_cache(maxsize=1)
 def _panda_model() -> Any:
-    from models.franka import load_panda
+    from models.franka.robot import load_panda
 
     return load_panda()[0]
 
@@ -276,7 +276,7 @@ def validate_timed_path(
     period
         The tick (s) at which the reference is sampled and differentiated.
     model
-        Pinocchio model of the Panda for the torques (default ``models.franka.load_panda``).
+        Pinocchio model of the Panda for the torques (default ``models.franka.robot.load_panda``).
     finger_opening
         Finger position (m) used in the dynamics.
     torques
@@ -454,7 +454,7 @@ def _drake_arm_plant() -> Any:
     from pydrake.multibody.parsing import Parser
     from pydrake.multibody.plant import MultibodyPlant
 
-    from models.drake_urdf import drake_ready_urdf
+    from models.franka.drake_urdf import drake_ready_urdf
 
     plant = MultibodyPlant(0.0)
     (robot,) = Parser(plant).AddModels(str(drake_ready_urdf()))

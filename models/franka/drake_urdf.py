@@ -6,7 +6,7 @@ Drake's pip wheel ships no Franka model and its parser rejects ``.stl`` collisio
 
 - ``urdf/panda.urdf``: the original URDF with
   - each collision STL replaced by an OBJ of its convex hull (the very geometry the FCL
-    world uses, :func:`models.franka_meshes.load_convex_mesh`), marked
+    world uses, :func:`models.franka.meshes.load_convex_mesh`), marked
     ``<drake:declare_convex/>`` (Drake would take the hull for point contact anyway);
   - visual meshes (``.dae``) copied beside it;
   - one ``<transmission>`` per joint (arm and fingers) so that Drake adds actuators with
@@ -42,8 +42,8 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from models.franka import PandaFiles, find_panda_files, srdf_disabled_pairs
-from models.franka_meshes import load_convex_mesh
+from models.franka.meshes import load_convex_mesh
+from models.franka.robot import PandaFiles, find_panda_files, srdf_disabled_pairs
 
 __all__ = ["drake_ready_urdf", "default_cache_dir", "MODEL_NAME", "CONVERTER_VERSION"]
 

@@ -6,7 +6,7 @@ joint path by IK with the grasp orientation ``R_WT``, starting from the pick con
 (the IK of the pick pose, solved once when the :class:`JointPlanner` is made), and timed
 by the trajectory's phase times the task's duration (s) unless the plan has times.
 
-The FCL check (:class:`models.franka_executor.FrankaCheckExecutor`) and the Drake
+The FCL check (:class:`models.franka.executor.FrankaCheckExecutor`) and the Drake
 simulation (``sims.drake_executor``) both call :meth:`JointPlanner.joint_path`, so a
 Cartesian plan gives the same joint path in both.
 
@@ -22,8 +22,8 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
-from models.franka_task import FrankaTask
-from models.ik import IKResult, solve_ik, solve_ik_path
+from models.franka.ik import IKResult, solve_ik, solve_ik_path
+from models.franka.task import FrankaTask
 from negfb_control.interfaces import Plan
 
 __all__ = ["JointPlanner", "JointPath"]
