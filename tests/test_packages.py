@@ -14,20 +14,24 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.mark.parametrize("package", ["models", "sims"])
+@pytest.mark.parametrize("package", ["models", "models.franka", "sims"])
 def test_all_names_the_submodules(package):
-    init = ast.parse((ROOT / package / "__init__.py").read_text())
+    folder = ROOT.joinpath(*package.split("."))
+    init = ast.parse((folder / "__init__.py").read_text())
     names = next(
         ast.literal_eval(node.value)
         for node in init.body
         if isinstance(node, ast.Assign) and node.targets[0].id == "__all__"
     )
-    modules = sorted(p.stem for p in (ROOT / package).glob("*.py") if p.stem != "__init__")
+    modules = sorted(
+        [p.stem for p in folder.glob("*.py") if p.stem != "__init__"]
+        + [p.parent.name for p in folder.glob("*/__init__.py")]
+    )
     assert sorted(names) == modules
     assert ast.get_docstring(init)
 
 
-@pytest.mark.parametrize("package", ["models", "sims"])
+@pytest.mark.parametrize("package", ["models", "models.franka", "sims"])
 def test_importing_the_package_is_cheap(package):
     code = f"import sys, {package}; print(sorted(m for m in sys.modules if m.startswith('{package}.')))"
     out = subprocess.run(
