@@ -3,11 +3,8 @@
 Geometry
 --------
 - Robot: the 10 collision STLs of ``example-robot-data`` as ``fcl.Convex`` (their convex
-  hulls: every STL vertex is a hull vertex and the hull volume is within 0.05 % of the
-  mesh's, i.e. the meshes are convex up to tessellation noise below 1 mm; the hull contains
-  the mesh, so it errs on the safe side, and it is what Drake uses for a mesh's point
-  contact too). Convex shapes give true signed distances (negative = penetration depth).
-  The 8 finger boxes as ``fcl.Box``.
+  hulls, checked convex: :func:`models.franka.meshes.load_convex_mesh`). Convex shapes give
+  true signed distances (negative = penetration depth). The 8 finger boxes as ``fcl.Box``.
 - Scene obstacles (:class:`negfb_control.scene.Obstacle`, axis-aligned ``box``,
   ``sphere``, ``cylinder`` along z), the table among them (by name, ``"table"``).
 - An optional carried object, a box attached to the tool frame (:meth:`FrankaWorld.attach_box`).
@@ -20,14 +17,15 @@ counts only beyond ``WorldConfig.resting_tolerance`` of penetration.
 
 Path check
 ----------
-:meth:`FrankaWorld.check_path` is :func:`models.franka_path_check.check_path`: the
+:meth:`FrankaWorld.check_path` is :func:`models.franka.path_check.check_path`: the
 interpolated path, checked with the spacing guarantee explained there, using this world's
 sphere bounds (:meth:`FrankaWorld._lower_bounds`), reach bounds and exact distances.
 Single configurations (:meth:`FrankaWorld.check_configuration`) are posed by Pinocchio.
 
 Every FCL call is guarded: an exception from it (python-fcl turns a C++ exception of a
 shape's constructor into ``RuntimeError``), or a distance that is not finite, becomes an
-:class:`FCLError` naming the geometry or pair, which the path check records as a result
+:class:`models.franka.path_check.FCLError` naming the geometry or pair, which the path
+check records as a result
 (status ``"check_error"``). python-fcl 0.7 does not declare ``fcl::distance`` as throwing,
 so a C++ exception inside it would end the process before Python sees it; only a
 binding that declares it (``except +``) would let it reach this guard.
@@ -37,57 +35,35 @@ Public API (for ``planners`` and ``sims``)
 :class:`WorldConfig`, :class:`FrankaWorld` (``from_scene``, ``attach_box``, ``detach``,
 ``tool_positions``, ``body_names``,
 ``check_configuration`` -> :class:`ConfigurationCheck`, ``check_path`` ->
-:class:`models.franka_path_check.PathCheckResult`, ``displacement_bound``),
-:func:`obstacle_geometry`, :func:`load_convex_mesh`, :class:`NotConvexError`,
-:class:`FCLError`.
+:class:`models.franka.path_check.PathCheckResult`, ``displacement_bound``),
+:func:`obstacle_geometry`.
 """
 
 from __future__ import annotations
 
-import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
-from typing import TYPE_CHECKING, Any, TypeVar, cast
+from typing import Any, TypeVar
 
 import fcl
 import numpy as np
 import pinocchio as pin
-import trimesh
 from numpy.typing import NDArray
 
-from models.fk import JointChain
-from models.franka import (
-    DEFAULT_FINGER_OPENING,
-    N_ARM,
-    load_panda,
-    validate_configuration,
-)
+from models.franka.fk import JointChain
+from models.franka.limits import DEFAULT_FINGER_OPENING
+from models.franka.meshes import load_convex_mesh
+from models.franka.path_check import FCLError, PathCheckResult, check_path
+from models.franka.robot import N_ARM, load_panda, validate_configuration
 from negfb_control.scene import Obstacle, Scene
-
-if TYPE_CHECKING:
-    from models.franka_path_check import PathCheckResult
 
 __all__ = [
     "WorldConfig",
     "ConfigurationCheck",
     "FrankaWorld",
     "obstacle_geometry",
-    "load_convex_mesh",
-    "NotConvexError",
-    "FCLError",
 ]
-
-HULL_VOLUME_TOLERANCE = 5e-4  # relative; the Panda meshes are within 3.4e-4
-
-
-class NotConvexError(ValueError):
-    """A collision mesh that is not convex (so ``fcl.Convex`` would misrepresent it)."""
-
-
-class FCLError(RuntimeError):
-    """FCL failed: it raised, or gave a distance that is not finite."""
 
 
 _T = TypeVar("_T")
@@ -134,7 +110,7 @@ class WorldConfig:
     convex_hulls
         Take each collision mesh's convex hull, which contains it (a contact is never
         missed, a near miss may count as one), instead of refusing a mesh that is not
-        convex. The Panda's meshes are convex; the FR3's (``models.fr3``) are not.
+        convex. The Panda's meshes are convex; the FR3's (``models.franka.fr3``) are not.
     """
 
     max_displacement: float = 0.01
@@ -210,44 +186,6 @@ def obstacle_geometry(obstacle: Obstacle) -> fcl.CollisionGeometry:
     raise ValueError(
         f"obstacle {obstacle.name!r}: unknown shape {obstacle.shape!r}; expected box, sphere or cylinder"
     )
-
-
-@functools.lru_cache(maxsize=64)
-def _hull(
-    path: str, scale: tuple[float, float, float], any_mesh: bool = False
-) -> tuple[NDArray, NDArray]:
-    mesh = cast("trimesh.Trimesh", trimesh.load(path, force="mesh"))  # force="mesh": one Trimesh
-    mesh.apply_scale(np.asarray(scale))
-    hull = mesh.convex_hull
-    ratio = abs(mesh.volume) / hull.volume if hull.volume > 0 else 0.0
-    on_hull = len(np.unique(hull.vertices.round(9), axis=0)) >= len(
-        np.unique(mesh.vertices.round(9), axis=0)
-    )
-    if not any_mesh and not (on_hull and ratio >= 1.0 - HULL_VOLUME_TOLERANCE):
-        raise NotConvexError(
-            f"{path} is not convex (volume / hull volume = {ratio:.6f}, all vertices on hull: {on_hull})"
-        )
-    V = np.asarray(hull.vertices, dtype=float)
-    F = np.asarray(hull.faces, dtype=np.int64)
-    V.setflags(write=False)
-    F.setflags(write=False)
-    return V, F
-
-
-def load_convex_mesh(
-    path: str | Path, scale: NDArray | None = None, any_mesh: bool = False
-) -> tuple[NDArray, NDArray]:
-    """Vertices (n, 3) and triangles (m, 3) of a convex mesh's hull, checked convex.
-
-    ``any_mesh`` takes the hull of any mesh, unchecked (:attr:`WorldConfig.convex_hulls`).
-
-    Raises
-    ------
-    NotConvexError
-        If some vertex lies inside the hull or the volumes differ by more than 0.05 %.
-    """
-    s = (1.0, 1.0, 1.0) if scale is None else tuple(float(v) for v in scale)
-    return _hull(str(path), s, any_mesh)
 
 
 def _convex(V: NDArray, F: NDArray) -> fcl.Convex:
@@ -328,7 +266,7 @@ class FrankaWorld:
     config
         :class:`WorldConfig`.
     robot
-        ``(model, collision_model, visual_model)`` from :func:`models.franka.load_panda`
+        ``(model, collision_model, visual_model)`` from :func:`models.franka.robot.load_panda`
         (loaded if omitted).
     """
 
@@ -581,7 +519,7 @@ class FrankaWorld:
 
         Raises
         ------
-        models.franka.ConfigurationError
+        models.franka.robot.ConfigurationError
             For a configuration of the wrong length, not finite, or outside the limits.
         FCLError
             If FCL fails on a pair (the message names it).
@@ -643,10 +581,8 @@ class FrankaWorld:
     ) -> PathCheckResult:
         """Check the joint path ``q_path`` (n, 7) or (n, 9), linearly interpolated.
 
-        See :func:`models.franka_path_check.check_path` (parameters, result, guarantee).
+        See :func:`models.franka.path_check.check_path` (parameters, result, guarantee).
         """
-        from models.franka_path_check import check_path
-
         return check_path(self, q_path, times)
 
     def tool_positions(self, q_path: NDArray[np.float64]) -> NDArray[np.float64]:
