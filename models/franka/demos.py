@@ -194,6 +194,7 @@ def generate_franka_demo_paths(
     behaviours: tuple[str, ...] | None = None,
     ik_config: IKConfig | None = None,
     world: FrankaWorld | None = None,
+    task: FrankaTask | None = None,
 ) -> FrankaDemos:
     """Draw, solve and verify ``n_per_behaviour`` demonstrations of each behaviour.
 
@@ -214,7 +215,7 @@ def generate_franka_demo_paths(
     cfg = config or DemoConfig()
     if n_per_behaviour < 1:
         raise ValueError(f"n_per_behaviour must be >= 1, got {n_per_behaviour}")
-    task = franka_task(scene)
+    task = task or franka_task(scene)
     names = tuple(task.behaviours) if behaviours is None else behaviours
     for b in names:
         if b not in task.behaviours:
@@ -265,13 +266,18 @@ def generate_franka_demo_paths(
 
 
 def generate_franka_demos(
-    scene: Scene, n_per_behaviour: int, rng: np.random.Generator, config: DemoConfig | None = None
+    scene: Scene,
+    n_per_behaviour: int,
+    rng: np.random.Generator,
+    config: DemoConfig | None = None,
+    task: FrankaTask | None = None,
 ) -> DemoSet:
     """The learner's view of :func:`generate_franka_demo_paths`: a ``DemoSet`` (d = 3).
 
-    Its labels are ``'left'``, ``'right'`` and ``'over'``.
+    Its labels are ``'left'``, ``'right'`` and ``'over'``. ``task`` is the scene's
+    validated ``[franka]`` table, if the caller has it (else validated here).
     """
-    return generate_franka_demo_paths(scene, n_per_behaviour, rng, config).demos
+    return generate_franka_demo_paths(scene, n_per_behaviour, rng, config, task=task).demos
 
 
 def save_franka_demos(demos: FrankaDemos, path: str | Path) -> Path:

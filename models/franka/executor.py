@@ -33,7 +33,7 @@ import numpy as np
 
 from models.franka.demos import make_franka_world
 from models.franka.plan import JointPlanner
-from models.franka.task import franka_task
+from models.franka.task import FrankaTask, franka_task
 from models.franka.world import FrankaWorld, WorldConfig
 from negfb_control.interfaces import Outcome, Plan
 from negfb_control.scene import Scene
@@ -55,26 +55,29 @@ class FrankaCheckExecutor:
         World settings when the world is built here.
     ik_fallback
         Solve IK for plans that carry only a Cartesian trajectory.
+    task
+        The scene's validated ``[franka]`` table, if the caller has it (else validated here).
     """
 
     scene: Scene
     world: FrankaWorld | None = None
     config: WorldConfig | None = None
     ik_fallback: bool = True
+    task: FrankaTask | None = None
 
     def __post_init__(self) -> None:
-        self.task = franka_task(self.scene)
+        task = self.task = self.task or franka_task(self.scene)
         if self.world is None:
             cfg = self.config or WorldConfig(
-                finger_opening=self.task.finger_opening, stop_at_first_contact=True
+                finger_opening=task.finger_opening, stop_at_first_contact=True
             )
-            self.world = make_franka_world(self.scene, self.task, cfg)
-        self.planner = JointPlanner(self.task, self.world.model)
+            self.world = make_franka_world(self.scene, task, cfg)
+        self.planner = JointPlanner(task, self.world.model)
 
     def execute(self, plan: Plan) -> Outcome:
         """Check ``plan.joint_path`` (and ``plan.times`` if given); see the module docstring."""
-        world = self.world
-        assert world is not None
+        world, task = self.world, self.task
+        assert world is not None and task is not None  # both set by __post_init__
         if plan.trajectory is None and plan.joint_path is None and plan.status != "ok":
             return Outcome("generator_failed", {"status": plan.status})  # the generator said why
         if plan.joint_path is None and not self.ik_fallback:
@@ -104,10 +107,10 @@ class FrankaCheckExecutor:
                 "collision", result.first_contact.as_where(), result.min_distance, details
             )
         p_end = world.tool_positions(np.asarray(q, dtype=float)[-1:])[0]
-        miss = float(np.linalg.norm(p_end - self.task.place))
+        miss = float(np.linalg.norm(p_end - task.place))
         details["final_position"] = p_end.tolist()
         if plan.joint_path is None:
             details["joint_path_from_ik"] = True
-        if miss > self.task.goal_tolerance:
+        if miss > task.goal_tolerance:
             return Outcome("missed_goal", {"distance": miss}, result.min_distance, details)
         return Outcome("success", {}, result.min_distance, details)
