@@ -166,9 +166,12 @@ def _planar(repeats: int, seed: int) -> tuple[dict[str, Any], dict[str, Any]]:
 def _franka(repeats: int, seed: int) -> dict[str, Any]:
     from negfb_control.policies import build_policy
     from planners.generator import make_optimise_generator
+    from planners.joint_space import joint_space_problems
 
     scene, demos = _franka_task(seed)
-    gen = make_optimise_generator(scene, n_starts=1)  # one solve per case
+    gen = make_optimise_generator(  # one solve per case
+        scene, n_starts=1, problem_factory=joint_space_problems
+    )
     out: dict[str, Any] = {}
     for n_fail in (0, 2):
         policy = _with_failures(build_policy("poe", demos), gen.generate, n_fail, seed)
@@ -193,6 +196,7 @@ def _franka(repeats: int, seed: int) -> dict[str, Any]:
 
 def _plan_starts(repeats: int, seed: int, franka: bool) -> dict[str, Any]:
     """Plan wall time with one start and with the default ``n_starts``, interleaved."""
+    from negfb.robots import kind_of
     from negfb_control.interfaces import OPTIMISE_STARTS
     from negfb_control.policies import build_policy
     from planners.generator import make_optimise_generator
@@ -203,7 +207,11 @@ def _plan_starts(repeats: int, seed: int, franka: bool) -> dict[str, Any]:
     out: dict[str, Any] = {"default_starts": OPTIMISE_STARTS}
     for name, task in tasks:
         scene, demos = task(seed)
-        gens = {k: make_optimise_generator(scene, n_starts=k) for k in (1, OPTIMISE_STARTS)}
+        problems = kind_of(scene).optimise_problems
+        gens = {
+            k: make_optimise_generator(scene, n_starts=k, problem_factory=problems)
+            for k in (1, OPTIMISE_STARTS)
+        }
         policy = _with_failures(build_policy("poe", demos), gens[1].generate, 2, seed)
         times: dict[int, list[float]] = {k: [] for k in gens}
         for i in range(repeats):

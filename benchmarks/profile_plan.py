@@ -207,6 +207,7 @@ def _path_hash(plan: Any) -> str | None:
 
 def _one_plan(scene: Any, gen: Any, policy: Any, rng: np.random.Generator) -> dict[str, Any]:
     """One plan and its check, phase by phase."""
+    from negfb.robots import kind_of
     from planners.api import check_plan
 
     clock = _Clock()
@@ -215,7 +216,7 @@ def _one_plan(scene: Any, gen: Any, policy: Any, rng: np.random.Generator) -> di
         plan = gen.generate(policy, rng)
         clock.add("plan", time.perf_counter() - w, time.process_time() - c)
         w2, c2 = time.perf_counter(), time.process_time()
-        outcome = check_plan(scene, plan)
+        outcome = check_plan(scene, plan, executor=kind_of(scene).check_executor)
         clock.add("check", time.perf_counter() - w2, time.process_time() - c2)
     clock.add("total", time.perf_counter() - w, time.process_time() - c)
     return {
@@ -258,6 +259,7 @@ def run_profile(plans: int = 5, seed: int = 0, cases: tuple[str, ...] = CASES) -
     import casadi
 
     from benchmarks.bench_planners import _with_failures
+    from negfb.robots import kind_of
     from negfb_control.policies import build_policy
     from planners.generator import make_optimise_generator
 
@@ -266,9 +268,13 @@ def run_profile(plans: int = 5, seed: int = 0, cases: tuple[str, ...] = CASES) -
     for name in cases:
         s0 = time.perf_counter()
         scene, demos = _load_case(name, seed)
-        gen = make_optimise_generator(scene, n_starts=3)
+        problems = kind_of(scene).optimise_problems
+        gen = make_optimise_generator(scene, n_starts=3, problem_factory=problems)
         policy = _with_failures(
-            build_policy("poe", demos), make_optimise_generator(scene, n_starts=1).generate, 2, seed
+            build_policy("poe", demos),
+            make_optimise_generator(scene, n_starts=1, problem_factory=problems).generate,
+            2,
+            seed,
         )
         setup[name] = {
             "scene": scene,
@@ -324,6 +330,7 @@ def expand_candidate(
     changes the order of the floating-point operations, so the paths are not bitwise equal).
     """
     from benchmarks.bench_planners import _with_failures
+    from negfb.robots import kind_of
     from negfb_control.policies import build_policy
     from planners.cartesian import OptimiseConfig
     from planners.generator import make_optimise_generator
@@ -331,12 +338,18 @@ def expand_candidate(
     out: dict[str, Any] = {}
     for name in cases:
         scene, demos = _load_case(name, seed)
+        problems = kind_of(scene).optimise_problems
         policy = _with_failures(
-            build_policy("poe", demos), make_optimise_generator(scene, n_starts=1).generate, 2, seed
+            build_policy("poe", demos),
+            make_optimise_generator(scene, n_starts=1, problem_factory=problems).generate,
+            2,
+            seed,
         )
         routes = {
-            "default": make_optimise_generator(scene, n_starts=3),
-            "expand": make_optimise_generator(scene, OptimiseConfig(expand=True), n_starts=3),
+            "default": make_optimise_generator(scene, n_starts=3, problem_factory=problems),
+            "expand": make_optimise_generator(
+                scene, OptimiseConfig(expand=True), n_starts=3, problem_factory=problems
+            ),
         }
         first = {
             k: _one_plan(scene, g, policy, np.random.default_rng([seed, 10**6]))

@@ -344,6 +344,7 @@ def _cmd(args: argparse.Namespace) -> int:
         sample_config_from_args,
         starts_from_args,
     )
+    from negfb.robots import kind_of
     from negfb.wiring import load_task, make_executor, make_generator
     from negfb_control.io import atomic_write_text
     from negfb_control.policies import build_policy
@@ -360,10 +361,11 @@ def _cmd(args: argparse.Namespace) -> int:
     )
     sample_config, starts = sample_config_from_args(args), starts_from_args(args)
     failures = _load_failures(args, scene)
-    franka = scene.robot == "franka"
+    # a robot with joints (the Franka) writes its joint path, which its check executor
+    # (FrankaCheckExecutor) makes: it lends its planner and world
+    joints = kind_of(scene).has_joints
     generator = make_generator(args.generator, scene, sample_config, starts)()
-    # the scene's check executor; a Franka's (FrankaCheckExecutor) also lends its planner and world
-    executor: Any = make_executor("check", scene)() if args.check or franka else None
+    executor: Any = make_executor("check", scene)() if args.check or joints else None
 
     policy = build_policy(args.method, pool, policy_config, args.seed)
     taught = 0
@@ -381,7 +383,7 @@ def _cmd(args: argparse.Namespace) -> int:
         return EXIT_NO_PLAN
     traj = plan.trajectory
     assert traj is not None  # plan.ok
-    if franka:
+    if joints:
         joint = _franka_joint_path(executor, plan)
         if isinstance(joint, str):
             print(

@@ -1,7 +1,8 @@
 """The composition root's wiring: names given on the command line to objects.
 
 Task names to scenes and demonstration pools, and generator/executor names to the classes
-of ``planners`` and ``sims``.
+of ``planners`` and ``sims``. What differs between a point robot and the Franka is asked of
+the scene's robot kind (:func:`negfb.robots.kind_of`), never told apart here.
 
 This is the one place in ``negfb_control`` that imports the other packages (``docs/architecture.md``).
 Factories are module-level callables wrapped in ``functools.partial`` so that joblib can
@@ -12,14 +13,13 @@ from __future__ import annotations
 
 import functools
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import fields
 from pathlib import Path
 from typing import Any, get_args, get_type_hints
 
-import numpy as np
-
 from models.franka.arms import ROBOTS
+from negfb.robots import FRANKA, POINT, ROBOT_KINDS, RobotKind, kind_of
 from negfb_control.data import DemoSet, load_demos
 from negfb_control.errors import InputError
 from negfb_control.extras import require
@@ -53,10 +53,6 @@ GENERATORS = ("sample", "optimise")
 EXECUTORS = ("check", "drake", "hil", "franka")
 
 
-#: demonstrations per behaviour in the bundled pools (README, "The pieces")
-POOL_PER_ROUTE = {"planar_simple": 10, "planar_slalom": 1, "franka_pick_place": 10}
-
-
 def task_scene_path(task: str) -> Path:
     """Return the scene file of a bundled task (one of :data:`TASKS`), shipped with ``models``."""
     if task not in TASKS:
@@ -70,18 +66,16 @@ def task_scene_path(task: str) -> Path:
     return Path(point_world.__file__).resolve().parent / "scenes" / f"{task}.toml"
 
 
-#: How a robot arm's run goes by default, where a point robot's differ: the ``optimise``
-#: generator (the ``sample`` generator's random walk in Cartesian space hands the arm paths
-#: it can hardly follow and that the FCL check mostly rejects) and three demonstrations,
-#: one per behaviour of the bundled pool, as the paper's robot had. Options given override.
-ARM_RUN_DEFAULTS: dict[str, Any] = {"generator": "optimise", "n_demos": 3}
-#: The point robots' defaults for the same settings.
-POINT_RUN_DEFAULTS: dict[str, Any] = {"generator": "sample", "n_demos": 2}
+#: How a robot arm's run goes by default, where a point robot's differ (``negfb.robots.FRANKA``:
+#: the ``optimise`` generator and three demonstrations). Options given override.
+ARM_RUN_DEFAULTS: Mapping[str, Any] = FRANKA.run_defaults
+#: The point robots' defaults for the same settings (``negfb.robots.POINT``).
+POINT_RUN_DEFAULTS: Mapping[str, Any] = POINT.run_defaults
 
 
 def run_defaults(scene: Scene) -> dict[str, Any]:
     """The run settings a scene's robot takes when no option sets them (``generator``, ``n_demos``)."""
-    return dict(ARM_RUN_DEFAULTS if scene.robot == "franka" else POINT_RUN_DEFAULTS)
+    return dict(kind_of(scene).run_defaults)
 
 
 def _setting_kinds() -> dict[str, type]:
@@ -116,49 +110,23 @@ def scene_policy_config(scene: Scene) -> PolicyConfig:
 def bundled_pool(scene: Scene, task: str | None, seed: int) -> DemoSet:
     """Draw the bundled generator's pool of demonstrations for a scene, seeded by ``seed``.
 
-    A scene the generator cannot draw from is an ``InputError`` naming the scene file and
-    its ``[demos]`` field (the planar generator, ``models.planar_demos``) or
-    ``franka.behaviours`` (the Franka's, whose failure to find a collision-free, reachable
-    demonstration is a ``RuntimeError``).
+    The scene's robot kind draws it (``RobotKind.demonstration_pool``). A scene the
+    generator cannot draw from is an ``InputError`` naming the scene file and its
+    ``[demos]`` field (the planar generator, ``models.planar_demos``) or
+    ``franka.behaviours`` (the Franka's, which found no collision-free, reachable
+    demonstration).
     """
-    rng = np.random.default_rng([seed, 7919])
-    if scene.dim == 3 and scene.robot == "franka":
-        from models.franka.demos import generate_franka_demos
-
-        try:
-            return generate_franka_demos(scene, POOL_PER_ROUTE["franka_pick_place"], rng)
-        except RuntimeError as exc:
-            raise InputError(scene.source, "franka.behaviours", str(exc).splitlines()[0]) from None
-    from models.planar_demos import check_demos_table, generate_planar_demos
-
-    check_demos_table(scene)
-    per_route = POOL_PER_ROUTE.get(task or scene.name, 1)
-    return generate_planar_demos(scene, per_route, rng)
+    return kind_of(scene).demonstration_pool(scene, task, seed)
 
 
 def colliding_note(scene: Scene, pool: DemoSet) -> str | None:
     """A note if every demonstration collides with the scene (point robots), else None.
 
     The scene's own collision check (``models.point_world``, the robot's radius), stopping
-    at the first demonstration that is free. Not done for the Franka: its check needs each
-    demonstration's inverse kinematics, seconds per path.
+    at the first demonstration that is free (``RobotKind.colliding_note``). Not done for the
+    Franka: its check needs each demonstration's inverse kinematics, seconds per path.
     """
-    if scene.robot == "franka" or not scene.obstacles:
-        return None
-    from models.point_world import PointWorld
-
-    world = PointWorld(scene)
-    hits: dict[str, int] = {}
-    for demo in pool.demos:
-        check = world.check_path(demo.t, demo.x)
-        if not check.collided:
-            return None
-        hits[str(check.obstacle)] = hits.get(str(check.obstacle), 0) + 1
-    name = max(hits, key=hits.__getitem__)
-    return (
-        f"every one of the {len(pool)} demonstrations of {pool.source} collides with the scene {scene.source} "
-        f"({hits[name]} with the obstacle {name!r}); the policy learns them as they are"
-    )
+    return kind_of(scene).colliding_note(scene, pool)
 
 
 def load_task(
@@ -178,11 +146,8 @@ def load_task(
     scene = load_scene(task_scene_path(task) if task else scene_file)  # type: ignore[arg-type]  # one of the two is given (checked above)
     # the tables only some commands read are checked here, so that every command refuses them before it writes
     scene_policy_config(scene)
-    if scene.robot == "franka":
-        require("franka", f"the Franka task {task or scene_file}")
-        from models.franka.task import check_reachable, franka_task
-
-        check_reachable(scene, franka_task(scene))
+    kind = kind_of(scene)
+    kind.check_scene(scene, f"the {kind.label} task {task or scene_file}")
     if demos_file is not None:
         pool = load_demos(demos_file, n_dims=scene.dim)
     else:
@@ -212,17 +177,13 @@ def _optimise_generator(
     del sample_config  # the optimiser draws its initial guess with its own settings
     from planners.generator import make_optimise_generator
 
-    return make_optimise_generator(scene, n_starts=starts)  # type: ignore[return-value]  # as above
+    return make_optimise_generator(  # type: ignore[return-value]  # as above
+        scene, n_starts=starts, problem_factory=kind_of(scene).optimise_problems
+    )
 
 
-def _check_executor(scene: Scene) -> Executor:
-    if scene.robot == "franka":
-        from models.franka.executor import FrankaCheckExecutor
-
-        return FrankaCheckExecutor(scene)
-    from sims.planar import PointCheckExecutor
-
-    return PointCheckExecutor(scene)
+def _check_executor(scene: Scene, robot: str = "panda") -> Executor:
+    return kind_of(scene).check_executor(scene, robot)
 
 
 def _drake_executor(scene: Scene, record_dir: Path | None = None, judge: str = "auto") -> Executor:
@@ -243,20 +204,6 @@ def _franka_executor(
     from sims.franka_link import FrankaLinkConfig, make_franka_executor
 
     return make_franka_executor(scene, FrankaLinkConfig(robot_ip, robot), record_dir=record_dir)
-
-
-def _robot_check_executor(scene: Scene, robot: str) -> Executor:
-    from models.franka.arms import franka_arm
-    from models.franka.demos import make_franka_world
-    from models.franka.executor import FrankaCheckExecutor
-    from models.franka.task import franka_task
-    from models.franka.world import WorldConfig
-
-    arm, task = franka_arm(robot), franka_task(scene)
-    config = arm.world_config(
-        WorldConfig(finger_opening=task.finger_opening, stop_at_first_contact=True)
-    )
-    return FrankaCheckExecutor(scene, world=make_franka_world(scene, task, config, arm.load()))
 
 
 _GENERATOR_FACTORIES: dict[str, Callable[..., Generator]] = dict(
@@ -343,12 +290,9 @@ def make_executor(
         raise InputError(
             "--executor", None, f"unknown executor {name!r}; expected one of {', '.join(EXECUTORS)}"
         )
-    if name in ("drake", "hil") and scene.robot != "franka":
-        raise InputError(
-            "--executor",
-            None,
-            f"the {name} executor runs the Franka task only; point robots use 'check'",
-        )
+    kind = kind_of(scene)
+    if name != "check" and name not in kind.simulation_executors:
+        raise InputError("--executor", None, _executor_refusal(name, kind))
     if judge not in JUDGES:
         raise InputError("--judge", None, f"unknown judge {judge!r}; expected auto or human")
     _check_robot(name, scene, robot, robot_ip)
@@ -365,22 +309,29 @@ def make_executor(
     if name == "franka":
         assert robot_ip is not None  # _check_robot refuses the franka executor without one
         return functools.partial(_franka_executor, scene, robot_ip, robot, record_dir)
-    if robot == "fr3":
-        return functools.partial(_robot_check_executor, scene, robot)
-    return functools.partial(_EXECUTOR_FACTORIES[name], scene)
+    return functools.partial(_check_executor, scene, robot)
+
+
+def _executor_refusal(name: str, kind: RobotKind) -> str:
+    """Why the executor ``name`` does not run a scene of ``kind``: the kinds it runs, and the kind's own."""
+    runs = [k.label for k in ROBOT_KINDS if name in k.simulation_executors]
+    takes = ", ".join(repr(n) for n in ("check", *kind.simulation_executors))
+    return f"the {name} executor runs the {' or '.join(runs)} task only; {kind.label}s use {takes}"
 
 
 def _check_robot(name: str, scene: Scene, robot: str, robot_ip: str | None) -> None:
     """Refuse a ``--robot``/``--robot-ip`` the executor ``name`` cannot take, in one line."""
-    if name == "franka" and scene.robot != "franka":
-        raise InputError("--executor", None, "the franka executor runs the Franka task only")
     if robot not in ROBOTS:
         raise InputError(
             "--robot", None, f"unknown robot {robot!r}; expected one of {', '.join(ROBOTS)}"
         )
-    if robot != "panda" and scene.robot != "franka":
+    kind = kind_of(scene)
+    if robot != "panda" and robot not in kind.arms:
+        arms = [k.label for k in ROBOT_KINDS if robot in k.arms]
         raise InputError(
-            "--robot", None, "chooses the arm of a Franka task; point robots have none"
+            "--robot",
+            None,
+            f"chooses the arm of a {' or '.join(arms)} task; {kind.label}s have none",
         )
     if name == "franka":
         if robot != "fr3":

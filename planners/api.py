@@ -13,8 +13,12 @@ with ``log_density(t, x)`` and ``grad_log_density(t, x)`` on paired points), wit
 same smoothness cost; an estimator of ``negfb_control.estimator`` is built in closed form
 as :func:`optimise_path` builds its policy, a user's own density called back per iterate.
 
-:func:`optimise_path` keeps one generator per scene (the Franka's model and the built
-solvers are reused), so calling it in a loop is cheap after the first call.
+:func:`optimise_path` keeps one generator per scene and robot (the Franka's model and the
+built solvers are reused), so calling it in a loop is cheap after the first call. The robot
+is what the calls are given, not read from the scene: a point robot by default, the Franka
+with ``problem_factory=planners.joint_space.joint_space_problems`` and
+``check_plan(..., executor=models.franka.executor.FrankaCheckExecutor)`` (the command line
+gives each robot kind's, ``negfb.robots``).
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ from __future__ import annotations
 import math
 import numbers
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import replace
 from typing import Any, Protocol
 
@@ -31,7 +35,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from negfb_control.identity import scene_sha256
-from negfb_control.interfaces import KnotDensity, Outcome, Plan, Policy
+from negfb_control.interfaces import Executor, KnotDensity, Outcome, Plan, Policy
 from negfb_control.masks import MASK_BLUR
 from negfb_control.scene import Scene
 from negfb_control.validation import check_int, check_real, real_array
@@ -44,7 +48,7 @@ from planners.cartesian import (
     solve_interior_knots,
 )
 from planners.density import build_knot_densities
-from planners.generator import OptimiseGenerator
+from planners.generator import OptimiseGenerator, ProblemFactory, cartesian_problems
 
 __all__ = ["optimise_path", "check_plan", "generator_for", "optimise_density", "Density"]
 
@@ -60,12 +64,22 @@ _CHECKERS = SolverCache(_KEPT)
 _DENSITY_SOLVERS = SolverCache(4)
 
 
-def generator_for(scene: Scene, config: OptimiseConfig | None = None) -> OptimiseGenerator:
-    """The ``optimise`` generator of ``scene`` (Cartesian, or joint space for the Franka), cached."""
+def generator_for(
+    scene: Scene,
+    config: OptimiseConfig | None = None,
+    problem_factory: ProblemFactory = cartesian_problems,
+) -> OptimiseGenerator:
+    """The ``optimise`` generator of ``scene`` with the robot's ``problem_factory``, cached.
+
+    The default is a point robot's (the Cartesian problem); the Franka's is
+    ``planners.joint_space.joint_space_problems`` (joint space), and
+    ``negfb.robots.kind_of(scene).optimise_problems`` that of the scene's robot.
+    """
     from planners.generator import make_optimise_generator
 
     return _GENERATORS.get(
-        (scene_sha256(scene), config), lambda: make_optimise_generator(scene, config)
+        (scene_sha256(scene), config, problem_factory),
+        lambda: make_optimise_generator(scene, config, problem_factory=problem_factory),
     )[0]
 
 
@@ -74,34 +88,39 @@ def optimise_path(
     scene: Scene,
     rng: np.random.Generator | int | None = None,
     config: OptimiseConfig | None = None,
+    problem_factory: ProblemFactory = cartesian_problems,
 ) -> Plan:
     """Optimise one path of ``policy`` for ``scene`` from a seeded draw of the policy.
 
     Returns the ``Plan`` the feedback loop would get: ``trajectory`` (the Cartesian or tool
     path), ``status`` (``"ok"`` or IPOPT's), ``stats`` (iterations, solve seconds, cost),
     and for the Franka ``joint_path`` and ``times`` (s). Never raises for a failed solve.
+    ``problem_factory`` is the robot's path problems (:func:`generator_for`): a point
+    robot's by default, for the Franka ``planners.joint_space.joint_space_problems``.
     """
     rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
-    return generator_for(scene, config).generate(policy, rng)
+    return generator_for(scene, config, problem_factory).generate(policy, rng)
 
 
-def check_plan(scene: Scene, plan: Plan) -> Outcome:
+def check_plan(
+    scene: Scene, plan: Plan, executor: Callable[[Scene], Executor] | None = None
+) -> Outcome:
     """Judge ``plan`` in ``scene``: the swept collision check and the goal tolerance.
 
-    The check is ``models.point_world``'s for point robots and ``models.franka.executor``'s
-    for the Franka.
+    The check is ``models.point_world``'s for point robots (the default); ``executor``
+    builds another robot's check from the scene, e.g.
+    ``models.franka.executor.FrankaCheckExecutor`` for the Franka (or
+    ``negfb.robots.kind_of(scene).check_executor``). Kept per scene content and executor.
     """
 
     def build() -> Any:
-        if scene.robot == "franka":
-            from models.franka.executor import FrankaCheckExecutor
-
-            return FrankaCheckExecutor(scene)
+        if executor is not None:
+            return executor(scene)
         from models.point_world import PointWorld
 
         return PointWorld(scene)
 
-    checker, _ = _CHECKERS.get(scene_sha256(scene), build)
+    checker, _ = _CHECKERS.get((scene_sha256(scene), executor), build)
     if hasattr(checker, "execute"):
         return checker.execute(plan)
     traj = plan.trajectory

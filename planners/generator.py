@@ -52,7 +52,9 @@ from planners.tlfsd import TLFSDProblem
 __all__ = [
     "GUESS_SAMPLE_CONFIG",
     "PathProblem",
+    "ProblemFactory",
     "OptimiseGenerator",
+    "cartesian_problems",
     "best_start",
     "make_optimise_generator",
 ]
@@ -217,32 +219,52 @@ def best_start(results: list[Any], finite: Any) -> int:
     return min(range(len(results)), key=rank)
 
 
+class ProblemFactory(Protocol):
+    """The path problems of a robot for a scene: the robot's own, and those of other cost models.
+
+    What :func:`make_optimise_generator` hands :class:`OptimiseGenerator`:
+    :func:`cartesian_problems` for a point robot, ``planners.joint_space.joint_space_problems``
+    for the Franka. The composition root (``negfb.robots``) gives each robot kind's.
+    """
+
+    def __call__(
+        self, scene: Scene, config: OptimiseConfig | None = None, n_starts: int | None = None
+    ) -> tuple[PathProblem, Mapping[str, PathProblem]]:
+        """The robot's problem for ``scene`` and the problems by cost model; ``n_starts`` replaces the settings'."""
+        ...
+
+
+def cartesian_problems(
+    scene: Scene, config: OptimiseConfig | None = None, n_starts: int | None = None
+) -> tuple[PathProblem, Mapping[str, PathProblem]]:
+    """A point robot's problems: the Cartesian one, and TLFSD's own for TLFSD's views (:class:`ProblemFactory`)."""
+    config = _with_starts(config or OptimiseConfig(), n_starts)
+    start, goal = np.asarray(scene.start, float), np.asarray(scene.goal, float)
+    return CartesianProblem(start, goal, config), {
+        TLFSDView.cost_model: TLFSDProblem(start, goal, config)
+    }
+
+
 def make_optimise_generator(
     scene: Scene,
     config: OptimiseConfig | None = None,
     sample_config: SampleConfig | None = None,
     n_starts: int | None = None,
+    problem_factory: ProblemFactory = cartesian_problems,
 ) -> OptimiseGenerator:
     """The ``optimise`` generator for ``scene`` (wired by ``negfb --generator optimise``).
 
-    A scene with a ``[franka]`` table gets the joint-space problem (Franka, default
-    settings ``planners.joint_space.FRANKA_OPTIMISE_CONFIG``), which solves every view from
-    its density; any other the Cartesian one, and TLFSD's own for TLFSD's views.
-    ``n_starts``, if given, replaces the settings' ``n_starts`` (``negfb --starts``).
+    ``problem_factory`` gives the robot's path problems: by default a point robot's
+    (:func:`cartesian_problems`, the Cartesian problem and TLFSD's own for TLFSD's views);
+    for the Franka, ``planners.joint_space.joint_space_problems`` (the joint-space problem,
+    default settings ``planners.joint_space.FRANKA_OPTIMISE_CONFIG``, which solves every
+    view from its density). ``negfb.robots.kind_of(scene).optimise_problems`` is the one of
+    the scene's robot. ``n_starts``, if given, replaces the settings' ``n_starts``
+    (``negfb --starts``).
     """
     sampler = SampleGenerator(scene.start, sample_config or GUESS_SAMPLE_CONFIG)
-    if scene.robot == "franka":
-        from planners.joint_space import FRANKA_OPTIMISE_CONFIG, shared_optimiser
-
-        config = _with_starts(config or FRANKA_OPTIMISE_CONFIG, n_starts)
-        return OptimiseGenerator(shared_optimiser(scene, config), sampler)
-    config = _with_starts(config or OptimiseConfig(), n_starts)
-    start, goal = np.asarray(scene.start, float), np.asarray(scene.goal, float)
-    return OptimiseGenerator(
-        CartesianProblem(start, goal, config),
-        sampler,
-        {TLFSDView.cost_model: TLFSDProblem(start, goal, config)},
-    )
+    problem, problems = problem_factory(scene, config, n_starts)
+    return OptimiseGenerator(problem, sampler, problems)
 
 
 def _with_starts(config: OptimiseConfig, n_starts: int | None) -> OptimiseConfig:

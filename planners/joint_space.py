@@ -30,8 +30,9 @@ demonstrations' pace (``min_duration``).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
-from typing import Any
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
@@ -56,12 +57,17 @@ from planners.cartesian import (
 )
 from planners.density import build_knot_densities
 
+if TYPE_CHECKING:
+    from models.franka.task import FrankaTask
+    from planners.generator import PathProblem
+
 __all__ = [
     "JointConfig",
     "JointResult",
     "FrankaOptimiser",
     "time_path",
     "shared_optimiser",
+    "joint_space_problems",
     "FRANKA_OPTIMISE_CONFIG",
 ]
 
@@ -186,6 +192,7 @@ class FrankaOptimiser:
         scene: Scene,
         config: OptimiseConfig | None = None,
         joint_config: JointConfig | None = None,
+        task: FrankaTask | None = None,
     ) -> None:
         from models.franka.ik import IKConfig, solve_ik
         from models.franka.robot import joint_limits, load_panda
@@ -193,7 +200,8 @@ class FrankaOptimiser:
         from models.franka.task import franka_task
 
         self.scene = scene
-        self.task = franka_task(scene)
+        #: the scene's validated ``[franka]`` table (given by the caller that has it, else validated here)
+        self.task = task or franka_task(scene)
         self.config = config or FRANKA_OPTIMISE_CONFIG
         self.joint_config = joint_config or JointConfig()
         self.model, _, _ = load_panda()
@@ -607,12 +615,16 @@ _OPTIMISERS: dict[tuple, FrankaOptimiser] = {}
 
 
 def shared_optimiser(
-    scene: Scene, config: OptimiseConfig | None = None, joint_config: JointConfig | None = None
+    scene: Scene,
+    config: OptimiseConfig | None = None,
+    joint_config: JointConfig | None = None,
+    task: FrankaTask | None = None,
 ) -> FrankaOptimiser:
     """One :class:`FrankaOptimiser` per scene and settings in this process.
 
     The loop builds a generator per trial, and loading the Panda and solving the start IK
-    take about a second.
+    take about a second. ``task``, the scene's validated ``[franka]`` table, is used when
+    the optimiser is first built.
     """
     key = (
         scene.source,
@@ -624,5 +636,23 @@ def shared_optimiser(
         joint_config,
     )
     if key not in _OPTIMISERS:
-        _OPTIMISERS[key] = FrankaOptimiser(scene, config, joint_config)
+        _OPTIMISERS[key] = FrankaOptimiser(scene, config, joint_config, task)
     return _OPTIMISERS[key]
+
+
+def joint_space_problems(
+    scene: Scene,
+    config: OptimiseConfig | None = None,
+    n_starts: int | None = None,
+    task: FrankaTask | None = None,
+) -> tuple[PathProblem, Mapping[str, PathProblem]]:
+    """The Franka's path problems (``planners.generator.ProblemFactory``): the shared joint-space one.
+
+    It solves every view from its density (no cost model has a problem of its own on the
+    arm); default settings :data:`FRANKA_OPTIMISE_CONFIG`, ``n_starts``, if given,
+    replacing theirs.
+    """
+    config = config or FRANKA_OPTIMISE_CONFIG
+    if n_starts is not None:
+        config = replace(config, n_starts=n_starts)
+    return shared_optimiser(scene, config, task=task), {}

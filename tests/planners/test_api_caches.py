@@ -36,7 +36,8 @@ def test_scenes_made_and_dropped_in_turn_each_get_their_own_checker():
         assert api.check_plan(scene, NO_PATH).status == "generator_failed"
         keys.append(scene_sha256(scene))
         del scene
-    assert len(set(keys)) == 3 and all(k in api._CHECKERS for k in keys)
+    # kept by the content and the check (None: the default, a point robot's)
+    assert len(set(keys)) == 3 and all((k, None) in api._CHECKERS for k in keys)
 
 
 def test_the_caches_stay_small():

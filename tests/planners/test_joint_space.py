@@ -10,7 +10,7 @@ from numpy.testing import assert_allclose
 from negfb_control.data import Trajectory
 from negfb_control.policies import build_policy
 from planners.generator import make_optimise_generator
-from planners.joint_space import time_path
+from planners.joint_space import joint_space_problems, time_path
 
 ENDPOINT_TOL = 1e-6  # m, the required accuracy at start and goal
 
@@ -25,7 +25,7 @@ def franka():
     policy = build_policy("poe", demos)
     mean, _ = policy.positive.conditional(policy.times).moment()
     policy.add_failure(Trajectory(policy.times, mean))  # the mean runs into the box
-    return scene, policy, make_optimise_generator(scene)
+    return scene, policy, make_optimise_generator(scene, problem_factory=joint_space_problems)
 
 
 @pytest.fixture(scope="module")

@@ -176,13 +176,18 @@ def franka_policy():
     from models.franka.task import load_franka_task
     from negfb_control.policies import build_policy
     from planners.generator import make_optimise_generator
+    from planners.joint_space import joint_space_problems
 
     scene, _ = load_franka_task()
     demos = generate_franka_demos(scene, 1, np.random.default_rng(3))  # left, right, over
     policy = build_policy("poe", demos)
     mean, _ = policy.positive.conditional(policy.times).moment()
     policy.add_failure(Trajectory(policy.times, mean))  # the mean runs into the box
-    return scene, policy, make_optimise_generator(scene, n_starts=3)
+    return (
+        scene,
+        policy,
+        make_optimise_generator(scene, n_starts=3, problem_factory=joint_space_problems),
+    )
 
 
 @pytest.mark.slow  # the Panda, three demonstrations and 12 joint-space solves: about 30 s

@@ -85,12 +85,15 @@ def test_the_franka_generator_discards_an_unconverged_solve(rng):
     from models.franka.demos import generate_franka_demos
     from models.franka.executor import FrankaCheckExecutor
     from models.franka.task import load_franka_task
-    from planners.generator import make_optimise_generator as make_franka_generator
+    from planners.generator import make_optimise_generator
+    from planners.joint_space import joint_space_problems
 
     scene, _ = load_franka_task()
     policy = build_policy("poe", generate_franka_demos(scene, 1, np.random.default_rng(3)))
-    gen = make_franka_generator(
-        scene, OptimiseConfig(smoothness=1e-4, max_iter=1, unconverged="discard")
+    gen = make_optimise_generator(
+        scene,
+        OptimiseConfig(smoothness=1e-4, max_iter=1, unconverged="discard"),
+        problem_factory=joint_space_problems,
     )
     record, plan, _ = run_cycle(policy, gen, FrankaCheckExecutor(scene), rng, 0)
     assert plan.trajectory is None and plan.status == MAX_ITER

@@ -17,6 +17,7 @@ def test_the_loop_runs_on_drake(scene, tmp_path):
     from negfb_control.runs.config import ExperimentConfig
     from negfb_control.runs.execute import run_experiment
     from planners.generator import make_optimise_generator
+    from planners.joint_space import joint_space_problems
     from sims.drake_executor import DrakeExecutorConfig, make_drake_executor
     from sims.replay import find_recordings
 
@@ -36,7 +37,11 @@ def test_the_loop_runs_on_drake(scene, tmp_path):
         make_drake_executor, scene, DrakeExecutorConfig(simulate_all=True), tmp_path / "recordings"
     )
     results = run_experiment(
-        config, pool, functools.partial(make_optimise_generator, scene), make_exe, tmp_path
+        config,
+        pool,
+        functools.partial(make_optimise_generator, scene, problem_factory=joint_space_problems),
+        make_exe,
+        tmp_path,
     )
     assert len(results["success_rate"]) == 3
     records = [json.loads(line) for line in (tmp_path / "cycles.jsonl").read_text().splitlines()]
