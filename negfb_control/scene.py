@@ -162,14 +162,21 @@ class Scene:
     def robot(self) -> str:
         """The robot kind, one of :data:`ROBOT_KINDS`: ``"franka"`` with a ``[franka]`` table, else ``"point"``.
 
-        The one place that reads it from the scene's tables; every other module asks this.
+        The one place that reads it from the scene's tables. The robot kinds of
+        ``negfb.robots`` claim a scene by it (``RobotKind.claims``); no other module
+        compares it with a kind's name.
         """
         return "franka" if "franka" in self.extra else "point"
 
     @property
     def units(self) -> str:
-        """The scene's length unit for labels: its ``units`` key, else ``"m"`` with a ``[franka]`` table, else :data:`DEFAULT_UNITS`."""
-        return str(self.extra.get("units", "m" if self.robot == "franka" else DEFAULT_UNITS))
+        """The scene's length unit for labels: its ``units`` key, else ``"m"`` with a ``[franka]`` table, else :data:`DEFAULT_UNITS`.
+
+        A ``[franka]`` table's lengths are metres (the arm's models are); the robot kinds
+        (``negfb.robots``) state the same default as their ``units``, and a test holds the
+        two together.
+        """
+        return str(self.extra.get("units", "m" if "franka" in self.extra else DEFAULT_UNITS))
 
     def clearance(self, points: NDArray[np.float64]) -> NDArray[np.float64]:
         """Closed-form distance from each point to the nearest obstacle surface (shape (n,))."""

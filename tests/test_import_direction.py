@@ -212,7 +212,85 @@ def test_only_the_scene_and_the_franka_task_read_the_franka_table_to_tell_the_ro
                 '"franka" not in scene.extra',
                 'extra["franka"]',
             ):
-                assert probe not in text, f"{path.relative_to(ROOT)} tests {probe}; use scene.robot"
+                assert probe not in text, (
+                    f"{path.relative_to(ROOT)} tests {probe}; ask negfb.robots.kind_of(scene)"
+                )
+
+
+#: The robots' kind names (``negfb_control.scene.ROBOT_KINDS``), as a comparison would spell them.
+KIND_NAMES = {"point", "franka"}
+
+
+def _kind_branches(path: Path) -> list[int]:
+    """Lines that compare something's ``.robot`` with a kind's name, or index by ``scene.robot``."""
+    lines = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Compare):
+            operands = [node.left, *node.comparators]
+            robot = any(isinstance(o, ast.Attribute) and o.attr == "robot" for o in operands)
+            names = {
+                c.value
+                for o in operands
+                for c in ast.walk(o)
+                if isinstance(c, ast.Constant) and isinstance(c.value, str)
+            }
+            if robot and names & KIND_NAMES:
+                lines.append(node.lineno)
+        elif isinstance(node, ast.Subscript):
+            index = node.slice
+            if (
+                isinstance(index, ast.Attribute)
+                and index.attr == "robot"
+                and isinstance(index.value, ast.Name)
+                and index.value.id == "scene"
+            ):
+                lines.append(node.lineno)
+        elif isinstance(node, ast.Match):
+            subject = node.subject
+            if isinstance(subject, ast.Attribute) and subject.attr == "robot":
+                lines.append(node.lineno)
+    return sorted(lines)
+
+
+def test_the_kind_branch_finder_finds_comparisons_lookups_and_matches(tmp_path):
+    probe = tmp_path / "probe.py"
+    probe.write_text(
+        'a = scene.robot == "franka"\n'
+        'b = "point" != s.robot\n'
+        'c = scene.robot in ("franka", "x")\n'
+        "d = TABLE[scene.robot]\n"
+        "match scene.robot:\n"
+        "    case _:\n"
+        "        pass\n"
+        'e = link.robot != "fr3"  # an arm, not a kind\n'
+        "f = scene.robot_radius == 1\n"
+    )
+    assert _kind_branches(probe) == [1, 2, 3, 4, 5]
+
+
+def test_only_the_robot_kinds_tell_the_kinds_apart():
+    """No module but ``negfb/robots.py`` branches on ``scene.robot``: each asks the scene's kind."""
+    from negfb_control.scene import ROBOT_KINDS
+
+    assert set(ROBOT_KINDS) == KIND_NAMES
+    allowed = {Path("negfb/robots.py")}
+    for package in (
+        "negfb",
+        "negfb_control",
+        "models",
+        "planners",
+        "sims",
+        "benchmarks",
+        "examples",
+    ):
+        for path in (ROOT / package).rglob("*.py"):
+            if path.relative_to(ROOT) in allowed:
+                continue
+            lines = _kind_branches(path)
+            assert not lines, (
+                f"{path.relative_to(ROOT)}:{lines} tells the robot kinds apart; "
+                "ask negfb.robots.kind_of(scene) instead"
+            )
 
 
 def _module_name(path: Path, root: Path) -> str:
