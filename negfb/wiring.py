@@ -4,7 +4,8 @@ Task names to scenes and demonstration pools, and generator/executor names to th
 of ``planners`` and ``sims``. What differs between a point robot and the Franka is asked of
 the scene's robot kind (:func:`negfb.robots.kind_of`), never told apart here.
 
-This is the one place in ``negfb_control`` that imports the other packages (``docs/architecture.md``).
+With the robot kinds (``negfb.robots``), this is where the composition root imports the other
+packages (``docs/architecture.md``).
 Factories are module-level callables wrapped in ``functools.partial`` so that joblib can
 send them to worker processes.
 """
