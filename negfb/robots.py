@@ -21,9 +21,10 @@ apart:
   are ``negfb.wiring``'s), ``arms`` the ``--robot`` names, ``has_joints`` whether its
   plans carry a joint path.
 
-A kind owns one task per scene (the Franka's :class:`models.franka.task.FrankaTask`,
-validated once and kept by the scene's content, :func:`FrankaKind.task`), which its pool,
-its check executor and its optimiser share. Kinds name ``models``, ``planners`` and
+A kind owns its robot's model and one task per scene (the Franka's: each arm's Pinocchio
+models loaded once, :meth:`FrankaKind.model`, and the scene's
+:class:`models.franka.task.FrankaTask`, validated once and kept by the scene's content,
+:meth:`FrankaKind.task`), which its reach check, pool, check executor and optimiser share. Kinds name ``models``, ``planners`` and
 ``sims``, so they live here in the composition root; the packages below are handed what
 they need (a problem factory, an executor), never a kind.
 """
@@ -164,11 +165,26 @@ class PointKind(RobotKind):
 class FrankaKind(RobotKind):
     """The Franka arm (Panda or FR3) carrying a cube: joint paths, an FCL check, Drake and the real arm.
 
-    Its task per scene (:meth:`task`) is validated once and shared by the pool, the check
-    executor and the optimiser.
+    Its arms' models (:meth:`model`) are loaded once and its task per scene (:meth:`task`)
+    validated once, both shared by the reach check, the pool, the check executor and the
+    optimiser.
     """
 
     _tasks: dict[str, FrankaTask] = field(default_factory=dict, repr=False)
+    _models: dict[str, tuple[Any, Any, Any]] = field(default_factory=dict, repr=False)
+
+    def model(self, arm: str = "panda") -> tuple[Any, Any, Any]:
+        """``(model, collision_model, visual_model)`` of ``arm`` (``models.franka.arms.FrankaArm.load``), loaded once per process.
+
+        Shared, so read only: every world and optimiser makes its own data from them. The
+        planners plan on the Panda's, whichever arm runs the plan.
+        """
+        found = self._models.get(arm)
+        if found is None:
+            from models.franka.arms import franka_arm
+
+            found = self._models[arm] = franka_arm(arm).load()
+        return found
 
     def task(self, scene: Scene) -> FrankaTask:
         """The scene's ``[franka]`` table validated (``models.franka.task.franka_task``), kept by the scene's content."""
@@ -188,7 +204,7 @@ class FrankaKind(RobotKind):
         require("franka", what)
         from models.franka.task import check_reachable
 
-        check_reachable(scene, self.task(scene))
+        check_reachable(scene, self.task(scene), self.model()[0])
 
     def demonstration_pool(self, scene: Scene, task: str | None, seed: int) -> DemoSet:
         """The Franka's verified demonstrations (``models.franka.demos``), the cube's paths.
@@ -196,12 +212,15 @@ class FrankaKind(RobotKind):
         A scene it cannot find a collision-free, reachable demonstration in is an
         ``InputError`` naming the scene file and ``franka.behaviours``.
         """
-        from models.franka.demos import generate_franka_demos
+        from models.franka.demos import generate_franka_demo_paths, make_franka_world
 
+        del task  # one pool size for every Franka scene
+        franka = self.task(scene)
+        world = make_franka_world(scene, franka, robot=self.model())
         try:
-            return generate_franka_demos(
-                scene, FRANKA_POOL_PER_BEHAVIOUR, _rng(seed), task=self.task(scene)
-            )
+            return generate_franka_demo_paths(
+                scene, FRANKA_POOL_PER_BEHAVIOUR, _rng(seed), world=world, task=franka
+            ).demos
         except RuntimeError as exc:
             raise InputError(scene.source, "franka.behaviours", str(exc).splitlines()[0]) from None
 
@@ -216,7 +235,7 @@ class FrankaKind(RobotKind):
         config = robot.world_config(
             WorldConfig(finger_opening=task.finger_opening, stop_at_first_contact=True)
         )
-        world = make_franka_world(scene, task, config, robot.load())
+        world = make_franka_world(scene, task, config, self.model(arm))
         return FrankaCheckExecutor(scene, world=world, task=task)
 
     def optimise_problems(
@@ -225,7 +244,9 @@ class FrankaKind(RobotKind):
         """The joint-space problem (``planners.joint_space.joint_space_problems``), which solves every view."""
         from planners.joint_space import joint_space_problems
 
-        return joint_space_problems(scene, config, n_starts, task=self.task(scene))
+        return joint_space_problems(
+            scene, config, n_starts, task=self.task(scene), model=self.model()[0]
+        )
 
 
 #: A disk or sphere robot.

@@ -193,6 +193,7 @@ class FrankaOptimiser:
         config: OptimiseConfig | None = None,
         joint_config: JointConfig | None = None,
         task: FrankaTask | None = None,
+        model: Any = None,
     ) -> None:
         from models.franka.ik import IKConfig, solve_ik
         from models.franka.robot import joint_limits, load_panda
@@ -204,7 +205,8 @@ class FrankaOptimiser:
         self.task = task or franka_task(scene)
         self.config = config or FRANKA_OPTIMISE_CONFIG
         self.joint_config = joint_config or JointConfig()
-        self.model, _, _ = load_panda()
+        #: the Panda's Pinocchio model (the caller's, if it has one loaded; read, never changed)
+        self.model = model if model is not None else load_panda()[0]
         self.limits = joint_limits(self.model)
         self.fk = tool_fk_function(self.model)
         self.ik_config = IKConfig(tol_position=1e-9, tol_rotation=1e-8, max_iters=500)
@@ -619,12 +621,13 @@ def shared_optimiser(
     config: OptimiseConfig | None = None,
     joint_config: JointConfig | None = None,
     task: FrankaTask | None = None,
+    model: Any = None,
 ) -> FrankaOptimiser:
     """One :class:`FrankaOptimiser` per scene and settings in this process.
 
     The loop builds a generator per trial, and loading the Panda and solving the start IK
-    take about a second. ``task``, the scene's validated ``[franka]`` table, is used when
-    the optimiser is first built.
+    take about a second. ``task``, the scene's validated ``[franka]`` table, and ``model``,
+    the Panda's loaded model, are used when the optimiser is first built.
     """
     key = (
         scene.source,
@@ -636,7 +639,7 @@ def shared_optimiser(
         joint_config,
     )
     if key not in _OPTIMISERS:
-        _OPTIMISERS[key] = FrankaOptimiser(scene, config, joint_config, task)
+        _OPTIMISERS[key] = FrankaOptimiser(scene, config, joint_config, task, model)
     return _OPTIMISERS[key]
 
 
@@ -645,14 +648,15 @@ def joint_space_problems(
     config: OptimiseConfig | None = None,
     n_starts: int | None = None,
     task: FrankaTask | None = None,
+    model: Any = None,
 ) -> tuple[PathProblem, Mapping[str, PathProblem]]:
     """The Franka's path problems (``planners.generator.ProblemFactory``): the shared joint-space one.
 
     It solves every view from its density (no cost model has a problem of its own on the
     arm); default settings :data:`FRANKA_OPTIMISE_CONFIG`, ``n_starts``, if given,
-    replacing theirs.
+    replacing theirs. ``task`` and ``model`` as :func:`shared_optimiser`'s.
     """
     config = config or FRANKA_OPTIMISE_CONFIG
     if n_starts is not None:
         config = replace(config, n_starts=n_starts)
-    return shared_optimiser(scene, config, task=task), {}
+    return shared_optimiser(scene, config, task=task, model=model), {}

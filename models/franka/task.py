@@ -172,12 +172,13 @@ def _panda_model() -> pin.Model:
     return load_panda()[0]
 
 
-def check_reachable(scene: Scene, task: FrankaTask) -> None:
+def check_reachable(scene: Scene, task: FrankaTask, model: pin.Model | None = None) -> None:
     """Refuse a start (pick) or goal (place) the Panda cannot reach with the grasp orientation.
 
     One inverse-kinematics solve each (``models.franka.ik.solve_ik``, a few ms after the model is
     loaded once), so that an unreachable goal is named before anything is written, not as
-    every demonstration or plan failing.
+    every demonstration or plan failing. ``model`` is the Panda's, if the caller has it
+    loaded (else loaded here, once per process).
 
     Raises
     ------
@@ -186,7 +187,7 @@ def check_reachable(scene: Scene, task: FrankaTask) -> None:
     """
     from models.franka.ik import solve_ik
 
-    model = _panda_model()
+    model = model if model is not None else _panda_model()
     for key, point in (("start", task.pick), ("goal", task.place)):
         result = solve_ik(model, point, task.R_WT, finger_opening=task.finger_opening)
         if not result.success:

@@ -64,27 +64,37 @@ def test_the_franka_task_is_kept_by_the_scenes_content(tmp_path):
     assert FRANKA.task(load_scene(moved)) is not FRANKA.task(scene)
 
 
-def test_the_franka_task_is_validated_once_for_the_pool_check_and_optimiser(monkeypatch):
+def test_the_franka_task_and_model_are_made_once_for_the_check_and_optimiser(monkeypatch):
     pytest.importorskip("pinocchio")
     import models.franka.demos
     import models.franka.executor
+    import models.franka.robot
     import models.franka.task
     import planners.joint_space
 
-    validate = models.franka.task.franka_task
-    calls = []
+    validate, load = models.franka.task.franka_task, models.franka.robot.load_panda
+    validated, loaded = [], []
 
-    def counted(scene):
-        calls.append(scene.source)
+    def counted_validate(scene):
+        validated.append(scene.source)
         return validate(scene)
 
+    def counted_load(*args):
+        loaded.append(args)
+        return load(*args)
+
     for module in (models.franka.task, models.franka.demos, models.franka.executor):
-        monkeypatch.setattr(module, "franka_task", counted)
+        monkeypatch.setattr(module, "franka_task", counted_validate)
+    monkeypatch.setattr(models.franka.robot, "load_panda", counted_load)
     monkeypatch.setattr(planners.joint_space, "_OPTIMISERS", {})
-    scene = load_scene(ROOT / "models" / "scenes" / "franka_pick_place.toml")
     FRANKA._tasks.clear()
+    FRANKA._models.clear()
+    scene = load_scene(ROOT / "models" / "scenes" / "franka_pick_place.toml")
     FRANKA.check_scene(scene, "the Franka task")
-    FRANKA.check_executor(scene)
+    executor = FRANKA.check_executor(scene)
     problem, others = FRANKA.optimise_problems(scene, n_starts=1)
-    assert problem.task is FRANKA.task(scene) and others == {}  # type: ignore[attr-defined]
-    assert calls == [scene.source]
+    assert validated == [scene.source] and len(loaded) == 1
+    task, (model, collision, _) = FRANKA.task(scene), FRANKA.model()
+    assert problem.task is task and problem.model is model and others == {}  # type: ignore[attr-defined]
+    assert executor.task is task and executor.world.model is model  # type: ignore[attr-defined]
+    assert executor.world.collision_model is collision  # type: ignore[attr-defined]
