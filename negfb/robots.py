@@ -24,9 +24,10 @@ apart:
 A kind owns its robot's model and one task per scene (the Franka's: each arm's Pinocchio
 models loaded once, :meth:`FrankaKind.model`, and the scene's
 :class:`models.franka.task.FrankaTask`, validated once and kept by the scene's content,
-:meth:`FrankaKind.task`), which its reach check, pool, check executor and optimiser share. Kinds name ``models``, ``planners`` and
-``sims``, so they live here in the composition root; the packages below are handed what
-they need (a problem factory, an executor), never a kind.
+:meth:`FrankaKind.task`), which its reach check, pool, check executor and optimiser
+share. Kinds name ``models``, ``planners`` and ``sims``, so they live here in the
+composition root; the packages below are handed what they need (a problem factory, an
+executor, a task, a model), never a kind.
 """
 
 from __future__ import annotations
@@ -42,7 +43,6 @@ from models.franka.arms import ROBOTS
 from negfb_control.data import DemoSet
 from negfb_control.errors import InputError
 from negfb_control.extras import require
-from negfb_control.identity import scene_sha256
 from negfb_control.interfaces import Executor
 from negfb_control.scene import DEFAULT_UNITS, Scene
 
@@ -188,6 +188,8 @@ class FrankaKind(RobotKind):
 
     def task(self, scene: Scene) -> FrankaTask:
         """The scene's ``[franka]`` table validated (``models.franka.task.franka_task``), kept by the scene's content."""
+        from negfb_control.identity import scene_sha256
+
         key = scene_sha256(scene)
         found = self._tasks.get(key)
         if found is None:
