@@ -46,7 +46,9 @@ def test_each_taught_failure_is_measured_at_its_contact(run):
         assert row["moved"] >= 0.0 and row["sigma"] > 0.0
     summary = summarise(rows)
     assert summary["all"]["n"] == len(rows)
-    assert summary["next cycle succeeded"] + summary["next cycle hit the same obstacle"] <= len(rows)
+    assert summary["next cycle succeeded"] + summary["next cycle hit the same obstacle"] <= len(
+        rows
+    )
 
 
 def test_a_state_of_another_run_is_refused_naming_it(run, tmp_path):
