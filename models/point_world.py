@@ -48,6 +48,7 @@ class PointWorld:
     """Obstacles of a ``Scene``, checked against a disk or sphere robot."""
 
     def __init__(self, scene: Scene) -> None:
+        scene.require_robot("point", "the swept-disk check")
         self.scene = scene
         self.dim = scene.dim
         self.radius = float(scene.robot_radius)

@@ -168,6 +168,23 @@ class Scene:
         """
         return "franka" if "franka" in self.extra else "point"
 
+    def require_robot(self, robot: str, what: str) -> None:
+        """Refuse (``InputError`` naming the scene's file) ``what`` unless the scene is of ``robot``.
+
+        A guard for code built for one robot kind (a point robot's Cartesian problem, its
+        swept-disk check), so that a Franka scene handed to it is refused, not planned as a
+        point robot's; choosing by kind is ``negfb.robots``' job.
+        """
+        if robot not in ROBOT_KINDS:
+            raise ValueError(f"robot must be one of {', '.join(ROBOT_KINDS)}, got {robot!r}")
+        if self.robot != robot:
+            raise InputError(
+                self.source,
+                None,
+                f"{what} is for the {robot} robot, and this scene is of the {self.robot} robot "
+                "(negfb.robots.kind_of(scene) gives its robot's problems and check)",
+            )
+
     @property
     def units(self) -> str:
         """The scene's length unit for labels: its ``units`` key, else ``"m"`` with a ``[franka]`` table, else :data:`DEFAULT_UNITS`.

@@ -238,6 +238,7 @@ def cartesian_problems(
     scene: Scene, config: OptimiseConfig | None = None, n_starts: int | None = None
 ) -> tuple[PathProblem, Mapping[str, PathProblem]]:
     """A point robot's problems: the Cartesian one, and TLFSD's own for TLFSD's views (:class:`ProblemFactory`)."""
+    scene.require_robot("point", "a Cartesian path problem")
     config = _with_starts(config or OptimiseConfig(), n_starts)
     start, goal = np.asarray(scene.start, float), np.asarray(scene.goal, float)
     return CartesianProblem(start, goal, config), {

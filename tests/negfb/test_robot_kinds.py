@@ -98,3 +98,20 @@ def test_the_franka_task_and_model_are_made_once_for_the_check_and_optimiser(mon
     assert problem.task is task and problem.model is model and others == {}  # type: ignore[attr-defined]
     assert executor.task is task and executor.world.model is model  # type: ignore[attr-defined]
     assert executor.world.collision_model is collision  # type: ignore[attr-defined]
+
+
+def test_a_franka_scene_handed_to_the_point_robots_problem_or_check_is_refused():
+    """The planners' API defaults to a point robot's problem and check: a Franka scene is refused, not planned."""
+    from models.point_world import PointWorld
+    from planners.generator import cartesian_problems
+
+    path = ROOT / "models" / "scenes" / "franka_pick_place.toml"
+    scene = load_scene(path)
+    for build, what in ((cartesian_problems, "a Cartesian path problem"), (PointWorld, "check")):
+        with pytest.raises(InputError) as err:
+            build(scene)
+        message = str(err.value)
+        assert str(path) in message and what in message and "franka robot" in message, message
+    planar = load_scene(ROOT / "models" / "scenes" / "planar_simple.toml")
+    cartesian_problems(planar)  # the point robot's own: no refusal
+    PointWorld(planar)
