@@ -21,15 +21,17 @@ setup: $(STAMP)
 demo: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/negfb demo --out runs/demo
 
-# The browser test runs in a process of its own: after the rest of the suite in the same
-# process, headless Chromium's screenshot hung past its timeout (seen twice in a fresh
-# clone; alone it takes about 20 s).
+# The suite runs on TEST_JOBS cores (pytest-xdist; each test file on one worker, so that a
+# file's shared fixtures are built once). The browser test runs in a process of its own:
+# after the rest of the suite in the same process, headless Chromium's screenshot hung past
+# its timeout (seen twice in a fresh clone; alone it takes about 20 s).
+TEST_JOBS ?= 2
 test: $(STAMP)
-	MPLBACKEND=Agg $(BIN)/python -m pytest -q -m 'not browser' --durations=15
+	MPLBACKEND=Agg $(BIN)/python -m pytest -q -m 'not browser' -n $(TEST_JOBS) --dist loadfile --durations=15
 	MPLBACKEND=Agg $(BIN)/python -m pytest -q -m browser
 
 test-fast: $(STAMP)
-	MPLBACKEND=Agg $(BIN)/python -m pytest -q -m 'not slow'
+	MPLBACKEND=Agg $(BIN)/python -m pytest -q -m 'not slow' -n $(TEST_JOBS) --dist loadfile
 
 bench: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m benchmarks.bench_core --out docs/bench-core.json
