@@ -93,7 +93,15 @@ class OptimiseConfig:
     judges and a failure of which feeds back as usual. knot_hessian: give IPOPT the
     gradient and exact Hessian assembled knot by knot (:func:`knot_derivatives`; the same
     derivatives to rounding, about three times cheaper); ``False`` lets CasADi derive them
-    through the whole path (the former route). Analytic densities only.
+    through the whole path (the former route). Analytic densities only. compile: evaluate the
+    per-knot functions (cost, gradient, Hessian) as machine code compiled by the system C
+    compiler (:mod:`planners.compiled`; the same numbers in every bit): ``True`` compiles a
+    structure the disk cache does not hold yet (seconds, once per structure and machine),
+    ``None`` (default) uses a compiled structure only if the disk cache holds it and
+    otherwise CasADi's virtual machine (a new structure after every failure would cost more
+    to compile than its plans save, measured: docs/benchmarks.md), ``False`` never; without
+    a C compiler every setting plans in the virtual machine. compile_dir: the disk cache
+    (``None``: :func:`planners.compiled.default_cache_dir`).
     """
 
     n_knots: int | None = None
@@ -110,6 +118,8 @@ class OptimiseConfig:
     expand: bool | None = None
     unconverged: str = "discard"
     knot_hessian: bool = True
+    compile: bool | None = None
+    compile_dir: str | None = None
 
     def __post_init__(self) -> None:
         checks = [
@@ -237,17 +247,26 @@ def knot_derivatives(density: KnotDensity, eps: float) -> tuple[ca.Function, ca.
 
 
 def path_cost(
-    density: KnotDensity, X: Any, Theta: Any, inv_scale: Any, smoothness: float, eps: float
+    density: KnotDensity,
+    X: Any,
+    Theta: Any,
+    inv_scale: Any,
+    smoothness: float,
+    eps: float,
+    knot_cost: ca.Function | None = None,
 ) -> tuple[Any, Any, Any]:
     """``(J / n, policy part, smoothness part)`` for the knot positions ``X`` (d, n) (MX).
 
-    ``Theta`` (n_theta, n) are the knots' density numbers and ``inv_scale`` (d, 1) = 1 / s.
+    ``Theta`` (n_theta, n) are the knots' density numbers and ``inv_scale`` (d, 1) = 1 / s;
+    ``knot_cost`` is :func:`knot_costs`'s function (default: built here), or its compiled
+    counterpart.
     """
     n = X.shape[1]
     if density.per_knot is not None:
         nll = sum(-ca.log(density.per_knot[k](X[:, k]) + eps) for k in range(n)) / n
     else:
-        nll = ca.sum2(knot_costs(density, eps).map(n)(X, Theta)) / n
+        cost = knot_cost if knot_cost is not None else knot_costs(density, eps)
+        nll = ca.sum2(cost.map(n)(X, Theta)) / n
     smooth = path_cost_smoothness(X, inv_scale)
     return nll + smoothness * smooth, nll, smooth
 
@@ -422,13 +441,22 @@ def optimise_cartesian(
             )
             length = par[n_theta * n + 4 * d]
             X = ca.horzcat(s_, ca.repmat(centre, 1, n - 2) + length * z, g_)
-            J, nll, smooth = path_cost(density, X, Theta, inv_s, cfg.smoothness, cfg.eps)
+            knots = _knot_functions(density, cfg)
+            J, nll, smooth = path_cost(
+                density, X, Theta, inv_s, cfg.smoothness, cfg.eps, knots[0] if knots else None
+            )
             zv = ca.vec(z)
             options = ipopt_options(cfg)
-            if density.per_knot is None and cfg.knot_hessian:
+            if knots is not None and cfg.knot_hessian:
                 options.update(
-                    _knot_wise_derivatives(density, cfg, X, Theta, inv_s, length, zv, par)
+                    _knot_wise_derivatives(
+                        knots[1], knots[2], cfg, X, Theta, inv_s, length, zv, par
+                    )
                 )
+            if knots is not None and any(f.is_a("External") for f in knots):
+                # a compiled function has no derivatives: no multipliers of the parameters
+                # (an output the plan does not read; CasADi would differentiate J for them)
+                options.update(no_nlp_grad=True, calc_lam_p=False, calc_lam_x=False)
             solver = ca.nlpsol("cartesian", "ipopt", {"x": zv, "p": par, "f": J}, options)
             return solver, ca.Function("parts", [zv, par], [J, nll, smooth])
 
@@ -478,8 +506,43 @@ def optimise_cartesian(
     )
 
 
+def _knot_functions(density: KnotDensity, cfg: OptimiseConfig) -> list[ca.Function] | None:
+    """A knot's cost (:func:`knot_costs`), and with ``knot_hessian`` its gradient and Hessian.
+
+    With ``knot_hessian`` the three are compiled as ``cfg.compile`` asks
+    (:func:`compiled_knot_functions`); without it CasADi differentiates the cost through the
+    path, which a compiled function does not allow, so it is left as it is. None for a grid
+    density (its knots are functions of their own, left to CasADi).
+    """
+    if density.per_knot is not None:
+        return None
+    if not cfg.knot_hessian:
+        return [knot_costs(density, cfg.eps)]
+    return compiled_knot_functions(
+        [knot_costs(density, cfg.eps), *knot_derivatives(density, cfg.eps)], cfg
+    )
+
+
+def compiled_knot_functions(functions: list[ca.Function], cfg: OptimiseConfig) -> list[ca.Function]:
+    """``functions`` compiled by :func:`planners.compiled.compiled_functions` as ``cfg.compile`` asks.
+
+    ``False``: as they are; ``True``: compiled (into the disk cache if missing); ``None``:
+    compiled only if the disk cache already holds them. As they are without a C compiler.
+    """
+    if cfg.compile is False:
+        return functions
+    from pathlib import Path
+
+    from planners.compiled import compiled_functions
+
+    directory = None if cfg.compile_dir is None else Path(cfg.compile_dir)
+    out, _ = compiled_functions(functions, compile_missing=bool(cfg.compile), cache_dir=directory)
+    return out
+
+
 def _knot_wise_derivatives(
-    density: KnotDensity,
+    gradient: ca.Function,
+    hessian: ca.Function,
     cfg: OptimiseConfig,
     X: Any,
     Theta: Any,
@@ -488,7 +551,10 @@ def _knot_wise_derivatives(
     zv: Any,
     par: Any,
 ) -> dict[str, ca.Function]:
-    """IPOPT's ``grad_f`` and ``hess_lag`` of ``J / n`` assembled knot by knot (:func:`knot_derivatives`).
+    """IPOPT's ``grad_f`` and ``hess_lag`` of ``J / n`` assembled knot by knot.
+
+    ``gradient`` and ``hessian`` are :func:`knot_derivatives`'s two functions (or their
+    compiled counterparts).
 
     ``X = [start, centre + length z, goal]``, so the policy term's gradient in ``z`` is
     ``length / n`` times the knots' gradients and its Hessian ``length^2 / n`` times their
@@ -496,7 +562,6 @@ def _knot_wise_derivatives(
     """
     n = X.shape[1]
     d = X.shape[0]
-    gradient, hessian = knot_derivatives(density, cfg.eps)
     C, G = gradient.map(n)(X, Theta)
     H = hessian.map(n)(X, Theta)
     smooth = path_cost_smoothness(X, inv_s)
