@@ -1,6 +1,7 @@
 """Where one plan's time goes: its phases, wall and CPU, for the 2-D, 3-D and Franka cases.
 
     .venv/bin/python -m benchmarks.profile_plan --out docs/profile-plan.json [--plans 5] [--candidates]
+    .venv/bin/python -m benchmarks.profile_plan --compile off on --out docs/profile-plan-compiled.json
 
 Cases (each a PoE policy after two failures, the failures being the optimiser's own first
 plans taught as failures, as in :mod:`benchmarks.bench_planners`; ``n_starts=3``):
@@ -33,7 +34,12 @@ apart (``first_plan``); then ``--plans`` plans per case, interleaved across the 
 that all see the same load, and their medians. Times are seconds; ``*_cpu`` are process
 CPU seconds (the number to compare on a shared machine). The plans' kept paths are
 recorded by a hash of their bytes (``path_sha1``), so that two runs of different code can
-be compared for identical results. ``--candidates`` also measures a change that would alter
+be compared for identical results. ``--compile off on`` plans every case both in CasADi's
+virtual machine and with the compiled knot functions (``OptimiseConfig.compile``), interleaved
+in one run, and prints the comparison; the compiler runs in a child process, whose CPU is
+``compiler_cpu`` (a plan's ``*_cpu`` does not hold it), and a compiling mode's first plan is
+measured with an empty disk cache (``first_plan``) and again with the library on disk
+(``first_plan_warm``). ``--candidates`` also measures a change that would alter
 the numbers, and is not adopted: the point robots' NLP expanded to scalar expressions
 (:func:`expand_candidate`).
 """
@@ -210,10 +216,13 @@ def _one_plan(scene: Any, gen: Any, policy: Any, rng: np.random.Generator) -> di
     from planners.api import check_plan
 
     clock = _Clock()
+    children = _children_cpu()
     with _patched(_instrumented(clock, gen)):
         w, c = time.perf_counter(), time.process_time()
         plan = gen.generate(policy, rng)
         clock.add("plan", time.perf_counter() - w, time.process_time() - c)
+        # the C compiler runs in a child process, which process_time() does not count
+        clock.extra["compiler_cpu"] = _children_cpu() - children
         w2, c2 = time.perf_counter(), time.process_time()
         outcome = check_plan(scene, plan)
         clock.add("check", time.perf_counter() - w2, time.process_time() - c2)
@@ -228,6 +237,14 @@ def _one_plan(scene: Any, gen: Any, policy: Any, rng: np.random.Generator) -> di
         "chosen_start": plan.stats.get("chosen_start"),
         "path_sha1": _path_hash(plan),
     }
+
+
+def _children_cpu() -> float:
+    """CPU seconds of this process's finished child processes (the C compiler's)."""
+    import resource
+
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
 
 
 def _median(plans: list[dict[str, Any]], kind: str, phase: str) -> float:
@@ -253,8 +270,49 @@ def _summary(plans: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
-def run_profile(plans: int = 5, seed: int = 0, cases: tuple[str, ...] = CASES) -> dict[str, Any]:
-    """Profile ``plans`` plans per case (interleaved), after one first plan each; JSON-ready results."""
+#: ``--compile``'s settings: ``OptimiseConfig.compile``
+COMPILE_MODES = {"off": False, "on": True, "auto": None}
+
+
+def _config(scene: Any, compile_mode: str | None, compile_dir: str | None) -> Any:
+    """The generator's settings for ``--compile`` (None: the defaults, untouched)."""
+    from dataclasses import replace
+
+    from planners.cartesian import OptimiseConfig
+    from planners.joint_space import FRANKA_OPTIMISE_CONFIG
+
+    if compile_mode is None:
+        return None
+    base = FRANKA_OPTIMISE_CONFIG if scene.robot == "franka" else OptimiseConfig()
+    return replace(base, compile=COMPILE_MODES[compile_mode], compile_dir=compile_dir)
+
+
+def _forget_builds() -> None:
+    """Forget the built solvers and the last density builds (not the disk cache): a first plan again."""
+    import planners.cartesian as cart
+    import planners.density as dens
+
+    cart._CACHE._items.clear()
+    dens._last_builds.clear()
+
+
+def run_profile(
+    plans: int = 5,
+    seed: int = 0,
+    cases: tuple[str, ...] = CASES,
+    compile_modes: tuple[str | None, ...] = (None,),
+    compile_dir: str | None = None,
+) -> dict[str, Any]:
+    """Profile ``plans`` plans per case (interleaved), after one first plan each; JSON-ready results.
+
+    With several ``compile_modes`` (``COMPILE_MODES``' names) every case is planned in each,
+    interleaved plan by plan, and the results are ``{"by_compile": {mode: results}}``. A mode
+    that compiles has two first plans: ``first_plan`` with the disk cache ``compile_dir``
+    empty (the compile included) and ``first_plan_warm`` after the built solvers are
+    forgotten, with the library on disk.
+    """
+    import tempfile
+
     import casadi
 
     from benchmarks.bench_planners import _with_failures
@@ -262,54 +320,93 @@ def run_profile(plans: int = 5, seed: int = 0, cases: tuple[str, ...] = CASES) -
     from planners.generator import make_optimise_generator
 
     t0 = time.perf_counter()
+    own_dir = None
+    if compile_dir is None and any(m not in (None, "off") for m in compile_modes):
+        own_dir = tempfile.TemporaryDirectory(prefix="profile-plan-casadi-")
+        compile_dir = own_dir.name
     setup: dict[str, Any] = {}
     for name in cases:
         s0 = time.perf_counter()
         scene, demos = _load_case(name, seed)
-        gen = make_optimise_generator(scene, n_starts=3)
-        policy = _with_failures(
-            build_policy("poe", demos), make_optimise_generator(scene, n_starts=1).generate, 2, seed
-        )
+        gens = {
+            m: make_optimise_generator(scene, _config(scene, m, compile_dir), n_starts=3)
+            for m in compile_modes
+        }
+        # the failures are taught in the virtual machine: only the profiled structure compiles
+        teach = make_optimise_generator(scene, _config(scene, "off", None), n_starts=1)
+        policy = _with_failures(build_policy("poe", demos), teach.generate, 2, seed)
         setup[name] = {
             "scene": scene,
-            "gen": gen,
+            "gens": gens,
             "policy": policy,
             "setup_s": time.perf_counter() - s0,
         }
-    first = {
-        name: _one_plan(s["scene"], s["gen"], s["policy"], np.random.default_rng([seed, 10**6]))
-        for name, s in setup.items()
-    }
-    runs: dict[str, list[dict[str, Any]]] = {name: [] for name in cases}
+    first: dict[Any, dict[str, Any]] = {}
+    for m in compile_modes:
+        for name, s in setup.items():
+            rng = np.random.default_rng([seed, 10**6])
+            first[m, name] = _one_plan(s["scene"], s["gens"][m], s["policy"], rng)
+        if m not in (None, "off"):
+            _forget_builds()
+            for name, s in setup.items():
+                rng = np.random.default_rng([seed, 10**6])
+                first[m, name, "warm"] = _one_plan(s["scene"], s["gens"][m], s["policy"], rng)
+    if any(len(k) == 3 for k in first):  # the built solvers were forgotten: built again, untimed
+        for m in compile_modes:
+            for s in setup.values():
+                s["gens"][m].generate(s["policy"], np.random.default_rng([seed, 10**6]))
+    runs: dict[Any, list[dict[str, Any]]] = {(m, n): [] for m in compile_modes for n in cases}
     for i in range(plans):
         for name, s in setup.items():
-            runs[name].append(
-                _one_plan(s["scene"], s["gen"], s["policy"], np.random.default_rng([seed, i]))
-            )
+            for m in compile_modes:
+                runs[m, name].append(
+                    _one_plan(
+                        s["scene"], s["gens"][m], s["policy"], np.random.default_rng([seed, i])
+                    )
+                )
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    if own_dir is not None:
+        own_dir.cleanup()
+
+    def results(m: str | None) -> dict[str, Any]:
+        out = {
+            "cases": {
+                name: {
+                    "median": _summary(runs[m, name]),
+                    "first_plan": first[m, name],
+                    **(
+                        {"first_plan_warm": first[m, name, "warm"]}
+                        if (m, name, "warm") in first
+                        else {}
+                    ),
+                    "plans": runs[m, name],
+                    "setup_s": setup[name]["setup_s"],
+                    "n_starts": 3,
+                    "n_failures": 2,
+                }
+                for name in cases
+            },
+            "phases": list(PHASES),
+            "plans": plans,
+            "seed": seed,
+            "compile": m,
+            "load_average_1min": load,
+            "machine": {
+                "python": platform.python_version(),
+                "casadi": casadi.__version__,
+                "cpus": os.cpu_count(),
+                "platform": platform.platform(),
+            },
+            "total_s": time.perf_counter() - t0,
+        }
+        return out
+
+    if len(compile_modes) == 1:
+        return results(compile_modes[0])
     return {
-        "cases": {
-            name: {
-                "median": _summary(runs[name]),
-                "first_plan": first[name],
-                "plans": runs[name],
-                "setup_s": setup[name]["setup_s"],
-                "n_starts": 3,
-                "n_failures": 2,
-            }
-            for name in cases
-        },
-        "phases": list(PHASES),
-        "plans": plans,
-        "seed": seed,
-        "load_average_1min": load,
-        "machine": {
-            "python": platform.python_version(),
-            "casadi": casadi.__version__,
-            "cpus": os.cpu_count(),
-            "platform": platform.platform(),
-        },
+        "by_compile": {str(m): results(m) for m in compile_modes},
         "total_s": time.perf_counter() - t0,
+        "load_average_1min": load,
     }
 
 
@@ -450,6 +547,41 @@ def compare_table(before: dict[str, Any], after: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def compile_summary(by_compile: dict[str, Any]) -> str:
+    """Per mode and case: the first plan (cold disk cache, and warm), the compiler's CPU, same paths."""
+    lines = []
+    modes = list(by_compile)
+    for m, r in by_compile.items():
+        for name, c in r["cases"].items():
+            f = c["first_plan"]
+            text = (
+                f"{m} {name}: first plan {1e3 * f['cpu']['total']:.0f} ms CPU "
+                f"({1e3 * f['wall']['total']:.0f} wall) + compiler {1e3 * f['compiler_cpu']:.0f} ms CPU"
+            )
+            if "first_plan_warm" in c:
+                w = c["first_plan_warm"]
+                text += (
+                    f"; warm disk cache {1e3 * w['cpu']['total']:.0f} ms CPU "
+                    f"({1e3 * w['wall']['total']:.0f} wall) + compiler {1e3 * w['compiler_cpu']:.0f}"
+                )
+            lines.append(text)
+    base = by_compile[modes[0]]
+    for m in modes[1:]:
+        for name, c in by_compile[m]["cases"].items():
+            a = [p["path_sha1"] for p in base["cases"][name]["plans"]]
+            b = [p["path_sha1"] for p in c["plans"]]
+            fa = base["cases"][name]["first_plan"]["path_sha1"]
+            same = a == b and fa == c["first_plan"]["path_sha1"]
+            outcomes = [p["outcome"] for p in c["plans"]] == [
+                p["outcome"] for p in base["cases"][name]["plans"]
+            ]
+            lines.append(
+                f"{modes[0]} vs {m}, {name}: kept paths identical (SHA-1, {len(a) + 1} plans) {same}, "
+                f"same outcomes {outcomes}"
+            )
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
@@ -462,6 +594,20 @@ def main(argv: list[str] | None = None) -> int:
         "--candidates",
         action="store_true",
         help="also measure the point robots with expand=True (numerics-changing, not adopted)",
+    )
+    parser.add_argument(
+        "--compile",
+        nargs="+",
+        choices=list(COMPILE_MODES),
+        default=None,
+        help="OptimiseConfig.compile of the plans (unset: the defaults); two or more: each case "
+        "planned in each, interleaved, and the first two compared",
+    )
+    parser.add_argument(
+        "--compile-dir",
+        default=None,
+        help="the compiled libraries' disk cache (default: a temporary directory, so the first "
+        "plan compiles)",
     )
     parser.add_argument(
         "--compare",
@@ -477,7 +623,20 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.plans < 1:
         parser.error("--plans must be at least 1")
-    results = run_profile(args.plans, args.seed, tuple(args.cases))
+    modes = tuple(args.compile) if args.compile else (None,)
+    results = run_profile(args.plans, args.seed, tuple(args.cases), modes, args.compile_dir)
+    if "by_compile" in results:
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(results, indent=2) + "\n")
+        by = results["by_compile"]
+        for m, r in by.items():
+            print(f"--compile {m}")
+            print(table(r))
+        print(compare_table(by[modes[0]], by[modes[1]]))
+        print(compile_summary(by))
+        print(f"load average {results['load_average_1min']:.2f}; total {results['total_s']:.0f} s")
+        return 0
     if args.candidates:
         t0 = time.perf_counter()
         results["candidates"] = {
