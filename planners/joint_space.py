@@ -47,6 +47,7 @@ from planners.cartesian import (
     OptimiseConfig,
     SolveSummary,
     _resample,
+    compiled_knot_functions,
     ipopt_options,
     knot_times,
     path_cost,
@@ -341,6 +342,7 @@ class FrankaOptimiser:
             q, (sig / n) * cx + w, q0, R0, sig
         )
         knot_h = ca.Function("knot_hessian", [q, th, q0, R0, w, sig], [H_k, J_k])
+        knot, knot_h = compiled_knot_functions([knot, knot_h], cfg)
         Q = ca.horzcat(q_s, Z)
         P = self.fk.map(n)(Q)[0]
         P0, Pz, inv = ca.MX.sym("P0", 3), ca.MX.sym("P", 3, n - 1), ca.MX.sym("inv_s", 3)
