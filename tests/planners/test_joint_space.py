@@ -9,6 +9,7 @@ from numpy.testing import assert_allclose
 
 from negfb_control.data import Trajectory
 from negfb_control.policies import build_policy
+from planners.compiled import find_compiler
 from planners.generator import make_optimise_generator
 from planners.joint_space import time_path
 
@@ -118,3 +119,27 @@ def test_the_check_judges_the_plan(franka, solved):
     outcome = FrankaCheckExecutor(scene).execute(plan)
     assert outcome.status in ("success", "collision", "missed_goal")
     assert outcome.status != "missed_goal"  # the goal is a constraint
+
+
+@pytest.mark.skipif(find_compiler() is None, reason="no C compiler on this machine")
+def test_the_compiled_knot_functions_give_the_same_plan_in_every_bit(franka, tmp_path):
+    """The Franka's knot gradient and Hessian compiled: the plan's joint path, times and cost are
+    the virtual machine's (one start, about 4 s of the compiler's CPU)."""
+    from dataclasses import replace
+
+    from planners.joint_space import FRANKA_OPTIMISE_CONFIG
+
+    scene, policy, _ = franka
+    plans = [
+        make_optimise_generator(
+            scene, replace(FRANKA_OPTIMISE_CONFIG, compile=c, compile_dir=str(tmp_path)), n_starts=1
+        ).generate(policy, np.random.default_rng(4))
+        for c in (False, True)
+    ]
+    assert list(tmp_path.glob("*.so"))  # compiled, not the virtual machine twice
+    vm, fast = plans
+    assert vm.status == fast.status == "ok"
+    for name in ("joint_path", "times"):
+        assert np.array_equal(getattr(vm, name), getattr(fast, name))
+    assert np.array_equal(vm.trajectory.x, fast.trajectory.x)
+    assert vm.stats["cost"] == fast.stats["cost"]
