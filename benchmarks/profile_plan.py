@@ -213,8 +213,12 @@ def _path_hash(plan: Any) -> str | None:
 
 def _one_plan(scene: Any, gen: Any, policy: Any, rng: np.random.Generator) -> dict[str, Any]:
     """One plan and its check, phase by phase."""
+    import models.franka_limits as fl
     from planners.api import check_plan
 
+    # the reference kept from the last timing is for the timing's own stretch: a plan of the
+    # same path in another mode (interleaved, identical paths) would find it and skip the work
+    fl._last_ratios = None
     clock = _Clock()
     children = _children_cpu()
     with _patched(_instrumented(clock, gen)):
@@ -343,6 +347,8 @@ def run_profile(
         }
     first: dict[Any, dict[str, Any]] = {}
     for m in compile_modes:
+        if len(compile_modes) > 1:  # each mode's first plan builds its density too
+            _forget_builds()
         for name, s in setup.items():
             rng = np.random.default_rng([seed, 10**6])
             first[m, name] = _one_plan(s["scene"], s["gens"][m], s["policy"], rng)
@@ -351,7 +357,7 @@ def run_profile(
             for name, s in setup.items():
                 rng = np.random.default_rng([seed, 10**6])
                 first[m, name, "warm"] = _one_plan(s["scene"], s["gens"][m], s["policy"], rng)
-    if any(len(k) == 3 for k in first):  # the built solvers were forgotten: built again, untimed
+    if len(compile_modes) > 1:  # the built solvers were forgotten: built again, untimed
         for m in compile_modes:
             for s in setup.values():
                 s["gens"][m].generate(s["policy"], np.random.default_rng([seed, 10**6]))
