@@ -475,6 +475,54 @@ def expand_candidate(
     return out
 
 
+def run_cycles(
+    cycles: int = 5, seed: int = 0, cases: tuple[str, ...] = CASES
+) -> dict[str, dict[str, Any]]:
+    """Whole trials of ``cycles`` + 1 cycles from no failure, each case compiled and not.
+
+    A trial plans, checks, and teaches a failure, as the loop does (a success is kept: the
+    next cycle draws with the success's stream, so it plans the same path again). Each case
+    runs in the virtual machine (``off``), compiling every structure into an empty disk cache
+    (``on_cold``) and again with the libraries on disk (``on_warm``), with the built solvers
+    forgotten in between. Per route: the trial's CPU seconds (this process, and the
+    compiler's), the outcomes and the kept paths' hashes.
+    """
+    import tempfile
+
+    from negfb_control.policies import build_policy
+    from planners.api import check_plan
+    from planners.generator import make_optimise_generator
+
+    out: dict[str, dict[str, Any]] = {}
+    with tempfile.TemporaryDirectory(prefix="profile-plan-cycles-") as directory:
+        for name in cases:
+            scene, demos = _load_case(name, seed)
+            out[name] = {}
+            for route, mode in (("off", "off"), ("on_cold", "on"), ("on_warm", "on")):
+                _forget_builds()
+                policy = build_policy("poe", demos)
+                gen = make_optimise_generator(scene, _config(scene, mode, directory), n_starts=3)
+                outcomes, hashes, drawn_from = [], [], 0
+                w, c, k = time.perf_counter(), time.process_time(), _children_cpu()
+                for cycle in range(cycles + 1):
+                    plan = gen.generate(policy, np.random.default_rng([seed, drawn_from]))
+                    outcome = check_plan(scene, plan)
+                    outcomes.append(outcome.status)
+                    hashes.append(_path_hash(plan))
+                    if outcome.teaches and plan.trajectory is not None and plan.ok:
+                        policy.add_failure(plan.trajectory)
+                    drawn_from = drawn_from if outcome.status == "success" else cycle + 1
+                out[name][route] = {
+                    "cpu_s": time.process_time() - c,
+                    "compiler_cpu_s": _children_cpu() - k,
+                    "wall_s": time.perf_counter() - w,
+                    "outcomes": outcomes,
+                    "path_sha1": hashes,
+                    "n_failures": int(policy.version),
+                }
+    return out
+
+
 def table(results: dict[str, Any]) -> str:
     """The medians as a text table: one row per phase, wall ms (CPU ms) per case."""
     names = list(results["cases"])
@@ -616,6 +664,12 @@ def main(argv: list[str] | None = None) -> int:
         "plan compiles)",
     )
     parser.add_argument(
+        "--cycles",
+        type=int,
+        default=0,
+        help="also run whole trials of this many cycles per case, compiled and not (run_cycles)",
+    )
+    parser.add_argument(
         "--compare",
         nargs=2,
         metavar=("BEFORE", "AFTER"),
@@ -631,6 +685,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--plans must be at least 1")
     modes = tuple(args.compile) if args.compile else (None,)
     results = run_profile(args.plans, args.seed, tuple(args.cases), modes, args.compile_dir)
+    if args.cycles > 0 and "by_compile" in results:
+        results["cycles"] = run_cycles(args.cycles, args.seed, tuple(args.cases))
     if "by_compile" in results:
         out = Path(args.out)
         out.parent.mkdir(parents=True, exist_ok=True)
@@ -641,6 +697,17 @@ def main(argv: list[str] | None = None) -> int:
             print(table(r))
         print(compare_table(by[modes[0]], by[modes[1]]))
         print(compile_summary(by))
+        for name, routes in results.get("cycles", {}).items():
+            for route, r in routes.items():
+                print(
+                    f"trial of {args.cycles} cycles, {name}, {route}: {r['cpu_s']:.2f} s CPU + "
+                    f"compiler {r['compiler_cpu_s']:.2f} s ({r['wall_s']:.1f} s wall), "
+                    f"{r['n_failures']} failures, outcomes {r['outcomes']}"
+                )
+            same = len({tuple(r["path_sha1"]) for r in routes.values()}) == 1
+            print(
+                f"trial of {args.cycles} cycles, {name}: kept paths identical in every route {same}"
+            )
         print(f"load average {results['load_average_1min']:.2f}; total {results['total_s']:.0f} s")
         return 0
     if args.candidates:
