@@ -49,6 +49,7 @@ from planners.cartesian import (
     _resample,
     compiled_knot_functions,
     ipopt_options,
+    knot_costs,
     knot_times,
     path_cost,
     path_cost_smoothness,
@@ -258,7 +259,10 @@ class FrankaOptimiser:
         R_ref = ca.reshape(par[o + 13 : o + 22], 3, 3)
         Q = ca.horzcat(q_s, Z)
         P, R = self.fk.map(n)(Q)  # (3, n), (3, 3n)
-        J, nll, smooth = path_cost(density, P, Theta, inv_s, cfg.smoothness, cfg.eps)
+        knot_cost = None
+        if with_solver and density.mode == "analytic" and cfg.knot_hessian:
+            (knot_cost,) = compiled_knot_functions([knot_costs(density, cfg.eps)], cfg)
+        J, nll, smooth = path_cost(density, P, Theta, inv_s, cfg.smoothness, cfg.eps, knot_cost)
         orient = ca.sumsqr(R[:, 3:] - ca.repmat(R_ref, 1, n - 1)) / n
         posture = ca.sumsqr(Z - ca.repmat(q_s, 1, n - 1)) / n
         c = float((n - 1) ** 2)
@@ -274,6 +278,9 @@ class FrankaOptimiser:
             options.update(
                 self._knot_wise_derivatives(density, Z, par, Theta, q_s, inv_s, R_ref, total, zv)
             )
+        if knot_cost is not None and knot_cost.is_a("External"):
+            # a compiled function has no derivatives: no multipliers of the parameters
+            options.update(no_nlp_grad=True, calc_lam_p=False, calc_lam_x=False)
         solver = ca.nlpsol("joint_space", "ipopt", {"x": zv, "p": par, "f": total, "g": g}, options)
         return solver, parts
 
