@@ -94,14 +94,15 @@ class OptimiseConfig:
     gradient and exact Hessian assembled knot by knot (:func:`knot_derivatives`; the same
     derivatives to rounding, about three times cheaper); ``False`` lets CasADi derive them
     through the whole path (the former route). Analytic densities only. compile: evaluate the
-    per-knot functions (cost, gradient, Hessian) as machine code compiled by the system C
-    compiler (:mod:`planners.compiled`; the same numbers in every bit): ``True`` compiles a
-    structure the disk cache does not hold yet (seconds, once per structure and machine),
-    ``None`` (default) uses a compiled structure only if the disk cache holds it and
-    otherwise CasADi's virtual machine (a new structure after every failure would cost more
-    to compile than its plans save, measured: docs/benchmarks.md), ``False`` never; without
-    a C compiler every setting plans in the virtual machine. compile_dir: the disk cache
-    (``None``: :func:`planners.compiled.default_cache_dir`).
+    per-knot functions (cost, gradient, Hessian; with ``knot_hessian`` and an analytic density,
+    else ignored) as machine code compiled by the system C compiler (:mod:`planners.compiled`;
+    the same numbers in every bit): ``True`` compiles a structure the disk cache does not
+    hold yet (seconds, once per structure and machine), ``None`` (default) uses a compiled
+    structure only if the disk cache holds it and otherwise CasADi's virtual machine (a new
+    structure after every failure would cost more to compile than its plans save, measured:
+    docs/benchmarks.md), ``False`` never; without a C compiler every setting plans in the
+    virtual machine. compile_dir: the disk cache (``None``:
+    :func:`planners.compiled.default_cache_dir`).
     """
 
     n_knots: int | None = None
