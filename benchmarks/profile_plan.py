@@ -1,6 +1,7 @@
 """Where one plan's time goes: its phases, wall and CPU, for the 2-D, 3-D and Franka cases.
 
     .venv/bin/python -m benchmarks.profile_plan --out docs/profile-plan.json [--plans 5] [--candidates]
+    .venv/bin/python -m benchmarks.profile_plan --compile off on --out docs/profile-plan-compiled.json
 
 Cases (each a PoE policy after two failures, the failures being the optimiser's own first
 plans taught as failures, as in :mod:`benchmarks.bench_planners`; ``n_starts=3``):
@@ -33,7 +34,12 @@ apart (``first_plan``); then ``--plans`` plans per case, interleaved across the 
 that all see the same load, and their medians. Times are seconds; ``*_cpu`` are process
 CPU seconds (the number to compare on a shared machine). The plans' kept paths are
 recorded by a hash of their bytes (``path_sha1``), so that two runs of different code can
-be compared for identical results. ``--candidates`` also measures a change that would alter
+be compared for identical results. ``--compile off on`` plans every case both in CasADi's
+virtual machine and with the compiled knot functions (``OptimiseConfig.compile``), interleaved
+in one run, and prints the comparison; the compiler runs in a child process, whose CPU is
+``compiler_cpu`` (a plan's ``*_cpu`` does not hold it), and a compiling mode's first plan is
+measured with an empty disk cache (``first_plan``) and again with the library on disk
+(``first_plan_warm``). ``--candidates`` also measures a change that would alter
 the numbers, and is not adopted: the point robots' NLP expanded to scalar expressions
 (:func:`expand_candidate`).
 """
@@ -207,14 +213,21 @@ def _path_hash(plan: Any) -> str | None:
 
 def _one_plan(scene: Any, gen: Any, policy: Any, rng: np.random.Generator) -> dict[str, Any]:
     """One plan and its check, phase by phase."""
+    import models.franka.timing as fl
     from negfb.robots import kind_of
     from planners.api import check_plan
 
+    # the reference kept from the last timing is for the timing's own stretch: a plan of the
+    # same path in another mode (interleaved, identical paths) would find it and skip the work
+    fl._last_ratios = None
     clock = _Clock()
+    children = _children_cpu()
     with _patched(_instrumented(clock, gen)):
         w, c = time.perf_counter(), time.process_time()
         plan = gen.generate(policy, rng)
         clock.add("plan", time.perf_counter() - w, time.process_time() - c)
+        # the C compiler runs in a child process, which process_time() does not count
+        clock.extra["compiler_cpu"] = _children_cpu() - children
         w2, c2 = time.perf_counter(), time.process_time()
         outcome = check_plan(scene, plan, executor=kind_of(scene).check_executor)
         clock.add("check", time.perf_counter() - w2, time.process_time() - c2)
@@ -229,6 +242,14 @@ def _one_plan(scene: Any, gen: Any, policy: Any, rng: np.random.Generator) -> di
         "chosen_start": plan.stats.get("chosen_start"),
         "path_sha1": _path_hash(plan),
     }
+
+
+def _children_cpu() -> float:
+    """CPU seconds of this process's finished child processes (the C compiler's)."""
+    import resource
+
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
 
 
 def _median(plans: list[dict[str, Any]], kind: str, phase: str) -> float:
@@ -254,8 +275,51 @@ def _summary(plans: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
-def run_profile(plans: int = 5, seed: int = 0, cases: tuple[str, ...] = CASES) -> dict[str, Any]:
-    """Profile ``plans`` plans per case (interleaved), after one first plan each; JSON-ready results."""
+#: ``--compile``'s settings: ``OptimiseConfig.compile``
+COMPILE_MODES = {"off": False, "on": True, "auto": None}
+
+
+def _config(scene: Any, compile_mode: str | None, compile_dir: str | None) -> Any:
+    """The generator's settings for ``--compile`` (None: the defaults, untouched)."""
+    from dataclasses import replace
+
+    from planners.cartesian import OptimiseConfig
+    from planners.joint_space import FRANKA_OPTIMISE_CONFIG
+
+    if compile_mode is None:
+        return None
+    from negfb.robots import kind_of
+
+    base = FRANKA_OPTIMISE_CONFIG if kind_of(scene).has_joints else OptimiseConfig()
+    return replace(base, compile=COMPILE_MODES[compile_mode], compile_dir=compile_dir)
+
+
+def _forget_builds() -> None:
+    """Forget the built solvers and the last density builds (not the disk cache): a first plan again."""
+    import planners.cartesian as cart
+    import planners.density as dens
+
+    cart._CACHE._items.clear()
+    dens._last_builds.clear()
+
+
+def run_profile(
+    plans: int = 5,
+    seed: int = 0,
+    cases: tuple[str, ...] = CASES,
+    compile_modes: tuple[str | None, ...] = (None,),
+    compile_dir: str | None = None,
+) -> dict[str, Any]:
+    """Profile ``plans`` plans per case (interleaved), after one first plan each; JSON-ready results.
+
+    With several ``compile_modes`` (``COMPILE_MODES``' names) every case is planned in each,
+    interleaved plan by plan, and the results are ``{"by_compile": {mode: results}}``. A mode
+    that compiles has two first plans: ``first_plan`` with the disk cache ``compile_dir``
+    empty (the compile included) and ``first_plan_warm`` after the built solvers are
+    forgotten, with the library on disk.
+    """
+    import tempfile
+
     import casadi
 
     from benchmarks.bench_planners import _with_failures
@@ -264,58 +328,100 @@ def run_profile(plans: int = 5, seed: int = 0, cases: tuple[str, ...] = CASES) -
     from planners.generator import make_optimise_generator
 
     t0 = time.perf_counter()
+    own_dir = None
+    if compile_dir is None and any(m not in (None, "off") for m in compile_modes):
+        own_dir = tempfile.TemporaryDirectory(prefix="profile-plan-casadi-")
+        compile_dir = own_dir.name
     setup: dict[str, Any] = {}
     for name in cases:
         s0 = time.perf_counter()
         scene, demos = _load_case(name, seed)
         problems = kind_of(scene).optimise_problems
-        gen = make_optimise_generator(scene, n_starts=3, problem_factory=problems)
-        policy = _with_failures(
-            build_policy("poe", demos),
-            make_optimise_generator(scene, n_starts=1, problem_factory=problems).generate,
-            2,
-            seed,
+        gens = {
+            m: make_optimise_generator(
+                scene, _config(scene, m, compile_dir), n_starts=3, problem_factory=problems
+            )
+            for m in compile_modes
+        }
+        # the failures are taught in the virtual machine: only the profiled structure compiles
+        teach = make_optimise_generator(
+            scene, _config(scene, "off", None), n_starts=1, problem_factory=problems
         )
+        policy = _with_failures(build_policy("poe", demos), teach.generate, 2, seed)
         setup[name] = {
             "scene": scene,
-            "gen": gen,
+            "gens": gens,
             "policy": policy,
             "setup_s": time.perf_counter() - s0,
         }
-    first = {
-        name: _one_plan(s["scene"], s["gen"], s["policy"], np.random.default_rng([seed, 10**6]))
-        for name, s in setup.items()
-    }
-    runs: dict[str, list[dict[str, Any]]] = {name: [] for name in cases}
+    first: dict[Any, dict[str, Any]] = {}
+    for m in compile_modes:
+        if len(compile_modes) > 1:  # each mode's first plan builds its density too
+            _forget_builds()
+        for name, s in setup.items():
+            rng = np.random.default_rng([seed, 10**6])
+            first[m, name] = _one_plan(s["scene"], s["gens"][m], s["policy"], rng)
+        if m not in (None, "off"):
+            _forget_builds()
+            for name, s in setup.items():
+                rng = np.random.default_rng([seed, 10**6])
+                first[m, name, "warm"] = _one_plan(s["scene"], s["gens"][m], s["policy"], rng)
+    if len(compile_modes) > 1:  # the built solvers were forgotten: built again, untimed
+        for m in compile_modes:
+            for s in setup.values():
+                s["gens"][m].generate(s["policy"], np.random.default_rng([seed, 10**6]))
+    runs: dict[Any, list[dict[str, Any]]] = {(m, n): [] for m in compile_modes for n in cases}
     for i in range(plans):
         for name, s in setup.items():
-            runs[name].append(
-                _one_plan(s["scene"], s["gen"], s["policy"], np.random.default_rng([seed, i]))
-            )
+            for m in compile_modes:
+                runs[m, name].append(
+                    _one_plan(
+                        s["scene"], s["gens"][m], s["policy"], np.random.default_rng([seed, i])
+                    )
+                )
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    if own_dir is not None:
+        own_dir.cleanup()
+
+    def results(m: str | None) -> dict[str, Any]:
+        out = {
+            "cases": {
+                name: {
+                    "median": _summary(runs[m, name]),
+                    "first_plan": first[m, name],
+                    **(
+                        {"first_plan_warm": first[m, name, "warm"]}
+                        if (m, name, "warm") in first
+                        else {}
+                    ),
+                    "plans": runs[m, name],
+                    "setup_s": setup[name]["setup_s"],
+                    "n_starts": 3,
+                    "n_failures": 2,
+                }
+                for name in cases
+            },
+            "phases": list(PHASES),
+            "plans": plans,
+            "seed": seed,
+            "compile": m,
+            "load_average_1min": load,
+            "machine": {
+                "python": platform.python_version(),
+                "casadi": casadi.__version__,
+                "cpus": os.cpu_count(),
+                "platform": platform.platform(),
+            },
+            "total_s": time.perf_counter() - t0,
+        }
+        return out
+
+    if len(compile_modes) == 1:
+        return results(compile_modes[0])
     return {
-        "cases": {
-            name: {
-                "median": _summary(runs[name]),
-                "first_plan": first[name],
-                "plans": runs[name],
-                "setup_s": setup[name]["setup_s"],
-                "n_starts": 3,
-                "n_failures": 2,
-            }
-            for name in cases
-        },
-        "phases": list(PHASES),
-        "plans": plans,
-        "seed": seed,
-        "load_average_1min": load,
-        "machine": {
-            "python": platform.python_version(),
-            "casadi": casadi.__version__,
-            "cpus": os.cpu_count(),
-            "platform": platform.platform(),
-        },
+        "by_compile": {str(m): results(m) for m in compile_modes},
         "total_s": time.perf_counter() - t0,
+        "load_average_1min": load,
     }
 
 
@@ -382,6 +488,61 @@ def expand_candidate(
             a.get("chosen_start") == b.get("chosen_start")
             for a, b in zip(runs["default"], runs["expand"], strict=True)
         ]
+    return out
+
+
+def run_cycles(
+    cycles: int = 5, seed: int = 0, cases: tuple[str, ...] = CASES
+) -> dict[str, dict[str, Any]]:
+    """Whole trials of ``cycles`` + 1 cycles from no failure, each case compiled and not.
+
+    A trial plans, checks, and teaches a failure, as the loop does (a success is kept: the
+    next cycle draws with the success's stream, so it plans the same path again). Each case
+    runs in the virtual machine (``off``), compiling every structure into an empty disk cache
+    (``on_cold``) and again with the libraries on disk (``on_warm``), with the built solvers
+    forgotten in between. Per route: the trial's CPU seconds (this process, and the
+    compiler's), the outcomes and the kept paths' hashes.
+    """
+    import tempfile
+
+    from negfb.robots import kind_of
+    from negfb_control.policies import build_policy
+    from planners.api import check_plan
+    from planners.generator import make_optimise_generator
+
+    out: dict[str, dict[str, Any]] = {}
+    with tempfile.TemporaryDirectory(prefix="profile-plan-cycles-") as directory:
+        for name in cases:
+            scene, demos = _load_case(name, seed)
+            out[name] = {}
+            for route, mode in (("off", "off"), ("on_cold", "on"), ("on_warm", "on")):
+                _forget_builds()
+                policy = build_policy("poe", demos)
+                kind = kind_of(scene)
+                gen = make_optimise_generator(
+                    scene,
+                    _config(scene, mode, directory),
+                    n_starts=3,
+                    problem_factory=kind.optimise_problems,
+                )
+                outcomes, hashes, drawn_from = [], [], 0
+                w, c, k = time.perf_counter(), time.process_time(), _children_cpu()
+                for cycle in range(cycles + 1):
+                    plan = gen.generate(policy, np.random.default_rng([seed, drawn_from]))
+                    outcome = check_plan(scene, plan, executor=kind.check_executor)
+                    outcomes.append(outcome.status)
+                    hashes.append(_path_hash(plan))
+                    if outcome.teaches and plan.trajectory is not None and plan.ok:
+                        policy.add_failure(plan.trajectory)
+                    drawn_from = drawn_from if outcome.status == "success" else cycle + 1
+                out[name][route] = {
+                    "cpu_s": time.process_time() - c,
+                    "compiler_cpu_s": _children_cpu() - k,
+                    "wall_s": time.perf_counter() - w,
+                    "outcomes": outcomes,
+                    "path_sha1": hashes,
+                    "n_failures": int(policy.version),
+                }
     return out
 
 
@@ -463,6 +624,41 @@ def compare_table(before: dict[str, Any], after: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def compile_summary(by_compile: dict[str, Any]) -> str:
+    """Per mode and case: the first plan (cold disk cache, and warm), the compiler's CPU, same paths."""
+    lines = []
+    modes = list(by_compile)
+    for m, r in by_compile.items():
+        for name, c in r["cases"].items():
+            f = c["first_plan"]
+            text = (
+                f"{m} {name}: first plan {1e3 * f['cpu']['total']:.0f} ms CPU "
+                f"({1e3 * f['wall']['total']:.0f} wall) + compiler {1e3 * f['compiler_cpu']:.0f} ms CPU"
+            )
+            if "first_plan_warm" in c:
+                w = c["first_plan_warm"]
+                text += (
+                    f"; warm disk cache {1e3 * w['cpu']['total']:.0f} ms CPU "
+                    f"({1e3 * w['wall']['total']:.0f} wall) + compiler {1e3 * w['compiler_cpu']:.0f}"
+                )
+            lines.append(text)
+    base = by_compile[modes[0]]
+    for m in modes[1:]:
+        for name, c in by_compile[m]["cases"].items():
+            a = [p["path_sha1"] for p in base["cases"][name]["plans"]]
+            b = [p["path_sha1"] for p in c["plans"]]
+            fa = base["cases"][name]["first_plan"]["path_sha1"]
+            same = a == b and fa == c["first_plan"]["path_sha1"]
+            outcomes = [p["outcome"] for p in c["plans"]] == [
+                p["outcome"] for p in base["cases"][name]["plans"]
+            ]
+            lines.append(
+                f"{modes[0]} vs {m}, {name}: kept paths identical (SHA-1, {len(a) + 1} plans) {same}, "
+                f"same outcomes {outcomes}"
+            )
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
@@ -475,6 +671,26 @@ def main(argv: list[str] | None = None) -> int:
         "--candidates",
         action="store_true",
         help="also measure the point robots with expand=True (numerics-changing, not adopted)",
+    )
+    parser.add_argument(
+        "--compile",
+        nargs="+",
+        choices=list(COMPILE_MODES),
+        default=None,
+        help="OptimiseConfig.compile of the plans (unset: the defaults); two or more: each case "
+        "planned in each, interleaved, and the first two compared",
+    )
+    parser.add_argument(
+        "--compile-dir",
+        default=None,
+        help="the compiled libraries' disk cache (default: a temporary directory, so the first "
+        "plan compiles)",
+    )
+    parser.add_argument(
+        "--cycles",
+        type=int,
+        default=0,
+        help="also run whole trials of this many cycles per case, compiled and not (run_cycles)",
     )
     parser.add_argument(
         "--compare",
@@ -490,7 +706,33 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.plans < 1:
         parser.error("--plans must be at least 1")
-    results = run_profile(args.plans, args.seed, tuple(args.cases))
+    modes = tuple(args.compile) if args.compile else (None,)
+    results = run_profile(args.plans, args.seed, tuple(args.cases), modes, args.compile_dir)
+    if args.cycles > 0 and "by_compile" in results:
+        results["cycles"] = run_cycles(args.cycles, args.seed, tuple(args.cases))
+    if "by_compile" in results:
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(results, indent=2) + "\n")
+        by = results["by_compile"]
+        for m, r in by.items():
+            print(f"--compile {m}")
+            print(table(r))
+        print(compare_table(by[modes[0]], by[modes[1]]))
+        print(compile_summary(by))
+        for name, routes in results.get("cycles", {}).items():
+            for route, r in routes.items():
+                print(
+                    f"trial of {args.cycles} cycles, {name}, {route}: {r['cpu_s']:.2f} s CPU + "
+                    f"compiler {r['compiler_cpu_s']:.2f} s ({r['wall_s']:.1f} s wall), "
+                    f"{r['n_failures']} failures, outcomes {r['outcomes']}"
+                )
+            same = len({tuple(r["path_sha1"]) for r in routes.values()}) == 1
+            print(
+                f"trial of {args.cycles} cycles, {name}: kept paths identical in every route {same}"
+            )
+        print(f"load average {results['load_average_1min']:.2f}; total {results['total_s']:.0f} s")
+        return 0
     if args.candidates:
         t0 = time.perf_counter()
         results["candidates"] = {
