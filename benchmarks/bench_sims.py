@@ -54,7 +54,7 @@ def bench_realtime(repeats: int = 3, duration: float = 5.0, seed: int = 3) -> di
     runs = []
     for _ in range(repeats):
         c0 = time.process_time()
-        r = ex.simulate(q[:, :7], times)
+        r = ex.simulator.simulate(q[:, :7], times)
         cpu = time.process_time() - c0
         runs.append(
             {
@@ -72,10 +72,10 @@ def bench_realtime(repeats: int = 3, duration: float = 5.0, seed: int = 3) -> di
     per_cpu = [r["sim_per_cpu_s"] for r in runs]
     return {
         "motion_s": duration,
-        "plant_step_s": ex.sim.config.time_step,
-        "control_period_s": ex.sim.config.control_period,
-        "contact_model": ex.sim.config.contact_model,
-        "grasp": ex.sim.config.grasp,
+        "plant_step_s": ex.simulator.sim.config.time_step,
+        "control_period_s": ex.simulator.sim.config.control_period,
+        "contact_model": ex.simulator.sim.config.contact_model,
+        "grasp": ex.simulator.sim.config.grasp,
         "realtime_factor_median": float(np.median(rt)),
         "realtime_factor_best": float(np.max(rt)),
         "sim_per_cpu_s_median": float(np.median(per_cpu)),
@@ -124,7 +124,7 @@ def bench_cycle(repeats: int = 2, seed: int = 0) -> dict[str, Any]:
         t0 = time.perf_counter()
         plan = generator.generate(policy, rng)
         t1 = time.perf_counter()
-        fcl = ex.checker.execute(plan)
+        fcl = ex.precheck.checker.execute(plan)
         t2 = time.perf_counter()
         out = ex.execute(plan)  # runs the check again, then simulates
         t3 = time.perf_counter()

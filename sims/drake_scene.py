@@ -163,6 +163,21 @@ class SimDiagram:
     meshcat: Meshcat | None = None
     visualizer: Any = None
 
+    def control(self) -> tuple[CartesianImpedanceController, PathReference]:
+        """The impedance controller and its reference, which a simulator drives.
+
+        Raises
+        ------
+        ValueError
+            For a diagram built with ``external_arm`` (the robot process's), which has neither.
+        """
+        if self.controller is None or self.reference is None:
+            raise ValueError(
+                "this diagram was built with external_arm: it has no impedance controller "
+                "or reference to drive"
+            )
+        return self.controller, self.reference
+
 
 def add_panda(plant: MultibodyPlant) -> ModelInstanceIndex:
     """Parse the Drake-ready Panda into ``plant`` and weld its base to the world."""

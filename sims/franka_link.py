@@ -1,11 +1,11 @@
 """The Franka task's plans on a real arm: libfranka's own protocol, through ``pylibfranka``.
 
-:class:`FrankaLinkExecutor` (``--executor franka --robot fr3 --robot-ip IP``) is the Drake
-executor (:class:`sims.drake_executor.DrakeExecutor`: the plan to a joint path, the FCL
-pre-check, the timing and validation within the arm's published limits, the same
-``Outcome`` fields and recordings) whose simulation step is the arm. The Cartesian
-impedance controller (the same law, reference and checks as in process, through
-:class:`sims.link_control.LinkTorque`) runs as libfranka's torque loop
+:func:`make_franka_executor` (``--executor franka --robot fr3 --robot-ip IP``) composes the
+pipeline of :mod:`sims.arm_executor` (the plan to a joint path, the FCL pre-check, the
+timing and validation within the arm's published limits, the recorder, the same
+``Outcome`` fields as ``--executor drake``) with :class:`FrankaLinkSimulator`, whose run is
+the arm's. The Cartesian impedance controller (the same law, reference and checks as in
+process, through :class:`sims.link_control.LinkTorque`) runs as libfranka's torque loop
 (``Robot.start_torque_control``, then ``readOnce``/``writeOnce`` every 1 ms): it sends its
 torque without gravity, rate-limited to 1 N m per tick, and the arm adds gravity itself.
 
@@ -63,7 +63,7 @@ command written (our controller's time; median, p99, max ms) and the period betw
 reads. The recording (:class:`sims.replay.Recording`, for ``negfb replay``) holds the
 measured joint positions.
 
-Public API: :class:`FrankaLinkConfig`, :class:`FrankaLinkExecutor`,
+Public API: :class:`FrankaLinkConfig`, :class:`FrankaLinkSimulator`,
 :func:`make_franka_executor`, :data:`REFLEX_COLLISIONS`, :func:`error_names`,
 :class:`FrankySim` (the protocol simulator as a child process, for tests and trials).
 """
@@ -71,7 +71,7 @@ Public API: :class:`FrankaLinkConfig`, :class:`FrankaLinkExecutor`,
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -80,20 +80,30 @@ from numpy.typing import NDArray
 
 from models.franka.arms import franka_arm
 from models.franka.demos import make_franka_world
-from models.franka.executor import FrankaCheckExecutor
-from models.franka.fk import JointChain
 from models.franka.limits import DEFAULT_FINGER_OPENING
-from models.franka.plan import JointPlanner
-from models.franka.timing import time_joint_path
 from models.franka.world import FrankaWorld, WorldConfig
 from negfb_control.scene import Scene
-from sims.drake_executor import DrakeExecutor, DrakeExecutorConfig, SimulationResult, grasp_schedule
+from sims.arm_executor import (
+    ArmExecutor,
+    ArmModel,
+    DrakeExecutorConfig,
+    LimitsValidator,
+    PreCheck,
+    Recorder,
+    SimulationResult,
+    arm_diagram,
+    at_samples,
+    grasp_schedule,
+    schedule_path,
+    verdict,
+)
+from sims.drake_scene import SimDiagram
 from sims.link_control import LinkTorque
 from sims.replay import Recording
 
 __all__ = [
     "FrankaLinkConfig",
-    "FrankaLinkExecutor",
+    "FrankaLinkSimulator",
     "make_franka_executor",
     "REFLEX_COLLISIONS",
     "error_names",
@@ -176,49 +186,42 @@ class _LinkFault(Exception):
         self.where = where
 
 
-class FrankaLinkExecutor(DrakeExecutor):
-    """Execute plans of the Franka task on an arm through libfranka (see the module docstring).
+class FrankaLinkSimulator:
+    """Run timed joint paths of the Franka task on an arm through libfranka (see the module docstring).
 
     Parameters
     ----------
-    scene
-        The Franka scene.
+    sim
+        The diagram (:func:`sims.arm_executor.arm_diagram`) whose controller (the Panda's
+        inertias, the FR3's kinematics: the same chain) and reference drive the arm.
+    arm
+        :class:`sims.arm_executor.ArmModel` of the arm (``link.robot``): its model and limits.
     config
-        :class:`sims.drake_executor.DrakeExecutorConfig` (the controller, the bounds, the
-        times); default: the pre-check on and no colliding plan run (``simulate_all`` off).
+        :class:`sims.arm_executor.DrakeExecutorConfig` (the schedule, the fault bounds).
     link
         :class:`FrankaLinkConfig`: the address and the checks.
+    world, free_world
+        The arm's FCL world with the cube in the hand, and without it (the way back to
+        the start carries no cube: it was placed).
+    scene
+        The scene's file, named in the recordings.
     """
 
-    name = "franka"
-
     def __init__(
-        self, scene: Scene, config: DrakeExecutorConfig | None, link: FrankaLinkConfig
+        self,
+        sim: SimDiagram,
+        arm: ArmModel,
+        config: DrakeExecutorConfig,
+        link: FrankaLinkConfig,
+        world: FrankaWorld,
+        free_world: FrankaWorld,
+        scene: str,
     ) -> None:
-        cfg = config or DrakeExecutorConfig(simulate_all=False)
-        # the Drake diagram gives the reference and the controller's model (the Panda's
-        # inertias, the FR3's kinematics: the same chain); the check and the limits are the arm's
-        super().__init__(scene, replace(cfg, precheck=False))
-        self.config, self.link = cfg, link
-        self.arm = franka_arm(link.robot)
-        self.limits = self.arm.limits
-        world_cfg = self.arm.world_config(
-            WorldConfig(finger_opening=self.task.finger_opening, stop_at_first_contact=True)
-        )
-        robot_models = self.arm.load()
-        self.world = make_franka_world(scene, self.task, world_cfg, robot_models)
-        # the way back to the start carries no cube (it was placed)
-        self.free_world = FrankaWorld.from_scene(scene, world_cfg, robot_models)
+        self.arm, self.config, self.link = arm, config, link
+        self.world, self.free_world, self.scene = world, free_world, scene
+        self.controller, self.reference = sim.control()
         # the gripper is not commanded and no cube is carried: no load to compensate
-        self.sim.controller.load_mass = 0.0
-        self.checker = FrankaCheckExecutor(scene, world=self.world) if cfg.precheck else None
-        self.planner = (
-            self.checker.planner
-            if self.checker is not None
-            else JointPlanner(self.task, self.world.model)
-        )
-        self._model = self.world.model
-        self.chain = JointChain(self._model)
+        self.controller.load_mass = 0.0
         self.robot: Any = None
         self._needs_recovery = False
 
@@ -254,7 +257,7 @@ class FrankaLinkExecutor(DrakeExecutor):
         if abs(diff[j]) <= self.link.start_tolerance:
             return None
         return (
-            f"the robot's {self.limits.names[j]} is at {q[j]:.4f} rad, {diff[j]:+.4f} rad from "
+            f"the robot's {self.arm.limits.names[j]} is at {q[j]:.4f} rad, {diff[j]:+.4f} rad from "
             f"the plan's start {start[j]:.4f} rad (tolerance {self.link.start_tolerance:g} rad)"
         )
 
@@ -279,13 +282,9 @@ class FrankaLinkExecutor(DrakeExecutor):
         if blocked is None:
             path, blocked = self._approach_path(q, start)
         if blocked is None:
-            times = time_joint_path(
-                path,
-                self.limits,
-                min_duration=self.link.approach_duration,
-                model=self._model,
-                finger_opening=self.task.finger_opening,
-            ).times
+            times = np.asarray(
+                self.arm.timing(path, self.link.approach_duration).times, dtype=float
+            )
             check = self.free_world.check_path(path, times)
             if check.first_contact is not None:
                 hit = check.first_contact.as_where()
@@ -293,10 +292,15 @@ class FrankaLinkExecutor(DrakeExecutor):
             elif check.status in ("joint_limit", "check_error"):
                 blocked = f"the way there fails its check: {check.message}"
         if blocked is None:
-            times = np.asarray(times, dtype=float)
-            _, _, end = grasp_schedule(times, self.task.finger_opening, self.config)
-            table = self.sim.reference.set_path(
-                times, path, DEFAULT_FINGER_OPENING, DEFAULT_FINGER_OPENING, 0.0, end, self.chain
+            _, _, end = grasp_schedule(times, self.arm.task.finger_opening, self.config)
+            table = self.reference.set_path(
+                times,
+                path,
+                DEFAULT_FINGER_OPENING,
+                DEFAULT_FINGER_OPENING,
+                0.0,
+                end,
+                self.arm.chain,
             )
             run = self._run(table, float(times[-1]), end)
             if run["fault"] is not None:
@@ -323,18 +327,18 @@ class FrankaLinkExecutor(DrakeExecutor):
         from models.franka.ik import solve_ik
 
         p = self.world.tool_positions(np.vstack([q, start]))
-        height = self.task.table_height + APPROACH_HEIGHT
+        height = self.arm.task.table_height + APPROACH_HEIGHT
         vias = [q]
         for p_i, seed in ((p[0], q), (p[1], start)):
             if p_i[2] >= height:
                 continue
             target = np.r_[p_i[:2], height]
             lift = solve_ik(
-                self._model,
+                self.arm.model,
                 target,
-                self.task.R_WT,
+                self.arm.task.R_WT,
                 q_init=seed,
-                finger_opening=self.task.finger_opening,
+                finger_opening=self.arm.task.finger_opening,
             )
             if not lift.success:
                 return q[None], f"no configuration puts the tool at {target.round(3).tolist()}"
@@ -352,19 +356,19 @@ class FrankaLinkExecutor(DrakeExecutor):
 
         robot = self.connect()
         torque = LinkTorque(
-            self.sim.controller,
+            self.controller,
             table,
             path_end,
             self.config.max_tool_error,
             self.config.max_torque_ratio,
-            self.limits.names,
+            self.arm.limits.names,
         )
         n_max = len(table) + 1000
         Q = np.zeros((n_max, 7))
         T = np.zeros(n_max)
         latency, period = np.zeros(n_max), np.zeros(n_max)
         x = np.zeros(18)
-        x[7:9] = self.task.finger_opening
+        x[7:9] = self.arm.task.finger_opening
         t, k, missed, success = 0.0, 0, 0, 1.0
         fault: dict[str, Any] | None = None
         wall0 = last = time.perf_counter()
@@ -472,18 +476,15 @@ class FrankaLinkExecutor(DrakeExecutor):
     # ------------------------------------------------------------------ execute
     def simulate(self, q_path: NDArray[np.float64], times: NDArray[np.float64]) -> SimulationResult:
         """Run the timed path ``q_path`` (n, 7) at ``times`` (n,) s on the arm."""
-        cfg, task = self.config, self.task
-        T = float(times[-1])
-        hold, release, end = grasp_schedule(times, task.finger_opening, cfg)
-        table = self.sim.reference.set_path(
-            times, q_path, hold, DEFAULT_FINGER_OPENING, release, end, chain=self.chain
-        )
+        task = self.arm.task
+        schedule = schedule_path(self.reference, self.arm, q_path, times, self.config)
+        table, release, end = schedule.table, schedule.release, schedule.end
         wall0 = time.perf_counter()
         approach: dict[str, Any] | None = None
         run: dict[str, Any] | None = None
         try:
             approach = self._to_start(np.asarray(q_path[0], dtype=float))
-            run = self._run(table, T, end)
+            run = self._run(table, float(times[-1]), end)
             fault = run["fault"]
         except _LinkFault as exc:
             fault = exc.where
@@ -509,17 +510,8 @@ class FrankaLinkExecutor(DrakeExecutor):
         else:
             cube_final = np.full(3, np.nan)
         goal_distance = float(np.linalg.norm(cube_final - task.place))
-        for w in (fault, contact):
-            if w is not None:
-                w["sample"] = int(np.argmin(np.abs(times - w.get("t", 0.0))))
-        if fault is not None:
-            status = "execution_failed"
-        elif contact is not None:
-            status = "collision"
-        elif not goal_distance <= task.goal_tolerance:
-            status = "missed_goal"
-        else:
-            status = "success"
+        at_samples(times, fault, contact)
+        status = verdict(fault, contact, goal_distance, task.goal_tolerance)
         torque = run["torque"] if run is not None else None
         max_err, rms_err = torque.tracking() if torque is not None else (float("nan"),) * 2
         details = {"approach": approach, **(run["stats"] if run is not None else {})}
@@ -537,7 +529,7 @@ class FrankaLinkExecutor(DrakeExecutor):
             rec,
             int(run["stats"]["ticks"]) if run is not None else 0,
             fault,
-            self.sim.controller.log.summary(self.sim.controller.period) if run is not None else {},
+            self.controller.log.summary(self.controller.period) if run is not None else {},
             ran="franka",
             extra_details={"franka": details},
         )
@@ -556,8 +548,8 @@ class FrankaLinkExecutor(DrakeExecutor):
         """The measured motion at ``record_period``, the cube in the hand until the release."""
         keep = np.flatnonzero(np.diff(np.floor(tm / self.config.record_period), prepend=-1) > 0)
         t, Q, P = tm[keep], Qm[keep], p_meas[keep]
-        Qf = self._full(Q) if len(Q) else np.zeros((0, 9))
-        X = self.chain.frame_poses(Qf, ["tool"])[:, 0] if len(Q) else np.zeros((0, 4, 4))
+        Qf = self.arm.full(Q) if len(Q) else np.zeros((0, 9))
+        X = self.arm.chain.frame_poses(Qf, ["tool"])[:, 0] if len(Q) else np.zeros((0, 4, 4))
         from scipy.spatial.transform import Rotation
 
         quat = (
@@ -571,7 +563,7 @@ class FrankaLinkExecutor(DrakeExecutor):
             cube[after] = P[~after][-1]
             quat[after] = quat[~after][-1]
         k = np.minimum(np.round(t / _PERIOD).astype(int), len(table) - 1)
-        plan_p = self.chain.frame_poses(self._full(q_path), ["tool"])[:, 0, :3, 3]
+        plan_p = self.arm.chain.frame_poses(self.arm.full(q_path), ["tool"])[:, 0, :3, 3]
         point = contact.get("witness", contact.get("point")) if contact else None
         return Recording(
             t=t,
@@ -584,7 +576,7 @@ class FrankaLinkExecutor(DrakeExecutor):
             plan_times=np.asarray(times),
             plan_p=plan_p,
             contact_point=np.asarray(point if point is not None else [np.nan] * 3, dtype=float),
-            scene=self.scene.source,
+            scene=self.scene,
             outcome={},
         )
 
@@ -619,11 +611,13 @@ class FrankySim:
             stdin=subprocess.DEVNULL,
             env=dict(os.environ, PYTHONUNBUFFERED="1"),  # its ready line, not a full buffer
         )
+        stdout = self.proc.stdout
+        assert stdout is not None, "Popen with stdout=PIPE gives franky-sim's output"
         end = time.monotonic() + timeout
         lines: list[bytes] = []
         while time.monotonic() < end:
-            ready, _, _ = select.select([self.proc.stdout], [], [], 0.5)
-            line = self.proc.stdout.readline() if ready else b""
+            ready, _, _ = select.select([stdout], [], [], 0.5)
+            line = stdout.readline() if ready else b""
             lines.append(line)
             if b"Connect to the server using" in line:
                 break
@@ -633,7 +627,7 @@ class FrankySim:
             self.stop()
             raise RuntimeError(f"franky-sim announced no address within {timeout:g} s")
         # drain its output so that it never blocks on a full pipe
-        threading.Thread(target=self.proc.stdout.read, daemon=True).start()
+        threading.Thread(target=stdout.read, daemon=True).start()
 
     def stop(self) -> None:
         """Terminate (then kill) the simulator and reap it."""
@@ -721,12 +715,27 @@ def make_franka_executor(
     link: FrankaLinkConfig,
     config: DrakeExecutorConfig | None = None,
     record_dir: str | Path | None = None,
-) -> FrankaLinkExecutor:
+) -> ArmExecutor[FrankaLinkSimulator]:
     """The ``franka`` executor for ``scene`` on the arm ``link`` names (``negfb feedback --executor franka``).
 
-    ``record_dir`` overrides ``config.record_dir``.
+    The pipeline of :mod:`sims.arm_executor` with :class:`FrankaLinkSimulator`: the plan,
+    the FCL pre-check, the timing and the validation are the arm's (its model, geometry and
+    published limits). The default ``config`` runs no plan the pre-check rejects
+    (``simulate_all`` off). ``record_dir`` overrides ``config.record_dir``.
     """
-    cfg = config or DrakeExecutorConfig(simulate_all=False)
-    if record_dir is not None:
-        cfg = replace(cfg, record_dir=str(record_dir))
-    return FrankaLinkExecutor(scene, cfg, link)
+    cfg = (config or DrakeExecutorConfig(simulate_all=False)).with_record_dir(record_dir)
+    sim = arm_diagram(scene, cfg.scene)
+    kind = franka_arm(link.robot)
+    world_cfg = kind.world_config(
+        WorldConfig(finger_opening=sim.task.finger_opening, stop_at_first_contact=True)
+    )
+    robot_models = kind.load()
+    world = make_franka_world(scene, sim.task, world_cfg, robot_models)
+    free_world = FrankaWorld.from_scene(scene, world_cfg, robot_models)
+    precheck = PreCheck.build(scene, cfg, sim.task, kind.limits, world=world)
+    arm = precheck.arm
+    recorder = Recorder(cfg.record_dir, arm, scene.source) if cfg.record_dir else None
+    simulator = FrankaLinkSimulator(sim, arm, cfg, link, world, free_world, scene.source)
+    return ArmExecutor(
+        "franka", scene, cfg, precheck, LimitsValidator(arm, cfg), simulator, recorder
+    )

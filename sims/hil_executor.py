@@ -1,9 +1,10 @@
 """Hardware in the loop: the Franka task's plans run on a separate robot process at 1 kHz.
 
-:class:`HilExecutor` is the Drake executor (:class:`sims.drake_executor.DrakeExecutor`:
-the FCL pre-check, the limit validation, the same verdicts and ``Outcome`` fields) whose
-simulation is not stepped in its own process: the plant runs alone in a robot process
-(:mod:`sims.robot_sim`, started once per executor, restarted after it dies), paced to the
+:func:`make_hil_executor` composes the pipeline of :mod:`sims.arm_executor` (the FCL
+pre-check, the limit validation, the recorder, the same verdicts and ``Outcome`` fields as
+``--executor drake``) with :class:`HilSimulator`, whose simulation is not stepped in this
+process: the plant runs alone in a robot process
+(:mod:`sims.robot_sim`, started once per simulator, restarted after it dies), paced to the
 wall clock, and the Cartesian impedance controller (:class:`sims.impedance.CartesianImpedanceController`,
 the same law and reference) is the client's control callback here
 (:meth:`sims.robot_client.RobotClient.control`), sending torques over a ZeroMQ socket on
@@ -27,7 +28,7 @@ the longest run of misses, the robot's overruns (ticks its own step made late), 
 controller's compute time; and the injected faults (:class:`sims.robot_client.FaultInjection`).
 ``min_clearance`` is the FCL check's (the robot process queries no distances).
 
-Public API: :class:`HilConfig`, :class:`HilExecutor`, :func:`make_hil_executor`.
+Public API: :class:`HilConfig`, :class:`HilSimulator`, :func:`make_hil_executor`.
 """
 
 from __future__ import annotations
@@ -47,16 +48,29 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from models.franka.limits import DEFAULT_FINGER_OPENING
+from models.franka.limits import PANDA_LIMITS
 from negfb_control.errors import InputError
 from negfb_control.scene import Scene
-from sims.drake_executor import DrakeExecutor, DrakeExecutorConfig, SimulationResult, grasp_schedule
+from sims.arm_executor import (
+    ArmExecutor,
+    ArmModel,
+    DrakeExecutorConfig,
+    LimitsValidator,
+    PreCheck,
+    Recorder,
+    SimulationResult,
+    arm_diagram,
+    at_samples,
+    schedule_path,
+    verdict,
+)
+from sims.drake_scene import ARM_JOINTS, SimDiagram
 from sims.impedance import REF_FINGER, REF_HOLD
 from sims.link_control import LinkTorque
 from sims.replay import Recording
 from sims.robot_client import FaultInjection, RobotClient, RobotFault, RobotState, Torques
 
-__all__ = ["HilConfig", "HilExecutor", "make_hil_executor"]
+__all__ = ["HilConfig", "HilSimulator", "make_hil_executor"]
 
 _PACKAGE_ROOT = Path(__file__).resolve().parent.parent
 
@@ -91,7 +105,7 @@ class HilConfig:
                 raise ValueError(f"HilConfig.{name} must be positive")
 
 
-def _stop(proc: subprocess.Popen | None, client: RobotClient | None, timeout: float) -> None:
+def _stop(proc: subprocess.Popen[bytes] | None, client: RobotClient | None, timeout: float) -> None:
     """Close the link, then make sure the robot process has exited (and is reaped)."""
     if client is not None:
         try:
@@ -110,35 +124,45 @@ def _stop(proc: subprocess.Popen | None, client: RobotClient | None, timeout: fl
             continue
 
 
-class HilExecutor(DrakeExecutor):
-    """Execute plans of the Franka task on a robot process (see the module docstring).
+class HilSimulator:
+    """Run timed joint paths of the Franka task on a robot process (see the module docstring).
 
     Parameters
     ----------
     scene
         The Franka scene; it must come from a file (the robot process loads it).
+    sim
+        The diagram (:func:`sims.arm_executor.arm_diagram`) whose controller and reference
+        drive the robot.
+    arm
+        :class:`sims.arm_executor.ArmModel` (the Panda).
     config
-        :class:`sims.drake_executor.DrakeExecutorConfig` (the controller, bounds, times).
+        :class:`sims.arm_executor.DrakeExecutorConfig` (the schedule, the fault bounds, the
+        robot's scene settings).
     hil
         :class:`HilConfig`.
     """
 
-    name = "hil"
-
     def __init__(
-        self, scene: Scene, config: DrakeExecutorConfig | None = None, hil: HilConfig | None = None
+        self,
+        scene: Scene,
+        sim: SimDiagram,
+        arm: ArmModel,
+        config: DrakeExecutorConfig,
+        hil: HilConfig | None = None,
     ) -> None:
         if not Path(scene.source).is_file():
             raise InputError(
                 scene.source, None, "the hil executor's robot process loads the scene from its file"
             )
-        super().__init__(scene, config)
+        self.scene, self.arm, self.config = scene, arm, config
+        self.controller, self.reference = sim.control()
         self.hil = hil or HilConfig()
-        self.process: subprocess.Popen | None = None
+        self.process: subprocess.Popen[bytes] | None = None
         self.client: RobotClient | None = None
         self.address: str | None = None
         self._stderr: Any = None
-        # stops the robot process when the executor is collected, or at exit at the latest
+        # stops the robot process when the simulator is collected, or at exit at the latest
         self._finalizer = weakref.finalize(self, _stop, None, None, 1.0)
 
     # ------------------------------------------------------------------ the robot process
@@ -151,8 +175,12 @@ class HilExecutor(DrakeExecutor):
             ``robot_timeout`` if it announces no address within ``start_timeout``, or
             ``robot_process_died`` if it exits first.
         """
+        return self._connected().address
+
+    def _connected(self) -> RobotClient:
+        """The client of the running robot process, started first if it is not running."""
         if self.process is not None and self.process.poll() is None and self.client is not None:
-            return str(self.address)
+            return self.client
         self.close()
         scene_cfg = {k: v for k, v in asdict(self.config.scene).items() if k != "impedance"}
         env = dict(
@@ -160,7 +188,7 @@ class HilExecutor(DrakeExecutor):
             PYTHONPATH=os.pathsep.join([str(_PACKAGE_ROOT), os.environ.get("PYTHONPATH", "")]),
         )
         self._stderr = tempfile.TemporaryFile()
-        self.process = subprocess.Popen(
+        proc = self.process = subprocess.Popen(
             [
                 sys.executable,
                 "-m",
@@ -176,17 +204,19 @@ class HilExecutor(DrakeExecutor):
             env=env,
             cwd=str(_PACKAGE_ROOT),
         )
+        stdout = proc.stdout
+        assert stdout is not None, "Popen with stdout=PIPE gives the robot process's stdout"
         self._finalizer.detach()
-        self._finalizer = weakref.finalize(self, _stop, self.process, None, self.hil.stop_timeout)
+        self._finalizer = weakref.finalize(self, _stop, proc, None, self.hil.stop_timeout)
         end = time.monotonic() + self.hil.start_timeout
         line = b""
         while time.monotonic() < end:
-            ready, _, _ = select.select([self.process.stdout], [], [], 0.2)
+            ready, _, _ = select.select([stdout], [], [], 0.2)
             if ready:
-                line = self.process.stdout.readline()
+                line = stdout.readline()
                 if line.startswith(b"READY "):
                     break
-            if self.process.poll() is not None:
+            if proc.poll() is not None:
                 reason = self._stderr_tail()
                 self.close()
                 raise RobotFault(
@@ -203,9 +233,9 @@ class HilExecutor(DrakeExecutor):
             )
         self.address = line.decode().split()[1]
         self.client = RobotClient(
-            self.address, self.process, self.hil.state_timeout, self.hil.result_timeout
+            self.address, proc, self.hil.state_timeout, self.hil.result_timeout
         )
-        return self.address
+        return self.client
 
     def _stderr_tail(self) -> str:
         """The last line the robot process wrote on stderr (its error), or ``""``."""
@@ -225,41 +255,32 @@ class HilExecutor(DrakeExecutor):
             self._stderr.close()
             self._stderr = None
 
-    # ------------------------------------------------------------------ execute
+    # ------------------------------------------------------------------ simulate
     def simulate(self, q_path: NDArray[np.float64], times: NDArray[np.float64]) -> SimulationResult:
         """Run the timed path ``q_path`` (n, 7) at ``times`` (n,) s on the robot process."""
-        cfg, sim, task = self.config, self.sim, self.task
-        T = float(times[-1])
-        hold, release, end = grasp_schedule(times, task.finger_opening, cfg)
-        table = sim.reference.set_path(
-            times, q_path, hold, DEFAULT_FINGER_OPENING, release, end, chain=self.chain
-        )
-        ctrl = sim.controller
+        cfg, task, ctrl = self.config, self.arm.task, self.controller
+        schedule = schedule_path(self.reference, self.arm, q_path, times, cfg)
+        table, end = schedule.table, schedule.end
         start = np.r_[
             q_path[0], task.finger_opening, task.finger_opening, table[0, :3], table[0, 3:12]
         ]
         torque = LinkTorque(
-            ctrl,
-            table,
-            T,
-            cfg.max_tool_error,
-            cfg.max_torque_ratio,
-            tuple(f"panda_joint{i}" for i in range(1, 8)),
+            ctrl, table, float(times[-1]), cfg.max_tool_error, cfg.max_torque_ratio, ARM_JOINTS
         )
-
-        def callback(state: RobotState, period: float) -> Torques:
-            c = torque(state.time, state.x)
-            ref = torque.reference(state.time)
-            self.client.gripper_target = float(ref[REF_FINGER])
-            self.client.gripper_holding = bool(ref[REF_HOLD] > 0.5)
-            return Torques(c, motion_finished=torque.fault is not None or state.time >= end - 1e-9)
-
         wall0 = time.perf_counter()
         result: dict[str, Any]
         try:
-            self.start_robot()
-            assert self.client is not None
-            result = self.client.control(callback, start, self.hil.faults)
+            client = self._connected()
+
+            def callback(state: RobotState, period: float) -> Torques:
+                c = torque(state.time, state.x)
+                ref = torque.reference(state.time)
+                client.gripper_target = float(ref[REF_FINGER])
+                client.gripper_holding = bool(ref[REF_HOLD] > 0.5)
+                finished = torque.fault is not None or state.time >= end - 1e-9
+                return Torques(c, motion_finished=finished)
+
+            result = client.control(callback, start, self.hil.faults)
         except RobotFault as exc:
             self.close()  # a dead or silent robot is restarted for the next plan
             result = {
@@ -278,21 +299,11 @@ class HilExecutor(DrakeExecutor):
             fault = torque.fault
         cube_final = np.asarray(result["cube_final"], dtype=float)
         goal_distance = float(np.linalg.norm(cube_final - task.place))
-        for w in (fault, contact):
-            if w is not None:
-                w["sample"] = int(np.argmin(np.abs(times - w.get("t", 0.0))))
-        if fault is not None:
-            status = "execution_failed"
-        elif contact is not None:
-            status = "collision"
-        elif not goal_distance <= task.goal_tolerance:
-            status = "missed_goal"
-        else:
-            status = "success"
+        at_samples(times, fault, contact)
         rec = self._recording(result.get("rows", []), table, q_path, times, contact)
         max_error, rms_error = torque.tracking()
         return SimulationResult(
-            status,
+            verdict(fault, contact, goal_distance, task.goal_tolerance),
             contact,
             cube_final,
             goal_distance,
@@ -339,8 +350,7 @@ class HilExecutor(DrakeExecutor):
         contact: dict[str, Any] | None,
     ) -> Recording:
         R = np.asarray(rows, dtype=float).reshape(-1, 20)
-        k = np.minimum(np.round(R[:, 0] / self.sim.controller.period).astype(int), len(table) - 1)
-        plan_p = self.chain.frame_poses(self._full(q_path), ["tool"])[:, 0, :3, 3]
+        k = np.minimum(np.round(R[:, 0] / self.controller.period).astype(int), len(table) - 1)
         return Recording(
             t=R[:, 0],
             q=R[:, 1:10],
@@ -350,7 +360,7 @@ class HilExecutor(DrakeExecutor):
             p_WT_ref=table[k, :3],
             plan_q=np.asarray(q_path),
             plan_times=np.asarray(times),
-            plan_p=plan_p,
+            plan_p=self.arm.tool_path(q_path),
             contact_point=np.asarray(contact["contact_point"]) if contact else np.full(3, np.nan),
             scene=self.scene.source,
             outcome={},
@@ -362,14 +372,23 @@ def make_hil_executor(
     config: DrakeExecutorConfig | None = None,
     record_dir: str | Path | None = None,
     hil: HilConfig | None = None,
-) -> HilExecutor:
+) -> ArmExecutor[HilSimulator]:
     """The ``hil`` executor for ``scene`` (wired by ``negfb feedback --executor hil``).
 
+    The pipeline of :mod:`sims.arm_executor` with :class:`HilSimulator`, on the Panda.
     ``record_dir`` overrides ``config.record_dir``.
     """
-    from dataclasses import replace
-
-    cfg = config or DrakeExecutorConfig()
-    if record_dir is not None:
-        cfg = replace(cfg, record_dir=str(record_dir))
-    return HilExecutor(scene, cfg, hil)
+    cfg = (config or DrakeExecutorConfig()).with_record_dir(record_dir)
+    sim = arm_diagram(scene, cfg.scene)
+    precheck = PreCheck.build(scene, cfg, sim.task, PANDA_LIMITS)
+    arm = precheck.arm
+    recorder = Recorder(cfg.record_dir, arm, scene.source) if cfg.record_dir else None
+    return ArmExecutor(
+        "hil",
+        scene,
+        cfg,
+        precheck,
+        LimitsValidator(arm, cfg),
+        HilSimulator(scene, sim, arm, cfg, hil),
+        recorder,
+    )

@@ -176,27 +176,50 @@ def test_planners_and_sims_read_a_policy_only_through_its_protocol():
                     )
 
 
+#: The executors' modules, the pipeline's parts among them: the scan below must read each.
+EXECUTOR_MODULES = {
+    "sims/arm_executor.py",
+    "sims/drake_executor.py",
+    "sims/hil_executor.py",
+    "sims/franka_link.py",
+    "sims/judge.py",
+    "sims/planar.py",
+}
+_MUTATORS = {"update", "setdefault", "pop", "popitem", "clear", "__setitem__", "__delitem__"}
+
+
+def _edits_details(node: ast.AST) -> bool:
+    """Whether ``node`` assigns into, deletes from, or calls a mutator of ``<something>.details``."""
+
+    def is_details(expr: ast.AST) -> bool:
+        return isinstance(expr, ast.Attribute) and expr.attr == "details"
+
+    if isinstance(node, ast.Assign | ast.AugAssign | ast.AnnAssign | ast.Delete):
+        targets = node.targets if isinstance(node, ast.Assign | ast.Delete) else [node.target]
+        return any(isinstance(t, ast.Subscript) and is_details(t.value) for t in targets)
+    return (
+        isinstance(node, ast.Call)
+        and isinstance(node.func, ast.Attribute)
+        and node.func.attr in _MUTATORS
+        and is_details(node.func.value)
+    )
+
+
 def test_no_executor_edits_an_outcome_after_building_it():
-    """An ``Outcome`` is built once, complete: nothing assigns into ``<something>.details[...]``."""
-    for package in ("sims", "models", "planners", "negfb_control"):
-        for path in (ROOT / package).rglob("*.py"):
-            for node in ast.walk(ast.parse(path.read_text())):
-                targets = (
-                    node.targets
-                    if isinstance(node, ast.Assign)
-                    else [node.target]
-                    if isinstance(node, ast.AugAssign)
-                    else []
-                )
-                for target in targets:
-                    edited = (
-                        isinstance(target, ast.Subscript)
-                        and isinstance(target.value, ast.Attribute)
-                        and target.value.attr == "details"
-                    )
-                    assert not edited, (
-                        f"{path.relative_to(ROOT)}:{node.lineno} edits an outcome's details"
-                    )
+    """An ``Outcome`` is built once, complete: nothing assigns into ``<something>.details[...]``,
+    deletes from it or calls its ``update``, ``setdefault``, ``pop`` or ``clear``."""
+    paths = [
+        path
+        for package in ("sims", "models", "planners", "negfb_control")
+        for path in (ROOT / package).rglob("*.py")
+    ]
+    scanned = {path.relative_to(ROOT).as_posix() for path in paths}
+    assert EXECUTOR_MODULES <= scanned, sorted(EXECUTOR_MODULES - scanned)
+    for path in paths:
+        for node in ast.walk(ast.parse(path.read_text())):
+            assert not _edits_details(node), (
+                f"{path.relative_to(ROOT)}:{getattr(node, 'lineno', '?')} edits an outcome's details"
+            )
 
 
 def test_only_the_scene_and_the_franka_task_read_the_franka_table_to_tell_the_robot():

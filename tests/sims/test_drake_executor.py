@@ -47,8 +47,8 @@ def straight_plan(scene, demo_paths):
 
 
 def test_contact_classification(executor):
-    cls = executor._classify
-    sim = executor.sim
+    cls = executor.simulator._classify
+    sim = executor.simulator.sim
     cube, box, table = _ids(sim, "cube")[0], _ids(sim, "box")[0], _ids(sim, "table")[0]
     hand, link3, link5 = (
         _ids(sim, "panda_hand")[0],
@@ -95,10 +95,12 @@ def test_a_plan_the_precheck_rejects_is_simulated_unless_asked_not_to(scene, str
 
 def test_untimed_plan_gets_the_task_duration(executor, demo_paths):
     q = demo_paths.joint_paths[0]
-    q_out, times, reason = executor.joint_path(Plan(None, joint_path=q))
-    assert reason == "" and times[0] == 0.0 and times[-1] == pytest.approx(executor.task.duration)
+    q_out, times, reason = executor.precheck.joint_path(Plan(None, joint_path=q))
+    assert (
+        reason == "" and times[0] == 0.0 and times[-1] == pytest.approx(executor.arm.task.duration)
+    )
     assert np.all(np.diff(times) > 0)
-    _, _, reason = executor.joint_path(Plan(None))
+    _, _, reason = executor.precheck.joint_path(Plan(None))
     assert reason
 
 
@@ -107,15 +109,16 @@ def test_both_executors_turn_a_cartesian_plan_into_the_same_joints(executor, sce
     checker it makes its own, from its own model, and gets the same joint path."""
     from sims.drake_executor import DrakeExecutorConfig, make_drake_executor
 
-    assert executor.planner is executor.checker.planner
+    assert executor.precheck.planner is executor.precheck.checker.planner
     plan = Plan(demo_paths.demos.demos[0])
-    q, times, reason = executor.joint_path(plan)
+    q, times, reason = executor.precheck.joint_path(plan)
     assert reason == "" and q.shape == (len(plan.trajectory.t), 7)
     alone = make_drake_executor(scene, DrakeExecutorConfig(precheck=False))
-    assert alone.checker is None and alone.planner.model is not executor.planner.model
-    q_alone, times_alone, _ = alone.joint_path(plan)
+    assert alone.precheck.checker is None
+    assert alone.precheck.planner.model is not executor.precheck.planner.model
+    q_alone, times_alone, _ = alone.precheck.joint_path(plan)
     assert np.array_equal(q_alone, q) and np.array_equal(times_alone, times)
-    fcl = executor.checker.execute(plan)
+    fcl = executor.precheck.checker.execute(plan)
     assert fcl.status == "success" and fcl.details["joint_path_from_ik"]
 
 
@@ -126,27 +129,25 @@ def test_a_demonstration_is_carried_to_the_place_pose(executor, demo_paths, tmp_
     Its own times break the Panda's acceleration limit (the spline through its samples
     peaks at 12.55 rad/s^2 on joint 4), so it is timed within the limits, at its pace or slower.
     """
-    from dataclasses import replace
-
     from models.franka.timing import time_joint_path
-    from sims.drake_executor import DrakeExecutor
+    from sims.drake_executor import make_drake_executor
     from sims.replay import load_recording
 
-    ex = DrakeExecutor(executor.scene, replace(executor.config, record_dir=str(tmp_path)))
+    ex = make_drake_executor(executor.scene, executor.config, tmp_path)
     i = demo_paths.demos.labels.index("left")
     q, t = demo_paths.joint_paths[i], demo_paths.times[i]
     times = time_joint_path(q[:, :7], min_duration=t[-1] - t[0]).times
-    _, retimed, note = ex.within_limits(
+    _, retimed, note = ex.validator.within_limits(
         q[:, :7], t - t[0]
     )  # what the executor does with its own times
     assert (
         note is not None and "acceleration" in note["reason"] and note["duration_s"] >= t[-1] - t[0]
     )
-    assert retimed[-1] == pytest.approx(max(times[-1], ex.task.duration), rel=0.05)
+    assert retimed[-1] == pytest.approx(max(times[-1], ex.arm.task.duration), rel=0.05)
     out = ex.execute(Plan(demo_paths.demos.demos[i], joint_path=q, times=times))
     assert out.status == "success", out
     assert "retimed" not in out.details  # already within the limits
-    assert out.details["goal_distance"] < ex.task.goal_tolerance
+    assert out.details["goal_distance"] < ex.arm.task.goal_tolerance
     assert out.details["agree"]
     assert out.details["max_tracking_error"] < 0.03  # 400 N/m tracks to about a centimetre
     rec = load_recording(out.details["recording"])
@@ -164,11 +165,11 @@ def test_friction_grasp_carries_the_cube(scene, demo_paths):
     ex = make_drake_executor(
         scene, DrakeExecutorConfig(scene=DrakeSceneConfig(grasp="friction"), precheck=False)
     )
-    assert ex.sim.weld_id is None
+    assert ex.simulator.sim.weld_id is None
     i = demo_paths.demos.labels.index("left")
     q, t = demo_paths.joint_paths[i], demo_paths.times[i]
-    r = ex.simulate(q[:, :7], t - t[0])
-    assert r.status == "success" and r.goal_distance < ex.task.goal_tolerance
+    r = ex.simulator.simulate(q[:, :7], t - t[0])
+    assert r.status == "success" and r.goal_distance < ex.arm.task.goal_tolerance
     rec = r.recording
     held = rec.t <= t[-1] - t[0]
     slip = np.linalg.norm(rec.cube_p[held] - rec.p_WT[held], axis=1)

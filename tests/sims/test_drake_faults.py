@@ -97,7 +97,7 @@ def test_absurd_impedance_gains_exceed_the_torque_limits(scene, left):
         precheck=False,
         scene=_scene_config(translational_stiffness=1e5, rotational_stiffness=1e4),
     )
-    assert list(ex.sim.controller.torque_limits) == list(PANDA_LIMITS)
+    assert list(ex.simulator.controller.torque_limits) == list(PANDA_LIMITS)
     plan = _start(left)
     out = ex.execute(plan)
     _assert_fault(out, "torque_limit", ex, plan)
@@ -184,18 +184,22 @@ def test_a_plan_too_fast_for_the_limits_is_timed_again_within_them(scene, left):
 
     q, t = left
     ex = _executor(scene, validate_limits=True)
-    q2, times, note = ex.within_limits(q, t * 0.3 / t[-1])
+    q2, times, note = ex.validator.within_limits(q, t * 0.3 / t[-1])
     assert (
         note is not None
         and note["given_duration_s"] == pytest.approx(0.3)
         and "limit" in note["reason"]
     )
-    assert times[-1] >= ex.task.duration and note["duration_s"] == pytest.approx(times[-1])
+    assert times[-1] >= ex.arm.task.duration and note["duration_s"] == pytest.approx(times[-1])
     assert (
-        validate_timed_path(q2, times, model=ex._model, finger_opening=ex.task.finger_opening)
+        validate_timed_path(
+            q2, times, model=ex.arm.model, finger_opening=ex.arm.task.finger_opening
+        )
         is None
     )
-    assert ex.within_limits(q2, times)[2] is None  # a timing within the limits is kept as it is
+    assert (
+        ex.validator.within_limits(q2, times)[2] is None
+    )  # a timing within the limits is kept as it is
 
 
 def test_a_plan_beyond_the_joint_range_is_refused_and_teaches_nothing(scene, left):

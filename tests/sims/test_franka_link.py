@@ -108,11 +108,11 @@ def test_a_demonstration_succeeds_and_is_recorded(arm, demo_paths):
 
 def test_a_plan_into_the_box_is_a_collision_without_moving_the_arm(arm, scene):
     """The pre-check refuses it: a real arm does not run a plan its own geometry finds colliding."""
-    before = arm.measured_q()
+    before = arm.simulator.measured_q()
     out = arm.execute(_into_the_box(scene))
     assert out.status == "collision" and out.where["obstacle"] == "box"
     assert out.details["drake"] == "skipped"
-    np.testing.assert_allclose(arm.measured_q(), before, atol=2e-3)
+    np.testing.assert_allclose(arm.simulator.measured_q(), before, atol=2e-3)
 
 
 def test_without_the_pre_check_the_measured_path_is_found_in_the_box(arm, scene, simulator):
@@ -136,22 +136,25 @@ def test_a_robot_away_from_the_start_is_refused_naming_the_joint(arm):
 
     from models.franka.timing import time_joint_path
 
-    before = arm.measured_q()
+    before = arm.simulator.measured_q()
     start = before.copy()
     start[2] += 0.3  # the plan starts with joint 3 0.3 rad from where the arm is
     q = np.linspace(start, start + [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.1], 10)
-    plan = Plan(None, joint_path=q, times=time_joint_path(q, arm.limits, min_duration=1.0).times)
+    plan = Plan(
+        None, joint_path=q, times=time_joint_path(q, arm.arm.limits, min_duration=1.0).times
+    )
     # no approach, and no pre-check (this short plan misses the place: the pre-check's verdict)
-    link, checker = arm.link, arm.checker
-    arm.link, arm.checker = dc_replace(link, approach=False), None
+    link, precheck = arm.simulator.link, arm.precheck
+    arm.simulator.link = dc_replace(link, approach=False)
+    arm.precheck = dc_replace(precheck, checker=None)
     try:
         out = arm.execute(plan)
     finally:
-        arm.link, arm.checker = link, checker
+        arm.simulator.link, arm.precheck = link, precheck
     assert out.status == "execution_failed" and out.where["kind"] == "start_mismatch"
     assert "fr3_joint3" in out.where["reason"] and "-0.3000 rad" in out.where["reason"]
     assert not out.teaches
-    np.testing.assert_allclose(arm.measured_q(), before, atol=2e-3)
+    np.testing.assert_allclose(arm.simulator.measured_q(), before, atol=2e-3)
 
 
 def test_a_killed_simulator_ends_the_motion_as_a_network_fault_in_bounded_time(scene, demo_paths):

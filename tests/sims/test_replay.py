@@ -39,9 +39,9 @@ def rejected_recording(scene, demo_paths, tmp_path_factory):
     ik = solve_ik_path(
         model,
         x,
-        ex.task.R_WT,
+        ex.arm.task.R_WT,
         q_start=demo_paths.joint_paths[0][0],
-        finger_opening=ex.task.finger_opening,
+        finger_opening=ex.arm.task.finger_opening,
     )
     assert ik.success
     outcome = ex.execute(Plan(None, joint_path=ik.q_path, times=np.linspace(0, 4, 40)))

@@ -81,7 +81,7 @@ def _listening(port: int) -> list[str]:
 
 
 def test_the_robot_listens_on_loopback_only(hil):
-    address = hil.start_robot()
+    address = hil.simulator.start_robot()
     assert address.startswith("tcp://127.0.0.1:")
     port = int(address.rsplit(":", 1)[1])
     assert _listening(port) == ["0100007F"]  # 127.0.0.1, and no wildcard or other address
@@ -90,7 +90,7 @@ def test_the_robot_listens_on_loopback_only(hil):
 def test_a_run_records_its_timing(hil, short_plan):
     from sims.robot_client import FaultInjection
 
-    hil.hil = replace(hil.hil, faults=FaultInjection())
+    hil.simulator.hil = replace(hil.simulator.hil, faults=FaultInjection())
     out = hil.execute(short_plan)
     h = out.details["hil"]
     assert out.details["drake"] == "hil" and h["ticks"] > 0
@@ -147,9 +147,9 @@ CCV = "communication_constraints_violation"
 def test_an_injected_fault_is_a_named_failure_and_no_hang(hil, short_plan, faults, kinds):
     from sims.robot_client import FaultInjection
 
-    hil.hil = replace(hil.hil, faults=FaultInjection(**faults))
-    hil.start_robot()
-    pid = hil.process.pid
+    hil.simulator.hil = replace(hil.simulator.hil, faults=FaultInjection(**faults))
+    hil.simulator.start_robot()
+    pid = hil.simulator.process.pid
     t0 = time.perf_counter()
     out = hil.execute(short_plan)
     assert time.perf_counter() - t0 < 30.0
@@ -165,15 +165,15 @@ def test_an_injected_fault_is_a_named_failure_and_no_hang(hil, short_plan, fault
     if kind != "robot_process_died":
         assert out.details["hil"]["missed_deadlines"] > 0
         assert (
-            hil.process is not None and hil.process.pid == pid
+            hil.simulator.process is not None and hil.simulator.process.pid == pid
         )  # the robot stays up for the next motion
     else:
-        assert hil.process is None  # the dead robot was reaped
+        assert hil.simulator.process is None  # the dead robot was reaped
         with pytest.raises(ProcessLookupError):
             os.kill(pid, 0)
     assert out.details["hil"]["injected"] == {k: v for k, v in faults.items()}
     # the loop goes on: the next plan runs (on a restarted robot after a kill)
-    hil.hil = replace(hil.hil, faults=FaultInjection())
+    hil.simulator.hil = replace(hil.simulator.hil, faults=FaultInjection())
     again = hil.execute(short_plan)
     assert again.details["hil"]["ticks"] > 0
 
@@ -187,9 +187,9 @@ def test_no_process_is_left_behind(scene, short_plan):
     ex = make_hil_executor(
         scene, DrakeExecutorConfig(precheck=False, hold_time=0.05, settle_time=0.05)
     )
-    ex.hil = replace(ex.hil, faults=FaultInjection(drop_probability=1.0))
+    ex.simulator.hil = replace(ex.simulator.hil, faults=FaultInjection(drop_probability=1.0))
     ex.execute(short_plan)
-    pid = ex.process.pid
+    pid = ex.simulator.process.pid
     assert pid in _children_running_robot_sim()
     ex.close()
     assert set(_children_running_robot_sim()) == before

@@ -393,18 +393,18 @@ def test_the_hil_executor_records_a_refused_start_as_execution_failed(scene):
     try:
         q = np.tile(GOOD_START[:7], (3, 1))
         q[:, 3] = -0.0698 + 0.3  # panda_joint4's upper limit is -0.0698 rad
-        result = ex.simulate(q, np.array([0.0, 0.1, 0.2]))
+        result = ex.simulator.simulate(q, np.array([0.0, 0.1, 0.2]))
         assert result.status == "execution_failed" and result.fault["kind"] == "bad_start", (
             result.fault
         )
         assert "panda_joint4" in result.fault["reason"]
-        pid = ex.process.pid
-        again = ex.simulate(np.tile(GOOD_START[:7], (3, 1)), np.array([0.0, 0.1, 0.2]))
+        pid = ex.simulator.process.pid
+        again = ex.simulator.simulate(np.tile(GOOD_START[:7], (3, 1)), np.array([0.0, 0.1, 0.2]))
         assert again.fault is None or again.fault["kind"] not in (
             "bad_start",
             "bad_command",
             "bad_message",
         )
-        assert ex.process is not None and ex.process.pid == pid
+        assert ex.simulator.process is not None and ex.simulator.process.pid == pid
     finally:
         ex.close()
