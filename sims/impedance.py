@@ -243,6 +243,8 @@ def impedance_torque(
     if load_mass > 0 and reference[REF_HOLD] > 0.5:
         tau += J[5] * (load_mass * GRAVITY)  # J_v^T [0, 0, m g]
     if config.acceleration_feedforward:
+        if mass_matrix is None:
+            raise ValueError("the acceleration feed-forward needs the mass matrix M(q)")
         tau += mass_matrix @ reference[REF_QDD]
     return tau
 

@@ -184,7 +184,8 @@ def save_recording(rec: Recording, path: str | Path, root: str | Path | None = N
     meta = {"version": RECORDING_VERSION, "scene": rec.scene, "outcome": to_jsonable(rec.outcome)}
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
     buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
+    # allow_pickle named (the arrays are floats and bytes): else mypy matches the ** against it
+    np.savez_compressed(buf, allow_pickle=False, **arrays)
     path = Path(path)
     atomic_write_bytes(path, buf.getvalue(), root)
     return path
