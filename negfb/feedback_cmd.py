@@ -424,6 +424,12 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
         "nothing moves without it",
     )
     g.add_argument(
+        "--approach",
+        action="store_true",
+        help="--executor franka: bring the arm to each plan's start first, by the same "
+        "controller along a checked path (unset: an arm away from the start is refused)",
+    )
+    g.add_argument(
         "--judge",
         choices=JUDGES,
         default="auto",
@@ -577,6 +583,7 @@ def _cmd(args: argparse.Namespace) -> int:
         args.judge,
         robot=args.robot,
         robot_ip=args.robot_ip,
+        approach=args.approach,
     )
     bar = progress_bar(
         config.trials * (config.cycles + 1), f"feedback {task} {args.method}", disable=args.quiet

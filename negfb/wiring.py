@@ -200,11 +200,12 @@ def _hil_executor(scene: Scene, record_dir: Path | None = None) -> Executor:
 
 
 def _franka_executor(
-    scene: Scene, robot_ip: str, robot: str, record_dir: Path | None = None
+    scene: Scene, robot_ip: str, robot: str, record_dir: Path | None = None, approach: bool = False
 ) -> Executor:
     from sims.franka_link import FrankaLinkConfig, make_franka_executor
 
-    return make_franka_executor(scene, FrankaLinkConfig(robot_ip, robot), record_dir=record_dir)
+    link = FrankaLinkConfig(robot_ip, robot, approach=approach)
+    return make_franka_executor(scene, link, record_dir=record_dir)
 
 
 _GENERATOR_FACTORIES: dict[str, Callable[..., Generator]] = dict(
@@ -259,6 +260,7 @@ def make_executor(
     judge: str = "auto",
     robot: str = "panda",
     robot_ip: str | None = None,
+    approach: bool = False,
 ) -> Callable[[], Executor]:
     """Return a factory of the named executor (one of :data:`EXECUTORS`) for ``scene``.
 
@@ -281,6 +283,9 @@ def make_executor(
     robot_ip
         The arm's address, which ``"franka"`` (the arm through libfranka) needs and no
         other executor takes: never a default, so that nothing moves unasked.
+    approach
+        ``"franka"`` only: bring the arm to each plan's start first (else a robot away from
+        it is refused, ``start_mismatch``).
 
     Returns
     -------
@@ -297,6 +302,10 @@ def make_executor(
     if judge not in JUDGES:
         raise InputError("--judge", None, f"unknown judge {judge!r}; expected auto or human")
     _check_robot(name, scene, robot, robot_ip)
+    if approach and name != "franka":
+        raise InputError(
+            "--approach", None, f"only the franka executor moves an arm to a start, not {name}"
+        )
     if name == "drake":
         require("sim", "--executor drake")
         return functools.partial(_drake_executor, scene, record_dir, judge)
@@ -309,7 +318,7 @@ def make_executor(
         return functools.partial(_hil_executor, scene, record_dir)
     if name == "franka":
         assert robot_ip is not None  # _check_robot refuses the franka executor without one
-        return functools.partial(_franka_executor, scene, robot_ip, robot, record_dir)
+        return functools.partial(_franka_executor, scene, robot_ip, robot, record_dir, approach)
     return functools.partial(_check_executor, scene, robot)
 
 

@@ -25,13 +25,15 @@ Before it moves:
   verdict is the check's, and the arm stays where it is;
 - the plan is timed again within the arm's limits if its own times break one, and refused
   (``plan_limits``) if it still breaks one;
-- the measured joint positions must match the plan's start within
-  ``FrankaLinkConfig.start_tolerance``. If they do not, and ``approach`` is on and no joint
-  is farther than ``max_approach``, the arm is first brought there by the same controller:
-  the tool raised to :data:`APPROACH_HEIGHT` m, moved over the start and lowered, along straight
-  joint segments timed within the limits (no faster than ``approach_duration``) and checked
-  by FCL without the cube (it was placed); otherwise, or if it still does not match, the
-  plan is refused as ``start_mismatch``, naming the joint and the difference.
+- it refuses to start on a robot whose state does not match the plan's start: the
+  measured joint positions must be within ``FrankaLinkConfig.start_tolerance`` of it, or
+  the plan is refused as ``start_mismatch`` before any motion, naming the joint farthest
+  from it, the difference and the tolerance. Only with ``approach`` on (``--approach``)
+  and no joint farther than ``max_approach`` is the arm first brought there by the same
+  controller: the tool raised to :data:`APPROACH_HEIGHT` m, moved over the start and
+  lowered, along straight joint segments timed within the limits (no faster than
+  ``approach_duration``) and checked by FCL without the cube (it was placed); if that way
+  is blocked, or the arm still does not match, the plan is refused as ``start_mismatch``.
 
 The outcome comes from libfranka's own errors and reflexes and from our checks:
 
@@ -130,7 +132,9 @@ class FrankaLinkConfig:
     start_tolerance
         Largest difference (rad) of a measured joint from the plan's start.
     approach
-        Bring the arm to the plan's start first when it is not there.
+        Bring the arm to the plan's start first when it is not there (``--approach``). Off
+        by default: a robot whose joints do not match the plan's start is refused
+        (``start_mismatch``) and does not move.
     max_approach
         Largest joint difference (rad) the approach may cover; beyond it the plan is refused.
     approach_duration
@@ -148,7 +152,7 @@ class FrankaLinkConfig:
     robot_ip: str
     robot: str = "fr3"
     start_tolerance: float = 0.15
-    approach: bool = True
+    approach: bool = False
     max_approach: float = 2.0
     approach_duration: float = 3.0
     realtime: bool = False
@@ -258,7 +262,8 @@ class FrankaLinkSimulator:
             return None
         return (
             f"the robot's {self.arm.limits.names[j]} is at {q[j]:.4f} rad, {diff[j]:+.4f} rad from "
-            f"the plan's start {start[j]:.4f} rad (tolerance {self.link.start_tolerance:g} rad)"
+            f"the plan's start {start[j]:.4f} rad, the largest difference of its joints "
+            f"(tolerance {self.link.start_tolerance:g} rad)"
         )
 
     def _to_start(self, start: NDArray[np.float64]) -> dict[str, Any] | None:
@@ -276,7 +281,10 @@ class FrankaLinkSimulator:
         far = float(np.max(np.abs(q - start)))
         blocked = None
         if not self.link.approach:
-            blocked = "the approach is off"
+            blocked = (
+                "the arm is not brought there unasked: pass --approach "
+                "(FrankaLinkConfig.approach) to let the controller bring it to the plan's start"
+            )
         elif far > self.link.max_approach:
             blocked = f"the approach covers at most {self.link.max_approach:g} rad, not {far:.3f}"
         if blocked is None:

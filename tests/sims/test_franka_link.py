@@ -62,7 +62,9 @@ def arm(scene, simulator, tmp_path_factory):
     from sims.franka_link import FrankaLinkConfig, make_franka_executor
 
     record = tmp_path_factory.mktemp("recordings")
-    ex = make_franka_executor(scene, FrankaLinkConfig(simulator.host), _config(), str(record))
+    # franky-sim starts the arm elsewhere: the approach brings it to each plan's start
+    link = FrankaLinkConfig(simulator.host, approach=True)
+    ex = make_franka_executor(scene, link, _config(), str(record))
     yield ex
     ex.close()
 
@@ -121,7 +123,8 @@ def test_without_the_pre_check_the_measured_path_is_found_in_the_box(arm, scene,
     from sims.franka_link import FrankaLinkConfig, make_franka_executor
 
     arm.close()  # franky-sim serves one client at a time; the fixture's reconnects next time
-    ex = make_franka_executor(scene, FrankaLinkConfig(simulator.host), _config(precheck=False))
+    link = FrankaLinkConfig(simulator.host, approach=True)
+    ex = make_franka_executor(scene, link, _config(precheck=False))
     try:
         out = ex.execute(_into_the_box(scene))
     finally:
@@ -131,30 +134,39 @@ def test_without_the_pre_check_the_measured_path_is_found_in_the_box(arm, scene,
     assert out.teaches
 
 
-def test_a_robot_away_from_the_start_is_refused_naming_the_joint(arm):
-    from dataclasses import replace as dc_replace
+def test_without_the_approach_a_robot_away_from_the_start_is_refused_before_any_motion(
+    arm, scene, simulator
+):
+    """The default (no ``--approach``): the arm is never brought to a plan's start unasked.
 
+    A plan that starts with joint 3 0.3 rad from where the arm is is refused as
+    ``start_mismatch``, naming the joint, the difference, the tolerance and ``--approach``,
+    and no motion runs: the arm's measured joints are where they were.
+    """
     from models.franka.timing import time_joint_path
+    from sims.franka_link import FrankaLinkConfig, make_franka_executor
 
-    before = arm.simulator.measured_q()
-    start = before.copy()
-    start[2] += 0.3  # the plan starts with joint 3 0.3 rad from where the arm is
-    q = np.linspace(start, start + [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.1], 10)
-    plan = Plan(
-        None, joint_path=q, times=time_joint_path(q, arm.arm.limits, min_duration=1.0).times
-    )
-    # no approach, and no pre-check (this short plan misses the place: the pre-check's verdict)
-    link, precheck = arm.simulator.link, arm.precheck
-    arm.simulator.link = dc_replace(link, approach=False)
-    arm.precheck = dc_replace(precheck, checker=None)
+    arm.close()  # franky-sim serves one client at a time; the fixture's reconnects next time
+    # no pre-check: this short plan misses the place, the pre-check's verdict
+    ex = make_franka_executor(scene, FrankaLinkConfig(simulator.host), _config(precheck=False))
+    assert ex.simulator.link.approach is False
     try:
-        out = arm.execute(plan)
+        before = ex.simulator.measured_q()
+        start = before.copy()
+        start[2] += 0.3
+        q = np.linspace(start, start + [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.1], 10)
+        times = time_joint_path(q, ex.arm.limits, min_duration=1.0).times
+        out = ex.execute(Plan(None, joint_path=q, times=times))
+        after = ex.simulator.measured_q()
     finally:
-        arm.simulator.link, arm.precheck = link, precheck
+        ex.close()
     assert out.status == "execution_failed" and out.where["kind"] == "start_mismatch"
-    assert "fr3_joint3" in out.where["reason"] and "-0.3000 rad" in out.where["reason"]
+    reason = out.where["reason"]
+    assert "fr3_joint3" in reason and "-0.3000 rad" in reason, reason
+    assert "tolerance 0.15 rad" in reason and "--approach" in reason, reason
     assert not out.teaches
-    np.testing.assert_allclose(arm.simulator.measured_q(), before, atol=2e-3)
+    assert out.details["franka"] == {"approach": None}  # no torque loop ran
+    np.testing.assert_allclose(after, before, atol=2e-3)
 
 
 def test_a_killed_simulator_ends_the_motion_as_a_network_fault_in_bounded_time(scene, demo_paths):
@@ -165,7 +177,7 @@ def test_a_killed_simulator_ends_the_motion_as_a_network_fault_in_bounded_time(s
     try:
         ex = make_franka_executor(
             scene,
-            FrankaLinkConfig(sim.host),
+            FrankaLinkConfig(sim.host, approach=True),
             replace(DrakeExecutorConfig(simulate_all=False), precheck=False),
         )
         timer = threading.Timer(2.0, os.kill, (sim.proc.pid, signal.SIGKILL))

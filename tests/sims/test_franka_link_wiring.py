@@ -38,6 +38,20 @@ def test_the_franka_executor_needs_the_fr3_and_an_explicit_address(franka_scene)
         make_executor("franka", franka_scene, judge="human", robot="fr3", robot_ip="127.0.0.1")
     factory = make_executor("franka", franka_scene, robot="fr3", robot_ip="127.0.0.1")
     assert factory.func.__name__ == "_franka_executor"  # built, not connected: nothing listens
+    assert factory.args[-1] is False  # no approach unless asked
+
+
+def test_only_the_franka_executor_takes_the_approach(franka_scene):
+    from negfb.wiring import make_executor
+
+    for name in ("check", "drake", "hil"):
+        with pytest.raises(InputError, match=f"only the franka executor .* not {name}") as err:
+            make_executor(name, franka_scene, approach=True)
+        assert str(err.value).startswith("--approach:")
+    factory = make_executor(
+        "franka", franka_scene, robot="fr3", robot_ip="127.0.0.1", approach=True
+    )
+    assert factory.func.__name__ == "_franka_executor" and factory.args[-1] is True
 
 
 def test_point_robots_have_no_arm_to_choose():
@@ -61,23 +75,38 @@ def test_the_link_settings_are_checked():
         FrankaLinkConfig("127.0.0.1", robot="panda")
     with pytest.raises(ValueError, match="start_tolerance"):
         FrankaLinkConfig("127.0.0.1", start_tolerance=0)
+    # a robot away from the plan's start is refused, not moved there, unless asked
+    assert FrankaLinkConfig("127.0.0.1").approach is False
 
 
-def test_the_command_line_refuses_in_one_line_before_writing(tmp_path):
+@pytest.mark.parametrize(
+    ("options", "error"),
+    [
+        (
+            ["--executor", "franka", "--robot", "fr3"],
+            "--robot-ip: the franka executor moves a real arm: give its address explicitly "
+            "(there is no default)",
+        ),
+        (
+            ["--executor", "check", "--approach"],
+            "--approach: only the franka executor moves an arm to a start, not check",
+        ),
+    ],
+    ids=["no-address", "approach-without-franka"],
+)
+def test_the_command_line_refuses_in_one_line_before_writing(tmp_path, options, error):
     out = tmp_path / "run"
     done = subprocess.run(
         [sys.executable, "-m", "negfb", "feedback", "--task", "franka_pick_place"]
-        + ["--executor", "franka", "--robot", "fr3", "--trials", "1", "--out", str(out)],
+        + options
+        + ["--trials", "1", "--out", str(out)],
         cwd=ROOT,
         capture_output=True,
         text=True,
         timeout=300,
     )
     assert done.returncode == 2
-    assert done.stderr.strip().splitlines() == [
-        "negfb: error: --robot-ip: the franka executor moves a real arm: give its address "
-        "explicitly (there is no default)"
-    ]
+    assert done.stderr.strip().splitlines() == [f"negfb: error: {error}"]
     assert not out.exists()
 
 
