@@ -96,7 +96,7 @@ class ImpedanceConfig:
         without the lag ``D v / K``).
     load_mass
         Mass (kg) compensated at the tool point while the cube is held (``None``: the
-        scene's cube mass, set by :func:`sims.drake_executor.DrakeExecutor`).
+        scene's cube mass, set by :func:`sims.arm_executor.arm_diagram`).
     acceleration_feedforward
         Add ``M(q) q_dd_plan``, the planned path's inertial torque. Without it the
         reflected inertia lags the reference by ``Lambda a / K``: up to 46 mm on a 5 s

@@ -1,6 +1,6 @@
 """Recordings of simulated runs and their meshcat replay.
 
-A :class:`Recording` is what :class:`sims.drake_executor.DrakeExecutor` saves for every
+A :class:`Recording` is what an executor's :class:`sims.arm_executor.Recorder` saves for every
 simulated plan (NPZ, no pickles): sample times (s), the robot's joint positions (9: arm then
 fingers), the cube's pose, the tool position and its reference, the planned path (joint
 and tool positions), the first failing contact point, and the outcome (JSON).
