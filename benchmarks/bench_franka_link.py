@@ -47,7 +47,8 @@ def main(argv: list[str] | None = None) -> int:
     drake = make_drake_executor(scene, config)
     rows = []
     with FrankySim() as sim:
-        arm = make_franka_executor(scene, FrankaLinkConfig(sim.host), config)
+        # each plan starts at the pick and the arm ends at the place: the approach brings it back
+        arm = make_franka_executor(scene, FrankaLinkConfig(sim.host, approach=True), config)
         for name, plan in plans:
             t0 = time.perf_counter()
             a = arm.execute(plan)
