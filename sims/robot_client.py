@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from models.franka.limits import DEFAULT_FINGER_OPENING
 from sims.robot_sim import (
     COMMAND,
     ERROR,
@@ -210,7 +211,7 @@ class RobotClient:
         self.sock = self._ctx.socket(zmq.PAIR)
         self.sock.setsockopt(zmq.LINGER, 0)
         self.sock.connect(address)
-        self.gripper_target = 0.04
+        self.gripper_target = DEFAULT_FINGER_OPENING  # open until the first callback sets it
         self.gripper_holding = True
         self.log = ClientLog()
         self._motion = 0
