@@ -52,8 +52,10 @@ from models.franka.executor import FrankaCheckExecutor
 from models.franka.fk import JointChain
 from models.franka.limits import DEFAULT_FINGER_OPENING, PandaLimits
 from models.franka.plan import JointPlanner
+from models.franka.robot import load_panda
 from models.franka.task import FrankaTask
 from models.franka.timing import TimingResult, time_joint_path, validate_timed_path
+from models.franka.world import FrankaWorld
 from negfb_control.interfaces import Outcome, Plan
 from negfb_control.scene import Scene
 from sims.drake_scene import DrakeSceneConfig, SimDiagram, build_diagram
@@ -399,24 +401,21 @@ class PreCheck:
         config: DrakeExecutorConfig,
         task: FrankaTask,
         limits: PandaLimits,
-        world: Any = None,
-        model: Any = None,
+        world: FrankaWorld | None = None,
     ) -> PreCheck:
-        """The pre-check of ``scene``: the checker's planner and model if it checks, else its own.
+        """The pre-check of ``scene`` on the arm of ``world`` (default: the Panda's).
 
-        ``world`` is the arm's :class:`models.franka.world.FrankaWorld` (default: the
-        Panda's, built by the checker); ``model`` the planner's model without a checker
-        (default: the world's, else the Panda's).
+        With ``config.precheck`` the FCL check is built on ``world`` (the Panda's world
+        when it is ``None``) and its planner, and so its model, is the pipeline's; without
+        it the planner is built on the world's model, or the Panda's.
         """
         checker = FrankaCheckExecutor(scene, world=world) if config.precheck else None
         if checker is not None:
             planner = checker.planner
+        elif world is not None:
+            planner = JointPlanner(task, world.model)
         else:
-            if model is None:
-                from models.franka.robot import load_panda
-
-                model = world.model if world is not None else load_panda()[0]
-            planner = JointPlanner(task, model)
+            planner = JointPlanner(task, load_panda()[0])
         return cls(ArmModel(task, planner.model, limits), config, checker, planner)
 
     def check(self, plan: Plan) -> Outcome | None:
