@@ -32,8 +32,9 @@ The :class:`negfb_control.interfaces.Outcome` is built once, complete, by
 
 Public API: :class:`DrakeExecutorConfig`, :class:`SimulationResult`, :class:`Simulator`,
 :class:`ArmModel`, :class:`PreCheck`, :class:`LimitsValidator`, :class:`Recorder`,
-:class:`ArmExecutor`, :func:`arm_diagram`, :func:`schedule_path`, :func:`verdict`,
-:func:`grasp_schedule`, :data:`FINGER_SQUEEZE`.
+:class:`ArmExecutor`, :func:`arm_diagram`, :class:`PathSchedule`, :func:`schedule_path`,
+:func:`verdict`, :func:`at_samples`, :func:`grasp_schedule`, :data:`FINGER_SQUEEZE`,
+:data:`UNRUNNABLE`.
 """
 
 from __future__ import annotations
