@@ -410,7 +410,7 @@ class PreCheck:
         when it is ``None``) and its planner, and so its model, is the pipeline's; without
         it the planner is built on the world's model, or the Panda's.
         """
-        checker = FrankaCheckExecutor(scene, world=world) if config.precheck else None
+        checker = FrankaCheckExecutor(scene, world=world, task=task) if config.precheck else None
         if checker is not None:
             planner = checker.planner
         elif world is not None:
