@@ -125,22 +125,28 @@ def test_a_run_records_its_timing(hil, short_plan):
 
 
 CCV = "communication_constraints_violation"
+#: What stops the arm when its commands come late or not at all: which comes first depends on
+#: the machine's timing (how far the arm moved under the held torques), so any of them is the
+#: named failure the fault must give.
+TIMING_REFLEXES = (CCV, "diverged", "torque_limit", "torque_rate_limit")
 
 
 @pytest.mark.parametrize(
     "faults, kinds",
     [
         (dict(latency=0.003), (CCV,)),  # every command late: none is ever applied
-        # commands applied 0 to 6 ms late, the rest held: 20 misses in a row, or the wrist
-        # shaken past its velocity limit by the held torques first (the velocity reflex)
-        (dict(jitter=0.006), (CCV, "diverged")),
+        # commands applied 0 to 6 ms late, the rest held: 20 misses in a row, or one of the
+        # arm's reflexes first (the wrist shaken past its velocity limit by the held torques;
+        # a late command, computed far from where the arm now is, past a joint's torque or
+        # torque-rate limit: torque_limit seen in a fresh-clone CI run on two workers)
+        (dict(jitter=0.006), TIMING_REFLEXES),
         (dict(drop_probability=1.0), (CCV,)),
         # a stall: 20 misses in a row, or the torques held through it shake the wrist past its
         # velocity limit first (seen in a fresh-clone CI run: diverged at t = 0.031 s)
-        (dict(stall_at=0.02, stall_for=0.3), (CCV, "diverged")),
+        (dict(stall_at=0.02, stall_for=0.3), TIMING_REFLEXES),
         # a kill at 0.02 s; on a loaded machine the loop's own delays may trip a reflex before it
         # (seen: 20 misses in a row by t = 0.019 s), checked below to come before the kill
-        (dict(kill_at=0.02), ("robot_process_died", CCV, "diverged")),
+        (dict(kill_at=0.02), ("robot_process_died", *TIMING_REFLEXES)),
     ],
     ids=["latency", "jitter", "dropped", "stalled", "killed"],
 )
