@@ -32,7 +32,7 @@ The :class:`negfb_control.interfaces.Outcome` is built once, complete, by
 
 Public API: :class:`DrakeExecutorConfig`, :class:`SimulationResult`, :class:`Simulator`,
 :class:`ArmModel`, :class:`PreCheck`, :class:`LimitsValidator`, :class:`Recorder`,
-:class:`ArmExecutor`, :func:`arm_diagram`, :class:`PathSchedule`, :func:`schedule_path`,
+:class:`ArmExecutor`, :func:`arm_diagram`, :func:`panda_pipeline`, :class:`PathSchedule`, :func:`schedule_path`,
 :func:`verdict`, :func:`at_samples`, :func:`grasp_schedule`, :data:`FINGER_SQUEEZE`,
 :data:`UNRUNNABLE`.
 """
@@ -42,6 +42,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Generic, Protocol, TypeVar
@@ -51,7 +52,7 @@ from numpy.typing import NDArray
 
 from models.franka.executor import FrankaCheckExecutor
 from models.franka.fk import JointChain
-from models.franka.limits import DEFAULT_FINGER_OPENING, PandaLimits
+from models.franka.limits import DEFAULT_FINGER_OPENING, PANDA_LIMITS, PandaLimits
 from models.franka.plan import JointPlanner
 from models.franka.robot import load_panda
 from models.franka.task import FrankaTask
@@ -75,6 +76,7 @@ __all__ = [
     "PathSchedule",
     "UNRUNNABLE",
     "arm_diagram",
+    "panda_pipeline",
     "schedule_path",
     "verdict",
     "at_samples",
@@ -689,3 +691,31 @@ class ArmExecutor(Generic[S]):
     def close(self) -> None:
         """Close the simulator (a robot process or a connection)."""
         self.simulator.close()
+
+
+def panda_pipeline(
+    name: str,
+    scene: Scene,
+    config: DrakeExecutorConfig | None,
+    record_dir: str | Path | None,
+    make_simulator: Callable[[Any, ArmModel, DrakeExecutorConfig], S],
+) -> ArmExecutor[S]:
+    """The pipeline on the Panda with the simulator ``make_simulator(diagram, arm, config)`` gives.
+
+    What the ``drake`` and ``hil`` factories share; ``record_dir`` overrides
+    ``config.record_dir``.
+    """
+    cfg = (config or DrakeExecutorConfig()).with_record_dir(record_dir)
+    sim = arm_diagram(scene, cfg.scene)
+    precheck = PreCheck.build(scene, cfg, sim.task, PANDA_LIMITS)
+    arm = precheck.arm
+    recorder = Recorder(cfg.record_dir, arm, scene.source) if cfg.record_dir else None
+    return ArmExecutor(
+        name,
+        scene,
+        cfg,
+        precheck,
+        LimitsValidator(arm, cfg),
+        make_simulator(sim, arm, cfg),
+        recorder,
+    )

@@ -37,18 +37,14 @@ from numpy.typing import NDArray
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.analysis import Simulator
 
-from models.franka.limits import PANDA_LIMITS
 from models.franka.robot import joint_limits
 from negfb_control.scene import Scene
 from sims.arm_executor import (
     ArmExecutor,
     ArmModel,
     DrakeExecutorConfig,
-    LimitsValidator,
-    PreCheck,
-    Recorder,
     SimulationResult,
-    arm_diagram,
+    panda_pipeline,
     schedule_path,
     verdict,
 )
@@ -169,17 +165,10 @@ def make_drake_executor(
     The pipeline of :mod:`sims.arm_executor` with :class:`DrakeSimulator`, on the Panda.
     ``record_dir`` overrides ``config.record_dir``.
     """
-    cfg = (config or DrakeExecutorConfig()).with_record_dir(record_dir)
-    sim = arm_diagram(scene, cfg.scene)
-    precheck = PreCheck.build(scene, cfg, sim.task, PANDA_LIMITS)
-    arm = precheck.arm
-    recorder = Recorder(cfg.record_dir, arm, scene.source) if cfg.record_dir else None
-    return ArmExecutor(
+    return panda_pipeline(
         "drake",
         scene,
-        cfg,
-        precheck,
-        LimitsValidator(arm, cfg),
-        DrakeSimulator(sim, arm, cfg, scene.source),
-        recorder,
+        config,
+        record_dir,
+        lambda sim, arm, cfg: DrakeSimulator(sim, arm, cfg, scene.source),
     )

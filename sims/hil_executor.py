@@ -48,19 +48,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from models.franka.limits import PANDA_LIMITS
 from negfb_control.errors import InputError
 from negfb_control.scene import Scene
 from sims.arm_executor import (
     ArmExecutor,
     ArmModel,
     DrakeExecutorConfig,
-    LimitsValidator,
-    PreCheck,
-    Recorder,
     SimulationResult,
-    arm_diagram,
     at_samples,
+    panda_pipeline,
     schedule_path,
     verdict,
 )
@@ -378,17 +374,10 @@ def make_hil_executor(
     The pipeline of :mod:`sims.arm_executor` with :class:`HilSimulator`, on the Panda.
     ``record_dir`` overrides ``config.record_dir``.
     """
-    cfg = (config or DrakeExecutorConfig()).with_record_dir(record_dir)
-    sim = arm_diagram(scene, cfg.scene)
-    precheck = PreCheck.build(scene, cfg, sim.task, PANDA_LIMITS)
-    arm = precheck.arm
-    recorder = Recorder(cfg.record_dir, arm, scene.source) if cfg.record_dir else None
-    return ArmExecutor(
+    return panda_pipeline(
         "hil",
         scene,
-        cfg,
-        precheck,
-        LimitsValidator(arm, cfg),
-        HilSimulator(scene, sim, arm, cfg, hil),
-        recorder,
+        config,
+        record_dir,
+        lambda sim, arm, cfg: HilSimulator(scene, sim, arm, cfg, hil),
     )

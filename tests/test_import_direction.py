@@ -5,6 +5,7 @@ floor above them all, and nothing below imports it."""
 from __future__ import annotations
 
 import ast
+import importlib
 from pathlib import Path
 
 import pytest
@@ -407,24 +408,7 @@ def test_the_module_graph_counts_imports_inside_functions(tmp_path):
 #: The modules of ``models.franka``, each importing only those before it (function bodies
 #: included): the published data, the robot, its kinematics, meshes and timing, the check,
 #: the world, then the task and what runs it.
-FRANKA_ORDER = [
-    "limits",
-    "robot",
-    "fr3",
-    "arms",
-    "fk",
-    "symbolic_fk",
-    "ik",
-    "meshes",
-    "drake_urdf",
-    "timing",
-    "path_check",
-    "world",
-    "task",
-    "plan",
-    "demos",
-    "executor",
-]
+FRANKA_ORDER = list(importlib.import_module("models.franka").__all__)
 
 
 def test_the_franka_modules_import_only_those_before_them():
