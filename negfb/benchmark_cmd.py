@@ -31,6 +31,7 @@ from negfb.feedback_cmd import (
     add_policy_options,
     add_protocol_option,
     add_sample_options,
+    compile_from_args,
     policy_config_from_args,
     sample_config_from_args,
     starts_from_args,
@@ -111,7 +112,9 @@ def _run_scene(
         ).identified(case.demos, case.scene)
     except ValueError as exc:
         raise InputError("options", None, str(exc)) from None
-    make_gen = make_generator(args.generator, case.scene, config.sample, config.starts)
+    make_gen = make_generator(
+        args.generator, case.scene, config.sample, config.starts, compile_from_args(args)
+    )
     make_exe = make_executor(args.executor, case.scene)
     kept = [folder.config_file, run_dir / "scene.toml", run_dir / "demos.csv"]
     if kept[0].exists() or (kept[1].exists() and kept[2].exists()):

@@ -326,6 +326,15 @@ def add_optimise_options(p: argparse.ArgumentParser) -> None:
         help=f"solves per plan, each from its own draw of the policy; the converged one of lowest "
         f"cost is kept (unset: {OPTIMISE_STARTS}; only with --generator optimise)",
     )
+    g.add_argument(
+        "--compile",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="evaluate the optimiser's per-knot functions as code compiled by the system C "
+        "compiler, the same plans in every bit: --compile compiles each structure the disk "
+        "cache lacks (seconds each; pays when a run is repeated), --no-compile never uses "
+        "compiled code (unset: use what the cache holds; only with --generator optimise)",
+    )
 
 
 def add_protocol_option(group: argparse._ActionsContainer) -> None:
@@ -349,6 +358,16 @@ def starts_from_args(args: argparse.Namespace) -> int | None:
     if args.starts < 1:
         raise InputError("--starts", None, f"must be at least 1, got {args.starts}")
     return int(args.starts)
+
+
+def compile_from_args(args: argparse.Namespace) -> bool | None:
+    """``--compile`` / ``--no-compile``; refused unless ``--generator optimise`` (None: unset)."""
+    if args.compile is not None and args.generator != "optimise":
+        flag = "--compile" if args.compile else "--no-compile"
+        raise InputError(
+            flag, None, f"sets the optimise generator, but --generator is {args.generator}"
+        )
+    return args.compile
 
 
 def sample_config_from_args(args: argparse.Namespace) -> SampleConfig | None:
@@ -537,6 +556,7 @@ def _cmd(args: argparse.Namespace) -> int:
     )
     n_demos = n_demos_from_args(args, len(pool), scene)
     sample_config, starts = sample_config_from_args(args), starts_from_args(args)
+    compile_knots = compile_from_args(args)
     try:
         config = ExperimentConfig(
             method=args.method,
@@ -575,7 +595,7 @@ def _cmd(args: argparse.Namespace) -> int:
         raise InputError(
             "--judge", None, "a person judges one run at a time: use --jobs 1 and no --scheduler"
         )
-    make_gen = make_generator(args.generator, scene, config.sample, config.starts)
+    make_gen = make_generator(args.generator, scene, config.sample, config.starts, compile_knots)
     make_exe = make_executor(
         args.executor,
         scene,

@@ -340,6 +340,7 @@ def _cmd(args: argparse.Namespace) -> int:
     from negfb.checks import check_grid_budget
     from negfb.export_cmd import path_csv
     from negfb.feedback_cmd import (
+        compile_from_args,
         policy_config_from_args,
         sample_config_from_args,
         starts_from_args,
@@ -364,7 +365,9 @@ def _cmd(args: argparse.Namespace) -> int:
     # a robot with joints (the Franka) writes its joint path, which its check executor
     # (FrankaCheckExecutor) makes: it lends its planner and world
     joints = kind_of(scene).has_joints
-    generator = make_generator(args.generator, scene, sample_config, starts)()
+    generator = make_generator(
+        args.generator, scene, sample_config, starts, compile_from_args(args)
+    )()
     executor: Any = make_executor("check", scene)() if args.check or joints else None
 
     policy = build_policy(args.method, pool, policy_config, args.seed)

@@ -15,7 +15,7 @@ apart:
 - ``colliding_note(scene, pool)``: a note when every given demonstration collides;
 - ``check_executor(scene, arm)``: the collision check that judges a plan (``--executor
   check``);
-- ``optimise_problems(scene, config, n_starts)``: the ``optimise`` generator's path
+- ``optimise_problems(scene, config, n_starts, compile)``: the ``optimise`` generator's path
   problems (:class:`planners.generator.ProblemFactory`);
 - ``simulation_executors``: the other ``--executor`` names it runs on (their factories
   are ``negfb.wiring``'s), ``arms`` the ``--robot`` names, ``has_joints`` whether its
@@ -104,7 +104,11 @@ class RobotKind:
         raise NotImplementedError
 
     def optimise_problems(
-        self, scene: Scene, config: OptimiseConfig | None = None, n_starts: int | None = None
+        self,
+        scene: Scene,
+        config: OptimiseConfig | None = None,
+        n_starts: int | None = None,
+        compile: bool | None = None,
     ) -> tuple[PathProblem, Mapping[str, PathProblem]]:
         """The ``optimise`` generator's path problems for ``scene`` (``planners.generator.ProblemFactory``)."""
         raise NotImplementedError
@@ -153,12 +157,16 @@ class PointKind(RobotKind):
         return PointCheckExecutor(scene)
 
     def optimise_problems(
-        self, scene: Scene, config: OptimiseConfig | None = None, n_starts: int | None = None
+        self,
+        scene: Scene,
+        config: OptimiseConfig | None = None,
+        n_starts: int | None = None,
+        compile: bool | None = None,
     ) -> tuple[PathProblem, Mapping[str, PathProblem]]:
         """The Cartesian problem, and TLFSD's own for TLFSD's views (``planners.generator.cartesian_problems``)."""
         from planners.generator import cartesian_problems
 
-        return cartesian_problems(scene, config, n_starts)
+        return cartesian_problems(scene, config, n_starts, compile)
 
 
 @dataclass(frozen=True, eq=False)
@@ -241,13 +249,17 @@ class FrankaKind(RobotKind):
         return FrankaCheckExecutor(scene, world=world, task=task)
 
     def optimise_problems(
-        self, scene: Scene, config: OptimiseConfig | None = None, n_starts: int | None = None
+        self,
+        scene: Scene,
+        config: OptimiseConfig | None = None,
+        n_starts: int | None = None,
+        compile: bool | None = None,
     ) -> tuple[PathProblem, Mapping[str, PathProblem]]:
         """The joint-space problem (``planners.joint_space.joint_space_problems``), which solves every view."""
         from planners.joint_space import joint_space_problems
 
         return joint_space_problems(
-            scene, config, n_starts, task=self.task(scene), model=self.model()[0]
+            scene, config, n_starts, compile, task=self.task(scene), model=self.model()[0]
         )
 
 

@@ -162,9 +162,12 @@ def load_task(
 
 
 def _sample_generator(
-    scene: Scene, sample_config: SampleConfig | None = None, starts: int | None = None
+    scene: Scene,
+    sample_config: SampleConfig | None = None,
+    starts: int | None = None,
+    compile: bool | None = None,
 ) -> Generator:
-    del starts  # a draw of the sampler is its plan
+    del starts, compile  # a draw of the sampler is its plan
     from negfb_control.sampling import SampleGenerator
 
     # the protocol takes any Learner; the point-robot and Franka generators read a Policy,
@@ -173,13 +176,16 @@ def _sample_generator(
 
 
 def _optimise_generator(
-    scene: Scene, sample_config: SampleConfig | None = None, starts: int | None = None
+    scene: Scene,
+    sample_config: SampleConfig | None = None,
+    starts: int | None = None,
+    compile: bool | None = None,
 ) -> Generator:
     del sample_config  # the optimiser draws its initial guess with its own settings
     from planners.generator import make_optimise_generator
 
     return make_optimise_generator(  # type: ignore[return-value]  # as above
-        scene, n_starts=starts, problem_factory=kind_of(scene).optimise_problems
+        scene, n_starts=starts, problem_factory=kind_of(scene).optimise_problems, compile=compile
     )
 
 
@@ -221,7 +227,11 @@ _EXECUTOR_FACTORIES: dict[str, Callable[..., Executor]] = dict(
 
 
 def make_generator(
-    name: str, scene: Scene, sample_config: SampleConfig | None = None, starts: int | None = None
+    name: str,
+    scene: Scene,
+    sample_config: SampleConfig | None = None,
+    starts: int | None = None,
+    compile: bool | None = None,
 ) -> Callable[[], Generator]:
     """Return a factory of the named generator (one of :data:`GENERATORS`) for ``scene``.
 
@@ -238,6 +248,10 @@ def make_generator(
     starts
         The ``optimise`` generator's starts per plan (default: its settings'); the sampler
         ignores them.
+    compile
+        The ``optimise`` generator's compiled knot functions (``planners.compiled``; the
+        same plans in every bit): ``True`` compiles a structure the disk cache lacks,
+        ``False`` never uses one, ``None`` (default) uses only what the cache holds.
 
     Returns
     -------
@@ -250,7 +264,7 @@ def make_generator(
             None,
             f"unknown generator {name!r}; expected one of {', '.join(GENERATORS)}",
         )
-    return functools.partial(_GENERATOR_FACTORIES[name], scene, sample_config, starts)
+    return functools.partial(_GENERATOR_FACTORIES[name], scene, sample_config, starts, compile)
 
 
 def make_executor(

@@ -32,7 +32,7 @@ line-search algorithm for large-scale nonlinear programming" (IPOPT).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import casadi as ca
@@ -60,6 +60,7 @@ __all__ = [
     "cost_function",
     "pin_ends",
     "CartesianProblem",
+    "with_overrides",
     "knot_derivatives",
     "path_cost_smoothness",
 ]
@@ -141,6 +142,21 @@ class OptimiseConfig:
         for ok, message in checks:
             if not ok:
                 raise ValueError(message)
+
+
+def with_overrides(
+    config: OptimiseConfig, n_starts: int | None = None, compile: bool | None = None
+) -> OptimiseConfig:
+    """``config`` with ``n_starts`` and ``compile`` replaced where given (``negfb --starts``, ``--compile``).
+
+    ``None`` keeps the setting, so a robot's default settings survive a command line that
+    says nothing of them.
+    """
+    if n_starts is not None:
+        config = replace(config, n_starts=n_starts)
+    if compile is not None:
+        config = replace(config, compile=compile)
+    return config
 
 
 class SolveSummary:

@@ -36,7 +36,6 @@ The optimiser never sees the obstacles: only the policy (demonstrations and fail
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -46,7 +45,7 @@ from negfb_control.interfaces import Plan, Policy
 from negfb_control.sampling import SampleConfig, SampleGenerator
 from negfb_control.scene import Scene
 from negfb_control.view import PolicyView, TLFSDView
-from planners.cartesian import CartesianProblem, OptimiseConfig
+from planners.cartesian import CartesianProblem, OptimiseConfig, with_overrides
 from planners.tlfsd import TLFSDProblem
 
 __all__ = [
@@ -228,18 +227,25 @@ class ProblemFactory(Protocol):
     """
 
     def __call__(
-        self, scene: Scene, config: OptimiseConfig | None = None, n_starts: int | None = None
+        self,
+        scene: Scene,
+        config: OptimiseConfig | None = None,
+        n_starts: int | None = None,
+        compile: bool | None = None,
     ) -> tuple[PathProblem, Mapping[str, PathProblem]]:
-        """The robot's problem for ``scene`` and the problems by cost model; ``n_starts`` replaces the settings'."""
+        """The robot's problem for ``scene`` and the problems by cost model; ``n_starts`` and ``compile`` replace the settings' where given."""
         ...
 
 
 def cartesian_problems(
-    scene: Scene, config: OptimiseConfig | None = None, n_starts: int | None = None
+    scene: Scene,
+    config: OptimiseConfig | None = None,
+    n_starts: int | None = None,
+    compile: bool | None = None,
 ) -> tuple[PathProblem, Mapping[str, PathProblem]]:
     """A point robot's problems: the Cartesian one, and TLFSD's own for TLFSD's views (:class:`ProblemFactory`)."""
     scene.require_robot("point", "a Cartesian path problem")
-    config = _with_starts(config or OptimiseConfig(), n_starts)
+    config = with_overrides(config or OptimiseConfig(), n_starts, compile)
     start, goal = np.asarray(scene.start, float), np.asarray(scene.goal, float)
     return CartesianProblem(start, goal, config), {
         TLFSDView.cost_model: TLFSDProblem(start, goal, config)
@@ -252,6 +258,7 @@ def make_optimise_generator(
     sample_config: SampleConfig | None = None,
     n_starts: int | None = None,
     problem_factory: ProblemFactory = cartesian_problems,
+    compile: bool | None = None,
 ) -> OptimiseGenerator:
     """The ``optimise`` generator for ``scene`` (wired by ``negfb --generator optimise``).
 
@@ -260,13 +267,9 @@ def make_optimise_generator(
     for the Franka, ``planners.joint_space.joint_space_problems`` (the joint-space problem,
     default settings ``planners.joint_space.FRANKA_OPTIMISE_CONFIG``, which solves every
     view from its density). ``negfb.robots.kind_of(scene).optimise_problems`` is the one of
-    the scene's robot. ``n_starts``, if given, replaces the settings' ``n_starts``
-    (``negfb --starts``).
+    the scene's robot. ``n_starts`` and ``compile``, if given, replace the settings'
+    (``negfb --starts``, ``--compile`` / ``--no-compile``).
     """
     sampler = SampleGenerator(scene.start, sample_config or GUESS_SAMPLE_CONFIG)
-    problem, problems = problem_factory(scene, config, n_starts)
+    problem, problems = problem_factory(scene, config, n_starts, compile)
     return OptimiseGenerator(problem, sampler, problems)
-
-
-def _with_starts(config: OptimiseConfig, n_starts: int | None) -> OptimiseConfig:
-    return config if n_starts is None else replace(config, n_starts=n_starts)

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import casadi as ca
@@ -56,6 +56,7 @@ from planners.cartesian import (
     path_cost_smoothness,
     path_scale,
     pin_ends,
+    with_overrides,
 )
 from planners.density import build_knot_densities
 
@@ -656,16 +657,15 @@ def joint_space_problems(
     scene: Scene,
     config: OptimiseConfig | None = None,
     n_starts: int | None = None,
+    compile: bool | None = None,
     task: FrankaTask | None = None,
     model: Any = None,
 ) -> tuple[PathProblem, Mapping[str, PathProblem]]:
     """The Franka's path problems (``planners.generator.ProblemFactory``): the shared joint-space one.
 
     It solves every view from its density (no cost model has a problem of its own on the
-    arm); default settings :data:`FRANKA_OPTIMISE_CONFIG`, ``n_starts``, if given,
-    replacing theirs. ``task`` and ``model`` as :func:`shared_optimiser`'s.
+    arm); default settings :data:`FRANKA_OPTIMISE_CONFIG`, ``n_starts`` and ``compile``, if
+    given, replacing theirs. ``task`` and ``model`` as :func:`shared_optimiser`'s.
     """
-    config = config or FRANKA_OPTIMISE_CONFIG
-    if n_starts is not None:
-        config = replace(config, n_starts=n_starts)
+    config = with_overrides(config or FRANKA_OPTIMISE_CONFIG, n_starts, compile)
     return shared_optimiser(scene, config, task=task, model=model), {}

@@ -228,6 +228,38 @@ def test_the_optimisers_starts_are_part_of_the_run_and_belong_to_the_optimise_ge
         assert message in capsys.readouterr().err and not other.exists()
 
 
+def test_compile_reaches_the_optimiser_and_plans_the_same_run(tmp_path, capsys, monkeypatch):
+    import planners.compiled as compiled
+
+    if compiled.find_compiler() is None:
+        pytest.skip("no C compiler on this machine")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    cache = compiled.default_cache_dir()
+
+    def run(name: str, *flags: str) -> list[dict]:
+        out = tmp_path / name
+        args = ["feedback", "--task", "planar_simple", "--generator", "optimise", "--starts", "1"]
+        args += ["--trials", "1", "--cycles", "1", "--quiet", "--out", str(out), *flags]
+        assert main(args) == 0
+        lines = (out / "cycles.jsonl").read_text().splitlines()
+        return [json.loads(line) for line in lines]
+
+    plain = run("plain", "--no-compile")
+    assert not cache.exists()  # --no-compile neither compiles nor writes
+    fast = run("fast", "--compile")
+    assert list(cache.glob("*.so"))  # the structures were compiled into the cache
+    for a, b in zip(plain, fast, strict=True):  # the same plans: the same outcomes and margins
+        assert a["outcome"] == b["outcome"] and a["min_clearance"] == b["min_clearance"]
+        assert a["generator"]["cost"] == b["generator"]["cost"]
+    capsys.readouterr()
+    other = tmp_path / "other"
+    args = ["feedback", "--task", "planar_simple", "--generator", "sample", "--compile"]
+    assert main([*args, "--trials", "1", "--cycles", "0", "--quiet", "--out", str(other)]) == 2
+    err = capsys.readouterr().err
+    assert "--compile: sets the optimise generator, but --generator is sample" in err
+    assert not other.exists()
+
+
 def test_sample_settings_are_part_of_the_run_and_belong_to_the_sample_generator(tmp_path, capsys):
     out = tmp_path / "run"
     base = [
