@@ -9,8 +9,10 @@ STAMP := $(VENV)/.installed
 .PHONY: setup demo test test-fast bench paper paper-quick lint
 
 # constraints.txt pins every package to the version the suite was last run with (Python
-# 3.11), so that a fresh machine installs what was tested.
-$(STAMP): pyproject.toml constraints.txt
+# 3.11), so that a fresh machine installs what was tested. The version file is a
+# prerequisite too: the installed distribution's metadata carries the version, so a
+# checkout that moves to another release reinstalls instead of reporting the old one.
+$(STAMP): pyproject.toml constraints.txt negfb_control/_version.py
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet -c constraints.txt --upgrade pip
 	$(BIN)/pip install --quiet -c constraints.txt -e '.[dev]'
