@@ -518,7 +518,7 @@ def policy_config_from_args(args: argparse.Namespace, scene: Scene) -> PolicyCon
 
 def _cmd(args: argparse.Namespace) -> int:
     from negfb.progress import progress_bar
-    from negfb.wiring import load_task, make_executor, make_generator
+    from negfb.wiring import load_task_pool, load_task_scene, make_executor, make_generator
     from negfb_control.runs.cluster import check_scheduler_address
     from negfb_control.runs.config import ExperimentConfig, check_run_size
     from negfb_control.runs.draw import balance_note
@@ -539,13 +539,9 @@ def _cmd(args: argparse.Namespace) -> int:
             raise InputError(f"--{exc.setting}", None, str(exc)) from None
     if args.judge == "human":
         check_stdin_open("--judge human")
-    # load_task takes a DemoSource; its annotation in negfb.wiring still says a str
-    scene, pool, task = load_task(
-        args.task,
-        args.scene,
-        demo_source_from_args(args),  # type: ignore[arg-type]
-        args.seed,
-    )
+    scene, task = load_task_scene(args.task, args.scene)
+    # every option the scene alone can refuse is checked before the pool is drawn (the
+    # Franka's bundled pool takes seconds of inverse kinematics)
     args.generator = generator_from_args(args, scene)
     policy_config = policy_config_from_args(args, scene)
     check_grid_budget(
@@ -554,9 +550,27 @@ def _cmd(args: argparse.Namespace) -> int:
         policy_config.n_steps,
         scene.dim,
     )
-    n_demos = n_demos_from_args(args, len(pool), scene)
     sample_config, starts = sample_config_from_args(args), starts_from_args(args)
     compile_knots = compile_from_args(args)
+    out = Path(args.out) if args.out else None
+    folder = RunFolder(out) if out is not None else None
+    jobs = jobs_from_args(args, args.scheduler)
+    if args.judge == "human" and (args.jobs != 1 or args.scheduler):
+        raise InputError(
+            "--judge", None, "a person judges one run at a time: use --jobs 1 and no --scheduler"
+        )
+    make_exe = make_executor(
+        args.executor,
+        scene,
+        folder.recordings_folder if folder is not None else None,
+        args.judge,
+        robot=args.robot,
+        robot_ip=args.robot_ip,
+        approach=args.approach,
+    )
+    # load_task_pool takes a DemoSource; its annotation in negfb.wiring still says a str
+    pool = load_task_pool(scene, args.task, demo_source_from_args(args), args.seed)  # type: ignore[arg-type]
+    n_demos = n_demos_from_args(args, len(pool), scene)
     try:
         config = ExperimentConfig(
             method=args.method,
@@ -588,23 +602,7 @@ def _cmd(args: argparse.Namespace) -> int:
     note = balance_note(pool, n_demos)
     if note is not None:
         print(f"negfb: note: {note}", file=sys.stderr)
-    out = Path(args.out) if args.out else None
-    folder = RunFolder(out) if out is not None else None
-    jobs = jobs_from_args(args, args.scheduler)
-    if args.judge == "human" and (args.jobs != 1 or args.scheduler):
-        raise InputError(
-            "--judge", None, "a person judges one run at a time: use --jobs 1 and no --scheduler"
-        )
     make_gen = make_generator(args.generator, scene, config.sample, config.starts, compile_knots)
-    make_exe = make_executor(
-        args.executor,
-        scene,
-        folder.recordings_folder if folder is not None else None,
-        args.judge,
-        robot=args.robot,
-        robot_ip=args.robot_ip,
-        approach=args.approach,
-    )
     bar = progress_bar(
         config.trials * (config.cycles + 1), f"feedback {task} {args.method}", disable=args.quiet
     )

@@ -37,6 +37,8 @@ __all__ = [
     "JUDGES",
     "task_scene_path",
     "load_task",
+    "load_task_scene",
+    "load_task_pool",
     "make_generator",
     "make_executor",
     "scene_policy_config",
@@ -135,12 +137,22 @@ def load_task(
 ) -> tuple[Scene, DemoSet, str]:
     """Resolve ``--task``/``--scene``/``--demos`` to a scene, a demonstration pool and a name.
 
+    :func:`load_task_scene`, then :func:`load_task_pool`. A command whose options can be
+    refused from the scene alone calls the two itself and checks its options between
+    them, so that a mistyped option is refused before the Franka's bundled pool is drawn
+    (its inverse kinematics take seconds).
+    """
+    scene, name = load_task_scene(task, scene_file)
+    return scene, load_task_pool(scene, task, demos_file, seed), name
+
+
+def load_task_scene(task: str | None, scene_file: str | None) -> tuple[Scene, str]:
+    """Resolve ``--task``/``--scene`` to a checked scene and the task's name.
+
     Everything a scene's content can get wrong is found here, before a command writes
     anything (each an ``InputError`` naming the scene file and the field): the ``[policy]``
-    table, the ``[franka]`` table with its obstacles' names and the reach of its start and
-    goal, and what the bundled generator cannot draw from (:func:`bundled_pool`). With
-    ``--demos``, demonstrations that all collide with a point scene give one note on
-    stderr (:func:`colliding_note`).
+    table, and the ``[franka]`` table with its obstacles' names and the reach of its start
+    and goal.
     """
     if (task is None) == (scene_file is None):
         raise InputError("--task/--scene", None, "give exactly one of --task NAME or --scene FILE")
@@ -149,6 +161,16 @@ def load_task(
     scene_policy_config(scene)
     kind = kind_of(scene)
     kind.check_scene(scene, f"the {kind.label} task {task or scene_file}")
+    return scene, task or scene.name
+
+
+def load_task_pool(scene: Scene, task: str | None, demos_file: str | None, seed: int) -> DemoSet:
+    """The demonstration pool of a scene from :func:`load_task_scene`: ``--demos``, or the bundled one.
+
+    What the bundled generator cannot draw from is an ``InputError`` (:func:`bundled_pool`);
+    the units are checked against the scene's. With ``--demos``, demonstrations that all
+    collide with a point scene give one note on stderr (:func:`colliding_note`).
+    """
     if demos_file is not None:
         pool = load_demos(demos_file, n_dims=scene.dim)
     else:
@@ -158,7 +180,7 @@ def load_task(
         note = colliding_note(scene, pool)
         if note is not None:
             print(f"negfb: note: {note}", file=sys.stderr)
-    return scene, pool, task or scene.name
+    return pool
 
 
 def _sample_generator(

@@ -51,8 +51,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from sklearn.exceptions import ConvergenceWarning
-from sklearn.mixture import GaussianMixture
 
 __all__ = [
     "GMM",
@@ -294,6 +292,12 @@ def fit_gmm(
     ``n_components`` is reduced to the number of distinct samples if larger. Non-convergence
     within ``max_iter`` is a ``ConvergenceWarning``, as in scikit-learn, not an error.
     """
+    # imported here, not with the module: scikit-learn (and the scipy.stats it loads) take
+    # seconds to import, which a command that only checks its inputs, or reads a finished
+    # run, should not wait for
+    from sklearn.exceptions import ConvergenceWarning
+    from sklearn.mixture import GaussianMixture
+
     z = np.asarray(z, dtype=float)
     if z.ndim != 2 or len(z) < 2:
         raise ValueError(f"need at least two samples of shape (n, D), got {z.shape}")
