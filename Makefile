@@ -1,12 +1,13 @@
 # Two promises on a fresh machine (Python 3.11 on PATH):
 #   make demo   -- create .venv, install everything, run the main job on built-in defaults
-#   make test   -- create .venv, install everything, run the test suite (fast and slow)
+#   make test   -- create .venv, install everything, run the test suite (the end-to-end
+#                  runs marked slow are `make test-slow`; CI runs both)
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test test-fast bench paper paper-quick lint
+.PHONY: setup demo test test-slow test-all bench paper paper-quick lint
 
 # constraints.txt pins every package to the version the suite was last run with (Python
 # 3.11), so that a fresh machine installs what was tested. The version file is a
@@ -24,16 +25,21 @@ demo: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/negfb demo --out runs/demo
 
 # The suite runs on TEST_JOBS cores (pytest-xdist; each test file on one worker, so that a
-# file's shared fixtures are built once). The browser test runs in a process of its own:
-# after the rest of the suite in the same process, headless Chromium's screenshot hung past
-# its timeout (seen twice in a fresh clone; alone it takes about 20 s).
+# file's shared fixtures are built once). `make test` is the suite but its end-to-end runs
+# (marked slow: whole runs in Drake, against the robot process and franky-sim, kill and
+# resume, the paper catalogue) and the browser tests; `make test-slow` runs those, and CI
+# (.ci/run) runs both. The browser tests run in a process of their own: after the rest of
+# the suite in the same process, headless Chromium's screenshot hung past its timeout (seen
+# twice in a fresh clone; alone they take about 20 s).
 TEST_JOBS ?= 2
 test: $(STAMP)
-	MPLBACKEND=Agg $(BIN)/python -m pytest -q -m 'not browser' -n $(TEST_JOBS) --dist loadfile --durations=15
+	MPLBACKEND=Agg $(BIN)/python -m pytest -q -m 'not slow and not browser' -n $(TEST_JOBS) --dist loadfile --durations=15
+
+test-slow: $(STAMP)
+	MPLBACKEND=Agg $(BIN)/python -m pytest -q -m 'slow and not browser' -n $(TEST_JOBS) --dist loadfile --durations=15
 	MPLBACKEND=Agg $(BIN)/python -m pytest -q -m browser
 
-test-fast: $(STAMP)
-	MPLBACKEND=Agg $(BIN)/python -m pytest -q -m 'not slow' -n $(TEST_JOBS) --dist loadfile
+test-all: test test-slow
 
 bench: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m benchmarks.bench_core --out docs/bench-core.json
