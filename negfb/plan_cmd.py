@@ -346,13 +346,13 @@ def _cmd(args: argparse.Namespace) -> int:
         starts_from_args,
     )
     from negfb.robots import kind_of
-    from negfb.wiring import load_task, make_executor, make_generator
+    from negfb.wiring import load_task_pool, load_task_scene, make_executor, make_generator
     from negfb_control.io import atomic_write_text
     from negfb_control.policies import build_policy
 
     # every input checked before anything is fitted or written
     out = _check_out(args)
-    scene, pool, task = load_task(args.task, args.scene, args.demos, args.seed)
+    scene, task = load_task_scene(args.task, args.scene)
     policy_config = policy_config_from_args(args, scene)
     check_grid_budget(
         policy_config.cells_for(scene.dim),
@@ -362,12 +362,13 @@ def _cmd(args: argparse.Namespace) -> int:
     )
     sample_config, starts = sample_config_from_args(args), starts_from_args(args)
     failures = _load_failures(args, scene)
+    compile_knots = compile_from_args(args)
+    # the pool last: the Franka's bundled one takes seconds of inverse kinematics
+    pool = load_task_pool(scene, args.task, args.demos, args.seed)
     # a robot with joints (the Franka) writes its joint path, which its check executor
     # (FrankaCheckExecutor) makes: it lends its planner and world
     joints = kind_of(scene).has_joints
-    generator = make_generator(
-        args.generator, scene, sample_config, starts, compile_from_args(args)
-    )()
+    generator = make_generator(args.generator, scene, sample_config, starts, compile_knots)()
     executor: Any = make_executor("check", scene)() if args.check or joints else None
 
     policy = build_policy(args.method, pool, policy_config, args.seed)
