@@ -30,13 +30,16 @@ demo: $(STAMP)
 # resume, the paper catalogue) and the browser tests; `make test-slow` runs those, and CI
 # (.ci/run) runs both. The browser tests run in a process of their own: after the rest of
 # the suite in the same process, headless Chromium's screenshot hung past its timeout (seen
-# twice in a fresh clone; alone they take about 20 s).
+# twice in a fresh clone; alone they take about 20 s). The slow runs are handed out one at a
+# time (--dist worksteal): most of their files hold one test of 15 to 95 s, and whole files
+# on two workers left one idle for two minutes at the end (425 s of wall time for tests
+# that take about 600 s in all).
 TEST_JOBS ?= 2
 test: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m pytest -q -m 'not slow and not browser' -n $(TEST_JOBS) --dist loadfile --durations=15
 
 test-slow: $(STAMP)
-	MPLBACKEND=Agg $(BIN)/python -m pytest -q -m 'slow and not browser' -n $(TEST_JOBS) --dist loadfile --durations=15
+	MPLBACKEND=Agg $(BIN)/python -m pytest -q -m 'slow and not browser' -n $(TEST_JOBS) --dist worksteal --durations=15
 	MPLBACKEND=Agg $(BIN)/python -m pytest -q -m browser
 
 test-all: test test-slow
