@@ -64,6 +64,7 @@ class SampleGenerator:
         self.goal = None if goal is None else np.asarray(goal, dtype=float)
         self.config = config or SampleConfig()
         self._kept_pass: tuple[Any, tuple, NDArray[np.float64]] | None = None
+        self._kernel: tuple[tuple, NDArray[np.float64]] | None = None
 
     def generate(self, policy: Policy, rng: np.random.Generator) -> Plan:
         """One FFBS draw from ``policy``'s grid density (see the module docstring)."""
@@ -80,17 +81,15 @@ class SampleGenerator:
             cells[-1] = grid.cell_indices(self.goal[None])[0]
         else:
             cells[-1] = np.unravel_index(categorical(rng, filtered[-1]), shape)
-        # the walk's weight exp(-d2 / (2 s^2)) of a squared cell distance d2 (an integer), tabulated:
-        # the same numbers as computing it cell by cell, in a fraction of the time
-        walk = np.exp(-0.5 * np.arange(int(sum((n - 1) ** 2 for n in shape)) + 1) / s**2)
-        steps = [np.arange(n) for n in shape]
+        # the walk's weight from the cell c drawn at the next phase, exp(-|i - c|^2 / (2 s^2)),
+        # is the window at c of one kernel over every offset (walk_kernel): a view, no
+        # distances computed per phase, the same numbers as computing them cell by cell
+        kernel = self._walk_kernel(shape, s)
         for k in range(n_steps - 2, -1, -1):
-            d2 = np.zeros(shape, dtype=int)
-            for j, c in enumerate(cells[k + 1]):  # sum_j (i_j - c_j)^2, by broadcasting
-                d2 += ((steps[j] - c) ** 2).reshape(
-                    [-1 if i == j else 1 for i in range(grid.n_dims)]
-                )
-            weights = filtered[k] * walk[d2.ravel()]
+            window = tuple(
+                slice(n - 1 - c, 2 * n - 1 - c) for n, c in zip(shape, cells[k + 1], strict=True)
+            )
+            weights = (filtered[k].reshape(shape) * kernel[window]).ravel()
             total = weights.sum()
             p = weights / total if total > 0 else filtered[k]
             cells[k] = np.unravel_index(categorical(rng, p), shape)
@@ -113,6 +112,26 @@ class SampleGenerator:
             if self.goal is not None:
                 points[-1] = self.goal
         return Plan(Trajectory(policy.times.copy(), points), stats={"generator": self.name})
+
+    def _walk_kernel(self, shape: tuple[int, ...], step_sigma: float) -> NDArray[np.float64]:
+        """The walk's weight of every cell offset, ``(2 n - 1, ...)``, kept for the grid and the step.
+
+        Entry ``o + n - 1`` is ``exp(-|o|^2 / (2 s^2))``, taken from a table of the integer
+        squared distances, so every weight is the one computed cell by cell.
+        """
+        key = (tuple(shape), step_sigma)
+        if self._kernel is None or self._kernel[0] != key:
+            walk = np.exp(
+                -0.5 * np.arange(int(sum((n - 1) ** 2 for n in shape)) + 1) / step_sigma**2
+            )
+            d2 = np.zeros([2 * n - 1 for n in shape], dtype=int)
+            for j, n in enumerate(shape):
+                offsets = np.arange(-(n - 1), n) ** 2
+                d2 += offsets.reshape([-1 if i == j else 1 for i in range(len(shape))])
+            kernel = walk[d2]
+            kernel.setflags(write=False)
+            self._kernel = (key, kernel)
+        return self._kernel[1]
 
     def _filtered(self, policy: Policy, density: NDArray[np.float64]) -> NDArray[np.float64]:
         """The forward pass: the filtered density per phase, (n_steps, n_cells).

@@ -3,7 +3,8 @@ here) against today's, bitwise, and the index step against numpy's ``Generator.c
 
 - the forward pass is kept for the policy's view (the starts of one plan share it) and
   recomputed when the policy learns;
-- the walk's weights come from a table of the integer squared distances;
+- the walk's weights come from a table of the integer squared distances, read as the window
+  at the next cell of one kernel over every offset;
 - one index is drawn by :func:`negfb_control.sampling.categorical`, ``choice`` without its
   checks.
 """
