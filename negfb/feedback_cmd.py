@@ -588,6 +588,7 @@ def _cmd(args: argparse.Namespace) -> int:
             keep_success=not args.paper_protocol,
             arm=None if args.robot == "panda" else args.robot,
             robot_address=args.robot_ip if args.executor == "franka" else None,
+            approach=bool(args.approach),
         )
     except SettingError as exc:  # a run size out of range, named by its option
         raise InputError(f"--{exc.setting.replace('_', '-')}", None, str(exc)) from None

@@ -98,6 +98,11 @@ class ExperimentConfig:
     cycle draws afresh, and is left out of ``config.json`` (runs written before the setting
     existed are runs of the paper's protocol, with the same identity).
 
+    ``arm`` (``"fr3"``; None: the Panda), ``robot_address`` (the franka executor's arm) and
+    ``approach`` (the franka executor brings the arm to each plan's start instead of refusing
+    a mismatch) are part of the identity, written only when set, so that runs written before
+    them keep theirs and a resume on another arm, address or start policy is refused.
+
     ``method`` is one of the policies' :data:`negfb_control.policies.METHODS` or a baseline
     of :data:`negfb_control.baselines.BASELINES` (a positive-only model of another package).
     ``trials``, ``cycles`` and trials x (cycles + 1) are bounded by :data:`MAX_TRIALS`,
@@ -119,6 +124,7 @@ class ExperimentConfig:
     keep_success: bool = True
     arm: str | None = None
     robot_address: str | None = None
+    approach: bool = False
     scene_sha256: str | None = None
     demos_sha256: str | None = None
 
@@ -163,6 +169,13 @@ class ExperimentConfig:
             raise SettingError(
                 "starts", f"starts must be a whole number, at least 1, got {self.starts!r}"
             )
+        if not isinstance(self.approach, bool):
+            raise SettingError("approach", f"approach must be true or false, got {self.approach!r}")
+        if self.approach and self.executor != "franka":
+            raise SettingError(
+                "approach",
+                f"only the franka executor brings an arm to a plan's start, not {self.executor!r}",
+            )
 
     def to_json(self) -> dict[str, Any]:
         """The settings as a JSON-ready dict (the policy's settings nested), for ``config.json``."""
@@ -172,6 +185,8 @@ class ExperimentConfig:
                 del settings[name]
         if not self.keep_success:  # the paper's protocol: as written before the setting existed
             del settings["keep_success"]
+        if not self.approach:  # a run that refuses a start mismatch: as written before it existed
+            del settings["approach"]
         return settings
 
     def identified(self, pool: DemoSet, scene: Scene | None = None) -> ExperimentConfig:
@@ -226,7 +241,11 @@ def _flat(settings: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 
 _THESE = {"scene_sha256": "this scene is", "demos_sha256": "these demonstrations are"}
 #: What a setting left out of ``config.json`` when None stands for, in a resume's refusal.
-_ABSENT_MEANS = {"arm": "the Panda", "robot_address": "no arm (a simulation or check)"}
+_ABSENT_MEANS = {
+    "arm": "the Panda",
+    "robot_address": "no arm (a simulation or check)",
+    "approach": "false (a start mismatch refused)",
+}
 #: ``config.json``'s record of the code that wrote the run (``negfb_control.__version__``): not a
 #: setting and not part of the run's identity, but a resume by another version is refused.
 #: Runs written before it was recorded have none, and are resumed as before.

@@ -25,6 +25,7 @@ def _identity(**settings) -> ExperimentConfig:
 def test_the_panda_and_a_simulation_leave_config_json_as_before():
     settings = _identity(executor="drake").to_json()
     assert "arm" not in settings and "robot_address" not in settings
+    assert "approach" not in _identity(executor="franka", robot_address="172.16.0.2").to_json()
 
 
 def test_the_fr3_and_its_address_are_written():
@@ -38,6 +39,8 @@ def test_the_fr3_and_its_address_are_written():
         ({"robot_address": "172.16.0.2", "executor": "drake"}, "robot_address"),
         ({"arm": ""}, "arm"),
         ({"arm": 3}, "arm"),
+        ({"approach": True, "executor": "drake"}, "approach"),
+        ({"approach": 1, "executor": "franka"}, "approach"),
     ],
 )
 def test_a_malformed_arm_setting_is_refused_naming_it(settings, field):
@@ -60,6 +63,20 @@ def test_a_resume_on_another_address_is_refused_naming_both():
     assert 'robot_address differs: the run used "172.16.0.2", these settings give "172.16.0.3"' in (
         message
     )
+
+
+def test_a_resume_with_or_without_approach_is_refused_naming_both():
+    """``--approach`` moves the arm to each start where the run without it refused a mismatch."""
+    arm = {"executor": "franka", "arm": "fr3", "robot_address": "172.16.0.2"}
+    saved = json.loads(json.dumps(_identity(**arm, approach=True).to_json()))
+    assert saved["approach"] is True
+    with pytest.raises(InputError) as err:
+        check_same_run(saved, _identity(**arm), "run/config.json")
+    assert (
+        "approach differs: the run used true, these settings give false (a start mismatch refused)"
+        in str(err.value)
+    )
+    check_same_run(saved, _identity(**arm, approach=True), "run/config.json")  # the same: resumes
 
 
 @pytest.mark.slow
