@@ -351,10 +351,7 @@ def starts_from_args(args: argparse.Namespace) -> int | None:
     """``--starts``; refused unless ``--generator optimise`` (None: the optimiser's default)."""
     if args.starts is None:
         return None
-    if args.generator != "optimise":
-        raise InputError(
-            "--starts", None, f"sets the optimise generator, but --generator is {args.generator}"
-        )
+    _require_optimise("--starts", args)
     if args.starts < 1:
         raise InputError("--starts", None, f"must be at least 1, got {args.starts}")
     return int(args.starts)
@@ -362,12 +359,17 @@ def starts_from_args(args: argparse.Namespace) -> int | None:
 
 def compile_from_args(args: argparse.Namespace) -> bool | None:
     """``--compile`` / ``--no-compile``; refused unless ``--generator optimise`` (None: unset)."""
-    if args.compile is not None and args.generator != "optimise":
-        flag = "--compile" if args.compile else "--no-compile"
+    if args.compile is not None:
+        _require_optimise("--compile" if args.compile else "--no-compile", args)
+    return args.compile
+
+
+def _require_optimise(flag: str, args: argparse.Namespace) -> None:
+    """Refuse ``flag``, an option of the ``optimise`` generator, under another ``--generator``."""
+    if args.generator != "optimise":
         raise InputError(
             flag, None, f"sets the optimise generator, but --generator is {args.generator}"
         )
-    return args.compile
 
 
 def sample_config_from_args(args: argparse.Namespace) -> SampleConfig | None:
