@@ -9,17 +9,18 @@ their span are refused).
 Files (:func:`load_demos`; every error one line naming the file, the column or array, and
 the problem):
 
-- CSV in long form, one row per sample: ``demo,t,x,y[,z][,label]``, each column once, in
-  any order and any case. ``demo`` ids are integers or text (``take1``), demonstrations in
-  the order of their first row. The time is ``t``, ``time`` or ``timestamp``, optionally
-  with its unit (``t[ns]``, ``time[ms]``; or ``time_unit``, ``--time-unit``: s, ms, us,
-  ns; a header unit that disagrees is refused). The separator is the header's most
+- CSV (``.csv``, or ``.tsv``: read alike) in long form, one row per sample:
+  ``demo,t,x,y[,z][,label]``, each column once, in any order and any case. ``demo`` ids are
+  integers or text (``take1``), demonstrations in the order of their first row. The time is
+  ``t``, ``time`` or ``timestamp``, optionally with its unit (``t[ns]``, ``time (ms)``,
+  ``timestamp_us``; or ``time_unit``, ``--time-unit``: s, ms, us, ns; a header unit that
+  disagrees is refused). The separator is the header's most
   frequent of comma, semicolon and tab. A column of another name is refused, with the
   closest known one suggested, unless named in ``ignore_columns`` (``--ignore-columns``).
   Without a ``demo`` column the file is one demonstration, named by its file.
 - NPZ with arrays ``x_0 .. x_{n-1}`` (optional ``t_i``, ``label_i``).
 - NPY of shape (n, T, d), n demonstrations, or (T, d), one; uniform in phase.
-- A folder of ``.csv``/``.npy`` files (other files are ignored), or a glob of them: one
+- A folder of ``.csv``/``.tsv``/``.npy`` files (other files are ignored), or a glob of them: one
   demonstration per file (no ``demo`` column; an NPY of shape (T, d)), named by the file's
   stem, in name order.
 
@@ -536,7 +537,10 @@ def load_demos(
     return demos
 
 
-_SUFFIXES = (".csv", ".npz", ".npy")
+#: Text tables (read alike: the separator is the header's), and the files of one demonstration each
+_TEXT_SUFFIXES = (".csv", ".tsv")
+_ONE_DEMO_SUFFIXES = (*_TEXT_SUFFIXES, ".npy")
+_SUFFIXES = (*_TEXT_SUFFIXES, ".npz", ".npy")
 
 
 def _demo_files(spec: str) -> tuple[list[Path], bool]:
@@ -548,7 +552,7 @@ def _demo_files(spec: str) -> tuple[list[Path], bool]:
                 path,
                 None,
                 f"unknown demonstrations format {path.suffix.lower()!r}; "
-                "expected .csv, .npz or .npy",
+                "expected .csv, .tsv, .npz or .npy",
             )
         return [path], False
     if path.is_dir():
@@ -563,10 +567,10 @@ def _demo_files(spec: str) -> tuple[list[Path], bool]:
                 "an NPZ holds a set of demonstrations: give it on its own, not in a folder "
                 "of one-demonstration files",
             )
-        files = [p for p in entries if p.suffix.lower() in (".csv", ".npy") and p.is_file()]
+        files = [p for p in entries if p.suffix.lower() in _ONE_DEMO_SUFFIXES and p.is_file()]
         if not files:
             raise InputError(
-                path, None, "folder holds no .csv or .npy file (one demonstration per file)"
+                path, None, "folder holds no .csv, .tsv or .npy file (one demonstration per file)"
             )
         return files, True
     if any(c in spec for c in "*?["):
@@ -574,11 +578,11 @@ def _demo_files(spec: str) -> tuple[list[Path], bool]:
         if not files:
             raise InputError(spec, None, "matches no file")
         for p in files:
-            if not p.is_file() or p.suffix.lower() not in (".csv", ".npy"):
+            if not p.is_file() or p.suffix.lower() not in _ONE_DEMO_SUFFIXES:
                 raise InputError(
                     p,
                     None,
-                    f"matched by {spec} but not a .csv or .npy file "
+                    f"matched by {spec} but not a .csv, .tsv or .npy file "
                     "(a glob names one-demonstration files)",
                 )
         return files, True
@@ -589,7 +593,7 @@ def _load_file(
     path: Path, opts: _Options, one_demo: bool, row_budget: int | None = None
 ) -> DemoSet:
     suffix = path.suffix.lower()
-    if suffix == ".csv":
+    if suffix in _TEXT_SUFFIXES:
         return _load_csv(path, opts, one_demo, MAX_ROWS if row_budget is None else row_budget)
     if suffix == ".npy":
         return _load_npy(path, opts, one_demo)
@@ -654,7 +658,11 @@ def _fill_label(label: str | None, opts: _Options, path: Path, field: str, demo:
 
 #: What a demonstrations CSV's header may name (any case); the time as t, time or timestamp.
 _COLUMNS = ("demo", "t", "time", "timestamp", *AXES, "label")
-_TIME_HEADER = re.compile(r"(t|time|timestamp)\s*(?:\[\s*([^\]]*?)\s*\])?")
+#: The time column's header and its unit: ``t``, ``time[ms]``, ``time (s)``, ``timestamp_ns``
+#: (a unit after an underscore only if it is one of :data:`TIME_UNITS`: ``time_stamp`` is a typo).
+_TIME_HEADER = re.compile(
+    r"(?:t|time|timestamp)\s*(?:\[\s*([^\]]*?)\s*\]|\(\s*([^)]*?)\s*\)|_(s|ms|us|µs|ns))?"
+)
 
 
 @dataclass
@@ -772,14 +780,14 @@ def _read_header(path: Path, fh: BinaryIO, opts: _Options, one_demo: bool) -> _C
         timed = _TIME_HEADER.fullmatch(low)
         if timed:
             canon = "t"
-            if timed.group(2) is not None:
-                header_unit = timed.group(2).replace("µ", "u")
+            given = next((g for g in timed.groups() if g is not None), None)
+            if given is not None:
+                header_unit = given.replace("µ", "u")
                 if header_unit not in TIME_UNITS:
                     raise InputError(
                         path,
                         name,
-                        f"unknown time unit {timed.group(2)!r}; expected one of "
-                        f"{', '.join(TIME_UNITS)}",
+                        f"unknown time unit {given!r}; expected one of {', '.join(TIME_UNITS)}",
                     )
         elif low in _COLUMNS:
             canon = low

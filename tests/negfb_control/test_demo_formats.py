@@ -94,7 +94,22 @@ def test_too_many_text_ids_are_refused_while_reading(tmp_path, monkeypatch):
 
 
 @pytest.mark.parametrize(
-    "name", ["time", "timestamp", "TIME", "t[s]", "time [ms]", "Timestamp[ns]", "t[us]"]
+    "name",
+    [
+        "time",
+        "timestamp",
+        "TIME",
+        "t[s]",
+        "time [ms]",
+        "Timestamp[ns]",
+        "t[us]",
+        "time (s)",
+        "t(ms)",
+        "time_s",
+        "timestamp_ns",
+        "t_us",
+        "Time_µs",
+    ],
 )
 def test_time_columns_and_header_units_give_the_same_phases(name, tmp_path):
     text = PLAIN.replace("demo,t,", f"demo,{name},")
@@ -119,6 +134,15 @@ def test_unknown_time_unit_and_two_time_columns_are_refused(tmp_path):
     assert "unknown time unit 'min'" in _error(
         _write(tmp_path / "a.csv", PLAIN.replace(",t,", ",t[min],"))
     )
+    assert "unknown time unit 'h'" in _error(
+        _write(tmp_path / "a.csv", PLAIN.replace(",t,", ",time (h),"))
+    )
+    # after an underscore only a unit is a unit: anything else is an unknown column
+    assert "field 'time_stamp': unknown column; did you mean timestamp?" in _error(
+        _write(tmp_path / "a.csv", PLAIN.replace(",t,", ",time_stamp,"))
+    )
+    message = _error(_write(tmp_path / "a.csv", PLAIN.replace(",t,", ",time_ms,")), time_unit="s")
+    assert "the header gives the time in ms, but --time-unit is s" in message
     text = "demo,t,time,x,y\n0,0,0,0,0\n0,1,1,1,1\n"
     assert "field 'time': column gives the time as t does" in _error(
         _write(tmp_path / "b.csv", text)
@@ -276,7 +300,7 @@ def test_a_folder_name_given_twice_and_empty_folders_are_refused(tmp_path):
     np.save(folder / "take1.npy", np.zeros((4, 2)))
     assert "take1.npy: gives demonstration 'take1'" in _error(folder)
     (tmp_path / "empty").mkdir()
-    assert "folder holds no .csv or .npy file" in _error(tmp_path / "empty")
+    assert "folder holds no .csv, .tsv or .npy file" in _error(tmp_path / "empty")
     (tmp_path / "empty" / "set.npz").write_bytes(b"")
     assert "set.npz: an NPZ holds a set of demonstrations: give it on its own" in _error(
         tmp_path / "empty"
@@ -301,8 +325,18 @@ def test_a_glob_of_one_demonstration_files(tmp_path):
     demos = load_demos(str(folder / "take[02].csv"))
     assert len(demos) == 2 and [d.x[0, 1] for d in demos.demos] == [0.0, 2.0]
     assert "matches no file" in _error(str(folder / "*.tsv"))
+    (folder / "take5.tsv").write_text("t\tx\ty\n0\t5\t5\n1\t6\t6\n")
+    assert [d.x[0, 0] for d in load_demos(str(folder / "take[05].*sv")).demos] == [0.0, 5.0]
     (folder / "take9.txt").write_text("t,x,y\n")
     assert "take9.txt: matched by" in _error(str(folder / "take*"))
+
+
+def test_a_tsv_file_is_read_as_its_csv(tmp_path):
+    tsv = _write(tmp_path / "takes.TSV", PLAIN.replace(",", "\t"))
+    _same(load_demos(tsv), load_demos(_write(tmp_path / "plain.csv", PLAIN)))
+    assert "unknown demonstrations format '.txt'; expected .csv, .tsv, .npz or .npy" in _error(
+        _write(tmp_path / "takes.txt", PLAIN)
+    )
 
 
 # --- .npy -----------------------------------------------------------------------------
