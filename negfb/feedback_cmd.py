@@ -476,6 +476,13 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="continue the run in --out from its last completed cycle",
     )
+    g.add_argument(
+        "--no-plots",
+        dest="plots",
+        action="store_false",
+        help="with --out, write the run but not success.png and trial.png (about a second per "
+        "run; for sweeps and scripts); --resume on the finished run draws them later",
+    )
     g.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -531,6 +538,8 @@ def _cmd(args: argparse.Namespace) -> int:
 
     if args.resume and args.out is None:
         raise InputError("--resume", None, "needs --out DIR, the run to continue")
+    if not args.plots and args.out is None:
+        raise InputError("--no-plots", None, "needs --out DIR: without it no plot is drawn anyway")
     if args.scheduler is not None:
         check_scheduler_address(args.scheduler)
     trials = trials_from_args(args)
@@ -634,9 +643,12 @@ def _cmd(args: argparse.Namespace) -> int:
     if note is not None:
         print(f"negfb: note: {note}", file=sys.stderr)
     if out is not None:
-        from negfb_control.report import plot_run
-
-        plots = plot_run(out, config.identified(pool, scene), pool, scene, results)
         print(f"results: {RunFolder(out).results_file}")
-        print(f"plots: {', '.join(str(p) for p in plots)}")
+        if args.plots:
+            from negfb_control.report import plot_run
+
+            plots = plot_run(out, config.identified(pool, scene), pool, scene, results)
+            print(f"plots: {', '.join(str(p) for p in plots)}")
+        else:
+            print("plots: not drawn (--no-plots); --resume on this run draws them")
     return 0

@@ -33,6 +33,7 @@ def test_bundled_demos_round_trip_through_files(suffix, tmp_path, capsys):
             "--out",
             str(out),
             "--quiet",
+            "--no-plots",
         ]
     )
     assert code == 0
@@ -80,6 +81,7 @@ def test_three_d_point_robot_scene_from_user_files(tmp_path, rng):
             "--out",
             str(out),
             "--quiet",
+            "--no-plots",
         ]
     )
     assert code == 0
@@ -191,6 +193,7 @@ def test_the_optimisers_starts_are_part_of_the_run_and_belong_to_the_optimise_ge
         "--cycles",
         "0",
         "--quiet",
+        "--no-plots",
         "--out",
         str(out),
     ]
@@ -239,7 +242,8 @@ def test_compile_reaches_the_optimiser_and_plans_the_same_run(tmp_path, capsys, 
     def run(name: str, *flags: str) -> list[dict]:
         out = tmp_path / name
         args = ["feedback", "--task", "planar_simple", "--generator", "optimise", "--starts", "1"]
-        args += ["--trials", "1", "--cycles", "1", "--quiet", "--out", str(out), *flags]
+        args += ["--trials", "1", "--cycles", "1", "--quiet", "--no-plots", "--out", str(out)]
+        args += flags
         assert main(args) == 0
         lines = (out / "cycles.jsonl").read_text().splitlines()
         return [json.loads(line) for line in lines]
@@ -273,6 +277,7 @@ def test_sample_settings_are_part_of_the_run_and_belong_to_the_sample_generator(
         "--cells",
         "24",
         "--quiet",
+        "--no-plots",
         "--out",
         str(out),
     ]

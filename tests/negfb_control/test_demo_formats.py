@@ -491,6 +491,7 @@ def test_feedback_runs_on_every_form(form, pool, tmp_path, capsys):
             "--out",
             str(out),
             "--quiet",
+            "--no-plots",
         ]
     )
     assert code == 0, capsys.readouterr().err

@@ -61,6 +61,7 @@ def _feedback(out: Path, *extra: str) -> list[str]:
         "--out",
         str(out),
         "--quiet",
+        "--no-plots",
         *extra,
     ]
 

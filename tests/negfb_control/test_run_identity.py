@@ -47,10 +47,17 @@ def inputs(tmp_path):
 
 
 def _args(
-    folder: Path, out: Path, *extra: str, scene: str = "scene.toml", demos: str = "demos.csv"
+    folder: Path,
+    out: Path,
+    *extra: str,
+    scene: str = "scene.toml",
+    demos: str = "demos.csv",
+    plots: bool = False,
 ) -> list[str]:
+    """The run's arguments; without its plots (``--no-plots``) unless asked, as no test here looks at them."""
     return [
         "feedback",
+        *([] if plots else ["--no-plots"]),
         "--scene",
         str(folder / scene),
         "--demos",
@@ -278,7 +285,7 @@ def test_a_finished_benchmark_scene_that_predates_run_identities_is_not_reused(t
 def test_a_fresh_run_refuses_a_folder_holding_part_of_a_run(name, inputs, capsys):
     """Another run's state/ (or its log, results, recordings) without its config.json: not adopted."""
     first = inputs / "first"
-    assert main(_args(inputs, first)) == 0
+    assert main(_args(inputs, first, plots=name.endswith((".png", ".svg")))) == 0
     out = inputs / "out"
     out.mkdir()
     if name == "recordings":
@@ -297,7 +304,7 @@ def test_a_fresh_run_refuses_a_folder_holding_part_of_a_run(name, inputs, capsys
 
 def test_a_fresh_run_refuses_a_finished_run_naming_what_it_holds(inputs, capsys):
     out = inputs / "out"
-    assert main(_args(inputs, out)) == 0
+    assert main(_args(inputs, out, plots=True)) == 0
     _refused(
         _args(inputs, out),
         capsys,

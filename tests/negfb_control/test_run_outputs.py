@@ -101,6 +101,27 @@ def test_the_run_is_plotted(tiny_run):
         assert data.startswith(PNG) and len(data) > 10_000, name
 
 
+def test_no_plots_writes_the_run_and_a_resume_draws_them(tmp_path, capsys):
+    """``--no-plots`` leaves the figures out and says how to draw them; the run is the same run."""
+    out = tmp_path / "quiet"
+    assert (
+        main(["feedback", "--task", "planar_simple", *TINY, "--out", str(out), "--no-plots"]) == 0
+    )
+    assert "--resume on this run draws them" in capsys.readouterr().out
+    assert (out / "results.json").is_file()
+    assert not any((out / name).exists() for name in ("success.png", "success.svg", "trial.png"))
+    results = (out / "results.json").read_bytes()
+    assert main(["feedback", "--task", "planar_simple", *TINY, "--out", str(out), "--resume"]) == 0
+    assert (out / "results.json").read_bytes() == results  # nothing run again
+    for name in ("success.png", "trial.png"):
+        assert (out / name).read_bytes().startswith(PNG), name
+
+
+def test_no_plots_without_out_is_refused(capsys):
+    assert main(["feedback", "--task", "planar_simple", *TINY, "--no-plots"]) == 2
+    assert "--no-plots: needs --out DIR" in capsys.readouterr().err
+
+
 def test_a_resumed_run_keeps_every_path_once(tmp_path):
     """Interrupted after four cycles (each saved), then resumed: the paths of an uninterrupted run."""
     scene, pool, _ = load_task("planar_simple", None, None, 0)
