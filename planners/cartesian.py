@@ -43,7 +43,13 @@ from negfb_control.data import Trajectory
 from negfb_control.interfaces import OPTIMISE_STARTS
 from negfb_control.masks import MASK_BLUR
 from negfb_control.view import PolicyView
-from planners.density import DENSITY_MODES, MASK_MODES, KnotDensity, build_knot_densities
+from planners.density import (
+    DENSITY_MODES,
+    MASK_MODES,
+    KnotDensity,
+    build_knot_densities,
+    knot_cost_derivatives,
+)
 
 __all__ = [
     "OptimiseConfig",
@@ -249,18 +255,14 @@ def knot_derivatives(density: KnotDensity, eps: float) -> tuple[ca.Function, ca.
 
     The cost is a sum over knots of this term (plus the smoothness, a quadratic), so its
     exact Hessian is block diagonal in the knots: differentiated here once, on one knot's
-    scalar expression in ``d`` variables, rather than by CasADi through the whole path
-    (which colours the path's Hessian and sweeps every knot once per colour, about 20 times
-    the cost's own evaluation). Two functions, as IPOPT asks for the gradient more often
-    than for the Hessian. Analytic densities only (SX).
+    scalar expression in ``d`` variables (the blurred mask on its own,
+    :func:`planners.density.knot_cost_derivatives`), rather than by CasADi through the whole
+    path (which colours the path's Hessian and sweeps every knot once per colour, about 20
+    times the cost's own evaluation). Two functions, as IPOPT asks for the gradient more
+    often than for the Hessian. Analytic densities only (SX).
     """
-    f = density.function
-    assert f is not None, "an analytic density has one parametric function"
-    x = ca.SX.sym("x", f.size1_in(0))
-    th = ca.SX.sym("theta", f.size1_in(1))
-    c = -ca.log(f(x, th) + eps)
-    H, g = ca.hessian(c, x)
-    return ca.Function("knot_gradient", [x, th], [c, g]), ca.Function("knot_hessian", [x, th], [H])
+    gradient, hessian, _ = knot_cost_derivatives(density, eps)
+    return gradient, hessian
 
 
 def path_cost(

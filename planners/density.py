@@ -62,6 +62,7 @@ __all__ = [
     "DENSITY_MODES",
     "MASK_MODES",
     "logsumexp_terms",
+    "knot_cost_derivatives",
 ]
 
 DENSITY_MODES = ("auto", "analytic", "grid")
@@ -266,6 +267,11 @@ class KnotDensity:
     key: tuple | None
     info: dict[str, Any]
     per_knot: list[ca.Function] | None = None
+    #: with a smooth mask: ``protected(x)``, the blurred mask, and ``function`` with the mask's
+    #: value as an input, ``(x, p, theta) -> rel``, so that derivatives can take the mask on its
+    #: own (:func:`knot_cost_derivatives`)
+    protected: ca.Function | None = None
+    given_mask: ca.Function | None = None
 
     @property
     def sym(self) -> Any:
@@ -304,25 +310,50 @@ def _factor_gaussians(expert: AvoidanceExpert, t: NDArray[np.float64]) -> list[_
     return [_gaussians(log_w[k], cm.means[k], cm.covariances[k]) for k in range(len(t))]
 
 
-def _analytic_function(
-    d: int, n_pos: int, n_factors: int, n_avoid: int, protected: ca.Function | None
-) -> ca.Function:
+def _rel_expression(
+    x: Any, theta: Any, n_theta: int, d: int, n_pos: int, n_factors: int, n_avoid: int, p: Any
+) -> Any:
+    """The relative density's SX expression at ``x`` with the blurred mask's value ``p`` (None: no mask)."""
     size = 1 + d + d * d
-    n_theta = (n_pos + n_factors * n_avoid) * size + 2
-    x = ca.SX.sym("x", d)
-    theta = ca.SX.sym("theta", n_theta)
     pos = _terms(x, theta, 0, n_pos, d)
     out = ca.exp(logsumexp_terms(pos))
     if n_factors:
         a, b = theta[n_theta - 2], theta[n_theta - 1]
         mu = a
-        if protected is not None:
-            mu = a + b * ca.fmin(ca.fmax(1.0 - protected(x), 0.0), 1.0)
+        if p is not None:
+            mu = a + b * ca.fmin(ca.fmax(1.0 - p, 0.0), 1.0)
         for i in range(n_factors):
             terms = _terms(x, theta, (n_pos + i * n_avoid) * size, n_avoid, d)
             ratio = ca.sum1(ca.exp(ca.vertcat(*terms)))
             out = out * ca.fmax(1.0 - mu * ratio, 0.0)
-    return ca.Function("rel_density", [x, theta], [out], ["x", "theta"], ["rel"])
+    return out
+
+
+def _analytic_function(
+    d: int, n_pos: int, n_factors: int, n_avoid: int, protected: ca.Function | None
+) -> tuple[ca.Function, ca.Function | None]:
+    """``rel(x, theta)``, and with a smooth mask ``rel(x, p, theta)``: the same with the mask's value as ``p``.
+
+    The first is the second at ``p = protected(x)``, the same operations in the same order.
+    """
+    n_theta = (n_pos + n_factors * n_avoid) * (1 + d + d * d) + 2
+    x = ca.SX.sym("x", d)
+    theta = ca.SX.sym("theta", n_theta)
+    shape = (n_theta, d, n_pos, n_factors, n_avoid)
+    mask_value = protected(x) if protected is not None and n_factors > 0 else None
+    out = _rel_expression(x, theta, *shape, mask_value)
+    f = ca.Function("rel_density", [x, theta], [out], ["x", "theta"], ["rel"])
+    if mask_value is None:
+        return f, None
+    p = ca.SX.sym("p")
+    given = ca.Function(
+        "rel_density_given_mask",
+        [x, p, theta],
+        [_rel_expression(x, theta, *shape, p)],
+        ["x", "p", "theta"],
+        ["rel"],
+    )
+    return f, given
 
 
 #: grid densities have no structure to share: each build is a key of its own
@@ -333,11 +364,11 @@ _last_builds: list[tuple[Any, tuple, KnotDensity]] = []
 _LAST_BUILDS = 4
 #: built CasADi functions by everything they are built from (bytes, not hashes): the blurred
 #: mask, computed once from the demonstrations, is the same function every feedback cycle
-_FUNCTIONS: dict[tuple, ca.Function] = {}
+_FUNCTIONS: dict[tuple, Any] = {}
 _FUNCTIONS_SIZE = 8
 
 
-def _memo_function(key: tuple, build: Any) -> ca.Function:
+def _memo_function(key: tuple, build: Any) -> Any:
     """The function built by ``build()`` for ``key``, built once (a small LRU, :data:`_FUNCTIONS_SIZE`)."""
     if key in _FUNCTIONS:
         f = _FUNCTIONS.pop(key)
@@ -510,9 +541,62 @@ def _build_knot_densities(
         ]
     )
     key = ("analytic", d, n_pos, n_slots, n_avoid, key_mask)
-    f = _memo_function(
+    f, given = _memo_function(
         ("analytic", d, n_pos, n_slots, n_avoid, built_from),
         lambda: _analytic_function(d, n_pos, n_slots, n_avoid, protected),
     )
     info.update(mask=key_mask[0], n_factors=len(factors), factor_slots=n_slots)
-    return KnotDensity(times, mode, f, theta, key, info)
+    return KnotDensity(
+        times, mode, f, theta, key, info, protected=protected if given else None, given_mask=given
+    )
+
+
+def knot_cost_derivatives(
+    density: KnotDensity, eps: float
+) -> tuple[ca.Function, ca.Function, ca.Function]:
+    """Derivatives of one knot's ``c = -log(pi* / peak + eps)``, as ``(x, theta)`` functions.
+
+    Returns ``gradient: -> (c, dc/dx (d, 1))``, ``hessian: -> d2c/dx2 (d, d)`` and
+    ``curvature: -> (dc/dx, d2c/dx2)`` (for a caller that needs both at once, as the
+    Franka's chain rule through the forward kinematics does). Analytic densities only (SX).
+
+    With a smooth mask the blurred mask ``P(x)`` is differentiated on its own and joined by
+    the chain rule, ``grad c = c_x + c_p grad P`` and ``hess c = c_xx + c_xp grad P^T + grad P
+    c_px + c_pp grad P grad P^T + c_p hess P``, with ``c(x, p)`` the cost at mask value ``p``:
+    the same derivatives as differentiating the composition (up to rounding) in about 0.6 of
+    the operations, as CasADi's Hessian of the composition carries the mask's boxes through
+    every factor's terms (3-D, two factors: 9.6k operations, 6.0k here, 1.2k without the
+    mask). ``gradient`` is the composition's own (reverse mode costs a few times the value):
+    its value and gradient are those of differentiating the composition, in every bit.
+    """
+    f = density.function
+    assert f is not None, "an analytic density has one parametric function"
+    d = f.size1_in(0)
+    x = ca.SX.sym("x", d)
+    th = ca.SX.sym("theta", f.size1_in(1))
+    c = -ca.log(f(x, th) + eps)
+    gradient = ca.Function("knot_gradient", [x, th], [c, ca.gradient(c, x)])
+    if density.given_mask is None or density.protected is None:
+        hess, grad = ca.hessian(c, x)
+    else:
+        p = ca.SX.sym("p")
+        xp = ca.vertcat(x, p)
+        H_xp, g_xp = ca.hessian(-ca.log(density.given_mask(x, p, th) + eps), xp)
+        at_p = ca.Function("cost_parts", [x, p, th], [g_xp, H_xp])
+        P = density.protected(x)
+        hess_P, grad_P = ca.hessian(P, x)
+        g_z, H_z = at_p(x, P, th)
+        grad = g_z[:d] + g_z[d] * grad_P
+        cross = ca.mtimes(H_z[:d, d], grad_P.T)
+        hess = (
+            H_z[:d, :d]
+            + cross
+            + cross.T
+            + H_z[d, d] * ca.mtimes(grad_P, grad_P.T)
+            + g_z[d] * hess_P
+        )
+    return (
+        gradient,
+        ca.Function("knot_hessian", [x, th], [hess]),
+        ca.Function("knot_curvature", [x, th], [grad, hess]),
+    )

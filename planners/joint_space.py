@@ -58,7 +58,7 @@ from planners.cartesian import (
     pin_ends,
     with_overrides,
 )
-from planners.density import build_knot_densities
+from planners.density import build_knot_densities, knot_cost_derivatives
 
 if TYPE_CHECKING:
     from models.franka.task import FrankaTask
@@ -347,9 +347,9 @@ class FrankaOptimiser:
         # operations of differentiating the composition in q):
         # hess = (sigma/n) J^T c_xx J + hess_q [v . p(q) + sigma (orientation + posture)]
         # with v = (sigma/n) c_x + w held fixed
-        x, v = ca.SX.sym("x", 3), ca.SX.sym("v", 3)
-        c_xx, c_x = ca.hessian(-ca.log(density.function(x, th) + cfg.eps), x)
-        density_derivatives = ca.Function("density_derivatives", [x, th], [c_x, c_xx])
+        # (the density's Hessian with the blurred mask differentiated on its own)
+        v = ca.SX.sym("v", 3)
+        density_derivatives = knot_cost_derivatives(density, cfg.eps)[2]
         fk_part = (
             ca.dot(v, p_k)
             + sig * (jc.orientation * ca.sumsqr(R_k - R0) + jc.posture * ca.sumsqr(q - q0)) / n

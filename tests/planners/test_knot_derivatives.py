@@ -3,6 +3,9 @@
 - the blurred mask shares its cells' edges (``planners.density.smooth_mask``): the same value
   in every bit as the former box-by-box expression (reproduced here), and the closed form of a
   blurred box indicator evaluated in numpy with ``scipy.special.erf``;
+- a knot's Hessian takes the blurred mask on its own, by the chain rule
+  (``planners.density.knot_cost_derivatives``): against CasADi's Hessian of the composition,
+  2-D and 3-D, with its value and gradient the composition's in every bit;
 - IPOPT's gradient and exact Hessian are assembled knot by knot
   (``planners.cartesian.knot_derivatives``): against CasADi's own derivatives of the whole
   path's cost (``OptimiseConfig(knot_hessian=False)``, the former route) at random paths, and
@@ -22,7 +25,7 @@ from scipy.special import erf
 
 from negfb_control.data import Trajectory
 from planners.cartesian import OptimiseConfig, knot_times
-from planners.density import _runs, build_knot_densities, smooth_mask
+from planners.density import _runs, build_knot_densities, knot_cost_derivatives, smooth_mask
 
 
 def _former_smooth_mask(mask, sigma_cells):
@@ -94,6 +97,63 @@ def _the_nlp_functions(view, config):
     return solver.get_function("nlp_grad_f"), solver.get_function("nlp_hess_l"), n
 
 
+def _point3d_policy():
+    """PoE on the generated point3d scene of seed 0 after two failures: three factors' worth of mask."""
+    from models.scene_family import make_case
+    from negfb_control.policies import build_policy
+
+    policy = build_policy("poe", make_case("point3d", 0).demos)
+    mean, _ = policy.positive.conditional(policy.times).moment()
+    policy.add_failure(Trajectory(policy.times, mean))
+    policy.add_failure(Trajectory(policy.times, mean + np.array([0.0, 0.2, 0.1])))
+    return policy
+
+
+@pytest.mark.parametrize("dims", [2, 3])
+def test_the_mask_taken_apart_gives_the_compositions_hessian(dims, planar_policy):
+    view = (planar_policy if dims == 2 else _point3d_policy()).view()
+    density = build_knot_densities(view, knot_times(40))
+    assert density.protected is not None and density.given_mask is not None
+    gradient, hessian, curvature = knot_cost_derivatives(density, 1e-6)
+    x = ca.SX.sym("x", dims)
+    th = ca.SX.sym("theta", density.theta.shape[0])
+    c = -ca.log(density.function(x, th) + 1e-6)
+    H, g = ca.hessian(c, x)
+    composition = ca.Function("composition", [x, th], [c, g, H])
+    assert hessian.n_instructions() < 0.8 * composition.n_instructions()
+    rng = np.random.default_rng(3)
+    lo, hi = view.grid.lower, view.grid.upper
+    X = lo[:, None] + rng.random((dims, 40)) * (hi - lo)[:, None]  # one point per knot
+    c_a, g_a = (np.asarray(v) for v in gradient.map(40)(X, density.theta))
+    H_a = np.asarray(hessian.map(40)(X, density.theta))
+    c_b, g_b, H_b = (np.asarray(v) for v in composition.map(40)(X, density.theta))
+    assert_array_equal(c_a, c_b)
+    assert_array_equal(g_a, g_b)
+    assert np.abs(H_b).max() > 0
+    assert_allclose(H_a, H_b, rtol=1e-10, atol=1e-12 * np.abs(H_b).max())
+    g_c, H_c = (np.asarray(v) for v in curvature.map(40)(X, density.theta))
+    assert_array_equal(H_c, H_a)
+    assert_allclose(g_c, g_b, rtol=1e-10, atol=1e-12 * np.abs(g_b).max())
+
+
+def test_without_factors_the_hessian_is_the_compositions(planar_demos):
+    from negfb_control.policies import build_policy
+
+    density = build_knot_densities(build_policy("poe", planar_demos).view(), knot_times(10))
+    assert density.given_mask is None  # no factor: the mask plays no part
+    _, hessian, _ = knot_cost_derivatives(density, 1e-6)
+    x = ca.SX.sym("x", 2)
+    th = ca.SX.sym("theta", density.theta.shape[0])
+    composition = ca.Function(
+        "h", [x, th], [ca.hessian(-ca.log(density.function(x, th) + 1e-6), x)[0]]
+    )
+    X = np.random.default_rng(4).normal(size=(2, 10))
+    assert_array_equal(
+        np.asarray(hessian.map(10)(X, density.theta)),
+        np.asarray(composition.map(10)(X, density.theta)),
+    )
+
+
 def test_the_knot_wise_gradient_and_hessian_are_casadis_own(planar_policy):
     view = planar_policy.view()
     fast = _the_nlp_functions(view, OptimiseConfig())
@@ -137,7 +197,10 @@ def test_plans_of_both_routes_agree_to_rounding(planar_scene, planar_policy, see
     a = gen.generate(planar_policy, np.random.default_rng([seed, 9]))
     b = former.generate(planar_policy, np.random.default_rng([seed, 9]))
     assert a.ok and b.ok, (a.status, b.status)
-    assert a.stats["chosen_start"] == b.stats["chosen_start"]
+    # the kept start may differ where starts reach the same optimum, their costs tied to the
+    # last bits (here all three, within 1e-15): the kept costs agree, and so do the paths
+    kept_a, kept_b = (p.stats["start_costs"][p.stats["chosen_start"]] for p in (a, b))
+    assert kept_a == pytest.approx(kept_b, rel=1e-12, abs=0)
     span = float(np.max(planar_policy.grid.upper - planar_policy.grid.lower))
     assert_allclose(a.trajectory.x, b.trajectory.x, rtol=0, atol=1e-8 * span)
 
