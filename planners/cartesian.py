@@ -89,9 +89,10 @@ class OptimiseConfig:
     from its own draw of the policy; the converged one of lowest cost is kept (a single
     start can settle in a local minimum the policy does not prefer). warm_start: start from
     the previous solution when the policy has not changed since (one solve, no fresh draw).
-    expand: let CasADi expand the NLP to scalar expressions (``None``: only for the Franka,
-    where it builds in about 1 s and solves about 5x faster; for the point robot it builds
-    slower and solves no faster). Built solvers are cached by structure. unconverged: what
+    expand: let CasADi expand the NLP to scalar expressions (``None``: only for the Franka
+    without ``knot_hessian``, where it solves about 5x faster; with the knot-wise derivatives
+    it builds 4.7x slower and solves no faster, and for the point robot it builds slower and
+    solves no faster). Built solvers are cached by structure. unconverged: what
     a solve that ends without converging (IPOPT's ``Maximum_Iterations_Exceeded``,
     ``Restoration_Failed``, ...) hands the loop: ``"discard"`` (default) no path, so the
     loop records ``generator_failed`` with IPOPT's status and learns nothing (a solver that

@@ -279,13 +279,19 @@ class FrankaOptimiser:
         c = float((n - 1) ** 2)
         jsmooth = ca.sumsqr(c * (Q[:, 2:] - 2 * Q[:, 1:-1] + Q[:, :-2])) / n
         total = J + jc.orientation * orient + jc.posture * posture + jc.joint_smoothness * jsmooth
-        g = ca.vertcat(P[:, -1] - goal, ca.vec(Q[:, 1:] - Q[:, :-1]))
+        # the goal through its own FK call: the constraints and their Jacobian then touch the
+        # last knot's kinematics alone, not the map over every knot
+        g = ca.vertcat(self.fk(Z[:, -1])[0] - goal, ca.vec(Q[:, 1:] - Q[:, :-1]))
         zv = ca.vec(Z)
         parts = ca.Function("parts", [zv, par], [total, nll, smooth, orient, posture, P.T])
         if not with_solver:
             return None, parts
-        options = ipopt_options(cfg, expand=density.mode == "analytic")
-        if density.mode == "analytic" and cfg.knot_hessian:
+        # expanded to scalars the NLP builds in 0.75 s of CPU against 0.16 s as it is, and with
+        # the knot-wise derivatives (below) solves no faster, to the same bits: expanded only
+        # where CasADi differentiates the whole path itself
+        knot_wise = density.mode == "analytic" and cfg.knot_hessian
+        options = ipopt_options(cfg, expand=density.mode == "analytic" and not knot_wise)
+        if knot_wise:
             options.update(
                 self._knot_wise_derivatives(density, Z, par, Theta, q_s, inv_s, R_ref, total, zv)
             )

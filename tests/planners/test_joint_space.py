@@ -121,6 +121,31 @@ def test_the_check_judges_the_plan(franka, solved):
     assert outcome.status != "missed_goal"  # the goal is a constraint
 
 
+def test_the_nlp_expanded_to_scalars_gives_the_same_plan_in_every_bit(franka):
+    """Why the knot-wise NLP is not expanded by default: expanded, it builds several times
+    slower, and plans the same path, times and cost (one start)."""
+    from dataclasses import replace
+
+    from planners.joint_space import FRANKA_OPTIMISE_CONFIG
+
+    scene, policy, _ = franka
+    plans = []
+    for expand in (None, True):  # the settings are part of the built solver's key: two builds
+        plans.append(
+            make_optimise_generator(
+                scene,
+                replace(FRANKA_OPTIMISE_CONFIG, expand=expand),
+                n_starts=1,
+                problem_factory=joint_space_problems,
+            ).generate(policy, np.random.default_rng(4))
+        )
+    as_is, expanded = plans
+    assert as_is.status == expanded.status == "ok"
+    for name in ("joint_path", "times"):
+        assert np.array_equal(getattr(as_is, name), getattr(expanded, name))
+    assert as_is.stats["cost"] == expanded.stats["cost"]
+
+
 @pytest.mark.skipif(find_compiler() is None, reason="no C compiler on this machine")
 def test_the_compiled_knot_functions_give_the_same_plan_in_every_bit(franka, tmp_path):
     """The Franka's knot gradient and Hessian compiled: the plan's joint path, times and cost are
