@@ -8,7 +8,7 @@ policy's grid, this times, interleaved in one process:
 - ``composition``: CasADi's Hessian of the composed knot cost ``-log(pi* + eps)``, the mask
   inside every factor (the planners' route until 2026-12-25);
 - ``chain_rule``: :func:`planners.density.knot_cost_derivatives`, the mask differentiated
-  on its own (for the Franka its ``curvature`` function, the gradient and Hessian the
+  on its own (for the Franka :func:`planners.density.knot_cost_curvature`, the gradient and Hessian the
   joint-space knot uses; for the point robots its ``hessian``).
 
 Each is evaluated over the 100 knots by ``Function.map``; CPU medians of ``--repeats``
@@ -45,7 +45,7 @@ def compare_case(name: str, repeats: int, seed: int = 0) -> dict[str, Any]:
     from negfb.robots import kind_of
     from negfb_control.policies import build_policy
     from planners.cartesian import knot_times
-    from planners.density import build_knot_densities, knot_cost_derivatives
+    from planners.density import build_knot_densities, knot_cost_curvature, knot_cost_derivatives
     from planners.generator import make_optimise_generator
 
     scene, demos = _load_case(name, seed)
@@ -59,7 +59,8 @@ def compare_case(name: str, repeats: int, seed: int = 0) -> dict[str, Any]:
     d = f.size1_in(0)
     x, th = ca.SX.sym("x", d), ca.SX.sym("theta", f.size1_in(1))
     H, g = ca.hessian(-ca.log(f(x, th) + EPS), x)
-    _, hessian, curvature = knot_cost_derivatives(density, EPS)
+    _, hessian = knot_cost_derivatives(density, EPS)
+    curvature = knot_cost_curvature(density, EPS)
     joint = name == "franka"  # the Franka's knot takes the gradient and the Hessian at once
     routes = {
         "composition": ca.Function("composition", [x, th], [g, H] if joint else [H]),

@@ -67,8 +67,13 @@ def compare_runs(before: Path, after: Path) -> dict[str, Any]:
                 same += 1
             else:
                 differ.append(
-                    {"run": str(where.parent), "trial": key[0], "cycle": key[1]}
-                    | {"before": x["outcome"], "after": y["outcome"]}
+                    {
+                        "run": str(where.parent),
+                        "trial": key[0],
+                        "cycle": key[1],
+                        "before": x["outcome"],
+                        "after": y["outcome"],
+                    }
                 )
             ca, cb = _number(x.get("min_clearance")), _number(y.get("min_clearance"))
             if ca is not None and cb is not None:

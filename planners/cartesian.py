@@ -262,8 +262,7 @@ def knot_derivatives(density: KnotDensity, eps: float) -> tuple[ca.Function, ca.
     times the cost's own evaluation). Two functions, as IPOPT asks for the gradient more
     often than for the Hessian. Analytic densities only (SX).
     """
-    gradient, hessian, _ = knot_cost_derivatives(density, eps)
-    return gradient, hessian
+    return knot_cost_derivatives(density, eps)
 
 
 def path_cost(

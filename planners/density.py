@@ -63,6 +63,7 @@ __all__ = [
     "MASK_MODES",
     "logsumexp_terms",
     "knot_cost_derivatives",
+    "knot_cost_curvature",
 ]
 
 DENSITY_MODES = ("auto", "analytic", "grid")
@@ -551,52 +552,62 @@ def _build_knot_densities(
     )
 
 
-def knot_cost_derivatives(
-    density: KnotDensity, eps: float
-) -> tuple[ca.Function, ca.Function, ca.Function]:
-    """Derivatives of one knot's ``c = -log(pi* / peak + eps)``, as ``(x, theta)`` functions.
+def _chain_rule(density: KnotDensity, eps: float, x: Any, th: Any) -> tuple[Any, Any]:
+    """``dc/dx`` and ``d2c/dx2`` of ``c = -log(pi* / peak + eps)`` at SX ``x``, ``th``, the mask apart.
 
-    Returns ``gradient: -> (c, dc/dx (d, 1))``, ``hessian: -> d2c/dx2 (d, d)`` and
-    ``curvature: -> (dc/dx, d2c/dx2)`` (for a caller that needs both at once, as the
-    Franka's chain rule through the forward kinematics does). Analytic densities only (SX).
-
-    With a smooth mask the blurred mask ``P(x)`` is differentiated on its own and joined by
-    the chain rule, ``grad c = c_x + c_p grad P`` and ``hess c = c_xx + c_xp grad P^T + grad P
-    c_px + c_pp grad P grad P^T + c_p hess P``, with ``c(x, p)`` the cost at mask value ``p``:
-    the same derivatives as differentiating the composition (up to rounding) in about 0.6 of
-    the operations, as CasADi's Hessian of the composition carries the mask's boxes through
-    every factor's terms (3-D, two factors: 9.6k operations, 6.0k here, 1.2k without the
-    mask). ``gradient`` is the composition's own (reverse mode costs a few times the value):
-    its value and gradient are those of differentiating the composition, in every bit.
+    See :func:`knot_cost_derivatives`; without a smooth mask, CasADi's derivatives of the cost.
     """
     f = density.function
     assert f is not None, "an analytic density has one parametric function"
-    d = f.size1_in(0)
-    x = ca.SX.sym("x", d)
-    th = ca.SX.sym("theta", f.size1_in(1))
-    c = -ca.log(f(x, th) + eps)
-    gradient = ca.Function("knot_gradient", [x, th], [c, ca.gradient(c, x)])
     if density.given_mask is None or density.protected is None:
-        hess, grad = ca.hessian(c, x)
-    else:
-        p = ca.SX.sym("p")
-        xp = ca.vertcat(x, p)
-        H_xp, g_xp = ca.hessian(-ca.log(density.given_mask(x, p, th) + eps), xp)
-        at_p = ca.Function("cost_parts", [x, p, th], [g_xp, H_xp])
-        P = density.protected(x)
-        hess_P, grad_P = ca.hessian(P, x)
-        g_z, H_z = at_p(x, P, th)
-        grad = g_z[:d] + g_z[d] * grad_P
-        cross = ca.mtimes(H_z[:d, d], grad_P.T)
-        hess = (
-            H_z[:d, :d]
-            + cross
-            + cross.T
-            + H_z[d, d] * ca.mtimes(grad_P, grad_P.T)
-            + g_z[d] * hess_P
-        )
+        hess, grad = ca.hessian(-ca.log(f(x, th) + eps), x)
+        return grad, hess
+    d = x.shape[0]
+    p = ca.SX.sym("p")
+    H_xp, g_xp = ca.hessian(-ca.log(density.given_mask(x, p, th) + eps), ca.vertcat(x, p))
+    at_p = ca.Function("cost_parts", [x, p, th], [g_xp, H_xp])
+    P = density.protected(x)
+    hess_P, grad_P = ca.hessian(P, x)
+    g_z, H_z = at_p(x, P, th)
+    cross = ca.mtimes(H_z[:d, d], grad_P.T)
+    hess = H_z[:d, :d] + cross + cross.T + H_z[d, d] * ca.mtimes(grad_P, grad_P.T) + g_z[d] * hess_P
+    return g_z[:d] + g_z[d] * grad_P, hess
+
+
+def _knot_symbols(density: KnotDensity) -> tuple[Any, Any]:
+    f = density.function
+    assert f is not None, "an analytic density has one parametric function"
+    return ca.SX.sym("x", f.size1_in(0)), ca.SX.sym("theta", f.size1_in(1))
+
+
+def knot_cost_derivatives(density: KnotDensity, eps: float) -> tuple[ca.Function, ca.Function]:
+    """``(c, dc/dx (d, 1))`` and ``d2c/dx2 (d, d)`` of one knot's ``c = -log(pi* / peak + eps)``.
+
+    Analytic densities only (SX), as ``(x, theta)`` functions. With a smooth mask the
+    blurred mask ``P(x)`` is differentiated on its own and joined by the chain rule,
+    ``grad c = c_x + c_p grad P`` and ``hess c = c_xx + c_xp grad P^T + grad P c_px + c_pp
+    grad P grad P^T + c_p hess P``, with ``c(x, p)`` the cost at mask value ``p``: the same
+    derivatives as differentiating the composition (up to rounding) in about 0.6 of the
+    operations, as CasADi's Hessian of the composition carries the mask's boxes through
+    every factor's terms (3-D, two factors: 9.6k operations, 6.0k here, 1.2k without the
+    mask). The gradient function is the composition's own (reverse mode costs a few times
+    the value): its value and gradient are those of differentiating the composition, in
+    every bit. :func:`knot_cost_curvature` gives the chain rule's gradient and Hessian at once.
+    """
+    x, th = _knot_symbols(density)
+    assert density.function is not None
+    c = -ca.log(density.function(x, th) + eps)
     return (
-        gradient,
-        ca.Function("knot_hessian", [x, th], [hess]),
-        ca.Function("knot_curvature", [x, th], [grad, hess]),
+        ca.Function("knot_gradient", [x, th], [c, ca.gradient(c, x)]),
+        ca.Function("knot_hessian", [x, th], [_chain_rule(density, eps, x, th)[1]]),
     )
+
+
+def knot_cost_curvature(density: KnotDensity, eps: float) -> ca.Function:
+    """``(x, theta) -> (dc/dx, d2c/dx2)`` of :func:`knot_cost_derivatives`' cost, both by its chain rule.
+
+    For a caller that needs both at once, as the Franka's chain rule through the forward
+    kinematics does.
+    """
+    x, th = _knot_symbols(density)
+    return ca.Function("knot_curvature", [x, th], list(_chain_rule(density, eps, x, th)))

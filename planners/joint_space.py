@@ -58,7 +58,7 @@ from planners.cartesian import (
     pin_ends,
     with_overrides,
 )
-from planners.density import build_knot_densities, knot_cost_derivatives
+from planners.density import build_knot_densities, knot_cost_curvature
 
 if TYPE_CHECKING:
     from models.franka.task import FrankaTask
@@ -355,7 +355,7 @@ class FrankaOptimiser:
         # with v = (sigma/n) c_x + w held fixed
         # (the density's Hessian with the blurred mask differentiated on its own)
         v = ca.SX.sym("v", 3)
-        density_derivatives = knot_cost_derivatives(density, cfg.eps)[2]
+        density_derivatives = knot_cost_curvature(density, cfg.eps)
         fk_part = (
             ca.dot(v, p_k)
             + sig * (jc.orientation * ca.sumsqr(R_k - R0) + jc.posture * ca.sumsqr(q - q0)) / n

@@ -25,7 +25,13 @@ from scipy.special import erf
 
 from negfb_control.data import Trajectory
 from planners.cartesian import OptimiseConfig, knot_times
-from planners.density import _runs, build_knot_densities, knot_cost_derivatives, smooth_mask
+from planners.density import (
+    _runs,
+    build_knot_densities,
+    knot_cost_curvature,
+    knot_cost_derivatives,
+    smooth_mask,
+)
 
 
 def _former_smooth_mask(mask, sigma_cells):
@@ -114,7 +120,8 @@ def test_the_mask_taken_apart_gives_the_compositions_hessian(dims, planar_policy
     view = (planar_policy if dims == 2 else _point3d_policy()).view()
     density = build_knot_densities(view, knot_times(40))
     assert density.protected is not None and density.given_mask is not None
-    gradient, hessian, curvature = knot_cost_derivatives(density, 1e-6)
+    gradient, hessian = knot_cost_derivatives(density, 1e-6)
+    curvature = knot_cost_curvature(density, 1e-6)
     x = ca.SX.sym("x", dims)
     th = ca.SX.sym("theta", density.theta.shape[0])
     c = -ca.log(density.function(x, th) + 1e-6)
@@ -141,7 +148,7 @@ def test_without_factors_the_hessian_is_the_compositions(planar_demos):
 
     density = build_knot_densities(build_policy("poe", planar_demos).view(), knot_times(10))
     assert density.given_mask is None  # no factor: the mask plays no part
-    _, hessian, _ = knot_cost_derivatives(density, 1e-6)
+    _, hessian = knot_cost_derivatives(density, 1e-6)
     x = ca.SX.sym("x", 2)
     th = ca.SX.sym("theta", density.theta.shape[0])
     composition = ca.Function(
