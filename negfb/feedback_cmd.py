@@ -236,7 +236,7 @@ def add_policy_options(p: argparse.ArgumentParser) -> None:
         default=None,
         metavar="RHO",
         help="avoidance expert's reach across the path, in standard deviations of the "
-        f"demonstrations at that phase {unset('avoid_reach', d.avoid_reach)}",
+        f"demonstrations at that phase {unset('avoid_reach', '0.6 in 2-D, 1.8 in 3-D')}",
     )
     g.add_argument(
         "--avoid-components",

@@ -681,8 +681,9 @@ class PoE(_Estimator):
         Strength of each avoidance factor, in (0, 1].
     avoid_components : int
         Components of each avoidance expert.
-    avoid_reach : float
-        An avoidance expert's reach, in standard deviations of p+ at the failure's phase.
+    avoid_reach : float or None
+        An avoidance expert's reach, in standard deviations of p+ at the failure's phase
+        (None: 0.6 in 2-D, 1.8 in 3-D).
     avoid_floor : float
         Its reach along every axis, in the demonstrations' standard deviations.
     max_iter : int
@@ -709,7 +710,7 @@ class PoE(_Estimator):
         mask_cells: int = 30,
         beta: float = 1.0,
         avoid_components: int = 3,
-        avoid_reach: float = 0.6,
+        avoid_reach: float | None = None,
         avoid_floor: float = 0.25,
         max_iter: int = 200,
         reg_covar: float = 1e-4,
@@ -755,7 +756,7 @@ class MoE(_Estimator):
         mask_cells: int = 30,
         beta: float = 1.0,
         avoid_components: int = 3,
-        avoid_reach: float = 0.6,
+        avoid_reach: float | None = None,
         avoid_floor: float = 0.25,
         moe_weight: float = 0.9,
         max_iter: int = 200,

@@ -36,8 +36,18 @@ Why that reach lets one failure be enough where the averaged path is the only wa
 under the moment readout p+(x | t) = N(m(t), Sigma+(t)), the failed path lies near m(t),
 and p+ * f is then, in the Mahalanobis radius r of Sigma+, proportional to
 exp(-r^2 / 2) (1 - beta exp(-r^2 / (2 rho^2))), whose maximum with beta = 1 lies at
-r^2 = 2 rho^2 log(1 + 1 / rho^2): one standard deviation of the demonstrations' spread
-away from the mean for rho near 0.6, which is where the demonstrated behaviours are.
+r*^2 = 2 rho^2 log(1 + 1 / rho^2), which grows with rho from 0 towards 2. Where the
+demonstrated behaviours lie depends on how many directions across the path they can
+disagree in. Across a planar path there is one (this side or that), and behaviours on
+either side lie about one standard deviation from the mean: rho = 0.6 puts r* at 0.98.
+Around a 3-D path there are two, and behaviours spread around the obstacle lie about
+sqrt(2) standard deviations out (the mean r^2 of points in a plane is 2), a radius one
+failure reaches only as rho grows without bound; each failure then moves the plan short of
+the behaviours, onto the obstacle's edge, and kills that side, so the plans go round the
+obstacle one near miss at a time. rho = 1.8 puts r* at 1.32, and a wider factor also covers
+more of the ring per failure. :func:`default_reach` is therefore 0.6 in 2-D and 1.8 in 3-D
+(chosen on the tuning family: in 3-D, success at c3 85 % with 0.6 and 100 % with 1.8, 60
+trials; in 2-D no change within the intervals; docs/tuning.md).
 
 The widened components are then weighted so that they all peak at the same height
 (w_j proportional to sqrt(det S_j)): the failure says the whole selected part is wrong,
@@ -71,6 +81,7 @@ __all__ = [
     "fit_positive_expert",
     "fit_avoidance_expert",
     "TIME_WIDTH",
+    "default_reach",
     "factors_to_arrays",
     "factors_from_arrays",
     "time_marginal_log_pdf",
@@ -215,6 +226,16 @@ class AvoidanceExpert:
 
 #: tau: the avoidance expert's width in phase, in units of the demonstrations' phase spread s_t.
 TIME_WIDTH = 0.25
+#: rho by the space's dimension: one direction of disagreement across a planar path, two around
+#: a 3-D one (see the module docstring)
+_DEFAULT_REACH = {2: 0.6, 3: 1.8}
+
+
+def default_reach(n_dims: int) -> float:
+    """rho, the avoidance expert's reach, when none is given: 0.6 in 2-D and 1.8 in 3-D."""
+    return _DEFAULT_REACH[2] if n_dims <= 2 else _DEFAULT_REACH[3]
+
+
 #: The EM floor (standardised units) that keeps a thin curve's components invertible.
 _EM_FLOOR = 1e-4
 
@@ -223,7 +244,7 @@ def fit_avoidance_expert(
     segment: Trajectory,
     positive: PositiveExpert,
     n_components: int = 3,
-    reach: float = 0.6,
+    reach: float | None = None,
     beta: float = 1.0,
     max_iter: int = 30,
     floor: float = 0.25,
@@ -239,7 +260,8 @@ def fit_avoidance_expert(
     n_components
         K, the components along the segment (fewer if it is short).
     reach
-        rho: the expert's reach across the path, in standard deviations of p+(x | t).
+        rho: the expert's reach across the path, in standard deviations of p+(x | t)
+        (``None``: :func:`default_reach` of the segment's dimension).
     floor
         w: its reach along every axis, in the demonstrations' overall standard deviations.
     beta
@@ -254,9 +276,11 @@ def fit_avoidance_expert(
     """
     if not 0.0 < beta <= 1.0:
         raise ValueError(f"beta must be in (0, 1], got {beta}")
+    z = np.column_stack([segment.t, segment.x])
+    if reach is None:
+        reach = default_reach(z.shape[1] - 1)
     if not reach > 0.0:
         raise ValueError(f"reach must be positive, got {reach}")
-    z = np.column_stack([segment.t, segment.x])
     if len(z) < 2:
         return None
     scale = positive.scale

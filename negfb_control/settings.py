@@ -64,8 +64,8 @@ class PolicyConfig:
     box (fraction of its largest extent). selection, threshold (percent), mask_cells: the
     region selection and the consensus mask. beta, avoid_components, avoid_reach,
     avoid_floor: the avoidance experts (reach in standard deviations of p+(x | t) at the
-    failure's phase, floor in the demonstrations' overall standard deviations per axis,
-    ``negfb_control.experts``). moe_weight: w of MoE. nw_weight: the
+    failure's phase, ``None``: 0.6 in 2-D and 1.8 in 3-D, :meth:`reach_for`; floor in the
+    demonstrations' overall standard deviations per axis, ``negfb_control.experts``). moe_weight: w of MoE. nw_weight: the
     negative weight of a failure sample, relative to a demonstration sample, and nw_cap:
     the most the failures' total |weight| may be, as a fraction of the demonstrations'
     (negative weighting, module docstring). tlfsd_push: lambda, the weight of TLFSD's push
@@ -83,7 +83,7 @@ class PolicyConfig:
     mask_cells: int = 30
     beta: float = 1.0
     avoid_components: int = 3
-    avoid_reach: float = 0.6
+    avoid_reach: float | None = None
     avoid_floor: float = 0.25
     moe_weight: float = 0.9
     nw_weight: float = 1.0
@@ -132,7 +132,11 @@ class PolicyConfig:
             ("mask_cells", self.mask_cells >= 2, "mask_cells must be at least 2"),
             ("beta", 0 < self.beta <= 1, "beta must be in (0, 1]"),
             ("avoid_components", self.avoid_components >= 1, "avoid_components must be at least 1"),
-            ("avoid_reach", self.avoid_reach > 0, "avoid_reach must be positive"),
+            (
+                "avoid_reach",
+                self.avoid_reach is None or self.avoid_reach > 0,
+                "avoid_reach must be positive",
+            ),
             ("avoid_floor", self.avoid_floor >= 0, "avoid_floor must be non-negative"),
             ("moe_weight", 0 < self.moe_weight < 1, "moe_weight must be in (0, 1)"),
             ("nw_weight", self.nw_weight > 0, "nw_weight must be positive"),
@@ -170,6 +174,18 @@ class PolicyConfig:
         """
         return self.n_cells if self.n_cells is not None else (64 if n_dims == 2 else 24)
 
+    def reach_for(self, n_dims: int) -> float:
+        """The avoidance expert's reach in ``n_dims`` dimensions.
+
+        ``avoid_reach`` when set, else :data:`negfb_control.experts.DEFAULT_REACH` of the
+        dimension (0.6 in 2-D, 1.8 otherwise: the demonstrations can disagree in one
+        direction across a planar path and in two around a 3-D one; the module docstring of
+        ``negfb_control.experts`` derives both).
+        """
+        from negfb_control.experts import default_reach
+
+        return self.avoid_reach if self.avoid_reach is not None else default_reach(n_dims)
+
 
 #: Each ``PolicyConfig`` field's type (``int | None`` read as ``int``), checked in ``__post_init__``:
 #: an integer is no float nor bool (``n_components="8"`` or ``8.0`` is refused), a float
@@ -197,7 +213,7 @@ _KINDS: dict[str, type] = {
     "reg_covar": float,
 }
 #: the fields that may be ``None``
-_OPTIONAL = frozenset({"n_cells"})
+_OPTIONAL = frozenset({"n_cells", "avoid_reach"})
 
 
 #: Largest ``step_sigma`` (cells) and ``smooth_steps`` (phases): each is the width of a Gaussian

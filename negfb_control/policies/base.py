@@ -173,7 +173,7 @@ class GridPolicy:
             segment,
             self.positive,
             self.config.avoid_components,
-            self.config.avoid_reach,
+            self.config.reach_for(self.n_dims),
             self.config.beta,
             floor=self.config.avoid_floor,
         )
