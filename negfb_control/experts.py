@@ -45,7 +45,7 @@ sqrt(2) standard deviations out (the mean r^2 of points in a plane is 2), a radi
 failure reaches only as rho grows without bound; each failure then moves the plan short of
 the behaviours, onto the obstacle's edge, and kills that side, so the plans go round the
 obstacle one near miss at a time. rho = 1.8 puts r* at 1.32, and a wider factor also covers
-more of the ring per failure. :func:`default_reach` is therefore 0.6 in 2-D and 1.8 in 3-D
+more of the ring per failure. :func:`negfb_control.settings.default_reach` is therefore 0.6 in 2-D and 1.8 in 3-D
 (chosen on the tuning family: in 3-D, success at c3 85 % with 0.6 and 100 % with 1.8, 60
 trials; in 2-D no change within the intervals; docs/tuning.md).
 
@@ -74,6 +74,7 @@ from negfb_control.gmr import (
     condition_on_time,
     time_component_log_pdf,
 )
+from negfb_control.settings import default_reach
 
 __all__ = [
     "PositiveExpert",
@@ -81,7 +82,6 @@ __all__ = [
     "fit_positive_expert",
     "fit_avoidance_expert",
     "TIME_WIDTH",
-    "default_reach",
     "factors_to_arrays",
     "factors_from_arrays",
     "time_marginal_log_pdf",
@@ -226,14 +226,6 @@ class AvoidanceExpert:
 
 #: tau: the avoidance expert's width in phase, in units of the demonstrations' phase spread s_t.
 TIME_WIDTH = 0.25
-#: rho by the space's dimension: one direction of disagreement across a planar path, two around
-#: a 3-D one (see the module docstring)
-_DEFAULT_REACH = {2: 0.6, 3: 1.8}
-
-
-def default_reach(n_dims: int) -> float:
-    """rho, the avoidance expert's reach, when none is given: 0.6 in 2-D and 1.8 in 3-D."""
-    return _DEFAULT_REACH[2] if n_dims <= 2 else _DEFAULT_REACH[3]
 
 
 #: The EM floor (standardised units) that keeps a thin curve's components invertible.
@@ -261,7 +253,7 @@ def fit_avoidance_expert(
         K, the components along the segment (fewer if it is short).
     reach
         rho: the expert's reach across the path, in standard deviations of p+(x | t)
-        (``None``: :func:`default_reach` of the segment's dimension).
+        (``None``: ``negfb_control.settings.default_reach`` of the segment's dimension).
     floor
         w: its reach along every axis, in the demonstrations' overall standard deviations.
     beta

@@ -25,6 +25,7 @@ __all__ = [
     "READOUTS",
     "SampleConfig",
     "MAX_WIDTH",
+    "default_reach",
 ]
 
 #: GMR readouts of the positive expert (``negfb_control.gmr``)
@@ -52,6 +53,15 @@ class SettingTypeError(SettingError, TypeError):
     Both a ``SettingError`` (so the callers that name the setting catch it) and a
     ``TypeError``, as scikit-learn's ``InvalidParameterError`` is both.
     """
+
+
+def default_reach(n_dims: int) -> float:
+    """rho, the avoidance expert's reach when none is given: 0.6 in 2-D, 1.8 in 3-D.
+
+    The demonstrations can disagree in one direction across a planar path and in two around a
+    3-D one; the module docstring of ``negfb_control.experts`` derives both values.
+    """
+    return 0.6 if n_dims <= 2 else 1.8
 
 
 @dataclass(frozen=True)
@@ -177,13 +187,8 @@ class PolicyConfig:
     def reach_for(self, n_dims: int) -> float:
         """The avoidance expert's reach in ``n_dims`` dimensions.
 
-        ``avoid_reach`` when set, else :data:`negfb_control.experts.DEFAULT_REACH` of the
-        dimension (0.6 in 2-D, 1.8 otherwise: the demonstrations can disagree in one
-        direction across a planar path and in two around a 3-D one; the module docstring of
-        ``negfb_control.experts`` derives both).
+        ``avoid_reach`` when set, else :func:`default_reach` of the dimension.
         """
-        from negfb_control.experts import default_reach
-
         return self.avoid_reach if self.avoid_reach is not None else default_reach(n_dims)
 
 

@@ -7,9 +7,9 @@ import pytest
 
 from models.scene_family import make_case
 from negfb_control.data import Trajectory
-from negfb_control.experts import default_reach, fit_avoidance_expert
+from negfb_control.experts import fit_avoidance_expert
 from negfb_control.policies import PolicyConfig, build_policy
-from negfb_control.settings import SettingError
+from negfb_control.settings import SettingError, default_reach
 from tests.conftest import ambiguous_demos
 
 SMALL = PolicyConfig(n_steps=30, n_components=4)
