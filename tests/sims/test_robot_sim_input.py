@@ -262,7 +262,9 @@ def test_the_client_turns_an_error_into_a_named_fault_and_goes_on(robot):
     from sims.robot_client import RobotClient, Torques
 
     robot.link.close()  # the robot's one peer is now the client
-    client = RobotClient(robot.address, robot.proc, state_timeout=2.0)
+    # the bound is only against a hang: the robot process shares the two cores with the other
+    # tests' workers, and its first state of a motion took over 2 s on a loaded machine
+    client = RobotClient(robot.address, robot.proc, state_timeout=20.0)
     try:
         out = client.control(lambda state, period: Torques(np.full(7, np.nan)), GOOD_START)
         assert (
