@@ -259,14 +259,27 @@ def test_the_client_turns_an_error_into_a_named_fault_and_goes_on(robot):
 
     A stale ``ERROR`` (answering garbage sent before the motion) does not end the next one.
     """
-    from sims.robot_client import RobotClient, Torques
+    from sims.robot_client import RobotClient, RobotFault, Torques
 
     robot.link.close()  # the robot's one peer is now the client
-    # the bound is only against a hang: the robot process shares the two cores with the other
-    # tests' workers, and its first state of a motion took over 2 s on a loaded machine
-    client = RobotClient(robot.address, robot.proc, state_timeout=20.0)
+    # The robot's PAIR socket takes a new peer only once it has seen the old one leave: a client
+    # that connects before that (on a loaded machine) is never answered, and its motion times out.
+    # So a client that times out is replaced by a new connection, up to 10 times; any other
+    # outcome is the test's.
+    for _ in range(10):
+        client = RobotClient(robot.address, robot.proc, state_timeout=2.0)
+        try:
+            out = client.control(lambda state, period: Torques(np.full(7, np.nan)), GOOD_START)
+            break
+        except RobotFault as fault:
+            client.sock.close(linger=0)
+            client._ctx.term()
+            if fault.kind != "robot_timeout":
+                raise
+    else:
+        robot.link = Link(robot.address)
+        pytest.fail("no client was answered in 10 connections")
     try:
-        out = client.control(lambda state, period: Torques(np.full(7, np.nan)), GOOD_START)
         assert (
             out["status"] == "fault"
             and out["fault"]["kind"] == "bad_command"
@@ -287,7 +300,15 @@ def test_the_client_turns_an_error_into_a_named_fault_and_goes_on(robot):
     finally:
         client.sock.close(linger=0)
         client._ctx.term()
-        robot.link = Link(robot.address)  # the module's link back, for the later tests
+        # the module's link back, for the later tests and the teardown's QUIT. The robot's PAIR
+        # socket takes a new peer only once it has seen the client leave; a link that connects
+        # before that (on a loaded machine) is never served, so connect again until one is
+        robot.link = Link(robot.address)
+        for _ in range(10):
+            if robot.link.serves(31):
+                break
+            robot.link.close()
+            robot.link = Link(robot.address)
 
 
 # ------------------------------------------------------------------ the command line
