@@ -58,23 +58,18 @@ def pooled_rows(
 
 
 def _table(runs: list[tuple[str, dict[str, Any]]], kind: str) -> str:
-    lines = [
-        f"## {kind}",
-        "",
-        "| run | trials | "
-        + " | ".join(f"c{c}" for c in range(len(runs[0][1]["kinds"][kind]["pooled"]["rate"])))
-        + " | lost |",
-    ]
-    lines.append("|---|---:|" + "---:|" * (lines[-1].count("|") - 3))
+    """The markdown table of ``kind``: a row per run, then the seeds whose rates differ."""
+    last = len(runs[0][1]["kinds"][kind]["pooled"]["rate"]) - 1
+    lines = [f"## {kind}", ""]
+    lines.append("| run | trials | " + " | ".join(f"c{c}" for c in range(last + 1)) + " | lost |")
+    lines.append("|---|---:|" + "---:|" * (last + 2))
     for label, summary in runs:
         result = summary["kinds"][kind]
         p = result["pooled"]
-        cells = []
-        for c, rate in enumerate(p["rate"]):
-            cell = f"{100 * rate:.0f}"
-            if c in (3, len(p["rate"]) - 1):
-                cell += f" [{100 * p['wilson_low'][c]:.0f}, {100 * p['wilson_high'][c]:.0f}]"
-            cells.append(cell)
+        cells = [f"{100 * rate:.0f}" for rate in p["rate"]]
+        for c in (3, last):
+            if c <= last:
+                cells[c] += f" [{100 * p['wilson_low'][c]:.0f}, {100 * p['wilson_high'][c]:.0f}]"
         lost = result.get("lost_successes", "")
         lines.append(f"| {label} | {p['n'][0]} | " + " | ".join(cells) + f" | {lost} |")
     per_seed = [
@@ -84,8 +79,10 @@ def _table(runs: list[tuple[str, dict[str, Any]]], kind: str) -> str:
     differing = [
         seed for seed in per_seed[0] if any(r.get(seed) != per_seed[0][seed] for r in per_seed[1:])
     ]
-    lines.append("")
-    lines.append(f"seeds whose rates differ between the runs: {differing if differing else 'none'}")
+    lines += [
+        "",
+        f"seeds whose rates differ between the runs: {differing if differing else 'none'}",
+    ]
     return "\n".join(lines)
 
 
