@@ -275,8 +275,16 @@ def _summary(plans: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
-#: ``--compile``'s settings: ``OptimiseConfig.compile``
-COMPILE_MODES = {"off": False, "on": True, "auto": None}
+#: ``--routes``' settings (``OptimiseConfig`` fields): ``compile`` off, on or as the disk cache
+#: holds (the default), and the blurred mask inside every knot's expression or apart
+#: (``mask_apart``, the default)
+COMPILE_MODES: dict[str, dict[str, Any]] = {
+    "off": {"compile": False},
+    "on": {"compile": True},
+    "auto": {"compile": None},
+    "mask-inside": {"mask_apart": False},
+    "mask-apart": {"mask_apart": True},
+}
 
 
 def _config(scene: Any, compile_mode: str | None, compile_dir: str | None) -> Any:
@@ -291,7 +299,7 @@ def _config(scene: Any, compile_mode: str | None, compile_dir: str | None) -> An
     from negfb.robots import kind_of
 
     base = FRANKA_OPTIMISE_CONFIG if kind_of(scene).has_joints else OptimiseConfig()
-    return replace(base, compile=COMPILE_MODES[compile_mode], compile_dir=compile_dir)
+    return replace(base, **COMPILE_MODES[compile_mode], compile_dir=compile_dir)
 
 
 def _forget_builds() -> None:
@@ -329,7 +337,9 @@ def run_profile(
 
     t0 = time.perf_counter()
     own_dir = None
-    if compile_dir is None and any(m not in (None, "off") for m in compile_modes):
+    if compile_dir is None and any(
+        m is not None and COMPILE_MODES[m].get("compile", None) is not False for m in compile_modes
+    ):
         own_dir = tempfile.TemporaryDirectory(prefix="profile-plan-casadi-")
         compile_dir = own_dir.name
     setup: dict[str, Any] = {}
@@ -673,12 +683,16 @@ def main(argv: list[str] | None = None) -> int:
         help="also measure the point robots with expand=True (numerics-changing, not adopted)",
     )
     parser.add_argument(
+        "--routes",
         "--compile",
+        dest="compile",
         nargs="+",
         choices=list(COMPILE_MODES),
         default=None,
-        help="OptimiseConfig.compile of the plans (unset: the defaults); two or more: each case "
-        "planned in each, interleaved, and the first two compared",
+        help="the plans' settings (unset: the defaults): compile off, on or auto (as the disk cache "
+        "holds), the blurred mask inside the knots' expressions or apart (mask-inside, "
+        "mask-apart); two or more: each case planned in each, interleaved, and the first two "
+        "compared",
     )
     parser.add_argument(
         "--compile-dir",
@@ -716,7 +730,7 @@ def main(argv: list[str] | None = None) -> int:
         out.write_text(json.dumps(results, indent=2) + "\n")
         by = results["by_compile"]
         for m, r in by.items():
-            print(f"--compile {m}")
+            print(f"--routes {m}")
             print(table(r))
         print(compare_table(by[modes[0]], by[modes[1]]))
         print(compile_summary(by))

@@ -49,6 +49,8 @@ from planners.density import (
     KnotDensity,
     build_knot_densities,
     knot_cost_derivatives,
+    knot_functions_given_mask,
+    mask_callback,
 )
 
 __all__ = [
@@ -110,7 +112,12 @@ class OptimiseConfig:
     structure after every failure would cost more to compile than its plans save, measured:
     docs/benchmarks.md), ``False`` never; without a C compiler every setting plans in the
     virtual machine. compile_dir: the disk cache (``None``:
-    :func:`planners.compiled.default_cache_dir`).
+    :func:`planners.compiled.default_cache_dir`). mask_apart: with ``knot_hessian`` and a
+    smooth mask, evaluate the blurred mask and its derivatives once per point IPOPT asks
+    for, in numpy over the protected cells (:func:`planners.density.mask_callback`), and
+    pass them to the knots' functions, whose structure then holds no mask
+    (:func:`planners.density.knot_functions_given_mask`; the same derivatives to rounding,
+    measured in docs/benchmarks.md); ``False``: the mask inside every knot's expression.
     """
 
     n_knots: int | None = None
@@ -129,6 +136,7 @@ class OptimiseConfig:
     knot_hessian: bool = True
     compile: bool | None = None
     compile_dir: str | None = None
+    mask_apart: bool = True
 
     def __post_init__(self) -> None:
         checks = [
@@ -273,19 +281,22 @@ def path_cost(
     smoothness: float,
     eps: float,
     knot_cost: ca.Function | None = None,
+    mask_value: Any = None,
 ) -> tuple[Any, Any, Any]:
     """``(J / n, policy part, smoothness part)`` for the knot positions ``X`` (d, n) (MX).
 
     ``Theta`` (n_theta, n) are the knots' density numbers and ``inv_scale`` (d, 1) = 1 / s;
     ``knot_cost`` is :func:`knot_costs`'s function (default: built here), or its compiled
-    counterpart.
+    counterpart, or with ``mask_value`` (the blurred mask at the knots, (1, n)) the knot
+    cost given the mask (:func:`planners.density.knot_functions_given_mask`).
     """
     n = X.shape[1]
     if density.per_knot is not None:
         nll = sum(-ca.log(density.per_knot[k](X[:, k]) + eps) for k in range(n)) / n
     else:
         cost = knot_cost if knot_cost is not None else knot_costs(density, eps)
-        nll = ca.sum2(cost.map(n)(X, Theta)) / n
+        mask_args = [] if mask_value is None else [mask_value]
+        nll = ca.sum2(cost.map(n)(X, Theta, *mask_args)) / n
     smooth = path_cost_smoothness(X, inv_scale)
     return nll + smoothness * smooth, nll, smooth
 
@@ -461,23 +472,35 @@ def optimise_cartesian(
             length = par[n_theta * n + 4 * d]
             X = ca.horzcat(s_, ca.repmat(centre, 1, n - 2) + length * z, g_)
             knots = _knot_functions(density, cfg)
+            mask = mask_callback(density, n) if _mask_apart(density, cfg) else None
+            mask_args = [] if mask is None else list(mask(X))  # P (1, n), dP (d, n), d2P (d, d n)
             J, nll, smooth = path_cost(
-                density, X, Theta, inv_s, cfg.smoothness, cfg.eps, knots[0] if knots else None
+                density,
+                X,
+                Theta,
+                inv_s,
+                cfg.smoothness,
+                cfg.eps,
+                knots[0] if knots else None,
+                mask_args[0] if mask_args else None,
             )
             zv = ca.vec(z)
             options = ipopt_options(cfg)
             if knots is not None and cfg.knot_hessian:
                 options.update(
                     _knot_wise_derivatives(
-                        knots[1], knots[2], cfg, X, Theta, inv_s, length, zv, par
+                        knots[1], knots[2], cfg, X, Theta, inv_s, length, zv, par, mask_args
                     )
                 )
-            if knots is not None and any(f.is_a("External") for f in knots):
-                # a compiled function has no derivatives: no multipliers of the parameters
-                # (an output the plan does not read; CasADi would differentiate J for them)
+            if mask is not None or (knots is not None and any(f.is_a("External") for f in knots)):
+                # a compiled function or the mask's callback has no derivatives: no multipliers
+                # of the parameters (an output the plan does not read; CasADi would differentiate J for them)
                 options.update(no_nlp_grad=True, calc_lam_p=False, calc_lam_x=False)
             solver = ca.nlpsol("cartesian", "ipopt", {"x": zv, "p": par, "f": J}, options)
-            return solver, ca.Function("parts", [zv, par], [J, nll, smooth])
+            parts = ca.Function("parts", [zv, par], [J, nll, smooth])
+            # the mask's callback is a Python object these functions call: kept alive with them
+            solver.keep_alive = parts.keep_alive = mask
+            return solver, parts
 
         key = None if density.key is None else ("cartesian", n, d, density.key, cfg)
         (solver, parts), cached = _CACHE.get(key, build)
@@ -537,9 +560,16 @@ def _knot_functions(density: KnotDensity, cfg: OptimiseConfig) -> list[ca.Functi
         return None
     if not cfg.knot_hessian:
         return [knot_costs(density, cfg.eps)]
+    if _mask_apart(density, cfg):
+        return compiled_knot_functions(list(knot_functions_given_mask(density, cfg.eps)), cfg)
     return compiled_knot_functions(
         [knot_costs(density, cfg.eps), *knot_derivatives(density, cfg.eps)], cfg
     )
+
+
+def _mask_apart(density: KnotDensity, cfg: OptimiseConfig) -> bool:
+    """Whether the NLP takes the blurred mask from :func:`planners.density.mask_callback` (``cfg.mask_apart``)."""
+    return cfg.mask_apart and cfg.knot_hessian and density.blurred is not None
 
 
 def compiled_knot_functions(functions: list[ca.Function], cfg: OptimiseConfig) -> list[ca.Function]:
@@ -569,11 +599,13 @@ def _knot_wise_derivatives(
     length: Any,
     zv: Any,
     par: Any,
+    mask_args: list[Any] | None = None,
 ) -> dict[str, ca.Function]:
     """IPOPT's ``grad_f`` and ``hess_lag`` of ``J / n`` assembled knot by knot.
 
     ``gradient`` and ``hessian`` are :func:`knot_derivatives`'s two functions (or their
-    compiled counterparts).
+    compiled counterparts), or with ``mask_args`` (the blurred mask's value, gradient and
+    Hessian at the knots) those of :func:`planners.density.knot_functions_given_mask`.
 
     ``X = [start, centre + length z, goal]``, so the policy term's gradient in ``z`` is
     ``length / n`` times the knots' gradients and its Hessian ``length^2 / n`` times their
@@ -581,8 +613,9 @@ def _knot_wise_derivatives(
     """
     n = X.shape[1]
     d = X.shape[0]
-    C, G = gradient.map(n)(X, Theta)
-    H = hessian.map(n)(X, Theta)
+    mask_args = mask_args or []
+    C, G = gradient.map(n)(X, Theta, *mask_args[:2])
+    H = hessian.map(n)(X, Theta, *mask_args)
     smooth = path_cost_smoothness(X, inv_s)
     weight = cfg.smoothness
     J = ca.sum2(C) / n + weight * smooth

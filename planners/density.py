@@ -64,6 +64,11 @@ __all__ = [
     "logsumexp_terms",
     "knot_cost_derivatives",
     "knot_cost_curvature",
+    "knot_functions_given_mask",
+    "knot_curvature_given_mask",
+    "knot_cost_given_mask",
+    "BlurredMask",
+    "mask_callback",
 ]
 
 DENSITY_MODES = ("auto", "analytic", "grid")
@@ -196,6 +201,192 @@ def smooth_mask(mask: Mask, sigma_cells: float) -> ca.Function:
     return ca.Function("protected", [x], [total])
 
 
+class BlurredMask:
+    """The blurred mask of :func:`smooth_mask` with its gradient and Hessian, in numpy, at many points.
+
+    The same function, ``P(x) = sum_c prod_j 0.5 [erf((x_j - lo_cj) / s_j) - erf((x_j -
+    hi_cj) / s_j)]`` over the protected cells ``c``, evaluated for all knots at once: each
+    axis's cell factors and their first two derivatives at every knot (one erf and one exp
+    per cell edge and knot), gathered at the protected cells and multiplied out. Far from a
+    cell its factor is 0 in floating point (erf saturates), so the sum is exact to rounding;
+    its terms are added in another order than CasADi's expression of the same sum, so the
+    two agree to rounding, not in every bit (``tests/planners/test_knot_derivatives.py``).
+
+    The optimisers evaluate it once per point IPOPT asks for (:func:`mask_callback`),
+    instead of differentiating it inside every knot's expression in CasADi's virtual
+    machine, where it was about two thirds of a 3-D knot's Hessian.
+    """
+
+    def __init__(self, mask: Mask, sigma_cells: float) -> None:
+        grid = mask.grid
+        self.n_dims = grid.n_dims
+        self.lower = np.asarray(grid.lower, float)
+        self.cell_size = np.asarray(grid.cell_size, float)
+        self.scale = np.maximum(sigma_cells, 1e-3) * self.cell_size * np.sqrt(2.0)
+        cells = np.argwhere(np.asarray(mask.protected, bool))  # (m, d)
+        self.n_cells = len(cells)
+        # every axis's cell edges from the first cell a protected cell uses to the last one's
+        # upper edge, in one row (so that each evaluation's erf and exp are one call each):
+        # the axis of each edge, its coordinate and its axis's scale
+        first = cells.min(axis=0) if self.n_cells else np.zeros(self.n_dims, int)
+        last = cells.max(axis=0) if self.n_cells else np.zeros(self.n_dims, int)
+        axes, coords, starts = [], [], []
+        for j in range(self.n_dims):
+            starts.append(sum(len(c) for c in coords))
+            coords.append(self.lower[j] + np.arange(first[j], last[j] + 2) * self.cell_size[j])
+            axes.append(np.full(len(coords[-1]), j))
+        self._edge_axis = np.concatenate(axes)
+        self._edges = np.concatenate(coords)
+        self._edge_scale = self.scale[self._edge_axis]
+        #: per axis: each protected cell's lower edge in that row (its upper edge is the next)
+        self._lower_edge = [starts[j] + cells[:, j] - first[j] for j in range(self.n_dims)]
+
+    def _factors(
+        self, X: NDArray[np.float64], derivatives: bool = True
+    ) -> list[list[NDArray[np.float64]]]:
+        """Each axis's cell factors u, du/dx, d2u/dx2 at the points ``X`` (d, n): ``[axis][order]`` (n, m).
+
+        Without ``derivatives``, u alone.
+        """
+        from scipy.special import erf
+
+        s = self._edge_scale
+        z = (X[self._edge_axis].T - self._edges) / s  # (n, edges)
+        # a cell's factor is its lower edge's term minus its upper edge's
+        if not derivatives:
+            e = 0.5 * erf(z)
+            diff = e[:, :-1] - e[:, 1:]
+            return [[diff[:, i]] for i in self._lower_edge]
+        terms = np.empty((3, *z.shape))
+        terms[0] = 0.5 * erf(z)
+        # d/dx of 0.5 erf((x - e) / s) is exp(-z^2) / (sqrt(pi) s), and its derivative -2 z / s times that
+        np.multiply(np.exp(-z * z), 1.0 / (np.sqrt(np.pi) * s), out=terms[1])
+        np.multiply(terms[1], (-2.0 / s) * z, out=terms[2])
+        diff = terms[:, :, :-1] - terms[:, :, 1:]
+        return [list(diff[:, :, i]) for i in self._lower_edge]
+
+    def value(self, X: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``P`` (n,) alone at the points ``X`` (d, n): what a cost evaluation needs."""
+        X = np.asarray(X, float)
+        if self.n_cells == 0:
+            return np.zeros(X.shape[1])
+        u = self._factors(X, derivatives=False)
+        term = u[0][0]
+        for j in range(1, self.n_dims):
+            term = term * u[j][0]
+        return term.sum(axis=1)
+
+    def __call__(
+        self, X: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """``P`` (n,), its gradient (d, n) and Hessian (d, d, n) at the points ``X`` (d, n)."""
+        X = np.asarray(X, float)
+        d, n = self.n_dims, X.shape[1]
+        if self.n_cells == 0:
+            return np.zeros(n), np.zeros((d, n)), np.zeros((d, d, n))
+        u = self._factors(X)  # u[j][order]: (n, m)
+        # the products of every axis but the last, for each derivative order (o_0, ..., o_{d-2})
+        # of total order <= 2, each then summed against the last axis's factor of the order left
+        left: dict[tuple[int, ...], NDArray[np.float64]] = {(): np.ones_like(u[0][0])}
+        if d > 1:
+            left = {(o,): u[0][o] for o in range(3)}
+        for j in range(1, d - 1):
+            left = {t + (o,): f * u[j][o] for t, f in left.items() for o in range(3 - sum(t))}
+
+        def term(order: tuple[int, ...]) -> NDArray[np.float64]:
+            return np.einsum("nm,nm->n", left[order[:-1]], u[d - 1][order[-1]])
+
+        def unit(*axes: int) -> tuple[int, ...]:
+            o = [0] * d
+            for j in axes:
+                o[j] += 1
+            return tuple(o)
+
+        # the value as :meth:`value` sums it, so that both give it in the same bits
+        P = (left[(0,) * (d - 1)] * u[d - 1][0]).sum(axis=1)
+        G = np.stack([term(unit(j)) for j in range(d)])
+        H = np.empty((d, d, n))
+        for j in range(d):
+            H[j, j] = term(unit(j, j))
+            for i in range(j):
+                H[i, j] = H[j, i] = term(unit(i, j))
+        return P, G, H
+
+
+class _MaskCallback(ca.Callback):
+    """``X (d, n) -> (P (1, n), grad P (d, n), hess P (d, d n))`` of a :class:`BlurredMask`, for CasADi.
+
+    The last point and its values are kept: IPOPT asks for the cost, the gradient and the
+    Hessian at the same point, and each is a function of its own that calls this one.
+    No derivatives: the optimisers join ``P`` to the knots' costs by the chain rule.
+    """
+
+    def __init__(self, blurred: BlurredMask, n: int) -> None:
+        ca.Callback.__init__(self)
+        self.blurred, self.n = blurred, n
+        self._last: tuple[bytes, list[NDArray[np.float64]]] | None = None
+        self.construct("blurred_mask", {})
+
+    def get_n_in(self) -> int:
+        return 1
+
+    def get_n_out(self) -> int:
+        return 3
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        return ca.Sparsity.dense(self.blurred.n_dims, self.n)
+
+    def get_sparsity_out(self, i: int) -> ca.Sparsity:
+        d = self.blurred.n_dims
+        return ca.Sparsity.dense(*[(1, self.n), (d, self.n), (d, d * self.n)][i])
+
+    def has_eval_buffer(self) -> bool:
+        return True
+
+    def eval_buffer(self, arg: Any, res: Any) -> int:
+        d, n = self.blurred.n_dims, self.n
+        x = np.frombuffer(arg[0], dtype=np.float64)
+        key = x.tobytes()
+        if self._last is None or self._last[0] != key:
+            self._last = (key, [])
+        kept = self._last[1]
+        # a cost evaluation asks for the value alone (about a third of the work)
+        if len(kept) < 3 and (res[1] is not None or res[2] is not None):
+            P, G, H = self.blurred(x.reshape(n, d).T)  # CasADi's buffers are column-major
+            # column-major (1, n), (d, n), and (d, d n) with knot k's block in columns k d .. k d + d
+            kept[:] = [P, G.T.ravel(), H.transpose(2, 1, 0).ravel()]
+        elif not kept:
+            kept.append(self.blurred.value(x.reshape(n, d).T))
+        for out, values in zip(res, kept, strict=False):
+            if out is not None:  # an output the caller does not use has no buffer
+                np.frombuffer(out, dtype=np.float64)[:] = values
+        return 0
+
+
+#: the mask callbacks made, most recent last, by (the blurred mask's id, n): each holds its
+#: blurred mask, so an id is not reused while its entry lives. A CasADi function derived from
+#: a solver (``get_function``) does not hold the Python object it calls; kept here, the last
+#: :data:`_CALLBACKS_SIZE` stay callable however the caller keeps their solvers
+_CALLBACKS: dict[tuple[int, int], _MaskCallback] = {}
+_CALLBACKS_SIZE = 64
+
+
+def mask_callback(density: KnotDensity, n: int) -> ca.Function | None:
+    """The blurred mask of ``density`` over ``n`` points as a CasADi function, or None without one.
+
+    See :class:`_MaskCallback`. A CasADi callback is a Python object: the solvers built on it
+    hold it (``keep_alive``), and the last few made are kept here as well (:data:`_CALLBACKS`).
+    """
+    if density.blurred is None:
+        return None
+    key = (id(density.blurred), n)
+    callback = _CALLBACKS.pop(key, None) or _MaskCallback(density.blurred, n)
+    _CALLBACKS[key] = callback
+    while len(_CALLBACKS) > _CALLBACKS_SIZE:
+        _CALLBACKS.pop(next(iter(_CALLBACKS)))
+    return callback
+
+
 def cubic_bspline(
     axes: list[NDArray[np.float64]], values: NDArray[np.float64], pad: int = 3
 ) -> ca.Function:
@@ -273,6 +464,9 @@ class KnotDensity:
     #: own (:func:`knot_cost_derivatives`)
     protected: ca.Function | None = None
     given_mask: ca.Function | None = None
+    #: with a smooth mask: the same blurred mask in numpy (:class:`BlurredMask`), for
+    #: :func:`mask_callback` and :func:`knot_functions_given_mask`
+    blurred: BlurredMask | None = None
 
     @property
     def sym(self) -> Any:
@@ -499,6 +693,7 @@ def _build_knot_densities(
     n_avoid = max([len(g.log_c) for fk in fac for g in fk], default=1)
     use_mask = bool(factors) and view.mask is not None
     protected = None
+    blurred = None
     ab = np.tile([1.0, 0.0], (n, 1))  # mu = a + b (1 - protected(x))
     key_mask: tuple = ("none",)
     #: what the function is built from, in full (the structure ``key`` below holds a hash of the mask)
@@ -516,6 +711,7 @@ def _build_knot_densities(
             np.asarray(m.grid.n_per_axis).tobytes(),
         )
         protected = _memo_function(("mask", *built_from), lambda: smooth_mask(m, sigma))
+        blurred = _memo_function(("blurred", *built_from), lambda: BlurredMask(m, sigma))
         ab[:] = [0.0, 1.0]
         key_mask = (
             "smooth",
@@ -548,7 +744,15 @@ def _build_knot_densities(
     )
     info.update(mask=key_mask[0], n_factors=len(factors), factor_slots=n_slots)
     return KnotDensity(
-        times, mode, f, theta, key, info, protected=protected if given else None, given_mask=given
+        times,
+        mode,
+        f,
+        theta,
+        key,
+        info,
+        protected=protected if given else None,
+        given_mask=given,
+        blurred=blurred if given else None,
     )
 
 
@@ -611,3 +815,68 @@ def knot_cost_curvature(density: KnotDensity, eps: float) -> ca.Function:
     """
     x, th = _knot_symbols(density)
     return ca.Function("knot_curvature", [x, th], list(_chain_rule(density, eps, x, th)))
+
+
+def _given_mask_parts(density: KnotDensity, eps: float) -> tuple[Any, ...]:
+    """The symbols and the cost at mask value ``p`` of :func:`knot_functions_given_mask`."""
+    given = density.given_mask
+    assert given is not None, "a density with a smooth mask has its function of the mask's value"
+    x, th = _knot_symbols(density)
+    d = x.shape[0]
+    p, dP, d2P = ca.SX.sym("p"), ca.SX.sym("dP", d), ca.SX.sym("d2P", d, d)
+    return x, th, p, dP, d2P, -ca.log(given(x, p, th) + eps)
+
+
+def _given_mask_chain_rule(x: Any, p: Any, dP: Any, d2P: Any, c: Any) -> tuple[Any, Any]:
+    """``dc/dx`` and ``d2c/dx2`` of ``c(x, P(x))`` from ``c``'s derivatives in ``(x, p)`` and ``P``'s."""
+    d = x.shape[0]
+    H_z, g_z = ca.hessian(c, ca.vertcat(x, p))
+    cross = ca.mtimes(H_z[:d, d], dP.T)
+    hess = H_z[:d, :d] + cross + cross.T + H_z[d, d] * ca.mtimes(dP, dP.T) + g_z[d] * d2P
+    return g_z[:d] + g_z[d] * dP, hess
+
+
+def knot_functions_given_mask(
+    density: KnotDensity, eps: float
+) -> tuple[ca.Function, ca.Function, ca.Function]:
+    """A knot's cost and its derivatives with the blurred mask's value and derivatives as inputs.
+
+    ``(x, theta, p) -> c``, ``(x, theta, p, dP) -> (c, dc/dx)`` and ``(x, theta, p, dP,
+    d2P) -> d2c/dx2``, with ``c(x, p)`` the cost at mask value ``p`` and ``P(x)``'s
+    gradient ``dP`` (d, 1) and Hessian ``d2P`` (d, d) given (:func:`mask_callback`): the
+    chain rule of :func:`knot_cost_derivatives`, with the mask evaluated once per point
+    outside the knots' expressions. Their structure holds no mask, so every trial's
+    policies with as many factors share them (and a compiled library of them,
+    :mod:`planners.compiled`). Densities with a smooth mask only.
+    """
+    x, th, p, dP, d2P, c = _given_mask_parts(density, eps)
+    g_z = ca.gradient(c, ca.vertcat(x, p))
+    d = x.shape[0]
+    return (
+        ca.Function("knot_cost_given_mask", [x, th, p], [c]),
+        ca.Function("knot_gradient_given_mask", [x, th, p, dP], [c, g_z[:d] + g_z[d] * dP]),
+        ca.Function(
+            "knot_hessian_given_mask",
+            [x, th, p, dP, d2P],
+            [_given_mask_chain_rule(x, p, dP, d2P, c)[1]],
+        ),
+    )
+
+
+def knot_cost_given_mask(density: KnotDensity, eps: float) -> ca.Function:
+    """``(x, theta, p) -> c`` of :func:`knot_functions_given_mask` alone (no derivative built)."""
+    x, th, p, _, _, c = _given_mask_parts(density, eps)
+    return ca.Function("knot_cost_given_mask", [x, th, p], [c])
+
+
+def knot_curvature_given_mask(density: KnotDensity, eps: float) -> ca.Function:
+    """``(x, theta, p, dP, d2P) -> (dc/dx, d2c/dx2)`` of :func:`knot_functions_given_mask`, both by the chain rule.
+
+    For the Franka's knot, which needs both at once.
+    """
+    x, th, p, dP, d2P, c = _given_mask_parts(density, eps)
+    return ca.Function(
+        "knot_curvature_given_mask",
+        [x, th, p, dP, d2P],
+        list(_given_mask_chain_rule(x, p, dP, d2P, c)),
+    )

@@ -47,6 +47,7 @@ from planners.cartesian import (
     SUCCESS_STATUSES,
     OptimiseConfig,
     SolveSummary,
+    _mask_apart,
     _resample,
     compiled_knot_functions,
     ipopt_options,
@@ -58,7 +59,13 @@ from planners.cartesian import (
     pin_ends,
     with_overrides,
 )
-from planners.density import build_knot_densities, knot_cost_curvature
+from planners.density import (
+    build_knot_densities,
+    knot_cost_curvature,
+    knot_cost_given_mask,
+    knot_curvature_given_mask,
+    mask_callback,
+)
 
 if TYPE_CHECKING:
     from models.franka.task import FrankaTask
@@ -271,9 +278,28 @@ class FrankaOptimiser:
         Q = ca.horzcat(q_s, Z)
         P, R = self.fk.map(n)(Q)  # (3, n), (3, 3n)
         knot_cost = None
-        if with_solver and density.mode == "analytic" and cfg.knot_hessian:
-            (knot_cost,) = compiled_knot_functions([knot_costs(density, cfg.eps)], cfg)
-        J, nll, smooth = path_cost(density, P, Theta, inv_s, cfg.smoothness, cfg.eps, knot_cost)
+        knot_wise = density.mode == "analytic" and cfg.knot_hessian
+        # the blurred mask at the tool positions, evaluated apart (cfg.mask_apart): P, dP, d2P;
+        # not for the cost alone (cost_function), which CasADi differentiates
+        mask = mask_callback(density, n) if with_solver and _mask_apart(density, cfg) else None
+        mask_args = [] if mask is None else list(mask(P))
+        if with_solver and knot_wise:
+            cost = (
+                knot_cost_given_mask(density, cfg.eps)
+                if mask is not None
+                else knot_costs(density, cfg.eps)
+            )
+            (knot_cost,) = compiled_knot_functions([cost], cfg)
+        J, nll, smooth = path_cost(
+            density,
+            P,
+            Theta,
+            inv_s,
+            cfg.smoothness,
+            cfg.eps,
+            knot_cost,
+            mask_args[0] if mask_args else None,
+        )
         orient = ca.sumsqr(R[:, 3:] - ca.repmat(R_ref, 1, n - 1)) / n
         posture = ca.sumsqr(Z - ca.repmat(q_s, 1, n - 1)) / n
         c = float((n - 1) ** 2)
@@ -284,21 +310,25 @@ class FrankaOptimiser:
         g = ca.vertcat(self.fk(Z[:, -1])[0] - goal, ca.vec(Q[:, 1:] - Q[:, :-1]))
         zv = ca.vec(Z)
         parts = ca.Function("parts", [zv, par], [total, nll, smooth, orient, posture, P.T])
+        parts.keep_alive = mask  # the mask's callback is a Python object the function calls
         if not with_solver:
             return None, parts
         # expanded to scalars the NLP builds in 0.75 s of CPU against 0.16 s as it is, and with
         # the knot-wise derivatives (below) solves no faster, to the same bits: expanded only
         # where CasADi differentiates the whole path itself
-        knot_wise = density.mode == "analytic" and cfg.knot_hessian
         options = ipopt_options(cfg, expand=density.mode == "analytic" and not knot_wise)
         if knot_wise:
             options.update(
-                self._knot_wise_derivatives(density, Z, par, Theta, q_s, inv_s, R_ref, total, zv)
+                self._knot_wise_derivatives(
+                    density, Z, par, Theta, q_s, inv_s, R_ref, total, zv, mask_args
+                )
             )
-        if knot_cost is not None and knot_cost.is_a("External"):
-            # a compiled function has no derivatives: no multipliers of the parameters
+        if mask is not None or (knot_cost is not None and knot_cost.is_a("External")):
+            # a compiled function or the mask's callback has no derivatives: no multipliers
+            # of the parameters
             options.update(no_nlp_grad=True, calc_lam_p=False, calc_lam_x=False)
         solver = ca.nlpsol("joint_space", "ipopt", {"x": zv, "p": par, "f": total, "g": g}, options)
+        solver.keep_alive = mask
         return solver, parts
 
     def _knot_wise_derivatives(
@@ -312,6 +342,7 @@ class FrankaOptimiser:
         R_ref: Any,
         total: Any,
         zv: Any,
+        mask_args: list[Any] | None = None,
     ) -> dict[str, ca.Function]:
         """IPOPT's ``grad_f`` and ``hess_lag`` assembled knot by knot, with the exact second derivatives.
 
@@ -339,15 +370,22 @@ class FrankaOptimiser:
             ca.SX.sym("sigma"),
         )
         p_k, R_k = self.fk(q)
-        phi = (
-            -ca.log(density.function(p_k, th) + cfg.eps)
-            + jc.orientation * ca.sumsqr(R_k - R0)
-            + jc.posture * ca.sumsqr(q - q0)
-        ) / n
+        J_k = ca.jacobian(p_k, q)
+        # with the mask apart (mask_args: its value, gradient and Hessian at the tool
+        # positions) the cost is c(p, P) at the given value, joined by the chain rule
+        mask_args = mask_args or []
+        pm, dP, d2P = ca.SX.sym("P"), ca.SX.sym("dP", 3), ca.SX.sym("d2P", 3, 3)
+        mask_in = [pm, dP, d2P] if mask_args else []
+        if mask_args:
+            cost_k = knot_cost_given_mask(density, cfg.eps)(p_k, th, pm)
+        else:
+            cost_k = -ca.log(density.function(p_k, th) + cfg.eps)
+        phi = (cost_k + jc.orientation * ca.sumsqr(R_k - R0) + jc.posture * ca.sumsqr(q - q0)) / n
         lag = sig * phi + ca.dot(w, p_k)
         g_k = ca.gradient(lag, q)
-        J_k = ca.jacobian(p_k, q)
-        knot = ca.Function("knot_gradient", [q, th, q0, R0, w, sig], [g_k])
+        if mask_args:  # the mask's part: (sigma / n) c_P J^T dP
+            g_k = g_k + (sig / n) * ca.gradient(cost_k, pm) * ca.mtimes(J_k.T, dP)
+        knot = ca.Function("knot_gradient", [q, th, q0, R0, w, sig, *mask_in[:2]], [g_k])
         # its Hessian by the chain rule through the tool position, so that the density is
         # differentiated in its 3 coordinates and the FK alone in the 7 joints (half the
         # operations of differentiating the composition in q):
@@ -355,17 +393,21 @@ class FrankaOptimiser:
         # with v = (sigma/n) c_x + w held fixed
         # (the density's Hessian with the blurred mask differentiated on its own)
         v = ca.SX.sym("v", 3)
-        density_derivatives = knot_cost_curvature(density, cfg.eps)
+        density_derivatives = (
+            knot_curvature_given_mask(density, cfg.eps)
+            if mask_args
+            else knot_cost_curvature(density, cfg.eps)
+        )
         fk_part = (
             ca.dot(v, p_k)
             + sig * (jc.orientation * ca.sumsqr(R_k - R0) + jc.posture * ca.sumsqr(q - q0)) / n
         )
         fk_hessian = ca.Function("fk_hessian", [q, v, q0, R0, sig], [ca.hessian(fk_part, q)[0]])
-        cx, cxx = density_derivatives(p_k, th)
+        cx, cxx = density_derivatives(p_k, th, *mask_in)
         H_k = (sig / n) * ca.mtimes([J_k.T, cxx, J_k]) + fk_hessian(
             q, (sig / n) * cx + w, q0, R0, sig
         )
-        knot_h = ca.Function("knot_hessian", [q, th, q0, R0, w, sig], [H_k, J_k])
+        knot_h = ca.Function("knot_hessian", [q, th, q0, R0, w, sig, *mask_in], [H_k, J_k])
         knot, knot_h = compiled_knot_functions([knot, knot_h], cfg)
         Q = ca.horzcat(q_s, Z)
         P = self.fk.map(n)(Q)[0]
@@ -380,12 +422,14 @@ class FrankaOptimiser:
         c = float((n - 1) ** 2)
         chi = jc.joint_smoothness * ca.sumsqr(c * (Q[:, 2:] - 2 * Q[:, 1:-1] + Q[:, :-2])) / n
         args = (Z, Theta[:, 1:], ca.repmat(q_s, 1, n - 1), ca.repmat(R_ref, 1, n - 1))
-        G = knot.map(n - 1)(*args, dpsi, 1.0)
+        # the mask at knots 1 .. n-1: its value (1, n), gradient (3, n), Hessian (3, 3 n) less knot 0
+        at_knots = [a[:, a.shape[1] // n :] for a in mask_args]
+        G = knot.map(n - 1)(*args, dpsi, 1.0, *at_knots[:2])
         grad = ca.vec(G) + ca.gradient(chi, zv)
         sigma = ca.MX.sym("lam_f")
         lam_g = ca.MX.sym("lam_g", 3 + 7 * (n - 1))
         W = sigma * dpsi + ca.horzcat(ca.MX.zeros(3, n - 2), lam_g[:3])
-        H, Jp = knot_h.map(n - 1)(*args, W, sigma)
+        H, Jp = knot_h.map(n - 1)(*args, W, sigma, *at_knots)
         blocks = ca.diagcat(*[H[:, 7 * k : 7 * (k + 1)] for k in range(n - 1)])
         J = ca.diagcat(*[Jp[:, 7 * k : 7 * (k + 1)] for k in range(n - 1)])
         hess = blocks + sigma * (ca.mtimes([J.T, hess_psi, J]) + ca.hessian(chi, zv)[0])
