@@ -332,8 +332,9 @@ def add_optimise_options(p: argparse.ArgumentParser) -> None:
         default=None,
         help="evaluate the optimiser's per-knot functions as code compiled by the system C "
         "compiler, the same plans in every bit: --compile compiles each structure the disk "
-        "cache lacks (seconds each; pays when a run is repeated), --no-compile never uses "
-        "compiled code (unset: use what the cache holds; only with --generator optimise)",
+        "cache lacks before planning with it (about a second each), --no-compile never uses "
+        "compiled code (unset: use what the cache holds, and compile what it lacks in the "
+        "background for the next plans; only with --generator optimise)",
     )
 
 

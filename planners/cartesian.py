@@ -48,6 +48,7 @@ from planners.density import (
     MASK_MODES,
     KnotDensity,
     build_knot_densities,
+    keep_alive,
     knot_cost_derivatives,
     knot_functions_given_mask,
     mask_callback,
@@ -107,11 +108,12 @@ class OptimiseConfig:
     per-knot functions (cost, gradient, Hessian; with ``knot_hessian`` and an analytic density,
     else ignored) as machine code compiled by the system C compiler (:mod:`planners.compiled`;
     the same numbers in every bit): ``True`` compiles a structure the disk cache does not
-    hold yet (seconds, once per structure and machine), ``None`` (default) uses a compiled
-    structure only if the disk cache holds it and otherwise CasADi's virtual machine (a new
-    structure after every failure would cost more to compile than its plans save, measured:
-    docs/benchmarks.md), ``False`` never; without a C compiler every setting plans in the
-    virtual machine. compile_dir: the disk cache (``None``:
+    hold yet before planning with it (about a second, once per structure and machine),
+    ``None`` (default) uses a compiled structure if the disk cache holds it and otherwise
+    CasADi's virtual machine, and compiles the missing one in the background for the next
+    build (only structures without a mask, ``mask_apart``: one with a trial's mask baked in
+    is seldom seen again, measured: docs/benchmarks.md), ``False`` never; without a C
+    compiler every setting plans in the virtual machine. compile_dir: the disk cache (``None``:
     :func:`planners.compiled.default_cache_dir`). mask_apart: with ``knot_hessian`` and a
     smooth mask, evaluate the blurred mask and its derivatives once per point IPOPT asks
     for, in numpy over the protected cells (:func:`planners.density.mask_callback`), and
@@ -499,7 +501,8 @@ def optimise_cartesian(
             solver = ca.nlpsol("cartesian", "ipopt", {"x": zv, "p": par, "f": J}, options)
             parts = ca.Function("parts", [zv, par], [J, nll, smooth])
             # the mask's callback is a Python object these functions call: kept alive with them
-            solver.keep_alive = parts.keep_alive = mask
+            keep_alive(solver, mask)
+            keep_alive(parts, mask)
             return solver, parts
 
         key = None if density.key is None else ("cartesian", n, d, density.key, cfg)
@@ -563,7 +566,9 @@ def _knot_functions(density: KnotDensity, cfg: OptimiseConfig) -> list[ca.Functi
     if _mask_apart(density, cfg):
         return compiled_knot_functions(list(knot_functions_given_mask(density, cfg.eps)), cfg)
     return compiled_knot_functions(
-        [knot_costs(density, cfg.eps), *knot_derivatives(density, cfg.eps)], cfg
+        [knot_costs(density, cfg.eps), *knot_derivatives(density, cfg.eps)],
+        cfg,
+        holds_mask=density.protected is not None,
     )
 
 
@@ -572,11 +577,16 @@ def _mask_apart(density: KnotDensity, cfg: OptimiseConfig) -> bool:
     return cfg.mask_apart and cfg.knot_hessian and density.blurred is not None
 
 
-def compiled_knot_functions(functions: list[ca.Function], cfg: OptimiseConfig) -> list[ca.Function]:
+def compiled_knot_functions(
+    functions: list[ca.Function], cfg: OptimiseConfig, holds_mask: bool = False
+) -> list[ca.Function]:
     """``functions`` compiled by :func:`planners.compiled.compiled_functions` as ``cfg.compile`` asks.
 
     ``False``: as they are; ``True``: compiled (into the disk cache if missing); ``None``:
-    compiled only if the disk cache already holds them. As they are without a C compiler.
+    compiled if the disk cache already holds them, else as they are, and unless they hold
+    a mask (``holds_mask``: a structure of one trial's demonstrations, seldom seen again)
+    compiled in the background for the next build of the same structure. As they are
+    without a C compiler.
     """
     if cfg.compile is False:
         return functions
@@ -585,7 +595,12 @@ def compiled_knot_functions(functions: list[ca.Function], cfg: OptimiseConfig) -
     from planners.compiled import compiled_functions
 
     directory = None if cfg.compile_dir is None else Path(cfg.compile_dir)
-    out, _ = compiled_functions(functions, compile_missing=bool(cfg.compile), cache_dir=directory)
+    out, _ = compiled_functions(
+        functions,
+        compile_missing=bool(cfg.compile),
+        cache_dir=directory,
+        background=cfg.compile is None and not holds_mask,
+    )
     return out
 
 

@@ -22,6 +22,12 @@ results are the same in every bit (``tests/planners/test_compiled.py``).
 Without a C compiler (:func:`find_compiler` finds none), or if compiling fails, the
 functions are returned as they were: a plan is then only slower, never different. Every
 lookup is recorded in :data:`COMPILE_LOG` (for the benchmarks: hits, compile times).
+
+A library can also be compiled in the background (``background=True``): the compiler runs
+in a child process at low priority (one at a time per process) while the caller goes on with
+the functions as they are, and the next lookup of the same structure loads the library. As
+the compiled functions give the same numbers, what a run computes does not depend on when
+the library arrives, only how fast.
 """
 
 from __future__ import annotations
@@ -31,6 +37,7 @@ import hashlib
 import os
 import platform
 import resource
+import shlex
 import shutil
 import subprocess
 import tempfile
@@ -48,6 +55,7 @@ __all__ = [
     "default_cache_dir",
     "find_compiler",
     "library_path",
+    "wait_for_background",
 ]
 
 #: -O1: as fast as -O2 on the knot functions (3-D Hessian 3.4 ms per 100 knots at both,
@@ -57,6 +65,8 @@ COMPILE_FLAGS = ("-O1", "-ffp-contract=off", "-fPIC", "-shared")
 COMPILE_LOG: list[dict[str, Any]] = []
 #: libraries (by path: source, compiler and flags) that failed to compile in this process: not tried again
 _FAILED: set[Path] = set()
+#: the background compile running, if any: (its process, the library it makes)
+_BACKGROUND: list[tuple[subprocess.Popen, Path]] = []
 
 
 @functools.lru_cache(maxsize=1)
@@ -127,11 +137,60 @@ def _compile(source: str, target: Path, compiler: str, flags: Sequence[str]) -> 
         os.replace(so_file, target)  # atomic on one file system: the temporary is beside it
 
 
+def _background_busy() -> bool:
+    """Whether this process's background compile is still running (a finished one is reaped)."""
+    for proc, target in list(_BACKGROUND):
+        code = proc.poll()
+        if code is None:
+            return True
+        _BACKGROUND.remove((proc, target))
+        if code != 0 or not target.exists():
+            _FAILED.add(target)
+    return False
+
+
+def _compile_in_background(source: str, target: Path, compiler: str, flags: Sequence[str]) -> None:
+    """Start compiling ``source`` into ``target`` in a child process; returns at once.
+
+    The source is written to a temporary directory beside the library; the child compiles
+    it under a temporary name, renames the library into place and removes the directory.
+    """
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=target.parent, prefix=".build-"))
+    c_file = tmp / "negfb_compiled.c"
+    c_file.write_text(source)
+    so_file = tmp / target.name
+    command = " ".join(
+        shlex.quote(a) for a in [compiler, *flags, str(c_file), "-o", str(so_file), "-lm"]
+    )
+    # at low priority where `nice` exists, so that the compiler yields to the planning
+    script = (
+        "if command -v nice >/dev/null 2>&1; then N='nice -n 10'; else N=; fi; "
+        f"$N {command} && mv -f {shlex.quote(str(so_file))} {shlex.quote(str(target))}; "
+        f"status=$?; rm -rf {shlex.quote(str(tmp))}; exit $status"
+    )
+    proc = subprocess.Popen(
+        ["/bin/sh", "-c", script],
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    _BACKGROUND.append((proc, target))
+
+
+def wait_for_background(timeout: float = 600.0) -> None:
+    """Wait for this process's background compile, if one runs (tests, benchmarks)."""
+    for proc, _ in list(_BACKGROUND):
+        proc.wait(timeout=timeout)
+    _background_busy()
+
+
 def compiled_functions(
     functions: Sequence[ca.Function],
     compile_missing: bool = True,
     cache_dir: Path | None = None,
     flags: Sequence[str] = COMPILE_FLAGS,
+    background: bool = False,
 ) -> tuple[list[ca.Function], bool]:
     """``functions`` compiled (loaded from the disk cache, or compiled into it), and whether they are.
 
@@ -146,6 +205,9 @@ def compiled_functions(
         The libraries' directory (default :func:`default_cache_dir`).
     flags
         The compiler's flags (part of the library's name).
+    background
+        With ``compile_missing=False``: on a miss, start compiling the library in a child
+        process (unless one is still running) and return the functions as they are.
 
     Returns
     -------
@@ -161,7 +223,7 @@ def compiled_functions(
         record["outcome"] = "no compiler"
         return functions, False
     directory = cache_dir or default_cache_dir()
-    if not compile_missing and not any(directory.glob("*.so")):
+    if not compile_missing and not background and not any(directory.glob("*.so")):
         # nothing was ever compiled here: spare the code generation (about 80 ms for a
         # 3-D knot's three functions) that could only find a miss
         record["outcome"] = "miss"
@@ -174,6 +236,13 @@ def compiled_functions(
     if not target.exists():
         if not compile_missing or target in _FAILED:
             record["outcome"] = "miss"
+            if background and target not in _FAILED and not _background_busy():
+                try:
+                    _compile_in_background(source, target, compiler[0], flags)
+                    record["outcome"] = "miss, compiling in the background"
+                except OSError as exc:
+                    _FAILED.add(target)
+                    record["outcome"] = f"miss, background compile failed: {type(exc).__name__}"
             return functions, False
         w, c = time.perf_counter(), _children_cpu()
         try:

@@ -69,6 +69,7 @@ __all__ = [
     "knot_cost_given_mask",
     "BlurredMask",
     "mask_callback",
+    "keep_alive",
 ]
 
 DENSITY_MODES = ("auto", "analytic", "grid")
@@ -230,7 +231,9 @@ class BlurredMask:
         # the axis of each edge, its coordinate and its axis's scale
         first = cells.min(axis=0) if self.n_cells else np.zeros(self.n_dims, int)
         last = cells.max(axis=0) if self.n_cells else np.zeros(self.n_dims, int)
-        axes, coords, starts = [], [], []
+        axes: list[NDArray[np.int_]] = []
+        coords: list[NDArray[np.float64]] = []
+        starts: list[int] = []
         for j in range(self.n_dims):
             starts.append(sum(len(c) for c in coords))
             coords.append(self.lower[j] + np.arange(first[j], last[j] + 2) * self.cell_size[j])
@@ -369,6 +372,11 @@ class _MaskCallback(ca.Callback):
 #: :data:`_CALLBACKS_SIZE` stay callable however the caller keeps their solvers
 _CALLBACKS: dict[tuple[int, int], _MaskCallback] = {}
 _CALLBACKS_SIZE = 64
+
+
+def keep_alive(function: ca.Function, callback: ca.Function | None) -> None:
+    """Let ``function`` (a solver, or a function that calls ``callback``) hold the callback's Python object."""
+    function.keep_alive = callback  # type: ignore[attr-defined]  # a SWIG proxy takes attributes
 
 
 def mask_callback(density: KnotDensity, n: int) -> ca.Function | None:

@@ -61,6 +61,7 @@ from planners.cartesian import (
 )
 from planners.density import (
     build_knot_densities,
+    keep_alive,
     knot_cost_curvature,
     knot_cost_given_mask,
     knot_curvature_given_mask,
@@ -289,7 +290,9 @@ class FrankaOptimiser:
                 if mask is not None
                 else knot_costs(density, cfg.eps)
             )
-            (knot_cost,) = compiled_knot_functions([cost], cfg)
+            (knot_cost,) = compiled_knot_functions(
+                [cost], cfg, holds_mask=mask is None and density.protected is not None
+            )
         J, nll, smooth = path_cost(
             density,
             P,
@@ -310,7 +313,7 @@ class FrankaOptimiser:
         g = ca.vertcat(self.fk(Z[:, -1])[0] - goal, ca.vec(Q[:, 1:] - Q[:, :-1]))
         zv = ca.vec(Z)
         parts = ca.Function("parts", [zv, par], [total, nll, smooth, orient, posture, P.T])
-        parts.keep_alive = mask  # the mask's callback is a Python object the function calls
+        keep_alive(parts, mask)  # the mask's callback is a Python object the function calls
         if not with_solver:
             return None, parts
         # expanded to scalars the NLP builds in 0.75 s of CPU against 0.16 s as it is, and with
@@ -328,7 +331,7 @@ class FrankaOptimiser:
             # of the parameters
             options.update(no_nlp_grad=True, calc_lam_p=False, calc_lam_x=False)
         solver = ca.nlpsol("joint_space", "ipopt", {"x": zv, "p": par, "f": total, "g": g}, options)
-        solver.keep_alive = mask
+        keep_alive(solver, mask)
         return solver, parts
 
     def _knot_wise_derivatives(
@@ -408,7 +411,9 @@ class FrankaOptimiser:
             q, (sig / n) * cx + w, q0, R0, sig
         )
         knot_h = ca.Function("knot_hessian", [q, th, q0, R0, w, sig, *mask_in], [H_k, J_k])
-        knot, knot_h = compiled_knot_functions([knot, knot_h], cfg)
+        knot, knot_h = compiled_knot_functions(
+            [knot, knot_h], cfg, holds_mask=not mask_args and density.protected is not None
+        )
         Q = ca.horzcat(q_s, Z)
         P = self.fk.map(n)(Q)[0]
         P0, Pz, inv = ca.MX.sym("P0", 3), ca.MX.sym("P", 3, n - 1), ca.MX.sym("inv_s", 3)

@@ -111,3 +111,59 @@ def test_compile_off_never_generates_code(planar_scene, planar_policy, tmp_path)
     n_log = len(compiled.COMPILE_LOG)
     _plans(planar_scene, planar_policy, OptimiseConfig(compile=False, compile_dir=str(tmp_path)))
     assert len(compiled.COMPILE_LOG) == n_log
+
+
+@needs_compiler
+def test_a_background_compile_serves_the_next_lookup_and_leaves_no_temporary(tmp_path):
+    functions = _small_functions()
+    out, ok = compiled.compiled_functions(
+        functions, compile_missing=False, cache_dir=tmp_path, background=True
+    )
+    assert not ok and out == functions  # the caller goes on with them at once
+    assert compiled.COMPILE_LOG[-1]["outcome"] == "miss, compiling in the background"
+    compiled.wait_for_background()
+    out, ok = compiled.compiled_functions(functions, compile_missing=False, cache_dir=tmp_path)
+    assert ok and compiled.COMPILE_LOG[-1]["outcome"] == "hit"
+    x = np.array([0.3, -0.7])
+    for f, g in zip(functions, out, strict=True):
+        assert np.array_equal(np.asarray(f(x)), np.asarray(g(x)))
+    assert list(tmp_path.iterdir()) == list(tmp_path.glob("*.so"))
+
+
+def test_a_failing_background_compile_is_not_tried_again(tmp_path, monkeypatch):
+    monkeypatch.setattr(compiled, "find_compiler", lambda: ("/bin/false", "false 1.0"))
+    functions = _small_functions()
+    compiled.compiled_functions(
+        functions, compile_missing=False, cache_dir=tmp_path, background=True
+    )
+    compiled.wait_for_background()
+    out, ok = compiled.compiled_functions(
+        functions, compile_missing=False, cache_dir=tmp_path, background=True
+    )
+    assert not ok and out == functions
+    assert compiled.COMPILE_LOG[-1]["outcome"] == "miss"  # not started again
+    assert not any(tmp_path.iterdir())
+
+
+@needs_compiler
+def test_by_default_plans_are_the_same_before_and_after_the_background_compile(
+    planar_scene, planar_policy, tmp_path
+):
+    import planners.cartesian as cart
+
+    config = OptimiseConfig(compile_dir=str(tmp_path))  # compile=None: the default
+    n_log = len(compiled.COMPILE_LOG)
+    old = cart._CACHE
+    try:
+        cart._CACHE = cart.SolverCache()
+        before = _plans(planar_scene, planar_policy, config)
+        compiled.wait_for_background()
+        cart._CACHE = cart.SolverCache()  # built again: now from the library
+        after = _plans(planar_scene, planar_policy, config)
+    finally:
+        cart._CACHE = old
+    outcomes = [r["outcome"] for r in compiled.COMPILE_LOG[n_log:]]
+    assert outcomes[0] == "miss, compiling in the background" and outcomes[-1] == "hit"
+    for a, b in zip(before, after, strict=True):
+        assert a.status == b.status == "ok"
+        assert np.array_equal(a.trajectory.x, b.trajectory.x)  # bitwise, not to rounding
