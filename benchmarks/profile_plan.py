@@ -277,13 +277,14 @@ def _summary(plans: list[dict[str, Any]]) -> dict[str, Any]:
 
 #: ``--routes``' settings (``OptimiseConfig`` fields): ``compile`` off, on or as the disk cache
 #: holds (the default), and the blurred mask inside every knot's expression or apart
-#: (``mask_apart``, the default)
+#: (``mask_apart``, the default; ``mask-apart-vm`` never compiled)
 COMPILE_MODES: dict[str, dict[str, Any]] = {
     "off": {"compile": False},
     "on": {"compile": True},
     "auto": {"compile": None},
     "mask-inside": {"mask_apart": False},
     "mask-apart": {"mask_apart": True},
+    "mask-apart-vm": {"mask_apart": True, "compile": False},
 }
 
 
@@ -691,8 +692,8 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="the plans' settings (unset: the defaults): compile off, on or auto (as the disk cache "
         "holds), the blurred mask inside the knots' expressions or apart (mask-inside, "
-        "mask-apart); two or more: each case planned in each, interleaved, and the first two "
-        "compared",
+        "mask-apart, mask-apart-vm: apart and never compiled); two or more: each case planned "
+        "in each, interleaved, and each compared with the first",
     )
     parser.add_argument(
         "--compile-dir",
@@ -732,7 +733,9 @@ def main(argv: list[str] | None = None) -> int:
         for m, r in by.items():
             print(f"--routes {m}")
             print(table(r))
-        print(compare_table(by[modes[0]], by[modes[1]]))
+        for m in modes[1:]:
+            print(f"{modes[0]} (before) against {m} (after):")
+            print(compare_table(by[modes[0]], by[m]))
         print(compile_summary(by))
         for name, routes in results.get("cycles", {}).items():
             for route, r in routes.items():
