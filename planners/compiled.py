@@ -23,9 +23,10 @@ Without a C compiler (:func:`find_compiler` finds none), or if compiling fails, 
 functions are returned as they were: a plan is then only slower, never different. Every
 lookup is recorded in :data:`COMPILE_LOG` (for the benchmarks: hits, compile times).
 
-A library can also be compiled in the background (``background=True``): the compiler runs
-in a child process at low priority (one at a time per process) while the caller goes on with
-the functions as they are, and the next lookup of the same structure loads the library. As
+A library can also be compiled in the background (``background=True``): it is queued, and a
+thread of this process compiles the queue one library after another, each in a child process
+at low priority, while the caller goes on with the functions as they are; the next lookup of
+the same structure loads the library. As
 the compiled functions give the same numbers, what a run computes does not depend on when
 the library arrives, only how fast.
 """
@@ -36,11 +37,13 @@ import functools
 import hashlib
 import os
 import platform
+import queue
 import resource
 import shlex
 import shutil
 import subprocess
 import tempfile
+import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -65,8 +68,6 @@ COMPILE_FLAGS = ("-O1", "-ffp-contract=off", "-fPIC", "-shared")
 COMPILE_LOG: list[dict[str, Any]] = []
 #: libraries (by path: source, compiler and flags) that failed to compile in this process: not tried again
 _FAILED: set[Path] = set()
-#: the background compile running, if any: (its process, the library it makes)
-_BACKGROUND: list[tuple[subprocess.Popen, Path]] = []
 
 
 @functools.lru_cache(maxsize=1)
@@ -137,52 +138,76 @@ def _compile(source: str, target: Path, compiler: str, flags: Sequence[str]) -> 
         os.replace(so_file, target)  # atomic on one file system: the temporary is beside it
 
 
-def _background_busy() -> bool:
-    """Whether this process's background compile is still running (a finished one is reaped)."""
-    for proc, target in list(_BACKGROUND):
-        code = proc.poll()
-        if code is None:
-            return True
-        _BACKGROUND.remove((proc, target))
-        if code != 0 or not target.exists():
-            _FAILED.add(target)
-    return False
+#: libraries waiting for or in the background compile of this process, in order
+_QUEUE: queue.Queue[tuple[str, Path, str, tuple[str, ...]]] = queue.Queue()
+#: the libraries queued and not yet finished (so that none is queued twice)
+_PENDING: set[Path] = set()
+_WORKER: list[threading.Thread] = []
+_WORKER_LOCK = threading.Lock()
 
 
-def _compile_in_background(source: str, target: Path, compiler: str, flags: Sequence[str]) -> None:
-    """Start compiling ``source`` into ``target`` in a child process; returns at once.
-
-    The source is written to a temporary directory beside the library; the child compiles
-    it under a temporary name, renames the library into place and removes the directory.
-    """
-    target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=target.parent, prefix=".build-"))
-    c_file = tmp / "negfb_compiled.c"
-    c_file.write_text(source)
-    so_file = tmp / target.name
+def _background_script(
+    c_file: Path, so_file: Path, target: Path, compiler: str, flags: Sequence[str]
+) -> str:
+    """The shell script that compiles ``c_file`` at low priority and renames the library into place."""
     command = " ".join(
         shlex.quote(a) for a in [compiler, *flags, str(c_file), "-o", str(so_file), "-lm"]
     )
-    # at low priority where `nice` exists, so that the compiler yields to the planning
-    script = (
+    # at low priority where `nice` exists, so that the compiler yields to the planning; the
+    # rename is the script's, so a library is complete even if this process has ended
+    return (
         "if command -v nice >/dev/null 2>&1; then N='nice -n 10'; else N=; fi; "
         f"$N {command} && mv -f {shlex.quote(str(so_file))} {shlex.quote(str(target))}; "
-        f"status=$?; rm -rf {shlex.quote(str(tmp))}; exit $status"
+        f"status=$?; rm -rf {shlex.quote(str(c_file.parent))}; exit $status"
     )
-    proc = subprocess.Popen(
-        ["/bin/sh", "-c", script],
-        stdin=subprocess.DEVNULL,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    _BACKGROUND.append((proc, target))
 
 
-def wait_for_background(timeout: float = 600.0) -> None:
-    """Wait for this process's background compile, if one runs (tests, benchmarks)."""
-    for proc, _ in list(_BACKGROUND):
-        proc.wait(timeout=timeout)
-    _background_busy()
+def _background_worker() -> None:
+    """Compile the queued libraries one after another, each in a child process (a daemon thread)."""
+    while True:
+        source, target, compiler, flags = _QUEUE.get()
+        try:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            tmp = Path(tempfile.mkdtemp(dir=target.parent, prefix=".build-"))
+            c_file = tmp / "negfb_compiled.c"
+            c_file.write_text(source)
+            done = subprocess.run(
+                [
+                    "/bin/sh",
+                    "-c",
+                    _background_script(c_file, tmp / target.name, target, compiler, flags),
+                ],
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+                timeout=600,
+            )
+            if done.returncode != 0 or not target.exists():
+                _FAILED.add(target)
+        except (OSError, subprocess.SubprocessError):
+            _FAILED.add(target)
+        finally:
+            _PENDING.discard(target)
+            _QUEUE.task_done()
+
+
+def _compile_in_background(source: str, target: Path, compiler: str, flags: Sequence[str]) -> bool:
+    """Queue ``source`` for the background compile into ``target``; False if it is already queued."""
+    with _WORKER_LOCK:
+        if target in _PENDING:
+            return False
+        _PENDING.add(target)
+        if not _WORKER:
+            worker = threading.Thread(target=_background_worker, name="negfb-compile", daemon=True)
+            worker.start()
+            _WORKER.append(worker)
+    _QUEUE.put((source, target, compiler, tuple(flags)))
+    return True
+
+
+def wait_for_background() -> None:
+    """Wait until this process's background compiles are done (tests, benchmarks)."""
+    _QUEUE.join()
 
 
 def compiled_functions(
@@ -236,13 +261,11 @@ def compiled_functions(
     if not target.exists():
         if not compile_missing or target in _FAILED:
             record["outcome"] = "miss"
-            if background and target not in _FAILED and not _background_busy():
-                try:
-                    _compile_in_background(source, target, compiler[0], flags)
-                    record["outcome"] = "miss, compiling in the background"
-                except OSError as exc:
-                    _FAILED.add(target)
-                    record["outcome"] = f"miss, background compile failed: {type(exc).__name__}"
+            if background and target not in _FAILED:
+                queued = _compile_in_background(source, target, compiler[0], flags)
+                record["outcome"] = (
+                    "miss, compiling in the background" if queued else "miss, queued"
+                )
             return functions, False
         w, c = time.perf_counter(), _children_cpu()
         try:

@@ -25,6 +25,13 @@ Every knot's density is reported relative to a reference (the peak of p+ at that
 the grid maximum), so that ``eps`` in the cost ``-log(pi* + eps)`` is a relative floor:
 ``pi*`` below ``eps`` times its phase's peak is "outside the policy" and costs the same.
 
+The optimisers take the blurred mask apart from the knots (``OptimiseConfig.mask_apart``,
+the default): :class:`BlurredMask` evaluates it with its gradient and Hessian in numpy at all
+knots at once, :func:`mask_callback` hands CasADi those numbers once per point IPOPT asks
+for, and the knots' functions take them as inputs (:func:`knot_functions_given_mask`), so
+their structure holds no mask and recurs across trials (and its compiled library with it,
+:mod:`planners.compiled`).
+
 The last few builds are kept for their views: the optimiser's starts of one plan (and any
 other call with the same view and settings) share one density, and with it one built
 solver, also in grid mode, where each build gets a key of its own. The CasADi functions
