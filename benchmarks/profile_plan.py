@@ -336,7 +336,17 @@ def run_profile(
     from negfb_control.policies import build_policy
     from planners.generator import make_optimise_generator
 
+    import planners.cartesian as cart
+    import planners.density as dens
+
     t0 = time.perf_counter()
+    # room for every case's structure in every mode in the library's small LRU caches (the
+    # solvers, the density builds and their functions): interleaved, they would otherwise
+    # push each other out, and every plan would build its NLP again, as no run does
+    room = 4 * len(cases) * len(compile_modes)
+    cart._CACHE.size = max(cart._CACHE.size, room)
+    dens._LAST_BUILDS = max(dens._LAST_BUILDS, room)
+    dens._FUNCTIONS_SIZE = max(dens._FUNCTIONS_SIZE, room)
     own_dir = None
     if compile_dir is None and any(
         m is not None and COMPILE_MODES[m].get("compile", None) is not False for m in compile_modes
