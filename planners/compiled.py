@@ -146,6 +146,18 @@ _WORKER: list[threading.Thread] = []
 _WORKER_LOCK = threading.Lock()
 
 
+def _forget_background_in_child() -> None:  # pragma: no cover - runs in a forked child
+    """A forked child has no worker thread and a copy of the lock: it starts its own afresh."""
+    global _QUEUE, _WORKER_LOCK
+    _QUEUE = queue.Queue()
+    _PENDING.clear()
+    _WORKER.clear()
+    _WORKER_LOCK = threading.Lock()
+
+
+os.register_at_fork(after_in_child=_forget_background_in_child)
+
+
 def _background_script(
     c_file: Path, so_file: Path, target: Path, compiler: str, flags: Sequence[str]
 ) -> str:
