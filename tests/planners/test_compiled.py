@@ -167,3 +167,27 @@ def test_by_default_plans_are_the_same_before_and_after_the_background_compile(
     for a, b in zip(before, after, strict=True):
         assert a.status == b.status == "ok"
         assert np.array_equal(a.trajectory.x, b.trajectory.x)  # bitwise, not to rounding
+
+
+def test_an_unusable_cache_directory_plans_in_the_virtual_machine(
+    planar_scene, planar_policy, tmp_path
+):
+    import planners.cartesian as cart
+
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a directory")
+    config = OptimiseConfig(compile_dir=str(blocker / "casadi"))  # its parent is a file
+    vm = _plans(planar_scene, planar_policy, OptimiseConfig(compile=False), seeds=(4,))
+    old = cart._CACHE
+    try:
+        cart._CACHE = cart.SolverCache()
+        plans = _plans(planar_scene, planar_policy, config, seeds=(4,))
+        compiled.wait_for_background()
+        cart._CACHE = cart.SolverCache()
+        again = _plans(planar_scene, planar_policy, config, seeds=(4,))
+    finally:
+        cart._CACHE = old
+    assert plans[0].status == again[0].status == "ok"
+    assert np.array_equal(plans[0].trajectory.x, vm[0].trajectory.x)
+    assert np.array_equal(again[0].trajectory.x, vm[0].trajectory.x)
+    assert blocker.read_text() == "not a directory"
