@@ -331,13 +331,12 @@ def run_profile(
 
     import casadi
 
+    import planners.cartesian as cart
+    import planners.density as dens
     from benchmarks.bench_planners import _with_failures
     from negfb.robots import kind_of
     from negfb_control.policies import build_policy
     from planners.generator import make_optimise_generator
-
-    import planners.cartesian as cart
-    import planners.density as dens
 
     t0 = time.perf_counter()
     # room for every case's structure in every mode in the library's small LRU caches (the
