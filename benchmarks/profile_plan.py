@@ -276,13 +276,14 @@ def _summary(plans: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 #: ``--routes``' settings (``OptimiseConfig`` fields): ``compile`` off, on or as the disk cache
-#: holds (the default), and the blurred mask inside every knot's expression or apart
-#: (``mask_apart``, the default; ``mask-apart-vm`` never compiled)
+#: holds (the default), and the blurred mask inside every knot's expression, never compiled
+#: (0.7.0's default with an empty disk cache), or apart (``mask_apart``, the default;
+#: ``mask-apart-vm`` never compiled)
 COMPILE_MODES: dict[str, dict[str, Any]] = {
     "off": {"compile": False},
     "on": {"compile": True},
     "auto": {"compile": None},
-    "mask-inside": {"mask_apart": False},
+    "mask-inside": {"mask_apart": False, "compile": False},
     "mask-apart": {"mask_apart": True},
     "mask-apart-vm": {"mask_apart": True, "compile": False},
 }

@@ -277,9 +277,15 @@ class FrankaOptimiser:
         q_s, goal, inv_s = par[o : o + 7], par[o + 7 : o + 10], par[o + 10 : o + 13]
         R_ref = ca.reshape(par[o + 13 : o + 22], 3, 3)
         Q = ca.horzcat(q_s, Z)
-        P, R = self.fk.map(n)(Q)  # (3, n), (3, 3n)
         knot_cost = None
         knot_wise = density.mode == "analytic" and cfg.knot_hessian
+        # the tool path's forward kinematics, compiled as cfg.compile asks where IPOPT is given
+        # the derivatives (its structure is the robot's alone); the goal constraint keeps the
+        # differentiable one, whose Jacobian CasADi takes
+        fk_path = (
+            compiled_knot_functions([self.fk], cfg)[0] if with_solver and knot_wise else self.fk
+        )
+        P, R = fk_path.map(n)(Q)  # (3, n), (3, 3n)
         # the blurred mask at the tool positions, evaluated apart (cfg.mask_apart): P, dP, d2P;
         # not for the cost alone (cost_function), which CasADi differentiates
         mask = mask_callback(density, n) if with_solver and _mask_apart(density, cfg) else None
@@ -323,10 +329,14 @@ class FrankaOptimiser:
         if knot_wise:
             options.update(
                 self._knot_wise_derivatives(
-                    density, Z, par, Theta, q_s, inv_s, R_ref, total, zv, mask_args
+                    density, Z, par, Theta, q_s, inv_s, R_ref, total, zv, mask_args, fk_path
                 )
             )
-        if mask is not None or (knot_cost is not None and knot_cost.is_a("External")):
+        if (
+            mask is not None
+            or fk_path.is_a("External")
+            or (knot_cost is not None and knot_cost.is_a("External"))
+        ):
             # a compiled function or the mask's callback has no derivatives: no multipliers
             # of the parameters
             options.update(no_nlp_grad=True, calc_lam_p=False, calc_lam_x=False)
@@ -346,6 +356,7 @@ class FrankaOptimiser:
         total: Any,
         zv: Any,
         mask_args: list[Any] | None = None,
+        fk_path: ca.Function | None = None,
     ) -> dict[str, ca.Function]:
         """IPOPT's ``grad_f`` and ``hess_lag`` assembled knot by knot, with the exact second derivatives.
 
@@ -415,7 +426,7 @@ class FrankaOptimiser:
             [knot, knot_h], cfg, holds_mask=not mask_args and density.protected is not None
         )
         Q = ca.horzcat(q_s, Z)
-        P = self.fk.map(n)(Q)[0]
+        P = (fk_path or self.fk).map(n)(Q)[0]
         P0, Pz, inv = ca.MX.sym("P0", 3), ca.MX.sym("P", 3, n - 1), ca.MX.sym("inv_s", 3)
         psi = cfg.smoothness * path_cost_smoothness(ca.horzcat(P0, Pz), inv)
         Pv = ca.vec(Pz)
