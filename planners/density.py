@@ -781,16 +781,11 @@ def _chain_rule(density: KnotDensity, eps: float, x: Any, th: Any) -> tuple[Any,
     if density.given_mask is None or density.protected is None:
         hess, grad = ca.hessian(-ca.log(f(x, th) + eps), x)
         return grad, hess
-    d = x.shape[0]
-    p = ca.SX.sym("p")
-    H_xp, g_xp = ca.hessian(-ca.log(density.given_mask(x, p, th) + eps), ca.vertcat(x, p))
-    at_p = ca.Function("cost_parts", [x, p, th], [g_xp, H_xp])
+    # the chain rule of the mask given (knot_curvature_given_mask) at the mask's own derivatives
     P = density.protected(x)
     hess_P, grad_P = ca.hessian(P, x)
-    g_z, H_z = at_p(x, P, th)
-    cross = ca.mtimes(H_z[:d, d], grad_P.T)
-    hess = H_z[:d, :d] + cross + cross.T + H_z[d, d] * ca.mtimes(grad_P, grad_P.T) + g_z[d] * hess_P
-    return g_z[:d] + g_z[d] * grad_P, hess
+    grad, hess = knot_curvature_given_mask(density, eps)(x, th, P, grad_P, hess_P)
+    return grad, hess
 
 
 def _knot_symbols(density: KnotDensity) -> tuple[Any, Any]:
