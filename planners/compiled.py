@@ -122,20 +122,41 @@ def _children_cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def _compile(source: str, target: Path, compiler: str, flags: Sequence[str]) -> None:
-    """Compile ``source`` into ``target``: written under a temporary name, then renamed."""
+def _compile(
+    source: str, target: Path, compiler: str, flags: Sequence[str], low_priority: bool = False
+) -> None:
+    """Compile ``source`` into ``target``: written under a temporary name, then renamed.
+
+    A shell script in a child process compiles and renames, so that a library is complete
+    even if this process ends while it runs (a background compile); ``low_priority`` runs
+    the compiler under ``nice`` where it exists, so that it yields to the planning. Raises
+    ``subprocess.CalledProcessError`` when the compiler fails.
+    """
     target.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=target.parent, prefix=".build-") as tmp:
-        c_file = Path(tmp) / "negfb_compiled.c"
+    tmp = Path(tempfile.mkdtemp(dir=target.parent, prefix=".build-"))
+    try:
+        c_file = tmp / "negfb_compiled.c"
         c_file.write_text(source)
-        so_file = Path(tmp) / target.name
+        so_file = tmp / target.name
+        command = " ".join(
+            shlex.quote(a) for a in [compiler, *flags, str(c_file), "-o", str(so_file), "-lm"]
+        )
+        nice = "if command -v nice >/dev/null 2>&1; then N='nice -n 10'; else N=; fi; "
+        # the rename is atomic on one file system: the temporary is beside the library
+        script = (
+            f"{nice if low_priority else 'N=; '}$N {command} && "
+            f"mv -f {shlex.quote(str(so_file))} {shlex.quote(str(target))}; "
+            f"status=$?; rm -rf {shlex.quote(str(tmp))}; exit $status"
+        )
         subprocess.run(
-            [compiler, *flags, str(c_file), "-o", str(so_file), "-lm"],
+            ["/bin/sh", "-c", script],
+            stdin=subprocess.DEVNULL,
             check=True,
             capture_output=True,
             timeout=600,
         )
-        os.replace(so_file, target)  # atomic on one file system: the temporary is beside it
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 #: libraries waiting for or in the background compile of this process, in order
@@ -158,44 +179,12 @@ def _forget_background_in_child() -> None:  # pragma: no cover - runs in a forke
 os.register_at_fork(after_in_child=_forget_background_in_child)
 
 
-def _background_script(
-    c_file: Path, so_file: Path, target: Path, compiler: str, flags: Sequence[str]
-) -> str:
-    """The shell script that compiles ``c_file`` at low priority and renames the library into place."""
-    command = " ".join(
-        shlex.quote(a) for a in [compiler, *flags, str(c_file), "-o", str(so_file), "-lm"]
-    )
-    # at low priority where `nice` exists, so that the compiler yields to the planning; the
-    # rename is the script's, so a library is complete even if this process has ended
-    return (
-        "if command -v nice >/dev/null 2>&1; then N='nice -n 10'; else N=; fi; "
-        f"$N {command} && mv -f {shlex.quote(str(so_file))} {shlex.quote(str(target))}; "
-        f"status=$?; rm -rf {shlex.quote(str(c_file.parent))}; exit $status"
-    )
-
-
 def _background_worker() -> None:
     """Compile the queued libraries one after another, each in a child process (a daemon thread)."""
     while True:
         source, target, compiler, flags = _QUEUE.get()
         try:
-            target.parent.mkdir(parents=True, exist_ok=True)
-            tmp = Path(tempfile.mkdtemp(dir=target.parent, prefix=".build-"))
-            c_file = tmp / "negfb_compiled.c"
-            c_file.write_text(source)
-            done = subprocess.run(
-                [
-                    "/bin/sh",
-                    "-c",
-                    _background_script(c_file, tmp / target.name, target, compiler, flags),
-                ],
-                stdin=subprocess.DEVNULL,
-                stdout=subprocess.DEVNULL,
-                stderr=subprocess.DEVNULL,
-                timeout=600,
-            )
-            if done.returncode != 0 or not target.exists():
-                _FAILED.add(target)
+            _compile(source, target, compiler, flags, low_priority=True)
         except (OSError, subprocess.SubprocessError):
             _FAILED.add(target)
         finally:
