@@ -72,6 +72,7 @@ __all__ = [
     "with_overrides",
     "knot_derivatives",
     "path_cost_smoothness",
+    "nlp_parameters",
 ]
 
 SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
@@ -522,9 +523,7 @@ def optimise_cartesian(
     build_s = time.perf_counter() - t0
     length = path_scale(view)
     centre = 0.5 * (lo + hi)
-    par = np.concatenate(
-        [density.theta.ravel(order="F"), start, goal, np.full(d, 1.0 / length), centre, [length]]
-    )
+    par = nlp_parameters(view, density, start, goal)
     lbx = np.tile((lo - centre) / length, n - 2)
     ubx = np.tile((hi - centre) / length, n - 2)
     z0 = (
@@ -548,6 +547,22 @@ def optimise_cartesian(
         accepted,
         centre,
         length,
+    )
+
+
+def nlp_parameters(
+    view: PolicyView, density: KnotDensity, start: NDArray[np.float64], goal: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """The point robot's NLP parameters: the knots' density numbers, start, goal, 1 / s, centre, s.
+
+    ``s`` is :func:`path_scale` and the centre the middle of the policy's grid; the interior
+    knots are ``centre + s z`` in the NLP's variables ``z``.
+    """
+    length = path_scale(view)
+    centre = 0.5 * (view.grid.lower + view.grid.upper)
+    d = len(start)
+    return np.concatenate(
+        [density.theta.ravel(order="F"), start, goal, np.full(d, 1.0 / length), centre, [length]]
     )
 
 

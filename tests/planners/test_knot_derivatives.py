@@ -24,7 +24,7 @@ from numpy.testing import assert_allclose, assert_array_equal
 from scipy.special import erf
 
 from negfb_control.data import Trajectory
-from planners.cartesian import OptimiseConfig, knot_times
+from planners.cartesian import OptimiseConfig, knot_times, nlp_parameters
 from planners.density import (
     _runs,
     build_knot_densities,
@@ -167,18 +167,7 @@ def test_the_knot_wise_gradient_and_hessian_are_casadis_own(planar_policy):
     former = _the_nlp_functions(view, OptimiseConfig(knot_hessian=False))
     n, d = fast[2], view.n_dims
     density = build_knot_densities(view, knot_times(n))
-    length = float(np.sqrt(np.mean(np.asarray(view.scale[1:]) ** 2)))
-    centre = 0.5 * (view.grid.lower + view.grid.upper)
-    par = np.concatenate(
-        [
-            density.theta.ravel(order="F"),
-            view.grid.lower + 0.1,
-            view.grid.upper - 0.1,
-            np.full(d, 1.0 / length),
-            centre,
-            [length],
-        ]
-    )
+    par = nlp_parameters(view, density, view.grid.lower + 0.1, view.grid.upper - 0.1)
     rng = np.random.default_rng(5)
     for _ in range(4):
         z = rng.uniform(-1.0, 1.0, d * (n - 2)) * 0.8

@@ -25,7 +25,7 @@ from numpy.testing import assert_allclose, assert_array_equal
 
 from negfb_control.data import Trajectory
 from negfb_control.masks import Mask
-from planners.cartesian import OptimiseConfig, knot_times
+from planners.cartesian import OptimiseConfig, knot_times, nlp_parameters
 from planners.density import (
     _CALLBACKS,
     BlurredMask,
@@ -182,18 +182,7 @@ def test_the_nlps_gradient_and_hessian_are_those_with_the_mask_inside(policy):
     assert apart.keep_alive is not None and inside.keep_alive is None
     d = view.n_dims
     density = build_knot_densities(view, knot_times(n))
-    length = float(np.sqrt(np.mean(np.asarray(view.scale[1:]) ** 2)))
-    centre = 0.5 * (view.grid.lower + view.grid.upper)
-    par = np.concatenate(
-        [
-            density.theta.ravel(order="F"),
-            view.grid.lower + 0.1,
-            view.grid.upper - 0.1,
-            np.full(d, 1.0 / length),
-            centre,
-            [length],
-        ]
-    )
+    par = nlp_parameters(view, density, view.grid.lower + 0.1, view.grid.upper - 0.1)
     rng = np.random.default_rng(5)
     for _ in range(3):
         z = rng.uniform(-1.0, 1.0, d * (n - 2)) * 0.8
