@@ -7,11 +7,19 @@ Gaussian random walk of ``step_sigma`` cells per axis between successive phases:
     p(c_0..c_T) ~ delta(c_0 = start) prod_k pi*(c_k | t_k) prod_k N(c_k - c_{k-1}; 0, s^2 I)
 
 drawn exactly by forward filtering, backward sampling (FFBS; Frühwirth-Schnatter 1994,
-Carter & Kohn 1994). The forward pass blurs the filtered density with the separable
-kernel (``scipy.ndimage.gaussian_filter``), so one step costs O(n_cells); the backward
-pass draws one cell per phase. Each cell is turned into a point by uniform jitter within
-it, the point sequence is smoothed along time with a Gaussian of ``smooth_steps`` phases
-(so the path is differentiable at the cell scale), and the first sample is the start.
+Carter & Kohn 1994). The walk is the Gaussian truncated at :data:`WALK_TRUNCATE` widths per
+axis (a step of at most :func:`walk_reach` cells), as ``scipy.ndimage.gaussian_filter``
+applies it: the forward pass blurs the filtered density with that separable kernel, so one
+step costs O(n_cells); the backward pass draws one cell per phase among the (2 r + 1)^d
+cells the walk reaches from the next phase's cell, the same chain, so one step costs
+O(r^d). Where the filtered density has no mass within reach of that cell (the forward
+pass found the policy and the walk apart there, and followed the policy alone), the step
+weighs every cell by the untruncated Gaussian instead, which draws the nearest mass. (Until
+0.9.0 every step weighed every cell by the untruncated Gaussian: a few jumps the forward
+pass never allows, at step_sigma = 1 in about one draw in ten, and O(n_cells) a step.)
+Each cell is turned into a point by uniform jitter within it, the point sequence is
+smoothed along time with a Gaussian of ``smooth_steps`` phases (so the path is
+differentiable at the cell scale), and the first sample is the start.
 
 Given a ``goal``, the draw is conditioned on the end as on the start: the backward pass
 starts from the goal's cell (FFBS conditioned on c_T = goal cell is exactly the backward
@@ -46,7 +54,22 @@ from negfb_control.interfaces import Plan, Policy
 from negfb_control.settings import MAX_WIDTH, SampleConfig
 from negfb_control.space import Grid
 
-__all__ = ["SampleConfig", "SampleGenerator", "MAX_WIDTH", "categorical"]
+__all__ = [
+    "SampleConfig",
+    "SampleGenerator",
+    "MAX_WIDTH",
+    "WALK_TRUNCATE",
+    "categorical",
+    "walk_reach",
+]
+
+#: The walk's Gaussian is cut at this many widths per axis (``gaussian_filter``'s ``truncate``).
+WALK_TRUNCATE = 3.0
+
+
+def walk_reach(step_sigma: float) -> int:
+    """The longest step of the walk per axis, cells: ``gaussian_filter``'s radius for the width."""
+    return int(WALK_TRUNCATE * step_sigma + 0.5)
 
 
 class SampleGenerator:
@@ -64,7 +87,7 @@ class SampleGenerator:
         self.goal = None if goal is None else np.asarray(goal, dtype=float)
         self.config = config or SampleConfig()
         self._kept_pass: tuple[Any, tuple, NDArray[np.float64]] | None = None
-        self._kernel: tuple[tuple, NDArray[np.float64]] | None = None
+        self._kernels: dict[tuple, NDArray[np.float64]] = {}
 
     def generate(self, policy: Policy, rng: np.random.Generator) -> Plan:
         """One FFBS draw from ``policy``'s grid density (see the module docstring)."""
@@ -81,18 +104,13 @@ class SampleGenerator:
             cells[-1] = grid.cell_indices(self.goal[None])[0]
         else:
             cells[-1] = np.unravel_index(categorical(rng, filtered[-1]), shape)
-        # the walk's weight from the cell c drawn at the next phase, exp(-|i - c|^2 / (2 s^2)),
-        # is the window at c of one kernel over every offset (walk_kernel): a view, no
-        # distances computed per phase, the same numbers as computing them cell by cell
-        kernel = self._walk_kernel(shape, s)
+        # the cells the walk reaches from the next phase's cell, then (apart) every cell
+        reach = tuple(min(walk_reach(s), n - 1) for n in shape)
+        extents = (reach, tuple(n - 1 for n in shape))
+        cell = tuple(int(c) for c in cells[-1])
         for k in range(n_steps - 2, -1, -1):
-            window = tuple(
-                slice(n - 1 - c, 2 * n - 1 - c) for n, c in zip(shape, cells[k + 1], strict=True)
-            )
-            weights = (filtered[k].reshape(shape) * kernel[window]).ravel()
-            total = weights.sum()
-            p = weights / total if total > 0 else filtered[k]
-            cells[k] = np.unravel_index(categorical(rng, p), shape)
+            cell = self._backward_step(filtered[k].reshape(shape), cell, extents, rng)
+            cells[k] = cell
         points = grid.lower + (cells + rng.uniform(0.0, 1.0, size=cells.shape)) * grid.cell_size
         if self.start is not None:
             points[0] = self.start
@@ -113,25 +131,56 @@ class SampleGenerator:
                 points[-1] = self.goal
         return Plan(Trajectory(policy.times.copy(), points), stats={"generator": self.name})
 
-    def _walk_kernel(self, shape: tuple[int, ...], step_sigma: float) -> NDArray[np.float64]:
-        """The walk's weight of every cell offset, ``(2 n - 1, ...)``, kept for the grid and the step.
+    def _backward_step(
+        self,
+        filtered: NDArray[np.float64],
+        next_cell: tuple[int, ...],
+        extents: tuple[tuple[int, ...], ...],
+        rng: np.random.Generator,
+    ) -> tuple[int, ...]:
+        """One backward draw: a cell with weight ``filtered`` (the grid's shape) times the walk to ``next_cell``.
 
-        Entry ``o + n - 1`` is ``exp(-|o|^2 / (2 s^2))``, taken from a table of the integer
+        The walk's weight from the cell ``c`` drawn at the next phase, exp(-|i - c|^2 / (2
+        s^2)), is the window at ``c`` of one kernel over every offset up to an extent
+        (:meth:`_walk_kernel`): a view, no distances computed per phase, the same numbers
+        as computing them cell by cell. The extents are tried in turn (the walk's reach,
+        then the whole grid); with no weight in any, the filtered density alone. The index
+        arithmetic is on Python integers: on a window of a few cells, numpy's calls would
+        cost more than the weights.
+        """
+        shape = filtered.shape
+        for extent in extents:
+            lower = [max(c - h, 0) for c, h in zip(next_cell, extent, strict=True)]
+            upper = [min(c + h + 1, n) for c, h, n in zip(next_cell, extent, shape, strict=True)]
+            window = tuple(map(slice, lower, upper))
+            offsets = tuple(
+                slice(lo - c + h, hi - c + h)
+                for lo, hi, c, h in zip(lower, upper, next_cell, extent, strict=True)
+            )
+            weights = filtered[window] * self._walk_kernel(extent)[offsets]
+            total = weights.sum()
+            if total > 0:
+                return _unravel(categorical(rng, (weights / total).ravel()), weights.shape, lower)
+        return _unravel(categorical(rng, filtered.ravel()), shape, [0] * len(shape))
+
+    def _walk_kernel(self, extent: tuple[int, ...]) -> NDArray[np.float64]:
+        """The walk's weight of every cell offset up to ``extent`` per axis, ``(2 h + 1, ...)``, kept.
+
+        Entry ``o + h`` is ``exp(-|o|^2 / (2 s^2))``, taken from a table of the integer
         squared distances, so every weight is the one computed cell by cell.
         """
-        key = (tuple(shape), step_sigma)
-        if self._kernel is None or self._kernel[0] != key:
-            walk = np.exp(
-                -0.5 * np.arange(int(sum((n - 1) ** 2 for n in shape)) + 1) / step_sigma**2
-            )
-            d2 = np.zeros([2 * n - 1 for n in shape], dtype=int)
-            for j, n in enumerate(shape):
-                offsets = np.arange(-(n - 1), n) ** 2
-                d2 += offsets.reshape([-1 if i == j else 1 for i in range(len(shape))])
+        step_sigma = self.config.step_sigma
+        key = (extent, step_sigma)
+        if key not in self._kernels:
+            walk = np.exp(-0.5 * np.arange(int(sum(h**2 for h in extent)) + 1) / step_sigma**2)
+            d2 = np.zeros([2 * h + 1 for h in extent], dtype=int)
+            for j, h in enumerate(extent):
+                offsets = np.arange(-h, h + 1) ** 2
+                d2 += offsets.reshape([-1 if i == j else 1 for i in range(len(extent))])
             kernel = walk[d2]
             kernel.setflags(write=False)
-            self._kernel = (key, kernel)
-        return self._kernel[1]
+            self._kernels[key] = kernel
+        return self._kernels[key]
 
     def _filtered(self, policy: Policy, density: NDArray[np.float64]) -> NDArray[np.float64]:
         """The forward pass: the filtered density per phase, (n_steps, n_cells).
@@ -169,6 +218,15 @@ class SampleGenerator:
         return filtered
 
 
+def _unravel(index: int, shape: tuple[int, ...], offset: list[int]) -> tuple[int, ...]:
+    """The cell (``offset`` plus the multi-index) of a flat C-order ``index`` into ``shape``."""
+    cell = []
+    for n, lo in zip(reversed(shape), reversed(offset), strict=True):
+        index, i = divmod(index, n)
+        cell.append(lo + i)
+    return tuple(reversed(cell))
+
+
 def categorical(rng: np.random.Generator, p: NDArray[np.float64]) -> int:
     """One index drawn with probabilities ``p`` (non-negative, summing to 1).
 
@@ -194,7 +252,10 @@ def _forward_pass(
     filtered[0] = alpha / alpha.sum()
     for k in range(1, density.shape[0]):
         predicted = gaussian_filter(
-            filtered[k - 1].reshape(shape), step_sigma, mode="constant", truncate=3.0
+            filtered[k - 1].reshape(shape),
+            step_sigma,
+            mode="constant",
+            radius=walk_reach(step_sigma),
         ).ravel()
         alpha = predicted * density[k]
         total = alpha.sum()

@@ -1,12 +1,19 @@
-"""The draw's speed-ups change no number: the former ``SampleGenerator.generate`` (reproduced
-here) against today's, bitwise, and the index step against numpy's ``Generator.choice``.
+"""The draw's speed-ups change no number: a plain FFBS draw (reproduced here, every cell
+weighed one by one) against ``SampleGenerator.generate``, and the index step against numpy's
+``Generator.choice``.
 
 - the forward pass is kept for the policy's view (the starts of one plan share it) and
   recomputed when the policy learns;
-- the walk's weights come from a table of the integer squared distances, read as the window
-  at the next cell of one kernel over every offset;
+- the backward step weighs the cells the walk reaches from the next cell (the forward
+  pass's Gaussian, truncated at ``WALK_TRUNCATE`` widths per axis), read as the window at
+  the next cell of one kernel over every offset, and every cell by the untruncated walk
+  where none of them has mass;
 - one index is drawn by :func:`negfb_control.sampling.categorical`, ``choice`` without its
   checks.
+
+The reference sums a step's weights over the whole grid, the generator over the walk's
+reach: their totals may differ in the last bit, which moves a drawn cell only when a
+uniform falls within that of a boundary of the cumulative weights (about 1e-16 per step).
 """
 
 from __future__ import annotations
@@ -18,12 +25,12 @@ from scipy.ndimage import gaussian_filter, gaussian_filter1d
 
 from negfb_control.data import Trajectory
 from negfb_control.policies import PolicyConfig, build_policy
-from negfb_control.sampling import SampleConfig, SampleGenerator, categorical
+from negfb_control.sampling import SampleConfig, SampleGenerator, categorical, walk_reach
 from tests.conftest import ambiguous_demos
 
 
-def _former_generate(gen: SampleGenerator, policy, rng) -> np.ndarray:
-    """The draw as it was written before its forward pass was kept (the points only)."""
+def _reference_generate(gen: SampleGenerator, policy, rng) -> np.ndarray:
+    """FFBS written plainly: the forward pass recomputed, every cell's weight computed (the points only)."""
     grid, density = policy.grid, policy.density_grid()
     n_steps, shape, s = density.shape[0], grid.shape, gen.config.step_sigma
     filtered = np.empty_like(density)
@@ -35,7 +42,7 @@ def _former_generate(gen: SampleGenerator, policy, rng) -> np.ndarray:
     for k in range(1, n_steps):
         predicted = gaussian_filter(
             filtered[k - 1].reshape(shape), s, mode="constant", truncate=3.0
-        ).ravel()
+        ).ravel()  # the walk truncated at 3 widths, as scipy does
         alpha = predicted * density[k]
         total = alpha.sum()
         if not total > 0:
@@ -48,8 +55,12 @@ def _former_generate(gen: SampleGenerator, policy, rng) -> np.ndarray:
         cells[-1] = np.unravel_index(rng.choice(grid.n_cells, p=filtered[-1]), shape)
     all_idx = np.indices(shape).reshape(grid.n_dims, -1).T
     for k in range(n_steps - 2, -1, -1):
-        d2 = np.sum((all_idx - cells[k + 1]) ** 2, axis=1)
-        weights = filtered[k] * np.exp(-0.5 * d2 / s**2)
+        offsets = all_idx - cells[k + 1]
+        untruncated = filtered[k] * np.exp(-0.5 * np.sum(offsets**2, axis=1) / s**2)
+        # the same walk as the forward pass's: no step longer than its radius on any axis
+        weights = untruncated * (np.abs(offsets).max(axis=1) <= walk_reach(s))
+        if not weights.sum() > 0:  # out of the walk's reach: the untruncated walk
+            weights = untruncated
         total = weights.sum()
         p = weights / total if total > 0 else filtered[k]
         cells[k] = np.unravel_index(rng.choice(grid.n_cells, p=p), shape)
@@ -74,7 +85,7 @@ def _former_generate(gen: SampleGenerator, policy, rng) -> np.ndarray:
 
 
 @pytest.mark.parametrize("dims", [2, 3])
-def test_draws_are_the_former_draws_in_every_bit_before_and_after_learning(dims):
+def test_draws_are_the_plain_ffbs_draws_before_and_after_learning(dims):
     demos = ambiguous_demos(np.random.default_rng(dims))
     if dims == 3:  # lift the demonstrations into 3-D with a spread in z
         from negfb_control.data import DemoSet
@@ -96,7 +107,7 @@ def test_draws_are_the_former_draws_in_every_bit_before_and_after_learning(dims)
             for seed in range(3):  # the later draws reuse the kept forward pass
                 ours = gen.generate(policy, np.random.default_rng([seed, learned])).trajectory.x
                 assert_array_equal(
-                    ours, _former_generate(gen, policy, np.random.default_rng([seed, learned]))
+                    ours, _reference_generate(gen, policy, np.random.default_rng([seed, learned]))
                 )
             policy.add_failure(Trajectory(policy.times, ours))
 
