@@ -439,7 +439,8 @@ def _toppra_times(q: NDArray, limits: PandaLimits, fraction: float, finger: floa
             f"a parameterisation {breaks[-1] - breaks[0]:.4g} s long, beyond {MAX_DURATION:g} s"
         )
     t_dense = np.linspace(breaks[0], breaks[-1], 20 * n)
-    s_dense = np.array([st.value(t)[0, 0] for t in t_dense])
+    # one call for every instant: value(t)'s numbers, in the same bits, without a Python loop
+    s_dense = st.vector_values(t_dense)[0]
     s_dense = np.maximum.accumulate(np.clip(s_dense, 0.0, 1.0))
     times = np.interp(s, s_dense, t_dense)
     times[0], times[-1] = t_dense[0], t_dense[-1]

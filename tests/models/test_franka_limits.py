@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
+from numpy.testing import assert_array_equal
 
 from models.franka.limits import PANDA_LIMITS, PandaLimits
 from models.franka.robot import READY_Q, joint_limits, load_panda
@@ -252,3 +253,24 @@ def test_a_toppra_result_beyond_the_bound_falls_back_to_the_velocity_timing(mode
         fl._toppra_times(q, PANDA_LIMITS, 0.8, 0.04)
     r = fl.time_joint_path(q, model=model)
     assert "beyond" in r.info["toppra"] and r.ok and r.duration < fl.MAX_DURATION
+
+
+def test_toppras_dense_samples_are_its_values_at_each_instant(monkeypatch):
+    """``_toppra_times`` reads the parameterisation at every instant in one call: the same bits as one call per instant."""
+    from pydrake.trajectories import PiecewisePolynomial
+
+    import models.franka.timing as timing
+
+    seen = []
+    original = PiecewisePolynomial.vector_values
+
+    def recording(self, t):
+        out = original(self, t)
+        seen.append((self, np.array(t), out))
+        return out
+
+    monkeypatch.setattr(PiecewisePolynomial, "vector_values", recording)
+    q = np.linspace(READY_Q, READY_Q + np.array([0.4, -0.3, 0.2, -0.4, 0.3, 0.5, -0.2]), 20)
+    timing._toppra_times(q, PANDA_LIMITS, 0.8, 0.04)
+    (st, t_dense, values), *_ = seen
+    assert_array_equal(values[0], [st.value(t)[0, 0] for t in t_dense])
