@@ -529,10 +529,18 @@ def load_demos(
             "--ignore-columns", unmatched[0], f"no column of that name in {source.path}"
         )
     if n_dims is not None and demos.n_dims != n_dims:
+        npy = all(f.suffix.lower() == ".npy" for f in files)
+        hint = (
+            f" ({_TIME_COLUMN_HINT})"
+            if npy
+            and demos.n_dims == n_dims + 1
+            and _first_column_rises([d.x for d in demos.demos])
+            else ""
+        )
         raise InputError(
             source.path,
             None,
-            f"demonstrations have {demos.n_dims} dimensions but the scene has dim = {n_dims}",
+            f"demonstrations have {demos.n_dims} dimensions but the scene has dim = {n_dims}{hint}",
         )
     return demos
 
@@ -1233,6 +1241,26 @@ def _read_npy_member(
         raise InputError(path, name, f"not a readable array ({_plain(exc)})") from None
 
 
+#: What to do with a time stamp among an .npy's columns (it holds positions alone)
+_TIME_COLUMN_HINT = (
+    "its first column rises in every demonstration, like a time stamp; an .npy holds "
+    "positions alone, uniform in phase: drop that column, or give the recording as a "
+    "CSV with a time column"
+)
+
+
+def _first_column_rises(paths: Sequence[NDArray]) -> bool:
+    """Whether the first column of every (T, d) array rises strictly (T > 1): a time stamp, likely."""
+    return all(len(x) > 1 and bool(np.all(np.diff(x[:, 0]) > 0)) for x in paths)
+
+
+def _npy_shape_hint(x: NDArray) -> str:
+    """What an .npy with other than 2 or 3 columns most likely holds, for its error message."""
+    if x.shape[-1] - 1 in (2, 3) and _first_column_rises(list(x.reshape(-1, *x.shape[-2:]))):
+        return _TIME_COLUMN_HINT
+    return "is it transposed?"
+
+
 def _load_npy(path: Path, opts: _Options, one_demo: bool) -> DemoSet:
     """An ``.npy`` array (n, T, d) of n demonstrations or (T, d) of one, uniform in phase; never unpickled."""
     src = str(path)
@@ -1265,7 +1293,7 @@ def _load_npy(path: Path, opts: _Options, one_demo: bool) -> DemoSet:
             path,
             None,
             f"has {x.shape[-1]} coordinates per sample; expected shape (n, T, d) or (T, d) "
-            f"with d = 2 or 3 (got {x.shape}: is it transposed?)",
+            f"with d = 2 or 3 (got {x.shape}: {_npy_shape_hint(x)})",
         )
     stack = x.reshape(-1, *x.shape[-2:]).astype(float)
     if len(stack) > MAX_DEMOS:

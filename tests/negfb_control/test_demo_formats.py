@@ -385,6 +385,16 @@ def test_bad_npy_is_refused_from_its_header(payload, expected, tmp_path, monkeyp
     ("array", "expected"),
     [
         (np.zeros((3, 2, 20)), "has 20 coordinates per sample"),
+        (np.zeros((3, 2, 20)), "is it transposed?"),
+        (
+            np.concatenate([np.linspace(0, 2, 9)[:, None], np.ones((9, 3))], axis=1),
+            "its first column rises in every demonstration, like a time stamp",
+        ),
+        (  # four coordinates that are not a time stamp and three others
+            np.concatenate([np.ones((9, 1)), np.ones((9, 3))], axis=1),
+            "has 4 coordinates per sample; expected shape (n, T, d) or (T, d) with d = 2 or 3 "
+            "(got (9, 4): is it transposed?)",
+        ),
         (
             np.zeros(20),
             "must have shape (n, T, d) for n demonstrations or (T, d) for one; got (20,)",
@@ -397,6 +407,18 @@ def test_bad_npy_is_refused_from_its_header(payload, expected, tmp_path, monkeyp
 def test_npy_of_the_wrong_shape_or_values(array, expected, tmp_path):
     np.save(tmp_path / "d.npy", array)
     assert expected in _error(tmp_path / "d.npy")
+
+
+def test_an_npy_with_a_time_column_for_a_2d_scene_is_named_so(tmp_path):
+    """(T, 3) is a valid 3-D recording, so it loads; against a 2-D scene the error says why."""
+    t = np.linspace(0.0, 2.0, 9)
+    np.save(tmp_path / "d.npy", np.column_stack([t, np.sin(t), np.cos(t)]))
+    assert load_demos(tmp_path / "d.npy").n_dims == 3
+    message = _error(tmp_path / "d.npy", n_dims=2)
+    assert "3 dimensions but the scene has dim = 2 (its first column rises" in message
+    # a 3-D path that does not rise along its first axis gets no time-stamp hint
+    np.save(tmp_path / "d.npy", np.column_stack([np.sin(t), t, np.cos(t)]))
+    assert _error(tmp_path / "d.npy", n_dims=2).endswith("but the scene has dim = 2")
 
 
 def test_npy_in_a_folder_holds_one_demonstration(tmp_path):
