@@ -124,9 +124,6 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("docs/bench-core.json"))
     parser.add_argument("--repeats", type=int, default=20)
     args = parser.parse_args(argv)
-    from negfb_control.threads import limit_blas_threads
-
-    limit_blas_threads()
     results = run(args.repeats)
     atomic_write_json(args.out, results)
     for key, value in results.items():

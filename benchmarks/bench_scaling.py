@@ -115,9 +115,6 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--sizes", type=int, nargs="+", default=list(SIZES))
     args = parser.parse_args(argv)
-    from negfb_control.threads import limit_blas_threads
-
-    limit_blas_threads()
     results = run(tuple(args.sizes), args.repeats)
     atomic_write_json(args.out, results)
     plot(results, args.plot)
