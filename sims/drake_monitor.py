@@ -30,6 +30,9 @@ from sims.replay import Recording
 
 __all__ = ["ContactClassifier", "MonitorConfig", "RunMonitor"]
 
+_UNSEEN: Any = object()  # a pair the classifier has not been asked about yet
+_SUCCEEDED = EventStatus.Succeeded()  # the common step's status, made once
+
 HAND_LINKS = frozenset({"panda_hand", "panda_leftfinger", "panda_rightfinger", "panda_hand_tcp"})
 SUPPORTS = frozenset({"table"})
 
@@ -57,9 +60,10 @@ class ContactClassifier:
     def failing(self, id_a: Any, id_b: Any) -> tuple[str, str] | None:
         """``(body, other)`` for a failing contact, else ``None`` (memoised per pair)."""
         key = (id_a, id_b)
-        if key not in self._memo:
-            self._memo[key] = self._failing(id_a, id_b)
-        return self._memo[key]
+        hit = self._memo.get(key, _UNSEEN)
+        if hit is _UNSEEN:
+            hit = self._memo[key] = self._failing(id_a, id_b)
+        return hit
 
     def _failing(self, id_a: Any, id_b: Any) -> tuple[str, str] | None:
         ka, kb = self.kind_of.get(id_a), self.kind_of.get(id_b)
@@ -184,6 +188,7 @@ class RunMonitor:
         self.rows: list[NDArray] = []
         self._pairs = classifier.clearance_pairs()
         self._contact_port = sim.plant.get_contact_results_output_port()
+        self._nq = sim.plant.num_positions(sim.robot)
         self._query_port = sim.scene_graph.get_query_output_port()
 
     def __call__(self, context: Any) -> EventStatus:
@@ -230,7 +235,7 @@ class RunMonitor:
             return EventStatus.ReachedTermination(self.plant, self.fault["kind"])
         if self.contact is not None and self.config.stop_at_contact:
             return EventStatus.ReachedTermination(self.plant, "contact")
-        return EventStatus.Succeeded()
+        return _SUCCEEDED
 
     def _fault(self, context: Any, kind: str, reason: str, **extra: Any) -> dict[str, Any]:
         t = float(context.get_time())
@@ -243,8 +248,19 @@ class RunMonitor:
         }
 
     def _check_fault(self, context: Any) -> dict[str, Any] | None:
-        """A ``torque_limit`` or ``diverged`` fault at this step, else ``None``."""
+        """A ``torque_limit`` or ``diverged`` fault at this step, else ``None``.
+
+        By exception: a finite state whose arm speeds are within their bounds, with no
+        torque excess logged, is the common step and has no fault; any other step takes
+        the checks below, in their order, which name the fault.
+        """
         x = self.plant.GetPositionsAndVelocities(self.pc, self.sim.robot)
+        if (
+            self.torque_log.first_excess is None
+            and np.isfinite(x).all()
+            and (np.abs(x[self._nq : self._nq + 7]) <= self.config.speed_limits).all()
+        ):
+            return None
         t = float(context.get_time())
         if not np.all(np.isfinite(x)):
             return self._fault(
@@ -268,7 +284,7 @@ class RunMonitor:
                     ratio=float(log.peak_ratio[j]),
                     clipped_ticks=log.clipped_ticks,
                 )
-        v = np.abs(x[self.plant.num_positions(self.sim.robot) :][:7])
+        v = np.abs(x[self._nq :][:7])
         speed_limits = self.config.speed_limits
         ratio = v / speed_limits
         j = int(np.argmax(ratio))

@@ -31,6 +31,7 @@ Public API: :class:`ImpedanceConfig`, :func:`impedance_torque` (the law, pure),
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,11 +41,13 @@ from pydrake.multibody.tree import JacobianWrtVariable, ModelInstanceIndex
 from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
 from pydrake.systems.primitives import TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
+from scipy.linalg.lapack import dgesv
 
 __all__ = [
     "ImpedanceConfig",
     "impedance_torque",
     "rotation_error",
+    "solve_small",
     "CartesianImpedanceController",
     "TorqueLog",
     "finger_controller",
@@ -172,13 +175,16 @@ def rotation_error(R_desired: NDArray[np.float64], R: NDArray[np.float64]) -> ND
     accurate near 0 and near pi).
     """
     E = R_desired @ R.T
-    c = min(1.0, max(-1.0, 0.5 * (E[0, 0] + E[1, 1] + E[2, 2] - 1.0)))
-    s = np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])  # 2 sin(a) axis
-    angle = float(np.arccos(c))
+    # the entries as Python floats: the same IEEE operations as on numpy's scalars, at a
+    # third of the cost (this runs at every 1 kHz controller tick)
+    (e00, e01, e02), (e10, e11, e12), (e20, e21, e22) = E.tolist()
+    c = min(1.0, max(-1.0, 0.5 * (e00 + e11 + e22 - 1.0)))
+    s = np.array([e21 - e12, e02 - e20, e10 - e01])  # 2 sin(a) axis
+    angle = math.acos(c)
     if angle < 1e-6:
         return 0.5 * s
     if angle < np.pi - 1e-4:
-        return (angle / (2.0 * np.sin(angle))) * s
+        return (angle / (2.0 * math.sin(angle))) * s
     # near pi: the axis from the symmetric part, its sign from the skew part
     d = np.sqrt(np.maximum((np.diag(E) + 1.0) / 2.0, 0.0))
     i = int(np.argmax(d))
@@ -187,6 +193,20 @@ def rotation_error(R_desired: NDArray[np.float64], R: NDArray[np.float64]) -> ND
     if float(axis @ s) < 0:
         axis = -axis
     return angle * axis / np.linalg.norm(axis)
+
+
+def solve_small(A: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``A^-1 b`` for a small square ``A`` (n, n) and ``b`` (n,): ``np.linalg.solve``'s result.
+
+    Both call LAPACK's ``gesv``; this calls it directly, without ``np.linalg.solve``'s
+    per-call checks and error-state context (about 12 of its 15 us at the controller's
+    6x6 system, which is solved at every 1 kHz tick); the same bits. A singular ``A``
+    raises ``np.linalg.LinAlgError``, as ``np.linalg.solve`` does.
+    """
+    _, _, x, info = dgesv(A, b)
+    if info != 0:
+        raise np.linalg.LinAlgError("Singular matrix")  # np.linalg.solve's error
+    return x
 
 
 def impedance_torque(
@@ -238,7 +258,7 @@ def impedance_torque(
     if k_ns > 0:
         # N = I - J^T pinv(J^T), pinv(J^T) = (J J^T)^-1 J for a full-rank J (6, 7)
         tau_0 = k_ns * (reference[REF_QNS] - q) - 2.0 * np.sqrt(k_ns) * v
-        tau += tau_0 - J.T @ np.linalg.solve(J @ J.T, J @ tau_0)
+        tau += tau_0 - J.T @ solve_small(J @ J.T, J @ tau_0)
     tau += bias + gravity
     if load_mass > 0 and reference[REF_HOLD] > 0.5:
         tau += J[5] * (load_mass * GRAVITY)  # J_v^T [0, 0, m g]
@@ -272,6 +292,8 @@ class TorqueLog:
         """Log the unsaturated torque ``tau`` (7,) of the tick at ``t`` s."""
         ratio = np.abs(tau) / self.limits
         np.maximum(self.peak_ratio, ratio, out=self.peak_ratio)
+        if ratio.max() <= 1.0:  # the common tick: nothing clipped (a NaN fails the test)
+            return
         j = int(np.argmax(ratio))
         if ratio[j] > 1.0 or not np.isfinite(ratio[j]):
             self.clipped_ticks += 1
@@ -336,6 +358,8 @@ class CartesianImpedanceController(LeafSystem):
         self._state_port = self.DeclareVectorInputPort("robot_state", 2 * self._nq)
         self._ref_port = self.DeclareVectorInputPort("reference", REF_SIZE)
         self._ix = np.ix_(self._iv, self._iv)
+        self._origin = np.zeros(3)  # the tool point in the tool frame, for the Jacobian
+        self._neg_limits = -self.torque_limits
         self._state = self.DeclareDiscreteState(7)
         self.DeclareStateOutputPort("arm_torque", self._state)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
@@ -357,16 +381,17 @@ class CartesianImpedanceController(LeafSystem):
         plant.SetPositionsAndVelocities(ctx, self._robot, x)
         X = self._tool.CalcPoseInWorld(ctx)
         J = plant.CalcJacobianSpatialVelocity(
-            ctx, JacobianWrtVariable.kV, self._tool, np.zeros(3), self._world, self._world
+            ctx, JacobianWrtVariable.kV, self._tool, self._origin, self._world, self._world
         )[:, self._iv]
         bias = plant.CalcBiasTerm(ctx)[self._iv]
         gravity = -plant.CalcGravityGeneralizedForces(ctx)[self._iv]
-        self.last_gravity, self.last_tool_position = gravity, X.translation()
+        p = X.translation()
+        self.last_gravity, self.last_tool_position = gravity, p
         q, v = x[:7], x[nq : nq + 7]
         M = plant.CalcMassMatrix(ctx)[self._ix] if self.config.acceleration_feedforward else None
         return impedance_torque(
             J,
-            X.translation(),
+            p,
             X.rotation().matrix(),
             v,
             q,
@@ -385,7 +410,7 @@ class CartesianImpedanceController(LeafSystem):
         """Torque-rate then torque limits."""
         step = self.config.max_torque_rate * self.period
         tau = tau_prev + np.minimum(np.maximum(tau - tau_prev, -step), step)
-        return np.minimum(np.maximum(tau, -self.torque_limits), self.torque_limits)
+        return np.minimum(np.maximum(tau, self._neg_limits), self.torque_limits)
 
     def _initialise(self, context: Context, discrete_state: DiscreteValues) -> None:
         x = self.get_input_port(0).Eval(context)

@@ -92,3 +92,43 @@ def test_a_posture_in_the_box_is_a_failing_contact(scene):
     assert np.linalg.norm(np.array(w["point"]) - tool.translation()) < 1e-3
     assert abs(box.distance(np.array([w["contact_point"]]))[0]) < CONTACT_TOL
     assert monitor.min_clearance < 0 and len(monitor.rows) >= 1
+
+
+def test_the_fault_check_by_exception_names_every_fault(sim):
+    """The common step (finite state, speeds within bounds, no torque excess) has no fault;
+    each exception to it still names its fault: a joint too fast, a state not finite, a
+    law beyond the torque limit, and no torque fault when that check is off."""
+    from sims.drake_monitor import ContactClassifier, RunMonitor
+    from sims.impedance import TorqueLog
+
+    context = sim.diagram.CreateDefaultContext()
+    pc = sim.plant.GetMyContextFromRoot(context)
+    nq = sim.plant.num_positions(sim.robot)
+    x0 = sim.plant.GetPositionsAndVelocities(pc, sim.robot)
+
+    def check(x, log_torque=None, **kw):
+        monitor = RunMonitor(
+            sim, context, ContactClassifier(sim), np.array([0.0, 1.0]), _config(**kw)
+        )
+        monitor.torque_log = TorqueLog(np.full(7, 10.0))
+        if log_torque is not None:
+            monitor.torque_log.record(0.0, log_torque)
+        sim.plant.SetPositionsAndVelocities(pc, sim.robot, np.nan_to_num(x))
+        # Drake refuses to set a state that is not finite: written in place (the robot's
+        # positions come first in the plant's)
+        pc.get_mutable_discrete_state(0).get_mutable_value()[:nq] = x[:nq]
+        return monitor._check_fault(context)
+
+    assert check(x0) is None
+    fast = x0.copy()
+    fast[nq + 3] = 2.5  # rad/s, beyond the bound of 2
+    f = check(fast)
+    assert f["kind"] == "diverged" and f["joint"] == "panda_joint4" and f["speed"] == 2.5
+    nan = x0.copy()
+    nan[1] = np.nan
+    assert "not finite" in check(nan)["reason"]
+    over = np.r_[15.0, np.zeros(6)]  # N m, 1.5 times the limit of 10
+    f = check(x0, over)
+    assert f["kind"] == "torque_limit" and f["joint"] == "panda_joint1" and f["ratio"] == 1.5
+    assert check(x0, over, max_torque_ratio=2.0) is None
+    assert check(x0, over, max_torque_ratio=None) is None

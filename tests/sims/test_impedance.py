@@ -195,3 +195,29 @@ def test_holds_a_pose_under_gravity(sim, scene):
     tool = sim.plant.GetFrameByName("panda_hand_tcp", sim.robot)
     p = tool.CalcPoseInWorld(pc).translation()
     assert np.linalg.norm(p - sim.reference.table[0, :3]) < 1e-3
+
+
+def test_solve_small_is_numpy_solve(rng):
+    """The controller's direct LAPACK solve gives numpy's answer, and refuses a singular system."""
+    from sims.impedance import solve_small
+
+    for _ in range(20):
+        J = rng.normal(size=(6, 7))
+        A, b = J @ J.T, rng.normal(size=6)
+        assert_allclose(solve_small(A, b), np.linalg.solve(A, b), rtol=1e-12, atol=1e-14)
+    with pytest.raises(np.linalg.LinAlgError):
+        solve_small(np.zeros((6, 6)), np.ones(6))
+
+
+def test_torque_log_counts_excesses_and_non_finite_torques():
+    """A tick within the limits only raises the peaks; one beyond them, or not finite, is clipped."""
+    from sims.impedance import TorqueLog
+
+    log = TorqueLog(np.full(7, 10.0))
+    log.record(0.0, np.full(7, 5.0))
+    assert log.clipped_ticks == 0 and log.first_excess is None
+    assert_allclose(log.peak_ratio, 0.5)
+    log.record(0.001, np.r_[0.0, -12.0, np.zeros(5)])
+    log.record(0.002, np.r_[np.nan, np.zeros(6)])
+    assert log.clipped_ticks == 2
+    assert log.first_excess == {"t": 0.001, "joint": 1, "demanded": -12.0, "limit": 10.0}
