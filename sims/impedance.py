@@ -25,8 +25,9 @@ franka_ros' ``cartesian_impedance_example_controller`` uses the same structure w
 and 10 N m/rad.
 
 Public API: :class:`ImpedanceConfig`, :func:`impedance_torque` (the law, pure),
-:class:`CartesianImpedanceController`, :func:`finger_controller`, :class:`PathReference`,
-:data:`REF_SIZE` and the slices of the reference vector.
+:func:`rotation_error`, :func:`solve_small`, :class:`CartesianImpedanceController`,
+:class:`TorqueLog`, :func:`finger_controller`, :class:`PathReference`, :data:`REF_SIZE` and
+the slices of the reference vector.
 """
 
 from __future__ import annotations
