@@ -189,6 +189,13 @@ class RunMonitor:
         self._pairs = classifier.clearance_pairs()
         self._contact_port = sim.plant.get_contact_results_output_port()
         self._nq = sim.plant.num_positions(sim.robot)
+        # |x| within these bounds is a finite state with the arm's speeds within theirs (the
+        # largest float, not inf, so that an infinite entry fails): the fault check's common case
+        big = np.finfo(float).max
+        nv = sim.plant.num_velocities(sim.robot)
+        self._state_bounds = np.r_[
+            np.full(self._nq, big), config.speed_limits, np.full(nv - len(config.speed_limits), big)
+        ]
         self._query_port = sim.scene_graph.get_query_output_port()
 
     def __call__(self, context: Any) -> EventStatus:
@@ -255,11 +262,7 @@ class RunMonitor:
         the checks below, in their order, which name the fault.
         """
         x = self.plant.GetPositionsAndVelocities(self.pc, self.sim.robot)
-        if (
-            self.torque_log.first_excess is None
-            and np.isfinite(x).all()
-            and (np.abs(x[self._nq : self._nq + 7]) <= self.config.speed_limits).all()
-        ):
+        if self.torque_log.first_excess is None and (np.abs(x) <= self._state_bounds).all():
             return None
         t = float(context.get_time())
         if not np.all(np.isfinite(x)):

@@ -104,6 +104,7 @@ def test_the_fault_check_by_exception_names_every_fault(sim):
     context = sim.diagram.CreateDefaultContext()
     pc = sim.plant.GetMyContextFromRoot(context)
     nq = sim.plant.num_positions(sim.robot)
+    n_all = sim.plant.num_positions()
     x0 = sim.plant.GetPositionsAndVelocities(pc, sim.robot)
 
     def check(x, log_torque=None, **kw):
@@ -113,10 +114,10 @@ def test_the_fault_check_by_exception_names_every_fault(sim):
         monitor.torque_log = TorqueLog(np.full(7, 10.0))
         if log_torque is not None:
             monitor.torque_log.record(0.0, log_torque)
-        sim.plant.SetPositionsAndVelocities(pc, sim.robot, np.nan_to_num(x))
         # Drake refuses to set a state that is not finite: written in place (the robot's
-        # positions come first in the plant's)
-        pc.get_mutable_discrete_state(0).get_mutable_value()[:nq] = x[:nq]
+        # positions and velocities come first among the plant's)
+        state = pc.get_mutable_discrete_state(0).get_mutable_value()
+        state[:nq], state[n_all : n_all + nq] = x[:nq], x[nq:]
         return monitor._check_fault(context)
 
     assert check(x0) is None
@@ -127,6 +128,9 @@ def test_the_fault_check_by_exception_names_every_fault(sim):
     nan = x0.copy()
     nan[1] = np.nan
     assert "not finite" in check(nan)["reason"]
+    inf = x0.copy()
+    inf[nq + 8] = np.inf  # a finger's speed, which has no bound of its own
+    assert "not finite" in check(inf)["reason"]
     over = np.r_[15.0, np.zeros(6)]  # N m, 1.5 times the limit of 10
     f = check(x0, over)
     assert f["kind"] == "torque_limit" and f["joint"] == "panda_joint1" and f["ratio"] == 1.5
