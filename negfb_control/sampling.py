@@ -13,8 +13,9 @@ applies it: the forward pass blurs the filtered density with that separable kern
 step costs O(n_cells); the backward pass draws one cell per phase among the (2 r + 1)^d
 cells the walk reaches from the next phase's cell, the same chain, so one step costs
 O(r^d). Where the filtered density has no mass within reach of that cell (the forward
-pass found the policy and the walk apart there, and followed the policy alone), the step
-weighs every cell by the untruncated Gaussian instead, which draws the nearest mass. (Until
+pass found the policy and the walk apart there and followed the policy alone, or the goal's
+cell lies off the filtered density), the step weighs every cell by the untruncated Gaussian
+instead, which draws the nearest mass. (Until
 0.9.0 every step weighed every cell by the untruncated Gaussian: a few jumps the forward
 pass never allows, at step_sigma = 1 in about one draw in ten, and O(n_cells) a step.)
 Each cell is turned into a point by uniform jitter within it, the point sequence is
