@@ -105,9 +105,11 @@ class SampleGenerator:
             cells[-1] = grid.cell_indices(self.goal[None])[0]
         else:
             cells[-1] = np.unravel_index(categorical(rng, filtered[-1]), shape)
-        # the cells the walk reaches from the next phase's cell, then (apart) every cell
+        # the cells the walk reaches from the next phase's cell, then (apart) every cell, unless
+        # the reach already spans the grid
         reach = tuple(min(walk_reach(s), n - 1) for n in shape)
-        extents = (reach, tuple(n - 1 for n in shape))
+        whole = tuple(n - 1 for n in shape)
+        extents = (reach,) if reach == whole else (reach, whole)
         cell = tuple(int(c) for c in cells[-1])
         for k in range(n_steps - 2, -1, -1):
             cell = self._backward_step(filtered[k].reshape(shape), cell, extents, rng)
