@@ -317,15 +317,16 @@ def _franka_csv(x: np.ndarray, q: np.ndarray, times: np.ndarray) -> str:
     return out.getvalue()
 
 
-def verdict(outcome: Any) -> str:
-    """The check's outcome in a few words: success, a collision and with what, a missed goal."""
+def verdict(outcome: Any, units: str = "") -> str:
+    """The check's outcome in a few words: success (its clearance in ``units``), a collision and with what, a missed goal."""
     from negfb.export_cmd import where_summary
 
     if outcome is None:
         return "not checked (--no-check)"
     if outcome.status == "success":
         clearance = outcome.min_clearance
-        return "success" + (f" (clearance {clearance:.4g})" if np.isfinite(clearance) else "")
+        unit = f" {units}" if units else ""
+        return "success" + (f" (clearance {clearance:.4g}{unit})" if np.isfinite(clearance) else "")
     where = where_summary(outcome.status, outcome.where)
     word = {
         "collision": "collision with",
@@ -413,7 +414,7 @@ def _cmd(args: argparse.Namespace) -> int:
     learned = f"{taught} failed path(s) learned" if failures else "no failures given"
     print(
         f"{out}: {task}, {traj.n_steps} samples ({timing}), {args.generator} generator, {learned}; "
-        f"check: {verdict(outcome)}"
+        f"check: {verdict(outcome, scene.units)}"
     )
     return 0
 

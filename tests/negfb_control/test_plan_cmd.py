@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import csv
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from negfb import main
 from negfb.export_cmd import teaches
-from negfb.plan_cmd import EXIT_NO_PLAN, read_failure_csv
+from negfb.plan_cmd import EXIT_NO_PLAN, read_failure_csv, verdict
 from negfb.wiring import task_scene_path
 from negfb_control.errors import InputError
 from negfb_control.extras import missing
@@ -103,6 +104,8 @@ def test_plan_reads_back_finite_from_the_scenes_start_to_its_goal(first_plan):
     assert verdict.startswith(("success", "collision with", "missed goal")), verdict
     if verdict.startswith("collision with"):
         assert "disk" in verdict  # the obstacle is named
+    if verdict.startswith("success ("):  # the clearance in the scene's unit
+        assert verdict.endswith(f" {scene.units})"), verdict
 
 
 def test_failures_from_a_csv_are_learned_and_change_the_plan(inputs, first_plan, capsys):
@@ -411,3 +414,14 @@ def test_franka_plan_has_the_joint_path_at_increasing_times(tmp_path, capsys):
     scene = load_scene(task_scene_path("franka_pick_place"))
     np.testing.assert_allclose(rows[0, 1:4], scene.start, atol=1e-3)
     np.testing.assert_allclose(rows[-1, 1:4], scene.goal, atol=1e-3)
+
+
+def test_the_verdict_gives_the_clearance_in_the_scene_s_unit():
+    success = SimpleNamespace(status="success", min_clearance=0.01528, where=None)
+    assert verdict(success, "m") == "success (clearance 0.01528 m)"
+    assert verdict(success, "scene units") == "success (clearance 0.01528 scene units)"
+    assert (
+        verdict(SimpleNamespace(status="success", min_clearance=float("inf"), where=None), "m")
+        == "success"
+    )
+    assert verdict(None) == "not checked (--no-check)"
