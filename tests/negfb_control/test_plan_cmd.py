@@ -100,12 +100,12 @@ def test_plan_reads_back_finite_from_the_scenes_start_to_its_goal(first_plan):
     np.testing.assert_allclose(rows[-1, 1:], scene.goal, atol=1e-6)
     lines = printed.strip().splitlines()
     assert len(lines) == 1 and str(out) in lines[0] and "no failures given" in lines[0]
-    verdict = lines[0].split("check: ", 1)[1]
-    assert verdict.startswith(("success", "collision with", "missed goal")), verdict
-    if verdict.startswith("collision with"):
-        assert "disk" in verdict  # the obstacle is named
-    if verdict.startswith("success ("):  # the clearance in the scene's unit
-        assert verdict.endswith(f" {scene.units})"), verdict
+    said = lines[0].split("check: ", 1)[1]
+    assert said.startswith(("success", "collision with", "missed goal")), said
+    if said.startswith("collision with"):
+        assert "disk" in said  # the obstacle is named
+    if said.startswith("success ("):  # the clearance in the scene's unit
+        assert said.endswith(f" {scene.units})"), said
 
 
 def test_failures_from_a_csv_are_learned_and_change_the_plan(inputs, first_plan, capsys):
