@@ -10,8 +10,9 @@ Files (:func:`load_demos`; every error one line naming the file, the column or a
 the problem):
 
 - CSV (``.csv``, or ``.tsv``: read alike) in long form, one row per sample:
-  ``demo,t,x,y[,z][,label]``, each column once, in any order and any case. ``demo`` ids are
-  integers or text (``take1``), demonstrations in the order of their first row. The time is
+  ``demo,t,x,y[,z][,label]``, each column once, in any order and any case. ``demo`` (or
+  ``demonstration``, ``take``, ``trial``, ``episode``) ids are integers or text (``take1``),
+  demonstrations in the order of their first row. The time is
   ``t``, ``time`` or ``timestamp``, optionally with its unit (``t[ns]``, ``time (ms)``,
   ``timestamp_us``; or ``time_unit``, ``--time-unit``: s, ms, us, ns; a header unit that
   disagrees is refused). The separator is the header's most
@@ -666,6 +667,8 @@ def _fill_label(label: str | None, opts: _Options, path: Path, field: str, demo:
 
 #: What a demonstrations CSV's header may name (any case); the time as t, time or timestamp.
 _COLUMNS = ("demo", "t", "time", "timestamp", *AXES, "label")
+#: Other names of the ``demo`` column, which recorders and robot loggers write for a take's id.
+_DEMO_ALIASES = ("demonstration", "take", "trial", "episode")
 #: The time column's header and its unit: ``t``, ``time[ms]``, ``time (s)``, ``timestamp_ns``
 #: (a unit after an underscore only if it is one of :data:`TIME_UNITS`: ``time_stamp`` is a typo).
 _TIME_HEADER = re.compile(
@@ -799,8 +802,10 @@ def _read_header(path: Path, fh: BinaryIO, opts: _Options, one_demo: bool) -> _C
                     )
         elif low in _COLUMNS:
             canon = low
+        elif low in _DEMO_ALIASES:
+            canon = "demo"
         else:
-            close = difflib.get_close_matches(low, _COLUMNS, n=1, cutoff=0.5)
+            close = difflib.get_close_matches(low, _COLUMNS + _DEMO_ALIASES, n=1, cutoff=0.5)
             hint = f"did you mean {close[0]}?" if close else f"expected {', '.join(_COLUMNS)}"
             if re.fullmatch(r"[xyz]\s*\[.*\]", low):
                 hint = f"positions are in the scene's units and carry none here: name it {low[0]}"

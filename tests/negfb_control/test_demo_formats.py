@@ -74,6 +74,28 @@ def test_text_ids_interleaved_and_read_in_small_blocks_give_the_same_demonstrati
     )
 
 
+@pytest.mark.parametrize("name", ["Take", "trial", "EPISODE", "demonstration"])
+def test_recorders_names_of_the_demo_column_read_as_demo(name, tmp_path):
+    """``Take``, ``trial``, ``episode`` or ``demonstration`` is the take's id, as ``demo`` is."""
+    text = PLAIN.replace("demo,", f"{name},", 1).replace("\n0,", "\nA,").replace("\n1,", "\nB,")
+    _same(
+        load_demos(_write(tmp_path / "d.csv", text)),
+        load_demos(_write(tmp_path / "plain.csv", PLAIN)),
+    )
+
+
+def test_a_demo_column_under_two_names_is_refused(tmp_path):
+    path = _write(tmp_path / "d.csv", "demo,take,t,x,y\n0,0,0,0,0\n0,0,1,1,1\n")
+    assert "field 'take': column gives the demo as demo does; give one" in _error(path)
+
+
+def test_a_folder_file_with_a_take_column_is_refused_as_one_with_a_demo_column(tmp_path):
+    folder = tmp_path / "recs"
+    folder.mkdir()
+    _write(folder / "a.csv", "Take,t,x,y\n0,0,0,0\n0,1,1,1\n")
+    assert "field 'Take': a folder or glob holds one demonstration per file" in _error(folder)
+
+
 def test_integer_ids_keep_their_meaning_01_is_1(tmp_path):
     demos = load_demos(_write(tmp_path / "d.csv", "demo,t,x,y\n01,0,0,0\n1,1,1,1\n+1,2,2,2\n"))
     assert len(demos) == 1 and demos.demos[0].n_steps == 3
@@ -211,6 +233,7 @@ def test_capital_z_is_the_third_axis_not_dropped(tmp_path):
     [
         ("lable", "did you mean label?"),
         ("demos", "did you mean demo?"),
+        ("takes", "did you mean take?"),
         ("speed", "expected demo, t, time"),
         ("x[mm]", "positions are in the scene's units"),
     ],
