@@ -175,12 +175,16 @@ class _IKSolver:
             J, e = J[rows], e[rows]
             lam = cfg.damping + 0.5 * float(e @ e)
             free = np.ones(N_ARM, dtype=bool)
+            posture = cfg.posture_gain * (q_ref - q)
+            # at the reference posture (a path point's first iteration) the null-space task
+            # adds zeros: its pseudo-inverse, a third of an iteration's time, is skipped
+            pull = cfg.posture_gain > 0 and bool(posture.any())
             for _ in range(N_ARM):
                 Jf = J * free
                 dq = np.linalg.solve(Jf.T @ Jf + lam * np.eye(N_ARM), Jf.T @ e)
-                if cfg.posture_gain > 0:
+                if pull:
                     Jp = np.linalg.pinv(Jf)
-                    dq += (np.eye(N_ARM) - Jp @ Jf) @ (cfg.posture_gain * (q_ref - q) * free)
+                    dq += (np.eye(N_ARM) - Jp @ Jf) @ (posture * free)
                 n = np.max(np.abs(dq))
                 if n > cfg.max_step:
                     dq *= cfg.max_step / n
