@@ -300,8 +300,10 @@ def _check_args(args: argparse.Namespace) -> None:
         check_output_folder,
         check_path_given,
     )
+    from negfb_control.threads import plan_processes
 
     check_retired_environment()
+    plan_processes()  # a bad NEGFB_PLAN_PROCESSES is refused before anything runs
     check_option_values(args)
     for dest in sorted(
         {

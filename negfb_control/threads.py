@@ -14,13 +14,25 @@ with its solvers): so the limit is both applied to the libraries already loaded
 loaded afterwards, and for the processes this one starts. Until 0.9.0 only the first was
 done, at a point where no BLAS was loaded yet: the command line's runs kept two threads.
 A thread count the user exported in one of those variables is left as it is.
+
+One plan's optimiser starts may share :func:`plan_processes` processes
+(``planners.forked``): this process's CPUs, or :data:`PLAN_PROCESSES_VARIABLE` where it is
+set; a process running one of several parallel trials is given 1 (:func:`set_plan_processes`),
+as its trials already share the CPUs.
 """
 
 from __future__ import annotations
 
 import os
 
-__all__ = ["limit_blas_threads", "available_cpus", "BLAS_THREAD_VARIABLES"]
+__all__ = [
+    "limit_blas_threads",
+    "available_cpus",
+    "plan_processes",
+    "set_plan_processes",
+    "BLAS_THREAD_VARIABLES",
+    "PLAN_PROCESSES_VARIABLE",
+]
 
 #: The variables OpenBLAS, OpenMP, MKL, BLIS and Accelerate read for their thread count
 BLAS_THREAD_VARIABLES: tuple[str, ...] = (
@@ -31,7 +43,11 @@ BLAS_THREAD_VARIABLES: tuple[str, ...] = (
     "VECLIB_MAXIMUM_THREADS",
 )
 
+#: The environment variable that sets :func:`plan_processes` (1: every start in this process)
+PLAN_PROCESSES_VARIABLE = "NEGFB_PLAN_PROCESSES"
+
 _LIMITER = None
+_plan_processes: int | None = None
 
 
 def limit_blas_threads(n: int = 1) -> None:
@@ -55,3 +71,37 @@ def available_cpus() -> int:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux
         return os.cpu_count() or 1
+
+
+def plan_processes() -> int:
+    """The processes one plan's starts may share: :func:`set_plan_processes`'s, else the environment's, else the CPUs.
+
+    Raises ``InputError`` naming :data:`PLAN_PROCESSES_VARIABLE` if it is set to anything but
+    a whole number of at least 1.
+    """
+    if _plan_processes is not None:
+        return _plan_processes
+    raw = os.environ.get(PLAN_PROCESSES_VARIABLE, "").strip()
+    if not raw:
+        return available_cpus()
+    try:
+        n = int(raw)
+    except ValueError:
+        n = 0
+    if n < 1:
+        from negfb_control.errors import InputError
+
+        raise InputError(
+            PLAN_PROCESSES_VARIABLE,
+            None,
+            f"must be a whole number, at least 1 (1: no forked processes); got {raw!r}",
+        )
+    return n
+
+
+def set_plan_processes(n: int | None) -> None:
+    """Set :func:`plan_processes` for this process (``None``: the environment's or the CPUs again)."""
+    global _plan_processes
+    if n is not None and (not isinstance(n, int) or n < 1):
+        raise ValueError(f"plan processes must be a whole number, at least 1; got {n!r}")
+    _plan_processes = n

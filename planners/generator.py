@@ -35,6 +35,7 @@ The optimiser never sees the obstacles: only the policy (demonstrations and fail
 
 from __future__ import annotations
 
+import time
 from collections.abc import Mapping
 from typing import Any, Protocol
 
@@ -44,11 +45,14 @@ from negfb_control.data import Trajectory
 from negfb_control.interfaces import Plan, Policy
 from negfb_control.sampling import SampleConfig, SampleGenerator
 from negfb_control.scene import Scene
+from negfb_control.threads import plan_processes
 from negfb_control.view import PolicyView, TLFSDView
 from planners.cartesian import CartesianProblem, OptimiseConfig, with_overrides
+from planners.forked import forked_map
 from planners.tlfsd import TLFSDProblem
 
 __all__ = [
+    "FORK_MIN_START_S",
     "GUESS_SAMPLE_CONFIG",
     "PathProblem",
     "ProblemFactory",
@@ -96,6 +100,12 @@ class PathProblem(Protocol):
         ...
 
 
+#: A plan's other starts are shared with forked processes only when its first start took at
+#: least this long (s), its NLP's build not counted: a fork and its child's exit cost this process about 15-20 ms on the
+#: 2-core machine, and a point robot's start (about 50 ms) gained nothing, a Franka's (about
+#: 250 ms) a quarter of the plan (docs/benchmarks.md, "the starts in a forked process").
+FORK_MIN_START_S = 0.15
+
 #: The initial guess's draw: a coarser walk and lighter smoothing than the ``sample``
 #: generator's defaults. The optimiser only needs a start in the right homotopy class; these
 #: are the settings its defaults were chosen with on the tuning family (docs/tuning.md).
@@ -116,6 +126,9 @@ class OptimiseGenerator:
     problems
         The problems of other cost models, by a view's ``cost_model`` (``{"tlfsd":
         TLFSDProblem}`` on a point robot); each makes the same guesses and plans as ``problem``.
+    processes
+        The processes a plan's starts may share (``None``: ``negfb_control.threads.plan_processes``
+        when the plan starts; 1: all in this process).
     """
 
     name = "optimise"
@@ -125,11 +138,19 @@ class OptimiseGenerator:
         problem: PathProblem,
         sampler: SampleGenerator | None = None,
         problems: Mapping[str, PathProblem] | None = None,
+        processes: int | None = None,
     ) -> None:
+        if processes is not None and (not isinstance(processes, int) or processes < 1):
+            raise ValueError(f"processes must be a whole number, at least 1; got {processes!r}")
         self.problem = problem
+        self.processes = processes
         self.sampler = sampler or SampleGenerator(None, GUESS_SAMPLE_CONFIG)
         self.problems: dict[str, PathProblem] = dict(problems or {})
         self._last: tuple[PolicyView, Any] | None = None
+
+    def start_processes(self) -> int:
+        """The processes this plan's starts may share: ``processes``, else this process's budget."""
+        return self.processes if self.processes is not None else plan_processes()
 
     def problem_for(self, view: PolicyView) -> PathProblem:
         """The problem that solves ``view``: its cost model's own, else the robot's."""
@@ -144,23 +165,39 @@ class OptimiseGenerator:
         """The solve kept for ``policy``: from the previous solution, or the best of fresh draws.
 
         From the previous solution if ``warm_start`` and the policy has not learned since;
-        else ``n_starts`` solves, each from its own draw, and the one kept is
-        :func:`best_start`'s. ``stats`` records ``initial_guess``, ``n_starts``, every
-        start's ``start_costs`` and the ``chosen_start``.
+        else ``n_starts`` solves, each from its own draw (the draws first, in order), and the
+        one kept is :func:`best_start`'s. After the first, the starts are shared among
+        :meth:`start_processes` processes (``planners.forked``: the same results in every
+        bit) if the first, its build aside, took at least :data:`FORK_MIN_START_S`.
+        ``stats`` records ``initial_guess``, ``n_starts``, every start's ``start_costs`` and
+        the ``chosen_start``.
         """
         view = policy.view()
         if self.config.warm_start and self._last is not None and self._last[0] is view:
             result = self._solve(view, self.problem.guess_from_result(self._last[1]))
             result.stats.update(initial_guess="previous", n_starts=1)
         else:
-            results = []
+            draws = []
             for _ in range(self.config.n_starts):
                 draw = self.sampler.generate(policy, rng).trajectory
                 assert draw is not None, "the sample generator always draws a path"
+                draws.append(draw)
+
+            def start(draw: Trajectory) -> Any:
                 guess, info = self.problem.guess_from_draw(draw)
                 result = self._solve(view, guess)
                 result.stats.update(info, initial_guess="sample")
-                results.append(result)
+                return result
+
+            # the first start here, as it builds (or fetches) what every start's solve
+            # shares; the others shared with forked copies of this process, where a start
+            # takes long enough to gain more than a fork costs
+            began = time.perf_counter()
+            results = [start(draws[0])]
+            # what another start will take: this one's time without its NLP's build
+            alike = time.perf_counter() - began - float(getattr(results[0], "build_s", 0.0) or 0.0)
+            worth_forking = alike >= FORK_MIN_START_S
+            results += forked_map(start, draws[1:], self.start_processes() if worth_forking else 1)
             chosen = best_start(results, self.problem.finite)
             result = results[chosen]
             result.stats.update(

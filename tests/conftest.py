@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
 from negfb_control.data import DemoSet, Trajectory
-from negfb_control.threads import limit_blas_threads
+from negfb_control.threads import PLAN_PROCESSES_VARIABLE, limit_blas_threads
 
 limit_blas_threads()  # as the command line does: small problems, no thread contention
+# the suite's workers share the CPUs already: a plan's starts stay in its process (and in
+# the commands the tests start), except where a test asks for forked ones
+os.environ.setdefault(PLAN_PROCESSES_VARIABLE, "1")
 
 
 @pytest.fixture

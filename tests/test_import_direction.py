@@ -75,10 +75,12 @@ def test_models_never_import_planners_or_sims():
 
 
 #: What ``planners`` and ``sims`` may use of ``negfb_control``: the protocols, the view and
-#: the data types, never the policy classes, the loop or the command line.
+#: the data types, never the policy classes, the loop or the command line; and the
+#: process's CPU budget (``threads``: how many processes a plan's starts may share).
 ALLOWED_CORE = {
     "data",
     "errors",
+    "threads",
     "identity",
     "interfaces",
     "io",

@@ -40,6 +40,7 @@ from negfb_control.runs.draw import trial_draw
 from negfb_control.runs.folder import RunFolder
 from negfb_control.runs.summary import summarise, timings
 from negfb_control.scene import Scene
+from negfb_control.threads import set_plan_processes
 
 __all__ = ["run_trial", "run_experiment", "MakePolicy"]
 
@@ -231,6 +232,12 @@ def run_experiment(
     return results
 
 
+def _trial_in_worker(trial: Callable[[int], list[CycleRecord]], i: int) -> list[CycleRecord]:
+    """``trial(i)`` in a worker: its plans' starts in the worker alone, as the trials share the CPUs."""
+    set_plan_processes(1)
+    return trial(i)
+
+
 def _run_parallel(
     trial: Callable[[int], list[CycleRecord]],
     trials: Iterable[int],
@@ -252,7 +259,7 @@ def _run_parallel(
         get_active_backend()[0], LokyBackend
     ):  # joblib's default: local worker processes
         backend_args = worker_initializer()
-    jobs = (delayed(trial)(i) for i in trials)
+    jobs = (delayed(_trial_in_worker)(trial, i) for i in trials)
     per_trial = []
     with context:
         for recs in Parallel(n_jobs=n_workers, return_as="generator", **backend_args)(jobs):

@@ -48,3 +48,55 @@ def test_a_thread_count_the_user_exported_is_kept():
     assert [n for api, n in pools if api == "openblas"] and all(
         n == 2 for api, n in pools if api == "openblas"
     ), pools
+
+
+def test_plan_processes_are_the_cpus_the_environments_or_the_ones_set(monkeypatch):
+    from negfb_control import threads
+
+    monkeypatch.setattr(threads, "_plan_processes", None)
+    monkeypatch.delenv(threads.PLAN_PROCESSES_VARIABLE, raising=False)
+    assert threads.plan_processes() == threads.available_cpus()
+    monkeypatch.setenv(threads.PLAN_PROCESSES_VARIABLE, " 3 ")
+    assert threads.plan_processes() == 3
+    threads.set_plan_processes(1)
+    assert threads.plan_processes() == 1  # a trial worker's, whatever the environment says
+    threads.set_plan_processes(None)
+    assert threads.plan_processes() == 3
+    with pytest.raises(ValueError, match="at least 1"):
+        threads.set_plan_processes(0)
+
+
+@pytest.mark.parametrize("value", ["0", "-2", "two", "1.5"])
+def test_a_bad_plan_processes_variable_is_refused_by_name(value, monkeypatch):
+    from negfb_control import threads
+    from negfb_control.errors import InputError
+
+    monkeypatch.setattr(threads, "_plan_processes", None)
+    monkeypatch.setenv(threads.PLAN_PROCESSES_VARIABLE, value)
+    with pytest.raises(InputError, match=f"NEGFB_PLAN_PROCESSES: must be a whole number.*{value}"):
+        threads.plan_processes()
+
+
+def test_the_command_line_refuses_a_bad_plan_processes_variable_before_running(tmp_path):
+    env = {**os.environ, "NEGFB_PLAN_PROCESSES": "two"}
+    out = tmp_path / "run"
+    done = subprocess.run(
+        [sys.executable, "-m", "negfb", "feedback", "--task", "planar_simple", "--out", str(out)],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 2
+    assert "NEGFB_PLAN_PROCESSES: must be a whole number" in done.stderr
+    assert not out.exists()
+
+
+def test_a_trial_in_a_worker_plans_in_its_own_process(monkeypatch):
+    from negfb_control import threads
+    from negfb_control.runs import execute
+
+    monkeypatch.setattr(threads, "_plan_processes", None)
+    seen = []
+    assert execute._trial_in_worker(lambda i: seen.append((i, threads.plan_processes())), 4) is None
+    assert seen == [(4, 1)]

@@ -11,6 +11,7 @@ from numpy.testing import assert_allclose
 from negfb_control.data import Trajectory
 from negfb_control.interfaces import Generator
 from negfb_control.policies import PolicyConfig, build_policy
+from planners import forked, generator
 from planners.cartesian import CartesianProblem, OptimiseConfig, OptimiseResult
 from planners.generator import OptimiseGenerator, best_start, make_optimise_generator
 
@@ -170,3 +171,55 @@ def test_every_method_runs_through_the_generator(planar_scene, planar_demos, rng
         policy = build_policy(method, planar_demos, PolicyConfig(n_cells=32))
         plan = gen.generate(policy, rng)
         assert plan.ok, (method, plan.status)
+
+
+@pytest.mark.skipif(not forked.can_fork(), reason="forks on Linux only")
+def test_starts_shared_with_forked_processes_give_the_loops_plan_in_every_bit(
+    planar_scene, planar_demos, monkeypatch
+):
+    """Three starts, the last two in a forked child beside the parent: the same draws, solves,
+    choice and path as all three in this process."""
+    policy = build_policy("poe", planar_demos)
+    policy.add_failure(
+        make_optimise_generator(planar_scene, n_starts=1)
+        .generate(policy, np.random.default_rng(5))
+        .trajectory
+    )
+    forks = []
+    fork = forked._fork
+    monkeypatch.setattr(forked, "_fork", lambda *a: forks.append(1) or fork(*a))
+    answers = []  # the child's results, not its share run again here
+    receive = forked._receive
+    monkeypatch.setattr(forked, "_receive", lambda *a: answers.append(receive(*a)) or answers[-1])
+    monkeypatch.setattr(generator, "FORK_MIN_START_S", 0.0)  # however quick this machine's starts
+    plans = {}
+    for processes in (1, 2):
+        gen = make_optimise_generator(planar_scene, n_starts=3)
+        gen.processes = processes
+        assert gen.start_processes() == processes
+        plans[processes] = gen.generate(policy, np.random.default_rng(11))
+    one, two = plans[1], plans[2]
+    assert forks == [1]  # one child, for the last start (the first two ran here)
+    assert len(answers) == 1 and answers[0] is not None
+    assert one.status == two.status == "ok"
+    assert np.array_equal(one.trajectory.x, two.trajectory.x)
+    for key in ("start_costs", "chosen_start", "cost", "iterations", "n_starts"):
+        assert one.stats[key] == two.stats[key], key
+
+
+def test_the_processes_of_a_plan_are_a_whole_number_of_at_least_one(planar_scene):
+    problem = make_optimise_generator(planar_scene).problem
+    for bad in (0, -1, 1.5, "2"):
+        with pytest.raises(ValueError, match="processes must be a whole number"):
+            OptimiseGenerator(problem, processes=bad)  # type: ignore[arg-type]
+
+
+def test_quick_starts_stay_in_this_process(planar_scene, planar_demos, monkeypatch):
+    """A first start quicker than FORK_MIN_START_S: a fork would cost more than it gains."""
+    forks = []
+    monkeypatch.setattr(forked, "_fork", lambda *a: forks.append(1))  # never called
+    monkeypatch.setattr(generator, "FORK_MIN_START_S", 3600.0)
+    gen = make_optimise_generator(planar_scene, n_starts=3)
+    gen.processes = 2
+    plan = gen.generate(build_policy("poe", planar_demos), np.random.default_rng(2))
+    assert plan.ok and plan.stats["n_starts"] == 3 and forks == []
