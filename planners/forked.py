@@ -68,7 +68,7 @@ def forked_map(fn: Callable[[T], R], items: Sequence[T], processes: int) -> list
     children: list[tuple[int, int, list[T]]] = []
     try:
         for share in shares[1:]:
-            children.append(_fork(fn, share))
+            children.append(_fork(fn, share, [fd for _, fd, _ in children]))
         started = time.perf_counter()
         results = [fn(x) for x in shares[0]]
         deadline = time.monotonic() + max(MIN_WAIT_S, WAIT_FACTOR * (time.perf_counter() - started))
@@ -86,8 +86,14 @@ def forked_map(fn: Callable[[T], R], items: Sequence[T], processes: int) -> list
             _end(pid, fd)
 
 
-def _fork(fn: Callable[[T], R], share: list[T]) -> tuple[int, int, list[T]]:
-    """A child running ``share`` and writing its pickled results to a pipe: (pid, read end, share)."""
+def _fork(
+    fn: Callable[[T], R], share: list[T], others: Sequence[int] = ()
+) -> tuple[int, int, list[T]]:
+    """A child running ``share`` and writing its pickled results to a pipe: (pid, read end, share).
+
+    ``others`` are the read ends of the children forked before, which this one closes: each
+    pipe's only reader is the parent, so a child whose parent died gets EPIPE, not a wait.
+    """
     read_fd, write_fd = os.pipe()
     pid = os.fork()
     if pid == 0:  # pragma: no cover - the child; its results are checked in the parent
@@ -98,7 +104,8 @@ def _fork(fn: Callable[[T], R], share: list[T]) -> tuple[int, int, list[T]]:
             signal.signal(signal.SIGINT, signal.SIG_DFL)
             signal.signal(signal.SIGTERM, signal.SIG_DFL)
             gc.disable()  # a collection would touch, and so copy, the parent's whole heap
-            os.close(read_fd)
+            for fd in (read_fd, *others):
+                os.close(fd)
             payload = pickle.dumps([fn(x) for x in share], protocol=pickle.HIGHEST_PROTOCOL)
             with os.fdopen(write_fd, "wb") as pipe:
                 pipe.write(payload)

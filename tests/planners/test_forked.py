@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -91,3 +92,40 @@ def test_a_child_that_does_not_answer_is_ended_and_forking_stops(monkeypatch):
     assert not can_fork() and "did not answer" in (forked._stopped or "")
     assert _no_children_left()
     assert forked_map(_square_and_pid, range(4), 2) == [(x * x, PARENT) for x in range(4)]
+
+
+_KILLED_PARENT = """
+import os, signal, sys, time
+from planners.forked import forked_map
+parent = os.getpid()
+def job(x):
+    if os.getpid() != parent:
+        with open(sys.argv[1], "w") as f:
+            f.write(str(os.getpid()))
+        time.sleep(2.0)
+        return x
+    time.sleep(0.5)
+    os.kill(parent, signal.SIGKILL)  # kill -9 while the child works
+forked_map(job, [0, 1], 2)
+"""
+
+
+@needs_fork
+def test_a_child_whose_parent_is_killed_ends_when_its_share_is_done(tmp_path):
+    """Its results have no reader: the write fails and the child exits, leaving no orphan."""
+    import subprocess
+
+    pid_file = tmp_path / "child.pid"
+    root = Path(__file__).resolve().parents[2]
+    done = subprocess.run(
+        [sys.executable, "-c", _KILLED_PARENT, str(pid_file)], cwd=root, timeout=60
+    )
+    assert done.returncode == -9
+    child = int(pid_file.read_text())
+    for _ in range(200):  # the child sleeps 2 s, then finds no reader
+        stat = Path(f"/proc/{child}/stat")
+        if not stat.exists() or stat.read_text().rsplit(")", 1)[1].split()[0] == "Z":
+            break
+        time.sleep(0.1)
+    else:
+        pytest.fail(f"the forked child {child} outlived its killed parent by 20 s")
