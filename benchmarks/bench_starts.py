@@ -9,8 +9,8 @@ with 1 and 2 processes interleaved in one run:
 
 - **plans**: the policy after two failures; the first plan of its structure (the NLP built
   in memory, the compiled libraries already on disk) and ``--plans`` plans after it;
-- **trials**: whole trials of ``--cycles`` + 1 cycles from no failure, as
-  :func:`benchmarks.profile_plan.run_cycles` runs them (plan, check, a failure taught), each
+- **trials**: whole trials of ``--cycles`` + 1 cycles from no failure,
+  :func:`benchmarks.profile_plan.trial_cycles` (plan, check, a failure taught), each
   trial in both modes with the built solvers forgotten before it (as a fresh process).
 
 Per mode: the medians of wall time and of CPU (this process and its children, the forked
@@ -39,6 +39,7 @@ from benchmarks.profile_plan import (
     _forget_builds,
     _load_case,
     _path_hash,
+    trial_cycles,
 )
 
 __all__ = ["main", "run_plans", "run_trials"]
@@ -135,22 +136,10 @@ def run_plans(plans: int, seed: int, cases: tuple[str, ...], directory: str) -> 
 
 
 def _trial(scene: Any, demos: Any, gen: Any, cycles: int, seed: int) -> dict[str, Any]:
-    """One trial of ``cycles`` + 1 cycles, as ``benchmarks.profile_plan.run_cycles`` runs it."""
-    from negfb.robots import kind_of
+    """One trial of ``cycles`` + 1 cycles from no failure (``profile_plan.trial_cycles``)."""
     from negfb_control.policies import build_policy
-    from planners.api import check_plan
 
-    kind = kind_of(scene)
-    policy = build_policy("poe", demos)
-    outcomes, hashes, drawn_from = [], [], 0
-    for cycle in range(cycles + 1):
-        plan = gen.generate(policy, np.random.default_rng([seed, drawn_from]))
-        outcome = check_plan(scene, plan, executor=kind.check_executor)
-        outcomes.append(outcome.status)
-        hashes.append(_path_hash(plan))
-        if outcome.teaches and plan.trajectory is not None and plan.ok:
-            policy.add_failure(plan.trajectory)
-        drawn_from = drawn_from if outcome.status == "success" else cycle + 1
+    outcomes, hashes = trial_cycles(scene, build_policy("poe", demos), gen, cycles, seed)
     return {"outcomes": outcomes, "path_sha1": hashes}
 
 

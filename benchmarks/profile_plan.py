@@ -512,13 +512,36 @@ def expand_candidate(
     return out
 
 
+def trial_cycles(
+    scene: Any, policy: Any, gen: Any, cycles: int, seed: int
+) -> tuple[list[str], list[str | None]]:
+    """One trial of ``cycles`` + 1 cycles of ``gen`` from ``policy`` (taught in place): outcomes and kept paths' hashes.
+
+    Each cycle plans, checks, and teaches a failure, as the loop does (a success is kept: the
+    next cycle draws with the success's stream, so it plans the same path again).
+    """
+    from negfb.robots import kind_of
+    from planners.api import check_plan
+
+    kind = kind_of(scene)
+    outcomes, hashes, drawn_from = [], [], 0
+    for cycle in range(cycles + 1):
+        plan = gen.generate(policy, np.random.default_rng([seed, drawn_from]))
+        outcome = check_plan(scene, plan, executor=kind.check_executor)
+        outcomes.append(outcome.status)
+        hashes.append(_path_hash(plan))
+        if outcome.teaches and plan.trajectory is not None and plan.ok:
+            policy.add_failure(plan.trajectory)
+        drawn_from = drawn_from if outcome.status == "success" else cycle + 1
+    return outcomes, hashes
+
+
 def run_cycles(
     cycles: int = 5, seed: int = 0, cases: tuple[str, ...] = CASES
 ) -> dict[str, dict[str, Any]]:
-    """Whole trials of ``cycles`` + 1 cycles from no failure, each case compiled and not.
+    """Whole trials of ``cycles`` + 1 cycles from no failure (:func:`trial_cycles`), each case compiled and not.
 
-    A trial plans, checks, and teaches a failure, as the loop does (a success is kept: the
-    next cycle draws with the success's stream, so it plans the same path again). Each case
+    Each case
     runs in the virtual machine (``off``), compiling every structure into an empty disk cache
     (``on_cold``) and again with the libraries on disk (``on_warm``), with the built solvers
     forgotten in between. Per route: the trial's CPU seconds (this process, and the
@@ -528,7 +551,6 @@ def run_cycles(
 
     from negfb.robots import kind_of
     from negfb_control.policies import build_policy
-    from planners.api import check_plan
     from planners.generator import make_optimise_generator
 
     out: dict[str, dict[str, Any]] = {}
@@ -546,16 +568,8 @@ def run_cycles(
                     n_starts=3,
                     problem_factory=kind.optimise_problems,
                 )
-                outcomes, hashes, drawn_from = [], [], 0
                 w, c, k = time.perf_counter(), time.process_time(), _children_cpu()
-                for cycle in range(cycles + 1):
-                    plan = gen.generate(policy, np.random.default_rng([seed, drawn_from]))
-                    outcome = check_plan(scene, plan, executor=kind.check_executor)
-                    outcomes.append(outcome.status)
-                    hashes.append(_path_hash(plan))
-                    if outcome.teaches and plan.trajectory is not None and plan.ok:
-                        policy.add_failure(plan.trajectory)
-                    drawn_from = drawn_from if outcome.status == "success" else cycle + 1
+                outcomes, hashes = trial_cycles(scene, policy, gen, cycles, seed)
                 out[name][route] = {
                     "cpu_s": time.process_time() - c,
                     "compiler_cpu_s": _children_cpu() - k,

@@ -35,3 +35,30 @@ def ambiguous_demos(rng: np.random.Generator, n_per_side: int = 2, n_steps: int 
 @pytest.fixture
 def demos(rng: np.random.Generator) -> DemoSet:
     return ambiguous_demos(rng)
+
+
+@pytest.fixture
+def watched_forks(monkeypatch: pytest.MonkeyPatch) -> dict[str, list]:
+    """``planners.forked`` watched: ``forks`` gets one entry per child forked, ``answers`` each
+    child's results as received (None: its share was run again in the parent). Every start is
+    worth forking (``FORK_MIN_START_S`` 0, however quick this machine), and the process's plan
+    processes are the environment's again (importing ``benchmarks`` sets 1)."""
+    from negfb_control import threads
+    from planners import forked, generator
+
+    seen: dict[str, list] = {"forks": [], "answers": []}
+    fork, receive = forked._fork, forked._receive
+
+    def watched_fork(*args):
+        seen["forks"].append(args)
+        return fork(*args)
+
+    def watched_receive(*args):
+        seen["answers"].append(receive(*args))
+        return seen["answers"][-1]
+
+    monkeypatch.setattr(forked, "_fork", watched_fork)
+    monkeypatch.setattr(forked, "_receive", watched_receive)
+    monkeypatch.setattr(generator, "FORK_MIN_START_S", 0.0)
+    monkeypatch.setattr(threads, "_plan_processes", None)
+    return seen

@@ -191,23 +191,11 @@ def test_failures_from_a_run_folder_are_its_teaching_paths(inputs, tmp_path, cap
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="forks on Linux only")
 def test_a_plan_with_its_starts_in_two_processes_is_the_same_file(
-    inputs, first_plan, tmp_path, monkeypatch
+    inputs, first_plan, tmp_path, monkeypatch, watched_forks
 ):
     """``NEGFB_PLAN_PROCESSES=2`` (a user's default on two CPUs): the plan after a failure, byte for
     byte the one of a single process."""
-    from negfb_control import threads
-    from planners import forked, generator
-
-    # the variable decides, whatever this worker's earlier tests set (importing benchmarks sets 1)
-    monkeypatch.setattr(threads, "_plan_processes", None)
     failed, _ = first_plan
-    forks = []
-    fork = forked._fork
-    monkeypatch.setattr(forked, "_fork", lambda *a: forks.append(processes) or fork(*a))
-    answers = []  # the child's results, not its share run again here
-    receive = forked._receive
-    monkeypatch.setattr(forked, "_receive", lambda *a: answers.append(receive(*a)) or answers[-1])
-    monkeypatch.setattr(generator, "FORK_MIN_START_S", 0.0)  # however quick this machine's starts
     outs = []
     for processes in ("1", "2"):
         monkeypatch.setenv("NEGFB_PLAN_PROCESSES", processes)
@@ -215,8 +203,8 @@ def test_a_plan_with_its_starts_in_two_processes_is_the_same_file(
         args = ["plan", "--task", "planar_simple", "--demos", str(inputs["demos"]), *FAST]
         assert main([*args, "--failures", str(failed), "--out", str(out)]) == 0
         outs.append(out.read_bytes())
-    assert forks == ["2"]  # the optimiser's last start in a child, with two processes only
-    assert len(answers) == 1 and answers[0] is not None
+    # the optimiser's last start in a child, with two processes only; its results used
+    assert len(watched_forks["forks"]) == 1 and watched_forks["answers"][0] is not None
     assert outs[0] == outs[1]
 
 

@@ -175,7 +175,7 @@ def test_every_method_runs_through_the_generator(planar_scene, planar_demos, rng
 
 @pytest.mark.skipif(not forked.can_fork(), reason="forks on Linux only")
 def test_starts_shared_with_forked_processes_give_the_loops_plan_in_every_bit(
-    planar_scene, planar_demos, monkeypatch
+    planar_scene, planar_demos, watched_forks
 ):
     """Three starts, the last two in a forked child beside the parent: the same draws, solves,
     choice and path as all three in this process."""
@@ -185,13 +185,6 @@ def test_starts_shared_with_forked_processes_give_the_loops_plan_in_every_bit(
         .generate(policy, np.random.default_rng(5))
         .trajectory
     )
-    forks = []
-    fork = forked._fork
-    monkeypatch.setattr(forked, "_fork", lambda *a: forks.append(1) or fork(*a))
-    answers = []  # the child's results, not its share run again here
-    receive = forked._receive
-    monkeypatch.setattr(forked, "_receive", lambda *a: answers.append(receive(*a)) or answers[-1])
-    monkeypatch.setattr(generator, "FORK_MIN_START_S", 0.0)  # however quick this machine's starts
     plans = {}
     for processes in (1, 2):
         gen = make_optimise_generator(planar_scene, n_starts=3)
@@ -199,8 +192,9 @@ def test_starts_shared_with_forked_processes_give_the_loops_plan_in_every_bit(
         assert gen.start_processes() == processes
         plans[processes] = gen.generate(policy, np.random.default_rng(11))
     one, two = plans[1], plans[2]
-    assert forks == [1]  # one child, for the last start (the first two ran here)
-    assert len(answers) == 1 and answers[0] is not None
+    # one child, for the last start (the first two ran here)
+    assert len(watched_forks["forks"]) == 1
+    assert watched_forks["answers"][0] is not None  # the child's results, not its share again
     assert one.status == two.status == "ok"
     assert np.array_equal(one.trajectory.x, two.trajectory.x)
     for key in ("start_costs", "chosen_start", "cost", "iterations", "n_starts"):

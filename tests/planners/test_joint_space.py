@@ -11,7 +11,6 @@ from numpy.testing import assert_allclose
 
 from negfb_control.data import Trajectory
 from negfb_control.policies import build_policy
-from planners import forked, generator
 from planners.compiled import find_compiler
 from planners.generator import make_optimise_generator
 from planners.joint_space import joint_space_problems, time_path
@@ -178,26 +177,20 @@ def test_the_compiled_knot_functions_give_the_same_plan_in_every_bit(franka, tmp
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="forks on Linux only")
 def test_the_franka_starts_in_forked_processes_give_the_loops_plan_in_every_bit(
-    franka, monkeypatch
+    franka, watched_forks
 ):
     """The IK guesses and solves of starts 2 and 3 in a child: the plan's joint path, times, tool
     path and choice are those of the three starts in this process."""
     scene, policy, _ = franka
-    forks = []
-    fork = forked._fork
-    monkeypatch.setattr(forked, "_fork", lambda *a: forks.append(1) or fork(*a))
-    answers = []  # the child's results, not its share run again here
-    receive = forked._receive
-    monkeypatch.setattr(forked, "_receive", lambda *a: answers.append(receive(*a)) or answers[-1])
-    monkeypatch.setattr(generator, "FORK_MIN_START_S", 0.0)  # however quick this machine's starts
     plans = []
     for processes in (1, 2):
         gen = make_optimise_generator(scene, n_starts=3, problem_factory=joint_space_problems)
         gen.processes = processes
         plans.append(gen.generate(policy, np.random.default_rng(6)))
     one, two = plans
-    assert forks == [1]  # one child, for the last start (the first two ran here)
-    assert len(answers) == 1 and answers[0] is not None
+    # one child, for the last start (the first two ran here)
+    assert len(watched_forks["forks"]) == 1
+    assert watched_forks["answers"][0] is not None  # the child's results, not its share again
     assert one.status == two.status == "ok"
     for name in ("joint_path", "times"):
         assert np.array_equal(getattr(one, name), getattr(two, name))
