@@ -47,6 +47,12 @@ __all__ = ["main", "run_plans", "run_trials"]
 MODES = (1, 2)
 
 
+def _plan(gen: Any, policy: Any, rng: Any) -> Any:
+    """A plan solved (not the generator's kept plan of the same stream)."""
+    gen.forget()
+    return gen.generate(policy, rng)
+
+
 def _timed(fn: Any, *args: Any) -> tuple[Any, float, float]:
     """``fn(*args)``, its wall seconds and its CPU seconds (this process and its finished children)."""
     w, c, k = time.perf_counter(), time.process_time(), _children_cpu()
@@ -99,12 +105,12 @@ def run_plans(plans: int, seed: int, cases: tuple[str, ...], directory: str) -> 
         first: dict[int, dict[str, Any]] = {}
         for p in MODES:
             _forget_builds()
-            plan, wall, cpu = _timed(gens[p].generate, policy, np.random.default_rng([seed, 10**6]))
+            plan, wall, cpu = _timed(_plan, gens[p], policy, np.random.default_rng([seed, 10**6]))
             first[p] = {"wall_s": wall, "cpu_s": cpu, "path_sha1": _path_hash(plan)}
         rows: dict[int, list[dict[str, Any]]] = {p: [] for p in MODES}
         for i in range(plans):
             for p in MODES:
-                plan, wall, cpu = _timed(gens[p].generate, policy, np.random.default_rng([seed, i]))
+                plan, wall, cpu = _timed(_plan, gens[p], policy, np.random.default_rng([seed, i]))
                 rows[p].append(
                     {
                         "wall_s": wall,

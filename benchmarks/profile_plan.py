@@ -222,6 +222,7 @@ def _one_plan(scene: Any, gen: Any, policy: Any, rng: np.random.Generator) -> di
     fl._last_ratios = None
     clock = _Clock()
     children = _children_cpu()
+    gen.forget()  # solved, not the kept plan of an earlier plan of the same stream
     with _patched(_instrumented(clock, gen)):
         w, c = time.perf_counter(), time.process_time()
         plan = gen.generate(policy, rng)
@@ -390,6 +391,7 @@ def run_profile(
     if len(compile_modes) > 1:  # the built solvers were forgotten: built again, untimed
         for m in compile_modes:
             for s in setup.values():
+                s["gens"][m].forget()
                 s["gens"][m].generate(s["policy"], np.random.default_rng([seed, 10**6]))
     runs: dict[Any, list[dict[str, Any]]] = {(m, n): [] for m in compile_modes for n in cases}
     for i in range(plans):

@@ -35,6 +35,7 @@ The optimiser never sees the obstacles: only the policy (demonstrations and fail
 
 from __future__ import annotations
 
+import copy
 import time
 from collections.abc import Mapping
 from typing import Any, Protocol
@@ -53,6 +54,7 @@ from planners.tlfsd import TLFSDProblem
 
 __all__ = [
     "FORK_MIN_START_S",
+    "REUSED",
     "GUESS_SAMPLE_CONFIG",
     "PathProblem",
     "ProblemFactory",
@@ -99,6 +101,9 @@ class PathProblem(Protocol):
         """The ``Plan`` fields of a result (``trajectory``, and ``joint_path``/``times`` for arms)."""
         ...
 
+
+#: The key of a plan's ``stats`` that marks the last plan given again (:meth:`OptimiseGenerator.generate`)
+REUSED = "reused"
 
 #: A plan's other starts are shared with forked processes only when its first start took at
 #: least this long (s), its NLP's build not counted: a fork and its child's exit cost this process about 15-20 ms on the
@@ -147,6 +152,8 @@ class OptimiseGenerator:
         self.sampler = sampler or SampleGenerator(None, GUESS_SAMPLE_CONFIG)
         self.problems: dict[str, PathProblem] = dict(problems or {})
         self._last: tuple[PolicyView, Any] | None = None
+        #: the last plan with a path: (its view, the stream's state before and after, the plan)
+        self._kept: tuple[PolicyView, Mapping[str, Any], Plan, Mapping[str, Any]] | None = None
 
     def start_processes(self) -> int:
         """The processes this plan's starts may share: ``processes``, else this process's budget."""
@@ -222,7 +229,34 @@ class OptimiseGenerator:
         return self.problem_for(view).solve(view, guess)
 
     def generate(self, policy: Policy, rng: np.random.Generator) -> Plan:
-        """A plan for ``policy`` (never raises: a failure is a plan without a path and a status)."""
+        """A plan for ``policy`` (never raises: a failure is a plan without a path and a status).
+
+        The plan of the same view (the policy unchanged) from the same random stream is the
+        last one's again, without solving: a copy, ``stats[REUSED]`` true, and ``rng`` left
+        where planning would have left it. The loop asks for that plan after every success it
+        keeps (``negfb_control.feedback.draw_cycle``); the generator is deterministic (the
+        random stream is all a plan draws), so solving again would give it in every bit.
+        Not with ``warm_start``, whose plans depend on the one before.
+        """
+        view = policy.view()
+        before = rng.bit_generator.state
+        kept = self._kept
+        if kept is not None and kept[0] is view and kept[1] == before:
+            rng.bit_generator.state = kept[3]
+            plan = copy.deepcopy(kept[2])
+            plan.stats[REUSED] = True
+            return plan
+        plan = self._generate(policy, rng)
+        if plan.trajectory is not None and not self.config.warm_start:
+            self._kept = (view, before, copy.deepcopy(plan), rng.bit_generator.state)
+        return plan
+
+    def forget(self) -> None:
+        """Forget the kept plan, so that the next plan is solved whatever its stream (benchmarks, tests)."""
+        self._kept = None
+
+    def _generate(self, policy: Policy, rng: np.random.Generator) -> Plan:
+        """:meth:`generate`'s plan, solved."""
         try:
             result = self.optimise(policy, rng)
             stats = dict(result.summary(), generator=self.name)

@@ -105,10 +105,19 @@ def summarise(config: ExperimentConfig, per_trial: list[list[CycleRecord]]) -> d
 
 
 def timings(per_trial: list[list[CycleRecord]]) -> dict[str, Any]:
-    """What ``timings.json`` holds: the medians of the cycles' steps (s), None where none ran."""
+    """What ``timings.json`` holds: the medians of the cycles' steps (s), None where none ran.
+
+    A plan the generator gave again without solving (a kept success's, its record's
+    ``generator["reused"]``) is not a plan's time: the generate median is of the others.
+    """
     out: dict[str, Any] = {}
     for key in ("generate", "execute", "feedback"):
-        values = [r.timings[key] for recs in per_trial for r in recs]
+        values = [
+            r.timings[key]
+            for recs in per_trial
+            for r in recs
+            if not (key == "generate" and r.generator.get("reused"))
+        ]
         out[f"{key}_median_s"] = float(np.median(values)) if values else None
     fb = [r.feedback["seconds"] for recs in per_trial for r in recs if r.feedback.get("seconds")]
     out["feedback_step_median_s"] = float(np.median(fb)) if fb else None

@@ -196,3 +196,41 @@ def test_an_interrupted_run_keeps_its_success_on_resume(demos, tmp_path):
             return r["outcome"], r["generator"].get(KEPT_FROM), r["min_clearance"]
 
         assert [key(r) for r in again[t]] == [key(r) for r in records], t
+
+
+def test_the_optimiser_gives_a_kept_success_again_without_solving(tmp_path, monkeypatch):
+    """With ``--generator optimise``, a kept success's cycles reuse its plan (``reused``): the
+    same records as solving it again, and the generate median is of the plans solved."""
+    from negfb_control.runs.summary import timings
+    from planners.generator import REUSED, OptimiseGenerator
+
+    def run(out: Path) -> dict[int, list[dict]]:
+        args = ["feedback", "--task", "planar_simple", "--generator", "optimise", "--cells", "24"]
+        args += ["--trials", "3", "--cycles", "3", "--out", str(out), "--quiet", "--no-plots"]
+        assert main(args) == 0
+        return _by_trial(out)
+
+    reused = run(tmp_path / "reused")
+    generate = OptimiseGenerator.generate
+
+    def always_solved(self, policy, rng):
+        self.forget()
+        return generate(self, policy, rng)
+
+    monkeypatch.setattr(OptimiseGenerator, "generate", always_solved)
+    solved = run(tmp_path / "solved")
+    n_reused = 0
+    for trial, records in reused.items():
+        for ra, rb in zip(records, solved[trial], strict=True):
+            assert (ra["outcome"], ra["min_clearance"]) == (rb["outcome"], rb["min_clearance"])
+            assert ra["generator"]["cost"] == rb["generator"]["cost"]
+            assert REUSED not in rb["generator"]
+            if ra["generator"].get(REUSED):
+                n_reused += 1
+                assert KEPT_FROM in ra["generator"] and ra["success"]
+    assert n_reused > 0, "no kept success: the test saw nothing reused"
+    lines = (tmp_path / "reused" / "cycles.jsonl").read_text().splitlines()
+    records = [CycleRecord.from_json(json.loads(line)) for line in lines]
+    solved_times = [r.timings["generate"] for r in records if not r.generator.get(REUSED)]
+    assert len(solved_times) < len(records)
+    assert timings([records])["generate_median_s"] == float(np.median(solved_times))

@@ -35,8 +35,42 @@ def test_the_same_seed_gives_the_same_path(planar_scene, planar_demos):
     policy = build_policy("poe", planar_demos)
     gen = make_optimise_generator(planar_scene)
     a = gen.generate(policy, np.random.default_rng(7)).trajectory.x
+    gen.forget()  # solved again, not the kept plan
     b = gen.generate(policy, np.random.default_rng(7)).trajectory.x
-    assert_allclose(a, b, atol=1e-9)
+    assert np.array_equal(a, b)  # what makes the kept plan of the next test the solve's
+
+
+def test_the_same_view_and_stream_give_the_kept_plan_without_solving(
+    planar_scene, planar_demos, monkeypatch
+):
+    policy = build_policy("poe", planar_demos)
+    gen = make_optimise_generator(planar_scene)
+    solves = []
+    solve = gen._solve
+    monkeypatch.setattr(gen, "_solve", lambda *a: solves.append(1) or solve(*a))
+    rng = np.random.default_rng(7)
+    first = gen.generate(policy, rng)
+    after_first = rng.bit_generator.state
+    assert len(solves) == 3 and generator.REUSED not in first.stats
+    again_rng = np.random.default_rng(7)
+    again = gen.generate(policy, again_rng)
+    assert len(solves) == 3  # nothing solved
+    assert again.stats[generator.REUSED] is True and again.status == first.status
+    assert np.array_equal(again.trajectory.x, first.trajectory.x)
+    assert again.trajectory is not first.trajectory  # a copy: the kept plan stays as it was
+    assert again_rng.bit_generator.state == after_first  # the stream left where planning leaves it
+    gen.generate(policy, np.random.default_rng(8))  # another stream: solved
+    assert len(solves) == 6
+    policy.add_failure(first.trajectory)  # the policy learned: a new view, solved
+    gen.generate(policy, np.random.default_rng(8))
+    assert len(solves) == 9
+
+
+def test_warm_started_plans_are_never_reused(planar_scene, planar_demos):
+    policy = build_policy("poe", planar_demos)
+    gen = make_optimise_generator(planar_scene, OptimiseConfig(warm_start=True))
+    gen.generate(policy, np.random.default_rng(7))
+    assert generator.REUSED not in gen.generate(policy, np.random.default_rng(7)).stats
 
 
 def test_warm_start_reuses_the_solution_while_the_policy_is_unchanged(

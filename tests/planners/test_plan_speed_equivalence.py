@@ -206,6 +206,7 @@ def test_franka_plans_are_identical_when_only_the_kept_start_is_timed(
         monkeypatch.setattr(gen.problem, "_time_every_start", every)
         timed.clear()
         results[every] = gen.optimise(policy, np.random.default_rng([seed, 1]))
+        gen.forget()  # solved in each route, not the kept plan of the same stream
         plans[every] = gen.generate(policy, np.random.default_rng([seed, 2]))
         plans[every, "timings"] = len(timed)
     old, new = plans[True], plans[False]
@@ -293,9 +294,13 @@ def test_planar_plans_are_identical_to_plans_built_afresh(
         pd._clear_memos()
         cache = cart.SolverCache()
         monkeypatch.setattr(cart, "_CACHE", cache)
+        gen.forget()  # solved, not the kept plan of the same stream
         fresh.append(gen.generate(planar_policy, np.random.default_rng([seed, 3])))
         assert cache.hits == 2  # built by the first start, fetched by the other two
-    kept = [gen.generate(planar_policy, np.random.default_rng([seed, 3])) for _ in range(2)]
+    kept = []
+    for _ in range(2):
+        gen.forget()
+        kept.append(gen.generate(planar_policy, np.random.default_rng([seed, 3])))
     assert fresh[0].ok, fresh[0].status
     for plan in fresh[1:] + kept:
         assert_array_equal(plan.trajectory.x, fresh[0].trajectory.x)
