@@ -543,10 +543,9 @@ def run_cycles(
 ) -> dict[str, dict[str, Any]]:
     """Whole trials of ``cycles`` + 1 cycles from no failure (:func:`trial_cycles`), each case compiled and not.
 
-    Each case
-    runs in the virtual machine (``off``), compiling every structure into an empty disk cache
-    (``on_cold``) and again with the libraries on disk (``on_warm``), with the built solvers
-    forgotten in between. Per route: the trial's CPU seconds (this process, and the
+    Each case runs in the virtual machine (``off``), compiling every structure into an empty
+    disk cache (``on_cold``) and again with the libraries on disk (``on_warm``), with the
+    built solvers forgotten in between. Per route: the trial's CPU seconds (this process, and the
     compiler's), the outcomes and the kept paths' hashes.
     """
     import tempfile

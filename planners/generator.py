@@ -106,9 +106,10 @@ class PathProblem(Protocol):
 REUSED = "reused"
 
 #: A plan's other starts are shared with forked processes only when its first start took at
-#: least this long (s), its NLP's build not counted: a fork and its child's exit cost this process about 15-20 ms on the
-#: 2-core machine, and a point robot's start (about 50 ms) gained nothing, a Franka's (about
-#: 250 ms) a quarter of the plan (docs/benchmarks.md, "the starts in a forked process").
+#: least this long (s), its NLP's build not counted: a fork and its child's exit cost this
+#: process about 15-20 ms on the 2-core machine, and a point robot's start (about 50 ms)
+#: gained nothing, a Franka's (about 250 ms) a quarter of the plan (docs/benchmarks.md,
+#: "Plans, ninth round").
 FORK_MIN_START_S = 0.15
 
 #: The initial guess's draw: a coarser walk and lighter smoothing than the ``sample``
@@ -238,8 +239,10 @@ class OptimiseGenerator:
         random stream is all a plan draws), so solving again would give it in every bit.
         Not with ``warm_start``, whose plans depend on the one before.
         """
-        view = policy.view()
-        before = rng.bit_generator.state
+        try:
+            view, before = policy.view(), rng.bit_generator.state
+        except Exception:  # noqa: BLE001 -- the solve reports it as a plan without a path
+            return self._generate(policy, rng)
         kept = self._kept
         if kept is not None and kept[0] is view and kept[1] == before:
             rng.bit_generator.state = kept[3]
