@@ -31,6 +31,7 @@ import select
 import signal
 import sys
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
@@ -95,7 +96,11 @@ def _fork(
     pipe's only reader is the parent, so a child whose parent died gets EPIPE, not a wait.
     """
     read_fd, write_fd = os.pipe()
-    pid = os.fork()
+    with warnings.catch_warnings():
+        # Python 3.12 warns of a fork with threads alive (the background compile's, a
+        # progress bar's): the child runs this module's code alone and never touches them
+        warnings.simplefilter("ignore", DeprecationWarning)
+        pid = os.fork()
     if pid == 0:  # pragma: no cover - the child; its results are checked in the parent
         status = 1
         try:
