@@ -13,7 +13,8 @@ memory). What a job changes in the process (a cache filled, a compile queued) st
 child and is lost, so a caller runs first, in the parent, the job that builds what the
 others share. A child that fails in any way (an exception, a crash, no answer within
 :data:`MIN_WAIT_S` seconds or :data:`WAIT_FACTOR` times the parent's own share) has its
-share run again in the parent, so that an exception is raised as the loop would raise it.
+share run again in the parent, so that an exception is raised as the loop would raise it;
+a fork the system refuses (no process to be had) leaves the shares not forked to the parent.
 After a child that did not answer, this process forks no more. Forking is used on Linux
 only (elsewhere, and with ``processes=1``, it is the loop).
 
@@ -69,7 +70,11 @@ def forked_map(fn: Callable[[T], R], items: Sequence[T], processes: int) -> list
     children: list[tuple[int, int, list[T]]] = []
     try:
         for share in shares[1:]:
-            children.append(_fork(fn, share, [fd for _, fd, _ in children]))
+            try:
+                children.append(_fork(fn, share, [fd for _, fd, _ in children]))
+            except OSError:  # no process to be had (EAGAIN, ENOMEM): the rest run here
+                break
+        unforked = [x for share in shares[1 + len(children) :] for x in share]
         started = time.perf_counter()
         results = [fn(x) for x in shares[0]]
         deadline = time.monotonic() + max(MIN_WAIT_S, WAIT_FACTOR * (time.perf_counter() - started))
@@ -81,7 +86,7 @@ def forked_map(fn: Callable[[T], R], items: Sequence[T], processes: int) -> list
                 _end(pid, None)
                 raise
             results.extend(got if got is not None else [fn(x) for x in share])
-        return results
+        return results + [fn(x) for x in unforked]
     finally:
         for pid, fd, _ in children:  # an exception or an interrupt in the parent: no orphans
             _end(pid, fd)
@@ -96,11 +101,16 @@ def _fork(
     pipe's only reader is the parent, so a child whose parent died gets EPIPE, not a wait.
     """
     read_fd, write_fd = os.pipe()
-    with warnings.catch_warnings():
-        # Python 3.12 warns of a fork with threads alive (the background compile's, a
-        # progress bar's): the child runs this module's code alone and never touches them
-        warnings.simplefilter("ignore", DeprecationWarning)
-        pid = os.fork()
+    try:
+        with warnings.catch_warnings():
+            # Python 3.12 warns of a fork with threads alive (the background compile's, a
+            # progress bar's): the child runs this module's code alone and never touches them
+            warnings.simplefilter("ignore", DeprecationWarning)
+            pid = os.fork()
+    except OSError:
+        os.close(read_fd)
+        os.close(write_fd)
+        raise
     if pid == 0:  # pragma: no cover - the child; its results are checked in the parent
         status = 1
         try:

@@ -129,3 +129,13 @@ def test_a_child_whose_parent_is_killed_ends_when_its_share_is_done(tmp_path):
         time.sleep(0.1)
     else:
         pytest.fail(f"the forked child {child} outlived its killed parent by 20 s")
+
+
+@needs_fork
+def test_a_fork_the_system_refuses_leaves_the_shares_to_the_parent(monkeypatch):
+    def refused() -> int:
+        raise BlockingIOError(11, "Resource temporarily unavailable")
+
+    monkeypatch.setattr(forked.os, "fork", refused)
+    assert forked_map(_square_and_pid, range(5), 3) == [(x * x, PARENT) for x in range(5)]
+    assert _no_children_left()
