@@ -37,6 +37,11 @@ def _same(a: DemoSet, b: DemoSet) -> None:
         np.testing.assert_array_equal(d.x, e.x)
 
 
+def _same_as_plain(demos: DemoSet, tmp_path: Path) -> None:
+    """``demos`` are those of :data:`PLAIN` read as the plain long CSV."""
+    _same(demos, load_demos(_write(tmp_path / "plain.csv", PLAIN)))
+
+
 def _error(path, **options) -> str:
     with pytest.raises(InputError) as info:
         load_demos(path, **options)
@@ -51,9 +56,7 @@ def _error(path, **options) -> str:
 def test_text_demo_ids_in_order_of_first_appearance(tmp_path):
     text = PLAIN.replace("\n0,", "\ntake_b,").replace("\n1,", "\ntake_a,")
     demos = load_demos(_write(tmp_path / "d.csv", text))
-    _same(
-        demos, load_demos(_write(tmp_path / "plain.csv", PLAIN))
-    )  # take_b first, as it comes first
+    _same_as_plain(demos, tmp_path)  # take_b first, as it comes first
 
 
 def test_text_ids_interleaved_and_read_in_small_blocks_give_the_same_demonstrations(
@@ -78,10 +81,7 @@ def test_text_ids_interleaved_and_read_in_small_blocks_give_the_same_demonstrati
 def test_recorders_names_of_the_demo_column_read_as_demo(name, tmp_path):
     """``Take``, ``trial``, ``episode`` or ``demonstration`` is the take's id, as ``demo`` is."""
     text = PLAIN.replace("demo,", f"{name},", 1).replace("\n0,", "\nA,").replace("\n1,", "\nB,")
-    _same(
-        load_demos(_write(tmp_path / "d.csv", text)),
-        load_demos(_write(tmp_path / "plain.csv", PLAIN)),
-    )
+    _same_as_plain(load_demos(_write(tmp_path / "d.csv", text)), tmp_path)
 
 
 def test_a_demo_column_under_two_names_is_refused(tmp_path):
@@ -135,10 +135,7 @@ def test_too_many_text_ids_are_refused_while_reading(tmp_path, monkeypatch):
 )
 def test_time_columns_and_header_units_give_the_same_phases(name, tmp_path):
     text = PLAIN.replace("demo,t,", f"demo,{name},")
-    _same(
-        load_demos(_write(tmp_path / "d.csv", text)),
-        load_demos(_write(tmp_path / "plain.csv", PLAIN)),
-    )
+    _same_as_plain(load_demos(_write(tmp_path / "d.csv", text)), tmp_path)
 
 
 def test_a_header_unit_that_disagrees_with_time_unit_is_refused(tmp_path):
@@ -210,10 +207,7 @@ def test_separators_and_header_case_are_detected(sep, upper, tmp_path):
     if upper:
         head, rest = text.split("\n", 1)
         text = head.upper() + "\n" + rest
-    _same(
-        load_demos(_write(tmp_path / "d.csv", text)),
-        load_demos(_write(tmp_path / "plain.csv", PLAIN)),
-    )
+    _same_as_plain(load_demos(_write(tmp_path / "d.csv", text)), tmp_path)
 
 
 def test_a_decimal_comma_is_named(tmp_path):
@@ -356,7 +350,7 @@ def test_a_glob_of_one_demonstration_files(tmp_path):
 
 def test_a_tsv_file_is_read_as_its_csv(tmp_path):
     tsv = _write(tmp_path / "takes.TSV", PLAIN.replace(",", "\t"))
-    _same(load_demos(tsv), load_demos(_write(tmp_path / "plain.csv", PLAIN)))
+    _same_as_plain(load_demos(tsv), tmp_path)
     assert "unknown demonstrations format '.txt'; expected .csv, .tsv, .npz or .npy" in _error(
         _write(tmp_path / "takes.txt", PLAIN)
     )
